@@ -1,1 +1,346 @@
-//! placeholder
+//! The swarm configuration file: which drones exist, where they are and how to reach them.
+//!
+//! One TOML file describes one drone or many through the same code: a `[station]` table (the
+//! local address and ports the driver binds) and one `[[drone]]` table per drone (id, name,
+//! address, ports, SDK version, camera calibration), plus optional `[sim]` settings (seed and
+//! fault profiles). [`SwarmConfig::parse`] rejects a broken file with the field and line named.
+//! It knows nothing of sockets or flying.
+//!
+//! ```toml
+//! [station]
+//! bind = "127.0.0.1"      # local address of the command and state sockets
+//! command_port = 8889     # local port commands leave from; replies come back to it
+//!
+//! [[drone]]
+//! id = "d1"
+//! address = "127.0.1.1"   # the drone (or its bridge); ":port" optional, default 8889
+//! state_port = 8890       # local port its state arrives on (SDK 3.0 `port` moves it)
+//! video_port = 11111
+//! sdk = "2.0"
+//! camera = "calib/tello.yaml"
+//! ```
+
+use faults::FaultProfile;
+use serde::Deserialize;
+use std::collections::HashMap;
+use std::net::{IpAddr, SocketAddr};
+use std::path::{Path, PathBuf};
+use tello::Sdk;
+use toml::Spanned;
+
+pub const DEFAULT_COMMAND_PORT: u16 = 8889;
+pub const DEFAULT_STATE_PORT: u16 = 8890;
+pub const DEFAULT_VIDEO_PORT: u16 = 11111;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}:{line}: {message}")]
+    Invalid { path: String, line: usize, message: String },
+}
+
+/// The station side: what the driver binds locally.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Station {
+    pub bind: IpAddr,
+    pub command_port: u16,
+}
+
+/// One drone.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DroneConfig {
+    pub id: String,
+    pub name: String,
+    /// Where its commands go (drone, or the bridge that stands for it).
+    pub address: SocketAddr,
+    /// Local port its state arrives on.
+    pub state_port: u16,
+    /// Local port its video arrives on.
+    pub video_port: u16,
+    pub sdk: Sdk,
+    pub camera: Option<PathBuf>,
+}
+
+/// Simulator settings: seed and per-direction faults for every simulated drone.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SimConfig {
+    pub seed: u64,
+    /// Datagrams to the drone (commands).
+    pub commands: FaultProfile,
+    /// Replies from the drone.
+    pub replies: FaultProfile,
+    /// State datagrams from the drone.
+    pub state: FaultProfile,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SwarmConfig {
+    pub station: Station,
+    pub drones: Vec<DroneConfig>,
+    pub sim: SimConfig,
+}
+
+// What the file says, with spans kept for error messages.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    #[serde(default)]
+    station: Option<RawStation>,
+    #[serde(default)]
+    drone: Vec<RawDrone>,
+    #[serde(default)]
+    sim: Option<RawSim>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStation {
+    bind: Option<Spanned<String>>,
+    command_port: Option<Spanned<i64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDrone {
+    id: Spanned<String>,
+    name: Option<String>,
+    address: Spanned<String>,
+    state_port: Option<Spanned<i64>>,
+    video_port: Option<Spanned<i64>>,
+    sdk: Option<Spanned<String>>,
+    camera: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSim {
+    #[serde(default)]
+    seed: u64,
+    commands: Option<Spanned<FaultProfile>>,
+    replies: Option<Spanned<FaultProfile>>,
+    state: Option<Spanned<FaultProfile>>,
+}
+
+impl SwarmConfig {
+    /// Reads and checks a config file.
+    pub fn load(path: &Path) -> Result<SwarmConfig, ConfigError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
+        let mut cfg = SwarmConfig::parse(&text, &path.display().to_string())?;
+        // Camera files are relative to the config file.
+        let base = path.parent().unwrap_or(Path::new("."));
+        for d in &mut cfg.drones {
+            if let Some(c) = &mut d.camera {
+                if c.is_relative() {
+                    *c = base.join(&*c);
+                }
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// Parses and checks config text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<SwarmConfig, ConfigError> {
+        let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
+        let invalid = |offset: usize, message: String| ConfigError::Invalid {
+            path: origin.to_string(),
+            line: line_of(offset),
+            message,
+        };
+        let raw: RawFile = toml::from_str(text).map_err(|e| {
+            let offset = e.span().map_or(0, |s| s.start);
+            invalid(offset, e.message().to_string())
+        })?;
+        let port = |field: &str, v: &Spanned<i64>| -> Result<u16, ConfigError> {
+            u16::try_from(*v.get_ref())
+                .ok()
+                .filter(|p| *p > 0)
+                .ok_or_else(|| invalid(v.span().start, format!("{field} = {} is not a port (1..=65535)", v.get_ref())))
+        };
+        let station = match raw.station {
+            None => Station { bind: IpAddr::from([0, 0, 0, 0]), command_port: DEFAULT_COMMAND_PORT },
+            Some(s) => Station {
+                bind: match &s.bind {
+                    None => IpAddr::from([0, 0, 0, 0]),
+                    Some(b) => b
+                        .get_ref()
+                        .parse()
+                        .map_err(|_| invalid(b.span().start, format!("station.bind = {:?} is not an IP address", b.get_ref())))?,
+                },
+                command_port: s.command_port.as_ref().map_or(Ok(DEFAULT_COMMAND_PORT), |p| port("station.command_port", p))?,
+            },
+        };
+        if raw.drone.is_empty() {
+            return Err(invalid(text.len(), "no [[drone]] table: a swarm needs at least one drone".into()));
+        }
+        let mut drones = Vec::new();
+        let mut ids: HashMap<String, usize> = HashMap::new();
+        let mut addresses: HashMap<SocketAddr, String> = HashMap::new();
+        let mut state_routes: HashMap<(u16, IpAddr), String> = HashMap::new();
+        for d in raw.drone {
+            let id = d.id.get_ref().trim().to_string();
+            if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+                return Err(invalid(d.id.span().start, format!("drone.id = {:?} must be letters, digits, '-' or '_'", d.id.get_ref())));
+            }
+            if let Some(prev) = ids.insert(id.clone(), d.id.span().start) {
+                return Err(invalid(d.id.span().start, format!("drone.id {id:?} is used twice (first on line {})", line_of(prev))));
+            }
+            let a = d.address.get_ref().trim();
+            let address: SocketAddr = a
+                .parse()
+                .or_else(|_| a.parse::<IpAddr>().map(|ip| SocketAddr::new(ip, DEFAULT_COMMAND_PORT)))
+                .map_err(|_| invalid(d.address.span().start, format!("drone.address = {a:?} is not IP or IP:port")))?;
+            if let Some(other) = addresses.insert(address, id.clone()) {
+                return Err(invalid(d.address.span().start, format!("drone.address {address} is also drone {other:?}'s")));
+            }
+            let state_port = d.state_port.as_ref().map_or(Ok(DEFAULT_STATE_PORT), |p| port("drone.state_port", p))?;
+            let video_port = d.video_port.as_ref().map_or(Ok(DEFAULT_VIDEO_PORT), |p| port("drone.video_port", p))?;
+            let sdk = match &d.sdk {
+                None => Sdk::default(),
+                Some(s) => s.get_ref().parse().map_err(|e: String| invalid(s.span().start, format!("drone.sdk: {e}")))?,
+            };
+            // State is told apart by local port and source IP; two drones sharing both are ambiguous.
+            if let Some(other) = state_routes.insert((state_port, address.ip()), id.clone()) {
+                let at = d.state_port.as_ref().map_or(d.address.span().start, |p| p.span().start);
+                return Err(invalid(
+                    at,
+                    format!("drone {id:?} and drone {other:?} both send state from {} to port {state_port}: give one its own state_port (SDK 3.0) or address", address.ip()),
+                ));
+            }
+            drones.push(DroneConfig {
+                name: d.name.unwrap_or_else(|| id.clone()),
+                id,
+                address,
+                state_port,
+                video_port,
+                sdk,
+                camera: d.camera.map(PathBuf::from),
+            });
+        }
+        let sim = match raw.sim {
+            None => SimConfig::default(),
+            Some(s) => {
+                let check = |name: &str, p: Option<Spanned<FaultProfile>>| -> Result<FaultProfile, ConfigError> {
+                    match p {
+                        None => Ok(FaultProfile::default()),
+                        Some(p) => {
+                            p.get_ref().validate().map_err(|e| invalid(p.span().start, format!("sim.{name}: {e}")))?;
+                            Ok(p.into_inner())
+                        }
+                    }
+                };
+                SimConfig {
+                    seed: s.seed,
+                    commands: check("commands", s.commands)?,
+                    replies: check("replies", s.replies)?,
+                    state: check("state", s.state)?,
+                }
+            }
+        };
+        Ok(SwarmConfig { station, drones, sim })
+    }
+
+    pub fn drone(&self, id: &str) -> Option<&DroneConfig> {
+        self.drones.iter().find(|d| d.id == id)
+    }
+
+    /// A config for `n` drones of a simulator started with `--bind base` (drone k at base+k-1).
+    pub fn for_simulator(n: usize, base: std::net::Ipv4Addr, station: IpAddr, sdk: Sdk) -> SwarmConfig {
+        let drones = (0..n)
+            .map(|k| DroneConfig {
+                id: format!("d{}", k + 1),
+                name: format!("sim{}", k + 1),
+                address: SocketAddr::new(IpAddr::V4(offset_ip(base, k as u32)), DEFAULT_COMMAND_PORT),
+                state_port: DEFAULT_STATE_PORT,
+                video_port: DEFAULT_VIDEO_PORT,
+                sdk,
+                camera: None,
+            })
+            .collect();
+        SwarmConfig { station: Station { bind: station, command_port: DEFAULT_COMMAND_PORT }, drones, sim: SimConfig::default() }
+    }
+}
+
+/// `base + k` as an IPv4 address (the simulator's drone k+1).
+pub fn offset_ip(base: std::net::Ipv4Addr, k: u32) -> std::net::Ipv4Addr {
+    std::net::Ipv4Addr::from(u32::from(base).wrapping_add(k))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[station]
+bind = "127.0.0.1"
+command_port = 9000
+
+[[drone]]
+id = "d1"
+address = "127.0.1.1"
+sdk = "3.0"
+state_port = 9001
+
+[[drone]]
+id = "d2"
+name = "bravo"
+address = "127.0.1.2:8889"
+camera = "tello.yaml"
+
+[sim]
+seed = 5
+replies = { loss = 0.2, delay_ms = 50, jitter_ms = 30 }
+"#;
+
+    #[test]
+    fn reads_one_file_for_many_drones() {
+        let c = SwarmConfig::parse(GOOD, "good.toml").unwrap();
+        assert_eq!(c.station.command_port, 9000);
+        assert_eq!(c.drones.len(), 2);
+        assert_eq!(c.drones[0].address, "127.0.1.1:8889".parse().unwrap());
+        assert_eq!(c.drones[0].sdk, Sdk::V3_0);
+        assert_eq!(c.drones[0].state_port, 9001);
+        assert_eq!(c.drones[1].name, "bravo");
+        assert_eq!(c.drones[1].sdk, Sdk::V2_0);
+        assert_eq!(c.sim.replies.loss, 0.2);
+        assert_eq!(c.sim.seed, 5);
+    }
+
+    fn err(text: &str) -> (usize, String) {
+        match SwarmConfig::parse(text, "f.toml") {
+            Err(ConfigError::Invalid { line, message, .. }) => (line, message),
+            other => panic!("expected an error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn names_the_field_and_line_of_an_error() {
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.300\"\n");
+        assert_eq!(line, 3);
+        assert!(msg.contains("drone.address"), "{msg}");
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\nstate_port = 70000\n");
+        assert_eq!(line, 4);
+        assert!(msg.contains("state_port"), "{msg}");
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\nsdk = \"4.0\"\n");
+        assert_eq!(line, 4);
+        assert!(msg.contains("sdk"), "{msg}");
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[[drone]]\nid = \"a\"\naddress = \"127.0.1.2\"\n");
+        assert_eq!(line, 5);
+        assert!(msg.contains("twice"), "{msg}");
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\nspeed = 3\n");
+        assert_eq!(line, 4);
+        assert!(msg.contains("speed"), "{msg}");
+        let (line, _) = err("[[drone]]\nid = \"a\"\n");
+        assert_eq!(line, 1);
+        let (_, msg) = err("[[drone]]\nid = \"a\"\naddress = \"10.0.0.1\"\n[[drone]]\nid = \"b\"\naddress = \"10.0.0.1:9999\"\n");
+        assert!(msg.contains("state"), "{msg}");
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[sim]\nreplies = { loss = 2.0 }\n");
+        assert_eq!(line, 5);
+        assert!(msg.contains("loss"), "{msg}");
+        let (line, _) = err("[[drone]\nid = 1\n");
+        assert_eq!(line, 1);
+        let (_, msg) = err("");
+        assert!(msg.contains("drone"));
+    }
+}

@@ -1,1 +1,154 @@
-//! placeholder
+//! Poses, frames and the conventions every AirSwarm crate shares; the only place where a Tello
+//! axis is turned into a world axis.
+//!
+//! It knows nothing of drivers, sockets or images.
+//!
+//! # Conventions
+//! - **World frame W**: right-handed, z up, metres. Its origin and heading are the map's (in the
+//!   simulator: the arena's).
+//! - **Body frame B**: x forward, y left, z up (ROS FLU). `yaw_rad` is the rotation of B about
+//!   W's z axis, counter-clockwise positive seen from above.
+//! - **Tello axes**: `rc a b c d` has a = right (+) / left, b = forward (+), c = up (+),
+//!   d = yaw clockwise (+). The state's `yaw` and `cw`/`ccw` are clockwise-positive degrees.
+//!   So Tello "right" is -y in B, and Tello yaw is -yaw of B. [`tello_yaw_deg`] and
+//!   [`BodyVelocity::from_tello_rc`] are the conversions.
+
+use std::f64::consts::PI;
+
+/// A position in metres.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Vec3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl Vec3 {
+    pub const ZERO: Vec3 = Vec3 { x: 0.0, y: 0.0, z: 0.0 };
+    pub fn new(x: f64, y: f64, z: f64) -> Vec3 {
+        Vec3 { x, y, z }
+    }
+    pub fn norm(self) -> f64 {
+        (self.x * self.x + self.y * self.y + self.z * self.z).sqrt()
+    }
+    pub fn add(self, o: Vec3) -> Vec3 {
+        Vec3::new(self.x + o.x, self.y + o.y, self.z + o.z)
+    }
+    pub fn sub(self, o: Vec3) -> Vec3 {
+        Vec3::new(self.x - o.x, self.y - o.y, self.z - o.z)
+    }
+    pub fn scale(self, k: f64) -> Vec3 {
+        Vec3::new(self.x * k, self.y * k, self.z * k)
+    }
+}
+
+/// A drone's pose in the world: position and heading (Tellos fly level, so roll and pitch are
+/// left out). This is `T_world_body` restricted to yaw.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pose {
+    pub position_m: Vec3,
+    pub yaw_rad: f64,
+}
+
+impl Pose {
+    pub fn new(x_m: f64, y_m: f64, z_m: f64, yaw_rad: f64) -> Pose {
+        Pose { position_m: Vec3::new(x_m, y_m, z_m), yaw_rad: wrap_rad(yaw_rad) }
+    }
+
+    /// A vector given in the body frame, expressed in the world frame.
+    pub fn body_to_world(&self, v_body: Vec3) -> Vec3 {
+        let (s, c) = self.yaw_rad.sin_cos();
+        Vec3::new(c * v_body.x - s * v_body.y, s * v_body.x + c * v_body.y, v_body.z)
+    }
+
+    /// A world-frame vector expressed in the body frame.
+    pub fn world_to_body(&self, v_world: Vec3) -> Vec3 {
+        let (s, c) = self.yaw_rad.sin_cos();
+        Vec3::new(c * v_world.x + s * v_world.y, -s * v_world.x + c * v_world.y, v_world.z)
+    }
+
+    pub fn yaw_deg(&self) -> f64 {
+        self.yaw_rad.to_degrees()
+    }
+}
+
+/// Wraps an angle into (-pi, pi].
+pub fn wrap_rad(a: f64) -> f64 {
+    let mut r = a % (2.0 * PI);
+    if r <= -PI {
+        r += 2.0 * PI;
+    } else if r > PI {
+        r -= 2.0 * PI;
+    }
+    r
+}
+
+/// Wraps an angle into (-180, 180] degrees.
+pub fn wrap_deg(a: f64) -> f64 {
+    let mut r = a % 360.0;
+    if r <= -180.0 {
+        r += 360.0;
+    } else if r > 180.0 {
+        r -= 360.0;
+    }
+    r
+}
+
+/// The Tello's clockwise-positive heading for a body yaw (counter-clockwise positive), in
+/// (-180, 180] degrees as the state string reports it.
+pub fn tello_yaw_deg(yaw_rad: f64) -> f64 {
+    wrap_deg(-yaw_rad.to_degrees())
+}
+
+/// A velocity command in the body frame: m/s and rad/s (counter-clockwise positive).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BodyVelocity {
+    pub linear_m_s: Vec3,
+    pub yaw_rate_rad_s: f64,
+}
+
+impl BodyVelocity {
+    /// Reads `rc a b c d` sticks (each -100..=100) as a body velocity, given the speeds the drone
+    /// reaches at full stick.
+    pub fn from_tello_rc(rc: [i32; 4], max_speed_m_s: f64, max_vertical_m_s: f64, max_yaw_rate_rad_s: f64) -> Self {
+        let k = |v: i32| f64::from(v.clamp(-100, 100)) / 100.0;
+        BodyVelocity {
+            linear_m_s: Vec3::new(k(rc[1]) * max_speed_m_s, -k(rc[0]) * max_speed_m_s, k(rc[2]) * max_vertical_m_s),
+            yaw_rate_rad_s: -k(rc[3]) * max_yaw_rate_rad_s,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wraps_into_half_open_interval() {
+        assert_eq!(wrap_deg(180.0), 180.0);
+        assert_eq!(wrap_deg(-180.0), 180.0);
+        assert_eq!(wrap_deg(190.0), -170.0);
+        assert_eq!(wrap_deg(-190.0), 170.0);
+        assert_eq!(wrap_deg(720.0), 0.0);
+        assert!((wrap_rad(-PI) - PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rotates_between_body_and_world() {
+        let p = Pose::new(0.0, 0.0, 0.0, PI / 2.0);
+        let w = p.body_to_world(Vec3::new(1.0, 0.0, 0.0));
+        assert!((w.x).abs() < 1e-12 && (w.y - 1.0).abs() < 1e-12);
+        let b = p.world_to_body(w);
+        assert!((b.x - 1.0).abs() < 1e-12 && b.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn tello_axes() {
+        // rc: right is -y, yaw stick clockwise is negative yaw rate.
+        let v = BodyVelocity::from_tello_rc([100, 50, -100, 100], 1.0, 0.5, 1.0);
+        assert_eq!(v.linear_m_s, Vec3::new(0.5, -1.0, -0.5));
+        assert_eq!(v.yaw_rate_rad_s, -1.0);
+        // Turning left (counter-clockwise) by 90 degrees reads as Tello yaw -90.
+        assert!((tello_yaw_deg(PI / 2.0) + 90.0).abs() < 1e-9);
+    }
+}

@@ -1,1 +1,295 @@
-//! placeholder
+//! A fleet of simulated Tellos that speak the real UDP protocol, so that any Tello client (ours,
+//! DJITelloPy, tello_ros) runs without hardware.
+//!
+//! # Layout
+//! - [`model`]: one drone as a pure state machine (commands, replies, manoeuvres, watchdog,
+//!   battery, state strings), driven by explicit times.
+//! - [`motion`]: manoeuvre paths and speed profiles.
+//! - this file: [`Fleet`] binds one UDP socket per drone (drone k on `base + k - 1`, port
+//!   8889), runs each drone in its own task, applies seeded faults to commands, replies and
+//!   state, and publishes every drone's [`Truth`] (true pose and condition) to the rest of the
+//!   system and, with [`Fleet::serve_truth`], over UDP as JSON.
+//!
+//! It depends on the protocol crate for the wire format and on nothing of the driver.
+
+pub mod model;
+pub mod motion;
+
+pub use model::{BusyPolicy, DroneModel, DroneSpec, Dynamics, Flight, Outgoing, Truth};
+
+use faults::{Fate, FaultProfile, Impairment};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::sync::Arc;
+use std::time::Duration;
+use tello::Sdk;
+use tokio::net::UdpSocket;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio::time::{Instant, MissedTickBehavior};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("cannot bind simulated drone {index} to {addr}: {source}")]
+    Bind { index: usize, addr: SocketAddr, source: std::io::Error },
+    #[error("--bind {0} with {1} drones: drones k > 1 need addresses base+k-1; give a specific IPv4 base such as 127.0.1.1")]
+    BadBase(IpAddr, usize),
+    #[error("fault profile for {0}: {1}")]
+    BadFaults(&'static str, String),
+    #[error("truth endpoint {addr}: {source}")]
+    Truth { addr: SocketAddr, source: std::io::Error },
+}
+
+/// What to simulate.
+#[derive(Debug, Clone)]
+pub struct FleetOptions {
+    pub drones: usize,
+    /// Drone k binds `bind + k - 1`. `0.0.0.0` (one drone) binds every interface, as a real one.
+    pub bind: IpAddr,
+    pub command_port: u16,
+    pub seed: u64,
+    pub sdk: Sdk,
+    /// Faults on datagrams to the drones.
+    pub commands: FaultProfile,
+    /// Faults on replies.
+    pub replies: FaultProfile,
+    /// Faults on state datagrams.
+    pub state: FaultProfile,
+    pub watchdog_s: f64,
+    pub busy: BusyPolicy,
+    pub dynamics: Dynamics,
+    /// Metres between neighbouring drones at spawn (along world y).
+    pub spacing_m: f64,
+}
+
+impl Default for FleetOptions {
+    fn default() -> Self {
+        FleetOptions {
+            drones: 1,
+            bind: IpAddr::V4(Ipv4Addr::new(127, 0, 1, 1)),
+            command_port: 8889,
+            seed: 0,
+            sdk: Sdk::V2_0,
+            commands: FaultProfile::default(),
+            replies: FaultProfile::default(),
+            state: FaultProfile::default(),
+            watchdog_s: 15.0,
+            busy: BusyPolicy::default(),
+            dynamics: Dynamics::default(),
+            spacing_m: 1.0,
+        }
+    }
+}
+
+/// A running fleet. Dropping it stops every drone.
+pub struct Fleet {
+    addresses: Vec<SocketAddr>,
+    truths: Vec<watch::Receiver<Truth>>,
+    shutdown: watch::Sender<bool>,
+    tasks: Vec<JoinHandle<()>>,
+}
+
+impl Fleet {
+    pub async fn start(opts: FleetOptions) -> Result<Fleet, SimError> {
+        for (name, p) in [("commands", &opts.commands), ("replies", &opts.replies), ("state", &opts.state)] {
+            p.validate().map_err(|e| SimError::BadFaults(name, e))?;
+        }
+        let base = match opts.bind {
+            IpAddr::V4(b) if !(b.is_unspecified() && opts.drones > 1) => b,
+            other => return Err(SimError::BadBase(other, opts.drones)),
+        };
+        let (shutdown, _) = watch::channel(false);
+        let mut fleet = Fleet { addresses: Vec::new(), truths: Vec::new(), shutdown, tasks: Vec::new() };
+        let start = Instant::now();
+        for k in 0..opts.drones {
+            let ip = Ipv4Addr::from(u32::from(base).wrapping_add(k as u32));
+            let addr = SocketAddr::new(IpAddr::V4(ip), opts.command_port);
+            let socket = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind { index: k + 1, addr, source })?;
+            let addr = socket.local_addr().unwrap_or(addr);
+            let mut spec = DroneSpec::new(k, opts.sdk, opts.seed);
+            spec.spawn = geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0);
+            spec.watchdog_s = opts.watchdog_s;
+            spec.busy = opts.busy;
+            spec.dynamics = opts.dynamics.clone();
+            let seed = spec.seed;
+            let model = DroneModel::new(spec);
+            let (truth_tx, truth_rx) = watch::channel(model.truth(0.0));
+            let faults = LinkFaults {
+                commands: Impairment::new(opts.commands.clone(), seed ^ 1),
+                replies: Impairment::new(opts.replies.clone(), seed ^ 2),
+                state: Impairment::new(opts.state.clone(), seed ^ 3),
+            };
+            let stop = fleet.shutdown.subscribe();
+            fleet.tasks.push(tokio::spawn(run_drone(socket, model, faults, start, truth_tx, stop)));
+            fleet.addresses.push(addr);
+            fleet.truths.push(truth_rx);
+        }
+        Ok(fleet)
+    }
+
+    /// The command address of each drone, in order (drone 1 first).
+    pub fn addresses(&self) -> &[SocketAddr] {
+        &self.addresses
+    }
+
+    pub fn len(&self) -> usize {
+        self.addresses.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.addresses.is_empty()
+    }
+
+    /// Drone `index`'s (0-based) true pose and condition now.
+    pub fn truth(&self, index: usize) -> Option<Truth> {
+        self.truths.get(index).map(|t| t.borrow().clone())
+    }
+
+    /// A receiver that sees every update of drone `index`'s truth (a pose source).
+    pub fn watch_truth(&self, index: usize) -> Option<watch::Receiver<Truth>> {
+        self.truths.get(index).cloned()
+    }
+
+    /// Answers any datagram on `addr` with a JSON array of every drone's truth, so that tests and
+    /// tools in other processes can read true poses.
+    pub async fn serve_truth(&mut self, addr: SocketAddr) -> Result<SocketAddr, SimError> {
+        let socket = UdpSocket::bind(addr).await.map_err(|source| SimError::Truth { addr, source })?;
+        let local = socket.local_addr().unwrap_or(addr);
+        let truths = Arc::new(self.truths.clone());
+        let mut stop = self.shutdown.subscribe();
+        self.tasks.push(tokio::spawn(async move {
+            let mut buf = [0u8; 512];
+            loop {
+                tokio::select! {
+                    _ = stop.changed() => break,
+                    r = socket.recv_from(&mut buf) => {
+                        let Ok((_, from)) = r else { continue };
+                        let all: Vec<Truth> = truths.iter().map(|t| t.borrow().clone()).collect();
+                        let json = serde_json::to_vec(&all).unwrap_or_default();
+                        let _ = socket.send_to(&json, from).await;
+                    }
+                }
+            }
+        }));
+        Ok(local)
+    }
+
+    /// Stops every drone and waits for their tasks.
+    pub async fn shutdown(mut self) {
+        let _ = self.shutdown.send(true);
+        for t in self.tasks.drain(..) {
+            let _ = t.await;
+        }
+    }
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        let _ = self.shutdown.send(true);
+    }
+}
+
+struct LinkFaults {
+    commands: Impairment,
+    replies: Impairment,
+    state: Impairment,
+}
+
+/// A datagram waiting for its (fault-injected) delay.
+enum Pending {
+    In { from: SocketAddr, bytes: Vec<u8> },
+    Out { to: SocketAddr, bytes: Vec<u8> },
+}
+
+struct Queue {
+    heap: BinaryHeap<Reverse<(Instant, u64)>>,
+    items: std::collections::HashMap<u64, Pending>,
+    seq: u64,
+}
+
+impl Queue {
+    fn push(&mut self, due: Instant, p: Pending) {
+        self.seq += 1;
+        self.heap.push(Reverse((due, self.seq)));
+        self.items.insert(self.seq, p);
+    }
+    fn next_due(&self) -> Option<Instant> {
+        self.heap.peek().map(|Reverse((t, _))| *t)
+    }
+    fn pop_due(&mut self, now: Instant) -> Option<Pending> {
+        match self.heap.peek() {
+            Some(Reverse((t, _))) if *t <= now => {
+                let Reverse((_, seq)) = self.heap.pop()?;
+                self.items.remove(&seq)
+            }
+            _ => None,
+        }
+    }
+}
+
+async fn run_drone(
+    socket: UdpSocket,
+    mut model: DroneModel,
+    mut faults: LinkFaults,
+    start: Instant,
+    truth: watch::Sender<Truth>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut tick = tokio::time::interval(Duration::from_millis(20));
+    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let mut queue = Queue { heap: BinaryHeap::new(), items: Default::default(), seq: 0 };
+    let mut buf = vec![0u8; 2048];
+    loop {
+        let due = queue.next_due();
+        let mut received = None;
+        tokio::select! {
+            _ = stop.changed() => break,
+            r = socket.recv_from(&mut buf) => {
+                if let Ok((n, from)) = r {
+                    received = Some((from, buf[..n].to_vec()));
+                }
+            }
+            _ = tick.tick() => {}
+            _ = tokio::time::sleep_until(due.unwrap_or_else(Instant::now)), if due.is_some() => {}
+        }
+        let now = Instant::now();
+        let t = |i: Instant| i.duration_since(start).as_secs_f64();
+        let mut out = Vec::new();
+        if let Some((from, bytes)) = received {
+            if let Fate::Deliver(delays) = faults.commands.fate(t(now)) {
+                for d in delays {
+                    if d.is_zero() {
+                        out.extend(model.on_datagram(t(now), from, &bytes));
+                    } else {
+                        queue.push(now + d, Pending::In { from, bytes: bytes.clone() });
+                    }
+                }
+            }
+        }
+        while let Some(p) = queue.pop_due(now) {
+            match p {
+                Pending::In { from, bytes } => out.extend(model.on_datagram(t(now), from, &bytes)),
+                Pending::Out { to, bytes } => {
+                    let _ = socket.send_to(&bytes, to).await;
+                }
+            }
+        }
+        out.extend(model.step(t(now)));
+        out.extend(model.state_due(t(now)));
+        for o in out {
+            let link = if o.is_state { &mut faults.state } else { &mut faults.replies };
+            if let Fate::Deliver(delays) = link.fate(t(now)) {
+                for d in delays {
+                    if d.is_zero() {
+                        // A send error (no route, buffer full) is the drone's loss, as on Wi-Fi.
+                        let _ = socket.send_to(&o.bytes, o.to).await;
+                    } else {
+                        queue.push(now + d, Pending::Out { to: o.to, bytes: o.bytes.clone() });
+                    }
+                }
+            }
+        }
+        truth.send_replace(model.truth(t(now)));
+    }
+}

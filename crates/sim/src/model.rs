@@ -1,0 +1,952 @@
+//! One simulated Tello as a pure state machine: datagrams and time in, datagrams out.
+//!
+//! Times are seconds since the simulator started, passed in by the caller, so the model is
+//! deterministic and tested without sockets. Behaviour follows the protocol spec's simulator
+//! checklist; where the real drone is unconfirmed the choice is written next to the code.
+
+use crate::motion::{arc_through, Maneuver, Path, Profile};
+use faults::Rng;
+use geometry::{tello_yaw_deg, wrap_rad, BodyVelocity, Pose, Vec3};
+use serde::Serialize;
+use std::net::SocketAddr;
+use tello::{Command, Direction, MissionPad, ParseError, Query, Reply, Rotation, Sdk, State};
+
+/// How the drone moves. Defaults are fitted to the real flight in `shared/data/tello-state`:
+/// `forward 50` took 2.24 s with `vgx` peaking at 3 dm/s, take-off 8.7 s to about 0.8 m,
+/// landing 4.2 s.
+#[derive(Debug, Clone, Serialize)]
+pub struct Dynamics {
+    /// `speed?` at power-on and the cruise speed of moves until `speed x` changes it.
+    pub default_speed_cm_s: i32,
+    pub move_accel_m_s2: f64,
+    pub turn_rate_deg_s: f64,
+    pub turn_accel_deg_s2: f64,
+    pub takeoff_height_m: f64,
+    pub takeoff_spinup_s: f64,
+    pub takeoff_settle_s: f64,
+    pub vertical_speed_m_s: f64,
+    pub land_touchdown_s: f64,
+    /// Speed at full `rc` stick (100).
+    pub rc_max_speed_m_s: f64,
+    pub rc_max_vertical_m_s: f64,
+    pub rc_max_yaw_deg_s: f64,
+    /// Time constant of the first-order response to `rc` setpoints.
+    pub rc_tau_s: f64,
+    /// Seconds of hovering a move waits before it answers.
+    pub move_settle_s: f64,
+    /// Battery drain, percent per second.
+    pub drain_flying_pct_s: f64,
+    pub drain_idle_pct_s: f64,
+}
+
+impl Default for Dynamics {
+    fn default() -> Self {
+        Dynamics {
+            default_speed_cm_s: 30,
+            move_accel_m_s2: 0.5,
+            turn_rate_deg_s: 90.0,
+            turn_accel_deg_s2: 180.0,
+            takeoff_height_m: 0.8,
+            takeoff_spinup_s: 0.8,
+            takeoff_settle_s: 3.0,
+            vertical_speed_m_s: 0.6,
+            land_touchdown_s: 1.0,
+            rc_max_speed_m_s: 1.0,
+            rc_max_vertical_m_s: 0.8,
+            rc_max_yaw_deg_s: 100.0,
+            rc_tau_s: 0.25,
+            move_settle_s: 0.2,
+            drain_flying_pct_s: 100.0 / 780.0,
+            drain_idle_pct_s: 0.01,
+        }
+    }
+}
+
+/// What the drone does with a command that arrives while a manoeuvre runs (unconfirmed on real
+/// drones; the spec lets a simulator choose).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub enum BusyPolicy {
+    /// Answer `error Not joystick`.
+    #[default]
+    NotJoystick,
+    /// Say nothing.
+    Ignore,
+}
+
+/// Everything that makes one simulated drone itself.
+#[derive(Debug, Clone)]
+pub struct DroneSpec {
+    pub sdk: Sdk,
+    pub serial: String,
+    pub spawn: Pose,
+    pub seed: u64,
+    pub battery_pct: f64,
+    pub watchdog_s: f64,
+    pub busy: BusyPolicy,
+    pub dynamics: Dynamics,
+    /// Reproduce the EDU quirk: reply only to the first client that sent `command`.
+    pub latch_first_client: bool,
+}
+
+impl DroneSpec {
+    pub fn new(index: usize, sdk: Sdk, seed: u64) -> DroneSpec {
+        let mut rng = Rng::new(seed ^ (index as u64).wrapping_mul(0xA076_1D64_78BD_642F));
+        const ALNUM: &[u8] = b"0123456789ABCDEFGHJKLMNPQRSTUVWXYZ";
+        let serial: String =
+            "0TQ".chars().chain((0..11).map(|_| ALNUM[(rng.next_u64() % ALNUM.len() as u64) as usize] as char)).collect();
+        DroneSpec {
+            sdk,
+            serial,
+            spawn: Pose::new(0.0, index as f64, 0.0, 0.0),
+            seed: rng.next_u64(),
+            battery_pct: 85.0 + 15.0 * rng.unit(),
+            watchdog_s: 15.0,
+            busy: BusyPolicy::default(),
+            dynamics: Dynamics::default(),
+            latch_first_client: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Flight {
+    Landed,
+    TakingOff,
+    Flying,
+    Landing,
+    /// Motors cut mid-air: falling.
+    Falling,
+}
+
+/// What the rest of AirSwarm may know of a simulated drone: its true pose and condition.
+#[derive(Debug, Clone, Serialize)]
+pub struct Truth {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub yaw_rad: f64,
+    pub velocity_m_s: [f64; 3],
+    pub flight: Flight,
+    pub battery_pct: f64,
+    pub sdk_mode: bool,
+    /// Motion commands the drone started, in order (a motion performed twice shows here).
+    pub motions: Vec<String>,
+    pub auto_landings: u32,
+    pub datagrams_ignored: u64,
+}
+
+impl Truth {
+    pub fn pose(&self) -> Pose {
+        Pose::new(self.x_m, self.y_m, self.z_m, self.yaw_rad)
+    }
+}
+
+/// A datagram the drone sends.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outgoing {
+    pub to: SocketAddr,
+    pub bytes: Vec<u8>,
+    pub is_state: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ActiveKind {
+    Takeoff,
+    Land,
+    Other,
+}
+
+#[derive(Debug, Clone)]
+struct Active {
+    kind: ActiveKind,
+    maneuver: Maneuver,
+    t0: f64,
+    reply_to: Option<SocketAddr>,
+}
+
+pub struct DroneModel {
+    spec: DroneSpec,
+    rng: Rng,
+    sdk_mode: bool,
+    client: Option<SocketAddr>,
+    state_port: u16,
+    video_port: u16,
+    streaming: bool,
+    pads_on: bool,
+    flight: Flight,
+    pose: Pose,
+    velocity: Vec3,
+    yaw_rate: f64,
+    accel_body: Vec3,
+    rc: BodyVelocity,
+    active: Option<Active>,
+    speed_cm_s: i32,
+    battery_pct: f64,
+    temp_c: f64,
+    motor_time_s: f64,
+    baro_zero_m: f64,
+    takeoff_z: f64,
+    last_command_s: f64,
+    last_step_s: f64,
+    next_state_s: f64,
+    motions: Vec<String>,
+    auto_landings: u32,
+    ignored: u64,
+}
+
+impl DroneModel {
+    pub fn new(spec: DroneSpec) -> DroneModel {
+        let mut rng = Rng::new(spec.seed);
+        let baro_zero_m = -150.0 + 300.0 * rng.unit();
+        DroneModel {
+            rng,
+            sdk_mode: false,
+            client: None,
+            state_port: 8890,
+            video_port: 11111,
+            streaming: false,
+            pads_on: false,
+            flight: Flight::Landed,
+            pose: spec.spawn,
+            velocity: Vec3::ZERO,
+            yaw_rate: 0.0,
+            accel_body: Vec3::ZERO,
+            rc: BodyVelocity::default(),
+            active: None,
+            speed_cm_s: spec.dynamics.default_speed_cm_s,
+            battery_pct: spec.battery_pct,
+            temp_c: 60.0,
+            motor_time_s: 0.0,
+            baro_zero_m,
+            takeoff_z: spec.spawn.position_m.z,
+            last_command_s: 0.0,
+            last_step_s: 0.0,
+            next_state_s: 0.0,
+            motions: Vec::new(),
+            auto_landings: 0,
+            ignored: 0,
+            spec,
+        }
+    }
+
+    pub fn truth(&self, now_s: f64) -> Truth {
+        Truth {
+            t_s: now_s,
+            x_m: self.pose.position_m.x,
+            y_m: self.pose.position_m.y,
+            z_m: self.pose.position_m.z,
+            yaw_rad: self.pose.yaw_rad,
+            velocity_m_s: [self.velocity.x, self.velocity.y, self.velocity.z],
+            flight: self.flight,
+            battery_pct: self.battery_pct,
+            sdk_mode: self.sdk_mode,
+            motions: self.motions.clone(),
+            auto_landings: self.auto_landings,
+            datagrams_ignored: self.ignored,
+        }
+    }
+
+    pub fn is_streaming(&self) -> bool {
+        self.streaming
+    }
+
+    /// The address and port video would go to (the client's, per `port`).
+    pub fn video_destination(&self) -> Option<SocketAddr> {
+        self.client.map(|c| SocketAddr::new(c.ip(), self.video_port))
+    }
+
+    fn airborne(&self) -> bool {
+        matches!(self.flight, Flight::TakingOff | Flight::Flying | Flight::Landing)
+    }
+
+    /// Handles one command datagram from `from`; returns the immediate replies.
+    pub fn on_datagram(&mut self, now_s: f64, from: SocketAddr, bytes: &[u8]) -> Vec<Outgoing> {
+        self.step(now_s);
+        let mut out = Vec::new();
+        let reply = |out: &mut Vec<Outgoing>, r: Reply| {
+            out.push(Outgoing { to: from, bytes: r.to_string().into_bytes(), is_state: false })
+        };
+        if self.spec.latch_first_client {
+            if let Some(c) = self.client {
+                if c != from {
+                    self.ignored += 1;
+                    return out;
+                }
+            }
+        }
+        let command = match Command::parse(bytes, self.spec.sdk) {
+            Ok(c) => c,
+            Err(ParseError::NotText | ParseError::Empty) => {
+                self.ignored += 1;
+                return out;
+            }
+            Err(e) => {
+                if !self.sdk_mode {
+                    self.ignored += 1;
+                    return out;
+                }
+                self.last_command_s = now_s;
+                // Range errors answer `out of range` (seen on real drones for `go`); unknown words
+                // `unknown command: <word>`; malformed arguments plain `error`.
+                let r = match e {
+                    ParseError::Unknown(w) => Reply::UnknownCommand(Some(w)),
+                    ParseError::Invalid(
+                        tello::CommandError::OutOfRange { .. }
+                        | tello::CommandError::TooShort { .. }
+                        | tello::CommandError::CurveRadius { .. },
+                    ) => Reply::OutOfRange,
+                    _ => Reply::Error(tello::DroneError::Generic),
+                };
+                reply(&mut out, r);
+                return out;
+            }
+        };
+        if !self.sdk_mode && command != Command::Command {
+            // Before `command` the real drone's behaviour is unconfirmed; we stay silent.
+            self.ignored += 1;
+            return out;
+        }
+        self.last_command_s = now_s;
+        if let Command::Query(q) = command {
+            reply(&mut out, self.answer(q));
+            return out;
+        }
+        match (&command, self.active.as_ref().map(|a| a.kind)) {
+            (Command::Emergency, _) => {
+                self.cut_motors();
+                return out;
+            }
+            (_, Some(ActiveKind::Land)) if self.active.as_ref().is_some_and(|a| a.reply_to.is_none()) => {
+                reply(&mut out, Reply::Error(tello::DroneError::AutoLand));
+                return out;
+            }
+            (Command::Stop, Some(_)) => {
+                let cancelled = self.active.take();
+                let hovering = self.flight == Flight::Flying || self.flight == Flight::TakingOff;
+                self.flight = if hovering { Flight::Flying } else { self.flight };
+                reply(&mut out, Reply::Ok);
+                if let Some(to) = cancelled.and_then(|a| a.reply_to) {
+                    out.push(Outgoing { to, bytes: b"forced stop".to_vec(), is_state: false });
+                }
+                return out;
+            }
+            (Command::Rc { .. }, Some(_)) => {
+                self.ignored += 1;
+                return out;
+            }
+            (_, Some(_)) => {
+                if self.spec.busy == BusyPolicy::NotJoystick {
+                    reply(&mut out, Reply::Error(tello::DroneError::NotJoystick));
+                }
+                return out;
+            }
+            _ => {}
+        }
+        if let Some(r) = self.execute(now_s, from, &command) {
+            reply(&mut out, r);
+        }
+        out
+    }
+
+    /// Runs a command when no manoeuvre is active. `None`: no reply now (rc, or a motion that
+    /// answers when it ends).
+    fn execute(&mut self, now_s: f64, from: SocketAddr, command: &Command) -> Option<Reply> {
+        let d = self.spec.dynamics.clone();
+        let ok = Some(Reply::Ok);
+        let motor_stop = Some(Reply::Error(tello::DroneError::MotorStop));
+        let flying = self.flight == Flight::Flying;
+        let speed = self.speed_cm_s as f64 / 100.0;
+        let here = self.pose.position_m;
+        let yaw = self.pose.yaw_rad;
+        // Body frame of `go`/`curve` coordinates: x forward, y left, z up (cm).
+        let to_world = |p: [i32; 3]| here.add(self.pose.body_to_world(Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64).scale(0.01)));
+        let line = |to: Vec3, v: f64| Maneuver {
+            path: Path::Line { from: here, to },
+            profile: Profile::new(to.sub(here).norm(), v, d.move_accel_m_s2),
+            yaw_rad: yaw,
+            settle_s: d.move_settle_s,
+            lead_s: 0.0,
+        };
+        match command {
+            Command::Command => {
+                self.sdk_mode = true;
+                self.client = Some(from);
+                ok
+            }
+            Command::Takeoff => {
+                if self.flight != Flight::Landed {
+                    return Some(Reply::Error(tello::DroneError::Generic));
+                }
+                if self.battery_pct < 10.0 {
+                    return Some(Reply::Error(tello::DroneError::Generic));
+                }
+                self.takeoff_z = here.z;
+                let to = here.add(Vec3::new(0.0, 0.0, d.takeoff_height_m));
+                let mut m = line(to, d.vertical_speed_m_s);
+                m.lead_s = d.takeoff_spinup_s;
+                m.settle_s = d.takeoff_settle_s;
+                self.flight = Flight::TakingOff;
+                self.begin(now_s, ActiveKind::Takeoff, m, Some(from), command);
+                None
+            }
+            Command::Land => {
+                if !flying {
+                    return Some(Reply::Error(tello::DroneError::Generic));
+                }
+                self.start_landing(now_s, Some(from), command);
+                None
+            }
+            Command::Stop => ok,
+            Command::StreamOn => {
+                self.streaming = true;
+                ok
+            }
+            Command::StreamOff => {
+                self.streaming = false;
+                ok
+            }
+            Command::Move { direction, distance_cm } => {
+                if !flying {
+                    return motor_stop;
+                }
+                let dist = *distance_cm as f64 / 100.0;
+                let body = match direction {
+                    Direction::Up => Vec3::new(0.0, 0.0, dist),
+                    Direction::Down => Vec3::new(0.0, 0.0, -dist),
+                    Direction::Left => Vec3::new(0.0, dist, 0.0),
+                    Direction::Right => Vec3::new(0.0, -dist, 0.0),
+                    Direction::Forward => Vec3::new(dist, 0.0, 0.0),
+                    Direction::Back => Vec3::new(-dist, 0.0, 0.0),
+                };
+                let mut to = here.add(self.pose.body_to_world(body));
+                to.z = to.z.max(self.takeoff_z + 0.2);
+                let v = if matches!(direction, Direction::Up | Direction::Down) { speed.min(d.vertical_speed_m_s) } else { speed };
+                self.begin(now_s, ActiveKind::Other, line(to, v), Some(from), command);
+                None
+            }
+            Command::Rotate { rotation, angle_deg } => {
+                if !flying {
+                    return motor_stop;
+                }
+                let sign = if *rotation == Rotation::Clockwise { -1.0 } else { 1.0 };
+                let delta = sign * (*angle_deg as f64).to_radians();
+                let m = Maneuver {
+                    path: Path::Turn { at: here, from_yaw: yaw, delta_rad: delta },
+                    profile: Profile::new(delta.abs(), d.turn_rate_deg_s.to_radians(), d.turn_accel_deg_s2.to_radians()),
+                    yaw_rad: yaw,
+                    settle_s: d.move_settle_s,
+                    lead_s: 0.0,
+                };
+                self.begin(now_s, ActiveKind::Other, m, Some(from), command);
+                None
+            }
+            Command::Flip(_) => {
+                if !flying {
+                    return motor_stop;
+                }
+                if self.battery_pct < 50.0 {
+                    return Some(Reply::Error(tello::DroneError::Generic));
+                }
+                let m = Maneuver {
+                    path: Path::Flip { at: here },
+                    profile: Profile::new(1.0, 1.0, 4.0),
+                    yaw_rad: yaw,
+                    settle_s: 0.5,
+                    lead_s: 0.0,
+                };
+                self.begin(now_s, ActiveKind::Other, m, Some(from), command);
+                None
+            }
+            Command::Go { x_cm, y_cm, z_cm, speed_cm_s, pad } => {
+                if pad.is_some() {
+                    return Some(Reply::Error(tello::DroneError::Other("Not valid marker".into())));
+                }
+                if !flying {
+                    return motor_stop;
+                }
+                let mut to = to_world([*x_cm, *y_cm, *z_cm]);
+                to.z = to.z.max(self.takeoff_z + 0.2);
+                self.begin(now_s, ActiveKind::Other, line(to, *speed_cm_s as f64 / 100.0), Some(from), command);
+                None
+            }
+            Command::Curve { p1_cm, p2_cm, speed_cm_s, pad } => {
+                if pad.is_some() {
+                    return Some(Reply::Error(tello::DroneError::Other("Not valid marker".into())));
+                }
+                if !flying {
+                    return motor_stop;
+                }
+                // Radius and collinearity were checked by the parser.
+                let (path, len) = arc_through(here, to_world(*p1_cm), to_world(*p2_cm))?;
+                let m = Maneuver {
+                    path,
+                    profile: Profile::new(len, *speed_cm_s as f64 / 100.0, d.move_accel_m_s2),
+                    yaw_rad: yaw,
+                    settle_s: d.move_settle_s,
+                    lead_s: 0.0,
+                };
+                self.begin(now_s, ActiveKind::Other, m, Some(from), command);
+                None
+            }
+            // No mission pads in the simulated arena.
+            Command::Jump { .. } => Some(Reply::Error(tello::DroneError::Other("Not valid marker".into()))),
+            Command::Speed { speed_cm_s } => {
+                self.speed_cm_s = *speed_cm_s;
+                ok
+            }
+            Command::Rc { left_right, forward_back, up_down, yaw } => {
+                // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
+                if flying {
+                    self.rc = BodyVelocity::from_tello_rc(
+                        [*left_right, *forward_back, *up_down, *yaw],
+                        d.rc_max_speed_m_s,
+                        d.rc_max_vertical_m_s,
+                        d.rc_max_yaw_deg_s.to_radians(),
+                    );
+                }
+                None
+            }
+            Command::MissionPadOn => {
+                self.pads_on = true;
+                ok
+            }
+            Command::MissionPadOff => {
+                self.pads_on = false;
+                ok
+            }
+            Command::Port { state_port, video_port } => {
+                self.state_port = *state_port as u16;
+                self.video_port = *video_port as u16;
+                ok
+            }
+            Command::Emergency | Command::Reboot => {
+                self.cut_motors();
+                if *command == Command::Reboot {
+                    self.sdk_mode = false;
+                    self.client = None;
+                }
+                None
+            }
+            Command::MotorOn | Command::MotorOff => {
+                if self.flight != Flight::Landed {
+                    return Some(Reply::Error(tello::DroneError::Generic));
+                }
+                ok
+            }
+            Command::ThrowFly => Some(Reply::Error(tello::DroneError::Generic)),
+            Command::Ext(_) => Some(Reply::Error(tello::DroneError::Other("no open-source controller".into()))),
+            Command::Wifi { .. }
+            | Command::Ap { .. }
+            | Command::MissionPadDirection(_)
+            | Command::SetFps(_)
+            | Command::SetBitrate(_)
+            | Command::SetResolution(_)
+            | Command::DownVision(_)
+            | Command::Keepalive => ok,
+            Command::Query(q) => Some(self.answer(*q)),
+        }
+    }
+
+    fn begin(&mut self, now_s: f64, kind: ActiveKind, maneuver: Maneuver, reply_to: Option<SocketAddr>, c: &Command) {
+        self.motions.push(c.to_string());
+        self.rc = BodyVelocity::default();
+        self.active = Some(Active { kind, maneuver, t0: now_s, reply_to });
+    }
+
+    fn start_landing(&mut self, now_s: f64, reply_to: Option<SocketAddr>, c: &Command) {
+        let d = &self.spec.dynamics;
+        let here = self.pose.position_m;
+        let to = Vec3::new(here.x, here.y, self.takeoff_z);
+        let m = Maneuver {
+            path: Path::Line { from: here, to },
+            profile: Profile::new(here.z - to.z, d.vertical_speed_m_s, d.move_accel_m_s2),
+            yaw_rad: self.pose.yaw_rad,
+            settle_s: d.land_touchdown_s,
+            lead_s: 0.0,
+        };
+        self.flight = Flight::Landing;
+        self.begin(now_s, ActiveKind::Land, m, reply_to, c);
+    }
+
+    fn cut_motors(&mut self) {
+        self.active = None;
+        self.rc = BodyVelocity::default();
+        self.flight = if self.pose.position_m.z > self.takeoff_z + 0.01 { Flight::Falling } else { Flight::Landed };
+    }
+
+    fn answer(&mut self, q: Query) -> Reply {
+        let v = |s: String| Reply::Value(s);
+        let st = self.state_now();
+        match q {
+            Query::Speed => v(format!("{:.1}", self.speed_cm_s as f64)),
+            Query::Battery => v(format!("{}", st.battery_pct)),
+            Query::Time => v(format!("{}s", st.motor_time_s)),
+            Query::Wifi => v("90".into()),
+            Query::Sdk => v(self.spec.sdk.sdk_reply().unwrap_or("unknown").into()),
+            Query::Sn => v(self.spec.serial.clone()),
+            Query::Hardware => v("TELLO".into()),
+            Query::Ssid => v(format!("TELLO-{}", &self.spec.serial[self.spec.serial.len() - 6..])),
+            Query::WifiVersion | Query::Ap => Reply::Error(tello::DroneError::Generic),
+            Query::Height => v(format!("{}dm", (st.height_m * 10.0).round() as i64)),
+            Query::Tof => v(format!("{}mm", (st.tof_m * 1000.0).round() as i64)),
+            Query::Temp => v(format!("{}~{}C", st.temp_low_c, st.temp_high_c)),
+            Query::Attitude => v(format!("pitch:{};roll:{};yaw:{};", st.pitch_deg, st.roll_deg, st.yaw_deg)),
+            Query::Baro => v(format!("{:.2}", st.baro_m)),
+            Query::Acceleration => {
+                let a = st.accel_m_s2.map(tello::units::m_s2_to_milli_g);
+                v(format!("agx:{:.2};agy:{:.2};agz:{:.2};", a[0], a[1], a[2]))
+            }
+            Query::Active => v(if self.airborne() { "1" } else { "0" }.into()),
+        }
+    }
+
+    /// Advances the physics to `now_s`; returns replies of manoeuvres that ended.
+    pub fn step(&mut self, now_s: f64) -> Vec<Outgoing> {
+        let dt = now_s - self.last_step_s;
+        if dt <= 0.0 {
+            return Vec::new();
+        }
+        self.last_step_s = now_s;
+        let mut out = Vec::new();
+        let d = self.spec.dynamics.clone();
+        let before = self.pose;
+        let v_before = self.velocity;
+        if let Some(a) = &self.active {
+            let t = now_s - a.t0;
+            self.pose = a.maneuver.pose_at(t);
+            if t >= a.maneuver.total_s() {
+                let done = self.active.take().expect("active manoeuvre");
+                match done.kind {
+                    ActiveKind::Takeoff => self.flight = Flight::Flying,
+                    ActiveKind::Land => self.flight = Flight::Landed,
+                    ActiveKind::Other => {}
+                }
+                self.last_command_s = now_s;
+                if let Some(to) = done.reply_to {
+                    out.push(Outgoing { to, bytes: b"ok".to_vec(), is_state: false });
+                }
+            }
+        } else if self.flight == Flight::Flying {
+            // First-order response to the rc setpoint, integrated exactly over dt.
+            let k = 1.0 - (-dt / d.rc_tau_s).exp();
+            let target = self.pose.body_to_world(self.rc.linear_m_s);
+            let v = self.velocity.add(target.sub(self.velocity).scale(k));
+            self.yaw_rate += (self.rc.yaw_rate_rad_s - self.yaw_rate) * k;
+            let mut p = self.pose.position_m.add(v.scale(dt));
+            p.z = p.z.max(self.takeoff_z + 0.2);
+            self.pose = Pose { position_m: p, yaw_rad: wrap_rad(self.pose.yaw_rad + self.yaw_rate * dt) };
+        } else if self.flight == Flight::Falling {
+            let mut p = self.pose.position_m.add(self.velocity.scale(dt));
+            p.z -= 0.5 * 9.81 * dt * dt;
+            if p.z <= self.takeoff_z {
+                p.z = self.takeoff_z;
+                self.flight = Flight::Landed;
+            }
+            self.pose.position_m = p;
+        }
+        if self.flight == Flight::Falling {
+            self.velocity.z -= 9.81 * dt;
+        } else {
+            self.velocity = self.pose.position_m.sub(before.position_m).scale(1.0 / dt);
+        }
+        if self.flight == Flight::Landed {
+            self.velocity = Vec3::ZERO;
+            self.yaw_rate = 0.0;
+        } else if self.active.is_some() {
+            self.yaw_rate = wrap_rad(self.pose.yaw_rad - before.yaw_rad) / dt;
+        }
+        let a_world = self.velocity.sub(v_before).scale(1.0 / dt);
+        let a_body = self.pose.world_to_body(a_world);
+        // Low-pass the finite-difference acceleration, as the IMU's filtered output would be.
+        self.accel_body = self.accel_body.add(a_body.sub(self.accel_body).scale((dt / 0.1).min(1.0)));
+
+        let motors = self.flight != Flight::Landed;
+        self.battery_pct = (self.battery_pct - dt * if motors { d.drain_flying_pct_s } else { d.drain_idle_pct_s }).max(0.0);
+        if motors {
+            self.motor_time_s += dt;
+        }
+        // Boards heat up on the ground (84-88 C in captures) and cool under the propellers.
+        let target = if motors { 65.0 } else { 86.0 };
+        self.temp_c += (target - self.temp_c) * (1.0 - (-dt / 120.0).exp());
+
+        // The 15 s watchdog counts from the end of the last command; low battery lands too.
+        let idle = self.active.is_none() && self.flight == Flight::Flying;
+        if idle && (now_s - self.last_command_s >= self.spec.watchdog_s || self.battery_pct < 5.0) {
+            self.auto_landings += 1;
+            self.start_landing(now_s, None, &Command::Land);
+        }
+        out
+    }
+
+    /// The state datagram due at `now_s` (10 Hz after `command`), if any.
+    pub fn state_due(&mut self, now_s: f64) -> Option<Outgoing> {
+        if !self.sdk_mode || now_s < self.next_state_s {
+            return None;
+        }
+        let client = self.client?;
+        self.next_state_s = (self.next_state_s + 0.1).max(now_s);
+        let bytes = format!("{}\r\n", self.state_now()).into_bytes();
+        Some(Outgoing { to: SocketAddr::new(client.ip(), self.state_port), bytes, is_state: true })
+    }
+
+    /// The state string's view of the drone now.
+    pub fn state_now(&mut self) -> State {
+        let g = tello::units::G_M_S2;
+        let a = self.accel_body;
+        let noise = |rng: &mut Rng, k: f64| rng.signed() * k;
+        // Tello axes: velocity in the power-on frame as x forward, y right, z down (the real
+        // flight's `vgz` is negative while climbing, `vgy` negative while moving left).
+        let spawn = Pose { position_m: Vec3::ZERO, yaw_rad: self.spec.spawn.yaw_rad };
+        let v = spawn.world_to_body(self.velocity);
+        let height = self.pose.position_m.z - self.takeoff_z;
+        let pad = match self.spec.sdk {
+            Sdk::V1_3 => None,
+            Sdk::V2_0 => Some(MissionPad { id: -1, offset_m: [0.0; 3], attitude_deg: [0; 3] }),
+            Sdk::V3_0 if self.pads_on => Some(MissionPad { id: -1, offset_m: [-1.0; 3], attitude_deg: [0; 3] }),
+            Sdk::V3_0 => Some(MissionPad { id: -2, offset_m: [-2.0; 3], attitude_deg: [0; 3] }),
+        };
+        let airborne = self.flight != Flight::Landed;
+        let rng = &mut self.rng;
+        State {
+            pad,
+            pitch_deg: (-(a.x / g).atan().to_degrees()).round() as i32,
+            roll_deg: ((-a.y / g).atan().to_degrees()).round() as i32,
+            yaw_deg: tello_yaw_deg(self.pose.yaw_rad - self.spec.spawn.yaw_rad).round() as i32,
+            velocity_m_s: [v.x, -v.y, -v.z].map(|c| (c * 10.0).round() / 10.0),
+            temp_low_c: self.temp_c.round() as i32,
+            temp_high_c: self.temp_c.round() as i32 + 2,
+            // Downward range: 10 cm minimum on the ground.
+            tof_m: ((height + 0.1).max(0.1) * 100.0).round() / 100.0,
+            height_m: (height * 10.0).round() / 10.0,
+            battery_pct: self.battery_pct.ceil() as i32,
+            baro_m: self.baro_zero_m + height + noise(rng, 0.15),
+            motor_time_s: self.motor_time_s as i32,
+            accel_m_s2: [
+                a.x + if airborne { noise(rng, 0.2) } else { noise(rng, 0.05) },
+                -a.y + if airborne { noise(rng, 0.2) } else { noise(rng, 0.05) },
+                -(g + a.z) + if airborne { noise(rng, 0.4) } else { noise(rng, 0.05) },
+            ]
+            .map(|c| (c / g * 1000.0).round() * g / 1000.0),
+            extra: Vec::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CLIENT: &str = "127.0.0.1:40000";
+
+    struct Harness {
+        m: DroneModel,
+        t: f64,
+        from: SocketAddr,
+    }
+
+    impl Harness {
+        fn new(sdk: Sdk) -> Harness {
+            let mut spec = DroneSpec::new(0, sdk, 42);
+            spec.battery_pct = 90.0;
+            Harness { m: DroneModel::new(spec), t: 0.0, from: CLIENT.parse().unwrap() }
+        }
+        fn send(&mut self, cmd: &str) -> Vec<String> {
+            let out = self.m.on_datagram(self.t, self.from, cmd.as_bytes());
+            out.into_iter().filter(|o| !o.is_state).map(|o| String::from_utf8(o.bytes).unwrap()).collect()
+        }
+        /// Advances time in 20 ms steps until a reply comes or `limit_s` passes.
+        fn wait_reply(&mut self, limit_s: f64) -> Option<(String, f64)> {
+            let t0 = self.t;
+            while self.t - t0 < limit_s {
+                self.t += 0.02;
+                let out = self.m.step(self.t);
+                if let Some(o) = out.into_iter().find(|o| !o.is_state) {
+                    return Some((String::from_utf8(o.bytes).unwrap(), self.t - t0));
+                }
+            }
+            None
+        }
+        fn run(&mut self, cmd: &str) -> (String, f64) {
+            let now = self.send(cmd);
+            if let Some(r) = now.into_iter().next() {
+                return (r, 0.0);
+            }
+            self.wait_reply(120.0).expect("a reply")
+        }
+        fn pose(&self) -> Pose {
+            self.m.truth(self.t).pose()
+        }
+    }
+
+    #[test]
+    fn flies_the_real_logged_mission_with_the_real_replies_and_timing() {
+        let mut h = Harness::new(Sdk::V1_3);
+        assert_eq!(h.run("command").0, "ok");
+        let (r, t) = h.run("takeoff");
+        assert_eq!(r, "ok");
+        assert!((4.0..10.0).contains(&t), "takeoff took {t}");
+        assert!((h.pose().position_m.z - 0.8).abs() < 0.01);
+        let (r, t) = h.run("forward 50");
+        assert_eq!(r, "ok");
+        // The real drone took 2.24 s.
+        assert!((1.8..2.8).contains(&t), "forward 50 took {t}");
+        assert!((h.pose().position_m.x - 0.5).abs() < 0.01);
+        for (c, x, y) in [("left 50", 0.5, 0.5), ("back 50", 0.0, 0.5), ("right 50", 0.0, 0.0)] {
+            assert_eq!(h.run(c).0, "ok");
+            let p = h.pose().position_m;
+            assert!((p.x - x).abs() < 0.01 && (p.y - y).abs() < 0.01, "{c}: {p:?}");
+        }
+        let (r, t) = h.run("land");
+        assert_eq!(r, "ok");
+        assert!((2.0..6.0).contains(&t), "land took {t}");
+        assert!(h.pose().position_m.z.abs() < 1e-9);
+        assert_eq!(h.m.truth(h.t).motions.len(), 6);
+    }
+
+    #[test]
+    fn rotates_and_reports_clockwise_yaw() {
+        let mut h = Harness::new(Sdk::V2_0);
+        h.run("command");
+        h.run("takeoff");
+        assert_eq!(h.run("cw 90").0, "ok");
+        assert!((h.pose().yaw_deg() + 90.0).abs() < 0.01);
+        assert_eq!(h.m.state_now().yaw_deg, 90);
+        // Forward is now world -y (the drone faces right of its spawn heading).
+        h.run("forward 100");
+        let p = h.pose().position_m;
+        assert!((p.y + 1.0).abs() < 0.01 && p.x.abs() < 0.01, "{p:?}");
+        assert_eq!(h.run("ccw 180").0, "ok");
+        assert_eq!(h.m.state_now().yaw_deg, -90);
+    }
+
+    #[test]
+    fn go_and_curve_fly_in_the_body_frame() {
+        let mut h = Harness::new(Sdk::V2_0);
+        h.run("command");
+        h.run("takeoff");
+        assert_eq!(h.run("go 100 50 30 50").0, "ok");
+        let p = h.pose().position_m;
+        assert!((p.x - 1.0).abs() < 0.01 && (p.y - 0.5).abs() < 0.01 && (p.z - 1.1).abs() < 0.01, "{p:?}");
+        assert_eq!(h.run("curve 100 100 0 200 0 0 30").0, "ok");
+        let p = h.pose().position_m;
+        assert!((p.x - 3.0).abs() < 0.01 && (p.y - 0.5).abs() < 0.01, "{p:?}");
+        assert_eq!(h.run("go 10 10 10 20").0, "out of range");
+        assert_eq!(h.run("curve 100 0 0 200 0 0 30").0, "out of range");
+    }
+
+    #[test]
+    fn answers_errors_like_a_real_drone() {
+        let mut h = Harness::new(Sdk::V2_0);
+        assert!(h.send("takeoff").is_empty(), "silent before SDK mode");
+        h.run("command");
+        assert_eq!(h.run("forward 50").0, "error Motor stop");
+        assert_eq!(h.run("land").0, "error");
+        assert_eq!(h.run("forward 5").0, "out of range");
+        assert_eq!(h.run("dance").0, "unknown command: dance");
+        assert_eq!(h.run("port 9000 9001").0, "unknown command: port");
+        assert_eq!(h.run("forward x").0, "error");
+        assert!(h.send("\u{0}\u{0}").is_empty());
+        assert!(h.send("rc 10 0 0 0").is_empty());
+        assert_eq!(h.run("height?").0, "0dm");
+        assert_eq!(h.run("tof?").0, "100mm");
+        assert_eq!(h.run("sdk?").0, "20");
+        assert_eq!(h.run("battery?").0, "90");
+        assert_eq!(h.run("speed?").0, "30.0");
+        assert!(h.run("sn?").0.starts_with("0TQ"));
+        let mut old = Harness::new(Sdk::V1_3);
+        old.run("command");
+        assert_eq!(old.run("sdk?").0, "unknown command: sdk?");
+    }
+
+    #[test]
+    fn stop_cancels_a_move_with_forced_stop() {
+        let mut h = Harness::new(Sdk::V2_0);
+        h.run("command");
+        h.run("takeoff");
+        assert!(h.send("forward 200").is_empty());
+        h.t += 1.0;
+        h.m.step(h.t);
+        assert_eq!(h.send("battery?"), vec!["90"]);
+        assert_eq!(h.send("speed 50"), vec!["error Not joystick"]);
+        assert_eq!(h.send("stop"), vec!["ok", "forced stop"]);
+        let x = h.pose().position_m.x;
+        assert!(x > 0.05 && x < 1.0, "{x}");
+        assert!(h.wait_reply(10.0).is_none(), "the cancelled move never answers");
+        // It brakes from cruise speed within a few rc time constants and then holds still.
+        assert!((h.pose().position_m.x - x).abs() < 0.15, "hovering near the stop point");
+        assert!(h.m.truth(h.t).velocity_m_s[0].abs() < 0.01);
+    }
+
+    #[test]
+    fn emergency_cuts_motors_without_reply() {
+        let mut h = Harness::new(Sdk::V2_0);
+        h.run("command");
+        h.run("takeoff");
+        assert!(h.send("emergency").is_empty());
+        h.wait_reply(2.0);
+        assert_eq!(h.m.truth(h.t).flight, Flight::Landed);
+        assert!(h.pose().position_m.z.abs() < 1e-9);
+    }
+
+    #[test]
+    fn watchdog_lands_after_15_s_without_commands() {
+        let mut h = Harness::new(Sdk::V2_0);
+        h.run("command");
+        h.run("takeoff");
+        h.t += 14.0;
+        h.m.step(h.t);
+        assert_eq!(h.m.truth(h.t).flight, Flight::Flying);
+        h.send("rc 0 0 0 0");
+        h.t += 14.0;
+        h.m.step(h.t);
+        assert_eq!(h.m.truth(h.t).flight, Flight::Flying, "rc resets the watchdog");
+        h.t += 1.1;
+        h.m.step(h.t);
+        assert_eq!(h.m.truth(h.t).flight, Flight::Landing);
+        assert_eq!(h.send("forward 50"), vec!["error Auto land"]);
+        h.wait_reply(10.0);
+        assert_eq!(h.m.truth(h.t).flight, Flight::Landed);
+        assert_eq!(h.m.truth(h.t).auto_landings, 1);
+    }
+
+    #[test]
+    fn rc_is_a_velocity_setpoint_with_first_order_response() {
+        let mut h = Harness::new(Sdk::V2_0);
+        h.run("command");
+        h.run("takeoff");
+        h.send("rc 0 50 0 0");
+        h.t += 0.25;
+        h.m.step(h.t);
+        let v = h.m.truth(h.t).velocity_m_s[0];
+        // One time constant: 63 % of the 0.5 m/s setpoint.
+        assert!((v - 0.5 * (1.0 - (-1.0f64).exp())).abs() < 0.03, "{v}");
+        for _ in 0..100 {
+            h.t += 0.02;
+            h.m.step(h.t);
+        }
+        let v = h.m.truth(h.t).velocity_m_s[0];
+        assert!((v - 0.5).abs() < 0.01, "{v}");
+        let st = h.m.state_now();
+        assert_eq!(st.velocity_m_s[0], 0.5);
+    }
+
+    #[test]
+    fn state_strings_follow_the_sdk_field_sets() {
+        for (sdk, prefix) in [(Sdk::V1_3, "pitch:"), (Sdk::V2_0, "mid:-1;x:0;y:0;z:0;"), (Sdk::V3_0, "mid:-2;x:-200;")] {
+            let mut h = Harness::new(sdk);
+            assert!(h.m.state_due(0.0).is_none(), "no state before command");
+            h.run("command");
+            let s = h.m.state_due(h.t).unwrap();
+            assert_eq!(s.to, "127.0.0.1:8890".parse().unwrap());
+            let text = String::from_utf8(s.bytes).unwrap();
+            assert!(text.starts_with(prefix), "{text}");
+            assert!(text.ends_with(";\r\n"));
+            let st = State::parse(text.as_bytes()).unwrap();
+            assert_eq!(st.tof_m, 0.1);
+            assert!((st.accel_m_s2[2] / tello::units::G_M_S2 + 1.0).abs() < 0.01);
+            assert!(h.m.state_due(h.t + 0.05).is_none(), "10 Hz");
+            assert!(h.m.state_due(h.t + 0.1).is_some());
+        }
+    }
+}
