@@ -1,1 +1,25 @@
-//! placeholder
+//! The async link to Tello drones: sockets, reply pairing, retries, keepalive, link statistics.
+//!
+//! It owns everything between a typed [`tello::Command`] and a UDP datagram, and knows nothing of
+//! control, video or the simulator: a real drone, a bridge and a simulated drone look the same.
+//!
+//! # Brief overview
+//! - [`Swarm::open`] binds the station's sockets for a [`config::SwarmConfig`]: one command socket
+//!   for every drone (replies are told apart by source address) and one state socket per local
+//!   state port (datagrams told apart by source IP). One drone and many go through the same code.
+//! - [`Drone`] is one drone's handle. [`Drone::send`] keeps one command outstanding, checks its
+//!   arguments before anything is sent, gives each command a timeout that fits it (a
+//!   `forward 500` at 10 cm/s waits over 50 s), retries only commands that are safe to repeat and
+//!   pairs replies through [`pairing`], so late and duplicate replies are dropped, never
+//!   mistaken for the next command's. [`Drone::rc`] sends stick input without waiting,
+//!   rate-limited; a keepalive task re-sends the last stick input before the drone's 15 s
+//!   auto-land.
+//! - [`Drone::state`] is the latest state datagram with its receive time; [`Drone::stats`] gives
+//!   [`LinkStats`] (RTT, reply loss, state rate and age, connection state).
+
+mod drone;
+pub mod pairing;
+mod stats;
+
+pub use drone::{Drone, DriverError, LinkOptions, StateSample, Swarm};
+pub use stats::{Connection, LinkStats};

@@ -74,6 +74,9 @@ impl Reply {
         if text.is_empty() {
             return Err(ReplyError::Empty);
         }
+        if !text.bytes().all(|b| b.is_ascii_graphic() || b == b' ') {
+            return Err(ReplyError::NotText);
+        }
         let lower = text.to_ascii_lowercase();
         Ok(if lower == "ok" {
             Reply::Ok
@@ -292,6 +295,7 @@ mod tests {
         assert!(Reply::parse(b"").is_err());
         assert!(Reply::parse(b"\r\n").is_err());
         assert!(Reply::parse(&[0xcc, 0x01]).is_err());
+        assert_eq!(Reply::parse(b"o\x01k"), Err(ReplyError::NotText));
         for r in ["ok", "error", "error Motor stop", "out of range", "unknown command: sdk?", "forced stop", "63"] {
             assert_eq!(p(r).to_string(), r);
         }
