@@ -1,1 +1,103 @@
-fn main() {}
+//! `airswarm`: the command line on top of every AirSwarm crate, and the only place that knows
+//! them all. It wires configs to drivers, starts the simulator, runs missions and benchmarks.
+
+mod bench;
+mod demo;
+mod mission;
+mod simulate;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "airswarm", version, about = "Fly a swarm of Tello drones, or a simulated one.")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run simulated Tellos that speak the real UDP protocol.
+    Sim(simulate::SimArgs),
+    /// Send one SDK command to one drone through the driver and print the reply.
+    Drone {
+        /// Swarm config (TOML).
+        #[arg(long)]
+        config: PathBuf,
+        /// Drone id from the config.
+        id: String,
+        /// The SDK command, e.g. `forward 50` or `battery?`.
+        #[arg(required = true, num_args = 1..)]
+        words: Vec<String>,
+    },
+    /// Run a mission file: a list of SDK commands per drone, all drones at once.
+    Mission {
+        #[arg(long)]
+        config: PathBuf,
+        mission: PathBuf,
+    },
+    /// Start a simulated swarm and fly the bundled mission through the driver (the main job).
+    Demo(demo::DemoArgs),
+    /// Measure parsing, driver overhead and simulator load; prints a table.
+    Bench(bench::BenchArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let runtime = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            std::process::exit(1);
+        }
+    };
+    if let Err(e) = runtime.block_on(run(cli)) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+async fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Cmd::Sim(args) => simulate::run(args).await,
+        Cmd::Drone { config, id, words } => one_command(&config, &id, &words.join(" ")).await,
+        Cmd::Mission { config, mission } => {
+            let cfg = config::SwarmConfig::load(&config)?;
+            let m = mission::Mission::load(&mission)?;
+            let report = mission::run(&cfg, &m, driver::LinkOptions::default()).await?;
+            mission::print(&report);
+            if report.iter().any(|d| !d.completed) {
+                bail!("the mission did not complete on every drone");
+            }
+            Ok(())
+        }
+        Cmd::Demo(args) => demo::run(args).await,
+        Cmd::Bench(args) => bench::run(args).await,
+    }
+}
+
+async fn one_command(config: &std::path::Path, id: &str, text: &str) -> Result<()> {
+    let cfg = config::SwarmConfig::load(config)?;
+    let d = cfg.drone(id).with_context(|| format!("no drone {id:?} in {}", config.display()))?;
+    let cmd = tello::Command::parse(text.as_bytes(), d.sdk).map_err(|e| anyhow::anyhow!("{text:?}: {e}"))?;
+    let swarm = driver::Swarm::open_drones(&cfg.station, std::slice::from_ref(d), driver::LinkOptions::default()).await?;
+    let drone = swarm.drone(id)?;
+    if cmd != tello::Command::Command {
+        drone.connect().await.context("entering SDK mode")?;
+    }
+    let t = std::time::Instant::now();
+    match drone.send(&cmd).await? {
+        Some(reply) => {
+            let ms = t.elapsed().as_secs_f64() * 1000.0;
+            println!("{reply}");
+            eprintln!("({id}: {cmd} answered in {ms:.1} ms)");
+            if !reply.is_success() && !matches!(reply, tello::Reply::Value(_)) {
+                bail!("{id} refused {cmd}: {reply}");
+            }
+        }
+        None => eprintln!("({id}: {cmd} sent; the drone never answers it)"),
+    }
+    Ok(())
+}

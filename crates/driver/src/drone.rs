@@ -200,7 +200,7 @@ impl Swarm {
                 counters: Mutex::new(Counters::default()),
                 state,
                 slot: tokio::sync::Mutex::new(()),
-                last_activity: Mutex::new(Instant::now()),
+                last_activity: Mutex::new(Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now)),
                 rc: Mutex::new(RcPacer { last: [0; 4], last_sent: None, pending: None }),
                 connected_once: AtomicBool::new(false),
                 speed_cm_s: AtomicI32::new(DEFAULT_MOVE_SPEED_CM_S),

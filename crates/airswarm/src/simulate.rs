@@ -1,0 +1,103 @@
+//! `airswarm sim`: a fleet of simulated Tellos on loopback (or any address).
+
+use anyhow::{Context, Result};
+use clap::Args;
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+
+#[derive(Args, Debug, Clone)]
+pub struct SimArgs {
+    /// Number of drones.
+    #[arg(long, default_value_t = 1)]
+    pub drones: usize,
+    /// Drone k binds ADDR+k-1 on port 8889. `0.0.0.0` with one drone binds every interface.
+    #[arg(long, default_value = "127.0.1.1")]
+    pub bind: IpAddr,
+    /// Seed for serial numbers, batteries, sensor noise and faults.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// SDK version every drone speaks (1.3, 2.0 or 3.0).
+    #[arg(long, default_value = "2.0")]
+    pub sdk: tello::Sdk,
+    /// Swarm config whose [sim] table gives the seed and fault profiles.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Answer any datagram on this address with every drone's true pose (JSON).
+    #[arg(long)]
+    pub truth: Option<SocketAddr>,
+    /// Seconds without a command before a flying drone lands itself.
+    #[arg(long, default_value_t = 15.0)]
+    pub watchdog_s: f64,
+    /// Probability that a command datagram is lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub command_loss: f64,
+    /// Probability that a reply is lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub reply_loss: f64,
+    /// Added one-way delay of replies and state, ms.
+    #[arg(long, default_value_t = 0.0)]
+    pub delay_ms: f64,
+    /// Jitter on that delay, +/- ms.
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter_ms: f64,
+    /// Probability that a reply arrives twice.
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate: f64,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+}
+
+impl SimArgs {
+    pub fn options(&self) -> Result<sim::FleetOptions> {
+        let mut o = sim::FleetOptions {
+            drones: self.drones,
+            bind: self.bind,
+            seed: self.seed,
+            sdk: self.sdk,
+            watchdog_s: self.watchdog_s,
+            ..Default::default()
+        };
+        if let Some(path) = &self.config {
+            let cfg = config::SwarmConfig::load(path)?;
+            o.seed = cfg.sim.seed;
+            o.commands = cfg.sim.commands;
+            o.replies = cfg.sim.replies;
+            o.state = cfg.sim.state;
+        }
+        let link = |loss: f64| faults::FaultProfile {
+            loss,
+            delay_ms: self.delay_ms,
+            jitter_ms: self.jitter_ms,
+            ..Default::default()
+        };
+        if self.command_loss > 0.0 {
+            o.commands.loss = self.command_loss;
+        }
+        if self.reply_loss > 0.0 || self.delay_ms > 0.0 || self.jitter_ms > 0.0 || self.duplicate > 0.0 {
+            o.replies = faults::FaultProfile { duplicate: self.duplicate, ..link(self.reply_loss) };
+            o.state = faults::FaultProfile { delay_ms: self.delay_ms, jitter_ms: self.jitter_ms, ..Default::default() };
+        }
+        Ok(o)
+    }
+}
+
+pub async fn run(args: SimArgs) -> Result<()> {
+    let opts = args.options()?;
+    let mut fleet = sim::Fleet::start(opts.clone()).await?;
+    for (k, a) in fleet.addresses().iter().enumerate() {
+        println!("drone {} listening on {a} (SDK {})", k + 1, opts.sdk);
+    }
+    if let Some(t) = args.truth {
+        let at = fleet.serve_truth(t).await?;
+        println!("true poses on {at}");
+    }
+    use std::io::Write;
+    let _ = std::io::stdout().flush();
+    match args.duration_s {
+        Some(s) => tokio::time::sleep(std::time::Duration::from_secs_f64(s)).await,
+        None => tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")?,
+    }
+    fleet.shutdown().await;
+    Ok(())
+}
