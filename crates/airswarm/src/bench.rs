@@ -1,11 +1,252 @@
-//! `airswarm bench`: state parsing rate, driver overhead, simulator load.
+//! `airswarm bench`: the foundation's numbers, measured here and printed as a table.
+//!
+//! - state parsing: real state strings parsed per second on one core;
+//! - driver overhead: API call to datagram, through the real driver and a loopback peer;
+//! - simulator load: CPU of an `airswarm sim` process with 10 drones streaming state at 10 Hz.
 
-use anyhow::Result;
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use config::{DroneConfig, Station};
+use driver::{LinkOptions, Swarm};
+use indicatif::ProgressBar;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tello::{Query, Sdk, State};
 
 #[derive(Args, Debug)]
-pub struct BenchArgs {}
+pub struct BenchArgs {
+    /// Real state strings (`time<TAB>state` per line).
+    #[arg(long, default_value = "../shared/data/tello-state/states_raw.txt")]
+    pub states: PathBuf,
+    /// Seconds the simulator's CPU is measured over.
+    #[arg(long, default_value_t = 10.0)]
+    pub sim_seconds: f64,
+    /// Also write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
 
-pub async fn run(_args: BenchArgs) -> Result<()> {
+struct Row {
+    what: &'static str,
+    value: f64,
+    unit: &'static str,
+    target: &'static str,
+    pass: bool,
+}
+
+pub async fn run(args: BenchArgs) -> Result<()> {
+    let mut rows = Vec::new();
+    rows.extend(parse_rate(&args.states)?);
+    rows.extend(driver_overhead().await?);
+    rows.push(sim_load(args.sim_seconds)?);
+    println!();
+    println!("{:<48} {:>12} {:<8} {:<14} {}", "measure", "value", "unit", "target", "");
+    for r in &rows {
+        println!("{:<48} {:>12.2} {:<8} {:<14} {}", r.what, r.value, r.unit, r.target, if r.pass { "ok" } else { "MISSED" });
+    }
+    if let Some(path) = args.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|r| serde_json::json!({"measure": r.what, "value": r.value, "unit": r.unit, "target": r.target, "pass": r.pass}))
+            .collect();
+        std::fs::write(&path, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", path.display()))?;
+    }
     Ok(())
+}
+
+fn parse_rate(path: &PathBuf) -> Result<Vec<Row>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading real state strings {}", path.display()))?;
+    let strings: Vec<Vec<u8>> = text
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| l.split_once('\t').map(|(_, s)| format!("{s}\r\n").into_bytes()))
+        .collect();
+    if strings.is_empty() {
+        bail!("{} holds no state strings", path.display());
+    }
+    let spin = ProgressBar::new_spinner().with_message("parsing state strings");
+    let mut n = 0u64;
+    let mut checksum = 0i64;
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(2) {
+        for s in &strings {
+            let st = State::parse(std::hint::black_box(s)).context("a real state string failed to parse")?;
+            checksum += i64::from(st.battery_pct);
+            n += 1;
+        }
+    }
+    let parse_per_s = n as f64 / t.elapsed().as_secs_f64();
+    let parsed: Vec<State> = strings.iter().filter_map(|s| State::parse(s).ok()).collect();
+    let mut m = 0u64;
+    let t = Instant::now();
+    let mut buf = String::with_capacity(256);
+    while t.elapsed() < Duration::from_secs(1) {
+        for st in &parsed {
+            use std::fmt::Write;
+            buf.clear();
+            let _ = write!(buf, "{st}");
+            checksum += buf.len() as i64;
+            m += 1;
+        }
+    }
+    let format_per_s = m as f64 / t.elapsed().as_secs_f64();
+    spin.finish_and_clear();
+    std::hint::black_box(checksum);
+    Ok(vec![
+        Row { what: "state strings parsed / s (one core, real data)", value: parse_per_s / 1e6, unit: "M/s", target: ">= 1 M/s", pass: parse_per_s >= 1e6 },
+        Row { what: "state strings formatted / s (one core)", value: format_per_s / 1e6, unit: "M/s", target: "-", pass: true },
+    ])
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// A loopback peer that stamps every datagram's arrival and answers reads with "87".
+fn stamping_peer(ip: &str) -> Result<(SocketAddr, Arc<Mutex<Vec<Instant>>>, std::thread::JoinHandle<()>)> {
+    let sock = UdpSocket::bind(format!("{ip}:0"))?;
+    sock.set_read_timeout(Some(Duration::from_millis(500)))?;
+    let addr = sock.local_addr()?;
+    let stamps = Arc::new(Mutex::new(Vec::new()));
+    let s2 = stamps.clone();
+    let h = std::thread::spawn(move || {
+        let mut buf = [0u8; 256];
+        while let Ok((n, from)) = sock.recv_from(&mut buf) {
+            let at = Instant::now();
+            if let Ok(mut v) = s2.lock() {
+                v.push(at);
+            }
+            if buf[..n].ends_with(b"?") {
+                let _ = sock.send_to(b"87", from);
+            }
+        }
+    });
+    Ok((addr, stamps, h))
+}
+
+async fn driver_overhead() -> Result<Vec<Row>> {
+    let (addr, stamps, peer) = stamping_peer("127.0.5.1")?;
+    let cfg = DroneConfig {
+        id: "bench".into(),
+        name: "bench".into(),
+        address: addr,
+        state_port: 0,
+        video_port: 11111,
+        sdk: Sdk::V2_0,
+        camera: None,
+    };
+    let opts = LinkOptions { rc_interval: Duration::ZERO, min_gap: Duration::ZERO, ..Default::default() };
+    let station = Station { bind: "127.0.5.2".parse()?, command_port: 0 };
+    let swarm = Swarm::open_drones(&station, &[cfg], opts).await?;
+    let d = swarm.drone("bench")?.clone();
+    let bar = ProgressBar::new(6000).with_message("driver overhead");
+    // rc: fire and forget.
+    let mut calls = Vec::new();
+    let mut returns = Vec::new();
+    for k in 0..4000 {
+        let t0 = Instant::now();
+        d.rc(k % 100, 0, 0, 0)?;
+        returns.push(t0.elapsed().as_secs_f64() * 1e6);
+        calls.push(t0);
+        tokio::time::sleep(Duration::from_micros(200)).await;
+        bar.inc(1);
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let rc_stamps: Vec<Instant> = std::mem::take(&mut *stamps.lock().map_err(|_| anyhow::anyhow!("peer lock"))?);
+    if rc_stamps.len() != calls.len() {
+        bail!("loopback lost {} of {} rc datagrams", calls.len() - rc_stamps.len(), calls.len());
+    }
+    let mut rc_wire: Vec<f64> = calls.iter().zip(&rc_stamps).map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6).collect();
+    // A read command: the whole request path (slot, pairing, timeout set-up) up to the datagram.
+    let mut q_calls = Vec::new();
+    for _ in 0..2000 {
+        let t0 = Instant::now();
+        d.query(Query::Battery).await?;
+        q_calls.push(t0);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let q_stamps: Vec<Instant> = std::mem::take(&mut *stamps.lock().map_err(|_| anyhow::anyhow!("peer lock"))?);
+    if q_stamps.len() != q_calls.len() {
+        bail!("loopback lost {} of {} commands", q_calls.len() - q_stamps.len(), q_calls.len());
+    }
+    let mut q_wire: Vec<f64> = q_calls.iter().zip(&q_stamps).map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6).collect();
+    let rtt = d.stats().rtt_p50_ms.unwrap_or(f64::NAN);
+    drop(swarm);
+    drop(d);
+    let _ = peer.join();
+    let rc_ret = percentile(&mut returns, 0.5);
+    let rc_med = percentile(&mut rc_wire, 0.5);
+    let rc_p99 = percentile(&mut rc_wire, 0.99);
+    let q_med = percentile(&mut q_wire, 0.5);
+    let q_p99 = percentile(&mut q_wire, 0.99);
+    Ok(vec![
+        Row { what: "rc: API call -> sendto returned, median", value: rc_ret, unit: "us", target: "-", pass: true },
+        Row { what: "rc: API call -> datagram at loopback peer, median", value: rc_med, unit: "us", target: "< 50 us", pass: rc_med < 50.0 },
+        Row { what: "rc: API call -> datagram at loopback peer, p99", value: rc_p99, unit: "us", target: "-", pass: true },
+        Row { what: "read command: API call -> datagram at peer, median", value: q_med, unit: "us", target: "< 50 us", pass: q_med < 50.0 },
+        Row { what: "read command: API call -> datagram at peer, p99", value: q_p99, unit: "us", target: "-", pass: true },
+        Row { what: "read command: round trip to loopback peer, p50", value: rtt * 1000.0, unit: "us", target: "-", pass: true },
+    ])
+}
+
+/// CPU ticks (user + system) of a process, from /proc.
+fn cpu_ticks(pid: u32) -> Result<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
+    // Fields after the command name, which is in parentheses and may hold spaces.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).context("odd /proc stat")?;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: u64 = f.get(11).context("utime")?.parse()?;
+    let stime: u64 = f.get(12).context("stime")?.parse()?;
+    Ok(utime + stime)
+}
+
+fn sim_load(seconds: f64) -> Result<Row> {
+    let exe = std::env::current_exe()?;
+    let mut child = std::process::Command::new(exe)
+        .args(["sim", "--drones", "10", "--bind", "127.0.6.1", "--duration-s", &format!("{}", seconds + 5.0)])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .context("starting airswarm sim")?;
+    let pid = child.id();
+    let result = (|| -> Result<Row> {
+        std::thread::sleep(Duration::from_millis(500));
+        let state = UdpSocket::bind("127.0.6.200:8890").context("binding the state receiver")?;
+        state.set_read_timeout(Some(Duration::from_millis(200)))?;
+        let cmd = UdpSocket::bind("127.0.6.200:0")?;
+        for k in 1..=10 {
+            cmd.send_to(b"command", format!("127.0.6.{k}:8889"))?;
+        }
+        let bar = ProgressBar::new((seconds * 10.0) as u64).with_message("simulator load");
+        let warm = Instant::now();
+        let mut buf = [0u8; 512];
+        while warm.elapsed() < Duration::from_secs(1) {
+            let _ = state.recv_from(&mut buf);
+        }
+        let c0 = cpu_ticks(pid)?;
+        let t0 = Instant::now();
+        let mut states = 0u64;
+        while t0.elapsed().as_secs_f64() < seconds {
+            if state.recv_from(&mut buf).is_ok() {
+                states += 1;
+            }
+            bar.set_position((t0.elapsed().as_secs_f64() * 10.0) as u64);
+        }
+        let c1 = cpu_ticks(pid)?;
+        bar.finish_and_clear();
+        let wall = t0.elapsed().as_secs_f64();
+        // Linux reports CPU time in USER_HZ = 100 ticks per second.
+        let pct = (c1 - c0) as f64 / 100.0 / wall * 100.0;
+        let rate = states as f64 / wall;
+        if rate < 90.0 {
+            bail!("only {rate:.0} state datagrams/s from 10 drones (expected about 100)");
+        }
+        Ok(Row { what: "simulator, 10 drones streaming 10 Hz state: CPU", value: pct, unit: "% core", target: "< 5 %", pass: pct < 5.0 })
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    result
 }

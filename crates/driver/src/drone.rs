@@ -107,7 +107,9 @@ struct RcPacer {
 struct Shared {
     cfg: DroneConfig,
     opts: LinkOptions,
-    socket: Arc<UdpSocket>,
+    /// Sends go through a std handle of the command socket: a plain `sendto`, with no async
+    /// readiness bookkeeping that could report a writable socket as busy.
+    socket: Arc<std::net::UdpSocket>,
     pairing: Mutex<Pairing>,
     counters: Mutex<Counters>,
     state: watch::Sender<Option<StateSample>>,
@@ -140,7 +142,7 @@ impl Shared {
 
     fn send_datagram(&self, text: &str) -> Result<(), DriverError> {
         let addr = self.cfg.address;
-        match self.socket.try_send_to(text.as_bytes(), addr) {
+        match self.socket.send_to(text.as_bytes(), addr) {
             Ok(_) => {}
             // A full socket buffer on UDP is rare; treat it as loss, like the air would.
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
@@ -182,9 +184,11 @@ impl Swarm {
 
     pub async fn open_drones(station: &Station, drones: &[DroneConfig], opts: LinkOptions) -> Result<Swarm, DriverError> {
         let cmd_addr = SocketAddr::new(station.bind, station.command_port);
-        let socket = Arc::new(
-            UdpSocket::bind(cmd_addr).await.map_err(|source| DriverError::Bind { what: "command", addr: cmd_addr, source })?,
-        );
+        let bind_err = |source| DriverError::Bind { what: "command", addr: cmd_addr, source };
+        let std_socket = std::net::UdpSocket::bind(cmd_addr).map_err(bind_err)?;
+        std_socket.set_nonblocking(true).map_err(bind_err)?;
+        let sender = Arc::new(std_socket.try_clone().map_err(bind_err)?);
+        let socket = Arc::new(UdpSocket::from_std(std_socket).map_err(bind_err)?);
         let tasks = Arc::new(Tasks(Mutex::new(Vec::new())));
         let unrouted = Arc::new(AtomicU64::new(0));
         let mut routes: HashMap<SocketAddr, Arc<Shared>> = HashMap::new();
@@ -195,7 +199,7 @@ impl Swarm {
             let shared = Arc::new(Shared {
                 cfg: d.clone(),
                 opts: opts.clone(),
-                socket: socket.clone(),
+                socket: sender.clone(),
                 pairing: Mutex::new(Pairing::default()),
                 counters: Mutex::new(Counters::default()),
                 state,

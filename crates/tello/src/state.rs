@@ -71,32 +71,38 @@ impl State {
         if !datagram.is_ascii() {
             return Err(StateError::NotText);
         }
-        // ASCII checked above, so this cannot fail; map anyway rather than unwrap.
-        let text = std::str::from_utf8(datagram).map_err(|_| StateError::NotText)?;
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
         let mut nums = [0.0f64; 21];
         let mut mpry = [0i32; 3];
         let mut seen = 0u32;
         let mut extra = Vec::new();
-        for piece in text.split(';') {
-            let piece = piece.trim_matches(|c: char| c.is_ascii_whitespace() || c == '\0');
+        let mut next = 0usize;
+        for piece in datagram.split(|&c| c == b';') {
+            let piece = trim(piece);
             if piece.is_empty() {
                 continue;
             }
-            let (key, value) = piece.split_once(':').ok_or_else(|| StateError::NoColon(piece.to_string()))?;
-            let (key, value) = (key.trim(), value.trim());
-            let Some(i) = KEYS.iter().position(|k| *k == key) else {
-                extra.push((key.to_string(), value.to_string()));
+            let colon = piece.iter().position(|&c| c == b':').ok_or_else(|| StateError::NoColon(text(piece)))?;
+            let (key, value) = (trim(&piece[..colon]), trim(&piece[colon + 1..]));
+            // The drone's fixed order makes the next key the likely one.
+            let i = if KEYS.get(next).is_some_and(|k| k.as_bytes() == key) {
+                next
+            } else if let Some(i) = KEYS.iter().position(|k| k.as_bytes() == key) {
+                i
+            } else {
+                extra.push((text(key), text(value)));
                 continue;
             };
+            next = i + 1;
             if seen & (1 << i) != 0 {
-                return Err(StateError::Duplicate(key.to_string()));
+                return Err(StateError::Duplicate(text(key)));
             }
             seen |= 1 << i;
-            let bad = || StateError::BadNumber { key: key.to_string(), value: value.to_string() };
+            let bad = || StateError::BadNumber { key: text(key), value: text(value) };
             if i == 4 {
-                let mut parts = value.split(',');
+                let mut parts = value.split(|&c| c == b',');
                 for slot in &mut mpry {
-                    *slot = parts.next().and_then(|p| parse_int(p.trim())).ok_or_else(bad)?;
+                    *slot = parts.next().and_then(|p| parse_int(trim(p))).ok_or_else(bad)?;
                 }
                 if parts.next().is_some() {
                     return Err(bad());
@@ -138,21 +144,63 @@ impl State {
     }
 }
 
-/// Integers by hand (the hot path); anything with a fraction or exponent goes to `f64::parse`.
-fn parse_number(s: &str) -> Option<f64> {
-    if let Some(i) = parse_int(s) {
-        return Some(i as f64);
+fn trim(b: &[u8]) -> &[u8] {
+    let junk = |c: &u8| c.is_ascii_whitespace() || *c == 0;
+    let start = b.iter().position(|c| !junk(c)).unwrap_or(b.len());
+    let end = b.iter().rposition(|c| !junk(c)).map_or(start, |e| e + 1);
+    &b[start..end]
+}
+
+/// Decimals by hand (the hot path). `m / 10^k` with both exact in f64 is correctly rounded, so
+/// the result equals `str::parse`'s; anything longer or with an exponent goes to `str::parse`.
+fn parse_number(s: &[u8]) -> Option<f64> {
+    let (neg, body) = match s.first()? {
+        b'-' => (true, &s[1..]),
+        b'+' => (false, &s[1..]),
+        _ => (false, s),
+    };
+    let mut mantissa: u64 = 0;
+    let mut digits = 0;
+    let mut frac: Option<u32> = None;
+    for &c in body {
+        match c {
+            b'0'..=b'9' => {
+                digits += 1;
+                if digits > 15 {
+                    return slow_number(s);
+                }
+                mantissa = mantissa * 10 + u64::from(c - b'0');
+                if let Some(f) = &mut frac {
+                    *f += 1;
+                }
+            }
+            b'.' if frac.is_none() => frac = Some(0),
+            _ => return slow_number(s),
+        }
     }
-    let v: f64 = s.parse().ok()?;
+    if digits == 0 {
+        return slow_number(s);
+    }
+    let v = match frac {
+        None | Some(0) => mantissa as f64,
+        Some(k) => mantissa as f64 / POW10[k as usize],
+    };
+    Some(if neg { -v } else { v })
+}
+
+// Exact powers of ten up to the 15 digits the fast path takes (`powi` costs a libm call).
+const POW10: [f64; 16] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15];
+
+fn slow_number(s: &[u8]) -> Option<f64> {
+    let v: f64 = std::str::from_utf8(s).ok()?.parse().ok()?;
     v.is_finite().then_some(v)
 }
 
-fn parse_int(s: &str) -> Option<i32> {
-    let b = s.as_bytes();
-    let (neg, digits) = match b.first()? {
-        b'-' => (true, &b[1..]),
-        b'+' => (false, &b[1..]),
-        _ => (false, b),
+fn parse_int(s: &[u8]) -> Option<i32> {
+    let (neg, digits) = match s.first()? {
+        b'-' => (true, &s[1..]),
+        b'+' => (false, &s[1..]),
+        _ => (false, s),
     };
     if digits.is_empty() || digits.len() > 9 {
         return None;
@@ -252,6 +300,18 @@ mod tests {
         assert!(matches!(State::parse(b"pitch"), Err(StateError::NoColon(_))));
         assert!(matches!(State::parse(b"baro:inf;"), Err(StateError::BadNumber { .. })));
         assert_eq!(State::parse(&[0xff]), Err(StateError::NotText));
+    }
+
+    #[test]
+    fn the_fast_number_path_agrees_with_str_parse() {
+        for t in ["18.92", "-142.60", "-0.00", "0", "-993.00", "1.5", "123456789.12", "1234567890123456.5", "007", "3.", "1e3", "+4.25"] {
+            let want: f64 = t.parse().unwrap();
+            let got = parse_number(t.as_bytes()).unwrap();
+            assert_eq!(got.to_bits(), want.to_bits(), "{t}");
+        }
+        for t in ["", "-", ".", "1.2.3", "12a", "inf", "NaN"] {
+            assert_eq!(parse_number(t.as_bytes()), None, "{t}");
+        }
     }
 
     #[test]
