@@ -16,9 +16,12 @@ pub struct SimArgs {
     /// Seed for serial numbers, batteries, sensor noise and faults.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// SDK version every drone speaks (1.3, 2.0 or 3.0).
-    #[arg(long, default_value = "2.0")]
-    pub sdk: tello::Sdk,
+    /// SDK version of each drone (1.3, 2.0 or 3.0), comma-separated; the last one repeats.
+    #[arg(long, default_value = "2.0", value_delimiter = ',')]
+    pub sdk: Vec<tello::Sdk>,
+    /// Reply only to the first client that sent `command` (a Tello EDU quirk).
+    #[arg(long)]
+    pub latch_first_client: bool,
     /// Swarm config whose [sim] table gives the seed and fault profiles.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -54,7 +57,8 @@ impl SimArgs {
             drones: self.drones,
             bind: self.bind,
             seed: self.seed,
-            sdk: self.sdk,
+            sdks: self.sdk.clone(),
+            latch_first_client: self.latch_first_client,
             watchdog_s: self.watchdog_s,
             ..Default::default()
         };
@@ -86,7 +90,7 @@ pub async fn run(args: SimArgs) -> Result<()> {
     let opts = args.options()?;
     let mut fleet = sim::Fleet::start(opts.clone()).await?;
     for (k, a) in fleet.addresses().iter().enumerate() {
-        println!("drone {} listening on {a} (SDK {})", k + 1, opts.sdk);
+        println!("drone {} listening on {a} (SDK {})", k + 1, opts.sdk_of(k));
     }
     if let Some(t) = args.truth {
         let at = fleet.serve_truth(t).await?;

@@ -104,7 +104,7 @@ async fn the_real_command_log_gets_the_real_replies() {
             (p.next().unwrap().to_string(), p.next().unwrap().to_string())
         })
         .collect();
-    let f = fleet("127.0.12.1", 1, |o| o.sdk = Sdk::V1_3).await;
+    let f = fleet("127.0.12.1", 1, |o| o.sdks = vec![Sdk::V1_3]).await;
     let mut cfg = swarm_cfg("127.0.12.1", 1, "127.0.20.3");
     cfg.drones[0].sdk = Sdk::V1_3;
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
@@ -152,7 +152,7 @@ async fn keepalive_holds_off_the_watchdog() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sdk3_port_moves_the_state_stream() {
-    let _f = fleet("127.0.14.1", 1, |o| o.sdk = Sdk::V3_0).await;
+    let _f = fleet("127.0.14.1", 1, |o| o.sdks = vec![Sdk::V3_0]).await;
     let cfg = SwarmConfig {
         station: Station { bind: "127.0.20.6".parse().unwrap(), command_port: 0 },
         drones: vec![DroneConfig {
@@ -217,6 +217,39 @@ async fn a_lossy_link_is_survived_by_safe_retries() {
     assert!(st.retries > 5, "{st:?}");
     assert!(st.reply_loss > 0.1 && st.reply_loss < 0.5, "{st:?}");
     assert_eq!(f.truth(0).unwrap().motions.len(), 0);
+}
+
+#[test]
+fn each_drone_speaks_its_own_sdk_version() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let _f = rt.block_on(fleet("127.0.18.1", 3, |o| o.sdks = vec![Sdk::V1_3, Sdk::V3_0]));
+    let sock = UdpSocket::bind("127.0.20.10:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
+    let mut buf = [0u8; 256];
+    let mut ask = |k: usize, text: &str| {
+        sock.send_to(text.as_bytes(), format!("127.0.18.{k}:8889")).unwrap();
+        let (n, _) = sock.recv_from(&mut buf).unwrap();
+        String::from_utf8_lossy(&buf[..n]).to_string()
+    };
+    let sdk: Vec<String> = (1..=3).map(|k| { ask(k, "command"); ask(k, "sdk?") }).collect();
+    assert_eq!(sdk, ["unknown command: sdk?", "30", "30"]);
+}
+
+#[test]
+fn a_latching_drone_ignores_a_second_client() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let _f = rt.block_on(fleet("127.0.19.1", 1, |o| o.latch_first_client = true));
+    let first = UdpSocket::bind("127.0.20.11:0").unwrap();
+    let second = UdpSocket::bind("127.0.20.12:0").unwrap();
+    for s in [&first, &second] {
+        s.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+    }
+    let mut buf = [0u8; 64];
+    first.send_to(b"command", "127.0.19.1:8889").unwrap();
+    let n = first.recv_from(&mut buf).unwrap().0;
+    assert_eq!(&buf[..n], b"ok");
+    second.send_to(b"command", "127.0.19.1:8889").unwrap();
+    assert!(second.recv_from(&mut buf).is_err(), "the EDU keeps answering its first client only");
 }
 
 #[test]

@@ -49,7 +49,10 @@ pub struct FleetOptions {
     pub bind: IpAddr,
     pub command_port: u16,
     pub seed: u64,
-    pub sdk: Sdk,
+    /// SDK version of each drone in order; the last one repeats (empty: SDK 2.0 for all).
+    pub sdks: Vec<Sdk>,
+    /// Reproduce the EDU quirk of replying only to the first client that sent `command`.
+    pub latch_first_client: bool,
     /// Faults on datagrams to the drones.
     pub commands: FaultProfile,
     /// Faults on replies.
@@ -70,7 +73,8 @@ impl Default for FleetOptions {
             bind: IpAddr::V4(Ipv4Addr::new(127, 0, 1, 1)),
             command_port: 8889,
             seed: 0,
-            sdk: Sdk::V2_0,
+            sdks: vec![Sdk::V2_0],
+            latch_first_client: false,
             commands: FaultProfile::default(),
             replies: FaultProfile::default(),
             state: FaultProfile::default(),
@@ -79,6 +83,13 @@ impl Default for FleetOptions {
             dynamics: Dynamics::default(),
             spacing_m: 1.0,
         }
+    }
+}
+
+impl FleetOptions {
+    /// The SDK version of drone `index` (0-based).
+    pub fn sdk_of(&self, index: usize) -> Sdk {
+        self.sdks.get(index).or(self.sdks.last()).copied().unwrap_or_default()
     }
 }
 
@@ -107,7 +118,8 @@ impl Fleet {
             let addr = SocketAddr::new(IpAddr::V4(ip), opts.command_port);
             let socket = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind { index: k + 1, addr, source })?;
             let addr = socket.local_addr().unwrap_or(addr);
-            let mut spec = DroneSpec::new(k, opts.sdk, opts.seed);
+            let mut spec = DroneSpec::new(k, opts.sdk_of(k), opts.seed);
+            spec.latch_first_client = opts.latch_first_client;
             spec.spawn = geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0);
             spec.watchdog_s = opts.watchdog_s;
             spec.busy = opts.busy;
