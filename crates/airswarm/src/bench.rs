@@ -42,7 +42,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     rows.extend(driver_overhead().await?);
     rows.push(sim_load(args.sim_seconds)?);
     println!();
-    println!("{:<48} {:>12} {:<8} {:<14} {}", "measure", "value", "unit", "target", "");
+    println!("{:<48} {:>12} {:<8} {:<14}", "measure", "value", "unit", "target");
     for r in &rows {
         println!("{:<48} {:>12.2} {:<8} {:<14} {}", r.what, r.value, r.unit, r.target, if r.pass { "ok" } else { "MISSED" });
     }
@@ -106,7 +106,9 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 }
 
 /// A loopback peer that stamps every datagram's arrival and answers reads with "87".
-fn stamping_peer(ip: &str) -> Result<(SocketAddr, Arc<Mutex<Vec<Instant>>>, std::thread::JoinHandle<()>)> {
+type Stamps = Arc<Mutex<Vec<Instant>>>;
+
+fn stamping_peer(ip: &str) -> Result<(SocketAddr, Stamps, std::thread::JoinHandle<()>)> {
     let sock = UdpSocket::bind(format!("{ip}:0"))?;
     sock.set_read_timeout(Some(Duration::from_millis(500)))?;
     let addr = sock.local_addr()?;

@@ -37,7 +37,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let reports = mission::run(&cfg, &mission::Mission::for_all(MISSION), driver::LinkOptions::default()).await?;
     mission::print(&reports);
     println!();
-    println!("{:<6} {:>9} {:>9} {:>9} {:>9} {:>10}  {}", "drone", "dx_m", "dy_m", "z_m", "yaw_deg", "error_m", "result");
+    println!("{:<6} {:>9} {:>9} {:>9} {:>9} {:>10}  result", "drone", "dx_m", "dy_m", "z_m", "yaw_deg", "error_m");
     let mut all_ok = true;
     for (k, r) in reports.iter().enumerate() {
         let (Some(t0), Some(t1)) = (start.get(k), fleet.truth(k)) else { continue };

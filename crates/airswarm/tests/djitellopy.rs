@@ -103,6 +103,7 @@ fn start_sim(net: &Net, drones: usize, base: &str, truth: &str) -> Sim {
         }
     }
     let _ = child.kill();
+    let _ = child.wait();
     panic!("the simulator did not start in the namespace");
 }
 

@@ -29,12 +29,12 @@ pub enum Expect {
 
 impl Expect {
     pub fn fits(self, reply: &Reply) -> bool {
-        match (self, reply) {
-            (_, Reply::ForcedStop) => false,
-            (Expect::Ack, Reply::Value(_)) => false,
-            (Expect::Value, Reply::Ok | Reply::OutOfRange | Reply::ExtOk(_)) => false,
-            _ => true,
-        }
+        !matches!(
+            (self, reply),
+            (_, Reply::ForcedStop)
+                | (Expect::Ack, Reply::Value(_))
+                | (Expect::Value, Reply::Ok | Reply::OutOfRange | Reply::ExtOk(_))
+        )
     }
 }
 

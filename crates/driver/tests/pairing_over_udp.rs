@@ -105,7 +105,7 @@ async fn duplicate_and_stray_replies_are_dropped() {
     assert_eq!(st.stale_replies, 2, "the duplicate 87 and the value during streamon");
     assert_eq!(st.forced_stops, 1);
     assert_eq!(st.replies, 3);
-    assert_eq!(st.rtt_p50_ms.is_some(), true);
+    assert!(st.rtt_p50_ms.is_some());
     peer.join().unwrap();
 }
 

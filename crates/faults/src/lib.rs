@@ -53,7 +53,7 @@ impl FaultProfile {
             }
         }
         if let Some(every) = self.outage_every_s {
-            if !(every > self.outage_s) {
+            if every.partial_cmp(&self.outage_s) != Some(std::cmp::Ordering::Greater) {
                 return Err(format!("outage_every_s = {every} must exceed outage_s = {}", self.outage_s));
             }
         }
@@ -204,11 +204,11 @@ mod tests {
         assert_eq!(run(3), run(3));
         assert_ne!(run(3), run(4));
         let fates = run(3);
-        for k in 10..30 {
-            assert_eq!(fates[k], Fate::Drop, "t = {}", k as f64 * 0.1);
+        for (k, f) in fates.iter().enumerate().take(30).skip(10) {
+            assert_eq!(*f, Fate::Drop, "t = {}", k as f64 * 0.1);
         }
-        for k in 90..100 {
-            assert_eq!(fates[k], Fate::Drop, "periodic outage at t = {}", k as f64 * 0.1);
+        for (k, f) in fates.iter().enumerate().take(100).skip(90) {
+            assert_eq!(*f, Fate::Drop, "periodic outage at t = {}", k as f64 * 0.1);
         }
         assert!(FaultProfile { loss: 1.5, ..Default::default() }.validate().is_err());
     }

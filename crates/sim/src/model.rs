@@ -6,6 +6,7 @@
 
 use crate::motion::{arc_through, Maneuver, Path, Profile};
 use faults::Rng;
+use std::ops::{Add, Sub};
 use geometry::{tello_yaw_deg, wrap_rad, BodyVelocity, Pose, Vec3};
 use serde::Serialize;
 use std::net::SocketAddr;

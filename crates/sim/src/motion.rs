@@ -1,6 +1,7 @@
 //! Manoeuvres as functions of time: straight lines and arcs with trapezoidal speed profiles,
 //! turns, flips. The drone model samples them; they know nothing of the protocol.
 
+use std::ops::{Add, Sub};
 use geometry::{wrap_rad, Pose, Vec3};
 
 /// Distance covered under a trapezoidal speed profile (accelerate, cruise, brake).
