@@ -1,62 +1,288 @@
-//! `airswarm demo`: the main job. Starts a simulated swarm on loopback and flies a scripted
-//! mission on every drone at once through the real driver and real UDP, then checks each
-//! drone's true pose against what the commands should have done.
+//! `airswarm demo`: the main job. Starts a simulated swarm, takes off, flies one letter per
+//! drone (N, T, U) at the same time in the vertical plane in front of it, closed-loop with the
+//! paper's PD controller on a degraded true pose, lands, and writes the report folder:
+//! `summary.json`, `paths.csv`, `top_view.svg` and `view_3d.svg`.
 
-use crate::mission;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use control::trajectory::{letter, place_letter, Trajectory};
+use control::{PoseSource, Target};
+use flight::pose::{degraded, StreamOptions};
+use flight::{Flight, FlightConfig};
+use geometry::Vec3;
+use serde::Serialize;
+use std::fmt::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct DemoArgs {
-    /// Number of simulated drones.
+    /// Number of simulated drones (letters repeat past the third).
     #[arg(long, default_value_t = 3)]
     pub drones: usize,
+    /// The demo never opens a window; the flag is accepted for scripts that pass it.
+    #[arg(long)]
+    pub headless: bool,
+    /// Folder for summary.json, paths.csv and the plots.
+    #[arg(long, default_value = "report")]
+    pub report: PathBuf,
+    /// Letters to fly, one per drone.
+    #[arg(long, default_value = "NTU")]
+    pub letters: String,
+    /// Peak speed along each stroke.
+    #[arg(long, default_value_t = 0.3)]
+    pub speed_m_s: f64,
+    /// Pose source: noise (standard deviation per axis), rate, latency and dropouts.
+    #[arg(long, default_value_t = 0.01)]
+    pub pose_noise_m: f64,
+    #[arg(long, default_value_t = 30.0)]
+    pub pose_rate_hz: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub pose_latency_ms: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub pose_dropout: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
     /// First drone's address; drone k is this + k - 1.
     #[arg(long, default_value = "127.0.1.1")]
     pub bind: Ipv4Addr,
     /// Station address the driver binds (state arrives on its port 8890).
     #[arg(long, default_value = "127.0.0.1")]
     pub station: IpAddr,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
 }
 
-/// The scripted mission and what it should do to a drone's pose: +0.5 m forward (world x),
-/// a clockwise quarter turn, then land where it is.
-const MISSION: &[&str] = &["battery?", "takeoff", "forward 50", "cw 90", "up 30", "height?", "land"];
+#[derive(Serialize)]
+struct DroneSummary {
+    id: String,
+    letter: String,
+    /// Flown path against the reference path: distance of each flown point to the letter.
+    rms_error_m: Option<f64>,
+    max_error_m: Option<f64>,
+    /// Flown position against the reference position at the same instant.
+    rms_tracking_error_m: Option<f64>,
+    samples: usize,
+    completed: bool,
+    failure: Option<String>,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    drones: Vec<DroneSummary>,
+    speed_m_s: f64,
+    pose_noise_m: f64,
+    pose_rate_hz: f64,
+    pose_latency_ms: f64,
+    pose_dropout: f64,
+    control_rate_hz: f64,
+    wall_s: f64,
+    events: Vec<String>,
+}
+
+#[derive(Clone, Copy)]
+struct Sample {
+    t_s: f64,
+    drone: usize,
+    on_trajectory: bool,
+    reference: Option<Vec3>,
+    flown: Vec3,
+    yaw_deg: f64,
+}
 
 pub async fn run(args: DemoArgs) -> Result<()> {
+    let wall = Instant::now();
+    let letters: Vec<char> = args.letters.chars().filter(|c| !c.is_whitespace()).collect();
+    for c in &letters {
+        if letter(*c).is_none() {
+            bail!("no built-in letter {c:?} (have N, T, U, I, L, V, Z)");
+        }
+    }
+    if letters.is_empty() || args.drones == 0 {
+        bail!("need at least one drone and one letter");
+    }
+    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let opts = sim::FleetOptions { drones: args.drones, bind: IpAddr::V4(args.bind), seed: args.seed, ..Default::default() };
     let fleet = sim::Fleet::start(opts).await?;
     let mut cfg = config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
-    // An ephemeral command port, so the demo runs beside anything else on 8889.
     cfg.station.command_port = 0;
-    println!("simulating {} drones at {}..; flying: {}", args.drones, args.bind, MISSION.join(", "));
-    let start: Vec<_> = (0..fleet.len()).filter_map(|k| fleet.truth(k)).collect();
-    let reports = mission::run(&cfg, &mission::Mission::for_all(MISSION), driver::LinkOptions::default()).await?;
-    mission::print(&reports);
-    println!();
-    println!("{:<6} {:>9} {:>9} {:>9} {:>9} {:>10}  result", "drone", "dx_m", "dy_m", "z_m", "yaw_deg", "error_m");
-    let mut all_ok = true;
-    for (k, r) in reports.iter().enumerate() {
-        let (Some(t0), Some(t1)) = (start.get(k), fleet.truth(k)) else { continue };
-        let (dx, dy) = (t1.x_m - t0.x_m, t1.y_m - t0.y_m);
-        let err = ((dx - 0.5).powi(2) + dy.powi(2) + t1.z_m.powi(2)).sqrt();
-        let yaw = t1.yaw_rad.to_degrees();
-        let ok = r.completed && err < 0.02 && (yaw + 90.0).abs() < 1.0 && t1.flight == sim::Flight::Landed;
-        all_ok &= ok;
-        println!(
-            "{:<6} {dx:>9.3} {dy:>9.3} {:>9.3} {yaw:>9.1} {err:>10.4}  {}",
-            r.id,
-            t1.z_m,
-            if ok { "ok" } else { "FAILED" }
-        );
+    let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
+
+    // Each controller reads the true pose through a degraded stream: it never sees the truth.
+    let mut pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> = Vec::new();
+    let mut streams = Vec::new();
+    for (k, d) in swarm.drones().iter().enumerate() {
+        let truth = fleet.watch_truth(k).context("truth of a simulated drone")?;
+        let stream = StreamOptions {
+            rate_hz: args.pose_rate_hz,
+            noise_m: args.pose_noise_m,
+            latency_s: args.pose_latency_ms / 1000.0,
+            dropout: args.pose_dropout,
+            seed: args.seed.wrapping_add(k as u64 * 7919),
+            ..Default::default()
+        };
+        let (source, task) = degraded(move || Some(truth.borrow().pose()), stream);
+        streams.push(task);
+        pilots.push((d.clone(), Arc::new(source)));
+    }
+    let flight = Arc::new(Flight::new(pilots, FlightConfig::default()));
+    let ids = flight.ids();
+    let mut failure: Vec<Option<String>> = vec![None; ids.len()];
+    let note = |failure: &mut Vec<Option<String>>, results: Vec<(String, Result<(), flight::FlightError>)>, step: &str| {
+        for (i, (_, r)) in results.into_iter().enumerate() {
+            if let (Err(e), None) = (r, &failure[i]) {
+                failure[i] = Some(format!("{step}: {e}"));
+            }
+        }
+    };
+
+    // Record the true pose and the reference of every drone at 30 Hz, from take-off to landing.
+    let samples = Arc::new(Mutex::new(Vec::<Sample>::new()));
+    let recorder = {
+        let (flight, samples, ids) = (flight.clone(), samples.clone(), ids.clone());
+        let truths: Vec<_> = (0..ids.len()).filter_map(|k| fleet.watch_truth(k)).collect();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / 30.0));
+            loop {
+                tick.tick().await;
+                let t_s = flight.clock_s();
+                let mut out = samples.lock().unwrap_or_else(|e| e.into_inner());
+                for (k, id) in ids.iter().enumerate() {
+                    let truth = truths[k].borrow().clone();
+                    let r = flight.reference(id);
+                    out.push(Sample {
+                        t_s,
+                        drone: k,
+                        on_trajectory: r.is_some_and(|r| r.on_trajectory),
+                        reference: r.map(|r| r.target.position_m),
+                        flown: Vec3::new(truth.x_m, truth.y_m, truth.z_m),
+                        yaw_deg: truth.yaw_rad.to_degrees(),
+                    });
+                }
+            }
+        })
+    };
+
+    println!("demo: {} simulated drones fly {:?} at {} m/s (pose noise {} m, {} Hz, latency {} ms, dropout {})",
+        ids.len(), args.letters, args.speed_m_s, args.pose_noise_m, args.pose_rate_hz, args.pose_latency_ms, args.pose_dropout);
+    note(&mut failure, flight.connect(&ids).await, "connect");
+    let up: Vec<String> = ids.iter().zip(&failure).filter(|(_, f)| f.is_none()).map(|(i, _)| i.clone()).collect();
+    note(&mut failure, flight.takeoff(&up).await, "takeoff");
+    println!("took off");
+
+    // One letter per drone, 0.6 m wide and 0.7 m tall, upright in front of where it spawned.
+    let mut refs: Vec<(char, Vec<Vec3>)> = Vec::new();
+    for k in 0..ids.len() {
+        let ch = letters[k % letters.len()];
+        let spawn = fleet.truth(k).map_or(Vec3::ZERO, |t| Vec3::new(t.x_m, t.y_m, 0.0));
+        let stroke = letter(ch).context("letter")?;
+        refs.push((ch, place_letter(&stroke, spawn + Vec3::new(0.3, 0.0, 1.0), 0.6, 0.7)));
+    }
+    let flying: Vec<String> = ids.iter().zip(&failure).filter(|(_, f)| f.is_none()).map(|(i, _)| i.clone()).collect();
+    let mut goes = Vec::new();
+    for id in &flying {
+        let k = ids.iter().position(|i| i == id).unwrap_or(0);
+        let traj = Trajectory::through(&refs[k].1, args.speed_m_s, 0.0)?;
+        flight.upload_trajectory(id, traj)?;
+        let (f, id, start) = (flight.clone(), id.clone(), refs[k].1[0]);
+        goes.push(tokio::spawn(async move {
+            let r = f.go_to(&id, Target { position_m: start, yaw_deg: 0.0 }, 0.03, Duration::from_secs(20)).await;
+            (id, r)
+        }));
+    }
+    let mut at_start = Vec::new();
+    for g in goes {
+        at_start.push(g.await.context("go-to task")?);
+    }
+    note(&mut failure, at_start, "go to the letter's start");
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let ready: Vec<String> = ids.iter().zip(&failure).filter(|(_, f)| f.is_none()).map(|(i, _)| i.clone()).collect();
+    println!("flying the letters");
+    note(&mut failure, flight.run_trajectories(&ready, Duration::from_millis(500)).await, "trajectory");
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let all: Vec<String> = ids.clone();
+    note(&mut failure, flight.land(&all).await, "land");
+    println!("landed");
+    recorder.abort();
+    for s in streams {
+        s.abort();
+    }
+
+    let samples = samples.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let mut drones = Vec::new();
+    let mut series_data = Vec::new();
+    for (k, id) in ids.iter().enumerate() {
+        let on: Vec<&Sample> = samples.iter().filter(|s| s.drone == k && s.on_trajectory).collect();
+        let flown: Vec<Vec3> = on.iter().map(|s| s.flown).collect();
+        let path = eval::ErrorStats::of(&eval::path_errors(&flown, &refs[k].1));
+        let tracking: Vec<f64> = on.iter().filter_map(|s| s.reference.map(|r| (r - s.flown).norm())).collect();
+        let landed = fleet.truth(k).is_some_and(|t| t.flight == sim::Flight::Landed);
+        let completed = failure[k].is_none() && landed && !flown.is_empty();
+        drones.push(DroneSummary {
+            id: id.clone(),
+            letter: refs[k].0.to_string(),
+            rms_error_m: path.map(|p| p.rms),
+            max_error_m: path.map(|p| p.max),
+            rms_tracking_error_m: eval::ErrorStats::of(&tracking).map(|t| t.rms),
+            samples: flown.len(),
+            completed,
+            failure: failure[k].clone().or_else(|| (!landed).then(|| "not landed".to_string())),
+        });
+        let whole: Vec<Vec3> = samples.iter().filter(|s| s.drone == k).map(|s| s.flown).collect();
+        series_data.push((format!("{id} {}", refs[k].0), refs[k].1.clone(), whole));
     }
     fleet.shutdown().await;
-    if !all_ok {
-        bail!("a drone did not end where its commands should have put it");
+    let events: Vec<String> = flight.events().iter().map(|e| format!("{:.2} s {}: {}", e.t_s, e.drones.join(","), e.what)).collect();
+    let summary = Summary {
+        drones,
+        speed_m_s: args.speed_m_s,
+        pose_noise_m: args.pose_noise_m,
+        pose_rate_hz: args.pose_rate_hz,
+        pose_latency_ms: args.pose_latency_ms,
+        pose_dropout: args.pose_dropout,
+        control_rate_hz: flight.config().controller.rate_hz,
+        wall_s: wall.elapsed().as_secs_f64(),
+        events,
+    };
+    write_report(&args.report, &summary, &samples, &ids, &refs, &series_data)?;
+
+    println!();
+    println!("{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}", "drone", "letter", "rms_error_m", "max_error_m", "rms_tracking_m", "completed");
+    for d in &summary.drones {
+        let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
+        println!("{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}", d.id, d.letter, f(d.rms_error_m), f(d.max_error_m), f(d.rms_tracking_error_m), d.completed);
+        if let Some(why) = &d.failure {
+            println!("       {why}");
+        }
     }
-    println!("all {} drones flew the mission and landed where expected", reports.len());
+    for e in &summary.events {
+        println!("event: {e}");
+    }
+    println!("report in {} ({:.1} s)", args.report.display(), summary.wall_s);
+    if summary.drones.iter().any(|d| !d.completed) {
+        bail!("not every drone completed its letter");
+    }
+    Ok(())
+}
+
+fn write_report(
+    dir: &std::path::Path,
+    summary: &Summary,
+    samples: &[Sample],
+    ids: &[String],
+    refs: &[(char, Vec<Vec3>)],
+    series: &[(String, Vec<Vec3>, Vec<Vec3>)],
+) -> Result<()> {
+    let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"));
+    write("summary.json", &serde_json::to_string_pretty(summary)?)?;
+    let mut csv = String::from("t_s,id,letter,on_trajectory,ref_x_m,ref_y_m,ref_z_m,flown_x_m,flown_y_m,flown_z_m,flown_yaw_deg\n");
+    for s in samples {
+        let (rx, ry, rz) = s.reference.map_or((String::new(), String::new(), String::new()), |r| (format!("{:.4}", r.x), format!("{:.4}", r.y), format!("{:.4}", r.z)));
+        let _ = writeln!(csv, "{:.4},{},{},{},{rx},{ry},{rz},{:.4},{:.4},{:.4},{:.2}", s.t_s, ids[s.drone], refs[s.drone].0, s.on_trajectory as u8, s.flown.x, s.flown.y, s.flown.z, s.yaw_deg);
+    }
+    write("paths.csv", &csv)?;
+    let plot_series: Vec<eval::plot::Series> = series.iter().map(|(l, r, f)| eval::plot::Series { label: l, reference: r, flown: f }).collect();
+    write("top_view.svg", &eval::plot::top_view("Top view: reference (dashed) and flown paths", &plot_series))?;
+    write("view_3d.svg", &eval::plot::view_3d("Letters in 3D: reference (dashed) and flown paths", &plot_series))?;
     Ok(())
 }

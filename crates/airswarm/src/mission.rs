@@ -40,11 +40,6 @@ impl Mission {
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
     }
 
-    /// The same commands for every drone.
-    pub fn for_all(commands: &[&str]) -> Mission {
-        Mission { all: Some(Steps { commands: commands.iter().map(|s| s.to_string()).collect() }), drones: BTreeMap::new() }
-    }
-
     fn steps_for(&self, id: &str) -> Option<&Steps> {
         self.drones.get(id).or(self.all.as_ref())
     }

@@ -87,6 +87,24 @@ impl Pose {
     }
 }
 
+/// Distance from `p` to the nearest point of the polyline `path` (infinite for an empty path).
+pub fn distance_to_polyline(p: Vec3, path: &[Vec3]) -> f64 {
+    match path {
+        [] => f64::INFINITY,
+        [only] => (p - *only).norm(),
+        _ => path
+            .windows(2)
+            .map(|w| {
+                let d = w[1] - w[0];
+                let len2 = d.x * d.x + d.y * d.y + d.z * d.z;
+                let q = p - w[0];
+                let t = if len2 < 1e-18 { 0.0 } else { ((q.x * d.x + q.y * d.y + q.z * d.z) / len2).clamp(0.0, 1.0) };
+                (p - (w[0] + d * t)).norm()
+            })
+            .fold(f64::INFINITY, f64::min),
+    }
+}
+
 /// Wraps an angle into (-pi, pi].
 pub fn wrap_rad(a: f64) -> f64 {
     let mut r = a % (2.0 * PI);

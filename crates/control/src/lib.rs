@@ -1,0 +1,37 @@
+//! Position control for drones that only take body-frame velocity: the paper's PD controller,
+//! references (hover points, waypoint lists, time-parameterised trajectories), the built-in
+//! letters and formations, and the safety checks.
+//!
+//! It knows poses and time, not sockets: a [`PoseSource`] hands it poses, and it returns a
+//! [`VelocityCommand`] that the caller turns into the Tello's `rc` sticks with
+//! [`VelocityCommand::to_rc`]. It never knows whether a pose came from the simulator, a camera or
+//! motion capture.
+//!
+//! # Layout
+//! - [`pd`]: the controller, exactly as the paper defines it.
+//! - [`trajectory`]: waypoints with arrival tolerances, minimum-jerk piecewise polynomials,
+//!   letters, formation offsets, trajectory files.
+//! - [`safety`]: geofence and minimum separation.
+
+pub mod pd;
+pub mod safety;
+pub mod trajectory;
+
+pub use pd::{ControllerConfig, Gains, PdController, Target, VelocityCommand};
+
+use geometry::Pose;
+use std::time::Instant;
+
+/// A pose with the time it was measured (not received): its age is what matters to control.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseSample {
+    pub pose: Pose,
+    pub measured: Instant,
+}
+
+/// Anything that knows where a drone is: the simulator's true pose, visual relocalization, an
+/// external tracker.
+pub trait PoseSource: Send + Sync {
+    /// The newest pose, if any has ever been known.
+    fn latest(&self) -> Option<PoseSample>;
+}

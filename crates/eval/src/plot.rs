@@ -1,0 +1,117 @@
+//! Line plots as SVG: a top view (x-y) and a 3D view (an oblique projection with a floor grid),
+//! reference paths dashed, flown paths solid, one colour per drone.
+
+use geometry::Vec3;
+use std::fmt::Write;
+
+/// One drone's two paths.
+pub struct Series<'a> {
+    pub label: &'a str,
+    pub reference: &'a [Vec3],
+    pub flown: &'a [Vec3],
+}
+
+const COLOURS: [&str; 6] = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"];
+const W: f64 = 720.0;
+const H: f64 = 540.0;
+const M: f64 = 60.0;
+
+/// Maps world points to the page through `project`, fitted to the page with equal scales.
+fn draw(title: &str, axes: (&str, &str), series: &[Series], project: impl Fn(Vec3) -> (f64, f64), grid: Option<(Vec3, Vec3)>) -> String {
+    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.reference.iter().chain(s.flown.iter())).map(|p| project(*p)).collect();
+    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), (x, y)| (a.min(*x), b.max(*x), c.min(*y), d.max(*y)));
+    if all.is_empty() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = 0.05 * (x1 - x0).max(y1 - y0).max(0.1);
+    let (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+    let scale = ((W - 2.0 * M) / (x1 - x0)).min((H - 2.0 * M) / (y1 - y0));
+    // Equal scales leave room on one axis: centre the data and label what is visible.
+    let (vw, vh) = ((W - 2.0 * M) / scale, (H - 2.0 * M) / scale);
+    let (x0, y0) = (x0 - (vw - (x1 - x0)) / 2.0, y0 - (vh - (y1 - y0)) / 2.0);
+    let (x1, y1) = (x0 + vw, y0 + vh);
+    let px = |(x, y): (f64, f64)| (M + (x - x0) * scale, H - M - (y - y0) * scale);
+    let mut svg = String::new();
+    let _ = write!(svg, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#);
+    let _ = write!(svg, r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#, W / 2.0);
+    if let Some((lo, hi)) = grid {
+        // Floor grid every 0.5 m, for depth in the 3D view.
+        let step = 0.5;
+        let (gx0, gx1) = ((lo.x / step).floor() * step, (hi.x / step).ceil() * step);
+        let (gy0, gy1) = ((lo.y / step).floor() * step, (hi.y / step).ceil() * step);
+        let mut x = gx0;
+        while x <= gx1 + 1e-9 {
+            let (a, b) = (px(project(Vec3::new(x, gy0, 0.0))), px(project(Vec3::new(x, gy1, 0.0))));
+            let _ = write!(svg, r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##, a.0, a.1, b.0, b.1);
+            x += step;
+        }
+        let mut y = gy0;
+        while y <= gy1 + 1e-9 {
+            let (a, b) = (px(project(Vec3::new(gx0, y, 0.0))), px(project(Vec3::new(gx1, y, 0.0))));
+            let _ = write!(svg, r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##, a.0, a.1, b.0, b.1);
+            y += step;
+        }
+    } else {
+        // A frame with tick labels in metres.
+        let _ = write!(svg, r##"<rect x="{M}" y="{M}" width="{}" height="{}" fill="none" stroke="#999"/>"##, W - 2.0 * M, H - 2.0 * M);
+        for k in 0..=4 {
+            let fx = x0 + (x1 - x0) * k as f64 / 4.0;
+            let fy = y0 + (y1 - y0) * k as f64 / 4.0;
+            let (tx, _) = px((fx, y0));
+            let (_, ty) = px((x0, fy));
+            let _ = write!(svg, r##"<text x="{tx:.1}" y="{:.1}" text-anchor="middle" fill="#555">{fx:.2}</text>"##, H - M + 18.0);
+            let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fy:.2}</text>"##, M - 6.0, ty + 4.0);
+        }
+    }
+    let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##, W / 2.0, H - 14.0, axes.0);
+    let _ = write!(svg, r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##, H / 2.0, H / 2.0, axes.1);
+    let line = |svg: &mut String, pts: &[Vec3], colour: &str, dash: &str, width: f64| {
+        if pts.is_empty() {
+            return;
+        }
+        let d: Vec<String> = pts.iter().map(|p| { let (x, y) = px(project(*p)); format!("{x:.1},{y:.1}") }).collect();
+        let _ = write!(svg, r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{width}" stroke-dasharray="{dash}"/>"#, d.join(" "));
+    };
+    for (i, s) in series.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        line(&mut svg, s.flown, c, "none", 1.6);
+        line(&mut svg, s.reference, "#222", "6 4", 1.2);
+        let y = 50.0 + 18.0 * i as f64;
+        let _ = write!(svg, r#"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="{c}" stroke-width="3"/><text x="{}" y="{}">{} flown</text>"#, W - 170.0, y - 4.0, W - 145.0, y - 4.0, W - 140.0, y, s.label);
+    }
+    let y = 50.0 + 18.0 * series.len() as f64;
+    let _ = write!(svg, r##"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="#222" stroke-dasharray="6 4"/><text x="{}" y="{}">reference</text></svg>"##, W - 170.0, y - 4.0, W - 145.0, y - 4.0, W - 140.0, y);
+    svg
+}
+
+/// Top view: world x to the right, y up.
+pub fn top_view(title: &str, series: &[Series]) -> String {
+    draw(title, ("x (m)", "y (m)"), series, |p| (p.x, p.y), None)
+}
+
+/// 3D view: an oblique projection (x to the right, y receding at 35 degrees, z up) over a floor grid.
+pub fn view_3d(title: &str, series: &[Series]) -> String {
+    let (c, s) = (35f64.to_radians().cos() * 0.6, 35f64.to_radians().sin() * 0.6);
+    let pts: Vec<Vec3> = series.iter().flat_map(|s| s.reference.iter().chain(s.flown.iter()).copied()).collect();
+    let lo = pts.iter().fold(Vec3::new(f64::MAX, f64::MAX, 0.0), |a, p| Vec3::new(a.x.min(p.x), a.y.min(p.y), 0.0));
+    let hi = pts.iter().fold(Vec3::new(f64::MIN, f64::MIN, 0.0), |a, p| Vec3::new(a.x.max(p.x), a.y.max(p.y), 0.0));
+    let grid = (!pts.is_empty()).then_some((lo, hi));
+    draw(title, ("x (m), y receding", "z (m)"), series, move |p| (p.x + c * p.y, p.z + s * p.y), grid)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_well_formed_svg_with_every_series() {
+        let r = [Vec3::ZERO, Vec3::new(1.0, 0.0, 1.0)];
+        let f = [Vec3::new(0.0, 0.01, 0.0), Vec3::new(1.0, 0.0, 0.99)];
+        let s = [Series { label: "d1 N", reference: &r, flown: &f }, Series { label: "d2 T", reference: &r, flown: &f }];
+        for svg in [top_view("t", &s), view_3d("t", &s)] {
+            assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
+            assert_eq!(svg.matches("<polyline").count(), 4);
+            assert!(svg.contains("d2 T flown"));
+        }
+    }
+}

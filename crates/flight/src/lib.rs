@@ -1,0 +1,441 @@
+//! Closed-loop swarm flight: one position-control loop per drone, swarm commands, safety.
+//!
+//! It joins a [`driver::Drone`] (the link), a [`control::PoseSource`] (where the drone is) and a
+//! [`control::PdController`]: every tick of the loop reads the pose, samples the drone's
+//! reference (hold, waypoint or trajectory) and sends the controller's command as `rc`. It works
+//! the same for real and simulated drones and never knows which pose source it reads.
+//!
+//! # Layout
+//! - [`Flight`]: the swarm: take-off, land, emergency, go-to, trajectories started in sync on
+//!   many drones; a drone that fails never blocks the others.
+//! - safety monitor: minimum separation (both drones hover, the event is reported), geofence,
+//!   low battery (lands), lost link (logged; the drone's own watchdog lands it).
+//! - [`pose`]: pose sources.
+
+pub mod pose;
+
+use control::safety::{self, Geofence, SafetyEvent};
+use control::trajectory::{Trajectory, Waypoint};
+use control::{ControllerConfig, PdController, PoseSource, Target};
+use driver::{Connection, Drone, DriverError};
+use geometry::Vec3;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::task::JoinHandle;
+
+#[derive(Debug, thiserror::Error)]
+pub enum FlightError {
+    #[error(transparent)]
+    Driver(#[from] DriverError),
+    #[error("drone {0}: no pose, so it cannot be flown to a position")]
+    NoPose(String),
+    #[error("drone {id}: did not reach {target:?} within {waited_s:.1} s (still {distance_m:.2} m away)")]
+    NotReached { id: String, target: Vec3, waited_s: f64, distance_m: f64 },
+    #[error("drone {0}: no trajectory uploaded")]
+    NoTrajectory(String),
+    #[error("no drone {0:?} in this flight")]
+    Unknown(String),
+}
+
+/// Swarm-wide settings.
+#[derive(Debug, Clone)]
+pub struct FlightConfig {
+    pub controller: ControllerConfig,
+    pub min_separation_m: f64,
+    pub geofence: Option<Geofence>,
+    /// Below this battery the drone lands.
+    pub low_battery_pct: i32,
+}
+
+impl Default for FlightConfig {
+    fn default() -> Self {
+        FlightConfig { controller: ControllerConfig::default(), min_separation_m: 0.4, geofence: None, low_battery_pct: 10 }
+    }
+}
+
+/// What a drone is asked to do.
+#[derive(Debug, Clone)]
+enum Reference {
+    /// The control loop is off (on the ground, or an SDK command is flying the drone).
+    Off,
+    Hold(Target),
+    Waypoint(Waypoint),
+    Trajectory { trajectory: Trajectory, start: Instant },
+}
+
+/// Something that happened, for the operator and the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightEvent {
+    pub t_s: f64,
+    pub drones: Vec<String>,
+    pub what: String,
+}
+
+struct PilotState {
+    reference: Reference,
+    uploaded: Option<Trajectory>,
+    controller: PdController,
+    landing_for_battery: bool,
+    link_lost_logged: bool,
+}
+
+struct Pilot {
+    drone: Drone,
+    source: Arc<dyn PoseSource>,
+    state: Mutex<PilotState>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Pilot {
+    fn pose(&self) -> Option<(Vec3, f64, f64)> {
+        self.source.latest().map(|s| (s.pose.position_m, s.pose.yaw_deg(), s.measured.elapsed().as_secs_f64()))
+    }
+}
+
+struct Inner {
+    pilots: Vec<Arc<Pilot>>,
+    config: Mutex<FlightConfig>,
+    events: Mutex<Vec<FlightEvent>>,
+    epoch: Instant,
+}
+
+impl Inner {
+    fn event(&self, drones: Vec<String>, what: String) {
+        let t_s = self.epoch.elapsed().as_secs_f64();
+        lock(&self.events).push(FlightEvent { t_s, drones, what });
+    }
+}
+
+/// The drones of one flight.
+pub struct Flight {
+    inner: Arc<Inner>,
+    tasks: Vec<JoinHandle<()>>,
+}
+
+impl Drop for Flight {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+/// The reference of one drone now, for recorders.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceNow {
+    pub target: Target,
+    /// True while a trajectory is being flown (not before its start, not after its end).
+    pub on_trajectory: bool,
+}
+
+impl Flight {
+    /// Starts one control loop per drone and the safety monitor. Nothing is sent until a drone is
+    /// taken off or its reference set.
+    pub fn new(drones: Vec<(Drone, Arc<dyn PoseSource>)>, config: FlightConfig) -> Flight {
+        let pilots: Vec<Arc<Pilot>> = drones
+            .into_iter()
+            .map(|(drone, source)| {
+                Arc::new(Pilot {
+                    drone,
+                    source,
+                    state: Mutex::new(PilotState {
+                        reference: Reference::Off,
+                        uploaded: None,
+                        controller: PdController::new(config.controller.clone()),
+                        landing_for_battery: false,
+                        link_lost_logged: false,
+                    }),
+                })
+            })
+            .collect();
+        let inner = Arc::new(Inner { pilots, config: Mutex::new(config), events: Mutex::new(Vec::new()), epoch: Instant::now() });
+        let mut tasks: Vec<JoinHandle<()>> = (0..inner.pilots.len()).map(|i| tokio::spawn(control_loop(inner.clone(), i))).collect();
+        tasks.push(tokio::spawn(safety_loop(inner.clone())));
+        Flight { inner, tasks }
+    }
+
+    pub fn ids(&self) -> Vec<String> {
+        self.inner.pilots.iter().map(|p| p.drone.id().to_string()).collect()
+    }
+
+    fn index(&self, id: &str) -> Result<usize, FlightError> {
+        self.inner.pilots.iter().position(|p| p.drone.id() == id).ok_or_else(|| FlightError::Unknown(id.to_string()))
+    }
+
+    /// Seconds since the flight was set up (the clock of events and recordings).
+    pub fn clock_s(&self) -> f64 {
+        self.inner.epoch.elapsed().as_secs_f64()
+    }
+
+    pub fn events(&self) -> Vec<FlightEvent> {
+        lock(&self.inner.events).clone()
+    }
+
+    /// Changes gains, limits or rate while flying.
+    pub fn set_controller(&self, c: ControllerConfig) {
+        lock(&self.inner.config).controller = c.clone();
+        for p in &self.inner.pilots {
+            lock(&p.state).controller.config = c.clone();
+        }
+    }
+
+    pub fn config(&self) -> FlightConfig {
+        lock(&self.inner.config).clone()
+    }
+
+    /// Runs `f` on each selected drone at once and collects every result: one failure never
+    /// blocks the others.
+    async fn each<F, Fut>(&self, ids: &[String], f: F) -> Vec<(String, Result<(), FlightError>)>
+    where
+        F: Fn(Arc<Pilot>, Arc<Inner>) -> Fut,
+        Fut: std::future::Future<Output = Result<(), FlightError>> + Send + 'static,
+    {
+        let mut tasks = Vec::new();
+        for id in ids {
+            match self.index(id) {
+                Ok(i) => tasks.push((id.clone(), Some(tokio::spawn(f(self.inner.pilots[i].clone(), self.inner.clone()))))),
+                Err(_) => tasks.push((id.clone(), None)),
+            }
+        }
+        let mut out = Vec::new();
+        for (id, t) in tasks {
+            let r = match t {
+                None => Err(FlightError::Unknown(id.clone())),
+                Some(t) => t.await.unwrap_or_else(|e| Err(FlightError::NoPose(format!("{id}: task failed: {e}")))),
+            };
+            out.push((id, r));
+        }
+        out
+    }
+
+    pub async fn connect(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
+        self.each(ids, |p, _| async move { Ok(p.drone.connect().await?) }).await
+    }
+
+    /// Takes off, then holds the position reached.
+    pub async fn takeoff(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
+        self.each(ids, |p, _| async move {
+            lock(&p.state).reference = Reference::Off;
+            p.drone.takeoff().await?;
+            hold_here(&p)
+        })
+        .await
+    }
+
+    pub async fn land(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
+        self.each(ids, |p, _| async move {
+            lock(&p.state).reference = Reference::Off;
+            p.drone.rc(0, 0, 0, 0)?;
+            Ok(p.drone.land().await?)
+        })
+        .await
+    }
+
+    pub async fn emergency(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
+        self.each(ids, |p, _| async move {
+            lock(&p.state).reference = Reference::Off;
+            Ok(p.drone.emergency().await?)
+        })
+        .await
+    }
+
+    /// Flies to `target` and returns once within `tolerance_m` (and 5 degrees), or errs after
+    /// `timeout`. The drone keeps holding the target afterwards.
+    pub async fn go_to(&self, id: &str, target: Target, tolerance_m: f64, timeout: Duration) -> Result<(), FlightError> {
+        let p = self.inner.pilots[self.index(id)?].clone();
+        let w = Waypoint { target, tolerance_m, tolerance_deg: 5.0 };
+        {
+            let mut s = lock(&p.state);
+            s.controller.reset();
+            s.reference = Reference::Waypoint(w);
+        }
+        let start = Instant::now();
+        loop {
+            if let Some((pos, yaw, age)) = p.pose() {
+                if age < 0.5 && w.reached(pos, yaw) {
+                    return Ok(());
+                }
+            }
+            if start.elapsed() > timeout {
+                let distance_m = p.pose().map_or(f64::NAN, |(pos, _, _)| (pos - target.position_m).norm());
+                return Err(FlightError::NotReached { id: id.to_string(), target: target.position_m, waited_s: start.elapsed().as_secs_f64(), distance_m });
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    /// Stores a trajectory on a drone, to be started later (Crazyswarm2's uploadTrajectory).
+    pub fn upload_trajectory(&self, id: &str, trajectory: Trajectory) -> Result<(), FlightError> {
+        let p = &self.inner.pilots[self.index(id)?];
+        lock(&p.state).uploaded = Some(trajectory);
+        Ok(())
+    }
+
+    /// Starts the uploaded trajectories of `ids` at the same instant, `delay` from now; returns
+    /// when the last one ends. Drones without an upload are reported and left holding.
+    pub async fn run_trajectories(&self, ids: &[String], delay: Duration) -> Vec<(String, Result<(), FlightError>)> {
+        let start = Instant::now() + delay;
+        let mut longest = 0.0f64;
+        let mut results = Vec::new();
+        for id in ids {
+            let r = self.index(id).and_then(|i| {
+                let p = &self.inner.pilots[i];
+                let mut s = lock(&p.state);
+                let t = s.uploaded.clone().ok_or_else(|| FlightError::NoTrajectory(id.clone()))?;
+                longest = longest.max(t.duration_s());
+                s.reference = Reference::Trajectory { trajectory: t, start };
+                Ok(())
+            });
+            results.push((id.clone(), r));
+        }
+        tokio::time::sleep_until((start + Duration::from_secs_f64(longest)).into()).await;
+        results
+    }
+
+    /// Stops any trajectory and holds where each drone is.
+    pub fn stop(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
+        ids.iter()
+            .map(|id| (id.clone(), self.index(id).and_then(|i| hold_here(&self.inner.pilots[i]))))
+            .collect()
+    }
+
+    /// What drone `id` is asked to be at now.
+    pub fn reference(&self, id: &str) -> Option<ReferenceNow> {
+        let p = &self.inner.pilots[self.index(id).ok()?];
+        let s = lock(&p.state);
+        match &s.reference {
+            Reference::Off => None,
+            Reference::Hold(t) => Some(ReferenceNow { target: *t, on_trajectory: false }),
+            Reference::Waypoint(w) => Some(ReferenceNow { target: w.target, on_trajectory: false }),
+            Reference::Trajectory { trajectory, start } => {
+                let now = Instant::now();
+                let t = now.checked_duration_since(*start).map_or(-1.0, |d| d.as_secs_f64());
+                let on = t >= 0.0 && t <= trajectory.duration_s();
+                Some(ReferenceNow { target: trajectory.sample(t.max(0.0)).0, on_trajectory: on })
+            }
+        }
+    }
+
+    pub fn drone(&self, id: &str) -> Option<&Drone> {
+        self.index(id).ok().map(|i| &self.inner.pilots[i].drone)
+    }
+}
+
+fn hold_here(p: &Pilot) -> Result<(), FlightError> {
+    let (pos, yaw, _) = p.pose().ok_or_else(|| FlightError::NoPose(p.drone.id().to_string()))?;
+    let mut s = lock(&p.state);
+    s.controller.reset();
+    let target = Target { position_m: pos, yaw_deg: yaw };
+    s.reference = Reference::Hold(target);
+    Ok(())
+}
+
+async fn control_loop(inner: Arc<Inner>, index: usize) {
+    let pilot = inner.pilots[index].clone();
+    let mut rate = lock(&inner.config).controller.rate_hz;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tick.tick().await;
+        let pose = pilot.pose();
+        let rc = {
+            let mut s = lock(&pilot.state);
+            let target = match &s.reference {
+                Reference::Off => None,
+                Reference::Hold(t) => Some(*t),
+                Reference::Waypoint(w) => Some(w.target),
+                Reference::Trajectory { trajectory, start } => {
+                    let t = Instant::now().checked_duration_since(*start).map_or(0.0, |d| d.as_secs_f64());
+                    Some(trajectory.sample(t).0)
+                }
+            };
+            target.map(|target| {
+                let t_s = inner.epoch.elapsed().as_secs_f64();
+                let cmd = s.controller.update(t_s, pose, &target);
+                cmd.to_rc(&s.controller.config)
+            })
+        };
+        if let Some(rc) = rc {
+            // A send error is the link's business (counted there); the loop goes on.
+            let _ = pilot.drone.rc(rc[0], rc[1], rc[2], rc[3]);
+        }
+        let want = lock(&inner.config).controller.rate_hz;
+        if (want - rate).abs() > 1e-9 && want > 0.0 {
+            rate = want;
+            tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+        }
+    }
+}
+
+async fn safety_loop(inner: Arc<Inner>) {
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let mut violating: Vec<(usize, usize)> = Vec::new();
+    loop {
+        tick.tick().await;
+        let cfg = lock(&inner.config).clone();
+        let airborne: Vec<bool> = inner.pilots.iter().map(|p| !matches!(lock(&p.state).reference, Reference::Off)).collect();
+        let positions: Vec<Option<Vec3>> = inner
+            .pilots
+            .iter()
+            .zip(&airborne)
+            .map(|(p, a)| if *a { p.source.latest().map(|s| s.pose.position_m) } else { None })
+            .collect();
+        let mut now_violating = Vec::new();
+        for ev in safety::check(&positions, cfg.min_separation_m, cfg.geofence.as_ref()) {
+            match ev {
+                SafetyEvent::TooClose { a, b, distance_m } => {
+                    now_violating.push((a, b));
+                    if !violating.contains(&(a, b)) {
+                        for i in [a, b] {
+                            let _ = hold_here(&inner.pilots[i]);
+                        }
+                        let ids = vec![inner.pilots[a].drone.id().to_string(), inner.pilots[b].drone.id().to_string()];
+                        inner.event(ids, format!("separation {distance_m:.2} m < {:.2} m: both hover", cfg.min_separation_m));
+                    }
+                }
+                SafetyEvent::OutsideFence { drone, position_m } => {
+                    let p = &inner.pilots[drone];
+                    let inside = cfg.geofence.map_or(position_m, |f| f.clamp(position_m));
+                    let mut s = lock(&p.state);
+                    let already = matches!(&s.reference, Reference::Hold(t) if (t.position_m - inside).norm() < 1e-6);
+                    if !already {
+                        let yaw = p.source.latest().map_or(0.0, |s| s.pose.yaw_deg());
+                        s.reference = Reference::Hold(Target { position_m: inside, yaw_deg: yaw });
+                        drop(s);
+                        inner.event(vec![p.drone.id().to_string()], format!("outside the geofence at {position_m:?}: back inside"));
+                    }
+                }
+            }
+        }
+        violating = now_violating;
+        for (i, p) in inner.pilots.iter().enumerate() {
+            if !airborne[i] {
+                continue;
+            }
+            let battery = p.drone.state().map(|s| s.state.battery_pct);
+            let mut s = lock(&p.state);
+            if battery.is_some_and(|b| b < cfg.low_battery_pct) && !s.landing_for_battery {
+                s.landing_for_battery = true;
+                s.reference = Reference::Off;
+                drop(s);
+                inner.event(vec![p.drone.id().to_string()], format!("battery {}% < {}%: landing", battery.unwrap_or(0), cfg.low_battery_pct));
+                let d = p.drone.clone();
+                tokio::spawn(async move {
+                    let _ = d.land().await;
+                });
+                continue;
+            }
+            let lost = p.drone.connection() == Connection::Lost;
+            if lost && !s.link_lost_logged {
+                s.link_lost_logged = true;
+                drop(s);
+                inner.event(vec![p.drone.id().to_string()], "link lost: the drone's watchdog will land it".into());
+            } else if !lost {
+                s.link_lost_logged = false;
+            }
+        }
+    }
+}
