@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod mission;
+mod run;
 mod simulate;
 
 use anyhow::{bail, Context, Result};
@@ -38,7 +39,9 @@ enum Cmd {
         config: PathBuf,
         mission: PathBuf,
     },
-    /// Start a simulated swarm and fly the bundled mission through the driver (the main job).
+    /// Fly the configured drones closed-loop: swarm commands from a file or standard input.
+    Run(run::RunArgs),
+    /// The main job: a simulated swarm flies N, T and U at once and writes a report.
     Demo(demo::DemoArgs),
     /// Measure parsing, driver overhead and simulator load; prints a table.
     Bench(bench::BenchArgs),
@@ -73,6 +76,7 @@ async fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
         Cmd::Bench(args) => bench::run(args).await,
     }

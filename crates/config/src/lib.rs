@@ -20,6 +20,7 @@
 //! camera = "calib/tello.yaml"
 //! ```
 
+pub use control::safety::SafetyConfig;
 use faults::FaultProfile;
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -79,6 +80,9 @@ pub struct SwarmConfig {
     pub station: Station,
     pub drones: Vec<DroneConfig>,
     pub sim: SimConfig,
+    /// `[control]`: the PD controller's gains, filter, limits and rate.
+    pub control: control::ControllerConfig,
+    pub safety: SafetyConfig,
 }
 
 // What the file says, with spans kept for error messages.
@@ -91,6 +95,8 @@ struct RawFile {
     drone: Vec<RawDrone>,
     #[serde(default)]
     sim: Option<RawSim>,
+    control: Option<control::ControllerConfig>,
+    safety: Option<SafetyConfig>,
 }
 
 #[derive(Deserialize)]
@@ -238,7 +244,9 @@ impl SwarmConfig {
                 }
             }
         };
-        Ok(SwarmConfig { station, drones, sim })
+        let control = raw.control.unwrap_or_default();
+        let safety = raw.safety.unwrap_or_default();
+        Ok(SwarmConfig { station, drones, sim, control, safety })
     }
 
     pub fn drone(&self, id: &str) -> Option<&DroneConfig> {
@@ -258,7 +266,13 @@ impl SwarmConfig {
                 camera: None,
             })
             .collect();
-        SwarmConfig { station: Station { bind: station, command_port: DEFAULT_COMMAND_PORT }, drones, sim: SimConfig::default() }
+        SwarmConfig {
+            station: Station { bind: station, command_port: DEFAULT_COMMAND_PORT },
+            drones,
+            sim: SimConfig::default(),
+            control: control::ControllerConfig::default(),
+            safety: SafetyConfig::default(),
+        }
     }
 }
 
@@ -291,6 +305,14 @@ camera = "tello.yaml"
 [sim]
 seed = 5
 replies = { loss = 0.2, delay_ms = 50, jitter_ms = 30 }
+
+[control]
+rate_hz = 50
+gains = { kp = [1.0, 1.0, 1.5, 2.0], kd = [0.1, 0.1, 0.1, 0.0] }
+
+[safety]
+min_separation_m = 0.6
+geofence = { min_m = [-2, -2, 0], max_m = [2, 2, 2.5] }
 "#;
 
     #[test]
@@ -305,6 +327,15 @@ replies = { loss = 0.2, delay_ms = 50, jitter_ms = 30 }
         assert_eq!(c.drones[1].sdk, Sdk::V2_0);
         assert_eq!(c.sim.replies.loss, 0.2);
         assert_eq!(c.sim.seed, 5);
+        assert_eq!(c.control.rate_hz, 50.0);
+        assert_eq!(c.control.gains.kp[2], 1.5);
+        assert_eq!(c.control.alpha, control::ControllerConfig::default().alpha, "unset fields keep defaults");
+        assert_eq!(c.safety.min_separation_m, 0.6);
+        assert!(c.safety.geofence.unwrap().contains(geometry_free_point()));
+    }
+
+    fn geometry_free_point() -> control::Vec3 {
+        control::Vec3::new(0.0, 0.0, 1.0)
     }
 
     fn err(text: &str) -> (usize, String) {
@@ -342,5 +373,8 @@ replies = { loss = 0.2, delay_ms = 50, jitter_ms = 30 }
         assert_eq!(line, 1);
         let (_, msg) = err("");
         assert!(msg.contains("drone"));
+        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[control]\nrate = 3\n");
+        assert_eq!(line, 5);
+        assert!(msg.contains("rate"), "{msg}");
     }
 }

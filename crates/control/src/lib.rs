@@ -19,7 +19,7 @@ pub mod trajectory;
 
 pub use pd::{ControllerConfig, Gains, PdController, Target, VelocityCommand};
 
-use geometry::Pose;
+pub use geometry::{Pose, Vec3};
 use std::time::Instant;
 
 /// A pose with the time it was measured (not received): its age is what matters to control.

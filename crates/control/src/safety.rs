@@ -26,6 +26,24 @@ impl Geofence {
     }
 }
 
+/// Swarm safety settings (the config file's `[safety]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Two drones closer than this both hover.
+    pub min_separation_m: f64,
+    /// A box no drone may leave.
+    pub geofence: Option<Geofence>,
+    /// Below this battery a drone lands.
+    pub low_battery_pct: i32,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        SafetyConfig { min_separation_m: 0.4, geofence: None, low_battery_pct: 10 }
+    }
+}
+
 /// Something the swarm must react to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SafetyEvent {

@@ -14,7 +14,7 @@
 
 pub mod pose;
 
-use control::safety::{self, Geofence, SafetyEvent};
+use control::safety::{self, SafetyConfig, SafetyEvent};
 use control::trajectory::{Trajectory, Waypoint};
 use control::{ControllerConfig, PdController, PoseSource, Target};
 use driver::{Connection, Drone, DriverError};
@@ -38,19 +38,10 @@ pub enum FlightError {
 }
 
 /// Swarm-wide settings.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct FlightConfig {
     pub controller: ControllerConfig,
-    pub min_separation_m: f64,
-    pub geofence: Option<Geofence>,
-    /// Below this battery the drone lands.
-    pub low_battery_pct: i32,
-}
-
-impl Default for FlightConfig {
-    fn default() -> Self {
-        FlightConfig { controller: ControllerConfig::default(), min_separation_m: 0.4, geofence: None, low_battery_pct: 10 }
-    }
+    pub safety: SafetyConfig,
 }
 
 /// What a drone is asked to do.
@@ -384,7 +375,7 @@ async fn safety_loop(inner: Arc<Inner>) {
             .map(|(p, a)| if *a { p.source.latest().map(|s| s.pose.position_m) } else { None })
             .collect();
         let mut now_violating = Vec::new();
-        for ev in safety::check(&positions, cfg.min_separation_m, cfg.geofence.as_ref()) {
+        for ev in safety::check(&positions, cfg.safety.min_separation_m, cfg.safety.geofence.as_ref()) {
             match ev {
                 SafetyEvent::TooClose { a, b, distance_m } => {
                     now_violating.push((a, b));
@@ -393,12 +384,12 @@ async fn safety_loop(inner: Arc<Inner>) {
                             let _ = hold_here(&inner.pilots[i]);
                         }
                         let ids = vec![inner.pilots[a].drone.id().to_string(), inner.pilots[b].drone.id().to_string()];
-                        inner.event(ids, format!("separation {distance_m:.2} m < {:.2} m: both hover", cfg.min_separation_m));
+                        inner.event(ids, format!("separation {distance_m:.2} m < {:.2} m: both hover", cfg.safety.min_separation_m));
                     }
                 }
                 SafetyEvent::OutsideFence { drone, position_m } => {
                     let p = &inner.pilots[drone];
-                    let inside = cfg.geofence.map_or(position_m, |f| f.clamp(position_m));
+                    let inside = cfg.safety.geofence.map_or(position_m, |f| f.clamp(position_m));
                     let mut s = lock(&p.state);
                     let already = matches!(&s.reference, Reference::Hold(t) if (t.position_m - inside).norm() < 1e-6);
                     if !already {
@@ -417,11 +408,11 @@ async fn safety_loop(inner: Arc<Inner>) {
             }
             let battery = p.drone.state().map(|s| s.state.battery_pct);
             let mut s = lock(&p.state);
-            if battery.is_some_and(|b| b < cfg.low_battery_pct) && !s.landing_for_battery {
+            if battery.is_some_and(|b| b < cfg.safety.low_battery_pct) && !s.landing_for_battery {
                 s.landing_for_battery = true;
                 s.reference = Reference::Off;
                 drop(s);
-                inner.event(vec![p.drone.id().to_string()], format!("battery {}% < {}%: landing", battery.unwrap_or(0), cfg.low_battery_pct));
+                inner.event(vec![p.drone.id().to_string()], format!("battery {}% < {}%: landing", battery.unwrap_or(0), cfg.safety.low_battery_pct));
                 let d = p.drone.clone();
                 tokio::spawn(async move {
                     let _ = d.land().await;

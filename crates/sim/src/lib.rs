@@ -169,6 +169,7 @@ impl Fleet {
         let socket = UdpSocket::bind(addr).await.map_err(|source| SimError::Truth { addr, source })?;
         let local = socket.local_addr().unwrap_or(addr);
         let truths = Arc::new(self.truths.clone());
+        let addresses = self.addresses.clone();
         let mut stop = self.shutdown.subscribe();
         self.tasks.push(tokio::spawn(async move {
             let mut buf = [0u8; 512];
@@ -177,7 +178,11 @@ impl Fleet {
                     _ = stop.changed() => break,
                     r = socket.recv_from(&mut buf) => {
                         let Ok((_, from)) = r else { continue };
-                        let all: Vec<Truth> = truths.iter().map(|t| t.borrow().clone()).collect();
+                        let all: Vec<AddressedTruth> = truths
+                            .iter()
+                            .zip(&addresses)
+                            .map(|(t, a)| AddressedTruth { address: a.to_string(), truth: t.borrow().clone() })
+                            .collect();
                         let json = serde_json::to_vec(&all).unwrap_or_default();
                         let _ = socket.send_to(&json, from).await;
                     }
@@ -194,6 +199,14 @@ impl Fleet {
             let _ = t.await;
         }
     }
+}
+
+/// One drone's truth as served over UDP: its command address beside its pose and condition.
+#[derive(serde::Serialize)]
+struct AddressedTruth {
+    address: String,
+    #[serde(flatten)]
+    truth: Truth,
 }
 
 impl Drop for Fleet {

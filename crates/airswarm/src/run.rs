@@ -1,0 +1,297 @@
+//! `airswarm run --config swarm.toml`: drivers, pose sources and controllers for the configured
+//! drones (real or simulated), driven by swarm commands from a mission file or standard input.
+//!
+//! Commands, one per line (`#` starts a comment; `SEL` is `all` or ids joined by commas):
+//! ```text
+//! takeoff SEL | land SEL | emergency SEL | stop SEL
+//! goto ID X Y Z [YAW_DEG]          fly there (world frame, metres) and hold
+//! letter SEL LETTERS [W H]         upload one letter per drone, in front of where it is
+//! traj ID FILE.csv                 upload a trajectory (x_m,y_m,z_m rows)
+//! start SEL                        start uploaded trajectories together; wait for the end
+//! wait SECONDS
+//! gains KEY=VALUE...               kp_x kp_y kp_z kp_yaw kd_* alpha beta max_speed rate
+//! status
+//! ```
+//! Pose sources: `--truth ADDR` polls a simulator's truth endpoint (`airswarm sim --truth`);
+//! `--pose-listen ADDR` takes poses from any tracker as JSON datagrams
+//! `{"id":"d1","x_m":0,"y_m":0,"z_m":1,"yaw_deg":0}`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::Args;
+use control::trajectory::{letter, place_letter, Trajectory};
+use control::{PoseSample, PoseSource, Target, Vec3};
+use flight::pose::SharedPose;
+use flight::{Flight, FlightConfig};
+use geometry::Pose;
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::io::AsyncBufReadExt;
+use tokio::net::UdpSocket;
+use tokio::sync::watch;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[arg(long)]
+    pub config: PathBuf,
+    /// A file of commands; without it, commands are read from standard input.
+    #[arg(long)]
+    pub mission: Option<PathBuf>,
+    /// Poll a simulator's truth endpoint for poses.
+    #[arg(long)]
+    pub truth: Option<SocketAddr>,
+    /// Receive poses as JSON datagrams on this address.
+    #[arg(long)]
+    pub pose_listen: Option<SocketAddr>,
+    /// Peak speed of letters and trajectories.
+    #[arg(long, default_value_t = 0.3)]
+    pub speed_m_s: f64,
+}
+
+type Senders = HashMap<String, watch::Sender<Option<PoseSample>>>;
+
+pub async fn run(args: RunArgs) -> Result<()> {
+    let cfg = config::SwarmConfig::load(&args.config)?;
+    if args.truth.is_none() && args.pose_listen.is_none() {
+        eprintln!("note: no pose source (--truth or --pose-listen): take-off and land work, position control does not");
+    }
+    let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
+    let mut senders: Senders = HashMap::new();
+    let mut pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> = Vec::new();
+    for d in swarm.drones() {
+        let (tx, source) = SharedPose::channel();
+        senders.insert(d.id().to_string(), tx);
+        pilots.push((d.clone(), Arc::new(source)));
+    }
+    let by_address: HashMap<String, String> = cfg.drones.iter().map(|d| (d.address.to_string(), d.id.clone())).collect();
+    let senders = Arc::new(senders);
+    if let Some(addr) = args.truth {
+        tokio::spawn(poll_truth(addr, by_address, senders.clone(), cfg.control.rate_hz));
+    }
+    if let Some(addr) = args.pose_listen {
+        let sock = UdpSocket::bind(addr).await.with_context(|| format!("binding the pose listener on {addr}"))?;
+        tokio::spawn(listen_poses(sock, senders.clone()));
+    }
+    let flight = Flight::new(pilots, FlightConfig { controller: cfg.control.clone(), safety: cfg.safety.clone() });
+    let connected = flight.connect(&flight.ids()).await;
+    report(&connected);
+    let mut runner = Runner { flight, speed_m_s: args.speed_m_s, airborne: Vec::new() };
+    let result = match &args.mission {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let mut r = Ok(());
+            for (n, line) in text.lines().enumerate() {
+                if let Err(e) = runner.line(line).await {
+                    r = Err(e.context(format!("{}:{}: {}", path.display(), n + 1, line.trim())));
+                    break;
+                }
+            }
+            r
+        }
+        None => {
+            let mut lines = tokio::io::BufReader::new(tokio::io::stdin()).lines();
+            eprintln!("airswarm run: type commands (takeoff all, goto d1 0.5 0 1, letter all NTU, start all, land all, status)");
+            while let Some(line) = lines.next_line().await? {
+                if line.trim() == "quit" {
+                    break;
+                }
+                if let Err(e) = runner.line(&line).await {
+                    eprintln!("error: {e:#}");
+                }
+            }
+            Ok(())
+        }
+    };
+    // Never leave drones hovering when the commands run out or one fails.
+    if !runner.airborne.is_empty() {
+        let ids = runner.airborne.clone();
+        eprintln!("landing {}", ids.join(", "));
+        report(&runner.flight.land(&ids).await);
+    }
+    for e in runner.flight.events() {
+        println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
+    }
+    result
+}
+
+fn report(results: &[(String, Result<(), flight::FlightError>)]) {
+    for (id, r) in results {
+        match r {
+            Ok(()) => println!("{id}: ok"),
+            Err(e) => println!("{id}: FAILED: {e}"),
+        }
+    }
+}
+
+struct Runner {
+    flight: Flight,
+    speed_m_s: f64,
+    airborne: Vec<String>,
+}
+
+impl Runner {
+    fn select(&self, sel: Option<&str>) -> Result<Vec<String>> {
+        let ids = self.flight.ids();
+        match sel {
+            None => bail!("which drones? `all` or ids separated by commas"),
+            Some("all") => Ok(ids),
+            Some(list) => list
+                .split(',')
+                .map(|id| if ids.iter().any(|i| i == id) { Ok(id.to_string()) } else { Err(anyhow!("no drone {id:?}")) })
+                .collect(),
+        }
+    }
+
+    async fn line(&mut self, line: &str) -> Result<()> {
+        let line = line.split('#').next().unwrap_or("").trim();
+        let w: Vec<&str> = line.split_whitespace().collect();
+        let Some(&verb) = w.first() else { return Ok(()) };
+        let num = |i: usize| -> Result<f64> {
+            w.get(i).ok_or_else(|| anyhow!("{verb}: missing argument {i}"))?.parse::<f64>().map_err(|e| anyhow!("{verb}: argument {i}: {e}"))
+        };
+        let failed = |results: &[(String, Result<(), flight::FlightError>)]| results.iter().any(|(_, r)| r.is_err());
+        match verb {
+            "takeoff" => {
+                let ids = self.select(w.get(1).copied())?;
+                let r = self.flight.takeoff(&ids).await;
+                report(&r);
+                self.airborne.extend(r.iter().filter(|(_, r)| r.is_ok()).map(|(id, _)| id.clone()));
+                self.airborne.dedup();
+                if failed(&r) {
+                    bail!("take-off failed on some drones");
+                }
+            }
+            "land" | "emergency" => {
+                let ids = self.select(w.get(1).copied())?;
+                let r = if verb == "land" { self.flight.land(&ids).await } else { self.flight.emergency(&ids).await };
+                report(&r);
+                self.airborne.retain(|a| !ids.contains(a));
+            }
+            "stop" => report(&self.flight.stop(&self.select(w.get(1).copied())?)),
+            "goto" => {
+                let id = w.get(1).ok_or_else(|| anyhow!("goto ID X Y Z [YAW]"))?;
+                let target = Target { position_m: Vec3::new(num(2)?, num(3)?, num(4)?), yaw_deg: if w.len() > 5 { num(5)? } else { 0.0 } };
+                self.flight.go_to(id, target, 0.05, Duration::from_secs(30)).await?;
+                println!("{id}: at {:?}", target.position_m);
+            }
+            "letter" => {
+                let ids = self.select(w.get(1).copied())?;
+                let letters: Vec<char> = w.get(2).ok_or_else(|| anyhow!("letter SEL LETTERS [W H]"))?.chars().collect();
+                let (width, height) = if w.len() > 4 { (num(3)?, num(4)?) } else { (0.6, 0.7) };
+                for (k, id) in ids.iter().enumerate() {
+                    let ch = letters[k % letters.len()];
+                    let stroke = letter(ch).ok_or_else(|| anyhow!("no built-in letter {ch:?}"))?;
+                    let here = self.flight.drone(id).and_then(|_| self.flight.reference(id)).map(|r| r.target.position_m);
+                    let origin = here.ok_or_else(|| anyhow!("{id}: not flying, or no pose"))? + Vec3::new(0.3, 0.0, 0.0);
+                    let t = Trajectory::through(&place_letter(&stroke, origin, width, height), self.speed_m_s, 0.0)?;
+                    let start = t.start();
+                    self.flight.upload_trajectory(id, t)?;
+                    self.flight.go_to(id, Target { position_m: start, yaw_deg: 0.0 }, 0.05, Duration::from_secs(30)).await?;
+                    println!("{id}: letter {ch} uploaded, waiting at its start");
+                }
+            }
+            "traj" => {
+                let id = w.get(1).ok_or_else(|| anyhow!("traj ID FILE.csv"))?;
+                let path = PathBuf::from(w.get(2).ok_or_else(|| anyhow!("traj ID FILE.csv"))?);
+                let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
+                println!("{id}: {} points, {:.1} s", t.knots().len(), t.duration_s());
+                self.flight.upload_trajectory(id, t)?;
+            }
+            "start" => {
+                let ids = self.select(w.get(1).copied())?;
+                let t = Instant::now();
+                let r = self.flight.run_trajectories(&ids, Duration::from_millis(500)).await;
+                report(&r);
+                println!("trajectories ended after {:.1} s", t.elapsed().as_secs_f64());
+            }
+            "wait" => tokio::time::sleep(Duration::from_secs_f64(num(1)?.max(0.0))).await,
+            "gains" => {
+                let mut c = self.flight.config().controller;
+                for kv in &w[1..] {
+                    let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("gains: {kv:?} is not KEY=VALUE"))?;
+                    let v: f64 = v.parse().map_err(|e| anyhow!("gains {k}: {e}"))?;
+                    let axis = |name: &str| ["x", "y", "z", "yaw"].iter().position(|a| *a == name);
+                    match k {
+                        "alpha" => c.alpha = v,
+                        "beta" => c.beta = v,
+                        "max_speed" => c.max_speed_m_s = v,
+                        "rate" => c.rate_hz = v,
+                        _ => match (k.split_once('_'), k) {
+                            (Some(("kp", a)), _) if axis(a).is_some() => c.gains.kp[axis(a).unwrap_or(0)] = v,
+                            (Some(("kd", a)), _) if axis(a).is_some() => c.gains.kd[axis(a).unwrap_or(0)] = v,
+                            _ => bail!("gains: unknown key {k:?}"),
+                        },
+                    }
+                }
+                self.flight.set_controller(c);
+                println!("gains set");
+            }
+            "status" => {
+                for id in self.flight.ids() {
+                    let d = self.flight.drone(&id).context("drone")?;
+                    let st = d.stats();
+                    let bat = d.state().map_or("-".into(), |s| s.state.battery_pct.to_string());
+                    let r = self.flight.reference(&id).map_or("off".into(), |r| format!("{:.2?}", r.target.position_m));
+                    println!(
+                        "{id}: {:?} battery {bat}% state {:.1} Hz rtt {} ms reference {r}",
+                        st.connection,
+                        st.state_rate_hz,
+                        st.rtt_p50_ms.map_or("-".into(), |v| format!("{v:.1}"))
+                    );
+                }
+            }
+            other => bail!("unknown command {other:?}"),
+        }
+        Ok(())
+    }
+}
+
+/// Polls `airswarm sim --truth` and publishes each drone's pose by its command address.
+async fn poll_truth(addr: SocketAddr, by_address: HashMap<String, String>, senders: Arc<Senders>, rate_hz: f64) {
+    let Ok(sock) = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await else { return };
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(1.0)));
+    let mut buf = vec![0u8; 65536];
+    loop {
+        tick.tick().await;
+        let asked = Instant::now();
+        if sock.send_to(b"truth?", addr).await.is_err() {
+            continue;
+        }
+        let Ok(Ok((n, _))) = tokio::time::timeout(Duration::from_millis(200), sock.recv_from(&mut buf)).await else { continue };
+        let Ok(serde_json::Value::Array(all)) = serde_json::from_slice::<serde_json::Value>(&buf[..n]) else { continue };
+        for t in all {
+            let Some(id) = t["address"].as_str().and_then(|a| by_address.get(a)) else { continue };
+            let (Some(x), Some(y), Some(z), Some(yaw)) = (t["x_m"].as_f64(), t["y_m"].as_f64(), t["z_m"].as_f64(), t["yaw_rad"].as_f64()) else { continue };
+            if let Some(tx) = senders.get(id) {
+                let _ = tx.send(Some(PoseSample { pose: Pose::new(x, y, z, yaw), measured: asked }));
+            }
+        }
+    }
+}
+
+/// Poses from any tracker: `{"id":"d1","x_m":..,"y_m":..,"z_m":..,"yaw_deg":..}` per datagram
+/// (or an array of them). Malformed datagrams are dropped.
+async fn listen_poses(sock: UdpSocket, senders: Arc<Senders>) {
+    let mut buf = vec![0u8; 65536];
+    loop {
+        let Ok((n, _)) = sock.recv_from(&mut buf).await else { continue };
+        let now = Instant::now();
+        let Ok(v) = serde_json::from_slice::<serde_json::Value>(&buf[..n]) else { continue };
+        let items = match v {
+            serde_json::Value::Array(a) => a,
+            one => vec![one],
+        };
+        for p in items {
+            let (Some(id), Some(x), Some(y), Some(z), Some(yaw)) =
+                (p["id"].as_str(), p["x_m"].as_f64(), p["y_m"].as_f64(), p["z_m"].as_f64(), p["yaw_deg"].as_f64())
+            else {
+                continue;
+            };
+            if let Some(tx) = senders.get(id) {
+                let _ = tx.send(Some(PoseSample { pose: Pose::new(x, y, z, yaw.to_radians()), measured: now }));
+            }
+        }
+    }
+}

@@ -1,0 +1,162 @@
+//! Closed-loop flight in the simulator: the PD controller on the driver's `rc`, over real UDP.
+
+use control::{PoseSource, Target, Vec3};
+use driver::{LinkOptions, Swarm};
+use flight::pose::{degraded, SharedPose, StreamOptions};
+use flight::{Flight, FlightConfig, FlightError};
+use sim::{Fleet, FleetOptions};
+use std::net::{IpAddr, Ipv4Addr};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+struct Rig {
+    fleet: Fleet,
+    flight: Arc<Flight>,
+    _swarm: Swarm,
+}
+
+/// `n` simulated drones flown by a Flight that reads each true pose with 1 cm noise at 30 Hz.
+async fn rig(base: &str, station: &str, n: usize) -> Rig {
+    let base: Ipv4Addr = base.parse().unwrap();
+    let fleet = Fleet::start(FleetOptions { drones: n, bind: IpAddr::V4(base), seed: 3, ..Default::default() }).await.unwrap();
+    let mut cfg = config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
+    cfg.station.command_port = 0;
+    let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
+    let pilots = swarm
+        .drones()
+        .iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let truth = fleet.watch_truth(k).unwrap();
+            let (src, _task) = degraded(move || Some(truth.borrow().pose()), StreamOptions { seed: k as u64, ..Default::default() });
+            (d.clone(), Arc::new(src) as Arc<dyn PoseSource>)
+        })
+        .collect();
+    let flight = Arc::new(Flight::new(pilots, FlightConfig::default()));
+    let ids = flight.ids();
+    for (_, r) in flight.connect(&ids).await {
+        r.unwrap();
+    }
+    for (_, r) in flight.takeoff(&ids).await {
+        r.unwrap();
+    }
+    Rig { fleet, flight, _swarm: swarm }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn go_to_arrives_within_tolerance_and_holds() {
+    let r = rig("127.0.30.1", "127.0.31.1", 1).await;
+    let target = Target { position_m: Vec3::new(0.8, 0.4, 1.3), yaw_deg: 45.0 };
+    r.flight.go_to("d1", target, 0.05, Duration::from_secs(20)).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let t = r.fleet.truth(0).unwrap();
+    let err = (t.pose().position_m - target.position_m).norm();
+    assert!(err < 0.05, "holding {err:.3} m from the target");
+    assert!((t.yaw_rad.to_degrees() - 45.0).abs() < 3.0, "yaw {}", t.yaw_rad.to_degrees());
+    // Across +/-180 degrees the short way round.
+    let back = Target { position_m: target.position_m, yaw_deg: -170.0 };
+    r.flight.go_to("d1", back, 0.05, Duration::from_secs(20)).await.unwrap();
+    for (_, res) in r.flight.land(&r.flight.ids()).await {
+        res.unwrap();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn drones_that_come_too_close_both_hover() {
+    let r = rig("127.0.30.11", "127.0.31.2", 2).await;
+    // d1 is sent straight at d2 (spawned 1 m away along y).
+    let d2 = r.fleet.truth(1).unwrap().pose().position_m;
+    let watcher = {
+        let fleet_truths: Vec<_> = (0..2).map(|k| r.fleet.watch_truth(k).unwrap()).collect();
+        tokio::spawn(async move {
+            let mut min = f64::MAX;
+            let end = Instant::now() + Duration::from_secs(6);
+            while Instant::now() < end {
+                let a = fleet_truths[0].borrow().pose().position_m;
+                let b = fleet_truths[1].borrow().pose().position_m;
+                min = min.min((a - b).norm());
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+            min
+        })
+    };
+    let res = r.flight.go_to("d1", Target { position_m: d2, yaw_deg: 0.0 }, 0.05, Duration::from_secs(6)).await;
+    assert!(matches!(res, Err(FlightError::NotReached { .. })), "{res:?}");
+    let min = watcher.await.unwrap();
+    let events = r.flight.events();
+    assert!(events.iter().any(|e| e.drones == ["d1", "d2"] && e.what.contains("separation")), "{events:?}");
+    // The failsafe fires at 0.4 m; braking from up to 0.6 m/s eats into that, but they never meet.
+    assert!(min > 0.2, "closest approach {min:.2} m");
+    for k in 0..2 {
+        let v = r.fleet.truth(k).unwrap().velocity_m_s;
+        assert!(v.iter().map(|c| c * c).sum::<f64>().sqrt() < 0.05, "drone {k} hovers: {v:?}");
+    }
+    r.flight.land(&r.flight.ids()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_pose_that_goes_stale_means_hover() {
+    let base: Ipv4Addr = "127.0.30.21".parse().unwrap();
+    let fleet = Fleet::start(FleetOptions { drones: 1, bind: IpAddr::V4(base), seed: 4, ..Default::default() }).await.unwrap();
+    let mut cfg = config::SwarmConfig::for_simulator(1, base, "127.0.31.3".parse().unwrap(), tello::Sdk::V2_0);
+    cfg.station.command_port = 0;
+    let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
+    // A pose source we can silence.
+    let (tx, src) = SharedPose::channel();
+    let truth = fleet.watch_truth(0).unwrap();
+    let feeding = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let feeder = {
+        let feeding = feeding.clone();
+        tokio::spawn(async move {
+            loop {
+                if feeding.load(std::sync::atomic::Ordering::Relaxed) {
+                    let _ = tx.send(Some(control::PoseSample { pose: truth.borrow().pose(), measured: Instant::now() }));
+                }
+                tokio::time::sleep(Duration::from_millis(33)).await;
+            }
+        })
+    };
+    let flight = Flight::new(vec![(swarm.drones()[0].clone(), Arc::new(src) as Arc<dyn PoseSource>)], FlightConfig::default());
+    flight.connect(&flight.ids()).await[0].1.as_ref().unwrap();
+    flight.takeoff(&flight.ids()).await[0].1.as_ref().unwrap();
+    let far = Target { position_m: Vec3::new(3.0, 0.0, 0.8), yaw_deg: 0.0 };
+    let go = flight.go_to("d1", far, 0.05, Duration::from_millis(800));
+    assert!(go.await.is_err());
+    feeding.store(false, std::sync::atomic::Ordering::Relaxed);
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let t = fleet.truth(0).unwrap();
+    let speed = t.velocity_m_s.iter().map(|c| c * c).sum::<f64>().sqrt();
+    assert!(speed < 0.02, "no pose for 3 s: hovering, not flying on ({speed} m/s)");
+    assert!(t.x_m < 1.5, "it stopped short of the target: x = {}", t.x_m);
+    feeder.abort();
+}
+
+#[test]
+fn the_demo_flies_its_letters_within_5_cm() {
+    let dir = std::env::temp_dir().join(format!("airswarm-demo-{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
+        .args(["demo", "--headless", "--bind", "127.0.32.1", "--station", "127.0.32.100", "--report"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let drones = summary["drones"].as_array().unwrap();
+    let letters: Vec<&str> = drones.iter().map(|d| d["letter"].as_str().unwrap()).collect();
+    assert_eq!(letters, ["N", "T", "U"]);
+    for d in drones {
+        assert_eq!(d["completed"], true, "{d}");
+        let rms = d["rms_error_m"].as_f64().unwrap();
+        assert!(rms <= 0.05, "{}: rms {rms}", d["id"]);
+        assert!(d["max_error_m"].as_f64().unwrap() < 0.15);
+        assert!(d["samples"].as_u64().unwrap() > 100);
+    }
+    assert!(summary["wall_s"].as_f64().unwrap() < 120.0);
+    for f in ["paths.csv", "top_view.svg", "view_3d.svg"] {
+        let text = std::fs::read_to_string(dir.join(f)).unwrap();
+        assert!(text.len() > 1000, "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("paths.csv")).unwrap();
+    assert!(csv.starts_with("t_s,id,letter,on_trajectory,ref_x_m"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
