@@ -165,6 +165,8 @@ async fn sdk3_port_moves_the_state_stream() {
             camera: None,
         }],
         sim: Default::default(),
+        control: Default::default(),
+        safety: Default::default(),
     };
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
     let d = swarm.drone("tt").unwrap();
