@@ -45,6 +45,9 @@ pub struct DemoArgs {
     pub pose_dropout: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Reference-velocity feedforward gain (0: the paper's PD controller exactly).
+    #[arg(long, default_value_t = 0.0)]
+    pub feedforward: f64,
     /// First drone's address; drone k is this + k - 1.
     #[arg(long, default_value = "127.0.1.1")]
     pub bind: Ipv4Addr,
@@ -76,6 +79,7 @@ struct Summary {
     pose_latency_ms: f64,
     pose_dropout: f64,
     control_rate_hz: f64,
+    velocity_feedforward: f64,
     wall_s: f64,
     events: Vec<String>,
 }
@@ -125,7 +129,9 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         streams.push(task);
         pilots.push((d.clone(), Arc::new(source)));
     }
-    let flight = Arc::new(Flight::new(pilots, FlightConfig::default()));
+    let mut flight_cfg = FlightConfig::default();
+    flight_cfg.controller.velocity_feedforward = args.feedforward;
+    let flight = Arc::new(Flight::new(pilots, flight_cfg));
     let ids = flight.ids();
     let mut failure: Vec<Option<String>> = vec![None; ids.len()];
     let note = |failure: &mut Vec<Option<String>>, results: Vec<(String, Result<(), flight::FlightError>)>, step: &str| {
@@ -241,6 +247,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         pose_latency_ms: args.pose_latency_ms,
         pose_dropout: args.pose_dropout,
         control_rate_hz: flight.config().controller.rate_hz,
+        velocity_feedforward: args.feedforward,
         wall_s: wall.elapsed().as_secs_f64(),
         events,
     };

@@ -40,6 +40,9 @@ pub struct ControllerConfig {
     pub rc_full_speed_m_s: f64,
     pub rc_full_vertical_m_s: f64,
     pub rc_full_yaw_deg_s: f64,
+    /// Gain on the reference velocity added to the world-frame command before rotation. 0 is
+    /// the paper's controller exactly; 1 removes the lag of a pure PD behind a moving reference.
+    pub velocity_feedforward: f64,
 }
 
 impl Default for ControllerConfig {
@@ -56,6 +59,7 @@ impl Default for ControllerConfig {
             rc_full_speed_m_s: 1.0,
             rc_full_vertical_m_s: 0.8,
             rc_full_yaw_deg_s: 100.0,
+            velocity_feedforward: 0.0,
         }
     }
 }
@@ -117,6 +121,13 @@ impl PdController {
     /// One control step at time `t_s` with the drone's pose (`position_m`, `yaw_deg`) and its age.
     /// `None`, or a pose older than the timeout: hover.
     pub fn update(&mut self, t_s: f64, pose: Option<(Vec3, f64, f64)>, target: &Target) -> VelocityCommand {
+        self.update_moving(t_s, pose, target, Vec3::ZERO)
+    }
+
+    /// As [`PdController::update`], for a reference moving at `reference_velocity_m_s` (world
+    /// frame), used only through `velocity_feedforward`.
+    pub fn update_moving(&mut self, t_s: f64, pose: Option<(Vec3, f64, f64)>, target: &Target, reference_velocity_m_s: Vec3) -> VelocityCommand {
+        let ff = reference_velocity_m_s * self.config.velocity_feedforward;
         let Some((position_m, yaw_deg, age_s)) = pose else {
             self.reset();
             return VelocityCommand::HOVER;
@@ -136,16 +147,19 @@ impl PdController {
                     self.de_f[i] = c.alpha * self.de_f[i] + c.beta * diff / dt;
                 }
             }
-            Some((t0, _)) if t_s <= t0 => return self.command(&e, yaw_deg),
+            Some((t0, _)) if t_s <= t0 => return self.command(&e, yaw_deg, ff),
             _ => self.de_f = [0.0; 4],
         }
         self.last = Some((t_s, e));
-        self.command(&e, yaw_deg)
+        self.command(&e, yaw_deg, ff)
     }
 
-    fn command(&self, e: &[f64; 4], yaw_deg: f64) -> VelocityCommand {
+    fn command(&self, e: &[f64; 4], yaw_deg: f64, ff: Vec3) -> VelocityCommand {
         let c = &self.config;
-        let u: Vec<f64> = (0..4).map(|i| c.gains.kp[i] * e[i] + c.gains.kd[i] * self.de_f[i]).collect();
+        let mut u: Vec<f64> = (0..4).map(|i| c.gains.kp[i] * e[i] + c.gains.kd[i] * self.de_f[i]).collect();
+        u[0] += ff.x;
+        u[1] += ff.y;
+        u[2] += ff.z;
         let body = world_to_body_xy(u[0], u[1], yaw_deg.to_radians());
         let horizontal = (body.0 * body.0 + body.1 * body.1).sqrt();
         let k = if horizontal > c.max_speed_m_s { c.max_speed_m_s / horizontal } else { 1.0 };
@@ -226,6 +240,17 @@ mod tests {
         assert!(close(u.body_m_s.x, 0.0) && close(u.body_m_s.y, -1.0));
         let rc = u.to_rc(&ControllerConfig::default());
         assert_eq!(rc, [100, 0, 0, 0]);
+    }
+
+    #[test]
+    fn feedforward_is_off_by_default_and_adds_the_reference_velocity() {
+        let target = Target { position_m: Vec3::ZERO, yaw_deg: 0.0 };
+        let mut c = PdController::new(ControllerConfig::default());
+        let u = c.update_moving(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &target, Vec3::new(0.3, 0.0, 0.0));
+        assert_eq!(u, VelocityCommand::HOVER, "the paper's controller ignores the reference velocity");
+        let mut c = PdController::new(ControllerConfig { velocity_feedforward: 1.0, ..Default::default() });
+        let u = c.update_moving(0.0, Some((Vec3::ZERO, 90.0, 0.0)), &target, Vec3::new(0.3, 0.0, 0.0));
+        assert!(close(u.body_m_s.y, -0.3) && close(u.body_m_s.x, 0.0), "{u:?}");
     }
 
     #[test]

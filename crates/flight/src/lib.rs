@@ -336,16 +336,16 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
             let mut s = lock(&pilot.state);
             let target = match &s.reference {
                 Reference::Off => None,
-                Reference::Hold(t) => Some(*t),
-                Reference::Waypoint(w) => Some(w.target),
+                Reference::Hold(t) => Some((*t, Vec3::ZERO)),
+                Reference::Waypoint(w) => Some((w.target, Vec3::ZERO)),
                 Reference::Trajectory { trajectory, start } => {
                     let t = Instant::now().checked_duration_since(*start).map_or(0.0, |d| d.as_secs_f64());
-                    Some(trajectory.sample(t).0)
+                    Some(trajectory.sample(t))
                 }
             };
-            target.map(|target| {
+            target.map(|(target, velocity)| {
                 let t_s = inner.epoch.elapsed().as_secs_f64();
-                let cmd = s.controller.update(t_s, pose, &target);
+                let cmd = s.controller.update_moving(t_s, pose, &target, velocity);
                 cmd.to_rc(&s.controller.config)
             })
         };
