@@ -6,7 +6,9 @@
 //! takeoff SEL | land SEL | emergency SEL | stop SEL
 //! goto ID X Y Z [YAW_DEG]          fly there (world frame, metres) and hold
 //! letter SEL LETTERS [W H]         upload one letter per drone, in front of where it is
-//! traj ID FILE.csv                 upload a trajectory (x_m,y_m,z_m rows)
+//! traj SEL FILE.csv [DX DY DZ]     upload a trajectory (x_m,y_m,z_m rows); the k-th drone of
+//!                                  SEL gets it shifted by k * (DX, DY, DZ): a formation
+//! waypoints ID FILE.csv [TOL_M]    fly the file's points one after another (default 5 cm)
 //! start SEL                        start uploaded trajectories together; wait for the end
 //! wait SECONDS
 //! gains KEY=VALUE...               kp_x kp_y kp_z kp_yaw kd_* alpha beta max_speed rate
@@ -18,7 +20,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use control::trajectory::{letter, place_letter, Trajectory};
+use control::trajectory::{letter, place_letter, Trajectory, Waypoint};
 use control::{PoseSample, PoseSource, Target, Vec3};
 use flight::pose::SharedPose;
 use flight::{Flight, FlightConfig};
@@ -193,11 +195,28 @@ impl Runner {
                 }
             }
             "traj" => {
-                let id = w.get(1).ok_or_else(|| anyhow!("traj ID FILE.csv"))?;
-                let path = PathBuf::from(w.get(2).ok_or_else(|| anyhow!("traj ID FILE.csv"))?);
+                let ids = self.select(w.get(1).copied())?;
+                let path = PathBuf::from(w.get(2).ok_or_else(|| anyhow!("traj SEL FILE.csv [DX DY DZ]"))?);
                 let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
-                println!("{id}: {} points, {:.1} s", t.knots().len(), t.duration_s());
-                self.flight.upload_trajectory(id, t)?;
+                let step = if w.len() > 5 { Vec3::new(num(3)?, num(4)?, num(5)?) } else { Vec3::ZERO };
+                for (k, id) in ids.iter().enumerate() {
+                    let mine = t.shifted(step * k as f64);
+                    println!("{id}: {} points from {:.2?}, {:.1} s", mine.knots().len(), mine.start(), mine.duration_s());
+                    self.flight.upload_trajectory(id, mine)?;
+                }
+            }
+            "waypoints" => {
+                let id = w.get(1).ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?;
+                let path = PathBuf::from(w.get(2).ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?);
+                let tolerance_m = if w.len() > 3 { num(3)? } else { 0.05 };
+                let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
+                let list: Vec<Waypoint> = t
+                    .knots()
+                    .iter()
+                    .map(|k| Waypoint { target: Target { position_m: *k, yaw_deg: 0.0 }, tolerance_m, tolerance_deg: 5.0 })
+                    .collect();
+                self.flight.follow(id, &list, Duration::from_secs(30)).await?;
+                println!("{id}: {} waypoints reached", list.len());
             }
             "start" => {
                 let ids = self.select(w.get(1).copied())?;

@@ -17,8 +17,14 @@ struct Rig {
 
 /// `n` simulated drones flown by a Flight that reads each true pose with 1 cm noise at 30 Hz.
 async fn rig(base: &str, station: &str, n: usize) -> Rig {
+    rig_with(base, station, n, |_| {}, FlightConfig::default()).await
+}
+
+async fn rig_with(base: &str, station: &str, n: usize, tweak: impl FnOnce(&mut FleetOptions), fc: FlightConfig) -> Rig {
     let base: Ipv4Addr = base.parse().unwrap();
-    let fleet = Fleet::start(FleetOptions { drones: n, bind: IpAddr::V4(base), seed: 3, ..Default::default() }).await.unwrap();
+    let mut o = FleetOptions { drones: n, bind: IpAddr::V4(base), seed: 3, ..Default::default() };
+    tweak(&mut o);
+    let fleet = Fleet::start(o).await.unwrap();
     let mut cfg = config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
     cfg.station.command_port = 0;
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
@@ -32,7 +38,7 @@ async fn rig(base: &str, station: &str, n: usize) -> Rig {
             (d.clone(), Arc::new(src) as Arc<dyn PoseSource>)
         })
         .collect();
-    let flight = Arc::new(Flight::new(pilots, FlightConfig::default()));
+    let flight = Arc::new(Flight::new(pilots, fc));
     let ids = flight.ids();
     for (_, r) in flight.connect(&ids).await {
         r.unwrap();
@@ -92,6 +98,39 @@ async fn drones_that_come_too_close_both_hover() {
         assert!(v.iter().map(|c| c * c).sum::<f64>().sqrt() < 0.05, "drone {k} hovers: {v:?}");
     }
     r.flight.land(&r.flight.ids()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_waypoint_list_is_flown_in_order() {
+    let r = rig("127.0.30.31", "127.0.31.4", 1).await;
+    let pts = [Vec3::new(0.4, 0.0, 1.0), Vec3::new(0.4, 0.4, 1.0), Vec3::new(0.0, 0.4, 1.2)];
+    let list: Vec<_> = pts
+        .iter()
+        .map(|p| control::trajectory::Waypoint { target: Target { position_m: *p, yaw_deg: 0.0 }, tolerance_m: 0.05, tolerance_deg: 5.0 })
+        .collect();
+    r.flight.follow("d1", &list, Duration::from_secs(15)).await.unwrap();
+    assert!((r.fleet.truth(0).unwrap().pose().position_m - pts[2]).norm() < 0.06);
+    r.flight.land(&r.flight.ids()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn low_battery_lands_and_a_lost_link_is_reported() {
+    let mut fc = FlightConfig::default();
+    fc.safety.low_battery_pct = 12;
+    // Starts at 12.2 % and drains about 0.13 %/s with the motors on; the state string reports
+    // whole percent rounded up, so it reads 11 % about 3 s after the take-off.
+    let r = rig_with("127.0.30.41", "127.0.31.5", 2, |o| o.battery_pct = Some(12.2), fc).await;
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let events = r.flight.events();
+    assert!(events.iter().any(|e| e.what.contains("battery") && e.what.contains("landing")), "{events:?}");
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    assert_eq!(r.fleet.truth(0).unwrap().flight, sim::Flight::Landed);
+    // Now the link goes: the simulator stops answering and streaming.
+    let Rig { fleet, flight, _swarm } = r;
+    fleet.shutdown().await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let events = flight.events();
+    assert!(events.iter().any(|e| e.what.contains("link lost")), "{events:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -236,8 +236,12 @@ impl Flight {
     /// Flies to `target` and returns once within `tolerance_m` (and 5 degrees), or errs after
     /// `timeout`. The drone keeps holding the target afterwards.
     pub async fn go_to(&self, id: &str, target: Target, tolerance_m: f64, timeout: Duration) -> Result<(), FlightError> {
+        self.reach(id, Waypoint { target, tolerance_m, tolerance_deg: 5.0 }, timeout).await
+    }
+
+    async fn reach(&self, id: &str, w: Waypoint, timeout: Duration) -> Result<(), FlightError> {
+        let target = w.target;
         let p = self.inner.pilots[self.index(id)?].clone();
-        let w = Waypoint { target, tolerance_m, tolerance_deg: 5.0 };
         {
             let mut s = lock(&p.state);
             s.controller.reset();
@@ -256,6 +260,15 @@ impl Flight {
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
+    }
+
+    /// Flies a waypoint list in order, each reached within its own tolerances (how the paper flies
+    /// its letters), then holds the last one.
+    pub async fn follow(&self, id: &str, waypoints: &[Waypoint], timeout_each: Duration) -> Result<(), FlightError> {
+        for w in waypoints {
+            self.reach(id, *w, timeout_each).await?;
+        }
+        Ok(())
     }
 
     /// Stores a trajectory on a drone, to be started later (Crazyswarm2's uploadTrajectory).
@@ -403,6 +416,17 @@ async fn safety_loop(inner: Arc<Inner>) {
         }
         violating = now_violating;
         for (i, p) in inner.pilots.iter().enumerate() {
+            let lost = p.drone.connection() == Connection::Lost;
+            let newly_lost = {
+                let mut s = lock(&p.state);
+                let newly = lost && !s.link_lost_logged;
+                s.link_lost_logged = lost;
+                newly
+            };
+            if newly_lost {
+                let what = if airborne[i] { "link lost: the drone's watchdog will land it" } else { "link lost" };
+                inner.event(vec![p.drone.id().to_string()], what.into());
+            }
             if !airborne[i] {
                 continue;
             }
@@ -417,15 +441,6 @@ async fn safety_loop(inner: Arc<Inner>) {
                 tokio::spawn(async move {
                     let _ = d.land().await;
                 });
-                continue;
-            }
-            let lost = p.drone.connection() == Connection::Lost;
-            if lost && !s.link_lost_logged {
-                s.link_lost_logged = true;
-                drop(s);
-                inner.event(vec![p.drone.id().to_string()], "link lost: the drone's watchdog will land it".into());
-            } else if !lost {
-                s.link_lost_logged = false;
             }
         }
     }

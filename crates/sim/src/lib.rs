@@ -64,6 +64,8 @@ pub struct FleetOptions {
     pub dynamics: Dynamics,
     /// Metres between neighbouring drones at spawn (along world y).
     pub spacing_m: f64,
+    /// Battery at power-on for every drone (default: 85-100 %, seeded per drone).
+    pub battery_pct: Option<f64>,
 }
 
 impl Default for FleetOptions {
@@ -82,6 +84,7 @@ impl Default for FleetOptions {
             busy: BusyPolicy::default(),
             dynamics: Dynamics::default(),
             spacing_m: 1.0,
+            battery_pct: None,
         }
     }
 }
@@ -122,6 +125,9 @@ impl Fleet {
             spec.latch_first_client = opts.latch_first_client;
             spec.spawn = geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0);
             spec.watchdog_s = opts.watchdog_s;
+            if let Some(b) = opts.battery_pct {
+                spec.battery_pct = b;
+            }
             spec.busy = opts.busy;
             spec.dynamics = opts.dynamics.clone();
             let seed = spec.seed;
