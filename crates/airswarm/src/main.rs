@@ -45,6 +45,24 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// Measure parsing, driver overhead and simulator load; prints a table.
     Bench(bench::BenchArgs),
+    /// Relay one drone's UDP between its Wi-Fi and the station network (runs on the Raspberry Pi).
+    Bridge(BridgeArgs),
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = false)]
+struct BridgeArgs {
+    #[command(subcommand)]
+    action: Option<BridgeAction>,
+    /// Bridge config (TOML): drone side, station side, faults.
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum BridgeAction {
+    /// Print the equivalent iptables NAT rules instead of relaying.
+    Rules,
 }
 
 fn main() {
@@ -79,6 +97,26 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
         Cmd::Bench(args) => bench::run(args).await,
+        Cmd::Bridge(args) => {
+            let path = args.config.context("--config F is required")?;
+            let cfg = bridge::BridgeConfig::load(&path)?;
+            if let Some(BridgeAction::Rules) = args.action {
+                print!("{}", cfg.iptables_rules());
+                return Ok(());
+            }
+            let b = bridge::Bridge::start(cfg.clone()).await?;
+            println!(
+                "bridge: station {} <-> drone {}:{}; state to {}:{}, video to {}:{}; stats on {}",
+                b.station_command, cfg.drone.address, cfg.drone.command_port, cfg.station.peer, cfg.station.state_port,
+                cfg.station.peer, cfg.station.video_port, b.stats_addr
+            );
+            use std::io::Write;
+            let _ = std::io::stdout().flush();
+            tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")?;
+            let st = b.stats();
+            println!("commands {} replies {} state {} video {} forwarded", st.commands.forwarded, st.replies.forwarded, st.state.forwarded, st.video.forwarded);
+            Ok(())
+        }
     }
 }
 

@@ -26,6 +26,9 @@ pub struct FaultProfile {
     /// A repeating outage: `outage_s` of silence at the end of every `outage_every_s`.
     pub outage_every_s: Option<f64>,
     pub outage_s: f64,
+    /// Probability that a datagram is held back an extra `reorder_ms`, so later ones overtake it.
+    pub reorder: f64,
+    pub reorder_ms: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -42,12 +45,12 @@ impl FaultProfile {
 
     /// Checks that probabilities lie in 0..=1 and times are non-negative.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, p) in [("loss", self.loss), ("duplicate", self.duplicate)] {
+        for (name, p) in [("loss", self.loss), ("duplicate", self.duplicate), ("reorder", self.reorder)] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{name} = {p} must lie in 0..=1"));
             }
         }
-        for (name, t) in [("delay_ms", self.delay_ms), ("jitter_ms", self.jitter_ms), ("outage_s", self.outage_s)] {
+        for (name, t) in [("delay_ms", self.delay_ms), ("jitter_ms", self.jitter_ms), ("outage_s", self.outage_s), ("reorder_ms", self.reorder_ms)] {
             if !(t >= 0.0 && t.is_finite()) {
                 return Err(format!("{name} = {t} must be a non-negative number"));
             }
@@ -132,11 +135,13 @@ impl Impairment {
         let p = &self.profile;
         // Draw every random number for every datagram, so that one fate does not shift the next.
         let (r_loss, r_dup, r_j1, r_j2) = (self.rng.unit(), self.rng.unit(), self.rng.signed(), self.rng.signed());
+        let r_reorder = self.rng.unit();
         if p.in_outage(elapsed_s) || r_loss < p.loss {
             self.dropped += 1;
             return Fate::Drop;
         }
-        let delay = |r: f64| Duration::from_secs_f64(((p.delay_ms + r * p.jitter_ms).max(0.0)) / 1000.0);
+        let extra = if r_reorder < p.reorder { p.reorder_ms } else { 0.0 };
+        let delay = |r: f64| Duration::from_secs_f64(((p.delay_ms + r * p.jitter_ms).max(0.0) + extra) / 1000.0);
         let mut copies = vec![delay(r_j1)];
         if r_dup < p.duplicate {
             self.duplicated += 1;
@@ -211,5 +216,8 @@ mod tests {
             assert_eq!(*f, Fate::Drop, "periodic outage at t = {}", k as f64 * 0.1);
         }
         assert!(FaultProfile { loss: 1.5, ..Default::default() }.validate().is_err());
+        let mut held = Impairment::new(FaultProfile { reorder: 0.5, reorder_ms: 100.0, ..Default::default() }, 9);
+        let late = (0..1000).filter(|_| held.fate(0.0) == Fate::Deliver(vec![Duration::from_millis(100)])).count();
+        assert!((400..600).contains(&late), "{late}");
     }
 }
