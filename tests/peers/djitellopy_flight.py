@@ -4,7 +4,7 @@ Run inside a network namespace whose drones live in another namespace (DJITelloP
 0.0.0.0:8889 and 0.0.0.0:8890 itself, so it cannot share a host with the drones).
 
     python djitellopy_flight.py single DRONE_IP TRUTH_IP:PORT
-    python djitellopy_flight.py swarm  TRUTH_IP:PORT DRONE_IP...
+    python djitellopy_flight.py swarm  TRUTH_IP:PORT DRONE_IP...   (TRUTH "-": no truth checks)
 
 Prints one JSON line per check and exits non-zero on the first failure.
 """
@@ -67,6 +67,15 @@ def swarm(truth_addr, ips):
     s = TelloSwarm.fromIps(ips)
     s.connect()
     check("swarm connect", True, drones=len(ips))
+    if truth_addr == "-":
+        # The drones' true poses are out of reach (behind bridges): the caller checks them.
+        s.takeoff()
+        check("swarm takeoff", True)
+        s.move_forward(40)
+        check("swarm move_forward(40)", True)
+        s.land()
+        check("swarm land", True)
+        return
     start = truth(truth_addr)
     s.takeoff()
     now = truth(truth_addr)

@@ -1,0 +1,127 @@
+//! Test hosts in network namespaces that the test creates and removes: real interfaces, real
+//! addresses, nothing outside the namespaces. Needs root and iproute2; without them the test fails
+//! with a message, it never skips.
+
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+pub fn python() -> PathBuf {
+    let py = std::env::var_os("AIRSWARM_PEER_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
+    assert!(
+        py.exists(),
+        "{} not found: run scripts/test (it installs DJITelloPy into .venv) or set AIRSWARM_PEER_PYTHON",
+        py.display()
+    );
+    py
+}
+
+pub fn ip(args: &[&str]) {
+    let out = Command::new("ip").args(args).output().expect("iproute2's `ip` must be installed");
+    assert!(
+        out.status.success(),
+        "`ip {}` failed (network namespaces need root): {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A set of namespaces, deleted (with their veth pairs) when dropped.
+pub struct Net {
+    tag: String,
+    names: Vec<String>,
+    links: usize,
+}
+
+impl Net {
+    pub fn new(tag: &str) -> Net {
+        Net { tag: format!("{tag}{}", std::process::id() % 100_000), names: Vec::new(), links: 0 }
+    }
+
+    /// Adds a namespace with loopback up; returns its name.
+    pub fn host(&mut self, name: &str) -> String {
+        let ns = format!("as-{}-{name}", self.tag);
+        ip(&["netns", "add", &ns]);
+        self.names.push(ns.clone());
+        ip(&["-n", &ns, "link", "set", "lo", "up"]);
+        ns
+    }
+
+    /// Joins two namespaces with a veth pair, giving each end the addresses listed (CIDR).
+    pub fn link(&mut self, a: &str, a_addrs: &[&str], b: &str, b_addrs: &[&str]) {
+        self.links += 1;
+        let (va, vb) = (format!("va{}{}", self.tag, self.links), format!("vb{}{}", self.tag, self.links));
+        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
+        for (ns, dev, addrs) in [(a, &va, a_addrs), (b, &vb, b_addrs)] {
+            ip(&["link", "set", dev, "netns", ns]);
+            for addr in addrs {
+                ip(&["-n", ns, "addr", "add", addr, "dev", dev]);
+            }
+            ip(&["-n", ns, "link", "set", dev, "up"]);
+        }
+    }
+
+    pub fn exec(&self, ns: &str) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns]);
+        c
+    }
+}
+
+impl Drop for Net {
+    fn drop(&mut self) {
+        for ns in &self.names {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+/// A child process killed when dropped.
+pub struct Proc(pub Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `cmd` with piped stdout and waits for a line starting with `ready`.
+pub fn start_until(mut cmd: Command, ready: &str) -> Proc {
+    let mut child = cmd.stdout(Stdio::piped()).spawn().expect("start a test process");
+    let out = child.stdout.take().expect("stdout");
+    let mut lines = BufReader::new(out).lines();
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline {
+        match lines.next() {
+            Some(Ok(l)) if l.starts_with(ready) => {
+                // Keep draining so the child never blocks on a full pipe.
+                std::thread::spawn(move || for _ in lines.by_ref() {});
+                return Proc(child);
+            }
+            Some(Ok(_)) => {}
+            _ => break,
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    panic!("a test process did not print {ready:?}");
+}
+
+/// Asks a simulator's truth endpoint (inside namespace `ns`) for every drone's truth.
+pub fn truth_in(net: &Net, ns: &str, addr: &str) -> serde_json::Value {
+    let (host, port) = addr.rsplit_once(':').expect("host:port");
+    let code = format!(
+        "import socket,sys\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.settimeout(2)\ns.sendto(b'?',('{host}',{port}))\nsys.stdout.write(s.recv(65536).decode())"
+    );
+    let out = net.exec(ns).args(["python3", "-c", &code]).output().expect("python3 for the truth query");
+    assert!(out.status.success(), "truth query failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("truth JSON")
+}
