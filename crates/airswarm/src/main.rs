@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod mission;
+mod resilience;
 mod run;
 mod simulate;
 
@@ -45,6 +46,8 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// Measure parsing, driver overhead and simulator load; prints a table.
     Bench(bench::BenchArgs),
+    /// Fly many seeded missions at once over a lossy, delayed, interrupted link and check each.
+    Resilience(resilience::ResilienceArgs),
     /// Relay one drone's UDP between its Wi-Fi and the station network (runs on the Raspberry Pi).
     Bridge(BridgeArgs),
 }
@@ -97,6 +100,7 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
         Cmd::Bench(args) => bench::run(args).await,
+        Cmd::Resilience(args) => resilience::run(args).await,
         Cmd::Bridge(args) => {
             let path = args.config.context("--config F is required")?;
             let cfg = bridge::BridgeConfig::load(&path)?;

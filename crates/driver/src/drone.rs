@@ -57,19 +57,23 @@ pub struct LinkOptions {
     pub state_timeout: Duration,
     /// How long `connect` waits for the first state datagram.
     pub first_state_wait: Duration,
+    /// State silence after which a connected drone is sent `command` again (and `streamon` if
+    /// video was on), every this often until state returns.
+    pub reconnect_after: Duration,
 }
 
 impl Default for LinkOptions {
     fn default() -> Self {
         LinkOptions {
-            reply_timeout: Duration::from_millis(1500),
-            retries: 2,
+            reply_timeout: Duration::from_millis(800),
+            retries: 8,
             late_window: Duration::from_millis(1000),
             min_gap: Duration::from_millis(100),
             rc_interval: Duration::from_millis(10),
-            keepalive_after: Duration::from_secs(10),
+            keepalive_after: Duration::from_secs(3),
             state_timeout: Duration::from_secs(1),
             first_state_wait: Duration::from_secs(3),
+            reconnect_after: Duration::from_secs(3),
         }
     }
 }
@@ -118,6 +122,13 @@ struct Shared {
     rc: Mutex<RcPacer>,
     connected_once: AtomicBool,
     speed_cm_s: AtomicI32,
+    /// True once `speed x` succeeded: only then is a move's shortest duration known.
+    speed_known: AtomicBool,
+    /// When a motion's end was last inferred from the state stream (its reply lost).
+    inferred_at: Mutex<Option<Instant>>,
+    /// Whether video was switched on, so a reconnect switches it on again.
+    streaming: AtomicBool,
+    last_reconnect: Mutex<Option<Instant>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -208,10 +219,14 @@ impl Swarm {
                 rc: Mutex::new(RcPacer { last: [0; 4], last_sent: None, pending: None }),
                 connected_once: AtomicBool::new(false),
                 speed_cm_s: AtomicI32::new(DEFAULT_MOVE_SPEED_CM_S),
+                speed_known: AtomicBool::new(false),
+                inferred_at: Mutex::new(None),
+                streaming: AtomicBool::new(false),
+                last_reconnect: Mutex::new(None),
             });
             routes.insert(d.address, shared.clone());
             state_routes.entry(d.state_port).or_default().insert(d.address.ip(), shared.clone());
-            handles.push(tokio::spawn(keepalive(Arc::downgrade(&shared))));
+            handles.push(tokio::spawn(keepalive(Arc::downgrade(&shared), Arc::downgrade(&tasks))));
             // The drone's handle is made below, once every task is registered.
         }
         handles.push(tokio::spawn(receive_replies(socket, routes.clone(), unrouted.clone())));
@@ -279,13 +294,31 @@ async fn receive_state(socket: UdpSocket, by_ip: HashMap<IpAddr, Arc<Shared>>, u
     }
 }
 
-async fn keepalive(shared: Weak<Shared>) {
+async fn keepalive(shared: Weak<Shared>, tasks: Weak<Tasks>) {
     let mut tick = tokio::time::interval(Duration::from_millis(250));
     loop {
         tick.tick().await;
         let Some(s) = shared.upgrade() else { return };
         if !s.connected_once.load(Ordering::Relaxed) {
             continue;
+        }
+        // State silence: enter SDK mode again (a rebooted drone, a long outage), in the background
+        // so the keepalive goes on.
+        let silent = lock(&s.counters).last_state().is_none_or(|t| t.elapsed() > s.opts.reconnect_after);
+        let due = lock(&s.last_reconnect).is_none_or(|t| t.elapsed() > s.opts.reconnect_after);
+        if silent && due {
+            if let Some(tasks) = tasks.upgrade() {
+                *lock(&s.last_reconnect) = Some(Instant::now());
+                let drone = Drone { shared: s.clone(), _tasks: tasks };
+                tokio::spawn(async move {
+                    if drone.request(&Command::Command).await.is_ok_and(|r| r.is_success()) {
+                        lock(&drone.shared.counters).reconnects += 1;
+                        if drone.shared.streaming.load(Ordering::Relaxed) {
+                            let _ = drone.request(&Command::StreamOn).await;
+                        }
+                    }
+                });
+            }
         }
         let idle = lock(&s.last_activity).elapsed();
         if idle < s.opts.keepalive_after {
@@ -363,7 +396,25 @@ impl Drone {
     async fn request(&self, cmd: &Command) -> Result<Reply, DriverError> {
         let s = &self.shared;
         let _slot = s.slot.lock().await;
-        self.quiesce().await;
+        // A drone still finishing a motion whose end we inferred refuses with `error Not
+        // joystick`: the command was not carried out, so it is safe to send it again shortly.
+        for _ in 0..10 {
+            self.quiesce().await;
+            let reply = if cmd.is_motion() { self.motion_once(cmd).await? } else { self.request_once(cmd).await? };
+            let busy = reply == Reply::Error(tello::DroneError::NotJoystick);
+            let recent = lock(&s.inferred_at).is_some_and(|t| t.elapsed() < Duration::from_secs(10));
+            if !(busy && recent) {
+                return Ok(reply);
+            }
+            lock(&s.counters).busy_retries += 1;
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+        self.request_once(cmd).await
+    }
+
+    /// One command that answers at once: sent up to `1 + retries` times if safe to repeat.
+    async fn request_once(&self, cmd: &Command) -> Result<Reply, DriverError> {
+        let s = &self.shared;
         let expect = if matches!(cmd, Command::Query(_)) { Expect::Value } else { Expect::Ack };
         let motion = cmd.is_motion();
         let tries = if cmd.is_idempotent() { 1 + s.opts.retries } else { 1 };
@@ -393,6 +444,10 @@ impl Drone {
                     }
                     if let (Command::Speed { speed_cm_s }, true) = (cmd, reply.is_success()) {
                         s.speed_cm_s.store(*speed_cm_s, Ordering::Relaxed);
+                        s.speed_known.store(true, Ordering::Relaxed);
+                    }
+                    if reply.is_success() && matches!(cmd, Command::StreamOn | Command::StreamOff) {
+                        s.streaming.store(*cmd == Command::StreamOn, Ordering::Relaxed);
                     }
                     *lock(&s.last_activity) = now;
                     return Ok(reply);
@@ -406,6 +461,121 @@ impl Drone {
         lock(&s.pairing).abandon(Instant::now() + late);
         lock(&s.counters).timeouts += 1;
         Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: tries, waited: started.elapsed() })
+    }
+
+    /// A motion: sent once, then the reply awaited while the state stream is watched. If the
+    /// stream shows for long enough that the drone never started it, the command was lost and is
+    /// sent again (it was not performed); if the drone moved and came to rest but the reply was
+    /// lost, the motion is taken as done and the late reply, should it come, is absorbed.
+    async fn motion_once(&self, cmd: &Command) -> Result<Reply, DriverError> {
+        use crate::evidence;
+        let s = &self.shared;
+        let text = cmd.to_string();
+        let mut states = s.state.subscribe();
+        // Never send a motion into a silent link: it would be lost, and the silence would hide
+        // what the drone did. Wait (a while) for the state stream to be fresh.
+        let fresh = |st: &Option<StateSample>| st.as_ref().is_some_and(|x| x.received.elapsed() < Duration::from_millis(400));
+        if states.borrow().is_some() && !fresh(&states.borrow()) {
+            let wait_until = Instant::now() + Duration::from_secs(5);
+            while !fresh(&states.borrow()) && Instant::now() < wait_until {
+                let _ = tokio::time::timeout(Duration::from_millis(100), states.changed()).await;
+            }
+        }
+        let baseline = states.borrow_and_update().clone().map(|b| b.state);
+        let mut rx = lock(&s.pairing).begin(Expect::Ack, true);
+        let started_at = Instant::now();
+        // Each send gets the whole time the motion may take.
+        let mut deadline = started_at + self.timeout_for(cmd);
+        let (start_window, settle_window) =
+            (Duration::from_secs_f64(evidence::start_window_s(cmd)), Duration::from_secs_f64(evidence::settle_window_s(cmd)));
+        let mut sends = 0u32;
+        let mut last_send = Instant::now();
+        let mut moved = false;
+        let mut quiet = 0u32;
+        let mut still_since: Option<Instant> = None;
+        let mut prev: Option<State> = None;
+        let mut last_seen = Instant::now();
+        // Set when a silence in the state stream was long enough to hide the whole motion: then
+        // "no sign of it" proves nothing, and the command is never sent again.
+        let mut hidden = false;
+        // Without a known speed, assume the fastest a Tello moves (100 cm/s).
+        let speed = if s.speed_known.load(Ordering::Relaxed) { f64::from(s.speed_cm_s.load(Ordering::Relaxed)) } else { 100.0 };
+        let hide_s = evidence::shortest_duration_s(cmd, speed);
+        loop {
+            if sends == 0 || (!moved && !hidden && quiet >= 10 && last_send.elapsed() >= start_window && sends < 1 + s.opts.retries) {
+                if sends > 0 {
+                    lock(&s.counters).lost_motions_resent += 1;
+                }
+                lock(&s.counters).expecting_reply += 1;
+                s.send_datagram(&text)?;
+                sends += 1;
+                last_send = Instant::now();
+                deadline = last_send + self.timeout_for(cmd);
+                last_seen = last_send;
+                quiet = 0;
+            }
+            tokio::select! {
+                r = &mut rx => {
+                    return match r {
+                        Ok(Answer::Reply(reply)) => {
+                            if sends > 1 {
+                                lock(&s.pairing).expect_late(Expect::Ack, sends - 1, Instant::now() + s.opts.late_window);
+                            }
+                            *lock(&s.last_activity) = Instant::now();
+                            Ok(reply)
+                        }
+                        Ok(Answer::Cancelled) => Err(DriverError::Cancelled { command: text }),
+                        Err(_) => Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: sends, waited: started_at.elapsed() }),
+                    };
+                }
+                changed = states.changed() => {
+                    if changed.is_err() {
+                        continue;
+                    }
+                    let sample = states.borrow_and_update().clone();
+                    let (Some(sample), Some(base)) = (sample, baseline.as_ref()) else { continue };
+                    // Only states sent after the drone could have acted on the command count.
+                    if sample.received < last_send + Duration::from_millis(150) {
+                        continue;
+                    }
+                    // A gap matters only if it began before the drone was seen holding still well
+                    // after the command could have reached it (then the command was lost, not hidden).
+                    let gap_began_early = last_seen < last_send + Duration::from_millis(600);
+                    if sample.received.duration_since(last_seen).as_secs_f64() >= hide_s && gap_began_early && !moved && !hidden {
+                        hidden = true;
+                        lock(&s.counters).hidden_motions += 1;
+                    }
+                    last_seen = sample.received;
+                    if !moved {
+                        let drifting = prev.as_ref().is_some_and(|p| evidence::creeping(p, &sample.state));
+                        if evidence::started(cmd, base, &sample.state) || drifting {
+                            moved = true;
+                        } else {
+                            quiet += 1;
+                        }
+                    } else if prev.as_ref().is_some_and(|p| evidence::still(p, &sample.state)) {
+                        let since = *still_since.get_or_insert(sample.received);
+                        if sample.received.duration_since(since) >= settle_window {
+                            // Moved, then held still: done, though its `ok` was lost.
+                            lock(&s.pairing).abandon(Instant::now() + s.opts.late_window);
+                            lock(&s.counters).inferred_completions += 1;
+                            *lock(&s.inferred_at) = Some(Instant::now());
+                            *lock(&s.last_activity) = Instant::now();
+                            return Ok(Reply::Ok);
+                        }
+                    } else {
+                        still_since = None;
+                    }
+                    prev = Some(sample.state);
+                }
+                _ = tokio::time::sleep_until(deadline.into()) => {
+                    let late = s.opts.late_window.max(self.timeout_for(cmd) / 2);
+                    lock(&s.pairing).abandon(Instant::now() + late);
+                    lock(&s.counters).timeouts += 1;
+                    return Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: sends, waited: started_at.elapsed() });
+                }
+            }
+        }
     }
 
     /// Sends a command and requires a success reply.

@@ -18,6 +18,7 @@
 //!   [`LinkStats`] (RTT, reply loss, state rate and age, connection state).
 
 mod drone;
+pub mod evidence;
 pub mod pairing;
 mod stats;
 

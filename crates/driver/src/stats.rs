@@ -33,6 +33,16 @@ pub struct LinkStats {
     pub forced_stops: u64,
     pub rc_sent: u64,
     pub keepalives: u64,
+    /// Motions sent again because the state stream showed the drone never started them.
+    pub lost_motions_resent: u64,
+    /// Motions taken as done from the state stream because their reply never came.
+    pub inferred_completions: u64,
+    /// Commands refused as busy (`error Not joystick`) right after an inferred completion, re-sent.
+    pub busy_retries: u64,
+    /// Motions whose start could have fallen in a state gap: never sent again, to be safe.
+    pub hidden_motions: u64,
+    /// Times the link was re-established after state silence (`command`, then `streamon`).
+    pub reconnects: u64,
     /// Fraction of command datagrams that got no reply in time.
     pub reply_loss: f64,
     /// Round-trip time of instant commands (not motions, which answer when done).
@@ -57,6 +67,11 @@ pub(crate) struct Counters {
     pub timeouts: u64,
     pub rc_sent: u64,
     pub keepalives: u64,
+    pub lost_motions_resent: u64,
+    pub inferred_completions: u64,
+    pub busy_retries: u64,
+    pub reconnects: u64,
+    pub hidden_motions: u64,
     pub expecting_reply: u64,
     rtts_ms: VecDeque<f64>,
     rtt_sum_ms: f64,
@@ -121,6 +136,11 @@ impl Counters {
             forced_stops: pairing.forced_stops,
             rc_sent: self.rc_sent,
             keepalives: self.keepalives,
+            lost_motions_resent: self.lost_motions_resent,
+            inferred_completions: self.inferred_completions,
+            busy_retries: self.busy_retries,
+            reconnects: self.reconnects,
+            hidden_motions: self.hidden_motions,
             reply_loss: if self.expecting_reply == 0 {
                 0.0
             } else {
