@@ -5,6 +5,7 @@ mod bench;
 mod demo;
 mod mission;
 mod resilience;
+mod latency;
 mod run;
 mod simulate;
 
@@ -46,6 +47,8 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// Measure parsing, driver overhead and simulator load; prints a table.
     Bench(bench::BenchArgs),
+    /// The paper's latency table for our stack: station, bridge and drone links, bridge forwarding.
+    Latency(latency::LatencyArgs),
     /// Fly many seeded missions at once over a lossy, delayed, interrupted link and check each.
     Resilience(resilience::ResilienceArgs),
     /// Relay one drone's UDP between its Wi-Fi and the station network (runs on the Raspberry Pi).
@@ -101,6 +104,7 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Demo(args) => demo::run(args).await,
         Cmd::Bench(args) => bench::run(args).await,
         Cmd::Resilience(args) => resilience::run(args).await,
+        Cmd::Latency(args) => latency::run(args).await,
         Cmd::Bridge(args) => {
             let path = args.config.context("--config F is required")?;
             let cfg = bridge::BridgeConfig::load(&path)?;

@@ -151,6 +151,27 @@ async fn keepalive_holds_off_the_watchdog() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_driver_reconnects_after_the_drone_reboots() {
+    let f = fleet("127.0.21.1", 1, |_| {}).await;
+    let swarm = Swarm::open(&swarm_cfg("127.0.21.1", 1, "127.0.20.13"), LinkOptions::default()).await.unwrap();
+    let d = swarm.drone("d1").unwrap();
+    d.connect().await.unwrap();
+    d.execute(&Command::StreamOn).await.unwrap();
+    // The drone goes away and comes back out of SDK mode (a reboot): it sends nothing until it
+    // hears `command` again.
+    f.shutdown().await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert_eq!(d.connection(), Connection::Lost);
+    let _f2 = fleet("127.0.21.1", 1, |_| {}).await;
+    let t = std::time::Instant::now();
+    while d.connection() != Connection::Connected && t.elapsed() < Duration::from_secs(10) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(d.connection(), Connection::Connected, "state flows again after the driver re-sent `command`");
+    assert!(d.stats().reconnects >= 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sdk3_port_moves_the_state_stream() {
     let _f = fleet("127.0.14.1", 1, |o| o.sdks = vec![Sdk::V3_0]).await;
     let cfg = SwarmConfig {

@@ -2,9 +2,9 @@
 //! the station, relaying UDP so that every Tello (all of them 192.168.10.1 with fixed ports)
 //! appears on the station network at its own address and ports.
 //!
-//! It owns the relay and nothing above it: datagrams are forwarded as bytes; the only thing it
-//! reads from them is nothing at all, except that command/reply transit times are paired in order
-//! (one command outstanding, as the driver does) for the latency table.
+//! It owns the relay and nothing above it: datagrams are forwarded as bytes. The one thing it looks
+//! at is whether a command is `rc` (never answered), so that command/reply transit times can be
+//! paired in order (one command outstanding, as the driver does) for the latency table.
 //!
 //! # Brief overview
 //! - station side: commands arrive on `station.bind:command_port` from the configured `peer`
@@ -249,7 +249,8 @@ pub struct Stats {
     pub replies: DirectionStats,
     pub state: DirectionStats,
     pub video: DirectionStats,
-    /// Last 1024 command transits, oldest first.
+    /// Command transits, oldest first: empty in `stats?` answers; `transits N` asks for the last
+    /// N (at most 300, to fit one datagram).
     pub transits: Vec<Transit>,
 }
 
@@ -392,7 +393,9 @@ impl Bridge {
                         }
                     }
                     *last.lock().unwrap_or_else(|e| e.into_inner()) = Some(from);
-                    if let Some(out) = forward(&shared, Dir::Commands, fate(&to_drone), &dr_cmd_tx, drone_cmd_addr, &buf[..n], at) {
+                    let answered = !buf[..n].starts_with(b"rc ");
+                    let sent = forward(&shared, Dir::Commands, fate(&to_drone), &dr_cmd_tx, drone_cmd_addr, &buf[..n], at);
+                    if let (Some(out), true) = (sent, answered) {
                         let mut g = lock(&shared);
                         g.seq += 1;
                         let seq = g.seq;
@@ -467,13 +470,19 @@ impl Bridge {
             tasks.push(tokio::spawn(async move {
                 let mut buf = [0u8; 64];
                 loop {
-                    let Ok((_, from)) = st_stats.recv_from(&mut buf).await else { continue };
+                    let Ok((n, from)) = st_stats.recv_from(&mut buf).await else { continue };
                     if from.ip() != s.peer {
                         continue;
                     }
+                    let want = std::str::from_utf8(&buf[..n])
+                        .ok()
+                        .and_then(|t| t.trim().strip_prefix("transits "))
+                        .and_then(|k| k.trim().parse::<usize>().ok())
+                        .map_or(0, |k| k.min(300));
                     let json = {
                         let g = lock(&shared);
-                        let transits: Vec<Transit> = g.transits.iter().copied().collect();
+                        let skip = g.transits.len().saturating_sub(want);
+                        let transits: Vec<Transit> = g.transits.iter().skip(skip).copied().collect();
                         let mut st = g.stats.clone();
                         st.transits = transits;
                         for d in [&mut st.commands, &mut st.replies, &mut st.state, &mut st.video] {
@@ -500,10 +509,12 @@ impl Bridge {
     }
 }
 
-/// Reads a bridge's stats from the station (`stats_addr` = bridge:stats_port).
-pub async fn fetch_stats(stats_addr: SocketAddr, timeout: Duration) -> Option<serde_json::Value> {
-    let sock = UdpSocket::bind(if stats_addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await.ok()?;
-    sock.send_to(b"stats?", stats_addr).await.ok()?;
+/// Reads a bridge's stats, with its last `transits` command transits (at most 300), from the
+/// station at `from` (`stats_addr` = bridge:stats_port); the bridge answers its peer only.
+pub async fn fetch_stats(from: IpAddr, stats_addr: SocketAddr, transits: usize, timeout: Duration) -> Option<serde_json::Value> {
+    let sock = UdpSocket::bind(SocketAddr::new(from, 0)).await.ok()?;
+    let ask = if transits > 0 { format!("transits {transits}") } else { "stats?".to_string() };
+    sock.send_to(ask.as_bytes(), stats_addr).await.ok()?;
     let mut buf = vec![0u8; 1 << 20];
     let (n, _) = tokio::time::timeout(timeout, sock.recv_from(&mut buf)).await.ok()?.ok()?;
     serde_json::from_slice(&buf[..n]).ok()
@@ -528,6 +539,29 @@ mod tests {
         }
         let bad = "[drone]\n[station]\nbind = \"10.0.0.11\"\npeer = \"10.0.0.2\"\n[faults.to_drone]\nloss = 3\n";
         assert!(BridgeConfig::parse(bad, "b.toml").is_err());
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn injects_faults_per_direction() {
+        let drone = std::net::UdpSocket::bind("127.0.8.14:0").unwrap();
+        drone.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+        let mut faults = BridgeFaults { seed: 1, ..Default::default() };
+        faults.to_drone.loss = 1.0;
+        let cfg = BridgeConfig {
+            drone: DroneSide { address: "127.0.8.14".parse().unwrap(), bind: "127.0.8.13".parse().unwrap(), command_port: drone.local_addr().unwrap().port(), state_port: 0, video_port: 0 },
+            station: StationSide { bind: "127.0.8.12".parse().unwrap(), peer: "127.0.8.11".parse().unwrap(), command_port: 0, state_port: 9892, video_port: 9893, stats_port: 0 },
+            faults,
+        };
+        let b = Bridge::start(cfg).await.unwrap();
+        let station = std::net::UdpSocket::bind("127.0.8.11:0").unwrap();
+        for _ in 0..20 {
+            station.send_to(b"battery?", b.station_command).unwrap();
+        }
+        let mut buf = [0u8; 64];
+        assert!(tokio::task::block_in_place(|| drone.recv_from(&mut buf)).is_err(), "all lost on the way to the drone");
+        let st = b.stats();
+        assert_eq!(st.commands.dropped_by_faults, 20);
+        assert_eq!(st.commands.forwarded, 0);
     }
 
     #[test]
@@ -572,7 +606,10 @@ mod tests {
         assert_eq!(st.commands.forwarded, 1);
         assert_eq!(st.replies.forwarded, 1);
         assert_eq!(st.transits.len(), 1);
-        let stats = fetch_stats(b.stats_addr, Duration::from_secs(1)).await;
+        let stats = fetch_stats("127.0.8.9".parse().unwrap(), b.stats_addr, 0, Duration::from_millis(300)).await;
         assert!(stats.is_none(), "stats answer the configured peer only");
+        let stats = fetch_stats("127.0.8.1".parse().unwrap(), b.stats_addr, 10, Duration::from_secs(1)).await.unwrap();
+        assert_eq!(stats["replies"]["forwarded"], 1);
+        assert_eq!(stats["transits"].as_array().unwrap().len(), 1);
     }
 }
