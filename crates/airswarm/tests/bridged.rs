@@ -85,7 +85,7 @@ fn three_drones_with_one_ip_fly_through_their_bridges() {
         assert_eq!(motions(&r, k), ["takeoff", "forward 50", "land", "takeoff", "forward 40", "land"], "drone {k}");
     }
     // Each bridge counted what it relayed, and answers its station.
-    let code = "import socket,sys\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.settimeout(2)\ns.sendto(b'?',('10.77.2.2',8899))\nsys.stdout.write(s.recv(1<<20).decode())";
+    let code = "import socket,sys\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.settimeout(2)\ns.sendto(b'transits 20',('10.77.2.2',8899))\nsys.stdout.write(s.recv(1<<20).decode())";
     let out = r.net.exec(&r.station).args(["python3", "-c", code]).output().unwrap();
     let stats: serde_json::Value = serde_json::from_slice(&out.stdout).expect("bridge stats JSON");
     assert!(stats["commands"]["forwarded"].as_u64().unwrap() >= 8, "{stats}");
