@@ -185,7 +185,7 @@ impl Runner {
                 for (k, id) in ids.iter().enumerate() {
                     let ch = letters[k % letters.len()];
                     let stroke = letter(ch).ok_or_else(|| anyhow!("no built-in letter {ch:?}"))?;
-                    let here = self.flight.drone(id).and_then(|_| self.flight.reference(id)).map(|r| r.target.position_m);
+                    let here = self.flight.reference(id).map(|r| r.target.position_m);
                     let origin = here.ok_or_else(|| anyhow!("{id}: not flying, or no pose"))? + Vec3::new(0.3, 0.0, 0.0);
                     let t = Trajectory::through(&place_letter(&stroke, origin, width, height), self.speed_m_s, 0.0)?;
                     let start = t.start();

@@ -398,18 +398,19 @@ impl Drone {
         let _slot = s.slot.lock().await;
         // A drone still finishing a motion whose end we inferred refuses with `error Not
         // joystick`: the command was not carried out, so it is safe to send it again shortly.
-        for _ in 0..10 {
+        let mut tries_left = 10;
+        loop {
             self.quiesce().await;
             let reply = if cmd.is_motion() { self.motion_once(cmd).await? } else { self.request_once(cmd).await? };
             let busy = reply == Reply::Error(tello::DroneError::NotJoystick);
             let recent = lock(&s.inferred_at).is_some_and(|t| t.elapsed() < Duration::from_secs(10));
-            if !(busy && recent) {
+            tries_left -= 1;
+            if !(busy && recent) || tries_left == 0 {
                 return Ok(reply);
             }
             lock(&s.counters).busy_retries += 1;
             tokio::time::sleep(Duration::from_millis(500)).await;
         }
-        self.request_once(cmd).await
     }
 
     /// One command that answers at once: sent up to `1 + retries` times if safe to repeat.

@@ -35,6 +35,8 @@ pub enum FlightError {
     NoTrajectory(String),
     #[error("no drone {0:?} in this flight")]
     Unknown(String),
+    #[error("drone {0}: its command task ended abnormally")]
+    Task(String),
 }
 
 /// Swarm-wide settings.
@@ -195,7 +197,7 @@ impl Flight {
         for (id, t) in tasks {
             let r = match t {
                 None => Err(FlightError::Unknown(id.clone())),
-                Some(t) => t.await.unwrap_or_else(|e| Err(FlightError::NoPose(format!("{id}: task failed: {e}")))),
+                Some(t) => t.await.unwrap_or_else(|e| Err(FlightError::Task(format!("{id}: {e}")))),
             };
             out.push((id, r));
         }
