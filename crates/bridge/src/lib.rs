@@ -310,6 +310,18 @@ impl Shared {
     }
 }
 
+/// Counts a received datagram; false (counted as rejected) when it is not from the expected peer.
+fn admit(shared: &Arc<Mutex<Shared>>, d: Dir, bytes: usize, from_peer: bool) -> bool {
+    let mut g = lock(shared);
+    let st = g.dir(d);
+    st.received += 1;
+    st.bytes += bytes as u64;
+    if !from_peer {
+        st.rejected += 1;
+    }
+    from_peer
+}
+
 /// Sends `bytes` now or after the fault delays; records the forwarding time of the first copy.
 fn forward(shared: &Arc<Mutex<Shared>>, d: Dir, fate: Fate, out: &Arc<std::net::UdpSocket>, to: SocketAddr, bytes: &[u8], received: Instant) -> Option<Instant> {
     let delays = match fate {
@@ -382,15 +394,8 @@ impl Bridge {
                 loop {
                     let Ok((n, from)) = st_cmd.recv_from(&mut buf).await else { continue };
                     let at = Instant::now();
-                    {
-                        let mut g = lock(&shared);
-                        let st = g.dir(Dir::Commands);
-                        st.received += 1;
-                        st.bytes += n as u64;
-                        if from.ip() != s.peer {
-                            st.rejected += 1;
-                            continue;
-                        }
+                    if !admit(&shared, Dir::Commands, n, from.ip() == s.peer) {
+                        continue;
                     }
                     *last.lock().unwrap_or_else(|e| e.into_inner()) = Some(from);
                     let answered = !buf[..n].starts_with(b"rc ");
@@ -415,15 +420,8 @@ impl Bridge {
                 loop {
                     let Ok((n, from)) = dr_cmd.recv_from(&mut buf).await else { continue };
                     let at = Instant::now();
-                    {
-                        let mut g = lock(&shared);
-                        let st = g.dir(Dir::Replies);
-                        st.received += 1;
-                        st.bytes += n as u64;
-                        if from != drone_cmd_addr {
-                            st.rejected += 1;
-                            continue;
-                        }
+                    if !admit(&shared, Dir::Replies, n, from == drone_cmd_addr) {
+                        continue;
                     }
                     let Some(to) = *last.lock().unwrap_or_else(|e| e.into_inner()) else { continue };
                     if let Some(out) = forward(&shared, Dir::Replies, fate(&to_station), &st_cmd_tx, to, &buf[..n], at) {
@@ -450,15 +448,8 @@ impl Bridge {
                 loop {
                     let Ok((n, from)) = sock.recv_from(&mut buf).await else { continue };
                     let at = Instant::now();
-                    {
-                        let mut g = lock(&shared);
-                        let st = g.dir(dir);
-                        st.received += 1;
-                        st.bytes += n as u64;
-                        if from.ip() != drone {
-                            st.rejected += 1;
-                            continue;
-                        }
+                    if !admit(&shared, dir, n, from.ip() == drone) {
+                        continue;
                     }
                     forward(&shared, dir, fate(&to_station), &out, dest, &buf[..n], at);
                 }
