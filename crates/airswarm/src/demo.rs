@@ -108,8 +108,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
     let opts = sim::FleetOptions { drones: args.drones, bind: IpAddr::V4(args.bind), seed: args.seed, ..Default::default() };
     let fleet = sim::Fleet::start(opts).await?;
-    let mut cfg = config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
-    cfg.station.command_port = 0;
+    let cfg = config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
 
     // Each controller reads the true pose through a degraded stream: it never sees the truth.

@@ -82,9 +82,7 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             })
             .await?;
             _keep = Some((fleet, b));
-            let mut c = config::SwarmConfig::for_simulator(1, "127.0.50.2".parse()?, "127.0.50.4".parse()?, tello::Sdk::V2_0);
-            c.station.command_port = 0;
-            c
+            config::SwarmConfig::for_simulator(1, "127.0.50.2".parse()?, "127.0.50.4".parse()?, tello::Sdk::V2_0)
         }
     };
     // No pause between commands: it would count in the round trips measured here.
@@ -132,8 +130,7 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
     // On loopback, the same commands straight to the drone show what the bridge adds.
     let mut direct = Vec::new();
     if args.config.is_none() {
-        let mut c = config::SwarmConfig::for_simulator(1, "127.0.50.1".parse()?, "127.0.50.5".parse()?, tello::Sdk::V2_0);
-        c.station.command_port = 0;
+        let c = config::SwarmConfig::for_simulator(1, "127.0.50.1".parse()?, "127.0.50.5".parse()?, tello::Sdk::V2_0);
         let straight = Swarm::open(&c, LinkOptions { min_gap: Duration::ZERO, ..Default::default() }).await?;
         let d = straight.drone("d1")?;
         d.connect().await?;
@@ -143,31 +140,25 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             direct.push(t.elapsed().as_secs_f64() * 1000.0);
         }
     }
-    let added = if direct.is_empty() {
-        None
-    } else {
-        let (mut a, mut b) = (total.clone(), direct.clone());
-        a.sort_by(f64::total_cmp);
-        b.sort_by(f64::total_cmp);
-        let q = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-        Some(((q(&a, 0.5) - q(&b, 0.5)) * 1000.0, (q(&a, 0.99) - q(&b, 0.99)) * 1000.0))
-    };
     let mut rows = vec![
         row("station <-> bridge link (round trip)", link),
         row("bridge forwarding (command + reply)", fwd),
         row("bridge <-> drone link (round trip, with the drone)", air),
         row("total round trip at the station", total),
     ];
-    if !direct.is_empty() {
-        rows.push(row("round trip straight to the drone (no bridge)", direct));
-    }
-    let us = |v: Vec<f64>, name: &'static str| {
-        let mut r = row(name, v);
-        // These two are in microseconds, per datagram.
-        r.segment = name;
-        r
+    let added = if direct.is_empty() {
+        None
+    } else {
+        let d = row("round trip straight to the drone (no bridge)", direct);
+        let (p50, p99) = ((rows[3].p50_ms - d.p50_ms) * 1000.0, (rows[3].p99_ms - d.p99_ms) * 1000.0);
+        rows.push(d);
+        Some((p50, p99))
     };
-    let per_datagram = vec![us(fwd_cmd, "bridge forwarding per command datagram (us)"), us(fwd_reply, "bridge forwarding per reply datagram (us)")];
+    // These two are per datagram, in microseconds (the `_ms` fields hold microseconds here).
+    let per_datagram = vec![
+        row("bridge forwarding per command datagram (us)", fwd_cmd),
+        row("bridge forwarding per reply datagram (us)", fwd_reply),
+    ];
     println!("{:<52} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}", "segment (ms)", "n", "min", "max", "mean", "p50", "p99");
     for r in &rows {
         println!("{:<52} {:>6} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}", r.segment, r.n, r.min_ms, r.max_ms, r.mean_ms, r.p50_ms, r.p99_ms);

@@ -80,8 +80,7 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         ..Default::default()
     };
     let fleet = sim::Fleet::start(opts).await?;
-    let mut cfg = config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
-    cfg.station.command_port = 0;
+    let cfg = config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await?;
     println!(
         "{} seeded runs at once: loss {} each way, delay {} +/- {} ms, {} s outage every {} s; mission: {}",

@@ -25,8 +25,7 @@ async fn rig_with(base: &str, station: &str, n: usize, tweak: impl FnOnce(&mut F
     let mut o = FleetOptions { drones: n, bind: IpAddr::V4(base), seed: 3, ..Default::default() };
     tweak(&mut o);
     let fleet = Fleet::start(o).await.unwrap();
-    let mut cfg = config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
-    cfg.station.command_port = 0;
+    let cfg = config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
     let pilots = swarm
         .drones()
@@ -137,8 +136,7 @@ async fn low_battery_lands_and_a_lost_link_is_reported() {
 async fn a_pose_that_goes_stale_means_hover() {
     let base: Ipv4Addr = "127.0.30.21".parse().unwrap();
     let fleet = Fleet::start(FleetOptions { drones: 1, bind: IpAddr::V4(base), seed: 4, ..Default::default() }).await.unwrap();
-    let mut cfg = config::SwarmConfig::for_simulator(1, base, "127.0.31.3".parse().unwrap(), tello::Sdk::V2_0);
-    cfg.station.command_port = 0;
+    let cfg = config::SwarmConfig::for_simulator(1, base, "127.0.31.3".parse().unwrap(), tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
     // A pose source we can silence.
     let (tx, src) = SharedPose::channel();

@@ -18,9 +18,7 @@ async fn fleet(base: &str, n: usize, tweak: impl FnOnce(&mut FleetOptions)) -> F
 }
 
 fn swarm_cfg(base: &str, n: usize, station: &str) -> SwarmConfig {
-    let mut c = SwarmConfig::for_simulator(n, ip(base), station.parse().unwrap(), Sdk::V2_0);
-    c.station.command_port = 0;
-    c
+    SwarmConfig::for_simulator(n, ip(base), station.parse().unwrap(), Sdk::V2_0)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

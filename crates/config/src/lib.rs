@@ -254,6 +254,7 @@ impl SwarmConfig {
     }
 
     /// A config for `n` drones of a simulator started with `--bind base` (drone k at base+k-1).
+    /// Commands leave from an ephemeral local port, so it runs beside anything else on 8889.
     pub fn for_simulator(n: usize, base: std::net::Ipv4Addr, station: IpAddr, sdk: Sdk) -> SwarmConfig {
         let drones = (0..n)
             .map(|k| DroneConfig {
@@ -267,7 +268,7 @@ impl SwarmConfig {
             })
             .collect();
         SwarmConfig {
-            station: Station { bind: station, command_port: DEFAULT_COMMAND_PORT },
+            station: Station { bind: station, command_port: 0 },
             drones,
             sim: SimConfig::default(),
             control: control::ControllerConfig::default(),

@@ -369,13 +369,19 @@ impl Drone {
         }
     }
 
+    /// Applies the drone's argument rules before anything is sent, and counts the command.
+    fn accept(&self, cmd: &Command) -> Result<(), DriverError> {
+        cmd.check(self.shared.cfg.sdk).map_err(|source| DriverError::Invalid { command: cmd.to_string(), source })?;
+        lock(&self.shared.counters).commands += 1;
+        Ok(())
+    }
+
     /// Sends one command and returns its reply; `None` for commands the drone never answers
     /// (`rc`, `emergency`, `reboot`). Arguments are checked first: a bad one is a
     /// [`DriverError::Invalid`] and nothing is sent.
     pub async fn send(&self, cmd: &Command) -> Result<Option<Reply>, DriverError> {
         let s = &self.shared;
-        cmd.check(s.cfg.sdk).map_err(|source| DriverError::Invalid { command: cmd.to_string(), source })?;
-        lock(&s.counters).commands += 1;
+        self.accept(cmd)?;
         if let Command::Rc { left_right, forward_back, up_down, yaw } = *cmd {
             self.pace_rc([left_right, forward_back, up_down, yaw])?;
             return Ok(None);
@@ -413,15 +419,15 @@ impl Drone {
         }
     }
 
-    /// One command that answers at once: sent up to `1 + retries` times if safe to repeat.
+    /// One command that answers at once (not a motion: see [`Drone::motion_once`]), sent up to
+    /// `1 + retries` times if safe to repeat.
     async fn request_once(&self, cmd: &Command) -> Result<Reply, DriverError> {
         let s = &self.shared;
         let expect = if matches!(cmd, Command::Query(_)) { Expect::Value } else { Expect::Ack };
-        let motion = cmd.is_motion();
         let tries = if cmd.is_idempotent() { 1 + s.opts.retries } else { 1 };
         let per_try = self.timeout_for(cmd);
         let text = cmd.to_string();
-        let mut rx = lock(&s.pairing).begin(expect, motion);
+        let mut rx = lock(&s.pairing).begin(expect, false);
         let started = Instant::now();
         for attempt in 0..tries {
             {
@@ -436,9 +442,7 @@ impl Drone {
             match tokio::time::timeout(per_try, &mut rx).await {
                 Ok(Ok(Answer::Reply(reply))) => {
                     let now = Instant::now();
-                    if !motion {
-                        lock(&s.counters).rtt(now - sent);
-                    }
+                    lock(&s.counters).rtt(now - sent);
                     if attempt > 0 {
                         // Earlier tries may still be answered: absorb those replies.
                         lock(&s.pairing).expect_late(expect, attempt, now + s.opts.late_window);
@@ -458,8 +462,7 @@ impl Drone {
                 Ok(Err(_)) | Err(_) => {}
             }
         }
-        let late = if motion { s.opts.late_window.max(per_try / 2) } else { s.opts.late_window };
-        lock(&s.pairing).abandon(Instant::now() + late);
+        lock(&s.pairing).abandon(Instant::now() + s.opts.late_window);
         lock(&s.counters).timeouts += 1;
         Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: tries, waited: started.elapsed() })
     }
@@ -591,8 +594,7 @@ impl Drone {
     /// Sends a read command and reads its value.
     pub async fn query(&self, q: Query) -> Result<QueryValue, DriverError> {
         let cmd = Command::Query(q);
-        cmd.check(self.shared.cfg.sdk).map_err(|source| DriverError::Invalid { command: cmd.to_string(), source })?;
-        lock(&self.shared.counters).commands += 1;
+        self.accept(&cmd)?;
         let reply = self.request(&cmd).await?;
         Ok(q.parse_value(&reply)?)
     }
@@ -621,8 +623,7 @@ impl Drone {
     /// [`LinkOptions::rc_interval`] are merged: the latest values go out when the interval ends.
     pub fn rc(&self, left_right: i32, forward_back: i32, up_down: i32, yaw: i32) -> Result<(), DriverError> {
         let cmd = Command::Rc { left_right, forward_back, up_down, yaw };
-        cmd.check(self.shared.cfg.sdk).map_err(|source| DriverError::Invalid { command: cmd.to_string(), source })?;
-        lock(&self.shared.counters).commands += 1;
+        self.accept(&cmd)?;
         self.pace_rc([left_right, forward_back, up_down, yaw])
     }
 

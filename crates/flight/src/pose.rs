@@ -3,7 +3,7 @@
 
 use control::{PoseSample, PoseSource};
 use faults::Rng;
-use geometry::{Pose, Vec3};
+use geometry::Pose;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
@@ -89,11 +89,6 @@ where
         }
     });
     (source, task)
-}
-
-/// The position part of a pose sample, for safety checks.
-pub fn position(s: &PoseSample) -> Vec3 {
-    s.pose.position_m
 }
 
 #[cfg(test)]
