@@ -102,6 +102,11 @@ impl Rng {
     pub fn signed(&mut self) -> f64 {
         self.unit() * 2.0 - 1.0
     }
+    /// Standard normal (Box-Muller; `1 - u` keeps the logarithm finite).
+    pub fn gaussian(&mut self) -> f64 {
+        let (u1, u2) = (1.0 - self.unit(), self.unit());
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
 }
 
 /// What happens to one datagram.

@@ -47,12 +47,6 @@ impl Default for StreamOptions {
     }
 }
 
-fn gaussian(rng: &mut Rng) -> f64 {
-    // Box-Muller; 1 - u keeps the logarithm finite.
-    let (u1, u2) = (1.0 - rng.unit(), rng.unit());
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-}
-
 /// Samples `truth` at `rate_hz` and publishes degraded poses, stamped with their measurement time.
 pub fn degraded<F>(truth: F, opts: StreamOptions) -> (SharedPose, JoinHandle<()>)
 where
@@ -71,10 +65,10 @@ where
             if let Some(p) = truth() {
                 let dropped = rng.unit() < opts.dropout;
                 let noisy = Pose::new(
-                    p.position_m.x + opts.noise_m * gaussian(&mut rng),
-                    p.position_m.y + opts.noise_m * gaussian(&mut rng),
-                    p.position_m.z + opts.noise_m * gaussian(&mut rng),
-                    p.yaw_rad + opts.noise_yaw_deg.to_radians() * gaussian(&mut rng),
+                    p.position_m.x + opts.noise_m * rng.gaussian(),
+                    p.position_m.y + opts.noise_m * rng.gaussian(),
+                    p.position_m.z + opts.noise_m * rng.gaussian(),
+                    p.yaw_rad + opts.noise_yaw_deg.to_radians() * rng.gaussian(),
                 );
                 if !dropped {
                     in_flight.push_back(PoseSample { pose: noisy, measured: now });

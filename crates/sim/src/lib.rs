@@ -10,8 +10,12 @@
 //!   state, and publishes every drone's [`Truth`] (true pose and condition) to the rest of the
 //!   system and, with [`Fleet::serve_truth`], over UDP as JSON.
 //!
+//! - [`lockstep`]: the same drones without sockets, in virtual time stepped by the caller, for
+//!   seeded experiments that run faster than real time.
+//!
 //! It depends on the protocol crate for the wire format and on nothing of the driver.
 
+pub mod lockstep;
 pub mod model;
 pub mod motion;
 
@@ -64,6 +68,8 @@ pub struct FleetOptions {
     pub dynamics: Dynamics,
     /// Metres between neighbouring drones at spawn (along world y).
     pub spacing_m: f64,
+    /// Where drone k spawns, for the first `spawns.len()` drones (overrides `spacing_m`).
+    pub spawns: Vec<geometry::Pose>,
     /// Battery at power-on for every drone (default: 85-100 %, seeded per drone).
     pub battery_pct: Option<f64>,
 }
@@ -84,6 +90,7 @@ impl Default for FleetOptions {
             busy: BusyPolicy::default(),
             dynamics: Dynamics::default(),
             spacing_m: 1.0,
+            spawns: Vec::new(),
             battery_pct: None,
         }
     }
@@ -123,7 +130,7 @@ impl Fleet {
             let addr = socket.local_addr().unwrap_or(addr);
             let mut spec = DroneSpec::new(k, opts.sdk_of(k), opts.seed);
             spec.latch_first_client = opts.latch_first_client;
-            spec.spawn = geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0);
+            spec.spawn = opts.spawns.get(k).copied().unwrap_or_else(|| geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0));
             spec.watchdog_s = opts.watchdog_s;
             if let Some(b) = opts.battery_pct {
                 spec.battery_pct = b;

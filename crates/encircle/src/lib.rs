@@ -1,0 +1,245 @@
+//! The encirclement case study: pursuers that know only their own pose and a noisy range to a
+//! non-cooperative drone estimate where it is and circle it, evenly spaced.
+//!
+//! It owns the target's behaviours, the range sensor model, the estimator, the circling
+//! controller, the run loop and its scores. It knows poses, ranges, time and the body-frame
+//! velocity command; it does not know sockets or the Tello wire format: a [`World`] flies the
+//! drones, either the simulator in virtual time ([`lockstep::LockstepWorld`]) or any real or
+//! simulated swarm behind the driver (the `airswarm encircle` command). The target's true
+//! position feeds only the range sensor and the scores.
+//!
+//! # Layout
+//! - [`target`]: hover, random walk, evader with dashes through the widest gap.
+//! - [`range`]: UWB-like ranges (rate, noise, bias, dropouts).
+//! - [`estimator`]: initial multilateration and the range-only Kalman filter.
+//! - [`controller`]: the anti-synchronised circling controller with its safety terms.
+//! - [`metrics`]: errors and times from the true poses.
+//! - this file: [`Scenario`], [`World`] and [`run`].
+
+pub mod controller;
+pub mod estimator;
+pub mod lockstep;
+pub mod metrics;
+pub mod range;
+pub mod target;
+
+use control::safety::{self, Geofence, SafetyEvent};
+use control::VelocityCommand;
+use controller::{EncircleConfig, Encircler, PursuerInput};
+use estimator::{Estimator, EstimatorConfig};
+use geometry::{Pose, Vec3};
+use metrics::{EncircledRule, Sample, Scores};
+use range::{RangeConfig, RangeSensor};
+use serde::Serialize;
+use target::{Dash, TargetConfig, TargetPilot};
+
+#[derive(Debug, thiserror::Error)]
+pub enum EncircleError {
+    #[error("need at least 2 pursuers, got {0}")]
+    TooFewPursuers(usize),
+    #[error("drone {0} did not take off: {1}")]
+    Takeoff(usize, String),
+    #[error("bad scenario: {0}")]
+    Bad(String),
+}
+
+/// Everything one run depends on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scenario {
+    pub pursuers: usize,
+    pub duration_s: f64,
+    pub seed: u64,
+    pub target: TargetConfig,
+    pub range: RangeConfig,
+    pub estimator: EstimatorConfig,
+    pub encircle: EncircleConfig,
+    #[serde(skip)]
+    pub room: Geofence,
+    /// Two pursuers closer than this: the separation failsafe.
+    pub min_separation_m: f64,
+    pub control_rate_hz: f64,
+    /// Noise of each pursuer's own position (lockstep world; the driver world has its own
+    /// pose source).
+    pub pose_noise_m: f64,
+    pub rule: EncircledRule,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario {
+            pursuers: 2,
+            duration_s: 60.0,
+            seed: 0,
+            target: TargetConfig::default(),
+            range: RangeConfig::default(),
+            estimator: EstimatorConfig::default(),
+            encircle: EncircleConfig::default(),
+            room: Geofence { min_m: [-4.0, -4.0, 0.3], max_m: [4.0, 4.0, 2.5] },
+            min_separation_m: 0.4,
+            control_rate_hz: 30.0,
+            pose_noise_m: 0.01,
+            rule: EncircledRule::default(),
+        }
+    }
+}
+
+impl Scenario {
+    pub fn validate(&self) -> Result<(), EncircleError> {
+        if self.pursuers < 2 {
+            return Err(EncircleError::TooFewPursuers(self.pursuers));
+        }
+        let bad = |m: &str| Err(EncircleError::Bad(m.to_string()));
+        if !(self.duration_s > 0.0) || !(self.control_rate_hz > 0.0) || !(self.range.rate_hz > 0.0) {
+            return bad("duration, control rate and range rate must be positive");
+        }
+        if !(0.0..1.0).contains(&self.range.dropout) {
+            return bad("range dropout must be in [0, 1)");
+        }
+        if self.encircle.radius_m <= self.encircle.safe_distance_m {
+            return bad("the radius must exceed the safety distance");
+        }
+        Ok(())
+    }
+
+    /// Spawn points: the pursuers in a row 1.5 m west of the target, facing east.
+    pub fn spawns(&self) -> (Vec<Pose>, Pose) {
+        let n = self.pursuers;
+        let pursuers = (0..n).map(|k| Pose::new(-1.0, (k as f64 - (n as f64 - 1.0) / 2.0) * 0.8, 0.0, 0.0)).collect();
+        (pursuers, Pose::new(0.5, 0.3, 0.0, std::f64::consts::PI))
+    }
+}
+
+/// The drones of one run: pursuers `0..n`, and the target.
+pub trait World {
+    fn now_s(&self) -> f64;
+    /// Returns once `t_s` is reached (virtual time advances; real time sleeps).
+    fn wait_until(&mut self, t_s: f64);
+    /// What pursuer `i` knows of its own pose.
+    fn own_pose(&mut self, i: usize) -> Option<Pose>;
+    /// True poses: only for the range sensor and the scores.
+    fn true_pursuer(&self, i: usize) -> Option<Pose>;
+    fn true_target(&self) -> Option<Pose>;
+    fn fly_pursuer(&mut self, i: usize, cmd: &VelocityCommand);
+    fn fly_target(&mut self, cmd: &VelocityCommand);
+}
+
+/// What a run produced.
+pub struct Outcome {
+    pub samples: Vec<Sample>,
+    pub estimates: Vec<(f64, estimator::Estimate)>,
+    pub dashes: Vec<Dash>,
+    pub scores: Scores,
+    pub events: Vec<String>,
+    pub ranges_taken: u64,
+    pub ranges_dropped: u64,
+    pub ranges_capped: u64,
+}
+
+/// Runs one encirclement for `scenario.duration_s` from now. The drones must be airborne.
+/// `progress` is called with the elapsed fraction about once a second.
+pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) -> Outcome {
+    let n = sc.pursuers;
+    let mut sensors: Vec<RangeSensor> = (0..n).map(|i| RangeSensor::new(sc.range.clone(), sc.seed ^ (0x5EED + i as u64 * 7919))).collect();
+    let mut estimator = Estimator::new(sc.estimator.clone(), sc.room, n);
+    let mut encircler = Encircler::new(sc.encircle.clone(), n);
+    let mut target = TargetPilot::new(TargetConfig { last_dash_s: sc.target.last_dash_s.min(sc.duration_s - 12.0), ..sc.target.clone() }, sc.room, sc.seed ^ 0x7A26);
+    let mut last_range: Vec<Option<(f64, f64)>> = vec![None; n];
+    let mut samples = Vec::new();
+    let mut estimates = Vec::new();
+    let mut events = Vec::new();
+    let mut too_close: Vec<(usize, usize)> = Vec::new();
+    let t0 = world.now_s();
+    let tick = 0.01;
+    let control_dt = 1.0 / sc.control_rate_hz;
+    let (mut next_control, mut next_progress) = (0.0, 1.0);
+    let mut k: u64 = 0;
+    let mut started = false;
+    loop {
+        let t = k as f64 * tick;
+        if t > sc.duration_s + 1e-9 {
+            break;
+        }
+        world.wait_until(t0 + t);
+        k += 1;
+        let Some(target_true) = world.true_target() else { continue };
+        let truths: Vec<Option<Pose>> = (0..n).map(|i| world.true_pursuer(i)).collect();
+        let own: Vec<Option<Pose>> = (0..n).map(|i| world.own_pose(i)).collect();
+        for i in 0..n {
+            let (Some(truth), Some(me)) = (truths[i], own[i]) else { continue };
+            if let Some(r) = sensors[i].poll(t, truth.position_m, target_true.position_m) {
+                estimator.add_range(t, i, me.position_m, r);
+                last_range[i] = Some((t, r));
+            }
+        }
+        if t + 1e-9 < next_control {
+            continue;
+        }
+        next_control += control_dt;
+        let est = estimator.estimate(t);
+        match (&est, started) {
+            (Some(_), false) => events.push(format!("{t:.1} s: target found by multilateration")),
+            (None, true) => events.push(format!("{t:.1} s: target lost: searching again")),
+            _ => {}
+        }
+        started = est.is_some();
+        let inputs: Vec<PursuerInput> = (0..n).map(|i| PursuerInput { pose: own[i], range: last_range[i].map(|(ts, r)| (t - ts, r)) }).collect();
+        let mut cmds = encircler.commands(t, est.as_ref(), &inputs, Some(&sc.room));
+        // The separation failsafe: a pair too close stops closing in and is pushed apart.
+        let positions: Vec<Option<Vec3>> = own.iter().map(|p| p.map(|p| p.position_m)).collect();
+        let mut now_close = Vec::new();
+        for ev in safety::check(&positions, sc.min_separation_m, None) {
+            if let SafetyEvent::TooClose { a, b, distance_m } = ev {
+                now_close.push((a, b));
+                if !too_close.contains(&(a, b)) {
+                    events.push(format!("{t:.1} s: pursuers {} and {} {distance_m:.2} m apart: separating", a + 1, b + 1));
+                }
+                if let (Some(pa), Some(pb)) = (positions[a], positions[b]) {
+                    let d = (pa - pb).scale(1.0 / (pa - pb).norm().max(1e-6));
+                    for (i, sign, pose) in [(a, 1.0, own[a]), (b, -1.0, own[b])] {
+                        let Some(pose) = pose else { continue };
+                        let v = cmds[i].world_m_s;
+                        let along = v.x * d.x + v.y * d.y + v.z * d.z;
+                        let closing = if sign * along < 0.0 { d.scale(along) } else { Vec3::ZERO };
+                        let v = v - closing + d.scale(sign * 0.3);
+                        cmds[i] = controller::PursuerCommand { world_m_s: v, command: controller::to_body(&pose, v, cmds[i].command.yaw_rate_deg_s) };
+                    }
+                }
+            }
+        }
+        too_close = now_close;
+        for (i, c) in cmds.iter().enumerate() {
+            world.fly_pursuer(i, &c.command);
+        }
+        let seen: Vec<Vec3> = truths.iter().flatten().map(|p| p.position_m).collect();
+        let v = target.velocity(t, target_true.position_m, &seen);
+        world.fly_target(&controller::to_body(&target_true, v, 0.0));
+        if let Some(e) = est {
+            estimates.push((t, e));
+        }
+        samples.push(Sample {
+            t_s: t,
+            target_m: target_true.position_m,
+            estimate_m: est.map(|e| e.position_m),
+            pursuers_m: truths.iter().map(|p| p.map_or(Vec3::ZERO, |p| p.position_m)).collect(),
+            radius_m: est.map_or(sc.encircle.radius_m, |e| encircler.radius_m(&e)),
+        });
+        if t >= next_progress {
+            next_progress += 1.0;
+            progress(t / sc.duration_s);
+        }
+    }
+    for d in &target.dashes {
+        events.push(format!("{:.1} s: the target dashed toward {:.0} deg through a {:.0} deg gap", d.start_s, d.direction_deg, d.gap_deg));
+    }
+    let scores = metrics::score(&samples, &target.dashes, sc.encircle.radius_m, sc.rule);
+    Outcome {
+        samples,
+        estimates,
+        dashes: target.dashes.clone(),
+        scores,
+        events,
+        ranges_taken: sensors.iter().map(|s| s.taken).sum(),
+        ranges_dropped: sensors.iter().map(|s| s.dropped).sum(),
+        ranges_capped: estimator.capped,
+    }
+}

@@ -1,0 +1,83 @@
+//! The simulator's drones in virtual time as a [`World`]: the same drone model as the UDP
+//! simulator, flown with the same `rc` text, faster than real time and exactly repeatable.
+
+use crate::{EncircleError, Scenario, World};
+use control::{ControllerConfig, VelocityCommand};
+use faults::Rng;
+use geometry::{Pose, Vec3};
+use sim::lockstep::Lockstep;
+use sim::DroneSpec;
+use tello::Sdk;
+
+pub struct LockstepWorld {
+    fleet: Lockstep,
+    pursuers: usize,
+    rng: Rng,
+    pose_noise_m: f64,
+    sticks: ControllerConfig,
+}
+
+impl LockstepWorld {
+    /// Spawns the scenario's drones and takes them all off.
+    pub fn new(sc: &Scenario) -> Result<LockstepWorld, EncircleError> {
+        sc.validate()?;
+        let (pursuers, target) = sc.spawns();
+        let specs: Vec<DroneSpec> = pursuers
+            .iter()
+            .chain(std::iter::once(&target))
+            .enumerate()
+            .map(|(k, spawn)| DroneSpec { spawn: *spawn, battery_pct: 100.0, ..DroneSpec::new(k, Sdk::V2_0, sc.seed) })
+            .collect();
+        let mut fleet = Lockstep::new(specs);
+        let all: Vec<usize> = (0..=sc.pursuers).collect();
+        for (k, r) in fleet.take_off(&all, 20.0).into_iter().enumerate() {
+            if r.as_deref() != Some("ok") {
+                return Err(EncircleError::Takeoff(k + 1, r.unwrap_or_else(|| "no answer".into())));
+            }
+        }
+        Ok(LockstepWorld { fleet, pursuers: sc.pursuers, rng: Rng::new(sc.seed ^ 0x905E), pose_noise_m: sc.pose_noise_m, sticks: ControllerConfig::default() })
+    }
+
+    fn rc(&mut self, k: usize, cmd: &VelocityCommand) {
+        let [a, b, c, d] = cmd.to_rc(&self.sticks);
+        self.fleet.send(k, &format!("rc {a} {b} {c} {d}"));
+    }
+}
+
+impl World for LockstepWorld {
+    fn now_s(&self) -> f64 {
+        self.fleet.now_s()
+    }
+
+    fn wait_until(&mut self, t_s: f64) {
+        let dt = t_s - self.fleet.now_s();
+        if dt > 0.0 {
+            self.fleet.advance(dt);
+        }
+    }
+
+    fn own_pose(&mut self, i: usize) -> Option<Pose> {
+        let p = self.true_pursuer(i)?;
+        let s = self.pose_noise_m;
+        let noise = Vec3::new(s * self.rng.gaussian(), s * self.rng.gaussian(), s * self.rng.gaussian());
+        Some(Pose { position_m: p.position_m + noise, yaw_rad: p.yaw_rad })
+    }
+
+    fn true_pursuer(&self, i: usize) -> Option<Pose> {
+        (i < self.pursuers).then(|| self.fleet.truth(i).map(|t| t.pose())).flatten()
+    }
+
+    fn true_target(&self) -> Option<Pose> {
+        self.fleet.truth(self.pursuers).map(|t| t.pose())
+    }
+
+    fn fly_pursuer(&mut self, i: usize, cmd: &VelocityCommand) {
+        if i < self.pursuers {
+            self.rc(i, cmd);
+        }
+    }
+
+    fn fly_target(&mut self, cmd: &VelocityCommand) {
+        self.rc(self.pursuers, cmd);
+    }
+}
