@@ -3,6 +3,7 @@
 
 mod bench;
 mod demo;
+mod encircle;
 mod mission;
 mod resilience;
 mod latency;
@@ -45,6 +46,8 @@ enum Cmd {
     Run(run::RunArgs),
     /// The main job: a simulated swarm flies N, T and U at once and writes a report.
     Demo(demo::DemoArgs),
+    /// The case study: pursuers with range-only sensing encircle a non-cooperative drone.
+    Encircle(encircle::EncircleArgs),
     /// Measure parsing, driver overhead and simulator load; prints a table.
     Bench(bench::BenchArgs),
     /// The paper's latency table for our stack: station, bridge and drone links, bridge forwarding.
@@ -102,6 +105,7 @@ async fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
+        Cmd::Encircle(args) => encircle::run(args).await,
         Cmd::Bench(args) => bench::run(args).await,
         Cmd::Resilience(args) => resilience::run(args).await,
         Cmd::Latency(args) => latency::run(args).await,

@@ -82,6 +82,10 @@ pub struct PursuerInput {
     pub pose: Option<Pose>,
     /// Its newest range to the target and that range's age.
     pub range: Option<(f64, f64)>,
+    /// How fast its range changes (a fit over the last half second).
+    pub range_rate_m_s: Option<f64>,
+    /// Its own recent horizontal velocity.
+    pub velocity_m_s: Option<Vec3>,
 }
 
 /// One pursuer's command, in both frames.
@@ -185,13 +189,6 @@ impl Encircler {
                     let rel = Vec3::new(cl * rel.x - sl * rel.y, sl * rel.x + cl * rel.y, 0.0);
                     let mut v = Vec3::new(e.velocity_m_s.x, e.velocity_m_s.y, 0.0) + rel;
                     v.z = dz_rate + c.k_vertical * (z_want - q.z);
-                    // The measured range overrules the estimate when the target is too near.
-                    if let Some((age, range)) = inputs[i].range {
-                        let guard = c.safe_distance_m + 0.3;
-                        if age < 0.3 && range < guard {
-                            v = v + e_r.scale(c.max_speed_m_s * (guard - range) / 0.3);
-                        }
-                    }
                     world[i] = Some(v);
                 }
             }
@@ -201,6 +198,7 @@ impl Encircler {
             .zip(world)
             .map(|(inp, v)| {
                 let (Some(pose), Some(mut v)) = (inp.pose, v) else { return PursuerCommand::default() };
+                v = guarded(&c, est, &pose, inp, v);
                 let h = (v.x * v.x + v.y * v.y).sqrt();
                 if h > c.max_speed_m_s {
                     v = Vec3::new(v.x * c.max_speed_m_s / h, v.y * c.max_speed_m_s / h, v.z);
@@ -221,6 +219,34 @@ impl Encircler {
             })
             .collect()
     }
+}
+
+/// The measured range overrules everything when the target is too near: the pursuer backs away
+/// from the estimate if the estimate agrees with the range, else back the way it came if that
+/// brought it closer, else it stops; no part of the command may close in.
+fn guarded(c: &EncircleConfig, est: Option<&Estimate>, pose: &Pose, inp: &PursuerInput, v: Vec3) -> Vec3 {
+    let guard = c.safe_distance_m + 0.3;
+    let Some((age, range)) = inp.range else { return v };
+    if age > 0.3 || range >= guard {
+        return v;
+    }
+    let horizontal = |u: Vec3| Vec3::new(u.x, u.y, 0.0);
+    let unit = |u: Vec3| (u.norm() > 1e-6).then(|| u.scale(1.0 / u.norm()));
+    // An estimate that agrees with the range says where the target is; one that does not is
+    // what is wrong, and then only the pursuer's own motion can say which way is out.
+    let agrees = est.filter(|e| ((pose.position_m - e.position_m).norm() - range).abs() < 0.4);
+    let own = inp.velocity_m_s.map(horizontal).filter(|u| u.norm() > 0.15);
+    let closing = inp.range_rate_m_s.is_some_and(|r| r < -0.1);
+    let away = match (agrees, own, closing) {
+        (Some(e), _, _) => unit(horizontal(pose.position_m - e.position_m)),
+        (None, Some(u), true) => unit(u.scale(-1.0)),
+        // Nothing says which way is out: stop.
+        _ => None,
+    };
+    let Some(away) = away else { return Vec3::new(0.0, 0.0, v.z) };
+    let along = v.x * away.x + v.y * away.y;
+    let v = if along < 0.0 { v - away.scale(along) } else { v };
+    v + away.scale(c.max_speed_m_s * (guard - range) / 0.3)
 }
 
 /// A world velocity and yaw rate as the body-frame command of a drone at `pose`.
@@ -254,7 +280,7 @@ mod tests {
     }
 
     fn at(x: f64, y: f64, z: f64) -> PursuerInput {
-        PursuerInput { pose: Some(Pose::new(x, y, z, 0.0)), range: None }
+        PursuerInput { pose: Some(Pose::new(x, y, z, 0.0)), ..Default::default() }
     }
 
     #[test]
@@ -277,13 +303,25 @@ mod tests {
     #[test]
     fn a_short_range_pushes_out_and_the_fence_holds() {
         let mut c = Encircler::new(EncircleConfig { oscillation_m: 0.0, angular_speed_rad_s: 0.0, ..Default::default() }, 1);
-        let e = est(Vec3::new(0.0, 0.0, 1.0));
-        let near = PursuerInput { pose: Some(Pose::new(1.2, 0.0, 1.3, 0.0)), range: Some((0.0, 0.4)) };
+        // The range agrees with the estimate: the target is 0.4 m west.
+        let e = est(Vec3::new(0.8, 0.0, 1.3));
+        let near = PursuerInput { pose: Some(Pose::new(1.2, 0.0, 1.3, 0.0)), range: Some((0.0, 0.4)), ..Default::default() };
         let cmds = c.commands(0.0, Some(&e), &[near], None);
         assert!(cmds[0].world_m_s.x > 0.9, "{cmds:?}");
         let fence = Geofence { min_m: [-3.0, -3.0, 0.3], max_m: [1.25, 3.0, 2.5] };
         let cmds = c.commands(0.0, Some(&e), &[near], Some(&fence));
         assert!(cmds[0].world_m_s.x <= 0.1 + 1e-9, "{cmds:?}");
+    }
+
+    #[test]
+    fn closing_in_on_the_target_backs_off_the_way_it_came_whatever_the_estimate() {
+        let mut c = Encircler::new(EncircleConfig { oscillation_m: 0.0, ..Default::default() }, 1);
+        // The estimate says the target is far west, which the range of 0.45 m denies; the
+        // pursuer flew east and its range shrinks.
+        let e = est(Vec3::new(-3.0, 0.0, 1.0));
+        let p = PursuerInput { pose: Some(Pose::new(0.0, 0.0, 1.3, 0.0)), range: Some((0.05, 0.45)), range_rate_m_s: Some(-0.4), velocity_m_s: Some(Vec3::new(0.5, 0.0, 0.0)) };
+        let cmds = c.commands(0.0, Some(&e), &[p], None);
+        assert!(cmds[0].world_m_s.x < -0.5, "{cmds:?}");
     }
 
     #[test]

@@ -128,7 +128,7 @@ struct Track {
 
 enum Phase {
     Collecting(Vec<(f64, Vec3, f64)>),
-    Tracking(Track),
+    Tracking(Box<Track>),
 }
 
 pub struct Estimator {
@@ -185,7 +185,7 @@ impl Estimator {
                     self.next_fix_s = t_s + 0.5;
                     if let Some(mut track) = initial_fix(&unbiased(buf, self.cfg.range_bias_m), &self.cfg, &self.room) {
                         track.window = buf.iter().copied().filter(|m| m.0 >= t_s - self.cfg.window_s).collect();
-                        self.phase = Phase::Tracking(track);
+                        self.phase = Phase::Tracking(Box::new(track));
                     } else {
                         // Still ambiguous: slide the window so old geometry does not dominate.
                         let keep = buf.iter().position(|m| m.0 >= t_s - 2.0 * self.cfg.init_s).unwrap_or(0);
@@ -629,7 +629,7 @@ mod tests {
     #[test]
     fn takes_a_calibrated_bias_off_the_ranges() {
         let est = track_still(3, 0.1, EstimatorConfig { range_bias_m: 0.1, ..Default::default() }, 30.0);
-        assert_eq!(est.bias_m, 0.1);
+        assert!((est.bias_m - 0.1).abs() < 1e-6, "{est:?}");
     }
 
     #[test]

@@ -89,7 +89,9 @@ impl Scenario {
             return Err(EncircleError::TooFewPursuers(self.pursuers));
         }
         let bad = |m: &str| Err(EncircleError::Bad(m.to_string()));
-        if !(self.duration_s > 0.0) || !(self.control_rate_hz > 0.0) || !(self.range.rate_hz > 0.0) {
+        // Written so that NaN fails too.
+        let positive = |v: f64| v > 0.0;
+        if !positive(self.duration_s) || !positive(self.control_rate_hz) || !positive(self.range.rate_hz) {
             return bad("duration, control rate and range rate must be positive");
         }
         if !(0.0..1.0).contains(&self.range.dropout) {
@@ -123,6 +125,30 @@ pub trait World {
     fn fly_target(&mut self, cmd: &VelocityCommand);
 }
 
+fn push_recent<T>(q: &mut std::collections::VecDeque<(f64, T)>, item: (f64, T), keep_from_s: f64) {
+    q.push_back(item);
+    while q.front().is_some_and(|f| f.0 < keep_from_s) {
+        q.pop_front();
+    }
+}
+
+/// Least-squares slope of `(t, value)` pairs (at least 4).
+fn slope(q: &std::collections::VecDeque<(f64, f64)>) -> Option<f64> {
+    if q.len() < 4 {
+        return None;
+    }
+    let n = q.len() as f64;
+    let (mt, mv) = (q.iter().map(|p| p.0).sum::<f64>() / n, q.iter().map(|p| p.1).sum::<f64>() / n);
+    let (num, den) = q.iter().fold((0.0, 0.0), |(a, b), (t, v)| (a + (t - mt) * (v - mv), b + (t - mt).powi(2)));
+    (den > 1e-9).then(|| num / den)
+}
+
+/// Velocity from the oldest and newest positions kept.
+fn velocity(q: &std::collections::VecDeque<(f64, Vec3)>) -> Option<Vec3> {
+    let (a, b) = (q.front()?, q.back()?);
+    (b.0 - a.0 > 0.1).then(|| (b.1 - a.1).scale(1.0 / (b.0 - a.0)))
+}
+
 /// What a run produced.
 pub struct Outcome {
     pub samples: Vec<Sample>,
@@ -144,6 +170,9 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
     let mut encircler = Encircler::new(sc.encircle.clone(), n);
     let mut target = TargetPilot::new(TargetConfig { last_dash_s: sc.target.last_dash_s.min(sc.duration_s - 12.0), ..sc.target.clone() }, sc.room, sc.seed ^ 0x7A26);
     let mut last_range: Vec<Option<(f64, f64)>> = vec![None; n];
+    // Recent ranges and own positions per pursuer, for the range rate and own velocity.
+    let mut recent_ranges: Vec<std::collections::VecDeque<(f64, f64)>> = vec![Default::default(); n];
+    let mut recent_poses: Vec<std::collections::VecDeque<(f64, Vec3)>> = vec![Default::default(); n];
     let mut samples = Vec::new();
     let mut estimates = Vec::new();
     let mut events = Vec::new();
@@ -169,6 +198,7 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
             if let Some(r) = sensors[i].poll(t, truth.position_m, target_true.position_m) {
                 estimator.add_range(t, i, me.position_m, r);
                 last_range[i] = Some((t, r));
+                push_recent(&mut recent_ranges[i], (t, r), t - 0.5);
             }
         }
         if t + 1e-9 < next_control {
@@ -182,7 +212,19 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
             _ => {}
         }
         started = est.is_some();
-        let inputs: Vec<PursuerInput> = (0..n).map(|i| PursuerInput { pose: own[i], range: last_range[i].map(|(ts, r)| (t - ts, r)) }).collect();
+        for (i, p) in own.iter().enumerate() {
+            if let Some(p) = p {
+                push_recent(&mut recent_poses[i], (t, p.position_m), t - 0.3);
+            }
+        }
+        let inputs: Vec<PursuerInput> = (0..n)
+            .map(|i| PursuerInput {
+                pose: own[i],
+                range: last_range[i].map(|(ts, r)| (t - ts, r)),
+                range_rate_m_s: slope(&recent_ranges[i]),
+                velocity_m_s: velocity(&recent_poses[i]),
+            })
+            .collect();
         let mut cmds = encircler.commands(t, est.as_ref(), &inputs, Some(&sc.room));
         // The separation failsafe: a pair too close stops closing in and is pushed apart.
         let positions: Vec<Option<Vec3>> = own.iter().map(|p| p.map(|p| p.position_m)).collect();

@@ -16,6 +16,19 @@ const W: f64 = 720.0;
 const H: f64 = 540.0;
 const M: f64 = 60.0;
 
+/// A frame with tick labels over the visible data range `(x0, x1, y0, y1)`.
+fn frame(svg: &mut String, px: &dyn Fn((f64, f64)) -> (f64, f64), (x0, x1, y0, y1): (f64, f64, f64, f64)) {
+    let _ = write!(svg, r##"<rect x="{M}" y="{M}" width="{}" height="{}" fill="none" stroke="#999"/>"##, W - 2.0 * M, H - 2.0 * M);
+    for k in 0..=4 {
+        let fx = x0 + (x1 - x0) * k as f64 / 4.0;
+        let fy = y0 + (y1 - y0) * k as f64 / 4.0;
+        let (tx, _) = px((fx, y0));
+        let (_, ty) = px((x0, fy));
+        let _ = write!(svg, r##"<text x="{tx:.1}" y="{:.1}" text-anchor="middle" fill="#555">{fx:.2}</text>"##, H - M + 18.0);
+        let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fy:.2}</text>"##, M - 6.0, ty + 4.0);
+    }
+}
+
 /// Maps world points to the page through `project`, fitted to the page with equal scales.
 fn draw(title: &str, axes: (&str, &str), series: &[Series], project: impl Fn(Vec3) -> (f64, f64), grid: Option<(Vec3, Vec3)>) -> String {
     let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.reference.iter().chain(s.flown.iter())).map(|p| project(*p)).collect();
@@ -52,16 +65,7 @@ fn draw(title: &str, axes: (&str, &str), series: &[Series], project: impl Fn(Vec
             y += step;
         }
     } else {
-        // A frame with tick labels in metres.
-        let _ = write!(svg, r##"<rect x="{M}" y="{M}" width="{}" height="{}" fill="none" stroke="#999"/>"##, W - 2.0 * M, H - 2.0 * M);
-        for k in 0..=4 {
-            let fx = x0 + (x1 - x0) * k as f64 / 4.0;
-            let fy = y0 + (y1 - y0) * k as f64 / 4.0;
-            let (tx, _) = px((fx, y0));
-            let (_, ty) = px((x0, fy));
-            let _ = write!(svg, r##"<text x="{tx:.1}" y="{:.1}" text-anchor="middle" fill="#555">{fx:.2}</text>"##, H - M + 18.0);
-            let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fy:.2}</text>"##, M - 6.0, ty + 4.0);
-        }
+        frame(&mut svg, &px, (x0, x1, y0, y1));
     }
     let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##, W / 2.0, H - 14.0, axes.0);
     let _ = write!(svg, r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##, H / 2.0, H / 2.0, axes.1);
@@ -97,6 +101,50 @@ pub fn view_3d(title: &str, series: &[Series]) -> String {
     let hi = pts.iter().fold(Vec3::new(f64::MIN, f64::MIN, 0.0), |a, p| Vec3::new(a.x.max(p.x), a.y.max(p.y), 0.0));
     let grid = (!pts.is_empty()).then_some((lo, hi));
     draw(title, ("x (m), y receding", "z (m)"), series, move |p| (p.x + c * p.y, p.z + s * p.y), grid)
+}
+
+/// One line of a [`lines`] plot.
+pub struct Line<'a> {
+    pub label: &'a str,
+    pub points: &'a [(f64, f64)],
+    pub dashed: bool,
+}
+
+/// A plain line plot with a frame and tick labels; `equal` keeps one scale on both axes (maps),
+/// otherwise each axis fits its data (quantities over time).
+pub fn lines(title: &str, axes: (&str, &str), series: &[Line], equal: bool) -> String {
+    let all: Vec<(f64, f64)> = series.iter().flat_map(|l| l.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), (x, y)| (a.min(*x), b.max(*x), c.min(*y), d.max(*y)));
+    if all.is_empty() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let (px_, py_) = (0.05 * (x1 - x0).max(1e-3), 0.05 * (y1 - y0).max(1e-3));
+    let (mut x0, mut x1, mut y0, mut y1) = (x0 - px_, x1 + px_, y0 - py_, y1 + py_);
+    let (mut sx, mut sy) = ((W - 2.0 * M) / (x1 - x0), (H - 2.0 * M) / (y1 - y0));
+    if equal {
+        let s = sx.min(sy);
+        let (vw, vh) = ((W - 2.0 * M) / s, (H - 2.0 * M) / s);
+        (x0, y0) = (x0 - (vw - (x1 - x0)) / 2.0, y0 - (vh - (y1 - y0)) / 2.0);
+        (x1, y1) = (x0 + vw, y0 + vh);
+        (sx, sy) = (s, s);
+    }
+    let px = |(x, y): (f64, f64)| (M + (x - x0) * sx, H - M - (y - y0) * sy);
+    let mut svg = String::new();
+    let _ = write!(svg, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#);
+    let _ = write!(svg, r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#, W / 2.0);
+    frame(&mut svg, &px, (x0, x1, y0, y1));
+    let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##, W / 2.0, H - 14.0, axes.0);
+    let _ = write!(svg, r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##, H / 2.0, H / 2.0, axes.1);
+    for (i, l) in series.iter().enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        let d: Vec<String> = l.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()).map(|p| { let (x, y) = px(*p); format!("{x:.1},{y:.1}") }).collect();
+        let dash = if l.dashed { "6 4" } else { "none" };
+        let _ = write!(svg, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.5" stroke-dasharray="{dash}"/>"#, d.join(" "));
+        let y = 50.0 + 18.0 * i as f64;
+        let _ = write!(svg, r#"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="{c}" stroke-width="3" stroke-dasharray="{dash}"/><text x="{}" y="{}">{}</text>"#, W - 250.0, y - 4.0, W - 225.0, y - 4.0, W - 220.0, y, l.label);
+    }
+    svg.push_str("</svg>");
+    svg
 }
 
 #[cfg(test)]

@@ -1,0 +1,352 @@
+//! `airswarm encircle`: the paper's case study. Pursuers that know only their own pose and a
+//! noisy range to a non-cooperative drone estimate it and circle it, evenly spaced.
+//!
+//! By default every drone, the target included, is a simulated Tello flown over real UDP
+//! through the driver, in real time. `--lockstep` flies the same drone model in virtual time
+//! (faster than real time and exactly repeatable), and with `--seeds N` sweeps N seeds and prints
+//! one row per run. Either way the report folder gets `summary.json`, `paths.csv`,
+//! `top_view.svg` (all paths) and `errors.svg` (errors over time).
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use control::{ControllerConfig, PoseSource, VelocityCommand};
+use encircle::lockstep::LockstepWorld;
+use encircle::target::Behaviour;
+use encircle::{Outcome, Scenario, World};
+use flight::pose::{degraded, SharedPose, StreamOptions};
+use geometry::{Pose, Vec3};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::net::{IpAddr, Ipv4Addr};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+#[derive(Args, Debug, Clone)]
+pub struct EncircleArgs {
+    #[arg(long, default_value_t = 2)]
+    pub pursuers: usize,
+    /// hover, walk or evader.
+    #[arg(long, default_value = "evader")]
+    pub target: Behaviour,
+    /// Seconds of encirclement after take-off.
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value = "report/encircle")]
+    pub report: PathBuf,
+    /// Virtual time instead of UDP in real time.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// With --lockstep: run this many seeds from --seed on and print a table.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    #[arg(long, default_value_t = 20.0)]
+    pub range_rate_hz: f64,
+    #[arg(long, default_value_t = 0.05)]
+    pub range_noise_m: f64,
+    /// Fraction of range samples lost.
+    #[arg(long, default_value_t = 0.0)]
+    pub dropout: f64,
+    /// A range bias, simulated and known to the estimator (a calibrated antenna delay).
+    #[arg(long, default_value_t = 0.0)]
+    pub range_bias_m: f64,
+    #[arg(long, default_value_t = 1.2)]
+    pub radius_m: f64,
+    #[arg(long, default_value_t = 0.4)]
+    pub angular_speed_rad_s: f64,
+    /// No pursuer may come closer to the target.
+    #[arg(long, default_value_t = 0.5)]
+    pub safe_distance_m: f64,
+    /// First drone's address (UDP mode); drone k is this + k - 1, the target last.
+    #[arg(long, default_value = "127.0.2.1")]
+    pub bind: Ipv4Addr,
+    /// Station address the driver binds.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub station: IpAddr,
+}
+
+impl EncircleArgs {
+    fn scenario(&self, seed: u64) -> Scenario {
+        let mut sc = Scenario { pursuers: self.pursuers, duration_s: self.duration, seed, ..Default::default() };
+        sc.target.behaviour = self.target;
+        sc.range.rate_hz = self.range_rate_hz;
+        sc.range.noise_m = self.range_noise_m;
+        sc.range.dropout = self.dropout;
+        sc.range.bias_m = self.range_bias_m;
+        sc.estimator.range_noise_m = self.range_noise_m;
+        sc.estimator.range_bias_m = self.range_bias_m;
+        sc.encircle.radius_m = self.radius_m;
+        sc.encircle.angular_speed_rad_s = self.angular_speed_rad_s;
+        sc.encircle.safe_distance_m = self.safe_distance_m;
+        sc
+    }
+}
+
+/// The drones behind the driver: pursuers `0..n` and the target last.
+struct LinkWorld {
+    start: Instant,
+    drones: Vec<driver::Drone>,
+    poses: Vec<SharedPose>,
+    truths: Vec<watch::Receiver<sim::Truth>>,
+    sticks: ControllerConfig,
+    send_errors: u64,
+}
+
+impl LinkWorld {
+    fn rc(&mut self, k: usize, cmd: &VelocityCommand) {
+        let [a, b, c, d] = cmd.to_rc(&self.sticks);
+        if self.drones[k].rc(a, b, c, d).is_err() {
+            self.send_errors += 1;
+        }
+    }
+}
+
+impl World for LinkWorld {
+    fn now_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    fn wait_until(&mut self, t_s: f64) {
+        let due = self.start + Duration::from_secs_f64(t_s.max(0.0));
+        if let Some(d) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+
+    fn own_pose(&mut self, i: usize) -> Option<Pose> {
+        // A pose older than half a second is no pose: the pursuer hovers.
+        self.poses.get(i)?.latest().filter(|s| s.measured.elapsed() < Duration::from_millis(500)).map(|s| s.pose)
+    }
+
+    fn true_pursuer(&self, i: usize) -> Option<Pose> {
+        (i < self.poses.len()).then(|| self.truths[i].borrow().pose())
+    }
+
+    fn true_target(&self) -> Option<Pose> {
+        self.truths.last().map(|t| t.borrow().pose())
+    }
+
+    fn fly_pursuer(&mut self, i: usize, cmd: &VelocityCommand) {
+        if i < self.poses.len() {
+            self.rc(i, cmd);
+        }
+    }
+
+    fn fly_target(&mut self, cmd: &VelocityCommand) {
+        let k = self.drones.len() - 1;
+        self.rc(k, cmd);
+    }
+}
+
+fn progress_bar(duration_s: f64) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(duration_s.ceil() as u64).with_message("encircling (s)");
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len}") {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Flies the scenario over UDP against a simulated fleet, in real time.
+async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> {
+    let n = sc.pursuers;
+    let (pursuers, target) = sc.spawns();
+    let spawns: Vec<Pose> = pursuers.into_iter().chain(std::iter::once(target)).collect();
+    let opts = sim::FleetOptions { drones: n + 1, bind: IpAddr::V4(args.bind), seed: sc.seed, spawns, battery_pct: Some(100.0), ..Default::default() };
+    let fleet = sim::Fleet::start(opts).await?;
+    let cfg = config::SwarmConfig::for_simulator(n + 1, args.bind, args.station, tello::Sdk::V2_0);
+    let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
+    let drones: Vec<driver::Drone> = swarm.drones().to_vec();
+    let mut up = Vec::new();
+    for d in &drones {
+        let d = d.clone();
+        up.push(tokio::spawn(async move {
+            d.connect().await?;
+            d.takeoff().await
+        }));
+    }
+    for (k, t) in up.into_iter().enumerate() {
+        t.await.context("take-off task")?.with_context(|| format!("drone {} ({})", k + 1, if k == n { "target" } else { "pursuer" }))?;
+    }
+    println!("{} pursuers and the target took off", n);
+    let truths: Vec<watch::Receiver<sim::Truth>> = (0..=n).map(|k| fleet.watch_truth(k).context("truth of a simulated drone")).collect::<Result<_>>()?;
+    // Each pursuer knows itself through a pose stream (1 cm noise, 30 Hz), never the truth.
+    let mut poses = Vec::new();
+    let mut streams = Vec::new();
+    for (k, truth) in truths.iter().take(n).enumerate() {
+        let truth = truth.clone();
+        let opts = StreamOptions { seed: sc.seed.wrapping_add(k as u64 * 7919), ..Default::default() };
+        let (source, task) = degraded(move || Some(truth.borrow().pose()), opts);
+        poses.push(source);
+        streams.push(task);
+    }
+    let mut world = LinkWorld { start: Instant::now(), drones: drones.clone(), poses, truths, sticks: ControllerConfig::default(), send_errors: 0 };
+    let scenario = sc.clone();
+    let (outcome, send_errors) = tokio::task::spawn_blocking(move || {
+        let bar = progress_bar(scenario.duration_s);
+        let out = encircle::run(&mut world, &scenario, &mut |f| bar.set_position((f * scenario.duration_s) as u64));
+        bar.finish_and_clear();
+        (out, world.send_errors)
+    })
+    .await
+    .context("encirclement task")?;
+    for s in streams {
+        s.abort();
+    }
+    let mut down = Vec::new();
+    for d in &drones {
+        let d = d.clone();
+        down.push(tokio::spawn(async move {
+            let _ = d.rc(0, 0, 0, 0);
+            d.land().await
+        }));
+    }
+    for t in down {
+        // A drone that does not answer `land` lands on its own watchdog; the report is written anyway.
+        let _ = t.await;
+    }
+    fleet.shutdown().await;
+    Ok((outcome, send_errors))
+}
+
+#[derive(Serialize)]
+struct Summary<'a> {
+    mode: &'a str,
+    scenario: &'a Scenario,
+    #[serde(flatten)]
+    scores: &'a encircle::metrics::Scores,
+    ranges_taken: u64,
+    ranges_dropped: u64,
+    ranges_down_weighted: u64,
+    rc_send_errors: u64,
+    events: &'a [String],
+    wall_s: f64,
+}
+
+pub async fn run(args: EncircleArgs) -> Result<()> {
+    let wall = Instant::now();
+    if args.seeds > 1 && !args.lockstep {
+        bail!("--seeds needs --lockstep: a sweep in real time would take {} minutes", (args.seeds as f64 * args.duration / 60.0).ceil());
+    }
+    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
+    let sc = args.scenario(args.seed);
+    sc.validate()?;
+    let mode = if args.lockstep { "lockstep simulator (virtual time)" } else { "UDP simulator (real time)" };
+    println!("encircle: {} pursuers, target {:?}, {} s, ranges at {} Hz with {} m noise and {} dropout; {mode}", sc.pursuers, args.target, sc.duration_s, sc.range.rate_hz, sc.range.noise_m, sc.range.dropout);
+    let (outcome, send_errors) = if args.lockstep {
+        let mut world = LockstepWorld::new(&sc)?;
+        (encircle::run(&mut world, &sc, &mut |_| {}), 0)
+    } else {
+        over_udp(&args, &sc).await?
+    };
+    let summary = Summary {
+        mode,
+        scenario: &sc,
+        scores: &outcome.scores,
+        ranges_taken: outcome.ranges_taken,
+        ranges_dropped: outcome.ranges_dropped,
+        ranges_down_weighted: outcome.ranges_capped,
+        rc_send_errors: send_errors,
+        events: &outcome.events,
+        wall_s: wall.elapsed().as_secs_f64(),
+    };
+    write_report(&args.report, &summary, &outcome)?;
+    print_table(&[(args.seed, &outcome)]);
+    for e in &outcome.events {
+        println!("event: {e}");
+    }
+    let never = summary.scores.time_to_encircle_s.is_none();
+    if args.seeds > 1 {
+        let mut runs = vec![(args.seed, outcome)];
+        let bar = progress_bar(args.seeds as f64);
+        for seed in args.seed + 1..args.seed + args.seeds {
+            let sc = args.scenario(seed);
+            let mut world = LockstepWorld::new(&sc)?;
+            runs.push((seed, encircle::run(&mut world, &sc, &mut |_| {})));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        println!();
+        let rows: Vec<(u64, &Outcome)> = runs.iter().map(|(s, o)| (*s, o)).collect();
+        print_table(&rows);
+        let scores: Vec<(u64, &encircle::metrics::Scores)> = runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
+        std::fs::write(args.report.join("sweep.json"), serde_json::to_string_pretty(&scores)?).context("writing sweep.json")?;
+    }
+    println!("report in {} ({:.1} s)", args.report.display(), wall.elapsed().as_secs_f64());
+    if never {
+        bail!("the pursuers never encircled the target");
+    }
+    Ok(())
+}
+
+fn print_table(rows: &[(u64, &Outcome)]) {
+    let f = |v: Option<f64>, k: f64| v.map_or("-".to_string(), |v| format!("{:.1}", v * k));
+    println!("{:>5} {:>10} {:>9} {:>10} {:>9} {:>7} {:>12} {:>10}", "seed", "encircle_s", "est_cm", "radius_cm", "phase_deg", "dashes", "reencircle_s", "min_dist_m");
+    for (seed, o) in rows {
+        let s = &o.scores;
+        let re = match (s.dashes.is_empty(), s.max_reencircle_s) {
+            (true, _) => "-".to_string(),
+            (false, Some(r)) => format!("{r:.1}"),
+            (false, None) => "not all".to_string(),
+        };
+        println!(
+            "{seed:>5} {:>10} {:>9} {:>10} {:>9} {:>7} {:>12} {:>10.2}",
+            f(s.time_to_encircle_s, 1.0),
+            f(s.steady.estimation_error_rms_m, 100.0),
+            f(s.steady.radius_error_rms_m, 100.0),
+            f(s.steady.phase_error_rms_deg, 1.0),
+            s.dashes.len(),
+            re,
+            s.min_distance_to_target_m
+        );
+    }
+}
+
+fn write_report(dir: &Path, summary: &Summary, o: &Outcome) -> Result<()> {
+    let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"));
+    write("summary.json", &serde_json::to_string_pretty(summary)?)?;
+    let n = summary.scenario.pursuers;
+    let mut csv = String::from("t_s,target_x_m,target_y_m,target_z_m,estimate_x_m,estimate_y_m,estimate_z_m,radius_m");
+    for k in 1..=n {
+        let _ = write!(csv, ",p{k}_x_m,p{k}_y_m,p{k}_z_m");
+    }
+    csv.push('\n');
+    for s in &o.samples {
+        let e = s.estimate_m.map_or(",,".to_string(), |e| format!("{:.4},{:.4},{:.4}", e.x, e.y, e.z));
+        let _ = write!(csv, "{:.3},{:.4},{:.4},{:.4},{e},{:.3}", s.t_s, s.target_m.x, s.target_m.y, s.target_m.z, s.radius_m);
+        for p in &s.pursuers_m {
+            let _ = write!(csv, ",{:.4},{:.4},{:.4}", p.x, p.y, p.z);
+        }
+        csv.push('\n');
+    }
+    write("paths.csv", &csv)?;
+
+    let xy = |f: &dyn Fn(&encircle::metrics::Sample) -> Option<Vec3>| -> Vec<(f64, f64)> { o.samples.iter().filter_map(|s| f(s).map(|p| (p.x, p.y))).collect() };
+    let target = xy(&|s| Some(s.target_m));
+    let estimate = xy(&|s| s.estimate_m);
+    let pursuers: Vec<Vec<(f64, f64)>> = (0..n).map(|k| xy(&|s| s.pursuers_m.get(k).copied())).collect();
+    let labels: Vec<String> = (1..=n).map(|k| format!("pursuer {k}")).collect();
+    let mut lines = vec![eval::plot::Line { label: "target", points: &target, dashed: false }, eval::plot::Line { label: "estimate", points: &estimate, dashed: true }];
+    for (k, p) in pursuers.iter().enumerate() {
+        lines.push(eval::plot::Line { label: &labels[k], points: p, dashed: false });
+    }
+    write("top_view.svg", &eval::plot::lines("Encirclement, top view (m)", ("x (m)", "y (m)"), &lines, true))?;
+
+    let desired = summary.scenario.encircle.radius_m;
+    let series = |f: &dyn Fn(&encircle::metrics::Errors) -> Option<f64>| -> Vec<(f64, f64)> {
+        o.samples.iter().filter_map(|s| f(&encircle::metrics::errors(s, desired)).map(|v| (s.t_s, v))).collect()
+    };
+    let est = series(&|e| e.estimate_m);
+    let radius = series(&|e| Some(e.radius_m));
+    let phase = series(&|e| Some(e.phase_deg / 100.0));
+    let dashes: Vec<(f64, f64)> = o.dashes.iter().flat_map(|d| [(d.start_s, 0.0), (d.start_s, 1.0), (d.end_s, 1.0), (d.end_s, 0.0)]).collect();
+    let lines = [
+        eval::plot::Line { label: "estimation error (m)", points: &est, dashed: false },
+        eval::plot::Line { label: "radius error RMS (m)", points: &radius, dashed: false },
+        eval::plot::Line { label: "phase error RMS (100 deg)", points: &phase, dashed: false },
+        eval::plot::Line { label: "dashes", points: &dashes, dashed: true },
+    ];
+    write("errors.svg", &eval::plot::lines("Errors over time (from true poses)", ("t (s)", "error"), &lines, false))?;
+    Ok(())
+}
