@@ -59,6 +59,8 @@ pub struct EstimatorConfig {
     /// height lets two pursuers slide into a wrong solution after a dash.
     pub prior_height_m: f64,
     pub prior_vertical_velocity_m_s: f64,
+    /// Seconds after a fix during which the height moves as freely as the rest.
+    pub height_settle_s: f64,
     /// A weak pull of the velocity towards zero: a target does not drift on forever, and what
     /// the ranges cannot see of its velocity should fade rather than carry the estimate away.
     pub still_prior_m_s: f64,
@@ -88,8 +90,9 @@ impl Default for EstimatorConfig {
             maneuver_residual: 2.5,
             prior_position_m: 0.2,
             prior_velocity_m_s: 0.02,
-            prior_height_m: 0.003,
-            prior_vertical_velocity_m_s: 0.002,
+            prior_height_m: 0.1,
+            prior_vertical_velocity_m_s: 0.005,
+            height_settle_s: 5.0,
             still_prior_m_s: 0.2,
             range_bias_m: 0.0,
             max_speed_m_s: 1.5,
@@ -124,6 +127,8 @@ struct Track {
     floor_s: f64,
     /// Since when no fit explains the ranges (None: the last one did).
     bad_since_s: Option<f64>,
+    /// When the initial fix was made.
+    fixed_s: f64,
 }
 
 enum Phase {
@@ -346,7 +351,7 @@ fn initial_fix(ms: &[(f64, Vec3, f64)], cfg: &EstimatorConfig, room: &Geofence) 
             c[i][k] = sigma2 * cov[i][k];
         }
     }
-    Some(Track { t_s: last_t, x: [best.x, best.y, best.z.max(0.0), 0.0, 0.0, 0.0, cfg.range_bias_m], cov: c, window: VecDeque::new(), maneuver_until_s: f64::NEG_INFINITY, floor_s: f64::NEG_INFINITY, bad_since_s: None })
+    Some(Track { t_s: last_t, x: [best.x, best.y, best.z.max(0.0), 0.0, 0.0, 0.0, cfg.range_bias_m], cov: c, window: VecDeque::new(), maneuver_until_s: f64::NEG_INFINITY, floor_s: f64::NEG_INFINITY, bad_since_s: None, fixed_s: last_t })
 }
 
 /// Solves `a x = b` for a symmetric positive definite `a` (Cholesky); None if it is not.
@@ -466,8 +471,10 @@ fn solve(tr: &mut Track, t_s: f64, cfg: &EstimatorConfig, room: &Geofence, pair:
         weights[i] = 1.0 / cfg.prior_position_m.powi(2);
         weights[i + 3] = 1.0 / v_sigma.powi(2);
     }
-    weights[2] = 1.0 / cfg.prior_height_m.powi(2);
-    weights[5] = 1.0 / cfg.prior_vertical_velocity_m_s.powi(2);
+    // A fresh fix's height may be off by decimetres: it settles freely before it is held.
+    let settled = t_s - tr.fixed_s > cfg.height_settle_s;
+    weights[2] = 1.0 / if settled { cfg.prior_height_m } else { cfg.prior_position_m }.powi(2);
+    weights[5] = 1.0 / if settled { cfg.prior_vertical_velocity_m_s } else { cfg.prior_velocity_m_s }.powi(2);
     // The bias is calibrated: held where it is.
     weights[6] = 1e12;
     // The two velocity priors (previous, and zero) combine into one.
@@ -510,34 +517,41 @@ fn solve(tr: &mut Track, t_s: f64, cfg: &EstimatorConfig, room: &Geofence, pair:
         }
     }
     // Two pursuers cannot tell, for a while, a target on one side of their line from its mirror
-    // image moving along the line; fit the mirror (moving as reflected, and still) and keep
-    // whichever explains the window better.
+    // image moving along the line. The mirror hypothesis (the solution and its prior reflected
+    // through the line, moving as reflected or still) is fitted too and kept if it explains the
+    // window better: the prior, itself a guess of one side, must not decide.
     let mut flipped = false;
     if let (Some((p0, p1)), true) = (pair, ms.len() >= 10) {
         let d = Vec3::new(p1.x - p0.x, p1.y - p0.y, 0.0);
-        let len = d.norm();
-        if len > 0.3 {
-            let u = d.scale(1.0 / len);
+        if d.norm() > 0.3 {
+            let u = d.scale(1.0 / d.norm());
             let n = Vec3::new(-u.y, u.x, 0.0);
+            let reflect = |v: &[f64; N]| {
+                let (off, vn) = ((v[0] - p0.x) * n.x + (v[1] - p0.y) * n.y, v[3] * n.x + v[4] * n.y);
+                let mut m = *v;
+                m[0] -= 2.0 * off * n.x;
+                m[1] -= 2.0 * off * n.y;
+                m[3] -= 2.0 * vn * n.x;
+                m[4] -= 2.0 * vn * n.y;
+                m
+            };
             let off = (x[0] - p0.x) * n.x + (x[1] - p0.y) * n.y;
-            let vn = x[3] * n.x + x[4] * n.y;
             if off.abs() > 0.05 {
-                for still in [false, true] {
-                    let mut c = x;
-                    c[0] -= 2.0 * off * n.x;
-                    c[1] -= 2.0 * off * n.y;
-                    if still {
-                        c[3] = 0.0;
-                        c[4] = 0.0;
-                    } else {
-                        c[3] -= 2.0 * vn * n.x;
-                        c[4] -= 2.0 * vn * n.y;
+                let mirrored_prior = reflect(&prior);
+                let moving = reflect(&x);
+                let mut still = moving;
+                still[3] = 0.0;
+                still[4] = 0.0;
+                let mut best: Option<([f64; N], Mat, f64)> = None;
+                for c in [moving, still] {
+                    let (cx, ca, cc, _) = fit(c, &mirrored_prior, &weights, &ms, t_s, cfg, 3);
+                    if cc < best.as_ref().map_or(cost - 4.0, |b| b.2) {
+                        best = Some((cx, ca, cc));
                     }
-                    let (cx, ca, cc, _) = fit(c, &prior, &weights, &ms, t_s, cfg, 3);
-                    if cc < cost - 9.0 {
-                        (x, a, cost) = (cx, ca, cc);
-                        flipped = true;
-                    }
+                }
+                if let Some((cx, ca, cc)) = best {
+                    (x, a, cost) = (cx, ca, cc);
+                    flipped = true;
                 }
             }
         }

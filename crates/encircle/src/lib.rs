@@ -159,6 +159,10 @@ pub struct Outcome {
     pub ranges_taken: u64,
     pub ranges_dropped: u64,
     pub ranges_capped: u64,
+    /// What the estimator went through: manoeuvres detected, mirror images taken, tracks lost.
+    pub maneuvers: u64,
+    pub mirror_flips: u64,
+    pub losses: u64,
 }
 
 /// Runs one encirclement for `scenario.duration_s` from now. The drones must be airborne.
@@ -283,5 +287,8 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
         ranges_taken: sensors.iter().map(|s| s.taken).sum(),
         ranges_dropped: sensors.iter().map(|s| s.dropped).sum(),
         ranges_capped: estimator.capped,
+        maneuvers: estimator.maneuvers,
+        mirror_flips: estimator.flips,
+        losses: estimator.losses,
     }
 }

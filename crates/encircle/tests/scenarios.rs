@@ -55,16 +55,16 @@ fn two_pursuers_hold_a_hovering_target_in_anti_synchronisation() {
 #[test]
 fn two_pursuers_re_encircle_most_dashes_of_an_evader_within_5_s() {
     // Two pursuers see a dash across the line through them only as both ranges growing alike:
-    // some dashes cost a search (see docs/encircle.md). Most must still be answered in 5 s.
+    // some dashes take longer (see docs/encircle.md). Most must still be answered in 5 s.
     let (mut dashes, mut quick) = (0, 0);
-    for seed in 0..4 {
+    for seed in 0..10 {
         let s = fly(2, Behaviour::Evader, 0.0, seed, 75.0);
-        steady_within(&s, 0.15, 0.10, 12.0);
+        steady_within(&s, 0.10, 0.10, 10.0);
         dashes += s.dashes.len();
         quick += s.dashes.iter().filter(|d| d.reencircled_after_s.is_some_and(|r| r <= 5.0)).count();
     }
-    assert!(dashes >= 12, "{dashes}");
-    assert!(quick as f64 >= 0.7 * dashes as f64, "{quick} of {dashes} dashes re-encircled within 5 s");
+    assert!(dashes >= 30, "{dashes}");
+    assert!(quick as f64 >= 0.75 * dashes as f64, "{quick} of {dashes} dashes re-encircled within 5 s");
 }
 
 #[test]
