@@ -54,6 +54,8 @@ pub struct DemoArgs {
     /// Station address the driver binds (state arrives on its port 8890).
     #[arg(long, default_value = "127.0.0.1")]
     pub station: IpAddr,
+    #[command(flatten)]
+    pub dashboard: crate::run::DashboardArgs,
 }
 
 #[derive(Serialize)]
@@ -131,6 +133,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
     let flight = Arc::new(Flight::new(pilots, flight_cfg));
+    let _dashboard = args.dashboard.start(flight.clone(), "simulator truth + noise", args.speed_m_s).await;
     let ids = flight.ids();
     let mut failure: Vec<Option<String>> = vec![None; ids.len()];
     let note = |failure: &mut Vec<Option<String>>, results: Vec<(String, Result<(), flight::FlightError>)>, step: &str| {

@@ -50,6 +50,47 @@ pub struct RunArgs {
     /// Peak speed of letters and trajectories.
     #[arg(long, default_value_t = 0.3)]
     pub speed_m_s: f64,
+    #[command(flatten)]
+    pub dashboard: DashboardArgs,
+}
+
+/// The web dashboard's address and token (shared by `run` and `demo`).
+#[derive(Args, Debug, Clone)]
+pub struct DashboardArgs {
+    /// Serve the dashboard here; beyond the loopback interface every action needs the token.
+    #[arg(long, default_value = "127.0.0.1:8088")]
+    pub listen: SocketAddr,
+    /// The dashboard's token (default: none on loopback, a random one printed at start-up
+    /// elsewhere).
+    #[arg(long)]
+    pub token: Option<String>,
+    /// Do not serve the dashboard.
+    #[arg(long)]
+    pub no_dashboard: bool,
+}
+
+impl DashboardArgs {
+    /// Starts the dashboard and prints where; a port already taken is reported and the flight
+    /// goes on without it.
+    pub async fn start(&self, flight: Arc<Flight>, pose_source: &str, speed_m_s: f64) -> Option<dashboard::Dashboard> {
+        if self.no_dashboard {
+            return None;
+        }
+        let opts = dashboard::DashboardOptions { listen: self.listen, token: self.token.clone(), pose_source: pose_source.into(), speed_m_s, ..Default::default() };
+        match dashboard::Dashboard::serve(flight, opts).await {
+            Ok(d) => {
+                println!("dashboard: {}", d.url());
+                if let Some(t) = &d.token {
+                    println!("dashboard token: {t}");
+                }
+                Some(d)
+            }
+            Err(e) => {
+                eprintln!("warning: {e}; going on without the dashboard");
+                None
+            }
+        }
+    }
 }
 
 type Senders = HashMap<String, watch::Sender<Option<PoseSample>>>;
@@ -76,7 +117,13 @@ pub async fn run(args: RunArgs) -> Result<()> {
         let sock = UdpSocket::bind(addr).await.with_context(|| format!("binding the pose listener on {addr}"))?;
         tokio::spawn(listen_poses(sock, senders.clone()));
     }
-    let flight = Flight::new(pilots, FlightConfig { controller: cfg.control.clone(), safety: cfg.safety.clone() });
+    let flight = Arc::new(Flight::new(pilots, FlightConfig { controller: cfg.control.clone(), safety: cfg.safety.clone() }));
+    let source = match (&args.truth, &args.pose_listen) {
+        (Some(_), _) => "simulator truth",
+        (None, Some(_)) => "tracker datagrams",
+        (None, None) => "none",
+    };
+    let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s).await;
     let connected = flight.connect(&flight.ids()).await;
     report(&connected);
     let mut runner = Runner { flight, speed_m_s: args.speed_m_s, airborne: Vec::new() };
@@ -128,7 +175,7 @@ fn report(results: &[(String, Result<(), flight::FlightError>)]) {
 }
 
 struct Runner {
-    flight: Flight,
+    flight: Arc<Flight>,
     speed_m_s: f64,
     airborne: Vec<String>,
 }

@@ -325,6 +325,30 @@ impl Flight {
         }
     }
 
+    /// What drone `id`'s control loop does: `off`, `hold`, `waypoint` or `trajectory`.
+    pub fn mode(&self, id: &str) -> Option<&'static str> {
+        let p = &self.inner.pilots[self.index(id).ok()?];
+        let s = lock(&p.state);
+        Some(match &s.reference {
+            Reference::Off => "off",
+            Reference::Hold(_) => "hold",
+            Reference::Waypoint(_) => "waypoint",
+            Reference::Trajectory { .. } => "trajectory",
+        })
+    }
+
+    /// The knots of the trajectory uploaded to drone `id`, if any (for displays).
+    pub fn uploaded_path(&self, id: &str) -> Option<Vec<Vec3>> {
+        let p = &self.inner.pilots[self.index(id).ok()?];
+        let s = lock(&p.state);
+        s.uploaded.as_ref().map(|t| t.knots().to_vec())
+    }
+
+    /// Drone `id`'s newest pose from its pose source.
+    pub fn pose(&self, id: &str) -> Option<control::PoseSample> {
+        self.inner.pilots[self.index(id).ok()?].source.latest()
+    }
+
     pub fn drone(&self, id: &str) -> Option<&Drone> {
         self.index(id).ok().map(|i| &self.inner.pilots[i].drone)
     }

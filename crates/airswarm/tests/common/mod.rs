@@ -94,25 +94,41 @@ impl Drop for Proc {
 }
 
 /// Starts `cmd` with piped stdout and waits for a line starting with `ready`.
-pub fn start_until(mut cmd: Command, ready: &str) -> Proc {
+pub fn start_until(cmd: Command, ready: &str) -> Proc {
+    start_reading(cmd, ready).0
+}
+
+/// As [`start_until`], also returning every line printed up to `ready`'s. Gives up after 15 s
+/// even if the process goes silent.
+pub fn start_reading(mut cmd: Command, ready: &str) -> (Proc, Vec<String>) {
     let mut child = cmd.stdout(Stdio::piped()).spawn().expect("start a test process");
     let out = child.stdout.take().expect("stdout");
-    let mut lines = BufReader::new(out).lines();
+    // A reader thread, so that a silent process cannot block the deadline; it keeps draining
+    // afterwards so the child never blocks on a full pipe.
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines() {
+            let Ok(l) = l else { break };
+            let _ = tx.send(l);
+        }
+    });
     let deadline = Instant::now() + Duration::from_secs(15);
-    while Instant::now() < deadline {
-        match lines.next() {
-            Some(Ok(l)) if l.starts_with(ready) => {
-                // Keep draining so the child never blocks on a full pipe.
-                std::thread::spawn(move || for _ in lines.by_ref() {});
-                return Proc(child);
+    let mut seen = Vec::new();
+    while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+        match rx.recv_timeout(left) {
+            Ok(l) => {
+                let done = l.starts_with(ready);
+                seen.push(l);
+                if done {
+                    return (Proc(child), seen);
+                }
             }
-            Some(Ok(_)) => {}
-            _ => break,
+            Err(_) => break,
         }
     }
     let _ = child.kill();
     let _ = child.wait();
-    panic!("a test process did not print {ready:?}");
+    panic!("a test process did not print {ready:?}; it printed {seen:?}");
 }
 
 /// Asks a simulator's truth endpoint (inside namespace `ns`) for every drone's truth.

@@ -1,0 +1,239 @@
+// The AirSwarm dashboard: draws each WebSocket snapshot and turns buttons into the documented
+// HTTP actions. No libraries: it must work with no internet.
+"use strict";
+
+const COLOURS = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"];
+const TRAIL = 900; // points per drone, about a minute at 15 Hz
+const trails = new Map();
+let last = null;
+let updates = 0;
+window.__airswarm = { updates: () => updates, snapshot: () => last };
+
+// A token given in the URL (#token=...) or typed in is kept for this browser.
+const fromHash = new URLSearchParams(location.hash.slice(1)).get("token");
+if (fromHash) localStorage.setItem("airswarm-token", fromHash);
+const tokenInput = document.getElementById("token");
+tokenInput.value = localStorage.getItem("airswarm-token") || "";
+tokenInput.addEventListener("change", () => localStorage.setItem("airswarm-token", tokenInput.value.trim()));
+
+async function action(path, body) {
+  const answer = document.getElementById("answer");
+  const headers = { "Content-Type": "application/json" };
+  const token = tokenInput.value.trim();
+  if (token) headers["Authorization"] = "Bearer " + token;
+  answer.textContent = path.replace("/api/", "") + "…";
+  try {
+    const r = await fetch(path, { method: "POST", headers, body: JSON.stringify(body) });
+    const j = await r.json().catch(() => ({}));
+    answer.textContent = r.ok ? path.replace("/api/", "") + ": " + JSON.stringify(j.results || j.started || "ok") : "refused: " + (j.error || r.status);
+    return j;
+  } catch (e) {
+    answer.textContent = "no answer: " + e;
+  }
+}
+
+const all = { drones: "all" };
+document.getElementById("takeoff-all").onclick = () => action("/api/takeoff", all);
+document.getElementById("land-all").onclick = () => action("/api/land", all);
+document.getElementById("stop-all").onclick = () => action("/api/stop", all);
+document.getElementById("emergency-all").onclick = () => action("/api/emergency", all);
+document.getElementById("letters-start").onclick = () =>
+  action("/api/letters", { drones: "all", letters: document.getElementById("letters").value });
+
+const gainsForm = document.getElementById("gains");
+async function loadGains() {
+  const g = await (await fetch("/api/gains")).json();
+  for (let i = 0; i < 4; i++) {
+    gainsForm.elements["kp" + i].value = g.kp[i];
+    gainsForm.elements["kd" + i].value = g.kd[i];
+  }
+  for (const k of ["alpha", "beta", "max_speed_m_s"]) gainsForm.elements[k].value = g[k];
+}
+gainsForm.onsubmit = async (ev) => {
+  ev.preventDefault();
+  const num = (n) => Number(gainsForm.elements[n].value);
+  await action("/api/gains", {
+    kp: [0, 1, 2, 3].map((i) => num("kp" + i)),
+    kd: [0, 1, 2, 3].map((i) => num("kd" + i)),
+    alpha: num("alpha"), beta: num("beta"), max_speed_m_s: num("max_speed_m_s"),
+  });
+  loadGains();
+};
+loadGains().catch(() => {});
+
+function fmt(v, digits) {
+  return v === null || v === undefined ? "–" : Number(v).toFixed(digits);
+}
+
+function cell(tr, text, cls) {
+  const td = document.createElement("td");
+  td.textContent = text;
+  if (cls) td.className = cls;
+  tr.appendChild(td);
+  return td;
+}
+
+function button(td, label, fn, cls) {
+  const b = document.createElement("button");
+  b.textContent = label;
+  b.onclick = fn;
+  if (cls) b.className = cls;
+  td.appendChild(b);
+}
+
+function table(s) {
+  const body = document.querySelector("#drones tbody");
+  const rows = [];
+  s.drones.forEach((d, i) => {
+    const tr = document.createElement("tr");
+    tr.dataset.id = d.id;
+    const id = cell(tr, d.id);
+    id.style.color = COLOURS[i % COLOURS.length];
+    cell(tr, d.link, "link-" + d.link);
+    cell(tr, d.mode === "off" ? (d.height_m > 0.1 ? "flying (no control)" : "on the ground") : d.mode, "mode");
+    cell(tr, d.battery_pct === null ? "–" : String(d.battery_pct), "num battery");
+    cell(tr, fmt(d.height_m, 2), "num");
+    cell(tr, d.temp_low_c === null ? "–" : d.temp_low_c + "–" + d.temp_high_c, "num");
+    cell(tr, fmt(d.rtt_ms, 1), "num");
+    cell(tr, (100 * d.reply_loss).toFixed(1) + " %", "num");
+    cell(tr, fmt(d.state_hz, 1), "num");
+    cell(tr, d.pose_source);
+    cell(tr, fmt(d.pose_age_ms, 0), "num");
+    cell(tr, d.position_m ? d.position_m.map((v) => v.toFixed(2)).join(", ") : "–", "num");
+    const video = cell(tr, "");
+    if (d.video) {
+      const img = document.createElement("img");
+      img.src = d.video;
+      img.width = 64;
+      video.appendChild(img);
+    } else {
+      const ph = document.createElement("div");
+      ph.className = "thumb";
+      ph.textContent = "no video";
+      video.appendChild(ph);
+    }
+    const act = cell(tr, "");
+    const one = { drones: [d.id] };
+    button(act, "Takeoff", () => action("/api/takeoff", one));
+    button(act, "Land", () => action("/api/land", one));
+    button(act, "Emergency", () => action("/api/emergency", one), "danger");
+    rows.push(tr);
+  });
+  body.replaceChildren(...rows);
+}
+
+// Fits every point of the views (trails, paths, fence) into a canvas with one scale.
+function bounds(s, project) {
+  let pts = [];
+  for (const d of s.drones) {
+    if (d.position_m) pts.push(d.position_m);
+    if (d.path_m) pts = pts.concat(d.path_m);
+    pts = pts.concat(trails.get(d.id) || []);
+  }
+  if (s.geofence) {
+    const a = s.geofence.min_m, b = s.geofence.max_m;
+    for (const x of [a[0], b[0]]) for (const y of [a[1], b[1]]) for (const z of [a[2], b[2]]) pts.push([x, y, z]);
+  }
+  if (pts.length === 0) pts = [[-1, -1, 0], [1, 1, 1]];
+  const p = pts.map(project);
+  const xs = p.map((q) => q[0]), ys = p.map((q) => q[1]);
+  return [Math.min(...xs) - 0.3, Math.max(...xs) + 0.3, Math.min(...ys) - 0.3, Math.max(...ys) + 0.3];
+}
+
+function view(canvas, s, project, floor) {
+  const g = canvas.getContext("2d");
+  const W = canvas.width, H = canvas.height, M = 30;
+  const [x0, x1, y0, y1] = bounds(s, project);
+  const k = Math.min((W - 2 * M) / (x1 - x0), (H - 2 * M) / (y1 - y0));
+  const px = (p) => { const q = project(p); return [M + (q[0] - x0) * k, H - M - (q[1] - y0) * k]; };
+  g.clearRect(0, 0, W, H);
+  const line = (pts, colour, dash, width) => {
+    if (pts.length < 2) return;
+    g.beginPath();
+    g.setLineDash(dash);
+    g.strokeStyle = colour;
+    g.lineWidth = width;
+    pts.forEach((p, i) => { const [x, y] = px(p); i ? g.lineTo(x, y) : g.moveTo(x, y); });
+    g.stroke();
+    g.setLineDash([]);
+  };
+  if (floor) {
+    // Floor grid every 0.5 m over the fence or the data.
+    const a = s.geofence ? s.geofence.min_m : [-2, -2, 0], b = s.geofence ? s.geofence.max_m : [2, 2, 2];
+    for (let x = Math.floor(a[0] * 2) / 2; x <= b[0] + 1e-9; x += 0.5) line([[x, a[1], 0], [x, b[1], 0]], "#e4e4e4", [], 1);
+    for (let y = Math.floor(a[1] * 2) / 2; y <= b[1] + 1e-9; y += 0.5) line([[a[0], y, 0], [b[0], y, 0]], "#e4e4e4", [], 1);
+  }
+  if (s.geofence) {
+    const a = s.geofence.min_m, b = s.geofence.max_m;
+    const box = [[a[0], a[1], a[2]], [b[0], a[1], a[2]], [b[0], b[1], a[2]], [a[0], b[1], a[2]], [a[0], a[1], a[2]]];
+    line(box, "#999", [3, 3], 1);
+    if (floor) line(box.map((p) => [p[0], p[1], b[2]]), "#bbb", [3, 3], 1);
+  }
+  // A 1 m scale bar (x has the same scale in both projections).
+  g.strokeStyle = "#555";
+  g.fillStyle = "#555";
+  g.beginPath();
+  g.moveTo(M, H - 12);
+  g.lineTo(M + k, H - 12);
+  g.stroke();
+  g.fillText("1 m", M + k + 4, H - 8);
+  s.drones.forEach((d, i) => {
+    const c = COLOURS[i % COLOURS.length];
+    if (d.path_m) line(d.path_m, "#333", [6, 4], 1.2);
+    line(trails.get(d.id) || [], c, [], 1.6);
+    if (d.reference_m) {
+      const [x, y] = px(d.reference_m);
+      g.strokeStyle = "#333";
+      g.strokeRect(x - 4, y - 4, 8, 8);
+    }
+    if (d.position_m) {
+      const [x, y] = px(d.position_m);
+      g.fillStyle = c;
+      g.beginPath();
+      g.arc(x, y, 6, 0, 2 * Math.PI);
+      g.fill();
+      g.fillText(d.id, x + 8, y - 8);
+    }
+  });
+}
+
+const topView = (p) => [p[0], p[1]];
+const isoView = (p) => [p[0] + 0.49 * p[1], p[2] + 0.34 * p[1]];
+
+function draw(s) {
+  for (const d of s.drones) {
+    if (!d.position_m) continue;
+    const t = trails.get(d.id) || [];
+    t.push(d.position_m);
+    if (t.length > TRAIL) t.shift();
+    trails.set(d.id, t);
+  }
+  table(s);
+  view(document.getElementById("top"), s, topView, false);
+  view(document.getElementById("iso"), s, isoView, true);
+  document.getElementById("clock").textContent = s.t_s.toFixed(1) + " s";
+  document.getElementById("token-box").hidden = !s.token_required;
+  const ev = document.getElementById("events");
+  ev.replaceChildren(...s.events.slice().reverse().map((e) => { const li = document.createElement("li"); li.textContent = e; return li; }));
+}
+
+let window_start = performance.now(), window_count = 0;
+function connect() {
+  const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
+  const badge = document.getElementById("link");
+  ws.onopen = () => { badge.textContent = "live"; badge.className = "badge on"; };
+  ws.onmessage = (m) => {
+    last = JSON.parse(m.data);
+    updates++;
+    window_count++;
+    const now = performance.now();
+    if (now - window_start > 1000) {
+      document.getElementById("rate").textContent = (1000 * window_count / (now - window_start)).toFixed(0) + " updates/s";
+      window_start = now;
+      window_count = 0;
+    }
+    draw(last);
+  };
+  ws.onclose = () => { badge.textContent = "reconnecting"; badge.className = "badge off"; setTimeout(connect, 1000); };
+}
+connect();

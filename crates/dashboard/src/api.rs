@@ -1,0 +1,317 @@
+//! The page, the WebSocket and the action endpoints (documented in `docs/dashboard.md`).
+
+use crate::snapshot::take;
+use crate::{lock, AppState};
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use control::trajectory::{letter, place_letter, Trajectory};
+use control::{ControllerConfig, Target};
+use geometry::Vec3;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+type Shared = State<Arc<AppState>>;
+
+const INDEX: &str = include_str!("../assets/index.html");
+const SCRIPT: &str = include_str!("../assets/app.js");
+const STYLE: &str = include_str!("../assets/style.css");
+
+pub(crate) async fn index() -> Response {
+    ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], INDEX).into_response()
+}
+
+pub(crate) async fn script() -> Response {
+    ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], SCRIPT).into_response()
+}
+
+pub(crate) async fn style() -> Response {
+    ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], STYLE).into_response()
+}
+
+pub(crate) async fn state(State(s): Shared) -> Response {
+    Json(take(&s)).into_response()
+}
+
+pub(crate) async fn websocket(State(s): Shared, ws: WebSocketUpgrade) -> Response {
+    ws.on_upgrade(move |socket| push(socket, s))
+}
+
+/// Sends a snapshot `update_hz` times a second until the page goes away.
+async fn push(mut socket: WebSocket, s: Arc<AppState>) {
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / s.update_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                let Ok(text) = serde_json::to_string(&take(&s)) else { continue };
+                if socket.send(Message::Text(text.into())).await.is_err() {
+                    return;
+                }
+            }
+            incoming = socket.recv() => match incoming {
+                // The page sends nothing that matters; a close or an error ends the stream.
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+}
+
+/// `Authorization: Bearer TOKEN` or `X-Airswarm-Token: TOKEN`, when a token is set.
+fn authorised(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
+    let Some(want) = &s.token else { return Ok(()) };
+    let given = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .or_else(|| headers.get("x-airswarm-token").and_then(|v| v.to_str().ok()));
+    // Compared in constant time, so the answer's timing tells nothing of the token.
+    let same = given.is_some_and(|g| g.len() == want.len() && g.bytes().zip(want.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0);
+    if same {
+        Ok(())
+    } else {
+        Err((StatusCode::UNAUTHORIZED, Json(json!({"error": "this dashboard needs its token: Authorization: Bearer TOKEN"}))).into_response())
+    }
+}
+
+fn bad(why: String) -> Response {
+    (StatusCode::BAD_REQUEST, Json(json!({ "error": why }))).into_response()
+}
+
+/// `"all"`, one id, or a list of ids.
+#[derive(Deserialize)]
+#[serde(untagged)]
+pub(crate) enum Selection {
+    One(String),
+    Many(Vec<String>),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Drones {
+    drones: Selection,
+}
+
+fn select(s: &AppState, sel: &Selection) -> Result<Vec<String>, Response> {
+    let ids = s.flight.ids();
+    let wanted = match sel {
+        Selection::One(a) if a == "all" => return Ok(ids),
+        Selection::One(one) => vec![one.clone()],
+        Selection::Many(list) => list.clone(),
+    };
+    match wanted.iter().find(|w| !ids.contains(w)) {
+        Some(unknown) => Err(bad(format!("no drone {unknown:?} (have {})", ids.join(", ")))),
+        None if wanted.is_empty() => Err(bad("no drones selected".into())),
+        None => Ok(wanted),
+    }
+}
+
+fn parse<T: serde::de::DeserializeOwned>(body: &str) -> Result<T, Response> {
+    serde_json::from_str(body).map_err(|e| bad(format!("request body: {e}")))
+}
+
+fn note(s: &AppState, what: String) {
+    let line = format!("{:.1} s dashboard: {what}", s.flight.clock_s());
+    let mut log = lock(&s.log);
+    log.push(line);
+    let keep = log.len().saturating_sub(100);
+    log.drain(..keep);
+}
+
+fn results(s: &AppState, verb: &str, r: Vec<(String, Result<(), flight::FlightError>)>) -> Response {
+    let map: BTreeMap<String, String> = r.into_iter().map(|(id, r)| (id, r.map_or_else(|e| format!("error: {e}"), |_| "ok".into()))).collect();
+    note(s, format!("{verb} {}", map.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ")));
+    Json(json!({ "results": map })).into_response()
+}
+
+/// Checks the token and the body, then runs `act` on the selected drones.
+async fn act<F, Fut>(s: Arc<AppState>, headers: HeaderMap, body: String, verb: &str, act: F) -> Response
+where
+    F: FnOnce(Arc<AppState>, Vec<String>) -> Fut,
+    Fut: std::future::Future<Output = Vec<(String, Result<(), flight::FlightError>)>>,
+{
+    if let Err(r) = authorised(&s, &headers) {
+        return r;
+    }
+    let ids = match parse::<Drones>(&body).and_then(|d| select(&s, &d.drones)) {
+        Ok(ids) => ids,
+        Err(r) => return r,
+    };
+    let r = act(s.clone(), ids).await;
+    results(&s, verb, r)
+}
+
+pub(crate) async fn takeoff(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    act(s, headers, body, "takeoff", |s, ids| async move { s.flight.takeoff(&ids).await }).await
+}
+
+pub(crate) async fn land(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    act(s, headers, body, "land", |s, ids| async move {
+        end_mission(&s);
+        s.flight.land(&ids).await
+    })
+    .await
+}
+
+pub(crate) async fn emergency(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    act(s, headers, body, "emergency", |s, ids| async move {
+        end_mission(&s);
+        s.flight.emergency(&ids).await
+    })
+    .await
+}
+
+pub(crate) async fn stop(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    act(s, headers, body, "stop", |s, ids| async move {
+        end_mission(&s);
+        s.flight.stop(&ids)
+    })
+    .await
+}
+
+fn end_mission(s: &AppState) {
+    if let Some(t) = lock(&s.mission).take() {
+        t.abort();
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Letters {
+    drones: Selection,
+    letters: String,
+    #[serde(default = "default_width")]
+    width_m: f64,
+    #[serde(default = "default_height")]
+    height_m: f64,
+}
+
+fn default_width() -> f64 {
+    0.6
+}
+
+fn default_height() -> f64 {
+    0.7
+}
+
+/// Uploads one letter per drone, upright 0.3 m in front of where it holds, flies each to its
+/// letter's start, then starts all together; answers at once (202) and runs in the background.
+pub(crate) async fn letters(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = authorised(&s, &headers) {
+        return r;
+    }
+    let req: Letters = match parse(&body) {
+        Ok(r) => r,
+        Err(r) => return r,
+    };
+    let ids = match select(&s, &req.drones) {
+        Ok(ids) => ids,
+        Err(r) => return r,
+    };
+    let chars: Vec<char> = req.letters.chars().filter(|c| !c.is_whitespace()).map(|c| c.to_ascii_uppercase()).collect();
+    if chars.is_empty() {
+        return bad("no letters".into());
+    }
+    let mut plans = Vec::new();
+    for (k, id) in ids.iter().enumerate() {
+        let ch = chars[k % chars.len()];
+        let Some(stroke) = letter(ch) else { return bad(format!("no built-in letter {ch:?} (have N, T, U, I, L, V, Z)")) };
+        let Some(here) = s.flight.reference(id).map(|r| r.target.position_m) else {
+            return (StatusCode::CONFLICT, Json(json!({ "error": format!("{id} is not flying under position control") }))).into_response();
+        };
+        let knots = place_letter(&stroke, here + Vec3::new(0.3, 0.0, 0.0), req.width_m, req.height_m);
+        match Trajectory::through(&knots, s.speed_m_s, 0.0) {
+            Ok(t) => plans.push((id.clone(), ch, t)),
+            Err(e) => return bad(format!("{id}: {e}")),
+        }
+    }
+    end_mission(&s);
+    let state = s.clone();
+    let task = tokio::spawn(async move {
+        let mut goes = Vec::new();
+        for (id, _, t) in &plans {
+            if state.flight.upload_trajectory(id, t.clone()).is_err() {
+                continue;
+            }
+            let (f, id, start) = (state.flight.clone(), id.clone(), t.start());
+            goes.push(tokio::spawn(async move { f.go_to(&id, Target { position_m: start, yaw_deg: 0.0 }, 0.05, Duration::from_secs(30)).await }));
+        }
+        for g in goes {
+            let _ = g.await;
+        }
+        let ids: Vec<String> = plans.iter().map(|p| p.0.clone()).collect();
+        let r = state.flight.run_trajectories(&ids, Duration::from_millis(500)).await;
+        let done: Vec<String> = r.iter().map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" })).collect();
+        note(&state, format!("letters: {}", done.join(", ")));
+    });
+    *lock(&s.mission) = Some(task);
+    note(&s, format!("letters {} started", chars.iter().collect::<String>()));
+    (StatusCode::ACCEPTED, Json(json!({ "started": ids }))).into_response()
+}
+
+fn gains_json(c: &ControllerConfig) -> Value {
+    json!({
+        "kp": c.gains.kp, "kd": c.gains.kd, "alpha": c.alpha, "beta": c.beta,
+        "max_speed_m_s": c.max_speed_m_s, "max_vertical_m_s": c.max_vertical_m_s,
+        "max_yaw_rate_deg_s": c.max_yaw_rate_deg_s, "rate_hz": c.rate_hz,
+        "velocity_feedforward": c.velocity_feedforward,
+    })
+}
+
+pub(crate) async fn gains(State(s): Shared) -> Response {
+    Json(gains_json(&s.flight.config().controller)).into_response()
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct GainEdit {
+    kp: Option<[f64; 4]>,
+    kd: Option<[f64; 4]>,
+    alpha: Option<f64>,
+    beta: Option<f64>,
+    max_speed_m_s: Option<f64>,
+    max_vertical_m_s: Option<f64>,
+    max_yaw_rate_deg_s: Option<f64>,
+    rate_hz: Option<f64>,
+    velocity_feedforward: Option<f64>,
+}
+
+/// Changes only the fields given; every value must be finite, limits and rate positive.
+pub(crate) async fn set_gains(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = authorised(&s, &headers) {
+        return r;
+    }
+    let e: GainEdit = match parse(&body) {
+        Ok(e) => e,
+        Err(r) => return r,
+    };
+    let mut c = s.flight.config().controller;
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    let positive = |v: Option<f64>| v.is_none_or(|x| x > 0.0 && x.is_finite());
+    let all: Vec<f64> = [e.kp.unwrap_or_default().to_vec(), e.kd.unwrap_or_default().to_vec(), [e.alpha, e.beta, e.velocity_feedforward].iter().flatten().copied().collect()].concat();
+    if !finite(&all) || !positive(e.max_speed_m_s) || !positive(e.max_vertical_m_s) || !positive(e.max_yaw_rate_deg_s) || !positive(e.rate_hz) {
+        return bad("gains must be finite; limits and rate positive".into());
+    }
+    if let Some(v) = e.kp {
+        c.gains.kp = v;
+    }
+    if let Some(v) = e.kd {
+        c.gains.kd = v;
+    }
+    c.alpha = e.alpha.unwrap_or(c.alpha);
+    c.beta = e.beta.unwrap_or(c.beta);
+    c.max_speed_m_s = e.max_speed_m_s.unwrap_or(c.max_speed_m_s);
+    c.max_vertical_m_s = e.max_vertical_m_s.unwrap_or(c.max_vertical_m_s);
+    c.max_yaw_rate_deg_s = e.max_yaw_rate_deg_s.unwrap_or(c.max_yaw_rate_deg_s);
+    c.rate_hz = e.rate_hz.unwrap_or(c.rate_hz);
+    c.velocity_feedforward = e.velocity_feedforward.unwrap_or(c.velocity_feedforward);
+    s.flight.set_controller(c.clone());
+    note(&s, format!("gains kp {:?} kd {:?}", c.gains.kp, c.gains.kd));
+    Json(gains_json(&c)).into_response()
+}

@@ -1,0 +1,147 @@
+//! The swarm's web dashboard: one page any laptop or tablet in the lab opens, with a live table
+//! of drones, a top view and a 3D view (trails, reference paths, geofence), the swarm's buttons
+//! and gain edits, updated over a WebSocket; and the same actions as documented HTTP endpoints
+//! (`docs/dashboard.md`).
+//!
+//! It owns the HTTP and WebSocket server, the page (embedded, no CDN: it works with no
+//! internet), the JSON snapshot of the swarm and the action API with its token check. It knows
+//! a [`flight::Flight`] and the driver's link statistics; it does not know whether the drones
+//! are real or simulated, nor where poses come from beyond the label it is given.
+
+mod api;
+mod snapshot;
+
+pub use snapshot::{DroneView, Snapshot};
+
+use axum::routing::{get, post};
+use axum::Router;
+use flight::Flight;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use tokio::task::JoinHandle;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DashboardError {
+    #[error("dashboard: cannot listen on {addr}: {source}")]
+    Bind { addr: SocketAddr, source: std::io::Error },
+}
+
+/// Where and how the dashboard serves.
+#[derive(Debug, Clone)]
+pub struct DashboardOptions {
+    pub listen: SocketAddr,
+    /// Required on every action when set. Listening beyond the loopback interface always sets
+    /// one (generated when not given).
+    pub token: Option<String>,
+    /// What the pose source is, for the table (e.g. "simulator truth").
+    pub pose_source: String,
+    /// WebSocket updates per second.
+    pub update_hz: f64,
+    /// Peak speed of letters started from the page.
+    pub speed_m_s: f64,
+}
+
+impl Default for DashboardOptions {
+    fn default() -> Self {
+        DashboardOptions {
+            listen: SocketAddr::from(([127, 0, 0, 1], 8088)),
+            token: None,
+            pose_source: "pose source".into(),
+            update_hz: 15.0,
+            speed_m_s: 0.3,
+        }
+    }
+}
+
+pub(crate) struct AppState {
+    pub flight: Arc<Flight>,
+    pub token: Option<String>,
+    pub pose_source: String,
+    pub update_hz: f64,
+    pub speed_m_s: f64,
+    /// The letters or trajectories started from the page, so that `stop` can end them.
+    pub mission: Mutex<Option<JoinHandle<()>>>,
+    /// What the page's actions did, newest last.
+    pub log: Mutex<Vec<String>>,
+}
+
+/// A running dashboard. Dropping it stops the server.
+pub struct Dashboard {
+    pub addr: SocketAddr,
+    pub token: Option<String>,
+    task: JoinHandle<()>,
+}
+
+impl Drop for Dashboard {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+impl Dashboard {
+    /// Binds `opts.listen` and serves until dropped.
+    pub async fn serve(flight: Arc<Flight>, opts: DashboardOptions) -> Result<Dashboard, DashboardError> {
+        let listener = tokio::net::TcpListener::bind(opts.listen).await.map_err(|source| DashboardError::Bind { addr: opts.listen, source })?;
+        let addr = listener.local_addr().unwrap_or(opts.listen);
+        let token = match opts.token {
+            Some(t) => Some(t),
+            None if !opts.listen.ip().is_loopback() => Some(new_token()),
+            None => None,
+        };
+        let state = Arc::new(AppState {
+            flight,
+            token: token.clone(),
+            pose_source: opts.pose_source,
+            update_hz: opts.update_hz.clamp(1.0, 60.0),
+            speed_m_s: opts.speed_m_s,
+            mission: Mutex::new(None),
+            log: Mutex::new(Vec::new()),
+        });
+        let app = Router::new()
+            .route("/", get(api::index))
+            .route("/app.js", get(api::script))
+            .route("/style.css", get(api::style))
+            .route("/ws", get(api::websocket))
+            .route("/api/state", get(api::state))
+            .route("/api/gains", get(api::gains).post(api::set_gains))
+            .route("/api/takeoff", post(api::takeoff))
+            .route("/api/land", post(api::land))
+            .route("/api/emergency", post(api::emergency))
+            .route("/api/stop", post(api::stop))
+            .route("/api/letters", post(api::letters))
+            .with_state(state);
+        let task = tokio::spawn(async move {
+            // The server ends only with an I/O error on the listener; the flight goes on.
+            let _ = axum::serve(listener, app).await;
+        });
+        Ok(Dashboard { addr, token, task })
+    }
+
+    /// The address to open, with the token when one is needed.
+    pub fn url(&self) -> String {
+        let host = if self.addr.ip().is_unspecified() { SocketAddr::new([127, 0, 0, 1].into(), self.addr.port()) } else { self.addr };
+        match &self.token {
+            Some(t) => format!("http://{host}/#token={t}"),
+            None => format!("http://{host}/"),
+        }
+    }
+}
+
+/// 128 random bits from the OS, as hex.
+fn new_token() -> String {
+    use std::io::Read;
+    let mut b = [0u8; 16];
+    let from_os = std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut b));
+    if from_os.is_err() {
+        // No /dev/urandom: mix the clock and the process id (still unguessable from the network
+        // in practice, and printed only on this machine's console).
+        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+        let x = t ^ ((std::process::id() as u128) << 64);
+        b = x.to_le_bytes();
+    }
+    b.iter().map(|v| format!("{v:02x}")).collect()
+}
+
+pub(crate) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}

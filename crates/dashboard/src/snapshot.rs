@@ -1,0 +1,105 @@
+//! The swarm as the page sees it: one JSON object per update.
+
+use crate::{lock, AppState};
+use driver::Connection;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DroneView {
+    pub id: String,
+    pub address: String,
+    /// `connected`, `lost` or `disconnected`.
+    pub link: &'static str,
+    pub battery_pct: Option<i32>,
+    pub height_m: Option<f64>,
+    pub tof_m: Option<f64>,
+    pub temp_low_c: Option<i32>,
+    pub temp_high_c: Option<i32>,
+    pub rtt_ms: Option<f64>,
+    pub reply_loss: f64,
+    pub state_hz: f64,
+    pub pose_source: String,
+    /// Age of the newest pose; the pose source's quality measure.
+    pub pose_age_ms: Option<f64>,
+    /// The control loop: `off`, `hold`, `waypoint`, `trajectory`.
+    pub mode: &'static str,
+    /// World frame, metres.
+    pub position_m: Option<[f64; 3]>,
+    pub yaw_deg: Option<f64>,
+    pub reference_m: Option<[f64; 3]>,
+    /// Knots of the uploaded trajectory.
+    pub path_m: Option<Vec<[f64; 3]>>,
+    /// A JPEG thumbnail as a data URL when video is on (none yet: no video pipeline).
+    pub video: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Snapshot {
+    pub t_s: f64,
+    pub drones: Vec<DroneView>,
+    pub geofence: Option<Geofence>,
+    pub token_required: bool,
+    pub mission_running: bool,
+    /// Newest last: the flight's events and what the page's actions did.
+    pub events: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Geofence {
+    pub min_m: [f64; 3],
+    pub max_m: [f64; 3],
+}
+
+fn xyz(v: geometry::Vec3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+pub(crate) fn take(s: &AppState) -> Snapshot {
+    let f = &s.flight;
+    let drones = f
+        .ids()
+        .into_iter()
+        .map(|id| {
+            let d = f.drone(&id);
+            let st = d.map(|d| d.stats());
+            let state = d.and_then(|d| d.state()).map(|s| s.state);
+            let pose = f.pose(&id);
+            DroneView {
+                address: d.map_or(String::new(), |d| d.config().address.to_string()),
+                link: match st.as_ref().map(|s| s.connection) {
+                    Some(Connection::Connected) => "connected",
+                    Some(Connection::Lost) => "lost",
+                    _ => "disconnected",
+                },
+                battery_pct: state.as_ref().map(|s| s.battery_pct),
+                height_m: state.as_ref().map(|s| s.height_m),
+                tof_m: state.as_ref().map(|s| s.tof_m),
+                temp_low_c: state.as_ref().map(|s| s.temp_low_c),
+                temp_high_c: state.as_ref().map(|s| s.temp_high_c),
+                rtt_ms: st.as_ref().and_then(|s| s.rtt_p50_ms),
+                reply_loss: st.as_ref().map_or(0.0, |s| s.reply_loss),
+                state_hz: st.as_ref().map_or(0.0, |s| s.state_rate_hz),
+                pose_source: s.pose_source.clone(),
+                pose_age_ms: pose.map(|p| p.measured.elapsed().as_secs_f64() * 1000.0),
+                mode: f.mode(&id).unwrap_or("off"),
+                position_m: pose.map(|p| xyz(p.pose.position_m)),
+                yaw_deg: pose.map(|p| p.pose.yaw_deg()),
+                reference_m: f.reference(&id).map(|r| xyz(r.target.position_m)),
+                path_m: f.uploaded_path(&id).map(|k| k.into_iter().map(xyz).collect()),
+                video: None,
+                id,
+            }
+        })
+        .collect();
+    let mut events: Vec<String> = f.events().iter().map(|e| format!("{:.1} s {}: {}", e.t_s, e.drones.join(","), e.what)).collect();
+    events.extend(lock(&s.log).iter().cloned());
+    let keep = events.len().saturating_sub(30);
+    Snapshot {
+        t_s: f.clock_s(),
+        drones,
+        geofence: f.config().safety.geofence.map(|g| Geofence { min_m: g.min_m, max_m: g.max_m }),
+        token_required: s.token.is_some(),
+        mission_running: lock(&s.mission).as_ref().is_some_and(|t| !t.is_finished()),
+        events: events.split_off(keep),
+    }
+}

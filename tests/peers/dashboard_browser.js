@@ -1,0 +1,88 @@
+// Drives the AirSwarm dashboard in headless Chromium (Debian's, through playwright-core) the way
+// a person would: waits for the drones and their live batteries, presses "Takeoff all", checks
+// with the simulator's true poses that every drone flies, saves a screenshot, presses "Land all"
+// and checks that every drone landed. Prints one JSON line of what it saw; exits 1 on failure.
+//
+//   node dashboard_browser.js URL TRUTH_HOST:PORT DRONES SCREENSHOT.png
+"use strict";
+
+const dgram = require("dgram");
+const { chromium } = require("playwright-core");
+
+const [url, truthAddr, dronesArg, shot] = process.argv.slice(2);
+const drones = Number(dronesArg);
+const [truthHost, truthPort] = truthAddr.split(":");
+
+// One datagram to the simulator's truth endpoint, its JSON array back.
+function truth() {
+  return new Promise((resolve, reject) => {
+    const s = dgram.createSocket("udp4");
+    const timer = setTimeout(() => { s.close(); reject(new Error("truth endpoint silent")); }, 1000);
+    s.on("message", (m) => { clearTimeout(timer); s.close(); resolve(JSON.parse(m.toString())); });
+    s.send("truth?", Number(truthPort), truthHost);
+  });
+}
+
+async function until(what, seconds, test) {
+  const end = Date.now() + seconds * 1000;
+  for (;;) {
+    const v = await test();
+    if (v) return v;
+    if (Date.now() > end) throw new Error("timed out waiting for " + what);
+    await new Promise((r) => setTimeout(r, 200));
+  }
+}
+
+(async () => {
+  const browser = await chromium.launch({
+    executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+    args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+      "--disable-sync", "--no-first-run", "--disable-quic"],
+  });
+  const seen = {};
+  try {
+    const page = await browser.newPage({ viewport: { width: 1280, height: 1000 } });
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(url);
+    // Every drone listed, each with a battery read from its live state stream.
+    await until("the drone table", 15, async () => (await page.locator("#drones tbody tr").count()) === drones);
+    seen.batteries = await until("live batteries", 15, async () => {
+      const b = await page.locator("#drones tbody td.battery").allTextContents();
+      return b.length === drones && b.every((t) => /^\d+$/.test(t)) ? b.map(Number) : null;
+    });
+    // Updates arrive over the WebSocket without reloads, at 10 Hz or more.
+    const u0 = await page.evaluate(() => window.__airswarm.updates());
+    await page.waitForTimeout(2000);
+    seen.updates_per_s = ((await page.evaluate(() => window.__airswarm.updates())) - u0) / 2;
+    if (seen.updates_per_s < 10) throw new Error("only " + seen.updates_per_s + " updates/s");
+
+    await page.click("#takeoff-all");
+    seen.airborne = await until("every drone flying (true poses)", 40, async () => {
+      const t = await truth();
+      return t.length === drones && t.every((d) => d.flight === "Flying" && d.z_m > 0.5) ? t.map((d) => d.z_m) : null;
+    });
+    // The page shows it too: every row holds position, every height reads above 0.5 m.
+    await until("the page showing the drones holding", 10, async () => {
+      const modes = await page.locator("#drones tbody td.mode").allTextContents();
+      return modes.length === drones && modes.every((m) => m === "hold");
+    });
+    await page.waitForTimeout(1500); // a trail to see
+    await page.screenshot({ path: shot, fullPage: true });
+
+    await page.click("#land-all");
+    await until("every drone landed (true poses)", 40, async () => {
+      const t = await truth();
+      return t.every((d) => d.flight === "Landed");
+    });
+    seen.motions = (await truth()).map((d) => d.motions);
+    seen.page_errors = errors;
+    if (errors.length) throw new Error("page errors: " + errors.join("; "));
+    console.log(JSON.stringify({ ok: true, ...seen }));
+  } catch (e) {
+    console.log(JSON.stringify({ ok: false, error: String(e), ...seen }));
+    process.exitCode = 1;
+  } finally {
+    await browser.close();
+  }
+})();
