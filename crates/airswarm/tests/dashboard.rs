@@ -108,4 +108,7 @@ fn beyond_localhost_every_action_needs_the_token() {
     assert!(body.contains("no drone"), "{body}");
     let (code, _) = http(port, "POST", "/api/letters", Some(&token), "not json");
     assert_eq!(code, 400);
+    // Nothing uploaded yet, so there is nothing to start.
+    let (code, body) = http(port, "POST", "/api/start", Some(&token), stop);
+    assert_eq!(code, 409, "{body}");
 }

@@ -37,6 +37,7 @@ document.getElementById("takeoff-all").onclick = () => action("/api/takeoff", al
 document.getElementById("land-all").onclick = () => action("/api/land", all);
 document.getElementById("stop-all").onclick = () => action("/api/stop", all);
 document.getElementById("emergency-all").onclick = () => action("/api/emergency", all);
+document.getElementById("start-uploaded").onclick = () => action("/api/start", all);
 document.getElementById("letters-start").onclick = () =>
   action("/api/letters", { drones: "all", letters: document.getElementById("letters").value });
 

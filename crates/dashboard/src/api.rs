@@ -255,6 +255,33 @@ pub(crate) async fn letters(State(s): Shared, headers: HeaderMap, body: String) 
     (StatusCode::ACCEPTED, Json(json!({ "started": ids }))).into_response()
 }
 
+/// Starts the trajectories uploaded to the selected drones (e.g. by `airswarm run`'s `traj`)
+/// together; answers at once (202) and runs in the background.
+pub(crate) async fn start(State(s): Shared, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = authorised(&s, &headers) {
+        return r;
+    }
+    let ids = match parse::<Drones>(&body).and_then(|d| select(&s, &d.drones)) {
+        Ok(ids) => ids,
+        Err(r) => return r,
+    };
+    let missing: Vec<&String> = ids.iter().filter(|id| s.flight.uploaded_path(id).is_none()).collect();
+    if !missing.is_empty() {
+        return (StatusCode::CONFLICT, Json(json!({ "error": format!("no trajectory uploaded to {missing:?}") }))).into_response();
+    }
+    end_mission(&s);
+    let state = s.clone();
+    let started = ids.clone();
+    let task = tokio::spawn(async move {
+        let r = state.flight.run_trajectories(&ids, Duration::from_millis(500)).await;
+        let done: Vec<String> = r.iter().map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" })).collect();
+        note(&state, format!("trajectories: {}", done.join(", ")));
+    });
+    *lock(&s.mission) = Some(task);
+    note(&s, format!("trajectories started on {}", started.join(", ")));
+    (StatusCode::ACCEPTED, Json(json!({ "started": started }))).into_response()
+}
+
 fn gains_json(c: &ControllerConfig) -> Value {
     json!({
         "kp": c.gains.kp, "kd": c.gains.kd, "alpha": c.alpha, "beta": c.beta,

@@ -109,6 +109,7 @@ impl Dashboard {
             .route("/api/emergency", post(api::emergency))
             .route("/api/stop", post(api::stop))
             .route("/api/letters", post(api::letters))
+            .route("/api/start", post(api::start))
             .with_state(state);
         let task = tokio::spawn(async move {
             // The server ends only with an I/O error on the listener; the flight goes on.
