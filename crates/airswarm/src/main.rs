@@ -9,6 +9,7 @@ mod resilience;
 mod latency;
 mod run;
 mod simulate;
+mod video;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -48,6 +49,8 @@ enum Cmd {
     Demo(demo::DemoArgs),
     /// The case study: pursuers with range-only sensing encircle a non-cooperative drone.
     Encircle(encircle::EncircleArgs),
+    /// The Tello's H.264 video: decode recordings (frame checksums comparable with ffmpeg's).
+    Video(video::VideoArgs),
     /// Measure parsing, driver overhead and simulator load; prints a table.
     Bench(bench::BenchArgs),
     /// The paper's latency table for our stack: station, bridge and drone links, bridge forwarding.
@@ -106,6 +109,7 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
         Cmd::Encircle(args) => encircle::run(args).await,
+        Cmd::Video(args) => video::run(args),
         Cmd::Bench(args) => bench::run(args).await,
         Cmd::Resilience(args) => resilience::run(args).await,
         Cmd::Latency(args) => latency::run(args).await,

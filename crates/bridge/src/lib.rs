@@ -592,7 +592,15 @@ mod tests {
         let (n, rfrom) = tokio::task::block_in_place(|| station.recv_from(&mut buf)).unwrap();
         assert_eq!(&buf[..n], b"87");
         assert_eq!(rfrom, b.station_command, "replies come from the bridge's command port");
-        let st = b.stats();
+        // The relay counts a datagram just after sending it: the station can be faster.
+        let mut st = b.stats();
+        for _ in 0..100 {
+            if st.replies.forwarded == 1 && st.transits.len() == 1 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            st = b.stats();
+        }
         assert_eq!(st.commands.rejected, 1);
         assert_eq!(st.commands.forwarded, 1);
         assert_eq!(st.replies.forwarded, 1);

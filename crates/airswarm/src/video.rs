@@ -1,0 +1,160 @@
+//! `airswarm video decode FILE [--datagrams] [--framemd5] [--png DIR]`: decodes a raw `.h264`
+//! file or a length-prefixed datagram capture exactly as the receiver would (access units by
+//! start codes, the short-datagram hint for captures), with libavcodec.
+//!
+//! `--framemd5` prints one line per picture in the layout of `ffmpeg -f framemd5 -pix_fmt
+//! yuv420p`, whose last field is the MD5 of the picture's packed yuv420p planes, so the two
+//! compare line by line.
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use video::{Assembler, Decoder, Picture};
+
+#[derive(Args, Debug)]
+pub struct VideoArgs {
+    #[command(subcommand)]
+    pub action: VideoAction,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum VideoAction {
+    /// Decode a recorded stream.
+    Decode {
+        file: PathBuf,
+        /// The file holds datagrams as `[u32 LE length][payload]` records.
+        #[arg(long)]
+        datagrams: bool,
+        /// Print ffmpeg-style frame checksums.
+        #[arg(long)]
+        framemd5: bool,
+        /// Write every picture as PNG (RGB) into this folder.
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
+    /// Time reassembly and decoding of a datagram capture, per picture, on one core.
+    Bench {
+        /// A length-prefixed datagram capture (the shared data's real Tello clip).
+        capture: PathBuf,
+        #[arg(long, default_value_t = 10)]
+        rounds: usize,
+    },
+}
+
+pub fn run(args: VideoArgs) -> Result<()> {
+    match args.action {
+        VideoAction::Decode { file, datagrams, framemd5, png } => decode(&file, datagrams, framemd5, png.as_deref()),
+        VideoAction::Bench { capture, rounds } => bench(&capture, rounds),
+    }
+}
+
+/// Reassembly and decoding times per picture over `rounds` passes of a capture.
+fn bench(capture: &Path, rounds: usize) -> Result<()> {
+    let dgrams = video::source::read_datagrams(capture)?;
+    let bar = indicatif::ProgressBar::new(rounds as u64).with_message("decoding");
+    let (mut assemble_s, mut decode_s, mut pictures, mut size) = (0.0, 0.0, 0u64, (0, 0));
+    for _ in 0..rounds {
+        let mut asm = Assembler::new();
+        let mut full = video::annexb::FullSize::default();
+        let mut dec = Decoder::new()?;
+        for d in &dgrams {
+            let t = Instant::now();
+            let short = full.short(d.len());
+            let units = asm.push(d, short);
+            assemble_s += t.elapsed().as_secs_f64();
+            for au in units {
+                let t = Instant::now();
+                let got = dec.decode(&au);
+                decode_s += t.elapsed().as_secs_f64();
+                if let Some(p) = got.first() {
+                    size = (p.width, p.height);
+                }
+                pictures += got.len() as u64;
+            }
+        }
+        let t = Instant::now();
+        pictures += dec.finish().len() as u64;
+        decode_s += t.elapsed().as_secs_f64();
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let per = |s: f64| 1000.0 * s / pictures.max(1) as f64;
+    println!("{:<34} {:>12}", "per picture", "ms");
+    println!("{:<34} {:>12.4}", "receive-side reassembly", per(assemble_s));
+    println!("{:<34} {:>12.3}", format!("libavcodec decode ({}x{})", size.0, size.1), per(decode_s));
+    println!("{pictures} pictures from {} datagrams x {rounds} rounds, one thread", dgrams.len());
+    Ok(())
+}
+
+fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> Result<()> {
+    let chunks: Vec<Vec<u8>> = if datagrams {
+        video::source::read_datagrams(file)?
+    } else {
+        // A raw file has no datagram boundaries: it goes in as one stream, the start codes decide.
+        vec![video::source::read_file(file)?]
+    };
+    if let Some(dir) = png {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut asm = Assembler::new();
+    let mut dec = Decoder::new()?;
+    let mut pictures: Vec<Picture> = Vec::new();
+    let mut decode_s = Vec::new();
+    let mut feed = |dec: &mut Decoder, au: &video::AccessUnit, pictures: &mut Vec<Picture>| {
+        let t = Instant::now();
+        let got = dec.decode(au);
+        decode_s.push(t.elapsed().as_secs_f64());
+        pictures.extend(got);
+    };
+    let mut full = video::annexb::FullSize::default();
+    for c in &chunks {
+        let short = full.short(c.len());
+        for au in asm.push(c, datagrams && short) {
+            feed(&mut dec, &au, &mut pictures);
+        }
+    }
+    if let Some(au) = asm.flush() {
+        feed(&mut dec, &au, &mut pictures);
+    }
+    pictures.extend(dec.finish());
+    if framemd5 {
+        println!("#format: frame checksums\n#version: 2\n#hash: MD5");
+        if let Some(p) = pictures.first() {
+            println!("#tb 0: 1/25\n#media_type 0: video\n#codec_id 0: rawvideo\n#dimensions 0: {}x{}\n#sar 0: 0/1", p.width, p.height);
+        }
+        println!("#stream#, dts,        pts, duration,     size, hash");
+        for (i, p) in pictures.iter().enumerate() {
+            println!("0, {i:>10}, {i:>10}, {:>8}, {:>8}, {}", 1, p.yuv420p.len(), p.md5());
+        }
+    }
+    if let Some(dir) = png {
+        for (i, p) in pictures.iter().enumerate() {
+            write_png(&dir.join(format!("frame{i:05}.png")), p)?;
+        }
+    }
+    let s = dec.stats;
+    let mean_ms = if decode_s.is_empty() { 0.0 } else { 1000.0 * decode_s.iter().sum::<f64>() / decode_s.len() as f64 };
+    eprintln!(
+        "{}: {} access units, {} pictures{}, {} skipped waiting for SPS/PPS, {} refused, {} damaged, {} stray bytes; decode {mean_ms:.2} ms per unit",
+        file.display(),
+        s.units,
+        s.pictures,
+        pictures.first().map_or(String::new(), |p| format!(" {}x{}", p.width, p.height)),
+        s.skipped,
+        s.failed,
+        s.damaged,
+        asm.skipped_bytes,
+    );
+    Ok(())
+}
+
+fn write_png(path: &Path, p: &Picture) -> Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), p.width as u32, p.height as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().with_context(|| format!("writing {}", path.display()))?;
+    w.write_image_data(&p.to_rgb()).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,217 @@
+//! One drone's video: its UDP port in, decoded pictures out to any number of consumers.
+//!
+//! The receiving task only reads datagrams, stamps them and assembles access units; decoding
+//! runs on its own thread behind a bounded queue, so a slow decoder never blocks the socket
+//! (units that do not fit are dropped and counted). Each picture is shared (`Arc`), never copied
+//! per consumer: a latest-frame slot for those who want only the newest, and a bounded queue
+//! for those who want every frame (a consumer that falls behind skips the oldest).
+
+use crate::annexb::{AccessUnit, Assembler, FullSize};
+use crate::decoder::{Decoder, Picture};
+use crate::VideoError;
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::net::UdpSocket;
+use tokio::sync::{broadcast, watch};
+use tokio::task::JoinHandle;
+
+/// A decoded picture with where it came from.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Pictures decoded so far on this stream (1 = first).
+    pub seq: u64,
+    /// When the first datagram of this picture arrived.
+    pub arrival: Instant,
+    /// When decoding finished.
+    pub decoded: Instant,
+    pub picture: Arc<Picture>,
+}
+
+/// Per-stream figures over the last two seconds, and counters since the start.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VideoStats {
+    pub datagrams: u64,
+    pub bytes: u64,
+    pub fps: f64,
+    pub bitrate_kbit_s: f64,
+    pub decode_ms_mean: f64,
+    pub decode_ms_max: f64,
+    pub frames: u64,
+    /// Units dropped because the decoder was behind.
+    pub queue_drops: u64,
+    /// Units skipped waiting for a keyframe, refused by the decoder, or decoded damaged.
+    pub skipped: u64,
+    pub failed: u64,
+    pub damaged: u64,
+    /// Bytes outside any NAL unit.
+    pub stray_bytes: u64,
+}
+
+impl VideoStats {
+    /// Pictures that did not come out whole.
+    pub fn frames_lost(&self) -> u64 {
+        self.queue_drops + self.skipped + self.failed + self.damaged
+    }
+}
+
+#[derive(Default)]
+struct Window {
+    frames: VecDeque<(Instant, f64)>,
+    bytes: VecDeque<(Instant, usize)>,
+}
+
+impl Window {
+    fn trim(&mut self, now: Instant) {
+        let old = |t: &Instant| now.duration_since(*t) > Duration::from_secs(2);
+        while self.frames.front().is_some_and(|f| old(&f.0)) {
+            self.frames.pop_front();
+        }
+        while self.bytes.front().is_some_and(|b| old(&b.0)) {
+            self.bytes.pop_front();
+        }
+    }
+}
+
+struct Shared {
+    stats: Mutex<VideoStats>,
+    window: Mutex<Window>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A running receiver; dropping it stops the socket task (the decoder thread follows).
+pub struct Receiver {
+    pub addr: SocketAddr,
+    latest: watch::Receiver<Option<Frame>>,
+    frames: broadcast::Sender<Frame>,
+    shared: Arc<Shared>,
+    task: JoinHandle<()>,
+}
+
+impl Drop for Receiver {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+impl Receiver {
+    /// Binds `addr` (the drone's video port on the station) and starts receiving.
+    pub async fn start(addr: SocketAddr) -> Result<Receiver, VideoError> {
+        let socket = UdpSocket::bind(addr).await.map_err(|source| VideoError::Bind { addr, source })?;
+        let addr = socket.local_addr().unwrap_or(addr);
+        let (latest_tx, latest) = watch::channel(None);
+        let (frames, _) = broadcast::channel(32);
+        let shared = Arc::new(Shared { stats: Mutex::new(VideoStats::default()), window: Mutex::new(Window::default()) });
+        // Two frames of slack: more means the decoder is behind, and old frames are worthless.
+        let (units_tx, units_rx) = std::sync::mpsc::sync_channel::<(AccessUnit, Instant)>(2);
+        {
+            let (shared, frames) = (shared.clone(), frames.clone());
+            std::thread::Builder::new()
+                .name(format!("video {addr}"))
+                .spawn(move || decode_loop(units_rx, latest_tx, frames, shared))
+                .map_err(|source| VideoError::Bind { addr, source })?;
+        }
+        let task = tokio::spawn(receive_loop(socket, units_tx, shared.clone()));
+        Ok(Receiver { addr, latest, frames, shared, task })
+    }
+
+    /// The newest picture, without waiting.
+    pub fn latest(&self) -> Option<Frame> {
+        self.latest.borrow().clone()
+    }
+
+    /// A slot that always holds the newest picture.
+    pub fn watch(&self) -> watch::Receiver<Option<Frame>> {
+        self.latest.clone()
+    }
+
+    /// Every picture from now on (a consumer more than 32 behind loses the oldest).
+    pub fn subscribe(&self) -> broadcast::Receiver<Frame> {
+        self.frames.subscribe()
+    }
+
+    pub fn stats(&self) -> VideoStats {
+        let mut s = lock(&self.shared.stats).clone();
+        let mut w = lock(&self.shared.window);
+        w.trim(Instant::now());
+        let span = |first: Option<Instant>| first.map_or(0.0, |f| Instant::now().duration_since(f).as_secs_f64()).max(1e-3);
+        s.fps = if w.frames.len() > 1 { (w.frames.len() - 1) as f64 / span(w.frames.front().map(|f| f.0)) } else { 0.0 };
+        s.bitrate_kbit_s = w.bytes.iter().map(|b| b.1).sum::<usize>() as f64 * 8.0 / 1000.0 / span(w.bytes.front().map(|b| b.0)).max(1.0);
+        let times: Vec<f64> = w.frames.iter().map(|f| f.1).collect();
+        if !times.is_empty() {
+            s.decode_ms_mean = times.iter().sum::<f64>() / times.len() as f64;
+            s.decode_ms_max = times.iter().copied().fold(0.0, f64::max);
+        }
+        s
+    }
+}
+
+async fn receive_loop(socket: UdpSocket, units: std::sync::mpsc::SyncSender<(AccessUnit, Instant)>, shared: Arc<Shared>) {
+    let mut asm = Assembler::new();
+    let mut full = FullSize::default();
+    let mut buf = vec![0u8; 65536];
+    // Arrival time of each datagram since the oldest one a unit in progress may start in.
+    let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
+    let mut index = 0u64;
+    loop {
+        let Ok((n, _)) = socket.recv_from(&mut buf).await else { continue };
+        let now = Instant::now();
+        arrivals.push_back((index, now));
+        index += 1;
+        {
+            let mut s = lock(&shared.stats);
+            s.datagrams += 1;
+            s.bytes += n as u64;
+        }
+        lock(&shared.window).bytes.push_back((now, n));
+        for au in asm.push(&buf[..n], full.short(n)) {
+            let arrival = arrivals.iter().find(|a| a.0 == au.first_chunk).map_or(now, |a| a.1);
+            while arrivals.front().is_some_and(|a| a.0 < au.first_chunk) {
+                arrivals.pop_front();
+            }
+            if units.try_send((au, arrival)).is_err() {
+                lock(&shared.stats).queue_drops += 1;
+            }
+        }
+        // A stream that never completes a unit must not grow the list without bound.
+        while arrivals.len() > 4096 {
+            arrivals.pop_front();
+        }
+        lock(&shared.stats).stray_bytes = asm.skipped_bytes;
+    }
+}
+
+fn decode_loop(
+    units: std::sync::mpsc::Receiver<(AccessUnit, Instant)>,
+    latest: watch::Sender<Option<Frame>>,
+    frames: broadcast::Sender<Frame>,
+    shared: Arc<Shared>,
+) {
+    let Ok(mut decoder) = Decoder::new() else { return };
+    let mut seq = 0;
+    // Ends when the receiving task (and with it the sender) is gone.
+    while let Ok((au, arrival)) = units.recv() {
+        let t0 = Instant::now();
+        let pictures = decoder.decode(&au);
+        let decoded = Instant::now();
+        let ms = decoded.duration_since(t0).as_secs_f64() * 1000.0;
+        {
+            let mut s = lock(&shared.stats);
+            let d = decoder.stats;
+            (s.skipped, s.failed, s.damaged) = (d.skipped, d.failed, d.damaged);
+            s.frames = d.pictures;
+        }
+        for p in pictures {
+            seq += 1;
+            lock(&shared.window).frames.push_back((decoded, ms));
+            let f = Frame { seq, arrival, decoded, picture: Arc::new(p) };
+            let _ = latest.send(Some(f.clone()));
+            // No subscriber is no error: the latest slot still has it.
+            let _ = frames.send(f);
+        }
+    }
+}
