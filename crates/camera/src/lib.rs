@@ -219,7 +219,7 @@ mod tests {
         let good = Camera::tello().to_yaml();
         let cases = [
             (good.replace("plumb_bob", "equidistant"), "only plumb_bob"),
-            (good.replace("fx", "fx").replace("921.170702", "-1.0"), "positive"),
+            (good.replace("921.170702", "-1.0"), "positive"),
             ("image_width: 3\n".to_string(), "not camera_info"),
             (good.replacen("rows: 3", "rows: 2", 1), "3x3"),
         ];
