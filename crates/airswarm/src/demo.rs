@@ -133,7 +133,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
     let flight = Arc::new(Flight::new(pilots, flight_cfg));
-    let _dashboard = args.dashboard.start(flight.clone(), "simulator truth + noise", args.speed_m_s).await;
+    let _dashboard = args.dashboard.start(flight.clone(), "simulator truth + noise", args.speed_m_s, Vec::new()).await;
     let ids = flight.ids();
     let mut failure: Vec<Option<String>> = vec![None; ids.len()];
     let note = |failure: &mut Vec<Option<String>>, results: Vec<(String, Result<(), flight::FlightError>)>, step: &str| {

@@ -50,6 +50,10 @@ pub struct RunArgs {
     /// Peak speed of letters and trajectories.
     #[arg(long, default_value_t = 0.3)]
     pub speed_m_s: f64,
+    /// Receive and decode every drone's video (its `video_port` on the station address) and
+    /// send `streamon`; the dashboard shows thumbnails.
+    #[arg(long)]
+    pub video: bool,
     #[command(flatten)]
     pub dashboard: DashboardArgs,
 }
@@ -72,11 +76,11 @@ pub struct DashboardArgs {
 impl DashboardArgs {
     /// Starts the dashboard and prints where; a port already taken is reported and the flight
     /// goes on without it.
-    pub async fn start(&self, flight: Arc<Flight>, pose_source: &str, speed_m_s: f64) -> Option<dashboard::Dashboard> {
+    pub async fn start(&self, flight: Arc<Flight>, pose_source: &str, speed_m_s: f64, video: Vec<(String, Arc<video::receiver::Receiver>)>) -> Option<dashboard::Dashboard> {
         if self.no_dashboard {
             return None;
         }
-        let opts = dashboard::DashboardOptions { listen: self.listen, token: self.token.clone(), pose_source: pose_source.into(), speed_m_s, ..Default::default() };
+        let opts = dashboard::DashboardOptions { listen: self.listen, token: self.token.clone(), pose_source: pose_source.into(), speed_m_s, video, ..Default::default() };
         match dashboard::Dashboard::serve(flight, opts).await {
             Ok(d) => {
                 println!("dashboard: {}", d.url());
@@ -123,9 +127,28 @@ pub async fn run(args: RunArgs) -> Result<()> {
         (None, Some(_)) => "tracker datagrams",
         (None, None) => "none",
     };
-    let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s).await;
+    let mut receivers = Vec::new();
+    if args.video {
+        for d in &cfg.drones {
+            let addr = SocketAddr::new(cfg.station.bind, d.video_port);
+            receivers.push((d.id.clone(), Arc::new(video::receiver::Receiver::start(addr).await?)));
+        }
+    }
+    let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s, receivers.clone()).await;
     let connected = flight.connect(&flight.ids()).await;
     report(&connected);
+    if args.video {
+        for (id, rx) in &receivers {
+            let r = match flight.drone(id) {
+                Some(d) => d.execute(&tello::Command::StreamOn).await.map_err(|e| e.to_string()),
+                None => Err("no such drone".into()),
+            };
+            match r {
+                Ok(()) => println!("{id}: video on {}", rx.addr),
+                Err(e) => println!("{id}: streamon FAILED: {e}"),
+            }
+        }
+    }
     let mut runner = Runner { flight, speed_m_s: args.speed_m_s, airborne: Vec::new() };
     let result = match &args.mission {
         Some(path) => {

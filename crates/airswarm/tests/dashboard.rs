@@ -15,7 +15,7 @@ use std::time::Duration;
 fn config(tag: &str, base: &str) -> PathBuf {
     let mut toml = format!("[station]\nbind = \"{base}.100\"\ncommand_port = 8889\n");
     for k in 1..=3 {
-        toml.push_str(&format!("\n[[drone]]\nid = \"d{k}\"\naddress = \"{base}.{k}\"\nsdk = \"2.0\"\n"));
+        toml.push_str(&format!("\n[[drone]]\nid = \"d{k}\"\naddress = \"{base}.{k}\"\nsdk = \"2.0\"\nvideo_port = {}\n", 11110 + k));
     }
     let path = std::env::temp_dir().join(format!("airswarm-dashboard-{tag}-{}.toml", std::process::id()));
     std::fs::write(&path, toml).unwrap();
@@ -25,15 +25,19 @@ fn config(tag: &str, base: &str) -> PathBuf {
 /// The simulator and `airswarm run` with its dashboard on `listen`; returns them and what `run`
 /// printed up to the last drone's connection.
 fn swarm(tag: &str, base: &str, listen: &str) -> (Proc, Proc, Vec<String>, String) {
+    swarm_with(tag, base, listen, &[], "d3: ok")
+}
+
+fn swarm_with(tag: &str, base: &str, listen: &str, extra: &[&str], ready: &str) -> (Proc, Proc, Vec<String>, String) {
     let truth = format!("{base}.200:9999");
     let mut sim = Command::new(env!("CARGO_BIN_EXE_airswarm"));
     sim.args(["sim", "--drones", "3", "--bind", &format!("{base}.1"), "--truth", &truth, "--seed", "4"]);
     let sim = start_until(sim, "true poses");
     let mut run = Command::new(env!("CARGO_BIN_EXE_airswarm"));
-    run.args(["run", "--config"]).arg(config(tag, base)).args(["--truth", &truth, "--listen", listen]);
+    run.args(["run", "--config"]).arg(config(tag, base)).args(["--truth", &truth, "--listen", listen]).args(extra);
     // Commands come from standard input: an open pipe that never speaks keeps `run` serving.
     run.stdin(Stdio::piped());
-    let (run, lines) = start_reading(run, "d3: ok");
+    let (run, lines) = start_reading(run, ready);
     (sim, run, lines, truth)
 }
 
@@ -70,9 +74,9 @@ fn a_real_browser_takes_off_and_lands_three_drones_from_the_page() {
     assert!(std::fs::metadata(&shot).unwrap().len() > 20_000, "screenshot {}", shot.display());
 }
 
-/// One HTTP/1.1 request on loopback; the status code and body.
-fn http(port: u16, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String) {
-    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+/// One HTTP/1.1 request to `host:port` (on loopback); the status code and body.
+fn http_to(host: &str, port: u16, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String) {
+    let mut s = TcpStream::connect((host, port)).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
     let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
     let req = format!("{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len());
@@ -81,6 +85,10 @@ fn http(port: u16, method: &str, path: &str, token: Option<&str>, body: &str) ->
     s.read_to_string(&mut resp).unwrap();
     let code = resp.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
     (code, resp.split_once("\r\n\r\n").map_or(String::new(), |(_, b)| b.to_string()))
+}
+
+fn http(port: u16, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String) {
+    http_to("127.0.0.1", port, method, path, token, body)
 }
 
 #[test]
@@ -111,4 +119,41 @@ fn beyond_localhost_every_action_needs_the_token() {
     // Nothing uploaded yet, so there is nothing to start.
     let (code, body) = http(port, "POST", "/api/start", Some(&token), stop);
     assert_eq!(code, 409, "{body}");
+}
+
+#[test]
+fn the_table_shows_a_thumbnail_of_each_drones_video() {
+    let (_sim, _run, lines, _) = swarm_with("video", "127.0.76", "127.0.76.100:0", &["--video"], "d3: video on");
+    let url = printed(&lines, "dashboard:");
+    let port: u16 = url.trim_start_matches("http://").split(['/', ':']).nth(1).and_then(|p| p.parse().ok()).unwrap();
+    // The real Tello clip, datagram by datagram at about 30 frames a second, into d1's video port.
+    let capture = root().join("../shared/data/tello-video/test_udp_payloads.lenprefixed.bin");
+    let bytes = std::fs::read(&capture).expect("shared data present");
+    let replay = std::thread::spawn(move || {
+        let s = std::net::UdpSocket::bind("127.0.76.1:0").unwrap();
+        let mut at = 0;
+        while at + 4 <= bytes.len() {
+            let n = u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]) as usize;
+            let d = &bytes[at + 4..at + 4 + n];
+            s.send_to(d, "127.0.76.100:11111").unwrap();
+            std::thread::sleep(Duration::from_micros(if d.len() < 1458 { 30_000 } else { 300 }));
+            at += 4 + n;
+        }
+    });
+    let mut state = serde_json::Value::Null;
+    for _ in 0..60 {
+        let (_, body) = http_to("127.0.76.100", port, "GET", "/api/state", None, "");
+        state = serde_json::from_str(&body).unwrap();
+        if state["drones"][0]["video"].as_str().is_some_and(|v| v.starts_with("data:image/png;base64,")) && state["drones"][0]["video_fps"].as_f64().unwrap_or(0.0) > 5.0 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    replay.join().unwrap();
+    let d = &state["drones"];
+    assert!(d[0]["video"].as_str().is_some_and(|v| v.len() > 1000), "{}", d[0]);
+    assert!(d[0]["video_fps"].as_f64().unwrap() > 5.0, "{}", d[0]);
+    assert_eq!(d[0]["video_frames_lost"], 0, "{}", d[0]);
+    // The others receive nothing: no thumbnail, and no frame rate.
+    assert!(d[1]["video"].is_null() && d[1]["video_fps"] == 0.0, "{}", d[1]);
 }

@@ -10,6 +10,7 @@
 
 mod api;
 mod snapshot;
+mod thumbnail;
 
 pub use snapshot::{DroneView, Snapshot};
 
@@ -27,7 +28,7 @@ pub enum DashboardError {
 }
 
 /// Where and how the dashboard serves.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct DashboardOptions {
     pub listen: SocketAddr,
     /// Required on every action when set. Listening beyond the loopback interface always sets
@@ -39,6 +40,8 @@ pub struct DashboardOptions {
     pub update_hz: f64,
     /// Peak speed of letters started from the page.
     pub speed_m_s: f64,
+    /// Each drone's video receiver, by drone id, for the thumbnails.
+    pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
 }
 
 impl Default for DashboardOptions {
@@ -49,6 +52,7 @@ impl Default for DashboardOptions {
             pose_source: "pose source".into(),
             update_hz: 15.0,
             speed_m_s: 0.3,
+            video: Vec::new(),
         }
     }
 }
@@ -63,6 +67,9 @@ pub(crate) struct AppState {
     pub mission: Mutex<Option<JoinHandle<()>>>,
     /// What the page's actions did, newest last.
     pub log: Mutex<Vec<String>>,
+    pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
+    /// The newest thumbnail per drone: (picture number, when made, data URL).
+    pub thumbnails: Mutex<std::collections::HashMap<String, (u64, std::time::Instant, String)>>,
 }
 
 /// A running dashboard. Dropping it stops the server.
@@ -96,6 +103,8 @@ impl Dashboard {
             speed_m_s: opts.speed_m_s,
             mission: Mutex::new(None),
             log: Mutex::new(Vec::new()),
+            video: opts.video,
+            thumbnails: Mutex::new(Default::default()),
         });
         let app = Router::new()
             .route("/", get(api::index))

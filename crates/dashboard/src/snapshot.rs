@@ -29,8 +29,10 @@ pub struct DroneView {
     pub reference_m: Option<[f64; 3]>,
     /// Knots of the uploaded trajectory.
     pub path_m: Option<Vec<[f64; 3]>>,
-    /// A JPEG thumbnail as a data URL when video is on (none yet: no video pipeline).
+    /// A PNG thumbnail of the newest picture as a data URL, when video is on.
     pub video: Option<String>,
+    pub video_fps: Option<f64>,
+    pub video_frames_lost: Option<u64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -86,7 +88,9 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 yaw_deg: pose.map(|p| p.pose.yaw_deg()),
                 reference_m: f.reference(&id).map(|r| xyz(r.target.position_m)),
                 path_m: f.uploaded_path(&id).map(|k| k.into_iter().map(xyz).collect()),
-                video: None,
+                video: crate::thumbnail::latest(s, &id),
+                video_fps: s.video.iter().find(|(v, _)| *v == id).map(|(_, r)| r.stats().fps),
+                video_frames_lost: s.video.iter().find(|(v, _)| *v == id).map(|(_, r)| r.stats().frames_lost()),
                 id,
             }
         })
