@@ -31,6 +31,10 @@ pub struct SimArgs {
     /// Seconds without a command before a flying drone lands itself.
     #[arg(long, default_value_t = 15.0)]
     pub watchdog_s: f64,
+    /// Stream rendered H.264 after `streamon`, as WIDTHxHEIGHT@FPS (the Tello's: 960x720@30);
+    /// the room's photographs come from scripts/textures.
+    #[arg(long)]
+    pub video: Option<String>,
     /// Probability that a command datagram is lost.
     #[arg(long, default_value_t = 0.0)]
     pub command_loss: f64,
@@ -60,6 +64,7 @@ impl SimArgs {
             sdks: self.sdk.clone(),
             latch_first_client: self.latch_first_client,
             watchdog_s: self.watchdog_s,
+            video: self.video.as_deref().map(parse_video).transpose()?,
             ..Default::default()
         };
         if let Some(path) = &self.config {
@@ -104,4 +109,15 @@ pub async fn run(args: SimArgs) -> Result<()> {
     }
     fleet.shutdown().await;
     Ok(())
+}
+
+/// `WIDTHxHEIGHT@FPS`.
+fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
+    let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
+    let (w, h) = crate::video::parse_size(size)?;
+    let fps: u32 = fps.parse().map_err(|e| anyhow::anyhow!("video {s:?}: frame rate: {e}"))?;
+    if !(1..=60).contains(&fps) {
+        anyhow::bail!("video {s:?}: 1 to 60 frames a second");
+    }
+    Ok(sim::camera::VideoOptions { width: w as u32, height: h as u32, fps })
 }

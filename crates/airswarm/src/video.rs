@@ -33,6 +33,22 @@ pub enum VideoAction {
         #[arg(long)]
         png: Option<PathBuf>,
     },
+    /// Render what a simulated drone's camera sees at a pose, as PNG, with the render and
+    /// encode times per picture.
+    Render {
+        #[arg(long, default_value = "960x720")]
+        size: String,
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        x: f64,
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        y: f64,
+        #[arg(long, default_value_t = 1.2)]
+        z: f64,
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        yaw_deg: f64,
+        #[arg(long)]
+        png: PathBuf,
+    },
     /// Time reassembly and decoding of a datagram capture, per picture, on one core.
     Bench {
         /// A length-prefixed datagram capture (the shared data's real Tello clip).
@@ -46,7 +62,43 @@ pub fn run(args: VideoArgs) -> Result<()> {
     match args.action {
         VideoAction::Decode { file, datagrams, framemd5, png } => decode(&file, datagrams, framemd5, png.as_deref()),
         VideoAction::Bench { capture, rounds } => bench(&capture, rounds),
+        VideoAction::Render { size, x, y, z, yaw_deg, png } => render(&size, geometry::Pose::new(x, y, z, yaw_deg.to_radians()), &png),
     }
+}
+
+/// `WxH` as numbers.
+pub fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let (w, h) = s.split_once('x').ok_or_else(|| anyhow::anyhow!("size {s:?}: expected WIDTHxHEIGHT"))?;
+    let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
+    if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 {
+        anyhow::bail!("size {s:?}: even, at least 16x16");
+    }
+    Ok((w, h))
+}
+
+fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
+    let (w, h) = parse_size(size)?;
+    let scene = scene::Scene::room(&scene::texture_dir())?;
+    let rays = scene::Rays::new(camera::Camera::tello().scaled(w as u32, h as u32));
+    let t = Instant::now();
+    let rounds = 10;
+    let mut pic = None;
+    for _ in 0..rounds {
+        pic = Some(scene.render(&rays, &pose));
+    }
+    let render_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
+    let (w, h, yuv) = pic.context("rendered")?;
+    let p = Picture { width: w, height: h, yuv420p: yuv, damaged: false };
+    let mut enc = video::encoder::Encoder::new(w, h, 30, 30, 2_000_000)?;
+    let t = Instant::now();
+    let mut bytes = 0;
+    for _ in 0..rounds {
+        bytes += enc.encode(&p)?.iter().map(|a| a.len()).sum::<usize>();
+    }
+    let encode_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
+    write_png(out, &p)?;
+    println!("{w}x{h}: render {render_ms:.1} ms, encode {encode_ms:.1} ms per picture ({bytes} bytes for {rounds}); {}", out.display());
+    Ok(())
 }
 
 /// Reassembly and decoding times per picture over `rounds` passes of a capture.

@@ -72,6 +72,12 @@ impl Camera {
         }
     }
 
+    /// The same camera streaming at another resolution (intrinsics scaled, distortion kept).
+    pub fn scaled(&self, width: u32, height: u32) -> Camera {
+        let (sx, sy) = (width as f64 / self.width as f64, height as f64 / self.height as f64);
+        Camera { width, height, fx: self.fx * sx, fy: self.fy * sy, cx: (self.cx + 0.5) * sx - 0.5, cy: (self.cy + 0.5) * sy - 0.5, ..self.clone() }
+    }
+
     pub fn load(path: &Path) -> Result<Camera, CameraError> {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| CameraError::Read { path: p.clone(), source })?;

@@ -15,6 +15,7 @@
 //!
 //! It depends on the protocol crate for the wire format and on nothing of the driver.
 
+pub mod camera;
 pub mod lockstep;
 pub mod model;
 pub mod motion;
@@ -41,6 +42,8 @@ pub enum SimError {
     BadBase(IpAddr, usize),
     #[error("fault profile for {0}: {1}")]
     BadFaults(&'static str, String),
+    #[error("simulated camera: {0}")]
+    Video(String),
     #[error("truth endpoint {addr}: {source}")]
     Truth { addr: SocketAddr, source: std::io::Error },
 }
@@ -72,6 +75,8 @@ pub struct FleetOptions {
     pub spawns: Vec<geometry::Pose>,
     /// Battery at power-on for every drone (default: 85-100 %, seeded per drone).
     pub battery_pct: Option<f64>,
+    /// Stream rendered H.264 video after `streamon` (None: `streamon` is answered, no video).
+    pub video: Option<camera::VideoOptions>,
 }
 
 impl Default for FleetOptions {
@@ -92,6 +97,7 @@ impl Default for FleetOptions {
             spacing_m: 1.0,
             spawns: Vec::new(),
             battery_pct: None,
+            video: None,
         }
     }
 }
@@ -120,6 +126,15 @@ impl Fleet {
             IpAddr::V4(b) if !(b.is_unspecified() && opts.drones > 1) => b,
             other => return Err(SimError::BadBase(other, opts.drones)),
         };
+        let optics = match opts.video {
+            Some(v) => {
+                let dir = scene::texture_dir();
+                let scene = scene::Scene::room(&dir).map_err(|e| SimError::Video(e.to_string()))?;
+                let rays = scene::Rays::new(::camera::Camera::tello().scaled(v.width, v.height));
+                Some(Arc::new(camera::Optics { scene, rays, opts: v }))
+            }
+            None => None,
+        };
         let (shutdown, _) = watch::channel(false);
         let mut fleet = Fleet { addresses: Vec::new(), truths: Vec::new(), shutdown, tasks: Vec::new() };
         let start = Instant::now();
@@ -146,7 +161,8 @@ impl Fleet {
                 state: Impairment::new(opts.state.clone(), seed ^ 3),
             };
             let stop = fleet.shutdown.subscribe();
-            fleet.tasks.push(tokio::spawn(run_drone(socket, model, faults, start, truth_tx, stop)));
+            let cam = optics.clone().map(|o| (o, truth_rx.clone(), SocketAddr::new(addr.ip(), 0)));
+            fleet.tasks.push(tokio::spawn(run_drone(socket, model, faults, start, truth_tx, stop, cam)));
             fleet.addresses.push(addr);
             fleet.truths.push(truth_rx);
         }
@@ -273,7 +289,9 @@ async fn run_drone(
     start: Instant,
     truth: watch::Sender<Truth>,
     mut stop: watch::Receiver<bool>,
+    camera: Option<(Arc<camera::Optics>, watch::Receiver<Truth>, SocketAddr)>,
 ) {
+    let mut stream: Option<camera::Stream> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(20));
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut queue = Queue { heap: BinaryHeap::new(), items: Default::default(), seq: 0 };
@@ -329,5 +347,12 @@ async fn run_drone(
             }
         }
         truth.send_replace(model.truth(t(now)));
+        // The camera follows `streamon`/`streamoff` and the client's video port.
+        if let Some((optics, truth_rx, bind)) = &camera {
+            let want = if model.is_streaming() { model.video_destination() } else { None };
+            if stream.as_ref().map(|s| s.destination) != want {
+                stream = want.and_then(|to| camera::Stream::start(optics.clone(), truth_rx.clone(), *bind, to));
+            }
+        }
     }
 }

@@ -1,12 +1,13 @@
 //! The Tello's H.264 video: datagrams in, timestamped pictures out.
 //!
 //! It owns Annex-B parsing and access-unit assembly ([`annexb`]), decoding with FFmpeg's
-//! libavcodec ([`decoder`]), reading recorded streams ([`source`]), and the per-drone receiver
+//! libavcodec ([`decoder`]), encoding as a Tello camera does ([`encoder`]), reading recorded streams ([`source`]), and the per-drone receiver
 //! that hands pictures to any number of consumers ([`receiver`]). It knows nothing of the
 //! command protocol, of control, or of what consumers do with pictures.
 
 pub mod annexb;
 pub mod decoder;
+pub mod encoder;
 pub mod receiver;
 pub mod source;
 
@@ -23,6 +24,8 @@ pub enum VideoError {
     Read { path: String, source: std::io::Error },
     #[error("{path}: datagram capture truncated at byte {offset}: a record says {len} bytes, {left} remain")]
     Truncated { path: String, offset: usize, len: usize, left: usize },
+    #[error("picture is {got:?}, the encoder takes {want:?}")]
+    Size { want: (usize, usize), got: (usize, usize) },
     #[error("video socket {addr}: {source}")]
     Bind { addr: std::net::SocketAddr, source: std::io::Error },
 }

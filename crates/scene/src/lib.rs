@@ -1,0 +1,280 @@
+//! What a simulated drone's camera sees: a room (8 m x 8 m x 3 m by default) whose walls,
+//! floor, ceiling and a few boxes carry real photographs, so that image features behave as they
+//! do on real ones; each picture is ray-cast at the camera's pose through its calibrated model
+//! (distortion included) and comes out as packed yuv420p.
+//!
+//! It owns the room, its textures and the ray casting. It knows cameras and poses; it knows
+//! nothing of video streams or drones (the simulator asks it for pictures and encodes them).
+
+use camera::Camera;
+use geometry::Pose;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("textures: {0}: {1}")]
+    Read(String, String),
+    #[error("no textures in {0}: run scripts/textures (or set AIRSWARM_TEXTURES to a folder of PNG photographs)")]
+    Missing(String),
+}
+
+/// A photograph as planes of Y, U and V (BT.601 limited range), one sample per pixel.
+pub struct Texture {
+    pub width: usize,
+    pub height: usize,
+    y: Vec<u8>,
+    u: Vec<u8>,
+    v: Vec<u8>,
+}
+
+impl Texture {
+    pub fn load(path: &Path) -> Result<Texture, SceneError> {
+        let err = |e: String| SceneError::Read(path.display().to_string(), e);
+        let file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+        let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+        dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+        let mut reader = dec.read_info().map_err(|e| err(e.to_string()))?;
+        let mut buf = vec![0u8; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).map_err(|e| err(e.to_string()))?;
+        let (w, h) = (info.width as usize, info.height as usize);
+        let channels = info.color_type.samples();
+        let mut t = Texture { width: w, height: h, y: Vec::with_capacity(w * h), u: Vec::with_capacity(w * h), v: Vec::with_capacity(w * h) };
+        for px in buf[..w * h * channels].chunks(channels) {
+            let (r, g, b) = match channels {
+                1 | 2 => (px[0], px[0], px[0]),
+                _ => (px[0], px[1], px[2]),
+            };
+            let (r, g, b) = (r as f32, g as f32, b as f32);
+            t.y.push((16.0 + 0.257 * r + 0.504 * g + 0.098 * b).round() as u8);
+            t.u.push((128.0 - 0.148 * r - 0.291 * g + 0.439 * b).round().clamp(0.0, 255.0) as u8);
+            t.v.push((128.0 + 0.439 * r - 0.368 * g - 0.071 * b).round().clamp(0.0, 255.0) as u8);
+        }
+        Ok(t)
+    }
+
+    /// The sample at texture coordinates in metres, tiled every `tile_m`.
+    fn at(&self, s: f32, t: f32, tile_m: f32) -> usize {
+        let fs = (s / tile_m).rem_euclid(1.0);
+        let ft = (t / tile_m).rem_euclid(1.0);
+        let x = ((fs * self.width as f32) as usize).min(self.width - 1);
+        let y = (((1.0 - ft) * self.height as f32) as usize).min(self.height - 1);
+        y * self.width + x
+    }
+}
+
+/// An axis-aligned box on the floor.
+struct Crate {
+    min: [f32; 3],
+    max: [f32; 3],
+    texture: usize,
+}
+
+pub struct Scene {
+    /// The room's inside: min and max corners.
+    min: [f32; 3],
+    max: [f32; 3],
+    textures: Vec<Texture>,
+    /// Texture per wall panel (walls -x, +x, -y, +y, each in 2 m panels), floor, ceiling.
+    walls: [Vec<usize>; 4],
+    floor: usize,
+    ceiling: usize,
+    crates: Vec<Crate>,
+}
+
+/// Per pixel, the ray through it in the camera frame (x right, y down, z forward), distortion
+/// undone; cached per camera.
+pub struct Rays {
+    pub camera: Camera,
+    dirs: Vec<[f32; 3]>,
+}
+
+impl Rays {
+    pub fn new(camera: Camera) -> Rays {
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let mut dirs = Vec::with_capacity(w * h);
+        for v in 0..h {
+            for u in 0..w {
+                let (x, y) = camera.undistort_point(u as f64, v as f64);
+                dirs.push([x as f32, y as f32, 1.0]);
+            }
+        }
+        Rays { camera, dirs }
+    }
+}
+
+/// The folder of photographs: `AIRSWARM_TEXTURES`, else `.textures` here or above.
+pub fn texture_dir() -> std::path::PathBuf {
+    if let Some(d) = std::env::var_os("AIRSWARM_TEXTURES") {
+        return d.into();
+    }
+    let mut here = std::env::current_dir().unwrap_or_default();
+    loop {
+        let t = here.join(".textures");
+        if t.is_dir() || !here.pop() {
+            return t;
+        }
+    }
+}
+
+impl Scene {
+    /// The default room with the photographs of `dir` (PNG files, sorted by name).
+    pub fn room(dir: &Path) -> Result<Scene, SceneError> {
+        let mut files: Vec<_> = std::fs::read_dir(dir)
+            .map_err(|_| SceneError::Missing(dir.display().to_string()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "png"))
+            .collect();
+        files.sort();
+        if files.len() < 3 {
+            return Err(SceneError::Missing(dir.display().to_string()));
+        }
+        let textures = files.iter().map(|f| Texture::load(f)).collect::<Result<Vec<_>, _>>()?;
+        let n = textures.len();
+        let pick = |k: usize| k % n;
+        // Four 2 m panels per wall, every panel a different photograph where there are enough.
+        let walls = [0, 1, 2, 3].map(|w| (0..4).map(|p| pick(w * 4 + p)).collect());
+        let crates = vec![
+            Crate { min: [1.6, 1.2, 0.0], max: [2.4, 2.0, 0.8], texture: pick(3) },
+            Crate { min: [-2.6, -2.4, 0.0], max: [-1.8, -1.6, 0.6], texture: pick(6) },
+            Crate { min: [2.2, -2.8, 0.0], max: [2.8, -2.2, 1.2], texture: pick(9) },
+        ];
+        Ok(Scene { min: [-4.0, -4.0, 0.0], max: [4.0, 4.0, 3.0], textures, walls, floor: pick(7), ceiling: pick(10), crates })
+    }
+
+    /// What a camera at `pose` sees (the camera looks along the body's x axis, image right is
+    /// body -y, image down body -z), as packed yuv420p of the rays' camera size.
+    pub fn render(&self, rays: &Rays, pose: &Pose) -> (usize, usize, Vec<u8>) {
+        let (w, h) = (rays.camera.width as usize, rays.camera.height as usize);
+        let (s, c) = (pose.yaw_rad.sin() as f32, pose.yaw_rad.cos() as f32);
+        let o = [pose.position_m.x as f32, pose.position_m.y as f32, pose.position_m.z as f32];
+        let mut y_plane = vec![0u8; w * h];
+        let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        let mut u_plane = vec![128u8; cw * ch];
+        let mut v_plane = vec![128u8; cw * ch];
+        for row in 0..h {
+            for col in 0..w {
+                let [x, y, z] = rays.dirs[row * w + col];
+                // Camera to body (forward z, right -y, down -z), then yaw into the world.
+                let (bx, by, bz) = (z, -x, -y);
+                let d = [c * bx - s * by, s * bx + c * by, bz];
+                let (tex, idx) = self.hit(o, d);
+                let t = &self.textures[tex];
+                y_plane[row * w + col] = t.y[idx];
+                if row % 2 == 0 && col % 2 == 0 {
+                    u_plane[(row / 2) * cw + col / 2] = t.u[idx];
+                    v_plane[(row / 2) * cw + col / 2] = t.v[idx];
+                }
+            }
+        }
+        y_plane.extend_from_slice(&u_plane);
+        y_plane.extend_from_slice(&v_plane);
+        (w, h, y_plane)
+    }
+
+    /// The texture and sample a ray from `o` along `d` meets first.
+    fn hit(&self, o: [f32; 3], d: [f32; 3]) -> (usize, usize) {
+        // The room's inside: the nearest wall the ray leaves through.
+        let mut best_t = f32::INFINITY;
+        let mut axis = 0;
+        for a in 0..3 {
+            if d[a].abs() > 1e-9 {
+                let bound = if d[a] > 0.0 { self.max[a] } else { self.min[a] };
+                let t = (bound - o[a]) / d[a];
+                if t > 0.0 && t < best_t {
+                    best_t = t;
+                    axis = a;
+                }
+            }
+        }
+        let mut hit_crate: Option<(usize, usize)> = None;
+        for (k, b) in self.crates.iter().enumerate() {
+            let (mut t0, mut t1, mut enter) = (0.0f32, best_t, 0usize);
+            let mut inside = true;
+            for a in 0..3 {
+                if d[a].abs() < 1e-9 {
+                    if o[a] < b.min[a] || o[a] > b.max[a] {
+                        inside = false;
+                        break;
+                    }
+                    continue;
+                }
+                let (mut n, mut f) = ((b.min[a] - o[a]) / d[a], (b.max[a] - o[a]) / d[a]);
+                if n > f {
+                    std::mem::swap(&mut n, &mut f);
+                }
+                if n > t0 {
+                    t0 = n;
+                    enter = a;
+                }
+                t1 = t1.min(f);
+                if t0 > t1 {
+                    inside = false;
+                    break;
+                }
+            }
+            if inside && t0 > 0.0 && t0 < best_t {
+                best_t = t0;
+                hit_crate = Some((k, enter));
+            }
+        }
+        let p = [o[0] + d[0] * best_t, o[1] + d[1] * best_t, o[2] + d[2] * best_t];
+        if let Some((k, a)) = hit_crate {
+            let b = &self.crates[k];
+            let (s, t) = match a {
+                0 => (p[1] - b.min[1], p[2]),
+                1 => (p[0] - b.min[0], p[2]),
+                _ => (p[0] - b.min[0], p[1] - b.min[1]),
+            };
+            let tex = &self.textures[b.texture];
+            return (b.texture, tex.at(s, t, 0.8));
+        }
+        let (tex, s, t, tile) = match axis {
+            2 if d[2] < 0.0 => (self.floor, p[0], p[1], 1.5),
+            2 => (self.ceiling, p[0], p[1], 2.0),
+            a => {
+                // Walls: -x 0, +x 1, -y 2, +y 3; along the wall in 2 m panels.
+                let wall = 2 * a + usize::from(d[a] > 0.0);
+                let along = if a == 0 { p[1] - self.min[1] } else { p[0] - self.min[0] };
+                let panel = ((along / 2.0).floor().max(0.0) as usize).min(3);
+                (self.walls[wall][panel], along, p[2], 2.0)
+            }
+        };
+        (tex, self.textures[tex].at(s, t, tile))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene() -> Option<Scene> {
+        // The photographs come from scripts/textures; the test command fetches them.
+        Scene::room(&texture_dir()).ok()
+    }
+
+    #[test]
+    fn the_camera_sees_different_photographs_as_it_turns_and_the_same_when_still() {
+        let Some(s) = scene() else { panic!("no textures in {}: run scripts/textures", texture_dir().display()) };
+        let cam = Camera::tello();
+        let small = Camera { width: 240, height: 180, fx: cam.fx / 4.0, fy: cam.fy / 4.0, cx: cam.cx / 4.0, cy: cam.cy / 4.0, ..cam };
+        let rays = Rays::new(small);
+        let a = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 0.0));
+        let b = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 0.0));
+        let c = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 1.5));
+        assert_eq!((a.0, a.1, a.2.len()), (240, 180, 240 * 180 * 3 / 2));
+        assert_eq!(a.2, b.2, "rendering is deterministic");
+        let luma = 240 * 180;
+        let diff: f64 = a.2[..luma].iter().zip(&c.2[..luma]).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / luma as f64;
+        assert!(diff > 20.0, "turning 86 degrees shows another wall: {diff}");
+        // Real photographs: lots of texture, not flat colour.
+        let mean = a.2[..luma].iter().map(|v| *v as f64).sum::<f64>() / luma as f64;
+        let sd = (a.2[..luma].iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / luma as f64).sqrt();
+        assert!(sd > 20.0, "{sd}");
+    }
+
+    #[test]
+    fn a_missing_texture_folder_says_what_to_run() {
+        let e = Scene::room(Path::new("/nonexistent")).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("scripts/textures"), "{e}");
+    }
+}
