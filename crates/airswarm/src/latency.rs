@@ -28,6 +28,101 @@ pub struct LatencyArgs {
     /// Also write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Instead: the video table (the paper's Table II) for a simulated drone's stream, capture
+    /// to decoded picture.
+    #[arg(long)]
+    pub video: bool,
+    #[arg(long, default_value = "960x720")]
+    pub video_size: String,
+    #[arg(long, default_value_t = 30)]
+    pub fps: u32,
+    /// Pictures measured (after 15 to warm up).
+    #[arg(long, default_value_t = 150)]
+    pub frames: usize,
+}
+
+#[derive(serde::Serialize)]
+struct VideoTable {
+    resolution: String,
+    fps_requested: u32,
+    fps_received: f64,
+    bitrate_kbit_s: f64,
+    frames: usize,
+    latency_min_ms: f64,
+    latency_max_ms: f64,
+    latency_mean_ms: f64,
+    latency_std_ms: f64,
+    frames_lost: u64,
+    decode_ms_mean: f64,
+}
+
+/// A simulated drone streams stamped pictures (capture time painted in); each decoded picture's
+/// stamp against the clock gives capture-to-picture latency: render, encode, UDP, reassembly,
+/// decode.
+async fn video_table(args: &LatencyArgs) -> Result<()> {
+    let (w, h) = crate::video::parse_size(&args.video_size)?;
+    let opts = sim::camera::VideoOptions { width: w as u32, height: h as u32, fps: args.fps.clamp(1, 60), stamp: true };
+    let fleet = sim::Fleet::start(sim::FleetOptions { bind: "127.0.51.1".parse()?, video: Some(opts), ..Default::default() }).await?;
+    let rx = video::receiver::Receiver::start("127.0.51.100:11111".parse()?).await?;
+    let client = tokio::net::UdpSocket::bind("127.0.51.100:0").await?;
+    let mut buf = [0u8; 64];
+    for cmd in ["command", "streamon"] {
+        client.send_to(cmd.as_bytes(), "127.0.51.1:8889").await?;
+        let (n, _) = tokio::time::timeout(Duration::from_secs(3), client.recv_from(&mut buf)).await.context("the simulated drone did not answer")??;
+        anyhow::ensure!(&buf[..n] == b"ok", "{cmd}: {}", String::from_utf8_lossy(&buf[..n]));
+    }
+    let mut frames = rx.subscribe();
+    let epoch = fleet.epoch();
+    let bar = indicatif::ProgressBar::new((args.frames + 15) as u64).with_message("pictures");
+    let mut latencies = Vec::new();
+    let mut seen = 0;
+    while latencies.len() < args.frames {
+        let f = match tokio::time::timeout(Duration::from_secs(5), frames.recv()).await {
+            Ok(Ok(f)) => f,
+            Ok(Err(tokio::sync::broadcast::error::RecvError::Lagged(_))) => continue,
+            _ => bail!("the stream stopped after {seen} pictures"),
+        };
+        seen += 1;
+        bar.inc(1);
+        if seen <= 15 {
+            continue;
+        }
+        let Some(stamp) = sim::camera::read_stamp(f.picture.gray(), f.picture.width) else { continue };
+        let now = (f.decoded.duration_since(epoch).as_millis() % 65536) as u16;
+        let ms = now.wrapping_sub(stamp) as f64;
+        // A misread stamp shows as an absurd age; it is left out, not counted as latency.
+        if ms < 5000.0 {
+            latencies.push(ms);
+        }
+    }
+    bar.finish_and_clear();
+    let st = rx.stats();
+    let n = latencies.len() as f64;
+    let mean = latencies.iter().sum::<f64>() / n;
+    let t = VideoTable {
+        resolution: format!("{w}x{h}"),
+        fps_requested: opts.fps,
+        fps_received: st.fps,
+        bitrate_kbit_s: st.bitrate_kbit_s,
+        frames: latencies.len(),
+        latency_min_ms: latencies.iter().copied().fold(f64::INFINITY, f64::min),
+        latency_max_ms: latencies.iter().copied().fold(0.0, f64::max),
+        latency_mean_ms: mean,
+        latency_std_ms: (latencies.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n).sqrt(),
+        frames_lost: st.frames_lost(),
+        decode_ms_mean: st.decode_ms_mean,
+    };
+    println!("video, simulated drone to decoded picture (capture, encode, UDP, reassembly, decode)");
+    println!("{:<12} {:>8} {:>8} {:>10} {:>8} {:>8} {:>8} {:>8} {:>7}", "resolution", "fps", "rx fps", "kbit/s", "min ms", "max ms", "mean ms", "std ms", "lost");
+    println!(
+        "{:<12} {:>8} {:>8.1} {:>10.0} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>7}",
+        t.resolution, t.fps_requested, t.fps_received, t.bitrate_kbit_s, t.latency_min_ms, t.latency_max_ms, t.latency_mean_ms, t.latency_std_ms, t.frames_lost
+    );
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&t)?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    fleet.shutdown().await;
+    Ok(())
 }
 
 #[derive(serde::Serialize)]
@@ -56,6 +151,9 @@ fn row(segment: &'static str, mut v: Vec<f64>) -> Row {
 }
 
 pub async fn run(args: LatencyArgs) -> Result<()> {
+    if args.video {
+        return video_table(&args).await;
+    }
     // The loopback chain, when no config is given: sim drone, bridge, station.
     let mut _keep: Option<(sim::Fleet, bridge::Bridge)> = None;
     let cfg = match &args.config {

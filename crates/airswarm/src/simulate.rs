@@ -119,5 +119,5 @@ fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
     if !(1..=60).contains(&fps) {
         anyhow::bail!("video {s:?}: 1 to 60 frames a second");
     }
-    Ok(sim::camera::VideoOptions { width: w as u32, height: h as u32, fps })
+    Ok(sim::camera::VideoOptions { width: w as u32, height: h as u32, fps, stamp: false })
 }

@@ -17,12 +17,52 @@ pub struct VideoOptions {
     pub width: u32,
     pub height: u32,
     pub fps: u32,
+    /// Paint each picture's capture time into its top-left corner (see [`read_stamp`]), for
+    /// end-to-end latency measurements.
+    pub stamp: bool,
 }
 
 impl Default for VideoOptions {
     fn default() -> Self {
-        VideoOptions { width: 960, height: 720, fps: 30 }
+        VideoOptions { width: 960, height: 720, fps: 30, stamp: false }
     }
+}
+
+/// The stamp: 16 bits of milliseconds (modulo 65536) as 16 black or white 16x16 squares in the
+/// top row, big enough to survive H.264 compression.
+const STAMP_BITS: usize = 16;
+const STAMP_BLOCK: usize = 16;
+
+fn paint_stamp(yuv: &mut [u8], width: usize, ms: u16) {
+    for bit in 0..STAMP_BITS {
+        let on = (ms >> bit) & 1 == 1;
+        for r in 0..STAMP_BLOCK {
+            let row = r * width + bit * STAMP_BLOCK;
+            if let Some(px) = yuv.get_mut(row..row + STAMP_BLOCK) {
+                px.fill(if on { 235 } else { 16 });
+            }
+        }
+    }
+}
+
+/// The milliseconds a stamped picture was captured at (modulo 65536), from its gray plane.
+pub fn read_stamp(gray: &[u8], width: usize) -> Option<u16> {
+    if width < STAMP_BITS * STAMP_BLOCK || gray.len() < width * STAMP_BLOCK {
+        return None;
+    }
+    let mut ms = 0u16;
+    for bit in 0..STAMP_BITS {
+        // The middle of the square: its edges blur in compression.
+        let mut sum = 0u32;
+        for r in 4..12 {
+            let row = r * width + bit * STAMP_BLOCK + 4;
+            sum += gray[row..row + 8].iter().map(|v| *v as u32).sum::<u32>();
+        }
+        if sum / 64 > 125 {
+            ms |= 1 << bit;
+        }
+    }
+    Some(ms)
 }
 
 /// What every camera of a fleet shares: the room and the rays of one resolution.
@@ -46,7 +86,8 @@ impl Drop for Stream {
 
 impl Stream {
     /// Starts sending to `destination` from `bind` (the drone's address, any port).
-    pub fn start(optics: Arc<Optics>, truth: watch::Receiver<Truth>, bind: SocketAddr, destination: SocketAddr) -> Option<Stream> {
+    /// Stamps count milliseconds from `epoch`.
+    pub fn start(optics: Arc<Optics>, truth: watch::Receiver<Truth>, bind: SocketAddr, destination: SocketAddr, epoch: Instant) -> Option<Stream> {
         let socket = std::net::UdpSocket::bind(bind).ok()?;
         let o = optics.opts;
         let mut enc = video::encoder::Encoder::new(o.width as usize, o.height as usize, o.fps, o.fps, 1_000_000 * (o.width as usize * o.height as usize) / (960 * 720) + 200_000).ok()?;
@@ -59,7 +100,10 @@ impl Stream {
                 let mut next = Instant::now();
                 while !flag.load(Ordering::Relaxed) {
                     let pose = truth.borrow().pose();
-                    let (w, h, yuv) = optics.scene.render(&optics.rays, &pose);
+                    let (w, h, mut yuv) = optics.scene.render(&optics.rays, &pose);
+                    if o.stamp {
+                        paint_stamp(&mut yuv, w, (epoch.elapsed().as_millis() % 65536) as u16);
+                    }
                     let p = video::Picture { width: w, height: h, yuv420p: yuv, damaged: false };
                     if let Ok(units) = enc.encode(&p) {
                         for au in units {
@@ -79,5 +123,21 @@ impl Stream {
             })
             .ok()?;
         Some(Stream { stop, destination })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stamp_reads_back() {
+        let (w, h) = (320, 240);
+        let mut yuv = vec![90u8; w * h * 3 / 2];
+        for ms in [0u16, 1, 12345, 65535] {
+            paint_stamp(&mut yuv, w, ms);
+            assert_eq!(read_stamp(&yuv[..w * h], w), Some(ms));
+        }
+        assert_eq!(read_stamp(&yuv[..100], 10), None);
     }
 }

@@ -111,6 +111,7 @@ impl FleetOptions {
 
 /// A running fleet. Dropping it stops every drone.
 pub struct Fleet {
+    epoch: std::time::Instant,
     addresses: Vec<SocketAddr>,
     truths: Vec<watch::Receiver<Truth>>,
     shutdown: watch::Sender<bool>,
@@ -136,8 +137,8 @@ impl Fleet {
             None => None,
         };
         let (shutdown, _) = watch::channel(false);
-        let mut fleet = Fleet { addresses: Vec::new(), truths: Vec::new(), shutdown, tasks: Vec::new() };
         let start = Instant::now();
+        let mut fleet = Fleet { epoch: start.into_std(), addresses: Vec::new(), truths: Vec::new(), shutdown, tasks: Vec::new() };
         for k in 0..opts.drones {
             let ip = Ipv4Addr::from(u32::from(base).wrapping_add(k as u32));
             let addr = SocketAddr::new(IpAddr::V4(ip), opts.command_port);
@@ -167,6 +168,11 @@ impl Fleet {
             fleet.truths.push(truth_rx);
         }
         Ok(fleet)
+    }
+
+    /// When the fleet started: the zero of its clock (and of video stamps).
+    pub fn epoch(&self) -> std::time::Instant {
+        self.epoch
     }
 
     /// The command address of each drone, in order (drone 1 first).
@@ -351,7 +357,7 @@ async fn run_drone(
         if let Some((optics, truth_rx, bind)) = &camera {
             let want = if model.is_streaming() { model.video_destination() } else { None };
             if stream.as_ref().map(|s| s.destination) != want {
-                stream = want.and_then(|to| camera::Stream::start(optics.clone(), truth_rx.clone(), *bind, to));
+                stream = want.and_then(|to| camera::Stream::start(optics.clone(), truth_rx.clone(), *bind, to, start.into_std()));
             }
         }
     }
