@@ -49,6 +49,28 @@ pub enum VideoAction {
         #[arg(long)]
         png: PathBuf,
     },
+    /// A stereo sequence of the simulated room with true poses, as a EuRoC folder
+    /// (mav0/cam0, mav0/cam1 with sensor.yaml, ground truth), for mapping.
+    Stereo {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        #[arg(long, default_value_t = 20)]
+        rate_hz: u32,
+        /// Each camera's size (a RealSense D455's: 848x480).
+        #[arg(long, default_value = "848x480")]
+        size: String,
+        /// Horizontal field of view of each (rectified, undistorted) camera.
+        #[arg(long, default_value_t = 90.0)]
+        hfov_deg: f64,
+        /// Distance from cam0 to cam1, to the right.
+        #[arg(long, default_value_t = 0.095)]
+        baseline_m: f64,
+        /// The rig flies a circle of this radius round the room's centre at 1.2 m, facing out.
+        #[arg(long, default_value_t = 1.0)]
+        radius_m: f64,
+    },
     /// Time reassembly and decoding of a datagram capture, per picture, on one core.
     Bench {
         /// A length-prefixed datagram capture (the shared data's real Tello clip).
@@ -62,6 +84,7 @@ pub fn run(args: VideoArgs) -> Result<()> {
     match args.action {
         VideoAction::Decode { file, datagrams, framemd5, png } => decode(&file, datagrams, framemd5, png.as_deref()),
         VideoAction::Bench { capture, rounds } => bench(&capture, rounds),
+        VideoAction::Stereo { out, frames, rate_hz, size, hfov_deg, baseline_m, radius_m } => stereo(&out, frames, rate_hz, &size, hfov_deg, baseline_m, radius_m),
         VideoAction::Render { size, x, y, z, yaw_deg, png } => render(&size, geometry::Pose::new(x, y, z, yaw_deg.to_radians()), &png),
     }
 }
@@ -98,6 +121,79 @@ fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
     let encode_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
     write_png(out, &p)?;
     println!("{w}x{h}: render {render_ms:.1} ms, encode {encode_ms:.1} ms per picture ({bytes} bytes for {rounds}); {}", out.display());
+    Ok(())
+}
+
+/// A 4x4 row-major matrix in EuRoC's sensor.yaml layout.
+fn t_bs(m: [[f64; 4]; 4]) -> String {
+    let rows: Vec<String> = m.iter().map(|r| r.iter().map(|v| format!("{v:.6}")).collect::<Vec<_>>().join(", ")).collect();
+    format!("T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n", rows.join(",\n         "))
+}
+
+fn stereo(out: &Path, frames: usize, rate_hz: u32, size: &str, hfov_deg: f64, baseline_m: f64, radius_m: f64) -> Result<()> {
+    let (w, h) = parse_size(size)?;
+    anyhow::ensure!(frames > 0 && rate_hz > 0 && hfov_deg > 10.0 && hfov_deg < 170.0 && baseline_m > 0.0, "frames, rate, field of view (10-170 deg) and baseline must be positive");
+    let scene = scene::Scene::room(&scene::texture_dir())?;
+    let f = (w as f64 / 2.0) / (hfov_deg.to_radians() / 2.0).tan();
+    let cam = camera::Camera { name: "stereo".into(), width: w as u32, height: h as u32, fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0, distortion: [0.0; 5] };
+    let rays = scene::Rays::new(cam.clone());
+    let mav = out.join("mav0");
+    // Camera axes in the body frame (forward-left-up): x right = -y, y down = -z, z forward = x;
+    // as the rows of R_BS.
+    let rot = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]];
+    let mut csv = vec![String::from("#timestamp [ns],filename\n"); 2];
+    let mut gt = String::from("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n");
+    let mut tum = String::from("# timestamp tx ty tz qx qy qz qw (body in world)\n");
+    for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
+        let dir = mav.join(format!("cam{k}"));
+        std::fs::create_dir_all(dir.join("data")).with_context(|| format!("creating {}", dir.display()))?;
+        // T_BS: sensor to body; its rotation's columns are the sensor's axes in the body frame.
+        let m = [[rot[0][0], rot[0][1], rot[0][2], 0.0], [rot[1][0], rot[1][1], rot[1][2], dy], [rot[2][0], rot[2][1], rot[2][2], 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let yaml = format!(
+            "%YAML:1.0\nsensor_type: camera\ncomment: AirSwarm simulated stereo cam{k} (rectified pinhole)\n{}rate_hz: {rate_hz}\nresolution: [{w}, {h}]\ncamera_model: pinhole\nintrinsics: [{f:.6}, {f:.6}, {:.6}, {:.6}] #fu, fv, cu, cv\ndistortion_model: radial-tangential\ndistortion_coefficients: [0.0, 0.0, 0.0, 0.0]\n",
+            t_bs(m), cam.cx, cam.cy
+        );
+        std::fs::write(dir.join("sensor.yaml"), yaml).context("writing sensor.yaml")?;
+    }
+    std::fs::create_dir_all(mav.join("state_groundtruth_estimate0")).context("creating the ground truth folder")?;
+    std::fs::write(mav.join("body.yaml"), "%YAML:1.0\ncomment: AirSwarm simulated stereo rig (body: x forward, y left, z up)\n").context("writing body.yaml")?;
+    let bar = indicatif::ProgressBar::new(frames as u64).with_message("rendering pairs");
+    let omega = 2.0 * std::f64::consts::PI / frames as f64;
+    for i in 0..frames {
+        let t_ns: u64 = 1_000_000_000 + i as u64 * 1_000_000_000 / rate_hz as u64;
+        let a = omega * i as f64;
+        let yaw = a;
+        let body = geometry::Pose::new(radius_m * a.cos(), radius_m * a.sin(), 1.2, yaw);
+        for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
+            let offset = body.body_to_world(geometry::Vec3::new(0.0, dy, 0.0));
+            let pose = geometry::Pose { position_m: body.position_m + offset, yaw_rad: yaw };
+            let (pw, ph, yuv) = scene.render(&rays, &pose);
+            let name = format!("{t_ns}.png");
+            write_gray_png(&mav.join(format!("cam{k}/data/{name}")), &yuv[..pw * ph], pw, ph)?;
+            csv[k].push_str(&format!("{t_ns},{name}\n"));
+        }
+        let (qw, qz) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
+        let v = radius_m * omega * rate_hz as f64;
+        gt.push_str(&format!("{t_ns},{:.6},{:.6},1.2,{qw:.9},0,0,{qz:.9},{:.6},{:.6},0,0,0,0,0,0,0\n", body.position_m.x, body.position_m.y, -v * a.sin(), v * a.cos()));
+        tum.push_str(&format!("{:.9} {:.6} {:.6} 1.2 0 0 {qz:.9} {qw:.9}\n", t_ns as f64 / 1e9, body.position_m.x, body.position_m.y));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    for (k, rows) in csv.iter().enumerate() {
+        std::fs::write(mav.join(format!("cam{k}/data.csv")), rows).context("writing data.csv")?;
+    }
+    std::fs::write(mav.join("state_groundtruth_estimate0/data.csv"), gt).context("writing the ground truth")?;
+    std::fs::write(out.join("groundtruth_tum.txt"), tum).context("writing the TUM ground truth")?;
+    println!("{frames} stereo pairs ({w}x{h}, baseline {baseline_m} m, fx {f:.1}) in {}", out.display());
+    Ok(())
+}
+
+fn write_gray_png(path: &Path, gray: &[u8], w: usize, h: usize) -> Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header().and_then(|mut wr| wr.write_image_data(gray)).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 

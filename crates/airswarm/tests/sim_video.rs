@@ -52,3 +52,44 @@ async fn a_simulated_drone_streams_what_its_camera_sees_after_streamon() {
     assert_eq!(rx.latest().unwrap().seq, last, "no video after streamoff");
     let _ = ask(&client, "land");
 }
+
+fn gray_png(path: &std::path::Path) -> Vec<u8> {
+    let mut r = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap())).read_info().unwrap();
+    let mut buf = vec![0u8; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf).unwrap();
+    buf.truncate(info.buffer_size());
+    buf
+}
+
+#[test]
+fn a_stereo_sequence_is_written_as_a_euroc_folder_with_true_poses() {
+    let out = std::env::temp_dir().join(format!("airswarm-stereo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let status = Command::new(env!("CARGO_BIN_EXE_airswarm"))
+        .args(["video", "stereo", "--frames", "6", "--size", "320x240", "--baseline-m", "0.095", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mav = out.join("mav0");
+    for cam in ["cam0", "cam1"] {
+        let csv = std::fs::read_to_string(mav.join(cam).join("data.csv")).unwrap();
+        let rows: Vec<&str> = csv.lines().skip(1).collect();
+        assert_eq!(rows.len(), 6);
+        for r in &rows {
+            let name = r.split(',').nth(1).unwrap();
+            assert!(mav.join(cam).join("data").join(name).exists(), "{name}");
+        }
+    }
+    let right = std::fs::read_to_string(mav.join("cam1/sensor.yaml")).unwrap();
+    assert!(right.contains("resolution: [320, 240]") && right.contains("-0.095000"), "{right}");
+    let gt = std::fs::read_to_string(mav.join("state_groundtruth_estimate0/data.csv")).unwrap();
+    assert_eq!(gt.lines().count(), 7);
+    // The two cameras see the same wall 95 mm apart: alike, not equal.
+    let first = std::fs::read_to_string(mav.join("cam0/data.csv")).unwrap().lines().nth(1).unwrap().split(',').nth(1).unwrap().to_string();
+    let (l, r) = (gray_png(&mav.join("cam0/data").join(&first)), gray_png(&mav.join("cam1/data").join(&first)));
+    assert_eq!(l.len(), 320 * 240);
+    let d = mean_abs_diff(&l, &r);
+    assert!(d > 1.0 && d < 60.0, "{d}");
+    let _ = std::fs::remove_dir_all(&out);
+}
