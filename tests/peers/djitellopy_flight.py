@@ -5,6 +5,7 @@ Run inside a network namespace whose drones live in another namespace (DJITelloP
 
     python djitellopy_flight.py single DRONE_IP TRUTH_IP:PORT
     python djitellopy_flight.py swarm  TRUTH_IP:PORT DRONE_IP...   (TRUTH "-": no truth checks)
+    python djitellopy_flight.py video  DRONE_IP WIDTH HEIGHT       (the simulated camera, via PyAV)
 
 Prints one JSON line per check and exits non-zero on the first failure.
 """
@@ -90,10 +91,34 @@ def swarm(truth_addr, ips):
     check("swarm motions once each", all(d["motions"] == ["takeoff", "forward 40", "land"] for d in now))
 
 
+def video(drone_ip, width, height):
+    import time
+
+    t = Tello(host=drone_ip)
+    t.connect()
+    t.streamon()
+    check("streamon", True)
+    # DJITelloPy decodes udp://@0.0.0.0:11111 with PyAV in a background thread; its frame starts
+    # as a black 400x300 placeholder.
+    reader = t.get_frame_read()
+    deadline = time.time() + 20
+    frame = reader.frame
+    while time.time() < deadline and frame.shape[:2] != (height, width):
+        time.sleep(0.2)
+        frame = reader.frame
+    check("frame size", frame.shape == (height, width, 3), shape=list(frame.shape))
+    check("frame content", float(frame.std()) > 15.0, std=round(float(frame.std()), 1))
+    reader.stop()
+    t.streamoff()
+    check("streamoff", True)
+
+
 if __name__ == "__main__":
     mode = sys.argv[1]
     if mode == "single":
         single(sys.argv[2], sys.argv[3])
+    elif mode == "video":
+        video(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))
     else:
         swarm(sys.argv[2], sys.argv[3:])
     print(json.dumps({"done": True}), flush=True)

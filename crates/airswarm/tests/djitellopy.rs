@@ -66,3 +66,15 @@ fn djitellopy_swarm_flies_three_simulated_drones() {
     assert_eq!(checks.iter().filter(|c| c["ok"] == true).count(), 5, "{checks:?}");
     assert_eq!(checks.last().unwrap()["done"], true);
 }
+
+#[test]
+fn djitellopy_reads_the_simulated_camera() {
+    let (net, drones, client) = drones_and_client("v", &["10.233.3.11"], "10.233.3.2");
+    let mut c = net.exec(&drones);
+    c.args([env!("CARGO_BIN_EXE_airswarm"), "sim", "--drones", "1", "--bind", "10.233.3.11", "--video", "320x240@15"]);
+    let _sim = start_until(c, "drone 1 listening");
+    let checks = run_peer(&net, &client, &["video", "10.233.3.11", "320", "240"]);
+    let names: Vec<&str> = checks.iter().filter_map(|c| c["check"].as_str()).collect();
+    assert_eq!(names, ["streamon", "frame size", "frame content", "streamoff"], "{checks:?}");
+    assert_eq!(checks.last().unwrap()["done"], true);
+}
