@@ -298,6 +298,7 @@ async fn run_drone(
     camera: Option<(Arc<camera::Optics>, watch::Receiver<Truth>, SocketAddr)>,
 ) {
     let mut stream: Option<camera::Stream> = None;
+    let mut camera_failed: Option<SocketAddr> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(20));
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut queue = Queue { heap: BinaryHeap::new(), items: Default::default(), seq: 0 };
@@ -356,8 +357,13 @@ async fn run_drone(
         // The camera follows `streamon`/`streamoff` and the client's video port.
         if let Some((optics, truth_rx, bind)) = &camera {
             let want = if model.is_streaming() { model.video_destination() } else { None };
-            if stream.as_ref().map(|s| s.destination) != want {
+            if stream.as_ref().map(|s| s.destination) != want && (want.is_none() || camera_failed != want) {
                 stream = want.and_then(|to| camera::Stream::start(optics.clone(), truth_rx.clone(), *bind, to, start.into_std()));
+                if let (Some(to), None) = (want, &stream) {
+                    // Said once per destination, not retried every tick.
+                    eprintln!("simulated camera: cannot stream to {to} (no libx264 encoder, or no socket on {bind})");
+                    camera_failed = want;
+                }
             }
         }
     }
