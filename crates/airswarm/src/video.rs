@@ -119,7 +119,7 @@ fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
         bytes += enc.encode(&p)?.iter().map(|a| a.len()).sum::<usize>();
     }
     let encode_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
-    write_png(out, &p)?;
+    write_png(out, &p.to_rgb(), w, h, png::ColorType::Rgb)?;
     println!("{w}x{h}: render {render_ms:.1} ms, encode {encode_ms:.1} ms per picture ({bytes} bytes for {rounds}); {}", out.display());
     Ok(())
 }
@@ -169,7 +169,7 @@ fn stereo(out: &Path, frames: usize, rate_hz: u32, size: &str, hfov_deg: f64, ba
             let pose = geometry::Pose { position_m: body.position_m + offset, yaw_rad: yaw };
             let (pw, ph, yuv) = scene.render(&rays, &pose);
             let name = format!("{t_ns}.png");
-            write_gray_png(&mav.join(format!("cam{k}/data/{name}")), &yuv[..pw * ph], pw, ph)?;
+            write_png(&mav.join(format!("cam{k}/data/{name}")), &yuv[..pw * ph], pw, ph, png::ColorType::Grayscale)?;
             csv[k].push_str(&format!("{t_ns},{name}\n"));
         }
         let (qw, qz) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
@@ -188,15 +188,6 @@ fn stereo(out: &Path, frames: usize, rate_hz: u32, size: &str, hfov_deg: f64, ba
     Ok(())
 }
 
-fn write_gray_png(path: &Path, gray: &[u8], w: usize, h: usize) -> Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
-    enc.set_color(png::ColorType::Grayscale);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.write_header().and_then(|mut wr| wr.write_image_data(gray)).with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
-}
-
 /// Reassembly and decoding times per picture over `rounds` passes of a capture.
 fn bench(capture: &Path, rounds: usize) -> Result<()> {
     let dgrams = video::source::read_datagrams(capture)?;
@@ -204,12 +195,10 @@ fn bench(capture: &Path, rounds: usize) -> Result<()> {
     let (mut assemble_s, mut decode_s, mut pictures, mut size) = (0.0, 0.0, 0u64, (0, 0));
     for _ in 0..rounds {
         let mut asm = Assembler::new();
-        let mut full = video::annexb::FullSize::default();
         let mut dec = Decoder::new()?;
         for d in &dgrams {
             let t = Instant::now();
-            let short = full.short(d.len());
-            let units = asm.push(d, short);
+            let units = asm.push_datagram(d);
             assemble_s += t.elapsed().as_secs_f64();
             for au in units {
                 let t = Instant::now();
@@ -255,10 +244,9 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
         decode_s.push(t.elapsed().as_secs_f64());
         pictures.extend(got);
     };
-    let mut full = video::annexb::FullSize::default();
     for c in &chunks {
-        let short = full.short(c.len());
-        for au in asm.push(c, datagrams && short) {
+        let units = if datagrams { asm.push_datagram(c) } else { asm.push(c, false) };
+        for au in units {
             feed(&mut dec, &au, &mut pictures);
         }
     }
@@ -278,7 +266,7 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
     }
     if let Some(dir) = png {
         for (i, p) in pictures.iter().enumerate() {
-            write_png(&dir.join(format!("frame{i:05}.png")), p)?;
+            write_png(&dir.join(format!("frame{i:05}.png")), &p.to_rgb(), p.width, p.height, png::ColorType::Rgb)?;
         }
     }
     let s = dec.stats;
@@ -297,12 +285,12 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
     Ok(())
 }
 
-fn write_png(path: &Path, p: &Picture) -> Result<()> {
+/// Writes 8-bit pixels (`Grayscale` or `Rgb`) as a PNG file.
+fn write_png(path: &Path, pixels: &[u8], w: usize, h: usize, color: png::ColorType) -> Result<()> {
     let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), p.width as u32, p.height as u32);
-    enc.set_color(png::ColorType::Rgb);
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
+    enc.set_color(color);
     enc.set_depth(png::BitDepth::Eight);
-    let mut w = enc.write_header().with_context(|| format!("writing {}", path.display()))?;
-    w.write_image_data(&p.to_rgb()).with_context(|| format!("writing {}", path.display()))?;
+    enc.write_header().and_then(|mut wr| wr.write_image_data(pixels)).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

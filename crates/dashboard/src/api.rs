@@ -130,16 +130,19 @@ fn results(s: &AppState, verb: &str, r: Vec<(String, Result<(), flight::FlightEr
     Json(json!({ "results": map })).into_response()
 }
 
+/// The token checked, then the drones a `{"drones": ...}` body selects.
+fn authorised_selection(s: &AppState, headers: &HeaderMap, body: &str) -> Result<Vec<String>, Response> {
+    authorised(s, headers)?;
+    parse::<Drones>(body).and_then(|d| select(s, &d.drones))
+}
+
 /// Checks the token and the body, then runs `act` on the selected drones.
 async fn act<F, Fut>(s: Arc<AppState>, headers: HeaderMap, body: String, verb: &str, act: F) -> Response
 where
     F: FnOnce(Arc<AppState>, Vec<String>) -> Fut,
     Fut: std::future::Future<Output = Vec<(String, Result<(), flight::FlightError>)>>,
 {
-    if let Err(r) = authorised(&s, &headers) {
-        return r;
-    }
-    let ids = match parse::<Drones>(&body).and_then(|d| select(&s, &d.drones)) {
+    let ids = match authorised_selection(&s, &headers, &body) {
         Ok(ids) => ids,
         Err(r) => return r,
     };
@@ -258,10 +261,7 @@ pub(crate) async fn letters(State(s): Shared, headers: HeaderMap, body: String) 
 /// Starts the trajectories uploaded to the selected drones (e.g. by `airswarm run`'s `traj`)
 /// together; answers at once (202) and runs in the background.
 pub(crate) async fn start(State(s): Shared, headers: HeaderMap, body: String) -> Response {
-    if let Err(r) = authorised(&s, &headers) {
-        return r;
-    }
-    let ids = match parse::<Drones>(&body).and_then(|d| select(&s, &d.drones)) {
+    let ids = match authorised_selection(&s, &headers, &body) {
         Ok(ids) => ids,
         Err(r) => return r,
     };

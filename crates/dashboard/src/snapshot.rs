@@ -66,6 +66,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
             let st = d.map(|d| d.stats());
             let state = d.and_then(|d| d.state()).map(|s| s.state);
             let pose = f.pose(&id);
+            let video = s.video.iter().find(|(v, _)| *v == id).map(|(_, r)| r.stats());
             DroneView {
                 address: d.map_or(String::new(), |d| d.config().address.to_string()),
                 link: match st.as_ref().map(|s| s.connection) {
@@ -89,8 +90,8 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 reference_m: f.reference(&id).map(|r| xyz(r.target.position_m)),
                 path_m: f.uploaded_path(&id).map(|k| k.into_iter().map(xyz).collect()),
                 video: crate::thumbnail::latest(s, &id),
-                video_fps: s.video.iter().find(|(v, _)| *v == id).map(|(_, r)| r.stats().fps),
-                video_frames_lost: s.video.iter().find(|(v, _)| *v == id).map(|(_, r)| r.stats().frames_lost()),
+                video_fps: video.as_ref().map(|v| v.fps),
+                video_frames_lost: video.as_ref().map(|v| v.frames_lost()),
                 id,
             }
         })

@@ -47,27 +47,27 @@ pub fn errors(s: &Sample, desired_radius_m: f64) -> Errors {
     let t = s.target_m;
     let n = s.pursuers_m.len();
     let radial: Vec<f64> = s.pursuers_m.iter().map(|q| ((q.x - t.x).powi(2) + (q.y - t.y).powi(2)).sqrt() - desired_radius_m).collect();
-    let radius_m = (radial.iter().map(|e| e * e).sum::<f64>() / n.max(1) as f64).sqrt();
+    let radius_m = rms(&radial).unwrap_or(0.0);
     let mut angles: Vec<f64> = s.pursuers_m.iter().map(|q| (q.y - t.y).atan2(q.x - t.x)).collect();
     angles.sort_by(f64::total_cmp);
     let phase_deg = if n < 2 {
         0.0
     } else {
         let share = 2.0 * PI / n as f64;
-        let sq: f64 = (0..n)
+        let spacing: Vec<f64> = (0..n)
             .map(|i| {
                 let gap = if i + 1 < n { angles[i + 1] - angles[i] } else { angles[0] + 2.0 * PI - angles[i] };
-                wrap_rad(gap - share).powi(2)
+                wrap_rad(gap - share)
             })
-            .sum();
-        (sq / n as f64).sqrt().to_degrees()
+            .collect();
+        rms(&spacing).unwrap_or(0.0).to_degrees()
     };
     let min_distance_m = s.pursuers_m.iter().map(|q| (*q - t).norm()).fold(f64::INFINITY, f64::min);
     Errors { estimate_m: s.estimate_m.map(|e| (e - t).norm()), radius_m, phase_deg, min_distance_m }
 }
 
 fn rms(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt())
+    eval::ErrorStats::of(v).map(|s| s.rms)
 }
 
 #[derive(Debug, Clone, Serialize)]

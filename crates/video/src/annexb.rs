@@ -93,22 +93,6 @@ pub struct AccessUnit {
     pub has_parameter_sets: bool,
 }
 
-/// Tells which datagrams are shorter than the sender's full size, learnt from the stream (the
-/// Tello's are 1460 bytes, 1458 once a capture tool strips its 2-byte header).
-#[derive(Debug, Default, Clone, Copy)]
-pub struct FullSize {
-    max: usize,
-}
-
-impl FullSize {
-    /// Is this datagram shorter than the largest seen so far (so it may end a picture)?
-    pub fn short(&mut self, len: usize) -> bool {
-        self.max = self.max.max(len);
-        // Before a full-size datagram is seen nothing can be told.
-        self.max >= 1000 && len < self.max
-    }
-}
-
 /// Turns a byte stream in chunks (datagrams) into access units.
 #[derive(Debug, Default)]
 pub struct Assembler {
@@ -123,6 +107,9 @@ pub struct Assembler {
     params: bool,
     first_chunk: u64,
     chunks: u64,
+    /// The largest datagram seen: the sender's full size, learnt from the stream (the Tello's
+    /// are 1460 bytes, 1458 once a capture tool strips its 2-byte header).
+    full_size: usize,
     /// Bytes that fit no NAL unit (before the first start code, or after a picture that ended
     /// early on a short datagram), dropped.
     pub skipped_bytes: u64,
@@ -134,7 +121,16 @@ impl Assembler {
         Assembler::default()
     }
 
-    /// Adds one datagram; returns the access units it completed. With `may_end` (the datagram
+    /// Adds one datagram of a stream sent in datagrams; one shorter than the largest seen so far
+    /// may end a picture (see [`Assembler::push`]).
+    pub fn push_datagram(&mut self, datagram: &[u8]) -> Vec<AccessUnit> {
+        self.full_size = self.full_size.max(datagram.len());
+        // Before a full-size datagram is seen nothing can be told.
+        let short = self.full_size >= 1000 && datagram.len() < self.full_size;
+        self.push(datagram, short)
+    }
+
+    /// Adds one chunk of bytes; returns the access units it completed. With `may_end` (the chunk
     /// was shorter than the sender's maximum) a picture whose last NAL unit is a slice is taken
     /// as complete at once.
     pub fn push(&mut self, chunk: &[u8], may_end: bool) -> Vec<AccessUnit> {

@@ -79,7 +79,7 @@ pub fn datagrams(au: &[u8]) -> impl Iterator<Item = &[u8]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::annexb::{nal_units, Assembler, FullSize, NAL_IDR, NAL_PPS, NAL_SPS};
+    use crate::annexb::{nal_units, Assembler, NAL_IDR, NAL_PPS, NAL_SPS};
     use crate::decoder::Decoder;
 
     fn gradient(w: usize, h: usize, shift: usize) -> Picture {
@@ -98,7 +98,6 @@ mod tests {
         let (w, h) = (320, 240);
         let mut enc = Encoder::new(w, h, 30, 10, 1_000_000).unwrap();
         let mut asm = Assembler::new();
-        let mut full = FullSize::default();
         let mut dec = Decoder::new().unwrap();
         let (mut sent, mut got, mut idrs_with_headers) = (Vec::new(), Vec::new(), 0);
         for k in 0..25 {
@@ -111,8 +110,7 @@ mod tests {
                 }
                 for d in datagrams(&au) {
                     assert!(d.len() <= DATAGRAM);
-                    let short = full.short(d.len());
-                    for unit in asm.push(d, short) {
+                    for unit in asm.push_datagram(d) {
                         got.extend(dec.decode(&unit));
                     }
                 }

@@ -6,7 +6,7 @@
 //! per consumer: a latest-frame slot for those who want only the newest, and a bounded queue
 //! for those who want every frame (a consumer that falls behind skips the oldest).
 
-use crate::annexb::{AccessUnit, Assembler, FullSize};
+use crate::annexb::{AccessUnit, Assembler};
 use crate::decoder::{Decoder, Picture};
 use crate::VideoError;
 use std::collections::VecDeque;
@@ -152,7 +152,6 @@ impl Receiver {
 
 async fn receive_loop(socket: UdpSocket, units: std::sync::mpsc::SyncSender<(AccessUnit, Instant)>, shared: Arc<Shared>) {
     let mut asm = Assembler::new();
-    let mut full = FullSize::default();
     let mut buf = vec![0u8; 65536];
     // Arrival time of each datagram since the oldest one a unit in progress may start in.
     let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
@@ -168,7 +167,7 @@ async fn receive_loop(socket: UdpSocket, units: std::sync::mpsc::SyncSender<(Acc
             s.bytes += n as u64;
         }
         lock(&shared.window).bytes.push_back((now, n));
-        for au in asm.push(&buf[..n], full.short(n)) {
+        for au in asm.push_datagram(&buf[..n]) {
             let arrival = arrivals.iter().find(|a| a.0 == au.first_chunk).map_or(now, |a| a.1);
             while arrivals.front().is_some_and(|a| a.0 < au.first_chunk) {
                 arrivals.pop_front();

@@ -31,12 +31,11 @@ fn ffmpeg_md5s(file: &Path) -> Vec<String> {
 /// Our hashes, feeding `chunks` through the assembler and libavcodec.
 fn our_md5s(chunks: &[Vec<u8>], datagrams: bool) -> (Vec<String>, airswarm_video::DecodeStats) {
     let mut asm = Assembler::new();
-    let mut full = airswarm_video::annexb::FullSize::default();
     let mut dec = Decoder::new().unwrap();
     let mut md5s = Vec::new();
     for c in chunks {
-        let short = full.short(c.len());
-        for au in asm.push(c, datagrams && short) {
+        let units = if datagrams { asm.push_datagram(c) } else { asm.push(c, false) };
+        for au in units {
             md5s.extend(dec.decode(&au).iter().map(|p| p.md5()));
         }
     }
@@ -129,10 +128,8 @@ proptest! {
         ], 0..40)) {
         let mut asm = Assembler::new();
         let mut dec = Decoder::new().unwrap();
-        let mut full = airswarm_video::annexb::FullSize::default();
         for d in &dgrams {
-            let short = full.short(d.len());
-            for au in asm.push(d, short) {
+            for au in asm.push_datagram(d) {
                 let _ = dec.decode(&au);
             }
         }
