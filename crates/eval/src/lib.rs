@@ -4,6 +4,7 @@
 //! It knows paths as point lists, nothing of drones or links.
 
 pub mod plot;
+pub mod trajectory;
 
 use geometry::{distance_to_polyline, Vec3};
 
