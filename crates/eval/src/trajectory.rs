@@ -2,7 +2,8 @@
 //! and relative pose errors computed the way evo computes them (nearest-timestamp association,
 //! Umeyama alignment, the same pose relations and statistics), so our numbers and evo's agree.
 
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+pub use geometry::rigid::{rotation_angle_rad, Pose3};
+use nalgebra::{Matrix3, Vector3};
 use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
@@ -19,64 +20,6 @@ pub enum TrajectoryError {
     TooFewForAlignment { need: usize, got: usize },
     #[error("{0}")]
     Invalid(String),
-}
-
-/// A rigid pose `T_world_body`: rotation and translation (metres).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose3 {
-    pub rotation: Matrix3<f64>,
-    pub translation_m: Vector3<f64>,
-}
-
-impl Pose3 {
-    pub fn identity() -> Pose3 {
-        Pose3 { rotation: Matrix3::identity(), translation_m: Vector3::zeros() }
-    }
-
-    /// From a quaternion in any scale (normalised here, as evo does).
-    pub fn from_quaternion(translation_m: Vector3<f64>, w: f64, x: f64, y: f64, z: f64) -> Option<Pose3> {
-        let q = Quaternion::new(w, x, y, z);
-        if !(q.norm() > 1e-12) {
-            return None;
-        }
-        let rotation = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
-        Some(Pose3 { rotation, translation_m })
-    }
-
-    /// The rotation as a unit quaternion `(w, x, y, z)`.
-    pub fn quaternion_wxyz(&self) -> [f64; 4] {
-        let q = UnitQuaternion::from_matrix(&self.rotation);
-        [q.w, q.i, q.j, q.k]
-    }
-
-    pub fn inverse(&self) -> Pose3 {
-        let rt = self.rotation.transpose();
-        Pose3 { rotation: rt, translation_m: -(rt * self.translation_m) }
-    }
-
-    /// `self * other`.
-    pub fn compose(&self, other: &Pose3) -> Pose3 {
-        Pose3 {
-            rotation: self.rotation * other.rotation,
-            translation_m: self.rotation * other.translation_m + self.translation_m,
-        }
-    }
-
-    pub fn transform_point(&self, p: Vector3<f64>) -> Vector3<f64> {
-        self.rotation * p + self.translation_m
-    }
-
-    /// Frobenius norm of `self - I` as a 4x4 matrix (evo's `full` relation).
-    fn distance_from_identity(&self) -> f64 {
-        ((self.rotation - Matrix3::identity()).norm_squared() + self.translation_m.norm_squared()).sqrt()
-    }
-}
-
-/// Rotation angle of a rotation matrix, radians in [0, pi].
-pub fn rotation_angle_rad(r: &Matrix3<f64>) -> f64 {
-    let s = Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]).norm() / 2.0;
-    let c = (r.trace() - 1.0) / 2.0;
-    s.atan2(c)
 }
 
 /// A sequence of poses, stamped (TUM, EuRoC) or only ordered (KITTI).
@@ -483,6 +426,7 @@ pub fn rpe(reference: &Trajectory, estimate: &Trajectory, opts: &Options) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::UnitQuaternion;
 
     fn tum(lines: &[(f64, [f64; 3], f64)]) -> Trajectory {
         let text: String = lines

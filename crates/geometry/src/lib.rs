@@ -13,6 +13,8 @@
 //!   So Tello "right" is -y in B, and Tello yaw is -yaw of B. [`tello_yaw_deg`] and
 //!   [`BodyVelocity::from_tello_rc`] are the conversions.
 
+pub mod rigid;
+
 use std::f64::consts::PI;
 
 /// A position in metres.
