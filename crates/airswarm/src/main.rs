@@ -7,6 +7,7 @@ mod encircle;
 mod mission;
 mod resilience;
 mod latency;
+mod localize;
 mod run;
 mod simulate;
 mod video;
@@ -57,6 +58,12 @@ enum Cmd {
     Latency(latency::LatencyArgs),
     /// Fly many seeded missions at once over a lossy, delayed, interrupted link and check each.
     Resilience(resilience::ResilienceArgs),
+    /// The prior map: build one from a recorded sequence at known poses, or inspect one.
+    Map(localize::MapArgs),
+    /// Relocalize recorded images against a map, frame by frame, and score them.
+    Reloc(localize::RelocArgs),
+    /// Trajectory errors as evo computes them: APE and RPE.
+    Eval(localize::EvalArgs),
     /// Relay one drone's UDP between its Wi-Fi and the station network (runs on the Raspberry Pi).
     Bridge(BridgeArgs),
 }
@@ -113,6 +120,9 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Bench(args) => bench::run(args).await,
         Cmd::Resilience(args) => resilience::run(args).await,
         Cmd::Latency(args) => latency::run(args).await,
+        Cmd::Map(args) => localize::run_map(args),
+        Cmd::Reloc(args) => localize::run_reloc(args),
+        Cmd::Eval(args) => localize::run_eval(args),
         Cmd::Bridge(args) => {
             let path = args.config.context("--config F is required")?;
             let cfg = bridge::BridgeConfig::load(&path)?;

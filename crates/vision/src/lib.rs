@@ -62,7 +62,7 @@ pub struct Features {
     pub descriptors: Vec<Descriptor>,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OrbOptions {
     pub features: usize,
     pub scale_factor: f32,

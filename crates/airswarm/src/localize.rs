@@ -1,0 +1,458 @@
+//! `airswarm map build|info`, `airswarm reloc eval` and `airswarm eval ape|rpe`: the prior map
+//! built from a recorded sequence at known poses, every selected frame relocalized against it on
+//! its own, and the estimated trajectory scored the way evo scores it.
+
+use anyhow::{bail, Context, Result};
+use camera::Camera;
+use clap::{Args, Subcommand};
+use dataset::{FrameSpec, GrayImage};
+use eval::trajectory::{self, Alignment, Format, Options, Relation, Trajectory};
+use geometry::rigid::Pose3;
+use indicatif::{ProgressBar, ProgressStyle};
+use map::build::{BuildOptions, MapBuilder, StereoRig};
+use reloc::{Quality, RelocOptions, Relocalizer};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use vision::Gray;
+
+/// Where a sequence comes from (shared by `map build` and `reloc eval`).
+#[derive(Args, Debug, Clone)]
+pub struct SequenceArgs {
+    /// A EuRoC MAV folder (the one holding `mav0`).
+    #[arg(long, conflicts_with = "tum")]
+    pub euroc: Option<PathBuf>,
+    /// Ground truth of the body: TUM text or EuRoC csv (`.csv`).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt).
+    #[arg(long)]
+    pub tum: Option<PathBuf>,
+    /// The TUM camera's calibration (ROS camera_info YAML).
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    /// Frames to use: `all`, `0-47`, `0-94:2`, or a comma-separated list of those.
+    #[arg(long, default_value = "all")]
+    pub frames: FrameSpec,
+}
+
+#[derive(Args, Debug)]
+pub struct MapArgs {
+    #[command(subcommand)]
+    pub action: MapAction,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum MapAction {
+    /// Build a map from stereo pairs (EuRoC) or RGB-D frames (TUM) at their ground-truth poses.
+    Build {
+        #[command(flatten)]
+        sequence: SequenceArgs,
+        #[arg(long)]
+        out: PathBuf,
+        /// Reuse the vocabulary of another map instead of fitting one.
+        #[arg(long)]
+        vocabulary: Option<PathBuf>,
+        /// ORB features per image.
+        #[arg(long, default_value_t = 2000)]
+        features: usize,
+    },
+    /// Print what a map holds.
+    Info { map: PathBuf },
+}
+
+#[derive(Args, Debug)]
+pub struct RelocArgs {
+    #[command(subcommand)]
+    pub action: RelocAction,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum RelocAction {
+    /// Relocalize each selected image against a map and score the result against ground truth.
+    Eval {
+        #[arg(long)]
+        map: PathBuf,
+        #[command(flatten)]
+        sequence: SequenceArgs,
+        /// The EuRoC camera whose images are the queries.
+        #[arg(long, default_value = "cam0")]
+        cam: String,
+        /// Skip frames the map was built from.
+        #[arg(long)]
+        exclude_map_frames: bool,
+        #[arg(long)]
+        out: PathBuf,
+        /// Print the summary as JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// ORB features per query image.
+        #[arg(long, default_value_t = 1500)]
+        features: usize,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[command(subcommand)]
+    pub action: EvalAction,
+}
+
+#[derive(Args, Debug)]
+pub struct TrajectoryPair {
+    /// Reference (ground truth).
+    pub gt: PathBuf,
+    /// Estimate.
+    pub est: PathBuf,
+    /// `tum`: both TUM; `kitti`: both 3x4 row-major, paired by index; `euroc`: ground truth as
+    /// EuRoC csv, estimate as TUM.
+    #[arg(long, default_value = "tum")]
+    pub format: Format,
+    #[arg(long, default_value = "none")]
+    pub align: Alignment,
+    #[arg(long, default_value = "trans")]
+    pub relation: Relation,
+    /// Largest stamp difference of an associated pair (seconds).
+    #[arg(long, default_value_t = 0.01)]
+    pub max_diff: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum EvalAction {
+    /// Absolute pose error (evo_ape).
+    Ape(TrajectoryPair),
+    /// Relative pose error between poses `--delta` frames apart (evo_rpe -u f).
+    Rpe {
+        #[command(flatten)]
+        pair: TrajectoryPair,
+        #[arg(long, default_value_t = 1)]
+        delta: usize,
+    },
+}
+
+fn gray(img: &GrayImage) -> Gray<'_> {
+    Gray { width: img.width, height: img.height, data: &img.data }
+}
+
+fn progress(n: usize, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(n as u64);
+    if let Ok(style) = ProgressStyle::with_template(&format!("{what} {{bar:30}} {{pos}}/{{len}} {{msg}}")) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn read_trajectory(path: &Path, format: Format) -> Result<Trajectory> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Trajectory::parse(&text, format).with_context(|| format!("reading {}", path.display()))
+}
+
+pub fn run_map(args: MapArgs) -> Result<()> {
+    match args.action {
+        MapAction::Build { sequence, out, vocabulary, features } => build(&sequence, &out, vocabulary.as_deref(), features),
+        MapAction::Info { map } => {
+            let m = map::file::load(&map).with_context(|| format!("loading {}", map.display()))?;
+            let observations: usize = m.landmarks.iter().map(|l| l.observations.len()).sum();
+            println!("source          {}", m.info.source);
+            println!("created by      {}", m.info.created_by);
+            println!("keyframes       {}", m.keyframes.len());
+            println!("landmarks       {} ({:.1} observations each)", m.landmarks.len(), observations as f64 / m.landmarks.len().max(1) as f64);
+            println!("vocabulary      {} words (branching {}, depth {})", m.vocabulary.words(), m.vocabulary.branching(), m.vocabulary.depth());
+            println!("memory          {:.1} KiB per keyframe", m.bytes_per_keyframe() as f64 / 1024.0);
+            Ok(())
+        }
+    }
+}
+
+fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: usize) -> Result<()> {
+    let mut options = BuildOptions::default();
+    options.orb.features = features;
+    let vocabulary = match vocabulary {
+        Some(p) => Some(map::file::load(p).with_context(|| format!("loading the vocabulary's map {}", p.display()))?.vocabulary),
+        None => None,
+    };
+    let started = Instant::now();
+    let map = if let Some(dir) = &seq.euroc {
+        let gt_path = seq.gt.as_ref().context("--euroc needs --gt FILE (the body's ground truth)")?;
+        let gt = dataset::read_ground_truth(gt_path)?;
+        let left = dataset::euroc_camera(dir, "cam0")?;
+        let right = dataset::euroc_camera(dir, "cam1")?;
+        let rig = StereoRig { left: left.camera.clone(), right: right.camera.clone(), body_from_left: left.body_from_camera, body_from_right: right.body_from_camera };
+        let frames = seq.frames.select(&left.frames);
+        let mut builder = MapBuilder::new(options, &format!("EuRoC stereo {} frames {:?}", dir.display(), frames.len()))?;
+        let bar = progress(frames.len(), "mapping");
+        let mut skipped = 0;
+        for f in &frames {
+            bar.inc(1);
+            let Some(r) = right.frames.iter().find(|r| (r.stamp_s - f.stamp_s).abs() < 1e-4) else {
+                skipped += 1;
+                continue;
+            };
+            let Some(world_from_body) = dataset::pose_at(&gt, f.stamp_s, 0.03) else {
+                skipped += 1;
+                continue;
+            };
+            let (li, ri) = (dataset::read_gray(&f.path)?, dataset::read_gray(&r.path)?);
+            let rep = builder.add_stereo(&rig, f.stamp_s, f.index as u32, gray(&li), gray(&ri), &world_from_body)?;
+            bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
+        }
+        bar.finish_and_clear();
+        if skipped > 0 {
+            eprintln!("skipped {skipped} frames without a right image or ground truth");
+        }
+        builder.finish(vocabulary)?
+    } else if let Some(dir) = &seq.tum {
+        let cam_path = seq.camera.as_ref().context("--tum needs --camera FILE (camera_info YAML)")?;
+        let camera = Camera::load(cam_path)?;
+        let tum = dataset::tum_sequence(dir)?;
+        let gt = tum.ground_truth.as_ref().context("the TUM folder has no groundtruth.txt")?;
+        let mut builder = MapBuilder::new(options, &format!("TUM RGB-D {}", dir.display()))?;
+        let chosen: Vec<usize> = (0..tum.rgb.len()).filter(|&i| seq.frames.contains(tum.rgb[i].index)).collect();
+        let bar = progress(chosen.len(), "mapping");
+        let mut skipped = 0;
+        for i in chosen {
+            bar.inc(1);
+            let f = &tum.rgb[i];
+            let (Some(d), Some(pose)) = (&tum.depth[i], dataset::pose_at(gt, f.stamp_s, 0.02)) else {
+                skipped += 1;
+                continue;
+            };
+            let image = dataset::read_gray(&f.path)?;
+            let depth = dataset::read_depth(&d.path)?;
+            let rep = builder.add_rgbd(&camera, f.stamp_s, f.index as u32, gray(&image), &depth.data, 5000.0, &pose)?;
+            bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
+        }
+        bar.finish_and_clear();
+        if skipped > 0 {
+            eprintln!("skipped {skipped} frames without depth or ground truth (TUM's first frames precede its ground truth)");
+        }
+        builder.finish(vocabulary)?
+    } else {
+        bail!("give a sequence: --euroc DIR --gt FILE, or --tum DIR --camera FILE");
+    };
+    map::file::save(&map, out)?;
+    let size = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+    let observations: usize = map.landmarks.iter().map(|l| l.observations.len()).sum();
+    println!(
+        "map {}: {} keyframes, {} landmarks ({:.1} observations each), {} words, {:.1} MiB, {:.1} s",
+        out.display(),
+        map.keyframes.len(),
+        map.landmarks.len(),
+        observations as f64 / map.landmarks.len().max(1) as f64,
+        map.vocabulary.words(),
+        size as f64 / (1 << 20) as f64,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// One query: its image, stamp and the transform from the query camera to the body.
+struct Query {
+    index: usize,
+    stamp_s: f64,
+    path: PathBuf,
+}
+
+#[derive(serde::Serialize)]
+struct StageMedians {
+    extract: f64,
+    retrieve: f64,
+    r#match: f64,
+    pnp: f64,
+}
+
+#[derive(serde::Serialize)]
+struct RelocSummary {
+    frames: usize,
+    localized: usize,
+    success_rate: f64,
+    good: usize,
+    weak: usize,
+    ape_rmse_m: Option<f64>,
+    ape_max_m: Option<f64>,
+    ape_pairs: usize,
+    fps: f64,
+    median_ms: StageMedians,
+    median_inliers: usize,
+    width: u32,
+    height: u32,
+}
+
+fn median_ms(mut v: Vec<Duration>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort();
+    v[v.len() / 2].as_secs_f64() * 1e3
+}
+
+pub fn run_reloc(args: RelocArgs) -> Result<()> {
+    let RelocAction::Eval { map: map_path, sequence: seq, cam, exclude_map_frames, out, json, features } = args.action;
+    let map = Arc::new(map::file::load(&map_path).with_context(|| format!("loading {}", map_path.display()))?);
+    let (camera, body_from_camera, queries, gt) = if let Some(dir) = &seq.euroc {
+        let gt_path = seq.gt.as_ref().context("--euroc needs --gt FILE")?;
+        let c = dataset::euroc_camera(dir, &cam)?;
+        let queries = seq.frames.select(&c.frames).into_iter().map(|f| Query { index: f.index, stamp_s: f.stamp_s, path: f.path }).collect::<Vec<_>>();
+        (c.camera, c.body_from_camera, queries, dataset::read_ground_truth(gt_path)?)
+    } else if let Some(dir) = &seq.tum {
+        let cam_path = seq.camera.as_ref().context("--tum needs --camera FILE")?;
+        let camera = Camera::load(cam_path)?;
+        let tum = dataset::tum_sequence(dir)?;
+        let gt = match &seq.gt {
+            Some(p) => dataset::read_ground_truth(p)?,
+            None => tum.ground_truth.clone().context("the TUM folder has no groundtruth.txt (or give --gt)")?,
+        };
+        let queries = seq.frames.select(&tum.rgb).into_iter().map(|f| Query { index: f.index, stamp_s: f.stamp_s, path: f.path }).collect::<Vec<_>>();
+        // TUM's ground truth is the colour camera itself.
+        (camera, Pose3::identity(), queries, gt)
+    } else {
+        bail!("give a sequence: --euroc DIR --gt FILE --cam cam1, or --tum DIR --camera FILE");
+    };
+    let queries: Vec<Query> = if exclude_map_frames {
+        queries.into_iter().filter(|q| !map.keyframes.iter().any(|k| (k.stamp_s - q.stamp_s).abs() < 1e-4)).collect()
+    } else {
+        queries
+    };
+    if queries.is_empty() {
+        bail!("no frames selected");
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut options = RelocOptions::default();
+    options.orb.features = features;
+    let relocalizer = Relocalizer::new(map.clone(), options);
+    let camera_from_body = body_from_camera.inverse();
+
+    let bar = progress(queries.len(), "relocalizing");
+    let mut estimate = Trajectory { stamps_s: Some(Vec::new()), poses: Vec::new() };
+    let (mut t_extract, mut t_retrieve, mut t_match, mut t_pnp) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut good, mut weak) = (0, 0);
+    let mut inliers = Vec::new();
+    let mut solving = Duration::ZERO;
+    let mut rows = String::from("index,stamp_s,quality,inliers,matches,features,best_keyframe,extract_ms,retrieve_ms,match_ms,pnp_ms\n");
+    for q in &queries {
+        bar.inc(1);
+        let image = dataset::read_gray(&q.path)?;
+        let started = Instant::now();
+        let r = relocalizer.localize(gray(&image), &camera)?;
+        solving += started.elapsed();
+        t_extract.push(r.times.extract);
+        t_retrieve.push(r.times.retrieve);
+        t_match.push(r.times.matching);
+        t_pnp.push(r.times.pnp);
+        rows.push_str(&format!(
+            "{},{:.6},{:?},{},{},{},{},{:.3},{:.3},{:.3},{:.3}\n",
+            q.index,
+            q.stamp_s,
+            r.quality,
+            r.inliers,
+            r.matches,
+            r.features,
+            r.best_keyframe.map_or(-1, |b| b.0 as i64),
+            r.times.extract.as_secs_f64() * 1e3,
+            r.times.retrieve.as_secs_f64() * 1e3,
+            r.times.matching.as_secs_f64() * 1e3,
+            r.times.pnp.as_secs_f64() * 1e3
+        ));
+        match r.quality {
+            Quality::Good => good += 1,
+            Quality::Weak => weak += 1,
+            Quality::Lost => {}
+        }
+        if let Some(world_from_camera) = r.world_from_camera {
+            inliers.push(r.inliers);
+            if let Some(s) = estimate.stamps_s.as_mut() {
+                s.push(q.stamp_s);
+            }
+            estimate.poses.push(world_from_camera.compose(&camera_from_body));
+        }
+    }
+    bar.finish_and_clear();
+    std::fs::write(out.join("estimate.tum"), estimate.to_tum())?;
+    std::fs::write(out.join("frames.csv"), rows)?;
+    let ape = if estimate.poses.is_empty() { None } else { trajectory::ape(&gt, &estimate, &Options::default()).ok() };
+    inliers.sort_unstable();
+    let localized = estimate.poses.len();
+    let summary = RelocSummary {
+        frames: queries.len(),
+        localized,
+        success_rate: localized as f64 / queries.len() as f64,
+        good,
+        weak,
+        ape_rmse_m: ape.as_ref().map(|a| a.statistics.rmse),
+        ape_max_m: ape.as_ref().map(|a| a.statistics.max),
+        ape_pairs: ape.as_ref().map_or(0, |a| a.pairs),
+        fps: queries.len() as f64 / solving.as_secs_f64().max(1e-9),
+        median_ms: StageMedians { extract: median_ms(t_extract), retrieve: median_ms(t_retrieve), r#match: median_ms(t_match), pnp: median_ms(t_pnp) },
+        median_inliers: inliers.get(inliers.len() / 2).copied().unwrap_or(0),
+        width: camera.width,
+        height: camera.height,
+    };
+    let text = serde_json::to_string_pretty(&summary)?;
+    std::fs::write(out.join("summary.json"), &text)?;
+    plot_paths(&out.join("top_view.svg"), &gt, &estimate)?;
+    if json {
+        println!("{text}");
+    } else {
+        println!("frames          {}", summary.frames);
+        println!("localized       {} ({:.1} %; {} good, {} weak)", localized, 100.0 * summary.success_rate, good, weak);
+        match summary.ape_rmse_m {
+            Some(r) => println!("APE RMSE        {:.2} cm (max {:.2} cm, {} pairs, no alignment)", r * 100.0, summary.ape_max_m.unwrap_or(0.0) * 100.0, summary.ape_pairs),
+            None => println!("APE RMSE        - (no localized frame matches the ground truth)"),
+        }
+        println!("speed           {:.1} frames/s ({}x{})", summary.fps, camera.width, camera.height);
+        let m = &summary.median_ms;
+        println!("median ms       extract {:.2}  retrieve {:.2}  match {:.2}  pnp {:.2}", m.extract, m.retrieve, m.r#match, m.pnp);
+        println!("median inliers  {}", summary.median_inliers);
+        println!("wrote {}/{{estimate.tum,frames.csv,summary.json,top_view.svg}}", out.display());
+    }
+    Ok(())
+}
+
+fn plot_paths(path: &Path, gt: &Trajectory, est: &Trajectory) -> Result<()> {
+    use eval::plot::{lines, Line};
+    let (from, to) = match (&est.stamps_s, &gt.stamps_s) {
+        (Some(s), Some(_)) if !s.is_empty() => (s[0] - 0.5, s[s.len() - 1] + 0.5),
+        _ => (f64::MIN, f64::MAX),
+    };
+    let stamps = gt.stamps_s.clone().unwrap_or_default();
+    let gt_points: Vec<(f64, f64)> = gt
+        .poses
+        .iter()
+        .zip(&stamps)
+        .filter(|(_, &t)| t >= from && t <= to)
+        .map(|(p, _)| (p.translation_m.x, p.translation_m.y))
+        .collect();
+    let est_points: Vec<(f64, f64)> = est.poses.iter().map(|p| (p.translation_m.x, p.translation_m.y)).collect();
+    let svg = lines(
+        "Relocalized positions (top view)",
+        ("x (m)", "y (m)"),
+        &[Line { label: "ground truth", points: &gt_points, dashed: true }, Line { label: "relocalized", points: &est_points, dashed: false }],
+        true,
+    );
+    std::fs::write(path, svg)?;
+    Ok(())
+}
+
+pub fn run_eval(args: EvalArgs) -> Result<()> {
+    let (pair, delta, relative) = match args.action {
+        EvalAction::Ape(p) => (p, 1, false),
+        EvalAction::Rpe { pair, delta } => (pair, delta, true),
+    };
+    let (gt_format, est_format) = match pair.format {
+        Format::Tum => (Format::Tum, Format::Tum),
+        Format::Kitti => (Format::Kitti, Format::Kitti),
+        Format::Euroc => (Format::Euroc, Format::Tum),
+    };
+    let gt = read_trajectory(&pair.gt, gt_format)?;
+    let est = read_trajectory(&pair.est, est_format)?;
+    let options = Options { alignment: pair.align, relation: pair.relation, max_diff_s: pair.max_diff, delta_frames: delta };
+    let e = if relative { trajectory::rpe(&gt, &est, &options)? } else { trajectory::ape(&gt, &est, &options)? };
+    if pair.json {
+        println!("{}", serde_json::to_string_pretty(&e)?);
+    } else {
+        print!("{e}");
+    }
+    Ok(())
+}

@@ -1,0 +1,448 @@
+//! Building a map from images at known poses: stereo pairs (features matched along epipolar lines
+//! and triangulated) or colour + registered depth; each keyframe's points are fused with the
+//! landmarks of the keyframes before it (projection, radius and descriptor tests), so one surface
+//! point seen from many keyframes is one landmark with many observations and an averaged
+//! position. Then the vocabulary is fit (or a given one used), every keyframe gets its
+//! bag-of-words vector and direct index, and the inverted index is filled.
+
+use crate::vocabulary::Vocabulary;
+use crate::{Intrinsics, Keyframe, Landmark, Map, MapInfo, StoredPose, NO_LANDMARK};
+use camera::Camera;
+use geometry::rigid::Pose3;
+use nalgebra::{Matrix3, Matrix4, Vector3};
+use vision::{hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, VisionError};
+
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error(transparent)]
+    Vision(#[from] VisionError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct BuildOptions {
+    pub orb: OrbOptions,
+    pub branching: u8,
+    pub depth: u8,
+    /// Depth of the vocabulary node that groups features for matching (the direct index).
+    pub node_depth: u8,
+    pub min_depth_m: f64,
+    pub max_depth_m: f64,
+    /// Largest distance of a right keypoint from the left one's epipolar line (level-0 pixels).
+    pub epipolar_px: f64,
+    pub max_reprojection_px: f64,
+    /// Largest Hamming distance of a match.
+    pub max_hamming: u32,
+    /// Landmarks of this many previous keyframes are candidates for fusion.
+    pub fuse_window: usize,
+    pub fuse_radius_px: f64,
+}
+
+impl Default for BuildOptions {
+    fn default() -> Self {
+        BuildOptions {
+            orb: OrbOptions { features: 2000, grid: (8, 6), ..OrbOptions::default() },
+            branching: 10,
+            depth: 4,
+            node_depth: 2,
+            min_depth_m: 0.2,
+            max_depth_m: 8.0,
+            epipolar_px: 1.5,
+            max_reprojection_px: 2.0,
+            max_hamming: 60,
+            fuse_window: 6,
+            fuse_radius_px: 4.0,
+        }
+    }
+}
+
+/// A calibrated stereo pair on a body.
+#[derive(Debug, Clone)]
+pub struct StereoRig {
+    pub left: Camera,
+    pub right: Camera,
+    pub body_from_left: Pose3,
+    pub body_from_right: Pose3,
+}
+
+/// What one keyframe added.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct KeyframeReport {
+    pub features: usize,
+    /// Features given a 3D point (stereo or depth).
+    pub points: usize,
+    /// Features that joined an existing landmark.
+    pub fused: usize,
+    pub new_landmarks: usize,
+}
+
+struct Feature {
+    keypoint: Keypoint,
+    ideal_px: [f64; 2],
+    normalized: [f64; 2],
+    descriptor: Descriptor,
+    point_camera: Option<Vector3<f64>>,
+}
+
+struct Accumulated {
+    sum_w: Vector3<f64>,
+    points: u32,
+    observations: Vec<(u32, u32)>,
+}
+
+pub struct MapBuilder {
+    options: BuildOptions,
+    orb: Orb,
+    source: String,
+    keyframes: Vec<Keyframe>,
+    landmarks: Vec<Accumulated>,
+}
+
+fn undistorted(camera: &Camera, features: Features) -> Vec<Feature> {
+    features
+        .keypoints
+        .into_iter()
+        .zip(features.descriptors)
+        .map(|(k, d)| {
+            let (x, y) = camera.undistort_point(k.x_px as f64, k.y_px as f64);
+            Feature {
+                keypoint: k,
+                ideal_px: [camera.fx * x + camera.cx, camera.fy * y + camera.cy],
+                normalized: [x, y],
+                descriptor: d,
+                point_camera: None,
+            }
+        })
+        .collect()
+}
+
+fn skew(t: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -t.z, t.y, t.z, 0.0, -t.x, -t.y, t.x, 0.0)
+}
+
+/// Linear triangulation of normalized rays in two cameras, `right_from_left` mapping the first
+/// camera's points into the second's.
+fn triangulate(a: [f64; 2], b: [f64; 2], right_from_left: &Pose3) -> Option<Vector3<f64>> {
+    let (r, t) = (right_from_left.rotation, right_from_left.translation_m);
+    let p1 = |row: usize, col: usize| if col < 3 { r[(row, col)] } else { t[row] };
+    let p0 = |row: usize, col: usize| if col < 3 { if row == col { 1.0 } else { 0.0 } } else { 0.0 };
+    let mut m = Matrix4::zeros();
+    for c in 0..4 {
+        m[(0, c)] = a[0] * p0(2, c) - p0(0, c);
+        m[(1, c)] = a[1] * p0(2, c) - p0(1, c);
+        m[(2, c)] = b[0] * p1(2, c) - p1(0, c);
+        m[(3, c)] = b[1] * p1(2, c) - p1(1, c);
+    }
+    let svd = m.svd(false, true);
+    let v_t = svd.v_t?;
+    let (i, _) = svd.singular_values.argmin();
+    let x = v_t.row(i);
+    if x[3].abs() < 1e-12 {
+        return None;
+    }
+    Some(Vector3::new(x[0] / x[3], x[1] / x[3], x[2] / x[3]))
+}
+
+fn medoid(descriptors: &[Descriptor]) -> Descriptor {
+    let mut best = (u32::MAX, descriptors.first().copied().unwrap_or([0; 32]));
+    for d in descriptors {
+        let mut dist: Vec<u32> = descriptors.iter().map(|e| hamming(d, e)).collect();
+        dist.sort_unstable();
+        let median = dist[dist.len() / 2];
+        if median < best.0 {
+            best = (median, *d);
+        }
+    }
+    best.1
+}
+
+impl MapBuilder {
+    pub fn new(options: BuildOptions, source: &str) -> Result<MapBuilder, BuildError> {
+        if options.depth == 0 || options.branching < 2 || options.node_depth > options.depth {
+            return Err(BuildError::Invalid("the vocabulary needs branching >= 2, depth >= 1 and node depth <= depth".into()));
+        }
+        Ok(MapBuilder { options, orb: Orb::new(options.orb)?, source: source.to_string(), keyframes: Vec::new(), landmarks: Vec::new() })
+    }
+
+    pub fn keyframes(&self) -> usize {
+        self.keyframes.len()
+    }
+
+    /// Adds the left image of a stereo pair as a keyframe, with points triangulated from the pair.
+    pub fn add_stereo(
+        &mut self,
+        rig: &StereoRig,
+        stamp_s: f64,
+        index: u32,
+        left: Gray<'_>,
+        right: Gray<'_>,
+        world_from_body: &Pose3,
+    ) -> Result<KeyframeReport, BuildError> {
+        let o = self.options;
+        let mut lf = undistorted(&rig.left, self.orb.extract(left)?);
+        let rf = undistorted(&rig.right, self.orb.extract(right)?);
+        let right_from_left = rig.body_from_right.inverse().compose(&rig.body_from_left);
+        let essential = skew(&right_from_left.translation_m) * right_from_left.rotation;
+        // Best right candidate for each left feature, then one left feature per right feature.
+        let mut best_for_right: Vec<Option<(usize, u32)>> = vec![None; rf.len()];
+        let mut chosen: Vec<Option<usize>> = vec![None; lf.len()];
+        for (i, f) in lf.iter().enumerate() {
+            let line = essential * Vector3::new(f.normalized[0], f.normalized[1], 1.0);
+            let norm = (line.x * line.x + line.y * line.y).sqrt();
+            if norm < 1e-12 {
+                continue;
+            }
+            let scale = level_scale(&o.orb, f.keypoint.octave) as f64;
+            let (mut best, mut second, mut best_j) = (u32::MAX, u32::MAX, usize::MAX);
+            for (j, g) in rf.iter().enumerate() {
+                if (g.keypoint.octave as i32 - f.keypoint.octave as i32).abs() > 1 {
+                    continue;
+                }
+                let dist_px = (line.x * g.normalized[0] + line.y * g.normalized[1] + line.z).abs() / norm * rig.right.fx;
+                if dist_px > o.epipolar_px * scale {
+                    continue;
+                }
+                let h = hamming(&f.descriptor, &g.descriptor);
+                if h < best {
+                    (second, best, best_j) = (best, h, j);
+                } else if h < second {
+                    second = h;
+                }
+            }
+            if best_j == usize::MAX || best > o.max_hamming || (second != u32::MAX && best as f64 > 0.8 * second as f64) {
+                continue;
+            }
+            if best_for_right[best_j].is_none_or(|(_, h)| best < h) {
+                if let Some((prev, _)) = best_for_right[best_j] {
+                    chosen[prev] = None;
+                }
+                best_for_right[best_j] = Some((i, best));
+                chosen[i] = Some(best_j);
+            }
+        }
+        for (i, j) in chosen.iter().enumerate() {
+            let Some(j) = *j else { continue };
+            let (f, g) = (&lf[i], &rf[j]);
+            let Some(p) = triangulate(f.normalized, g.normalized, &right_from_left) else { continue };
+            if p.z < o.min_depth_m || p.z > o.max_depth_m {
+                continue;
+            }
+            let q = right_from_left.transform_point(p);
+            if q.z <= 0.0 {
+                continue;
+            }
+            let err_l = ((rig.left.fx * p.x / p.z + rig.left.cx - f.ideal_px[0]).powi(2) + (rig.left.fy * p.y / p.z + rig.left.cy - f.ideal_px[1]).powi(2)).sqrt();
+            let err_r = ((rig.right.fx * q.x / q.z + rig.right.cx - g.ideal_px[0]).powi(2) + (rig.right.fy * q.y / q.z + rig.right.cy - g.ideal_px[1]).powi(2)).sqrt();
+            let scale = level_scale(&o.orb, f.keypoint.octave) as f64;
+            if err_l > o.max_reprojection_px * scale || err_r > o.max_reprojection_px * scale {
+                continue;
+            }
+            lf[i].point_camera = Some(p);
+        }
+        let world_from_camera = world_from_body.compose(&rig.body_from_left);
+        Ok(self.add_keyframe(&rig.left, stamp_s, index, world_from_camera, lf))
+    }
+
+    /// Adds a colour (gray) image with its registered depth image (`depth_per_m` units per metre,
+    /// 0 = none) as a keyframe.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_rgbd(
+        &mut self,
+        camera: &Camera,
+        stamp_s: f64,
+        index: u32,
+        image: Gray<'_>,
+        depth: &[u16],
+        depth_per_m: f64,
+        world_from_camera: &Pose3,
+    ) -> Result<KeyframeReport, BuildError> {
+        if depth.len() != image.width * image.height {
+            return Err(BuildError::Invalid(format!("depth image has {} pixels, the colour image {}", depth.len(), image.width * image.height)));
+        }
+        let o = self.options;
+        let mut features = undistorted(camera, self.orb.extract(image)?);
+        let (w, h) = (image.width as i64, image.height as i64);
+        let at = |x: i64, y: i64| -> Option<f64> {
+            (x >= 0 && y >= 0 && x < w && y < h).then(|| depth[(y * w + x) as usize]).filter(|&d| d > 0).map(|d| d as f64 / depth_per_m)
+        };
+        for f in &mut features {
+            let (x, y) = (f.keypoint.x_px.round() as i64, f.keypoint.y_px.round() as i64);
+            let Some(d) = at(x, y) else { continue };
+            if d < o.min_depth_m || d > o.max_depth_m {
+                continue;
+            }
+            // Reject depth edges: most neighbours must agree with the centre.
+            let agree = (-1..=1)
+                .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                .filter(|&(dx, dy)| at(x + dx, y + dy).is_some_and(|n| (n - d).abs() <= 0.02 * d + 0.01))
+                .count();
+            if agree < 8 {
+                continue;
+            }
+            f.point_camera = Some(Vector3::new(f.normalized[0] * d, f.normalized[1] * d, d));
+        }
+        Ok(self.add_keyframe(camera, stamp_s, index, *world_from_camera, features))
+    }
+
+    fn add_keyframe(&mut self, camera: &Camera, stamp_s: f64, index: u32, world_from_camera: Pose3, features: Vec<Feature>) -> KeyframeReport {
+        let o = self.options;
+        let id = self.keyframes.len() as u32;
+        let camera_from_world = world_from_camera.inverse();
+        let mut report = KeyframeReport { features: features.len(), points: features.iter().filter(|f| f.point_camera.is_some()).count(), ..Default::default() };
+        let mut landmark_of = vec![NO_LANDMARK; features.len()];
+
+        // Features by 16-pixel cell, for the radius search.
+        const CELL: f64 = 16.0;
+        let cols = (camera.width as f64 / CELL).ceil() as usize + 1;
+        let rows = (camera.height as f64 / CELL).ceil() as usize + 1;
+        let mut grid: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
+        for (i, f) in features.iter().enumerate() {
+            let cx = (f.ideal_px[0] / CELL).floor().clamp(0.0, (cols - 1) as f64) as usize;
+            let cy = (f.ideal_px[1] / CELL).floor().clamp(0.0, (rows - 1) as f64) as usize;
+            grid[cy * cols + cx].push(i);
+        }
+
+        // Fusion candidates: landmarks seen by the previous few keyframes.
+        let mut candidates: Vec<u32> = self.keyframes.iter().rev().take(o.fuse_window).flat_map(|k| k.landmarks.iter().copied()).filter(|&l| l != NO_LANDMARK).collect();
+        candidates.sort_unstable();
+        candidates.dedup();
+        let mut pairs: Vec<(u32, u32, usize)> = Vec::new(); // (distance, landmark, feature)
+        let pinhole = Intrinsics::from(camera).pinhole();
+        for &l in &candidates {
+            let acc = &self.landmarks[l as usize];
+            let p_w = acc.sum_w / acc.points as f64;
+            let p_c = camera_from_world.transform_point(p_w);
+            let Some((u, v)) = pinhole.project(p_c) else { continue };
+            let (k0, p0) = acc.observations[0];
+            let desc = self.keyframes[k0 as usize].descriptors[p0 as usize];
+            let reach = o.fuse_radius_px * level_scale(&o.orb, o.orb.levels - 1) as f64;
+            let (x0, x1) = (((u - reach) / CELL).floor().max(0.0) as usize, (((u + reach) / CELL).floor().max(0.0) as usize).min(cols - 1));
+            let (y0, y1) = (((v - reach) / CELL).floor().max(0.0) as usize, (((v + reach) / CELL).floor().max(0.0) as usize).min(rows - 1));
+            let mut best = (u32::MAX, usize::MAX);
+            for cy in y0..=y1 {
+                for cx in x0..=x1 {
+                    for &i in &grid[cy * cols + cx] {
+                        let f = &features[i];
+                        let r = o.fuse_radius_px * level_scale(&o.orb, f.keypoint.octave) as f64;
+                        if (f.ideal_px[0] - u).powi(2) + (f.ideal_px[1] - v).powi(2) > r * r {
+                            continue;
+                        }
+                        if let Some(pf) = f.point_camera {
+                            if (pf - p_c).norm() > 0.05 * p_c.z + 0.03 {
+                                continue;
+                            }
+                        }
+                        let h = hamming(&f.descriptor, &desc);
+                        if h < best.0 {
+                            best = (h, i);
+                        }
+                    }
+                }
+            }
+            if best.0 <= o.max_hamming.min(50) {
+                pairs.push((best.0, l, best.1));
+            }
+        }
+        pairs.sort_unstable();
+        let mut landmark_taken = vec![false; self.landmarks.len()];
+        for (_, l, i) in pairs {
+            if landmark_of[i] != NO_LANDMARK || landmark_taken[l as usize] {
+                continue;
+            }
+            landmark_of[i] = l;
+            landmark_taken[l as usize] = true;
+            let acc = &mut self.landmarks[l as usize];
+            acc.observations.push((id, i as u32));
+            if let Some(p) = features[i].point_camera {
+                acc.sum_w += world_from_camera.transform_point(p);
+                acc.points += 1;
+            }
+            report.fused += 1;
+        }
+        for (i, f) in features.iter().enumerate() {
+            if landmark_of[i] != NO_LANDMARK {
+                continue;
+            }
+            if let Some(p) = f.point_camera {
+                landmark_of[i] = self.landmarks.len() as u32;
+                self.landmarks.push(Accumulated { sum_w: world_from_camera.transform_point(p), points: 1, observations: vec![(id, i as u32)] });
+                report.new_landmarks += 1;
+            }
+        }
+        self.keyframes.push(Keyframe {
+            stamp_s,
+            source_index: index,
+            world_from_camera: StoredPose::from(&world_from_camera),
+            camera: Intrinsics::from(camera),
+            undistorted_px: features.iter().map(|f| [f.ideal_px[0] as f32, f.ideal_px[1] as f32]).collect(),
+            keypoints: features.iter().map(|f| f.keypoint).collect(),
+            descriptors: features.iter().map(|f| f.descriptor).collect(),
+            landmarks: landmark_of,
+            bow: Vec::new(),
+            nodes: Vec::new(),
+        });
+        report
+    }
+
+    /// Fits the vocabulary (unless one is given), indexes every keyframe and returns the map.
+    pub fn finish(self, vocabulary: Option<Vocabulary>) -> Result<Map, BuildError> {
+        let o = self.options;
+        if self.keyframes.is_empty() {
+            return Err(BuildError::Invalid("no keyframes were added".into()));
+        }
+        let mut vocabulary = match vocabulary {
+            Some(v) => v,
+            None => {
+                let all: Vec<Descriptor> = self.keyframes.iter().flat_map(|k| k.descriptors.iter().copied()).collect();
+                Vocabulary::train(&all, o.branching, o.depth)
+            }
+        };
+        let node_depth = o.node_depth.min(vocabulary.depth());
+        let documents: Vec<Vec<u32>> = self.keyframes.iter().map(|k| vocabulary.words_of(&k.descriptors)).collect();
+        vocabulary.set_idf(&documents);
+        let mut keyframes = self.keyframes;
+        let mut inverted_index: Vec<Vec<(u32, f32)>> = vec![Vec::new(); vocabulary.words()];
+        for (id, k) in keyframes.iter_mut().enumerate() {
+            let (bow, nodes) = vocabulary.transform(&k.descriptors, node_depth);
+            for &(w, v) in &bow {
+                inverted_index[w as usize].push((id as u32, v));
+            }
+            k.bow = bow;
+            k.nodes = nodes;
+        }
+        let landmarks = self
+            .landmarks
+            .into_iter()
+            .map(|a| {
+                let descriptors: Vec<Descriptor> = a.observations.iter().map(|&(k, p)| keyframes[k as usize].descriptors[p as usize]).collect();
+                let p = a.sum_w / a.points as f64;
+                Landmark { position_w: [p.x, p.y, p.z], descriptor: medoid(&descriptors), observations: a.observations }
+            })
+            .collect();
+        let info = MapInfo {
+            source: self.source,
+            created_by: format!("airswarm {}", env!("CARGO_PKG_VERSION")),
+            orb_features: o.orb.features as u32,
+            orb_scale_factor: o.orb.scale_factor,
+            orb_levels: o.orb.levels,
+        };
+        let map = Map { info, vocabulary, node_depth, keyframes, landmarks, inverted_index };
+        map.validate().map_err(BuildError::Invalid)?;
+        Ok(map)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn triangulation_inverts_projection() {
+        let right_from_left = Pose3 { rotation: Matrix3::identity(), translation_m: Vector3::new(-0.11, 0.0, 0.0) };
+        let p = Vector3::new(0.4, -0.3, 3.0);
+        let q = right_from_left.transform_point(p);
+        let x = triangulate([p.x / p.z, p.y / p.z], [q.x / q.z, q.y / q.z], &right_from_left).unwrap();
+        assert!((x - p).norm() < 1e-9);
+    }
+}

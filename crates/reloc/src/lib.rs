@@ -1,0 +1,356 @@
+//! Per-frame monocular relocalization against a prior map: ORB features, bag-of-words retrieval
+//! of candidate keyframes, matching through the vocabulary's direct index with ratio and
+//! orientation checks, PnP + RANSAC (AP3P) with a projection-guided search for more matches and
+//! Levenberg-Marquardt refinement, and a success rule on inliers. Every frame is solved on its
+//! own, with no state from earlier frames, so a dropped link never leaves a drone lost; the
+//! [`Relocalizer`] is `Sync`, so the drones of a fleet share one map across threads.
+//!
+//! It knows maps, cameras and images, not video links or drones.
+
+use camera::Camera;
+use geometry::rigid::Pose3;
+use map::{Map, NO_LANDMARK};
+use nalgebra::Vector3;
+use std::cell::RefCell;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use vision::{hamming, level_scale, Features, Gray, Orb, OrbOptions, Pinhole, PnpOptions, VisionError};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RelocError {
+    #[error(transparent)]
+    Vision(#[from] VisionError),
+    #[error("the image is {got_w}x{got_h}, the camera {want_w}x{want_h}")]
+    Size { got_w: usize, got_h: usize, want_w: u32, want_h: u32 },
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct RelocOptions {
+    pub orb: OrbOptions,
+    /// Keyframes retrieved by bag-of-words and matched.
+    pub candidates: usize,
+    pub max_hamming: u32,
+    /// Best match must be this much closer than the second best.
+    pub ratio: f32,
+    pub pnp: PnpOptions,
+    /// Search radius of the projection-guided matching (level-0 pixels, scaled by level).
+    pub guided_radius_px: f64,
+    /// Keyframes either side of each candidate whose landmarks the guided search also projects.
+    pub neighbours: usize,
+    /// Fewer inliers than this: not localized.
+    pub min_inliers: usize,
+    /// At least this many: a good fix (between the two: weak).
+    pub good_inliers: usize,
+}
+
+impl Default for RelocOptions {
+    fn default() -> Self {
+        RelocOptions {
+            orb: OrbOptions { features: 1500, grid: (8, 6), ..OrbOptions::default() },
+            candidates: 4,
+            max_hamming: 50,
+            ratio: 0.8,
+            pnp: PnpOptions { iterations: 200, reprojection_px: 3.0, confidence: 0.999 },
+            guided_radius_px: 4.0,
+            neighbours: 2,
+            min_inliers: 25,
+            good_inliers: 60,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Quality {
+    Good,
+    Weak,
+    Lost,
+}
+
+/// Time spent in each stage of one frame.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StageTimes {
+    pub extract: Duration,
+    pub retrieve: Duration,
+    pub matching: Duration,
+    pub pnp: Duration,
+}
+
+/// The result of one frame.
+#[derive(Debug, Clone)]
+pub struct Localization {
+    /// `T_world_camera`, when localized.
+    pub world_from_camera: Option<Pose3>,
+    pub quality: Quality,
+    pub inliers: usize,
+    /// Correspondences the RANSAC started from.
+    pub matches: usize,
+    pub features: usize,
+    /// The best retrieved keyframe and its score.
+    pub best_keyframe: Option<(u32, f32)>,
+    pub times: StageTimes,
+}
+
+thread_local! {
+    static ORB: RefCell<Option<Orb>> = const { RefCell::new(None) };
+}
+
+struct Query {
+    ideal_px: Vec<(f64, f64)>,
+    features: Features,
+}
+
+pub struct Relocalizer {
+    map: Arc<Map>,
+    options: RelocOptions,
+}
+
+fn angle_bin(delta_deg: f32) -> usize {
+    ((delta_deg.rem_euclid(360.0) / 12.0) as usize).min(29)
+}
+
+impl Relocalizer {
+    pub fn new(map: Arc<Map>, options: RelocOptions) -> Relocalizer {
+        Relocalizer { map, options }
+    }
+
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// Localizes one image taken by `camera` (raw, distorted pixels).
+    pub fn localize(&self, image: Gray<'_>, camera: &Camera) -> Result<Localization, RelocError> {
+        if image.width != camera.width as usize || image.height != camera.height as usize {
+            return Err(RelocError::Size { got_w: image.width, got_h: image.height, want_w: camera.width, want_h: camera.height });
+        }
+        let t0 = Instant::now();
+        let features = ORB.with(|cell| -> Result<Features, VisionError> {
+            let mut slot = cell.borrow_mut();
+            if slot.as_ref().is_none_or(|o| *o.options() != self.options.orb) {
+                *slot = Some(Orb::new(self.options.orb)?);
+            }
+            match slot.as_mut() {
+                Some(orb) => orb.extract(image),
+                None => Ok(Features::default()),
+            }
+        })?;
+        let ideal_px = features
+            .keypoints
+            .iter()
+            .map(|k| {
+                let (x, y) = camera.undistort_point(k.x_px as f64, k.y_px as f64);
+                (camera.fx * x + camera.cx, camera.fy * y + camera.cy)
+            })
+            .collect();
+        let extract = t0.elapsed();
+        let mut result = self.solve(&Query { ideal_px, features }, camera)?;
+        result.times.extract = extract;
+        Ok(result)
+    }
+
+    fn solve(&self, q: &Query, camera: &Camera) -> Result<Localization, RelocError> {
+        let o = &self.options;
+        let map = &*self.map;
+        let mut times = StageTimes::default();
+        let lost = |times, matches, best| Localization {
+            world_from_camera: None,
+            quality: Quality::Lost,
+            inliers: 0,
+            matches,
+            features: q.features.keypoints.len(),
+            best_keyframe: best,
+            times,
+        };
+
+        let t = Instant::now();
+        let (bow, nodes) = map.vocabulary.transform(&q.features.descriptors, map.node_depth);
+        let candidates = map.retrieve(&bow, o.candidates);
+        times.retrieve = t.elapsed();
+        let best = candidates.first().copied();
+
+        // Direct-index matching against each candidate: query feature -> (landmark, distance).
+        let t = Instant::now();
+        let mut by_node: Vec<(u32, usize)> = nodes.iter().enumerate().map(|(i, &n)| (n, i)).collect();
+        by_node.sort_unstable();
+        let mut matched: Vec<(u32, u32)> = vec![(NO_LANDMARK, u32::MAX); q.ideal_px.len()];
+        for &(kf_id, _) in &candidates {
+            let kf = &map.keyframes[kf_id as usize];
+            let mut kf_nodes: Vec<(u32, usize)> = (0..kf.keypoints.len()).filter(|&i| kf.landmarks[i] != NO_LANDMARK).map(|i| (kf.nodes[i], i)).collect();
+            kf_nodes.sort_unstable();
+            let mut found: Vec<(usize, usize, u32)> = Vec::new(); // (query, kf keypoint, distance)
+            let (mut a, mut b) = (0, 0);
+            while a < by_node.len() && b < kf_nodes.len() {
+                let (na, nb) = (by_node[a].0, kf_nodes[b].0);
+                if na < nb {
+                    a += 1;
+                    continue;
+                }
+                if nb < na {
+                    b += 1;
+                    continue;
+                }
+                let a_end = a + by_node[a..].iter().take_while(|x| x.0 == na).count();
+                let b_end = b + kf_nodes[b..].iter().take_while(|x| x.0 == na).count();
+                for &(_, qi) in &by_node[a..a_end] {
+                    let (mut d1, mut d2, mut j1) = (u32::MAX, u32::MAX, usize::MAX);
+                    for &(_, kj) in &kf_nodes[b..b_end] {
+                        let d = hamming(&q.features.descriptors[qi], &kf.descriptors[kj]);
+                        if d < d1 {
+                            (d2, d1, j1) = (d1, d, kj);
+                        } else if d < d2 {
+                            d2 = d;
+                        }
+                    }
+                    if d1 <= o.max_hamming && (d2 == u32::MAX || (d1 as f32) < o.ratio * d2 as f32) {
+                        found.push((qi, j1, d1));
+                    }
+                }
+                (a, b) = (a_end, b_end);
+            }
+            // Orientation consistency: keep the three dominant rotation bins.
+            let mut hist = [0usize; 30];
+            for &(qi, kj, _) in &found {
+                hist[angle_bin(kf.keypoints[kj].angle_deg - q.features.keypoints[qi].angle_deg)] += 1;
+            }
+            let mut order: Vec<usize> = (0..30).collect();
+            order.sort_by_key(|&i| std::cmp::Reverse(hist[i]));
+            let max = hist[order[0]];
+            let keep: Vec<usize> = order.into_iter().take(3).filter(|&i| hist[i] * 10 >= max).collect();
+            for (qi, kj, d) in found {
+                if !keep.contains(&angle_bin(kf.keypoints[kj].angle_deg - q.features.keypoints[qi].angle_deg)) {
+                    continue;
+                }
+                if d < matched[qi].1 {
+                    matched[qi] = (kf.landmarks[kj], d);
+                }
+            }
+        }
+        // One query feature per landmark.
+        let mut owner: std::collections::HashMap<u32, (usize, u32)> = std::collections::HashMap::new();
+        for (qi, &(l, d)) in matched.iter().enumerate() {
+            if l != NO_LANDMARK && owner.get(&l).is_none_or(|&(_, od)| d < od) {
+                owner.insert(l, (qi, d));
+            }
+        }
+        let pairs: Vec<(usize, u32)> = owner.into_iter().map(|(l, (qi, _))| (qi, l)).collect();
+        times.matching = t.elapsed();
+
+        let t = Instant::now();
+        let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| map.landmarks[l as usize].position()).collect();
+        let pixels: Vec<(f64, f64)> = pairs.iter().map(|&(qi, _)| q.ideal_px[qi]).collect();
+        let pinhole = Pinhole { fx: camera.fx, fy: camera.fy, cx: camera.cx, cy: camera.cy };
+        let Some(solution) = vision::solve_pnp_ransac(&points, &pixels, &pinhole, &o.pnp, o.min_inliers.min(12))? else {
+            times.pnp = t.elapsed();
+            return Ok(lost(times, pairs.len(), best));
+        };
+        let (pose, inliers) = self.guided(q, camera, &pinhole, &candidates, solution.camera_from_world, solution.inliers.len())?;
+        times.pnp = t.elapsed();
+        let quality = if inliers >= o.good_inliers {
+            Quality::Good
+        } else if inliers >= o.min_inliers {
+            Quality::Weak
+        } else {
+            return Ok(Localization { inliers, ..lost(times, pairs.len(), best) });
+        };
+        Ok(Localization {
+            world_from_camera: Some(pose.inverse()),
+            quality,
+            inliers,
+            matches: pairs.len(),
+            features: q.features.keypoints.len(),
+            best_keyframe: best,
+            times,
+        })
+    }
+
+    /// Projects the landmarks of the candidates and their neighbours with the RANSAC pose,
+    /// matches them to nearby query features, and refines on the inliers (twice).
+    fn guided(
+        &self,
+        q: &Query,
+        camera: &Camera,
+        pinhole: &Pinhole,
+        candidates: &[(u32, f32)],
+        start: Pose3,
+        start_inliers: usize,
+    ) -> Result<(Pose3, usize), RelocError> {
+        let o = &self.options;
+        let map = &*self.map;
+        let n_kf = map.keyframes.len();
+        let mut kfs: Vec<usize> = candidates
+            .iter()
+            .flat_map(|&(k, _)| (k as usize).saturating_sub(o.neighbours)..=(k as usize + o.neighbours).min(n_kf - 1))
+            .collect();
+        kfs.sort_unstable();
+        kfs.dedup();
+        let mut landmarks: Vec<u32> = kfs.iter().flat_map(|&k| map.keyframes[k].landmarks.iter().copied()).filter(|&l| l != NO_LANDMARK).collect();
+        landmarks.sort_unstable();
+        landmarks.dedup();
+
+        const CELL: f64 = 16.0;
+        let cols = (camera.width as f64 / CELL).ceil() as usize + 1;
+        let rows = (camera.height as f64 / CELL).ceil() as usize + 1;
+        let mut grid: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
+        for (i, &(x, y)) in q.ideal_px.iter().enumerate() {
+            let cx = (x / CELL).floor().clamp(0.0, (cols - 1) as f64) as usize;
+            let cy = (y / CELL).floor().clamp(0.0, (rows - 1) as f64) as usize;
+            grid[cy * cols + cx].push(i);
+        }
+        let scale = |octave: u8| level_scale(&o.orb, octave) as f64;
+        let mut pose = start;
+        let mut inliers = start_inliers;
+        for _round in 0..2 {
+            let mut best_for: Vec<(u32, u32)> = vec![(u32::MAX, NO_LANDMARK); q.ideal_px.len()];
+            for &l in &landmarks {
+                let lm = &map.landmarks[l as usize];
+                let Some((u, v)) = pinhole.project(pose.transform_point(lm.position())) else { continue };
+                if u < 0.0 || v < 0.0 || u >= camera.width as f64 || v >= camera.height as f64 {
+                    continue;
+                }
+                let reach = o.guided_radius_px * scale(o.orb.levels - 1);
+                let (x0, x1) = (((u - reach) / CELL).floor().max(0.0) as usize, (((u + reach) / CELL) as usize).min(cols - 1));
+                let (y0, y1) = (((v - reach) / CELL).floor().max(0.0) as usize, (((v + reach) / CELL) as usize).min(rows - 1));
+                let mut best = (u32::MAX, usize::MAX);
+                for cy in y0..=y1 {
+                    for cx in x0..=x1 {
+                        for &i in &grid[cy * cols + cx] {
+                            let r = o.guided_radius_px * scale(q.features.keypoints[i].octave);
+                            let (x, y) = q.ideal_px[i];
+                            if (x - u).powi(2) + (y - v).powi(2) > r * r {
+                                continue;
+                            }
+                            let d = hamming(&q.features.descriptors[i], &lm.descriptor);
+                            if d < best.0 {
+                                best = (d, i);
+                            }
+                        }
+                    }
+                }
+                if best.0 <= o.max_hamming && best.0 < best_for[best.1].0 {
+                    best_for[best.1] = (best.0, l);
+                }
+            }
+            let pairs: Vec<(usize, u32)> = best_for.iter().enumerate().filter(|(_, b)| b.1 != NO_LANDMARK).map(|(i, b)| (i, b.1)).collect();
+            let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| map.landmarks[l as usize].position()).collect();
+            let pixels: Vec<(f64, f64)> = pairs.iter().map(|&(i, _)| q.ideal_px[i]).collect();
+            // Inliers: within the chi-square 95 % bound of a level-scaled one-pixel error.
+            let chosen: Vec<usize> = (0..pairs.len())
+                .filter(|&k| {
+                    let s = scale(q.features.keypoints[pairs[k].0].octave);
+                    pinhole.project(pose.transform_point(points[k])).is_some_and(|(u, v)| (u - pixels[k].0).powi(2) + (v - pixels[k].1).powi(2) <= 5.991 * s * s)
+                })
+                .collect();
+            if chosen.len() < 6 {
+                break;
+            }
+            pose = vision::refine(&points, &pixels, &chosen, pinhole, &pose)?;
+            inliers = (0..pairs.len())
+                .filter(|&k| {
+                    let s = scale(q.features.keypoints[pairs[k].0].octave);
+                    pinhole.project(pose.transform_point(points[k])).is_some_and(|(u, v)| (u - pixels[k].0).powi(2) + (v - pixels[k].1).powi(2) <= 5.991 * s * s)
+                })
+                .count();
+        }
+        Ok((pose, inliers))
+    }
+}
