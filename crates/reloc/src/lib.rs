@@ -50,7 +50,7 @@ impl Default for RelocOptions {
             candidates: 4,
             max_hamming: 50,
             ratio: 0.8,
-            pnp: PnpOptions { iterations: 200, reprojection_px: 3.0, confidence: 0.999 },
+            pnp: PnpOptions::default(),
             guided_radius_px: 4.0,
             neighbours: 2,
             min_inliers: 25,
@@ -232,14 +232,18 @@ impl Relocalizer {
                 owner.insert(l, (qi, d));
             }
         }
-        let pairs: Vec<(usize, u32)> = owner.into_iter().map(|(l, (qi, _))| (qi, l)).collect();
+        let mut pairs: Vec<(usize, u32)> = owner.into_iter().map(|(l, (qi, _))| (qi, l)).collect();
+        // A fixed order keeps RANSAC's draws, and so the result, the same from run to run.
+        pairs.sort_unstable();
         times.matching = t.elapsed();
 
         let t = Instant::now();
         let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| map.landmarks[l as usize].position()).collect();
         let pixels: Vec<(f64, f64)> = pairs.iter().map(|&(qi, _)| q.ideal_px[qi]).collect();
         let pinhole = Pinhole { fx: camera.fx, fy: camera.fy, cx: camera.cx, cy: camera.cy };
-        let Some(solution) = vision::solve_pnp_ransac(&points, &pixels, &pinhole, &o.pnp, o.min_inliers.min(12))? else {
+        let sigmas: Vec<f64> = pairs.iter().map(|&(qi, _)| level_scale(&o.orb, q.features.keypoints[qi].octave) as f64).collect();
+        let sol = vision::solve_pnp_ransac(&points, &pixels, &sigmas, &pinhole, &o.pnp, o.min_inliers.min(12))?;
+        let Some(solution) = sol else {
             times.pnp = t.elapsed();
             return Ok(lost(times, pairs.len(), best));
         };
@@ -333,23 +337,13 @@ impl Relocalizer {
             let pairs: Vec<(usize, u32)> = best_for.iter().enumerate().filter(|(_, b)| b.1 != NO_LANDMARK).map(|(i, b)| (i, b.1)).collect();
             let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| map.landmarks[l as usize].position()).collect();
             let pixels: Vec<(f64, f64)> = pairs.iter().map(|&(i, _)| q.ideal_px[i]).collect();
-            // Inliers: within the chi-square 95 % bound of a level-scaled one-pixel error.
-            let chosen: Vec<usize> = (0..pairs.len())
-                .filter(|&k| {
-                    let s = scale(q.features.keypoints[pairs[k].0].octave);
-                    pinhole.project(pose.transform_point(points[k])).is_some_and(|(u, v)| (u - pixels[k].0).powi(2) + (v - pixels[k].1).powi(2) <= 5.991 * s * s)
-                })
-                .collect();
+            let sigmas: Vec<f64> = pairs.iter().map(|&(i, _)| scale(q.features.keypoints[i].octave)).collect();
+            let chosen = vision::inliers(&pose, &points, &pixels, &sigmas, pinhole, o.pnp.chi2);
             if chosen.len() < 6 {
                 break;
             }
-            pose = vision::refine(&points, &pixels, &chosen, pinhole, &pose)?;
-            inliers = (0..pairs.len())
-                .filter(|&k| {
-                    let s = scale(q.features.keypoints[pairs[k].0].octave);
-                    pinhole.project(pose.transform_point(points[k])).is_some_and(|(u, v)| (u - pixels[k].0).powi(2) + (v - pixels[k].1).powi(2) <= 5.991 * s * s)
-                })
-                .count();
+            pose = vision::refine(&points, &pixels, &sigmas, &chosen, pinhole, &pose);
+            inliers = vision::inliers(&pose, &points, &pixels, &sigmas, pinhole, o.pnp.chi2).len();
         }
         Ok((pose, inliers))
     }

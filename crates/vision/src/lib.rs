@@ -143,10 +143,17 @@ impl Orb {
                 let cy = ((p.y.max(0.0) as usize) * gy / image.height).min(gy - 1);
                 cells[cy * gx + cx].push(k);
             }
+            // Cells short of their share leave it to the strongest keypoints left elsewhere.
+            let mut rest = Vec::new();
             for mut cell in cells {
                 cell.sort_by(|a, b| b.response().total_cmp(&a.response()));
-                keypoints.extend(cell.into_iter().take(per_cell));
+                let tail = cell.split_off(per_cell.min(cell.len()));
+                keypoints.extend(cell);
+                rest.extend(tail);
             }
+            rest.sort_by(|a, b| b.response().total_cmp(&a.response()));
+            let room = self.options.features.saturating_sub(keypoints.len());
+            keypoints.extend(rest.into_iter().take(room));
             self.inner.compute(&mat, &mut keypoints, &mut descriptors)?;
         }
         if keypoints.is_empty() || descriptors.empty() {
@@ -196,14 +203,19 @@ impl Pinhole {
 
 #[derive(Debug, Clone, Copy)]
 pub struct PnpOptions {
-    pub iterations: usize,
-    pub reprojection_px: f64,
+    /// RANSAC draws at most this many minimal sets...
+    pub max_iterations: usize,
+    /// ...and at least this many, however good an early hypothesis looks.
+    pub min_iterations: usize,
     pub confidence: f64,
+    /// A correspondence is an inlier when its squared reprojection error, in units of its own
+    /// pixel sigma, is below this (5.991: the 95 % bound of a 2-D Gaussian).
+    pub chi2: f64,
 }
 
 impl Default for PnpOptions {
     fn default() -> Self {
-        PnpOptions { iterations: 200, reprojection_px: 3.0, confidence: 0.999 }
+        PnpOptions { max_iterations: 300, min_iterations: 60, confidence: 0.9999, chi2: 5.991 }
     }
 }
 
@@ -220,79 +232,186 @@ fn to_cv(points: &[Vector3<f64>], pixels: &[(f64, f64)]) -> (Vector<Point3f>, Ve
     (obj, img)
 }
 
+fn vec3(m: &Mat) -> Result<Vector3<f64>, VisionError> {
+    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
+}
+
 fn pose_from_rt(rvec: &Mat, tvec: &Mat) -> Result<Pose3, VisionError> {
-    let r = [*rvec.at::<f64>(0)?, *rvec.at::<f64>(1)?, *rvec.at::<f64>(2)?];
-    let t = Vector3::new(*tvec.at::<f64>(0)?, *tvec.at::<f64>(1)?, *tvec.at::<f64>(2)?);
-    let rotation: Matrix3<f64> = Rotation3::from_scaled_axis(Vector3::new(r[0], r[1], r[2])).into_inner();
-    Ok(Pose3 { rotation, translation_m: t })
+    let rotation: Matrix3<f64> = Rotation3::from_scaled_axis(vec3(rvec)?).into_inner();
+    Ok(Pose3 { rotation, translation_m: vec3(tvec)? })
 }
 
-fn rt_from_pose(pose: &Pose3) -> Result<(Mat, Mat), VisionError> {
-    let axis = Rotation3::from_matrix_unchecked(pose.rotation).scaled_axis();
-    let t = pose.translation_m;
-    Ok((Mat::from_slice(&[axis.x, axis.y, axis.z])?.try_clone()?, Mat::from_slice(&[t.x, t.y, t.z])?.try_clone()?))
+/// Squared reprojection error of each correspondence in units of its sigma.
+fn scaled_errors<'a>(pose: &'a Pose3, points: &'a [Vector3<f64>], pixels: &'a [(f64, f64)], sigmas: &'a [f64], camera: &'a Pinhole) -> impl Iterator<Item = f64> + 'a {
+    points.iter().zip(pixels).zip(sigmas).map(move |((p, &(u, v)), s)| match camera.project(pose.transform_point(*p)) {
+        Some((x, y)) => ((x - u).powi(2) + (y - v).powi(2)) / (s * s),
+        None => f64::INFINITY,
+    })
 }
 
-/// PnP with RANSAC over AP3P minimal sets, then Levenberg-Marquardt on the inliers. `pixels` are
-/// undistorted (ideal pinhole) coordinates. `None` when no pose gathers at least `min_inliers`.
+/// The correspondences whose reprojection error is within the chi-square bound.
+pub fn inliers(pose: &Pose3, points: &[Vector3<f64>], pixels: &[(f64, f64)], sigmas: &[f64], camera: &Pinhole, chi2: f64) -> Vec<usize> {
+    scaled_errors(pose, points, pixels, sigmas, camera).enumerate().filter(|(_, e)| *e <= chi2).map(|(i, _)| i).collect()
+}
+
+/// PnP with MSAC over AP3P minimal sets (each correspondence judged against its own pixel
+/// sigma, e.g. its pyramid level's scale), then Levenberg-Marquardt on the inliers, twice.
+/// `pixels` are undistorted (ideal pinhole) coordinates. Draws are seeded, so the same input
+/// gives the same pose. `None` when no pose gathers `min_inliers`.
 pub fn solve_pnp_ransac(
     points_world: &[Vector3<f64>],
     pixels: &[(f64, f64)],
+    sigmas_px: &[f64],
     camera: &Pinhole,
     options: &PnpOptions,
     min_inliers: usize,
 ) -> Result<Option<PnpSolution>, VisionError> {
-    if points_world.len() != pixels.len() {
-        return Err(VisionError::Invalid("points and pixels differ in number".into()));
+    let n = points_world.len();
+    if pixels.len() != n || sigmas_px.len() != n {
+        return Err(VisionError::Invalid("points, pixels and sigmas differ in number".into()));
     }
-    if points_world.len() < min_inliers.max(4) {
+    if n < min_inliers.max(4) {
         return Ok(None);
     }
-    let (obj, img) = to_cv(points_world, pixels);
     let k = camera.matrix()?;
-    let (mut rvec, mut tvec) = (Mat::default(), Mat::default());
-    let mut inliers = Vector::<i32>::new();
-    let found = opencv::calib3d::solve_pnp_ransac(
-        &obj,
-        &img,
-        &k,
-        &cv::no_array(),
-        &mut rvec,
-        &mut tvec,
-        false,
-        options.iterations as i32,
-        options.reprojection_px as f32,
-        options.confidence,
-        &mut inliers,
-        opencv::calib3d::SOLVEPNP_AP3P,
-    )?;
-    if !found || inliers.len() < min_inliers {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64 ^ n as u64;
+    let mut draw = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 33) as usize) % n
+    };
+    let (mut best_cost, mut best_pose, mut best_count) = (f64::INFINITY, None, 0usize);
+    let mut needed = options.max_iterations;
+    let mut iteration = 0;
+    let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
+    while iteration < needed.max(options.min_iterations).min(options.max_iterations) {
+        iteration += 1;
+        let (a, b) = (draw(), draw());
+        let c = draw();
+        if a == b || b == c || a == c {
+            continue;
+        }
+        let (obj, img) = to_cv(&[points_world[a], points_world[b], points_world[c]], &[pixels[a], pixels[b], pixels[c]]);
+        rvecs.clear();
+        tvecs.clear();
+        // A degenerate triple (collinear, or with no real solution) is just a wasted draw.
+        let Ok(found) = opencv::calib3d::solve_p3p(&obj, &img, &k, &cv::no_array(), &mut rvecs, &mut tvecs, opencv::calib3d::SOLVEPNP_AP3P) else { continue };
+        for s in 0..(found.max(0) as usize).min(rvecs.len()) {
+            let pose = pose_from_rt(&rvecs.get(s)?, &tvecs.get(s)?)?;
+            let (mut cost, mut count) = (0.0, 0);
+            for e in scaled_errors(&pose, points_world, pixels, sigmas_px, camera) {
+                if e <= options.chi2 {
+                    cost += e;
+                    count += 1;
+                } else {
+                    cost += options.chi2;
+                }
+                if cost >= best_cost {
+                    break;
+                }
+            }
+            if cost < best_cost {
+                (best_cost, best_pose, best_count) = (cost, Some(pose), count);
+                let w = (count as f64 / n as f64).clamp(1e-6, 1.0 - 1e-12);
+                needed = ((1.0 - options.confidence).ln() / (1.0 - w.powi(3)).ln()).ceil().max(0.0) as usize;
+            }
+        }
+    }
+    let Some(mut pose) = best_pose else { return Ok(None) };
+    if best_count < min_inliers {
         return Ok(None);
     }
-    let pose = pose_from_rt(&rvec, &tvec)?;
-    let inliers: Vec<usize> = inliers.iter().map(|i| i as usize).collect();
-    let refined = refine(points_world, pixels, &inliers, camera, &pose)?;
-    Ok(Some(PnpSolution { camera_from_world: refined, inliers }))
+    let mut chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
+    for _ in 0..2 {
+        pose = refine(points_world, pixels, sigmas_px, &chosen, camera, &pose);
+        chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
+    }
+    if chosen.len() < min_inliers {
+        return Ok(None);
+    }
+    Ok(Some(PnpSolution { camera_from_world: pose, inliers: chosen }))
 }
 
-/// Levenberg-Marquardt refinement of `T_camera_world` over the chosen correspondences.
+/// Levenberg-Marquardt refinement of `T_camera_world` over the chosen correspondences, each
+/// residual scaled by its pixel sigma and Huber-weighted beyond the chi-square bound, so coarse
+/// pyramid levels and the odd bad match pull less than precise level-0 points.
 pub fn refine(
     points_world: &[Vector3<f64>],
     pixels: &[(f64, f64)],
+    sigmas_px: &[f64],
     chosen: &[usize],
     camera: &Pinhole,
     start: &Pose3,
-) -> Result<Pose3, VisionError> {
+) -> Pose3 {
+    use nalgebra::{Matrix6, Vector6};
     if chosen.len() < 4 {
-        return Ok(*start);
+        return *start;
     }
-    let p: Vec<_> = chosen.iter().map(|&i| points_world[i]).collect();
-    let q: Vec<_> = chosen.iter().map(|&i| pixels[i]).collect();
-    let (obj, img) = to_cv(&p, &q);
-    let (mut rvec, mut tvec) = rt_from_pose(start)?;
-    let criteria = cv::TermCriteria::new(cv::TermCriteria_COUNT + cv::TermCriteria_EPS, 30, 1e-10)?;
-    opencv::calib3d::solve_pnp_refine_lm(&obj, &img, &camera.matrix()?, &cv::no_array(), &mut rvec, &mut tvec, criteria)?;
-    pose_from_rt(&rvec, &tvec)
+    let huber = 5.991f64.sqrt();
+    let cost_of = |pose: &Pose3| -> f64 {
+        chosen
+            .iter()
+            .map(|&i| {
+                let p = pose.transform_point(points_world[i]);
+                if p.z <= 1e-6 {
+                    return huber * huber * 4.0;
+                }
+                let (u, v) = (camera.fx * p.x / p.z + camera.cx, camera.fy * p.y / p.z + camera.cy);
+                let e = ((u - pixels[i].0).powi(2) + (v - pixels[i].1).powi(2)).sqrt() / sigmas_px[i];
+                if e <= huber { e * e } else { 2.0 * huber * e - huber * huber }
+            })
+            .sum()
+    };
+    let mut pose = *start;
+    let mut cost = cost_of(&pose);
+    let mut lambda = 1e-3;
+    for _ in 0..15 {
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        for &i in chosen {
+            let p = pose.transform_point(points_world[i]);
+            if p.z <= 1e-6 {
+                continue;
+            }
+            let (iz, s) = (1.0 / p.z, sigmas_px[i]);
+            let r = nalgebra::Vector2::new(
+                (camera.fx * p.x * iz + camera.cx - pixels[i].0) / s,
+                (camera.fy * p.y * iz + camera.cy - pixels[i].1) / s,
+            );
+            let e = r.norm();
+            let w = if e <= huber { 1.0 } else { huber / e };
+            // d(uv)/d(p_c), then d(p_c)/d(omega, nu) = [-[p]x | I] for a left perturbation.
+            let du = nalgebra::Matrix2x3::new(camera.fx * iz, 0.0, -camera.fx * p.x * iz * iz, 0.0, camera.fy * iz, -camera.fy * p.y * iz * iz) / s;
+            let dp = nalgebra::Matrix3x6::new(0.0, p.z, -p.y, 1.0, 0.0, 0.0, -p.z, 0.0, p.x, 0.0, 1.0, 0.0, p.y, -p.x, 0.0, 0.0, 0.0, 1.0);
+            let j = du * dp;
+            h += j.transpose() * j * w;
+            g += j.transpose() * r * w;
+        }
+        let mut improved = false;
+        for _ in 0..6 {
+            let mut damped = h;
+            for k in 0..6 {
+                damped[(k, k)] += lambda * (h[(k, k)] + 1e-9);
+            }
+            let Some(delta) = damped.lu().solve(&(-g)) else { break };
+            let step = Rotation3::new(Vector3::new(delta[0], delta[1], delta[2]));
+            let candidate = Pose3 {
+                rotation: step.matrix() * pose.rotation,
+                translation_m: step * pose.translation_m + Vector3::new(delta[3], delta[4], delta[5]),
+            };
+            let c = cost_of(&candidate);
+            if c < cost {
+                let small = delta.norm() < 1e-10;
+                (pose, cost, lambda) = (candidate, c, (lambda * 0.3).max(1e-7));
+                improved = !small;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    pose
 }
 
 #[cfg(test)]
@@ -357,9 +476,10 @@ mod tests {
             pts.push(p_w);
             px.push((u, v));
         }
-        let sol = solve_pnp_ransac(&pts, &px, &cam, &PnpOptions::default(), 30).unwrap().unwrap();
+        let sigmas = vec![1.0; pts.len()];
+        let sol = solve_pnp_ransac(&pts, &px, &sigmas, &cam, &PnpOptions::default(), 30).unwrap().unwrap();
         assert!((sol.camera_from_world.translation_m - truth.translation_m).norm() < 1e-6);
         assert!(sol.inliers.len() >= 150 && sol.inliers.iter().all(|i| i % 4 != 0));
-        assert!(solve_pnp_ransac(&pts[..3], &px[..3], &cam, &PnpOptions::default(), 30).unwrap().is_none());
+        assert!(solve_pnp_ransac(&pts[..3], &px[..3], &sigmas[..3], &cam, &PnpOptions::default(), 30).unwrap().is_none());
     }
 }
