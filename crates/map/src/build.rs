@@ -8,7 +8,7 @@
 use crate::vocabulary::Vocabulary;
 use crate::{Intrinsics, Keyframe, Landmark, Map, MapInfo, StoredPose, NO_LANDMARK};
 use camera::Camera;
-use geometry::rigid::Pose3;
+use geometry::rigid::{rotation_angle_rad, Pose3};
 use nalgebra::{Matrix3, Matrix4, Vector3};
 use vision::{hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, VisionError};
 
@@ -36,6 +36,11 @@ pub struct BuildOptions {
     pub max_hamming: u32,
     /// Landmarks of this many previous keyframes are candidates for fusion.
     pub fuse_window: usize,
+    /// ...that see from nearly the same viewpoint: landmarks are not fused across views whose
+    /// ground-truth poses may disagree by their calibration error (a hand-eye offset grows with
+    /// the angle between views).
+    pub fuse_max_angle_deg: f64,
+    pub fuse_max_distance_m: f64,
     pub fuse_radius_px: f64,
 }
 
@@ -52,6 +57,8 @@ impl Default for BuildOptions {
             max_reprojection_px: 2.0,
             max_hamming: 60,
             fuse_window: 6,
+            fuse_max_angle_deg: 10.0,
+            fuse_max_distance_m: 0.15,
             fuse_radius_px: 4.0,
         }
     }
@@ -304,7 +311,14 @@ impl MapBuilder {
         }
 
         // Fusion candidates: landmarks seen by the previous few keyframes.
-        let mut candidates: Vec<u32> = self.keyframes.iter().rev().take(o.fuse_window).flat_map(|k| k.landmarks.iter().copied()).filter(|&l| l != NO_LANDMARK).collect();
+        let near = |k: &&Keyframe| {
+            k.world_from_camera.pose().is_some_and(|p| {
+                let rel = camera_from_world.compose(&p);
+                rotation_angle_rad(&rel.rotation).to_degrees() <= o.fuse_max_angle_deg && rel.translation_m.norm() <= o.fuse_max_distance_m
+            })
+        };
+        let mut candidates: Vec<u32> =
+            self.keyframes.iter().rev().take(o.fuse_window).filter(near).flat_map(|k| k.landmarks.iter().copied()).filter(|&l| l != NO_LANDMARK).collect();
         candidates.sort_unstable();
         candidates.dedup();
         let mut pairs: Vec<(u32, u32, usize)> = Vec::new(); // (distance, landmark, feature)

@@ -20,7 +20,7 @@ pub struct Vocabulary {
     branching: u8,
     depth: u8,
     nodes: Vec<Node>,
-    /// Inverse document frequency of each word, `ln(N / n_i)` over the keyframes it was fit on.
+    /// Inverse document frequency of each word, `ln(1 + N / n_i)` over the map's keyframes.
     idf: Vec<f32>,
 }
 
@@ -158,7 +158,8 @@ impl Vocabulary {
         self.depth
     }
 
-    /// Sets each word's weight to `ln(N / n_i)` from how many of the documents contain it.
+    /// Sets each word's weight to `ln(1 + N / n_i)` from how many of the N documents contain it
+    /// (smoothed, so a word in every keyframe, or a one-keyframe map, still counts).
     pub fn set_idf(&mut self, documents: &[Vec<u32>]) {
         let mut containing = vec![0u32; self.idf.len()];
         for doc in documents {
@@ -173,7 +174,7 @@ impl Vocabulary {
         }
         let n = documents.len().max(1) as f32;
         for (idf, &c) in self.idf.iter_mut().zip(&containing) {
-            *idf = if c == 0 { n.ln() } else { (n / c as f32).ln() };
+            *idf = (1.0 + n / c.max(1) as f32).ln();
         }
     }
 

@@ -27,8 +27,10 @@ pub enum RelocError {
 #[derive(Debug, Clone, Copy)]
 pub struct RelocOptions {
     pub orb: OrbOptions,
-    /// Keyframes retrieved by bag-of-words and matched.
+    /// Keyframes retrieved by bag-of-words and matched...
     pub candidates: usize,
+    /// ...of those scoring at least this fraction of the best.
+    pub min_score_ratio: f32,
     pub max_hamming: u32,
     /// Best match must be this much closer than the second best.
     pub ratio: f32,
@@ -47,7 +49,8 @@ impl Default for RelocOptions {
     fn default() -> Self {
         RelocOptions {
             orb: OrbOptions { features: 1500, grid: (8, 6), ..OrbOptions::default() },
-            candidates: 4,
+            candidates: 6,
+            min_score_ratio: 0.6,
             max_hamming: 50,
             ratio: 0.8,
             pnp: PnpOptions::default(),
@@ -164,7 +167,13 @@ impl Relocalizer {
 
         let t = Instant::now();
         let (bow, nodes) = map.vocabulary.transform(&q.features.descriptors, map.node_depth);
-        let candidates = map.retrieve(&bow, o.candidates);
+        let mut candidates = map.retrieve(&bow, o.candidates);
+        // Only keyframes that look nearly as alike as the best: a far-away view that shares some
+        // words adds few true matches and, where the map's poses disagree a little between
+        // distant views, pulls the pose.
+        if let Some(&(_, top)) = candidates.first() {
+            candidates.retain(|&(_, s)| s >= o.min_score_ratio * top);
+        }
         times.retrieve = t.elapsed();
         let best = candidates.first().copied();
 
