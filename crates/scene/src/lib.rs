@@ -75,7 +75,9 @@ pub struct Scene {
     max: [f32; 3],
     textures: Vec<Texture>,
     /// Texture per wall panel (walls -x, +x, -y, +y, each in 2 m panels), floor, ceiling.
-    walls: [Vec<usize>; 4],
+    /// A panel past the number of photographs shows one mirrored, so no two walls look alike
+    /// (a localizer would otherwise mistake one for the other).
+    walls: [Vec<(usize, bool)>; 4],
     floor: usize,
     ceiling: usize,
     crates: Vec<Crate>,
@@ -132,7 +134,7 @@ impl Scene {
         let n = textures.len();
         let pick = |k: usize| k % n;
         // Four 2 m panels per wall, every panel a different photograph where there are enough.
-        let walls = [0, 1, 2, 3].map(|w| (0..4).map(|p| pick(w * 4 + p)).collect());
+        let walls = [0, 1, 2, 3].map(|w| (0..4).map(|p| (pick(w * 4 + p), (w * 4 + p) / n % 2 == 1)).collect());
         let crates = vec![
             Crate { min: [1.6, 1.2, 0.0], max: [2.4, 2.0, 0.8], texture: pick(3) },
             Crate { min: [-2.6, -2.4, 0.0], max: [-1.8, -1.6, 0.6], texture: pick(6) },
@@ -236,7 +238,8 @@ impl Scene {
                 let wall = 2 * a + usize::from(d[a] > 0.0);
                 let along = if a == 0 { p[1] - self.min[1] } else { p[0] - self.min[0] };
                 let panel = ((along / 2.0).floor().max(0.0) as usize).min(3);
-                (self.walls[wall][panel], along, p[2], 2.0)
+                let (tex, mirrored) = self.walls[wall][panel];
+                (tex, if mirrored { -along } else { along }, p[2], 2.0)
             }
         };
         (tex, self.textures[tex].at(s, t, tile))
