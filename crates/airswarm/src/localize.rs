@@ -89,6 +89,10 @@ pub enum RelocAction {
         /// ORB features per query image.
         #[arg(long, default_value_t = 1500)]
         features: usize,
+        /// Worker threads sharing the one map (as a fleet's drones do); each frame is still
+        /// solved on one core.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
     },
 }
 
@@ -273,7 +277,9 @@ struct RelocSummary {
     ape_rmse_m: Option<f64>,
     ape_max_m: Option<f64>,
     ape_pairs: usize,
+    /// Frames per second of wall time over all threads.
     fps: f64,
+    threads: usize,
     median_ms: StageMedians,
     median_inliers: usize,
     width: u32,
@@ -289,7 +295,12 @@ fn median_ms(mut v: Vec<Duration>) -> f64 {
 }
 
 pub fn run_reloc(args: RelocArgs) -> Result<()> {
-    let RelocAction::Eval { map: map_path, sequence: seq, cam, exclude_map_frames, out, json, features } = args.action;
+    let RelocAction::Eval { map: map_path, sequence: seq, cam, exclude_map_frames, out, json, features, threads } = args.action;
+    if threads == 0 {
+        bail!("--threads must be at least 1");
+    }
+    // One core per frame: OpenCV would otherwise spread each frame over its own pool.
+    vision::set_threads(1)?;
     let map = Arc::new(map::file::load(&map_path).with_context(|| format!("loading {}", map_path.display()))?);
     let (camera, body_from_camera, queries, gt) = if let Some(dir) = &seq.euroc {
         let gt_path = seq.gt.as_ref().context("--euroc needs --gt FILE")?;
@@ -324,19 +335,55 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
     let relocalizer = Relocalizer::new(map.clone(), options);
     let camera_from_body = body_from_camera.inverse();
 
+    // Images are read first, so the timing is of localization alone.
+    let bar = progress(queries.len(), "reading");
+    let images = queries
+        .iter()
+        .map(|q| {
+            bar.inc(1);
+            dataset::read_gray(&q.path)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    bar.finish_and_clear();
     let bar = progress(queries.len(), "relocalizing");
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let started = Instant::now();
+    let results: Vec<(usize, reloc::Localization)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if i >= images.len() {
+                            return Ok::<_, reloc::RelocError>(done);
+                        }
+                        done.push((i, relocalizer.localize(gray(&images[i]), &camera)?));
+                        bar.inc(1);
+                    }
+                })
+            })
+            .collect();
+        let mut all = Vec::new();
+        for w in workers {
+            match w.join() {
+                Ok(r) => all.extend(r?),
+                Err(_) => bail!("a relocalization thread panicked"),
+            }
+        }
+        Ok(all)
+    })?;
+    let wall = started.elapsed();
+    bar.finish_and_clear();
+    let mut results = results;
+    results.sort_by_key(|(i, _)| *i);
     let mut estimate = Trajectory { stamps_s: Some(Vec::new()), poses: Vec::new() };
     let (mut t_extract, mut t_retrieve, mut t_match, mut t_pnp) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut good, mut weak) = (0, 0);
     let mut inliers = Vec::new();
-    let mut solving = Duration::ZERO;
     let mut rows = String::from("index,stamp_s,quality,inliers,matches,features,best_keyframe,extract_ms,retrieve_ms,match_ms,pnp_ms\n");
-    for q in &queries {
-        bar.inc(1);
-        let image = dataset::read_gray(&q.path)?;
-        let started = Instant::now();
-        let r = relocalizer.localize(gray(&image), &camera)?;
-        solving += started.elapsed();
+    for (i, r) in &results {
+        let q = &queries[*i];
         t_extract.push(r.times.extract);
         t_retrieve.push(r.times.retrieve);
         t_match.push(r.times.matching);
@@ -383,7 +430,8 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
         ape_rmse_m: ape.as_ref().map(|a| a.statistics.rmse),
         ape_max_m: ape.as_ref().map(|a| a.statistics.max),
         ape_pairs: ape.as_ref().map_or(0, |a| a.pairs),
-        fps: queries.len() as f64 / solving.as_secs_f64().max(1e-9),
+        fps: queries.len() as f64 / wall.as_secs_f64().max(1e-9),
+        threads,
         median_ms: StageMedians { extract: median_ms(t_extract), retrieve: median_ms(t_retrieve), r#match: median_ms(t_match), pnp: median_ms(t_pnp) },
         median_inliers: inliers.get(inliers.len() / 2).copied().unwrap_or(0),
         width: camera.width,
@@ -401,7 +449,7 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
             Some(r) => println!("APE RMSE        {:.2} cm (max {:.2} cm, {} pairs, no alignment)", r * 100.0, summary.ape_max_m.unwrap_or(0.0) * 100.0, summary.ape_pairs),
             None => println!("APE RMSE        - (no localized frame matches the ground truth)"),
         }
-        println!("speed           {:.1} frames/s ({}x{})", summary.fps, camera.width, camera.height);
+        println!("speed           {:.1} frames/s ({}x{}, {} thread{})", summary.fps, camera.width, camera.height, threads, if threads == 1 { "" } else { "s" });
         let m = &summary.median_ms;
         println!("median ms       extract {:.2}  retrieve {:.2}  match {:.2}  pnp {:.2}", m.extract, m.retrieve, m.r#match, m.pnp);
         println!("median inliers  {}", summary.median_inliers);
