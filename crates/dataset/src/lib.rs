@@ -47,7 +47,7 @@ impl FrameSpec {
     }
 
     pub fn contains(&self, index: usize) -> bool {
-        self.ranges.iter().any(|&(a, b, step)| index >= a && index <= b && (index - a) % step == 0)
+        self.ranges.iter().any(|&(a, b, step)| index >= a && index <= b && (index - a).is_multiple_of(step))
     }
 
     pub fn select(&self, frames: &[Frame]) -> Vec<Frame> {

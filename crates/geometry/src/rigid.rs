@@ -18,7 +18,7 @@ impl Pose3 {
     /// From a quaternion in any scale (normalised here); `None` for a zero or non-finite one.
     pub fn from_quaternion(translation_m: Vector3<f64>, w: f64, x: f64, y: f64, z: f64) -> Option<Pose3> {
         let q = Quaternion::new(w, x, y, z);
-        if !(q.norm() > 1e-12) || !translation_m.iter().all(|v| v.is_finite()) {
+        if q.norm().is_nan() || q.norm() <= 1e-12 || !translation_m.iter().all(|v| v.is_finite()) {
             return None;
         }
         let rotation = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
