@@ -309,7 +309,10 @@ impl Relocalizer {
             let cy = (y / CELL).floor().clamp(0.0, (rows - 1) as f64) as usize;
             grid[cy * cols + cx].push(i);
         }
-        let scale = |octave: u8| level_scale(&o.orb, octave) as f64;
+        let scales: Vec<f64> = (0..=255u8).map(|l| level_scale(&o.orb, l.min(o.orb.levels)) as f64).collect();
+        let scale = |octave: u8| scales[octave as usize];
+        // Each query keypoint's squared search radius, looked up once rather than per landmark.
+        let radius2: Vec<f64> = q.features.keypoints.iter().map(|k| (o.guided_radius_px * scale(k.octave)).powi(2)).collect();
         let mut pose = start;
         let mut inliers = start_inliers;
         for _round in 0..2 {
@@ -327,9 +330,8 @@ impl Relocalizer {
                 for cy in y0..=y1 {
                     for cx in x0..=x1 {
                         for &i in &grid[cy * cols + cx] {
-                            let r = o.guided_radius_px * scale(q.features.keypoints[i].octave);
                             let (x, y) = q.ideal_px[i];
-                            if (x - u).powi(2) + (y - v).powi(2) > r * r {
+                            if (x - u).powi(2) + (y - v).powi(2) > radius2[i] {
                                 continue;
                             }
                             let d = hamming(&q.features.descriptors[i], &lm.descriptor);
