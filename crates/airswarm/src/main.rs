@@ -7,6 +7,7 @@ mod encircle;
 mod mission;
 mod resilience;
 mod latency;
+mod live;
 mod localize;
 mod run;
 mod simulate;

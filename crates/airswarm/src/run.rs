@@ -54,6 +54,14 @@ pub struct RunArgs {
     /// send `streamon`; the dashboard shows thumbnails.
     #[arg(long)]
     pub video: bool,
+    /// Relocalize every drone's video against this prior map (`airswarm map build`) and fly
+    /// on those poses (needs --video).
+    #[arg(long, requires = "video")]
+    pub map: Option<PathBuf>,
+    /// The drones' camera calibration for --map (camera_info YAML; default: the Tello's,
+    /// scaled to the stream).
+    #[arg(long, requires = "map")]
+    pub camera: Option<PathBuf>,
     #[command(flatten)]
     pub dashboard: DashboardArgs,
 }
@@ -101,8 +109,8 @@ type Senders = HashMap<String, watch::Sender<Option<PoseSample>>>;
 
 pub async fn run(args: RunArgs) -> Result<()> {
     let cfg = config::SwarmConfig::load(&args.config)?;
-    if args.truth.is_none() && args.pose_listen.is_none() {
-        eprintln!("note: no pose source (--truth or --pose-listen): take-off and land work, position control does not");
+    if args.truth.is_none() && args.pose_listen.is_none() && args.map.is_none() {
+        eprintln!("note: no pose source (--truth, --pose-listen or --map): take-off and land work, position control does not");
     }
     let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
     let mut senders: Senders = HashMap::new();
@@ -122,10 +130,11 @@ pub async fn run(args: RunArgs) -> Result<()> {
         tokio::spawn(listen_poses(sock, senders.clone()));
     }
     let flight = Arc::new(Flight::new(pilots, FlightConfig { controller: cfg.control.clone(), safety: cfg.safety.clone() }));
-    let source = match (&args.truth, &args.pose_listen) {
-        (Some(_), _) => "simulator truth",
-        (None, Some(_)) => "tracker datagrams",
-        (None, None) => "none",
+    let source = match (&args.truth, &args.pose_listen, &args.map) {
+        (Some(_), _, _) => "simulator truth",
+        (None, Some(_), _) => "tracker datagrams",
+        (None, None, Some(_)) => "relocalization",
+        (None, None, None) => "none",
     };
     let mut receivers = Vec::new();
     if args.video {
@@ -133,6 +142,16 @@ pub async fn run(args: RunArgs) -> Result<()> {
             let addr = SocketAddr::new(cfg.station.bind, d.video_port);
             receivers.push((d.id.clone(), Arc::new(video::receiver::Receiver::start(addr).await?)));
         }
+    }
+    let mut live_stats = Vec::new();
+    if let Some(map) = &args.map {
+        let live = crate::live::LiveReloc::load(map, args.camera.as_deref())?;
+        for (id, rx) in &receivers {
+            if let Some(tx) = senders.get(id) {
+                live_stats.push((id.clone(), live.spawn(rx.watch(), tx.clone())));
+            }
+        }
+        println!("relocalizing {} drones against {}", live_stats.len(), map.display());
     }
     let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s, receivers.clone()).await;
     let connected = flight.connect(&flight.ids()).await;
@@ -184,6 +203,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
     }
     for e in runner.flight.events() {
         println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
+    }
+    for (id, st) in &live_stats {
+        use std::sync::atomic::Ordering::Relaxed;
+        let (n, ok) = (st.frames.load(Relaxed), st.localized.load(Relaxed));
+        let mean = st.inliers.load(Relaxed) as f64 / ok.max(1) as f64;
+        println!("{id}: relocalized {ok} of {n} frames ({:.1} %), {mean:.0} inliers on average", 100.0 * ok as f64 / n.max(1) as f64);
     }
     result
 }

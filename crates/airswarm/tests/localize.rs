@@ -238,3 +238,20 @@ fn damaged_maps_and_bad_input_get_clear_errors() {
     let out = airswarm().args(["eval", "ape"]).arg(&bad_traj).arg(&bad_traj).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("line 2"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// The simulated camera flies a full circle in the room of photographs: a moving sequence with
+/// true poses, mapped from every third stereo pair and relocalized on the other camera's frames.
+#[test]
+fn simulated_circle_relocalizes_all_the_way_round() {
+    let dir = tmp("sim");
+    let seq = dir.join("seq");
+    run_ok(airswarm().args(["video", "stereo", "--out"]).arg(&seq).args(["--frames", "60", "--size", "640x480"]));
+    let gt = seq.join("groundtruth_tum.txt");
+    let map = dir.join("sim.map");
+    run_ok(airswarm().args(["map", "build", "--euroc"]).arg(&seq).arg("--gt").arg(&gt).args(["--frames", "0-59:3", "--out"]).arg(&map));
+    let s = eval_reloc(&map, &["--euroc", seq.to_str().unwrap(), "--cam", "cam1", "--gt", gt.to_str().unwrap(), "--exclude-map-frames"], &dir.join("reloc"));
+    assert_eq!(s["frames"], 40);
+    assert!(s["success_rate"].as_f64().unwrap() >= 0.95, "{s}");
+    let ape = s["ape_rmse_m"].as_f64().unwrap();
+    assert!(ape <= 0.01, "APE RMSE {ape} m: {s}");
+}
