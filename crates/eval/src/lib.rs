@@ -19,16 +19,8 @@ pub struct ErrorStats {
 
 impl ErrorStats {
     pub fn of(errors: &[f64]) -> Option<ErrorStats> {
-        if errors.is_empty() {
-            return None;
-        }
-        let n = errors.len() as f64;
-        Some(ErrorStats {
-            n: errors.len(),
-            rms: (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
-            mean: errors.iter().sum::<f64>() / n,
-            max: errors.iter().cloned().fold(0.0, f64::max),
-        })
+        let s = trajectory::Statistics::of(errors)?;
+        Some(ErrorStats { n: errors.len(), rms: s.rmse, mean: s.mean, max: s.max })
     }
 }
 
