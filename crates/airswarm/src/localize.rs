@@ -236,7 +236,7 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
     } else {
         bail!("give a sequence: --euroc DIR --gt FILE, or --tum DIR --camera FILE");
     };
-    map::file::save(&map, out)?;
+    map::file::save(&map, out).with_context(|| format!("writing {}", out.display()))?;
     let size = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
     let observations: usize = map.landmarks.iter().map(|l| l.observations.len()).sum();
     println!(

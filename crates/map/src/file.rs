@@ -13,8 +13,9 @@ const HEADER_BYTES: usize = 24;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MapFileError {
-    #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    /// The caller names the file (`loading PATH: ...`); `path` is kept for programs.
+    #[error("{error}")]
+    Io { path: String, error: std::io::Error },
     #[error("not an AirSwarm map (the file does not start with {MAGIC:?})")]
     NotAMap,
     #[error("map format version {found}, this build reads version {FORMAT_VERSION}: rebuild the map with `airswarm map build`")]
@@ -73,7 +74,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Map, MapFileError> {
 
 /// Writes atomically (a temporary file renamed over the target), so a crash never leaves half a map.
 pub fn save(map: &Map, path: &Path) -> Result<(), MapFileError> {
-    let io = |source| MapFileError::Io { path: path.display().to_string(), source };
+    let io = |error| MapFileError::Io { path: path.display().to_string(), error };
     let bytes = to_bytes(map)?;
     let tmp = path.with_extension("tmp");
     let mut f = std::fs::File::create(&tmp).map_err(io)?;
@@ -83,7 +84,7 @@ pub fn save(map: &Map, path: &Path) -> Result<(), MapFileError> {
 }
 
 pub fn load(path: &Path) -> Result<Map, MapFileError> {
-    let bytes = std::fs::read(path).map_err(|source| MapFileError::Io { path: path.display().to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|error| MapFileError::Io { path: path.display().to_string(), error })?;
     from_bytes(&bytes)
 }
 
