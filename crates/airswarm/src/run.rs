@@ -62,6 +62,12 @@ pub struct RunArgs {
     /// scaled to the stream).
     #[arg(long, requires = "map")]
     pub camera: Option<PathBuf>,
+    /// Expose every drone on ROS 2 (`/<name>/battery`, `pose`, `cmd_vel`; DDS on the domain
+    /// below, discovered by multicast on the non-loopback interfaces).
+    #[arg(long)]
+    pub ros: bool,
+    #[arg(long, default_value_t = 0, requires = "ros")]
+    pub ros_domain: u16,
     #[command(flatten)]
     pub dashboard: DashboardArgs,
 }
@@ -154,6 +160,15 @@ pub async fn run(args: RunArgs) -> Result<()> {
         println!("relocalizing {} drones against {}", live_stats.len(), map.display());
     }
     let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s, receivers.clone()).await;
+    let _ros = if args.ros {
+        let names = cfg.drones.iter().map(|d| (d.id.clone(), d.name.clone())).collect::<Vec<_>>();
+        let listing = names.iter().map(|(_, n)| format!("/{n}")).collect::<Vec<_>>().join(", ");
+        let r = ros::RosInterface::start(flight.clone(), names, ros::RosOptions { domain_id: args.ros_domain, ..Default::default() })?;
+        println!("ROS 2 on domain {}: {listing}", args.ros_domain);
+        Some(r)
+    } else {
+        None
+    };
     let connected = flight.connect(&flight.ids()).await;
     report(&connected);
     if args.video {

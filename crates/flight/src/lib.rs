@@ -301,6 +301,19 @@ impl Flight {
         results
     }
 
+    /// Flies drone `id` at a body-frame velocity (stick commands) instead of a position
+    /// reference, until the next position command or velocity.
+    pub fn velocity(&self, id: &str, cmd: &control::VelocityCommand) -> Result<(), FlightError> {
+        let p = &self.inner.pilots[self.index(id)?];
+        let rc = {
+            let mut s = lock(&p.state);
+            s.reference = Reference::Off;
+            cmd.to_rc(&s.controller.config)
+        };
+        p.drone.rc(rc[0], rc[1], rc[2], rc[3])?;
+        Ok(())
+    }
+
     /// Stops any trajectory and holds where each drone is.
     pub fn stop(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
         ids.iter()
