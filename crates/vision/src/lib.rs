@@ -130,7 +130,7 @@ impl Orb {
         } else {
             // Detect three times the wanted number once, keep the strongest of each cell, then
             // describe only those: one pyramid for detection instead of one per cell.
-            self.inner.set_max_features((self.options.features * 3) as i32)?;
+            self.inner.set_max_features((self.options.features * 2) as i32)?;
             let mut all = Vector::<cv::KeyPoint>::new();
             let detected = self.inner.detect(&mat, &mut all, &cv::no_array());
             self.inner.set_max_features(self.options.features as i32)?;
