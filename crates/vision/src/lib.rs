@@ -128,7 +128,7 @@ impl Orb {
         if gx * gy == 1 {
             self.inner.detect_and_compute(&mat, &cv::no_array(), &mut keypoints, &mut descriptors, false)?;
         } else {
-            // Detect three times the wanted number once, keep the strongest of each cell, then
+            // Detect twice the wanted number once, keep the strongest of each cell, then
             // describe only those: one pyramid for detection instead of one per cell.
             self.inner.set_max_features((self.options.features * 2) as i32)?;
             let mut all = Vector::<cv::KeyPoint>::new();
