@@ -10,7 +10,7 @@ use crate::{Intrinsics, Keyframe, Landmark, Map, MapInfo, StoredPose, NO_LANDMAR
 use camera::Camera;
 use geometry::rigid::{rotation_angle_rad, Pose3};
 use nalgebra::{Matrix3, Matrix4, Vector3};
-use vision::{hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, VisionError};
+use vision::{hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, PixelGrid, VisionError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
@@ -299,16 +299,9 @@ impl MapBuilder {
         let mut report = KeyframeReport { features: features.len(), points: features.iter().filter(|f| f.point_camera.is_some()).count(), ..Default::default() };
         let mut landmark_of = vec![NO_LANDMARK; features.len()];
 
-        // Features by 16-pixel cell, for the radius search.
-        const CELL: f64 = 16.0;
-        let cols = (camera.width as f64 / CELL).ceil() as usize + 1;
-        let rows = (camera.height as f64 / CELL).ceil() as usize + 1;
-        let mut grid: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
-        for (i, f) in features.iter().enumerate() {
-            let cx = (f.ideal_px[0] / CELL).floor().clamp(0.0, (cols - 1) as f64) as usize;
-            let cy = (f.ideal_px[1] / CELL).floor().clamp(0.0, (rows - 1) as f64) as usize;
-            grid[cy * cols + cx].push(i);
-        }
+        let grid = PixelGrid::new(camera.width, camera.height, features.iter().map(|f| (f.ideal_px[0], f.ideal_px[1])));
+        // Each feature's squared search radius, computed once rather than per landmark.
+        let radius2: Vec<f64> = features.iter().map(|f| (o.fuse_radius_px * level_scale(&o.orb, f.keypoint.octave) as f64).powi(2)).collect();
 
         // Fusion candidates: landmarks seen by the previous few keyframes.
         let near = |k: &&Keyframe| {
@@ -331,27 +324,20 @@ impl MapBuilder {
             let (k0, p0) = acc.observations[0];
             let desc = self.keyframes[k0 as usize].descriptors[p0 as usize];
             let reach = o.fuse_radius_px * level_scale(&o.orb, o.orb.levels - 1) as f64;
-            let (x0, x1) = (((u - reach) / CELL).floor().max(0.0) as usize, (((u + reach) / CELL).floor().max(0.0) as usize).min(cols - 1));
-            let (y0, y1) = (((v - reach) / CELL).floor().max(0.0) as usize, (((v + reach) / CELL).floor().max(0.0) as usize).min(rows - 1));
             let mut best = (u32::MAX, usize::MAX);
-            for cy in y0..=y1 {
-                for cx in x0..=x1 {
-                    for &i in &grid[cy * cols + cx] {
-                        let f = &features[i];
-                        let r = o.fuse_radius_px * level_scale(&o.orb, f.keypoint.octave) as f64;
-                        if (f.ideal_px[0] - u).powi(2) + (f.ideal_px[1] - v).powi(2) > r * r {
-                            continue;
-                        }
-                        if let Some(pf) = f.point_camera {
-                            if (pf - p_c).norm() > 0.05 * p_c.z + 0.03 {
-                                continue;
-                            }
-                        }
-                        let h = hamming(&f.descriptor, &desc);
-                        if h < best.0 {
-                            best = (h, i);
-                        }
+            for i in grid.near(u, v, reach) {
+                let f = &features[i];
+                if (f.ideal_px[0] - u).powi(2) + (f.ideal_px[1] - v).powi(2) > radius2[i] {
+                    continue;
+                }
+                if let Some(pf) = f.point_camera {
+                    if (pf - p_c).norm() > 0.05 * p_c.z + 0.03 {
+                        continue;
                     }
+                }
+                let h = hamming(&f.descriptor, &desc);
+                if h < best.0 {
+                    best = (h, i);
                 }
             }
             if best.0 <= o.max_hamming.min(50) {

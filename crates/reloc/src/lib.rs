@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use std::cell::RefCell;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use vision::{hamming, level_scale, Features, Gray, Orb, OrbOptions, Pinhole, PnpOptions, VisionError};
+use vision::{hamming, level_scale, Features, Gray, Orb, OrbOptions, Pinhole, PixelGrid, PnpOptions, VisionError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RelocError {
@@ -300,15 +300,7 @@ impl Relocalizer {
         landmarks.sort_unstable();
         landmarks.dedup();
 
-        const CELL: f64 = 16.0;
-        let cols = (camera.width as f64 / CELL).ceil() as usize + 1;
-        let rows = (camera.height as f64 / CELL).ceil() as usize + 1;
-        let mut grid: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
-        for (i, &(x, y)) in q.ideal_px.iter().enumerate() {
-            let cx = (x / CELL).floor().clamp(0.0, (cols - 1) as f64) as usize;
-            let cy = (y / CELL).floor().clamp(0.0, (rows - 1) as f64) as usize;
-            grid[cy * cols + cx].push(i);
-        }
+        let grid = PixelGrid::new(camera.width, camera.height, q.ideal_px.iter().copied());
         let scales: Vec<f64> = (0..=255u8).map(|l| level_scale(&o.orb, l.min(o.orb.levels)) as f64).collect();
         let scale = |octave: u8| scales[octave as usize];
         // Each query keypoint's squared search radius, looked up once rather than per landmark.
@@ -324,21 +316,15 @@ impl Relocalizer {
                     continue;
                 }
                 let reach = o.guided_radius_px * scale(o.orb.levels - 1);
-                let (x0, x1) = (((u - reach) / CELL).floor().max(0.0) as usize, (((u + reach) / CELL) as usize).min(cols - 1));
-                let (y0, y1) = (((v - reach) / CELL).floor().max(0.0) as usize, (((v + reach) / CELL) as usize).min(rows - 1));
                 let mut best = (u32::MAX, usize::MAX);
-                for cy in y0..=y1 {
-                    for cx in x0..=x1 {
-                        for &i in &grid[cy * cols + cx] {
-                            let (x, y) = q.ideal_px[i];
-                            if (x - u).powi(2) + (y - v).powi(2) > radius2[i] {
-                                continue;
-                            }
-                            let d = hamming(&q.features.descriptors[i], &lm.descriptor);
-                            if d < best.0 {
-                                best = (d, i);
-                            }
-                        }
+                for i in grid.near(u, v, reach) {
+                    let (x, y) = q.ideal_px[i];
+                    if (x - u).powi(2) + (y - v).powi(2) > radius2[i] {
+                        continue;
+                    }
+                    let d = hamming(&q.features.descriptors[i], &lm.descriptor);
+                    if d < best.0 {
+                        best = (d, i);
                     }
                 }
                 if best.0 <= o.max_hamming && best.0 < best_for[best.1].0 {

@@ -175,6 +175,39 @@ impl Orb {
     }
 }
 
+/// Points binned into 16-pixel cells, for the radius searches of matching by projection:
+/// [`PixelGrid::near`] lists the points in every cell a square of half-side `reach` around a
+/// pixel touches (callers then test the exact radius).
+pub struct PixelGrid {
+    cols: usize,
+    rows: usize,
+    cells: Vec<Vec<usize>>,
+}
+
+impl PixelGrid {
+    const CELL: f64 = 16.0;
+
+    /// Bins `points` (pixels of a `width` x `height` image; ones outside go to the border cells).
+    pub fn new(width: u32, height: u32, points: impl IntoIterator<Item = (f64, f64)>) -> PixelGrid {
+        let cols = (width as f64 / Self::CELL).ceil() as usize + 1;
+        let rows = (height as f64 / Self::CELL).ceil() as usize + 1;
+        let mut cells: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
+        for (i, (x, y)) in points.into_iter().enumerate() {
+            let cx = (x / Self::CELL).floor().clamp(0.0, (cols - 1) as f64) as usize;
+            let cy = (y / Self::CELL).floor().clamp(0.0, (rows - 1) as f64) as usize;
+            cells[cy * cols + cx].push(i);
+        }
+        PixelGrid { cols, rows, cells }
+    }
+
+    /// Indices of the points in the cells within `reach` of `(u, v)`, row by row.
+    pub fn near(&self, u: f64, v: f64, reach: f64) -> impl Iterator<Item = usize> + '_ {
+        let span = |c: f64, n: usize| (((c - reach) / Self::CELL).floor().max(0.0) as usize, (((c + reach) / Self::CELL).floor().max(0.0) as usize).min(n - 1));
+        let ((x0, x1), (y0, y1)) = (span(u, self.cols), span(v, self.rows));
+        (y0..=y1).flat_map(move |cy| (x0..=x1).flat_map(move |cx| self.cells[cy * self.cols + cx].iter().copied()))
+    }
+}
+
 /// Limits OpenCV's own worker threads (1: every call runs on the caller's thread).
 pub fn set_threads(n: usize) -> Result<(), VisionError> {
     cv::set_num_threads(n as i32)?;
