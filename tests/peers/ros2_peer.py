@@ -1,14 +1,23 @@
 """A foreign ROS 2 participant: Cyclone DDS (the `cyclonedds` package from PyPI) with the ROS 2
-message types declared here as IDL structs under their ROS type names. It reads
-/<name>/battery and /<name>/pose, then publishes /<name>/cmd_vel, and prints what it saw as one
-JSON line. Usage: ros2_peer.py NAME SECONDS_TO_LISTEN VX SECONDS_TO_DRIVE"""
-import json, sys, time
+message and service types declared here as IDL structs under their ROS type names, services
+framed as rmw_cyclonedds_cpp frames them (a client id and sequence number before the request).
+
+Driven line by line on stdin; each command prints one JSON line:
+  listen SECONDS          every topic of drone NAME: counts, last values, latencies
+  call SERVICE            a std_srvs/Trigger service (e.g. /tello1/takeoff, /all/land)
+  action CMD...           /NAME/tello_action, and the tello_response that follows
+  drive VX SECONDS        cmd_vel at 20 Hz, then a zero twist
+  goal X Y Z YAW_RAD      one goal_pose in the world frame
+  quit
+Usage: ros2_peer.py NAME"""
+import json, random, struct, sys, time
 from dataclasses import dataclass
-from cyclonedds.core import Policy, Qos
+from cyclonedds._clayer import ddspy_take
+from cyclonedds.core import InstanceState, Policy, Qos, SampleState, ViewState
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
 import cyclonedds.idl.annotations as annotate
-from cyclonedds.idl.types import float32, float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import array, float32, float64, int32, int64, sequence, uint8, uint32, uint64
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
@@ -31,7 +40,7 @@ class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
 
 @dataclass
 @annotate.final
-class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
     x: float64
     y: float64
     z: float64
@@ -49,7 +58,7 @@ class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
 @dataclass
 @annotate.final
 class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
-    position: Point
+    position: Vector3
     orientation: Quaternion
 
 
@@ -62,17 +71,53 @@ class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
 
 @dataclass
 @annotate.final
-class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
-    x: float64
-    y: float64
-    z: float64
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3
+    angular: Vector3
 
 
 @dataclass
 @annotate.final
-class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
-    linear: Vector3
-    angular: Vector3
+class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
+    pose: Pose
+    covariance: array[float64, 36]
+
+
+@dataclass
+@annotate.final
+class TwistWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::TwistWithCovariance_"):
+    twist: Twist
+    covariance: array[float64, 36]
+
+
+@dataclass
+@annotate.final
+class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
+    header: Header
+    child_frame_id: str
+    pose: PoseWithCovariance
+    twist: TwistWithCovariance
+
+
+@dataclass
+@annotate.final
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+@annotate.final
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+@annotate.final
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped]
 
 
 @dataclass
@@ -96,34 +141,305 @@ class BatteryState(IdlStruct, typename="sensor_msgs::msg::dds_::BatteryState_"):
     serial_number: str
 
 
-name, listen_s, vx, drive_s = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
-# ROS 2's default QoS (reliable, keep last 10, volatile) in plain CDR, as rmw implementations use.
-qos = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(10),
-          Policy.DataRepresentation(use_cdrv0_representation=True))
-dp = DomainParticipant(0)
-battery = DataReader(dp, Topic(dp, f"rt/{name}/battery", BatteryState, qos=qos), qos=qos)
-pose = DataReader(dp, Topic(dp, f"rt/{name}/pose", PoseStamped, qos=qos), qos=qos)
-cmd = DataWriter(dp, Topic(dp, f"rt/{name}/cmd_vel", Twist, qos=qos), qos=qos)
+@dataclass
+@annotate.final
+class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    header: Header
+    height: uint32
+    width: uint32
+    encoding: str
+    is_bigendian: uint8
+    step: uint32
+    data: sequence[uint8]
 
-seen = {"battery": [], "pose": [], "pose_latency_ms": []}
-end = time.time() + listen_s
-while time.time() < end and (len(seen["battery"]) < 3 or len(seen["pose"]) < 20):
-    for b in battery.take(10):
-        seen["battery"].append({"percentage": b.percentage, "present": b.present, "technology": b.power_supply_technology,
-                                "frame_id": b.header.frame_id})
-    now = time.time()
-    for p in pose.take(50):
-        seen["pose"].append({"x": p.pose.position.x, "y": p.pose.position.y, "z": p.pose.position.z,
-                             "qz": p.pose.orientation.z, "qw": p.pose.orientation.w, "frame_id": p.header.frame_id})
-        seen["pose_latency_ms"].append((now - (p.header.stamp.sec + p.header.stamp.nanosec * 1e-9)) * 1e3)
-    time.sleep(0.02)
-# Drive forward, at 20 Hz as a teleop node would, then stop.
-end = time.time() + drive_s
-sent = 0
-while time.time() < end:
-    cmd.write(Twist(linear=Vector3(vx, 0.0, 0.0), angular=Vector3(0.0, 0.0, 0.0)))
-    sent += 1
-    time.sleep(0.05)
-cmd.write(Twist(linear=Vector3(0.0, 0.0, 0.0), angular=Vector3(0.0, 0.0, 0.0)))
-seen["cmd_vel_sent"] = sent + 1
-print(json.dumps(seen))
+
+@dataclass
+@annotate.final
+class RegionOfInterest(IdlStruct, typename="sensor_msgs::msg::dds_::RegionOfInterest_"):
+    x_offset: uint32
+    y_offset: uint32
+    height: uint32
+    width: uint32
+    do_rectify: bool
+
+
+@dataclass
+@annotate.final
+class CameraInfo(IdlStruct, typename="sensor_msgs::msg::dds_::CameraInfo_"):
+    header: Header
+    height: uint32
+    width: uint32
+    distortion_model: str
+    d: sequence[float64]
+    k: array[float64, 9]
+    r: array[float64, 9]
+    p: array[float64, 12]
+    binning_x: uint32
+    binning_y: uint32
+    roi: RegionOfInterest
+
+
+@dataclass
+@annotate.final
+class FlightData(IdlStruct, typename="tello_msgs::msg::dds_::FlightData_"):
+    header: Header
+    raw: str
+    sdk: uint8
+    pitch: int32
+    roll: int32
+    yaw: int32
+    vgx: int32
+    vgy: int32
+    vgz: int32
+    templ: int32
+    temph: int32
+    tof: int32
+    h: int32
+    bat: int32
+    baro: float32
+    time: int32
+    agx: float32
+    agy: float32
+    agz: float32
+    mid: int32
+    x: int32
+    y: int32
+    z: int32
+
+
+@dataclass
+@annotate.final
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+@annotate.final
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: sequence[KeyValue]
+
+
+@dataclass
+@annotate.final
+class TelloResponse(IdlStruct, typename="tello_msgs::msg::dds_::TelloResponse_"):
+    rc: uint8
+    str: str
+
+
+# rmw_cyclonedds_cpp's service framing: cdds_request_header_t (client id, sequence) first.
+@dataclass
+@annotate.final
+class Trigger_Request(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Request_"):
+    client_id: uint64
+    seq: int64
+    structure_needs_at_least_one_member: uint8
+
+
+@dataclass
+@annotate.final
+class Trigger_Response(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Response_"):
+    client_id: uint64
+    seq: int64
+    success: bool
+    message: str
+
+
+@dataclass
+@annotate.final
+class TelloAction_Request(IdlStruct, typename="tello_msgs::srv::dds_::TelloAction_Request_"):
+    client_id: uint64
+    seq: int64
+    cmd: str
+
+
+@dataclass
+@annotate.final
+class TelloAction_Response(IdlStruct, typename="tello_msgs::srv::dds_::TelloAction_Response_"):
+    client_id: uint64
+    seq: int64
+    rc: uint8
+
+
+name = sys.argv[1]
+cdr = Policy.DataRepresentation(use_cdrv0_representation=True)
+# ROS 2's default QoS (reliable, keep last 10, volatile) and its sensor-data QoS, in plain CDR.
+default = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(10), cdr)
+sensor = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), cdr)
+dp = DomainParticipant(0)
+
+
+def reader(topic, cls, qos=default):
+    return DataReader(dp, Topic(dp, topic, cls, qos=qos), qos=qos)
+
+
+def writer(topic, cls, qos=default):
+    return DataWriter(dp, Topic(dp, topic, cls, qos=qos), qos=qos)
+
+
+stamp_s = lambda h: h.stamp.sec + h.stamp.nanosec * 1e-9
+
+
+def take_images(r, n):
+    """sensor_msgs/Image samples parsed from their CDR bytes: the Python binding decodes a
+    uint8[] element by element (seconds for 2 MB), which would be timed instead of the link."""
+    out = []
+    ret = ddspy_take(r._ref, SampleState.Any | ViewState.Any | InstanceState.Any, n)
+    for data, info in ([] if isinstance(ret, int) else ret):
+        if not info.valid_data:
+            continue
+        b, o = memoryview(data)[4:], 0  # after the encapsulation header
+        def u32():
+            nonlocal o
+            o = (o + 3) & ~3
+            v = struct.unpack_from("<I", b, o)[0]
+            o += 4
+            return v
+        def string():
+            nonlocal o
+            n = u32()
+            s = bytes(b[o:o + n - 1]).decode()
+            o += n
+            return s
+        sec, nanosec = struct.unpack_from("<iI", b, 0)
+        o = 8
+        frame_id = string()
+        height, width = u32(), u32()
+        encoding = string()
+        o += 1  # is_bigendian
+        step = u32()
+        size = u32()
+        out.append({"stamp": sec + nanosec * 1e-9, "frame_id": frame_id, "height": height, "width": width,
+                    "encoding": encoding, "step": step, "data": b[o:o + size]})
+    return out
+readers = {
+    "pose": reader(f"rt/{name}/pose", PoseStamped),
+    "odom": reader(f"rt/{name}/odom", Odometry),
+    "tf": reader("rt/tf", TFMessage, Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(100), cdr)),
+    "battery": reader(f"rt/{name}/battery", BatteryState),
+    "flight_data": reader(f"rt/{name}/flight_data", FlightData),
+    "link_status": reader(f"rt/{name}/link_status", DiagnosticStatus),
+    "image_raw": reader(f"rt/{name}/image_raw", Image, sensor),
+    "camera_info": reader(f"rt/{name}/camera_info", CameraInfo, sensor),
+}
+responses = reader(f"rt/{name}/tello_response", TelloResponse)
+cmd_vel = writer(f"rt/{name}/cmd_vel", Twist)
+goal_pose = writer(f"rt/{name}/goal_pose", PoseStamped)
+client_id = random.getrandbits(63)
+seq = 0
+services = {}
+
+
+def service(path, req_cls, resp_cls):
+    if path not in services:
+        ns = path.strip("/")
+        w, r = writer(f"rq/{ns}Request", req_cls), reader(f"rr/{ns}Reply", resp_cls)
+        # A request sent before discovery matched both ends would be lost (volatile QoS).
+        end = time.time() + 15
+        while time.time() < end and not (w.get_matched_subscriptions() and r.get_matched_publications()):
+            time.sleep(0.05)
+        services[path] = (w, r)
+    return services[path]
+
+
+def call(path, req_cls, resp_cls, timeout_s=30.0, **fields):
+    global seq
+    w, r = service(path, req_cls, resp_cls)
+    seq += 1
+    t0 = time.time()
+    w.write(req_cls(client_id=client_id, seq=seq, **fields))
+    while time.time() - t0 < timeout_s:
+        for s in r.take(10):
+            if type(s).__name__ == "InvalidSample":
+                continue
+            # Replies to other clients (or to our earlier calls) are not ours.
+            if s.client_id == client_id and s.seq == seq:
+                return s, (time.time() - t0) * 1e3
+        time.sleep(0.005)
+    return None, (time.time() - t0) * 1e3
+
+
+def listen(seconds):
+    out = {k: {"count": 0} for k in readers}
+    lat = {"pose": [], "image_raw": []}
+    end = time.time() + seconds
+    while time.time() < end:
+        for key, r in readers.items():
+            for m in (take_images(r, 10) if key == "image_raw" else r.take(50)):
+                now = time.time()
+                if type(m).__name__ == "InvalidSample":  # a writer went away
+                    continue
+                o = out[key]
+                o["count"] += 1
+                if key == "pose":
+                    lat["pose"].append((now - stamp_s(m.header)) * 1e3)
+                    o.update(x=m.pose.position.x, y=m.pose.position.y, z=m.pose.position.z, qz=m.pose.orientation.z, qw=m.pose.orientation.w, frame_id=m.header.frame_id)
+                elif key == "odom":
+                    o.update(x=m.pose.pose.position.x, z=m.pose.pose.position.z, vx=m.twist.twist.linear.x, child=m.child_frame_id, frame_id=m.header.frame_id)
+                elif key == "tf":
+                    t = m.transforms[0]
+                    o.update(parent=t.header.frame_id, child=t.child_frame_id, x=t.transform.translation.x, z=t.transform.translation.z)
+                elif key == "battery":
+                    o.update(percentage=m.percentage, present=m.present, technology=m.power_supply_technology)
+                elif key == "flight_data":
+                    o.update(bat=m.bat, h=m.h, tof=m.tof, sdk=m.sdk, yaw=m.yaw, raw=m.raw)
+                elif key == "link_status":
+                    o.update(level=m.level, message=m.message, values={kv.key: kv.value for kv in m.values})
+                elif key == "image_raw":
+                    lat["image_raw"].append((now - m["stamp"]) * 1e3)
+                    d = bytes(m["data"][::997])
+                    o.update(width=m["width"], height=m["height"], encoding=m["encoding"], step=m["step"], bytes=len(m["data"]),
+                             mean=sum(d) / len(d) if d else 0, stamp=m["stamp"], frame_id=m["frame_id"])
+                elif key == "camera_info":
+                    o.update(width=m.width, height=m.height, k=list(m.k), d=list(m.d), model=m.distortion_model, stamp=stamp_s(m.header))
+        time.sleep(0.002)
+    out["latency_ms"] = lat
+    return out
+
+
+for line in sys.stdin:
+    w = line.split()
+    if not w:
+        continue
+    if w[0] == "quit":
+        break
+    if w[0] == "listen":
+        result = listen(float(w[1]))
+    elif w[0] == "call":
+        r, ms = call(w[1], Trigger_Request, Trigger_Response, structure_needs_at_least_one_member=0)
+        result = {"answered": r is not None, "success": r.success if r else None, "message": r.message if r else None, "ms": ms}
+    elif w[0] == "action":
+        responses.take(100)
+        r, ms = call(f"/{name}/tello_action", TelloAction_Request, TelloAction_Response, cmd=" ".join(w[1:]))
+        answer = None
+        end = time.time() + 2.0
+        while answer is None and time.time() < end:
+            for s in responses.take(10):
+                if type(s).__name__ == "InvalidSample":
+                    continue
+                answer = {"rc": s.rc, "str": s.str}
+            time.sleep(0.005)
+        result = {"answered": r is not None, "rc": r.rc if r else None, "response": answer, "ms": ms}
+    elif w[0] == "drive":
+        vx, seconds = float(w[1]), float(w[2])
+        end, sent = time.time() + seconds, 0
+        while time.time() < end:
+            cmd_vel.write(Twist(linear=Vector3(vx, 0.0, 0.0), angular=Vector3(0.0, 0.0, 0.0)))
+            sent += 1
+            time.sleep(0.05)
+        cmd_vel.write(Twist(linear=Vector3(0.0, 0.0, 0.0), angular=Vector3(0.0, 0.0, 0.0)))
+        result = {"sent": sent + 1}
+    elif w[0] == "goal":
+        import math
+        x, y, z, yaw = map(float, w[1:5])
+        t = time.time()
+        h = Header(stamp=Time(sec=int(t), nanosec=int((t % 1) * 1e9)), frame_id="world")
+        goal_pose.write(PoseStamped(header=h, pose=Pose(position=Vector3(x, y, z), orientation=Quaternion(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))))
+        result = {"sent": 1}
+    else:
+        result = {"error": f"unknown command {w[0]}"}
+    print(json.dumps(result), flush=True)

@@ -56,6 +56,8 @@ pub struct DemoArgs {
     pub station: IpAddr,
     #[command(flatten)]
     pub dashboard: crate::run::DashboardArgs,
+    #[command(flatten)]
+    pub ros: crate::run::RosArgs,
 }
 
 #[derive(Serialize)]
@@ -134,6 +136,8 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     flight_cfg.controller.velocity_feedforward = args.feedforward;
     let flight = Arc::new(Flight::new(pilots, flight_cfg));
     let _dashboard = args.dashboard.start(flight.clone(), "simulator truth + noise", args.speed_m_s, Vec::new()).await;
+    let specs = cfg.drones.iter().map(|d| ros::DroneSpec { id: d.id.clone(), name: d.name.clone(), video: None, camera: camera::Camera::tello() }).collect();
+    let ros = args.ros.start(flight.clone(), specs)?;
     let ids = flight.ids();
     let mut failure: Vec<Option<String>> = vec![None; ids.len()];
     let note = |failure: &mut Vec<Option<String>>, results: Vec<(String, Result<(), flight::FlightError>)>, step: &str| {
@@ -239,6 +243,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         let whole: Vec<Vec3> = samples.iter().filter(|s| s.drone == k).map(|s| s.flown).collect();
         series_data.push((format!("{id} {}", refs[k].0), refs[k].1.clone(), whole));
     }
+    crate::run::finish_ros(ros)?;
     fleet.shutdown().await;
     let events: Vec<String> = flight.events().iter().map(|e| format!("{:.2} s {}: {}", e.t_s, e.drones.join(","), e.what)).collect();
     let summary = Summary {

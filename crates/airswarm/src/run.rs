@@ -58,18 +58,85 @@ pub struct RunArgs {
     /// on those poses (needs --video).
     #[arg(long, requires = "video")]
     pub map: Option<PathBuf>,
-    /// The drones' camera calibration for --map (camera_info YAML; default: the Tello's,
-    /// scaled to the stream).
-    #[arg(long, requires = "map")]
+    /// The drones' camera calibration for --map and ROS `camera_info` (camera_info YAML;
+    /// default: the Tello's, scaled to the stream).
+    #[arg(long, requires = "video")]
     pub camera: Option<PathBuf>,
-    /// Expose every drone on ROS 2 (`/<name>/battery`, `pose`, `cmd_vel`; DDS on the domain
-    /// below, discovered by multicast on the non-loopback interfaces).
+    #[command(flatten)]
+    pub ros: RosArgs,
+    #[command(flatten)]
+    pub dashboard: DashboardArgs,
+}
+
+/// ROS 2 and recording options (shared by `run` and `demo`).
+#[derive(Args, Debug, Clone)]
+pub struct RosArgs {
+    /// Expose every drone on ROS 2 under `/<name>/` (topics, services: docs/ros.md).
     #[arg(long)]
     pub ros: bool,
     #[arg(long, default_value_t = 0, requires = "ros")]
     pub ros_domain: u16,
-    #[command(flatten)]
-    pub dashboard: DashboardArgs,
+    /// Network interface DDS may use (repeat for several; `lo` allowed); default: every
+    /// non-loopback interface.
+    #[arg(long = "ros-interface", requires = "ros")]
+    pub ros_interfaces: Vec<String>,
+    /// How services travel on DDS: as rmw_cyclonedds_cpp (`cyclonedds`) or rmw_fastrtps_cpp
+    /// (`fastdds`) does; pick the RMW of the nodes that call them.
+    #[arg(long, default_value = "cyclonedds", requires = "ros")]
+    pub ros_services: ros::ServiceMapping,
+    /// Record every ROS topic to this MCAP file (rosbag2's format), with or without --ros.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+impl RosArgs {
+    /// Starts the ROS interface and/or the recording, if asked.
+    pub fn start(&self, flight: Arc<Flight>, drones: Vec<ros::DroneSpec>) -> Result<Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>> {
+        if !self.ros && self.record.is_none() {
+            return Ok(None);
+        }
+        let recorder = match &self.record {
+            Some(path) => Some(Arc::new(ros::record::Recorder::create(path)?)),
+            None => None,
+        };
+        let listing = drones.iter().map(|d| format!("/{}", d.name)).collect::<Vec<_>>().join(", ");
+        let options = ros::RosOptions {
+            domain_id: self.ros_domain,
+            interfaces: (!self.ros_interfaces.is_empty()).then(|| self.ros_interfaces.clone()),
+            dds: self.ros,
+            services: self.ros_services,
+            record: recorder.clone(),
+            ..Default::default()
+        };
+        let r = ros::RosInterface::start(flight, drones, options, tokio::runtime::Handle::current())?;
+        if self.ros {
+            let on = if self.ros_interfaces.is_empty() { String::new() } else { format!(" over {}", self.ros_interfaces.join(", ")) };
+            println!("ROS 2 on domain {}{on}: {listing}", self.ros_domain);
+        }
+        if let Some(path) = &self.record {
+            println!("recording {listing} to {}", path.display());
+        }
+        Ok(Some((r, recorder)))
+    }
+}
+
+/// Stops ROS and closes the recording, saying what it holds.
+pub fn finish_ros(ros: Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>) -> Result<()> {
+    let Some((interface, recorder)) = ros else { return Ok(()) };
+    let counts = interface.counts();
+    drop(interface);
+    let mut topics: Vec<_> = counts.published.iter().map(|(t, n)| format!("{t} {n}")).collect();
+    topics.sort();
+    println!("ros: published {}", topics.join(", "));
+    let mut inbound: Vec<_> = counts.received.iter().map(|(t, n)| format!("{t} {n}")).collect();
+    inbound.sort();
+    println!("ros: received {}; {} publications refused", if inbound.is_empty() { "nothing".to_string() } else { inbound.join(", ") }, counts.publish_errors);
+    if let Some(r) = recorder {
+        let s = r.finish()?;
+        let n: u64 = s.messages.values().sum();
+        println!("recorded {n} messages on {} topics ({:.1} MB) to {}", s.messages.len(), s.bytes as f64 / 1e6, r.path().display());
+    }
+    Ok(())
 }
 
 /// The web dashboard's address and token (shared by `run` and `demo`).
@@ -160,15 +227,21 @@ pub async fn run(args: RunArgs) -> Result<()> {
         println!("relocalizing {} drones against {}", live_stats.len(), map.display());
     }
     let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s, receivers.clone()).await;
-    let _ros = if args.ros {
-        let names = cfg.drones.iter().map(|d| (d.id.clone(), d.name.clone())).collect::<Vec<_>>();
-        let listing = names.iter().map(|(_, n)| format!("/{n}")).collect::<Vec<_>>().join(", ");
-        let r = ros::RosInterface::start(flight.clone(), names, ros::RosOptions { domain_id: args.ros_domain, ..Default::default() })?;
-        println!("ROS 2 on domain {}: {listing}", args.ros_domain);
-        Some(r)
-    } else {
-        None
+    let camera = match &args.camera {
+        Some(path) => camera::Camera::load(path)?,
+        None => camera::Camera::tello(),
     };
+    let specs = cfg
+        .drones
+        .iter()
+        .map(|d| ros::DroneSpec {
+            id: d.id.clone(),
+            name: d.name.clone(),
+            video: receivers.iter().find(|(id, _)| *id == d.id).map(|(_, rx)| rx.watch()),
+            camera: camera.clone(),
+        })
+        .collect();
+    let ros = args.ros.start(flight.clone(), specs)?;
     let connected = flight.connect(&flight.ids()).await;
     report(&connected);
     if args.video {
@@ -219,6 +292,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     for e in runner.flight.events() {
         println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
     }
+    finish_ros(ros)?;
     for (id, st) in &live_stats {
         use std::sync::atomic::Ordering::Relaxed;
         let (n, ok) = (st.frames.load(Relaxed), st.localized.load(Relaxed));

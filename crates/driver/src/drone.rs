@@ -118,7 +118,12 @@ struct Shared {
     counters: Mutex<Counters>,
     state: watch::Sender<Option<StateSample>>,
     slot: tokio::sync::Mutex<()>,
+    /// Last datagram sent or reply received, `rc` included: the keepalive's idle clock.
     last_activity: Mutex<Instant>,
+    /// Last command (not `rc`) sent or reply received: the next command waits `min_gap` after
+    /// it. `rc` must not count, or a position controller streaming sticks would hold every
+    /// other command back for ever.
+    last_exchange: Mutex<Instant>,
     rc: Mutex<RcPacer>,
     connected_once: AtomicBool,
     speed_cm_s: AtomicI32,
@@ -160,8 +165,18 @@ impl Shared {
             Err(source) => return Err(DriverError::Send { addr, source }),
         }
         lock(&self.counters).datagrams_sent += 1;
-        *lock(&self.last_activity) = Instant::now();
+        let now = Instant::now();
+        *lock(&self.last_activity) = now;
+        if !text.starts_with("rc ") {
+            *lock(&self.last_exchange) = now;
+        }
         Ok(())
+    }
+
+    /// A reply arrived (or a motion's end was inferred).
+    fn exchanged(&self, at: Instant) {
+        *lock(&self.last_activity) = at;
+        *lock(&self.last_exchange) = at;
     }
 
     fn send_rc_now(&self, v: [i32; 4], p: &mut RcPacer) -> Result<(), DriverError> {
@@ -216,6 +231,7 @@ impl Swarm {
                 state,
                 slot: tokio::sync::Mutex::new(()),
                 last_activity: Mutex::new(Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now)),
+                last_exchange: Mutex::new(Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now)),
                 rc: Mutex::new(RcPacer { last: [0; 4], last_sent: None, pending: None }),
                 connected_once: AtomicBool::new(false),
                 speed_cm_s: AtomicI32::new(DEFAULT_MOVE_SPEED_CM_S),
@@ -454,7 +470,7 @@ impl Drone {
                     if reply.is_success() && matches!(cmd, Command::StreamOn | Command::StreamOff) {
                         s.streaming.store(*cmd == Command::StreamOn, Ordering::Relaxed);
                     }
-                    *lock(&s.last_activity) = now;
+                    s.exchanged(now);
                     return Ok(reply);
                 }
                 Ok(Ok(Answer::Cancelled)) => return Err(DriverError::Cancelled { command: text }),
@@ -525,7 +541,7 @@ impl Drone {
                             if sends > 1 {
                                 lock(&s.pairing).expect_late(Expect::Ack, sends - 1, Instant::now() + s.opts.late_window);
                             }
-                            *lock(&s.last_activity) = Instant::now();
+                            s.exchanged(Instant::now());
                             Ok(reply)
                         }
                         Ok(Answer::Cancelled) => Err(DriverError::Cancelled { command: text }),
@@ -564,7 +580,7 @@ impl Drone {
                             lock(&s.pairing).abandon(Instant::now() + s.opts.late_window);
                             lock(&s.counters).inferred_completions += 1;
                             *lock(&s.inferred_at) = Some(Instant::now());
-                            *lock(&s.last_activity) = Instant::now();
+                            s.exchanged(Instant::now());
                             return Ok(Reply::Ok);
                         }
                     } else {
@@ -684,7 +700,7 @@ impl Drone {
         loop {
             let now = Instant::now();
             let orphans = lock(&s.pairing).orphans_until(now);
-            let gap = *lock(&s.last_activity) + s.opts.min_gap;
+            let gap = *lock(&s.last_exchange) + s.opts.min_gap;
             let until = orphans.map_or(gap, |o| o.max(gap));
             if until <= now {
                 return;

@@ -134,3 +134,41 @@ async fn an_unreachable_drone_times_out_cleanly() {
     assert!(matches!(d.connect().await, Err(DriverError::Timeout { .. })));
     assert_eq!(d.connection(), airswarm_driver::Connection::Disconnected);
 }
+
+#[tokio::test]
+async fn commands_get_through_while_rc_streams() {
+    // A position controller sends `rc` every 20-50 ms without end; a query asked meanwhile must
+    // still go out (the pause between commands counts commands and replies, not sticks).
+    let sock = UdpSocket::bind("127.0.3.20:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let addr = sock.local_addr().unwrap();
+    let peer = std::thread::spawn(move || {
+        let mut buf = [0u8; 256];
+        let mut rc = 0;
+        while let Ok((n, from)) = sock.recv_from(&mut buf) {
+            match &buf[..n] {
+                b"battery?" => {
+                    let _ = sock.send_to(b"87", from);
+                    return rc;
+                }
+                t if t.starts_with(b"rc ") => rc += 1,
+                _ => {}
+            }
+        }
+        rc
+    });
+    let swarm = Swarm::open_drones(&station("127.0.3.21"), &[drone_at(addr)], fast()).await.unwrap();
+    let d = swarm.drone("d1").unwrap().clone();
+    let sticks = d.clone();
+    let streaming = tokio::spawn(async move {
+        for k in 0..200 {
+            let _ = sticks.rc(k % 3, 0, 0, 0);
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let answer = tokio::time::timeout(Duration::from_secs(3), d.query(Query::Battery)).await;
+    streaming.abort();
+    assert_eq!(answer.expect("the query went out while rc streamed").unwrap(), QueryValue::BatteryPct(87));
+    assert!(peer.join().unwrap() > 3, "rc was streaming");
+}

@@ -241,6 +241,16 @@ impl Flight {
         self.reach(id, Waypoint { target, tolerance_m, tolerance_deg: 5.0 }, timeout).await
     }
 
+    /// Flies to `target` and holds it, without waiting (a ROS `goal_pose`): the next command
+    /// or target replaces it.
+    pub fn set_target(&self, id: &str, target: Target) -> Result<(), FlightError> {
+        let p = &self.inner.pilots[self.index(id)?];
+        let mut s = lock(&p.state);
+        s.controller.reset();
+        s.reference = Reference::Hold(target);
+        Ok(())
+    }
+
     async fn reach(&self, id: &str, w: Waypoint, timeout: Duration) -> Result<(), FlightError> {
         let target = w.target;
         let p = self.inner.pilots[self.index(id)?].clone();

@@ -1,25 +1,29 @@
 //! AirSwarm on the ROS 2 wire protocol, with no ROS installation: a native participant
-//! (ros2-client on RustDDS) whose topics follow ROS 2's conventions on the wire (`rt/<ns>/<name>`,
-//! type names like `geometry_msgs::msg::dds_::Twist_`, CDR payloads), so any ROS 2 node or DDS
-//! peer on the same domain sees each drone under `/<name>/`.
+//! (ros2-client on RustDDS) whose topics and services follow ROS 2's conventions on the wire
+//! (`rt/<ns>/<name>`, `rq/<ns>/<name>Request`, type names like
+//! `geometry_msgs::msg::dds_::Twist_`, CDR payloads), so any ROS 2 node or DDS peer on the same
+//! domain sees each drone under `/<name>/`; and the same messages recorded to MCAP.
 //!
-//! Per drone: `battery` (sensor_msgs/BatteryState) and `pose` (geometry_msgs/PoseStamped, world
-//! frame, from the flight's pose source) published; `cmd_vel` (geometry_msgs/Twist, body frame
-//! FLU, m/s and rad/s) subscribed and flown as stick commands, stopped when it goes quiet.
-//!
-//! It knows the flight (drones, their state and poses) and ROS 2 message layouts; it knows
-//! nothing of the simulator, video decoding or Tello datagrams.
+//! It owns the ROS side of a flight: which topics exist, their types, QoS and rates, services,
+//! and the recording. It knows the flight (drones, their state, links and poses), the camera's
+//! calibration and decoded video frames; it knows nothing of the simulator, of H.264 or of
+//! Tello datagrams.
 
 pub mod msg;
+pub mod record;
+pub mod schema;
+mod services;
+mod topics;
 
 use control::{Vec3, VelocityCommand};
 use flight::Flight;
-use futures::StreamExt;
-use ros2_client::{ros2, ros2::policy, Context, MessageTypeName, Name, NodeName, NodeOptions};
+use record::Recorder;
+use ros2_client::{ros2, ros2::policy, Context, NodeName, NodeOptions};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+use tokio::sync::watch;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RosError {
@@ -27,29 +31,87 @@ pub enum RosError {
     Create(String),
     #[error("drone name {0:?} is not a valid ROS 2 namespace (letters, digits and underscores, not starting with a digit)")]
     Name(String),
+    #[error("network interface {0:?} does not exist here (interfaces: {1})")]
+    Interface(String, String),
+    #[error(transparent)]
+    Record(#[from] record::RecordError),
 }
 
-#[derive(Debug, Clone)]
+/// How services are carried over DDS: ROS 2's RMW implementations disagree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServiceMapping {
+    /// rmw_cyclonedds_cpp: a request header (client id, sequence number) inside the payload.
+    Cyclone,
+    /// rmw_fastrtps_cpp (ROS 2's default RMW): DDS-RPC's enhanced mapping, the request's
+    /// identity in the sample's inline QoS.
+    FastDds,
+}
+
+impl std::str::FromStr for ServiceMapping {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cyclonedds" | "cyclone" => Ok(ServiceMapping::Cyclone),
+            "fastdds" | "fastrtps" => Ok(ServiceMapping::FastDds),
+            other => Err(format!("unknown service mapping {other:?}: cyclonedds or fastdds")),
+        }
+    }
+}
+
+#[derive(Clone)]
 pub struct RosOptions {
     pub domain_id: u16,
-    /// Pose publication rate.
-    pub rate_hz: f64,
+    /// Network interfaces DDS uses (names, `lo` allowed); `None`: every non-loopback one.
+    pub interfaces: Option<Vec<String>>,
+    /// Join ROS 2 over DDS; without it only the recording is written.
+    pub dds: bool,
+    pub services: ServiceMapping,
     /// A `cmd_vel` older than this stops the drone (as ROS drivers do).
     pub cmd_vel_timeout: Duration,
+    /// Battery and link status period.
+    pub status_period: Duration,
+    pub record: Option<Arc<Recorder>>,
 }
 
 impl Default for RosOptions {
     fn default() -> Self {
-        RosOptions { domain_id: 0, rate_hz: 20.0, cmd_vel_timeout: Duration::from_millis(500) }
+        RosOptions {
+            domain_id: 0,
+            interfaces: None,
+            dds: true,
+            services: ServiceMapping::Cyclone,
+            cmd_vel_timeout: Duration::from_millis(500),
+            status_period: Duration::from_secs(1),
+            record: None,
+        }
     }
+}
+
+/// One drone as ROS sees it.
+pub struct DroneSpec {
+    /// The flight's id.
+    pub id: String,
+    /// Its ROS namespace.
+    pub name: String,
+    /// Decoded video, published as `image_raw` with `camera_info` from `camera`.
+    pub video: Option<watch::Receiver<Option<video::receiver::Frame>>>,
+    pub camera: camera::Camera,
+}
+
+/// Messages and requests handled, per topic or service (`/tello1/cmd_vel`, ...).
+#[derive(Debug, Default, Clone)]
+pub struct RosCounts {
+    pub published: HashMap<String, u64>,
+    pub received: HashMap<String, u64>,
+    /// Publications DDS refused (a full reliable queue).
+    pub publish_errors: u64,
 }
 
 /// A running ROS 2 interface; dropping it stops it.
 pub struct RosInterface {
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
-    /// `cmd_vel` messages received per drone id.
-    pub received: Arc<Mutex<HashMap<String, u64>>>,
+    pub counts: Arc<Mutex<RosCounts>>,
 }
 
 impl Drop for RosInterface {
@@ -61,7 +123,7 @@ impl Drop for RosInterface {
     }
 }
 
-fn valid_name(n: &str) -> bool {
+pub(crate) fn valid_name(n: &str) -> bool {
     let mut c = n.chars();
     c.next().is_some_and(|f| f.is_ascii_alphabetic() || f == '_') && n.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
 }
@@ -71,152 +133,114 @@ pub fn velocity_of(t: &msg::Twist) -> VelocityCommand {
     VelocityCommand { body_m_s: Vec3::new(t.linear.x, t.linear.y, t.linear.z), yaw_rate_deg_s: t.angular.z.to_degrees() }
 }
 
-fn create(e: impl std::fmt::Debug) -> RosError {
+pub(crate) fn create(e: impl std::fmt::Debug) -> RosError {
     RosError::Create(format!("{e:?}"))
 }
 
+/// ROS 2's default QoS: reliable, keep last `depth`, volatile.
+pub(crate) fn reliable(depth: i32) -> ros2::QosPolicies {
+    ros2::QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth })
+        .reliability(policy::Reliability::Reliable { max_blocking_time: ros2::Duration::from_millis(100) })
+        .durability(policy::Durability::Volatile)
+        .build()
+}
+
+/// rclcpp's `SensorDataQoS`: best effort, keep last 5, volatile.
+pub(crate) fn sensor_data() -> ros2::QosPolicies {
+    ros2::QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth: 5 })
+        .reliability(policy::Reliability::BestEffort)
+        .durability(policy::Durability::Volatile)
+        .build()
+}
+
+fn check_interfaces(names: &[String]) -> Result<(), RosError> {
+    let dir = std::fs::read_dir("/sys/class/net");
+    let Ok(dir) = dir else { return Ok(()) }; // not Linux: let DDS decide
+    let here: Vec<String> = dir.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    for n in names {
+        if !here.contains(n) {
+            return Err(RosError::Interface(n.clone(), here.join(", ")));
+        }
+    }
+    Ok(())
+}
+
 impl RosInterface {
-    /// Starts the participant for `drones` (`(flight id, ROS name)`).
-    pub fn start(flight: Arc<Flight>, drones: Vec<(String, String)>, options: RosOptions) -> Result<RosInterface, RosError> {
-        for (_, name) in &drones {
-            if !valid_name(name) {
-                return Err(RosError::Name(name.clone()));
+    /// Starts the participant (and/or the recording) for `drones`. Flight commands run on
+    /// `runtime` (the flight's tokio runtime); DDS runs on a thread of its own.
+    pub fn start(flight: Arc<Flight>, drones: Vec<DroneSpec>, options: RosOptions, runtime: tokio::runtime::Handle) -> Result<RosInterface, RosError> {
+        for d in &drones {
+            if !valid_name(&d.name) {
+                return Err(RosError::Name(d.name.clone()));
             }
         }
-        let participant = ros2_client::rustdds::DomainParticipant::new(options.domain_id).map_err(create)?;
-        let context = Context::from_domain_participant(participant).map_err(create)?;
-        let mut node = context.new_node(NodeName::new("/", "airswarm").map_err(create)?, NodeOptions::new()).map_err(create)?;
-        let qos = ros2::QosPolicyBuilder::new()
-            .history(policy::History::KeepLast { depth: 10 })
-            .reliability(policy::Reliability::Reliable { max_blocking_time: ros2::Duration::from_millis(100) })
-            .durability(policy::Durability::Volatile)
-            .build();
-        let mut publishers = Vec::new();
-        let mut subscriptions = Vec::new();
-        for (id, name) in &drones {
-            let ns = format!("/{name}");
-            let topic = |node: &mut ros2_client::Node, t: &str, pkg: &str, ty: &str| {
-                node.create_topic(&Name::new(&ns, t).map_err(create)?, MessageTypeName::new(pkg, ty), &qos).map_err(create)
-            };
-            let battery = topic(&mut node, "battery", "sensor_msgs", "BatteryState")?;
-            let pose = topic(&mut node, "pose", "geometry_msgs", "PoseStamped")?;
-            let cmd_vel = topic(&mut node, "cmd_vel", "geometry_msgs", "Twist")?;
-            publishers.push((
-                id.clone(),
-                node.create_publisher::<msg::BatteryState>(&battery, None).map_err(create)?,
-                node.create_publisher::<msg::PoseStamped>(&pose, None).map_err(create)?,
-            ));
-            subscriptions.push((id.clone(), node.create_subscription::<msg::Twist>(&cmd_vel, None).map_err(create)?));
+        let mut node = None;
+        if options.dds {
+            if let Some(names) = &options.interfaces {
+                check_interfaces(names)?;
+            }
+            ros2_client::rustdds::set_only_interfaces(options.interfaces.clone());
+            let participant = ros2_client::rustdds::DomainParticipant::new(options.domain_id).map_err(create)?;
+            let context = Context::from_domain_participant(participant).map_err(create)?;
+            node = Some(context.new_node(NodeName::new("/", "airswarm").map_err(create)?, NodeOptions::new()).map_err(create)?);
         }
-        let spinner = node.spinner().map_err(create)?;
+        let counts = Arc::new(Mutex::new(RosCounts::default()));
+        let mut outlets = topics::Outlets::new(node.as_mut(), &drones, options.record.clone(), counts.clone())?;
+        let inbound = topics::Inbound::new(node.as_mut(), &drones, options.record.clone())?;
+        let servers = match node.as_mut() {
+            Some(n) => services::Servers::new(n, &drones, options.services)?,
+            None => services::Servers::default(),
+        };
+        let spinner = match node.as_mut() {
+            Some(n) => Some(n.spinner().map_err(create)?),
+            None => None,
+        };
         let stop = Arc::new(AtomicBool::new(false));
-        let received: Arc<Mutex<HashMap<String, u64>>> = Arc::new(Mutex::new(HashMap::new()));
-        let (flag, counts) = (stop.clone(), received.clone());
+        let flag = stop.clone();
+        let counts_out = counts.clone();
         let thread = std::thread::Builder::new()
             .name("ros2".into())
             .spawn(move || {
                 // The node must live as long as its entities.
                 let _node = node;
-                let last_cmd: Arc<Mutex<HashMap<String, Instant>>> = Arc::new(Mutex::new(HashMap::new()));
                 smol::block_on(async {
-                    let spin = smol::spawn(async move {
-                        let _ = spinner.spin().await;
+                    let _spin = spinner.map(|s| {
+                        smol::spawn(async move {
+                            let _ = s.spin().await;
+                        })
                     });
-                    let listeners = subscriptions.into_iter().map(|(id, sub)| {
-                        let (flight, last_cmd, counts) = (flight.clone(), last_cmd.clone(), counts.clone());
-                        async move {
-                            let stream = sub.async_stream();
-                            futures::pin_mut!(stream);
-                            while let Some(r) = stream.next().await {
-                                let Ok((twist, _)) = r else { continue };
-                                if flight.velocity(&id, &velocity_of(&twist)).is_ok() {
-                                    if let Ok(mut m) = last_cmd.lock() {
-                                        m.insert(id.clone(), Instant::now());
-                                    }
-                                }
-                                if let Ok(mut c) = counts.lock() {
-                                    *c.entry(id.clone()).or_default() += 1;
-                                }
-                            }
-                        }
-                    });
-                    let listen = futures::future::join_all(listeners);
-                    let publish = async {
-                        let period = Duration::from_secs_f64(1.0 / options.rate_hz.max(1.0));
-                        let mut tick: u64 = 0;
+                    let images = outlets.take_images();
+                    let work = futures::future::join4(
+                        inbound.run(flight.clone(), options.cmd_vel_timeout, flag.clone(), counts_out.clone()),
+                        servers.run(flight.clone(), runtime, outlets.responses(), flag.clone(), counts_out.clone()),
+                        topics::publish_images(images, flag.clone()),
+                        outlets.run(flight, options.status_period, flag.clone()),
+                    );
+                    let stopped = async {
                         while !flag.load(Ordering::Relaxed) {
-                            publish_once(&flight, &publishers, tick.is_multiple_of((options.rate_hz.max(1.0) as u64).max(1)));
-                            tick += 1;
-                            // cmd_vel gone quiet: stop the drone once.
-                            let stale: Vec<String> = match last_cmd.lock() {
-                                Ok(mut m) => {
-                                    let old: Vec<String> = m.iter().filter(|(_, t)| t.elapsed() > options.cmd_vel_timeout).map(|(k, _)| k.clone()).collect();
-                                    for k in &old {
-                                        m.remove(k);
-                                    }
-                                    old
-                                }
-                                Err(_) => Vec::new(),
-                            };
-                            for id in stale {
-                                let _ = flight.velocity(&id, &VelocityCommand::HOVER);
-                            }
-                            smol::Timer::after(period).await;
+                            smol::Timer::after(Duration::from_millis(50)).await;
                         }
                     };
-                    futures::pin_mut!(listen);
-                    futures::pin_mut!(publish);
-                    futures::future::select(listen, publish).await;
-                    drop(spin);
+                    futures::pin_mut!(work);
+                    futures::pin_mut!(stopped);
+                    futures::future::select(work, stopped).await;
                 });
             })
             .map_err(create)?;
-        Ok(RosInterface { stop, thread: Some(thread), received })
+        Ok(RosInterface { stop, thread: Some(thread), counts })
+    }
+
+    pub fn counts(&self) -> RosCounts {
+        self.counts.lock().map(|c| c.clone()).unwrap_or_default()
     }
 }
 
-type Publishers = Vec<(String, ros2_client::Publisher<msg::BatteryState>, ros2_client::Publisher<msg::PoseStamped>)>;
-
-fn publish_once(flight: &Flight, publishers: &Publishers, with_battery: bool) {
-    let stamp = msg::Time::now();
-    for (id, battery, pose) in publishers {
-        if let Some(sample) = flight.pose(id) {
-            let p = sample.pose;
-            // The pose's stamp is when it was measured, not when it is sent.
-            let age = sample.measured.elapsed().as_secs_f64();
-            let measured = msg::Time::from_unix_s(stamp.sec as f64 + stamp.nanosec as f64 * 1e-9 - age);
-            let m = msg::PoseStamped {
-                header: msg::Header { stamp: measured, frame_id: "world".into() },
-                pose: msg::Pose {
-                    position: msg::Vector3 { x: p.position_m.x, y: p.position_m.y, z: p.position_m.z },
-                    orientation: msg::Quaternion::from_yaw(p.yaw_rad),
-                },
-            };
-            let _ = pose.publish(m);
-        }
-        if with_battery {
-            if let Some(st) = flight.drone(id).and_then(|d| d.state()) {
-                let m = msg::BatteryState {
-                    header: msg::Header { stamp, frame_id: format!("{id}/base_link") },
-                    voltage: f32::NAN,
-                    temperature: ((st.state.temp_low_c + st.state.temp_high_c) as f32) / 2.0,
-                    current: f32::NAN,
-                    charge: f32::NAN,
-                    capacity: f32::NAN,
-                    design_capacity: 1.1,
-                    percentage: st.state.battery_pct as f32 / 100.0,
-                    power_supply_status: msg::POWER_SUPPLY_STATUS_DISCHARGING,
-                    power_supply_health: msg::POWER_SUPPLY_HEALTH_UNKNOWN,
-                    power_supply_technology: msg::POWER_SUPPLY_TECHNOLOGY_LIPO,
-                    present: true,
-                    cell_voltage: Vec::new(),
-                    cell_temperature: Vec::new(),
-                    location: String::new(),
-                    serial_number: String::new(),
-                };
-                let _ = battery.publish(m);
-            }
-        }
+pub(crate) fn count(counts: &Mutex<RosCounts>, received: bool, topic: &str) {
+    if let Ok(mut c) = counts.lock() {
+        let m = if received { &mut c.received } else { &mut c.published };
+        *m.entry(topic.to_string()).or_default() += 1;
     }
 }
 
@@ -232,5 +256,16 @@ mod tests {
         assert!((v.yaw_rate_deg_s - 57.29577951308232).abs() < 1e-9);
         let t = msg::Time::from_unix_s(12.25);
         assert_eq!((t.sec, t.nanosec), (12, 250_000_000));
+        assert_eq!("cyclonedds".parse::<ServiceMapping>(), Ok(ServiceMapping::Cyclone));
+        assert!("zenoh".parse::<ServiceMapping>().is_err());
+    }
+
+    #[test]
+    fn a_missing_interface_is_named() {
+        if std::path::Path::new("/sys/class/net").exists() {
+            let e = check_interfaces(&["no-such-if0".into()]).unwrap_err().to_string();
+            assert!(e.contains("no-such-if0") && e.contains("lo"), "{e}");
+            assert!(check_interfaces(&["lo".into()]).is_ok());
+        }
     }
 }

@@ -1,7 +1,44 @@
-//! The ROS 2 message types we speak, laid out field for field as their `.msg` definitions (CDR
-//! serialises them in declaration order), with their ROS type names.
+//! The ROS 2 messages and services we speak, laid out field for field as their `.msg` and
+//! `.srv` definitions (CDR serialises them in declaration order), each with its ROS type name
+//! and definition text (the `ros2msg` schema MCAP files carry).
 
-use serde::{Deserialize, Serialize};
+use serde::ser::SerializeTuple;
+use serde::{Deserialize, Serialize, Serializer};
+
+/// A message type: its ROS name (`geometry_msgs/msg/PoseStamped`) and `.msg` definition, whose
+/// field types are written fully qualified (`std_msgs/Header`) so [`crate::schema`] can follow them.
+pub trait RosMessage: Serialize {
+    const PACKAGE: &'static str;
+    const NAME: &'static str;
+    const DEFINITION: &'static str;
+}
+
+macro_rules! ros_message {
+    ($t:ty, $pkg:literal, $name:literal, $def:expr) => {
+        impl RosMessage for $t {
+            const PACKAGE: &'static str = $pkg;
+            const NAME: &'static str = $name;
+            const DEFINITION: &'static str = $def;
+        }
+    };
+}
+
+/// Definitions of the types only ever nested in others.
+pub const NESTED: &[(&str, &str)] = &[
+    ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n"),
+    ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
+    ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n"),
+    ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
+    ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"),
+    ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
+    ("geometry_msgs/Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"),
+    ("geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose pose\nfloat64[36] covariance\n"),
+    ("geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist twist\nfloat64[36] covariance\n"),
+    ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
+    ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n"),
+    ("sensor_msgs/RegionOfInterest", "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"),
+    ("diagnostic_msgs/KeyValue", "string key\nstring value\n"),
+];
 
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Time {
@@ -16,9 +53,20 @@ impl Time {
     }
 
     pub fn now() -> Time {
-        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
-        Time::from_unix_s(t)
+        Time::from_unix_s(unix_now_s())
     }
+
+    pub fn unix_s(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+
+    pub fn unix_ns(&self) -> u64 {
+        (self.sec.max(0) as u64) * 1_000_000_000 + self.nanosec as u64
+    }
+}
+
+pub fn unix_now_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
 
 /// std_msgs/Header
@@ -50,6 +98,12 @@ impl Quaternion {
     pub fn from_yaw(yaw_rad: f64) -> Quaternion {
         Quaternion { x: 0.0, y: 0.0, z: (yaw_rad / 2.0).sin(), w: (yaw_rad / 2.0).cos() }
     }
+
+    /// The heading of this rotation: the yaw of its body x axis in the world's xy plane.
+    pub fn yaw_rad(&self) -> f64 {
+        let Quaternion { x, y, z, w } = *self;
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    }
 }
 
 /// geometry_msgs/Pose
@@ -65,6 +119,7 @@ pub struct PoseStamped {
     pub header: Header,
     pub pose: Pose,
 }
+ros_message!(PoseStamped, "geometry_msgs", "PoseStamped", "std_msgs/Header header\ngeometry_msgs/Pose pose\n");
 
 /// geometry_msgs/Twist
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
@@ -72,6 +127,138 @@ pub struct Twist {
     pub linear: Vector3,
     pub angular: Vector3,
 }
+ros_message!(Twist, "geometry_msgs", "Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n");
+
+/// A 6x6 row-major covariance (`float64[36]`; serde's arrays stop at 32).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Covariance(pub [f64; 36]);
+
+impl Serialize for Covariance {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut t = s.serialize_tuple(36)?;
+        for v in &self.0 {
+            t.serialize_element(v)?;
+        }
+        t.end()
+    }
+}
+
+/// geometry_msgs/PoseWithCovariance
+#[derive(Serialize, Debug, Clone, Copy, PartialEq)]
+pub struct PoseWithCovariance {
+    pub pose: Pose,
+    pub covariance: Covariance,
+}
+
+/// geometry_msgs/TwistWithCovariance
+#[derive(Serialize, Debug, Clone, Copy, PartialEq)]
+pub struct TwistWithCovariance {
+    pub twist: Twist,
+    pub covariance: Covariance,
+}
+
+/// nav_msgs/Odometry
+#[derive(Serialize, Debug, Clone, PartialEq)]
+pub struct Odometry {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub pose: PoseWithCovariance,
+    pub twist: TwistWithCovariance,
+}
+ros_message!(
+    Odometry,
+    "nav_msgs",
+    "Odometry",
+    "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n"
+);
+
+/// geometry_msgs/Transform
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// geometry_msgs/TransformStamped
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// tf2_msgs/TFMessage
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+ros_message!(TfMessage, "tf2_msgs", "TFMessage", "geometry_msgs/TransformStamped[] transforms\n");
+
+/// `uint8[]` written as one block (length, then the bytes) instead of byte by byte: a
+/// 960x720 picture is 2 MB.
+fn cdr_bytes<S: Serializer>(data: &[u8], s: S) -> Result<S::Ok, S::Error> {
+    struct Raw<'a>(&'a [u8]);
+    impl Serialize for Raw<'_> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_bytes(self.0)
+        }
+    }
+    let mut t = s.serialize_tuple(2)?;
+    t.serialize_element(&(data.len() as u32))?;
+    t.serialize_element(&Raw(data))?;
+    t.end()
+}
+
+/// sensor_msgs/Image
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct Image {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    #[serde(serialize_with = "cdr_bytes")]
+    pub data: Vec<u8>,
+}
+ros_message!(
+    Image,
+    "sensor_msgs",
+    "Image",
+    "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n"
+);
+
+/// sensor_msgs/RegionOfInterest
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
+pub struct RegionOfInterest {
+    pub x_offset: u32,
+    pub y_offset: u32,
+    pub height: u32,
+    pub width: u32,
+    pub do_rectify: bool,
+}
+
+/// sensor_msgs/CameraInfo
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct CameraInfo {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: String,
+    pub d: Vec<f64>,
+    pub k: [f64; 9],
+    pub r: [f64; 9],
+    pub p: [f64; 12],
+    pub binning_x: u32,
+    pub binning_y: u32,
+    pub roi: RegionOfInterest,
+}
+ros_message!(
+    CameraInfo,
+    "sensor_msgs",
+    "CameraInfo",
+    "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n"
+);
 
 /// sensor_msgs/BatteryState
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
@@ -94,8 +281,163 @@ pub struct BatteryState {
     pub location: String,
     pub serial_number: String,
 }
+ros_message!(
+    BatteryState,
+    "sensor_msgs",
+    "BatteryState",
+    "uint8 POWER_SUPPLY_STATUS_UNKNOWN=0\nuint8 POWER_SUPPLY_STATUS_CHARGING=1\nuint8 POWER_SUPPLY_STATUS_DISCHARGING=2\nuint8 POWER_SUPPLY_STATUS_NOT_CHARGING=3\nuint8 POWER_SUPPLY_STATUS_FULL=4\nuint8 POWER_SUPPLY_HEALTH_UNKNOWN=0\nuint8 POWER_SUPPLY_TECHNOLOGY_LIPO=3\nstd_msgs/Header header\nfloat32 voltage\nfloat32 temperature\nfloat32 current\nfloat32 charge\nfloat32 capacity\nfloat32 design_capacity\nfloat32 percentage\nuint8 power_supply_status\nuint8 power_supply_health\nuint8 power_supply_technology\nbool present\nfloat32[] cell_voltage\nfloat32[] cell_temperature\nstring location\nstring serial_number\n"
+);
 
 /// sensor_msgs/BatteryState constants used.
 pub const POWER_SUPPLY_STATUS_DISCHARGING: u8 = 2;
 pub const POWER_SUPPLY_HEALTH_UNKNOWN: u8 = 0;
 pub const POWER_SUPPLY_TECHNOLOGY_LIPO: u8 = 3;
+
+/// tello_msgs/FlightData (clydemcqueen/tello_ros), so tello_ros tools read it unchanged. The
+/// SDK's raw values: velocities in dm/s, accelerations in 0.001 g, as tello_ros passes them;
+/// `raw` is the whole state string, fields this layout lacks included.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct FlightData {
+    pub header: Header,
+    pub raw: String,
+    pub sdk: u8,
+    pub pitch: i32,
+    pub roll: i32,
+    pub yaw: i32,
+    pub vgx: i32,
+    pub vgy: i32,
+    pub vgz: i32,
+    pub templ: i32,
+    pub temph: i32,
+    pub tof: i32,
+    pub h: i32,
+    pub bat: i32,
+    pub baro: f32,
+    pub time: i32,
+    pub agx: f32,
+    pub agy: f32,
+    pub agz: f32,
+    pub mid: i32,
+    pub x: i32,
+    pub y: i32,
+    pub z: i32,
+}
+ros_message!(
+    FlightData,
+    "tello_msgs",
+    "FlightData",
+    "std_msgs/Header header\nstring raw\nuint8 SDK_UNKNOWN=0\nuint8 SDK_1_3=1\nuint8 SDK_2_0=2\nuint8 sdk\nint32 pitch\nint32 roll\nint32 yaw\nint32 vgx\nint32 vgy\nint32 vgz\nint32 templ\nint32 temph\nint32 tof\nint32 h\nint32 bat\nfloat32 baro\nint32 time\nfloat32 agx\nfloat32 agy\nfloat32 agz\nint32 mid\nint32 x\nint32 y\nint32 z\n"
+);
+
+/// tello_msgs/TelloResponse: the drone's answer to a `tello_action`.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TelloResponse {
+    pub rc: u8,
+    pub str: String,
+}
+ros_message!(TelloResponse, "tello_msgs", "TelloResponse", "uint8 OK=1\nuint8 ERROR=2\nuint8 TIMEOUT=3\nuint8 rc\nstring str\n");
+pub const RESPONSE_OK: u8 = 1;
+pub const RESPONSE_ERROR: u8 = 2;
+pub const RESPONSE_TIMEOUT: u8 = 3;
+
+/// diagnostic_msgs/KeyValue
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+
+/// diagnostic_msgs/DiagnosticStatus: the link's health, as rqt_robot_monitor shows it.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct DiagnosticStatus {
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+ros_message!(
+    DiagnosticStatus,
+    "diagnostic_msgs",
+    "DiagnosticStatus",
+    "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values\n"
+);
+pub const DIAGNOSTIC_OK: u8 = 0;
+pub const DIAGNOSTIC_WARN: u8 = 1;
+pub const DIAGNOSTIC_ERROR: u8 = 2;
+pub const DIAGNOSTIC_STALE: u8 = 3;
+
+/// std_srvs/Trigger request (ROS 2 gives an empty request one placeholder byte).
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TriggerRequest {
+    pub structure_needs_at_least_one_member: u8,
+}
+
+/// std_srvs/Trigger response
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TriggerResponse {
+    pub success: bool,
+    pub message: String,
+}
+
+/// tello_msgs/TelloAction request: any SDK command string.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TelloActionRequest {
+    pub cmd: String,
+}
+
+/// tello_msgs/TelloAction response (tello_ros's codes); the answer's text goes out on
+/// `tello_response`.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct TelloActionResponse {
+    pub rc: u8,
+}
+pub const ACTION_OK: u8 = 1;
+pub const ACTION_ERROR_NOT_CONNECTED: u8 = 2;
+pub const ACTION_ERROR_BUSY: u8 = 3;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cdr<T: Serialize>(v: &T) -> Vec<u8> {
+        cdr_encoding::to_vec::<T, byteorder::LittleEndian>(v).expect("serialises")
+    }
+
+    #[test]
+    fn image_data_is_a_length_then_the_bytes() {
+        let img = Image { height: 1, width: 2, encoding: "rgb8".into(), step: 6, data: vec![1, 2, 3, 4, 5, 6], ..Default::default() };
+        let b = cdr(&img);
+        // The same bytes as serde's element-by-element sequence, which is what peers expect.
+        #[derive(Serialize)]
+        struct Plain<'a> {
+            header: &'a Header,
+            height: u32,
+            width: u32,
+            encoding: &'a str,
+            is_bigendian: u8,
+            step: u32,
+            data: &'a Vec<u8>,
+        }
+        let p = Plain { header: &img.header, height: 1, width: 2, encoding: "rgb8", is_bigendian: 0, step: 6, data: &img.data };
+        assert_eq!(b, cdr(&p));
+        let (back, _) = cdr_encoding::from_bytes::<Image, byteorder::LittleEndian>(&b).expect("reads back");
+        assert_eq!(back, img);
+    }
+
+    #[test]
+    fn covariance_is_36_doubles_without_a_length() {
+        let mut c = [0.0; 36];
+        c[35] = 2.0;
+        let b = cdr(&Covariance(c));
+        assert_eq!(b.len(), 36 * 8);
+        assert_eq!(&b[35 * 8..], &2.0f64.to_le_bytes());
+    }
+
+    #[test]
+    fn yaw_round_trips_through_a_quaternion() {
+        for yaw in [-3.0, -1.0, 0.0, 0.5, 3.1] {
+            assert!((Quaternion::from_yaw(yaw).yaw_rad() - yaw).abs() < 1e-12);
+        }
+    }
+}

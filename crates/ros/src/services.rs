@@ -1,0 +1,192 @@
+//! Services: `takeoff`, `land`, `emergency` (std_srvs/Trigger) and `tello_action`
+//! (tello_msgs/TelloAction, as clydemcqueen/tello_ros) per drone, and `/all/takeoff`,
+//! `/all/land`, `/all/emergency` for the whole swarm. Each request is answered when the flight
+//! has done it (or failed), so a caller that awaits the reply knows the outcome.
+
+use crate::msg::{self, Time};
+use crate::topics::Outlet;
+use crate::{count, create, reliable, DroneSpec, RosCounts, RosError, ServiceMapping};
+use flight::{Flight, FlightError};
+use futures::StreamExt;
+use ros2_client::{AService, Name, Node, Server, ServiceTypeName};
+use std::collections::HashMap;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+type Trigger = AService<msg::TriggerRequest, msg::TriggerResponse>;
+type TelloAction = AService<msg::TelloActionRequest, msg::TelloActionResponse>;
+
+impl ros2_client::Message for msg::TriggerRequest {}
+impl ros2_client::Message for msg::TriggerResponse {}
+impl ros2_client::Message for msg::TelloActionRequest {}
+impl ros2_client::Message for msg::TelloActionResponse {}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Action {
+    Takeoff,
+    Land,
+    Emergency,
+}
+
+struct TriggerServer {
+    name: String,
+    action: Action,
+    /// The drones it acts on: one, or all for `/all/...`.
+    ids: Vec<String>,
+    server: Server<Trigger>,
+}
+
+struct ActionServer {
+    name: String,
+    id: String,
+    server: Server<TelloAction>,
+}
+
+#[derive(Default)]
+pub(crate) struct Servers {
+    triggers: Vec<TriggerServer>,
+    actions: Vec<ActionServer>,
+}
+
+fn mapping(m: ServiceMapping) -> ros2_client::ServiceMapping {
+    match m {
+        ServiceMapping::Cyclone => ros2_client::ServiceMapping::Cyclone,
+        ServiceMapping::FastDds => ros2_client::ServiceMapping::Enhanced,
+    }
+}
+
+impl Servers {
+    pub(crate) fn new(node: &mut Node, drones: &[DroneSpec], services: ServiceMapping) -> Result<Servers, RosError> {
+        let qos = reliable(10);
+        let m = mapping(services);
+        let mut out = Servers::default();
+        let mut trigger = |node: &mut Node, ns: &str, action: Action, ids: Vec<String>| -> Result<(), RosError> {
+            let base = match action {
+                Action::Takeoff => "takeoff",
+                Action::Land => "land",
+                Action::Emergency => "emergency",
+            };
+            let server = node.create_server::<Trigger>(m, &Name::new(ns, base).map_err(create)?, &ServiceTypeName::new("std_srvs", "Trigger"), qos.clone(), qos.clone()).map_err(create)?;
+            out.triggers.push(TriggerServer { name: format!("{ns}/{base}"), action, ids, server });
+            Ok(())
+        };
+        let all: Vec<String> = drones.iter().map(|d| d.id.clone()).collect();
+        for action in [Action::Takeoff, Action::Land, Action::Emergency] {
+            for d in drones {
+                trigger(node, &format!("/{}", d.name), action, vec![d.id.clone()])?;
+            }
+            trigger(node, "/all", action, all.clone())?;
+        }
+        for d in drones {
+            let ns = format!("/{}", d.name);
+            let server = node
+                .create_server::<TelloAction>(m, &Name::new(&ns, "tello_action").map_err(create)?, &ServiceTypeName::new("tello_msgs", "TelloAction"), qos.clone(), qos.clone())
+                .map_err(create)?;
+            out.actions.push(ActionServer { name: format!("{ns}/tello_action"), id: d.id.clone(), server });
+        }
+        Ok(out)
+    }
+
+    pub(crate) async fn run(
+        self,
+        flight: Arc<Flight>,
+        runtime: tokio::runtime::Handle,
+        responses: HashMap<String, Arc<Outlet<msg::TelloResponse>>>,
+        _stop: Arc<AtomicBool>,
+        counts: Arc<Mutex<RosCounts>>,
+    ) {
+        let mut loops: Vec<futures::future::LocalBoxFuture<'_, ()>> = Vec::new();
+        for t in &self.triggers {
+            let (flight, runtime, counts) = (flight.clone(), runtime.clone(), counts.clone());
+            loops.push(Box::pin(async move {
+                let requests = t.server.receive_request_stream();
+                futures::pin_mut!(requests);
+                while let Some(r) = requests.next().await {
+                    let Ok((id, _)) = r else { continue };
+                    count(&counts, true, &t.name);
+                    let reply = trigger(&flight, &runtime, t.action, t.ids.clone()).await;
+                    let _ = t.server.async_send_response(id, reply).await;
+                }
+            }));
+        }
+        for a in &self.actions {
+            let (flight, runtime, counts) = (flight.clone(), runtime.clone(), counts.clone());
+            let response = responses.get(&a.id).cloned();
+            loops.push(Box::pin(async move {
+                let requests = a.server.receive_request_stream();
+                futures::pin_mut!(requests);
+                while let Some(r) = requests.next().await {
+                    let Ok((rid, req)) = r else { continue };
+                    count(&counts, true, &a.name);
+                    let (rc, answer) = tello_action(&flight, &runtime, &a.id, &req.cmd).await;
+                    // The answer goes out before the reply, so whoever awaited the reply has it.
+                    if let (Some(out), Some(answer)) = (&response, answer) {
+                        out.emit(answer, Time::now());
+                    }
+                    let _ = a.server.async_send_response(rid, msg::TelloActionResponse { rc }).await;
+                }
+            }));
+        }
+        futures::future::join_all(loops).await;
+    }
+}
+
+fn summary(results: &[(String, Result<(), FlightError>)]) -> msg::TriggerResponse {
+    let success = !results.is_empty() && results.iter().all(|(_, r)| r.is_ok());
+    let message = results
+        .iter()
+        .map(|(id, r)| match r {
+            Ok(()) => format!("{id}: ok"),
+            Err(e) => format!("{id}: {e}"),
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    msg::TriggerResponse { success, message }
+}
+
+async fn trigger(flight: &Arc<Flight>, runtime: &tokio::runtime::Handle, action: Action, ids: Vec<String>) -> msg::TriggerResponse {
+    let f = flight.clone();
+    let job = runtime.spawn(async move {
+        match action {
+            Action::Takeoff => f.takeoff(&ids).await,
+            Action::Land => f.land(&ids).await,
+            Action::Emergency => f.emergency(&ids).await,
+        }
+    });
+    match job.await {
+        Ok(results) => summary(&results),
+        Err(e) => msg::TriggerResponse { success: false, message: format!("the flight task failed: {e}") },
+    }
+}
+
+/// Sends one SDK command string and waits for the drone's answer: the service's code (tello_ros's:
+/// sent, not connected) and the `tello_response` (ok / error / timeout, with the text).
+async fn tello_action(flight: &Arc<Flight>, runtime: &tokio::runtime::Handle, id: &str, text: &str) -> (u8, Option<msg::TelloResponse>) {
+    let Some(drone) = flight.drone(id) else { return (msg::ACTION_ERROR_NOT_CONNECTED, None) };
+    if drone.connection() != driver::Connection::Connected {
+        return (msg::ACTION_ERROR_NOT_CONNECTED, Some(msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: "not connected".into() }));
+    }
+    let cmd = match tello::Command::parse(text.as_bytes(), drone.sdk()) {
+        Ok(c) => c,
+        // Not sent: the firmware would answer `error` too.
+        Err(e) => return (msg::ACTION_OK, Some(msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: format!("error {e}") })),
+    };
+    // A motion flown by the firmware must not fight the position controller's sticks.
+    if cmd.is_motion() {
+        let _ = flight.velocity(id, &control::VelocityCommand::HOVER);
+    }
+    let d = drone.clone();
+    let job = runtime.spawn(async move { d.send(&cmd).await });
+    let answer = match job.await {
+        Ok(Ok(Some(reply))) => {
+            let rc = if matches!(reply, tello::Reply::Error(_)) { msg::RESPONSE_ERROR } else { msg::RESPONSE_OK };
+            msg::TelloResponse { rc, str: reply.to_string() }
+        }
+        Ok(Ok(None)) => msg::TelloResponse { rc: msg::RESPONSE_OK, str: "sent (the drone answers nothing to it)".into() },
+        Ok(Err(driver::DriverError::Timeout { .. })) => msg::TelloResponse { rc: msg::RESPONSE_TIMEOUT, str: String::new() },
+        Ok(Err(driver::DriverError::Refused { reply, .. })) => msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: reply },
+        Ok(Err(e)) => msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: e.to_string() },
+        Err(e) => msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: format!("the flight task failed: {e}") },
+    };
+    (msg::ACTION_OK, Some(answer))
+}
