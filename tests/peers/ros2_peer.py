@@ -3,6 +3,7 @@ message and service types declared here as IDL structs under their ROS type name
 framed as rmw_cyclonedds_cpp frames them (a client id and sequence number before the request).
 
 Driven line by line on stdin; each command prints one JSON line:
+  discover SECONDS        wait until every topic's writer and our cmd_vel/goal_pose readers match
   listen SECONDS          every topic of drone NAME: counts, last values, latencies
   call SERVICE            a std_srvs/Trigger service (e.g. /tello1/takeoff, /all/land)
   action CMD...           /NAME/tello_action, and the tello_response that follows
@@ -407,7 +408,15 @@ for line in sys.stdin:
         continue
     if w[0] == "quit":
         break
-    if w[0] == "listen":
+    if w[0] == "discover":
+        t0, end = time.time(), time.time() + float(w[1])
+        def missing():
+            m = [k for k, r in readers.items() if not r.get_matched_publications()]
+            return m + [n for n, wr in (("cmd_vel", cmd_vel), ("goal_pose", goal_pose)) if not wr.get_matched_subscriptions()]
+        while missing() and time.time() < end:
+            time.sleep(0.05)
+        result = {"missing": missing(), "s": time.time() - t0}
+    elif w[0] == "listen":
         result = listen(float(w[1]))
     elif w[0] == "call":
         r, ms = call(w[1], Trigger_Request, Trigger_Response, structure_needs_at_least_one_member=0)

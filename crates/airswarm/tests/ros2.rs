@@ -1,94 +1,222 @@
 //! ROS 2 on the real wire protocol: Cyclone DDS (the `cyclonedds` package from PyPI, a DDS
-//! implementation nobody here wrote) joins as a foreign ROS 2 participant from another network
-//! namespace, reads a simulated drone's battery and pose, and drives it with `cmd_vel`; the
-//! simulator's true pose says it moved. Discovery stays inside the two namespaces the test
-//! creates (multicast routed onto their veth link).
+//! implementation nobody here wrote) joins as a foreign ROS 2 participant and reads every topic
+//! of a simulated drone, calls its services (framed as rmw_cyclonedds frames them), drives it
+//! with `cmd_vel` and `goal_pose`; the simulator's true pose says it flew. Everything runs in a
+//! network namespace the test creates with only `lo` (multicast on, 224.0.0.0/4 routed to it),
+//! AirSwarm told to use `lo`. The recording is then read back by the `mcap` and `rosbags`
+//! Python packages.
 
 mod common;
 
-use common::{start_reading, truth_in, Net};
-use std::io::Write;
-use std::process::{Command, Stdio};
+use common::{start_reading, truth_in, Net, Proc};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Write};
+use std::process::{ChildStdin, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
-fn multicast_on_veth(net: &Net, ns: &str) {
-    let out = Command::new("ip").args(["-n", ns, "-o", "link", "show", "type", "veth"]).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    let dev = text.split(':').nth(1).map(|d| d.trim().split('@').next().unwrap_or("").to_string()).expect("a veth device");
-    common::ip(&["-n", ns, "route", "add", "224.0.0.0/4", "dev", &dev]);
-    let _ = net;
+/// The peer, driven a line at a time (tests/peers/ros2_peer.py).
+struct Peer {
+    _proc: Proc,
+    stdin: ChildStdin,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Peer {
+    fn start(mut cmd: Command) -> Peer {
+        let mut child = cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().expect("start the Cyclone DDS peer");
+        let stdin = child.stdin.take().expect("stdin");
+        let out = child.stdout.take().expect("stdout");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines() {
+                let Ok(l) = l else { break };
+                let _ = tx.send(l);
+            }
+        });
+        Peer { _proc: Proc(child), stdin, lines }
+    }
+
+    fn ask(&mut self, line: &str, timeout_s: u64) -> Value {
+        writeln!(self.stdin, "{line}").expect("peer stdin");
+        let l = self.lines.recv_timeout(Duration::from_secs(timeout_s)).unwrap_or_else(|e| panic!("peer gave no answer to {line:?}: {e}"));
+        serde_json::from_str(&l).unwrap_or_else(|e| panic!("{e}: {l}"))
+    }
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+fn wait_truth(net: &Net, ns: &str, what: &str, secs: u64, ok: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    loop {
+        let t = truth_in(net, ns, "127.0.0.1:9999")[0].clone();
+        if ok(&t) {
+            return t;
+        }
+        assert!(Instant::now() < deadline, "{what}: not within {secs} s: {t}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
 }
 
 #[test]
-fn cyclone_dds_reads_battery_and_pose_and_drives_with_cmd_vel() {
+fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_reads_the_recording() {
     let mut net = Net::new("r2");
     let a = net.host("a");
-    let b = net.host("b");
-    net.link(&a, &["10.233.66.1/24"], &b, &["10.233.66.2/24"]);
-    multicast_on_veth(&net, &a);
-    multicast_on_veth(&net, &b);
+    common::ip(&["-n", &a, "link", "set", "lo", "multicast", "on"]);
+    common::ip(&["-n", &a, "route", "add", "224.0.0.0/4", "dev", "lo"]);
 
     let bin = env!("CARGO_BIN_EXE_airswarm");
     let mut sim = net.exec(&a);
-    sim.args([bin, "sim", "--drones", "1", "--truth", "127.0.0.1:9999"]);
+    sim.args([bin, "sim", "--drones", "1", "--truth", "127.0.0.1:9999", "--video", "480x360@15"]);
     let _sim = common::start_until(sim, "drone 1 listening");
 
     let dir = common::root().join("target/test-artifacts/ros2");
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("tello1.toml");
+    let record = dir.join("flight.mcap");
+    let _ = std::fs::remove_file(&record);
     std::fs::write(&config, "[station]\nbind = \"127.0.0.1\"\ncommand_port = 8889\n\n[[drone]]\nid = \"d1\"\nname = \"tello1\"\naddress = \"127.0.1.1\"\nsdk = \"2.0\"\n").unwrap();
     let mut run = net.exec(&a);
-    run.arg(bin).args(["run", "--no-dashboard", "--ros", "--truth", "127.0.0.1:9999", "--config"]).arg(&config).stdin(Stdio::piped());
-    let (mut run, seen) = start_reading(run, "ROS 2 on domain 0: /tello1");
-    assert!(seen.iter().any(|l| l.contains("/tello1")), "{seen:?}");
-    let mut stdin = run.0.stdin.take().unwrap();
-    writeln!(stdin, "takeoff d1").unwrap();
-    // A Tello's take-off (spin-up, climb, settle) takes several seconds.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    let before = loop {
-        let t = truth_in(&net, &a, "127.0.0.1:9999")[0].clone();
-        if t["flight"] == "Flying" || std::time::Instant::now() > deadline {
-            break t;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(200));
-    };
-    assert_eq!(before["flight"], "Flying", "{before}");
+    run.arg(bin)
+        .args(["run", "--no-dashboard", "--ros", "--ros-interface", "lo", "--video", "--truth", "127.0.0.1:9999", "--record"])
+        .arg(&record)
+        .arg("--config")
+        .arg(&config)
+        .stdin(Stdio::piped());
+    let (mut run, seen) = start_reading(run, "d1: video on");
+    assert!(seen.iter().any(|l| l.starts_with("ROS 2 on domain 0 over lo: /tello1")), "{seen:?}");
 
-    let out = net.exec(&b).arg(common::python()).arg(common::root().join("tests/peers/ros2_peer.py")).args(["tello1", "20", "0.3", "2"]).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "peer failed: {text}\n{}", String::from_utf8_lossy(&out.stderr));
-    let seen: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
-
-    let battery = seen["battery"].as_array().unwrap();
-    assert!(!battery.is_empty(), "no battery message: {seen}");
-    let truth_pct = before["battery_pct"].as_f64().unwrap() / 100.0;
-    for m in battery {
-        let p = m["percentage"].as_f64().unwrap();
-        assert!((p - truth_pct).abs() < 0.03, "battery {p} vs the simulator's {truth_pct}");
-        assert_eq!(m["present"], true);
-        assert_eq!(m["technology"], 3);
+    let mut peer = Peer::start({
+        let mut c = net.exec(&a);
+        c.arg(common::python()).arg(common::root().join("tests/peers/ros2_peer.py")).arg("tello1");
+        c
+    });
+    let d = peer.ask("discover 30", 40);
+    assert_eq!(d["missing"], serde_json::json!([]), "Cyclone DDS and AirSwarm did not discover each other's endpoints: {d}");
+    println!("discovery: every endpoint matched after {:.1} s", f(&d["s"]));
+    // On the ground: every topic, with the simulator's values.
+    let ground = truth_in(&net, &a, "127.0.0.1:9999")[0].clone();
+    let seen = peer.ask("listen 6", 30);
+    for topic in ["pose", "odom", "tf", "battery", "flight_data", "link_status", "image_raw", "camera_info"] {
+        assert!(f(&seen[topic]["count"]) >= 1.0, "nothing on {topic}: {seen}");
     }
-    let poses = seen["pose"].as_array().unwrap();
-    assert!(poses.len() >= 20, "{} poses", poses.len());
-    for p in poses {
-        assert_eq!(p["frame_id"], "world");
-        assert!((p["x"].as_f64().unwrap() - before["x_m"].as_f64().unwrap()).abs() < 0.05, "{p} vs {before}");
-        assert!((p["z"].as_f64().unwrap() - 0.8).abs() < 0.05, "{p}");
-        assert!((p["qw"].as_f64().unwrap() - 1.0).abs() < 1e-6);
-    }
-    let mut lat: Vec<f64> = seen["pose_latency_ms"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-    lat.sort_by(f64::total_cmp);
-    println!("pose age at the peer (measurement to receipt): median {:.1} ms, max {:.1} ms", lat[lat.len() / 2], lat[lat.len() - 1]);
+    assert!(f(&seen["pose"]["count"]) >= 20.0, "{}", seen["pose"]);
+    let pose = &seen["pose"];
+    assert_eq!(pose["frame_id"], "world");
+    assert!((f(&pose["x"]) - f(&ground["x_m"])).abs() < 0.02 && f(&pose["z"]).abs() < 0.05, "{pose} vs {ground}");
+    assert_eq!(seen["odom"]["child"], "tello1/base_link");
+    assert_eq!((&seen["tf"]["parent"], &seen["tf"]["child"]), (&Value::from("world"), &Value::from("tello1/base_link")));
+    let pct = f(&ground["battery_pct"]);
+    assert!((f(&seen["battery"]["percentage"]) - pct / 100.0).abs() < 0.03, "{} vs {pct}", seen["battery"]);
+    assert_eq!(seen["battery"]["technology"], 3);
+    assert!((f(&seen["flight_data"]["bat"]) - pct).abs() <= 2.0 && seen["flight_data"]["raw"].as_str().unwrap().contains(";bat:"), "{}", seen["flight_data"]);
+    assert_eq!(seen["flight_data"]["sdk"], 2);
+    assert_eq!(seen["link_status"]["level"], 0, "{}", seen["link_status"]);
+    assert_eq!(seen["link_status"]["values"]["connection"], "Connected");
+    let img = &seen["image_raw"];
+    assert_eq!((f(&img["width"]), f(&img["height"]), f(&img["step"]), f(&img["bytes"])), (480.0, 360.0, 1440.0, 480.0 * 360.0 * 3.0), "{img}");
+    assert_eq!(img["encoding"], "rgb8");
+    assert!(f(&img["mean"]) > 20.0 && f(&img["mean"]) < 235.0, "a rendered room, not a blank frame: {img}");
+    let info = &seen["camera_info"];
+    // The Tello's 960x720 calibration, scaled to the 480x360 stream.
+    assert!((f(&info["k"][0]) - 921.170702 / 2.0).abs() < 1e-6 && f(&info["k"][8]) == 1.0, "{info}");
+    assert_eq!(info["model"], "plumb_bob");
+    let lat = &seen["latency_ms"];
+    let pose_ms: Vec<f64> = lat["pose"].as_array().unwrap().iter().map(f).collect();
+    let image_ms: Vec<f64> = lat["image_raw"].as_array().unwrap().iter().map(f).collect();
+    println!(
+        "at the peer (stamp to receipt, 480x360 at 15 Hz): pose median {:.1} ms p99 {:.1} ms ({} samples); image_raw median {:.1} ms p99 {:.1} ms ({} samples)",
+        percentile(pose_ms.clone(), 0.5),
+        percentile(pose_ms.clone(), 0.99),
+        pose_ms.len(),
+        percentile(image_ms.clone(), 0.5),
+        percentile(image_ms.clone(), 0.99),
+        image_ms.len()
+    );
 
-    // Two seconds at 0.3 m/s forward (body x = world x at yaw 0), then a stop.
-    std::thread::sleep(std::time::Duration::from_secs(2));
+    // Services, answered when done.
+    let r = peer.ask("call /tello1/takeoff", 60);
+    assert_eq!(r["success"], true, "{r}");
+    assert_eq!(r["message"], "d1: ok");
+    let before = wait_truth(&net, &a, "take-off", 5, |t| t["flight"] == "Flying");
+    let r = peer.ask("action battery?", 40);
+    assert_eq!(r["rc"], 1, "{r}");
+    let answered: f64 = r["response"]["str"].as_str().unwrap().parse().unwrap_or_else(|_| panic!("{r}"));
+    assert!((answered - f(&before["battery_pct"])).abs() <= 1.0, "{r} vs {before}");
+    let r = peer.ask("action flip sideways", 10);
+    assert_eq!((&r["rc"], &r["response"]["rc"]), (&Value::from(1), &Value::from(2)), "a bad command is answered as an error: {r}");
+
+    // cmd_vel: two seconds forward at 0.3 m/s (body x = world x at yaw 0), then a stop.
+    peer.ask("drive 0.3 2", 10);
+    std::thread::sleep(Duration::from_secs(2));
     let after = truth_in(&net, &a, "127.0.0.1:9999")[0].clone();
-    let moved = after["x_m"].as_f64().unwrap() - before["x_m"].as_f64().unwrap();
+    let moved = f(&after["x_m"]) - f(&before["x_m"]);
     assert!(moved > 0.3 && moved < 1.2, "moved {moved} m: {after}");
-    assert!(after["y_m"].as_f64().unwrap().abs() < 0.1, "{after}");
-    let v = after["velocity_m_s"][0].as_f64().unwrap();
-    assert!(v.abs() < 0.05, "still moving at {v} m/s after the stop: {after}");
-    writeln!(stdin, "land d1").unwrap();
+    assert!(f(&after["y_m"]).abs() < 0.1, "{after}");
+    assert!(f(&after["velocity_m_s"][0]).abs() < 0.05, "still moving after the stop: {after}");
+
+    // goal_pose: fly there and hold, facing 30 degrees left.
+    peer.ask("goal 0.2 0.5 1.1 0.5236", 10);
+    let at = wait_truth(&net, &a, "goal_pose", 25, |t| {
+        let d = ((f(&t["x_m"]) - 0.2).powi(2) + (f(&t["y_m"]) - 0.5).powi(2) + (f(&t["z_m"]) - 1.1).powi(2)).sqrt();
+        d < 0.1 && (f(&t["yaw_rad"]) - 0.5236).abs() < 0.1
+    });
+    println!("goal_pose reached: {at}");
+
+    let r = peer.ask("call /all/land", 60);
+    assert_eq!(r["success"], true, "{r}");
+    wait_truth(&net, &a, "landing", 10, |t| t["flight"] == "Landed");
+    writeln!(peer.stdin, "quit").unwrap();
+
+    let mut stdin = run.0.stdin.take().unwrap();
     writeln!(stdin, "quit").unwrap();
     drop(stdin);
-    let _ = run.0.wait();
+    let status = run.0.wait().unwrap();
+    assert!(status.success());
+
+    // The recording, read by Foxglove's mcap (+ mcap-ros2-support) and by rosbags.
+    let out = Command::new(common::python()).arg(common::root().join("tests/peers/mcap_check.py")).arg(&record).output().unwrap();
+    assert!(out.status.success(), "mcap_check failed: {}", String::from_utf8_lossy(&out.stderr));
+    let m: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(m["profile"], "ros2");
+    let expect = [
+        ("/tello1/pose", "geometry_msgs/msg/PoseStamped", 100.0),
+        ("/tello1/odom", "nav_msgs/msg/Odometry", 100.0),
+        ("/tf", "tf2_msgs/msg/TFMessage", 100.0),
+        ("/tello1/battery", "sensor_msgs/msg/BatteryState", 10.0),
+        ("/tello1/flight_data", "tello_msgs/msg/FlightData", 50.0),
+        ("/tello1/link_status", "diagnostic_msgs/msg/DiagnosticStatus", 10.0),
+        ("/tello1/image_raw", "sensor_msgs/msg/Image", 100.0),
+        ("/tello1/camera_info", "sensor_msgs/msg/CameraInfo", 100.0),
+        ("/tello1/cmd_vel", "geometry_msgs/msg/Twist", 30.0),
+        ("/tello1/goal_pose", "geometry_msgs/msg/PoseStamped", 1.0),
+        ("/tello1/tello_response", "tello_msgs/msg/TelloResponse", 2.0),
+    ];
+    let mut total = 0.0;
+    for (topic, schema, least) in expect {
+        let t = &m[topic];
+        assert_eq!(t["schema"], schema, "{topic}: {t}");
+        assert_eq!((&t["schema_encoding"], &t["message_encoding"]), (&Value::from("ros2msg"), &Value::from("cdr")), "{topic}");
+        assert!(f(&t["count"]) >= least, "{topic}: {} messages", t["count"]);
+        assert!(m["rosbags"][topic].is_string(), "rosbags could not decode {topic}: {}", m["rosbags"]);
+        total += f(&t["count"]);
+    }
+    assert_eq!(f(&m["statistics_messages"]), total, "the summary's count is every message");
+    // Values: what the peer sent and what the simulator reported come back out.
+    let goal = &m["/tello1/goal_pose"]["last"]["pose"]["position"];
+    assert_eq!((f(&goal["x"]), f(&goal["y"]), f(&goal["z"])), (0.2, 0.5, 1.1));
+    assert!((f(&m["/tello1/cmd_vel"]["first"]["linear"]["x"]) - 0.3).abs() < 1e-12);
+    let last_pose = &m["/tello1/pose"]["last"]["pose"]["position"];
+    assert!(f(&last_pose["z"]) < 0.1, "the last pose is on the ground: {last_pose}");
+    let img = &m["/tello1/image_raw"]["first"];
+    assert_eq!((f(&img["width"]), f(&img["height"]), f(&img["data"]["bytes"])), (480.0, 360.0, 518400.0), "{img}");
+    assert_eq!(m["/tello1/tello_response"]["last"]["rc"], 2);
+    assert!(m["/tello1/image_raw"]["qos"].as_str().unwrap().contains("reliability: 2"), "sensor data is best effort");
 }

@@ -184,14 +184,14 @@ impl Outlets {
                     }
                 }
                 if let Some(st) = flight.drone(&d.id).and_then(|dr| dr.state()) {
+                    let stamp = Time::from_unix_s(st.unix_s);
                     if last_state.get(&d.id) != Some(&st.seq) {
                         last_state.insert(d.id.clone(), st.seq);
-                        let stamp = Time::from_unix_s(st.unix_s);
                         let sdk = flight.drone(&d.id).map(|dr| dr.sdk());
                         d.flight_data.emit(flight_data(&st.state, sdk, stamp, &d.name), stamp);
-                        if status_due {
-                            d.battery.emit(battery(&st.state, stamp, &d.name), stamp);
-                        }
+                    }
+                    if status_due {
+                        d.battery.emit(battery(&st.state, stamp, &d.name), stamp);
                     }
                 }
                 if status_due {
