@@ -166,7 +166,7 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     peer.ask("goal 0.2 0.5 1.1 0.5236", 10);
     let at = wait_truth(&net, &a, "goal_pose", 25, |t| {
         let d = ((f(&t["x_m"]) - 0.2).powi(2) + (f(&t["y_m"]) - 0.5).powi(2) + (f(&t["z_m"]) - 1.1).powi(2)).sqrt();
-        d < 0.1 && (f(&t["yaw_rad"]) - 0.5236).abs() < 0.1
+        d < 0.1 && (f(&t["yaw_rad"]) - std::f64::consts::FRAC_PI_6).abs() < 0.1
     });
     println!("goal_pose reached: {at}");
 
