@@ -84,6 +84,10 @@ pub struct RosArgs {
     /// (`fastdds`) does; pick the RMW of the nodes that call them.
     #[arg(long, default_value = "cyclonedds", requires = "ros")]
     pub ros_services: ros::ServiceMapping,
+    /// Payload bytes per DDS fragment (512-65000): an image is 2 MB and each fragment one
+    /// datagram; large fragments save CPU, IP splits them on the wire.
+    #[arg(long, default_value_t = 16000, requires = "ros")]
+    pub ros_fragment_bytes: usize,
     /// Record every ROS topic to this MCAP file (rosbag2's format), with or without --ros.
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -105,6 +109,7 @@ impl RosArgs {
             interfaces: (!self.ros_interfaces.is_empty()).then(|| self.ros_interfaces.clone()),
             dds: self.ros,
             services: self.ros_services,
+            fragment_bytes: self.ros_fragment_bytes,
             record: recorder.clone(),
             ..Default::default()
         };
@@ -293,6 +298,10 @@ pub async fn run(args: RunArgs) -> Result<()> {
         println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
     }
     finish_ros(ros)?;
+    for (id, rx) in &receivers {
+        let v = rx.stats();
+        println!("{id}: video {} pictures decoded, {} lost, {:.1} fps now, decoding {:.1} ms on average", v.frames, v.frames_lost(), v.fps, v.decode_ms_mean);
+    }
     for (id, st) in &live_stats {
         use std::sync::atomic::Ordering::Relaxed;
         let (n, ok) = (st.frames.load(Relaxed), st.localized.load(Relaxed));

@@ -66,6 +66,9 @@ pub struct RosOptions {
     /// Join ROS 2 over DDS; without it only the recording is written.
     pub dds: bool,
     pub services: ServiceMapping,
+    /// Payload bytes per RTPS fragment: a 960x720 rgb8 image is 2 MB, and every fragment is a
+    /// datagram; larger fragments cost far less CPU but are split by IP on a 1500-byte MTU.
+    pub fragment_bytes: usize,
     /// A `cmd_vel` older than this stops the drone (as ROS drivers do).
     pub cmd_vel_timeout: Duration,
     /// Battery and link status period.
@@ -80,6 +83,7 @@ impl Default for RosOptions {
             interfaces: None,
             dds: true,
             services: ServiceMapping::Cyclone,
+            fragment_bytes: 16000,
             cmd_vel_timeout: Duration::from_millis(500),
             status_period: Duration::from_secs(1),
             record: None,
@@ -182,6 +186,7 @@ impl RosInterface {
                 check_interfaces(names)?;
             }
             ros2_client::rustdds::set_only_interfaces(options.interfaces.clone());
+            ros2_client::rustdds::set_fragment_size(options.fragment_bytes);
             let participant = ros2_client::rustdds::DomainParticipant::new(options.domain_id).map_err(create)?;
             let context = Context::from_domain_participant(participant).map_err(create)?;
             node = Some(context.new_node(NodeName::new("/", "airswarm").map_err(create)?, NodeOptions::new()).map_err(create)?);
