@@ -25,20 +25,24 @@ impl Picture {
         &self.yuv420p[..self.width * self.height]
     }
 
-    /// The frame as packed RGB (BT.601, limited range, as the Tello encodes).
+    /// The frame as packed RGB (BT.601, limited range, as the Tello encodes), in 8-bit fixed
+    /// point (coefficients x 256, within one level of the exact conversion): it runs on every
+    /// picture a ROS viewer gets.
     pub fn to_rgb(&self) -> Vec<u8> {
         let (w, h) = (self.width, self.height);
         let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
         let (y, rest) = self.yuv420p.split_at(w * h);
         let (u, v) = rest.split_at(cw * ch);
-        let mut out = Vec::with_capacity(w * h * 3);
-        for r in 0..h {
-            for c in 0..w {
-                let yy = 1.164 * (y[r * w + c] as f32 - 16.0);
-                let k = (r / 2) * cw + c / 2;
-                let (uu, vv) = (u[k] as f32 - 128.0, v[k] as f32 - 128.0);
-                let px = [yy + 1.596 * vv, yy - 0.392 * uu - 0.813 * vv, yy + 2.017 * uu];
-                out.extend(px.iter().map(|p| p.round().clamp(0.0, 255.0) as u8));
+        let mut out = vec![0u8; w * h * 3];
+        let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
+        for (r, row) in out.chunks_exact_mut(w * 3).enumerate() {
+            let (yr, ur, vr) = (&y[r * w..(r + 1) * w], &u[(r / 2) * cw..], &v[(r / 2) * cw..]);
+            for (c, px) in row.chunks_exact_mut(3).enumerate() {
+                let yy = 298 * (yr[c] as i32 - 16) + 128;
+                let (uu, vv) = (ur[c / 2] as i32 - 128, vr[c / 2] as i32 - 128);
+                px[0] = clamp(yy + 409 * vv);
+                px[1] = clamp(yy - 100 * uu - 208 * vv);
+                px[2] = clamp(yy + 516 * uu);
             }
         }
         out
@@ -48,6 +52,35 @@ impl Picture {
     pub fn md5(&self) -> String {
         use md5::{Digest, Md5};
         Md5::digest(&self.yuv420p).iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Picture;
+
+    #[test]
+    fn rgb_is_within_one_level_of_the_exact_bt601_conversion() {
+        // Every Y level and a spread of U and V levels.
+        let (w, h) = (64, 64);
+        let mut yuv = Vec::new();
+        yuv.extend((0..w * h).map(|i| (i % 256) as u8));
+        yuv.extend((0..(w / 2) * (h / 2)).map(|i| (i * 7 % 256) as u8));
+        yuv.extend((0..(w / 2) * (h / 2)).map(|i| (i * 13 % 256) as u8));
+        let p = Picture { width: w, height: h, yuv420p: yuv.clone(), damaged: false };
+        let rgb = p.to_rgb();
+        for r in 0..h {
+            for c in 0..w {
+                let k = (r / 2) * (w / 2) + c / 2;
+                let (y, u, v) = (yuv[r * w + c] as f32 - 16.0, yuv[w * h + k] as f32 - 128.0, yuv[w * h + w * h / 4 + k] as f32 - 128.0);
+                let exact = [1.164 * y + 1.596 * v, 1.164 * y - 0.392 * u - 0.813 * v, 1.164 * y + 2.017 * u];
+                for ch in 0..3 {
+                    let want = exact[ch].round().clamp(0.0, 255.0);
+                    let got = rgb[(r * w + c) * 3 + ch] as f32;
+                    assert!((got - want).abs() <= 1.0, "({r},{c}) channel {ch}: {got} vs {want}");
+                }
+            }
+        }
     }
 }
 
