@@ -174,6 +174,8 @@ fn the_demo_flies_its_letters_within_5_cm() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .args(["demo", "--headless", "--bind", "127.0.32.1", "--station", "127.0.32.100", "--report"])
         .arg(&dir)
+        .arg("--record")
+        .arg(dir.join("demo.mcap"))
         .output()
         .unwrap();
     assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
@@ -195,5 +197,22 @@ fn the_demo_flies_its_letters_within_5_cm() {
     }
     let csv = std::fs::read_to_string(dir.join("paths.csv")).unwrap();
     assert!(csv.starts_with("t_s,id,letter,on_trajectory,ref_x_m"));
+    // The flight recorded to MCAP without joining DDS, read back by Foxglove's mcap and rosbags.
+    let py = std::env::var_os("AIRSWARM_PEER_PYTHON").map(std::path::PathBuf::from).unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"));
+    let check = std::process::Command::new(py).arg(std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/peers/mcap_check.py")).arg(dir.join("demo.mcap")).output().unwrap();
+    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
+    let m: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
+    let mut poses = 0;
+    for name in ["sim1", "sim2", "sim3"] {
+        let p = &m[format!("/{name}/pose")];
+        assert_eq!(p["schema"], "geometry_msgs/msg/PoseStamped", "{m}");
+        assert!(p["count"].as_u64().unwrap() > 300, "{name}: {p}");
+        poses += p["count"].as_u64().unwrap();
+        assert!(m[format!("/{name}/flight_data")]["count"].as_u64().unwrap() > 50);
+        // Landed at the end.
+        assert!(p["last"]["pose"]["position"]["z"].as_f64().unwrap() < 0.1, "{p}");
+    }
+    assert_eq!(m["/tf"]["count"].as_u64(), Some(poses), "one transform per pose");
+    assert!(m["/sim1/image_raw"].is_null(), "no video in the demo");
     let _ = std::fs::remove_dir_all(&dir);
 }
