@@ -27,10 +27,11 @@ const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 /// `M` as the bytes of its DDS payload.
 pub fn cdr_payload<M: RosMessage>(m: &M) -> Result<Vec<u8>, RecordError> {
-    let body = cdr_encoding::to_vec::<M, byteorder::LittleEndian>(m).map_err(|e| RecordError::Serialize { type_name: schema::type_name::<M>(), what: e.to_string() })?;
-    let mut out = Vec::with_capacity(body.len() + 4);
+    // Straight after the header, in one buffer: an image is 2 MB. CDR aligns relative to the
+    // start of the body, which the serializer counts from zero.
+    let mut out = Vec::with_capacity(1024);
     out.extend_from_slice(&CDR_LE);
-    out.extend_from_slice(&body);
+    cdr_encoding::to_writer::<M, byteorder::LittleEndian, _>(&mut out, m).map_err(|e| RecordError::Serialize { type_name: schema::type_name::<M>(), what: e.to_string() })?;
     Ok(out)
 }
 
@@ -227,6 +228,18 @@ mod tests {
         }
         assert_eq!(n, 5);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn payloads_align_as_dds_payloads_do() {
+        // Time (8 bytes), a 6-byte string (4 + 6 + NUL), then doubles aligned to 8 after the body's start.
+        let m = msg::PoseStamped { header: msg::Header { stamp: msg::Time { sec: 7, nanosec: 9 }, frame_id: "world".into() }, pose: msg::Pose { position: msg::Vector3 { x: 1.5, y: 0.0, z: 0.0 }, ..Default::default() } };
+        let p = cdr_payload(&m).unwrap();
+        assert_eq!(&p[..4], &CDR_LE);
+        assert_eq!(&p[4 + 8..4 + 12], &6u32.to_le_bytes());
+        assert_eq!(&p[4 + 24..4 + 32], &1.5f64.to_le_bytes(), "x at body offset 24 (18 rounded up to 8)");
+        let (back, _) = cdr_encoding::from_bytes::<msg::PoseStamped, byteorder::LittleEndian>(&p[4..]).unwrap();
+        assert_eq!(back, m);
     }
 
     #[test]
