@@ -11,7 +11,7 @@ Driven line by line on stdin; each command prints one JSON line:
   goal X Y Z YAW_RAD      one goal_pose in the world frame
   quit
 Usage: ros2_peer.py NAME"""
-import json, random, struct, sys, time
+import json, math, random, struct, sys, time
 from dataclasses import dataclass
 from cyclonedds._clayer import ddspy_take
 from cyclonedds.core import InstanceState, Policy, Qos, SampleState, ViewState
@@ -443,7 +443,6 @@ for line in sys.stdin:
         cmd_vel.write(Twist(linear=Vector3(0.0, 0.0, 0.0), angular=Vector3(0.0, 0.0, 0.0)))
         result = {"sent": sent + 1}
     elif w[0] == "goal":
-        import math
         x, y, z, yaw = map(float, w[1:5])
         t = time.time()
         h = Header(stamp=Time(sec=int(t), nanosec=int((t % 1) * 1e9)), frame_id="world")

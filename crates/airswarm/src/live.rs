@@ -42,9 +42,8 @@ pub fn body_pose(world_from_camera: &Pose3) -> geometry::Pose {
 }
 
 impl LiveReloc {
-    pub fn load(map: &Path, camera: Option<&Path>) -> Result<LiveReloc> {
+    pub fn load(map: &Path, camera: Option<Camera>) -> Result<LiveReloc> {
         let m = map::file::load(map).with_context(|| format!("loading {}", map.display()))?;
-        let camera = camera.map(Camera::load).transpose()?;
         vision::set_threads(1)?;
         Ok(LiveReloc { relocalizer: Arc::new(Relocalizer::new(Arc::new(m), RelocOptions::default())), camera })
     }
@@ -62,8 +61,7 @@ impl LiveReloc {
                 if camera.as_ref().is_none_or(|c| (c.width, c.height) != (w, h)) {
                     // The stream's calibration: the given one, else the Tello's scaled to the stream.
                     camera = Some(match &fixed {
-                        Some(c) if (c.width, c.height) == (w, h) => c.clone(),
-                        Some(c) => c.scaled(w, h),
+                        Some(c) => c.at_size(w, h),
                         None => Camera::tello().scaled(w, h),
                     });
                 }

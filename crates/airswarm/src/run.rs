@@ -221,9 +221,10 @@ pub async fn run(args: RunArgs) -> Result<()> {
             receivers.push((d.id.clone(), Arc::new(video::receiver::Receiver::start(addr).await?)));
         }
     }
+    let camera = args.camera.as_deref().map(camera::Camera::load).transpose()?;
     let mut live_stats = Vec::new();
     if let Some(map) = &args.map {
-        let live = crate::live::LiveReloc::load(map, args.camera.as_deref())?;
+        let live = crate::live::LiveReloc::load(map, camera.clone())?;
         for (id, rx) in &receivers {
             if let Some(tx) = senders.get(id) {
                 live_stats.push((id.clone(), live.spawn(rx.watch(), tx.clone())));
@@ -232,10 +233,6 @@ pub async fn run(args: RunArgs) -> Result<()> {
         println!("relocalizing {} drones against {}", live_stats.len(), map.display());
     }
     let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s, receivers.clone()).await;
-    let camera = match &args.camera {
-        Some(path) => camera::Camera::load(path)?,
-        None => camera::Camera::tello(),
-    };
     let specs = cfg
         .drones
         .iter()
@@ -243,7 +240,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             id: d.id.clone(),
             name: d.name.clone(),
             video: receivers.iter().find(|(id, _)| *id == d.id).map(|(_, rx)| rx.watch()),
-            camera: camera.clone(),
+            camera: camera.clone().unwrap_or_else(camera::Camera::tello),
         })
         .collect();
     let ros = args.ros.start(flight.clone(), specs)?;

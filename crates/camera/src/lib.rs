@@ -72,6 +72,15 @@ impl Camera {
         }
     }
 
+    /// This camera for a `width` x `height` stream: itself at its calibrated size, else scaled.
+    pub fn at_size(&self, width: u32, height: u32) -> Camera {
+        if (self.width, self.height) == (width, height) {
+            self.clone()
+        } else {
+            self.scaled(width, height)
+        }
+    }
+
     /// The same camera streaming at another resolution (intrinsics scaled, distortion kept).
     pub fn scaled(&self, width: u32, height: u32) -> Camera {
         let (sx, sy) = (width as f64 / self.width as f64, height as f64 / self.height as f64);

@@ -222,6 +222,8 @@ impl Swarm {
         let mut handles = Vec::new();
         for d in drones {
             let (state, _) = watch::channel(None);
+            // As if the last exchange were `min_gap` ago: the first command goes at once.
+            let long_ago = Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now);
             let shared = Arc::new(Shared {
                 cfg: d.clone(),
                 opts: opts.clone(),
@@ -230,8 +232,8 @@ impl Swarm {
                 counters: Mutex::new(Counters::default()),
                 state,
                 slot: tokio::sync::Mutex::new(()),
-                last_activity: Mutex::new(Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now)),
-                last_exchange: Mutex::new(Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now)),
+                last_activity: Mutex::new(long_ago),
+                last_exchange: Mutex::new(long_ago),
                 rc: Mutex::new(RcPacer { last: [0; 4], last_sent: None, pending: None }),
                 connected_once: AtomicBool::new(false),
                 speed_cm_s: AtomicI32::new(DEFAULT_MOVE_SPEED_CM_S),

@@ -115,7 +115,7 @@ pub struct RosCounts {
 pub struct RosInterface {
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
-    pub counts: Arc<Mutex<RosCounts>>,
+    counts: Arc<Mutex<RosCounts>>,
 }
 
 impl Drop for RosInterface {
@@ -219,7 +219,7 @@ impl RosInterface {
                     let images = outlets.take_images();
                     let work = futures::future::join4(
                         inbound.run(flight.clone(), options.cmd_vel_timeout, flag.clone(), counts_out.clone()),
-                        servers.run(flight.clone(), runtime, outlets.responses(), flag.clone(), counts_out.clone()),
+                        servers.run(flight.clone(), runtime, outlets.responses(), counts_out.clone()),
                         topics::publish_images(images, flag.clone()),
                         outlets.run(flight, options.status_period, flag.clone()),
                     );

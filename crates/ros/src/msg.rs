@@ -84,6 +84,18 @@ pub struct Vector3 {
     pub z: f64,
 }
 
+impl From<geometry::Vec3> for Vector3 {
+    fn from(v: geometry::Vec3) -> Vector3 {
+        Vector3 { x: v.x, y: v.y, z: v.z }
+    }
+}
+
+impl From<Vector3> for geometry::Vec3 {
+    fn from(v: Vector3) -> geometry::Vec3 {
+        geometry::Vec3::new(v.x, v.y, v.z)
+    }
+}
+
 /// geometry_msgs/Quaternion
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Quaternion {

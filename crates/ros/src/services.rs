@@ -10,7 +10,6 @@ use flight::{Flight, FlightError};
 use futures::StreamExt;
 use ros2_client::{AService, Name, Node, Server, ServiceTypeName};
 use std::collections::HashMap;
-use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
 type Trigger = AService<msg::TriggerRequest, msg::TriggerResponse>;
@@ -92,7 +91,6 @@ impl Servers {
         flight: Arc<Flight>,
         runtime: tokio::runtime::Handle,
         responses: HashMap<String, Arc<Outlet<msg::TelloResponse>>>,
-        _stop: Arc<AtomicBool>,
         counts: Arc<Mutex<RosCounts>>,
     ) {
         let mut loops: Vec<futures::future::LocalBoxFuture<'_, ()>> = Vec::new();

@@ -39,7 +39,7 @@ fn topic_name(ns: &str, name: &str) -> String {
 pub(crate) struct Outlet<M: RosMessage> {
     topic: String,
     publisher: Option<ros2_client::Publisher<M>>,
-    channel: Option<(Arc<Recorder>, record::Channel)>,
+    channel: Recording,
     counts: Arc<Mutex<RosCounts>>,
 }
 
@@ -63,9 +63,7 @@ impl<M: RosMessage> Outlet<M> {
 
     /// Records `m` (stamped `stamp`) and publishes it.
     pub(crate) fn emit(&self, m: M, stamp: Time) {
-        if let Some((r, ch)) = &self.channel {
-            let _ = r.write(*ch, &m, now_ns(), stamp.unix_ns());
-        }
+        record(&self.channel, &m, Some(stamp));
         if let Some(p) = &self.publisher {
             if p.publish(m).is_err() {
                 if let Ok(mut c) = self.counts.lock() {
@@ -74,6 +72,45 @@ impl<M: RosMessage> Outlet<M> {
             }
         }
         count(&self.counts, false, &self.topic);
+    }
+}
+
+/// A topic's channel in the recording, if there is one.
+type Recording = Option<(Arc<Recorder>, record::Channel)>;
+
+/// Writes `m` to the recording, logged now; its publish time is `stamp`, or now without one.
+fn record<M: RosMessage>(channel: &Recording, m: &M, stamp: Option<Time>) {
+    if let Some((r, ch)) = channel {
+        let now = now_ns();
+        let _ = r.write(*ch, m, now, stamp.map_or(now, |s| s.unix_ns()));
+    }
+}
+
+/// One subscribed topic: what arrives from DDS, noted in the recording and the counts.
+struct Inlet<M: RosMessage + 'static> {
+    topic: String,
+    subscription: Option<ros2_client::Subscription<M>>,
+    channel: Recording,
+}
+
+impl<M: RosMessage + serde::de::DeserializeOwned + 'static> Inlet<M> {
+    fn new(node: Option<&mut Node>, ns: &str, name: &str, rec: &Option<Arc<Recorder>>) -> Result<Self, RosError> {
+        let topic = topic_name(ns, name);
+        let subscription = match node {
+            Some(node) => {
+                let t = ros_topic(node, ns, name, M::PACKAGE, M::NAME, &reliable(10))?;
+                Some(node.create_subscription::<M>(&t, None).map_err(create)?)
+            }
+            None => None,
+        };
+        let channel = rec.as_ref().map(|r| (r.clone(), r.channel::<M>(&topic, DEFAULT)));
+        Ok(Inlet { topic, subscription, channel })
+    }
+
+    /// Records and counts one message that arrived (its publish time `stamp`, if it has one).
+    fn note(&self, m: &M, stamp: Option<Time>, counts: &Mutex<RosCounts>) {
+        record(&self.channel, m, stamp);
+        count(counts, true, &self.topic);
     }
 }
 
@@ -152,53 +189,32 @@ impl Outlets {
     /// Pose, odometry and tf for each new pose sample; flight data for each state datagram;
     /// battery and link status every `status_period`.
     pub(crate) async fn run(self, flight: Arc<Flight>, status_period: Duration, stop: Arc<AtomicBool>) {
-        let mut last_pose: HashMap<String, (Instant, Vec3, f64, f64)> = HashMap::new();
-        let mut velocity: HashMap<String, (Vec3, f64)> = HashMap::new();
-        let mut last_state: HashMap<String, u64> = HashMap::new();
+        let mut tracks = vec![Track::default(); self.drones.len()];
         let mut next_status = Instant::now();
         while !stop.load(Ordering::Relaxed) {
             let status_due = Instant::now() >= next_status;
             if status_due {
                 next_status += status_period;
             }
-            for d in &self.drones {
+            for (d, track) in self.drones.iter().zip(&mut tracks) {
                 if let Some(sample) = flight.pose(&d.id) {
-                    let fresh = last_pose.get(&d.id).is_none_or(|(t, ..)| *t != sample.measured);
-                    if fresh {
-                        let stamp = unix_of(sample.measured);
-                        let p = sample.pose;
-                        // Velocity from successive poses, smoothed: the body-frame twist of odom.
-                        let (v, yaw_rate) = match last_pose.get(&d.id) {
-                            Some((t, pos, yaw, _)) if sample.measured > *t => {
-                                let dt = sample.measured.duration_since(*t).as_secs_f64();
-                                let v = (p.position_m - *pos) * (1.0 / dt);
-                                let w = geometry::wrap_rad(p.yaw_rad - yaw) / dt;
-                                let (pv, pw) = velocity.get(&d.id).copied().unwrap_or((v, w));
-                                (pv * 0.5 + v * 0.5, 0.5 * pw + 0.5 * w)
-                            }
-                            _ => (Vec3::ZERO, 0.0),
-                        };
-                        velocity.insert(d.id.clone(), (v, yaw_rate));
-                        last_pose.insert(d.id.clone(), (sample.measured, p.position_m, p.yaw_rad, 0.0));
-                        publish_pose(d, &self.tf, &p, stamp, v, yaw_rate);
+                    if let Some((v, yaw_rate)) = track.pose(&sample) {
+                        publish_pose(d, &self.tf, &sample.pose, unix_of(sample.measured), v, yaw_rate);
                     }
                 }
-                if let Some(st) = flight.drone(&d.id).and_then(|dr| dr.state()) {
+                let Some(drone) = flight.drone(&d.id) else { continue };
+                if let Some(st) = drone.state() {
                     let stamp = Time::from_unix_s(st.unix_s);
-                    if last_state.get(&d.id) != Some(&st.seq) {
-                        last_state.insert(d.id.clone(), st.seq);
-                        let sdk = flight.drone(&d.id).map(|dr| dr.sdk());
-                        d.flight_data.emit(flight_data(&st.state, sdk, stamp, &d.name), stamp);
+                    if track.state_seq != Some(st.seq) {
+                        track.state_seq = Some(st.seq);
+                        d.flight_data.emit(flight_data(&st.state, Some(drone.sdk()), stamp, &d.name), stamp);
                     }
                     if status_due {
                         d.battery.emit(battery(&st.state, stamp, &d.name), stamp);
                     }
                 }
                 if status_due {
-                    if let Some(dr) = flight.drone(&d.id) {
-                        let now = Time::now();
-                        d.link.emit(link_status(&d.name, &dr.stats(), flight.mode(&d.id).unwrap_or("off")), now);
-                    }
+                    d.link.emit(link_status(&d.name, &drone.stats(), flight.mode(&d.id).unwrap_or("off")), Time::now());
                 }
             }
             smol::Timer::after(Duration::from_millis(5)).await;
@@ -206,15 +222,45 @@ impl Outlets {
     }
 }
 
+/// What the publisher remembers of one drone between ticks.
+#[derive(Debug, Clone, Default)]
+struct Track {
+    /// The last pose published: when it was measured, where, which heading.
+    pose: Option<(Instant, Vec3, f64)>,
+    /// Smoothed world-frame velocity and yaw rate.
+    velocity: Option<(Vec3, f64)>,
+    state_seq: Option<u64>,
+}
+
+impl Track {
+    /// For a pose not seen before, the velocity and yaw rate to publish with it (from
+    /// successive poses, smoothed: odom's twist); `None` for the one already published.
+    fn pose(&mut self, sample: &control::PoseSample) -> Option<(Vec3, f64)> {
+        let p = sample.pose;
+        let (v, w) = match self.pose {
+            Some((t, _, _)) if t == sample.measured => return None,
+            Some((t, pos, yaw)) if sample.measured > t => {
+                let dt = sample.measured.duration_since(t).as_secs_f64();
+                let v = (p.position_m - pos) * (1.0 / dt);
+                let w = geometry::wrap_rad(p.yaw_rad - yaw) / dt;
+                let (pv, pw) = self.velocity.unwrap_or((v, w));
+                (pv * 0.5 + v * 0.5, 0.5 * pw + 0.5 * w)
+            }
+            _ => (Vec3::ZERO, 0.0),
+        };
+        self.pose = Some((sample.measured, p.position_m, p.yaw_rad));
+        self.velocity = Some((v, w));
+        Some((v, w))
+    }
+}
+
 fn publish_pose(d: &DroneOutlets, tf: &Outlet<msg::TfMessage>, p: &geometry::Pose, stamp: Time, v_world: Vec3, yaw_rate: f64) {
-    let pose = msg::Pose { position: msg::Vector3 { x: p.position_m.x, y: p.position_m.y, z: p.position_m.z }, orientation: msg::Quaternion::from_yaw(p.yaw_rad) };
+    let pose = msg::Pose { position: p.position_m.into(), orientation: msg::Quaternion::from_yaw(p.yaw_rad) };
     let header = msg::Header { stamp, frame_id: "world".into() };
     let child = format!("{}/base_link", d.name);
     d.pose.emit(msg::PoseStamped { header: header.clone(), pose }, stamp);
     // Odometry's twist is in the child (body) frame.
-    let (c, s) = (p.yaw_rad.cos(), p.yaw_rad.sin());
-    let body = msg::Vector3 { x: c * v_world.x + s * v_world.y, y: -s * v_world.x + c * v_world.y, z: v_world.z };
-    let twist = msg::Twist { linear: body, angular: msg::Vector3 { x: 0.0, y: 0.0, z: yaw_rate } };
+    let twist = msg::Twist { linear: p.world_to_body(v_world).into(), angular: msg::Vector3 { x: 0.0, y: 0.0, z: yaw_rate } };
     d.odom.emit(
         msg::Odometry {
             header: header.clone(),
@@ -229,7 +275,12 @@ fn publish_pose(d: &DroneOutlets, tf: &Outlet<msg::TfMessage>, p: &geometry::Pos
 }
 
 pub(crate) fn flight_data(s: &tello::State, sdk: Option<tello::Sdk>, stamp: Time, name: &str) -> msg::FlightData {
+    use tello::units;
     let pad = s.pad.as_ref();
+    let i = |v: f64| v.round() as i32;
+    let v = s.velocity_m_s.map(units::m_s_to_dm_s);
+    let a = s.accel_m_s2.map(|x| units::m_s2_to_milli_g(x) as f32);
+    let o = pad.map_or([0.0; 3], |p| p.offset_m.map(units::m_to_cm));
     msg::FlightData {
         header: msg::Header { stamp, frame_id: format!("{name}/base_link") },
         raw: s.to_string(),
@@ -241,23 +292,23 @@ pub(crate) fn flight_data(s: &tello::State, sdk: Option<tello::Sdk>, stamp: Time
         pitch: s.pitch_deg,
         roll: s.roll_deg,
         yaw: s.yaw_deg,
-        vgx: (s.velocity_m_s[0] * 10.0).round() as i32,
-        vgy: (s.velocity_m_s[1] * 10.0).round() as i32,
-        vgz: (s.velocity_m_s[2] * 10.0).round() as i32,
+        vgx: i(v[0]),
+        vgy: i(v[1]),
+        vgz: i(v[2]),
         templ: s.temp_low_c,
         temph: s.temp_high_c,
-        tof: (s.tof_m * 100.0).round() as i32,
-        h: (s.height_m * 100.0).round() as i32,
+        tof: i(units::m_to_cm(s.tof_m)),
+        h: i(units::m_to_cm(s.height_m)),
         bat: s.battery_pct,
         baro: s.baro_m as f32,
         time: s.motor_time_s,
-        agx: (s.accel_m_s2[0] / 9.80665 * 1000.0) as f32,
-        agy: (s.accel_m_s2[1] / 9.80665 * 1000.0) as f32,
-        agz: (s.accel_m_s2[2] / 9.80665 * 1000.0) as f32,
+        agx: a[0],
+        agy: a[1],
+        agz: a[2],
         mid: pad.map_or(-1, |p| p.id),
-        x: pad.map_or(0, |p| (p.offset_m[0] * 100.0).round() as i32),
-        y: pad.map_or(0, |p| (p.offset_m[1] * 100.0).round() as i32),
-        z: pad.map_or(0, |p| (p.offset_m[2] * 100.0).round() as i32),
+        x: i(o[0]),
+        y: i(o[1]),
+        z: i(o[2]),
     }
 }
 
@@ -322,7 +373,7 @@ fn link_status(name: &str, st: &driver::LinkStats, mode: &str) -> msg::Diagnosti
 /// `camera` as sensor_msgs/CameraInfo for `width` x `height` pictures (scaled if it was
 /// calibrated at another size).
 pub(crate) fn camera_info(camera: &camera::Camera, width: u32, height: u32, header: msg::Header) -> msg::CameraInfo {
-    let c = if (camera.width, camera.height) == (width, height) { camera.clone() } else { camera.scaled(width, height) };
+    let c = camera.at_size(width, height);
     msg::CameraInfo {
         header,
         height,
@@ -361,11 +412,8 @@ pub(crate) async fn publish_images(feeds: Vec<ImageFeed>, stop: Arc<AtomicBool>)
 
 struct DroneInbound {
     id: String,
-    cmd_vel: Option<ros2_client::Subscription<msg::Twist>>,
-    goal_pose: Option<ros2_client::Subscription<msg::PoseStamped>>,
-    record_cmd_vel: Option<(Arc<Recorder>, record::Channel)>,
-    record_goal: Option<(Arc<Recorder>, record::Channel)>,
-    topics: (String, String),
+    cmd_vel: Inlet<msg::Twist>,
+    goal_pose: Inlet<msg::PoseStamped>,
 }
 
 /// The subscriptions: `cmd_vel` and `goal_pose` of every drone.
@@ -375,25 +423,13 @@ pub(crate) struct Inbound {
 
 impl Inbound {
     pub(crate) fn new(mut node: Option<&mut Node>, drones: &[DroneSpec], rec: Option<Arc<Recorder>>) -> Result<Inbound, RosError> {
-        let def = reliable(10);
         let mut out = Vec::new();
         for d in drones {
             let ns = format!("/{}", d.name);
-            let (mut cmd_vel, mut goal_pose) = (None, None);
-            if let Some(node) = node.as_deref_mut() {
-                let t = ros_topic(node, &ns, "cmd_vel", "geometry_msgs", "Twist", &def)?;
-                cmd_vel = Some(node.create_subscription::<msg::Twist>(&t, None).map_err(create)?);
-                let t = ros_topic(node, &ns, "goal_pose", "geometry_msgs", "PoseStamped", &def)?;
-                goal_pose = Some(node.create_subscription::<msg::PoseStamped>(&t, None).map_err(create)?);
-            }
-            let topics = (topic_name(&ns, "cmd_vel"), topic_name(&ns, "goal_pose"));
             out.push(DroneInbound {
                 id: d.id.clone(),
-                cmd_vel,
-                goal_pose,
-                record_cmd_vel: rec.as_ref().map(|r| (r.clone(), r.channel::<msg::Twist>(&topics.0, DEFAULT))),
-                record_goal: rec.as_ref().map(|r| (r.clone(), r.channel::<msg::PoseStamped>(&topics.1, DEFAULT))),
-                topics,
+                cmd_vel: Inlet::new(node.as_deref_mut(), &ns, "cmd_vel", &rec)?,
+                goal_pose: Inlet::new(node.as_deref_mut(), &ns, "goal_pose", &rec)?,
             });
         }
         Ok(Inbound { drones: out })
@@ -405,18 +441,14 @@ impl Inbound {
         let last_cmd: Arc<Mutex<HashMap<String, Instant>>> = Arc::new(Mutex::new(HashMap::new()));
         let mut listeners: Vec<futures::future::LocalBoxFuture<'_, ()>> = Vec::new();
         for d in &self.drones {
-            if let Some(sub) = &d.cmd_vel {
+            if let Some(sub) = &d.cmd_vel.subscription {
                 let (flight, last_cmd, counts) = (flight.clone(), last_cmd.clone(), counts.clone());
                 listeners.push(Box::pin(async move {
                     let stream = sub.async_stream();
                     futures::pin_mut!(stream);
                     while let Some(r) = stream.next().await {
                         let Ok((twist, _)) = r else { continue };
-                        if let Some((rec, ch)) = &d.record_cmd_vel {
-                            let now = now_ns();
-                            let _ = rec.write(*ch, &twist, now, now);
-                        }
-                        count(&counts, true, &d.topics.0);
+                        d.cmd_vel.note(&twist, None, &counts);
                         if flight.velocity(&d.id, &velocity_of(&twist)).is_ok() {
                             if let Ok(mut m) = last_cmd.lock() {
                                 m.insert(d.id.clone(), Instant::now());
@@ -425,24 +457,20 @@ impl Inbound {
                     }
                 }));
             }
-            if let Some(sub) = &d.goal_pose {
+            if let Some(sub) = &d.goal_pose.subscription {
                 let (flight, last_cmd, counts) = (flight.clone(), last_cmd.clone(), counts.clone());
                 listeners.push(Box::pin(async move {
                     let stream = sub.async_stream();
                     futures::pin_mut!(stream);
                     while let Some(r) = stream.next().await {
                         let Ok((goal, _)) = r else { continue };
-                        if let Some((rec, ch)) = &d.record_goal {
-                            let _ = rec.write(*ch, &goal, now_ns(), goal.header.stamp.unix_ns());
-                        }
-                        count(&counts, true, &d.topics.1);
+                        d.goal_pose.note(&goal, Some(goal.header.stamp), &counts);
                         // Poses are in the world frame; anything else cannot be flown without tf.
                         if !matches!(goal.header.frame_id.as_str(), "" | "world" | "map") {
-                            count(&counts, true, &format!("{} (refused: frame {:?})", d.topics.1, goal.header.frame_id));
+                            count(&counts, true, &format!("{} (refused: frame {:?})", d.goal_pose.topic, goal.header.frame_id));
                             continue;
                         }
-                        let p = goal.pose.position;
-                        let target = Target { position_m: Vec3::new(p.x, p.y, p.z), yaw_deg: goal.pose.orientation.yaw_rad().to_degrees() };
+                        let target = Target { position_m: goal.pose.position.into(), yaw_deg: goal.pose.orientation.yaw_rad().to_degrees() };
                         if let Ok(mut m) = last_cmd.lock() {
                             m.remove(&d.id);
                         }
