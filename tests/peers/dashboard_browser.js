@@ -1,7 +1,9 @@
 // Drives the AirSwarm dashboard in headless Chromium (Debian's, through playwright-core) the way
 // a person would: waits for the drones and their live batteries, presses "Takeoff all", checks
-// with the simulator's true poses that every drone flies, saves a screenshot, presses "Land all"
-// and checks that every drone landed. Prints one JSON line of what it saw; exits 1 on failure.
+// with the simulator's true poses that every drone flies, clicks "Emergency all" once (a
+// misclick: nothing may fall), holds the last drone's "Emergency" (it falls, the others fly on),
+// saves a screenshot, presses "Land all" and checks that every drone is down. Prints one JSON
+// line of what it saw; exits 1 on failure.
 //
 //   node dashboard_browser.js URL TRUTH_HOST:PORT DRONES SCREENSHOT.png
 "use strict";
@@ -67,13 +69,31 @@ async function until(what, seconds, test) {
       const modes = await page.locator("#drones tbody td.mode").allTextContents();
       return modes.length === drones && modes.every((m) => m === "hold");
     });
+    // One click on "Emergency all" is a misclick: it only says to hold, and nothing falls.
+    await page.click("#emergency-all");
+    await page.waitForTimeout(1500);
+    seen.after_click = (await truth()).map((d) => d.flight);
+    if (!seen.after_click.every((f) => f === "Flying")) throw new Error("a click on Emergency all cut motors: " + seen.after_click);
+    seen.click_answer = await page.locator("#answer").textContent();
+    if (!/hold/.test(seen.click_answer)) throw new Error("no hint to hold: " + seen.click_answer);
+    // Held for longer than a second, the last drone's Emergency cuts its motors, and only its.
+    const last = page.locator("#drones tbody tr").nth(drones - 1).locator("button.danger");
+    await last.hover();
+    await page.mouse.down();
+    await page.waitForTimeout(1400);
+    await page.mouse.up();
+    seen.after_hold = await until("the held drone falling", 10, async () => {
+      const t = await truth();
+      return t[drones - 1].flight !== "Flying" ? t.map((d) => d.flight) : null;
+    });
+    if (!seen.after_hold.slice(0, drones - 1).every((f) => f === "Flying")) throw new Error("others fell: " + seen.after_hold);
     await page.waitForTimeout(1500); // a trail to see
     await page.screenshot({ path: shot, fullPage: true });
 
     await page.click("#land-all");
     await until("every drone landed (true poses)", 40, async () => {
       const t = await truth();
-      return t.every((d) => d.flight === "Landed");
+      return t.every((d) => d.flight === "Landed" && d.z_m < 0.1);
     });
     seen.motions = (await truth()).map((d) => d.motions);
     seen.page_errors = errors;

@@ -1,7 +1,8 @@
 //! `airswarm demo`: the main job. Starts a simulated swarm, takes off, flies one letter per
 //! drone (N, T, U) at the same time in the vertical plane in front of it, closed-loop with the
 //! paper's PD controller on a degraded true pose, lands, and writes the report folder:
-//! `summary.json`, `paths.csv`, `top_view.svg` and `view_3d.svg`.
+//! `summary.json`, `paths.csv`, `front_view.svg` and `view_3d.svg` (and `top_view.svg` when the
+//! paths are not upright letters).
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -241,7 +242,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             failure: failure[k].clone().or_else(|| (!landed).then(|| "not landed".to_string())),
         });
         let whole: Vec<Vec3> = samples.iter().filter(|s| s.drone == k).map(|s| s.flown).collect();
-        series_data.push((format!("{id} {}", refs[k].0), refs[k].1.clone(), whole));
+        series_data.push(Paths { label: format!("{id} {}", refs[k].0), reference: refs[k].1.clone(), whole, letter: flown });
     }
     crate::run::finish_ros(ros)?;
     fleet.shutdown().await;
@@ -279,13 +280,23 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     Ok(())
 }
 
+/// One drone's paths for the plots.
+struct Paths {
+    label: String,
+    reference: Vec<Vec3>,
+    /// The whole flight.
+    whole: Vec<Vec3>,
+    /// Only while on the letter's trajectory.
+    letter: Vec<Vec3>,
+}
+
 fn write_report(
     dir: &std::path::Path,
     summary: &Summary,
     samples: &[Sample],
     ids: &[String],
     refs: &[(char, Vec<Vec3>)],
-    series: &[(String, Vec<Vec3>, Vec<Vec3>)],
+    series: &[Paths],
 ) -> Result<()> {
     let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"));
     write("summary.json", &serde_json::to_string_pretty(summary)?)?;
@@ -295,8 +306,18 @@ fn write_report(
         let _ = writeln!(csv, "{:.4},{},{},{},{rx},{ry},{rz},{:.4},{:.4},{:.4},{:.2}", s.t_s, ids[s.drone], refs[s.drone].0, s.on_trajectory as u8, s.flown.x, s.flown.y, s.flown.z, s.yaw_deg);
     }
     write("paths.csv", &csv)?;
-    let plot_series: Vec<eval::plot::Series> = series.iter().map(|(l, r, f)| eval::plot::Series { label: l, reference: r, flown: f }).collect();
-    write("top_view.svg", &eval::plot::top_view("Top view: reference (dashed) and flown paths", &plot_series))?;
+    // The whole flight (take-off, the way to the letter, landing) for the 3D view; the letter
+    // alone for the front view, as the paper shows it.
+    let plot_series: Vec<eval::plot::Series> = series.iter().map(|p| eval::plot::Series { label: &p.label, reference: &p.reference, flown: &p.whole }).collect();
+    let letters: Vec<eval::plot::Series> = series.iter().map(|p| eval::plot::Series { label: &p.label, reference: &p.reference, flown: &p.letter }).collect();
+    write("front_view.svg", &eval::plot::front_view("Front view: the letters as flown (reference dashed)", &letters))?;
+    // Upright letters are flat lines from above: a top view only where it shows something.
+    let top = dir.join("top_view.svg");
+    if eval::plot::top_view_shows(&plot_series) {
+        write("top_view.svg", &eval::plot::top_view("Top view: reference (dashed) and flown paths", &plot_series))?;
+    } else if top.exists() {
+        std::fs::remove_file(&top).with_context(|| format!("removing the old {}", top.display()))?;
+    }
     write("view_3d.svg", &eval::plot::view_3d("Letters in 3D: reference (dashed) and flown paths", &plot_series))?;
     Ok(())
 }

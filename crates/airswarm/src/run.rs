@@ -154,6 +154,10 @@ pub struct DashboardArgs {
     /// elsewhere).
     #[arg(long)]
     pub token: Option<String>,
+    /// A further host name the dashboard answers to (repeatable), e.g. the lab PC's name;
+    /// requests naming any other host are refused (DNS rebinding).
+    #[arg(long = "allow-host", value_name = "NAME")]
+    pub allow_hosts: Vec<String>,
     /// Do not serve the dashboard.
     #[arg(long)]
     pub no_dashboard: bool,
@@ -166,7 +170,15 @@ impl DashboardArgs {
         if self.no_dashboard {
             return None;
         }
-        let opts = dashboard::DashboardOptions { listen: self.listen, token: self.token.clone(), pose_source: pose_source.into(), speed_m_s, video, ..Default::default() };
+        let opts = dashboard::DashboardOptions {
+            listen: self.listen,
+            token: self.token.clone(),
+            pose_source: pose_source.into(),
+            speed_m_s,
+            video,
+            allow_hosts: self.allow_hosts.clone(),
+            ..Default::default()
+        };
         match dashboard::Dashboard::serve(flight, opts).await {
             Ok(d) => {
                 println!("dashboard: {}", d.url());

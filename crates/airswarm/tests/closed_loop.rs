@@ -191,7 +191,9 @@ fn the_demo_flies_its_letters_within_5_cm() {
         assert!(d["samples"].as_u64().unwrap() > 100);
     }
     assert!(summary["wall_s"].as_f64().unwrap() < 120.0);
-    for f in ["paths.csv", "top_view.svg", "view_3d.svg"] {
+    // Upright letters: a front view, and no top view of flat lines.
+    assert!(!dir.join("top_view.svg").exists());
+    for f in ["paths.csv", "front_view.svg", "view_3d.svg"] {
         let text = std::fs::read_to_string(dir.join(f)).unwrap();
         assert!(text.len() > 1000, "{f}");
     }

@@ -32,11 +32,45 @@ async function action(path, body) {
   }
 }
 
+// Motors off makes the drones fall: an emergency button fires only when held for HOLD_MS (mouse,
+// touch, or Space/Enter held down), so that one misclick cannot drop the swarm. The HTTP
+// endpoint itself stays immediate.
+const HOLD_MS = 1000;
+function holdToConfirm(b, fire) {
+  let timer = null, started = 0;
+  const progress = () => {
+    if (timer === null) return;
+    b.style.setProperty("--held", Math.min(100, (100 * (performance.now() - started)) / HOLD_MS) + "%");
+    requestAnimationFrame(progress);
+  };
+  const start = () => {
+    if (timer !== null) return;
+    started = performance.now();
+    b.classList.add("holding");
+    timer = setTimeout(() => { cancel(); fire(); }, HOLD_MS);
+    requestAnimationFrame(progress);
+  };
+  const cancel = () => {
+    if (timer !== null) clearTimeout(timer);
+    timer = null;
+    b.classList.remove("holding");
+    b.style.removeProperty("--held");
+  };
+  b.addEventListener("pointerdown", (e) => { if (e.button === 0) start(); });
+  for (const ev of ["pointerup", "pointerleave", "pointercancel", "blur"]) b.addEventListener(ev, cancel);
+  b.addEventListener("keydown", (e) => { if ((e.key === " " || e.key === "Enter") && !e.repeat) { e.preventDefault(); start(); } });
+  b.addEventListener("keyup", (e) => { if (e.key === " " || e.key === "Enter") cancel(); });
+  b.addEventListener("click", () => {
+    if (timer === null) document.getElementById("answer").textContent = "emergency: hold the button for " + HOLD_MS / 1000 + " s (motors off, the drones fall)";
+  });
+  b.title = "hold for " + HOLD_MS / 1000 + " s: motors off, the drones fall";
+}
+
 const all = { drones: "all" };
 document.getElementById("takeoff-all").onclick = () => action("/api/takeoff", all);
 document.getElementById("land-all").onclick = () => action("/api/land", all);
 document.getElementById("stop-all").onclick = () => action("/api/stop", all);
-document.getElementById("emergency-all").onclick = () => action("/api/emergency", all);
+holdToConfirm(document.getElementById("emergency-all"), () => action("/api/emergency", all));
 document.getElementById("start-uploaded").onclick = () => action("/api/start", all);
 document.getElementById("letters-start").onclick = () =>
   action("/api/letters", { drones: "all", letters: document.getElementById("letters").value });
@@ -66,61 +100,78 @@ function fmt(v, digits) {
   return v === null || v === undefined ? "–" : Number(v).toFixed(digits);
 }
 
-function cell(tr, text, cls) {
+function cell(tr, cls) {
   const td = document.createElement("td");
-  td.textContent = text;
   if (cls) td.className = cls;
   tr.appendChild(td);
   return td;
 }
 
-function button(td, label, fn, cls) {
+function button(td, label, cls) {
   const b = document.createElement("button");
   b.textContent = label;
-  b.onclick = fn;
   if (cls) b.className = cls;
   td.appendChild(b);
+  return b;
+}
+
+// One row per drone, built once and updated in place: a button under the pointer (an emergency
+// being held) must not be replaced by the next update.
+const rows = new Map();
+function row(d, i) {
+  let r = rows.get(d.id);
+  if (r) return r;
+  const tr = document.createElement("tr");
+  tr.dataset.id = d.id;
+  const c = {};
+  for (const [k, cls] of [["id"], ["link"], ["mode", "mode"], ["battery", "num battery"], ["height", "num"], ["temp", "num"],
+    ["rtt", "num"], ["loss", "num"], ["hz", "num"], ["source"], ["age", "num"], ["position", "num"], ["video"], ["act"]]) c[k] = cell(tr, cls);
+  c.id.textContent = d.id;
+  c.id.style.color = COLOURS[i % COLOURS.length];
+  const one = { drones: [d.id] };
+  button(c.act, "Takeoff").onclick = () => action("/api/takeoff", one);
+  button(c.act, "Land").onclick = () => action("/api/land", one);
+  holdToConfirm(button(c.act, "Emergency", "danger"), () => action("/api/emergency", one));
+  r = { tr, c, video: null };
+  rows.set(d.id, r);
+  return r;
 }
 
 function table(s) {
   const body = document.querySelector("#drones tbody");
-  const rows = [];
   s.drones.forEach((d, i) => {
-    const tr = document.createElement("tr");
-    tr.dataset.id = d.id;
-    const id = cell(tr, d.id);
-    id.style.color = COLOURS[i % COLOURS.length];
-    cell(tr, d.link, "link-" + d.link);
-    cell(tr, d.mode === "off" ? (d.height_m > 0.1 ? "flying (no control)" : "on the ground") : d.mode, "mode");
-    cell(tr, d.battery_pct === null ? "–" : String(d.battery_pct), "num battery");
-    cell(tr, fmt(d.height_m, 2), "num");
-    cell(tr, d.temp_low_c === null ? "–" : d.temp_low_c + "–" + d.temp_high_c, "num");
-    cell(tr, fmt(d.rtt_ms, 1), "num");
-    cell(tr, (100 * d.reply_loss).toFixed(1) + " %", "num");
-    cell(tr, fmt(d.state_hz, 1), "num");
-    cell(tr, d.pose_source);
-    cell(tr, fmt(d.pose_age_ms, 0), "num");
-    cell(tr, d.position_m ? d.position_m.map((v) => v.toFixed(2)).join(", ") : "–", "num");
-    const video = cell(tr, "");
+    const { c } = row(d, i);
+    c.link.textContent = d.link;
+    c.link.className = "link-" + d.link;
+    c.mode.textContent = d.mode === "off" ? (d.height_m > 0.1 ? "flying (no control)" : "on the ground") : d.mode;
+    c.battery.textContent = d.battery_pct === null ? "–" : String(d.battery_pct);
+    c.height.textContent = fmt(d.height_m, 2);
+    c.temp.textContent = d.temp_low_c === null ? "–" : d.temp_low_c + "–" + d.temp_high_c;
+    c.rtt.textContent = fmt(d.rtt_ms, 1);
+    c.loss.textContent = (100 * d.reply_loss).toFixed(1) + " %";
+    c.hz.textContent = fmt(d.state_hz, 1);
+    c.source.textContent = d.pose_source;
+    c.age.textContent = fmt(d.pose_age_ms, 0);
+    c.position.textContent = d.position_m ? d.position_m.map((v) => v.toFixed(2)).join(", ") : "–";
+    const r = rows.get(d.id);
     if (d.video) {
-      const img = document.createElement("img");
-      img.src = d.video;
-      img.width = 64;
-      video.appendChild(img);
-    } else {
-      const ph = document.createElement("div");
-      ph.className = "thumb";
-      ph.textContent = "no video";
-      video.appendChild(ph);
+      if (!(r.video instanceof HTMLImageElement)) {
+        r.video = document.createElement("img");
+        r.video.width = 64;
+        c.video.replaceChildren(r.video);
+      }
+      if (r.video.src !== d.video) r.video.src = d.video;
+    } else if (r.video === null || r.video instanceof HTMLImageElement) {
+      r.video = document.createElement("div");
+      r.video.className = "thumb";
+      r.video.textContent = "no video";
+      c.video.replaceChildren(r.video);
     }
-    const act = cell(tr, "");
-    const one = { drones: [d.id] };
-    button(act, "Takeoff", () => action("/api/takeoff", one));
-    button(act, "Land", () => action("/api/land", one));
-    button(act, "Emergency", () => action("/api/emergency", one), "danger");
-    rows.push(tr);
   });
-  body.replaceChildren(...rows);
+  const ids = new Set(s.drones.map((d) => d.id));
+  for (const id of rows.keys()) if (!ids.has(id)) rows.delete(id);
+  const want = s.drones.map((d) => rows.get(d.id).tr);
+  if (want.length !== body.children.length || want.some((tr, k) => body.children[k] !== tr)) body.replaceChildren(...want);
 }
 
 // Fits every point of the views (trails, paths, fence) into a canvas with one scale.
@@ -214,6 +265,11 @@ function draw(s) {
   view(document.getElementById("iso"), s, isoView, true);
   document.getElementById("clock").textContent = s.t_s.toFixed(1) + " s";
   document.getElementById("token-box").hidden = !s.token_required;
+  const refused = Object.values(s.refused || {}).reduce((a, b) => a + b, 0);
+  const badge = document.getElementById("refused");
+  badge.hidden = refused === 0;
+  badge.textContent = refused + " refused from other sites";
+  badge.title = Object.entries(s.refused || {}).map(([k, n]) => k + ": " + n).join(", ");
   const ev = document.getElementById("events");
   ev.replaceChildren(...s.events.slice().reverse().map((e) => { const li = document.createElement("li"); li.textContent = e; return li; }));
 }

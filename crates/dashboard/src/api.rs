@@ -117,11 +117,7 @@ fn parse<T: serde::de::DeserializeOwned>(body: &str) -> Result<T, Response> {
 }
 
 fn note(s: &AppState, what: String) {
-    let line = format!("{:.1} s dashboard: {what}", s.flight.clock_s());
-    let mut log = lock(&s.log);
-    log.push(line);
-    let keep = log.len().saturating_sub(100);
-    log.drain(..keep);
+    lock(&s.log).push(s.flight.clock_s(), what);
 }
 
 fn results(s: &AppState, verb: &str, r: Vec<(String, Result<(), flight::FlightError>)>) -> Response {

@@ -4,18 +4,24 @@
 //! (`docs/dashboard.md`).
 //!
 //! It owns the HTTP and WebSocket server, the page (embedded, no CDN: it works with no
-//! internet), the JSON snapshot of the swarm and the action API with its token check. It knows
+//! internet), the JSON snapshot of the swarm, the action API with its token check, and the
+//! Host / Origin / content-type rules that keep other web pages out (`guard`). It knows
 //! a [`flight::Flight`] and the driver's link statistics; it does not know whether the drones
 //! are real or simulated, nor where poses come from beyond the label it is given.
 
 mod api;
+pub mod guard;
 mod snapshot;
 mod thumbnail;
 
 pub use snapshot::{DroneView, Snapshot};
 
+use axum::extract::{Request, State};
+use axum::http::{header, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
-use axum::Router;
+use axum::{Json, Router};
 use flight::Flight;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -42,6 +48,9 @@ pub struct DashboardOptions {
     pub speed_m_s: f64,
     /// Each drone's video receiver, by drone id, for the thumbnails.
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
+    /// Host names the dashboard answers to besides its address and `localhost` (e.g. the lab
+    /// PC's name); any other `Host` is refused.
+    pub allow_hosts: Vec<String>,
 }
 
 impl Default for DashboardOptions {
@@ -53,6 +62,7 @@ impl Default for DashboardOptions {
             update_hz: 15.0,
             speed_m_s: 0.3,
             video: Vec::new(),
+            allow_hosts: Vec::new(),
         }
     }
 }
@@ -65,11 +75,14 @@ pub(crate) struct AppState {
     pub speed_m_s: f64,
     /// The letters or trajectories started from the page, so that `stop` can end them.
     pub mission: Mutex<Option<JoinHandle<()>>>,
-    /// What the page's actions did, newest last.
-    pub log: Mutex<Vec<String>>,
+    /// What the page's actions did and what was refused, newest last.
+    pub log: Mutex<ActionLog>,
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
     /// The newest thumbnail per drone: (picture number, when made, data URL).
     pub thumbnails: Mutex<std::collections::HashMap<String, (u64, std::time::Instant, String)>>,
+    pub policy: guard::HostPolicy,
+    /// Requests refused by the policy, by kind (`host`, `origin`, `content_type`).
+    pub refused: Mutex<std::collections::BTreeMap<&'static str, u64>>,
 }
 
 /// A running dashboard. Dropping it stops the server.
@@ -102,9 +115,11 @@ impl Dashboard {
             update_hz: opts.update_hz.clamp(1.0, 60.0),
             speed_m_s: opts.speed_m_s,
             mission: Mutex::new(None),
-            log: Mutex::new(Vec::new()),
+            log: Mutex::new(ActionLog::default()),
             video: opts.video,
             thumbnails: Mutex::new(Default::default()),
+            policy: guard::HostPolicy::new(addr, &opts.allow_hosts),
+            refused: Mutex::new(Default::default()),
         });
         let app = Router::new()
             .route("/", get(api::index))
@@ -119,6 +134,7 @@ impl Dashboard {
             .route("/api/stop", post(api::stop))
             .route("/api/letters", post(api::letters))
             .route("/api/start", post(api::start))
+            .layer(axum::middleware::from_fn_with_state(state.clone(), guarded))
             .with_state(state);
         let task = tokio::spawn(async move {
             // The server ends only with an I/O error on the listener; the flight goes on.
@@ -134,6 +150,53 @@ impl Dashboard {
             Some(t) => format!("http://{host}/#token={t}"),
             None => format!("http://{host}/"),
         }
+    }
+}
+
+/// Serves a request only when the policy lets it through; otherwise 403 with the reason, counted
+/// and noted in the page's event list.
+async fn guarded(State(s): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    let websocket = req.uri().path() == "/ws" || req.headers().get(header::UPGRADE).is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"websocket"));
+    let facts = guard::RequestFacts { method: req.method(), websocket, headers: req.headers() };
+    match s.policy.check(&facts, s.token.is_some()) {
+        Ok(()) => next.run(req).await,
+        Err(refusal) => {
+            *lock(&s.refused).entry(refusal.kind()).or_default() += 1;
+            let what = format!("refused {} {}: {}", req.method(), req.uri().path(), refusal.reason());
+            lock(&s.log).push_repeatable(s.flight.clock_s(), what);
+            (StatusCode::FORBIDDEN, Json(serde_json::json!({ "error": refusal.reason(), "refused": refusal.kind() }))).into_response()
+        }
+    }
+}
+
+/// The dashboard's own event lines, the newest 100.
+#[derive(Default)]
+pub(crate) struct ActionLog {
+    /// (clock s, text, how many times in a row).
+    lines: Vec<(f64, String, u64)>,
+}
+
+impl ActionLog {
+    pub fn push(&mut self, t_s: f64, what: String) {
+        self.lines.push((t_s, what, 1));
+        let keep = self.lines.len().saturating_sub(100);
+        self.lines.drain(..keep);
+    }
+
+    /// The same line as the newest only counts up, so a page that keeps sending refused
+    /// requests cannot push the flight's events out of the list.
+    pub fn push_repeatable(&mut self, t_s: f64, what: String) {
+        match self.lines.last_mut() {
+            Some(last) if last.1 == what => {
+                last.0 = t_s;
+                last.2 += 1;
+            }
+            _ => self.push(t_s, what),
+        }
+    }
+
+    pub fn lines(&self) -> impl Iterator<Item = String> + '_ {
+        self.lines.iter().map(|(t, what, n)| if *n > 1 { format!("{t:.1} s dashboard: {what} (x{n})") } else { format!("{t:.1} s dashboard: {what}") })
     }
 }
 

@@ -44,6 +44,9 @@ pub struct Snapshot {
     pub mission_running: bool,
     /// Newest last: the flight's events and what the page's actions did.
     pub events: Vec<String>,
+    /// Requests refused as not from this dashboard's page, by kind: `host` (DNS rebinding or a
+    /// name not allowed), `origin` (another site, or none), `content_type` (not JSON).
+    pub refused: std::collections::BTreeMap<&'static str, u64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -97,7 +100,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
         })
         .collect();
     let mut events: Vec<String> = f.events().iter().map(|e| format!("{:.1} s {}: {}", e.t_s, e.drones.join(","), e.what)).collect();
-    events.extend(lock(&s.log).iter().cloned());
+    events.extend(lock(&s.log).lines());
     let keep = events.len().saturating_sub(30);
     Snapshot {
         t_s: f.clock_s(),
@@ -106,5 +109,6 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
         token_required: s.token.is_some(),
         mission_running: lock(&s.mission).as_ref().is_some_and(|t| !t.is_finished()),
         events: events.split_off(keep),
+        refused: lock(&s.refused).clone(),
     }
 }

@@ -1,5 +1,6 @@
-//! Line plots as SVG: a top view (x-y) and a 3D view (an oblique projection with a floor grid),
-//! reference paths dashed, flown paths solid, one colour per drone.
+//! Line plots as SVG: a top view (x-y), a front view (x-z, one panel per drone) and a 3D view (an
+//! oblique projection with a floor grid), reference paths dashed, flown paths solid, one colour
+//! per drone.
 
 use geometry::Vec3;
 use std::fmt::Write;
@@ -103,6 +104,71 @@ pub fn view_3d(title: &str, series: &[Series]) -> String {
     draw(title, ("x (m), y receding", "z (m)"), series, move |p| (p.x + c * p.y, p.z + s * p.y), grid)
 }
 
+/// Front view: world x to the right, z up, one panel per drone side by side at one scale, so
+/// letters flown upright in the x-z plane read as written (the top view shows them as lines).
+pub fn front_view(title: &str, series: &[Series]) -> String {
+    let n = series.len().max(1) as f64;
+    let (width, gap, top, bottom) = ((280.0 * n + 2.0 * M).max(W), 30.0, 80.0, 50.0);
+    let pw = (width - 2.0 * M - gap * (n - 1.0)) / n;
+    let ph = H - top - bottom;
+    // Each panel's data extent, padded; one scale that fits the widest and the tallest.
+    let extents: Vec<(f64, f64, f64, f64)> = series
+        .iter()
+        .map(|s| {
+            let pts: Vec<(f64, f64)> = s.reference.iter().chain(s.flown.iter()).map(|p| (p.x, p.z)).collect();
+            let e = pts.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), (x, z)| (a.min(*x), b.max(*x), c.min(*z), d.max(*z)));
+            let e = if pts.is_empty() { (0.0, 1.0, 0.0, 1.0) } else { e };
+            let pad = 0.08 * (e.1 - e.0).max(e.3 - e.2).max(0.1);
+            (e.0 - pad, e.1 + pad, e.2 - pad, e.3 + pad)
+        })
+        .collect();
+    let scale = extents.iter().map(|(x0, x1, z0, z1)| (pw / (x1 - x0)).min(ph / (z1 - z0))).fold(f64::MAX, f64::min);
+    let mut svg = String::new();
+    let _ = write!(svg, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{H}" viewBox="0 0 {width} {H}" font-family="sans-serif" font-size="13">"#);
+    let _ = write!(svg, r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#, width / 2.0);
+    for (i, (s, (x0, x1, z0, z1))) in series.iter().zip(&extents).enumerate() {
+        let c = COLOURS[i % COLOURS.len()];
+        let left = M + i as f64 * (pw + gap);
+        // Centre the data in its panel; label what is visible.
+        let (vx0, vz0) = ((x0 + x1) / 2.0 - pw / scale / 2.0, (z0 + z1) / 2.0 - ph / scale / 2.0);
+        let px = |p: &Vec3| (left + (p.x - vx0) * scale, top + ph - (p.z - vz0) * scale);
+        let _ = write!(svg, r##"<rect x="{left:.1}" y="{top}" width="{pw:.1}" height="{ph}" fill="none" stroke="#999"/>"##);
+        let _ = write!(svg, r#"<text x="{:.1}" y="{}" text-anchor="middle" fill="{c}" font-size="14">{}</text>"#, left + pw / 2.0, top - 8.0, s.label);
+        for k in 0..=2 {
+            let fx = vx0 + pw / scale * k as f64 / 2.0;
+            let fz = vz0 + ph / scale * k as f64 / 2.0;
+            let anchor = ["start", "middle", "end"][k];
+            let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="{anchor}" fill="#555">{fx:.2}</text>"##, left + pw * k as f64 / 2.0, top + ph + 16.0);
+            if i == 0 {
+                let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fz:.2}</text>"##, left - 6.0, top + ph - ph * k as f64 / 2.0 + 4.0);
+            }
+        }
+        for (pts, colour, dash, w) in [(s.flown, c, "none", 1.6), (s.reference, "#222", "6 4", 1.2)] {
+            if pts.is_empty() {
+                continue;
+            }
+            let d: Vec<String> = pts.iter().map(|p| { let (x, y) = px(p); format!("{x:.1},{y:.1}") }).collect();
+            let _ = write!(svg, r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{w}" stroke-dasharray="{dash}"/>"#, d.join(" "));
+        }
+    }
+    let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">x (m); flown solid, reference dashed</text>"##, width / 2.0, H - 10.0);
+    let _ = write!(svg, r##"<text x="16" y="{}" transform="rotate(-90 16 {})" text-anchor="middle">z (m)</text></svg>"##, top + ph / 2.0, top + ph / 2.0);
+    svg
+}
+
+/// Whether a top view shows the paths as more than lines: some path spans at least a fifth as
+/// much in y as in x or z (letters flown upright in the x-z plane do not).
+pub fn top_view_shows(series: &[Series]) -> bool {
+    series.iter().any(|s| {
+        let span = |f: fn(&Vec3) -> f64| {
+            let (lo, hi) = s.reference.iter().chain(s.flown.iter()).map(f).fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+            (hi - lo).max(0.0)
+        };
+        let y = span(|p| p.y);
+        y > 0.0 && y >= 0.2 * span(|p| p.x).max(span(|p| p.z))
+    })
+}
+
 /// One line of a [`lines`] plot.
 pub struct Line<'a> {
     pub label: &'a str,
@@ -161,5 +227,36 @@ mod tests {
             assert_eq!(svg.matches("<polyline").count(), 4);
             assert!(svg.contains("d2 T flown"));
         }
+        let svg = front_view("t", &s);
+        assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
+        assert_eq!(svg.matches("<polyline").count(), 4);
+        assert!(svg.contains(">d2 T</text>"));
+    }
+
+    /// The polyline points of one front-view panel, in page coordinates.
+    fn polylines(svg: &str) -> Vec<Vec<(f64, f64)>> {
+        svg.split("<polyline points=\"").skip(1).map(|p| p.split('"').next().unwrap().split(' ').map(|xy| { let (x, y) = xy.split_once(',').unwrap(); (x.parse().unwrap(), y.parse().unwrap()) }).collect()).collect()
+    }
+
+    #[test]
+    fn the_front_view_shows_an_upright_letter_upright_in_its_own_panel() {
+        // An N in the x-z plane (y constant), two drones 1 m apart in y: the top view would be
+        // two flat lines on top of each other.
+        let n = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, 1.7), Vec3::new(0.6, 0.0, 1.0), Vec3::new(0.6, 0.0, 1.7)];
+        let n2: Vec<Vec3> = n.iter().map(|p| *p + Vec3::new(0.0, 1.0, 0.0)).collect();
+        let s = [Series { label: "d1 N", reference: &n, flown: &n }, Series { label: "d2 N", reference: &n2, flown: &n2 }];
+        let lines = polylines(&front_view("t", &s));
+        let (a, b) = (&lines[0], &lines[2]);
+        // Up in the world is up on the page (smaller y), x to the right, equal scales.
+        assert!(a[1].1 < a[0].1 && (a[1].0 - a[0].0).abs() < 1e-6);
+        assert!(a[2].0 > a[0].0);
+        let (w, h) = (a[2].0 - a[0].0, a[0].1 - a[1].1);
+        assert!((h / w - 0.7 / 0.6).abs() < 0.01, "{w} {h}");
+        // Side by side: the second panel lies wholly to the right of the first, same size.
+        assert!(b.iter().map(|p| p.0).fold(f64::MAX, f64::min) > a.iter().map(|p| p.0).fold(f64::MIN, f64::max));
+        assert!(((b[2].0 - b[0].0) - w).abs() < 1e-6);
+        assert!(!top_view_shows(&s));
+        let flat = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.5, 0.6, 1.0)];
+        assert!(top_view_shows(&[Series { label: "c", reference: &flat, flown: &flat }]));
     }
 }
