@@ -1,5 +1,6 @@
 //! Sockets, routing and the per-drone command path.
 
+use crate::motion::{MotionWatch, Observed};
 use crate::pairing::{Answer, Expect, Pairing};
 use crate::stats::{Connection, Counters, LinkStats};
 use config::{DroneConfig, Station, SwarmConfig, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
@@ -490,7 +491,6 @@ impl Drone {
     /// sent again (it was not performed); if the drone moved and came to rest but the reply was
     /// lost, the motion is taken as done and the late reply, should it come, is absorbed.
     async fn motion_once(&self, cmd: &Command) -> Result<Reply, DriverError> {
-        use crate::evidence;
         let s = &self.shared;
         let text = cmd.to_string();
         let mut states = s.state.subscribe();
@@ -506,78 +506,45 @@ impl Drone {
         let baseline = states.borrow_and_update().clone().map(|b| b.state);
         let mut rx = lock(&s.pairing).begin(Expect::Ack, true);
         let started_at = Instant::now();
-        // Each send gets the whole time the motion may take.
-        let mut deadline = started_at + self.timeout_for(cmd);
-        let (start_window, settle_window) =
-            (Duration::from_secs_f64(evidence::start_window_s(cmd)), Duration::from_secs_f64(evidence::settle_window_s(cmd)));
-        let mut sends = 0u32;
-        let mut last_send = Instant::now();
-        let mut moved = false;
-        let mut quiet = 0u32;
-        let mut still_since: Option<Instant> = None;
-        let mut prev: Option<State> = None;
-        let mut last_seen = Instant::now();
-        // Set when a silence in the state stream was long enough to hide the whole motion: then
-        // "no sign of it" proves nothing, and the command is never sent again.
-        let mut hidden = false;
         // Without a known speed, assume the fastest a Tello moves (100 cm/s).
         let speed = if s.speed_known.load(Ordering::Relaxed) { f64::from(s.speed_cm_s.load(Ordering::Relaxed)) } else { 100.0 };
-        let hide_s = evidence::shortest_duration_s(cmd, speed);
+        let mut watch = MotionWatch::new(cmd, baseline, speed, 1 + s.opts.retries);
+        // Each send gets the whole time the motion may take.
+        let mut deadline = started_at + self.timeout_for(cmd);
         loop {
-            if sends == 0 || (!moved && !hidden && quiet >= 10 && last_send.elapsed() >= start_window && sends < 1 + s.opts.retries) {
-                if sends > 0 {
+            if watch.send_due(Instant::now()) {
+                if watch.sends() > 0 {
                     lock(&s.counters).lost_motions_resent += 1;
                 }
                 lock(&s.counters).expecting_reply += 1;
                 s.send_datagram(&text)?;
-                sends += 1;
-                last_send = Instant::now();
-                deadline = last_send + self.timeout_for(cmd);
-                last_seen = last_send;
-                quiet = 0;
+                let now = Instant::now();
+                watch.sent(now);
+                deadline = now + self.timeout_for(cmd);
             }
             tokio::select! {
                 r = &mut rx => {
                     return match r {
                         Ok(Answer::Reply(reply)) => {
-                            if sends > 1 {
-                                lock(&s.pairing).expect_late(Expect::Ack, sends - 1, Instant::now() + s.opts.late_window);
+                            if watch.sends() > 1 {
+                                lock(&s.pairing).expect_late(Expect::Ack, watch.sends() - 1, Instant::now() + s.opts.late_window);
                             }
                             s.exchanged(Instant::now());
                             Ok(reply)
                         }
                         Ok(Answer::Cancelled) => Err(DriverError::Cancelled { command: text }),
-                        Err(_) => Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: sends, waited: started_at.elapsed() }),
+                        Err(_) => Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: watch.sends(), waited: started_at.elapsed() }),
                     };
                 }
                 changed = states.changed() => {
                     if changed.is_err() {
                         continue;
                     }
-                    let sample = states.borrow_and_update().clone();
-                    let (Some(sample), Some(base)) = (sample, baseline.as_ref()) else { continue };
-                    // Only states sent after the drone could have acted on the command count.
-                    if sample.received < last_send + Duration::from_millis(150) {
-                        continue;
-                    }
-                    // A gap matters only if it began before the drone was seen holding still well
-                    // after the command could have reached it (then the command was lost, not hidden).
-                    let gap_began_early = last_seen < last_send + Duration::from_millis(600);
-                    if sample.received.duration_since(last_seen).as_secs_f64() >= hide_s && gap_began_early && !moved && !hidden {
-                        hidden = true;
-                        lock(&s.counters).hidden_motions += 1;
-                    }
-                    last_seen = sample.received;
-                    if !moved {
-                        let drifting = prev.as_ref().is_some_and(|p| evidence::creeping(p, &sample.state));
-                        if evidence::started(cmd, base, &sample.state) || drifting {
-                            moved = true;
-                        } else {
-                            quiet += 1;
-                        }
-                    } else if prev.as_ref().is_some_and(|p| evidence::still(p, &sample.state)) {
-                        let since = *still_since.get_or_insert(sample.received);
-                        if sample.received.duration_since(since) >= settle_window {
+                    let Some(sample) = states.borrow_and_update().clone() else { continue };
+                    match watch.observe(sample.received, &sample.state) {
+                        Observed::Waiting => {}
+                        Observed::Hidden => lock(&s.counters).hidden_motions += 1,
+                        Observed::Done => {
                             // Moved, then held still: done, though its `ok` was lost.
                             lock(&s.pairing).abandon(Instant::now() + s.opts.late_window);
                             lock(&s.counters).inferred_completions += 1;
@@ -585,16 +552,13 @@ impl Drone {
                             s.exchanged(Instant::now());
                             return Ok(Reply::Ok);
                         }
-                    } else {
-                        still_since = None;
                     }
-                    prev = Some(sample.state);
                 }
                 _ = tokio::time::sleep_until(deadline.into()) => {
                     let late = s.opts.late_window.max(self.timeout_for(cmd) / 2);
                     lock(&s.pairing).abandon(Instant::now() + late);
                     lock(&s.counters).timeouts += 1;
-                    return Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: sends, waited: started_at.elapsed() });
+                    return Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: watch.sends(), waited: started_at.elapsed() });
                 }
             }
         }

@@ -19,6 +19,7 @@
 
 mod drone;
 pub mod evidence;
+pub mod motion;
 pub mod pairing;
 mod stats;
 
