@@ -42,26 +42,41 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     rows.extend(driver_overhead().await?);
     rows.push(sim_load(args.sim_seconds)?);
     println!();
-    println!("{:<48} {:>12} {:<8} {:<14}", "measure", "value", "unit", "target");
+    println!(
+        "{:<48} {:>12} {:<8} {:<14}",
+        "measure", "value", "unit", "target"
+    );
     for r in &rows {
-        println!("{:<48} {:>12.2} {:<8} {:<14} {}", r.what, r.value, r.unit, r.target, if r.pass { "ok" } else { "MISSED" });
+        println!(
+            "{:<48} {:>12.2} {:<8} {:<14} {}",
+            r.what,
+            r.value,
+            r.unit,
+            r.target,
+            if r.pass { "ok" } else { "MISSED" }
+        );
     }
     if let Some(path) = args.json {
         let v: Vec<_> = rows
             .iter()
             .map(|r| serde_json::json!({"measure": r.what, "value": r.value, "unit": r.unit, "target": r.target, "pass": r.pass}))
             .collect();
-        std::fs::write(&path, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(&path, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
 
 fn parse_rate(path: &PathBuf) -> Result<Vec<Row>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading real state strings {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading real state strings {}", path.display()))?;
     let strings: Vec<Vec<u8>> = text
         .lines()
         .filter(|l| !l.starts_with('#'))
-        .filter_map(|l| l.split_once('\t').map(|(_, s)| format!("{s}\r\n").into_bytes()))
+        .filter_map(|l| {
+            l.split_once('\t')
+                .map(|(_, s)| format!("{s}\r\n").into_bytes())
+        })
         .collect();
     if strings.is_empty() {
         bail!("{} holds no state strings", path.display());
@@ -72,13 +87,17 @@ fn parse_rate(path: &PathBuf) -> Result<Vec<Row>> {
     let t = Instant::now();
     while t.elapsed() < Duration::from_secs(2) {
         for s in &strings {
-            let st = State::parse(std::hint::black_box(s)).context("a real state string failed to parse")?;
+            let st = State::parse(std::hint::black_box(s))
+                .context("a real state string failed to parse")?;
             checksum += i64::from(st.battery_pct);
             n += 1;
         }
     }
     let parse_per_s = n as f64 / t.elapsed().as_secs_f64();
-    let parsed: Vec<State> = strings.iter().filter_map(|s| State::parse(s).ok()).collect();
+    let parsed: Vec<State> = strings
+        .iter()
+        .filter_map(|s| State::parse(s).ok())
+        .collect();
     let mut m = 0u64;
     let t = Instant::now();
     let mut buf = String::with_capacity(256);
@@ -95,8 +114,20 @@ fn parse_rate(path: &PathBuf) -> Result<Vec<Row>> {
     spin.finish_and_clear();
     std::hint::black_box(checksum);
     Ok(vec![
-        Row { what: "state strings parsed / s (one core, real data)", value: parse_per_s / 1e6, unit: "M/s", target: ">= 1 M/s", pass: parse_per_s >= 1e6 },
-        Row { what: "state strings formatted / s (one core)", value: format_per_s / 1e6, unit: "M/s", target: "-", pass: true },
+        Row {
+            what: "state strings parsed / s (one core, real data)",
+            value: parse_per_s / 1e6,
+            unit: "M/s",
+            target: ">= 1 M/s",
+            pass: parse_per_s >= 1e6,
+        },
+        Row {
+            what: "state strings formatted / s (one core)",
+            value: format_per_s / 1e6,
+            unit: "M/s",
+            target: "-",
+            pass: true,
+        },
     ])
 }
 
@@ -140,8 +171,15 @@ async fn driver_overhead() -> Result<Vec<Row>> {
         sdk: Sdk::V2_0,
         camera: None,
     };
-    let opts = LinkOptions { rc_interval: Duration::ZERO, min_gap: Duration::ZERO, ..Default::default() };
-    let station = Station { bind: "127.0.5.2".parse()?, command_port: 0 };
+    let opts = LinkOptions {
+        rc_interval: Duration::ZERO,
+        min_gap: Duration::ZERO,
+        ..Default::default()
+    };
+    let station = Station {
+        bind: "127.0.5.2".parse()?,
+        command_port: 0,
+    };
     let swarm = Swarm::open_drones(&station, &[cfg], opts).await?;
     let d = swarm.drone("bench")?.clone();
     let bar = ProgressBar::new(6000).with_message("driver overhead");
@@ -157,11 +195,20 @@ async fn driver_overhead() -> Result<Vec<Row>> {
         bar.inc(1);
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
-    let rc_stamps: Vec<Instant> = std::mem::take(&mut *stamps.lock().map_err(|_| anyhow::anyhow!("peer lock"))?);
+    let rc_stamps: Vec<Instant> =
+        std::mem::take(&mut *stamps.lock().map_err(|_| anyhow::anyhow!("peer lock"))?);
     if rc_stamps.len() != calls.len() {
-        bail!("loopback lost {} of {} rc datagrams", calls.len() - rc_stamps.len(), calls.len());
+        bail!(
+            "loopback lost {} of {} rc datagrams",
+            calls.len() - rc_stamps.len(),
+            calls.len()
+        );
     }
-    let mut rc_wire: Vec<f64> = calls.iter().zip(&rc_stamps).map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6).collect();
+    let mut rc_wire: Vec<f64> = calls
+        .iter()
+        .zip(&rc_stamps)
+        .map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6)
+        .collect();
     // A read command: the whole request path (slot, pairing, timeout set-up) up to the datagram.
     let mut q_calls = Vec::new();
     for _ in 0..2000 {
@@ -171,11 +218,20 @@ async fn driver_overhead() -> Result<Vec<Row>> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let q_stamps: Vec<Instant> = std::mem::take(&mut *stamps.lock().map_err(|_| anyhow::anyhow!("peer lock"))?);
+    let q_stamps: Vec<Instant> =
+        std::mem::take(&mut *stamps.lock().map_err(|_| anyhow::anyhow!("peer lock"))?);
     if q_stamps.len() != q_calls.len() {
-        bail!("loopback lost {} of {} commands", q_calls.len() - q_stamps.len(), q_calls.len());
+        bail!(
+            "loopback lost {} of {} commands",
+            q_calls.len() - q_stamps.len(),
+            q_calls.len()
+        );
     }
-    let mut q_wire: Vec<f64> = q_calls.iter().zip(&q_stamps).map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6).collect();
+    let mut q_wire: Vec<f64> = q_calls
+        .iter()
+        .zip(&q_stamps)
+        .map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6)
+        .collect();
     let rtt = d.stats().rtt_p50_ms.unwrap_or(f64::NAN);
     drop(swarm);
     drop(d);
@@ -186,12 +242,48 @@ async fn driver_overhead() -> Result<Vec<Row>> {
     let q_med = percentile(&mut q_wire, 0.5);
     let q_p99 = percentile(&mut q_wire, 0.99);
     Ok(vec![
-        Row { what: "rc: API call -> sendto returned, median", value: rc_ret, unit: "us", target: "-", pass: true },
-        Row { what: "rc: API call -> datagram at loopback peer, median", value: rc_med, unit: "us", target: "< 50 us", pass: rc_med < 50.0 },
-        Row { what: "rc: API call -> datagram at loopback peer, p99", value: rc_p99, unit: "us", target: "-", pass: true },
-        Row { what: "read command: API call -> datagram at peer, median", value: q_med, unit: "us", target: "< 50 us", pass: q_med < 50.0 },
-        Row { what: "read command: API call -> datagram at peer, p99", value: q_p99, unit: "us", target: "-", pass: true },
-        Row { what: "read command: round trip to loopback peer, p50", value: rtt * 1000.0, unit: "us", target: "-", pass: true },
+        Row {
+            what: "rc: API call -> sendto returned, median",
+            value: rc_ret,
+            unit: "us",
+            target: "-",
+            pass: true,
+        },
+        Row {
+            what: "rc: API call -> datagram at loopback peer, median",
+            value: rc_med,
+            unit: "us",
+            target: "< 50 us",
+            pass: rc_med < 50.0,
+        },
+        Row {
+            what: "rc: API call -> datagram at loopback peer, p99",
+            value: rc_p99,
+            unit: "us",
+            target: "-",
+            pass: true,
+        },
+        Row {
+            what: "read command: API call -> datagram at peer, median",
+            value: q_med,
+            unit: "us",
+            target: "< 50 us",
+            pass: q_med < 50.0,
+        },
+        Row {
+            what: "read command: API call -> datagram at peer, p99",
+            value: q_p99,
+            unit: "us",
+            target: "-",
+            pass: true,
+        },
+        Row {
+            what: "read command: round trip to loopback peer, p50",
+            value: rtt * 1000.0,
+            unit: "us",
+            target: "-",
+            pass: true,
+        },
     ])
 }
 
@@ -199,7 +291,10 @@ async fn driver_overhead() -> Result<Vec<Row>> {
 fn cpu_ticks(pid: u32) -> Result<u64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     // Fields after the command name, which is in parentheses and may hold spaces.
-    let rest = stat.rsplit_once(')').map(|(_, r)| r).context("odd /proc stat")?;
+    let rest = stat
+        .rsplit_once(')')
+        .map(|(_, r)| r)
+        .context("odd /proc stat")?;
     let f: Vec<&str> = rest.split_whitespace().collect();
     let utime: u64 = f.get(11).context("utime")?.parse()?;
     let stime: u64 = f.get(12).context("stime")?.parse()?;
@@ -209,7 +304,15 @@ fn cpu_ticks(pid: u32) -> Result<u64> {
 fn sim_load(seconds: f64) -> Result<Row> {
     let exe = std::env::current_exe()?;
     let mut child = std::process::Command::new(exe)
-        .args(["sim", "--drones", "10", "--bind", "127.0.6.1", "--duration-s", &format!("{}", seconds + 5.0)])
+        .args([
+            "sim",
+            "--drones",
+            "10",
+            "--bind",
+            "127.0.6.1",
+            "--duration-s",
+            &format!("{}", seconds + 5.0),
+        ])
         .stdout(std::process::Stdio::null())
         .spawn()
         .context("starting airswarm sim")?;
@@ -246,7 +349,13 @@ fn sim_load(seconds: f64) -> Result<Row> {
         if rate < 90.0 {
             bail!("only {rate:.0} state datagrams/s from 10 drones (expected about 100)");
         }
-        Ok(Row { what: "simulator, 10 drones streaming 10 Hz state: CPU", value: pct, unit: "% core", target: "< 5 %", pass: pct < 5.0 })
+        Ok(Row {
+            what: "simulator, 10 drones streaming 10 Hz state: CPU",
+            value: pct,
+            unit: "% core",
+            target: "< 5 %",
+            pass: pct < 5.0,
+        })
     })();
     let _ = child.kill();
     let _ = child.wait();

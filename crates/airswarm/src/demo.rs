@@ -101,7 +101,11 @@ struct Sample {
 
 pub async fn run(args: DemoArgs) -> Result<()> {
     let wall = Instant::now();
-    let letters: Vec<char> = args.letters.chars().filter(|c| !c.is_whitespace()).collect();
+    let letters: Vec<char> = args
+        .letters
+        .chars()
+        .filter(|c| !c.is_whitespace())
+        .collect();
     for c in &letters {
         if letter(*c).is_none() {
             bail!("no built-in letter {c:?} (have N, T, U, I, L, V, Z)");
@@ -110,10 +114,17 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     if letters.is_empty() || args.drones == 0 {
         bail!("need at least one drone and one letter");
     }
-    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
-    let opts = sim::FleetOptions { drones: args.drones, bind: IpAddr::V4(args.bind), seed: args.seed, ..Default::default() };
+    std::fs::create_dir_all(&args.report)
+        .with_context(|| format!("creating {}", args.report.display()))?;
+    let opts = sim::FleetOptions {
+        drones: args.drones,
+        bind: IpAddr::V4(args.bind),
+        seed: args.seed,
+        ..Default::default()
+    };
     let fleet = sim::Fleet::start(opts).await?;
-    let cfg = config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
+    let cfg =
+        config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
 
     // Each controller reads the true pose through a degraded stream: it never sees the truth.
@@ -136,12 +147,31 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
     let flight = Arc::new(Flight::new(pilots, flight_cfg));
-    let _dashboard = args.dashboard.start(flight.clone(), "simulator truth + noise", args.speed_m_s, Vec::new()).await;
-    let specs = cfg.drones.iter().map(|d| ros::DroneSpec { id: d.id.clone(), name: d.name.clone(), video: None, camera: camera::Camera::tello() }).collect();
+    let _dashboard = args
+        .dashboard
+        .start(
+            flight.clone(),
+            "simulator truth + noise",
+            args.speed_m_s,
+            Vec::new(),
+        )
+        .await;
+    let specs = cfg
+        .drones
+        .iter()
+        .map(|d| ros::DroneSpec {
+            id: d.id.clone(),
+            name: d.name.clone(),
+            video: None,
+            camera: camera::Camera::tello(),
+        })
+        .collect();
     let ros = args.ros.start(flight.clone(), specs)?;
     let ids = flight.ids();
     let mut failure: Vec<Option<String>> = vec![None; ids.len()];
-    let note = |failure: &mut Vec<Option<String>>, results: Vec<(String, Result<(), flight::FlightError>)>, step: &str| {
+    let note = |failure: &mut Vec<Option<String>>,
+                results: Vec<(String, Result<(), flight::FlightError>)>,
+                step: &str| {
         for (i, (_, r)) in results.into_iter().enumerate() {
             if let (Err(e), None) = (r, &failure[i]) {
                 failure[i] = Some(format!("{step}: {e}"));
@@ -153,7 +183,9 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let samples = Arc::new(Mutex::new(Vec::<Sample>::new()));
     let recorder = {
         let (flight, samples, ids) = (flight.clone(), samples.clone(), ids.clone());
-        let truths: Vec<_> = (0..ids.len()).filter_map(|k| fleet.watch_truth(k)).collect();
+        let truths: Vec<_> = (0..ids.len())
+            .filter_map(|k| fleet.watch_truth(k))
+            .collect();
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / 30.0));
             loop {
@@ -179,7 +211,12 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     println!("demo: {} simulated drones fly {:?} at {} m/s (pose noise {} m, {} Hz, latency {} ms, dropout {})",
         ids.len(), args.letters, args.speed_m_s, args.pose_noise_m, args.pose_rate_hz, args.pose_latency_ms, args.pose_dropout);
     note(&mut failure, flight.connect(&ids).await, "connect");
-    let up: Vec<String> = ids.iter().zip(&failure).filter(|(_, f)| f.is_none()).map(|(i, _)| i.clone()).collect();
+    let up: Vec<String> = ids
+        .iter()
+        .zip(&failure)
+        .filter(|(_, f)| f.is_none())
+        .map(|(i, _)| i.clone())
+        .collect();
     note(&mut failure, flight.takeoff(&up).await, "takeoff");
     println!("took off");
 
@@ -187,11 +224,21 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut refs: Vec<(char, Vec<Vec3>)> = Vec::new();
     for k in 0..ids.len() {
         let ch = letters[k % letters.len()];
-        let spawn = fleet.truth(k).map_or(Vec3::ZERO, |t| Vec3::new(t.x_m, t.y_m, 0.0));
+        let spawn = fleet
+            .truth(k)
+            .map_or(Vec3::ZERO, |t| Vec3::new(t.x_m, t.y_m, 0.0));
         let stroke = letter(ch).context("letter")?;
-        refs.push((ch, place_letter(&stroke, spawn + Vec3::new(0.3, 0.0, 1.0), 0.6, 0.7)));
+        refs.push((
+            ch,
+            place_letter(&stroke, spawn + Vec3::new(0.3, 0.0, 1.0), 0.6, 0.7),
+        ));
     }
-    let flying: Vec<String> = ids.iter().zip(&failure).filter(|(_, f)| f.is_none()).map(|(i, _)| i.clone()).collect();
+    let flying: Vec<String> = ids
+        .iter()
+        .zip(&failure)
+        .filter(|(_, f)| f.is_none())
+        .map(|(i, _)| i.clone())
+        .collect();
     let mut goes = Vec::new();
     for id in &flying {
         let k = ids.iter().position(|i| i == id).unwrap_or(0);
@@ -199,7 +246,17 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         flight.upload_trajectory(id, traj)?;
         let (f, id, start) = (flight.clone(), id.clone(), refs[k].1[0]);
         goes.push(tokio::spawn(async move {
-            let r = f.go_to(&id, Target { position_m: start, yaw_deg: 0.0 }, 0.03, Duration::from_secs(20)).await;
+            let r = f
+                .go_to(
+                    &id,
+                    Target {
+                        position_m: start,
+                        yaw_deg: 0.0,
+                    },
+                    0.03,
+                    Duration::from_secs(20),
+                )
+                .await;
             (id, r)
         }));
     }
@@ -209,9 +266,20 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     note(&mut failure, at_start, "go to the letter's start");
     tokio::time::sleep(Duration::from_secs(1)).await;
-    let ready: Vec<String> = ids.iter().zip(&failure).filter(|(_, f)| f.is_none()).map(|(i, _)| i.clone()).collect();
+    let ready: Vec<String> = ids
+        .iter()
+        .zip(&failure)
+        .filter(|(_, f)| f.is_none())
+        .map(|(i, _)| i.clone())
+        .collect();
     println!("flying the letters");
-    note(&mut failure, flight.run_trajectories(&ready, Duration::from_millis(500)).await, "trajectory");
+    note(
+        &mut failure,
+        flight
+            .run_trajectories(&ready, Duration::from_millis(500))
+            .await,
+        "trajectory",
+    );
     tokio::time::sleep(Duration::from_secs(1)).await;
     let all: Vec<String> = ids.clone();
     note(&mut failure, flight.land(&all).await, "land");
@@ -225,11 +293,19 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let mut drones = Vec::new();
     let mut series_data = Vec::new();
     for (k, id) in ids.iter().enumerate() {
-        let on: Vec<&Sample> = samples.iter().filter(|s| s.drone == k && s.on_trajectory).collect();
+        let on: Vec<&Sample> = samples
+            .iter()
+            .filter(|s| s.drone == k && s.on_trajectory)
+            .collect();
         let flown: Vec<Vec3> = on.iter().map(|s| s.flown).collect();
         let path = eval::ErrorStats::of(&eval::path_errors(&flown, &refs[k].1));
-        let tracking: Vec<f64> = on.iter().filter_map(|s| s.reference.map(|r| (r - s.flown).norm())).collect();
-        let landed = fleet.truth(k).is_some_and(|t| t.flight == sim::Flight::Landed);
+        let tracking: Vec<f64> = on
+            .iter()
+            .filter_map(|s| s.reference.map(|r| (r - s.flown).norm()))
+            .collect();
+        let landed = fleet
+            .truth(k)
+            .is_some_and(|t| t.flight == sim::Flight::Landed);
         let completed = failure[k].is_none() && landed && !flown.is_empty();
         drones.push(DroneSummary {
             id: id.clone(),
@@ -239,14 +315,29 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             rms_tracking_error_m: eval::ErrorStats::of(&tracking).map(|t| t.rms),
             samples: flown.len(),
             completed,
-            failure: failure[k].clone().or_else(|| (!landed).then(|| "not landed".to_string())),
+            failure: failure[k]
+                .clone()
+                .or_else(|| (!landed).then(|| "not landed".to_string())),
         });
-        let whole: Vec<Vec3> = samples.iter().filter(|s| s.drone == k).map(|s| s.flown).collect();
-        series_data.push(Paths { label: format!("{id} {}", refs[k].0), reference: refs[k].1.clone(), whole, letter: flown });
+        let whole: Vec<Vec3> = samples
+            .iter()
+            .filter(|s| s.drone == k)
+            .map(|s| s.flown)
+            .collect();
+        series_data.push(Paths {
+            label: format!("{id} {}", refs[k].0),
+            reference: refs[k].1.clone(),
+            whole,
+            letter: flown,
+        });
     }
     crate::run::finish_ros(ros)?;
     fleet.shutdown().await;
-    let events: Vec<String> = flight.events().iter().map(|e| format!("{:.2} s {}: {}", e.t_s, e.drones.join(","), e.what)).collect();
+    let events: Vec<String> = flight
+        .events()
+        .iter()
+        .map(|e| format!("{:.2} s {}: {}", e.t_s, e.drones.join(","), e.what))
+        .collect();
     let summary = Summary {
         drones,
         speed_m_s: args.speed_m_s,
@@ -262,10 +353,21 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     write_report(&args.report, &summary, &samples, &ids, &refs, &series_data)?;
 
     println!();
-    println!("{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}", "drone", "letter", "rms_error_m", "max_error_m", "rms_tracking_m", "completed");
+    println!(
+        "{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
+        "drone", "letter", "rms_error_m", "max_error_m", "rms_tracking_m", "completed"
+    );
     for d in &summary.drones {
         let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
-        println!("{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}", d.id, d.letter, f(d.rms_error_m), f(d.max_error_m), f(d.rms_tracking_error_m), d.completed);
+        println!(
+            "{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
+            d.id,
+            d.letter,
+            f(d.rms_error_m),
+            f(d.max_error_m),
+            f(d.rms_tracking_error_m),
+            d.completed
+        );
         if let Some(why) = &d.failure {
             println!("       {why}");
         }
@@ -273,7 +375,11 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     for e in &summary.events {
         println!("event: {e}");
     }
-    println!("report in {} ({:.1} s)", args.report.display(), summary.wall_s);
+    println!(
+        "report in {} ({:.1} s)",
+        args.report.display(),
+        summary.wall_s
+    );
     if summary.drones.iter().any(|d| !d.completed) {
         bail!("not every drone completed its letter");
     }
@@ -298,26 +404,77 @@ fn write_report(
     refs: &[(char, Vec<Vec3>)],
     series: &[Paths],
 ) -> Result<()> {
-    let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"));
+    let write = |name: &str, text: &str| {
+        std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"))
+    };
     write("summary.json", &serde_json::to_string_pretty(summary)?)?;
     let mut csv = String::from("t_s,id,letter,on_trajectory,ref_x_m,ref_y_m,ref_z_m,flown_x_m,flown_y_m,flown_z_m,flown_yaw_deg\n");
     for s in samples {
-        let (rx, ry, rz) = s.reference.map_or((String::new(), String::new(), String::new()), |r| (format!("{:.4}", r.x), format!("{:.4}", r.y), format!("{:.4}", r.z)));
-        let _ = writeln!(csv, "{:.4},{},{},{},{rx},{ry},{rz},{:.4},{:.4},{:.4},{:.2}", s.t_s, ids[s.drone], refs[s.drone].0, s.on_trajectory as u8, s.flown.x, s.flown.y, s.flown.z, s.yaw_deg);
+        let (rx, ry, rz) = s
+            .reference
+            .map_or((String::new(), String::new(), String::new()), |r| {
+                (
+                    format!("{:.4}", r.x),
+                    format!("{:.4}", r.y),
+                    format!("{:.4}", r.z),
+                )
+            });
+        let _ = writeln!(
+            csv,
+            "{:.4},{},{},{},{rx},{ry},{rz},{:.4},{:.4},{:.4},{:.2}",
+            s.t_s,
+            ids[s.drone],
+            refs[s.drone].0,
+            s.on_trajectory as u8,
+            s.flown.x,
+            s.flown.y,
+            s.flown.z,
+            s.yaw_deg
+        );
     }
     write("paths.csv", &csv)?;
     // The whole flight (take-off, the way to the letter, landing) for the 3D view; the letter
     // alone for the front view, as the paper shows it.
-    let plot_series: Vec<eval::plot::Series> = series.iter().map(|p| eval::plot::Series { label: &p.label, reference: &p.reference, flown: &p.whole }).collect();
-    let letters: Vec<eval::plot::Series> = series.iter().map(|p| eval::plot::Series { label: &p.label, reference: &p.reference, flown: &p.letter }).collect();
-    write("front_view.svg", &eval::plot::front_view("Front view: the letters as flown (reference dashed)", &letters))?;
+    let plot_series: Vec<eval::plot::Series> = series
+        .iter()
+        .map(|p| eval::plot::Series {
+            label: &p.label,
+            reference: &p.reference,
+            flown: &p.whole,
+        })
+        .collect();
+    let letters: Vec<eval::plot::Series> = series
+        .iter()
+        .map(|p| eval::plot::Series {
+            label: &p.label,
+            reference: &p.reference,
+            flown: &p.letter,
+        })
+        .collect();
+    write(
+        "front_view.svg",
+        &eval::plot::front_view(
+            "Front view: the letters as flown (reference dashed)",
+            &letters,
+        ),
+    )?;
     // Upright letters are flat lines from above: a top view only where it shows something.
     let top = dir.join("top_view.svg");
     if eval::plot::top_view_shows(&plot_series) {
-        write("top_view.svg", &eval::plot::top_view("Top view: reference (dashed) and flown paths", &plot_series))?;
+        write(
+            "top_view.svg",
+            &eval::plot::top_view("Top view: reference (dashed) and flown paths", &plot_series),
+        )?;
     } else if top.exists() {
-        std::fs::remove_file(&top).with_context(|| format!("removing the old {}", top.display()))?;
+        std::fs::remove_file(&top)
+            .with_context(|| format!("removing the old {}", top.display()))?;
     }
-    write("view_3d.svg", &eval::plot::view_3d("Letters in 3D: reference (dashed) and flown paths", &plot_series))?;
+    write(
+        "view_3d.svg",
+        &eval::plot::view_3d(
+            "Letters in 3D: reference (dashed) and flown paths",
+            &plot_series,
+        ),
+    )?;
     Ok(())
 }

@@ -69,7 +69,12 @@ pub struct EncircleArgs {
 
 impl EncircleArgs {
     fn scenario(&self, seed: u64) -> Scenario {
-        let mut sc = Scenario { pursuers: self.pursuers, duration_s: self.duration, seed, ..Default::default() };
+        let mut sc = Scenario {
+            pursuers: self.pursuers,
+            duration_s: self.duration,
+            seed,
+            ..Default::default()
+        };
         sc.target.behaviour = self.target;
         sc.range.rate_hz = self.range_rate_hz;
         sc.range.noise_m = self.range_noise_m;
@@ -117,7 +122,11 @@ impl World for LinkWorld {
 
     fn own_pose(&mut self, i: usize) -> Option<Pose> {
         // A pose older than half a second is no pose: the pursuer hovers.
-        self.poses.get(i)?.latest().filter(|s| s.measured.elapsed() < Duration::from_millis(500)).map(|s| s.pose)
+        self.poses
+            .get(i)?
+            .latest()
+            .filter(|s| s.measured.elapsed() < Duration::from_millis(500))
+            .map(|s| s.pose)
     }
 
     fn true_pursuer(&self, i: usize) -> Option<Pose> {
@@ -152,8 +161,18 @@ fn progress_bar(duration_s: f64) -> indicatif::ProgressBar {
 async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> {
     let n = sc.pursuers;
     let (pursuers, target) = sc.spawns();
-    let spawns: Vec<Pose> = pursuers.into_iter().chain(std::iter::once(target)).collect();
-    let opts = sim::FleetOptions { drones: n + 1, bind: IpAddr::V4(args.bind), seed: sc.seed, spawns, battery_pct: Some(100.0), ..Default::default() };
+    let spawns: Vec<Pose> = pursuers
+        .into_iter()
+        .chain(std::iter::once(target))
+        .collect();
+    let opts = sim::FleetOptions {
+        drones: n + 1,
+        bind: IpAddr::V4(args.bind),
+        seed: sc.seed,
+        spawns,
+        battery_pct: Some(100.0),
+        ..Default::default()
+    };
     let fleet = sim::Fleet::start(opts).await?;
     let cfg = config::SwarmConfig::for_simulator(n + 1, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
@@ -167,25 +186,45 @@ async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> 
         }));
     }
     for (k, t) in up.into_iter().enumerate() {
-        t.await.context("take-off task")?.with_context(|| format!("drone {} ({})", k + 1, if k == n { "target" } else { "pursuer" }))?;
+        t.await.context("take-off task")?.with_context(|| {
+            format!(
+                "drone {} ({})",
+                k + 1,
+                if k == n { "target" } else { "pursuer" }
+            )
+        })?;
     }
     println!("{} pursuers and the target took off", n);
-    let truths: Vec<watch::Receiver<sim::Truth>> = (0..=n).map(|k| fleet.watch_truth(k).context("truth of a simulated drone")).collect::<Result<_>>()?;
+    let truths: Vec<watch::Receiver<sim::Truth>> = (0..=n)
+        .map(|k| fleet.watch_truth(k).context("truth of a simulated drone"))
+        .collect::<Result<_>>()?;
     // Each pursuer knows itself through a pose stream (1 cm noise, 30 Hz), never the truth.
     let mut poses = Vec::new();
     let mut streams = Vec::new();
     for (k, truth) in truths.iter().take(n).enumerate() {
         let truth = truth.clone();
-        let opts = StreamOptions { seed: sc.seed.wrapping_add(k as u64 * 7919), ..Default::default() };
+        let opts = StreamOptions {
+            seed: sc.seed.wrapping_add(k as u64 * 7919),
+            ..Default::default()
+        };
         let (source, task) = degraded(move || Some(truth.borrow().pose()), opts);
         poses.push(source);
         streams.push(task);
     }
-    let mut world = LinkWorld { start: Instant::now(), drones: drones.clone(), poses, truths, sticks: ControllerConfig::default(), send_errors: 0 };
+    let mut world = LinkWorld {
+        start: Instant::now(),
+        drones: drones.clone(),
+        poses,
+        truths,
+        sticks: ControllerConfig::default(),
+        send_errors: 0,
+    };
     let scenario = sc.clone();
     let (outcome, send_errors) = tokio::task::spawn_blocking(move || {
         let bar = progress_bar(scenario.duration_s);
-        let out = encircle::run(&mut world, &scenario, &mut |f| bar.set_position((f * scenario.duration_s) as u64));
+        let out = encircle::run(&mut world, &scenario, &mut |f| {
+            bar.set_position((f * scenario.duration_s) as u64)
+        });
         bar.finish_and_clear();
         (out, world.send_errors)
     })
@@ -230,12 +269,20 @@ struct Summary<'a> {
 pub async fn run(args: EncircleArgs) -> Result<()> {
     let wall = Instant::now();
     if args.seeds > 1 && !args.lockstep {
-        bail!("--seeds needs --lockstep: a sweep in real time would take {} minutes", (args.seeds as f64 * args.duration / 60.0).ceil());
+        bail!(
+            "--seeds needs --lockstep: a sweep in real time would take {} minutes",
+            (args.seeds as f64 * args.duration / 60.0).ceil()
+        );
     }
-    std::fs::create_dir_all(&args.report).with_context(|| format!("creating {}", args.report.display()))?;
+    std::fs::create_dir_all(&args.report)
+        .with_context(|| format!("creating {}", args.report.display()))?;
     let sc = args.scenario(args.seed);
     sc.validate()?;
-    let mode = if args.lockstep { "lockstep simulator (virtual time)" } else { "UDP simulator (real time)" };
+    let mode = if args.lockstep {
+        "lockstep simulator (virtual time)"
+    } else {
+        "UDP simulator (real time)"
+    };
     println!("encircle: {} pursuers, target {:?}, {} s, ranges at {} Hz with {} m noise and {} dropout; {mode}", sc.pursuers, args.target, sc.duration_s, sc.range.rate_hz, sc.range.noise_m, sc.range.dropout);
     let (outcome, send_errors) = if args.lockstep {
         let mut world = LockstepWorld::new(&sc)?;
@@ -276,10 +323,19 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         println!();
         let rows: Vec<(u64, &Outcome)> = runs.iter().map(|(s, o)| (*s, o)).collect();
         print_table(&rows);
-        let scores: Vec<(u64, &encircle::metrics::Scores)> = runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
-        std::fs::write(args.report.join("sweep.json"), serde_json::to_string_pretty(&scores)?).context("writing sweep.json")?;
+        let scores: Vec<(u64, &encircle::metrics::Scores)> =
+            runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
+        std::fs::write(
+            args.report.join("sweep.json"),
+            serde_json::to_string_pretty(&scores)?,
+        )
+        .context("writing sweep.json")?;
     }
-    println!("report in {} ({:.1} s)", args.report.display(), wall.elapsed().as_secs_f64());
+    println!(
+        "report in {} ({:.1} s)",
+        args.report.display(),
+        wall.elapsed().as_secs_f64()
+    );
     if never {
         bail!("the pursuers never encircled the target");
     }
@@ -288,7 +344,17 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
 
 fn print_table(rows: &[(u64, &Outcome)]) {
     let f = |v: Option<f64>, k: f64| v.map_or("-".to_string(), |v| format!("{:.1}", v * k));
-    println!("{:>5} {:>10} {:>9} {:>10} {:>9} {:>7} {:>12} {:>10}", "seed", "encircle_s", "est_cm", "radius_cm", "phase_deg", "dashes", "reencircle_s", "min_dist_m");
+    println!(
+        "{:>5} {:>10} {:>9} {:>10} {:>9} {:>7} {:>12} {:>10}",
+        "seed",
+        "encircle_s",
+        "est_cm",
+        "radius_cm",
+        "phase_deg",
+        "dashes",
+        "reencircle_s",
+        "min_dist_m"
+    );
     for (seed, o) in rows {
         let s = &o.scores;
         let re = match (s.dashes.is_empty(), s.max_reencircle_s) {
@@ -310,17 +376,27 @@ fn print_table(rows: &[(u64, &Outcome)]) {
 }
 
 fn write_report(dir: &Path, summary: &Summary, o: &Outcome) -> Result<()> {
-    let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"));
+    let write = |name: &str, text: &str| {
+        std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"))
+    };
     write("summary.json", &serde_json::to_string_pretty(summary)?)?;
     let n = summary.scenario.pursuers;
-    let mut csv = String::from("t_s,target_x_m,target_y_m,target_z_m,estimate_x_m,estimate_y_m,estimate_z_m,radius_m");
+    let mut csv = String::from(
+        "t_s,target_x_m,target_y_m,target_z_m,estimate_x_m,estimate_y_m,estimate_z_m,radius_m",
+    );
     for k in 1..=n {
         let _ = write!(csv, ",p{k}_x_m,p{k}_y_m,p{k}_z_m");
     }
     csv.push('\n');
     for s in &o.samples {
-        let e = s.estimate_m.map_or(",,".to_string(), |e| format!("{:.4},{:.4},{:.4}", e.x, e.y, e.z));
-        let _ = write!(csv, "{:.3},{:.4},{:.4},{:.4},{e},{:.3}", s.t_s, s.target_m.x, s.target_m.y, s.target_m.z, s.radius_m);
+        let e = s.estimate_m.map_or(",,".to_string(), |e| {
+            format!("{:.4},{:.4},{:.4}", e.x, e.y, e.z)
+        });
+        let _ = write!(
+            csv,
+            "{:.3},{:.4},{:.4},{:.4},{e},{:.3}",
+            s.t_s, s.target_m.x, s.target_m.y, s.target_m.z, s.radius_m
+        );
         for p in &s.pursuers_m {
             let _ = write!(csv, ",{:.4},{:.4},{:.4}", p.x, p.y, p.z);
         }
@@ -328,31 +404,99 @@ fn write_report(dir: &Path, summary: &Summary, o: &Outcome) -> Result<()> {
     }
     write("paths.csv", &csv)?;
 
-    let xy = |f: &dyn Fn(&encircle::metrics::Sample) -> Option<Vec3>| -> Vec<(f64, f64)> { o.samples.iter().filter_map(|s| f(s).map(|p| (p.x, p.y))).collect() };
+    let xy = |f: &dyn Fn(&encircle::metrics::Sample) -> Option<Vec3>| -> Vec<(f64, f64)> {
+        o.samples
+            .iter()
+            .filter_map(|s| f(s).map(|p| (p.x, p.y)))
+            .collect()
+    };
     let target = xy(&|s| Some(s.target_m));
     let estimate = xy(&|s| s.estimate_m);
-    let pursuers: Vec<Vec<(f64, f64)>> = (0..n).map(|k| xy(&|s| s.pursuers_m.get(k).copied())).collect();
+    let pursuers: Vec<Vec<(f64, f64)>> = (0..n)
+        .map(|k| xy(&|s| s.pursuers_m.get(k).copied()))
+        .collect();
     let labels: Vec<String> = (1..=n).map(|k| format!("pursuer {k}")).collect();
-    let mut lines = vec![eval::plot::Line { label: "target", points: &target, dashed: false }, eval::plot::Line { label: "estimate", points: &estimate, dashed: true }];
+    let mut lines = vec![
+        eval::plot::Line {
+            label: "target",
+            points: &target,
+            dashed: false,
+        },
+        eval::plot::Line {
+            label: "estimate",
+            points: &estimate,
+            dashed: true,
+        },
+    ];
     for (k, p) in pursuers.iter().enumerate() {
-        lines.push(eval::plot::Line { label: &labels[k], points: p, dashed: false });
+        lines.push(eval::plot::Line {
+            label: &labels[k],
+            points: p,
+            dashed: false,
+        });
     }
-    write("top_view.svg", &eval::plot::lines("Encirclement, top view (m)", ("x (m)", "y (m)"), &lines, true))?;
+    write(
+        "top_view.svg",
+        &eval::plot::lines(
+            "Encirclement, top view (m)",
+            ("x (m)", "y (m)"),
+            &lines,
+            true,
+        ),
+    )?;
 
     let desired = summary.scenario.encircle.radius_m;
     let series = |f: &dyn Fn(&encircle::metrics::Errors) -> Option<f64>| -> Vec<(f64, f64)> {
-        o.samples.iter().filter_map(|s| f(&encircle::metrics::errors(s, desired)).map(|v| (s.t_s, v))).collect()
+        o.samples
+            .iter()
+            .filter_map(|s| f(&encircle::metrics::errors(s, desired)).map(|v| (s.t_s, v)))
+            .collect()
     };
     let est = series(&|e| e.estimate_m);
     let radius = series(&|e| Some(e.radius_m));
     let phase = series(&|e| Some(e.phase_deg / 100.0));
-    let dashes: Vec<(f64, f64)> = o.dashes.iter().flat_map(|d| [(d.start_s, 0.0), (d.start_s, 1.0), (d.end_s, 1.0), (d.end_s, 0.0)]).collect();
+    let dashes: Vec<(f64, f64)> = o
+        .dashes
+        .iter()
+        .flat_map(|d| {
+            [
+                (d.start_s, 0.0),
+                (d.start_s, 1.0),
+                (d.end_s, 1.0),
+                (d.end_s, 0.0),
+            ]
+        })
+        .collect();
     let lines = [
-        eval::plot::Line { label: "estimation error (m)", points: &est, dashed: false },
-        eval::plot::Line { label: "radius error RMS (m)", points: &radius, dashed: false },
-        eval::plot::Line { label: "phase error RMS (100 deg)", points: &phase, dashed: false },
-        eval::plot::Line { label: "dashes", points: &dashes, dashed: true },
+        eval::plot::Line {
+            label: "estimation error (m)",
+            points: &est,
+            dashed: false,
+        },
+        eval::plot::Line {
+            label: "radius error RMS (m)",
+            points: &radius,
+            dashed: false,
+        },
+        eval::plot::Line {
+            label: "phase error RMS (100 deg)",
+            points: &phase,
+            dashed: false,
+        },
+        eval::plot::Line {
+            label: "dashes",
+            points: &dashes,
+            dashed: true,
+        },
     ];
-    write("errors.svg", &eval::plot::lines("Errors over time (from true poses)", ("t (s)", "error"), &lines, false))?;
+    write(
+        "errors.svg",
+        &eval::plot::lines(
+            "Errors over time (from true poses)",
+            ("t (s)", "error"),
+            &lines,
+            false,
+        ),
+    )?;
     Ok(())
 }

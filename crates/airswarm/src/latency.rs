@@ -61,15 +61,31 @@ struct VideoTable {
 /// decode.
 async fn video_table(args: &LatencyArgs) -> Result<()> {
     let (w, h) = crate::video::parse_size(&args.video_size)?;
-    let opts = sim::camera::VideoOptions { width: w as u32, height: h as u32, fps: args.fps.clamp(1, 60), stamp: true };
-    let fleet = sim::Fleet::start(sim::FleetOptions { bind: "127.0.51.1".parse()?, video: Some(opts), ..Default::default() }).await?;
+    let opts = sim::camera::VideoOptions {
+        width: w as u32,
+        height: h as u32,
+        fps: args.fps.clamp(1, 60),
+        stamp: true,
+    };
+    let fleet = sim::Fleet::start(sim::FleetOptions {
+        bind: "127.0.51.1".parse()?,
+        video: Some(opts),
+        ..Default::default()
+    })
+    .await?;
     let rx = video::receiver::Receiver::start("127.0.51.100:11111".parse()?).await?;
     let client = tokio::net::UdpSocket::bind("127.0.51.100:0").await?;
     let mut buf = [0u8; 64];
     for cmd in ["command", "streamon"] {
         client.send_to(cmd.as_bytes(), "127.0.51.1:8889").await?;
-        let (n, _) = tokio::time::timeout(Duration::from_secs(3), client.recv_from(&mut buf)).await.context("the simulated drone did not answer")??;
-        anyhow::ensure!(&buf[..n] == b"ok", "{cmd}: {}", String::from_utf8_lossy(&buf[..n]));
+        let (n, _) = tokio::time::timeout(Duration::from_secs(3), client.recv_from(&mut buf))
+            .await
+            .context("the simulated drone did not answer")??;
+        anyhow::ensure!(
+            &buf[..n] == b"ok",
+            "{cmd}: {}",
+            String::from_utf8_lossy(&buf[..n])
+        );
     }
     let mut frames = rx.subscribe();
     let epoch = fleet.epoch();
@@ -87,7 +103,9 @@ async fn video_table(args: &LatencyArgs) -> Result<()> {
         if seen <= 15 {
             continue;
         }
-        let Some(stamp) = sim::camera::read_stamp(f.picture.gray(), f.picture.width) else { continue };
+        let Some(stamp) = sim::camera::read_stamp(f.picture.gray(), f.picture.width) else {
+            continue;
+        };
         let now = (f.decoded.duration_since(epoch).as_millis() % 65536) as u16;
         let ms = now.wrapping_sub(stamp) as f64;
         // A misread stamp shows as an absurd age; it is left out, not counted as latency.
@@ -112,14 +130,28 @@ async fn video_table(args: &LatencyArgs) -> Result<()> {
         frames_lost: st.frames_lost(),
         decode_ms_mean: st.decode_ms_mean,
     };
-    println!("video, simulated drone to decoded picture (capture, encode, UDP, reassembly, decode)");
-    println!("{:<12} {:>8} {:>8} {:>10} {:>8} {:>8} {:>8} {:>8} {:>7}", "resolution", "fps", "rx fps", "kbit/s", "min ms", "max ms", "mean ms", "std ms", "lost");
+    println!(
+        "video, simulated drone to decoded picture (capture, encode, UDP, reassembly, decode)"
+    );
+    println!(
+        "{:<12} {:>8} {:>8} {:>10} {:>8} {:>8} {:>8} {:>8} {:>7}",
+        "resolution", "fps", "rx fps", "kbit/s", "min ms", "max ms", "mean ms", "std ms", "lost"
+    );
     println!(
         "{:<12} {:>8} {:>8.1} {:>10.0} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>7}",
-        t.resolution, t.fps_requested, t.fps_received, t.bitrate_kbit_s, t.latency_min_ms, t.latency_max_ms, t.latency_mean_ms, t.latency_std_ms, t.frames_lost
+        t.resolution,
+        t.fps_requested,
+        t.fps_received,
+        t.bitrate_kbit_s,
+        t.latency_min_ms,
+        t.latency_max_ms,
+        t.latency_mean_ms,
+        t.latency_std_ms,
+        t.frames_lost
     );
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&t)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&t)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     fleet.shutdown().await;
     Ok(())
@@ -138,13 +170,23 @@ struct Row {
 
 fn row(segment: &'static str, mut v: Vec<f64>) -> Row {
     v.sort_by(f64::total_cmp);
-    let at = |p: f64| if v.is_empty() { f64::NAN } else { v[((v.len() - 1) as f64 * p).round() as usize] };
+    let at = |p: f64| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v[((v.len() - 1) as f64 * p).round() as usize]
+        }
+    };
     Row {
         segment,
         n: v.len(),
         min_ms: at(0.0),
         max_ms: at(1.0),
-        mean_ms: if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 },
+        mean_ms: if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        },
         p50_ms: at(0.5),
         p99_ms: at(0.99),
     }
@@ -159,7 +201,11 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
     let cfg = match &args.config {
         Some(path) => config::SwarmConfig::load(path)?,
         None => {
-            let fleet = sim::Fleet::start(sim::FleetOptions { bind: "127.0.50.1".parse()?, ..Default::default() }).await?;
+            let fleet = sim::Fleet::start(sim::FleetOptions {
+                bind: "127.0.50.1".parse()?,
+                ..Default::default()
+            })
+            .await?;
             let b = bridge::Bridge::start(bridge::BridgeConfig {
                 drone: bridge::DroneSide {
                     address: "127.0.50.1".parse()?,
@@ -180,16 +226,28 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             })
             .await?;
             _keep = Some((fleet, b));
-            config::SwarmConfig::for_simulator(1, "127.0.50.2".parse()?, "127.0.50.4".parse()?, tello::Sdk::V2_0)
+            config::SwarmConfig::for_simulator(
+                1,
+                "127.0.50.2".parse()?,
+                "127.0.50.4".parse()?,
+                tello::Sdk::V2_0,
+            )
         }
     };
     // No pause between commands: it would count in the round trips measured here.
-    let opts = LinkOptions { min_gap: Duration::ZERO, ..Default::default() };
+    let opts = LinkOptions {
+        min_gap: Duration::ZERO,
+        ..Default::default()
+    };
     let swarm = Swarm::open(&cfg, opts).await?;
-    let (mut link, mut fwd, mut fwd_cmd, mut fwd_reply, mut air, mut total) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut link, mut fwd, mut fwd_cmd, mut fwd_reply, mut air, mut total) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
     for d in swarm.drones() {
-        d.connect().await.with_context(|| format!("connecting to {}", d.id()))?;
-        let bar = indicatif::ProgressBar::new(args.commands as u64).with_message(d.id().to_string());
+        d.connect()
+            .await
+            .with_context(|| format!("connecting to {}", d.id()))?;
+        let bar =
+            indicatif::ProgressBar::new(args.commands as u64).with_message(d.id().to_string());
         let stats_addr = SocketAddr::new(d.config().address.ip(), args.stats_port);
         let mut pairs = Vec::new();
         // In batches that the bridge's answer can carry in one datagram.
@@ -204,19 +262,28 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
                 rtts.push(t.elapsed().as_secs_f64() * 1000.0);
                 bar.inc(1);
             }
-            let stats = bridge::fetch_stats(cfg.station.bind, stats_addr, batch, Duration::from_secs(2))
-                .await
-                .with_context(|| format!("no stats from the bridge at {stats_addr}"))?;
+            let stats =
+                bridge::fetch_stats(cfg.station.bind, stats_addr, batch, Duration::from_secs(2))
+                    .await
+                    .with_context(|| format!("no stats from the bridge at {stats_addr}"))?;
             let transits: Vec<bridge::Transit> = serde_json::from_value(stats["transits"].clone())?;
             if transits.len() < rtts.len() {
-                bail!("bridge {stats_addr} saw {} of {} commands (loss on the way?)", transits.len(), rtts.len());
+                bail!(
+                    "bridge {stats_addr} saw {} of {} commands (loss on the way?)",
+                    transits.len(),
+                    rtts.len()
+                );
             }
             // The last transits are ours, in order.
             pairs.extend(rtts.into_iter().zip(transits));
         }
         bar.finish_and_clear();
         for (rtt, t) in &pairs {
-            let (fc, fr, dr) = (t.forward_command_us / 1000.0, t.forward_reply_us / 1000.0, t.drone_round_trip_us / 1000.0);
+            let (fc, fr, dr) = (
+                t.forward_command_us / 1000.0,
+                t.forward_reply_us / 1000.0,
+                t.drone_round_trip_us / 1000.0,
+            );
             link.push(rtt - fc - fr - dr);
             fwd.push(fc + fr);
             fwd_cmd.push(t.forward_command_us);
@@ -228,8 +295,20 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
     // On loopback, the same commands straight to the drone show what the bridge adds.
     let mut direct = Vec::new();
     if args.config.is_none() {
-        let c = config::SwarmConfig::for_simulator(1, "127.0.50.1".parse()?, "127.0.50.5".parse()?, tello::Sdk::V2_0);
-        let straight = Swarm::open(&c, LinkOptions { min_gap: Duration::ZERO, ..Default::default() }).await?;
+        let c = config::SwarmConfig::for_simulator(
+            1,
+            "127.0.50.1".parse()?,
+            "127.0.50.5".parse()?,
+            tello::Sdk::V2_0,
+        );
+        let straight = Swarm::open(
+            &c,
+            LinkOptions {
+                min_gap: Duration::ZERO,
+                ..Default::default()
+            },
+        )
+        .await?;
         let d = straight.drone("d1")?;
         d.connect().await?;
         for _ in 0..args.commands {
@@ -248,7 +327,10 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
         None
     } else {
         let d = row("round trip straight to the drone (no bridge)", direct);
-        let (p50, p99) = ((rows[3].p50_ms - d.p50_ms) * 1000.0, (rows[3].p99_ms - d.p99_ms) * 1000.0);
+        let (p50, p99) = (
+            (rows[3].p50_ms - d.p50_ms) * 1000.0,
+            (rows[3].p99_ms - d.p99_ms) * 1000.0,
+        );
         rows.push(d);
         Some((p50, p99))
     };
@@ -257,12 +339,21 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
         row("bridge forwarding per command datagram (us)", fwd_cmd),
         row("bridge forwarding per reply datagram (us)", fwd_reply),
     ];
-    println!("{:<52} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}", "segment (ms)", "n", "min", "max", "mean", "p50", "p99");
+    println!(
+        "{:<52} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "segment (ms)", "n", "min", "max", "mean", "p50", "p99"
+    );
     for r in &rows {
-        println!("{:<52} {:>6} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}", r.segment, r.n, r.min_ms, r.max_ms, r.mean_ms, r.p50_ms, r.p99_ms);
+        println!(
+            "{:<52} {:>6} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}",
+            r.segment, r.n, r.min_ms, r.max_ms, r.mean_ms, r.p50_ms, r.p99_ms
+        );
     }
     for r in &per_datagram {
-        println!("{:<52} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}", r.segment, r.n, r.min_ms, r.max_ms, r.mean_ms, r.p50_ms, r.p99_ms);
+        println!(
+            "{:<52} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            r.segment, r.n, r.min_ms, r.max_ms, r.mean_ms, r.p50_ms, r.p99_ms
+        );
     }
     if let Some((p50, p99)) = added {
         println!("the bridge adds {p50:.1} us to the median round trip and {p99:.1} us to the p99 (two forwardings)");
@@ -270,7 +361,8 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
     if let Some(path) = &args.json {
         let v = serde_json::json!({ "milliseconds": rows, "per_datagram_microseconds": per_datagram,
             "bridge_adds_round_trip_us": added.map(|(p50, p99)| serde_json::json!({"p50": p50, "p99": p99})) });
-        std::fs::write(path, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

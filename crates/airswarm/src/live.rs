@@ -31,34 +31,54 @@ pub struct LiveReloc {
 /// Tello's camera looks straight ahead.
 fn camera_from_body() -> Pose3 {
     let body_from_camera = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
-    Pose3 { rotation: body_from_camera.transpose(), translation_m: nalgebra::Vector3::zeros() }
+    Pose3 {
+        rotation: body_from_camera.transpose(),
+        translation_m: nalgebra::Vector3::zeros(),
+    }
 }
 
 /// A camera pose `T_world_camera` as the flight's pose (position and yaw of the body).
 pub fn body_pose(world_from_camera: &Pose3) -> geometry::Pose {
     let b = world_from_camera.compose(&camera_from_body());
     let r = b.rotation;
-    geometry::Pose::new(b.translation_m.x, b.translation_m.y, b.translation_m.z, r[(1, 0)].atan2(r[(0, 0)]))
+    geometry::Pose::new(
+        b.translation_m.x,
+        b.translation_m.y,
+        b.translation_m.z,
+        r[(1, 0)].atan2(r[(0, 0)]),
+    )
 }
 
 impl LiveReloc {
     pub fn load(map: &Path, camera: Option<Camera>) -> Result<LiveReloc> {
         let m = map::file::load(map).with_context(|| format!("loading {}", map.display()))?;
         vision::set_threads(1)?;
-        Ok(LiveReloc { relocalizer: Arc::new(Relocalizer::new(Arc::new(m), RelocOptions::default())), camera })
+        Ok(LiveReloc {
+            relocalizer: Arc::new(Relocalizer::new(Arc::new(m), RelocOptions::default())),
+            camera,
+        })
     }
 
     /// Relocalizes each newest picture of `frames` (older ones are skipped, never queued) and
     /// sends the pose, stamped with the picture's arrival.
-    pub fn spawn(&self, mut frames: watch::Receiver<Option<video::receiver::Frame>>, poses: watch::Sender<Option<PoseSample>>) -> Arc<LiveStats> {
+    pub fn spawn(
+        &self,
+        mut frames: watch::Receiver<Option<video::receiver::Frame>>,
+        poses: watch::Sender<Option<PoseSample>>,
+    ) -> Arc<LiveStats> {
         let stats = Arc::new(LiveStats::default());
         let (reloc, fixed, out) = (self.relocalizer.clone(), self.camera.clone(), stats.clone());
         tokio::spawn(async move {
             let mut camera: Option<Camera> = None;
             while frames.changed().await.is_ok() {
-                let Some(frame) = frames.borrow_and_update().clone() else { continue };
+                let Some(frame) = frames.borrow_and_update().clone() else {
+                    continue;
+                };
                 let (w, h) = (frame.picture.width as u32, frame.picture.height as u32);
-                if camera.as_ref().is_none_or(|c| (c.width, c.height) != (w, h)) {
+                if camera
+                    .as_ref()
+                    .is_none_or(|c| (c.width, c.height) != (w, h))
+                {
                     // The stream's calibration: the given one, else the Tello's scaled to the stream.
                     camera = Some(match &fixed {
                         Some(c) => c.at_size(w, h),
@@ -69,7 +89,14 @@ impl LiveReloc {
                 let reloc = reloc.clone();
                 let pic = frame.picture.clone();
                 let solved = tokio::task::spawn_blocking(move || {
-                    reloc.localize(vision::Gray { width: pic.width, height: pic.height, data: pic.gray() }, &cam)
+                    reloc.localize(
+                        vision::Gray {
+                            width: pic.width,
+                            height: pic.height,
+                            data: pic.gray(),
+                        },
+                        &cam,
+                    )
                 })
                 .await;
                 out.frames.fetch_add(1, Ordering::Relaxed);
@@ -77,7 +104,10 @@ impl LiveReloc {
                     if let Some(world_from_camera) = r.world_from_camera {
                         out.localized.fetch_add(1, Ordering::Relaxed);
                         out.inliers.fetch_add(r.inliers as u64, Ordering::Relaxed);
-                        let _ = poses.send(Some(PoseSample { pose: body_pose(&world_from_camera), measured: frame.arrival }));
+                        let _ = poses.send(Some(PoseSample {
+                            pose: body_pose(&world_from_camera),
+                            measured: frame.arrival,
+                        }));
                     }
                 }
             }
@@ -94,8 +124,14 @@ mod tests {
     fn a_camera_looking_along_world_y_is_a_body_yawed_90_degrees() {
         // Facing world +y: the camera's z (forward) is +y, its x (right) is +x, its y (down) -z.
         let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
-        let p = body_pose(&Pose3 { rotation: r, translation_m: nalgebra::Vector3::new(1.0, 2.0, 1.5) });
+        let p = body_pose(&Pose3 {
+            rotation: r,
+            translation_m: nalgebra::Vector3::new(1.0, 2.0, 1.5),
+        });
         assert!((p.yaw_deg() - 90.0).abs() < 1e-9, "{}", p.yaw_deg());
-        assert_eq!((p.position_m.x, p.position_m.y, p.position_m.z), (1.0, 2.0, 1.5));
+        assert_eq!(
+            (p.position_m.x, p.position_m.y, p.position_m.z),
+            (1.0, 2.0, 1.5)
+        );
     }
 }

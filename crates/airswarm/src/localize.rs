@@ -137,34 +137,58 @@ pub enum EvalAction {
 }
 
 fn gray(img: &GrayImage) -> Gray<'_> {
-    Gray { width: img.width, height: img.height, data: &img.data }
+    Gray {
+        width: img.width,
+        height: img.height,
+        data: &img.data,
+    }
 }
 
 fn progress(n: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(n as u64);
-    if let Ok(style) = ProgressStyle::with_template(&format!("{what} {{bar:30}} {{pos}}/{{len}} {{msg}}")) {
+    if let Ok(style) =
+        ProgressStyle::with_template(&format!("{what} {{bar:30}} {{pos}}/{{len}} {{msg}}"))
+    {
         bar.set_style(style);
     }
     bar
 }
 
 fn read_trajectory(path: &Path, format: Format) -> Result<Trajectory> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     Trajectory::parse(&text, format).with_context(|| format!("reading {}", path.display()))
 }
 
 pub fn run_map(args: MapArgs) -> Result<()> {
     match args.action {
-        MapAction::Build { sequence, out, vocabulary, features } => build(&sequence, &out, vocabulary.as_deref(), features),
+        MapAction::Build {
+            sequence,
+            out,
+            vocabulary,
+            features,
+        } => build(&sequence, &out, vocabulary.as_deref(), features),
         MapAction::Info { map } => {
             let m = map::file::load(&map).with_context(|| format!("loading {}", map.display()))?;
             let observations: usize = m.landmarks.iter().map(|l| l.observations.len()).sum();
             println!("source          {}", m.info.source);
             println!("created by      {}", m.info.created_by);
             println!("keyframes       {}", m.keyframes.len());
-            println!("landmarks       {} ({:.1} observations each)", m.landmarks.len(), observations as f64 / m.landmarks.len().max(1) as f64);
-            println!("vocabulary      {} words (branching {}, depth {})", m.vocabulary.words(), m.vocabulary.branching(), m.vocabulary.depth());
-            println!("memory          {:.1} KiB per keyframe", m.bytes_per_keyframe() as f64 / 1024.0);
+            println!(
+                "landmarks       {} ({:.1} observations each)",
+                m.landmarks.len(),
+                observations as f64 / m.landmarks.len().max(1) as f64
+            );
+            println!(
+                "vocabulary      {} words (branching {}, depth {})",
+                m.vocabulary.words(),
+                m.vocabulary.branching(),
+                m.vocabulary.depth()
+            );
+            println!(
+                "memory          {:.1} KiB per keyframe",
+                m.bytes_per_keyframe() as f64 / 1024.0
+            );
             Ok(())
         }
     }
@@ -174,23 +198,42 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
     let mut options = BuildOptions::default();
     options.orb.features = features;
     let vocabulary = match vocabulary {
-        Some(p) => Some(map::file::load(p).with_context(|| format!("loading the vocabulary's map {}", p.display()))?.vocabulary),
+        Some(p) => Some(
+            map::file::load(p)
+                .with_context(|| format!("loading the vocabulary's map {}", p.display()))?
+                .vocabulary,
+        ),
         None => None,
     };
     let started = Instant::now();
     let map = if let Some(dir) = &seq.euroc {
-        let gt_path = seq.gt.as_ref().context("--euroc needs --gt FILE (the body's ground truth)")?;
+        let gt_path = seq
+            .gt
+            .as_ref()
+            .context("--euroc needs --gt FILE (the body's ground truth)")?;
         let gt = dataset::read_ground_truth(gt_path)?;
         let left = dataset::euroc_camera(dir, "cam0")?;
         let right = dataset::euroc_camera(dir, "cam1")?;
-        let rig = StereoRig { left: left.camera.clone(), right: right.camera.clone(), body_from_left: left.body_from_camera, body_from_right: right.body_from_camera };
+        let rig = StereoRig {
+            left: left.camera.clone(),
+            right: right.camera.clone(),
+            body_from_left: left.body_from_camera,
+            body_from_right: right.body_from_camera,
+        };
         let frames = seq.frames.select(&left.frames);
-        let mut builder = MapBuilder::new(options, &format!("EuRoC stereo {} frames {:?}", dir.display(), frames.len()))?;
+        let mut builder = MapBuilder::new(
+            options,
+            &format!("EuRoC stereo {} frames {:?}", dir.display(), frames.len()),
+        )?;
         let bar = progress(frames.len(), "mapping");
         let mut skipped = 0;
         for f in &frames {
             bar.inc(1);
-            let Some(r) = right.frames.iter().find(|r| (r.stamp_s - f.stamp_s).abs() < 1e-4) else {
+            let Some(r) = right
+                .frames
+                .iter()
+                .find(|r| (r.stamp_s - f.stamp_s).abs() < 1e-4)
+            else {
                 skipped += 1;
                 continue;
             };
@@ -199,7 +242,14 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
                 continue;
             };
             let (li, ri) = (dataset::read_gray(&f.path)?, dataset::read_gray(&r.path)?);
-            let rep = builder.add_stereo(&rig, f.stamp_s, f.index as u32, gray(&li), gray(&ri), &world_from_body)?;
+            let rep = builder.add_stereo(
+                &rig,
+                f.stamp_s,
+                f.index as u32,
+                gray(&li),
+                gray(&ri),
+                &world_from_body,
+            )?;
             bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
         }
         bar.finish_and_clear();
@@ -208,24 +258,41 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
         }
         builder.finish(vocabulary)?
     } else if let Some(dir) = &seq.tum {
-        let cam_path = seq.camera.as_ref().context("--tum needs --camera FILE (camera_info YAML)")?;
+        let cam_path = seq
+            .camera
+            .as_ref()
+            .context("--tum needs --camera FILE (camera_info YAML)")?;
         let camera = Camera::load(cam_path)?;
         let tum = dataset::tum_sequence(dir)?;
-        let gt = tum.ground_truth.as_ref().context("the TUM folder has no groundtruth.txt")?;
+        let gt = tum
+            .ground_truth
+            .as_ref()
+            .context("the TUM folder has no groundtruth.txt")?;
         let mut builder = MapBuilder::new(options, &format!("TUM RGB-D {}", dir.display()))?;
-        let chosen: Vec<usize> = (0..tum.rgb.len()).filter(|&i| seq.frames.contains(tum.rgb[i].index)).collect();
+        let chosen: Vec<usize> = (0..tum.rgb.len())
+            .filter(|&i| seq.frames.contains(tum.rgb[i].index))
+            .collect();
         let bar = progress(chosen.len(), "mapping");
         let mut skipped = 0;
         for i in chosen {
             bar.inc(1);
             let f = &tum.rgb[i];
-            let (Some(d), Some(pose)) = (&tum.depth[i], dataset::pose_at(gt, f.stamp_s, 0.02)) else {
+            let (Some(d), Some(pose)) = (&tum.depth[i], dataset::pose_at(gt, f.stamp_s, 0.02))
+            else {
                 skipped += 1;
                 continue;
             };
             let image = dataset::read_gray(&f.path)?;
             let depth = dataset::read_depth(&d.path)?;
-            let rep = builder.add_rgbd(&camera, f.stamp_s, f.index as u32, gray(&image), &depth.data, 5000.0, &pose)?;
+            let rep = builder.add_rgbd(
+                &camera,
+                f.stamp_s,
+                f.index as u32,
+                gray(&image),
+                &depth.data,
+                5000.0,
+                &pose,
+            )?;
             bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
         }
         bar.finish_and_clear();
@@ -295,34 +362,78 @@ fn median_ms(mut v: Vec<Duration>) -> f64 {
 }
 
 pub fn run_reloc(args: RelocArgs) -> Result<()> {
-    let RelocAction::Eval { map: map_path, sequence: seq, cam, exclude_map_frames, out, json, features, threads } = args.action;
+    let RelocAction::Eval {
+        map: map_path,
+        sequence: seq,
+        cam,
+        exclude_map_frames,
+        out,
+        json,
+        features,
+        threads,
+    } = args.action;
     if threads == 0 {
         bail!("--threads must be at least 1");
     }
     // One core per frame: OpenCV would otherwise spread each frame over its own pool.
     vision::set_threads(1)?;
-    let map = Arc::new(map::file::load(&map_path).with_context(|| format!("loading {}", map_path.display()))?);
+    let map = Arc::new(
+        map::file::load(&map_path).with_context(|| format!("loading {}", map_path.display()))?,
+    );
     let (camera, body_from_camera, queries, gt) = if let Some(dir) = &seq.euroc {
         let gt_path = seq.gt.as_ref().context("--euroc needs --gt FILE")?;
         let c = dataset::euroc_camera(dir, &cam)?;
-        let queries = seq.frames.select(&c.frames).into_iter().map(|f| Query { index: f.index, stamp_s: f.stamp_s, path: f.path }).collect::<Vec<_>>();
-        (c.camera, c.body_from_camera, queries, dataset::read_ground_truth(gt_path)?)
+        let queries = seq
+            .frames
+            .select(&c.frames)
+            .into_iter()
+            .map(|f| Query {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                path: f.path,
+            })
+            .collect::<Vec<_>>();
+        (
+            c.camera,
+            c.body_from_camera,
+            queries,
+            dataset::read_ground_truth(gt_path)?,
+        )
     } else if let Some(dir) = &seq.tum {
         let cam_path = seq.camera.as_ref().context("--tum needs --camera FILE")?;
         let camera = Camera::load(cam_path)?;
         let tum = dataset::tum_sequence(dir)?;
         let gt = match &seq.gt {
             Some(p) => dataset::read_ground_truth(p)?,
-            None => tum.ground_truth.clone().context("the TUM folder has no groundtruth.txt (or give --gt)")?,
+            None => tum
+                .ground_truth
+                .clone()
+                .context("the TUM folder has no groundtruth.txt (or give --gt)")?,
         };
-        let queries = seq.frames.select(&tum.rgb).into_iter().map(|f| Query { index: f.index, stamp_s: f.stamp_s, path: f.path }).collect::<Vec<_>>();
+        let queries = seq
+            .frames
+            .select(&tum.rgb)
+            .into_iter()
+            .map(|f| Query {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                path: f.path,
+            })
+            .collect::<Vec<_>>();
         // TUM's ground truth is the colour camera itself.
         (camera, Pose3::identity(), queries, gt)
     } else {
         bail!("give a sequence: --euroc DIR --gt FILE --cam cam1, or --tum DIR --camera FILE");
     };
     let queries: Vec<Query> = if exclude_map_frames {
-        queries.into_iter().filter(|q| !map.keyframes.iter().any(|k| (k.stamp_s - q.stamp_s).abs() < 1e-4)).collect()
+        queries
+            .into_iter()
+            .filter(|q| {
+                !map.keyframes
+                    .iter()
+                    .any(|k| (k.stamp_s - q.stamp_s).abs() < 1e-4)
+            })
+            .collect()
     } else {
         queries
     };
@@ -377,8 +488,12 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
     bar.finish_and_clear();
     let mut results = results;
     results.sort_by_key(|(i, _)| *i);
-    let mut estimate = Trajectory { stamps_s: Some(Vec::new()), poses: Vec::new() };
-    let (mut t_extract, mut t_retrieve, mut t_match, mut t_pnp) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut estimate = Trajectory {
+        stamps_s: Some(Vec::new()),
+        poses: Vec::new(),
+    };
+    let (mut t_extract, mut t_retrieve, mut t_match, mut t_pnp) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut good, mut weak) = (0, 0);
     let mut inliers = Vec::new();
     let mut rows = String::from("index,stamp_s,quality,inliers,matches,features,best_keyframe,extract_ms,retrieve_ms,match_ms,pnp_ms\n");
@@ -412,13 +527,19 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
             if let Some(s) = estimate.stamps_s.as_mut() {
                 s.push(q.stamp_s);
             }
-            estimate.poses.push(world_from_camera.compose(&camera_from_body));
+            estimate
+                .poses
+                .push(world_from_camera.compose(&camera_from_body));
         }
     }
     bar.finish_and_clear();
     std::fs::write(out.join("estimate.tum"), estimate.to_tum())?;
     std::fs::write(out.join("frames.csv"), rows)?;
-    let ape = if estimate.poses.is_empty() { None } else { trajectory::ape(&gt, &estimate, &Options::default()).ok() };
+    let ape = if estimate.poses.is_empty() {
+        None
+    } else {
+        trajectory::ape(&gt, &estimate, &Options::default()).ok()
+    };
     inliers.sort_unstable();
     let localized = estimate.poses.len();
     let summary = RelocSummary {
@@ -432,7 +553,12 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
         ape_pairs: ape.as_ref().map_or(0, |a| a.pairs),
         fps: queries.len() as f64 / wall.as_secs_f64().max(1e-9),
         threads,
-        median_ms: StageMedians { extract: median_ms(t_extract), retrieve: median_ms(t_retrieve), r#match: median_ms(t_match), pnp: median_ms(t_pnp) },
+        median_ms: StageMedians {
+            extract: median_ms(t_extract),
+            retrieve: median_ms(t_retrieve),
+            r#match: median_ms(t_match),
+            pnp: median_ms(t_pnp),
+        },
         median_inliers: inliers.get(inliers.len() / 2).copied().unwrap_or(0),
         width: camera.width,
         height: camera.height,
@@ -444,16 +570,40 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
         println!("{text}");
     } else {
         println!("frames          {}", summary.frames);
-        println!("localized       {} ({:.1} %; {} good, {} weak)", localized, 100.0 * summary.success_rate, good, weak);
+        println!(
+            "localized       {} ({:.1} %; {} good, {} weak)",
+            localized,
+            100.0 * summary.success_rate,
+            good,
+            weak
+        );
         match summary.ape_rmse_m {
-            Some(r) => println!("APE RMSE        {:.2} cm (max {:.2} cm, {} pairs, no alignment)", r * 100.0, summary.ape_max_m.unwrap_or(0.0) * 100.0, summary.ape_pairs),
+            Some(r) => println!(
+                "APE RMSE        {:.2} cm (max {:.2} cm, {} pairs, no alignment)",
+                r * 100.0,
+                summary.ape_max_m.unwrap_or(0.0) * 100.0,
+                summary.ape_pairs
+            ),
             None => println!("APE RMSE        - (no localized frame matches the ground truth)"),
         }
-        println!("speed           {:.1} frames/s ({}x{}, {} thread{})", summary.fps, camera.width, camera.height, threads, if threads == 1 { "" } else { "s" });
+        println!(
+            "speed           {:.1} frames/s ({}x{}, {} thread{})",
+            summary.fps,
+            camera.width,
+            camera.height,
+            threads,
+            if threads == 1 { "" } else { "s" }
+        );
         let m = &summary.median_ms;
-        println!("median ms       extract {:.2}  retrieve {:.2}  match {:.2}  pnp {:.2}", m.extract, m.retrieve, m.r#match, m.pnp);
+        println!(
+            "median ms       extract {:.2}  retrieve {:.2}  match {:.2}  pnp {:.2}",
+            m.extract, m.retrieve, m.r#match, m.pnp
+        );
         println!("median inliers  {}", summary.median_inliers);
-        println!("wrote {}/{{estimate.tum,frames.csv,summary.json,top_view.svg}}", out.display());
+        println!(
+            "wrote {}/{{estimate.tum,frames.csv,summary.json,top_view.svg}}",
+            out.display()
+        );
     }
     Ok(())
 }
@@ -472,11 +622,26 @@ fn plot_paths(path: &Path, gt: &Trajectory, est: &Trajectory) -> Result<()> {
         .filter(|(_, &t)| t >= from && t <= to)
         .map(|(p, _)| (p.translation_m.x, p.translation_m.y))
         .collect();
-    let est_points: Vec<(f64, f64)> = est.poses.iter().map(|p| (p.translation_m.x, p.translation_m.y)).collect();
+    let est_points: Vec<(f64, f64)> = est
+        .poses
+        .iter()
+        .map(|p| (p.translation_m.x, p.translation_m.y))
+        .collect();
     let svg = lines(
         "Relocalized positions (top view)",
         ("x (m)", "y (m)"),
-        &[Line { label: "ground truth", points: &gt_points, dashed: true }, Line { label: "relocalized", points: &est_points, dashed: false }],
+        &[
+            Line {
+                label: "ground truth",
+                points: &gt_points,
+                dashed: true,
+            },
+            Line {
+                label: "relocalized",
+                points: &est_points,
+                dashed: false,
+            },
+        ],
         true,
     );
     std::fs::write(path, svg)?;
@@ -495,8 +660,17 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
     };
     let gt = read_trajectory(&pair.gt, gt_format)?;
     let est = read_trajectory(&pair.est, est_format)?;
-    let options = Options { alignment: pair.align, relation: pair.relation, max_diff_s: pair.max_diff, delta_frames: delta };
-    let e = if relative { trajectory::rpe(&gt, &est, &options)? } else { trajectory::ape(&gt, &est, &options)? };
+    let options = Options {
+        alignment: pair.align,
+        relation: pair.relation,
+        max_diff_s: pair.max_diff,
+        delta_frames: delta,
+    };
+    let e = if relative {
+        trajectory::rpe(&gt, &est, &options)?
+    } else {
+        trajectory::ape(&gt, &est, &options)?
+    };
     if pair.json {
         println!("{}", serde_json::to_string_pretty(&e)?);
     } else {

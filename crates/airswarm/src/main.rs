@@ -4,11 +4,11 @@
 mod bench;
 mod demo;
 mod encircle;
-mod mission;
-mod resilience;
 mod latency;
 mod live;
 mod localize;
+mod mission;
+mod resilience;
 mod run;
 mod simulate;
 mod video;
@@ -18,7 +18,11 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "airswarm", version, about = "Fly a swarm of Tello drones, or a simulated one.")]
+#[command(
+    name = "airswarm",
+    version,
+    about = "Fly a swarm of Tello drones, or a simulated one."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -87,7 +91,11 @@ enum BridgeAction {
 
 fn main() {
     let cli = Cli::parse();
-    let runtime = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: cannot start the async runtime: {e}");
@@ -134,14 +142,25 @@ async fn run(cli: Cli) -> Result<()> {
             let b = bridge::Bridge::start(cfg.clone()).await?;
             println!(
                 "bridge: station {} <-> drone {}:{}; state to {}:{}, video to {}:{}; stats on {}",
-                b.station_command, cfg.drone.address, cfg.drone.command_port, cfg.station.peer, cfg.station.state_port,
-                cfg.station.peer, cfg.station.video_port, b.stats_addr
+                b.station_command,
+                cfg.drone.address,
+                cfg.drone.command_port,
+                cfg.station.peer,
+                cfg.station.state_port,
+                cfg.station.peer,
+                cfg.station.video_port,
+                b.stats_addr
             );
             use std::io::Write;
             let _ = std::io::stdout().flush();
-            tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")?;
+            tokio::signal::ctrl_c()
+                .await
+                .context("waiting for Ctrl-C")?;
             let st = b.stats();
-            println!("commands {} replies {} state {} video {} forwarded", st.commands.forwarded, st.replies.forwarded, st.state.forwarded, st.video.forwarded);
+            println!(
+                "commands {} replies {} state {} video {} forwarded",
+                st.commands.forwarded, st.replies.forwarded, st.state.forwarded, st.video.forwarded
+            );
             Ok(())
         }
     }
@@ -149,9 +168,17 @@ async fn run(cli: Cli) -> Result<()> {
 
 async fn one_command(config: &std::path::Path, id: &str, text: &str) -> Result<()> {
     let cfg = config::SwarmConfig::load(config)?;
-    let d = cfg.drone(id).with_context(|| format!("no drone {id:?} in {}", config.display()))?;
-    let cmd = tello::Command::parse(text.as_bytes(), d.sdk).map_err(|e| anyhow::anyhow!("{text:?}: {e}"))?;
-    let swarm = driver::Swarm::open_drones(&cfg.station, std::slice::from_ref(d), driver::LinkOptions::default()).await?;
+    let d = cfg
+        .drone(id)
+        .with_context(|| format!("no drone {id:?} in {}", config.display()))?;
+    let cmd = tello::Command::parse(text.as_bytes(), d.sdk)
+        .map_err(|e| anyhow::anyhow!("{text:?}: {e}"))?;
+    let swarm = driver::Swarm::open_drones(
+        &cfg.station,
+        std::slice::from_ref(d),
+        driver::LinkOptions::default(),
+    )
+    .await?;
     let drone = swarm.drone(id)?;
     if cmd != tello::Command::Command {
         drone.connect().await.context("entering SDK mode")?;

@@ -36,7 +36,8 @@ pub struct Steps {
 
 impl Mission {
     pub fn load(path: &Path) -> Result<Mission> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
     }
 
@@ -62,7 +63,11 @@ pub struct DroneReport {
 }
 
 /// Flies the mission on every configured drone that has steps.
-pub async fn run(cfg: &SwarmConfig, mission: &Mission, opts: LinkOptions) -> Result<Vec<DroneReport>> {
+pub async fn run(
+    cfg: &SwarmConfig,
+    mission: &Mission,
+    opts: LinkOptions,
+) -> Result<Vec<DroneReport>> {
     for id in mission.drones.keys() {
         if cfg.drone(id).is_none() {
             anyhow::bail!("mission names drone {id:?}, which the config does not have");
@@ -71,11 +76,16 @@ pub async fn run(cfg: &SwarmConfig, mission: &Mission, opts: LinkOptions) -> Res
     // Parse everything before anything flies.
     let mut plans = Vec::new();
     for d in &cfg.drones {
-        let Some(steps) = mission.steps_for(&d.id) else { continue };
+        let Some(steps) = mission.steps_for(&d.id) else {
+            continue;
+        };
         let cmds = steps
             .commands
             .iter()
-            .map(|s| Command::parse(s.as_bytes(), d.sdk).map_err(|e| anyhow::anyhow!("drone {}: {s:?}: {e}", d.id)))
+            .map(|s| {
+                Command::parse(s.as_bytes(), d.sdk)
+                    .map_err(|e| anyhow::anyhow!("drone {}: {s:?}: {e}", d.id))
+            })
             .collect::<Result<Vec<_>>>()?;
         plans.push((d.id.clone(), cmds));
     }
@@ -127,11 +137,19 @@ async fn fly(drone: Drone, cmds: Vec<Command>, bar: ProgressBar) -> DroneReport 
         let t = Instant::now();
         let r = drone.send(cmd).await;
         let (reply, ok) = match &r {
-            Ok(Some(reply)) => (reply.to_string(), reply.is_success() || matches!(reply, tello::Reply::Value(_))),
+            Ok(Some(reply)) => (
+                reply.to_string(),
+                reply.is_success() || matches!(reply, tello::Reply::Value(_)),
+            ),
             Ok(None) => ("(no reply expected)".into(), true),
             Err(e) => (e.to_string(), false),
         };
-        steps.push(StepResult { command: cmd.to_string(), reply, seconds: t.elapsed().as_secs_f64(), ok });
+        steps.push(StepResult {
+            command: cmd.to_string(),
+            reply,
+            seconds: t.elapsed().as_secs_f64(),
+            ok,
+        });
         bar.inc(1);
         match cmd {
             Command::Takeoff if ok => airborne = true,
@@ -155,16 +173,26 @@ async fn fly(drone: Drone, cmds: Vec<Command>, bar: ProgressBar) -> DroneReport 
     }
     bar.finish_with_message(if completed { "done" } else { "FAILED" });
     tokio::time::sleep(Duration::from_millis(1)).await;
-    DroneReport { id: drone.id().to_string(), steps, completed }
+    DroneReport {
+        id: drone.id().to_string(),
+        steps,
+        completed,
+    }
 }
 
 /// Prints every step as a table.
 pub fn print(reports: &[DroneReport]) {
-    println!("{:<6} {:<24} {:<28} {:>8}", "drone", "command", "reply", "seconds");
+    println!(
+        "{:<6} {:<24} {:<28} {:>8}",
+        "drone", "command", "reply", "seconds"
+    );
     for r in reports {
         for s in &r.steps {
             let mark = if s.ok { "" } else { "  <- failed" };
-            println!("{:<6} {:<24} {:<28} {:>8.2}{mark}", r.id, s.command, s.reply, s.seconds);
+            println!(
+                "{:<6} {:<24} {:<28} {:>8.2}{mark}",
+                r.id, s.command, s.reply, s.seconds
+            );
         }
     }
 }

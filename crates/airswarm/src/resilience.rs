@@ -44,7 +44,17 @@ pub struct ResilienceArgs {
 
 // `speed 20` first: with a known speed the driver can tell how long a move must last, so it can
 // prove that a move did not happen during a 2 s silence (a 50 cm move at 20 cm/s lasts 2.5 s).
-const MISSION: &[&str] = &["battery?", "speed 20", "takeoff", "forward 50", "cw 90", "height?", "up 30", "back 50", "land"];
+const MISSION: &[&str] = &[
+    "battery?",
+    "speed 20",
+    "takeoff",
+    "forward 50",
+    "cw 90",
+    "height?",
+    "up 30",
+    "back 50",
+    "land",
+];
 const MOTIONS: &[&str] = &["takeoff", "forward 50", "cw 90", "up 30", "back 50", "land"];
 
 #[derive(serde::Serialize)]
@@ -80,7 +90,8 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         ..Default::default()
     };
     let fleet = sim::Fleet::start(opts).await?;
-    let cfg = config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
+    let cfg =
+        config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await?;
     println!(
         "{} seeded runs at once: loss {} each way, delay {} +/- {} ms, {} s outage every {} s; mission: {}",
@@ -128,9 +139,19 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         } else if t.auto_landings > 0 {
             r.ok = false;
             r.why = Some("the drone landed itself (watchdog or battery)".into());
-        } else if (t.x_m - 0.5).abs() > 0.05 || (t.y_m - spawn_y - 0.5).abs() > 0.05 || (t.yaw_rad.to_degrees() + 90.0).abs() > 2.0 || t.flight != sim::Flight::Landed {
+        } else if (t.x_m - 0.5).abs() > 0.05
+            || (t.y_m - spawn_y - 0.5).abs() > 0.05
+            || (t.yaw_rad.to_degrees() + 90.0).abs() > 2.0
+            || t.flight != sim::Flight::Landed
+        {
             r.ok = false;
-            r.why = Some(format!("ended at ({:.2}, {:.2}) yaw {:.0} {:?}", t.x_m, t.y_m - spawn_y, t.yaw_rad.to_degrees(), t.flight));
+            r.why = Some(format!(
+                "ended at ({:.2}, {:.2}) yaw {:.0} {:?}",
+                t.x_m,
+                t.y_m - spawn_y,
+                t.yaw_rad.to_degrees(),
+                t.flight
+            ));
         }
     }
     fleet.shutdown().await;
@@ -142,23 +163,47 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
     println!("{:<44} {:>10}", "runs", results.len());
     println!("{:<44} {:>10}", "missions completed and verified", ok);
     println!("{:<44} {:>10.1}", "mean mission time (s)", mean_s);
-    println!("{:<44} {:>10}", "retries of safe commands", sum(|r| r.retries));
-    println!("{:<44} {:>10}", "lost motion commands sent again", sum(|r| r.lost_motions_resent));
-    println!("{:<44} {:>10}", "motions completed with their reply lost", sum(|r| r.inferred_completions));
-    println!("{:<44} {:>10}", "late replies absorbed", sum(|r| r.late_replies));
-    println!("{:<44} {:>10}", "stale replies dropped", sum(|r| r.stale_replies));
+    println!(
+        "{:<44} {:>10}",
+        "retries of safe commands",
+        sum(|r| r.retries)
+    );
+    println!(
+        "{:<44} {:>10}",
+        "lost motion commands sent again",
+        sum(|r| r.lost_motions_resent)
+    );
+    println!(
+        "{:<44} {:>10}",
+        "motions completed with their reply lost",
+        sum(|r| r.inferred_completions)
+    );
+    println!(
+        "{:<44} {:>10}",
+        "late replies absorbed",
+        sum(|r| r.late_replies)
+    );
+    println!(
+        "{:<44} {:>10}",
+        "stale replies dropped",
+        sum(|r| r.stale_replies)
+    );
     println!("{:<44} {:>10}", "timeouts", sum(|r| r.timeouts));
     for r in results.iter().filter(|r| !r.ok) {
         println!("run {} failed: {}", r.run, r.why.as_deref().unwrap_or("?"));
     }
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&results)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&results)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
 
 /// Flies the mission, checking each reply as it comes.
-async fn fly(d: &driver::Drone, truth: &tokio::sync::watch::Receiver<sim::Truth>) -> Result<(), String> {
+async fn fly(
+    d: &driver::Drone,
+    truth: &tokio::sync::watch::Receiver<sim::Truth>,
+) -> Result<(), String> {
     d.connect().await.map_err(|e| format!("connect: {e}"))?;
     for text in MISSION {
         let cmd = Command::parse(text.as_bytes(), d.sdk()).map_err(|e| e.to_string())?;

@@ -95,7 +95,11 @@ pub struct RosArgs {
 
 impl RosArgs {
     /// Starts the ROS interface and/or the recording, if asked.
-    pub fn start(&self, flight: Arc<Flight>, drones: Vec<ros::DroneSpec>) -> Result<Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>> {
+    pub fn start(
+        &self,
+        flight: Arc<Flight>,
+        drones: Vec<ros::DroneSpec>,
+    ) -> Result<Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>> {
         if !self.ros && self.record.is_none() {
             return Ok(None);
         }
@@ -103,7 +107,11 @@ impl RosArgs {
             Some(path) => Some(Arc::new(ros::record::Recorder::create(path)?)),
             None => None,
         };
-        let listing = drones.iter().map(|d| format!("/{}", d.name)).collect::<Vec<_>>().join(", ");
+        let listing = drones
+            .iter()
+            .map(|d| format!("/{}", d.name))
+            .collect::<Vec<_>>()
+            .join(", ");
         let options = ros::RosOptions {
             domain_id: self.ros_domain,
             interfaces: (!self.ros_interfaces.is_empty()).then(|| self.ros_interfaces.clone()),
@@ -113,9 +121,14 @@ impl RosArgs {
             record: recorder.clone(),
             ..Default::default()
         };
-        let r = ros::RosInterface::start(flight, drones, options, tokio::runtime::Handle::current())?;
+        let r =
+            ros::RosInterface::start(flight, drones, options, tokio::runtime::Handle::current())?;
         if self.ros {
-            let on = if self.ros_interfaces.is_empty() { String::new() } else { format!(" over {}", self.ros_interfaces.join(", ")) };
+            let on = if self.ros_interfaces.is_empty() {
+                String::new()
+            } else {
+                format!(" over {}", self.ros_interfaces.join(", "))
+            };
             println!("ROS 2 on domain {}{on}: {listing}", self.ros_domain);
         }
         if let Some(path) = &self.record {
@@ -126,20 +139,45 @@ impl RosArgs {
 }
 
 /// Stops ROS and closes the recording, saying what it holds.
-pub fn finish_ros(ros: Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>) -> Result<()> {
-    let Some((interface, recorder)) = ros else { return Ok(()) };
+pub fn finish_ros(
+    ros: Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>,
+) -> Result<()> {
+    let Some((interface, recorder)) = ros else {
+        return Ok(());
+    };
     let counts = interface.counts();
     drop(interface);
-    let mut topics: Vec<_> = counts.published.iter().map(|(t, n)| format!("{t} {n}")).collect();
+    let mut topics: Vec<_> = counts
+        .published
+        .iter()
+        .map(|(t, n)| format!("{t} {n}"))
+        .collect();
     topics.sort();
     println!("ros: published {}", topics.join(", "));
-    let mut inbound: Vec<_> = counts.received.iter().map(|(t, n)| format!("{t} {n}")).collect();
+    let mut inbound: Vec<_> = counts
+        .received
+        .iter()
+        .map(|(t, n)| format!("{t} {n}"))
+        .collect();
     inbound.sort();
-    println!("ros: received {}; {} publications refused", if inbound.is_empty() { "nothing".to_string() } else { inbound.join(", ") }, counts.publish_errors);
+    println!(
+        "ros: received {}; {} publications refused",
+        if inbound.is_empty() {
+            "nothing".to_string()
+        } else {
+            inbound.join(", ")
+        },
+        counts.publish_errors
+    );
     if let Some(r) = recorder {
         let s = r.finish()?;
         let n: u64 = s.messages.values().sum();
-        println!("recorded {n} messages on {} topics ({:.1} MB) to {}", s.messages.len(), s.bytes as f64 / 1e6, r.path().display());
+        println!(
+            "recorded {n} messages on {} topics ({:.1} MB) to {}",
+            s.messages.len(),
+            s.bytes as f64 / 1e6,
+            r.path().display()
+        );
     }
     Ok(())
 }
@@ -166,7 +204,13 @@ pub struct DashboardArgs {
 impl DashboardArgs {
     /// Starts the dashboard and prints where; a port already taken is reported and the flight
     /// goes on without it.
-    pub async fn start(&self, flight: Arc<Flight>, pose_source: &str, speed_m_s: f64, video: Vec<(String, Arc<video::receiver::Receiver>)>) -> Option<dashboard::Dashboard> {
+    pub async fn start(
+        &self,
+        flight: Arc<Flight>,
+        pose_source: &str,
+        speed_m_s: f64,
+        video: Vec<(String, Arc<video::receiver::Receiver>)>,
+    ) -> Option<dashboard::Dashboard> {
         if self.no_dashboard {
             return None;
         }
@@ -210,16 +254,33 @@ pub async fn run(args: RunArgs) -> Result<()> {
         senders.insert(d.id().to_string(), tx);
         pilots.push((d.clone(), Arc::new(source)));
     }
-    let by_address: HashMap<String, String> = cfg.drones.iter().map(|d| (d.address.to_string(), d.id.clone())).collect();
+    let by_address: HashMap<String, String> = cfg
+        .drones
+        .iter()
+        .map(|d| (d.address.to_string(), d.id.clone()))
+        .collect();
     let senders = Arc::new(senders);
     if let Some(addr) = args.truth {
-        tokio::spawn(poll_truth(addr, by_address, senders.clone(), cfg.control.rate_hz));
+        tokio::spawn(poll_truth(
+            addr,
+            by_address,
+            senders.clone(),
+            cfg.control.rate_hz,
+        ));
     }
     if let Some(addr) = args.pose_listen {
-        let sock = UdpSocket::bind(addr).await.with_context(|| format!("binding the pose listener on {addr}"))?;
+        let sock = UdpSocket::bind(addr)
+            .await
+            .with_context(|| format!("binding the pose listener on {addr}"))?;
         tokio::spawn(listen_poses(sock, senders.clone()));
     }
-    let flight = Arc::new(Flight::new(pilots, FlightConfig { controller: cfg.control.clone(), safety: cfg.safety.clone() }));
+    let flight = Arc::new(Flight::new(
+        pilots,
+        FlightConfig {
+            controller: cfg.control.clone(),
+            safety: cfg.safety.clone(),
+        },
+    ));
     let source = match (&args.truth, &args.pose_listen, &args.map) {
         (Some(_), _, _) => "simulator truth",
         (None, Some(_), _) => "tracker datagrams",
@@ -230,10 +291,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if args.video {
         for d in &cfg.drones {
             let addr = SocketAddr::new(cfg.station.bind, d.video_port);
-            receivers.push((d.id.clone(), Arc::new(video::receiver::Receiver::start(addr).await?)));
+            receivers.push((
+                d.id.clone(),
+                Arc::new(video::receiver::Receiver::start(addr).await?),
+            ));
         }
     }
-    let camera = args.camera.as_deref().map(camera::Camera::load).transpose()?;
+    let camera = args
+        .camera
+        .as_deref()
+        .map(camera::Camera::load)
+        .transpose()?;
     let mut live_stats = Vec::new();
     if let Some(map) = &args.map {
         let live = crate::live::LiveReloc::load(map, camera.clone())?;
@@ -242,16 +310,26 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 live_stats.push((id.clone(), live.spawn(rx.watch(), tx.clone())));
             }
         }
-        println!("relocalizing {} drones against {}", live_stats.len(), map.display());
+        println!(
+            "relocalizing {} drones against {}",
+            live_stats.len(),
+            map.display()
+        );
     }
-    let _dashboard = args.dashboard.start(flight.clone(), source, args.speed_m_s, receivers.clone()).await;
+    let _dashboard = args
+        .dashboard
+        .start(flight.clone(), source, args.speed_m_s, receivers.clone())
+        .await;
     let specs = cfg
         .drones
         .iter()
         .map(|d| ros::DroneSpec {
             id: d.id.clone(),
             name: d.name.clone(),
-            video: receivers.iter().find(|(id, _)| *id == d.id).map(|(_, rx)| rx.watch()),
+            video: receivers
+                .iter()
+                .find(|(id, _)| *id == d.id)
+                .map(|(_, rx)| rx.watch()),
             camera: camera.clone().unwrap_or_else(camera::Camera::tello),
         })
         .collect();
@@ -261,7 +339,10 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if args.video {
         for (id, rx) in &receivers {
             let r = match flight.drone(id) {
-                Some(d) => d.execute(&tello::Command::StreamOn).await.map_err(|e| e.to_string()),
+                Some(d) => d
+                    .execute(&tello::Command::StreamOn)
+                    .await
+                    .map_err(|e| e.to_string()),
                 None => Err("no such drone".into()),
             };
             match r {
@@ -270,10 +351,15 @@ pub async fn run(args: RunArgs) -> Result<()> {
             }
         }
     }
-    let mut runner = Runner { flight, speed_m_s: args.speed_m_s, airborne: Vec::new() };
+    let mut runner = Runner {
+        flight,
+        speed_m_s: args.speed_m_s,
+        airborne: Vec::new(),
+    };
     let result = match &args.mission {
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
             let mut r = Ok(());
             for (n, line) in text.lines().enumerate() {
                 if let Err(e) = runner.line(line).await {
@@ -309,13 +395,22 @@ pub async fn run(args: RunArgs) -> Result<()> {
     finish_ros(ros)?;
     for (id, rx) in &receivers {
         let v = rx.stats();
-        println!("{id}: video {} pictures decoded, {} lost, {:.1} fps now, decoding {:.1} ms on average", v.frames, v.frames_lost(), v.fps, v.decode_ms_mean);
+        println!(
+            "{id}: video {} pictures decoded, {} lost, {:.1} fps now, decoding {:.1} ms on average",
+            v.frames,
+            v.frames_lost(),
+            v.fps,
+            v.decode_ms_mean
+        );
     }
     for (id, st) in &live_stats {
         use std::sync::atomic::Ordering::Relaxed;
         let (n, ok) = (st.frames.load(Relaxed), st.localized.load(Relaxed));
         let mean = st.inliers.load(Relaxed) as f64 / ok.max(1) as f64;
-        println!("{id}: relocalized {ok} of {n} frames ({:.1} %), {mean:.0} inliers on average", 100.0 * ok as f64 / n.max(1) as f64);
+        println!(
+            "{id}: relocalized {ok} of {n} frames ({:.1} %), {mean:.0} inliers on average",
+            100.0 * ok as f64 / n.max(1) as f64
+        );
     }
     result
 }
@@ -343,7 +438,13 @@ impl Runner {
             Some("all") => Ok(ids),
             Some(list) => list
                 .split(',')
-                .map(|id| if ids.iter().any(|i| i == id) { Ok(id.to_string()) } else { Err(anyhow!("no drone {id:?}")) })
+                .map(|id| {
+                    if ids.iter().any(|i| i == id) {
+                        Ok(id.to_string())
+                    } else {
+                        Err(anyhow!("no drone {id:?}"))
+                    }
+                })
                 .collect(),
         }
     }
@@ -351,17 +452,28 @@ impl Runner {
     async fn line(&mut self, line: &str) -> Result<()> {
         let line = line.split('#').next().unwrap_or("").trim();
         let w: Vec<&str> = line.split_whitespace().collect();
-        let Some(&verb) = w.first() else { return Ok(()) };
-        let num = |i: usize| -> Result<f64> {
-            w.get(i).ok_or_else(|| anyhow!("{verb}: missing argument {i}"))?.parse::<f64>().map_err(|e| anyhow!("{verb}: argument {i}: {e}"))
+        let Some(&verb) = w.first() else {
+            return Ok(());
         };
-        let failed = |results: &[(String, Result<(), flight::FlightError>)]| results.iter().any(|(_, r)| r.is_err());
+        let num = |i: usize| -> Result<f64> {
+            w.get(i)
+                .ok_or_else(|| anyhow!("{verb}: missing argument {i}"))?
+                .parse::<f64>()
+                .map_err(|e| anyhow!("{verb}: argument {i}: {e}"))
+        };
+        let failed = |results: &[(String, Result<(), flight::FlightError>)]| {
+            results.iter().any(|(_, r)| r.is_err())
+        };
         match verb {
             "takeoff" => {
                 let ids = self.select(w.get(1).copied())?;
                 let r = self.flight.takeoff(&ids).await;
                 report(&r);
-                self.airborne.extend(r.iter().filter(|(_, r)| r.is_ok()).map(|(id, _)| id.clone()));
+                self.airborne.extend(
+                    r.iter()
+                        .filter(|(_, r)| r.is_ok())
+                        .map(|(id, _)| id.clone()),
+                );
                 self.airborne.dedup();
                 if failed(&r) {
                     bail!("take-off failed on some drones");
@@ -369,69 +481,135 @@ impl Runner {
             }
             "land" | "emergency" => {
                 let ids = self.select(w.get(1).copied())?;
-                let r = if verb == "land" { self.flight.land(&ids).await } else { self.flight.emergency(&ids).await };
+                let r = if verb == "land" {
+                    self.flight.land(&ids).await
+                } else {
+                    self.flight.emergency(&ids).await
+                };
                 report(&r);
                 self.airborne.retain(|a| !ids.contains(a));
             }
             "stop" => report(&self.flight.stop(&self.select(w.get(1).copied())?)),
             "goto" => {
                 let id = w.get(1).ok_or_else(|| anyhow!("goto ID X Y Z [YAW]"))?;
-                let target = Target { position_m: Vec3::new(num(2)?, num(3)?, num(4)?), yaw_deg: if w.len() > 5 { num(5)? } else { 0.0 } };
-                self.flight.go_to(id, target, 0.05, Duration::from_secs(30)).await?;
+                let target = Target {
+                    position_m: Vec3::new(num(2)?, num(3)?, num(4)?),
+                    yaw_deg: if w.len() > 5 { num(5)? } else { 0.0 },
+                };
+                self.flight
+                    .go_to(id, target, 0.05, Duration::from_secs(30))
+                    .await?;
                 println!("{id}: at {:?}", target.position_m);
             }
             "letter" => {
                 let ids = self.select(w.get(1).copied())?;
-                let letters: Vec<char> = w.get(2).ok_or_else(|| anyhow!("letter SEL LETTERS [W H]"))?.chars().collect();
-                let (width, height) = if w.len() > 4 { (num(3)?, num(4)?) } else { (0.6, 0.7) };
+                let letters: Vec<char> = w
+                    .get(2)
+                    .ok_or_else(|| anyhow!("letter SEL LETTERS [W H]"))?
+                    .chars()
+                    .collect();
+                let (width, height) = if w.len() > 4 {
+                    (num(3)?, num(4)?)
+                } else {
+                    (0.6, 0.7)
+                };
                 for (k, id) in ids.iter().enumerate() {
                     let ch = letters[k % letters.len()];
                     let stroke = letter(ch).ok_or_else(|| anyhow!("no built-in letter {ch:?}"))?;
                     let here = self.flight.reference(id).map(|r| r.target.position_m);
-                    let origin = here.ok_or_else(|| anyhow!("{id}: not flying, or no pose"))? + Vec3::new(0.3, 0.0, 0.0);
-                    let t = Trajectory::through(&place_letter(&stroke, origin, width, height), self.speed_m_s, 0.0)?;
+                    let origin = here.ok_or_else(|| anyhow!("{id}: not flying, or no pose"))?
+                        + Vec3::new(0.3, 0.0, 0.0);
+                    let t = Trajectory::through(
+                        &place_letter(&stroke, origin, width, height),
+                        self.speed_m_s,
+                        0.0,
+                    )?;
                     let start = t.start();
                     self.flight.upload_trajectory(id, t)?;
-                    self.flight.go_to(id, Target { position_m: start, yaw_deg: 0.0 }, 0.05, Duration::from_secs(30)).await?;
+                    self.flight
+                        .go_to(
+                            id,
+                            Target {
+                                position_m: start,
+                                yaw_deg: 0.0,
+                            },
+                            0.05,
+                            Duration::from_secs(30),
+                        )
+                        .await?;
                     println!("{id}: letter {ch} uploaded, waiting at its start");
                 }
             }
             "traj" => {
                 let ids = self.select(w.get(1).copied())?;
-                let path = PathBuf::from(w.get(2).ok_or_else(|| anyhow!("traj SEL FILE.csv [DX DY DZ]"))?);
+                let path = PathBuf::from(
+                    w.get(2)
+                        .ok_or_else(|| anyhow!("traj SEL FILE.csv [DX DY DZ]"))?,
+                );
                 let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
-                let step = if w.len() > 5 { Vec3::new(num(3)?, num(4)?, num(5)?) } else { Vec3::ZERO };
+                let step = if w.len() > 5 {
+                    Vec3::new(num(3)?, num(4)?, num(5)?)
+                } else {
+                    Vec3::ZERO
+                };
                 for (k, id) in ids.iter().enumerate() {
                     let mine = t.shifted(step * k as f64);
-                    println!("{id}: {} points from {:.2?}, {:.1} s", mine.knots().len(), mine.start(), mine.duration_s());
+                    println!(
+                        "{id}: {} points from {:.2?}, {:.1} s",
+                        mine.knots().len(),
+                        mine.start(),
+                        mine.duration_s()
+                    );
                     self.flight.upload_trajectory(id, mine)?;
                 }
             }
             "waypoints" => {
-                let id = w.get(1).ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?;
-                let path = PathBuf::from(w.get(2).ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?);
+                let id = w
+                    .get(1)
+                    .ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?;
+                let path = PathBuf::from(
+                    w.get(2)
+                        .ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?,
+                );
                 let tolerance_m = if w.len() > 3 { num(3)? } else { 0.05 };
                 let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
                 let list: Vec<Waypoint> = t
                     .knots()
                     .iter()
-                    .map(|k| Waypoint { target: Target { position_m: *k, yaw_deg: 0.0 }, tolerance_m, tolerance_deg: 5.0 })
+                    .map(|k| Waypoint {
+                        target: Target {
+                            position_m: *k,
+                            yaw_deg: 0.0,
+                        },
+                        tolerance_m,
+                        tolerance_deg: 5.0,
+                    })
                     .collect();
-                self.flight.follow(id, &list, Duration::from_secs(30)).await?;
+                self.flight
+                    .follow(id, &list, Duration::from_secs(30))
+                    .await?;
                 println!("{id}: {} waypoints reached", list.len());
             }
             "start" => {
                 let ids = self.select(w.get(1).copied())?;
                 let t = Instant::now();
-                let r = self.flight.run_trajectories(&ids, Duration::from_millis(500)).await;
+                let r = self
+                    .flight
+                    .run_trajectories(&ids, Duration::from_millis(500))
+                    .await;
                 report(&r);
-                println!("trajectories ended after {:.1} s", t.elapsed().as_secs_f64());
+                println!(
+                    "trajectories ended after {:.1} s",
+                    t.elapsed().as_secs_f64()
+                );
             }
             "wait" => tokio::time::sleep(Duration::from_secs_f64(num(1)?.max(0.0))).await,
             "gains" => {
                 let mut c = self.flight.config().controller;
                 for kv in &w[1..] {
-                    let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("gains: {kv:?} is not KEY=VALUE"))?;
+                    let (k, v) = kv
+                        .split_once('=')
+                        .ok_or_else(|| anyhow!("gains: {kv:?} is not KEY=VALUE"))?;
                     let v: f64 = v.parse().map_err(|e| anyhow!("gains {k}: {e}"))?;
                     let axis = |name: &str| ["x", "y", "z", "yaw"].iter().position(|a| *a == name);
                     match k {
@@ -440,8 +618,12 @@ impl Runner {
                         "max_speed" => c.max_speed_m_s = v,
                         "rate" => c.rate_hz = v,
                         _ => match (k.split_once('_'), k) {
-                            (Some(("kp", a)), _) if axis(a).is_some() => c.gains.kp[axis(a).unwrap_or(0)] = v,
-                            (Some(("kd", a)), _) if axis(a).is_some() => c.gains.kd[axis(a).unwrap_or(0)] = v,
+                            (Some(("kp", a)), _) if axis(a).is_some() => {
+                                c.gains.kp[axis(a).unwrap_or(0)] = v
+                            }
+                            (Some(("kd", a)), _) if axis(a).is_some() => {
+                                c.gains.kd[axis(a).unwrap_or(0)] = v
+                            }
                             _ => bail!("gains: unknown key {k:?}"),
                         },
                     }
@@ -453,8 +635,13 @@ impl Runner {
                 for id in self.flight.ids() {
                     let d = self.flight.drone(&id).context("drone")?;
                     let st = d.stats();
-                    let bat = d.state().map_or("-".into(), |s| s.state.battery_pct.to_string());
-                    let r = self.flight.reference(&id).map_or("off".into(), |r| format!("{:.2?}", r.target.position_m));
+                    let bat = d
+                        .state()
+                        .map_or("-".into(), |s| s.state.battery_pct.to_string());
+                    let r = self
+                        .flight
+                        .reference(&id)
+                        .map_or("off".into(), |r| format!("{:.2?}", r.target.position_m));
                     println!(
                         "{id}: {:?} battery {bat}% state {:.1} Hz rtt {} ms reference {r}",
                         st.connection,
@@ -470,8 +657,21 @@ impl Runner {
 }
 
 /// Polls `airswarm sim --truth` and publishes each drone's pose by its command address.
-async fn poll_truth(addr: SocketAddr, by_address: HashMap<String, String>, senders: Arc<Senders>, rate_hz: f64) {
-    let Ok(sock) = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await else { return };
+async fn poll_truth(
+    addr: SocketAddr,
+    by_address: HashMap<String, String>,
+    senders: Arc<Senders>,
+    rate_hz: f64,
+) {
+    let Ok(sock) = UdpSocket::bind(if addr.is_ipv4() {
+        "0.0.0.0:0"
+    } else {
+        "[::]:0"
+    })
+    .await
+    else {
+        return;
+    };
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(1.0)));
     let mut buf = vec![0u8; 65536];
     loop {
@@ -480,13 +680,33 @@ async fn poll_truth(addr: SocketAddr, by_address: HashMap<String, String>, sende
         if sock.send_to(b"truth?", addr).await.is_err() {
             continue;
         }
-        let Ok(Ok((n, _))) = tokio::time::timeout(Duration::from_millis(200), sock.recv_from(&mut buf)).await else { continue };
-        let Ok(serde_json::Value::Array(all)) = serde_json::from_slice::<serde_json::Value>(&buf[..n]) else { continue };
+        let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(200), sock.recv_from(&mut buf)).await
+        else {
+            continue;
+        };
+        let Ok(serde_json::Value::Array(all)) =
+            serde_json::from_slice::<serde_json::Value>(&buf[..n])
+        else {
+            continue;
+        };
         for t in all {
-            let Some(id) = t["address"].as_str().and_then(|a| by_address.get(a)) else { continue };
-            let (Some(x), Some(y), Some(z), Some(yaw)) = (t["x_m"].as_f64(), t["y_m"].as_f64(), t["z_m"].as_f64(), t["yaw_rad"].as_f64()) else { continue };
+            let Some(id) = t["address"].as_str().and_then(|a| by_address.get(a)) else {
+                continue;
+            };
+            let (Some(x), Some(y), Some(z), Some(yaw)) = (
+                t["x_m"].as_f64(),
+                t["y_m"].as_f64(),
+                t["z_m"].as_f64(),
+                t["yaw_rad"].as_f64(),
+            ) else {
+                continue;
+            };
             if let Some(tx) = senders.get(id) {
-                let _ = tx.send(Some(PoseSample { pose: Pose::new(x, y, z, yaw), measured: asked }));
+                let _ = tx.send(Some(PoseSample {
+                    pose: Pose::new(x, y, z, yaw),
+                    measured: asked,
+                }));
             }
         }
     }
@@ -497,21 +717,32 @@ async fn poll_truth(addr: SocketAddr, by_address: HashMap<String, String>, sende
 async fn listen_poses(sock: UdpSocket, senders: Arc<Senders>) {
     let mut buf = vec![0u8; 65536];
     loop {
-        let Ok((n, _)) = sock.recv_from(&mut buf).await else { continue };
+        let Ok((n, _)) = sock.recv_from(&mut buf).await else {
+            continue;
+        };
         let now = Instant::now();
-        let Ok(v) = serde_json::from_slice::<serde_json::Value>(&buf[..n]) else { continue };
+        let Ok(v) = serde_json::from_slice::<serde_json::Value>(&buf[..n]) else {
+            continue;
+        };
         let items = match v {
             serde_json::Value::Array(a) => a,
             one => vec![one],
         };
         for p in items {
-            let (Some(id), Some(x), Some(y), Some(z), Some(yaw)) =
-                (p["id"].as_str(), p["x_m"].as_f64(), p["y_m"].as_f64(), p["z_m"].as_f64(), p["yaw_deg"].as_f64())
-            else {
+            let (Some(id), Some(x), Some(y), Some(z), Some(yaw)) = (
+                p["id"].as_str(),
+                p["x_m"].as_f64(),
+                p["y_m"].as_f64(),
+                p["z_m"].as_f64(),
+                p["yaw_deg"].as_f64(),
+            ) else {
                 continue;
             };
             if let Some(tx) = senders.get(id) {
-                let _ = tx.send(Some(PoseSample { pose: Pose::new(x, y, z, yaw.to_radians()), measured: now }));
+                let _ = tx.send(Some(PoseSample {
+                    pose: Pose::new(x, y, z, yaw.to_radians()),
+                    measured: now,
+                }));
             }
         }
     }

@@ -83,9 +83,20 @@ impl SimArgs {
         if self.command_loss > 0.0 {
             o.commands.loss = self.command_loss;
         }
-        if self.reply_loss > 0.0 || self.delay_ms > 0.0 || self.jitter_ms > 0.0 || self.duplicate > 0.0 {
-            o.replies = faults::FaultProfile { duplicate: self.duplicate, ..link(self.reply_loss) };
-            o.state = faults::FaultProfile { delay_ms: self.delay_ms, jitter_ms: self.jitter_ms, ..Default::default() };
+        if self.reply_loss > 0.0
+            || self.delay_ms > 0.0
+            || self.jitter_ms > 0.0
+            || self.duplicate > 0.0
+        {
+            o.replies = faults::FaultProfile {
+                duplicate: self.duplicate,
+                ..link(self.reply_loss)
+            };
+            o.state = faults::FaultProfile {
+                delay_ms: self.delay_ms,
+                jitter_ms: self.jitter_ms,
+                ..Default::default()
+            };
         }
         Ok(o)
     }
@@ -105,7 +116,9 @@ pub async fn run(args: SimArgs) -> Result<()> {
     let _ = std::io::stdout().flush();
     match args.duration_s {
         Some(s) => tokio::time::sleep(std::time::Duration::from_secs_f64(s)).await,
-        None => tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")?,
+        None => tokio::signal::ctrl_c()
+            .await
+            .context("waiting for Ctrl-C")?,
     }
     fleet.shutdown().await;
     Ok(())
@@ -115,9 +128,16 @@ pub async fn run(args: SimArgs) -> Result<()> {
 fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
     let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
     let (w, h) = crate::video::parse_size(size)?;
-    let fps: u32 = fps.parse().map_err(|e| anyhow::anyhow!("video {s:?}: frame rate: {e}"))?;
+    let fps: u32 = fps
+        .parse()
+        .map_err(|e| anyhow::anyhow!("video {s:?}: frame rate: {e}"))?;
     if !(1..=60).contains(&fps) {
         anyhow::bail!("video {s:?}: 1 to 60 frames a second");
     }
-    Ok(sim::camera::VideoOptions { width: w as u32, height: h as u32, fps, stamp: false })
+    Ok(sim::camera::VideoOptions {
+        width: w as u32,
+        height: h as u32,
+        fps,
+        stamp: false,
+    })
 }

@@ -82,16 +82,42 @@ pub enum VideoAction {
 
 pub fn run(args: VideoArgs) -> Result<()> {
     match args.action {
-        VideoAction::Decode { file, datagrams, framemd5, png } => decode(&file, datagrams, framemd5, png.as_deref()),
+        VideoAction::Decode {
+            file,
+            datagrams,
+            framemd5,
+            png,
+        } => decode(&file, datagrams, framemd5, png.as_deref()),
         VideoAction::Bench { capture, rounds } => bench(&capture, rounds),
-        VideoAction::Stereo { out, frames, rate_hz, size, hfov_deg, baseline_m, radius_m } => stereo(&out, frames, rate_hz, &size, hfov_deg, baseline_m, radius_m),
-        VideoAction::Render { size, x, y, z, yaw_deg, png } => render(&size, geometry::Pose::new(x, y, z, yaw_deg.to_radians()), &png),
+        VideoAction::Stereo {
+            out,
+            frames,
+            rate_hz,
+            size,
+            hfov_deg,
+            baseline_m,
+            radius_m,
+        } => stereo(&out, frames, rate_hz, &size, hfov_deg, baseline_m, radius_m),
+        VideoAction::Render {
+            size,
+            x,
+            y,
+            z,
+            yaw_deg,
+            png,
+        } => render(
+            &size,
+            geometry::Pose::new(x, y, z, yaw_deg.to_radians()),
+            &png,
+        ),
     }
 }
 
 /// `WxH` as numbers.
 pub fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let (w, h) = s.split_once('x').ok_or_else(|| anyhow::anyhow!("size {s:?}: expected WIDTHxHEIGHT"))?;
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| anyhow::anyhow!("size {s:?}: expected WIDTHxHEIGHT"))?;
     let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
     if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 {
         anyhow::bail!("size {s:?}: even, at least 16x16");
@@ -111,7 +137,12 @@ fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
     }
     let render_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
     let (w, h, yuv) = pic.context("rendered")?;
-    let p = Picture { width: w, height: h, yuv420p: yuv, damaged: false };
+    let p = Picture {
+        width: w,
+        height: h,
+        yuv420p: yuv,
+        damaged: false,
+    };
     let mut enc = video::encoder::Encoder::new(w, h, 30, 30, 2_000_000)?;
     let t = Instant::now();
     let mut bytes = 0;
@@ -126,16 +157,47 @@ fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
 
 /// A 4x4 row-major matrix in EuRoC's sensor.yaml layout.
 fn t_bs(m: [[f64; 4]; 4]) -> String {
-    let rows: Vec<String> = m.iter().map(|r| r.iter().map(|v| format!("{v:.6}")).collect::<Vec<_>>().join(", ")).collect();
-    format!("T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n", rows.join(",\n         "))
+    let rows: Vec<String> = m
+        .iter()
+        .map(|r| {
+            r.iter()
+                .map(|v| format!("{v:.6}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect();
+    format!(
+        "T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n",
+        rows.join(",\n         ")
+    )
 }
 
-fn stereo(out: &Path, frames: usize, rate_hz: u32, size: &str, hfov_deg: f64, baseline_m: f64, radius_m: f64) -> Result<()> {
+fn stereo(
+    out: &Path,
+    frames: usize,
+    rate_hz: u32,
+    size: &str,
+    hfov_deg: f64,
+    baseline_m: f64,
+    radius_m: f64,
+) -> Result<()> {
     let (w, h) = parse_size(size)?;
-    anyhow::ensure!(frames > 0 && rate_hz > 0 && hfov_deg > 10.0 && hfov_deg < 170.0 && baseline_m > 0.0, "frames, rate, field of view (10-170 deg) and baseline must be positive");
+    anyhow::ensure!(
+        frames > 0 && rate_hz > 0 && hfov_deg > 10.0 && hfov_deg < 170.0 && baseline_m > 0.0,
+        "frames, rate, field of view (10-170 deg) and baseline must be positive"
+    );
     let scene = scene::Scene::room(&scene::texture_dir())?;
     let f = (w as f64 / 2.0) / (hfov_deg.to_radians() / 2.0).tan();
-    let cam = camera::Camera { name: "stereo".into(), width: w as u32, height: h as u32, fx: f, fy: f, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0, distortion: [0.0; 5] };
+    let cam = camera::Camera {
+        name: "stereo".into(),
+        width: w as u32,
+        height: h as u32,
+        fx: f,
+        fy: f,
+        cx: (w as f64 - 1.0) / 2.0,
+        cy: (h as f64 - 1.0) / 2.0,
+        distortion: [0.0; 5],
+    };
     let rays = scene::Rays::new(cam.clone());
     let mav = out.join("mav0");
     // Camera axes in the body frame (forward-left-up): x right = -y, y down = -z, z forward = x;
@@ -146,17 +208,28 @@ fn stereo(out: &Path, frames: usize, rate_hz: u32, size: &str, hfov_deg: f64, ba
     let mut tum = String::from("# timestamp tx ty tz qx qy qz qw (body in world)\n");
     for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
         let dir = mav.join(format!("cam{k}"));
-        std::fs::create_dir_all(dir.join("data")).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(dir.join("data"))
+            .with_context(|| format!("creating {}", dir.display()))?;
         // T_BS: sensor to body; its rotation's columns are the sensor's axes in the body frame.
-        let m = [[rot[0][0], rot[0][1], rot[0][2], 0.0], [rot[1][0], rot[1][1], rot[1][2], dy], [rot[2][0], rot[2][1], rot[2][2], 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let m = [
+            [rot[0][0], rot[0][1], rot[0][2], 0.0],
+            [rot[1][0], rot[1][1], rot[1][2], dy],
+            [rot[2][0], rot[2][1], rot[2][2], 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
         let yaml = format!(
             "%YAML:1.0\nsensor_type: camera\ncomment: AirSwarm simulated stereo cam{k} (rectified pinhole)\n{}rate_hz: {rate_hz}\nresolution: [{w}, {h}]\ncamera_model: pinhole\nintrinsics: [{f:.6}, {f:.6}, {:.6}, {:.6}] #fu, fv, cu, cv\ndistortion_model: radial-tangential\ndistortion_coefficients: [0.0, 0.0, 0.0, 0.0]\n",
             t_bs(m), cam.cx, cam.cy
         );
         std::fs::write(dir.join("sensor.yaml"), yaml).context("writing sensor.yaml")?;
     }
-    std::fs::create_dir_all(mav.join("state_groundtruth_estimate0")).context("creating the ground truth folder")?;
-    std::fs::write(mav.join("body.yaml"), "%YAML:1.0\ncomment: AirSwarm simulated stereo rig (body: x forward, y left, z up)\n").context("writing body.yaml")?;
+    std::fs::create_dir_all(mav.join("state_groundtruth_estimate0"))
+        .context("creating the ground truth folder")?;
+    std::fs::write(
+        mav.join("body.yaml"),
+        "%YAML:1.0\ncomment: AirSwarm simulated stereo rig (body: x forward, y left, z up)\n",
+    )
+    .context("writing body.yaml")?;
     let bar = indicatif::ProgressBar::new(frames as u64).with_message("rendering pairs");
     let omega = 2.0 * std::f64::consts::PI / frames as f64;
     for i in 0..frames {
@@ -166,25 +239,49 @@ fn stereo(out: &Path, frames: usize, rate_hz: u32, size: &str, hfov_deg: f64, ba
         let body = geometry::Pose::new(radius_m * a.cos(), radius_m * a.sin(), 1.2, yaw);
         for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
             let offset = body.body_to_world(geometry::Vec3::new(0.0, dy, 0.0));
-            let pose = geometry::Pose { position_m: body.position_m + offset, yaw_rad: yaw };
+            let pose = geometry::Pose {
+                position_m: body.position_m + offset,
+                yaw_rad: yaw,
+            };
             let (pw, ph, yuv) = scene.render(&rays, &pose);
             let name = format!("{t_ns}.png");
-            write_png(&mav.join(format!("cam{k}/data/{name}")), &yuv[..pw * ph], pw, ph, png::ColorType::Grayscale)?;
+            write_png(
+                &mav.join(format!("cam{k}/data/{name}")),
+                &yuv[..pw * ph],
+                pw,
+                ph,
+                png::ColorType::Grayscale,
+            )?;
             csv[k].push_str(&format!("{t_ns},{name}\n"));
         }
         let (qw, qz) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
         let v = radius_m * omega * rate_hz as f64;
-        gt.push_str(&format!("{t_ns},{:.6},{:.6},1.2,{qw:.9},0,0,{qz:.9},{:.6},{:.6},0,0,0,0,0,0,0\n", body.position_m.x, body.position_m.y, -v * a.sin(), v * a.cos()));
-        tum.push_str(&format!("{:.9} {:.6} {:.6} 1.2 0 0 {qz:.9} {qw:.9}\n", t_ns as f64 / 1e9, body.position_m.x, body.position_m.y));
+        gt.push_str(&format!(
+            "{t_ns},{:.6},{:.6},1.2,{qw:.9},0,0,{qz:.9},{:.6},{:.6},0,0,0,0,0,0,0\n",
+            body.position_m.x,
+            body.position_m.y,
+            -v * a.sin(),
+            v * a.cos()
+        ));
+        tum.push_str(&format!(
+            "{:.9} {:.6} {:.6} 1.2 0 0 {qz:.9} {qw:.9}\n",
+            t_ns as f64 / 1e9,
+            body.position_m.x,
+            body.position_m.y
+        ));
         bar.inc(1);
     }
     bar.finish_and_clear();
     for (k, rows) in csv.iter().enumerate() {
         std::fs::write(mav.join(format!("cam{k}/data.csv")), rows).context("writing data.csv")?;
     }
-    std::fs::write(mav.join("state_groundtruth_estimate0/data.csv"), gt).context("writing the ground truth")?;
+    std::fs::write(mav.join("state_groundtruth_estimate0/data.csv"), gt)
+        .context("writing the ground truth")?;
     std::fs::write(out.join("groundtruth_tum.txt"), tum).context("writing the TUM ground truth")?;
-    println!("{frames} stereo pairs ({w}x{h}, baseline {baseline_m} m, fx {f:.1}) in {}", out.display());
+    println!(
+        "{frames} stereo pairs ({w}x{h}, baseline {baseline_m} m, fx {f:.1}) in {}",
+        out.display()
+    );
     Ok(())
 }
 
@@ -218,9 +315,20 @@ fn bench(capture: &Path, rounds: usize) -> Result<()> {
     bar.finish_and_clear();
     let per = |s: f64| 1000.0 * s / pictures.max(1) as f64;
     println!("{:<34} {:>12}", "per picture", "ms");
-    println!("{:<34} {:>12.4}", "receive-side reassembly", per(assemble_s));
-    println!("{:<34} {:>12.3}", format!("libavcodec decode ({}x{})", size.0, size.1), per(decode_s));
-    println!("{pictures} pictures from {} datagrams x {rounds} rounds, one thread", dgrams.len());
+    println!(
+        "{:<34} {:>12.4}",
+        "receive-side reassembly",
+        per(assemble_s)
+    );
+    println!(
+        "{:<34} {:>12.3}",
+        format!("libavcodec decode ({}x{})", size.0, size.1),
+        per(decode_s)
+    );
+    println!(
+        "{pictures} pictures from {} datagrams x {rounds} rounds, one thread",
+        dgrams.len()
+    );
     Ok(())
 }
 
@@ -245,7 +353,11 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
         pictures.extend(got);
     };
     for c in &chunks {
-        let units = if datagrams { asm.push_datagram(c) } else { asm.push(c, false) };
+        let units = if datagrams {
+            asm.push_datagram(c)
+        } else {
+            asm.push(c, false)
+        };
         for au in units {
             feed(&mut dec, &au, &mut pictures);
         }
@@ -261,16 +373,31 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
         }
         println!("#stream#, dts,        pts, duration,     size, hash");
         for (i, p) in pictures.iter().enumerate() {
-            println!("0, {i:>10}, {i:>10}, {:>8}, {:>8}, {}", 1, p.yuv420p.len(), p.md5());
+            println!(
+                "0, {i:>10}, {i:>10}, {:>8}, {:>8}, {}",
+                1,
+                p.yuv420p.len(),
+                p.md5()
+            );
         }
     }
     if let Some(dir) = png {
         for (i, p) in pictures.iter().enumerate() {
-            write_png(&dir.join(format!("frame{i:05}.png")), &p.to_rgb(), p.width, p.height, png::ColorType::Rgb)?;
+            write_png(
+                &dir.join(format!("frame{i:05}.png")),
+                &p.to_rgb(),
+                p.width,
+                p.height,
+                png::ColorType::Rgb,
+            )?;
         }
     }
     let s = dec.stats;
-    let mean_ms = if decode_s.is_empty() { 0.0 } else { 1000.0 * decode_s.iter().sum::<f64>() / decode_s.len() as f64 };
+    let mean_ms = if decode_s.is_empty() {
+        0.0
+    } else {
+        1000.0 * decode_s.iter().sum::<f64>() / decode_s.len() as f64
+    };
     eprintln!(
         "{}: {} access units, {} pictures{}, {} skipped waiting for SPS/PPS, {} refused, {} damaged, {} stray bytes; decode {mean_ms:.2} ms per unit",
         file.display(),
@@ -287,10 +414,13 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
 
 /// Writes 8-bit pixels (`Grayscale` or `Rgb`) as a PNG file.
 fn write_png(path: &Path, pixels: &[u8], w: usize, h: usize, color: png::ColorType) -> Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
     enc.set_color(color);
     enc.set_depth(png::BitDepth::Eight);
-    enc.write_header().and_then(|mut wr| wr.write_image_data(pixels)).with_context(|| format!("writing {}", path.display()))?;
+    enc.write_header()
+        .and_then(|mut wr| wr.write_image_data(pixels))
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -20,12 +20,24 @@ async fn rig(base: &str, station: &str, n: usize) -> Rig {
     rig_with(base, station, n, |_| {}, FlightConfig::default()).await
 }
 
-async fn rig_with(base: &str, station: &str, n: usize, tweak: impl FnOnce(&mut FleetOptions), fc: FlightConfig) -> Rig {
+async fn rig_with(
+    base: &str,
+    station: &str,
+    n: usize,
+    tweak: impl FnOnce(&mut FleetOptions),
+    fc: FlightConfig,
+) -> Rig {
     let base: Ipv4Addr = base.parse().unwrap();
-    let mut o = FleetOptions { drones: n, bind: IpAddr::V4(base), seed: 3, ..Default::default() };
+    let mut o = FleetOptions {
+        drones: n,
+        bind: IpAddr::V4(base),
+        seed: 3,
+        ..Default::default()
+    };
     tweak(&mut o);
     let fleet = Fleet::start(o).await.unwrap();
-    let cfg = config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
+    let cfg =
+        config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
     let pilots = swarm
         .drones()
@@ -33,7 +45,13 @@ async fn rig_with(base: &str, station: &str, n: usize, tweak: impl FnOnce(&mut F
         .enumerate()
         .map(|(k, d)| {
             let truth = fleet.watch_truth(k).unwrap();
-            let (src, _task) = degraded(move || Some(truth.borrow().pose()), StreamOptions { seed: k as u64, ..Default::default() });
+            let (src, _task) = degraded(
+                move || Some(truth.borrow().pose()),
+                StreamOptions {
+                    seed: k as u64,
+                    ..Default::default()
+                },
+            );
             (d.clone(), Arc::new(src) as Arc<dyn PoseSource>)
         })
         .collect();
@@ -45,22 +63,42 @@ async fn rig_with(base: &str, station: &str, n: usize, tweak: impl FnOnce(&mut F
     for (_, r) in flight.takeoff(&ids).await {
         r.unwrap();
     }
-    Rig { fleet, flight, _swarm: swarm }
+    Rig {
+        fleet,
+        flight,
+        _swarm: swarm,
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn go_to_arrives_within_tolerance_and_holds() {
     let r = rig("127.0.30.1", "127.0.31.1", 1).await;
-    let target = Target { position_m: Vec3::new(0.8, 0.4, 1.3), yaw_deg: 45.0 };
-    r.flight.go_to("d1", target, 0.05, Duration::from_secs(20)).await.unwrap();
+    let target = Target {
+        position_m: Vec3::new(0.8, 0.4, 1.3),
+        yaw_deg: 45.0,
+    };
+    r.flight
+        .go_to("d1", target, 0.05, Duration::from_secs(20))
+        .await
+        .unwrap();
     tokio::time::sleep(Duration::from_secs(2)).await;
     let t = r.fleet.truth(0).unwrap();
     let err = (t.pose().position_m - target.position_m).norm();
     assert!(err < 0.05, "holding {err:.3} m from the target");
-    assert!((t.yaw_rad.to_degrees() - 45.0).abs() < 3.0, "yaw {}", t.yaw_rad.to_degrees());
+    assert!(
+        (t.yaw_rad.to_degrees() - 45.0).abs() < 3.0,
+        "yaw {}",
+        t.yaw_rad.to_degrees()
+    );
     // Across +/-180 degrees the short way round.
-    let back = Target { position_m: target.position_m, yaw_deg: -170.0 };
-    r.flight.go_to("d1", back, 0.05, Duration::from_secs(20)).await.unwrap();
+    let back = Target {
+        position_m: target.position_m,
+        yaw_deg: -170.0,
+    };
+    r.flight
+        .go_to("d1", back, 0.05, Duration::from_secs(20))
+        .await
+        .unwrap();
     for (_, res) in r.flight.land(&r.flight.ids()).await {
         res.unwrap();
     }
@@ -85,16 +123,38 @@ async fn drones_that_come_too_close_both_hover() {
             min
         })
     };
-    let res = r.flight.go_to("d1", Target { position_m: d2, yaw_deg: 0.0 }, 0.05, Duration::from_secs(6)).await;
-    assert!(matches!(res, Err(FlightError::NotReached { .. })), "{res:?}");
+    let res = r
+        .flight
+        .go_to(
+            "d1",
+            Target {
+                position_m: d2,
+                yaw_deg: 0.0,
+            },
+            0.05,
+            Duration::from_secs(6),
+        )
+        .await;
+    assert!(
+        matches!(res, Err(FlightError::NotReached { .. })),
+        "{res:?}"
+    );
     let min = watcher.await.unwrap();
     let events = r.flight.events();
-    assert!(events.iter().any(|e| e.drones == ["d1", "d2"] && e.what.contains("separation")), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.drones == ["d1", "d2"] && e.what.contains("separation")),
+        "{events:?}"
+    );
     // The failsafe fires at 0.4 m; braking from up to 0.6 m/s eats into that, but they never meet.
     assert!(min > 0.2, "closest approach {min:.2} m");
     for k in 0..2 {
         let v = r.fleet.truth(k).unwrap().velocity_m_s;
-        assert!(v.iter().map(|c| c * c).sum::<f64>().sqrt() < 0.05, "drone {k} hovers: {v:?}");
+        assert!(
+            v.iter().map(|c| c * c).sum::<f64>().sqrt() < 0.05,
+            "drone {k} hovers: {v:?}"
+        );
     }
     r.flight.land(&r.flight.ids()).await;
 }
@@ -102,12 +162,26 @@ async fn drones_that_come_too_close_both_hover() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_waypoint_list_is_flown_in_order() {
     let r = rig("127.0.30.31", "127.0.31.4", 1).await;
-    let pts = [Vec3::new(0.4, 0.0, 1.0), Vec3::new(0.4, 0.4, 1.0), Vec3::new(0.0, 0.4, 1.2)];
+    let pts = [
+        Vec3::new(0.4, 0.0, 1.0),
+        Vec3::new(0.4, 0.4, 1.0),
+        Vec3::new(0.0, 0.4, 1.2),
+    ];
     let list: Vec<_> = pts
         .iter()
-        .map(|p| control::trajectory::Waypoint { target: Target { position_m: *p, yaw_deg: 0.0 }, tolerance_m: 0.05, tolerance_deg: 5.0 })
+        .map(|p| control::trajectory::Waypoint {
+            target: Target {
+                position_m: *p,
+                yaw_deg: 0.0,
+            },
+            tolerance_m: 0.05,
+            tolerance_deg: 5.0,
+        })
         .collect();
-    r.flight.follow("d1", &list, Duration::from_secs(15)).await.unwrap();
+    r.flight
+        .follow("d1", &list, Duration::from_secs(15))
+        .await
+        .unwrap();
     assert!((r.fleet.truth(0).unwrap().pose().position_m - pts[2]).norm() < 0.06);
     r.flight.land(&r.flight.ids()).await;
 }
@@ -118,25 +192,56 @@ async fn low_battery_lands_and_a_lost_link_is_reported() {
     fc.safety.low_battery_pct = 12;
     // Starts at 12.2 % and drains about 0.13 %/s with the motors on; the state string reports
     // whole percent rounded up, so it reads 11 % about 3 s after the take-off.
-    let r = rig_with("127.0.30.41", "127.0.31.5", 2, |o| o.battery_pct = Some(12.2), fc).await;
+    let r = rig_with(
+        "127.0.30.41",
+        "127.0.31.5",
+        2,
+        |o| o.battery_pct = Some(12.2),
+        fc,
+    )
+    .await;
     tokio::time::sleep(Duration::from_secs(5)).await;
     let events = r.flight.events();
-    assert!(events.iter().any(|e| e.what.contains("battery") && e.what.contains("landing")), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.what.contains("battery") && e.what.contains("landing")),
+        "{events:?}"
+    );
     tokio::time::sleep(Duration::from_secs(5)).await;
     assert_eq!(r.fleet.truth(0).unwrap().flight, sim::Flight::Landed);
     // Now the link goes: the simulator stops answering and streaming.
-    let Rig { fleet, flight, _swarm } = r;
+    let Rig {
+        fleet,
+        flight,
+        _swarm,
+    } = r;
     fleet.shutdown().await;
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let events = flight.events();
-    assert!(events.iter().any(|e| e.what.contains("link lost")), "{events:?}");
+    assert!(
+        events.iter().any(|e| e.what.contains("link lost")),
+        "{events:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_pose_that_goes_stale_means_hover() {
     let base: Ipv4Addr = "127.0.30.21".parse().unwrap();
-    let fleet = Fleet::start(FleetOptions { drones: 1, bind: IpAddr::V4(base), seed: 4, ..Default::default() }).await.unwrap();
-    let cfg = config::SwarmConfig::for_simulator(1, base, "127.0.31.3".parse().unwrap(), tello::Sdk::V2_0);
+    let fleet = Fleet::start(FleetOptions {
+        drones: 1,
+        bind: IpAddr::V4(base),
+        seed: 4,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let cfg = config::SwarmConfig::for_simulator(
+        1,
+        base,
+        "127.0.31.3".parse().unwrap(),
+        tello::Sdk::V2_0,
+    );
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
     // A pose source we can silence.
     let (tx, src) = SharedPose::channel();
@@ -147,23 +252,38 @@ async fn a_pose_that_goes_stale_means_hover() {
         tokio::spawn(async move {
             loop {
                 if feeding.load(std::sync::atomic::Ordering::Relaxed) {
-                    let _ = tx.send(Some(control::PoseSample { pose: truth.borrow().pose(), measured: Instant::now() }));
+                    let _ = tx.send(Some(control::PoseSample {
+                        pose: truth.borrow().pose(),
+                        measured: Instant::now(),
+                    }));
                 }
                 tokio::time::sleep(Duration::from_millis(33)).await;
             }
         })
     };
-    let flight = Flight::new(vec![(swarm.drones()[0].clone(), Arc::new(src) as Arc<dyn PoseSource>)], FlightConfig::default());
+    let flight = Flight::new(
+        vec![(
+            swarm.drones()[0].clone(),
+            Arc::new(src) as Arc<dyn PoseSource>,
+        )],
+        FlightConfig::default(),
+    );
     flight.connect(&flight.ids()).await[0].1.as_ref().unwrap();
     flight.takeoff(&flight.ids()).await[0].1.as_ref().unwrap();
-    let far = Target { position_m: Vec3::new(3.0, 0.0, 0.8), yaw_deg: 0.0 };
+    let far = Target {
+        position_m: Vec3::new(3.0, 0.0, 0.8),
+        yaw_deg: 0.0,
+    };
     let go = flight.go_to("d1", far, 0.05, Duration::from_millis(800));
     assert!(go.await.is_err());
     feeding.store(false, std::sync::atomic::Ordering::Relaxed);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let t = fleet.truth(0).unwrap();
     let speed = t.velocity_m_s.iter().map(|c| c * c).sum::<f64>().sqrt();
-    assert!(speed < 0.02, "no pose for 3 s: hovering, not flying on ({speed} m/s)");
+    assert!(
+        speed < 0.02,
+        "no pose for 3 s: hovering, not flying on ({speed} m/s)"
+    );
     assert!(t.x_m < 1.5, "it stopped short of the target: x = {}", t.x_m);
     feeder.abort();
 }
@@ -172,16 +292,33 @@ async fn a_pose_that_goes_stale_means_hover() {
 fn the_demo_flies_its_letters_within_5_cm() {
     let dir = std::env::temp_dir().join(format!("airswarm-demo-{}", std::process::id()));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .args(["demo", "--headless", "--bind", "127.0.32.1", "--station", "127.0.32.100", "--report"])
+        .args([
+            "demo",
+            "--headless",
+            "--bind",
+            "127.0.32.1",
+            "--station",
+            "127.0.32.100",
+            "--report",
+        ])
         .arg(&dir)
         .arg("--record")
         .arg(dir.join("demo.mcap"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let drones = summary["drones"].as_array().unwrap();
-    let letters: Vec<&str> = drones.iter().map(|d| d["letter"].as_str().unwrap()).collect();
+    let letters: Vec<&str> = drones
+        .iter()
+        .map(|d| d["letter"].as_str().unwrap())
+        .collect();
     assert_eq!(letters, ["N", "T", "U"]);
     for d in drones {
         assert_eq!(d["completed"], true, "{d}");
@@ -200,9 +337,24 @@ fn the_demo_flies_its_letters_within_5_cm() {
     let csv = std::fs::read_to_string(dir.join("paths.csv")).unwrap();
     assert!(csv.starts_with("t_s,id,letter,on_trajectory,ref_x_m"));
     // The flight recorded to MCAP without joining DDS, read back by Foxglove's mcap and rosbags.
-    let py = std::env::var_os("AIRSWARM_PEER_PYTHON").map(std::path::PathBuf::from).unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"));
-    let check = std::process::Command::new(py).arg(std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/peers/mcap_check.py")).arg(dir.join("demo.mcap")).output().unwrap();
-    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
+    let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python")
+        });
+    let check = std::process::Command::new(py)
+        .arg(
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("../../tests/peers/mcap_check.py"),
+        )
+        .arg(dir.join("demo.mcap"))
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
     let m: serde_json::Value = serde_json::from_slice(&check.stdout).unwrap();
     let mut poses = 0;
     for name in ["sim1", "sim2", "sim3"] {
@@ -212,9 +364,16 @@ fn the_demo_flies_its_letters_within_5_cm() {
         poses += p["count"].as_u64().unwrap();
         assert!(m[format!("/{name}/flight_data")]["count"].as_u64().unwrap() > 50);
         // Landed at the end.
-        assert!(p["last"]["pose"]["position"]["z"].as_f64().unwrap() < 0.1, "{p}");
+        assert!(
+            p["last"]["pose"]["position"]["z"].as_f64().unwrap() < 0.1,
+            "{p}"
+        );
     }
-    assert_eq!(m["/tf"]["count"].as_u64(), Some(poses), "one transform per pose");
+    assert_eq!(
+        m["/tf"]["count"].as_u64(),
+        Some(poses),
+        "one transform per pose"
+    );
     assert!(m["/sim1/image_raw"].is_null(), "no video in the demo");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -19,7 +19,10 @@ fn config(tag: &str, base: &str) -> PathBuf {
     for k in 1..=3 {
         toml.push_str(&format!("\n[[drone]]\nid = \"d{k}\"\naddress = \"{base}.{k}\"\nsdk = \"2.0\"\nvideo_port = {}\n", 11110 + k));
     }
-    let path = std::env::temp_dir().join(format!("airswarm-dashboard-{tag}-{}.toml", std::process::id()));
+    let path = std::env::temp_dir().join(format!(
+        "airswarm-dashboard-{tag}-{}.toml",
+        std::process::id()
+    ));
     std::fs::write(&path, toml).unwrap();
     path
 }
@@ -30,13 +33,32 @@ fn swarm(tag: &str, base: &str, listen: &str) -> (Proc, Proc, Vec<String>, Strin
     swarm_with(tag, base, listen, &[], "d3: ok")
 }
 
-fn swarm_with(tag: &str, base: &str, listen: &str, extra: &[&str], ready: &str) -> (Proc, Proc, Vec<String>, String) {
+fn swarm_with(
+    tag: &str,
+    base: &str,
+    listen: &str,
+    extra: &[&str],
+    ready: &str,
+) -> (Proc, Proc, Vec<String>, String) {
     let truth = format!("{base}.200:9999");
     let mut sim = Command::new(env!("CARGO_BIN_EXE_airswarm"));
-    sim.args(["sim", "--drones", "3", "--bind", &format!("{base}.1"), "--truth", &truth, "--seed", "4"]);
+    sim.args([
+        "sim",
+        "--drones",
+        "3",
+        "--bind",
+        &format!("{base}.1"),
+        "--truth",
+        &truth,
+        "--seed",
+        "4",
+    ]);
     let sim = start_until(sim, "true poses");
     let mut run = Command::new(env!("CARGO_BIN_EXE_airswarm"));
-    run.args(["run", "--config"]).arg(config(tag, base)).args(["--truth", &truth, "--listen", listen]).args(extra);
+    run.args(["run", "--config"])
+        .arg(config(tag, base))
+        .args(["--truth", &truth, "--listen", listen])
+        .args(extra);
     // Commands come from standard input: an open pipe that never speaks keeps `run` serving.
     run.stdin(Stdio::piped());
     let (run, lines) = start_reading(run, ready);
@@ -44,17 +66,37 @@ fn swarm_with(tag: &str, base: &str, listen: &str, extra: &[&str], ready: &str) 
 }
 
 fn printed<'a>(lines: &'a [String], prefix: &str) -> &'a str {
-    lines.iter().find_map(|l| l.strip_prefix(prefix)).unwrap_or_else(|| panic!("no {prefix:?} in {lines:?}")).trim()
+    lines
+        .iter()
+        .find_map(|l| l.strip_prefix(prefix))
+        .unwrap_or_else(|| panic!("no {prefix:?} in {lines:?}"))
+        .trim()
 }
 
 /// Runs one of the browser peers under Node.js with playwright-core; its last line, as JSON.
 fn browser_peer(script: &str, args: &[&str]) -> serde_json::Value {
-    let modules = std::env::var_os("AIRSWARM_NODE_MODULES").map(PathBuf::from).unwrap_or_else(|| root().join(".node/node_modules"));
-    assert!(modules.join("playwright-core").exists(), "{} has no playwright-core: run scripts/test", modules.display());
-    let out = Command::new("node").arg(root().join("tests/peers").join(script)).args(args).env("NODE_PATH", &modules).output().expect("node (Node.js) must be installed");
+    let modules = std::env::var_os("AIRSWARM_NODE_MODULES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".node/node_modules"));
+    assert!(
+        modules.join("playwright-core").exists(),
+        "{} has no playwright-core: run scripts/test",
+        modules.display()
+    );
+    let out = Command::new("node")
+        .arg(root().join("tests/peers").join(script))
+        .args(args)
+        .env("NODE_PATH", &modules)
+        .output()
+        .expect("node (Node.js) must be installed");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_str(stdout.lines().last().unwrap_or("")).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("{e}: {stdout}"))
 }
 
 /// Every drone's truth from the simulator's truth endpoint.
@@ -68,7 +110,11 @@ fn truth_of(addr: &str) -> serde_json::Value {
 }
 
 fn port_of(url: &str) -> u16 {
-    url.trim_start_matches("http://").split(['/', ':']).nth(1).and_then(|p| p.parse().ok()).unwrap()
+    url.trim_start_matches("http://")
+        .split(['/', ':'])
+        .nth(1)
+        .and_then(|p| p.parse().ok())
+        .unwrap()
 }
 
 #[test]
@@ -82,15 +128,31 @@ fn a_hostile_page_in_the_operators_browser_moves_no_drone() {
     // The no-cors fetch and the forms are sent (a browser does not stop them); the CORS fetch
     // is stopped at its preflight; the WebSocket reads nothing.
     assert_eq!(x["no_cors"], "sent, opaque=true", "{seen}");
-    assert!(x["cors_json"].as_str().unwrap().starts_with("blocked"), "{seen}");
+    assert!(
+        x["cors_json"].as_str().unwrap().starts_with("blocked"),
+        "{seen}"
+    );
     assert_eq!(x["form_text_plain"], "submitted", "{seen}");
-    assert!(!x["websocket"].as_str().unwrap().starts_with("read"), "{seen}");
+    assert!(
+        !x["websocket"].as_str().unwrap().starts_with("read"),
+        "{seen}"
+    );
     // Rebinding: same-origin for the browser, refused by the dashboard's Host check.
     let r = &seen["rebinding"];
     assert_eq!(r["page"], 403, "{seen}");
-    assert!(r["takeoff"].as_str().unwrap().starts_with("403") && r["takeoff"].as_str().unwrap().contains("not this dashboard"), "{seen}");
+    assert!(
+        r["takeoff"].as_str().unwrap().starts_with("403")
+            && r["takeoff"]
+                .as_str()
+                .unwrap()
+                .contains("not this dashboard"),
+        "{seen}"
+    );
     assert_eq!(r["state"], 403, "{seen}");
-    assert!(!r["websocket"].as_str().unwrap().starts_with("read"), "{seen}");
+    assert!(
+        !r["websocket"].as_str().unwrap().starts_with("read"),
+        "{seen}"
+    );
     // No drone moved, none was even commanded.
     for d in truth_of(&truth).as_array().unwrap() {
         assert_eq!(d["flight"], "Landed", "{d}");
@@ -106,8 +168,19 @@ fn a_hostile_page_in_the_operators_browser_moves_no_drone() {
     assert!(refused["origin"].as_u64().unwrap_or(0) >= 5, "{state}");
     assert!(refused["host"].as_u64().unwrap_or(0) >= 4, "{state}");
     let events = state["events"].as_array().unwrap();
-    assert!(events.iter().any(|e| e.as_str().unwrap().contains("refused POST /api/takeoff: Origin \"http://127.0.77.50")), "{state}");
-    assert!(events.iter().any(|e| e.as_str().unwrap().contains("Host \"evil.test")), "{state}");
+    assert!(
+        events.iter().any(|e| e
+            .as_str()
+            .unwrap()
+            .contains("refused POST /api/takeoff: Origin \"http://127.0.77.50")),
+        "{state}"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.as_str().unwrap().contains("Host \"evil.test")),
+        "{state}"
+    );
 }
 
 #[test]
@@ -118,7 +191,10 @@ fn a_real_browser_takes_off_and_lands_three_drones_from_the_page() {
     std::fs::create_dir_all(&artifacts).unwrap();
     let shot = artifacts.join("dashboard.png");
     let _ = std::fs::remove_file(&shot);
-    let seen = browser_peer("dashboard_browser.js", &[&url, &truth, "3", shot.to_str().unwrap()]);
+    let seen = browser_peer(
+        "dashboard_browser.js",
+        &[&url, &truth, "3", shot.to_str().unwrap()],
+    );
     assert_eq!(seen["ok"], true, "{seen}");
     assert!(seen["updates_per_s"].as_f64().unwrap() >= 10.0, "{seen}");
     // Each drone took off once from the page's buttons; all but the last, whose emergency was
@@ -130,21 +206,41 @@ fn a_real_browser_takes_off_and_lands_three_drones_from_the_page() {
     }
     assert_eq!(motions[2], serde_json::json!(["takeoff"]), "{seen}");
     let held = &seen["after_hold"];
-    assert!(held[0] == "Flying" && held[1] == "Flying" && (held[2] == "Falling" || held[2] == "Landed"), "{seen}");
-    assert!(std::fs::metadata(&shot).unwrap().len() > 20_000, "screenshot {}", shot.display());
+    assert!(
+        held[0] == "Flying" && held[1] == "Flying" && (held[2] == "Falling" || held[2] == "Landed"),
+        "{seen}"
+    );
+    assert!(
+        std::fs::metadata(&shot).unwrap().len() > 20_000,
+        "screenshot {}",
+        shot.display()
+    );
 }
 
 /// One HTTP/1.1 request to `addr:port` (on loopback) with exactly these headers; the status
 /// code and body.
-fn raw(addr: &str, port: u16, method: &str, path: &str, headers: &[(&str, &str)], body: &str) -> (u16, String) {
+fn raw(
+    addr: &str,
+    port: u16,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &str,
+) -> (u16, String) {
     let mut s = TcpStream::connect((addr, port)).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
     let mut req = format!("{method} {path} HTTP/1.1\r\n");
     for (k, v) in headers {
         req.push_str(&format!("{k}: {v}\r\n"));
     }
-    let upgrade = headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("upgrade"));
-    req.push_str(&format!("Content-Length: {}\r\n{}\r\n{body}", body.len(), if upgrade { "" } else { "Connection: close\r\n" }));
+    let upgrade = headers
+        .iter()
+        .any(|(k, _)| k.eq_ignore_ascii_case("upgrade"));
+    req.push_str(&format!(
+        "Content-Length: {}\r\n{}\r\n{body}",
+        body.len(),
+        if upgrade { "" } else { "Connection: close\r\n" }
+    ));
     s.write_all(req.as_bytes()).unwrap();
     // Until the server closes, or the whole answer is in (a connection asking to upgrade stays
     // open): the head of a switch to WebSocket, or the head and Content-Length bytes.
@@ -154,19 +250,38 @@ fn raw(addr: &str, port: u16, method: &str, path: &str, headers: &[(&str, &str)]
         let n = s.read(&mut buf).unwrap();
         resp.push_str(&String::from_utf8_lossy(&buf[..n]));
         let complete = resp.split_once("\r\n\r\n").is_some_and(|(head, body)| {
-            let length = head.lines().find_map(|l| l.to_ascii_lowercase().strip_prefix("content-length:").and_then(|v| v.trim().parse::<usize>().ok()));
+            let length = head.lines().find_map(|l| {
+                l.to_ascii_lowercase()
+                    .strip_prefix("content-length:")
+                    .and_then(|v| v.trim().parse::<usize>().ok())
+            });
             head.starts_with("HTTP/1.1 101") || length.is_some_and(|l| body.len() >= l)
         });
         if n == 0 || complete {
             break;
         }
     }
-    let code = resp.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    (code, resp.split_once("\r\n\r\n").map_or(String::new(), |(_, b)| b.to_string()))
+    let code = resp
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    (
+        code,
+        resp.split_once("\r\n\r\n")
+            .map_or(String::new(), |(_, b)| b.to_string()),
+    )
 }
 
 /// A script's request: Host 127.0.0.1, a JSON body, the token when given, no Origin.
-fn http_to(host: &str, port: u16, method: &str, path: &str, token: Option<&str>, body: &str) -> (u16, String) {
+fn http_to(
+    host: &str,
+    port: u16,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: &str,
+) -> (u16, String) {
     let auth = token.map(|t| format!("Bearer {t}"));
     let mut headers = vec![("Host", "127.0.0.1"), ("Content-Type", "application/json")];
     if let Some(a) = &auth {
@@ -188,8 +303,21 @@ fn beyond_localhost_every_action_needs_the_token() {
     let port = port_of(url);
     let stop = r#"{"drones":"all"}"#;
     assert_eq!(http(port, "POST", "/api/stop", None, stop).0, 401);
-    assert_eq!(http(port, "POST", "/api/takeoff", Some("0123456789abcdef0123456789abcdef"), stop).0, 401);
-    assert_eq!(http(port, "POST", "/api/gains", None, r#"{"alpha":0.1}"#).0, 401);
+    assert_eq!(
+        http(
+            port,
+            "POST",
+            "/api/takeoff",
+            Some("0123456789abcdef0123456789abcdef"),
+            stop
+        )
+        .0,
+        401
+    );
+    assert_eq!(
+        http(port, "POST", "/api/gains", None, r#"{"alpha":0.1}"#).0,
+        401
+    );
     // Reading is open; it says a token is needed.
     let (code, body) = http(port, "GET", "/api/state", None, "");
     assert_eq!(code, 200);
@@ -199,7 +327,13 @@ fn beyond_localhost_every_action_needs_the_token() {
     assert_eq!(code, 200, "{body}");
     assert!(body.contains("\"d1\"") && body.contains("\"d3\""), "{body}");
     // Bad requests get a reason, not a crash.
-    let (code, body) = http(port, "POST", "/api/land", Some(&token), r#"{"drones":["d9"]}"#);
+    let (code, body) = http(
+        port,
+        "POST",
+        "/api/land",
+        Some(&token),
+        r#"{"drones":["d9"]}"#,
+    );
     assert_eq!(code, 400, "{body}");
     assert!(body.contains("no drone"), "{body}");
     let (code, _) = http(port, "POST", "/api/letters", Some(&token), "not json");
@@ -210,57 +344,159 @@ fn beyond_localhost_every_action_needs_the_token() {
     // The page itself, opened with the printed URL, acts with the token it carries.
     let page = browser_peer("dashboard_hostile.js", &["page", url]);
     assert_eq!(page["ok"], true, "{page}");
-    assert!(page["answer"].as_str().unwrap().contains("\"d3\":\"ok\""), "{page}");
+    assert!(
+        page["answer"].as_str().unwrap().contains("\"d3\":\"ok\""),
+        "{page}"
+    );
 }
 
 #[test]
 fn requests_not_from_the_dashboards_page_are_refused() {
-    let (_sim, _run, lines, truth) = swarm_with("rules", "127.0.78", "127.0.78.100:0", &["--allow-host", "lab-pc.local"], "d3: ok");
+    let (_sim, _run, lines, truth) = swarm_with(
+        "rules",
+        "127.0.78",
+        "127.0.78.100:0",
+        &["--allow-host", "lab-pc.local"],
+        "d3: ok",
+    );
     let port = port_of(printed(&lines, "dashboard:"));
     let own_host = format!("127.0.78.100:{port}");
     let own = format!("http://{own_host}");
     let all = r#"{"drones":"all"}"#;
     let json = ("Content-Type", "application/json");
-    let req = |method: &str, path: &str, headers: &[(&str, &str)]| raw("127.0.78.100", port, method, path, headers, if method == "POST" { all } else { "" });
+    let req = |method: &str, path: &str, headers: &[(&str, &str)]| {
+        raw(
+            "127.0.78.100",
+            port,
+            method,
+            path,
+            headers,
+            if method == "POST" { all } else { "" },
+        )
+    };
     // A hostile page's no-cors fetch: text/plain from another origin.
-    let (code, body) = req("POST", "/api/takeoff", &[("Host", &own_host), ("Origin", "http://evil.example"), ("Content-Type", "text/plain;charset=UTF-8")]);
+    let (code, body) = req(
+        "POST",
+        "/api/takeoff",
+        &[
+            ("Host", &own_host),
+            ("Origin", "http://evil.example"),
+            ("Content-Type", "text/plain;charset=UTF-8"),
+        ],
+    );
     assert_eq!(code, 403, "{body}");
     assert!(body.contains("\"refused\":\"origin\""), "{body}");
     // DNS rebinding: the hostile name in Host, and an Origin that matches it.
-    let (code, body) = req("POST", "/api/emergency", &[("Host", &format!("evil.example:{port}")), ("Origin", &format!("http://evil.example:{port}")), json]);
+    let (code, body) = req(
+        "POST",
+        "/api/emergency",
+        &[
+            ("Host", &format!("evil.example:{port}")),
+            ("Origin", &format!("http://evil.example:{port}")),
+            json,
+        ],
+    );
     assert_eq!(code, 403, "{body}");
     assert!(body.contains("\"refused\":\"host\""), "{body}");
-    assert_eq!(req("GET", "/api/state", &[("Host", &format!("evil.example:{port}"))]).0, 403);
+    assert_eq!(
+        req(
+            "GET",
+            "/api/state",
+            &[("Host", &format!("evil.example:{port}"))]
+        )
+        .0,
+        403
+    );
     // No Origin and no Referer (without a token).
-    assert_eq!(req("POST", "/api/takeoff", &[("Host", &own_host), json]).0, 403);
+    assert_eq!(
+        req("POST", "/api/takeoff", &[("Host", &own_host), json]).0,
+        403
+    );
     // The dashboard's own origin, but not JSON (what a form can send).
-    let (code, body) = req("POST", "/api/takeoff", &[("Host", &own_host), ("Origin", &own), ("Content-Type", "application/x-www-form-urlencoded")]);
+    let (code, body) = req(
+        "POST",
+        "/api/takeoff",
+        &[
+            ("Host", &own_host),
+            ("Origin", &own),
+            ("Content-Type", "application/x-www-form-urlencoded"),
+        ],
+    );
     assert_eq!(code, 403, "{body}");
     assert!(body.contains("content_type"), "{body}");
     // The WebSocket from another site.
-    let ws = [("Host", own_host.as_str()), ("Origin", "http://evil.example"), ("Upgrade", "websocket"), ("Connection", "Upgrade"), ("Sec-WebSocket-Version", "13"), ("Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ==")];
+    let ws = [
+        ("Host", own_host.as_str()),
+        ("Origin", "http://evil.example"),
+        ("Upgrade", "websocket"),
+        ("Connection", "Upgrade"),
+        ("Sec-WebSocket-Version", "13"),
+        ("Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="),
+    ];
     assert_eq!(raw("127.0.78.100", port, "GET", "/ws", &ws, "").0, 403);
     // Nothing moved.
     for d in truth_of(&truth).as_array().unwrap() {
         assert_eq!(d["motions"], serde_json::json!([]), "{d}");
     }
     // What the page sends is served: own Origin, or own Referer; the allowed name; localhost.
-    assert_eq!(req("POST", "/api/stop", &[("Host", &own_host), ("Origin", &own), json]).0, 200);
-    assert_eq!(req("POST", "/api/stop", &[("Host", &own_host), ("Referer", &format!("{own}/")), json]).0, 200);
-    assert_eq!(req("GET", "/api/state", &[("Host", &format!("lab-pc.local:{port}"))]).0, 200);
-    assert_eq!(req("GET", "/api/state", &[("Host", &format!("localhost:{port}"))]).0, 200);
+    assert_eq!(
+        req(
+            "POST",
+            "/api/stop",
+            &[("Host", &own_host), ("Origin", &own), json]
+        )
+        .0,
+        200
+    );
+    assert_eq!(
+        req(
+            "POST",
+            "/api/stop",
+            &[("Host", &own_host), ("Referer", &format!("{own}/")), json]
+        )
+        .0,
+        200
+    );
+    assert_eq!(
+        req(
+            "GET",
+            "/api/state",
+            &[("Host", &format!("lab-pc.local:{port}"))]
+        )
+        .0,
+        200
+    );
+    assert_eq!(
+        req(
+            "GET",
+            "/api/state",
+            &[("Host", &format!("localhost:{port}"))]
+        )
+        .0,
+        200
+    );
     let mut ws_own = ws;
     ws_own[1].1 = &own;
     let (code, _) = raw("127.0.78.100", port, "GET", "/ws", &ws_own, "");
     assert_eq!(code, 101);
     let (_, body) = req("GET", "/api/state", &[("Host", &own_host)]);
     let state: serde_json::Value = serde_json::from_str(&body).unwrap();
-    assert_eq!(state["refused"], serde_json::json!({"host": 2, "origin": 3, "content_type": 1}), "{state}");
+    assert_eq!(
+        state["refused"],
+        serde_json::json!({"host": 2, "origin": 3, "content_type": 1}),
+        "{state}"
+    );
 }
 
 #[test]
 fn the_table_shows_a_thumbnail_of_each_drones_video() {
-    let (_sim, _run, lines, _) = swarm_with("video", "127.0.76", "127.0.76.100:0", &["--video"], "d3: video on");
+    let (_sim, _run, lines, _) = swarm_with(
+        "video",
+        "127.0.76",
+        "127.0.76.100:0",
+        &["--video"],
+        "d3: video on",
+    );
     let port = port_of(printed(&lines, "dashboard:"));
     // The real Tello clip, datagram by datagram at about 30 frames a second, into d1's video port.
     let capture = root().join("../shared/data/tello-video/test_udp_payloads.lenprefixed.bin");
@@ -269,10 +505,15 @@ fn the_table_shows_a_thumbnail_of_each_drones_video() {
         let s = std::net::UdpSocket::bind("127.0.76.1:0").unwrap();
         let mut at = 0;
         while at + 4 <= bytes.len() {
-            let n = u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]) as usize;
+            let n = u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
+                as usize;
             let d = &bytes[at + 4..at + 4 + n];
             s.send_to(d, "127.0.76.100:11111").unwrap();
-            std::thread::sleep(Duration::from_micros(if d.len() < 1458 { 30_000 } else { 300 }));
+            std::thread::sleep(Duration::from_micros(if d.len() < 1458 {
+                30_000
+            } else {
+                300
+            }));
             at += 4 + n;
         }
     });
@@ -280,16 +521,28 @@ fn the_table_shows_a_thumbnail_of_each_drones_video() {
     for _ in 0..60 {
         let (_, body) = http_to("127.0.76.100", port, "GET", "/api/state", None, "");
         state = serde_json::from_str(&body).unwrap();
-        if state["drones"][0]["video"].as_str().is_some_and(|v| v.starts_with("data:image/png;base64,")) && state["drones"][0]["video_fps"].as_f64().unwrap_or(0.0) > 5.0 {
+        if state["drones"][0]["video"]
+            .as_str()
+            .is_some_and(|v| v.starts_with("data:image/png;base64,"))
+            && state["drones"][0]["video_fps"].as_f64().unwrap_or(0.0) > 5.0
+        {
             break;
         }
         std::thread::sleep(Duration::from_millis(100));
     }
     replay.join().unwrap();
     let d = &state["drones"];
-    assert!(d[0]["video"].as_str().is_some_and(|v| v.len() > 1000), "{}", d[0]);
+    assert!(
+        d[0]["video"].as_str().is_some_and(|v| v.len() > 1000),
+        "{}",
+        d[0]
+    );
     assert!(d[0]["video_fps"].as_f64().unwrap() > 5.0, "{}", d[0]);
     assert_eq!(d[0]["video_frames_lost"], 0, "{}", d[0]);
     // The others receive nothing: no thumbnail, and no frame rate.
-    assert!(d[1]["video"].is_null() && d[1]["video_fps"] == 0.0, "{}", d[1]);
+    assert!(
+        d[1]["video"].is_null() && d[1]["video_fps"] == 0.0,
+        "{}",
+        d[1]
+    );
 }

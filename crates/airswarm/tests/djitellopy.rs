@@ -22,7 +22,16 @@ fn drones_and_client(tag: &str, drone_ips: &[&str], client_ip: &str) -> (Net, St
 
 fn start_sim(net: &Net, ns: &str, drones: usize, base: &str, truth: &str) -> Proc {
     let mut c = net.exec(ns);
-    c.args([env!("CARGO_BIN_EXE_airswarm"), "sim", "--drones", &drones.to_string(), "--bind", base, "--truth", truth]);
+    c.args([
+        env!("CARGO_BIN_EXE_airswarm"),
+        "sim",
+        "--drones",
+        &drones.to_string(),
+        "--bind",
+        base,
+        "--truth",
+        truth,
+    ]);
     start_until(c, "true poses on")
 }
 
@@ -41,18 +50,35 @@ fn run_peer(net: &Net, client: &str, args: &[&str]) -> Vec<serde_json::Value> {
         "DJITelloPy flight failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    stdout.lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
+    stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
 }
 
 #[test]
 fn djitellopy_flies_one_simulated_drone() {
     let (net, drones, client) = drones_and_client("s", &["10.233.1.11"], "10.233.1.2");
     let _sim = start_sim(&net, &drones, 1, "10.233.1.11", "10.233.1.11:9999");
-    let checks = run_peer(&net, &client, &["single", "10.233.1.11", "10.233.1.11:9999"]);
+    let checks = run_peer(
+        &net,
+        &client,
+        &["single", "10.233.1.11", "10.233.1.11:9999"],
+    );
     let names: Vec<&str> = checks.iter().filter_map(|c| c["check"].as_str()).collect();
     assert_eq!(
         names,
-        ["connect", "get_battery", "takeoff", "move_forward(50)", "rotate_clockwise(90)", "move_up(30)", "get_height", "land", "motions"]
+        [
+            "connect",
+            "get_battery",
+            "takeoff",
+            "move_forward(50)",
+            "rotate_clockwise(90)",
+            "move_up(30)",
+            "get_height",
+            "land",
+            "motions"
+        ]
     );
     assert!(checks.iter().all(|c| c["ok"] != false));
     assert_eq!(checks.last().unwrap()["done"], true);
@@ -60,10 +86,28 @@ fn djitellopy_flies_one_simulated_drone() {
 
 #[test]
 fn djitellopy_swarm_flies_three_simulated_drones() {
-    let (net, drones, client) = drones_and_client("w", &["10.233.2.11", "10.233.2.12", "10.233.2.13"], "10.233.2.2");
+    let (net, drones, client) = drones_and_client(
+        "w",
+        &["10.233.2.11", "10.233.2.12", "10.233.2.13"],
+        "10.233.2.2",
+    );
     let _sim = start_sim(&net, &drones, 3, "10.233.2.11", "10.233.2.11:9999");
-    let checks = run_peer(&net, &client, &["swarm", "10.233.2.11:9999", "10.233.2.11", "10.233.2.12", "10.233.2.13"]);
-    assert_eq!(checks.iter().filter(|c| c["ok"] == true).count(), 5, "{checks:?}");
+    let checks = run_peer(
+        &net,
+        &client,
+        &[
+            "swarm",
+            "10.233.2.11:9999",
+            "10.233.2.11",
+            "10.233.2.12",
+            "10.233.2.13",
+        ],
+    );
+    assert_eq!(
+        checks.iter().filter(|c| c["ok"] == true).count(),
+        5,
+        "{checks:?}"
+    );
     assert_eq!(checks.last().unwrap()["done"], true);
 }
 
@@ -71,10 +115,23 @@ fn djitellopy_swarm_flies_three_simulated_drones() {
 fn djitellopy_reads_the_simulated_camera() {
     let (net, drones, client) = drones_and_client("v", &["10.233.3.11"], "10.233.3.2");
     let mut c = net.exec(&drones);
-    c.args([env!("CARGO_BIN_EXE_airswarm"), "sim", "--drones", "1", "--bind", "10.233.3.11", "--video", "320x240@15"]);
+    c.args([
+        env!("CARGO_BIN_EXE_airswarm"),
+        "sim",
+        "--drones",
+        "1",
+        "--bind",
+        "10.233.3.11",
+        "--video",
+        "320x240@15",
+    ]);
     let _sim = start_until(c, "drone 1 listening");
     let checks = run_peer(&net, &client, &["video", "10.233.3.11", "320", "240"]);
     let names: Vec<&str> = checks.iter().filter_map(|c| c["check"].as_str()).collect();
-    assert_eq!(names, ["streamon", "frame size", "frame content", "streamoff"], "{checks:?}");
+    assert_eq!(
+        names,
+        ["streamon", "frame size", "frame content", "streamoff"],
+        "{checks:?}"
+    );
     assert_eq!(checks.last().unwrap()["done"], true);
 }

@@ -24,9 +24,20 @@ fn packages() -> Vec<Package> {
         .map(|l| {
             let f: Vec<&str> = l.split_whitespace().collect();
             assert!(matches!(f[1], "build" | "test"), "scripts/packages: {l}");
-            let needed_by = f[2..].iter().take_while(|w| w.starts_with("crate:") || w.starts_with("command:")).map(|w| w.to_string()).collect::<Vec<_>>();
-            assert!(!needed_by.is_empty(), "scripts/packages: {l} says nothing needs it");
-            Package { name: f[0].to_string(), test_only: f[1] == "test", needed_by }
+            let needed_by = f[2..]
+                .iter()
+                .take_while(|w| w.starts_with("crate:") || w.starts_with("command:"))
+                .map(|w| w.to_string())
+                .collect::<Vec<_>>();
+            assert!(
+                !needed_by.is_empty(),
+                "scripts/packages: {l} says nothing needs it"
+            );
+            Package {
+                name: f[0].to_string(),
+                test_only: f[1] == "test",
+                needed_by,
+            }
         })
         .collect()
 }
@@ -35,10 +46,18 @@ fn packages() -> Vec<Package> {
 fn fresh() -> (BTreeSet<String>, BTreeMap<String, String>) {
     let dir = root().join("tests/data/fresh-machine");
     let names = std::fs::read_to_string(dir.join("installed-rust.txt")).unwrap();
-    let names: BTreeSet<String> = names.lines().filter_map(|l| l.strip_prefix("apt\t")).map(|l| l.split(['\t', ':']).next().unwrap().to_string()).collect();
+    let names: BTreeSet<String> = names
+        .lines()
+        .filter_map(|l| l.strip_prefix("apt\t"))
+        .map(|l| l.split(['\t', ':']).next().unwrap().to_string())
+        .collect();
     assert!(names.len() > 500 && names.contains("libclang-cpp14") && names.contains("nodejs"));
     let provides = std::fs::read_to_string(dir.join("provides.tsv")).unwrap();
-    let provides = provides.lines().filter_map(|l| l.split_once('\t')).map(|(a, b)| (a.to_string(), b.to_string())).collect();
+    let provides = provides
+        .lines()
+        .filter_map(|l| l.split_once('\t'))
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
     (names, provides)
 }
 
@@ -48,7 +67,10 @@ fn fake_machine(dir: &Path) {
     let (names, provides) = fresh();
     let mut status = String::new();
     for n in &names {
-        status.push_str(&format!("ii \t{n}\t{}\n", provides.get(n).map_or("", |p| p.as_str())));
+        status.push_str(&format!(
+            "ii \t{n}\t{}\n",
+            provides.get(n).map_or("", |p| p.as_str())
+        ));
     }
     std::fs::write(dir.join("status"), status).unwrap();
     let script = |name: &str, body: &str| {
@@ -58,15 +80,30 @@ fn fake_machine(dir: &Path) {
         std::os::unix::fs::PermissionsExt::set_mode(&mut perm, 0o755);
         std::fs::set_permissions(&p, perm).unwrap();
     };
-    script("dpkg-query", &format!("cat '{}'", dir.join("status").display()));
-    script("apt-get", &format!("echo \"$@\" >> '{}'", dir.join("apt-get.log").display()));
+    script(
+        "dpkg-query",
+        &format!("cat '{}'", dir.join("status").display()),
+    );
+    script(
+        "apt-get",
+        &format!("echo \"$@\" >> '{}'", dir.join("apt-get.log").display()),
+    );
     script("id", "echo 0");
 }
 
 fn deps(fake: &Path, stage: &str, args: &[&str]) -> std::process::Output {
     let path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap());
-    let out = Command::new(root().join("scripts/deps")).args(args).env("PATH", path).env("AIRSWARM_DEPS", stage).output().unwrap();
-    assert!(out.status.success(), "scripts/deps {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(root().join("scripts/deps"))
+        .args(args)
+        .env("PATH", path)
+        .env("AIRSWARM_DEPS", stage)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "scripts/deps {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
@@ -76,7 +113,11 @@ fn deps_installs_what_a_fresh_machine_lacks() {
     std::fs::create_dir_all(&dir).unwrap();
     fake_machine(&dir);
     let (fresh, provides) = fresh();
-    let provided: BTreeSet<&str> = provides.values().flat_map(|p| p.split(", ")).map(|p| p.split(' ').next().unwrap()).collect();
+    let provided: BTreeSet<&str> = provides
+        .values()
+        .flat_map(|p| p.split(", "))
+        .map(|p| p.split(' ').next().unwrap())
+        .collect();
     for (stage, with_tests) in [("build", false), ("test", true)] {
         let expected: Vec<String> = packages()
             .into_iter()
@@ -92,14 +133,22 @@ fn deps_installs_what_a_fresh_machine_lacks() {
             assert!(expected.iter().any(|p| p == must), "{stage}: {must}");
         }
         // nodesource's nodejs provides npm: installing Debian's npm would fight it.
-        assert!(!expected.iter().any(|p| p == "npm" || p == "nodejs" || p == "pkg-config"));
+        assert!(!expected
+            .iter()
+            .any(|p| p == "npm" || p == "nodejs" || p == "pkg-config"));
         assert_eq!(expected.iter().any(|p| p == "chromium"), with_tests);
 
         let _ = std::fs::remove_file(dir.join("apt-get.log"));
         deps(&dir, stage, &[]);
         let log = std::fs::read_to_string(dir.join("apt-get.log")).unwrap();
-        let install = log.lines().find(|l| l.contains("install")).expect("apt-get install");
-        let named: Vec<&str> = install.split_whitespace().filter(|w| !w.starts_with('-') && *w != "install").collect();
+        let install = log
+            .lines()
+            .find(|l| l.contains("install"))
+            .expect("apt-get install");
+        let named: Vec<&str> = install
+            .split_whitespace()
+            .filter(|w| !w.starts_with('-') && *w != "install")
+            .collect();
         assert_eq!(named, expected, "{stage}: {install}");
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -108,28 +157,60 @@ fn deps_installs_what_a_fresh_machine_lacks() {
 #[test]
 fn every_system_library_crate_has_its_packages() {
     let lock = std::fs::read_to_string(root().join("Cargo.lock")).unwrap();
-    let crates: BTreeSet<&str> = lock.lines().filter_map(|l| l.strip_prefix("name = \"")).map(|l| l.trim_end_matches('"')).collect();
+    let crates: BTreeSet<&str> = lock
+        .lines()
+        .filter_map(|l| l.strip_prefix("name = \""))
+        .map(|l| l.trim_end_matches('"'))
+        .collect();
     // Crates named -sys that link nothing on Linux (they bind the kernel, Windows, macOS, the
     // browser or Fuchsia, none of which is a Debian package to install).
-    let not_linux_libraries = ["linux-raw-sys", "windows-sys", "js-sys", "kernel32-sys", "ws2_32-sys", "core-foundation-sys", "fuchsia-zircon-sys"];
-    let covered: BTreeSet<String> = packages().into_iter().filter(|p| !p.test_only).flat_map(|p| p.needed_by).filter_map(|w| w.strip_prefix("crate:").map(str::to_string)).collect();
+    let not_linux_libraries = [
+        "linux-raw-sys",
+        "windows-sys",
+        "js-sys",
+        "kernel32-sys",
+        "ws2_32-sys",
+        "core-foundation-sys",
+        "fuchsia-zircon-sys",
+    ];
+    let covered: BTreeSet<String> = packages()
+        .into_iter()
+        .filter(|p| !p.test_only)
+        .flat_map(|p| p.needed_by)
+        .filter_map(|w| w.strip_prefix("crate:").map(str::to_string))
+        .collect();
     for c in &crates {
         let binds = c.ends_with("-sys") || *c == "opencv";
         if binds && !not_linux_libraries.contains(c) {
-            assert!(covered.contains(*c), "{c} binds a system library: name its Debian packages in scripts/packages");
+            assert!(
+                covered.contains(*c),
+                "{c} binds a system library: name its Debian packages in scripts/packages"
+            );
         }
     }
     for c in &covered {
-        assert!(crates.contains(c.as_str()), "scripts/packages names crate:{c}, which Cargo.lock no longer has");
+        assert!(
+            crates.contains(c.as_str()),
+            "scripts/packages names crate:{c}, which Cargo.lock no longer has"
+        );
     }
 }
 
 #[test]
 fn every_program_the_tests_run_has_its_package() {
-    let covered: BTreeSet<String> = packages().into_iter().flat_map(|p| p.needed_by).filter_map(|w| w.strip_prefix("command:").map(str::to_string)).collect();
+    let covered: BTreeSet<String> = packages()
+        .into_iter()
+        .flat_map(|p| p.needed_by)
+        .filter_map(|w| w.strip_prefix("command:").map(str::to_string))
+        .collect();
     let mut run = BTreeSet::new();
     let mut files = Vec::new();
-    for dir in ["crates/airswarm/tests", "crates/airswarm/tests/common", "tests/peers", "scripts"] {
+    for dir in [
+        "crates/airswarm/tests",
+        "crates/airswarm/tests/common",
+        "tests/peers",
+        "scripts",
+    ] {
         for e in std::fs::read_dir(root().join(dir)).unwrap() {
             let p = e.unwrap().path();
             // This file names the patterns it looks for.
@@ -150,14 +231,25 @@ fn every_program_the_tests_run_has_its_package() {
         // The scripts' own programs: the first word of each line that calls one.
         if f.parent().unwrap().ends_with("scripts") {
             for w in ["npm", "node", "ffmpeg", "chromium"] {
-                if text.lines().any(|l| !l.trim_start().starts_with('#') && l.split_whitespace().any(|t| t == w)) {
+                if text.lines().any(|l| {
+                    !l.trim_start().starts_with('#') && l.split_whitespace().any(|t| t == w)
+                }) {
                     run.insert(w.to_string());
                 }
             }
         }
     }
-    assert!(run.contains("ffmpeg") && run.contains("ip") && run.contains("chromium") && run.contains("npm"), "{run:?}");
+    assert!(
+        run.contains("ffmpeg")
+            && run.contains("ip")
+            && run.contains("chromium")
+            && run.contains("npm"),
+        "{run:?}"
+    );
     for name in &run {
-        assert!(covered.contains(name), "the tests run {name}: name its Debian package in scripts/packages (command:{name})");
+        assert!(
+            covered.contains(name),
+            "the tests run {name}: name its Debian package in scripts/packages (command:{name})"
+        );
     }
 }

@@ -17,12 +17,20 @@ fn data(rel: &str) -> PathBuf {
 
 fn run_ok(cmd: &mut Command) -> String {
     let out = cmd.output().expect("run airswarm");
-    assert!(out.status.success(), "{:?} failed:\n{}\n{}", cmd, String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{:?} failed:\n{}\n{}",
+        cmd,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 fn tmp(tag: &str) -> PathBuf {
-    let d = common::root().join("target/test-artifacts/localize").join(tag);
+    let d = common::root()
+        .join("target/test-artifacts/localize")
+        .join(tag);
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -30,7 +38,11 @@ fn tmp(tag: &str) -> PathBuf {
 
 fn evo(tool: &str) -> Command {
     let bin = common::python().parent().map(|p| p.join(tool)).unwrap();
-    assert!(bin.exists(), "{} not found: run scripts/test (it installs evo into .venv)", bin.display());
+    assert!(
+        bin.exists(),
+        "{} not found: run scripts/test (it installs evo into .venv)",
+        bin.display()
+    );
     let mut c = Command::new(bin);
     // evo keeps its settings under $HOME; a private one keeps runs independent.
     let home = common::root().join("target/test-artifacts/evo-home");
@@ -43,7 +55,11 @@ fn evo(tool: &str) -> Command {
 fn evo_stats(cmd: &mut Command) -> std::collections::HashMap<String, f64> {
     let out = cmd.output().expect("run evo");
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{cmd:?}: {text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     text.lines()
         .filter_map(|l| {
             let mut it = l.split('\t');
@@ -68,7 +84,12 @@ fn assert_same(ours: &Value, evo: &std::collections::HashMap<String, f64>, what:
 
 fn eval_reloc(map: &Path, args: &[&str], out: &Path) -> Value {
     let mut c = airswarm();
-    c.args(["reloc", "eval", "--map"]).arg(map).args(args).arg("--out").arg(out).arg("--json");
+    c.args(["reloc", "eval", "--map"])
+        .arg(map)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--json");
     serde_json::from_str(&run_ok(&mut c)).unwrap()
 }
 
@@ -78,11 +99,32 @@ fn euroc_stereo_map_relocalizes_the_other_camera() {
     let euroc = data("euroc-v1-01-micro");
     let gt = euroc.join("groundtruth_external/V1_01_easy_openvins_vicon2gt_tum_20hz.txt");
     let map = dir.join("euroc.map");
-    run_ok(airswarm().args(["map", "build", "--euroc"]).arg(&euroc).arg("--gt").arg(&gt).args(["--frames", "0-94:2", "--out"]).arg(&map));
+    run_ok(
+        airswarm()
+            .args(["map", "build", "--euroc"])
+            .arg(&euroc)
+            .arg("--gt")
+            .arg(&gt)
+            .args(["--frames", "0-94:2", "--out"])
+            .arg(&map),
+    );
     let info = run_ok(airswarm().args(["map", "info"]).arg(&map));
     assert!(info.contains("keyframes       48"), "{info}");
 
-    let s = eval_reloc(&map, &["--euroc", euroc.to_str().unwrap(), "--cam", "cam1", "--gt", gt.to_str().unwrap(), "--frames", "1-94:2"], &dir.join("cam1"));
+    let s = eval_reloc(
+        &map,
+        &[
+            "--euroc",
+            euroc.to_str().unwrap(),
+            "--cam",
+            "cam1",
+            "--gt",
+            gt.to_str().unwrap(),
+            "--frames",
+            "1-94:2",
+        ],
+        &dir.join("cam1"),
+    );
     assert_eq!(s["frames"], 47);
     assert!(s["success_rate"].as_f64().unwrap() >= 0.99, "{s}");
     let ape = s["ape_rmse_m"].as_f64().unwrap();
@@ -93,7 +135,22 @@ fn euroc_stereo_map_relocalizes_the_other_camera() {
     }
 
     // Two threads sharing the map give exactly the same poses.
-    let s2 = eval_reloc(&map, &["--euroc", euroc.to_str().unwrap(), "--cam", "cam1", "--gt", gt.to_str().unwrap(), "--frames", "1-94:2", "--threads", "2"], &dir.join("cam1-2"));
+    let s2 = eval_reloc(
+        &map,
+        &[
+            "--euroc",
+            euroc.to_str().unwrap(),
+            "--cam",
+            "cam1",
+            "--gt",
+            gt.to_str().unwrap(),
+            "--frames",
+            "1-94:2",
+            "--threads",
+            "2",
+        ],
+        &dir.join("cam1-2"),
+    );
     assert_eq!(s2["localized"], s["localized"]);
     let a = std::fs::read_to_string(dir.join("cam1/estimate.tum")).unwrap();
     let b = std::fs::read_to_string(dir.join("cam1-2/estimate.tum")).unwrap();
@@ -101,17 +158,32 @@ fn euroc_stereo_map_relocalizes_the_other_camera() {
 
     // Our estimate scored against the official EuRoC ground truth (starts at frame 21) written as
     // EuRoC's state_groundtruth_estimate0/data.csv (ns stamps, w-first quaternions), by us and by evo.
-    let official = std::fs::read_to_string(euroc.join("groundtruth_external/V1_01_easy_original_tum_200hz.txt")).unwrap();
+    let official = std::fs::read_to_string(
+        euroc.join("groundtruth_external/V1_01_easy_original_tum_200hz.txt"),
+    )
+    .unwrap();
     let mut csv = String::from("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n");
-    for l in official.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
+    for l in official
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+    {
         let v: Vec<&str> = l.split_whitespace().collect();
         let ns = (v[0].parse::<f64>().unwrap() * 1e9).round() as u64;
-        csv.push_str(&format!("{ns},{},{},{},{},{},{},{},0,0,0,0,0,0,0,0,0\n", v[1], v[2], v[3], v[7], v[4], v[5], v[6]));
+        csv.push_str(&format!(
+            "{ns},{},{},{},{},{},{},{},0,0,0,0,0,0,0,0,0\n",
+            v[1], v[2], v[3], v[7], v[4], v[5], v[6]
+        ));
     }
     let gt_csv = dir.join("data.csv");
     std::fs::write(&gt_csv, csv).unwrap();
     let est = dir.join("cam1/estimate.tum");
-    let o = ours(&["ape", gt_csv.to_str().unwrap(), est.to_str().unwrap(), "--format", "euroc"]);
+    let o = ours(&[
+        "ape",
+        gt_csv.to_str().unwrap(),
+        est.to_str().unwrap(),
+        "--format",
+        "euroc",
+    ]);
     let e = evo_stats(evo("evo_ape").arg("euroc").arg(&gt_csv).arg(&est));
     assert_same(&o, &e, "euroc ape of our estimate");
 }
@@ -121,22 +193,39 @@ fn tum_rgbd_map_relocalizes_between_keyframes() {
     let dir = tmp("tum");
     let tum = data("tum-fr3-teddy-200");
     let cam = tum.join("camera.yaml");
-    let seq = ["--tum", tum.to_str().unwrap(), "--camera", cam.to_str().unwrap()];
+    let seq = [
+        "--tum",
+        tum.to_str().unwrap(),
+        "--camera",
+        cam.to_str().unwrap(),
+    ];
     for (step, min_success, max_ape) in [("10", 0.99, 0.015), ("20", 0.95, 0.025)] {
         let map = dir.join(format!("teddy{step}.map"));
-        run_ok(airswarm().args(["map", "build"]).args(seq).args(["--frames", &format!("5-199:{step}"), "--out"]).arg(&map));
+        run_ok(
+            airswarm()
+                .args(["map", "build"])
+                .args(seq)
+                .args(["--frames", &format!("5-199:{step}"), "--out"])
+                .arg(&map),
+        );
         let out = dir.join(format!("every-other-{step}"));
         let mut args = seq.to_vec();
         args.extend(["--frames", "5-199:2", "--exclude-map-frames"]);
         let s = eval_reloc(&map, &args, &out);
         assert!(s["frames"].as_u64().unwrap() >= 78, "{s}");
-        assert!(s["success_rate"].as_f64().unwrap() >= min_success, "keyframes every {step}: {s}");
+        assert!(
+            s["success_rate"].as_f64().unwrap() >= min_success,
+            "keyframes every {step}: {s}"
+        );
         let ape = s["ape_rmse_m"].as_f64().unwrap();
         assert!(ape <= max_ape, "keyframes every {step}: APE RMSE {ape} m");
         let est = out.join("estimate.tum");
         let gt = tum.join("groundtruth.txt");
         let o = ours(&["ape", gt.to_str().unwrap(), est.to_str().unwrap()]);
-        assert!((o["rmse"].as_f64().unwrap() - ape).abs() < 1e-7, "{o} vs {ape}");
+        assert!(
+            (o["rmse"].as_f64().unwrap() - ape).abs() < 1e-7,
+            "{o} vs {ape}"
+        );
         let e = evo_stats(evo("evo_ape").arg("tum").arg(&gt).arg(&est));
         assert_same(&o, &e, "tum ape of our estimate");
         assert!(std::fs::metadata(out.join("top_view.svg")).unwrap().len() > 500);
@@ -150,20 +239,40 @@ fn eval_matches_evo_in_every_mode() {
     let gt = traj.join("freiburg1_xyz-groundtruth.txt");
     let est = traj.join("freiburg1_xyz-rgbdslam.txt");
     let mono = traj.join("freiburg1_xyz-ORB_kf_mono.txt");
-    let (g, e, m) = (gt.to_str().unwrap(), est.to_str().unwrap(), mono.to_str().unwrap());
+    let (g, e, m) = (
+        gt.to_str().unwrap(),
+        est.to_str().unwrap(),
+        mono.to_str().unwrap(),
+    );
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
         (vec!["ape", g, e], vec![]),
         (vec!["ape", g, e, "--align", "se3"], vec!["-a"]),
         (vec!["ape", g, m, "--align", "sim3"], vec!["-as"]),
-        (vec!["ape", g, e, "--relation", "rot"], vec!["-r", "rot_part"]),
-        (vec!["ape", g, e, "--relation", "full", "--align", "se3"], vec!["-r", "full", "-a"]),
+        (
+            vec!["ape", g, e, "--relation", "rot"],
+            vec!["-r", "rot_part"],
+        ),
+        (
+            vec!["ape", g, e, "--relation", "full", "--align", "se3"],
+            vec!["-r", "full", "-a"],
+        ),
     ];
     for (args, flags) in cases {
         let o = ours(&args);
-        let r = evo_stats(evo("evo_ape").arg("tum").arg(args[1]).arg(args[2]).args(&flags));
+        let r = evo_stats(
+            evo("evo_ape")
+                .arg("tum")
+                .arg(args[1])
+                .arg(args[2])
+                .args(&flags),
+        );
         assert_same(&o, &r, &format!("{args:?}"));
     }
-    for (delta, rel, flag) in [("1", "trans", "trans_part"), ("10", "rot", "rot_part"), ("5", "full", "full")] {
+    for (delta, rel, flag) in [
+        ("1", "trans", "trans_part"),
+        ("10", "rot", "rot_part"),
+        ("5", "full", "full"),
+    ] {
         let o = ours(&["rpe", g, e, "--delta", delta, "--relation", rel]);
         let r = evo_stats(evo("evo_rpe").args(["tum", g, e, "-d", delta, "-u", "f", "-r", flag]));
         assert_same(&o, &r, &format!("rpe delta {delta} {rel}"));
@@ -178,7 +287,15 @@ fn eval_matches_evo_in_every_mode() {
     std::fs::write(dir.join("gt.kitti"), pg[..n].join("\n")).unwrap();
     std::fs::write(dir.join("est.kitti"), pe[..n].join("\n")).unwrap();
     let (kg, ke) = (dir.join("gt.kitti"), dir.join("est.kitti"));
-    let o = ours(&["ape", kg.to_str().unwrap(), ke.to_str().unwrap(), "--format", "kitti", "--align", "se3"]);
+    let o = ours(&[
+        "ape",
+        kg.to_str().unwrap(),
+        ke.to_str().unwrap(),
+        "--format",
+        "kitti",
+        "--align",
+        "se3",
+    ]);
     assert_eq!(o["pairs"], n);
     let r = evo_stats(evo("evo_ape").arg("kitti").arg(&kg).arg(&ke).arg("-a"));
     assert_same(&o, &r, "kitti ape");
@@ -194,13 +311,36 @@ fn kitti_pairs(text: &str) -> Vec<String> {
             let n = (x * x + y * y + z * z + w * w).sqrt();
             let (x, y, z, w) = (x / n, y / n, z / n, w / n);
             let r = [
-                [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-                [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-                [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+                [
+                    1.0 - 2.0 * (y * y + z * z),
+                    2.0 * (x * y - z * w),
+                    2.0 * (x * z + y * w),
+                ],
+                [
+                    2.0 * (x * y + z * w),
+                    1.0 - 2.0 * (x * x + z * z),
+                    2.0 * (y * z - x * w),
+                ],
+                [
+                    2.0 * (x * z - y * w),
+                    2.0 * (y * z + x * w),
+                    1.0 - 2.0 * (x * x + y * y),
+                ],
             ];
             format!(
                 "{} {} {} {} {} {} {} {} {} {} {} {}",
-                r[0][0], r[0][1], r[0][2], v[1], r[1][0], r[1][1], r[1][2], v[2], r[2][0], r[2][1], r[2][2], v[3]
+                r[0][0],
+                r[0][1],
+                r[0][2],
+                v[1],
+                r[1][0],
+                r[1][1],
+                r[1][2],
+                v[2],
+                r[2][0],
+                r[2][1],
+                r[2][2],
+                v[3]
             )
         })
         .collect()
@@ -211,14 +351,25 @@ fn damaged_maps_and_bad_input_get_clear_errors() {
     let dir = tmp("damaged");
     let tum = data("tum-fr3-teddy-200");
     let map = dir.join("small.map");
-    run_ok(airswarm().args(["map", "build", "--tum"]).arg(&tum).arg("--camera").arg(tum.join("camera.yaml")).args(["--frames", "20-40:10", "--out"]).arg(&map));
+    run_ok(
+        airswarm()
+            .args(["map", "build", "--tum"])
+            .arg(&tum)
+            .arg("--camera")
+            .arg(tum.join("camera.yaml"))
+            .args(["--frames", "20-40:10", "--out"])
+            .arg(&map),
+    );
     let good = std::fs::read(&map).unwrap();
     let fails_with = |bytes: &[u8], needle: &str| {
         let p = dir.join("bad.map");
         std::fs::write(&p, bytes).unwrap();
         let out = airswarm().args(["map", "info"]).arg(&p).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && err.contains(needle), "expected {needle:?}, got: {err}");
+        assert!(
+            !out.status.success() && err.contains(needle),
+            "expected {needle:?}, got: {err}"
+        );
     };
     let mut flipped = good.clone();
     let mid = flipped.len() / 2;
@@ -231,12 +382,29 @@ fn damaged_maps_and_bad_input_get_clear_errors() {
     fails_with(&newer, "version 99");
 
     // Bad selections and files are refused by name, never a panic.
-    let out = airswarm().args(["map", "build", "--tum"]).arg(&tum).arg("--camera").arg(tum.join("camera.yaml")).args(["--frames", "9-3", "--out"]).arg(dir.join("x.map")).output().unwrap();
+    let out = airswarm()
+        .args(["map", "build", "--tum"])
+        .arg(&tum)
+        .arg("--camera")
+        .arg(tum.join("camera.yaml"))
+        .args(["--frames", "9-3", "--out"])
+        .arg(dir.join("x.map"))
+        .output()
+        .unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("backwards"));
     let bad_traj = dir.join("bad.txt");
     std::fs::write(&bad_traj, "0 1 2 3 0 0 0 1\n1 2 three 4 0 0 0 1\n").unwrap();
-    let out = airswarm().args(["eval", "ape"]).arg(&bad_traj).arg(&bad_traj).output().unwrap();
-    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("line 2"), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = airswarm()
+        .args(["eval", "ape"])
+        .arg(&bad_traj)
+        .arg(&bad_traj)
+        .output()
+        .unwrap();
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("line 2"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// The simulated camera flies a full circle in the room of photographs: a moving sequence with
@@ -245,11 +413,36 @@ fn damaged_maps_and_bad_input_get_clear_errors() {
 fn simulated_circle_relocalizes_all_the_way_round() {
     let dir = tmp("sim");
     let seq = dir.join("seq");
-    run_ok(airswarm().args(["video", "stereo", "--out"]).arg(&seq).args(["--frames", "60", "--size", "640x480"]));
+    run_ok(
+        airswarm()
+            .args(["video", "stereo", "--out"])
+            .arg(&seq)
+            .args(["--frames", "60", "--size", "640x480"]),
+    );
     let gt = seq.join("groundtruth_tum.txt");
     let map = dir.join("sim.map");
-    run_ok(airswarm().args(["map", "build", "--euroc"]).arg(&seq).arg("--gt").arg(&gt).args(["--frames", "0-59:3", "--out"]).arg(&map));
-    let s = eval_reloc(&map, &["--euroc", seq.to_str().unwrap(), "--cam", "cam1", "--gt", gt.to_str().unwrap(), "--exclude-map-frames"], &dir.join("reloc"));
+    run_ok(
+        airswarm()
+            .args(["map", "build", "--euroc"])
+            .arg(&seq)
+            .arg("--gt")
+            .arg(&gt)
+            .args(["--frames", "0-59:3", "--out"])
+            .arg(&map),
+    );
+    let s = eval_reloc(
+        &map,
+        &[
+            "--euroc",
+            seq.to_str().unwrap(),
+            "--cam",
+            "cam1",
+            "--gt",
+            gt.to_str().unwrap(),
+            "--exclude-map-frames",
+        ],
+        &dir.join("reloc"),
+    );
     assert_eq!(s["frames"], 40);
     assert!(s["success_rate"].as_f64().unwrap() >= 0.95, "{s}");
     let ape = s["ape_rmse_m"].as_f64().unwrap();

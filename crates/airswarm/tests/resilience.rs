@@ -4,15 +4,32 @@
 
 #[test]
 fn missions_survive_a_bad_link() {
-    let json = std::env::temp_dir().join(format!("airswarm-resilience-{}.json", std::process::id()));
+    let json =
+        std::env::temp_dir().join(format!("airswarm-resilience-{}.json", std::process::id()));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .args(["resilience", "--runs", "100", "--seed", "7", "--bind", "127.0.42.1", "--station", "127.0.43.1", "--json"])
+        .args([
+            "resilience",
+            "--runs",
+            "100",
+            "--seed",
+            "7",
+            "--bind",
+            "127.0.42.1",
+            "--station",
+            "127.0.43.1",
+            "--json",
+        ])
         .arg(&json)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    let runs: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let runs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let runs = runs.as_array().unwrap();
     assert_eq!(runs.len(), 100);
     let ok = runs.iter().filter(|r| r["ok"] == true).count();
@@ -20,10 +37,18 @@ fn missions_survive_a_bad_link() {
     assert!(ok >= 99, "{ok}/100:\n{}", failures.join("\n"));
     // Whatever failed did so safely: never a second motion, an auto-landing or a wrong pairing.
     for why in &failures {
-        assert!(!why.contains("motions performed") && !why.contains("landed itself") && !why.contains("another command's reply"), "{why}");
+        assert!(
+            !why.contains("motions performed")
+                && !why.contains("landed itself")
+                && !why.contains("another command's reply"),
+            "{why}"
+        );
     }
     // The link really was bad: retries, lost motions sent again, motions finished without a reply.
     let sum = |k: &str| runs.iter().map(|r| r[k].as_u64().unwrap()).sum::<u64>();
-    assert!(sum("retries") > 50 && sum("lost_motions_resent") > 50 && sum("inferred_completions") > 50, "{stdout}");
+    assert!(
+        sum("retries") > 50 && sum("lost_motions_resent") > 50 && sum("inferred_completions") > 50,
+        "{stdout}"
+    );
     let _ = std::fs::remove_file(&json);
 }

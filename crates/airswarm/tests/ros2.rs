@@ -24,7 +24,11 @@ struct Peer {
 
 impl Peer {
     fn start(mut cmd: Command) -> Peer {
-        let mut child = cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().expect("start the Cyclone DDS peer");
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start the Cyclone DDS peer");
         let stdin = child.stdin.take().expect("stdin");
         let out = child.stdout.take().expect("stdout");
         let (tx, lines) = mpsc::channel();
@@ -34,12 +38,19 @@ impl Peer {
                 let _ = tx.send(l);
             }
         });
-        Peer { _proc: Proc(child), stdin, lines }
+        Peer {
+            _proc: Proc(child),
+            stdin,
+            lines,
+        }
     }
 
     fn ask(&mut self, line: &str, timeout_s: u64) -> Value {
         writeln!(self.stdin, "{line}").expect("peer stdin");
-        let l = self.lines.recv_timeout(Duration::from_secs(timeout_s)).unwrap_or_else(|e| panic!("peer gave no answer to {line:?}: {e}"));
+        let l = self
+            .lines
+            .recv_timeout(Duration::from_secs(timeout_s))
+            .unwrap_or_else(|e| panic!("peer gave no answer to {line:?}: {e}"));
         serde_json::from_str(&l).unwrap_or_else(|e| panic!("{e}: {l}"))
     }
 }
@@ -55,7 +66,10 @@ fn wait_truth(net: &Net, ns: &str, what: &str, secs: u64, ok: impl Fn(&Value) ->
         if ok(&t) {
             return t;
         }
-        assert!(Instant::now() < deadline, "{what}: not within {secs} s: {t}");
+        assert!(
+            Instant::now() < deadline,
+            "{what}: not within {secs} s: {t}"
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
 }
@@ -66,7 +80,8 @@ fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
 }
 
 #[test]
-fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_reads_the_recording() {
+fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_reads_the_recording()
+{
     let mut net = Net::new("r2");
     let a = net.host("a");
     common::ip(&["-n", &a, "link", "set", "lo", "multicast", "on"]);
@@ -74,7 +89,16 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
 
     let bin = env!("CARGO_BIN_EXE_airswarm");
     let mut sim = net.exec(&a);
-    sim.args([bin, "sim", "--drones", "1", "--truth", "127.0.0.1:9999", "--video", "480x360@15"]);
+    sim.args([
+        bin,
+        "sim",
+        "--drones",
+        "1",
+        "--truth",
+        "127.0.0.1:9999",
+        "--video",
+        "480x360@15",
+    ]);
     let _sim = common::start_until(sim, "drone 1 listening");
 
     let dir = common::root().join("target/test-artifacts/ros2");
@@ -85,48 +109,116 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     std::fs::write(&config, "[station]\nbind = \"127.0.0.1\"\ncommand_port = 8889\n\n[[drone]]\nid = \"d1\"\nname = \"tello1\"\naddress = \"127.0.1.1\"\nsdk = \"2.0\"\n").unwrap();
     let mut run = net.exec(&a);
     run.arg(bin)
-        .args(["run", "--no-dashboard", "--ros", "--ros-interface", "lo", "--video", "--truth", "127.0.0.1:9999", "--record"])
+        .args([
+            "run",
+            "--no-dashboard",
+            "--ros",
+            "--ros-interface",
+            "lo",
+            "--video",
+            "--truth",
+            "127.0.0.1:9999",
+            "--record",
+        ])
         .arg(&record)
         .arg("--config")
         .arg(&config)
         .stdin(Stdio::piped());
     let (mut run, seen) = start_reading(run, "d1: video on");
-    assert!(seen.iter().any(|l| l.starts_with("ROS 2 on domain 0 over lo: /tello1")), "{seen:?}");
+    assert!(
+        seen.iter()
+            .any(|l| l.starts_with("ROS 2 on domain 0 over lo: /tello1")),
+        "{seen:?}"
+    );
 
     let mut peer = Peer::start({
         let mut c = net.exec(&a);
-        c.arg(common::python()).arg(common::root().join("tests/peers/ros2_peer.py")).arg("tello1");
+        c.arg(common::python())
+            .arg(common::root().join("tests/peers/ros2_peer.py"))
+            .arg("tello1");
         c
     });
     let d = peer.ask("discover 30", 40);
-    assert_eq!(d["missing"], serde_json::json!([]), "Cyclone DDS and AirSwarm did not discover each other's endpoints: {d}");
-    println!("discovery: every endpoint matched after {:.1} s", f(&d["s"]));
+    assert_eq!(
+        d["missing"],
+        serde_json::json!([]),
+        "Cyclone DDS and AirSwarm did not discover each other's endpoints: {d}"
+    );
+    println!(
+        "discovery: every endpoint matched after {:.1} s",
+        f(&d["s"])
+    );
     // On the ground: every topic, with the simulator's values.
     let ground = truth_in(&net, &a, "127.0.0.1:9999")[0].clone();
     let seen = peer.ask("listen 6", 30);
-    for topic in ["pose", "odom", "tf", "battery", "flight_data", "link_status", "image_raw", "camera_info"] {
-        assert!(f(&seen[topic]["count"]) >= 1.0, "nothing on {topic}: {seen}");
+    for topic in [
+        "pose",
+        "odom",
+        "tf",
+        "battery",
+        "flight_data",
+        "link_status",
+        "image_raw",
+        "camera_info",
+    ] {
+        assert!(
+            f(&seen[topic]["count"]) >= 1.0,
+            "nothing on {topic}: {seen}"
+        );
     }
     assert!(f(&seen["pose"]["count"]) >= 20.0, "{}", seen["pose"]);
     let pose = &seen["pose"];
     assert_eq!(pose["frame_id"], "world");
-    assert!((f(&pose["x"]) - f(&ground["x_m"])).abs() < 0.02 && f(&pose["z"]).abs() < 0.05, "{pose} vs {ground}");
+    assert!(
+        (f(&pose["x"]) - f(&ground["x_m"])).abs() < 0.02 && f(&pose["z"]).abs() < 0.05,
+        "{pose} vs {ground}"
+    );
     assert_eq!(seen["odom"]["child"], "tello1/base_link");
-    assert_eq!((&seen["tf"]["parent"], &seen["tf"]["child"]), (&Value::from("world"), &Value::from("tello1/base_link")));
+    assert_eq!(
+        (&seen["tf"]["parent"], &seen["tf"]["child"]),
+        (&Value::from("world"), &Value::from("tello1/base_link"))
+    );
     let pct = f(&ground["battery_pct"]);
-    assert!((f(&seen["battery"]["percentage"]) - pct / 100.0).abs() < 0.03, "{} vs {pct}", seen["battery"]);
+    assert!(
+        (f(&seen["battery"]["percentage"]) - pct / 100.0).abs() < 0.03,
+        "{} vs {pct}",
+        seen["battery"]
+    );
     assert_eq!(seen["battery"]["technology"], 3);
-    assert!((f(&seen["flight_data"]["bat"]) - pct).abs() <= 2.0 && seen["flight_data"]["raw"].as_str().unwrap().contains(";bat:"), "{}", seen["flight_data"]);
+    assert!(
+        (f(&seen["flight_data"]["bat"]) - pct).abs() <= 2.0
+            && seen["flight_data"]["raw"]
+                .as_str()
+                .unwrap()
+                .contains(";bat:"),
+        "{}",
+        seen["flight_data"]
+    );
     assert_eq!(seen["flight_data"]["sdk"], 2);
     assert_eq!(seen["link_status"]["level"], 0, "{}", seen["link_status"]);
     assert_eq!(seen["link_status"]["values"]["connection"], "Connected");
     let img = &seen["image_raw"];
-    assert_eq!((f(&img["width"]), f(&img["height"]), f(&img["step"]), f(&img["bytes"])), (480.0, 360.0, 1440.0, 480.0 * 360.0 * 3.0), "{img}");
+    assert_eq!(
+        (
+            f(&img["width"]),
+            f(&img["height"]),
+            f(&img["step"]),
+            f(&img["bytes"])
+        ),
+        (480.0, 360.0, 1440.0, 480.0 * 360.0 * 3.0),
+        "{img}"
+    );
     assert_eq!(img["encoding"], "rgb8");
-    assert!(f(&img["mean"]) > 20.0 && f(&img["mean"]) < 235.0, "a rendered room, not a blank frame: {img}");
+    assert!(
+        f(&img["mean"]) > 20.0 && f(&img["mean"]) < 235.0,
+        "a rendered room, not a blank frame: {img}"
+    );
     let info = &seen["camera_info"];
     // The Tello's 960x720 calibration, scaled to the 480x360 stream.
-    assert!((f(&info["k"][0]) - 921.170702 / 2.0).abs() < 1e-6 && f(&info["k"][8]) == 1.0, "{info}");
+    assert!(
+        (f(&info["k"][0]) - 921.170702 / 2.0).abs() < 1e-6 && f(&info["k"][8]) == 1.0,
+        "{info}"
+    );
     assert_eq!(info["model"], "plumb_bob");
     let lat = &seen["latency_ms"];
     let pose_ms: Vec<f64> = lat["pose"].as_array().unwrap().iter().map(f).collect();
@@ -148,10 +240,21 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     let before = wait_truth(&net, &a, "take-off", 5, |t| t["flight"] == "Flying");
     let r = peer.ask("action battery?", 40);
     assert_eq!(r["rc"], 1, "{r}");
-    let answered: f64 = r["response"]["str"].as_str().unwrap().parse().unwrap_or_else(|_| panic!("{r}"));
-    assert!((answered - f(&before["battery_pct"])).abs() <= 1.0, "{r} vs {before}");
+    let answered: f64 = r["response"]["str"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap_or_else(|_| panic!("{r}"));
+    assert!(
+        (answered - f(&before["battery_pct"])).abs() <= 1.0,
+        "{r} vs {before}"
+    );
     let r = peer.ask("action flip sideways", 10);
-    assert_eq!((&r["rc"], &r["response"]["rc"]), (&Value::from(1), &Value::from(2)), "a bad command is answered as an error: {r}");
+    assert_eq!(
+        (&r["rc"], &r["response"]["rc"]),
+        (&Value::from(1), &Value::from(2)),
+        "a bad command is answered as an error: {r}"
+    );
 
     // cmd_vel: two seconds forward at 0.3 m/s (body x = world x at yaw 0), then a stop.
     peer.ask("drive 0.3 2", 10);
@@ -160,12 +263,18 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     let moved = f(&after["x_m"]) - f(&before["x_m"]);
     assert!(moved > 0.3 && moved < 1.2, "moved {moved} m: {after}");
     assert!(f(&after["y_m"]).abs() < 0.1, "{after}");
-    assert!(f(&after["velocity_m_s"][0]).abs() < 0.05, "still moving after the stop: {after}");
+    assert!(
+        f(&after["velocity_m_s"][0]).abs() < 0.05,
+        "still moving after the stop: {after}"
+    );
 
     // goal_pose: fly there and hold, facing 30 degrees left.
     peer.ask("goal 0.2 0.5 1.1 0.5236", 10);
     let at = wait_truth(&net, &a, "goal_pose", 25, |t| {
-        let d = ((f(&t["x_m"]) - 0.2).powi(2) + (f(&t["y_m"]) - 0.5).powi(2) + (f(&t["z_m"]) - 1.1).powi(2)).sqrt();
+        let d = ((f(&t["x_m"]) - 0.2).powi(2)
+            + (f(&t["y_m"]) - 0.5).powi(2)
+            + (f(&t["z_m"]) - 1.1).powi(2))
+        .sqrt();
         d < 0.1 && (f(&t["yaw_rad"]) - std::f64::consts::FRAC_PI_6).abs() < 0.1
     });
     println!("goal_pose reached: {at}");
@@ -182,8 +291,16 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     assert!(status.success());
 
     // The recording, read by Foxglove's mcap (+ mcap-ros2-support) and by rosbags.
-    let out = Command::new(common::python()).arg(common::root().join("tests/peers/mcap_check.py")).arg(&record).output().unwrap();
-    assert!(out.status.success(), "mcap_check failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(common::python())
+        .arg(common::root().join("tests/peers/mcap_check.py"))
+        .arg(&record)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "mcap_check failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let m: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(m["profile"], "ros2");
     let expect = [
@@ -192,31 +309,71 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
         ("/tf", "tf2_msgs/msg/TFMessage", 100.0),
         ("/tello1/battery", "sensor_msgs/msg/BatteryState", 10.0),
         ("/tello1/flight_data", "tello_msgs/msg/FlightData", 50.0),
-        ("/tello1/link_status", "diagnostic_msgs/msg/DiagnosticStatus", 10.0),
+        (
+            "/tello1/link_status",
+            "diagnostic_msgs/msg/DiagnosticStatus",
+            10.0,
+        ),
         ("/tello1/image_raw", "sensor_msgs/msg/Image", 100.0),
         ("/tello1/camera_info", "sensor_msgs/msg/CameraInfo", 100.0),
         ("/tello1/cmd_vel", "geometry_msgs/msg/Twist", 30.0),
         ("/tello1/goal_pose", "geometry_msgs/msg/PoseStamped", 1.0),
-        ("/tello1/tello_response", "tello_msgs/msg/TelloResponse", 2.0),
+        (
+            "/tello1/tello_response",
+            "tello_msgs/msg/TelloResponse",
+            2.0,
+        ),
     ];
     let mut total = 0.0;
     for (topic, schema, least) in expect {
         let t = &m[topic];
         assert_eq!(t["schema"], schema, "{topic}: {t}");
-        assert_eq!((&t["schema_encoding"], &t["message_encoding"]), (&Value::from("ros2msg"), &Value::from("cdr")), "{topic}");
+        assert_eq!(
+            (&t["schema_encoding"], &t["message_encoding"]),
+            (&Value::from("ros2msg"), &Value::from("cdr")),
+            "{topic}"
+        );
         assert!(f(&t["count"]) >= least, "{topic}: {} messages", t["count"]);
-        assert!(m["rosbags"][topic].is_string(), "rosbags could not decode {topic}: {}", m["rosbags"]);
+        assert!(
+            m["rosbags"][topic].is_string(),
+            "rosbags could not decode {topic}: {}",
+            m["rosbags"]
+        );
         total += f(&t["count"]);
     }
-    assert_eq!(f(&m["statistics_messages"]), total, "the summary's count is every message");
+    assert_eq!(
+        f(&m["statistics_messages"]),
+        total,
+        "the summary's count is every message"
+    );
     // Values: what the peer sent and what the simulator reported come back out.
     let goal = &m["/tello1/goal_pose"]["last"]["pose"]["position"];
-    assert_eq!((f(&goal["x"]), f(&goal["y"]), f(&goal["z"])), (0.2, 0.5, 1.1));
+    assert_eq!(
+        (f(&goal["x"]), f(&goal["y"]), f(&goal["z"])),
+        (0.2, 0.5, 1.1)
+    );
     assert!((f(&m["/tello1/cmd_vel"]["first"]["linear"]["x"]) - 0.3).abs() < 1e-12);
     let last_pose = &m["/tello1/pose"]["last"]["pose"]["position"];
-    assert!(f(&last_pose["z"]) < 0.1, "the last pose is on the ground: {last_pose}");
+    assert!(
+        f(&last_pose["z"]) < 0.1,
+        "the last pose is on the ground: {last_pose}"
+    );
     let img = &m["/tello1/image_raw"]["first"];
-    assert_eq!((f(&img["width"]), f(&img["height"]), f(&img["data"]["bytes"])), (480.0, 360.0, 518400.0), "{img}");
+    assert_eq!(
+        (
+            f(&img["width"]),
+            f(&img["height"]),
+            f(&img["data"]["bytes"])
+        ),
+        (480.0, 360.0, 518400.0),
+        "{img}"
+    );
     assert_eq!(m["/tello1/tello_response"]["last"]["rc"], 2);
-    assert!(m["/tello1/image_raw"]["qos"].as_str().unwrap().contains("reliability: 2"), "sensor data is best effort");
+    assert!(
+        m["/tello1/image_raw"]["qos"]
+            .as_str()
+            .unwrap()
+            .contains("reliability: 2"),
+        "sensor data is best effort"
+    );
 }

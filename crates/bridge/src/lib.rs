@@ -28,11 +28,22 @@ use tokio::task::JoinHandle;
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
-    Config { path: String, line: usize, message: String },
+    Config {
+        path: String,
+        line: usize,
+        message: String,
+    },
     #[error("cannot bind the {what} socket on {addr}: {source}")]
-    Bind { what: &'static str, addr: SocketAddr, source: std::io::Error },
+    Bind {
+        what: &'static str,
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
 }
 
 /// The drone (Wi-Fi) side.
@@ -119,7 +130,10 @@ fn p8899() -> u16 {
 impl BridgeConfig {
     pub fn load(path: &std::path::Path) -> Result<BridgeConfig, BridgeError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| BridgeError::Io { path: name.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| BridgeError::Io {
+            path: name.clone(),
+            source,
+        })?;
         BridgeConfig::parse(&text, &name)
     }
 
@@ -130,8 +144,15 @@ impl BridgeConfig {
             line: line_of(e.span().map_or(0, |s| s.start)),
             message: e.message().to_string(),
         })?;
-        for (name, p) in [("faults.to_drone", &cfg.faults.to_drone), ("faults.to_station", &cfg.faults.to_station)] {
-            p.validate().map_err(|m| BridgeError::Config { path: origin.into(), line: 0, message: format!("{name}: {m}") })?;
+        for (name, p) in [
+            ("faults.to_drone", &cfg.faults.to_drone),
+            ("faults.to_station", &cfg.faults.to_station),
+        ] {
+            p.validate().map_err(|m| BridgeError::Config {
+                path: origin.into(),
+                line: 0,
+                message: format!("{name}: {m}"),
+            })?;
         }
         Ok(cfg)
     }
@@ -152,7 +173,10 @@ impl BridgeConfig {
             s.peer, s.bind, s.command_port, d.address, d.command_port
         ));
         r.push_str("# replies, state and video leave through wlan0 from the Pi's Wi-Fi address, so the drone answers the Pi\n");
-        r.push_str(&format!("iptables -t nat -A POSTROUTING -o wlan0 -p udp -d {} -j MASQUERADE\n", d.address));
+        r.push_str(&format!(
+            "iptables -t nat -A POSTROUTING -o wlan0 -p udp -d {} -j MASQUERADE\n",
+            d.address
+        ));
         r.push_str(&format!(
             "# drone -> station: state to {}:{}, video to {}:{}\n",
             s.peer, s.state_port, s.peer, s.video_port
@@ -163,10 +187,19 @@ impl BridgeConfig {
                 d.address, s.peer
             ));
         }
-        r.push_str(&format!("iptables -t nat -A POSTROUTING -o eth0 -p udp -d {} -j SNAT --to-source {}\n", s.peer, s.bind));
+        r.push_str(&format!(
+            "iptables -t nat -A POSTROUTING -o eth0 -p udp -d {} -j SNAT --to-source {}\n",
+            s.peer, s.bind
+        ));
         r.push_str("# forward only between the two configured peers\n");
-        r.push_str(&format!("iptables -A FORWARD -p udp -s {} -d {} -j ACCEPT\n", s.peer, d.address));
-        r.push_str(&format!("iptables -A FORWARD -p udp -s {} -d {} -j ACCEPT\n", d.address, s.peer));
+        r.push_str(&format!(
+            "iptables -A FORWARD -p udp -s {} -d {} -j ACCEPT\n",
+            s.peer, d.address
+        ));
+        r.push_str(&format!(
+            "iptables -A FORWARD -p udp -s {} -d {} -j ACCEPT\n",
+            d.address, s.peer
+        ));
         r.push_str("iptables -A FORWARD -p udp -j DROP\n");
         r
     }
@@ -206,7 +239,11 @@ pub struct Histogram {
 
 impl Histogram {
     pub fn add(&mut self, us: f64) {
-        let k = if us < 1.0 { 0 } else { (us.log2().floor() as usize).min(31) };
+        let k = if us < 1.0 {
+            0
+        } else {
+            (us.log2().floor() as usize).min(31)
+        };
         if self.buckets.len() <= k {
             self.buckets.resize(k + 1, 0);
         }
@@ -221,10 +258,20 @@ impl Histogram {
     }
 
     fn finish(&mut self) {
-        self.mean = if self.count > 0 { self.sum / self.count as f64 } else { 0.0 };
+        self.mean = if self.count > 0 {
+            self.sum / self.count as f64
+        } else {
+            0.0
+        };
         let mut v: Vec<f64> = self.recent.iter().copied().collect();
         v.sort_by(f64::total_cmp);
-        let at = |p: f64| if v.is_empty() { 0.0 } else { v[((v.len() - 1) as f64 * p).round() as usize] };
+        let at = |p: f64| {
+            if v.is_empty() {
+                0.0
+            } else {
+                v[((v.len() - 1) as f64 * p).round() as usize]
+            }
+        };
         self.p50 = at(0.5);
         self.p99 = at(0.99);
     }
@@ -283,7 +330,10 @@ fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-async fn bind(what: &'static str, addr: SocketAddr) -> Result<(UdpSocket, Arc<std::net::UdpSocket>), BridgeError> {
+async fn bind(
+    what: &'static str,
+    addr: SocketAddr,
+) -> Result<(UdpSocket, Arc<std::net::UdpSocket>), BridgeError> {
     let err = |source| BridgeError::Bind { what, addr, source };
     let std = std::net::UdpSocket::bind(addr).map_err(err)?;
     std.set_nonblocking(true).map_err(err)?;
@@ -323,7 +373,15 @@ fn admit(shared: &Arc<Mutex<Shared>>, d: Dir, bytes: usize, from_peer: bool) -> 
 }
 
 /// Sends `bytes` now or after the fault delays; records the forwarding time of the first copy.
-fn forward(shared: &Arc<Mutex<Shared>>, d: Dir, fate: Fate, out: &Arc<std::net::UdpSocket>, to: SocketAddr, bytes: &[u8], received: Instant) -> Option<Instant> {
+fn forward(
+    shared: &Arc<Mutex<Shared>>,
+    d: Dir,
+    fate: Fate,
+    out: &Arc<std::net::UdpSocket>,
+    to: SocketAddr,
+    bytes: &[u8],
+    received: Instant,
+) -> Option<Instant> {
     let delays = match fate {
         Fate::Drop => {
             lock(shared).dir(d).dropped_by_faults += 1;
@@ -340,7 +398,8 @@ fn forward(shared: &Arc<Mutex<Shared>>, d: Dir, fate: Fate, out: &Arc<std::net::
             let st = s.dir(d);
             if ok {
                 st.forwarded += 1;
-                st.latency_us.add(now.duration_since(received).as_secs_f64() * 1e6);
+                st.latency_us
+                    .add(now.duration_since(received).as_secs_f64() * 1e6);
             } else {
                 st.send_errors += 1;
             }
@@ -368,20 +427,35 @@ impl Bridge {
     /// Binds every socket and starts relaying.
     pub async fn start(cfg: BridgeConfig) -> Result<Bridge, BridgeError> {
         let (d, s) = (cfg.drone.clone(), cfg.station.clone());
-        let (st_cmd, st_cmd_tx) = bind("station command", SocketAddr::new(s.bind, s.command_port)).await?;
+        let (st_cmd, st_cmd_tx) =
+            bind("station command", SocketAddr::new(s.bind, s.command_port)).await?;
         let (st_stats, _) = bind("stats", SocketAddr::new(s.bind, s.stats_port)).await?;
         let (_, st_out) = bind("station output", SocketAddr::new(s.bind, 0)).await?;
         let (dr_cmd, dr_cmd_tx) = bind("drone command", SocketAddr::new(d.bind, 0)).await?;
         let (dr_state, _) = bind("drone state", SocketAddr::new(d.bind, d.state_port)).await?;
         let (dr_video, _) = bind("drone video", SocketAddr::new(d.bind, d.video_port)).await?;
-        let station_command = st_cmd.local_addr().unwrap_or(SocketAddr::new(s.bind, s.command_port));
-        let stats_addr = st_stats.local_addr().unwrap_or(SocketAddr::new(s.bind, s.stats_port));
+        let station_command = st_cmd
+            .local_addr()
+            .unwrap_or(SocketAddr::new(s.bind, s.command_port));
+        let stats_addr = st_stats
+            .local_addr()
+            .unwrap_or(SocketAddr::new(s.bind, s.stats_port));
         let shared = Arc::new(Mutex::new(Shared::default()));
         let start = Instant::now();
         let seed = cfg.faults.seed;
-        let to_drone = Arc::new(Mutex::new(Impairment::new(cfg.faults.to_drone.clone(), seed ^ 0x11)));
-        let to_station = Arc::new(Mutex::new(Impairment::new(cfg.faults.to_station.clone(), seed ^ 0x22)));
-        let fate = move |i: &Arc<Mutex<Impairment>>| i.lock().unwrap_or_else(|e| e.into_inner()).fate(start.elapsed().as_secs_f64());
+        let to_drone = Arc::new(Mutex::new(Impairment::new(
+            cfg.faults.to_drone.clone(),
+            seed ^ 0x11,
+        )));
+        let to_station = Arc::new(Mutex::new(Impairment::new(
+            cfg.faults.to_station.clone(),
+            seed ^ 0x22,
+        )));
+        let fate = move |i: &Arc<Mutex<Impairment>>| {
+            i.lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .fate(start.elapsed().as_secs_f64())
+        };
         let last_station: Arc<Mutex<Option<SocketAddr>>> = Arc::new(Mutex::new(None));
         let drone_cmd_addr = SocketAddr::new(d.address, d.command_port);
         let mut tasks = Vec::new();
@@ -392,14 +466,24 @@ impl Bridge {
             tasks.push(tokio::spawn(async move {
                 let mut buf = vec![0u8; 2048];
                 loop {
-                    let Ok((n, from)) = st_cmd.recv_from(&mut buf).await else { continue };
+                    let Ok((n, from)) = st_cmd.recv_from(&mut buf).await else {
+                        continue;
+                    };
                     let at = Instant::now();
                     if !admit(&shared, Dir::Commands, n, from.ip() == s.peer) {
                         continue;
                     }
                     *last.lock().unwrap_or_else(|e| e.into_inner()) = Some(from);
                     let answered = !buf[..n].starts_with(b"rc ");
-                    let sent = forward(&shared, Dir::Commands, fate(&to_drone), &dr_cmd_tx, drone_cmd_addr, &buf[..n], at);
+                    let sent = forward(
+                        &shared,
+                        Dir::Commands,
+                        fate(&to_drone),
+                        &dr_cmd_tx,
+                        drone_cmd_addr,
+                        &buf[..n],
+                        at,
+                    );
                     if let (Some(out), true) = (sent, answered) {
                         let mut g = lock(&shared);
                         g.seq += 1;
@@ -414,21 +498,41 @@ impl Bridge {
         }
         // Drone -> station: replies, back to whoever sent the last command.
         {
-            let (shared, last, to_station) = (shared.clone(), last_station.clone(), to_station.clone());
+            let (shared, last, to_station) =
+                (shared.clone(), last_station.clone(), to_station.clone());
             tasks.push(tokio::spawn(async move {
                 let mut buf = vec![0u8; 2048];
                 loop {
-                    let Ok((n, from)) = dr_cmd.recv_from(&mut buf).await else { continue };
+                    let Ok((n, from)) = dr_cmd.recv_from(&mut buf).await else {
+                        continue;
+                    };
                     let at = Instant::now();
                     if !admit(&shared, Dir::Replies, n, from == drone_cmd_addr) {
                         continue;
                     }
-                    let Some(to) = *last.lock().unwrap_or_else(|e| e.into_inner()) else { continue };
-                    if let Some(out) = forward(&shared, Dir::Replies, fate(&to_station), &st_cmd_tx, to, &buf[..n], at) {
+                    let Some(to) = *last.lock().unwrap_or_else(|e| e.into_inner()) else {
+                        continue;
+                    };
+                    if let Some(out) = forward(
+                        &shared,
+                        Dir::Replies,
+                        fate(&to_station),
+                        &st_cmd_tx,
+                        to,
+                        &buf[..n],
+                        at,
+                    ) {
                         let mut g = lock(&shared);
                         if let Some((seq, cin, cout)) = g.pending.pop_front() {
-                            let us = |a: Instant, b: Instant| b.saturating_duration_since(a).as_secs_f64() * 1e6;
-                            let t = Transit { seq, forward_command_us: us(cin, cout), drone_round_trip_us: us(cout, at), forward_reply_us: us(at, out) };
+                            let us = |a: Instant, b: Instant| {
+                                b.saturating_duration_since(a).as_secs_f64() * 1e6
+                            };
+                            let t = Transit {
+                                seq,
+                                forward_command_us: us(cin, cout),
+                                drone_round_trip_us: us(cout, at),
+                                forward_reply_us: us(at, out),
+                            };
                             g.transits.push_back(t);
                             while g.transits.len() > 1024 {
                                 g.transits.pop_front();
@@ -439,14 +543,19 @@ impl Bridge {
             }));
         }
         // Drone -> station: state and video.
-        for (sock, dir, port) in [(dr_state, Dir::State, s.state_port), (dr_video, Dir::Video, s.video_port)] {
+        for (sock, dir, port) in [
+            (dr_state, Dir::State, s.state_port),
+            (dr_video, Dir::Video, s.video_port),
+        ] {
             let (shared, to_station, out) = (shared.clone(), to_station.clone(), st_out.clone());
             let dest = SocketAddr::new(s.peer, port);
             let drone = d.address;
             tasks.push(tokio::spawn(async move {
                 let mut buf = vec![0u8; 65536];
                 loop {
-                    let Ok((n, from)) = sock.recv_from(&mut buf).await else { continue };
+                    let Ok((n, from)) = sock.recv_from(&mut buf).await else {
+                        continue;
+                    };
                     let at = Instant::now();
                     if !admit(&shared, dir, n, from.ip() == drone) {
                         continue;
@@ -461,7 +570,9 @@ impl Bridge {
             tasks.push(tokio::spawn(async move {
                 let mut buf = [0u8; 64];
                 loop {
-                    let Ok((n, from)) = st_stats.recv_from(&mut buf).await else { continue };
+                    let Ok((n, from)) = st_stats.recv_from(&mut buf).await else {
+                        continue;
+                    };
                     if from.ip() != s.peer {
                         continue;
                     }
@@ -473,10 +584,16 @@ impl Bridge {
                     let json = {
                         let g = lock(&shared);
                         let skip = g.transits.len().saturating_sub(want);
-                        let transits: Vec<Transit> = g.transits.iter().skip(skip).copied().collect();
+                        let transits: Vec<Transit> =
+                            g.transits.iter().skip(skip).copied().collect();
                         let mut st = g.stats.clone();
                         st.transits = transits;
-                        for d in [&mut st.commands, &mut st.replies, &mut st.state, &mut st.video] {
+                        for d in [
+                            &mut st.commands,
+                            &mut st.replies,
+                            &mut st.state,
+                            &mut st.video,
+                        ] {
                             d.latency_us.finish();
                         }
                         serde_json::to_vec(&st).unwrap_or_default()
@@ -485,7 +602,12 @@ impl Bridge {
                 }
             }));
         }
-        Ok(Bridge { shared, tasks, station_command, stats_addr })
+        Ok(Bridge {
+            shared,
+            tasks,
+            station_command,
+            stats_addr,
+        })
     }
 
     /// The counters now.
@@ -493,7 +615,12 @@ impl Bridge {
         let g = lock(&self.shared);
         let mut st = g.stats.clone();
         st.transits = g.transits.iter().copied().collect();
-        for d in [&mut st.commands, &mut st.replies, &mut st.state, &mut st.video] {
+        for d in [
+            &mut st.commands,
+            &mut st.replies,
+            &mut st.state,
+            &mut st.video,
+        ] {
             d.latency_us.finish();
         }
         st
@@ -502,12 +629,24 @@ impl Bridge {
 
 /// Reads a bridge's stats, with its last `transits` command transits (at most 300), from the
 /// station at `from` (`stats_addr` = bridge:stats_port); the bridge answers its peer only.
-pub async fn fetch_stats(from: IpAddr, stats_addr: SocketAddr, transits: usize, timeout: Duration) -> Option<serde_json::Value> {
+pub async fn fetch_stats(
+    from: IpAddr,
+    stats_addr: SocketAddr,
+    transits: usize,
+    timeout: Duration,
+) -> Option<serde_json::Value> {
     let sock = UdpSocket::bind(SocketAddr::new(from, 0)).await.ok()?;
-    let ask = if transits > 0 { format!("transits {transits}") } else { "stats?".to_string() };
+    let ask = if transits > 0 {
+        format!("transits {transits}")
+    } else {
+        "stats?".to_string()
+    };
     sock.send_to(ask.as_bytes(), stats_addr).await.ok()?;
     let mut buf = vec![0u8; 1 << 20];
-    let (n, _) = tokio::time::timeout(timeout, sock.recv_from(&mut buf)).await.ok()?.ok()?;
+    let (n, _) = tokio::time::timeout(timeout, sock.recv_from(&mut buf))
+        .await
+        .ok()?
+        .ok()?;
     serde_json::from_slice(&buf[..n]).ok()
 }
 
@@ -517,14 +656,21 @@ mod tests {
 
     #[test]
     fn config_defaults_rules_and_errors() {
-        let cfg = BridgeConfig::parse("[drone]\n[station]\nbind = \"10.0.0.11\"\npeer = \"10.0.0.2\"\n", "b.toml").unwrap();
+        let cfg = BridgeConfig::parse(
+            "[drone]\n[station]\nbind = \"10.0.0.11\"\npeer = \"10.0.0.2\"\n",
+            "b.toml",
+        )
+        .unwrap();
         assert_eq!(cfg.drone.address, IpAddr::from([192, 168, 10, 1]));
         assert_eq!(cfg.station.state_port, 8890);
         let rules = cfg.iptables_rules();
         assert!(rules.contains("--to-destination 192.168.10.1:8889"));
         assert!(rules.contains("--dport 8890 -j DNAT --to-destination 10.0.0.2:8890"));
         assert!(rules.contains("iptables -A FORWARD -p udp -j DROP"));
-        match BridgeConfig::parse("[drone]\n[station]\nbind = \"10.0.0.11\"\npeer = \"x\"\n", "b.toml") {
+        match BridgeConfig::parse(
+            "[drone]\n[station]\nbind = \"10.0.0.11\"\npeer = \"x\"\n",
+            "b.toml",
+        ) {
             Err(BridgeError::Config { line, .. }) => assert_eq!(line, 4),
             other => panic!("{other:?}"),
         }
@@ -535,12 +681,30 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn injects_faults_per_direction() {
         let drone = std::net::UdpSocket::bind("127.0.8.14:0").unwrap();
-        drone.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
-        let mut faults = BridgeFaults { seed: 1, ..Default::default() };
+        drone
+            .set_read_timeout(Some(Duration::from_millis(300)))
+            .unwrap();
+        let mut faults = BridgeFaults {
+            seed: 1,
+            ..Default::default()
+        };
         faults.to_drone.loss = 1.0;
         let cfg = BridgeConfig {
-            drone: DroneSide { address: "127.0.8.14".parse().unwrap(), bind: "127.0.8.13".parse().unwrap(), command_port: drone.local_addr().unwrap().port(), state_port: 0, video_port: 0 },
-            station: StationSide { bind: "127.0.8.12".parse().unwrap(), peer: "127.0.8.11".parse().unwrap(), command_port: 0, state_port: 9892, video_port: 9893, stats_port: 0 },
+            drone: DroneSide {
+                address: "127.0.8.14".parse().unwrap(),
+                bind: "127.0.8.13".parse().unwrap(),
+                command_port: drone.local_addr().unwrap().port(),
+                state_port: 0,
+                video_port: 0,
+            },
+            station: StationSide {
+                bind: "127.0.8.12".parse().unwrap(),
+                peer: "127.0.8.11".parse().unwrap(),
+                command_port: 0,
+                state_port: 9892,
+                video_port: 9893,
+                stats_port: 0,
+            },
             faults,
         };
         let b = Bridge::start(cfg).await.unwrap();
@@ -549,7 +713,10 @@ mod tests {
             station.send_to(b"battery?", b.station_command).unwrap();
         }
         let mut buf = [0u8; 64];
-        assert!(tokio::task::block_in_place(|| drone.recv_from(&mut buf)).is_err(), "all lost on the way to the drone");
+        assert!(
+            tokio::task::block_in_place(|| drone.recv_from(&mut buf)).is_err(),
+            "all lost on the way to the drone"
+        );
         let st = b.stats();
         assert_eq!(st.commands.dropped_by_faults, 20);
         assert_eq!(st.commands.forwarded, 0);
@@ -573,25 +740,49 @@ mod tests {
     async fn relays_between_the_configured_peers_only() {
         // Station at 127.0.8.1, bridge station side 127.0.8.2, bridge drone side 127.0.8.3, drone 127.0.8.4.
         let drone = std::net::UdpSocket::bind("127.0.8.4:0").unwrap();
-        drone.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        drone
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
         let cfg = BridgeConfig {
-            drone: DroneSide { address: "127.0.8.4".parse().unwrap(), bind: "127.0.8.3".parse().unwrap(), command_port: drone.local_addr().unwrap().port(), state_port: 0, video_port: 0 },
-            station: StationSide { bind: "127.0.8.2".parse().unwrap(), peer: "127.0.8.1".parse().unwrap(), command_port: 0, state_port: 9890, video_port: 9891, stats_port: 0 },
+            drone: DroneSide {
+                address: "127.0.8.4".parse().unwrap(),
+                bind: "127.0.8.3".parse().unwrap(),
+                command_port: drone.local_addr().unwrap().port(),
+                state_port: 0,
+                video_port: 0,
+            },
+            station: StationSide {
+                bind: "127.0.8.2".parse().unwrap(),
+                peer: "127.0.8.1".parse().unwrap(),
+                command_port: 0,
+                state_port: 9890,
+                video_port: 9891,
+                stats_port: 0,
+            },
             faults: BridgeFaults::default(),
         };
         let b = Bridge::start(cfg).await.unwrap();
         let station = std::net::UdpSocket::bind("127.0.8.1:0").unwrap();
-        station.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        station
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
         let stranger = std::net::UdpSocket::bind("127.0.8.9:0").unwrap();
         stranger.send_to(b"takeoff", b.station_command).unwrap();
         station.send_to(b"battery?", b.station_command).unwrap();
         let mut buf = [0u8; 64];
         let (n, from) = tokio::task::block_in_place(|| drone.recv_from(&mut buf)).unwrap();
-        assert_eq!(&buf[..n], b"battery?", "the stranger's datagram was not relayed");
+        assert_eq!(
+            &buf[..n],
+            b"battery?",
+            "the stranger's datagram was not relayed"
+        );
         drone.send_to(b"87", from).unwrap();
         let (n, rfrom) = tokio::task::block_in_place(|| station.recv_from(&mut buf)).unwrap();
         assert_eq!(&buf[..n], b"87");
-        assert_eq!(rfrom, b.station_command, "replies come from the bridge's command port");
+        assert_eq!(
+            rfrom, b.station_command,
+            "replies come from the bridge's command port"
+        );
         // The relay counts a datagram just after sending it: the station can be faster.
         let mut st = b.stats();
         for _ in 0..100 {
@@ -605,9 +796,22 @@ mod tests {
         assert_eq!(st.commands.forwarded, 1);
         assert_eq!(st.replies.forwarded, 1);
         assert_eq!(st.transits.len(), 1);
-        let stats = fetch_stats("127.0.8.9".parse().unwrap(), b.stats_addr, 0, Duration::from_millis(300)).await;
+        let stats = fetch_stats(
+            "127.0.8.9".parse().unwrap(),
+            b.stats_addr,
+            0,
+            Duration::from_millis(300),
+        )
+        .await;
         assert!(stats.is_none(), "stats answer the configured peer only");
-        let stats = fetch_stats("127.0.8.1".parse().unwrap(), b.stats_addr, 10, Duration::from_secs(1)).await.unwrap();
+        let stats = fetch_stats(
+            "127.0.8.1".parse().unwrap(),
+            b.stats_addr,
+            10,
+            Duration::from_secs(1),
+        )
+        .await
+        .unwrap();
         assert_eq!(stats["replies"]["forwarded"], 1);
         assert_eq!(stats["transits"].as_array().unwrap().len(), 1);
     }

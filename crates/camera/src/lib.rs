@@ -11,9 +11,15 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum CameraError {
     #[error("{path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: not camera_info YAML: {source}")]
-    Yaml { path: String, source: serde_yaml::Error },
+    Yaml {
+        path: String,
+        source: serde_yaml::Error,
+    },
     #[error("{path}: {what}")]
     Invalid { path: String, what: String },
 }
@@ -83,36 +89,75 @@ impl Camera {
 
     /// The same camera streaming at another resolution (intrinsics scaled, distortion kept).
     pub fn scaled(&self, width: u32, height: u32) -> Camera {
-        let (sx, sy) = (width as f64 / self.width as f64, height as f64 / self.height as f64);
-        Camera { width, height, fx: self.fx * sx, fy: self.fy * sy, cx: (self.cx + 0.5) * sx - 0.5, cy: (self.cy + 0.5) * sy - 0.5, ..self.clone() }
+        let (sx, sy) = (
+            width as f64 / self.width as f64,
+            height as f64 / self.height as f64,
+        );
+        Camera {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+            ..self.clone()
+        }
     }
 
     pub fn load(path: &Path) -> Result<Camera, CameraError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CameraError::Read { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| CameraError::Read {
+            path: p.clone(),
+            source,
+        })?;
         Camera::parse(&text).map_err(|e| match e {
-            CameraError::Yaml { source, .. } => CameraError::Yaml { path: p.clone(), source },
-            CameraError::Invalid { what, .. } => CameraError::Invalid { path: p.clone(), what },
+            CameraError::Yaml { source, .. } => CameraError::Yaml {
+                path: p.clone(),
+                source,
+            },
+            CameraError::Invalid { what, .. } => CameraError::Invalid {
+                path: p.clone(),
+                what,
+            },
             other => other,
         })
     }
 
     pub fn parse(text: &str) -> Result<Camera, CameraError> {
-        let y: CameraInfoYaml = serde_yaml::from_str(text).map_err(|source| CameraError::Yaml { path: String::new(), source })?;
-        let bad = |what: String| CameraError::Invalid { path: String::new(), what };
+        let y: CameraInfoYaml = serde_yaml::from_str(text).map_err(|source| CameraError::Yaml {
+            path: String::new(),
+            source,
+        })?;
+        let bad = |what: String| CameraError::Invalid {
+            path: String::new(),
+            what,
+        };
         let k = &y.camera_matrix;
         if (k.rows, k.cols, k.data.len()) != (3, 3, 9) {
-            return Err(bad(format!("camera_matrix must be 3x3 with 9 values, got {}x{} with {}", k.rows, k.cols, k.data.len())));
+            return Err(bad(format!(
+                "camera_matrix must be 3x3 with 9 values, got {}x{} with {}",
+                k.rows,
+                k.cols,
+                k.data.len()
+            )));
         }
         if y.distortion_model != "plumb_bob" && y.distortion_model != "rational_polynomial" {
-            return Err(bad(format!("distortion_model {:?}: only plumb_bob is supported", y.distortion_model)));
+            return Err(bad(format!(
+                "distortion_model {:?}: only plumb_bob is supported",
+                y.distortion_model
+            )));
         }
         let d = &y.distortion_coefficients.data;
         if y.distortion_model == "rational_polynomial" && d.iter().skip(5).any(|v| *v != 0.0) {
-            return Err(bad("rational_polynomial with k4..k6 not zero: not supported".into()));
+            return Err(bad(
+                "rational_polynomial with k4..k6 not zero: not supported".into(),
+            ));
         }
         if d.len() < 4 {
-            return Err(bad(format!("plumb_bob needs 4 or 5 distortion coefficients, got {}", d.len())));
+            return Err(bad(format!(
+                "plumb_bob needs 4 or 5 distortion coefficients, got {}",
+                d.len()
+            )));
         }
         let c = Camera {
             name: y.camera_name,
@@ -124,9 +169,14 @@ impl Camera {
             cy: k.data[5],
             distortion: [d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)],
         };
-        let finite = [c.fx, c.fy, c.cx, c.cy].iter().chain(c.distortion.iter()).all(|v| v.is_finite());
+        let finite = [c.fx, c.fy, c.cx, c.cy]
+            .iter()
+            .chain(c.distortion.iter())
+            .all(|v| v.is_finite());
         if !finite || c.fx <= 0.0 || c.fy <= 0.0 || c.width == 0 || c.height == 0 {
-            return Err(bad("focal lengths and image size must be positive and every value finite".into()));
+            return Err(bad(
+                "focal lengths and image size must be positive and every value finite".into(),
+            ));
         }
         Ok(c)
     }
@@ -137,11 +187,29 @@ impl Camera {
             image_width: self.width,
             image_height: self.height,
             camera_name: self.name.clone(),
-            camera_matrix: Matrix { rows: 3, cols: 3, data: vec![self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0] },
+            camera_matrix: Matrix {
+                rows: 3,
+                cols: 3,
+                data: vec![self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0],
+            },
             distortion_model: "plumb_bob".into(),
-            distortion_coefficients: Matrix { rows: 1, cols: 5, data: self.distortion.to_vec() },
-            rectification_matrix: Some(Matrix { rows: 3, cols: 3, data: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] }),
-            projection_matrix: Some(Matrix { rows: 3, cols: 4, data: vec![self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0] }),
+            distortion_coefficients: Matrix {
+                rows: 1,
+                cols: 5,
+                data: self.distortion.to_vec(),
+            },
+            rectification_matrix: Some(Matrix {
+                rows: 3,
+                cols: 3,
+                data: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            }),
+            projection_matrix: Some(Matrix {
+                rows: 3,
+                cols: 4,
+                data: vec![
+                    self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+                ],
+            }),
         };
         serde_yaml::to_string(&y).unwrap_or_default()
     }
@@ -151,7 +219,10 @@ impl Camera {
         let [k1, k2, p1, p2, k3] = self.distortion;
         let r2 = x * x + y * y;
         let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        (x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
+        (
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        )
     }
 
     /// The pixel a point in the camera frame (x right, y down, z forward, metres) falls on;
@@ -193,7 +264,10 @@ impl Camera {
         let at = |x: usize, y: usize| gray[y * w + x] as f64;
         for v in 0..h {
             for u in 0..w {
-                let (x, y) = ((u as f64 - self.cx) / self.fx, (v as f64 - self.cy) / self.fy);
+                let (x, y) = (
+                    (u as f64 - self.cx) / self.fx,
+                    (v as f64 - self.cy) / self.fy,
+                );
                 let (dx, dy) = self.distort(x, y);
                 let (su, sv) = (self.fx * dx + self.cx, self.fy * dy + self.cy);
                 if su < 0.0 || sv < 0.0 || su > (w - 1) as f64 || sv > (h - 1) as f64 {
@@ -217,15 +291,25 @@ mod tests {
 
     #[test]
     fn reads_tums_camera_info_and_writes_it_back() {
-        let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr3-teddy-200/camera.yaml")).unwrap();
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../../shared/data/tum-fr3-teddy-200/camera.yaml"),
+        )
+        .unwrap();
         let c = Camera::parse(&text).unwrap();
-        assert_eq!((c.width, c.height, c.fx, c.fy, c.cx, c.cy), (640, 480, 535.4, 539.2, 320.1, 247.6));
+        assert_eq!(
+            (c.width, c.height, c.fx, c.fy, c.cx, c.cy),
+            (640, 480, 535.4, 539.2, 320.1, 247.6)
+        );
         assert_eq!(c.distortion, [0.0; 5]);
         assert_eq!(Camera::parse(&c.to_yaml()).unwrap(), c);
         let t = Camera::tello();
         assert_eq!(Camera::parse(&t.to_yaml()).unwrap(), t);
         // The example file holds the same defaults.
-        let example = Camera::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/tello-camera.yaml")).unwrap();
+        let example = Camera::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/tello-camera.yaml"),
+        )
+        .unwrap();
         assert_eq!(example, t);
     }
 
@@ -247,10 +331,18 @@ mod tests {
     #[test]
     fn undistortion_inverts_the_tello_distortion() {
         let c = Camera::tello();
-        for (x, y, z) in [(0.0, 0.0, 1.0), (0.4, -0.3, 1.2), (-0.45, 0.35, 1.0), (0.2, 0.25, 3.0)] {
+        for (x, y, z) in [
+            (0.0, 0.0, 1.0),
+            (0.4, -0.3, 1.2),
+            (-0.45, 0.35, 1.0),
+            (0.2, 0.25, 3.0),
+        ] {
             let (u, v) = c.project([x, y, z]).unwrap();
             let (nx, ny) = c.undistort_point(u, v);
-            assert!((nx - x / z).abs() < 1e-9 && (ny - y / z).abs() < 1e-9, "{x} {y} {z}: {nx} {ny}");
+            assert!(
+                (nx - x / z).abs() < 1e-9 && (ny - y / z).abs() < 1e-9,
+                "{x} {y} {z}: {nx} {ny}"
+            );
         }
         assert!(c.project([0.0, 0.0, -1.0]).is_none());
     }
@@ -258,7 +350,10 @@ mod tests {
     #[test]
     fn an_undistorted_image_puts_straight_lines_back_straight() {
         // Render a vertical line through a distorting camera, then undistort: it is one column again.
-        let c = Camera { distortion: [-0.2, 0.05, 0.0, 0.0, 0.0], ..Camera::tello() };
+        let c = Camera {
+            distortion: [-0.2, 0.05, 0.0, 0.0, 0.0],
+            ..Camera::tello()
+        };
         let (w, h) = (c.width as usize, c.height as usize);
         let line_x = 0.4; // normalised, undistorted
         let mut img = vec![0u8; w * h];
@@ -274,8 +369,16 @@ mod tests {
         let col = (c.fx * line_x + c.cx).round() as usize;
         for v in (100..h - 100).step_by(50) {
             let row = &flat[v * w..(v + 1) * w];
-            let brightest = row.iter().enumerate().max_by_key(|(_, p)| **p).map(|(i, _)| i).unwrap_or(0);
-            assert!(brightest.abs_diff(col) <= 1, "row {v}: {brightest} vs {col}");
+            let brightest = row
+                .iter()
+                .enumerate()
+                .max_by_key(|(_, p)| **p)
+                .map(|(i, _)| i)
+                .unwrap_or(0);
+            assert!(
+                brightest.abs_diff(col) <= 1,
+                "row {v}: {brightest} vs {col}"
+            );
         }
     }
 }

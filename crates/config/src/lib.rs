@@ -36,9 +36,16 @@ pub const DEFAULT_VIDEO_PORT: u16 = 11111;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
-    Invalid { path: String, line: usize, message: String },
+    Invalid {
+        path: String,
+        line: usize,
+        message: String,
+    },
 }
 
 /// The station side: what the driver binds locally.
@@ -131,8 +138,10 @@ struct RawSim {
 impl SwarmConfig {
     /// Reads and checks a config file.
     pub fn load(path: &Path) -> Result<SwarmConfig, ConfigError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let mut cfg = SwarmConfig::parse(&text, &path.display().to_string())?;
         // Camera files are relative to the config file.
         let base = path.parent().unwrap_or(Path::new("."));
@@ -162,23 +171,41 @@ impl SwarmConfig {
             u16::try_from(*v.get_ref())
                 .ok()
                 .filter(|p| *p > 0)
-                .ok_or_else(|| invalid(v.span().start, format!("{field} = {} is not a port (1..=65535)", v.get_ref())))
+                .ok_or_else(|| {
+                    invalid(
+                        v.span().start,
+                        format!("{field} = {} is not a port (1..=65535)", v.get_ref()),
+                    )
+                })
         };
         let station = match raw.station {
-            None => Station { bind: IpAddr::from([0, 0, 0, 0]), command_port: DEFAULT_COMMAND_PORT },
+            None => Station {
+                bind: IpAddr::from([0, 0, 0, 0]),
+                command_port: DEFAULT_COMMAND_PORT,
+            },
             Some(s) => Station {
                 bind: match &s.bind {
                     None => IpAddr::from([0, 0, 0, 0]),
-                    Some(b) => b
-                        .get_ref()
-                        .parse()
-                        .map_err(|_| invalid(b.span().start, format!("station.bind = {:?} is not an IP address", b.get_ref())))?,
+                    Some(b) => b.get_ref().parse().map_err(|_| {
+                        invalid(
+                            b.span().start,
+                            format!("station.bind = {:?} is not an IP address", b.get_ref()),
+                        )
+                    })?,
                 },
-                command_port: s.command_port.as_ref().map_or(Ok(DEFAULT_COMMAND_PORT), |p| port("station.command_port", p))?,
+                command_port: s
+                    .command_port
+                    .as_ref()
+                    .map_or(Ok(DEFAULT_COMMAND_PORT), |p| {
+                        port("station.command_port", p)
+                    })?,
             },
         };
         if raw.drone.is_empty() {
-            return Err(invalid(text.len(), "no [[drone]] table: a swarm needs at least one drone".into()));
+            return Err(invalid(
+                text.len(),
+                "no [[drone]] table: a swarm needs at least one drone".into(),
+            ));
         }
         let mut drones = Vec::new();
         let mut ids: HashMap<String, usize> = HashMap::new();
@@ -186,29 +213,68 @@ impl SwarmConfig {
         let mut state_routes: HashMap<(u16, IpAddr), String> = HashMap::new();
         for d in raw.drone {
             let id = d.id.get_ref().trim().to_string();
-            if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-                return Err(invalid(d.id.span().start, format!("drone.id = {:?} must be letters, digits, '-' or '_'", d.id.get_ref())));
+            if id.is_empty()
+                || !id
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
+                return Err(invalid(
+                    d.id.span().start,
+                    format!(
+                        "drone.id = {:?} must be letters, digits, '-' or '_'",
+                        d.id.get_ref()
+                    ),
+                ));
             }
             if let Some(prev) = ids.insert(id.clone(), d.id.span().start) {
-                return Err(invalid(d.id.span().start, format!("drone.id {id:?} is used twice (first on line {})", line_of(prev))));
+                return Err(invalid(
+                    d.id.span().start,
+                    format!(
+                        "drone.id {id:?} is used twice (first on line {})",
+                        line_of(prev)
+                    ),
+                ));
             }
             let a = d.address.get_ref().trim();
             let address: SocketAddr = a
                 .parse()
-                .or_else(|_| a.parse::<IpAddr>().map(|ip| SocketAddr::new(ip, DEFAULT_COMMAND_PORT)))
-                .map_err(|_| invalid(d.address.span().start, format!("drone.address = {a:?} is not IP or IP:port")))?;
+                .or_else(|_| {
+                    a.parse::<IpAddr>()
+                        .map(|ip| SocketAddr::new(ip, DEFAULT_COMMAND_PORT))
+                })
+                .map_err(|_| {
+                    invalid(
+                        d.address.span().start,
+                        format!("drone.address = {a:?} is not IP or IP:port"),
+                    )
+                })?;
             if let Some(other) = addresses.insert(address, id.clone()) {
-                return Err(invalid(d.address.span().start, format!("drone.address {address} is also drone {other:?}'s")));
+                return Err(invalid(
+                    d.address.span().start,
+                    format!("drone.address {address} is also drone {other:?}'s"),
+                ));
             }
-            let state_port = d.state_port.as_ref().map_or(Ok(DEFAULT_STATE_PORT), |p| port("drone.state_port", p))?;
-            let video_port = d.video_port.as_ref().map_or(Ok(DEFAULT_VIDEO_PORT), |p| port("drone.video_port", p))?;
+            let state_port = d
+                .state_port
+                .as_ref()
+                .map_or(Ok(DEFAULT_STATE_PORT), |p| port("drone.state_port", p))?;
+            let video_port = d
+                .video_port
+                .as_ref()
+                .map_or(Ok(DEFAULT_VIDEO_PORT), |p| port("drone.video_port", p))?;
             let sdk = match &d.sdk {
                 None => Sdk::default(),
-                Some(s) => s.get_ref().parse().map_err(|e: String| invalid(s.span().start, format!("drone.sdk: {e}")))?,
+                Some(s) => s
+                    .get_ref()
+                    .parse()
+                    .map_err(|e: String| invalid(s.span().start, format!("drone.sdk: {e}")))?,
             };
             // State is told apart by local port and source IP; two drones sharing both are ambiguous.
             if let Some(other) = state_routes.insert((state_port, address.ip()), id.clone()) {
-                let at = d.state_port.as_ref().map_or(d.address.span().start, |p| p.span().start);
+                let at = d
+                    .state_port
+                    .as_ref()
+                    .map_or(d.address.span().start, |p| p.span().start);
                 return Err(invalid(
                     at,
                     format!("drone {id:?} and drone {other:?} both send state from {} to port {state_port}: give one its own state_port (SDK 3.0) or address", address.ip()),
@@ -227,11 +293,15 @@ impl SwarmConfig {
         let sim = match raw.sim {
             None => SimConfig::default(),
             Some(s) => {
-                let check = |name: &str, p: Option<Spanned<FaultProfile>>| -> Result<FaultProfile, ConfigError> {
+                let check = |name: &str,
+                             p: Option<Spanned<FaultProfile>>|
+                 -> Result<FaultProfile, ConfigError> {
                     match p {
                         None => Ok(FaultProfile::default()),
                         Some(p) => {
-                            p.get_ref().validate().map_err(|e| invalid(p.span().start, format!("sim.{name}: {e}")))?;
+                            p.get_ref()
+                                .validate()
+                                .map_err(|e| invalid(p.span().start, format!("sim.{name}: {e}")))?;
                             Ok(p.into_inner())
                         }
                     }
@@ -246,7 +316,13 @@ impl SwarmConfig {
         };
         let control = raw.control.unwrap_or_default();
         let safety = raw.safety.unwrap_or_default();
-        Ok(SwarmConfig { station, drones, sim, control, safety })
+        Ok(SwarmConfig {
+            station,
+            drones,
+            sim,
+            control,
+            safety,
+        })
     }
 
     pub fn drone(&self, id: &str) -> Option<&DroneConfig> {
@@ -255,12 +331,20 @@ impl SwarmConfig {
 
     /// A config for `n` drones of a simulator started with `--bind base` (drone k at base+k-1).
     /// Commands leave from an ephemeral local port, so it runs beside anything else on 8889.
-    pub fn for_simulator(n: usize, base: std::net::Ipv4Addr, station: IpAddr, sdk: Sdk) -> SwarmConfig {
+    pub fn for_simulator(
+        n: usize,
+        base: std::net::Ipv4Addr,
+        station: IpAddr,
+        sdk: Sdk,
+    ) -> SwarmConfig {
         let drones = (0..n)
             .map(|k| DroneConfig {
                 id: format!("d{}", k + 1),
                 name: format!("sim{}", k + 1),
-                address: SocketAddr::new(IpAddr::V4(offset_ip(base, k as u32)), DEFAULT_COMMAND_PORT),
+                address: SocketAddr::new(
+                    IpAddr::V4(offset_ip(base, k as u32)),
+                    DEFAULT_COMMAND_PORT,
+                ),
                 state_port: DEFAULT_STATE_PORT,
                 video_port: DEFAULT_VIDEO_PORT,
                 sdk,
@@ -268,7 +352,10 @@ impl SwarmConfig {
             })
             .collect();
         SwarmConfig {
-            station: Station { bind: station, command_port: 0 },
+            station: Station {
+                bind: station,
+                command_port: 0,
+            },
             drones,
             sim: SimConfig::default(),
             control: control::ControllerConfig::default(),
@@ -330,7 +417,11 @@ geofence = { min_m = [-2, -2, 0], max_m = [2, 2, 2.5] }
         assert_eq!(c.sim.seed, 5);
         assert_eq!(c.control.rate_hz, 50.0);
         assert_eq!(c.control.gains.kp[2], 1.5);
-        assert_eq!(c.control.alpha, control::ControllerConfig::default().alpha, "unset fields keep defaults");
+        assert_eq!(
+            c.control.alpha,
+            control::ControllerConfig::default().alpha,
+            "unset fields keep defaults"
+        );
         assert_eq!(c.safety.min_separation_m, 0.6);
         assert!(c.safety.geofence.unwrap().contains(geometry_free_point()));
     }
@@ -351,7 +442,8 @@ geofence = { min_m = [-2, -2, 0], max_m = [2, 2, 2.5] }
         let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.300\"\n");
         assert_eq!(line, 3);
         assert!(msg.contains("drone.address"), "{msg}");
-        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\nstate_port = 70000\n");
+        let (line, msg) =
+            err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\nstate_port = 70000\n");
         assert_eq!(line, 4);
         assert!(msg.contains("state_port"), "{msg}");
         let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\nsdk = \"4.0\"\n");
@@ -367,14 +459,17 @@ geofence = { min_m = [-2, -2, 0], max_m = [2, 2, 2.5] }
         assert_eq!(line, 1);
         let (_, msg) = err("[[drone]]\nid = \"a\"\naddress = \"10.0.0.1\"\n[[drone]]\nid = \"b\"\naddress = \"10.0.0.1:9999\"\n");
         assert!(msg.contains("state"), "{msg}");
-        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[sim]\nreplies = { loss = 2.0 }\n");
+        let (line, msg) = err(
+            "[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[sim]\nreplies = { loss = 2.0 }\n",
+        );
         assert_eq!(line, 5);
         assert!(msg.contains("loss"), "{msg}");
         let (line, _) = err("[[drone]\nid = 1\n");
         assert_eq!(line, 1);
         let (_, msg) = err("");
         assert!(msg.contains("drone"));
-        let (line, msg) = err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[control]\nrate = 3\n");
+        let (line, msg) =
+            err("[[drone]]\nid = \"a\"\naddress = \"127.0.1.1\"\n[control]\nrate = 3\n");
         assert_eq!(line, 5);
         assert!(msg.contains("rate"), "{msg}");
     }

@@ -48,7 +48,10 @@ pub struct ControllerConfig {
 impl Default for ControllerConfig {
     fn default() -> Self {
         ControllerConfig {
-            gains: Gains { kp: [2.2, 2.2, 2.0, 2.0], kd: [0.25, 0.25, 0.2, 0.1] },
+            gains: Gains {
+                kp: [2.2, 2.2, 2.0, 2.0],
+                kd: [0.25, 0.25, 0.2, 0.1],
+            },
             alpha: 0.7,
             beta: 0.3,
             max_speed_m_s: 0.6,
@@ -79,7 +82,10 @@ pub struct VelocityCommand {
 }
 
 impl VelocityCommand {
-    pub const HOVER: VelocityCommand = VelocityCommand { body_m_s: Vec3::ZERO, yaw_rate_deg_s: 0.0 };
+    pub const HOVER: VelocityCommand = VelocityCommand {
+        body_m_s: Vec3::ZERO,
+        yaw_rate_deg_s: 0.0,
+    };
 
     /// The Tello's `rc a b c d`: a = right, b = forward, c = up, d = clockwise, each -100..=100.
     pub fn to_rc(&self, cfg: &ControllerConfig) -> [i32; 4] {
@@ -103,7 +109,11 @@ pub struct PdController {
 
 impl PdController {
     pub fn new(config: ControllerConfig) -> PdController {
-        PdController { config, last: None, de_f: [0.0; 4] }
+        PdController {
+            config,
+            last: None,
+            de_f: [0.0; 4],
+        }
     }
 
     /// Forgets the derivative history (after a pause, so no spike follows).
@@ -120,13 +130,24 @@ impl PdController {
 
     /// One control step at time `t_s` with the drone's pose (`position_m`, `yaw_deg`) and its age.
     /// `None`, or a pose older than the timeout: hover.
-    pub fn update(&mut self, t_s: f64, pose: Option<(Vec3, f64, f64)>, target: &Target) -> VelocityCommand {
+    pub fn update(
+        &mut self,
+        t_s: f64,
+        pose: Option<(Vec3, f64, f64)>,
+        target: &Target,
+    ) -> VelocityCommand {
         self.update_moving(t_s, pose, target, Vec3::ZERO)
     }
 
     /// As [`PdController::update`], for a reference moving at `reference_velocity_m_s` (world
     /// frame), used only through `velocity_feedforward`.
-    pub fn update_moving(&mut self, t_s: f64, pose: Option<(Vec3, f64, f64)>, target: &Target, reference_velocity_m_s: Vec3) -> VelocityCommand {
+    pub fn update_moving(
+        &mut self,
+        t_s: f64,
+        pose: Option<(Vec3, f64, f64)>,
+        target: &Target,
+        reference_velocity_m_s: Vec3,
+    ) -> VelocityCommand {
         let ff = reference_velocity_m_s * self.config.velocity_feedforward;
         let Some((position_m, yaw_deg, age_s)) = pose else {
             self.reset();
@@ -143,7 +164,11 @@ impl PdController {
             Some((t0, e0)) if t_s > t0 && t_s - t0 < 5.0 / c.rate_hz => {
                 let dt = t_s - t0;
                 for i in 0..4 {
-                    let diff = if i == 3 { wrap_deg(e[i] - e0[i]) } else { e[i] - e0[i] };
+                    let diff = if i == 3 {
+                        wrap_deg(e[i] - e0[i])
+                    } else {
+                        e[i] - e0[i]
+                    };
                     self.de_f[i] = c.alpha * self.de_f[i] + c.beta * diff / dt;
                 }
             }
@@ -156,15 +181,25 @@ impl PdController {
 
     fn command(&self, e: &[f64; 4], yaw_deg: f64, ff: Vec3) -> VelocityCommand {
         let c = &self.config;
-        let mut u: Vec<f64> = (0..4).map(|i| c.gains.kp[i] * e[i] + c.gains.kd[i] * self.de_f[i]).collect();
+        let mut u: Vec<f64> = (0..4)
+            .map(|i| c.gains.kp[i] * e[i] + c.gains.kd[i] * self.de_f[i])
+            .collect();
         u[0] += ff.x;
         u[1] += ff.y;
         u[2] += ff.z;
         let body = world_to_body_xy(u[0], u[1], yaw_deg.to_radians());
         let horizontal = (body.0 * body.0 + body.1 * body.1).sqrt();
-        let k = if horizontal > c.max_speed_m_s { c.max_speed_m_s / horizontal } else { 1.0 };
+        let k = if horizontal > c.max_speed_m_s {
+            c.max_speed_m_s / horizontal
+        } else {
+            1.0
+        };
         VelocityCommand {
-            body_m_s: Vec3::new(body.0 * k, body.1 * k, u[2].clamp(-c.max_vertical_m_s, c.max_vertical_m_s)),
+            body_m_s: Vec3::new(
+                body.0 * k,
+                body.1 * k,
+                u[2].clamp(-c.max_vertical_m_s, c.max_vertical_m_s),
+            ),
             yaw_rate_deg_s: u[3].clamp(-c.max_yaw_rate_deg_s, c.max_yaw_rate_deg_s),
         }
     }
@@ -186,14 +221,29 @@ mod tests {
 
     #[test]
     fn yaw_error_wraps_at_plus_minus_180() {
-        let t = Target { position_m: Vec3::ZERO, yaw_deg: 170.0 };
+        let t = Target {
+            position_m: Vec3::ZERO,
+            yaw_deg: 170.0,
+        };
         // From -170 to +170 is 20 degrees clockwise, not 340 counter-clockwise.
         assert!(close(PdController::error(Vec3::ZERO, -170.0, &t)[3], -20.0));
-        let t = Target { position_m: Vec3::ZERO, yaw_deg: -170.0 };
+        let t = Target {
+            position_m: Vec3::ZERO,
+            yaw_deg: -170.0,
+        };
         assert!(close(PdController::error(Vec3::ZERO, 170.0, &t)[3], 20.0));
-        let t = Target { position_m: Vec3::ZERO, yaw_deg: 180.0 };
-        assert!(close(PdController::error(Vec3::ZERO, 0.0, &t)[3], 180.0), "the interval is (-180, 180]");
-        let t = Target { position_m: Vec3::ZERO, yaw_deg: 0.0 };
+        let t = Target {
+            position_m: Vec3::ZERO,
+            yaw_deg: 180.0,
+        };
+        assert!(
+            close(PdController::error(Vec3::ZERO, 0.0, &t)[3], 180.0),
+            "the interval is (-180, 180]"
+        );
+        let t = Target {
+            position_m: Vec3::ZERO,
+            yaw_deg: 0.0,
+        };
         assert!(close(PdController::error(Vec3::ZERO, 180.0, &t)[3], 180.0));
     }
 
@@ -211,15 +261,27 @@ mod tests {
     }
 
     fn pd_only(alpha: f64, beta: f64) -> PdController {
-        let mut cfg = ControllerConfig { alpha, beta, max_speed_m_s: 100.0, max_vertical_m_s: 100.0, ..Default::default() };
-        cfg.gains = Gains { kp: [1.0; 4], kd: [1.0; 4] };
+        let mut cfg = ControllerConfig {
+            alpha,
+            beta,
+            max_speed_m_s: 100.0,
+            max_vertical_m_s: 100.0,
+            ..Default::default()
+        };
+        cfg.gains = Gains {
+            kp: [1.0; 4],
+            kd: [1.0; 4],
+        };
         PdController::new(cfg)
     }
 
     #[test]
     fn the_derivative_filter_follows_the_seed_equation() {
         let mut c = pd_only(0.8, 0.2);
-        let target = Target { position_m: Vec3::new(1.0, 0.0, 0.0), yaw_deg: 0.0 };
+        let target = Target {
+            position_m: Vec3::new(1.0, 0.0, 0.0),
+            yaw_deg: 0.0,
+        };
         // First step: no derivative yet. u = Kp * e.
         let u0 = c.update(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &target);
         assert!(close(u0.body_m_s.x, 1.0));
@@ -234,7 +296,10 @@ mod tests {
     #[test]
     fn the_world_command_is_rotated_into_the_body_frame() {
         let mut c = pd_only(0.0, 0.0);
-        let target = Target { position_m: Vec3::new(1.0, 0.0, 0.0), yaw_deg: 90.0 };
+        let target = Target {
+            position_m: Vec3::new(1.0, 0.0, 0.0),
+            yaw_deg: 90.0,
+        };
         let u = c.update(0.0, Some((Vec3::ZERO, 90.0, 0.0)), &target);
         // Facing +y, the target at +x is to the right: body -y, Tello stick a = right = +.
         assert!(close(u.body_m_s.x, 0.0) && close(u.body_m_s.y, -1.0));
@@ -244,28 +309,63 @@ mod tests {
 
     #[test]
     fn feedforward_is_off_by_default_and_adds_the_reference_velocity() {
-        let target = Target { position_m: Vec3::ZERO, yaw_deg: 0.0 };
+        let target = Target {
+            position_m: Vec3::ZERO,
+            yaw_deg: 0.0,
+        };
         let mut c = PdController::new(ControllerConfig::default());
-        let u = c.update_moving(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &target, Vec3::new(0.3, 0.0, 0.0));
-        assert_eq!(u, VelocityCommand::HOVER, "the paper's controller ignores the reference velocity");
-        let mut c = PdController::new(ControllerConfig { velocity_feedforward: 1.0, ..Default::default() });
-        let u = c.update_moving(0.0, Some((Vec3::ZERO, 90.0, 0.0)), &target, Vec3::new(0.3, 0.0, 0.0));
-        assert!(close(u.body_m_s.y, -0.3) && close(u.body_m_s.x, 0.0), "{u:?}");
+        let u = c.update_moving(
+            0.0,
+            Some((Vec3::ZERO, 0.0, 0.0)),
+            &target,
+            Vec3::new(0.3, 0.0, 0.0),
+        );
+        assert_eq!(
+            u,
+            VelocityCommand::HOVER,
+            "the paper's controller ignores the reference velocity"
+        );
+        let mut c = PdController::new(ControllerConfig {
+            velocity_feedforward: 1.0,
+            ..Default::default()
+        });
+        let u = c.update_moving(
+            0.0,
+            Some((Vec3::ZERO, 90.0, 0.0)),
+            &target,
+            Vec3::new(0.3, 0.0, 0.0),
+        );
+        assert!(
+            close(u.body_m_s.y, -0.3) && close(u.body_m_s.x, 0.0),
+            "{u:?}"
+        );
     }
 
     #[test]
     fn stale_or_missing_pose_means_hover() {
         let mut c = PdController::new(ControllerConfig::default());
-        let target = Target { position_m: Vec3::new(1.0, 1.0, 1.0), yaw_deg: 45.0 };
+        let target = Target {
+            position_m: Vec3::new(1.0, 1.0, 1.0),
+            yaw_deg: 45.0,
+        };
         assert_eq!(c.update(0.0, None, &target), VelocityCommand::HOVER);
-        assert_eq!(c.update(0.0, Some((Vec3::ZERO, 0.0, 1.01)), &target), VelocityCommand::HOVER);
-        assert_ne!(c.update(0.0, Some((Vec3::ZERO, 0.0, 0.99)), &target), VelocityCommand::HOVER);
+        assert_eq!(
+            c.update(0.0, Some((Vec3::ZERO, 0.0, 1.01)), &target),
+            VelocityCommand::HOVER
+        );
+        assert_ne!(
+            c.update(0.0, Some((Vec3::ZERO, 0.0, 0.99)), &target),
+            VelocityCommand::HOVER
+        );
     }
 
     #[test]
     fn saturation_keeps_the_direction() {
         let mut c = PdController::new(ControllerConfig::default());
-        let target = Target { position_m: Vec3::new(3.0, 4.0, 9.0), yaw_deg: 170.0 };
+        let target = Target {
+            position_m: Vec3::new(3.0, 4.0, 9.0),
+            yaw_deg: 170.0,
+        };
         let u = c.update(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &target);
         let h = (u.body_m_s.x.powi(2) + u.body_m_s.y.powi(2)).sqrt();
         assert!(close(h, 0.6));
@@ -274,6 +374,9 @@ mod tests {
         assert!(close(u.yaw_rate_deg_s, 60.0));
         let rc = u.to_rc(&c.config);
         assert!(rc.iter().all(|v| (-100..=100).contains(v)));
-        assert_eq!(rc[3], -60, "counter-clockwise yaw is a negative Tello yaw stick");
+        assert_eq!(
+            rc[3], -60,
+            "counter-clockwise yaw is a negative Tello yaw stick"
+        );
     }
 }

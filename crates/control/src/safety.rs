@@ -40,7 +40,11 @@ pub struct SafetyConfig {
 
 impl Default for SafetyConfig {
     fn default() -> Self {
-        SafetyConfig { min_separation_m: 0.4, geofence: None, low_battery_pct: 10 }
+        SafetyConfig {
+            min_separation_m: 0.4,
+            geofence: None,
+            low_battery_pct: 10,
+        }
     }
 }
 
@@ -54,13 +58,20 @@ pub enum SafetyEvent {
 }
 
 /// Checks every pair and every drone. `positions[i]` is `None` where drone i has no pose.
-pub fn check(positions: &[Option<Vec3>], min_separation_m: f64, fence: Option<&Geofence>) -> Vec<SafetyEvent> {
+pub fn check(
+    positions: &[Option<Vec3>],
+    min_separation_m: f64,
+    fence: Option<&Geofence>,
+) -> Vec<SafetyEvent> {
     let mut events = Vec::new();
     for (a, pa) in positions.iter().enumerate() {
         let Some(pa) = pa else { continue };
         if let Some(f) = fence {
             if !f.contains(*pa) {
-                events.push(SafetyEvent::OutsideFence { drone: a, position_m: *pa });
+                events.push(SafetyEvent::OutsideFence {
+                    drone: a,
+                    position_m: *pa,
+                });
             }
         }
         for (b, pb) in positions.iter().enumerate().skip(a + 1) {
@@ -80,12 +91,23 @@ mod tests {
 
     #[test]
     fn finds_close_pairs_and_fence_breaches() {
-        let fence = Geofence { min_m: [-1.0, -1.0, 0.0], max_m: [1.0, 1.0, 2.0] };
-        let pos = [Some(Vec3::ZERO), Some(Vec3::new(0.3, 0.0, 0.0)), None, Some(Vec3::new(0.0, 0.0, 2.5))];
+        let fence = Geofence {
+            min_m: [-1.0, -1.0, 0.0],
+            max_m: [1.0, 1.0, 2.0],
+        };
+        let pos = [
+            Some(Vec3::ZERO),
+            Some(Vec3::new(0.3, 0.0, 0.0)),
+            None,
+            Some(Vec3::new(0.0, 0.0, 2.5)),
+        ];
         let ev = check(&pos, 0.5, Some(&fence));
         assert_eq!(ev.len(), 2, "{ev:?}");
         assert!(matches!(ev[0], SafetyEvent::TooClose { a: 0, b: 1, .. }));
         assert!(matches!(ev[1], SafetyEvent::OutsideFence { drone: 3, .. }));
-        assert_eq!(fence.clamp(Vec3::new(0.0, 0.0, 2.5)), Vec3::new(0.0, 0.0, 2.0));
+        assert_eq!(
+            fence.clamp(Vec3::new(0.0, 0.0, 2.5)),
+            Vec3::new(0.0, 0.0, 2.0)
+        );
     }
 }

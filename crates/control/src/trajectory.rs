@@ -45,22 +45,36 @@ pub enum TrajectoryError {
     #[error("speed {0} m/s must be positive")]
     BadSpeed(f64),
     #[error("{path}:{line}: {message}")]
-    File { path: String, line: usize, message: String },
+    File {
+        path: String,
+        line: usize,
+        message: String,
+    },
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
 }
 
 /// Minimum-jerk blend s(u) = 10u^3 - 15u^4 + 6u^5 and its derivative.
 fn min_jerk(u: f64) -> (f64, f64) {
     let u = u.clamp(0.0, 1.0);
     let (u2, u3) = (u * u, u * u * u);
-    (10.0 * u3 - 15.0 * u3 * u + 6.0 * u3 * u2, 30.0 * u2 - 60.0 * u3 + 30.0 * u2 * u2)
+    (
+        10.0 * u3 - 15.0 * u3 * u + 6.0 * u3 * u2,
+        30.0 * u2 - 60.0 * u3 + 30.0 * u2 * u2,
+    )
 }
 
 impl Trajectory {
     /// Through `knots` in order, each piece timed so its peak speed is `peak_speed_m_s`
     /// (a minimum-jerk piece peaks at 1.875 times its mean speed).
-    pub fn through(knots: &[Vec3], peak_speed_m_s: f64, yaw_deg: f64) -> Result<Trajectory, TrajectoryError> {
+    pub fn through(
+        knots: &[Vec3],
+        peak_speed_m_s: f64,
+        yaw_deg: f64,
+    ) -> Result<Trajectory, TrajectoryError> {
         if knots.len() < 2 {
             return Err(TrajectoryError::TooShort);
         }
@@ -75,13 +89,22 @@ impl Trajectory {
                 continue;
             }
             let duration_s = 1.875 * d / peak_speed_m_s;
-            pieces.push(Piece { t0_s: t, duration_s, from: w[0], to: w[1] });
+            pieces.push(Piece {
+                t0_s: t,
+                duration_s,
+                from: w[0],
+                to: w[1],
+            });
             t += duration_s;
         }
         if pieces.is_empty() {
             return Err(TrajectoryError::TooShort);
         }
-        Ok(Trajectory { pieces, knots: knots.to_vec(), yaw_deg })
+        Ok(Trajectory {
+            pieces,
+            knots: knots.to_vec(),
+            yaw_deg,
+        })
     }
 
     pub fn duration_s(&self) -> f64 {
@@ -99,35 +122,71 @@ impl Trajectory {
 
     /// Reference position and velocity `t_s` after the start (held at the ends).
     pub fn sample(&self, t_s: f64) -> (Target, Vec3) {
-        let i = self.pieces.partition_point(|p| p.t0_s + p.duration_s < t_s).min(self.pieces.len() - 1);
+        let i = self
+            .pieces
+            .partition_point(|p| p.t0_s + p.duration_s < t_s)
+            .min(self.pieces.len() - 1);
         let p = &self.pieces[i];
         let u = (t_s - p.t0_s) / p.duration_s;
         let (s, ds) = min_jerk(u);
         let d = p.to - p.from;
-        let v = if (0.0..=1.0).contains(&u) { d * (ds / p.duration_s) } else { Vec3::ZERO };
-        (Target { position_m: p.from + d * s, yaw_deg: self.yaw_deg }, v)
+        let v = if (0.0..=1.0).contains(&u) {
+            d * (ds / p.duration_s)
+        } else {
+            Vec3::ZERO
+        };
+        (
+            Target {
+                position_m: p.from + d * s,
+                yaw_deg: self.yaw_deg,
+            },
+            v,
+        )
     }
 
     /// The same trajectory moved by `offset` (formations).
     pub fn shifted(&self, offset: Vec3) -> Trajectory {
         let knots: Vec<Vec3> = self.knots.iter().map(|k| *k + offset).collect();
-        let pieces = self.pieces.iter().map(|p| Piece { from: p.from + offset, to: p.to + offset, ..*p }).collect();
-        Trajectory { pieces, knots, yaw_deg: self.yaw_deg }
+        let pieces = self
+            .pieces
+            .iter()
+            .map(|p| Piece {
+                from: p.from + offset,
+                to: p.to + offset,
+                ..*p
+            })
+            .collect();
+        Trajectory {
+            pieces,
+            knots,
+            yaw_deg: self.yaw_deg,
+        }
     }
 
     /// Reads a CSV of `x_m,y_m,z_m` rows (a header line is allowed; `#` starts a comment).
-    pub fn load_csv(path: &Path, peak_speed_m_s: f64, yaw_deg: f64) -> Result<Trajectory, TrajectoryError> {
+    pub fn load_csv(
+        path: &Path,
+        peak_speed_m_s: f64,
+        yaw_deg: f64,
+    ) -> Result<Trajectory, TrajectoryError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::Io { path: name.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::Io {
+            path: name.clone(),
+            source,
+        })?;
         let mut knots = Vec::new();
         for (i, line) in text.lines().enumerate() {
             let line = line.split('#').next().unwrap_or("").trim();
-            if line.is_empty() || (knots.is_empty() && line.chars().any(|c| c.is_ascii_alphabetic())) {
+            if line.is_empty()
+                || (knots.is_empty() && line.chars().any(|c| c.is_ascii_alphabetic()))
+            {
                 continue;
             }
             let v: Result<Vec<f64>, _> = line.split(',').map(|f| f.trim().parse::<f64>()).collect();
             match v {
-                Ok(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => knots.push(Vec3::new(v[0], v[1], v[2])),
+                Ok(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => {
+                    knots.push(Vec3::new(v[0], v[1], v[2]))
+                }
                 _ => {
                     return Err(TrajectoryError::File {
                         path: name,
@@ -138,7 +197,11 @@ impl Trajectory {
             }
         }
         Trajectory::through(&knots, peak_speed_m_s, yaw_deg).map_err(|e| match e {
-            TrajectoryError::TooShort => TrajectoryError::File { path: name, line: 0, message: "fewer than two points".into() },
+            TrajectoryError::TooShort => TrajectoryError::File {
+                path: name,
+                line: 0,
+                message: "fewer than two points".into(),
+            },
             other => other,
         })
     }
@@ -150,7 +213,15 @@ pub fn letter(ch: char) -> Option<Vec<[f64; 2]>> {
     Some(match ch.to_ascii_uppercase() {
         'N' => vec![[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]],
         'T' => vec![[0.0, 1.0], [1.0, 1.0], [0.5, 1.0], [0.5, 0.0]],
-        'U' => vec![[0.0, 1.0], [0.0, 0.25], [0.15, 0.04], [0.5, 0.0], [0.85, 0.04], [1.0, 0.25], [1.0, 1.0]],
+        'U' => vec![
+            [0.0, 1.0],
+            [0.0, 0.25],
+            [0.15, 0.04],
+            [0.5, 0.0],
+            [0.85, 0.04],
+            [1.0, 0.25],
+            [1.0, 1.0],
+        ],
         'I' => vec![[0.5, 1.0], [0.5, 0.0]],
         'L' => vec![[0.0, 1.0], [0.0, 0.0], [1.0, 0.0]],
         'V' => vec![[0.0, 1.0], [0.5, 0.0], [1.0, 1.0]],
@@ -162,7 +233,10 @@ pub fn letter(ch: char) -> Option<Vec<[f64; 2]>> {
 /// Places a letter upright in the vertical plane through `origin` (its bottom-left corner),
 /// `u` along world x and `v` along world z.
 pub fn place_letter(stroke: &[[f64; 2]], origin: Vec3, width_m: f64, height_m: f64) -> Vec<Vec3> {
-    stroke.iter().map(|[u, v]| origin + Vec3::new(u * width_m, 0.0, v * height_m)).collect()
+    stroke
+        .iter()
+        .map(|[u, v]| origin + Vec3::new(u * width_m, 0.0, v * height_m))
+        .collect()
 }
 
 #[cfg(test)]
@@ -172,7 +246,11 @@ mod tests {
 
     #[test]
     fn minimum_jerk_pieces_stop_at_every_corner() {
-        let knots = [Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 1.0)];
+        let knots = [
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 1.0),
+        ];
         let t = Trajectory::through(&knots, 0.3, 0.0).unwrap();
         assert!((t.duration_s() - 2.0 * 1.875 / 0.3).abs() < 1e-9);
         let (a, va) = t.sample(0.0);
@@ -197,7 +275,9 @@ mod tests {
     fn letters_are_placed_upright() {
         for ch in ['N', 'T', 'U'] {
             let pts = place_letter(&letter(ch).unwrap(), Vec3::new(1.0, 2.0, 0.8), 0.6, 0.8);
-            assert!(pts.iter().all(|p| p.y == 2.0 && (0.8..=1.6 + 1e-9).contains(&p.z) && (1.0..=1.6 + 1e-9).contains(&p.x)));
+            assert!(pts.iter().all(|p| p.y == 2.0
+                && (0.8..=1.6 + 1e-9).contains(&p.z)
+                && (1.0..=1.6 + 1e-9).contains(&p.x)));
             Trajectory::through(&pts, 0.3, 0.0).unwrap();
         }
         assert!(letter('?').is_none());
@@ -205,13 +285,22 @@ mod tests {
 
     #[test]
     fn waypoints_and_paths() {
-        let w = Waypoint { target: Target { position_m: Vec3::ZERO, yaw_deg: 179.0 }, tolerance_m: 0.1, tolerance_deg: 5.0 };
+        let w = Waypoint {
+            target: Target {
+                position_m: Vec3::ZERO,
+                yaw_deg: 179.0,
+            },
+            tolerance_m: 0.1,
+            tolerance_deg: 5.0,
+        };
         assert!(w.reached(Vec3::new(0.05, 0.05, 0.0), -178.0));
         assert!(!w.reached(Vec3::new(0.1, 0.1, 0.0), 179.0));
         let path = [Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0)];
         assert!((distance_to_path(Vec3::new(0.5, 0.2, 0.0), &path) - 0.2).abs() < 1e-12);
         assert!((distance_to_path(Vec3::new(2.0, 0.0, 0.0), &path) - 1.0).abs() < 1e-12);
-        let t = Trajectory::through(&path, 0.5, 0.0).unwrap().shifted(Vec3::new(0.0, 1.0, 0.0));
+        let t = Trajectory::through(&path, 0.5, 0.0)
+            .unwrap()
+            .shifted(Vec3::new(0.0, 1.0, 0.0));
         assert_eq!(t.start(), Vec3::new(0.0, 1.0, 0.0));
         assert!(Trajectory::through(&[Vec3::ZERO], 0.3, 0.0).is_err());
         assert!(Trajectory::through(&path, 0.0, 0.0).is_err());

@@ -27,7 +27,11 @@ pub(crate) async fn index() -> Response {
 }
 
 pub(crate) async fn script() -> Response {
-    ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], SCRIPT).into_response()
+    (
+        [(header::CONTENT_TYPE, "text/javascript; charset=utf-8")],
+        SCRIPT,
+    )
+        .into_response()
 }
 
 pub(crate) async fn style() -> Response {
@@ -70,13 +74,27 @@ fn authorised(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.strip_prefix("Bearer "))
-        .or_else(|| headers.get("x-airswarm-token").and_then(|v| v.to_str().ok()));
+        .or_else(|| {
+            headers
+                .get("x-airswarm-token")
+                .and_then(|v| v.to_str().ok())
+        });
     // Compared in constant time, so the answer's timing tells nothing of the token.
-    let same = given.is_some_and(|g| g.len() == want.len() && g.bytes().zip(want.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0);
+    let same = given.is_some_and(|g| {
+        g.len() == want.len()
+            && g.bytes()
+                .zip(want.bytes())
+                .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+                == 0
+    });
     if same {
         Ok(())
     } else {
-        Err((StatusCode::UNAUTHORIZED, Json(json!({"error": "this dashboard needs its token: Authorization: Bearer TOKEN"}))).into_response())
+        Err((
+            StatusCode::UNAUTHORIZED,
+            Json(json!({"error": "this dashboard needs its token: Authorization: Bearer TOKEN"})),
+        )
+            .into_response())
     }
 }
 
@@ -106,7 +124,10 @@ fn select(s: &AppState, sel: &Selection) -> Result<Vec<String>, Response> {
         Selection::Many(list) => list.clone(),
     };
     match wanted.iter().find(|w| !ids.contains(w)) {
-        Some(unknown) => Err(bad(format!("no drone {unknown:?} (have {})", ids.join(", ")))),
+        Some(unknown) => Err(bad(format!(
+            "no drone {unknown:?} (have {})",
+            ids.join(", ")
+        ))),
         None if wanted.is_empty() => Err(bad("no drones selected".into())),
         None => Ok(wanted),
     }
@@ -120,20 +141,51 @@ fn note(s: &AppState, what: String) {
     lock(&s.log).push(s.flight.clock_s(), what);
 }
 
-fn results(s: &AppState, verb: &str, r: Vec<(String, Result<(), flight::FlightError>)>) -> Response {
-    let map: BTreeMap<String, String> = r.into_iter().map(|(id, r)| (id, r.map_or_else(|e| format!("error: {e}"), |_| "ok".into()))).collect();
-    note(s, format!("{verb} {}", map.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ")));
+fn results(
+    s: &AppState,
+    verb: &str,
+    r: Vec<(String, Result<(), flight::FlightError>)>,
+) -> Response {
+    let map: BTreeMap<String, String> = r
+        .into_iter()
+        .map(|(id, r)| {
+            (
+                id,
+                r.map_or_else(|e| format!("error: {e}"), |_| "ok".into()),
+            )
+        })
+        .collect();
+    note(
+        s,
+        format!(
+            "{verb} {}",
+            map.iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    );
     Json(json!({ "results": map })).into_response()
 }
 
 /// The token checked, then the drones a `{"drones": ...}` body selects.
-fn authorised_selection(s: &AppState, headers: &HeaderMap, body: &str) -> Result<Vec<String>, Response> {
+fn authorised_selection(
+    s: &AppState,
+    headers: &HeaderMap,
+    body: &str,
+) -> Result<Vec<String>, Response> {
     authorised(s, headers)?;
     parse::<Drones>(body).and_then(|d| select(s, &d.drones))
 }
 
 /// Checks the token and the body, then runs `act` on the selected drones.
-async fn act<F, Fut>(s: Arc<AppState>, headers: HeaderMap, body: String, verb: &str, act: F) -> Response
+async fn act<F, Fut>(
+    s: Arc<AppState>,
+    headers: HeaderMap,
+    body: String,
+    verb: &str,
+    act: F,
+) -> Response
 where
     F: FnOnce(Arc<AppState>, Vec<String>) -> Fut,
     Fut: std::future::Future<Output = Vec<(String, Result<(), flight::FlightError>)>>,
@@ -147,7 +199,10 @@ where
 }
 
 pub(crate) async fn takeoff(State(s): Shared, headers: HeaderMap, body: String) -> Response {
-    act(s, headers, body, "takeoff", |s, ids| async move { s.flight.takeoff(&ids).await }).await
+    act(s, headers, body, "takeoff", |s, ids| async move {
+        s.flight.takeoff(&ids).await
+    })
+    .await
 }
 
 pub(crate) async fn land(State(s): Shared, headers: HeaderMap, body: String) -> Response {
@@ -213,18 +268,36 @@ pub(crate) async fn letters(State(s): Shared, headers: HeaderMap, body: String) 
         Ok(ids) => ids,
         Err(r) => return r,
     };
-    let chars: Vec<char> = req.letters.chars().filter(|c| !c.is_whitespace()).map(|c| c.to_ascii_uppercase()).collect();
+    let chars: Vec<char> = req
+        .letters
+        .chars()
+        .filter(|c| !c.is_whitespace())
+        .map(|c| c.to_ascii_uppercase())
+        .collect();
     if chars.is_empty() {
         return bad("no letters".into());
     }
     let mut plans = Vec::new();
     for (k, id) in ids.iter().enumerate() {
         let ch = chars[k % chars.len()];
-        let Some(stroke) = letter(ch) else { return bad(format!("no built-in letter {ch:?} (have N, T, U, I, L, V, Z)")) };
-        let Some(here) = s.flight.reference(id).map(|r| r.target.position_m) else {
-            return (StatusCode::CONFLICT, Json(json!({ "error": format!("{id} is not flying under position control") }))).into_response();
+        let Some(stroke) = letter(ch) else {
+            return bad(format!(
+                "no built-in letter {ch:?} (have N, T, U, I, L, V, Z)"
+            ));
         };
-        let knots = place_letter(&stroke, here + Vec3::new(0.3, 0.0, 0.0), req.width_m, req.height_m);
+        let Some(here) = s.flight.reference(id).map(|r| r.target.position_m) else {
+            return (
+                StatusCode::CONFLICT,
+                Json(json!({ "error": format!("{id} is not flying under position control") })),
+            )
+                .into_response();
+        };
+        let knots = place_letter(
+            &stroke,
+            here + Vec3::new(0.3, 0.0, 0.0),
+            req.width_m,
+            req.height_m,
+        );
         match Trajectory::through(&knots, s.speed_m_s, 0.0) {
             Ok(t) => plans.push((id.clone(), ch, t)),
             Err(e) => return bad(format!("{id}: {e}")),
@@ -239,18 +312,38 @@ pub(crate) async fn letters(State(s): Shared, headers: HeaderMap, body: String) 
                 continue;
             }
             let (f, id, start) = (state.flight.clone(), id.clone(), t.start());
-            goes.push(tokio::spawn(async move { f.go_to(&id, Target { position_m: start, yaw_deg: 0.0 }, 0.05, Duration::from_secs(30)).await }));
+            goes.push(tokio::spawn(async move {
+                f.go_to(
+                    &id,
+                    Target {
+                        position_m: start,
+                        yaw_deg: 0.0,
+                    },
+                    0.05,
+                    Duration::from_secs(30),
+                )
+                .await
+            }));
         }
         for g in goes {
             let _ = g.await;
         }
         let ids: Vec<String> = plans.iter().map(|p| p.0.clone()).collect();
-        let r = state.flight.run_trajectories(&ids, Duration::from_millis(500)).await;
-        let done: Vec<String> = r.iter().map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" })).collect();
+        let r = state
+            .flight
+            .run_trajectories(&ids, Duration::from_millis(500))
+            .await;
+        let done: Vec<String> = r
+            .iter()
+            .map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" }))
+            .collect();
         note(&state, format!("letters: {}", done.join(", ")));
     });
     *lock(&s.mission) = Some(task);
-    note(&s, format!("letters {} started", chars.iter().collect::<String>()));
+    note(
+        &s,
+        format!("letters {} started", chars.iter().collect::<String>()),
+    );
     (StatusCode::ACCEPTED, Json(json!({ "started": ids }))).into_response()
 }
 
@@ -261,20 +354,36 @@ pub(crate) async fn start(State(s): Shared, headers: HeaderMap, body: String) ->
         Ok(ids) => ids,
         Err(r) => return r,
     };
-    let missing: Vec<&String> = ids.iter().filter(|id| s.flight.uploaded_path(id).is_none()).collect();
+    let missing: Vec<&String> = ids
+        .iter()
+        .filter(|id| s.flight.uploaded_path(id).is_none())
+        .collect();
     if !missing.is_empty() {
-        return (StatusCode::CONFLICT, Json(json!({ "error": format!("no trajectory uploaded to {missing:?}") }))).into_response();
+        return (
+            StatusCode::CONFLICT,
+            Json(json!({ "error": format!("no trajectory uploaded to {missing:?}") })),
+        )
+            .into_response();
     }
     end_mission(&s);
     let state = s.clone();
     let started = ids.clone();
     let task = tokio::spawn(async move {
-        let r = state.flight.run_trajectories(&ids, Duration::from_millis(500)).await;
-        let done: Vec<String> = r.iter().map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" })).collect();
+        let r = state
+            .flight
+            .run_trajectories(&ids, Duration::from_millis(500))
+            .await;
+        let done: Vec<String> = r
+            .iter()
+            .map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" }))
+            .collect();
         note(&state, format!("trajectories: {}", done.join(", ")));
     });
     *lock(&s.mission) = Some(task);
-    note(&s, format!("trajectories started on {}", started.join(", ")));
+    note(
+        &s,
+        format!("trajectories started on {}", started.join(", ")),
+    );
     (StatusCode::ACCEPTED, Json(json!({ "started": started }))).into_response()
 }
 
@@ -317,8 +426,22 @@ pub(crate) async fn set_gains(State(s): Shared, headers: HeaderMap, body: String
     let mut c = s.flight.config().controller;
     let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
     let positive = |v: Option<f64>| v.is_none_or(|x| x > 0.0 && x.is_finite());
-    let all: Vec<f64> = [e.kp.unwrap_or_default().to_vec(), e.kd.unwrap_or_default().to_vec(), [e.alpha, e.beta, e.velocity_feedforward].iter().flatten().copied().collect()].concat();
-    if !finite(&all) || !positive(e.max_speed_m_s) || !positive(e.max_vertical_m_s) || !positive(e.max_yaw_rate_deg_s) || !positive(e.rate_hz) {
+    let all: Vec<f64> = [
+        e.kp.unwrap_or_default().to_vec(),
+        e.kd.unwrap_or_default().to_vec(),
+        [e.alpha, e.beta, e.velocity_feedforward]
+            .iter()
+            .flatten()
+            .copied()
+            .collect(),
+    ]
+    .concat();
+    if !finite(&all)
+        || !positive(e.max_speed_m_s)
+        || !positive(e.max_vertical_m_s)
+        || !positive(e.max_yaw_rate_deg_s)
+        || !positive(e.rate_hz)
+    {
         return bad("gains must be finite; limits and rate positive".into());
     }
     if let Some(v) = e.kp {

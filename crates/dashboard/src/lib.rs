@@ -30,7 +30,10 @@ use tokio::task::JoinHandle;
 #[derive(Debug, thiserror::Error)]
 pub enum DashboardError {
     #[error("dashboard: cannot listen on {addr}: {source}")]
-    Bind { addr: SocketAddr, source: std::io::Error },
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
 }
 
 /// Where and how the dashboard serves.
@@ -100,8 +103,16 @@ impl Drop for Dashboard {
 
 impl Dashboard {
     /// Binds `opts.listen` and serves until dropped.
-    pub async fn serve(flight: Arc<Flight>, opts: DashboardOptions) -> Result<Dashboard, DashboardError> {
-        let listener = tokio::net::TcpListener::bind(opts.listen).await.map_err(|source| DashboardError::Bind { addr: opts.listen, source })?;
+    pub async fn serve(
+        flight: Arc<Flight>,
+        opts: DashboardOptions,
+    ) -> Result<Dashboard, DashboardError> {
+        let listener = tokio::net::TcpListener::bind(opts.listen)
+            .await
+            .map_err(|source| DashboardError::Bind {
+                addr: opts.listen,
+                source,
+            })?;
         let addr = listener.local_addr().unwrap_or(opts.listen);
         let token = match opts.token {
             Some(t) => Some(t),
@@ -145,7 +156,11 @@ impl Dashboard {
 
     /// The address to open, with the token when one is needed.
     pub fn url(&self) -> String {
-        let host = if self.addr.ip().is_unspecified() { SocketAddr::new([127, 0, 0, 1].into(), self.addr.port()) } else { self.addr };
+        let host = if self.addr.ip().is_unspecified() {
+            SocketAddr::new([127, 0, 0, 1].into(), self.addr.port())
+        } else {
+            self.addr
+        };
         match &self.token {
             Some(t) => format!("http://{host}/#token={t}"),
             None => format!("http://{host}/"),
@@ -156,15 +171,32 @@ impl Dashboard {
 /// Serves a request only when the policy lets it through; otherwise 403 with the reason, counted
 /// and noted in the page's event list.
 async fn guarded(State(s): State<Arc<AppState>>, req: Request, next: Next) -> Response {
-    let websocket = req.uri().path() == "/ws" || req.headers().get(header::UPGRADE).is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"websocket"));
-    let facts = guard::RequestFacts { method: req.method(), websocket, headers: req.headers() };
+    let websocket = req.uri().path() == "/ws"
+        || req
+            .headers()
+            .get(header::UPGRADE)
+            .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"websocket"));
+    let facts = guard::RequestFacts {
+        method: req.method(),
+        websocket,
+        headers: req.headers(),
+    };
     match s.policy.check(&facts, s.token.is_some()) {
         Ok(()) => next.run(req).await,
         Err(refusal) => {
             *lock(&s.refused).entry(refusal.kind()).or_default() += 1;
-            let what = format!("refused {} {}: {}", req.method(), req.uri().path(), refusal.reason());
+            let what = format!(
+                "refused {} {}: {}",
+                req.method(),
+                req.uri().path(),
+                refusal.reason()
+            );
             lock(&s.log).push_repeatable(s.flight.clock_s(), what);
-            (StatusCode::FORBIDDEN, Json(serde_json::json!({ "error": refusal.reason(), "refused": refusal.kind() }))).into_response()
+            (
+                StatusCode::FORBIDDEN,
+                Json(serde_json::json!({ "error": refusal.reason(), "refused": refusal.kind() })),
+            )
+                .into_response()
         }
     }
 }
@@ -196,7 +228,13 @@ impl ActionLog {
     }
 
     pub fn lines(&self) -> impl Iterator<Item = String> + '_ {
-        self.lines.iter().map(|(t, what, n)| if *n > 1 { format!("{t:.1} s dashboard: {what} (x{n})") } else { format!("{t:.1} s dashboard: {what}") })
+        self.lines.iter().map(|(t, what, n)| {
+            if *n > 1 {
+                format!("{t:.1} s dashboard: {what} (x{n})")
+            } else {
+                format!("{t:.1} s dashboard: {what}")
+            }
+        })
     }
 }
 
@@ -208,7 +246,9 @@ fn new_token() -> String {
     if from_os.is_err() {
         // No /dev/urandom: mix the clock and the process id (still unguessable from the network
         // in practice, and printed only on this machine's console).
-        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
         let x = t ^ ((std::process::id() as u128) << 64);
         b = x.to_le_bytes();
     }

@@ -69,7 +69,11 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
             let st = d.map(|d| d.stats());
             let state = d.and_then(|d| d.state()).map(|s| s.state);
             let pose = f.pose(&id);
-            let video = s.video.iter().find(|(v, _)| *v == id).map(|(_, r)| r.stats());
+            let video = s
+                .video
+                .iter()
+                .find(|(v, _)| *v == id)
+                .map(|(_, r)| r.stats());
             DroneView {
                 address: d.map_or(String::new(), |d| d.config().address.to_string()),
                 link: match st.as_ref().map(|s| s.connection) {
@@ -91,7 +95,9 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 position_m: pose.map(|p| xyz(p.pose.position_m)),
                 yaw_deg: pose.map(|p| p.pose.yaw_deg()),
                 reference_m: f.reference(&id).map(|r| xyz(r.target.position_m)),
-                path_m: f.uploaded_path(&id).map(|k| k.into_iter().map(xyz).collect()),
+                path_m: f
+                    .uploaded_path(&id)
+                    .map(|k| k.into_iter().map(xyz).collect()),
                 video: crate::thumbnail::latest(s, &id),
                 video_fps: video.as_ref().map(|v| v.fps),
                 video_frames_lost: video.as_ref().map(|v| v.frames_lost()),
@@ -99,13 +105,20 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
             }
         })
         .collect();
-    let mut events: Vec<String> = f.events().iter().map(|e| format!("{:.1} s {}: {}", e.t_s, e.drones.join(","), e.what)).collect();
+    let mut events: Vec<String> = f
+        .events()
+        .iter()
+        .map(|e| format!("{:.1} s {}: {}", e.t_s, e.drones.join(","), e.what))
+        .collect();
     events.extend(lock(&s.log).lines());
     let keep = events.len().saturating_sub(30);
     Snapshot {
         t_s: f.clock_s(),
         drones,
-        geofence: f.config().safety.geofence.map(|g| Geofence { min_m: g.min_m, max_m: g.max_m }),
+        geofence: f.config().safety.geofence.map(|g| Geofence {
+            min_m: g.min_m,
+            max_m: g.max_m,
+        }),
         token_required: s.token.is_some(),
         mission_running: lock(&s.mission).as_ref().is_some_and(|t| !t.is_finished()),
         events: events.split_off(keep),

@@ -57,7 +57,11 @@ fn base64(data: &[u8]) -> String {
         let b = [c[0], *c.get(1).unwrap_or(&0), *c.get(2).unwrap_or(&0)];
         let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
         for (i, shift) in [18, 12, 6, 0].into_iter().enumerate() {
-            out.push(if i <= c.len() { T[((n >> shift) & 63) as usize] as char } else { '=' });
+            out.push(if i <= c.len() {
+                T[((n >> shift) & 63) as usize] as char
+            } else {
+                '='
+            });
         }
     }
     out
@@ -69,7 +73,15 @@ mod tests {
 
     #[test]
     fn base64_matches_the_rfc_examples() {
-        for (raw, enc) in [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")] {
+        for (raw, enc) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
             assert_eq!(base64(raw.as_bytes()), enc);
         }
     }
@@ -78,6 +90,10 @@ mod tests {
     fn a_thumbnail_is_a_png_of_the_downscaled_picture() {
         let gray: Vec<u8> = (0..960 * 720).map(|i| (i % 960 / 4) as u8).collect();
         let url = encode(&gray, 960, 720).unwrap();
-        assert!(url.starts_with("data:image/png;base64,iVBORw0KGgo"), "{}", &url[..40]);
+        assert!(
+            url.starts_with("data:image/png;base64,iVBORw0KGgo"),
+            "{}",
+            &url[..40]
+        );
     }
 }

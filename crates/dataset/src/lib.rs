@@ -19,7 +19,10 @@ pub enum DatasetError {
 }
 
 fn file_error(path: &Path, reason: impl ToString) -> DatasetError {
-    DatasetError::File { path: path.display().to_string(), reason: reason.to_string() }
+    DatasetError::File {
+        path: path.display().to_string(),
+        reason: reason.to_string(),
+    }
 }
 
 fn read_text(path: &Path) -> Result<String, DatasetError> {
@@ -43,35 +46,54 @@ pub struct FrameSpec {
 
 impl FrameSpec {
     pub fn all() -> FrameSpec {
-        FrameSpec { ranges: vec![(0, usize::MAX, 1)] }
+        FrameSpec {
+            ranges: vec![(0, usize::MAX, 1)],
+        }
     }
 
     pub fn contains(&self, index: usize) -> bool {
-        self.ranges.iter().any(|&(a, b, step)| index >= a && index <= b && (index - a).is_multiple_of(step))
+        self.ranges
+            .iter()
+            .any(|&(a, b, step)| index >= a && index <= b && (index - a).is_multiple_of(step))
     }
 
     pub fn select(&self, frames: &[Frame]) -> Vec<Frame> {
-        frames.iter().filter(|f| self.contains(f.index)).cloned().collect()
+        frames
+            .iter()
+            .filter(|f| self.contains(f.index))
+            .cloned()
+            .collect()
     }
 }
 
 impl std::str::FromStr for FrameSpec {
     type Err = DatasetError;
     fn from_str(spec: &str) -> Result<FrameSpec, DatasetError> {
-        let bad = |reason: &str| DatasetError::Spec { spec: spec.to_string(), reason: reason.to_string() };
+        let bad = |reason: &str| DatasetError::Spec {
+            spec: spec.to_string(),
+            reason: reason.to_string(),
+        };
         if spec.trim() == "all" {
             return Ok(FrameSpec::all());
         }
         let mut ranges = Vec::new();
         for part in spec.split(',').map(str::trim) {
             let (range, step) = match part.split_once(':') {
-                Some((r, s)) => (r, s.parse::<usize>().map_err(|_| bad("the step after ':' must be a whole number"))?),
+                Some((r, s)) => (
+                    r,
+                    s.parse::<usize>()
+                        .map_err(|_| bad("the step after ':' must be a whole number"))?,
+                ),
                 None => (part, 1),
             };
             if step == 0 {
                 return Err(bad("the step must be at least 1"));
             }
-            let num = |s: &str| s.trim().parse::<usize>().map_err(|_| bad("frame indices are whole numbers, as in 0-94:2"));
+            let num = |s: &str| {
+                s.trim()
+                    .parse::<usize>()
+                    .map_err(|_| bad("frame indices are whole numbers, as in 0-94:2"))
+            };
             let (a, b) = match range.split_once('-') {
                 Some((a, b)) => (num(a)?, num(b)?),
                 None => (num(range)?, num(range)?),
@@ -101,15 +123,30 @@ pub struct DepthImage {
     pub data: Vec<u16>,
 }
 
-fn decode_png(path: &Path, keep_16: bool) -> Result<(usize, usize, png::ColorType, png::BitDepth, Vec<u8>), DatasetError> {
+fn decode_png(
+    path: &Path,
+    keep_16: bool,
+) -> Result<(usize, usize, png::ColorType, png::BitDepth, Vec<u8>), DatasetError> {
     let file = std::fs::File::open(path).map_err(|e| file_error(path, e))?;
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
-    dec.set_transformations(if keep_16 { png::Transformations::EXPAND } else { png::Transformations::EXPAND | png::Transformations::STRIP_16 });
+    dec.set_transformations(if keep_16 {
+        png::Transformations::EXPAND
+    } else {
+        png::Transformations::EXPAND | png::Transformations::STRIP_16
+    });
     let mut reader = dec.read_info().map_err(|e| file_error(path, e))?;
     let mut buf = vec![0u8; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).map_err(|e| file_error(path, e))?;
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| file_error(path, e))?;
     buf.truncate(info.buffer_size());
-    Ok((info.width as usize, info.height as usize, info.color_type, info.bit_depth, buf))
+    Ok((
+        info.width as usize,
+        info.height as usize,
+        info.color_type,
+        info.bit_depth,
+        buf,
+    ))
 }
 
 /// Reads a PNG as gray (colour through OpenCV's weights 0.299 R + 0.587 G + 0.114 B).
@@ -121,23 +158,41 @@ pub fn read_gray(path: &Path) -> Result<GrayImage, DatasetError> {
         2 => buf.chunks_exact(2).map(|p| p[0]).collect(),
         _ => buf
             .chunks_exact(channels)
-            .map(|p| (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).round().min(255.0) as u8)
+            .map(|p| {
+                (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
+                    .round()
+                    .min(255.0) as u8
+            })
             .collect(),
     };
     if data.len() != width * height {
         return Err(file_error(path, "unexpected pixel layout"));
     }
-    Ok(GrayImage { width, height, data })
+    Ok(GrayImage {
+        width,
+        height,
+        data,
+    })
 }
 
 /// Reads a single-channel 16-bit PNG depth image.
 pub fn read_depth(path: &Path) -> Result<DepthImage, DatasetError> {
     let (width, height, color, depth, buf) = decode_png(path, true)?;
     if color != png::ColorType::Grayscale || depth != png::BitDepth::Sixteen {
-        return Err(file_error(path, "a depth image must be 16-bit single-channel"));
+        return Err(file_error(
+            path,
+            "a depth image must be 16-bit single-channel",
+        ));
     }
-    let data: Vec<u16> = buf.chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
-    Ok(DepthImage { width, height, data })
+    let data: Vec<u16> = buf
+        .chunks_exact(2)
+        .map(|b| u16::from_be_bytes([b[0], b[1]]))
+        .collect();
+    Ok(DepthImage {
+        width,
+        height,
+        data,
+    })
 }
 
 /// The pose at `stamp_s`, interpolated between the two nearest samples when they lie within
@@ -161,7 +216,11 @@ pub fn pose_at(trajectory: &Trajectory, stamp_s: f64, max_gap_s: f64) -> Option<
 /// Ground truth from a file: EuRoC csv (`.csv`) or TUM text (anything else).
 pub fn read_ground_truth(path: &Path) -> Result<Trajectory, DatasetError> {
     let text = read_text(path)?;
-    let format = if path.extension().is_some_and(|e| e == "csv") { Format::Euroc } else { Format::Tum };
+    let format = if path.extension().is_some_and(|e| e == "csv") {
+        Format::Euroc
+    } else {
+        Format::Tum
+    };
     Trajectory::parse(&text, format).map_err(|e| file_error(path, e))
 }
 
@@ -193,17 +252,32 @@ struct MatrixYaml {
 /// Reads `DIR/mav0/CAM` (DIR may also be the `mav0` folder itself): its `sensor.yaml` and the
 /// images of `data.csv` that exist (EuRoC lists a few past the last file in some cuts).
 pub fn euroc_camera(dir: &Path, cam: &str) -> Result<EurocCamera, DatasetError> {
-    let mav0 = if dir.join("mav0").is_dir() { dir.join("mav0") } else { dir.to_path_buf() };
+    let mav0 = if dir.join("mav0").is_dir() {
+        dir.join("mav0")
+    } else {
+        dir.to_path_buf()
+    };
     let root = mav0.join(cam);
     let yaml_path = root.join("sensor.yaml");
     let text = read_text(&yaml_path)?;
     // OpenCV's YAML 1.0 directive is not YAML serde reads.
-    let body: String = text.lines().filter(|l| !l.starts_with('%')).collect::<Vec<_>>().join("\n");
+    let body: String = text
+        .lines()
+        .filter(|l| !l.starts_with('%'))
+        .collect::<Vec<_>>()
+        .join("\n");
     let y: SensorYaml = serde_yaml::from_str(&body).map_err(|e| file_error(&yaml_path, e))?;
-    if y.camera_model != "pinhole" || y.distortion_model != "radial-tangential" || y.distortion_coefficients.len() < 4 {
-        return Err(file_error(&yaml_path, "only pinhole cameras with radial-tangential distortion (4 coefficients) are supported"));
+    if y.camera_model != "pinhole"
+        || y.distortion_model != "radial-tangential"
+        || y.distortion_coefficients.len() < 4
+    {
+        return Err(file_error(
+            &yaml_path,
+            "only pinhole cameras with radial-tangential distortion (4 coefficients) are supported",
+        ));
     }
-    let body_from_camera = Pose3::from_row_major(&y.t_bs.data).ok_or_else(|| file_error(&yaml_path, "T_BS must be 16 finite numbers"))?;
+    let body_from_camera = Pose3::from_row_major(&y.t_bs.data)
+        .ok_or_else(|| file_error(&yaml_path, "T_BS must be 16 finite numbers"))?;
     let d = &y.distortion_coefficients;
     let camera = Camera {
         name: cam.to_string(),
@@ -222,17 +296,33 @@ pub fn euroc_camera(dir: &Path, cam: &str) -> Result<EurocCamera, DatasetError> 
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let (stamp, file) = line.split_once(',').ok_or_else(|| file_error(&csv_path, format!("line {}: expected 'timestamp,filename'", n + 1)))?;
-        let ns: u64 = stamp.trim().parse().map_err(|_| file_error(&csv_path, format!("line {}: bad timestamp", n + 1)))?;
+        let (stamp, file) = line.split_once(',').ok_or_else(|| {
+            file_error(
+                &csv_path,
+                format!("line {}: expected 'timestamp,filename'", n + 1),
+            )
+        })?;
+        let ns: u64 = stamp
+            .trim()
+            .parse()
+            .map_err(|_| file_error(&csv_path, format!("line {}: bad timestamp", n + 1)))?;
         let path = root.join("data").join(file.trim());
         if path.is_file() {
-            frames.push(Frame { index: frames.len(), stamp_s: ns as f64 / 1e9, path });
+            frames.push(Frame {
+                index: frames.len(),
+                stamp_s: ns as f64 / 1e9,
+                path,
+            });
         }
     }
     if frames.is_empty() {
         return Err(file_error(&csv_path, "no images found"));
     }
-    Ok(EurocCamera { camera, body_from_camera, frames })
+    Ok(EurocCamera {
+        camera,
+        body_from_camera,
+        frames,
+    })
 }
 
 /// A TUM RGB-D sequence: colour frames, each with its nearest depth frame (within 20 ms; `None`
@@ -254,18 +344,30 @@ fn tum_list(dir: &Path, name: &str) -> Result<Vec<Frame>, DatasetError> {
         }
         let mut it = line.split_whitespace();
         let (Some(stamp), Some(file)) = (it.next(), it.next()) else {
-            return Err(file_error(&path, format!("line {}: expected 'timestamp filename'", n + 1)));
+            return Err(file_error(
+                &path,
+                format!("line {}: expected 'timestamp filename'", n + 1),
+            ));
         };
-        let stamp_s: f64 = stamp.parse().map_err(|_| file_error(&path, format!("line {}: bad timestamp", n + 1)))?;
+        let stamp_s: f64 = stamp
+            .parse()
+            .map_err(|_| file_error(&path, format!("line {}: bad timestamp", n + 1)))?;
         // Index by position in the whole list, so indices mean the same in every cut of it.
         let index = frames.len();
-        frames.push(Frame { index, stamp_s, path: dir.join(file) });
+        frames.push(Frame {
+            index,
+            stamp_s,
+            path: dir.join(file),
+        });
     }
     Ok(frames)
 }
 
 pub fn tum_sequence(dir: &Path) -> Result<TumSequence, DatasetError> {
-    let rgb: Vec<Frame> = tum_list(dir, "rgb.txt")?.into_iter().filter(|f| f.path.is_file()).collect();
+    let rgb: Vec<Frame> = tum_list(dir, "rgb.txt")?
+        .into_iter()
+        .filter(|f| f.path.is_file())
+        .collect();
     if rgb.is_empty() {
         return Err(file_error(&dir.join("rgb.txt"), "no colour images found"));
     }
@@ -278,14 +380,26 @@ pub fn tum_sequence(dir: &Path) -> Result<TumSequence, DatasetError> {
         .map(|f| {
             depth_all
                 .iter()
-                .min_by(|a, b| (a.stamp_s - f.stamp_s).abs().total_cmp(&(b.stamp_s - f.stamp_s).abs()))
+                .min_by(|a, b| {
+                    (a.stamp_s - f.stamp_s)
+                        .abs()
+                        .total_cmp(&(b.stamp_s - f.stamp_s).abs())
+                })
                 .filter(|d| (d.stamp_s - f.stamp_s).abs() <= 0.02)
                 .cloned()
         })
         .collect();
     let gt_path = dir.join("groundtruth.txt");
-    let ground_truth = if gt_path.is_file() { Some(read_ground_truth(&gt_path)?) } else { None };
-    Ok(TumSequence { rgb, depth, ground_truth })
+    let ground_truth = if gt_path.is_file() {
+        Some(read_ground_truth(&gt_path)?)
+    } else {
+        None
+    };
+    Ok(TumSequence {
+        rgb,
+        depth,
+        ground_truth,
+    })
 }
 
 #[cfg(test)]
@@ -306,7 +420,11 @@ mod tests {
 
     #[test]
     fn poses_interpolate_only_inside_the_trajectory() {
-        let t = Trajectory::parse("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n3 5 0 0 0 0 0 1\n", Format::Tum).unwrap();
+        let t = Trajectory::parse(
+            "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n3 5 0 0 0 0 0 1\n",
+            Format::Tum,
+        )
+        .unwrap();
         assert!((pose_at(&t, 0.25, 0.6).unwrap().translation_m.x - 0.25).abs() < 1e-12);
         assert!(pose_at(&t, -0.1, 0.6).is_none() && pose_at(&t, 3.1, 0.6).is_none());
         assert!(pose_at(&t, 2.0, 0.6).is_none(), "across a 2 s gap");

@@ -17,19 +17,42 @@ use tokio::task::JoinHandle;
 #[derive(Debug, thiserror::Error)]
 pub enum DriverError {
     #[error("{command}: {source} (nothing was sent)")]
-    Invalid { command: String, source: CommandError },
+    Invalid {
+        command: String,
+        source: CommandError,
+    },
     #[error("cannot bind the {what} socket on {addr}: {source}")]
-    Bind { what: &'static str, addr: SocketAddr, source: std::io::Error },
+    Bind {
+        what: &'static str,
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
     #[error("cannot send to {addr}: {source}")]
-    Send { addr: SocketAddr, source: std::io::Error },
+    Send {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
     #[error("{command}: no reply from drone {drone} after {attempts} tries over {waited:?}")]
-    Timeout { drone: String, command: String, attempts: u32, waited: Duration },
+    Timeout {
+        drone: String,
+        command: String,
+        attempts: u32,
+        waited: Duration,
+    },
     #[error("{command}: drone {drone} answered {reply:?}")]
-    Refused { drone: String, command: String, reply: String },
+    Refused {
+        drone: String,
+        command: String,
+        reply: String,
+    },
     #[error("{command}: cancelled by stop")]
     Cancelled { command: String },
     #[error("drone {drone} entered SDK mode but sent no state to port {port} within {waited:?} (blocked port or wrong station address?)")]
-    NoState { drone: String, port: u16, waited: Duration },
+    NoState {
+        drone: String,
+        port: u16,
+        waited: Duration,
+    },
     #[error("{0}")]
     Value(#[from] tello::ReplyError),
     #[error("no tokio runtime to pace rc commands")]
@@ -150,8 +173,15 @@ impl Shared {
                 c.state(at);
                 let seq = c.states;
                 drop(c);
-                let unix_s = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-                self.state.send_replace(Some(StateSample { state, received: at, unix_s, seq }));
+                let unix_s = SystemTime::now()
+                    .duration_since(SystemTime::UNIX_EPOCH)
+                    .map_or(0.0, |d| d.as_secs_f64());
+                self.state.send_replace(Some(StateSample {
+                    state,
+                    received: at,
+                    unix_s,
+                    seq,
+                }));
             }
             Err(_) => lock(&self.counters).malformed_states += 1,
         }
@@ -209,9 +239,17 @@ impl Swarm {
         Swarm::open_drones(&cfg.station, &cfg.drones, opts).await
     }
 
-    pub async fn open_drones(station: &Station, drones: &[DroneConfig], opts: LinkOptions) -> Result<Swarm, DriverError> {
+    pub async fn open_drones(
+        station: &Station,
+        drones: &[DroneConfig],
+        opts: LinkOptions,
+    ) -> Result<Swarm, DriverError> {
         let cmd_addr = SocketAddr::new(station.bind, station.command_port);
-        let bind_err = |source| DriverError::Bind { what: "command", addr: cmd_addr, source };
+        let bind_err = |source| DriverError::Bind {
+            what: "command",
+            addr: cmd_addr,
+            source,
+        };
         let std_socket = std::net::UdpSocket::bind(cmd_addr).map_err(bind_err)?;
         std_socket.set_nonblocking(true).map_err(bind_err)?;
         let sender = Arc::new(std_socket.try_clone().map_err(bind_err)?);
@@ -224,7 +262,9 @@ impl Swarm {
         for d in drones {
             let (state, _) = watch::channel(None);
             // As if the last exchange were `min_gap` ago: the first command goes at once.
-            let long_ago = Instant::now().checked_sub(opts.min_gap).unwrap_or_else(Instant::now);
+            let long_ago = Instant::now()
+                .checked_sub(opts.min_gap)
+                .unwrap_or_else(Instant::now);
             let shared = Arc::new(Shared {
                 cfg: d.clone(),
                 opts: opts.clone(),
@@ -235,7 +275,11 @@ impl Swarm {
                 slot: tokio::sync::Mutex::new(()),
                 last_activity: Mutex::new(long_ago),
                 last_exchange: Mutex::new(long_ago),
-                rc: Mutex::new(RcPacer { last: [0; 4], last_sent: None, pending: None }),
+                rc: Mutex::new(RcPacer {
+                    last: [0; 4],
+                    last_sent: None,
+                    pending: None,
+                }),
                 connected_once: AtomicBool::new(false),
                 speed_cm_s: AtomicI32::new(DEFAULT_MOVE_SPEED_CM_S),
                 speed_known: AtomicBool::new(false),
@@ -244,22 +288,47 @@ impl Swarm {
                 last_reconnect: Mutex::new(None),
             });
             routes.insert(d.address, shared.clone());
-            state_routes.entry(d.state_port).or_default().insert(d.address.ip(), shared.clone());
-            handles.push(tokio::spawn(keepalive(Arc::downgrade(&shared), Arc::downgrade(&tasks))));
+            state_routes
+                .entry(d.state_port)
+                .or_default()
+                .insert(d.address.ip(), shared.clone());
+            handles.push(tokio::spawn(keepalive(
+                Arc::downgrade(&shared),
+                Arc::downgrade(&tasks),
+            )));
             // The drone's handle is made below, once every task is registered.
         }
-        handles.push(tokio::spawn(receive_replies(socket, routes.clone(), unrouted.clone())));
+        handles.push(tokio::spawn(receive_replies(
+            socket,
+            routes.clone(),
+            unrouted.clone(),
+        )));
         for (port, by_ip) in state_routes {
             let addr = SocketAddr::new(station.bind, port);
-            let s = UdpSocket::bind(addr).await.map_err(|source| DriverError::Bind { what: "state", addr, source })?;
+            let s = UdpSocket::bind(addr)
+                .await
+                .map_err(|source| DriverError::Bind {
+                    what: "state",
+                    addr,
+                    source,
+                })?;
             handles.push(tokio::spawn(receive_state(s, by_ip, unrouted.clone())));
         }
         lock(&tasks.0).extend(handles);
         let drones = drones
             .iter()
-            .filter_map(|d| routes.get(&d.address).map(|s| Drone { shared: s.clone(), _tasks: tasks.clone() }))
+            .filter_map(|d| {
+                routes.get(&d.address).map(|s| Drone {
+                    shared: s.clone(),
+                    _tasks: tasks.clone(),
+                })
+            })
             .collect();
-        Ok(Swarm { drones, unrouted, _tasks: tasks })
+        Ok(Swarm {
+            drones,
+            unrouted,
+            _tasks: tasks,
+        })
     }
 
     pub fn drones(&self) -> &[Drone] {
@@ -267,7 +336,10 @@ impl Swarm {
     }
 
     pub fn drone(&self, id: &str) -> Result<&Drone, DriverError> {
-        self.drones.iter().find(|d| d.id() == id).ok_or_else(|| DriverError::UnknownDrone(id.to_string()))
+        self.drones
+            .iter()
+            .find(|d| d.id() == id)
+            .ok_or_else(|| DriverError::UnknownDrone(id.to_string()))
     }
 
     /// Datagrams from addresses that belong to no configured drone (dropped).
@@ -279,7 +351,11 @@ impl Swarm {
 /// Until `speed x` is sent, timeouts assume the slow default speed seen in real flights.
 const DEFAULT_MOVE_SPEED_CM_S: i32 = 30;
 
-async fn receive_replies(socket: Arc<UdpSocket>, routes: HashMap<SocketAddr, Arc<Shared>>, unrouted: Arc<AtomicU64>) {
+async fn receive_replies(
+    socket: Arc<UdpSocket>,
+    routes: HashMap<SocketAddr, Arc<Shared>>,
+    unrouted: Arc<AtomicU64>,
+) {
     let mut buf = vec![0u8; 2048];
     loop {
         let (n, from) = match socket.recv_from(&mut buf).await {
@@ -296,7 +372,11 @@ async fn receive_replies(socket: Arc<UdpSocket>, routes: HashMap<SocketAddr, Arc
     }
 }
 
-async fn receive_state(socket: UdpSocket, by_ip: HashMap<IpAddr, Arc<Shared>>, unrouted: Arc<AtomicU64>) {
+async fn receive_state(
+    socket: UdpSocket,
+    by_ip: HashMap<IpAddr, Arc<Shared>>,
+    unrouted: Arc<AtomicU64>,
+) {
     let mut buf = vec![0u8; 2048];
     loop {
         let (n, from) = match socket.recv_from(&mut buf).await {
@@ -323,14 +403,23 @@ async fn keepalive(shared: Weak<Shared>, tasks: Weak<Tasks>) {
         }
         // State silence: enter SDK mode again (a rebooted drone, a long outage), in the background
         // so the keepalive goes on.
-        let silent = lock(&s.counters).last_state().is_none_or(|t| t.elapsed() > s.opts.reconnect_after);
+        let silent = lock(&s.counters)
+            .last_state()
+            .is_none_or(|t| t.elapsed() > s.opts.reconnect_after);
         let due = lock(&s.last_reconnect).is_none_or(|t| t.elapsed() > s.opts.reconnect_after);
         if silent && due {
             if let Some(tasks) = tasks.upgrade() {
                 *lock(&s.last_reconnect) = Some(Instant::now());
-                let drone = Drone { shared: s.clone(), _tasks: tasks };
+                let drone = Drone {
+                    shared: s.clone(),
+                    _tasks: tasks,
+                };
                 tokio::spawn(async move {
-                    if drone.request(&Command::Command).await.is_ok_and(|r| r.is_success()) {
+                    if drone
+                        .request(&Command::Command)
+                        .await
+                        .is_ok_and(|r| r.is_success())
+                    {
                         lock(&drone.shared.counters).reconnects += 1;
                         if drone.shared.streaming.load(Ordering::Relaxed) {
                             let _ = drone.request(&Command::StreamOn).await;
@@ -344,7 +433,9 @@ async fn keepalive(shared: Weak<Shared>, tasks: Weak<Tasks>) {
             continue;
         }
         // Only between commands: a running command already holds off the watchdog.
-        let Ok(_slot) = s.slot.try_lock() else { continue };
+        let Ok(_slot) = s.slot.try_lock() else {
+            continue;
+        };
         if lock(&s.pairing).orphans_until(Instant::now()).is_some() {
             continue;
         }
@@ -374,9 +465,14 @@ impl Drone {
     pub async fn connect(&self) -> Result<(), DriverError> {
         self.execute(&Command::Command).await?;
         let cfg = &self.shared.cfg;
-        if cfg.sdk >= Sdk::V3_0 && (cfg.state_port != DEFAULT_STATE_PORT || cfg.video_port != DEFAULT_VIDEO_PORT) {
-            self.execute(&Command::Port { state_port: cfg.state_port.into(), video_port: cfg.video_port.into() })
-                .await?;
+        if cfg.sdk >= Sdk::V3_0
+            && (cfg.state_port != DEFAULT_STATE_PORT || cfg.video_port != DEFAULT_VIDEO_PORT)
+        {
+            self.execute(&Command::Port {
+                state_port: cfg.state_port.into(),
+                video_port: cfg.video_port.into(),
+            })
+            .await?;
         }
         self.shared.connected_once.store(true, Ordering::Relaxed);
         let mut rx = self.shared.state.subscribe();
@@ -384,13 +480,21 @@ impl Drone {
         let got = tokio::time::timeout(wait, rx.wait_for(|s| s.is_some())).await;
         match got {
             Ok(Ok(_)) => Ok(()),
-            _ => Err(DriverError::NoState { drone: self.id().to_string(), port: cfg.state_port, waited: wait }),
+            _ => Err(DriverError::NoState {
+                drone: self.id().to_string(),
+                port: cfg.state_port,
+                waited: wait,
+            }),
         }
     }
 
     /// Applies the drone's argument rules before anything is sent, and counts the command.
     fn accept(&self, cmd: &Command) -> Result<(), DriverError> {
-        cmd.check(self.shared.cfg.sdk).map_err(|source| DriverError::Invalid { command: cmd.to_string(), source })?;
+        cmd.check(self.shared.cfg.sdk)
+            .map_err(|source| DriverError::Invalid {
+                command: cmd.to_string(),
+                source,
+            })?;
         lock(&self.shared.counters).commands += 1;
         Ok(())
     }
@@ -401,7 +505,13 @@ impl Drone {
     pub async fn send(&self, cmd: &Command) -> Result<Option<Reply>, DriverError> {
         let s = &self.shared;
         self.accept(cmd)?;
-        if let Command::Rc { left_right, forward_back, up_down, yaw } = *cmd {
+        if let Command::Rc {
+            left_right,
+            forward_back,
+            up_down,
+            yaw,
+        } = *cmd
+        {
             self.pace_rc([left_right, forward_back, up_down, yaw])?;
             return Ok(None);
         }
@@ -426,9 +536,14 @@ impl Drone {
         let mut tries_left = 10;
         loop {
             self.quiesce().await;
-            let reply = if cmd.is_motion() { self.motion_once(cmd).await? } else { self.request_once(cmd).await? };
+            let reply = if cmd.is_motion() {
+                self.motion_once(cmd).await?
+            } else {
+                self.request_once(cmd).await?
+            };
             let busy = reply == Reply::Error(tello::DroneError::NotJoystick);
-            let recent = lock(&s.inferred_at).is_some_and(|t| t.elapsed() < Duration::from_secs(10));
+            let recent =
+                lock(&s.inferred_at).is_some_and(|t| t.elapsed() < Duration::from_secs(10));
             tries_left -= 1;
             if !(busy && recent) || tries_left == 0 {
                 return Ok(reply);
@@ -442,8 +557,16 @@ impl Drone {
     /// `1 + retries` times if safe to repeat.
     async fn request_once(&self, cmd: &Command) -> Result<Reply, DriverError> {
         let s = &self.shared;
-        let expect = if matches!(cmd, Command::Query(_)) { Expect::Value } else { Expect::Ack };
-        let tries = if cmd.is_idempotent() { 1 + s.opts.retries } else { 1 };
+        let expect = if matches!(cmd, Command::Query(_)) {
+            Expect::Value
+        } else {
+            Expect::Ack
+        };
+        let tries = if cmd.is_idempotent() {
+            1 + s.opts.retries
+        } else {
+            1
+        };
         let per_try = self.timeout_for(cmd);
         let text = cmd.to_string();
         let mut rx = lock(&s.pairing).begin(expect, false);
@@ -471,7 +594,8 @@ impl Drone {
                         s.speed_known.store(true, Ordering::Relaxed);
                     }
                     if reply.is_success() && matches!(cmd, Command::StreamOn | Command::StreamOff) {
-                        s.streaming.store(*cmd == Command::StreamOn, Ordering::Relaxed);
+                        s.streaming
+                            .store(*cmd == Command::StreamOn, Ordering::Relaxed);
                     }
                     s.exchanged(now);
                     return Ok(reply);
@@ -483,7 +607,12 @@ impl Drone {
         }
         lock(&s.pairing).abandon(Instant::now() + s.opts.late_window);
         lock(&s.counters).timeouts += 1;
-        Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: tries, waited: started.elapsed() })
+        Err(DriverError::Timeout {
+            drone: self.id().to_string(),
+            command: text,
+            attempts: tries,
+            waited: started.elapsed(),
+        })
     }
 
     /// A motion: sent once, then the reply awaited while the state stream is watched. If the
@@ -496,7 +625,10 @@ impl Drone {
         let mut states = s.state.subscribe();
         // Never send a motion into a silent link: it would be lost, and the silence would hide
         // what the drone did. Wait (a while) for the state stream to be fresh.
-        let fresh = |st: &Option<StateSample>| st.as_ref().is_some_and(|x| x.received.elapsed() < Duration::from_millis(400));
+        let fresh = |st: &Option<StateSample>| {
+            st.as_ref()
+                .is_some_and(|x| x.received.elapsed() < Duration::from_millis(400))
+        };
         if states.borrow().is_some() && !fresh(&states.borrow()) {
             let wait_until = Instant::now() + Duration::from_secs(5);
             while !fresh(&states.borrow()) && Instant::now() < wait_until {
@@ -507,7 +639,11 @@ impl Drone {
         let mut rx = lock(&s.pairing).begin(Expect::Ack, true);
         let started_at = Instant::now();
         // Without a known speed, assume the fastest a Tello moves (100 cm/s).
-        let speed = if s.speed_known.load(Ordering::Relaxed) { f64::from(s.speed_cm_s.load(Ordering::Relaxed)) } else { 100.0 };
+        let speed = if s.speed_known.load(Ordering::Relaxed) {
+            f64::from(s.speed_cm_s.load(Ordering::Relaxed))
+        } else {
+            100.0
+        };
         let mut watch = MotionWatch::new(cmd, baseline, speed, 1 + s.opts.retries);
         // Each send gets the whole time the motion may take.
         let mut deadline = started_at + self.timeout_for(cmd);
@@ -569,7 +705,11 @@ impl Drone {
         match self.send(cmd).await? {
             None => Ok(()),
             Some(r) if r.is_success() => Ok(()),
-            Some(r) => Err(DriverError::Refused { drone: self.id().to_string(), command: cmd.to_string(), reply: r.to_string() }),
+            Some(r) => Err(DriverError::Refused {
+                drone: self.id().to_string(),
+                command: cmd.to_string(),
+                reply: r.to_string(),
+            }),
         }
     }
 
@@ -594,17 +734,36 @@ impl Drone {
     }
 
     pub async fn move_by(&self, direction: Direction, distance_cm: i32) -> Result<(), DriverError> {
-        self.execute(&Command::Move { direction, distance_cm }).await
+        self.execute(&Command::Move {
+            direction,
+            distance_cm,
+        })
+        .await
     }
 
     pub async fn rotate(&self, rotation: Rotation, angle_deg: i32) -> Result<(), DriverError> {
-        self.execute(&Command::Rotate { rotation, angle_deg }).await
+        self.execute(&Command::Rotate {
+            rotation,
+            angle_deg,
+        })
+        .await
     }
 
     /// Stick input (each -100..=100), sent without waiting. Calls faster than
     /// [`LinkOptions::rc_interval`] are merged: the latest values go out when the interval ends.
-    pub fn rc(&self, left_right: i32, forward_back: i32, up_down: i32, yaw: i32) -> Result<(), DriverError> {
-        let cmd = Command::Rc { left_right, forward_back, up_down, yaw };
+    pub fn rc(
+        &self,
+        left_right: i32,
+        forward_back: i32,
+        up_down: i32,
+        yaw: i32,
+    ) -> Result<(), DriverError> {
+        let cmd = Command::Rc {
+            left_right,
+            forward_back,
+            up_down,
+            yaw,
+        };
         self.accept(&cmd)?;
         self.pace_rc([left_right, forward_back, up_down, yaw])
     }
@@ -618,7 +777,8 @@ impl Drone {
                 let armed = p.pending.is_some();
                 p.pending = Some(v);
                 if !armed {
-                    let handle = tokio::runtime::Handle::try_current().map_err(|_| DriverError::NoRuntime)?;
+                    let handle = tokio::runtime::Handle::try_current()
+                        .map_err(|_| DriverError::NoRuntime)?;
                     let weak = Arc::downgrade(s);
                     handle.spawn(async move {
                         tokio::time::sleep_until(due.into()).await;
@@ -646,7 +806,9 @@ impl Drone {
                 lock(&s.counters).retries += 1;
             }
             s.send_datagram("stop")?;
-            if let Ok(Ok(Answer::Reply(r))) = tokio::time::timeout(s.opts.reply_timeout, &mut rx).await {
+            if let Ok(Ok(Answer::Reply(r))) =
+                tokio::time::timeout(s.opts.reply_timeout, &mut rx).await
+            {
                 return Ok(r);
             }
         }
@@ -688,15 +850,31 @@ impl Drone {
             Command::Move { distance_cm, .. } => secs(5.0 + 2.0 * f64::from(*distance_cm) / speed),
             Command::Rotate { angle_deg, .. } => secs(5.0 + 2.0 * f64::from(*angle_deg) / 45.0),
             Command::Flip(_) => secs(10.0),
-            Command::Go { x_cm, y_cm, z_cm, speed_cm_s, .. } => {
-                secs(5.0 + 2.0 * path([*x_cm, *y_cm, *z_cm]) / f64::from((*speed_cm_s).max(10)))
-            }
-            Command::Curve { p1_cm, p2_cm, speed_cm_s, .. } => {
-                let chord = path(*p1_cm) + path([p2_cm[0] - p1_cm[0], p2_cm[1] - p1_cm[1], p2_cm[2] - p1_cm[2]]);
+            Command::Go {
+                x_cm,
+                y_cm,
+                z_cm,
+                speed_cm_s,
+                ..
+            } => secs(5.0 + 2.0 * path([*x_cm, *y_cm, *z_cm]) / f64::from((*speed_cm_s).max(10))),
+            Command::Curve {
+                p1_cm,
+                p2_cm,
+                speed_cm_s,
+                ..
+            } => {
+                let chord = path(*p1_cm)
+                    + path([
+                        p2_cm[0] - p1_cm[0],
+                        p2_cm[1] - p1_cm[1],
+                        p2_cm[2] - p1_cm[2],
+                    ]);
                 // An arc is at most pi/2 times its two chords.
                 secs(5.0 + 2.0 * 1.6 * chord / f64::from((*speed_cm_s).max(10)))
             }
-            Command::Jump { p_cm, speed_cm_s, .. } => secs(15.0 + 2.0 * path(*p_cm) / f64::from((*speed_cm_s).max(10))),
+            Command::Jump {
+                p_cm, speed_cm_s, ..
+            } => secs(15.0 + 2.0 * path(*p_cm) / f64::from((*speed_cm_s).max(10))),
             Command::MotorOn | Command::MotorOff => secs(5.0),
             _ => self.shared.opts.reply_timeout,
         }

@@ -14,7 +14,9 @@ pub fn started(cmd: &Command, before: &State, now: &State) -> bool {
     let climbed = (now.height_m - before.height_m).abs() >= 0.15;
     match cmd {
         // Motors on: the motor clock runs, then the drone climbs.
-        Command::Takeoff | Command::ThrowFly => now.motor_time_s > before.motor_time_s || now.height_m >= 0.15,
+        Command::Takeoff | Command::ThrowFly => {
+            now.motor_time_s > before.motor_time_s || now.height_m >= 0.15
+        }
         Command::Land => v[2] >= 0.2 || now.height_m <= before.height_m - 0.15,
         _ => moving || turned || climbed,
     }
@@ -36,10 +38,20 @@ pub fn creeping(prev: &State, now: &State) -> bool {
 pub fn shortest_duration_s(cmd: &Command, speed_cm_s: f64) -> f64 {
     let at = |d: i32, v: f64| f64::from(d.abs()) / v.max(10.0);
     let s = match cmd {
-        Command::Move { direction: Direction::Up | Direction::Down, .. } => f64::INFINITY,
+        Command::Move {
+            direction: Direction::Up | Direction::Down,
+            ..
+        } => f64::INFINITY,
         Command::Move { distance_cm, .. } => at(*distance_cm, speed_cm_s),
-        Command::Go { x_cm, y_cm, speed_cm_s, .. } => at((*x_cm).abs().max(y_cm.abs()), f64::from(*speed_cm_s)),
-        Command::Curve { p1_cm, speed_cm_s, .. } => at(p1_cm[0].abs().max(p1_cm[1].abs()), f64::from(*speed_cm_s)),
+        Command::Go {
+            x_cm,
+            y_cm,
+            speed_cm_s,
+            ..
+        } => at((*x_cm).abs().max(y_cm.abs()), f64::from(*speed_cm_s)),
+        Command::Curve {
+            p1_cm, speed_cm_s, ..
+        } => at(p1_cm[0].abs().max(p1_cm[1].abs()), f64::from(*speed_cm_s)),
         _ => f64::INFINITY,
     };
     s.max(0.4)
@@ -47,7 +59,8 @@ pub fn shortest_duration_s(cmd: &Command, speed_cm_s: f64) -> f64 {
 
 /// True when two consecutive states show the drone holding still.
 pub fn still(prev: &State, now: &State) -> bool {
-    now.velocity_m_s.iter().all(|c| c.abs() <= 0.1) && geometry::wrap_deg(f64::from(now.yaw_deg - prev.yaw_deg)).abs() <= 1.0
+    now.velocity_m_s.iter().all(|c| c.abs() <= 0.1)
+        && geometry::wrap_deg(f64::from(now.yaw_deg - prev.yaw_deg)).abs() <= 1.0
 }
 
 /// Seconds after sending before a drone that shows no sign of the motion is taken not to have
@@ -84,16 +97,40 @@ mod tests {
     #[test]
     fn tells_a_started_motion_from_a_hover() {
         let hover = state([0.0, 0.1, 0.0], 10, 0.8, 20);
-        let fwd = Command::Move { direction: tello::Direction::Forward, distance_cm: 50 };
-        assert!(!started(&fwd, &hover, &state([0.1, 0.0, 0.0], 11, 0.8, 21)), "drift is not motion");
+        let fwd = Command::Move {
+            direction: tello::Direction::Forward,
+            distance_cm: 50,
+        };
+        assert!(
+            !started(&fwd, &hover, &state([0.1, 0.0, 0.0], 11, 0.8, 21)),
+            "drift is not motion"
+        );
         assert!(started(&fwd, &hover, &state([0.3, 0.0, 0.0], 10, 0.8, 21)));
-        let cw = Command::Rotate { rotation: tello::Rotation::Clockwise, angle_deg: 90 };
+        let cw = Command::Rotate {
+            rotation: tello::Rotation::Clockwise,
+            angle_deg: 90,
+        };
         assert!(started(&cw, &hover, &state([0.0; 3], 14, 0.8, 21)));
-        assert!(started(&cw, &state([0.0; 3], 178, 0.8, 0), &state([0.0; 3], -178, 0.8, 0)), "across 180");
+        assert!(
+            started(
+                &cw,
+                &state([0.0; 3], 178, 0.8, 0),
+                &state([0.0; 3], -178, 0.8, 0)
+            ),
+            "across 180"
+        );
         let ground = state([0.0; 3], 0, 0.0, 5);
         assert!(!started(&Command::Takeoff, &ground, &ground));
-        assert!(started(&Command::Takeoff, &ground, &state([0.0; 3], 0, 0.0, 6)));
-        assert!(started(&Command::Land, &hover, &state([0.0, 0.0, 0.3], 10, 0.7, 21)));
+        assert!(started(
+            &Command::Takeoff,
+            &ground,
+            &state([0.0; 3], 0, 0.0, 6)
+        ));
+        assert!(started(
+            &Command::Land,
+            &hover,
+            &state([0.0, 0.0, 0.3], 10, 0.7, 21)
+        ));
         assert!(still(&hover, &state([0.1, 0.0, -0.1], 10, 0.8, 21)));
         assert!(!still(&hover, &state([0.2, 0.0, 0.0], 10, 0.8, 21)));
     }

@@ -23,5 +23,5 @@ pub mod motion;
 pub mod pairing;
 mod stats;
 
-pub use drone::{Drone, DriverError, LinkOptions, StateSample, Swarm};
+pub use drone::{DriverError, Drone, LinkOptions, StateSample, Swarm};
 pub use stats::{Connection, LinkStats};

@@ -57,7 +57,12 @@ pub struct MotionWatch {
 impl MotionWatch {
     /// `speed_cm_s` is the drone's set speed, or the fastest a Tello moves when it is not known;
     /// `max_sends` counts the first send.
-    pub fn new(cmd: &Command, baseline: Option<State>, speed_cm_s: f64, max_sends: u32) -> MotionWatch {
+    pub fn new(
+        cmd: &Command,
+        baseline: Option<State>,
+        speed_cm_s: f64,
+        max_sends: u32,
+    ) -> MotionWatch {
         MotionWatch {
             cmd: cmd.clone(),
             baseline,
@@ -81,7 +86,13 @@ impl MotionWatch {
     pub fn send_due(&self, now: Instant) -> bool {
         match self.last_send {
             None => true,
-            Some(last) => !self.moved && !self.hidden && self.quiet >= QUIET_SAMPLES && now.duration_since(last) >= self.start_window && self.sends < self.max_sends,
+            Some(last) => {
+                !self.moved
+                    && !self.hidden
+                    && self.quiet >= QUIET_SAMPLES
+                    && now.duration_since(last) >= self.start_window
+                    && self.sends < self.max_sends
+            }
         }
     }
 
@@ -100,26 +111,39 @@ impl MotionWatch {
 
     /// A state sample received at `received`.
     pub fn observe(&mut self, received: Instant, state: &State) -> Observed {
-        let (Some(base), Some(last_send)) = (self.baseline.as_ref(), self.last_send) else { return Observed::Waiting };
+        let (Some(base), Some(last_send)) = (self.baseline.as_ref(), self.last_send) else {
+            return Observed::Waiting;
+        };
         if received < last_send + REACTION {
             return Observed::Waiting;
         }
         let last_seen = self.last_seen.unwrap_or(last_send);
         let mut told = Observed::Waiting;
         let gap_began_early = last_seen < last_send + GAP_BEGAN_EARLY;
-        if received.saturating_duration_since(last_seen).as_secs_f64() >= self.hide_s && gap_began_early && !self.moved && !self.hidden {
+        if received.saturating_duration_since(last_seen).as_secs_f64() >= self.hide_s
+            && gap_began_early
+            && !self.moved
+            && !self.hidden
+        {
             self.hidden = true;
             told = Observed::Hidden;
         }
         self.last_seen = Some(received);
         if !self.moved {
-            let drifting = self.prev.as_ref().is_some_and(|p| evidence::creeping(p, state));
+            let drifting = self
+                .prev
+                .as_ref()
+                .is_some_and(|p| evidence::creeping(p, state));
             if evidence::started(&self.cmd, base, state) || drifting {
                 self.moved = true;
             } else {
                 self.quiet += 1;
             }
-        } else if self.prev.as_ref().is_some_and(|p| evidence::still(p, state)) {
+        } else if self
+            .prev
+            .as_ref()
+            .is_some_and(|p| evidence::still(p, state))
+        {
             let since = *self.still_since.get_or_insert(received);
             if received.duration_since(since) >= self.settle_window {
                 return Observed::Done;
@@ -145,12 +169,23 @@ mod tests {
     }
 
     fn forward() -> Command {
-        Command::Move { direction: Direction::Forward, distance_cm: 100 }
+        Command::Move {
+            direction: Direction::Forward,
+            distance_cm: 100,
+        }
     }
 
     /// `n` samples every 100 ms from `from_ms` after `t0`, with `f(k)` as the state.
-    fn feed(w: &mut MotionWatch, t0: Instant, from_ms: u64, n: u64, f: impl Fn(u64) -> State) -> Vec<Observed> {
-        (0..n).map(|k| w.observe(t0 + Duration::from_millis(from_ms + 100 * k), &f(k))).collect()
+    fn feed(
+        w: &mut MotionWatch,
+        t0: Instant,
+        from_ms: u64,
+        n: u64,
+        f: impl Fn(u64) -> State,
+    ) -> Vec<Observed> {
+        (0..n)
+            .map(|k| w.observe(t0 + Duration::from_millis(from_ms + 100 * k), &f(k)))
+            .collect()
     }
 
     #[test]
@@ -163,7 +198,10 @@ mod tests {
         // Right after the send nothing is due and nothing decided (the reply, if it comes,
         // ends the wait in the driver).
         assert!(!w.send_due(t0 + Duration::from_millis(100)));
-        assert_eq!(w.observe(t0 + Duration::from_millis(100), &state(0.5, 0.8)), Observed::Waiting);
+        assert_eq!(
+            w.observe(t0 + Duration::from_millis(100), &state(0.5, 0.8)),
+            Observed::Waiting
+        );
     }
 
     #[test]
@@ -174,9 +212,15 @@ mod tests {
         // Moving for a second, then still: done once still for the settle window (1.5 s).
         let seen = feed(&mut w, t0, 200, 10, |_| state(0.5, 0.8));
         assert!(seen.iter().all(|o| *o == Observed::Waiting));
-        assert!(!w.send_due(t0 + Duration::from_secs(5)), "a started motion is never sent again");
+        assert!(
+            !w.send_due(t0 + Duration::from_secs(5)),
+            "a started motion is never sent again"
+        );
         let seen = feed(&mut w, t0, 1200, 20, |_| state(0.0, 0.8));
-        let done = seen.iter().position(|o| *o == Observed::Done).expect("done");
+        let done = seen
+            .iter()
+            .position(|o| *o == Observed::Done)
+            .expect("done");
         // Still from 1.2 s on; 1.5 s of stillness later is 2.7 s, sample 15.
         assert_eq!(done, 15, "{seen:?}");
     }
@@ -215,7 +259,10 @@ mod tests {
         // 100 cm at 100 cm/s: a silence of 1 s or more could hide the whole motion.
         let mut w = MotionWatch::new(&forward(), Some(state(0.0, 0.8)), 100.0, 3);
         w.sent(t0);
-        assert_eq!(w.observe(t0 + Duration::from_millis(1200), &state(0.0, 0.8)), Observed::Hidden);
+        assert_eq!(
+            w.observe(t0 + Duration::from_millis(1200), &state(0.0, 0.8)),
+            Observed::Hidden
+        );
         // Quiet for long after: still never sent again, since it may have been done in the gap.
         let seen = feed(&mut w, t0, 1300, 20, |_| state(0.0, 0.8));
         assert!(seen.iter().all(|o| *o == Observed::Waiting));
@@ -230,7 +277,10 @@ mod tests {
         // Seen hovering until 0.9 s (well after the command could have arrived), then a 2 s gap:
         // the command was lost, not hidden.
         feed(&mut w, t0, 200, 8, |_| state(0.0, 0.8));
-        assert_eq!(w.observe(t0 + Duration::from_millis(2900), &state(0.0, 0.8)), Observed::Waiting);
+        assert_eq!(
+            w.observe(t0 + Duration::from_millis(2900), &state(0.0, 0.8)),
+            Observed::Waiting
+        );
         feed(&mut w, t0, 3000, 2, |_| state(0.0, 0.8));
         assert!(w.send_due(t0 + Duration::from_secs(3)));
     }
@@ -242,7 +292,10 @@ mod tests {
         w.sent(t0);
         feed(&mut w, t0, 200, 2, |_| state(0.15, 0.8));
         feed(&mut w, t0, 400, 12, |_| state(0.0, 0.8));
-        assert!(!w.send_due(t0 + Duration::from_secs(3)), "creeping forward twice in a row is a start");
+        assert!(
+            !w.send_due(t0 + Duration::from_secs(3)),
+            "creeping forward twice in a row is a start"
+        );
     }
 
     #[test]

@@ -33,7 +33,10 @@ impl Expect {
             (self, reply),
             (_, Reply::ForcedStop)
                 | (Expect::Ack, Reply::Value(_))
-                | (Expect::Value, Reply::Ok | Reply::OutOfRange | Reply::ExtOk(_))
+                | (
+                    Expect::Value,
+                    Reply::Ok | Reply::OutOfRange | Reply::ExtOk(_)
+                )
         )
     }
 }
@@ -80,13 +83,19 @@ impl Pairing {
     /// Registers the command about to be sent.
     pub fn begin(&mut self, expect: Expect, is_motion: bool) -> oneshot::Receiver<Answer> {
         let (tx, rx) = oneshot::channel();
-        self.current = Some(Current { expect, is_motion, tx });
+        self.current = Some(Current {
+            expect,
+            is_motion,
+            tx,
+        });
         rx
     }
 
     /// True while a motion command awaits its reply (a `stop` may then be sent alongside).
     pub fn motion_pending(&self) -> bool {
-        self.current.as_ref().is_some_and(|c| c.is_motion && !c.tx.is_closed())
+        self.current
+            .as_ref()
+            .is_some_and(|c| c.is_motion && !c.tx.is_closed())
     }
 
     /// Registers a `stop` sent while a motion is pending.
@@ -99,7 +108,10 @@ impl Pairing {
     /// The outstanding command gave up waiting: its reply may still come until `expires`.
     pub fn abandon(&mut self, expires: Instant) {
         if let Some(c) = self.current.take() {
-            self.orphans.push_back(Orphan { expect: c.expect, expires });
+            self.orphans.push_back(Orphan {
+                expect: c.expect,
+                expires,
+            });
         }
     }
 
@@ -113,7 +125,10 @@ impl Pairing {
     /// A stop that gave up waiting.
     pub fn abandon_stop(&mut self, expires: Instant) {
         if self.stop.take().is_some() {
-            self.orphans.push_back(Orphan { expect: Expect::Ack, expires });
+            self.orphans.push_back(Orphan {
+                expect: Expect::Ack,
+                expires,
+            });
         }
     }
 
@@ -189,12 +204,18 @@ mod tests {
         // `speed 50` times out; its `ok` arrives only after we moved on.
         let _rx = p.begin(Expect::Ack, false);
         p.abandon(now + Duration::from_secs(2));
-        assert!(p.orphans_until(now).is_some(), "the driver waits before the next command");
+        assert!(
+            p.orphans_until(now).is_some(),
+            "the driver waits before the next command"
+        );
         p.on_datagram(b"ok", now + Duration::from_millis(500));
         assert_eq!(p.orphans_until(now + Duration::from_millis(500)), None);
         let mut rx = p.begin(Expect::Ack, true);
         p.on_datagram(b"error Not joystick", now + Duration::from_millis(600));
-        assert_eq!(got(&mut rx), Some(Answer::Reply(Reply::Error(tello::DroneError::NotJoystick))));
+        assert_eq!(
+            got(&mut rx),
+            Some(Answer::Reply(Reply::Error(tello::DroneError::NotJoystick)))
+        );
         assert_eq!(p.counts.late_absorbed, 1);
     }
 
@@ -214,7 +235,16 @@ mod tests {
         p.on_datagram(b"\xff\xfe", now);
         p.on_datagram(b"ok", now);
         assert_eq!(got(&mut rx), Some(Answer::Reply(Reply::Ok)));
-        assert_eq!(p.counts, PairingCounts { replies: 2, stale: 2, late_absorbed: 0, malformed: 1, forced_stops: 0 });
+        assert_eq!(
+            p.counts,
+            PairingCounts {
+                replies: 2,
+                stale: 2,
+                late_absorbed: 0,
+                malformed: 1,
+                forced_stops: 0
+            }
+        );
         // Nothing outstanding: a stray ok is stale.
         p.on_datagram(b"ok", now);
         assert_eq!(p.counts.stale, 3);

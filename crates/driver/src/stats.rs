@@ -99,7 +99,11 @@ impl Counters {
     pub fn state(&mut self, at: Instant) {
         self.states += 1;
         self.state_times.push_back(at);
-        while self.state_times.front().is_some_and(|t| at.duration_since(*t) > Duration::from_secs(2)) {
+        while self
+            .state_times
+            .front()
+            .is_some_and(|t| at.duration_since(*t) > Duration::from_secs(2))
+        {
             self.state_times.pop_front();
         }
     }
@@ -108,7 +112,12 @@ impl Counters {
         self.state_times.back().copied()
     }
 
-    pub fn snapshot(&self, pairing: crate::pairing::PairingCounts, connection: Connection, now: Instant) -> LinkStats {
+    pub fn snapshot(
+        &self,
+        pairing: crate::pairing::PairingCounts,
+        connection: Connection,
+        now: Instant,
+    ) -> LinkStats {
         let mut sorted: Vec<f64> = self.rtts_ms.iter().copied().collect();
         sorted.sort_by(f64::total_cmp);
         let rate = match (self.state_times.front(), self.state_times.back()) {
@@ -153,7 +162,9 @@ impl Counters {
             states: self.states,
             malformed_states: self.malformed_states,
             state_rate_hz: rate,
-            state_age_ms: self.last_state().map(|t| now.duration_since(t).as_secs_f64() * 1000.0),
+            state_age_ms: self
+                .last_state()
+                .map(|t| now.duration_since(t).as_secs_f64() * 1000.0),
         }
     }
 }

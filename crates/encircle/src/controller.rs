@@ -104,23 +104,38 @@ pub struct Encircler {
 
 impl Encircler {
     pub fn new(cfg: EncircleConfig, pursuers: usize) -> Encircler {
-        Encircler { cfg, order: None, home: vec![None; pursuers] }
+        Encircler {
+            cfg,
+            order: None,
+            home: vec![None; pursuers],
+        }
     }
 
     /// The radius flown now: the desired one, or more while the estimate is uncertain.
     pub fn radius_m(&self, est: &Estimate) -> f64 {
         let s = est.sigma_position_m;
         let sigma_h = (s.x * s.x + s.y * s.y).sqrt();
-        self.cfg.radius_m.max(self.cfg.safe_distance_m + self.cfg.sigma_margin * sigma_h)
+        self.cfg
+            .radius_m
+            .max(self.cfg.safe_distance_m + self.cfg.sigma_margin * sigma_h)
     }
 
     fn oscillation(&self, t_s: f64) -> (f64, f64) {
         let w = 2.0 * PI / self.cfg.oscillation_period_s.max(0.5);
-        (self.cfg.oscillation_m * (w * t_s).sin(), self.cfg.oscillation_m * w * (w * t_s).cos())
+        (
+            self.cfg.oscillation_m * (w * t_s).sin(),
+            self.cfg.oscillation_m * w * (w * t_s).cos(),
+        )
     }
 
     /// Commands for every pursuer at `t_s`. A pursuer without a pose hovers.
-    pub fn commands(&mut self, t_s: f64, est: Option<&Estimate>, inputs: &[PursuerInput], fence: Option<&Geofence>) -> Vec<PursuerCommand> {
+    pub fn commands(
+        &mut self,
+        t_s: f64,
+        est: Option<&Estimate>,
+        inputs: &[PursuerInput],
+        fence: Option<&Geofence>,
+    ) -> Vec<PursuerCommand> {
         let c = self.cfg.clone();
         let (dz, dz_rate) = self.oscillation(t_s);
         let mut world: Vec<Option<Vec3>> = vec![None; inputs.len()];
@@ -138,8 +153,17 @@ impl Encircler {
                     let Some(pose) = inp.pose else { continue };
                     let home = *self.home[i].get_or_insert(pose.position_m);
                     let a = 0.8 * t_s + i as f64;
-                    let want = home + Vec3::new(c.explore_radius_m * a.cos(), c.explore_radius_m * a.sin(), c.elevation_m + dz);
-                    let ff = Vec3::new(-0.8 * c.explore_radius_m * a.sin(), 0.8 * c.explore_radius_m * a.cos(), dz_rate);
+                    let want = home
+                        + Vec3::new(
+                            c.explore_radius_m * a.cos(),
+                            c.explore_radius_m * a.sin(),
+                            c.elevation_m + dz,
+                        );
+                    let ff = Vec3::new(
+                        -0.8 * c.explore_radius_m * a.sin(),
+                        0.8 * c.explore_radius_m * a.cos(),
+                        dz_rate,
+                    );
                     world[i] = Some(ff + (want - pose.position_m).scale(1.5));
                 }
             }
@@ -147,7 +171,11 @@ impl Encircler {
                 let radius = self.radius_m(e);
                 let bearing = |p: Vec3| (p.y - e.position_m.y).atan2(p.x - e.position_m.x);
                 if self.order.is_none() {
-                    let mut known: Vec<(usize, f64)> = inputs.iter().enumerate().filter_map(|(i, inp)| inp.pose.map(|p| (i, bearing(p.position_m)))).collect();
+                    let mut known: Vec<(usize, f64)> = inputs
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(i, inp)| inp.pose.map(|p| (i, bearing(p.position_m))))
+                        .collect();
                     known.sort_by(|a, b| a.1.total_cmp(&b.1));
                     self.order = Some(known.into_iter().map(|(i, _)| i).collect());
                 }
@@ -162,21 +190,25 @@ impl Encircler {
                     let e_r = rel.scale(1.0 / r);
                     let e_t = Vec3::new(-e_r.y, e_r.x, 0.0);
                     let theta = bearing(q);
-                    let angle_of = |k: usize| inputs[order[k % n]].pose.map(|p| bearing(p.position_m));
+                    let angle_of =
+                        |k: usize| inputs[order[k % n]].pose.map(|p| bearing(p.position_m));
                     let correction = if n < 2 {
                         0.0
                     } else {
                         // Gaps are counter-clockwise angles in [0, 2 pi): a pursuer far behind its
                         // share is not mistaken for one slightly ahead.
-                        let next = angle_of(slot + 1).map_or(0.0, |a| (a - theta).rem_euclid(2.0 * PI) - share);
-                        let prev = angle_of(slot + n - 1).map_or(0.0, |a| (theta - a).rem_euclid(2.0 * PI) - share);
+                        let next = angle_of(slot + 1)
+                            .map_or(0.0, |a| (a - theta).rem_euclid(2.0 * PI) - share);
+                        let prev = angle_of(slot + n - 1)
+                            .map_or(0.0, |a| (theta - a).rem_euclid(2.0 * PI) - share);
                         (next - prev) / 2.0
                     };
                     let v_t = radius * (c.angular_speed_rad_s + c.k_phase * correction);
                     let v_r = c.k_radial * (radius - r);
                     // The oscillation must stay whole under the ceiling, or the height is lost.
                     let z_mid = match fence {
-                        Some(f) => (e.position_m.z + c.elevation_m).clamp(f.min_m[2] + c.oscillation_m, f.max_m[2] - c.oscillation_m),
+                        Some(f) => (e.position_m.z + c.elevation_m)
+                            .clamp(f.min_m[2] + c.oscillation_m, f.max_m[2] - c.oscillation_m),
                         None => e.position_m.z + c.elevation_m,
                     };
                     let z_want = z_mid + dz;
@@ -197,7 +229,9 @@ impl Encircler {
             .iter()
             .zip(world)
             .map(|(inp, v)| {
-                let (Some(pose), Some(mut v)) = (inp.pose, v) else { return PursuerCommand::default() };
+                let (Some(pose), Some(mut v)) = (inp.pose, v) else {
+                    return PursuerCommand::default();
+                };
                 v = guarded(&c, est, &pose, inp, v);
                 let h = (v.x * v.x + v.y * v.y).sqrt();
                 if h > c.max_speed_m_s {
@@ -209,13 +243,18 @@ impl Encircler {
                 }
                 let yaw_rate_deg_s = match est {
                     Some(e) => {
-                        let want = (e.position_m.y - pose.position_m.y).atan2(e.position_m.x - pose.position_m.x);
-                        (c.k_yaw * wrap_rad(want - pose.yaw_rad) + c.angular_speed_rad_s).to_degrees()
+                        let want = (e.position_m.y - pose.position_m.y)
+                            .atan2(e.position_m.x - pose.position_m.x);
+                        (c.k_yaw * wrap_rad(want - pose.yaw_rad) + c.angular_speed_rad_s)
+                            .to_degrees()
                     }
                     None => 0.0,
                 }
                 .clamp(-c.max_yaw_rate_deg_s, c.max_yaw_rate_deg_s);
-                PursuerCommand { world_m_s: v, command: to_body(&pose, v, yaw_rate_deg_s) }
+                PursuerCommand {
+                    world_m_s: v,
+                    command: to_body(&pose, v, yaw_rate_deg_s),
+                }
             })
             .collect()
     }
@@ -224,9 +263,17 @@ impl Encircler {
 /// The measured range overrules everything when the target is too near: the pursuer backs away
 /// from the estimate if the estimate agrees with the range, else back the way it came if that
 /// brought it closer, else it stops; no part of the command may close in.
-fn guarded(c: &EncircleConfig, est: Option<&Estimate>, pose: &Pose, inp: &PursuerInput, v: Vec3) -> Vec3 {
+fn guarded(
+    c: &EncircleConfig,
+    est: Option<&Estimate>,
+    pose: &Pose,
+    inp: &PursuerInput,
+    v: Vec3,
+) -> Vec3 {
     let guard = c.safe_distance_m + 0.3;
-    let Some((age, range)) = inp.range else { return v };
+    let Some((age, range)) = inp.range else {
+        return v;
+    };
     if age > 0.3 || range >= guard {
         return v;
     }
@@ -243,16 +290,25 @@ fn guarded(c: &EncircleConfig, est: Option<&Estimate>, pose: &Pose, inp: &Pursue
         // Nothing says which way is out: stop.
         _ => None,
     };
-    let Some(away) = away else { return Vec3::new(0.0, 0.0, v.z) };
+    let Some(away) = away else {
+        return Vec3::new(0.0, 0.0, v.z);
+    };
     let along = v.x * away.x + v.y * away.y;
-    let v = if along < 0.0 { v - away.scale(along) } else { v };
+    let v = if along < 0.0 {
+        v - away.scale(along)
+    } else {
+        v
+    };
     v + away.scale(c.max_speed_m_s * (guard - range) / 0.3)
 }
 
 /// A world velocity and yaw rate as the body-frame command of a drone at `pose`.
 pub fn to_body(pose: &Pose, v_world: Vec3, yaw_rate_deg_s: f64) -> VelocityCommand {
     let (x, y) = control::pd::world_to_body_xy(v_world.x, v_world.y, pose.yaw_rad);
-    VelocityCommand { body_m_s: Vec3::new(x, y, v_world.z), yaw_rate_deg_s }
+    VelocityCommand {
+        body_m_s: Vec3::new(x, y, v_world.z),
+        yaw_rate_deg_s,
+    }
 }
 
 /// Limits `v` so that half a second of it ends inside the fence; outside, it points back in.
@@ -268,7 +324,11 @@ fn fenced(p: Vec3, v: Vec3, f: &Geofence) -> Vec3 {
             v
         }
     };
-    Vec3::new(axis(p.x, v.x, f.min_m[0], f.max_m[0]), axis(p.y, v.y, f.min_m[1], f.max_m[1]), axis(p.z, v.z, f.min_m[2], f.max_m[2]))
+    Vec3::new(
+        axis(p.x, v.x, f.min_m[0], f.max_m[0]),
+        axis(p.y, v.y, f.min_m[1], f.max_m[1]),
+        axis(p.z, v.z, f.min_m[2], f.max_m[2]),
+    )
 }
 
 #[cfg(test)]
@@ -276,16 +336,32 @@ mod tests {
     use super::*;
 
     fn est(p: Vec3) -> Estimate {
-        Estimate { t_s: 0.0, position_m: p, velocity_m_s: Vec3::ZERO, bias_m: 0.0, sigma_position_m: Vec3::new(0.01, 0.01, 0.01), maneuvering: false }
+        Estimate {
+            t_s: 0.0,
+            position_m: p,
+            velocity_m_s: Vec3::ZERO,
+            bias_m: 0.0,
+            sigma_position_m: Vec3::new(0.01, 0.01, 0.01),
+            maneuvering: false,
+        }
     }
 
     fn at(x: f64, y: f64, z: f64) -> PursuerInput {
-        PursuerInput { pose: Some(Pose::new(x, y, z, 0.0)), ..Default::default() }
+        PursuerInput {
+            pose: Some(Pose::new(x, y, z, 0.0)),
+            ..Default::default()
+        }
     }
 
     #[test]
     fn two_pursuers_on_the_circle_but_not_opposite_are_pushed_apart() {
-        let mut c = Encircler::new(EncircleConfig { oscillation_m: 0.0, ..Default::default() }, 2);
+        let mut c = Encircler::new(
+            EncircleConfig {
+                oscillation_m: 0.0,
+                ..Default::default()
+            },
+            2,
+        );
         let e = est(Vec3::new(0.0, 0.0, 1.0));
         // Both on the circle (radius 1.2, height 1.3), 90 degrees apart: east and north.
         let cmds = c.commands(0.0, Some(&e), &[at(1.2, 0.0, 1.3), at(0.0, 1.2, 1.3)], None);
@@ -295,31 +371,71 @@ mod tests {
         assert!(cmds[0].world_m_s.y < 0.48 - 0.1, "{:?}", cmds[0]);
         assert!(cmds.iter().all(|c| c.world_m_s.z.abs() < 1e-9));
         // At the pi spacing both fly exactly the nominal speed (no lag to lead).
-        let mut c = Encircler::new(EncircleConfig { oscillation_m: 0.0, response_lag_s: 0.0, ..Default::default() }, 2);
-        let cmds = c.commands(0.0, Some(&e), &[at(1.2, 0.0, 1.3), at(-1.2, 0.0, 1.3)], None);
-        assert!((cmds[0].world_m_s.y - 0.48).abs() < 1e-9 && (cmds[1].world_m_s.y + 0.48).abs() < 1e-9, "{cmds:?}");
+        let mut c = Encircler::new(
+            EncircleConfig {
+                oscillation_m: 0.0,
+                response_lag_s: 0.0,
+                ..Default::default()
+            },
+            2,
+        );
+        let cmds = c.commands(
+            0.0,
+            Some(&e),
+            &[at(1.2, 0.0, 1.3), at(-1.2, 0.0, 1.3)],
+            None,
+        );
+        assert!(
+            (cmds[0].world_m_s.y - 0.48).abs() < 1e-9 && (cmds[1].world_m_s.y + 0.48).abs() < 1e-9,
+            "{cmds:?}"
+        );
     }
 
     #[test]
     fn a_short_range_pushes_out_and_the_fence_holds() {
-        let mut c = Encircler::new(EncircleConfig { oscillation_m: 0.0, angular_speed_rad_s: 0.0, ..Default::default() }, 1);
+        let mut c = Encircler::new(
+            EncircleConfig {
+                oscillation_m: 0.0,
+                angular_speed_rad_s: 0.0,
+                ..Default::default()
+            },
+            1,
+        );
         // The range agrees with the estimate: the target is 0.4 m west.
         let e = est(Vec3::new(0.8, 0.0, 1.3));
-        let near = PursuerInput { pose: Some(Pose::new(1.2, 0.0, 1.3, 0.0)), range: Some((0.0, 0.4)), ..Default::default() };
+        let near = PursuerInput {
+            pose: Some(Pose::new(1.2, 0.0, 1.3, 0.0)),
+            range: Some((0.0, 0.4)),
+            ..Default::default()
+        };
         let cmds = c.commands(0.0, Some(&e), &[near], None);
         assert!(cmds[0].world_m_s.x > 0.9, "{cmds:?}");
-        let fence = Geofence { min_m: [-3.0, -3.0, 0.3], max_m: [1.25, 3.0, 2.5] };
+        let fence = Geofence {
+            min_m: [-3.0, -3.0, 0.3],
+            max_m: [1.25, 3.0, 2.5],
+        };
         let cmds = c.commands(0.0, Some(&e), &[near], Some(&fence));
         assert!(cmds[0].world_m_s.x <= 0.1 + 1e-9, "{cmds:?}");
     }
 
     #[test]
     fn closing_in_on_the_target_backs_off_the_way_it_came_whatever_the_estimate() {
-        let mut c = Encircler::new(EncircleConfig { oscillation_m: 0.0, ..Default::default() }, 1);
+        let mut c = Encircler::new(
+            EncircleConfig {
+                oscillation_m: 0.0,
+                ..Default::default()
+            },
+            1,
+        );
         // The estimate says the target is far west, which the range of 0.45 m denies; the
         // pursuer flew east and its range shrinks.
         let e = est(Vec3::new(-3.0, 0.0, 1.0));
-        let p = PursuerInput { pose: Some(Pose::new(0.0, 0.0, 1.3, 0.0)), range: Some((0.05, 0.45)), range_rate_m_s: Some(-0.4), velocity_m_s: Some(Vec3::new(0.5, 0.0, 0.0)) };
+        let p = PursuerInput {
+            pose: Some(Pose::new(0.0, 0.0, 1.3, 0.0)),
+            range: Some((0.05, 0.45)),
+            range_rate_m_s: Some(-0.4),
+            velocity_m_s: Some(Vec3::new(0.5, 0.0, 0.0)),
+        };
         let cmds = c.commands(0.0, Some(&e), &[p], None);
         assert!(cmds[0].world_m_s.x < -0.5, "{cmds:?}");
     }

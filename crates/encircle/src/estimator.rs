@@ -164,7 +164,18 @@ impl Estimator {
             cfg.prior_height_m = cfg.prior_position_m;
             cfg.prior_vertical_velocity_m_s = cfg.prior_velocity_m_s;
         }
-        Estimator { cfg, room, phase: Phase::Collecting(Vec::new()), capped: 0, used: 0, maneuvers: 0, losses: 0, flips: 0, latest: Vec::new(), next_fix_s: f64::NEG_INFINITY }
+        Estimator {
+            cfg,
+            room,
+            phase: Phase::Collecting(Vec::new()),
+            capped: 0,
+            used: 0,
+            maneuvers: 0,
+            losses: 0,
+            flips: 0,
+            latest: Vec::new(),
+            next_fix_s: f64::NEG_INFINITY,
+        }
     }
 
     pub fn is_tracking(&self) -> bool {
@@ -188,12 +199,21 @@ impl Estimator {
                 // The search is costly: tried at most twice a second.
                 if t_s - t0 >= self.cfg.init_s && buf.len() >= 20 && t_s >= self.next_fix_s {
                     self.next_fix_s = t_s + 0.5;
-                    if let Some(mut track) = initial_fix(&unbiased(buf, self.cfg.range_bias_m), &self.cfg, &self.room) {
-                        track.window = buf.iter().copied().filter(|m| m.0 >= t_s - self.cfg.window_s).collect();
+                    if let Some(mut track) =
+                        initial_fix(&unbiased(buf, self.cfg.range_bias_m), &self.cfg, &self.room)
+                    {
+                        track.window = buf
+                            .iter()
+                            .copied()
+                            .filter(|m| m.0 >= t_s - self.cfg.window_s)
+                            .collect();
                         self.phase = Phase::Tracking(Box::new(track));
                     } else {
                         // Still ambiguous: slide the window so old geometry does not dominate.
-                        let keep = buf.iter().position(|m| m.0 >= t_s - 2.0 * self.cfg.init_s).unwrap_or(0);
+                        let keep = buf
+                            .iter()
+                            .position(|m| m.0 >= t_s - 2.0 * self.cfg.init_s)
+                            .unwrap_or(0);
                         buf.drain(..keep);
                     }
                 }
@@ -210,7 +230,9 @@ impl Estimator {
 
     /// Fits the newest window and returns the estimate at `t_s` (None before the first fix).
     pub fn estimate(&mut self, t_s: f64) -> Option<Estimate> {
-        let Phase::Tracking(tr) = &mut self.phase else { return None };
+        let Phase::Tracking(tr) = &mut self.phase else {
+            return None;
+        };
         if t_s > tr.t_s {
             // Two pursuers: the mirror image through the line joining them is the rival.
             let line = match self.latest.iter().flatten().collect::<Vec<_>>()[..] {
@@ -221,9 +243,17 @@ impl Estimator {
             self.capped += capped;
             self.flips += u64::from(flipped);
             self.maneuvers += u64::from(maneuver);
-            if tr.bad_since_s.is_some_and(|b| t_s - b > self.cfg.lost_after_s) {
+            if tr
+                .bad_since_s
+                .is_some_and(|b| t_s - b > self.cfg.lost_after_s)
+            {
                 // Lost: search again, from the newest second of ranges on.
-                let recent: Vec<(f64, Vec3, f64)> = tr.window.iter().copied().filter(|m| m.0 >= t_s - 1.0).collect();
+                let recent: Vec<(f64, Vec3, f64)> = tr
+                    .window
+                    .iter()
+                    .copied()
+                    .filter(|m| m.0 >= t_s - 1.0)
+                    .collect();
                 self.losses += 1;
                 self.next_fix_s = f64::NEG_INFINITY;
                 self.phase = Phase::Collecting(recent);
@@ -237,14 +267,20 @@ impl Estimator {
             position_m: Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt),
             velocity_m_s: Vec3::new(x[3], x[4], x[5]),
             bias_m: x[6],
-            sigma_position_m: Vec3::new(tr.cov[0][0].sqrt(), tr.cov[1][1].sqrt(), tr.cov[2][2].sqrt()),
+            sigma_position_m: Vec3::new(
+                tr.cov[0][0].sqrt(),
+                tr.cov[1][1].sqrt(),
+                tr.cov[2][2].sqrt(),
+            ),
             maneuvering: t_s < tr.maneuver_until_s,
         })
     }
 }
 
 fn cost(p: Vec3, ms: &[(f64, Vec3, f64)]) -> f64 {
-    ms.iter().map(|(_, q, r)| ((p - *q).norm() - r).powi(2)).sum()
+    ms.iter()
+        .map(|(_, q, r)| ((p - *q).norm() - r).powi(2))
+        .sum()
 }
 
 /// The ranges with the calibrated bias taken off.
@@ -272,7 +308,9 @@ fn refine(mut p: Vec3, ms: &[(f64, Vec3, f64)]) -> (Vec3, [[f64; 3]; 3]) {
         }
         let Some(inv) = inverse3(&a) else { break };
         cov = inv;
-        let step: Vec<f64> = (0..3).map(|i| (0..3).map(|k| inv[i][k] * g[k]).sum()).collect();
+        let step: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|k| inv[i][k] * g[k]).sum())
+            .collect();
         // Damped: a step longer than 0.5 m is shortened, so the search never jumps across rooms.
         let mut s = Vec3::new(step[0], step[1], step[2]);
         if s.norm() > 0.5 {
@@ -287,7 +325,8 @@ fn refine(mut p: Vec3, ms: &[(f64, Vec3, f64)]) -> (Vec3, [[f64; 3]; 3]) {
 }
 
 fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
-    let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+    let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
         + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
     if det.abs() < 1e-12 {
         return None;
@@ -310,12 +349,20 @@ fn inverse3(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
 fn initial_fix(ms: &[(f64, Vec3, f64)], cfg: &EstimatorConfig, room: &Geofence) -> Option<Track> {
     let step = cfg.search_step_m.max(0.05);
     let count = |lo: f64, hi: f64| ((hi - lo) / step).floor().max(0.0) as usize + 1;
-    let (nx, ny, nz) = (count(room.min_m[0], room.max_m[0]), count(room.min_m[1], room.max_m[1]), count(0.0, room.max_m[2]));
+    let (nx, ny, nz) = (
+        count(room.min_m[0], room.max_m[0]),
+        count(room.min_m[1], room.max_m[1]),
+        count(0.0, room.max_m[2]),
+    );
     let mut grid: Vec<(f64, Vec3)> = Vec::with_capacity(nx * ny * nz);
     for i in 0..nx {
         for j in 0..ny {
             for k in 0..nz {
-                let p = Vec3::new(room.min_m[0] + i as f64 * step, room.min_m[1] + j as f64 * step, k as f64 * step);
+                let p = Vec3::new(
+                    room.min_m[0] + i as f64 * step,
+                    room.min_m[1] + j as f64 * step,
+                    k as f64 * step,
+                );
                 grid.push((cost(p, ms), p));
             }
         }
@@ -338,7 +385,11 @@ fn initial_fix(ms: &[(f64, Vec3, f64)], cfg: &EstimatorConfig, room: &Geofence) 
     let sigma2 = cfg.range_noise_m.powi(2);
     // A rival whose cost is within a chi-square margin of the best is a real alternative.
     let margin = 25.0 * sigma2;
-    if fits.iter().skip(1).any(|(c, p, _)| (*p - best).norm() > 0.5 && *c - best_cost < margin) {
+    if fits
+        .iter()
+        .skip(1)
+        .any(|(c, p, _)| (*p - best).norm() > 0.5 && *c - best_cost < margin)
+    {
         return None;
     }
     if !room.contains(Vec3::new(best.x, best.y, best.z.max(room.min_m[2]))) && best.z >= 0.0 {
@@ -351,7 +402,24 @@ fn initial_fix(ms: &[(f64, Vec3, f64)], cfg: &EstimatorConfig, room: &Geofence) 
             c[i][k] = sigma2 * cov[i][k];
         }
     }
-    Some(Track { t_s: last_t, x: [best.x, best.y, best.z.max(0.0), 0.0, 0.0, 0.0, cfg.range_bias_m], cov: c, window: VecDeque::new(), maneuver_until_s: f64::NEG_INFINITY, floor_s: f64::NEG_INFINITY, bad_since_s: None, fixed_s: last_t })
+    Some(Track {
+        t_s: last_t,
+        x: [
+            best.x,
+            best.y,
+            best.z.max(0.0),
+            0.0,
+            0.0,
+            0.0,
+            cfg.range_bias_m,
+        ],
+        cov: c,
+        window: VecDeque::new(),
+        maneuver_until_s: f64::NEG_INFINITY,
+        floor_s: f64::NEG_INFINITY,
+        bad_since_s: None,
+        fixed_s: last_t,
+    })
 }
 
 /// Solves `a x = b` for a symmetric positive definite `a` (Cholesky); None if it is not.
@@ -396,7 +464,15 @@ fn inverse(a: &Mat) -> Option<Mat> {
 
 /// Gauss-Newton on the window from `x`, with the prior `(prior, weights)`. Returns the
 /// solution, its information matrix, the total cost and how many ranges were down-weighted.
-fn fit(mut x: [f64; N], prior: &[f64; N], weights: &[f64; N], ms: &[(f64, Vec3, f64)], t_s: f64, cfg: &EstimatorConfig, iterations: usize) -> ([f64; N], Mat, f64, u64) {
+fn fit(
+    mut x: [f64; N],
+    prior: &[f64; N],
+    weights: &[f64; N],
+    ms: &[(f64, Vec3, f64)],
+    t_s: f64,
+    cfg: &EstimatorConfig,
+    iterations: usize,
+) -> ([f64; N], Mat, f64, u64) {
     let sigma2 = cfg.range_noise_m.powi(2);
     let k = 3.0 * cfg.range_noise_m;
     let mut a = [[0.0; N]; N];
@@ -438,7 +514,9 @@ fn fit(mut x: [f64; N], prior: &[f64; N], weights: &[f64; N], ms: &[(f64, Vec3, 
         if it == iterations {
             break;
         }
-        let Some(step) = cholesky_solve(&a, &g) else { break };
+        let Some(step) = cholesky_solve(&a, &g) else {
+            break;
+        };
         let len = (step[0].powi(2) + step[1].powi(2) + step[2].powi(2)).sqrt();
         let scale = if len > 0.5 { 0.5 / len } else { 1.0 };
         for i in 0..N {
@@ -450,13 +528,27 @@ fn fit(mut x: [f64; N], prior: &[f64; N], weights: &[f64; N], ms: &[(f64, Vec3, 
 
 /// One moving-horizon fit at `t_s`. Returns (ranges down-weighted, manoeuvre newly detected,
 /// switched to the mirror image through `pair`'s line).
-fn solve(tr: &mut Track, t_s: f64, cfg: &EstimatorConfig, room: &Geofence, pair: Option<(Vec3, Vec3)>) -> (u64, bool, bool) {
+fn solve(
+    tr: &mut Track,
+    t_s: f64,
+    cfg: &EstimatorConfig,
+    room: &Geofence,
+    pair: Option<(Vec3, Vec3)>,
+) -> (u64, bool, bool) {
     let maneuvering = t_s < tr.maneuver_until_s;
-    let window = if maneuvering { cfg.maneuver_window_s } else { cfg.window_s };
+    let window = if maneuvering {
+        cfg.maneuver_window_s
+    } else {
+        cfg.window_s
+    };
     while tr.window.front().is_some_and(|m| m.0 < t_s - cfg.window_s) {
         tr.window.pop_front();
     }
-    let from = (t_s - window).max(if maneuvering { f64::NEG_INFINITY } else { tr.floor_s });
+    let from = (t_s - window).max(if maneuvering {
+        f64::NEG_INFINITY
+    } else {
+        tr.floor_s
+    });
     let ms: Vec<(f64, Vec3, f64)> = tr.window.iter().copied().filter(|m| m.0 >= from).collect();
     // The prior: the previous solution carried to t_s.
     let dt = t_s - tr.t_s;
@@ -467,14 +559,30 @@ fn solve(tr: &mut Track, t_s: f64, cfg: &EstimatorConfig, room: &Geofence, pair:
     // A manoeuvre frees the horizontal velocity; dashes are horizontal, so not the vertical.
     let mut weights = [0.0; N];
     for i in 0..2 {
-        let v_sigma = if maneuvering { 10.0 * cfg.prior_velocity_m_s } else { cfg.prior_velocity_m_s };
+        let v_sigma = if maneuvering {
+            10.0 * cfg.prior_velocity_m_s
+        } else {
+            cfg.prior_velocity_m_s
+        };
         weights[i] = 1.0 / cfg.prior_position_m.powi(2);
         weights[i + 3] = 1.0 / v_sigma.powi(2);
     }
     // A fresh fix's height may be off by decimetres: it settles freely before it is held.
     let settled = t_s - tr.fixed_s > cfg.height_settle_s;
-    weights[2] = 1.0 / if settled { cfg.prior_height_m } else { cfg.prior_position_m }.powi(2);
-    weights[5] = 1.0 / if settled { cfg.prior_vertical_velocity_m_s } else { cfg.prior_velocity_m_s }.powi(2);
+    weights[2] = 1.0
+        / if settled {
+            cfg.prior_height_m
+        } else {
+            cfg.prior_position_m
+        }
+        .powi(2);
+    weights[5] = 1.0
+        / if settled {
+            cfg.prior_vertical_velocity_m_s
+        } else {
+            cfg.prior_velocity_m_s
+        }
+        .powi(2);
     // The bias is calibrated: held where it is.
     weights[6] = 1e12;
     // The two velocity priors (previous, and zero) combine into one.
@@ -527,7 +635,10 @@ fn solve(tr: &mut Track, t_s: f64, cfg: &EstimatorConfig, room: &Geofence, pair:
             let u = d.scale(1.0 / d.norm());
             let n = Vec3::new(-u.y, u.x, 0.0);
             let reflect = |v: &[f64; N]| {
-                let (off, vn) = ((v[0] - p0.x) * n.x + (v[1] - p0.y) * n.y, v[3] * n.x + v[4] * n.y);
+                let (off, vn) = (
+                    (v[0] - p0.x) * n.x + (v[1] - p0.y) * n.y,
+                    v[3] * n.x + v[4] * n.y,
+                );
                 let mut m = *v;
                 m[0] -= 2.0 * off * n.x;
                 m[1] -= 2.0 * off * n.y;
@@ -557,7 +668,11 @@ fn solve(tr: &mut Track, t_s: f64, cfg: &EstimatorConfig, room: &Geofence, pair:
         }
     }
     let explained = ms.len() < 10 || cost / (ms.len() as f64) <= cfg.maneuver_residual.powi(2);
-    tr.bad_since_s = if explained { None } else { tr.bad_since_s.or(Some(t_s)) };
+    tr.bad_since_s = if explained {
+        None
+    } else {
+        tr.bad_since_s.or(Some(t_s))
+    };
     // The target is in the room (a mirror image beyond a wall is not) and flies no faster than
     // a drone can.
     x[0] = x[0].clamp(room.min_m[0], room.max_m[0]);
@@ -602,7 +717,10 @@ mod tests {
     use faults::Rng;
 
     fn room() -> Geofence {
-        Geofence { min_m: [-3.0, -3.0, 0.3], max_m: [3.0, 3.0, 2.5] }
+        Geofence {
+            min_m: [-3.0, -3.0, 0.3],
+            max_m: [3.0, 3.0, 2.5],
+        }
     }
 
     /// Two sensors circling a still target on opposite sides, 0.3 m above it, oscillating
@@ -622,7 +740,11 @@ mod tests {
         while t < seconds {
             for k in 0..sensors {
                 let a = 0.4 * t + 2.0 * std::f64::consts::PI * k as f64 / sensors as f64;
-                let q = Vec3::new(target.x + 1.2 * a.cos(), target.y + 1.2 * a.sin(), target.z + 0.3 + 0.25 * (1.6 * t).sin());
+                let q = Vec3::new(
+                    target.x + 1.2 * a.cos(),
+                    target.y + 1.2 * a.sin(),
+                    target.z + 0.3 + 0.25 * (1.6 * t).sin(),
+                );
                 e.add_range(t, k, q, (target - q).norm() + bias + 0.05 * rng.gaussian());
             }
             e.estimate(t);
@@ -642,7 +764,15 @@ mod tests {
 
     #[test]
     fn takes_a_calibrated_bias_off_the_ranges() {
-        let est = track_still(3, 0.1, EstimatorConfig { range_bias_m: 0.1, ..Default::default() }, 30.0);
+        let est = track_still(
+            3,
+            0.1,
+            EstimatorConfig {
+                range_bias_m: 0.1,
+                ..Default::default()
+            },
+            30.0,
+        );
         assert!((est.bias_m - 0.1).abs() < 1e-6, "{est:?}");
     }
 
@@ -669,14 +799,24 @@ mod tests {
         let mut e = Estimator::new(EstimatorConfig::default(), room(), 3);
         let mut rng = Rng::new(9);
         let start = Vec3::new(0.0, 0.0, 1.2);
-        let pos = |t: f64| if t < 10.0 { start } else { start + Vec3::new((t - 10.0).min(1.5), 0.0, 0.0) };
+        let pos = |t: f64| {
+            if t < 10.0 {
+                start
+            } else {
+                start + Vec3::new((t - 10.0).min(1.5), 0.0, 0.0)
+            }
+        };
         let mut t = 0.0;
         let mut worst_after: f64 = 0.0;
         while t < 16.0 {
             for k in 0..3 {
                 let a = 0.4 * t + 2.094 * k as f64;
                 let c = pos(t);
-                let q = Vec3::new(c.x + 1.2 * a.cos(), c.y + 1.2 * a.sin(), 1.5 + 0.25 * (1.6 * t).sin());
+                let q = Vec3::new(
+                    c.x + 1.2 * a.cos(),
+                    c.y + 1.2 * a.sin(),
+                    1.5 + 0.25 * (1.6 * t).sin(),
+                );
                 e.add_range(t, k, q, (pos(t) - q).norm() + 0.05 * rng.gaussian());
             }
             let est = e.estimate(t);

@@ -74,7 +74,10 @@ impl Default for Scenario {
             range: RangeConfig::default(),
             estimator: EstimatorConfig::default(),
             encircle: EncircleConfig::default(),
-            room: Geofence { min_m: [-4.0, -4.0, 0.3], max_m: [4.0, 4.0, 2.5] },
+            room: Geofence {
+                min_m: [-4.0, -4.0, 0.3],
+                max_m: [4.0, 4.0, 2.5],
+            },
             min_separation_m: 0.4,
             control_rate_hz: 30.0,
             pose_noise_m: 0.01,
@@ -91,7 +94,10 @@ impl Scenario {
         let bad = |m: &str| Err(EncircleError::Bad(m.to_string()));
         // Written so that NaN fails too.
         let positive = |v: f64| v > 0.0;
-        if !positive(self.duration_s) || !positive(self.control_rate_hz) || !positive(self.range.rate_hz) {
+        if !positive(self.duration_s)
+            || !positive(self.control_rate_hz)
+            || !positive(self.range.rate_hz)
+        {
             return bad("duration, control rate and range rate must be positive");
         }
         if !(0.0..1.0).contains(&self.range.dropout) {
@@ -106,7 +112,9 @@ impl Scenario {
     /// Spawn points: the pursuers in a row 1.5 m west of the target, facing east.
     pub fn spawns(&self) -> (Vec<Pose>, Pose) {
         let n = self.pursuers;
-        let pursuers = (0..n).map(|k| Pose::new(-1.0, (k as f64 - (n as f64 - 1.0) / 2.0) * 0.8, 0.0, 0.0)).collect();
+        let pursuers = (0..n)
+            .map(|k| Pose::new(-1.0, (k as f64 - (n as f64 - 1.0) / 2.0) * 0.8, 0.0, 0.0))
+            .collect();
         (pursuers, Pose::new(0.5, 0.3, 0.0, std::f64::consts::PI))
     }
 }
@@ -138,8 +146,13 @@ fn slope(q: &std::collections::VecDeque<(f64, f64)>) -> Option<f64> {
         return None;
     }
     let n = q.len() as f64;
-    let (mt, mv) = (q.iter().map(|p| p.0).sum::<f64>() / n, q.iter().map(|p| p.1).sum::<f64>() / n);
-    let (num, den) = q.iter().fold((0.0, 0.0), |(a, b), (t, v)| (a + (t - mt) * (v - mv), b + (t - mt).powi(2)));
+    let (mt, mv) = (
+        q.iter().map(|p| p.0).sum::<f64>() / n,
+        q.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let (num, den) = q.iter().fold((0.0, 0.0), |(a, b), (t, v)| {
+        (a + (t - mt) * (v - mv), b + (t - mt).powi(2))
+    });
     (den > 1e-9).then(|| num / den)
 }
 
@@ -169,14 +182,25 @@ pub struct Outcome {
 /// `progress` is called with the elapsed fraction about once a second.
 pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) -> Outcome {
     let n = sc.pursuers;
-    let mut sensors: Vec<RangeSensor> = (0..n).map(|i| RangeSensor::new(sc.range.clone(), sc.seed ^ (0x5EED + i as u64 * 7919))).collect();
+    let mut sensors: Vec<RangeSensor> = (0..n)
+        .map(|i| RangeSensor::new(sc.range.clone(), sc.seed ^ (0x5EED + i as u64 * 7919)))
+        .collect();
     let mut estimator = Estimator::new(sc.estimator.clone(), sc.room, n);
     let mut encircler = Encircler::new(sc.encircle.clone(), n);
-    let mut target = TargetPilot::new(TargetConfig { last_dash_s: sc.target.last_dash_s.min(sc.duration_s - 12.0), ..sc.target.clone() }, sc.room, sc.seed ^ 0x7A26);
+    let mut target = TargetPilot::new(
+        TargetConfig {
+            last_dash_s: sc.target.last_dash_s.min(sc.duration_s - 12.0),
+            ..sc.target.clone()
+        },
+        sc.room,
+        sc.seed ^ 0x7A26,
+    );
     let mut last_range: Vec<Option<(f64, f64)>> = vec![None; n];
     // Recent ranges and own positions per pursuer, for the range rate and own velocity.
-    let mut recent_ranges: Vec<std::collections::VecDeque<(f64, f64)>> = vec![Default::default(); n];
-    let mut recent_poses: Vec<std::collections::VecDeque<(f64, Vec3)>> = vec![Default::default(); n];
+    let mut recent_ranges: Vec<std::collections::VecDeque<(f64, f64)>> =
+        vec![Default::default(); n];
+    let mut recent_poses: Vec<std::collections::VecDeque<(f64, Vec3)>> =
+        vec![Default::default(); n];
     let mut samples = Vec::new();
     let mut estimates = Vec::new();
     let mut events = Vec::new();
@@ -194,11 +218,15 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
         }
         world.wait_until(t0 + t);
         k += 1;
-        let Some(target_true) = world.true_target() else { continue };
+        let Some(target_true) = world.true_target() else {
+            continue;
+        };
         let truths: Vec<Option<Pose>> = (0..n).map(|i| world.true_pursuer(i)).collect();
         let own: Vec<Option<Pose>> = (0..n).map(|i| world.own_pose(i)).collect();
         for i in 0..n {
-            let (Some(truth), Some(me)) = (truths[i], own[i]) else { continue };
+            let (Some(truth), Some(me)) = (truths[i], own[i]) else {
+                continue;
+            };
             if let Some(r) = sensors[i].poll(t, truth.position_m, target_true.position_m) {
                 estimator.add_range(t, i, me.position_m, r);
                 last_range[i] = Some((t, r));
@@ -237,7 +265,11 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
             if let SafetyEvent::TooClose { a, b, distance_m } = ev {
                 now_close.push((a, b));
                 if !too_close.contains(&(a, b)) {
-                    events.push(format!("{t:.1} s: pursuers {} and {} {distance_m:.2} m apart: separating", a + 1, b + 1));
+                    events.push(format!(
+                        "{t:.1} s: pursuers {} and {} {distance_m:.2} m apart: separating",
+                        a + 1,
+                        b + 1
+                    ));
                 }
                 if let (Some(pa), Some(pb)) = (positions[a], positions[b]) {
                     let d = (pa - pb).scale(1.0 / (pa - pb).norm().max(1e-6));
@@ -245,9 +277,16 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
                         let Some(pose) = pose else { continue };
                         let v = cmds[i].world_m_s;
                         let along = v.x * d.x + v.y * d.y + v.z * d.z;
-                        let closing = if sign * along < 0.0 { d.scale(along) } else { Vec3::ZERO };
+                        let closing = if sign * along < 0.0 {
+                            d.scale(along)
+                        } else {
+                            Vec3::ZERO
+                        };
                         let v = v - closing + d.scale(sign * 0.3);
-                        cmds[i] = controller::PursuerCommand { world_m_s: v, command: controller::to_body(&pose, v, cmds[i].command.yaw_rate_deg_s) };
+                        cmds[i] = controller::PursuerCommand {
+                            world_m_s: v,
+                            command: controller::to_body(&pose, v, cmds[i].command.yaw_rate_deg_s),
+                        };
                     }
                 }
             }
@@ -266,7 +305,10 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
             t_s: t,
             target_m: target_true.position_m,
             estimate_m: est.map(|e| e.position_m),
-            pursuers_m: truths.iter().map(|p| p.map_or(Vec3::ZERO, |p| p.position_m)).collect(),
+            pursuers_m: truths
+                .iter()
+                .map(|p| p.map_or(Vec3::ZERO, |p| p.position_m))
+                .collect(),
             radius_m: est.map_or(sc.encircle.radius_m, |e| encircler.radius_m(&e)),
         });
         if t >= next_progress {
@@ -275,7 +317,10 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
         }
     }
     for d in &target.dashes {
-        events.push(format!("{:.1} s: the target dashed toward {:.0} deg through a {:.0} deg gap", d.start_s, d.direction_deg, d.gap_deg));
+        events.push(format!(
+            "{:.1} s: the target dashed toward {:.0} deg through a {:.0} deg gap",
+            d.start_s, d.direction_deg, d.gap_deg
+        ));
     }
     let scores = metrics::score(&samples, &target.dashes, sc.encircle.radius_m, sc.rule);
     Outcome {

@@ -26,16 +26,29 @@ impl LockstepWorld {
             .iter()
             .chain(std::iter::once(&target))
             .enumerate()
-            .map(|(k, spawn)| DroneSpec { spawn: *spawn, battery_pct: 100.0, ..DroneSpec::new(k, Sdk::V2_0, sc.seed) })
+            .map(|(k, spawn)| DroneSpec {
+                spawn: *spawn,
+                battery_pct: 100.0,
+                ..DroneSpec::new(k, Sdk::V2_0, sc.seed)
+            })
             .collect();
         let mut fleet = Lockstep::new(specs);
         let all: Vec<usize> = (0..=sc.pursuers).collect();
         for (k, r) in fleet.take_off(&all, 20.0).into_iter().enumerate() {
             if r.as_deref() != Some("ok") {
-                return Err(EncircleError::Takeoff(k + 1, r.unwrap_or_else(|| "no answer".into())));
+                return Err(EncircleError::Takeoff(
+                    k + 1,
+                    r.unwrap_or_else(|| "no answer".into()),
+                ));
             }
         }
-        Ok(LockstepWorld { fleet, pursuers: sc.pursuers, rng: Rng::new(sc.seed ^ 0x905E), pose_noise_m: sc.pose_noise_m, sticks: ControllerConfig::default() })
+        Ok(LockstepWorld {
+            fleet,
+            pursuers: sc.pursuers,
+            rng: Rng::new(sc.seed ^ 0x905E),
+            pose_noise_m: sc.pose_noise_m,
+            sticks: ControllerConfig::default(),
+        })
     }
 
     fn rc(&mut self, k: usize, cmd: &VelocityCommand) {
@@ -59,12 +72,21 @@ impl World for LockstepWorld {
     fn own_pose(&mut self, i: usize) -> Option<Pose> {
         let p = self.true_pursuer(i)?;
         let s = self.pose_noise_m;
-        let noise = Vec3::new(s * self.rng.gaussian(), s * self.rng.gaussian(), s * self.rng.gaussian());
-        Some(Pose { position_m: p.position_m + noise, yaw_rad: p.yaw_rad })
+        let noise = Vec3::new(
+            s * self.rng.gaussian(),
+            s * self.rng.gaussian(),
+            s * self.rng.gaussian(),
+        );
+        Some(Pose {
+            position_m: p.position_m + noise,
+            yaw_rad: p.yaw_rad,
+        })
     }
 
     fn true_pursuer(&self, i: usize) -> Option<Pose> {
-        (i < self.pursuers).then(|| self.fleet.truth(i).map(|t| t.pose())).flatten()
+        (i < self.pursuers)
+            .then(|| self.fleet.truth(i).map(|t| t.pose()))
+            .flatten()
     }
 
     fn true_target(&self) -> Option<Pose> {

@@ -28,7 +28,12 @@ pub struct EncircledRule {
 
 impl Default for EncircledRule {
     fn default() -> Self {
-        EncircledRule { estimate_m: 0.2, radius_m: 0.2, phase_deg: 20.0, hold_s: 1.0 }
+        EncircledRule {
+            estimate_m: 0.2,
+            radius_m: 0.2,
+            phase_deg: 20.0,
+            hold_s: 1.0,
+        }
     }
 }
 
@@ -46,9 +51,17 @@ pub struct Errors {
 pub fn errors(s: &Sample, desired_radius_m: f64) -> Errors {
     let t = s.target_m;
     let n = s.pursuers_m.len();
-    let radial: Vec<f64> = s.pursuers_m.iter().map(|q| ((q.x - t.x).powi(2) + (q.y - t.y).powi(2)).sqrt() - desired_radius_m).collect();
+    let radial: Vec<f64> = s
+        .pursuers_m
+        .iter()
+        .map(|q| ((q.x - t.x).powi(2) + (q.y - t.y).powi(2)).sqrt() - desired_radius_m)
+        .collect();
     let radius_m = rms(&radial).unwrap_or(0.0);
-    let mut angles: Vec<f64> = s.pursuers_m.iter().map(|q| (q.y - t.y).atan2(q.x - t.x)).collect();
+    let mut angles: Vec<f64> = s
+        .pursuers_m
+        .iter()
+        .map(|q| (q.y - t.y).atan2(q.x - t.x))
+        .collect();
     angles.sort_by(f64::total_cmp);
     let phase_deg = if n < 2 {
         0.0
@@ -56,14 +69,27 @@ pub fn errors(s: &Sample, desired_radius_m: f64) -> Errors {
         let share = 2.0 * PI / n as f64;
         let spacing: Vec<f64> = (0..n)
             .map(|i| {
-                let gap = if i + 1 < n { angles[i + 1] - angles[i] } else { angles[0] + 2.0 * PI - angles[i] };
+                let gap = if i + 1 < n {
+                    angles[i + 1] - angles[i]
+                } else {
+                    angles[0] + 2.0 * PI - angles[i]
+                };
                 wrap_rad(gap - share)
             })
             .collect();
         rms(&spacing).unwrap_or(0.0).to_degrees()
     };
-    let min_distance_m = s.pursuers_m.iter().map(|q| (*q - t).norm()).fold(f64::INFINITY, f64::min);
-    Errors { estimate_m: s.estimate_m.map(|e| (e - t).norm()), radius_m, phase_deg, min_distance_m }
+    let min_distance_m = s
+        .pursuers_m
+        .iter()
+        .map(|q| (*q - t).norm())
+        .fold(f64::INFINITY, f64::min);
+    Errors {
+        estimate_m: s.estimate_m.map(|e| (e - t).norm()),
+        radius_m,
+        phase_deg,
+        min_distance_m,
+    }
 }
 
 fn rms(v: &[f64]) -> Option<f64> {
@@ -91,8 +117,12 @@ pub struct Rms {
 }
 
 fn rms_over(samples: &[Sample], errs: &[Errors], keep: impl Fn(f64) -> bool) -> Rms {
-    let idx: Vec<usize> = (0..samples.len()).filter(|&i| keep(samples[i].t_s)).collect();
-    let pick = |f: &dyn Fn(&Errors) -> Option<f64>| -> Vec<f64> { idx.iter().filter_map(|&i| f(&errs[i])).collect() };
+    let idx: Vec<usize> = (0..samples.len())
+        .filter(|&i| keep(samples[i].t_s))
+        .collect();
+    let pick = |f: &dyn Fn(&Errors) -> Option<f64>| -> Vec<f64> {
+        idx.iter().filter_map(|&i| f(&errs[i])).collect()
+    };
     Rms {
         samples: idx.len(),
         estimation_error_rms_m: rms(&pick(&|e| e.estimate_m)),
@@ -118,11 +148,23 @@ pub struct Scores {
     pub min_pursuer_separation_m: f64,
 }
 
-pub fn score(samples: &[Sample], dashes: &[Dash], desired_radius_m: f64, rule: EncircledRule) -> Scores {
-    let errs: Vec<Errors> = samples.iter().map(|s| errors(s, desired_radius_m)).collect();
+pub fn score(
+    samples: &[Sample],
+    dashes: &[Dash],
+    desired_radius_m: f64,
+    rule: EncircledRule,
+) -> Scores {
+    let errs: Vec<Errors> = samples
+        .iter()
+        .map(|s| errors(s, desired_radius_m))
+        .collect();
     let ok: Vec<bool> = errs
         .iter()
-        .map(|e| e.estimate_m.is_some_and(|x| x < rule.estimate_m) && e.radius_m < rule.radius_m && e.phase_deg < rule.phase_deg)
+        .map(|e| {
+            e.estimate_m.is_some_and(|x| x < rule.estimate_m)
+                && e.radius_m < rule.radius_m
+                && e.phase_deg < rule.phase_deg
+        })
         .collect();
     // First time from `from_s` at which `ok` holds without a break for `hold_s`.
     let held_from = |from_s: f64| -> Option<f64> {
@@ -146,18 +188,43 @@ pub fn score(samples: &[Sample], dashes: &[Dash], desired_radius_m: f64, rule: E
         .map(|d| {
             let back = held_from(d.end_s);
             let until = back.unwrap_or(f64::INFINITY);
-            let min_distance_m = samples.iter().zip(&errs).filter(|(s, _)| s.t_s >= d.start_s && s.t_s <= until).map(|(_, e)| e.min_distance_m).fold(f64::INFINITY, f64::min);
-            DashOutcome { start_s: d.start_s, end_s: d.end_s, direction_deg: d.direction_deg, gap_deg: d.gap_deg, reencircled_after_s: back.map(|b| b - d.end_s), min_distance_m }
+            let min_distance_m = samples
+                .iter()
+                .zip(&errs)
+                .filter(|(s, _)| s.t_s >= d.start_s && s.t_s <= until)
+                .map(|(_, e)| e.min_distance_m)
+                .fold(f64::INFINITY, f64::min);
+            DashOutcome {
+                start_s: d.start_s,
+                end_s: d.end_s,
+                direction_deg: d.direction_deg,
+                gap_deg: d.gap_deg,
+                reencircled_after_s: back.map(|b| b - d.end_s),
+                min_distance_m,
+            }
         })
         .collect();
-    let windows: Vec<(f64, f64)> = outcomes.iter().map(|o| (o.start_s, o.reencircled_after_s.map_or(f64::INFINITY, |r| o.end_s + r))).collect();
+    let windows: Vec<(f64, f64)> = outcomes
+        .iter()
+        .map(|o| {
+            (
+                o.start_s,
+                o.reencircled_after_s.map_or(f64::INFINITY, |r| o.end_s + r),
+            )
+        })
+        .collect();
     let t0 = first.unwrap_or(f64::INFINITY);
-    let steady = rms_over(samples, &errs, |t| t >= t0 && !windows.iter().any(|(a, b)| t >= *a && t < *b));
+    let steady = rms_over(samples, &errs, |t| {
+        t >= t0 && !windows.iter().any(|(a, b)| t >= *a && t < *b)
+    });
     let after_encircled = rms_over(samples, &errs, |t| t >= t0);
     let max_reencircle_s = if outcomes.iter().any(|o| o.reencircled_after_s.is_none()) {
         None
     } else {
-        outcomes.iter().filter_map(|o| o.reencircled_after_s).reduce(f64::max)
+        outcomes
+            .iter()
+            .filter_map(|o| o.reencircled_after_s)
+            .reduce(f64::max)
     };
     let min_sep = samples
         .iter()
@@ -173,7 +240,10 @@ pub fn score(samples: &[Sample], dashes: &[Dash], desired_radius_m: f64, rule: E
         after_encircled,
         dashes: outcomes,
         max_reencircle_s,
-        min_distance_to_target_m: errs.iter().map(|e| e.min_distance_m).fold(f64::INFINITY, f64::min),
+        min_distance_to_target_m: errs
+            .iter()
+            .map(|e| e.min_distance_m)
+            .fold(f64::INFINITY, f64::min),
         min_pursuer_separation_m: min_sep,
     }
 }
@@ -185,11 +255,20 @@ mod tests {
     #[test]
     fn errors_of_a_perfect_and_a_skewed_pair() {
         let t = Vec3::new(1.0, 1.0, 1.0);
-        let s = Sample { t_s: 0.0, target_m: t, estimate_m: Some(t), pursuers_m: vec![t + Vec3::new(1.2, 0.0, 0.3), t + Vec3::new(-1.2, 0.0, 0.3)], radius_m: 1.2 };
+        let s = Sample {
+            t_s: 0.0,
+            target_m: t,
+            estimate_m: Some(t),
+            pursuers_m: vec![t + Vec3::new(1.2, 0.0, 0.3), t + Vec3::new(-1.2, 0.0, 0.3)],
+            radius_m: 1.2,
+        };
         let e = errors(&s, 1.2);
         assert!(e.radius_m < 1e-12 && e.phase_deg < 1e-9 && e.estimate_m == Some(0.0));
         // 90 degrees apart instead of 180, one at 1.0 m instead of 1.2.
-        let s = Sample { pursuers_m: vec![t + Vec3::new(1.0, 0.0, 0.0), t + Vec3::new(0.0, 1.2, 0.0)], ..s };
+        let s = Sample {
+            pursuers_m: vec![t + Vec3::new(1.0, 0.0, 0.0), t + Vec3::new(0.0, 1.2, 0.0)],
+            ..s
+        };
         let e = errors(&s, 1.2);
         assert!((e.phase_deg - 90.0).abs() < 1e-9, "{e:?}");
         assert!((e.radius_m - (0.04f64 / 2.0).sqrt()).abs() < 1e-12);

@@ -22,7 +22,13 @@ pub struct RangeConfig {
 
 impl Default for RangeConfig {
     fn default() -> Self {
-        RangeConfig { rate_hz: 20.0, noise_m: 0.05, bias_m: 0.0, dropout: 0.0, max_range_m: 30.0 }
+        RangeConfig {
+            rate_hz: 20.0,
+            noise_m: 0.05,
+            bias_m: 0.0,
+            dropout: 0.0,
+            max_range_m: 30.0,
+        }
     }
 }
 
@@ -42,7 +48,13 @@ impl RangeSensor {
     pub fn new(cfg: RangeConfig, seed: u64) -> RangeSensor {
         let mut rng = Rng::new(seed);
         let next_s = rng.unit() / cfg.rate_hz.max(1e-3);
-        RangeSensor { cfg, rng, next_s, taken: 0, dropped: 0 }
+        RangeSensor {
+            cfg,
+            rng,
+            next_s,
+            taken: 0,
+            dropped: 0,
+        }
     }
 
     /// The range measured at `t_s` if a sample is due and survives, from the true positions.
@@ -69,7 +81,13 @@ mod tests {
 
     #[test]
     fn rate_noise_bias_and_dropouts_are_as_configured() {
-        let cfg = RangeConfig { rate_hz: 20.0, noise_m: 0.05, bias_m: 0.1, dropout: 0.2, max_range_m: 30.0 };
+        let cfg = RangeConfig {
+            rate_hz: 20.0,
+            noise_m: 0.05,
+            bias_m: 0.1,
+            dropout: 0.2,
+            max_range_m: 30.0,
+        };
         let mut s = RangeSensor::new(cfg, 3);
         let (q, p) = (Vec3::ZERO, Vec3::new(3.0, 4.0, 0.0));
         let mut got = Vec::new();

@@ -25,7 +25,9 @@ impl FromStr for Behaviour {
             "hover" => Ok(Behaviour::Hover),
             "walk" => Ok(Behaviour::Walk),
             "evader" => Ok(Behaviour::Evader),
-            other => Err(format!("unknown target behaviour {other:?} (hover, walk, evader)")),
+            other => Err(format!(
+                "unknown target behaviour {other:?} (hover, walk, evader)"
+            )),
         }
     }
 }
@@ -95,7 +97,17 @@ pub struct TargetPilot {
 impl TargetPilot {
     pub fn new(cfg: TargetConfig, room: Geofence, seed: u64) -> TargetPilot {
         let next_dash_s = cfg.first_dash_s;
-        TargetPilot { cfg, room, rng: Rng::new(seed), hold: None, walk: (0.0, 0.0), next_dash_s, active: None, last_s: None, dashes: Vec::new() }
+        TargetPilot {
+            cfg,
+            room,
+            rng: Rng::new(seed),
+            hold: None,
+            walk: (0.0, 0.0),
+            next_dash_s,
+            active: None,
+            last_s: None,
+            dashes: Vec::new(),
+        }
     }
 
     pub fn dashing(&self) -> bool {
@@ -112,7 +124,11 @@ impl TargetPilot {
         if let Some(d) = self.active {
             if t_s < d.end_s {
                 let a = d.direction_deg.to_radians();
-                return Vec3::new(c.dash_speed_m_s * a.cos(), c.dash_speed_m_s * a.sin(), climb);
+                return Vec3::new(
+                    c.dash_speed_m_s * a.cos(),
+                    c.dash_speed_m_s * a.sin(),
+                    climb,
+                );
             }
             self.active = None;
             // It stays where the dash took it.
@@ -128,16 +144,28 @@ impl TargetPilot {
         };
         if c.behaviour == Behaviour::Evader && t_s >= self.next_dash_s && t_s <= c.last_dash_s {
             if let Some((dir, gap)) = self.widest_gap(position_m, pursuers_m) {
-                let d = Dash { start_s: t_s, end_s: t_s + c.dash_s, direction_deg: dir.to_degrees(), gap_deg: gap.to_degrees() };
+                let d = Dash {
+                    start_s: t_s,
+                    end_s: t_s + c.dash_s,
+                    direction_deg: dir.to_degrees(),
+                    gap_deg: gap.to_degrees(),
+                };
                 self.active = Some(d);
                 self.dashes.push(d);
-                return Vec3::new(c.dash_speed_m_s * dir.cos(), c.dash_speed_m_s * dir.sin(), climb);
+                return Vec3::new(
+                    c.dash_speed_m_s * dir.cos(),
+                    c.dash_speed_m_s * dir.sin(),
+                    climb,
+                );
             }
             // Cornered: try again shortly.
             self.next_dash_s = t_s + 1.0;
         }
         if walk_scale == 0.0 {
-            let hold = *self.hold.get_or_insert(Vec3::new(position_m.x, position_m.y, c.altitude_m));
+            let hold =
+                *self
+                    .hold
+                    .get_or_insert(Vec3::new(position_m.x, position_m.y, c.altitude_m));
             let v = (hold - position_m).scale(1.0);
             let h = (v.x * v.x + v.y * v.y).sqrt();
             let k = if h > 0.5 { 0.5 / h } else { 1.0 };
@@ -157,15 +185,28 @@ impl TargetPilot {
                 *w = -w.abs().max(0.5 * sigma);
             }
         };
-        away(&mut self.walk.0, position_m.x, self.room.min_m[0], self.room.max_m[0]);
-        away(&mut self.walk.1, position_m.y, self.room.min_m[1], self.room.max_m[1]);
+        away(
+            &mut self.walk.0,
+            position_m.x,
+            self.room.min_m[0],
+            self.room.max_m[0],
+        );
+        away(
+            &mut self.walk.1,
+            position_m.y,
+            self.room.min_m[1],
+            self.room.max_m[1],
+        );
         Vec3::new(self.walk.0, self.walk.1, climb)
     }
 
     /// The bisector of the widest angular gap between pursuers (seen from the target) along which
     /// a whole dash stays a margin inside the room; with its width.
     fn widest_gap(&self, p: Vec3, pursuers: &[Vec3]) -> Option<(f64, f64)> {
-        let mut angles: Vec<f64> = pursuers.iter().map(|q| (q.y - p.y).atan2(q.x - p.x)).collect();
+        let mut angles: Vec<f64> = pursuers
+            .iter()
+            .map(|q| (q.y - p.y).atan2(q.x - p.x))
+            .collect();
         if angles.is_empty() {
             return None;
         }
@@ -174,7 +215,11 @@ impl TargetPilot {
         let mut gaps: Vec<(f64, f64)> = (0..n)
             .map(|i| {
                 let a = angles[i];
-                let b = if i + 1 < n { angles[i + 1] } else { angles[0] + 2.0 * PI };
+                let b = if i + 1 < n {
+                    angles[i + 1]
+                } else {
+                    angles[0] + 2.0 * PI
+                };
                 (a + (b - a) / 2.0, b - a)
             })
             .collect();
@@ -203,25 +248,45 @@ mod tests {
     use super::*;
 
     fn room() -> Geofence {
-        Geofence { min_m: [-3.0, -3.0, 0.3], max_m: [3.0, 3.0, 2.5] }
+        Geofence {
+            min_m: [-3.0, -3.0, 0.3],
+            max_m: [3.0, 3.0, 2.5],
+        }
     }
 
     #[test]
     fn the_evader_dashes_through_the_widest_gap_and_stays_in_the_room() {
-        let cfg = TargetConfig { first_dash_s: 1.0, ..Default::default() };
+        let cfg = TargetConfig {
+            first_dash_s: 1.0,
+            ..Default::default()
+        };
         let mut t = TargetPilot::new(cfg, room(), 1);
         // Pursuers at east, north and west: the widest gap is south.
         let p = Vec3::new(0.0, 0.0, 1.2);
-        let pursuers = [Vec3::new(1.0, 0.0, 1.2), Vec3::new(0.0, 1.0, 1.2), Vec3::new(-1.0, 0.0, 1.2)];
+        let pursuers = [
+            Vec3::new(1.0, 0.0, 1.2),
+            Vec3::new(0.0, 1.0, 1.2),
+            Vec3::new(-1.0, 0.0, 1.2),
+        ];
         t.velocity(0.0, p, &pursuers);
         let v = t.velocity(1.0, p, &pursuers);
         assert!((v.x.abs() < 1e-9) && (v.y + 1.0).abs() < 1e-9, "{v:?}");
         assert_eq!(t.dashes.len(), 1);
         assert!((t.dashes[0].gap_deg - 180.0).abs() < 1e-6);
         // Near the south wall the same gap would leave the room: it picks another.
-        let mut t = TargetPilot::new(TargetConfig { first_dash_s: 0.0, ..Default::default() }, room(), 1);
+        let mut t = TargetPilot::new(
+            TargetConfig {
+                first_dash_s: 0.0,
+                ..Default::default()
+            },
+            room(),
+            1,
+        );
         let p = Vec3::new(0.0, -2.2, 1.2);
-        let pursuers: Vec<Vec3> = pursuers.iter().map(|q| *q + Vec3::new(0.0, -2.2, 0.0)).collect();
+        let pursuers: Vec<Vec3> = pursuers
+            .iter()
+            .map(|q| *q + Vec3::new(0.0, -2.2, 0.0))
+            .collect();
         let v = t.velocity(0.0, p, &pursuers);
         let end = p + v.scale(1.5);
         assert!(end.y > -2.5, "{v:?}");
@@ -229,7 +294,15 @@ mod tests {
 
     #[test]
     fn the_walk_keeps_off_the_walls() {
-        let mut t = TargetPilot::new(TargetConfig { behaviour: Behaviour::Walk, walk_speed_m_s: 0.5, ..Default::default() }, room(), 2);
+        let mut t = TargetPilot::new(
+            TargetConfig {
+                behaviour: Behaviour::Walk,
+                walk_speed_m_s: 0.5,
+                ..Default::default()
+            },
+            room(),
+            2,
+        );
         let mut p = Vec3::new(0.0, 0.0, 1.2);
         let mut s = 0.0;
         while s < 600.0 {

@@ -8,13 +8,21 @@ use airswarm_encircle::target::Behaviour;
 use airswarm_encircle::{run, Scenario};
 
 fn fly(pursuers: usize, behaviour: Behaviour, dropout: f64, seed: u64, duration_s: f64) -> Scores {
-    let mut sc = Scenario { pursuers, seed, duration_s, ..Default::default() };
+    let mut sc = Scenario {
+        pursuers,
+        seed,
+        duration_s,
+        ..Default::default()
+    };
     sc.target.behaviour = behaviour;
     sc.range.dropout = dropout;
     let mut world = LockstepWorld::new(&sc).expect("take-off in the lockstep simulator");
     let s = run(&mut world, &sc, &mut |_| {}).scores;
     // Whatever else happens, nobody touches the target.
-    assert!(s.min_distance_to_target_m >= sc.encircle.safe_distance_m, "{pursuers} pursuers, seed {seed}: {s:?}");
+    assert!(
+        s.min_distance_to_target_m >= sc.encircle.safe_distance_m,
+        "{pursuers} pursuers, seed {seed}: {s:?}"
+    );
     s
 }
 
@@ -22,9 +30,18 @@ fn steady_within(s: &Scores, est_m: f64, radius_m: f64, phase_deg: f64) {
     let t = s.time_to_encircle_s.expect("encircled");
     assert!(t < 12.0, "{s:?}");
     let st = &s.steady;
-    assert!(st.estimation_error_rms_m.is_some_and(|e| e <= est_m), "{s:?}");
-    assert!(st.radius_error_rms_m.is_some_and(|e| e <= radius_m), "{s:?}");
-    assert!(st.phase_error_rms_deg.is_some_and(|e| e <= phase_deg), "{s:?}");
+    assert!(
+        st.estimation_error_rms_m.is_some_and(|e| e <= est_m),
+        "{s:?}"
+    );
+    assert!(
+        st.radius_error_rms_m.is_some_and(|e| e <= radius_m),
+        "{s:?}"
+    );
+    assert!(
+        st.phase_error_rms_deg.is_some_and(|e| e <= phase_deg),
+        "{s:?}"
+    );
 }
 
 #[test]
@@ -35,7 +52,11 @@ fn three_and_four_pursuers_encircle_an_evader_and_re_encircle_within_5_s() {
                 let s = fly(pursuers, Behaviour::Evader, dropout, seed, 75.0);
                 steady_within(&s, 0.10, 0.10, 10.0);
                 assert!(s.dashes.len() >= 3, "{s:?}");
-                assert!(s.max_reencircle_s.is_some_and(|r| r <= 5.0), "{pursuers} pursuers, dropout {dropout}, seed {seed}: {:?}", s.dashes);
+                assert!(
+                    s.max_reencircle_s.is_some_and(|r| r <= 5.0),
+                    "{pursuers} pursuers, dropout {dropout}, seed {seed}: {:?}",
+                    s.dashes
+                );
                 assert!(s.min_pursuer_separation_m > 0.3, "{s:?}");
             }
         }
@@ -61,10 +82,17 @@ fn two_pursuers_re_encircle_most_dashes_of_an_evader_within_5_s() {
         let s = fly(2, Behaviour::Evader, 0.0, seed, 75.0);
         steady_within(&s, 0.10, 0.10, 10.0);
         dashes += s.dashes.len();
-        quick += s.dashes.iter().filter(|d| d.reencircled_after_s.is_some_and(|r| r <= 5.0)).count();
+        quick += s
+            .dashes
+            .iter()
+            .filter(|d| d.reencircled_after_s.is_some_and(|r| r <= 5.0))
+            .count();
     }
     assert!(dashes >= 30, "{dashes}");
-    assert!(quick as f64 >= 0.75 * dashes as f64, "{quick} of {dashes} dashes re-encircled within 5 s");
+    assert!(
+        quick as f64 >= 0.75 * dashes as f64,
+        "{quick} of {dashes} dashes re-encircled within 5 s"
+    );
 }
 
 #[test]

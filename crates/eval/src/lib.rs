@@ -20,14 +20,22 @@ pub struct ErrorStats {
 impl ErrorStats {
     pub fn of(errors: &[f64]) -> Option<ErrorStats> {
         let s = trajectory::Statistics::of(errors)?;
-        Some(ErrorStats { n: errors.len(), rms: s.rmse, mean: s.mean, max: s.max })
+        Some(ErrorStats {
+            n: errors.len(),
+            rms: s.rmse,
+            mean: s.mean,
+            max: s.max,
+        })
     }
 }
 
 /// How far each flown point lies from the reference path (cross-track error: a drone that runs
 /// late along the path but on it scores zero).
 pub fn path_errors(flown: &[Vec3], reference: &[Vec3]) -> Vec<f64> {
-    flown.iter().map(|p| distance_to_polyline(*p, reference)).collect()
+    flown
+        .iter()
+        .map(|p| distance_to_polyline(*p, reference))
+        .collect()
 }
 
 #[cfg(test)]
@@ -40,8 +48,21 @@ mod tests {
         assert!((s.rms - (12.5f64).sqrt()).abs() < 1e-12);
         assert_eq!(s.max, 4.0);
         assert!(ErrorStats::of(&[]).is_none());
-        let path = [Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0)];
-        let e = path_errors(&[Vec3::new(0.5, 0.1, 0.0), Vec3::new(1.2, 0.5, 0.0), Vec3::new(1.0, 2.0, 0.0)], &path);
-        assert!((e[0] - 0.1).abs() < 1e-12 && (e[1] - 0.2).abs() < 1e-12 && (e[2] - 1.0).abs() < 1e-12);
+        let path = [
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+        ];
+        let e = path_errors(
+            &[
+                Vec3::new(0.5, 0.1, 0.0),
+                Vec3::new(1.2, 0.5, 0.0),
+                Vec3::new(1.0, 2.0, 0.0),
+            ],
+            &path,
+        );
+        assert!(
+            (e[0] - 0.1).abs() < 1e-12 && (e[1] - 0.2).abs() < 1e-12 && (e[2] - 1.0).abs() < 1e-12
+        );
     }
 }

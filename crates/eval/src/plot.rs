@@ -12,28 +12,61 @@ pub struct Series<'a> {
     pub flown: &'a [Vec3],
 }
 
-const COLOURS: [&str; 6] = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"];
+const COLOURS: [&str; 6] = [
+    "#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf",
+];
 const W: f64 = 720.0;
 const H: f64 = 540.0;
 const M: f64 = 60.0;
 
 /// A frame with tick labels over the visible data range `(x0, x1, y0, y1)`.
-fn frame(svg: &mut String, px: &dyn Fn((f64, f64)) -> (f64, f64), (x0, x1, y0, y1): (f64, f64, f64, f64)) {
-    let _ = write!(svg, r##"<rect x="{M}" y="{M}" width="{}" height="{}" fill="none" stroke="#999"/>"##, W - 2.0 * M, H - 2.0 * M);
+fn frame(
+    svg: &mut String,
+    px: &dyn Fn((f64, f64)) -> (f64, f64),
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+) {
+    let _ = write!(
+        svg,
+        r##"<rect x="{M}" y="{M}" width="{}" height="{}" fill="none" stroke="#999"/>"##,
+        W - 2.0 * M,
+        H - 2.0 * M
+    );
     for k in 0..=4 {
         let fx = x0 + (x1 - x0) * k as f64 / 4.0;
         let fy = y0 + (y1 - y0) * k as f64 / 4.0;
         let (tx, _) = px((fx, y0));
         let (_, ty) = px((x0, fy));
-        let _ = write!(svg, r##"<text x="{tx:.1}" y="{:.1}" text-anchor="middle" fill="#555">{fx:.2}</text>"##, H - M + 18.0);
-        let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fy:.2}</text>"##, M - 6.0, ty + 4.0);
+        let _ = write!(
+            svg,
+            r##"<text x="{tx:.1}" y="{:.1}" text-anchor="middle" fill="#555">{fx:.2}</text>"##,
+            H - M + 18.0
+        );
+        let _ = write!(
+            svg,
+            r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fy:.2}</text>"##,
+            M - 6.0,
+            ty + 4.0
+        );
     }
 }
 
 /// Maps world points to the page through `project`, fitted to the page with equal scales.
-fn draw(title: &str, axes: (&str, &str), series: &[Series], project: impl Fn(Vec3) -> (f64, f64), grid: Option<(Vec3, Vec3)>) -> String {
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.reference.iter().chain(s.flown.iter())).map(|p| project(*p)).collect();
-    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), (x, y)| (a.min(*x), b.max(*x), c.min(*y), d.max(*y)));
+fn draw(
+    title: &str,
+    axes: (&str, &str),
+    series: &[Series],
+    project: impl Fn(Vec3) -> (f64, f64),
+    grid: Option<(Vec3, Vec3)>,
+) -> String {
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.reference.iter().chain(s.flown.iter()))
+        .map(|p| project(*p))
+        .collect();
+    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold(
+        (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
+        |(a, b, c, d), (x, y)| (a.min(*x), b.max(*x), c.min(*y), d.max(*y)),
+    );
     if all.is_empty() {
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
     }
@@ -46,8 +79,15 @@ fn draw(title: &str, axes: (&str, &str), series: &[Series], project: impl Fn(Vec
     let (x1, y1) = (x0 + vw, y0 + vh);
     let px = |(x, y): (f64, f64)| (M + (x - x0) * scale, H - M - (y - y0) * scale);
     let mut svg = String::new();
-    let _ = write!(svg, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#);
-    let _ = write!(svg, r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#, W / 2.0);
+    let _ = write!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#
+    );
+    let _ = write!(
+        svg,
+        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
+        W / 2.0
+    );
     if let Some((lo, hi)) = grid {
         // Floor grid every 0.5 m, for depth in the 3D view.
         let step = 0.5;
@@ -55,37 +95,92 @@ fn draw(title: &str, axes: (&str, &str), series: &[Series], project: impl Fn(Vec
         let (gy0, gy1) = ((lo.y / step).floor() * step, (hi.y / step).ceil() * step);
         let mut x = gx0;
         while x <= gx1 + 1e-9 {
-            let (a, b) = (px(project(Vec3::new(x, gy0, 0.0))), px(project(Vec3::new(x, gy1, 0.0))));
-            let _ = write!(svg, r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##, a.0, a.1, b.0, b.1);
+            let (a, b) = (
+                px(project(Vec3::new(x, gy0, 0.0))),
+                px(project(Vec3::new(x, gy1, 0.0))),
+            );
+            let _ = write!(
+                svg,
+                r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##,
+                a.0, a.1, b.0, b.1
+            );
             x += step;
         }
         let mut y = gy0;
         while y <= gy1 + 1e-9 {
-            let (a, b) = (px(project(Vec3::new(gx0, y, 0.0))), px(project(Vec3::new(gx1, y, 0.0))));
-            let _ = write!(svg, r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##, a.0, a.1, b.0, b.1);
+            let (a, b) = (
+                px(project(Vec3::new(gx0, y, 0.0))),
+                px(project(Vec3::new(gx1, y, 0.0))),
+            );
+            let _ = write!(
+                svg,
+                r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#ddd"/>"##,
+                a.0, a.1, b.0, b.1
+            );
             y += step;
         }
     } else {
         frame(&mut svg, &px, (x0, x1, y0, y1));
     }
-    let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##, W / 2.0, H - 14.0, axes.0);
-    let _ = write!(svg, r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##, H / 2.0, H / 2.0, axes.1);
+    let _ = write!(
+        svg,
+        r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##,
+        W / 2.0,
+        H - 14.0,
+        axes.0
+    );
+    let _ = write!(
+        svg,
+        r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##,
+        H / 2.0,
+        H / 2.0,
+        axes.1
+    );
     let line = |svg: &mut String, pts: &[Vec3], colour: &str, dash: &str, width: f64| {
         if pts.is_empty() {
             return;
         }
-        let d: Vec<String> = pts.iter().map(|p| { let (x, y) = px(project(*p)); format!("{x:.1},{y:.1}") }).collect();
-        let _ = write!(svg, r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{width}" stroke-dasharray="{dash}"/>"#, d.join(" "));
+        let d: Vec<String> = pts
+            .iter()
+            .map(|p| {
+                let (x, y) = px(project(*p));
+                format!("{x:.1},{y:.1}")
+            })
+            .collect();
+        let _ = write!(
+            svg,
+            r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{width}" stroke-dasharray="{dash}"/>"#,
+            d.join(" ")
+        );
     };
     for (i, s) in series.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
         line(&mut svg, s.flown, c, "none", 1.6);
         line(&mut svg, s.reference, "#222", "6 4", 1.2);
         let y = 50.0 + 18.0 * i as f64;
-        let _ = write!(svg, r#"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="{c}" stroke-width="3"/><text x="{}" y="{}">{} flown</text>"#, W - 170.0, y - 4.0, W - 145.0, y - 4.0, W - 140.0, y, s.label);
+        let _ = write!(
+            svg,
+            r#"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="{c}" stroke-width="3"/><text x="{}" y="{}">{} flown</text>"#,
+            W - 170.0,
+            y - 4.0,
+            W - 145.0,
+            y - 4.0,
+            W - 140.0,
+            y,
+            s.label
+        );
     }
     let y = 50.0 + 18.0 * series.len() as f64;
-    let _ = write!(svg, r##"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="#222" stroke-dasharray="6 4"/><text x="{}" y="{}">reference</text></svg>"##, W - 170.0, y - 4.0, W - 145.0, y - 4.0, W - 140.0, y);
+    let _ = write!(
+        svg,
+        r##"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="#222" stroke-dasharray="6 4"/><text x="{}" y="{}">reference</text></svg>"##,
+        W - 170.0,
+        y - 4.0,
+        W - 145.0,
+        y - 4.0,
+        W - 140.0,
+        y
+    );
     svg
 }
 
@@ -96,12 +191,28 @@ pub fn top_view(title: &str, series: &[Series]) -> String {
 
 /// 3D view: an oblique projection (x to the right, y receding at 35 degrees, z up) over a floor grid.
 pub fn view_3d(title: &str, series: &[Series]) -> String {
-    let (c, s) = (35f64.to_radians().cos() * 0.6, 35f64.to_radians().sin() * 0.6);
-    let pts: Vec<Vec3> = series.iter().flat_map(|s| s.reference.iter().chain(s.flown.iter()).copied()).collect();
-    let lo = pts.iter().fold(Vec3::new(f64::MAX, f64::MAX, 0.0), |a, p| Vec3::new(a.x.min(p.x), a.y.min(p.y), 0.0));
-    let hi = pts.iter().fold(Vec3::new(f64::MIN, f64::MIN, 0.0), |a, p| Vec3::new(a.x.max(p.x), a.y.max(p.y), 0.0));
+    let (c, s) = (
+        35f64.to_radians().cos() * 0.6,
+        35f64.to_radians().sin() * 0.6,
+    );
+    let pts: Vec<Vec3> = series
+        .iter()
+        .flat_map(|s| s.reference.iter().chain(s.flown.iter()).copied())
+        .collect();
+    let lo = pts.iter().fold(Vec3::new(f64::MAX, f64::MAX, 0.0), |a, p| {
+        Vec3::new(a.x.min(p.x), a.y.min(p.y), 0.0)
+    });
+    let hi = pts.iter().fold(Vec3::new(f64::MIN, f64::MIN, 0.0), |a, p| {
+        Vec3::new(a.x.max(p.x), a.y.max(p.y), 0.0)
+    });
     let grid = (!pts.is_empty()).then_some((lo, hi));
-    draw(title, ("x (m), y receding", "z (m)"), series, move |p| (p.x + c * p.y, p.z + s * p.y), grid)
+    draw(
+        title,
+        ("x (m), y receding", "z (m)"),
+        series,
+        move |p| (p.x + c * p.y, p.z + s * p.y),
+        grid,
+    )
 }
 
 /// Front view: world x to the right, z up, one panel per drone side by side at one scale, so
@@ -115,44 +226,109 @@ pub fn front_view(title: &str, series: &[Series]) -> String {
     let extents: Vec<(f64, f64, f64, f64)> = series
         .iter()
         .map(|s| {
-            let pts: Vec<(f64, f64)> = s.reference.iter().chain(s.flown.iter()).map(|p| (p.x, p.z)).collect();
-            let e = pts.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), (x, z)| (a.min(*x), b.max(*x), c.min(*z), d.max(*z)));
-            let e = if pts.is_empty() { (0.0, 1.0, 0.0, 1.0) } else { e };
+            let pts: Vec<(f64, f64)> = s
+                .reference
+                .iter()
+                .chain(s.flown.iter())
+                .map(|p| (p.x, p.z))
+                .collect();
+            let e = pts.iter().fold(
+                (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
+                |(a, b, c, d), (x, z)| (a.min(*x), b.max(*x), c.min(*z), d.max(*z)),
+            );
+            let e = if pts.is_empty() {
+                (0.0, 1.0, 0.0, 1.0)
+            } else {
+                e
+            };
             let pad = 0.08 * (e.1 - e.0).max(e.3 - e.2).max(0.1);
             (e.0 - pad, e.1 + pad, e.2 - pad, e.3 + pad)
         })
         .collect();
-    let scale = extents.iter().map(|(x0, x1, z0, z1)| (pw / (x1 - x0)).min(ph / (z1 - z0))).fold(f64::MAX, f64::min);
+    let scale = extents
+        .iter()
+        .map(|(x0, x1, z0, z1)| (pw / (x1 - x0)).min(ph / (z1 - z0)))
+        .fold(f64::MAX, f64::min);
     let mut svg = String::new();
-    let _ = write!(svg, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{H}" viewBox="0 0 {width} {H}" font-family="sans-serif" font-size="13">"#);
-    let _ = write!(svg, r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#, width / 2.0);
+    let _ = write!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{H}" viewBox="0 0 {width} {H}" font-family="sans-serif" font-size="13">"#
+    );
+    let _ = write!(
+        svg,
+        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
+        width / 2.0
+    );
     for (i, (s, (x0, x1, z0, z1))) in series.iter().zip(&extents).enumerate() {
         let c = COLOURS[i % COLOURS.len()];
         let left = M + i as f64 * (pw + gap);
         // Centre the data in its panel; label what is visible.
-        let (vx0, vz0) = ((x0 + x1) / 2.0 - pw / scale / 2.0, (z0 + z1) / 2.0 - ph / scale / 2.0);
+        let (vx0, vz0) = (
+            (x0 + x1) / 2.0 - pw / scale / 2.0,
+            (z0 + z1) / 2.0 - ph / scale / 2.0,
+        );
         let px = |p: &Vec3| (left + (p.x - vx0) * scale, top + ph - (p.z - vz0) * scale);
-        let _ = write!(svg, r##"<rect x="{left:.1}" y="{top}" width="{pw:.1}" height="{ph}" fill="none" stroke="#999"/>"##);
-        let _ = write!(svg, r#"<text x="{:.1}" y="{}" text-anchor="middle" fill="{c}" font-size="14">{}</text>"#, left + pw / 2.0, top - 8.0, s.label);
+        let _ = write!(
+            svg,
+            r##"<rect x="{left:.1}" y="{top}" width="{pw:.1}" height="{ph}" fill="none" stroke="#999"/>"##
+        );
+        let _ = write!(
+            svg,
+            r#"<text x="{:.1}" y="{}" text-anchor="middle" fill="{c}" font-size="14">{}</text>"#,
+            left + pw / 2.0,
+            top - 8.0,
+            s.label
+        );
         for k in 0..=2 {
             let fx = vx0 + pw / scale * k as f64 / 2.0;
             let fz = vz0 + ph / scale * k as f64 / 2.0;
             let anchor = ["start", "middle", "end"][k];
-            let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="{anchor}" fill="#555">{fx:.2}</text>"##, left + pw * k as f64 / 2.0, top + ph + 16.0);
+            let _ = write!(
+                svg,
+                r##"<text x="{:.1}" y="{:.1}" text-anchor="{anchor}" fill="#555">{fx:.2}</text>"##,
+                left + pw * k as f64 / 2.0,
+                top + ph + 16.0
+            );
             if i == 0 {
-                let _ = write!(svg, r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fz:.2}</text>"##, left - 6.0, top + ph - ph * k as f64 / 2.0 + 4.0);
+                let _ = write!(
+                    svg,
+                    r##"<text x="{:.1}" y="{:.1}" text-anchor="end" fill="#555">{fz:.2}</text>"##,
+                    left - 6.0,
+                    top + ph - ph * k as f64 / 2.0 + 4.0
+                );
             }
         }
-        for (pts, colour, dash, w) in [(s.flown, c, "none", 1.6), (s.reference, "#222", "6 4", 1.2)] {
+        for (pts, colour, dash, w) in [(s.flown, c, "none", 1.6), (s.reference, "#222", "6 4", 1.2)]
+        {
             if pts.is_empty() {
                 continue;
             }
-            let d: Vec<String> = pts.iter().map(|p| { let (x, y) = px(p); format!("{x:.1},{y:.1}") }).collect();
-            let _ = write!(svg, r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{w}" stroke-dasharray="{dash}"/>"#, d.join(" "));
+            let d: Vec<String> = pts
+                .iter()
+                .map(|p| {
+                    let (x, y) = px(p);
+                    format!("{x:.1},{y:.1}")
+                })
+                .collect();
+            let _ = write!(
+                svg,
+                r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{w}" stroke-dasharray="{dash}"/>"#,
+                d.join(" ")
+            );
         }
     }
-    let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">x (m); flown solid, reference dashed</text>"##, width / 2.0, H - 10.0);
-    let _ = write!(svg, r##"<text x="16" y="{}" transform="rotate(-90 16 {})" text-anchor="middle">z (m)</text></svg>"##, top + ph / 2.0, top + ph / 2.0);
+    let _ = write!(
+        svg,
+        r##"<text x="{}" y="{}" text-anchor="middle">x (m); flown solid, reference dashed</text>"##,
+        width / 2.0,
+        H - 10.0
+    );
+    let _ = write!(
+        svg,
+        r##"<text x="16" y="{}" transform="rotate(-90 16 {})" text-anchor="middle">z (m)</text></svg>"##,
+        top + ph / 2.0,
+        top + ph / 2.0
+    );
     svg
 }
 
@@ -161,7 +337,12 @@ pub fn front_view(title: &str, series: &[Series]) -> String {
 pub fn top_view_shows(series: &[Series]) -> bool {
     series.iter().any(|s| {
         let span = |f: fn(&Vec3) -> f64| {
-            let (lo, hi) = s.reference.iter().chain(s.flown.iter()).map(f).fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+            let (lo, hi) = s
+                .reference
+                .iter()
+                .chain(s.flown.iter())
+                .map(f)
+                .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
             (hi - lo).max(0.0)
         };
         let y = span(|p| p.y);
@@ -179,8 +360,15 @@ pub struct Line<'a> {
 /// A plain line plot with a frame and tick labels; `equal` keeps one scale on both axes (maps),
 /// otherwise each axis fits its data (quantities over time).
 pub fn lines(title: &str, axes: (&str, &str), series: &[Line], equal: bool) -> String {
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|l| l.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
-    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), (x, y)| (a.min(*x), b.max(*x), c.min(*y), d.max(*y)));
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|l| l.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    let (mut x0, mut x1, mut y0, mut y1) = all.iter().fold(
+        (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
+        |(a, b, c, d), (x, y)| (a.min(*x), b.max(*x), c.min(*y), d.max(*y)),
+    );
     if all.is_empty() {
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
     }
@@ -196,18 +384,59 @@ pub fn lines(title: &str, axes: (&str, &str), series: &[Line], equal: bool) -> S
     }
     let px = |(x, y): (f64, f64)| (M + (x - x0) * sx, H - M - (y - y0) * sy);
     let mut svg = String::new();
-    let _ = write!(svg, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#);
-    let _ = write!(svg, r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#, W / 2.0);
+    let _ = write!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#
+    );
+    let _ = write!(
+        svg,
+        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
+        W / 2.0
+    );
     frame(&mut svg, &px, (x0, x1, y0, y1));
-    let _ = write!(svg, r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##, W / 2.0, H - 14.0, axes.0);
-    let _ = write!(svg, r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##, H / 2.0, H / 2.0, axes.1);
+    let _ = write!(
+        svg,
+        r##"<text x="{}" y="{}" text-anchor="middle">{}</text>"##,
+        W / 2.0,
+        H - 14.0,
+        axes.0
+    );
+    let _ = write!(
+        svg,
+        r##"<text x="18" y="{}" transform="rotate(-90 18 {})" text-anchor="middle">{}</text>"##,
+        H / 2.0,
+        H / 2.0,
+        axes.1
+    );
     for (i, l) in series.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
-        let d: Vec<String> = l.points.iter().filter(|(x, y)| x.is_finite() && y.is_finite()).map(|p| { let (x, y) = px(*p); format!("{x:.1},{y:.1}") }).collect();
+        let d: Vec<String> = l
+            .points
+            .iter()
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .map(|p| {
+                let (x, y) = px(*p);
+                format!("{x:.1},{y:.1}")
+            })
+            .collect();
         let dash = if l.dashed { "6 4" } else { "none" };
-        let _ = write!(svg, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.5" stroke-dasharray="{dash}"/>"#, d.join(" "));
+        let _ = write!(
+            svg,
+            r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.5" stroke-dasharray="{dash}"/>"#,
+            d.join(" ")
+        );
         let y = 50.0 + 18.0 * i as f64;
-        let _ = write!(svg, r#"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="{c}" stroke-width="3" stroke-dasharray="{dash}"/><text x="{}" y="{}">{}</text>"#, W - 250.0, y - 4.0, W - 225.0, y - 4.0, W - 220.0, y, l.label);
+        let _ = write!(
+            svg,
+            r#"<line x1="{}" y1="{}" x2="{}" y2="{}" stroke="{c}" stroke-width="3" stroke-dasharray="{dash}"/><text x="{}" y="{}">{}</text>"#,
+            W - 250.0,
+            y - 4.0,
+            W - 225.0,
+            y - 4.0,
+            W - 220.0,
+            y,
+            l.label
+        );
     }
     svg.push_str("</svg>");
     svg
@@ -221,7 +450,18 @@ mod tests {
     fn writes_well_formed_svg_with_every_series() {
         let r = [Vec3::ZERO, Vec3::new(1.0, 0.0, 1.0)];
         let f = [Vec3::new(0.0, 0.01, 0.0), Vec3::new(1.0, 0.0, 0.99)];
-        let s = [Series { label: "d1 N", reference: &r, flown: &f }, Series { label: "d2 T", reference: &r, flown: &f }];
+        let s = [
+            Series {
+                label: "d1 N",
+                reference: &r,
+                flown: &f,
+            },
+            Series {
+                label: "d2 T",
+                reference: &r,
+                flown: &f,
+            },
+        ];
         for svg in [top_view("t", &s), view_3d("t", &s)] {
             assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
             assert_eq!(svg.matches("<polyline").count(), 4);
@@ -235,16 +475,45 @@ mod tests {
 
     /// The polyline points of one front-view panel, in page coordinates.
     fn polylines(svg: &str) -> Vec<Vec<(f64, f64)>> {
-        svg.split("<polyline points=\"").skip(1).map(|p| p.split('"').next().unwrap().split(' ').map(|xy| { let (x, y) = xy.split_once(',').unwrap(); (x.parse().unwrap(), y.parse().unwrap()) }).collect()).collect()
+        svg.split("<polyline points=\"")
+            .skip(1)
+            .map(|p| {
+                p.split('"')
+                    .next()
+                    .unwrap()
+                    .split(' ')
+                    .map(|xy| {
+                        let (x, y) = xy.split_once(',').unwrap();
+                        (x.parse().unwrap(), y.parse().unwrap())
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     #[test]
     fn the_front_view_shows_an_upright_letter_upright_in_its_own_panel() {
         // An N in the x-z plane (y constant), two drones 1 m apart in y: the top view would be
         // two flat lines on top of each other.
-        let n = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, 1.7), Vec3::new(0.6, 0.0, 1.0), Vec3::new(0.6, 0.0, 1.7)];
+        let n = [
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(0.0, 0.0, 1.7),
+            Vec3::new(0.6, 0.0, 1.0),
+            Vec3::new(0.6, 0.0, 1.7),
+        ];
         let n2: Vec<Vec3> = n.iter().map(|p| *p + Vec3::new(0.0, 1.0, 0.0)).collect();
-        let s = [Series { label: "d1 N", reference: &n, flown: &n }, Series { label: "d2 N", reference: &n2, flown: &n2 }];
+        let s = [
+            Series {
+                label: "d1 N",
+                reference: &n,
+                flown: &n,
+            },
+            Series {
+                label: "d2 N",
+                reference: &n2,
+                flown: &n2,
+            },
+        ];
         let lines = polylines(&front_view("t", &s));
         let (a, b) = (&lines[0], &lines[2]);
         // Up in the world is up on the page (smaller y), x to the right, equal scales.
@@ -253,10 +522,17 @@ mod tests {
         let (w, h) = (a[2].0 - a[0].0, a[0].1 - a[1].1);
         assert!((h / w - 0.7 / 0.6).abs() < 0.01, "{w} {h}");
         // Side by side: the second panel lies wholly to the right of the first, same size.
-        assert!(b.iter().map(|p| p.0).fold(f64::MAX, f64::min) > a.iter().map(|p| p.0).fold(f64::MIN, f64::max));
+        assert!(
+            b.iter().map(|p| p.0).fold(f64::MAX, f64::min)
+                > a.iter().map(|p| p.0).fold(f64::MIN, f64::max)
+        );
         assert!(((b[2].0 - b[0].0) - w).abs() < 1e-6);
         assert!(!top_view_shows(&s));
         let flat = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.5, 0.6, 1.0)];
-        assert!(top_view_shows(&[Series { label: "c", reference: &flat, flown: &flat }]));
+        assert!(top_view_shows(&[Series {
+            label: "c",
+            reference: &flat,
+            flown: &flat
+        }]));
     }
 }

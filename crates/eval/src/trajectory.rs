@@ -47,7 +47,9 @@ impl std::str::FromStr for Format {
             "tum" => Ok(Format::Tum),
             "kitti" => Ok(Format::Kitti),
             "euroc" => Ok(Format::Euroc),
-            _ => Err(format!("unknown trajectory format {s:?} (tum, kitti, euroc)")),
+            _ => Err(format!(
+                "unknown trajectory format {s:?} (tum, kitti, euroc)"
+            )),
         }
     }
 }
@@ -57,8 +59,10 @@ fn numbers(line: &str, separators: &[char], line_no: usize) -> Result<Vec<f64>, 
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|s| {
-            s.parse::<f64>()
-                .map_err(|_| TrajectoryError::Parse { line: line_no, reason: format!("{s:?} is not a number") })
+            s.parse::<f64>().map_err(|_| TrajectoryError::Parse {
+                line: line_no,
+                reason: format!("{s:?} is not a number"),
+            })
         })
         .collect()
 }
@@ -73,33 +77,61 @@ impl Trajectory {
             if line.is_empty() || line.starts_with('#') {
                 continue;
             }
-            let bad = |reason: String| TrajectoryError::Parse { line: line_no, reason };
+            let bad = |reason: String| TrajectoryError::Parse {
+                line: line_no,
+                reason,
+            };
             match format {
                 Format::Tum => {
                     let v = numbers(line, &[' ', '\t', ','], line_no)?;
                     if v.len() != 8 {
-                        return Err(bad(format!("TUM lines have 8 numbers (t tx ty tz qx qy qz qw), found {}", v.len())));
+                        return Err(bad(format!(
+                            "TUM lines have 8 numbers (t tx ty tz qx qy qz qw), found {}",
+                            v.len()
+                        )));
                     }
-                    let pose = Pose3::from_quaternion(Vector3::new(v[1], v[2], v[3]), v[7], v[4], v[5], v[6])
-                        .ok_or_else(|| bad("zero quaternion".into()))?;
+                    let pose = Pose3::from_quaternion(
+                        Vector3::new(v[1], v[2], v[3]),
+                        v[7],
+                        v[4],
+                        v[5],
+                        v[6],
+                    )
+                    .ok_or_else(|| bad("zero quaternion".into()))?;
                     stamps.push(v[0]);
                     poses.push(pose);
                 }
                 Format::Kitti => {
                     let v = numbers(line, &[' ', '\t'], line_no)?;
                     if v.len() != 12 {
-                        return Err(bad(format!("KITTI lines have 12 numbers (3x4 row-major), found {}", v.len())));
+                        return Err(bad(format!(
+                            "KITTI lines have 12 numbers (3x4 row-major), found {}",
+                            v.len()
+                        )));
                     }
-                    let rotation = Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
-                    poses.push(Pose3 { rotation, translation_m: Vector3::new(v[3], v[7], v[11]) });
+                    let rotation =
+                        Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
+                    poses.push(Pose3 {
+                        rotation,
+                        translation_m: Vector3::new(v[3], v[7], v[11]),
+                    });
                 }
                 Format::Euroc => {
                     let v = numbers(line, &[','], line_no)?;
                     if v.len() < 8 {
-                        return Err(bad(format!("EuRoC lines start with t_ns, p xyz, q wxyz (8 numbers), found {}", v.len())));
+                        return Err(bad(format!(
+                            "EuRoC lines start with t_ns, p xyz, q wxyz (8 numbers), found {}",
+                            v.len()
+                        )));
                     }
-                    let pose = Pose3::from_quaternion(Vector3::new(v[1], v[2], v[3]), v[4], v[5], v[6], v[7])
-                        .ok_or_else(|| bad("zero quaternion".into()))?;
+                    let pose = Pose3::from_quaternion(
+                        Vector3::new(v[1], v[2], v[3]),
+                        v[4],
+                        v[5],
+                        v[6],
+                        v[7],
+                    )
+                    .ok_or_else(|| bad("zero quaternion".into()))?;
                     stamps.push(v[0] / 1e9);
                     poses.push(pose);
                 }
@@ -119,14 +151,20 @@ impl Trajectory {
             let t = self.stamps_s.as_ref().map_or(i as f64, |s| s[i]);
             let [w, x, y, z] = p.quaternion_wxyz();
             let tr = p.translation_m;
-            out.push_str(&format!("{t:.9} {:.9} {:.9} {:.9} {x:.9} {y:.9} {z:.9} {w:.9}\n", tr.x, tr.y, tr.z));
+            out.push_str(&format!(
+                "{t:.9} {:.9} {:.9} {:.9} {x:.9} {y:.9} {z:.9} {w:.9}\n",
+                tr.x, tr.y, tr.z
+            ));
         }
         out
     }
 
     fn select(&self, ids: &[usize]) -> Trajectory {
         Trajectory {
-            stamps_s: self.stamps_s.as_ref().map(|s| ids.iter().map(|&i| s[i]).collect()),
+            stamps_s: self
+                .stamps_s
+                .as_ref()
+                .map(|s| ids.iter().map(|&i| s[i]).collect()),
             poses: ids.iter().map(|&i| self.poses[i]).collect(),
         }
     }
@@ -142,11 +180,10 @@ fn matching_time_indices(a: &[f64], b: &[f64], max_diff_s: f64) -> (Vec<usize>, 
     let sorted = b.windows(2).all(|w| w[1] >= w[0]);
     for (i, &t) in a.iter().enumerate() {
         if !sorted {
-            let (j, d) = b
-                .iter()
-                .enumerate()
-                .map(|(j, &s)| (j, (s - t).abs()))
-                .fold((0, f64::INFINITY), |best, x| if x.1 < best.1 { x } else { best });
+            let (j, d) = b.iter().enumerate().map(|(j, &s)| (j, (s - t).abs())).fold(
+                (0, f64::INFINITY),
+                |best, x| if x.1 < best.1 { x } else { best },
+            );
             if d <= max_diff_s {
                 ia.push(i);
                 ib.push(j);
@@ -191,7 +228,10 @@ pub fn associate(
         }
         _ => {
             if reference.poses.len() != estimate.poses.len() {
-                return Err(TrajectoryError::LengthMismatch(reference.poses.len(), estimate.poses.len()));
+                return Err(TrajectoryError::LengthMismatch(
+                    reference.poses.len(),
+                    estimate.poses.len(),
+                ));
             }
             Ok((reference.clone(), estimate.clone()))
         }
@@ -200,7 +240,11 @@ pub fn associate(
 
 /// Umeyama's least-squares similarity from points `x` onto points `y`: `(R, t, c)` with
 /// `y ~ c R x + t` (c = 1 unless `with_scale`). The same algebra as evo's `umeyama_alignment`.
-pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> Option<(Matrix3<f64>, Vector3<f64>, f64)> {
+pub fn umeyama(
+    x: &[Vector3<f64>],
+    y: &[Vector3<f64>],
+    with_scale: bool,
+) -> Option<(Matrix3<f64>, Vector3<f64>, f64)> {
     let n = x.len();
     if n == 0 || n != y.len() {
         return None;
@@ -274,7 +318,9 @@ impl std::str::FromStr for Relation {
             "full" => Ok(Relation::Full),
             "angle_deg" => Ok(Relation::AngleDeg),
             "angle_rad" => Ok(Relation::AngleRad),
-            _ => Err(format!("unknown pose relation {s:?} (trans, rot, full, angle_deg, angle_rad)")),
+            _ => Err(format!(
+                "unknown pose relation {s:?} (trans, rot, full, angle_deg, angle_rad)"
+            )),
         }
     }
 }
@@ -291,7 +337,12 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Options { alignment: Alignment::None, relation: Relation::Trans, max_diff_s: 0.01, delta_frames: 1 }
+        Options {
+            alignment: Alignment::None,
+            relation: Relation::Trans,
+            max_diff_s: 0.01,
+            delta_frames: 1,
+        }
     }
 }
 
@@ -318,9 +369,21 @@ impl Statistics {
         let mut sorted = errors.to_vec();
         sorted.sort_by(f64::total_cmp);
         let m = sorted.len();
-        let median = if m % 2 == 1 { sorted[m / 2] } else { (sorted[m / 2 - 1] + sorted[m / 2]) / 2.0 };
+        let median = if m % 2 == 1 {
+            sorted[m / 2]
+        } else {
+            (sorted[m / 2 - 1] + sorted[m / 2]) / 2.0
+        };
         let std = (errors.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / n).sqrt();
-        Some(Statistics { rmse: (sse / n).sqrt(), mean, median, std, min: sorted[0], max: sorted[m - 1], sse })
+        Some(Statistics {
+            rmse: (sse / n).sqrt(),
+            mean,
+            median,
+            std,
+            min: sorted[0],
+            max: sorted[m - 1],
+            sse,
+        })
     }
 }
 
@@ -342,7 +405,15 @@ impl fmt::Display for Evaluation {
         let s = &self.statistics;
         writeln!(f, "pairs   {}", self.pairs)?;
         writeln!(f, "scale   {:.6}", self.scale)?;
-        for (name, v) in [("rmse", s.rmse), ("mean", s.mean), ("median", s.median), ("std", s.std), ("min", s.min), ("max", s.max), ("sse", s.sse)] {
+        for (name, v) in [
+            ("rmse", s.rmse),
+            ("mean", s.mean),
+            ("median", s.median),
+            ("std", s.std),
+            ("min", s.min),
+            ("max", s.max),
+            ("sse", s.sse),
+        ] {
             writeln!(f, "{name:<7} {v:.6}")?;
         }
         Ok(())
@@ -350,21 +421,32 @@ impl fmt::Display for Evaluation {
 }
 
 /// Associates, then aligns the estimate onto the reference (positions only, as evo does).
-fn prepare(reference: &Trajectory, estimate: &Trajectory, opts: &Options) -> Result<(Trajectory, Trajectory, f64), TrajectoryError> {
+fn prepare(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    opts: &Options,
+) -> Result<(Trajectory, Trajectory, f64), TrajectoryError> {
     let (r, mut e) = associate(reference, estimate, opts.max_diff_s)?;
     let mut scale = 1.0;
     if opts.alignment != Alignment::None {
         let need = 3;
         if r.poses.len() < need {
-            return Err(TrajectoryError::TooFewForAlignment { need, got: r.poses.len() });
+            return Err(TrajectoryError::TooFewForAlignment {
+                need,
+                got: r.poses.len(),
+            });
         }
         let x: Vec<_> = e.poses.iter().map(|p| p.translation_m).collect();
         let y: Vec<_> = r.poses.iter().map(|p| p.translation_m).collect();
-        let (rot, t, c) = umeyama(&x, &y, opts.alignment == Alignment::Sim3)
-            .ok_or_else(|| TrajectoryError::Invalid("alignment failed: degenerate positions".into()))?;
+        let (rot, t, c) = umeyama(&x, &y, opts.alignment == Alignment::Sim3).ok_or_else(|| {
+            TrajectoryError::Invalid("alignment failed: degenerate positions".into())
+        })?;
         scale = c;
         for p in &mut e.poses {
-            *p = Pose3 { rotation: rot * p.rotation, translation_m: rot * (p.translation_m * c) + t };
+            *p = Pose3 {
+                rotation: rot * p.rotation,
+                translation_m: rot * (p.translation_m * c) + t,
+            };
         }
     }
     Ok((r, e, scale))
@@ -382,11 +464,20 @@ fn relation_error(e: &Pose3, relation: Relation) -> f64 {
 
 fn finish(errors: Vec<f64>, scale: f64) -> Result<Evaluation, TrajectoryError> {
     let statistics = Statistics::of(&errors).ok_or(TrajectoryError::Empty)?;
-    Ok(Evaluation { pairs: errors.len(), scale, statistics, errors })
+    Ok(Evaluation {
+        pairs: errors.len(),
+        scale,
+        statistics,
+        errors,
+    })
 }
 
 /// Absolute pose error: per pair, `E = T_est^-1 T_ref` (translation: `|p_est - p_ref|`).
-pub fn ape(reference: &Trajectory, estimate: &Trajectory, opts: &Options) -> Result<Evaluation, TrajectoryError> {
+pub fn ape(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    opts: &Options,
+) -> Result<Evaluation, TrajectoryError> {
     let (r, e, scale) = prepare(reference, estimate, opts)?;
     let errors = r
         .poses
@@ -402,9 +493,15 @@ pub fn ape(reference: &Trajectory, estimate: &Trajectory, opts: &Options) -> Res
 
 /// Relative pose error over consecutive pairs `delta_frames` apart:
 /// `E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)` with Q the reference and P the estimate.
-pub fn rpe(reference: &Trajectory, estimate: &Trajectory, opts: &Options) -> Result<Evaluation, TrajectoryError> {
+pub fn rpe(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    opts: &Options,
+) -> Result<Evaluation, TrajectoryError> {
     if opts.delta_frames == 0 {
-        return Err(TrajectoryError::Invalid("delta must be at least 1 frame".into()));
+        return Err(TrajectoryError::Invalid(
+            "delta must be at least 1 frame".into(),
+        ));
     }
     let (r, e, scale) = prepare(reference, estimate, opts)?;
     let ids: Vec<usize> = (0..e.poses.len()).step_by(opts.delta_frames).collect();
@@ -418,7 +515,10 @@ pub fn rpe(reference: &Trajectory, estimate: &Trajectory, opts: &Options) -> Res
         })
         .collect();
     if errors.is_empty() {
-        return Err(TrajectoryError::Invalid(format!("no pose pairs {} frames apart", opts.delta_frames)));
+        return Err(TrajectoryError::Invalid(format!(
+            "no pose pairs {} frames apart",
+            opts.delta_frames
+        )));
     }
     finish(errors, scale)
 }
@@ -431,14 +531,24 @@ mod tests {
     fn tum(lines: &[(f64, [f64; 3], f64)]) -> Trajectory {
         let text: String = lines
             .iter()
-            .map(|(t, p, yaw)| format!("{t} {} {} {} 0 0 {} {}\n", p[0], p[1], p[2], (yaw / 2.0).sin(), (yaw / 2.0).cos()))
+            .map(|(t, p, yaw)| {
+                format!(
+                    "{t} {} {} {} 0 0 {} {}\n",
+                    p[0],
+                    p[1],
+                    p[2],
+                    (yaw / 2.0).sin(),
+                    (yaw / 2.0).cos()
+                )
+            })
             .collect();
         Trajectory::parse(&text, Format::Tum).unwrap()
     }
 
     #[test]
     fn association_takes_the_nearest_stamp_within_the_limit() {
-        let (a, b) = matching_time_indices(&[0.0, 1.0, 2.0, 5.0], &[0.004, 0.995, 1.006, 2.02], 0.01);
+        let (a, b) =
+            matching_time_indices(&[0.0, 1.0, 2.0, 5.0], &[0.004, 0.995, 1.006, 2.02], 0.01);
         assert_eq!(a, vec![0, 1]);
         assert_eq!(b, vec![0, 1]);
         // Unsorted second list: linear scan finds the same.
@@ -448,12 +558,20 @@ mod tests {
 
     #[test]
     fn umeyama_recovers_a_similarity() {
-        let rot = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1).to_rotation_matrix().into_inner();
+        let rot = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1)
+            .to_rotation_matrix()
+            .into_inner();
         let t = Vector3::new(1.0, -2.0, 0.5);
-        let x: Vec<_> = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 3.0], [1.0, 1.0, 1.0]]
-            .iter()
-            .map(|p| Vector3::new(p[0], p[1], p[2]))
-            .collect();
+        let x: Vec<_> = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.0, 0.0, 3.0],
+            [1.0, 1.0, 1.0],
+        ]
+        .iter()
+        .map(|p| Vector3::new(p[0], p[1], p[2]))
+        .collect();
         let y: Vec<_> = x.iter().map(|p| rot * p * 2.5 + t).collect();
         let (r, tt, c) = umeyama(&x, &y, true).unwrap();
         assert!((r - rot).norm() < 1e-9 && (tt - t).norm() < 1e-9 && (c - 2.5).abs() < 1e-9);
@@ -461,7 +579,12 @@ mod tests {
 
     #[test]
     fn ape_and_rpe_of_a_shifted_copy() {
-        let gt = tum(&[(0.0, [0.0, 0.0, 0.0], 0.0), (1.0, [1.0, 0.0, 0.0], 0.5), (2.0, [1.0, 1.0, 0.0], 1.0), (3.0, [0.0, 1.0, 1.0], 1.5)]);
+        let gt = tum(&[
+            (0.0, [0.0, 0.0, 0.0], 0.0),
+            (1.0, [1.0, 0.0, 0.0], 0.5),
+            (2.0, [1.0, 1.0, 0.0], 1.0),
+            (3.0, [0.0, 1.0, 1.0], 1.5),
+        ]);
         let mut est = gt.clone();
         for p in &mut est.poses {
             p.translation_m += Vector3::new(0.1, 0.0, 0.0);
@@ -470,7 +593,15 @@ mod tests {
         let a = ape(&gt, &est, &o).unwrap();
         assert_eq!(a.pairs, 4);
         assert!((a.statistics.rmse - 0.1).abs() < 1e-12);
-        let aligned = ape(&gt, &est, &Options { alignment: Alignment::Se3, ..o }).unwrap();
+        let aligned = ape(
+            &gt,
+            &est,
+            &Options {
+                alignment: Alignment::Se3,
+                ..o
+            },
+        )
+        .unwrap();
         assert!(aligned.statistics.rmse < 1e-9);
         // A constant world offset leaves every relative motion unchanged.
         let r = rpe(&gt, &est, &o).unwrap();
@@ -480,10 +611,17 @@ mod tests {
 
     #[test]
     fn bad_lines_are_reported_with_their_number() {
-        let e = Trajectory::parse("# header\n0 1 2 3 0 0 0 1\n1 2 x 4 0 0 0 1\n", Format::Tum).unwrap_err();
+        let e = Trajectory::parse("# header\n0 1 2 3 0 0 0 1\n1 2 x 4 0 0 0 1\n", Format::Tum)
+            .unwrap_err();
         assert!(e.to_string().starts_with("line 3"), "{e}");
-        assert!(matches!(Trajectory::parse("1 2 3\n", Format::Kitti), Err(TrajectoryError::Parse { line: 1, .. })));
-        assert!(matches!(Trajectory::parse("# nothing\n", Format::Tum), Err(TrajectoryError::Empty)));
+        assert!(matches!(
+            Trajectory::parse("1 2 3\n", Format::Kitti),
+            Err(TrajectoryError::Parse { line: 1, .. })
+        ));
+        assert!(matches!(
+            Trajectory::parse("# nothing\n", Format::Tum),
+            Err(TrajectoryError::Empty)
+        ));
         assert!(Trajectory::parse("0 0 0 0 0 0 0 0\n", Format::Tum).is_err());
     }
 }

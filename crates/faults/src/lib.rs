@@ -45,31 +45,49 @@ impl FaultProfile {
 
     /// Checks that probabilities lie in 0..=1 and times are non-negative.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, p) in [("loss", self.loss), ("duplicate", self.duplicate), ("reorder", self.reorder)] {
+        for (name, p) in [
+            ("loss", self.loss),
+            ("duplicate", self.duplicate),
+            ("reorder", self.reorder),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(format!("{name} = {p} must lie in 0..=1"));
             }
         }
-        for (name, t) in [("delay_ms", self.delay_ms), ("jitter_ms", self.jitter_ms), ("outage_s", self.outage_s), ("reorder_ms", self.reorder_ms)] {
+        for (name, t) in [
+            ("delay_ms", self.delay_ms),
+            ("jitter_ms", self.jitter_ms),
+            ("outage_s", self.outage_s),
+            ("reorder_ms", self.reorder_ms),
+        ] {
             if !(t >= 0.0 && t.is_finite()) {
                 return Err(format!("{name} = {t} must be a non-negative number"));
             }
         }
         if let Some(every) = self.outage_every_s {
             if every.partial_cmp(&self.outage_s) != Some(std::cmp::Ordering::Greater) {
-                return Err(format!("outage_every_s = {every} must exceed outage_s = {}", self.outage_s));
+                return Err(format!(
+                    "outage_every_s = {every} must exceed outage_s = {}",
+                    self.outage_s
+                ));
             }
         }
         for o in &self.outages {
             if !(o.start_s >= 0.0 && o.duration_s >= 0.0) {
-                return Err(format!("outage {o:?} must have non-negative start_s and duration_s"));
+                return Err(format!(
+                    "outage {o:?} must have non-negative start_s and duration_s"
+                ));
             }
         }
         Ok(())
     }
 
     fn in_outage(&self, t_s: f64) -> bool {
-        if self.outages.iter().any(|o| t_s >= o.start_s && t_s < o.start_s + o.duration_s) {
+        if self
+            .outages
+            .iter()
+            .any(|o| t_s >= o.start_s && t_s < o.start_s + o.duration_s)
+        {
             return true;
         }
         match self.outage_every_s {
@@ -128,7 +146,12 @@ pub struct Impairment {
 
 impl Impairment {
     pub fn new(profile: FaultProfile, seed: u64) -> Impairment {
-        Impairment { profile, rng: Rng::new(seed), dropped: 0, duplicated: 0 }
+        Impairment {
+            profile,
+            rng: Rng::new(seed),
+            dropped: 0,
+            duplicated: 0,
+        }
     }
 
     pub fn profile(&self) -> &FaultProfile {
@@ -139,14 +162,25 @@ impl Impairment {
     pub fn fate(&mut self, elapsed_s: f64) -> Fate {
         let p = &self.profile;
         // Draw every random number for every datagram, so that one fate does not shift the next.
-        let (r_loss, r_dup, r_j1, r_j2) = (self.rng.unit(), self.rng.unit(), self.rng.signed(), self.rng.signed());
+        let (r_loss, r_dup, r_j1, r_j2) = (
+            self.rng.unit(),
+            self.rng.unit(),
+            self.rng.signed(),
+            self.rng.signed(),
+        );
         let r_reorder = self.rng.unit();
         if p.in_outage(elapsed_s) || r_loss < p.loss {
             self.dropped += 1;
             return Fate::Drop;
         }
-        let extra = if r_reorder < p.reorder { p.reorder_ms } else { 0.0 };
-        let delay = |r: f64| Duration::from_secs_f64(((p.delay_ms + r * p.jitter_ms).max(0.0) + extra) / 1000.0);
+        let extra = if r_reorder < p.reorder {
+            p.reorder_ms
+        } else {
+            0.0
+        };
+        let delay = |r: f64| {
+            Duration::from_secs_f64(((p.delay_ms + r * p.jitter_ms).max(0.0) + extra) / 1000.0)
+        };
         let mut copies = vec![delay(r_j1)];
         if r_dup < p.duplicate {
             self.duplicated += 1;
@@ -177,7 +211,13 @@ mod tests {
 
     #[test]
     fn loss_and_duplication_rates_match_the_profile() {
-        let p = FaultProfile { loss: 0.2, duplicate: 0.1, delay_ms: 50.0, jitter_ms: 30.0, ..Default::default() };
+        let p = FaultProfile {
+            loss: 0.2,
+            duplicate: 0.1,
+            delay_ms: 50.0,
+            jitter_ms: 30.0,
+            ..Default::default()
+        };
         let mut i = Impairment::new(p, 7);
         let (mut lost, mut dup) = (0, 0);
         for _ in 0..100_000 {
@@ -202,7 +242,10 @@ mod tests {
     fn same_seed_same_fates_and_outages_drop_everything() {
         let p = FaultProfile {
             loss: 0.3,
-            outages: vec![Outage { start_s: 1.0, duration_s: 2.0 }],
+            outages: vec![Outage {
+                start_s: 1.0,
+                duration_s: 2.0,
+            }],
             outage_every_s: Some(10.0),
             outage_s: 1.0,
             ..Default::default()
@@ -220,9 +263,23 @@ mod tests {
         for (k, f) in fates.iter().enumerate().take(100).skip(90) {
             assert_eq!(*f, Fate::Drop, "periodic outage at t = {}", k as f64 * 0.1);
         }
-        assert!(FaultProfile { loss: 1.5, ..Default::default() }.validate().is_err());
-        let mut held = Impairment::new(FaultProfile { reorder: 0.5, reorder_ms: 100.0, ..Default::default() }, 9);
-        let late = (0..1000).filter(|_| held.fate(0.0) == Fate::Deliver(vec![Duration::from_millis(100)])).count();
+        assert!(FaultProfile {
+            loss: 1.5,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+        let mut held = Impairment::new(
+            FaultProfile {
+                reorder: 0.5,
+                reorder_ms: 100.0,
+                ..Default::default()
+            },
+            9,
+        );
+        let late = (0..1000)
+            .filter(|_| held.fate(0.0) == Fate::Deliver(vec![Duration::from_millis(100)]))
+            .count();
         assert!((400..600).contains(&late), "{late}");
     }
 }

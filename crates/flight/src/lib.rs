@@ -17,7 +17,7 @@ pub mod pose;
 use control::safety::{self, SafetyConfig, SafetyEvent};
 use control::trajectory::{Trajectory, Waypoint};
 use control::{ControllerConfig, PdController, PoseSource, Target};
-use driver::{Connection, Drone, DriverError};
+use driver::{Connection, DriverError, Drone};
 use geometry::Vec3;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -30,7 +30,12 @@ pub enum FlightError {
     #[error("drone {0}: no pose, so it cannot be flown to a position")]
     NoPose(String),
     #[error("drone {id}: did not reach {target:?} within {waited_s:.1} s (still {distance_m:.2} m away)")]
-    NotReached { id: String, target: Vec3, waited_s: f64, distance_m: f64 },
+    NotReached {
+        id: String,
+        target: Vec3,
+        waited_s: f64,
+        distance_m: f64,
+    },
     #[error("drone {0}: no trajectory uploaded")]
     NoTrajectory(String),
     #[error("no drone {0:?} in this flight")]
@@ -53,7 +58,10 @@ enum Reference {
     Off,
     Hold(Target),
     Waypoint(Waypoint),
-    Trajectory { trajectory: Trajectory, start: Instant },
+    Trajectory {
+        trajectory: Trajectory,
+        start: Instant,
+    },
 }
 
 /// Something that happened, for the operator and the report.
@@ -84,7 +92,13 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 impl Pilot {
     fn pose(&self) -> Option<(Vec3, f64, f64)> {
-        self.source.latest().map(|s| (s.pose.position_m, s.pose.yaw_deg(), s.measured.elapsed().as_secs_f64()))
+        self.source.latest().map(|s| {
+            (
+                s.pose.position_m,
+                s.pose.yaw_deg(),
+                s.measured.elapsed().as_secs_f64(),
+            )
+        })
     }
 }
 
@@ -144,18 +158,33 @@ impl Flight {
                 })
             })
             .collect();
-        let inner = Arc::new(Inner { pilots, config: Mutex::new(config), events: Mutex::new(Vec::new()), epoch: Instant::now() });
-        let mut tasks: Vec<JoinHandle<()>> = (0..inner.pilots.len()).map(|i| tokio::spawn(control_loop(inner.clone(), i))).collect();
+        let inner = Arc::new(Inner {
+            pilots,
+            config: Mutex::new(config),
+            events: Mutex::new(Vec::new()),
+            epoch: Instant::now(),
+        });
+        let mut tasks: Vec<JoinHandle<()>> = (0..inner.pilots.len())
+            .map(|i| tokio::spawn(control_loop(inner.clone(), i)))
+            .collect();
         tasks.push(tokio::spawn(safety_loop(inner.clone())));
         Flight { inner, tasks }
     }
 
     pub fn ids(&self) -> Vec<String> {
-        self.inner.pilots.iter().map(|p| p.drone.id().to_string()).collect()
+        self.inner
+            .pilots
+            .iter()
+            .map(|p| p.drone.id().to_string())
+            .collect()
     }
 
     fn index(&self, id: &str) -> Result<usize, FlightError> {
-        self.inner.pilots.iter().position(|p| p.drone.id() == id).ok_or_else(|| FlightError::Unknown(id.to_string()))
+        self.inner
+            .pilots
+            .iter()
+            .position(|p| p.drone.id() == id)
+            .ok_or_else(|| FlightError::Unknown(id.to_string()))
     }
 
     /// Seconds since the flight was set up (the clock of events and recordings).
@@ -189,7 +218,13 @@ impl Flight {
         let mut tasks = Vec::new();
         for id in ids {
             match self.index(id) {
-                Ok(i) => tasks.push((id.clone(), Some(tokio::spawn(f(self.inner.pilots[i].clone(), self.inner.clone()))))),
+                Ok(i) => tasks.push((
+                    id.clone(),
+                    Some(tokio::spawn(f(
+                        self.inner.pilots[i].clone(),
+                        self.inner.clone(),
+                    ))),
+                )),
                 Err(_) => tasks.push((id.clone(), None)),
             }
         }
@@ -197,7 +232,9 @@ impl Flight {
         for (id, t) in tasks {
             let r = match t {
                 None => Err(FlightError::Unknown(id.clone())),
-                Some(t) => t.await.unwrap_or_else(|e| Err(FlightError::Task(format!("{id}: {e}")))),
+                Some(t) => t
+                    .await
+                    .unwrap_or_else(|e| Err(FlightError::Task(format!("{id}: {e}")))),
             };
             out.push((id, r));
         }
@@ -205,7 +242,8 @@ impl Flight {
     }
 
     pub async fn connect(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
-        self.each(ids, |p, _| async move { Ok(p.drone.connect().await?) }).await
+        self.each(ids, |p, _| async move { Ok(p.drone.connect().await?) })
+            .await
     }
 
     /// Takes off, then holds the position reached.
@@ -237,8 +275,23 @@ impl Flight {
 
     /// Flies to `target` and returns once within `tolerance_m` (and 5 degrees), or errs after
     /// `timeout`. The drone keeps holding the target afterwards.
-    pub async fn go_to(&self, id: &str, target: Target, tolerance_m: f64, timeout: Duration) -> Result<(), FlightError> {
-        self.reach(id, Waypoint { target, tolerance_m, tolerance_deg: 5.0 }, timeout).await
+    pub async fn go_to(
+        &self,
+        id: &str,
+        target: Target,
+        tolerance_m: f64,
+        timeout: Duration,
+    ) -> Result<(), FlightError> {
+        self.reach(
+            id,
+            Waypoint {
+                target,
+                tolerance_m,
+                tolerance_deg: 5.0,
+            },
+            timeout,
+        )
+        .await
     }
 
     /// Flies to `target` and holds it, without waiting (a ROS `goal_pose`): the next command
@@ -267,8 +320,15 @@ impl Flight {
                 }
             }
             if start.elapsed() > timeout {
-                let distance_m = p.pose().map_or(f64::NAN, |(pos, _, _)| (pos - target.position_m).norm());
-                return Err(FlightError::NotReached { id: id.to_string(), target: target.position_m, waited_s: start.elapsed().as_secs_f64(), distance_m });
+                let distance_m = p
+                    .pose()
+                    .map_or(f64::NAN, |(pos, _, _)| (pos - target.position_m).norm());
+                return Err(FlightError::NotReached {
+                    id: id.to_string(),
+                    target: target.position_m,
+                    waited_s: start.elapsed().as_secs_f64(),
+                    distance_m,
+                });
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
@@ -276,7 +336,12 @@ impl Flight {
 
     /// Flies a waypoint list in order, each reached within its own tolerances (how the paper flies
     /// its letters), then holds the last one.
-    pub async fn follow(&self, id: &str, waypoints: &[Waypoint], timeout_each: Duration) -> Result<(), FlightError> {
+    pub async fn follow(
+        &self,
+        id: &str,
+        waypoints: &[Waypoint],
+        timeout_each: Duration,
+    ) -> Result<(), FlightError> {
         for w in waypoints {
             self.reach(id, *w, timeout_each).await?;
         }
@@ -292,7 +357,11 @@ impl Flight {
 
     /// Starts the uploaded trajectories of `ids` at the same instant, `delay` from now; returns
     /// when the last one ends. Drones without an upload are reported and left holding.
-    pub async fn run_trajectories(&self, ids: &[String], delay: Duration) -> Vec<(String, Result<(), FlightError>)> {
+    pub async fn run_trajectories(
+        &self,
+        ids: &[String],
+        delay: Duration,
+    ) -> Vec<(String, Result<(), FlightError>)> {
         let start = Instant::now() + delay;
         let mut longest = 0.0f64;
         let mut results = Vec::new();
@@ -300,9 +369,15 @@ impl Flight {
             let r = self.index(id).and_then(|i| {
                 let p = &self.inner.pilots[i];
                 let mut s = lock(&p.state);
-                let t = s.uploaded.clone().ok_or_else(|| FlightError::NoTrajectory(id.clone()))?;
+                let t = s
+                    .uploaded
+                    .clone()
+                    .ok_or_else(|| FlightError::NoTrajectory(id.clone()))?;
                 longest = longest.max(t.duration_s());
-                s.reference = Reference::Trajectory { trajectory: t, start };
+                s.reference = Reference::Trajectory {
+                    trajectory: t,
+                    start,
+                };
                 Ok(())
             });
             results.push((id.clone(), r));
@@ -327,7 +402,13 @@ impl Flight {
     /// Stops any trajectory and holds where each drone is.
     pub fn stop(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
         ids.iter()
-            .map(|id| (id.clone(), self.index(id).and_then(|i| hold_here(&self.inner.pilots[i]))))
+            .map(|id| {
+                (
+                    id.clone(),
+                    self.index(id)
+                        .and_then(|i| hold_here(&self.inner.pilots[i])),
+                )
+            })
             .collect()
     }
 
@@ -337,13 +418,24 @@ impl Flight {
         let s = lock(&p.state);
         match &s.reference {
             Reference::Off => None,
-            Reference::Hold(t) => Some(ReferenceNow { target: *t, on_trajectory: false }),
-            Reference::Waypoint(w) => Some(ReferenceNow { target: w.target, on_trajectory: false }),
+            Reference::Hold(t) => Some(ReferenceNow {
+                target: *t,
+                on_trajectory: false,
+            }),
+            Reference::Waypoint(w) => Some(ReferenceNow {
+                target: w.target,
+                on_trajectory: false,
+            }),
             Reference::Trajectory { trajectory, start } => {
                 let now = Instant::now();
-                let t = now.checked_duration_since(*start).map_or(-1.0, |d| d.as_secs_f64());
+                let t = now
+                    .checked_duration_since(*start)
+                    .map_or(-1.0, |d| d.as_secs_f64());
                 let on = t >= 0.0 && t <= trajectory.duration_s();
-                Some(ReferenceNow { target: trajectory.sample(t.max(0.0)).0, on_trajectory: on })
+                Some(ReferenceNow {
+                    target: trajectory.sample(t.max(0.0)).0,
+                    on_trajectory: on,
+                })
             }
         }
     }
@@ -378,10 +470,15 @@ impl Flight {
 }
 
 fn hold_here(p: &Pilot) -> Result<(), FlightError> {
-    let (pos, yaw, _) = p.pose().ok_or_else(|| FlightError::NoPose(p.drone.id().to_string()))?;
+    let (pos, yaw, _) = p
+        .pose()
+        .ok_or_else(|| FlightError::NoPose(p.drone.id().to_string()))?;
     let mut s = lock(&p.state);
     s.controller.reset();
-    let target = Target { position_m: pos, yaw_deg: yaw };
+    let target = Target {
+        position_m: pos,
+        yaw_deg: yaw,
+    };
     s.reference = Reference::Hold(target);
     Ok(())
 }
@@ -401,7 +498,9 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
                 Reference::Hold(t) => Some((*t, Vec3::ZERO)),
                 Reference::Waypoint(w) => Some((w.target, Vec3::ZERO)),
                 Reference::Trajectory { trajectory, start } => {
-                    let t = Instant::now().checked_duration_since(*start).map_or(0.0, |d| d.as_secs_f64());
+                    let t = Instant::now()
+                        .checked_duration_since(*start)
+                        .map_or(0.0, |d| d.as_secs_f64());
                     Some(trajectory.sample(t))
                 }
             };
@@ -429,15 +528,29 @@ async fn safety_loop(inner: Arc<Inner>) {
     loop {
         tick.tick().await;
         let cfg = lock(&inner.config).clone();
-        let airborne: Vec<bool> = inner.pilots.iter().map(|p| !matches!(lock(&p.state).reference, Reference::Off)).collect();
+        let airborne: Vec<bool> = inner
+            .pilots
+            .iter()
+            .map(|p| !matches!(lock(&p.state).reference, Reference::Off))
+            .collect();
         let positions: Vec<Option<Vec3>> = inner
             .pilots
             .iter()
             .zip(&airborne)
-            .map(|(p, a)| if *a { p.source.latest().map(|s| s.pose.position_m) } else { None })
+            .map(|(p, a)| {
+                if *a {
+                    p.source.latest().map(|s| s.pose.position_m)
+                } else {
+                    None
+                }
+            })
             .collect();
         let mut now_violating = Vec::new();
-        for ev in safety::check(&positions, cfg.safety.min_separation_m, cfg.safety.geofence.as_ref()) {
+        for ev in safety::check(
+            &positions,
+            cfg.safety.min_separation_m,
+            cfg.safety.geofence.as_ref(),
+        ) {
             match ev {
                 SafetyEvent::TooClose { a, b, distance_m } => {
                     now_violating.push((a, b));
@@ -445,20 +558,38 @@ async fn safety_loop(inner: Arc<Inner>) {
                         for i in [a, b] {
                             let _ = hold_here(&inner.pilots[i]);
                         }
-                        let ids = vec![inner.pilots[a].drone.id().to_string(), inner.pilots[b].drone.id().to_string()];
-                        inner.event(ids, format!("separation {distance_m:.2} m < {:.2} m: both hover", cfg.safety.min_separation_m));
+                        let ids = vec![
+                            inner.pilots[a].drone.id().to_string(),
+                            inner.pilots[b].drone.id().to_string(),
+                        ];
+                        inner.event(
+                            ids,
+                            format!(
+                                "separation {distance_m:.2} m < {:.2} m: both hover",
+                                cfg.safety.min_separation_m
+                            ),
+                        );
                     }
                 }
                 SafetyEvent::OutsideFence { drone, position_m } => {
                     let p = &inner.pilots[drone];
-                    let inside = cfg.safety.geofence.map_or(position_m, |f| f.clamp(position_m));
+                    let inside = cfg
+                        .safety
+                        .geofence
+                        .map_or(position_m, |f| f.clamp(position_m));
                     let mut s = lock(&p.state);
                     let already = matches!(&s.reference, Reference::Hold(t) if (t.position_m - inside).norm() < 1e-6);
                     if !already {
                         let yaw = p.source.latest().map_or(0.0, |s| s.pose.yaw_deg());
-                        s.reference = Reference::Hold(Target { position_m: inside, yaw_deg: yaw });
+                        s.reference = Reference::Hold(Target {
+                            position_m: inside,
+                            yaw_deg: yaw,
+                        });
                         drop(s);
-                        inner.event(vec![p.drone.id().to_string()], format!("outside the geofence at {position_m:?}: back inside"));
+                        inner.event(
+                            vec![p.drone.id().to_string()],
+                            format!("outside the geofence at {position_m:?}: back inside"),
+                        );
                     }
                 }
             }
@@ -473,7 +604,11 @@ async fn safety_loop(inner: Arc<Inner>) {
                 newly
             };
             if newly_lost {
-                let what = if airborne[i] { "link lost: the drone's watchdog will land it" } else { "link lost" };
+                let what = if airborne[i] {
+                    "link lost: the drone's watchdog will land it"
+                } else {
+                    "link lost"
+                };
                 inner.event(vec![p.drone.id().to_string()], what.into());
             }
             if !airborne[i] {
@@ -485,7 +620,14 @@ async fn safety_loop(inner: Arc<Inner>) {
                 s.landing_for_battery = true;
                 s.reference = Reference::Off;
                 drop(s);
-                inner.event(vec![p.drone.id().to_string()], format!("battery {}% < {}%: landing", battery.unwrap_or(0), cfg.safety.low_battery_pct));
+                inner.event(
+                    vec![p.drone.id().to_string()],
+                    format!(
+                        "battery {}% < {}%: landing",
+                        battery.unwrap_or(0),
+                        cfg.safety.low_battery_pct
+                    ),
+                );
                 let d = p.drone.clone();
                 tokio::spawn(async move {
                     let _ = d.land().await;

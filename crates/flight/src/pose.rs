@@ -43,7 +43,14 @@ pub struct StreamOptions {
 
 impl Default for StreamOptions {
     fn default() -> Self {
-        StreamOptions { rate_hz: 30.0, noise_m: 0.01, noise_yaw_deg: 0.5, latency_s: 0.0, dropout: 0.0, seed: 0 }
+        StreamOptions {
+            rate_hz: 30.0,
+            noise_m: 0.01,
+            noise_yaw_deg: 0.5,
+            latency_s: 0.0,
+            dropout: 0.0,
+            seed: 0,
+        }
     }
 }
 
@@ -71,10 +78,16 @@ where
                     p.yaw_rad + opts.noise_yaw_deg.to_radians() * rng.gaussian(),
                 );
                 if !dropped {
-                    in_flight.push_back(PoseSample { pose: noisy, measured: now });
+                    in_flight.push_back(PoseSample {
+                        pose: noisy,
+                        measured: now,
+                    });
                 }
             }
-            while in_flight.front().is_some_and(|s| s.measured + latency <= now) {
+            while in_flight
+                .front()
+                .is_some_and(|s| s.measured + latency <= now)
+            {
                 let s = in_flight.pop_front();
                 if tx.send(s).is_err() {
                     return;
@@ -91,7 +104,13 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_stream_has_the_asked_rate_noise_latency_and_dropouts() {
-        let opts = StreamOptions { rate_hz: 50.0, noise_m: 0.01, latency_s: 0.1, dropout: 0.2, ..Default::default() };
+        let opts = StreamOptions {
+            rate_hz: 50.0,
+            noise_m: 0.01,
+            latency_s: 0.1,
+            dropout: 0.2,
+            ..Default::default()
+        };
         let (src, task) = degraded(|| Some(Pose::new(1.0, 2.0, 3.0, 0.0)), opts);
         let mut seen = Vec::new();
         let start = Instant::now();
@@ -112,7 +131,15 @@ mod tests {
         assert!(ages.iter().all(|a| *a >= 0.099 && *a < 0.2), "{ages:?}");
         let n = seen.len() as f64;
         let mean_x = seen.iter().map(|(s, _)| s.pose.position_m.x).sum::<f64>() / n;
-        let sd_x = (seen.iter().map(|(s, _)| (s.pose.position_m.x - mean_x).powi(2)).sum::<f64>() / n).sqrt();
-        assert!((mean_x - 1.0).abs() < 0.005 && (0.006..0.015).contains(&sd_x), "{mean_x} {sd_x}");
+        let sd_x = (seen
+            .iter()
+            .map(|(s, _)| (s.pose.position_m.x - mean_x).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        assert!(
+            (mean_x - 1.0).abs() < 0.005 && (0.006..0.015).contains(&sd_x),
+            "{mean_x} {sd_x}"
+        );
     }
 }

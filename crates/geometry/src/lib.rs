@@ -26,7 +26,11 @@ pub struct Vec3 {
 }
 
 impl Vec3 {
-    pub const ZERO: Vec3 = Vec3 { x: 0.0, y: 0.0, z: 0.0 };
+    pub const ZERO: Vec3 = Vec3 {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+    };
     pub fn new(x: f64, y: f64, z: f64) -> Vec3 {
         Vec3 { x, y, z }
     }
@@ -69,19 +73,30 @@ pub struct Pose {
 
 impl Pose {
     pub fn new(x_m: f64, y_m: f64, z_m: f64, yaw_rad: f64) -> Pose {
-        Pose { position_m: Vec3::new(x_m, y_m, z_m), yaw_rad: wrap_rad(yaw_rad) }
+        Pose {
+            position_m: Vec3::new(x_m, y_m, z_m),
+            yaw_rad: wrap_rad(yaw_rad),
+        }
     }
 
     /// A vector given in the body frame, expressed in the world frame.
     pub fn body_to_world(&self, v_body: Vec3) -> Vec3 {
         let (s, c) = self.yaw_rad.sin_cos();
-        Vec3::new(c * v_body.x - s * v_body.y, s * v_body.x + c * v_body.y, v_body.z)
+        Vec3::new(
+            c * v_body.x - s * v_body.y,
+            s * v_body.x + c * v_body.y,
+            v_body.z,
+        )
     }
 
     /// A world-frame vector expressed in the body frame.
     pub fn world_to_body(&self, v_world: Vec3) -> Vec3 {
         let (s, c) = self.yaw_rad.sin_cos();
-        Vec3::new(c * v_world.x + s * v_world.y, -s * v_world.x + c * v_world.y, v_world.z)
+        Vec3::new(
+            c * v_world.x + s * v_world.y,
+            -s * v_world.x + c * v_world.y,
+            v_world.z,
+        )
     }
 
     pub fn yaw_deg(&self) -> f64 {
@@ -100,7 +115,11 @@ pub fn distance_to_polyline(p: Vec3, path: &[Vec3]) -> f64 {
                 let d = w[1] - w[0];
                 let len2 = d.x * d.x + d.y * d.y + d.z * d.z;
                 let q = p - w[0];
-                let t = if len2 < 1e-18 { 0.0 } else { ((q.x * d.x + q.y * d.y + q.z * d.z) / len2).clamp(0.0, 1.0) };
+                let t = if len2 < 1e-18 {
+                    0.0
+                } else {
+                    ((q.x * d.x + q.y * d.y + q.z * d.z) / len2).clamp(0.0, 1.0)
+                };
                 (p - (w[0] + d * t)).norm()
             })
             .fold(f64::INFINITY, f64::min),
@@ -145,10 +164,19 @@ pub struct BodyVelocity {
 impl BodyVelocity {
     /// Reads `rc a b c d` sticks (each -100..=100) as a body velocity, given the speeds the drone
     /// reaches at full stick.
-    pub fn from_tello_rc(rc: [i32; 4], max_speed_m_s: f64, max_vertical_m_s: f64, max_yaw_rate_rad_s: f64) -> Self {
+    pub fn from_tello_rc(
+        rc: [i32; 4],
+        max_speed_m_s: f64,
+        max_vertical_m_s: f64,
+        max_yaw_rate_rad_s: f64,
+    ) -> Self {
         let k = |v: i32| f64::from(v.clamp(-100, 100)) / 100.0;
         BodyVelocity {
-            linear_m_s: Vec3::new(k(rc[1]) * max_speed_m_s, -k(rc[0]) * max_speed_m_s, k(rc[2]) * max_vertical_m_s),
+            linear_m_s: Vec3::new(
+                k(rc[1]) * max_speed_m_s,
+                -k(rc[0]) * max_speed_m_s,
+                k(rc[2]) * max_vertical_m_s,
+            ),
             yaw_rate_rad_s: -k(rc[3]) * max_yaw_rate_rad_s,
         }
     }

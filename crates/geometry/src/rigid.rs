@@ -12,17 +12,31 @@ pub struct Pose3 {
 
 impl Pose3 {
     pub fn identity() -> Pose3 {
-        Pose3 { rotation: Matrix3::identity(), translation_m: Vector3::zeros() }
+        Pose3 {
+            rotation: Matrix3::identity(),
+            translation_m: Vector3::zeros(),
+        }
     }
 
     /// From a quaternion in any scale (normalised here); `None` for a zero or non-finite one.
-    pub fn from_quaternion(translation_m: Vector3<f64>, w: f64, x: f64, y: f64, z: f64) -> Option<Pose3> {
+    pub fn from_quaternion(
+        translation_m: Vector3<f64>,
+        w: f64,
+        x: f64,
+        y: f64,
+        z: f64,
+    ) -> Option<Pose3> {
         let q = Quaternion::new(w, x, y, z);
         if q.norm().is_nan() || q.norm() <= 1e-12 || !translation_m.iter().all(|v| v.is_finite()) {
             return None;
         }
-        let rotation = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
-        Some(Pose3 { rotation, translation_m })
+        let rotation = UnitQuaternion::from_quaternion(q)
+            .to_rotation_matrix()
+            .into_inner();
+        Some(Pose3 {
+            rotation,
+            translation_m,
+        })
     }
 
     /// From a row-major 4x4 (or 3x4) matrix, as EuRoC's `T_BS` lists it.
@@ -31,7 +45,10 @@ impl Pose3 {
             return None;
         }
         let rotation = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
-        Some(Pose3 { rotation, translation_m: Vector3::new(m[3], m[7], m[11]) })
+        Some(Pose3 {
+            rotation,
+            translation_m: Vector3::new(m[3], m[7], m[11]),
+        })
     }
 
     /// The rotation as a unit quaternion `(w, x, y, z)`.
@@ -42,7 +59,10 @@ impl Pose3 {
 
     pub fn inverse(&self) -> Pose3 {
         let rt = self.rotation.transpose();
-        Pose3 { rotation: rt, translation_m: -(rt * self.translation_m) }
+        Pose3 {
+            rotation: rt,
+            translation_m: -(rt * self.translation_m),
+        }
     }
 
     /// `self * other`: `T_a_b * T_b_c = T_a_c`.
@@ -59,7 +79,8 @@ impl Pose3 {
 
     /// Frobenius norm of `self - I` as a 4x4 matrix.
     pub fn distance_from_identity(&self) -> f64 {
-        ((self.rotation - Matrix3::identity()).norm_squared() + self.translation_m.norm_squared()).sqrt()
+        ((self.rotation - Matrix3::identity()).norm_squared() + self.translation_m.norm_squared())
+            .sqrt()
     }
 
     /// Interpolates between two poses (linear in translation, slerp in rotation), `s` in [0, 1].
@@ -76,7 +97,13 @@ impl Pose3 {
 
 /// Rotation angle of a rotation matrix, radians in [0, pi].
 pub fn rotation_angle_rad(r: &Matrix3<f64>) -> f64 {
-    let s = Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]).norm() / 2.0;
+    let s = Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    )
+    .norm()
+        / 2.0;
     let c = (r.trace() - 1.0) / 2.0;
     s.atan2(c)
 }
@@ -91,7 +118,10 @@ mod tests {
         let i = a.compose(&a.inverse());
         assert!(i.distance_from_identity() < 1e-12);
         let half = Pose3::identity().interpolate(&a, 0.5);
-        assert!((rotation_angle_rad(&half.rotation) * 2.0 - rotation_angle_rad(&a.rotation)).abs() < 1e-9);
+        assert!(
+            (rotation_angle_rad(&half.rotation) * 2.0 - rotation_angle_rad(&a.rotation)).abs()
+                < 1e-9
+        );
         assert!((half.translation_m - Vector3::new(0.5, 1.0, 1.5)).norm() < 1e-12);
         assert!(Pose3::from_quaternion(Vector3::zeros(), 0.0, 0.0, 0.0, 0.0).is_none());
     }

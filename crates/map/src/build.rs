@@ -10,7 +10,10 @@ use crate::{Intrinsics, Keyframe, Landmark, Map, MapInfo, StoredPose, NO_LANDMAR
 use camera::Camera;
 use geometry::rigid::{rotation_angle_rad, Pose3};
 use nalgebra::{Matrix3, Matrix4, Vector3};
-use vision::{hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, PixelGrid, VisionError};
+use vision::{
+    hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, PixelGrid,
+    VisionError,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
@@ -47,7 +50,11 @@ pub struct BuildOptions {
 impl Default for BuildOptions {
     fn default() -> Self {
         BuildOptions {
-            orb: OrbOptions { features: 2000, grid: (8, 6), ..OrbOptions::default() },
+            orb: OrbOptions {
+                features: 2000,
+                grid: (8, 6),
+                ..OrbOptions::default()
+            },
             branching: 10,
             depth: 4,
             node_depth: 2,
@@ -133,7 +140,17 @@ fn skew(t: &Vector3<f64>) -> Matrix3<f64> {
 fn triangulate(a: [f64; 2], b: [f64; 2], right_from_left: &Pose3) -> Option<Vector3<f64>> {
     let (r, t) = (right_from_left.rotation, right_from_left.translation_m);
     let p1 = |row: usize, col: usize| if col < 3 { r[(row, col)] } else { t[row] };
-    let p0 = |row: usize, col: usize| if col < 3 { if row == col { 1.0 } else { 0.0 } } else { 0.0 };
+    let p0 = |row: usize, col: usize| {
+        if col < 3 {
+            if row == col {
+                1.0
+            } else {
+                0.0
+            }
+        } else {
+            0.0
+        }
+    };
     let mut m = Matrix4::zeros();
     for c in 0..4 {
         m[(0, c)] = a[0] * p0(2, c) - p0(0, c);
@@ -167,9 +184,17 @@ fn medoid(descriptors: &[Descriptor]) -> Descriptor {
 impl MapBuilder {
     pub fn new(options: BuildOptions, source: &str) -> Result<MapBuilder, BuildError> {
         if options.depth == 0 || options.branching < 2 || options.node_depth > options.depth {
-            return Err(BuildError::Invalid("the vocabulary needs branching >= 2, depth >= 1 and node depth <= depth".into()));
+            return Err(BuildError::Invalid(
+                "the vocabulary needs branching >= 2, depth >= 1 and node depth <= depth".into(),
+            ));
         }
-        Ok(MapBuilder { options, orb: Orb::new(options.orb)?, source: source.to_string(), keyframes: Vec::new(), landmarks: Vec::new() })
+        Ok(MapBuilder {
+            options,
+            orb: Orb::new(options.orb)?,
+            source: source.to_string(),
+            keyframes: Vec::new(),
+            landmarks: Vec::new(),
+        })
     }
 
     pub fn keyframes(&self) -> usize {
@@ -206,7 +231,9 @@ impl MapBuilder {
                 if (g.keypoint.octave as i32 - f.keypoint.octave as i32).abs() > 1 {
                     continue;
                 }
-                let dist_px = (line.x * g.normalized[0] + line.y * g.normalized[1] + line.z).abs() / norm * rig.right.fx;
+                let dist_px = (line.x * g.normalized[0] + line.y * g.normalized[1] + line.z).abs()
+                    / norm
+                    * rig.right.fx;
                 if dist_px > o.epipolar_px * scale {
                     continue;
                 }
@@ -217,7 +244,10 @@ impl MapBuilder {
                     second = h;
                 }
             }
-            if best_j == usize::MAX || best > o.max_hamming || (second != u32::MAX && best as f64 > 0.8 * second as f64) {
+            if best_j == usize::MAX
+                || best > o.max_hamming
+                || (second != u32::MAX && best as f64 > 0.8 * second as f64)
+            {
                 continue;
             }
             if best_for_right[best_j].is_none_or(|(_, h)| best < h) {
@@ -231,7 +261,9 @@ impl MapBuilder {
         for (i, j) in chosen.iter().enumerate() {
             let Some(j) = *j else { continue };
             let (f, g) = (&lf[i], &rf[j]);
-            let Some(p) = triangulate(f.normalized, g.normalized, &right_from_left) else { continue };
+            let Some(p) = triangulate(f.normalized, g.normalized, &right_from_left) else {
+                continue;
+            };
             if p.z < o.min_depth_m || p.z > o.max_depth_m {
                 continue;
             }
@@ -239,8 +271,12 @@ impl MapBuilder {
             if q.z <= 0.0 {
                 continue;
             }
-            let err_l = ((rig.left.fx * p.x / p.z + rig.left.cx - f.ideal_px[0]).powi(2) + (rig.left.fy * p.y / p.z + rig.left.cy - f.ideal_px[1]).powi(2)).sqrt();
-            let err_r = ((rig.right.fx * q.x / q.z + rig.right.cx - g.ideal_px[0]).powi(2) + (rig.right.fy * q.y / q.z + rig.right.cy - g.ideal_px[1]).powi(2)).sqrt();
+            let err_l = ((rig.left.fx * p.x / p.z + rig.left.cx - f.ideal_px[0]).powi(2)
+                + (rig.left.fy * p.y / p.z + rig.left.cy - f.ideal_px[1]).powi(2))
+            .sqrt();
+            let err_r = ((rig.right.fx * q.x / q.z + rig.right.cx - g.ideal_px[0]).powi(2)
+                + (rig.right.fy * q.y / q.z + rig.right.cy - g.ideal_px[1]).powi(2))
+            .sqrt();
             let scale = level_scale(&o.orb, f.keypoint.octave) as f64;
             if err_l > o.max_reprojection_px * scale || err_r > o.max_reprojection_px * scale {
                 continue;
@@ -265,16 +301,26 @@ impl MapBuilder {
         world_from_camera: &Pose3,
     ) -> Result<KeyframeReport, BuildError> {
         if depth.len() != image.width * image.height {
-            return Err(BuildError::Invalid(format!("depth image has {} pixels, the colour image {}", depth.len(), image.width * image.height)));
+            return Err(BuildError::Invalid(format!(
+                "depth image has {} pixels, the colour image {}",
+                depth.len(),
+                image.width * image.height
+            )));
         }
         let o = self.options;
         let mut features = undistorted(camera, self.orb.extract(image)?);
         let (w, h) = (image.width as i64, image.height as i64);
         let at = |x: i64, y: i64| -> Option<f64> {
-            (x >= 0 && y >= 0 && x < w && y < h).then(|| depth[(y * w + x) as usize]).filter(|&d| d > 0).map(|d| d as f64 / depth_per_m)
+            (x >= 0 && y >= 0 && x < w && y < h)
+                .then(|| depth[(y * w + x) as usize])
+                .filter(|&d| d > 0)
+                .map(|d| d as f64 / depth_per_m)
         };
         for f in &mut features {
-            let (x, y) = (f.keypoint.x_px.round() as i64, f.keypoint.y_px.round() as i64);
+            let (x, y) = (
+                f.keypoint.x_px.round() as i64,
+                f.keypoint.y_px.round() as i64,
+            );
             let Some(d) = at(x, y) else { continue };
             if d < o.min_depth_m || d > o.max_depth_m {
                 continue;
@@ -282,7 +328,9 @@ impl MapBuilder {
             // Reject depth edges: most neighbours must agree with the centre.
             let agree = (-1..=1)
                 .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
-                .filter(|&(dx, dy)| at(x + dx, y + dy).is_some_and(|n| (n - d).abs() <= 0.02 * d + 0.01))
+                .filter(|&(dx, dy)| {
+                    at(x + dx, y + dy).is_some_and(|n| (n - d).abs() <= 0.02 * d + 0.01)
+                })
                 .count();
             if agree < 8 {
                 continue;
@@ -292,26 +340,52 @@ impl MapBuilder {
         Ok(self.add_keyframe(camera, stamp_s, index, *world_from_camera, features))
     }
 
-    fn add_keyframe(&mut self, camera: &Camera, stamp_s: f64, index: u32, world_from_camera: Pose3, features: Vec<Feature>) -> KeyframeReport {
+    fn add_keyframe(
+        &mut self,
+        camera: &Camera,
+        stamp_s: f64,
+        index: u32,
+        world_from_camera: Pose3,
+        features: Vec<Feature>,
+    ) -> KeyframeReport {
         let o = self.options;
         let id = self.keyframes.len() as u32;
         let camera_from_world = world_from_camera.inverse();
-        let mut report = KeyframeReport { features: features.len(), points: features.iter().filter(|f| f.point_camera.is_some()).count(), ..Default::default() };
+        let mut report = KeyframeReport {
+            features: features.len(),
+            points: features.iter().filter(|f| f.point_camera.is_some()).count(),
+            ..Default::default()
+        };
         let mut landmark_of = vec![NO_LANDMARK; features.len()];
 
-        let grid = PixelGrid::new(camera.width, camera.height, features.iter().map(|f| (f.ideal_px[0], f.ideal_px[1])));
+        let grid = PixelGrid::new(
+            camera.width,
+            camera.height,
+            features.iter().map(|f| (f.ideal_px[0], f.ideal_px[1])),
+        );
         // Each feature's squared search radius, computed once rather than per landmark.
-        let radius2: Vec<f64> = features.iter().map(|f| (o.fuse_radius_px * level_scale(&o.orb, f.keypoint.octave) as f64).powi(2)).collect();
+        let radius2: Vec<f64> = features
+            .iter()
+            .map(|f| (o.fuse_radius_px * level_scale(&o.orb, f.keypoint.octave) as f64).powi(2))
+            .collect();
 
         // Fusion candidates: landmarks seen by the previous few keyframes.
         let near = |k: &&Keyframe| {
             k.world_from_camera.pose().is_some_and(|p| {
                 let rel = camera_from_world.compose(&p);
-                rotation_angle_rad(&rel.rotation).to_degrees() <= o.fuse_max_angle_deg && rel.translation_m.norm() <= o.fuse_max_distance_m
+                rotation_angle_rad(&rel.rotation).to_degrees() <= o.fuse_max_angle_deg
+                    && rel.translation_m.norm() <= o.fuse_max_distance_m
             })
         };
-        let mut candidates: Vec<u32> =
-            self.keyframes.iter().rev().take(o.fuse_window).filter(near).flat_map(|k| k.landmarks.iter().copied()).filter(|&l| l != NO_LANDMARK).collect();
+        let mut candidates: Vec<u32> = self
+            .keyframes
+            .iter()
+            .rev()
+            .take(o.fuse_window)
+            .filter(near)
+            .flat_map(|k| k.landmarks.iter().copied())
+            .filter(|&l| l != NO_LANDMARK)
+            .collect();
         candidates.sort_unstable();
         candidates.dedup();
         let mut pairs: Vec<(u32, u32, usize)> = Vec::new(); // (distance, landmark, feature)
@@ -320,7 +394,9 @@ impl MapBuilder {
             let acc = &self.landmarks[l as usize];
             let p_w = acc.sum_w / acc.points as f64;
             let p_c = camera_from_world.transform_point(p_w);
-            let Some((u, v)) = pinhole.project(p_c) else { continue };
+            let Some((u, v)) = pinhole.project(p_c) else {
+                continue;
+            };
             let (k0, p0) = acc.observations[0];
             let desc = self.keyframes[k0 as usize].descriptors[p0 as usize];
             let reach = o.fuse_radius_px * level_scale(&o.orb, o.orb.levels - 1) as f64;
@@ -366,7 +442,11 @@ impl MapBuilder {
             }
             if let Some(p) = f.point_camera {
                 landmark_of[i] = self.landmarks.len() as u32;
-                self.landmarks.push(Accumulated { sum_w: world_from_camera.transform_point(p), points: 1, observations: vec![(id, i as u32)] });
+                self.landmarks.push(Accumulated {
+                    sum_w: world_from_camera.transform_point(p),
+                    points: 1,
+                    observations: vec![(id, i as u32)],
+                });
                 report.new_landmarks += 1;
             }
         }
@@ -375,7 +455,10 @@ impl MapBuilder {
             source_index: index,
             world_from_camera: StoredPose::from(&world_from_camera),
             camera: Intrinsics::from(camera),
-            undistorted_px: features.iter().map(|f| [f.ideal_px[0] as f32, f.ideal_px[1] as f32]).collect(),
+            undistorted_px: features
+                .iter()
+                .map(|f| [f.ideal_px[0] as f32, f.ideal_px[1] as f32])
+                .collect(),
             keypoints: features.iter().map(|f| f.keypoint).collect(),
             descriptors: features.iter().map(|f| f.descriptor).collect(),
             landmarks: landmark_of,
@@ -394,12 +477,20 @@ impl MapBuilder {
         let mut vocabulary = match vocabulary {
             Some(v) => v,
             None => {
-                let all: Vec<Descriptor> = self.keyframes.iter().flat_map(|k| k.descriptors.iter().copied()).collect();
+                let all: Vec<Descriptor> = self
+                    .keyframes
+                    .iter()
+                    .flat_map(|k| k.descriptors.iter().copied())
+                    .collect();
                 Vocabulary::train(&all, o.branching, o.depth)
             }
         };
         let node_depth = o.node_depth.min(vocabulary.depth());
-        let documents: Vec<Vec<u32>> = self.keyframes.iter().map(|k| vocabulary.words_of(&k.descriptors)).collect();
+        let documents: Vec<Vec<u32>> = self
+            .keyframes
+            .iter()
+            .map(|k| vocabulary.words_of(&k.descriptors))
+            .collect();
         vocabulary.set_idf(&documents);
         let mut keyframes = self.keyframes;
         let mut inverted_index: Vec<Vec<(u32, f32)>> = vec![Vec::new(); vocabulary.words()];
@@ -415,9 +506,17 @@ impl MapBuilder {
             .landmarks
             .into_iter()
             .map(|a| {
-                let descriptors: Vec<Descriptor> = a.observations.iter().map(|&(k, p)| keyframes[k as usize].descriptors[p as usize]).collect();
+                let descriptors: Vec<Descriptor> = a
+                    .observations
+                    .iter()
+                    .map(|&(k, p)| keyframes[k as usize].descriptors[p as usize])
+                    .collect();
                 let p = a.sum_w / a.points as f64;
-                Landmark { position_w: [p.x, p.y, p.z], descriptor: medoid(&descriptors), observations: a.observations }
+                Landmark {
+                    position_w: [p.x, p.y, p.z],
+                    descriptor: medoid(&descriptors),
+                    observations: a.observations,
+                }
             })
             .collect();
         let info = MapInfo {
@@ -427,7 +526,14 @@ impl MapBuilder {
             orb_scale_factor: o.orb.scale_factor,
             orb_levels: o.orb.levels,
         };
-        let map = Map { info, vocabulary, node_depth, keyframes, landmarks, inverted_index };
+        let map = Map {
+            info,
+            vocabulary,
+            node_depth,
+            keyframes,
+            landmarks,
+            inverted_index,
+        };
         map.validate().map_err(BuildError::Invalid)?;
         Ok(map)
     }
@@ -439,10 +545,18 @@ mod tests {
 
     #[test]
     fn triangulation_inverts_projection() {
-        let right_from_left = Pose3 { rotation: Matrix3::identity(), translation_m: Vector3::new(-0.11, 0.0, 0.0) };
+        let right_from_left = Pose3 {
+            rotation: Matrix3::identity(),
+            translation_m: Vector3::new(-0.11, 0.0, 0.0),
+        };
         let p = Vector3::new(0.4, -0.3, 3.0);
         let q = right_from_left.transform_point(p);
-        let x = triangulate([p.x / p.z, p.y / p.z], [q.x / q.z, q.y / q.z], &right_from_left).unwrap();
+        let x = triangulate(
+            [p.x / p.z, p.y / p.z],
+            [q.x / q.z, q.y / q.z],
+            &right_from_left,
+        )
+        .unwrap();
         assert!((x - p).norm() < 1e-9);
     }
 }

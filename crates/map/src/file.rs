@@ -45,7 +45,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Map, MapFileError> {
     if bytes.len() < HEADER_BYTES || &bytes[..8] != MAGIC {
         return Err(MapFileError::NotAMap);
     }
-    let word = |at: usize| u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
+    let word =
+        |at: usize| u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
     let version = word(8);
     if version != FORMAT_VERSION {
         return Err(MapFileError::Version { found: version });
@@ -55,11 +56,17 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Map, MapFileError> {
     let expected = u64::from_le_bytes(len);
     let payload = &bytes[HEADER_BYTES..];
     if payload.len() as u64 != expected {
-        return Err(MapFileError::Truncated { expected, found: payload.len() as u64 });
+        return Err(MapFileError::Truncated {
+            expected,
+            found: payload.len() as u64,
+        });
     }
     let (want, got) = (word(20), crc32fast::hash(payload));
     if want != got {
-        return Err(MapFileError::Checksum { expected: want, found: got });
+        return Err(MapFileError::Checksum {
+            expected: want,
+            found: got,
+        });
     }
     // A payload that passed the checksum but does not decode was written by a different layout.
     let map: Map = bincode::options()
@@ -74,7 +81,10 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Map, MapFileError> {
 
 /// Writes atomically (a temporary file renamed over the target), so a crash never leaves half a map.
 pub fn save(map: &Map, path: &Path) -> Result<(), MapFileError> {
-    let io = |error| MapFileError::Io { path: path.display().to_string(), error };
+    let io = |error| MapFileError::Io {
+        path: path.display().to_string(),
+        error,
+    };
     let bytes = to_bytes(map)?;
     let tmp = path.with_extension("tmp");
     let mut f = std::fs::File::create(&tmp).map_err(io)?;
@@ -84,7 +94,10 @@ pub fn save(map: &Map, path: &Path) -> Result<(), MapFileError> {
 }
 
 pub fn load(path: &Path) -> Result<Map, MapFileError> {
-    let bytes = std::fs::read(path).map_err(|error| MapFileError::Io { path: path.display().to_string(), error })?;
+    let bytes = std::fs::read(path).map_err(|error| MapFileError::Io {
+        path: path.display().to_string(),
+        error,
+    })?;
     from_bytes(&bytes)
 }
 

@@ -29,7 +29,10 @@ pub struct StoredPose {
 impl From<&Pose3> for StoredPose {
     fn from(p: &Pose3) -> StoredPose {
         let t = p.translation_m;
-        StoredPose { translation_m: [t.x, t.y, t.z], rotation_wxyz: p.quaternion_wxyz() }
+        StoredPose {
+            translation_m: [t.x, t.y, t.z],
+            rotation_wxyz: p.quaternion_wxyz(),
+        }
     }
 }
 
@@ -55,7 +58,15 @@ pub struct Intrinsics {
 
 impl From<&camera::Camera> for Intrinsics {
     fn from(c: &camera::Camera) -> Intrinsics {
-        Intrinsics { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, distortion: c.distortion }
+        Intrinsics {
+            width: c.width,
+            height: c.height,
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            distortion: c.distortion,
+        }
     }
 }
 
@@ -74,7 +85,12 @@ impl Intrinsics {
     }
 
     pub fn pinhole(&self) -> Pinhole {
-        Pinhole { fx: self.fx, fy: self.fy, cx: self.cx, cy: self.cy }
+        Pinhole {
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+        }
     }
 }
 
@@ -140,12 +156,20 @@ impl Map {
         let mut score = vec![0.0f32; self.keyframes.len()];
         let mut shared = vec![false; self.keyframes.len()];
         for &(w, q) in bow {
-            for &(kf, v) in self.inverted_index.get(w as usize).map(Vec::as_slice).unwrap_or(&[]) {
+            for &(kf, v) in self
+                .inverted_index
+                .get(w as usize)
+                .map(Vec::as_slice)
+                .unwrap_or(&[])
+            {
                 score[kf as usize] += q.abs() + v.abs() - (q - v).abs();
                 shared[kf as usize] = true;
             }
         }
-        let mut out: Vec<(u32, f32)> = (0..self.keyframes.len()).filter(|&i| shared[i]).map(|i| (i as u32, score[i] / 2.0)).collect();
+        let mut out: Vec<(u32, f32)> = (0..self.keyframes.len())
+            .filter(|&i| shared[i])
+            .map(|i| (i as u32, score[i] / 2.0))
+            .collect();
         out.sort_by(|a, b| b.1.total_cmp(&a.1));
         out.truncate(max);
         out
@@ -158,10 +182,16 @@ impl Map {
             .keyframes
             .iter()
             .map(|k| {
-                k.keypoints.len() * (std::mem::size_of::<Keypoint>() + 8 + 32 + 4 + 4) + k.bow.len() * 8 + std::mem::size_of::<Keyframe>()
+                k.keypoints.len() * (std::mem::size_of::<Keypoint>() + 8 + 32 + 4 + 4)
+                    + k.bow.len() * 8
+                    + std::mem::size_of::<Keyframe>()
             })
             .sum();
-        let lm: usize = self.landmarks.iter().map(|l| std::mem::size_of::<Landmark>() + l.observations.len() * 8).sum();
+        let lm: usize = self
+            .landmarks
+            .iter()
+            .map(|l| std::mem::size_of::<Landmark>() + l.observations.len() * 8)
+            .sum();
         let inv: usize = self.inverted_index.iter().map(|v| v.len() * 8 + 24).sum();
         (kf + lm + inv) / self.keyframes.len().max(1)
     }
@@ -176,8 +206,14 @@ impl Map {
         }
         for (i, k) in self.keyframes.iter().enumerate() {
             let n = k.keypoints.len();
-            if k.descriptors.len() != n || k.landmarks.len() != n || k.nodes.len() != n || k.undistorted_px.len() != n {
-                return Err(format!("keyframe {i}: per-keypoint arrays differ in length"));
+            if k.descriptors.len() != n
+                || k.landmarks.len() != n
+                || k.nodes.len() != n
+                || k.undistorted_px.len() != n
+            {
+                return Err(format!(
+                    "keyframe {i}: per-keypoint arrays differ in length"
+                ));
             }
             if k.landmarks.iter().any(|&l| l != NO_LANDMARK && l >= nl) {
                 return Err(format!("keyframe {i} refers to a missing landmark"));
@@ -190,7 +226,10 @@ impl Map {
             if !l.position_w.iter().all(|v| v.is_finite()) {
                 return Err(format!("landmark {i}: position is not finite"));
             }
-            if l.observations.iter().any(|&(k, p)| k >= nk || p as usize >= self.keyframes[k as usize].keypoints.len()) {
+            if l.observations
+                .iter()
+                .any(|&(k, p)| k >= nk || p as usize >= self.keyframes[k as usize].keypoints.len())
+            {
                 return Err(format!("landmark {i} refers to a missing observation"));
             }
         }

@@ -35,7 +35,10 @@ struct Lcg(u64);
 
 impl Lcg {
     fn below(&mut self, n: usize) -> usize {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 33) as usize) % n.max(1)
     }
 }
@@ -65,7 +68,10 @@ fn kmeans(data: &[&Descriptor], k: usize, rng: &mut Lcg) -> Vec<Vec<usize>> {
     }
     // k-means++ seeding.
     let mut centers: Vec<Descriptor> = vec![*data[rng.below(data.len())]];
-    let mut dist: Vec<u64> = data.iter().map(|d| (hamming(d, &centers[0]) as u64).pow(2)).collect();
+    let mut dist: Vec<u64> = data
+        .iter()
+        .map(|d| (hamming(d, &centers[0]) as u64).pow(2))
+        .collect();
     while centers.len() < k {
         let total: u64 = dist.iter().sum();
         if total == 0 {
@@ -89,7 +95,9 @@ fn kmeans(data: &[&Descriptor], k: usize, rng: &mut Lcg) -> Vec<Vec<usize>> {
     for _ in 0..15 {
         let mut changed = false;
         for (i, d) in data.iter().enumerate() {
-            let best = (0..centers.len()).min_by_key(|&c| hamming(d, &centers[c])).unwrap_or(0);
+            let best = (0..centers.len())
+                .min_by_key(|&c| hamming(d, &centers[c]))
+                .unwrap_or(0);
             if assign[i] != best {
                 assign[i] = best;
                 changed = true;
@@ -99,7 +107,12 @@ fn kmeans(data: &[&Descriptor], k: usize, rng: &mut Lcg) -> Vec<Vec<usize>> {
             break;
         }
         for (c, center) in centers.iter_mut().enumerate() {
-            let members: Vec<&Descriptor> = data.iter().zip(&assign).filter(|(_, &a)| a == c).map(|(d, _)| *d).collect();
+            let members: Vec<&Descriptor> = data
+                .iter()
+                .zip(&assign)
+                .filter(|(_, &a)| a == c)
+                .map(|(d, _)| *d)
+                .collect();
             if !members.is_empty() {
                 *center = majority(&members);
             }
@@ -116,8 +129,18 @@ fn kmeans(data: &[&Descriptor], k: usize, rng: &mut Lcg) -> Vec<Vec<usize>> {
 impl Vocabulary {
     /// Fits a tree of `branching` children per node and `depth` levels to the descriptors.
     pub fn train(descriptors: &[Descriptor], branching: u8, depth: u8) -> Vocabulary {
-        let mut voc = Vocabulary { branching, depth, nodes: Vec::new(), idf: Vec::new() };
-        voc.nodes.push(Node { descriptor: [0; 32], children: Vec::new(), word: u32::MAX, depth: 0 });
+        let mut voc = Vocabulary {
+            branching,
+            depth,
+            nodes: Vec::new(),
+            idf: Vec::new(),
+        };
+        voc.nodes.push(Node {
+            descriptor: [0; 32],
+            children: Vec::new(),
+            word: u32::MAX,
+            depth: 0,
+        });
         let mut rng = Lcg(0x5eed);
         let all: Vec<&Descriptor> = descriptors.iter().collect();
         // Breadth-first: (node, its descriptors).
@@ -130,7 +153,12 @@ impl Vocabulary {
             for group in kmeans(&data, branching as usize, &mut rng) {
                 let members: Vec<&Descriptor> = group.iter().map(|&i| data[i]).collect();
                 let id = voc.nodes.len();
-                voc.nodes.push(Node { descriptor: majority(&members), children: Vec::new(), word: u32::MAX, depth: d + 1 });
+                voc.nodes.push(Node {
+                    descriptor: majority(&members),
+                    children: Vec::new(),
+                    word: u32::MAX,
+                    depth: d + 1,
+                });
                 voc.nodes[node].children.push(id as u32);
                 queue.push_back((id, members));
             }
@@ -199,7 +227,10 @@ impl Vocabulary {
 
     /// Words of a set of descriptors (for the IDF of documents).
     pub fn words_of(&self, descriptors: &[Descriptor]) -> Vec<u32> {
-        descriptors.iter().map(|d| self.word_and_node(d, 0).0).collect()
+        descriptors
+            .iter()
+            .map(|d| self.word_and_node(d, 0).0)
+            .collect()
     }
 
     /// The TF-IDF bag-of-words vector of an image's descriptors, and each descriptor's node at
@@ -213,7 +244,15 @@ impl Vocabulary {
             nodes.push(n);
         }
         let total: f32 = weights.values().sum();
-        let bow = if total > 0.0 { weights.into_iter().filter(|(_, v)| *v > 0.0).map(|(w, v)| (w, v / total)).collect() } else { Vec::new() };
+        let bow = if total > 0.0 {
+            weights
+                .into_iter()
+                .filter(|(_, v)| *v > 0.0)
+                .map(|(w, v)| (w, v / total))
+                .collect()
+        } else {
+            Vec::new()
+        };
         (bow, nodes)
     }
 
@@ -259,7 +298,9 @@ mod tests {
 
     fn random(n: usize, seed: u64) -> Vec<Descriptor> {
         let mut rng = Lcg(seed);
-        (0..n).map(|_| std::array::from_fn(|_| rng.below(256) as u8)).collect()
+        (0..n)
+            .map(|_| std::array::from_fn(|_| rng.below(256) as u8))
+            .collect()
     }
 
     #[test]
@@ -273,7 +314,15 @@ mod tests {
         voc.validate().unwrap();
         voc.set_idf(&[voc.words_of(&a), voc.words_of(&b)]);
         // `a` seen again with a few bits flipped in each descriptor.
-        let noisy: Vec<Descriptor> = a.iter().map(|d| { let mut e = *d; e[0] ^= 0b101; e[9] ^= 0x10; e }).collect();
+        let noisy: Vec<Descriptor> = a
+            .iter()
+            .map(|d| {
+                let mut e = *d;
+                e[0] ^= 0b101;
+                e[9] ^= 0x10;
+                e
+            })
+            .collect();
         let (va, _) = voc.transform(&a, 1);
         let (vn, nodes) = voc.transform(&noisy, 1);
         let (vb, _) = voc.transform(&b, 1);
@@ -281,6 +330,9 @@ mod tests {
         let same = Vocabulary::score(&va, &vn);
         let other = Vocabulary::score(&va, &vb);
         assert!((Vocabulary::score(&va, &va) - 1.0).abs() < 1e-4);
-        assert!(same > 0.4 && same > 3.0 * other, "same {same}, other {other}");
+        assert!(
+            same > 0.4 && same > 3.0 * other,
+            "same {same}, other {other}"
+        );
     }
 }

@@ -14,14 +14,22 @@ use nalgebra::Vector3;
 use std::cell::RefCell;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use vision::{hamming, level_scale, Features, Gray, Orb, OrbOptions, Pinhole, PixelGrid, PnpOptions, VisionError};
+use vision::{
+    hamming, level_scale, Features, Gray, Orb, OrbOptions, Pinhole, PixelGrid, PnpOptions,
+    VisionError,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RelocError {
     #[error(transparent)]
     Vision(#[from] VisionError),
     #[error("the image is {got_w}x{got_h}, the camera {want_w}x{want_h}")]
-    Size { got_w: usize, got_h: usize, want_w: u32, want_h: u32 },
+    Size {
+        got_w: usize,
+        got_h: usize,
+        want_w: u32,
+        want_h: u32,
+    },
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -48,7 +56,11 @@ pub struct RelocOptions {
 impl Default for RelocOptions {
     fn default() -> Self {
         RelocOptions {
-            orb: OrbOptions { features: 1500, grid: (8, 6), ..OrbOptions::default() },
+            orb: OrbOptions {
+                features: 1500,
+                grid: (8, 6),
+                ..OrbOptions::default()
+            },
             candidates: 6,
             min_score_ratio: 0.6,
             max_hamming: 50,
@@ -124,12 +136,20 @@ impl Relocalizer {
     /// Localizes one image taken by `camera` (raw, distorted pixels).
     pub fn localize(&self, image: Gray<'_>, camera: &Camera) -> Result<Localization, RelocError> {
         if image.width != camera.width as usize || image.height != camera.height as usize {
-            return Err(RelocError::Size { got_w: image.width, got_h: image.height, want_w: camera.width, want_h: camera.height });
+            return Err(RelocError::Size {
+                got_w: image.width,
+                got_h: image.height,
+                want_w: camera.width,
+                want_h: camera.height,
+            });
         }
         let t0 = Instant::now();
         let features = ORB.with(|cell| -> Result<Features, VisionError> {
             let mut slot = cell.borrow_mut();
-            if slot.as_ref().is_none_or(|o| *o.options() != self.options.orb) {
+            if slot
+                .as_ref()
+                .is_none_or(|o| *o.options() != self.options.orb)
+            {
                 *slot = Some(Orb::new(self.options.orb)?);
             }
             match slot.as_mut() {
@@ -166,7 +186,9 @@ impl Relocalizer {
         };
 
         let t = Instant::now();
-        let (bow, nodes) = map.vocabulary.transform(&q.features.descriptors, map.node_depth);
+        let (bow, nodes) = map
+            .vocabulary
+            .transform(&q.features.descriptors, map.node_depth);
         let mut candidates = map.retrieve(&bow, o.candidates);
         // Only keyframes that look nearly as alike as the best: a far-away view that shares some
         // words adds few true matches and, where the map's poses disagree a little between
@@ -179,12 +201,16 @@ impl Relocalizer {
 
         // Direct-index matching against each candidate: query feature -> (landmark, distance).
         let t = Instant::now();
-        let mut by_node: Vec<(u32, usize)> = nodes.iter().enumerate().map(|(i, &n)| (n, i)).collect();
+        let mut by_node: Vec<(u32, usize)> =
+            nodes.iter().enumerate().map(|(i, &n)| (n, i)).collect();
         by_node.sort_unstable();
         let mut matched: Vec<(u32, u32)> = vec![(NO_LANDMARK, u32::MAX); q.ideal_px.len()];
         for &(kf_id, _) in &candidates {
             let kf = &map.keyframes[kf_id as usize];
-            let mut kf_nodes: Vec<(u32, usize)> = (0..kf.keypoints.len()).filter(|&i| kf.landmarks[i] != NO_LANDMARK).map(|i| (kf.nodes[i], i)).collect();
+            let mut kf_nodes: Vec<(u32, usize)> = (0..kf.keypoints.len())
+                .filter(|&i| kf.landmarks[i] != NO_LANDMARK)
+                .map(|i| (kf.nodes[i], i))
+                .collect();
             kf_nodes.sort_unstable();
             let mut found: Vec<(usize, usize, u32)> = Vec::new(); // (query, kf keypoint, distance)
             let (mut a, mut b) = (0, 0);
@@ -210,7 +236,8 @@ impl Relocalizer {
                             d2 = d;
                         }
                     }
-                    if d1 <= o.max_hamming && (d2 == u32::MAX || (d1 as f32) < o.ratio * d2 as f32) {
+                    if d1 <= o.max_hamming && (d2 == u32::MAX || (d1 as f32) < o.ratio * d2 as f32)
+                    {
                         found.push((qi, j1, d1));
                     }
                 }
@@ -219,14 +246,21 @@ impl Relocalizer {
             // Orientation consistency: keep the three dominant rotation bins.
             let mut hist = [0usize; 30];
             for &(qi, kj, _) in &found {
-                hist[angle_bin(kf.keypoints[kj].angle_deg - q.features.keypoints[qi].angle_deg)] += 1;
+                hist[angle_bin(kf.keypoints[kj].angle_deg - q.features.keypoints[qi].angle_deg)] +=
+                    1;
             }
             let mut order: Vec<usize> = (0..30).collect();
             order.sort_by_key(|&i| std::cmp::Reverse(hist[i]));
             let max = hist[order[0]];
-            let keep: Vec<usize> = order.into_iter().take(3).filter(|&i| hist[i] * 10 >= max).collect();
+            let keep: Vec<usize> = order
+                .into_iter()
+                .take(3)
+                .filter(|&i| hist[i] * 10 >= max)
+                .collect();
             for (qi, kj, d) in found {
-                if !keep.contains(&angle_bin(kf.keypoints[kj].angle_deg - q.features.keypoints[qi].angle_deg)) {
+                if !keep.contains(&angle_bin(
+                    kf.keypoints[kj].angle_deg - q.features.keypoints[qi].angle_deg,
+                )) {
                     continue;
                 }
                 if d < matched[qi].1 {
@@ -235,7 +269,8 @@ impl Relocalizer {
             }
         }
         // One query feature per landmark.
-        let mut owner: std::collections::HashMap<u32, (usize, u32)> = std::collections::HashMap::new();
+        let mut owner: std::collections::HashMap<u32, (usize, u32)> =
+            std::collections::HashMap::new();
         for (qi, &(l, d)) in matched.iter().enumerate() {
             if l != NO_LANDMARK && owner.get(&l).is_none_or(|&(_, od)| d < od) {
                 owner.insert(l, (qi, d));
@@ -247,23 +282,51 @@ impl Relocalizer {
         times.matching = t.elapsed();
 
         let t = Instant::now();
-        let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| map.landmarks[l as usize].position()).collect();
+        let points: Vec<Vector3<f64>> = pairs
+            .iter()
+            .map(|&(_, l)| map.landmarks[l as usize].position())
+            .collect();
         let pixels: Vec<(f64, f64)> = pairs.iter().map(|&(qi, _)| q.ideal_px[qi]).collect();
-        let pinhole = Pinhole { fx: camera.fx, fy: camera.fy, cx: camera.cx, cy: camera.cy };
-        let sigmas: Vec<f64> = pairs.iter().map(|&(qi, _)| level_scale(&o.orb, q.features.keypoints[qi].octave) as f64).collect();
-        let sol = vision::solve_pnp_ransac(&points, &pixels, &sigmas, &pinhole, &o.pnp, o.min_inliers.min(12))?;
+        let pinhole = Pinhole {
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+        };
+        let sigmas: Vec<f64> = pairs
+            .iter()
+            .map(|&(qi, _)| level_scale(&o.orb, q.features.keypoints[qi].octave) as f64)
+            .collect();
+        let sol = vision::solve_pnp_ransac(
+            &points,
+            &pixels,
+            &sigmas,
+            &pinhole,
+            &o.pnp,
+            o.min_inliers.min(12),
+        )?;
         let Some(solution) = sol else {
             times.pnp = t.elapsed();
             return Ok(lost(times, pairs.len(), best));
         };
-        let (pose, inliers) = self.guided(q, camera, &pinhole, &candidates, solution.camera_from_world, solution.inliers.len())?;
+        let (pose, inliers) = self.guided(
+            q,
+            camera,
+            &pinhole,
+            &candidates,
+            solution.camera_from_world,
+            solution.inliers.len(),
+        )?;
         times.pnp = t.elapsed();
         let quality = if inliers >= o.good_inliers {
             Quality::Good
         } else if inliers >= o.min_inliers {
             Quality::Weak
         } else {
-            return Ok(Localization { inliers, ..lost(times, pairs.len(), best) });
+            return Ok(Localization {
+                inliers,
+                ..lost(times, pairs.len(), best)
+            });
         };
         Ok(Localization {
             world_from_camera: Some(pose.inverse()),
@@ -292,26 +355,42 @@ impl Relocalizer {
         let n_kf = map.keyframes.len();
         let mut kfs: Vec<usize> = candidates
             .iter()
-            .flat_map(|&(k, _)| (k as usize).saturating_sub(o.neighbours)..=(k as usize + o.neighbours).min(n_kf - 1))
+            .flat_map(|&(k, _)| {
+                (k as usize).saturating_sub(o.neighbours)
+                    ..=(k as usize + o.neighbours).min(n_kf - 1)
+            })
             .collect();
         kfs.sort_unstable();
         kfs.dedup();
-        let mut landmarks: Vec<u32> = kfs.iter().flat_map(|&k| map.keyframes[k].landmarks.iter().copied()).filter(|&l| l != NO_LANDMARK).collect();
+        let mut landmarks: Vec<u32> = kfs
+            .iter()
+            .flat_map(|&k| map.keyframes[k].landmarks.iter().copied())
+            .filter(|&l| l != NO_LANDMARK)
+            .collect();
         landmarks.sort_unstable();
         landmarks.dedup();
 
         let grid = PixelGrid::new(camera.width, camera.height, q.ideal_px.iter().copied());
-        let scales: Vec<f64> = (0..=255u8).map(|l| level_scale(&o.orb, l.min(o.orb.levels)) as f64).collect();
+        let scales: Vec<f64> = (0..=255u8)
+            .map(|l| level_scale(&o.orb, l.min(o.orb.levels)) as f64)
+            .collect();
         let scale = |octave: u8| scales[octave as usize];
         // Each query keypoint's squared search radius, looked up once rather than per landmark.
-        let radius2: Vec<f64> = q.features.keypoints.iter().map(|k| (o.guided_radius_px * scale(k.octave)).powi(2)).collect();
+        let radius2: Vec<f64> = q
+            .features
+            .keypoints
+            .iter()
+            .map(|k| (o.guided_radius_px * scale(k.octave)).powi(2))
+            .collect();
         let mut pose = start;
         let mut inliers = start_inliers;
         for _round in 0..2 {
             let mut best_for: Vec<(u32, u32)> = vec![(u32::MAX, NO_LANDMARK); q.ideal_px.len()];
             for &l in &landmarks {
                 let lm = &map.landmarks[l as usize];
-                let Some((u, v)) = pinhole.project(pose.transform_point(lm.position())) else { continue };
+                let Some((u, v)) = pinhole.project(pose.transform_point(lm.position())) else {
+                    continue;
+                };
                 if u < 0.0 || v < 0.0 || u >= camera.width as f64 || v >= camera.height as f64 {
                     continue;
                 }
@@ -331,10 +410,21 @@ impl Relocalizer {
                     best_for[best.1] = (best.0, l);
                 }
             }
-            let pairs: Vec<(usize, u32)> = best_for.iter().enumerate().filter(|(_, b)| b.1 != NO_LANDMARK).map(|(i, b)| (i, b.1)).collect();
-            let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| map.landmarks[l as usize].position()).collect();
+            let pairs: Vec<(usize, u32)> = best_for
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| b.1 != NO_LANDMARK)
+                .map(|(i, b)| (i, b.1))
+                .collect();
+            let points: Vec<Vector3<f64>> = pairs
+                .iter()
+                .map(|&(_, l)| map.landmarks[l as usize].position())
+                .collect();
             let pixels: Vec<(f64, f64)> = pairs.iter().map(|&(i, _)| q.ideal_px[i]).collect();
-            let sigmas: Vec<f64> = pairs.iter().map(|&(i, _)| scale(q.features.keypoints[i].octave)).collect();
+            let sigmas: Vec<f64> = pairs
+                .iter()
+                .map(|&(i, _)| scale(q.features.keypoints[i].octave))
+                .collect();
             let chosen = vision::inliers(&pose, &points, &pixels, &sigmas, pinhole, o.pnp.chi2);
             if chosen.len() < 6 {
                 break;

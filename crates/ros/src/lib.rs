@@ -53,7 +53,9 @@ impl std::str::FromStr for ServiceMapping {
         match s {
             "cyclonedds" | "cyclone" => Ok(ServiceMapping::Cyclone),
             "fastdds" | "fastrtps" => Ok(ServiceMapping::FastDds),
-            other => Err(format!("unknown service mapping {other:?}: cyclonedds or fastdds")),
+            other => Err(format!(
+                "unknown service mapping {other:?}: cyclonedds or fastdds"
+            )),
         }
     }
 }
@@ -129,12 +131,17 @@ impl Drop for RosInterface {
 
 pub(crate) fn valid_name(n: &str) -> bool {
     let mut c = n.chars();
-    c.next().is_some_and(|f| f.is_ascii_alphabetic() || f == '_') && n.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+    c.next()
+        .is_some_and(|f| f.is_ascii_alphabetic() || f == '_')
+        && n.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
 }
 
 /// A ROS Twist (body FLU, m/s, rad/s) as the flight's velocity command.
 pub fn velocity_of(t: &msg::Twist) -> VelocityCommand {
-    VelocityCommand { body_m_s: Vec3::new(t.linear.x, t.linear.y, t.linear.z), yaw_rate_deg_s: t.angular.z.to_degrees() }
+    VelocityCommand {
+        body_m_s: Vec3::new(t.linear.x, t.linear.y, t.linear.z),
+        yaw_rate_deg_s: t.angular.z.to_degrees(),
+    }
 }
 
 pub(crate) fn create(e: impl std::fmt::Debug) -> RosError {
@@ -145,7 +152,9 @@ pub(crate) fn create(e: impl std::fmt::Debug) -> RosError {
 pub(crate) fn reliable(depth: i32) -> ros2::QosPolicies {
     ros2::QosPolicyBuilder::new()
         .history(policy::History::KeepLast { depth })
-        .reliability(policy::Reliability::Reliable { max_blocking_time: ros2::Duration::from_millis(100) })
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: ros2::Duration::from_millis(100),
+        })
         .durability(policy::Durability::Volatile)
         .build()
 }
@@ -162,7 +171,10 @@ pub(crate) fn sensor_data() -> ros2::QosPolicies {
 fn check_interfaces(names: &[String]) -> Result<(), RosError> {
     let dir = std::fs::read_dir("/sys/class/net");
     let Ok(dir) = dir else { return Ok(()) }; // not Linux: let DDS decide
-    let here: Vec<String> = dir.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    let here: Vec<String> = dir
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
     for n in names {
         if !here.contains(n) {
             return Err(RosError::Interface(n.clone(), here.join(", ")));
@@ -174,7 +186,12 @@ fn check_interfaces(names: &[String]) -> Result<(), RosError> {
 impl RosInterface {
     /// Starts the participant (and/or the recording) for `drones`. Flight commands run on
     /// `runtime` (the flight's tokio runtime); DDS runs on a thread of its own.
-    pub fn start(flight: Arc<Flight>, drones: Vec<DroneSpec>, options: RosOptions, runtime: tokio::runtime::Handle) -> Result<RosInterface, RosError> {
+    pub fn start(
+        flight: Arc<Flight>,
+        drones: Vec<DroneSpec>,
+        options: RosOptions,
+        runtime: tokio::runtime::Handle,
+    ) -> Result<RosInterface, RosError> {
         for d in &drones {
             if !valid_name(&d.name) {
                 return Err(RosError::Name(d.name.clone()));
@@ -187,12 +204,25 @@ impl RosInterface {
             }
             ros2_client::rustdds::set_only_interfaces(options.interfaces.clone());
             ros2_client::rustdds::set_fragment_size(options.fragment_bytes);
-            let participant = ros2_client::rustdds::DomainParticipant::new(options.domain_id).map_err(create)?;
+            let participant =
+                ros2_client::rustdds::DomainParticipant::new(options.domain_id).map_err(create)?;
             let context = Context::from_domain_participant(participant).map_err(create)?;
-            node = Some(context.new_node(NodeName::new("/", "airswarm").map_err(create)?, NodeOptions::new()).map_err(create)?);
+            node = Some(
+                context
+                    .new_node(
+                        NodeName::new("/", "airswarm").map_err(create)?,
+                        NodeOptions::new(),
+                    )
+                    .map_err(create)?,
+            );
         }
         let counts = Arc::new(Mutex::new(RosCounts::default()));
-        let mut outlets = topics::Outlets::new(node.as_mut(), &drones, options.record.clone(), counts.clone())?;
+        let mut outlets = topics::Outlets::new(
+            node.as_mut(),
+            &drones,
+            options.record.clone(),
+            counts.clone(),
+        )?;
         let inbound = topics::Inbound::new(node.as_mut(), &drones, options.record.clone())?;
         let servers = match node.as_mut() {
             Some(n) => services::Servers::new(n, &drones, options.services)?,
@@ -218,8 +248,18 @@ impl RosInterface {
                     });
                     let images = outlets.take_images();
                     let work = futures::future::join4(
-                        inbound.run(flight.clone(), options.cmd_vel_timeout, flag.clone(), counts_out.clone()),
-                        servers.run(flight.clone(), runtime, outlets.responses(), counts_out.clone()),
+                        inbound.run(
+                            flight.clone(),
+                            options.cmd_vel_timeout,
+                            flag.clone(),
+                            counts_out.clone(),
+                        ),
+                        servers.run(
+                            flight.clone(),
+                            runtime,
+                            outlets.responses(),
+                            counts_out.clone(),
+                        ),
                         topics::publish_images(images, flag.clone()),
                         outlets.run(flight, options.status_period, flag.clone()),
                     );
@@ -234,7 +274,11 @@ impl RosInterface {
                 });
             })
             .map_err(create)?;
-        Ok(RosInterface { stop, thread: Some(thread), counts })
+        Ok(RosInterface {
+            stop,
+            thread: Some(thread),
+            counts,
+        })
     }
 
     pub fn counts(&self) -> RosCounts {
@@ -244,7 +288,11 @@ impl RosInterface {
 
 pub(crate) fn count(counts: &Mutex<RosCounts>, received: bool, topic: &str) {
     if let Ok(mut c) = counts.lock() {
-        let m = if received { &mut c.received } else { &mut c.published };
+        let m = if received {
+            &mut c.received
+        } else {
+            &mut c.published
+        };
         *m.entry(topic.to_string()).or_default() += 1;
     }
 }
@@ -255,20 +303,42 @@ mod tests {
 
     #[test]
     fn names_and_twists() {
-        assert!(valid_name("tello1") && valid_name("_a") && !valid_name("1tello") && !valid_name("te-llo") && !valid_name(""));
-        let v = velocity_of(&msg::Twist { linear: msg::Vector3 { x: 0.3, y: -0.1, z: 0.2 }, angular: msg::Vector3 { x: 0.0, y: 0.0, z: 1.0 } });
+        assert!(
+            valid_name("tello1")
+                && valid_name("_a")
+                && !valid_name("1tello")
+                && !valid_name("te-llo")
+                && !valid_name("")
+        );
+        let v = velocity_of(&msg::Twist {
+            linear: msg::Vector3 {
+                x: 0.3,
+                y: -0.1,
+                z: 0.2,
+            },
+            angular: msg::Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 1.0,
+            },
+        });
         assert_eq!((v.body_m_s.x, v.body_m_s.y, v.body_m_s.z), (0.3, -0.1, 0.2));
         assert!((v.yaw_rate_deg_s - 57.29577951308232).abs() < 1e-9);
         let t = msg::Time::from_unix_s(12.25);
         assert_eq!((t.sec, t.nanosec), (12, 250_000_000));
-        assert_eq!("cyclonedds".parse::<ServiceMapping>(), Ok(ServiceMapping::Cyclone));
+        assert_eq!(
+            "cyclonedds".parse::<ServiceMapping>(),
+            Ok(ServiceMapping::Cyclone)
+        );
         assert!("zenoh".parse::<ServiceMapping>().is_err());
     }
 
     #[test]
     fn a_missing_interface_is_named() {
         if std::path::Path::new("/sys/class/net").exists() {
-            let e = check_interfaces(&["no-such-if0".into()]).unwrap_err().to_string();
+            let e = check_interfaces(&["no-such-if0".into()])
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("no-such-if0") && e.contains("lo"), "{e}");
             assert!(check_interfaces(&["lo".into()]).is_ok());
         }

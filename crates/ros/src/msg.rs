@@ -26,17 +26,44 @@ macro_rules! ros_message {
 /// Definitions of the types only ever nested in others.
 pub const NESTED: &[(&str, &str)] = &[
     ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n"),
-    ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
+    (
+        "std_msgs/Header",
+        "builtin_interfaces/Time stamp\nstring frame_id\n",
+    ),
     ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n"),
     ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
-    ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"),
-    ("geometry_msgs/Pose", "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"),
-    ("geometry_msgs/Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"),
-    ("geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose pose\nfloat64[36] covariance\n"),
-    ("geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist twist\nfloat64[36] covariance\n"),
-    ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
-    ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n"),
-    ("sensor_msgs/RegionOfInterest", "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"),
+    (
+        "geometry_msgs/Quaternion",
+        "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n",
+    ),
+    (
+        "geometry_msgs/Pose",
+        "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
+    ),
+    (
+        "geometry_msgs/Twist",
+        "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n",
+    ),
+    (
+        "geometry_msgs/PoseWithCovariance",
+        "geometry_msgs/Pose pose\nfloat64[36] covariance\n",
+    ),
+    (
+        "geometry_msgs/TwistWithCovariance",
+        "geometry_msgs/Twist twist\nfloat64[36] covariance\n",
+    ),
+    (
+        "geometry_msgs/Transform",
+        "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n",
+    ),
+    (
+        "geometry_msgs/TransformStamped",
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n",
+    ),
+    (
+        "sensor_msgs/RegionOfInterest",
+        "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
+    ),
     ("diagnostic_msgs/KeyValue", "string key\nstring value\n"),
 ];
 
@@ -49,7 +76,10 @@ pub struct Time {
 impl Time {
     pub fn from_unix_s(t: f64) -> Time {
         let sec = t.floor();
-        Time { sec: sec as i32, nanosec: ((t - sec) * 1e9).round().min(999_999_999.0) as u32 }
+        Time {
+            sec: sec as i32,
+            nanosec: ((t - sec) * 1e9).round().min(999_999_999.0) as u32,
+        }
     }
 
     pub fn now() -> Time {
@@ -66,7 +96,10 @@ impl Time {
 }
 
 pub fn unix_now_s() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 /// std_msgs/Header
@@ -86,7 +119,11 @@ pub struct Vector3 {
 
 impl From<geometry::Vec3> for Vector3 {
     fn from(v: geometry::Vec3) -> Vector3 {
-        Vector3 { x: v.x, y: v.y, z: v.z }
+        Vector3 {
+            x: v.x,
+            y: v.y,
+            z: v.z,
+        }
     }
 }
 
@@ -108,7 +145,12 @@ pub struct Quaternion {
 impl Quaternion {
     /// A rotation about z (yaw, counter-clockwise positive, radians).
     pub fn from_yaw(yaw_rad: f64) -> Quaternion {
-        Quaternion { x: 0.0, y: 0.0, z: (yaw_rad / 2.0).sin(), w: (yaw_rad / 2.0).cos() }
+        Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: (yaw_rad / 2.0).sin(),
+            w: (yaw_rad / 2.0).cos(),
+        }
     }
 
     /// The heading of this rotation: the yaw of its body x axis in the world's xy plane.
@@ -131,7 +173,12 @@ pub struct PoseStamped {
     pub header: Header,
     pub pose: Pose,
 }
-ros_message!(PoseStamped, "geometry_msgs", "PoseStamped", "std_msgs/Header header\ngeometry_msgs/Pose pose\n");
+ros_message!(
+    PoseStamped,
+    "geometry_msgs",
+    "PoseStamped",
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n"
+);
 
 /// geometry_msgs/Twist
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
@@ -139,7 +186,12 @@ pub struct Twist {
     pub linear: Vector3,
     pub angular: Vector3,
 }
-ros_message!(Twist, "geometry_msgs", "Twist", "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n");
+ros_message!(
+    Twist,
+    "geometry_msgs",
+    "Twist",
+    "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"
+);
 
 /// A 6x6 row-major covariance (`float64[36]`; serde's arrays stop at 32).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -204,7 +256,12 @@ pub struct TransformStamped {
 pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }
-ros_message!(TfMessage, "tf2_msgs", "TFMessage", "geometry_msgs/TransformStamped[] transforms\n");
+ros_message!(
+    TfMessage,
+    "tf2_msgs",
+    "TFMessage",
+    "geometry_msgs/TransformStamped[] transforms\n"
+);
 
 /// `uint8[]` written as one block (length, then the bytes) instead of byte by byte: a
 /// 960x720 picture is 2 MB.
@@ -347,7 +404,12 @@ pub struct TelloResponse {
     pub rc: u8,
     pub str: String,
 }
-ros_message!(TelloResponse, "tello_msgs", "TelloResponse", "uint8 OK=1\nuint8 ERROR=2\nuint8 TIMEOUT=3\nuint8 rc\nstring str\n");
+ros_message!(
+    TelloResponse,
+    "tello_msgs",
+    "TelloResponse",
+    "uint8 OK=1\nuint8 ERROR=2\nuint8 TIMEOUT=3\nuint8 rc\nstring str\n"
+);
 pub const RESPONSE_OK: u8 = 1;
 pub const RESPONSE_ERROR: u8 = 2;
 pub const RESPONSE_TIMEOUT: u8 = 3;
@@ -418,7 +480,14 @@ mod tests {
 
     #[test]
     fn image_data_is_a_length_then_the_bytes() {
-        let img = Image { height: 1, width: 2, encoding: "rgb8".into(), step: 6, data: vec![1, 2, 3, 4, 5, 6], ..Default::default() };
+        let img = Image {
+            height: 1,
+            width: 2,
+            encoding: "rgb8".into(),
+            step: 6,
+            data: vec![1, 2, 3, 4, 5, 6],
+            ..Default::default()
+        };
         let b = cdr(&img);
         // The same bytes as serde's element-by-element sequence, which is what peers expect.
         #[derive(Serialize)]
@@ -431,9 +500,18 @@ mod tests {
             step: u32,
             data: &'a Vec<u8>,
         }
-        let p = Plain { header: &img.header, height: 1, width: 2, encoding: "rgb8", is_bigendian: 0, step: 6, data: &img.data };
+        let p = Plain {
+            header: &img.header,
+            height: 1,
+            width: 2,
+            encoding: "rgb8",
+            is_bigendian: 0,
+            step: 6,
+            data: &img.data,
+        };
         assert_eq!(b, cdr(&p));
-        let (back, _) = cdr_encoding::from_bytes::<Image, byteorder::LittleEndian>(&b).expect("reads back");
+        let (back, _) =
+            cdr_encoding::from_bytes::<Image, byteorder::LittleEndian>(&b).expect("reads back");
         assert_eq!(back, img);
     }
 

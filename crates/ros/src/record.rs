@@ -15,7 +15,10 @@ use std::thread::JoinHandle;
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     #[error("{path}: {source}")]
-    Create { path: String, source: std::io::Error },
+    Create {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: writing MCAP: {what}")]
     Write { path: String, what: String },
     #[error("serialising a {type_name} for the recording: {what}")]
@@ -31,7 +34,12 @@ pub fn cdr_payload<M: RosMessage>(m: &M) -> Result<Vec<u8>, RecordError> {
     // start of the body, which the serializer counts from zero.
     let mut out = Vec::with_capacity(1024);
     out.extend_from_slice(&CDR_LE);
-    cdr_encoding::to_writer::<M, byteorder::LittleEndian, _>(&mut out, m).map_err(|e| RecordError::Serialize { type_name: schema::type_name::<M>(), what: e.to_string() })?;
+    cdr_encoding::to_writer::<M, byteorder::LittleEndian, _>(&mut out, m).map_err(|e| {
+        RecordError::Serialize {
+            type_name: schema::type_name::<M>(),
+            what: e.to_string(),
+        }
+    })?;
     Ok(out)
 }
 
@@ -55,8 +63,19 @@ impl QosProfile {
 }
 
 enum Job {
-    Channel { key: u16, topic: String, schema_name: String, schema: String, qos: QosProfile },
-    Message { key: u16, log_ns: u64, publish_ns: u64, bytes: Vec<u8> },
+    Channel {
+        key: u16,
+        topic: String,
+        schema_name: String,
+        schema: String,
+        qos: QosProfile,
+    },
+    Message {
+        key: u16,
+        log_ns: u64,
+        publish_ns: u64,
+        bytes: Vec<u8>,
+    },
 }
 
 /// A channel of the recording, for [`Recorder::write`].
@@ -85,16 +104,35 @@ pub struct Recorder {
 impl Recorder {
     /// Creates (or truncates) `path` and starts the writer.
     pub fn create(path: &Path) -> Result<Recorder, RecordError> {
-        let file = std::fs::File::create(path).map_err(|source| RecordError::Create { path: path.display().to_string(), source })?;
+        let file = std::fs::File::create(path).map_err(|source| RecordError::Create {
+            path: path.display().to_string(),
+            source,
+        })?;
         let shown = path.display().to_string();
-        let options = mcap::WriteOptions::new().profile("ros2").library(concat!("airswarm ", env!("CARGO_PKG_VERSION"))).compression(None);
-        let writer = options.create(BufWriter::with_capacity(1 << 20, file)).map_err(|e| RecordError::Write { path: shown.clone(), what: e.to_string() })?;
+        let options = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("airswarm ", env!("CARGO_PKG_VERSION")))
+            .compression(None);
+        let writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|e| RecordError::Write {
+                path: shown.clone(),
+                what: e.to_string(),
+            })?;
         let (tx, rx) = mpsc::channel::<Job>();
         let thread = std::thread::Builder::new()
             .name("mcap".into())
             .spawn(move || write_all(writer, rx, shown))
-            .map_err(|source| RecordError::Create { path: path.display().to_string(), source })?;
-        Ok(Recorder { path: path.to_path_buf(), tx: Mutex::new(Some(tx)), thread: Mutex::new(Some(thread)), keys: Mutex::new(HashMap::new()) })
+            .map_err(|source| RecordError::Create {
+                path: path.display().to_string(),
+                source,
+            })?;
+        Ok(Recorder {
+            path: path.to_path_buf(),
+            tx: Mutex::new(Some(tx)),
+            thread: Mutex::new(Some(thread)),
+            keys: Mutex::new(HashMap::new()),
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -111,20 +149,39 @@ impl Recorder {
 
     /// The channel for `topic` carrying `M` (created on first use).
     pub fn channel<M: RosMessage>(&self, topic: &str, qos: QosProfile) -> Channel {
-        let Ok(mut keys) = self.keys.lock() else { return Channel(u16::MAX) };
+        let Ok(mut keys) = self.keys.lock() else {
+            return Channel(u16::MAX);
+        };
         if let Some(k) = keys.get(topic) {
             return Channel(*k);
         }
         let key = keys.len() as u16;
         keys.insert(topic.to_string(), key);
-        self.send(Job::Channel { key, topic: topic.to_string(), schema_name: schema::type_name::<M>(), schema: schema::of::<M>(), qos });
+        self.send(Job::Channel {
+            key,
+            topic: topic.to_string(),
+            schema_name: schema::type_name::<M>(),
+            schema: schema::of::<M>(),
+            qos,
+        });
         Channel(key)
     }
 
     /// Queues one message; `publish_ns` is its header stamp (or the log time when it has none).
-    pub fn write<M: RosMessage>(&self, channel: Channel, m: &M, log_ns: u64, publish_ns: u64) -> Result<(), RecordError> {
+    pub fn write<M: RosMessage>(
+        &self,
+        channel: Channel,
+        m: &M,
+        log_ns: u64,
+        publish_ns: u64,
+    ) -> Result<(), RecordError> {
         let bytes = cdr_payload(m)?;
-        self.send(Job::Message { key: channel.0, log_ns, publish_ns, bytes });
+        self.send(Job::Message {
+            key: channel.0,
+            log_ns,
+            publish_ns,
+            bytes,
+        });
         Ok(())
     }
 
@@ -134,8 +191,13 @@ impl Recorder {
             g.take();
         }
         let thread = self.thread.lock().ok().and_then(|mut g| g.take());
-        let Some(thread) = thread else { return Ok(RecordSummary::default()) };
-        let out = thread.join().map_err(|_| RecordError::Write { path: self.path.display().to_string(), what: "the writer thread panicked".into() })?;
+        let Some(thread) = thread else {
+            return Ok(RecordSummary::default());
+        };
+        let out = thread.join().map_err(|_| RecordError::Write {
+            path: self.path.display().to_string(),
+            what: "the writer thread panicked".into(),
+        })?;
         match out.error {
             Some(e) => Err(e),
             None => Ok(out.summary),
@@ -149,9 +211,19 @@ impl Drop for Recorder {
     }
 }
 
-fn write_all(mut writer: mcap::Writer<BufWriter<std::fs::File>>, rx: mpsc::Receiver<Job>, path: String) -> Output {
-    let mut out = Output { summary: RecordSummary::default(), error: None };
-    let fail = |what: String| RecordError::Write { path: path.clone(), what };
+fn write_all(
+    mut writer: mcap::Writer<BufWriter<std::fs::File>>,
+    rx: mpsc::Receiver<Job>,
+    path: String,
+) -> Output {
+    let mut out = Output {
+        summary: RecordSummary::default(),
+        error: None,
+    };
+    let fail = |what: String| RecordError::Write {
+        path: path.clone(),
+        what,
+    };
     let mut channels: HashMap<u16, (u16, String)> = HashMap::new();
     let mut sequence: HashMap<u16, u32> = HashMap::new();
     while let Ok(job) = rx.recv() {
@@ -159,18 +231,36 @@ fn write_all(mut writer: mcap::Writer<BufWriter<std::fs::File>>, rx: mpsc::Recei
             continue; // drain, so senders never block; the first error is reported
         }
         let r = match job {
-            Job::Channel { key, topic, schema_name, schema, qos } => writer.add_schema(&schema_name, "ros2msg", schema.as_bytes()).and_then(|sid| {
-                let meta = BTreeMap::from([("offered_qos_profiles".to_string(), qos.yaml())]);
-                let id = writer.add_channel(sid, &topic, "cdr", &meta)?;
-                channels.insert(key, (id, topic));
-                Ok(())
-            }),
-            Job::Message { key, log_ns, publish_ns, bytes } => match channels.get(&key) {
+            Job::Channel {
+                key,
+                topic,
+                schema_name,
+                schema,
+                qos,
+            } => writer
+                .add_schema(&schema_name, "ros2msg", schema.as_bytes())
+                .and_then(|sid| {
+                    let meta = BTreeMap::from([("offered_qos_profiles".to_string(), qos.yaml())]);
+                    let id = writer.add_channel(sid, &topic, "cdr", &meta)?;
+                    channels.insert(key, (id, topic));
+                    Ok(())
+                }),
+            Job::Message {
+                key,
+                log_ns,
+                publish_ns,
+                bytes,
+            } => match channels.get(&key) {
                 None => Ok(()),
                 Some((id, topic)) => {
                     let seq = sequence.entry(key).or_default();
                     *seq += 1;
-                    let header = mcap::records::MessageHeader { channel_id: *id, sequence: *seq, log_time: log_ns, publish_time: publish_ns };
+                    let header = mcap::records::MessageHeader {
+                        channel_id: *id,
+                        sequence: *seq,
+                        log_time: log_ns,
+                        publish_time: publish_ns,
+                    };
                     let r = writer.write_to_known_channel(&header, &bytes);
                     if r.is_ok() {
                         *out.summary.messages.entry(topic.clone()).or_default() += 1;
@@ -203,11 +293,21 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("t.mcap");
         let r = Recorder::create(&path).unwrap();
-        let qos = QosProfile { reliable: true, depth: 10 };
+        let qos = QosProfile {
+            reliable: true,
+            depth: 10,
+        };
         let ch = r.channel::<msg::Twist>("/tello1/cmd_vel", qos);
         assert_eq!(r.channel::<msg::Twist>("/tello1/cmd_vel", qos), ch);
         for k in 0..5 {
-            let t = msg::Twist { linear: msg::Vector3 { x: k as f64, y: 0.0, z: 0.0 }, ..Default::default() };
+            let t = msg::Twist {
+                linear: msg::Vector3 {
+                    x: k as f64,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                ..Default::default()
+            };
             r.write(ch, &t, 1_000 + k, 1_000 + k).unwrap();
         }
         let s = r.finish().unwrap();
@@ -219,10 +319,15 @@ mod tests {
             assert_eq!(m.channel.topic, "/tello1/cmd_vel");
             assert_eq!(m.channel.message_encoding, "cdr");
             let schema = m.channel.schema.as_ref().unwrap();
-            assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("geometry_msgs/msg/Twist", "ros2msg"));
+            assert_eq!(
+                (schema.name.as_str(), schema.encoding.as_str()),
+                ("geometry_msgs/msg/Twist", "ros2msg")
+            );
             assert!(String::from_utf8_lossy(&schema.data).contains("MSG: geometry_msgs/Vector3"));
             assert_eq!(&m.data[..4], &CDR_LE);
-            let (t, _) = cdr_encoding::from_bytes::<msg::Twist, byteorder::LittleEndian>(&m.data[4..]).unwrap();
+            let (t, _) =
+                cdr_encoding::from_bytes::<msg::Twist, byteorder::LittleEndian>(&m.data[4..])
+                    .unwrap();
             assert_eq!(t.linear.x, n as f64);
             n += 1;
         }
@@ -233,18 +338,38 @@ mod tests {
     #[test]
     fn payloads_align_as_dds_payloads_do() {
         // Time (8 bytes), a 6-byte string (4 + 6 + NUL), then doubles aligned to 8 after the body's start.
-        let m = msg::PoseStamped { header: msg::Header { stamp: msg::Time { sec: 7, nanosec: 9 }, frame_id: "world".into() }, pose: msg::Pose { position: msg::Vector3 { x: 1.5, y: 0.0, z: 0.0 }, ..Default::default() } };
+        let m = msg::PoseStamped {
+            header: msg::Header {
+                stamp: msg::Time { sec: 7, nanosec: 9 },
+                frame_id: "world".into(),
+            },
+            pose: msg::Pose {
+                position: msg::Vector3 {
+                    x: 1.5,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                ..Default::default()
+            },
+        };
         let p = cdr_payload(&m).unwrap();
         assert_eq!(&p[..4], &CDR_LE);
         assert_eq!(&p[4 + 8..4 + 12], &6u32.to_le_bytes());
-        assert_eq!(&p[4 + 24..4 + 32], &1.5f64.to_le_bytes(), "x at body offset 24 (18 rounded up to 8)");
-        let (back, _) = cdr_encoding::from_bytes::<msg::PoseStamped, byteorder::LittleEndian>(&p[4..]).unwrap();
+        assert_eq!(
+            &p[4 + 24..4 + 32],
+            &1.5f64.to_le_bytes(),
+            "x at body offset 24 (18 rounded up to 8)"
+        );
+        let (back, _) =
+            cdr_encoding::from_bytes::<msg::PoseStamped, byteorder::LittleEndian>(&p[4..]).unwrap();
         assert_eq!(back, m);
     }
 
     #[test]
     fn an_unwritable_path_is_an_error_naming_it() {
-        let e = Recorder::create(Path::new("/nonexistent-dir/x.mcap")).err().expect("refused");
+        let e = Recorder::create(Path::new("/nonexistent-dir/x.mcap"))
+            .err()
+            .expect("refused");
         assert!(e.to_string().contains("/nonexistent-dir/x.mcap"), "{e}");
     }
 }

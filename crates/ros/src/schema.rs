@@ -4,7 +4,8 @@
 
 use crate::msg::{RosMessage, NESTED};
 
-const SEPARATOR: &str = "================================================================================";
+const SEPARATOR: &str =
+    "================================================================================";
 
 fn definition_of(name: &str) -> Option<&'static str> {
     NESTED.iter().find(|(n, _)| *n == name).map(|(_, d)| *d)
@@ -31,12 +32,18 @@ fn used_types(definition: &str) -> Vec<&str> {
 pub fn compose(definition: &str) -> String {
     let mut out = definition.trim_end().to_string();
     let mut done: Vec<String> = Vec::new();
-    let mut stack: Vec<String> = used_types(definition).into_iter().rev().map(String::from).collect();
+    let mut stack: Vec<String> = used_types(definition)
+        .into_iter()
+        .rev()
+        .map(String::from)
+        .collect();
     while let Some(name) = stack.pop() {
         if done.contains(&name) {
             continue;
         }
-        let Some(def) = definition_of(&name) else { continue };
+        let Some(def) = definition_of(&name) else {
+            continue;
+        };
         out.push_str(&format!("\n{SEPARATOR}\nMSG: {name}\n{}", def.trim_end()));
         done.push(name);
         for t in used_types(def).into_iter().rev() {
@@ -65,12 +72,31 @@ mod tests {
     #[test]
     fn nested_types_follow_once_each_and_every_one_is_known() {
         let s = of::<msg::Odometry>();
-        for t in ["std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion", "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist", "geometry_msgs/Vector3"] {
+        for t in [
+            "std_msgs/Header",
+            "builtin_interfaces/Time",
+            "geometry_msgs/PoseWithCovariance",
+            "geometry_msgs/Pose",
+            "geometry_msgs/Point",
+            "geometry_msgs/Quaternion",
+            "geometry_msgs/TwistWithCovariance",
+            "geometry_msgs/Twist",
+            "geometry_msgs/Vector3",
+        ] {
             assert_eq!(s.matches(&format!("MSG: {t}\n")).count(), 1, "{t} in\n{s}");
         }
         assert!(s.starts_with("std_msgs/Header header\n"));
         // Every nested type any message names has a definition.
-        for def in [msg::PoseStamped::DEFINITION, msg::Image::DEFINITION, msg::CameraInfo::DEFINITION, msg::TfMessage::DEFINITION, msg::DiagnosticStatus::DEFINITION, msg::FlightData::DEFINITION, msg::BatteryState::DEFINITION, s.as_str()] {
+        for def in [
+            msg::PoseStamped::DEFINITION,
+            msg::Image::DEFINITION,
+            msg::CameraInfo::DEFINITION,
+            msg::TfMessage::DEFINITION,
+            msg::DiagnosticStatus::DEFINITION,
+            msg::FlightData::DEFINITION,
+            msg::BatteryState::DEFINITION,
+            s.as_str(),
+        ] {
             for t in used_types(def) {
                 assert!(definition_of(t).is_some(), "no definition for {t}");
             }

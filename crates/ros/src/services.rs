@@ -55,20 +55,38 @@ fn mapping(m: ServiceMapping) -> ros2_client::ServiceMapping {
 }
 
 impl Servers {
-    pub(crate) fn new(node: &mut Node, drones: &[DroneSpec], services: ServiceMapping) -> Result<Servers, RosError> {
+    pub(crate) fn new(
+        node: &mut Node,
+        drones: &[DroneSpec],
+        services: ServiceMapping,
+    ) -> Result<Servers, RosError> {
         let qos = reliable(10);
         let m = mapping(services);
         let mut out = Servers::default();
-        let mut trigger = |node: &mut Node, ns: &str, action: Action, ids: Vec<String>| -> Result<(), RosError> {
-            let base = match action {
-                Action::Takeoff => "takeoff",
-                Action::Land => "land",
-                Action::Emergency => "emergency",
+        let mut trigger =
+            |node: &mut Node, ns: &str, action: Action, ids: Vec<String>| -> Result<(), RosError> {
+                let base = match action {
+                    Action::Takeoff => "takeoff",
+                    Action::Land => "land",
+                    Action::Emergency => "emergency",
+                };
+                let server = node
+                    .create_server::<Trigger>(
+                        m,
+                        &Name::new(ns, base).map_err(create)?,
+                        &ServiceTypeName::new("std_srvs", "Trigger"),
+                        qos.clone(),
+                        qos.clone(),
+                    )
+                    .map_err(create)?;
+                out.triggers.push(TriggerServer {
+                    name: format!("{ns}/{base}"),
+                    action,
+                    ids,
+                    server,
+                });
+                Ok(())
             };
-            let server = node.create_server::<Trigger>(m, &Name::new(ns, base).map_err(create)?, &ServiceTypeName::new("std_srvs", "Trigger"), qos.clone(), qos.clone()).map_err(create)?;
-            out.triggers.push(TriggerServer { name: format!("{ns}/{base}"), action, ids, server });
-            Ok(())
-        };
         let all: Vec<String> = drones.iter().map(|d| d.id.clone()).collect();
         for action in [Action::Takeoff, Action::Land, Action::Emergency] {
             for d in drones {
@@ -79,9 +97,19 @@ impl Servers {
         for d in drones {
             let ns = format!("/{}", d.name);
             let server = node
-                .create_server::<TelloAction>(m, &Name::new(&ns, "tello_action").map_err(create)?, &ServiceTypeName::new("tello_msgs", "TelloAction"), qos.clone(), qos.clone())
+                .create_server::<TelloAction>(
+                    m,
+                    &Name::new(&ns, "tello_action").map_err(create)?,
+                    &ServiceTypeName::new("tello_msgs", "TelloAction"),
+                    qos.clone(),
+                    qos.clone(),
+                )
                 .map_err(create)?;
-            out.actions.push(ActionServer { name: format!("{ns}/tello_action"), id: d.id.clone(), server });
+            out.actions.push(ActionServer {
+                name: format!("{ns}/tello_action"),
+                id: d.id.clone(),
+                server,
+            });
         }
         Ok(out)
     }
@@ -121,7 +149,10 @@ impl Servers {
                     if let (Some(out), Some(answer)) = (&response, answer) {
                         out.emit(answer, Time::now());
                     }
-                    let _ = a.server.async_send_response(rid, msg::TelloActionResponse { rc }).await;
+                    let _ = a
+                        .server
+                        .async_send_response(rid, msg::TelloActionResponse { rc })
+                        .await;
                 }
             }));
         }
@@ -142,7 +173,12 @@ fn summary(results: &[(String, Result<(), FlightError>)]) -> msg::TriggerRespons
     msg::TriggerResponse { success, message }
 }
 
-async fn trigger(flight: &Arc<Flight>, runtime: &tokio::runtime::Handle, action: Action, ids: Vec<String>) -> msg::TriggerResponse {
+async fn trigger(
+    flight: &Arc<Flight>,
+    runtime: &tokio::runtime::Handle,
+    action: Action,
+    ids: Vec<String>,
+) -> msg::TriggerResponse {
     let f = flight.clone();
     let job = runtime.spawn(async move {
         match action {
@@ -153,21 +189,45 @@ async fn trigger(flight: &Arc<Flight>, runtime: &tokio::runtime::Handle, action:
     });
     match job.await {
         Ok(results) => summary(&results),
-        Err(e) => msg::TriggerResponse { success: false, message: format!("the flight task failed: {e}") },
+        Err(e) => msg::TriggerResponse {
+            success: false,
+            message: format!("the flight task failed: {e}"),
+        },
     }
 }
 
 /// Sends one SDK command string and waits for the drone's answer: the service's code (tello_ros's:
 /// sent, not connected) and the `tello_response` (ok / error / timeout, with the text).
-async fn tello_action(flight: &Arc<Flight>, runtime: &tokio::runtime::Handle, id: &str, text: &str) -> (u8, Option<msg::TelloResponse>) {
-    let Some(drone) = flight.drone(id) else { return (msg::ACTION_ERROR_NOT_CONNECTED, None) };
+async fn tello_action(
+    flight: &Arc<Flight>,
+    runtime: &tokio::runtime::Handle,
+    id: &str,
+    text: &str,
+) -> (u8, Option<msg::TelloResponse>) {
+    let Some(drone) = flight.drone(id) else {
+        return (msg::ACTION_ERROR_NOT_CONNECTED, None);
+    };
     if drone.connection() != driver::Connection::Connected {
-        return (msg::ACTION_ERROR_NOT_CONNECTED, Some(msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: "not connected".into() }));
+        return (
+            msg::ACTION_ERROR_NOT_CONNECTED,
+            Some(msg::TelloResponse {
+                rc: msg::RESPONSE_ERROR,
+                str: "not connected".into(),
+            }),
+        );
     }
     let cmd = match tello::Command::parse(text.as_bytes(), drone.sdk()) {
         Ok(c) => c,
         // Not sent: the firmware would answer `error` too.
-        Err(e) => return (msg::ACTION_OK, Some(msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: format!("error {e}") })),
+        Err(e) => {
+            return (
+                msg::ACTION_OK,
+                Some(msg::TelloResponse {
+                    rc: msg::RESPONSE_ERROR,
+                    str: format!("error {e}"),
+                }),
+            )
+        }
     };
     // A motion flown by the firmware must not fight the position controller's sticks.
     if cmd.is_motion() {
@@ -177,14 +237,36 @@ async fn tello_action(flight: &Arc<Flight>, runtime: &tokio::runtime::Handle, id
     let job = runtime.spawn(async move { d.send(&cmd).await });
     let answer = match job.await {
         Ok(Ok(Some(reply))) => {
-            let rc = if matches!(reply, tello::Reply::Error(_)) { msg::RESPONSE_ERROR } else { msg::RESPONSE_OK };
-            msg::TelloResponse { rc, str: reply.to_string() }
+            let rc = if matches!(reply, tello::Reply::Error(_)) {
+                msg::RESPONSE_ERROR
+            } else {
+                msg::RESPONSE_OK
+            };
+            msg::TelloResponse {
+                rc,
+                str: reply.to_string(),
+            }
         }
-        Ok(Ok(None)) => msg::TelloResponse { rc: msg::RESPONSE_OK, str: "sent (the drone answers nothing to it)".into() },
-        Ok(Err(driver::DriverError::Timeout { .. })) => msg::TelloResponse { rc: msg::RESPONSE_TIMEOUT, str: String::new() },
-        Ok(Err(driver::DriverError::Refused { reply, .. })) => msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: reply },
-        Ok(Err(e)) => msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: e.to_string() },
-        Err(e) => msg::TelloResponse { rc: msg::RESPONSE_ERROR, str: format!("the flight task failed: {e}") },
+        Ok(Ok(None)) => msg::TelloResponse {
+            rc: msg::RESPONSE_OK,
+            str: "sent (the drone answers nothing to it)".into(),
+        },
+        Ok(Err(driver::DriverError::Timeout { .. })) => msg::TelloResponse {
+            rc: msg::RESPONSE_TIMEOUT,
+            str: String::new(),
+        },
+        Ok(Err(driver::DriverError::Refused { reply, .. })) => msg::TelloResponse {
+            rc: msg::RESPONSE_ERROR,
+            str: reply,
+        },
+        Ok(Err(e)) => msg::TelloResponse {
+            rc: msg::RESPONSE_ERROR,
+            str: e.to_string(),
+        },
+        Err(e) => msg::TelloResponse {
+            rc: msg::RESPONSE_ERROR,
+            str: format!("the flight task failed: {e}"),
+        },
     };
     (msg::ACTION_OK, Some(answer))
 }

@@ -43,12 +43,31 @@ pub(crate) struct Outlet<M: RosMessage> {
     counts: Arc<Mutex<RosCounts>>,
 }
 
-fn ros_topic(node: &mut Node, ns: &str, name: &str, pkg: &str, ty: &str, qos: &QosPolicies) -> Result<ros2_client::rustdds::Topic, RosError> {
-    node.create_topic(&Name::new(ns, name).map_err(create)?, MessageTypeName::new(pkg, ty), qos).map_err(create)
+fn ros_topic(
+    node: &mut Node,
+    ns: &str,
+    name: &str,
+    pkg: &str,
+    ty: &str,
+    qos: &QosPolicies,
+) -> Result<ros2_client::rustdds::Topic, RosError> {
+    node.create_topic(
+        &Name::new(ns, name).map_err(create)?,
+        MessageTypeName::new(pkg, ty),
+        qos,
+    )
+    .map_err(create)
 }
 
 impl<M: RosMessage> Outlet<M> {
-    fn new(node: Option<&mut Node>, ns: &str, name: &str, qos: (&QosPolicies, QosProfile), rec: &Option<Arc<Recorder>>, counts: &Arc<Mutex<RosCounts>>) -> Result<Self, RosError> {
+    fn new(
+        node: Option<&mut Node>,
+        ns: &str,
+        name: &str,
+        qos: (&QosPolicies, QosProfile),
+        rec: &Option<Arc<Recorder>>,
+        counts: &Arc<Mutex<RosCounts>>,
+    ) -> Result<Self, RosError> {
         let topic = topic_name(ns, name);
         let publisher = match node {
             Some(node) => {
@@ -57,8 +76,15 @@ impl<M: RosMessage> Outlet<M> {
             }
             None => None,
         };
-        let channel = rec.as_ref().map(|r| (r.clone(), r.channel::<M>(&topic, qos.1)));
-        Ok(Outlet { topic, publisher, channel, counts: counts.clone() })
+        let channel = rec
+            .as_ref()
+            .map(|r| (r.clone(), r.channel::<M>(&topic, qos.1)));
+        Ok(Outlet {
+            topic,
+            publisher,
+            channel,
+            counts: counts.clone(),
+        })
     }
 
     /// Records `m` (stamped `stamp`) and publishes it.
@@ -94,7 +120,12 @@ struct Inlet<M: RosMessage + 'static> {
 }
 
 impl<M: RosMessage + serde::de::DeserializeOwned + 'static> Inlet<M> {
-    fn new(node: Option<&mut Node>, ns: &str, name: &str, rec: &Option<Arc<Recorder>>) -> Result<Self, RosError> {
+    fn new(
+        node: Option<&mut Node>,
+        ns: &str,
+        name: &str,
+        rec: &Option<Arc<Recorder>>,
+    ) -> Result<Self, RosError> {
         let topic = topic_name(ns, name);
         let subscription = match node {
             Some(node) => {
@@ -103,8 +134,14 @@ impl<M: RosMessage + serde::de::DeserializeOwned + 'static> Inlet<M> {
             }
             None => None,
         };
-        let channel = rec.as_ref().map(|r| (r.clone(), r.channel::<M>(&topic, DEFAULT)));
-        Ok(Inlet { topic, subscription, channel })
+        let channel = rec
+            .as_ref()
+            .map(|r| (r.clone(), r.channel::<M>(&topic, DEFAULT)));
+        Ok(Inlet {
+            topic,
+            subscription,
+            channel,
+        })
     }
 
     /// Records and counts one message that arrived (its publish time `stamp`, if it has one).
@@ -114,8 +151,14 @@ impl<M: RosMessage + serde::de::DeserializeOwned + 'static> Inlet<M> {
     }
 }
 
-const DEFAULT: QosProfile = QosProfile { reliable: true, depth: 10 };
-const SENSOR: QosProfile = QosProfile { reliable: false, depth: 5 };
+const DEFAULT: QosProfile = QosProfile {
+    reliable: true,
+    depth: 10,
+};
+const SENSOR: QosProfile = QosProfile {
+    reliable: false,
+    depth: 5,
+};
 
 /// A drone's video, for [`publish_images`].
 pub(crate) struct ImageFeed {
@@ -144,7 +187,12 @@ pub(crate) struct Outlets {
 }
 
 impl Outlets {
-    pub(crate) fn new(mut node: Option<&mut Node>, drones: &[DroneSpec], rec: Option<Arc<Recorder>>, counts: Arc<Mutex<RosCounts>>) -> Result<Outlets, RosError> {
+    pub(crate) fn new(
+        mut node: Option<&mut Node>,
+        drones: &[DroneSpec],
+        rec: Option<Arc<Recorder>>,
+        counts: Arc<Mutex<RosCounts>>,
+    ) -> Result<Outlets, RosError> {
         let (def, sensor) = (reliable(10), sensor_data());
         let mut out = Vec::new();
         for d in drones {
@@ -155,40 +203,120 @@ impl Outlets {
                     name: d.name.clone(),
                     frames: frames.clone(),
                     camera: d.camera.clone(),
-                    image: Outlet::new(n.as_deref_mut(), &ns, "image_raw", (&sensor, SENSOR), &rec, &counts)?,
-                    info: Outlet::new(n.as_deref_mut(), &ns, "camera_info", (&sensor, SENSOR), &rec, &counts)?,
+                    image: Outlet::new(
+                        n.as_deref_mut(),
+                        &ns,
+                        "image_raw",
+                        (&sensor, SENSOR),
+                        &rec,
+                        &counts,
+                    )?,
+                    info: Outlet::new(
+                        n.as_deref_mut(),
+                        &ns,
+                        "camera_info",
+                        (&sensor, SENSOR),
+                        &rec,
+                        &counts,
+                    )?,
                 }),
                 None => None,
             };
             out.push(DroneOutlets {
                 id: d.id.clone(),
                 name: d.name.clone(),
-                pose: Outlet::new(n.as_deref_mut(), &ns, "pose", (&def, DEFAULT), &rec, &counts)?,
-                odom: Outlet::new(n.as_deref_mut(), &ns, "odom", (&def, DEFAULT), &rec, &counts)?,
-                battery: Outlet::new(n.as_deref_mut(), &ns, "battery", (&def, DEFAULT), &rec, &counts)?,
-                flight_data: Outlet::new(n.as_deref_mut(), &ns, "flight_data", (&def, DEFAULT), &rec, &counts)?,
-                link: Outlet::new(n.as_deref_mut(), &ns, "link_status", (&def, DEFAULT), &rec, &counts)?,
-                response: Arc::new(Outlet::new(n.as_deref_mut(), &ns, "tello_response", (&def, DEFAULT), &rec, &counts)?),
+                pose: Outlet::new(
+                    n.as_deref_mut(),
+                    &ns,
+                    "pose",
+                    (&def, DEFAULT),
+                    &rec,
+                    &counts,
+                )?,
+                odom: Outlet::new(
+                    n.as_deref_mut(),
+                    &ns,
+                    "odom",
+                    (&def, DEFAULT),
+                    &rec,
+                    &counts,
+                )?,
+                battery: Outlet::new(
+                    n.as_deref_mut(),
+                    &ns,
+                    "battery",
+                    (&def, DEFAULT),
+                    &rec,
+                    &counts,
+                )?,
+                flight_data: Outlet::new(
+                    n.as_deref_mut(),
+                    &ns,
+                    "flight_data",
+                    (&def, DEFAULT),
+                    &rec,
+                    &counts,
+                )?,
+                link: Outlet::new(
+                    n.as_deref_mut(),
+                    &ns,
+                    "link_status",
+                    (&def, DEFAULT),
+                    &rec,
+                    &counts,
+                )?,
+                response: Arc::new(Outlet::new(
+                    n.as_deref_mut(),
+                    &ns,
+                    "tello_response",
+                    (&def, DEFAULT),
+                    &rec,
+                    &counts,
+                )?),
                 image,
             });
         }
         // tf2's broadcasters: reliable, keep last 100.
-        let tf = Outlet::new(node, "/", "tf", (&reliable(100), QosProfile { reliable: true, depth: 100 }), &rec, &counts)?;
+        let tf = Outlet::new(
+            node,
+            "/",
+            "tf",
+            (
+                &reliable(100),
+                QosProfile {
+                    reliable: true,
+                    depth: 100,
+                },
+            ),
+            &rec,
+            &counts,
+        )?;
         Ok(Outlets { drones: out, tf })
     }
 
     pub(crate) fn take_images(&mut self) -> Vec<ImageFeed> {
-        self.drones.iter_mut().filter_map(|d| d.image.take()).collect()
+        self.drones
+            .iter_mut()
+            .filter_map(|d| d.image.take())
+            .collect()
     }
 
     /// Each drone's `tello_response`, by flight id.
     pub(crate) fn responses(&self) -> HashMap<String, Arc<Outlet<msg::TelloResponse>>> {
-        self.drones.iter().map(|d| (d.id.clone(), d.response.clone())).collect()
+        self.drones
+            .iter()
+            .map(|d| (d.id.clone(), d.response.clone()))
+            .collect()
     }
 
     /// Pose, odometry and tf for each new pose sample; flight data for each state datagram;
     /// battery and link status every `status_period`.
-    pub(crate) async fn run(self, flight: Arc<Flight>, status_period: Duration, stop: Arc<AtomicBool>) {
+    pub(crate) async fn run(
+        self,
+        flight: Arc<Flight>,
+        status_period: Duration,
+        stop: Arc<AtomicBool>,
+    ) {
         let mut tracks = vec![Track::default(); self.drones.len()];
         let mut next_status = Instant::now();
         while !stop.load(Ordering::Relaxed) {
@@ -199,22 +327,37 @@ impl Outlets {
             for (d, track) in self.drones.iter().zip(&mut tracks) {
                 if let Some(sample) = flight.pose(&d.id) {
                     if let Some((v, yaw_rate)) = track.pose(&sample) {
-                        publish_pose(d, &self.tf, &sample.pose, unix_of(sample.measured), v, yaw_rate);
+                        publish_pose(
+                            d,
+                            &self.tf,
+                            &sample.pose,
+                            unix_of(sample.measured),
+                            v,
+                            yaw_rate,
+                        );
                     }
                 }
-                let Some(drone) = flight.drone(&d.id) else { continue };
+                let Some(drone) = flight.drone(&d.id) else {
+                    continue;
+                };
                 if let Some(st) = drone.state() {
                     let stamp = Time::from_unix_s(st.unix_s);
                     if track.state_seq != Some(st.seq) {
                         track.state_seq = Some(st.seq);
-                        d.flight_data.emit(flight_data(&st.state, Some(drone.sdk()), stamp, &d.name), stamp);
+                        d.flight_data.emit(
+                            flight_data(&st.state, Some(drone.sdk()), stamp, &d.name),
+                            stamp,
+                        );
                     }
                     if status_due {
                         d.battery.emit(battery(&st.state, stamp, &d.name), stamp);
                     }
                 }
                 if status_due {
-                    d.link.emit(link_status(&d.name, &drone.stats(), flight.mode(&d.id).unwrap_or("off")), Time::now());
+                    d.link.emit(
+                        link_status(&d.name, &drone.stats(), flight.mode(&d.id).unwrap_or("off")),
+                        Time::now(),
+                    );
                 }
             }
             smol::Timer::after(Duration::from_millis(5)).await;
@@ -254,27 +397,76 @@ impl Track {
     }
 }
 
-fn publish_pose(d: &DroneOutlets, tf: &Outlet<msg::TfMessage>, p: &geometry::Pose, stamp: Time, v_world: Vec3, yaw_rate: f64) {
-    let pose = msg::Pose { position: p.position_m.into(), orientation: msg::Quaternion::from_yaw(p.yaw_rad) };
-    let header = msg::Header { stamp, frame_id: "world".into() };
+fn publish_pose(
+    d: &DroneOutlets,
+    tf: &Outlet<msg::TfMessage>,
+    p: &geometry::Pose,
+    stamp: Time,
+    v_world: Vec3,
+    yaw_rate: f64,
+) {
+    let pose = msg::Pose {
+        position: p.position_m.into(),
+        orientation: msg::Quaternion::from_yaw(p.yaw_rad),
+    };
+    let header = msg::Header {
+        stamp,
+        frame_id: "world".into(),
+    };
     let child = format!("{}/base_link", d.name);
-    d.pose.emit(msg::PoseStamped { header: header.clone(), pose }, stamp);
+    d.pose.emit(
+        msg::PoseStamped {
+            header: header.clone(),
+            pose,
+        },
+        stamp,
+    );
     // Odometry's twist is in the child (body) frame.
-    let twist = msg::Twist { linear: p.world_to_body(v_world).into(), angular: msg::Vector3 { x: 0.0, y: 0.0, z: yaw_rate } };
+    let twist = msg::Twist {
+        linear: p.world_to_body(v_world).into(),
+        angular: msg::Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: yaw_rate,
+        },
+    };
     d.odom.emit(
         msg::Odometry {
             header: header.clone(),
             child_frame_id: child.clone(),
-            pose: msg::PoseWithCovariance { pose, covariance: msg::Covariance([0.0; 36]) },
-            twist: msg::TwistWithCovariance { twist, covariance: msg::Covariance([0.0; 36]) },
+            pose: msg::PoseWithCovariance {
+                pose,
+                covariance: msg::Covariance([0.0; 36]),
+            },
+            twist: msg::TwistWithCovariance {
+                twist,
+                covariance: msg::Covariance([0.0; 36]),
+            },
         },
         stamp,
     );
-    let t = msg::TransformStamped { header, child_frame_id: child, transform: msg::Transform { translation: pose.position, rotation: pose.orientation } };
-    tf.emit(msg::TfMessage { transforms: vec![t] }, stamp);
+    let t = msg::TransformStamped {
+        header,
+        child_frame_id: child,
+        transform: msg::Transform {
+            translation: pose.position,
+            rotation: pose.orientation,
+        },
+    };
+    tf.emit(
+        msg::TfMessage {
+            transforms: vec![t],
+        },
+        stamp,
+    );
 }
 
-pub(crate) fn flight_data(s: &tello::State, sdk: Option<tello::Sdk>, stamp: Time, name: &str) -> msg::FlightData {
+pub(crate) fn flight_data(
+    s: &tello::State,
+    sdk: Option<tello::Sdk>,
+    stamp: Time,
+    name: &str,
+) -> msg::FlightData {
     use tello::units;
     let pad = s.pad.as_ref();
     let i = |v: f64| v.round() as i32;
@@ -282,7 +474,10 @@ pub(crate) fn flight_data(s: &tello::State, sdk: Option<tello::Sdk>, stamp: Time
     let a = s.accel_m_s2.map(|x| units::m_s2_to_milli_g(x) as f32);
     let o = pad.map_or([0.0; 3], |p| p.offset_m.map(units::m_to_cm));
     msg::FlightData {
-        header: msg::Header { stamp, frame_id: format!("{name}/base_link") },
+        header: msg::Header {
+            stamp,
+            frame_id: format!("{name}/base_link"),
+        },
         raw: s.to_string(),
         sdk: match sdk {
             Some(tello::Sdk::V1_3) => 1,
@@ -314,7 +509,10 @@ pub(crate) fn flight_data(s: &tello::State, sdk: Option<tello::Sdk>, stamp: Time
 
 fn battery(s: &tello::State, stamp: Time, name: &str) -> msg::BatteryState {
     msg::BatteryState {
-        header: msg::Header { stamp, frame_id: format!("{name}/base_link") },
+        header: msg::Header {
+            stamp,
+            frame_id: format!("{name}/base_link"),
+        },
         voltage: f32::NAN,
         temperature: ((s.temp_low_c + s.temp_high_c) as f32) / 2.0,
         current: f32::NAN,
@@ -335,13 +533,19 @@ fn battery(s: &tello::State, stamp: Time, name: &str) -> msg::BatteryState {
 
 fn link_status(name: &str, st: &driver::LinkStats, mode: &str) -> msg::DiagnosticStatus {
     let (level, message) = match st.connection {
-        driver::Connection::Connected if st.reply_loss > 0.2 => (msg::DIAGNOSTIC_WARN, format!("connected, {:.0} % of replies lost", st.reply_loss * 100.0)),
+        driver::Connection::Connected if st.reply_loss > 0.2 => (
+            msg::DIAGNOSTIC_WARN,
+            format!("connected, {:.0} % of replies lost", st.reply_loss * 100.0),
+        ),
         driver::Connection::Connected => (msg::DIAGNOSTIC_OK, "connected".to_string()),
         driver::Connection::Lost => (msg::DIAGNOSTIC_ERROR, "link lost: no state".to_string()),
         driver::Connection::Disconnected => (msg::DIAGNOSTIC_STALE, "not connected".to_string()),
     };
     let ms = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.1}"));
-    let kv = |k: &str, v: String| msg::KeyValue { key: k.into(), value: v };
+    let kv = |k: &str, v: String| msg::KeyValue {
+        key: k.into(),
+        value: v,
+    };
     msg::DiagnosticStatus {
         level,
         name: format!("{name}/link"),
@@ -372,7 +576,12 @@ fn link_status(name: &str, st: &driver::LinkStats, mode: &str) -> msg::Diagnosti
 
 /// `camera` as sensor_msgs/CameraInfo for `width` x `height` pictures (scaled if it was
 /// calibrated at another size).
-pub(crate) fn camera_info(camera: &camera::Camera, width: u32, height: u32, header: msg::Header) -> msg::CameraInfo {
+pub(crate) fn camera_info(
+    camera: &camera::Camera,
+    width: u32,
+    height: u32,
+    header: msg::Header,
+) -> msg::CameraInfo {
     let c = camera.at_size(width, height);
     msg::CameraInfo {
         header,
@@ -382,7 +591,9 @@ pub(crate) fn camera_info(camera: &camera::Camera, width: u32, height: u32, head
         d: c.distortion.to_vec(),
         k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: [
+            c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
         binning_x: 0,
         binning_y: 0,
         roi: msg::RegionOfInterest::default(),
@@ -397,11 +608,24 @@ pub(crate) async fn publish_images(feeds: Vec<ImageFeed>, stop: Arc<AtomicBool>)
         let stop = stop.clone();
         async move {
             while !stop.load(Ordering::Relaxed) && f.frames.changed().await.is_ok() {
-                let Some(frame) = f.frames.borrow_and_update().clone() else { continue };
+                let Some(frame) = f.frames.borrow_and_update().clone() else {
+                    continue;
+                };
                 let stamp = unix_of(frame.arrival);
                 let (w, h) = (frame.picture.width as u32, frame.picture.height as u32);
-                let header = msg::Header { stamp, frame_id: format!("{}/camera", f.name) };
-                let image = msg::Image { header: header.clone(), height: h, width: w, encoding: "rgb8".into(), is_bigendian: 0, step: w * 3, data: frame.picture.to_rgb() };
+                let header = msg::Header {
+                    stamp,
+                    frame_id: format!("{}/camera", f.name),
+                };
+                let image = msg::Image {
+                    header: header.clone(),
+                    height: h,
+                    width: w,
+                    encoding: "rgb8".into(),
+                    is_bigendian: 0,
+                    step: w * 3,
+                    data: frame.picture.to_rgb(),
+                };
                 f.image.emit(image, stamp);
                 f.info.emit(camera_info(&f.camera, w, h, header), stamp);
             }
@@ -422,7 +646,11 @@ pub(crate) struct Inbound {
 }
 
 impl Inbound {
-    pub(crate) fn new(mut node: Option<&mut Node>, drones: &[DroneSpec], rec: Option<Arc<Recorder>>) -> Result<Inbound, RosError> {
+    pub(crate) fn new(
+        mut node: Option<&mut Node>,
+        drones: &[DroneSpec],
+        rec: Option<Arc<Recorder>>,
+    ) -> Result<Inbound, RosError> {
         let mut out = Vec::new();
         for d in drones {
             let ns = format!("/{}", d.name);
@@ -437,7 +665,13 @@ impl Inbound {
 
     /// Flies what arrives: `cmd_vel` as stick commands (the drone stops when they go quiet for
     /// `timeout`), `goal_pose` as a position to fly to and hold.
-    pub(crate) async fn run(self, flight: Arc<Flight>, timeout: Duration, stop: Arc<AtomicBool>, counts: Arc<Mutex<RosCounts>>) {
+    pub(crate) async fn run(
+        self,
+        flight: Arc<Flight>,
+        timeout: Duration,
+        stop: Arc<AtomicBool>,
+        counts: Arc<Mutex<RosCounts>>,
+    ) {
         let last_cmd: Arc<Mutex<HashMap<String, Instant>>> = Arc::new(Mutex::new(HashMap::new()));
         let mut listeners: Vec<futures::future::LocalBoxFuture<'_, ()>> = Vec::new();
         for d in &self.drones {
@@ -467,10 +701,20 @@ impl Inbound {
                         d.goal_pose.note(&goal, Some(goal.header.stamp), &counts);
                         // Poses are in the world frame; anything else cannot be flown without tf.
                         if !matches!(goal.header.frame_id.as_str(), "" | "world" | "map") {
-                            count(&counts, true, &format!("{} (refused: frame {:?})", d.goal_pose.topic, goal.header.frame_id));
+                            count(
+                                &counts,
+                                true,
+                                &format!(
+                                    "{} (refused: frame {:?})",
+                                    d.goal_pose.topic, goal.header.frame_id
+                                ),
+                            );
                             continue;
                         }
-                        let target = Target { position_m: goal.pose.position.into(), yaw_deg: goal.pose.orientation.yaw_rad().to_degrees() };
+                        let target = Target {
+                            position_m: goal.pose.position.into(),
+                            yaw_deg: goal.pose.orientation.yaw_rad().to_degrees(),
+                        };
                         if let Ok(mut m) = last_cmd.lock() {
                             m.remove(&d.id);
                         }
@@ -483,7 +727,11 @@ impl Inbound {
             while !stop.load(Ordering::Relaxed) {
                 let stale: Vec<String> = match last_cmd.lock() {
                     Ok(mut m) => {
-                        let old: Vec<String> = m.iter().filter(|(_, t)| t.elapsed() > timeout).map(|(k, _)| k.clone()).collect();
+                        let old: Vec<String> = m
+                            .iter()
+                            .filter(|(_, t)| t.elapsed() > timeout)
+                            .map(|(k, _)| k.clone())
+                            .collect();
                         for k in &old {
                             m.remove(k);
                         }
@@ -509,7 +757,10 @@ mod tests {
     fn camera_info_carries_the_calibration_scaled_to_the_picture() {
         let cam = camera::Camera::tello();
         let info = camera_info(&cam, 960, 720, msg::Header::default());
-        assert_eq!((info.k[0], info.k[2], info.k[4], info.k[5], info.k[8]), (cam.fx, cam.cx, cam.fy, cam.cy, 1.0));
+        assert_eq!(
+            (info.k[0], info.k[2], info.k[4], info.k[5], info.k[8]),
+            (cam.fx, cam.cx, cam.fy, cam.cy, 1.0)
+        );
         assert_eq!(info.p[3], 0.0);
         assert_eq!(info.d.len(), 5);
         let half = camera_info(&cam, 480, 360, msg::Header::default());
@@ -520,8 +771,14 @@ mod tests {
     fn flight_data_keeps_the_sdk_units() {
         let s = tello::State::parse(b"mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:1;roll:-2;yaw:30;vgx:5;vgy:0;vgz:-1;templ:60;temph:62;tof:80;h:75;bat:87;baro:12.34;time:9;agx:-4.00;agy:2.00;agz:-999.00;\r\n").unwrap();
         let f = flight_data(&s, Some(tello::Sdk::V2_0), Time::default(), "tello1");
-        assert_eq!((f.sdk, f.pitch, f.roll, f.yaw, f.vgx, f.vgz, f.tof, f.h, f.bat, f.time, f.mid), (2, 1, -2, 30, 5, -1, 80, 75, 87, 9, -1));
-        assert!((f.agz + 999.0).abs() < 0.01 && (f.baro - 12.34).abs() < 1e-4, "{f:?}");
+        assert_eq!(
+            (f.sdk, f.pitch, f.roll, f.yaw, f.vgx, f.vgz, f.tof, f.h, f.bat, f.time, f.mid),
+            (2, 1, -2, 30, 5, -1, 80, 75, 87, 9, -1)
+        );
+        assert!(
+            (f.agz + 999.0).abs() < 0.01 && (f.baro - 12.34).abs() < 1e-4,
+            "{f:?}"
+        );
         assert!(f.raw.contains("bat:87"));
     }
 }

@@ -35,10 +35,18 @@ impl Texture {
         dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
         let mut reader = dec.read_info().map_err(|e| err(e.to_string()))?;
         let mut buf = vec![0u8; reader.output_buffer_size()];
-        let info = reader.next_frame(&mut buf).map_err(|e| err(e.to_string()))?;
+        let info = reader
+            .next_frame(&mut buf)
+            .map_err(|e| err(e.to_string()))?;
         let (w, h) = (info.width as usize, info.height as usize);
         let channels = info.color_type.samples();
-        let mut t = Texture { width: w, height: h, y: Vec::with_capacity(w * h), u: Vec::with_capacity(w * h), v: Vec::with_capacity(w * h) };
+        let mut t = Texture {
+            width: w,
+            height: h,
+            y: Vec::with_capacity(w * h),
+            u: Vec::with_capacity(w * h),
+            v: Vec::with_capacity(w * h),
+        };
         for px in buf[..w * h * channels].chunks(channels) {
             let (r, g, b) = match channels {
                 1 | 2 => (px[0], px[0], px[0]),
@@ -46,8 +54,16 @@ impl Texture {
             };
             let (r, g, b) = (r as f32, g as f32, b as f32);
             t.y.push((16.0 + 0.257 * r + 0.504 * g + 0.098 * b).round() as u8);
-            t.u.push((128.0 - 0.148 * r - 0.291 * g + 0.439 * b).round().clamp(0.0, 255.0) as u8);
-            t.v.push((128.0 + 0.439 * r - 0.368 * g - 0.071 * b).round().clamp(0.0, 255.0) as u8);
+            t.u.push(
+                (128.0 - 0.148 * r - 0.291 * g + 0.439 * b)
+                    .round()
+                    .clamp(0.0, 255.0) as u8,
+            );
+            t.v.push(
+                (128.0 + 0.439 * r - 0.368 * g - 0.071 * b)
+                    .round()
+                    .clamp(0.0, 255.0) as u8,
+            );
         }
         Ok(t)
     }
@@ -130,17 +146,44 @@ impl Scene {
         if files.len() < 3 {
             return Err(SceneError::Missing(dir.display().to_string()));
         }
-        let textures = files.iter().map(|f| Texture::load(f)).collect::<Result<Vec<_>, _>>()?;
+        let textures = files
+            .iter()
+            .map(|f| Texture::load(f))
+            .collect::<Result<Vec<_>, _>>()?;
         let n = textures.len();
         let pick = |k: usize| k % n;
         // Four 2 m panels per wall, every panel a different photograph where there are enough.
-        let walls = [0, 1, 2, 3].map(|w| (0..4).map(|p| (pick(w * 4 + p), (w * 4 + p) / n % 2 == 1)).collect());
+        let walls = [0, 1, 2, 3].map(|w| {
+            (0..4)
+                .map(|p| (pick(w * 4 + p), (w * 4 + p) / n % 2 == 1))
+                .collect()
+        });
         let crates = vec![
-            Crate { min: [1.6, 1.2, 0.0], max: [2.4, 2.0, 0.8], texture: pick(3) },
-            Crate { min: [-2.6, -2.4, 0.0], max: [-1.8, -1.6, 0.6], texture: pick(6) },
-            Crate { min: [2.2, -2.8, 0.0], max: [2.8, -2.2, 1.2], texture: pick(9) },
+            Crate {
+                min: [1.6, 1.2, 0.0],
+                max: [2.4, 2.0, 0.8],
+                texture: pick(3),
+            },
+            Crate {
+                min: [-2.6, -2.4, 0.0],
+                max: [-1.8, -1.6, 0.6],
+                texture: pick(6),
+            },
+            Crate {
+                min: [2.2, -2.8, 0.0],
+                max: [2.8, -2.2, 1.2],
+                texture: pick(9),
+            },
         ];
-        Ok(Scene { min: [-4.0, -4.0, 0.0], max: [4.0, 4.0, 3.0], textures, walls, floor: pick(7), ceiling: pick(10), crates })
+        Ok(Scene {
+            min: [-4.0, -4.0, 0.0],
+            max: [4.0, 4.0, 3.0],
+            textures,
+            walls,
+            floor: pick(7),
+            ceiling: pick(10),
+            crates,
+        })
     }
 
     /// What a camera at `pose` sees (the camera looks along the body's x axis, image right is
@@ -148,7 +191,11 @@ impl Scene {
     pub fn render(&self, rays: &Rays, pose: &Pose) -> (usize, usize, Vec<u8>) {
         let (w, h) = (rays.camera.width as usize, rays.camera.height as usize);
         let (s, c) = (pose.yaw_rad.sin() as f32, pose.yaw_rad.cos() as f32);
-        let o = [pose.position_m.x as f32, pose.position_m.y as f32, pose.position_m.z as f32];
+        let o = [
+            pose.position_m.x as f32,
+            pose.position_m.y as f32,
+            pose.position_m.z as f32,
+        ];
         let mut y_plane = vec![0u8; w * h];
         let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
         let mut u_plane = vec![128u8; cw * ch];
@@ -219,7 +266,11 @@ impl Scene {
                 hit_crate = Some((k, enter));
             }
         }
-        let p = [o[0] + d[0] * best_t, o[1] + d[1] * best_t, o[2] + d[2] * best_t];
+        let p = [
+            o[0] + d[0] * best_t,
+            o[1] + d[1] * best_t,
+            o[2] + d[2] * best_t,
+        ];
         if let Some((k, a)) = hit_crate {
             let b = &self.crates[k];
             let (s, t) = match a {
@@ -236,7 +287,11 @@ impl Scene {
             a => {
                 // Walls: -x 0, +x 1, -y 2, +y 3; along the wall in 2 m panels.
                 let wall = 2 * a + usize::from(d[a] > 0.0);
-                let along = if a == 0 { p[1] - self.min[1] } else { p[0] - self.min[0] };
+                let along = if a == 0 {
+                    p[1] - self.min[1]
+                } else {
+                    p[0] - self.min[0]
+                };
                 let panel = ((along / 2.0).floor().max(0.0) as usize).min(3);
                 let (tex, mirrored) = self.walls[wall][panel];
                 (tex, if mirrored { -along } else { along }, p[2], 2.0)
@@ -257,9 +312,22 @@ mod tests {
 
     #[test]
     fn the_camera_sees_different_photographs_as_it_turns_and_the_same_when_still() {
-        let Some(s) = scene() else { panic!("no textures in {}: run scripts/textures", texture_dir().display()) };
+        let Some(s) = scene() else {
+            panic!(
+                "no textures in {}: run scripts/textures",
+                texture_dir().display()
+            )
+        };
         let cam = Camera::tello();
-        let small = Camera { width: 240, height: 180, fx: cam.fx / 4.0, fy: cam.fy / 4.0, cx: cam.cx / 4.0, cy: cam.cy / 4.0, ..cam };
+        let small = Camera {
+            width: 240,
+            height: 180,
+            fx: cam.fx / 4.0,
+            fy: cam.fy / 4.0,
+            cx: cam.cx / 4.0,
+            cy: cam.cy / 4.0,
+            ..cam
+        };
         let rays = Rays::new(small);
         let a = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 0.0));
         let b = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 0.0));
@@ -267,17 +335,30 @@ mod tests {
         assert_eq!((a.0, a.1, a.2.len()), (240, 180, 240 * 180 * 3 / 2));
         assert_eq!(a.2, b.2, "rendering is deterministic");
         let luma = 240 * 180;
-        let diff: f64 = a.2[..luma].iter().zip(&c.2[..luma]).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / luma as f64;
+        let diff: f64 = a.2[..luma]
+            .iter()
+            .zip(&c.2[..luma])
+            .map(|(x, y)| (*x as f64 - *y as f64).abs())
+            .sum::<f64>()
+            / luma as f64;
         assert!(diff > 20.0, "turning 86 degrees shows another wall: {diff}");
         // Real photographs: lots of texture, not flat colour.
         let mean = a.2[..luma].iter().map(|v| *v as f64).sum::<f64>() / luma as f64;
-        let sd = (a.2[..luma].iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / luma as f64).sqrt();
+        let sd = (a.2[..luma]
+            .iter()
+            .map(|v| (*v as f64 - mean).powi(2))
+            .sum::<f64>()
+            / luma as f64)
+            .sqrt();
         assert!(sd > 20.0, "{sd}");
     }
 
     #[test]
     fn a_missing_texture_folder_says_what_to_run() {
-        let e = Scene::room(Path::new("/nonexistent")).err().map(|e| e.to_string()).unwrap_or_default();
+        let e = Scene::room(Path::new("/nonexistent"))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(e.contains("scripts/textures"), "{e}");
     }
 }

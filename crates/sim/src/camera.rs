@@ -24,7 +24,12 @@ pub struct VideoOptions {
 
 impl Default for VideoOptions {
     fn default() -> Self {
-        VideoOptions { width: 960, height: 720, fps: 30, stamp: false }
+        VideoOptions {
+            width: 960,
+            height: 720,
+            fps: 30,
+            stamp: false,
+        }
     }
 }
 
@@ -87,10 +92,23 @@ impl Drop for Stream {
 impl Stream {
     /// Starts sending to `destination` from `bind` (the drone's address, any port).
     /// Stamps count milliseconds from `epoch`.
-    pub fn start(optics: Arc<Optics>, truth: watch::Receiver<Truth>, bind: SocketAddr, destination: SocketAddr, epoch: Instant) -> Option<Stream> {
+    pub fn start(
+        optics: Arc<Optics>,
+        truth: watch::Receiver<Truth>,
+        bind: SocketAddr,
+        destination: SocketAddr,
+        epoch: Instant,
+    ) -> Option<Stream> {
         let socket = std::net::UdpSocket::bind(bind).ok()?;
         let o = optics.opts;
-        let mut enc = video::encoder::Encoder::new(o.width as usize, o.height as usize, o.fps, o.fps, 1_000_000 * (o.width as usize * o.height as usize) / (960 * 720) + 200_000).ok()?;
+        let mut enc = video::encoder::Encoder::new(
+            o.width as usize,
+            o.height as usize,
+            o.fps,
+            o.fps,
+            1_000_000 * (o.width as usize * o.height as usize) / (960 * 720) + 200_000,
+        )
+        .ok()?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         std::thread::Builder::new()
@@ -104,7 +122,12 @@ impl Stream {
                     if o.stamp {
                         paint_stamp(&mut yuv, w, (epoch.elapsed().as_millis() % 65536) as u16);
                     }
-                    let p = video::Picture { width: w, height: h, yuv420p: yuv, damaged: false };
+                    let p = video::Picture {
+                        width: w,
+                        height: h,
+                        yuv420p: yuv,
+                        damaged: false,
+                    };
                     if let Ok(units) = enc.encode(&p) {
                         for au in units {
                             for d in video::encoder::datagrams(&au) {

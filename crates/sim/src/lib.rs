@@ -37,7 +37,11 @@ use tokio::time::{Instant, MissedTickBehavior};
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     #[error("cannot bind simulated drone {index} to {addr}: {source}")]
-    Bind { index: usize, addr: SocketAddr, source: std::io::Error },
+    Bind {
+        index: usize,
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
     #[error("--bind {0} with {1} drones: drones k > 1 need addresses base+k-1; give a specific IPv4 base such as 127.0.1.1")]
     BadBase(IpAddr, usize),
     #[error("fault profile for {0}: {1}")]
@@ -45,7 +49,10 @@ pub enum SimError {
     #[error("simulated camera: {0}")]
     Video(String),
     #[error("truth endpoint {addr}: {source}")]
-    Truth { addr: SocketAddr, source: std::io::Error },
+    Truth {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
 }
 
 /// What to simulate.
@@ -105,7 +112,11 @@ impl Default for FleetOptions {
 impl FleetOptions {
     /// The SDK version of drone `index` (0-based).
     pub fn sdk_of(&self, index: usize) -> Sdk {
-        self.sdks.get(index).or(self.sdks.last()).copied().unwrap_or_default()
+        self.sdks
+            .get(index)
+            .or(self.sdks.last())
+            .copied()
+            .unwrap_or_default()
     }
 }
 
@@ -120,7 +131,11 @@ pub struct Fleet {
 
 impl Fleet {
     pub async fn start(opts: FleetOptions) -> Result<Fleet, SimError> {
-        for (name, p) in [("commands", &opts.commands), ("replies", &opts.replies), ("state", &opts.state)] {
+        for (name, p) in [
+            ("commands", &opts.commands),
+            ("replies", &opts.replies),
+            ("state", &opts.state),
+        ] {
             p.validate().map_err(|e| SimError::BadFaults(name, e))?;
         }
         let base = match opts.bind {
@@ -132,21 +147,40 @@ impl Fleet {
                 let dir = scene::texture_dir();
                 let scene = scene::Scene::room(&dir).map_err(|e| SimError::Video(e.to_string()))?;
                 let rays = scene::Rays::new(::camera::Camera::tello().scaled(v.width, v.height));
-                Some(Arc::new(camera::Optics { scene, rays, opts: v }))
+                Some(Arc::new(camera::Optics {
+                    scene,
+                    rays,
+                    opts: v,
+                }))
             }
             None => None,
         };
         let (shutdown, _) = watch::channel(false);
         let start = Instant::now();
-        let mut fleet = Fleet { epoch: start.into_std(), addresses: Vec::new(), truths: Vec::new(), shutdown, tasks: Vec::new() };
+        let mut fleet = Fleet {
+            epoch: start.into_std(),
+            addresses: Vec::new(),
+            truths: Vec::new(),
+            shutdown,
+            tasks: Vec::new(),
+        };
         for k in 0..opts.drones {
             let ip = Ipv4Addr::from(u32::from(base).wrapping_add(k as u32));
             let addr = SocketAddr::new(IpAddr::V4(ip), opts.command_port);
-            let socket = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind { index: k + 1, addr, source })?;
+            let socket = UdpSocket::bind(addr)
+                .await
+                .map_err(|source| SimError::Bind {
+                    index: k + 1,
+                    addr,
+                    source,
+                })?;
             let addr = socket.local_addr().unwrap_or(addr);
             let mut spec = DroneSpec::new(k, opts.sdk_of(k), opts.seed);
             spec.latch_first_client = opts.latch_first_client;
-            spec.spawn = opts.spawns.get(k).copied().unwrap_or_else(|| geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0));
+            spec.spawn =
+                opts.spawns.get(k).copied().unwrap_or_else(|| {
+                    geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0)
+                });
             spec.watchdog_s = opts.watchdog_s;
             if let Some(b) = opts.battery_pct {
                 spec.battery_pct = b;
@@ -162,8 +196,12 @@ impl Fleet {
                 state: Impairment::new(opts.state.clone(), seed ^ 3),
             };
             let stop = fleet.shutdown.subscribe();
-            let cam = optics.clone().map(|o| (o, truth_rx.clone(), SocketAddr::new(addr.ip(), 0)));
-            fleet.tasks.push(tokio::spawn(run_drone(socket, model, faults, start, truth_tx, stop, cam)));
+            let cam = optics
+                .clone()
+                .map(|o| (o, truth_rx.clone(), SocketAddr::new(addr.ip(), 0)));
+            fleet.tasks.push(tokio::spawn(run_drone(
+                socket, model, faults, start, truth_tx, stop, cam,
+            )));
             fleet.addresses.push(addr);
             fleet.truths.push(truth_rx);
         }
@@ -201,7 +239,9 @@ impl Fleet {
     /// Answers any datagram on `addr` with a JSON array of every drone's truth, so that tests and
     /// tools in other processes can read true poses.
     pub async fn serve_truth(&mut self, addr: SocketAddr) -> Result<SocketAddr, SimError> {
-        let socket = UdpSocket::bind(addr).await.map_err(|source| SimError::Truth { addr, source })?;
+        let socket = UdpSocket::bind(addr)
+            .await
+            .map_err(|source| SimError::Truth { addr, source })?;
         let local = socket.local_addr().unwrap_or(addr);
         let truths = Arc::new(self.truths.clone());
         let addresses = self.addresses.clone();
@@ -301,7 +341,11 @@ async fn run_drone(
     let mut camera_failed: Option<SocketAddr> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(20));
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
-    let mut queue = Queue { heap: BinaryHeap::new(), items: Default::default(), seq: 0 };
+    let mut queue = Queue {
+        heap: BinaryHeap::new(),
+        items: Default::default(),
+        seq: 0,
+    };
     let mut buf = vec![0u8; 2048];
     loop {
         let due = queue.next_due();
@@ -325,7 +369,13 @@ async fn run_drone(
                     if d.is_zero() {
                         out.extend(model.on_datagram(t(now), from, &bytes));
                     } else {
-                        queue.push(now + d, Pending::In { from, bytes: bytes.clone() });
+                        queue.push(
+                            now + d,
+                            Pending::In {
+                                from,
+                                bytes: bytes.clone(),
+                            },
+                        );
                     }
                 }
             }
@@ -341,14 +391,24 @@ async fn run_drone(
         out.extend(model.step(t(now)));
         out.extend(model.state_due(t(now)));
         for o in out {
-            let link = if o.is_state { &mut faults.state } else { &mut faults.replies };
+            let link = if o.is_state {
+                &mut faults.state
+            } else {
+                &mut faults.replies
+            };
             if let Fate::Deliver(delays) = link.fate(t(now)) {
                 for d in delays {
                     if d.is_zero() {
                         // A send error (no route, buffer full) is the drone's loss, as on Wi-Fi.
                         let _ = socket.send_to(&o.bytes, o.to).await;
                     } else {
-                        queue.push(now + d, Pending::Out { to: o.to, bytes: o.bytes.clone() });
+                        queue.push(
+                            now + d,
+                            Pending::Out {
+                                to: o.to,
+                                bytes: o.bytes.clone(),
+                            },
+                        );
                     }
                 }
             }
@@ -356,9 +416,23 @@ async fn run_drone(
         truth.send_replace(model.truth(t(now)));
         // The camera follows `streamon`/`streamoff` and the client's video port.
         if let Some((optics, truth_rx, bind)) = &camera {
-            let want = if model.is_streaming() { model.video_destination() } else { None };
-            if stream.as_ref().map(|s| s.destination) != want && (want.is_none() || camera_failed != want) {
-                stream = want.and_then(|to| camera::Stream::start(optics.clone(), truth_rx.clone(), *bind, to, start.into_std()));
+            let want = if model.is_streaming() {
+                model.video_destination()
+            } else {
+                None
+            };
+            if stream.as_ref().map(|s| s.destination) != want
+                && (want.is_none() || camera_failed != want)
+            {
+                stream = want.and_then(|to| {
+                    camera::Stream::start(
+                        optics.clone(),
+                        truth_rx.clone(),
+                        *bind,
+                        to,
+                        start.into_std(),
+                    )
+                });
                 if let (Some(to), None) = (want, &stream) {
                     // Said once per destination, not retried every tick.
                     eprintln!("simulated camera: cannot stream to {to} (no libx264 encoder, or no socket on {bind})");

@@ -44,7 +44,11 @@ impl Lockstep {
         let (now, client) = (self.now_s, self.client);
         if let Some(m) = self.models.get_mut(index) {
             let out = m.on_datagram(now, client, text.as_bytes());
-            self.replies[index].extend(out.into_iter().filter(|o| !o.is_state).map(|o| String::from_utf8_lossy(&o.bytes).into_owned()));
+            self.replies[index].extend(
+                out.into_iter()
+                    .filter(|o| !o.is_state)
+                    .map(|o| String::from_utf8_lossy(&o.bytes).into_owned()),
+            );
         }
     }
 
@@ -55,14 +59,21 @@ impl Lockstep {
             self.now_s = (self.now_s + STEP_S).min(end);
             for (k, m) in self.models.iter_mut().enumerate() {
                 let out = m.step(self.now_s);
-                self.replies[k].extend(out.into_iter().filter(|o| !o.is_state).map(|o| String::from_utf8_lossy(&o.bytes).into_owned()));
+                self.replies[k].extend(
+                    out.into_iter()
+                        .filter(|o| !o.is_state)
+                        .map(|o| String::from_utf8_lossy(&o.bytes).into_owned()),
+                );
             }
         }
     }
 
     /// Replies drone `index` sent since the last call.
     pub fn take_replies(&mut self, index: usize) -> Vec<String> {
-        self.replies.get_mut(index).map(std::mem::take).unwrap_or_default()
+        self.replies
+            .get_mut(index)
+            .map(std::mem::take)
+            .unwrap_or_default()
     }
 
     pub fn truth(&self, index: usize) -> Option<Truth> {
@@ -111,6 +122,10 @@ mod tests {
         }
         let x1 = f.truth(1).map(|t| t.x_m).unwrap_or(0.0);
         assert!((x1 - x0 - 1.75).abs() < 0.1, "{}", x1 - x0);
-        assert_eq!(f.take_replies(1), Vec::<String>::new(), "rc is never answered");
+        assert_eq!(
+            f.take_replies(1),
+            Vec::<String>::new(),
+            "rc is never answered"
+        );
     }
 }

@@ -6,10 +6,10 @@
 
 use crate::motion::{arc_through, Maneuver, Path, Profile};
 use faults::Rng;
-use std::ops::{Add, Sub};
 use geometry::{tello_yaw_deg, wrap_rad, BodyVelocity, Pose, Vec3};
 use serde::Serialize;
 use std::net::SocketAddr;
+use std::ops::{Add, Sub};
 use tello::{Command, Direction, MissionPad, ParseError, Query, Reply, Rotation, Sdk, State};
 
 /// How the drone moves. Defaults are fitted to the real flight in `shared/data/tello-state`:
@@ -93,8 +93,10 @@ impl DroneSpec {
     pub fn new(index: usize, sdk: Sdk, seed: u64) -> DroneSpec {
         let mut rng = Rng::new(seed ^ (index as u64).wrapping_mul(0xA076_1D64_78BD_642F));
         const ALNUM: &[u8] = b"0123456789ABCDEFGHJKLMNPQRSTUVWXYZ";
-        let serial: String =
-            "0TQ".chars().chain((0..11).map(|_| ALNUM[(rng.next_u64() % ALNUM.len() as u64) as usize] as char)).collect();
+        let serial: String = "0TQ"
+            .chars()
+            .chain((0..11).map(|_| ALNUM[(rng.next_u64() % ALNUM.len() as u64) as usize] as char))
+            .collect();
         DroneSpec {
             sdk,
             serial,
@@ -254,11 +256,15 @@ impl DroneModel {
 
     /// The address and port video would go to (the client's, per `port`).
     pub fn video_destination(&self) -> Option<SocketAddr> {
-        self.client.map(|c| SocketAddr::new(c.ip(), self.video_port))
+        self.client
+            .map(|c| SocketAddr::new(c.ip(), self.video_port))
     }
 
     fn airborne(&self) -> bool {
-        matches!(self.flight, Flight::TakingOff | Flight::Flying | Flight::Landing)
+        matches!(
+            self.flight,
+            Flight::TakingOff | Flight::Flying | Flight::Landing
+        )
     }
 
     /// Handles one command datagram from `from`; returns the immediate replies.
@@ -266,7 +272,11 @@ impl DroneModel {
         self.step(now_s);
         let mut out = Vec::new();
         let reply = |out: &mut Vec<Outgoing>, r: Reply| {
-            out.push(Outgoing { to: from, bytes: r.to_string().into_bytes(), is_state: false })
+            out.push(Outgoing {
+                to: from,
+                bytes: r.to_string().into_bytes(),
+                is_state: false,
+            })
         };
         if self.spec.latch_first_client {
             if let Some(c) = self.client {
@@ -318,17 +328,27 @@ impl DroneModel {
                 self.cut_motors();
                 return out;
             }
-            (_, Some(ActiveKind::Land)) if self.active.as_ref().is_some_and(|a| a.reply_to.is_none()) => {
+            (_, Some(ActiveKind::Land))
+                if self.active.as_ref().is_some_and(|a| a.reply_to.is_none()) =>
+            {
                 reply(&mut out, Reply::Error(tello::DroneError::AutoLand));
                 return out;
             }
             (Command::Stop, Some(_)) => {
                 let cancelled = self.active.take();
                 let hovering = self.flight == Flight::Flying || self.flight == Flight::TakingOff;
-                self.flight = if hovering { Flight::Flying } else { self.flight };
+                self.flight = if hovering {
+                    Flight::Flying
+                } else {
+                    self.flight
+                };
                 reply(&mut out, Reply::Ok);
                 if let Some(to) = cancelled.and_then(|a| a.reply_to) {
-                    out.push(Outgoing { to, bytes: b"forced stop".to_vec(), is_state: false });
+                    out.push(Outgoing {
+                        to,
+                        bytes: b"forced stop".to_vec(),
+                        is_state: false,
+                    });
                 }
                 return out;
             }
@@ -361,7 +381,12 @@ impl DroneModel {
         let here = self.pose.position_m;
         let yaw = self.pose.yaw_rad;
         // Body frame of `go`/`curve` coordinates: x forward, y left, z up (cm).
-        let to_world = |p: [i32; 3]| here.add(self.pose.body_to_world(Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64).scale(0.01)));
+        let to_world = |p: [i32; 3]| {
+            here.add(
+                self.pose
+                    .body_to_world(Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64).scale(0.01)),
+            )
+        };
         let line = |to: Vec3, v: f64| Maneuver {
             path: Path::Line { from: here, to },
             profile: Profile::new(to.sub(here).norm(), v, d.move_accel_m_s2),
@@ -407,7 +432,10 @@ impl DroneModel {
                 self.streaming = false;
                 ok
             }
-            Command::Move { direction, distance_cm } => {
+            Command::Move {
+                direction,
+                distance_cm,
+            } => {
                 if !flying {
                     return motor_stop;
                 }
@@ -422,19 +450,38 @@ impl DroneModel {
                 };
                 let mut to = here.add(self.pose.body_to_world(body));
                 to.z = to.z.max(self.takeoff_z + 0.2);
-                let v = if matches!(direction, Direction::Up | Direction::Down) { speed.min(d.vertical_speed_m_s) } else { speed };
+                let v = if matches!(direction, Direction::Up | Direction::Down) {
+                    speed.min(d.vertical_speed_m_s)
+                } else {
+                    speed
+                };
                 self.begin(now_s, ActiveKind::Other, line(to, v), Some(from), command);
                 None
             }
-            Command::Rotate { rotation, angle_deg } => {
+            Command::Rotate {
+                rotation,
+                angle_deg,
+            } => {
                 if !flying {
                     return motor_stop;
                 }
-                let sign = if *rotation == Rotation::Clockwise { -1.0 } else { 1.0 };
+                let sign = if *rotation == Rotation::Clockwise {
+                    -1.0
+                } else {
+                    1.0
+                };
                 let delta = sign * (*angle_deg as f64).to_radians();
                 let m = Maneuver {
-                    path: Path::Turn { at: here, from_yaw: yaw, delta_rad: delta },
-                    profile: Profile::new(delta.abs(), d.turn_rate_deg_s.to_radians(), d.turn_accel_deg_s2.to_radians()),
+                    path: Path::Turn {
+                        at: here,
+                        from_yaw: yaw,
+                        delta_rad: delta,
+                    },
+                    profile: Profile::new(
+                        delta.abs(),
+                        d.turn_rate_deg_s.to_radians(),
+                        d.turn_accel_deg_s2.to_radians(),
+                    ),
                     yaw_rad: yaw,
                     settle_s: d.move_settle_s,
                     lead_s: 0.0,
@@ -459,21 +506,42 @@ impl DroneModel {
                 self.begin(now_s, ActiveKind::Other, m, Some(from), command);
                 None
             }
-            Command::Go { x_cm, y_cm, z_cm, speed_cm_s, pad } => {
+            Command::Go {
+                x_cm,
+                y_cm,
+                z_cm,
+                speed_cm_s,
+                pad,
+            } => {
                 if pad.is_some() {
-                    return Some(Reply::Error(tello::DroneError::Other("Not valid marker".into())));
+                    return Some(Reply::Error(tello::DroneError::Other(
+                        "Not valid marker".into(),
+                    )));
                 }
                 if !flying {
                     return motor_stop;
                 }
                 let mut to = to_world([*x_cm, *y_cm, *z_cm]);
                 to.z = to.z.max(self.takeoff_z + 0.2);
-                self.begin(now_s, ActiveKind::Other, line(to, *speed_cm_s as f64 / 100.0), Some(from), command);
+                self.begin(
+                    now_s,
+                    ActiveKind::Other,
+                    line(to, *speed_cm_s as f64 / 100.0),
+                    Some(from),
+                    command,
+                );
                 None
             }
-            Command::Curve { p1_cm, p2_cm, speed_cm_s, pad } => {
+            Command::Curve {
+                p1_cm,
+                p2_cm,
+                speed_cm_s,
+                pad,
+            } => {
                 if pad.is_some() {
-                    return Some(Reply::Error(tello::DroneError::Other("Not valid marker".into())));
+                    return Some(Reply::Error(tello::DroneError::Other(
+                        "Not valid marker".into(),
+                    )));
                 }
                 if !flying {
                     return motor_stop;
@@ -491,12 +559,19 @@ impl DroneModel {
                 None
             }
             // No mission pads in the simulated arena.
-            Command::Jump { .. } => Some(Reply::Error(tello::DroneError::Other("Not valid marker".into()))),
+            Command::Jump { .. } => Some(Reply::Error(tello::DroneError::Other(
+                "Not valid marker".into(),
+            ))),
             Command::Speed { speed_cm_s } => {
                 self.speed_cm_s = *speed_cm_s;
                 ok
             }
-            Command::Rc { left_right, forward_back, up_down, yaw } => {
+            Command::Rc {
+                left_right,
+                forward_back,
+                up_down,
+                yaw,
+            } => {
                 // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
                 if flying {
                     self.rc = BodyVelocity::from_tello_rc(
@@ -516,7 +591,10 @@ impl DroneModel {
                 self.pads_on = false;
                 ok
             }
-            Command::Port { state_port, video_port } => {
+            Command::Port {
+                state_port,
+                video_port,
+            } => {
                 self.state_port = *state_port as u16;
                 self.video_port = *video_port as u16;
                 ok
@@ -536,7 +614,9 @@ impl DroneModel {
                 ok
             }
             Command::ThrowFly => Some(Reply::Error(tello::DroneError::Generic)),
-            Command::Ext(_) => Some(Reply::Error(tello::DroneError::Other("no open-source controller".into()))),
+            Command::Ext(_) => Some(Reply::Error(tello::DroneError::Other(
+                "no open-source controller".into(),
+            ))),
             Command::Wifi { .. }
             | Command::Ap { .. }
             | Command::MissionPadDirection(_)
@@ -549,10 +629,22 @@ impl DroneModel {
         }
     }
 
-    fn begin(&mut self, now_s: f64, kind: ActiveKind, maneuver: Maneuver, reply_to: Option<SocketAddr>, c: &Command) {
+    fn begin(
+        &mut self,
+        now_s: f64,
+        kind: ActiveKind,
+        maneuver: Maneuver,
+        reply_to: Option<SocketAddr>,
+        c: &Command,
+    ) {
         self.motions.push(c.to_string());
         self.rc = BodyVelocity::default();
-        self.active = Some(Active { kind, maneuver, t0: now_s, reply_to });
+        self.active = Some(Active {
+            kind,
+            maneuver,
+            t0: now_s,
+            reply_to,
+        });
     }
 
     fn start_landing(&mut self, now_s: f64, reply_to: Option<SocketAddr>, c: &Command) {
@@ -573,7 +665,11 @@ impl DroneModel {
     fn cut_motors(&mut self) {
         self.active = None;
         self.rc = BodyVelocity::default();
-        self.flight = if self.pose.position_m.z > self.takeoff_z + 0.01 { Flight::Falling } else { Flight::Landed };
+        self.flight = if self.pose.position_m.z > self.takeoff_z + 0.01 {
+            Flight::Falling
+        } else {
+            Flight::Landed
+        };
     }
 
     fn answer(&mut self, q: Query) -> Reply {
@@ -587,12 +683,18 @@ impl DroneModel {
             Query::Sdk => v(self.spec.sdk.sdk_reply().unwrap_or("unknown").into()),
             Query::Sn => v(self.spec.serial.clone()),
             Query::Hardware => v("TELLO".into()),
-            Query::Ssid => v(format!("TELLO-{}", &self.spec.serial[self.spec.serial.len() - 6..])),
+            Query::Ssid => v(format!(
+                "TELLO-{}",
+                &self.spec.serial[self.spec.serial.len() - 6..]
+            )),
             Query::WifiVersion | Query::Ap => Reply::Error(tello::DroneError::Generic),
             Query::Height => v(format!("{}dm", (st.height_m * 10.0).round() as i64)),
             Query::Tof => v(format!("{}mm", (st.tof_m * 1000.0).round() as i64)),
             Query::Temp => v(format!("{}~{}C", st.temp_low_c, st.temp_high_c)),
-            Query::Attitude => v(format!("pitch:{};roll:{};yaw:{};", st.pitch_deg, st.roll_deg, st.yaw_deg)),
+            Query::Attitude => v(format!(
+                "pitch:{};roll:{};yaw:{};",
+                st.pitch_deg, st.roll_deg, st.yaw_deg
+            )),
             Query::Baro => v(format!("{:.2}", st.baro_m)),
             Query::Acceleration => {
                 let a = st.accel_m_s2.map(tello::units::m_s2_to_milli_g);
@@ -625,7 +727,11 @@ impl DroneModel {
                 }
                 self.last_command_s = now_s;
                 if let Some(to) = done.reply_to {
-                    out.push(Outgoing { to, bytes: b"ok".to_vec(), is_state: false });
+                    out.push(Outgoing {
+                        to,
+                        bytes: b"ok".to_vec(),
+                        is_state: false,
+                    });
                 }
             }
         } else if self.flight == Flight::Flying {
@@ -636,7 +742,10 @@ impl DroneModel {
             self.yaw_rate += (self.rc.yaw_rate_rad_s - self.yaw_rate) * k;
             let mut p = self.pose.position_m.add(v.scale(dt));
             p.z = p.z.max(self.takeoff_z + 0.2);
-            self.pose = Pose { position_m: p, yaw_rad: wrap_rad(self.pose.yaw_rad + self.yaw_rate * dt) };
+            self.pose = Pose {
+                position_m: p,
+                yaw_rad: wrap_rad(self.pose.yaw_rad + self.yaw_rate * dt),
+            };
         } else if self.flight == Flight::Falling {
             let mut p = self.pose.position_m.add(self.velocity.scale(dt));
             p.z -= 0.5 * 9.81 * dt * dt;
@@ -660,10 +769,18 @@ impl DroneModel {
         let a_world = self.velocity.sub(v_before).scale(1.0 / dt);
         let a_body = self.pose.world_to_body(a_world);
         // Low-pass the finite-difference acceleration, as the IMU's filtered output would be.
-        self.accel_body = self.accel_body.add(a_body.sub(self.accel_body).scale((dt / 0.1).min(1.0)));
+        self.accel_body = self
+            .accel_body
+            .add(a_body.sub(self.accel_body).scale((dt / 0.1).min(1.0)));
 
         let motors = self.flight != Flight::Landed;
-        self.battery_pct = (self.battery_pct - dt * if motors { d.drain_flying_pct_s } else { d.drain_idle_pct_s }).max(0.0);
+        self.battery_pct = (self.battery_pct
+            - dt * if motors {
+                d.drain_flying_pct_s
+            } else {
+                d.drain_idle_pct_s
+            })
+        .max(0.0);
         if motors {
             self.motor_time_s += dt;
         }
@@ -688,7 +805,11 @@ impl DroneModel {
         let client = self.client?;
         self.next_state_s = (self.next_state_s + 0.1).max(now_s);
         let bytes = format!("{}\r\n", self.state_now()).into_bytes();
-        Some(Outgoing { to: SocketAddr::new(client.ip(), self.state_port), bytes, is_state: true })
+        Some(Outgoing {
+            to: SocketAddr::new(client.ip(), self.state_port),
+            bytes,
+            is_state: true,
+        })
     }
 
     /// The state string's view of the drone now.
@@ -698,14 +819,29 @@ impl DroneModel {
         let noise = |rng: &mut Rng, k: f64| rng.signed() * k;
         // Tello axes: velocity in the power-on frame as x forward, y right, z down (the real
         // flight's `vgz` is negative while climbing, `vgy` negative while moving left).
-        let spawn = Pose { position_m: Vec3::ZERO, yaw_rad: self.spec.spawn.yaw_rad };
+        let spawn = Pose {
+            position_m: Vec3::ZERO,
+            yaw_rad: self.spec.spawn.yaw_rad,
+        };
         let v = spawn.world_to_body(self.velocity);
         let height = self.pose.position_m.z - self.takeoff_z;
         let pad = match self.spec.sdk {
             Sdk::V1_3 => None,
-            Sdk::V2_0 => Some(MissionPad { id: -1, offset_m: [0.0; 3], attitude_deg: [0; 3] }),
-            Sdk::V3_0 if self.pads_on => Some(MissionPad { id: -1, offset_m: [-1.0; 3], attitude_deg: [0; 3] }),
-            Sdk::V3_0 => Some(MissionPad { id: -2, offset_m: [-2.0; 3], attitude_deg: [0; 3] }),
+            Sdk::V2_0 => Some(MissionPad {
+                id: -1,
+                offset_m: [0.0; 3],
+                attitude_deg: [0; 3],
+            }),
+            Sdk::V3_0 if self.pads_on => Some(MissionPad {
+                id: -1,
+                offset_m: [-1.0; 3],
+                attitude_deg: [0; 3],
+            }),
+            Sdk::V3_0 => Some(MissionPad {
+                id: -2,
+                offset_m: [-2.0; 3],
+                attitude_deg: [0; 3],
+            }),
         };
         let airborne = self.flight != Flight::Landed;
         let rng = &mut self.rng;
@@ -724,9 +860,22 @@ impl DroneModel {
             baro_m: self.baro_zero_m + height + noise(rng, 0.15),
             motor_time_s: self.motor_time_s as i32,
             accel_m_s2: [
-                a.x + if airborne { noise(rng, 0.2) } else { noise(rng, 0.05) },
-                -a.y + if airborne { noise(rng, 0.2) } else { noise(rng, 0.05) },
-                -(g + a.z) + if airborne { noise(rng, 0.4) } else { noise(rng, 0.05) },
+                a.x + if airborne {
+                    noise(rng, 0.2)
+                } else {
+                    noise(rng, 0.05)
+                },
+                -a.y + if airborne {
+                    noise(rng, 0.2)
+                } else {
+                    noise(rng, 0.05)
+                },
+                -(g + a.z)
+                    + if airborne {
+                        noise(rng, 0.4)
+                    } else {
+                        noise(rng, 0.05)
+                    },
             ]
             .map(|c| (c / g * 1000.0).round() * g / 1000.0),
             extra: Vec::new(),
@@ -750,11 +899,18 @@ mod tests {
         fn new(sdk: Sdk) -> Harness {
             let mut spec = DroneSpec::new(0, sdk, 42);
             spec.battery_pct = 90.0;
-            Harness { m: DroneModel::new(spec), t: 0.0, from: CLIENT.parse().unwrap() }
+            Harness {
+                m: DroneModel::new(spec),
+                t: 0.0,
+                from: CLIENT.parse().unwrap(),
+            }
         }
         fn send(&mut self, cmd: &str) -> Vec<String> {
             let out = self.m.on_datagram(self.t, self.from, cmd.as_bytes());
-            out.into_iter().filter(|o| !o.is_state).map(|o| String::from_utf8(o.bytes).unwrap()).collect()
+            out.into_iter()
+                .filter(|o| !o.is_state)
+                .map(|o| String::from_utf8(o.bytes).unwrap())
+                .collect()
         }
         /// Advances time in 20 ms steps until a reply comes or `limit_s` passes.
         fn wait_reply(&mut self, limit_s: f64) -> Option<(String, f64)> {
@@ -793,10 +949,17 @@ mod tests {
         // The real drone took 2.24 s.
         assert!((1.8..2.8).contains(&t), "forward 50 took {t}");
         assert!((h.pose().position_m.x - 0.5).abs() < 0.01);
-        for (c, x, y) in [("left 50", 0.5, 0.5), ("back 50", 0.0, 0.5), ("right 50", 0.0, 0.0)] {
+        for (c, x, y) in [
+            ("left 50", 0.5, 0.5),
+            ("back 50", 0.0, 0.5),
+            ("right 50", 0.0, 0.0),
+        ] {
             assert_eq!(h.run(c).0, "ok");
             let p = h.pose().position_m;
-            assert!((p.x - x).abs() < 0.01 && (p.y - y).abs() < 0.01, "{c}: {p:?}");
+            assert!(
+                (p.x - x).abs() < 0.01 && (p.y - y).abs() < 0.01,
+                "{c}: {p:?}"
+            );
         }
         let (r, t) = h.run("land");
         assert_eq!(r, "ok");
@@ -828,10 +991,16 @@ mod tests {
         h.run("takeoff");
         assert_eq!(h.run("go 100 50 30 50").0, "ok");
         let p = h.pose().position_m;
-        assert!((p.x - 1.0).abs() < 0.01 && (p.y - 0.5).abs() < 0.01 && (p.z - 1.1).abs() < 0.01, "{p:?}");
+        assert!(
+            (p.x - 1.0).abs() < 0.01 && (p.y - 0.5).abs() < 0.01 && (p.z - 1.1).abs() < 0.01,
+            "{p:?}"
+        );
         assert_eq!(h.run("curve 100 100 0 200 0 0 30").0, "ok");
         let p = h.pose().position_m;
-        assert!((p.x - 3.0).abs() < 0.01 && (p.y - 0.5).abs() < 0.01, "{p:?}");
+        assert!(
+            (p.x - 3.0).abs() < 0.01 && (p.y - 0.5).abs() < 0.01,
+            "{p:?}"
+        );
         assert_eq!(h.run("go 10 10 10 20").0, "out of range");
         assert_eq!(h.run("curve 100 0 0 200 0 0 30").0, "out of range");
     }
@@ -873,9 +1042,15 @@ mod tests {
         assert_eq!(h.send("stop"), vec!["ok", "forced stop"]);
         let x = h.pose().position_m.x;
         assert!(x > 0.05 && x < 1.0, "{x}");
-        assert!(h.wait_reply(10.0).is_none(), "the cancelled move never answers");
+        assert!(
+            h.wait_reply(10.0).is_none(),
+            "the cancelled move never answers"
+        );
         // It brakes from cruise speed within a few rc time constants and then holds still.
-        assert!((h.pose().position_m.x - x).abs() < 0.15, "hovering near the stop point");
+        assert!(
+            (h.pose().position_m.x - x).abs() < 0.15,
+            "hovering near the stop point"
+        );
         assert!(h.m.truth(h.t).velocity_m_s[0].abs() < 0.01);
     }
 
@@ -901,7 +1076,11 @@ mod tests {
         h.send("rc 0 0 0 0");
         h.t += 14.0;
         h.m.step(h.t);
-        assert_eq!(h.m.truth(h.t).flight, Flight::Flying, "rc resets the watchdog");
+        assert_eq!(
+            h.m.truth(h.t).flight,
+            Flight::Flying,
+            "rc resets the watchdog"
+        );
         h.t += 1.1;
         h.m.step(h.t);
         assert_eq!(h.m.truth(h.t).flight, Flight::Landing);
@@ -934,7 +1113,11 @@ mod tests {
 
     #[test]
     fn state_strings_follow_the_sdk_field_sets() {
-        for (sdk, prefix) in [(Sdk::V1_3, "pitch:"), (Sdk::V2_0, "mid:-1;x:0;y:0;z:0;"), (Sdk::V3_0, "mid:-2;x:-200;")] {
+        for (sdk, prefix) in [
+            (Sdk::V1_3, "pitch:"),
+            (Sdk::V2_0, "mid:-1;x:0;y:0;z:0;"),
+            (Sdk::V3_0, "mid:-2;x:-200;"),
+        ] {
             let mut h = Harness::new(sdk);
             assert!(h.m.state_due(0.0).is_none(), "no state before command");
             h.run("command");

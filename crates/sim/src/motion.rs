@@ -1,8 +1,8 @@
 //! Manoeuvres as functions of time: straight lines and arcs with trapezoidal speed profiles,
 //! turns, flips. The drone model samples them; they know nothing of the protocol.
 
-use std::ops::{Add, Sub};
 use geometry::{wrap_rad, Pose, Vec3};
+use std::ops::{Add, Sub};
 
 /// Distance covered under a trapezoidal speed profile (accelerate, cruise, brake).
 #[derive(Debug, Clone, Copy)]
@@ -24,7 +24,13 @@ impl Profile {
         } else {
             (v_max, v_max / accel, distance / v_max + v_max / accel)
         };
-        Profile { distance, v_max, accel, t_accel, duration_s }
+        Profile {
+            distance,
+            v_max,
+            accel,
+            t_accel,
+            duration_s,
+        }
     }
 
     pub fn duration_s(&self) -> f64 {
@@ -52,9 +58,19 @@ pub enum Path {
     /// Straight line.
     Line { from: Vec3, to: Vec3 },
     /// Circular arc starting at `center + u * r`, sweeping `angle` radians towards `v`.
-    Arc { center: Vec3, u: Vec3, v: Vec3, radius: f64, angle: f64 },
+    Arc {
+        center: Vec3,
+        u: Vec3,
+        v: Vec3,
+        radius: f64,
+        angle: f64,
+    },
     /// Turn on the spot by `delta_rad` (counter-clockwise positive).
-    Turn { at: Vec3, from_yaw: f64, delta_rad: f64 },
+    Turn {
+        at: Vec3,
+        from_yaw: f64,
+        delta_rad: f64,
+    },
     /// A flip: back where it started, with a small hop.
     Flip { at: Vec3 },
 }
@@ -79,7 +95,10 @@ impl Maneuver {
     /// The pose `t` seconds after the manoeuvre started.
     pub fn pose_at(&self, t: f64) -> Pose {
         let s = self.profile.at(t - self.lead_s);
-        let p = |v: Vec3| Pose { position_m: v, yaw_rad: self.yaw_rad };
+        let p = |v: Vec3| Pose {
+            position_m: v,
+            yaw_rad: self.yaw_rad,
+        };
         match self.path {
             Path::Line { from, to } => {
                 let d = to.sub(from);
@@ -90,16 +109,33 @@ impl Maneuver {
                     p(from.add(d.scale(s / len)))
                 }
             }
-            Path::Arc { center, u, v, radius, .. } => {
+            Path::Arc {
+                center,
+                u,
+                v,
+                radius,
+                ..
+            } => {
                 let a = s / radius;
-                p(center.add(u.scale(radius * a.cos())).add(v.scale(radius * a.sin())))
+                p(center
+                    .add(u.scale(radius * a.cos()))
+                    .add(v.scale(radius * a.sin())))
             }
-            Path::Turn { at, from_yaw, delta_rad } => {
-                Pose { position_m: at, yaw_rad: wrap_rad(from_yaw + delta_rad.signum() * s) }
-            }
+            Path::Turn {
+                at,
+                from_yaw,
+                delta_rad,
+            } => Pose {
+                position_m: at,
+                yaw_rad: wrap_rad(from_yaw + delta_rad.signum() * s),
+            },
             Path::Flip { at } => {
                 let frac = s / self.profile.distance.max(1e-9);
-                p(at.add(Vec3::new(0.0, 0.0, 0.3 * (std::f64::consts::PI * frac).sin())))
+                p(at.add(Vec3::new(
+                    0.0,
+                    0.0,
+                    0.3 * (std::f64::consts::PI * frac).sin(),
+                )))
             }
         }
     }
@@ -109,7 +145,11 @@ fn dot(a: Vec3, b: Vec3) -> f64 {
     a.x * b.x + a.y * b.y + a.z * b.z
 }
 fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    Vec3::new(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x)
+    Vec3::new(
+        a.y * b.z - a.z * b.y,
+        a.z * b.x - a.x * b.z,
+        a.x * b.y - a.y * b.x,
+    )
 }
 
 /// The arc from `p0` through `p1` to `p2` (world coordinates), or `None` if they are collinear.
@@ -122,7 +162,10 @@ pub fn arc_through(p0: Vec3, p1: Vec3, p2: Vec3) -> Option<(Path, f64)> {
         return None;
     }
     // Circumcentre of the triangle p0 p1 p2.
-    let offset = cross(axb, a).scale(dot(b, b)).add(cross(b, axb).scale(dot(a, a))).scale(1.0 / denom);
+    let offset = cross(axb, a)
+        .scale(dot(b, b))
+        .add(cross(b, axb).scale(dot(a, a)))
+        .scale(1.0 / denom);
     let center = p0.add(offset);
     let radius = offset.norm();
     let u = p0.sub(center).scale(1.0 / radius);
@@ -139,7 +182,16 @@ pub fn arc_through(p0: Vec3, p1: Vec3, p2: Vec3) -> Option<(Path, f64)> {
     };
     let angle = angle_of(p2);
     debug_assert!(angle_of(p1) <= angle + 1e-9);
-    Some((Path::Arc { center, u, v, radius, angle }, radius * angle))
+    Some((
+        Path::Arc {
+            center,
+            u,
+            v,
+            radius,
+            angle,
+        },
+        radius * angle,
+    ))
 }
 
 #[cfg(test)]
@@ -169,7 +221,13 @@ mod tests {
         let p2 = Vec3::new(2.0, 0.0, 1.0);
         let (path, len) = arc_through(p0, p1, p2).unwrap();
         assert!((len - std::f64::consts::PI).abs() < 1e-9);
-        let m = Maneuver { path, profile: Profile::new(len, 0.3, 0.5), yaw_rad: 0.0, settle_s: 0.0, lead_s: 0.0 };
+        let m = Maneuver {
+            path,
+            profile: Profile::new(len, 0.3, 0.5),
+            yaw_rad: 0.0,
+            settle_s: 0.0,
+            lead_s: 0.0,
+        };
         let end = m.pose_at(m.total_s()).position_m;
         assert!(end.sub(p2).norm() < 1e-9);
         let mid = m.pose_at(m.total_s() / 2.0).position_m;

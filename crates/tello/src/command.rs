@@ -32,7 +32,9 @@ impl std::str::FromStr for Sdk {
             "1.3" | "13" => Ok(Sdk::V1_3),
             "2.0" | "2" | "20" => Ok(Sdk::V2_0),
             "3.0" | "3" | "30" => Ok(Sdk::V3_0),
-            other => Err(format!("unknown SDK version {other:?} (expected 1.3, 2.0 or 3.0)")),
+            other => Err(format!(
+                "unknown SDK version {other:?} (expected 1.3, 2.0 or 3.0)"
+            )),
         }
     }
 }
@@ -59,8 +61,14 @@ pub enum Direction {
 }
 
 impl Direction {
-    pub const ALL: [Direction; 6] =
-        [Direction::Up, Direction::Down, Direction::Left, Direction::Right, Direction::Forward, Direction::Back];
+    pub const ALL: [Direction; 6] = [
+        Direction::Up,
+        Direction::Down,
+        Direction::Left,
+        Direction::Right,
+        Direction::Forward,
+        Direction::Back,
+    ];
     pub fn word(self) -> &'static str {
         match self {
             Direction::Up => "up",
@@ -171,7 +179,9 @@ impl Query {
     fn min_sdk(self) -> Sdk {
         match self {
             Query::Sdk | Query::Sn => Sdk::V2_0,
-            Query::Hardware | Query::WifiVersion | Query::Ap | Query::Ssid | Query::Active => Sdk::V3_0,
+            Query::Hardware | Query::WifiVersion | Query::Ap | Query::Ssid | Query::Active => {
+                Sdk::V3_0
+            }
             _ => Sdk::V1_3,
         }
     }
@@ -198,23 +208,62 @@ pub enum Command {
     ThrowFly,
     /// Resets the 15 s watchdog (SDK 3.0, undocumented).
     Keepalive,
-    Move { direction: Direction, distance_cm: i32 },
-    Rotate { rotation: Rotation, angle_deg: i32 },
+    Move {
+        direction: Direction,
+        distance_cm: i32,
+    },
+    Rotate {
+        rotation: Rotation,
+        angle_deg: i32,
+    },
     Flip(FlipDir),
-    Go { x_cm: i32, y_cm: i32, z_cm: i32, speed_cm_s: i32, pad: Option<MissionPadId> },
-    Curve { p1_cm: [i32; 3], p2_cm: [i32; 3], speed_cm_s: i32, pad: Option<MissionPadId> },
-    Jump { p_cm: [i32; 3], speed_cm_s: i32, yaw_deg: i32, pad1: MissionPadId, pad2: MissionPadId },
-    Speed { speed_cm_s: i32 },
+    Go {
+        x_cm: i32,
+        y_cm: i32,
+        z_cm: i32,
+        speed_cm_s: i32,
+        pad: Option<MissionPadId>,
+    },
+    Curve {
+        p1_cm: [i32; 3],
+        p2_cm: [i32; 3],
+        speed_cm_s: i32,
+        pad: Option<MissionPadId>,
+    },
+    Jump {
+        p_cm: [i32; 3],
+        speed_cm_s: i32,
+        yaw_deg: i32,
+        pad1: MissionPadId,
+        pad2: MissionPadId,
+    },
+    Speed {
+        speed_cm_s: i32,
+    },
     /// Stick input, each channel -100..=100. Never answered.
-    Rc { left_right: i32, forward_back: i32, up_down: i32, yaw: i32 },
-    Wifi { ssid: String, password: String },
-    Ap { ssid: String, password: String },
+    Rc {
+        left_right: i32,
+        forward_back: i32,
+        up_down: i32,
+        yaw: i32,
+    },
+    Wifi {
+        ssid: String,
+        password: String,
+    },
+    Ap {
+        ssid: String,
+        password: String,
+    },
     MissionPadOn,
     MissionPadOff,
     /// 0 = downward camera, 1 = forward, 2 = both.
     MissionPadDirection(i32),
     /// SDK 3.0: client-side ports for state and video.
-    Port { state_port: i32, video_port: i32 },
+    Port {
+        state_port: i32,
+        video_port: i32,
+    },
     /// 5, 15 or 30 frames per second (`low`, `middle`, `high`).
     SetFps(i32),
     /// 0 = auto, 1..=5 Mbps.
@@ -232,15 +281,32 @@ pub enum Command {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CommandError {
     #[error("{command}: {field} = {value} is outside {min}..={max}")]
-    OutOfRange { command: &'static str, field: &'static str, value: i64, min: i64, max: i64 },
-    #[error("{command}: x, y and z all lie within -20..=20 cm; the drone refuses such a short move")]
+    OutOfRange {
+        command: &'static str,
+        field: &'static str,
+        value: i64,
+        min: i64,
+        max: i64,
+    },
+    #[error(
+        "{command}: x, y and z all lie within -20..=20 cm; the drone refuses such a short move"
+    )]
     TooShort { command: &'static str },
-    #[error("curve: the arc through the two points has radius {radius_m:.2} m, outside 0.5..=10 m")]
+    #[error(
+        "curve: the arc through the two points has radius {radius_m:.2} m, outside 0.5..=10 m"
+    )]
     CurveRadius { radius_m: f64 },
     #[error("{command} needs SDK {needs} but the drone speaks SDK {has}")]
-    NotInSdk { command: &'static str, needs: Sdk, has: Sdk },
+    NotInSdk {
+        command: &'static str,
+        needs: Sdk,
+        has: Sdk,
+    },
     #[error("{command}: {field} must be non-empty printable ASCII without spaces")]
-    BadText { command: &'static str, field: &'static str },
+    BadText {
+        command: &'static str,
+        field: &'static str,
+    },
 }
 
 /// Why a datagram is not a valid command (what the simulator answers depends on the kind).
@@ -253,7 +319,10 @@ pub enum ParseError {
     #[error("unknown command {0:?}")]
     Unknown(String),
     #[error("{command}: expected {expected}")]
-    Malformed { command: &'static str, expected: &'static str },
+    Malformed {
+        command: &'static str,
+        expected: &'static str,
+    },
     #[error(transparent)]
     Invalid(#[from] CommandError),
 }
@@ -275,8 +344,14 @@ impl Command {
             Command::ThrowFly => "throwfly",
             Command::Keepalive => "keepalive",
             Command::Move { direction, .. } => direction.word(),
-            Command::Rotate { rotation: Rotation::Clockwise, .. } => "cw",
-            Command::Rotate { rotation: Rotation::CounterClockwise, .. } => "ccw",
+            Command::Rotate {
+                rotation: Rotation::Clockwise,
+                ..
+            } => "cw",
+            Command::Rotate {
+                rotation: Rotation::CounterClockwise,
+                ..
+            } => "ccw",
             Command::Flip(_) => "flip",
             Command::Go { .. } => "go",
             Command::Curve { .. } => "curve",
@@ -319,7 +394,10 @@ impl Command {
 
     /// True where the drone sends no reply at all (`rc`, `emergency` in practice, `reboot`).
     pub fn expects_no_reply(&self) -> bool {
-        matches!(self, Command::Rc { .. } | Command::Emergency | Command::Reboot)
+        matches!(
+            self,
+            Command::Rc { .. } | Command::Emergency | Command::Reboot
+        )
     }
 
     /// True where sending the command twice has the same effect as sending it once, so a lost
@@ -328,7 +406,11 @@ impl Command {
         !self.is_motion()
             && !matches!(
                 self,
-                Command::Emergency | Command::Reboot | Command::Wifi { .. } | Command::Ap { .. } | Command::Ext(_)
+                Command::Emergency
+                    | Command::Reboot
+                    | Command::Wifi { .. }
+                    | Command::Ap { .. }
+                    | Command::Ext(_)
             )
     }
 
@@ -364,7 +446,11 @@ impl Command {
         let name = self.name();
         let needs = self.min_sdk();
         if sdk < needs {
-            return Err(CommandError::NotInSdk { command: name, needs, has: sdk });
+            return Err(CommandError::NotInSdk {
+                command: name,
+                needs,
+                has: sdk,
+            });
         }
         let range = |field: &'static str, value: i32, min: i32, max: i32| {
             if value < min || value > max {
@@ -397,7 +483,10 @@ impl Command {
         };
         let text = |field: &'static str, s: &str| {
             if s.is_empty() || !s.bytes().all(|b| b.is_ascii_graphic()) {
-                Err(CommandError::BadText { command: name, field })
+                Err(CommandError::BadText {
+                    command: name,
+                    field,
+                })
             } else {
                 Ok(())
             }
@@ -408,13 +497,28 @@ impl Command {
                 let max = if sdk == Sdk::V1_3 { 3600 } else { 360 };
                 range("angle_deg", *angle_deg, 1, max)
             }
-            Command::Go { x_cm, y_cm, z_cm, speed_cm_s, pad: p } => {
-                let zmin = if p.is_some() && sdk >= Sdk::V3_0 { 0 } else { -500 };
+            Command::Go {
+                x_cm,
+                y_cm,
+                z_cm,
+                speed_cm_s,
+                pad: p,
+            } => {
+                let zmin = if p.is_some() && sdk >= Sdk::V3_0 {
+                    0
+                } else {
+                    -500
+                };
                 point([*x_cm, *y_cm, *z_cm], zmin)?;
                 range("speed_cm_s", *speed_cm_s, 10, 100)?;
                 p.map_or(Ok(()), pad)
             }
-            Command::Curve { p1_cm, p2_cm, speed_cm_s, pad: p } => {
+            Command::Curve {
+                p1_cm,
+                p2_cm,
+                speed_cm_s,
+                pad: p,
+            } => {
                 point(*p1_cm, -500)?;
                 point(*p2_cm, -500)?;
                 range("speed_cm_s", *speed_cm_s, 10, 60)?;
@@ -424,7 +528,13 @@ impl Command {
                 }
                 p.map_or(Ok(()), pad)
             }
-            Command::Jump { p_cm, speed_cm_s, yaw_deg, pad1, pad2 } => {
+            Command::Jump {
+                p_cm,
+                speed_cm_s,
+                yaw_deg,
+                pad1,
+                pad2,
+            } => {
                 point(*p_cm, -500)?;
                 range("speed_cm_s", *speed_cm_s, 10, 100)?;
                 range("yaw_deg", *yaw_deg, -360, 360)?;
@@ -432,7 +542,12 @@ impl Command {
                 pad(*pad2)
             }
             Command::Speed { speed_cm_s } => range("speed_cm_s", *speed_cm_s, 10, 100),
-            Command::Rc { left_right, forward_back, up_down, yaw } => {
+            Command::Rc {
+                left_right,
+                forward_back,
+                up_down,
+                yaw,
+            } => {
                 range("left_right", *left_right, -100, 100)?;
                 range("forward_back", *forward_back, -100, 100)?;
                 range("up_down", *up_down, -100, 100)?;
@@ -443,7 +558,10 @@ impl Command {
                 text("password", password)
             }
             Command::MissionPadDirection(d) => range("direction", *d, 0, 2),
-            Command::Port { state_port, video_port } => {
+            Command::Port {
+                state_port,
+                video_port,
+            } => {
                 range("state_port", *state_port, 1025, 65535)?;
                 range("video_port", *video_port, 1025, 65535)
             }
@@ -459,7 +577,10 @@ impl Command {
             Command::DownVision(d) => range("camera", *d, 0, 1),
             Command::Ext(s) => {
                 if s.is_empty() || !s.bytes().all(|b| b.is_ascii_graphic() || b == b' ') {
-                    Err(CommandError::BadText { command: name, field: "text" })
+                    Err(CommandError::BadText {
+                        command: name,
+                        field: "text",
+                    })
                 } else {
                     Ok(())
                 }
@@ -489,9 +610,11 @@ impl Command {
 }
 
 fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseError> {
-    let malformed = |command: &'static str, expected: &'static str| ParseError::Malformed { command, expected };
+    let malformed =
+        |command: &'static str, expected: &'static str| ParseError::Malformed { command, expected };
     let int = |command: &'static str, s: &str| -> Result<i32, ParseError> {
-        s.parse::<i32>().map_err(|_| malformed(command, "integer arguments"))
+        s.parse::<i32>()
+            .map_err(|_| malformed(command, "integer arguments"))
     };
     let ints = |command: &'static str, n: usize| -> Result<Vec<i32>, ParseError> {
         if args.len() != n {
@@ -517,7 +640,10 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
     }
     if let Some(d) = Direction::ALL.iter().find(|d| d.word() == head) {
         let v = ints(d.word(), 1)?;
-        return Ok(Command::Move { direction: *d, distance_cm: v[0] });
+        return Ok(Command::Move {
+            direction: *d,
+            distance_cm: v[0],
+        });
     }
     Ok(match head {
         "command" => none(Command::Command)?,
@@ -536,8 +662,15 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
         "moff" => none(Command::MissionPadOff)?,
         "cw" | "ccw" => {
             let v = ints(if head == "cw" { "cw" } else { "ccw" }, 1)?;
-            let rotation = if head == "cw" { Rotation::Clockwise } else { Rotation::CounterClockwise };
-            Command::Rotate { rotation, angle_deg: v[0] }
+            let rotation = if head == "cw" {
+                Rotation::Clockwise
+            } else {
+                Rotation::CounterClockwise
+            };
+            Command::Rotate {
+                rotation,
+                angle_deg: v[0],
+            }
         }
         "flip" => match args {
             ["l"] => Command::Flip(FlipDir::Left),
@@ -552,8 +685,17 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
                 5 => (&args[..4], Some(pad("go", args[4])?)),
                 _ => return Err(malformed("go", "x y z speed [mid]")),
             };
-            let v: Vec<i32> = nums.iter().map(|a| int("go", a)).collect::<Result<_, _>>()?;
-            Command::Go { x_cm: v[0], y_cm: v[1], z_cm: v[2], speed_cm_s: v[3], pad: p }
+            let v: Vec<i32> = nums
+                .iter()
+                .map(|a| int("go", a))
+                .collect::<Result<_, _>>()?;
+            Command::Go {
+                x_cm: v[0],
+                y_cm: v[1],
+                z_cm: v[2],
+                speed_cm_s: v[3],
+                pad: p,
+            }
         }
         "curve" => {
             let (nums, p) = match args.len() {
@@ -561,14 +703,25 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
                 8 => (&args[..7], Some(pad("curve", args[7])?)),
                 _ => return Err(malformed("curve", "x1 y1 z1 x2 y2 z2 speed [mid]")),
             };
-            let v: Vec<i32> = nums.iter().map(|a| int("curve", a)).collect::<Result<_, _>>()?;
-            Command::Curve { p1_cm: [v[0], v[1], v[2]], p2_cm: [v[3], v[4], v[5]], speed_cm_s: v[6], pad: p }
+            let v: Vec<i32> = nums
+                .iter()
+                .map(|a| int("curve", a))
+                .collect::<Result<_, _>>()?;
+            Command::Curve {
+                p1_cm: [v[0], v[1], v[2]],
+                p2_cm: [v[3], v[4], v[5]],
+                speed_cm_s: v[6],
+                pad: p,
+            }
         }
         "jump" => {
             if args.len() != 7 {
                 return Err(malformed("jump", "x y z speed yaw mid1 mid2"));
             }
-            let v: Vec<i32> = args[..5].iter().map(|a| int("jump", a)).collect::<Result<_, _>>()?;
+            let v: Vec<i32> = args[..5]
+                .iter()
+                .map(|a| int("jump", a))
+                .collect::<Result<_, _>>()?;
             Command::Jump {
                 p_cm: [v[0], v[1], v[2]],
                 speed_cm_s: v[3],
@@ -577,10 +730,17 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
                 pad2: pad("jump", args[6])?,
             }
         }
-        "speed" => Command::Speed { speed_cm_s: ints("speed", 1)?[0] },
+        "speed" => Command::Speed {
+            speed_cm_s: ints("speed", 1)?[0],
+        },
         "rc" => {
             let v = ints("rc", 4)?;
-            Command::Rc { left_right: v[0], forward_back: v[1], up_down: v[2], yaw: v[3] }
+            Command::Rc {
+                left_right: v[0],
+                forward_back: v[1],
+                up_down: v[2],
+                yaw: v[3],
+            }
         }
         "wifi" | "ap" => match args {
             [ssid, password] => {
@@ -591,12 +751,20 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
                     Command::Ap { ssid, password }
                 }
             }
-            _ => return Err(malformed(if head == "wifi" { "wifi" } else { "ap" }, "ssid password")),
+            _ => {
+                return Err(malformed(
+                    if head == "wifi" { "wifi" } else { "ap" },
+                    "ssid password",
+                ))
+            }
         },
         "mdirection" => Command::MissionPadDirection(ints("mdirection", 1)?[0]),
         "port" => {
             let v = ints("port", 2)?;
-            Command::Port { state_port: v[0], video_port: v[1] }
+            Command::Port {
+                state_port: v[0],
+                video_port: v[1],
+            }
         }
         "setfps" => Command::SetFps(match args {
             ["high"] => 30,
@@ -622,7 +790,13 @@ fn parse_words(head: &str, args: &[&str], text: &str) -> Result<Command, ParseEr
     })
 }
 
-const ARITY: [&str; 5] = ["no arguments", "one integer", "two integers", "three integers", "four integers"];
+const ARITY: [&str; 5] = [
+    "no arguments",
+    "one integer",
+    "two integers",
+    "three integers",
+    "four integers",
+];
 
 /// Radius in cm of the circle through the origin, `p1` and `p2` (infinite when collinear).
 fn curve_radius_cm(p1: [i32; 3], p2: [i32; 3]) -> f64 {
@@ -630,7 +804,11 @@ fn curve_radius_cm(p1: [i32; 3], p2: [i32; 3]) -> f64 {
     let b = p2.map(f64::from);
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
     let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let cross = [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ];
     let area2 = norm(cross);
     if area2 < 1e-9 {
         return f64::INFINITY;
@@ -652,35 +830,70 @@ impl fmt::Display for Command {
             Command::Move { distance_cm, .. } => write!(f, "{name} {distance_cm}"),
             Command::Rotate { angle_deg, .. } => write!(f, "{name} {angle_deg}"),
             Command::Flip(d) => write!(f, "flip {}", d.letter()),
-            Command::Go { x_cm, y_cm, z_cm, speed_cm_s, pad } => {
+            Command::Go {
+                x_cm,
+                y_cm,
+                z_cm,
+                speed_cm_s,
+                pad,
+            } => {
                 write!(f, "go {x_cm} {y_cm} {z_cm} {speed_cm_s}")?;
                 pad.map_or(Ok(()), |p| write!(f, " {p}"))
             }
-            Command::Curve { p1_cm: a, p2_cm: b, speed_cm_s, pad } => {
-                write!(f, "curve {} {} {} {} {} {} {speed_cm_s}", a[0], a[1], a[2], b[0], b[1], b[2])?;
+            Command::Curve {
+                p1_cm: a,
+                p2_cm: b,
+                speed_cm_s,
+                pad,
+            } => {
+                write!(
+                    f,
+                    "curve {} {} {} {} {} {} {speed_cm_s}",
+                    a[0], a[1], a[2], b[0], b[1], b[2]
+                )?;
                 pad.map_or(Ok(()), |p| write!(f, " {p}"))
             }
-            Command::Jump { p_cm: p, speed_cm_s, yaw_deg, pad1, pad2 } => {
-                write!(f, "jump {} {} {} {speed_cm_s} {yaw_deg} {pad1} {pad2}", p[0], p[1], p[2])
+            Command::Jump {
+                p_cm: p,
+                speed_cm_s,
+                yaw_deg,
+                pad1,
+                pad2,
+            } => {
+                write!(
+                    f,
+                    "jump {} {} {} {speed_cm_s} {yaw_deg} {pad1} {pad2}",
+                    p[0], p[1], p[2]
+                )
             }
             Command::Speed { speed_cm_s } => write!(f, "speed {speed_cm_s}"),
-            Command::Rc { left_right, forward_back, up_down, yaw } => {
+            Command::Rc {
+                left_right,
+                forward_back,
+                up_down,
+                yaw,
+            } => {
                 write!(f, "rc {left_right} {forward_back} {up_down} {yaw}")
             }
             Command::Wifi { ssid, password } | Command::Ap { ssid, password } => {
                 write!(f, "{name} {ssid} {password}")
             }
             Command::MissionPadDirection(d) => write!(f, "mdirection {d}"),
-            Command::Port { state_port, video_port } => write!(f, "port {state_port} {video_port}"),
-            Command::SetFps(fps) => {
-                f.write_str(match fps {
-                    5 => "setfps low",
-                    15 => "setfps middle",
-                    _ => "setfps high",
-                })
-            }
+            Command::Port {
+                state_port,
+                video_port,
+            } => write!(f, "port {state_port} {video_port}"),
+            Command::SetFps(fps) => f.write_str(match fps {
+                5 => "setfps low",
+                15 => "setfps middle",
+                _ => "setfps high",
+            }),
             Command::SetBitrate(b) => write!(f, "setbitrate {b}"),
-            Command::SetResolution(r) => f.write_str(if *r == 480 { "setresolution low" } else { "setresolution high" }),
+            Command::SetResolution(r) => f.write_str(if *r == 480 {
+                "setresolution low"
+            } else {
+                "setresolution high"
+            }),
             Command::DownVision(d) => write!(f, "downvision {d}"),
             Command::Ext(s) => write!(f, "EXT {s}"),
             _ => f.write_str(name),
@@ -701,39 +914,112 @@ mod tests {
     #[test]
     fn encodes_exact_wire_strings() {
         let cases = [
-            "command", "takeoff", "land", "streamon", "streamoff", "emergency", "stop", "forward 50", "back 500",
-            "up 20", "cw 90", "ccw 360", "flip l", "go 50 0 0 30", "go 0 0 100 10 m3", "curve 100 100 0 200 0 0 30",
-            "speed 10", "rc -100 0 50 100", "mon", "moff", "mdirection 2", "battery?", "speed?", "height?", "tof?",
-            "sdk?", "sn?", "wifi MyNet secret1",
+            "command",
+            "takeoff",
+            "land",
+            "streamon",
+            "streamoff",
+            "emergency",
+            "stop",
+            "forward 50",
+            "back 500",
+            "up 20",
+            "cw 90",
+            "ccw 360",
+            "flip l",
+            "go 50 0 0 30",
+            "go 0 0 100 10 m3",
+            "curve 100 100 0 200 0 0 30",
+            "speed 10",
+            "rc -100 0 50 100",
+            "mon",
+            "moff",
+            "mdirection 2",
+            "battery?",
+            "speed?",
+            "height?",
+            "tof?",
+            "sdk?",
+            "sn?",
+            "wifi MyNet secret1",
         ];
         for s in cases {
             ok(s, Sdk::V2_0);
         }
-        for s in ["port 9000 11112", "setfps middle", "setbitrate 0", "setresolution low", "keepalive", "motoron",
-            "EXT led 255 0 0", "hardware?", "go 0 0 100 10 m-2", "jump 100 0 50 50 90 m1 m2", "downvision 1"]
-        {
+        for s in [
+            "port 9000 11112",
+            "setfps middle",
+            "setbitrate 0",
+            "setresolution low",
+            "keepalive",
+            "motoron",
+            "EXT led 255 0 0",
+            "hardware?",
+            "go 0 0 100 10 m-2",
+            "jump 100 0 50 50 90 m1 m2",
+            "downvision 1",
+        ] {
             ok(s, Sdk::V3_0);
         }
-        assert_eq!(Command::Rc { left_right: 1, forward_back: -2, up_down: 3, yaw: -4 }.to_string(), "rc 1 -2 3 -4");
+        assert_eq!(
+            Command::Rc {
+                left_right: 1,
+                forward_back: -2,
+                up_down: 3,
+                yaw: -4
+            }
+            .to_string(),
+            "rc 1 -2 3 -4"
+        );
     }
 
     #[test]
     fn applies_the_drone_range_rules() {
         let e = |s: &str| Command::parse(s.as_bytes(), Sdk::V2_0).unwrap_err();
-        assert!(matches!(e("forward 19"), ParseError::Invalid(CommandError::OutOfRange { .. })));
-        assert!(matches!(e("forward 501"), ParseError::Invalid(CommandError::OutOfRange { .. })));
-        assert!(matches!(e("cw 361"), ParseError::Invalid(CommandError::OutOfRange { .. })));
+        assert!(matches!(
+            e("forward 19"),
+            ParseError::Invalid(CommandError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            e("forward 501"),
+            ParseError::Invalid(CommandError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            e("cw 361"),
+            ParseError::Invalid(CommandError::OutOfRange { .. })
+        ));
         Command::parse(b"cw 3600", Sdk::V1_3).unwrap();
         // The spec's two observed `out of range` cases.
-        assert!(matches!(e("go 10 10 10 20"), ParseError::Invalid(CommandError::TooShort { .. })));
-        assert!(matches!(e("go -10 15 0 26"), ParseError::Invalid(CommandError::TooShort { .. })));
+        assert!(matches!(
+            e("go 10 10 10 20"),
+            ParseError::Invalid(CommandError::TooShort { .. })
+        ));
+        assert!(matches!(
+            e("go -10 15 0 26"),
+            ParseError::Invalid(CommandError::TooShort { .. })
+        ));
         Command::parse(b"go 21 0 0 20", Sdk::V2_0).unwrap();
-        assert!(matches!(e("go 100 0 0 101"), ParseError::Invalid(CommandError::OutOfRange { .. })));
-        assert!(matches!(e("curve 100 100 0 200 0 0 61"), ParseError::Invalid(CommandError::OutOfRange { .. })));
+        assert!(matches!(
+            e("go 100 0 0 101"),
+            ParseError::Invalid(CommandError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            e("curve 100 100 0 200 0 0 61"),
+            ParseError::Invalid(CommandError::OutOfRange { .. })
+        ));
         // Collinear points: infinite radius. A tiny arc: radius under 0.5 m.
-        assert!(matches!(e("curve 100 0 0 200 0 0 30"), ParseError::Invalid(CommandError::CurveRadius { .. })));
-        assert!(matches!(e("curve 30 30 0 60 0 0 30"), ParseError::Invalid(CommandError::CurveRadius { .. })));
-        assert!(matches!(e("rc 0 0 0 101"), ParseError::Invalid(CommandError::OutOfRange { .. })));
+        assert!(matches!(
+            e("curve 100 0 0 200 0 0 30"),
+            ParseError::Invalid(CommandError::CurveRadius { .. })
+        ));
+        assert!(matches!(
+            e("curve 30 30 0 60 0 0 30"),
+            ParseError::Invalid(CommandError::CurveRadius { .. })
+        ));
+        assert!(matches!(
+            e("rc 0 0 0 101"),
+            ParseError::Invalid(CommandError::OutOfRange { .. })
+        ));
         assert!(matches!(e("port 80 11111"), ParseError::Unknown(_)));
         assert!(matches!(
             Command::parse(b"port 80 11111", Sdk::V3_0).unwrap_err(),
@@ -744,8 +1030,14 @@ mod tests {
         assert!(matches!(e("takeoff now"), ParseError::Malformed { .. }));
         assert!(matches!(e("dance"), ParseError::Unknown(_)));
         assert!(matches!(e("  "), ParseError::Empty));
-        assert!(matches!(Command::parse(&[0xff, 0x41], Sdk::V2_0).unwrap_err(), ParseError::NotText));
-        assert!(matches!(Command::parse(b"sdk?", Sdk::V1_3).unwrap_err(), ParseError::Unknown(_)));
+        assert!(matches!(
+            Command::parse(&[0xff, 0x41], Sdk::V2_0).unwrap_err(),
+            ParseError::NotText
+        ));
+        assert!(matches!(
+            Command::parse(b"sdk?", Sdk::V1_3).unwrap_err(),
+            ParseError::Unknown(_)
+        ));
     }
 
     #[test]
@@ -756,11 +1048,21 @@ mod tests {
 
     #[test]
     fn classifies_commands() {
-        assert!(Command::Move { direction: Direction::Forward, distance_cm: 50 }.is_motion());
+        assert!(Command::Move {
+            direction: Direction::Forward,
+            distance_cm: 50
+        }
+        .is_motion());
         assert!(!Command::Query(Query::Battery).is_motion());
         assert!(Command::Query(Query::Battery).is_idempotent());
         assert!(!Command::Takeoff.is_idempotent());
-        assert!(Command::Rc { left_right: 0, forward_back: 0, up_down: 0, yaw: 0 }.expects_no_reply());
+        assert!(Command::Rc {
+            left_right: 0,
+            forward_back: 0,
+            up_down: 0,
+            yaw: 0
+        }
+        .expects_no_reply());
         assert!(Command::Command.is_idempotent());
     }
 }

@@ -20,6 +20,8 @@ mod reply;
 mod state;
 pub mod units;
 
-pub use command::{Command, CommandError, Direction, FlipDir, MissionPadId, ParseError, Query, Rotation, Sdk};
+pub use command::{
+    Command, CommandError, Direction, FlipDir, MissionPadId, ParseError, Query, Rotation, Sdk,
+};
 pub use reply::{DroneError, Measure, QueryValue, Reply, ReplyError, Unit};
 pub use state::{MissionPad, State, StateError};

@@ -58,7 +58,11 @@ pub enum ReplyError {
     #[error("empty reply")]
     Empty,
     #[error("{query}: cannot read {text:?} as {expected}")]
-    BadValue { query: &'static str, text: String, expected: &'static str },
+    BadValue {
+        query: &'static str,
+        text: String,
+        expected: &'static str,
+    },
     #[error("{query}: the drone answered {text:?} instead of a value")]
     NotAValue { query: &'static str, text: String },
 }
@@ -86,7 +90,9 @@ impl Reply {
             Reply::ForcedStop
         } else if let Some(rest) = lower.strip_prefix("unknown command") {
             let cmd = rest.trim_start_matches(':').trim();
-            Reply::UnknownCommand((!cmd.is_empty()).then(|| text[text.len() - cmd.len()..].to_string()))
+            Reply::UnknownCommand(
+                (!cmd.is_empty()).then(|| text[text.len() - cmd.len()..].to_string()),
+            )
         } else if lower == "error" {
             Reply::Error(DroneError::Generic)
         } else if let Some(rest) = lower.strip_prefix("error ") {
@@ -173,7 +179,11 @@ impl Measure {
 
     /// The value in metres, for length units (a bare number is taken in `bare`).
     fn metres(self, bare: Unit) -> f64 {
-        let unit = if self.unit == Unit::None { bare } else { self.unit };
+        let unit = if self.unit == Unit::None {
+            bare
+        } else {
+            self.unit
+        };
         match unit {
             Unit::Decimetre => units::dm_to_m(self.value),
             Unit::Centimetre => units::cm_to_m(self.value),
@@ -196,8 +206,15 @@ pub enum QueryValue {
     Tof_m(f64),
     Baro_m(f64),
     /// Lowest and highest internal temperature.
-    TempC { low: f64, high: f64 },
-    AttitudeDeg { pitch: i32, roll: i32, yaw: i32 },
+    TempC {
+        low: f64,
+        high: f64,
+    },
+    AttitudeDeg {
+        pitch: i32,
+        roll: i32,
+        yaw: i32,
+    },
     /// Accelerations in m/s^2 (the wire's 0.001 g, see [`crate::units`]).
     AccelM_S2([f64; 3]),
     Text(String),
@@ -208,9 +225,18 @@ impl Query {
     pub fn parse_value(self, reply: &Reply) -> Result<QueryValue, ReplyError> {
         let text = match reply {
             Reply::Value(t) => t.as_str(),
-            other => return Err(ReplyError::NotAValue { query: self.word(), text: other.to_string() }),
+            other => {
+                return Err(ReplyError::NotAValue {
+                    query: self.word(),
+                    text: other.to_string(),
+                })
+            }
         };
-        let bad = |expected: &'static str| ReplyError::BadValue { query: self.word(), text: text.to_string(), expected };
+        let bad = |expected: &'static str| ReplyError::BadValue {
+            query: self.word(),
+            text: text.to_string(),
+            expected,
+        };
         let measure = || Measure::parse(text).ok_or(bad("a number with an optional unit"));
         Ok(match self {
             Query::Speed => QueryValue::SpeedM_S(measure()?.metres(Unit::Centimetre)),
@@ -230,7 +256,10 @@ impl Query {
                 // Seen as `63~66C`, or a single number.
                 let body = text.trim_end_matches(['C', 'c']);
                 let mut parts = body.split('~').map(|p| p.trim().parse::<f64>());
-                let low = parts.next().and_then(Result::ok).ok_or(bad("a temperature range low~highC"))?;
+                let low = parts
+                    .next()
+                    .and_then(Result::ok)
+                    .ok_or(bad("a temperature range low~highC"))?;
                 let high = match parts.next() {
                     Some(h) => h.map_err(|_| bad("a temperature range low~highC"))?,
                     None => low,
@@ -238,11 +267,17 @@ impl Query {
                 QueryValue::TempC { low, high }
             }
             Query::Attitude => {
-                let v = key_values(text, &["pitch", "roll", "yaw"]).ok_or(bad("pitch:P;roll:R;yaw:Y;"))?;
-                QueryValue::AttitudeDeg { pitch: v[0] as i32, roll: v[1] as i32, yaw: v[2] as i32 }
+                let v = key_values(text, &["pitch", "roll", "yaw"])
+                    .ok_or(bad("pitch:P;roll:R;yaw:Y;"))?;
+                QueryValue::AttitudeDeg {
+                    pitch: v[0] as i32,
+                    roll: v[1] as i32,
+                    yaw: v[2] as i32,
+                }
             }
             Query::Acceleration => {
-                let v = key_values(text, &["agx", "agy", "agz"]).ok_or(bad("agx:X;agy:Y;agz:Z;"))?;
+                let v =
+                    key_values(text, &["agx", "agy", "agz"]).ok_or(bad("agx:X;agy:Y;agz:Z;"))?;
                 QueryValue::AccelM_S2(v.map(units::milli_g_to_m_s2))
             }
             _ => QueryValue::Text(text.to_string()),
@@ -259,7 +294,10 @@ fn key_values(text: &str, keys: &[&str; 3]) -> Option<[f64; 3]> {
         out[i] = Some(v.trim().parse().ok()?);
     }
     if out.iter().all(Option::is_none) {
-        let nums: Vec<f64> = text.split_ascii_whitespace().map(|w| w.parse().ok()).collect::<Option<_>>()?;
+        let nums: Vec<f64> = text
+            .split_ascii_whitespace()
+            .map(|w| w.parse().ok())
+            .collect::<Option<_>>()?;
         if nums.len() == 3 {
             return Some([nums[0], nums[1], nums[2]]);
         }
@@ -279,14 +317,26 @@ mod tests {
         assert_eq!(p("error"), Reply::Error(DroneError::Generic));
         assert_eq!(p("error Motor stop"), Reply::Error(DroneError::MotorStop));
         assert_eq!(p("error Motor Stop"), Reply::Error(DroneError::MotorStop));
-        assert_eq!(p("error Not joystick"), Reply::Error(DroneError::NotJoystick));
+        assert_eq!(
+            p("error Not joystick"),
+            Reply::Error(DroneError::NotJoystick)
+        );
         assert_eq!(p("error Auto land"), Reply::Error(DroneError::AutoLand));
-        assert_eq!(p("error No valid imu"), Reply::Error(DroneError::NoValidImu));
-        assert_eq!(p("error Weird"), Reply::Error(DroneError::Other("Weird".into())));
+        assert_eq!(
+            p("error No valid imu"),
+            Reply::Error(DroneError::NoValidImu)
+        );
+        assert_eq!(
+            p("error Weird"),
+            Reply::Error(DroneError::Other("Weird".into()))
+        );
         assert_eq!(p("out of range"), Reply::OutOfRange);
         assert_eq!(p("Out of Range"), Reply::OutOfRange);
         assert_eq!(p("unknown command"), Reply::UnknownCommand(None));
-        assert_eq!(p("unknown command: sdk?"), Reply::UnknownCommand(Some("sdk?".into())));
+        assert_eq!(
+            p("unknown command: sdk?"),
+            Reply::UnknownCommand(Some("sdk?".into()))
+        );
         assert_eq!(p("forced stop"), Reply::ForcedStop);
         assert_eq!(p("matrix ok"), Reply::ExtOk("matrix ok".into()));
         assert_eq!(p("led ok"), Reply::ExtOk("led ok".into()));
@@ -296,7 +346,15 @@ mod tests {
         assert!(Reply::parse(b"\r\n").is_err());
         assert!(Reply::parse(&[0xcc, 0x01]).is_err());
         assert_eq!(Reply::parse(b"o\x01k"), Err(ReplyError::NotText));
-        for r in ["ok", "error", "error Motor stop", "out of range", "unknown command: sdk?", "forced stop", "63"] {
+        for r in [
+            "ok",
+            "error",
+            "error Motor stop",
+            "out of range",
+            "unknown command: sdk?",
+            "forced stop",
+            "63",
+        ] {
             assert_eq!(p(r).to_string(), r);
         }
     }
@@ -309,15 +367,29 @@ mod tests {
         assert_eq!(v(Query::Tof, "801mm"), QueryValue::Tof_m(0.801));
         assert_eq!(v(Query::Battery, "63\n"), QueryValue::BatteryPct(63));
         assert_eq!(v(Query::Speed, "100.0"), QueryValue::SpeedM_S(1.0));
-        assert_eq!(v(Query::Temp, "63~66C"), QueryValue::TempC { low: 63.0, high: 66.0 });
+        assert_eq!(
+            v(Query::Temp, "63~66C"),
+            QueryValue::TempC {
+                low: 63.0,
+                high: 66.0
+            }
+        );
         assert_eq!(v(Query::Time, "12s"), QueryValue::FlightTimeS(12.0));
         assert_eq!(v(Query::Baro, "18.92"), QueryValue::Baro_m(18.92));
         assert_eq!(
             v(Query::Attitude, "pitch:1;roll:-2;yaw:30;"),
-            QueryValue::AttitudeDeg { pitch: 1, roll: -2, yaw: 30 }
+            QueryValue::AttitudeDeg {
+                pitch: 1,
+                roll: -2,
+                yaw: 30
+            }
         );
         assert!(Query::Battery.parse_value(&Reply::Ok).is_err());
-        assert!(Query::Battery.parse_value(&Reply::Value("lots".into())).is_err());
-        assert!(Query::Battery.parse_value(&Reply::Value("101".into())).is_err());
+        assert!(Query::Battery
+            .parse_value(&Reply::Value("lots".into()))
+            .is_err());
+        assert!(Query::Battery
+            .parse_value(&Reply::Value("101".into()))
+            .is_err());
     }
 }

@@ -59,8 +59,8 @@ pub enum StateError {
 
 // Field indices, in the drone's fixed order.
 const KEYS: [&str; 21] = [
-    "mid", "x", "y", "z", "mpry", "pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h", "bat",
-    "baro", "time", "agx", "agy", "agz",
+    "mid", "x", "y", "z", "mpry", "pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph",
+    "tof", "h", "bat", "baro", "time", "agx", "agy", "agz",
 ];
 const PAD_FIELDS: usize = 5;
 
@@ -82,7 +82,10 @@ impl State {
             if piece.is_empty() {
                 continue;
             }
-            let colon = piece.iter().position(|&c| c == b':').ok_or_else(|| StateError::NoColon(text(piece)))?;
+            let colon = piece
+                .iter()
+                .position(|&c| c == b':')
+                .ok_or_else(|| StateError::NoColon(text(piece)))?;
             let (key, value) = (trim(&piece[..colon]), trim(&piece[colon + 1..]));
             // The drone's fixed order makes the next key the likely one.
             let i = if KEYS.get(next).is_some_and(|k| k.as_bytes() == key) {
@@ -98,11 +101,17 @@ impl State {
                 return Err(StateError::Duplicate(text(key)));
             }
             seen |= 1 << i;
-            let bad = || StateError::BadNumber { key: text(key), value: text(value) };
+            let bad = || StateError::BadNumber {
+                key: text(key),
+                value: text(value),
+            };
             if i == 4 {
                 let mut parts = value.split(|&c| c == b',');
                 for slot in &mut mpry {
-                    *slot = parts.next().and_then(|p| parse_int(trim(p))).ok_or_else(bad)?;
+                    *slot = parts
+                        .next()
+                        .and_then(|p| parse_int(trim(p)))
+                        .ok_or_else(bad)?;
                 }
                 if parts.next().is_some() {
                     return Err(bad());
@@ -119,11 +128,17 @@ impl State {
                 offset_m: [nums[1], nums[2], nums[3]].map(units::cm_to_m),
                 attitude_deg: mpry,
             }),
-            m => return Err(StateError::Missing(KEYS[(!m & pad_mask).trailing_zeros() as usize])),
+            m => {
+                return Err(StateError::Missing(
+                    KEYS[(!m & pad_mask).trailing_zeros() as usize],
+                ))
+            }
         };
         let core = !pad_mask & ((1u32 << KEYS.len()) - 1);
         if seen & core != core {
-            return Err(StateError::Missing(KEYS[(!seen & core).trailing_zeros() as usize]));
+            return Err(StateError::Missing(
+                KEYS[(!seen & core).trailing_zeros() as usize],
+            ));
         }
         Ok(State {
             pad,
@@ -189,7 +204,9 @@ fn parse_number(s: &[u8]) -> Option<f64> {
 }
 
 // Exact powers of ten up to the 15 digits the fast path takes (`powi` costs a libm call).
-const POW10: [f64; 16] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15];
+const POW10: [f64; 16] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+];
 
 fn slow_number(s: &[u8]) -> Option<f64> {
     let v: f64 = std::str::from_utf8(s).ok()?.parse().ok()?;
@@ -223,7 +240,17 @@ impl fmt::Display for State {
         if let Some(p) = &self.pad {
             let o = p.offset_m.map(units::m_to_cm);
             let a = p.attitude_deg;
-            write!(f, "mid:{};x:{};y:{};z:{};mpry:{},{},{};", p.id, i(o[0]), i(o[1]), i(o[2]), a[0], a[1], a[2])?;
+            write!(
+                f,
+                "mid:{};x:{};y:{};z:{};mpry:{},{},{};",
+                p.id,
+                i(o[0]),
+                i(o[1]),
+                i(o[2]),
+                a[0],
+                a[1],
+                a[2]
+            )?;
         }
         let v = self.velocity_m_s.map(units::m_s_to_dm_s);
         let a = self.accel_m_s2.map(units::m_s2_to_milli_g);
@@ -259,9 +286,11 @@ impl fmt::Display for State {
 mod tests {
     use super::*;
 
-    const V13: &str = "pitch:0;roll:-1;yaw:0;vgx:0;vgy:0;vgz:0;templ:46;temph:49;tof:10;h:0;bat:100;baro:18.92;\
+    const V13: &str =
+        "pitch:0;roll:-1;yaw:0;vgx:0;vgy:0;vgz:0;templ:46;temph:49;tof:10;h:0;bat:100;baro:18.92;\
                        time:0;agx:-12.00;agy:16.00;agz:-993.00;";
-    const V20: &str = "mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:0;roll:5;yaw:0;vgx:0;vgy:0;vgz:0;templ:44;temph:47;\
+    const V20: &str =
+        "mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:0;roll:5;yaw:0;vgx:0;vgy:0;vgz:0;templ:44;temph:47;\
                        tof:10;h:0;bat:100;baro:17.84;time:0;agx:10.00;agy:-98.00;agz:-988.00;";
     const V30: &str = "mid:-1;x:-100;y:-100;z:-100;mpry:-1,-1,-1;pitch:0;roll:0;yaw:-3;vgx:0;vgy:0;vgz:1;\
                        templ:58;temph:60;tof:71;h:50;bat:82;baro:-57.14;time:14;agx:17.00;agy:-4.00;agz:-956.00;";
@@ -290,21 +319,52 @@ mod tests {
     fn rejects_broken_strings_with_the_field_named() {
         assert_eq!(State::parse(b"pitch:0;"), Err(StateError::Missing("roll")));
         let no_bat = V13.replace("bat:100;", "");
-        assert_eq!(State::parse(no_bat.as_bytes()), Err(StateError::Missing("bat")));
+        assert_eq!(
+            State::parse(no_bat.as_bytes()),
+            Err(StateError::Missing("bat"))
+        );
         let bad = V13.replace("tof:10", "tof:ten");
-        assert!(matches!(State::parse(bad.as_bytes()), Err(StateError::BadNumber { .. })));
+        assert!(matches!(
+            State::parse(bad.as_bytes()),
+            Err(StateError::BadNumber { .. })
+        ));
         let half_pad = format!("mid:1;{V13}");
-        assert_eq!(State::parse(half_pad.as_bytes()), Err(StateError::Missing("x")));
+        assert_eq!(
+            State::parse(half_pad.as_bytes()),
+            Err(StateError::Missing("x"))
+        );
         let twice = format!("{V13}bat:3;");
-        assert!(matches!(State::parse(twice.as_bytes()), Err(StateError::Duplicate(_))));
-        assert!(matches!(State::parse(b"pitch"), Err(StateError::NoColon(_))));
-        assert!(matches!(State::parse(b"baro:inf;"), Err(StateError::BadNumber { .. })));
+        assert!(matches!(
+            State::parse(twice.as_bytes()),
+            Err(StateError::Duplicate(_))
+        ));
+        assert!(matches!(
+            State::parse(b"pitch"),
+            Err(StateError::NoColon(_))
+        ));
+        assert!(matches!(
+            State::parse(b"baro:inf;"),
+            Err(StateError::BadNumber { .. })
+        ));
         assert_eq!(State::parse(&[0xff]), Err(StateError::NotText));
     }
 
     #[test]
     fn the_fast_number_path_agrees_with_str_parse() {
-        for t in ["18.92", "-142.60", "-0.00", "0", "-993.00", "1.5", "123456789.12", "1234567890123456.5", "007", "3.", "1e3", "+4.25"] {
+        for t in [
+            "18.92",
+            "-142.60",
+            "-0.00",
+            "0",
+            "-993.00",
+            "1.5",
+            "123456789.12",
+            "1234567890123456.5",
+            "007",
+            "3.",
+            "1e3",
+            "+4.25",
+        ] {
             let want: f64 = t.parse().unwrap();
             let got = parse_number(t.as_bytes()).unwrap();
             assert_eq!(got.to_bits(), want.to_bits(), "{t}");

@@ -5,8 +5,9 @@ use airswarm_tello::{Command, Query, Reply, Sdk, State};
 use proptest::prelude::*;
 
 const KEYS: &[&str] = &[
-    "mid", "x", "y", "z", "mpry", "pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h", "bat",
-    "baro", "time", "agx", "agy", "agz", "ok", "error", "forward", "go", "curve", "rc", "cw",
+    "mid", "x", "y", "z", "mpry", "pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph",
+    "tof", "h", "bat", "baro", "time", "agx", "agy", "agz", "ok", "error", "forward", "go",
+    "curve", "rc", "cw",
 ];
 
 /// Byte strings built from protocol-looking pieces, so the parsers' deeper branches are reached.
@@ -15,8 +16,10 @@ fn protocolish() -> impl Strategy<Value = Vec<u8>> {
         proptest::sample::select(KEYS).prop_map(|k| k.as_bytes().to_vec()),
         any::<i32>().prop_map(|i| i.to_string().into_bytes()),
         any::<f64>().prop_map(|f| format!("{f:.2}").into_bytes()),
-        proptest::sample::select(&[":", ";", ",", " ", "\r\n", "-", ".", "?", "m", "~", "dm", "mm"][..])
-            .prop_map(|s| s.as_bytes().to_vec()),
+        proptest::sample::select(
+            &[":", ";", ",", " ", "\r\n", "-", ".", "?", "m", "~", "dm", "mm"][..]
+        )
+        .prop_map(|s| s.as_bytes().to_vec()),
         proptest::collection::vec(any::<u8>(), 0..4),
     ];
     proptest::collection::vec(piece, 0..48).prop_map(|v| v.concat())

@@ -5,12 +5,15 @@ use airswarm_tello::State;
 use std::path::PathBuf;
 
 fn data(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data")
+        .join(rel)
 }
 
 #[test]
 fn every_real_state_string_round_trips() {
-    let text = std::fs::read_to_string(data("tello-state/states_raw.txt")).expect("shared data present");
+    let text =
+        std::fs::read_to_string(data("tello-state/states_raw.txt")).expect("shared data present");
     let mut n = 0;
     for line in text.lines().filter(|l| !l.starts_with('#')) {
         let (_t, raw) = line.split_once('\t').expect("time<TAB>state");
@@ -29,7 +32,11 @@ fn the_real_flight_climbs_and_lands() {
     let heights: Vec<f64> = text
         .lines()
         .filter(|l| !l.starts_with('#'))
-        .map(|l| State::parse(l.split_once('\t').unwrap().1.as_bytes()).unwrap().height_m)
+        .map(|l| {
+            State::parse(l.split_once('\t').unwrap().1.as_bytes())
+                .unwrap()
+                .height_m
+        })
         .collect();
     let max = heights.iter().cloned().fold(0.0, f64::max);
     assert!(max > 0.5 && max < 2.0, "take-off height {max}");

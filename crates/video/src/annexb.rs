@@ -169,7 +169,10 @@ impl Assembler {
             self.decided += 1;
         }
         if may_end && self.decided == self.nals.len() && self.seen_vcl {
-            let last_is_slice = self.nals.last().is_some_and(|&at| is_vcl(nal_type(self.buf[at + code_len(&self.buf, at)])));
+            let last_is_slice = self
+                .nals
+                .last()
+                .is_some_and(|&at| is_vcl(nal_type(self.buf[at + code_len(&self.buf, at)])));
             if last_is_slice {
                 let end = self.buf.len();
                 out.push(self.take(end, index + 1));
@@ -200,10 +203,20 @@ impl Assembler {
     fn take(&mut self, end: usize, next_chunk: u64) -> AccessUnit {
         let rest = self.buf.split_off(end);
         let bytes = std::mem::replace(&mut self.buf, rest);
-        let kept: Vec<usize> = self.nals.iter().filter(|&&o| o >= end).map(|o| o - end).collect();
+        let kept: Vec<usize> = self
+            .nals
+            .iter()
+            .filter(|&&o| o >= end)
+            .map(|o| o - end)
+            .collect();
         self.decided -= self.nals.len() - kept.len();
         self.nals = kept;
-        let au = AccessUnit { bytes, first_chunk: self.first_chunk, keyframe: self.keyframe, has_parameter_sets: self.params };
+        let au = AccessUnit {
+            bytes,
+            first_chunk: self.first_chunk,
+            keyframe: self.keyframe,
+            has_parameter_sets: self.params,
+        };
         self.first_chunk = next_chunk;
         self.seen_vcl = false;
         self.keyframe = false;
@@ -237,7 +250,10 @@ mod tests {
 
     /// A picture: SPS, PPS and an IDR slice, or one P slice, of `len` bytes each.
     fn idr(len: usize) -> Vec<u8> {
-        let mut v = vec![0, 0, 0, 1, 0x67, 0x4d, 0, 0x28, 0, 0, 0, 1, 0x68, 0xee, 0x3c, 0x80, 0, 0, 0, 1, 0x65, 0x88];
+        let mut v = vec![
+            0, 0, 0, 1, 0x67, 0x4d, 0, 0x28, 0, 0, 0, 1, 0x68, 0xee, 0x3c, 0x80, 0, 0, 0, 1, 0x65,
+            0x88,
+        ];
         v.resize(v.len() + len, 0xab);
         v
     }
@@ -270,7 +286,11 @@ mod tests {
         for hint in [false, true] {
             let aus = assemble(&stream, 1460, hint);
             let got: Vec<&[u8]> = aus.iter().map(|u| u.bytes.as_slice()).collect();
-            assert_eq!(got, vec![a.as_slice(), b.as_slice(), c.as_slice()], "hint {hint}");
+            assert_eq!(
+                got,
+                vec![a.as_slice(), b.as_slice(), c.as_slice()],
+                "hint {hint}"
+            );
             assert!(aus[0].keyframe && aus[0].has_parameter_sets && !aus[1].keyframe);
         }
     }
@@ -280,7 +300,13 @@ mod tests {
         let (a, b) = (p_slice(100), p_slice(50));
         let stream = [a.clone(), b.clone()].concat();
         // Cut inside the second start code, and inside the header.
-        for cut in [a.len() + 1, a.len() + 2, a.len() + 3, a.len() + 4, a.len() + 5] {
+        for cut in [
+            a.len() + 1,
+            a.len() + 2,
+            a.len() + 3,
+            a.len() + 4,
+            a.len() + 5,
+        ] {
             let mut asm = Assembler::new();
             let mut out = asm.push(&stream[..cut], false);
             out.extend(asm.push(&stream[cut..], false));
@@ -299,7 +325,11 @@ mod tests {
         for c in chunks(&a, 1460) {
             first.extend(asm.push(c, c.len() < 1460));
         }
-        assert_eq!(first.len(), 1, "out before the next picture's first datagram");
+        assert_eq!(
+            first.len(),
+            1,
+            "out before the next picture's first datagram"
+        );
         assert_eq!(first[0].bytes, a);
         assert_eq!(asm.push(&b, true)[0].bytes, b);
     }

@@ -20,11 +20,20 @@ pub struct Encoder {
 
 impl Encoder {
     /// `fps` frames a second, a keyframe every `gop` frames, about `bitrate` bits a second.
-    pub fn new(width: usize, height: usize, fps: u32, gop: u32, bitrate: usize) -> Result<Encoder, VideoError> {
+    pub fn new(
+        width: usize,
+        height: usize,
+        fps: u32,
+        gop: u32,
+        bitrate: usize,
+    ) -> Result<Encoder, VideoError> {
         ffmpeg::init().map_err(VideoError::Codec)?;
         ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
         let codec = ffmpeg::encoder::find_by_name("libx264").ok_or(VideoError::NoH264)?;
-        let mut ctx = ffmpeg::codec::Context::new_with_codec(codec).encoder().video().map_err(VideoError::Codec)?;
+        let mut ctx = ffmpeg::codec::Context::new_with_codec(codec)
+            .encoder()
+            .video()
+            .map_err(VideoError::Codec)?;
         ctx.set_width(width as u32);
         ctx.set_height(height as u32);
         ctx.set_format(ffmpeg::format::Pixel::YUV420P);
@@ -38,8 +47,16 @@ impl Encoder {
         opts.set("tune", "zerolatency");
         opts.set("profile", "main");
         let enc = ctx.open_with(opts).map_err(VideoError::Codec)?;
-        let frame = ffmpeg::frame::Video::new(ffmpeg::format::Pixel::YUV420P, width as u32, height as u32);
-        Ok(Encoder { enc, frame, packet: ffmpeg::Packet::empty(), next_pts: 0, width, height })
+        let frame =
+            ffmpeg::frame::Video::new(ffmpeg::format::Pixel::YUV420P, width as u32, height as u32);
+        Ok(Encoder {
+            enc,
+            frame,
+            packet: ffmpeg::Packet::empty(),
+            next_pts: 0,
+            width,
+            height,
+        })
     }
 
     /// Encodes one picture of this encoder's size; returns the access units that came out.
@@ -47,20 +64,26 @@ impl Encoder {
         let (w, h) = (self.width, self.height);
         let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
         if p.width != w || p.height != h || p.yuv420p.len() < w * h + 2 * cw * ch {
-            return Err(VideoError::Size { want: (w, h), got: (p.width, p.height) });
+            return Err(VideoError::Size {
+                want: (w, h),
+                got: (p.width, p.height),
+            });
         }
         let mut offset = 0;
         for (plane, pw, ph) in [(0, w, h), (1, cw, ch), (2, cw, ch)] {
             let stride = self.frame.stride(plane);
             let data = self.frame.data_mut(plane);
             for row in 0..ph {
-                data[row * stride..row * stride + pw].copy_from_slice(&p.yuv420p[offset + row * pw..offset + (row + 1) * pw]);
+                data[row * stride..row * stride + pw]
+                    .copy_from_slice(&p.yuv420p[offset + row * pw..offset + (row + 1) * pw]);
             }
             offset += pw * ph;
         }
         self.frame.set_pts(Some(self.next_pts));
         self.next_pts += 1;
-        self.enc.send_frame(&self.frame).map_err(VideoError::Codec)?;
+        self.enc
+            .send_frame(&self.frame)
+            .map_err(VideoError::Codec)?;
         let mut out = Vec::new();
         while self.enc.receive_packet(&mut self.packet).is_ok() {
             if let Some(d) = self.packet.data() {
@@ -89,8 +112,16 @@ mod tests {
                 yuv.push(((x + shift) * 255 / w) as u8 ^ ((y / 8) as u8 & 0x10));
             }
         }
-        yuv.extend(std::iter::repeat_n(128u8, w.div_ceil(2) * h.div_ceil(2) * 2));
-        Picture { width: w, height: h, yuv420p: yuv, damaged: false }
+        yuv.extend(std::iter::repeat_n(
+            128u8,
+            w.div_ceil(2) * h.div_ceil(2) * 2,
+        ));
+        Picture {
+            width: w,
+            height: h,
+            yuv420p: yuv,
+            damaged: false,
+        }
     }
 
     #[test]
@@ -105,7 +136,10 @@ mod tests {
             for au in enc.encode(&p).unwrap() {
                 let types: Vec<u8> = nal_units(&au).iter().map(|n| n[0] & 0x1f).collect();
                 if types.contains(&NAL_IDR) {
-                    assert!(types.contains(&NAL_SPS) && types.contains(&NAL_PPS), "{types:?}");
+                    assert!(
+                        types.contains(&NAL_SPS) && types.contains(&NAL_PPS),
+                        "{types:?}"
+                    );
                     idrs_with_headers += 1;
                 }
                 for d in datagrams(&au) {
@@ -120,9 +154,18 @@ mod tests {
         got.extend(asm.flush().map(|u| dec.decode(&u)).unwrap_or_default());
         got.extend(dec.finish());
         assert_eq!(got.len(), sent.len());
-        assert!(idrs_with_headers >= 3, "a keyframe every 10 frames, each with SPS and PPS");
+        assert!(
+            idrs_with_headers >= 3,
+            "a keyframe every 10 frames, each with SPS and PPS"
+        );
         for (a, b) in sent.iter().zip(&got) {
-            let mad: f64 = a.gray().iter().zip(b.gray()).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / (w * h) as f64;
+            let mad: f64 = a
+                .gray()
+                .iter()
+                .zip(b.gray())
+                .map(|(x, y)| (*x as f64 - *y as f64).abs())
+                .sum::<f64>()
+                / (w * h) as f64;
             assert!(mad < 6.0, "mean absolute luma error {mad}");
         }
     }

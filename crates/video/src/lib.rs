@@ -21,11 +21,25 @@ pub enum VideoError {
     #[error("this libavcodec has no H.264 decoder")]
     NoH264,
     #[error("{path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: datagram capture truncated at byte {offset}: a record says {len} bytes, {left} remain")]
-    Truncated { path: String, offset: usize, len: usize, left: usize },
+    Truncated {
+        path: String,
+        offset: usize,
+        len: usize,
+        left: usize,
+    },
     #[error("picture is {got:?}, the encoder takes {want:?}")]
-    Size { want: (usize, usize), got: (usize, usize) },
+    Size {
+        want: (usize, usize),
+        got: (usize, usize),
+    },
     #[error("video socket {addr}: {source}")]
-    Bind { addr: std::net::SocketAddr, source: std::io::Error },
+    Bind {
+        addr: std::net::SocketAddr,
+        source: std::io::Error,
+    },
 }

@@ -101,11 +101,16 @@ impl Drop for Receiver {
 impl Receiver {
     /// Binds `addr` (the drone's video port on the station) and starts receiving.
     pub async fn start(addr: SocketAddr) -> Result<Receiver, VideoError> {
-        let socket = UdpSocket::bind(addr).await.map_err(|source| VideoError::Bind { addr, source })?;
+        let socket = UdpSocket::bind(addr)
+            .await
+            .map_err(|source| VideoError::Bind { addr, source })?;
         let addr = socket.local_addr().unwrap_or(addr);
         let (latest_tx, latest) = watch::channel(None);
         let (frames, _) = broadcast::channel(32);
-        let shared = Arc::new(Shared { stats: Mutex::new(VideoStats::default()), window: Mutex::new(Window::default()) });
+        let shared = Arc::new(Shared {
+            stats: Mutex::new(VideoStats::default()),
+            window: Mutex::new(Window::default()),
+        });
         // Two frames of slack: more means the decoder is behind, and old frames are worthless.
         let (units_tx, units_rx) = std::sync::mpsc::sync_channel::<(AccessUnit, Instant)>(2);
         {
@@ -116,7 +121,13 @@ impl Receiver {
                 .map_err(|source| VideoError::Bind { addr, source })?;
         }
         let task = tokio::spawn(receive_loop(socket, units_tx, shared.clone()));
-        Ok(Receiver { addr, latest, frames, shared, task })
+        Ok(Receiver {
+            addr,
+            latest,
+            frames,
+            shared,
+            task,
+        })
     }
 
     /// The newest picture, without waiting.
@@ -138,9 +149,19 @@ impl Receiver {
         let mut s = lock(&self.shared.stats).clone();
         let mut w = lock(&self.shared.window);
         w.trim(Instant::now());
-        let span = |first: Option<Instant>| first.map_or(0.0, |f| Instant::now().duration_since(f).as_secs_f64()).max(1e-3);
-        s.fps = if w.frames.len() > 1 { (w.frames.len() - 1) as f64 / span(w.frames.front().map(|f| f.0)) } else { 0.0 };
-        s.bitrate_kbit_s = w.bytes.iter().map(|b| b.1).sum::<usize>() as f64 * 8.0 / 1000.0 / span(w.bytes.front().map(|b| b.0)).max(1.0);
+        let span = |first: Option<Instant>| {
+            first
+                .map_or(0.0, |f| Instant::now().duration_since(f).as_secs_f64())
+                .max(1e-3)
+        };
+        s.fps = if w.frames.len() > 1 {
+            (w.frames.len() - 1) as f64 / span(w.frames.front().map(|f| f.0))
+        } else {
+            0.0
+        };
+        s.bitrate_kbit_s = w.bytes.iter().map(|b| b.1).sum::<usize>() as f64 * 8.0
+            / 1000.0
+            / span(w.bytes.front().map(|b| b.0)).max(1.0);
         let times: Vec<f64> = w.frames.iter().map(|f| f.1).collect();
         if !times.is_empty() {
             s.decode_ms_mean = times.iter().sum::<f64>() / times.len() as f64;
@@ -150,14 +171,20 @@ impl Receiver {
     }
 }
 
-async fn receive_loop(socket: UdpSocket, units: std::sync::mpsc::SyncSender<(AccessUnit, Instant)>, shared: Arc<Shared>) {
+async fn receive_loop(
+    socket: UdpSocket,
+    units: std::sync::mpsc::SyncSender<(AccessUnit, Instant)>,
+    shared: Arc<Shared>,
+) {
     let mut asm = Assembler::new();
     let mut buf = vec![0u8; 65536];
     // Arrival time of each datagram since the oldest one a unit in progress may start in.
     let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut index = 0u64;
     loop {
-        let Ok((n, _)) = socket.recv_from(&mut buf).await else { continue };
+        let Ok((n, _)) = socket.recv_from(&mut buf).await else {
+            continue;
+        };
         let now = Instant::now();
         arrivals.push_back((index, now));
         index += 1;
@@ -168,7 +195,10 @@ async fn receive_loop(socket: UdpSocket, units: std::sync::mpsc::SyncSender<(Acc
         }
         lock(&shared.window).bytes.push_back((now, n));
         for au in asm.push_datagram(&buf[..n]) {
-            let arrival = arrivals.iter().find(|a| a.0 == au.first_chunk).map_or(now, |a| a.1);
+            let arrival = arrivals
+                .iter()
+                .find(|a| a.0 == au.first_chunk)
+                .map_or(now, |a| a.1);
             while arrivals.front().is_some_and(|a| a.0 < au.first_chunk) {
                 arrivals.pop_front();
             }
@@ -190,7 +220,9 @@ fn decode_loop(
     frames: broadcast::Sender<Frame>,
     shared: Arc<Shared>,
 ) {
-    let Ok(mut decoder) = Decoder::new() else { return };
+    let Ok(mut decoder) = Decoder::new() else {
+        return;
+    };
     let mut seq = 0;
     // Ends when the receiving task (and with it the sender) is gone.
     while let Ok((au, arrival)) = units.recv() {
@@ -207,7 +239,12 @@ fn decode_loop(
         for p in pictures {
             seq += 1;
             lock(&shared.window).frames.push_back((decoded, ms));
-            let f = Frame { seq, arrival, decoded, picture: Arc::new(p) };
+            let f = Frame {
+                seq,
+                arrival,
+                decoded,
+                picture: Arc::new(p),
+            };
             let _ = latest.send(Some(f.clone()));
             // No subscriber is no error: the latest slot still has it.
             let _ = frames.send(f);

@@ -10,7 +10,9 @@ use std::process::Command;
 use std::time::Duration;
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tello-video").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/tello-video")
+        .join(name)
 }
 
 /// `ffmpeg -i FILE -f framemd5 -pix_fmt yuv420p -`: the hash of every picture.
@@ -34,7 +36,11 @@ fn our_md5s(chunks: &[Vec<u8>], datagrams: bool) -> (Vec<String>, airswarm_video
     let mut dec = Decoder::new().unwrap();
     let mut md5s = Vec::new();
     for c in chunks {
-        let units = if datagrams { asm.push_datagram(c) } else { asm.push(c, false) };
+        let units = if datagrams {
+            asm.push_datagram(c)
+        } else {
+            asm.push(c, false)
+        };
         for au in units {
             md5s.extend(dec.decode(&au).iter().map(|p| p.md5()));
         }
@@ -62,7 +68,10 @@ fn the_real_clip_decodes_to_ffmpegs_pictures_from_the_file_and_from_its_datagram
 
 #[test]
 fn every_short_clip_matches_ffmpeg() {
-    let mut clips: Vec<PathBuf> = std::fs::read_dir(data("short-clips")).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut clips: Vec<PathBuf> = std::fs::read_dir(data("short-clips"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     clips.sort();
     assert_eq!(clips.len(), 7);
     for clip in clips {
@@ -84,7 +93,9 @@ fn a_fragment_without_parameter_sets_is_skipped_and_counted() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_datagrams_replayed_over_udp_arrive_as_ffmpegs_pictures_with_arrival_times() {
     let want = ffmpeg_md5s(&data("test.h264"));
-    let rx = Receiver::start("127.0.81.1:0".parse().unwrap()).await.unwrap();
+    let rx = Receiver::start("127.0.81.1:0".parse().unwrap())
+        .await
+        .unwrap();
     let mut frames = rx.subscribe();
     let dgrams = source::read_datagrams(&data("test_udp_payloads.lenprefixed.bin")).unwrap();
     let to = rx.addr;
@@ -93,13 +104,20 @@ async fn the_datagrams_replayed_over_udp_arrive_as_ffmpegs_pictures_with_arrival
         let s = std::net::UdpSocket::bind("127.0.81.2:0").unwrap();
         for d in dgrams {
             s.send_to(&d, to).unwrap();
-            std::thread::sleep(Duration::from_micros(if d.len() < 1458 { 30_000 } else { 300 }));
+            std::thread::sleep(Duration::from_micros(if d.len() < 1458 {
+                30_000
+            } else {
+                300
+            }));
         }
     });
     let mut got = Vec::new();
     let mut last_arrival = None;
     while got.len() < want.len() {
-        let f = tokio::time::timeout(Duration::from_secs(10), frames.recv()).await.expect("a picture within 10 s").unwrap();
+        let f = tokio::time::timeout(Duration::from_secs(10), frames.recv())
+            .await
+            .expect("a picture within 10 s")
+            .unwrap();
         assert_eq!(f.seq as usize, got.len() + 1);
         assert!(f.arrival <= f.decoded);
         if let Some(prev) = last_arrival {
@@ -111,7 +129,17 @@ async fn the_datagrams_replayed_over_udp_arrive_as_ffmpegs_pictures_with_arrival
     sender.join().unwrap();
     assert_eq!(got, want);
     let st = rx.stats();
-    assert_eq!((st.datagrams, st.frames, st.queue_drops, st.failed, st.damaged), (1082, 68, 0, 0, 0), "{st:?}");
+    assert_eq!(
+        (
+            st.datagrams,
+            st.frames,
+            st.queue_drops,
+            st.failed,
+            st.damaged
+        ),
+        (1082, 68, 0, 0, 0),
+        "{st:?}"
+    );
     // The replay paces itself with sleeps; a loaded machine oversleeps, so only a sane rate is asked.
     assert!(st.fps > 5.0 && st.bitrate_kbit_s > 100.0, "{st:?}");
     assert_eq!(rx.latest().map(|f| f.seq), Some(68));

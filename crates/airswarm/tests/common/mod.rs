@@ -14,7 +14,9 @@ pub fn root() -> PathBuf {
 }
 
 pub fn python() -> PathBuf {
-    let py = std::env::var_os("AIRSWARM_PEER_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
+    let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv/bin/python"));
     assert!(
         py.exists(),
         "{} not found: run scripts/test (it installs DJITelloPy into .venv) or set AIRSWARM_PEER_PYTHON",
@@ -24,7 +26,10 @@ pub fn python() -> PathBuf {
 }
 
 pub fn ip(args: &[&str]) {
-    let out = Command::new("ip").args(args).output().expect("iproute2's `ip` must be installed");
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .expect("iproute2's `ip` must be installed");
     assert!(
         out.status.success(),
         "`ip {}` failed (network namespaces need root): {}",
@@ -42,7 +47,11 @@ pub struct Net {
 
 impl Net {
     pub fn new(tag: &str) -> Net {
-        Net { tag: format!("{tag}{}", std::process::id() % 100_000), names: Vec::new(), links: 0 }
+        Net {
+            tag: format!("{tag}{}", std::process::id() % 100_000),
+            names: Vec::new(),
+            links: 0,
+        }
     }
 
     /// Adds a namespace with loopback up; returns its name.
@@ -57,7 +66,10 @@ impl Net {
     /// Joins two namespaces with a veth pair, giving each end the addresses listed (CIDR).
     pub fn link(&mut self, a: &str, a_addrs: &[&str], b: &str, b_addrs: &[&str]) {
         self.links += 1;
-        let (va, vb) = (format!("va{}{}", self.tag, self.links), format!("vb{}{}", self.tag, self.links));
+        let (va, vb) = (
+            format!("va{}{}", self.tag, self.links),
+            format!("vb{}{}", self.tag, self.links),
+        );
         ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
         for (ns, dev, addrs) in [(a, &va, a_addrs), (b, &vb, b_addrs)] {
             ip(&["link", "set", dev, "netns", ns]);
@@ -101,7 +113,10 @@ pub fn start_until(cmd: Command, ready: &str) -> Proc {
 /// As [`start_until`], also returning every line printed up to `ready`'s. Gives up after 15 s
 /// even if the process goes silent.
 pub fn start_reading(mut cmd: Command, ready: &str) -> (Proc, Vec<String>) {
-    let mut child = cmd.stdout(Stdio::piped()).spawn().expect("start a test process");
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start a test process");
     let out = child.stdout.take().expect("stdout");
     // A reader thread, so that a silent process cannot block the deadline; it keeps draining
     // afterwards so the child never blocks on a full pipe.
@@ -137,7 +152,15 @@ pub fn truth_in(net: &Net, ns: &str, addr: &str) -> serde_json::Value {
     let code = format!(
         "import socket,sys\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.settimeout(2)\ns.sendto(b'?',('{host}',{port}))\nsys.stdout.write(s.recv(65536).decode())"
     );
-    let out = net.exec(ns).args(["python3", "-c", &code]).output().expect("python3 for the truth query");
-    assert!(out.status.success(), "truth query failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = net
+        .exec(ns)
+        .args(["python3", "-c", &code])
+        .output()
+        .expect("python3 for the truth query");
+    assert!(
+        out.status.success(),
+        "truth query failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("truth JSON")
 }
