@@ -36,7 +36,11 @@ impl Picture {
         let mut out = vec![0u8; w * h * 3];
         let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
         for (r, row) in out.chunks_exact_mut(w * 3).enumerate() {
-            let (yr, ur, vr) = (&y[r * w..(r + 1) * w], &u[(r / 2) * cw..], &v[(r / 2) * cw..]);
+            let (yr, ur, vr) = (
+                &y[r * w..(r + 1) * w],
+                &u[(r / 2) * cw..],
+                &v[(r / 2) * cw..],
+            );
             for (c, px) in row.chunks_exact_mut(3).enumerate() {
                 let yy = 298 * (yr[c] as i32 - 16) + 128;
                 let (uu, vv) = (ur[c / 2] as i32 - 128, vr[c / 2] as i32 - 128);
@@ -51,7 +55,10 @@ impl Picture {
     /// MD5 of the packed planes, hex: the last field of `ffmpeg -f framemd5 -pix_fmt yuv420p`.
     pub fn md5(&self) -> String {
         use md5::{Digest, Md5};
-        Md5::digest(&self.yuv420p).iter().map(|b| format!("{b:02x}")).collect()
+        Md5::digest(&self.yuv420p)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
     }
 }
 
@@ -67,17 +74,33 @@ mod tests {
         yuv.extend((0..w * h).map(|i| (i % 256) as u8));
         yuv.extend((0..(w / 2) * (h / 2)).map(|i| (i * 7 % 256) as u8));
         yuv.extend((0..(w / 2) * (h / 2)).map(|i| (i * 13 % 256) as u8));
-        let p = Picture { width: w, height: h, yuv420p: yuv.clone(), damaged: false };
+        let p = Picture {
+            width: w,
+            height: h,
+            yuv420p: yuv.clone(),
+            damaged: false,
+        };
         let rgb = p.to_rgb();
         for r in 0..h {
             for c in 0..w {
                 let k = (r / 2) * (w / 2) + c / 2;
-                let (y, u, v) = (yuv[r * w + c] as f32 - 16.0, yuv[w * h + k] as f32 - 128.0, yuv[w * h + w * h / 4 + k] as f32 - 128.0);
-                let exact = [1.164 * y + 1.596 * v, 1.164 * y - 0.392 * u - 0.813 * v, 1.164 * y + 2.017 * u];
+                let (y, u, v) = (
+                    yuv[r * w + c] as f32 - 16.0,
+                    yuv[w * h + k] as f32 - 128.0,
+                    yuv[w * h + w * h / 4 + k] as f32 - 128.0,
+                );
+                let exact = [
+                    1.164 * y + 1.596 * v,
+                    1.164 * y - 0.392 * u - 0.813 * v,
+                    1.164 * y + 2.017 * u,
+                ];
                 for ch in 0..3 {
                     let want = exact[ch].round().clamp(0.0, 255.0);
                     let got = rgb[(r * w + c) * 3 + ch] as f32;
-                    assert!((got - want).abs() <= 1.0, "({r},{c}) channel {ch}: {got} vs {want}");
+                    assert!(
+                        (got - want).abs() <= 1.0,
+                        "({r},{c}) channel {ch}: {got} vs {want}"
+                    );
                 }
             }
         }
@@ -109,8 +132,16 @@ impl Decoder {
         // libavcodec would print every concealed macroblock; the counters say it instead.
         ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
         let codec = ffmpeg::decoder::find(ffmpeg::codec::Id::H264).ok_or(VideoError::NoH264)?;
-        let dec = ffmpeg::codec::Context::new_with_codec(codec).decoder().video().map_err(VideoError::Codec)?;
-        Ok(Decoder { dec, frame: ffmpeg::frame::Video::empty(), waiting_for_key: true, stats: DecodeStats::default() })
+        let dec = ffmpeg::codec::Context::new_with_codec(codec)
+            .decoder()
+            .video()
+            .map_err(VideoError::Codec)?;
+        Ok(Decoder {
+            dec,
+            frame: ffmpeg::frame::Video::empty(),
+            waiting_for_key: true,
+            stats: DecodeStats::default(),
+        })
     }
 
     /// Decodes one access unit; returns the pictures it completed (none while waiting for a
@@ -158,12 +189,18 @@ impl Decoder {
     /// converted and are dropped).
     fn picture(&self) -> Option<Picture> {
         let f = &self.frame;
-        if f.format() != ffmpeg::format::Pixel::YUV420P && f.format() != ffmpeg::format::Pixel::YUVJ420P {
+        if f.format() != ffmpeg::format::Pixel::YUV420P
+            && f.format() != ffmpeg::format::Pixel::YUVJ420P
+        {
             return None;
         }
         let (w, h) = (f.width() as usize, f.height() as usize);
         let mut yuv = Vec::with_capacity(w * h * 3 / 2);
-        for (plane, pw, ph) in [(0, w, h), (1, w.div_ceil(2), h.div_ceil(2)), (2, w.div_ceil(2), h.div_ceil(2))] {
+        for (plane, pw, ph) in [
+            (0, w, h),
+            (1, w.div_ceil(2), h.div_ceil(2)),
+            (2, w.div_ceil(2), h.div_ceil(2)),
+        ] {
             let stride = f.stride(plane);
             let data = f.data(plane);
             for row in 0..ph {
@@ -171,10 +208,17 @@ impl Decoder {
             }
         }
         // SAFETY: reading two plain fields of the AVFrame this decoder owns.
+        #[allow(unsafe_code)]
         let damaged = unsafe {
             let raw = f.as_ptr();
-            (*raw).decode_error_flags != 0 || ((*raw).flags & ffmpeg::ffi::AV_FRAME_FLAG_CORRUPT) != 0
+            (*raw).decode_error_flags != 0
+                || ((*raw).flags & ffmpeg::ffi::AV_FRAME_FLAG_CORRUPT) != 0
         };
-        Some(Picture { width: w, height: h, yuv420p: yuv, damaged })
+        Some(Picture {
+            width: w,
+            height: h,
+            yuv420p: yuv,
+            damaged,
+        })
     }
 }

@@ -14,7 +14,11 @@ use opencv::prelude::*;
 #[derive(Debug, thiserror::Error)]
 pub enum VisionError {
     #[error("image is {width}x{height} but has {len} bytes")]
-    ImageSize { width: usize, height: usize, len: usize },
+    ImageSize {
+        width: usize,
+        height: usize,
+        len: usize,
+    },
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
     #[error("{0}")]
@@ -75,7 +79,13 @@ pub struct OrbOptions {
 
 impl Default for OrbOptions {
     fn default() -> Self {
-        OrbOptions { features: 2000, scale_factor: 1.2, levels: 8, fast_threshold: 20, grid: (1, 1) }
+        OrbOptions {
+            features: 2000,
+            scale_factor: 1.2,
+            levels: 8,
+            fast_threshold: 20,
+            grid: (1, 1),
+        }
     }
 }
 
@@ -91,12 +101,21 @@ pub struct Orb {
 }
 
 // The detector holds only its parameters and scratch buffers; moving it to another thread is safe.
+#[allow(unsafe_code)]
 unsafe impl Send for Orb {}
 
 impl Orb {
     pub fn new(options: OrbOptions) -> Result<Orb, VisionError> {
-        if options.features == 0 || options.levels == 0 || options.scale_factor <= 1.0 || options.grid.0 == 0 || options.grid.1 == 0 {
-            return Err(VisionError::Invalid("ORB needs features > 0, levels > 0, scale factor > 1 and a grid of at least 1x1".into()));
+        if options.features == 0
+            || options.levels == 0
+            || options.scale_factor <= 1.0
+            || options.grid.0 == 0
+            || options.grid.1 == 0
+        {
+            return Err(VisionError::Invalid(
+                "ORB needs features > 0, levels > 0, scale factor > 1 and a grid of at least 1x1"
+                    .into(),
+            ));
         }
         let inner = ORB::create(
             options.features as i32,
@@ -119,18 +138,33 @@ impl Orb {
     /// Detects keypoints and computes their descriptors.
     pub fn extract(&mut self, image: Gray<'_>) -> Result<Features, VisionError> {
         if image.width * image.height != image.data.len() || image.width == 0 {
-            return Err(VisionError::ImageSize { width: image.width, height: image.height, len: image.data.len() });
+            return Err(VisionError::ImageSize {
+                width: image.width,
+                height: image.height,
+                len: image.data.len(),
+            });
         }
-        let mat = Mat::new_rows_cols_with_data::<u8>(image.height as i32, image.width as i32, image.data)?;
+        let mat = Mat::new_rows_cols_with_data::<u8>(
+            image.height as i32,
+            image.width as i32,
+            image.data,
+        )?;
         let mut keypoints = Vector::<cv::KeyPoint>::new();
         let mut descriptors = Mat::default();
         let (gx, gy) = self.options.grid;
         if gx * gy == 1 {
-            self.inner.detect_and_compute(&mat, &cv::no_array(), &mut keypoints, &mut descriptors, false)?;
+            self.inner.detect_and_compute(
+                &mat,
+                &cv::no_array(),
+                &mut keypoints,
+                &mut descriptors,
+                false,
+            )?;
         } else {
             // Detect twice the wanted number once, keep the strongest of each cell, then
             // describe only those: one pyramid for detection instead of one per cell.
-            self.inner.set_max_features((self.options.features * 2) as i32)?;
+            self.inner
+                .set_max_features((self.options.features * 2) as i32)?;
             let mut all = Vector::<cv::KeyPoint>::new();
             let detected = self.inner.detect(&mat, &mut all, &cv::no_array());
             self.inner.set_max_features(self.options.features as i32)?;
@@ -161,12 +195,24 @@ impl Orb {
         }
         let bytes = descriptors.data_bytes()?;
         if bytes.len() != keypoints.len() * 32 {
-            return Err(VisionError::Invalid(format!("{} keypoints but {} descriptor bytes", keypoints.len(), bytes.len())));
+            return Err(VisionError::Invalid(format!(
+                "{} keypoints but {} descriptor bytes",
+                keypoints.len(),
+                bytes.len()
+            )));
         }
-        let mut out = Features { keypoints: Vec::with_capacity(keypoints.len()), descriptors: Vec::with_capacity(keypoints.len()) };
+        let mut out = Features {
+            keypoints: Vec::with_capacity(keypoints.len()),
+            descriptors: Vec::with_capacity(keypoints.len()),
+        };
         for (k, d) in keypoints.iter().zip(bytes.chunks_exact(32)) {
             let p = k.pt();
-            out.keypoints.push(Keypoint { x_px: p.x, y_px: p.y, angle_deg: k.angle(), octave: k.octave().clamp(0, 255) as u8 });
+            out.keypoints.push(Keypoint {
+                x_px: p.x,
+                y_px: p.y,
+                angle_deg: k.angle(),
+                octave: k.octave().clamp(0, 255) as u8,
+            });
             let mut desc = [0u8; 32];
             desc.copy_from_slice(d);
             out.descriptors.push(desc);
@@ -202,9 +248,16 @@ impl PixelGrid {
 
     /// Indices of the points in the cells within `reach` of `(u, v)`, row by row.
     pub fn near(&self, u: f64, v: f64, reach: f64) -> impl Iterator<Item = usize> + '_ {
-        let span = |c: f64, n: usize| (((c - reach) / Self::CELL).floor().max(0.0) as usize, (((c + reach) / Self::CELL).floor().max(0.0) as usize).min(n - 1));
+        let span = |c: f64, n: usize| {
+            (
+                ((c - reach) / Self::CELL).floor().max(0.0) as usize,
+                (((c + reach) / Self::CELL).floor().max(0.0) as usize).min(n - 1),
+            )
+        };
         let ((x0, x1), (y0, y1)) = (span(u, self.cols), span(v, self.rows));
-        (y0..=y1).flat_map(move |cy| (x0..=x1).flat_map(move |cx| self.cells[cy * self.cols + cx].iter().copied()))
+        (y0..=y1).flat_map(move |cy| {
+            (x0..=x1).flat_map(move |cx| self.cells[cy * self.cols + cx].iter().copied())
+        })
     }
 }
 
@@ -225,7 +278,11 @@ pub struct Pinhole {
 
 impl Pinhole {
     fn matrix(&self) -> Result<Mat, VisionError> {
-        Ok(Mat::from_slice_2d(&[[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])?)
+        Ok(Mat::from_slice_2d(&[
+            [self.fx, 0.0, self.cx],
+            [0.0, self.fy, self.cy],
+            [0.0, 0.0, 1.0],
+        ])?)
     }
 
     /// Pixel of a point in the camera frame; `None` behind it.
@@ -248,7 +305,12 @@ pub struct PnpOptions {
 
 impl Default for PnpOptions {
     fn default() -> Self {
-        PnpOptions { max_iterations: 300, min_iterations: 60, confidence: 0.9999, chi2: 5.991 }
+        PnpOptions {
+            max_iterations: 300,
+            min_iterations: 60,
+            confidence: 0.9999,
+            chi2: 5.991,
+        }
     }
 }
 
@@ -260,31 +322,67 @@ pub struct PnpSolution {
 }
 
 fn to_cv(points: &[Vector3<f64>], pixels: &[(f64, f64)]) -> (Vector<Point3f>, Vector<Point2f>) {
-    let obj = points.iter().map(|p| Point3f::new(p.x as f32, p.y as f32, p.z as f32)).collect();
-    let img = pixels.iter().map(|&(u, v)| Point2f::new(u as f32, v as f32)).collect();
+    let obj = points
+        .iter()
+        .map(|p| Point3f::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
+    let img = pixels
+        .iter()
+        .map(|&(u, v)| Point2f::new(u as f32, v as f32))
+        .collect();
     (obj, img)
 }
 
 fn vec3(m: &Mat) -> Result<Vector3<f64>, VisionError> {
-    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
+    Ok(Vector3::new(
+        *m.at::<f64>(0)?,
+        *m.at::<f64>(1)?,
+        *m.at::<f64>(2)?,
+    ))
 }
 
 fn pose_from_rt(rvec: &Mat, tvec: &Mat) -> Result<Pose3, VisionError> {
     let rotation: Matrix3<f64> = Rotation3::from_scaled_axis(vec3(rvec)?).into_inner();
-    Ok(Pose3 { rotation, translation_m: vec3(tvec)? })
-}
-
-/// Squared reprojection error of each correspondence in units of its sigma.
-fn scaled_errors<'a>(pose: &'a Pose3, points: &'a [Vector3<f64>], pixels: &'a [(f64, f64)], sigmas: &'a [f64], camera: &'a Pinhole) -> impl Iterator<Item = f64> + 'a {
-    points.iter().zip(pixels).zip(sigmas).map(move |((p, &(u, v)), s)| match camera.project(pose.transform_point(*p)) {
-        Some((x, y)) => ((x - u).powi(2) + (y - v).powi(2)) / (s * s),
-        None => f64::INFINITY,
+    Ok(Pose3 {
+        rotation,
+        translation_m: vec3(tvec)?,
     })
 }
 
+/// Squared reprojection error of each correspondence in units of its sigma.
+fn scaled_errors<'a>(
+    pose: &'a Pose3,
+    points: &'a [Vector3<f64>],
+    pixels: &'a [(f64, f64)],
+    sigmas: &'a [f64],
+    camera: &'a Pinhole,
+) -> impl Iterator<Item = f64> + 'a {
+    points
+        .iter()
+        .zip(pixels)
+        .zip(sigmas)
+        .map(
+            move |((p, &(u, v)), s)| match camera.project(pose.transform_point(*p)) {
+                Some((x, y)) => ((x - u).powi(2) + (y - v).powi(2)) / (s * s),
+                None => f64::INFINITY,
+            },
+        )
+}
+
 /// The correspondences whose reprojection error is within the chi-square bound.
-pub fn inliers(pose: &Pose3, points: &[Vector3<f64>], pixels: &[(f64, f64)], sigmas: &[f64], camera: &Pinhole, chi2: f64) -> Vec<usize> {
-    scaled_errors(pose, points, pixels, sigmas, camera).enumerate().filter(|(_, e)| *e <= chi2).map(|(i, _)| i).collect()
+pub fn inliers(
+    pose: &Pose3,
+    points: &[Vector3<f64>],
+    pixels: &[(f64, f64)],
+    sigmas: &[f64],
+    camera: &Pinhole,
+    chi2: f64,
+) -> Vec<usize> {
+    scaled_errors(pose, points, pixels, sigmas, camera)
+        .enumerate()
+        .filter(|(_, e)| *e <= chi2)
+        .map(|(i, _)| i)
+        .collect()
 }
 
 /// PnP with MSAC over AP3P minimal sets (each correspondence judged against its own pixel
@@ -301,7 +399,9 @@ pub fn solve_pnp_ransac(
 ) -> Result<Option<PnpSolution>, VisionError> {
     let n = points_world.len();
     if pixels.len() != n || sigmas_px.len() != n {
-        return Err(VisionError::Invalid("points, pixels and sigmas differ in number".into()));
+        return Err(VisionError::Invalid(
+            "points, pixels and sigmas differ in number".into(),
+        ));
     }
     if n < min_inliers.max(4) {
         return Ok(None);
@@ -309,25 +409,44 @@ pub fn solve_pnp_ransac(
     let k = camera.matrix()?;
     let mut state = 0x9e37_79b9_7f4a_7c15u64 ^ n as u64;
     let mut draw = || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((state >> 33) as usize) % n
     };
     let (mut best_cost, mut best_pose, mut best_count) = (f64::INFINITY, None, 0usize);
     let mut needed = options.max_iterations;
     let mut iteration = 0;
     let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
-    while iteration < needed.max(options.min_iterations).min(options.max_iterations) {
+    while iteration
+        < needed
+            .max(options.min_iterations)
+            .min(options.max_iterations)
+    {
         iteration += 1;
         let (a, b) = (draw(), draw());
         let c = draw();
         if a == b || b == c || a == c {
             continue;
         }
-        let (obj, img) = to_cv(&[points_world[a], points_world[b], points_world[c]], &[pixels[a], pixels[b], pixels[c]]);
+        let (obj, img) = to_cv(
+            &[points_world[a], points_world[b], points_world[c]],
+            &[pixels[a], pixels[b], pixels[c]],
+        );
         rvecs.clear();
         tvecs.clear();
         // A degenerate triple (collinear, or with no real solution) is just a wasted draw.
-        let Ok(found) = opencv::calib3d::solve_p3p(&obj, &img, &k, &cv::no_array(), &mut rvecs, &mut tvecs, opencv::calib3d::SOLVEPNP_AP3P) else { continue };
+        let Ok(found) = opencv::calib3d::solve_p3p(
+            &obj,
+            &img,
+            &k,
+            &cv::no_array(),
+            &mut rvecs,
+            &mut tvecs,
+            opencv::calib3d::SOLVEPNP_AP3P,
+        ) else {
+            continue;
+        };
         for s in 0..(found.max(0) as usize).min(rvecs.len()) {
             let pose = pose_from_rt(&rvecs.get(s)?, &tvecs.get(s)?)?;
             let (mut cost, mut count) = (0.0, 0);
@@ -345,11 +464,15 @@ pub fn solve_pnp_ransac(
             if cost < best_cost {
                 (best_cost, best_pose, best_count) = (cost, Some(pose), count);
                 let w = (count as f64 / n as f64).clamp(1e-6, 1.0 - 1e-12);
-                needed = ((1.0 - options.confidence).ln() / (1.0 - w.powi(3)).ln()).ceil().max(0.0) as usize;
+                needed = ((1.0 - options.confidence).ln() / (1.0 - w.powi(3)).ln())
+                    .ceil()
+                    .max(0.0) as usize;
             }
         }
     }
-    let Some(mut pose) = best_pose else { return Ok(None) };
+    let Some(mut pose) = best_pose else {
+        return Ok(None);
+    };
     if best_count < min_inliers {
         return Ok(None);
     }
@@ -361,7 +484,10 @@ pub fn solve_pnp_ransac(
     if chosen.len() < min_inliers {
         return Ok(None);
     }
-    Ok(Some(PnpSolution { camera_from_world: pose, inliers: chosen }))
+    Ok(Some(PnpSolution {
+        camera_from_world: pose,
+        inliers: chosen,
+    }))
 }
 
 /// Levenberg-Marquardt refinement of `T_camera_world` over the chosen correspondences, each
@@ -388,9 +514,17 @@ pub fn refine(
                 if p.z <= 1e-6 {
                     return huber * huber * 4.0;
                 }
-                let (u, v) = (camera.fx * p.x / p.z + camera.cx, camera.fy * p.y / p.z + camera.cy);
-                let e = ((u - pixels[i].0).powi(2) + (v - pixels[i].1).powi(2)).sqrt() / sigmas_px[i];
-                if e <= huber { e * e } else { 2.0 * huber * e - huber * huber }
+                let (u, v) = (
+                    camera.fx * p.x / p.z + camera.cx,
+                    camera.fy * p.y / p.z + camera.cy,
+                );
+                let e =
+                    ((u - pixels[i].0).powi(2) + (v - pixels[i].1).powi(2)).sqrt() / sigmas_px[i];
+                if e <= huber {
+                    e * e
+                } else {
+                    2.0 * huber * e - huber * huber
+                }
             })
             .sum()
     };
@@ -413,8 +547,18 @@ pub fn refine(
             let e = r.norm();
             let w = if e <= huber { 1.0 } else { huber / e };
             // d(uv)/d(p_c), then d(p_c)/d(omega, nu) = [-[p]x | I] for a left perturbation.
-            let du = nalgebra::Matrix2x3::new(camera.fx * iz, 0.0, -camera.fx * p.x * iz * iz, 0.0, camera.fy * iz, -camera.fy * p.y * iz * iz) / s;
-            let dp = nalgebra::Matrix3x6::new(0.0, p.z, -p.y, 1.0, 0.0, 0.0, -p.z, 0.0, p.x, 0.0, 1.0, 0.0, p.y, -p.x, 0.0, 0.0, 0.0, 1.0);
+            let du = nalgebra::Matrix2x3::new(
+                camera.fx * iz,
+                0.0,
+                -camera.fx * p.x * iz * iz,
+                0.0,
+                camera.fy * iz,
+                -camera.fy * p.y * iz * iz,
+            ) / s;
+            let dp = nalgebra::Matrix3x6::new(
+                0.0, p.z, -p.y, 1.0, 0.0, 0.0, -p.z, 0.0, p.x, 0.0, 1.0, 0.0, p.y, -p.x, 0.0, 0.0,
+                0.0, 1.0,
+            );
             let j = du * dp;
             h += j.transpose() * j * w;
             g += j.transpose() * r * w;
@@ -425,11 +569,14 @@ pub fn refine(
             for k in 0..6 {
                 damped[(k, k)] += lambda * (h[(k, k)] + 1e-9);
             }
-            let Some(delta) = damped.lu().solve(&(-g)) else { break };
+            let Some(delta) = damped.lu().solve(&(-g)) else {
+                break;
+            };
             let step = Rotation3::new(Vector3::new(delta[0], delta[1], delta[2]));
             let candidate = Pose3 {
                 rotation: step.matrix() * pose.rotation,
-                translation_m: step * pose.translation_m + Vector3::new(delta[3], delta[4], delta[5]),
+                translation_m: step * pose.translation_m
+                    + Vector3::new(delta[3], delta[4], delta[5]),
             };
             let c = cost_of(&candidate);
             if c < cost {
@@ -460,22 +607,63 @@ mod tests {
                 (state >> 24) as u8
             })
             .collect();
-        (0..width * height).map(|i| cells[(i / width / 8) * (width / 8 + 1) + (i % width) / 8]).collect()
+        (0..width * height)
+            .map(|i| cells[(i / width / 8) * (width / 8 + 1) + (i % width) / 8])
+            .collect()
     }
 
     #[test]
     fn orb_finds_features_and_rejects_bad_images() {
         let img = textured(320, 240);
-        let mut orb = Orb::new(OrbOptions { features: 500, ..Default::default() }).unwrap();
-        let f = orb.extract(Gray { width: 320, height: 240, data: &img }).unwrap();
+        let mut orb = Orb::new(OrbOptions {
+            features: 500,
+            ..Default::default()
+        })
+        .unwrap();
+        let f = orb
+            .extract(Gray {
+                width: 320,
+                height: 240,
+                data: &img,
+            })
+            .unwrap();
         assert!(f.keypoints.len() > 300, "{}", f.keypoints.len());
         assert_eq!(f.keypoints.len(), f.descriptors.len());
-        let mut grid = Orb::new(OrbOptions { features: 500, grid: (4, 3), ..Default::default() }).unwrap();
-        let g = grid.extract(Gray { width: 320, height: 240, data: &img }).unwrap();
-        assert!(g.keypoints.len() > 250 && g.keypoints.iter().any(|k| k.x_px > 240.0 && k.y_px > 180.0), "{}", g.keypoints.len());
-        assert!(orb.extract(Gray { width: 320, height: 240, data: &img[1..] }).is_err());
+        let mut grid = Orb::new(OrbOptions {
+            features: 500,
+            grid: (4, 3),
+            ..Default::default()
+        })
+        .unwrap();
+        let g = grid
+            .extract(Gray {
+                width: 320,
+                height: 240,
+                data: &img,
+            })
+            .unwrap();
+        assert!(
+            g.keypoints.len() > 250 && g.keypoints.iter().any(|k| k.x_px > 240.0 && k.y_px > 180.0),
+            "{}",
+            g.keypoints.len()
+        );
+        assert!(orb
+            .extract(Gray {
+                width: 320,
+                height: 240,
+                data: &img[1..]
+            })
+            .is_err());
         let flat = vec![128u8; 320 * 240];
-        assert!(orb.extract(Gray { width: 320, height: 240, data: &flat }).unwrap().keypoints.is_empty());
+        assert!(orb
+            .extract(Gray {
+                width: 320,
+                height: 240,
+                data: &flat
+            })
+            .unwrap()
+            .keypoints
+            .is_empty());
     }
 
     #[test]
@@ -489,8 +677,14 @@ mod tests {
 
     #[test]
     fn pnp_recovers_a_pose_among_outliers() {
-        let cam = Pinhole { fx: 500.0, fy: 500.0, cx: 320.0, cy: 240.0 };
-        let truth = Pose3::from_quaternion(Vector3::new(0.1, -0.2, 0.3), 0.98, 0.05, 0.1, -0.1).unwrap();
+        let cam = Pinhole {
+            fx: 500.0,
+            fy: 500.0,
+            cx: 320.0,
+            cy: 240.0,
+        };
+        let truth =
+            Pose3::from_quaternion(Vector3::new(0.1, -0.2, 0.3), 0.98, 0.05, 0.1, -0.1).unwrap();
         let mut pts = Vec::new();
         let mut px = Vec::new();
         let mut s = 7u32;
@@ -510,9 +704,20 @@ mod tests {
             px.push((u, v));
         }
         let sigmas = vec![1.0; pts.len()];
-        let sol = solve_pnp_ransac(&pts, &px, &sigmas, &cam, &PnpOptions::default(), 30).unwrap().unwrap();
+        let sol = solve_pnp_ransac(&pts, &px, &sigmas, &cam, &PnpOptions::default(), 30)
+            .unwrap()
+            .unwrap();
         assert!((sol.camera_from_world.translation_m - truth.translation_m).norm() < 1e-6);
         assert!(sol.inliers.len() >= 150 && sol.inliers.iter().all(|i| i % 4 != 0));
-        assert!(solve_pnp_ransac(&pts[..3], &px[..3], &sigmas[..3], &cam, &PnpOptions::default(), 30).unwrap().is_none());
+        assert!(solve_pnp_ransac(
+            &pts[..3],
+            &px[..3],
+            &sigmas[..3],
+            &cam,
+            &PnpOptions::default(),
+            30
+        )
+        .unwrap()
+        .is_none());
     }
 }
