@@ -2,6 +2,7 @@
 //! them all. It wires configs to drivers, starts the simulator, runs missions and benchmarks.
 
 mod bench;
+mod calibrate;
 mod demo;
 mod encircle;
 mod latency;
@@ -71,6 +72,8 @@ enum Cmd {
     Eval(localize::EvalArgs),
     /// Relay one drone's UDP between its Wi-Fi and the station network (runs on the Raspberry Pi).
     Bridge(BridgeArgs),
+    /// Identify the drone's response to stick input from telemetry logs; write the model.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 #[derive(clap::Args)]
@@ -132,6 +135,7 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Map(args) => localize::run_map(args),
         Cmd::Reloc(args) => localize::run_reloc(args),
         Cmd::Eval(args) => localize::run_eval(args),
+        Cmd::Calibrate(args) => calibrate::run(args),
         Cmd::Bridge(args) => {
             let path = args.config.context("--config F is required")?;
             let cfg = bridge::BridgeConfig::load(&path)?;

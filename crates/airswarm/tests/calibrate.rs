@@ -1,0 +1,57 @@
+//! `airswarm calibrate` on the real telemetry: the fit printed with its quality, the model
+//! written as TOML that reads back, the other flight scored without fitting on it.
+
+mod common;
+
+use common::root;
+use std::process::Command;
+
+#[test]
+fn calibrate_fits_one_real_flight_scores_the_other_and_writes_the_model() {
+    let data = root().join("../shared/data/tello-telemetry");
+    let out = std::env::temp_dir().join(format!("airswarm-calibrate-{}.toml", std::process::id()));
+    let run = Command::new(env!("CARGO_BIN_EXE_airswarm"))
+        .arg("calibrate")
+        .arg(data.join("tv_telemetry_210325_122021_demo_trackMode.txt"))
+        .arg("--check")
+        .arg(data.join("tv_telemetry_210324_115725_demo_spotlight.txt"))
+        .arg("--out")
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let q = j["quality"].as_array().unwrap();
+    assert_eq!(q.len(), 2);
+    assert_eq!(q[0]["fitted_on"], true);
+    assert_eq!(q[1]["fitted_on"], false);
+    assert!(q[1]["r2"]["yaw"].as_f64().unwrap() >= 0.85, "{j}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let model = identify::Response::from_toml(&text).unwrap();
+    assert_eq!(
+        model.forward.delay_s,
+        j["model"]["forward"]["delay_s"].as_f64().unwrap()
+    );
+    let _ = std::fs::remove_file(&out);
+    // A log that is not telemetry is refused with its line, not a panic.
+    let bad =
+        std::env::temp_dir().join(format!("airswarm-calibrate-bad-{}.csv", std::process::id()));
+    std::fs::write(&bad, "timestamp,trackMode\n1,0\n").unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_airswarm"))
+        .arg("calibrate")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    assert!(
+        String::from_utf8_lossy(&run.stderr).contains("no column"),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let _ = std::fs::remove_file(&bad);
+}
