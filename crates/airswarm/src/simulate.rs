@@ -53,6 +53,10 @@ pub struct SimArgs {
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// The drones answer `rc` as this identified model (TOML from `airswarm calibrate`): dead
+    /// time, lag, gain and deadband per axis, tilt. Default: the first-order 0.25 s response.
+    #[arg(long, value_name = "MODEL.toml")]
+    pub response: Option<PathBuf>,
 }
 
 impl SimArgs {
@@ -67,6 +71,14 @@ impl SimArgs {
             video: self.video.as_deref().map(parse_video).transpose()?,
             ..Default::default()
         };
+        if let Some(path) = &self.response {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            o.dynamics.response = Some(
+                identify::Response::from_toml(&text)
+                    .with_context(|| format!("{}: not a response model", path.display()))?,
+            );
+        }
         if let Some(path) = &self.config {
             let cfg = config::SwarmConfig::load(path)?;
             o.seed = cfg.sim.seed;

@@ -19,6 +19,7 @@ pub mod camera;
 pub mod lockstep;
 pub mod model;
 pub mod motion;
+pub mod response;
 
 pub use model::{BusyPolicy, DroneModel, DroneSpec, Dynamics, Flight, Outgoing, Truth};
 

@@ -5,6 +5,7 @@
 //! checklist; where the real drone is unconfirmed the choice is written next to the code.
 
 use crate::motion::{arc_through, Maneuver, Path, Profile};
+use crate::response::RcResponse;
 use faults::Rng;
 use geometry::{tello_yaw_deg, wrap_rad, BodyVelocity, Pose, Vec3};
 use serde::Serialize;
@@ -33,6 +34,9 @@ pub struct Dynamics {
     pub rc_max_yaw_deg_s: f64,
     /// Time constant of the first-order response to `rc` setpoints.
     pub rc_tau_s: f64,
+    /// An identified `rc` response (`airswarm calibrate`): dead time, lag, gain and deadband per
+    /// horizontal axis and yaw, tilt while a stick is held. None: the first-order response above.
+    pub response: Option<identify::Response>,
     /// Seconds of hovering a move waits before it answers.
     pub move_settle_s: f64,
     /// Battery drain, percent per second.
@@ -56,6 +60,7 @@ impl Default for Dynamics {
             rc_max_vertical_m_s: 0.8,
             rc_max_yaw_deg_s: 100.0,
             rc_tau_s: 0.25,
+            response: None,
             move_settle_s: 0.2,
             drain_flying_pct_s: 100.0 / 780.0,
             drain_idle_pct_s: 0.01,
@@ -183,6 +188,7 @@ pub struct DroneModel {
     yaw_rate: f64,
     accel_body: Vec3,
     rc: BodyVelocity,
+    response: Option<RcResponse>,
     active: Option<Active>,
     speed_cm_s: i32,
     battery_pct: f64,
@@ -216,6 +222,7 @@ impl DroneModel {
             yaw_rate: 0.0,
             accel_body: Vec3::ZERO,
             rc: BodyVelocity::default(),
+            response: spec.dynamics.response.clone().map(RcResponse::new),
             active: None,
             speed_cm_s: spec.dynamics.default_speed_cm_s,
             battery_pct: spec.battery_pct,
@@ -574,6 +581,9 @@ impl DroneModel {
             } => {
                 // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
                 if flying {
+                    if let Some(r) = &mut self.response {
+                        r.set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
+                    }
                     self.rc = BodyVelocity::from_tello_rc(
                         [*left_right, *forward_back, *up_down, *yaw],
                         d.rc_max_speed_m_s,
@@ -639,6 +649,9 @@ impl DroneModel {
     ) {
         self.motions.push(c.to_string());
         self.rc = BodyVelocity::default();
+        if let Some(r) = &mut self.response {
+            r.reset(now_s);
+        }
         self.active = Some(Active {
             kind,
             maneuver,
@@ -665,6 +678,9 @@ impl DroneModel {
     fn cut_motors(&mut self) {
         self.active = None;
         self.rc = BodyVelocity::default();
+        if let Some(r) = &mut self.response {
+            r.reset(self.last_step_s);
+        }
         self.flight = if self.pose.position_m.z > self.takeoff_z + 0.01 {
             Flight::Falling
         } else {
@@ -735,11 +751,23 @@ impl DroneModel {
                 }
             }
         } else if self.flight == Flight::Flying {
-            // First-order response to the rc setpoint, integrated exactly over dt.
+            // First-order response to the rc setpoint, integrated exactly over dt; with an
+            // identified response, each horizontal axis and yaw by their own dead time and lag.
             let k = 1.0 - (-dt / d.rc_tau_s).exp();
-            let target = self.pose.body_to_world(self.rc.linear_m_s);
-            let v = self.velocity.add(target.sub(self.velocity).scale(k));
-            self.yaw_rate += (self.rc.yaw_rate_rad_s - self.yaw_rate) * k;
+            let v = match &mut self.response {
+                Some(r) => {
+                    let [forward, right, cw_deg_s] = r.step(now_s, dt);
+                    let vz = self.velocity.z + (self.rc.linear_m_s.z - self.velocity.z) * k;
+                    self.yaw_rate = -cw_deg_s.to_radians();
+                    let horizontal = self.pose.body_to_world(Vec3::new(forward, -right, 0.0));
+                    Vec3::new(horizontal.x, horizontal.y, vz)
+                }
+                None => {
+                    let target = self.pose.body_to_world(self.rc.linear_m_s);
+                    self.yaw_rate += (self.rc.yaw_rate_rad_s - self.yaw_rate) * k;
+                    self.velocity.add(target.sub(self.velocity).scale(k))
+                }
+            };
             let mut p = self.pose.position_m.add(v.scale(dt));
             p.z = p.z.max(self.takeoff_z + 0.2);
             self.pose = Pose {
@@ -844,11 +872,22 @@ impl DroneModel {
             }),
         };
         let airborne = self.flight != Flight::Landed;
+        // An identified response tilts with the held stick; otherwise the tilt follows the
+        // acceleration.
+        let tilt = match &self.response {
+            Some(r) if self.flight == Flight::Flying && self.active.is_none() => {
+                r.tilt_deg(self.last_step_s)
+            }
+            _ => (
+                -(a.x / g).atan().to_degrees(),
+                (-a.y / g).atan().to_degrees(),
+            ),
+        };
         let rng = &mut self.rng;
         State {
             pad,
-            pitch_deg: (-(a.x / g).atan().to_degrees()).round() as i32,
-            roll_deg: ((-a.y / g).atan().to_degrees()).round() as i32,
+            pitch_deg: tilt.0.round() as i32,
+            roll_deg: tilt.1.round() as i32,
             yaw_deg: tello_yaw_deg(self.pose.yaw_rad - self.spec.spawn.yaw_rad).round() as i32,
             velocity_m_s: [v.x, -v.y, -v.z].map(|c| (c * 10.0).round() / 10.0),
             temp_low_c: self.temp_c.round() as i32,
