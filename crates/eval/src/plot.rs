@@ -19,6 +19,37 @@ const W: f64 = 720.0;
 const H: f64 = 540.0;
 const M: f64 = 60.0;
 
+/// The opening of a plot `width` wide: the SVG element, a white page, the title on top.
+fn open(width: f64, title: &str) -> String {
+    let mut svg = String::new();
+    let _ = write!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{H}" viewBox="0 0 {width} {H}" font-family="sans-serif" font-size="13">"#
+    );
+    let _ = write!(
+        svg,
+        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
+        width / 2.0
+    );
+    svg
+}
+
+/// One line through points already on the page.
+fn polyline(
+    svg: &mut String,
+    page: impl Iterator<Item = (f64, f64)>,
+    colour: &str,
+    dash: &str,
+    width: f64,
+) {
+    let d: Vec<String> = page.map(|(x, y)| format!("{x:.1},{y:.1}")).collect();
+    let _ = write!(
+        svg,
+        r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{width}" stroke-dasharray="{dash}"/>"#,
+        d.join(" ")
+    );
+}
+
 /// A frame with tick labels over the visible data range `(x0, x1, y0, y1)`.
 fn frame(
     svg: &mut String,
@@ -78,16 +109,7 @@ fn draw(
     let (x0, y0) = (x0 - (vw - (x1 - x0)) / 2.0, y0 - (vh - (y1 - y0)) / 2.0);
     let (x1, y1) = (x0 + vw, y0 + vh);
     let px = |(x, y): (f64, f64)| (M + (x - x0) * scale, H - M - (y - y0) * scale);
-    let mut svg = String::new();
-    let _ = write!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#
-    );
-    let _ = write!(
-        svg,
-        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
-        W / 2.0
-    );
+    let mut svg = open(W, title);
     if let Some((lo, hi)) = grid {
         // Floor grid every 0.5 m, for depth in the 3D view.
         let step = 0.5;
@@ -140,17 +162,12 @@ fn draw(
         if pts.is_empty() {
             return;
         }
-        let d: Vec<String> = pts
-            .iter()
-            .map(|p| {
-                let (x, y) = px(project(*p));
-                format!("{x:.1},{y:.1}")
-            })
-            .collect();
-        let _ = write!(
+        polyline(
             svg,
-            r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{width}" stroke-dasharray="{dash}"/>"#,
-            d.join(" ")
+            pts.iter().map(|p| px(project(*p))),
+            colour,
+            dash,
+            width,
         );
     };
     for (i, s) in series.iter().enumerate() {
@@ -249,16 +266,7 @@ pub fn front_view(title: &str, series: &[Series]) -> String {
         .iter()
         .map(|(x0, x1, z0, z1)| (pw / (x1 - x0)).min(ph / (z1 - z0)))
         .fold(f64::MAX, f64::min);
-    let mut svg = String::new();
-    let _ = write!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{H}" viewBox="0 0 {width} {H}" font-family="sans-serif" font-size="13">"#
-    );
-    let _ = write!(
-        svg,
-        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
-        width / 2.0
-    );
+    let mut svg = open(width, title);
     for (i, (s, (x0, x1, z0, z1))) in series.iter().zip(&extents).enumerate() {
         let c = COLOURS[i % COLOURS.len()];
         let left = M + i as f64 * (pw + gap);
@@ -303,18 +311,7 @@ pub fn front_view(title: &str, series: &[Series]) -> String {
             if pts.is_empty() {
                 continue;
             }
-            let d: Vec<String> = pts
-                .iter()
-                .map(|p| {
-                    let (x, y) = px(p);
-                    format!("{x:.1},{y:.1}")
-                })
-                .collect();
-            let _ = write!(
-                svg,
-                r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{w}" stroke-dasharray="{dash}"/>"#,
-                d.join(" ")
-            );
+            polyline(&mut svg, pts.iter().map(&px), colour, dash, w);
         }
     }
     let _ = write!(
@@ -383,16 +380,7 @@ pub fn lines(title: &str, axes: (&str, &str), series: &[Line], equal: bool) -> S
         (sx, sy) = (s, s);
     }
     let px = |(x, y): (f64, f64)| (M + (x - x0) * sx, H - M - (y - y0) * sy);
-    let mut svg = String::new();
-    let _ = write!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="13">"#
-    );
-    let _ = write!(
-        svg,
-        r#"<rect width="100%" height="100%" fill="white"/><text x="{}" y="28" text-anchor="middle" font-size="16">{title}</text>"#,
-        W / 2.0
-    );
+    let mut svg = open(W, title);
     frame(&mut svg, &px, (x0, x1, y0, y1));
     let _ = write!(
         svg,
@@ -410,21 +398,12 @@ pub fn lines(title: &str, axes: (&str, &str), series: &[Line], equal: bool) -> S
     );
     for (i, l) in series.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
-        let d: Vec<String> = l
+        let dash = if l.dashed { "6 4" } else { "none" };
+        let finite = l
             .points
             .iter()
-            .filter(|(x, y)| x.is_finite() && y.is_finite())
-            .map(|p| {
-                let (x, y) = px(*p);
-                format!("{x:.1},{y:.1}")
-            })
-            .collect();
-        let dash = if l.dashed { "6 4" } else { "none" };
-        let _ = write!(
-            svg,
-            r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.5" stroke-dasharray="{dash}"/>"#,
-            d.join(" ")
-        );
+            .filter(|(x, y)| x.is_finite() && y.is_finite());
+        polyline(&mut svg, finite.map(|p| px(*p)), c, dash, 1.5);
         let y = 50.0 + 18.0 * i as f64;
         let _ = write!(
             svg,
