@@ -6,6 +6,8 @@
 mod common;
 
 use common::{root, start_until};
+use geometry::{tello_velocity_in_body, wrap_deg};
+use identify::r_squared;
 use std::net::UdpSocket;
 use std::process::Command;
 use std::sync::{Arc, Mutex};
@@ -13,18 +15,6 @@ use std::time::{Duration, Instant};
 
 fn log(name: &str) -> identify::Log {
     identify::Log::load(&root().join("../shared/data/tello-telemetry").join(name)).unwrap()
-}
-
-/// Forward and right velocity (m/s) in the body frame from a velocity in the frame of yaw 0.
-fn body(v: [f64; 2], yaw_deg: f64) -> (f64, f64) {
-    let (s, c) = yaw_deg.to_radians().sin_cos();
-    (v[0] * c + v[1] * s, -v[0] * s + v[1] * c)
-}
-
-fn r2(pairs: &[(f64, f64)]) -> f64 {
-    let mean = pairs.iter().map(|p| p.0).sum::<f64>() / pairs.len() as f64;
-    let tot: f64 = pairs.iter().map(|p| (p.0 - mean).powi(2)).sum();
-    1.0 - pairs.iter().map(|p| (p.0 - p.1).powi(2)).sum::<f64>() / tot
 }
 
 /// What one state string said, and when it arrived.
@@ -145,19 +135,18 @@ fn replay(
         if i == 0 || i + 1 >= seen.len() {
             continue;
         }
-        let (rf, rl) = body([r.v_m_s[0], r.v_m_s[1]], r.yaw_deg);
-        let (sf, sl) = body(seen[i].v, seen[i].yaw_deg);
+        let [rf, rl] = tello_velocity_in_body([r.v_m_s[0], r.v_m_s[1]], r.yaw_deg);
+        let [sf, sl] = tello_velocity_in_body(seen[i].v, seen[i].yaw_deg);
         fwd.push((rf, sf));
         lat.push((rl, sl));
-        let wrap = |d: f64| (d + 180.0).rem_euclid(360.0) - 180.0;
-        let real_rate =
-            wrap(rows[k + 1].yaw_deg - rows[k - 1].yaw_deg) / (rows[k + 1].t_s - rows[k - 1].t_s);
-        let sim_rate = wrap(seen[i + 1].yaw_deg - seen[i - 1].yaw_deg)
+        let real_rate = wrap_deg(rows[k + 1].yaw_deg - rows[k - 1].yaw_deg)
+            / (rows[k + 1].t_s - rows[k - 1].t_s);
+        let sim_rate = wrap_deg(seen[i + 1].yaw_deg - seen[i - 1].yaw_deg)
             / (seen[i + 1].at - seen[i - 1].at).as_secs_f64();
         yaw.push((real_rate, sim_rate));
     }
     assert!(fwd.len() > 200, "{} samples", fwd.len());
-    [r2(&fwd), r2(&lat), r2(&yaw)]
+    [r_squared(&fwd), r_squared(&lat), r_squared(&yaw)]
 }
 
 /// The `n`-row window of `log` with the most stick on `sticks` while airborne and tracking.

@@ -11,7 +11,9 @@
 //! - **Tello axes**: `rc a b c d` has a = right (+) / left, b = forward (+), c = up (+),
 //!   d = yaw clockwise (+). The state's `yaw` and `cw`/`ccw` are clockwise-positive degrees.
 //!   So Tello "right" is -y in B, and Tello yaw is -yaw of B. [`tello_yaw_deg`] and
-//!   [`BodyVelocity::from_tello_rc`] are the conversions.
+//!   [`BodyVelocity::from_tello_rc`] are the conversions. The state's `vgx vgy` are in the frame
+//!   the drone had at yaw 0 (x forward, y right); [`tello_velocity_in_body`] turns them into
+//!   the body's forward and right.
 
 pub mod rigid;
 
@@ -154,6 +156,21 @@ pub fn tello_yaw_deg(yaw_rad: f64) -> f64 {
     wrap_deg(-yaw_rad.to_degrees())
 }
 
+/// The state's horizontal velocity (`vgx vgy`: the frame of yaw 0, x forward, y right) as
+/// (forward, right) in the body at the state's clockwise `yaw_deg`.
+pub fn tello_velocity_in_body(v_xy: [f64; 2], yaw_deg: f64) -> [f64; 2] {
+    let (s, c) = yaw_deg.to_radians().sin_cos();
+    [v_xy[0] * c + v_xy[1] * s, -v_xy[0] * s + v_xy[1] * c]
+}
+
+/// The inverse of [`tello_velocity_in_body`]: (forward, right) in the body at the clockwise
+/// `yaw_deg`, as the state's `vgx vgy`.
+pub fn tello_velocity_from_body(forward_right: [f64; 2], yaw_deg: f64) -> [f64; 2] {
+    let (s, c) = yaw_deg.to_radians().sin_cos();
+    let [f, r] = forward_right;
+    [f * c - r * s, f * s + r * c]
+}
+
 /// A velocity command in the body frame: m/s and rad/s (counter-clockwise positive).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BodyVelocity {
@@ -194,6 +211,16 @@ mod tests {
         assert_eq!(wrap_deg(-190.0), 170.0);
         assert_eq!(wrap_deg(720.0), 0.0);
         assert!((wrap_rad(-PI) - PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_tello_state_velocity_turns_into_the_body_and_back() {
+        // Yawed 90 degrees clockwise (facing the old right), moving along the old +y is forward.
+        let [f, r] = tello_velocity_in_body([0.0, 1.0], 90.0);
+        assert!((f - 1.0).abs() < 1e-12 && r.abs() < 1e-12);
+        let v = tello_velocity_from_body([0.3, -0.7], 37.0);
+        let [f, r] = tello_velocity_in_body(v, 37.0);
+        assert!((f - 0.3).abs() < 1e-12 && (r + 0.7).abs() < 1e-12);
     }
 
     #[test]

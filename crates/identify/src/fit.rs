@@ -4,6 +4,7 @@
 
 use crate::telemetry::{Log, Row};
 use crate::{AxisResponse, HoverNoise, IdentifyError, Response, TiltResponse};
+use geometry::{tello_velocity_in_body, wrap_deg};
 
 /// Below this height the drone is on the ground (a Tello's ToF reads 0.1 m there).
 const AIRBORNE_M: f64 = 0.2;
@@ -71,21 +72,11 @@ struct Signals {
     used: Vec<bool>,
 }
 
-fn wrap_deg(d: f64) -> f64 {
-    (d + 180.0).rem_euclid(360.0) - 180.0
-}
-
 impl Signals {
     fn of(log: &Log) -> Signals {
         let r: &[Row] = &log.rows;
         let n = r.len();
-        let body = |row: &Row| {
-            let (s, c) = row.yaw_deg.to_radians().sin_cos();
-            (
-                row.v_m_s[0] * c + row.v_m_s[1] * s,
-                -row.v_m_s[0] * s + row.v_m_s[1] * c,
-            )
-        };
+        let body = |row: &Row| tello_velocity_in_body([row.v_m_s[0], row.v_m_s[1]], row.yaw_deg);
         let yaw_rate = (0..n)
             .map(|k| {
                 if k == 0 || k + 1 == n {
@@ -101,8 +92,8 @@ impl Signals {
                 .iter()
                 .map(|x| if x.sticks_sent { x.rc } else { [0.0; 4] })
                 .collect(),
-            forward: r.iter().map(|x| body(x).0).collect(),
-            lateral: r.iter().map(|x| body(x).1).collect(),
+            forward: r.iter().map(|x| body(x)[0]).collect(),
+            lateral: r.iter().map(|x| body(x)[1]).collect(),
             yaw_rate,
             pitch: r.iter().map(|x| x.pitch_deg).collect(),
             roll: r.iter().map(|x| x.roll_deg).collect(),
@@ -170,9 +161,15 @@ fn r2(y: &[f64], yhat: &[f64], used: &[bool]) -> f64 {
         .filter(|(_, u)| **u)
         .map(|((a, b), _)| (*a, *b))
         .collect();
-    let mean = pts.iter().map(|p| p.0).sum::<f64>() / pts.len().max(1) as f64;
-    let tot: f64 = pts.iter().map(|p| (p.0 - mean).powi(2)).sum();
-    let res: f64 = pts.iter().map(|p| (p.0 - p.1).powi(2)).sum();
+    r_squared(&pts)
+}
+
+/// R^2 of predictions against what was measured, from (measured, predicted) pairs: the share of
+/// the measured variance the prediction explains (NaN when there is none to explain).
+pub fn r_squared(pairs: &[(f64, f64)]) -> f64 {
+    let mean = pairs.iter().map(|p| p.0).sum::<f64>() / pairs.len().max(1) as f64;
+    let tot: f64 = pairs.iter().map(|p| (p.0 - mean).powi(2)).sum();
+    let res: f64 = pairs.iter().map(|p| (p.0 - p.1).powi(2)).sum();
     if tot > 0.0 {
         1.0 - res / tot
     } else {
@@ -485,7 +482,6 @@ mod tests {
             );
             yaw = wrap_deg(yaw + wr * dt_sim);
             if t >= next_sample {
-                let (s, c) = yaw.to_radians().sin_cos();
                 let noise = |seed: &mut u64| (lcg(seed) - 0.5) * 0.02;
                 let (f, l) = (vf + noise(&mut seed), vl + noise(&mut seed));
                 rows.push(Row {
@@ -495,7 +491,10 @@ mod tests {
                     pitch_deg: truth.pitch.deg_per_unit * delayed(&hist, t, truth.pitch.delay_s, 1),
                     roll_deg: truth.roll.deg_per_unit * delayed(&hist, t, truth.roll.delay_s, 0),
                     yaw_deg: yaw,
-                    v_m_s: [f * c - l * s, f * s + l * c, 0.0],
+                    v_m_s: {
+                        let [x, y] = geometry::tello_velocity_from_body([f, l], yaw);
+                        [x, y, 0.0]
+                    },
                     tof_m: 1.0,
                 });
                 next_sample = t + 0.095 + 0.01 * lcg(&mut seed);

@@ -9,7 +9,7 @@
 mod fit;
 pub mod telemetry;
 
-pub use fit::{evaluate, identify, Identified, Quality};
+pub use fit::{evaluate, identify, r_squared, Identified, Quality};
 pub use telemetry::{Log, Row};
 
 use serde::{Deserialize, Serialize};
