@@ -1,7 +1,7 @@
 //! The install step against a fresh machine: `scripts/deps`, run against the package list of a
 //! new machine of the project's kind (tests/data/fresh-machine), must install every Debian
 //! package the build and the tests need that such a machine lacks, and every crate that binds a
-//! system library and every program the tests run must be covered by `scripts/packages`.
+//! system library and every program the tests run must be covered by the list in `scripts/deps`.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -18,12 +18,17 @@ struct Package {
 }
 
 fn packages() -> Vec<Package> {
-    let text = std::fs::read_to_string(root().join("scripts/packages")).unwrap();
-    text.lines()
-        .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
+    let text = std::fs::read_to_string(root().join("scripts/deps")).unwrap();
+    // The list is the here-document of `packages()`.
+    let (_, list) = text
+        .split_once("<<'PACKAGES'\n")
+        .expect("scripts/deps lists its packages");
+    let (list, _) = list.split_once("\nPACKAGES\n").expect("the list ends");
+    list.lines()
+        .filter(|l| !l.trim().is_empty())
         .map(|l| {
             let f: Vec<&str> = l.split_whitespace().collect();
-            assert!(matches!(f[1], "build" | "test"), "scripts/packages: {l}");
+            assert!(matches!(f[1], "build" | "test"), "scripts/deps: {l}");
             let needed_by = f[2..]
                 .iter()
                 .take_while(|w| w.starts_with("crate:") || w.starts_with("command:"))
@@ -31,7 +36,7 @@ fn packages() -> Vec<Package> {
                 .collect::<Vec<_>>();
             assert!(
                 !needed_by.is_empty(),
-                "scripts/packages: {l} says nothing needs it"
+                "scripts/deps: {l} says nothing needs it"
             );
             Package {
                 name: f[0].to_string(),
@@ -184,14 +189,14 @@ fn every_system_library_crate_has_its_packages() {
         if binds && !not_linux_libraries.contains(c) {
             assert!(
                 covered.contains(*c),
-                "{c} binds a system library: name its Debian packages in scripts/packages"
+                "{c} binds a system library: name its Debian packages in scripts/deps"
             );
         }
     }
     for c in &covered {
         assert!(
             crates.contains(c.as_str()),
-            "scripts/packages names crate:{c}, which Cargo.lock no longer has"
+            "scripts/deps names crate:{c}, which Cargo.lock no longer has"
         );
     }
 }
@@ -249,7 +254,7 @@ fn every_program_the_tests_run_has_its_package() {
     for name in &run {
         assert!(
             covered.contains(name),
-            "the tests run {name}: name its Debian package in scripts/packages (command:{name})"
+            "the tests run {name}: name its Debian package in scripts/deps (command:{name})"
         );
     }
 }
