@@ -41,6 +41,58 @@ fn quality_json(q: &Quality, fitted: bool) -> serde_json::Value {
         "forward": q.forward, "lateral": q.lateral, "yaw": q.yaw, "pitch": q.pitch, "roll": q.roll } })
 }
 
+/// The age of a vision pose (the paper's video path): the loop is judged with it.
+const VIDEO_LATENCY_S: f64 = 0.17;
+
+/// The shipped gains and the paper's, each on the identified drone `m`.
+fn gain_sets(m: &identify::Response) -> [(&'static str, control::ControllerConfig); 2] {
+    let ours = control::ControllerConfig {
+        drone: m.clone(),
+        ..Default::default()
+    };
+    let paper = control::ControllerConfig {
+        gains: control::Gains {
+            kp: [2.2, 2.2, 2.0, 2.0],
+            kd: [0.25, 0.25, 0.2, 0.1],
+        },
+        ..ours.clone()
+    };
+    [("default", ours), ("paper", paper)]
+}
+
+fn margins_table(m: &identify::Response) {
+    println!(
+        "PD loop margins on this model, poses {:.0} ms old (x/y: the worse body axis; z: the assumed vertical)",
+        VIDEO_LATENCY_S * 1000.0
+    );
+    println!(
+        "{:<8} {:<5} {:>5} {:>5} {:>13} {:>11} {:>12}",
+        "gains", "axis", "kp", "kd", "crossover", "phase", "gain margin"
+    );
+    for (name, c) in gain_sets(m) {
+        for (i, (axis, a)) in ["x", "y", "z", "yaw"]
+            .iter()
+            .zip(c.margins(VIDEO_LATENCY_S))
+            .enumerate()
+        {
+            let verdict = if a.phase_margin_deg <= 0.0 || a.gain_margin <= 1.0 {
+                "  unstable"
+            } else {
+                ""
+            };
+            println!(
+                "{name:<8} {axis:<5} {:>5.2} {:>5.2} {:>8.2} rad/s {:>7.1} deg {:>8.2} ({:+.1} dB){verdict}",
+                c.gains.kp[i],
+                c.gains.kd[i],
+                a.crossover_rad_s,
+                a.phase_margin_deg,
+                a.gain_margin,
+                a.gain_margin_db()
+            );
+        }
+    }
+}
+
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let logs = load(&args.logs)?;
     let checks = load(&args.check)?;
@@ -57,7 +109,19 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         std::fs::write(out, m.to_toml()?).with_context(|| format!("writing {}", out.display()))?;
     }
     if args.json {
-        let j = serde_json::json!({ "model": m, "quality": scores.iter().map(|(q, f)| quality_json(q, *f)).collect::<Vec<_>>() });
+        let margins: Vec<serde_json::Value> = gain_sets(m)
+            .iter()
+            .map(|(name, c)| {
+                let axes: Vec<serde_json::Value> = c
+                    .margins(VIDEO_LATENCY_S)
+                    .iter()
+                    .map(|a| serde_json::json!({ "crossover_rad_s": a.crossover_rad_s,
+                        "phase_margin_deg": a.phase_margin_deg, "gain_margin": a.gain_margin }))
+                    .collect();
+                serde_json::json!({ "gains": name, "kp": c.gains.kp, "kd": c.gains.kd, "x_y_z_yaw": axes })
+            })
+            .collect();
+        let j = serde_json::json!({ "model": m, "quality": scores.iter().map(|(q, f)| quality_json(q, *f)).collect::<Vec<_>>(), "margins": margins });
         println!("{}", serde_json::to_string_pretty(&j)?);
         return Ok(());
     }
@@ -104,6 +168,8 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             r2(q.roll)
         );
     }
+    println!();
+    margins_table(m);
     if let Some(out) = &args.out {
         println!("model written to {}", out.display());
     }

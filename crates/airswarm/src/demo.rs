@@ -40,15 +40,26 @@ pub struct DemoArgs {
     pub pose_noise_m: f64,
     #[arg(long, default_value_t = 30.0)]
     pub pose_rate_hz: f64,
-    #[arg(long, default_value_t = 0.0)]
+    /// The video path's age (the paper: about 170 ms): the controller is designed for it.
+    #[arg(long, default_value_t = 170.0)]
     pub pose_latency_ms: f64,
     #[arg(long, default_value_t = 0.0)]
     pub pose_dropout: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Reference-velocity feedforward gain (0: the paper's PD controller exactly).
-    #[arg(long, default_value_t = 0.0)]
+    /// Reference feedforward gain (0: the paper's PD controller exactly).
+    #[arg(long, default_value_t = 1.0)]
     pub feedforward: f64,
+    /// Proportional gains x,y,z,yaw (default: designed for the identified Tello; the paper's
+    /// are 2.2,2.2,2.0,2.0).
+    #[arg(long, value_delimiter = ',')]
+    pub kp: Option<Vec<f64>>,
+    /// Derivative gains x,y,z,yaw (the paper's: 0.25,0.25,0.2,0.1).
+    #[arg(long, value_delimiter = ',')]
+    pub kd: Option<Vec<f64>>,
+    /// No wind, gusts or sensor noise in the simulator.
+    #[arg(long)]
+    pub calm: bool,
     /// First drone's address; drone k is this + k - 1.
     #[arg(long, default_value = "127.0.1.1")]
     pub bind: Ipv4Addr,
@@ -116,12 +127,15 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
-    let opts = sim::FleetOptions {
+    let mut opts = sim::FleetOptions {
         drones: args.drones,
         bind: IpAddr::V4(args.bind),
         seed: args.seed,
         ..Default::default()
     };
+    if args.calm {
+        opts.dynamics.disturbance = None;
+    }
     let fleet = sim::Fleet::start(opts).await?;
     let cfg =
         config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
@@ -146,6 +160,17 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
+    let gains = &mut flight_cfg.controller.gains;
+    for (name, set, to) in [
+        ("kp", &args.kp, &mut gains.kp),
+        ("kd", &args.kd, &mut gains.kd),
+    ] {
+        match set {
+            Some(v) if v.len() == 4 => to.copy_from_slice(v),
+            Some(v) => bail!("--{name}: four values x,y,z,yaw, not {}", v.len()),
+            None => {}
+        }
+    }
     let flight = Arc::new(Flight::new(pilots, flight_cfg));
     let _dashboard = args
         .dashboard

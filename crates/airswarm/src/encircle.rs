@@ -9,7 +9,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use control::{ControllerConfig, PoseSource, VelocityCommand};
+use control::{PoseSource, VelocityCommand};
 use encircle::lockstep::LockstepWorld;
 use encircle::target::Behaviour;
 use encircle::{Outcome, Scenario, World};
@@ -95,7 +95,8 @@ struct LinkWorld {
     drones: Vec<driver::Drone>,
     poses: Vec<SharedPose>,
     truths: Vec<watch::Receiver<sim::Truth>>,
-    sticks: ControllerConfig,
+    /// How the drones answer their sticks: the ideal drone the encirclement is tuned for.
+    sticks: identify::Response,
     send_errors: u64,
 }
 
@@ -171,6 +172,8 @@ async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> 
         seed: sc.seed,
         spawns,
         battery_pct: Some(100.0),
+        // The encirclement is tuned on the ideal drone (docs/identify.md).
+        dynamics: sim::Dynamics::ideal(),
         ..Default::default()
     };
     let fleet = sim::Fleet::start(opts).await?;
@@ -216,7 +219,7 @@ async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> 
         drones: drones.clone(),
         poses,
         truths,
-        sticks: ControllerConfig::default(),
+        sticks: identify::Response::ideal(),
         send_errors: 0,
     };
     let scenario = sc.clone();

@@ -87,6 +87,9 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         commands: profile.clone(),
         replies: profile.clone(),
         state: profile.clone(),
+        // Calm air: the check is that the mission ends where it puts the drone, which a hover
+        // drifting between moves would blur; the link is what is under test.
+        dynamics: sim::Dynamics::calm(),
         ..Default::default()
     };
     let fleet = sim::Fleet::start(opts).await?;

@@ -54,9 +54,17 @@ pub struct SimArgs {
     #[arg(long)]
     pub duration_s: Option<f64>,
     /// The drones answer `rc` as this identified model (TOML from `airswarm calibrate`): dead
-    /// time, lag, gain and deadband per axis, tilt. Default: the first-order 0.25 s response.
-    #[arg(long, value_name = "MODEL.toml")]
+    /// time, lag, gain and deadband per axis, tilt. Default: the Tello identified from the real
+    /// flights (shipped with the simulator).
+    #[arg(long, value_name = "MODEL.toml", conflicts_with = "ideal")]
     pub response: Option<PathBuf>,
+    /// No wind, gusts or sensor noise (the identified response stays).
+    #[arg(long)]
+    pub calm: bool,
+    /// The exact, undisturbed drone of tests: `rc` answered by one 0.25 s lag, 1 m/s at full
+    /// stick, no wind or noise.
+    #[arg(long)]
+    pub ideal: bool,
 }
 
 impl SimArgs {
@@ -71,13 +79,17 @@ impl SimArgs {
             video: self.video.as_deref().map(parse_video).transpose()?,
             ..Default::default()
         };
+        if self.ideal {
+            o.dynamics = sim::Dynamics::ideal();
+        }
+        if self.calm {
+            o.dynamics.disturbance = None;
+        }
         if let Some(path) = &self.response {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
-            o.dynamics.response = Some(
-                identify::Response::from_toml(&text)
-                    .with_context(|| format!("{}: not a response model", path.display()))?,
-            );
+            o.dynamics.response = identify::Response::from_toml(&text)
+                .with_context(|| format!("{}: not a response model", path.display()))?;
         }
         if let Some(path) = &self.config {
             let cfg = config::SwarmConfig::load(path)?;

@@ -37,6 +37,17 @@ fn calibrate_fits_one_real_flight_scores_the_other_and_writes_the_model() {
         model.forward.delay_s,
         j["model"]["forward"]["delay_s"].as_f64().unwrap()
     );
+    // The loop's margins on the fitted drone: the shipped gains keep 50 deg and a gain margin
+    // of 2.5 on every axis; the paper's gains make x and y unstable.
+    let m = j["margins"].as_array().unwrap();
+    assert_eq!(m[0]["gains"], "default");
+    for a in m[0]["x_y_z_yaw"].as_array().unwrap() {
+        assert!(a["phase_margin_deg"].as_f64().unwrap() >= 50.0, "{a}");
+        assert!(a["gain_margin"].as_f64().unwrap() >= 2.5, "{a}");
+    }
+    assert_eq!(m[1]["gains"], "paper");
+    let x = &m[1]["x_y_z_yaw"][0];
+    assert!(x["phase_margin_deg"].as_f64().unwrap() < 0.0, "{x}");
     let _ = std::fs::remove_file(&out);
     // A log that is not telemetry is refused with its line, not a panic.
     let bad =

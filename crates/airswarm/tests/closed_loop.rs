@@ -106,7 +106,16 @@ async fn go_to_arrives_within_tolerance_and_holds() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn drones_that_come_too_close_both_hover() {
-    let r = rig("127.0.30.11", "127.0.31.2", 2).await;
+    // The identified drone (1.2 s from stick to speed) without wind, which would move the
+    // hovering pair at the end by a few cm/s of its own.
+    let r = rig_with(
+        "127.0.30.11",
+        "127.0.31.2",
+        2,
+        |o| o.dynamics = sim::Dynamics::calm(),
+        FlightConfig::default(),
+    )
+    .await;
     // d1 is sent straight at d2 (spawned 1 m away along y).
     let d2 = r.fleet.truth(1).unwrap().pose().position_m;
     let watcher = {
@@ -147,8 +156,12 @@ async fn drones_that_come_too_close_both_hover() {
             .any(|e| e.drones == ["d1", "d2"] && e.what.contains("separation")),
         "{events:?}"
     );
-    // The failsafe fires at 0.4 m; braking from up to 0.6 m/s eats into that, but they never meet.
+    // The failsafe fires when they would come within 0.4 m before they could stop (1.25 s from
+    // stick to a standstill): the braking eats into that, but they never meet.
     assert!(min > 0.2, "closest approach {min:.2} m");
+    println!("closest approach {min:.2} m");
+    // Each holds where the failsafe found it; its overshoot is flown back, then it hovers.
+    tokio::time::sleep(Duration::from_secs(4)).await;
     for k in 0..2 {
         let v = r.fleet.truth(k).unwrap().velocity_m_s;
         assert!(
@@ -232,6 +245,8 @@ async fn a_pose_that_goes_stale_means_hover() {
         drones: 1,
         bind: IpAddr::V4(base),
         seed: 4,
+        // What is checked is that the sticks go to zero; the wind would still move it.
+        dynamics: sim::Dynamics::calm(),
         ..Default::default()
     })
     .await
@@ -277,12 +292,14 @@ async fn a_pose_that_goes_stale_means_hover() {
     let go = flight.go_to("d1", far, 0.05, Duration::from_millis(800));
     assert!(go.await.is_err());
     feeding.store(false, std::sync::atomic::Ordering::Relaxed);
-    tokio::time::sleep(Duration::from_secs(3)).await;
+    // The sticks go to zero once the pose is 1 s old; the drone then needs its dead time and a
+    // few time constants (0.5 s + 4 x 0.55 s) to come to rest.
+    tokio::time::sleep(Duration::from_secs(4)).await;
     let t = fleet.truth(0).unwrap();
     let speed = t.velocity_m_s.iter().map(|c| c * c).sum::<f64>().sqrt();
     assert!(
         speed < 0.02,
-        "no pose for 3 s: hovering, not flying on ({speed} m/s)"
+        "no pose for 4 s: hovering, not flying on ({speed} m/s)"
     );
     assert!(t.x_m < 1.5, "it stopped short of the target: x = {}", t.x_m);
     feeder.abort();

@@ -55,6 +55,8 @@ fn replay(
         "3",
         "--watchdog-s",
         "30",
+        // The response is what is compared; wind and sensor noise would only add scatter.
+        "--calm",
         "--response",
     ])
     .arg(&file);

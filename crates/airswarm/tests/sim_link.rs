@@ -136,7 +136,12 @@ async fn the_real_command_log_gets_the_real_replies() {
             (p.next().unwrap().to_string(), p.next().unwrap().to_string())
         })
         .collect();
-    let f = fleet("127.0.12.1", 1, |o| o.sdks = vec![Sdk::V1_3]).await;
+    // No wind: the square must close exactly, which a drifting hover between moves would blur.
+    let f = fleet("127.0.12.1", 1, |o| {
+        o.sdks = vec![Sdk::V1_3];
+        o.dynamics = sim::Dynamics::calm();
+    })
+    .await;
     let mut cfg = swarm_cfg("127.0.12.1", 1, "127.0.20.3");
     cfg.drones[0].sdk = Sdk::V1_3;
     let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();

@@ -12,12 +12,15 @@
 //! - [`trajectory`]: waypoints with arrival tolerances, minimum-jerk piecewise polynomials,
 //!   letters, formation offsets, trajectory files.
 //! - [`safety`]: geofence and minimum separation.
+//! - [`margins`]: gain and phase margins of the loop against the drone's identified response.
 
+pub mod margins;
 pub mod pd;
 pub mod safety;
 pub mod trajectory;
 
-pub use pd::{ControllerConfig, Gains, PdController, Target, VelocityCommand};
+pub use margins::{AxisLoop, Margins};
+pub use pd::{ControllerConfig, Gains, PdController, Reference, Target, VelocityCommand};
 
 pub use geometry::{Pose, Vec3};
 use std::time::Instant;

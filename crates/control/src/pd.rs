@@ -11,6 +11,7 @@
 //!
 //! Frames are those of [`geometry`]: world z up, body x forward and y left, yaw counter-clockwise.
 
+use crate::margins::{AxisLoop, Margins};
 use geometry::{wrap_deg, Vec3};
 use serde::Deserialize;
 
@@ -36,21 +37,26 @@ pub struct ControllerConfig {
     pub rate_hz: f64,
     /// Poses older than this give zero velocity.
     pub pose_timeout_s: f64,
-    /// Speeds that full stick (`rc` 100) commands.
-    pub rc_full_speed_m_s: f64,
-    pub rc_full_vertical_m_s: f64,
-    pub rc_full_yaw_deg_s: f64,
-    /// Gain on the reference velocity added to the world-frame command before rotation. 0 is
-    /// the paper's controller exactly; 1 removes the lag of a pure PD behind a moving reference.
+    /// Gain on the reference's feedforward (its velocity, looked ahead by each axis's dead time,
+    /// plus its acceleration times the axis's time constant: the identified response inverted).
+    /// 0 is the paper's controller exactly; 1 removes the lag of a PD behind a moving reference.
     pub velocity_feedforward: f64,
+    /// How the drone answers its sticks (`airswarm calibrate`): the controller turns velocities
+    /// into sticks through its inverse and looks ahead by its dead times.
+    #[serde(skip, default = "identify::Response::tello")]
+    pub drone: identify::Response,
 }
 
 impl Default for ControllerConfig {
     fn default() -> Self {
+        // Designed with `margins` for the identified Tello and poses 0.17 s old (the video
+        // path): phase margin >= 50 deg and gain margin >= 2.5 on forward and lateral, and on
+        // the vertical axis even if it turns out as slow as the forward one. The paper's gains
+        // (kp 2.2, kd 0.25) are unstable on that drone.
         ControllerConfig {
             gains: Gains {
-                kp: [2.2, 2.2, 2.0, 2.0],
-                kd: [0.25, 0.25, 0.2, 0.1],
+                kp: [0.65, 0.65, 0.9, 1.75],
+                kd: [0.35, 0.35, 0.4, 0.2],
             },
             alpha: 0.7,
             beta: 0.3,
@@ -59,11 +65,38 @@ impl Default for ControllerConfig {
             max_yaw_rate_deg_s: 60.0,
             rate_hz: 30.0,
             pose_timeout_s: 1.0,
-            rc_full_speed_m_s: 1.0,
-            rc_full_vertical_m_s: 0.8,
-            rc_full_yaw_deg_s: 100.0,
-            velocity_feedforward: 0.0,
+            velocity_feedforward: 1.0,
+            drone: identify::Response::tello(),
         }
+    }
+}
+
+impl ControllerConfig {
+    /// The margins of each axis (x, y, z, yaw) against the drone's response, for poses
+    /// `pose_latency_s` old. x and y share their gains but are flown by either body axis, so
+    /// each gets the worse of forward and lateral.
+    pub fn margins(&self, pose_latency_s: f64) -> [Margins; 4] {
+        let axis = |i: usize| AxisLoop {
+            kp: self.gains.kp[i],
+            kd: self.gains.kd[i],
+            alpha: self.alpha,
+            beta: self.beta,
+            rate_hz: self.rate_hz,
+            pose_latency_s,
+        };
+        let d = &self.drone;
+        // Each bound from whichever body axis is worse for it.
+        let worse = |a: Margins, b: Margins| Margins {
+            crossover_rad_s: a.crossover_rad_s.min(b.crossover_rad_s),
+            phase_margin_deg: a.phase_margin_deg.min(b.phase_margin_deg),
+            gain_margin: a.gain_margin.min(b.gain_margin),
+        };
+        [
+            worse(axis(0).margins(&d.forward), axis(0).margins(&d.lateral)),
+            worse(axis(1).margins(&d.forward), axis(1).margins(&d.lateral)),
+            axis(2).margins(&d.vertical),
+            axis(3).margins(&d.yaw),
+        ]
     }
 }
 
@@ -87,15 +120,39 @@ impl VelocityCommand {
         yaw_rate_deg_s: 0.0,
     };
 
-    /// The Tello's `rc a b c d`: a = right, b = forward, c = up, d = clockwise, each -100..=100.
-    pub fn to_rc(&self, cfg: &ControllerConfig) -> [i32; 4] {
-        let stick = |v: f64, full: f64| ((v / full) * 100.0).round().clamp(-100.0, 100.0) as i32;
+    /// The Tello's `rc a b c d`: a = right, b = forward, c = up, d = clockwise, each -100..=100,
+    /// through the inverse of the drone's identified stick response (deadband and all).
+    pub fn to_rc(&self, drone: &identify::Response) -> [i32; 4] {
+        let body = geometry::BodyVelocity {
+            linear_m_s: self.body_m_s,
+            yaw_rate_rad_s: self.yaw_rate_deg_s.to_radians(),
+        };
+        let ([right, forward, up], clockwise) = body.to_tello_axes();
+        let stick = |a: &identify::AxisResponse, v: f64| a.stick_for(v).round() as i32;
         [
-            stick(-self.body_m_s.y, cfg.rc_full_speed_m_s),
-            stick(self.body_m_s.x, cfg.rc_full_speed_m_s),
-            stick(self.body_m_s.z, cfg.rc_full_vertical_m_s),
-            stick(-self.yaw_rate_deg_s, cfg.rc_full_yaw_deg_s),
+            stick(&drone.lateral, right),
+            stick(&drone.forward, forward),
+            stick(&drone.vertical, up),
+            stick(&drone.yaw, clockwise),
         ]
+    }
+}
+
+/// A reference the controller follows: the target and its world velocity `offset_s` from now
+/// (negative: in the past). A hold is the same target at every offset.
+pub trait Reference {
+    fn at(&self, offset_s: f64) -> (Target, Vec3);
+}
+
+impl Reference for Target {
+    fn at(&self, _: f64) -> (Target, Vec3) {
+        (*self, Vec3::ZERO)
+    }
+}
+
+impl<F: Fn(f64) -> (Target, Vec3)> Reference for F {
+    fn at(&self, offset_s: f64) -> (Target, Vec3) {
+        self(offset_s)
     }
 }
 
@@ -136,19 +193,20 @@ impl PdController {
         pose: Option<(Vec3, f64, f64)>,
         target: &Target,
     ) -> VelocityCommand {
-        self.update_moving(t_s, pose, target, Vec3::ZERO)
+        self.follow(t_s, pose, target)
     }
 
-    /// As [`PdController::update`], for a reference moving at `reference_velocity_m_s` (world
-    /// frame), used only through `velocity_feedforward`.
-    pub fn update_moving(
+    /// As [`PdController::update`] for a moving reference. The error is taken against where the
+    /// reference was when the pose was measured (`age` ago), so an old pose of a drone on its
+    /// track reads as on track; with `velocity_feedforward`, each body axis also gets the
+    /// reference's velocity one dead time ahead plus its acceleration times the time constant,
+    /// which is what the identified drone needs to be on the reference now.
+    pub fn follow(
         &mut self,
         t_s: f64,
         pose: Option<(Vec3, f64, f64)>,
-        target: &Target,
-        reference_velocity_m_s: Vec3,
+        reference: &impl Reference,
     ) -> VelocityCommand {
-        let ff = reference_velocity_m_s * self.config.velocity_feedforward;
         let Some((position_m, yaw_deg, age_s)) = pose else {
             self.reset();
             return VelocityCommand::HOVER;
@@ -157,7 +215,9 @@ impl PdController {
             self.reset();
             return VelocityCommand::HOVER;
         }
-        let e = Self::error(position_m, yaw_deg, target);
+        let (then, _) = reference.at(-age_s);
+        let e = Self::error(position_m, yaw_deg, &then);
+        let ff = self.feedforward(reference, yaw_deg);
         let c = &self.config;
         match self.last {
             // A gap of more than a few periods restarts the derivative rather than spike it.
@@ -177,6 +237,33 @@ impl PdController {
         }
         self.last = Some((t_s, e));
         self.command(&e, yaw_deg, ff)
+    }
+
+    /// The world-frame feedforward: per body axis `v(d) + tau * a(d)` of that axis's response,
+    /// turned back into the world frame so [`PdController::command`] treats it as before.
+    fn feedforward(&self, reference: &impl Reference, yaw_deg: f64) -> Vec3 {
+        let k = self.config.velocity_feedforward;
+        if k == 0.0 {
+            return Vec3::ZERO;
+        }
+        let d = &self.config.drone;
+        let psi = yaw_deg.to_radians();
+        let ahead = |a: &identify::AxisResponse| {
+            const H: f64 = 0.05;
+            let v = reference.at(a.delay_s).1;
+            let dv = reference.at(a.delay_s + H).1 - reference.at(a.delay_s - H).1;
+            v + dv * (a.tau_s / (2.0 * H))
+        };
+        let fwd = ahead(&d.forward);
+        let lat = ahead(&d.lateral);
+        let forward = world_to_body_xy(fwd.x, fwd.y, psi).0;
+        let left = world_to_body_xy(lat.x, lat.y, psi).1;
+        let (s, c) = psi.sin_cos();
+        Vec3::new(
+            c * forward - s * left,
+            s * forward + c * left,
+            ahead(&d.vertical).z,
+        ) * k
     }
 
     fn command(&self, e: &[f64; 4], yaw_deg: f64, ff: Vec3) -> VelocityCommand {
@@ -303,41 +390,110 @@ mod tests {
         let u = c.update(0.0, Some((Vec3::ZERO, 90.0, 0.0)), &target);
         // Facing +y, the target at +x is to the right: body -y, Tello stick a = right = +.
         assert!(close(u.body_m_s.x, 0.0) && close(u.body_m_s.y, -1.0));
-        let rc = u.to_rc(&ControllerConfig::default());
-        assert_eq!(rc, [100, 0, 0, 0]);
+        let drone = identify::Response::tello();
+        let rc = u.to_rc(&drone);
+        assert_eq!(rc, [drone.lateral.stick_for(1.0).round() as i32, 0, 0, 0]);
+        assert!(rc[0] > 50, "{rc:?}");
     }
 
     #[test]
-    fn feedforward_is_off_by_default_and_adds_the_reference_velocity() {
-        let target = Target {
+    fn feedforward_looks_ahead_by_the_dead_time_and_zero_is_the_papers_controller() {
+        let start = Target {
             position_m: Vec3::ZERO,
             yaw_deg: 0.0,
         };
-        let mut c = PdController::new(ControllerConfig::default());
-        let u = c.update_moving(
-            0.0,
-            Some((Vec3::ZERO, 0.0, 0.0)),
-            &target,
-            Vec3::new(0.3, 0.0, 0.0),
-        );
+        // A reference that starts moving along world x at 0.3 m/s 0.6 s from now.
+        let moving = |offset_s: f64| {
+            let v = if offset_s >= 0.6 { 0.3 } else { 0.0 };
+            (start, Vec3::new(v, 0.0, 0.0))
+        };
+        let paper = ControllerConfig {
+            velocity_feedforward: 0.0,
+            ..Default::default()
+        };
+        let mut c = PdController::new(paper);
+        let u = c.follow(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &moving);
         assert_eq!(
             u,
             VelocityCommand::HOVER,
-            "the paper's controller ignores the reference velocity"
+            "the paper's PD ignores the reference velocity"
         );
-        let mut c = PdController::new(ControllerConfig {
-            velocity_feedforward: 1.0,
-            ..Default::default()
-        });
-        let u = c.update_moving(
-            0.0,
-            Some((Vec3::ZERO, 90.0, 0.0)),
-            &target,
-            Vec3::new(0.3, 0.0, 0.0),
-        );
+        // Facing +y, world +x is the drone's right: the lateral axis (0.7 s dead time) already
+        // sees the motion, the forward one (0.5 s) would not; the command is -y in the body.
+        let mut c = PdController::new(ControllerConfig::default());
+        let u = c.follow(0.0, Some((Vec3::ZERO, 90.0, 0.0)), &moving);
         assert!(
             close(u.body_m_s.y, -0.3) && close(u.body_m_s.x, 0.0),
             "{u:?}"
+        );
+        let mut c = PdController::new(ControllerConfig::default());
+        let u = c.follow(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &moving);
+        assert_eq!(
+            u,
+            VelocityCommand::HOVER,
+            "forward looks only 0.5 s ahead: {u:?}"
+        );
+    }
+
+    #[test]
+    fn an_old_pose_is_compared_with_where_the_reference_was_then() {
+        let cfg = ControllerConfig {
+            velocity_feedforward: 0.0,
+            ..Default::default()
+        };
+        // The reference moves at 0.3 m/s along x and is at x = 0.3 t; the pose, 0.2 s old, is
+        // where the reference was 0.2 s ago: on track, no correction.
+        let track = |offset_s: f64| {
+            (
+                Target {
+                    position_m: Vec3::new(0.3 * (1.0 + offset_s), 0.0, 1.0),
+                    yaw_deg: 0.0,
+                },
+                Vec3::new(0.3, 0.0, 0.0),
+            )
+        };
+        let mut c = PdController::new(cfg);
+        let u = c.follow(1.0, Some((Vec3::new(0.24, 0.0, 1.0), 0.0, 0.2)), &track);
+        assert!(u.body_m_s.norm() < 1e-9, "{u:?}");
+    }
+
+    #[test]
+    fn the_default_gains_keep_their_margins_on_the_identified_tello_and_the_papers_do_not() {
+        let cfg = ControllerConfig::default();
+        let m = cfg.margins(0.17);
+        for (i, m) in m.iter().enumerate() {
+            assert!(
+                m.phase_margin_deg >= 50.0 && m.gain_margin >= 2.5,
+                "axis {i}: {m:?}"
+            );
+        }
+        // The vertical axis is not identified: the gains hold 45 deg even if it is as slow as
+        // the forward one.
+        let slow_z = AxisLoop {
+            kp: cfg.gains.kp[2],
+            kd: cfg.gains.kd[2],
+            alpha: cfg.alpha,
+            beta: cfg.beta,
+            rate_hz: cfg.rate_hz,
+            pose_latency_s: 0.17,
+        }
+        .margins(&cfg.drone.forward);
+        assert!(
+            slow_z.phase_margin_deg >= 45.0 && slow_z.gain_margin >= 2.0,
+            "{slow_z:?}"
+        );
+        let paper = ControllerConfig {
+            gains: Gains {
+                kp: [2.2, 2.2, 2.0, 2.0],
+                kd: [0.25, 0.25, 0.2, 0.1],
+            },
+            ..Default::default()
+        };
+        let m = paper.margins(0.17);
+        assert!(
+            m[0].phase_margin_deg < 0.0 && m[0].gain_margin < 1.0,
+            "{:?}",
+            m[0]
         );
     }
 
@@ -372,11 +528,14 @@ mod tests {
         assert!(close(u.body_m_s.x / u.body_m_s.y, 3.0 / 4.0));
         assert!(close(u.body_m_s.z, 0.5));
         assert!(close(u.yaw_rate_deg_s, 60.0));
-        let rc = u.to_rc(&c.config);
+        let rc = u.to_rc(&c.config.drone);
         assert!(rc.iter().all(|v| (-100..=100).contains(v)));
-        assert_eq!(
-            rc[3], -60,
-            "counter-clockwise yaw is a negative Tello yaw stick"
+        // Counter-clockwise yaw is a negative Tello yaw stick, sized to turn 60 deg/s.
+        assert!(rc[3] < 0, "{rc:?}");
+        let yaw = &c.config.drone.yaw;
+        assert!(
+            (yaw.steady(f64::from(rc[3])) + 60.0).abs() < yaw.gain_at(50.0),
+            "{rc:?}"
         );
     }
 }

@@ -1,4 +1,5 @@
-//! Safety checks over the whole swarm: a geofence box and a minimum separation.
+//! Safety checks over the whole swarm: a geofence box and a minimum separation that looks
+//! ahead by the drone's stopping time.
 
 use geometry::Vec3;
 use serde::Deserialize;
@@ -51,34 +52,78 @@ impl Default for SafetyConfig {
 /// Something the swarm must react to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SafetyEvent {
-    /// Two drones closer than the minimum separation: both hover.
-    TooClose { a: usize, b: usize, distance_m: f64 },
+    /// Two drones that are, or will be before they can stop, closer than the minimum
+    /// separation: both hover. `distance_m` now, `closest_m` on their present courses.
+    TooClose {
+        a: usize,
+        b: usize,
+        distance_m: f64,
+        closest_m: f64,
+    },
     /// A drone outside the geofence: it is sent back to the nearest point inside.
     OutsideFence { drone: usize, position_m: Vec3 },
 }
 
-/// Checks every pair and every drone. `positions[i]` is `None` where drone i has no pose.
+/// Where a drone is and how it moves (world frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    pub position_m: Vec3,
+    pub velocity_m_s: Vec3,
+}
+
+/// How long the drone keeps going after it is told to stop: its slowest horizontal axis's dead
+/// time and time constant (a first-order lag has shed 63 % of its speed after one).
+pub fn stopping_time_s(drone: &identify::Response) -> f64 {
+    [drone.forward, drone.lateral]
+        .iter()
+        .map(|a| a.delay_s + a.tau_s)
+        .fold(0.0, f64::max)
+}
+
+/// The closest two drones come within `horizon_s` if each keeps its velocity.
+fn closest_approach_m(a: &Motion, b: &Motion, horizon_s: f64) -> f64 {
+    let dp = a.position_m - b.position_m;
+    let dv = a.velocity_m_s - b.velocity_m_s;
+    let vv = dv.dot(dv);
+    let t = if vv > 1e-12 {
+        (-dp.dot(dv) / vv).clamp(0.0, horizon_s)
+    } else {
+        0.0
+    };
+    (dp + dv * t).norm()
+}
+
+/// Checks every pair and every drone. `motions[i]` is `None` where drone i has no pose. A pair
+/// is too close if it is closer than `min_separation_m` now or will be within `horizon_s` on
+/// its present course (a drone with a lag cannot stop where it stands).
 pub fn check(
-    positions: &[Option<Vec3>],
+    motions: &[Option<Motion>],
     min_separation_m: f64,
+    horizon_s: f64,
     fence: Option<&Geofence>,
 ) -> Vec<SafetyEvent> {
     let mut events = Vec::new();
-    for (a, pa) in positions.iter().enumerate() {
-        let Some(pa) = pa else { continue };
+    for (a, ma) in motions.iter().enumerate() {
+        let Some(ma) = ma else { continue };
         if let Some(f) = fence {
-            if !f.contains(*pa) {
+            if !f.contains(ma.position_m) {
                 events.push(SafetyEvent::OutsideFence {
                     drone: a,
-                    position_m: *pa,
+                    position_m: ma.position_m,
                 });
             }
         }
-        for (b, pb) in positions.iter().enumerate().skip(a + 1) {
-            let Some(pb) = pb else { continue };
-            let distance_m = (*pa - *pb).norm();
-            if distance_m < min_separation_m {
-                events.push(SafetyEvent::TooClose { a, b, distance_m });
+        for (b, mb) in motions.iter().enumerate().skip(a + 1) {
+            let Some(mb) = mb else { continue };
+            let distance_m = (ma.position_m - mb.position_m).norm();
+            let closest_m = closest_approach_m(ma, mb, horizon_s);
+            if closest_m < min_separation_m {
+                events.push(SafetyEvent::TooClose {
+                    a,
+                    b,
+                    distance_m,
+                    closest_m,
+                });
             }
         }
     }
@@ -95,13 +140,19 @@ mod tests {
             min_m: [-1.0, -1.0, 0.0],
             max_m: [1.0, 1.0, 2.0],
         };
+        let still = |position_m| {
+            Some(Motion {
+                position_m,
+                velocity_m_s: Vec3::ZERO,
+            })
+        };
         let pos = [
-            Some(Vec3::ZERO),
-            Some(Vec3::new(0.3, 0.0, 0.0)),
+            still(Vec3::ZERO),
+            still(Vec3::new(0.3, 0.0, 0.0)),
             None,
-            Some(Vec3::new(0.0, 0.0, 2.5)),
+            still(Vec3::new(0.0, 0.0, 2.5)),
         ];
-        let ev = check(&pos, 0.5, Some(&fence));
+        let ev = check(&pos, 0.5, 1.0, Some(&fence));
         assert_eq!(ev.len(), 2, "{ev:?}");
         assert!(matches!(ev[0], SafetyEvent::TooClose { a: 0, b: 1, .. }));
         assert!(matches!(ev[1], SafetyEvent::OutsideFence { drone: 3, .. }));
@@ -109,5 +160,35 @@ mod tests {
             fence.clamp(Vec3::new(0.0, 0.0, 2.5)),
             Vec3::new(0.0, 0.0, 2.0)
         );
+    }
+
+    #[test]
+    fn a_pair_closing_faster_than_it_can_stop_is_too_close_already() {
+        let at = |x: f64, vx: f64| {
+            Some(Motion {
+                position_m: Vec3::new(x, 0.0, 1.0),
+                velocity_m_s: Vec3::new(vx, 0.0, 0.0),
+            })
+        };
+        // 1 m apart, one closing at 0.5 m/s: in 1.2 s it is 0.4 m away.
+        let ev = check(&[at(0.0, 0.5), at(1.0, 0.0)], 0.45, 1.2, None);
+        match ev.as_slice() {
+            [SafetyEvent::TooClose {
+                distance_m,
+                closest_m,
+                ..
+            }] => {
+                assert!((distance_m - 1.0).abs() < 1e-9);
+                assert!((closest_m - 0.4).abs() < 1e-9, "{closest_m}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // Moving apart, or closing slowly enough, is fine.
+        assert!(check(&[at(0.0, -0.5), at(1.0, 0.0)], 0.45, 1.2, None).is_empty());
+        assert!(check(&[at(0.0, 0.1), at(1.0, 0.0)], 0.45, 1.2, None).is_empty());
+        // The horizon ends the prediction: passing through each other later does not count.
+        assert!(check(&[at(0.0, 0.5), at(3.0, 0.0)], 0.45, 1.2, None).is_empty());
+        let t = stopping_time_s(&identify::Response::tello());
+        assert!((1.2..1.6).contains(&t), "{t}");
     }
 }

@@ -260,9 +260,24 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
         let mut cmds = encircler.commands(t, est.as_ref(), &inputs, Some(&sc.room));
         // The separation failsafe: a pair too close stops closing in and is pushed apart.
         let positions: Vec<Option<Vec3>> = own.iter().map(|p| p.map(|p| p.position_m)).collect();
+        let motions: Vec<Option<safety::Motion>> = positions
+            .iter()
+            .zip(&inputs)
+            .map(|(p, i)| {
+                p.map(|position_m| safety::Motion {
+                    position_m,
+                    velocity_m_s: i.velocity_m_s.unwrap_or(Vec3::ZERO),
+                })
+            })
+            .collect();
         let mut now_close = Vec::new();
-        for ev in safety::check(&positions, sc.min_separation_m, None) {
-            if let SafetyEvent::TooClose { a, b, distance_m } = ev {
+        // Looking ahead by the response lag: a pursuer cannot stop where it stands.
+        let horizon_s = sc.encircle.response_lag_s;
+        for ev in safety::check(&motions, sc.min_separation_m, horizon_s, None) {
+            if let SafetyEvent::TooClose {
+                a, b, distance_m, ..
+            } = ev
+            {
                 now_close.push((a, b));
                 if !too_close.contains(&(a, b)) {
                     events.push(format!(

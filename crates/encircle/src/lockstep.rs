@@ -2,7 +2,7 @@
 //! simulator, flown with the same `rc` text, faster than real time and exactly repeatable.
 
 use crate::{EncircleError, Scenario, World};
-use control::{ControllerConfig, VelocityCommand};
+use control::VelocityCommand;
 use faults::Rng;
 use geometry::{Pose, Vec3};
 use sim::lockstep::Lockstep;
@@ -14,7 +14,8 @@ pub struct LockstepWorld {
     pursuers: usize,
     rng: Rng,
     pose_noise_m: f64,
-    sticks: ControllerConfig,
+    /// How the drones answer their sticks: the ideal drone the encirclement is tuned for.
+    sticks: identify::Response,
 }
 
 impl LockstepWorld {
@@ -29,6 +30,9 @@ impl LockstepWorld {
             .map(|(k, spawn)| DroneSpec {
                 spawn: *spawn,
                 battery_pct: 100.0,
+                // Tuned on the ideal drone; the identified Tello's 1.2 s lag needs its own
+                // tuning (not done yet: docs/identify.md).
+                dynamics: sim::Dynamics::ideal(),
                 ..DroneSpec::new(k, Sdk::V2_0, sc.seed)
             })
             .collect();
@@ -47,7 +51,7 @@ impl LockstepWorld {
             pursuers: sc.pursuers,
             rng: Rng::new(sc.seed ^ 0x905E),
             pose_noise_m: sc.pose_noise_m,
-            sticks: ControllerConfig::default(),
+            sticks: identify::Response::ideal(),
         })
     }
 

@@ -19,6 +19,7 @@ use control::trajectory::{Trajectory, Waypoint};
 use control::{ControllerConfig, PdController, PoseSource, Target};
 use driver::{Connection, DriverError, Drone};
 use geometry::Vec3;
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::task::JoinHandle;
@@ -393,7 +394,7 @@ impl Flight {
         let rc = {
             let mut s = lock(&p.state);
             s.reference = Reference::Off;
-            cmd.to_rc(&s.controller.config)
+            cmd.to_rc(&s.controller.config.drone)
         };
         p.drone.rc(rc[0], rc[1], rc[2], rc[3])?;
         Ok(())
@@ -493,22 +494,24 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
         let pose = pilot.pose();
         let rc = {
             let mut s = lock(&pilot.state);
-            let target = match &s.reference {
+            let t_s = inner.epoch.elapsed().as_secs_f64();
+            // Borrow the reference and the controller apart, through the guard once.
+            let s = &mut *s;
+            let controller = &mut s.controller;
+            let cmd = match &s.reference {
                 Reference::Off => None,
-                Reference::Hold(t) => Some((*t, Vec3::ZERO)),
-                Reference::Waypoint(w) => Some((w.target, Vec3::ZERO)),
+                Reference::Hold(t) => Some(controller.update(t_s, pose, t)),
+                Reference::Waypoint(w) => Some(controller.update(t_s, pose, &w.target)),
                 Reference::Trajectory { trajectory, start } => {
-                    let t = Instant::now()
+                    let since = Instant::now()
                         .checked_duration_since(*start)
                         .map_or(0.0, |d| d.as_secs_f64());
-                    Some(trajectory.sample(t))
+                    Some(controller.follow(t_s, pose, &|offset_s: f64| {
+                        trajectory.sample(since + offset_s)
+                    }))
                 }
             };
-            target.map(|(target, velocity)| {
-                let t_s = inner.epoch.elapsed().as_secs_f64();
-                let cmd = s.controller.update_moving(t_s, pose, &target, velocity);
-                cmd.to_rc(&s.controller.config)
-            })
+            cmd.map(|cmd| cmd.to_rc(&s.controller.config.drone))
         };
         if let Some(rc) = rc {
             // A send error is the link's business (counted there); the loop goes on.
@@ -522,9 +525,13 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
     }
 }
 
+/// How far back the safety loop looks to estimate a drone's velocity.
+const VELOCITY_WINDOW: Duration = Duration::from_millis(500);
+
 async fn safety_loop(inner: Arc<Inner>) {
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let mut violating: Vec<(usize, usize)> = Vec::new();
+    let mut history: Vec<VecDeque<control::PoseSample>> = vec![VecDeque::new(); inner.pilots.len()];
     loop {
         tick.tick().await;
         let cfg = lock(&inner.config).clone();
@@ -533,26 +540,61 @@ async fn safety_loop(inner: Arc<Inner>) {
             .iter()
             .map(|p| !matches!(lock(&p.state).reference, Reference::Off))
             .collect();
-        let positions: Vec<Option<Vec3>> = inner
+        // Each drone's motion from its poses over the last half second (a velocity from two
+        // poses 50 ms apart would be mostly their noise).
+        let now = Instant::now();
+        let mut oldest_age_s: f64 = 0.0;
+        let motions: Vec<Option<safety::Motion>> = inner
             .pilots
             .iter()
             .zip(&airborne)
-            .map(|(p, a)| {
-                if *a {
-                    p.source.latest().map(|s| s.pose.position_m)
-                } else {
-                    None
+            .zip(history.iter_mut())
+            .map(|((p, a), h)| {
+                let latest = p.source.latest().filter(|_| *a);
+                let Some(latest) = latest else {
+                    h.clear();
+                    return None;
+                };
+                if h.back()
+                    .is_none_or(|b: &control::PoseSample| b.measured < latest.measured)
+                {
+                    h.push_back(latest);
                 }
+                while h.len() > 2
+                    && latest.measured.duration_since(h[1].measured) >= VELOCITY_WINDOW
+                {
+                    h.pop_front();
+                }
+                let first = h.front().copied().unwrap_or(latest);
+                let dt = latest.measured.duration_since(first.measured).as_secs_f64();
+                let velocity_m_s = if dt > 0.1 {
+                    (latest.pose.position_m - first.pose.position_m) * (1.0 / dt)
+                } else {
+                    Vec3::ZERO
+                };
+                let age = now.saturating_duration_since(latest.measured).as_secs_f64();
+                oldest_age_s = oldest_age_s.max(age);
+                Some(safety::Motion {
+                    position_m: latest.pose.position_m,
+                    velocity_m_s,
+                })
             })
             .collect();
+        let horizon_s = safety::stopping_time_s(&cfg.controller.drone) + oldest_age_s.min(1.0);
         let mut now_violating = Vec::new();
         for ev in safety::check(
-            &positions,
+            &motions,
             cfg.safety.min_separation_m,
+            horizon_s,
             cfg.safety.geofence.as_ref(),
         ) {
             match ev {
-                SafetyEvent::TooClose { a, b, distance_m } => {
+                SafetyEvent::TooClose {
+                    a,
+                    b,
+                    distance_m,
+                    closest_m,
+                } => {
                     now_violating.push((a, b));
                     if !violating.contains(&(a, b)) {
                         for i in [a, b] {
@@ -565,7 +607,7 @@ async fn safety_loop(inner: Arc<Inner>) {
                         inner.event(
                             ids,
                             format!(
-                                "separation {distance_m:.2} m < {:.2} m: both hover",
+                                "separation {distance_m:.2} m, {closest_m:.2} m before they could stop, < {:.2} m: both hover",
                                 cfg.safety.min_separation_m
                             ),
                         );

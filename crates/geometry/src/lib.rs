@@ -11,7 +11,7 @@
 //! - **Tello axes**: `rc a b c d` has a = right (+) / left, b = forward (+), c = up (+),
 //!   d = yaw clockwise (+). The state's `yaw` and `cw`/`ccw` are clockwise-positive degrees.
 //!   So Tello "right" is -y in B, and Tello yaw is -yaw of B. [`tello_yaw_deg`] and
-//!   [`BodyVelocity::from_tello_rc`] are the conversions. The state's `vgx vgy` are in the frame
+//!   [`BodyVelocity::from_tello_axes`] are the conversions. The state's `vgx vgy` are in the frame
 //!   the drone had at yaw 0 (x forward, y right); [`tello_velocity_in_body`] turns them into
 //!   the body's forward and right.
 
@@ -41,6 +41,9 @@ impl Vec3 {
     }
     pub fn scale(self, k: f64) -> Vec3 {
         Vec3::new(self.x * k, self.y * k, self.z * k)
+    }
+    pub fn dot(self, o: Vec3) -> f64 {
+        self.x * o.x + self.y * o.y + self.z * o.z
     }
 }
 
@@ -179,23 +182,20 @@ pub struct BodyVelocity {
 }
 
 impl BodyVelocity {
-    /// Reads `rc a b c d` sticks (each -100..=100) as a body velocity, given the speeds the drone
-    /// reaches at full stick.
-    pub fn from_tello_rc(
-        rc: [i32; 4],
-        max_speed_m_s: f64,
-        max_vertical_m_s: f64,
-        max_yaw_rate_rad_s: f64,
-    ) -> Self {
-        let k = |v: i32| f64::from(v.clamp(-100, 100)) / 100.0;
+    /// A velocity along the Tello's stick axes (right, forward, up, in the order of `rc a b c`)
+    /// and a clockwise yaw rate (`rc d`), in the body frame of this crate.
+    pub fn from_tello_axes(right_forward_up_m_s: [f64; 3], clockwise_deg_s: f64) -> Self {
+        let [right, forward, up] = right_forward_up_m_s;
         BodyVelocity {
-            linear_m_s: Vec3::new(
-                k(rc[1]) * max_speed_m_s,
-                -k(rc[0]) * max_speed_m_s,
-                k(rc[2]) * max_vertical_m_s,
-            ),
-            yaw_rate_rad_s: -k(rc[3]) * max_yaw_rate_rad_s,
+            linear_m_s: Vec3::new(forward, -right, up),
+            yaw_rate_rad_s: -clockwise_deg_s.to_radians(),
         }
+    }
+
+    /// The inverse of [`BodyVelocity::from_tello_axes`]: (right, forward, up) and clockwise deg/s.
+    pub fn to_tello_axes(&self) -> ([f64; 3], f64) {
+        let v = self.linear_m_s;
+        ([-v.y, v.x, v.z], -self.yaw_rate_rad_s.to_degrees())
     }
 }
 
@@ -235,9 +235,12 @@ mod tests {
     #[test]
     fn tello_axes() {
         // rc: right is -y, yaw stick clockwise is negative yaw rate.
-        let v = BodyVelocity::from_tello_rc([100, 50, -100, 100], 1.0, 0.5, 1.0);
+        let v = BodyVelocity::from_tello_axes([1.0, 0.5, -0.5], 1f64.to_degrees());
         assert_eq!(v.linear_m_s, Vec3::new(0.5, -1.0, -0.5));
-        assert_eq!(v.yaw_rate_rad_s, -1.0);
+        assert!((v.yaw_rate_rad_s + 1.0).abs() < 1e-12);
+        let (axes, cw) = v.to_tello_axes();
+        assert_eq!(axes, [1.0, 0.5, -0.5]);
+        assert!((cw - 1f64.to_degrees()).abs() < 1e-9);
         // Turning left (counter-clockwise) by 90 degrees reads as Tello yaw -90.
         assert!((tello_yaw_deg(PI / 2.0) + 90.0).abs() < 1e-9);
     }

@@ -384,6 +384,7 @@ pub fn identify(logs: &[Log]) -> Result<Identified, IdentifyError> {
         forward: fit_axis(&signals, Axis::Forward)?,
         lateral: fit_axis(&signals, Axis::Lateral)?,
         yaw: fit_axis(&signals, Axis::Yaw)?,
+        vertical: Response::ASSUMED_VERTICAL,
         pitch: fit_tilt(&signals, Axis::Forward.stick(), |s| &s.pitch).unwrap_or(zero),
         roll: fit_tilt(&signals, Axis::Lateral.stick(), |s| &s.roll).unwrap_or(zero),
         hover: hover(&signals),
@@ -528,6 +529,7 @@ mod tests {
                 deadband: 3.0,
                 gain: [0.3, 0.004],
             },
+            vertical: Response::ASSUMED_VERTICAL,
             pitch: TiltResponse {
                 delay_s: 0.2,
                 deg_per_unit: -0.09,

@@ -49,6 +49,39 @@ impl AxisResponse {
         u.signum() * m * (self.gain[0] + self.gain[1] * u.abs())
     }
 
+    /// The stick whose steady response is `value`: the inverse of [`AxisResponse::steady`],
+    /// saturated at full stick. Below `RAMP` of the response the stick ramps from 0 to the
+    /// deadband's edge instead of jumping there, so a controller's tiny corrections around zero
+    /// do not flick the stick across the deadband.
+    pub fn stick_for(&self, value: f64) -> f64 {
+        const RAMP: f64 = 0.01;
+        let v = value.abs();
+        let full = self.steady(100.0);
+        if v >= full {
+            return 100.0 * value.signum();
+        }
+        let (g0, g1, db) = (self.gain[0], self.gain[1], self.deadband);
+        // (m) * (g0 + g1 * (m + db)) = v with m = |u| - db: a quadratic in m.
+        let (a, b) = (g1, g0 + g1 * db);
+        let m_of = |v: f64| {
+            if a.abs() < 1e-12 {
+                if b > 0.0 {
+                    v / b
+                } else {
+                    0.0
+                }
+            } else {
+                (-b + (b * b + 4.0 * a * v).sqrt()) / (2.0 * a)
+            }
+        };
+        let stick = if v < RAMP && db > 0.0 {
+            (db + m_of(RAMP)) * v / RAMP
+        } else {
+            db + m_of(v)
+        };
+        stick.min(100.0) * value.signum()
+    }
+
     /// The steady response per stick unit at stick `u` (the gain a table quotes).
     pub fn gain_at(&self, u: f64) -> f64 {
         if u == 0.0 {
@@ -85,17 +118,119 @@ pub struct Response {
     pub forward: AxisResponse,
     pub lateral: AxisResponse,
     pub yaw: AxisResponse,
+    /// Not identified (the logs hold almost no vertical stick): an assumption, written down so
+    /// the simulator and the controller share it. See [`Response::ASSUMED_VERTICAL`].
+    #[serde(default = "assumed_vertical")]
+    pub vertical: AxisResponse,
     pub pitch: TiltResponse,
     pub roll: TiltResponse,
     pub hover: HoverNoise,
 }
 
+fn assumed_vertical() -> AxisResponse {
+    Response::ASSUMED_VERTICAL
+}
+
+/// The model shipped as the simulator's and the controller's Tello: `airswarm calibrate` on the
+/// tracking flight in `shared/data/tello-telemetry` (a test refits it and compares).
+const TELLO_TOML: &str = include_str!("../tello.toml");
+
 impl Response {
+    /// The vertical axis the simulator always had: 0.8 m/s at full stick, a 0.25 s lag, no dead
+    /// time or deadband.
+    pub const ASSUMED_VERTICAL: AxisResponse = AxisResponse {
+        delay_s: 0.0,
+        tau_s: 0.25,
+        deadband: 0.0,
+        gain: [0.008, 0.0],
+    };
+
+    /// The drone the simulator had before identification: every axis a 0.25 s first-order lag
+    /// with no dead time or deadband, linear sticks (1 m/s, 0.8 m/s, 100 deg/s at full), no
+    /// tilt and a perfectly still hover. For tests that need exact motion.
+    pub fn ideal() -> Response {
+        let lag = |full: f64| AxisResponse {
+            delay_s: 0.0,
+            tau_s: 0.25,
+            deadband: 0.0,
+            gain: [full / 100.0, 0.0],
+        };
+        let level = TiltResponse {
+            delay_s: 0.0,
+            deg_per_unit: 0.0,
+        };
+        Response {
+            from: vec!["ideal".into()],
+            forward: lag(1.0),
+            lateral: lag(1.0),
+            yaw: lag(100.0),
+            vertical: Response::ASSUMED_VERTICAL,
+            pitch: level,
+            roll: level,
+            hover: HoverNoise {
+                velocity_std_m_s: 0.0,
+                drift_m_s: 0.0,
+                tof_std_m: 0.0,
+            },
+        }
+    }
+
+    /// The Tello as identified from the real flights (the shipped `tello.toml`).
+    pub fn tello() -> Response {
+        match Response::from_toml(TELLO_TOML) {
+            Ok(r) => r,
+            // The file is part of this crate and a unit test parses it.
+            Err(e) => unreachable!("the shipped tello.toml does not parse: {e}"),
+        }
+    }
+
     pub fn to_toml(&self) -> Result<String, IdentifyError> {
         toml::to_string(self).map_err(|e| IdentifyError::Model(e.to_string()))
     }
 
     pub fn from_toml(text: &str) -> Result<Response, IdentifyError> {
         toml::from_str(text).map_err(|e| IdentifyError::Model(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_stick_for_a_response_is_its_inverse_with_a_ramp_through_the_deadband() {
+        let m = Response::tello();
+        for a in [m.forward, m.lateral, m.yaw, m.vertical] {
+            let full = a.steady(100.0);
+            for k in 1..=99 {
+                let v = full * k as f64 / 100.0;
+                if v < 0.01 {
+                    continue;
+                }
+                for v in [v, -v] {
+                    let u = a.stick_for(v);
+                    assert!((a.steady(u) - v).abs() < 1e-9, "{a:?} {v} -> {u}");
+                }
+            }
+            assert_eq!(a.stick_for(10.0 * full), 100.0);
+            assert_eq!(a.stick_for(-10.0 * full), -100.0);
+            assert_eq!(a.stick_for(0.0), 0.0);
+            // Inside the ramp the stick shrinks with the request instead of jumping to the edge.
+            let small = a.stick_for(0.002);
+            assert!(small > 0.0 && small < a.deadband.max(1.0), "{a:?} {small}");
+        }
+    }
+
+    #[test]
+    fn a_model_without_a_vertical_axis_gets_the_assumed_one() {
+        let text = Response::tello().to_toml().unwrap();
+        let cut: String = text
+            .split("\n[")
+            .filter(|t| !t.starts_with("vertical]"))
+            .collect::<Vec<_>>()
+            .join("\n[");
+        assert!(!cut.contains("[vertical]"));
+        let r = Response::from_toml(&cut).unwrap();
+        assert_eq!(r.vertical, Response::ASSUMED_VERTICAL);
     }
 }

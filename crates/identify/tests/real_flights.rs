@@ -103,3 +103,30 @@ fn broken_logs_get_their_line() {
         .to_string()
         .contains("time does not increase"));
 }
+
+#[test]
+fn the_shipped_tello_model_is_this_fit() {
+    // `Response::tello()` (the simulator's and the controller's default) must be what
+    // `airswarm calibrate` gives on the tracking flight today, not a number typed in by hand.
+    let fitted = identify(&[log(TRACKING)]).unwrap().response;
+    let shipped = airswarm_identify::Response::tello();
+    assert_eq!(shipped.from, fitted.from);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + a.abs());
+    for (s, f) in [
+        (shipped.forward, fitted.forward),
+        (shipped.lateral, fitted.lateral),
+        (shipped.yaw, fitted.yaw),
+        (shipped.vertical, fitted.vertical),
+    ] {
+        assert!(
+            close(s.delay_s, f.delay_s)
+                && close(s.tau_s, f.tau_s)
+                && close(s.deadband, f.deadband)
+                && close(s.gain[0], f.gain[0])
+                && close(s.gain[1], f.gain[1]),
+            "shipped {s:?}, fitted {f:?}: rerun calibrate --out crates/identify/tello.toml"
+        );
+    }
+    assert!(close(shipped.hover.drift_m_s, fitted.hover.drift_m_s));
+    assert!(close(shipped.pitch.deg_per_unit, fitted.pitch.deg_per_unit));
+}

@@ -16,6 +16,7 @@
 //! It depends on the protocol crate for the wire format and on nothing of the driver.
 
 pub mod camera;
+pub mod disturbance;
 pub mod lockstep;
 pub mod model;
 pub mod motion;

@@ -109,7 +109,11 @@ mod tests {
 
     #[test]
     fn takes_off_flies_rc_and_answers_in_virtual_time() {
-        let mut f = Lockstep::new((0..2).map(|k| DroneSpec::new(k, Sdk::V2_0, 1)).collect());
+        let ideal = |k| DroneSpec {
+            dynamics: crate::Dynamics::ideal(),
+            ..DroneSpec::new(k, Sdk::V2_0, 1)
+        };
+        let mut f = Lockstep::new((0..2).map(ideal).collect());
         let r = f.take_off(&[0, 1], 20.0);
         assert_eq!(r, vec![Some("ok".to_string()), Some("ok".to_string())]);
         let z = f.truth(0).map(|t| t.z_m).unwrap_or(0.0);

@@ -4,18 +4,22 @@
 //! deterministic and tested without sockets. Behaviour follows the protocol spec's simulator
 //! checklist; where the real drone is unconfirmed the choice is written next to the code.
 
+use crate::disturbance::{Disturbance, Weather};
 use crate::motion::{arc_through, Maneuver, Path, Profile};
 use crate::response::RcResponse;
 use faults::Rng;
-use geometry::{tello_yaw_deg, wrap_rad, BodyVelocity, Pose, Vec3};
+use geometry::{tello_yaw_deg, wrap_rad, Pose, Vec3};
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::ops::{Add, Sub};
 use tello::{Command, Direction, MissionPad, ParseError, Query, Reply, Rotation, Sdk, State};
 
-/// How the drone moves. Defaults are fitted to the real flight in `shared/data/tello-state`:
-/// `forward 50` took 2.24 s with `vgx` peaking at 3 dm/s, take-off 8.7 s to about 0.8 m,
-/// landing 4.2 s.
+/// How the drone moves. The SDK motions are fitted to the real flight in
+/// `shared/data/tello-state`: `forward 50` took 2.24 s with `vgx` peaking at 3 dm/s, take-off
+/// 8.7 s to about 0.8 m, landing 4.2 s. The `rc` response and the hover's disturbances are those
+/// identified from the real flights in `shared/data/tello-telemetry` (`identify::Response::tello`);
+/// [`Dynamics::ideal`] is the exact, undisturbed first-order drone for tests that need exact
+/// motion.
 #[derive(Debug, Clone, Serialize)]
 pub struct Dynamics {
     /// `speed?` at power-on and the cruise speed of moves until `speed x` changes it.
@@ -28,15 +32,11 @@ pub struct Dynamics {
     pub takeoff_settle_s: f64,
     pub vertical_speed_m_s: f64,
     pub land_touchdown_s: f64,
-    /// Speed at full `rc` stick (100).
-    pub rc_max_speed_m_s: f64,
-    pub rc_max_vertical_m_s: f64,
-    pub rc_max_yaw_deg_s: f64,
-    /// Time constant of the first-order response to `rc` setpoints.
-    pub rc_tau_s: f64,
-    /// An identified `rc` response (`airswarm calibrate`): dead time, lag, gain and deadband per
-    /// horizontal axis and yaw, tilt while a stick is held. None: the first-order response above.
-    pub response: Option<identify::Response>,
+    /// The `rc` response (`airswarm calibrate`): dead time, lag, gain and deadband per axis,
+    /// tilt while a stick is held.
+    pub response: identify::Response,
+    /// Wind, gusts and sensor noise; None: a perfectly still hover and clean sensors.
+    pub disturbance: Option<Disturbance>,
     /// Seconds of hovering a move waits before it answers.
     pub move_settle_s: f64,
     /// Battery drain, percent per second.
@@ -46,6 +46,7 @@ pub struct Dynamics {
 
 impl Default for Dynamics {
     fn default() -> Self {
+        let tello = identify::Response::tello();
         Dynamics {
             default_speed_cm_s: 30,
             move_accel_m_s2: 0.5,
@@ -56,14 +57,31 @@ impl Default for Dynamics {
             takeoff_settle_s: 3.0,
             vertical_speed_m_s: 0.6,
             land_touchdown_s: 1.0,
-            rc_max_speed_m_s: 1.0,
-            rc_max_vertical_m_s: 0.8,
-            rc_max_yaw_deg_s: 100.0,
-            rc_tau_s: 0.25,
-            response: None,
+            response: tello.clone(),
+            disturbance: Some(Disturbance::from_hover(&tello.hover)),
             move_settle_s: 0.2,
             drain_flying_pct_s: 100.0 / 780.0,
             drain_idle_pct_s: 0.01,
+        }
+    }
+}
+
+impl Dynamics {
+    /// The drone before identification ([`identify::Response::ideal`]), no wind and no sensor
+    /// noise beyond rounding. For tests that need exact motion.
+    pub fn ideal() -> Dynamics {
+        Dynamics {
+            response: identify::Response::ideal(),
+            disturbance: None,
+            ..Dynamics::default()
+        }
+    }
+
+    /// The identified response without wind or sensor noise.
+    pub fn calm() -> Dynamics {
+        Dynamics {
+            disturbance: None,
+            ..Dynamics::default()
         }
     }
 }
@@ -187,8 +205,10 @@ pub struct DroneModel {
     velocity: Vec3,
     yaw_rate: f64,
     accel_body: Vec3,
-    rc: BodyVelocity,
-    response: Option<RcResponse>,
+    response: RcResponse,
+    weather: Option<Weather>,
+    /// The wind's part of `velocity` in the last step.
+    wind_m_s: Vec3,
     active: Option<Active>,
     speed_cm_s: i32,
     battery_pct: f64,
@@ -221,8 +241,12 @@ impl DroneModel {
             velocity: Vec3::ZERO,
             yaw_rate: 0.0,
             accel_body: Vec3::ZERO,
-            rc: BodyVelocity::default(),
-            response: spec.dynamics.response.clone().map(RcResponse::new),
+            response: RcResponse::new(spec.dynamics.response.clone()),
+            weather: spec
+                .dynamics
+                .disturbance
+                .map(|d| Weather::new(d, spec.seed)),
+            wind_m_s: Vec3::ZERO,
             active: None,
             speed_cm_s: spec.dynamics.default_speed_cm_s,
             battery_pct: spec.battery_pct,
@@ -581,15 +605,8 @@ impl DroneModel {
             } => {
                 // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
                 if flying {
-                    if let Some(r) = &mut self.response {
-                        r.set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
-                    }
-                    self.rc = BodyVelocity::from_tello_rc(
-                        [*left_right, *forward_back, *up_down, *yaw],
-                        d.rc_max_speed_m_s,
-                        d.rc_max_vertical_m_s,
-                        d.rc_max_yaw_deg_s.to_radians(),
-                    );
+                    self.response
+                        .set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
                 }
                 None
             }
@@ -648,10 +665,7 @@ impl DroneModel {
         c: &Command,
     ) {
         self.motions.push(c.to_string());
-        self.rc = BodyVelocity::default();
-        if let Some(r) = &mut self.response {
-            r.reset(now_s);
-        }
+        self.response.reset(now_s);
         self.active = Some(Active {
             kind,
             maneuver,
@@ -677,10 +691,7 @@ impl DroneModel {
 
     fn cut_motors(&mut self) {
         self.active = None;
-        self.rc = BodyVelocity::default();
-        if let Some(r) = &mut self.response {
-            r.reset(self.last_step_s);
-        }
+        self.response.reset(self.last_step_s);
         self.flight = if self.pose.position_m.z > self.takeoff_z + 0.01 {
             Flight::Falling
         } else {
@@ -751,23 +762,13 @@ impl DroneModel {
                 }
             }
         } else if self.flight == Flight::Flying {
-            // First-order response to the rc setpoint, integrated exactly over dt; with an
-            // identified response, each horizontal axis and yaw by their own dead time and lag.
-            let k = 1.0 - (-dt / d.rc_tau_s).exp();
-            let v = match &mut self.response {
-                Some(r) => {
-                    let [forward, right, cw_deg_s] = r.step(now_s, dt);
-                    let vz = self.velocity.z + (self.rc.linear_m_s.z - self.velocity.z) * k;
-                    self.yaw_rate = -cw_deg_s.to_radians();
-                    let horizontal = self.pose.body_to_world(Vec3::new(forward, -right, 0.0));
-                    Vec3::new(horizontal.x, horizontal.y, vz)
-                }
-                None => {
-                    let target = self.pose.body_to_world(self.rc.linear_m_s);
-                    self.yaw_rate += (self.rc.yaw_rate_rad_s - self.yaw_rate) * k;
-                    self.velocity.add(target.sub(self.velocity).scale(k))
-                }
-            };
+            // Each axis answers its stick after its dead time, with its own lag.
+            let body = self.response.step(now_s, dt);
+            self.yaw_rate = body.yaw_rate_rad_s;
+            let v = self.pose.body_to_world(body.linear_m_s);
+            // The drone's own response above, the air's motion on top.
+            self.wind_m_s = self.weather.as_mut().map_or(Vec3::ZERO, |w| w.step(dt));
+            let v = v.add(self.wind_m_s);
             let mut p = self.pose.position_m.add(v.scale(dt));
             p.z = p.z.max(self.takeoff_z + 0.2);
             self.pose = Pose {
@@ -872,28 +873,36 @@ impl DroneModel {
             }),
         };
         let airborne = self.flight != Flight::Landed;
-        // An identified response tilts with the held stick; otherwise the tilt follows the
-        // acceleration.
+        // In rc flight a response with an identified tilt tilts with the held stick; otherwise
+        // (manoeuvres, the ideal drone) the tilt follows the acceleration.
+        let rc_flight = self.flight == Flight::Flying && self.active.is_none();
         let tilt = match &self.response {
-            Some(r) if self.flight == Flight::Flying && self.active.is_none() => {
-                r.tilt_deg(self.last_step_s)
-            }
+            r if rc_flight && r.tilts() => r.tilt_deg(self.last_step_s),
             _ => (
                 -(a.x / g).atan().to_degrees(),
                 (-a.y / g).atan().to_degrees(),
             ),
         };
+        // Sensor noise only in the air: on the ground the ToF reads its floor and the IMU is still.
+        let (tof_noise, pitch_noise, roll_noise) = match &mut self.weather {
+            Some(w) if airborne => (
+                w.tof_noise_m(),
+                w.attitude_noise_deg(),
+                w.attitude_noise_deg(),
+            ),
+            _ => (0.0, 0.0, 0.0),
+        };
         let rng = &mut self.rng;
         State {
             pad,
-            pitch_deg: tilt.0.round() as i32,
-            roll_deg: tilt.1.round() as i32,
+            pitch_deg: (tilt.0 + pitch_noise).round() as i32,
+            roll_deg: (tilt.1 + roll_noise).round() as i32,
             yaw_deg: tello_yaw_deg(self.pose.yaw_rad - self.spec.spawn.yaw_rad).round() as i32,
             velocity_m_s: [v.x, -v.y, -v.z].map(|c| (c * 10.0).round() / 10.0),
             temp_low_c: self.temp_c.round() as i32,
             temp_high_c: self.temp_c.round() as i32 + 2,
             // Downward range: 10 cm minimum on the ground.
-            tof_m: ((height + 0.1).max(0.1) * 100.0).round() / 100.0,
+            tof_m: ((height + 0.1 + tof_noise).max(0.1) * 100.0).round() / 100.0,
             height_m: (height * 10.0).round() / 10.0,
             battery_pct: self.battery_pct.ceil() as i32,
             baro_m: self.baro_zero_m + height + noise(rng, 0.15),
@@ -936,8 +945,12 @@ mod tests {
 
     impl Harness {
         fn new(sdk: Sdk) -> Harness {
+            Harness::with(sdk, Dynamics::default())
+        }
+        fn with(sdk: Sdk, dynamics: Dynamics) -> Harness {
             let mut spec = DroneSpec::new(0, sdk, 42);
             spec.battery_pct = 90.0;
+            spec.dynamics = dynamics;
             Harness {
                 m: DroneModel::new(spec),
                 t: 0.0,
@@ -1130,8 +1143,74 @@ mod tests {
     }
 
     #[test]
+    fn by_default_rc_answers_as_the_identified_tello_late_and_slow() {
+        let tello = identify::Response::tello();
+        let mut h = Harness::with(Sdk::V2_0, Dynamics::calm());
+        h.run("command");
+        h.run("takeoff");
+        h.send("rc 0 50 0 0");
+        let t0 = h.t;
+        let mut moved_at = None;
+        while h.t - t0 < 6.0 {
+            h.t += 0.02;
+            h.m.step(h.t);
+            if moved_at.is_none() && h.m.truth(h.t).velocity_m_s[0] > 0.01 {
+                moved_at = Some(h.t - t0);
+            }
+        }
+        // Nothing for the dead time (0.5 s), then the identified gain at stick 50.
+        let moved_at = moved_at.unwrap();
+        assert!((moved_at - tello.forward.delay_s).abs() < 0.1, "{moved_at}");
+        let v = h.m.truth(h.t).velocity_m_s[0];
+        assert!((v - tello.forward.steady(50.0)).abs() < 0.01, "{v}");
+        // A tilt while the stick is held: the forward stick pitches the nose down.
+        assert!(
+            h.m.state_now().pitch_deg < -2,
+            "{}",
+            h.m.state_now().pitch_deg
+        );
+        // A stick inside the deadband moves nothing.
+        h.send("rc 0 5 0 0");
+        for _ in 0..300 {
+            h.t += 0.02;
+            h.m.step(h.t);
+        }
+        assert!(h.m.truth(h.t).velocity_m_s[0].abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_hover_drifts_in_the_wind_by_default_and_not_when_calm() {
+        let drift = |dynamics: Dynamics| {
+            let mut h = Harness::with(Sdk::V2_0, dynamics);
+            h.run("command");
+            h.run("takeoff");
+            let p0 = h.m.truth(h.t);
+            let mut tofs = Vec::new();
+            for k in 0..500 {
+                h.t += 0.02;
+                h.m.step(h.t);
+                // The watchdog would land it after 15 s of silence.
+                if k % 100 == 0 {
+                    h.send("rc 0 0 0 0");
+                }
+                tofs.push(h.m.state_now().tof_m);
+            }
+            let p1 = h.m.truth(h.t);
+            let moved = (p1.x_m - p0.x_m).hypot(p1.y_m - p0.y_m);
+            tofs.sort_by(f64::total_cmp);
+            (moved, tofs[tofs.len() - 1] - tofs[0])
+        };
+        let (windy, tof_spread) = drift(Dynamics::default());
+        // 10 s at about 1-2 cm/s: a few centimetres, as a real Tello drifts with no correction.
+        assert!((0.01..0.5).contains(&windy), "{windy}");
+        assert!(tof_spread >= 0.02, "ToF noise: {tof_spread}");
+        let (calm, tof_spread) = drift(Dynamics::calm());
+        assert!(calm < 1e-9 && tof_spread == 0.0, "{calm} {tof_spread}");
+    }
+
+    #[test]
     fn rc_is_a_velocity_setpoint_with_first_order_response() {
-        let mut h = Harness::new(Sdk::V2_0);
+        let mut h = Harness::with(Sdk::V2_0, Dynamics::ideal());
         h.run("command");
         h.run("takeoff");
         h.send("rc 0 50 0 0");

@@ -141,9 +141,6 @@ impl Maneuver {
     }
 }
 
-fn dot(a: Vec3, b: Vec3) -> f64 {
-    a.x * b.x + a.y * b.y + a.z * b.z
-}
 fn cross(a: Vec3, b: Vec3) -> Vec3 {
     Vec3::new(
         a.y * b.z - a.z * b.y,
@@ -157,14 +154,14 @@ pub fn arc_through(p0: Vec3, p1: Vec3, p2: Vec3) -> Option<(Path, f64)> {
     let a = p1.sub(p0);
     let b = p2.sub(p0);
     let axb = cross(a, b);
-    let denom = 2.0 * dot(axb, axb);
+    let denom = 2.0 * axb.dot(axb);
     if denom < 1e-12 {
         return None;
     }
     // Circumcentre of the triangle p0 p1 p2.
     let offset = cross(axb, a)
-        .scale(dot(b, b))
-        .add(cross(b, axb).scale(dot(a, a)))
+        .scale(b.dot(b))
+        .add(cross(b, axb).scale(a.dot(a)))
         .scale(1.0 / denom);
     let center = p0.add(offset);
     let radius = offset.norm();
@@ -173,7 +170,7 @@ pub fn arc_through(p0: Vec3, p1: Vec3, p2: Vec3) -> Option<(Path, f64)> {
     let v = cross(n, u);
     let angle_of = |q: Vec3| {
         let w = q.sub(center);
-        let ang = dot(w, v).atan2(dot(w, u));
+        let ang = w.dot(v).atan2(w.dot(u));
         if ang < 0.0 {
             ang + 2.0 * std::f64::consts::PI
         } else {

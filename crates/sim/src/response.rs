@@ -3,6 +3,7 @@
 //! its own first-order lag and stick-dependent gain and deadband; the drone tilts in proportion
 //! to a held stick. The vertical axis is not in the model (the logs do not identify it).
 
+use geometry::BodyVelocity;
 use identify::{AxisResponse, Response};
 use std::collections::VecDeque;
 
@@ -12,8 +13,8 @@ pub struct RcResponse {
     model: Response,
     /// (time, `rc a b c d`), oldest first; enough history for the longest dead time.
     sticks: VecDeque<(f64, [f64; 4])>,
-    /// Forward m/s, right m/s, clockwise deg/s.
-    body: [f64; 3],
+    /// Right m/s, forward m/s, up m/s, clockwise deg/s: the order of the `rc` sticks.
+    body: [f64; 4],
 }
 
 impl RcResponse {
@@ -21,7 +22,7 @@ impl RcResponse {
         RcResponse {
             model,
             sticks: VecDeque::new(),
-            body: [0.0; 3],
+            body: [0.0; 4],
         }
     }
 
@@ -31,6 +32,7 @@ impl RcResponse {
             m.forward.delay_s,
             m.lateral.delay_s,
             m.yaw.delay_s,
+            m.vertical.delay_s,
             m.pitch.delay_s,
             m.roll.delay_s,
         ]
@@ -52,7 +54,7 @@ impl RcResponse {
     pub fn reset(&mut self, now_s: f64) {
         self.sticks.clear();
         self.sticks.push_back((now_s, [0.0; 4]));
-        self.body = [0.0; 3];
+        self.body = [0.0; 4];
     }
 
     /// Stick `i` in effect at time `t`.
@@ -64,20 +66,22 @@ impl RcResponse {
             .map_or(0.0, |(_, s)| s[i])
     }
 
-    /// Advances the response by `dt` to `now_s`: forward m/s, right m/s, clockwise deg/s.
-    pub fn step(&mut self, now_s: f64, dt: f64) -> [f64; 3] {
-        let axes: [(&AxisResponse, usize); 3] = [
-            (&self.model.forward, 1),
-            (&self.model.lateral, 0),
-            (&self.model.yaw, 3),
-        ];
+    /// Advances the response by `dt` to `now_s`: the body velocity it gives.
+    pub fn step(&mut self, now_s: f64, dt: f64) -> BodyVelocity {
+        let m = &self.model;
+        let axes: [&AxisResponse; 4] = [&m.lateral, &m.forward, &m.vertical, &m.yaw];
         let mut next = self.body;
-        for (k, (a, stick)) in axes.into_iter().enumerate() {
-            let target = a.steady(self.stick_at(now_s - dt - a.delay_s, stick));
+        for (k, a) in axes.into_iter().enumerate() {
+            let target = a.steady(self.stick_at(now_s - dt - a.delay_s, k));
             next[k] += (1.0 - (-dt / a.tau_s.max(1e-3)).exp()) * (target - next[k]);
         }
         self.body = next;
-        next
+        BodyVelocity::from_tello_axes([next[0], next[1], next[2]], next[3])
+    }
+
+    /// Whether the model says how the drone tilts with its sticks.
+    pub fn tilts(&self) -> bool {
+        self.model.pitch.deg_per_unit != 0.0 || self.model.roll.deg_per_unit != 0.0
     }
 
     /// Pitch and roll (the Tello's signs) from the sticks held a tilt delay ago.
@@ -107,6 +111,7 @@ mod tests {
             forward: axis(0.5, 0.6, 0.0, 0.01),
             lateral: axis(0.7, 0.7, 0.0, 0.01),
             yaw: axis(0.1, 0.15, 4.0, 0.5),
+            vertical: Response::ASSUMED_VERTICAL,
             pitch: TiltResponse {
                 delay_s: 0.4,
                 deg_per_unit: -0.1,
@@ -128,23 +133,27 @@ mod tests {
         let mut r = RcResponse::new(model());
         r.set(0.0, [0, 50, 0, 3]);
         let dt = 0.01;
-        let mut v = [0.0; 3];
+        let mut v = BodyVelocity::default();
         let mut moved_at = None;
         for k in 1..=500 {
             let t = k as f64 * dt;
             v = r.step(t, dt);
-            if moved_at.is_none() && v[0] > 0.0 {
+            if moved_at.is_none() && v.linear_m_s.x > 0.0 {
                 moved_at = Some(t);
             }
         }
         // Nothing for 0.5 s, then 63 % of 0.5 m/s within one time constant; nearly all by 5 s.
         assert!((moved_at.unwrap() - 0.51).abs() < 0.02, "{moved_at:?}");
-        assert!((v[0] - 0.5).abs() < 0.01 && v[1] == 0.0, "{v:?}");
+        let l = v.linear_m_s;
+        assert!(
+            (l.x - 0.5).abs() < 0.01 && l.y == 0.0 && l.z == 0.0,
+            "{v:?}"
+        );
         // A yaw stick inside the deadband turns nothing.
-        assert_eq!(v[2], 0.0);
+        assert_eq!(v.yaw_rate_rad_s, 0.0);
         assert_eq!(r.tilt_deg(5.0), (-5.0, 0.0));
         r.reset(5.0);
-        assert_eq!(r.step(5.01, 0.01), [0.0; 3]);
+        assert_eq!(r.step(5.01, 0.01), BodyVelocity::default());
     }
 
     #[test]
