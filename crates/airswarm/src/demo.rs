@@ -6,8 +6,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use control::trajectory::{letter, place_letter, Trajectory};
-use control::{PoseSource, Target};
+use control::PoseSource;
 use flight::pose::{degraded, StreamOptions};
 use flight::{Flight, FlightConfig};
 use geometry::Vec3;
@@ -112,18 +111,9 @@ struct Sample {
 
 pub async fn run(args: DemoArgs) -> Result<()> {
     let wall = Instant::now();
-    let letters: Vec<char> = args
-        .letters
-        .chars()
-        .filter(|c| !c.is_whitespace())
-        .collect();
-    for c in &letters {
-        if letter(*c).is_none() {
-            bail!("no built-in letter {c:?} (have N, T, U, I, L, V, Z)");
-        }
-    }
-    if letters.is_empty() || args.drones == 0 {
-        bail!("need at least one drone and one letter");
+    let letters = swarm::letters::parse(&args.letters)?;
+    if args.drones == 0 {
+        bail!("need at least one drone");
     }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
@@ -245,51 +235,39 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     note(&mut failure, flight.takeoff(&up).await, "takeoff");
     println!("took off");
 
-    // One letter per drone, 0.6 m wide and 0.7 m tall, upright in front of where it spawned.
-    let mut refs: Vec<(char, Vec<Vec3>)> = Vec::new();
-    for k in 0..ids.len() {
-        let ch = letters[k % letters.len()];
-        let spawn = fleet
-            .truth(k)
-            .map_or(Vec3::ZERO, |t| Vec3::new(t.x_m, t.y_m, 0.0));
-        let stroke = letter(ch).context("letter")?;
-        refs.push((
-            ch,
-            place_letter(&stroke, spawn + Vec3::new(0.3, 0.0, 1.0), 0.6, 0.7),
-        ));
-    }
-    let flying: Vec<String> = ids
+    // One letter per drone, 0.6 m wide and 0.7 m tall, upright in front of where it spawned,
+    // its bottom 1 m up.
+    let spawned = |id: &str| {
+        let k = ids.iter().position(|i| i == id)?;
+        fleet.truth(k).map(|t| Vec3::new(t.x_m, t.y_m, 1.0))
+    };
+    let each: Vec<char> = (0..ids.len()).map(|k| letters[k % letters.len()]).collect();
+    let plans = swarm::letters::plan(
+        &ids,
+        &each,
+        swarm::letters::DEFAULT_SIZE_M,
+        args.speed_m_s,
+        spawned,
+    )?;
+    let refs: Vec<(char, Vec<Vec3>)> = plans
+        .iter()
+        .map(|p| (p.letter, p.trajectory.knots().to_vec()))
+        .collect();
+    let flying: Vec<swarm::letters::LetterPlan> = plans
         .iter()
         .zip(&failure)
         .filter(|(_, f)| f.is_none())
-        .map(|(i, _)| i.clone())
+        .map(|(p, _)| p.clone())
         .collect();
-    let mut goes = Vec::new();
-    for id in &flying {
-        let k = ids.iter().position(|i| i == id).unwrap_or(0);
-        let traj = Trajectory::through(&refs[k].1, args.speed_m_s, 0.0)?;
-        flight.upload_trajectory(id, traj)?;
-        let (f, id, start) = (flight.clone(), id.clone(), refs[k].1[0]);
-        goes.push(tokio::spawn(async move {
-            let r = f
-                .go_to(
-                    &id,
-                    Target {
-                        position_m: start,
-                        yaw_deg: 0.0,
-                    },
-                    0.03,
-                    Duration::from_secs(20),
-                )
-                .await;
-            (id, r)
-        }));
+    let at_start = swarm::letters::upload_and_go_to_start(&flight, &flying).await;
+    let mut noted: Vec<(String, Result<(), flight::FlightError>)> =
+        ids.iter().map(|id| (id.clone(), Ok(()))).collect();
+    for (id, r) in at_start {
+        if let Some(slot) = noted.iter_mut().find(|(i, _)| *i == id) {
+            slot.1 = r;
+        }
     }
-    let mut at_start = Vec::new();
-    for g in goes {
-        at_start.push(g.await.context("go-to task")?);
-    }
-    note(&mut failure, at_start, "go to the letter's start");
+    note(&mut failure, noted, "go to the letter's start");
     tokio::time::sleep(Duration::from_secs(1)).await;
     let ready: Vec<String> = ids
         .iter()

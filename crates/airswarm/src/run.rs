@@ -1,27 +1,15 @@
 //! `airswarm run --config swarm.toml`: drivers, pose sources and controllers for the configured
 //! drones (real or simulated), driven by swarm commands from a mission file or standard input.
 //!
-//! Commands, one per line (`#` starts a comment; `SEL` is `all` or ids joined by commas):
-//! ```text
-//! takeoff SEL | land SEL | emergency SEL | stop SEL
-//! goto ID X Y Z [YAW_DEG]          fly there (world frame, metres) and hold
-//! letter SEL LETTERS [W H]         upload one letter per drone, in front of where it is
-//! traj SEL FILE.csv [DX DY DZ]     upload a trajectory (x_m,y_m,z_m rows); the k-th drone of
-//!                                  SEL gets it shifted by k * (DX, DY, DZ): a formation
-//! waypoints ID FILE.csv [TOL_M]    fly the file's points one after another (default 5 cm)
-//! start SEL                        start uploaded trajectories together; wait for the end
-//! wait SECONDS
-//! gains KEY=VALUE...               kp_x kp_y kp_z kp_yaw kd_* alpha beta max_speed rate
-//! status
-//! ```
+//! Commands, one per line: the swarm command language of [`swarm::command`] (`takeoff all`,
+//! `goto d1 0.5 0 1`, `letter all NTU`, `start all`, `gains kp_x=0.6`, `status`, ...).
 //! Pose sources: `--truth ADDR` polls a simulator's truth endpoint (`airswarm sim --truth`);
 //! `--pose-listen ADDR` takes poses from any tracker as JSON datagrams
 //! `{"id":"d1","x_m":0,"y_m":0,"z_m":1,"yaw_deg":0}`.
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Args;
-use control::trajectory::{letter, place_letter, Trajectory, Waypoint};
-use control::{PoseSample, PoseSource, Target, Vec3};
+use control::{PoseSample, PoseSource};
 use flight::pose::SharedPose;
 use flight::{Flight, FlightConfig};
 use geometry::Pose;
@@ -351,19 +339,21 @@ pub async fn run(args: RunArgs) -> Result<()> {
             }
         }
     }
-    let mut runner = Runner {
-        flight,
-        speed_m_s: args.speed_m_s,
-        airborne: Vec::new(),
-    };
+    let mut runner = swarm::Mission::new(flight.clone(), args.speed_m_s);
+    let mut say = |line: String| println!("{line}");
     let result = match &args.mission {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
             let mut r = Ok(());
             for (n, line) in text.lines().enumerate() {
-                if let Err(e) = runner.line(line).await {
-                    r = Err(e.context(format!("{}:{}: {}", path.display(), n + 1, line.trim())));
+                if let Err(e) = runner.line(line, &mut say).await {
+                    r = Err(anyhow::Error::from(e).context(format!(
+                        "{}:{}: {}",
+                        path.display(),
+                        n + 1,
+                        line.trim()
+                    )));
                     break;
                 }
             }
@@ -376,20 +366,20 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 if line.trim() == "quit" {
                     break;
                 }
-                if let Err(e) = runner.line(&line).await {
-                    eprintln!("error: {e:#}");
+                if let Err(e) = runner.line(&line, &mut say).await {
+                    eprintln!("error: {e}");
                 }
             }
             Ok(())
         }
     };
     // Never leave drones hovering when the commands run out or one fails.
-    if !runner.airborne.is_empty() {
-        let ids = runner.airborne.clone();
+    if !runner.airborne().is_empty() {
+        let ids = runner.airborne().to_vec();
         eprintln!("landing {}", ids.join(", "));
-        report(&runner.flight.land(&ids).await);
+        report(&flight.land(&ids).await);
     }
-    for e in runner.flight.events() {
+    for e in flight.events() {
         println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
     }
     finish_ros(ros)?;
@@ -421,238 +411,6 @@ fn report(results: &[(String, Result<(), flight::FlightError>)]) {
             Ok(()) => println!("{id}: ok"),
             Err(e) => println!("{id}: FAILED: {e}"),
         }
-    }
-}
-
-struct Runner {
-    flight: Arc<Flight>,
-    speed_m_s: f64,
-    airborne: Vec<String>,
-}
-
-impl Runner {
-    fn select(&self, sel: Option<&str>) -> Result<Vec<String>> {
-        let ids = self.flight.ids();
-        match sel {
-            None => bail!("which drones? `all` or ids separated by commas"),
-            Some("all") => Ok(ids),
-            Some(list) => list
-                .split(',')
-                .map(|id| {
-                    if ids.iter().any(|i| i == id) {
-                        Ok(id.to_string())
-                    } else {
-                        Err(anyhow!("no drone {id:?}"))
-                    }
-                })
-                .collect(),
-        }
-    }
-
-    async fn line(&mut self, line: &str) -> Result<()> {
-        let line = line.split('#').next().unwrap_or("").trim();
-        let w: Vec<&str> = line.split_whitespace().collect();
-        let Some(&verb) = w.first() else {
-            return Ok(());
-        };
-        let num = |i: usize| -> Result<f64> {
-            w.get(i)
-                .ok_or_else(|| anyhow!("{verb}: missing argument {i}"))?
-                .parse::<f64>()
-                .map_err(|e| anyhow!("{verb}: argument {i}: {e}"))
-        };
-        let failed = |results: &[(String, Result<(), flight::FlightError>)]| {
-            results.iter().any(|(_, r)| r.is_err())
-        };
-        match verb {
-            "takeoff" => {
-                let ids = self.select(w.get(1).copied())?;
-                let r = self.flight.takeoff(&ids).await;
-                report(&r);
-                self.airborne.extend(
-                    r.iter()
-                        .filter(|(_, r)| r.is_ok())
-                        .map(|(id, _)| id.clone()),
-                );
-                self.airborne.dedup();
-                if failed(&r) {
-                    bail!("take-off failed on some drones");
-                }
-            }
-            "land" | "emergency" => {
-                let ids = self.select(w.get(1).copied())?;
-                let r = if verb == "land" {
-                    self.flight.land(&ids).await
-                } else {
-                    self.flight.emergency(&ids).await
-                };
-                report(&r);
-                self.airborne.retain(|a| !ids.contains(a));
-            }
-            "stop" => report(&self.flight.stop(&self.select(w.get(1).copied())?)),
-            "goto" => {
-                let id = w.get(1).ok_or_else(|| anyhow!("goto ID X Y Z [YAW]"))?;
-                let target = Target {
-                    position_m: Vec3::new(num(2)?, num(3)?, num(4)?),
-                    yaw_deg: if w.len() > 5 { num(5)? } else { 0.0 },
-                };
-                self.flight
-                    .go_to(id, target, 0.05, Duration::from_secs(30))
-                    .await?;
-                println!("{id}: at {:?}", target.position_m);
-            }
-            "letter" => {
-                let ids = self.select(w.get(1).copied())?;
-                let letters: Vec<char> = w
-                    .get(2)
-                    .ok_or_else(|| anyhow!("letter SEL LETTERS [W H]"))?
-                    .chars()
-                    .collect();
-                let (width, height) = if w.len() > 4 {
-                    (num(3)?, num(4)?)
-                } else {
-                    (0.6, 0.7)
-                };
-                for (k, id) in ids.iter().enumerate() {
-                    let ch = letters[k % letters.len()];
-                    let stroke = letter(ch).ok_or_else(|| anyhow!("no built-in letter {ch:?}"))?;
-                    let here = self.flight.reference(id).map(|r| r.target.position_m);
-                    let origin = here.ok_or_else(|| anyhow!("{id}: not flying, or no pose"))?
-                        + Vec3::new(0.3, 0.0, 0.0);
-                    let t = Trajectory::through(
-                        &place_letter(&stroke, origin, width, height),
-                        self.speed_m_s,
-                        0.0,
-                    )?;
-                    let start = t.start();
-                    self.flight.upload_trajectory(id, t)?;
-                    self.flight
-                        .go_to(
-                            id,
-                            Target {
-                                position_m: start,
-                                yaw_deg: 0.0,
-                            },
-                            0.05,
-                            Duration::from_secs(30),
-                        )
-                        .await?;
-                    println!("{id}: letter {ch} uploaded, waiting at its start");
-                }
-            }
-            "traj" => {
-                let ids = self.select(w.get(1).copied())?;
-                let path = PathBuf::from(
-                    w.get(2)
-                        .ok_or_else(|| anyhow!("traj SEL FILE.csv [DX DY DZ]"))?,
-                );
-                let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
-                let step = if w.len() > 5 {
-                    Vec3::new(num(3)?, num(4)?, num(5)?)
-                } else {
-                    Vec3::ZERO
-                };
-                for (k, id) in ids.iter().enumerate() {
-                    let mine = t.shifted(step * k as f64);
-                    println!(
-                        "{id}: {} points from {:.2?}, {:.1} s",
-                        mine.knots().len(),
-                        mine.start(),
-                        mine.duration_s()
-                    );
-                    self.flight.upload_trajectory(id, mine)?;
-                }
-            }
-            "waypoints" => {
-                let id = w
-                    .get(1)
-                    .ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?;
-                let path = PathBuf::from(
-                    w.get(2)
-                        .ok_or_else(|| anyhow!("waypoints ID FILE.csv [TOL_M]"))?,
-                );
-                let tolerance_m = if w.len() > 3 { num(3)? } else { 0.05 };
-                let t = Trajectory::load_csv(&path, self.speed_m_s, 0.0)?;
-                let list: Vec<Waypoint> = t
-                    .knots()
-                    .iter()
-                    .map(|k| Waypoint {
-                        target: Target {
-                            position_m: *k,
-                            yaw_deg: 0.0,
-                        },
-                        tolerance_m,
-                        tolerance_deg: 5.0,
-                    })
-                    .collect();
-                self.flight
-                    .follow(id, &list, Duration::from_secs(30))
-                    .await?;
-                println!("{id}: {} waypoints reached", list.len());
-            }
-            "start" => {
-                let ids = self.select(w.get(1).copied())?;
-                let t = Instant::now();
-                let r = self
-                    .flight
-                    .run_trajectories(&ids, Duration::from_millis(500))
-                    .await;
-                report(&r);
-                println!(
-                    "trajectories ended after {:.1} s",
-                    t.elapsed().as_secs_f64()
-                );
-            }
-            "wait" => tokio::time::sleep(Duration::from_secs_f64(num(1)?.max(0.0))).await,
-            "gains" => {
-                let mut c = self.flight.config().controller;
-                for kv in &w[1..] {
-                    let (k, v) = kv
-                        .split_once('=')
-                        .ok_or_else(|| anyhow!("gains: {kv:?} is not KEY=VALUE"))?;
-                    let v: f64 = v.parse().map_err(|e| anyhow!("gains {k}: {e}"))?;
-                    let axis = |name: &str| ["x", "y", "z", "yaw"].iter().position(|a| *a == name);
-                    match k {
-                        "alpha" => c.alpha = v,
-                        "beta" => c.beta = v,
-                        "max_speed" => c.max_speed_m_s = v,
-                        "rate" => c.rate_hz = v,
-                        _ => match (k.split_once('_'), k) {
-                            (Some(("kp", a)), _) if axis(a).is_some() => {
-                                c.gains.kp[axis(a).unwrap_or(0)] = v
-                            }
-                            (Some(("kd", a)), _) if axis(a).is_some() => {
-                                c.gains.kd[axis(a).unwrap_or(0)] = v
-                            }
-                            _ => bail!("gains: unknown key {k:?}"),
-                        },
-                    }
-                }
-                self.flight.set_controller(c);
-                println!("gains set");
-            }
-            "status" => {
-                for id in self.flight.ids() {
-                    let d = self.flight.drone(&id).context("drone")?;
-                    let st = d.stats();
-                    let bat = d
-                        .state()
-                        .map_or("-".into(), |s| s.state.battery_pct.to_string());
-                    let r = self
-                        .flight
-                        .reference(&id)
-                        .map_or("off".into(), |r| format!("{:.2?}", r.target.position_m));
-                    println!(
-                        "{id}: {:?} battery {bat}% state {:.1} Hz rtt {} ms reference {r}",
-                        st.connection,
-                        st.state_rate_hz,
-                        st.rtt_p50_ms.map_or("-".into(), |v| format!("{v:.1}"))
-                    );
-                }
-            }
-            other => bail!("unknown command {other:?}"),
-        }
-        Ok(())
     }
 }
 

@@ -7,14 +7,13 @@ use axum::extract::State;
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use control::trajectory::{letter, place_letter, Trajectory};
-use control::{ControllerConfig, Target};
-use geometry::Vec3;
+use control::ControllerConfig;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
+use swarm::{letters, GainEdit, Selection};
 
 type Shared = State<Arc<AppState>>;
 
@@ -102,14 +101,6 @@ fn bad(why: String) -> Response {
     (StatusCode::BAD_REQUEST, Json(json!({ "error": why }))).into_response()
 }
 
-/// `"all"`, one id, or a list of ids.
-#[derive(Deserialize)]
-#[serde(untagged)]
-pub(crate) enum Selection {
-    One(String),
-    Many(Vec<String>),
-}
-
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct Drones {
@@ -117,20 +108,7 @@ pub(crate) struct Drones {
 }
 
 fn select(s: &AppState, sel: &Selection) -> Result<Vec<String>, Response> {
-    let ids = s.flight.ids();
-    let wanted = match sel {
-        Selection::One(a) if a == "all" => return Ok(ids),
-        Selection::One(one) => vec![one.clone()],
-        Selection::Many(list) => list.clone(),
-    };
-    match wanted.iter().find(|w| !ids.contains(w)) {
-        Some(unknown) => Err(bad(format!(
-            "no drone {unknown:?} (have {})",
-            ids.join(", ")
-        ))),
-        None if wanted.is_empty() => Err(bad("no drones selected".into())),
-        None => Ok(wanted),
-    }
+    sel.resolve(&s.flight.ids()).map_err(|e| bad(e.to_string()))
 }
 
 fn parse<T: serde::de::DeserializeOwned>(body: &str) -> Result<T, Response> {
@@ -247,11 +225,11 @@ pub(crate) struct Letters {
 }
 
 fn default_width() -> f64 {
-    0.6
+    letters::DEFAULT_SIZE_M.0
 }
 
 fn default_height() -> f64 {
-    0.7
+    letters::DEFAULT_SIZE_M.1
 }
 
 /// Uploads one letter per drone, upright 0.3 m in front of where it holds, flies each to its
@@ -268,74 +246,41 @@ pub(crate) async fn letters(State(s): Shared, headers: HeaderMap, body: String) 
         Ok(ids) => ids,
         Err(r) => return r,
     };
-    let chars: Vec<char> = req
-        .letters
-        .chars()
-        .filter(|c| !c.is_whitespace())
-        .map(|c| c.to_ascii_uppercase())
-        .collect();
-    if chars.is_empty() {
-        return bad("no letters".into());
-    }
-    let mut plans = Vec::new();
-    for (k, id) in ids.iter().enumerate() {
-        let ch = chars[k % chars.len()];
-        let Some(stroke) = letter(ch) else {
-            return bad(format!(
-                "no built-in letter {ch:?} (have N, T, U, I, L, V, Z)"
-            ));
-        };
-        let Some(here) = s.flight.reference(id).map(|r| r.target.position_m) else {
+    let chars = match letters::parse(&req.letters) {
+        Ok(c) => c,
+        Err(e) => return bad(e.to_string()),
+    };
+    let here = |id: &str| letters::holding_point(&s.flight, id);
+    let plans = match letters::plan(&ids, &chars, (req.width_m, req.height_m), s.speed_m_s, here) {
+        Ok(p) => p,
+        Err(e @ swarm::SwarmError::NotHolding(_)) => {
             return (
                 StatusCode::CONFLICT,
-                Json(json!({ "error": format!("{id} is not flying under position control") })),
+                Json(json!({ "error": e.to_string() })),
             )
-                .into_response();
-        };
-        let knots = place_letter(
-            &stroke,
-            here + Vec3::new(0.3, 0.0, 0.0),
-            req.width_m,
-            req.height_m,
-        );
-        match Trajectory::through(&knots, s.speed_m_s, 0.0) {
-            Ok(t) => plans.push((id.clone(), ch, t)),
-            Err(e) => return bad(format!("{id}: {e}")),
+                .into_response()
         }
-    }
+        Err(e) => return bad(e.to_string()),
+    };
     end_mission(&s);
     let state = s.clone();
     let task = tokio::spawn(async move {
-        let mut goes = Vec::new();
-        for (id, _, t) in &plans {
-            if state.flight.upload_trajectory(id, t.clone()).is_err() {
-                continue;
-            }
-            let (f, id, start) = (state.flight.clone(), id.clone(), t.start());
-            goes.push(tokio::spawn(async move {
-                f.go_to(
-                    &id,
-                    Target {
-                        position_m: start,
-                        yaw_deg: 0.0,
-                    },
-                    0.05,
-                    Duration::from_secs(30),
-                )
-                .await
-            }));
-        }
-        for g in goes {
-            let _ = g.await;
-        }
-        let ids: Vec<String> = plans.iter().map(|p| p.0.clone()).collect();
+        let at_start = letters::upload_and_go_to_start(&state.flight, &plans).await;
+        let ready: Vec<String> = at_start
+            .into_iter()
+            .filter(|(_, r)| r.is_ok())
+            .map(|(id, _)| id)
+            .collect();
         let r = state
             .flight
-            .run_trajectories(&ids, Duration::from_millis(500))
+            .run_trajectories(&ready, Duration::from_millis(500))
             .await;
-        let done: Vec<String> = r
+        let done: Vec<String> = plans
             .iter()
-            .map(|(id, r)| format!("{id} {}", if r.is_ok() { "done" } else { "failed" }))
+            .map(|p| {
+                let ok = r.iter().any(|(id, r)| *id == p.id && r.is_ok());
+                format!("{} {}", p.id, if ok { "done" } else { "failed" })
+            })
             .collect();
         note(&state, format!("letters: {}", done.join(", ")));
     });
@@ -400,20 +345,6 @@ pub(crate) async fn gains(State(s): Shared) -> Response {
     Json(gains_json(&s.flight.config().controller)).into_response()
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct GainEdit {
-    kp: Option<[f64; 4]>,
-    kd: Option<[f64; 4]>,
-    alpha: Option<f64>,
-    beta: Option<f64>,
-    max_speed_m_s: Option<f64>,
-    max_vertical_m_s: Option<f64>,
-    max_yaw_rate_deg_s: Option<f64>,
-    rate_hz: Option<f64>,
-    velocity_feedforward: Option<f64>,
-}
-
 /// Changes only the fields given; every value must be finite, limits and rate positive.
 pub(crate) async fn set_gains(State(s): Shared, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = authorised(&s, &headers) {
@@ -423,40 +354,10 @@ pub(crate) async fn set_gains(State(s): Shared, headers: HeaderMap, body: String
         Ok(e) => e,
         Err(r) => return r,
     };
-    let mut c = s.flight.config().controller;
-    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-    let positive = |v: Option<f64>| v.is_none_or(|x| x > 0.0 && x.is_finite());
-    let all: Vec<f64> = [
-        e.kp.unwrap_or_default().to_vec(),
-        e.kd.unwrap_or_default().to_vec(),
-        [e.alpha, e.beta, e.velocity_feedforward]
-            .iter()
-            .flatten()
-            .copied()
-            .collect(),
-    ]
-    .concat();
-    if !finite(&all)
-        || !positive(e.max_speed_m_s)
-        || !positive(e.max_vertical_m_s)
-        || !positive(e.max_yaw_rate_deg_s)
-        || !positive(e.rate_hz)
-    {
-        return bad("gains must be finite; limits and rate positive".into());
-    }
-    if let Some(v) = e.kp {
-        c.gains.kp = v;
-    }
-    if let Some(v) = e.kd {
-        c.gains.kd = v;
-    }
-    c.alpha = e.alpha.unwrap_or(c.alpha);
-    c.beta = e.beta.unwrap_or(c.beta);
-    c.max_speed_m_s = e.max_speed_m_s.unwrap_or(c.max_speed_m_s);
-    c.max_vertical_m_s = e.max_vertical_m_s.unwrap_or(c.max_vertical_m_s);
-    c.max_yaw_rate_deg_s = e.max_yaw_rate_deg_s.unwrap_or(c.max_yaw_rate_deg_s);
-    c.rate_hz = e.rate_hz.unwrap_or(c.rate_hz);
-    c.velocity_feedforward = e.velocity_feedforward.unwrap_or(c.velocity_feedforward);
+    let c = match e.apply(&s.flight.config().controller) {
+        Ok(c) => c,
+        Err(e) => return bad(e.to_string()),
+    };
     s.flight.set_controller(c.clone());
     note(&s, format!("gains kp {:?} kd {:?}", c.gains.kp, c.gains.kd));
     Json(gains_json(&c)).into_response()
