@@ -6,9 +6,8 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use control::PoseSource;
-use flight::pose::{degraded, StreamOptions};
-use flight::{Flight, FlightConfig};
+use flight::pose::StreamOptions;
+use flight::FlightConfig;
 use geometry::Vec3;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -117,36 +116,14 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
-    let mut opts = sim::FleetOptions {
+    let mut fleet = sim::FleetOptions {
         drones: args.drones,
         bind: IpAddr::V4(args.bind),
         seed: args.seed,
         ..Default::default()
     };
     if args.calm {
-        opts.dynamics.disturbance = None;
-    }
-    let fleet = sim::Fleet::start(opts).await?;
-    let cfg =
-        config::SwarmConfig::for_simulator(args.drones, args.bind, args.station, tello::Sdk::V2_0);
-    let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
-
-    // Each controller reads the true pose through a degraded stream: it never sees the truth.
-    let mut pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> = Vec::new();
-    let mut streams = Vec::new();
-    for (k, d) in swarm.drones().iter().enumerate() {
-        let truth = fleet.watch_truth(k).context("truth of a simulated drone")?;
-        let stream = StreamOptions {
-            rate_hz: args.pose_rate_hz,
-            noise_m: args.pose_noise_m,
-            latency_s: args.pose_latency_ms / 1000.0,
-            dropout: args.pose_dropout,
-            seed: args.seed.wrapping_add(k as u64 * 7919),
-            ..Default::default()
-        };
-        let (source, task) = degraded(move || Some(truth.borrow().pose()), stream);
-        streams.push(task);
-        pilots.push((d.clone(), Arc::new(source)));
+        fleet.dynamics.disturbance = None;
     }
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
@@ -161,7 +138,22 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             None => {}
         }
     }
-    let flight = Arc::new(Flight::new(pilots, flight_cfg));
+    // Each controller reads the true pose through a degraded stream: it never sees the truth.
+    let rig = swarm::rig::SimRig::start(swarm::rig::RigOptions {
+        fleet,
+        station: args.station,
+        pose: StreamOptions {
+            rate_hz: args.pose_rate_hz,
+            noise_m: args.pose_noise_m,
+            latency_s: args.pose_latency_ms / 1000.0,
+            dropout: args.pose_dropout,
+            seed: args.seed,
+            ..Default::default()
+        },
+        flight: flight_cfg,
+    })
+    .await?;
+    let (fleet, cfg, flight) = (&rig.fleet, &rig.config, rig.flight.clone());
     let _dashboard = args
         .dashboard
         .start(
@@ -174,7 +166,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let specs = cfg
         .drones
         .iter()
-        .map(|d| ros::DroneSpec {
+        .map(|d| ros::RosDrone {
             id: d.id.clone(),
             name: d.name.clone(),
             video: None,
@@ -288,9 +280,6 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     note(&mut failure, flight.land(&all).await, "land");
     println!("landed");
     recorder.abort();
-    for s in streams {
-        s.abort();
-    }
 
     let samples = samples.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let mut drones = Vec::new();
@@ -308,7 +297,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             .collect();
         let landed = fleet
             .truth(k)
-            .is_some_and(|t| t.flight == sim::Flight::Landed);
+            .is_some_and(|t| t.flight == sim::FlightPhase::Landed);
         let completed = failure[k].is_none() && landed && !flown.is_empty();
         drones.push(DroneSummary {
             id: id.clone(),
@@ -335,7 +324,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         });
     }
     crate::run::finish_ros(ros)?;
-    fleet.shutdown().await;
+    rig.shutdown().await;
     let events: Vec<String> = flight
         .events()
         .iter()

@@ -320,7 +320,7 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
 }
 
 /// One query: its image, stamp and the transform from the query camera to the body.
-struct Query {
+struct QueryFrame {
     index: usize,
     stamp_s: f64,
     path: PathBuf,
@@ -387,7 +387,7 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
             .frames
             .select(&c.frames)
             .into_iter()
-            .map(|f| Query {
+            .map(|f| QueryFrame {
                 index: f.index,
                 stamp_s: f.stamp_s,
                 path: f.path,
@@ -414,7 +414,7 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
             .frames
             .select(&tum.rgb)
             .into_iter()
-            .map(|f| Query {
+            .map(|f| QueryFrame {
                 index: f.index,
                 stamp_s: f.stamp_s,
                 path: f.path,
@@ -425,7 +425,7 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
     } else {
         bail!("give a sequence: --euroc DIR --gt FILE --cam cam1, or --tum DIR --camera FILE");
     };
-    let queries: Vec<Query> = if exclude_map_frames {
+    let queries: Vec<QueryFrame> = if exclude_map_frames {
         queries
             .into_iter()
             .filter(|q| {

@@ -145,7 +145,7 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         } else if (t.x_m - 0.5).abs() > 0.05
             || (t.y_m - spawn_y - 0.5).abs() > 0.05
             || (t.yaw_rad.to_degrees() + 90.0).abs() > 2.0
-            || t.flight != sim::Flight::Landed
+            || t.flight != sim::FlightPhase::Landed
         {
             r.ok = false;
             r.why = Some(format!(

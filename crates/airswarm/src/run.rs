@@ -9,18 +9,14 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use control::{PoseSample, PoseSource};
-use flight::pose::SharedPose;
+use control::PoseSource;
 use flight::{Flight, FlightConfig};
-use geometry::Pose;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 use tokio::io::AsyncBufReadExt;
 use tokio::net::UdpSocket;
-use tokio::sync::watch;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -86,7 +82,7 @@ impl RosArgs {
     pub fn start(
         &self,
         flight: Arc<Flight>,
-        drones: Vec<ros::DroneSpec>,
+        drones: Vec<ros::RosDrone>,
     ) -> Result<Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>> {
         if !self.ros && self.record.is_none() {
             return Ok(None);
@@ -227,32 +223,26 @@ impl DashboardArgs {
     }
 }
 
-type Senders = HashMap<String, watch::Sender<Option<PoseSample>>>;
-
 pub async fn run(args: RunArgs) -> Result<()> {
     let cfg = config::SwarmConfig::load(&args.config)?;
     if args.truth.is_none() && args.pose_listen.is_none() && args.map.is_none() {
         eprintln!("note: no pose source (--truth, --pose-listen or --map): take-off and land work, position control does not");
     }
     let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
-    let mut senders: Senders = HashMap::new();
-    let mut pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> = Vec::new();
-    for d in swarm.drones() {
-        let (tx, source) = SharedPose::channel();
-        senders.insert(d.id().to_string(), tx);
-        pilots.push((d.clone(), Arc::new(source)));
-    }
+    let ids: Vec<String> = swarm.drones().iter().map(|d| d.id().to_string()).collect();
+    let (feed, sources) = swarm::pose::PoseFeed::new(&ids);
+    let pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> =
+        swarm.drones().iter().cloned().zip(sources).collect();
     let by_address: HashMap<String, String> = cfg
         .drones
         .iter()
         .map(|d| (d.address.to_string(), d.id.clone()))
         .collect();
-    let senders = Arc::new(senders);
     if let Some(addr) = args.truth {
-        tokio::spawn(poll_truth(
+        tokio::spawn(swarm::pose::poll_truth(
             addr,
             by_address,
-            senders.clone(),
+            feed.clone(),
             cfg.control.rate_hz,
         ));
     }
@@ -260,7 +250,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         let sock = UdpSocket::bind(addr)
             .await
             .with_context(|| format!("binding the pose listener on {addr}"))?;
-        tokio::spawn(listen_poses(sock, senders.clone()));
+        tokio::spawn(swarm::pose::listen_tracker(sock, feed.clone()));
     }
     let flight = Arc::new(Flight::new(
         pilots,
@@ -294,8 +284,8 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if let Some(map) = &args.map {
         let live = crate::live::LiveReloc::load(map, camera.clone())?;
         for (id, rx) in &receivers {
-            if let Some(tx) = senders.get(id) {
-                live_stats.push((id.clone(), live.spawn(rx.watch(), tx.clone())));
+            if let Some(tx) = feed.sender(id) {
+                live_stats.push((id.clone(), live.spawn(rx.watch(), tx)));
             }
         }
         println!(
@@ -311,7 +301,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let specs = cfg
         .drones
         .iter()
-        .map(|d| ros::DroneSpec {
+        .map(|d| ros::RosDrone {
             id: d.id.clone(),
             name: d.name.clone(),
             video: receivers
@@ -410,98 +400,6 @@ fn report(results: &[(String, Result<(), flight::FlightError>)]) {
         match r {
             Ok(()) => println!("{id}: ok"),
             Err(e) => println!("{id}: FAILED: {e}"),
-        }
-    }
-}
-
-/// Polls `airswarm sim --truth` and publishes each drone's pose by its command address.
-async fn poll_truth(
-    addr: SocketAddr,
-    by_address: HashMap<String, String>,
-    senders: Arc<Senders>,
-    rate_hz: f64,
-) {
-    let Ok(sock) = UdpSocket::bind(if addr.is_ipv4() {
-        "0.0.0.0:0"
-    } else {
-        "[::]:0"
-    })
-    .await
-    else {
-        return;
-    };
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(1.0)));
-    let mut buf = vec![0u8; 65536];
-    loop {
-        tick.tick().await;
-        let asked = Instant::now();
-        if sock.send_to(b"truth?", addr).await.is_err() {
-            continue;
-        }
-        let Ok(Ok((n, _))) =
-            tokio::time::timeout(Duration::from_millis(200), sock.recv_from(&mut buf)).await
-        else {
-            continue;
-        };
-        let Ok(serde_json::Value::Array(all)) =
-            serde_json::from_slice::<serde_json::Value>(&buf[..n])
-        else {
-            continue;
-        };
-        for t in all {
-            let Some(id) = t["address"].as_str().and_then(|a| by_address.get(a)) else {
-                continue;
-            };
-            let (Some(x), Some(y), Some(z), Some(yaw)) = (
-                t["x_m"].as_f64(),
-                t["y_m"].as_f64(),
-                t["z_m"].as_f64(),
-                t["yaw_rad"].as_f64(),
-            ) else {
-                continue;
-            };
-            if let Some(tx) = senders.get(id) {
-                let _ = tx.send(Some(PoseSample {
-                    pose: Pose::new(x, y, z, yaw),
-                    measured: asked,
-                }));
-            }
-        }
-    }
-}
-
-/// Poses from any tracker: `{"id":"d1","x_m":..,"y_m":..,"z_m":..,"yaw_deg":..}` per datagram
-/// (or an array of them). Malformed datagrams are dropped.
-async fn listen_poses(sock: UdpSocket, senders: Arc<Senders>) {
-    let mut buf = vec![0u8; 65536];
-    loop {
-        let Ok((n, _)) = sock.recv_from(&mut buf).await else {
-            continue;
-        };
-        let now = Instant::now();
-        let Ok(v) = serde_json::from_slice::<serde_json::Value>(&buf[..n]) else {
-            continue;
-        };
-        let items = match v {
-            serde_json::Value::Array(a) => a,
-            one => vec![one],
-        };
-        for p in items {
-            let (Some(id), Some(x), Some(y), Some(z), Some(yaw)) = (
-                p["id"].as_str(),
-                p["x_m"].as_f64(),
-                p["y_m"].as_f64(),
-                p["z_m"].as_f64(),
-                p["yaw_deg"].as_f64(),
-            ) else {
-                continue;
-            };
-            if let Some(tx) = senders.get(id) {
-                let _ = tx.send(Some(PoseSample {
-                    pose: Pose::new(x, y, z, yaw.to_radians()),
-                    measured: now,
-                }));
-            }
         }
     }
 }

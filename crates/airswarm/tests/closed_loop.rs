@@ -2,22 +2,24 @@
 
 use control::{PoseSource, Target, Vec3};
 use driver::{LinkOptions, Swarm};
-use flight::pose::{degraded, SharedPose, StreamOptions};
+use flight::pose::SharedPose;
 use flight::{Flight, FlightConfig, FlightError};
 use sim::{Fleet, FleetOptions};
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use swarm::rig::{RigOptions, SimRig};
 
-struct Rig {
-    fleet: Fleet,
-    flight: Arc<Flight>,
-    _swarm: Swarm,
+/// `n` simulated drones flown by a Flight that reads each true pose with 1 cm noise at 30 Hz,
+/// connected and airborne.
+async fn rig(base: &str, station: &str, n: usize) -> SimRig {
+    rig_with(base, station, n, |_| {}, FlightConfig::default()).await
 }
 
-/// `n` simulated drones flown by a Flight that reads each true pose with 1 cm noise at 30 Hz.
-async fn rig(base: &str, station: &str, n: usize) -> Rig {
-    rig_with(base, station, n, |_| {}, FlightConfig::default()).await
+/// As [`rig`], the identified drone without wind or sensor noise.
+async fn calm_rig(base: &str, station: &str, n: usize) -> SimRig {
+    let calm = |o: &mut FleetOptions| o.dynamics = sim::Dynamics::calm();
+    rig_with(base, station, n, calm, FlightConfig::default()).await
 }
 
 async fn rig_with(
@@ -26,53 +28,36 @@ async fn rig_with(
     n: usize,
     tweak: impl FnOnce(&mut FleetOptions),
     fc: FlightConfig,
-) -> Rig {
-    let base: Ipv4Addr = base.parse().unwrap();
-    let mut o = FleetOptions {
+) -> SimRig {
+    let mut fleet = FleetOptions {
         drones: n,
-        bind: IpAddr::V4(base),
+        bind: IpAddr::V4(base.parse().unwrap()),
         seed: 3,
         ..Default::default()
     };
-    tweak(&mut o);
-    let fleet = Fleet::start(o).await.unwrap();
-    let cfg =
-        config::SwarmConfig::for_simulator(n, base, station.parse().unwrap(), tello::Sdk::V2_0);
-    let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
-    let pilots = swarm
-        .drones()
-        .iter()
-        .enumerate()
-        .map(|(k, d)| {
-            let truth = fleet.watch_truth(k).unwrap();
-            let (src, _task) = degraded(
-                move || Some(truth.borrow().pose()),
-                StreamOptions {
-                    seed: k as u64,
-                    ..Default::default()
-                },
-            );
-            (d.clone(), Arc::new(src) as Arc<dyn PoseSource>)
-        })
-        .collect();
-    let flight = Arc::new(Flight::new(pilots, fc));
-    let ids = flight.ids();
-    for (_, r) in flight.connect(&ids).await {
-        r.unwrap();
-    }
-    for (_, r) in flight.takeoff(&ids).await {
-        r.unwrap();
-    }
-    Rig {
+    tweak(&mut fleet);
+    let rig = SimRig::start(RigOptions {
         fleet,
-        flight,
-        _swarm: swarm,
+        station: station.parse().unwrap(),
+        flight: fc,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let ids = rig.flight.ids();
+    for (_, r) in rig.flight.connect(&ids).await {
+        r.unwrap();
     }
+    for (_, r) in rig.flight.takeoff(&ids).await {
+        r.unwrap();
+    }
+    rig
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn go_to_arrives_within_tolerance_and_holds() {
-    let r = rig("127.0.30.1", "127.0.31.1", 1).await;
+    // Calm air: the tolerance checked is the controller's; wind would add its few cm at random.
+    let r = calm_rig("127.0.30.1", "127.0.31.1", 1).await;
     let target = Target {
         position_m: Vec3::new(0.8, 0.4, 1.3),
         yaw_deg: 45.0,
@@ -174,7 +159,8 @@ async fn drones_that_come_too_close_both_hover() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_waypoint_list_is_flown_in_order() {
-    let r = rig("127.0.30.31", "127.0.31.4", 1).await;
+    // Calm air: the tolerance checked is the controller's; wind would add its few cm at random.
+    let r = calm_rig("127.0.30.31", "127.0.31.4", 1).await;
     let pts = [
         Vec3::new(0.4, 0.0, 1.0),
         Vec3::new(0.4, 0.4, 1.0),
@@ -195,7 +181,11 @@ async fn a_waypoint_list_is_flown_in_order() {
         .follow("d1", &list, Duration::from_secs(15))
         .await
         .unwrap();
-    assert!((r.fleet.truth(0).unwrap().pose().position_m - pts[2]).norm() < 0.06);
+    // "Reached" is the noisy pose within 5 cm, possibly still moving: a drone 1.1 s from stick
+    // to speed overshoots and comes back. It then holds the last point.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let off = (r.fleet.truth(0).unwrap().pose().position_m - pts[2]).norm();
+    assert!(off < 0.06, "{off}");
     r.flight.land(&r.flight.ids()).await;
 }
 
@@ -222,14 +212,10 @@ async fn low_battery_lands_and_a_lost_link_is_reported() {
         "{events:?}"
     );
     tokio::time::sleep(Duration::from_secs(5)).await;
-    assert_eq!(r.fleet.truth(0).unwrap().flight, sim::Flight::Landed);
+    assert_eq!(r.fleet.truth(0).unwrap().flight, sim::FlightPhase::Landed);
     // Now the link goes: the simulator stops answering and streaming.
-    let Rig {
-        fleet,
-        flight,
-        _swarm,
-    } = r;
-    fleet.shutdown().await;
+    let flight = r.flight.clone();
+    r.shutdown().await;
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let events = flight.events();
     assert!(

@@ -2,7 +2,7 @@
 
 use config::{DroneConfig, Station, SwarmConfig};
 use driver::{Connection, DriverError, LinkOptions, Swarm};
-use sim::{Fleet, FleetOptions, Flight};
+use sim::{Fleet, FleetOptions, FlightPhase};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::Duration;
 use tello::{Command, Direction, Query, QueryValue, Rotation, Sdk};
@@ -73,7 +73,7 @@ async fn one_drone_flies_and_the_true_pose_agrees() {
     assert!(st.rtt_p50_ms.unwrap() < 50.0);
     assert_eq!(st.stale_replies + st.timeouts + st.retries, 0);
     d.land().await.unwrap();
-    assert_eq!(f.truth(0).unwrap().flight, Flight::Landed);
+    assert_eq!(f.truth(0).unwrap().flight, FlightPhase::Landed);
     assert_eq!(
         f.truth(0).unwrap().motions,
         vec!["takeoff", "forward 50", "cw 90", "up 30", "land"]
@@ -201,7 +201,11 @@ async fn keepalive_holds_off_the_watchdog() {
     ra.unwrap();
     rb.unwrap();
     tokio::time::sleep(Duration::from_secs(5)).await;
-    assert_eq!(f.truth(0).unwrap().flight, Flight::Flying, "kept alive");
+    assert_eq!(
+        f.truth(0).unwrap().flight,
+        FlightPhase::Flying,
+        "kept alive"
+    );
     assert!(da.stats().keepalives >= 3);
     assert_eq!(
         f.truth(1).unwrap().auto_landings,

@@ -7,7 +7,7 @@ use faults::Rng;
 use geometry::{Pose, Vec3};
 use sim::lockstep::Lockstep;
 use sim::DroneSpec;
-use tello::Sdk;
+use tello::{Command, Reply, Sdk};
 
 pub struct LockstepWorld {
     fleet: Lockstep,
@@ -39,10 +39,10 @@ impl LockstepWorld {
         let mut fleet = Lockstep::new(specs);
         let all: Vec<usize> = (0..=sc.pursuers).collect();
         for (k, r) in fleet.take_off(&all, 20.0).into_iter().enumerate() {
-            if r.as_deref() != Some("ok") {
+            if r != Some(Reply::Ok) {
                 return Err(EncircleError::Takeoff(
                     k + 1,
-                    r.unwrap_or_else(|| "no answer".into()),
+                    r.map_or_else(|| "no answer".into(), |r| r.to_string()),
                 ));
             }
         }
@@ -57,7 +57,13 @@ impl LockstepWorld {
 
     fn rc(&mut self, k: usize, cmd: &VelocityCommand) {
         let [a, b, c, d] = cmd.to_rc(&self.sticks);
-        self.fleet.send(k, &format!("rc {a} {b} {c} {d}"));
+        let rc = Command::Rc {
+            left_right: a,
+            forward_back: b,
+            up_down: c,
+            yaw: d,
+        };
+        self.fleet.send(k, &rc);
     }
 }
 

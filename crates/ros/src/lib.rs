@@ -94,7 +94,7 @@ impl Default for RosOptions {
 }
 
 /// One drone as ROS sees it.
-pub struct DroneSpec {
+pub struct RosDrone {
     /// The flight's id.
     pub id: String,
     /// Its ROS namespace.
@@ -188,7 +188,7 @@ impl RosInterface {
     /// `runtime` (the flight's tokio runtime); DDS runs on a thread of its own.
     pub fn start(
         flight: Arc<Flight>,
-        drones: Vec<DroneSpec>,
+        drones: Vec<RosDrone>,
         options: RosOptions,
         runtime: tokio::runtime::Handle,
     ) -> Result<RosInterface, RosError> {

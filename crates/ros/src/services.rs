@@ -5,7 +5,7 @@
 
 use crate::msg::{self, Time};
 use crate::topics::Outlet;
-use crate::{count, create, reliable, DroneSpec, RosCounts, RosError, ServiceMapping};
+use crate::{count, create, reliable, RosCounts, RosDrone, RosError, ServiceMapping};
 use flight::{Flight, FlightError};
 use futures::StreamExt;
 use ros2_client::{AService, Name, Node, Server, ServiceTypeName};
@@ -57,7 +57,7 @@ fn mapping(m: ServiceMapping) -> ros2_client::ServiceMapping {
 impl Servers {
     pub(crate) fn new(
         node: &mut Node,
-        drones: &[DroneSpec],
+        drones: &[RosDrone],
         services: ServiceMapping,
     ) -> Result<Servers, RosError> {
         let qos = reliable(10);

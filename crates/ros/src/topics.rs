@@ -2,7 +2,7 @@
 
 use crate::msg::{self, RosMessage, Time};
 use crate::record::{self, QosProfile, Recorder};
-use crate::{count, create, reliable, sensor_data, velocity_of, DroneSpec, RosCounts, RosError};
+use crate::{count, create, reliable, sensor_data, velocity_of, RosCounts, RosDrone, RosError};
 use control::{Target, Vec3, VelocityCommand};
 use flight::Flight;
 use futures::StreamExt;
@@ -189,7 +189,7 @@ pub(crate) struct Outlets {
 impl Outlets {
     pub(crate) fn new(
         mut node: Option<&mut Node>,
-        drones: &[DroneSpec],
+        drones: &[RosDrone],
         rec: Option<Arc<Recorder>>,
         counts: Arc<Mutex<RosCounts>>,
     ) -> Result<Outlets, RosError> {
@@ -648,7 +648,7 @@ pub(crate) struct Inbound {
 impl Inbound {
     pub(crate) fn new(
         mut node: Option<&mut Node>,
-        drones: &[DroneSpec],
+        drones: &[RosDrone],
         rec: Option<Arc<Recorder>>,
     ) -> Result<Inbound, RosError> {
         let mut out = Vec::new();

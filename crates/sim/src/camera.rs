@@ -77,6 +77,73 @@ pub struct Optics {
     pub opts: VideoOptions,
 }
 
+impl Optics {
+    /// The room of photographs (`scene::texture_dir`) seen by the Tello's camera at `opts`.
+    pub fn room(opts: VideoOptions) -> Result<Optics, String> {
+        let scene = Scene::room(&scene::texture_dir()).map_err(|e| e.to_string())?;
+        let rays = Rays::new(::camera::Camera::tello().scaled(opts.width, opts.height));
+        Ok(Optics { scene, rays, opts })
+    }
+}
+
+/// One drone's camera: streams while the drone is streaming, to its client's video port.
+pub struct Follower {
+    optics: Arc<Optics>,
+    truth: watch::Receiver<Truth>,
+    bind: SocketAddr,
+    epoch: Instant,
+    stream: Option<Stream>,
+    failed: Option<SocketAddr>,
+}
+
+impl Follower {
+    pub fn new(
+        optics: Arc<Optics>,
+        truth: watch::Receiver<Truth>,
+        bind: SocketAddr,
+        epoch: tokio::time::Instant,
+    ) -> Follower {
+        Follower {
+            optics,
+            truth,
+            bind,
+            epoch: epoch.into_std(),
+            stream: None,
+            failed: None,
+        }
+    }
+
+    /// Starts, moves or stops the stream to match `streamon`/`streamoff` and the video port.
+    pub fn follow(&mut self, model: &crate::DroneModel) {
+        let want = if model.is_streaming() {
+            model.video_destination()
+        } else {
+            None
+        };
+        if self.stream.as_ref().map(|s| s.destination) != want
+            && (want.is_none() || self.failed != want)
+        {
+            self.stream = want.and_then(|to| {
+                Stream::start(
+                    self.optics.clone(),
+                    self.truth.clone(),
+                    self.bind,
+                    to,
+                    self.epoch,
+                )
+            });
+            if let (Some(to), None) = (want, &self.stream) {
+                // Said once per destination, not retried every tick.
+                eprintln!(
+                    "simulated camera: cannot stream to {to} (no libx264 encoder, or no socket on {})",
+                    self.bind
+                );
+                self.failed = want;
+            }
+        }
+    }
+}
+
 /// A running camera; dropping it stops the stream.
 pub struct Stream {
     stop: Arc<AtomicBool>,

@@ -13,8 +13,13 @@
 //! - [`lockstep`]: the same drones without sockets, in virtual time stepped by the caller, for
 //!   seeded experiments that run faster than real time.
 //!
+//! - [`camera`] (cargo feature `video`, on by default): each drone's camera, a rendered room
+//!   encoded as H.264 and streamed after `streamon`. Crates that only fly (the encirclement's
+//!   lockstep world) leave the feature off and do not link FFmpeg.
+//!
 //! It depends on the protocol crate for the wire format and on nothing of the driver.
 
+#[cfg(feature = "video")]
 pub mod camera;
 pub mod disturbance;
 pub mod lockstep;
@@ -22,7 +27,7 @@ pub mod model;
 pub mod motion;
 pub mod response;
 
-pub use model::{BusyPolicy, DroneModel, DroneSpec, Dynamics, Flight, Outgoing, Truth};
+pub use model::{BusyPolicy, DroneModel, DroneSpec, Dynamics, FlightPhase, Outgoing, Truth};
 
 use faults::{Fate, FaultProfile, Impairment};
 use std::cmp::Reverse;
@@ -48,6 +53,7 @@ pub enum SimError {
     BadBase(IpAddr, usize),
     #[error("fault profile for {0}: {1}")]
     BadFaults(&'static str, String),
+    #[cfg(feature = "video")]
     #[error("simulated camera: {0}")]
     Video(String),
     #[error("truth endpoint {addr}: {source}")]
@@ -85,6 +91,7 @@ pub struct FleetOptions {
     /// Battery at power-on for every drone (default: 85-100 %, seeded per drone).
     pub battery_pct: Option<f64>,
     /// Stream rendered H.264 video after `streamon` (None: `streamon` is answered, no video).
+    #[cfg(feature = "video")]
     pub video: Option<camera::VideoOptions>,
 }
 
@@ -106,6 +113,7 @@ impl Default for FleetOptions {
             spacing_m: 1.0,
             spawns: Vec::new(),
             battery_pct: None,
+            #[cfg(feature = "video")]
             video: None,
         }
     }
@@ -144,17 +152,9 @@ impl Fleet {
             IpAddr::V4(b) if !(b.is_unspecified() && opts.drones > 1) => b,
             other => return Err(SimError::BadBase(other, opts.drones)),
         };
+        #[cfg(feature = "video")]
         let optics = match opts.video {
-            Some(v) => {
-                let dir = scene::texture_dir();
-                let scene = scene::Scene::room(&dir).map_err(|e| SimError::Video(e.to_string()))?;
-                let rays = scene::Rays::new(::camera::Camera::tello().scaled(v.width, v.height));
-                Some(Arc::new(camera::Optics {
-                    scene,
-                    rays,
-                    opts: v,
-                }))
-            }
+            Some(v) => Some(Arc::new(camera::Optics::room(v).map_err(SimError::Video)?)),
             None => None,
         };
         let (shutdown, _) = watch::channel(false);
@@ -198,9 +198,12 @@ impl Fleet {
                 state: Impairment::new(opts.state.clone(), seed ^ 3),
             };
             let stop = fleet.shutdown.subscribe();
-            let cam = optics
-                .clone()
-                .map(|o| (o, truth_rx.clone(), SocketAddr::new(addr.ip(), 0)));
+            #[cfg(feature = "video")]
+            let cam = optics.clone().map(|o| {
+                camera::Follower::new(o, truth_rx.clone(), SocketAddr::new(addr.ip(), 0), start)
+            });
+            #[cfg(not(feature = "video"))]
+            let cam: Option<NoCamera> = None;
             fleet.tasks.push(tokio::spawn(run_drone(
                 socket, model, faults, start, truth_tx, stop, cam,
             )));
@@ -278,12 +281,13 @@ impl Fleet {
     }
 }
 
-/// One drone's truth as served over UDP: its command address beside its pose and condition.
-#[derive(serde::Serialize)]
-struct AddressedTruth {
-    address: String,
+/// One drone's truth as served over UDP ([`Fleet::serve_truth`] answers `truth?` with a JSON
+/// array of these): its command address beside its pose and condition.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct AddressedTruth {
+    pub address: String,
     #[serde(flatten)]
-    truth: Truth,
+    pub truth: Truth,
 }
 
 impl Drop for Fleet {
@@ -330,6 +334,20 @@ impl Queue {
     }
 }
 
+#[cfg(feature = "video")]
+type Camera = camera::Follower;
+#[cfg(not(feature = "video"))]
+type Camera = NoCamera;
+
+/// Without the `video` feature a drone has no camera: `streamon` is answered, nothing is sent.
+#[cfg(not(feature = "video"))]
+struct NoCamera;
+
+#[cfg(not(feature = "video"))]
+impl NoCamera {
+    fn follow(&mut self, _: &DroneModel) {}
+}
+
 async fn run_drone(
     socket: UdpSocket,
     mut model: DroneModel,
@@ -337,10 +355,8 @@ async fn run_drone(
     start: Instant,
     truth: watch::Sender<Truth>,
     mut stop: watch::Receiver<bool>,
-    camera: Option<(Arc<camera::Optics>, watch::Receiver<Truth>, SocketAddr)>,
+    mut camera: Option<Camera>,
 ) {
-    let mut stream: Option<camera::Stream> = None;
-    let mut camera_failed: Option<SocketAddr> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(20));
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut queue = Queue {
@@ -417,30 +433,8 @@ async fn run_drone(
         }
         truth.send_replace(model.truth(t(now)));
         // The camera follows `streamon`/`streamoff` and the client's video port.
-        if let Some((optics, truth_rx, bind)) = &camera {
-            let want = if model.is_streaming() {
-                model.video_destination()
-            } else {
-                None
-            };
-            if stream.as_ref().map(|s| s.destination) != want
-                && (want.is_none() || camera_failed != want)
-            {
-                stream = want.and_then(|to| {
-                    camera::Stream::start(
-                        optics.clone(),
-                        truth_rx.clone(),
-                        *bind,
-                        to,
-                        start.into_std(),
-                    )
-                });
-                if let (Some(to), None) = (want, &stream) {
-                    // Said once per destination, not retried every tick.
-                    eprintln!("simulated camera: cannot stream to {to} (no libx264 encoder, or no socket on {bind})");
-                    camera_failed = want;
-                }
-            }
+        if let Some(c) = &mut camera {
+            c.follow(&model);
         }
     }
 }

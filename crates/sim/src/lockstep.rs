@@ -1,16 +1,18 @@
 //! Simulated drones in virtual time: the [`DroneModel`]s of a [`crate::Fleet`] without sockets,
-//! advanced by the caller. Commands are the same wire text; replies are collected per drone.
-//! Faults are not applied here (they belong to the link, which this mode has none of).
+//! advanced by the caller. Commands are typed, and reach each drone as the same wire text a
+//! socket would carry; replies are parsed and collected per drone. Faults are not applied here
+//! (they belong to the link, which this mode has none of).
 
-use crate::model::{DroneModel, DroneSpec, Truth};
+use crate::model::{DroneModel, DroneSpec, Outgoing, Truth};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use tello::{Command, Reply};
 
 /// Physics step, as the socket fleet's 20 ms tick.
 const STEP_S: f64 = 0.02;
 
 pub struct Lockstep {
     models: Vec<DroneModel>,
-    replies: Vec<Vec<String>>,
+    replies: Vec<Vec<Reply>>,
     now_s: f64,
     /// The one client every drone hears from.
     client: SocketAddr,
@@ -39,16 +41,12 @@ impl Lockstep {
         self.now_s
     }
 
-    /// Delivers one command datagram to drone `index` now. An index out of range is ignored.
-    pub fn send(&mut self, index: usize, text: &str) {
+    /// Delivers `command` to drone `index` now. An index out of range is ignored.
+    pub fn send(&mut self, index: usize, command: &Command) {
         let (now, client) = (self.now_s, self.client);
         if let Some(m) = self.models.get_mut(index) {
-            let out = m.on_datagram(now, client, text.as_bytes());
-            self.replies[index].extend(
-                out.into_iter()
-                    .filter(|o| !o.is_state)
-                    .map(|o| String::from_utf8_lossy(&o.bytes).into_owned()),
-            );
+            let out = m.on_datagram(now, client, command.to_string().as_bytes());
+            collect(&mut self.replies[index], out);
         }
     }
 
@@ -58,18 +56,13 @@ impl Lockstep {
         while self.now_s < end - 1e-12 {
             self.now_s = (self.now_s + STEP_S).min(end);
             for (k, m) in self.models.iter_mut().enumerate() {
-                let out = m.step(self.now_s);
-                self.replies[k].extend(
-                    out.into_iter()
-                        .filter(|o| !o.is_state)
-                        .map(|o| String::from_utf8_lossy(&o.bytes).into_owned()),
-                );
+                collect(&mut self.replies[k], m.step(self.now_s));
             }
         }
     }
 
     /// Replies drone `index` sent since the last call.
-    pub fn take_replies(&mut self, index: usize) -> Vec<String> {
+    pub fn take_replies(&mut self, index: usize) -> Vec<Reply> {
         self.replies
             .get_mut(index)
             .map(std::mem::take)
@@ -82,13 +75,13 @@ impl Lockstep {
 
     /// Sends `command` to the drones listed, then `takeoff`, and advances until all of them
     /// answer it (or `timeout_s` of virtual time passes). Returns the replies in order.
-    pub fn take_off(&mut self, drones: &[usize], timeout_s: f64) -> Vec<Option<String>> {
+    pub fn take_off(&mut self, drones: &[usize], timeout_s: f64) -> Vec<Option<Reply>> {
         for &k in drones {
-            self.send(k, "command");
+            self.send(k, &Command::Command);
             self.take_replies(k);
-            self.send(k, "takeoff");
+            self.send(k, &Command::Takeoff);
         }
-        let mut answer: Vec<Option<String>> = vec![None; drones.len()];
+        let mut answer: Vec<Option<Reply>> = vec![None; drones.len()];
         let end = self.now_s + timeout_s;
         while answer.iter().any(Option::is_none) && self.now_s < end {
             self.advance(0.1);
@@ -100,6 +93,15 @@ impl Lockstep {
         }
         answer
     }
+}
+
+/// The replies among a drone's datagrams (the model only ever writes readable ones).
+fn collect(into: &mut Vec<Reply>, out: Vec<Outgoing>) {
+    into.extend(
+        out.into_iter()
+            .filter(|o| !o.is_state)
+            .filter_map(|o| Reply::parse(&o.bytes).ok()),
+    );
 }
 
 #[cfg(test)]
@@ -115,20 +117,28 @@ mod tests {
         };
         let mut f = Lockstep::new((0..2).map(ideal).collect());
         let r = f.take_off(&[0, 1], 20.0);
-        assert_eq!(r, vec![Some("ok".to_string()), Some("ok".to_string())]);
+        assert_eq!(r, vec![Some(Reply::Ok), Some(Reply::Ok)]);
         let z = f.truth(0).map(|t| t.z_m).unwrap_or(0.0);
         assert!((z - 0.8).abs() < 0.05, "{z}");
         // Full forward stick for 2 s: about 1 m/s after the 0.25 s lag.
         let x0 = f.truth(1).map(|t| t.x_m).unwrap_or(0.0);
         for _ in 0..20 {
-            f.send(1, "rc 0 100 0 0");
+            f.send(
+                1,
+                &Command::Rc {
+                    left_right: 0,
+                    forward_back: 100,
+                    up_down: 0,
+                    yaw: 0,
+                },
+            );
             f.advance(0.1);
         }
         let x1 = f.truth(1).map(|t| t.x_m).unwrap_or(0.0);
         assert!((x1 - x0 - 1.75).abs() < 0.1, "{}", x1 - x0);
         assert_eq!(
             f.take_replies(1),
-            Vec::<String>::new(),
+            Vec::<Reply>::new(),
             "rc is never answered"
         );
     }

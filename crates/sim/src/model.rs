@@ -134,8 +134,8 @@ impl DroneSpec {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum Flight {
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub enum FlightPhase {
     Landed,
     TakingOff,
     Flying,
@@ -145,7 +145,7 @@ pub enum Flight {
 }
 
 /// What the rest of AirSwarm may know of a simulated drone: its true pose and condition.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct Truth {
     pub t_s: f64,
     pub x_m: f64,
@@ -153,7 +153,7 @@ pub struct Truth {
     pub z_m: f64,
     pub yaw_rad: f64,
     pub velocity_m_s: [f64; 3],
-    pub flight: Flight,
+    pub flight: FlightPhase,
     pub battery_pct: f64,
     pub sdk_mode: bool,
     /// Motion commands the drone started, in order (a motion performed twice shows here).
@@ -200,7 +200,7 @@ pub struct DroneModel {
     video_port: u16,
     streaming: bool,
     pads_on: bool,
-    flight: Flight,
+    flight: FlightPhase,
     pose: Pose,
     velocity: Vec3,
     yaw_rate: f64,
@@ -236,7 +236,7 @@ impl DroneModel {
             video_port: 11111,
             streaming: false,
             pads_on: false,
-            flight: Flight::Landed,
+            flight: FlightPhase::Landed,
             pose: spec.spawn,
             velocity: Vec3::ZERO,
             yaw_rate: 0.0,
@@ -294,7 +294,7 @@ impl DroneModel {
     fn airborne(&self) -> bool {
         matches!(
             self.flight,
-            Flight::TakingOff | Flight::Flying | Flight::Landing
+            FlightPhase::TakingOff | FlightPhase::Flying | FlightPhase::Landing
         )
     }
 
@@ -367,9 +367,10 @@ impl DroneModel {
             }
             (Command::Stop, Some(_)) => {
                 let cancelled = self.active.take();
-                let hovering = self.flight == Flight::Flying || self.flight == Flight::TakingOff;
+                let hovering =
+                    self.flight == FlightPhase::Flying || self.flight == FlightPhase::TakingOff;
                 self.flight = if hovering {
-                    Flight::Flying
+                    FlightPhase::Flying
                 } else {
                     self.flight
                 };
@@ -403,12 +404,160 @@ impl DroneModel {
 
     /// Runs a command when no manoeuvre is active. `None`: no reply now (rc, or a motion that
     /// answers when it ends).
+    /// One command, by family: the session and settings, take-off and landing, motions, `rc`.
     fn execute(&mut self, now_s: f64, from: SocketAddr, command: &Command) -> Option<Reply> {
-        let d = self.spec.dynamics.clone();
-        let ok = Some(Reply::Ok);
+        match command {
+            Command::Takeoff
+            | Command::Land
+            | Command::Emergency
+            | Command::Reboot
+            | Command::MotorOn
+            | Command::MotorOff
+            | Command::ThrowFly => self.flight_command(now_s, from, command),
+            Command::Move { .. }
+            | Command::Rotate { .. }
+            | Command::Flip(_)
+            | Command::Go { .. }
+            | Command::Curve { .. }
+            | Command::Jump { .. } => match self.maneuver(command) {
+                Ok(m) => {
+                    self.begin(now_s, ActiveKind::Other, m, Some(from), command);
+                    None
+                }
+                Err(reply) => reply,
+            },
+            Command::Rc {
+                left_right,
+                forward_back,
+                up_down,
+                yaw,
+            } => {
+                // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
+                if self.flight == FlightPhase::Flying {
+                    self.response
+                        .set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
+                }
+                None
+            }
+            _ => Some(self.setting(from, command)),
+        }
+    }
+
+    /// The session, the camera, ports and other settings: answered at once.
+    fn setting(&mut self, from: SocketAddr, command: &Command) -> Reply {
+        match command {
+            Command::Command => {
+                self.sdk_mode = true;
+                self.client = Some(from);
+            }
+            Command::StreamOn => self.streaming = true,
+            Command::StreamOff => self.streaming = false,
+            Command::Speed { speed_cm_s } => self.speed_cm_s = *speed_cm_s,
+            Command::MissionPadOn => self.pads_on = true,
+            Command::MissionPadOff => self.pads_on = false,
+            Command::Port {
+                state_port,
+                video_port,
+            } => {
+                self.state_port = *state_port as u16;
+                self.video_port = *video_port as u16;
+            }
+            Command::Ext(_) => {
+                return Reply::Error(tello::DroneError::Other("no open-source controller".into()))
+            }
+            Command::Query(q) => return self.answer(*q),
+            // Accepted; nothing simulated changes.
+            Command::Stop
+            | Command::Wifi { .. }
+            | Command::Ap { .. }
+            | Command::MissionPadDirection(_)
+            | Command::SetFps(_)
+            | Command::SetBitrate(_)
+            | Command::SetResolution(_)
+            | Command::DownVision(_)
+            | Command::Keepalive => {}
+            // The other families; `execute` never sends them here.
+            Command::Takeoff
+            | Command::Land
+            | Command::Emergency
+            | Command::Reboot
+            | Command::MotorOn
+            | Command::MotorOff
+            | Command::ThrowFly
+            | Command::Move { .. }
+            | Command::Rotate { .. }
+            | Command::Flip(_)
+            | Command::Go { .. }
+            | Command::Curve { .. }
+            | Command::Jump { .. }
+            | Command::Rc { .. } => return Reply::Error(tello::DroneError::Generic),
+        }
+        Reply::Ok
+    }
+
+    /// Take-off, landing, the motors.
+    fn flight_command(&mut self, now_s: f64, from: SocketAddr, command: &Command) -> Option<Reply> {
+        let generic = Some(Reply::Error(tello::DroneError::Generic));
+        match command {
+            Command::Takeoff => {
+                if self.flight != FlightPhase::Landed || self.battery_pct < 10.0 {
+                    return generic;
+                }
+                let d = &self.spec.dynamics;
+                let here = self.pose.position_m;
+                self.takeoff_z = here.z;
+                let to = here.add(Vec3::new(0.0, 0.0, d.takeoff_height_m));
+                let mut m = self.line(to, d.vertical_speed_m_s);
+                m.lead_s = d.takeoff_spinup_s;
+                m.settle_s = d.takeoff_settle_s;
+                self.flight = FlightPhase::TakingOff;
+                self.begin(now_s, ActiveKind::Takeoff, m, Some(from), command);
+                None
+            }
+            Command::Land => {
+                if self.flight != FlightPhase::Flying {
+                    return generic;
+                }
+                self.start_landing(now_s, Some(from), command);
+                None
+            }
+            Command::Emergency | Command::Reboot => {
+                self.cut_motors();
+                if *command == Command::Reboot {
+                    self.sdk_mode = false;
+                    self.client = None;
+                }
+                None
+            }
+            Command::MotorOn | Command::MotorOff if self.flight == FlightPhase::Landed => {
+                Some(Reply::Ok)
+            }
+            _ => generic,
+        }
+    }
+
+    /// A straight flight from here to `to` at `speed_m_s`.
+    fn line(&self, to: Vec3, speed_m_s: f64) -> Maneuver {
+        let d = &self.spec.dynamics;
+        let here = self.pose.position_m;
+        Maneuver {
+            path: Path::Line { from: here, to },
+            profile: Profile::new(to.sub(here).norm(), speed_m_s, d.move_accel_m_s2),
+            yaw_rad: self.pose.yaw_rad,
+            settle_s: d.move_settle_s,
+            lead_s: 0.0,
+        }
+    }
+
+    /// The manoeuvre a motion command flies from here, or the reply that refuses it.
+    fn maneuver(&self, command: &Command) -> Result<Maneuver, Option<Reply>> {
+        let d = &self.spec.dynamics;
         let motor_stop = Some(Reply::Error(tello::DroneError::MotorStop));
-        let flying = self.flight == Flight::Flying;
-        let speed = self.speed_cm_s as f64 / 100.0;
+        let no_pad = || {
+            Some(Reply::Error(tello::DroneError::Other(
+                "Not valid marker".into(),
+            )))
+        };
         let here = self.pose.position_m;
         let yaw = self.pose.yaw_rad;
         // Body frame of `go`/`curve` coordinates: x forward, y left, z up (cm).
@@ -418,58 +567,22 @@ impl DroneModel {
                     .body_to_world(Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64).scale(0.01)),
             )
         };
-        let line = |to: Vec3, v: f64| Maneuver {
-            path: Path::Line { from: here, to },
-            profile: Profile::new(to.sub(here).norm(), v, d.move_accel_m_s2),
-            yaw_rad: yaw,
-            settle_s: d.move_settle_s,
-            lead_s: 0.0,
-        };
+        let floor = self.takeoff_z + 0.2;
         match command {
-            Command::Command => {
-                self.sdk_mode = true;
-                self.client = Some(from);
-                ok
+            // No mission pads in the simulated arena.
+            Command::Jump { .. } => return Err(no_pad()),
+            Command::Go { pad: Some(_), .. } | Command::Curve { pad: Some(_), .. } => {
+                return Err(no_pad())
             }
-            Command::Takeoff => {
-                if self.flight != Flight::Landed {
-                    return Some(Reply::Error(tello::DroneError::Generic));
-                }
-                if self.battery_pct < 10.0 {
-                    return Some(Reply::Error(tello::DroneError::Generic));
-                }
-                self.takeoff_z = here.z;
-                let to = here.add(Vec3::new(0.0, 0.0, d.takeoff_height_m));
-                let mut m = line(to, d.vertical_speed_m_s);
-                m.lead_s = d.takeoff_spinup_s;
-                m.settle_s = d.takeoff_settle_s;
-                self.flight = Flight::TakingOff;
-                self.begin(now_s, ActiveKind::Takeoff, m, Some(from), command);
-                None
-            }
-            Command::Land => {
-                if !flying {
-                    return Some(Reply::Error(tello::DroneError::Generic));
-                }
-                self.start_landing(now_s, Some(from), command);
-                None
-            }
-            Command::Stop => ok,
-            Command::StreamOn => {
-                self.streaming = true;
-                ok
-            }
-            Command::StreamOff => {
-                self.streaming = false;
-                ok
-            }
+            _ if self.flight != FlightPhase::Flying => return Err(motor_stop),
+            _ => {}
+        }
+        let speed = self.speed_cm_s as f64 / 100.0;
+        let m = match command {
             Command::Move {
                 direction,
                 distance_cm,
             } => {
-                if !flying {
-                    return motor_stop;
-                }
                 let dist = *distance_cm as f64 / 100.0;
                 let body = match direction {
                     Direction::Up => Vec3::new(0.0, 0.0, dist),
@@ -480,29 +593,25 @@ impl DroneModel {
                     Direction::Back => Vec3::new(-dist, 0.0, 0.0),
                 };
                 let mut to = here.add(self.pose.body_to_world(body));
-                to.z = to.z.max(self.takeoff_z + 0.2);
+                to.z = to.z.max(floor);
                 let v = if matches!(direction, Direction::Up | Direction::Down) {
                     speed.min(d.vertical_speed_m_s)
                 } else {
                     speed
                 };
-                self.begin(now_s, ActiveKind::Other, line(to, v), Some(from), command);
-                None
+                self.line(to, v)
             }
             Command::Rotate {
                 rotation,
                 angle_deg,
             } => {
-                if !flying {
-                    return motor_stop;
-                }
                 let sign = if *rotation == Rotation::Clockwise {
                     -1.0
                 } else {
                     1.0
                 };
                 let delta = sign * (*angle_deg as f64).to_radians();
-                let m = Maneuver {
+                Maneuver {
                     path: Path::Turn {
                         at: here,
                         from_yaw: yaw,
@@ -516,144 +625,52 @@ impl DroneModel {
                     yaw_rad: yaw,
                     settle_s: d.move_settle_s,
                     lead_s: 0.0,
-                };
-                self.begin(now_s, ActiveKind::Other, m, Some(from), command);
-                None
+                }
             }
             Command::Flip(_) => {
-                if !flying {
-                    return motor_stop;
-                }
                 if self.battery_pct < 50.0 {
-                    return Some(Reply::Error(tello::DroneError::Generic));
+                    return Err(Some(Reply::Error(tello::DroneError::Generic)));
                 }
-                let m = Maneuver {
+                Maneuver {
                     path: Path::Flip { at: here },
                     profile: Profile::new(1.0, 1.0, 4.0),
                     yaw_rad: yaw,
                     settle_s: 0.5,
                     lead_s: 0.0,
-                };
-                self.begin(now_s, ActiveKind::Other, m, Some(from), command);
-                None
+                }
             }
             Command::Go {
                 x_cm,
                 y_cm,
                 z_cm,
                 speed_cm_s,
-                pad,
+                ..
             } => {
-                if pad.is_some() {
-                    return Some(Reply::Error(tello::DroneError::Other(
-                        "Not valid marker".into(),
-                    )));
-                }
-                if !flying {
-                    return motor_stop;
-                }
                 let mut to = to_world([*x_cm, *y_cm, *z_cm]);
-                to.z = to.z.max(self.takeoff_z + 0.2);
-                self.begin(
-                    now_s,
-                    ActiveKind::Other,
-                    line(to, *speed_cm_s as f64 / 100.0),
-                    Some(from),
-                    command,
-                );
-                None
+                to.z = to.z.max(floor);
+                self.line(to, *speed_cm_s as f64 / 100.0)
             }
             Command::Curve {
                 p1_cm,
                 p2_cm,
                 speed_cm_s,
-                pad,
+                ..
             } => {
-                if pad.is_some() {
-                    return Some(Reply::Error(tello::DroneError::Other(
-                        "Not valid marker".into(),
-                    )));
-                }
-                if !flying {
-                    return motor_stop;
-                }
                 // Radius and collinearity were checked by the parser.
-                let (path, len) = arc_through(here, to_world(*p1_cm), to_world(*p2_cm))?;
-                let m = Maneuver {
+                let (path, len) =
+                    arc_through(here, to_world(*p1_cm), to_world(*p2_cm)).ok_or(None)?;
+                Maneuver {
                     path,
                     profile: Profile::new(len, *speed_cm_s as f64 / 100.0, d.move_accel_m_s2),
                     yaw_rad: yaw,
                     settle_s: d.move_settle_s,
                     lead_s: 0.0,
-                };
-                self.begin(now_s, ActiveKind::Other, m, Some(from), command);
-                None
-            }
-            // No mission pads in the simulated arena.
-            Command::Jump { .. } => Some(Reply::Error(tello::DroneError::Other(
-                "Not valid marker".into(),
-            ))),
-            Command::Speed { speed_cm_s } => {
-                self.speed_cm_s = *speed_cm_s;
-                ok
-            }
-            Command::Rc {
-                left_right,
-                forward_back,
-                up_down,
-                yaw,
-            } => {
-                // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
-                if flying {
-                    self.response
-                        .set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
                 }
-                None
             }
-            Command::MissionPadOn => {
-                self.pads_on = true;
-                ok
-            }
-            Command::MissionPadOff => {
-                self.pads_on = false;
-                ok
-            }
-            Command::Port {
-                state_port,
-                video_port,
-            } => {
-                self.state_port = *state_port as u16;
-                self.video_port = *video_port as u16;
-                ok
-            }
-            Command::Emergency | Command::Reboot => {
-                self.cut_motors();
-                if *command == Command::Reboot {
-                    self.sdk_mode = false;
-                    self.client = None;
-                }
-                None
-            }
-            Command::MotorOn | Command::MotorOff => {
-                if self.flight != Flight::Landed {
-                    return Some(Reply::Error(tello::DroneError::Generic));
-                }
-                ok
-            }
-            Command::ThrowFly => Some(Reply::Error(tello::DroneError::Generic)),
-            Command::Ext(_) => Some(Reply::Error(tello::DroneError::Other(
-                "no open-source controller".into(),
-            ))),
-            Command::Wifi { .. }
-            | Command::Ap { .. }
-            | Command::MissionPadDirection(_)
-            | Command::SetFps(_)
-            | Command::SetBitrate(_)
-            | Command::SetResolution(_)
-            | Command::DownVision(_)
-            | Command::Keepalive => ok,
-            Command::Query(q) => Some(self.answer(*q)),
-        }
+            // Only motion commands reach here.
+            _ => return Err(Some(Reply::Error(tello::DroneError::Generic))),
+        };
+        Ok(m)
     }
 
     fn begin(
@@ -685,7 +702,7 @@ impl DroneModel {
             settle_s: d.land_touchdown_s,
             lead_s: 0.0,
         };
-        self.flight = Flight::Landing;
+        self.flight = FlightPhase::Landing;
         self.begin(now_s, ActiveKind::Land, m, reply_to, c);
     }
 
@@ -693,9 +710,9 @@ impl DroneModel {
         self.active = None;
         self.response.reset(self.last_step_s);
         self.flight = if self.pose.position_m.z > self.takeoff_z + 0.01 {
-            Flight::Falling
+            FlightPhase::Falling
         } else {
-            Flight::Landed
+            FlightPhase::Landed
         };
     }
 
@@ -748,8 +765,8 @@ impl DroneModel {
             if t >= a.maneuver.total_s() {
                 let done = self.active.take().expect("active manoeuvre");
                 match done.kind {
-                    ActiveKind::Takeoff => self.flight = Flight::Flying,
-                    ActiveKind::Land => self.flight = Flight::Landed,
+                    ActiveKind::Takeoff => self.flight = FlightPhase::Flying,
+                    ActiveKind::Land => self.flight = FlightPhase::Landed,
                     ActiveKind::Other => {}
                 }
                 self.last_command_s = now_s;
@@ -761,7 +778,7 @@ impl DroneModel {
                     });
                 }
             }
-        } else if self.flight == Flight::Flying {
+        } else if self.flight == FlightPhase::Flying {
             // Each axis answers its stick after its dead time, with its own lag.
             let body = self.response.step(now_s, dt);
             self.yaw_rate = body.yaw_rate_rad_s;
@@ -775,21 +792,21 @@ impl DroneModel {
                 position_m: p,
                 yaw_rad: wrap_rad(self.pose.yaw_rad + self.yaw_rate * dt),
             };
-        } else if self.flight == Flight::Falling {
+        } else if self.flight == FlightPhase::Falling {
             let mut p = self.pose.position_m.add(self.velocity.scale(dt));
             p.z -= 0.5 * 9.81 * dt * dt;
             if p.z <= self.takeoff_z {
                 p.z = self.takeoff_z;
-                self.flight = Flight::Landed;
+                self.flight = FlightPhase::Landed;
             }
             self.pose.position_m = p;
         }
-        if self.flight == Flight::Falling {
+        if self.flight == FlightPhase::Falling {
             self.velocity.z -= 9.81 * dt;
         } else {
             self.velocity = self.pose.position_m.sub(before.position_m).scale(1.0 / dt);
         }
-        if self.flight == Flight::Landed {
+        if self.flight == FlightPhase::Landed {
             self.velocity = Vec3::ZERO;
             self.yaw_rate = 0.0;
         } else if self.active.is_some() {
@@ -802,7 +819,7 @@ impl DroneModel {
             .accel_body
             .add(a_body.sub(self.accel_body).scale((dt / 0.1).min(1.0)));
 
-        let motors = self.flight != Flight::Landed;
+        let motors = self.flight != FlightPhase::Landed;
         self.battery_pct = (self.battery_pct
             - dt * if motors {
                 d.drain_flying_pct_s
@@ -818,7 +835,7 @@ impl DroneModel {
         self.temp_c += (target - self.temp_c) * (1.0 - (-dt / 120.0).exp());
 
         // The 15 s watchdog counts from the end of the last command; low battery lands too.
-        let idle = self.active.is_none() && self.flight == Flight::Flying;
+        let idle = self.active.is_none() && self.flight == FlightPhase::Flying;
         if idle && (now_s - self.last_command_s >= self.spec.watchdog_s || self.battery_pct < 5.0) {
             self.auto_landings += 1;
             self.start_landing(now_s, None, &Command::Land);
@@ -872,10 +889,10 @@ impl DroneModel {
                 attitude_deg: [0; 3],
             }),
         };
-        let airborne = self.flight != Flight::Landed;
+        let airborne = self.flight != FlightPhase::Landed;
         // In rc flight a response with an identified tilt tilts with the held stick; otherwise
         // (manoeuvres, the ideal drone) the tilt follows the acceleration.
-        let rc_flight = self.flight == Flight::Flying && self.active.is_none();
+        let rc_flight = self.flight == FlightPhase::Flying && self.active.is_none();
         let tilt = match &self.response {
             r if rc_flight && r.tilts() => r.tilt_deg(self.last_step_s),
             _ => (
@@ -1113,7 +1130,7 @@ mod tests {
         h.run("takeoff");
         assert!(h.send("emergency").is_empty());
         h.wait_reply(2.0);
-        assert_eq!(h.m.truth(h.t).flight, Flight::Landed);
+        assert_eq!(h.m.truth(h.t).flight, FlightPhase::Landed);
         assert!(h.pose().position_m.z.abs() < 1e-9);
     }
 
@@ -1124,21 +1141,21 @@ mod tests {
         h.run("takeoff");
         h.t += 14.0;
         h.m.step(h.t);
-        assert_eq!(h.m.truth(h.t).flight, Flight::Flying);
+        assert_eq!(h.m.truth(h.t).flight, FlightPhase::Flying);
         h.send("rc 0 0 0 0");
         h.t += 14.0;
         h.m.step(h.t);
         assert_eq!(
             h.m.truth(h.t).flight,
-            Flight::Flying,
+            FlightPhase::Flying,
             "rc resets the watchdog"
         );
         h.t += 1.1;
         h.m.step(h.t);
-        assert_eq!(h.m.truth(h.t).flight, Flight::Landing);
+        assert_eq!(h.m.truth(h.t).flight, FlightPhase::Landing);
         assert_eq!(h.send("forward 50"), vec!["error Auto land"]);
         h.wait_reply(10.0);
-        assert_eq!(h.m.truth(h.t).flight, Flight::Landed);
+        assert_eq!(h.m.truth(h.t).flight, FlightPhase::Landed);
         assert_eq!(h.m.truth(h.t).auto_landings, 1);
     }
 

@@ -6,14 +6,19 @@
 //! - [`gains`]: one validated edit of the controller's settings, from `KEY=VALUE` words or JSON.
 //! - [`command`]: the swarm command language (`takeoff all`, `letter all NTU`, ...), its parser
 //!   and the mission runner that executes it against a [`flight::Flight`].
+//! - [`pose`]: pose sources over the network: a simulator's truth, a tracker's datagrams.
+//! - [`rig`]: a simulated swarm flown by the real stack on degraded truth (the demo's and the
+//!   closed-loop tests').
 //!
 //! It knows drones by their ids and flies them through [`flight::Flight`]; it knows nothing of
-//! sockets, the Tello protocol, HTTP or terminals (the runner hands its progress lines to the
-//! caller to print).
+//! the Tello protocol, HTTP or terminals (the runner hands its progress lines to the caller to
+//! print).
 
 pub mod command;
 pub mod gains;
 pub mod letters;
+pub mod pose;
+pub mod rig;
 pub mod select;
 
 pub use command::{Mission, SwarmCommand};
