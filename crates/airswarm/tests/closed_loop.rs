@@ -10,13 +10,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use swarm::rig::{RigOptions, SimRig};
 
-/// `n` simulated drones flown by a Flight that reads each true pose with 1 cm noise at 30 Hz,
-/// connected and airborne.
-async fn rig(base: &str, station: &str, n: usize) -> SimRig {
-    rig_with(base, station, n, |_| {}, FlightConfig::default()).await
-}
-
-/// As [`rig`], the identified drone without wind or sensor noise.
+/// `n` simulated drones (the identified drone without wind or sensor noise) flown by a Flight
+/// that reads each true pose with 1 cm noise at 30 Hz, connected and airborne.
 async fn calm_rig(base: &str, station: &str, n: usize) -> SimRig {
     let calm = |o: &mut FleetOptions| o.dynamics = sim::Dynamics::calm();
     rig_with(base, station, n, calm, FlightConfig::default()).await
