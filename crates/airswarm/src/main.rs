@@ -6,7 +6,6 @@ mod calibrate;
 mod demo;
 mod encircle;
 mod latency;
-mod live;
 mod localize;
 mod mission;
 mod resilience;
@@ -115,16 +114,7 @@ async fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Cmd::Sim(args) => simulate::run(args).await,
         Cmd::Drone { config, id, words } => one_command(&config, &id, &words.join(" ")).await,
-        Cmd::Mission { config, mission } => {
-            let cfg = config::SwarmConfig::load(&config)?;
-            let m = mission::Mission::load(&mission)?;
-            let report = mission::run(&cfg, &m, driver::LinkOptions::default()).await?;
-            mission::print(&report);
-            if report.iter().any(|d| !d.completed) {
-                bail!("the mission did not complete on every drone");
-            }
-            Ok(())
-        }
+        Cmd::Mission { config, mission } => mission::run(&config, &mission).await,
         Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
         Cmd::Encircle(args) => encircle::run(args).await,

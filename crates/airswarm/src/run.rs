@@ -282,7 +282,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         .transpose()?;
     let mut live_stats = Vec::new();
     if let Some(map) = &args.map {
-        let live = crate::live::LiveReloc::load(map, camera.clone())?;
+        let live = live::LiveReloc::load(map, camera.clone())?;
         for (id, rx) in &receivers {
             if let Some(tx) = feed.sender(id) {
                 live_stats.push((id.clone(), live.spawn(rx.watch(), tx)));

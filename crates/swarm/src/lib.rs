@@ -7,18 +7,21 @@
 //! - [`command`]: the swarm command language (`takeoff all`, `letter all NTU`, ...), its parser
 //!   and the mission runner that executes it against a [`flight::Flight`].
 //! - [`pose`]: pose sources over the network: a simulator's truth, a tracker's datagrams.
+//! - [`sdk_mission`]: mission files of SDK commands per drone (`airswarm mission`), flown by
+//!   every drone at once, with the progress handed to the front end.
 //! - [`rig`]: a simulated swarm flown by the real stack on degraded truth (the demo's and the
 //!   closed-loop tests').
 //!
-//! It knows drones by their ids and flies them through [`flight::Flight`]; it knows nothing of
-//! the Tello protocol, HTTP or terminals (the runner hands its progress lines to the caller to
-//! print).
+//! It knows drones by their ids and flies them through [`flight::Flight`] (SDK missions through
+//! the driver); it knows nothing of HTTP or terminals (the runners hand their progress to the
+//! caller to show) nor of how the driver pairs a datagram with its reply.
 
 pub mod command;
 pub mod gains;
 pub mod letters;
 pub mod pose;
 pub mod rig;
+pub mod sdk_mission;
 pub mod select;
 
 pub use command::{Mission, SwarmCommand};
@@ -45,6 +48,10 @@ pub enum SwarmError {
     Trajectory(#[from] control::trajectory::TrajectoryError),
     #[error(transparent)]
     Flight(#[from] flight::FlightError),
+    #[error("{path}: {why}")]
+    MissionFile { path: String, why: String },
+    #[error(transparent)]
+    Driver(#[from] driver::DriverError),
     #[error("{0}")]
     Failed(String),
 }

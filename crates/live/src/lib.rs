@@ -1,8 +1,12 @@
-//! `airswarm run --video --map MAP`: every drone's decoded pictures relocalized against the one
-//! shared map, frame by frame, and published as that drone's pose (the paper's pose source).
-//! A frame that does not localize publishes nothing; the next one starts afresh.
+//! The paper's pose source (`airswarm run --video --map MAP`): every drone's decoded pictures
+//! relocalized against the one shared map, frame by frame, and published as that drone's pose,
+//! stamped with the picture's arrival. A frame that does not localize publishes nothing; the
+//! next one starts afresh. Only the newest picture is solved: a slow solve skips pictures, it
+//! never queues them.
+//!
+//! It owns the camera-to-body mounting of the Tello and the per-drone loop; it knows nothing of
+//! the drones' links or the controller beyond the pose it hands on.
 
-use anyhow::{Context, Result};
 use camera::Camera;
 use control::PoseSample;
 use geometry::rigid::Pose3;
@@ -12,6 +16,17 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use tokio::sync::watch;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("loading {path}: {source}")]
+    Map {
+        path: String,
+        source: map::file::MapFileError,
+    },
+    #[error(transparent)]
+    Vision(#[from] vision::VisionError),
+}
 
 /// Frames seen and localized by one drone's relocalization.
 #[derive(Default)]
@@ -50,8 +65,12 @@ pub fn body_pose(world_from_camera: &Pose3) -> geometry::Pose {
 }
 
 impl LiveReloc {
-    pub fn load(map: &Path, camera: Option<Camera>) -> Result<LiveReloc> {
-        let m = map::file::load(map).with_context(|| format!("loading {}", map.display()))?;
+    /// The map at `map`; `camera` is the calibration (None: the Tello's, scaled to each stream).
+    pub fn load(map: &Path, camera: Option<Camera>) -> Result<LiveReloc, LiveError> {
+        let m = map::file::load(map).map_err(|source| LiveError::Map {
+            path: map.display().to_string(),
+            source,
+        })?;
         vision::set_threads(1)?;
         Ok(LiveReloc {
             relocalizer: Arc::new(Relocalizer::new(Arc::new(m), RelocOptions::default())),
