@@ -113,12 +113,19 @@ pub async fn run(
     }
     let mut reports = Vec::new();
     for (id, t) in tasks {
-        reports.push(t.await.map_err(|_| SwarmError::Flight(flight::FlightError::Task(id)))?);
+        reports.push(
+            t.await
+                .map_err(|_| SwarmError::Flight(flight::FlightError::Task(id)))?,
+        );
     }
     Ok(reports)
 }
 
-async fn fly(drone: Drone, cmds: Vec<Command>, progress: std::sync::Arc<dyn Progress>) -> DroneReport {
+async fn fly(
+    drone: Drone,
+    cmds: Vec<Command>,
+    progress: std::sync::Arc<dyn Progress>,
+) -> DroneReport {
     let id = drone.id().to_string();
     let mut steps = Vec::new();
     let mut airborne = false;
