@@ -86,6 +86,57 @@ impl Dynamics {
     }
 }
 
+/// How the simulated drone handles a command.
+enum Family {
+    /// Answered at once: the session, the camera, ports, reads and other settings.
+    Setting,
+    /// Take-off, landing, the motors.
+    Flight,
+    /// Manoeuvres that answer when they end.
+    Motion,
+    Rc,
+}
+
+impl Family {
+    /// Every command in exactly one family (a new command must be placed here to compile).
+    fn of(c: &Command) -> Family {
+        match c {
+            Command::Takeoff
+            | Command::Land
+            | Command::Emergency
+            | Command::Reboot
+            | Command::MotorOn
+            | Command::MotorOff
+            | Command::ThrowFly => Family::Flight,
+            Command::Move { .. }
+            | Command::Rotate { .. }
+            | Command::Flip(_)
+            | Command::Go { .. }
+            | Command::Curve { .. }
+            | Command::Jump { .. } => Family::Motion,
+            Command::Rc { .. } => Family::Rc,
+            Command::Command
+            | Command::Stop
+            | Command::StreamOn
+            | Command::StreamOff
+            | Command::Speed { .. }
+            | Command::MissionPadOn
+            | Command::MissionPadOff
+            | Command::Port { .. }
+            | Command::Ext(_)
+            | Command::Query(_)
+            | Command::Wifi { .. }
+            | Command::Ap { .. }
+            | Command::MissionPadDirection(_)
+            | Command::SetFps(_)
+            | Command::SetBitrate(_)
+            | Command::SetResolution(_)
+            | Command::DownVision(_)
+            | Command::Keepalive => Family::Setting,
+        }
+    }
+}
+
 /// What the drone does with a command that arrives while a manoeuvre runs (unconfirmed on real
 /// drones; the spec lets a simulator choose).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -402,44 +453,35 @@ impl DroneModel {
         out
     }
 
-    /// Runs a command when no manoeuvre is active. `None`: no reply now (rc, or a motion that
-    /// answers when it ends).
-    /// One command, by family: the session and settings, take-off and landing, motions, `rc`.
+    /// Runs a command when no manoeuvre is active, by family. `None`: no reply now (rc, or a
+    /// motion that answers when it ends).
     fn execute(&mut self, now_s: f64, from: SocketAddr, command: &Command) -> Option<Reply> {
-        match command {
-            Command::Takeoff
-            | Command::Land
-            | Command::Emergency
-            | Command::Reboot
-            | Command::MotorOn
-            | Command::MotorOff
-            | Command::ThrowFly => self.flight_command(now_s, from, command),
-            Command::Move { .. }
-            | Command::Rotate { .. }
-            | Command::Flip(_)
-            | Command::Go { .. }
-            | Command::Curve { .. }
-            | Command::Jump { .. } => match self.maneuver(command) {
+        match Family::of(command) {
+            Family::Flight => self.flight_command(now_s, from, command),
+            Family::Motion => match self.maneuver(command) {
                 Ok(m) => {
                     self.begin(now_s, ActiveKind::Other, m, Some(from), command);
                     None
                 }
                 Err(reply) => reply,
             },
-            Command::Rc {
-                left_right,
-                forward_back,
-                up_down,
-                yaw,
-            } => {
-                // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
-                if self.flight == FlightPhase::Flying {
-                    self.response
-                        .set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
+            Family::Rc => {
+                if let Command::Rc {
+                    left_right,
+                    forward_back,
+                    up_down,
+                    yaw,
+                } = command
+                {
+                    // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
+                    if self.flight == FlightPhase::Flying {
+                        self.response
+                            .set(now_s, [*left_right, *forward_back, *up_down, *yaw]);
+                    }
                 }
                 None
             }
-            _ => Some(self.setting(from, command)),
+            Family::Setting => Some(self.setting(from, command)),
         }
     }
 
@@ -466,31 +508,9 @@ impl DroneModel {
                 return Reply::Error(tello::DroneError::Other("no open-source controller".into()))
             }
             Command::Query(q) => return self.answer(*q),
-            // Accepted; nothing simulated changes.
-            Command::Stop
-            | Command::Wifi { .. }
-            | Command::Ap { .. }
-            | Command::MissionPadDirection(_)
-            | Command::SetFps(_)
-            | Command::SetBitrate(_)
-            | Command::SetResolution(_)
-            | Command::DownVision(_)
-            | Command::Keepalive => {}
-            // The other families; `execute` never sends them here.
-            Command::Takeoff
-            | Command::Land
-            | Command::Emergency
-            | Command::Reboot
-            | Command::MotorOn
-            | Command::MotorOff
-            | Command::ThrowFly
-            | Command::Move { .. }
-            | Command::Rotate { .. }
-            | Command::Flip(_)
-            | Command::Go { .. }
-            | Command::Curve { .. }
-            | Command::Jump { .. }
-            | Command::Rc { .. } => return Reply::Error(tello::DroneError::Generic),
+            // The rest of the settings (stop outside a manoeuvre, Wi-Fi, fps, bitrate, ...):
+            // accepted, nothing simulated changes. `execute` sends only settings here.
+            _ => {}
         }
         Reply::Ok
     }
