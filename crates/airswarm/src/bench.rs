@@ -180,7 +180,7 @@ async fn driver_overhead() -> Result<Vec<Row>> {
         bind: "127.0.5.2".parse()?,
         command_port: 0,
     };
-    let swarm = Swarm::open_drones(&station, &[cfg], opts).await?;
+    let swarm = Swarm::open(&station, &[cfg], opts).await?;
     let d = swarm.drone("bench")?.clone();
     let bar = ProgressBar::new(6000).with_message("driver overhead");
     // rc: fire and forget.

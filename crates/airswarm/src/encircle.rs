@@ -178,7 +178,8 @@ async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> 
     };
     let fleet = sim::Fleet::start(opts).await?;
     let cfg = config::SwarmConfig::for_simulator(n + 1, args.bind, args.station, tello::Sdk::V2_0);
-    let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
+    let swarm =
+        driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
     let drones: Vec<driver::Drone> = swarm.drones().to_vec();
     let mut up = Vec::new();
     for d in &drones {

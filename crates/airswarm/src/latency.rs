@@ -239,7 +239,7 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
         min_gap: Duration::ZERO,
         ..Default::default()
     };
-    let swarm = Swarm::open(&cfg, opts).await?;
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, opts).await?;
     let (mut link, mut fwd, mut fwd_cmd, mut fwd_reply, mut air, mut total) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
     for d in swarm.drones() {
@@ -302,7 +302,8 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             tello::Sdk::V2_0,
         );
         let straight = Swarm::open(
-            &c,
+            &c.station,
+            &c.drones,
             LinkOptions {
                 min_gap: Duration::ZERO,
                 ..Default::default()

@@ -167,7 +167,7 @@ async fn one_command(config: &std::path::Path, id: &str, text: &str) -> Result<(
         .with_context(|| format!("no drone {id:?} in {}", config.display()))?;
     let cmd = tello::Command::parse(text.as_bytes(), d.sdk)
         .map_err(|e| anyhow::anyhow!("{text:?}: {e}"))?;
-    let swarm = driver::Swarm::open_drones(
+    let swarm = driver::Swarm::open(
         &cfg.station,
         std::slice::from_ref(d),
         driver::LinkOptions::default(),

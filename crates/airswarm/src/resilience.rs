@@ -95,7 +95,7 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
     let fleet = sim::Fleet::start(opts).await?;
     let cfg =
         config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
-    let swarm = Swarm::open(&cfg, LinkOptions::default()).await?;
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default()).await?;
     println!(
         "{} seeded runs at once: loss {} each way, delay {} +/- {} ms, {} s outage every {} s; mission: {}",
         args.runs, args.loss, args.delay_ms, args.jitter_ms, args.outage_s, args.outage_every_s, MISSION.join(", ")

@@ -228,7 +228,8 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if args.truth.is_none() && args.pose_listen.is_none() && args.map.is_none() {
         eprintln!("note: no pose source (--truth, --pose-listen or --map): take-off and land work, position control does not");
     }
-    let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default()).await?;
+    let swarm =
+        driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
     let ids: Vec<String> = swarm.drones().iter().map(|d| d.id().to_string()).collect();
     let (feed, sources) = swarm::pose::PoseFeed::new(&ids);
     let pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> =

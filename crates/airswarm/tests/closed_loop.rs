@@ -238,7 +238,9 @@ async fn a_pose_that_goes_stale_means_hover() {
         "127.0.31.3".parse().unwrap(),
         tello::Sdk::V2_0,
     );
-    let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     // A pose source we can silence.
     let (tx, src) = SharedPose::channel();
     let truth = fleet.watch_truth(0).unwrap();

@@ -29,12 +29,10 @@ fn swarm_cfg(base: &str, n: usize, station: &str) -> SwarmConfig {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_drone_flies_and_the_true_pose_agrees() {
     let f = fleet("127.0.10.1", 1, |_| {}).await;
-    let swarm = Swarm::open(
-        &swarm_cfg("127.0.10.1", 1, "127.0.20.1"),
-        LinkOptions::default(),
-    )
-    .await
-    .unwrap();
+    let cfg = swarm_cfg("127.0.10.1", 1, "127.0.20.1");
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     let d = swarm.drone("d1").unwrap();
     assert_eq!(d.connection(), Connection::Disconnected);
     d.connect().await.unwrap();
@@ -86,12 +84,10 @@ async fn one_drone_flies_and_the_true_pose_agrees() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_drones_share_the_station_sockets() {
     let f = fleet("127.0.11.1", 3, |_| {}).await;
-    let swarm = Swarm::open(
-        &swarm_cfg("127.0.11.1", 3, "127.0.20.2"),
-        LinkOptions::default(),
-    )
-    .await
-    .unwrap();
+    let cfg = swarm_cfg("127.0.11.1", 3, "127.0.20.2");
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     let moves = [Direction::Forward, Direction::Left, Direction::Back];
     let mut tasks = Vec::new();
     for (d, m) in swarm.drones().iter().cloned().zip(moves) {
@@ -144,7 +140,9 @@ async fn the_real_command_log_gets_the_real_replies() {
     .await;
     let mut cfg = swarm_cfg("127.0.12.1", 1, "127.0.20.3");
     cfg.drones[0].sdk = Sdk::V1_3;
-    let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     let d = swarm.drone("d1").unwrap();
     let mut replayed = 0;
     for pair in lines.chunks(2) {
@@ -182,8 +180,12 @@ async fn keepalive_holds_off_the_watchdog() {
         keepalive_after: Duration::from_secs(3600),
         ..Default::default()
     };
-    let a = Swarm::open(&with, keep).await.unwrap();
-    let b = Swarm::open(&without, lazy).await.unwrap();
+    let a = Swarm::open(&with.station, &with.drones, keep)
+        .await
+        .unwrap();
+    let b = Swarm::open(&without.station, &without.drones, lazy)
+        .await
+        .unwrap();
     let (da, db) = (
         a.drone("d1").unwrap().clone(),
         b.drone("d2").unwrap().clone(),
@@ -218,12 +220,10 @@ async fn keepalive_holds_off_the_watchdog() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_driver_reconnects_after_the_drone_reboots() {
     let f = fleet("127.0.21.1", 1, |_| {}).await;
-    let swarm = Swarm::open(
-        &swarm_cfg("127.0.21.1", 1, "127.0.20.13"),
-        LinkOptions::default(),
-    )
-    .await
-    .unwrap();
+    let cfg = swarm_cfg("127.0.21.1", 1, "127.0.20.13");
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     let d = swarm.drone("d1").unwrap();
     d.connect().await.unwrap();
     d.execute(&Command::StreamOn).await.unwrap();
@@ -266,7 +266,9 @@ async fn sdk3_port_moves_the_state_stream() {
         control: Default::default(),
         safety: Default::default(),
     };
-    let swarm = Swarm::open(&cfg, LinkOptions::default()).await.unwrap();
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     let d = swarm.drone("tt").unwrap();
     d.connect().await.unwrap();
     let s = d.state().unwrap().state;
@@ -283,12 +285,10 @@ async fn sdk3_port_moves_the_state_stream() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stop_cancels_a_running_move() {
     let f = fleet("127.0.15.1", 1, |_| {}).await;
-    let swarm = Swarm::open(
-        &swarm_cfg("127.0.15.1", 1, "127.0.20.7"),
-        LinkOptions::default(),
-    )
-    .await
-    .unwrap();
+    let cfg = swarm_cfg("127.0.15.1", 1, "127.0.20.7");
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default())
+        .await
+        .unwrap();
     let d = swarm.drone("d1").unwrap().clone();
     d.connect().await.unwrap();
     d.takeoff().await.unwrap();
@@ -331,9 +331,8 @@ async fn a_lossy_link_is_survived_by_safe_retries() {
         retries: 6,
         ..Default::default()
     };
-    let swarm = Swarm::open(&swarm_cfg("127.0.16.1", 1, "127.0.20.8"), opts)
-        .await
-        .unwrap();
+    let cfg = swarm_cfg("127.0.16.1", 1, "127.0.20.8");
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, opts).await.unwrap();
     let d = swarm.drone("d1").unwrap();
     d.connect().await.unwrap();
     for k in 0..20 {

@@ -4,7 +4,9 @@
 //! local address and ports the driver binds) and one `[[drone]]` table per drone (id, name,
 //! address, ports, SDK version, camera calibration), plus optional `[sim]` settings (seed and
 //! fault profiles). [`SwarmConfig::parse`] rejects a broken file with the field and line named.
-//! It knows nothing of sockets or flying.
+//! It knows nothing of sockets or flying; the station and drone entries are the driver's own
+//! types ([`driver::station`]), so the driver needs neither this file format nor the
+//! controller's settings that it also holds.
 //!
 //! ```toml
 //! [station]
@@ -21,6 +23,9 @@
 //! ```
 
 pub use control::safety::SafetyConfig;
+pub use driver::station::{
+    DroneConfig, Station, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT,
+};
 use faults::FaultProfile;
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -28,10 +33,6 @@ use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
 use tello::Sdk;
 use toml::Spanned;
-
-pub const DEFAULT_COMMAND_PORT: u16 = 8889;
-pub const DEFAULT_STATE_PORT: u16 = 8890;
-pub const DEFAULT_VIDEO_PORT: u16 = 11111;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -46,28 +47,6 @@ pub enum ConfigError {
         line: usize,
         message: String,
     },
-}
-
-/// The station side: what the driver binds locally.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Station {
-    pub bind: IpAddr,
-    pub command_port: u16,
-}
-
-/// One drone.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DroneConfig {
-    pub id: String,
-    pub name: String,
-    /// Where its commands go (drone, or the bridge that stands for it).
-    pub address: SocketAddr,
-    /// Local port its state arrives on.
-    pub state_port: u16,
-    /// Local port its video arrives on.
-    pub video_port: u16,
-    pub sdk: Sdk,
-    pub camera: Option<PathBuf>,
 }
 
 /// Simulator settings: seed and per-direction faults for every simulated drone.

@@ -2,8 +2,8 @@
 
 use crate::motion::{MotionWatch, Observed};
 use crate::pairing::{Answer, Expect, Pairing};
+use crate::station::{DroneConfig, Station, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
 use crate::stats::{Connection, Counters, LinkStats};
-use config::{DroneConfig, Station, SwarmConfig, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
@@ -235,11 +235,7 @@ pub struct Swarm {
 
 impl Swarm {
     /// Binds the station's sockets and sets up a handle per configured drone. Sends nothing.
-    pub async fn open(cfg: &SwarmConfig, opts: LinkOptions) -> Result<Swarm, DriverError> {
-        Swarm::open_drones(&cfg.station, &cfg.drones, opts).await
-    }
-
-    pub async fn open_drones(
+    pub async fn open(
         station: &Station,
         drones: &[DroneConfig],
         opts: LinkOptions,

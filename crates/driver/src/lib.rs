@@ -4,7 +4,8 @@
 //! control, video or the simulator: a real drone, a bridge and a simulated drone look the same.
 //!
 //! # Brief overview
-//! - [`Swarm::open`] binds the station's sockets for a [`config::SwarmConfig`]: one command socket
+//! - [`Swarm::open`] binds the station's sockets for a [`station::Station`] and its
+//!   [`station::DroneConfig`]s (the configuration file fills them in): one command socket
 //!   for every drone (replies are told apart by source address) and one state socket per local
 //!   state port (datagrams told apart by source IP). One drone and many go through the same code.
 //! - [`Drone`] is one drone's handle. [`Drone::send`] keeps one command outstanding, checks its
@@ -21,6 +22,7 @@ mod drone;
 pub mod evidence;
 pub mod motion;
 pub mod pairing;
+pub mod station;
 mod stats;
 
 pub use drone::{DriverError, Drone, LinkOptions, StateSample, Swarm};

@@ -74,7 +74,7 @@ async fn a_late_reply_is_not_taken_for_the_next_command() {
         "127.0.3.1",
         vec![("battery?", 400, vec!["87"]), ("speed?", 0, vec!["30.0"])],
     );
-    let swarm = Swarm::open_drones(&station("127.0.3.2"), &[drone_at(addr)], fast())
+    let swarm = Swarm::open(&station("127.0.3.2"), &[drone_at(addr)], fast())
         .await
         .unwrap();
     let d = swarm.drone("d1").unwrap();
@@ -109,7 +109,7 @@ async fn lost_replies_are_retried_only_for_safe_commands() {
         retries: 2,
         ..fast()
     };
-    let swarm = Swarm::open_drones(&station("127.0.3.4"), &[drone_at(addr)], opts)
+    let swarm = Swarm::open(&station("127.0.3.4"), &[drone_at(addr)], opts)
         .await
         .unwrap();
     let d = swarm.drone("d1").unwrap();
@@ -145,7 +145,7 @@ async fn duplicate_and_stray_replies_are_dropped() {
             ("sn?", 0, vec!["\u{1}\u{2}", "0TQ123"]),
         ],
     );
-    let swarm = Swarm::open_drones(&station("127.0.3.6"), &[drone_at(addr)], fast())
+    let swarm = Swarm::open(&station("127.0.3.6"), &[drone_at(addr)], fast())
         .await
         .unwrap();
     let d = swarm.drone("d1").unwrap();
@@ -172,7 +172,7 @@ async fn duplicate_and_stray_replies_are_dropped() {
 #[tokio::test]
 async fn bad_arguments_are_refused_before_sending() {
     let (addr, _peer) = scripted_peer("127.0.3.7", vec![]);
-    let swarm = Swarm::open_drones(&station("127.0.3.8"), &[drone_at(addr)], fast())
+    let swarm = Swarm::open(&station("127.0.3.8"), &[drone_at(addr)], fast())
         .await
         .unwrap();
     let d = swarm.drone("d1").unwrap();
@@ -209,7 +209,7 @@ async fn bad_arguments_are_refused_before_sending() {
 async fn an_unreachable_drone_times_out_cleanly() {
     // Nobody listens there: no reply, no panic, no hang beyond the timeout.
     let dead: SocketAddr = "127.0.3.9:9".parse().unwrap();
-    let swarm = Swarm::open_drones(&station("127.0.3.10"), &[drone_at(dead)], fast())
+    let swarm = Swarm::open(&station("127.0.3.10"), &[drone_at(dead)], fast())
         .await
         .unwrap();
     let d = swarm.drone("d1").unwrap();
@@ -243,7 +243,7 @@ async fn commands_get_through_while_rc_streams() {
         }
         rc
     });
-    let swarm = Swarm::open_drones(&station("127.0.3.21"), &[drone_at(addr)], fast())
+    let swarm = Swarm::open(&station("127.0.3.21"), &[drone_at(addr)], fast())
         .await
         .unwrap();
     let d = swarm.drone("d1").unwrap().clone();

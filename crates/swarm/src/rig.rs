@@ -67,7 +67,7 @@ impl SimRig {
             .await
             .map_err(|e| SwarmError::Failed(e.to_string()))?;
         let cfg = config::SwarmConfig::for_simulator(n, base, o.station, tello::Sdk::V2_0);
-        let swarm = driver::Swarm::open(&cfg, driver::LinkOptions::default())
+        let swarm = driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default())
             .await
             .map_err(|e| SwarmError::Failed(e.to_string()))?;
         let mut pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> = Vec::new();

@@ -104,7 +104,7 @@ pub async fn run(
             .collect::<Result<Vec<_>, _>>()?;
         plans.push((d.id.clone(), cmds));
     }
-    let swarm = Swarm::open(cfg, opts).await?;
+    let swarm = Swarm::open(&cfg.station, &cfg.drones, opts).await?;
     let mut tasks = Vec::new();
     for (id, cmds) in plans {
         let drone = swarm.drone(&id)?.clone();
