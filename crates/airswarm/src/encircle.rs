@@ -9,7 +9,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use control::{PoseSource, VelocityCommand};
+use control::{BodyVelocity, PoseSource, ToRc};
 use encircle::lockstep::LockstepWorld;
 use encircle::target::Behaviour;
 use encircle::{Outcome, Scenario, World};
@@ -101,7 +101,7 @@ struct LinkWorld {
 }
 
 impl LinkWorld {
-    fn rc(&mut self, k: usize, cmd: &VelocityCommand) {
+    fn rc(&mut self, k: usize, cmd: &BodyVelocity) {
         let [a, b, c, d] = cmd.to_rc(&self.sticks);
         if self.drones[k].rc(a, b, c, d).is_err() {
             self.send_errors += 1;
@@ -138,13 +138,13 @@ impl World for LinkWorld {
         self.truths.last().map(|t| t.borrow().pose())
     }
 
-    fn fly_pursuer(&mut self, i: usize, cmd: &VelocityCommand) {
+    fn fly_pursuer(&mut self, i: usize, cmd: &BodyVelocity) {
         if i < self.poses.len() {
             self.rc(i, cmd);
         }
     }
 
-    fn fly_target(&mut self, cmd: &VelocityCommand) {
+    fn fly_target(&mut self, cmd: &BodyVelocity) {
         let k = self.drones.len() - 1;
         self.rc(k, cmd);
     }

@@ -3,8 +3,8 @@
 //! letters and formations, and the safety checks.
 //!
 //! It knows poses and time, not sockets: a [`PoseSource`] hands it poses, and it returns a
-//! [`VelocityCommand`] that the caller turns into the Tello's `rc` sticks with
-//! [`VelocityCommand::to_rc`]. It never knows whether a pose came from the simulator, a camera or
+//! [`BodyVelocity`] that the caller turns into the Tello's `rc` sticks with
+//! [`BodyVelocity::to_rc`]. It never knows whether a pose came from the simulator, a camera or
 //! motion capture.
 //!
 //! # Layout
@@ -20,9 +20,9 @@ pub mod safety;
 pub mod trajectory;
 
 pub use margins::{AxisLoop, Margins};
-pub use pd::{ControllerConfig, Gains, PdController, Reference, Target, VelocityCommand};
+pub use pd::{ControllerConfig, Gains, PdController, Reference, Target, ToRc};
 
-pub use geometry::{Pose, Vec3};
+pub use geometry::{BodyVelocity, Pose, Vec3};
 use std::time::Instant;
 
 /// A pose with the time it was measured (not received): its age is what matters to control.

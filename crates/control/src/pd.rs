@@ -12,7 +12,7 @@
 //! Frames are those of [`geometry`]: world z up, body x forward and y left, yaw counter-clockwise.
 
 use crate::margins::{AxisLoop, Margins};
-use geometry::{wrap_deg, Vec3};
+use geometry::{wrap_deg, BodyVelocity, Vec3};
 use serde::Deserialize;
 
 /// Per-axis gains for x, y, z (1/s and dimensionless) and yaw.
@@ -107,27 +107,16 @@ pub struct Target {
     pub yaw_deg: f64,
 }
 
-/// A velocity in the body frame (x forward, y left, z up) and a yaw rate (counter-clockwise).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct VelocityCommand {
-    pub body_m_s: Vec3,
-    pub yaw_rate_deg_s: f64,
+/// The Tello's sticks for a body velocity.
+pub trait ToRc {
+    /// `rc a b c d`: a = right, b = forward, c = up, d = clockwise, each -100..=100, through
+    /// the inverse of the drone's identified stick response (deadband and all).
+    fn to_rc(&self, drone: &identify::Response) -> [i32; 4];
 }
 
-impl VelocityCommand {
-    pub const HOVER: VelocityCommand = VelocityCommand {
-        body_m_s: Vec3::ZERO,
-        yaw_rate_deg_s: 0.0,
-    };
-
-    /// The Tello's `rc a b c d`: a = right, b = forward, c = up, d = clockwise, each -100..=100,
-    /// through the inverse of the drone's identified stick response (deadband and all).
-    pub fn to_rc(&self, drone: &identify::Response) -> [i32; 4] {
-        let body = geometry::BodyVelocity {
-            linear_m_s: self.body_m_s,
-            yaw_rate_rad_s: self.yaw_rate_deg_s.to_radians(),
-        };
-        let ([right, forward, up], clockwise) = body.to_tello_axes();
+impl ToRc for BodyVelocity {
+    fn to_rc(&self, drone: &identify::Response) -> [i32; 4] {
+        let ([right, forward, up], clockwise) = self.to_tello_axes();
         let stick = |a: &identify::AxisResponse, v: f64| a.stick_for(v).round() as i32;
         [
             stick(&drone.lateral, right),
@@ -192,7 +181,7 @@ impl PdController {
         t_s: f64,
         pose: Option<(Vec3, f64, f64)>,
         target: &Target,
-    ) -> VelocityCommand {
+    ) -> BodyVelocity {
         self.follow(t_s, pose, target)
     }
 
@@ -206,14 +195,14 @@ impl PdController {
         t_s: f64,
         pose: Option<(Vec3, f64, f64)>,
         reference: &impl Reference,
-    ) -> VelocityCommand {
+    ) -> BodyVelocity {
         let Some((position_m, yaw_deg, age_s)) = pose else {
             self.reset();
-            return VelocityCommand::HOVER;
+            return BodyVelocity::HOVER;
         };
         if age_s > self.config.pose_timeout_s {
             self.reset();
-            return VelocityCommand::HOVER;
+            return BodyVelocity::HOVER;
         }
         let (then, _) = reference.at(-age_s);
         let e = Self::error(position_m, yaw_deg, &then);
@@ -266,7 +255,7 @@ impl PdController {
         ) * k
     }
 
-    fn command(&self, e: &[f64; 4], yaw_deg: f64, ff: Vec3) -> VelocityCommand {
+    fn command(&self, e: &[f64; 4], yaw_deg: f64, ff: Vec3) -> BodyVelocity {
         let c = &self.config;
         let mut u: Vec<f64> = (0..4)
             .map(|i| c.gains.kp[i] * e[i] + c.gains.kd[i] * self.de_f[i])
@@ -281,7 +270,7 @@ impl PdController {
         } else {
             1.0
         };
-        VelocityCommand {
+        BodyVelocity {
             body_m_s: Vec3::new(
                 body.0 * k,
                 body.1 * k,
@@ -415,7 +404,7 @@ mod tests {
         let u = c.follow(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &moving);
         assert_eq!(
             u,
-            VelocityCommand::HOVER,
+            BodyVelocity::HOVER,
             "the paper's PD ignores the reference velocity"
         );
         // Facing +y, world +x is the drone's right: the lateral axis (0.7 s dead time) already
@@ -430,7 +419,7 @@ mod tests {
         let u = c.follow(0.0, Some((Vec3::ZERO, 0.0, 0.0)), &moving);
         assert_eq!(
             u,
-            VelocityCommand::HOVER,
+            BodyVelocity::HOVER,
             "forward looks only 0.5 s ahead: {u:?}"
         );
     }
@@ -504,14 +493,14 @@ mod tests {
             position_m: Vec3::new(1.0, 1.0, 1.0),
             yaw_deg: 45.0,
         };
-        assert_eq!(c.update(0.0, None, &target), VelocityCommand::HOVER);
+        assert_eq!(c.update(0.0, None, &target), BodyVelocity::HOVER);
         assert_eq!(
             c.update(0.0, Some((Vec3::ZERO, 0.0, 1.01)), &target),
-            VelocityCommand::HOVER
+            BodyVelocity::HOVER
         );
         assert_ne!(
             c.update(0.0, Some((Vec3::ZERO, 0.0, 0.99)), &target),
-            VelocityCommand::HOVER
+            BodyVelocity::HOVER
         );
     }
 

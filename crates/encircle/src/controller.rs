@@ -16,11 +16,11 @@
 //!
 //! A fresh range shorter than the safety distance plus a margin pushes the pursuer straight
 //! out, whatever the estimate says. The result is a world-frame velocity that the geofence
-//! limits; it is sent as the same body-frame [`VelocityCommand`] the PD controller produces.
+//! limits; it is sent as the same body-frame [`BodyVelocity`] the PD controller produces.
 
 use crate::estimator::Estimate;
 use control::safety::Geofence;
-use control::VelocityCommand;
+use control::BodyVelocity;
 use geometry::{wrap_rad, Pose, Vec3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -92,7 +92,7 @@ pub struct PursuerInput {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PursuerCommand {
     pub world_m_s: Vec3,
-    pub command: VelocityCommand,
+    pub command: BodyVelocity,
 }
 
 pub struct Encircler {
@@ -303,9 +303,9 @@ fn guarded(
 }
 
 /// A world velocity and yaw rate as the body-frame command of a drone at `pose`.
-pub fn to_body(pose: &Pose, v_world: Vec3, yaw_rate_deg_s: f64) -> VelocityCommand {
+pub fn to_body(pose: &Pose, v_world: Vec3, yaw_rate_deg_s: f64) -> BodyVelocity {
     let (x, y) = control::pd::world_to_body_xy(v_world.x, v_world.y, pose.yaw_rad);
-    VelocityCommand {
+    BodyVelocity {
         body_m_s: Vec3::new(x, y, v_world.z),
         yaw_rate_deg_s,
     }

@@ -24,7 +24,7 @@ pub mod range;
 pub mod target;
 
 use control::safety::{self, Geofence, SafetyEvent};
-use control::VelocityCommand;
+use control::BodyVelocity;
 use controller::{EncircleConfig, Encircler, PursuerInput};
 use estimator::{Estimator, EstimatorConfig};
 use geometry::{Pose, Vec3};
@@ -129,8 +129,8 @@ pub trait World {
     /// True poses: only for the range sensor and the scores.
     fn true_pursuer(&self, i: usize) -> Option<Pose>;
     fn true_target(&self) -> Option<Pose>;
-    fn fly_pursuer(&mut self, i: usize, cmd: &VelocityCommand);
-    fn fly_target(&mut self, cmd: &VelocityCommand);
+    fn fly_pursuer(&mut self, i: usize, cmd: &BodyVelocity);
+    fn fly_target(&mut self, cmd: &BodyVelocity);
 }
 
 fn push_recent<T>(q: &mut std::collections::VecDeque<(f64, T)>, item: (f64, T), keep_from_s: f64) {

@@ -2,7 +2,7 @@
 //! simulator, flown with the same `rc` text, faster than real time and exactly repeatable.
 
 use crate::{EncircleError, Scenario, World};
-use control::VelocityCommand;
+use control::{BodyVelocity, ToRc};
 use faults::Rng;
 use geometry::{Pose, Vec3};
 use sim::lockstep::Lockstep;
@@ -55,7 +55,7 @@ impl LockstepWorld {
         })
     }
 
-    fn rc(&mut self, k: usize, cmd: &VelocityCommand) {
+    fn rc(&mut self, k: usize, cmd: &BodyVelocity) {
         let [a, b, c, d] = cmd.to_rc(&self.sticks);
         let rc = Command::Rc {
             left_right: a,
@@ -103,13 +103,13 @@ impl World for LockstepWorld {
         self.fleet.truth(self.pursuers).map(|t| t.pose())
     }
 
-    fn fly_pursuer(&mut self, i: usize, cmd: &VelocityCommand) {
+    fn fly_pursuer(&mut self, i: usize, cmd: &BodyVelocity) {
         if i < self.pursuers {
             self.rc(i, cmd);
         }
     }
 
-    fn fly_target(&mut self, cmd: &VelocityCommand) {
+    fn fly_target(&mut self, cmd: &BodyVelocity) {
         self.rc(self.pursuers, cmd);
     }
 }

@@ -16,7 +16,7 @@ pub mod pose;
 
 use control::safety::{self, SafetyConfig, SafetyEvent};
 use control::trajectory::{Trajectory, Waypoint};
-use control::{ControllerConfig, PdController, PoseSource, Target};
+use control::{ControllerConfig, PdController, PoseSource, Target, ToRc};
 use driver::{Connection, DriverError, Drone};
 use geometry::Vec3;
 use std::collections::VecDeque;
@@ -389,7 +389,7 @@ impl Flight {
 
     /// Flies drone `id` at a body-frame velocity (stick commands) instead of a position
     /// reference, until the next position command or velocity.
-    pub fn velocity(&self, id: &str, cmd: &control::VelocityCommand) -> Result<(), FlightError> {
+    pub fn velocity(&self, id: &str, cmd: &control::BodyVelocity) -> Result<(), FlightError> {
         let p = &self.inner.pilots[self.index(id)?];
         let rc = {
             let mut s = lock(&p.state);

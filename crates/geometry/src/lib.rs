@@ -174,28 +174,34 @@ pub fn tello_velocity_from_body(forward_right: [f64; 2], yaw_deg: f64) -> [f64; 
     [f * c - r * s, f * s + r * c]
 }
 
-/// A velocity command in the body frame: m/s and rad/s (counter-clockwise positive).
+/// A velocity in the body frame (x forward, y left, z up, m/s) and a yaw rate (deg/s,
+/// counter-clockwise positive): what the controller commands and a drone answers with.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BodyVelocity {
-    pub linear_m_s: Vec3,
-    pub yaw_rate_rad_s: f64,
+    pub body_m_s: Vec3,
+    pub yaw_rate_deg_s: f64,
 }
 
 impl BodyVelocity {
+    pub const HOVER: BodyVelocity = BodyVelocity {
+        body_m_s: Vec3::ZERO,
+        yaw_rate_deg_s: 0.0,
+    };
+
     /// A velocity along the Tello's stick axes (right, forward, up, in the order of `rc a b c`)
-    /// and a clockwise yaw rate (`rc d`), in the body frame of this crate.
+    /// and a clockwise yaw rate (`rc d`).
     pub fn from_tello_axes(right_forward_up_m_s: [f64; 3], clockwise_deg_s: f64) -> Self {
         let [right, forward, up] = right_forward_up_m_s;
         BodyVelocity {
-            linear_m_s: Vec3::new(forward, -right, up),
-            yaw_rate_rad_s: -clockwise_deg_s.to_radians(),
+            body_m_s: Vec3::new(forward, -right, up),
+            yaw_rate_deg_s: -clockwise_deg_s,
         }
     }
 
     /// The inverse of [`BodyVelocity::from_tello_axes`]: (right, forward, up) and clockwise deg/s.
     pub fn to_tello_axes(&self) -> ([f64; 3], f64) {
-        let v = self.linear_m_s;
-        ([-v.y, v.x, v.z], -self.yaw_rate_rad_s.to_degrees())
+        let v = self.body_m_s;
+        ([-v.y, v.x, v.z], -self.yaw_rate_deg_s)
     }
 }
 
@@ -235,12 +241,10 @@ mod tests {
     #[test]
     fn tello_axes() {
         // rc: right is -y, yaw stick clockwise is negative yaw rate.
-        let v = BodyVelocity::from_tello_axes([1.0, 0.5, -0.5], 1f64.to_degrees());
-        assert_eq!(v.linear_m_s, Vec3::new(0.5, -1.0, -0.5));
-        assert!((v.yaw_rate_rad_s + 1.0).abs() < 1e-12);
-        let (axes, cw) = v.to_tello_axes();
-        assert_eq!(axes, [1.0, 0.5, -0.5]);
-        assert!((cw - 1f64.to_degrees()).abs() < 1e-9);
+        let v = BodyVelocity::from_tello_axes([1.0, 0.5, -0.5], 30.0);
+        assert_eq!(v.body_m_s, Vec3::new(0.5, -1.0, -0.5));
+        assert_eq!(v.yaw_rate_deg_s, -30.0);
+        assert_eq!(v.to_tello_axes(), ([1.0, 0.5, -0.5], 30.0));
         // Turning left (counter-clockwise) by 90 degrees reads as Tello yaw -90.
         assert!((tello_yaw_deg(PI / 2.0) + 90.0).abs() < 1e-9);
     }

@@ -15,7 +15,7 @@ pub mod schema;
 mod services;
 mod topics;
 
-use control::{Vec3, VelocityCommand};
+use control::{BodyVelocity, Vec3};
 use flight::Flight;
 use record::Recorder;
 use ros2_client::{ros2, ros2::policy, Context, NodeName, NodeOptions};
@@ -137,8 +137,8 @@ pub(crate) fn valid_name(n: &str) -> bool {
 }
 
 /// A ROS Twist (body FLU, m/s, rad/s) as the flight's velocity command.
-pub fn velocity_of(t: &msg::Twist) -> VelocityCommand {
-    VelocityCommand {
+pub fn velocity_of(t: &msg::Twist) -> BodyVelocity {
+    BodyVelocity {
         body_m_s: Vec3::new(t.linear.x, t.linear.y, t.linear.z),
         yaw_rate_deg_s: t.angular.z.to_degrees(),
     }

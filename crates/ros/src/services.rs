@@ -231,7 +231,7 @@ async fn tello_action(
     };
     // A motion flown by the firmware must not fight the position controller's sticks.
     if cmd.is_motion() {
-        let _ = flight.velocity(id, &control::VelocityCommand::HOVER);
+        let _ = flight.velocity(id, &control::BodyVelocity::HOVER);
     }
     let d = drone.clone();
     let job = runtime.spawn(async move { d.send(&cmd).await });

@@ -3,7 +3,7 @@
 use crate::msg::{self, RosMessage, Time};
 use crate::record::{self, QosProfile, Recorder};
 use crate::{count, create, reliable, sensor_data, velocity_of, RosCounts, RosDrone, RosError};
-use control::{Target, Vec3, VelocityCommand};
+use control::{BodyVelocity, Target, Vec3};
 use flight::Flight;
 use futures::StreamExt;
 use ros2_client::{ros2::QosPolicies, MessageTypeName, Name, Node};
@@ -740,7 +740,7 @@ impl Inbound {
                     Err(_) => Vec::new(),
                 };
                 for id in stale {
-                    let _ = flight.velocity(&id, &VelocityCommand::HOVER);
+                    let _ = flight.velocity(&id, &BodyVelocity::HOVER);
                 }
                 smol::Timer::after(Duration::from_millis(50)).await;
             }

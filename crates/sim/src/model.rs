@@ -801,8 +801,8 @@ impl DroneModel {
         } else if self.flight == FlightPhase::Flying {
             // Each axis answers its stick after its dead time, with its own lag.
             let body = self.response.step(now_s, dt);
-            self.yaw_rate = body.yaw_rate_rad_s;
-            let v = self.pose.body_to_world(body.linear_m_s);
+            self.yaw_rate = body.yaw_rate_deg_s.to_radians();
+            let v = self.pose.body_to_world(body.body_m_s);
             // The drone's own response above, the air's motion on top.
             self.wind_m_s = self.weather.as_mut().map_or(Vec3::ZERO, |w| w.step(dt));
             let v = v.add(self.wind_m_s);

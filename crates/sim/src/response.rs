@@ -138,19 +138,19 @@ mod tests {
         for k in 1..=500 {
             let t = k as f64 * dt;
             v = r.step(t, dt);
-            if moved_at.is_none() && v.linear_m_s.x > 0.0 {
+            if moved_at.is_none() && v.body_m_s.x > 0.0 {
                 moved_at = Some(t);
             }
         }
         // Nothing for 0.5 s, then 63 % of 0.5 m/s within one time constant; nearly all by 5 s.
         assert!((moved_at.unwrap() - 0.51).abs() < 0.02, "{moved_at:?}");
-        let l = v.linear_m_s;
+        let l = v.body_m_s;
         assert!(
             (l.x - 0.5).abs() < 0.01 && l.y == 0.0 && l.z == 0.0,
             "{v:?}"
         );
         // A yaw stick inside the deadband turns nothing.
-        assert_eq!(v.yaw_rate_rad_s, 0.0);
+        assert_eq!(v.yaw_rate_deg_s, 0.0);
         assert_eq!(r.tilt_deg(5.0), (-5.0, 0.0));
         r.reset(5.0);
         assert_eq!(r.step(5.01, 0.01), BodyVelocity::default());
