@@ -528,6 +528,34 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
 /// How far back the safety loop looks to estimate a drone's velocity.
 const VELOCITY_WINDOW: Duration = Duration::from_millis(500);
 
+/// A drone's motion from its newest pose and the poses of the last [`VELOCITY_WINDOW`]
+/// (`history`, oldest first, kept here): the velocity over the window, zero until it spans
+/// 0.1 s. A pose seen before is not added twice.
+fn motion_of(
+    history: &mut VecDeque<control::PoseSample>,
+    latest: control::PoseSample,
+) -> safety::Motion {
+    if history.back().is_none_or(|b| b.measured < latest.measured) {
+        history.push_back(latest);
+    }
+    while history.len() > 2
+        && latest.measured.duration_since(history[1].measured) >= VELOCITY_WINDOW
+    {
+        history.pop_front();
+    }
+    let first = history.front().copied().unwrap_or(latest);
+    let dt = latest.measured.duration_since(first.measured).as_secs_f64();
+    let velocity_m_s = if dt > 0.1 {
+        (latest.pose.position_m - first.pose.position_m) * (1.0 / dt)
+    } else {
+        Vec3::ZERO
+    };
+    safety::Motion {
+        position_m: latest.pose.position_m,
+        velocity_m_s,
+    }
+}
+
 async fn safety_loop(inner: Arc<Inner>) {
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let mut violating: Vec<(usize, usize)> = Vec::new();
@@ -555,29 +583,10 @@ async fn safety_loop(inner: Arc<Inner>) {
                     h.clear();
                     return None;
                 };
-                if h.back()
-                    .is_none_or(|b: &control::PoseSample| b.measured < latest.measured)
-                {
-                    h.push_back(latest);
-                }
-                while h.len() > 2
-                    && latest.measured.duration_since(h[1].measured) >= VELOCITY_WINDOW
-                {
-                    h.pop_front();
-                }
-                let first = h.front().copied().unwrap_or(latest);
-                let dt = latest.measured.duration_since(first.measured).as_secs_f64();
-                let velocity_m_s = if dt > 0.1 {
-                    (latest.pose.position_m - first.pose.position_m) * (1.0 / dt)
-                } else {
-                    Vec3::ZERO
-                };
+                let m = motion_of(h, latest);
                 let age = now.saturating_duration_since(latest.measured).as_secs_f64();
                 oldest_age_s = oldest_age_s.max(age);
-                Some(safety::Motion {
-                    position_m: latest.pose.position_m,
-                    velocity_m_s,
-                })
+                Some(m)
             })
             .collect();
         let horizon_s = safety::stopping_time_s(&cfg.controller.drone) + oldest_age_s.min(1.0);
@@ -676,5 +685,37 @@ async fn safety_loop(inner: Arc<Inner>) {
                 });
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use control::PoseSample;
+    use geometry::Pose;
+
+    #[test]
+    fn the_safety_velocity_spans_half_a_second_of_poses() {
+        let t0 = Instant::now();
+        let at = |k: u32, x: f64| PoseSample {
+            pose: Pose::new(x, 0.0, 1.0, 0.0),
+            measured: t0 + Duration::from_millis(33 * u64::from(k)),
+        };
+        let mut h = VecDeque::new();
+        // One pose, and the same pose again: no velocity yet, nothing added twice.
+        assert_eq!(motion_of(&mut h, at(0, 0.0)).velocity_m_s, Vec3::ZERO);
+        assert_eq!(motion_of(&mut h, at(0, 0.0)).velocity_m_s, Vec3::ZERO);
+        assert_eq!(h.len(), 1);
+        // 0.3 m/s along x, with +-1 cm of alternating noise that a 33 ms difference would
+        // turn into +-0.6 m/s.
+        let mut m = motion_of(&mut h, at(1, 0.01));
+        for k in 2..60 {
+            let noise = if k % 2 == 0 { 0.01 } else { -0.01 };
+            m = motion_of(&mut h, at(k, 0.3 * 0.033 * f64::from(k) + noise));
+        }
+        assert!((m.velocity_m_s.x - 0.3).abs() < 0.05, "{m:?}");
+        assert!((m.position_m.x - 0.3 * 0.033 * 59.0).abs() < 0.02);
+        // The window holds about half a second of poses, not the whole history.
+        assert!((15..=17).contains(&h.len()), "{}", h.len());
     }
 }
