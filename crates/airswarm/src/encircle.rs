@@ -9,18 +9,15 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use control::{BodyVelocity, PoseSource, ToRc};
 use encircle::lockstep::LockstepWorld;
 use encircle::target::Behaviour;
-use encircle::{Outcome, Scenario, World};
-use flight::pose::{degraded, SharedPose, StreamOptions};
-use geometry::{Pose, Vec3};
+use encircle::{Outcome, Scenario};
+use geometry::Vec3;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
-use tokio::sync::watch;
+use std::time::Instant;
 
 #[derive(Args, Debug, Clone)]
 pub struct EncircleArgs {
@@ -89,168 +86,12 @@ impl EncircleArgs {
     }
 }
 
-/// The drones behind the driver: pursuers `0..n` and the target last.
-struct LinkWorld {
-    start: Instant,
-    drones: Vec<driver::Drone>,
-    poses: Vec<SharedPose>,
-    truths: Vec<watch::Receiver<sim::Truth>>,
-    /// How the drones answer their sticks: the ideal drone the encirclement is tuned for.
-    sticks: identify::Response,
-    send_errors: u64,
-}
-
-impl LinkWorld {
-    fn rc(&mut self, k: usize, cmd: &BodyVelocity) {
-        let [a, b, c, d] = cmd.to_rc(&self.sticks);
-        if self.drones[k].rc(a, b, c, d).is_err() {
-            self.send_errors += 1;
-        }
-    }
-}
-
-impl World for LinkWorld {
-    fn now_s(&self) -> f64 {
-        self.start.elapsed().as_secs_f64()
-    }
-
-    fn wait_until(&mut self, t_s: f64) {
-        let due = self.start + Duration::from_secs_f64(t_s.max(0.0));
-        if let Some(d) = due.checked_duration_since(Instant::now()) {
-            std::thread::sleep(d);
-        }
-    }
-
-    fn own_pose(&mut self, i: usize) -> Option<Pose> {
-        // A pose older than half a second is no pose: the pursuer hovers.
-        self.poses
-            .get(i)?
-            .latest()
-            .filter(|s| s.measured.elapsed() < Duration::from_millis(500))
-            .map(|s| s.pose)
-    }
-
-    fn true_pursuer(&self, i: usize) -> Option<Pose> {
-        (i < self.poses.len()).then(|| self.truths[i].borrow().pose())
-    }
-
-    fn true_target(&self) -> Option<Pose> {
-        self.truths.last().map(|t| t.borrow().pose())
-    }
-
-    fn fly_pursuer(&mut self, i: usize, cmd: &BodyVelocity) {
-        if i < self.poses.len() {
-            self.rc(i, cmd);
-        }
-    }
-
-    fn fly_target(&mut self, cmd: &BodyVelocity) {
-        let k = self.drones.len() - 1;
-        self.rc(k, cmd);
-    }
-}
-
 fn progress_bar(duration_s: f64) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(duration_s.ceil() as u64).with_message("encircling (s)");
     if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len}") {
         bar.set_style(style);
     }
     bar
-}
-
-/// Flies the scenario over UDP against a simulated fleet, in real time.
-async fn over_udp(args: &EncircleArgs, sc: &Scenario) -> Result<(Outcome, u64)> {
-    let n = sc.pursuers;
-    let (pursuers, target) = sc.spawns();
-    let spawns: Vec<Pose> = pursuers
-        .into_iter()
-        .chain(std::iter::once(target))
-        .collect();
-    let opts = sim::FleetOptions {
-        drones: n + 1,
-        bind: IpAddr::V4(args.bind),
-        seed: sc.seed,
-        spawns,
-        battery_pct: Some(100.0),
-        // The encirclement is tuned on the ideal drone (docs/identify.md).
-        dynamics: sim::Dynamics::ideal(),
-        ..Default::default()
-    };
-    let fleet = sim::Fleet::start(opts).await?;
-    let cfg = config::SwarmConfig::for_simulator(n + 1, args.bind, args.station, tello::Sdk::V2_0);
-    let swarm =
-        driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
-    let drones: Vec<driver::Drone> = swarm.drones().to_vec();
-    let mut up = Vec::new();
-    for d in &drones {
-        let d = d.clone();
-        up.push(tokio::spawn(async move {
-            d.connect().await?;
-            d.takeoff().await
-        }));
-    }
-    for (k, t) in up.into_iter().enumerate() {
-        t.await.context("take-off task")?.with_context(|| {
-            format!(
-                "drone {} ({})",
-                k + 1,
-                if k == n { "target" } else { "pursuer" }
-            )
-        })?;
-    }
-    println!("{} pursuers and the target took off", n);
-    let truths: Vec<watch::Receiver<sim::Truth>> = (0..=n)
-        .map(|k| fleet.watch_truth(k).context("truth of a simulated drone"))
-        .collect::<Result<_>>()?;
-    // Each pursuer knows itself through a pose stream (1 cm noise, 30 Hz), never the truth.
-    let mut poses = Vec::new();
-    let mut streams = Vec::new();
-    for (k, truth) in truths.iter().take(n).enumerate() {
-        let truth = truth.clone();
-        let opts = StreamOptions {
-            seed: sc.seed.wrapping_add(k as u64 * 7919),
-            ..Default::default()
-        };
-        let (source, task) = degraded(move || Some(truth.borrow().pose()), opts);
-        poses.push(source);
-        streams.push(task);
-    }
-    let mut world = LinkWorld {
-        start: Instant::now(),
-        drones: drones.clone(),
-        poses,
-        truths,
-        sticks: identify::Response::ideal(),
-        send_errors: 0,
-    };
-    let scenario = sc.clone();
-    let (outcome, send_errors) = tokio::task::spawn_blocking(move || {
-        let bar = progress_bar(scenario.duration_s);
-        let out = encircle::run(&mut world, &scenario, &mut |f| {
-            bar.set_position((f * scenario.duration_s) as u64)
-        });
-        bar.finish_and_clear();
-        (out, world.send_errors)
-    })
-    .await
-    .context("encirclement task")?;
-    for s in streams {
-        s.abort();
-    }
-    let mut down = Vec::new();
-    for d in &drones {
-        let d = d.clone();
-        down.push(tokio::spawn(async move {
-            let _ = d.rc(0, 0, 0, 0);
-            d.land().await
-        }));
-    }
-    for t in down {
-        // A drone that does not answer `land` lands on its own watchdog; the report is written anyway.
-        let _ = t.await;
-    }
-    fleet.shutdown().await;
-    Ok((outcome, send_errors))
 }
 
 #[derive(Serialize)]
@@ -292,7 +133,17 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         let mut world = LockstepWorld::new(&sc)?;
         (encircle::run(&mut world, &sc, &mut |_| {}), 0)
     } else {
-        over_udp(&args, &sc).await?
+        {
+            let bar = progress_bar(sc.duration_s);
+            let shown = bar.clone();
+            let duration_s = sc.duration_s;
+            let r = swarm::encircle_udp::fly_over_udp(&sc, args.bind, args.station, move |f| {
+                shown.set_position((f * duration_s) as u64)
+            })
+            .await?;
+            bar.finish_and_clear();
+            r
+        }
     };
     let summary = Summary {
         mode,
