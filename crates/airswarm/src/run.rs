@@ -314,7 +314,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         .collect();
     let ros = args.ros.start(flight.clone(), specs)?;
     let connected = flight.connect(&flight.ids()).await;
-    report(&connected);
+    swarm::command::report(&connected, &mut |l| println!("{l}"));
     if args.video {
         for (id, rx) in &receivers {
             let r = match flight.drone(id) {
@@ -368,7 +368,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if !runner.airborne().is_empty() {
         let ids = runner.airborne().to_vec();
         eprintln!("landing {}", ids.join(", "));
-        report(&flight.land(&ids).await);
+        swarm::command::report(&flight.land(&ids).await, &mut say);
     }
     for e in flight.events() {
         println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
@@ -394,13 +394,4 @@ pub async fn run(args: RunArgs) -> Result<()> {
         );
     }
     result
-}
-
-fn report(results: &[(String, Result<(), flight::FlightError>)]) {
-    for (id, r) in results {
-        match r {
-            Ok(()) => println!("{id}: ok"),
-            Err(e) => println!("{id}: FAILED: {e}"),
-        }
-    }
 }

@@ -176,12 +176,16 @@ impl Response {
     }
 
     /// The Tello as identified from the real flights (the shipped `tello.toml`).
+    /// Parsed once: every controller and simulated drone starts from it.
     pub fn tello() -> Response {
-        match Response::from_toml(TELLO_TOML) {
-            Ok(r) => r,
-            // The file is part of this crate and a unit test parses it.
-            Err(e) => unreachable!("the shipped tello.toml does not parse: {e}"),
-        }
+        static TELLO: std::sync::OnceLock<Response> = std::sync::OnceLock::new();
+        TELLO
+            .get_or_init(|| match Response::from_toml(TELLO_TOML) {
+                Ok(r) => r,
+                // The file is part of this crate and a unit test parses it.
+                Err(e) => unreachable!("the shipped tello.toml does not parse: {e}"),
+            })
+            .clone()
     }
 
     pub fn to_toml(&self) -> Result<String, IdentifyError> {

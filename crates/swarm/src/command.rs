@@ -169,9 +169,8 @@ pub struct Mission {
     airborne: Vec<String>,
 }
 
-type Results = Vec<(String, Result<(), FlightError>)>;
-
-fn report(results: &Results, say: &mut impl FnMut(String)) {
+/// One line per drone: `d1: ok` or `d1: FAILED: why`.
+pub fn report(results: &[(String, Result<(), FlightError>)], say: &mut impl FnMut(String)) {
     for (id, r) in results {
         match r {
             Ok(()) => say(format!("{id}: ok")),

@@ -44,13 +44,14 @@ impl GainEdit {
                 "rate" => &mut e.rate_hz,
                 "feedforward" => &mut e.velocity_feedforward,
                 _ => {
-                    let axis = |name: &str| AXES.iter().position(|a| *a == name);
-                    let (gains, now) = match k.split_once('_') {
-                        Some(("kp", a)) if axis(a).is_some() => (&mut e.kp, current.gains.kp),
-                        Some(("kd", a)) if axis(a).is_some() => (&mut e.kd, current.gains.kd),
+                    let per_axis = k
+                        .split_once('_')
+                        .map(|(g, a)| (g, AXES.iter().position(|x| *x == a)));
+                    let (gains, now, i) = match per_axis {
+                        Some(("kp", Some(i))) => (&mut e.kp, current.gains.kp, i),
+                        Some(("kd", Some(i))) => (&mut e.kd, current.gains.kd, i),
                         _ => return Err(SwarmError::Gains(format!("unknown key {k:?}"))),
                     };
-                    let i = k.split_once('_').and_then(|(_, a)| axis(a)).unwrap_or(0);
                     gains.get_or_insert(now)[i] = v;
                     continue;
                 }
