@@ -9,7 +9,6 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use encircle::lockstep::LockstepWorld;
 use encircle::target::Behaviour;
 use encircle::{Outcome, Scenario};
 use geometry::Vec3;
@@ -18,6 +17,7 @@ use std::fmt::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use swarm::encircle_lockstep::LockstepWorld;
 
 #[derive(Args, Debug, Clone)]
 pub struct EncircleArgs {

@@ -5,16 +5,15 @@
 use anyhow::{bail, Context, Result};
 use camera::Camera;
 use clap::{Args, Subcommand};
-use dataset::{FrameSpec, GrayImage};
+use dataset::FrameSpec;
 use eval::trajectory::{self, Alignment, Format, Options, Relation, Trajectory};
 use geometry::rigid::Pose3;
 use indicatif::{ProgressBar, ProgressStyle};
-use map::build::{BuildOptions, MapBuilder, StereoRig};
+use map::build::BuildOptions;
 use reloc::{Quality, RelocOptions, Relocalizer};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use vision::Gray;
 
 /// Where a sequence comes from (shared by `map build` and `reloc eval`).
 #[derive(Args, Debug, Clone)]
@@ -136,14 +135,6 @@ pub enum EvalAction {
     },
 }
 
-fn gray(img: &GrayImage) -> Gray<'_> {
-    Gray {
-        width: img.width,
-        height: img.height,
-        data: &img.data,
-    }
-}
-
 fn progress(n: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(n as u64);
     if let Ok(style) =
@@ -205,104 +196,56 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
         ),
         None => None,
     };
-    let started = Instant::now();
-    let map = if let Some(dir) = &seq.euroc {
-        let gt_path = seq
+    let sequence = if let Some(dir) = &seq.euroc {
+        let gt = seq
             .gt
             .as_ref()
             .context("--euroc needs --gt FILE (the body's ground truth)")?;
-        let gt = dataset::read_ground_truth(gt_path)?;
-        let left = dataset::euroc_camera(dir, "cam0")?;
-        let right = dataset::euroc_camera(dir, "cam1")?;
-        let rig = StereoRig {
-            left: left.camera.clone(),
-            right: right.camera.clone(),
-            body_from_left: left.body_from_camera,
-            body_from_right: right.body_from_camera,
-        };
-        let frames = seq.frames.select(&left.frames);
-        let mut builder = MapBuilder::new(
-            options,
-            &format!("EuRoC stereo {} frames {:?}", dir.display(), frames.len()),
-        )?;
-        let bar = progress(frames.len(), "mapping");
-        let mut skipped = 0;
-        for f in &frames {
-            bar.inc(1);
-            let Some(r) = right
-                .frames
-                .iter()
-                .find(|r| (r.stamp_s - f.stamp_s).abs() < 1e-4)
-            else {
-                skipped += 1;
-                continue;
-            };
-            let Some(world_from_body) = dataset::pose_at(&gt, f.stamp_s, 0.03) else {
-                skipped += 1;
-                continue;
-            };
-            let (li, ri) = (dataset::read_gray(&f.path)?, dataset::read_gray(&r.path)?);
-            let rep = builder.add_stereo(
-                &rig,
-                f.stamp_s,
-                f.index as u32,
-                gray(&li),
-                gray(&ri),
-                &world_from_body,
-            )?;
-            bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
+        survey::Sequence::Euroc {
+            dir: dir.clone(),
+            ground_truth: gt.clone(),
         }
-        bar.finish_and_clear();
-        if skipped > 0 {
-            eprintln!("skipped {skipped} frames without a right image or ground truth");
-        }
-        builder.finish(vocabulary)?
     } else if let Some(dir) = &seq.tum {
-        let cam_path = seq
+        let camera = seq
             .camera
             .as_ref()
             .context("--tum needs --camera FILE (camera_info YAML)")?;
-        let camera = Camera::load(cam_path)?;
-        let tum = dataset::tum_sequence(dir)?;
-        let gt = tum
-            .ground_truth
-            .as_ref()
-            .context("the TUM folder has no groundtruth.txt")?;
-        let mut builder = MapBuilder::new(options, &format!("TUM RGB-D {}", dir.display()))?;
-        let chosen: Vec<usize> = (0..tum.rgb.len())
-            .filter(|&i| seq.frames.contains(tum.rgb[i].index))
-            .collect();
-        let bar = progress(chosen.len(), "mapping");
-        let mut skipped = 0;
-        for i in chosen {
-            bar.inc(1);
-            let f = &tum.rgb[i];
-            let (Some(d), Some(pose)) = (&tum.depth[i], dataset::pose_at(gt, f.stamp_s, 0.02))
-            else {
-                skipped += 1;
-                continue;
-            };
-            let image = dataset::read_gray(&f.path)?;
-            let depth = dataset::read_depth(&d.path)?;
-            let rep = builder.add_rgbd(
-                &camera,
-                f.stamp_s,
-                f.index as u32,
-                gray(&image),
-                &depth.data,
-                5000.0,
-                &pose,
-            )?;
-            bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
+        survey::Sequence::Tum {
+            dir: dir.clone(),
+            camera: camera.clone(),
         }
-        bar.finish_and_clear();
-        if skipped > 0 {
-            eprintln!("skipped {skipped} frames without depth or ground truth (TUM's first frames precede its ground truth)");
-        }
-        builder.finish(vocabulary)?
     } else {
         bail!("give a sequence: --euroc DIR --gt FILE, or --tum DIR --camera FILE");
     };
+    let started = Instant::now();
+    let bar = progress(0, "mapping");
+    let surveyed = survey::survey(
+        &sequence,
+        &seq.frames,
+        options,
+        vocabulary,
+        &mut |done, of, rep| {
+            bar.set_length(of as u64);
+            bar.set_position(done as u64);
+            bar.set_message(format!("{} points, {} fused", rep.points, rep.fused));
+        },
+    )?;
+    bar.finish_and_clear();
+    let skipped = surveyed.skipped;
+    if skipped.no_second_image > 0 {
+        let what = match sequence {
+            survey::Sequence::Euroc { .. } => "a right image",
+            survey::Sequence::Tum { .. } => "depth",
+        };
+        eprintln!("skipped {} frames without {what}", skipped.no_second_image);
+    }
+    if skipped.no_pose > 0 {
+        eprintln!(
+            "skipped {} frames without ground truth (TUM's first frames precede its ground truth)",
+            skipped.no_pose
+        );
+    }
+    let map = surveyed.map;
     map::file::save(&map, out).with_context(|| format!("writing {}", out.display()))?;
     let size = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
     let observations: usize = map.landmarks.iter().map(|l| l.observations.len()).sum();
@@ -469,7 +412,7 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
                         if i >= images.len() {
                             return Ok::<_, reloc::RelocError>(done);
                         }
-                        done.push((i, relocalizer.localize(gray(&images[i]), &camera)?));
+                        done.push((i, relocalizer.localize(survey::gray(&images[i]), &camera)?));
                         bar.inc(1);
                     }
                 })

@@ -204,7 +204,7 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
 
 /// Flies the mission, checking each reply as it comes.
 async fn fly(
-    d: &driver::Drone,
+    d: &driver::Tello,
     truth: &tokio::sync::watch::Receiver<sim::Truth>,
 ) -> Result<(), String> {
     d.connect().await.map_err(|e| format!("connect: {e}"))?;

@@ -232,8 +232,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
         driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
     let ids: Vec<String> = swarm.drones().iter().map(|d| d.id().to_string()).collect();
     let (feed, sources) = swarm::pose::PoseFeed::new(&ids);
-    let pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> =
-        swarm.drones().iter().cloned().zip(sources).collect();
+    let pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> = swarm
+        .drones()
+        .iter()
+        .map(|d| Arc::new(d.clone()) as Arc<dyn drone::Drone>)
+        .zip(sources)
+        .collect();
     let by_address: HashMap<String, String> = cfg
         .drones
         .iter()
@@ -318,14 +322,11 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if args.video {
         for (id, rx) in &receivers {
             let r = match flight.drone(id) {
-                Some(d) => d
-                    .execute(&tello::Command::StreamOn)
-                    .await
-                    .map_err(|e| e.to_string()),
+                Some(d) => d.start_video().await.map_err(|e| e.to_string()),
                 None => Err("no such drone".into()),
             };
             match r {
-                Ok(()) => println!("{id}: video on {}", rx.addr),
+                Ok(_) => println!("{id}: video on {}", rx.addr),
                 Err(e) => println!("{id}: streamon FAILED: {e}"),
             }
         }

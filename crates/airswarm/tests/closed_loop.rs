@@ -261,7 +261,7 @@ async fn a_pose_that_goes_stale_means_hover() {
     };
     let flight = Flight::new(
         vec![(
-            swarm.drones()[0].clone(),
+            Arc::new(swarm.drones()[0].clone()) as Arc<dyn drone::Drone>,
             Arc::new(src) as Arc<dyn PoseSource>,
         )],
         FlightConfig::default(),

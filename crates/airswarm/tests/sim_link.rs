@@ -1,7 +1,8 @@
 //! Our driver against the simulator over real UDP on loopback: black-box, as a user flies.
 
 use config::{DroneConfig, Station, SwarmConfig};
-use driver::{Connection, DriverError, LinkOptions, Swarm};
+use driver::{DriverError, LinkOptions, Swarm};
+use drone::Connection;
 use sim::{Fleet, FleetOptions, FlightPhase};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::Duration;

@@ -3,9 +3,9 @@
 //! letters and formations, and the safety checks.
 //!
 //! It knows poses and time, not sockets: a [`PoseSource`] hands it poses, and it returns a
-//! [`BodyVelocity`] that the caller turns into the Tello's `rc` sticks with
-//! [`BodyVelocity::to_rc`]. It never knows whether a pose came from the simulator, a camera or
-//! motion capture.
+//! [`BodyVelocity`] that the drone's driver turns into its sticks (through
+//! `identify::Response::sticks_for`). It never knows whether a pose came from the simulator, a
+//! camera or motion capture.
 //!
 //! # Layout
 //! - [`pd`]: the controller, exactly as the paper defines it.
@@ -20,7 +20,7 @@ pub mod safety;
 pub mod trajectory;
 
 pub use margins::{AxisLoop, Margins};
-pub use pd::{ControllerConfig, Gains, PdController, Reference, Target, ToRc};
+pub use pd::{ControllerConfig, Gains, PdController, Reference, Target};
 
 pub use geometry::{BodyVelocity, Pose, Vec3};
 use std::time::Instant;

@@ -107,26 +107,6 @@ pub struct Target {
     pub yaw_deg: f64,
 }
 
-/// The Tello's sticks for a body velocity.
-pub trait ToRc {
-    /// `rc a b c d`: a = right, b = forward, c = up, d = clockwise, each -100..=100, through
-    /// the inverse of the drone's identified stick response (deadband and all).
-    fn to_rc(&self, drone: &identify::Response) -> [i32; 4];
-}
-
-impl ToRc for BodyVelocity {
-    fn to_rc(&self, drone: &identify::Response) -> [i32; 4] {
-        let ([right, forward, up], clockwise) = self.to_tello_axes();
-        let stick = |a: &identify::AxisResponse, v: f64| a.stick_for(v).round() as i32;
-        [
-            stick(&drone.lateral, right),
-            stick(&drone.forward, forward),
-            stick(&drone.vertical, up),
-            stick(&drone.yaw, clockwise),
-        ]
-    }
-}
-
 /// A reference the controller follows: the target and its world velocity `offset_s` from now
 /// (negative: in the past). A hold is the same target at every offset.
 pub trait Reference {
@@ -380,7 +360,7 @@ mod tests {
         // Facing +y, the target at +x is to the right: body -y, Tello stick a = right = +.
         assert!(close(u.body_m_s.x, 0.0) && close(u.body_m_s.y, -1.0));
         let drone = identify::Response::tello();
-        let rc = u.to_rc(&drone);
+        let rc = drone.sticks_for(&u);
         assert_eq!(rc, [drone.lateral.stick_for(1.0).round() as i32, 0, 0, 0]);
         assert!(rc[0] > 50, "{rc:?}");
     }
@@ -517,7 +497,7 @@ mod tests {
         assert!(close(u.body_m_s.x / u.body_m_s.y, 3.0 / 4.0));
         assert!(close(u.body_m_s.z, 0.5));
         assert!(close(u.yaw_rate_deg_s, 60.0));
-        let rc = u.to_rc(&c.config.drone);
+        let rc = c.config.drone.sticks_for(&u);
         assert!(rc.iter().all(|v| (-100..=100).contains(v)));
         // Counter-clockwise yaw is a negative Tello yaw stick, sized to turn 60 deg/s.
         assert!(rc[3] < 0, "{rc:?}");

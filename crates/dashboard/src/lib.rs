@@ -5,9 +5,10 @@
 //!
 //! It owns the HTTP and WebSocket server, the page (embedded, no CDN: it works with no
 //! internet), the JSON snapshot of the swarm, the action API with its token check, and the
-//! Host / Origin / content-type rules that keep other web pages out (`guard`). It knows
-//! a [`flight::Flight`] and the driver's link statistics; it does not know whether the drones
-//! are real or simulated, nor where poses come from beyond the label it is given.
+//! Host / Origin / content-type rules that keep other web pages out (`guard`). It knows a
+//! [`flight::Flight`] and its drones through the [`drone::Drone`] interface; it does not know
+//! their family, whether they are real or simulated, nor where poses come from beyond the
+//! label it is given.
 
 mod api;
 pub mod guard;

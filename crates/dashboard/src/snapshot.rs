@@ -1,7 +1,7 @@
 //! The swarm as the page sees it: one JSON object per update.
 
 use crate::{lock, AppState};
-use driver::Connection;
+use drone::Connection;
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize)]
@@ -66,8 +66,9 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
         .into_iter()
         .map(|id| {
             let d = f.drone(&id);
-            let st = d.map(|d| d.stats());
-            let state = d.and_then(|d| d.state()).map(|s| s.state);
+            let st = d.map(|d| d.link_stats());
+            let state = d.and_then(|d| d.telemetry()).map(|s| s.telemetry);
+            let temperature = state.as_ref().and_then(|s| s.temperature_c);
             let pose = f.pose(&id);
             let video = s
                 .video
@@ -75,7 +76,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 .find(|(v, _)| *v == id)
                 .map(|(_, r)| r.stats());
             DroneView {
-                address: d.map_or(String::new(), |d| d.config().address.to_string()),
+                address: d.map_or(String::new(), |d| d.address()),
                 link: match st.as_ref().map(|s| s.connection) {
                     Some(Connection::Connected) => "connected",
                     Some(Connection::Lost) => "lost",
@@ -83,9 +84,9 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 },
                 battery_pct: state.as_ref().map(|s| s.battery_pct),
                 height_m: state.as_ref().map(|s| s.height_m),
-                tof_m: state.as_ref().map(|s| s.tof_m),
-                temp_low_c: state.as_ref().map(|s| s.temp_low_c),
-                temp_high_c: state.as_ref().map(|s| s.temp_high_c),
+                tof_m: state.as_ref().and_then(|s| s.range_m),
+                temp_low_c: temperature.map(|[low, _]| low as i32),
+                temp_high_c: temperature.map(|[_, high]| high as i32),
                 rtt_ms: st.as_ref().and_then(|s| s.rtt_p50_ms),
                 reply_loss: st.as_ref().map_or(0.0, |s| s.reply_loss),
                 state_hz: st.as_ref().map_or(0.0, |s| s.state_rate_hz),

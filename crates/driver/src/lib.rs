@@ -8,22 +8,24 @@
 //!   [`station::DroneConfig`]s (the configuration file fills them in): one command socket
 //!   for every drone (replies are told apart by source address) and one state socket per local
 //!   state port (datagrams told apart by source IP). One drone and many go through the same code.
-//! - [`Drone`] is one drone's handle. [`Drone::send`] keeps one command outstanding, checks its
+//! - [`Tello`] is one drone's handle. [`Tello::send`] keeps one command outstanding, checks its
 //!   arguments before anything is sent, gives each command a timeout that fits it (a
 //!   `forward 500` at 10 cm/s waits over 50 s), retries only commands that are safe to repeat and
 //!   pairs replies through [`pairing`], so late and duplicate replies are dropped, never
-//!   mistaken for the next command's. [`Drone::rc`] sends stick input without waiting,
+//!   mistaken for the next command's. [`Tello::rc`] sends stick input without waiting,
 //!   rate-limited; a keepalive task re-sends the last stick input before the drone's 15 s
 //!   auto-land.
-//! - [`Drone::state`] is the latest state datagram with its receive time; [`Drone::stats`] gives
-//!   [`LinkStats`] (RTT, reply loss, state rate and age, connection state).
+//! - [`Tello::state`] is the latest state datagram with its receive time; [`Tello::stats`] gives
+//!   [`drone::LinkStats`] (RTT, reply loss, state rate and age, connection state).
+//! - [`Tello`] implements [`drone::Drone`], the interface the flight layer flies every family
+//!   through; a velocity setpoint becomes `rc` sticks through the drone's identified response.
 
-mod drone;
 pub mod evidence;
+mod interface;
+mod link;
 pub mod motion;
 pub mod pairing;
 pub mod station;
 mod stats;
 
-pub use drone::{DriverError, Drone, LinkOptions, StateSample, Swarm};
-pub use stats::{Connection, LinkStats};
+pub use link::{DriverError, LinkOptions, StateSample, Swarm, Tello};

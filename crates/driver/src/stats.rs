@@ -1,62 +1,8 @@
 //! Link statistics of one drone: what was sent, what came back, how fast, how fresh.
 
+use drone::{Connection, LinkStats};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
-
-/// Where the link to a drone stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Connection {
-    /// `connect` was never called, or failed.
-    Disconnected,
-    /// SDK mode entered, state stream fresh.
-    Connected,
-    /// Was connected; no state for longer than the state timeout.
-    Lost,
-}
-
-/// A snapshot of one drone's link.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LinkStats {
-    pub connection: Connection,
-    /// Commands the API was asked to send (each counted once, however many tries).
-    pub commands: u64,
-    /// Command datagrams sent, retries and `rc` included.
-    pub datagrams_sent: u64,
-    pub retries: u64,
-    pub timeouts: u64,
-    pub replies: u64,
-    /// Replies that fit no outstanding command and were dropped.
-    pub stale_replies: u64,
-    /// Late replies to commands that had timed out, absorbed so they pair with nothing.
-    pub late_replies: u64,
-    pub malformed_replies: u64,
-    pub forced_stops: u64,
-    pub rc_sent: u64,
-    pub keepalives: u64,
-    /// Motions sent again because the state stream showed the drone never started them.
-    pub lost_motions_resent: u64,
-    /// Motions taken as done from the state stream because their reply never came.
-    pub inferred_completions: u64,
-    /// Commands refused as busy (`error Not joystick`) right after an inferred completion, re-sent.
-    pub busy_retries: u64,
-    /// Motions whose start could have fallen in a state gap: never sent again, to be safe.
-    pub hidden_motions: u64,
-    /// Times the link was re-established after state silence (`command`, then `streamon`).
-    pub reconnects: u64,
-    /// Fraction of command datagrams that got no reply in time.
-    pub reply_loss: f64,
-    /// Round-trip time of instant commands (not motions, which answer when done).
-    pub rtt_last_ms: Option<f64>,
-    pub rtt_mean_ms: Option<f64>,
-    pub rtt_p50_ms: Option<f64>,
-    pub rtt_max_ms: Option<f64>,
-    pub states: u64,
-    pub malformed_states: u64,
-    /// State datagrams per second over the last two seconds.
-    pub state_rate_hz: f64,
-    /// Time since the last state datagram.
-    pub state_age_ms: Option<f64>,
-}
 
 /// Mutable counters behind [`LinkStats`].
 #[derive(Debug, Default)]

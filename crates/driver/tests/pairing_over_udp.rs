@@ -217,7 +217,7 @@ async fn an_unreachable_drone_times_out_cleanly() {
         d.connect().await,
         Err(DriverError::Timeout { .. })
     ));
-    assert_eq!(d.connection(), airswarm_driver::Connection::Disconnected);
+    assert_eq!(d.connection(), drone::Connection::Disconnected);
 }
 
 #[tokio::test]

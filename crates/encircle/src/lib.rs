@@ -4,8 +4,8 @@
 //! It owns the target's behaviours, the range sensor model, the estimator, the circling
 //! controller, the run loop and its scores. It knows poses, ranges, time and the body-frame
 //! velocity command; it does not know sockets or the Tello wire format: a [`World`] flies the
-//! drones, either the simulator in virtual time ([`lockstep::LockstepWorld`]) or any real or
-//! simulated swarm behind the driver (the `airswarm encircle` command). The target's true
+//! drones: the swarm library has two, the simulator in virtual time and any real or simulated
+//! swarm behind the Drone interface (the `airswarm encircle` command). The target's true
 //! position feeds only the range sensor and the scores.
 //!
 //! # Layout
@@ -18,7 +18,6 @@
 
 pub mod controller;
 pub mod estimator;
-pub mod lockstep;
 pub mod metrics;
 pub mod range;
 pub mod target;

@@ -1,8 +1,9 @@
 //! Closed-loop swarm flight: one position-control loop per drone, swarm commands, safety.
 //!
-//! It joins a [`driver::Drone`] (the link), a [`control::PoseSource`] (where the drone is) and a
+//! It joins a [`drone::Drone`] (any family, real or simulated), a [`control::PoseSource`] (where the drone is) and a
 //! [`control::PdController`]: every tick of the loop reads the pose, samples the drone's
-//! reference (hold, waypoint or trajectory) and sends the controller's command as `rc`. It works
+//! reference (hold, waypoint or trajectory) and sends the controller's body velocity as the
+//! drone's setpoint. It works
 //! the same for real and simulated drones and never knows which pose source it reads.
 //!
 //! # Layout
@@ -16,8 +17,8 @@ pub mod pose;
 
 use control::safety::{self, SafetyConfig, SafetyEvent};
 use control::trajectory::{Trajectory, Waypoint};
-use control::{ControllerConfig, PdController, PoseSource, Target, ToRc};
-use driver::{Connection, DriverError, Drone};
+use control::{BodyVelocity, ControllerConfig, PdController, PoseSource, Target};
+use drone::{Connection, Drone, DroneError};
 use geometry::Vec3;
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -27,7 +28,7 @@ use tokio::task::JoinHandle;
 #[derive(Debug, thiserror::Error)]
 pub enum FlightError {
     #[error(transparent)]
-    Driver(#[from] DriverError),
+    Drone(#[from] DroneError),
     #[error("drone {0}: no pose, so it cannot be flown to a position")]
     NoPose(String),
     #[error("drone {id}: did not reach {target:?} within {waited_s:.1} s (still {distance_m:.2} m away)")]
@@ -82,7 +83,7 @@ struct PilotState {
 }
 
 struct Pilot {
-    drone: Drone,
+    drone: Arc<dyn Drone>,
     source: Arc<dyn PoseSource>,
     state: Mutex<PilotState>,
 }
@@ -142,17 +143,22 @@ pub struct ReferenceNow {
 impl Flight {
     /// Starts one control loop per drone and the safety monitor. Nothing is sent until a drone is
     /// taken off or its reference set.
-    pub fn new(drones: Vec<(Drone, Arc<dyn PoseSource>)>, config: FlightConfig) -> Flight {
+    pub fn new(drones: Vec<(Arc<dyn Drone>, Arc<dyn PoseSource>)>, config: FlightConfig) -> Flight {
         let pilots: Vec<Arc<Pilot>> = drones
             .into_iter()
             .map(|(drone, source)| {
+                // The controller's feedforward is designed on the drone it flies.
+                let controller = PdController::new(ControllerConfig {
+                    drone: drone.response().clone(),
+                    ..config.controller.clone()
+                });
                 Arc::new(Pilot {
                     drone,
                     source,
                     state: Mutex::new(PilotState {
                         reference: Reference::Off,
                         uploaded: None,
-                        controller: PdController::new(config.controller.clone()),
+                        controller,
                         landing_for_battery: false,
                         link_lost_logged: false,
                     }),
@@ -197,11 +203,14 @@ impl Flight {
         lock(&self.inner.events).clone()
     }
 
-    /// Changes gains, limits or rate while flying.
+    /// Changes gains, limits or rate while flying; each controller keeps its drone's response.
     pub fn set_controller(&self, c: ControllerConfig) {
         lock(&self.inner.config).controller = c.clone();
         for p in &self.inner.pilots {
-            lock(&p.state).controller.config = c.clone();
+            lock(&p.state).controller.config = ControllerConfig {
+                drone: p.drone.response().clone(),
+                ..c.clone()
+            };
         }
     }
 
@@ -260,7 +269,7 @@ impl Flight {
     pub async fn land(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
         self.each(ids, |p, _| async move {
             lock(&p.state).reference = Reference::Off;
-            p.drone.rc(0, 0, 0, 0)?;
+            p.drone.set_velocity(&BodyVelocity::HOVER)?;
             Ok(p.drone.land().await?)
         })
         .await
@@ -387,16 +396,12 @@ impl Flight {
         results
     }
 
-    /// Flies drone `id` at a body-frame velocity (stick commands) instead of a position
-    /// reference, until the next position command or velocity.
-    pub fn velocity(&self, id: &str, cmd: &control::BodyVelocity) -> Result<(), FlightError> {
+    /// Flies drone `id` at a body-frame velocity instead of a position reference, until the
+    /// next position command or velocity.
+    pub fn velocity(&self, id: &str, cmd: &BodyVelocity) -> Result<(), FlightError> {
         let p = &self.inner.pilots[self.index(id)?];
-        let rc = {
-            let mut s = lock(&p.state);
-            s.reference = Reference::Off;
-            cmd.to_rc(&s.controller.config.drone)
-        };
-        p.drone.rc(rc[0], rc[1], rc[2], rc[3])?;
+        lock(&p.state).reference = Reference::Off;
+        p.drone.set_velocity(cmd)?;
         Ok(())
     }
 
@@ -465,7 +470,7 @@ impl Flight {
         self.inner.pilots[self.index(id).ok()?].source.latest()
     }
 
-    pub fn drone(&self, id: &str) -> Option<&Drone> {
+    pub fn drone(&self, id: &str) -> Option<&Arc<dyn Drone>> {
         self.index(id).ok().map(|i| &self.inner.pilots[i].drone)
     }
 }
@@ -492,13 +497,13 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
     loop {
         tick.tick().await;
         let pose = pilot.pose();
-        let rc = {
+        let cmd = {
             let mut s = lock(&pilot.state);
             let t_s = inner.epoch.elapsed().as_secs_f64();
             // Borrow the reference and the controller apart, through the guard once.
             let s = &mut *s;
             let controller = &mut s.controller;
-            let cmd = match &s.reference {
+            match &s.reference {
                 Reference::Off => None,
                 Reference::Hold(t) => Some(controller.update(t_s, pose, t)),
                 Reference::Waypoint(w) => Some(controller.update(t_s, pose, &w.target)),
@@ -510,12 +515,11 @@ async fn control_loop(inner: Arc<Inner>, index: usize) {
                         trajectory.sample(since + offset_s)
                     }))
                 }
-            };
-            cmd.map(|cmd| cmd.to_rc(&s.controller.config.drone))
+            }
         };
-        if let Some(rc) = rc {
+        if let Some(cmd) = cmd {
             // A send error is the link's business (counted there); the loop goes on.
-            let _ = pilot.drone.rc(rc[0], rc[1], rc[2], rc[3]);
+            let _ = pilot.drone.set_velocity(&cmd);
         }
         let want = lock(&inner.config).controller.rate_hz;
         if (want - rate).abs() > 1e-9 && want > 0.0 {
@@ -665,7 +669,7 @@ async fn safety_loop(inner: Arc<Inner>) {
             if !airborne[i] {
                 continue;
             }
-            let battery = p.drone.state().map(|s| s.state.battery_pct);
+            let battery = p.drone.telemetry().map(|s| s.telemetry.battery_pct);
             let mut s = lock(&p.state);
             if battery.is_some_and(|b| b < cfg.safety.low_battery_pct) && !s.landing_for_battery {
                 s.landing_for_battery = true;

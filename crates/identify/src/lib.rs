@@ -188,6 +188,20 @@ impl Response {
             .clone()
     }
 
+    /// The sticks for a body velocity, through the inverse of each axis's response (deadband
+    /// and all): `[right, forward, up, clockwise]`, each -100..=100, the order of the Tello's
+    /// `rc` and of ARSDK's PCMD percentages.
+    pub fn sticks_for(&self, v: &geometry::BodyVelocity) -> [i32; 4] {
+        let ([right, forward, up], clockwise) = v.to_tello_axes();
+        let stick = |a: &AxisResponse, value: f64| a.stick_for(value).round() as i32;
+        [
+            stick(&self.lateral, right),
+            stick(&self.forward, forward),
+            stick(&self.vertical, up),
+            stick(&self.yaw, clockwise),
+        ]
+    }
+
     pub fn to_toml(&self) -> Result<String, IdentifyError> {
         toml::to_string(self).map_err(|e| IdentifyError::Model(e.to_string()))
     }

@@ -435,3 +435,19 @@ impl Relocalizer {
         Ok((pose, inliers))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orientation_differences_fall_in_thirty_bins_of_twelve_degrees() {
+        assert_eq!(angle_bin(0.0), 0);
+        assert_eq!(angle_bin(11.9), 0);
+        assert_eq!(angle_bin(12.0), 1);
+        // Negative differences wrap: -1 degree is 359.
+        assert_eq!(angle_bin(-1.0), 29);
+        assert_eq!(angle_bin(359.99), 29);
+        assert_eq!(angle_bin(720.0 + 25.0), 2);
+    }
+}

@@ -207,7 +207,17 @@ async fn tello_action(
     let Some(drone) = flight.drone(id) else {
         return (msg::ACTION_ERROR_NOT_CONNECTED, None);
     };
-    if drone.connection() != driver::Connection::Connected {
+    // tello_action speaks the Tello SDK's text: only a Tello takes it.
+    let Some(tello) = driver::Tello::of(drone.as_ref()) else {
+        return (
+            msg::ACTION_OK,
+            Some(msg::TelloResponse {
+                rc: msg::RESPONSE_ERROR,
+                str: format!("error drone {id} is a {}, not a Tello", drone.family()),
+            }),
+        );
+    };
+    if drone.connection() != drone::Connection::Connected {
         return (
             msg::ACTION_ERROR_NOT_CONNECTED,
             Some(msg::TelloResponse {
@@ -216,7 +226,7 @@ async fn tello_action(
             }),
         );
     }
-    let cmd = match tello::Command::parse(text.as_bytes(), drone.sdk()) {
+    let cmd = match tello::Command::parse(text.as_bytes(), tello.sdk()) {
         Ok(c) => c,
         // Not sent: the firmware would answer `error` too.
         Err(e) => {
@@ -233,7 +243,7 @@ async fn tello_action(
     if cmd.is_motion() {
         let _ = flight.velocity(id, &control::BodyVelocity::HOVER);
     }
-    let d = drone.clone();
+    let d = tello.clone();
     let job = runtime.spawn(async move { d.send(&cmd).await });
     let answer = match job.await {
         Ok(Ok(Some(reply))) => {

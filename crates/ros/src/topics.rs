@@ -340,22 +340,29 @@ impl Outlets {
                 let Some(drone) = flight.drone(&d.id) else {
                     continue;
                 };
-                if let Some(st) = drone.state() {
+                if let Some(st) = drone.telemetry() {
                     let stamp = Time::from_unix_s(st.unix_s);
                     if track.state_seq != Some(st.seq) {
                         track.state_seq = Some(st.seq);
-                        d.flight_data.emit(
-                            flight_data(&st.state, Some(drone.sdk()), stamp, &d.name),
-                            stamp,
-                        );
+                        // flight_data is tello_msgs' message: the Tello's own state string.
+                        let tello = driver::Tello::of(drone.as_ref());
+                        if let Some((raw, sdk)) = tello.and_then(|t| Some((t.state()?, t.sdk()))) {
+                            d.flight_data
+                                .emit(flight_data(&raw.state, Some(sdk), stamp, &d.name), stamp);
+                        }
                     }
                     if status_due {
-                        d.battery.emit(battery(&st.state, stamp, &d.name), stamp);
+                        d.battery
+                            .emit(battery(&st.telemetry, stamp, &d.name), stamp);
                     }
                 }
                 if status_due {
                     d.link.emit(
-                        link_status(&d.name, &drone.stats(), flight.mode(&d.id).unwrap_or("off")),
+                        link_status(
+                            &d.name,
+                            &drone.link_stats(),
+                            flight.mode(&d.id).unwrap_or("off"),
+                        ),
                         Time::now(),
                     );
                 }
@@ -507,14 +514,16 @@ pub(crate) fn flight_data(
     }
 }
 
-fn battery(s: &tello::State, stamp: Time, name: &str) -> msg::BatteryState {
+fn battery(s: &drone::Telemetry, stamp: Time, name: &str) -> msg::BatteryState {
     msg::BatteryState {
         header: msg::Header {
             stamp,
             frame_id: format!("{name}/base_link"),
         },
         voltage: f32::NAN,
-        temperature: ((s.temp_low_c + s.temp_high_c) as f32) / 2.0,
+        temperature: s
+            .temperature_c
+            .map_or(f32::NAN, |[low, high]| ((low + high) / 2.0) as f32),
         current: f32::NAN,
         charge: f32::NAN,
         capacity: f32::NAN,
@@ -531,15 +540,15 @@ fn battery(s: &tello::State, stamp: Time, name: &str) -> msg::BatteryState {
     }
 }
 
-fn link_status(name: &str, st: &driver::LinkStats, mode: &str) -> msg::DiagnosticStatus {
+fn link_status(name: &str, st: &drone::LinkStats, mode: &str) -> msg::DiagnosticStatus {
     let (level, message) = match st.connection {
-        driver::Connection::Connected if st.reply_loss > 0.2 => (
+        drone::Connection::Connected if st.reply_loss > 0.2 => (
             msg::DIAGNOSTIC_WARN,
             format!("connected, {:.0} % of replies lost", st.reply_loss * 100.0),
         ),
-        driver::Connection::Connected => (msg::DIAGNOSTIC_OK, "connected".to_string()),
-        driver::Connection::Lost => (msg::DIAGNOSTIC_ERROR, "link lost: no state".to_string()),
-        driver::Connection::Disconnected => (msg::DIAGNOSTIC_STALE, "not connected".to_string()),
+        drone::Connection::Connected => (msg::DIAGNOSTIC_OK, "connected".to_string()),
+        drone::Connection::Lost => (msg::DIAGNOSTIC_ERROR, "link lost: no state".to_string()),
+        drone::Connection::Disconnected => (msg::DIAGNOSTIC_STALE, "not connected".to_string()),
     };
     let ms = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.1}"));
     let kv = |k: &str, v: String| msg::KeyValue {

@@ -317,10 +317,10 @@ impl Mission {
             SwarmCommand::Status => {
                 for id in &ids {
                     let Some(d) = f.drone(id) else { continue };
-                    let st = d.stats();
+                    let st = d.link_stats();
                     let bat = d
-                        .state()
-                        .map_or("-".into(), |s| s.state.battery_pct.to_string());
+                        .telemetry()
+                        .map_or("-".into(), |s| s.telemetry.battery_pct.to_string());
                     let r = f
                         .reference(id)
                         .map_or("off".into(), |r| format!("{:.2?}", r.target.position_m));

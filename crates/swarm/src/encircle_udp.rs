@@ -1,31 +1,30 @@
 //! The encirclement case study (`encircle`) flown over real UDP: simulated Tellos behind the
 //! driver, the pursuers knowing themselves through degraded pose streams, never the truth, in
-//! real time. (`encircle::lockstep` is the same in virtual time, without sockets.)
+//! real time. ([`crate::encircle_lockstep`] is the same in virtual time, without sockets.)
 
 use crate::SwarmError;
-use control::{BodyVelocity, PoseSource, ToRc};
+use control::{BodyVelocity, PoseSource};
+use drone::Drone;
 use encircle::{Outcome, Scenario, World};
 use flight::pose::{degraded, SharedPose, StreamOptions};
 use geometry::Pose;
 use std::net::{IpAddr, Ipv4Addr};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
 /// The drones behind the driver: pursuers `0..n` and the target last.
 struct LinkWorld {
     start: Instant,
-    drones: Vec<driver::Drone>,
+    drones: Vec<Arc<dyn Drone>>,
     poses: Vec<SharedPose>,
     truths: Vec<watch::Receiver<sim::Truth>>,
-    /// How the drones answer their sticks: the ideal drone the encirclement is tuned for.
-    sticks: identify::Response,
     send_errors: u64,
 }
 
 impl LinkWorld {
     fn rc(&mut self, k: usize, cmd: &BodyVelocity) {
-        let [a, b, c, d] = cmd.to_rc(&self.sticks);
-        if self.drones[k].rc(a, b, c, d).is_err() {
+        if self.drones[k].set_velocity(cmd).is_err() {
             self.send_errors += 1;
         }
     }
@@ -103,7 +102,12 @@ pub async fn fly_over_udp(
     let cfg = config::SwarmConfig::for_simulator(n + 1, bind, station, tello::Sdk::V2_0);
     let swarm =
         driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
-    let drones: Vec<driver::Drone> = swarm.drones().to_vec();
+    // The simulated drones have the ideal response; their setpoints are inverted through it.
+    let drones: Vec<Arc<dyn Drone>> = swarm
+        .drones()
+        .iter()
+        .map(|d| Arc::new(d.with_response(identify::Response::ideal())) as Arc<dyn Drone>)
+        .collect();
     let mut up = Vec::new();
     for d in &drones {
         let d = d.clone();
@@ -153,7 +157,6 @@ pub async fn fly_over_udp(
         drones: drones.clone(),
         poses,
         truths,
-        sticks: identify::Response::ideal(),
         send_errors: 0,
     };
     let scenario = sc.clone();
@@ -170,7 +173,7 @@ pub async fn fly_over_udp(
     for d in &drones {
         let d = d.clone();
         down.push(tokio::spawn(async move {
-            let _ = d.rc(0, 0, 0, 0);
+            let _ = d.set_velocity(&BodyVelocity::HOVER);
             d.land().await
         }));
     }

@@ -70,7 +70,7 @@ impl SimRig {
         let swarm = driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default())
             .await
             .map_err(|e| SwarmError::Failed(e.to_string()))?;
-        let mut pilots: Vec<(driver::Drone, Arc<dyn PoseSource>)> = Vec::new();
+        let mut pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> = Vec::new();
         let mut streams = Vec::new();
         for (k, d) in swarm.drones().iter().enumerate() {
             let truth = fleet
@@ -82,7 +82,7 @@ impl SimRig {
             };
             let (source, task) = degraded(move || Some(truth.borrow().pose()), stream);
             streams.push(task);
-            pilots.push((d.clone(), Arc::new(source)));
+            pilots.push((Arc::new(d.clone()), Arc::new(source)));
         }
         let flight = Arc::new(Flight::new(pilots, o.flight));
         Ok(SimRig {

@@ -12,7 +12,7 @@
 
 use crate::SwarmError;
 use config::SwarmConfig;
-use driver::{Drone, LinkOptions, Swarm};
+use driver::{LinkOptions, Swarm, Tello};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -122,7 +122,7 @@ pub async fn run(
 }
 
 async fn fly(
-    drone: Drone,
+    drone: Tello,
     cmds: Vec<Command>,
     progress: std::sync::Arc<dyn Progress>,
 ) -> DroneReport {

@@ -3,7 +3,8 @@
 use crate::motion::{MotionWatch, Observed};
 use crate::pairing::{Answer, Expect, Pairing};
 use crate::station::{DroneConfig, Station, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
-use crate::stats::{Connection, Counters, LinkStats};
+use crate::stats::Counters;
+use drone::{Connection, LinkStats};
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
@@ -134,6 +135,8 @@ struct RcPacer {
 
 struct Shared {
     cfg: DroneConfig,
+    /// The station address the sockets are bound on (state and video arrive there).
+    station_ip: IpAddr,
     opts: LinkOptions,
     /// Sends go through a std handle of the command socket: a plain `sendto`, with no async
     /// readiness bookkeeping that could report a writable socket as busy.
@@ -221,14 +224,16 @@ impl Shared {
 
 /// A handle to one drone. Cheap to clone; all clones share the link.
 #[derive(Clone)]
-pub struct Drone {
+pub struct Tello {
     shared: Arc<Shared>,
     _tasks: Arc<Tasks>,
+    /// How this drone answers its sticks: what a velocity setpoint is inverted through.
+    response: Arc<identify::Response>,
 }
 
 /// The station's sockets and every configured drone.
 pub struct Swarm {
-    drones: Vec<Drone>,
+    drones: Vec<Tello>,
     unrouted: Arc<AtomicU64>,
     _tasks: Arc<Tasks>,
 }
@@ -263,6 +268,7 @@ impl Swarm {
                 .unwrap_or_else(Instant::now);
             let shared = Arc::new(Shared {
                 cfg: d.clone(),
+                station_ip: station.bind,
                 opts: opts.clone(),
                 socket: sender.clone(),
                 pairing: Mutex::new(Pairing::default()),
@@ -311,12 +317,14 @@ impl Swarm {
             handles.push(tokio::spawn(receive_state(s, by_ip, unrouted.clone())));
         }
         lock(&tasks.0).extend(handles);
+        let tello_response = Arc::new(identify::Response::tello());
         let drones = drones
             .iter()
             .filter_map(|d| {
-                routes.get(&d.address).map(|s| Drone {
+                routes.get(&d.address).map(|s| Tello {
                     shared: s.clone(),
                     _tasks: tasks.clone(),
+                    response: tello_response.clone(),
                 })
             })
             .collect();
@@ -327,11 +335,11 @@ impl Swarm {
         })
     }
 
-    pub fn drones(&self) -> &[Drone] {
+    pub fn drones(&self) -> &[Tello] {
         &self.drones
     }
 
-    pub fn drone(&self, id: &str) -> Result<&Drone, DriverError> {
+    pub fn drone(&self, id: &str) -> Result<&Tello, DriverError> {
         self.drones
             .iter()
             .find(|d| d.id() == id)
@@ -406,9 +414,10 @@ async fn keepalive(shared: Weak<Shared>, tasks: Weak<Tasks>) {
         if silent && due {
             if let Some(tasks) = tasks.upgrade() {
                 *lock(&s.last_reconnect) = Some(Instant::now());
-                let drone = Drone {
+                let drone = Tello {
                     shared: s.clone(),
                     _tasks: tasks,
+                    response: Arc::new(identify::Response::tello()),
                 };
                 tokio::spawn(async move {
                     if drone
@@ -443,13 +452,30 @@ async fn keepalive(shared: Weak<Shared>, tasks: Weak<Tasks>) {
     }
 }
 
-impl Drone {
+impl Tello {
+    /// This handle, flying velocity setpoints through another stick response (a simulated
+    /// drone with the ideal response, a Tello identified on its own flights). The link is shared.
+    pub fn with_response(&self, response: identify::Response) -> Tello {
+        Tello {
+            response: Arc::new(response),
+            ..self.clone()
+        }
+    }
+
+    pub fn response(&self) -> &identify::Response {
+        &self.response
+    }
+
     pub fn id(&self) -> &str {
         &self.shared.cfg.id
     }
 
     pub fn config(&self) -> &DroneConfig {
         &self.shared.cfg
+    }
+
+    pub fn station_ip(&self) -> IpAddr {
+        self.shared.station_ip
     }
 
     pub fn sdk(&self) -> Sdk {
@@ -549,7 +575,7 @@ impl Drone {
         }
     }
 
-    /// One command that answers at once (not a motion: see [`Drone::motion_once`]), sent up to
+    /// One command that answers at once (not a motion: see [`Tello::motion_once`]), sent up to
     /// `1 + retries` times if safe to repeat.
     async fn request_once(&self, cmd: &Command) -> Result<Reply, DriverError> {
         let s = &self.shared;

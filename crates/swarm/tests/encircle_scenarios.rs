@@ -2,10 +2,10 @@
 //! simulator): convergence, accuracy, re-encirclement after dashes and safety, for 2, 3 and 4
 //! pursuers, with and without range dropouts. Ranges at 20 Hz with 5 cm noise throughout.
 
-use airswarm_encircle::lockstep::LockstepWorld;
-use airswarm_encircle::metrics::Scores;
-use airswarm_encircle::target::Behaviour;
-use airswarm_encircle::{run, Scenario};
+use airswarm_swarm::encircle_lockstep::LockstepWorld;
+use encircle::metrics::Scores;
+use encircle::target::Behaviour;
+use encircle::{run, Scenario};
 
 fn fly(pursuers: usize, behaviour: Behaviour, dropout: f64, seed: u64, duration_s: f64) -> Scores {
     let mut sc = Scenario {

@@ -1,8 +1,9 @@
-//! The simulator's drones in virtual time as a [`World`]: the same drone model as the UDP
-//! simulator, flown with the same `rc` text, faster than real time and exactly repeatable.
+//! The encirclement case study in the simulator's virtual time: its drones as an
+//! [`encircle::World`], the same drone model as the UDP simulator flown with the same `rc`
+//! command, faster than real time and exactly repeatable.
 
-use crate::{EncircleError, Scenario, World};
-use control::{BodyVelocity, ToRc};
+use control::BodyVelocity;
+use encircle::{EncircleError, Scenario, World};
 use faults::Rng;
 use geometry::{Pose, Vec3};
 use sim::lockstep::Lockstep;
@@ -56,7 +57,7 @@ impl LockstepWorld {
     }
 
     fn rc(&mut self, k: usize, cmd: &BodyVelocity) {
-        let [a, b, c, d] = cmd.to_rc(&self.sticks);
+        let [a, b, c, d] = self.sticks.sticks_for(cmd);
         let rc = Command::Rc {
             left_right: a,
             forward_back: b,

@@ -1,0 +1,207 @@
+//! The Drone interface: what flying any drone needs, whatever drone it is.
+//!
+//! It owns the [`Drone`] trait and the types it speaks in: [`DroneError`], [`Connection`],
+//! [`LinkStats`], [`Telemetry`] and [`VideoSource`]. The flight layer, the dashboard, the ROS node
+//! and the encirclement world hold `Arc<dyn Drone>`, so a swarm of Tellos, Anafis or both, real
+//! or simulated, is flown by the same code above this crate (Crazyswarm2's one interface for sim
+//! and hardware).
+//!
+//! It must not know any protocol (the Tello SDK, ARSDK), socket, simulator or controller: a
+//! driver crate implements the trait for its family. What only one family does (a Tello's SDK
+//! text commands, its mission pads) stays in that driver and is reached by
+//! [`Drone::as_any`] downcasting, so it never leaks into the interface.
+
+use geometry::BodyVelocity;
+use std::any::Any;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::pin::Pin;
+use std::time::{Duration, Instant};
+
+/// What a [`Drone`]'s waiting calls return: a boxed future, so the trait stays object-safe.
+pub type DroneFuture<'a, T> = Pin<Box<dyn Future<Output = Result<T, DroneError>> + Send + 'a>>;
+
+/// The drone families AirSwarm flies (a configuration file's `kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Family {
+    /// DJI/Ryze Tello and Tello EDU: the UDP text SDK.
+    Tello,
+    /// Parrot Anafi: ARSDK.
+    Anafi,
+}
+
+impl Family {
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Tello => "tello",
+            Family::Anafi => "anafi",
+        }
+    }
+}
+
+impl std::fmt::Display for Family {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DroneError {
+    #[error("{command}: no reply from drone {drone} after {attempts} tries over {waited:?}")]
+    Timeout {
+        drone: String,
+        command: String,
+        attempts: u32,
+        waited: Duration,
+    },
+    #[error("{command}: drone {drone} answered {reply:?}")]
+    Refused {
+        drone: String,
+        command: String,
+        reply: String,
+    },
+    #[error("{command}: cancelled by stop")]
+    Cancelled { command: String },
+    #[error("drone {drone} ({family}) cannot {what}")]
+    Unsupported {
+        drone: String,
+        family: Family,
+        what: &'static str,
+    },
+    /// Anything else the driver reports (a socket that cannot be bound, a command that fails
+    /// its own checks before anything is sent): the driver's own error, kept whole.
+    #[error(transparent)]
+    Link(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// Where the link to a drone stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Connection {
+    /// `connect` was never called, or failed.
+    #[default]
+    Disconnected,
+    /// Connected, telemetry fresh.
+    Connected,
+    /// Was connected; no telemetry for longer than the driver's timeout.
+    Lost,
+}
+
+/// A snapshot of one drone's link. Every family counts commands, datagrams, replies and
+/// telemetry; the motion-evidence counters (`lost_motions_resent` to `hidden_motions`) belong to
+/// links whose motions answer only when done (the Tello's) and stay zero elsewhere.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LinkStats {
+    pub connection: Connection,
+    /// Commands the API was asked to send (each counted once, however many tries).
+    pub commands: u64,
+    /// Command datagrams sent, retries and stick input included.
+    pub datagrams_sent: u64,
+    pub retries: u64,
+    pub timeouts: u64,
+    pub replies: u64,
+    /// Replies that fit no outstanding command and were dropped.
+    pub stale_replies: u64,
+    /// Late replies to commands that had timed out, absorbed so they pair with nothing.
+    pub late_replies: u64,
+    pub malformed_replies: u64,
+    pub forced_stops: u64,
+    pub rc_sent: u64,
+    pub keepalives: u64,
+    /// Motions sent again because the state stream showed the drone never started them.
+    pub lost_motions_resent: u64,
+    /// Motions taken as done from the state stream because their reply never came.
+    pub inferred_completions: u64,
+    /// Commands refused as busy right after an inferred completion, re-sent.
+    pub busy_retries: u64,
+    /// Motions whose start could have fallen in a state gap: never sent again, to be safe.
+    pub hidden_motions: u64,
+    /// Times the link was re-established after telemetry silence.
+    pub reconnects: u64,
+    /// Fraction of command datagrams that got no reply in time.
+    pub reply_loss: f64,
+    /// Round-trip time of instant commands (not motions, which answer when done).
+    pub rtt_last_ms: Option<f64>,
+    pub rtt_mean_ms: Option<f64>,
+    pub rtt_p50_ms: Option<f64>,
+    pub rtt_max_ms: Option<f64>,
+    /// Telemetry messages received, and those dropped as malformed.
+    pub states: u64,
+    pub malformed_states: u64,
+    /// Telemetry messages per second over the last two seconds.
+    pub state_rate_hz: f64,
+    /// Time since the last telemetry message.
+    pub state_age_ms: Option<f64>,
+}
+
+/// What every family reports of itself, in SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Telemetry {
+    pub battery_pct: i32,
+    /// Height above the take-off point.
+    pub height_m: f64,
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    /// Heading as the drone reports it (its own zero), clockwise positive.
+    pub yaw_deg: f64,
+    /// Velocity as the drone estimates it, in its own reporting frame.
+    pub velocity_m_s: [f64; 3],
+    /// Downward range to the ground, where the drone has a range sensor.
+    pub range_m: Option<f64>,
+    /// The lowest and highest of the drone's temperature readings, where it reports them.
+    pub temperature_c: Option<[f64; 2]>,
+}
+
+/// One telemetry message with its receive time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TelemetrySample {
+    pub telemetry: Telemetry,
+    pub received: Instant,
+    /// Receive time as Unix seconds, for recordings.
+    pub unix_s: f64,
+    /// Number of this message in the drone's stream (1 = first): a new number is a new sample.
+    pub seq: u64,
+}
+
+/// Where a drone's camera stream can be received once [`Drone::start_video`] has started it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum VideoSource {
+    /// Raw H.264 in UDP datagrams arriving at this local address (the Tello's stream).
+    UdpH264 { local: SocketAddr },
+    /// An RTSP URL (RTP H.264: the Anafi's stream).
+    Rtsp { url: String },
+}
+
+/// One drone, whatever its family, real or simulated.
+///
+/// Calls that wait for the drone return a [`DroneFuture`]; the velocity setpoint does not wait
+/// (it is sent at the control rate, and the driver keeps the drone's link alive between setpoints).
+pub trait Drone: Send + Sync + 'static {
+    /// The configuration's id, unique in a swarm.
+    fn id(&self) -> &str;
+    fn family(&self) -> Family;
+    /// Where its commands go (the drone, or the bridge that stands for it), for people to read.
+    fn address(&self) -> String;
+    /// Opens the drone's command mode and waits for its first telemetry.
+    fn connect(&self) -> DroneFuture<'_, ()>;
+    /// Returns once the drone is hovering.
+    fn takeoff(&self) -> DroneFuture<'_, ()>;
+    /// Returns once the drone is on the ground.
+    fn land(&self) -> DroneFuture<'_, ()>;
+    /// Stops the motors at once, wherever the drone is.
+    fn emergency(&self) -> DroneFuture<'_, ()>;
+    /// Flies at this body velocity (x forward, y left, z up, yaw rate counter-clockwise) until the
+    /// next setpoint; zero hovers. The driver turns it into its family's stick or attitude
+    /// command through [`Drone::response`].
+    fn set_velocity(&self, v: &BodyVelocity) -> Result<(), DroneError>;
+    /// How this drone answers a velocity setpoint (dead time, lag, stick curve), which the
+    /// controller designs its feedforward on and the driver inverts.
+    fn response(&self) -> &identify::Response;
+    /// The newest telemetry, if any arrived.
+    fn telemetry(&self) -> Option<TelemetrySample>;
+    fn connection(&self) -> Connection;
+    fn link_stats(&self) -> LinkStats;
+    /// Starts the camera stream and says where to receive it.
+    fn start_video(&self) -> DroneFuture<'_, VideoSource>;
+    /// For what only one family does (a Tello's SDK commands): downcast to the driver's type.
+    fn as_any(&self) -> &dyn Any;
+}
