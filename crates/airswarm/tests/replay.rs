@@ -193,21 +193,25 @@ fn the_real_sticks_replayed_over_udp_move_the_simulator_as_they_moved_the_drone(
     // drone there. (In its trackMode 3 stretch, rows 568-1503, the logged forward stick does not
     // move the drone: no stick response explains it; docs/identify.md.)
     let (from, to) = (170, 770);
-    let [f, l, y] = replay("127.0.89", &model, &tracking, from, to);
+    // The other flight, not fitted on, turns only: its yaw, where it turns most. Both flights
+    // replay at once (each in real time, to its own simulator).
+    let spotlight = log("tv_telemetry_210324_115725_demo_spotlight.txt");
+    let other = busiest(&spotlight, 400, &[3]);
+    let ([f, l, y], [_, _, other_y]) = std::thread::scope(|s| {
+        let second = s.spawn(|| replay("127.0.90", &model, &spotlight, other, other + 400));
+        let first = replay("127.0.89", &model, &tracking, from, to);
+        (first, second.join().unwrap())
+    });
     let [of, ol, oy] = offline(&model, &tracking, from, to);
     eprintln!("fitted flight rows {from}..{to}: R^2 forward {f:.2} (offline {of:.2}), lateral {l:.2} ({ol:.2}), yaw {y:.2} ({oy:.2})");
     assert!(
         f >= 0.6 && l >= 0.5 && y >= 0.75,
         "forward {f:.2}, lateral {l:.2}, yaw {y:.2}"
     );
-    // The other flight, not fitted on, turns only: its yaw, where it turns most.
-    let spotlight = log("tv_telemetry_210324_115725_demo_spotlight.txt");
-    let from = busiest(&spotlight, 400, &[3]);
-    let [_, _, y] = replay("127.0.90", &model, &spotlight, from, from + 400);
-    let [_, _, oy] = offline(&model, &spotlight, from, from + 400);
+    let [_, _, oy] = offline(&model, &spotlight, other, other + 400);
     eprintln!(
-        "other flight rows {from}..{}: R^2 yaw {y:.2} (offline {oy:.2})",
-        from + 400
+        "other flight rows {other}..{}: R^2 yaw {other_y:.2} (offline {oy:.2})",
+        other + 400
     );
-    assert!(y >= 0.75, "yaw {y:.2}, offline {oy:.2}");
+    assert!(other_y >= 0.75, "yaw {other_y:.2}, offline {oy:.2}");
 }

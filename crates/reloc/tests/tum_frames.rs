@@ -3,9 +3,9 @@
 //! capture saw them; a blank picture is lost, not misplaced; a picture of the wrong size is an
 //! error.
 
+use airswarm_reloc::{Quality, RelocError, RelocOptions, Relocalizer};
 use camera::Camera;
 use dataset::FrameSpec;
-use airswarm_reloc::{Quality, RelocError, RelocOptions, Relocalizer};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vision::Gray;
