@@ -373,6 +373,14 @@ fn admit(shared: &Arc<Mutex<Shared>>, d: Dir, bytes: usize, from_peer: bool) -> 
 }
 
 /// Sends `bytes` now or after the fault delays; records the forwarding time of the first copy.
+/// When a datagram with this fate first leaves, if it leaves: `now` plus its first delay.
+fn first_departure(fate: &Fate, now: Instant) -> Option<Instant> {
+    match fate {
+        Fate::Drop => None,
+        Fate::Deliver(delays) => delays.first().map(|d| now + *d),
+    }
+}
+
 fn forward(
     shared: &Arc<Mutex<Shared>>,
     d: Dir,
@@ -475,22 +483,36 @@ impl Bridge {
                     }
                     *last.lock().unwrap_or_else(|e| e.into_inner()) = Some(from);
                     let answered = !buf[..n].starts_with(b"rc ");
+                    let fate = fate(&to_drone);
+                    // Booked before the datagram leaves: a drone that answers at once must find
+                    // its command pending.
+                    let booked = match (first_departure(&fate, at), answered) {
+                        (Some(leaves), true) => {
+                            let mut g = lock(&shared);
+                            g.seq += 1;
+                            let seq = g.seq;
+                            g.pending.push_back((seq, at, leaves));
+                            while g.pending.len() > 64 {
+                                g.pending.pop_front();
+                            }
+                            Some(seq)
+                        }
+                        _ => None,
+                    };
                     let sent = forward(
                         &shared,
                         Dir::Commands,
-                        fate(&to_drone),
+                        fate,
                         &dr_cmd_tx,
                         drone_cmd_addr,
                         &buf[..n],
                         at,
                     );
-                    if let (Some(out), true) = (sent, answered) {
+                    // The real departure, unless the reply was quicker than this bookkeeping.
+                    if let (Some(seq), Some(out)) = (booked, sent) {
                         let mut g = lock(&shared);
-                        g.seq += 1;
-                        let seq = g.seq;
-                        g.pending.push_back((seq, at, out));
-                        while g.pending.len() > 64 {
-                            g.pending.pop_front();
+                        if let Some(p) = g.pending.iter_mut().find(|p| p.0 == seq) {
+                            p.2 = out;
                         }
                     }
                 }
@@ -513,15 +535,10 @@ impl Bridge {
                     let Some(to) = *last.lock().unwrap_or_else(|e| e.into_inner()) else {
                         continue;
                     };
-                    if let Some(out) = forward(
-                        &shared,
-                        Dir::Replies,
-                        fate(&to_station),
-                        &st_cmd_tx,
-                        to,
-                        &buf[..n],
-                        at,
-                    ) {
+                    let fate = fate(&to_station);
+                    // Recorded before the reply leaves: once the station has it, a stats
+                    // request already sees its transit.
+                    if let Some(out) = first_departure(&fate, Instant::now()) {
                         let mut g = lock(&shared);
                         if let Some((seq, cin, cout)) = g.pending.pop_front() {
                             let us = |a: Instant, b: Instant| {
@@ -539,6 +556,7 @@ impl Bridge {
                             }
                         }
                     }
+                    forward(&shared, Dir::Replies, fate, &st_cmd_tx, to, &buf[..n], at);
                 }
             }));
         }
@@ -738,7 +756,8 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn relays_between_the_configured_peers_only() {
-        // Station at 127.0.8.1, bridge station side 127.0.8.2, bridge drone side 127.0.8.3, drone 127.0.8.4.
+        // Station at 127.0.8.1, bridge station side 127.0.8.2, bridge drone side 127.0.8.3, drone
+        // 127.0.8.4.
         let drone = std::net::UdpSocket::bind("127.0.8.4:0").unwrap();
         drone
             .set_read_timeout(Some(Duration::from_secs(2)))
