@@ -59,7 +59,12 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     if let Some(path) = args.json {
         let v: Vec<_> = rows
             .iter()
-            .map(|r| serde_json::json!({"measure": r.what, "value": r.value, "unit": r.unit, "target": r.target, "pass": r.pass}))
+            .map(|r| {
+                serde_json::json!({
+                    "measure": r.what, "value": r.value, "unit": r.unit, "target": r.target,
+                    "pass": r.pass
+                })
+            })
             .collect();
         std::fs::write(&path, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("writing {}", path.display()))?;

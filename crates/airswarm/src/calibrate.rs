@@ -37,8 +37,13 @@ fn r2(v: Option<f64>) -> String {
 }
 
 fn quality_json(q: &Quality, fitted: bool) -> serde_json::Value {
-    serde_json::json!({ "log": q.log, "fitted_on": fitted, "samples": q.samples, "r2": {
-        "forward": q.forward, "lateral": q.lateral, "yaw": q.yaw, "pitch": q.pitch, "roll": q.roll } })
+    serde_json::json!({
+        "log": q.log, "fitted_on": fitted, "samples": q.samples,
+        "r2": {
+            "forward": q.forward, "lateral": q.lateral, "yaw": q.yaw, "pitch": q.pitch,
+            "roll": q.roll
+        }
+    })
 }
 
 /// The age of a vision pose (the paper's video path): the loop is judged with it.
@@ -115,13 +120,18 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
                 let axes: Vec<serde_json::Value> = c
                     .margins(VIDEO_LATENCY_S)
                     .iter()
-                    .map(|a| serde_json::json!({ "crossover_rad_s": a.crossover_rad_s,
-                        "phase_margin_deg": a.phase_margin_deg, "gain_margin": a.gain_margin }))
+                    .map(|a| {
+                        serde_json::json!({ "crossover_rad_s": a.crossover_rad_s,
+                        "phase_margin_deg": a.phase_margin_deg, "gain_margin": a.gain_margin })
+                    })
                     .collect();
-                serde_json::json!({ "gains": name, "kp": c.gains.kp, "kd": c.gains.kd, "x_y_z_yaw": axes })
+                serde_json::json!({
+                    "gains": name, "kp": c.gains.kp, "kd": c.gains.kd, "x_y_z_yaw": axes
+                })
             })
             .collect();
-        let j = serde_json::json!({ "model": m, "quality": scores.iter().map(|(q, f)| quality_json(q, *f)).collect::<Vec<_>>(), "margins": margins });
+        let quality: Vec<_> = scores.iter().map(|(q, f)| quality_json(q, *f)).collect();
+        let j = serde_json::json!({ "model": m, "quality": quality, "margins": margins });
         println!("{}", serde_json::to_string_pretty(&j)?);
         return Ok(());
     }
@@ -145,7 +155,11 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     row("forward", &m.forward, "m/s");
     row("lateral", &m.lateral, "m/s");
     row("yaw", &m.yaw, "deg/s");
-    println!("tilt: pitch {:+.3} deg per forward unit after {:.1} s, roll {:+.3} deg per right unit after {:.1} s", m.pitch.deg_per_unit, m.pitch.delay_s, m.roll.deg_per_unit, m.roll.delay_s);
+    println!(
+        "tilt: pitch {:+.3} deg per forward unit after {:.1} s, \
+         roll {:+.3} deg per right unit after {:.1} s",
+        m.pitch.deg_per_unit, m.pitch.delay_s, m.roll.deg_per_unit, m.roll.delay_s
+    );
     println!(
         "hover (sticks at 0): velocity noise {:.3} m/s, drift {:.3} m/s, ToF noise {:.3} m",
         m.hover.velocity_std_m_s, m.hover.drift_m_s, m.hover.tof_std_m

@@ -215,8 +215,17 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         })
     };
 
-    println!("demo: {} simulated drones fly {:?} at {} m/s (pose noise {} m, {} Hz, latency {} ms, dropout {})",
-        ids.len(), args.letters, args.speed_m_s, args.pose_noise_m, args.pose_rate_hz, args.pose_latency_ms, args.pose_dropout);
+    println!(
+        "demo: {} simulated drones fly {:?} at {} m/s \
+         (pose noise {} m, {} Hz, latency {} ms, dropout {})",
+        ids.len(),
+        args.letters,
+        args.speed_m_s,
+        args.pose_noise_m,
+        args.pose_rate_hz,
+        args.pose_latency_ms,
+        args.pose_dropout
+    );
     note(&mut failure, flight.connect(&ids).await, "connect");
     let up: Vec<String> = ids
         .iter()

@@ -128,7 +128,16 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
     } else {
         "UDP simulator (real time)"
     };
-    println!("encircle: {} pursuers, target {:?}, {} s, ranges at {} Hz with {} m noise and {} dropout; {mode}", sc.pursuers, args.target, sc.duration_s, sc.range.rate_hz, sc.range.noise_m, sc.range.dropout);
+    println!(
+        "encircle: {} pursuers, target {:?}, {} s, \
+         ranges at {} Hz with {} m noise and {} dropout; {mode}",
+        sc.pursuers,
+        args.target,
+        sc.duration_s,
+        sc.range.rate_hz,
+        sc.range.noise_m,
+        sc.range.dropout
+    );
     let (outcome, send_errors) = if args.lockstep {
         let mut world = LockstepWorld::new(&sc)?;
         (encircle::run(&mut world, &sc, &mut |_| {}), 0)

@@ -360,8 +360,12 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
         println!("the bridge adds {p50:.1} us to the median round trip and {p99:.1} us to the p99 (two forwardings)");
     }
     if let Some(path) = &args.json {
-        let v = serde_json::json!({ "milliseconds": rows, "per_datagram_microseconds": per_datagram,
-            "bridge_adds_round_trip_us": added.map(|(p50, p99)| serde_json::json!({"p50": p50, "p99": p99})) });
+        let added = added.map(|(p50, p99)| serde_json::json!({"p50": p50, "p99": p99}));
+        let v = serde_json::json!({
+            "milliseconds": rows,
+            "per_datagram_microseconds": per_datagram,
+            "bridge_adds_round_trip_us": added
+        });
         std::fs::write(path, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }

@@ -97,8 +97,15 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default()).await?;
     println!(
-        "{} seeded runs at once: loss {} each way, delay {} +/- {} ms, {} s outage every {} s; mission: {}",
-        args.runs, args.loss, args.delay_ms, args.jitter_ms, args.outage_s, args.outage_every_s, MISSION.join(", ")
+        "{} seeded runs at once: loss {} each way, delay {} +/- {} ms, \
+         {} s outage every {} s; mission: {}",
+        args.runs,
+        args.loss,
+        args.delay_ms,
+        args.jitter_ms,
+        args.outage_s,
+        args.outage_every_s,
+        MISSION.join(", ")
     );
     let bar = indicatif::ProgressBar::new(args.runs as u64).with_message("missions");
     let mut tasks = Vec::new();
@@ -216,8 +223,15 @@ async fn fly(
                 let t = truth.borrow().clone();
                 match (q, v) {
                     (Query::Height, QueryValue::Height_m(h)) if (h - t.z_m).abs() <= 0.1 => {}
-                    (Query::Battery, QueryValue::BatteryPct(b)) if (f64::from(b) - t.battery_pct).abs() <= 2.0 => {}
-                    (_, v) => return Err(format!("{text} answered {v:?}: another command's reply (truth z {:.2} battery {:.1})", t.z_m, t.battery_pct)),
+                    (Query::Battery, QueryValue::BatteryPct(b))
+                        if (f64::from(b) - t.battery_pct).abs() <= 2.0 => {}
+                    (_, v) => {
+                        return Err(format!(
+                            "{text} answered {v:?}: another command's reply \
+                             (truth z {:.2} battery {:.1})",
+                            t.z_m, t.battery_pct
+                        ))
+                    }
                 }
             }
             _ => d.execute(&cmd).await.map_err(|e| format!("{text}: {e}"))?,

@@ -151,7 +151,11 @@ fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
     }
     let encode_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
     write_png(out, &p.to_rgb(), w, h, png::ColorType::Rgb)?;
-    println!("{w}x{h}: render {render_ms:.1} ms, encode {encode_ms:.1} ms per picture ({bytes} bytes for {rounds}); {}", out.display());
+    println!(
+        "{w}x{h}: render {render_ms:.1} ms, encode {encode_ms:.1} ms per picture \
+         ({bytes} bytes for {rounds}); {}",
+        out.display()
+    );
     Ok(())
 }
 
@@ -369,7 +373,8 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
     if framemd5 {
         println!("#format: frame checksums\n#version: 2\n#hash: MD5");
         if let Some(p) = pictures.first() {
-            println!("#tb 0: 1/25\n#media_type 0: video\n#codec_id 0: rawvideo\n#dimensions 0: {}x{}\n#sar 0: 0/1", p.width, p.height);
+            println!("#tb 0: 1/25\n#media_type 0: video\n#codec_id 0: rawvideo");
+            println!("#dimensions 0: {}x{}\n#sar 0: 0/1", p.width, p.height);
         }
         println!("#stream#, dts,        pts, duration,     size, hash");
         for (i, p) in pictures.iter().enumerate() {

@@ -157,7 +157,8 @@ fn euroc_stereo_map_relocalizes_the_other_camera() {
     assert_eq!(a, b, "threads changed the result");
 
     // Our estimate scored against the official EuRoC ground truth (starts at frame 21) written as
-    // EuRoC's state_groundtruth_estimate0/data.csv (ns stamps, w-first quaternions), by us and by evo.
+    // EuRoC's state_groundtruth_estimate0/data.csv (ns stamps, w-first quaternions), by us and by
+    // evo.
     let official = std::fs::read_to_string(
         euroc.join("groundtruth_external/V1_01_easy_original_tum_200hz.txt"),
     )

@@ -203,7 +203,10 @@ fn the_real_sticks_replayed_over_udp_move_the_simulator_as_they_moved_the_drone(
         (first, second.join().unwrap())
     });
     let [of, ol, oy] = offline(&model, &tracking, from, to);
-    eprintln!("fitted flight rows {from}..{to}: R^2 forward {f:.2} (offline {of:.2}), lateral {l:.2} ({ol:.2}), yaw {y:.2} ({oy:.2})");
+    eprintln!(
+        "fitted flight rows {from}..{to}: R^2 forward {f:.2} (offline {of:.2}), \
+         lateral {l:.2} ({ol:.2}), yaw {y:.2} ({oy:.2})"
+    );
     assert!(
         f >= 0.6 && l >= 0.5 && y >= 0.75,
         "forward {f:.2}, lateral {l:.2}, yaw {y:.2}"

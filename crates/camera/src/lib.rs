@@ -63,8 +63,8 @@ pub struct Camera {
 }
 
 impl Camera {
-    /// The Tello's 960x720 stream, as published with clydemcqueen/tello_ros (units differ: calibrate
-    /// your own for precision).
+    /// The Tello's 960x720 stream, as published with clydemcqueen/tello_ros (units differ:
+    /// calibrate your own for precision).
     pub fn tello() -> Camera {
         Camera {
             name: "tello".into(),
@@ -349,7 +349,8 @@ mod tests {
 
     #[test]
     fn an_undistorted_image_puts_straight_lines_back_straight() {
-        // Render a vertical line through a distorting camera, then undistort: it is one column again.
+        // Render a vertical line through a distorting camera, then undistort: it is one column
+        // again.
         let c = Camera {
             distortion: [-0.2, 0.05, 0.0, 0.0, 0.0],
             ..Camera::tello()

@@ -248,7 +248,8 @@ impl SwarmConfig {
                     .parse()
                     .map_err(|e: String| invalid(s.span().start, format!("drone.sdk: {e}")))?,
             };
-            // State is told apart by local port and source IP; two drones sharing both are ambiguous.
+            // State is told apart by local port and source IP; two drones sharing both are
+            // ambiguous.
             if let Some(other) = state_routes.insert((state_port, address.ip()), id.clone()) {
                 let at = d
                     .state_port

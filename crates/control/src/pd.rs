@@ -3,7 +3,8 @@
 //! With `p = (x, y, z)` and yaw `psi` of the drone in the world frame and `p_d`, `psi_d` the
 //! reference:
 //! - error `e = (p_d - p, wrap(psi_d - psi))`, the yaw error wrapped into (-180, 180] degrees;
-//! - derivative `de(t) = (e(t) - e(t-1)) / dt`, filtered: `de_f(t) = alpha * de_f(t-1) + beta * de(t)`;
+//! - derivative `de(t) = (e(t) - e(t-1)) / dt`, filtered:
+//!   `de_f(t) = alpha * de_f(t-1) + beta * de(t)`;
 //! - per-axis `u = Kp * e + Kd * de_f` for x, y, z and yaw, in the world frame;
 //! - x and y rotated into the body frame by `R(psi) = [[cos psi, sin psi], [-sin psi, cos psi]]`;
 //! - the result saturated (horizontal speed as a vector, so the direction is kept) and sent as

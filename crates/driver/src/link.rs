@@ -667,6 +667,12 @@ impl Tello {
             100.0
         };
         let mut watch = MotionWatch::new(cmd, baseline, speed, 1 + s.opts.retries);
+        let timed_out = |command: String, attempts: u32| DriverError::Timeout {
+            drone: self.id().to_string(),
+            command,
+            attempts,
+            waited: started_at.elapsed(),
+        };
         // Each send gets the whole time the motion may take.
         let mut deadline = started_at + self.timeout_for(cmd);
         loop {
@@ -685,13 +691,14 @@ impl Tello {
                     return match r {
                         Ok(Answer::Reply(reply)) => {
                             if watch.sends() > 1 {
-                                lock(&s.pairing).expect_late(Expect::Ack, watch.sends() - 1, Instant::now() + s.opts.late_window);
+                                let until = Instant::now() + s.opts.late_window;
+                                lock(&s.pairing).expect_late(Expect::Ack, watch.sends() - 1, until);
                             }
                             s.exchanged(Instant::now());
                             Ok(reply)
                         }
                         Ok(Answer::Cancelled) => Err(DriverError::Cancelled { command: text }),
-                        Err(_) => Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: watch.sends(), waited: started_at.elapsed() }),
+                        Err(_) => Err(timed_out(text, watch.sends())),
                     };
                 }
                 changed = states.changed() => {
@@ -716,7 +723,7 @@ impl Tello {
                     let late = s.opts.late_window.max(self.timeout_for(cmd) / 2);
                     lock(&s.pairing).abandon(Instant::now() + late);
                     lock(&s.counters).timeouts += 1;
-                    return Err(DriverError::Timeout { drone: self.id().to_string(), command: text, attempts: watch.sends(), waited: started_at.elapsed() });
+                    return Err(timed_out(text, watch.sends()));
                 }
             }
         }

@@ -206,7 +206,8 @@ pub fn top_view(title: &str, series: &[Series]) -> String {
     draw(title, ("x (m)", "y (m)"), series, |p| (p.x, p.y), None)
 }
 
-/// 3D view: an oblique projection (x to the right, y receding at 35 degrees, z up) over a floor grid.
+/// 3D view: an oblique projection (x to the right, y receding at 35 degrees, z up) over a floor
+/// grid.
 pub fn view_3d(title: &str, series: &[Series]) -> String {
     let (c, s) = (
         35f64.to_radians().cos() * 0.6,

@@ -171,7 +171,8 @@ impl Trajectory {
 }
 
 /// evo's `matching_time_indices`: for each stamp of `a`, the closest stamp of `b` within
-/// `max_diff_s` (binary search when `b` is sorted, a linear scan otherwise; ties go to the earlier).
+/// `max_diff_s` (binary search when `b` is sorted, a linear scan otherwise; ties go to the
+/// earlier).
 fn matching_time_indices(a: &[f64], b: &[f64], max_diff_s: f64) -> (Vec<usize>, Vec<usize>) {
     let (mut ia, mut ib) = (Vec::new(), Vec::new());
     if b.is_empty() {

@@ -1,10 +1,10 @@
 //! Seeded, deterministic impairment of a datagram stream, for testing against bad Wi-Fi.
 //!
 //! A [`FaultProfile`] says how one direction of a link misbehaves (loss, delay, jitter,
-//! duplication, outage windows). An [`Impairment`] applies it: for each datagram, [`Impairment::fate`]
-//! returns the delays of the copies to deliver (none: dropped). The same seed gives the same fates.
-//! It knows nothing of sockets or of what the datagrams mean; the simulator and the bridge own the
-//! sending.
+//! duplication, outage windows). An [`Impairment`] applies it: for each datagram,
+//! [`Impairment::fate`] returns the delays of the copies to deliver (none: dropped). The same seed
+//! gives the same fates. It knows nothing of sockets or of what the datagrams mean; the simulator
+//! and the bridge own the sending.
 
 use serde::Deserialize;
 use std::time::Duration;

@@ -1,10 +1,10 @@
 //! Closed-loop swarm flight: one position-control loop per drone, swarm commands, safety.
 //!
-//! It joins a [`drone::Drone`] (any family, real or simulated), a [`control::PoseSource`] (where the drone is) and a
-//! [`control::PdController`]: every tick of the loop reads the pose, samples the drone's
-//! reference (hold, waypoint or trajectory) and sends the controller's body velocity as the
-//! drone's setpoint. It works
-//! the same for real and simulated drones and never knows which pose source it reads.
+//! It joins a [`drone::Drone`] (any family, real or simulated), a [`control::PoseSource`] (where
+//! the drone is) and a [`control::PdController`]: every tick of the loop reads the pose, samples
+//! the drone's reference (hold, waypoint or trajectory) and sends the controller's body velocity as
+//! the drone's setpoint. It works the same for real and simulated drones and never knows which pose
+//! source it reads.
 //!
 //! # Layout
 //! - [`Flight`]: the swarm: take-off, land, emergency, go-to, trajectories started in sync on
@@ -633,7 +633,8 @@ async fn safety_loop(inner: Arc<Inner>) {
                         .geofence
                         .map_or(position_m, |f| f.clamp(position_m));
                     let mut s = lock(&p.state);
-                    let already = matches!(&s.reference, Reference::Hold(t) if (t.position_m - inside).norm() < 1e-6);
+                    let already = matches!(&s.reference,
+                        Reference::Hold(t) if (t.position_m - inside).norm() < 1e-6);
                     if !already {
                         let yaw = p.source.latest().map_or(0.0, |s| s.pose.yaw_deg());
                         s.reference = Reference::Hold(Target {

@@ -98,7 +98,8 @@ impl LiveReloc {
                     .as_ref()
                     .is_none_or(|c| (c.width, c.height) != (w, h))
                 {
-                    // The stream's calibration: the given one, else the Tello's scaled to the stream.
+                    // The stream's calibration: the given one, else the Tello's scaled to the
+                    // stream.
                     camera = Some(match &fixed {
                         Some(c) => c.at_size(w, h),
                         None => Camera::tello().scaled(w, h),

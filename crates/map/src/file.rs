@@ -79,7 +79,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Map, MapFileError> {
     Ok(map)
 }
 
-/// Writes atomically (a temporary file renamed over the target), so a crash never leaves half a map.
+/// Writes atomically (a temporary file renamed over the target), so a crash never leaves half a
+/// map.
 pub fn save(map: &Map, path: &Path) -> Result<(), MapFileError> {
     let io = |error| MapFileError::Io {
         path: path.display().to_string(),

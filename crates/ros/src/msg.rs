@@ -6,7 +6,8 @@ use serde::ser::SerializeTuple;
 use serde::{Deserialize, Serialize, Serializer};
 
 /// A message type: its ROS name (`geometry_msgs/msg/PoseStamped`) and `.msg` definition, whose
-/// field types are written fully qualified (`std_msgs/Header`) so [`crate::schema`] can follow them.
+/// field types are written fully qualified (`std_msgs/Header`) so [`crate::schema`] can follow
+/// them.
 pub trait RosMessage: Serialize {
     const PACKAGE: &'static str;
     const NAME: &'static str;

@@ -337,7 +337,8 @@ mod tests {
 
     #[test]
     fn payloads_align_as_dds_payloads_do() {
-        // Time (8 bytes), a 6-byte string (4 + 6 + NUL), then doubles aligned to 8 after the body's start.
+        // Time (8 bytes), a 6-byte string (4 + 6 + NUL), then doubles aligned to 8 after the body's
+        // start.
         let m = msg::PoseStamped {
             header: msg::Header {
                 stamp: msg::Time { sec: 7, nanosec: 9 },

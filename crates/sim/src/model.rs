@@ -473,7 +473,8 @@ impl DroneModel {
                     yaw,
                 } = command
                 {
-                    // Ignored on the ground (tello_ros notes); the last setpoint persists in the air.
+                    // Ignored on the ground (tello_ros notes); the last setpoint persists in the
+                    // air.
                     if self.flight == FlightPhase::Flying {
                         self.response
                             .set(now_s, [*left_right, *forward_back, *up_down, *yaw]);

@@ -178,7 +178,8 @@ pub async fn fly_over_udp(
         }));
     }
     for t in down {
-        // A drone that does not answer `land` lands on its own watchdog; the report is written anyway.
+        // A drone that does not answer `land` lands on its own watchdog; the report is written
+        // anyway.
         let _ = t.await;
     }
     fleet.shutdown().await;

@@ -54,7 +54,8 @@ proptest! {
     fn command_parser_never_panics(bytes in prop_oneof![protocolish(), proptest::collection::vec(any::<u8>(), 0..64)]) {
         for sdk in [Sdk::V1_3, Sdk::V2_0, Sdk::V3_0] {
             if let Ok(c) = Command::parse(&bytes, sdk) {
-                // Whatever the drone accepts, we encode to a string that decodes to the same command.
+                // Whatever the drone accepts, we encode to a string that decodes to the same
+                // command.
                 prop_assert_eq!(Command::parse(c.to_string().as_bytes(), sdk).ok(), Some(c));
             }
         }

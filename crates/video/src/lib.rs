@@ -1,9 +1,10 @@
 //! The Tello's H.264 video: datagrams in, timestamped pictures out.
 //!
 //! It owns Annex-B parsing and access-unit assembly ([`annexb`]), decoding with FFmpeg's
-//! libavcodec ([`decoder`]), encoding as a Tello camera does ([`encoder`]), reading recorded streams ([`source`]), and the per-drone receiver
-//! that hands pictures to any number of consumers ([`receiver`]). It knows nothing of the
-//! command protocol, of control, or of what consumers do with pictures.
+//! libavcodec ([`decoder`]), encoding as a Tello camera does ([`encoder`]), reading recorded
+//! streams ([`source`]), and the per-drone receiver that hands pictures to any number of consumers
+//! ([`receiver`]). It knows nothing of the command protocol, of control, or of what consumers do
+//! with pictures.
 
 pub mod annexb;
 pub mod decoder;

@@ -140,7 +140,8 @@ async fn the_datagrams_replayed_over_udp_arrive_as_ffmpegs_pictures_with_arrival
         (1082, 68, 0, 0, 0),
         "{st:?}"
     );
-    // The replay paces itself with sleeps; a loaded machine oversleeps, so only a sane rate is asked.
+    // The replay paces itself with sleeps; a loaded machine oversleeps, so only a sane rate is
+    // asked.
     assert!(st.fps > 5.0 && st.bitrate_kbit_s > 100.0, "{st:?}");
     assert_eq!(rx.latest().map(|f| f.seq), Some(68));
 }
