@@ -1,4 +1,4 @@
-//! `airswarm sim`: a fleet of simulated Tellos on loopback (or any address).
+//! `airswarm sim`: a fleet of simulated Tellos and Anafis on loopback (or any address).
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -7,9 +7,13 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug, Clone)]
 pub struct SimArgs {
-    /// Number of drones.
+    /// Number of Tellos.
     #[arg(long, default_value_t = 1)]
     pub drones: usize,
+    /// Number of Parrot Anafis after the Tellos (ARSDK: discovery on TCP 44445, handshake on
+    /// 44444, data on UDP 54321 of their own address).
+    #[arg(long, default_value_t = 0)]
+    pub anafi: usize,
     /// Drone k binds ADDR+k-1 on port 8889. `0.0.0.0` with one drone binds every interface.
     #[arg(long, default_value = "127.0.1.1")]
     pub bind: IpAddr,
@@ -71,6 +75,7 @@ impl SimArgs {
     pub fn options(&self) -> Result<sim::FleetOptions> {
         let mut o = sim::FleetOptions {
             drones: self.drones,
+            anafi: self.anafi,
             bind: self.bind,
             seed: self.seed,
             sdks: self.sdk.clone(),
@@ -130,7 +135,11 @@ pub async fn run(args: SimArgs) -> Result<()> {
     let opts = args.options()?;
     let mut fleet = sim::Fleet::start(opts.clone()).await?;
     for (k, a) in fleet.addresses().iter().enumerate() {
-        println!("drone {} listening on {a} (SDK {})", k + 1, opts.sdk_of(k));
+        if k < opts.drones {
+            println!("drone {} listening on {a} (SDK {})", k + 1, opts.sdk_of(k));
+        } else {
+            println!("drone {} listening on {a} (Anafi, ARSDK)", k + 1);
+        }
     }
     if let Some(t) = args.truth {
         let at = fleet.serve_truth(t).await?;

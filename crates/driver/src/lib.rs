@@ -1,4 +1,6 @@
-//! The async link to Tello drones: sockets, reply pairing, retries, keepalive, link statistics.
+//! The drivers: the async link to Tello drones (sockets, reply pairing, retries, keepalive, link
+//! statistics) and to Parrot Anafis ([`anafi`]: ARSDK's handshake and frames, acknowledged
+//! commands, an inner velocity loop over attitude piloting), both behind [`drone::Drone`].
 //!
 //! It owns everything between a typed [`tello::Command`] and a UDP datagram, and knows nothing of
 //! control, video or the simulator: a real drone, a bridge and a simulated drone look the same.
@@ -20,6 +22,7 @@
 //! - [`Tello`] implements [`drone::Drone`], the interface the flight layer flies every family
 //!   through; a velocity setpoint becomes `rc` sticks through the drone's identified response.
 
+pub mod anafi;
 pub mod evidence;
 mod interface;
 mod link;
@@ -28,4 +31,5 @@ pub mod pairing;
 pub mod station;
 mod stats;
 
+pub use self::anafi::{Anafi, AnafiConfig};
 pub use link::{DriverError, LinkOptions, StateSample, Swarm, Tello};

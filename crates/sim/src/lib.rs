@@ -17,8 +17,12 @@
 //!   encoded as H.264 and streamed after `streamon`. Crates that only fly (the encirclement's
 //!   lockstep world) leave the feature off and do not link FFmpeg.
 //!
-//! It depends on the protocol crate for the wire format and on nothing of the driver.
+//! - [`anafi`]: simulated Parrot Anafis (ARSDK: discovery, handshake, frames with acks,
+//!   attitude piloting, moveBy), after the Tellos in the same fleet, for mixed swarms.
+//!
+//! It depends on the protocol crates for the wire formats and on nothing of the drivers.
 
+pub mod anafi;
 #[cfg(feature = "video")]
 pub mod camera;
 pub mod disturbance;
@@ -90,6 +94,9 @@ pub struct FleetOptions {
     pub spawns: Vec<geometry::Pose>,
     /// Battery at power-on for every drone (default: 85-100 %, seeded per drone).
     pub battery_pct: Option<f64>,
+    /// Simulated Anafis after the Tellos: Anafi j binds `bind + drones + j` (discovery TCP
+    /// 44445, handshake TCP 44444, data UDP 54321).
+    pub anafi: usize,
     /// Stream rendered H.264 video after `streamon` (None: `streamon` is answered, no video).
     #[cfg(feature = "video")]
     pub video: Option<camera::VideoOptions>,
@@ -113,6 +120,7 @@ impl Default for FleetOptions {
             spacing_m: 1.0,
             spawns: Vec::new(),
             battery_pct: None,
+            anafi: 0,
             #[cfg(feature = "video")]
             video: None,
         }
@@ -148,9 +156,10 @@ impl Fleet {
         ] {
             p.validate().map_err(|e| SimError::BadFaults(name, e))?;
         }
+        let all = opts.drones + opts.anafi;
         let base = match opts.bind {
-            IpAddr::V4(b) if !(b.is_unspecified() && opts.drones > 1) => b,
-            other => return Err(SimError::BadBase(other, opts.drones)),
+            IpAddr::V4(b) if !(b.is_unspecified() && all > 1) => b,
+            other => return Err(SimError::BadBase(other, all)),
         };
         #[cfg(feature = "video")]
         let optics = match opts.video {
@@ -210,6 +219,27 @@ impl Fleet {
             fleet.addresses.push(addr);
             fleet.truths.push(truth_rx);
         }
+        for k in opts.drones..all {
+            let ip = IpAddr::V4(Ipv4Addr::from(u32::from(base).wrapping_add(k as u32)));
+            let sockets = anafi::bind(k + 1, ip).await?;
+            let spawn =
+                opts.spawns.get(k).copied().unwrap_or_else(|| {
+                    geometry::Pose::new(0.0, k as f64 * opts.spacing_m, 0.0, 0.0)
+                });
+            let battery = opts
+                .battery_pct
+                .unwrap_or(DroneSpec::new(k, Sdk::V2_0, opts.seed).battery_pct);
+            let model = anafi::AnafiModel::new(spawn, battery);
+            let (truth_tx, truth_rx) = watch::channel(model.truth(false, 0));
+            let stop = fleet.shutdown.subscribe();
+            fleet.tasks.push(tokio::spawn(anafi::run_anafi(
+                ip, model, truth_tx, stop, sockets,
+            )));
+            fleet
+                .addresses
+                .push(SocketAddr::new(ip, ::anafi::handshake::PORT));
+            fleet.truths.push(truth_rx);
+        }
         Ok(fleet)
     }
 
@@ -261,7 +291,10 @@ impl Fleet {
                         let all: Vec<AddressedTruth> = truths
                             .iter()
                             .zip(&addresses)
-                            .map(|(t, a)| AddressedTruth { address: a.to_string(), truth: t.borrow().clone() })
+                            .map(|(t, a)| AddressedTruth {
+                                address: a.to_string(),
+                                truth: t.borrow().clone(),
+                            })
                             .collect();
                         let json = serde_json::to_vec(&all).unwrap_or_default();
                         let _ = socket.send_to(&json, from).await;

@@ -1,0 +1,309 @@
+//! The UDP frame layer (ARSDK protocol version 1): every datagram holds one or more frames, each
+//! a 7-byte header (data type, buffer id, 8-bit sequence number, 32-bit little-endian size of
+//! the whole frame) and its payload.
+//!
+//! Buffers: the controller sends commands on 10 (no ack), 11 (with ack) and 12 (high priority,
+//! with ack, retried until acknowledged); the drone sends events on 127 (no ack), 126 (with ack)
+//! and 125 (low priority). A frame with ack is acknowledged on buffer id + 128 with the
+//! acknowledged sequence number as its one-byte payload. Buffer 0 carries pings, which the
+//! other side echoes unchanged on buffer 1 (pong).
+
+/// Size of a v1 frame header.
+pub const HEADER_LEN: usize = 7;
+/// Largest frame this layer accepts: a UDP datagram cannot carry more.
+pub const MAX_FRAME_LEN: usize = 65_507;
+
+/// How a frame is carried.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DataType {
+    /// An acknowledgement of a frame sent with ack.
+    Ack = 1,
+    NoAck = 2,
+    LowLatency = 3,
+    WithAck = 4,
+}
+
+impl DataType {
+    pub fn from_u8(v: u8) -> Option<DataType> {
+        match v {
+            1 => Some(DataType::Ack),
+            2 => Some(DataType::NoAck),
+            3 => Some(DataType::LowLatency),
+            4 => Some(DataType::WithAck),
+            _ => None,
+        }
+    }
+}
+
+/// The buffer ids both sides use.
+pub struct BufferId;
+
+impl BufferId {
+    pub const PING: u8 = 0;
+    pub const PONG: u8 = 1;
+    pub const C2D_NOACK: u8 = 10;
+    pub const C2D_ACK: u8 = 11;
+    pub const C2D_EMERGENCY: u8 = 12;
+    pub const D2C_NOACK: u8 = 127;
+    pub const D2C_ACK: u8 = 126;
+    pub const D2C_LOWPRIO: u8 = 125;
+    /// An acknowledgement of buffer `b` travels on `b + ACK_OFFSET`.
+    pub const ACK_OFFSET: u8 = 128;
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameError {
+    #[error("frame at byte {offset}: {left} bytes left, a header needs 7")]
+    PartialHeader { offset: usize, left: usize },
+    #[error("frame at byte {offset}: data type {value} is not 1-4")]
+    BadType { offset: usize, value: u8 },
+    #[error("frame at byte {offset}: size {size} is smaller than its own header")]
+    TooSmall { offset: usize, size: u32 },
+    #[error("frame at byte {offset}: size {size} runs past the datagram's {len} bytes")]
+    Truncated {
+        offset: usize,
+        size: u32,
+        len: usize,
+    },
+    #[error("an acknowledgement needs the acknowledged sequence number as its payload")]
+    EmptyAck,
+    #[error("a payload of {0} bytes does not fit in one datagram")]
+    TooLarge(usize),
+}
+
+/// One frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    pub data_type: DataType,
+    pub buffer: u8,
+    pub seq: u8,
+    pub payload: Vec<u8>,
+}
+
+impl Frame {
+    /// The acknowledgement of this frame (sent with ack), numbered `seq` in the ack buffer.
+    pub fn ack(&self, seq: u8) -> Frame {
+        Frame {
+            data_type: DataType::Ack,
+            buffer: self.buffer.wrapping_add(BufferId::ACK_OFFSET),
+            seq,
+            payload: vec![self.seq],
+        }
+    }
+
+    /// For an acknowledgement: the buffer and sequence number it acknowledges.
+    pub fn acknowledges(&self) -> Result<(u8, u8), FrameError> {
+        let seq = *self.payload.first().ok_or(FrameError::EmptyAck)?;
+        Ok((self.buffer.wrapping_sub(BufferId::ACK_OFFSET), seq))
+    }
+
+    /// Appends the encoded frame to `out`.
+    pub fn encode_into(&self, out: &mut Vec<u8>) -> Result<(), FrameError> {
+        encode_into(self.data_type, self.buffer, self.seq, &self.payload, out)
+    }
+
+    pub fn encode(&self) -> Result<Vec<u8>, FrameError> {
+        let mut out = Vec::with_capacity(HEADER_LEN + self.payload.len());
+        self.encode_into(&mut out)?;
+        Ok(out)
+    }
+}
+
+/// Appends one frame to `out` without building a [`Frame`] first.
+pub fn encode_into(
+    data_type: DataType,
+    buffer: u8,
+    seq: u8,
+    payload: &[u8],
+    out: &mut Vec<u8>,
+) -> Result<(), FrameError> {
+    let size = HEADER_LEN + payload.len();
+    if size > MAX_FRAME_LEN {
+        return Err(FrameError::TooLarge(payload.len()));
+    }
+    out.push(data_type as u8);
+    out.push(buffer);
+    out.push(seq);
+    out.extend_from_slice(&(size as u32).to_le_bytes());
+    out.extend_from_slice(payload);
+    Ok(())
+}
+
+/// One frame as it lies in a datagram, borrowing its payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameRef<'a> {
+    pub data_type: DataType,
+    pub buffer: u8,
+    pub seq: u8,
+    pub payload: &'a [u8],
+}
+
+impl FrameRef<'_> {
+    pub fn to_frame(&self) -> Frame {
+        Frame {
+            data_type: self.data_type,
+            buffer: self.buffer,
+            seq: self.seq,
+            payload: self.payload.to_vec(),
+        }
+    }
+}
+
+/// The frames of one datagram, in order. A malformed frame ends the iteration with its error
+/// (its length cannot be trusted, so nothing after it can be found).
+pub fn frames(datagram: &[u8]) -> Frames<'_> {
+    Frames {
+        data: datagram,
+        offset: 0,
+        failed: false,
+    }
+}
+
+pub struct Frames<'a> {
+    data: &'a [u8],
+    offset: usize,
+    failed: bool,
+}
+
+impl<'a> Iterator for Frames<'a> {
+    type Item = Result<FrameRef<'a>, FrameError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed || self.offset >= self.data.len() {
+            return None;
+        }
+        let offset = self.offset;
+        let rest = &self.data[offset..];
+        let r = decode_one(rest, offset);
+        match r {
+            Ok((frame, used)) => {
+                self.offset += used;
+                Some(Ok(frame))
+            }
+            Err(e) => {
+                self.failed = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
+fn decode_one(rest: &[u8], offset: usize) -> Result<(FrameRef<'_>, usize), FrameError> {
+    let [t, buffer, seq, s0, s1, s2, s3, ..] = *rest else {
+        return Err(FrameError::PartialHeader {
+            offset,
+            left: rest.len(),
+        });
+    };
+    let data_type = DataType::from_u8(t).ok_or(FrameError::BadType { offset, value: t })?;
+    let size = u32::from_le_bytes([s0, s1, s2, s3]);
+    if (size as usize) < HEADER_LEN {
+        return Err(FrameError::TooSmall { offset, size });
+    }
+    if size as usize > rest.len() {
+        return Err(FrameError::Truncated {
+            offset,
+            size,
+            len: offset + rest.len(),
+        });
+    }
+    let payload = &rest[HEADER_LEN..size as usize];
+    Ok((
+        FrameRef {
+            data_type,
+            buffer,
+            seq,
+            payload,
+        },
+        size as usize,
+    ))
+}
+
+/// Whether a frame numbered `seq` on a buffer whose last accepted number was `last` is new
+/// (ARSDK's rule: ahead, or more than 10 behind, which is the 8-bit counter wrapping). A
+/// repeated frame with ack is acknowledged again but not processed twice.
+pub fn is_new(last: Option<u8>, seq: u8) -> bool {
+    match last {
+        None => true,
+        Some(last) => {
+            let diff = i16::from(seq) - i16::from(last);
+            // Ahead, or so far behind that the counter wrapped.
+            !(-10..=0).contains(&diff)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_frame_has_a_seven_byte_header_with_its_whole_size() {
+        let f = Frame {
+            data_type: DataType::WithAck,
+            buffer: BufferId::C2D_ACK,
+            seq: 7,
+            payload: vec![1, 0, 1, 0],
+        };
+        let bytes = f.encode().unwrap();
+        assert_eq!(bytes, [4, 11, 7, 11, 0, 0, 0, 1, 0, 1, 0]);
+        let back: Vec<_> = frames(&bytes).collect();
+        assert_eq!(
+            back,
+            vec![Ok(FrameRef {
+                data_type: DataType::WithAck,
+                buffer: 11,
+                seq: 7,
+                payload: &[1, 0, 1, 0],
+            })]
+        );
+        // Its acknowledgement: buffer 139, the acknowledged number as payload.
+        let ack = f.ack(3);
+        assert_eq!(ack.encode().unwrap(), [1, 139, 3, 8, 0, 0, 0, 7]);
+        assert_eq!(ack.acknowledges(), Ok((11, 7)));
+    }
+
+    #[test]
+    fn several_frames_share_a_datagram_and_a_bad_one_ends_it() {
+        let mut d = Vec::new();
+        encode_into(DataType::NoAck, 127, 1, b"ab", &mut d).unwrap();
+        encode_into(DataType::NoAck, 0, 2, &[9; 8], &mut d).unwrap();
+        let n = d.len();
+        d.extend_from_slice(&[2, 127, 3, 200, 0, 0, 0, 1]);
+        let got: Vec<_> = frames(&d).collect();
+        assert_eq!(got.len(), 3);
+        assert_eq!(got[0].as_ref().unwrap().payload, b"ab");
+        assert_eq!(got[1].as_ref().unwrap().buffer, 0);
+        assert_eq!(
+            got[2],
+            Err(FrameError::Truncated {
+                offset: n,
+                size: 200,
+                len: n + 8
+            })
+        );
+        assert!(matches!(
+            frames(&[9, 1, 1, 7, 0, 0, 0]).next(),
+            Some(Err(FrameError::BadType { value: 9, .. }))
+        ));
+        assert!(matches!(
+            frames(&[2, 1, 1, 3, 0, 0, 0]).next(),
+            Some(Err(FrameError::TooSmall { size: 3, .. }))
+        ));
+        assert!(matches!(
+            frames(&[2, 1]).next(),
+            Some(Err(FrameError::PartialHeader { left: 2, .. }))
+        ));
+    }
+
+    #[test]
+    fn sequence_numbers_wrap_and_repeats_are_not_new() {
+        assert!(is_new(None, 0));
+        assert!(is_new(Some(4), 5));
+        assert!(!is_new(Some(5), 5));
+        assert!(!is_new(Some(5), 3));
+        // 255 -> 0 is the counter wrapping, not a frame from the past.
+        assert!(is_new(Some(255), 0));
+        assert!(is_new(Some(250), 2));
+    }
+}

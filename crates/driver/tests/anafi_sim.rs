@@ -1,0 +1,73 @@
+//! The Anafi driver against the simulated Anafi over loopback, through the Drone interface:
+//! connect, take off to a hover, fly a body-velocity setpoint through the inner loop, hover,
+//! land; the simulator's truth checks each step.
+
+use airswarm_driver::{Anafi, AnafiConfig};
+use drone::{Connection, Drone, Family};
+use geometry::{BodyVelocity, Vec3};
+use std::sync::Arc;
+use std::time::Duration;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_driver_flies_a_simulated_anafi_on_velocity_setpoints() {
+    let fleet = sim::Fleet::start(sim::FleetOptions {
+        drones: 0,
+        anafi: 1,
+        bind: "127.0.96.1".parse().unwrap(),
+        battery_pct: Some(80.0),
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let truth = fleet.watch_truth(0).unwrap();
+    let anafi = Anafi::open(AnafiConfig {
+        id: "a1".into(),
+        name: "anafi1".into(),
+        address: "127.0.96.1".parse().unwrap(),
+        bind: "127.0.96.100".parse().unwrap(),
+    })
+    .await
+    .unwrap();
+    let d: Arc<dyn Drone> = Arc::new(anafi.clone());
+    assert_eq!(d.family(), Family::Anafi);
+    assert_eq!(d.connection(), Connection::Disconnected);
+    d.connect().await.unwrap();
+    assert!(truth.borrow().sdk_mode, "the drone saw no controller");
+    d.takeoff().await.unwrap();
+    let z = truth.borrow().z_m;
+    assert!((z - 1.0).abs() < 0.1, "hovering at {z}");
+    // Telemetry flows: attitude, altitude and battery from the drone's own events.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let t = d.telemetry().expect("telemetry");
+    assert!((t.telemetry.height_m - z).abs() < 0.1 && t.telemetry.battery_pct >= 79);
+    assert_eq!(d.connection(), Connection::Connected);
+
+    // 0.4 m/s forward for 3 s, then a hover: the drone ends about a metre ahead, still.
+    d.set_velocity(&BodyVelocity {
+        body_m_s: Vec3::new(0.4, 0.0, 0.0),
+        yaw_rate_deg_s: 0.0,
+    })
+    .unwrap();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let v = truth.borrow().velocity_m_s;
+    assert!(
+        (v[0] - 0.4).abs() < 0.1 && v[1].abs() < 0.05,
+        "flying at {v:?}"
+    );
+    d.set_velocity(&BodyVelocity::HOVER).unwrap();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let t = truth.borrow().clone();
+    assert!(t.velocity_m_s[0].abs() < 0.05, "{t:?}");
+    assert!(t.x_m > 0.8 && t.x_m < 1.6 && t.y_m.abs() < 0.1, "{t:?}");
+
+    d.land().await.unwrap();
+    let t = truth.borrow().clone();
+    assert_eq!(t.z_m, 0.0);
+    assert_eq!(t.motions, ["takeoff", "landing"]);
+    let st = d.link_stats();
+    assert!(
+        st.commands >= 4 && st.timeouts == 0 && st.rc_sent > 50,
+        "{st:?}"
+    );
+    fleet.shutdown().await;
+}
