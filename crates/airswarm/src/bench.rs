@@ -2,7 +2,9 @@
 //!
 //! - state parsing: real state strings parsed per second on one core;
 //! - driver overhead: API call to datagram, through the real driver and a loopback peer;
-//! - simulator load: CPU of an `airswarm sim` process with 10 drones streaming state at 10 Hz.
+//! - simulator load: CPU of an `airswarm sim` process with 10 drones streaming state at 10 Hz;
+//! - ARSDK: frames encoded and decoded per second, and an Anafi command's acknowledged round
+//!   trip to the simulator.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -41,6 +43,8 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     rows.extend(parse_rate(&args.states)?);
     rows.extend(driver_overhead().await?);
     rows.push(sim_load(args.sim_seconds)?);
+    rows.push(arsdk_frame_rate());
+    rows.push(anafi_latency().await?);
     println!();
     println!(
         "{:<48} {:>12} {:<8} {:<14}",
@@ -290,6 +294,85 @@ async fn driver_overhead() -> Result<Vec<Row>> {
             pass: true,
         },
     ])
+}
+
+/// ARSDK frames (a PCMD in its frame) encoded and decoded back per second on one core.
+fn arsdk_frame_rate() -> Row {
+    use anafi::Message;
+    let mut buf = Vec::with_capacity(64);
+    let n = 2_000_000u32;
+    let started = Instant::now();
+    let mut checksum = 0u64;
+    for k in 0..n {
+        let p = anafi::ardrone3::piloting::Pcmd {
+            flag: 1,
+            roll: (k % 200) as i8,
+            timestamp_and_seq_num: k,
+            ..Default::default()
+        };
+        buf.clear();
+        let _ = anafi::frame::encode_into(
+            anafi::DataType::NoAck,
+            anafi::BufferId::C2D_NOACK,
+            k as u8,
+            &p.encode(),
+            &mut buf,
+        );
+        for f in anafi::frame::frames(&buf).flatten() {
+            if let Ok(back) = anafi::ardrone3::piloting::Pcmd::decode(f.payload) {
+                checksum += u64::from(back.timestamp_and_seq_num);
+            }
+        }
+    }
+    let rate = f64::from(n) / started.elapsed().as_secs_f64();
+    // The checksum keeps the decoding from being optimised away, and proves it ran.
+    let ok = checksum == (0..u64::from(n)).sum::<u64>();
+    Row {
+        what: "ARSDK frame encode + decode (PCMD), one core",
+        value: rate / 1e6,
+        unit: "M/s",
+        target: ">= 1 M/s",
+        pass: ok && rate >= 1e6,
+    }
+}
+
+/// An acknowledged command's round trip to a simulated Anafi on loopback, through the driver.
+async fn anafi_latency() -> Result<Row> {
+    let fleet = sim::Fleet::start(sim::FleetOptions {
+        drones: 0,
+        anafi: 1,
+        bind: "127.0.97.1".parse()?,
+        ..Default::default()
+    })
+    .await?;
+    let a = driver::Anafi::open(driver::AnafiConfig {
+        id: "a1".into(),
+        name: "a1".into(),
+        address: "127.0.97.1".parse()?,
+        bind: "127.0.97.100".parse()?,
+    })
+    .await?;
+    a.connect().await?;
+    // The date and time Olympe sends on connect: acknowledged, changes nothing.
+    let clock = anafi::common::common::CurrentDateTime {
+        datetime: "20261215T120000+0000".into(),
+    };
+    let mut ms = Vec::new();
+    for _ in 0..500 {
+        let t = Instant::now();
+        a.send(&clock).await?;
+        ms.push(t.elapsed().as_secs_f64() * 1000.0);
+    }
+    drop(a);
+    fleet.shutdown().await;
+    let median = percentile(&mut ms, 0.5);
+    Ok(Row {
+        what: "Anafi command -> ack from the simulator, median",
+        value: median,
+        unit: "ms",
+        target: "< 1 ms",
+        pass: median < 1.0,
+    })
 }
 
 /// CPU ticks (user + system) of a process, from /proc.

@@ -341,6 +341,24 @@ impl Anafi {
         })
     }
 
+    /// Sends any ARSDK command on the buffer its XML names; one with ack returns once the
+    /// drone acknowledged it (sent again until then, under the same number).
+    pub async fn send<M: Message>(&self, m: &M) -> Result<(), DriverError> {
+        let payload = m.encode();
+        match M::BUFFER {
+            message::Buffer::NonAck => {
+                let seq = self.next_seq(BufferId::C2D_NOACK);
+                lock(&self.shared.counters).commands += 1;
+                self.send_frame(DataType::NoAck, BufferId::C2D_NOACK, seq, &payload)
+            }
+            message::Buffer::Ack => self.send_acked(&payload, BufferId::C2D_ACK, M::NAME).await,
+            message::Buffer::HighPrio => {
+                self.send_acked(&payload, BufferId::C2D_EMERGENCY, M::NAME)
+                    .await
+            }
+        }
+    }
+
     async fn wait_flying(
         &self,
         what: &str,
