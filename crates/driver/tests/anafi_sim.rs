@@ -71,3 +71,53 @@ async fn the_driver_flies_a_simulated_anafi_on_velocity_setpoints() {
     );
     fleet.shutdown().await;
 }
+
+/// A fifth of the datagrams lost each way and a tenth duplicated: every acknowledged command is
+/// sent again under its number until acknowledged, and still performed once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_a_lossy_link_each_command_is_performed_exactly_once() {
+    let bad = faults::FaultProfile {
+        loss: 0.2,
+        duplicate: 0.1,
+        ..Default::default()
+    };
+    let fleet = sim::Fleet::start(sim::FleetOptions {
+        drones: 0,
+        anafi: 1,
+        bind: "127.0.96.11".parse().unwrap(),
+        seed: 7,
+        commands: bad.clone(),
+        replies: bad,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let truth = fleet.watch_truth(0).unwrap();
+    let anafi = Anafi::open(AnafiConfig {
+        id: "a1".into(),
+        name: "anafi1".into(),
+        address: "127.0.96.11".parse().unwrap(),
+        bind: "127.0.96.110".parse().unwrap(),
+    })
+    .await
+    .unwrap();
+    let d: Arc<dyn Drone> = Arc::new(anafi.clone());
+    d.connect().await.unwrap();
+    d.takeoff().await.unwrap();
+    // Thirty more acknowledged commands (the clock Olympe sends), so that some are lost for
+    // certain: with a fifth lost each way, all 34 getting through at once is a 1-in-4-million
+    // chance.
+    let clock = anafi::common::common::CurrentDateTime {
+        datetime: "20261215T120000+0000".into(),
+    };
+    for _ in 0..30 {
+        anafi.send(&clock).await.unwrap();
+    }
+    d.land().await.unwrap();
+    let t = truth.borrow().clone();
+    assert_eq!(t.motions, ["takeoff", "landing"], "{t:?}");
+    assert_eq!(t.z_m, 0.0);
+    let st = d.link_stats();
+    assert!(st.retries > 0 && st.timeouts == 0, "{st:?}");
+    fleet.shutdown().await;
+}

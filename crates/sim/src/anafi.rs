@@ -4,7 +4,8 @@
 //! UDP frame layer: pings answered, frames with ack acknowledged and not processed twice, the
 //! drone's own acknowledged events sent one at a time per buffer and retransmitted until
 //! acknowledged, telemetry at 5 Hz, and a link taken as lost after 5 s of silence (the drone
-//! then hovers).
+//! then hovers). The fleet's command and reply fault profiles drop and duplicate its datagrams
+//! (seeded); their delays are not applied here.
 //!
 //! The drone is attitude-piloted like the real one: PCMD's roll and pitch are percentages of the
 //! maximum tilt, reached with a first-order lag, and the tilt accelerates the drone against
@@ -20,6 +21,7 @@ use anafi::common::{common as common_cmd, common_state, settings, settings_state
 use anafi::frame::{self, BufferId, DataType};
 use anafi::handshake::{ConnectRequest, ConnectResponse};
 use anafi::message::{self, Message};
+use faults::{Fate, Impairment};
 use geometry::{wrap_rad, Pose};
 use std::collections::VecDeque;
 use std::net::{IpAddr, SocketAddr};
@@ -509,18 +511,25 @@ impl Link {
         s
     }
 
-    async fn send(&mut self, socket: &UdpSocket, data_type: DataType, buffer: u8, payload: &[u8]) {
+    async fn send(
+        &mut self,
+        socket: &UdpSocket,
+        faults: &mut Faulty,
+        data_type: DataType,
+        buffer: u8,
+        payload: &[u8],
+    ) {
         let Some(to) = self.controller else { return };
         let seq = self.next_seq(buffer);
         let mut bytes = Vec::with_capacity(frame::HEADER_LEN + payload.len());
         if frame::encode_into(data_type, buffer, seq, payload, &mut bytes).is_ok() {
-            let _ = socket.send_to(&bytes, to).await;
+            faults.send(socket, &bytes, to).await;
         }
     }
 
     /// Sends the head of the acknowledged queue if nothing is in flight, or again if its ack is
     /// overdue.
-    async fn pump(&mut self, socket: &UdpSocket) {
+    async fn pump(&mut self, socket: &UdpSocket, faults: &mut Faulty) {
         let Some(to) = self.controller else { return };
         let now = Instant::now();
         let resend = match self.in_flight {
@@ -557,7 +566,7 @@ impl Link {
         )
         .is_ok()
         {
-            let _ = socket.send_to(&bytes, to).await;
+            faults.send(socket, &bytes, to).await;
         }
         self.in_flight = Some((seq, now, tries));
     }
@@ -570,6 +579,36 @@ impl Link {
     }
 }
 
+/// Seeded loss and duplication of one direction of an Anafi's UDP link (the fleet's command
+/// and reply profiles; their delays are not applied to Anafi frames).
+pub(crate) struct Faulty {
+    impairment: Impairment,
+    start: Instant,
+}
+
+impl Faulty {
+    pub(crate) fn new(impairment: Impairment) -> Faulty {
+        Faulty {
+            impairment,
+            start: Instant::now(),
+        }
+    }
+
+    /// How many copies of the next datagram arrive (0: lost).
+    fn copies(&mut self) -> usize {
+        match self.impairment.fate(self.start.elapsed().as_secs_f64()) {
+            Fate::Drop => 0,
+            Fate::Deliver(delays) => delays.len(),
+        }
+    }
+
+    async fn send(&mut self, socket: &UdpSocket, bytes: &[u8], to: SocketAddr) {
+        for _ in 0..self.copies() {
+            let _ = socket.send_to(bytes, to).await;
+        }
+    }
+}
+
 /// Runs one simulated Anafi on `ip` until `stop` turns true.
 pub(crate) async fn run_anafi(
     ip: IpAddr,
@@ -577,6 +616,7 @@ pub(crate) async fn run_anafi(
     truth: watch::Sender<Truth>,
     mut stop: watch::Receiver<bool>,
     listeners: (TcpListener, TcpListener, UdpSocket),
+    (mut to_drone, mut from_drone): (Faulty, Faulty),
 ) {
     let (discovery, handshake, udp) = listeners;
     let start = Instant::now();
@@ -620,15 +660,18 @@ pub(crate) async fn run_anafi(
             }
             r = udp.recv_from(&mut buf) => {
                 let Ok((n, _)) = r else { continue };
+                let copies = to_drone.copies();
+                if copies == 0 {
+                    continue;
+                }
                 link.last_heard = Instant::now();
                 let mut replies = Vec::new();
-                let mut frames_seen = 0;
-                for f in frame::frames(&buf[..n]) {
+                // A duplicated datagram goes through the frame layer twice, as it would.
+                for f in (0..copies).flat_map(|_| frame::frames(&buf[..n])) {
                     let Ok(f) = f else {
                         link.ignored += 1;
                         break;
                     };
-                    frames_seen += 1;
                     match (f.data_type, f.buffer) {
                         (DataType::Ack, b) => {
                             if let Ok((buffer, seq)) = f.to_frame().acknowledges() {
@@ -652,11 +695,10 @@ pub(crate) async fn run_anafi(
                         }
                     }
                 }
-                let _ = frames_seen;
                 for (t, b, p) in replies {
-                    link.send(&udp, t, b, &p).await;
+                    link.send(&udp, &mut from_drone, t, b, &p).await;
                 }
-                link.pump(&udp).await;
+                link.pump(&udp, &mut from_drone).await;
             }
             _ = tick.tick() => {
                 let now = Instant::now();
@@ -672,14 +714,15 @@ pub(crate) async fn run_anafi(
                 if link.controller.is_some() && now >= next_telemetry {
                     next_telemetry = now + TELEMETRY_PERIOD;
                     for e in model.telemetry() {
-                        link.send(&udp, DataType::NoAck, BufferId::D2C_NOACK, &e).await;
+                        let (t, b) = (DataType::NoAck, BufferId::D2C_NOACK);
+                        link.send(&udp, &mut from_drone, t, b, &e).await;
                     }
                 }
                 if link.controller.is_some() && now >= next_battery {
                     next_battery = now + Duration::from_secs(5);
                     link.queue.push_back(model.battery_event());
                 }
-                link.pump(&udp).await;
+                link.pump(&udp, &mut from_drone).await;
                 truth.send_replace(model.truth(link.controller.is_some(), link.ignored));
             }
         }

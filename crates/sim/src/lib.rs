@@ -232,8 +232,13 @@ impl Fleet {
             let model = anafi::AnafiModel::new(spawn, battery);
             let (truth_tx, truth_rx) = watch::channel(model.truth(false, 0));
             let stop = fleet.shutdown.subscribe();
+            let seed = opts.seed ^ (k as u64).wrapping_mul(0x9E37_79B9);
+            let link = (
+                anafi::Faulty::new(Impairment::new(opts.commands.clone(), seed ^ 1)),
+                anafi::Faulty::new(Impairment::new(opts.replies.clone(), seed ^ 2)),
+            );
             fleet.tasks.push(tokio::spawn(anafi::run_anafi(
-                ip, model, truth_tx, stop, sockets,
+                ip, model, truth_tx, stop, sockets, link,
             )));
             fleet
                 .addresses
