@@ -124,16 +124,23 @@ def enum_name(e, msg=None):
     return camel(e.name)
 
 
-def emit_enum(o, name, e):
-    o(f"/// {title(e.doc)}")
-    o("#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]")
-    o(f"pub enum {name} {{")
-    seen = set()
+def variants(e):
+    """Each value with its Rust variant name, made unique by trailing underscores."""
+    seen, out = set(), []
     for v in e.values:
         vn = variant(v.name)
         while vn in seen:
             vn += "_"
         seen.add(vn)
+        out.append((v, vn))
+    return out
+
+
+def emit_enum(o, name, e):
+    o(f"/// {title(e.doc)}")
+    o("#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]")
+    o(f"pub enum {name} {{")
+    for v, vn in variants(e):
         doc = title(v.doc)
         if doc:
             o(f"    /// {doc}")
@@ -144,24 +151,14 @@ def emit_enum(o, name, e):
     o(f"impl {name} {{")
     o("    pub fn from_i32(v: i32) -> Self {")
     o("        match v {")
-    seen = set()
-    for v in e.values:
-        vn = variant(v.name)
-        while vn in seen:
-            vn += "_"
-        seen.add(vn)
+    for v, vn in variants(e):
         o(f"            {int(v.value)} => {name}::{vn},")
     o(f"            v => {name}::Other(v),")
     o("        }")
     o("    }")
     o("    pub fn to_i32(self) -> i32 {")
     o("        match self {")
-    seen = set()
-    for v in e.values:
-        vn = variant(v.name)
-        while vn in seen:
-            vn += "_"
-        seen.add(vn)
+    for v, vn in variants(e):
         o(f"            {name}::{vn} => {int(v.value)},")
     o(f"            {name}::Other(v) => v,")
     o("        }")

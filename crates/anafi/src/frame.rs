@@ -93,8 +93,7 @@ impl Frame {
 
     /// For an acknowledgement: the buffer and sequence number it acknowledges.
     pub fn acknowledges(&self) -> Result<(u8, u8), FrameError> {
-        let seq = *self.payload.first().ok_or(FrameError::EmptyAck)?;
-        Ok((self.buffer.wrapping_sub(BufferId::ACK_OFFSET), seq))
+        acknowledged(self.buffer, &self.payload)
     }
 
     /// Appends the encoded frame to `out`.
@@ -138,7 +137,17 @@ pub struct FrameRef<'a> {
     pub payload: &'a [u8],
 }
 
+fn acknowledged(buffer: u8, payload: &[u8]) -> Result<(u8, u8), FrameError> {
+    let seq = *payload.first().ok_or(FrameError::EmptyAck)?;
+    Ok((buffer.wrapping_sub(BufferId::ACK_OFFSET), seq))
+}
+
 impl FrameRef<'_> {
+    /// As [`Frame::acknowledges`], without copying the payload.
+    pub fn acknowledges(&self) -> Result<(u8, u8), FrameError> {
+        acknowledged(self.buffer, self.payload)
+    }
+
     pub fn to_frame(&self) -> Frame {
         Frame {
             data_type: self.data_type,

@@ -15,7 +15,7 @@
 
 use crate::DriverError;
 use anafi::ardrone3::{piloting, piloting_state, speed_settings_state};
-use anafi::common::{common as common_cmd, common_state, settings, settings_state};
+use anafi::common::{common as common_cmd, common_state, settings};
 use anafi::frame::{self, BufferId, DataType};
 use anafi::handshake::{ConnectRequest, ConnectResponse};
 use anafi::message::{self, Message};
@@ -287,27 +287,10 @@ impl Anafi {
         Ok(())
     }
 
-    fn next_seq(&self, buffer: u8) -> u8 {
-        let mut seq = lock(&self.shared.seq);
-        let s = seq[buffer as usize];
-        seq[buffer as usize] = s.wrapping_add(1);
-        s
-    }
-
-    fn send_frame(
-        &self,
-        data_type: DataType,
-        buffer: u8,
-        seq: u8,
-        payload: &[u8],
-    ) -> Result<(), DriverError> {
-        send_frame(&self.shared, data_type, buffer, seq, payload)
-    }
-
     /// Sends a command with ack and waits for the acknowledgement, sending the same frame
     /// again (same sequence number: the drone takes it once) until it comes.
     async fn send_acked(&self, payload: &[u8], buffer: u8, what: &str) -> Result<(), DriverError> {
-        let seq = self.next_seq(buffer);
+        let seq = next_seq(&self.shared, buffer);
         let (tx, mut rx) = oneshot::channel();
         lock(&self.shared.waiting).insert((buffer, seq), tx);
         lock(&self.shared.counters).commands += 1;
@@ -316,7 +299,7 @@ impl Anafi {
             if attempt > 0 {
                 lock(&self.shared.counters).retries += 1;
             }
-            self.send_frame(DataType::WithAck, buffer, seq, payload)?;
+            send_frame(&self.shared, DataType::WithAck, buffer, seq, payload)?;
             if let Ok(r) = tokio::time::timeout(ACK_TIMEOUT, &mut rx).await {
                 if r.is_ok() {
                     let ms = started.elapsed().as_secs_f64() * 1000.0;
@@ -347,9 +330,15 @@ impl Anafi {
         let payload = m.encode();
         match M::BUFFER {
             message::Buffer::NonAck => {
-                let seq = self.next_seq(BufferId::C2D_NOACK);
+                let seq = next_seq(&self.shared, BufferId::C2D_NOACK);
                 lock(&self.shared.counters).commands += 1;
-                self.send_frame(DataType::NoAck, BufferId::C2D_NOACK, seq, &payload)
+                send_frame(
+                    &self.shared,
+                    DataType::NoAck,
+                    BufferId::C2D_NOACK,
+                    seq,
+                    &payload,
+                )
             }
             message::Buffer::Ack => self.send_acked(&payload, BufferId::C2D_ACK, M::NAME).await,
             message::Buffer::HighPrio => {
@@ -562,7 +551,7 @@ async fn receive(shared: std::sync::Weak<Shared>) {
             };
             match (f.data_type, f.buffer) {
                 (DataType::Ack, _) => {
-                    if let Ok((buffer, seq)) = f.to_frame().acknowledges() {
+                    if let Ok((buffer, seq)) = f.acknowledges() {
                         if let Some(tx) = lock(&s.waiting).remove(&(buffer, seq)) {
                             let _ = tx.send(());
                         }
@@ -648,7 +637,6 @@ fn on_event(s: &Shared, payload: &[u8]) {
                 *lock(&s.max_yaw_deg_s) = f64::from(e.current).max(1.0);
             }
         }
-        _ if settings_state::AllSettingsChanged::ID == id => {}
         _ => {}
     }
     let mut c = lock(&s.counters);

@@ -8,6 +8,18 @@ use geometry::{BodyVelocity, Vec3};
 use std::sync::Arc;
 use std::time::Duration;
 
+/// The driver for the simulated Anafi at `address`, its data socket on `bind`.
+async fn driver_for(address: &str, bind: &str) -> Anafi {
+    Anafi::open(AnafiConfig {
+        id: "a1".into(),
+        name: "anafi1".into(),
+        address: address.parse().unwrap(),
+        bind: bind.parse().unwrap(),
+    })
+    .await
+    .unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_driver_flies_a_simulated_anafi_on_velocity_setpoints() {
     let fleet = sim::Fleet::start(sim::FleetOptions {
@@ -20,14 +32,7 @@ async fn the_driver_flies_a_simulated_anafi_on_velocity_setpoints() {
     .await
     .unwrap();
     let truth = fleet.watch_truth(0).unwrap();
-    let anafi = Anafi::open(AnafiConfig {
-        id: "a1".into(),
-        name: "anafi1".into(),
-        address: "127.0.96.1".parse().unwrap(),
-        bind: "127.0.96.100".parse().unwrap(),
-    })
-    .await
-    .unwrap();
+    let anafi = driver_for("127.0.96.1", "127.0.96.100").await;
     let d: Arc<dyn Drone> = Arc::new(anafi.clone());
     assert_eq!(d.family(), Family::Anafi);
     assert_eq!(d.connection(), Connection::Disconnected);
@@ -93,14 +98,7 @@ async fn over_a_lossy_link_each_command_is_performed_exactly_once() {
     .await
     .unwrap();
     let truth = fleet.watch_truth(0).unwrap();
-    let anafi = Anafi::open(AnafiConfig {
-        id: "a1".into(),
-        name: "anafi1".into(),
-        address: "127.0.96.11".parse().unwrap(),
-        bind: "127.0.96.110".parse().unwrap(),
-    })
-    .await
-    .unwrap();
+    let anafi = driver_for("127.0.96.11", "127.0.96.110").await;
     let d: Arc<dyn Drone> = Arc::new(anafi.clone());
     d.connect().await.unwrap();
     d.takeoff().await.unwrap();

@@ -147,11 +147,7 @@ impl Flight {
         let pilots: Vec<Arc<Pilot>> = drones
             .into_iter()
             .map(|(drone, source)| {
-                // The controller's feedforward is designed on the drone it flies.
-                let controller = PdController::new(ControllerConfig {
-                    drone: drone.response().clone(),
-                    ..config.controller.clone()
-                });
+                let controller = PdController::new(config_for(&*drone, &config.controller));
                 Arc::new(Pilot {
                     drone,
                     source,
@@ -207,10 +203,7 @@ impl Flight {
     pub fn set_controller(&self, c: ControllerConfig) {
         lock(&self.inner.config).controller = c.clone();
         for p in &self.inner.pilots {
-            lock(&p.state).controller.config = ControllerConfig {
-                drone: p.drone.response().clone(),
-                ..c.clone()
-            };
+            lock(&p.state).controller.config = config_for(&*p.drone, &c);
         }
     }
 
@@ -472,6 +465,15 @@ impl Flight {
 
     pub fn drone(&self, id: &str) -> Option<&Arc<dyn Drone>> {
         self.index(id).ok().map(|i| &self.inner.pilots[i].drone)
+    }
+}
+
+/// The swarm's controller settings for one drone: its feedforward is designed on the drone it
+/// flies.
+fn config_for(drone: &dyn Drone, c: &ControllerConfig) -> ControllerConfig {
+    ControllerConfig {
+        drone: drone.response().clone(),
+        ..c.clone()
     }
 }
 

@@ -63,7 +63,6 @@ struct Sticks {
 struct MoveBy {
     target: [f64; 3],
     yaw_rad: f64,
-    asked: [f32; 4],
     start: [f64; 3],
     start_yaw: f64,
 }
@@ -221,7 +220,6 @@ impl AnafiModel {
         self.move_by = Some(MoveBy {
             target: [p[0] + c * f + s * r, p[1] + s * f - c * r, p[2] - d],
             yaw_rad: wrap_rad(self.yaw_rad - f64::from(m.d_psi)),
-            asked,
             start: p,
             start_yaw: self.yaw_rad,
         });
@@ -241,7 +239,6 @@ impl AnafiModel {
             (m.start[2] - self.position_m[2]) as f32,
             wrap_rad(m.start_yaw - self.yaw_rad) as f32,
         ];
-        let _ = m.asked;
         move_by_end(flown, error)
     }
 
@@ -545,16 +542,15 @@ impl Link {
             }
             Some(_) => return,
         };
-        let Some(payload) = self.queue.front() else {
+        if self.queue.is_empty() {
             return;
-        };
+        }
         let (seq, tries) = match resend {
             Some(r) => r,
-            None => {
-                let s = self.seq[BufferId::D2C_ACK as usize];
-                self.seq[BufferId::D2C_ACK as usize] = s.wrapping_add(1);
-                (s, 0)
-            }
+            None => (self.next_seq(BufferId::D2C_ACK), 0),
+        };
+        let Some(payload) = self.queue.front() else {
+            return;
         };
         let mut bytes = Vec::new();
         if frame::encode_into(
@@ -656,6 +652,9 @@ pub(crate) async fn run_anafi(
                 if s.write_all(&ConnectResponse::accept(C2D_PORT).to_bytes()).await.is_ok() {
                     link = Link::new();
                     link.controller = Some(SocketAddr::new(peer.ip(), r.d2c_port));
+                    // Published now, not at the next tick: whoever reads the truth after the
+                    // handshake sees the controller.
+                    truth.send_replace(model.truth(true, link.ignored));
                 }
             }
             r = udp.recv_from(&mut buf) => {
@@ -673,9 +672,8 @@ pub(crate) async fn run_anafi(
                         break;
                     };
                     match (f.data_type, f.buffer) {
-                        (DataType::Ack, b) => {
-                            if let Ok((buffer, seq)) = f.to_frame().acknowledges() {
-                                let _ = b;
+                        (DataType::Ack, _) => {
+                            if let Ok((buffer, seq)) = f.acknowledges() {
                                 link.acked(buffer, seq);
                             }
                         }
