@@ -21,6 +21,9 @@ pub struct DemoArgs {
     /// Number of simulated drones (letters repeat past the third).
     #[arg(long, default_value_t = 3)]
     pub drones: usize,
+    /// How many of those drones are Parrot Anafis (the last ones; ARSDK, piloted by attitude).
+    #[arg(long, default_value_t = 0)]
+    pub anafi: usize,
     /// The demo never opens a window; the flag is accepted for scripts that pass it.
     #[arg(long)]
     pub headless: bool,
@@ -73,6 +76,7 @@ pub struct DemoArgs {
 #[derive(Serialize)]
 struct DroneSummary {
     id: String,
+    family: String,
     letter: String,
     /// Flown path against the reference path: distance of each flown point to the letter.
     rms_error_m: Option<f64>,
@@ -114,10 +118,18 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     if args.drones == 0 {
         bail!("need at least one drone");
     }
+    if args.anafi > args.drones {
+        bail!(
+            "--anafi {} of --drones {}: the Anafis are counted among the drones",
+            args.anafi,
+            args.drones
+        );
+    }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
     let mut fleet = sim::FleetOptions {
-        drones: args.drones,
+        drones: args.drones - args.anafi,
+        anafi: args.anafi,
         bind: IpAddr::V4(args.bind),
         seed: args.seed,
         ..Default::default()
@@ -164,11 +176,11 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         )
         .await;
     let specs = cfg
-        .drones
-        .iter()
-        .map(|d| ros::RosDrone {
-            id: d.id.clone(),
-            name: d.name.clone(),
+        .names()
+        .into_iter()
+        .map(|(id, name)| ros::RosDrone {
+            id,
+            name,
             video: None,
             camera: camera::Camera::tello(),
         })
@@ -310,6 +322,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         let completed = failure[k].is_none() && landed && !flown.is_empty();
         drones.push(DroneSummary {
             id: id.clone(),
+            family: rig.swarm.drones()[k].family().to_string(),
             letter: refs[k].0.to_string(),
             rms_error_m: path.map(|p| p.rms),
             max_error_m: path.map(|p| p.max),
@@ -355,14 +368,15 @@ pub async fn run(args: DemoArgs) -> Result<()> {
 
     println!();
     println!(
-        "{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
-        "drone", "letter", "rms_error_m", "max_error_m", "rms_tracking_m", "completed"
+        "{:<6} {:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
+        "drone", "family", "letter", "rms_error_m", "max_error_m", "rms_tracking_m", "completed"
     );
     for d in &summary.drones {
         let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
         println!(
-            "{:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
+            "{:<6} {:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
             d.id,
+            d.family,
             d.letter,
             f(d.rms_error_m),
             f(d.max_error_m),

@@ -228,6 +228,7 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             _keep = Some((fleet, b));
             config::SwarmConfig::for_simulator(
                 1,
+                0,
                 "127.0.50.2".parse()?,
                 "127.0.50.4".parse()?,
                 tello::Sdk::V2_0,
@@ -297,6 +298,7 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
     if args.config.is_none() {
         let c = config::SwarmConfig::for_simulator(
             1,
+            0,
             "127.0.50.1".parse()?,
             "127.0.50.5".parse()?,
             tello::Sdk::V2_0,

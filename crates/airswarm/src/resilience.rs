@@ -94,7 +94,7 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
     };
     let fleet = sim::Fleet::start(opts).await?;
     let cfg =
-        config::SwarmConfig::for_simulator(args.runs, args.bind, args.station, tello::Sdk::V2_0);
+        config::SwarmConfig::for_simulator(args.runs, 0, args.bind, args.station, tello::Sdk::V2_0);
     let swarm = Swarm::open(&cfg.station, &cfg.drones, LinkOptions::default()).await?;
     println!(
         "{} seeded runs at once: loss {} each way, delay {} +/- {} ms, \

@@ -228,20 +228,14 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if args.truth.is_none() && args.pose_listen.is_none() && args.map.is_none() {
         eprintln!("note: no pose source (--truth, --pose-listen or --map): take-off and land work, position control does not");
     }
-    let swarm =
-        driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
-    let ids: Vec<String> = swarm.drones().iter().map(|d| d.id().to_string()).collect();
-    let (feed, sources) = swarm::pose::PoseFeed::new(&ids);
-    let pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> = swarm
+    let swarm = swarm::mixed::MixedSwarm::open(&cfg, driver::LinkOptions::default()).await?;
+    let (feed, sources) = swarm::pose::PoseFeed::new(&cfg.order);
+    let pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> =
+        swarm.drones().iter().cloned().zip(sources).collect();
+    let by_address: HashMap<String, String> = swarm
         .drones()
         .iter()
-        .map(|d| Arc::new(d.clone()) as Arc<dyn drone::Drone>)
-        .zip(sources)
-        .collect();
-    let by_address: HashMap<String, String> = cfg
-        .drones
-        .iter()
-        .map(|d| (d.address.to_string(), d.id.clone()))
+        .map(|d| (d.address(), d.id().to_string()))
         .collect();
     if let Some(addr) = args.truth {
         tokio::spawn(swarm::pose::poll_truth(
@@ -304,15 +298,15 @@ pub async fn run(args: RunArgs) -> Result<()> {
         .start(flight.clone(), source, args.speed_m_s, receivers.clone())
         .await;
     let specs = cfg
-        .drones
-        .iter()
-        .map(|d| ros::RosDrone {
-            id: d.id.clone(),
-            name: d.name.clone(),
+        .names()
+        .into_iter()
+        .map(|(id, name)| ros::RosDrone {
             video: receivers
                 .iter()
-                .find(|(id, _)| *id == d.id)
+                .find(|(r, _)| *r == id)
                 .map(|(_, rx)| rx.watch()),
+            id,
+            name,
             camera: camera.clone().unwrap_or_else(camera::Camera::tello),
         })
         .collect();

@@ -234,6 +234,7 @@ async fn a_pose_that_goes_stale_means_hover() {
     .unwrap();
     let cfg = config::SwarmConfig::for_simulator(
         1,
+        0,
         base,
         "127.0.31.3".parse().unwrap(),
         tello::Sdk::V2_0,
@@ -376,4 +377,42 @@ fn the_demo_flies_its_letters_within_5_cm() {
     );
     assert!(m["/sim1/image_raw"].is_null(), "no video in the demo");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_mixed_demo_flies_a_letter_with_an_anafi_within_5_cm() {
+    let dir = std::env::temp_dir().join(format!("airswarm-mixed-demo-{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
+        .args(["demo", "--drones", "3", "--anafi", "1", "--no-dashboard"])
+        .args([
+            "--bind",
+            "127.0.33.1",
+            "--station",
+            "127.0.33.100",
+            "--report",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let drones = summary["drones"].as_array().unwrap();
+    let flown: Vec<(&str, &str)> = drones
+        .iter()
+        .map(|d| (d["family"].as_str().unwrap(), d["letter"].as_str().unwrap()))
+        .collect();
+    assert_eq!(flown, [("tello", "N"), ("tello", "T"), ("anafi", "U")]);
+    for d in drones {
+        assert_eq!(d["completed"], true, "{d}");
+        let rms = d["rms_error_m"].as_f64().unwrap();
+        assert!(rms <= 0.05, "{}: rms {rms}", d["id"]);
+        assert!(d["max_error_m"].as_f64().unwrap() < 0.15, "{d}");
+        assert!(d["samples"].as_u64().unwrap() > 100, "{d}");
+    }
 }

@@ -24,7 +24,7 @@ async fn fleet(base: &str, n: usize, tweak: impl FnOnce(&mut FleetOptions)) -> F
 }
 
 fn swarm_cfg(base: &str, n: usize, station: &str) -> SwarmConfig {
-    SwarmConfig::for_simulator(n, ip(base), station.parse().unwrap(), Sdk::V2_0)
+    SwarmConfig::for_simulator(n, 0, ip(base), station.parse().unwrap(), Sdk::V2_0)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -263,6 +263,8 @@ async fn sdk3_port_moves_the_state_stream() {
             sdk: Sdk::V3_0,
             camera: None,
         }],
+        anafis: Vec::new(),
+        order: vec!["tt".into()],
         sim: Default::default(),
         control: Default::default(),
         safety: Default::default(),

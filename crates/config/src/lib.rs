@@ -1,9 +1,9 @@
 //! The swarm configuration file: which drones exist, where they are and how to reach them.
 //!
-//! One TOML file describes one drone or many through the same code: a `[station]` table (the
-//! local address and ports the driver binds) and one `[[drone]]` table per drone (id, name,
-//! address, ports, SDK version, camera calibration), plus optional `[sim]` settings (seed and
-//! fault profiles). [`SwarmConfig::parse`] rejects a broken file with the field and line named.
+//! One TOML file describes one drone or a mixed swarm through the same code: a `[station]` table
+//! (the local address and ports the driver binds) and one `[[drone]]` table per drone (id, name,
+//! `kind = "tello"` (the default) or `"anafi"`, address, and for a Tello its ports, SDK version
+//! and camera calibration), plus optional `[sim]` settings (seed and fault profiles). [`SwarmConfig::parse`] rejects a broken file with the field and line named.
 //! It knows nothing of sockets or flying; the station and drone entries are the driver's own
 //! types ([`driver::station`]), so the driver needs neither this file format nor the
 //! controller's settings that it also holds.
@@ -20,12 +20,18 @@
 //! video_port = 11111
 //! sdk = "2.0"
 //! camera = "calib/tello.yaml"
+//!
+//! [[drone]]
+//! id = "a1"
+//! kind = "anafi"
+//! address = "192.168.42.1" # the Anafi (ARSDK: handshake on TCP 44444, data over UDP)
 //! ```
 
 pub use control::safety::SafetyConfig;
 pub use driver::station::{
     DroneConfig, Station, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT,
 };
+pub use driver::AnafiConfig;
 use faults::FaultProfile;
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -64,7 +70,13 @@ pub struct SimConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SwarmConfig {
     pub station: Station,
+    /// The Tellos.
     pub drones: Vec<DroneConfig>,
+    /// The Parrot Anafis.
+    pub anafis: Vec<AnafiConfig>,
+    /// Every drone's id, Tello or Anafi, in the file's order (the order letters and formation
+    /// slots are handed out in).
+    pub order: Vec<String>,
     pub sim: SimConfig,
     /// `[control]`: the PD controller's gains, filter, limits and rate.
     pub control: control::ControllerConfig,
@@ -96,6 +108,7 @@ struct RawStation {
 #[serde(deny_unknown_fields)]
 struct RawDrone {
     id: Spanned<String>,
+    kind: Option<Spanned<String>>,
     name: Option<String>,
     address: Spanned<String>,
     state_port: Option<Spanned<i64>>,
@@ -187,6 +200,8 @@ impl SwarmConfig {
             ));
         }
         let mut drones = Vec::new();
+        let mut anafis = Vec::new();
+        let mut order = Vec::new();
         let mut ids: HashMap<String, usize> = HashMap::new();
         let mut addresses: HashMap<SocketAddr, String> = HashMap::new();
         let mut state_routes: HashMap<(u16, IpAddr), String> = HashMap::new();
@@ -214,7 +229,59 @@ impl SwarmConfig {
                     ),
                 ));
             }
+            let kind = d.kind.as_ref().map_or("tello", |k| k.get_ref().as_str());
             let a = d.address.get_ref().trim();
+            match kind {
+                "tello" => {}
+                "anafi" => {
+                    // The Anafi's ports are its own (ARSDK), and its video is RTSP.
+                    let tello_only = [
+                        ("state_port", d.state_port.as_ref().map(|p| p.span().start)),
+                        ("video_port", d.video_port.as_ref().map(|p| p.span().start)),
+                        ("sdk", d.sdk.as_ref().map(|p| p.span().start)),
+                    ];
+                    if let Some((field, Some(at))) = tello_only.iter().find(|(_, at)| at.is_some())
+                    {
+                        return Err(invalid(
+                            *at,
+                            format!("drone.{field} is a Tello setting; drone {id:?} is an Anafi"),
+                        ));
+                    }
+                    if d.camera.is_some() {
+                        return Err(invalid(
+                            d.kind.as_ref().map_or(0, |k| k.span().start),
+                            format!("drone {id:?}: camera is for a Tello's UDP video; Anafi video (RTSP) is not received yet"),
+                        ));
+                    }
+                    let address: IpAddr = a.parse().map_err(|_| {
+                        invalid(
+                            d.address.span().start,
+                            format!("drone.address = {a:?} is not an IP address (an Anafi's ports are fixed)"),
+                        )
+                    })?;
+                    let key = SocketAddr::new(address, anafi::handshake::PORT);
+                    if let Some(other) = addresses.insert(key, id.clone()) {
+                        return Err(invalid(
+                            d.address.span().start,
+                            format!("drone.address {address} is also drone {other:?}'s"),
+                        ));
+                    }
+                    order.push(id.clone());
+                    anafis.push(AnafiConfig {
+                        name: d.name.unwrap_or_else(|| id.clone()),
+                        id,
+                        address,
+                        bind: station.bind,
+                    });
+                    continue;
+                }
+                other => {
+                    return Err(invalid(
+                        d.kind.as_ref().map_or(0, |k| k.span().start),
+                        format!("drone.kind = {other:?}: a drone is \"tello\" or \"anafi\""),
+                    ))
+                }
+            }
             let address: SocketAddr = a
                 .parse()
                 .or_else(|_| {
@@ -260,6 +327,7 @@ impl SwarmConfig {
                     format!("drone {id:?} and drone {other:?} both send state from {} to port {state_port}: give one its own state_port (SDK 3.0) or address", address.ip()),
                 ));
             }
+            order.push(id.clone());
             drones.push(DroneConfig {
                 name: d.name.unwrap_or_else(|| id.clone()),
                 id,
@@ -299,25 +367,40 @@ impl SwarmConfig {
         Ok(SwarmConfig {
             station,
             drones,
+            anafis,
+            order,
             sim,
             control,
             safety,
         })
     }
 
+    /// Every drone's id and name, Tello or Anafi, in the file's order.
+    pub fn names(&self) -> Vec<(String, String)> {
+        let tellos = self.drones.iter().map(|d| (&d.id, &d.name));
+        let anafis = self.anafis.iter().map(|a| (&a.id, &a.name));
+        let all: HashMap<&String, &String> = tellos.chain(anafis).collect();
+        self.order
+            .iter()
+            .filter_map(|id| all.get(id).map(|name| (id.clone(), (*name).clone())))
+            .collect()
+    }
+
     pub fn drone(&self, id: &str) -> Option<&DroneConfig> {
         self.drones.iter().find(|d| d.id == id)
     }
 
-    /// A config for `n` drones of a simulator started with `--bind base` (drone k at base+k-1).
+    /// A config for a simulator started with `--bind base`, `tellos` Tellos and `anafis` Anafis
+    /// (drone k at base+k-1, the Anafis after the Tellos, as the simulator places them).
     /// Commands leave from an ephemeral local port, so it runs beside anything else on 8889.
     pub fn for_simulator(
-        n: usize,
+        tellos: usize,
+        anafis: usize,
         base: std::net::Ipv4Addr,
         station: IpAddr,
         sdk: Sdk,
     ) -> SwarmConfig {
-        let drones = (0..n)
+        let drones: Vec<DroneConfig> = (0..tellos)
             .map(|k| DroneConfig {
                 id: format!("d{}", k + 1),
                 name: format!("sim{}", k + 1),
@@ -331,12 +414,27 @@ impl SwarmConfig {
                 camera: None,
             })
             .collect();
+        let anafis: Vec<AnafiConfig> = (tellos..tellos + anafis)
+            .map(|k| AnafiConfig {
+                id: format!("d{}", k + 1),
+                name: format!("anafi{}", k + 1),
+                address: IpAddr::V4(offset_ip(base, k as u32)),
+                bind: station,
+            })
+            .collect();
+        let order = drones
+            .iter()
+            .map(|d| d.id.clone())
+            .chain(anafis.iter().map(|a| a.id.clone()))
+            .collect();
         SwarmConfig {
             station: Station {
                 bind: station,
                 command_port: 0,
             },
             drones,
+            anafis,
+            order,
             sim: SimConfig::default(),
             control: control::ControllerConfig::default(),
             safety: SafetyConfig::default(),
@@ -404,6 +502,60 @@ geofence = { min_m = [-2, -2, 0], max_m = [2, 2, 2.5] }
         );
         assert_eq!(c.safety.min_separation_m, 0.6);
         assert!(c.safety.geofence.unwrap().contains(geometry_free_point()));
+    }
+
+    #[test]
+    fn one_file_holds_tellos_and_anafis_in_its_order() {
+        let text = "[station]\nbind = \"127.0.0.1\"\n\
+            [[drone]]\nid = \"t1\"\naddress = \"127.0.1.1\"\n\
+            [[drone]]\nid = \"a1\"\nkind = \"anafi\"\nname = \"red\"\naddress = \"127.0.1.2\"\n\
+            [[drone]]\nid = \"t2\"\nkind = \"tello\"\naddress = \"127.0.1.3\"\n";
+        let c = SwarmConfig::parse(text, "mixed.toml").unwrap();
+        assert_eq!(c.order, ["t1", "a1", "t2"]);
+        let names: Vec<String> = c.names().into_iter().map(|(_, n)| n).collect();
+        assert_eq!(names, ["t1", "red", "t2"]);
+        assert_eq!(c.drones.len(), 2);
+        assert_eq!(
+            c.anafis,
+            [AnafiConfig {
+                id: "a1".into(),
+                name: "red".into(),
+                address: "127.0.1.2".parse().unwrap(),
+                bind: "127.0.0.1".parse().unwrap(),
+            }]
+        );
+        let s = SwarmConfig::for_simulator(
+            2,
+            1,
+            "127.0.9.1".parse().unwrap(),
+            c.station.bind,
+            Sdk::V2_0,
+        );
+        assert_eq!(s.order, ["d1", "d2", "d3"]);
+        assert_eq!(s.anafis[0].address, "127.0.9.3".parse::<IpAddr>().unwrap());
+    }
+
+    #[test]
+    fn an_anafi_entry_refuses_what_only_a_tello_has() {
+        let anafi = "[[drone]]\nid = \"a\"\nkind = \"anafi\"\n";
+        let (line, msg) = err(&format!("{anafi}address = \"10.0.0.1\"\nsdk = \"3.0\"\n"));
+        assert_eq!(line, 5);
+        assert!(msg.contains("Tello setting"), "{msg}");
+        let (line, msg) = err(&format!("{anafi}address = \"10.0.0.1:44444\"\n"));
+        assert_eq!(line, 4);
+        assert!(msg.contains("not an IP address"), "{msg}");
+        let (_, msg) = err(&format!(
+            "{anafi}address = \"10.0.0.1\"\ncamera = \"c.yaml\"\n"
+        ));
+        assert!(msg.contains("RTSP"), "{msg}");
+        let (line, msg) = err("[[drone]]\nid = \"a\"\nkind = \"bebop\"\naddress = \"10.0.0.1\"\n");
+        assert_eq!(line, 3);
+        assert!(msg.contains("\"tello\" or \"anafi\""), "{msg}");
+        let (_, msg) = err(&format!(
+            "{anafi}address = \"10.0.0.1\"\n{anafi}address = \"10.0.0.1\"\n"
+        )
+        .replacen("id = \"a\"", "id = \"b\"", 1));
+        assert!(msg.contains("also drone"), "{msg}");
     }
 
     fn geometry_free_point() -> control::Vec3 {

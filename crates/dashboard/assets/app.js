@@ -127,6 +127,7 @@ function row(d, i) {
   for (const [k, cls] of [["id"], ["link"], ["mode", "mode"], ["battery", "num battery"], ["height", "num"], ["temp", "num"],
     ["rtt", "num"], ["loss", "num"], ["hz", "num"], ["source"], ["age", "num"], ["position", "num"], ["video"], ["act"]]) c[k] = cell(tr, cls);
   c.id.textContent = d.id;
+  c.id.title = d.family + " at " + d.address;
   c.id.style.color = COLOURS[i % COLOURS.length];
   const one = { drones: [d.id] };
   button(c.act, "Takeoff").onclick = () => action("/api/takeoff", one);

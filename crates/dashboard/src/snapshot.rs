@@ -7,6 +7,8 @@ use serde::Serialize;
 #[derive(Debug, Clone, Serialize)]
 pub struct DroneView {
     pub id: String,
+    /// `tello` or `anafi`.
+    pub family: String,
     pub address: String,
     /// `connected`, `lost` or `disconnected`.
     pub link: &'static str,
@@ -76,6 +78,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 .find(|(v, _)| *v == id)
                 .map(|(_, r)| r.stats());
             DroneView {
+                family: d.map_or(String::new(), |d| d.family().to_string()),
                 address: d.map_or(String::new(), |d| d.address()),
                 link: match st.as_ref().map(|s| s.connection) {
                     Some(Connection::Connected) => "connected",

@@ -780,7 +780,7 @@ impl Drone for Anafi {
     }
 
     fn address(&self) -> String {
-        self.shared.cfg.address.to_string()
+        SocketAddr::new(self.shared.cfg.address, anafi::handshake::PORT).to_string()
     }
 
     fn connect(&self) -> DroneFuture<'_, ()> {

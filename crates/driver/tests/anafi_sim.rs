@@ -119,3 +119,71 @@ async fn over_a_lossy_link_each_command_is_performed_exactly_once() {
     assert!(st.retries > 0 && st.timeouts == 0, "{st:?}");
     fleet.shutdown().await;
 }
+
+/// Seven seconds with no radio (UDP and the handshake both cut), on a link that delays every
+/// datagram 20 ms +/- 10 ms: after 5 s of silence both sides call the link lost and the drone
+/// hovers; once the radio is back the driver handshakes again by itself, and the drone obeys.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_an_outage_past_the_5_s_rule_the_driver_reconnects() {
+    let radio = faults::FaultProfile {
+        delay_ms: 20.0,
+        jitter_ms: 10.0,
+        outages: vec![faults::Outage {
+            start_s: 5.0,
+            duration_s: 7.0,
+        }],
+        ..Default::default()
+    };
+    let started = std::time::Instant::now();
+    let fleet = sim::Fleet::start(sim::FleetOptions {
+        drones: 0,
+        anafi: 1,
+        bind: "127.0.96.21".parse().unwrap(),
+        commands: radio.clone(),
+        replies: radio,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let truth = fleet.watch_truth(0).unwrap();
+    let d: Arc<dyn Drone> = Arc::new(driver_for("127.0.96.21", "127.0.96.120").await);
+    d.connect().await.unwrap();
+    d.takeoff().await.unwrap();
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "took off too late for the test"
+    );
+    let at = |s: f64| started + Duration::from_secs_f64(s);
+    tokio::time::sleep_until(at(9.5).into()).await;
+    let (mut driver_lost, mut drone_lost) = (false, false);
+    while std::time::Instant::now() < at(11.8) {
+        driver_lost |= d.connection() == Connection::Lost;
+        drone_lost |= !truth.borrow().sdk_mode;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(
+        driver_lost && drone_lost,
+        "driver lost {driver_lost}, drone lost {drone_lost}"
+    );
+    let t = truth.borrow().clone();
+    assert!(
+        (t.z_m - 1.0).abs() < 0.2,
+        "the drone hovers on a lost link: {t:?}"
+    );
+    tokio::time::sleep_until(at(12.0).into()).await;
+    let back = tokio::time::Instant::now() + Duration::from_secs(6);
+    while (d.connection() != Connection::Connected || !truth.borrow().sdk_mode)
+        && tokio::time::Instant::now() < back
+    {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(d.connection(), Connection::Connected);
+    assert!(truth.borrow().sdk_mode, "the drone has no controller again");
+    let st = d.link_stats();
+    assert!(st.reconnects >= 1, "{st:?}");
+    d.land().await.unwrap();
+    let t = truth.borrow().clone();
+    assert_eq!(t.motions, ["takeoff", "landing"], "{t:?}");
+    assert_eq!(t.z_m, 0.0);
+    fleet.shutdown().await;
+}

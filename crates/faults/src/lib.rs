@@ -82,7 +82,8 @@ impl FaultProfile {
         Ok(())
     }
 
-    fn in_outage(&self, t_s: f64) -> bool {
+    /// Whether the link is down `t_s` after it started.
+    pub fn in_outage(&self, t_s: f64) -> bool {
         if self
             .outages
             .iter()

@@ -4,8 +4,8 @@
 //! UDP frame layer: pings answered, frames with ack acknowledged and not processed twice, the
 //! drone's own acknowledged events sent one at a time per buffer and retransmitted until
 //! acknowledged, telemetry at 5 Hz, and a link taken as lost after 5 s of silence (the drone
-//! then hovers). The fleet's command and reply fault profiles drop and duplicate its datagrams
-//! (seeded); their delays are not applied here.
+//! then hovers). The fleet's command and reply fault profiles drop, duplicate, delay and
+//! reorder its datagrams and cut the link for their outages (seeded), as for a Tello.
 //!
 //! The drone is attitude-piloted like the real one: PCMD's roll and pitch are percentages of the
 //! maximum tilt, reached with a first-order lag, and the tilt accelerates the drone against
@@ -25,6 +25,7 @@ use faults::{Fate, Impairment};
 use geometry::{wrap_rad, Pose};
 use std::collections::VecDeque;
 use std::net::{IpAddr, SocketAddr};
+use std::sync::Arc;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::watch;
@@ -510,7 +511,7 @@ impl Link {
 
     async fn send(
         &mut self,
-        socket: &UdpSocket,
+        socket: &Arc<UdpSocket>,
         faults: &mut Faulty,
         data_type: DataType,
         buffer: u8,
@@ -526,7 +527,7 @@ impl Link {
 
     /// Sends the head of the acknowledged queue if nothing is in flight, or again if its ack is
     /// overdue.
-    async fn pump(&mut self, socket: &UdpSocket, faults: &mut Faulty) {
+    async fn pump(&mut self, socket: &Arc<UdpSocket>, faults: &mut Faulty) {
         let Some(to) = self.controller else { return };
         let now = Instant::now();
         let resend = match self.in_flight {
@@ -567,6 +568,50 @@ impl Link {
         self.in_flight = Some((seq, now, tries));
     }
 
+    /// One datagram from the controller (each copy of a duplicated one comes here once).
+    async fn receive(
+        &mut self,
+        bytes: &[u8],
+        model: &mut AnafiModel,
+        socket: &Arc<UdpSocket>,
+        faults: &mut Faulty,
+    ) {
+        self.last_heard = Instant::now();
+        let mut replies = Vec::new();
+        for f in frame::frames(bytes) {
+            let Ok(f) = f else {
+                self.ignored += 1;
+                break;
+            };
+            match (f.data_type, f.buffer) {
+                (DataType::Ack, _) => {
+                    if let Ok((buffer, seq)) = f.acknowledges() {
+                        self.acked(buffer, seq);
+                    }
+                }
+                (_, BufferId::PING) => {
+                    replies.push((DataType::NoAck, BufferId::PONG, f.payload.to_vec()));
+                }
+                (_, BufferId::PONG) => {}
+                (t, b) => {
+                    if t == DataType::WithAck {
+                        let ack = b.wrapping_add(BufferId::ACK_OFFSET);
+                        replies.push((DataType::Ack, ack, vec![f.seq]));
+                    }
+                    if frame::is_new(self.last_in[b as usize], f.seq) {
+                        self.last_in[b as usize] = Some(f.seq);
+                        let events = model.command(f.payload);
+                        self.queue.extend(events);
+                    }
+                }
+            }
+        }
+        for (t, b, p) in replies {
+            self.send(socket, faults, t, b, &p).await;
+        }
+        self.pump(socket, faults).await;
+    }
+
     fn acked(&mut self, buffer: u8, seq: u8) {
         if buffer == BufferId::D2C_ACK && self.in_flight.is_some_and(|(s, _, _)| s == seq) {
             self.in_flight = None;
@@ -575,8 +620,7 @@ impl Link {
     }
 }
 
-/// Seeded loss and duplication of one direction of an Anafi's UDP link (the fleet's command
-/// and reply profiles; their delays are not applied to Anafi frames).
+/// One direction of an Anafi's UDP link under the fleet's command or reply fault profile.
 pub(crate) struct Faulty {
     impairment: Impairment,
     start: Instant,
@@ -590,17 +634,57 @@ impl Faulty {
         }
     }
 
-    /// How many copies of the next datagram arrive (0: lost).
-    fn copies(&mut self) -> usize {
+    /// Whether the link is down now (the radio is gone: no handshake either).
+    fn in_outage(&self) -> bool {
+        self.impairment
+            .profile()
+            .in_outage(self.start.elapsed().as_secs_f64())
+    }
+
+    /// When each copy of the next datagram arrives, as delays from now (none: lost).
+    fn delays(&mut self) -> Vec<Duration> {
         match self.impairment.fate(self.start.elapsed().as_secs_f64()) {
-            Fate::Drop => 0,
-            Fate::Deliver(delays) => delays.len(),
+            Fate::Drop => Vec::new(),
+            Fate::Deliver(delays) => delays,
         }
     }
 
-    async fn send(&mut self, socket: &UdpSocket, bytes: &[u8], to: SocketAddr) {
-        for _ in 0..self.copies() {
-            let _ = socket.send_to(bytes, to).await;
+    /// Sends a datagram from the drone: at once, or later from a task of its own, so a delayed
+    /// frame never holds up the drone.
+    async fn send(&mut self, socket: &Arc<UdpSocket>, bytes: &[u8], to: SocketAddr) {
+        for d in self.delays() {
+            if d.is_zero() {
+                let _ = socket.send_to(bytes, to).await;
+            } else {
+                let (socket, bytes) = (socket.clone(), bytes.to_vec());
+                tokio::spawn(async move {
+                    tokio::time::sleep(d).await;
+                    let _ = socket.send_to(&bytes, to).await;
+                });
+            }
+        }
+    }
+}
+
+/// Datagrams to the drone held back by the link's delay, earliest first.
+#[derive(Default)]
+struct Arrivals(VecDeque<(Instant, Vec<u8>)>);
+
+impl Arrivals {
+    fn hold(&mut self, at: Instant, bytes: &[u8]) {
+        let k = self.0.partition_point(|(t, _)| *t <= at);
+        self.0.insert(k, (at, bytes.to_vec()));
+    }
+
+    fn next_due(&self) -> Option<Instant> {
+        self.0.front().map(|(t, _)| *t)
+    }
+
+    fn take_due(&mut self, now: Instant) -> Option<Vec<u8>> {
+        if self.next_due()? <= now {
+            self.0.pop_front().map(|(_, b)| b)
+        } else {
+            None
         }
     }
 }
@@ -615,6 +699,9 @@ pub(crate) async fn run_anafi(
     (mut to_drone, mut from_drone): (Faulty, Faulty),
 ) {
     let (discovery, handshake, udp) = listeners;
+    let udp = Arc::new(udp);
+    let mut arrivals = Arrivals::default();
+    let far = Instant::now() + Duration::from_secs(86_400 * 365);
     let start = Instant::now();
     let mut link = Link::new();
     let mut held: Vec<TcpStream> = Vec::new();
@@ -645,6 +732,9 @@ pub(crate) async fn run_anafi(
                 }
             }
             Ok((mut s, peer)) = handshake.accept() => {
+                if to_drone.in_outage() || from_drone.in_outage() {
+                    continue;
+                }
                 let mut req = vec![0u8; 4096];
                 let n = tokio::time::timeout(Duration::from_secs(2), s.read(&mut req)).await;
                 let Ok(Ok(n)) = n else { continue };
@@ -659,44 +749,19 @@ pub(crate) async fn run_anafi(
             }
             r = udp.recv_from(&mut buf) => {
                 let Ok((n, _)) = r else { continue };
-                let copies = to_drone.copies();
-                if copies == 0 {
-                    continue;
-                }
-                link.last_heard = Instant::now();
-                let mut replies = Vec::new();
-                // A duplicated datagram goes through the frame layer twice, as it would.
-                for f in (0..copies).flat_map(|_| frame::frames(&buf[..n])) {
-                    let Ok(f) = f else {
-                        link.ignored += 1;
-                        break;
-                    };
-                    match (f.data_type, f.buffer) {
-                        (DataType::Ack, _) => {
-                            if let Ok((buffer, seq)) = f.acknowledges() {
-                                link.acked(buffer, seq);
-                            }
-                        }
-                        (_, BufferId::PING) => {
-                            replies.push((DataType::NoAck, BufferId::PONG, f.payload.to_vec()));
-                        }
-                        (_, BufferId::PONG) => {}
-                        (t, b) => {
-                            if t == DataType::WithAck {
-                                replies.push((DataType::Ack, b.wrapping_add(BufferId::ACK_OFFSET), vec![f.seq]));
-                            }
-                            if frame::is_new(link.last_in[b as usize], f.seq) {
-                                link.last_in[b as usize] = Some(f.seq);
-                                let events = model.command(f.payload);
-                                link.queue.extend(events);
-                            }
-                        }
+                let now = Instant::now();
+                for d in to_drone.delays() {
+                    if d.is_zero() {
+                        link.receive(&buf[..n], &mut model, &udp, &mut from_drone).await;
+                    } else {
+                        arrivals.hold(now + d, &buf[..n]);
                     }
                 }
-                for (t, b, p) in replies {
-                    link.send(&udp, &mut from_drone, t, b, &p).await;
+            }
+            _ = tokio::time::sleep_until(arrivals.next_due().unwrap_or(far)), if arrivals.next_due().is_some() => {
+                while let Some(bytes) = arrivals.take_due(Instant::now()) {
+                    link.receive(&bytes, &mut model, &udp, &mut from_drone).await;
                 }
-                link.pump(&udp, &mut from_drone).await;
             }
             _ = tick.tick() => {
                 let now = Instant::now();

@@ -99,7 +99,7 @@ pub async fn fly_over_udp(
     let fleet = sim::Fleet::start(opts)
         .await
         .map_err(|e| SwarmError::Failed(e.to_string()))?;
-    let cfg = config::SwarmConfig::for_simulator(n + 1, bind, station, tello::Sdk::V2_0);
+    let cfg = config::SwarmConfig::for_simulator(n + 1, 0, bind, station, tello::Sdk::V2_0);
     let swarm =
         driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
     // The simulated drones have the ideal response; their setpoints are inverted through it.

@@ -11,6 +11,7 @@
 //!   every drone at once, with the progress handed to the front end.
 //! - [`encircle_udp`]: the encirclement case study flown over UDP against simulated Tellos;
 //!   [`encircle_lockstep`]: the same in the simulator's virtual time.
+//! - [`mixed`]: every drone of a configuration file, Tello or Anafi, opened as a `Drone`.
 //! - [`rig`]: a simulated swarm flown by the real stack on degraded truth (the demo's and the
 //!   closed-loop tests').
 //!
@@ -23,6 +24,7 @@ pub mod encircle_lockstep;
 pub mod encircle_udp;
 pub mod gains;
 pub mod letters;
+pub mod mixed;
 pub mod pose;
 pub mod rig;
 pub mod sdk_mission;

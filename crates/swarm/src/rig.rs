@@ -39,7 +39,7 @@ pub struct SimRig {
     /// The swarm's configuration as the driver opened it (ids, names, addresses).
     pub config: config::SwarmConfig,
     pub fleet: sim::Fleet,
-    pub swarm: driver::Swarm,
+    pub swarm: crate::mixed::MixedSwarm,
     pub flight: Arc<Flight>,
     streams: Streams,
 }
@@ -62,14 +62,13 @@ impl SimRig {
                 "a simulated swarm needs an IPv4 base address".into(),
             ));
         };
-        let n = o.fleet.drones;
+        let (tellos, anafis) = (o.fleet.drones, o.fleet.anafi);
         let fleet = sim::Fleet::start(o.fleet)
             .await
             .map_err(|e| SwarmError::Failed(e.to_string()))?;
-        let cfg = config::SwarmConfig::for_simulator(n, base, o.station, tello::Sdk::V2_0);
-        let swarm = driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default())
-            .await
-            .map_err(|e| SwarmError::Failed(e.to_string()))?;
+        let cfg =
+            config::SwarmConfig::for_simulator(tellos, anafis, base, o.station, tello::Sdk::V2_0);
+        let swarm = crate::mixed::MixedSwarm::open(&cfg, driver::LinkOptions::default()).await?;
         let mut pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> = Vec::new();
         let mut streams = Vec::new();
         for (k, d) in swarm.drones().iter().enumerate() {
@@ -82,7 +81,7 @@ impl SimRig {
             };
             let (source, task) = degraded(move || Some(truth.borrow().pose()), stream);
             streams.push(task);
-            pilots.push((Arc::new(d.clone()), Arc::new(source)));
+            pilots.push((d.clone(), Arc::new(source)));
         }
         let flight = Arc::new(Flight::new(pilots, o.flight));
         Ok(SimRig {
@@ -108,8 +107,10 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_rig_connects_every_drone_and_its_poses_are_noisy_truth() {
         let rig = SimRig::start(RigOptions {
+            // A Tello and an Anafi: one rig for both families.
             fleet: sim::FleetOptions {
-                drones: 2,
+                drones: 1,
+                anafi: 1,
                 bind: IpAddr::V4(Ipv4Addr::new(127, 0, 78, 1)),
                 ..Default::default()
             },
@@ -120,6 +121,8 @@ mod tests {
         .unwrap();
         let ids = rig.flight.ids();
         assert_eq!(ids, ["d1", "d2"]);
+        let families: Vec<_> = rig.swarm.drones().iter().map(|d| d.family()).collect();
+        assert_eq!(families, [drone::Family::Tello, drone::Family::Anafi]);
         for (_, r) in rig.flight.connect(&ids).await {
             r.unwrap();
         }

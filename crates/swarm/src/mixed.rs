@@ -1,0 +1,91 @@
+//! Every drone of a configuration file opened as a [`drone::Drone`], Tellos and Anafis alike,
+//! in the file's order: what `airswarm run` and the simulated rig fly.
+
+use crate::SwarmError;
+use drone::Drone;
+use std::sync::Arc;
+
+/// The opened drones and the links behind them.
+pub struct MixedSwarm {
+    /// The Tellos' shared station sockets (none when the file has no Tello).
+    pub tellos: Option<driver::Swarm>,
+    pub anafis: Vec<driver::Anafi>,
+    drones: Vec<Arc<dyn Drone>>,
+}
+
+impl MixedSwarm {
+    /// Binds each family's sockets; sends nothing.
+    pub async fn open(
+        cfg: &config::SwarmConfig,
+        opts: driver::LinkOptions,
+    ) -> Result<MixedSwarm, SwarmError> {
+        let tellos = if cfg.drones.is_empty() {
+            None
+        } else {
+            Some(driver::Swarm::open(&cfg.station, &cfg.drones, opts).await?)
+        };
+        let mut anafis = Vec::new();
+        for a in &cfg.anafis {
+            anafis.push(driver::Anafi::open(a.clone()).await?);
+        }
+        let mut drones: Vec<Arc<dyn Drone>> = Vec::new();
+        for id in &cfg.order {
+            let tello = tellos
+                .as_ref()
+                .and_then(|s| s.drones().iter().find(|d| d.id() == id));
+            if let Some(t) = tello {
+                drones.push(Arc::new(t.clone()));
+            } else if let Some(a) = anafis.iter().find(|a| a.config().id == *id) {
+                drones.push(Arc::new(a.clone()));
+            } else {
+                return Err(SwarmError::Failed(format!(
+                    "drone {id:?} is in the file's order but was not opened"
+                )));
+            }
+        }
+        Ok(MixedSwarm {
+            tellos,
+            anafis,
+            drones,
+        })
+    }
+
+    /// Every drone, in the file's order.
+    pub fn drones(&self) -> &[Arc<dyn Drone>] {
+        &self.drones
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use drone::Family;
+
+    #[tokio::test]
+    async fn opens_tellos_and_anafis_in_the_files_order() {
+        let cfg = config::SwarmConfig::parse(
+            "[station]\nbind = \"127.0.79.100\"\ncommand_port = 47991\n\
+             [[drone]]\nid = \"a1\"\nkind = \"anafi\"\naddress = \"127.0.79.1\"\n\
+             [[drone]]\nid = \"t1\"\naddress = \"127.0.79.2\"\nstate_port = 47990\n",
+            "mixed.toml",
+        )
+        .unwrap();
+        let m = MixedSwarm::open(&cfg, driver::LinkOptions::default())
+            .await
+            .unwrap();
+        let seen: Vec<(String, Family)> = m
+            .drones()
+            .iter()
+            .map(|d| (d.id().to_string(), d.family()))
+            .collect();
+        assert_eq!(
+            seen,
+            [
+                ("a1".to_string(), Family::Anafi),
+                ("t1".to_string(), Family::Tello)
+            ]
+        );
+        assert_eq!(m.anafis.len(), 1);
+        assert!(m.tellos.is_some());
+    }
+}
