@@ -382,8 +382,10 @@ def listen(seconds):
                 elif key == "odom":
                     o.update(x=m.pose.pose.position.x, z=m.pose.pose.position.z, vx=m.twist.twist.linear.x, child=m.child_frame_id, frame_id=m.header.frame_id)
                 elif key == "tf":
-                    t = m.transforms[0]
-                    o.update(parent=t.header.frame_id, child=t.child_frame_id, x=t.transform.translation.x, z=t.transform.translation.z)
+                    # /tf carries every drone's transform: keep this drone's.
+                    for t in m.transforms:
+                        if t.child_frame_id.startswith(name + "/"):
+                            o.update(parent=t.header.frame_id, child=t.child_frame_id, x=t.transform.translation.x, z=t.transform.translation.z)
                 elif key == "battery":
                     o.update(percentage=m.percentage, present=m.present, technology=m.power_supply_technology)
                 elif key == "flight_data":

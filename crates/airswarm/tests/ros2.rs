@@ -60,9 +60,21 @@ fn f(v: &Value) -> f64 {
 }
 
 fn wait_truth(net: &Net, ns: &str, what: &str, secs: u64, ok: impl Fn(&Value) -> bool) -> Value {
+    wait_truth_of(0, net, ns, what, secs, ok)
+}
+
+/// As [`wait_truth`], for the simulator's drone `k` (0: the first).
+fn wait_truth_of(
+    k: usize,
+    net: &Net,
+    ns: &str,
+    what: &str,
+    secs: u64,
+    ok: impl Fn(&Value) -> bool,
+) -> Value {
     let deadline = Instant::now() + Duration::from_secs(secs);
     loop {
-        let t = truth_in(net, ns, "127.0.0.1:9999")[0].clone();
+        let t = truth_in(net, ns, "127.0.0.1:9999")[k].clone();
         if ok(&t) {
             return t;
         }
@@ -94,6 +106,8 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
         "sim",
         "--drones",
         "1",
+        "--anafi",
+        "1",
         "--truth",
         "127.0.0.1:9999",
         "--video",
@@ -106,7 +120,7 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     let config = dir.join("tello1.toml");
     let record = dir.join("flight.mcap");
     let _ = std::fs::remove_file(&record);
-    std::fs::write(&config, "[station]\nbind = \"127.0.0.1\"\ncommand_port = 8889\n\n[[drone]]\nid = \"d1\"\nname = \"tello1\"\naddress = \"127.0.1.1\"\nsdk = \"2.0\"\n").unwrap();
+    std::fs::write(&config, "[station]\nbind = \"127.0.0.1\"\ncommand_port = 8889\n\n[[drone]]\nid = \"d1\"\nname = \"tello1\"\naddress = \"127.0.1.1\"\nsdk = \"2.0\"\n\n[[drone]]\nid = \"a1\"\nkind = \"anafi\"\nname = \"red\"\naddress = \"127.0.1.2\"\n").unwrap();
     let mut run = net.exec(&a);
     run.arg(bin)
         .args([
@@ -279,9 +293,68 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     });
     println!("goal_pose reached: {at}");
 
+    // The Anafi of the same file, under its own name: its topics and services, flown by
+    // cmd_vel through its inner velocity loop.
+    let mut red = Peer::start({
+        let mut c = net.exec(&a);
+        c.arg(common::python())
+            .arg(common::root().join("tests/peers/ros2_peer.py"))
+            .arg("red");
+        c
+    });
+    let d = red.ask("discover 30", 40);
+    assert_eq!(
+        d["missing"],
+        serde_json::json!(["image_raw", "camera_info"]),
+        "only the camera (no Anafi video here) may be missing: {d}"
+    );
+    let seen = red.ask("listen 3", 20);
+    let ground = truth_in(&net, &a, "127.0.0.1:9999")[1].clone();
+    assert!(f(&seen["pose"]["count"]) >= 10.0, "{}", seen["pose"]);
+    assert!(
+        (f(&seen["pose"]["y"]) - f(&ground["y_m"])).abs() < 0.02,
+        "{} vs {ground}",
+        seen["pose"]
+    );
+    assert!(
+        (f(&seen["battery"]["percentage"]) - f(&ground["battery_pct"]) / 100.0).abs() < 0.03,
+        "{}",
+        seen["battery"]
+    );
+    assert_eq!(seen["link_status"]["values"]["connection"], "Connected");
+    let r = red.ask("call /red/takeoff", 60);
+    assert_eq!(
+        (&r["success"], &r["message"]),
+        (&Value::from(true), &Value::from("a1: ok")),
+        "{r}"
+    );
+    let before = wait_truth_of(1, &net, &a, "Anafi take-off", 5, |t| {
+        t["flight"] == "Flying"
+    });
+    let r = red.ask("action battery?", 40);
+    assert!(
+        r["response"]["str"]
+            .as_str()
+            .unwrap_or("")
+            .contains("not a Tello"),
+        "{r}"
+    );
+    red.ask("drive 0.3 2", 10);
+    std::thread::sleep(Duration::from_secs(3));
+    let after = truth_in(&net, &a, "127.0.0.1:9999")[1].clone();
+    let moved = f(&after["x_m"]) - f(&before["x_m"]);
+    assert!(
+        moved > 0.3 && moved < 1.2,
+        "the Anafi moved {moved} m: {after}"
+    );
+
     let r = peer.ask("call /all/land", 60);
     assert_eq!(r["success"], true, "{r}");
     wait_truth(&net, &a, "landing", 10, |t| t["flight"] == "Landed");
+    wait_truth_of(1, &net, &a, "Anafi landing", 10, |t| {
+        t["flight"] == "Landed"
+    });
+    writeln!(red.stdin, "quit").unwrap();
     writeln!(peer.stdin, "quit").unwrap();
 
     let mut stdin = run.0.stdin.take().unwrap();
@@ -323,6 +396,17 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
             "tello_msgs/msg/TelloResponse",
             2.0,
         ),
+        // The Anafi: its state, and its answer that SDK text is for Tellos.
+        ("/red/pose", "geometry_msgs/msg/PoseStamped", 100.0),
+        ("/red/odom", "nav_msgs/msg/Odometry", 100.0),
+        ("/red/battery", "sensor_msgs/msg/BatteryState", 10.0),
+        (
+            "/red/link_status",
+            "diagnostic_msgs/msg/DiagnosticStatus",
+            10.0,
+        ),
+        ("/red/cmd_vel", "geometry_msgs/msg/Twist", 30.0),
+        ("/red/tello_response", "tello_msgs/msg/TelloResponse", 1.0),
     ];
     let mut total = 0.0;
     for (topic, schema, least) in expect {
@@ -344,7 +428,7 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     assert_eq!(
         f(&m["statistics_messages"]),
         total,
-        "the summary's count is every message"
+        "the summary's count is every message: {m}"
     );
     // Values: what the peer sent and what the simulator reported come back out.
     let goal = &m["/tello1/goal_pose"]["last"]["pose"]["position"];
