@@ -273,6 +273,10 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 Arc::new(video::receiver::Receiver::start(addr).await?),
             ));
         }
+        for a in &cfg.anafis {
+            let rx = video::receiver::Receiver::start_rtsp(&a.video_url(), cfg.station.bind)?;
+            receivers.push((a.id.clone(), Arc::new(rx)));
+        }
     }
     let camera = args
         .camera
@@ -320,6 +324,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 None => Err("no such drone".into()),
             };
             match r {
+                Ok(drone::VideoSource::Rtsp { url }) => println!("{id}: video on {url}"),
                 Ok(_) => println!("{id}: video on {}", rx.addr),
                 Err(e) => println!("{id}: streamon FAILED: {e}"),
             }

@@ -293,8 +293,8 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     });
     println!("goal_pose reached: {at}");
 
-    // The Anafi of the same file, under its own name: its topics and services, flown by
-    // cmd_vel through its inner velocity loop.
+    // The Anafi of the same file, under its own name: its topics (its camera too) and
+    // services, flown by cmd_vel through its inner velocity loop.
     let mut red = Peer::start({
         let mut c = net.exec(&a);
         c.arg(common::python())
@@ -303,12 +303,17 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
         c
     });
     let d = red.ask("discover 30", 40);
-    assert_eq!(
-        d["missing"],
-        serde_json::json!(["image_raw", "camera_info"]),
-        "only the camera (no Anafi video here) may be missing: {d}"
-    );
+    assert_eq!(d["missing"], serde_json::json!([]), "{d}");
     let seen = red.ask("listen 3", 20);
+    // Its camera: RTSP/RTP from the simulated Anafi, decoded and published as for a Tello.
+    let img = &seen["image_raw"];
+    assert!(f(&img["count"]) >= 10.0, "{img}");
+    assert_eq!(
+        (f(&img["width"]), f(&img["height"])),
+        (480.0, 360.0),
+        "{img}"
+    );
+    assert!(f(&img["mean"]) > 20.0 && f(&img["mean"]) < 235.0, "{img}");
     let ground = truth_in(&net, &a, "127.0.0.1:9999")[1].clone();
     assert!(f(&seen["pose"]["count"]) >= 10.0, "{}", seen["pose"]);
     assert!(
@@ -407,6 +412,8 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
         ),
         ("/red/cmd_vel", "geometry_msgs/msg/Twist", 30.0),
         ("/red/tello_response", "tello_msgs/msg/TelloResponse", 1.0),
+        ("/red/image_raw", "sensor_msgs/msg/Image", 30.0),
+        ("/red/camera_info", "sensor_msgs/msg/CameraInfo", 30.0),
     ];
     let mut total = 0.0;
     for (topic, schema, least) in expect {

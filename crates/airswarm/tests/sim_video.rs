@@ -1,5 +1,6 @@
 //! The simulated camera: after `streamon` a simulated drone streams rendered H.264 to the
-//! client's video port as a Tello does, and what it shows follows its true pose.
+//! client's video port as a Tello does, and what it shows follows its true pose; a simulated
+//! Anafi serves the same room over RTSP/RTP, read by ffmpeg and by our own receiver alike.
 
 mod common;
 
@@ -72,6 +73,109 @@ async fn a_simulated_drone_streams_what_its_camera_sees_after_streamon() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert_eq!(rx.latest().unwrap().seq, last, "no video after streamoff");
     let _ = ask(&client, "land");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_simulated_anafi_serves_its_camera_over_rtsp_to_ffmpeg_and_to_us() {
+    let mut sim = Command::new(env!("CARGO_BIN_EXE_airswarm"));
+    sim.args([
+        "sim",
+        "--drones",
+        "0",
+        "--anafi",
+        "1",
+        "--bind",
+        "127.0.86.1",
+    ])
+    .args(["--video", "320x240@15"]);
+    let _sim = start_until(sim, "drone 1 listening");
+    let url = "rtsp://127.0.86.1/live";
+    // ffmpeg's own RTSP client, over UDP as the Anafi streams: ten whole pictures, as decoded
+    // (yuv420p: the luma plane first).
+    let out = Command::new("ffmpeg")
+        .args(["-v", "error", "-rtsp_transport", "udp", "-i", url])
+        .args([
+            "-frames:v",
+            "10",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "yuv420p",
+            "-",
+        ])
+        .output()
+        .expect("ffmpeg must be installed (scripts/deps)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let size = 320 * 240;
+    let picture = size * 3 / 2;
+    assert_eq!(
+        out.stdout.len(),
+        10 * picture,
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs = &out.stdout[9 * picture..9 * picture + size];
+    let mean = theirs.iter().map(|v| *v as f64).sum::<f64>() / size as f64;
+    assert!(
+        mean > 20.0 && mean < 235.0,
+        "a rendered room, not a blank picture: {mean}"
+    );
+
+    // Ours: the same stream through RTSP, RTP depacketizing and libavcodec.
+    let rx = video::receiver::Receiver::start_rtsp(url, "127.0.86.100".parse().unwrap()).unwrap();
+    let mut frames = rx.subscribe();
+    let first = tokio::time::timeout(Duration::from_secs(8), frames.recv())
+        .await
+        .unwrap_or_else(|_| panic!("a picture within 8 s: {:?}", rx.stats()))
+        .unwrap();
+    assert_eq!((first.picture.width, first.picture.height), (320, 240));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let ours = rx.latest().unwrap();
+    // The drone stands still: both clients see the same picture (each session's encoder
+    // starts afresh, so the pictures differ only by how far its rate control has settled).
+    let same = mean_abs_diff(ours.picture.gray(), theirs);
+    assert!(same < 3.0, "ffmpeg's picture and ours differ by {same}");
+
+    // It follows the Anafi's true pose: flown by the driver, a turn shows another wall.
+    let anafi = driver::Anafi::open(driver::AnafiConfig {
+        id: "a1".into(),
+        name: "a1".into(),
+        address: "127.0.86.1".parse().unwrap(),
+        bind: "127.0.86.100".parse().unwrap(),
+    })
+    .await
+    .unwrap();
+    let d: &dyn drone::Drone = &anafi;
+    d.connect().await.unwrap();
+    match d.start_video().await.unwrap() {
+        drone::VideoSource::Rtsp { url: u } => assert_eq!(u, "rtsp://127.0.86.1:554/live"),
+        other => panic!("{other:?}"),
+    }
+    d.takeoff().await.unwrap();
+    let before = rx.latest().unwrap();
+    d.set_velocity(&geometry::BodyVelocity {
+        body_m_s: geometry::Vec3::new(0.0, 0.0, 0.0),
+        yaw_rate_deg_s: 60.0,
+    })
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    d.set_velocity(&geometry::BodyVelocity::HOVER).unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let after = rx.latest().unwrap();
+    let turned = mean_abs_diff(before.picture.gray(), after.picture.gray());
+    assert!(turned > 15.0, "a turn shows another wall: {turned}");
+    let st = rx.stats();
+    assert!(st.fps > 10.0 && st.fps < 20.0, "{st:?}");
+    assert_eq!(
+        (st.frames_lost(), st.packets_lost, st.packets_malformed),
+        (0, 0, 0),
+        "{st:?}"
+    );
+    d.land().await.unwrap();
 }
 
 fn gray_png(path: &std::path::Path) -> Vec<u8> {

@@ -54,6 +54,13 @@ pub struct AnafiConfig {
     pub bind: IpAddr,
 }
 
+impl AnafiConfig {
+    /// Where its camera streams: RTSP on port 554, path `/live`.
+    pub fn video_url(&self) -> String {
+        format!("rtsp://{}/live", SocketAddr::new(self.address, 554))
+    }
+}
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -822,7 +829,7 @@ impl Drone for Anafi {
 
     fn start_video(&self) -> DroneFuture<'_, VideoSource> {
         // The Anafi streams RTSP on its own; nothing to switch on.
-        let url = format!("rtsp://{}:554/live", self.shared.cfg.address);
+        let url = self.shared.cfg.video_url();
         Box::pin(async move { Ok(VideoSource::Rtsp { url }) })
     }
 

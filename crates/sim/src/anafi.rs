@@ -799,7 +799,7 @@ pub(crate) async fn bind(
 ) -> Result<(TcpListener, TcpListener, UdpSocket), SimError> {
     let tcp = |port: u16| async move {
         let addr = SocketAddr::new(ip, port);
-        let s = socket2_listener(addr).map_err(|source| SimError::Bind {
+        let s = listener(addr).map_err(|source| SimError::Bind {
             index,
             addr,
             source,
@@ -820,7 +820,7 @@ pub(crate) async fn bind(
 }
 
 /// A listener that can rebind at once after a previous simulator on the same address exits.
-fn socket2_listener(addr: SocketAddr) -> std::io::Result<TcpListener> {
+pub(crate) fn listener(addr: SocketAddr) -> std::io::Result<TcpListener> {
     let s = match addr {
         SocketAddr::V4(_) => tokio::net::TcpSocket::new_v4()?,
         SocketAddr::V6(_) => tokio::net::TcpSocket::new_v6()?,

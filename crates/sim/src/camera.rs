@@ -144,6 +144,9 @@ impl Follower {
     }
 }
 
+/// Where a camera's access units go, with their capture time since the fleet's epoch.
+pub type Sink = Box<dyn FnMut(&[u8], Duration) + Send>;
+
 /// A running camera; dropping it stops the stream.
 pub struct Stream {
     stop: Arc<AtomicBool>,
@@ -157,8 +160,8 @@ impl Drop for Stream {
 }
 
 impl Stream {
-    /// Starts sending to `destination` from `bind` (the drone's address, any port).
-    /// Stamps count milliseconds from `epoch`.
+    /// Starts sending to `destination` from `bind` (the drone's address, any port), as the
+    /// Tello does. Stamps count milliseconds from `epoch`.
     pub fn start(
         optics: Arc<Optics>,
         truth: watch::Receiver<Truth>,
@@ -167,6 +170,24 @@ impl Stream {
         epoch: Instant,
     ) -> Option<Stream> {
         let socket = std::net::UdpSocket::bind(bind).ok()?;
+        let send = move |au: &[u8], _: Duration| {
+            for d in video::encoder::datagrams(au) {
+                // A lost datagram is the Wi-Fi's loss, as on the real drone.
+                let _ = socket.send_to(d, destination);
+            }
+        };
+        Stream::start_with(optics, truth, destination, epoch, Box::new(send))
+    }
+
+    /// Renders and encodes at the stream's rate on a thread of its own, handing each access
+    /// unit to `send` with its capture time since `epoch`.
+    pub fn start_with(
+        optics: Arc<Optics>,
+        truth: watch::Receiver<Truth>,
+        destination: SocketAddr,
+        epoch: Instant,
+        mut send: Sink,
+    ) -> Option<Stream> {
         let o = optics.opts;
         let mut enc = video::encoder::Encoder::new(
             o.width as usize,
@@ -185,9 +206,10 @@ impl Stream {
                 let mut next = Instant::now();
                 while !flag.load(Ordering::Relaxed) {
                     let pose = truth.borrow().pose();
+                    let captured = epoch.elapsed();
                     let (w, h, mut yuv) = optics.scene.render(&optics.rays, &pose);
                     if o.stamp {
-                        paint_stamp(&mut yuv, w, (epoch.elapsed().as_millis() % 65536) as u16);
+                        paint_stamp(&mut yuv, w, (captured.as_millis() % 65536) as u16);
                     }
                     let p = video::Picture {
                         width: w,
@@ -197,10 +219,7 @@ impl Stream {
                     };
                     if let Ok(units) = enc.encode(&p) {
                         for au in units {
-                            for d in video::encoder::datagrams(&au) {
-                                // A lost datagram is the Wi-Fi's loss, as on the real drone.
-                                let _ = socket.send_to(d, destination);
-                            }
+                            send(&au, captured);
                         }
                     }
                     next += period;

@@ -24,6 +24,8 @@
 
 pub mod anafi;
 #[cfg(feature = "video")]
+mod anafi_video;
+#[cfg(feature = "video")]
 pub mod camera;
 pub mod disturbance;
 pub mod lockstep;
@@ -232,6 +234,21 @@ impl Fleet {
             let model = anafi::AnafiModel::new(spawn, battery);
             let (truth_tx, truth_rx) = watch::channel(model.truth(false, 0));
             let stop = fleet.shutdown.subscribe();
+            #[cfg(feature = "video")]
+            if let Some(o) = &optics {
+                let addr = SocketAddr::new(ip, video::rtsp::PORT);
+                match anafi::listener(addr) {
+                    Ok(l) => fleet.tasks.push(tokio::spawn(anafi_video::serve(
+                        l,
+                        o.clone(),
+                        truth_rx.clone(),
+                        fleet.epoch,
+                        stop.clone(),
+                    ))),
+                    // Port 554 is privileged: the drone flies on without a camera.
+                    Err(e) => eprintln!("simulated Anafi {}: no RTSP video on {addr}: {e}", k + 1),
+                }
+            }
             let seed = opts.seed ^ (k as u64).wrapping_mul(0x9E37_79B9);
             let link = (
                 anafi::Faulty::new(Impairment::new(opts.commands.clone(), seed ^ 1)),

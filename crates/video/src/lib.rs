@@ -3,13 +3,16 @@
 //! It owns Annex-B parsing and access-unit assembly ([`annexb`]), decoding with FFmpeg's
 //! libavcodec ([`decoder`]), encoding as a Tello camera does ([`encoder`]), reading recorded
 //! streams ([`source`]), and the per-drone receiver that hands pictures to any number of consumers
-//! ([`receiver`]). It knows nothing of the command protocol, of control, or of what consumers do
+//! ([`receiver`]), and H.264 over RTP ([`rtp`]) with the RTSP that starts it ([`rtsp`]), as the
+//! Anafi streams. It knows nothing of the command protocol, of control, or of what consumers do
 //! with pictures.
 
 pub mod annexb;
 pub mod decoder;
 pub mod encoder;
 pub mod receiver;
+pub mod rtp;
+pub mod rtsp;
 pub mod source;
 
 pub use annexb::{AccessUnit, Assembler};

@@ -1,4 +1,5 @@
-//! One drone's video: its UDP port in, decoded pictures out to any number of consumers.
+//! One drone's video: its UDP port in (a Tello's raw H.264 datagrams, or an Anafi's RTP after
+//! an RTSP PLAY), decoded pictures out to any number of consumers.
 //!
 //! The receiving task only reads datagrams, stamps them and assembles access units; decoding
 //! runs on its own thread behind a bounded queue, so a slow decoder never blocks the socket
@@ -47,6 +48,9 @@ pub struct VideoStats {
     pub damaged: u64,
     /// Bytes outside any NAL unit.
     pub stray_bytes: u64,
+    /// RTP only: packets missing from the sequence, and packets that were not H.264 over RTP.
+    pub packets_lost: u64,
+    pub packets_malformed: u64,
 }
 
 impl VideoStats {
@@ -98,6 +102,38 @@ impl Drop for Receiver {
     }
 }
 
+/// How datagrams become Annex-B bytes.
+enum Unpack {
+    /// The Tello: the stream itself, cut into datagrams.
+    Raw(Assembler),
+    /// RTP packets of H.264 (the Anafi).
+    Rtp(crate::rtp::Depacketizer, Assembler),
+}
+
+impl Unpack {
+    fn push(&mut self, datagram: &[u8], shared: &Shared) -> Vec<AccessUnit> {
+        match self {
+            Unpack::Raw(asm) => {
+                let out = asm.push_datagram(datagram);
+                lock(&shared.stats).stray_bytes = asm.skipped_bytes;
+                out
+            }
+            Unpack::Rtp(rtp, asm) => {
+                let (bytes, marker) = rtp.push(datagram);
+                // Every datagram is a chunk, even an empty one, so chunk and datagram indices
+                // (the arrival times) stay in step.
+                let out = asm.push(&bytes, marker);
+                let mut s = lock(&shared.stats);
+                s.stray_bytes = asm.skipped_bytes;
+                (s.packets_lost, s.packets_malformed) = (rtp.stats.lost, rtp.stats.malformed);
+                out
+            }
+        }
+    }
+}
+
+type Units = std::sync::mpsc::SyncSender<(AccessUnit, Instant)>;
+
 impl Receiver {
     /// Binds `addr` (the drone's video port on the station) and starts receiving.
     pub async fn start(addr: SocketAddr) -> Result<Receiver, VideoError> {
@@ -105,6 +141,37 @@ impl Receiver {
             .await
             .map_err(|source| VideoError::Bind { addr, source })?;
         let addr = socket.local_addr().unwrap_or(addr);
+        Receiver::spawn(addr, move |units, shared| async move {
+            let mut unpack = Unpack::Raw(Assembler::new());
+            receive_loop(&socket, &mut unpack, &units, &shared, None).await;
+        })
+    }
+
+    /// Plays `url` (an Anafi's `rtsp://<drone>/live`) with RTP arriving on a port of `bind`,
+    /// and keeps it playing: until the camera answers, and again after 5 s without a packet,
+    /// it asks once a second. `addr` is then the address asked from, port 0.
+    pub fn start_rtsp(url: &str, bind: std::net::IpAddr) -> Result<Receiver, VideoError> {
+        let addr = SocketAddr::new(bind, 0);
+        let url = url.to_string();
+        Receiver::spawn(addr, move |units, shared| async move {
+            let mut unpack = Unpack::Rtp(crate::rtp::Depacketizer::new(), Assembler::new());
+            loop {
+                match crate::rtsp::play(&url, addr, Duration::from_secs(3)).await {
+                    Ok(session) => {
+                        let silence = Some(Duration::from_secs(5));
+                        receive_loop(&session.rtp, &mut unpack, &units, &shared, silence).await;
+                    }
+                    Err(_) => tokio::time::sleep(Duration::from_secs(1)).await,
+                }
+            }
+        })
+    }
+
+    fn spawn<F, Fut>(addr: SocketAddr, run: F) -> Result<Receiver, VideoError>
+    where
+        F: FnOnce(Units, Arc<Shared>) -> Fut,
+        Fut: std::future::Future<Output = ()> + Send + 'static,
+    {
         let (latest_tx, latest) = watch::channel(None);
         let (frames, _) = broadcast::channel(32);
         let shared = Arc::new(Shared {
@@ -120,7 +187,7 @@ impl Receiver {
                 .spawn(move || decode_loop(units_rx, latest_tx, frames, shared))
                 .map_err(|source| VideoError::Bind { addr, source })?;
         }
-        let task = tokio::spawn(receive_loop(socket, units_tx, shared.clone()));
+        let task = tokio::spawn(run(units_tx, shared.clone()));
         Ok(Receiver {
             addr,
             latest,
@@ -171,18 +238,27 @@ impl Receiver {
     }
 }
 
+/// Receives until `silence` passes without a datagram (never, without one).
 async fn receive_loop(
-    socket: UdpSocket,
-    units: std::sync::mpsc::SyncSender<(AccessUnit, Instant)>,
-    shared: Arc<Shared>,
+    socket: &UdpSocket,
+    unpack: &mut Unpack,
+    units: &Units,
+    shared: &Shared,
+    silence: Option<Duration>,
 ) {
-    let mut asm = Assembler::new();
     let mut buf = vec![0u8; 65536];
     // Arrival time of each datagram since the oldest one a unit in progress may start in.
     let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut index = 0u64;
     loop {
-        let Ok((n, _)) = socket.recv_from(&mut buf).await else {
+        let received = match silence {
+            None => socket.recv_from(&mut buf).await,
+            Some(s) => match tokio::time::timeout(s, socket.recv_from(&mut buf)).await {
+                Ok(r) => r,
+                Err(_) => return,
+            },
+        };
+        let Ok((n, _)) = received else {
             continue;
         };
         let now = Instant::now();
@@ -194,7 +270,7 @@ async fn receive_loop(
             s.bytes += n as u64;
         }
         lock(&shared.window).bytes.push_back((now, n));
-        for au in asm.push_datagram(&buf[..n]) {
+        for au in unpack.push(&buf[..n], shared) {
             let arrival = arrivals
                 .iter()
                 .find(|a| a.0 == au.first_chunk)
@@ -210,7 +286,6 @@ async fn receive_loop(
         while arrivals.len() > 4096 {
             arrivals.pop_front();
         }
-        lock(&shared.stats).stray_bytes = asm.skipped_bytes;
     }
 }
 
