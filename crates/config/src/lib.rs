@@ -536,6 +536,21 @@ geofence = { min_m = [-2, -2, 0], max_m = [2, 2, 2.5] }
     }
 
     #[test]
+    fn the_example_files_read() {
+        for f in ["sim-swarm.toml", "mixed-swarm.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../examples")
+                .join(f);
+            if let Err(e) = SwarmConfig::load(&path) {
+                panic!("{e}");
+            }
+        }
+        let mixed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/mixed-swarm.toml");
+        let c = SwarmConfig::load(&mixed).unwrap();
+        assert_eq!((c.drones.len(), c.anafis.len()), (2, 1));
+    }
+
+    #[test]
     fn an_anafi_entry_refuses_what_only_a_tello_has() {
         let anafi = "[[drone]]\nid = \"a\"\nkind = \"anafi\"\n";
         let (line, msg) = err(&format!("{anafi}address = \"10.0.0.1\"\nsdk = \"3.0\"\n"));
