@@ -5,7 +5,7 @@ use control::{PoseSample, PoseSource};
 use faults::Rng;
 use geometry::Pose;
 use std::collections::VecDeque;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
@@ -68,7 +68,8 @@ where
         let mut in_flight: VecDeque<PoseSample> = VecDeque::new();
         loop {
             tick.tick().await;
-            let now = Instant::now();
+            // Tokio's clock (the real one, unless a test pauses it).
+            let now = tokio::time::Instant::now().into_std();
             if let Some(p) = truth() {
                 let dropped = rng.unit() < opts.dropout;
                 let noisy = Pose::new(
@@ -102,7 +103,8 @@ where
 mod tests {
     use super::*;
 
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    // On tokio's paused clock: the stream's timing is what it asks for, whatever the load.
+    #[tokio::test(start_paused = true)]
     async fn the_stream_has_the_asked_rate_noise_latency_and_dropouts() {
         let opts = StreamOptions {
             rate_hz: 50.0,
@@ -113,14 +115,15 @@ mod tests {
         };
         let (src, task) = degraded(|| Some(Pose::new(1.0, 2.0, 3.0, 0.0)), opts);
         let mut seen = Vec::new();
-        let start = Instant::now();
+        let start = tokio::time::Instant::now();
         let mut last = None;
         while start.elapsed() < Duration::from_secs(2) {
             tokio::time::sleep(Duration::from_millis(5)).await;
             if let Some(s) = src.latest() {
                 if last != Some(s.measured) {
                     last = Some(s.measured);
-                    seen.push((s, s.measured.elapsed().as_secs_f64()));
+                    let now = tokio::time::Instant::now().into_std();
+                    seen.push((s, now.duration_since(s.measured).as_secs_f64()));
                 }
             }
         }
