@@ -39,6 +39,9 @@ pub struct LatencyArgs {
     /// Pictures measured (after 15 to warm up).
     #[arg(long, default_value_t = 150)]
     pub frames: usize,
+    /// The simulated video link (`tello`: the paper's latency, loss and blur; see `airswarm sim`).
+    #[arg(long, default_value = "ideal", value_parser = ["ideal", "tello"])]
+    pub video_link: String,
 }
 
 #[derive(serde::Serialize)]
@@ -66,6 +69,11 @@ async fn video_table(args: &LatencyArgs) -> Result<()> {
         height: h as u32,
         fps: args.fps.clamp(1, 60),
         stamp: true,
+        link: if args.video_link == "tello" {
+            sim::camera::VideoLink::tello()
+        } else {
+            sim::camera::VideoLink::IDEAL
+        },
     };
     let fleet = sim::Fleet::start(sim::FleetOptions {
         bind: "127.0.51.1".parse()?,

@@ -39,6 +39,14 @@ pub struct SimArgs {
     /// the room's photographs come from scripts/textures.
     #[arg(long)]
     pub video: Option<String>,
+    /// The video link: `ideal` (no latency, loss or blur) or `tello` (the paper's 99-218 ms,
+    /// mean 174 ms; one datagram in 500 lost, damaging pictures until the next IDR; motion
+    /// blur over a 12 ms exposure).
+    #[arg(long, default_value = "ideal", value_parser = ["ideal", "tello"])]
+    pub video_link: String,
+    /// Override the link's datagram loss probability.
+    #[arg(long)]
+    pub video_loss: Option<f64>,
     /// Probability that a command datagram is lost.
     #[arg(long, default_value_t = 0.0)]
     pub command_loss: f64,
@@ -84,6 +92,19 @@ impl SimArgs {
             video: self.video.as_deref().map(parse_video).transpose()?,
             ..Default::default()
         };
+        if let Some(v) = &mut o.video {
+            v.link = match self.video_link.as_str() {
+                "tello" => sim::camera::VideoLink::tello(),
+                _ => sim::camera::VideoLink::IDEAL,
+            };
+            v.link.seed = self.seed;
+            if let Some(p) = self.video_loss {
+                if !(0.0..=1.0).contains(&p) {
+                    anyhow::bail!("--video-loss {p}: a probability, 0 to 1");
+                }
+                v.link.loss = p;
+            }
+        }
         if self.ideal {
             o.dynamics = sim::Dynamics::ideal();
         }
@@ -172,5 +193,6 @@ fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
         height: h as u32,
         fps,
         stamp: false,
+        link: sim::camera::VideoLink::IDEAL,
     })
 }

@@ -91,6 +91,12 @@ fn a_drone_flies_on_relocalized_video_poses() {
         text.contains("d1: at Vec3 { x: 0.3, y: 0.3, z: 1.0 }"),
         "{text}"
     );
+    for l in text
+        .lines()
+        .filter(|l| l.starts_with("d1: video") || l.starts_with("d1: relocalized"))
+    {
+        println!("{l}");
+    }
     let line = text
         .lines()
         .find(|l| l.starts_with("d1: relocalized"))
@@ -113,6 +119,7 @@ fn a_drone_flies_on_relocalized_video_poses() {
         d["y_m"].as_f64().unwrap(),
         d["yaw_rad"].as_f64().unwrap().to_degrees(),
     );
+    println!("true pose at the end: {x:.3} {y:.3} yaw {yaw:.1}");
     assert!(
         (x - 0.3).abs() < 0.1 && (y - 0.3).abs() < 0.1,
         "true position {x:.3} {y:.3}"

@@ -130,10 +130,13 @@ async fn client(
             "PLAY" => match (destination, rtp.take()) {
                 (Some(to), Some(socket)) => {
                     let mut packets = video::rtp::Packetizer::new(0x4E41_4649);
+                    let mut lossy = crate::camera::Lossy::new(&optics.opts.link);
                     let send = move |au: &[u8], captured: std::time::Duration| {
                         let ts = (captured.as_secs_f64() * 90_000.0) as u64 as u32;
                         for p in packets.packetize(au, ts) {
-                            let _ = socket.send_to(&p, to);
+                            if lossy.passes() {
+                                let _ = socket.send_to(&p, to);
+                            }
                         }
                     };
                     stream = Stream::start_with(

@@ -2,6 +2,11 @@
 //! true pose, encoded with libx264 and sent as the Tello sends them (SPS and PPS before each
 //! IDR, datagrams of at most 1460 bytes, from the drone's address to the client's video port).
 //! Each camera runs on its own thread so rendering never delays the protocol.
+//!
+//! [`VideoLink`] makes it as hard as the real one when asked ([`VideoLink::tello`]): the
+//! Wi-Fi path's latency (the paper's Table II: 99-218 ms, mean 174 ms), lost datagrams (a lost
+//! one damages its picture and every picture after it until the next IDR, as H.264 does), and
+//! motion blur over the exposure while the drone turns or moves.
 
 use crate::model::Truth;
 use scene::{Rays, Scene};
@@ -12,7 +17,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
 /// Resolution and rate of the simulated stream (the Tello's is 960x720 at 30 fps).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VideoOptions {
     pub width: u32,
     pub height: u32,
@@ -20,6 +25,7 @@ pub struct VideoOptions {
     /// Paint each picture's capture time into its top-left corner (see [`read_stamp`]), for
     /// end-to-end latency measurements.
     pub stamp: bool,
+    pub link: VideoLink,
 }
 
 impl Default for VideoOptions {
@@ -29,8 +35,161 @@ impl Default for VideoOptions {
             height: 720,
             fps: 30,
             stamp: false,
+            link: VideoLink::IDEAL,
         }
     }
+}
+
+/// What happens to the pictures between the lens and the station.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VideoLink {
+    /// Capture to the datagrams leaving: a mean, a slowly varying spread around it (one
+    /// standard deviation), clamped to `[min_ms, max_ms]`. Pictures never overtake each other.
+    pub latency_ms: f64,
+    pub jitter_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+    /// Probability that a datagram (or RTP packet) is lost.
+    pub loss: f64,
+    /// Exposure time: the picture is smeared by the image motion during it (0: sharp).
+    pub exposure_ms: f64,
+    pub seed: u64,
+}
+
+impl VideoLink {
+    /// A perfect link: no latency, no loss, sharp pictures.
+    pub const IDEAL: VideoLink = VideoLink {
+        latency_ms: 0.0,
+        jitter_ms: 0.0,
+        min_ms: 0.0,
+        max_ms: 0.0,
+        loss: 0.0,
+        exposure_ms: 0.0,
+        seed: 0,
+    };
+
+    /// The Tello's: the paper's measured latency (99-218 ms, mean 174 ms), one datagram in 500
+    /// lost, and a 12 ms indoor exposure.
+    pub fn tello() -> VideoLink {
+        VideoLink {
+            latency_ms: 174.0,
+            jitter_ms: 25.0,
+            min_ms: 99.0,
+            max_ms: 218.0,
+            loss: 0.002,
+            exposure_ms: 12.0,
+            seed: 0,
+        }
+    }
+}
+
+/// The link's latency, picture by picture: an AR(1) walk around the mean, so consecutive
+/// pictures have similar ages as on a real link, never reordered.
+struct Latency {
+    link: VideoLink,
+    rng: faults::Rng,
+    offset_ms: f64,
+    last_due: Option<Instant>,
+}
+
+impl Latency {
+    fn new(link: VideoLink) -> Latency {
+        Latency {
+            link,
+            rng: faults::Rng::new(link.seed ^ 0x7E11_0000),
+            offset_ms: 0.0,
+            last_due: None,
+        }
+    }
+
+    /// When a picture captured at `captured` leaves.
+    fn due(&mut self, captured: Instant) -> Instant {
+        let l = &self.link;
+        // Correlated over about ten pictures.
+        const KEEP: f64 = 0.9;
+        self.offset_ms =
+            KEEP * self.offset_ms + (1.0 - KEEP * KEEP).sqrt() * l.jitter_ms * self.rng.gaussian();
+        let ms = (l.latency_ms + self.offset_ms).clamp(l.min_ms, l.max_ms.max(l.min_ms));
+        let due = captured + Duration::from_secs_f64(ms.max(0.0) / 1000.0);
+        let due = self.last_due.map_or(due, |d| due.max(d));
+        self.last_due = Some(due);
+        due
+    }
+}
+
+/// Drops datagrams with the link's loss probability.
+pub struct Lossy {
+    rng: faults::Rng,
+    loss: f64,
+    pub dropped: u64,
+}
+
+impl Lossy {
+    pub fn new(link: &VideoLink) -> Lossy {
+        Lossy {
+            rng: faults::Rng::new(link.seed ^ 0x1055_0000),
+            loss: link.loss,
+            dropped: 0,
+        }
+    }
+
+    /// Whether the next datagram gets through.
+    pub fn passes(&mut self) -> bool {
+        let lost = self.loss > 0.0 && self.rng.unit() < self.loss;
+        self.dropped += u64::from(lost);
+        !lost
+    }
+}
+
+/// Smears the luma plane by the image motion over the exposure: `dx`, `dy` pixels of motion
+/// become a box of that length along each axis (chroma keeps its colour; the relocalizer reads
+/// luma).
+fn blur(yuv: &mut [u8], width: usize, height: usize, dx: f64, dy: f64) {
+    let (bx, by) = (dx.abs().round() as usize, dy.abs().round() as usize);
+    let Some(y) = yuv.get_mut(..width * height) else {
+        return;
+    };
+    if bx >= 2 {
+        let mut row = vec![0u32; width + 1];
+        for r in 0..height {
+            let line = &mut y[r * width..(r + 1) * width];
+            for (i, v) in line.iter().enumerate() {
+                row[i + 1] = row[i] + u32::from(*v);
+            }
+            for (i, v) in line.iter_mut().enumerate() {
+                let (a, b) = (i.saturating_sub(bx / 2), (i + bx - bx / 2).min(width));
+                *v = ((row[b] - row[a]) / (b - a) as u32) as u8;
+            }
+        }
+    }
+    if by >= 2 {
+        let mut col = vec![0u32; height + 1];
+        for c in 0..width {
+            for r in 0..height {
+                col[r + 1] = col[r] + u32::from(y[r * width + c]);
+            }
+            for r in 0..height {
+                let (a, b) = (r.saturating_sub(by / 2), (r + by - by / 2).min(height));
+                y[r * width + c] = ((col[b] - col[a]) / (b - a) as u32) as u8;
+            }
+        }
+    }
+}
+
+/// The image motion in pixels over `exposure_s` between two poses `dt_s` apart: yaw sweeps
+/// the picture sideways, and motion across the view at a typical 2 m depth shifts it.
+fn image_motion(before: &Truth, now: &Truth, dt_s: f64, fx: f64, exposure_s: f64) -> (f64, f64) {
+    if dt_s <= 0.0 {
+        return (0.0, 0.0);
+    }
+    const DEPTH_M: f64 = 2.0;
+    let yaw_rate = geometry::wrap_rad(now.yaw_rad - before.yaw_rad) / dt_s;
+    let (s, c) = now.yaw_rad.sin_cos();
+    let [vx, vy, vz] = now.velocity_m_s;
+    let lateral = -s * vx + c * vy;
+    let dx = fx * (yaw_rate + lateral / DEPTH_M) * exposure_s;
+    let dy = fx * vz / DEPTH_M * exposure_s;
+    (dx, dy)
 }
 
 /// The stamp: 16 bits of milliseconds (modulo 65536) as 16 black or white 16x16 squares in the
@@ -170,10 +329,12 @@ impl Stream {
         epoch: Instant,
     ) -> Option<Stream> {
         let socket = std::net::UdpSocket::bind(bind).ok()?;
+        let mut lossy = Lossy::new(&optics.opts.link);
         let send = move |au: &[u8], _: Duration| {
             for d in video::encoder::datagrams(au) {
-                // A lost datagram is the Wi-Fi's loss, as on the real drone.
-                let _ = socket.send_to(d, destination);
+                if lossy.passes() {
+                    let _ = socket.send_to(d, destination);
+                }
             }
         };
         Stream::start_with(optics, truth, destination, epoch, Box::new(send))
@@ -186,7 +347,7 @@ impl Stream {
         truth: watch::Receiver<Truth>,
         destination: SocketAddr,
         epoch: Instant,
-        mut send: Sink,
+        send: Sink,
     ) -> Option<Stream> {
         let o = optics.opts;
         let mut enc = video::encoder::Encoder::new(
@@ -199,15 +360,51 @@ impl Stream {
         .ok()?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
+        let link = o.link;
+        // The link's latency on a thread of its own: rendering keeps its rate while pictures
+        // wait to leave.
+        let delayed = link.latency_ms > 0.0 || link.max_ms > 0.0;
+        let (to_link, mut send_now) = if delayed {
+            let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>, Duration)>();
+            std::thread::Builder::new()
+                .name("sim video link".into())
+                .spawn(move || {
+                    let mut send = send;
+                    while let Ok((due, au, captured)) = rx.recv() {
+                        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                            std::thread::sleep(wait);
+                        }
+                        send(&au, captured);
+                    }
+                })
+                .ok()?;
+            (Some(tx), None)
+        } else {
+            (None, Some(send))
+        };
+        let fx = ::camera::Camera::tello().scaled(o.width, o.height).fx;
         std::thread::Builder::new()
             .name("sim camera".into())
             .spawn(move || {
                 let period = Duration::from_secs_f64(1.0 / o.fps.max(1) as f64);
                 let mut next = Instant::now();
+                let mut latency = Latency::new(link);
+                let mut previous: Option<(Truth, Instant)> = None;
                 while !flag.load(Ordering::Relaxed) {
-                    let pose = truth.borrow().pose();
+                    let truth_now = truth.borrow().clone();
+                    let at = Instant::now();
                     let captured = epoch.elapsed();
+                    let pose = truth_now.pose();
                     let (w, h, mut yuv) = optics.scene.render(&optics.rays, &pose);
+                    if link.exposure_ms > 0.0 {
+                        if let Some((before, then)) = &previous {
+                            let dt = at.duration_since(*then).as_secs_f64();
+                            let (dx, dy) =
+                                image_motion(before, &truth_now, dt, fx, link.exposure_ms / 1000.0);
+                            blur(&mut yuv, w, h, dx, dy);
+                        }
+                    }
+                    previous = Some((truth_now, at));
                     if o.stamp {
                         paint_stamp(&mut yuv, w, (captured.as_millis() % 65536) as u16);
                     }
@@ -219,7 +416,13 @@ impl Stream {
                     };
                     if let Ok(units) = enc.encode(&p) {
                         for au in units {
-                            send(&au, captured);
+                            match (&to_link, &mut send_now) {
+                                (Some(link), _) => {
+                                    let _ = link.send((latency.due(at), au, captured));
+                                }
+                                (None, Some(send)) => send(&au, captured),
+                                (None, None) => {}
+                            }
                         }
                     }
                     next += period;
@@ -238,6 +441,62 @@ impl Stream {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_tello_link_has_the_papers_latency_and_never_reorders() {
+        let mut l = Latency::new(VideoLink::tello());
+        let t0 = Instant::now();
+        let mut last = t0;
+        let mut ms = Vec::new();
+        for k in 0..3000u64 {
+            let captured = t0 + Duration::from_millis(33 * k);
+            let due = l.due(captured);
+            assert!(due >= last, "picture {k} overtook the one before");
+            last = due;
+            ms.push(due.duration_since(captured).as_secs_f64() * 1000.0);
+        }
+        let mean = ms.iter().sum::<f64>() / ms.len() as f64;
+        let (lo, hi) = ms
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
+        assert!((mean - 174.0).abs() < 8.0, "mean {mean}");
+        assert!(lo >= 99.0 && hi <= 218.0 + 33.0, "{lo}..{hi}");
+        let mut lossy = Lossy::new(&VideoLink::tello());
+        let lost = (0..100_000).filter(|_| !lossy.passes()).count();
+        assert!((150..250).contains(&lost), "{lost} of 100000 lost");
+    }
+
+    #[test]
+    fn motion_smears_an_edge_along_it() {
+        let (w, h) = (64, 8);
+        let sharp: Vec<u8> = (0..w * h * 3 / 2)
+            .map(|i| if i < w * h && i % w >= 32 { 200 } else { 50 })
+            .collect();
+        let mut turned = sharp.clone();
+        // A yaw of 90 deg/s over 12 ms at fx 460 px: about 9 pixels.
+        let before = Truth {
+            yaw_rad: 0.0,
+            ..Default::default()
+        };
+        let now = Truth {
+            yaw_rad: (90.0f64).to_radians() / 30.0,
+            ..Default::default()
+        };
+        let (dx, dy) = image_motion(&before, &now, 1.0 / 30.0, 460.0, 0.012);
+        assert!((dx - 8.67).abs() < 0.1 && dy == 0.0, "{dx} {dy}");
+        blur(&mut turned, w, h, dx, dy);
+        let row = &turned[..w];
+        assert_eq!(
+            (row[20], row[45]),
+            (50, 200),
+            "far from the edge: unchanged"
+        );
+        assert!(
+            row[31] > 60 && row[31] < 190 && row[33] > 60 && row[33] < 190,
+            "{row:?}"
+        );
+        assert_eq!(turned[w * h..], sharp[w * h..], "chroma kept");
+    }
 
     #[test]
     fn a_stamp_reads_back() {

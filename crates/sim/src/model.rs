@@ -185,8 +185,9 @@ impl DroneSpec {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 pub enum FlightPhase {
+    #[default]
     Landed,
     TakingOff,
     Flying,
@@ -196,7 +197,7 @@ pub enum FlightPhase {
 }
 
 /// What the rest of AirSwarm may know of a simulated drone: its true pose and condition.
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Truth {
     pub t_s: f64,
     pub x_m: f64,

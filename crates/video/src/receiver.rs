@@ -2,8 +2,10 @@
 //! an RTSP PLAY), decoded pictures out to any number of consumers.
 //!
 //! The receiving task only reads datagrams, stamps them and assembles access units; decoding
-//! runs on its own thread behind a bounded queue, so a slow decoder never blocks the socket
-//! (units that do not fit are dropped and counted). Each picture is shared (`Arc`), never copied
+//! runs on its own thread behind a bounded queue, so a slow decoder never blocks the socket.
+//! H.264 pictures refer to earlier ones, so a unit is never dropped alone: when the queue is
+//! full the stream is dropped up to the next keyframe (counted), and a picture decoded from an
+//! incomplete unit (an RTP packet lost), or after one, is marked damaged until that keyframe. Each picture is shared (`Arc`), never copied
 //! per consumer: a latest-frame slot for those who want only the newest, and a bounded queue
 //! for those who want every frame (a consumer that falls behind skips the oldest).
 
@@ -111,6 +113,14 @@ enum Unpack {
 }
 
 impl Unpack {
+    /// Packets known lost so far (RTP numbers its packets; the Tello's stream cannot tell).
+    fn lost(&self) -> u64 {
+        match self {
+            Unpack::Raw(_) => 0,
+            Unpack::Rtp(rtp, _) => rtp.stats.lost + rtp.stats.malformed,
+        }
+    }
+
     fn push(&mut self, datagram: &[u8], shared: &Shared) -> Vec<AccessUnit> {
         match self {
             Unpack::Raw(asm) => {
@@ -132,7 +142,14 @@ impl Unpack {
     }
 }
 
-type Units = std::sync::mpsc::SyncSender<(AccessUnit, Instant)>;
+/// A unit for the decoder: when its first datagram arrived, and whether a datagram of it (or
+/// before it, since the last unit) was lost.
+type Unit = (AccessUnit, Instant, bool);
+type Units = std::sync::mpsc::SyncSender<Unit>;
+
+/// Units the decoder may fall behind by (a second at 30 frames a second) before the stream is
+/// dropped to the next keyframe.
+const DECODE_QUEUE: usize = 30;
 
 impl Receiver {
     /// Binds `addr` (the drone's video port on the station) and starts receiving.
@@ -178,8 +195,7 @@ impl Receiver {
             stats: Mutex::new(VideoStats::default()),
             window: Mutex::new(Window::default()),
         });
-        // Two frames of slack: more means the decoder is behind, and old frames are worthless.
-        let (units_tx, units_rx) = std::sync::mpsc::sync_channel::<(AccessUnit, Instant)>(2);
+        let (units_tx, units_rx) = std::sync::mpsc::sync_channel::<Unit>(DECODE_QUEUE);
         {
             let (shared, frames) = (shared.clone(), frames.clone());
             std::thread::Builder::new()
@@ -250,6 +266,9 @@ async fn receive_loop(
     // Arrival time of each datagram since the oldest one a unit in progress may start in.
     let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut index = 0u64;
+    let mut lost_before = unpack.lost();
+    // The decoder fell behind: drop up to the next keyframe.
+    let mut resync = false;
     loop {
         let received = match silence {
             None => socket.recv_from(&mut buf).await,
@@ -278,7 +297,12 @@ async fn receive_loop(
             while arrivals.front().is_some_and(|a| a.0 < au.first_chunk) {
                 arrivals.pop_front();
             }
-            if units.try_send((au, arrival)).is_err() {
+            let lost = unpack.lost();
+            let incomplete = lost > lost_before;
+            lost_before = lost;
+            resync &= !au.keyframe;
+            if resync || units.try_send((au, arrival, incomplete)).is_err() {
+                resync = true;
                 lock(&shared.stats).queue_drops += 1;
             }
         }
@@ -290,7 +314,7 @@ async fn receive_loop(
 }
 
 fn decode_loop(
-    units: std::sync::mpsc::Receiver<(AccessUnit, Instant)>,
+    units: std::sync::mpsc::Receiver<Unit>,
     latest: watch::Sender<Option<Frame>>,
     frames: broadcast::Sender<Frame>,
     shared: Arc<Shared>,
@@ -299,16 +323,26 @@ fn decode_loop(
         return;
     };
     let mut seq = 0;
+    // A unit was incomplete: every picture refers to it until a whole keyframe.
+    let mut tainted = false;
+    let mut tainted_pictures = 0;
     // Ends when the receiving task (and with it the sender) is gone.
-    while let Ok((au, arrival)) = units.recv() {
+    while let Ok((au, arrival, incomplete)) = units.recv() {
+        tainted = incomplete || (tainted && !au.keyframe);
         let t0 = Instant::now();
-        let pictures = decoder.decode(&au);
+        let mut pictures = decoder.decode(&au);
         let decoded = Instant::now();
         let ms = decoded.duration_since(t0).as_secs_f64() * 1000.0;
+        for p in &mut pictures {
+            if tainted && !p.damaged {
+                p.damaged = true;
+                tainted_pictures += 1;
+            }
+        }
         {
             let mut s = lock(&shared.stats);
             let d = decoder.stats;
-            (s.skipped, s.failed, s.damaged) = (d.skipped, d.failed, d.damaged);
+            (s.skipped, s.failed, s.damaged) = (d.skipped, d.failed, d.damaged + tainted_pictures);
             s.frames = d.pictures;
         }
         for p in pictures {
