@@ -51,6 +51,10 @@ pub struct DemoArgs {
     /// Reference feedforward gain (0: the paper's PD controller exactly).
     #[arg(long, default_value_t = 1.0)]
     pub feedforward: f64,
+    /// Carry each pose forward to now by the commanded motion before the controller uses it
+    /// (a Smith predictor; off: the pose as it is, against the reference as it was then).
+    #[arg(long)]
+    pub predict: bool,
     /// Proportional gains x,y,z,yaw (default: designed for the identified Tello; the paper's
     /// are 2.2,2.2,2.0,2.0).
     #[arg(long, value_delimiter = ',')]
@@ -139,6 +143,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
+    flight_cfg.controller.predict_latency = args.predict;
     let gains = &mut flight_cfg.controller.gains;
     for (name, set, to) in [
         ("kp", &args.kp, &mut gains.kp),

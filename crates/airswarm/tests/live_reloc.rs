@@ -11,10 +11,14 @@ fn airswarm() -> Command {
     Command::new(env!("CARGO_BIN_EXE_airswarm"))
 }
 
-// Load-sensitive: on a saturated 2-core machine the drone sometimes loses the map while turning
-// (28 % of frames localized in one clean-clone CI run) and misses its goal; it passes when the
-// machine has room. Run it with `cargo test -p airswarm --test live_reloc -- --ignored` until the
-// cause is found and fixed.
+// Load-sensitive: on a saturated 2-core machine the drone sometimes misses its goal. Measured
+// with two CPU burners beside it (vision pose from the dashboard against the simulator's truth,
+// twice a second): relocalization kept up (88-90 % of solved frames localized, poses 250-800 ms
+// old), but (1) hovering at the first goal (0.5, 0, 1.2) facing the wall the vision pose was
+// 10 cm off in y and 22 cm in z, and (2) at the last goal the drone drifted 8 cm in y while its
+// vision pose followed the drift within 1-2 cm: the PD controller, which has no integral term,
+// held a steady offset against the simulator's wind on slow, old poses. Neither is fixed yet.
+// Run it with `cargo test -p airswarm --test live_reloc -- --ignored`.
 #[test]
 #[ignore = "load-sensitive: see the comment above"]
 fn a_drone_flies_on_relocalized_video_poses() {

@@ -10,6 +10,13 @@
 //! - the result saturated (horizontal speed as a vector, so the direction is kept) and sent as
 //!   `rc`. A pose older than `pose_timeout_s` gives zero velocity (hover); no pose, no motion.
 //!
+//! With `predict_latency` (off by default: the feedforward and the reference taken `age` ago
+//! already answer the video's latency, and the demo's letters came out no better with it at
+//! 170 ms, mixed at 400 ms) a pose `age` old is first carried forward to now by
+//! the motion the controller itself commanded since, through the drone's identified response
+//! (dead time, then first-order lag): a Smith predictor, so the error is the drone's now, not
+//! where the video saw it. The measurement still corrects every prediction error.
+//!
 //! Frames are those of [`geometry`]: world z up, body x forward and y left, yaw counter-clockwise.
 
 use crate::margins::{AxisLoop, Margins};
@@ -42,6 +49,8 @@ pub struct ControllerConfig {
     /// plus its acceleration times the axis's time constant: the identified response inverted).
     /// 0 is the paper's controller exactly; 1 removes the lag of a PD behind a moving reference.
     pub velocity_feedforward: f64,
+    /// Carry an old pose forward to now with the commanded motion (see the module's notes).
+    pub predict_latency: bool,
     /// How the drone answers its sticks (`airswarm calibrate`): the controller turns velocities
     /// into sticks through its inverse and looks ahead by its dead times.
     #[serde(skip, default = "identify::Response::tello")]
@@ -67,6 +76,7 @@ impl Default for ControllerConfig {
             rate_hz: 30.0,
             pose_timeout_s: 1.0,
             velocity_feedforward: 1.0,
+            predict_latency: false,
             drone: identify::Response::tello(),
         }
     }
@@ -132,6 +142,86 @@ pub struct PdController {
     pub config: ControllerConfig,
     last: Option<(f64, [f64; 4])>,
     de_f: [f64; 4],
+    motion: Motion,
+}
+
+/// What the controller commanded and what the drone's model made of it, tick by tick: world
+/// velocity x, y, z (m/s) and yaw rate (deg/s), for the predictor.
+#[derive(Debug, Clone, Default)]
+struct Motion {
+    /// (t_s, commanded) per tick, oldest first.
+    commanded: std::collections::VecDeque<(f64, [f64; 4])>,
+    /// (t_s, modelled velocity) per tick, oldest first.
+    modelled: std::collections::VecDeque<(f64, [f64; 4])>,
+}
+
+/// How much history the predictor keeps: more than any pose it accepts is old.
+const MOTION_HISTORY_S: f64 = 3.0;
+
+impl Motion {
+    /// The command in force at `t_s` (none before the first: still).
+    fn commanded_at(&self, t_s: f64) -> [f64; 4] {
+        self.commanded
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= t_s)
+            .map_or([0.0; 4], |(_, u)| *u)
+    }
+
+    /// Advances the model to `t_s`: each axis answers the command one dead time old through
+    /// its first-order lag.
+    fn step(&mut self, t_s: f64, axes: &[identify::AxisResponse; 4]) {
+        let (t0, v0) = self.modelled.back().copied().unwrap_or((t_s, [0.0; 4]));
+        let dt = (t_s - t0).max(0.0);
+        let mut v = v0;
+        for (i, a) in axes.iter().enumerate() {
+            let u = self.commanded_at(t_s - a.delay_s)[i];
+            let k = if a.tau_s > 0.0 {
+                (dt / a.tau_s).min(1.0)
+            } else {
+                1.0
+            };
+            v[i] += k * (u - v[i]);
+        }
+        self.modelled.push_back((t_s, v));
+        while self
+            .modelled
+            .front()
+            .is_some_and(|(t, _)| *t < t_s - MOTION_HISTORY_S)
+        {
+            self.modelled.pop_front();
+        }
+    }
+
+    fn record(&mut self, t_s: f64, u: [f64; 4]) {
+        self.commanded.push_back((t_s, u));
+        while self
+            .commanded
+            .front()
+            .is_some_and(|(t, _)| *t < t_s - MOTION_HISTORY_S)
+        {
+            self.commanded.pop_front();
+        }
+    }
+
+    /// The modelled displacement (x, y, z in metres, yaw in degrees) from `from_s` to the
+    /// newest tick.
+    fn since(&self, from_s: f64) -> [f64; 4] {
+        let mut d = [0.0; 4];
+        let mut prev: Option<f64> = None;
+        for (t, v) in &self.modelled {
+            if let Some(p) = prev {
+                let (a, b) = (p.max(from_s), *t);
+                if b > a {
+                    for i in 0..4 {
+                        d[i] += v[i] * (b - a);
+                    }
+                }
+            }
+            prev = Some(*t);
+        }
+        d
+    }
 }
 
 impl PdController {
@@ -140,6 +230,7 @@ impl PdController {
             config,
             last: None,
             de_f: [0.0; 4],
+            motion: Motion::default(),
         }
     }
 
@@ -147,6 +238,33 @@ impl PdController {
     pub fn reset(&mut self) {
         self.last = None;
         self.de_f = [0.0; 4];
+    }
+
+    /// The model of each world axis: x and y by the slower of the forward and lateral axes.
+    fn axes(&self) -> [identify::AxisResponse; 4] {
+        let d = &self.config.drone;
+        let slower = if d.forward.delay_s + d.forward.tau_s >= d.lateral.delay_s + d.lateral.tau_s {
+            &d.forward
+        } else {
+            &d.lateral
+        };
+        [*slower, *slower, d.vertical, d.yaw]
+    }
+
+    /// Records what was sent at `t_s` (hover included), in the world frame.
+    fn sent(&mut self, t_s: f64, cmd: BodyVelocity, yaw_deg: f64) -> BodyVelocity {
+        let (s, c) = yaw_deg.to_radians().sin_cos();
+        let b = cmd.body_m_s;
+        self.motion.record(
+            t_s,
+            [
+                c * b.x - s * b.y,
+                s * b.x + c * b.y,
+                b.z,
+                cmd.yaw_rate_deg_s,
+            ],
+        );
+        cmd
     }
 
     /// The error vector: position in metres, yaw in degrees wrapped into (-180, 180].
@@ -177,15 +295,24 @@ impl PdController {
         pose: Option<(Vec3, f64, f64)>,
         reference: &impl Reference,
     ) -> BodyVelocity {
+        let axes = self.axes();
+        self.motion.step(t_s, &axes);
         let Some((position_m, yaw_deg, age_s)) = pose else {
             self.reset();
-            return BodyVelocity::HOVER;
+            return self.sent(t_s, BodyVelocity::HOVER, 0.0);
         };
         if age_s > self.config.pose_timeout_s {
             self.reset();
-            return BodyVelocity::HOVER;
+            return self.sent(t_s, BodyVelocity::HOVER, yaw_deg);
         }
-        let (then, _) = reference.at(-age_s);
+        let (position_m, yaw_deg, then) = if self.config.predict_latency {
+            // Where the commanded motion has taken the drone since the pose was measured.
+            let d = self.motion.since(t_s - age_s);
+            let now = position_m + Vec3::new(d[0], d[1], d[2]);
+            (now, wrap_deg(yaw_deg + d[3]), reference.at(0.0).0)
+        } else {
+            (position_m, yaw_deg, reference.at(-age_s).0)
+        };
         let e = Self::error(position_m, yaw_deg, &then);
         let ff = self.feedforward(reference, yaw_deg);
         let c = &self.config;
@@ -202,11 +329,15 @@ impl PdController {
                     self.de_f[i] = c.alpha * self.de_f[i] + c.beta * diff / dt;
                 }
             }
-            Some((t0, _)) if t_s <= t0 => return self.command(&e, yaw_deg, ff),
+            Some((t0, _)) if t_s <= t0 => {
+                let cmd = self.command(&e, yaw_deg, ff);
+                return self.sent(t_s, cmd, yaw_deg);
+            }
             _ => self.de_f = [0.0; 4],
         }
         self.last = Some((t_s, e));
-        self.command(&e, yaw_deg, ff)
+        let cmd = self.command(&e, yaw_deg, ff);
+        self.sent(t_s, cmd, yaw_deg)
     }
 
     /// The world-frame feedforward: per body axis `v(d) + tau * a(d)` of that axis's response,
@@ -425,6 +556,39 @@ mod tests {
         let mut c = PdController::new(cfg);
         let u = c.follow(1.0, Some((Vec3::new(0.24, 0.0, 1.0), 0.0, 0.2)), &track);
         assert!(u.body_m_s.norm() < 1e-9, "{u:?}");
+    }
+
+    #[test]
+    fn an_old_pose_is_carried_forward_by_the_commanded_motion() {
+        let mut c = PdController::new(ControllerConfig {
+            velocity_feedforward: 0.0,
+            predict_latency: true,
+            ..Default::default()
+        });
+        let far = Target {
+            position_m: Vec3::new(10.0, 0.0, 1.0),
+            yaw_deg: 0.0,
+        };
+        // Three seconds flying at the speed limit along x, facing +x, on fresh poses.
+        let mut t = 0.0;
+        while t < 3.0 {
+            let u = c.follow(t, Some((Vec3::new(0.0, 0.0, 1.0), 0.0, 0.0)), &far);
+            assert!(close(u.body_m_s.x, 0.6), "{u:?}");
+            t += 1.0 / 30.0;
+        }
+        // The model has settled at 0.6 m/s: a pose 0.3 s older than the last tick is 0.18 m
+        // behind the drone.
+        let last = t - 1.0 / 30.0;
+        let d = c.motion.since(last - 0.3);
+        assert!((d[0] - 0.18).abs() < 0.025 && d[1].abs() < 1e-9, "{d:?}");
+        // Two seconds after a hover command the model has mostly stopped (the dead time, then
+        // the identified lag).
+        let mut c2 = c.clone();
+        for k in 1..=60 {
+            c2.follow(last + k as f64 / 30.0, None, &far);
+        }
+        let d = c2.motion.since(last + 2.0 - 0.3);
+        assert!(d[0] > 0.0 && d[0] < 0.05, "{d:?}");
     }
 
     #[test]
