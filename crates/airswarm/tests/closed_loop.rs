@@ -289,22 +289,14 @@ async fn a_pose_that_goes_stale_means_hover() {
     feeder.abort();
 }
 
-#[test]
-fn the_demo_flies_its_letters_within_5_cm() {
-    let dir = std::env::temp_dir().join(format!("airswarm-demo-{}", std::process::id()));
+/// Runs `airswarm demo` with `args` into `dir`; checks that every drone completed its letter
+/// within 5 cm rms, and returns the summary.
+fn demo_within_5_cm(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .args([
-            "demo",
-            "--headless",
-            "--bind",
-            "127.0.32.1",
-            "--station",
-            "127.0.32.100",
-            "--report",
-        ])
-        .arg(&dir)
-        .arg("--record")
-        .arg(dir.join("demo.mcap"))
+        .arg("demo")
+        .args(args)
+        .arg("--report")
+        .arg(dir)
         .output()
         .unwrap();
     assert!(
@@ -315,19 +307,39 @@ fn the_demo_flies_its_letters_within_5_cm() {
     );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-    let drones = summary["drones"].as_array().unwrap();
-    let letters: Vec<&str> = drones
+    for d in summary["drones"].as_array().unwrap() {
+        assert_eq!(d["completed"], true, "{d}");
+        let rms = d["rms_error_m"].as_f64().unwrap();
+        assert!(rms <= 0.05, "{}: rms {rms}", d["id"]);
+        assert!(d["max_error_m"].as_f64().unwrap() < 0.15, "{d}");
+        assert!(d["samples"].as_u64().unwrap() > 100, "{d}");
+    }
+    summary
+}
+
+#[test]
+fn the_demo_flies_its_letters_within_5_cm() {
+    let dir = std::env::temp_dir().join(format!("airswarm-demo-{}", std::process::id()));
+    let record = dir.join("demo.mcap");
+    let summary = demo_within_5_cm(
+        &dir,
+        &[
+            "--headless",
+            "--bind",
+            "127.0.32.1",
+            "--station",
+            "127.0.32.100",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    );
+    let letters: Vec<&str> = summary["drones"]
+        .as_array()
+        .unwrap()
         .iter()
         .map(|d| d["letter"].as_str().unwrap())
         .collect();
     assert_eq!(letters, ["N", "T", "U"]);
-    for d in drones {
-        assert_eq!(d["completed"], true, "{d}");
-        let rms = d["rms_error_m"].as_f64().unwrap();
-        assert!(rms <= 0.05, "{}: rms {rms}", d["id"]);
-        assert!(d["max_error_m"].as_f64().unwrap() < 0.15);
-        assert!(d["samples"].as_u64().unwrap() > 100);
-    }
     assert!(summary["wall_s"].as_f64().unwrap() < 120.0);
     // Upright letters: a front view, and no top view of flat lines.
     assert!(!dir.join("top_view.svg").exists());
@@ -382,37 +394,26 @@ fn the_demo_flies_its_letters_within_5_cm() {
 #[test]
 fn the_mixed_demo_flies_a_letter_with_an_anafi_within_5_cm() {
     let dir = std::env::temp_dir().join(format!("airswarm-mixed-demo-{}", std::process::id()));
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .args(["demo", "--drones", "3", "--anafi", "1", "--no-dashboard"])
-        .args([
+    let summary = demo_within_5_cm(
+        &dir,
+        &[
+            "--drones",
+            "3",
+            "--anafi",
+            "1",
+            "--no-dashboard",
             "--bind",
             "127.0.33.1",
             "--station",
             "127.0.33.100",
-            "--report",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+        ],
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-    let drones = summary["drones"].as_array().unwrap();
-    let flown: Vec<(&str, &str)> = drones
+    let flown: Vec<(&str, &str)> = summary["drones"]
+        .as_array()
+        .unwrap()
         .iter()
         .map(|d| (d["family"].as_str().unwrap(), d["letter"].as_str().unwrap()))
         .collect();
     assert_eq!(flown, [("tello", "N"), ("tello", "T"), ("anafi", "U")]);
-    for d in drones {
-        assert_eq!(d["completed"], true, "{d}");
-        let rms = d["rms_error_m"].as_f64().unwrap();
-        assert!(rms <= 0.05, "{}: rms {rms}", d["id"]);
-        assert!(d["max_error_m"].as_f64().unwrap() < 0.15, "{d}");
-        assert!(d["samples"].as_u64().unwrap() > 100, "{d}");
-    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
