@@ -178,6 +178,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             "simulator truth + noise",
             args.speed_m_s,
             Vec::new(),
+            Vec::new(),
         )
         .await;
     let specs = cfg

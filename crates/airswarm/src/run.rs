@@ -194,6 +194,7 @@ impl DashboardArgs {
         pose_source: &str,
         speed_m_s: f64,
         video: Vec<(String, Arc<video::receiver::Receiver>)>,
+        pose_stats: Vec<(String, Arc<control::PoseStats>)>,
     ) -> Option<dashboard::Dashboard> {
         if self.no_dashboard {
             return None;
@@ -204,6 +205,7 @@ impl DashboardArgs {
             pose_source: pose_source.into(),
             speed_m_s,
             video,
+            pose_stats,
             allow_hosts: self.allow_hosts.clone(),
             ..Default::default()
         };
@@ -299,7 +301,13 @@ pub async fn run(args: RunArgs) -> Result<()> {
     }
     let _dashboard = args
         .dashboard
-        .start(flight.clone(), source, args.speed_m_s, receivers.clone())
+        .start(
+            flight.clone(),
+            source,
+            args.speed_m_s,
+            receivers.clone(),
+            live_stats.clone(),
+        )
         .await;
     let specs = cfg
         .names()

@@ -151,7 +151,9 @@ function table(s) {
     c.rtt.textContent = fmt(d.rtt_ms, 1);
     c.loss.textContent = (100 * d.reply_loss).toFixed(1) + " %";
     c.hz.textContent = fmt(d.state_hz, 1);
-    c.source.textContent = d.pose_source;
+    c.source.textContent = d.pose_frames === null ? d.pose_source
+      : d.pose_source + " · " + (100 * d.pose_localized_share).toFixed(0) + " % of " + d.pose_frames
+        + " · " + d.pose_inliers_mean.toFixed(0) + " inliers";
     c.age.textContent = fmt(d.pose_age_ms, 0);
     c.position.textContent = d.position_m ? d.position_m.map((v) => v.toFixed(2)).join(", ") : "–";
     const r = rows.get(d.id);

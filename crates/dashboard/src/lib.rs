@@ -6,9 +6,9 @@
 //! It owns the HTTP and WebSocket server, the page (embedded, no CDN: it works with no
 //! internet), the JSON snapshot of the swarm, the action API with its token check, and the
 //! Host / Origin / content-type rules that keep other web pages out (`guard`). It knows a
-//! [`flight::Flight`] and its drones through the [`drone::Drone`] interface; it does not know
-//! their family, whether they are real or simulated, nor where poses come from beyond the
-//! label it is given.
+//! [`flight::Flight`] and its drones through the [`drone::Drone`] interface (their family is
+//! what the interface says); it does not know whether they are real or simulated, nor where
+//! poses come from beyond the label and the [`control::PoseStats`] it is given.
 
 mod api;
 pub mod guard;
@@ -52,6 +52,8 @@ pub struct DashboardOptions {
     pub speed_m_s: f64,
     /// Each drone's video receiver, by drone id, for the thumbnails.
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
+    /// Each drone's pose source figures, by drone id, when it solves pictures (relocalization).
+    pub pose_stats: Vec<(String, Arc<control::PoseStats>)>,
     /// Host names the dashboard answers to besides its address and `localhost` (e.g. the lab
     /// PC's name); any other `Host` is refused.
     pub allow_hosts: Vec<String>,
@@ -66,6 +68,7 @@ impl Default for DashboardOptions {
             update_hz: 15.0,
             speed_m_s: 0.3,
             video: Vec::new(),
+            pose_stats: Vec::new(),
             allow_hosts: Vec::new(),
         }
     }
@@ -82,6 +85,7 @@ pub(crate) struct AppState {
     /// What the page's actions did and what was refused, newest last.
     pub log: Mutex<ActionLog>,
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
+    pub pose_stats: Vec<(String, Arc<control::PoseStats>)>,
     /// The newest thumbnail per drone: (picture number, when made, data URL).
     pub thumbnails: Mutex<std::collections::HashMap<String, (u64, std::time::Instant, String)>>,
     pub policy: guard::HostPolicy,
@@ -129,6 +133,7 @@ impl Dashboard {
             mission: Mutex::new(None),
             log: Mutex::new(ActionLog::default()),
             video: opts.video,
+            pose_stats: opts.pose_stats,
             thumbnails: Mutex::new(Default::default()),
             policy: guard::HostPolicy::new(addr, &opts.allow_hosts),
             refused: Mutex::new(Default::default()),

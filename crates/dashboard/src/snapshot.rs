@@ -23,6 +23,11 @@ pub struct DroneView {
     pub pose_source: String,
     /// Age of the newest pose; the pose source's quality measure.
     pub pose_age_ms: Option<f64>,
+    /// A source that solves pictures (relocalization): pictures tried, the share localized and
+    /// the mean inliers of those.
+    pub pose_frames: Option<u64>,
+    pub pose_localized_share: Option<f64>,
+    pub pose_inliers_mean: Option<f64>,
     /// The control loop: `off`, `hold`, `waypoint`, `trajectory`.
     pub mode: &'static str,
     /// World frame, metres.
@@ -77,7 +82,15 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 .iter()
                 .find(|(v, _)| *v == id)
                 .map(|(_, r)| r.stats());
+            let quality = s
+                .pose_stats
+                .iter()
+                .find(|(q, _)| *q == id)
+                .map(|(_, q)| q.summary());
             DroneView {
+                pose_frames: quality.map(|q| q.0),
+                pose_localized_share: quality.map(|q| q.1),
+                pose_inliers_mean: quality.map(|q| q.2),
                 family: d.map_or(String::new(), |d| d.family().to_string()),
                 address: d.map_or(String::new(), |d| d.address()),
                 link: match st.as_ref().map(|s| s.connection) {

@@ -8,12 +8,12 @@
 //! the drones' links or the controller beyond the pose it hands on.
 
 use camera::Camera;
-use control::PoseSample;
+use control::{PoseSample, PoseStats};
 use geometry::rigid::Pose3;
 use nalgebra::Matrix3;
 use reloc::{RelocOptions, Relocalizer};
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use tokio::sync::watch;
 
@@ -26,14 +26,6 @@ pub enum LiveError {
     },
     #[error(transparent)]
     Vision(#[from] vision::VisionError),
-}
-
-/// Frames seen and localized by one drone's relocalization.
-#[derive(Default)]
-pub struct LiveStats {
-    pub frames: AtomicU64,
-    pub localized: AtomicU64,
-    pub inliers: AtomicU64,
 }
 
 /// The map and the calibration every drone's camera is relocalized with.
@@ -84,8 +76,8 @@ impl LiveReloc {
         &self,
         mut frames: watch::Receiver<Option<video::receiver::Frame>>,
         poses: watch::Sender<Option<PoseSample>>,
-    ) -> Arc<LiveStats> {
-        let stats = Arc::new(LiveStats::default());
+    ) -> Arc<PoseStats> {
+        let stats = Arc::new(PoseStats::default());
         let (reloc, fixed, out) = (self.relocalizer.clone(), self.camera.clone(), stats.clone());
         tokio::spawn(async move {
             let mut camera: Option<Camera> = None;
