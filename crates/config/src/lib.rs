@@ -250,7 +250,7 @@ impl SwarmConfig {
                     if d.camera.is_some() {
                         return Err(invalid(
                             d.kind.as_ref().map_or(0, |k| k.span().start),
-                            format!("drone {id:?}: camera is for a Tello's UDP video; Anafi video (RTSP) is not received yet"),
+                            format!("drone {id:?}: camera calibrates a Tello's stream; an Anafi's RTSP stream takes no calibration yet"),
                         ));
                     }
                     let address: IpAddr = a.parse().map_err(|_| {

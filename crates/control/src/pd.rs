@@ -158,6 +158,14 @@ struct Motion {
 /// How much history the predictor keeps: more than any pose it accepts is old.
 const MOTION_HISTORY_S: f64 = 3.0;
 
+/// Appends `(t_s, v)` and forgets what is older than the history.
+fn push_recent(h: &mut std::collections::VecDeque<(f64, [f64; 4])>, t_s: f64, v: [f64; 4]) {
+    h.push_back((t_s, v));
+    while h.front().is_some_and(|(t, _)| *t < t_s - MOTION_HISTORY_S) {
+        h.pop_front();
+    }
+}
+
 impl Motion {
     /// The command in force at `t_s` (none before the first: still).
     fn commanded_at(&self, t_s: f64) -> [f64; 4] {
@@ -183,25 +191,11 @@ impl Motion {
             };
             v[i] += k * (u - v[i]);
         }
-        self.modelled.push_back((t_s, v));
-        while self
-            .modelled
-            .front()
-            .is_some_and(|(t, _)| *t < t_s - MOTION_HISTORY_S)
-        {
-            self.modelled.pop_front();
-        }
+        push_recent(&mut self.modelled, t_s, v);
     }
 
     fn record(&mut self, t_s: f64, u: [f64; 4]) {
-        self.commanded.push_back((t_s, u));
-        while self
-            .commanded
-            .front()
-            .is_some_and(|(t, _)| *t < t_s - MOTION_HISTORY_S)
-        {
-            self.commanded.pop_front();
-        }
+        push_recent(&mut self.commanded, t_s, u);
     }
 
     /// The modelled displacement (x, y, z in metres, yaw in degrees) from `from_s` to the

@@ -121,7 +121,6 @@ impl Latency {
 pub struct Lossy {
     rng: faults::Rng,
     loss: f64,
-    pub dropped: u64,
 }
 
 impl Lossy {
@@ -129,15 +128,12 @@ impl Lossy {
         Lossy {
             rng: faults::Rng::new(link.seed ^ 0x1055_0000),
             loss: link.loss,
-            dropped: 0,
         }
     }
 
     /// Whether the next datagram gets through.
     pub fn passes(&mut self) -> bool {
-        let lost = self.loss > 0.0 && self.rng.unit() < self.loss;
-        self.dropped += u64::from(lost);
-        !lost
+        !(self.loss > 0.0 && self.rng.unit() < self.loss)
     }
 }
 
@@ -306,6 +302,13 @@ impl Follower {
 /// Where a camera's access units go, with their capture time since the fleet's epoch.
 pub type Sink = Box<dyn FnMut(&[u8], Duration) + Send>;
 
+/// How the camera thread hands on a unit: to the sink at once, or to the link's thread with
+/// the time it may leave.
+enum Out {
+    Now(Sink),
+    Later(std::sync::mpsc::Sender<(Instant, Vec<u8>, Duration)>),
+}
+
 /// A running camera; dropping it stops the stream.
 pub struct Stream {
     stop: Arc<AtomicBool>,
@@ -364,7 +367,7 @@ impl Stream {
         // The link's latency on a thread of its own: rendering keeps its rate while pictures
         // wait to leave.
         let delayed = link.latency_ms > 0.0 || link.max_ms > 0.0;
-        let (to_link, mut send_now) = if delayed {
+        let mut out = if delayed {
             let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>, Duration)>();
             std::thread::Builder::new()
                 .name("sim video link".into())
@@ -378,11 +381,11 @@ impl Stream {
                     }
                 })
                 .ok()?;
-            (Some(tx), None)
+            Out::Later(tx)
         } else {
-            (None, Some(send))
+            Out::Now(send)
         };
-        let fx = ::camera::Camera::tello().scaled(o.width, o.height).fx;
+        let fx = optics.rays.camera.fx;
         std::thread::Builder::new()
             .name("sim camera".into())
             .spawn(move || {
@@ -416,12 +419,11 @@ impl Stream {
                     };
                     if let Ok(units) = enc.encode(&p) {
                         for au in units {
-                            match (&to_link, &mut send_now) {
-                                (Some(link), _) => {
+                            match &mut out {
+                                Out::Later(link) => {
                                     let _ = link.send((latency.due(at), au, captured));
                                 }
-                                (None, Some(send)) => send(&au, captured),
-                                (None, None) => {}
+                                Out::Now(send) => send(&au, captured),
                             }
                         }
                     }

@@ -5,9 +5,10 @@
 //! runs on its own thread behind a bounded queue, so a slow decoder never blocks the socket.
 //! H.264 pictures refer to earlier ones, so a unit is never dropped alone: when the queue is
 //! full the stream is dropped up to the next keyframe (counted), and a picture decoded from an
-//! incomplete unit (an RTP packet lost), or after one, is marked damaged until that keyframe. Each picture is shared (`Arc`), never copied
-//! per consumer: a latest-frame slot for those who want only the newest, and a bounded queue
-//! for those who want every frame (a consumer that falls behind skips the oldest).
+//! incomplete unit (an RTP packet lost), or after one, is marked damaged until that keyframe.
+//! Each picture is shared (`Arc`), never copied per consumer: a latest-frame slot for those who
+//! want only the newest, and a bounded queue for those who want every frame (a consumer that
+//! falls behind skips the oldest).
 
 use crate::annexb::{AccessUnit, Assembler};
 use crate::decoder::{Decoder, Picture};
