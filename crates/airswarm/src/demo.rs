@@ -1,8 +1,10 @@
 //! `airswarm demo`: the main job. Starts a simulated swarm, takes off, flies one letter per
 //! drone (N, T, U) at the same time in the vertical plane in front of it, closed-loop with the
-//! paper's PD controller on a degraded true pose, lands, and writes the report folder:
+//! paper's PD controller on a degraded true pose (or, with `--vision`, on each drone's own video
+//! relocalized against a map the SLAM made: `vision_demo`), lands, and writes the report folder:
 //! `summary.json`, `paths.csv`, `front_view.svg` and `view_3d.svg` (and `top_view.svg` when the
-//! paths are not upright letters).
+//! paths are not upright letters; `vision_view.svg`, vision poses against the truth, with
+//! `--vision`).
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -71,6 +73,29 @@ pub struct DemoArgs {
     /// Station address the driver binds (state arrives on its port 8890).
     #[arg(long, default_value = "127.0.0.1")]
     pub station: IpAddr,
+    /// Fly on each drone's own video relocalized against a prior map (the paper's loop), not
+    /// on the noisy truth: the pose options above are then unused.
+    #[arg(long)]
+    pub vision: bool,
+    /// The prior map for --vision, in the room's frame (default: a stereo sweep of the wall
+    /// mapped by `airswarm slam` into REPORT/map).
+    #[arg(long, requires = "vision")]
+    pub map: Option<PathBuf>,
+    /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (the Tello's: 960x720@30).
+    #[arg(long, default_value = "480x360@15")]
+    pub video: String,
+    /// The video link for --vision: `tello` (the paper's 99-218 ms latency, one datagram in 500
+    /// lost, motion blur) or `ideal`.
+    #[arg(long, default_value = "tello", value_parser = ["ideal", "tello"])]
+    pub video_link: String,
+    /// What the station takes as the link's latency when it stamps a vision pose (default:
+    /// the link's mean, 174 ms for `tello`, 0 for `ideal`).
+    #[arg(long)]
+    pub video_latency_ms: Option<f64>,
+    /// The relocalization: `tracking` (from the pose the last fixes predict, per-frame behind
+    /// it) or `per-frame` (the paper's).
+    #[arg(long, default_value = "tracking")]
+    pub estimator: reloc::Estimator,
     #[command(flatten)]
     pub dashboard: crate::run::DashboardArgs,
     #[command(flatten)]
@@ -90,6 +115,9 @@ struct DroneSummary {
     samples: usize,
     completed: bool,
     failure: Option<String>,
+    /// With --vision: the pictures, the relocalization and its error against the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    vision: Option<crate::vision_demo::VisionScore>,
 }
 
 #[derive(Serialize)]
@@ -102,6 +130,9 @@ struct Summary {
     pose_dropout: f64,
     control_rate_hz: f64,
     velocity_feedforward: f64,
+    /// `truth + noise`, or `vision (MAP, ESTIMATOR, VIDEO, LINK)`.
+    pose_source: String,
+    predict_latency: bool,
     wall_s: f64,
     events: Vec<String>,
 }
@@ -131,6 +162,11 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
+    let map = match (&args.map, args.vision) {
+        (Some(m), _) => Some(m.clone()),
+        (None, true) => Some(crate::vision_demo::build_map(&args.report.join("map"))?),
+        (None, false) => None,
+    };
     let mut fleet = sim::FleetOptions {
         drones: args.drones - args.anafi,
         anafi: args.anafi,
@@ -140,6 +176,33 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     };
     if args.calm {
         fleet.dynamics.disturbance = None;
+    }
+    let mut latency_s = 0.0;
+    if args.vision {
+        if args.anafi > 0 {
+            bail!("--vision flies Tellos only (the Anafi's RTSP stream is not relocalized here)");
+        }
+        // Side by side across the mapped wall, each letter (upright, along x) centred on the
+        // plane the sweep flew.
+        let n = args.drones as f64;
+        let back_m = swarm::letters::IN_FRONT_M + swarm::letters::DEFAULT_SIZE_M.0 / 2.0;
+        fleet.spawns = (0..args.drones)
+            .map(|k| {
+                geometry::Pose::new(
+                    -back_m,
+                    (k as f64 - (n - 1.0) / 2.0) * fleet.spacing_m,
+                    0.0,
+                    0.0,
+                )
+            })
+            .collect();
+        let mut v = crate::simulate::parse_video(&args.video)?;
+        if args.video_link == "tello" {
+            v.link = sim::camera::VideoLink::tello();
+        }
+        v.link.seed = args.seed;
+        latency_s = args.video_latency_ms.unwrap_or(v.link.latency_ms) / 1000.0;
+        fleet.video = Some(v);
     }
     let mut flight_cfg = FlightConfig::default();
     flight_cfg.controller.velocity_feedforward = args.feedforward;
@@ -168,17 +231,41 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             ..Default::default()
         },
         flight: flight_cfg,
+        vision: args.vision,
     })
     .await?;
     let (fleet, cfg, flight) = (&rig.fleet, &rig.config, rig.flight.clone());
+    let vision = match (&map, &rig.feed) {
+        (Some(m), Some(feed)) => Some(
+            crate::vision_demo::VisionRig::start(
+                m,
+                args.estimator,
+                Duration::from_secs_f64(latency_s),
+                cfg,
+                feed,
+            )
+            .await?,
+        ),
+        _ => None,
+    };
+    let pose_source = match &map {
+        Some(m) => format!(
+            "vision ({}, {:?}, {}, {} link)",
+            m.display(),
+            args.estimator,
+            args.video,
+            args.video_link
+        ),
+        None => "simulator truth + noise".into(),
+    };
     let _dashboard = args
         .dashboard
         .start(
             flight.clone(),
-            "simulator truth + noise",
+            &pose_source,
             args.speed_m_s,
-            Vec::new(),
-            Vec::new(),
+            vision.as_ref().map_or(Vec::new(), |v| v.receivers.clone()),
+            vision.as_ref().map_or(Vec::new(), |v| v.stats.clone()),
         )
         .await;
     let specs = cfg
@@ -233,18 +320,38 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         })
     };
 
-    println!(
-        "demo: {} simulated drones fly {:?} at {} m/s \
-         (pose noise {} m, {} Hz, latency {} ms, dropout {})",
-        ids.len(),
-        args.letters,
-        args.speed_m_s,
-        args.pose_noise_m,
-        args.pose_rate_hz,
-        args.pose_latency_ms,
-        args.pose_dropout
-    );
+    if vision.is_some() {
+        println!(
+            "demo: {} simulated drones fly {:?} at {} m/s on {pose_source}",
+            ids.len(),
+            args.letters,
+            args.speed_m_s
+        );
+    } else {
+        println!(
+            "demo: {} simulated drones fly {:?} at {} m/s \
+             (pose noise {} m, {} Hz, latency {} ms, dropout {})",
+            ids.len(),
+            args.letters,
+            args.speed_m_s,
+            args.pose_noise_m,
+            args.pose_rate_hz,
+            args.pose_latency_ms,
+            args.pose_dropout
+        );
+    }
     note(&mut failure, flight.connect(&ids).await, "connect");
+    if vision.is_some() {
+        let mut started = Vec::new();
+        for id in &ids {
+            let r = match flight.drone(id) {
+                Some(d) => d.start_video().await.map(|_| ()).map_err(Into::into),
+                None => Err(flight::FlightError::Unknown(id.clone())),
+            };
+            started.push((id.clone(), r));
+        }
+        note(&mut failure, started, "streamon");
+    }
     let up: Vec<String> = ids
         .iter()
         .zip(&failure)
@@ -307,6 +414,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     note(&mut failure, flight.land(&all).await, "land");
     println!("landed");
     recorder.abort();
+    let scores = vision.as_ref().map(|v| v.score(fleet));
 
     let samples = samples.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let mut drones = Vec::new();
@@ -338,6 +446,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             failure: failure[k]
                 .clone()
                 .or_else(|| (!landed).then(|| "not landed".to_string())),
+            vision: scores.as_ref().and_then(|s| s.get(k).cloned()),
         });
         let whole: Vec<Vec3> = samples
             .iter()
@@ -367,6 +476,8 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         pose_dropout: args.pose_dropout,
         control_rate_hz: flight.config().controller.rate_hz,
         velocity_feedforward: args.feedforward,
+        pose_source,
+        predict_latency: args.predict,
         wall_s: wall.elapsed().as_secs_f64(),
         events,
     };
@@ -391,6 +502,42 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         );
         if let Some(why) = &d.failure {
             println!("       {why}");
+        }
+    }
+    if summary.drones.iter().any(|d| d.vision.is_some()) {
+        println!();
+        println!(
+            "{:<6} {:>8} {:>6} {:>7} {:>7} {:>10} {:>8} {:>8} {:>9} {:>9} {:>9}",
+            "drone",
+            "decoded",
+            "lost",
+            "solved",
+            "skipped",
+            "localized",
+            "share",
+            "reloc_hz",
+            "ape_cm",
+            "max_cm",
+            "yaw_deg"
+        );
+        for d in &summary.drones {
+            let Some(v) = &d.vision else { continue };
+            let cm = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x));
+            println!(
+                "{:<6} {:>8} {:>6} {:>7} {:>7} {:>10} {:>7.1}% {:>8.1} {:>9} {:>9} {:>9}",
+                d.id,
+                v.pictures_decoded,
+                v.pictures_lost,
+                v.pictures_solved,
+                v.pictures_skipped,
+                v.localized,
+                100.0 * v.localized_share_of_solved,
+                v.relocalization_hz,
+                cm(v.ape_rmse_m),
+                cm(v.ape_max_m),
+                v.yaw_rmse_deg
+                    .map_or("-".to_string(), |y| format!("{y:.2}"))
+            );
         }
     }
     for e in &summary.events {
@@ -489,6 +636,52 @@ fn write_report(
     } else if top.exists() {
         std::fs::remove_file(&top)
             .with_context(|| format!("removing the old {}", top.display()))?;
+    }
+    let mut rows = String::from("id,true_x_m,true_y_m,true_z_m,vision_x_m,vision_y_m,vision_z_m\n");
+    for d in &summary.drones {
+        for (t, v) in d.vision.iter().flat_map(|v| &v.truth_and_vision) {
+            let _ = writeln!(
+                rows,
+                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                d.id, t.x, t.y, t.z, v.x, v.y, v.z
+            );
+        }
+    }
+    if summary.drones.iter().any(|d| d.vision.is_some()) {
+        write("vision.csv", &rows)?;
+    }
+    // Vision poses against the truth at their pictures' capture, one panel per drone.
+    let seen: Vec<(String, Vec<Vec3>, Vec<Vec3>)> = summary
+        .drones
+        .iter()
+        .filter_map(|d| {
+            let v = d.vision.as_ref()?;
+            let (t, s) = v.truth_and_vision.iter().copied().unzip();
+            Some((format!("{} vision", d.id), t, s))
+        })
+        .collect();
+    let vision_svg = dir.join("vision_view.svg");
+    if seen.is_empty() {
+        if vision_svg.exists() {
+            std::fs::remove_file(&vision_svg)
+                .with_context(|| format!("removing the old {}", vision_svg.display()))?;
+        }
+    } else {
+        let panels: Vec<eval::plot::Series> = seen
+            .iter()
+            .map(|(label, truth, vision)| eval::plot::Series {
+                label,
+                reference: truth,
+                flown: vision,
+            })
+            .collect();
+        write(
+            "vision_view.svg",
+            &eval::plot::front_view(
+                "Front view: vision poses (solid) against the truth at capture (dashed)",
+                &panels,
+            ),
+        )?;
     }
     write(
         "view_3d.svg",

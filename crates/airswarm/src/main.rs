@@ -13,6 +13,7 @@ mod run;
 mod simulate;
 mod slam;
 mod video;
+mod vision_demo;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};

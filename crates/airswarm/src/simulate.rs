@@ -179,7 +179,7 @@ pub async fn run(args: SimArgs) -> Result<()> {
 }
 
 /// `WIDTHxHEIGHT@FPS`.
-fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
+pub(crate) fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
     let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
     let (w, h) = crate::video::parse_size(size)?;
     let fps: u32 = fps

@@ -71,7 +71,9 @@ pub enum VideoAction {
         #[arg(long, default_value_t = 1.0)]
         radius_m: f64,
         /// `circle`, or `eight`: a figure of eight of that half-width, turning once as it goes
-        /// (it crosses its own path in the middle, a second loop to close).
+        /// (it crosses its own path in the middle, a second loop to close), or `wall`: a loop
+        /// in the vertical plane x = 0 facing +x, that half-width along y and 0.9-1.7 m up,
+        /// yawing +/-20 deg (where `demo --vision` flies its letters).
         #[arg(long, default_value = "circle")]
         path: String,
     },
@@ -103,14 +105,22 @@ pub fn run(args: VideoArgs) -> Result<()> {
             radius_m,
             path,
         } => {
-            let eight = match path.as_str() {
-                "circle" => false,
-                "eight" => true,
-                other => anyhow::bail!("unknown --path {other:?} (circle, eight)"),
+            let path = match path.as_str() {
+                "circle" => RigPath::Circle,
+                "eight" => RigPath::Eight,
+                "wall" => RigPath::Wall,
+                other => anyhow::bail!("unknown --path {other:?} (circle, eight, wall)"),
             };
-            stereo(
-                &out, frames, rate_hz, &size, hfov_deg, baseline_m, radius_m, eight,
-            )
+            stereo(&StereoSweep {
+                out,
+                frames,
+                rate_hz,
+                size,
+                hfov_deg,
+                baseline_m,
+                radius_m,
+                path,
+            })
         }
         VideoAction::Render {
             size,
@@ -191,16 +201,67 @@ fn t_bs(m: [[f64; 4]; 4]) -> String {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn stereo(
-    out: &Path,
-    frames: usize,
-    rate_hz: u32,
-    size: &str,
-    hfov_deg: f64,
-    baseline_m: f64,
-    radius_m: f64,
-    eight: bool,
-) -> Result<()> {
+/// Where the stereo rig of `video stereo` goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RigPath {
+    Circle,
+    Eight,
+    Wall,
+}
+
+/// A simulated stereo recording: `frames` pairs at `rate_hz` along `path`, written to `out` as a
+/// EuRoC folder.
+#[derive(Debug, Clone)]
+pub struct StereoSweep {
+    pub out: PathBuf,
+    pub frames: usize,
+    pub rate_hz: u32,
+    pub size: String,
+    pub hfov_deg: f64,
+    pub baseline_m: f64,
+    pub radius_m: f64,
+    pub path: RigPath,
+}
+
+impl RigPath {
+    /// The body pose at phase `a` (0 to 2 pi over the sweep) and its velocity per radian of `a`.
+    fn at(self, radius_m: f64, a: f64) -> (geometry::Pose, geometry::Vec3) {
+        use geometry::{Pose, Vec3};
+        match self {
+            RigPath::Circle => (
+                Pose::new(radius_m * a.cos(), radius_m * a.sin(), 1.2, a),
+                Vec3::new(-radius_m * a.sin(), radius_m * a.cos(), 0.0),
+            ),
+            RigPath::Eight => (
+                Pose::new(radius_m * a.sin(), radius_m * a.sin() * a.cos(), 1.2, a),
+                Vec3::new(radius_m * a.cos(), radius_m * (2.0 * a).cos(), 0.0),
+            ),
+            // An ellipse across the letters' plane; the yaw swings twice per loop so that
+            // every place is seen from a little to either side.
+            RigPath::Wall => (
+                Pose::new(
+                    0.0,
+                    radius_m * a.sin(),
+                    1.3 + 0.4 * a.cos(),
+                    20f64.to_radians() * (2.0 * a).sin(),
+                ),
+                Vec3::new(0.0, radius_m * a.cos(), -0.4 * a.sin()),
+            ),
+        }
+    }
+}
+
+pub fn stereo(sweep: &StereoSweep) -> Result<()> {
+    let StereoSweep {
+        ref out,
+        frames,
+        rate_hz,
+        ref size,
+        hfov_deg,
+        baseline_m,
+        radius_m,
+        path,
+    } = *sweep;
     let (w, h) = parse_size(size)?;
     anyhow::ensure!(
         frames > 0 && rate_hz > 0 && hfov_deg > 10.0 && hfov_deg < 170.0 && baseline_m > 0.0,
@@ -254,21 +315,8 @@ fn stereo(
     let omega = 2.0 * std::f64::consts::PI / frames as f64;
     for i in 0..frames {
         let t_ns: u64 = 1_000_000_000 + i as u64 * 1_000_000_000 / rate_hz as u64;
-        let a = omega * i as f64;
-        let yaw = a;
-        // Position and velocity (per radian of a) on the path.
-        let ((x, y), (dx, dy)) = if eight {
-            (
-                (radius_m * a.sin(), radius_m * a.sin() * a.cos()),
-                (radius_m * a.cos(), radius_m * (2.0 * a).cos()),
-            )
-        } else {
-            (
-                (radius_m * a.cos(), radius_m * a.sin()),
-                (-radius_m * a.sin(), radius_m * a.cos()),
-            )
-        };
-        let body = geometry::Pose::new(x, y, 1.2, yaw);
+        let (body, velocity) = path.at(radius_m, omega * i as f64);
+        let yaw = body.yaw_rad;
         for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
             let offset = body.body_to_world(geometry::Vec3::new(0.0, dy, 0.0));
             let pose = geometry::Pose {
@@ -287,19 +335,17 @@ fn stereo(
             csv[k].push_str(&format!("{t_ns},{name}\n"));
         }
         let (qw, qz) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
-        let per_s = omega * rate_hz as f64;
+        let (p, v) = (body.position_m, velocity * (omega * rate_hz as f64));
         gt.push_str(&format!(
-            "{t_ns},{:.6},{:.6},1.2,{qw:.9},0,0,{qz:.9},{:.6},{:.6},0,0,0,0,0,0,0\n",
-            body.position_m.x,
-            body.position_m.y,
-            dx * per_s,
-            dy * per_s
+            "{t_ns},{:.6},{:.6},{:.6},{qw:.9},0,0,{qz:.9},{:.6},{:.6},{:.6},0,0,0,0,0,0\n",
+            p.x, p.y, p.z, v.x, v.y, v.z
         ));
         tum.push_str(&format!(
-            "{:.9} {:.6} {:.6} 1.2 0 0 {qz:.9} {qw:.9}\n",
+            "{:.9} {:.6} {:.6} {:.6} 0 0 {qz:.9} {qw:.9}\n",
             t_ns as f64 / 1e9,
-            body.position_m.x,
-            body.position_m.y
+            p.x,
+            p.y,
+            p.z
         ));
         bar.inc(1);
     }

@@ -1,9 +1,10 @@
 //! The paper's pose source (`airswarm run --video --map MAP`): every drone's decoded pictures
-//! relocalized against the one shared map and published as that drone's pose, stamped with the
-//! picture's arrival. Each drone has its own [`reloc::Tracker`]: per frame with no state between
-//! pictures (the paper's way), or tracking from the pose its last fixes predict with the
-//! per-frame solve behind it. A frame that does not localize publishes nothing. Only the newest
-//! picture is solved: a slow solve skips pictures, it never queues them.
+//! relocalized against the one shared map and published as that drone's pose. Each drone has
+//! its own [`reloc::Tracker`]: per frame with no state between pictures (the paper's way), or
+//! tracking from the pose its last fixes predict with the per-frame solve behind it. A frame that does not localize publishes nothing. Only the newest
+//! picture is solved: a slow solve skips pictures, it never queues them. A pose is stamped with
+//! when its picture was taken, as near as the station knows: its arrival less the video link's
+//! latency ([`LiveReloc::with_latency`]), so the controller can carry it forward to now.
 //!
 //! It owns the camera-to-body mounting of the Tello and the per-drone loop; it knows nothing of
 //! the drones' links or the controller beyond the pose it hands on.
@@ -34,6 +35,7 @@ pub struct LiveReloc {
     relocalizer: Arc<Relocalizer>,
     camera: Option<Camera>,
     estimator: Estimator,
+    latency: std::time::Duration,
 }
 
 /// The body (x forward, y left, z up) seen from the camera (x right, y down, z forward): the
@@ -74,11 +76,20 @@ impl LiveReloc {
             relocalizer: Arc::new(Relocalizer::new(Arc::new(m), RelocOptions::default())),
             camera,
             estimator,
+            latency: std::time::Duration::ZERO,
         })
     }
 
+    /// The video link's mean delay from capture to arrival (the Tello's: about 174 ms, the
+    /// paper's Table II; `airswarm latency --video` measures it): poses are stamped that much
+    /// before their picture arrived.
+    pub fn with_latency(mut self, latency: std::time::Duration) -> LiveReloc {
+        self.latency = latency;
+        self
+    }
+
     /// Relocalizes each newest picture of `frames` (older ones are skipped, never queued) and
-    /// sends the pose, stamped with the picture's arrival.
+    /// sends the pose, stamped as the crate's doc says.
     pub fn spawn(
         &self,
         mut frames: watch::Receiver<Option<video::receiver::Frame>>,
@@ -89,6 +100,7 @@ impl LiveReloc {
         let mut tracker = Some(Tracker::new(self.relocalizer.clone(), self.estimator));
         let (reloc, estimator) = (self.relocalizer.clone(), self.estimator);
         let started = std::time::Instant::now();
+        let latency = self.latency;
         tokio::spawn(async move {
             let mut camera: Option<Camera> = None;
             while frames.changed().await.is_ok() {
@@ -136,7 +148,7 @@ impl LiveReloc {
                         out.inliers.fetch_add(r.inliers as u64, Ordering::Relaxed);
                         let _ = poses.send(Some(PoseSample {
                             pose: body_pose(&world_from_camera),
-                            measured: frame.arrival,
+                            measured: frame.arrival.checked_sub(latency).unwrap_or(frame.arrival),
                         }));
                     }
                 }

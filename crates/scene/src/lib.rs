@@ -69,9 +69,11 @@ impl Texture {
     }
 
     /// The sample at texture coordinates in metres, tiled every `tile_m`.
-    fn at(&self, s: f32, t: f32, tile_m: f32) -> usize {
-        let fs = (s / tile_m).rem_euclid(1.0);
-        let ft = (t / tile_m).rem_euclid(1.0);
+    /// The sample at (`s`, `t`) metres of a surface the photograph tiles every `tile_m`
+    /// (across, up).
+    fn at(&self, s: f32, t: f32, tile_m: (f32, f32)) -> usize {
+        let fs = (s / tile_m.0).rem_euclid(1.0);
+        let ft = (t / tile_m.1).rem_euclid(1.0);
         let x = ((fs * self.width as f32) as usize).min(self.width - 1);
         let y = (((1.0 - ft) * self.height as f32) as usize).min(self.height - 1);
         y * self.width + x
@@ -279,13 +281,15 @@ impl Scene {
                 _ => (p[0] - b.min[0], p[1] - b.min[1]),
             };
             let tex = &self.textures[b.texture];
-            return (b.texture, tex.at(s, t, 0.8));
+            return (b.texture, tex.at(s, t, (0.8, 0.8)));
         }
         let (tex, s, t, tile) = match axis {
-            2 if d[2] < 0.0 => (self.floor, p[0], p[1], 1.5),
-            2 => (self.ceiling, p[0], p[1], 2.0),
+            2 if d[2] < 0.0 => (self.floor, p[0], p[1], (1.5, 1.5)),
+            2 => (self.ceiling, p[0], p[1], (2.0, 2.0)),
             a => {
-                // Walls: -x 0, +x 1, -y 2, +y 3; along the wall in 2 m panels.
+                // Walls: -x 0, +x 1, -y 2, +y 3; along the wall in 2 m panels, each one
+                // photograph from floor to ceiling. Tiled up the wall, the same photograph
+                // would be seen twice, 2 m apart, and a localizer could not tell which.
                 let wall = 2 * a + usize::from(d[a] > 0.0);
                 let along = if a == 0 {
                     p[1] - self.min[1]
@@ -294,7 +298,13 @@ impl Scene {
                 };
                 let panel = ((along / 2.0).floor().max(0.0) as usize).min(3);
                 let (tex, mirrored) = self.walls[wall][panel];
-                (tex, if mirrored { -along } else { along }, p[2], 2.0)
+                let height_m = self.max[2] - self.min[2];
+                (
+                    tex,
+                    if mirrored { -along } else { along },
+                    p[2],
+                    (2.0, height_m),
+                )
             }
         };
         (tex, self.textures[tex].at(s, t, tile))

@@ -145,6 +145,7 @@ async fn client(
                         to,
                         epoch,
                         Box::new(send),
+                        crate::camera::Shots::default(),
                     );
                     if stream.is_none() {
                         reply = Message::response(&req, 500, "Internal Server Error");

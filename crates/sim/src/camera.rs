@@ -246,6 +246,7 @@ pub struct Follower {
     optics: Arc<Optics>,
     truth: watch::Receiver<Truth>,
     bind: SocketAddr,
+    shots: Shots,
     epoch: Instant,
     stream: Option<Stream>,
     failed: Option<SocketAddr>,
@@ -257,11 +258,13 @@ impl Follower {
         truth: watch::Receiver<Truth>,
         bind: SocketAddr,
         epoch: tokio::time::Instant,
+        shots: Shots,
     ) -> Follower {
         Follower {
             optics,
             truth,
             bind,
+            shots,
             epoch: epoch.into_std(),
             stream: None,
             failed: None,
@@ -285,6 +288,7 @@ impl Follower {
                     self.bind,
                     to,
                     self.epoch,
+                    self.shots.clone(),
                 )
             });
             if let (Some(to), None) = (want, &self.stream) {
@@ -299,14 +303,57 @@ impl Follower {
     }
 }
 
+/// One picture a camera took: when, where the drone truly was, and when its first datagram
+/// left. For scoring what a station made of the pictures; nothing of it is sent.
+#[derive(Debug, Clone, Copy)]
+pub struct Shot {
+    pub captured: Instant,
+    pub leaves: Instant,
+    pub pose: geometry::Pose,
+    /// In the air and done taking off (not on the ground, taking off or landing).
+    pub flying: bool,
+}
+
+/// A camera's recent pictures (the last ten minutes at 30 fps), oldest first.
+#[derive(Clone, Default)]
+pub struct Shots(Arc<std::sync::Mutex<std::collections::VecDeque<Shot>>>);
+
+impl Shots {
+    const KEPT: usize = 18_000;
+
+    fn push(&self, shot: Shot) {
+        let mut q = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if q.len() == Self::KEPT {
+            q.pop_front();
+        }
+        q.push_back(shot);
+    }
+
+    /// The pictures kept, oldest first.
+    pub fn snapshot(&self) -> Vec<Shot> {
+        let q = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        q.iter().copied().collect()
+    }
+}
+
+/// The picture in `shots` (oldest first) that a frame arriving at `arrival` is: the last one
+/// whose first datagram left at or before it. Pictures never overtake each other.
+pub fn shot_arriving(shots: &[Shot], arrival: Instant) -> Option<&Shot> {
+    let n = shots.partition_point(|s| s.leaves <= arrival);
+    n.checked_sub(1).map(|i| &shots[i])
+}
+
 /// Where a camera's access units go, with their capture time since the fleet's epoch.
 pub type Sink = Box<dyn FnMut(&[u8], Duration) + Send>;
+
+/// Hands a unit on with its capture time, noting its picture in the camera's [`Shots`].
+type Deliver = Box<dyn FnMut(&[u8], Duration, Shot) + Send>;
 
 /// How the camera thread hands on a unit: to the sink at once, or to the link's thread with
 /// the time it may leave.
 enum Out {
-    Now(Sink),
-    Later(std::sync::mpsc::Sender<(Instant, Vec<u8>, Duration)>),
+    Now(Deliver),
+    Later(std::sync::mpsc::Sender<(Instant, Vec<u8>, Duration, Shot)>),
 }
 
 /// A running camera; dropping it stops the stream.
@@ -330,6 +377,7 @@ impl Stream {
         bind: SocketAddr,
         destination: SocketAddr,
         epoch: Instant,
+        shots: Shots,
     ) -> Option<Stream> {
         let socket = std::net::UdpSocket::bind(bind).ok()?;
         let mut lossy = Lossy::new(&optics.opts.link);
@@ -340,17 +388,18 @@ impl Stream {
                 }
             }
         };
-        Stream::start_with(optics, truth, destination, epoch, Box::new(send))
+        Stream::start_with(optics, truth, destination, epoch, Box::new(send), shots)
     }
 
     /// Renders and encodes at the stream's rate on a thread of its own, handing each access
-    /// unit to `send` with its capture time since `epoch`.
+    /// unit to `send` with its capture time since `epoch`, and noting each picture in `shots`.
     pub fn start_with(
         optics: Arc<Optics>,
         truth: watch::Receiver<Truth>,
         destination: SocketAddr,
         epoch: Instant,
-        send: Sink,
+        mut send: Sink,
+        shots: Shots,
     ) -> Option<Stream> {
         let o = optics.opts;
         let mut enc = video::encoder::Encoder::new(
@@ -367,23 +416,29 @@ impl Stream {
         // The link's latency on a thread of its own: rendering keeps its rate while pictures
         // wait to leave.
         let delayed = link.latency_ms > 0.0 || link.max_ms > 0.0;
+        let mut deliver = move |au: &[u8], captured: Duration, shot: Shot| {
+            shots.push(Shot {
+                leaves: Instant::now(),
+                ..shot
+            });
+            send(au, captured);
+        };
         let mut out = if delayed {
-            let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>, Duration)>();
+            let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>, Duration, Shot)>();
             std::thread::Builder::new()
                 .name("sim video link".into())
                 .spawn(move || {
-                    let mut send = send;
-                    while let Ok((due, au, captured)) = rx.recv() {
+                    while let Ok((due, au, captured, shot)) = rx.recv() {
                         if let Some(wait) = due.checked_duration_since(Instant::now()) {
                             std::thread::sleep(wait);
                         }
-                        send(&au, captured);
+                        deliver(&au, captured, shot);
                     }
                 })
                 .ok()?;
             Out::Later(tx)
         } else {
-            Out::Now(send)
+            Out::Now(Box::new(deliver))
         };
         let fx = optics.rays.camera.fx;
         std::thread::Builder::new()
@@ -398,6 +453,7 @@ impl Stream {
                     let at = Instant::now();
                     let captured = epoch.elapsed();
                     let pose = truth_now.pose();
+                    let flying = truth_now.flight == crate::FlightPhase::Flying;
                     let (w, h, mut yuv) = optics.scene.render(&optics.rays, &pose);
                     if link.exposure_ms > 0.0 {
                         if let Some((before, then)) = &previous {
@@ -417,13 +473,19 @@ impl Stream {
                         yuv420p: yuv,
                         damaged: false,
                     };
+                    let shot = Shot {
+                        captured: at,
+                        leaves: at,
+                        pose,
+                        flying,
+                    };
                     if let Ok(units) = enc.encode(&p) {
                         for au in units {
                             match &mut out {
                                 Out::Later(link) => {
-                                    let _ = link.send((latency.due(at), au, captured));
+                                    let _ = link.send((latency.due(at), au, captured, shot));
                                 }
-                                Out::Now(send) => send(&au, captured),
+                                Out::Now(deliver) => deliver(&au, captured, shot),
                             }
                         }
                     }

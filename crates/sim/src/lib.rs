@@ -145,6 +145,8 @@ pub struct Fleet {
     epoch: std::time::Instant,
     addresses: Vec<SocketAddr>,
     truths: Vec<watch::Receiver<Truth>>,
+    #[cfg(feature = "video")]
+    shots: Vec<camera::Shots>,
     shutdown: watch::Sender<bool>,
     tasks: Vec<JoinHandle<()>>,
 }
@@ -174,6 +176,8 @@ impl Fleet {
             epoch: start.into_std(),
             addresses: Vec::new(),
             truths: Vec::new(),
+            #[cfg(feature = "video")]
+            shots: Vec::new(),
             shutdown,
             tasks: Vec::new(),
         };
@@ -210,8 +214,19 @@ impl Fleet {
             };
             let stop = fleet.shutdown.subscribe();
             #[cfg(feature = "video")]
+            #[cfg(feature = "video")]
+            let shots = camera::Shots::default();
+            #[cfg(feature = "video")]
+            fleet.shots.push(shots.clone());
+            #[cfg(feature = "video")]
             let cam = optics.clone().map(|o| {
-                camera::Follower::new(o, truth_rx.clone(), SocketAddr::new(addr.ip(), 0), start)
+                camera::Follower::new(
+                    o,
+                    truth_rx.clone(),
+                    SocketAddr::new(addr.ip(), 0),
+                    start,
+                    shots,
+                )
             });
             #[cfg(not(feature = "video"))]
             let cam: Option<NoCamera> = None;
@@ -286,6 +301,12 @@ impl Fleet {
     /// Drone `index`'s (0-based) true pose and condition now.
     pub fn truth(&self, index: usize) -> Option<Truth> {
         self.truths.get(index).map(|t| t.borrow().clone())
+    }
+
+    /// The pictures Tello `index`'s camera took lately, oldest first (empty without video).
+    #[cfg(feature = "video")]
+    pub fn shots(&self, index: usize) -> Vec<camera::Shot> {
+        self.shots.get(index).map_or(Vec::new(), |s| s.snapshot())
     }
 
     /// A receiver that sees every update of drone `index`'s truth (a pose source).

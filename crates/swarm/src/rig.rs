@@ -21,6 +21,10 @@ pub struct RigOptions {
     /// How each controller sees its drone; drone k's noise is seeded with `seed + 7919 k`.
     pub pose: StreamOptions,
     pub flight: FlightConfig,
+    /// Fly on poses the caller publishes through [`SimRig::feed`] (the vision pipeline), not
+    /// the degraded truth. The Tellos are then SDK 3.0 drones and drone k streams to the
+    /// station's video port 11111 + k (`port`), so one station receives every stream.
+    pub vision: bool,
 }
 
 impl Default for RigOptions {
@@ -30,6 +34,7 @@ impl Default for RigOptions {
             station: IpAddr::V4(Ipv4Addr::LOCALHOST),
             pose: StreamOptions::default(),
             flight: FlightConfig::default(),
+            vision: false,
         }
     }
 }
@@ -41,6 +46,8 @@ pub struct SimRig {
     pub fleet: sim::Fleet,
     pub swarm: crate::mixed::MixedSwarm,
     pub flight: Arc<Flight>,
+    /// Where the poses come from when [`RigOptions::vision`] is set.
+    pub feed: Option<Arc<crate::pose::PoseFeed>>,
     streams: Streams,
 }
 
@@ -63,15 +70,31 @@ impl SimRig {
             ));
         };
         let (tellos, anafis) = (o.fleet.drones, o.fleet.anafi);
-        let fleet = sim::Fleet::start(o.fleet)
+        let sdk = if o.vision {
+            tello::Sdk::V3_0
+        } else {
+            tello::Sdk::V2_0
+        };
+        let mut fleet_opts = o.fleet;
+        fleet_opts.sdks = vec![sdk];
+        let fleet = sim::Fleet::start(fleet_opts)
             .await
             .map_err(|e| SwarmError::Failed(e.to_string()))?;
-        let cfg =
-            config::SwarmConfig::for_simulator(tellos, anafis, base, o.station, tello::Sdk::V2_0);
+        let mut cfg = config::SwarmConfig::for_simulator(tellos, anafis, base, o.station, sdk);
+        if o.vision {
+            for (k, d) in cfg.drones.iter_mut().enumerate() {
+                d.video_port += k as u16;
+            }
+        }
+        let (feed, fed) = crate::pose::PoseFeed::new(&cfg.order);
         let swarm = crate::mixed::MixedSwarm::open(&cfg, driver::LinkOptions::default()).await?;
         let mut pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> = Vec::new();
         let mut streams = Vec::new();
-        for (k, d) in swarm.drones().iter().enumerate() {
+        for (k, (d, fed)) in swarm.drones().iter().zip(fed).enumerate() {
+            if o.vision {
+                pilots.push((d.clone(), fed));
+                continue;
+            }
             let truth = fleet
                 .watch_truth(k)
                 .ok_or_else(|| SwarmError::Failed(format!("no truth for simulated drone {k}")))?;
@@ -89,6 +112,7 @@ impl SimRig {
             fleet,
             swarm,
             flight,
+            feed: o.vision.then_some(feed),
             streams: Streams(streams),
         })
     }
