@@ -266,6 +266,9 @@ pub async fn run(args: DemoArgs) -> Result<()> {
             args.speed_m_s,
             vision.as_ref().map_or(Vec::new(), |v| v.receivers.clone()),
             vision.as_ref().map_or(Vec::new(), |v| v.stats.clone()),
+            vision.as_ref().map_or(Vec::new(), |_| {
+                crate::vision_demo::truths(fleet, &flight.ids())
+            }),
         )
         .await;
     let specs = cfg

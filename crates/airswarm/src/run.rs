@@ -199,6 +199,7 @@ impl DashboardArgs {
         speed_m_s: f64,
         video: Vec<(String, Arc<video::receiver::Receiver>)>,
         pose_stats: Vec<(String, Arc<control::PoseStats>)>,
+        truth: Vec<(String, Arc<dyn PoseSource>)>,
     ) -> Option<dashboard::Dashboard> {
         if self.no_dashboard {
             return None;
@@ -210,6 +211,7 @@ impl DashboardArgs {
             speed_m_s,
             video,
             pose_stats,
+            truth,
             allow_hosts: self.allow_hosts.clone(),
             ..Default::default()
         };
@@ -311,6 +313,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             args.speed_m_s,
             receivers.clone(),
             live_stats.clone(),
+            Vec::new(),
         )
         .await;
     let specs = cfg

@@ -50,6 +50,30 @@ pub fn build_map(dir: &Path) -> Result<PathBuf> {
     Ok(map)
 }
 
+/// A simulated drone's true pose as a pose source, for the dashboard to draw beside the vision
+/// pose (never flown on).
+struct TruthSource(tokio::sync::watch::Receiver<sim::Truth>);
+
+impl control::PoseSource for TruthSource {
+    fn latest(&self) -> Option<PoseSample> {
+        Some(PoseSample {
+            pose: self.0.borrow().pose(),
+            measured: Instant::now(),
+        })
+    }
+}
+
+/// Every drone's true pose, by id (drone k of `ids` is the fleet's drone k).
+pub fn truths(fleet: &sim::Fleet, ids: &[String]) -> Vec<(String, Arc<dyn control::PoseSource>)> {
+    ids.iter()
+        .enumerate()
+        .filter_map(|(k, id)| {
+            let t: Arc<dyn control::PoseSource> = Arc::new(TruthSource(fleet.watch_truth(k)?));
+            Some((id.clone(), t))
+        })
+        .collect()
+}
+
 /// One drone's fixes: the picture's arrival and the pose it gave.
 type Fixes = Arc<Mutex<Vec<(Instant, geometry::Pose)>>>;
 

@@ -11,22 +11,14 @@ fn airswarm() -> Command {
     Command::new(env!("CARGO_BIN_EXE_airswarm"))
 }
 
-// Still ignored: it failed 2 of 20 runs beside the `localize` test binary looping on the other
-// core, both with the original failure's signature: the first goal reached, then on the way to
-// the second (turning to 45 deg) only 20 % and 29 % of the pictures localized and the drone
-// hovered 0.27-0.31 m short for 30 s. Their SLAM maps were as good as the passing runs' (0.69 cm
-// APE). The cause is not found yet.
-//
-// What is fixed: with a map built by `map build` at the sweep's true poses (stereo depth only)
-// the vision pose at the first goal was 10 cm off in y and 22 cm in z. Those landmarks on walls
-// 2-4 m away are centimetres off in depth (640x480, 9.5 cm baseline): `reloc eval` on a figure of
-// eight over that map gives 5.9 cm APE, 20 cm at worst, against 1.3 cm for the SLAM's
-// bundle-adjusted map, which this test now uses (with the SLAM's z-up from the level rig; the
-// 3-point floor plane had tilted it 6.6 deg). The 18 passing runs ended 0.2-8.1 cm from the goal
-// (82-94 % of pictures localized).
-// Run it with `cargo test -p airswarm --test live_reloc -- --ignored`.
+// It used to fail (28 % of pictures localized once the drone turned; 2 runs in 20 beside another
+// test binary), most likely because the simulated room repeated each wall photograph 2 m up the
+// wall: a camera at 1-1.2 m saw both copies and a picture could be solved against the wrong one,
+// 2 m off in height (on the ground the vision pose came out at z = 1.99 m). Each wall panel is now
+// one photograph floor to ceiling; see docs/localization.md for the runs that checked it.
+// The map is the SLAM's, not `map build` at the sweep's true poses: that map's landmarks come
+// from stereo depth alone and gave 5.9 cm APE (20 cm at worst) against the SLAM's 1.3 cm.
 #[test]
-#[ignore = "fails 2 runs in 20 under load: see the comment above"]
 fn a_drone_flies_on_relocalized_video_poses() {
     let dir = common::root().join("target/test-artifacts/live-reloc");
     let _ = std::fs::remove_dir_all(&dir);
@@ -135,12 +127,14 @@ fn a_drone_flies_on_relocalized_video_poses() {
     let (k, _) = s.recv_from(&mut buf).unwrap();
     let truth: serde_json::Value = serde_json::from_slice(&buf[..k]).unwrap();
     let d = &truth[0];
-    let (x, y, yaw) = (
+    let (x, y, z, yaw) = (
         d["x_m"].as_f64().unwrap(),
         d["y_m"].as_f64().unwrap(),
+        d["z_m"].as_f64().unwrap(),
         d["yaw_rad"].as_f64().unwrap().to_degrees(),
     );
-    println!("true pose at the end: {x:.3} {y:.3} yaw {yaw:.1}");
+    // Landed: the height is the floor's; x, y and yaw are where the last goto left them.
+    println!("true pose at the end: {x:.3} {y:.3} {z:.3} yaw {yaw:.1}");
     assert!(
         (x - 0.3).abs() < 0.1 && (y - 0.3).abs() < 0.1,
         "true position {x:.3} {y:.3}"

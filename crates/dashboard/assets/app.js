@@ -156,6 +156,10 @@ function table(s) {
         + " · " + d.pose_inliers_mean.toFixed(0) + " inliers";
     c.age.textContent = fmt(d.pose_age_ms, 0);
     c.position.textContent = d.position_m ? d.position_m.map((v) => v.toFixed(2)).join(", ") : "–";
+    if (d.position_m && d.truth_m) {
+      const off = Math.hypot(...d.position_m.map((v, k) => v - d.truth_m[k]));
+      c.position.textContent += " (truth " + d.truth_m.map((v) => v.toFixed(2)).join(", ") + ", " + (100 * off).toFixed(1) + " cm off)";
+    }
     const r = rows.get(d.id);
     if (d.video) {
       if (!(r.video instanceof HTMLImageElement)) {
@@ -240,6 +244,15 @@ function view(canvas, s, project, floor) {
       const [x, y] = px(d.reference_m);
       g.strokeStyle = "#333";
       g.strokeRect(x - 4, y - 4, 8, 8);
+    }
+    if (d.truth_m) {
+      // The truth as a ring beside the pose the drone flies on (a dot).
+      const [x, y] = px(d.truth_m);
+      g.strokeStyle = c;
+      g.lineWidth = 1.5;
+      g.beginPath();
+      g.arc(x, y, 9, 0, 2 * Math.PI);
+      g.stroke();
     }
     if (d.position_m) {
       const [x, y] = px(d.position_m);

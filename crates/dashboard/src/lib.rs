@@ -54,6 +54,9 @@ pub struct DashboardOptions {
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
     /// Each drone's pose source figures, by drone id, when it solves pictures (relocalization).
     pub pose_stats: Vec<(String, Arc<control::PoseStats>)>,
+    /// Each drone's true pose, by drone id, where one is known (the simulator's, when the drones
+    /// fly on vision): drawn beside the pose they fly on, with the distance between the two.
+    pub truth: Vec<(String, Arc<dyn control::PoseSource>)>,
     /// Host names the dashboard answers to besides its address and `localhost` (e.g. the lab
     /// PC's name); any other `Host` is refused.
     pub allow_hosts: Vec<String>,
@@ -69,6 +72,7 @@ impl Default for DashboardOptions {
             speed_m_s: 0.3,
             video: Vec::new(),
             pose_stats: Vec::new(),
+            truth: Vec::new(),
             allow_hosts: Vec::new(),
         }
     }
@@ -86,6 +90,7 @@ pub(crate) struct AppState {
     pub log: Mutex<ActionLog>,
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
     pub pose_stats: Vec<(String, Arc<control::PoseStats>)>,
+    pub truth: Vec<(String, Arc<dyn control::PoseSource>)>,
     /// The newest thumbnail per drone: (picture number, when made, data URL).
     pub thumbnails: Mutex<std::collections::HashMap<String, (u64, std::time::Instant, String)>>,
     pub policy: guard::HostPolicy,
@@ -134,6 +139,7 @@ impl Dashboard {
             log: Mutex::new(ActionLog::default()),
             video: opts.video,
             pose_stats: opts.pose_stats,
+            truth: opts.truth,
             thumbnails: Mutex::new(Default::default()),
             policy: guard::HostPolicy::new(addr, &opts.allow_hosts),
             refused: Mutex::new(Default::default()),

@@ -33,6 +33,8 @@ pub struct DroneView {
     /// World frame, metres.
     pub position_m: Option<[f64; 3]>,
     pub yaw_deg: Option<f64>,
+    /// The true position, where the dashboard was given one (the simulator's).
+    pub truth_m: Option<[f64; 3]>,
     pub reference_m: Option<[f64; 3]>,
     /// Knots of the uploaded trajectory.
     pub path_m: Option<Vec<[f64; 3]>>,
@@ -111,6 +113,12 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
                 mode: f.mode(&id).unwrap_or("off"),
                 position_m: pose.map(|p| xyz(p.pose.position_m)),
                 yaw_deg: pose.map(|p| p.pose.yaw_deg()),
+                truth_m: s
+                    .truth
+                    .iter()
+                    .find(|(t, _)| *t == id)
+                    .and_then(|(_, t)| t.latest())
+                    .map(|t| xyz(t.pose.position_m)),
                 reference_m: f.reference(&id).map(|r| xyz(r.target.position_m)),
                 path_m: f
                     .uploaded_path(&id)

@@ -239,6 +239,11 @@ impl Scene {
         }
         let mut hit_crate: Option<(usize, usize)> = None;
         for (k, b) in self.crates.iter().enumerate() {
+            // A level or rising ray from above a crate cannot meet it (the slab test below
+            // would say so too, at three divisions): half the picture of a drone in the air.
+            if d[2] >= 0.0 && o[2] > b.max[2] {
+                continue;
+            }
             let (mut t0, mut t1, mut enter) = (0.0f32, best_t, 0usize);
             let mut inside = true;
             for a in 0..3 {

@@ -1,0 +1,75 @@
+//! `airswarm demo --vision`, the paper's loop for three drones: the SLAM maps the wall from a
+//! simulated stereo sweep (no ground truth builds it), three simulated Tellos stream their
+//! cameras over the Tello's link (latency, loss, blur), each picture is relocalized against the
+//! map and the drones fly N, T and U on those poses alone. The simulator's truth only scores.
+
+mod common;
+
+#[test]
+fn three_drones_fly_their_letters_on_their_own_video() {
+    let dir = common::root().join("target/test-artifacts/vision-demo");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
+        .args([
+            "demo",
+            "--vision",
+            "--no-dashboard",
+            "--bind",
+            "127.0.95.1",
+            "--station",
+            "127.0.95.100",
+            "--report",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("{text}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["pose_source"]
+            .as_str()
+            .unwrap()
+            .starts_with("vision"),
+        "{summary}"
+    );
+    let drones = summary["drones"].as_array().unwrap();
+    assert_eq!(drones.len(), 3);
+    for d in drones {
+        assert_eq!(d["completed"], true, "{d}");
+        // Looser than the demo's own figures (3-4 cm letters, 3-5 cm APE on an idle machine):
+        // this runs beside other tests, and a drone that flew on wrong fixes misses by decimetres.
+        let rms = d["rms_error_m"].as_f64().unwrap();
+        assert!(rms <= 0.08, "{}: letter rms {rms}", d["id"]);
+        let v = &d["vision"];
+        let solved = v["pictures_solved"].as_u64().unwrap();
+        let decoded = v["pictures_decoded"].as_u64().unwrap();
+        assert!(solved > 100 && solved <= decoded, "{v}");
+        // Every picture decoded is either solved or counted as skipped.
+        assert_eq!(
+            solved + v["pictures_skipped"].as_u64().unwrap(),
+            decoded,
+            "{v}"
+        );
+        assert!(
+            v["localized_share_of_solved"].as_f64().unwrap() >= 0.9,
+            "{v}"
+        );
+        let ape = v["ape_rmse_m"].as_f64().unwrap();
+        assert!(ape <= 0.08, "{}: vision APE {ape}", d["id"]);
+    }
+    for f in [
+        "vision.csv",
+        "vision_view.svg",
+        "front_view.svg",
+        "map/room.map",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+}
