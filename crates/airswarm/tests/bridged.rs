@@ -19,7 +19,7 @@ struct Rig {
 fn rig(tag: &str, faults: &str) -> Rig {
     let mut net = Net::new(tag);
     let station = net.host("st");
-    let dir = std::env::temp_dir().join(format!("airswarm-bridged-{tag}-{}", std::process::id()));
+    let dir = common::scratch(&format!("bridged-{tag}"));
     std::fs::create_dir_all(&dir).unwrap();
     let mut procs = Vec::new();
     let mut drones = Vec::new();

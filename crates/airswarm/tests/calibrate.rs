@@ -9,7 +9,7 @@ use std::process::Command;
 #[test]
 fn calibrate_fits_one_real_flight_scores_the_other_and_writes_the_model() {
     let data = root().join("../shared/data/tello-telemetry");
-    let out = std::env::temp_dir().join(format!("airswarm-calibrate-{}.toml", std::process::id()));
+    let out = common::scratch("calibrate.toml");
     let run = Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .arg("calibrate")
         .arg(data.join("tv_telemetry_210325_122021_demo_trackMode.txt"))
@@ -50,8 +50,7 @@ fn calibrate_fits_one_real_flight_scores_the_other_and_writes_the_model() {
     assert!(x["phase_margin_deg"].as_f64().unwrap() < 0.0, "{x}");
     let _ = std::fs::remove_file(&out);
     // A log that is not telemetry is refused with its line, not a panic.
-    let bad =
-        std::env::temp_dir().join(format!("airswarm-calibrate-bad-{}.csv", std::process::id()));
+    let bad = common::scratch("calibrate-bad.csv");
     std::fs::write(&bad, "timestamp,trackMode\n1,0\n").unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .arg("calibrate")

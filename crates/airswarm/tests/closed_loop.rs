@@ -1,5 +1,7 @@
 //! Closed-loop flight in the simulator: the PD controller on the driver's `rc`, over real UDP.
 
+mod common;
+
 use control::{PoseSource, Target, Vec3};
 use driver::{LinkOptions, Swarm};
 use flight::pose::SharedPose;
@@ -319,7 +321,7 @@ fn demo_within_5_cm(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
 
 #[test]
 fn the_demo_flies_its_letters_within_5_cm() {
-    let dir = std::env::temp_dir().join(format!("airswarm-demo-{}", std::process::id()));
+    let dir = common::scratch("demo");
     let record = dir.join("demo.mcap");
     let summary = demo_within_5_cm(
         &dir,
@@ -393,7 +395,7 @@ fn the_demo_flies_its_letters_within_5_cm() {
 
 #[test]
 fn the_mixed_demo_flies_a_letter_with_an_anafi_within_5_cm() {
-    let dir = std::env::temp_dir().join(format!("airswarm-mixed-demo-{}", std::process::id()));
+    let dir = common::scratch("mixed-demo");
     let summary = demo_within_5_cm(
         &dir,
         &[

@@ -19,10 +19,7 @@ fn config(tag: &str, base: &str) -> PathBuf {
     for k in 1..=3 {
         toml.push_str(&format!("\n[[drone]]\nid = \"d{k}\"\naddress = \"{base}.{k}\"\nsdk = \"2.0\"\nvideo_port = {}\n", 11110 + k));
     }
-    let path = std::env::temp_dir().join(format!(
-        "airswarm-dashboard-{tag}-{}.toml",
-        std::process::id()
-    ));
+    let path = common::scratch(&format!("dashboard-{tag}.toml"));
     std::fs::write(&path, toml).unwrap();
     path
 }

@@ -1,10 +1,12 @@
 //! `airswarm encircle` end to end: three pursuers and an evading target, all simulated Tellos
 //! flown over real UDP through the driver in real time; then the lockstep sweep and bad input.
 
+mod common;
+
 use std::process::Command;
 
 fn report_dir(tag: &str) -> std::path::PathBuf {
-    std::env::temp_dir().join(format!("airswarm-encircle-{tag}-{}", std::process::id()))
+    common::scratch(&format!("encircle-{tag}"))
 }
 
 #[test]

@@ -3,6 +3,8 @@
 //! package the build and the tests need that such a machine lacks, and every crate that binds a
 //! system library and every program the tests run must be covered by the list in `scripts/deps`.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -114,7 +116,7 @@ fn deps(fake: &Path, stage: &str, args: &[&str]) -> std::process::Output {
 
 #[test]
 fn deps_installs_what_a_fresh_machine_lacks() {
-    let dir = std::env::temp_dir().join(format!("airswarm-install-{}", std::process::id()));
+    let dir = common::scratch("install");
     std::fs::create_dir_all(&dir).unwrap();
     fake_machine(&dir);
     let (fresh, provides) = fresh();

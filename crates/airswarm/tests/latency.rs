@@ -1,9 +1,11 @@
 //! `airswarm latency` on its loopback chain (simulated drone, bridge, driver): the table splits
 //! every round trip into its segments, and the segments add up.
 
+mod common;
+
 #[test]
 fn the_latency_table_splits_each_round_trip() {
-    let json = std::env::temp_dir().join(format!("airswarm-latency-{}.json", std::process::id()));
+    let json = common::scratch("latency.json");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .args(["latency", "--commands", "300", "--json"])
         .arg(&json)
@@ -42,10 +44,7 @@ fn the_latency_table_splits_each_round_trip() {
 
 #[test]
 fn the_video_table_times_a_simulated_stream_from_capture_to_picture() {
-    let json = std::env::temp_dir().join(format!(
-        "airswarm-latency-video-{}.json",
-        std::process::id()
-    ));
+    let json = common::scratch("latency-video.json");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .args([
             "latency",

@@ -39,10 +39,7 @@ fn replay(
     from: usize,
     to: usize,
 ) -> [f64; 3] {
-    let file = std::env::temp_dir().join(format!(
-        "airswarm-replay-{base}-{}.toml",
-        std::process::id()
-    ));
+    let file = common::scratch(&format!("replay-{base}.toml"));
     std::fs::write(&file, model.to_toml().unwrap()).unwrap();
     let mut sim = Command::new(env!("CARGO_BIN_EXE_airswarm"));
     sim.args([

@@ -2,10 +2,11 @@
 //! every 15 s: at least 99 complete, and none performs a motion twice, lands itself or pairs a
 //! reply with the wrong command (`airswarm resilience` checks each run against the drone's truth).
 
+mod common;
+
 #[test]
 fn missions_survive_a_bad_link() {
-    let json =
-        std::env::temp_dir().join(format!("airswarm-resilience-{}.json", std::process::id()));
+    let json = common::scratch("resilience.json");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .args([
             "resilience",

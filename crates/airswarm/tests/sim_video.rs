@@ -190,7 +190,7 @@ fn gray_png(path: &std::path::Path) -> Vec<u8> {
 
 #[test]
 fn a_stereo_sequence_is_written_as_a_euroc_folder_with_true_poses() {
-    let out = std::env::temp_dir().join(format!("airswarm-stereo-{}", std::process::id()));
+    let out = common::scratch("stereo");
     let _ = std::fs::remove_dir_all(&out);
     let status = Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .args([

@@ -320,5 +320,6 @@ mod tests {
             Err(TrajectoryError::File { line, .. }) => assert_eq!(line, 2),
             other => panic!("{other:?}"),
         }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

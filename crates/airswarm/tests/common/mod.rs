@@ -13,6 +13,18 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// A place for a test's files under `target/test-artifacts/scratch` (not the system's temporary
+/// folder, which the tests used to fill): `name` is unique per test, and a run replaces what the
+/// last run left, so the files of a failed test stay to look at until it runs again.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = root().join("target/test-artifacts/scratch");
+    std::fs::create_dir_all(&dir).expect("creating target/test-artifacts/scratch");
+    let p = dir.join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
 pub fn python() -> PathBuf {
     let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
         .map(PathBuf::from)
