@@ -51,32 +51,7 @@ pub enum VideoAction {
     },
     /// A stereo sequence of the simulated room with true poses, as a EuRoC folder
     /// (mav0/cam0, mav0/cam1 with sensor.yaml, ground truth), for mapping.
-    Stereo {
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long, default_value_t = 200)]
-        frames: usize,
-        #[arg(long, default_value_t = 20)]
-        rate_hz: u32,
-        /// Each camera's size (a RealSense D455's: 848x480).
-        #[arg(long, default_value = "848x480")]
-        size: String,
-        /// Horizontal field of view of each (rectified, undistorted) camera.
-        #[arg(long, default_value_t = 90.0)]
-        hfov_deg: f64,
-        /// Distance from cam0 to cam1, to the right.
-        #[arg(long, default_value_t = 0.095)]
-        baseline_m: f64,
-        /// The rig flies a circle of this radius round the room's centre at 1.2 m, facing out.
-        #[arg(long, default_value_t = 1.0)]
-        radius_m: f64,
-        /// `circle`, or `eight`: a figure of eight of that half-width, turning once as it goes
-        /// (it crosses its own path in the middle, a second loop to close), or `wall`: a loop
-        /// in the vertical plane x = 0 facing +x, that half-width along y and 0.9-1.7 m up,
-        /// yawing +/-20 deg (where `demo --vision` flies its letters).
-        #[arg(long, default_value = "circle")]
-        path: String,
-    },
+    Stereo(StereoSweep),
     /// Time reassembly and decoding of a datagram capture, per picture, on one core.
     Bench {
         /// A length-prefixed datagram capture (the shared data's real Tello clip).
@@ -95,33 +70,7 @@ pub fn run(args: VideoArgs) -> Result<()> {
             png,
         } => decode(&file, datagrams, framemd5, png.as_deref()),
         VideoAction::Bench { capture, rounds } => bench(&capture, rounds),
-        VideoAction::Stereo {
-            out,
-            frames,
-            rate_hz,
-            size,
-            hfov_deg,
-            baseline_m,
-            radius_m,
-            path,
-        } => {
-            let path = match path.as_str() {
-                "circle" => RigPath::Circle,
-                "eight" => RigPath::Eight,
-                "wall" => RigPath::Wall,
-                other => anyhow::bail!("unknown --path {other:?} (circle, eight, wall)"),
-            };
-            stereo(&StereoSweep {
-                out,
-                frames,
-                rate_hz,
-                size,
-                hfov_deg,
-                baseline_m,
-                radius_m,
-                path,
-            })
-        }
+        VideoAction::Stereo(sweep) => stereo(&sweep),
         VideoAction::Render {
             size,
             x,
@@ -202,24 +151,40 @@ fn t_bs(m: [[f64; 4]; 4]) -> String {
 
 #[allow(clippy::too_many_arguments)]
 /// Where the stereo rig of `video stereo` goes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
 pub enum RigPath {
+    /// A circle round the room's centre at 1.2 m, facing out.
     Circle,
+    /// A figure of eight of that half-width, turning once as it goes (it crosses its own path
+    /// in the middle, a second loop to close).
     Eight,
+    /// A loop in the vertical plane x = 0 facing +x, that half-width along y and 0.9-1.7 m up,
+    /// yawing +/-20 deg (where `demo --vision` flies its letters).
     Wall,
 }
 
-/// A simulated stereo recording: `frames` pairs at `rate_hz` along `path`, written to `out` as a
-/// EuRoC folder.
-#[derive(Debug, Clone)]
+/// A simulated stereo recording along `path`, written to `out` as a EuRoC folder.
+#[derive(Args, Debug, Clone)]
 pub struct StereoSweep {
+    #[arg(long)]
     pub out: PathBuf,
+    #[arg(long, default_value_t = 200)]
     pub frames: usize,
+    #[arg(long, default_value_t = 20)]
     pub rate_hz: u32,
+    /// Each camera's size (a RealSense D455's: 848x480).
+    #[arg(long, default_value = "848x480")]
     pub size: String,
+    /// Horizontal field of view of each (rectified, undistorted) camera.
+    #[arg(long, default_value_t = 90.0)]
     pub hfov_deg: f64,
+    /// Distance from cam0 to cam1, to the right.
+    #[arg(long, default_value_t = 0.095)]
     pub baseline_m: f64,
+    /// The circle's radius, or the half-width of the eight or the wall loop.
+    #[arg(long, default_value_t = 1.0)]
     pub radius_m: f64,
+    #[arg(long, value_enum, default_value = "circle")]
     pub path: RigPath,
 }
 
