@@ -303,11 +303,10 @@ impl Follower {
     }
 }
 
-/// One picture a camera took: when, where the drone truly was, and when its first datagram
-/// left. For scoring what a station made of the pictures; nothing of it is sent.
+/// One picture a camera took: where the drone truly was, and when its first datagram left.
+/// For scoring what a station made of the pictures; nothing of it is sent.
 #[derive(Debug, Clone, Copy)]
 pub struct Shot {
-    pub captured: Instant,
     pub leaves: Instant,
     pub pose: geometry::Pose,
     /// In the air and done taking off (not on the ground, taking off or landing).
@@ -474,7 +473,6 @@ impl Stream {
                         damaged: false,
                     };
                     let shot = Shot {
-                        captured: at,
                         leaves: at,
                         pose,
                         flying,
