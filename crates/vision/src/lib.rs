@@ -1,15 +1,16 @@
-//! Image features and camera-pose solving: ORB keypoints and descriptors, Hamming distances, and
-//! PnP with RANSAC plus non-linear refinement. It is the only crate that knows OpenCV (through the
-//! Debian libopencv and the `opencv` crate); the rest of AirSwarm sees plain pixels, points and
-//! poses.
+//! Image features and camera-pose solving: ORB keypoints and descriptors ([`Orb`], in Rust),
+//! Hamming distances, and PnP with RANSAC plus non-linear refinement. It is the only crate that
+//! knows OpenCV (through the Debian libopencv and the `opencv` crate, for AP3P); the rest of
+//! AirSwarm sees plain pixels, points and poses.
 //!
 //! It knows nothing of maps, keyframes, datasets or drones.
 
 use geometry::rigid::Pose3;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use opencv::core::{self as cv, Mat, MatTraitConst, Point2f, Point3f, Vector};
-use opencv::features2d::{Feature2DTrait, ORB_ScoreType, ORB};
-use opencv::prelude::*;
+
+mod orb;
+pub use orb::Orb;
 
 #[derive(Debug, thiserror::Error)]
 pub enum VisionError {
@@ -92,133 +93,6 @@ impl Default for OrbOptions {
 /// Scale of a pyramid level relative to level 0.
 pub fn level_scale(options: &OrbOptions, octave: u8) -> f32 {
     options.scale_factor.powi(octave as i32)
-}
-
-/// An ORB extractor. Not shared between threads: make one per thread (creating one is cheap).
-pub struct Orb {
-    options: OrbOptions,
-    inner: cv::Ptr<ORB>,
-}
-
-// The detector holds only its parameters and scratch buffers; moving it to another thread is safe.
-#[allow(unsafe_code)]
-unsafe impl Send for Orb {}
-
-impl Orb {
-    pub fn new(options: OrbOptions) -> Result<Orb, VisionError> {
-        if options.features == 0
-            || options.levels == 0
-            || options.scale_factor <= 1.0
-            || options.grid.0 == 0
-            || options.grid.1 == 0
-        {
-            return Err(VisionError::Invalid(
-                "ORB needs features > 0, levels > 0, scale factor > 1 and a grid of at least 1x1"
-                    .into(),
-            ));
-        }
-        let inner = ORB::create(
-            options.features as i32,
-            options.scale_factor,
-            options.levels as i32,
-            31,
-            0,
-            2,
-            ORB_ScoreType::HARRIS_SCORE,
-            31,
-            options.fast_threshold as i32,
-        )?;
-        Ok(Orb { options, inner })
-    }
-
-    pub fn options(&self) -> &OrbOptions {
-        &self.options
-    }
-
-    /// Detects keypoints and computes their descriptors.
-    pub fn extract(&mut self, image: Gray<'_>) -> Result<Features, VisionError> {
-        if image.width * image.height != image.data.len() || image.width == 0 {
-            return Err(VisionError::ImageSize {
-                width: image.width,
-                height: image.height,
-                len: image.data.len(),
-            });
-        }
-        let mat = Mat::new_rows_cols_with_data::<u8>(
-            image.height as i32,
-            image.width as i32,
-            image.data,
-        )?;
-        let mut keypoints = Vector::<cv::KeyPoint>::new();
-        let mut descriptors = Mat::default();
-        let (gx, gy) = self.options.grid;
-        if gx * gy == 1 {
-            self.inner.detect_and_compute(
-                &mat,
-                &cv::no_array(),
-                &mut keypoints,
-                &mut descriptors,
-                false,
-            )?;
-        } else {
-            // Detect twice the wanted number once, keep the strongest of each cell, then
-            // describe only those: one pyramid for detection instead of one per cell.
-            self.inner
-                .set_max_features((self.options.features * 2) as i32)?;
-            let mut all = Vector::<cv::KeyPoint>::new();
-            let detected = self.inner.detect(&mat, &mut all, &cv::no_array());
-            self.inner.set_max_features(self.options.features as i32)?;
-            detected?;
-            let per_cell = self.options.features.div_ceil(gx * gy);
-            let mut cells: Vec<Vec<cv::KeyPoint>> = vec![Vec::new(); gx * gy];
-            for k in all.iter() {
-                let p = k.pt();
-                let cx = ((p.x.max(0.0) as usize) * gx / image.width).min(gx - 1);
-                let cy = ((p.y.max(0.0) as usize) * gy / image.height).min(gy - 1);
-                cells[cy * gx + cx].push(k);
-            }
-            // Cells short of their share leave it to the strongest keypoints left elsewhere.
-            let mut rest = Vec::new();
-            for mut cell in cells {
-                cell.sort_by(|a, b| b.response().total_cmp(&a.response()));
-                let tail = cell.split_off(per_cell.min(cell.len()));
-                keypoints.extend(cell);
-                rest.extend(tail);
-            }
-            rest.sort_by(|a, b| b.response().total_cmp(&a.response()));
-            let room = self.options.features.saturating_sub(keypoints.len());
-            keypoints.extend(rest.into_iter().take(room));
-            self.inner.compute(&mat, &mut keypoints, &mut descriptors)?;
-        }
-        if keypoints.is_empty() || descriptors.empty() {
-            return Ok(Features::default());
-        }
-        let bytes = descriptors.data_bytes()?;
-        if bytes.len() != keypoints.len() * 32 {
-            return Err(VisionError::Invalid(format!(
-                "{} keypoints but {} descriptor bytes",
-                keypoints.len(),
-                bytes.len()
-            )));
-        }
-        let mut out = Features {
-            keypoints: Vec::with_capacity(keypoints.len()),
-            descriptors: Vec::with_capacity(keypoints.len()),
-        };
-        for (k, d) in keypoints.iter().zip(bytes.chunks_exact(32)) {
-            let p = k.pt();
-            out.keypoints.push(Keypoint {
-                x_px: p.x,
-                y_px: p.y,
-                angle_deg: k.angle(),
-                octave: k.octave().clamp(0, 255) as u8,
-            });
-            let mut desc = [0u8; 32];
-            desc.copy_from_slice(d);
-            out.descriptors.push(desc);
-        }
-        Ok(out)
-    }
 }
 
 /// Points binned into 16-pixel cells, for the radius searches of matching by projection:

@@ -1,0 +1,768 @@
+//! ORB in Rust: FAST-9 corners on a scale pyramid, spread over a grid of cells on each level,
+//! oriented by their intensity centroid and described by 256 rotated intensity tests on a
+//! smoothed patch (Rublee et al., ICCV 2011). It replaces OpenCV's ORB, which spent most of a
+//! picture's time budget (54 ms at 960x720 on this project's 2-core machine) building its
+//! pyramid twice and blurring whole levels one pixel at a time; here the per-pixel passes are
+//! written over 16-pixel lanes that the compiler turns into SIMD.
+
+use crate::{Descriptor, Features, Gray, Keypoint, OrbOptions, VisionError};
+
+/// FAST's circle of radius 3, clockwise from the top.
+const CIRCLE: [(i32, i32); 16] = [
+    (0, -3),
+    (1, -3),
+    (2, -2),
+    (3, -1),
+    (3, 0),
+    (3, 1),
+    (2, 2),
+    (1, 3),
+    (0, 3),
+    (-1, 3),
+    (-2, 2),
+    (-3, 1),
+    (-3, 0),
+    (-3, -1),
+    (-2, -2),
+    (-1, -3),
+];
+/// Radius of the patch whose intensity centroid orients a keypoint.
+const HALF_PATCH: i32 = 15;
+/// The descriptor's test points lie within this radius, so that rotated they stay in the patch.
+const TEST_RADIUS: f32 = 13.0;
+/// Keypoints keep this far from a level's edges: the patch, plus the blur's reach.
+const EDGE: usize = 16;
+/// Pixels tested at once; the compiler maps these loops onto vector registers.
+const LANES: usize = 32;
+/// The rotated test pattern is tabulated for this many orientations (4 degrees apart: the
+/// farthest test point moves under half a pixel).
+const ANGLE_BINS: usize = 90;
+/// 7-tap Gaussian of sigma 2 (what OpenCV's ORB blurs with), in 1/256ths.
+const BLUR: [u16; 7] = [18, 33, 49, 56, 49, 33, 18];
+
+/// Runs `$body` compiled for AVX2 where the CPU has it (twice the lanes of the SSE2 baseline
+/// every x86-64 has), else as built.
+macro_rules! with_avx2 {
+    ($name:ident, fn($($arg:ident: $ty:ty),* $(,)?), $body:path) => {
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn wide($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2, checked on the line above.
+                    #[allow(unsafe_code)]
+                    unsafe { wide($($arg),*) };
+                    return;
+                }
+            }
+            $body($($arg),*)
+        }
+    };
+}
+
+/// An ORB extractor. It keeps its pyramid's buffers between pictures; make one per thread.
+pub struct Orb {
+    options: OrbOptions,
+    /// Per orientation bin, the 256 tests' point pairs `(du1, dv1, du2, dv2)`, rotated.
+    tests: Vec<[[i8; 4]; 256]>,
+    moments: Moments,
+    levels: Vec<Level>,
+}
+
+#[derive(Default)]
+struct Level {
+    width: usize,
+    height: usize,
+    image: Vec<u8>,
+    /// FAST score of each pixel (0: not a corner), for non-maximum suppression.
+    score: Vec<u8>,
+    /// Scratch for the horizontal blur pass, then the blurred level.
+    scratch: Vec<u8>,
+    blurred: Vec<u8>,
+}
+
+/// A corner found on one level, in that level's pixels.
+#[derive(Clone, Copy)]
+struct Corner {
+    /// On its level, and where that is in the picture (level 0).
+    x: u16,
+    y: u16,
+    level: u8,
+    at: (f32, f32),
+    /// FAST score: what corners are kept by.
+    rank: u8,
+}
+
+impl Orb {
+    pub fn new(options: OrbOptions) -> Result<Orb, VisionError> {
+        if options.features == 0
+            || options.levels == 0
+            || options.scale_factor <= 1.0
+            || options.grid.0 == 0
+            || options.grid.1 == 0
+            || options.fast_threshold == 0
+        {
+            return Err(VisionError::Invalid(
+                "ORB needs features > 0, levels > 0, scale factor > 1, a grid of at least 1x1 \
+                 and a FAST threshold > 0"
+                    .into(),
+            ));
+        }
+        let pattern = test_pattern();
+        let tests = (0..ANGLE_BINS)
+            .map(|bin| {
+                let a = (bin as f32 * 360.0 / ANGLE_BINS as f32).to_radians();
+                let (s, c) = a.sin_cos();
+                let rot = |x: f32, y: f32| ((x * c - y * s).round(), (x * s + y * c).round());
+                let mut t = [[0i8; 4]; 256];
+                for (out, p) in t.iter_mut().zip(&pattern) {
+                    let (u1, v1) = rot(p[0], p[1]);
+                    let (u2, v2) = rot(p[2], p[3]);
+                    *out = [u1 as i8, v1 as i8, u2 as i8, v2 as i8];
+                }
+                t
+            })
+            .collect();
+        Ok(Orb {
+            options,
+            tests,
+            moments: Moments::new(),
+            levels: Vec::new(),
+        })
+    }
+
+    pub fn options(&self) -> &OrbOptions {
+        &self.options
+    }
+
+    /// Detects keypoints and computes their descriptors.
+    pub fn extract(&mut self, image: Gray<'_>) -> Result<Features, VisionError> {
+        if image.width * image.height != image.data.len() || image.width == 0 {
+            return Err(VisionError::ImageSize {
+                width: image.width,
+                height: image.height,
+                len: image.data.len(),
+            });
+        }
+        self.build_pyramid(image);
+        let o = self.options;
+        // Each level's share of the features falls with its area (as in OpenCV and ORB-SLAM);
+        // what a level cannot fill passes to the next. Within a level, each cell of the grid
+        // keeps its part by FAST score. (Ranking by Harris response instead, as OpenCV's ORB
+        // does, or choosing across levels, localized TUM fr3_teddy worse: 0.96 and 2.4 cm
+        // against 0.52 and 2.2 cm with keyframes every 10 and 20 frames.)
+        let inv = 1.0 / o.scale_factor as f64;
+        let first = o.features as f64 * (1.0 - inv) / (1.0 - inv.powi(o.levels as i32));
+        let mut out = Features::default();
+        let mut owed = 0;
+        for (k, level) in self.levels.iter_mut().enumerate() {
+            let share = if k + 1 == o.levels as usize {
+                o.features.saturating_sub(out.keypoints.len())
+            } else {
+                (first * inv.powi(k as i32)).round() as usize + owed
+            };
+            let corners = detect(level, o.fast_threshold);
+            let mut kept = select(corners, share, o.grid, (level.width, level.height));
+            owed = share.saturating_sub(kept.len());
+            if kept.is_empty() {
+                continue;
+            }
+            let (sx, sy) = (
+                image.width as f32 / level.width as f32,
+                image.height as f32 / level.height as f32,
+            );
+            for c in &mut kept {
+                c.level = k as u8;
+                // Where the pixel's centre lies in the picture (the levels' sizes are rounded).
+                c.at = ((c.x as f32 + 0.5) * sx - 0.5, (c.y as f32 + 0.5) * sy - 0.5);
+            }
+            blur(level);
+            describe_all(level, &self.moments, &self.tests, &kept, &mut out);
+        }
+        Ok(out)
+    }
+
+    fn build_pyramid(&mut self, image: Gray<'_>) {
+        let o = self.options;
+        self.levels.resize_with(o.levels as usize, Level::default);
+        let l0 = &mut self.levels[0];
+        l0.width = image.width;
+        l0.height = image.height;
+        l0.image.clear();
+        l0.image.extend_from_slice(image.data);
+        for k in 1..self.levels.len() {
+            let scale = o.scale_factor.powi(k as i32) as f64;
+            let w = (image.width as f64 / scale).round() as usize;
+            let h = (image.height as f64 / scale).round() as usize;
+            let (done, rest) = self.levels.split_at_mut(k);
+            resize(&done[k - 1], &mut rest[0], w.max(1), h.max(1));
+        }
+    }
+}
+
+with_avx2!(
+    resize,
+    fn(src: &Level, dst: &mut Level, w: usize, h: usize),
+    resize_rows
+);
+
+/// Bilinear resize of `src` into `dst` (pixel centres aligned), weights in 1/128ths: for each
+/// output row the two source rows are blended down (whole rows: vector code), then sampled
+/// across.
+#[inline(always)]
+fn resize_rows(src: &Level, dst: &mut Level, w: usize, h: usize) {
+    dst.width = w;
+    dst.height = h;
+    dst.image.resize(w * h, 0);
+    let (sw, sh) = (src.width, src.height);
+    // The first source index and the second's weight; the pair stays inside.
+    let taps = |i: usize, f: f32, n: usize| -> (usize, u16) {
+        let s = ((i as f32 + 0.5) * f - 0.5).clamp(0.0, (n - 1) as f32);
+        let i0 = (s as usize).min(n.saturating_sub(2));
+        let wt = (((s - i0 as f32) * 128.0).round() as u16).min(128);
+        (i0, wt)
+    };
+    if sw < 2 || sh < 2 {
+        dst.image.fill(src.image.first().copied().unwrap_or(0));
+        return;
+    }
+    let cols: Vec<(u32, u16)> = (0..w)
+        .map(|x| {
+            let (x0, wx) = taps(x, sw as f32 / w as f32, sw);
+            (x0 as u32, wx)
+        })
+        .collect();
+    let mut blended = vec![0u8; sw];
+    for y in 0..h {
+        let (y0, wy) = taps(y, sh as f32 / h as f32, sh);
+        let top = &src.image[y0 * sw..(y0 + 1) * sw];
+        let bottom = &src.image[(y0 + 1) * sw..(y0 + 2) * sw];
+        for ((d, &a), &b) in blended.iter_mut().zip(top).zip(bottom) {
+            *d = ((a as u16 * (128 - wy) + b as u16 * wy + 64) >> 7) as u8;
+        }
+        let out = &mut dst.image[y * w..(y + 1) * w];
+        for (d, &(x0, wx)) in out.iter_mut().zip(&cols) {
+            let pair = &blended[x0 as usize..x0 as usize + 2];
+            *d = ((pair[0] as u16 * (128 - wx) + pair[1] as u16 * wx + 64) >> 7) as u8;
+        }
+    }
+}
+
+fn load(image: &[u8], at: usize) -> [u8; LANES] {
+    let mut a = [0u8; LANES];
+    a.copy_from_slice(&image[at..at + LANES]);
+    a
+}
+
+with_avx2!(
+    fast_candidates,
+    fn(image: &[u8], score: &mut [u8], w: usize, threshold: u8, out: &mut Vec<usize>),
+    fast_rows
+);
+with_avx2!(blur, fn(level: &mut Level), blur_rows);
+with_avx2!(
+    describe_all,
+    fn(
+        level: &Level,
+        moments: &Moments,
+        tests: &[[[i8; 4]; 256]],
+        kept: &[Corner],
+        out: &mut Features,
+    ),
+    describe_level
+);
+
+/// Orients and describes one level's kept corners into `out`.
+#[inline(always)]
+fn describe_level(
+    level: &Level,
+    moments: &Moments,
+    tests: &[[[i8; 4]; 256]],
+    kept: &[Corner],
+    out: &mut Features,
+) {
+    for c in kept {
+        let angle_deg = orientation(level, moments, c.x as usize, c.y as usize);
+        let bin = ((angle_deg * ANGLE_BINS as f32 / 360.0).round() as usize) % ANGLE_BINS;
+        out.descriptors
+            .push(describe(level, &tests[bin], c.x as usize, c.y as usize));
+        out.keypoints.push(Keypoint {
+            x_px: c.at.0,
+            y_px: c.at.1,
+            angle_deg,
+            octave: c.level,
+        });
+    }
+}
+
+/// The pixels (indices into `image`) that pass FAST-9 at `threshold`, at least [`EDGE`] from
+/// the border, `LANES` at a time; their FAST score goes into `score` (the largest threshold
+/// at which each is still a corner; 0 elsewhere).
+#[inline(always)]
+fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8, out: &mut Vec<usize>) {
+    let h = image.len() / w;
+    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
+    let x_end = w - EDGE;
+    for y in EDGE..h - EDGE {
+        let mut x = EDGE;
+        let mut done = EDGE;
+        while done < x_end {
+            if x + LANES > x_end {
+                x = x_end - LANES;
+            }
+            let at = y * w + x;
+            let c = load(image, at);
+            let hi = c.map(|v| v.saturating_add(threshold));
+            let lo = c.map(|v| v.saturating_sub(threshold));
+            let ring = |k: usize| load(image, (at as isize + offsets[k]) as usize);
+            // A 9-pixel arc of the 16 covers pixel 0 or 8, and pixel 4 or 12.
+            let (p0, p4, p8, p12) = (ring(0), ring(4), ring(8), ring(12));
+            let mut any = 0u8;
+            for i in 0..LANES {
+                let b = |p: [u8; LANES]| (p[i] > hi[i]) as u8;
+                let d = |p: [u8; LANES]| (p[i] < lo[i]) as u8;
+                any |= ((b(p0) | b(p8)) & (b(p4) | b(p12))) | ((d(p0) | d(p8)) & (d(p4) | d(p12)));
+            }
+            if any != 0 {
+                let ring: [[u8; LANES]; 16] = std::array::from_fn(ring);
+                let mut brighter = [[0u8; LANES]; 16];
+                let mut darker = [[0u8; LANES]; 16];
+                for k in 0..16 {
+                    for i in 0..LANES {
+                        brighter[k][i] = ring[k][i].saturating_sub(c[i]);
+                        darker[k][i] = c[i].saturating_sub(ring[k][i]);
+                    }
+                }
+                let (b, d) = (arc_score(&brighter), arc_score(&darker));
+                let mut bits = 0u32;
+                let mut strength = [0u8; LANES];
+                for i in 0..LANES {
+                    let best = b[i].max(d[i]);
+                    let corner = best > threshold;
+                    strength[i] = if corner { best - 1 } else { 0 };
+                    bits |= (corner as u32) << i;
+                }
+                score[at..at + LANES].copy_from_slice(&strength);
+                // Lanes before `done` were found by the previous (overlapping) step.
+                bits &= u32::MAX << (done - x);
+                while bits != 0 {
+                    out.push(at + bits.trailing_zeros() as usize);
+                    bits &= bits - 1;
+                }
+            }
+            done = x + LANES;
+            x += LANES;
+        }
+    }
+}
+
+/// FAST-9 corners at least [`EDGE`] from the level's border, after 3x3 non-maximum
+/// suppression on the FAST score.
+fn detect(level: &mut Level, threshold: u8) -> Vec<Corner> {
+    let (w, h) = (level.width, level.height);
+    let mut corners = Vec::new();
+    if w < 2 * EDGE + LANES || h < 2 * EDGE + 1 {
+        return corners;
+    }
+    level.score.clear();
+    level.score.resize(w * h, 0);
+    let mut candidates = Vec::new();
+    fast_candidates(
+        &level.image,
+        &mut level.score,
+        w,
+        threshold,
+        &mut candidates,
+    );
+    let s = &level.score;
+    for &at in &candidates {
+        let v = s[at];
+        let neighbours = [
+            at - w - 1,
+            at - w,
+            at - w + 1,
+            at - 1,
+            at + 1,
+            at + w - 1,
+            at + w,
+            at + w + 1,
+        ];
+        if neighbours.iter().all(|&n| s[n] < v) {
+            corners.push(Corner {
+                x: (at % w) as u16,
+                y: (at / w) as u16,
+                rank: v,
+                level: 0,
+                at: ((at % w) as f32, (at / w) as f32),
+            });
+        }
+    }
+    corners
+}
+
+/// Per lane, the best over the 16 arcs of 9 of the arc's least difference: `min` over 9 by
+/// doubling (2, 4, 8, then one more), `max` over the starts.
+#[inline(always)]
+fn arc_score(d: &[[u8; LANES]; 16]) -> [u8; LANES] {
+    let mut m2 = [[0u8; LANES]; 16];
+    let mut m4 = [[0u8; LANES]; 16];
+    let mut best = [0u8; LANES];
+    for k in 0..16 {
+        for i in 0..LANES {
+            m2[k][i] = d[k][i].min(d[(k + 1) % 16][i]);
+        }
+    }
+    for k in 0..16 {
+        for i in 0..LANES {
+            m4[k][i] = m2[k][i].min(m2[(k + 2) % 16][i]);
+        }
+    }
+    for k in 0..16 {
+        for i in 0..LANES {
+            let m8 = m4[k][i].min(m4[(k + 4) % 16][i]);
+            best[i] = best[i].max(m8.min(d[(k + 8) % 16][i]));
+        }
+    }
+    best
+}
+
+/// Keeps `share` corners of a level by `rank`: each cell of the grid its part, strongest first; what
+/// cells lack goes to the strongest of the rest, wherever they are.
+fn select(
+    mut corners: Vec<Corner>,
+    share: usize,
+    (gx, gy): (usize, usize),
+    (w, h): (usize, usize),
+) -> Vec<Corner> {
+    if corners.len() <= share {
+        return corners;
+    }
+    let strongest = |a: &Corner, b: &Corner| b.rank.cmp(&a.rank);
+    if gx * gy == 1 {
+        corners.select_nth_unstable_by(share, strongest);
+        corners.truncate(share);
+        return corners;
+    }
+    let mut cells: Vec<Vec<Corner>> = vec![Vec::new(); gx * gy];
+    for c in corners {
+        let cx = (c.x as usize * gx / w).min(gx - 1);
+        let cy = (c.y as usize * gy / h).min(gy - 1);
+        cells[cy * gx + cx].push(c);
+    }
+    let per_cell = share.div_ceil(gx * gy);
+    let mut kept = Vec::with_capacity(share);
+    let mut rest = Vec::new();
+    for mut cell in cells {
+        if cell.len() > per_cell {
+            cell.select_nth_unstable_by(per_cell, strongest);
+            rest.extend_from_slice(&cell[per_cell..]);
+            cell.truncate(per_cell);
+        }
+        kept.extend(cell);
+    }
+    if kept.len() > share {
+        kept.select_nth_unstable_by(share, strongest);
+        kept.truncate(share);
+    } else {
+        let room = share - kept.len();
+        if rest.len() > room {
+            rest.select_nth_unstable_by(room, strongest);
+            rest.truncate(room);
+        }
+        kept.extend(rest);
+    }
+    kept
+}
+
+/// The separable 7x7 Gaussian of the level into `blurred` (its 3-pixel border is left as is:
+/// no test point reaches it).
+#[inline(always)]
+fn blur_rows(level: &mut Level) {
+    let (w, h) = (level.width, level.height);
+    // Neither buffer's outer 3 pixels are written or read.
+    level.scratch.resize(w * h, 0);
+    level.blurred.resize(w * h, 0);
+    for y in 0..h {
+        let row = &level.image[y * w..(y + 1) * w];
+        let out = &mut level.scratch[y * w + 3..(y + 1) * w - 3];
+        for (x, o) in out.iter_mut().enumerate() {
+            let mut acc = 128u16;
+            for (k, &wk) in BLUR.iter().enumerate() {
+                acc += row[x + k] as u16 * wk;
+            }
+            *o = (acc >> 8) as u8;
+        }
+    }
+    for y in 3..h - 3 {
+        let rows: [&[u8]; 7] =
+            std::array::from_fn(|k| &level.scratch[(y + k - 3) * w..(y + k - 2) * w]);
+        let out = &mut level.blurred[y * w..(y + 1) * w];
+        for (x, o) in out.iter_mut().enumerate() {
+            let mut acc = 128u16;
+            for (r, &wk) in rows.iter().zip(&BLUR) {
+                acc += r[x] as u16 * wk;
+            }
+            *o = (acc >> 8) as u8;
+        }
+    }
+}
+
+/// The direction from the keypoint to its patch's intensity centroid, degrees in [0, 360).
+/// Each of the patch's 31 rows is one 32-pixel load weighted by `moments` (vector code).
+#[inline(always)]
+fn orientation(level: &Level, moments: &Moments, x: usize, y: usize) -> f32 {
+    let w = level.width;
+    let mut m10 = [0i32; 32];
+    let mut m01 = [0i32; 32];
+    for (r, (wu, wv)) in moments.u.iter().zip(&moments.v).enumerate() {
+        let start = (y + r - HALF_PATCH as usize) * w + x - HALF_PATCH as usize;
+        let row = &level.image[start..start + 32];
+        for i in 0..32 {
+            m10[i] += row[i] as i32 * wu[i] as i32;
+            m01[i] += row[i] as i32 * wv[i] as i32;
+        }
+    }
+    let (m10, m01) = (m10.iter().sum::<i32>(), m01.iter().sum::<i32>());
+    let a = (m01 as f32).atan2(m10 as f32).to_degrees();
+    if a < 0.0 {
+        a + 360.0
+    } else if a >= 360.0 {
+        0.0
+    } else {
+        a
+    }
+}
+
+/// The circular patch's weights for the first moments: per row (top to bottom) and pixel
+/// (left to right, the 32nd always outside), `u` and `v` inside the circle, 0 outside.
+struct Moments {
+    u: [[i8; 32]; 2 * HALF_PATCH as usize + 1],
+    v: [[i8; 32]; 2 * HALF_PATCH as usize + 1],
+}
+
+impl Moments {
+    fn new() -> Moments {
+        let mut m = Moments {
+            u: [[0; 32]; 2 * HALF_PATCH as usize + 1],
+            v: [[0; 32]; 2 * HALF_PATCH as usize + 1],
+        };
+        for r in 0..m.u.len() {
+            let v = r as i32 - HALF_PATCH;
+            let reach = ((HALF_PATCH * HALF_PATCH - v * v) as f32).sqrt().round() as i32;
+            for i in 0..2 * HALF_PATCH as usize + 1 {
+                let u = i as i32 - HALF_PATCH;
+                if u.abs() <= reach {
+                    m.u[r][i] = u as i8;
+                    m.v[r][i] = v as i8;
+                }
+            }
+        }
+        m
+    }
+}
+
+/// The 256 tests of one keypoint on the blurred level: bit set where the first point is darker.
+#[inline(always)]
+fn describe(level: &Level, tests: &[[i8; 4]; 256], x: usize, y: usize) -> Descriptor {
+    let w = level.width as isize;
+    let img = &level.blurred;
+    let centre = (y * level.width + x) as isize;
+    let at = |du: i8, dv: i8| img[(centre + dv as isize * w + du as isize) as usize];
+    let mut d = [0u8; 32];
+    for (byte, chunk) in d.iter_mut().zip(tests.chunks_exact(8)) {
+        let mut b = 0u8;
+        for (bit, t) in chunk.iter().enumerate() {
+            b |= ((at(t[0], t[1]) < at(t[2], t[3])) as u8) << bit;
+        }
+        *byte = b;
+    }
+    d
+}
+
+/// BRIEF's sampling (Calonder et al., "G II"): both points of each test drawn from an
+/// isotropic Gaussian of a fifth of the patch width, kept inside [`TEST_RADIUS`]; a fixed seed,
+/// so every map and every query agree.
+fn test_pattern() -> Vec<[f32; 4]> {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let sigma = 31.0 / 5.0;
+    let mut point = || loop {
+        let (u1, u2) = (uniform().max(1e-12), uniform());
+        let r = (-2.0 * u1.ln()).sqrt() * sigma;
+        let (s, c) = (2.0 * std::f64::consts::PI * u2).sin_cos();
+        let (x, y) = ((r * c).round() as f32, (r * s).round() as f32);
+        if x * x + y * y <= TEST_RADIUS * TEST_RADIUS {
+            return (x, y);
+        }
+    };
+    let mut tests = Vec::with_capacity(256);
+    while tests.len() < 256 {
+        let (a, b) = (point(), point());
+        if a != b {
+            tests.push([a.0, a.1, b.0, b.1]);
+        }
+    }
+    tests
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn noise(w: usize, h: usize, seed: u32) -> Vec<u8> {
+        let mut s = seed;
+        // Blocks of 3x3 random gray: corners everywhere, at every strength.
+        let cells: Vec<u8> = (0..(w / 3 + 1) * (h / 3 + 1))
+            .map(|_| {
+                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+                (s >> 24) as u8
+            })
+            .collect();
+        (0..w * h)
+            .map(|i| cells[(i / w / 3) * (w / 3 + 1) + (i % w) / 3])
+            .collect()
+    }
+
+    fn level(image: Vec<u8>, width: usize) -> Level {
+        Level {
+            width,
+            height: image.len() / width,
+            image,
+            ..Default::default()
+        }
+    }
+
+    /// FAST-9 straight from its definition: the largest t with 9 contiguous circle pixels all
+    /// brighter than c + t (or all darker than c - t); none when that t is below `threshold`.
+    fn fast_by_definition(img: &[u8], w: usize, x: usize, y: usize, threshold: u8) -> u8 {
+        let c = img[y * w + x] as i32;
+        let ring: Vec<i32> = CIRCLE
+            .iter()
+            .map(|&(dx, dy)| img[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize] as i32)
+            .collect();
+        let mut best = 0;
+        for t in 0..=255 {
+            let arc =
+                |f: &dyn Fn(i32) -> bool| (0..16).any(|k| (0..9).all(|j| f(ring[(k + j) % 16])));
+            if arc(&|p| p > c + t) || arc(&|p| p < c - t) {
+                best = t;
+            } else {
+                break;
+            }
+        }
+        if best < threshold as i32 {
+            0
+        } else {
+            best as u8
+        }
+    }
+
+    #[test]
+    fn fast_finds_exactly_the_corners_of_its_definition() {
+        let (w, h) = (97, 60);
+        for seed in [1, 2, 3] {
+            let img = noise(w, h, seed);
+            let mut score = vec![0u8; w * h];
+            let mut found = Vec::new();
+            fast_candidates(&img, &mut score, w, 20, &mut found);
+            let mut expected = Vec::new();
+            for y in EDGE..h - EDGE {
+                for x in EDGE..w - EDGE {
+                    let s = fast_by_definition(&img, w, x, y, 20);
+                    // Ours is the largest t at which the pixel still passes, i.e. its
+                    // defining t; the strict inequality makes it one less than the least gap.
+                    if s > 0 {
+                        assert_eq!(score[y * w + x], s, "score at ({x}, {y})");
+                        expected.push(y * w + x);
+                    }
+                }
+            }
+            assert!(expected.len() > 50, "{}", expected.len());
+            assert_eq!(found, expected);
+            // The baseline build of the same loop agrees with whatever the CPU dispatched to.
+            let mut plain = Vec::new();
+            fast_rows(&img, &mut vec![0u8; w * h], w, 20, &mut plain);
+            assert_eq!(plain, found);
+        }
+    }
+
+    #[test]
+    fn blur_is_the_same_on_every_path_and_keeps_flat_gray_flat() {
+        let (w, h) = (80, 50);
+        let mut a = level(noise(w, h, 9), w);
+        let mut b = level(noise(w, h, 9), w);
+        blur(&mut a);
+        blur_rows(&mut b);
+        assert_eq!(a.blurred, b.blurred);
+        let mut flat = level(vec![77; w * h], w);
+        blur(&mut flat);
+        assert!(flat.blurred[3 * w + 3..(h - 3) * w - 3]
+            .chunks(w)
+            .all(|r| r[..w - 6].iter().all(|&v| v == 77)));
+    }
+
+    #[test]
+    fn a_quarter_turn_keeps_keypoints_and_descriptors() {
+        let (w, h) = (240, 240);
+        let img = noise(w, h, 5);
+        // Smooth the blocks a little so that corners are not all alike.
+        let mut src = level(img, w);
+        blur(&mut src);
+        let img: Vec<u8> = src.blurred.clone();
+        let turned: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                img[(w - 1 - x) * w + y] // (x, y) in the turned picture is (y, w-1-x) here
+            })
+            .collect();
+        let mut orb = Orb::new(OrbOptions {
+            features: 500,
+            ..Default::default()
+        })
+        .unwrap();
+        let gray = |data| Gray {
+            width: w,
+            height: h,
+            data,
+        };
+        let a = orb.extract(gray(img.as_slice())).unwrap();
+        let b = orb.extract(gray(turned.as_slice())).unwrap();
+        let (mut same, mut oriented, mut close) = (0, 0, 0);
+        for (ka, da) in a.keypoints.iter().zip(&a.descriptors) {
+            // Where this keypoint lands in the turned picture.
+            let (x, y) = (w as f32 - 1.0 - ka.y_px, ka.x_px);
+            let hit = b.keypoints.iter().zip(&b.descriptors).find(|(kb, _)| {
+                let reach = 1.2f32.powi(ka.octave as i32);
+                kb.octave == ka.octave
+                    && (kb.x_px - x).abs() <= reach
+                    && (kb.y_px - y).abs() <= reach
+            });
+            if let Some((kb, db)) = hit {
+                same += 1;
+                let turn = (kb.angle_deg - ka.angle_deg).rem_euclid(360.0);
+                // On this noise the centroid's direction wavers by some degrees; where it
+                // turned with the picture, the steered tests must too.
+                if (turn - 90.0).abs() < 5.0 {
+                    oriented += 1;
+                    close += (crate::hamming(da, db) <= 40) as usize;
+                }
+            }
+        }
+        assert!(
+            same * 10 > a.keypoints.len() * 9,
+            "{same} of {}",
+            a.keypoints.len()
+        );
+        assert!(oriented * 2 > same, "{oriented} of {same}");
+        assert!(close * 100 >= oriented * 98, "{close} of {oriented}");
+    }
+}
