@@ -68,7 +68,8 @@ pub struct Orb {
     options: OrbOptions,
     /// Per orientation bin, the 256 tests' point pairs `(du1, dv1, du2, dv2)`, rotated.
     tests: Vec<[[i8; 4]; 256]>,
-    moments: Moments,
+    /// The orientation patch's mask.
+    patch: Patch,
     levels: Vec<Level>,
 }
 
@@ -129,7 +130,7 @@ impl Orb {
         Ok(Orb {
             options,
             tests,
-            moments: Moments::new(),
+            patch: Patch::new(),
             levels: Vec::new(),
         })
     }
@@ -180,7 +181,7 @@ impl Orb {
                 c.at = ((c.x as f32 + 0.5) * sx - 0.5, (c.y as f32 + 0.5) * sy - 0.5);
             }
             blur(level);
-            describe_all(level, &self.moments, &self.tests, &kept, &mut out);
+            describe_all(level, &self.patch, &self.tests, &kept, &mut out);
         }
         Ok(out)
     }
@@ -267,7 +268,7 @@ with_avx2!(
     describe_all,
     fn(
         level: &Level,
-        moments: &Moments,
+        inside: &Patch,
         tests: &[[[i8; 4]; 256]],
         kept: &[Corner],
         out: &mut Features,
@@ -279,13 +280,13 @@ with_avx2!(
 #[inline(always)]
 fn describe_level(
     level: &Level,
-    moments: &Moments,
+    inside: &Patch,
     tests: &[[[i8; 4]; 256]],
     kept: &[Corner],
     out: &mut Features,
 ) {
     for c in kept {
-        let angle_deg = orientation(level, moments, c.x as usize, c.y as usize);
+        let angle_deg = orientation(level, inside, c.x as usize, c.y as usize);
         let bin = ((angle_deg * ANGLE_BINS as f32 / 360.0).round() as usize) % ANGLE_BINS;
         out.descriptors
             .push(describe(level, &tests[bin], c.x as usize, c.y as usize));
@@ -511,21 +512,27 @@ fn blur_rows(level: &mut Level) {
 }
 
 /// The direction from the keypoint to its patch's intensity centroid, degrees in [0, 360).
-/// Each of the patch's 31 rows is one 32-pixel load weighted by `moments` (vector code).
+/// The moments come from the masked patch's column and row sums (`m10 = sum u * column(u)`,
+/// `m01 = sum v * row(v)`): per row one 32-pixel load, a mask and two additions (vector code).
 #[inline(always)]
-fn orientation(level: &Level, moments: &Moments, x: usize, y: usize) -> f32 {
+fn orientation(level: &Level, inside: &Patch, x: usize, y: usize) -> f32 {
     let w = level.width;
-    let mut m10 = [0i32; 32];
-    let mut m01 = [0i32; 32];
-    for (r, (wu, wv)) in moments.u.iter().zip(&moments.v).enumerate() {
+    let mut columns = [0u16; 32];
+    let mut m01 = 0i32;
+    for (r, mask) in inside.0.iter().enumerate() {
         let start = (y + r - HALF_PATCH as usize) * w + x - HALF_PATCH as usize;
         let row = &level.image[start..start + 32];
+        let mut sum = 0u32;
         for i in 0..32 {
-            m10[i] += row[i] as i32 * wu[i] as i32;
-            m01[i] += row[i] as i32 * wv[i] as i32;
+            let p = row[i] & mask[i];
+            columns[i] += p as u16;
+            sum += p as u32;
         }
+        m01 += (r as i32 - HALF_PATCH) * sum as i32;
     }
-    let (m10, m01) = (m10.iter().sum::<i32>(), m01.iter().sum::<i32>());
+    let m10: i32 = (0..32)
+        .map(|i| (i as i32 - HALF_PATCH) * columns[i] as i32)
+        .sum();
     let a = (m01 as f32).atan2(m10 as f32).to_degrees();
     if a < 0.0 {
         a + 360.0
@@ -536,31 +543,23 @@ fn orientation(level: &Level, moments: &Moments, x: usize, y: usize) -> f32 {
     }
 }
 
-/// The circular patch's weights for the first moments: per row (top to bottom) and pixel
-/// (left to right, the 32nd always outside), `u` and `v` inside the circle, 0 outside.
-struct Moments {
-    u: [[i8; 32]; 2 * HALF_PATCH as usize + 1],
-    v: [[i8; 32]; 2 * HALF_PATCH as usize + 1],
-}
+/// The circular patch of radius [`HALF_PATCH`] as byte masks: per row (top to bottom) and
+/// pixel (left to right, the 32nd always outside), 0xff inside.
+struct Patch([[u8; 32]; 2 * HALF_PATCH as usize + 1]);
 
-impl Moments {
-    fn new() -> Moments {
-        let mut m = Moments {
-            u: [[0; 32]; 2 * HALF_PATCH as usize + 1],
-            v: [[0; 32]; 2 * HALF_PATCH as usize + 1],
-        };
-        for r in 0..m.u.len() {
+impl Patch {
+    fn new() -> Patch {
+        let mut m = [[0; 32]; 2 * HALF_PATCH as usize + 1];
+        for (r, row) in m.iter_mut().enumerate() {
             let v = r as i32 - HALF_PATCH;
             let reach = ((HALF_PATCH * HALF_PATCH - v * v) as f32).sqrt().round() as i32;
-            for i in 0..2 * HALF_PATCH as usize + 1 {
-                let u = i as i32 - HALF_PATCH;
-                if u.abs() <= reach {
-                    m.u[r][i] = u as i8;
-                    m.v[r][i] = v as i8;
+            for (i, b) in row.iter_mut().enumerate().take(2 * HALF_PATCH as usize + 1) {
+                if (i as i32 - HALF_PATCH).abs() <= reach {
+                    *b = 0xff;
                 }
             }
         }
-        m
+        Patch(m)
     }
 }
 
