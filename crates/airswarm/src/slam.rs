@@ -95,6 +95,9 @@ struct Summary {
     skipped_no_second_image: usize,
     keyframes: usize,
     landmarks: usize,
+    /// Landmarks triangulated across keyframes (before culling), beside those from stereo or
+    /// depth.
+    triangulated: usize,
     loops_closed: usize,
     loops: Vec<LoopReport>,
     frames_per_s: f64,
@@ -294,6 +297,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
         skipped_no_second_image: opened.skipped.len(),
         keyframes: s.keyframes,
         landmarks: s.landmarks,
+        triangulated: s.triangulated,
         loops_closed: s.loops.len(),
         loops: s
             .loops
@@ -343,8 +347,8 @@ pub fn run(args: SlamArgs) -> Result<()> {
     println!("frames          {} ({} tracked, {} relocalized, {} lost, {} before initializing, {} skipped)",
         summary.frames, summary.tracked, summary.relocalized, summary.lost, summary.not_initialized, summary.skipped_no_second_image);
     println!(
-        "map             {} keyframes, {} landmarks, {} loops closed",
-        summary.keyframes, summary.landmarks, summary.loops_closed
+        "map             {} keyframes, {} landmarks ({} triangulated across keyframes), {} loops closed",
+        summary.keyframes, summary.landmarks, summary.triangulated, summary.loops_closed
     );
     for l in &summary.loops {
         println!(

@@ -531,6 +531,8 @@ fn slam_maps_the_tum_sequence_and_its_map_relocalizes() {
     assert_eq!(s["tracked"], s["frames"], "{s}");
     assert_eq!(s["lost"], 0, "{s}");
     assert!(s["up"].as_str().unwrap().starts_with("floor"), "{s}");
+    // Features with no valid depth became landmarks too, triangulated between keyframes.
+    assert!(s["triangulated"].as_u64().unwrap() > 100, "{s}");
     let ape = s["score"]["ape_rmse_m"].as_f64().unwrap();
     assert!(ape <= 0.015, "APE {ape} m: {s}");
     // evo, the peer, scores the written trajectory the same way.
@@ -616,6 +618,7 @@ fn slam_closes_the_loop_of_a_simulated_stereo_circle() {
     let s = slam(&["--euroc", seq.to_str().unwrap()], &dir, "circle");
     assert_eq!(s["tracked"], 160, "{s}");
     assert!(s["loops_closed"].as_u64().unwrap() >= 1, "{s}");
+    assert!(s["triangulated"].as_u64().unwrap() > 100, "{s}");
     let correction = s["loops"][0]["correction_m"].as_f64().unwrap();
     assert!(
         correction > 0.01,

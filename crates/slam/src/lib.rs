@@ -173,6 +173,9 @@ pub struct SlamStats {
     /// mapping fell behind tracking. 1 with `sequential`; a large figure means tracking ran on a
     /// local map no bundle adjustment had touched (a busy machine), and the result may differ.
     pub mapper_queue_max: usize,
+    /// Landmarks the mapper triangulated across keyframes (from features no stereo pair or
+    /// depth placed), before culling.
+    pub triangulated: usize,
 }
 
 /// A frame's estimated pose.
@@ -1008,6 +1011,7 @@ impl Slam {
         let mut s = self.stats.clone();
         if let (Ok(m), Ok(g)) = (self.shared.stats.lock(), self.shared.graph.lock()) {
             s.loops = m.loops.clone();
+            s.triangulated = m.triangulated;
             s.keyframes = g.keyframes.len();
             s.landmarks = g.landmarks.iter().filter(|l| !l.bad).count();
             let t = m.seconds;

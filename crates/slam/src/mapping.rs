@@ -1,6 +1,6 @@
-//! The mapping thread: each new keyframe gets its bag of words, its landmarks are fused with
-//! those of its neighbours, young landmarks that tracking keeps missing are culled, and the
-//! covisible window is bundle-adjusted; then the keyframe is checked for a loop, and a loop
+//! The mapping thread: each new keyframe gets its bag of words and new landmarks triangulated
+//! with its neighbours, its landmarks are fused with those of its neighbours, young landmarks
+//! that tracking keeps missing are culled, and the covisible window is bundle-adjusted; then the keyframe is checked for a loop, and a loop
 //! that verifies is closed by a pose graph and a global bundle adjustment.
 
 use crate::graph::{grid_of, match_descriptors, search_by_projection, Graph};
@@ -18,6 +18,7 @@ use std::collections::{HashMap, HashSet};
 use std::sync::mpsc::Receiver;
 use std::sync::Arc;
 use std::time::Instant;
+use vision::hamming;
 use vision::PnpOptions;
 
 /// Keyframes before the vocabulary is fit from their descriptors (loops and relocalization by
@@ -78,6 +79,11 @@ impl Mapper {
             .take(self.options.local_window)
             .map(|c| c.0)
             .collect();
+        // Features no stereo pair or depth placed, matched in a neighbour along the epipolar
+        // line and triangulated, join probation too; the fusion below then merges them with
+        // any landmark they duplicate.
+        let made = triangulate(&mut g, &self.options.build.orb, &self.lens, id, &neighbours);
+        self.recent.extend_from_slice(&made);
         // Fuse both ways: the neighbours' landmarks into this keyframe, and its into theirs.
         let theirs = g.candidates_of(&neighbours);
         g.fuse(&self.options.build.orb, &self.lens, self.size, id, &theirs);
@@ -87,6 +93,10 @@ impl Mapper {
         }
         self.cull(&mut g, id);
         drop(g);
+        // Only with the graph unlocked: `Slam::stats` takes the statistics first, then the graph.
+        if let Ok(mut s) = self.shared.stats.lock() {
+            s.triangulated += made.len();
+        }
         self.add_seconds(|s| s.fuse_and_cull += t.elapsed().as_secs_f64());
 
         let t = Instant::now();
@@ -572,6 +582,158 @@ impl Snapshot {
 /// nearby, not only its covisible window: a landmark first seen at 4 m from one stereo
 /// keyframe has its depth good to a decimetre, and only observations from keyframes a metre or
 /// two aside triangulate it to a centimetre.
+/// Least distance between the two cameras, and least angle between the two rays (ORB-SLAM's
+/// cos 0.9998, about 1.1 deg), for a landmark triangulated across keyframes.
+const TRIANGULATE_MIN_BASELINE_M: f64 = 0.02;
+const TRIANGULATE_MAX_COS_PARALLAX: f64 = 0.9998;
+/// The most covisible neighbours a keyframe is triangulated with.
+const TRIANGULATE_NEIGHBOURS: usize = 5;
+
+/// ORB-SLAM's new map points: keyframe `id`'s features that observe no landmark, matched to
+/// those of each neighbour (in turn) that observe none either, by descriptor (best within
+/// Hamming 50 and under 0.8 of the second) among the neighbour's features within 2 sigma of the
+/// epipolar line and a pyramid level of it; each pair is triangulated (midpoint of the rays) and
+/// kept if in front of both cameras, seen at 1.1 deg of parallax or more, reprojected within the
+/// chi-square bound in both, and at distances that agree with the two pyramid levels. Returns
+/// the new landmarks.
+pub(crate) fn triangulate(
+    g: &mut Graph,
+    orb: &vision::OrbOptions,
+    lens: &Lens,
+    id: u32,
+    neighbours: &[u32],
+) -> Vec<u32> {
+    let scale = |octave: u8| vision::level_scale(orb, octave) as f64;
+    let ray = |pose: &Pose3, n: [f64; 2]| pose.rotation.transpose() * Vector3::new(n[0], n[1], 1.0);
+    let pin = &lens.pinhole;
+    let mut made = Vec::new();
+    let pose1 = g.keyframes[id as usize].camera_from_world;
+    let centre1 = pose1.inverse().translation_m;
+    // A stereo rig's own baseline already placed what a shorter one could (ORB-SLAM's rule).
+    let min_baseline_m = TRIANGULATE_MIN_BASELINE_M.max(lens.bf / pin.fx);
+    for &k in neighbours.iter().take(TRIANGULATE_NEIGHBOURS) {
+        let pose2 = g.keyframes[k as usize].camera_from_world;
+        let centre2 = pose2.inverse().translation_m;
+        if (centre2 - centre1).norm() < min_baseline_m {
+            continue;
+        }
+        // Camera 1 to camera 2, and its essential matrix [t]x R (normalized coordinates).
+        let r21 = pose2.rotation * pose1.rotation.transpose();
+        let t21 = pose2.translation_m - r21 * pose1.translation_m;
+        let e21 = t21.cross_matrix() * r21;
+        let free2: Vec<usize> = (0..g.keyframes[k as usize].features.len())
+            .filter(|&j| g.keyframes[k as usize].landmarks[j] == NO_LANDMARK)
+            .collect();
+        let mut best_for: HashMap<usize, (u32, usize)> = HashMap::new();
+        let kf1 = &g.keyframes[id as usize];
+        let kf2 = &g.keyframes[k as usize];
+        for (i, f1) in kf1.features.iter().enumerate() {
+            if kf1.landmarks[i] != NO_LANDMARK {
+                continue;
+            }
+            let line = e21 * Vector3::new(f1.normalized[0], f1.normalized[1], 1.0);
+            let norm = (line.x * line.x + line.y * line.y).sqrt();
+            if norm < 1e-12 {
+                continue;
+            }
+            let (mut best, mut second, mut best_j) = (u32::MAX, u32::MAX, usize::MAX);
+            for &j in &free2 {
+                let f2 = &kf2.features[j];
+                if f2.keypoint.octave.abs_diff(f1.keypoint.octave) > 1 {
+                    continue;
+                }
+                let off = (line.x * f2.normalized[0] + line.y * f2.normalized[1] + line.z).abs()
+                    / norm
+                    * pin.fx;
+                // 3.84: the 95 % bound of one degree of freedom.
+                if off * off > 3.84 * scale(f2.keypoint.octave).powi(2) {
+                    continue;
+                }
+                let h = hamming(&f1.descriptor, &f2.descriptor);
+                if h < best {
+                    (second, best, best_j) = (best, h, j);
+                } else if h < second {
+                    second = h;
+                }
+            }
+            if best_j == usize::MAX
+                || best > crate::graph::MATCH_HAMMING
+                || (second != u32::MAX && best as f64 > crate::graph::MATCH_RATIO * second as f64)
+            {
+                continue;
+            }
+            let e = best_for.entry(best_j).or_insert((u32::MAX, usize::MAX));
+            if best < e.0 {
+                *e = (best, i);
+            }
+        }
+        let mut pairs: Vec<(usize, usize)> =
+            best_for.into_iter().map(|(j, (_, i))| (i, j)).collect();
+        pairs.sort_unstable();
+        for (i, j) in pairs {
+            let (f1, f2) = (
+                &g.keyframes[id as usize].features[i],
+                &g.keyframes[k as usize].features[j],
+            );
+            let (r1, r2) = (ray(&pose1, f1.normalized), ray(&pose2, f2.normalized));
+            let cos = r1.dot(&r2) / (r1.norm() * r2.norm());
+            if cos > TRIANGULATE_MAX_COS_PARALLAX {
+                continue;
+            }
+            // The closest points of the two rays, and their midpoint.
+            let d = centre2 - centre1;
+            let (a, b, c) = (r1.dot(&r1), r1.dot(&r2), r2.dot(&r2));
+            let (e, f) = (r1.dot(&d), r2.dot(&d));
+            let denom = a * c - b * b;
+            if denom.abs() < 1e-12 {
+                continue;
+            }
+            let (s1, s2) = ((e * c - b * f) / denom, (b * e - a * f) / denom);
+            if s1 <= 0.0 || s2 <= 0.0 {
+                continue;
+            }
+            let point_w = (centre1 + r1 * s1 + centre2 + r2 * s2) * 0.5;
+            let fits = |pose: &Pose3, px: [f64; 2], octave: u8| -> Option<f64> {
+                let p = pose.transform_point(point_w);
+                let (u, v) = pin.project(p)?;
+                let err2 = (u - px[0]).powi(2) + (v - px[1]).powi(2);
+                (err2 <= 5.991 * scale(octave).powi(2)).then(|| p.norm())
+            };
+            let (Some(dist1), Some(dist2)) = (
+                fits(&pose1, f1.ideal_px, f1.keypoint.octave),
+                fits(&pose2, f2.ideal_px, f2.keypoint.octave),
+            ) else {
+                continue;
+            };
+            // Seen nearer, a point shows at a finer level: the distances' ratio must agree with
+            // the levels' (within 1.5 scale steps), or the match is between different things.
+            let by_distance = dist1 / dist2;
+            let by_levels = scale(f2.keypoint.octave) / scale(f1.keypoint.octave);
+            let slack = 1.5 * orb.scale_factor as f64;
+            if by_distance * slack < by_levels || by_distance > by_levels * slack {
+                continue;
+            }
+            let (descriptor, octave1) = (f1.descriptor, f1.keypoint.octave);
+            let l = g.landmarks.len() as u32;
+            g.landmarks.push(crate::graph::Lm {
+                position_w: point_w,
+                descriptor,
+                observations: Vec::new(),
+                first_kf: id,
+                visible: 1,
+                found: 1,
+                bad: false,
+                scale_distance_m: dist1 * scale(octave1),
+                merged_into: None,
+            });
+            g.add_observation(l, id, i as u32);
+            g.add_observation(l, k, j as u32);
+            made.push(l);
+        }
+    }
+    made
+}
+
 pub(crate) fn fuse_across(g: &mut Graph, orb: &vision::OrbOptions, lens: &Lens, size: (u32, u32)) {
     let n = g.keyframes.len();
     let centre_and_axis: Vec<(Vector3<f64>, Vector3<f64>)> = g
