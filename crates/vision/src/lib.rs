@@ -472,18 +472,22 @@ pub fn refine(
 mod tests {
     use super::*;
 
-    fn textured(width: usize, height: usize) -> Vec<u8> {
-        // Squares of pseudo-random gray: plenty of corners.
-        let mut state = 12345u32;
-        let cells: Vec<u8> = (0..(width / 8 + 1) * (height / 8 + 1))
+    /// Squares of `block` pixels of pseudo-random gray (seeded): plenty of corners.
+    pub(crate) fn blocks(width: usize, height: usize, block: usize, seed: u32) -> Vec<u8> {
+        let mut state = seed;
+        let cells: Vec<u8> = (0..(width / block + 1) * (height / block + 1))
             .map(|_| {
                 state = state.wrapping_mul(1664525).wrapping_add(1013904223);
                 (state >> 24) as u8
             })
             .collect();
         (0..width * height)
-            .map(|i| cells[(i / width / 8) * (width / 8 + 1) + (i % width) / 8])
+            .map(|i| cells[(i / width / block) * (width / block + 1) + (i % width) / block])
             .collect()
+    }
+
+    fn textured(width: usize, height: usize) -> Vec<u8> {
+        blocks(width, height, 8, 12345)
     }
 
     #[test]

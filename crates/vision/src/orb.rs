@@ -617,18 +617,9 @@ fn test_pattern() -> Vec<[f32; 4]> {
 mod tests {
     use super::*;
 
+    /// Blocks of 3x3 random gray: corners everywhere, at every strength.
     fn noise(w: usize, h: usize, seed: u32) -> Vec<u8> {
-        let mut s = seed;
-        // Blocks of 3x3 random gray: corners everywhere, at every strength.
-        let cells: Vec<u8> = (0..(w / 3 + 1) * (h / 3 + 1))
-            .map(|_| {
-                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-                (s >> 24) as u8
-            })
-            .collect();
-        (0..w * h)
-            .map(|i| cells[(i / w / 3) * (w / 3 + 1) + (i % w) / 3])
-            .collect()
+        crate::tests::blocks(w, h, 3, seed)
     }
 
     fn level(image: Vec<u8>, width: usize) -> Level {
