@@ -389,8 +389,8 @@ fn bundle_adjustment() -> Vec<Row> {
     ]
 }
 
-/// ORB extraction with relocalization's settings on one core, median over rendered views of
-/// the room. The targets are the budgets the relocalization numbers leave it: 30 pictures a
+/// ORB extraction (ours, single-threaded) with relocalization's settings, median over rendered
+/// views of the room. The targets are the budgets the relocalization numbers leave it: 30 pictures a
 /// second at 960x720 is 33 ms a picture, of which matching and PnP take 10-15; three drones at
 /// 15 Hz on a 2-core station that also renders them leave ~12 ms at 480x360.
 fn orb_extraction() -> Vec<Row> {
@@ -401,10 +401,6 @@ fn orb_extraction() -> Vec<Row> {
             return Vec::new();
         }
     };
-    if let Err(e) = vision::set_threads(1) {
-        eprintln!("ORB extraction not measured: {e}");
-        return Vec::new();
-    }
     let options = reloc::RelocOptions::default().orb;
     let time = |w: u32, h: u32| -> Option<f64> {
         let rays = scene::Rays::new(camera::Camera::tello().scaled(w, h));
