@@ -57,6 +57,7 @@ impl Pose3 {
         [q.w, q.i, q.j, q.k]
     }
 
+    #[inline]
     pub fn inverse(&self) -> Pose3 {
         let rt = self.rotation.transpose();
         Pose3 {
@@ -66,6 +67,7 @@ impl Pose3 {
     }
 
     /// `self * other`: `T_a_b * T_b_c = T_a_c`.
+    #[inline]
     pub fn compose(&self, other: &Pose3) -> Pose3 {
         Pose3 {
             rotation: self.rotation * other.rotation,
@@ -73,6 +75,7 @@ impl Pose3 {
         }
     }
 
+    #[inline]
     pub fn transform_point(&self, p: Vector3<f64>) -> Vector3<f64> {
         self.rotation * p + self.translation_m
     }

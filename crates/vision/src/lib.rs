@@ -195,6 +195,7 @@ pub struct Pinhole {
 
 impl Pinhole {
     /// Pixel of a point in the camera frame; `None` behind it.
+    #[inline]
     pub fn project(&self, p: Vector3<f64>) -> Option<(f64, f64)> {
         (p.z > 1e-6).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
     }
@@ -491,7 +492,9 @@ pub fn refine(
             };
             let c = cost_of(&candidate);
             if c < cost {
-                let small = delta.norm() < 1e-10;
+                // Converged when a step gains next to nothing: the next would only probe (up
+                // to six costings) around the minimum.
+                let small = delta.norm() < 1e-10 || cost - c <= 1e-7 * cost;
                 (pose, cost, lambda) = (candidate, c, (lambda * 0.3).max(1e-7));
                 improved = !small;
                 break;

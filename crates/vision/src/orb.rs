@@ -3,7 +3,8 @@
 //! smoothed patch (Rublee et al., ICCV 2011). It replaces OpenCV's ORB, which spent most of a
 //! picture's time budget (54 ms at 960x720 on this project's 2-core machine) building its
 //! pyramid twice and blurring whole levels one pixel at a time; here the per-pixel passes are
-//! written over 16-pixel lanes that the compiler turns into SIMD.
+//! written over 32-pixel lanes that the compiler turns into SIMD, and the pyramid's horizontal
+//! resampling, a gather no compiler vectorizes, uses SSSE3's byte shuffle.
 
 use crate::{Descriptor, Features, Gray, Keypoint, OrbOptions, VisionError};
 
@@ -199,22 +200,22 @@ impl Orb {
             let w = (image.width as f64 / scale).round() as usize;
             let h = (image.height as f64 / scale).round() as usize;
             let (done, rest) = self.levels.split_at_mut(k);
-            resize(&done[k - 1], &mut rest[0], w.max(1), h.max(1));
+            resize(&done[k - 1], &mut rest[0], w.max(1), h.max(1), true);
         }
     }
 }
 
 with_avx2!(
     resize,
-    fn(src: &Level, dst: &mut Level, w: usize, h: usize),
+    fn(src: &Level, dst: &mut Level, w: usize, h: usize, shuffles: bool),
     resize_rows
 );
 
 /// Bilinear resize of `src` into `dst` (pixel centres aligned), weights in 1/128ths: for each
 /// output row the two source rows are blended down (whole rows: vector code), then sampled
-/// across.
+/// across, 8 outputs per byte shuffle where the CPU has one.
 #[inline(always)]
-fn resize_rows(src: &Level, dst: &mut Level, w: usize, h: usize) {
+fn resize_rows(src: &Level, dst: &mut Level, w: usize, h: usize, shuffles: bool) {
     dst.width = w;
     dst.height = h;
     dst.image.resize(w * h, 0);
@@ -236,7 +237,9 @@ fn resize_rows(src: &Level, dst: &mut Level, w: usize, h: usize) {
             (x0 as u32, wx)
         })
         .collect();
-    let mut blended = vec![0u8; sw];
+    let blocks = shuffles.then(|| Shuffles::new(&cols)).flatten();
+    // Padded so that every block's 16-byte load stays inside.
+    let mut blended = vec![0u8; sw + 16];
     for y in 0..h {
         let (y0, wy) = taps(y, sh as f32 / h as f32, sh);
         let top = &src.image[y0 * sw..(y0 + 1) * sw];
@@ -245,13 +248,126 @@ fn resize_rows(src: &Level, dst: &mut Level, w: usize, h: usize) {
             *d = ((a as u16 * (128 - wy) + b as u16 * wy + 64) >> 7) as u8;
         }
         let out = &mut dst.image[y * w..(y + 1) * w];
-        for (d, &(x0, wx)) in out.iter_mut().zip(&cols) {
+        let done = blocks.as_ref().map_or(0, |b| b.resample(&blended, out));
+        for (d, &(x0, wx)) in out[done..].iter_mut().zip(&cols[done..]) {
             let pair = &blended[x0 as usize..x0 as usize + 2];
             *d = ((pair[0] as u16 * (128 - wx) + pair[1] as u16 * wx + 64) >> 7) as u8;
         }
     }
 }
 
+/// A horizontal resample's taps in blocks of 8 outputs, for SSSE3's byte shuffle: per block,
+/// where its 16 source bytes start, which of them each output's two taps are (as 16-bit lanes:
+/// the high byte's index 0x80 reads as zero) and their weights. Same arithmetic as the scalar
+/// loop, so the pyramid does not depend on the CPU.
+struct Shuffles(Vec<Shuffle>);
+
+#[derive(Clone, Copy)]
+struct Shuffle {
+    start: u32,
+    left: [u8; 16],
+    right: [u8; 16],
+    weight_left: [u16; 8],
+    weight_right: [u16; 8],
+}
+
+impl Shuffles {
+    /// None where the CPU has no byte shuffle, or some block's taps span over 16 bytes (a
+    /// downscale by more than about 2).
+    fn new(cols: &[(u32, u16)]) -> Option<Shuffles> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("ssse3") {
+            let mut blocks = Vec::with_capacity(cols.len() / 8);
+            for chunk in cols.chunks_exact(8) {
+                let start = chunk[0].0;
+                let mut b = Shuffle {
+                    start,
+                    left: [0x80; 16],
+                    right: [0x80; 16],
+                    weight_left: [0; 8],
+                    weight_right: [0; 8],
+                };
+                for (j, &(x0, wx)) in chunk.iter().enumerate() {
+                    let at = x0 - start;
+                    if at + 1 >= 16 {
+                        return None;
+                    }
+                    b.left[2 * j] = at as u8;
+                    b.right[2 * j] = at as u8 + 1;
+                    b.weight_left[j] = 128 - wx;
+                    b.weight_right[j] = wx;
+                }
+                blocks.push(b);
+            }
+            return Some(Shuffles(blocks));
+        }
+        let _ = cols;
+        None
+    }
+
+    /// Writes the blocks' outputs of one row from `blended` (padded by 16 bytes) and returns how
+    /// many were written.
+    fn resample(&self, blended: &[u8], out: &mut [u8]) -> usize {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: `Shuffles::new` returned blocks only after finding SSSE3 on this CPU;
+            // every load and store goes through a bounds-checked slice of its length.
+            #[allow(unsafe_code)]
+            unsafe {
+                shuffle::resample(&self.0, blended, out)
+            };
+            self.0.len() * 8
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (blended, out);
+            0
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod shuffle {
+    use super::Shuffle;
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "ssse3")]
+    pub(super) unsafe fn resample(blocks: &[Shuffle], blended: &[u8], out: &mut [u8]) {
+        let round = _mm_set1_epi16(64);
+        for (b, o) in blocks.iter().zip(out.chunks_exact_mut(8)) {
+            let src = &blended[b.start as usize..b.start as usize + 16];
+            let v = _mm_loadu_si128(src.as_ptr().cast());
+            let left = _mm_shuffle_epi8(v, _mm_loadu_si128(b.left.as_ptr().cast()));
+            let right = _mm_shuffle_epi8(v, _mm_loadu_si128(b.right.as_ptr().cast()));
+            let sum = _mm_add_epi16(
+                _mm_add_epi16(
+                    _mm_mullo_epi16(left, _mm_loadu_si128(b.weight_left.as_ptr().cast())),
+                    _mm_mullo_epi16(right, _mm_loadu_si128(b.weight_right.as_ptr().cast())),
+                ),
+                round,
+            );
+            let px = _mm_packus_epi16(_mm_srli_epi16(sum, 7), _mm_setzero_si128());
+            _mm_storel_epi64(o.as_mut_ptr().cast(), px);
+        }
+    }
+}
+
+/// Bit i set where `flags[i]` is 1 (each is 0 or 1), eight at a time: the multiply gathers
+/// byte j's low bit into bit 56 + j. (A loop of shifts and ors does not vectorize.)
+#[inline(always)]
+fn bitmask(flags: &[u8; LANES]) -> u32 {
+    let mut bits = 0u32;
+    for k in 0..LANES / 8 {
+        let mut word = [0u8; 8];
+        word.copy_from_slice(&flags[8 * k..8 * k + 8]);
+        let gathered = u64::from_le_bytes(word).wrapping_mul(0x0102_0408_1020_4080) >> 56;
+        bits |= (gathered as u32) << (8 * k);
+    }
+    bits
+}
+
+#[inline(always)]
 fn load(image: &[u8], at: usize) -> [u8; LANES] {
     let mut a = [0u8; LANES];
     a.copy_from_slice(&image[at..at + LANES]);
@@ -259,9 +375,14 @@ fn load(image: &[u8], at: usize) -> [u8; LANES] {
 }
 
 with_avx2!(
-    fast_candidates,
-    fn(image: &[u8], score: &mut [u8], w: usize, threshold: u8, out: &mut Vec<usize>),
+    fast_scores,
+    fn(image: &[u8], score: &mut [u8], w: usize, threshold: u8),
     fast_rows
+);
+with_avx2!(
+    local_maxima,
+    fn(score: &[u8], w: usize, out: &mut Vec<usize>),
+    maxima_rows
 );
 with_avx2!(blur, fn(level: &mut Level), blur_rows);
 with_avx2!(
@@ -299,11 +420,11 @@ fn describe_level(
     }
 }
 
-/// The pixels (indices into `image`) that pass FAST-9 at `threshold`, at least [`EDGE`] from
-/// the border, `LANES` at a time; their FAST score goes into `score` (the largest threshold
-/// at which each is still a corner; 0 elsewhere).
+/// The FAST score of the pixels at least [`EDGE`] from the border that pass FAST-9 at
+/// `threshold` (the largest threshold at which each is still a corner), `LANES` at a time,
+/// into `score`, which is 0 elsewhere.
 #[inline(always)]
-fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8, out: &mut Vec<usize>) {
+fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
     let h = image.len() / w;
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
     let x_end = w - EDGE;
@@ -316,43 +437,103 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8, out: &mut 
             }
             let at = y * w + x;
             let c = load(image, at);
-            let hi = c.map(|v| v.saturating_add(threshold));
-            let lo = c.map(|v| v.saturating_sub(threshold));
+            let (mut hi, mut lo) = ([0u8; LANES], [0u8; LANES]);
+            for i in 0..LANES {
+                (hi[i], lo[i]) = (
+                    c[i].saturating_add(threshold),
+                    c[i].saturating_sub(threshold),
+                );
+            }
             let ring = |k: usize| load(image, (at as isize + offsets[k]) as usize);
             // A 9-pixel arc of the 16 covers pixel 0 or 8, and pixel 4 or 12.
             let (p0, p4, p8, p12) = (ring(0), ring(4), ring(8), ring(12));
-            let mut any = 0u8;
+            let (mut any_brighter, mut any_darker) = (0u8, 0u8);
             for i in 0..LANES {
                 let b = |p: [u8; LANES]| (p[i] > hi[i]) as u8;
                 let d = |p: [u8; LANES]| (p[i] < lo[i]) as u8;
-                any |= ((b(p0) | b(p8)) & (b(p4) | b(p12))) | ((d(p0) | d(p8)) & (d(p4) | d(p12)));
+                let (b0, b4, b8, b12) = (b(p0), b(p4), b(p8), b(p12));
+                let (d0, d4, d8, d12) = (d(p0), d(p4), d(p8), d(p12));
+                any_brighter |= (b0 | b8) & (b4 | b12);
+                any_darker |= (d0 | d8) & (d4 | d12);
             }
-            if any != 0 {
-                let ring: [[u8; LANES]; 16] = std::array::from_fn(ring);
-                let mut brighter = [[0u8; LANES]; 16];
-                let mut darker = [[0u8; LANES]; 16];
-                for k in 0..16 {
+            if any_brighter | any_darker != 0 {
+                let mut ring = [[0u8; LANES]; 16];
+                for (k, r) in ring.iter_mut().enumerate() {
+                    *r = load(image, (at as isize + offsets[k]) as usize);
+                }
+                // Only the sides some lane may be a corner on.
+                let mut best = [0u8; LANES];
+                let mut gap = [[0u8; LANES]; 16];
+                if any_brighter != 0 {
+                    for (g, r) in gap.iter_mut().zip(&ring) {
+                        for i in 0..LANES {
+                            g[i] = r[i].saturating_sub(c[i]);
+                        }
+                    }
+                    best = arc_score(&gap);
+                }
+                if any_darker != 0 {
+                    for (g, r) in gap.iter_mut().zip(&ring) {
+                        for i in 0..LANES {
+                            g[i] = c[i].saturating_sub(r[i]);
+                        }
+                    }
+                    let d = arc_score(&gap);
                     for i in 0..LANES {
-                        brighter[k][i] = ring[k][i].saturating_sub(c[i]);
-                        darker[k][i] = c[i].saturating_sub(ring[k][i]);
+                        best[i] = best[i].max(d[i]);
                     }
                 }
-                let (b, d) = (arc_score(&brighter), arc_score(&darker));
-                let mut bits = 0u32;
                 let mut strength = [0u8; LANES];
                 for i in 0..LANES {
-                    let best = b[i].max(d[i]);
-                    let corner = best > threshold;
-                    strength[i] = if corner { best - 1 } else { 0 };
-                    bits |= (corner as u32) << i;
+                    strength[i] = if best[i] > threshold { best[i] - 1 } else { 0 };
                 }
+                // Lanes before `done` were scored by the previous (overlapping) step, alike.
                 score[at..at + LANES].copy_from_slice(&strength);
-                // Lanes before `done` were found by the previous (overlapping) step.
-                bits &= u32::MAX << (done - x);
-                while bits != 0 {
-                    out.push(at + bits.trailing_zeros() as usize);
-                    bits &= bits - 1;
+            }
+            done = x + LANES;
+            x += LANES;
+        }
+    }
+}
+
+/// The pixels (indices into `score`) at least [`EDGE`] from the border whose score is above
+/// all 8 neighbours' (so above 0), row by row, `LANES` at a time.
+#[inline(always)]
+fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<usize>) {
+    let h = score.len() / w;
+    let x_end = w - EDGE;
+    for y in EDGE..h - EDGE {
+        let rows = [
+            &score[(y - 1) * w..y * w],
+            &score[y * w..(y + 1) * w],
+            &score[(y + 1) * w..(y + 2) * w],
+        ];
+        let mut x = EDGE;
+        let mut done = EDGE;
+        while done < x_end {
+            if x + LANES > x_end {
+                x = x_end - LANES;
+            }
+            let c = load(rows[1], x);
+            // Branch-free: about half the steps hold a corner, too many to predict.
+            let mut m = load(rows[1], x - 1);
+            let right = load(rows[1], x + 1);
+            for r in [rows[0], rows[2]] {
+                let (a, b, d) = (load(r, x - 1), load(r, x), load(r, x + 1));
+                for i in 0..LANES {
+                    m[i] = m[i].max(a[i]).max(b[i]).max(d[i]);
                 }
+            }
+            let mut maximum = [0u8; LANES];
+            for i in 0..LANES {
+                maximum[i] = (c[i] > m[i].max(right[i])) as u8;
+            }
+            let mut bits = bitmask(&maximum);
+            // Lanes before `done` were found by the previous (overlapping) step.
+            bits &= u32::MAX << (done - x);
+            while bits != 0 {
+                out.push(y * w + x + bits.trailing_zeros() as usize);
+                bits &= bits - 1;
             }
             done = x + LANES;
             x += LANES;
@@ -364,44 +545,24 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8, out: &mut 
 /// suppression on the FAST score.
 fn detect(level: &mut Level, threshold: u8) -> Vec<Corner> {
     let (w, h) = (level.width, level.height);
-    let mut corners = Vec::new();
     if w < 2 * EDGE + LANES || h < 2 * EDGE + 1 {
-        return corners;
+        return Vec::new();
     }
     level.score.clear();
     level.score.resize(w * h, 0);
-    let mut candidates = Vec::new();
-    fast_candidates(
-        &level.image,
-        &mut level.score,
-        w,
-        threshold,
-        &mut candidates,
-    );
-    let s = &level.score;
-    for &at in &candidates {
-        let v = s[at];
-        let neighbours = [
-            at - w - 1,
-            at - w,
-            at - w + 1,
-            at - 1,
-            at + 1,
-            at + w - 1,
-            at + w,
-            at + w + 1,
-        ];
-        if neighbours.iter().all(|&n| s[n] < v) {
-            corners.push(Corner {
-                x: (at % w) as u16,
-                y: (at / w) as u16,
-                rank: v,
-                level: 0,
-                at: ((at % w) as f32, (at / w) as f32),
-            });
-        }
-    }
-    corners
+    fast_scores(&level.image, &mut level.score, w, threshold);
+    let mut maxima = Vec::new();
+    local_maxima(&level.score, w, &mut maxima);
+    maxima
+        .into_iter()
+        .map(|at| Corner {
+            x: (at % w) as u16,
+            y: (at / w) as u16,
+            rank: level.score[at],
+            level: 0,
+            at: ((at % w) as f32, (at / w) as f32),
+        })
+        .collect()
 }
 
 /// Per lane, the best over the 16 arcs of 9 of the arc's least difference: `min` over 9 by
@@ -490,11 +651,8 @@ fn blur_rows(level: &mut Level) {
         let row = &level.image[y * w..(y + 1) * w];
         let out = &mut level.scratch[y * w + 3..(y + 1) * w - 3];
         for (x, o) in out.iter_mut().enumerate() {
-            let mut acc = 128u16;
-            for (k, &wk) in BLUR.iter().enumerate() {
-                acc += row[x + k] as u16 * wk;
-            }
-            *o = (acc >> 8) as u8;
+            let p = |k: usize| row[x + k] as u16;
+            *o = (symmetric(p(0) + p(6), p(1) + p(5), p(2) + p(4), p(3)) >> 8) as u8;
         }
     }
     for y in 3..h - 3 {
@@ -502,13 +660,17 @@ fn blur_rows(level: &mut Level) {
             std::array::from_fn(|k| &level.scratch[(y + k - 3) * w..(y + k - 2) * w]);
         let out = &mut level.blurred[y * w..(y + 1) * w];
         for (x, o) in out.iter_mut().enumerate() {
-            let mut acc = 128u16;
-            for (r, &wk) in rows.iter().zip(&BLUR) {
-                acc += r[x] as u16 * wk;
-            }
-            *o = (acc >> 8) as u8;
+            let p = |k: usize| rows[k][x] as u16;
+            *o = (symmetric(p(0) + p(6), p(1) + p(5), p(2) + p(4), p(3)) >> 8) as u8;
         }
     }
+}
+
+/// The 7 taps of [`BLUR`] from the sums of the pixel pairs it weighs alike, rounded: 4
+/// multiplications rather than 7 (the kernel is symmetric), to the same sum.
+#[inline(always)]
+fn symmetric(outer: u16, far: u16, near: u16, centre: u16) -> u16 {
+    128 + outer * BLUR[0] + far * BLUR[1] + near * BLUR[2] + centre * BLUR[3]
 }
 
 /// The direction from the keypoint to its patch's intensity centroid, degrees in [0, 360).
@@ -657,31 +819,68 @@ mod tests {
     }
 
     #[test]
-    fn fast_finds_exactly_the_corners_of_its_definition() {
+    fn fast_scores_exactly_the_corners_of_its_definition_and_keeps_their_local_maxima() {
         let (w, h) = (97, 60);
         for seed in [1, 2, 3] {
             let img = noise(w, h, seed);
             let mut score = vec![0u8; w * h];
-            let mut found = Vec::new();
-            fast_candidates(&img, &mut score, w, 20, &mut found);
-            let mut expected = Vec::new();
+            fast_scores(&img, &mut score, w, 20);
+            let mut expected = vec![0u8; w * h];
             for y in EDGE..h - EDGE {
                 for x in EDGE..w - EDGE {
-                    let s = fast_by_definition(&img, w, x, y, 20);
                     // Ours is the largest t at which the pixel still passes, i.e. its
                     // defining t; the strict inequality makes it one less than the least gap.
-                    if s > 0 {
-                        assert_eq!(score[y * w + x], s, "score at ({x}, {y})");
-                        expected.push(y * w + x);
-                    }
+                    expected[y * w + x] = fast_by_definition(&img, w, x, y, 20);
                 }
             }
-            assert!(expected.len() > 50, "{}", expected.len());
-            assert_eq!(found, expected);
-            // The baseline build of the same loop agrees with whatever the CPU dispatched to.
+            assert!(expected.iter().filter(|&&s| s > 0).count() > 50);
+            assert_eq!(score, expected);
+            // The baseline build of the same loops agrees with whatever the CPU dispatched to.
+            let mut plain = vec![0u8; w * h];
+            fast_rows(&img, &mut plain, w, 20);
+            assert_eq!(plain, score);
+            let mut maxima = Vec::new();
+            local_maxima(&score, w, &mut maxima);
+            let strict: Vec<usize> = (EDGE..h - EDGE)
+                .flat_map(|y| (EDGE..w - EDGE).map(move |x| y * w + x))
+                .filter(|&at| {
+                    let v = score[at];
+                    v > 0
+                        && [-1isize, 0, 1].iter().all(|&dy| {
+                            [-1isize, 0, 1].iter().all(|&dx| {
+                                (dx, dy) == (0, 0)
+                                    || score[(at as isize + dy * w as isize + dx) as usize] < v
+                            })
+                        })
+                })
+                .collect();
+            assert!(strict.len() > 20, "{}", strict.len());
+            assert_eq!(maxima, strict);
             let mut plain = Vec::new();
-            fast_rows(&img, &mut vec![0u8; w * h], w, 20, &mut plain);
-            assert_eq!(plain, found);
+            maxima_rows(&score, w, &mut plain);
+            assert_eq!(plain, maxima);
+        }
+    }
+
+    #[test]
+    fn resize_is_the_same_with_and_without_shuffles() {
+        let src = level(noise(203, 77, 4), 203);
+        // From barely smaller to halved, and a third, which falls back to the scalar loop.
+        for w in [200, 170, 169, 120, 101, 68] {
+            let (mut a, mut b) = (Level::default(), Level::default());
+            resize(&src, &mut a, w, 60, true);
+            resize_rows(&src, &mut b, w, 60, false);
+            assert_eq!(a.image, b.image, "width {w}");
+        }
+        let cols: Vec<(u32, u16)> = (0..100).map(|x| (x * 5 / 2, 64)).collect();
+        assert!(
+            Shuffles::new(&cols).is_none(),
+            "8 outputs at 2.5x span 19 bytes"
+        );
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("ssse3") {
+            let cols: Vec<(u32, u16)> = (0..100).map(|x| (x * 6 / 5, 64)).collect();
+            assert_eq!(Shuffles::new(&cols).map(|s| s.0.len()), Some(12));
         }
     }
 
