@@ -366,17 +366,23 @@ pub fn solve_pnp_ransac(
             }
         }
     }
+    // Each hypothesis refined once on its inliers; the one that then has the most is refined
+    // again on its new set.
     let mut best: Option<(Pose3, Vec<usize>)> = None;
     for (_, start, count) in top {
         if count < min_inliers {
             continue;
         }
-        let mut pose = start;
-        let mut chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
-        for _ in 0..2 {
-            pose = refine(points_world, pixels, sigmas_px, &chosen, camera, &pose);
-            chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
-        }
+        let chosen = inliers(
+            &start,
+            points_world,
+            pixels,
+            sigmas_px,
+            camera,
+            options.chi2,
+        );
+        let pose = refine(points_world, pixels, sigmas_px, &chosen, camera, &start);
+        let chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
         if best.as_ref().map_or(true, |(_, b)| chosen.len() > b.len()) {
             best = Some((pose, chosen));
         }
@@ -384,6 +390,8 @@ pub fn solve_pnp_ransac(
     let Some((pose, chosen)) = best else {
         return Ok(None);
     };
+    let pose = refine(points_world, pixels, sigmas_px, &chosen, camera, &pose);
+    let chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
     if chosen.len() < min_inliers {
         return Ok(None);
     }

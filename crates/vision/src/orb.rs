@@ -565,27 +565,32 @@ fn detect(level: &mut Level, threshold: u8) -> Vec<Corner> {
         .collect()
 }
 
-/// Per lane, the best over the 16 arcs of 9 of the arc's least difference: `min` over 9 by
-/// doubling (2, 4, 8, then one more), `max` over the starts.
+/// Per lane, the best over the 16 arcs of 9 of the arc's least difference. Arcs `j` and `j + 1`
+/// share the 8 pixels `j + 1 ..= j + 8`, so the better of the two is
+/// `min(min(those 8), max(d[j], d[j + 9]))`: 8 pairs, each from a minimum over 8 taken by
+/// doubling (2, 4, 8) at odd starts only.
 #[inline(always)]
 fn arc_score(d: &[[u8; LANES]; 16]) -> [u8; LANES] {
-    let mut m2 = [[0u8; LANES]; 16];
-    let mut m4 = [[0u8; LANES]; 16];
+    let mut m2 = [[0u8; LANES]; 8];
+    let mut m4 = [[0u8; LANES]; 8];
     let mut best = [0u8; LANES];
-    for k in 0..16 {
+    // m2[h] and m4[h] start at pixel 2h + 1.
+    for (h, m) in m2.iter_mut().enumerate() {
+        let k = 2 * h + 1;
         for i in 0..LANES {
-            m2[k][i] = d[k][i].min(d[(k + 1) % 16][i]);
+            m[i] = d[k][i].min(d[(k + 1) % 16][i]);
         }
     }
-    for k in 0..16 {
+    for h in 0..8 {
         for i in 0..LANES {
-            m4[k][i] = m2[k][i].min(m2[(k + 2) % 16][i]);
+            m4[h][i] = m2[h][i].min(m2[(h + 1) % 8][i]);
         }
     }
-    for k in 0..16 {
+    for h in 0..8 {
+        let j = 2 * h;
         for i in 0..LANES {
-            let m8 = m4[k][i].min(m4[(k + 4) % 16][i]);
-            best[i] = best[i].max(m8.min(d[(k + 8) % 16][i]));
+            let m8 = m4[h][i].min(m4[(h + 2) % 8][i]);
+            best[i] = best[i].max(m8.min(d[j][i].max(d[(j + 9) % 16][i])));
         }
     }
     best
