@@ -17,7 +17,7 @@ use map::{Intrinsics, Keyframe, Map, StoredPose, NO_LANDMARK};
 use nalgebra::Vector3;
 use std::collections::{HashMap, HashSet};
 use std::sync::mpsc::Receiver;
-use std::sync::Arc;
+use std::sync::{Arc, MutexGuard};
 use std::time::Instant;
 use vision::distinct_nearest;
 use vision::PnpOptions;
@@ -58,10 +58,11 @@ impl Mapper {
     fn process(&mut self, id: u32) {
         let t = Instant::now();
         let shared = self.shared.clone();
+        self.train_vocabulary();
         let Ok(mut g) = shared.graph.lock() else {
             return;
         };
-        self.index_words(&mut g, id);
+        index_words(&mut g, id);
         // Landmarks this keyframe made join probation; its matched ones get better descriptors.
         for i in 0..g.keyframes[id as usize].landmarks.len() {
             let l = g.keyframes[id as usize].landmarks[i];
@@ -80,16 +81,36 @@ impl Mapper {
             .take(self.options.local_window)
             .map(|c| c.0)
             .collect();
+        // The graph is let go between the steps below (each a few milliseconds), so that
+        // tracking, which locks it several times a frame, waits for one step at most rather
+        // than for them all (1.1 s over TUM's 70 keyframes, 3 ms a frame).
         // Features no stereo pair or depth placed, matched in a neighbour along the epipolar
         // line and triangulated, join probation too; the fusion below then merges them with
         // any landmark they duplicate.
-        let made = triangulate(&mut g, &self.options.build.orb, &self.lens, id, &neighbours);
+        let mut made = Vec::new();
+        for &k in neighbours.iter().take(TRIANGULATE_NEIGHBOURS) {
+            let Some(again) = pause(&shared, g) else {
+                return;
+            };
+            g = again;
+            made.extend(triangulate(
+                &mut g,
+                &self.options.build.orb,
+                &self.lens,
+                id,
+                &[k],
+            ));
+        }
         self.recent.extend_from_slice(&made);
         // Fuse both ways: the neighbours' landmarks into this keyframe, and its into theirs.
         let theirs = g.candidates_of(&neighbours);
         g.fuse(&self.options.build.orb, &self.lens, self.size, id, &theirs);
         let mine = g.candidates_of(&[id]);
         for &k in &neighbours {
+            let Some(again) = pause(&shared, g) else {
+                return;
+            };
+            g = again;
             g.fuse(&self.options.build.orb, &self.lens, self.size, k, &mine);
         }
         self.cull(&mut g, id);
@@ -116,35 +137,36 @@ impl Mapper {
         }
     }
 
-    fn index_words(&self, g: &mut Graph, id: u32) {
-        if g.vocabulary.is_none() && g.keyframes.len() >= VOCABULARY_AFTER {
-            let o = &self.options.build;
-            let all: Vec<_> = g
-                .keyframes
-                .iter()
-                .flat_map(|k| k.features.iter().map(|f| f.descriptor))
-                .collect();
-            let mut voc = Vocabulary::train(&all, o.branching, o.depth);
-            let documents: Vec<Vec<u32>> = g
-                .keyframes
-                .iter()
-                .map(|k| voc.words_of(&k.features.iter().map(|f| f.descriptor).collect::<Vec<_>>()))
-                .collect();
-            voc.set_idf(&documents);
-            for k in g.keyframes.iter_mut() {
-                let d: Vec<_> = k.features.iter().map(|f| f.descriptor).collect();
-                k.bow = voc.transform(&d, 0).0;
+    /// Trains the vocabulary once the map has [`VOCABULARY_AFTER`] keyframes, on their
+    /// descriptors copied out, so the graph stays unlocked for the 0.2 s that takes; then
+    /// indexes every keyframe with it.
+    fn train_vocabulary(&self) {
+        let documents: Vec<Vec<vision::Descriptor>> = {
+            let Ok(g) = self.shared.graph.lock() else {
+                return;
+            };
+            if g.vocabulary.is_some() || g.keyframes.len() < VOCABULARY_AFTER {
+                return;
             }
-            g.vocabulary = Some(voc);
-        } else if let Some(voc) = &g.vocabulary {
-            let d: Vec<_> = g.keyframes[id as usize]
-                .features
+            g.keyframes
                 .iter()
-                .map(|f| f.descriptor)
-                .collect();
-            let bow = voc.transform(&d, 0).0;
-            g.keyframes[id as usize].bow = bow;
+                .map(|k| k.features.iter().map(|f| f.descriptor).collect())
+                .collect()
+        };
+        let o = &self.options.build;
+        let all: Vec<_> = documents.iter().flatten().copied().collect();
+        let mut voc = Vocabulary::train(&all, o.branching, o.depth);
+        let words: Vec<Vec<u32>> = documents.iter().map(|d| voc.words_of(d)).collect();
+        voc.set_idf(&words);
+        let Ok(mut g) = self.shared.graph.lock() else {
+            return;
+        };
+        // Keyframes that came meanwhile are indexed too.
+        for k in g.keyframes.iter_mut() {
+            let d: Vec<_> = k.features.iter().map(|f| f.descriptor).collect();
+            k.bow = voc.transform(&d, 0).0;
         }
+        g.vocabulary = Some(voc);
     }
 
     /// ORB-SLAM's culling of young landmarks: gone when tracking found them in under a quarter
@@ -191,52 +213,86 @@ impl Mapper {
     /// A verified loop for keyframe `id`: the older keyframe, the keyframe's pose in the old
     /// map's frame, and its features matched to the old landmarks.
     fn detect_loop(&self, id: u32) -> Option<LoopFound> {
-        let g = self.shared.graph.lock().ok()?;
-        g.vocabulary.as_ref()?;
-        if id < LOOP_MIN_AGE {
-            return None;
+        // The candidates and their landmarks are copied out under the lock; the brute-force
+        // matching and RANSAC (tens of milliseconds a keyframe) run with the graph unlocked,
+        // so tracking does not wait on them.
+        struct Try {
+            keyframe: u32,
+            targets: Vec<(u32, vision::Descriptor)>,
+            positions_w: HashMap<u32, Vector3<f64>>,
         }
-        let kf = &g.keyframes[id as usize];
-        let covisible = g.covisible(id);
-        let connected: HashSet<u32> = covisible.iter().map(|c| c.0).collect();
-        let min_score = covisible
-            .iter()
-            .take(10)
-            .map(|c| Vocabulary::score(&kf.bow, &g.keyframes[c.0 as usize].bow))
-            .fold(f32::INFINITY, f32::min);
-        let min_score = if min_score.is_finite() {
-            min_score
-        } else {
-            0.0
-        };
-        let mut ranked: Vec<(u32, f32)> = (0..id.saturating_sub(LOOP_MIN_AGE))
-            .filter(|k| !connected.contains(k))
-            .map(|k| (k, Vocabulary::score(&kf.bow, &g.keyframes[k as usize].bow)))
-            .filter(|&(_, s)| s >= min_score && s > 0.0)
-            .collect();
-        ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
-        for &(cand, _) in ranked.iter().take(3) {
-            let targets: Vec<(u32, vision::Descriptor)> = g.keyframes[cand as usize]
-                .landmarks
+        let (features, measurements, connected, tries) = {
+            let g = self.shared.graph.lock().ok()?;
+            g.vocabulary.as_ref()?;
+            if id < LOOP_MIN_AGE {
+                return None;
+            }
+            let kf = &g.keyframes[id as usize];
+            let covisible = g.covisible(id);
+            let connected: HashSet<u32> = covisible.iter().map(|c| c.0).collect();
+            let min_score = covisible
                 .iter()
-                .filter(|&&l| l != NO_LANDMARK && !g.landmarks[l as usize].bad)
-                .map(|&l| (l, g.landmarks[l as usize].descriptor))
+                .take(10)
+                .map(|c| Vocabulary::score(&kf.bow, &g.keyframes[c.0 as usize].bow))
+                .fold(f32::INFINITY, f32::min);
+            let min_score = if min_score.is_finite() {
+                min_score
+            } else {
+                0.0
+            };
+            let mut ranked: Vec<(u32, f32)> = (0..id.saturating_sub(LOOP_MIN_AGE))
+                .filter(|k| !connected.contains(k))
+                .map(|k| (k, Vocabulary::score(&kf.bow, &g.keyframes[k as usize].bow)))
+                .filter(|&(_, s)| s >= min_score && s > 0.0)
                 .collect();
-            let pairs = match_descriptors(&kf.features, &targets, 50, 0.75);
+            ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let tries: Vec<Try> = ranked
+                .iter()
+                .take(3)
+                .map(|&(cand, _)| {
+                    let kept: Vec<u32> = g.keyframes[cand as usize]
+                        .landmarks
+                        .iter()
+                        .copied()
+                        .filter(|&l| l != NO_LANDMARK && !g.landmarks[l as usize].bad)
+                        .collect();
+                    Try {
+                        keyframe: cand,
+                        targets: kept
+                            .iter()
+                            .map(|&l| (l, g.landmarks[l as usize].descriptor))
+                            .collect(),
+                        positions_w: kept
+                            .iter()
+                            .map(|&l| (l, g.landmarks[l as usize].position_w))
+                            .collect(),
+                    }
+                })
+                .collect();
+            if tries.is_empty() {
+                return None;
+            }
+            (
+                kf.features.clone(),
+                kf.measurements.clone(),
+                connected,
+                tries,
+            )
+        };
+        for t in tries {
+            let cand = t.keyframe;
+            let pairs = match_descriptors(&features, &t.targets, 50, 0.75);
             if pairs.len() < 20 {
                 continue;
             }
-            let points: Vec<Vector3<f64>> = pairs
-                .iter()
-                .map(|&(_, l)| g.landmarks[l as usize].position_w)
-                .collect();
+            let points: Vec<Vector3<f64>> = pairs.iter().map(|&(_, l)| t.positions_w[&l]).collect();
             let pixels: Vec<(f64, f64)> = pairs
                 .iter()
-                .map(|&(i, _)| (kf.measurements[i].u, kf.measurements[i].v))
+                .map(|&(i, _)| (measurements[i].u, measurements[i].v))
                 .collect();
             let sigmas: Vec<f64> = pairs
                 .iter()
-                .map(|&(i, _)| 1.0 / kf.measurements[i].information.sqrt())
+                .map(|&(i, _)| 1.0 / measurements[i].information.sqrt())
                 .collect();
             let Ok(Some(solution)) = vision::solve_pnp_ransac(
                 &points,
@@ -248,6 +304,8 @@ impl Mapper {
             ) else {
                 continue;
             };
+            // Verified by RANSAC: the guided search against the graph as it is now.
+            let g = self.shared.graph.lock().ok()?;
             let mut local = vec![cand];
             local.extend(g.covisible(cand).into_iter().take(10).map(|c| c.0));
             let candidates: Vec<_> = g
@@ -260,17 +318,17 @@ impl Mapper {
                         .any(|(k, _)| connected.contains(k) || *k == id)
                 })
                 .collect();
-            let grid = grid_of(self.size, &kf.features);
+            let grid = grid_of(self.size, &features);
             let mut pose = solution.camera_from_world;
-            let mut matched = vec![NO_LANDMARK; kf.features.len()];
+            let mut matched = vec![NO_LANDMARK; features.len()];
             let mut inliers = 0;
             for radius in [10.0, 4.0] {
                 search_by_projection(
                     &self.options.build.orb,
                     &self.lens,
                     self.size,
-                    &kf.features,
-                    &kf.measurements,
+                    &features,
+                    &measurements,
                     &grid,
                     &pose,
                     &candidates,
@@ -285,7 +343,7 @@ impl Mapper {
                     .iter()
                     .map(|&i| g.landmarks[matched[i] as usize].position_w)
                     .collect();
-                let ms: Vec<_> = idx.iter().map(|&i| kf.measurements[i]).collect();
+                let ms: Vec<_> = idx.iter().map(|&i| measurements[i]).collect();
                 let mut outlier = vec![false; idx.len()];
                 let (p, n) = optimize_pose(&self.lens, &pts, &ms, &pose, &mut outlier);
                 for (k, &i) in idx.iter().enumerate() {
@@ -585,6 +643,27 @@ const TRIANGULATE_MIN_BASELINE_M: f64 = 0.02;
 const TRIANGULATE_MAX_COS_PARALLAX: f64 = 0.9998;
 /// The most covisible neighbours a keyframe is triangulated with.
 const TRIANGULATE_NEIGHBOURS: usize = 5;
+
+/// Indexes keyframe `id` with the vocabulary, once there is one.
+fn index_words(g: &mut Graph, id: u32) {
+    if let Some(voc) = &g.vocabulary {
+        let d: Vec<_> = g.keyframes[id as usize]
+            .features
+            .iter()
+            .map(|f| f.descriptor)
+            .collect();
+        let bow = voc.transform(&d, 0).0;
+        g.keyframes[id as usize].bow = bow;
+    }
+}
+
+/// Lets go of the graph for a moment, so that a tracker waiting on it gets it first, and
+/// takes it back (None if a thread panicked holding it).
+fn pause<'a>(shared: &'a Shared, g: MutexGuard<'a, Graph>) -> Option<MutexGuard<'a, Graph>> {
+    drop(g);
+    std::thread::yield_now();
+    shared.graph.lock().ok()
+}
 
 /// ORB-SLAM's new map points: keyframe `id`'s features that observe no landmark, matched to
 /// those of each neighbour (in turn) that observe none either, by descriptor (best within

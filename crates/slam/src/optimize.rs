@@ -194,8 +194,16 @@ pub fn optimize_pose(
     let mut pose = *start;
     for round in 0..4 {
         let robust = round < 3;
-        let mut lambda = 1e-4;
-        for _ in 0..10 {
+        let cost_of = |r: &nalgebra::Vector3<f64>, m: &Measurement| {
+            let s = chi2(r, m);
+            if robust {
+                huber_cost(s, m.chi2_bound())
+            } else {
+                s
+            }
+        };
+        // The normal equations at `pose`, and its cost.
+        let normal = |pose: &Pose3, outlier: &[bool]| {
             let mut h = Matrix6::zeros();
             let mut b = Vector6::zeros();
             let mut cost = 0.0;
@@ -207,21 +215,21 @@ pub fn optimize_pose(
                 let Some((r, jp, _)) = residual(lens, &p_c, m) else {
                     continue;
                 };
-                let s = chi2(&r, m);
                 let w = if robust {
-                    huber_weight(s, m.chi2_bound())
+                    huber_weight(chi2(&r, m), m.chi2_bound())
                 } else {
                     1.0
                 } * m.information;
-                cost += if robust {
-                    huber_cost(s, m.chi2_bound())
-                } else {
-                    s
-                };
+                cost += cost_of(&r, m);
                 let j = jp * point_by_pose(&p_c);
                 h += j.transpose() * j * w;
                 b -= j.transpose() * r * w;
             }
+            (h, b, cost)
+        };
+        let mut lambda = 1e-4;
+        let (mut h, mut b, mut cost) = normal(&pose, outlier);
+        for _ in 0..10 {
             let mut damped = h;
             for k in 0..6 {
                 damped[(k, k)] *= 1.0 + lambda;
@@ -239,14 +247,7 @@ pub fn optimize_pose(
                 .filter(|(i, _)| !outlier[*i])
                 .map(
                     |(_, (p, m))| match residual(lens, &trial.transform_point(*p), m) {
-                        Some((r, _, _)) => {
-                            let s = chi2(&r, m);
-                            if robust {
-                                huber_cost(s, m.chi2_bound())
-                            } else {
-                                s
-                            }
-                        }
+                        Some((r, _, _)) => cost_of(&r, m),
                         None => 1e6,
                     },
                 )
@@ -254,10 +255,13 @@ pub fn optimize_pose(
             if trial_cost <= cost {
                 pose = trial;
                 lambda = (lambda / 3.0).max(1e-9);
-                if delta.norm() < 1e-7 {
+                // A step that gains next to nothing ends the round: the minimum is reached.
+                if delta.norm() < 1e-7 || cost - trial_cost <= 1e-7 * cost {
                     break;
                 }
+                (h, b, cost) = normal(&pose, outlier);
             } else {
+                // The same pose: its normal equations stand, only the damping grows.
                 lambda *= 8.0;
             }
         }
