@@ -444,9 +444,9 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
                     c[i].saturating_sub(threshold),
                 );
             }
-            let ring = |k: usize| load(image, (at as isize + offsets[k]) as usize);
+            let ring_at = |k: usize| load(image, (at as isize + offsets[k]) as usize);
             // A 9-pixel arc of the 16 covers pixel 0 or 8, and pixel 4 or 12.
-            let (p0, p4, p8, p12) = (ring(0), ring(4), ring(8), ring(12));
+            let (p0, p4, p8, p12) = (ring_at(0), ring_at(4), ring_at(8), ring_at(12));
             let (mut any_brighter, mut any_darker) = (0u8, 0u8);
             for i in 0..LANES {
                 let b = |p: [u8; LANES]| (p[i] > hi[i]) as u8;
@@ -459,7 +459,7 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
             if any_brighter | any_darker != 0 {
                 let mut ring = [[0u8; LANES]; 16];
                 for (k, r) in ring.iter_mut().enumerate() {
-                    *r = load(image, (at as isize + offsets[k]) as usize);
+                    *r = ring_at(k);
                 }
                 // Only the sides some lane may be a corner on.
                 let mut best = [0u8; LANES];
