@@ -239,7 +239,9 @@ pub fn run(args: SlamArgs) -> Result<()> {
     } else {
         let accelerometer = match &recording {
             Recording::Euroc { dir } => slam::align::euroc_accelerometer(dir),
-            Recording::Tum { .. } => None,
+            Recording::Tum { dir, .. } => {
+                slam::align::tum_accelerometer(dir).map(|r| (r, Pose3::identity()))
+            }
         };
         let camera_from_imu = accelerometer.as_ref().map(|(_, body_from_imu)| {
             opened
@@ -322,20 +324,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
             loop_correct_s: s.seconds.loop_correct,
             global_ba_s: s.seconds.global_ba,
         },
-        up: match up {
-            Some(slam::align::Up::Gravity { samples }) => {
-                format!("gravity ({samples} accelerometer readings)")
-            }
-            Some(slam::align::Up::LevelCameras { floor_inliers }) => match floor_inliers {
-                Some(n) => format!("level cameras, floor below them ({n} landmarks)"),
-                None => "level cameras (no floor found: z = 0 at the first camera)".into(),
-            },
-            Some(slam::align::Up::Floor { inliers }) => {
-                format!("floor plane ({inliers} landmarks)")
-            }
-            Some(slam::align::Up::FirstCamera) => "first camera (no gravity, no floor)".into(),
-            None => "none (first camera's frame)".into(),
-        },
+        up: describe_up(up),
         score,
     };
     if args.json {
@@ -411,4 +400,29 @@ fn plot(
         true,
     );
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The summary's line on how the world frame was made z-up.
+fn describe_up(up: Option<slam::align::Levelled>) -> String {
+    let text = match up.map(|l| l.up) {
+        Some(slam::align::Up::Gravity {
+            samples,
+            from_cameras_deg,
+        }) => format!(
+            "gravity ({samples} accelerometer readings; the cameras' mean up {from_cameras_deg:.1} deg from it)"
+        ),
+        Some(slam::align::Up::LevelCameras { floor_inliers }) => match floor_inliers {
+            Some(n) => format!("level cameras, floor below them ({n} landmarks)"),
+            None => "level cameras (no floor found: z = 0 at the first camera)".into(),
+        },
+        Some(slam::align::Up::Floor { inliers }) => {
+            format!("floor plane ({inliers} landmarks)")
+        }
+        Some(slam::align::Up::FirstCamera) => "first camera (no gravity, no floor)".into(),
+        None => "none (first camera's frame)".into(),
+    };
+    match up.and_then(|l| l.rejected_gravity_deg) {
+        Some(deg) => format!("{text}; accelerometer not used: its up is {deg:.0} deg from the cameras' (axes or sign other than the camera's?)"),
+        None => text,
+    }
 }

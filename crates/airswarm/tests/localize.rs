@@ -759,3 +759,101 @@ fn slam_survives_a_damaged_sequence_and_says_when_it_cannot_start() {
     assert!(stderr.contains("never initialized"), "{stderr}");
     assert!(!blank.join("b.map").exists(), "a map was written");
 }
+
+/// A TUM pose line's `[t, x, y, z, qx, qy, qz, qw]`.
+fn tum_rows(text: &str) -> Vec<[f64; 8]> {
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|s| s.parse().unwrap()).collect();
+            v.try_into().unwrap()
+        })
+        .collect()
+}
+
+/// `v` turned by the inverse of the unit quaternion `[qx, qy, qz, qw]` (world to camera).
+fn unrotate(q: &[f64], v: [f64; 3]) -> [f64; 3] {
+    let (x, y, z, w) = (-q[0], -q[1], -q[2], q[3]);
+    let t = [
+        2.0 * (y * v[2] - z * v[1]),
+        2.0 * (z * v[0] - x * v[2]),
+        2.0 * (x * v[1] - y * v[0]),
+    ];
+    [
+        v[0] + w * t[0] + (y * t[2] - z * t[1]),
+        v[1] + w * t[1] + (z * t[0] - x * t[2]),
+        v[2] + w * t[2] + (x * t[1] - y * t[0]),
+    ]
+}
+
+/// The mean angle (degrees) between world z seen from each estimated camera and seen from the
+/// motion capture's camera at the same stamp: how far the map's vertical is from the lab's.
+fn mean_tilt_deg(gt: &[[f64; 8]], est: &[[f64; 8]]) -> f64 {
+    let mut sum = 0.0;
+    for e in est {
+        let g = gt
+            .iter()
+            .min_by(|a, b| (a[0] - e[0]).abs().total_cmp(&(b[0] - e[0]).abs()))
+            .unwrap();
+        let (a, b) = (
+            unrotate(&e[4..], [0.0, 0.0, 1.0]),
+            unrotate(&g[4..], [0.0, 0.0, 1.0]),
+        );
+        let cos = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        sum += cos.clamp(-1.0, 1.0).acos().to_degrees();
+    }
+    sum / est.len() as f64
+}
+
+/// TUM's accelerometer.txt levels the map. The shared folder has none, so the test writes what
+/// the Kinect's accelerometer would have read, from the motion capture (whose z is up): the
+/// specific force (acceleration, from second differences over 0.1 s, plus 9.81 m/s^2 up) in
+/// the camera's axes. With it the map's vertical is the lab's to about a degree; the floor
+/// plane alone leaves it 4-5 degrees off on the whole sequence, 7 on these 66 frames. Readings in other axes (x and y negated: a
+/// different sign convention) would stand the map on its head, and are refused.
+#[test]
+fn slam_levels_a_tum_map_by_its_accelerometer() {
+    let dir = tmp("slam-gravity");
+    let tum = damaged_tum(&dir, |i| (5..=70).contains(&i), &[]);
+    let gt = tum_rows(&std::fs::read_to_string(tum.join("groundtruth.txt")).unwrap());
+    let readings = |flip: f64| {
+        let mut text = String::from("# accelerometer data\n# timestamp ax ay az\n");
+        for w in gt.windows(21) {
+            let (a, m, b) = (&w[0], &w[10], &w[20]);
+            let dt = (b[0] - a[0]) / 2.0;
+            let acc = |k: usize| (b[k] - 2.0 * m[k] + a[k]) / (dt * dt);
+            let f = unrotate(&m[4..], [acc(1), acc(2), acc(3) + 9.81]);
+            text.push_str(&format!(
+                "{:.4} {:.4} {:.4} {:.4}\n",
+                m[0],
+                flip * f[0],
+                flip * f[1],
+                f[2]
+            ));
+        }
+        text
+    };
+    let args = tum_args(&tum);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+
+    std::fs::write(tum.join("accelerometer.txt"), readings(1.0)).unwrap();
+    let s = slam(&args, &dir, "gravity");
+    let up = s["up"].as_str().unwrap();
+    assert!(up.starts_with("gravity ("), "{s}");
+    let est = tum_rows(&std::fs::read_to_string(dir.join("gravity.tum")).unwrap());
+    let tilt = mean_tilt_deg(&gt, &est);
+    assert!(
+        tilt < 1.5,
+        "the map's vertical is {tilt:.2} deg off the lab's: {s}"
+    );
+
+    std::fs::write(tum.join("accelerometer.txt"), readings(-1.0)).unwrap();
+    let s = slam(&args, &dir, "flipped");
+    let up = s["up"].as_str().unwrap();
+    assert!(!up.starts_with("gravity"), "{s}");
+    assert!(up.contains("accelerometer not used"), "{s}");
+    // The floor plane stood it up instead (a looser vertical, but not on its head).
+    let est = tum_rows(&std::fs::read_to_string(dir.join("flipped.tum")).unwrap());
+    let tilt = mean_tilt_deg(&gt, &est);
+    assert!(tilt < 30.0, "{tilt:.2} deg: {s}");
+}

@@ -1,5 +1,5 @@
 //! The map's world frame made z-up: from gravity where the recording has an accelerometer
-//! (EuRoC `imu0`); else from the cameras themselves when they all stayed level (a drone's or a
+//! (EuRoC `imu0`, TUM `accelerometer.txt`); else from the cameras themselves when they all stayed level (a drone's or a
 //! robot's camera: a hovering Tello's looks straight ahead), with the floor found along that
 //! up; else from the dominant floor plane under the cameras. The origin goes below (or, without
 //! a floor, at) the first camera, and x along its view; `airswarm map align` moves it
@@ -12,8 +12,13 @@ use std::path::Path;
 /// How the vertical was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Up {
-    /// The accelerometer's mean specific force over the run: `samples` readings.
-    Gravity { samples: usize },
+    /// The accelerometer's mean specific force over the run: `samples` readings, and how far
+    /// (degrees) that up is from the cameras' mean up (`-y`), which is how much they looked up
+    /// or down on average.
+    Gravity {
+        samples: usize,
+        from_cameras_deg: f64,
+    },
     /// Every camera's up (`-y`) within [`LEVEL_SPREAD_DEG`] of their mean, which is taken as
     /// up; z = 0 on the floor layer of `floor_inliers` landmarks below them, if one was found.
     LevelCameras { floor_inliers: Option<usize> },
@@ -21,6 +26,14 @@ pub enum Up {
     Floor { inliers: usize },
     /// Neither: the first camera's up (`-y`) is taken as up.
     FirstCamera,
+}
+
+/// How the vertical was found, and the angle of accelerometer readings that were not used
+/// because their up pointed more than [`GRAVITY_MAX_FROM_CAMERAS_DEG`] from the cameras'.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Levelled {
+    pub up: Up,
+    pub rejected_gravity_deg: Option<f64>,
 }
 
 /// How far a camera's up may stray from the others' for the rig to count as level (degrees).
@@ -34,13 +47,12 @@ pub fn level_up(cameras: &[Pose3]) -> Option<Vector3<f64>> {
     if cameras.len() < 3 {
         return None;
     }
-    let ups: Vec<Vector3<f64>> = cameras
-        .iter()
-        .map(|c| -c.rotation.column(1).into_owned())
-        .collect();
-    let mean = ups.iter().sum::<Vector3<f64>>().try_normalize(1e-9)?;
+    let mean = cameras_up(cameras)?;
     let cos = LEVEL_SPREAD_DEG.to_radians().cos();
-    ups.iter().all(|u| u.dot(&mean) >= cos).then_some(mean)
+    cameras
+        .iter()
+        .all(|c| -c.rotation.column(1).dot(&mean) >= cos)
+        .then_some(mean)
 }
 
 /// The floor along a known `up`: the densest 4 cm layer of landmarks at least 0.3 m below every
@@ -118,6 +130,41 @@ pub fn euroc_accelerometer(dir: &Path) -> Option<(Vec<Reading>, Pose3)> {
     (!out.is_empty()).then_some((out, body_from_imu))
 }
 
+/// TUM's `accelerometer.txt` (`timestamp ax ay az`, m/s^2, `#` comments): the Kinect's own
+/// accelerometer, whose axes are taken as the colour camera's (x right, y down, z forward), so
+/// `R_camera_imu` is the identity. [`GRAVITY_MAX_FROM_CAMERAS_DEG`] catches a recording whose
+/// axes differ (gravity would point out of the cameras' top).
+pub fn tum_accelerometer(dir: &Path) -> Option<Vec<Reading>> {
+    let text = std::fs::read_to_string(dir.join("accelerometer.txt")).ok()?;
+    let out: Vec<Reading> = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with('#'))
+        .filter_map(|line| {
+            let v: Vec<f64> = line
+                .split_whitespace()
+                .map_while(|s| s.parse().ok())
+                .collect();
+            (v.len() == 4 && v.iter().all(|x| x.is_finite()))
+                .then(|| (v[0], Vector3::new(v[1], v[2], v[3])))
+        })
+        .collect();
+    (!out.is_empty()).then_some(out)
+}
+
+/// Readings whose up is further than this from the cameras' mean up (`-y`) are not used: no
+/// handheld, robot or drone camera spends a run upside down, but an accelerometer read in the
+/// wrong axes, or with the opposite sign convention, says it did.
+pub const GRAVITY_MAX_FROM_CAMERAS_DEG: f64 = 120.0;
+
+/// The cameras' mean up (`-y` of each `T_world_camera`), if they agree on one.
+pub fn cameras_up(cameras: &[Pose3]) -> Option<Vector3<f64>> {
+    cameras
+        .iter()
+        .map(|c| -c.rotation.column(1).into_owned())
+        .sum::<Vector3<f64>>()
+        .try_normalize(1e-9)
+}
+
 /// Up in the map's frame from accelerometer readings: each reading near a keyframe's stamp
 /// is turned into the map by that keyframe's orientation and the mean taken, so the drone's
 /// own accelerations average out and gravity stays.
@@ -149,11 +196,7 @@ pub fn floor_plane(
     if landmarks.len() < 50 || cameras.is_empty() {
         return None;
     }
-    let up_guess = cameras
-        .iter()
-        .map(|c| -c.rotation.column(1).into_owned())
-        .sum::<Vector3<f64>>()
-        .normalize();
+    let up_guess = cameras_up(cameras)?;
     let mut state = 0x2545_f491_4f6c_dd1du64;
     let mut draw = || {
         state ^= state << 13;
@@ -304,5 +347,58 @@ mod tests {
             .into_inner()
             * tipped[3].rotation;
         assert!(level_up(&tipped).is_none());
+    }
+
+    #[test]
+    fn accelerometer_readings_average_to_up_in_the_map() {
+        // A file with comments, a short line and a non-number: three readings remain.
+        let dir = std::env::temp_dir().join(format!("airswarm-acc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("accelerometer.txt"),
+            "# accelerometer data\n# timestamp ax ay az\n1.0 0 -9.81 0\n1.1 0 -9.8\n1.2 0 x 0\n1.3 0.5 -9.7 0.1\n1.4 -0.5 -9.9 -0.1\n",
+        )
+        .unwrap();
+        let r = tum_accelerometer(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(r.len(), 3);
+        assert!((r[1].1 - Vector3::new(0.5, -9.7, 0.1)).norm() < 1e-12);
+        // Cameras turning about a tilted vertical while accelerating back and forth: the
+        // readings (specific force in the camera's axes) average to that vertical.
+        let up = Vector3::new(0.1, -0.2, 1.0).normalize();
+        let turn = |i: usize| {
+            nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(up), i as f64 * 0.3)
+                .into_inner()
+        };
+        let base = nalgebra::Rotation3::rotation_between(&Vector3::z(), &up)
+            .unwrap()
+            .into_inner()
+            * Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let keyframes: Vec<(f64, Pose3)> = (0..20)
+            .map(|i| {
+                let pose = Pose3 {
+                    rotation: turn(i) * base,
+                    translation_m: Vector3::zeros(),
+                };
+                (i as f64, pose)
+            })
+            .collect();
+        let mut readings = Vec::new();
+        for (stamp, pose) in &keyframes {
+            for k in 0..10 {
+                let shake = Vector3::new(1.0, -0.5, 0.3) * if k % 2 == 0 { 1.0 } else { -1.0 };
+                let world = up * 9.81 + shake;
+                readings.push((
+                    stamp - 0.2 + k as f64 * 0.04,
+                    pose.rotation.transpose() * world,
+                ));
+            }
+        }
+        let (found, n) =
+            up_from_accelerometer(&keyframes, &readings, &Matrix3::identity()).unwrap();
+        assert_eq!(n, 200);
+        assert!(found.dot(&up) > (0.1f64).to_radians().cos(), "{found}");
+        let cams: Vec<Pose3> = keyframes.iter().map(|k| k.1).collect();
+        assert!(cameras_up(&cams).unwrap().dot(&found) > 0.99);
     }
 }

@@ -200,15 +200,19 @@ pub struct SlamResult {
 
 impl SlamResult {
     /// Makes the world frame z-up (gravity from `accelerometer` readings with the camera's
-    /// `R_camera_imu` if given, else the cameras' own up if they stayed level, else the floor
+    /// `R_camera_imu` if given and no further than [`align::GRAVITY_MAX_FROM_CAMERAS_DEG`] from
+    /// the cameras' mean up, else the cameras' own up if they stayed level, else the floor
     /// plane, else the first camera's up) and moves
     /// the trajectory, keyframes, landmarks and map into it.
     pub fn level(
         &mut self,
         accelerometer: Option<(&[align::Reading], nalgebra::Matrix3<f64>)>,
-    ) -> align::Up {
+    ) -> align::Levelled {
         let Some(first) = self.keyframes.first().map(|k| k.world_from_camera) else {
-            return align::Up::FirstCamera;
+            return align::Levelled {
+                up: align::Up::FirstCamera,
+                rejected_gravity_deg: None,
+            };
         };
         let cameras: Vec<Pose3> = self.keyframes.iter().map(|k| k.world_from_camera).collect();
         let stamped: Vec<(f64, Pose3)> = self
@@ -216,17 +220,33 @@ impl SlamResult {
             .iter()
             .map(|k| (k.stamp_s, k.world_from_camera))
             .collect();
-        let from_gravity = accelerometer.and_then(|(r, camera_from_imu)| {
-            align::up_from_accelerometer(&stamped, r, &camera_from_imu)
-        });
+        let from_gravity = accelerometer
+            .and_then(|(r, camera_from_imu)| {
+                align::up_from_accelerometer(&stamped, r, &camera_from_imu)
+            })
+            .map(|(up, samples)| {
+                let from_cameras_deg = align::cameras_up(&cameras)
+                    .map_or(0.0, |c| c.dot(&up).clamp(-1.0, 1.0).acos().to_degrees());
+                (up, samples, from_cameras_deg)
+            });
+        let rejected_gravity_deg = from_gravity
+            .filter(|g| g.2 > align::GRAVITY_MAX_FROM_CAMERAS_DEG)
+            .map(|g| g.2);
+        let from_gravity = from_gravity.filter(|_| rejected_gravity_deg.is_none());
         // z = 0 on the floor found along a known up, else at the first camera.
         let along = |up: &Vector3<f64>| {
             let floor = align::floor_along(up, &self.landmarks_w, &cameras);
             let height = floor.map_or(0.0, |(d, _)| up.dot(&first.translation_m) + d);
             (align::z_up(*up, &first, height), floor.map(|f| f.1))
         };
-        let (new_from_old, up) = if let Some((up, samples)) = from_gravity {
-            (along(&up).0, align::Up::Gravity { samples })
+        let (new_from_old, up) = if let Some((up, samples, from_cameras_deg)) = from_gravity {
+            (
+                along(&up).0,
+                align::Up::Gravity {
+                    samples,
+                    from_cameras_deg,
+                },
+            )
         } else if let Some(up) = align::level_up(&cameras) {
             let (t, floor_inliers) = along(&up);
             (t, align::Up::LevelCameras { floor_inliers })
@@ -248,7 +268,10 @@ impl SlamResult {
             *p = new_from_old.transform_point(*p);
         }
         self.map.transform(&new_from_old);
-        up
+        align::Levelled {
+            up,
+            rejected_gravity_deg,
+        }
     }
 }
 
