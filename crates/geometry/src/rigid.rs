@@ -111,9 +111,66 @@ pub fn rotation_angle_rad(r: &Matrix3<f64>) -> f64 {
     s.atan2(c)
 }
 
+/// The point two rays `centre + s * direction` (s > 0; directions need not be unit) meet at:
+/// the midpoint of their closest points. None when they are parallel or it lies behind either
+/// centre. It is the triangulation of every two-view match (a stereo pair, two keyframes):
+/// exact without noise, and its error along the rays is what the reprojection checks after it
+/// bound.
+#[inline]
+pub fn ray_midpoint(
+    centre1: Vector3<f64>,
+    direction1: Vector3<f64>,
+    centre2: Vector3<f64>,
+    direction2: Vector3<f64>,
+) -> Option<Vector3<f64>> {
+    let d = centre2 - centre1;
+    let (a, b, c) = (
+        direction1.dot(&direction1),
+        direction1.dot(&direction2),
+        direction2.dot(&direction2),
+    );
+    let (e, f) = (direction1.dot(&d), direction2.dot(&d));
+    let denom = a * c - b * b;
+    if denom.abs() <= 1e-12 * a * c {
+        return None;
+    }
+    let (s1, s2) = ((e * c - b * f) / denom, (b * e - a * f) / denom);
+    (s1 > 0.0 && s2 > 0.0).then(|| (centre1 + direction1 * s1 + centre2 + direction2 * s2) * 0.5)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rays_meet_where_they_were_cast_from() {
+        let p = Vector3::new(0.4, -0.3, 3.0);
+        let (c1, c2) = (Vector3::zeros(), Vector3::new(0.11, 0.01, -0.02));
+        let x = ray_midpoint(c1, (p - c1) * 0.5, c2, (p - c2) * 2.0).unwrap();
+        assert!((x - p).norm() < 1e-12, "{x}");
+        // Behind the second centre, and parallel rays: no point.
+        assert!(ray_midpoint(c1, p - c1, c2, c2 - p).is_none());
+        assert!(ray_midpoint(c1, p, c2, p * 3.0).is_none());
+        // Skew rays: halfway between their closest points.
+        let x = ray_midpoint(
+            Vector3::zeros(),
+            Vector3::z(),
+            Vector3::new(1.0, 0.0, 2.0),
+            Vector3::new(1.0, 0.0, 0.0),
+        );
+        assert!(
+            x.is_none(),
+            "the closest point lies behind the second ray's centre"
+        );
+        let x = ray_midpoint(
+            Vector3::new(0.0, -0.1, 0.0),
+            Vector3::z(),
+            Vector3::new(1.0, 0.1, 2.0),
+            Vector3::new(-1.0, 0.0, 0.0),
+        )
+        .unwrap();
+        assert!((x - Vector3::new(0.0, 0.0, 2.0)).norm() < 1e-12, "{x}");
+    }
 
     #[test]
     fn inverse_compose_and_interpolate() {

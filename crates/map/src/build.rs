@@ -9,7 +9,7 @@ use crate::vocabulary::Vocabulary;
 use crate::{Intrinsics, Keyframe, Landmark, Map, MapInfo, StoredPose, NO_LANDMARK};
 use camera::Camera;
 use geometry::rigid::{rotation_angle_rad, Pose3};
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use vision::{
     hamming, level_scale, Descriptor, Features, Gray, Keypoint, Orb, OrbOptions, PixelGrid,
     VisionError,
@@ -138,37 +138,16 @@ fn skew(t: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -t.z, t.y, t.z, 0.0, -t.x, -t.y, t.x, 0.0)
 }
 
-/// Linear triangulation of normalized rays in two cameras, `right_from_left` mapping the first
-/// camera's points into the second's.
+/// The point two normalized rays meet at (their midpoint), in the first camera's frame,
+/// `right_from_left` mapping its points into the second's.
 fn triangulate(a: [f64; 2], b: [f64; 2], right_from_left: &Pose3) -> Option<Vector3<f64>> {
-    let (r, t) = (right_from_left.rotation, right_from_left.translation_m);
-    let p1 = |row: usize, col: usize| if col < 3 { r[(row, col)] } else { t[row] };
-    let p0 = |row: usize, col: usize| {
-        if col < 3 {
-            if row == col {
-                1.0
-            } else {
-                0.0
-            }
-        } else {
-            0.0
-        }
-    };
-    let mut m = Matrix4::zeros();
-    for c in 0..4 {
-        m[(0, c)] = a[0] * p0(2, c) - p0(0, c);
-        m[(1, c)] = a[1] * p0(2, c) - p0(1, c);
-        m[(2, c)] = b[0] * p1(2, c) - p1(0, c);
-        m[(3, c)] = b[1] * p1(2, c) - p1(1, c);
-    }
-    let svd = m.svd(false, true);
-    let v_t = svd.v_t?;
-    let (i, _) = svd.singular_values.argmin();
-    let x = v_t.row(i);
-    if x[3].abs() < 1e-12 {
-        return None;
-    }
-    Some(Vector3::new(x[0] / x[3], x[1] / x[3], x[2] / x[3]))
+    let left_from_right = right_from_left.inverse();
+    geometry::rigid::ray_midpoint(
+        Vector3::zeros(),
+        Vector3::new(a[0], a[1], 1.0),
+        left_from_right.translation_m,
+        left_from_right.rotation * Vector3::new(b[0], b[1], 1.0),
+    )
 }
 
 /// The descriptor with the smallest median Hamming distance to the others.

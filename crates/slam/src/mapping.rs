@@ -747,19 +747,9 @@ pub(crate) fn triangulate(
             if cos > TRIANGULATE_MAX_COS_PARALLAX {
                 continue;
             }
-            // The closest points of the two rays, and their midpoint.
-            let d = centre2 - centre1;
-            let (a, b, c) = (r1.dot(&r1), r1.dot(&r2), r2.dot(&r2));
-            let (e, f) = (r1.dot(&d), r2.dot(&d));
-            let denom = a * c - b * b;
-            if denom.abs() < 1e-12 {
+            let Some(point_w) = geometry::rigid::ray_midpoint(centre1, r1, centre2, r2) else {
                 continue;
-            }
-            let (s1, s2) = ((e * c - b * f) / denom, (b * e - a * f) / denom);
-            if s1 <= 0.0 || s2 <= 0.0 {
-                continue;
-            }
-            let point_w = (centre1 + r1 * s1 + centre2 + r2 * s2) * 0.5;
+            };
             let fits = |pose: &Pose3, px: [f64; 2], octave: u8| -> Option<f64> {
                 let p = pose.transform_point(point_w);
                 let (u, v) = pin.project(p)?;
