@@ -94,6 +94,8 @@ struct Summary {
     not_initialized: usize,
     skipped_no_second_image: usize,
     keyframes: usize,
+    /// Keyframes culled as redundant (not among `keyframes`, nor in the map).
+    culled_keyframes: usize,
     landmarks: usize,
     /// Landmarks triangulated across keyframes (before culling), beside those from stereo or
     /// depth.
@@ -296,6 +298,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
         not_initialized: s.not_initialized,
         skipped_no_second_image: opened.skipped.len(),
         keyframes: s.keyframes,
+        culled_keyframes: s.culled_keyframes,
         landmarks: s.landmarks,
         triangulated: s.triangulated,
         loops_closed: s.loops.len(),
@@ -334,8 +337,8 @@ pub fn run(args: SlamArgs) -> Result<()> {
     println!("frames          {} ({} tracked, {} relocalized, {} lost, {} before initializing, {} skipped)",
         summary.frames, summary.tracked, summary.relocalized, summary.lost, summary.not_initialized, summary.skipped_no_second_image);
     println!(
-        "map             {} keyframes, {} landmarks ({} triangulated across keyframes), {} loops closed",
-        summary.keyframes, summary.landmarks, summary.triangulated, summary.loops_closed
+        "map             {} keyframes ({} more culled), {} landmarks ({} triangulated across keyframes), {} loops closed",
+        summary.keyframes, summary.culled_keyframes, summary.landmarks, summary.triangulated, summary.loops_closed
     );
     for l in &summary.loops {
         println!(

@@ -532,6 +532,8 @@ fn slam_maps_the_tum_sequence_and_its_map_relocalizes() {
     assert_eq!(s["tracked"], s["frames"], "{s}");
     assert_eq!(s["lost"], 0, "{s}");
     assert!(s["up"].as_str().unwrap().starts_with("floor"), "{s}");
+    // A handheld Kinect going over the same teddy: keyframes become redundant and are culled.
+    assert!(s["culled_keyframes"].as_u64().unwrap() >= 20, "{s}");
     // Features with no valid depth became landmarks too, triangulated between keyframes.
     assert!(s["triangulated"].as_u64().unwrap() > 100, "{s}");
     let ape = s["score"]["ape_rmse_m"].as_f64().unwrap();
@@ -598,7 +600,8 @@ fn slam_maps_the_tum_sequence_and_its_map_relocalizes() {
     let mut query = args.clone();
     query.extend(["--frames", "0-199", "--exclude-map-frames"]);
     let r = eval_reloc(&dir.join("lab.map"), &query, &dir.join("reloc"));
-    assert!(r["frames"].as_u64().unwrap() >= 50, "{r}");
+    // Keyframe culling leaves about 86 of 195 frames in the map (114 queries; 150 without it).
+    assert!(r["frames"].as_u64().unwrap() >= 100, "{r}");
     assert!(r["success_rate"].as_f64().unwrap() >= 0.99, "{r}");
     let ape = r["ape_rmse_m"].as_f64().unwrap();
     assert!(ape <= 0.015, "relocalization APE {ape} m: {r}");

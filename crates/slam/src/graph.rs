@@ -18,6 +18,9 @@ pub(crate) struct Kf {
     /// The landmark each feature observes, or [`NO_LANDMARK`].
     pub landmarks: Vec<u32>,
     pub bow: BowVector,
+    /// Culled: the keyframe it now hangs from and `T_camera_parent`. It observes nothing, and
+    /// its pose is its parent's moved by that ([`Graph::pose`]).
+    pub parent: Option<(u32, Pose3)>,
 }
 
 pub(crate) struct Lm {
@@ -188,6 +191,44 @@ impl Graph {
             l = lm.merged_into?;
         }
         None
+    }
+
+    /// `T_camera_world` of keyframe `k`; a culled one is placed by the keyframe it hangs from.
+    pub fn pose(&self, k: u32) -> Pose3 {
+        let mut k = k as usize;
+        let mut camera_from = Pose3::identity();
+        for _ in 0..self.keyframes.len() {
+            match self.keyframes[k].parent {
+                Some((p, camera_from_parent)) => {
+                    camera_from = camera_from.compose(&camera_from_parent);
+                    k = p as usize;
+                }
+                None => break,
+            }
+        }
+        camera_from.compose(&self.keyframes[k].camera_from_world)
+    }
+
+    pub fn is_culled(&self, k: u32) -> bool {
+        self.keyframes[k as usize].parent.is_some()
+    }
+
+    /// Culls keyframe `k` (ORB-SLAM's keyframe culling): it lets go of its landmarks and
+    /// hangs from `parent`, the keyframe sharing most of them.
+    pub fn cull_keyframe(&mut self, k: u32, parent: u32) {
+        let camera_from_parent = self.pose(k).compose(&self.pose(parent).inverse());
+        let seen: Vec<u32> = self.keyframes[k as usize]
+            .landmarks
+            .iter()
+            .copied()
+            .filter(|&l| l != NO_LANDMARK)
+            .collect();
+        for l in seen {
+            self.erase_observation(l, k);
+        }
+        let kf = &mut self.keyframes[k as usize];
+        kf.bow = BowVector::new();
+        kf.parent = Some((parent, camera_from_parent));
     }
 
     /// Keyframes sharing landmarks with `kf`, most shared first.
@@ -378,5 +419,83 @@ impl Graph {
             }
         }
         fused
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    fn keyframe(x_m: f64, features: usize) -> Kf {
+        let feature = MeasuredFeature {
+            keypoint: vision::Keypoint {
+                x_px: 0.0,
+                y_px: 0.0,
+                angle_deg: 0.0,
+                octave: 0,
+            },
+            ideal_px: [0.0; 2],
+            normalized: [0.0; 2],
+            descriptor: [0; 32],
+            point_camera: None,
+        };
+        Kf {
+            stamp_s: x_m,
+            index: 0,
+            camera_from_world: Pose3 {
+                rotation: Matrix3::identity(),
+                translation_m: Vector3::new(-x_m, 0.0, 0.0),
+            },
+            features: vec![feature; features],
+            measurements: Vec::new(),
+            landmarks: vec![NO_LANDMARK; features],
+            bow: vec![(1, 1.0)],
+            parent: None,
+        }
+    }
+
+    #[test]
+    fn a_culled_keyframe_lets_go_of_its_landmarks_and_follows_its_parent() {
+        let mut g = Graph::default();
+        for x in [0.0, 1.0, 2.0] {
+            g.keyframes.push(keyframe(x, 2));
+        }
+        for _ in 0..2 {
+            g.landmarks.push(Lm {
+                position_w: Vector3::new(1.0, 0.0, 3.0),
+                descriptor: [0; 32],
+                observations: Vec::new(),
+                first_kf: 0,
+                visible: 1,
+                found: 1,
+                bad: false,
+                scale_distance_m: 3.0,
+                merged_into: None,
+            });
+        }
+        // Landmark 0 is seen by all three keyframes, landmark 1 by keyframe 1 alone.
+        for k in 0..3 {
+            g.add_observation(0, k, 0);
+        }
+        g.add_observation(1, 1, 1);
+        assert_eq!(g.covisible(0), vec![(1, 1), (2, 1)]);
+
+        g.cull_keyframe(1, 2);
+        assert!(g.is_culled(1) && !g.is_culled(2));
+        assert_eq!(g.keyframes[1].landmarks, vec![NO_LANDMARK; 2]);
+        assert!(g.keyframes[1].bow.is_empty());
+        assert_eq!(g.landmarks[0].observations, vec![(0, 0), (2, 0)]);
+        // Seen by nobody now.
+        assert!(g.landmarks[1].bad);
+        assert_eq!(g.covisible(0), vec![(2, 1)]);
+        // Where it was, then wherever its parent goes; and through a culled parent too.
+        assert!((g.pose(1).translation_m - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-12);
+        g.keyframes[2].camera_from_world.translation_m = Vector3::new(-2.5, 0.1, 0.0);
+        assert!((g.pose(1).translation_m - Vector3::new(-1.5, 0.1, 0.0)).norm() < 1e-12);
+        g.cull_keyframe(2, 0);
+        g.keyframes[0].camera_from_world.translation_m = Vector3::new(0.0, 0.0, 1.0);
+        assert!((g.pose(2).translation_m - Vector3::new(-2.5, 0.1, 1.0)).norm() < 1e-12);
+        assert!((g.pose(1).translation_m - Vector3::new(-1.5, 0.1, 1.0)).norm() < 1e-12);
     }
 }

@@ -176,6 +176,8 @@ pub struct SlamStats {
     /// Landmarks the mapper triangulated across keyframes (from features no stereo pair or
     /// depth placed), before culling.
     pub triangulated: usize,
+    /// Keyframes culled as redundant (not in `keyframes`, nor in the map).
+    pub culled_keyframes: usize,
 }
 
 /// A frame's estimated pose.
@@ -503,9 +505,7 @@ impl Slam {
         // The last pose, re-read through its keyframe (which the mapper may have moved).
         let (last_pose, candidates) = {
             let g = self.lock()?;
-            let last_pose = self
-                .last
-                .map(|(r, rel)| rel.compose(&g.keyframes[r as usize].camera_from_world));
+            let last_pose = self.last.map(|(r, rel)| rel.compose(&g.pose(r)));
             let candidates = g.candidates_of(&self.local_keyframes);
             (last_pose, candidates)
         };
@@ -958,6 +958,7 @@ impl Slam {
                 measurements,
                 landmarks: vec![NO_LANDMARK; n],
                 bow: Vec::new(),
+                parent: None,
             });
             for (i, &l) in matched.iter().enumerate() {
                 if l != NO_LANDMARK && !g.landmarks[l as usize].bad {
@@ -1035,7 +1036,8 @@ impl Slam {
         if let (Ok(m), Ok(g)) = (self.shared.stats.lock(), self.shared.graph.lock()) {
             s.loops = m.loops.clone();
             s.triangulated = m.triangulated;
-            s.keyframes = g.keyframes.len();
+            s.culled_keyframes = m.culled_keyframes;
+            s.keyframes = g.keyframes.iter().filter(|k| k.parent.is_none()).count();
             s.landmarks = g.landmarks.iter().filter(|l| !l.bad).count();
             let t = m.seconds;
             s.seconds.fuse_and_cull = t.fuse_and_cull;
@@ -1083,9 +1085,7 @@ impl Slam {
             .frames
             .iter()
             .map(|f| {
-                let start = f
-                    .camera_from_reference
-                    .compose(&g.keyframes[f.reference as usize].camera_from_world);
+                let start = f.camera_from_reference.compose(&g.pose(f.reference));
                 let (points, ms): (Vec<Vector3<f64>>, Vec<Measurement>) = f
                     .matches
                     .iter()
@@ -1115,6 +1115,7 @@ impl Slam {
         let keyframes = g
             .keyframes
             .iter()
+            .filter(|k| k.parent.is_none())
             .map(|k| Estimate {
                 stamp_s: k.stamp_s,
                 index: k.index,

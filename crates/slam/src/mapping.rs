@@ -124,6 +124,12 @@ impl Mapper {
         let t = Instant::now();
         self.local_bundle_adjustment(id);
         self.add_seconds(|s| s.local_ba += t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let culled = self.cull_keyframes(id);
+        if let Ok(mut s) = self.shared.stats.lock() {
+            s.culled_keyframes += culled;
+            s.seconds.fuse_and_cull += t.elapsed().as_secs_f64();
+        }
 
         if self.options.loop_closing {
             let t = Instant::now();
@@ -161,8 +167,8 @@ impl Mapper {
         let Ok(mut g) = self.shared.graph.lock() else {
             return;
         };
-        // Keyframes that came meanwhile are indexed too.
-        for k in g.keyframes.iter_mut() {
+        // Keyframes that came meanwhile are indexed too; culled ones stay out of the index.
+        for k in g.keyframes.iter_mut().filter(|k| k.parent.is_none()) {
             let d: Vec<_> = k.features.iter().map(|f| f.descriptor).collect();
             k.bow = voc.transform(&d, 0).0;
         }
@@ -188,6 +194,67 @@ impl Mapper {
             }
         }
         self.recent = keep;
+    }
+
+    /// ORB-SLAM's keyframe culling over the new keyframe's covisible window: a keyframe (not
+    /// the first, not one the mapper has yet to process) goes when over 90 % of the near
+    /// landmarks it measured (stereo or depth, within 40 baselines) are seen by at least three
+    /// other keyframes at the same pyramid level or finer. So the map grows with the places
+    /// seen, not with the time spent: a rig that hovers adds no keyframes for long.
+    /// Returns how many were culled.
+    fn cull_keyframes(&self, id: u32) -> usize {
+        let Ok(mut g) = self.shared.graph.lock() else {
+            return 0;
+        };
+        let near_m = 40.0 * self.lens.bf / self.lens.pinhole.fx;
+        let mut culled = 0;
+        let window: Vec<u32> = g
+            .covisible(id)
+            .into_iter()
+            .take(self.options.local_window)
+            .map(|c| c.0)
+            .collect();
+        for k in window {
+            if k == 0 || k >= id || g.is_culled(k) {
+                continue;
+            }
+            let kf = &g.keyframes[k as usize];
+            let (mut near, mut redundant) = (0usize, 0usize);
+            for (f, &l) in kf.features.iter().zip(&kf.landmarks) {
+                if l == NO_LANDMARK || g.landmarks[l as usize].bad {
+                    continue;
+                }
+                if f.point_camera.map_or(true, |p| p.z > near_m) {
+                    continue;
+                }
+                near += 1;
+                let lm = &g.landmarks[l as usize];
+                if lm.observations.len() <= 3 {
+                    continue;
+                }
+                let finer = lm
+                    .observations
+                    .iter()
+                    .filter(|&&(j, i)| {
+                        j != k
+                            && g.keyframes[j as usize].features[i as usize].keypoint.octave
+                                <= f.keypoint.octave + 1
+                    })
+                    .count();
+                if finer >= 3 {
+                    redundant += 1;
+                }
+            }
+            if near == 0 || (redundant as f64) <= 0.9 * near as f64 {
+                continue;
+            }
+            let Some(parent) = g.covisible(k).first().map(|c| c.0) else {
+                continue;
+            };
+            g.cull_keyframe(k, parent);
+            culled += 1;
+        }
+        culled
     }
 
     fn local_bundle_adjustment(&self, id: u32) {
@@ -370,19 +437,22 @@ impl Mapper {
         let Ok(mut g) = self.shared.graph.lock() else {
             return;
         };
-        let old: Vec<Pose3> = g.keyframes.iter().map(|k| k.camera_from_world).collect();
-        let n = old.len();
+        let n = g.keyframes.len();
+        let old: Vec<Pose3> = (0..n as u32).map(|k| g.pose(k)).collect();
+        // Culled keyframes stay out (held; they follow their parents).
+        let live: Vec<usize> = (0..n).filter(|&k| !g.is_culled(k as u32)).collect();
         // Edges from the estimate as it was: consecutive keyframes, and strong covisibility.
         let mut edges: Vec<PoseEdge> = Vec::new();
         let mut seen: HashSet<(u32, u32)> = HashSet::new();
-        for k in 1..n {
+        for w in live.windows(2) {
+            let (a, b) = (w[0], w[1]);
             edges.push(PoseEdge {
-                i: k - 1,
-                j: k,
-                i_from_j: old[k - 1].compose(&old[k].inverse()),
+                i: a,
+                j: b,
+                i_from_j: old[a].compose(&old[b].inverse()),
                 weight: 1.0,
             });
-            seen.insert(((k - 1) as u32, k as u32));
+            seen.insert((a as u32, b as u32));
         }
         for k in 0..n as u32 {
             for (j, shared) in g.covisible(k) {
@@ -422,18 +492,19 @@ impl Mapper {
                 g.attach(id, i as u32, l);
             }
         }
-        let mut fixed = vec![false; n];
+        let mut fixed: Vec<bool> = (0..n as u32).map(|k| g.is_culled(k)).collect();
         fixed[0] = true;
         let mut poses = init;
         optimize_pose_graph(&mut poses, &fixed, &edges, 20);
-        for (k, p) in poses.iter().enumerate() {
-            g.keyframes[k].camera_from_world = *p;
+        for &k in &live {
+            g.keyframes[k].camera_from_world = poses[k];
         }
+        let moved: Vec<Pose3> = (0..n as u32).map(|k| g.pose(k)).collect();
         for l in g.landmarks.iter_mut().filter(|l| !l.bad) {
             let r = l.first_kf as usize;
             if r < n {
                 let cam = old[r].transform_point(l.position_w);
-                l.position_w = poses[r].inverse().transform_point(cam);
+                l.position_w = moved[r].inverse().transform_point(cam);
             }
         }
         // Fuse the old neighbourhood's landmarks into the corrected keyframes.
@@ -805,10 +876,11 @@ pub(crate) fn fuse_across(g: &mut Graph, orb: &vision::OrbOptions, lens: &Lens, 
             (w.translation_m, w.rotation * Vector3::z())
         })
         .collect();
-    for k in 0..n {
+    let culled: Vec<bool> = (0..n as u32).map(|k| g.is_culled(k)).collect();
+    for k in (0..n).filter(|&k| !culled[k]) {
         let (c, a) = centre_and_axis[k];
         let near: Vec<u32> = (0..n)
-            .filter(|&j| j != k)
+            .filter(|&j| j != k && !culled[j])
             .filter(|&j| {
                 let (cj, aj) = centre_and_axis[j];
                 (cj - c).norm() < FUSE_ACROSS_M && aj.dot(&a) > FUSE_ACROSS_COS
@@ -835,7 +907,9 @@ const MAP_SIGMA_OVER_MEDIAN: f64 = 1.0;
 
 /// Bundle adjustment of every keyframe and landmark, keyframe 0 held.
 pub(crate) fn global_bundle_adjustment(g: &mut Graph, lens: &Lens) {
-    let all: Vec<u32> = (0..g.keyframes.len() as u32).collect();
+    let all: Vec<u32> = (0..g.keyframes.len() as u32)
+        .filter(|&k| !g.is_culled(k))
+        .collect();
     if let Some(mut s) = Snapshot::of(g, &all, true) {
         s.solve(lens);
         s.write_back(g, false);
@@ -872,6 +946,14 @@ pub(crate) fn to_map(
     let median = sigmas.get(sigmas.len() / 2).copied().unwrap_or(0.0);
     let bound = MAP_MAX_SIGMA_M.max(MAP_SIGMA_OVER_MEDIAN * median);
     let mut renumber = vec![NO_LANDMARK; g.landmarks.len()];
+    // Culled keyframes observe nothing and stay out of the map.
+    let mut kf_renumber = vec![u32::MAX; g.keyframes.len()];
+    for (new, k) in (0..g.keyframes.len())
+        .filter(|&k| g.keyframes[k].parent.is_none())
+        .enumerate()
+    {
+        kf_renumber[k] = new as u32;
+    }
     let mut landmarks = Vec::new();
     for (l, sigma) in kept {
         if sigma > bound {
@@ -879,11 +961,17 @@ pub(crate) fn to_map(
         }
         let lm = &g.landmarks[l];
         renumber[l] = landmarks.len() as u32;
-        landmarks.push((lm.position_w, lm.observations.clone()));
+        let observations = lm
+            .observations
+            .iter()
+            .map(|&(k, f)| (kf_renumber[k as usize], f))
+            .collect();
+        landmarks.push((lm.position_w, observations));
     }
     let keyframes = g
         .keyframes
         .iter()
+        .filter(|k| k.parent.is_none())
         .map(|k| Keyframe {
             stamp_s: k.stamp_s,
             source_index: k.index,
