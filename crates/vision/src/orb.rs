@@ -84,6 +84,30 @@ struct Level {
     /// Scratch for the horizontal blur pass, then the blurred level.
     scratch: Vec<u8>,
     blurred: Vec<u8>,
+    /// Per orientation bin, each test's two pixels as offsets in this level's rows (made once
+    /// per level width, so describing a keypoint does no address arithmetic).
+    tests_at: Vec<[[i32; 2]; 256]>,
+    tests_width: usize,
+}
+
+impl Level {
+    fn place_tests(&mut self, tests: &[[[i8; 4]; 256]]) {
+        if self.tests_width == self.width && self.tests_at.len() == tests.len() {
+            return;
+        }
+        let w = self.width as i32;
+        self.tests_at = tests
+            .iter()
+            .map(|bin| {
+                let mut at = [[0i32; 2]; 256];
+                for (a, t) in at.iter_mut().zip(bin) {
+                    *a = [t[1] as i32 * w + t[0] as i32, t[3] as i32 * w + t[2] as i32];
+                }
+                at
+            })
+            .collect();
+        self.tests_width = self.width;
+    }
 }
 
 /// A corner found on one level, in that level's pixels.
@@ -182,7 +206,8 @@ impl Orb {
                 c.at = ((c.x as f32 + 0.5) * sx - 0.5, (c.y as f32 + 0.5) * sy - 0.5);
             }
             blur(level);
-            describe_all(level, &self.patch, &self.tests, &kept, &mut out);
+            level.place_tests(&self.tests);
+            describe_all(level, &self.patch, &kept, &mut out);
         }
         Ok(out)
     }
@@ -387,30 +412,22 @@ with_avx2!(
 with_avx2!(blur, fn(level: &mut Level), blur_rows);
 with_avx2!(
     describe_all,
-    fn(
-        level: &Level,
-        inside: &Patch,
-        tests: &[[[i8; 4]; 256]],
-        kept: &[Corner],
-        out: &mut Features,
-    ),
+    fn(level: &Level, inside: &Patch, kept: &[Corner], out: &mut Features),
     describe_level
 );
 
 /// Orients and describes one level's kept corners into `out`.
 #[inline(always)]
-fn describe_level(
-    level: &Level,
-    inside: &Patch,
-    tests: &[[[i8; 4]; 256]],
-    kept: &[Corner],
-    out: &mut Features,
-) {
+fn describe_level(level: &Level, inside: &Patch, kept: &[Corner], out: &mut Features) {
     for c in kept {
         let angle_deg = orientation(level, inside, c.x as usize, c.y as usize);
         let bin = ((angle_deg * ANGLE_BINS as f32 / 360.0).round() as usize) % ANGLE_BINS;
-        out.descriptors
-            .push(describe(level, &tests[bin], c.x as usize, c.y as usize));
+        out.descriptors.push(describe(
+            level,
+            &level.tests_at[bin],
+            c.x as usize,
+            c.y as usize,
+        ));
         out.keypoints.push(Keypoint {
             x_px: c.at.0,
             y_px: c.at.1,
@@ -732,16 +749,15 @@ impl Patch {
 
 /// The 256 tests of one keypoint on the blurred level: bit set where the first point is darker.
 #[inline(always)]
-fn describe(level: &Level, tests: &[[i8; 4]; 256], x: usize, y: usize) -> Descriptor {
-    let w = level.width as isize;
+fn describe(level: &Level, tests: &[[i32; 2]; 256], x: usize, y: usize) -> Descriptor {
     let img = &level.blurred;
     let centre = (y * level.width + x) as isize;
-    let at = |du: i8, dv: i8| img[(centre + dv as isize * w + du as isize) as usize];
+    let at = |offset: i32| img[(centre + offset as isize) as usize];
     let mut d = [0u8; 32];
     for (byte, chunk) in d.iter_mut().zip(tests.chunks_exact(8)) {
         let mut b = 0u8;
         for (bit, t) in chunk.iter().enumerate() {
-            b |= ((at(t[0], t[1]) < at(t[2], t[3])) as u8) << bit;
+            b |= ((at(t[0]) < at(t[1])) as u8) << bit;
         }
         *byte = b;
     }
