@@ -101,11 +101,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         p1: 0.0,
         p2: 0.0,
     };
-    let config = SlamConfig {
+    let mut config = SlamConfig {
         // ORB-SLAM3's close-point depth for stereo: 35 baselines.
         stereo_close_depth_m: Some(35.0 * baseline),
         ..Default::default()
     };
+    // Tracking keeps only the matches within this many pixels of where the predicted pose
+    // puts them (25 by default), and has no RANSAC: the second frame of a map, which has no
+    // velocity to predict with, fails when the camera moved further than that between frames.
+    if let Some(px) = std::env::var("KORNIA_PRIOR_GATE_PX")
+        .ok()
+        .and_then(|s| s.parse().ok())
+    {
+        config.map_projection.pnp.prior_reproj_threshold_px = px;
+    }
     let mut slam = SlamSystem::new(camera, config);
     slam.set_debug(std::env::var_os("KORNIA_DEBUG").is_some());
     let orb = OrbDetector {
