@@ -253,6 +253,15 @@ impl Graph {
         out
     }
 
+    /// The `n` keyframes most covisible with `kf`: its local window.
+    pub fn covisible_window(&self, kf: u32, n: usize) -> Vec<u32> {
+        self.covisible(kf)
+            .into_iter()
+            .take(n)
+            .map(|c| c.0)
+            .collect()
+    }
+
     /// The good landmarks the given keyframes observe, each once.
     pub fn candidates_of(&self, keyframes: &[u32]) -> Vec<Candidate> {
         let mut seen = vec![false; self.landmarks.len()];

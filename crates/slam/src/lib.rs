@@ -859,7 +859,7 @@ impl Slam {
                     .map(|&l| (l, g.landmarks[l as usize].descriptor))
                     .collect();
                 let mut local = vec![kf];
-                local.extend(g.covisible(kf).into_iter().take(10).map(|c| c.0));
+                local.extend(g.covisible_window(kf, 10));
                 let candidates = g.candidates_of(&local);
                 (targets, local, candidates)
             };

@@ -75,12 +75,7 @@ impl Mapper {
                 g.update_descriptor(l);
             }
         }
-        let neighbours: Vec<u32> = g
-            .covisible(id)
-            .into_iter()
-            .take(self.options.local_window)
-            .map(|c| c.0)
-            .collect();
+        let neighbours = g.covisible_window(id, self.options.local_window);
         // The graph is let go between the steps below (each a few milliseconds), so that
         // tracking, which locks it several times a frame, waits for one step at most rather
         // than for them all (1.1 s over TUM's 70 keyframes, 3 ms a frame).
@@ -208,13 +203,7 @@ impl Mapper {
         };
         let near_m = 40.0 * self.lens.bf / self.lens.pinhole.fx;
         let mut culled = 0;
-        let window: Vec<u32> = g
-            .covisible(id)
-            .into_iter()
-            .take(self.options.local_window)
-            .map(|c| c.0)
-            .collect();
-        for k in window {
+        for k in g.covisible_window(id, self.options.local_window) {
             if k == 0 || k >= id || g.is_culled(k) {
                 continue;
             }
@@ -262,12 +251,7 @@ impl Mapper {
             return;
         };
         let mut window = vec![id];
-        window.extend(
-            g.covisible(id)
-                .into_iter()
-                .take(self.options.local_window)
-                .map(|c| c.0),
-        );
+        window.extend(g.covisible_window(id, self.options.local_window));
         let snapshot = Snapshot::of(&g, &window, window.contains(&0));
         drop(g);
         let Some(mut snapshot) = snapshot else { return };
@@ -374,7 +358,7 @@ impl Mapper {
             // Verified by RANSAC: the guided search against the graph as it is now.
             let g = self.shared.graph.lock().ok()?;
             let mut local = vec![cand];
-            local.extend(g.covisible(cand).into_iter().take(10).map(|c| c.0));
+            local.extend(g.covisible_window(cand, 10));
             let candidates: Vec<_> = g
                 .candidates_of(&local)
                 .into_iter()
