@@ -1,8 +1,8 @@
 //! Visual SLAM from a stereo pair or an RGB-D camera, the way ORB-SLAM2 does it: tracking
 //! (motion model, matching by projection against the local map, pose-only optimization,
 //! relocalization by bag of words when lost) on the caller's thread; local mapping (fusing
-//! duplicate landmarks, culling, windowed bundle adjustment with a Huber kernel over the
-//! covisible keyframes) and loop closing (bag-of-words candidates, geometric verification,
+//! duplicate landmarks, culling landmarks, windowed bundle adjustment with a Huber kernel over
+//! the covisible keyframes, culling redundant keyframes) and loop closing (bag-of-words candidates, geometric verification,
 //! pose-graph optimization, global bundle adjustment) on a thread of its own. It ends by
 //! writing the relocalization map ([`map::Map`]) of its keyframes and adjusted landmarks.
 //!

@@ -1,7 +1,7 @@
 //! The mapping thread: each new keyframe gets its bag of words and new landmarks triangulated
 //! with its neighbours, its landmarks are fused with those of its neighbours, young landmarks
-//! that tracking keeps missing are culled, and the covisible window is bundle-adjusted; then
-//! the keyframe is checked for a loop, and a loop that verifies is closed by a pose graph and a
+//! that tracking keeps missing are culled, the covisible window is bundle-adjusted and its
+//! redundant keyframes culled; then the keyframe is checked for a loop, and a loop that verifies is closed by a pose graph and a
 //! global bundle adjustment.
 
 use crate::graph::{grid_of, match_descriptors, search_by_projection, Graph};
