@@ -2,8 +2,9 @@
 //! (motion model, matching by projection against the local map, pose-only optimization,
 //! relocalization by bag of words when lost) on the caller's thread; local mapping (fusing
 //! duplicate landmarks, culling landmarks, windowed bundle adjustment with a Huber kernel over
-//! the covisible keyframes, culling redundant keyframes) and loop closing (bag-of-words candidates, geometric verification,
-//! pose-graph optimization, global bundle adjustment) on a thread of its own. It ends by
+//! the covisible keyframes, culling redundant keyframes) and loop closing (bag-of-words
+//! candidates, geometric verification, pose-graph optimization, global bundle adjustment) on a
+//! thread of its own. It ends by
 //! writing the relocalization map ([`map::Map`]) of its keyframes and adjusted landmarks.
 //!
 //! It owns the estimate; it knows nothing of ground truth (which only ever scores it, outside
