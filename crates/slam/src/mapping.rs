@@ -945,9 +945,11 @@ pub(crate) fn to_map(
         }
         let lm = &g.landmarks[l];
         renumber[l] = landmarks.len() as u32;
+        // (A culled keyframe lets go of all its observations; none should be left to drop.)
         let observations = lm
             .observations
             .iter()
+            .filter(|&&(k, _)| kf_renumber[k as usize] != u32::MAX)
             .map(|&(k, f)| (kf_renumber[k as usize], f))
             .collect();
         landmarks.push((lm.position_w, observations));
