@@ -139,9 +139,8 @@ fn skew(t: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// The point two normalized rays meet at (their midpoint), in the first camera's frame,
-/// `right_from_left` mapping its points into the second's.
-fn triangulate(a: [f64; 2], b: [f64; 2], right_from_left: &Pose3) -> Option<Vector3<f64>> {
-    let left_from_right = right_from_left.inverse();
+/// `left_from_right` mapping the second camera's points into the first's.
+fn triangulate(a: [f64; 2], b: [f64; 2], left_from_right: &Pose3) -> Option<Vector3<f64>> {
     geometry::rigid::ray_midpoint(
         Vector3::zeros(),
         Vector3::new(a[0], a[1], 1.0),
@@ -173,6 +172,7 @@ pub fn measure_stereo(
     rf: &[MeasuredFeature],
 ) {
     let right_from_left = rig.body_from_right.inverse().compose(&rig.body_from_left);
+    let left_from_right = right_from_left.inverse();
     let essential = skew(&right_from_left.translation_m) * right_from_left.rotation;
     // Best right candidate for each left feature, then one left feature per right feature.
     let mut best_for_right: Vec<Option<(usize, u32)>> = vec![None; rf.len()];
@@ -229,7 +229,7 @@ pub fn measure_stereo(
     for (i, j) in chosen.iter().enumerate() {
         let Some(j) = *j else { continue };
         let (f, g) = (&lf[i], &rf[j]);
-        let Some(p) = triangulate(f.normalized, g.normalized, &right_from_left) else {
+        let Some(p) = triangulate(f.normalized, g.normalized, &left_from_right) else {
             continue;
         };
         if p.z < o.min_depth_m || p.z > o.max_depth_m {
@@ -604,7 +604,7 @@ mod tests {
         let x = triangulate(
             [p.x / p.z, p.y / p.z],
             [q.x / q.z, q.y / q.z],
-            &right_from_left,
+            &right_from_left.inverse(),
         )
         .unwrap();
         assert!((x - p).norm() < 1e-9);

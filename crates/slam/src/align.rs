@@ -1,7 +1,7 @@
 //! The map's world frame made z-up: from gravity where the recording has an accelerometer
-//! (EuRoC `imu0`, TUM `accelerometer.txt`); else from the cameras themselves when they all stayed level (a drone's or a
-//! robot's camera: a hovering Tello's looks straight ahead), with the floor found along that
-//! up; else from the dominant floor plane under the cameras. The origin goes below (or, without
+//! (EuRoC `imu0`, TUM `accelerometer.txt`); else from the cameras themselves when they all
+//! stayed level (a drone's or a robot's camera: a hovering Tello's looks straight ahead), with
+//! the floor found along that up; else from the dominant floor plane under the cameras. The origin goes below (or, without
 //! a floor, at) the first camera, and x along its view; `airswarm map align` moves it
 //! afterwards (a given transform, or three or more named points).
 
