@@ -399,6 +399,19 @@ fn load(image: &[u8], at: usize) -> [u8; LANES] {
     a
 }
 
+/// [`load`] without the bounds check, for the per-pixel loops that check their reach once per
+/// level (the check per load was a third of FAST's instructions).
+///
+/// # Safety
+/// `at + LANES <= image.len()`.
+#[inline(always)]
+#[allow(unsafe_code)]
+unsafe fn load_unchecked(image: &[u8], at: usize) -> [u8; LANES] {
+    debug_assert!(at + LANES <= image.len());
+    // SAFETY: the caller keeps the LANES bytes inside `image`; [u8; N] has no alignment.
+    unsafe { std::ptr::read_unaligned(image.as_ptr().add(at).cast()) }
+}
+
 with_avx2!(
     fast_scores,
     fn(image: &[u8], score: &mut [u8], w: usize, threshold: u8),
@@ -445,6 +458,7 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
     let h = image.len() / w;
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
     let x_end = w - EDGE;
+    assert!(EDGE > 3 && x_end >= EDGE + LANES && image.len() == w * h && score.len() == w * h);
     for y in EDGE..h - EDGE {
         let mut x = EDGE;
         let mut done = EDGE;
@@ -461,7 +475,12 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
                     c[i].saturating_sub(threshold),
                 );
             }
-            let ring_at = |k: usize| load(image, (at as isize + offsets[k]) as usize);
+            // SAFETY: the circle reaches 3 rows and 3 columns from a pixel at least EDGE (> 3)
+            // from every border, and a row's last step ends EDGE before its end, so every load
+            // stays inside `image`, whose size is asserted above.
+            #[allow(unsafe_code)]
+            let ring_at =
+                |k: usize| unsafe { load_unchecked(image, (at as isize + offsets[k]) as usize) };
             // A 9-pixel arc of the 16 covers pixel 0 or 8, and pixel 4 or 12.
             let (p0, p4, p8, p12) = (ring_at(0), ring_at(4), ring_at(8), ring_at(12));
             let (mut any_brighter, mut any_darker) = (0u8, 0u8);
@@ -519,6 +538,7 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
 fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<usize>) {
     let h = score.len() / w;
     let x_end = w - EDGE;
+    assert!(EDGE > 1 && x_end >= EDGE + LANES && score.len() == w * h);
     for y in EDGE..h - EDGE {
         let rows = [
             &score[(y - 1) * w..y * w],
@@ -531,12 +551,16 @@ fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<usize>) {
             if x + LANES > x_end {
                 x = x_end - LANES;
             }
-            let c = load(rows[1], x);
+            // SAFETY: rows are `w` long and the loads reach from `x - 1 >= EDGE - 1` to
+            // `x + 1 + LANES <= x_end + 1 < w` (asserted above).
+            #[allow(unsafe_code)]
+            let at = |r: &[u8], x: usize| unsafe { load_unchecked(r, x) };
+            let c = at(rows[1], x);
             // Branch-free: about half the steps hold a corner, too many to predict.
-            let mut m = load(rows[1], x - 1);
-            let right = load(rows[1], x + 1);
+            let mut m = at(rows[1], x - 1);
+            let right = at(rows[1], x + 1);
             for r in [rows[0], rows[2]] {
-                let (a, b, d) = (load(r, x - 1), load(r, x), load(r, x + 1));
+                let (a, b, d) = (at(r, x - 1), at(r, x), at(r, x + 1));
                 for i in 0..LANES {
                     m[i] = m[i].max(a[i]).max(b[i]).max(d[i]);
                 }
@@ -702,18 +726,25 @@ fn symmetric(outer: u16, far: u16, near: u16, centre: u16) -> u16 {
 fn orientation(level: &Level, inside: &Patch, x: usize, y: usize) -> f32 {
     let w = level.width;
     let mut columns = [0u16; 32];
-    let mut m01 = 0i32;
+    // Rows above and below the centre, each weighed by its distance (at most 120 * 255 a
+    // column: no overflow), so that no row needs a horizontal sum of its own.
+    let (mut above, mut below) = ([0u16; 32], [0u16; 32]);
     for (r, mask) in inside.0.iter().enumerate() {
         let start = (y + r - HALF_PATCH as usize) * w + x - HALF_PATCH as usize;
         let row = &level.image[start..start + 32];
-        let mut sum = 0u32;
+        let v = r as i32 - HALF_PATCH;
+        let (weighted, distance) = if v < 0 {
+            (&mut above, (-v) as u16)
+        } else {
+            (&mut below, v as u16)
+        };
         for i in 0..32 {
-            let p = row[i] & mask[i];
-            columns[i] += p as u16;
-            sum += p as u32;
+            let p = (row[i] & mask[i]) as u16;
+            columns[i] += p;
+            weighted[i] += p * distance;
         }
-        m01 += (r as i32 - HALF_PATCH) * sum as i32;
     }
+    let m01: i32 = (0..32).map(|i| below[i] as i32 - above[i] as i32).sum();
     let m10: i32 = (0..32)
         .map(|i| (i as i32 - HALF_PATCH) * columns[i] as i32)
         .sum();
@@ -751,8 +782,25 @@ impl Patch {
 #[inline(always)]
 fn describe(level: &Level, tests: &[[i32; 2]; 256], x: usize, y: usize) -> Descriptor {
     let img = &level.blurred;
+    // The tests' offsets were made for this level's width.
+    assert!(
+        level.tests_width == level.width
+            && x >= EDGE
+            && y >= EDGE
+            && x + EDGE <= level.width
+            && (y + EDGE) * level.width <= img.len()
+    );
     let centre = (y * level.width + x) as isize;
-    let at = |offset: i32| img[(centre + offset as isize) as usize];
+    let at = |offset: i32| {
+        let i = (centre + offset as isize) as usize;
+        debug_assert!(i < img.len());
+        // SAFETY: every test point lies within TEST_RADIUS (< EDGE) of the keypoint, which is
+        // at least EDGE from each border (asserted above), so `i` indexes inside the level.
+        #[allow(unsafe_code)]
+        unsafe {
+            *img.get_unchecked(i)
+        }
+    };
     let mut d = [0u8; 32];
     for (byte, chunk) in d.iter_mut().zip(tests.chunks_exact(8)) {
         let mut b = 0u8;
