@@ -419,7 +419,7 @@ with_avx2!(
 );
 with_avx2!(
     local_maxima,
-    fn(score: &[u8], w: usize, out: &mut Vec<usize>),
+    fn(score: &[u8], w: usize, out: &mut Vec<Corner>),
     maxima_rows
 );
 with_avx2!(blur, fn(level: &mut Level), blur_rows);
@@ -535,7 +535,7 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
 /// The pixels (indices into `score`) at least [`EDGE`] from the border whose score is above
 /// all 8 neighbours' (so above 0), row by row, `LANES` at a time.
 #[inline(always)]
-fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<usize>) {
+fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<Corner>) {
     let h = score.len() / w;
     let x_end = w - EDGE;
     assert!(EDGE > 1 && x_end >= EDGE + LANES && score.len() == w * h);
@@ -573,7 +573,15 @@ fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<usize>) {
             // Lanes before `done` were found by the previous (overlapping) step.
             bits &= u32::MAX << (done - x);
             while bits != 0 {
-                out.push(y * w + x + bits.trailing_zeros() as usize);
+                let lane = bits.trailing_zeros() as usize;
+                let cx = x + lane;
+                out.push(Corner {
+                    x: cx as u16,
+                    y: y as u16,
+                    level: 0,
+                    at: (cx as f32, y as f32),
+                    rank: c[lane],
+                });
                 bits &= bits - 1;
             }
             done = x + LANES;
@@ -595,15 +603,6 @@ fn detect(level: &mut Level, threshold: u8) -> Vec<Corner> {
     let mut maxima = Vec::new();
     local_maxima(&level.score, w, &mut maxima);
     maxima
-        .into_iter()
-        .map(|at| Corner {
-            x: (at % w) as u16,
-            y: (at / w) as u16,
-            rank: level.score[at],
-            level: 0,
-            at: ((at % w) as f32, (at / w) as f32),
-        })
-        .collect()
 }
 
 /// Per lane, the best over the 16 arcs of 9 of the arc's least difference. Arcs `j` and `j + 1`
@@ -654,22 +653,39 @@ fn select(
         corners.truncate(share);
         return corners;
     }
-    let mut cells: Vec<Vec<Corner>> = vec![Vec::new(); gx * gy];
-    for c in corners {
-        let cx = (c.x as usize * gx / w).min(gx - 1);
-        let cy = (c.y as usize * gy / h).min(gy - 1);
-        cells[cy * gx + cx].push(c);
+    // The corners grouped by cell, each cell's in their order (a counting sort: no division
+    // per corner, one buffer).
+    let column_cell: Vec<u32> = (0..w).map(|x| (x * gx / w).min(gx - 1) as u32).collect();
+    let row_cell: Vec<u32> = (0..h)
+        .map(|y| ((y * gy / h).min(gy - 1) * gx) as u32)
+        .collect();
+    let cell_of = |c: &Corner| (row_cell[c.y as usize] + column_cell[c.x as usize]) as usize;
+    let mut starts = vec![0usize; gx * gy + 1];
+    for c in &corners {
+        starts[cell_of(c) + 1] += 1;
+    }
+    for k in 1..starts.len() {
+        starts[k] += starts[k - 1];
+    }
+    let mut grouped = corners.clone();
+    let mut next = starts.clone();
+    for c in &corners {
+        let k = cell_of(c);
+        grouped[next[k]] = *c;
+        next[k] += 1;
     }
     let per_cell = share.div_ceil(gx * gy);
     let mut kept = Vec::with_capacity(share);
     let mut rest = Vec::new();
-    for mut cell in cells {
+    for k in 0..gx * gy {
+        let cell = &mut grouped[starts[k]..starts[k + 1]];
         if cell.len() > per_cell {
             cell.select_nth_unstable_by(per_cell, strongest);
             rest.extend_from_slice(&cell[per_cell..]);
-            cell.truncate(per_cell);
+            kept.extend_from_slice(&cell[..per_cell]);
+        } else {
+            kept.extend_from_slice(cell);
         }
-        kept.extend(cell);
     }
     if kept.len() > share {
         kept.select_nth_unstable_by(share, strongest);
@@ -924,10 +940,16 @@ mod tests {
                 })
                 .collect();
             assert!(strict.len() > 20, "{}", strict.len());
-            assert_eq!(maxima, strict);
+            let at = |cs: &[Corner]| -> Vec<usize> {
+                cs.iter()
+                    .inspect(|c| assert_eq!(c.rank, score[c.y as usize * w + c.x as usize]))
+                    .map(|c| c.y as usize * w + c.x as usize)
+                    .collect()
+            };
+            assert_eq!(at(&maxima), strict);
             let mut plain = Vec::new();
             maxima_rows(&score, w, &mut plain);
-            assert_eq!(plain, maxima);
+            assert_eq!(at(&plain), strict);
         }
     }
 
