@@ -735,7 +735,15 @@ mod tests {
             tokio::task::block_in_place(|| drone.recv_from(&mut buf)).is_err(),
             "all lost on the way to the drone"
         );
-        let st = b.stats();
+        // A busy host may still be reading them after the drone's timeout.
+        let mut st = b.stats();
+        for _ in 0..500 {
+            if st.commands.dropped_by_faults == 20 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            st = b.stats();
+        }
         assert_eq!(st.commands.dropped_by_faults, 20);
         assert_eq!(st.commands.forwarded, 0);
     }
@@ -802,12 +810,17 @@ mod tests {
             rfrom, b.station_command,
             "replies come from the bridge's command port"
         );
-        // The relay counts a datagram just after sending it: the station can be faster. And
-        // UDP keeps no order between two senders: the stranger's datagram, sent first, can be
-        // read after the station's (a busy CI host once counted it rejected only later).
+        // The relay counts a datagram just after sending it: the drone, its reply and the
+        // station can all be faster (a busy CI host saw the reply forwarded and the command
+        // not yet counted). And UDP keeps no order between two senders: the stranger's
+        // datagram, sent first, can be read after the station's.
         let mut st = b.stats();
         for _ in 0..500 {
-            if st.replies.forwarded == 1 && st.transits.len() == 1 && st.commands.rejected == 1 {
+            if st.commands.forwarded == 1
+                && st.replies.forwarded == 1
+                && st.transits.len() == 1
+                && st.commands.rejected == 1
+            {
                 break;
             }
             tokio::time::sleep(Duration::from_millis(10)).await;
