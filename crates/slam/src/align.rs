@@ -226,7 +226,7 @@ pub fn floor_plane(
             .iter()
             .filter(|p| (n.dot(p) + d).abs() < 0.02)
             .count();
-        if best.map_or(true, |b| count > b.2) {
+        if best.is_none_or(|b| count > b.2) {
             best = Some((n, d, count));
         }
     }

@@ -118,7 +118,7 @@ pub(crate) fn search_by_projection(
             matched[i] == NO_LANDMARK
                 && (features[i].keypoint.octave as i32 - level as i32).abs() <= 1
                 && (m.u - u).powi(2) + (m.v - v).powi(2) <= reach * reach
-                && m.ur.map_or(true, |ur| (ur - ur_pred).abs() <= reach)
+                && m.ur.is_none_or(|ur| (ur - ur_pred).abs() <= reach)
         });
         let Some((best_i, best)) = distinct_nearest(
             &cand.descriptor,

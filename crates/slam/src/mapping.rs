@@ -213,7 +213,7 @@ impl Mapper {
                 if l == NO_LANDMARK || g.landmarks[l as usize].bad {
                     continue;
                 }
-                if f.point_camera.map_or(true, |p| p.z > near_m) {
+                if f.point_camera.is_none_or(|p| p.z > near_m) {
                     continue;
                 }
                 near += 1;

@@ -383,7 +383,7 @@ pub fn solve_pnp_ransac(
         );
         let pose = refine(points_world, pixels, sigmas_px, &chosen, camera, &start);
         let chosen = inliers(&pose, points_world, pixels, sigmas_px, camera, options.chi2);
-        if best.as_ref().map_or(true, |(_, b)| chosen.len() > b.len()) {
+        if best.as_ref().is_none_or(|(_, b)| chosen.len() > b.len()) {
             best = Some((pose, chosen));
         }
     }
