@@ -672,6 +672,20 @@ pub async fn fetch_stats(
 mod tests {
     use super::*;
 
+    /// The bridge's statistics once `settled` holds of them, or after 5 s: the relay counts a
+    /// datagram just after handling it, and a busy host lets the test's peers get ahead.
+    async fn stats_when(b: &Bridge, settled: impl Fn(&Stats) -> bool) -> Stats {
+        let mut st = b.stats();
+        for _ in 0..500 {
+            if settled(&st) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            st = b.stats();
+        }
+        st
+    }
+
     #[test]
     fn config_defaults_rules_and_errors() {
         let cfg = BridgeConfig::parse(
@@ -736,14 +750,7 @@ mod tests {
             "all lost on the way to the drone"
         );
         // A busy host may still be reading them after the drone's timeout.
-        let mut st = b.stats();
-        for _ in 0..500 {
-            if st.commands.dropped_by_faults == 20 {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(10)).await;
-            st = b.stats();
-        }
+        let st = stats_when(&b, |st| st.commands.dropped_by_faults == 20).await;
         assert_eq!(st.commands.dropped_by_faults, 20);
         assert_eq!(st.commands.forwarded, 0);
     }
@@ -814,18 +821,13 @@ mod tests {
         // station can all be faster (a busy CI host saw the reply forwarded and the command
         // not yet counted). And UDP keeps no order between two senders: the stranger's
         // datagram, sent first, can be read after the station's.
-        let mut st = b.stats();
-        for _ in 0..500 {
-            if st.commands.forwarded == 1
+        let st = stats_when(&b, |st| {
+            st.commands.forwarded == 1
                 && st.replies.forwarded == 1
                 && st.transits.len() == 1
                 && st.commands.rejected == 1
-            {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(10)).await;
-            st = b.stats();
-        }
+        })
+        .await;
         assert_eq!(st.commands.rejected, 1);
         assert_eq!(st.commands.forwarded, 1);
         assert_eq!(st.replies.forwarded, 1);

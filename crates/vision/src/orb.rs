@@ -400,7 +400,7 @@ fn load(image: &[u8], at: usize) -> [u8; LANES] {
 }
 
 /// [`load`] without the bounds check, for the per-pixel loops that check their reach once per
-/// level (the check per load was a third of FAST's instructions).
+/// level (the check per load was over a quarter of FAST's instructions).
 ///
 /// # Safety
 /// `at + LANES <= image.len()`.
@@ -532,8 +532,8 @@ fn fast_rows(image: &[u8], score: &mut [u8], w: usize, threshold: u8) {
     }
 }
 
-/// The pixels (indices into `score`) at least [`EDGE`] from the border whose score is above
-/// all 8 neighbours' (so above 0), row by row, `LANES` at a time.
+/// The pixels at least [`EDGE`] from the border whose score is above all 8 neighbours' (so
+/// above 0), as corners with their place and score, row by row, `LANES` at a time.
 #[inline(always)]
 fn maxima_rows(score: &[u8], w: usize, out: &mut Vec<Corner>) {
     let h = score.len() / w;
