@@ -52,6 +52,31 @@ function truth() {
       const modes = await page.locator("#drones tbody td.mode").allTextContents();
       return modes.length === drones && modes.every((m) => m === "hold");
     });
+    // At 1280 px the page does not scroll sideways, the table fits its box, and every Emergency
+    // button lies inside the viewport, uncovered (the point at its centre is the button).
+    seen.layout = await page.evaluate(() => {
+      const box = document.getElementById("table-box");
+      const buttons = [...document.querySelectorAll("button.danger")].map((b) => {
+        const r = b.getBoundingClientRect();
+        const at = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+        return { left: r.left, right: r.right, top: r.top, bottom: r.bottom, on_top: at === b };
+      });
+      return {
+        viewport: window.innerWidth, page_width: document.documentElement.scrollWidth,
+        table_width: box.scrollWidth, table_box: box.clientWidth, buttons,
+      };
+    });
+    const lay = seen.layout;
+    if (lay.page_width > lay.viewport || lay.table_width > lay.table_box) throw new Error("too wide: " + JSON.stringify(lay));
+    if (lay.buttons.length !== drones + 1) throw new Error("emergency buttons: " + JSON.stringify(lay));
+    for (const b of lay.buttons) {
+      if (b.left < 0 || b.right > lay.viewport || b.top < 0 || !b.on_top) throw new Error("an Emergency button out of sight: " + JSON.stringify(lay));
+    }
+    // Drones that took off and hover draw vertical lines: from above they are dots, so the plan
+    // view is the front view.
+    seen.plan_view = await page.evaluate(() => [window.__airswarm.snapshot().plan_view, window.__airswarm.marks().plan.view,
+      document.getElementById("plan-caption").textContent]);
+    if (seen.plan_view[0] !== "front" || seen.plan_view[1] !== "front" || !/^front view/.test(seen.plan_view[2])) throw new Error("plan view " + seen.plan_view);
     // One click on "Emergency all" is a misclick: it only says to hold, and nothing falls.
     await page.click("#emergency-all");
     await page.waitForTimeout(1500);

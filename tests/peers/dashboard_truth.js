@@ -1,6 +1,6 @@
 // Opens the AirSwarm dashboard in headless Chromium (Debian's, through playwright-core) while
 // each drone flies on poses that are not its truth, and reads what the page shows: the table's
-// distance from each pose to its truth, and in the top view where the truth's ring and the
+// distance from each pose to its truth, and in the plan view where the truth's ring and the
 // pose's dot were drawn (the page's own record of its marks) and whether the pixels there are
 // inked in the drone's colour. Prints one JSON line of what it saw; exits 1 on failure.
 //
@@ -23,10 +23,10 @@ const drones = Number(dronesArg);
       return t.length === drones && t.every((p) => /cm off/.test(p)) ? t : null;
     });
     seen.off_cm = seen.positions.map((p) => Number(/([\d.]+) cm off/.exec(p)[1]));
-    // The top view's marks of the last frame, and its pixels.
+    // The plan view's marks of the last frame, and its pixels.
     const look = await page.evaluate(() => {
-      const top = window.__airswarm.marks().top;
-      const canvas = document.getElementById("top");
+      const top = window.__airswarm.marks().plan;
+      const canvas = document.getElementById("plan");
       const img = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height);
       const rgb = (x, y) => {
         const i = 4 * (Math.round(y) * img.width + Math.round(x));

@@ -210,6 +210,14 @@ fn a_real_browser_takes_off_and_lands_three_drones_from_the_page() {
     );
     assert_eq!(seen["ok"], true, "{seen}");
     assert!(seen["updates_per_s"].as_f64().unwrap() >= 10.0, "{seen}");
+    // At 1280 px wide the table fits and every Emergency button is in sight (the peer checks
+    // each against the viewport); hovering drones are drawn from the front.
+    assert_eq!(
+        seen["layout"]["buttons"].as_array().map(Vec::len),
+        Some(4),
+        "{seen}"
+    );
+    assert_eq!(seen["plan_view"][0], "front", "{seen}");
     // Each drone took off once from the page's buttons; all but the last, whose emergency was
     // held, landed once; a single click on "Emergency all" cut nothing.
     let motions = seen["motions"].as_array().unwrap();
@@ -606,7 +614,7 @@ fn the_page_draws_each_drones_truth_beside_the_pose_it_flies_on() {
     sender.join().unwrap();
     assert_eq!(seen["ok"], true, "{seen}");
     for k in 0..3 {
-        // The table gives the distance, the top view draws it at the view's scale...
+        // The table gives the distance, the plan view draws it at the view's scale...
         let off_cm = seen["off_cm"][k].as_f64().unwrap();
         assert!((off_cm - 40.0).abs() < 0.5, "{seen}");
         let drawn_m = seen["drawn_apart_m"][k].as_f64().unwrap();

@@ -127,7 +127,7 @@ function row(d, i) {
   tr.dataset.id = d.id;
   const c = {};
   for (const [k, cls] of [["id"], ["link"], ["mode", "mode"], ["battery", "num battery"], ["height", "num"], ["temp", "num"],
-    ["rtt", "num"], ["loss", "num"], ["hz", "num"], ["source"], ["age", "num"], ["position", "num position"], ["video"], ["act"]]) c[k] = cell(tr, cls);
+    ["rtt", "num"], ["loss", "num"], ["hz", "num"], ["source", "source"], ["age", "num"], ["position", "num position"], ["video"], ["act", "act"]]) c[k] = cell(tr, cls);
   c.id.textContent = d.id;
   c.id.title = d.family + " at " + d.address;
   c.id.style.color = COLOURS[i % COLOURS.length];
@@ -153,20 +153,29 @@ function table(s) {
     c.rtt.textContent = fmt(d.rtt_ms, 1);
     c.loss.textContent = (100 * d.reply_loss).toFixed(1) + " %";
     c.hz.textContent = fmt(d.state_hz, 1);
-    c.source.textContent = d.pose_frames === null ? d.pose_source
-      : d.pose_source + " · " + (100 * d.pose_localized_share).toFixed(0) + " % of " + d.pose_frames
-        + " · " + d.pose_inliers_mean.toFixed(0) + " inliers";
+    c.source.textContent = d.pose_source;
+    if (d.pose_frames !== null) {
+      const q = document.createElement("div");
+      q.className = "quality";
+      q.textContent = (100 * d.pose_localized_share).toFixed(0) + " % of " + d.pose_frames + " · " + d.pose_inliers_mean.toFixed(0) + " inliers";
+      c.source.appendChild(q);
+    }
     c.age.textContent = fmt(d.pose_age_ms, 0);
-    c.position.textContent = d.position_m ? d.position_m.map((v) => v.toFixed(2)).join(", ") : "–";
+    const xyz = (p) => p.map((v) => v.toFixed(2)).join(", ");
+    c.position.textContent = d.position_m ? xyz(d.position_m) : "–";
     if (d.position_m && d.truth_m) {
+      // On a line of its own, so that the table fits a 1280 px screen.
       const off = Math.hypot(...d.position_m.map((v, k) => v - d.truth_m[k]));
-      c.position.textContent += " (truth " + d.truth_m.map((v) => v.toFixed(2)).join(", ") + ", " + (100 * off).toFixed(1) + " cm off)";
+      const truth = document.createElement("div");
+      truth.className = "truth";
+      truth.textContent = " (truth " + xyz(d.truth_m) + ", " + (100 * off).toFixed(1) + " cm off)";
+      c.position.appendChild(truth);
     }
     const r = rows.get(d.id);
     if (d.video) {
       if (!(r.video instanceof HTMLImageElement)) {
         r.video = document.createElement("img");
-        r.video.width = 64;
+        r.video.width = 96;
         c.video.replaceChildren(r.video);
       }
       if (r.video.src !== d.video) r.video.src = d.video;
@@ -183,56 +192,130 @@ function table(s) {
   if (want.length !== body.children.length || want.some((tr, k) => body.children[k] !== tr)) body.replaceChildren(...want);
 }
 
-// Fits every point of the views (trails, paths, fence) into a canvas with one scale.
-function bounds(s, project) {
+// Every point drawn for these drones (pose, truth, uploaded path, trail).
+function pointsOf(drones) {
   let pts = [];
-  for (const d of s.drones) {
+  for (const d of drones) {
     if (d.position_m) pts.push(d.position_m);
     if (d.truth_m) pts.push(d.truth_m);
     if (d.path_m) pts = pts.concat(d.path_m);
     pts = pts.concat(trails.get(d.id) || []);
   }
-  if (s.geofence) {
-    const a = s.geofence.min_m, b = s.geofence.max_m;
-    for (const x of [a[0], b[0]]) for (const y of [a[1], b[1]]) for (const z of [a[2], b[2]]) pts.push([x, y, z]);
-  }
+  return pts;
+}
+
+function fenceCorners(s) {
+  if (!s.geofence) return [];
+  const a = s.geofence.min_m, b = s.geofence.max_m, c = [];
+  for (const x of [a[0], b[0]]) for (const y of [a[1], b[1]]) for (const z of [a[2], b[2]]) c.push([x, y, z]);
+  return c;
+}
+
+// The projected extent of `pts`, 0.3 m round it: [x0, x1, y0, y1].
+function extent(pts, project) {
   if (pts.length === 0) pts = [[-1, -1, 0], [1, 1, 1]];
   const p = pts.map(project);
   const xs = p.map((q) => q[0]), ys = p.map((q) => q[1]);
   return [Math.min(...xs) - 0.3, Math.max(...xs) + 0.3, Math.min(...ys) - 0.3, Math.max(...ys) + 0.3];
 }
 
-function view(canvas, s, project, floor) {
+// Draws the drones in `canvas` with one scale. `split` gives each drone a panel of its own, side
+// by side, sharing the vertical axis: upright letters seen from the front would otherwise lie on
+// top of each other (drones side by side in y fly theirs over the same x), as the report draws
+// its front view.
+function view(canvas, s, project, floor, split) {
   const g = canvas.getContext("2d");
   const W = canvas.width, H = canvas.height, M = 30;
-  const [x0, x1, y0, y1] = bounds(s, project);
-  const k = Math.min((W - 2 * M) / (x1 - x0), (H - 2 * M) / (y1 - y0));
-  const px = (p) => { const q = project(p); return [M + (q[0] - x0) * k, H - M - (q[1] - y0) * k]; };
-  const drawn = (marks[canvas.id] = { px_per_m: k, marks: [] });
+  const groups = split && s.drones.length > 1 ? s.drones.map((d) => [d]) : [s.drones];
+  const PW = (W - 2 * M) / groups.length;
+  const fence = fenceCorners(s);
+  let boxes;
+  if (groups.length === 1) {
+    boxes = [extent(pointsOf(s.drones).concat(fence), project)];
+  } else {
+    boxes = groups.map((ds) => extent(pointsOf(ds), project));
+    const all = extent(pointsOf(s.drones).concat(fence), project);
+    boxes = boxes.map((b) => [b[0], b[1], all[2], all[3]]);
+  }
+  const k = Math.min(...boxes.map(([x0, x1, y0, y1]) => Math.min(PW / (x1 - x0), (H - 2 * M) / (y1 - y0))));
+  const drawn = (marks[canvas.id] = { px_per_m: k, panels: groups.length, marks: [] });
   g.clearRect(0, 0, W, H);
-  const line = (pts, colour, dash, width) => {
-    if (pts.length < 2) return;
+  groups.forEach((ds, n) => {
+    const [x0, x1, y0] = boxes[n];
+    const left = M + n * PW + (PW - (x1 - x0) * k) / 2;
+    const px = (p) => { const q = project(p); return [left + (q[0] - x0) * k, H - M - (q[1] - y0) * k]; };
+    const line = (pts, colour, dash, width) => {
+      if (pts.length < 2) return;
+      g.beginPath();
+      g.setLineDash(dash);
+      g.strokeStyle = colour;
+      g.lineWidth = width;
+      pts.forEach((p, i) => { const [x, y] = px(p); i ? g.lineTo(x, y) : g.moveTo(x, y); });
+      g.stroke();
+      g.setLineDash([]);
+    };
+    g.save();
     g.beginPath();
-    g.setLineDash(dash);
-    g.strokeStyle = colour;
-    g.lineWidth = width;
-    pts.forEach((p, i) => { const [x, y] = px(p); i ? g.lineTo(x, y) : g.moveTo(x, y); });
-    g.stroke();
-    g.setLineDash([]);
-  };
-  if (floor) {
-    // Floor grid every 0.5 m over the fence or the data.
-    const a = s.geofence ? s.geofence.min_m : [-2, -2, 0], b = s.geofence ? s.geofence.max_m : [2, 2, 2];
-    for (let x = Math.floor(a[0] * 2) / 2; x <= b[0] + 1e-9; x += 0.5) line([[x, a[1], 0], [x, b[1], 0]], "#e4e4e4", [], 1);
-    for (let y = Math.floor(a[1] * 2) / 2; y <= b[1] + 1e-9; y += 0.5) line([[a[0], y, 0], [b[0], y, 0]], "#e4e4e4", [], 1);
-  }
-  if (s.geofence) {
-    const a = s.geofence.min_m, b = s.geofence.max_m;
-    const box = [[a[0], a[1], a[2]], [b[0], a[1], a[2]], [b[0], b[1], a[2]], [a[0], b[1], a[2]], [a[0], a[1], a[2]]];
-    line(box, "#999", [3, 3], 1);
-    if (floor) line(box.map((p) => [p[0], p[1], b[2]]), "#bbb", [3, 3], 1);
-  }
-  // A 1 m scale bar (x has the same scale in both projections).
+    g.rect(groups.length === 1 ? 0 : M + n * PW, 0, groups.length === 1 ? W : PW, H);
+    g.clip();
+    if (floor) {
+      // Floor grid every 0.5 m over the fence or the data.
+      const a = s.geofence ? s.geofence.min_m : [-2, -2, 0], b = s.geofence ? s.geofence.max_m : [2, 2, 2];
+      for (let x = Math.floor(a[0] * 2) / 2; x <= b[0] + 1e-9; x += 0.5) line([[x, a[1], 0], [x, b[1], 0]], "#e4e4e4", [], 1);
+      for (let y = Math.floor(a[1] * 2) / 2; y <= b[1] + 1e-9; y += 0.5) line([[a[0], y, 0], [b[0], y, 0]], "#e4e4e4", [], 1);
+    }
+    if (s.geofence) {
+      // The fence's twelve edges: from above or the front they fall onto a rectangle.
+      const a = s.geofence.min_m, b = s.geofence.max_m;
+      const box = (z) => [[a[0], a[1], z], [b[0], a[1], z], [b[0], b[1], z], [a[0], b[1], z], [a[0], a[1], z]];
+      line(box(a[2]), "#999", [3, 3], 1);
+      line(box(b[2]), "#bbb", [3, 3], 1);
+      for (const x of [a[0], b[0]]) for (const y of [a[1], b[1]]) line([[x, y, a[2]], [x, y, b[2]]], "#bbb", [3, 3], 1);
+    }
+    for (const d of ds) {
+      const i = s.drones.indexOf(d);
+      const c = COLOURS[i % COLOURS.length];
+      if (groups.length > 1) {
+        g.fillStyle = c;
+        g.fillText(d.id, M + n * PW + 4, 14);
+      }
+      if (d.path_m) line(d.path_m, "#333", [6, 4], 1.2);
+      line(trails.get(d.id) || [], c, [], 1.6);
+      if (d.reference_m) {
+        const [x, y] = px(d.reference_m);
+        g.strokeStyle = "#333";
+        g.strokeRect(x - 4, y - 4, 8, 8);
+      }
+      if (d.truth_m) {
+        // The truth as a ring beside the pose the drone flies on (a dot).
+        const [x, y] = px(d.truth_m);
+        g.strokeStyle = c;
+        g.lineWidth = 1.5;
+        g.beginPath();
+        g.arc(x, y, 9, 0, 2 * Math.PI);
+        g.stroke();
+        drawn.marks.push({ kind: "truth", id: d.id, panel: n, x, y, r: 9, colour: c });
+      }
+      if (d.position_m) {
+        const [x, y] = px(d.position_m);
+        drawn.marks.push({ kind: "pose", id: d.id, panel: n, x, y, r: 6, colour: c });
+        g.fillStyle = c;
+        g.beginPath();
+        g.arc(x, y, 6, 0, 2 * Math.PI);
+        g.fill();
+        g.fillText(d.id, x + 8, y - 8);
+      }
+    }
+    g.restore();
+    if (n > 0) {
+      g.strokeStyle = "#ddd";
+      g.beginPath();
+      g.moveTo(M + n * PW, 20);
+      g.lineTo(M + n * PW, H - 24);
+      g.stroke();
+    }
+  });
+  // A 1 m scale bar (one scale for every panel, and x has the same scale in every projection).
   g.strokeStyle = "#555";
   g.fillStyle = "#555";
   g.beginPath();
@@ -240,38 +323,14 @@ function view(canvas, s, project, floor) {
   g.lineTo(M + k, H - 12);
   g.stroke();
   g.fillText("1 m", M + k + 4, H - 8);
-  s.drones.forEach((d, i) => {
-    const c = COLOURS[i % COLOURS.length];
-    if (d.path_m) line(d.path_m, "#333", [6, 4], 1.2);
-    line(trails.get(d.id) || [], c, [], 1.6);
-    if (d.reference_m) {
-      const [x, y] = px(d.reference_m);
-      g.strokeStyle = "#333";
-      g.strokeRect(x - 4, y - 4, 8, 8);
-    }
-    if (d.truth_m) {
-      // The truth as a ring beside the pose the drone flies on (a dot).
-      const [x, y] = px(d.truth_m);
-      g.strokeStyle = c;
-      g.lineWidth = 1.5;
-      g.beginPath();
-      g.arc(x, y, 9, 0, 2 * Math.PI);
-      g.stroke();
-      drawn.marks.push({ kind: "truth", id: d.id, x, y, r: 9, colour: c });
-    }
-    if (d.position_m) {
-      const [x, y] = px(d.position_m);
-      drawn.marks.push({ kind: "pose", id: d.id, x, y, r: 6, colour: c });
-      g.fillStyle = c;
-      g.beginPath();
-      g.arc(x, y, 6, 0, 2 * Math.PI);
-      g.fill();
-      g.fillText(d.id, x + 8, y - 8);
-    }
-  });
 }
 
-const topView = (p) => [p[0], p[1]];
+// The plan view is the one the server chose (`plan_view`, by the rule the report's plots use):
+// from the front (x-z) for an upright formation, from above (x-y) where that shows the paths.
+const PLAN = {
+  front: { project: (p) => [p[0], p[2]], split: true, caption: "front view (x right, z up), a panel per drone" },
+  top: { project: (p) => [p[0], p[1]], split: false, caption: "top view (x right, y up)" },
+};
 const isoView = (p) => [p[0] + 0.49 * p[1], p[2] + 0.34 * p[1]];
 
 function draw(s) {
@@ -283,8 +342,11 @@ function draw(s) {
     trails.set(d.id, t);
   }
   table(s);
-  view(document.getElementById("top"), s, topView, false);
-  view(document.getElementById("iso"), s, isoView, true);
+  const plan = PLAN[s.plan_view] || PLAN.top;
+  view(document.getElementById("plan"), s, plan.project, false, plan.split);
+  marks.plan.view = s.plan_view;
+  document.getElementById("plan-caption").textContent = plan.caption;
+  view(document.getElementById("iso"), s, isoView, true, false);
   document.getElementById("clock").textContent = s.t_s.toFixed(1) + " s";
   document.getElementById("token-box").hidden = !s.token_required;
   const refused = Object.values(s.refused || {}).reduce((a, b) => a + b, 0);

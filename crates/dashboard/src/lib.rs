@@ -1,5 +1,5 @@
 //! The swarm's web dashboard: one page any laptop or tablet in the lab opens, with a live table
-//! of drones, a top view and a 3D view (trails, reference paths, geofence), the swarm's buttons
+//! of drones, a plan view (from the front for upright formations, else from above) and a 3D view (trails, reference paths, geofence), the swarm's buttons
 //! and gain edits, updated over a WebSocket; and the same actions as documented HTTP endpoints
 //! (`docs/dashboard.md`).
 //!
@@ -93,6 +93,9 @@ pub(crate) struct AppState {
     pub truth: Vec<(String, Arc<dyn control::PoseSource>)>,
     /// The newest thumbnail per drone: (picture number, when made, data URL).
     pub thumbnails: Mutex<std::collections::HashMap<String, (u64, std::time::Instant, String)>>,
+    /// Each drone's flown positions, for choosing the plan view (`snapshot::plan_view`).
+    pub trails:
+        Mutex<std::collections::HashMap<String, std::collections::VecDeque<geometry::Vec3>>>,
     pub policy: guard::HostPolicy,
     /// Requests refused by the policy, by kind (`host`, `origin`, `content_type`).
     pub refused: Mutex<std::collections::BTreeMap<&'static str, u64>>,
@@ -141,6 +144,7 @@ impl Dashboard {
             pose_stats: opts.pose_stats,
             truth: opts.truth,
             thumbnails: Mutex::new(Default::default()),
+            trails: Mutex::new(Default::default()),
             policy: guard::HostPolicy::new(addr, &opts.allow_hosts),
             refused: Mutex::new(Default::default()),
         });

@@ -49,6 +49,9 @@ pub struct Snapshot {
     pub t_s: f64,
     pub drones: Vec<DroneView>,
     pub geofence: Option<Geofence>,
+    /// The plan view the page draws beside the 3D view: `top` (x-y) where a view from above
+    /// shows the paths as more than lines, else `front` (x-z), as the report's plots choose.
+    pub plan_view: &'static str,
     pub token_required: bool,
     pub mission_running: bool,
     /// Newest last: the flight's events and what the page's actions did.
@@ -70,7 +73,7 @@ fn xyz(v: geometry::Vec3) -> [f64; 3] {
 
 pub(crate) fn take(s: &AppState) -> Snapshot {
     let f = &s.flight;
-    let drones = f
+    let drones: Vec<DroneView> = f
         .ids()
         .into_iter()
         .map(|id| {
@@ -130,6 +133,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
             }
         })
         .collect();
+    let plan_view = plan_view(s, &drones);
     let mut events: Vec<String> = f
         .events()
         .iter()
@@ -140,6 +144,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
     Snapshot {
         t_s: f.clock_s(),
         drones,
+        plan_view,
         geofence: f.config().safety.geofence.map(|g| Geofence {
             min_m: g.min_m,
             max_m: g.max_m,
@@ -150,3 +155,40 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
         refused: lock(&s.refused).clone(),
     }
 }
+
+/// Where each drone has been (kept here, so that a page opened mid-flight chooses the same
+/// view) together with its uploaded path decide the plan view.
+fn plan_view(s: &AppState, drones: &[DroneView]) -> &'static str {
+    let vec3 = |p: &[f64; 3]| geometry::Vec3::new(p[0], p[1], p[2]);
+    let mut trails = lock(&s.trails);
+    for d in drones {
+        let Some(p) = d.position_m.as_ref().map(vec3) else {
+            continue;
+        };
+        let trail = trails.entry(d.id.clone()).or_default();
+        // A point per 2 cm moved: a hovering drone's trail does not grow.
+        if trail.back().is_none_or(|&q| (p - q).norm() >= TRAIL_STEP_M) {
+            trail.push_back(p);
+            if trail.len() > TRAIL_POINTS {
+                trail.pop_front();
+            }
+        }
+    }
+    let paths: Vec<Vec<geometry::Vec3>> = drones
+        .iter()
+        .map(|d| {
+            let path = d.path_m.iter().flatten().map(vec3);
+            path.chain(trails.get(&d.id).into_iter().flatten().copied())
+                .collect()
+        })
+        .collect();
+    if geometry::top_view_shows(&paths) {
+        "top"
+    } else {
+        "front"
+    }
+}
+
+const TRAIL_STEP_M: f64 = 0.02;
+/// 40 m of flight per drone.
+const TRAIL_POINTS: usize = 2000;

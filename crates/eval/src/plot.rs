@@ -330,22 +330,10 @@ pub fn front_view(title: &str, series: &[Series]) -> String {
     svg
 }
 
-/// Whether a top view shows the paths as more than lines: some path spans at least a fifth as
-/// much in y as in x or z (letters flown upright in the x-z plane do not).
+/// Whether a top view shows the paths as more than lines ([`geometry::top_view_shows`] over
+/// each drone's reference and flown path together).
 pub fn top_view_shows(series: &[Series]) -> bool {
-    series.iter().any(|s| {
-        let span = |f: fn(&Vec3) -> f64| {
-            let (lo, hi) = s
-                .reference
-                .iter()
-                .chain(s.flown.iter())
-                .map(f)
-                .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
-            (hi - lo).max(0.0)
-        };
-        let y = span(|p| p.y);
-        y > 0.0 && y >= 0.2 * span(|p| p.x).max(span(|p| p.z))
-    })
+    geometry::top_view_shows(series.iter().map(|s| s.reference.iter().chain(s.flown)))
 }
 
 /// One line of a [`lines`] plot.

@@ -131,6 +131,28 @@ pub fn distance_to_polyline(p: Vec3, path: &[Vec3]) -> f64 {
     }
 }
 
+/// Whether a view from above shows these paths as more than lines: some path spans at least a
+/// fifth as much in y as in x or z. Letters flown upright in the x-z plane do not, and are shown
+/// from the front instead; the report's plots and the dashboard both choose their view by this.
+pub fn top_view_shows<'a, P>(paths: impl IntoIterator<Item = P>) -> bool
+where
+    P: IntoIterator<Item = &'a Vec3>,
+{
+    paths.into_iter().any(|path| {
+        let (mut lo, mut hi) = (
+            Vec3::new(f64::MAX, f64::MAX, f64::MAX),
+            Vec3::new(f64::MIN, f64::MIN, f64::MIN),
+        );
+        for p in path {
+            lo = Vec3::new(lo.x.min(p.x), lo.y.min(p.y), lo.z.min(p.z));
+            hi = Vec3::new(hi.x.max(p.x), hi.y.max(p.y), hi.z.max(p.z));
+        }
+        let span = |a: f64, b: f64| (b - a).max(0.0);
+        let y = span(lo.y, hi.y);
+        y > 0.0 && y >= 0.2 * span(lo.x, hi.x).max(span(lo.z, hi.z))
+    })
+}
+
 /// Wraps an angle into (-pi, pi].
 pub fn wrap_rad(a: f64) -> f64 {
     let mut r = a % (2.0 * PI);
@@ -217,6 +239,21 @@ mod tests {
         assert_eq!(wrap_deg(-190.0), 170.0);
         assert_eq!(wrap_deg(720.0), 0.0);
         assert!((wrap_rad(-PI) - PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_top_view_shows_paths_that_spread_in_y_only() {
+        // An upright letter in the x-z plane, with a centimetre of wobble in y: lines from above.
+        let upright = [
+            Vec3::new(0.0, 0.0, 1.0),
+            Vec3::new(0.0, 0.01, 1.7),
+            Vec3::new(0.6, 0.0, 1.0),
+        ];
+        assert!(!top_view_shows([&upright[..]]));
+        assert!(!top_view_shows(std::iter::empty::<&[Vec3]>()));
+        // A square flown at one height: a top view shows it, even beside an upright letter.
+        let flat = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.5, 0.6, 1.0)];
+        assert!(top_view_shows([&upright[..], &flat[..]]));
     }
 
     #[test]
