@@ -926,7 +926,10 @@ impl Tello {
         }
         match lock(&s.counters).last_state() {
             Some(t) if t.elapsed() <= s.opts.state_timeout => Connection::Connected,
-            _ => Connection::Lost,
+            Some(_) => Connection::Lost,
+            // Answered `command` but no state yet: `connect` is still waiting for the first, and
+            // a link that never carried state was never lost.
+            None => Connection::Disconnected,
         }
     }
 

@@ -77,7 +77,7 @@ pub enum DroneError {
 /// Where the link to a drone stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Connection {
-    /// `connect` was never called, or failed.
+    /// `connect` was never called, has not finished, or failed (no telemetry ever arrived).
     #[default]
     Disconnected,
     /// Connected, telemetry fresh.

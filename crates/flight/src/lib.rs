@@ -250,11 +250,24 @@ impl Flight {
     }
 
     /// Takes off, then holds the position reached.
+    /// Takes off, then holds where the pose says the drone is. A drone with no pose yet (no pose
+    /// source, or no picture localized so far) has still taken off: it hovers on its own, not
+    /// under position control, until a command gives it a target, and the event says so.
     pub async fn takeoff(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
-        self.each(ids, |p, _| async move {
+        self.each(ids, |p, inner| async move {
             lock(&p.state).reference = Reference::Off;
             p.drone.takeoff().await?;
-            hold_here(&p)
+            match hold_here(&p) {
+                Err(FlightError::NoPose(id)) => {
+                    inner.event(
+                        vec![id],
+                        "took off with no pose: hovering on its own, not under position control"
+                            .into(),
+                    );
+                    Ok(())
+                }
+                held => held,
+            }
         })
         .await
     }
@@ -327,14 +340,15 @@ impl Flight {
                 }
             }
             if start.elapsed() > timeout {
-                let distance_m = p
-                    .pose()
-                    .map_or(f64::NAN, |(pos, _, _)| (pos - target.position_m).norm());
+                // Never had a pose: say that, not "NaN m away".
+                let Some((pos, _, _)) = p.pose() else {
+                    return Err(FlightError::NoPose(id.to_string()));
+                };
                 return Err(FlightError::NotReached {
                     id: id.to_string(),
                     target: target.position_m,
                     waited_s: start.elapsed().as_secs_f64(),
-                    distance_m,
+                    distance_m: (pos - target.position_m).norm(),
                 });
             }
             tokio::time::sleep(Duration::from_millis(20)).await;

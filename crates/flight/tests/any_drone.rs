@@ -169,3 +169,56 @@ async fn a_drone_of_another_family_is_flown_to_a_target_through_the_interface() 
     assert!(flight.land(&ids).await[0].1.is_ok());
     assert_eq!(body.lock().unwrap().pose.position_m.z, 0.0);
 }
+
+/// A pose source that never has a pose (no tracker, no picture localized yet).
+struct Nothing;
+
+impl PoseSource for Nothing {
+    fn latest(&self) -> Option<PoseSample> {
+        None
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_drone_without_a_pose_takes_off_and_lands_but_is_not_flown_to_positions() {
+    let body = Arc::new(Mutex::new(Body {
+        pose: Pose::new(0.0, 0.0, 0.0, 0.0),
+        velocity: BodyVelocity::HOVER,
+        at: Instant::now(),
+        flying: false,
+        setpoints: 0,
+    }));
+    let drone: Arc<dyn Drone> = Arc::new(FakeDrone {
+        body: body.clone(),
+        response: identify::Response::ideal(),
+    });
+    let flight = Flight::new(
+        vec![(drone, Arc::new(Nothing) as Arc<dyn PoseSource>)],
+        FlightConfig::default(),
+    );
+    let ids = flight.ids();
+    assert!(flight.connect(&ids).await[0].1.is_ok());
+    // It took off and hovers on its own: no position control, and the events say why.
+    assert!(flight.takeoff(&ids).await[0].1.is_ok());
+    assert!(body.lock().unwrap().flying);
+    assert_eq!(flight.mode("a1"), Some("off"));
+    assert!(
+        flight
+            .events()
+            .iter()
+            .any(|e| e.what.contains("took off with no pose")),
+        "{:?}",
+        flight.events()
+    );
+    let target = Target {
+        position_m: Vec3::new(0.6, 0.0, 1.0),
+        yaw_deg: 0.0,
+    };
+    let e = flight
+        .go_to("a1", target, 0.05, Duration::from_secs(1))
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("no pose"), "{e}");
+    assert!(flight.land(&ids).await[0].1.is_ok());
+    assert!(!body.lock().unwrap().flying);
+}
