@@ -23,7 +23,7 @@ use std::path::PathBuf;
 #[command(
     name = "airswarm",
     version,
-    about = "Fly a swarm of Tello drones, or a simulated one."
+    about = "Fly a swarm of Tello and Parrot Anafi drones, real or simulated, on poses from their own video."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -32,9 +32,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Run simulated Tellos that speak the real UDP protocol.
+    /// Run simulated Tellos (UDP SDK) and Anafis (ARSDK) that speak the real protocols, with video.
     Sim(simulate::SimArgs),
-    /// Send one SDK command to one drone through the driver and print the reply.
+    /// Send one Tello SDK command (e.g. `battery?`) to one drone of the config; print the reply.
     Drone {
         /// Swarm config (TOML).
         #[arg(long)]
@@ -45,27 +45,27 @@ enum Cmd {
         #[arg(required = true, num_args = 1..)]
         words: Vec<String>,
     },
-    /// Run a mission file: a list of SDK commands per drone, all drones at once.
+    /// Run a Tello SDK mission file: a list of commands per drone, all drones at once.
     Mission {
         #[arg(long)]
         config: PathBuf,
         mission: PathBuf,
     },
-    /// Fly the configured drones closed-loop: swarm commands from a file or standard input.
+    /// Fly the config's Tellos and Anafis closed-loop: missions, dashboard, video poses, ROS 2.
     Run(run::RunArgs),
-    /// The main job: a simulated swarm flies N, T and U at once and writes a report.
+    /// The paper's loop in simulation: map the room, fly N, T and U on vision; write a report.
     Demo(demo::DemoArgs),
     /// The case study: pursuers with range-only sensing encircle a non-cooperative drone.
     Encircle(encircle::EncircleArgs),
-    /// The Tello's H.264 video: decode recordings (frame checksums comparable with ffmpeg's).
+    /// H.264 video: decode recordings (checksums as ffmpeg's), time reassembly, write stereo sets.
     Video(video::VideoArgs),
-    /// Measure parsing, driver overhead and simulator load; prints a table.
+    /// Benchmarks (parsing, drivers, ARSDK, simulator, rendering, ORB, BA); prints a table.
     Bench(bench::BenchArgs),
     /// The paper's latency table for our stack: station, bridge and drone links, bridge forwarding.
     Latency(latency::LatencyArgs),
     /// Fly many seeded missions at once over a lossy, delayed, interrupted link and check each.
     Resilience(resilience::ResilienceArgs),
-    /// The prior map: build one from a recorded sequence at known poses, or inspect one.
+    /// The prior map: build one at known poses, align it to the lab, inspect it.
     Map(localize::MapArgs),
     /// Relocalize recorded images against a map, frame by frame, and score them.
     Reloc(localize::RelocArgs),
