@@ -5,7 +5,8 @@
 //! through the driver, in real time. `--lockstep` flies the same drone model in virtual time
 //! (faster than real time and exactly repeatable), and with `--seeds N` sweeps N seeds and prints
 //! one row per run. Either way the report folder gets `summary.json`, `paths.csv`,
-//! `top_view.svg` (all paths) and `errors.svg` (errors over time).
+//! `top_view.svg` (all paths), `circle_view.svg` (the pursuers seen from the target, against the
+//! circle) and `errors.svg` (errors over time).
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -62,6 +63,13 @@ pub struct EncircleArgs {
     /// Station address the driver binds.
     #[arg(long, default_value = "127.0.0.1")]
     pub station: IpAddr,
+    /// No wind, gusts or sensor noise (the identified response stays).
+    #[arg(long)]
+    pub calm: bool,
+    /// The drone the case study was first tuned on: one 0.25 s lag, no dead time, no wind;
+    /// the controller designed for it (for comparison).
+    #[arg(long, conflicts_with = "calm")]
+    pub ideal: bool,
 }
 
 impl EncircleArgs {
@@ -70,7 +78,11 @@ impl EncircleArgs {
             pursuers: self.pursuers,
             duration_s: self.duration,
             seed,
-            ..Default::default()
+            ..if self.ideal {
+                Scenario::ideal()
+            } else {
+                Scenario::default()
+            }
         };
         sc.target.behaviour = self.target;
         sc.range.rate_hz = self.range_rate_hz;
@@ -79,6 +91,7 @@ impl EncircleArgs {
         sc.range.bias_m = self.range_bias_m;
         sc.estimator.range_noise_m = self.range_noise_m;
         sc.estimator.range_bias_m = self.range_bias_m;
+        sc.wind = sc.wind && !self.calm;
         sc.encircle.radius_m = self.radius_m;
         sc.encircle.angular_speed_rad_s = self.angular_speed_rad_s;
         sc.encircle.safe_distance_m = self.safe_distance_m;
@@ -309,7 +322,50 @@ fn write_report(dir: &Path, summary: &Summary, o: &Outcome) -> Result<()> {
         ),
     )?;
 
+    // The paper's view of it: each pursuer seen from the true target (x, y relative to it),
+    // from the first encirclement on, against the circle asked for.
     let desired = summary.scenario.encircle.radius_m;
+    let from_s = summary.scores.time_to_encircle_s.unwrap_or(f64::INFINITY);
+    let relative: Vec<Vec<(f64, f64)>> = (0..n)
+        .map(|k| {
+            o.samples
+                .iter()
+                .filter(|s| s.t_s >= from_s)
+                .filter_map(|s| {
+                    let p = s.pursuers_m.get(k)?;
+                    Some((p.x - s.target_m.x, p.y - s.target_m.y))
+                })
+                .collect()
+        })
+        .collect();
+    let circle: Vec<(f64, f64)> = (0..=120)
+        .map(|k| {
+            let a = k as f64 / 120.0 * std::f64::consts::TAU;
+            (desired * a.cos(), desired * a.sin())
+        })
+        .collect();
+    let mut lines = vec![eval::plot::Line {
+        label: "radius asked for",
+        points: &circle,
+        dashed: true,
+    }];
+    for (k, p) in relative.iter().enumerate() {
+        lines.push(eval::plot::Line {
+            label: &labels[k],
+            points: p,
+            dashed: false,
+        });
+    }
+    write(
+        "circle_view.svg",
+        &eval::plot::lines(
+            "Pursuers around the target, from the first encirclement (m)",
+            ("x from the target (m)", "y from the target (m)"),
+            &lines,
+            true,
+        ),
+    )?;
+
     let series = |f: &dyn Fn(&encircle::metrics::Errors) -> Option<f64>| -> Vec<(f64, f64)> {
         o.samples
             .iter()

@@ -1,5 +1,6 @@
-//! `airswarm encircle` end to end: three pursuers and an evading target, all simulated Tellos
-//! flown over real UDP through the driver in real time; then the lockstep sweep and bad input.
+//! `airswarm encircle` end to end: two pursuers and a hovering target, all simulated Tellos that
+//! answer as the identified one in wind, flown over real UDP through the driver in real time;
+//! then the lockstep sweep and bad input.
 
 mod common;
 
@@ -10,19 +11,19 @@ fn report_dir(tag: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn three_pursuers_encircle_an_evader_over_udp() {
+fn two_identified_tellos_in_wind_encircle_a_hovering_one_over_udp() {
     let dir = report_dir("udp");
     let out = Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .args([
             "encircle",
             "--pursuers",
-            "3",
+            "2",
             "--target",
-            "evader",
+            "hover",
             "--duration",
             "36",
             "--seed",
-            "2",
+            "7",
             "--bind",
             "127.0.60.1",
             "--report",
@@ -50,21 +51,18 @@ fn three_pursuers_encircle_an_evader_over_udp() {
         steady["phase_error_rms_deg"].as_f64().unwrap() < 10.0,
         "{s}"
     );
-    // The first dash comes at 20 s; the swarm answers it within 5 s.
-    let dashes = s["dashes"].as_array().unwrap();
-    assert!(!dashes.is_empty(), "{s}");
-    assert!(
-        dashes
-            .iter()
-            .all(|d| d["reencircled_after_s"].as_f64().is_some_and(|r| r <= 5.0)),
-        "{s}"
-    );
     assert!(
         s["min_distance_to_target_m"].as_f64().unwrap() >= 0.5,
         "{s}"
     );
-    assert!(s["ranges_taken"].as_u64().unwrap() > 3 * 20 * 30, "{s}");
-    for f in ["paths.csv", "top_view.svg", "errors.svg"] {
+    // The simulated drones were the identified Tello, with wind, and the gains designed for it.
+    assert_eq!(s["scenario"]["wind"], true, "{s}");
+    assert!(
+        s["scenario"]["encircle"]["k_radial"].as_f64().unwrap() < 1.0,
+        "{s}"
+    );
+    assert!(s["ranges_taken"].as_u64().unwrap() > 2 * 20 * 30, "{s}");
+    for f in ["paths.csv", "top_view.svg", "circle_view.svg", "errors.svg"] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -4,8 +4,8 @@
 //!
 //! For pursuer i at bearing `theta_i` around the estimate, in the ring order fixed when the
 //! encirclement starts:
-//! - radial: `k_radial (R - r_i)`, where `R` grows beyond the desired radius while the
-//!   estimate is uncertain, to keep the safety distance to wherever the target may be;
+//! - radial: `k_radial (R - r_i) - kd_radial r_i'`, where `R` grows beyond the desired radius
+//!   while the estimate is uncertain, to keep the safety distance to wherever the target may be;
 //! - tangential: `R (omega + k_phase c_i)`, with `c_i = (e_next - e_prev) / 2` and
 //!   `e_next = (theta_next - theta_i mod 2 pi) - 2 pi / N`: each pursuer speeds up when it lags its
 //!   share of the circle ahead and slows when it crowds the one behind (for N = 2 both terms
@@ -14,14 +14,20 @@
 //!   pursuers, which keeps the target's height observable (see the estimator);
 //! - yaw: face the estimate (the camera looks at the target).
 //!
-//! A fresh range shorter than the safety distance plus a margin pushes the pursuer straight
-//! out, whatever the estimate says. The result is a world-frame velocity that the geofence
-//! limits; it is sent as the same body-frame [`BodyVelocity`] the PD controller produces.
+//! The gains are designed on the drone's identified response, to the position loop's margins
+//! ([`EncircleConfig::designed_for`]); the command is the velocity where the pursuer will be when
+//! the drone acts on it, in the body it will have then, led through its lag. No pursuer closes in
+//! faster than it could stop short of the safety distance, and a fresh range shorter than that
+//! distance plus a margin, or closing too fast, pushes the pursuer out, whatever the estimate
+//! says. The result is a world-frame velocity that the geofence limits; it is sent as the same
+//! body-frame [`BodyVelocity`] the PD controller produces.
 
 use crate::estimator::Estimate;
+use control::margins::AxisLoop;
 use control::safety::Geofence;
 use control::BodyVelocity;
 use geometry::{wrap_rad, Pose, Vec3};
+use identify::{AxisResponse, Response};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -32,6 +38,8 @@ pub struct EncircleConfig {
     /// Counter-clockwise, seen from above.
     pub angular_speed_rad_s: f64,
     pub k_radial: f64,
+    /// Damping of the radius (m/s per m/s of the pursuer's own radial speed).
+    pub kd_radial: f64,
     pub k_phase: f64,
     pub k_vertical: f64,
     /// Height of the circle above the estimated target.
@@ -46,20 +54,99 @@ pub struct EncircleConfig {
     pub max_vertical_m_s: f64,
     pub max_yaw_rate_deg_s: f64,
     pub k_yaw: f64,
-    /// How far the drone's velocity lags the command (the Tello's response and the link).
-    pub response_lag_s: f64,
+    /// How the pursuers answer a velocity command (dead time and lag per axis, identified from
+    /// real flights for the Tello): the circle is led by it, and the gains are designed on it.
+    pub drone: Response,
+    /// Age of a pursuer's own pose when the controller acts on it (its pose source's latency).
+    pub pose_latency_s: f64,
     /// Before the first estimate each pursuer flies a circle of this radius where it is.
     pub explore_radius_m: f64,
 }
 
 impl Default for EncircleConfig {
+    /// Designed for the Tello identified from real flights, on poses 0.05 s old.
     fn default() -> Self {
+        EncircleConfig::designed_for(Response::tello(), 0.05, CONTROL_RATE_HZ)
+    }
+}
+
+/// How fast the small circles before the first estimate turn.
+const EXPLORE_RAD_S: f64 = 0.8;
+
+/// The rate the run loop commands the pursuers at (`Scenario::control_rate_hz`).
+pub const CONTROL_RATE_HZ: f64 = 30.0;
+
+/// The margins every loop is designed to: those of the position controller's gains
+/// (docs/identify.md), so that a gain that holds on the model holds on a drone a little slower.
+pub const PHASE_MARGIN_DEG: f64 = 50.0;
+pub const GAIN_MARGIN: f64 = 2.5;
+
+/// The largest proportional gain (in steps of 0.05, at most `cap`) whose loop through `axis`,
+/// acting on a pose `latency_s` old at `rate_hz`, keeps [`PHASE_MARGIN_DEG`] and [`GAIN_MARGIN`].
+pub fn designed_gain(axis: &AxisResponse, latency_s: f64, rate_hz: f64, cap: f64) -> f64 {
+    designed_pd(axis, latency_s, rate_hz, cap, 0.0).0
+}
+
+/// The loop of a gain pair: the damping acts on a speed measured over a few pose periods,
+/// modelled as the position controller's derivative filter with a slower pole.
+pub fn axis_loop(kp: f64, kd: f64, latency_s: f64, rate_hz: f64) -> AxisLoop {
+    AxisLoop {
+        kp,
+        kd,
+        alpha: 0.8,
+        beta: 0.2,
+        rate_hz,
+        pose_latency_s: latency_s,
+    }
+}
+
+/// As [`designed_gain`] with damping up to `kd_cap` (steps of 0.05): the largest
+/// proportional gain any damping lets keep the margins, with the least damping that does.
+pub fn designed_pd(
+    axis: &AxisResponse,
+    latency_s: f64,
+    rate_hz: f64,
+    cap: f64,
+    kd_cap: f64,
+) -> (f64, f64) {
+    let holds = |kp: f64, kd: f64| {
+        let m = axis_loop(kp, kd, latency_s, rate_hz).margins(axis);
+        m.phase_margin_deg >= PHASE_MARGIN_DEG && m.gain_margin >= GAIN_MARGIN
+    };
+    let steps = |to: f64| {
+        (0..)
+            .map(|k| k as f64 * 0.05)
+            .take_while(move |v| *v <= to + 1e-9)
+    };
+    let mut best = (0.05, 0.0);
+    for kp in steps(cap).skip(1) {
+        if let Some(kd) = steps(kd_cap).find(|&kd| holds(kp, kd)) {
+            best = (kp, kd);
+        }
+    }
+    best
+}
+
+impl EncircleConfig {
+    /// The controller for pursuers that answer as `drone`, on poses `pose_latency_s` old,
+    /// commanded at `rate_hz`. Each gain is the largest that keeps the design margins on its
+    /// axis ([`designed_gain`]), capped at what the undelayed drone was tuned with:
+    /// - radial: the slower horizontal axis (the Tello's lateral one: 0.7 s dead time, 0.7 s
+    ///   lag), cap 2, damped by the pursuer's own radial speed where that lets it be stiffer;
+    /// - phase: the same axis, halved: a pursuer's correction moves the gaps on both its sides,
+    ///   so the spacing closes at up to twice the gain (two pursuers: exactly twice), cap 0.8;
+    /// - vertical and yaw: their own axes, caps 1.5 and 2.
+    pub fn designed_for(drone: Response, pose_latency_s: f64, rate_hz: f64) -> EncircleConfig {
+        let h = slower_horizontal(&drone);
+        let gain = |axis: &AxisResponse, cap| designed_gain(axis, pose_latency_s, rate_hz, cap);
+        let radial = designed_pd(&h, pose_latency_s, rate_hz, 2.0, 1.0);
         EncircleConfig {
             radius_m: 1.2,
             angular_speed_rad_s: 0.4,
-            k_radial: 2.0,
-            k_phase: 0.8,
-            k_vertical: 1.5,
+            k_radial: radial.0,
+            kd_radial: radial.1,
+            k_phase: gain(&h, 1.6) / 2.0,
+            k_vertical: gain(&drone.vertical, 1.5),
             elevation_m: 0.3,
             oscillation_m: 0.25,
             oscillation_period_s: 4.0,
@@ -68,10 +155,42 @@ impl Default for EncircleConfig {
             max_speed_m_s: 1.0,
             max_vertical_m_s: 0.6,
             max_yaw_rate_deg_s: 90.0,
-            k_yaw: 2.0,
-            response_lag_s: 0.3,
+            k_yaw: gain(&drone.yaw, 2.0),
+            drone,
+            pose_latency_s,
             explore_radius_m: 0.3,
         }
+    }
+
+    /// How long a horizontal velocity command takes to show: dead time, pose age and lag.
+    pub fn response_time_s(&self) -> f64 {
+        let h = slower_horizontal(&self.drone);
+        h.delay_s + h.tau_s + self.pose_latency_s
+    }
+
+    /// How far ahead of the pose a command acts: the pose's age and the dead time. The circle's
+    /// velocity is taken where the pursuer will be then, and turned into the body it will have
+    /// then (the drone's velocity lives in its body frame, which yaws with it).
+    fn ahead_s(&self) -> f64 {
+        slower_horizontal(&self.drone).delay_s + self.pose_latency_s
+    }
+
+    /// The first-order lag acts on the body-frame command: where that turns at `rate_rad_s`
+    /// (the circle's turn less the drone's own yaw rate: none for a pursuer that faces the
+    /// target), the command leads by the phase the lag loses, and is larger by the amplitude.
+    fn lag_lead(&self, rate_rad_s: f64) -> (f64, f64) {
+        let x = rate_rad_s * slower_horizontal(&self.drone).tau_s;
+        (x.atan(), (1.0 + x * x).sqrt())
+    }
+}
+
+/// The horizontal axis that answers later (dead time plus lag).
+pub fn slower_horizontal(drone: &Response) -> AxisResponse {
+    let (f, l) = (drone.forward, drone.lateral);
+    if f.delay_s + f.tau_s >= l.delay_s + l.tau_s {
+        f
+    } else {
+        l
     }
 }
 
@@ -152,19 +271,22 @@ impl Encircler {
                 for (i, inp) in inputs.iter().enumerate() {
                     let Some(pose) = inp.pose else { continue };
                     let home = *self.home[i].get_or_insert(pose.position_m);
-                    let a = 0.8 * t_s + i as f64;
+                    let a = EXPLORE_RAD_S * t_s + i as f64;
                     let want = home
                         + Vec3::new(
                             c.explore_radius_m * a.cos(),
                             c.explore_radius_m * a.sin(),
                             c.elevation_m + dz,
                         );
-                    let ff = Vec3::new(
-                        -0.8 * c.explore_radius_m * a.sin(),
-                        0.8 * c.explore_radius_m * a.cos(),
-                        dz_rate,
-                    );
-                    world[i] = Some(ff + (want - pose.position_m).scale(1.5));
+                    // The small circle's velocity where the pursuer will be when it acts.
+                    let lead = EXPLORE_RAD_S * c.ahead_s();
+                    let speed = EXPLORE_RAD_S * c.explore_radius_m;
+                    let ff =
+                        Vec3::new(-speed * (a + lead).sin(), speed * (a + lead).cos(), dz_rate);
+                    let err = want - pose.position_m;
+                    let fb =
+                        Vec3::new(err.x * c.k_radial, err.y * c.k_radial, err.z * c.k_vertical);
+                    world[i] = Some(ff + fb);
                 }
             }
             Some(e) => {
@@ -204,7 +326,11 @@ impl Encircler {
                         (next - prev) / 2.0
                     };
                     let v_t = radius * (c.angular_speed_rad_s + c.k_phase * correction);
-                    let v_r = c.k_radial * (radius - r);
+                    // The pursuer's radial speed relative to the target, for the damping.
+                    let r_rate = inputs[i].velocity_m_s.map_or(0.0, |u| {
+                        (u.x - e.velocity_m_s.x) * e_r.x + (u.y - e.velocity_m_s.y) * e_r.y
+                    });
+                    let v_r = c.k_radial * (radius - r) - c.kd_radial * r_rate;
                     // The oscillation must stay whole under the ceiling, or the height is lost.
                     let z_mid = match fence {
                         Some(f) => (e.position_m.z + c.elevation_m)
@@ -212,10 +338,10 @@ impl Encircler {
                         None => e.position_m.z + c.elevation_m,
                     };
                     let z_want = z_mid + dz;
-                    // The drone follows a velocity command a lag behind: on a circle the
-                    // command turns ahead by the angle the circle turns in that lag, or the
-                    // pursuer drifts outwards.
-                    let lead = (v_t / radius) * c.response_lag_s;
+                    // The drone acts on a command a dead time after its pose was taken: on a
+                    // circle the command is the velocity where it will be then, turned ahead
+                    // by the angle the circle turns meanwhile, or it drifts out and lags.
+                    let lead = (v_t / radius) * c.ahead_s();
                     let (sl, cl) = lead.sin_cos();
                     let rel = e_r.scale(v_r) + e_t.scale(v_t);
                     let rel = Vec3::new(cl * rel.x - sl * rel.y, sl * rel.x + cl * rel.y, 0.0);
@@ -232,6 +358,9 @@ impl Encircler {
                 let (Some(pose), Some(mut v)) = (inp.pose, v) else {
                     return PursuerCommand::default();
                 };
+                if let Some(e) = est {
+                    v = no_faster_than_it_stops(&c, e, &pose, v);
+                }
                 v = guarded(&c, est, &pose, inp, v);
                 let h = (v.x * v.x + v.y * v.y).sqrt();
                 if h > c.max_speed_m_s {
@@ -251,18 +380,62 @@ impl Encircler {
                     None => 0.0,
                 }
                 .clamp(-c.max_yaw_rate_deg_s, c.max_yaw_rate_deg_s);
+                // Turned into the body the drone will have when it acts on the command, then
+                // led through the lag by how fast the command turns in that body.
+                let yaw_rate = yaw_rate_deg_s.to_radians();
+                let ahead = Pose {
+                    yaw_rad: pose.yaw_rad + yaw_rate * c.ahead_s(),
+                    ..pose
+                };
+                let mut command = to_body(&ahead, v, yaw_rate_deg_s);
+                let turn = if est.is_some() {
+                    c.angular_speed_rad_s
+                } else {
+                    EXPLORE_RAD_S
+                };
+                let (lead, gain) = c.lag_lead(turn - yaw_rate);
+                let (sl, cl) = lead.sin_cos();
+                let b = command.body_m_s;
+                command.body_m_s = Vec3::new(
+                    gain * (cl * b.x - sl * b.y),
+                    gain * (sl * b.x + cl * b.y),
+                    b.z,
+                );
                 PursuerCommand {
                     world_m_s: v,
-                    command: to_body(&pose, v, yaw_rate_deg_s),
+                    command,
                 }
             })
             .collect()
     }
 }
 
-/// The measured range overrules everything when the target is too near: the pursuer backs away
-/// from the estimate if the estimate agrees with the range, else back the way it came if that
-/// brought it closer, else it stops; no part of the command may close in.
+/// Never closes in on the estimate faster than the drone can stop short of the safety distance:
+/// a command shows only after [`EncircleConfig::response_time_s`], so the closing speed (relative
+/// to the estimate's own velocity) is at most the room left over that time.
+fn no_faster_than_it_stops(c: &EncircleConfig, e: &Estimate, pose: &Pose, v: Vec3) -> Vec3 {
+    // In three dimensions: a pursuer above the target must not descend onto it either.
+    let rel = pose.position_m - e.position_m;
+    let r = rel.norm();
+    if r < 1e-6 {
+        return v;
+    }
+    let out = rel.scale(1.0 / r);
+    let u = v - e.velocity_m_s;
+    let closing = -(u.x * out.x + u.y * out.y + u.z * out.z);
+    let allowed = ((r - c.safe_distance_m) / c.response_time_s()).max(0.0);
+    if closing > allowed {
+        v + out.scale(closing - allowed)
+    } else {
+        v
+    }
+}
+
+/// The measured range overrules everything when the target is too near, or closing faster than
+/// the drone can stop short of the safety distance (a command shows only after
+/// [`EncircleConfig::response_time_s`]): the pursuer backs away from the estimate if the estimate
+/// agrees with the range, else back the way it came if that brought it closer, else it stops; no
+/// part of its command may close in.
 fn guarded(
     c: &EncircleConfig,
     est: Option<&Estimate>,
@@ -274,32 +447,39 @@ fn guarded(
     let Some((age, range)) = inp.range else {
         return v;
     };
-    if age > 0.3 || range >= guard {
+    let closing_m_s = (-inp.range_rate_m_s.unwrap_or(0.0)).max(0.0);
+    let stoppable_m_s = ((range - c.safe_distance_m) / c.response_time_s()).max(0.0);
+    if age > 0.3 || (range >= guard && closing_m_s <= stoppable_m_s) {
         return v;
     }
     let horizontal = |u: Vec3| Vec3::new(u.x, u.y, 0.0);
     let unit = |u: Vec3| (u.norm() > 1e-6).then(|| u.scale(1.0 / u.norm()));
     // An estimate that agrees with the range says where the target is; one that does not is
     // what is wrong, and then only the pursuer's own motion can say which way is out.
+    // Out in three dimensions from an estimate that agrees (a pursuer above the target stops
+    // descending), horizontally the way it came otherwise.
     let agrees = est.filter(|e| ((pose.position_m - e.position_m).norm() - range).abs() < 0.4);
     let own = inp.velocity_m_s.map(horizontal).filter(|u| u.norm() > 0.15);
     let closing = inp.range_rate_m_s.is_some_and(|r| r < -0.1);
     let away = match (agrees, own, closing) {
-        (Some(e), _, _) => unit(horizontal(pose.position_m - e.position_m)),
+        (Some(e), _, _) => unit(pose.position_m - e.position_m),
         (None, Some(u), true) => unit(u.scale(-1.0)),
         // Nothing says which way is out: stop.
         _ => None,
     };
     let Some(away) = away else {
-        return Vec3::new(0.0, 0.0, v.z);
+        return Vec3::new(0.0, 0.0, v.z.max(0.0));
     };
-    let along = v.x * away.x + v.y * away.y;
+    let along = v.x * away.x + v.y * away.y + v.z * away.z;
     let v = if along < 0.0 {
         v - away.scale(along)
     } else {
         v
     };
-    v + away.scale(c.max_speed_m_s * (guard - range) / 0.3)
+    // Inside the guard: out at up to full speed; beyond it: brake off the closing speed the
+    // drone could not stop from in time.
+    let push = c.max_speed_m_s * ((guard - range) / 0.3).clamp(0.0, 1.0);
+    v + away.scale(push.max(closing_m_s - stoppable_m_s))
 }
 
 /// A world velocity and yaw rate as the body-frame command of a drone at `pose`.
@@ -335,6 +515,107 @@ fn fenced(p: Vec3, v: Vec3, f: &Geofence) -> Vec3 {
 mod tests {
     use super::*;
 
+    /// A drone that does what it is told at once: the controller's own geometry alone.
+    fn instant() -> Response {
+        let mut r = Response::ideal();
+        for a in [&mut r.forward, &mut r.lateral, &mut r.vertical, &mut r.yaw] {
+            a.delay_s = 0.0;
+            a.tau_s = 0.0;
+        }
+        r
+    }
+
+    #[test]
+    fn the_gains_keep_their_margins_on_the_identified_tello_where_the_old_ones_did_not() {
+        let c = EncircleConfig::default();
+        let h = slower_horizontal(&c.drone);
+        assert_eq!(
+            (h.delay_s, h.tau_s),
+            (c.drone.lateral.delay_s, c.drone.lateral.tau_s)
+        );
+        let margins = |kp: f64, axis: &AxisResponse| {
+            AxisLoop {
+                kp,
+                kd: 0.0,
+                alpha: 0.0,
+                beta: 0.0,
+                rate_hz: CONTROL_RATE_HZ,
+                pose_latency_s: c.pose_latency_s,
+            }
+            .margins(axis)
+        };
+        // The spacing loop closes at twice k_phase.
+        let m = axis_loop(c.k_radial, c.kd_radial, c.pose_latency_s, CONTROL_RATE_HZ).margins(&h);
+        assert!(
+            m.phase_margin_deg >= PHASE_MARGIN_DEG && m.gain_margin >= GAIN_MARGIN,
+            "{m:?}"
+        );
+        for (k, axis) in [
+            (2.0 * c.k_phase, h),
+            (c.k_vertical, c.drone.vertical),
+            (c.k_yaw, c.drone.yaw),
+        ] {
+            let m = margins(k, &axis);
+            assert!(
+                m.phase_margin_deg >= PHASE_MARGIN_DEG && m.gain_margin >= GAIN_MARGIN,
+                "{k}: {m:?}"
+            );
+        }
+        // The gains tuned on the ideal drone (radial 2, spacing 2 x 0.8) are unstable on it.
+        assert!(margins(2.0, &h).phase_margin_deg < 0.0);
+        assert!(margins(1.6, &h).phase_margin_deg < 15.0);
+        // ...and on the ideal drone the design gives them back.
+        let ideal = EncircleConfig::designed_for(Response::ideal(), 0.05, CONTROL_RATE_HZ);
+        assert_eq!(
+            (ideal.k_radial, ideal.kd_radial, ideal.k_phase),
+            (2.0, 0.0, 0.8)
+        );
+        assert!(c.k_radial < 1.0 && c.k_phase < 0.3, "{c:?}");
+    }
+
+    #[test]
+    fn on_the_slow_drone_the_circle_is_led_by_its_response() {
+        let mut c = Encircler::new(
+            EncircleConfig {
+                oscillation_m: 0.0,
+                ..Default::default()
+            },
+            2,
+        );
+        let e = est(Vec3::new(0.0, 0.0, 1.0));
+        // East of the target facing it (yaw pi), flying counter-clockwise: the world command
+        // is north turned ahead (west) by the angle the circle turns over the dead time and
+        // the pose's age.
+        let facing = |x: f64| PursuerInput {
+            pose: Some(Pose::new(x, 0.0, 1.3, if x > 0.0 { PI } else { 0.0 })),
+            ..Default::default()
+        };
+        let cmds = c.commands(0.0, Some(&e), &[facing(1.2), facing(-1.2)], None);
+        let v = cmds[0].world_m_s;
+        let lead = 0.4 * c.cfg.ahead_s();
+        assert!(lead > 0.25, "{lead}");
+        assert!((v.y.atan2(v.x) - (PI / 2.0 + lead)).abs() < 1e-6, "{v:?}");
+        assert!(
+            ((v.x * v.x + v.y * v.y).sqrt() - 0.48).abs() < 1e-6,
+            "{v:?}"
+        );
+        // The body command is for the yaw it will have then, and led through the lag only by
+        // what turns in the body: facing the target it yaws with the circle, so hardly at all.
+        let yaw_rate = cmds[0].command.yaw_rate_deg_s.to_radians();
+        assert!((yaw_rate - 0.4).abs() < 1e-9, "{yaw_rate}");
+        let ahead = Pose::new(1.2, 0.0, 1.3, PI + yaw_rate * c.cfg.ahead_s());
+        let body = to_body(&ahead, v, 0.0).body_m_s;
+        let got = cmds[0].command.body_m_s;
+        assert!(
+            (body.x - got.x).abs() < 1e-9 && (body.y - got.y).abs() < 1e-9,
+            "{body:?} {got:?}"
+        );
+        // A pursuer that does not turn (exploring, no estimate) leads by the lag's phase too.
+        let (phase, gain) = c.cfg.lag_lead(0.8);
+        let h = slower_horizontal(&c.cfg.drone);
+        assert!((phase - (0.8 * h.tau_s).atan()).abs() < 1e-12 && gain > 1.1);
+    }
+
     fn est(p: Vec3) -> Estimate {
         Estimate {
             t_s: 0.0,
@@ -358,7 +639,7 @@ mod tests {
         let mut c = Encircler::new(
             EncircleConfig {
                 oscillation_m: 0.0,
-                ..Default::default()
+                ..EncircleConfig::designed_for(instant(), 0.0, CONTROL_RATE_HZ)
             },
             2,
         );
@@ -374,8 +655,7 @@ mod tests {
         let mut c = Encircler::new(
             EncircleConfig {
                 oscillation_m: 0.0,
-                response_lag_s: 0.0,
-                ..Default::default()
+                ..EncircleConfig::designed_for(instant(), 0.0, CONTROL_RATE_HZ)
             },
             2,
         );

@@ -60,6 +60,9 @@ pub struct Scenario {
     /// Noise of each pursuer's own position (lockstep world; the driver world has its own
     /// pose source).
     pub pose_noise_m: f64,
+    /// Wind, gusts and sensor noise on the simulated drones, which answer as
+    /// `encircle.drone` does.
+    pub wind: bool,
     pub rule: EncircledRule,
 }
 
@@ -69,7 +72,16 @@ impl Default for Scenario {
             pursuers: 2,
             duration_s: 60.0,
             seed: 0,
-            target: TargetConfig::default(),
+            target: TargetConfig {
+                // The target is a Tello too: its hold is designed as the pursuers' loops are.
+                k_hold: controller::designed_gain(
+                    &controller::slower_horizontal(&identify::Response::tello()),
+                    0.0,
+                    controller::CONTROL_RATE_HZ,
+                    1.0,
+                ),
+                ..TargetConfig::default()
+            },
             range: RangeConfig::default(),
             estimator: EstimatorConfig::default(),
             encircle: EncircleConfig::default(),
@@ -78,14 +90,31 @@ impl Default for Scenario {
                 max_m: [4.0, 4.0, 2.5],
             },
             min_separation_m: 0.4,
-            control_rate_hz: 30.0,
+            control_rate_hz: controller::CONTROL_RATE_HZ,
             pose_noise_m: 0.01,
+            wind: true,
             rule: EncircledRule::default(),
         }
     }
 }
 
 impl Scenario {
+    /// The drone the case study was first tuned on (`--ideal`): one 0.25 s lag, no dead time,
+    /// no wind or noise, and the controller and target designed for it. For comparison.
+    pub fn ideal() -> Scenario {
+        let mut sc = Scenario {
+            encircle: EncircleConfig::designed_for(
+                identify::Response::ideal(),
+                0.05,
+                controller::CONTROL_RATE_HZ,
+            ),
+            wind: false,
+            ..Scenario::default()
+        };
+        sc.target.k_hold = 1.0;
+        sc
+    }
+
     pub fn validate(&self) -> Result<(), EncircleError> {
         if self.pursuers < 2 {
             return Err(EncircleError::TooFewPursuers(self.pursuers));
@@ -271,7 +300,7 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
             .collect();
         let mut now_close = Vec::new();
         // Looking ahead by the response lag: a pursuer cannot stop where it stands.
-        let horizon_s = sc.encircle.response_lag_s;
+        let horizon_s = sc.encircle.response_time_s();
         for ev in safety::check(&motions, sc.min_separation_m, horizon_s, None) {
             if let SafetyEvent::TooClose {
                 a, b, distance_m, ..

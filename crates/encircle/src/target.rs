@@ -52,6 +52,9 @@ pub struct TargetConfig {
     pub last_dash_s: f64,
     /// Distance from the walls that the target keeps.
     pub wall_margin_m: f64,
+    /// Gain of its position hold (m/s per m): a target that holds its place comes back to it
+    /// at this rate. Designed for the drone's response as the pursuers' gains are.
+    pub k_hold: f64,
 }
 
 impl Default for TargetConfig {
@@ -68,6 +71,7 @@ impl Default for TargetConfig {
             first_dash_s: 20.0,
             last_dash_s: f64::INFINITY,
             wall_margin_m: 1.5,
+            k_hold: 1.0,
         }
     }
 }
@@ -166,7 +170,7 @@ impl TargetPilot {
                 *self
                     .hold
                     .get_or_insert(Vec3::new(position_m.x, position_m.y, c.altitude_m));
-            let v = (hold - position_m).scale(1.0);
+            let v = (hold - position_m).scale(c.k_hold);
             let h = (v.x * v.x + v.y * v.y).sqrt();
             let k = if h > 0.5 { 0.5 / h } else { 1.0 };
             return Vec3::new(v.x * k, v.y * k, climb);

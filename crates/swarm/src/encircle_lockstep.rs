@@ -15,8 +15,22 @@ pub struct LockstepWorld {
     pursuers: usize,
     rng: Rng,
     pose_noise_m: f64,
-    /// How the drones answer their sticks: the ideal drone the encirclement is tuned for.
+    /// How the drones answer their sticks (the controller's model of them): setpoints become
+    /// sticks through its inverse.
     sticks: identify::Response,
+}
+
+/// The scenario's drones as the simulator flies them: the response the controller is designed
+/// for (the identified Tello unless told otherwise), with wind and sensor noise unless calm.
+pub fn dynamics(sc: &Scenario) -> sim::Dynamics {
+    let response = sc.encircle.drone.clone();
+    sim::Dynamics {
+        disturbance: sc
+            .wind
+            .then(|| sim::disturbance::Disturbance::from_hover(&response.hover)),
+        response,
+        ..sim::Dynamics::default()
+    }
 }
 
 impl LockstepWorld {
@@ -31,9 +45,7 @@ impl LockstepWorld {
             .map(|(k, spawn)| DroneSpec {
                 spawn: *spawn,
                 battery_pct: 100.0,
-                // Tuned on the ideal drone; the identified Tello's 1.2 s lag needs its own
-                // tuning (not done yet: docs/identify.md).
-                dynamics: sim::Dynamics::ideal(),
+                dynamics: dynamics(sc),
                 ..DroneSpec::new(k, Sdk::V2_0, sc.seed)
             })
             .collect();
@@ -52,7 +64,7 @@ impl LockstepWorld {
             pursuers: sc.pursuers,
             rng: Rng::new(sc.seed ^ 0x905E),
             pose_noise_m: sc.pose_noise_m,
-            sticks: identify::Response::ideal(),
+            sticks: sc.encircle.drone.clone(),
         })
     }
 

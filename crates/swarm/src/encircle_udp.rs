@@ -92,8 +92,7 @@ pub async fn fly_over_udp(
         seed: sc.seed,
         spawns,
         battery_pct: Some(100.0),
-        // The encirclement is tuned on the ideal drone (docs/identify.md).
-        dynamics: sim::Dynamics::ideal(),
+        dynamics: crate::encircle_lockstep::dynamics(sc),
         ..Default::default()
     };
     let fleet = sim::Fleet::start(opts)
@@ -102,11 +101,11 @@ pub async fn fly_over_udp(
     let cfg = config::SwarmConfig::for_simulator(n + 1, 0, bind, station, tello::Sdk::V2_0);
     let swarm =
         driver::Swarm::open(&cfg.station, &cfg.drones, driver::LinkOptions::default()).await?;
-    // The simulated drones have the ideal response; their setpoints are inverted through it.
+    // Setpoints become sticks through the response the controller is designed for.
     let drones: Vec<Arc<dyn Drone>> = swarm
         .drones()
         .iter()
-        .map(|d| Arc::new(d.with_response(identify::Response::ideal())) as Arc<dyn Drone>)
+        .map(|d| Arc::new(d.with_response(sc.encircle.drone.clone())) as Arc<dyn Drone>)
         .collect();
     let mut up = Vec::new();
     for d in &drones {

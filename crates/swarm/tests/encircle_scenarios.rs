@@ -1,26 +1,41 @@
 //! Seeded encirclements in the simulator's virtual time (the same drone model as the UDP
 //! simulator): convergence, accuracy, re-encirclement after dashes and safety, for 2, 3 and 4
 //! pursuers, with and without range dropouts. Ranges at 20 Hz with 5 cm noise throughout.
+//! The drone the case study was first tuned on (`Scenario::ideal`: a 0.25 s lag, calm air) and
+//! the Tello identified from real flights with wind and sensor noise (`Scenario::default`).
 
 use airswarm_swarm::encircle_lockstep::LockstepWorld;
 use encircle::metrics::Scores;
 use encircle::target::Behaviour;
 use encircle::{run, Scenario};
 
-fn fly(pursuers: usize, behaviour: Behaviour, dropout: f64, seed: u64, duration_s: f64) -> Scores {
+fn fly_on(
+    base: Scenario,
+    pursuers: usize,
+    behaviour: Behaviour,
+    dropout: f64,
+    seed: u64,
+    duration_s: f64,
+) -> Scores {
     let mut sc = Scenario {
         pursuers,
         seed,
         duration_s,
-        ..Default::default()
+        ..base
     };
     sc.target.behaviour = behaviour;
     sc.range.dropout = dropout;
     let mut world = LockstepWorld::new(&sc).expect("take-off in the lockstep simulator");
-    let s = run(&mut world, &sc, &mut |_| {}).scores;
-    // Whatever else happens, nobody touches the target.
+    run(&mut world, &sc, &mut |_| {}).scores
+}
+
+/// On the ideal drone, whatever else happens, nobody comes inside the safety distance.
+fn fly(pursuers: usize, behaviour: Behaviour, dropout: f64, seed: u64, duration_s: f64) -> Scores {
+    let sc = Scenario::ideal();
+    let safe = sc.encircle.safe_distance_m;
+    let s = fly_on(sc, pursuers, behaviour, dropout, seed, duration_s);
     assert!(
-        s.min_distance_to_target_m >= sc.encircle.safe_distance_m,
+        s.min_distance_to_target_m >= safe,
         "{pursuers} pursuers, seed {seed}: {s:?}"
     );
     s
@@ -102,5 +117,36 @@ fn three_pursuers_follow_a_random_walk() {
         // A wandering target is followed a little behind: the figures are looser than for a
         // target that holds still between dashes.
         steady_within(&s, 0.12, 0.14, 14.0);
+    }
+}
+
+#[test]
+fn on_the_identified_tello_with_wind_two_to_four_pursuers_hold_a_hovering_target() {
+    // Seeds 10 and up: the design was checked on 0-4.
+    for (pursuers, seed) in [(2, 10), (2, 11), (3, 12), (4, 13)] {
+        let s = fly_on(
+            Scenario::default(),
+            pursuers,
+            Behaviour::Hover,
+            0.0,
+            seed,
+            45.0,
+        );
+        steady_within(&s, 0.10, 0.10, 10.0);
+        assert!(s.min_distance_to_target_m >= 0.5, "{s:?}");
+    }
+}
+
+#[test]
+fn on_the_identified_tello_with_wind_pursuers_on_a_wider_circle_keep_clear_of_an_evader() {
+    // At 1.2 m a pursuer that answers 1.4 s late cannot always leave the path of a 1 m/s dash
+    // (0.33-0.55 m closest on seeds 10-14: docs/encircle.md); on a 1.6 m circle it can.
+    for (pursuers, seed) in [(2, 10), (3, 11)] {
+        let mut sc = Scenario::default();
+        sc.encircle.radius_m = 1.6;
+        let s = fly_on(sc, pursuers, Behaviour::Evader, 0.0, seed, 60.0);
+        steady_within(&s, 0.10, 0.12, 10.0);
+        assert!(s.dashes.len() >= 3, "{s:?}");
+        assert!(s.min_distance_to_target_m >= 0.5, "{s:?}");
     }
 }
