@@ -1,5 +1,6 @@
 //! Parrot's own Olympe 8.5.0 (PyPI) flies a simulated Anafi over loopback: discovery, handshake
-//! and frames by Parrot's native ARSDK, then take-off to a hover, `moveBy` one metre forward,
+//! and frames by Parrot's native ARSDK, then take-off to a hover, its settings (max tilt, vertical
+//! and rotation speed) set and answered, `moveBy` one metre forward,
 //! its state read back, and a landing; the simulator's truth checks every step.
 
 mod common;
@@ -60,6 +61,18 @@ fn olympe_connects_takes_off_moves_by_reads_state_and_lands() {
         "{t}"
     );
     assert!((f(&t["truth"]["z_m"]) - 1.0).abs() < 0.15, "{t}");
+    // The settings setters answer with the events Olympe waits for, carrying the new values.
+    let st = step("settings");
+    assert_eq!(st["ok"], true, "{st}");
+    assert_eq!(
+        (
+            f(&st["max_tilt"]),
+            f(&st["max_vertical"]),
+            f(&st["max_rotation"])
+        ),
+        (25.0, 1.5, 120.0),
+        "{st}"
+    );
     let m = step("moveBy");
     assert_eq!(m["ok"], true, "{m}");
     assert!((f(&m["dX"]) - 1.0).abs() < 0.05, "{m}");

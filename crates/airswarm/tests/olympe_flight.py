@@ -11,6 +11,13 @@ import time
 
 import olympe
 from olympe.messages.ardrone3.Piloting import Landing, TakeOff, moveBy
+from olympe.messages.ardrone3.PilotingSettings import MaxTilt
+from olympe.messages.ardrone3.PilotingSettingsState import MaxTiltChanged
+from olympe.messages.ardrone3.SpeedSettings import MaxRotationSpeed, MaxVerticalSpeed
+from olympe.messages.ardrone3.SpeedSettingsState import (
+    MaxRotationSpeedChanged,
+    MaxVerticalSpeedChanged,
+)
 from olympe.messages.ardrone3.PilotingEvent import moveByEnd
 from olympe.messages.ardrone3.PilotingState import (
     AltitudeChanged,
@@ -49,6 +56,19 @@ if not connected:
 
 ok = drone(TakeOff() >> FlyingStateChanged(state="hovering", _timeout=15)).wait(20).success()
 say("takeoff", ok=ok, state=str(drone.get_state(FlyingStateChanged)["state"]))
+
+# Each setting waits for its ...Changed event with the new value (Olympe's own expectation).
+ok = all(
+    drone(cmd).wait(5).success()
+    for cmd in (MaxTilt(25), MaxVerticalSpeed(1.5), MaxRotationSpeed(120))
+)
+say(
+    "settings",
+    ok=ok,
+    max_tilt=drone.get_state(MaxTiltChanged)["current"],
+    max_vertical=drone.get_state(MaxVerticalSpeedChanged)["current"],
+    max_rotation=drone.get_state(MaxRotationSpeedChanged)["current"],
+)
 
 ok = drone(moveBy(1.0, 0.0, 0.0, 0.0) >> moveByEnd(_timeout=20)).wait(25).success()
 end = drone.get_state(moveByEnd)

@@ -13,9 +13,11 @@
 //! With the sticks released (flag 0) it brakes and holds. `moveBy` is flown by its own position
 //! loop and ends with `moveByEnd`. The same [`Truth`] as a simulated Tello's is published.
 
+use crate::disturbance::{Disturbance, Weather};
 use crate::{FlightPhase, SimError, Truth};
 use anafi::ardrone3::{
-    piloting, piloting_event, piloting_settings_state, piloting_state, speed_settings_state,
+    piloting, piloting_event, piloting_settings, piloting_settings_state, piloting_state,
+    speed_settings, speed_settings_state,
 };
 use anafi::common::{common as common_cmd, common_state, settings, settings_state};
 use anafi::frame::{self, BufferId, DataType};
@@ -39,6 +41,18 @@ const LINK_TIMEOUT: Duration = Duration::from_secs(5);
 const TELEMETRY_PERIOD: Duration = Duration::from_millis(200);
 const RETRANSMIT_AFTER: Duration = Duration::from_millis(150);
 const MAX_RETRANSMITS: u32 = 20;
+
+/// The settings' ranges the drone announces (AllSettings) and clamps a setter to: Parrot's
+/// published limits for the Anafi (max tilt 5-40 deg, vertical speed up to 4 m/s, rotation up
+/// to 200 deg/s).
+const MAX_TILT_DEG: (f64, f64) = (5.0, 40.0);
+const MAX_VERTICAL_M_S: (f64, f64) = (0.1, 4.0);
+const MAX_ROTATION_DEG_S: (f64, f64) = (3.0, 200.0);
+/// Parrot's published top horizontal speed (55 km/h).
+const TOP_SPEED_M_S: f64 = 15.0;
+/// Linear drag, per second: 10 m/s at the default 15 deg of tilt. The airframe's, so a larger
+/// max tilt flies faster, up to the top speed.
+const DRAG_PER_S: f64 = G * 0.267_949_192_431_122_7 / 10.0;
 
 /// One simulated Anafi's flight state, as ARSDK names it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,13 +101,30 @@ pub struct AnafiModel {
     max_vertical_m_s: f64,
     max_yaw_deg_s: f64,
     motions: Vec<String>,
+    /// Wind, gusts and sensor noise (the Tello's, from its identified hover): None, calm air.
+    weather: Option<Weather>,
+    /// The wind blowing now (world frame, horizontal).
+    wind_m_s: [f64; 2],
+    /// The attitude and altitude sensors' noise on the newest telemetry.
+    sensed: [f64; 3],
 }
 
 /// What a command changed: events to send (acknowledged buffer).
 type Events = Vec<Vec<u8>>;
 
 impl AnafiModel {
+    /// An Anafi at `spawn` in calm air.
     pub fn new(spawn: Pose, battery_pct: f64) -> AnafiModel {
+        AnafiModel::in_weather(spawn, battery_pct, None, 0)
+    }
+
+    /// An Anafi in wind and with noisy sensors of the given size (seeded).
+    pub fn in_weather(
+        spawn: Pose,
+        battery_pct: f64,
+        disturbance: Option<Disturbance>,
+        seed: u64,
+    ) -> AnafiModel {
         AnafiModel {
             t_s: 0.0,
             position_m: [spawn.position_m.x, spawn.position_m.y, spawn.position_m.z],
@@ -109,7 +140,47 @@ impl AnafiModel {
             max_vertical_m_s: 1.0,
             max_yaw_deg_s: 90.0,
             motions: Vec::new(),
+            weather: disturbance.map(|d| Weather::new(d, seed)),
+            wind_m_s: [0.0; 2],
+            sensed: [0.0; 3],
         }
+    }
+
+    /// A setting's new value clamped to its range; a value that is not a number keeps the old.
+    fn set(old: f64, new: f32, (lo, hi): (f64, f64)) -> f64 {
+        let new = f64::from(new);
+        if new.is_finite() {
+            new.clamp(lo, hi)
+        } else {
+            old
+        }
+    }
+
+    fn max_tilt_changed(&self) -> Vec<u8> {
+        piloting_settings_state::MaxTiltChanged {
+            current: self.max_tilt_deg as f32,
+            min: MAX_TILT_DEG.0 as f32,
+            max: MAX_TILT_DEG.1 as f32,
+        }
+        .encode()
+    }
+
+    fn max_vertical_changed(&self) -> Vec<u8> {
+        speed_settings_state::MaxVerticalSpeedChanged {
+            current: self.max_vertical_m_s as f32,
+            min: MAX_VERTICAL_M_S.0 as f32,
+            max: MAX_VERTICAL_M_S.1 as f32,
+        }
+        .encode()
+    }
+
+    fn max_rotation_changed(&self) -> Vec<u8> {
+        speed_settings_state::MaxRotationSpeedChanged {
+            current: self.max_yaw_deg_s as f32,
+            min: MAX_ROTATION_DEG_S.0 as f32,
+            max: MAX_ROTATION_DEG_S.1 as f32,
+        }
+        .encode()
     }
 
     fn flying_state(&self) -> piloting_state::FlyingStateChangedState {
@@ -191,6 +262,28 @@ impl AnafiModel {
             piloting::MoveBy::ID => {
                 if let Ok(m) = piloting::MoveBy::decode(payload) {
                     out.extend(self.start_move_by(m));
+                }
+            }
+            // Settings answer with their ...Changed event (what Olympe waits for), clamped
+            // to the announced range.
+            piloting_settings::MaxTilt::ID => {
+                if let Ok(m) = piloting_settings::MaxTilt::decode(payload) {
+                    self.max_tilt_deg = Self::set(self.max_tilt_deg, m.current, MAX_TILT_DEG);
+                    out.push(self.max_tilt_changed());
+                }
+            }
+            speed_settings::MaxVerticalSpeed::ID => {
+                if let Ok(m) = speed_settings::MaxVerticalSpeed::decode(payload) {
+                    self.max_vertical_m_s =
+                        Self::set(self.max_vertical_m_s, m.current, MAX_VERTICAL_M_S);
+                    out.push(self.max_vertical_changed());
+                }
+            }
+            speed_settings::MaxRotationSpeed::ID => {
+                if let Ok(m) = speed_settings::MaxRotationSpeed::decode(payload) {
+                    self.max_yaw_deg_s =
+                        Self::set(self.max_yaw_deg_s, m.current, MAX_ROTATION_DEG_S);
+                    out.push(self.max_rotation_changed());
                 }
             }
             _ => {}
@@ -356,16 +449,34 @@ impl AnafiModel {
         let k = (dt / tau_tilt).min(1.0);
         self.roll_rad += (tilt_target[0] - self.roll_rad) * k;
         self.pitch_rad += (tilt_target[1] - self.pitch_rad) * k;
+        if let Some(w) = &mut self.weather {
+            let wind = w.step(dt);
+            self.wind_m_s = [wind.x, wind.y];
+            self.sensed = [
+                w.attitude_noise_deg().to_radians(),
+                w.attitude_noise_deg().to_radians(),
+                w.tof_noise_m(),
+            ];
+        }
         if self.flying != AnafiPhase::Landed && self.flying != AnafiPhase::Emergency {
-            // Tilt accelerates against drag: about 10 m/s at full tilt.
-            let drag = G * self.max_tilt_deg.to_radians().tan() / 10.0;
+            // Tilt accelerates against drag on the air speed: the wind pushes the drone until
+            // its own velocity loop tilts against it.
             let (s, c) = self.yaw_rad.sin_cos();
             let a_fwd = G * self.pitch_rad.tan();
             let a_right = G * self.roll_rad.tan();
-            let ax = c * a_fwd + s * a_right - drag * self.velocity_m_s[0];
-            let ay = s * a_fwd - c * a_right - drag * self.velocity_m_s[1];
+            let air = [
+                self.velocity_m_s[0] - self.wind_m_s[0],
+                self.velocity_m_s[1] - self.wind_m_s[1],
+            ];
+            let ax = c * a_fwd + s * a_right - DRAG_PER_S * air[0];
+            let ay = s * a_fwd - c * a_right - DRAG_PER_S * air[1];
             self.velocity_m_s[0] += ax * dt;
             self.velocity_m_s[1] += ay * dt;
+            let h = self.velocity_m_s[0].hypot(self.velocity_m_s[1]);
+            if h > TOP_SPEED_M_S {
+                self.velocity_m_s[0] *= TOP_SPEED_M_S / h;
+                self.velocity_m_s[1] *= TOP_SPEED_M_S / h;
+            }
             self.yaw_rad = wrap_rad(self.yaw_rad + yaw_rate * dt);
         }
         for (p, v) in self.position_m.iter_mut().zip(self.velocity_m_s) {
@@ -384,8 +495,8 @@ impl AnafiModel {
         let v = self.velocity_m_s;
         vec![
             piloting_state::AttitudeChanged {
-                roll: self.roll_rad as f32,
-                pitch: -self.pitch_rad as f32,
+                roll: (self.roll_rad + self.sensed[0]) as f32,
+                pitch: -(self.pitch_rad + self.sensed[1]) as f32,
                 yaw: -self.yaw_rad as f32,
             }
             .encode(),
@@ -396,7 +507,7 @@ impl AnafiModel {
             }
             .encode(),
             piloting_state::AltitudeChanged {
-                altitude: self.position_m[2],
+                altitude: (self.position_m[2] + self.sensed[2]).max(0.0),
             }
             .encode(),
         ]
@@ -417,24 +528,9 @@ impl AnafiModel {
 
     fn all_settings(&self) -> Events {
         vec![
-            piloting_settings_state::MaxTiltChanged {
-                current: self.max_tilt_deg as f32,
-                min: 5.0,
-                max: 40.0,
-            }
-            .encode(),
-            speed_settings_state::MaxVerticalSpeedChanged {
-                current: self.max_vertical_m_s as f32,
-                min: 0.1,
-                max: 4.0,
-            }
-            .encode(),
-            speed_settings_state::MaxRotationSpeedChanged {
-                current: self.max_yaw_deg_s as f32,
-                min: 3.0,
-                max: 200.0,
-            }
-            .encode(),
+            self.max_tilt_changed(),
+            self.max_vertical_changed(),
+            self.max_rotation_changed(),
         ]
     }
 
@@ -930,5 +1026,79 @@ mod tests {
         let before = m.yaw_rad;
         fly(&mut m, 10.0, 11.0);
         assert!((before - m.yaw_rad - 45f64.to_radians()).abs() < 0.05);
+    }
+
+    #[test]
+    fn settings_answer_with_their_changed_event_clamped_and_more_tilt_flies_faster() {
+        let top_speed = |tilt: Option<f32>| {
+            let mut m = AnafiModel::new(Pose::new(0.0, 0.0, 0.0, 0.0), 90.0);
+            if let Some(t) = tilt {
+                let ev = m.command(&piloting_settings::MaxTilt { current: t }.encode());
+                let got = piloting_settings_state::MaxTiltChanged::decode(&ev[0]).unwrap();
+                assert_eq!(got.current, t.clamp(5.0, 40.0));
+            }
+            m.command(&piloting::TakeOff.encode());
+            fly(&mut m, 0.0, 4.0);
+            let full = piloting::Pcmd {
+                flag: 1,
+                pitch: 100,
+                ..Default::default()
+            };
+            m.command(&full.encode());
+            fly(&mut m, 4.0, 40.0);
+            m.velocity_m_s[0]
+        };
+        let (v15, v30) = (top_speed(None), top_speed(Some(30.0)));
+        assert!((v15 - 10.0).abs() < 0.3, "{v15}");
+        // 30 deg would give 21.5 m/s against the drag: Parrot's 15 m/s top speed holds it.
+        assert!((v30 - TOP_SPEED_M_S).abs() < 1e-6, "{v30}");
+        let v20 = top_speed(Some(20.0));
+        assert!(v20 > 1.3 * v15 && v20 < TOP_SPEED_M_S, "{v20}");
+        assert!(top_speed(Some(90.0)) <= TOP_SPEED_M_S + 1e-9);
+        let mut m = AnafiModel::new(Pose::new(0.0, 0.0, 0.0, 0.0), 90.0);
+        let ev = m.command(&speed_settings::MaxVerticalSpeed { current: 9.0 }.encode());
+        let v = speed_settings_state::MaxVerticalSpeedChanged::decode(&ev[0]).unwrap();
+        assert_eq!((v.current, v.min, v.max), (4.0, 0.1, 4.0));
+        let ev = m.command(&speed_settings::MaxRotationSpeed { current: 120.0 }.encode());
+        let r = speed_settings_state::MaxRotationSpeedChanged::decode(&ev[0]).unwrap();
+        assert_eq!(r.current, 120.0);
+        // Not a number: the setting stays, and says so.
+        let ev = m.command(&speed_settings::MaxRotationSpeed { current: f32::NAN }.encode());
+        let r = speed_settings_state::MaxRotationSpeedChanged::decode(&ev[0]).unwrap();
+        assert_eq!(r.current, 120.0);
+        assert_eq!(m.max_yaw_deg_s, 120.0);
+    }
+
+    #[test]
+    fn in_wind_a_hovering_anafi_drifts_a_little_and_its_sensors_are_noisy() {
+        let hover = |weather: Option<Disturbance>| {
+            let mut m = AnafiModel::in_weather(Pose::new(0.0, 0.0, 0.0, 0.0), 90.0, weather, 3);
+            m.command(&piloting::TakeOff.encode());
+            fly(&mut m, 0.0, 4.0);
+            let start = m.position_m;
+            let mut worst: f64 = 0.0;
+            let mut altitudes = Vec::new();
+            let mut t = 4.0;
+            while t < 34.0 {
+                t += 0.02;
+                m.step(t);
+                worst = worst.max((m.position_m[0] - start[0]).hypot(m.position_m[1] - start[1]));
+                let alt = piloting_state::AltitudeChanged::decode(&m.telemetry()[2]).unwrap();
+                altitudes.push(alt.altitude - m.position_m[2]);
+            }
+            let n = altitudes.len() as f64;
+            let noise = (altitudes.iter().map(|a| a * a).sum::<f64>() / n).sqrt();
+            (worst, noise)
+        };
+        let (calm_drift, calm_noise) = hover(None);
+        assert!(
+            calm_drift < 1e-9 && calm_noise == 0.0,
+            "{calm_drift} {calm_noise}"
+        );
+        let tello = crate::Dynamics::default().disturbance;
+        let (drift, noise) = hover(tello);
+        // The wind moves it before its velocity loop leans into it, by centimetres, not metres.
+        assert!(drift > 0.002 && drift < 0.1, "{drift}");
+        assert!((noise - tello.unwrap().tof_std_m).abs() < 0.003, "{noise}");
     }
 }

@@ -246,7 +246,13 @@ impl Fleet {
             let battery = opts
                 .battery_pct
                 .unwrap_or(DroneSpec::new(k, Sdk::V2_0, opts.seed).battery_pct);
-            let model = anafi::AnafiModel::new(spawn, battery);
+            // The Tello's wind and sensor noise, or calm air where the fleet's dynamics say so.
+            let model = anafi::AnafiModel::in_weather(
+                spawn,
+                battery,
+                opts.dynamics.disturbance,
+                opts.seed.wrapping_add(k as u64 * 7919),
+            );
             let (truth_tx, truth_rx) = watch::channel(model.truth(false, 0));
             let stop = fleet.shutdown.subscribe();
             #[cfg(feature = "video")]
