@@ -70,7 +70,23 @@ pub struct EncircleArgs {
     /// the controller designed for it (for comparison).
     #[arg(long, conflicts_with = "calm")]
     pub ideal: bool,
+    /// The pursuers fly on poses relocalized from their own simulated video (over the Tello's
+    /// video link) against a map of the room made by the SLAM (UDP only); the target is seen
+    /// only through the ranges.
+    #[arg(long, conflicts_with_all = ["lockstep", "ideal"])]
+    pub vision: bool,
+    /// With --vision: the prior map (default: a stereo circle round the room mapped by the
+    /// SLAM into REPORT/map).
+    #[arg(long, requires = "vision")]
+    pub map: Option<PathBuf>,
+    /// With --vision: the pursuers' cameras, WIDTHxHEIGHT@FPS.
+    #[arg(long, default_value = "480x360@15", requires = "vision")]
+    pub video: String,
 }
+
+/// The vision path's age when a pose reaches the controller: the Tello link's mean latency
+/// (174 ms) and the decoding and solving after it.
+const VISION_POSE_AGE_S: f64 = 0.22;
 
 impl EncircleArgs {
     fn scenario(&self, seed: u64) -> Scenario {
@@ -91,6 +107,14 @@ impl EncircleArgs {
         sc.range.bias_m = self.range_bias_m;
         sc.estimator.range_noise_m = self.range_noise_m;
         sc.estimator.range_bias_m = self.range_bias_m;
+        if self.vision {
+            // The gains are designed for poses that old.
+            sc.encircle = encircle::controller::EncircleConfig::designed_for(
+                identify::Response::tello(),
+                VISION_POSE_AGE_S,
+                sc.control_rate_hz,
+            );
+        }
         sc.wind = sc.wind && !self.calm;
         sc.encircle.radius_m = self.radius_m;
         sc.encircle.angular_speed_rad_s = self.angular_speed_rad_s;
@@ -121,7 +145,78 @@ struct Summary<'a> {
     target_lost: u64,
     rc_send_errors: u64,
     events: &'a [String],
+    /// Each pursuer's vision figures (with --vision): pictures, fixes, APE against the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    vision: Option<&'a [crate::vision_demo::VisionScore]>,
     wall_s: f64,
+}
+
+/// The pursuers on their own relocalized video: the map (made or given), the fleet streaming
+/// over the Tello's link, one relocalizer per pursuer; prints and returns their vision figures.
+async fn fly_on_vision(
+    args: &EncircleArgs,
+    sc: &Scenario,
+) -> Result<((Outcome, u64), Vec<crate::vision_demo::VisionScore>)> {
+    let map = match &args.map {
+        Some(m) => m.clone(),
+        None => crate::vision_demo::build_room_map(&args.report.join("map"))?,
+    };
+    let mut video = crate::simulate::parse_video(&args.video)?;
+    video.link = sim::camera::VideoLink::tello();
+    video.link.seed = sc.seed;
+    let latency = std::time::Duration::from_secs_f64(video.link.latency_ms / 1000.0);
+    let mut run =
+        swarm::encircle_udp::UdpEncirclement::start(sc, args.bind, args.station, Some(video))
+            .await?;
+    let feed = run.feed().context("the fleet streams no video")?;
+    let rig = crate::vision_demo::VisionRig::start(
+        &map,
+        reloc::Estimator::Tracking,
+        latency,
+        run.config(),
+        feed,
+    )
+    .await?;
+    let bar = progress_bar(sc.duration_s);
+    let shown = bar.clone();
+    let duration_s = sc.duration_s;
+    let flown = run
+        .fly(sc, move |f| shown.set_position((f * duration_s) as u64))
+        .await;
+    bar.finish_and_clear();
+    let scores: Vec<_> = rig
+        .score(run.fleet())
+        .into_iter()
+        .take(sc.pursuers)
+        .collect();
+    run.finish().await;
+    let mut rows = String::from("id,true_x_m,true_y_m,true_z_m,vision_x_m,vision_y_m,vision_z_m\n");
+    for v in &scores {
+        for (t, p) in &v.truth_and_vision {
+            let _ = writeln!(
+                rows,
+                "{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                v.id, t.x, t.y, t.z, p.x, p.y, p.z
+            );
+        }
+    }
+    let csv = args.report.join("vision.csv");
+    std::fs::write(&csv, rows).with_context(|| format!("writing {}", csv.display()))?;
+    println!("\npursuer  decoded  localized  reloc_hz  ape_cm  max_cm");
+    for v in &scores {
+        println!(
+            "{:<8} {:>8} {:>10} {:>9.1} {:>7} {:>7}",
+            v.id,
+            v.pictures_decoded,
+            v.localized,
+            v.relocalization_hz,
+            v.ape_rmse_m
+                .map_or("-".into(), |a| format!("{:.2}", 100.0 * a)),
+            v.ape_max_m
+                .map_or("-".into(), |a| format!("{:.2}", 100.0 * a)),
+        );
+    }
+    Ok((flown?, scores))
 }
 
 pub async fn run(args: EncircleArgs) -> Result<()> {
@@ -138,6 +233,8 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
     sc.validate()?;
     let mode = if args.lockstep {
         "lockstep simulator (virtual time)"
+    } else if args.vision {
+        "UDP simulator (real time), pursuers on vision"
     } else {
         "UDP simulator (real time)"
     };
@@ -151,9 +248,14 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         sc.range.noise_m,
         sc.range.dropout
     );
+    let mut vision = None;
     let (outcome, send_errors) = if args.lockstep {
         let mut world = LockstepWorld::new(&sc)?;
         (encircle::run(&mut world, &sc, &mut |_| {}), 0)
+    } else if args.vision {
+        let (r, v) = fly_on_vision(&args, &sc).await?;
+        vision = Some(v);
+        r
     } else {
         {
             let bar = progress_bar(sc.duration_s);
@@ -179,6 +281,7 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         target_lost: outcome.losses,
         rc_send_errors: send_errors,
         events: &outcome.events,
+        vision: vision.as_deref(),
         wall_s: wall.elapsed().as_secs_f64(),
     };
     write_report(&args.report, &summary, &outcome)?;

@@ -12,6 +12,59 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::task::JoinHandle;
 
+/// Maps the whole room for drones that look every way: a stereo rig carried round its centre
+/// facing out (the `circle` sweep, 0.6 m round, 1.2 m up), then the SLAM. The sweep starts at
+/// (0.6, 0) facing +x, so the SLAM's frame (z up from the level rig, the floor at 0, x along the
+/// first camera) is the room's shifted 0.6 m along x: the map is moved there, as `map align
+/// --transform 0.6,0,0,0` would.
+pub fn build_room_map(dir: &Path) -> Result<PathBuf> {
+    const RADIUS_M: f64 = 0.6;
+    let seq = dir.join("sweep");
+    let _ = std::fs::remove_dir_all(&seq);
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    println!("mapping: a stereo circle round the room (160 pairs, 848x480), then the SLAM");
+    crate::video::stereo(&crate::video::StereoSweep {
+        out: seq.clone(),
+        frames: 160,
+        rate_hz: 20,
+        size: "848x480".into(),
+        hfov_deg: 87.0,
+        baseline_m: 0.095,
+        radius_m: RADIUS_M,
+        path: crate::video::RigPath::Circle,
+    })?;
+    let slam_map = dir.join("room_slam.map");
+    slam(&seq, &slam_map, &dir.join("sweep_slam.tum"))?;
+    let mut m =
+        map::file::load(&slam_map).with_context(|| format!("loading {}", slam_map.display()))?;
+    m.transform(&geometry::rigid::Pose3 {
+        rotation: nalgebra::Matrix3::identity(),
+        translation_m: nalgebra::Vector3::new(RADIUS_M, 0.0, 0.0),
+    });
+    let map = dir.join("room.map");
+    map::file::save(&m, &map).with_context(|| format!("writing {}", map.display()))?;
+    Ok(map)
+}
+
+/// The SLAM over a stereo sweep, writing its map and trajectory.
+fn slam(seq: &Path, map: &Path, trajectory: &Path) -> Result<()> {
+    crate::slam::run(crate::slam::SlamArgs {
+        euroc: Some(seq.to_path_buf()),
+        tum: None,
+        camera: None,
+        frames: "all".parse()?,
+        out: map.to_path_buf(),
+        trajectory: trajectory.to_path_buf(),
+        keyframes: None,
+        svg: None,
+        features: 1200,
+        no_loops: false,
+        sequential: false,
+        camera_frame: false,
+        json: false,
+    })
+}
+
 /// Maps the room as a lab would: a stereo rig carried round the wall the letters are flown in
 /// front of (the `wall` sweep, 1.8 m to either side, 0.9-1.7 m up), then the SLAM. The sweep
 /// starts at the room's origin facing +x, so the SLAM's frame (z up from the level rig, the
@@ -35,21 +88,7 @@ pub fn build_map(dir: &Path) -> Result<PathBuf> {
         path: crate::video::RigPath::Wall,
     })?;
     let map = dir.join("room.map");
-    crate::slam::run(crate::slam::SlamArgs {
-        euroc: Some(seq),
-        tum: None,
-        camera: None,
-        frames: "all".parse()?,
-        out: map.clone(),
-        trajectory: dir.join("sweep_slam.tum"),
-        keyframes: None,
-        svg: None,
-        features: 1200,
-        no_loops: false,
-        sequential: false,
-        camera_frame: false,
-        json: false,
-    })?;
+    slam(&seq, &map, &dir.join("sweep_slam.tum"))?;
     Ok(map)
 }
 

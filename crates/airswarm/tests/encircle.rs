@@ -123,6 +123,8 @@ fn bad_scenarios_are_refused_with_a_reason() {
             "radius must exceed the safety distance",
         ),
         (vec!["--target", "kamikaze"], "unknown target behaviour"),
+        // Vision needs the cameras of the real-time simulator.
+        (vec!["--vision"], "cannot be used with '--lockstep'"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_airswarm"))
             .args(["encircle", "--lockstep", "--report"])

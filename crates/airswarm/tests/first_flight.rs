@@ -102,34 +102,27 @@ fn rig(name: &str) -> Rig {
     let mut drones = Vec::new();
     let mut procs = Vec::new();
     match name {
-        "tello" => {
+        // The station and one drone at its real address, on one link.
+        "tello" | "anafi" => {
             let (st, dr) = (net.host("st"), net.host("dr"));
-            net.link(&st, &["192.168.10.2/24"], &dr, &["192.168.10.1/24"]);
-            // The Tello's own camera is 960x720@30; a smaller stream keeps the debug build's
-            // relocalization at the drone's pace on a 2-core machine.
-            procs.push(simulator(
-                &net,
-                &dr,
-                &[
+            let (station, drone, sim): (_, _, &[&str]) = if name == "tello" {
+                // The Tello's own camera is 960x720@30; a smaller stream keeps the debug
+                // build's relocalization at the drone's pace on a 2-core machine.
+                let sim = &[
                     "--drones",
                     "1",
                     "--bind",
                     "192.168.10.1",
                     "--video",
                     "480x360@15",
-                ],
-            ));
-            hosts.push(("station".into(), st));
-            drones.push(dr);
-        }
-        "anafi" => {
-            let (st, dr) = (net.host("st"), net.host("dr"));
-            net.link(&st, &["192.168.42.2/24"], &dr, &["192.168.42.1/24"]);
-            procs.push(simulator(
-                &net,
-                &dr,
-                &["--drones", "0", "--anafi", "1", "--bind", "192.168.42.1"],
-            ));
+                ];
+                ("192.168.10.2/24", "192.168.10.1/24", sim)
+            } else {
+                let sim = &["--drones", "0", "--anafi", "1", "--bind", "192.168.42.1"];
+                ("192.168.42.2/24", "192.168.42.1/24", sim)
+            };
+            net.link(&st, &[station], &dr, &[drone]);
+            procs.push(simulator(&net, &dr, sim));
             hosts.push(("station".into(), st));
             drones.push(dr);
         }

@@ -128,8 +128,10 @@ impl PoseSource for Truth {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_drone_of_another_family_is_flown_to_a_target_through_the_interface() {
+/// A flight of one fake drone on the ground at the origin, posed by what `source` makes of it.
+fn flight_of(
+    source: impl FnOnce(Arc<Mutex<Body>>) -> Arc<dyn PoseSource>,
+) -> (Arc<Mutex<Body>>, Flight) {
     let body = Arc::new(Mutex::new(Body {
         pose: Pose::new(0.0, 0.0, 0.0, 0.0),
         velocity: BodyVelocity::HOVER,
@@ -141,10 +143,13 @@ async fn a_drone_of_another_family_is_flown_to_a_target_through_the_interface() 
         body: body.clone(),
         response: identify::Response::ideal(),
     });
-    let flight = Flight::new(
-        vec![(drone, Arc::new(Truth(body.clone())) as Arc<dyn PoseSource>)],
-        FlightConfig::default(),
-    );
+    let flight = Flight::new(vec![(drone, source(body.clone()))], FlightConfig::default());
+    (body, flight)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_drone_of_another_family_is_flown_to_a_target_through_the_interface() {
+    let (body, flight) = flight_of(|body| Arc::new(Truth(body)));
     let ids = flight.ids();
     assert!(flight.connect(&ids).await[0].1.is_ok());
     assert!(flight.takeoff(&ids).await[0].1.is_ok());
@@ -181,21 +186,7 @@ impl PoseSource for Nothing {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_drone_without_a_pose_takes_off_and_lands_but_is_not_flown_to_positions() {
-    let body = Arc::new(Mutex::new(Body {
-        pose: Pose::new(0.0, 0.0, 0.0, 0.0),
-        velocity: BodyVelocity::HOVER,
-        at: Instant::now(),
-        flying: false,
-        setpoints: 0,
-    }));
-    let drone: Arc<dyn Drone> = Arc::new(FakeDrone {
-        body: body.clone(),
-        response: identify::Response::ideal(),
-    });
-    let flight = Flight::new(
-        vec![(drone, Arc::new(Nothing) as Arc<dyn PoseSource>)],
-        FlightConfig::default(),
-    );
+    let (body, flight) = flight_of(|_| Arc::new(Nothing));
     let ids = flight.ids();
     assert!(flight.connect(&ids).await[0].1.is_ok());
     // It took off and hovers on its own: no position control, and the events say why.
