@@ -124,7 +124,10 @@ fn bad_scenarios_are_refused_with_a_reason() {
         ),
         (vec!["--target", "kamikaze"], "unknown target behaviour"),
         // Vision needs the cameras of the real-time simulator.
-        (vec!["--vision"], "cannot be used with '--lockstep'"),
+        (
+            vec!["--vision"],
+            "'--lockstep' cannot be used with '--vision'",
+        ),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_airswarm"))
             .args(["encircle", "--lockstep", "--report"])
