@@ -88,6 +88,10 @@ pub struct EncircleArgs {
 /// (174 ms) and the decoding and solving after it.
 const VISION_POSE_AGE_S: f64 = 0.22;
 
+/// How far above the highest mapped camera the pursuers may fly on vision: room for their
+/// circle (0.3 m above the target, +-0.25 m) around a target at the height the room was mapped.
+const VISION_CEILING_M: f64 = 0.6;
+
 impl EncircleArgs {
     fn scenario(&self, seed: u64) -> Scenario {
         let mut sc = Scenario {
@@ -155,12 +159,28 @@ struct Summary<'a> {
 /// over the Tello's link, one relocalizer per pursuer; prints and returns their vision figures.
 async fn fly_on_vision(
     args: &EncircleArgs,
-    sc: &Scenario,
+    sc: &mut Scenario,
 ) -> Result<((Outcome, u64), Vec<crate::vision_demo::VisionScore>)> {
     let map = match &args.map {
         Some(m) => m.clone(),
         None => crate::vision_demo::build_room_map(&args.report.join("map"))?,
     };
+    // Relocalization holds where the map's cameras looked from: a circle lifted far above them
+    // by an estimate's height error gets worse fixes, which lift the estimate further. The
+    // room's ceiling for the pursuers is the highest mapped camera plus VISION_CEILING_M.
+    let mapped = map::file::load(&map).with_context(|| format!("loading {}", map.display()))?;
+    let top_m = mapped
+        .keyframes
+        .iter()
+        .map(|k| k.world_from_camera.translation_m[2])
+        .fold(f64::MIN, f64::max);
+    if top_m.is_finite() {
+        sc.room.max_m[2] = sc.room.max_m[2].min(top_m + VISION_CEILING_M);
+        println!(
+            "vision: the map's cameras reach {top_m:.2} m; the pursuers stay under {:.2} m",
+            sc.room.max_m[2]
+        );
+    }
     let mut video = crate::simulate::parse_video(&args.video)?;
     video.link = sim::camera::VideoLink::tello();
     video.link.seed = sc.seed;
@@ -249,11 +269,12 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         sc.range.dropout
     );
     let mut vision = None;
+    let mut sc = sc;
     let (outcome, send_errors) = if args.lockstep {
         let mut world = LockstepWorld::new(&sc)?;
         (encircle::run(&mut world, &sc, &mut |_| {}), 0)
     } else if args.vision {
-        let (r, v) = fly_on_vision(&args, &sc).await?;
+        let (r, v) = fly_on_vision(&args, &mut sc).await?;
         vision = Some(v);
         r
     } else {
