@@ -240,8 +240,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let vision = match (&map, &rig.feed) {
         (Some(m), Some(feed)) => Some(
             crate::vision_demo::VisionRig::start(
-                m,
-                args.estimator,
+                live::LiveReloc::load(m, None, args.estimator)?,
                 Duration::from_secs_f64(latency_s),
                 cfg,
                 feed,

@@ -168,8 +168,9 @@ async fn fly_on_vision(
     // Relocalization holds where the map's cameras looked from: a circle lifted far above them
     // by an estimate's height error gets worse fixes, which lift the estimate further. The
     // room's ceiling for the pursuers is the highest mapped camera plus VISION_CEILING_M.
-    let mapped = map::file::load(&map).with_context(|| format!("loading {}", map.display()))?;
-    let top_m = mapped
+    let live = live::LiveReloc::load(&map, None, reloc::Estimator::Tracking)?;
+    let top_m = live
+        .map()
         .keyframes
         .iter()
         .map(|k| k.world_from_camera.translation_m[2])
@@ -189,14 +190,7 @@ async fn fly_on_vision(
         swarm::encircle_udp::UdpEncirclement::start(sc, args.bind, args.station, Some(video))
             .await?;
     let feed = run.feed().context("the fleet streams no video")?;
-    let rig = crate::vision_demo::VisionRig::start(
-        &map,
-        reloc::Estimator::Tracking,
-        latency,
-        run.config(),
-        feed,
-    )
-    .await?;
+    let rig = crate::vision_demo::VisionRig::start(live, latency, run.config(), feed).await?;
     let bar = progress_bar(sc.duration_s);
     let shown = bar.clone();
     let duration_s = sc.duration_s;

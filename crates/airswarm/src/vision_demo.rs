@@ -19,22 +19,14 @@ use tokio::task::JoinHandle;
 /// --transform 0.6,0,0,0` would.
 pub fn build_room_map(dir: &Path) -> Result<PathBuf> {
     const RADIUS_M: f64 = 0.6;
-    let seq = dir.join("sweep");
-    let _ = std::fs::remove_dir_all(&seq);
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     println!("mapping: a stereo circle round the room (160 pairs, 848x480), then the SLAM");
-    crate::video::stereo(&crate::video::StereoSweep {
-        out: seq.clone(),
-        frames: 160,
-        rate_hz: 20,
-        size: "848x480".into(),
-        hfov_deg: 87.0,
-        baseline_m: 0.095,
-        radius_m: RADIUS_M,
-        path: crate::video::RigPath::Circle,
-    })?;
-    let slam_map = dir.join("room_slam.map");
-    slam(&seq, &slam_map, &dir.join("sweep_slam.tum"))?;
+    let slam_map = sweep_and_slam(
+        dir,
+        160,
+        RADIUS_M,
+        crate::video::RigPath::Circle,
+        "room_slam",
+    )?;
     let mut m =
         map::file::load(&slam_map).with_context(|| format!("loading {}", slam_map.display()))?;
     m.transform(&geometry::rigid::Pose3 {
@@ -46,15 +38,48 @@ pub fn build_room_map(dir: &Path) -> Result<PathBuf> {
     Ok(map)
 }
 
-/// The SLAM over a stereo sweep, writing its map and trajectory.
-fn slam(seq: &Path, map: &Path, trajectory: &Path) -> Result<()> {
+/// Maps the room as a lab would: a stereo rig carried round the wall the letters are flown in
+/// front of (the `wall` sweep, 1.8 m to either side, 0.9-1.7 m up), then the SLAM. The sweep
+/// starts at the room's origin facing +x, so the SLAM's frame (z up from the level rig, the
+/// floor at 0, x along the first camera) is the room's: no `map align` is needed.
+pub fn build_map(dir: &Path) -> Result<PathBuf> {
+    println!("mapping: a stereo sweep of the wall (200 pairs, 848x480), then the SLAM");
+    sweep_and_slam(dir, 200, 1.8, crate::video::RigPath::Wall, "room")
+}
+
+/// A simulated stereo sweep of `frames` pairs along `path` into `dir/sweep`, and the SLAM over
+/// it into `dir/NAME.map` (with its trajectory beside it); returns the map's path. The rig is
+/// the lab's mapping camera, a RealSense D455 (848x480, 87 deg): at 640x480 and 90 deg (fx 320)
+/// the wall 4 m away was mapped half as precisely, and single fixes from a sweep of Tello
+/// pictures were 2.7 cm off instead of 1.2.
+fn sweep_and_slam(
+    dir: &Path,
+    frames: usize,
+    radius_m: f64,
+    path: crate::video::RigPath,
+    name: &str,
+) -> Result<PathBuf> {
+    let seq = dir.join("sweep");
+    let _ = std::fs::remove_dir_all(&seq);
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    crate::video::stereo(&crate::video::StereoSweep {
+        out: seq.clone(),
+        frames,
+        rate_hz: 20,
+        size: "848x480".into(),
+        hfov_deg: 87.0,
+        baseline_m: 0.095,
+        radius_m,
+        path,
+    })?;
+    let map = dir.join(format!("{name}.map"));
     crate::slam::run(crate::slam::SlamArgs {
-        euroc: Some(seq.to_path_buf()),
+        euroc: Some(seq),
         tum: None,
         camera: None,
         frames: "all".parse()?,
-        out: map.to_path_buf(),
-        trajectory: trajectory.to_path_buf(),
+        out: map.clone(),
+        trajectory: dir.join("sweep_slam.tum"),
         keyframes: None,
         svg: None,
         features: 1200,
@@ -62,33 +87,7 @@ fn slam(seq: &Path, map: &Path, trajectory: &Path) -> Result<()> {
         sequential: false,
         camera_frame: false,
         json: false,
-    })
-}
-
-/// Maps the room as a lab would: a stereo rig carried round the wall the letters are flown in
-/// front of (the `wall` sweep, 1.8 m to either side, 0.9-1.7 m up), then the SLAM. The sweep
-/// starts at the room's origin facing +x, so the SLAM's frame (z up from the level rig, the
-/// floor at 0, x along the first camera) is the room's: no `map align` is needed.
-pub fn build_map(dir: &Path) -> Result<PathBuf> {
-    let seq = dir.join("sweep");
-    let _ = std::fs::remove_dir_all(&seq);
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    // The lab's mapping camera, a RealSense D455 (848x480, 87 deg). At 640x480 and 90 deg
-    // (fx 320) the wall 4 m away was mapped half as precisely, and single fixes from a sweep
-    // of Tello pictures were 2.7 cm off instead of 1.2.
-    println!("mapping: a stereo sweep of the wall (200 pairs, 848x480), then the SLAM");
-    crate::video::stereo(&crate::video::StereoSweep {
-        out: seq.clone(),
-        frames: 200,
-        rate_hz: 20,
-        size: "848x480".into(),
-        hfov_deg: 87.0,
-        baseline_m: 0.095,
-        radius_m: 1.8,
-        path: crate::video::RigPath::Wall,
     })?;
-    let map = dir.join("room.map");
-    slam(&seq, &map, &dir.join("sweep_slam.tum"))?;
     Ok(map)
 }
 
@@ -131,15 +130,14 @@ pub struct VisionRig {
 
 impl VisionRig {
     /// Receives each drone's stream on the station's video port of its config, relocalizes it
-    /// against `map` and publishes the poses into `feed`.
+    /// with `live` (its map loaded once by the caller) and publishes the poses into `feed`.
     pub async fn start(
-        map: &Path,
-        estimator: reloc::Estimator,
+        live: live::LiveReloc,
         latency: Duration,
         cfg: &config::SwarmConfig,
         feed: &swarm::pose::PoseFeed,
     ) -> Result<VisionRig> {
-        let live = live::LiveReloc::load(map, None, estimator)?.with_latency(latency);
+        let live = live.with_latency(latency);
         let mut rig = VisionRig {
             receivers: Vec::new(),
             stats: Vec::new(),

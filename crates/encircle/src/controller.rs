@@ -342,9 +342,7 @@ impl Encircler {
                     // circle the command is the velocity where it will be then, turned ahead
                     // by the angle the circle turns meanwhile, or it drifts out and lags.
                     let lead = (v_t / radius) * c.ahead_s();
-                    let (sl, cl) = lead.sin_cos();
-                    let rel = e_r.scale(v_r) + e_t.scale(v_t);
-                    let rel = Vec3::new(cl * rel.x - sl * rel.y, sl * rel.x + cl * rel.y, 0.0);
+                    let rel = turned(e_r.scale(v_r) + e_t.scale(v_t), lead);
                     let mut v = Vec3::new(e.velocity_m_s.x, e.velocity_m_s.y, 0.0) + rel;
                     v.z = dz_rate + c.k_vertical * (z_want - q.z);
                     world[i] = Some(v);
@@ -394,13 +392,8 @@ impl Encircler {
                     EXPLORE_RAD_S
                 };
                 let (lead, gain) = c.lag_lead(turn - yaw_rate);
-                let (sl, cl) = lead.sin_cos();
-                let b = command.body_m_s;
-                command.body_m_s = Vec3::new(
-                    gain * (cl * b.x - sl * b.y),
-                    gain * (sl * b.x + cl * b.y),
-                    b.z,
-                );
+                let b = turned(command.body_m_s, lead);
+                command.body_m_s = Vec3::new(gain * b.x, gain * b.y, b.z);
                 PursuerCommand {
                     world_m_s: v,
                     command,
@@ -455,8 +448,8 @@ fn guarded(
     let horizontal = |u: Vec3| Vec3::new(u.x, u.y, 0.0);
     let unit = |u: Vec3| (u.norm() > 1e-6).then(|| u.scale(1.0 / u.norm()));
     // An estimate that agrees with the range says where the target is; one that does not is
-    // what is wrong, and then only the pursuer's own motion can say which way is out.
-    // Out in three dimensions from an estimate that agrees (a pursuer above the target stops
+    // what is wrong, and then only the pursuer's own motion can say which way is out: out in
+    // three dimensions from an estimate that agrees (a pursuer above the target stops
     // descending), horizontally the way it came otherwise.
     let agrees = est.filter(|e| ((pose.position_m - e.position_m).norm() - range).abs() < 0.4);
     let own = inp.velocity_m_s.map(horizontal).filter(|u| u.norm() > 0.15);
@@ -480,6 +473,12 @@ fn guarded(
     // drone could not stop from in time.
     let push = c.max_speed_m_s * ((guard - range) / 0.3).clamp(0.0, 1.0);
     v + away.scale(push.max(closing_m_s - stoppable_m_s))
+}
+
+/// `v` turned counter-clockwise by `angle_rad` about the vertical (its height unchanged).
+fn turned(v: Vec3, angle_rad: f64) -> Vec3 {
+    let (s, c) = angle_rad.sin_cos();
+    Vec3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
 }
 
 /// A world velocity and yaw rate as the body-frame command of a drone at `pose`.
@@ -534,22 +533,14 @@ mod tests {
             (c.drone.lateral.delay_s, c.drone.lateral.tau_s)
         );
         let margins = |kp: f64, axis: &AxisResponse| {
-            AxisLoop {
-                kp,
-                kd: 0.0,
-                alpha: 0.0,
-                beta: 0.0,
-                rate_hz: CONTROL_RATE_HZ,
-                pose_latency_s: c.pose_latency_s,
-            }
-            .margins(axis)
+            axis_loop(kp, 0.0, c.pose_latency_s, CONTROL_RATE_HZ).margins(axis)
         };
-        // The spacing loop closes at twice k_phase.
         let m = axis_loop(c.k_radial, c.kd_radial, c.pose_latency_s, CONTROL_RATE_HZ).margins(&h);
         assert!(
             m.phase_margin_deg >= PHASE_MARGIN_DEG && m.gain_margin >= GAIN_MARGIN,
             "{m:?}"
         );
+        // The spacing loop closes at twice k_phase.
         for (k, axis) in [
             (2.0 * c.k_phase, h),
             (c.k_vertical, c.drone.vertical),

@@ -79,6 +79,11 @@ impl LiveReloc {
         })
     }
 
+    /// The map every picture is relocalized against.
+    pub fn map(&self) -> &map::Map {
+        self.relocalizer.map()
+    }
+
     /// The video link's mean delay from capture to arrival (the Tello's: about 174 ms, the
     /// paper's Table II; `airswarm latency --video` measures it): poses are stamped that much
     /// before their picture arrived.
