@@ -19,14 +19,17 @@ use std::time::{Duration, Instant};
 #[derive(Args, Debug, Clone)]
 pub struct SequenceArgs {
     /// A EuRoC MAV folder (the one holding `mav0`).
-    #[arg(long, conflicts_with = "tum")]
+    #[arg(long, conflicts_with_all = ["tum", "bag"])]
     pub euroc: Option<PathBuf>,
-    /// Ground truth of the body: TUM text or EuRoC csv (`.csv`).
+    /// Ground truth of the body: TUM text or EuRoC csv (`.csv`). For a bag, of the frame its
+    /// trajectory is of (see --body-frame).
     #[arg(long)]
     pub gt: Option<PathBuf>,
     /// A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "bag")]
     pub tum: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: crate::bag::BagArgs,
     /// The TUM camera's calibration (ROS camera_info YAML).
     #[arg(long)]
     pub camera: Option<PathBuf>,
@@ -308,31 +311,17 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
         ),
         None => None,
     };
-    let sequence = if let Some(dir) = &seq.euroc {
-        let gt = seq
-            .gt
-            .as_ref()
-            .context("--euroc needs --gt FILE (the body's ground truth)")?;
-        survey::Sequence::Euroc {
-            dir: dir.clone(),
-            ground_truth: gt.clone(),
-        }
-    } else if let Some(dir) = &seq.tum {
-        let camera = seq
-            .camera
-            .as_ref()
-            .context("--tum needs --camera FILE (camera_info YAML)")?;
-        survey::Sequence::Tum {
-            dir: dir.clone(),
-            camera: camera.clone(),
-        }
-    } else {
-        bail!("give a sequence: --euroc DIR --gt FILE, or --tum DIR --camera FILE");
+    let recording = seq.recording()?;
+    let gt = match (&seq.gt, &recording) {
+        (Some(p), _) => Some(dataset::read_ground_truth(p)?),
+        (None, recording::Recording::Tum { .. }) => None,
+        (None, _) => bail!("map build places frames at their ground truth: give --gt FILE"),
     };
     let started = Instant::now();
     let bar = progress(0, "mapping");
     let surveyed = survey::survey(
-        &sequence,
+        &recording,
+        gt.as_ref(),
         &seq.frames,
         options,
         vocabulary,
@@ -345,11 +334,10 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
     bar.finish_and_clear();
     let skipped = surveyed.skipped;
     if skipped.no_second_image > 0 {
-        let what = match sequence {
-            survey::Sequence::Euroc { .. } => "a right image",
-            survey::Sequence::Tum { .. } => "depth",
-        };
-        eprintln!("skipped {} frames without {what}", skipped.no_second_image);
+        eprintln!(
+            "skipped {} frames without their right image or depth",
+            skipped.no_second_image
+        );
     }
     if skipped.no_pose > 0 {
         eprintln!(
@@ -374,11 +362,38 @@ fn build(seq: &SequenceArgs, out: &Path, vocabulary: Option<&Path>, features: us
     Ok(())
 }
 
+impl SequenceArgs {
+    /// The recording these options name.
+    pub fn recording(&self) -> Result<recording::Recording> {
+        Ok(match (&self.euroc, &self.tum, &self.bag.bag) {
+            (Some(dir), None, None) => recording::Recording::Euroc { dir: dir.clone() },
+            (None, Some(dir), None) => recording::Recording::Tum {
+                dir: dir.clone(),
+                camera: self
+                    .camera
+                    .clone()
+                    .context("--tum needs --camera FILE (camera_info YAML)")?,
+            },
+            (None, None, Some(path)) => recording::Recording::Bag {
+                path: path.clone(),
+                topics: self.bag.choice(),
+            },
+            _ => bail!("give a sequence: --euroc DIR --gt FILE, --tum DIR --camera FILE, or --bag PATH --gt FILE"),
+        })
+    }
+}
+
 /// One query: its image, stamp and the transform from the query camera to the body.
 struct QueryFrame {
     index: usize,
     stamp_s: f64,
-    path: PathBuf,
+    image: QueryImage,
+}
+
+/// A folder's picture is read when needed; a bag's comes decoded.
+enum QueryImage {
+    File(PathBuf),
+    Read(dataset::GrayImage),
 }
 
 #[derive(serde::Serialize)]
@@ -472,7 +487,7 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
             .map(|f| QueryFrame {
                 index: f.index,
                 stamp_s: f.stamp_s,
-                path: f.path,
+                image: QueryImage::File(f.path),
             })
             .collect::<Vec<_>>();
         (
@@ -499,13 +514,39 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
             .map(|f| QueryFrame {
                 index: f.index,
                 stamp_s: f.stamp_s,
-                path: f.path,
+                image: QueryImage::File(f.path),
             })
             .collect::<Vec<_>>();
         // TUM's ground truth is the colour camera itself.
         (camera, Pose3::identity(), queries, gt)
+    } else if seq.bag.bag.is_some() {
+        let gt_path = seq
+            .gt
+            .as_ref()
+            .context("--bag needs --gt FILE (of its body frame)")?;
+        let opened = recording::open(&seq.recording()?, &seq.frames)?;
+        let bar = progress(opened.selected, "reading the bag");
+        let mut queries = Vec::new();
+        // The tracked picture of each frame (left or colour) is the query.
+        for item in opened.read() {
+            if let recording::Item::Frame(f) = item? {
+                queries.push(QueryFrame {
+                    index: f.index,
+                    stamp_s: f.stamp_s,
+                    image: QueryImage::Read(f.image),
+                });
+            }
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        (
+            opened.camera().clone(),
+            opened.body_from_camera,
+            queries,
+            dataset::read_ground_truth(gt_path)?,
+        )
     } else {
-        bail!("give a sequence: --euroc DIR --gt FILE --cam cam1, or --tum DIR --camera FILE");
+        bail!("give a sequence: --euroc DIR --gt FILE --cam cam1, --tum DIR --camera FILE, or --bag PATH --gt FILE");
     };
     let queries: Vec<QueryFrame> = if exclude_map_frames {
         queries
@@ -545,7 +586,10 @@ pub fn run_reloc(args: RelocArgs) -> Result<()> {
         .iter()
         .map(|q| {
             bar.inc(1);
-            dataset::read_gray(&q.path)
+            match &q.image {
+                QueryImage::File(p) => dataset::read_gray(p),
+                QueryImage::Read(g) => Ok(g.clone()),
+            }
         })
         .collect::<Result<Vec<_>, _>>()?;
     bar.finish_and_clear();

@@ -1,6 +1,7 @@
 //! `airswarm`: the command line on top of every AirSwarm crate, and the only place that knows
 //! them all. It wires configs to drivers, starts the simulator, runs missions and benchmarks.
 
+mod bag;
 mod bench;
 mod calibrate;
 mod demo;

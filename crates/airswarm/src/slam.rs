@@ -5,10 +5,11 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use dataset::FrameSpec;
-use eval::trajectory::{self, Alignment, Format, Options, Relation, Trajectory};
+use eval::trajectory::{self, Alignment, Options, Relation, Trajectory};
 use geometry::rigid::Pose3;
 use indicatif::{ProgressBar, ProgressStyle};
-use slam::sequence::{self, Recording};
+use recording::Recording;
+use slam::sequence;
 use slam::{Estimate, Slam, SlamOptions, Tracking};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -16,14 +17,20 @@ use std::time::Instant;
 #[derive(Args, Debug)]
 pub struct SlamArgs {
     /// A EuRoC MAV folder (the one holding `mav0`; also what `airswarm video stereo` writes).
-    #[arg(long, conflicts_with = "tum")]
+    #[arg(long, conflicts_with_all = ["tum", "bag"])]
     pub euroc: Option<PathBuf>,
     /// A TUM RGB-D folder (rgb.txt, depth.txt).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "bag")]
     pub tum: Option<PathBuf>,
     /// The TUM camera's calibration (ROS camera_info YAML).
     #[arg(long)]
     pub camera: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: crate::bag::BagArgs,
+    /// Ground truth to score against (TUM text, or EuRoC csv as `.csv`): a bag has none of its
+    /// own. Only ever used to score.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
     /// Frames to use: `all`, `0-47`, `0-94:2`, or a comma-separated list of those.
     #[arg(long, default_value = "all")]
     pub frames: FrameSpec,
@@ -126,23 +133,13 @@ fn to_trajectory(poses: &[Estimate], body_from_camera: &Pose3) -> Trajectory {
     }
 }
 
-fn ground_truth(recording: &Recording) -> Option<Trajectory> {
-    let (path, format) = match recording {
-        Recording::Tum { dir, .. } => (dir.join("groundtruth.txt"), Format::Tum),
-        Recording::Euroc { dir } => {
-            let tum = dir.join("groundtruth_tum.txt");
-            if tum.is_file() {
-                (tum, Format::Tum)
-            } else {
-                (
-                    dir.join("mav0/state_groundtruth_estimate0/data.csv"),
-                    Format::Euroc,
-                )
-            }
-        }
-    };
-    let text = std::fs::read_to_string(path).ok()?;
-    Trajectory::parse(&text, format).ok()
+fn ground_truth(recording: &Recording, given: Option<&Path>) -> Result<Option<Trajectory>> {
+    match given {
+        Some(p) => dataset::read_ground_truth(p)
+            .map(Some)
+            .with_context(|| format!("reading --gt {}", p.display())),
+        None => Ok(recording::folder_ground_truth(recording)),
+    }
 }
 
 fn ape(gt: &Trajectory, est: &Trajectory) -> Option<trajectory::Evaluation> {
@@ -160,28 +157,30 @@ fn ape(gt: &Trajectory, est: &Trajectory) -> Option<trajectory::Evaluation> {
 }
 
 pub fn run(args: SlamArgs) -> Result<()> {
-    let recording = match (&args.euroc, &args.tum) {
-        (Some(dir), None) => Recording::Euroc { dir: dir.clone() },
-        (None, Some(dir)) => Recording::Tum {
+    let recording = match (&args.euroc, &args.tum, &args.bag.bag) {
+        (Some(dir), None, None) => Recording::Euroc { dir: dir.clone() },
+        (None, Some(dir), None) => Recording::Tum {
             dir: dir.clone(),
             camera: args
                 .camera
                 .clone()
                 .context("--tum needs --camera FILE (camera_info YAML)")?,
         },
-        _ => bail!("give a sequence: --euroc DIR, or --tum DIR --camera FILE"),
+        (None, None, Some(path)) => Recording::Bag {
+            path: path.clone(),
+            topics: args.bag.choice(),
+        },
+        _ => bail!("give a sequence: --euroc DIR, --tum DIR --camera FILE, or --bag PATH"),
     };
-    let opened = sequence::open(&recording, &args.frames)
-        .with_context(|| format!("opening {}", sequence::folder(&recording).display()))?;
-    if opened.frames.is_empty() {
-        bail!("no frames selected ({} skipped)", opened.skipped.len());
+    let opened = recording::open(&recording, &args.frames)
+        .with_context(|| format!("opening {}", recording.path().display()))?;
+    if opened.selected == 0 {
+        bail!("no frames selected");
     }
-    for index in &opened.skipped {
-        let what = match recording {
-            Recording::Euroc { .. } => "a right image",
-            Recording::Tum { .. } => "depth",
-        };
-        eprintln!("frame {index}: skipped, it has no {what}");
+    let gt = ground_truth(&recording, args.gt.as_deref())?;
+    eprintln!("{}", opened.description);
+    if let Some(note) = &opened.accelerometer_note {
+        eprintln!("{note}");
     }
     let mut options = SlamOptions {
         loop_closing: !args.no_loops,
@@ -190,15 +189,26 @@ pub fn run(args: SlamArgs) -> Result<()> {
     };
     options.build.orb.features = args.features;
     let started = Instant::now();
-    let mut slam = Slam::new(opened.sensor.clone(), options)?;
-    let bar = ProgressBar::new(opened.frames.len() as u64);
+    let mut slam = Slam::new(sequence::sensor(&opened.cameras), options)?;
+    let bar = ProgressBar::new(opened.selected as u64);
     if let Ok(style) = ProgressStyle::with_template("slam {bar:30} {pos}/{len} {msg}") {
         bar.set_style(style);
     }
     let mut lost_reported = 0;
-    for f in &opened.frames {
-        let outcome = sequence::track_file(&mut slam, &opened.sensor, f)
-            .with_context(|| format!("frame {} ({})", f.index, f.image.display()))?;
+    let mut skipped = 0;
+    let missing = opened.missing();
+    for item in opened.read() {
+        let f = match item.with_context(|| format!("reading {}", recording.path().display()))? {
+            recording::Item::Frame(f) => f,
+            recording::Item::Skipped { index } => {
+                bar.suspend(|| eprintln!("frame {index}: skipped, it has no {missing}"));
+                skipped += 1;
+                bar.inc(1);
+                continue;
+            }
+        };
+        let outcome =
+            sequence::track(&mut slam, &f).with_context(|| format!("frame {}", f.index))?;
         match outcome {
             Tracking::Lost if lost_reported < 20 => {
                 bar.suspend(|| eprintln!("frame {}: lost (relocalizing against the map)", f.index));
@@ -239,25 +249,12 @@ pub fn run(args: SlamArgs) -> Result<()> {
     let up = if args.camera_frame {
         None
     } else {
-        let accelerometer = match &recording {
-            Recording::Euroc { dir } => slam::align::euroc_accelerometer(dir),
-            Recording::Tum { dir, .. } => {
-                slam::align::tum_accelerometer(dir).map(|r| (r, Pose3::identity()))
-            }
-        };
-        let camera_from_imu = accelerometer.as_ref().map(|(_, body_from_imu)| {
-            opened
-                .body_from_camera
-                .inverse()
-                .compose(body_from_imu)
-                .rotation
-        });
         Some(
             result.level(
-                accelerometer
+                opened
+                    .accelerometer
                     .as_ref()
-                    .zip(camera_from_imu)
-                    .map(|((r, _), c)| (r.as_slice(), c)),
+                    .map(|(r, c)| (r.as_slice(), *c)),
             ),
         )
     };
@@ -281,7 +278,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
 
     let s = &result.stats;
     let frames = s.frames.max(1) as f64;
-    let score = ground_truth(&recording).and_then(|gt| {
+    let score = gt.and_then(|gt| {
         let e = ape(&gt, &est)?;
         Some(Score {
             pairs: e.pairs,
@@ -296,7 +293,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
         relocalized: s.relocalized,
         lost: s.lost,
         not_initialized: s.not_initialized,
-        skipped_no_second_image: opened.skipped.len(),
+        skipped_no_second_image: skipped,
         keyframes: s.keyframes,
         culled_keyframes: s.culled_keyframes,
         landmarks: s.landmarks,

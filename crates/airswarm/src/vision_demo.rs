@@ -77,6 +77,8 @@ fn sweep_and_slam(
         euroc: Some(seq),
         tum: None,
         camera: None,
+        bag: Default::default(),
+        gt: None,
         frames: "all".parse()?,
         out: map.clone(),
         trajectory: dir.join("sweep_slam.tum"),

@@ -5,6 +5,8 @@
 //!
 //! It knows files and calibrations, nothing of features, maps or drones.
 
+pub mod accelerometer;
+
 use camera::Camera;
 use eval::trajectory::{Format, Trajectory};
 use geometry::rigid::Pose3;

@@ -15,13 +15,14 @@ fn tum() -> PathBuf {
 }
 
 fn relocalizer() -> (Relocalizer, Camera) {
-    let seq = survey::Sequence::Tum {
+    let seq = recording::Recording::Tum {
         dir: tum(),
         camera: tum().join("camera.yaml"),
     };
     let frames: FrameSpec = "5-199:10".parse().unwrap();
     let s = survey::survey(
         &seq,
+        None,
         &frames,
         map::build::BuildOptions::default(),
         None,

@@ -7,7 +7,6 @@
 
 use geometry::rigid::Pose3;
 use nalgebra::{Matrix3, Vector3};
-use std::path::Path;
 
 /// How the vertical was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -91,65 +90,7 @@ pub fn floor_along(
     Some((-h, layer.len()))
 }
 
-/// One accelerometer reading: stamp (s) and specific force (m/s^2) in the IMU's frame.
-pub type Reading = (f64, Vector3<f64>);
-
-/// EuRoC's accelerometer readings (`imu0/data.csv`) and `T_body_imu`.
-pub fn euroc_accelerometer(dir: &Path) -> Option<(Vec<Reading>, Pose3)> {
-    let mav0 = if dir.join("mav0").is_dir() {
-        dir.join("mav0")
-    } else {
-        dir.to_path_buf()
-    };
-    let text = std::fs::read_to_string(mav0.join("imu0/data.csv")).ok()?;
-    let mut out = Vec::new();
-    for line in text.lines().filter(|l| !l.starts_with('#')) {
-        let v: Vec<f64> = line
-            .split(',')
-            .filter_map(|s| s.trim().parse().ok())
-            .collect();
-        if v.len() >= 7 && v.iter().all(|x| x.is_finite()) {
-            out.push((v[0] * 1e-9, Vector3::new(v[4], v[5], v[6])));
-        }
-    }
-    // The IMU is the EuRoC body; a sensor.yaml T_BS other than identity would say otherwise.
-    let body_from_imu = std::fs::read_to_string(mav0.join("imu0/sensor.yaml"))
-        .ok()
-        .and_then(|y| {
-            let start = y.find("data:")?;
-            let rest = &y[start + 5..];
-            let end = rest.find(']')?;
-            let nums: Vec<f64> = rest[..end]
-                .trim_start_matches([' ', '['])
-                .split(',')
-                .filter_map(|s| s.trim().parse().ok())
-                .collect();
-            Pose3::from_row_major(&nums)
-        })
-        .unwrap_or_else(Pose3::identity);
-    (!out.is_empty()).then_some((out, body_from_imu))
-}
-
-/// TUM's `accelerometer.txt` (`timestamp ax ay az`, m/s^2, `#` comments): the Kinect's own
-/// accelerometer, whose axes are taken as the colour camera's (x right, y down, z forward), so
-/// `R_camera_imu` is the identity. [`GRAVITY_MAX_FROM_CAMERAS_DEG`] catches a recording whose
-/// axes differ (gravity would point out of the cameras' top).
-pub fn tum_accelerometer(dir: &Path) -> Option<Vec<Reading>> {
-    let text = std::fs::read_to_string(dir.join("accelerometer.txt")).ok()?;
-    let out: Vec<Reading> = text
-        .lines()
-        .filter(|l| !l.trim_start().starts_with('#'))
-        .filter_map(|line| {
-            let v: Vec<f64> = line
-                .split_whitespace()
-                .map_while(|s| s.parse().ok())
-                .collect();
-            (v.len() == 4 && v.iter().all(|x| x.is_finite()))
-                .then(|| (v[0], Vector3::new(v[1], v[2], v[3])))
-        })
-        .collect();
-    (!out.is_empty()).then_some(out)
-}
+pub use dataset::accelerometer::Reading;
 
 /// Readings whose up is further than this from the cameras' mean up (`-y`) are not used: no
 /// handheld, robot or drone camera spends a run upside down, but an accelerometer read in the
@@ -359,7 +300,7 @@ mod tests {
             "# accelerometer data\n# timestamp ax ay az\n1.0 0 -9.81 0\n1.1 0 -9.8\n1.2 0 x 0\n1.3 0.5 -9.7 0.1\n1.4 -0.5 -9.9 -0.1\n",
         )
         .unwrap();
-        let r = tum_accelerometer(&dir).unwrap();
+        let r = dataset::accelerometer::tum(&dir).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         assert_eq!(r.len(), 3);
         assert!((r[1].1 - Vector3::new(0.5, -9.7, 0.1)).norm() < 1e-12);

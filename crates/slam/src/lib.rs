@@ -44,6 +44,8 @@ pub enum SlamError {
     Dataset(#[from] dataset::DatasetError),
     #[error(transparent)]
     Camera(#[from] camera::CameraError),
+    #[error(transparent)]
+    Recording(#[from] recording::RecordingError),
     #[error("the mapping thread stopped: {0}")]
     Mapping(String),
     #[error("{0}")]

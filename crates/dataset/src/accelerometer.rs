@@ -1,0 +1,66 @@
+//! Accelerometer readings as the datasets record them: EuRoC's `imu0/data.csv` with its
+//! `sensor.yaml`, TUM's `accelerometer.txt`.
+
+use geometry::rigid::Pose3;
+use nalgebra::Vector3;
+use std::path::Path;
+
+/// One accelerometer reading: stamp (s) and specific force (m/s^2) in the IMU's frame.
+pub type Reading = (f64, Vector3<f64>);
+
+/// EuRoC's accelerometer readings (`imu0/data.csv`) and `T_body_imu`.
+pub fn euroc(dir: &Path) -> Option<(Vec<Reading>, Pose3)> {
+    let mav0 = if dir.join("mav0").is_dir() {
+        dir.join("mav0")
+    } else {
+        dir.to_path_buf()
+    };
+    let text = std::fs::read_to_string(mav0.join("imu0/data.csv")).ok()?;
+    let mut out = Vec::new();
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let v: Vec<f64> = line
+            .split(',')
+            .filter_map(|s| s.trim().parse().ok())
+            .collect();
+        if v.len() >= 7 && v.iter().all(|x| x.is_finite()) {
+            out.push((v[0] * 1e-9, Vector3::new(v[4], v[5], v[6])));
+        }
+    }
+    // The IMU is the EuRoC body; a sensor.yaml T_BS other than identity would say otherwise.
+    let body_from_imu = std::fs::read_to_string(mav0.join("imu0/sensor.yaml"))
+        .ok()
+        .and_then(|y| {
+            let start = y.find("data:")?;
+            let rest = &y[start + 5..];
+            let end = rest.find(']')?;
+            let nums: Vec<f64> = rest[..end]
+                .trim_start_matches([' ', '['])
+                .split(',')
+                .filter_map(|s| s.trim().parse().ok())
+                .collect();
+            Pose3::from_row_major(&nums)
+        })
+        .unwrap_or_else(Pose3::identity);
+    (!out.is_empty()).then_some((out, body_from_imu))
+}
+
+/// TUM's `accelerometer.txt` (`timestamp ax ay az`, m/s^2, `#` comments): the Kinect's own
+/// accelerometer, whose axes are taken as the colour camera's (x right, y down, z forward), so
+/// `R_camera_imu` is the identity. the levelling's check catches a recording whose
+/// axes differ (gravity would point out of the cameras' top).
+pub fn tum(dir: &Path) -> Option<Vec<Reading>> {
+    let text = std::fs::read_to_string(dir.join("accelerometer.txt")).ok()?;
+    let out: Vec<Reading> = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with('#'))
+        .filter_map(|line| {
+            let v: Vec<f64> = line
+                .split_whitespace()
+                .map_while(|s| s.parse().ok())
+                .collect();
+            (v.len() == 4 && v.iter().all(|x| x.is_finite()))
+                .then(|| (v[0], Vector3::new(v[1], v[2], v[3])))
+        })
+        .collect();
+    (!out.is_empty()).then_some(out)
+}

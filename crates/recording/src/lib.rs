@@ -1,0 +1,310 @@
+//! Recorded sequences opened one way whatever their source: EuRoC stereo folders (also what
+//! `airswarm video stereo` writes), TUM RGB-D folders and ROS 2 bags (stereo or RGB-D topics),
+//! the frames chosen by a [`FrameSpec`] and handed on as one stream of gray pictures with their
+//! right picture or depth. Frames missing either are skipped and counted. SLAM, the surveyed
+//! map and relocalization read recordings through it.
+//!
+//! It knows cameras, pictures and where the camera sits on the body; nothing of features, maps
+//! or poses estimated. A folder's ground truth is found here ([`folder_ground_truth`]) but only
+//! ever used to score or to survey.
+
+pub use bag::{Cameras, Rig, TopicChoice};
+use camera::Camera;
+use dataset::accelerometer::Reading;
+use dataset::{DepthImage, FrameSpec, GrayImage};
+use eval::trajectory::{Format, Trajectory};
+use geometry::rigid::Pose3;
+use nalgebra::Matrix3;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error(transparent)]
+    Dataset(#[from] dataset::DatasetError),
+    #[error(transparent)]
+    Camera(#[from] camera::CameraError),
+    #[error(transparent)]
+    Bag(#[from] bag::BagError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+#[derive(Debug, Clone)]
+pub enum Recording {
+    /// A EuRoC MAV folder (the one holding `mav0`): cam0 left, cam1 right.
+    Euroc { dir: PathBuf },
+    /// A TUM RGB-D folder and its camera's calibration (ROS camera_info YAML).
+    Tum { dir: PathBuf, camera: PathBuf },
+    /// A rosbag2 folder, `.mcap` or `.db3` and the topics chosen in it.
+    Bag { path: PathBuf, topics: TopicChoice },
+}
+
+impl Recording {
+    /// Where it is read from, for messages.
+    pub fn path(&self) -> &Path {
+        match self {
+            Recording::Euroc { dir } | Recording::Tum { dir, .. } => dir,
+            Recording::Bag { path, .. } => path,
+        }
+    }
+}
+
+/// A folder frame to read: its index and stamp, its image and the second image's file.
+#[derive(Debug, Clone)]
+struct Pending {
+    index: usize,
+    stamp_s: f64,
+    image: PathBuf,
+    second: PathBuf,
+}
+
+/// A frame read: the tracked picture and the right picture or the depth.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    pub index: usize,
+    pub stamp_s: f64,
+    pub image: GrayImage,
+    pub second: LoadedSecond,
+}
+
+#[derive(Debug, Clone)]
+pub enum LoadedSecond {
+    Right(GrayImage),
+    Depth(DepthImage),
+}
+
+/// What the stream yields.
+#[derive(Debug, Clone)]
+pub enum Item {
+    Frame(Loaded),
+    /// A selected frame with no right image (stereo) or no depth (RGB-D).
+    Skipped {
+        index: usize,
+    },
+}
+
+#[derive(Debug, Clone)]
+enum Source {
+    Folder(Vec<Pending>),
+    Bag(Box<bag::Sequence>, FrameSpec),
+}
+
+/// The opened recording: the sensor, what it holds and how to read it.
+#[derive(Debug, Clone)]
+pub struct Opened {
+    pub cameras: Cameras,
+    /// Frames selected (for a bag: pictures on its tracked topic that the selection takes,
+    /// before pairing).
+    pub selected: usize,
+    /// Selected folder frames with no right image or depth (a bag's are met while reading).
+    pub skipped: Vec<usize>,
+    /// `T_body_camera` of the tracked camera (identity for TUM, whose ground truth is the
+    /// camera's; a bag's body is its IMU's frame when `/tf_static` links it, else the camera).
+    pub body_from_camera: Pose3,
+    /// Accelerometer readings for levelling, and `R_camera_imu`.
+    pub accelerometer: Option<(Vec<Reading>, Matrix3<f64>)>,
+    /// Why a recording's accelerometer was not used.
+    pub accelerometer_note: Option<String>,
+    pub description: String,
+    source: Source,
+}
+
+pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, RecordingError> {
+    match recording {
+        Recording::Euroc { dir } => {
+            let left = dataset::euroc_camera(dir, "cam0")?;
+            let right = dataset::euroc_camera(dir, "cam1")?;
+            let rig = Rig {
+                left: left.camera.clone(),
+                right: right.camera.clone(),
+                body_from_left: left.body_from_camera,
+                body_from_right: right.body_from_camera,
+            };
+            let mut pending = Vec::new();
+            let mut skipped = Vec::new();
+            for f in frames.select(&left.frames) {
+                match right
+                    .frames
+                    .iter()
+                    .find(|r| (r.stamp_s - f.stamp_s).abs() < 1e-4)
+                {
+                    Some(r) => pending.push(Pending {
+                        index: f.index,
+                        stamp_s: f.stamp_s,
+                        image: f.path.clone(),
+                        second: r.path.clone(),
+                    }),
+                    None => skipped.push(f.index),
+                }
+            }
+            let accelerometer = dataset::accelerometer::euroc(dir).map(|(r, body_from_imu)| {
+                let camera_from_imu = left
+                    .body_from_camera
+                    .inverse()
+                    .compose(&body_from_imu)
+                    .rotation;
+                (r, camera_from_imu)
+            });
+            Ok(Opened {
+                cameras: Cameras::Stereo(Box::new(rig)),
+                selected: pending.len() + skipped.len(),
+                skipped,
+                body_from_camera: left.body_from_camera,
+                accelerometer,
+                accelerometer_note: None,
+                description: format!("EuRoC stereo {}", dir.display()),
+                source: Source::Folder(pending),
+            })
+        }
+        Recording::Tum { dir, camera } => {
+            let camera = Camera::load(camera)?;
+            let tum = dataset::tum_sequence(dir)?;
+            let mut pending = Vec::new();
+            let mut skipped = Vec::new();
+            for (f, d) in tum.rgb.iter().zip(&tum.depth) {
+                if !frames.contains(f.index) {
+                    continue;
+                }
+                match d {
+                    Some(d) => pending.push(Pending {
+                        index: f.index,
+                        stamp_s: f.stamp_s,
+                        image: f.path.clone(),
+                        second: d.path.clone(),
+                    }),
+                    None => skipped.push(f.index),
+                }
+            }
+            Ok(Opened {
+                cameras: Cameras::Rgbd {
+                    camera,
+                    depth_per_m: 5000.0,
+                },
+                selected: pending.len() + skipped.len(),
+                skipped,
+                body_from_camera: Pose3::identity(),
+                accelerometer: dataset::accelerometer::tum(dir).map(|r| (r, Matrix3::identity())),
+                accelerometer_note: None,
+                description: format!("TUM RGB-D {}", dir.display()),
+                source: Source::Folder(pending),
+            })
+        }
+        Recording::Bag { path, topics } => {
+            let s = bag::Sequence::open(path, topics)?;
+            let selected = (0..s.pictures as usize)
+                .filter(|&i| frames.contains(i))
+                .count();
+            Ok(Opened {
+                cameras: s.cameras.clone(),
+                selected,
+                skipped: Vec::new(),
+                body_from_camera: s.body_from_camera,
+                accelerometer: s
+                    .accelerometer
+                    .as_ref()
+                    .map(|a| (a.readings.clone(), a.camera_from_imu)),
+                accelerometer_note: s.accelerometer_note.clone(),
+                description: s.description.clone(),
+                source: Source::Bag(Box::new(s), frames.clone()),
+            })
+        }
+    }
+}
+
+impl Opened {
+    /// The frames in order (a bag's read and decoded on a thread of its own, a few ahead).
+    pub fn read(&self) -> Box<dyn Iterator<Item = Result<Item, RecordingError>> + Send> {
+        match &self.source {
+            Source::Folder(pending) => {
+                let depth = matches!(self.cameras, Cameras::Rgbd { .. });
+                let skipped = self.skipped.clone();
+                let frames = pending.clone().into_iter().map(move |f| {
+                    let image = dataset::read_gray(&f.image)?;
+                    let second = if depth {
+                        let d = dataset::read_depth(&f.second)?;
+                        if (d.width, d.height) != (image.width, image.height) {
+                            return Err(RecordingError::Invalid(format!(
+                                "{}: depth is {}x{}, the image {}x{}",
+                                f.second.display(),
+                                d.width,
+                                d.height,
+                                image.width,
+                                image.height
+                            )));
+                        }
+                        LoadedSecond::Depth(d)
+                    } else {
+                        LoadedSecond::Right(dataset::read_gray(&f.second)?)
+                    };
+                    Ok(Item::Frame(Loaded {
+                        index: f.index,
+                        stamp_s: f.stamp_s,
+                        image,
+                        second,
+                    }))
+                });
+                Box::new(
+                    skipped
+                        .into_iter()
+                        .map(|index| Ok(Item::Skipped { index }))
+                        .chain(frames),
+                )
+            }
+            Source::Bag(s, spec) => Box::new(s.frames(spec).map(|r| {
+                Ok(match r? {
+                    bag::Item::Frame(f) => Item::Frame(Loaded {
+                        index: f.index,
+                        stamp_s: f.stamp_s,
+                        image: f.image,
+                        second: match f.second {
+                            bag::Second::Right(g) => LoadedSecond::Right(g),
+                            bag::Second::Depth(d) => LoadedSecond::Depth(d),
+                        },
+                    }),
+                    bag::Item::Unpaired { index, .. } => Item::Skipped { index },
+                })
+            })),
+        }
+    }
+}
+
+impl Opened {
+    /// The tracked camera (the left one of a stereo pair).
+    pub fn camera(&self) -> &Camera {
+        match &self.cameras {
+            Cameras::Stereo(rig) => &rig.left,
+            Cameras::Rgbd { camera, .. } => camera,
+        }
+    }
+
+    /// What a frame skipped lacks, for messages.
+    pub fn missing(&self) -> &'static str {
+        match self.cameras {
+            Cameras::Stereo(_) => "a right image",
+            Cameras::Rgbd { .. } => "depth",
+        }
+    }
+}
+
+/// A folder's own ground truth (TUM's `groundtruth.txt`; EuRoC's `groundtruth_tum.txt`, which
+/// `airswarm video stereo` writes, or `state_groundtruth_estimate0`), if it has one. A bag has
+/// none.
+pub fn folder_ground_truth(recording: &Recording) -> Option<Trajectory> {
+    let (path, format) = match recording {
+        Recording::Bag { .. } => return None,
+        Recording::Tum { dir, .. } => (dir.join("groundtruth.txt"), Format::Tum),
+        Recording::Euroc { dir } => {
+            let tum = dir.join("groundtruth_tum.txt");
+            if tum.is_file() {
+                (tum, Format::Tum)
+            } else {
+                (
+                    dir.join("mav0/state_groundtruth_estimate0/data.csv"),
+                    Format::Euroc,
+                )
+            }
+        }
+    };
+    let text = std::fs::read_to_string(path).ok()?;
+    Trajectory::parse(&text, format).ok()
+}
