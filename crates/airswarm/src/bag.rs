@@ -10,28 +10,38 @@ pub struct BagArgs {
     /// --left/--right or --rgb/--depth.
     #[arg(long, value_name = "PATH")]
     pub bag: Option<PathBuf>,
-    /// The bag's left picture topic (stereo).
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The left picture topic (stereo; a bag's or, with --ros, live).
+    #[arg(long, value_name = "TOPIC")]
     pub left: Option<String>,
-    /// The bag's right picture topic (stereo).
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The right picture topic (stereo).
+    #[arg(long, value_name = "TOPIC")]
     pub right: Option<String>,
-    /// The bag's colour topic (RGB-D).
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The colour topic (RGB-D).
+    #[arg(long, value_name = "TOPIC")]
     pub rgb: Option<String>,
-    /// The bag's depth topic, aligned to the colour (RGB-D).
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The depth topic, aligned to the colour (RGB-D).
+    #[arg(long, value_name = "TOPIC")]
     pub depth: Option<String>,
-    /// The bag's sensor_msgs/Imu topic (for gravity).
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The sensor_msgs/Imu topic (for gravity).
+    #[arg(long, value_name = "TOPIC")]
     pub imu: Option<String>,
     /// The frame whose trajectory is written (default: the IMU's when /tf_static links it to
     /// the camera, else the camera's).
-    #[arg(long, value_name = "FRAME", requires = "bag")]
+    #[arg(long, value_name = "FRAME")]
     pub body_frame: Option<String>,
 }
 
 impl BagArgs {
+    /// Whether any topic was chosen (they need --bag or --ros).
+    pub fn chose_topics(&self) -> bool {
+        self.left.is_some()
+            || self.right.is_some()
+            || self.rgb.is_some()
+            || self.depth.is_some()
+            || self.imu.is_some()
+            || self.body_frame.is_some()
+    }
+
     pub fn choice(&self) -> ::bag::TopicChoice {
         ::bag::TopicChoice {
             left: self.left.clone(),

@@ -49,7 +49,7 @@ pub enum MapAction {
     /// Build a map from stereo pairs (EuRoC) or RGB-D frames (TUM) at their ground-truth poses.
     Build {
         #[command(flatten)]
-        sequence: SequenceArgs,
+        sequence: Box<SequenceArgs>,
         #[arg(long)]
         out: PathBuf,
         /// Reuse the vocabulary of another map instead of fitting one.

@@ -12,7 +12,8 @@ use recording::Recording;
 use slam::sequence;
 use slam::{Estimate, Slam, SlamOptions, Tracking};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct SlamArgs {
@@ -61,6 +62,115 @@ pub struct SlamArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Map live ROS 2 topics (realsense-ros's stereo pair unless --left/--right or
+    /// --rgb/--depth say otherwise) as they arrive; ends on Ctrl-C, --duration-s or --idle-s.
+    #[arg(long, conflicts_with_all = ["euroc", "tum", "bag"])]
+    pub ros: bool,
+    #[arg(long, default_value_t = 0, requires = "ros")]
+    pub ros_domain: u16,
+    /// Network interface DDS uses (repeat for several; default: every non-loopback one).
+    #[arg(long = "ros-interface", requires = "ros")]
+    pub ros_interfaces: Vec<String>,
+    /// Stop a live run after this long.
+    #[arg(long, requires = "ros")]
+    pub duration_s: Option<f64>,
+    /// Stop a live run when no message has come for this long.
+    #[arg(long, default_value_t = 5.0, requires = "ros")]
+    pub idle_s: f64,
+}
+
+/// Where the frames come from: a recording, or live topics.
+enum Input {
+    Recorded(recording::Opened),
+    Live {
+        live: bag::live::Live,
+        setup: Box<bag::Setup>,
+        frames: Option<bag::live::Frames>,
+        _listener: ros::listen::Listener,
+    },
+}
+
+/// Joins ROS 2 and waits for the cameras' camera_info and first pictures.
+fn start_live(args: &SlamArgs) -> Result<Input> {
+    let choice = args.bag.choice();
+    let (topics, imu) = bag::live::topics_for(&choice).map_err(anyhow::Error::msg)?;
+    let (live, rx) = bag::live::Live::new(topics.clone(), Some(imu.clone()), choice);
+    let subscriptions = bag::live::subscriptions(&topics, Some(&imu));
+    let options = ros::listen::ListenOptions {
+        domain_id: args.ros_domain,
+        interfaces: (!args.ros_interfaces.is_empty()).then(|| args.ros_interfaces.clone()),
+    };
+    let hearer = live.clone();
+    let listener = ros::listen::Listener::start(
+        &options,
+        &subscriptions,
+        Box::new(move |topic, data| hearer.hear(topic, data)),
+    )?;
+    let names: Vec<&str> = subscriptions.iter().map(|(t, _)| t.as_str()).collect();
+    eprintln!(
+        "ROS 2 domain {}: waiting for {}",
+        args.ros_domain,
+        names.join(", ")
+    );
+    let stop = ctrl_c_flag();
+    let waited = Instant::now();
+    let limit_s = args.idle_s.max(10.0);
+    let setup = loop {
+        if let Some(s) = live.setup().ok().flatten() {
+            break s;
+        }
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            bail!("stopped before the cameras were heard");
+        }
+        if waited.elapsed().as_secs_f64() > limit_s {
+            let (counts, infos) = live.heard();
+            let why = live.setup().err().unwrap_or_else(|| {
+                format!(
+                    "{} pictures heard, camera_info from: {}",
+                    counts.pictures,
+                    if infos.is_empty() {
+                        "none".into()
+                    } else {
+                        infos.join(", ")
+                    }
+                )
+            });
+            bail!("no camera set up after {limit_s:.0} s: {why}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let until = bag::live::Until {
+        stop,
+        duration_s: args.duration_s,
+        idle_s: args.idle_s,
+    };
+    let frames = live.frames(rx, setup.clone(), until);
+    Ok(Input::Live {
+        live,
+        setup: Box::new(setup),
+        frames: Some(frames),
+        _listener: listener,
+    })
+}
+
+/// Set when the user presses Ctrl-C (the map is still written).
+fn ctrl_c_flag() -> Arc<std::sync::atomic::AtomicBool> {
+    let flag = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let set = flag.clone();
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        rt.block_on(async {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                set.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        });
+    });
+    flag
 }
 
 #[derive(serde::Serialize)]
@@ -120,6 +230,20 @@ struct Summary {
     up: String,
     /// Against the folder's ground truth, SE(3)-aligned (only when it has one).
     score: Option<Score>,
+    /// Live runs: what was heard and why the run ended.
+    live: Option<LiveReport>,
+}
+
+#[derive(serde::Serialize)]
+struct LiveReport {
+    ended: String,
+    pictures: u64,
+    before_setup: u64,
+    paired: u64,
+    dropped_busy: u64,
+    unpaired: u64,
+    undecodable: u64,
+    imu: u64,
 }
 
 fn to_trajectory(poses: &[Estimate], body_from_camera: &Pose3) -> Trajectory {
@@ -157,6 +281,12 @@ fn ape(gt: &Trajectory, est: &Trajectory) -> Option<trajectory::Evaluation> {
 }
 
 pub fn run(args: SlamArgs) -> Result<()> {
+    if args.ros {
+        return run_on(start_live(&args)?, None, &args);
+    }
+    if args.bag.chose_topics() && args.bag.bag.is_none() {
+        bail!("--left, --right, --rgb, --depth, --imu and --body-frame choose topics of --bag or --ros");
+    }
     let recording = match (&args.euroc, &args.tum, &args.bag.bag) {
         (Some(dir), None, None) => Recording::Euroc { dir: dir.clone() },
         (None, Some(dir), None) => Recording::Tum {
@@ -178,10 +308,38 @@ pub fn run(args: SlamArgs) -> Result<()> {
         bail!("no frames selected");
     }
     let gt = ground_truth(&recording, args.gt.as_deref())?;
-    eprintln!("{}", opened.description);
-    if let Some(note) = &opened.accelerometer_note {
-        eprintln!("{note}");
+    run_on(Input::Recorded(opened), gt, &args)
+}
+
+fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<()> {
+    let (cameras, body_from_camera, description, selected) = match &input {
+        Input::Recorded(o) => (
+            o.cameras.clone(),
+            o.body_from_camera,
+            o.description.clone(),
+            Some(o.selected),
+        ),
+        Input::Live { setup, .. } => (
+            setup.cameras.clone(),
+            setup.body_from_camera,
+            "live ROS 2 topics".to_string(),
+            None,
+        ),
+    };
+    eprintln!("{description}");
+    if let Input::Recorded(o) = &input {
+        if let Some(note) = &o.accelerometer_note {
+            eprintln!("{note}");
+        }
     }
+    let items: Box<dyn Iterator<Item = Result<recording::Item, recording::RecordingError>>> =
+        match &mut input {
+            Input::Recorded(o) => o.read(),
+            Input::Live { frames, .. } => match frames.take() {
+                Some(f) => Box::new(f.map(|i| Ok(recording::Item::from(i)))),
+                None => Box::new(std::iter::empty()),
+            },
+        };
     let mut options = SlamOptions {
         loop_closing: !args.no_loops,
         sequential: args.sequential,
@@ -189,16 +347,33 @@ pub fn run(args: SlamArgs) -> Result<()> {
     };
     options.build.orb.features = args.features;
     let started = Instant::now();
-    let mut slam = Slam::new(sequence::sensor(&opened.cameras), options)?;
-    let bar = ProgressBar::new(opened.selected as u64);
-    if let Ok(style) = ProgressStyle::with_template("slam {bar:30} {pos}/{len} {msg}") {
-        bar.set_style(style);
-    }
+    let mut slam = Slam::new(sequence::sensor(&cameras), options)?;
+    let bar = match selected {
+        Some(n) => {
+            let bar = ProgressBar::new(n as u64);
+            if let Ok(style) = ProgressStyle::with_template("slam {bar:30} {pos}/{len} {msg}") {
+                bar.set_style(style);
+            }
+            bar
+        }
+        None => {
+            let bar = ProgressBar::new_spinner();
+            if let Ok(style) =
+                ProgressStyle::with_template("slam live {spinner} {pos} frames {msg}")
+            {
+                bar.set_style(style);
+            }
+            bar
+        }
+    };
     let mut lost_reported = 0;
     let mut skipped = 0;
-    let missing = opened.missing();
-    for item in opened.read() {
-        let f = match item.with_context(|| format!("reading {}", recording.path().display()))? {
+    let missing = match cameras {
+        recording::Cameras::Stereo(_) => "a right image",
+        recording::Cameras::Rgbd { .. } => "depth",
+    };
+    for item in items {
+        let f = match item.with_context(|| format!("reading {description}"))? {
             recording::Item::Frame(f) => f,
             recording::Item::Skipped { index } => {
                 bar.suspend(|| eprintln!("frame {index}: skipped, it has no {missing}"));
@@ -244,26 +419,29 @@ pub fn run(args: SlamArgs) -> Result<()> {
     }
     let tracking_s = started.elapsed().as_secs_f64();
     bar.set_message("global bundle adjustment");
-    let mut result = slam.finish(&opened.description)?;
+    let mut result = slam.finish(&description)?;
     bar.finish_and_clear();
     let up = if args.camera_frame {
         None
     } else {
-        Some(
-            result.level(
-                opened
-                    .accelerometer
-                    .as_ref()
-                    .map(|(r, c)| (r.as_slice(), *c)),
-            ),
-        )
+        let accelerometer = match &input {
+            Input::Recorded(o) => o.accelerometer.clone(),
+            Input::Live { live, .. } => {
+                let (a, note) = live.accelerometer();
+                if let Some(n) = note {
+                    eprintln!("{n}");
+                }
+                a.map(|a| (a.readings, a.camera_from_imu))
+            }
+        };
+        Some(result.level(accelerometer.as_ref().map(|(r, c)| (r.as_slice(), *c))))
     };
     let wall_s = started.elapsed().as_secs_f64();
 
-    let est = to_trajectory(&result.trajectory, &opened.body_from_camera);
+    let est = to_trajectory(&result.trajectory, &body_from_camera);
     std::fs::write(&args.trajectory, est.to_tum())
         .with_context(|| format!("writing {}", args.trajectory.display()))?;
-    let kf = to_trajectory(&result.keyframes, &opened.body_from_camera);
+    let kf = to_trajectory(&result.keyframes, &body_from_camera);
     if let Some(p) = &args.keyframes {
         std::fs::write(p, kf.to_tum()).with_context(|| format!("writing {}", p.display()))?;
     }
@@ -326,6 +504,22 @@ pub fn run(args: SlamArgs) -> Result<()> {
         },
         up: describe_up(up),
         score,
+        live: match &input {
+            Input::Recorded(_) => None,
+            Input::Live { live, .. } => {
+                let (c, _) = live.heard();
+                Some(LiveReport {
+                    ended: live.ended().unwrap_or("").to_string(),
+                    pictures: c.pictures,
+                    before_setup: c.before_setup,
+                    paired: c.paired,
+                    dropped_busy: c.dropped_busy,
+                    unpaired: c.unpaired,
+                    undecodable: c.bad,
+                    imu: c.imu,
+                })
+            }
+        },
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -341,6 +535,12 @@ pub fn run(args: SlamArgs) -> Result<()> {
         println!(
             "loop            keyframe {} to {}: {} inliers, corrected {:.3} m / {:.2} deg",
             l.keyframe, l.matched_keyframe, l.inliers, l.correction_m, l.correction_deg
+        );
+    }
+    if let Some(l) = &summary.live {
+        println!(
+            "live            {}: {} pictures heard ({} before the cameras were set up), {} paired, {} dropped (SLAM busy), {} unpaired, {} undecodable, {} IMU readings",
+            l.ended, l.pictures, l.before_setup, l.paired, l.dropped_busy, l.unpaired, l.undecodable, l.imu
         );
     }
     println!("z up from       {}", summary.up);

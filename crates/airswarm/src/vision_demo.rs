@@ -89,6 +89,11 @@ fn sweep_and_slam(
         sequential: false,
         camera_frame: false,
         json: false,
+        ros: false,
+        ros_domain: 0,
+        ros_interfaces: Vec::new(),
+        duration_s: None,
+        idle_s: 5.0,
     })?;
     Ok(map)
 }

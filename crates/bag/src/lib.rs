@@ -9,6 +9,7 @@
 
 pub mod cdr;
 pub mod lens;
+pub mod live;
 pub mod pair;
 pub mod pixels;
 pub mod storage;
@@ -115,6 +116,17 @@ fn candidate_list(c: &[Candidate]) -> String {
         })
         .collect::<Vec<_>>()
         .join("\n")
+}
+
+/// Whether a picture topic's message is depth (16UC1, 32FC1, compressedDepth).
+pub fn is_depth(type_name: &str, message: &[u8]) -> bool {
+    if type_name == IMAGE {
+        cdr::image(message)
+            .is_ok_and(|i| pixels::depth_per_m(&i.encoding).is_some() && i.encoding != "mono16")
+    } else {
+        cdr::compressed_image(message)
+            .is_ok_and(|i| pixels::compressed_depth_encoding(&i.format).is_some())
+    }
 }
 
 /// Chooses the topics: the user's, else realsense-ros's when present, else the one stereo pair
@@ -390,24 +402,229 @@ impl Decoder {
     }
 }
 
+/// The messages a sequence's cameras are read from, from a bag or live: the chosen topics'
+/// camera_info, a first message of each picture topic, `/tf_static` and the IMU's messages.
+pub struct Heard<'a> {
+    pub topics: &'a Topics,
+    pub first_info: &'a cdr::CameraInfo,
+    /// The right camera's (stereo).
+    pub second_info: Option<&'a cdr::CameraInfo>,
+    /// Whether each picture topic is a CompressedImage.
+    pub compressed: (bool, bool),
+    pub first_sample: Option<&'a [u8]>,
+    /// Needed for depth (its encoding).
+    pub second_sample: Option<&'a [u8]>,
+    pub transforms: &'a [cdr::Transform],
+    pub imu: Option<(&'a str, &'a [cdr::Imu])>,
+}
+
+/// What [`setup`] makes of them.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub cameras: Cameras,
+    /// `T_body_camera` of the tracked camera; the body is `body_frame`.
+    pub body_from_camera: Pose3,
+    pub body_frame: String,
+    pub accelerometer: Option<Accelerometer>,
+    /// Why an IMU was not used (no `/tf_static` path to the camera, say).
+    pub accelerometer_note: Option<String>,
+    pub first: Decoder,
+    pub second: Decoder,
+}
+
+/// Why [`setup`] failed, and on which topic.
+#[derive(Debug, Clone)]
+pub struct SetupError {
+    pub topic: Option<String>,
+    pub what: String,
+}
+
+/// The cameras, rig, body and accelerometer from what was heard.
+pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
+    let te = |topic: &str, what: String| SetupError {
+        topic: Some(topic.to_string()),
+        what,
+    };
+    let general = |what: String| SetupError { topic: None, what };
+    let first_topic = match h.topics {
+        Topics::Stereo { left, .. } => left.clone(),
+        Topics::Rgbd { rgb, .. } => rgb.clone(),
+    };
+    let first_info = h.first_info;
+    let first_lens = Lens::new(first_info, &first_topic, is_rectified(&first_topic))
+        .map_err(|e| te(&camera_info_topic(&first_topic), e))?;
+    let first_size = (first_info.width, first_info.height);
+    // Check the first picture against its camera_info now, not a minute into the run.
+    let first = Decoder {
+        topic: first_topic.clone(),
+        compressed: h.compressed.0,
+        lens: Some(Arc::new(first_lens.clone())),
+        depth_encoding: None,
+        size: first_size,
+    };
+    if let Some(d) = h.first_sample {
+        first.gray(d).map_err(|e| te(&first_topic, e))?;
+    }
+    let tf = Transforms::from_messages(h.transforms);
+    let camera_frame = first_info.header.frame_id.clone();
+
+    let mut readings = Vec::new();
+    let mut imu_frame = None;
+    let mut last_stamp = f64::NEG_INFINITY;
+    if let Some((_, messages)) = h.imu {
+        for m in messages {
+            let a = Vector3::from(m.linear_acceleration_m_s2);
+            let s = m.header.stamp_s();
+            if a.iter().all(|v| v.is_finite()) && s > last_stamp {
+                readings.push((s, a));
+                last_stamp = s;
+            }
+            imu_frame.get_or_insert(m.header.frame_id.clone());
+        }
+    }
+    let body_frame = match (&choice.body_frame, &imu_frame) {
+        (Some(b), _) => b.clone(),
+        (None, Some(f)) if tf.lookup(f, &camera_frame).is_some() => f.clone(),
+        _ => camera_frame.clone(),
+    };
+    let body_from_raw = if body_frame == camera_frame {
+        Pose3::identity()
+    } else {
+        tf.lookup(&body_frame, &camera_frame).ok_or_else(|| {
+            general(format!(
+                "--body-frame {body_frame}: /tf_static has no path from it to the camera's frame {camera_frame}"
+            ))
+        })?
+    };
+    // The tracked camera may be the rectified one: turn the raw camera's frame into it.
+    let raw_from_out = Pose3 {
+        rotation: first_lens.out_from_raw.transpose(),
+        translation_m: Vector3::zeros(),
+    };
+    let body_from_camera = body_from_raw.compose(&raw_from_out);
+    let (mut accelerometer, mut accelerometer_note) = (None, None);
+    if let (Some((t, _)), Some(f)) = (h.imu, &imu_frame) {
+        let camera_from_imu = if f == &camera_frame {
+            Some(Pose3::identity())
+        } else {
+            tf.lookup(&camera_frame, f)
+        };
+        match camera_from_imu {
+            Some(c) if !readings.is_empty() => {
+                accelerometer = Some(Accelerometer {
+                    topic: t.to_string(),
+                    readings,
+                    camera_from_imu: first_lens.out_from_raw * c.rotation,
+                })
+            }
+            Some(_) => accelerometer_note = Some(format!("{t}: no finite readings")),
+            None => {
+                accelerometer_note = Some(format!(
+                    "{t} not used: /tf_static has no path from its frame {f} to the camera's {camera_frame}"
+                ))
+            }
+        }
+    }
+
+    let (cameras, second) = match h.topics {
+        Topics::Stereo { right, .. } => {
+            let info = h
+                .second_info
+                .ok_or_else(|| te(right, "no camera_info".into()))?;
+            let lens = Lens::new(info, right, is_rectified(right))
+                .map_err(|e| te(&camera_info_topic(right), e))?;
+            let left_out_from_right_out =
+                stereo_extrinsic(first_info, &first_lens, info, &lens, &tf)
+                    .map_err(|e| te(right, e))?;
+            let second = Decoder {
+                topic: right.clone(),
+                compressed: h.compressed.1,
+                lens: Some(Arc::new(lens.clone())),
+                depth_encoding: None,
+                size: (info.width, info.height),
+            };
+            if let Some(d) = h.second_sample {
+                second.gray(d).map_err(|e| te(right, e))?;
+            }
+            (
+                Cameras::Stereo(Box::new(Rig {
+                    left: first_lens.camera.clone(),
+                    right: lens.camera,
+                    body_from_left: body_from_camera,
+                    body_from_right: body_from_camera.compose(&left_out_from_right_out),
+                })),
+                second,
+            )
+        }
+        Topics::Rgbd { depth, .. } => {
+            if first_lens.out_from_raw != Matrix3::identity() {
+                return Err(te(
+                    &first_topic,
+                    "a rectifying rotation on an RGB-D camera would misalign its depth".into(),
+                ));
+            }
+            let sample = h
+                .second_sample
+                .ok_or_else(|| te(depth, "no message".into()))?;
+            let encoding = if h.compressed.1 {
+                let m = cdr::compressed_image(sample).map_err(|e| te(depth, e.0))?;
+                pixels::compressed_depth_encoding(&m.format)
+                    .ok_or_else(|| {
+                        te(
+                            depth,
+                            format!("format {:?} is not compressedDepth", m.format),
+                        )
+                    })?
+                    .to_string()
+            } else {
+                cdr::image(sample).map_err(|e| te(depth, e.0))?.encoding
+            };
+            let depth_per_m = pixels::depth_per_m(&encoding).ok_or_else(|| {
+                te(
+                    depth,
+                    format!(
+                        "encoding {encoding:?} is not depth (16UC1 millimetres or 32FC1 metres)"
+                    ),
+                )
+            })?;
+            let second = Decoder {
+                topic: depth.clone(),
+                compressed: h.compressed.1,
+                lens: None,
+                depth_encoding: Some(encoding),
+                size: first_size,
+            };
+            second.depth(sample).map_err(|e| te(depth, e))?;
+            (
+                Cameras::Rgbd {
+                    camera: first_lens.camera.clone(),
+                    depth_per_m,
+                },
+                second,
+            )
+        }
+    };
+    Ok(Setup {
+        cameras,
+        body_from_camera,
+        body_frame,
+        accelerometer,
+        accelerometer_note,
+        first,
+        second,
+    })
+}
+
 /// An opened bag with its topics chosen.
 #[derive(Debug, Clone)]
 pub struct Sequence {
     path: PathBuf,
     storage: Storage,
     pub topics: Topics,
-    pub cameras: Cameras,
-    /// `T_body_camera` of the tracked camera; the body is `body_frame`.
-    pub body_from_camera: Pose3,
-    pub body_frame: String,
-    pub accelerometer: Option<Accelerometer>,
-    /// Why a bag's IMU was not used (no `/tf_static` path to the camera, say).
-    pub accelerometer_note: Option<String>,
+    pub setup: Setup,
     /// Messages on the tracked picture topic.
     pub pictures: u64,
     pub description: String,
-    first: Decoder,
-    second: Decoder,
 }
 
 fn info_of(storage: &Storage, path: &Path, image_topic: &str) -> Result<cdr::CameraInfo, BagError> {
@@ -456,59 +673,31 @@ impl Sequence {
             .topics
             .iter()
             .filter(|t| (t.type_name == IMAGE || t.type_name == COMPRESSED_IMAGE) && t.count > 0)
-            .map(|t| {
-                let depth = first_of(&t.name).is_some_and(|k| {
-                    if t.type_name == IMAGE {
-                        cdr::image(&k.data).is_ok_and(|i| {
-                            pixels::depth_per_m(&i.encoding).is_some() && i.encoding != "mono16"
-                        })
-                    } else {
-                        cdr::compressed_image(&k.data)
-                            .is_ok_and(|i| pixels::compressed_depth_encoding(&i.format).is_some())
-                    }
-                });
-                Candidate {
-                    topic: t.name.clone(),
-                    type_name: t.type_name.clone(),
-                    count: t.count,
-                    depth,
-                }
+            .map(|t| Candidate {
+                topic: t.name.clone(),
+                type_name: t.type_name.clone(),
+                count: t.count,
+                depth: first_of(&t.name).is_some_and(|k| is_depth(&t.type_name, &k.data)),
             })
             .collect();
         let topics = choose(&candidates, choice).map_err(bag_error)?;
-        let first_topic = match &topics {
-            Topics::Stereo { left, .. } => left.clone(),
-            Topics::Rgbd { rgb, .. } => rgb.clone(),
+        let (first_topic, second_topic) = match &topics {
+            Topics::Stereo { left, right } => (left.clone(), right.clone()),
+            Topics::Rgbd { rgb, depth } => (rgb.clone(), depth.clone()),
         };
         let compressed = |t: &str| storage.type_of(t) == Some(COMPRESSED_IMAGE);
         let first_info = info_of(&storage, path, &first_topic)?;
-        let first_lens = Lens::new(&first_info, &first_topic, is_rectified(&first_topic))
-            .map_err(|e| topic_error(&camera_info_topic(&first_topic), e))?;
-        let first_size = (first_info.width, first_info.height);
-        // Check the first picture against its camera_info now, not a minute into the run.
-        let first = Decoder {
-            topic: first_topic.clone(),
-            compressed: compressed(&first_topic),
-            lens: Some(Arc::new(first_lens.clone())),
-            depth_encoding: None,
-            size: first_size,
+        let second_info = match &topics {
+            Topics::Stereo { right, .. } => Some(info_of(&storage, path, right)?),
+            Topics::Rgbd { .. } => None,
         };
-        if let Some(k) = first_of(&first_topic) {
-            first
-                .gray(&k.data)
-                .map_err(|e| topic_error(&first_topic, e))?;
-        }
-        let tf = Transforms::from_messages(
-            &storage
-                .kept
-                .iter()
-                .filter(|k| k.topic == "/tf_static")
-                .map(|k| cdr::tf_message(&k.data).map_err(|e| topic_error("/tf_static", e.0)))
-                .collect::<Result<Vec<_>, _>>()?
-                .concat(),
-        );
-        let camera_frame = first_info.header.frame_id.clone();
-
+        let transforms = storage
+            .kept
+            .iter()
+            .filter(|k| k.topic == "/tf_static")
+            .map(|k| cdr::tf_message(&k.data).map_err(|e| topic_error("/tf_static", e.0)))
+            .collect::<Result<Vec<_>, _>>()?
+            .concat();
         // The IMU: the chosen topic, realsense's, or the only one.
         let imus: Vec<&storage::TopicInfo> = storage
             .topics
@@ -530,144 +719,33 @@ impl Sequence {
             None if imus.len() == 1 => Some(imus[0].name.clone()),
             None => None,
         };
-        let mut readings = Vec::new();
-        let mut imu_frame = None;
-        let mut last_stamp = f64::NEG_INFINITY;
-        if let Some(t) = &imu_topic {
-            for k in storage.kept.iter().filter(|k| &k.topic == t) {
-                let m = cdr::imu(&k.data).map_err(|e| topic_error(t, e.0))?;
-                let a = Vector3::from(m.linear_acceleration_m_s2);
-                let s = m.header.stamp_s();
-                if a.iter().all(|v| v.is_finite()) && s > last_stamp {
-                    readings.push((s, a));
-                    last_stamp = s;
-                }
-                imu_frame.get_or_insert(m.header.frame_id);
-            }
-        }
-        let body_frame = match (&choice.body_frame, &imu_frame) {
-            (Some(b), _) => b.clone(),
-            (None, Some(f)) if tf.lookup(f, &camera_frame).is_some() => f.clone(),
-            _ => camera_frame.clone(),
+        let imu_messages = match &imu_topic {
+            Some(t) => storage
+                .kept
+                .iter()
+                .filter(|k| &k.topic == t)
+                .map(|k| cdr::imu(&k.data).map_err(|e| topic_error(t, e.0)))
+                .collect::<Result<Vec<_>, _>>()?,
+            None => Vec::new(),
         };
-        let body_from_raw = if body_frame == camera_frame {
-            Pose3::identity()
-        } else {
-            tf.lookup(&body_frame, &camera_frame).ok_or_else(|| {
-                bag_error(format!(
-                    "--body-frame {body_frame}: /tf_static has no path from it to the camera's frame {camera_frame}"
-                ))
-            })?
+        let heard = Heard {
+            topics: &topics,
+            first_info: &first_info,
+            second_info: second_info.as_ref(),
+            compressed: (compressed(&first_topic), compressed(&second_topic)),
+            first_sample: first_of(&first_topic).map(|k| k.data.as_slice()),
+            second_sample: first_of(&second_topic).map(|k| k.data.as_slice()),
+            transforms: &transforms,
+            imu: imu_topic.as_deref().map(|t| (t, imu_messages.as_slice())),
         };
-        // The tracked camera may be the rectified one: turn the raw camera's frame into it.
-        let raw_from_out = Pose3 {
-            rotation: first_lens.out_from_raw.transpose(),
-            translation_m: Vector3::zeros(),
-        };
-        let body_from_camera = body_from_raw.compose(&raw_from_out);
-        let (mut accelerometer, mut accelerometer_note) = (None, None);
-        if let (Some(t), Some(f)) = (&imu_topic, &imu_frame) {
-            let camera_from_imu = if f == &camera_frame {
-                Some(Pose3::identity())
-            } else {
-                tf.lookup(&camera_frame, f)
-            };
-            match camera_from_imu {
-                Some(c) if !readings.is_empty() => {
-                    accelerometer = Some(Accelerometer {
-                        topic: t.clone(),
-                        readings,
-                        camera_from_imu: first_lens.out_from_raw * c.rotation,
-                    })
-                }
-                Some(_) => accelerometer_note = Some(format!("{t}: no finite readings")),
-                None => {
-                    accelerometer_note = Some(format!(
-                        "{t} not used: /tf_static has no path from its frame {f} to the camera's {camera_frame}"
-                    ))
-                }
-            }
-        }
-
-        let second_info_or = |t: &str| info_of(&storage, path, t);
-        let (cameras, second) = match &topics {
-            Topics::Stereo { right, .. } => {
-                let info = second_info_or(right)?;
-                let lens = Lens::new(&info, right, is_rectified(right))
-                    .map_err(|e| topic_error(&camera_info_topic(right), e))?;
-                let left_out_from_right_out =
-                    stereo_extrinsic(&first_info, &first_lens, &info, &lens, &tf)
-                        .map_err(|e| topic_error(right, e))?;
-                let second = Decoder {
-                    topic: right.clone(),
-                    compressed: compressed(right),
-                    lens: Some(Arc::new(lens.clone())),
-                    depth_encoding: None,
-                    size: (info.width, info.height),
-                };
-                if let Some(k) = first_of(right) {
-                    second.gray(&k.data).map_err(|e| topic_error(right, e))?;
-                }
-                (
-                    Cameras::Stereo(Box::new(Rig {
-                        left: first_lens.camera.clone(),
-                        right: lens.camera,
-                        body_from_left: body_from_camera,
-                        body_from_right: body_from_camera.compose(&left_out_from_right_out),
-                    })),
-                    second,
-                )
-            }
-            Topics::Rgbd { depth, .. } => {
-                if first_lens.out_from_raw != Matrix3::identity() {
-                    return Err(topic_error(
-                        &first_topic,
-                        "a rectifying rotation on an RGB-D camera would misalign its depth".into(),
-                    ));
-                }
-                let kept =
-                    first_of(depth).ok_or_else(|| topic_error(depth, "no message".into()))?;
-                let encoding = if compressed(depth) {
-                    let m =
-                        cdr::compressed_image(&kept.data).map_err(|e| topic_error(depth, e.0))?;
-                    pixels::compressed_depth_encoding(&m.format)
-                        .ok_or_else(|| {
-                            topic_error(
-                                depth,
-                                format!("format {:?} is not compressedDepth", m.format),
-                            )
-                        })?
-                        .to_string()
-                } else {
-                    cdr::image(&kept.data)
-                        .map_err(|e| topic_error(depth, e.0))?
-                        .encoding
-                };
-                let depth_per_m = pixels::depth_per_m(&encoding).ok_or_else(|| {
-                    topic_error(
-                        depth,
-                        format!("encoding {encoding:?} is not depth (16UC1 millimetres or 32FC1 metres)"),
-                    )
-                })?;
-                let second = Decoder {
-                    topic: depth.clone(),
-                    compressed: compressed(depth),
-                    lens: None,
-                    depth_encoding: Some(encoding),
-                    size: first_size,
-                };
-                second
-                    .depth(&kept.data)
-                    .map_err(|e| topic_error(depth, e))?;
-                (
-                    Cameras::Rgbd {
-                        camera: first_lens.camera.clone(),
-                        depth_per_m,
-                    },
-                    second,
-                )
-            }
-        };
+        let setup = setup(&heard, choice).map_err(|e| match e.topic {
+            Some(topic) => BagError::Topic {
+                path: p.clone(),
+                topic,
+                what: e.what,
+            },
+            None => bag_error(e.what),
+        })?;
         let pictures = storage
             .topics
             .iter()
@@ -683,15 +761,9 @@ impl Sequence {
             path: path.to_path_buf(),
             storage,
             topics,
-            cameras,
-            body_from_camera,
-            body_frame,
-            accelerometer,
-            accelerometer_note,
+            setup,
             pictures,
             description,
-            first,
-            second,
         })
     }
 
@@ -705,8 +777,8 @@ impl Sequence {
         let (tx, rx) = std::sync::mpsc::sync_channel(4);
         let storage = self.storage.clone();
         let path = self.path.display().to_string();
-        let first = self.first.clone();
-        let second = self.second.clone();
+        let first = self.setup.first.clone();
+        let second = self.setup.second.clone();
         let spec = spec.clone();
         let tolerance_ns = match self.topics {
             Topics::Stereo { .. } => pair::STEREO_TOLERANCE_NS,
@@ -860,4 +932,141 @@ fn stereo_extrinsic(
     Ok(out_from_raw(left_lens)
         .compose(&raw)
         .compose(&out_from_raw(right_lens).inverse()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn candidate(topic: &str, depth: bool) -> Candidate {
+        Candidate {
+            topic: topic.into(),
+            type_name: IMAGE.into(),
+            count: 10,
+            depth,
+        }
+    }
+
+    #[test]
+    fn realsense_topics_first_then_the_one_pair_then_an_error_listing_them() {
+        let all = [
+            candidate(realsense::LEFT, false),
+            candidate(realsense::RIGHT, false),
+            candidate(realsense::RGB, false),
+            candidate(realsense::DEPTH, true),
+        ];
+        let none = TopicChoice::default();
+        assert!(matches!(choose(&all, &none), Ok(Topics::Stereo { .. })));
+        assert!(matches!(choose(&all[2..], &none), Ok(Topics::Rgbd { .. })));
+        let pair = [
+            candidate("/stereo/right/image_raw", false),
+            candidate("/stereo/left/image_raw", false),
+        ];
+        assert_eq!(
+            choose(&pair, &none),
+            Ok(Topics::Stereo {
+                left: "/stereo/left/image_raw".into(),
+                right: "/stereo/right/image_raw".into()
+            })
+        );
+        let mixed = [
+            candidate("/a/image", false),
+            candidate("/b/image", false),
+            candidate("/c/depth", true),
+        ];
+        let e = choose(&mixed, &none).unwrap_err();
+        assert!(
+            e.contains("several camera topics")
+                && e.contains("/c/depth (sensor_msgs/msg/Image, 10 messages, depth)"),
+            "{e}"
+        );
+        let chosen = TopicChoice {
+            rgb: Some("/b/image".into()),
+            depth: Some("/c/depth".into()),
+            ..Default::default()
+        };
+        assert!(matches!(choose(&mixed, &chosen), Ok(Topics::Rgbd { .. })));
+        let wrong = TopicChoice {
+            left: Some("/x".into()),
+            right: Some("/b/image".into()),
+            ..Default::default()
+        };
+        assert!(choose(&mixed, &wrong)
+            .unwrap_err()
+            .contains("--left /x: no picture topic"));
+    }
+
+    #[test]
+    fn topic_names_beside_a_picture() {
+        assert_eq!(
+            camera_info_topic("/camera/camera/infra1/image_rect_raw"),
+            "/camera/camera/infra1/camera_info"
+        );
+        assert_eq!(
+            camera_info_topic("/cam/image_raw/compressed"),
+            "/cam/camera_info"
+        );
+        assert_eq!(
+            camera_info_topic("/d/image_raw/compressedDepth"),
+            "/d/camera_info"
+        );
+        assert!(
+            is_rectified("/camera/camera/infra2/image_rect_raw")
+                && !is_rectified("/cam0/image_raw")
+        );
+    }
+
+    fn info(frame: &str, p3: f64) -> cdr::CameraInfo {
+        cdr::CameraInfo {
+            header: cdr::Header {
+                stamp_ns: 0,
+                frame_id: frame.into(),
+            },
+            width: 640,
+            height: 480,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [400.0, 0.0, 320.0, 0.0, 400.0, 240.0, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [
+                400.0, 0.0, 320.0, p3, 0.0, 400.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            binning_x: 0,
+            binning_y: 0,
+        }
+    }
+
+    #[test]
+    fn the_right_camera_from_p3_or_from_tf_static() {
+        // realsense-ros: P[3] = -fx * baseline (0.095 m) on the right camera.
+        let (l, r) = (info("infra1", 0.0), info("infra2", -400.0 * 0.095));
+        let (ll, rl) = (
+            Lens::new(&l, "l", true).unwrap(),
+            Lens::new(&r, "r", true).unwrap(),
+        );
+        let t = stereo_extrinsic(&l, &ll, &r, &rl, &Transforms::default()).unwrap();
+        assert!((t.translation_m - Vector3::new(0.095, 0.0, 0.0)).norm() < 1e-12);
+        // No P[3]: /tf_static through a common parent.
+        let r = info("cam1", 0.0);
+        let rl = Lens::new(&r, "r", false).unwrap();
+        let l = info("cam0", 0.0);
+        let tf = Transforms::from_messages(&[
+            cdr::Transform {
+                parent: "imu".into(),
+                child: "cam0".into(),
+                translation_m: [0.0, -0.05, 0.0],
+                rotation: [0.0, 0.0, 0.0, 1.0],
+            },
+            cdr::Transform {
+                parent: "imu".into(),
+                child: "cam1".into(),
+                translation_m: [0.11, -0.05, 0.0],
+                rotation: [0.0, 0.0, 0.0, 1.0],
+            },
+        ]);
+        let t = stereo_extrinsic(&l, &ll, &r, &rl, &tf).unwrap();
+        assert!((t.translation_m - Vector3::new(0.11, 0.0, 0.0)).norm() < 1e-12);
+        let e = stereo_extrinsic(&l, &ll, &r, &rl, &Transforms::default()).unwrap_err();
+        assert!(e.contains("no path from cam0 to cam1"), "{e}");
+    }
 }

@@ -83,6 +83,23 @@ pub enum Item {
     },
 }
 
+impl From<bag::Item> for Item {
+    fn from(i: bag::Item) -> Item {
+        match i {
+            bag::Item::Frame(f) => Item::Frame(Loaded {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                image: f.image,
+                second: match f.second {
+                    bag::Second::Right(g) => LoadedSecond::Right(g),
+                    bag::Second::Depth(d) => LoadedSecond::Depth(d),
+                },
+            }),
+            bag::Item::Unpaired { index, .. } => Item::Skipped { index },
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 enum Source {
     Folder(Vec<Pending>),
@@ -195,15 +212,16 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 .filter(|&i| frames.contains(i))
                 .count();
             Ok(Opened {
-                cameras: s.cameras.clone(),
+                cameras: s.setup.cameras.clone(),
                 selected,
                 skipped: Vec::new(),
-                body_from_camera: s.body_from_camera,
+                body_from_camera: s.setup.body_from_camera,
                 accelerometer: s
+                    .setup
                     .accelerometer
                     .as_ref()
                     .map(|a| (a.readings.clone(), a.camera_from_imu)),
-                accelerometer_note: s.accelerometer_note.clone(),
+                accelerometer_note: s.setup.accelerometer_note.clone(),
                 description: s.description.clone(),
                 source: Source::Bag(Box::new(s), frames.clone()),
             })
@@ -250,20 +268,7 @@ impl Opened {
                         .chain(frames),
                 )
             }
-            Source::Bag(s, spec) => Box::new(s.frames(spec).map(|r| {
-                Ok(match r? {
-                    bag::Item::Frame(f) => Item::Frame(Loaded {
-                        index: f.index,
-                        stamp_s: f.stamp_s,
-                        image: f.image,
-                        second: match f.second {
-                            bag::Second::Right(g) => LoadedSecond::Right(g),
-                            bag::Second::Depth(d) => LoadedSecond::Depth(d),
-                        },
-                    }),
-                    bag::Item::Unpaired { index, .. } => Item::Skipped { index },
-                })
-            })),
+            Source::Bag(s, spec) => Box::new(s.frames(spec).map(|r| Ok(Item::from(r?)))),
         }
     }
 }

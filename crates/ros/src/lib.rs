@@ -9,6 +9,7 @@
 //! calibration and decoded video frames; it knows nothing of the simulator, of H.264 or of
 //! Tello datagrams.
 
+pub mod listen;
 pub mod msg;
 pub mod record;
 pub mod schema;
@@ -168,7 +169,7 @@ pub(crate) fn sensor_data() -> ros2::QosPolicies {
         .build()
 }
 
-fn check_interfaces(names: &[String]) -> Result<(), RosError> {
+pub(crate) fn check_interfaces(names: &[String]) -> Result<(), RosError> {
     let dir = std::fs::read_dir("/sys/class/net");
     let Ok(dir) = dir else { return Ok(()) }; // not Linux: let DDS decide
     let here: Vec<String> = dir

@@ -298,6 +298,39 @@ ros_message!(
     "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n"
 );
 
+/// sensor_msgs/CompressedImage
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(serialize_with = "cdr_bytes")]
+    pub data: Vec<u8>,
+}
+ros_message!(
+    CompressedImage,
+    "sensor_msgs",
+    "CompressedImage",
+    "std_msgs/Header header\nstring format\nuint8[] data\n"
+);
+
+/// sensor_msgs/Imu
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct Imu {
+    pub header: Header,
+    pub orientation: Quaternion,
+    pub orientation_covariance: [f64; 9],
+    pub angular_velocity: Vector3,
+    pub angular_velocity_covariance: [f64; 9],
+    pub linear_acceleration: Vector3,
+    pub linear_acceleration_covariance: [f64; 9],
+}
+ros_message!(
+    Imu,
+    "sensor_msgs",
+    "Imu",
+    "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\ngeometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\ngeometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n"
+);
+
 /// sensor_msgs/RegionOfInterest
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct RegionOfInterest {

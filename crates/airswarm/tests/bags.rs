@@ -1,0 +1,272 @@
+//! ROS 2 bags as input, written by the `rosbags` Python library (a writer nobody here wrote,
+//! in .venv) from the shared EuRoC micro (stereo + IMU) and TUM teddy (RGB-D, realsense-ros
+//! topic names), in both storage plugins: mapped as their folders are, and bad bags refused
+//! with an error naming the topic and what is wrong.
+
+mod common;
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn airswarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_airswarm"))
+}
+
+fn data(rel: &str) -> PathBuf {
+    common::root().join("../shared/data").join(rel)
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = common::root().join("target/test-artifacts/bags").join(tag);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Writes a bag with tests/peers/write_bag.py.
+fn write_bag(kind: &str, storage: &str, out: &Path, extra: &[&str]) {
+    let src = match kind {
+        "euroc" => data("euroc-v1-01-micro"),
+        _ => data("tum-fr3-teddy-200"),
+    };
+    let status = Command::new(common::python())
+        .arg(common::root().join("tests/peers/write_bag.py"))
+        .arg(kind)
+        .arg(src)
+        .arg(out)
+        .arg(storage)
+        .args(extra)
+        .status()
+        .expect("run write_bag.py");
+    assert!(
+        status.success(),
+        "write_bag.py {kind} {storage} {extra:?} failed"
+    );
+}
+
+fn euroc_gt() -> PathBuf {
+    data("euroc-v1-01-micro/groundtruth_external/V1_01_easy_openvins_vicon2gt_tum_20hz.txt")
+}
+
+fn slam(dir: &Path, tag: &str, input: &[&str]) -> Value {
+    let out = airswarm()
+        .arg("slam")
+        .args(input)
+        .arg("--out")
+        .arg(dir.join(format!("{tag}.map")))
+        .arg("--trajectory")
+        .arg(dir.join(format!("{tag}.tum")))
+        .args(["--sequential", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "slam {input:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn compare(folder: &Value, bag: &Value, what: &str) {
+    for key in ["frames", "tracked", "skipped_no_second_image"] {
+        assert_eq!(folder[key], bag[key], "{what}: {key}");
+    }
+    let (f, b) = (
+        folder["score"]["ape_rmse_m"].as_f64().unwrap(),
+        bag["score"]["ape_rmse_m"].as_f64().unwrap(),
+    );
+    assert!(
+        (b - f).abs() <= 0.1 * f,
+        "{what}: APE {b} m from the bag against {f} m from the folder"
+    );
+    assert_eq!(
+        folder["score"]["pairs"], bag["score"]["pairs"],
+        "{what}: poses scored"
+    );
+}
+
+#[test]
+fn euroc_bags_map_as_the_folder_does_in_both_storages() {
+    let dir = tmp("euroc");
+    let euroc = data("euroc-v1-01-micro");
+    let gt = euroc_gt();
+    let folder = slam(
+        &dir,
+        "folder",
+        &[
+            "--euroc",
+            euroc.to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(folder["frames"], 95);
+    for storage in ["mcap", "sqlite3"] {
+        let bag = dir.join(format!("euroc_{storage}"));
+        write_bag("euroc", storage, &bag, &[]);
+        let got = slam(
+            &dir,
+            storage,
+            &["--bag", bag.to_str().unwrap(), "--gt", gt.to_str().unwrap()],
+        );
+        compare(&folder, &got, storage);
+        // Levelled by the bag's sensor_msgs/Imu through /tf_static, as the folder by imu0.
+        assert!(
+            got["up"].as_str().unwrap().starts_with("gravity"),
+            "{}",
+            got["up"]
+        );
+    }
+}
+
+#[test]
+fn tum_bags_with_realsense_topics_map_as_the_folder_does() {
+    let dir = tmp("tum");
+    let tum = data("tum-fr3-teddy-200");
+    let camera = tum.join("camera.yaml");
+    let gt = tum.join("groundtruth.txt");
+    let frames = ["--frames", "0-119"];
+    let mut args = vec![
+        "--tum",
+        tum.to_str().unwrap(),
+        "--camera",
+        camera.to_str().unwrap(),
+    ];
+    args.extend(frames);
+    let folder = slam(&dir, "folder", &args);
+    for storage in ["mcap", "sqlite3"] {
+        let bag = dir.join(format!("tum_{storage}"));
+        write_bag("tum", storage, &bag, &[]);
+        let mut args = vec!["--bag", bag.to_str().unwrap(), "--gt", gt.to_str().unwrap()];
+        args.extend(frames);
+        let got = slam(&dir, storage, &args);
+        compare(&folder, &got, storage);
+    }
+}
+
+#[test]
+fn map_build_and_reloc_eval_read_a_bag() {
+    let dir = tmp("reloc");
+    let bag = dir.join("euroc");
+    write_bag("euroc", "mcap", &bag, &[]);
+    let gt = euroc_gt();
+    let map = dir.join("survey.map");
+    let out = airswarm()
+        .args(["map", "build", "--bag"])
+        .arg(&bag)
+        .arg("--gt")
+        .arg(&gt)
+        .args(["--frames", "0-94:5", "--out"])
+        .arg(&map)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = airswarm()
+        .args(["reloc", "eval", "--json", "--map"])
+        .arg(&map)
+        .arg("--bag")
+        .arg(&bag)
+        .arg("--gt")
+        .arg(&gt)
+        .arg("--out")
+        .arg(dir.join("reloc"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["frames"], 95);
+    assert!(s["success_rate"].as_f64().unwrap() >= 0.99, "{s}");
+    assert!(s["ape_rmse_m"].as_f64().unwrap() <= 0.01, "{s}");
+    // A bag has no ground truth of its own: map build says what it needs.
+    let out = airswarm()
+        .args(["map", "build", "--bag"])
+        .arg(&bag)
+        .arg("--out")
+        .arg(dir.join("x.map"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("give --gt FILE"));
+}
+
+fn slam_error(bag: &Path) -> String {
+    let dir = bag.parent().unwrap();
+    let out = airswarm()
+        .arg("slam")
+        .arg("--bag")
+        .arg(bag)
+        .arg("--out")
+        .arg(dir.join("bad.map"))
+        .arg("--trajectory")
+        .arg(dir.join("bad.tum"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "slam on {} succeeded", bag.display());
+    assert!(!dir.join("bad.map").exists(), "a map was written");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+#[test]
+fn bad_bags_are_clear_errors_naming_the_topic() {
+    let dir = tmp("bad");
+    let colour = "topic /camera/camera/color/image_raw";
+    let cases: [(&str, &str, &[&str], &[&str]); 4] = [
+        (
+            "no_info",
+            "sqlite3",
+            &["--frames", "3", "--no-camera-info"],
+            &[colour, "no camera_info", "/camera/camera/color/camera_info"],
+        ),
+        (
+            "encoding",
+            "mcap",
+            &["--frames", "3", "--encoding", "yuv422"],
+            &[colour, "encoding \"yuv422\" is not one we read"],
+        ),
+        (
+            "depth_size",
+            "mcap",
+            &["--frames", "3", "--depth-half"],
+            &[
+                "topic /camera/camera/aligned_depth_to_color/image_raw",
+                "depth is 320x240, the colour picture 640x480",
+            ],
+        ),
+        ("empty", "sqlite3", &["--empty"], &["holds no messages"]),
+    ];
+    for (tag, storage, extra, want) in cases {
+        let bag = dir.join(tag);
+        write_bag("tum", storage, &bag, extra);
+        let e = slam_error(&bag);
+        for w in want {
+            assert!(e.contains(w), "{tag}: {w:?} not in:\n{e}");
+        }
+    }
+    // An MCAP cut short inside a chunk (a recorder killed, a copy interrupted).
+    let bag = dir.join("cut");
+    write_bag("euroc", "mcap", &bag, &["--frames", "20"]);
+    let file = bag.join("cut.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let e = slam_error(&bag);
+    assert!(
+        e.contains("cut.mcap") && e.contains("truncated or corrupt MCAP"),
+        "{e}"
+    );
+    // Not a bag at all.
+    let junk = dir.join("junk.db3");
+    std::fs::write(&junk, b"not a database").unwrap();
+    let e = slam_error(&junk);
+    assert!(e.contains("junk.db3") && e.contains("sqlite"), "{e}");
+}
