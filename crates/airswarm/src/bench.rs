@@ -22,6 +22,8 @@ use tello::{Query, Sdk, State};
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
+    #[command(subcommand)]
+    pub only: Option<BenchOnly>,
     /// Real state strings (`time<TAB>state` per line).
     #[arg(long, default_value = "../shared/data/tello-state/states_raw.txt")]
     pub states: PathBuf,
@@ -33,6 +35,28 @@ pub struct BenchArgs {
     pub json: Option<PathBuf>,
 }
 
+#[derive(clap::Subcommand, Debug)]
+pub enum BenchOnly {
+    /// Recording input: a folder against the same recording as ROS 2 bags (both storages),
+    /// read alone and mapped (`slam --sequential`), median of --runs.
+    Input {
+        /// A EuRoC folder, or a TUM folder with --camera.
+        #[arg(long, conflicts_with = "tum")]
+        euroc: Option<PathBuf>,
+        #[arg(long)]
+        tum: Option<PathBuf>,
+        #[arg(long)]
+        camera: Option<PathBuf>,
+        /// The same recording as bags (repeat: one per storage).
+        #[arg(long, required = true)]
+        bag: Vec<PathBuf>,
+        #[arg(long, default_value = "all")]
+        frames: dataset::FrameSpec,
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+    },
+}
+
 struct Row {
     what: &'static str,
     value: f64,
@@ -42,6 +66,22 @@ struct Row {
 }
 
 pub async fn run(args: BenchArgs) -> Result<()> {
+    if let Some(BenchOnly::Input {
+        euroc,
+        tum,
+        camera,
+        bag,
+        frames,
+        runs,
+    }) = args.only
+    {
+        let folder = match (euroc, tum, camera) {
+            (Some(dir), None, _) => recording::Recording::Euroc { dir },
+            (None, Some(dir), Some(camera)) => recording::Recording::Tum { dir, camera },
+            _ => bail!("give --euroc DIR, or --tum DIR --camera FILE"),
+        };
+        return input_bench(folder, &bag, &frames, runs.max(1));
+    }
     let mut rows = Vec::new();
     rows.extend(parse_rate(&args.states)?);
     rows.extend(driver_overhead().await?);
@@ -616,4 +656,82 @@ fn sim_load(seconds: f64) -> Result<Row> {
     let _ = child.kill();
     let _ = child.wait();
     result
+}
+
+/// Seconds to read every frame (decoded) and to map them (sequential SLAM, so repeatable).
+fn input_times(r: &recording::Recording, frames: &dataset::FrameSpec) -> Result<(usize, f64, f64)> {
+    let started = Instant::now();
+    let opened = recording::open(r, frames)?;
+    let mut n = 0;
+    for item in opened.read() {
+        if let recording::Item::Frame(_) = item? {
+            n += 1;
+        }
+    }
+    let read_s = started.elapsed().as_secs_f64();
+    let started = Instant::now();
+    let opened = recording::open(r, frames)?;
+    let options = slam::SlamOptions {
+        sequential: true,
+        ..Default::default()
+    };
+    let mut s = slam::Slam::new(slam::sequence::sensor(&opened.cameras), options)?;
+    for item in opened.read() {
+        if let recording::Item::Frame(f) = item? {
+            slam::sequence::track(&mut s, &f)?;
+        }
+    }
+    s.finish(&opened.description)?;
+    Ok((n, read_s, started.elapsed().as_secs_f64()))
+}
+
+fn input_bench(
+    folder: recording::Recording,
+    bags: &[PathBuf],
+    frames: &dataset::FrameSpec,
+    runs: usize,
+) -> Result<()> {
+    let mut inputs = vec![("folder".to_string(), folder)];
+    for b in bags {
+        inputs.push((
+            format!("bag {}", b.display()),
+            recording::Recording::Bag {
+                path: b.clone(),
+                topics: Default::default(),
+            },
+        ));
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut table = Vec::new();
+    for (name, r) in &inputs {
+        let mut read = Vec::new();
+        let mut mapped = Vec::new();
+        let mut n = 0;
+        for _ in 0..runs {
+            let (frames_read, r_s, m_s) = input_times(r, frames)?;
+            n = frames_read;
+            read.push(r_s);
+            mapped.push(m_s);
+        }
+        table.push((name.clone(), n, median(read), median(mapped)));
+    }
+    let base = table[0].3;
+    println!(
+        "{:<60} {:>7} {:>10} {:>10} {:>10}",
+        "input", "frames", "read s", "slam s", "vs folder"
+    );
+    for (name, n, read_s, slam_s) in &table {
+        println!(
+            "{:<60} {:>7} {:>10.3} {:>10.3} {:>+9.1}%",
+            name,
+            n,
+            read_s,
+            slam_s,
+            100.0 * (slam_s / base - 1.0)
+        );
+    }
+    Ok(())
 }

@@ -85,8 +85,8 @@ enum Input {
     Live {
         live: bag::live::Live,
         setup: Box<bag::Setup>,
-        frames: Option<bag::live::Frames>,
-        _listener: ros::listen::Listener,
+        frames: Option<Box<bag::live::Frames>>,
+        _listener: Box<ros::listen::Listener>,
     },
 }
 
@@ -148,8 +148,8 @@ fn start_live(args: &SlamArgs) -> Result<Input> {
     Ok(Input::Live {
         live,
         setup: Box::new(setup),
-        frames: Some(frames),
-        _listener: listener,
+        frames: Some(Box::new(frames)),
+        _listener: Box::new(listener),
     })
 }
 

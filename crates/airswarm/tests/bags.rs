@@ -270,3 +270,92 @@ fn bad_bags_are_clear_errors_naming_the_topic() {
     let e = slam_error(&junk);
     assert!(e.contains("junk.db3") && e.contains("sqlite"), "{e}");
 }
+
+#[test]
+fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
+    // A loopback-only host: the publisher and the mapper discover each other over lo.
+    let mut net = common::Net::new("lv");
+    let a = net.host("a");
+    common::ip(&["-n", &a, "link", "set", "lo", "multicast", "on"]);
+    common::ip(&["-n", &a, "route", "add", "224.0.0.0/4", "dev", "lo"]);
+    let dir = tmp("live");
+    let gt = euroc_gt();
+    let offline = slam(
+        &dir,
+        "offline",
+        &[
+            "--euroc",
+            data("euroc-v1-01-micro").to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+        ],
+    );
+    let mut mapper = net.exec(&a);
+    mapper
+        .arg(env!("CARGO_BIN_EXE_airswarm"))
+        .args(["slam", "--ros", "--ros-interface", "lo"])
+        .args(["--left", "/cam0/image_raw", "--right", "/cam1/image_raw"])
+        .args(["--imu", "/imu0", "--idle-s", "3", "--json", "--out"])
+        .arg(dir.join("live.map"))
+        .arg("--trajectory")
+        .arg(dir.join("live.tum"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mapper = mapper.spawn().unwrap();
+    let mut publisher = net.exec(&a);
+    let published = publisher
+        .arg(common::python())
+        .arg(common::root().join("tests/peers/publish_camera.py"))
+        .arg(data("euroc-v1-01-micro"))
+        .args(["--wait-s", "4"])
+        .output()
+        .unwrap();
+    assert!(
+        published.status.success(),
+        "{}",
+        String::from_utf8_lossy(&published.stderr)
+    );
+    let out = mapper.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let live: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let heard = &live["live"];
+    assert_eq!(heard["pictures"], 95, "{heard}");
+    let dropped = 95 - heard["paired"].as_u64().unwrap();
+    assert!(
+        dropped as f64 <= 0.01 * 95.0,
+        "{dropped} of 95 pairs dropped: {heard}"
+    );
+    assert_eq!(heard["ended"], "the topics fell silent (--idle-s)");
+    let off = offline["score"]["ape_rmse_m"].as_f64().unwrap();
+    assert!(
+        live["score"].is_null(),
+        "a live run has no ground truth of its own"
+    );
+    // Scored afterwards against the ground truth, as a user would with evo.
+    let ape = airswarm()
+        .args(["eval", "ape", "--json", "--align", "se3"])
+        .arg(&gt)
+        .arg(dir.join("live.tum"))
+        .output()
+        .unwrap();
+    assert!(
+        ape.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ape.stderr)
+    );
+    let ape: Value = serde_json::from_slice(&ape.stdout).unwrap();
+    let rmse = ape["rmse"].as_f64().unwrap();
+    assert!(
+        rmse <= 1.5 * off,
+        "live APE {rmse} m against offline {off} m"
+    );
+    assert!(
+        live["up"].as_str().unwrap().starts_with("gravity"),
+        "{}",
+        live["up"]
+    );
+}
