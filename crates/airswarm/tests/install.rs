@@ -179,6 +179,9 @@ fn every_system_library_crate_has_its_packages() {
         "ws2_32-sys",
         "core-foundation-sys",
         "fuchsia-zircon-sys",
+        // These compile the C library they carry (MCAP's zstd and lz4 chunks): no package.
+        "zstd-sys",
+        "lz4-sys",
     ];
     let covered: BTreeSet<String> = packages()
         .into_iter()
