@@ -9,7 +9,10 @@ sensor_msgs/Imu, and /tf_static for the extrinsics.
          /camera/camera/aligned_depth_to_color/image_raw 16UC1 millimetres)
 
 Usage: write_bag.py euroc|tum DATASET_DIR OUT (mcap|sqlite3) [--frames N] [--no-camera-info]
-       [--encoding ENC] [--depth-half] [--empty]
+       [--encoding ENC] [--depth-half] [--empty] [--chunks zstd|lz4]
+
+--chunks rewrites the MCAP with Foxglove's `mcap` writer and its chunks compressed so, as
+rosbag2's MCAP plugin writes by default (zstd).
 """
 import argparse, os, struct
 import numpy as np
@@ -146,6 +149,7 @@ def main():
     p.add_argument("--encoding")
     p.add_argument("--depth-half", action="store_true")
     p.add_argument("--empty", action="store_true")
+    p.add_argument("--chunks", choices=["zstd", "lz4"])
     args = p.parse_args()
     plugin = StoragePlugin.MCAP if args.storage == "mcap" else StoragePlugin.SQLITE3
     msgs = [] if args.empty else (euroc if args.kind == "euroc" else tum)(args.src, args, None)
@@ -159,6 +163,31 @@ def main():
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, kind, typestore=ts)
             w.write(conns[topic], ns, ts.serialize_cdr(msg, kind))
+    if args.chunks:
+        name = os.path.basename(os.path.normpath(args.out))
+        recompress(os.path.join(args.out, name + ".mcap"), args.chunks)
+
+
+
+
+def recompress(path, kind):
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer as McapWriter
+    tmp = path + ".tmp"
+    with open(path, "rb") as src, open(tmp, "wb") as dst:
+        reader = make_reader(src)
+        w = McapWriter(dst, compression=CompressionType.ZSTD if kind == "zstd" else CompressionType.LZ4)
+        w.start(profile="ros2", library="mcap-python")
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages():
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas[schema.id], channel.metadata)
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        w.finish()
+    os.replace(tmp, path)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 //! ROS 2 bags as input, written by the `rosbags` Python library (a writer nobody here wrote,
 //! in .venv) from the shared EuRoC micro (stereo + IMU) and TUM teddy (RGB-D, realsense-ros
-//! topic names), in both storage plugins: mapped as their folders are, and bad bags refused
-//! with an error naming the topic and what is wrong.
+//! topic names), in both storage plugins (and MCAP rewritten with zstd chunks by Foxglove's
+//! `mcap`): mapped as their folders are, and bad bags refused with an error naming the topic and
+//! what is wrong. Live topics come from a Cyclone DDS publisher.
 
 mod common;
 
@@ -102,15 +103,20 @@ fn euroc_bags_map_as_the_folder_does_in_both_storages() {
         ],
     );
     assert_eq!(folder["frames"], 95);
-    for storage in ["mcap", "sqlite3"] {
-        let bag = dir.join(format!("euroc_{storage}"));
-        write_bag("euroc", storage, &bag, &[]);
+    // rosbag2's MCAP plugin compresses chunks with zstd by default; rosbags writes them plain.
+    for (tag, storage, extra) in [
+        ("mcap", "mcap", &[][..]),
+        ("sqlite3", "sqlite3", &[][..]),
+        ("zstd", "mcap", &["--chunks", "zstd"][..]),
+    ] {
+        let bag = dir.join(format!("euroc_{tag}"));
+        write_bag("euroc", storage, &bag, extra);
         let got = slam(
             &dir,
-            storage,
+            tag,
             &["--bag", bag.to_str().unwrap(), "--gt", gt.to_str().unwrap()],
         );
-        compare(&folder, &got, storage);
+        compare(&folder, &got, tag);
         // Levelled by the bag's sensor_msgs/Imu through /tf_static, as the folder by imu0.
         assert!(
             got["up"].as_str().unwrap().starts_with("gravity"),

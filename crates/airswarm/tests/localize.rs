@@ -811,9 +811,11 @@ fn mean_tilt_deg(gt: &[[f64; 8]], est: &[[f64; 8]]) -> f64 {
 /// TUM's accelerometer.txt levels the map. The shared folder has none, so the test writes what
 /// the Kinect's accelerometer would have read, from the motion capture (whose z is up): the
 /// specific force (acceleration, from second differences over 0.1 s, plus 9.81 m/s^2 up) in
-/// the camera's axes. With it the map's vertical is the lab's to about a degree; the floor
-/// plane alone leaves it 4-5 degrees off on the whole sequence, 7 on these 66 frames. Readings in other axes (x and y negated: a
-/// different sign convention) would stand the map on its head, and are refused.
+/// the Kinect's axes (the camera's with x and y negated, as a real fr1 sequence reads: see
+/// `dataset::accelerometer::tum_camera_from_kinect`). With it the map's vertical is the lab's to
+/// about a degree; the floor plane alone leaves it 4-5 degrees off on the whole sequence, 7 on
+/// these 66 frames. Readings in the camera's own axes would stand the map on its head, and are
+/// refused.
 #[test]
 fn slam_levels_a_tum_map_by_its_accelerometer() {
     let dir = tmp("slam-gravity");
@@ -839,7 +841,7 @@ fn slam_levels_a_tum_map_by_its_accelerometer() {
     let args = tum_args(&tum);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
 
-    std::fs::write(tum.join("accelerometer.txt"), readings(1.0)).unwrap();
+    std::fs::write(tum.join("accelerometer.txt"), readings(-1.0)).unwrap();
     let s = slam(&args, &dir, "gravity");
     let up = s["up"].as_str().unwrap();
     assert!(up.starts_with("gravity ("), "{s}");
@@ -850,7 +852,7 @@ fn slam_levels_a_tum_map_by_its_accelerometer() {
         "the map's vertical is {tilt:.2} deg off the lab's: {s}"
     );
 
-    std::fs::write(tum.join("accelerometer.txt"), readings(-1.0)).unwrap();
+    std::fs::write(tum.join("accelerometer.txt"), readings(1.0)).unwrap();
     let s = slam(&args, &dir, "flipped");
     let up = s["up"].as_str().unwrap();
     assert!(!up.starts_with("gravity"), "{s}");

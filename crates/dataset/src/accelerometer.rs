@@ -44,10 +44,20 @@ pub fn euroc(dir: &Path) -> Option<(Vec<Reading>, Pose3)> {
     (!out.is_empty()).then_some((out, body_from_imu))
 }
 
+/// `R_camera_kinect`: the Kinect's accelerometer reads in the device's axes (x left, y up, z
+/// forward, as libfreenect reports them), the colour camera's turned 180 deg about the optical
+/// axis. A real fr1 sequence at rest, the camera pitched down at a desk, reads about
+/// (0.7, 7.8, -5.6) m/s^2: up along the device's +y and out of its back, which in the camera's
+/// axes (y down) is (-0.7, -7.8, -5.6), up and behind a camera looking down. Read in the
+/// camera's own axes those readings put up 148 deg from the cameras' and were refused.
+pub fn tum_camera_from_kinect() -> nalgebra::Matrix3<f64> {
+    nalgebra::Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0))
+}
+
 /// TUM's `accelerometer.txt` (`timestamp ax ay az`, m/s^2, `#` comments): the Kinect's own
-/// accelerometer, whose axes are taken as the colour camera's (x right, y down, z forward), so
-/// `R_camera_imu` is the identity. the levelling's check catches a recording whose
-/// axes differ (gravity would point out of the cameras' top).
+/// accelerometer, in its axes ([`tum_camera_from_kinect`] turns them into the camera's). The
+/// levelling's check still catches a recording whose axes differ (gravity would point out of
+/// the cameras' top).
 pub fn tum(dir: &Path) -> Option<Vec<Reading>> {
     let text = std::fs::read_to_string(dir.join("accelerometer.txt")).ok()?;
     let out: Vec<Reading> = text

@@ -200,7 +200,8 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 selected: pending.len() + skipped.len(),
                 skipped,
                 body_from_camera: Pose3::identity(),
-                accelerometer: dataset::accelerometer::tum(dir).map(|r| (r, Matrix3::identity())),
+                accelerometer: dataset::accelerometer::tum(dir)
+                    .map(|r| (r, dataset::accelerometer::tum_camera_from_kinect())),
                 accelerometer_note: None,
                 description: format!("TUM RGB-D {}", dir.display()),
                 source: Source::Folder(pending),
