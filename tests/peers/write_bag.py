@@ -9,12 +9,15 @@ sensor_msgs/Imu, and /tf_static for the extrinsics.
          /camera/camera/aligned_depth_to_color/image_raw 16UC1 millimetres)
 
 Usage: write_bag.py euroc|tum DATASET_DIR OUT (mcap|sqlite3) [--frames N] [--no-camera-info]
-       [--encoding ENC] [--depth-half] [--empty] [--chunks zstd|lz4]
+       [--encoding ENC] [--depth-half] [--empty] [--chunks zstd|lz4] [--compressed]
 
+--compressed (tum) publishes as image_transport's plugins do: colour on .../image_raw/compressed
+(JPEG, format "rgb8; jpeg compressed bgr8"), depth on .../image_raw/compressedDepth (format
+"16UC1; compressedDepth png": a 12-byte header, then a 16-bit PNG of millimetres).
 --chunks rewrites the MCAP with Foxglove's `mcap` writer and its chunks compressed so, as
 rosbag2's MCAP plugin writes by default (zstd).
 """
-import argparse, os, struct
+import argparse, io, os, struct
 import numpy as np
 from PIL import Image as PilImage
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -124,7 +127,15 @@ def tum(src, args, put):
     for ns, f in listing("rgb.txt")[: args.frames]:
         px = np.asarray(PilImage.open(f).convert("RGB"))
         enc = args.encoding or "rgb8"
-        msgs.append((ns, f"{ns0}/color/image_raw", "sensor_msgs/msg/Image", image(ns, "camera_color_optical_frame", px, enc)))
+        if args.compressed:
+            buf = io.BytesIO()
+            PilImage.fromarray(px).save(buf, format="JPEG", quality=95)
+            m = T["sensor_msgs/msg/CompressedImage"](header=header(ns, "camera_color_optical_frame"),
+                                                     format="rgb8; jpeg compressed bgr8",
+                                                     data=np.frombuffer(buf.getvalue(), dtype=np.uint8))
+            msgs.append((ns, f"{ns0}/color/image_raw/compressed", "sensor_msgs/msg/CompressedImage", m))
+        else:
+            msgs.append((ns, f"{ns0}/color/image_raw", "sensor_msgs/msg/Image", image(ns, "camera_color_optical_frame", px, enc)))
         if not args.no_camera_info:
             msgs.append((ns, f"{ns0}/color/camera_info", "sensor_msgs/msg/CameraInfo",
                          camera_info(ns, "camera_color_optical_frame", px.shape[1], px.shape[0], kk, [0.0] * 5)))
@@ -133,8 +144,19 @@ def tum(src, args, put):
         mm = ((raw + 2) // 5).astype(np.uint16)  # TUM's 1/5000 m to REP 118's millimetres
         if args.depth_half:
             mm = mm[::2, ::2]
-        msgs.append((ns, f"{ns0}/aligned_depth_to_color/image_raw", "sensor_msgs/msg/Image",
-                     image(ns, "camera_color_optical_frame", mm, "16UC1")))
+        if args.compressed:
+            buf = io.BytesIO()
+            PilImage.fromarray(mm.astype(np.uint16)).save(buf, format="PNG")
+            # compressed_depth_image_transport's ConfigHeader: format (0: INV_DEPTH), two floats.
+            data = struct.pack("<iff", 0, 0.0, 0.0) + buf.getvalue()
+            m = T["sensor_msgs/msg/CompressedImage"](header=header(ns, "camera_color_optical_frame"),
+                                                     format="16UC1; compressedDepth png",
+                                                     data=np.frombuffer(data, dtype=np.uint8))
+            msgs.append((ns, f"{ns0}/aligned_depth_to_color/image_raw/compressedDepth",
+                         "sensor_msgs/msg/CompressedImage", m))
+        else:
+            msgs.append((ns, f"{ns0}/aligned_depth_to_color/image_raw", "sensor_msgs/msg/Image",
+                         image(ns, "camera_color_optical_frame", mm, "16UC1")))
     return msgs
 
 
@@ -150,6 +172,7 @@ def main():
     p.add_argument("--depth-half", action="store_true")
     p.add_argument("--empty", action="store_true")
     p.add_argument("--chunks", choices=["zstd", "lz4"])
+    p.add_argument("--compressed", action="store_true")
     args = p.parse_args()
     plugin = StoragePlugin.MCAP if args.storage == "mcap" else StoragePlugin.SQLITE3
     msgs = [] if args.empty else (euroc if args.kind == "euroc" else tum)(args.src, args, None)

@@ -69,7 +69,8 @@ fn slam(dir: &Path, tag: &str, input: &[&str]) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-fn compare(folder: &Value, bag: &Value, what: &str) {
+/// Same frames tracked and skipped, APE within `tolerance` of the folder's.
+fn compare(folder: &Value, bag: &Value, what: &str, tolerance: f64) {
     for key in ["frames", "tracked", "skipped_no_second_image"] {
         assert_eq!(folder[key], bag[key], "{what}: {key}");
     }
@@ -78,7 +79,7 @@ fn compare(folder: &Value, bag: &Value, what: &str) {
         bag["score"]["ape_rmse_m"].as_f64().unwrap(),
     );
     assert!(
-        (b - f).abs() <= 0.1 * f,
+        (b - f).abs() <= tolerance * f,
         "{what}: APE {b} m from the bag against {f} m from the folder"
     );
     assert_eq!(
@@ -116,7 +117,7 @@ fn euroc_bags_map_as_the_folder_does_in_both_storages() {
             tag,
             &["--bag", bag.to_str().unwrap(), "--gt", gt.to_str().unwrap()],
         );
-        compare(&folder, &got, tag);
+        compare(&folder, &got, tag, 0.1);
         // Levelled by the bag's sensor_msgs/Imu through /tf_static, as the folder by imu0.
         assert!(
             got["up"].as_str().unwrap().starts_with("gravity"),
@@ -141,13 +142,24 @@ fn tum_bags_with_realsense_topics_map_as_the_folder_does() {
     ];
     args.extend(frames);
     let folder = slam(&dir, "folder", &args);
-    for storage in ["mcap", "sqlite3"] {
-        let bag = dir.join(format!("tum_{storage}"));
-        write_bag("tum", storage, &bag, &[]);
+    // Raw pictures in both storages; then as image_transport's plugins publish them (JPEG
+    // colour at quality 95, compressedDepth PNG), which moves the pictures and so the APE.
+    for (tag, storage, extra, tolerance) in [
+        ("mcap", "mcap", &[][..], 0.1),
+        ("sqlite3", "sqlite3", &[][..], 0.1),
+        (
+            "compressed",
+            "mcap",
+            &["--compressed", "--frames", "120"][..],
+            0.25,
+        ),
+    ] {
+        let bag = dir.join(format!("tum_{tag}"));
+        write_bag("tum", storage, &bag, extra);
         let mut args = vec!["--bag", bag.to_str().unwrap(), "--gt", gt.to_str().unwrap()];
         args.extend(frames);
-        let got = slam(&dir, storage, &args);
-        compare(&folder, &got, storage);
+        let got = slam(&dir, tag, &args);
+        compare(&folder, &got, tag, tolerance);
     }
 }
 
