@@ -61,6 +61,13 @@ pub enum MapAction {
     },
     /// Print what a map holds.
     Info { map: PathBuf },
+    /// Merge maps of the same place made from several recordings into one, in the first map's
+    /// frame: each later map is aligned where its keyframes relocalize in the maps before it,
+    /// shared landmarks are fused, and one global bundle adjustment runs over the union.
+    Merge(crate::merge::MergeArgs),
+    /// The offline step: one global bundle adjustment of a map's keyframes and landmarks, then
+    /// the outlying observations and the landmarks they leave unsupported culled.
+    Optimize(crate::merge::OptimizeArgs),
     /// Move a map into the lab's frame: by a given transform, or by three or more points
     /// whose positions are known in both.
     Align {
@@ -199,6 +206,8 @@ pub fn run_map(args: MapArgs) -> Result<()> {
             transform,
             points,
         } => align(&map, &out, transform.as_deref(), points.as_deref()),
+        MapAction::Merge(args) => crate::merge::merge(&args),
+        MapAction::Optimize(args) => crate::merge::optimize(&args),
         MapAction::Info { map } => {
             let m = map::file::load(&map).with_context(|| format!("loading {}", map.display()))?;
             let observations: usize = m.landmarks.iter().map(|l| l.observations.len()).sum();

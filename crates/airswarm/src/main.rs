@@ -8,6 +8,7 @@ mod demo;
 mod encircle;
 mod latency;
 mod localize;
+mod merge;
 mod mission;
 mod resilience;
 mod run;

@@ -71,6 +71,11 @@ pub struct SlamArgs {
     /// Network interface DDS uses (repeat for several; default: every non-loopback one).
     #[arg(long = "ros-interface", requires = "ros")]
     pub ros_interfaces: Vec<String>,
+    /// Pairs a live run keeps waiting while SLAM is busy; a pair finding them all taken is
+    /// dropped and counted. More absorbs slow frames at the cost of lag (a 752x480 stereo pair
+    /// is 0.7 MB).
+    #[arg(long, default_value_t = bag::live::DEFAULT_QUEUE, requires = "ros")]
+    pub ros_queue: usize,
     /// Stop a live run after this long.
     #[arg(long, requires = "ros")]
     pub duration_s: Option<f64>,
@@ -94,7 +99,8 @@ enum Input {
 fn start_live(args: &SlamArgs) -> Result<Input> {
     let choice = args.bag.choice();
     let (topics, imu) = bag::live::topics_for(&choice).map_err(anyhow::Error::msg)?;
-    let (live, rx) = bag::live::Live::new(topics.clone(), Some(imu.clone()), choice);
+    let (live, rx) =
+        bag::live::Live::new(topics.clone(), Some(imu.clone()), choice, args.ros_queue);
     let subscriptions = bag::live::subscriptions(&topics, Some(&imu));
     let options = ros::listen::ListenOptions {
         domain_id: args.ros_domain,

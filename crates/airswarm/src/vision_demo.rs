@@ -94,6 +94,7 @@ fn sweep_and_slam(
         ros_interfaces: Vec::new(),
         duration_s: None,
         idle_s: 5.0,
+        ros_queue: bag::live::DEFAULT_QUEUE,
     })?;
     Ok(map)
 }

@@ -312,6 +312,9 @@ fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
     mapper
         .arg(env!("CARGO_BIN_EXE_airswarm"))
         .args(["slam", "--ros", "--ros-interface", "lo"])
+        // A queue for the whole recording: how many pairs a busy SLAM drops depends on the
+        // machine's load, whether the network delivered every message does not.
+        .args(["--ros-queue", "100"])
         .args(["--left", "/cam0/image_raw", "--right", "/cam1/image_raw"])
         .args(["--imu", "/imu0", "--idle-s", "3", "--json", "--out"])
         .arg(dir.join("live.map"))
@@ -342,11 +345,8 @@ fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
     let live: Value = serde_json::from_slice(&out.stdout).unwrap();
     let heard = &live["live"];
     assert_eq!(heard["pictures"], 95, "{heard}");
-    let dropped = 95 - heard["paired"].as_u64().unwrap();
-    assert!(
-        dropped as f64 <= 0.01 * 95.0,
-        "{dropped} of 95 pairs dropped: {heard}"
-    );
+    assert_eq!(heard["paired"], 95, "{heard}");
+    assert_eq!(heard["dropped_busy"], 0, "{heard}");
     assert_eq!(heard["ended"], "the topics fell silent (--idle-s)");
     let off = offline["score"]["ape_rmse_m"].as_f64().unwrap();
     assert!(

@@ -1,7 +1,7 @@
 //! Live camera topics as a sequence: messages heard (as CDR bytes, from whatever subscribes)
 //! set the cameras up once their camera_info and first pictures have come, then pair by stamp
-//! and wait for the consumer in a queue of [`QUEUE`]; a pair that finds the queue full is
-//! dropped and counted (the SLAM was busy), never queued without bound. IMU messages are kept
+//! and wait for the consumer in a bounded queue ([`DEFAULT_QUEUE`] pairs unless told); a pair that
+//! finds the queue full is dropped and counted (the SLAM was busy), never queued without bound. IMU messages are kept
 //! for levelling.
 
 use crate::pair::{Paired, Pairer, Stamped, RGBD_TOLERANCE_NS, STEREO_TOLERANCE_NS};
@@ -11,8 +11,8 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-/// Pairs waiting for the consumer.
-pub const QUEUE: usize = 2;
+/// Pairs waiting for the consumer: a live camera's newest pictures matter more than a backlog.
+pub const DEFAULT_QUEUE: usize = 2;
 
 /// What a topic carries, for the subscriber.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,8 +109,9 @@ impl Live {
         topics: Topics,
         imu: Option<String>,
         choice: TopicChoice,
+        queue: usize,
     ) -> (Live, Receiver<RawPair>) {
-        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
+        let (tx, rx) = std::sync::mpsc::sync_channel(queue.max(1));
         let tolerance = match topics {
             Topics::Stereo { .. } => STEREO_TOLERANCE_NS,
             Topics::Rgbd { .. } => RGBD_TOLERANCE_NS,

@@ -335,7 +335,13 @@ impl MapBuilder {
         let rf = undistorted(&rig.right, self.orb.extract(right)?);
         measure_stereo(&self.options, rig, &mut lf, &rf);
         let world_from_camera = world_from_body.compose(&rig.body_from_left);
-        Ok(self.add_keyframe(&rig.left, stamp_s, index, world_from_camera, lf))
+        let baseline_m = rig
+            .body_from_right
+            .inverse()
+            .compose(&rig.body_from_left)
+            .translation_m
+            .norm();
+        Ok(self.add_keyframe(&rig.left, stamp_s, index, world_from_camera, lf, baseline_m))
     }
 
     /// Adds a colour (gray) image with its registered depth image (`depth_per_m` units per metre,
@@ -360,7 +366,14 @@ impl MapBuilder {
             depth,
             depth_per_m,
         )?;
-        Ok(self.add_keyframe(camera, stamp_s, index, *world_from_camera, features))
+        Ok(self.add_keyframe(
+            camera,
+            stamp_s,
+            index,
+            *world_from_camera,
+            features,
+            crate::RGBD_VIRTUAL_BASELINE_M,
+        ))
     }
 
     fn add_keyframe(
@@ -370,6 +383,7 @@ impl MapBuilder {
         index: u32,
         world_from_camera: Pose3,
         features: Vec<MeasuredFeature>,
+        depth_baseline_m: f64,
     ) -> KeyframeReport {
         let o = self.options;
         let id = self.keyframes.len() as u32;
@@ -487,6 +501,11 @@ impl MapBuilder {
             landmarks: landmark_of,
             bow: Vec::new(),
             nodes: Vec::new(),
+            depth_m: features
+                .iter()
+                .map(|f| f.point_camera.map_or(f32::NAN, |p| p.z as f32))
+                .collect(),
+            depth_baseline_m: depth_baseline_m as f32,
         });
         report
     }

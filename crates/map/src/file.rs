@@ -8,7 +8,7 @@ use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"AIRSWMAP";
 /// Bumped whenever the payload's layout changes; older or newer files are refused by name.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER_BYTES: usize = 24;
 
 #[derive(Debug, thiserror::Error)]

@@ -111,7 +111,18 @@ pub struct Keyframe {
     pub bow: BowVector,
     /// Each keypoint's vocabulary node at [`Map::node_depth`] (the direct index).
     pub nodes: Vec<u32>,
+    /// Each keypoint's depth along the optical axis as measured when the keyframe was made (a
+    /// stereo match or the depth image; metres), NaN where none: what holds a map's scale when
+    /// it is adjusted again (`map merge`, `map optimize`).
+    pub depth_m: Vec<f32>,
+    /// The baseline whose pixel noise those depths carry: the stereo rig's, or a depth camera's
+    /// virtual one ([`RGBD_VIRTUAL_BASELINE_M`]); 0 when there are none.
+    pub depth_baseline_m: f32,
 }
+
+/// A depth camera's depth error modelled as a stereo rig's of this baseline (ORB-SLAM's
+/// `bf / fx` for the Kinect).
+pub const RGBD_VIRTUAL_BASELINE_M: f64 = 0.075;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Landmark {
@@ -224,6 +235,7 @@ impl Map {
                 || k.landmarks.len() != n
                 || k.nodes.len() != n
                 || k.undistorted_px.len() != n
+                || k.depth_m.len() != n
             {
                 return Err(format!(
                     "keyframe {i}: per-keypoint arrays differ in length"
@@ -231,6 +243,9 @@ impl Map {
             }
             if k.landmarks.iter().any(|&l| l != NO_LANDMARK && l >= nl) {
                 return Err(format!("keyframe {i} refers to a missing landmark"));
+            }
+            if !(k.depth_baseline_m.is_finite() && k.depth_baseline_m >= 0.0) {
+                return Err(format!("keyframe {i}: invalid depth baseline"));
             }
             if k.world_from_camera.pose().is_none() || !(k.camera.fx > 0.0 && k.camera.fy > 0.0) {
                 return Err(format!("keyframe {i}: invalid pose or camera"));

@@ -84,10 +84,11 @@ fn round_trip_and_damage() {
         Err(MapFileError::NotAMap)
     ));
     let mut v = bytes.clone();
-    v[8] = 2;
+    // A version 1 file (before keyframes kept their depths) is refused by name.
+    v[8] = 1;
     assert!(matches!(
         file::from_bytes(&v),
-        Err(MapFileError::Version { found: 2 })
+        Err(MapFileError::Version { found: 1 })
     ));
     assert!(matches!(
         file::from_bytes(&bytes[..bytes.len() - 1]),

@@ -117,11 +117,16 @@ pub struct Localization {
     /// Solved from the tracking prior (true), or on its own (false).
     pub tracked: bool,
     pub times: StageTimes,
+    /// The inliers of the final pose: (query feature, map landmark).
+    pub matched: Vec<(u32, u32)>,
 }
 
 thread_local! {
     static ORB: RefCell<Option<Orb>> = const { RefCell::new(None) };
 }
+
+/// `T_camera_world` and its inliers (query feature, landmark).
+type Solved = (Pose3, Vec<(u32, u32)>);
 
 struct Query {
     ideal_px: Vec<(f64, f64)>,
@@ -153,6 +158,31 @@ impl Relocalizer {
 
     pub fn map(&self) -> &Map {
         &self.map
+    }
+
+    /// Localizes features already extracted (another map's keyframe, when maps are merged) on
+    /// their own, as [`Relocalizer::localize`]: `ideal_px` are their ideal-pinhole pixels in
+    /// `camera`, in the features' order.
+    pub fn localize_features(
+        &self,
+        features: Features,
+        ideal_px: Vec<(f64, f64)>,
+        camera: &Camera,
+    ) -> Result<Localization, RelocError> {
+        self.solve(&Query { ideal_px, features }, camera)
+    }
+
+    /// As [`Relocalizer::localize_features`] from the pose `predicted` (`T_camera_world`), as
+    /// [`Relocalizer::track`] but with no fallback: None when the landmarks projected with it
+    /// find no consensus.
+    pub fn track_features(
+        &self,
+        features: Features,
+        ideal_px: Vec<(f64, f64)>,
+        camera: &Camera,
+        predicted: &Pose3,
+    ) -> Result<Option<Localization>, RelocError> {
+        self.solve_tracked(&Query { ideal_px, features }, camera, predicted)
     }
 
     /// Localizes one image taken by `camera` (raw, distorted pixels).
@@ -282,9 +312,10 @@ impl Relocalizer {
         pairs.sort_unstable();
         times.matching = t.elapsed();
         let t = Instant::now();
-        let Some((pose, inliers)) = self.verify(q, camera, &pairs, &landmarks)? else {
+        let Some((pose, matched)) = self.verify(q, camera, &pairs, &landmarks)? else {
             return Ok(None);
         };
+        let inliers = matched.len();
         times.pnp = t.elapsed();
         if inliers < o.min_inliers {
             return Ok(None);
@@ -302,6 +333,7 @@ impl Relocalizer {
             best_keyframe: near.first().copied(),
             tracked: true,
             times,
+            matched,
         }))
     }
 
@@ -376,6 +408,7 @@ impl Relocalizer {
             best_keyframe: best,
             tracked: false,
             times,
+            matched: Vec::new(),
         };
 
         let t = Instant::now();
@@ -475,13 +508,14 @@ impl Relocalizer {
         times.matching = t.elapsed();
 
         let t = Instant::now();
-        let Some((pose, inliers)) =
+        let Some((pose, matched)) =
             self.verify(q, camera, &pairs, &self.landmarks_around(&candidates))?
         else {
             times.pnp = t.elapsed();
             return Ok(lost(times, pairs.len(), best));
         };
         times.pnp = t.elapsed();
+        let inliers = matched.len();
         let quality = if inliers >= o.good_inliers {
             Quality::Good
         } else if inliers >= o.min_inliers {
@@ -501,19 +535,20 @@ impl Relocalizer {
             best_keyframe: best,
             tracked: false,
             times,
+            matched,
         })
     }
 
     /// RANSAC over the (query feature, landmark) `pairs`, then the guided search over
     /// `landmarks` ([`Relocalizer::landmarks_around`] the keyframes the pairs came from):
-    /// `T_camera_world` and its inliers, or None with no consensus.
+    /// `T_camera_world` and its inlier pairs, or None with no consensus.
     fn verify(
         &self,
         q: &Query,
         camera: &Camera,
         pairs: &[(usize, u32)],
         landmarks: &[u32],
-    ) -> Result<Option<(Pose3, usize)>, RelocError> {
+    ) -> Result<Option<Solved>, RelocError> {
         let (o, map) = (&self.options, &*self.map);
         let points: Vec<Vector3<f64>> = pairs
             .iter()
@@ -536,7 +571,11 @@ impl Relocalizer {
         else {
             return Ok(None);
         };
-        let start_inliers = solution.inliers.len();
+        let start_inliers = solution
+            .inliers
+            .iter()
+            .map(|&i| (pairs[i].0 as u32, pairs[i].1))
+            .collect();
         self.guided(
             q,
             camera,
@@ -557,8 +596,8 @@ impl Relocalizer {
         pinhole: &Pinhole,
         landmarks: &[u32],
         start: Pose3,
-        start_inliers: usize,
-    ) -> Result<(Pose3, usize), RelocError> {
+        start_inliers: Vec<(u32, u32)>,
+    ) -> Result<Solved, RelocError> {
         let o = &self.options;
         let map = &*self.map;
 
@@ -622,7 +661,10 @@ impl Relocalizer {
                 break;
             }
             pose = vision::refine(&points, &pixels, &sigmas, &chosen, pinhole, &pose);
-            inliers = vision::inliers(&pose, &points, &pixels, &sigmas, pinhole, o.pnp.chi2).len();
+            inliers = vision::inliers(&pose, &points, &pixels, &sigmas, pinhole, o.pnp.chi2)
+                .into_iter()
+                .map(|i| (pairs[i].0 as u32, pairs[i].1))
+                .collect();
         }
         Ok((pose, inliers))
     }

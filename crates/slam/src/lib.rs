@@ -106,7 +106,7 @@ impl Default for SlamOptions {
         build.max_depth_m = 6.0;
         SlamOptions {
             build,
-            rgbd_baseline_m: 0.075,
+            rgbd_baseline_m: map::RGBD_VIRTUAL_BASELINE_M,
             min_inliers: 30,
             local_window: 10,
             max_keyframe_gap: 30,

@@ -983,6 +983,16 @@ pub(crate) fn to_map(
                 .collect(),
             bow: Vec::new(),
             nodes: Vec::new(),
+            // The right-image column (stereo, or the depth camera's virtual one) as depth.
+            depth_m: k
+                .measurements
+                .iter()
+                .map(|m| match m.ur {
+                    Some(ur) if m.u - ur > 0.0 => (lens.bf / (m.u - ur)) as f32,
+                    _ => f32::NAN,
+                })
+                .collect(),
+            depth_baseline_m: (lens.bf / lens.pinhole.fx) as f32,
         })
         .collect();
     Ok(map::build::assemble(

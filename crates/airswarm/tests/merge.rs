@@ -1,0 +1,273 @@
+//! Multi-session maps, each session mapped by SLAM alone and merged with `map merge`: the
+//! shared EuRoC micro as two recordings overlapping by eight pairs (0-47 and 40-94; the rig
+//! barely moves in them, so each half already covers the rest), and the TUM teddy sequence,
+//! whose camera circles the bear, as two recordings overlapping by twenty frames (5-110 and
+//! 90-199), where each half alone relocalizes only the part it saw. The merged map relocalizes
+//! every picture as the one-session map does; `map optimize` keeps it so; maps of two different
+//! places are refused.
+
+mod common;
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn airswarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_airswarm"))
+}
+
+fn data(rel: &str) -> PathBuf {
+    common::root().join("../shared/data").join(rel)
+}
+
+fn euroc() -> PathBuf {
+    data("euroc-v1-01-micro")
+}
+
+fn euroc_gt() -> PathBuf {
+    euroc().join("groundtruth_external/V1_01_easy_openvins_vicon2gt_tum_20hz.txt")
+}
+
+fn json_of(cmd: &mut Command) -> Value {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// `slam --sequential` of the EuRoC `frames` into `tag.map`.
+fn slam(dir: &Path, tag: &str, frames: &str) -> PathBuf {
+    let map = dir.join(format!("{tag}.map"));
+    json_of(
+        airswarm()
+            .arg("slam")
+            .arg("--euroc")
+            .arg(euroc())
+            .args(["--frames", frames, "--sequential", "--json", "--out"])
+            .arg(&map)
+            .arg("--trajectory")
+            .arg(dir.join(format!("{tag}.tum"))),
+    );
+    map
+}
+
+/// Every left picture relocalized in `map`, scored SE(3)-aligned (a SLAM map has its own frame).
+fn reloc(map: &Path, dir: &Path, tag: &str) -> Value {
+    json_of(
+        airswarm()
+            .args(["reloc", "eval", "--map"])
+            .arg(map)
+            .arg("--euroc")
+            .arg(euroc())
+            .arg("--gt")
+            .arg(euroc_gt())
+            .args(["--align", "se3", "--json", "--out"])
+            .arg(dir.join(tag)),
+    )
+}
+
+fn merge(dir: &Path, maps: &[&Path], out: &str) -> std::process::Output {
+    airswarm()
+        .args(["map", "merge"])
+        .args(maps)
+        .arg("--out")
+        .arg(dir.join(out))
+        .arg("--json")
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
+    let dir = common::scratch("merge-euroc");
+    std::fs::create_dir_all(&dir).unwrap();
+    let whole = slam(&dir, "whole", "all");
+    let first = slam(&dir, "first", "0-47");
+    let second = slam(&dir, "second", "40-94");
+
+    let out = merge(&dir, &[&first, &second], "merged.map");
+    assert!(
+        out.status.success(),
+        "map merge: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let overlap = &report["overlaps"][0];
+    assert!(overlap["agreeing"].as_u64().unwrap() >= 2, "{report:#}");
+    assert!(
+        overlap["fused_landmarks"].as_u64().unwrap() >= 100,
+        "the overlap's landmarks are fused, not duplicated: {report:#}"
+    );
+    let a = &report["adjustment"];
+    assert!(
+        a["final_rms_px"].as_f64().unwrap() <= a["initial_rms_px"].as_f64().unwrap(),
+        "{report:#}"
+    );
+
+    let one = reloc(&whole, &dir, "whole");
+    let merged = reloc(&dir.join("merged.map"), &dir, "merged");
+    assert_eq!(merged["frames"], 95, "{merged}");
+    assert!(
+        merged["success_rate"].as_f64().unwrap() >= 0.99,
+        "merged: {merged}"
+    );
+    let (ape_one, ape_merged) = (
+        one["ape_rmse_m"].as_f64().unwrap(),
+        merged["ape_rmse_m"].as_f64().unwrap(),
+    );
+    assert!(ape_merged <= 0.01, "merged map: APE {ape_merged} m");
+    assert!(
+        ape_merged <= 1.2 * ape_one,
+        "merged map APE {ape_merged} m against one session's {ape_one} m"
+    );
+
+    // The offline step on the merged map keeps it as good.
+    let optimized = json_of(
+        airswarm()
+            .args(["map", "optimize"])
+            .arg(dir.join("merged.map"))
+            .arg("--out")
+            .arg(dir.join("optimized.map"))
+            .arg("--json"),
+    );
+    // Culling drops what the adjustment found outlying, not the map.
+    assert!(
+        optimized["landmarks"].as_f64().unwrap() >= 0.9 * report["landmarks"].as_f64().unwrap(),
+        "{optimized}"
+    );
+    let again = reloc(&dir.join("optimized.map"), &dir, "optimized");
+    assert!(again["success_rate"].as_f64().unwrap() >= 0.99, "{again}");
+    assert!(
+        again["ape_rmse_m"].as_f64().unwrap() <= 1.2 * ape_one,
+        "{again}"
+    );
+}
+
+/// TUM teddy `frames` by RGB-D SLAM into `tag.map`.
+fn slam_tum(dir: &Path, tag: &str, frames: &str) -> PathBuf {
+    let tum = data("tum-fr3-teddy-200");
+    let map = dir.join(format!("{tag}.map"));
+    json_of(
+        airswarm()
+            .arg("slam")
+            .arg("--tum")
+            .arg(&tum)
+            .arg("--camera")
+            .arg(tum.join("camera.yaml"))
+            .args(["--frames", frames, "--sequential", "--json", "--out"])
+            .arg(&map)
+            .arg("--trajectory")
+            .arg(dir.join(format!("{tag}.tum"))),
+    );
+    map
+}
+
+fn reloc_tum(map: &Path, dir: &Path, tag: &str) -> Value {
+    let tum = data("tum-fr3-teddy-200");
+    json_of(
+        airswarm()
+            .args(["reloc", "eval", "--map"])
+            .arg(map)
+            .arg("--tum")
+            .arg(&tum)
+            .arg("--camera")
+            .arg(tum.join("camera.yaml"))
+            .args(["--frames", "5-199:2", "--align", "se3", "--json", "--out"])
+            .arg(dir.join(tag)),
+    )
+}
+
+#[test]
+fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
+    let dir = common::scratch("merge-tum");
+    std::fs::create_dir_all(&dir).unwrap();
+    let whole = slam_tum(&dir, "whole", "5-199");
+    let first = slam_tum(&dir, "first", "5-110");
+    let second = slam_tum(&dir, "second", "90-199");
+    let out = merge(&dir, &[&first, &second], "merged.map");
+    assert!(
+        out.status.success(),
+        "map merge: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let o = &report["overlaps"][0];
+    // The overlap is twenty of the second session's frames: some of its keyframes, not all.
+    let (localized, keyframes) = (
+        o["localized"].as_u64().unwrap(),
+        o["keyframes"].as_u64().unwrap(),
+    );
+    assert!(
+        o["agreeing"].as_u64().unwrap() >= 5 && localized < keyframes,
+        "{report:#}"
+    );
+    assert!(o["residual_m"].as_f64().unwrap() <= 0.03, "{report:#}");
+    let a = &report["adjustment"];
+    assert!(
+        a["final_rms_px"].as_f64().unwrap() < a["initial_rms_px"].as_f64().unwrap(),
+        "{report:#}"
+    );
+
+    let one = reloc_tum(&whole, &dir, "whole");
+    let merged = reloc_tum(&dir.join("merged.map"), &dir, "merged");
+    for half in [&first, &second] {
+        let h = reloc_tum(half, &dir, "half");
+        assert!(
+            h["success_rate"].as_f64().unwrap() < 0.9,
+            "one session alone covers only its part of the circle: {h}"
+        );
+    }
+    assert!(merged["success_rate"].as_f64().unwrap() >= 0.99, "{merged}");
+    let (ape_one, ape_merged) = (
+        one["ape_rmse_m"].as_f64().unwrap(),
+        merged["ape_rmse_m"].as_f64().unwrap(),
+    );
+    assert!(
+        ape_merged <= 1.2 * ape_one,
+        "merged map APE {ape_merged} m against one session's {ape_one} m"
+    );
+}
+
+#[test]
+fn maps_of_different_places_are_refused() {
+    let dir = common::scratch("merge-apart");
+    std::fs::create_dir_all(&dir).unwrap();
+    let room = slam(&dir, "room", "0-30");
+    let teddy = slam_tum(&dir, "teddy", "5-60");
+    for pair in [
+        [room.as_path(), teddy.as_path()],
+        [teddy.as_path(), room.as_path()],
+    ] {
+        let out = merge(&dir, &pair, "islands.map");
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("shares no place") && err.contains("two islands"),
+            "{err}"
+        );
+        assert!(!dir.join("islands.map").exists());
+    }
+
+    // A map merged with itself (the same place twice) is one map, every landmark fused.
+    let out = merge(&dir, &[&room, &room], "twice.map");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let o = &report["overlaps"][0];
+    assert_eq!(o["localized"], o["keyframes"], "{report:#}");
+    assert!(o["residual_m"].as_f64().unwrap() < 0.005, "{report:#}");
+    assert!(
+        o["translation_m"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|v| v.as_f64().unwrap().abs() < 0.01),
+        "{report:#}"
+    );
+}
