@@ -40,6 +40,26 @@ pub enum AtlasError {
         needed: usize,
     },
     #[error(
+        "{name} is not one alignment away from {before}: of its {localized} keyframes \
+         relocalized there only {agreeing} agree on where it lies. The maps disagree in \
+         geometry or scale (a map known only up to scale needs --sim3)"
+    )]
+    Inconsistent {
+        name: String,
+        before: String,
+        localized: usize,
+        agreeing: usize,
+    },
+    #[error(
+        "{name} is at {scale:.3} times the scale of {before} where they overlap: a metric map \
+         should be at 1; merge a map known only up to scale with --sim3"
+    )]
+    Scale {
+        name: String,
+        before: String,
+        scale: f64,
+    },
+    #[error(
         "{name}'s features were extracted with ORB scale {added_scale} over {added_levels} \
          levels, {first}'s with {first_scale} over {first_levels}: rebuild one of them with the \
          other's settings"
@@ -66,6 +86,10 @@ pub enum AtlasError {
     #[error(transparent)]
     Build(#[from] BuildError),
 }
+
+/// How far from 1 the scale between two metric maps may come out (their stereo or depth
+/// calibrations differ by a little) before the merge is refused as a scale mismatch.
+pub const MAX_SCALE_ERROR: f64 = 0.05;
 
 #[derive(Debug, Clone, Copy)]
 pub struct MergeOptions {
@@ -277,6 +301,7 @@ fn consensus(
     added: &Map,
     options: &MergeOptions,
     name: &str,
+    before: &str,
 ) -> Result<Result<Agreement, usize>, AtlasError> {
     let turn_of = |f: &Fix| {
         f.world_from_camera.rotation * pose_of(&added.keyframes[f.keyframe]).rotation.transpose()
@@ -339,23 +364,33 @@ fn consensus(
             from.iter().sum::<Vector3<f64>>() / n,
             to.iter().sum::<Vector3<f64>>() / n,
         );
-        let scale = if options.with_scale {
-            let span_m = to.iter().map(|p| (p - mean_to).norm()).fold(0.0, f64::max) * 2.0;
-            let spread: f64 = from.iter().map(|p| (p - mean_from).norm_squared()).sum();
-            if span_m < options.min_span_m || spread <= 0.0 {
-                return Err(AtlasError::Degenerate {
-                    name: name.to_string(),
-                    span_m,
-                    min_m: options.min_span_m,
-                });
-            }
+        let span_m = to.iter().map(|p| (p - mean_to).norm()).fold(0.0, f64::max) * 2.0;
+        let spread: f64 = from.iter().map(|p| (p - mean_from).norm_squared()).sum();
+        let fitted = (span_m >= options.min_span_m && spread > 0.0).then(|| {
             from.iter()
                 .zip(&to)
                 .map(|(f, t)| (t - mean_to).dot(&(rotation * (f - mean_from))))
                 .sum::<f64>()
                 / spread
-        } else {
-            1.0
+        });
+        let scale = match (options.with_scale, fitted) {
+            (true, Some(s)) => s,
+            (true, None) => {
+                return Err(AtlasError::Degenerate {
+                    name: name.to_string(),
+                    span_m,
+                    min_m: options.min_span_m,
+                })
+            }
+            // A metric map seen from far enough apart must come out at its own scale.
+            (false, Some(s)) if (s - 1.0).abs() > MAX_SCALE_ERROR => {
+                return Err(AtlasError::Scale {
+                    name: name.to_string(),
+                    before: before.to_string(),
+                    scale: s,
+                })
+            }
+            (false, _) => 1.0,
         };
         let sim = Similarity {
             rotation,
@@ -429,10 +464,19 @@ fn merge_one(
         sim,
         support,
         residual_m,
-    } = match consensus(&fixes, &added, options, &name)? {
+    } = match consensus(&fixes, &added, options, &name, before)? {
         Ok(found) => found,
         Err(agreeing) => return Err(no_overlap(agreeing)),
     };
+    // Look-alike places relocalize a few keyframes wrongly; most must agree.
+    if 2 * support.len() < fixes.len() {
+        return Err(AtlasError::Inconsistent {
+            name,
+            before: before.to_string(),
+            localized: fixes.len(),
+            agreeing: support.len(),
+        });
+    }
 
     // Every added keyframe, aligned, looks for the base's landmarks around where it now is.
     let mut votes: HashMap<u32, HashMap<u32, usize>> = HashMap::new();
