@@ -62,6 +62,11 @@ pub struct SlamArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Add this recording to an existing map, whose frame is kept: the recording is mapped,
+    /// then merged where its keyframes relocalize in MAP (as `map merge`). --out gets the
+    /// extended map, --trajectory the recording in MAP's frame.
+    #[arg(long, value_name = "MAP")]
+    pub extend: Option<PathBuf>,
     /// Map live ROS 2 topics (realsense-ros's stereo pair unless --left/--right or
     /// --rgb/--depth say otherwise) as they arrive; ends on Ctrl-C, --duration-s or --idle-s.
     #[arg(long, conflicts_with_all = ["euroc", "tum", "bag"])]
@@ -238,6 +243,63 @@ struct Summary {
     score: Option<Score>,
     /// Live runs: what was heard and why the run ended.
     live: Option<LiveReport>,
+    /// With --extend: where the recording went in the existing map.
+    extend: Option<ExtendReport>,
+}
+
+#[derive(serde::Serialize)]
+struct ExtendReport {
+    map: String,
+    keyframes_before: usize,
+    /// This recording's keyframes, those relocalized in the map, and those agreeing.
+    keyframes_added: usize,
+    localized: usize,
+    agreeing: usize,
+    residual_m: f64,
+    fused_landmarks: usize,
+    keyframes: usize,
+    landmarks: usize,
+}
+
+/// Merges the recording's map into the existing map at `path` (whose frame is kept) and moves
+/// the trajectory and landmarks there.
+fn extend(result: &mut slam::SlamResult, path: &Path) -> Result<ExtendReport> {
+    let existing = map::file::load(path).with_context(|| format!("loading {}", path.display()))?;
+    let keyframes_before = existing.keyframes.len();
+    let (map, report) = atlas::merge(
+        vec![
+            (path.display().to_string(), existing),
+            ("this recording".to_string(), result.map.clone()),
+        ],
+        &atlas::MergeOptions::default(),
+    )
+    .with_context(|| format!("extending {}", path.display()))?;
+    let Some(o) = report.overlaps.first() else {
+        bail!("extending {}: nothing was merged", path.display());
+    };
+    for e in result
+        .trajectory
+        .iter_mut()
+        .chain(result.keyframes.iter_mut())
+    {
+        e.world_from_camera = o.place(&e.world_from_camera);
+    }
+    for p in result.landmarks_w.iter_mut() {
+        *p = o.place_point(*p);
+    }
+    let out = ExtendReport {
+        map: path.display().to_string(),
+        keyframes_before,
+        keyframes_added: o.keyframes,
+        localized: o.localized,
+        agreeing: o.agreeing,
+        residual_m: o.residual_m,
+        fused_landmarks: o.fused_landmarks,
+        keyframes: map.keyframes.len(),
+        landmarks: map.landmarks.len(),
+    };
+    result.map = map;
+    Ok(out)
 }
 
 #[derive(serde::Serialize)]
@@ -442,6 +504,10 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
         };
         Some(result.level(accelerometer.as_ref().map(|(r, c)| (r.as_slice(), *c))))
     };
+    let extended = match &args.extend {
+        Some(path) => Some(extend(&mut result, path)?),
+        None => None,
+    };
     let wall_s = started.elapsed().as_secs_f64();
 
     let est = to_trajectory(&result.trajectory, &body_from_camera);
@@ -526,10 +592,17 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
                 })
             }
         },
+        extend: extended,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());
+    }
+    if let Some(x) = &summary.extend {
+        println!(
+            "extended        {}: {} keyframes + {} of this recording ({} relocalized there, {} agreeing within {:.3} m), {} landmarks fused: {} keyframes, {} landmarks",
+            x.map, x.keyframes_before, x.keyframes_added, x.localized, x.agreeing, x.residual_m, x.fused_landmarks, x.keyframes, x.landmarks
+        );
     }
     println!("frames          {} ({} tracked, {} relocalized, {} lost, {} before initializing, {} skipped)",
         summary.frames, summary.tracked, summary.relocalized, summary.lost, summary.not_initialized, summary.skipped_no_second_image);

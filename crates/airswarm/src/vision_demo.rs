@@ -95,6 +95,7 @@ fn sweep_and_slam(
         duration_s: None,
         idle_s: 5.0,
         ros_queue: bag::live::DEFAULT_QUEUE,
+        extend: None,
     })?;
     Ok(map)
 }

@@ -229,6 +229,64 @@ fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
         ape_merged <= 1.2 * ape_one,
         "merged map APE {ape_merged} m against one session's {ape_one} m"
     );
+
+    // `slam --extend`: the second recording mapped into the first map, its trajectory in the
+    // first map's frame (where the two overlap, within 2 cm of the first session's poses).
+    let tum = data("tum-fr3-teddy-200");
+    let extended = json_of(
+        airswarm()
+            .arg("slam")
+            .arg("--tum")
+            .arg(&tum)
+            .arg("--camera")
+            .arg(tum.join("camera.yaml"))
+            .args(["--frames", "90-199", "--sequential", "--json", "--extend"])
+            .arg(&first)
+            .arg("--out")
+            .arg(dir.join("extended.map"))
+            .arg("--trajectory")
+            .arg(dir.join("extended.tum")),
+    );
+    assert_eq!(
+        extended["extend"]["keyframes"].as_u64().unwrap(),
+        extended["extend"]["keyframes_before"].as_u64().unwrap()
+            + extended["extend"]["keyframes_added"].as_u64().unwrap(),
+        "{extended:#}"
+    );
+    let rows = |path: &Path| -> Vec<[f64; 4]> {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| {
+                let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                [v[0], v[1], v[2], v[3]]
+            })
+            .collect()
+    };
+    let (before, after) = (
+        rows(&dir.join("first.tum")),
+        rows(&dir.join("extended.tum")),
+    );
+    let mut shared = 0;
+    for a in &after {
+        if let Some(b) = before.iter().find(|b| (b[0] - a[0]).abs() < 1e-4) {
+            let d = ((a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2) + (a[3] - b[3]).powi(2)).sqrt();
+            assert!(
+                d < 0.02,
+                "frame at {}: {d} m from the first session's",
+                a[0]
+            );
+            shared += 1;
+        }
+    }
+    assert!(shared >= 15, "{shared} frames in both sessions");
+    let ext = reloc_tum(&dir.join("extended.map"), &dir, "extended");
+    assert!(ext["success_rate"].as_f64().unwrap() >= 0.99, "{ext}");
+    assert!(
+        ext["ape_rmse_m"].as_f64().unwrap() <= 1.2 * ape_one,
+        "{ext}"
+    );
 }
 
 #[test]

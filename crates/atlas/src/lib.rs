@@ -150,6 +150,21 @@ pub struct Overlap {
     pub attached_observations: usize,
 }
 
+impl Overlap {
+    /// A camera of the added map (`T_added_camera`) in the first map's frame.
+    pub fn place(&self, world_from_camera: &Pose3) -> Pose3 {
+        Pose3 {
+            rotation: self.first_from_added.rotation * world_from_camera.rotation,
+            translation_m: self.place_point(world_from_camera.translation_m),
+        }
+    }
+
+    /// A point of the added map in the first map's frame.
+    pub fn place_point(&self, p: Vector3<f64>) -> Vector3<f64> {
+        self.scale * (self.first_from_added.rotation * p) + self.first_from_added.translation_m
+    }
+}
+
 /// What a global bundle adjustment did.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Adjustment {
