@@ -5,6 +5,8 @@ sensor-data QoS), camera_info beside each, /imu0 (sensor_msgs/Imu at 200 Hz), an
 The pictures go out at their recorded rate (20 Hz), stamped with their recorded stamps.
 
 Usage: publish_camera.py EUROC_DIR [--wait-s S] [--frames N]
+It publishes once every topic has a subscriber (waiting at most S seconds), so how long
+discovery takes on a loaded machine never loses pictures.
 Prints one JSON line when done: pairs published."""
 import argparse, json, os, time
 import numpy as np
@@ -14,7 +16,7 @@ from ros2_types import *  # noqa: F401,F403
 
 p = argparse.ArgumentParser()
 p.add_argument("euroc")
-p.add_argument("--wait-s", type=float, default=3.0)
+p.add_argument("--wait-s", type=float, default=60.0)
 p.add_argument("--frames", type=int)
 args = p.parse_args()
 
@@ -65,7 +67,13 @@ def transform(ns, child, m):
 
 first = cams["cam0"]["pixels"][0][0]
 tf.write(TFMessage(transforms=[transform(first, c, cams[c]["t_bs"]) for c in ("cam0", "cam1")]))
-time.sleep(args.wait_s)  # discovery
+writers = [c[k] for c in cams.values() for k in ("image", "camera_info")] + [imu, tf]
+deadline = time.monotonic() + args.wait_s
+while not all(w.get_matched_subscriptions() for w in writers):
+    if time.monotonic() > deadline:
+        raise SystemExit(f"no subscriber on every topic after {args.wait_s} s")
+    time.sleep(0.05)
+time.sleep(0.5)  # the subscriber's side of the match
 start = time.monotonic()
 published = 0
 imu_at = 0

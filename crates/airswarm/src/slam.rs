@@ -81,6 +81,9 @@ pub struct SlamArgs {
     /// is 0.7 MB).
     #[arg(long, default_value_t = bag::live::DEFAULT_QUEUE, requires = "ros")]
     pub ros_queue: usize,
+    /// How long a live run waits for the cameras' first camera_info and pictures.
+    #[arg(long, default_value_t = 30.0, requires = "ros")]
+    pub ros_wait_s: f64,
     /// Stop a live run after this long.
     #[arg(long, requires = "ros")]
     pub duration_s: Option<f64>,
@@ -125,7 +128,7 @@ fn start_live(args: &SlamArgs) -> Result<Input> {
     );
     let stop = ctrl_c_flag();
     let waited = Instant::now();
-    let limit_s = args.idle_s.max(10.0);
+    let limit_s = args.ros_wait_s;
     let setup = loop {
         if let Some(s) = live.setup().ok().flatten() {
             break s;

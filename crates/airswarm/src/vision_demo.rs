@@ -71,6 +71,7 @@ fn sweep_and_slam(
         baseline_m: 0.095,
         radius_m,
         path,
+        centre_y_m: 0.0,
     })?;
     let map = dir.join(format!("{name}.map"));
     crate::slam::run(crate::slam::SlamArgs {
@@ -96,6 +97,7 @@ fn sweep_and_slam(
         idle_s: 5.0,
         ros_queue: bag::live::DEFAULT_QUEUE,
         extend: None,
+        ros_wait_s: 30.0,
     })?;
     Ok(map)
 }

@@ -314,7 +314,7 @@ fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
         .args(["slam", "--ros", "--ros-interface", "lo"])
         // A queue for the whole recording: how many pairs a busy SLAM drops depends on the
         // machine's load, whether the network delivered every message does not.
-        .args(["--ros-queue", "100"])
+        .args(["--ros-queue", "100", "--ros-wait-s", "120"])
         .args(["--left", "/cam0/image_raw", "--right", "/cam1/image_raw"])
         .args(["--imu", "/imu0", "--idle-s", "3", "--json", "--out"])
         .arg(dir.join("live.map"))
@@ -328,7 +328,7 @@ fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
         .arg(common::python())
         .arg(common::root().join("tests/peers/publish_camera.py"))
         .arg(data("euroc-v1-01-micro"))
-        .args(["--wait-s", "4"])
+        .args(["--wait-s", "120"])
         .output()
         .unwrap();
     assert!(
