@@ -186,10 +186,26 @@ pub struct StereoSweep {
     pub radius_m: f64,
     #[arg(long, value_enum, default_value = "circle")]
     pub path: RigPath,
-    /// Shifts the whole path along the room's y (a sweep of one part of the wall: two sweeps
-    /// either side that overlap make a map of several sessions).
+    /// Turns the whole path about the room's vertical axis through its centre (the wall loop
+    /// turned 90 degrees sweeps the wall at +y: two sweeps for a map of several sessions).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    pub centre_y_m: f64,
+    pub turn_deg: f64,
+}
+
+/// A body pose and its velocity turned by `angle_rad` about the room's vertical axis.
+fn turned(
+    body: geometry::Pose,
+    velocity: geometry::Vec3,
+    angle_rad: f64,
+) -> (geometry::Pose, geometry::Vec3) {
+    let turn = |v| geometry::Pose::new(0.0, 0.0, 0.0, angle_rad).body_to_world(v);
+    (
+        geometry::Pose {
+            position_m: turn(body.position_m),
+            yaw_rad: body.yaw_rad + angle_rad,
+        },
+        turn(velocity),
+    )
 }
 
 impl RigPath {
@@ -230,7 +246,7 @@ pub fn stereo(sweep: &StereoSweep) -> Result<()> {
         baseline_m,
         radius_m,
         path,
-        centre_y_m,
+        turn_deg,
     } = *sweep;
     let (w, h) = parse_size(size)?;
     anyhow::ensure!(
@@ -285,8 +301,8 @@ pub fn stereo(sweep: &StereoSweep) -> Result<()> {
     let omega = 2.0 * std::f64::consts::PI / frames as f64;
     for i in 0..frames {
         let t_ns: u64 = 1_000_000_000 + i as u64 * 1_000_000_000 / rate_hz as u64;
-        let (mut body, velocity) = path.at(radius_m, omega * i as f64);
-        body.position_m.y += centre_y_m;
+        let (body, velocity) = path.at(radius_m, omega * i as f64);
+        let (body, velocity) = turned(body, velocity, turn_deg.to_radians());
         let yaw = body.yaw_rad;
         for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
             let offset = body.body_to_world(geometry::Vec3::new(0.0, dy, 0.0));

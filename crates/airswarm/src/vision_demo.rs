@@ -71,7 +71,7 @@ fn sweep_and_slam(
         baseline_m: 0.095,
         radius_m,
         path,
-        centre_y_m: 0.0,
+        turn_deg: 0.0,
     })?;
     let map = dir.join(format!("{name}.map"));
     crate::slam::run(crate::slam::SlamArgs {

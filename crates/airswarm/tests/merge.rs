@@ -38,32 +38,62 @@ fn json_of(cmd: &mut Command) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-/// `slam --sequential` of the EuRoC `frames` into `tag.map`.
-fn slam(dir: &Path, tag: &str, frames: &str) -> PathBuf {
-    let map = dir.join(format!("{tag}.map"));
+/// Where a sequence is read from: the EuRoC micro (stereo) or TUM teddy (RGB-D).
+#[derive(Clone, Copy)]
+enum Input {
+    Euroc,
+    Tum,
+}
+
+impl Input {
+    fn args(self) -> Vec<std::ffi::OsString> {
+        match self {
+            Input::Euroc => vec!["--euroc".into(), euroc().into()],
+            Input::Tum => {
+                let tum = data("tum-fr3-teddy-200");
+                vec![
+                    "--tum".into(),
+                    tum.clone().into(),
+                    "--camera".into(),
+                    tum.join("camera.yaml").into(),
+                ]
+            }
+        }
+    }
+}
+
+/// `slam --sequential` of `frames` into `tag.map` (with `extra` arguments); its report.
+fn slam_with(dir: &Path, tag: &str, input: Input, frames: &str, extra: &[&str]) -> Value {
     json_of(
         airswarm()
             .arg("slam")
-            .arg("--euroc")
-            .arg(euroc())
+            .args(input.args())
             .args(["--frames", frames, "--sequential", "--json", "--out"])
-            .arg(&map)
+            .arg(dir.join(format!("{tag}.map")))
             .arg("--trajectory")
-            .arg(dir.join(format!("{tag}.tum"))),
-    );
-    map
+            .arg(dir.join(format!("{tag}.tum")))
+            .args(extra),
+    )
 }
 
-/// Every left picture relocalized in `map`, scored SE(3)-aligned (a SLAM map has its own frame).
-fn reloc(map: &Path, dir: &Path, tag: &str) -> Value {
+fn slam(dir: &Path, tag: &str, input: Input, frames: &str) -> PathBuf {
+    slam_with(dir, tag, input, frames, &[]);
+    dir.join(format!("{tag}.map"))
+}
+
+/// Pictures relocalized in `map` (EuRoC: every left one, scored against its ground truth;
+/// TUM: every other one), scored SE(3)-aligned (a SLAM map has its own frame).
+fn reloc(map: &Path, dir: &Path, tag: &str, input: Input) -> Value {
+    let which: Vec<std::ffi::OsString> = match input {
+        Input::Euroc => vec!["--gt".into(), euroc_gt().into()],
+        Input::Tum => vec!["--frames".into(), "5-199:2".into()],
+    };
     json_of(
         airswarm()
             .args(["reloc", "eval", "--map"])
             .arg(map)
-            .arg("--euroc")
-            .arg(euroc())
-            .arg("--gt")
-            .arg(euroc_gt())
+            .args(input.args())
+            .args(which)
             .args(["--align", "se3", "--json", "--out"])
             .arg(dir.join(tag)),
     )
@@ -84,9 +114,9 @@ fn merge(dir: &Path, maps: &[&Path], out: &str) -> std::process::Output {
 fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
     let dir = common::scratch("merge-euroc");
     std::fs::create_dir_all(&dir).unwrap();
-    let whole = slam(&dir, "whole", "all");
-    let first = slam(&dir, "first", "0-47");
-    let second = slam(&dir, "second", "40-94");
+    let whole = slam(&dir, "whole", Input::Euroc, "all");
+    let first = slam(&dir, "first", Input::Euroc, "0-47");
+    let second = slam(&dir, "second", Input::Euroc, "40-94");
 
     let out = merge(&dir, &[&first, &second], "merged.map");
     assert!(
@@ -107,8 +137,8 @@ fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
         "{report:#}"
     );
 
-    let one = reloc(&whole, &dir, "whole");
-    let merged = reloc(&dir.join("merged.map"), &dir, "merged");
+    let one = reloc(&whole, &dir, "whole", Input::Euroc);
+    let merged = reloc(&dir.join("merged.map"), &dir, "merged", Input::Euroc);
     assert_eq!(merged["frames"], 95, "{merged}");
     assert!(
         merged["success_rate"].as_f64().unwrap() >= 0.99,
@@ -138,7 +168,7 @@ fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
         optimized["landmarks"].as_f64().unwrap() >= 0.9 * report["landmarks"].as_f64().unwrap(),
         "{optimized}"
     );
-    let again = reloc(&dir.join("optimized.map"), &dir, "optimized");
+    let again = reloc(&dir.join("optimized.map"), &dir, "optimized", Input::Euroc);
     assert!(again["success_rate"].as_f64().unwrap() >= 0.99, "{again}");
     assert!(
         again["ape_rmse_m"].as_f64().unwrap() <= 1.2 * ape_one,
@@ -146,47 +176,13 @@ fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
     );
 }
 
-/// TUM teddy `frames` by RGB-D SLAM into `tag.map`.
-fn slam_tum(dir: &Path, tag: &str, frames: &str) -> PathBuf {
-    let tum = data("tum-fr3-teddy-200");
-    let map = dir.join(format!("{tag}.map"));
-    json_of(
-        airswarm()
-            .arg("slam")
-            .arg("--tum")
-            .arg(&tum)
-            .arg("--camera")
-            .arg(tum.join("camera.yaml"))
-            .args(["--frames", frames, "--sequential", "--json", "--out"])
-            .arg(&map)
-            .arg("--trajectory")
-            .arg(dir.join(format!("{tag}.tum"))),
-    );
-    map
-}
-
-fn reloc_tum(map: &Path, dir: &Path, tag: &str) -> Value {
-    let tum = data("tum-fr3-teddy-200");
-    json_of(
-        airswarm()
-            .args(["reloc", "eval", "--map"])
-            .arg(map)
-            .arg("--tum")
-            .arg(&tum)
-            .arg("--camera")
-            .arg(tum.join("camera.yaml"))
-            .args(["--frames", "5-199:2", "--align", "se3", "--json", "--out"])
-            .arg(dir.join(tag)),
-    )
-}
-
 #[test]
 fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
     let dir = common::scratch("merge-tum");
     std::fs::create_dir_all(&dir).unwrap();
-    let whole = slam_tum(&dir, "whole", "5-199");
-    let first = slam_tum(&dir, "first", "5-110");
-    let second = slam_tum(&dir, "second", "90-199");
+    let whole = slam(&dir, "whole", Input::Tum, "5-199");
+    let first = slam(&dir, "first", Input::Tum, "5-110");
+    let second = slam(&dir, "second", Input::Tum, "90-199");
     let out = merge(&dir, &[&first, &second], "merged.map");
     assert!(
         out.status.success(),
@@ -211,10 +207,10 @@ fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
         "{report:#}"
     );
 
-    let one = reloc_tum(&whole, &dir, "whole");
-    let merged = reloc_tum(&dir.join("merged.map"), &dir, "merged");
+    let one = reloc(&whole, &dir, "whole", Input::Tum);
+    let merged = reloc(&dir.join("merged.map"), &dir, "merged", Input::Tum);
     for half in [&first, &second] {
-        let h = reloc_tum(half, &dir, "half");
+        let h = reloc(half, &dir, "half", Input::Tum);
         assert!(
             h["success_rate"].as_f64().unwrap() < 0.9,
             "one session alone covers only its part of the circle: {h}"
@@ -232,20 +228,12 @@ fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
 
     // `slam --extend`: the second recording mapped into the first map, its trajectory in the
     // first map's frame (where the two overlap, within 2 cm of the first session's poses).
-    let tum = data("tum-fr3-teddy-200");
-    let extended = json_of(
-        airswarm()
-            .arg("slam")
-            .arg("--tum")
-            .arg(&tum)
-            .arg("--camera")
-            .arg(tum.join("camera.yaml"))
-            .args(["--frames", "90-199", "--sequential", "--json", "--extend"])
-            .arg(&first)
-            .arg("--out")
-            .arg(dir.join("extended.map"))
-            .arg("--trajectory")
-            .arg(dir.join("extended.tum")),
+    let extended = slam_with(
+        &dir,
+        "extended",
+        Input::Tum,
+        "90-199",
+        &["--extend", first.to_str().unwrap()],
     );
     assert_eq!(
         extended["extend"]["keyframes"].as_u64().unwrap(),
@@ -281,7 +269,7 @@ fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
         }
     }
     assert!(shared >= 15, "{shared} frames in both sessions");
-    let ext = reloc_tum(&dir.join("extended.map"), &dir, "extended");
+    let ext = reloc(&dir.join("extended.map"), &dir, "extended", Input::Tum);
     assert!(ext["success_rate"].as_f64().unwrap() >= 0.99, "{ext}");
     assert!(
         ext["ape_rmse_m"].as_f64().unwrap() <= 1.2 * ape_one,
@@ -293,8 +281,8 @@ fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
 fn maps_of_different_places_are_refused() {
     let dir = common::scratch("merge-apart");
     std::fs::create_dir_all(&dir).unwrap();
-    let room = slam(&dir, "room", "0-30");
-    let teddy = slam_tum(&dir, "teddy", "5-60");
+    let room = slam(&dir, "room", Input::Euroc, "0-30");
+    let teddy = slam(&dir, "teddy", Input::Tum, "5-60");
     for pair in [
         [room.as_path(), teddy.as_path()],
         [teddy.as_path(), room.as_path()],
