@@ -110,6 +110,17 @@ fn merge(dir: &Path, maps: &[&Path], out: &str) -> std::process::Output {
         .unwrap()
 }
 
+/// `map merge` that must succeed; its report.
+fn merge_ok(dir: &Path, maps: &[&Path], out: &str) -> Value {
+    let done = merge(dir, maps, out);
+    assert!(
+        done.status.success(),
+        "map merge: {}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    serde_json::from_slice(&done.stdout).unwrap()
+}
+
 #[test]
 fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
     let dir = common::scratch("merge-euroc");
@@ -118,13 +129,7 @@ fn two_sessions_merge_into_one_map_that_relocalizes_as_one_session_does() {
     let first = slam(&dir, "first", Input::Euroc, "0-47");
     let second = slam(&dir, "second", Input::Euroc, "40-94");
 
-    let out = merge(&dir, &[&first, &second], "merged.map");
-    assert!(
-        out.status.success(),
-        "map merge: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = merge_ok(&dir, &[&first, &second], "merged.map");
     let overlap = &report["overlaps"][0];
     assert!(overlap["agreeing"].as_u64().unwrap() >= 2, "{report:#}");
     assert!(
@@ -183,13 +188,7 @@ fn two_sessions_around_the_bear_merge_into_a_map_of_the_whole_circle() {
     let whole = slam(&dir, "whole", Input::Tum, "5-199");
     let first = slam(&dir, "first", Input::Tum, "5-110");
     let second = slam(&dir, "second", Input::Tum, "90-199");
-    let out = merge(&dir, &[&first, &second], "merged.map");
-    assert!(
-        out.status.success(),
-        "map merge: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = merge_ok(&dir, &[&first, &second], "merged.map");
     let o = &report["overlaps"][0];
     // The overlap is twenty of the second session's frames: some of its keyframes, not all.
     let (localized, keyframes) = (
@@ -298,13 +297,7 @@ fn maps_of_different_places_are_refused() {
     }
 
     // A map merged with itself (the same place twice) is one map, every landmark fused.
-    let out = merge(&dir, &[&room, &room], "twice.map");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = merge_ok(&dir, &[&room, &room], "twice.map");
     let o = &report["overlaps"][0];
     assert_eq!(o["localized"], o["keyframes"], "{report:#}");
     assert!(o["residual_m"].as_f64().unwrap() < 0.005, "{report:#}");

@@ -14,7 +14,7 @@ use std::path::Path;
 pub enum SceneError {
     #[error("textures: {0}: {1}")]
     Read(String, String),
-    #[error("no textures in {0}: run scripts/textures (or set AIRSWARM_TEXTURES to a folder of PNG photographs)")]
+    #[error("no textures in {0}: run scripts/textures in the checkout, or put the PNG photographs in ~/.local/share/airswarm/textures, or set AIRSWARM_TEXTURES to their folder")]
     Missing(String),
 }
 
@@ -419,18 +419,47 @@ impl Rays {
     }
 }
 
-/// The folder of photographs: `AIRSWARM_TEXTURES`, else `.textures` here or above.
+/// The folder of photographs: `AIRSWARM_TEXTURES`, else the first of [`texture_dirs`] that
+/// exists (the first of them when none does, for the error to name).
 pub fn texture_dir() -> std::path::PathBuf {
     if let Some(d) = std::env::var_os("AIRSWARM_TEXTURES") {
         return d.into();
     }
-    let mut here = std::env::current_dir().unwrap_or_default();
-    loop {
-        let t = here.join(".textures");
-        if t.is_dir() || !here.pop() {
-            return t;
+    let places = texture_dirs();
+    places
+        .iter()
+        .find(|d| d.is_dir())
+        .or(places.first())
+        .cloned()
+        .unwrap_or_else(|| ".textures".into())
+}
+
+/// Where the photographs are looked for: `.textures` in the current folder or above it (a
+/// checkout), beside the program or above it (`target/release/airswarm` run from anywhere
+/// finds its checkout's), then the user's data folder (`$XDG_DATA_HOME/airswarm/textures`, by
+/// default `~/.local/share/airswarm/textures`).
+pub fn texture_dirs() -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut above = |start: Option<std::path::PathBuf>| {
+        let mut here = start;
+        while let Some(dir) = here {
+            out.push(dir.join(".textures"));
+            here = dir.parent().map(Path::to_path_buf);
         }
+    };
+    above(std::env::current_dir().ok());
+    above(
+        std::env::current_exe()
+            .ok()
+            .and_then(|e| e.parent().map(Path::to_path_buf)),
+    );
+    let data = std::env::var_os("XDG_DATA_HOME")
+        .map(std::path::PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".local/share")));
+    if let Some(d) = data {
+        out.push(d.join("airswarm/textures"));
     }
+    out
 }
 
 impl Scene {
@@ -726,6 +755,19 @@ mod tests {
     fn scene() -> Option<Scene> {
         // The photographs come from scripts/textures; the test command fetches them.
         Scene::room(&texture_dir()).ok()
+    }
+
+    #[test]
+    fn the_photographs_are_looked_for_beside_the_program_and_in_the_users_data() {
+        let places = texture_dirs();
+        // This test runs from target/debug/deps: its checkout's .textures is above the program
+        // whatever the current folder.
+        let exe = std::env::current_exe().unwrap();
+        let checkout = exe.ancestors().nth(4).unwrap().join(".textures");
+        assert!(places.contains(&checkout), "{places:?}");
+        if std::env::var_os("HOME").is_some() {
+            assert!(places.last().unwrap().ends_with("airswarm/textures"), "{places:?}");
+        }
     }
 
     #[test]
