@@ -766,7 +766,10 @@ mod tests {
         let checkout = exe.ancestors().nth(4).unwrap().join(".textures");
         assert!(places.contains(&checkout), "{places:?}");
         if std::env::var_os("HOME").is_some() {
-            assert!(places.last().unwrap().ends_with("airswarm/textures"), "{places:?}");
+            assert!(
+                places.last().unwrap().ends_with("airswarm/textures"),
+                "{places:?}"
+            );
         }
     }
 
