@@ -355,8 +355,10 @@ fn consensus(
     let Some((_, _, mut support)) = best else {
         return Ok(Err(0));
     };
-    // Fit, drop the keyframes the fit leaves too far, fit again.
-    for _ in 0..2 {
+    // Fit, drop the keyframes the fit leaves too far, fit again until none is dropped (each
+    // round drops at least one, so this ends; a fixed two rounds refused a side sweep on which
+    // 17 of 19 keyframes agreed).
+    loop {
         if support.len() < options.min_agreeing {
             return Ok(Err(support.len()));
         }
@@ -433,7 +435,6 @@ fn consensus(
         }
         support = kept;
     }
-    Ok(Err(support.len()))
 }
 
 /// Aligns `added` to `base` (the maps before it, named `before`) and returns their union, not
