@@ -230,25 +230,14 @@ impl Live {
 
     fn queue(&self, st: &mut State, decided: Vec<Paired>) {
         for r in decided {
-            match r {
-                Paired::Both {
-                    index,
-                    first: Stamped { stamp_ns, data: a },
-                    second: Stamped { data: b, .. },
-                } => {
-                    let pair = RawPair {
-                        index,
-                        stamp_s: stamp_ns as f64 * 1e-9,
-                        first: a,
-                        second: b,
-                    };
-                    match self.tx.try_send(pair) {
-                        Ok(()) => st.counts.paired += 1,
-                        Err(TrySendError::Full(_)) => st.counts.dropped_busy += 1,
-                        Err(TrySendError::Disconnected(_)) => {}
-                    }
-                }
-                Paired::Alone { .. } => st.counts.unpaired += 1,
+            let Some(pair) = raw_pair(r) else {
+                st.counts.unpaired += 1;
+                continue;
+            };
+            match self.tx.try_send(pair) {
+                Ok(()) => st.counts.paired += 1,
+                Err(TrySendError::Full(_)) => st.counts.dropped_busy += 1,
+                Err(TrySendError::Disconnected(_)) => {}
             }
         }
     }
@@ -262,21 +251,12 @@ impl Live {
         let mut out = Vec::new();
         if let Ok(mut st) = self.state.lock() {
             for r in decided {
-                match r {
-                    Paired::Both {
-                        index,
-                        first: Stamped { stamp_ns, data: a },
-                        second: Stamped { data: b, .. },
-                    } => {
+                match raw_pair(r) {
+                    Some(pair) => {
                         st.counts.paired += 1;
-                        out.push(RawPair {
-                            index,
-                            stamp_s: stamp_ns as f64 * 1e-9,
-                            first: a,
-                            second: b,
-                        });
+                        out.push(pair);
                     }
-                    Paired::Alone { .. } => st.counts.unpaired += 1,
+                    None => st.counts.unpaired += 1,
                 }
             }
         }
@@ -512,4 +492,21 @@ pub fn topics_for(choice: &TopicChoice) -> Result<(Topics, String), String> {
         }
     };
     Ok((topics, imu))
+}
+
+/// A pairing decision as a pair for the consumer; None for a picture left alone.
+fn raw_pair(decided: Paired) -> Option<RawPair> {
+    match decided {
+        Paired::Both {
+            index,
+            first: Stamped { stamp_ns, data: a },
+            second: Stamped { data: b, .. },
+        } => Some(RawPair {
+            index,
+            stamp_s: stamp_ns as f64 * 1e-9,
+            first: a,
+            second: b,
+        }),
+        Paired::Alone { .. } => None,
+    }
 }
