@@ -53,6 +53,11 @@ pub struct SlamArgs {
     /// Do not look for loops.
     #[arg(long)]
     pub no_loops: bool,
+    /// Stereo-inertial: the recording's IMU (EuRoC `imu0`) predicts each frame and gives
+    /// gravity; an IMU the cameras contradict is refused, said so, and tracking goes on
+    /// visual-only.
+    #[arg(long)]
+    pub inertial: bool,
     /// Tracking waits for mapping after each keyframe (repeatable results, slower).
     #[arg(long)]
     pub sequential: bool,
@@ -94,9 +99,9 @@ pub struct SlamArgs {
 
 /// Where the frames come from: a recording, or live topics.
 enum Input {
-    Recorded(recording::Opened),
+    Recorded(Box<recording::Opened>),
     Live {
-        live: bag::live::Live,
+        live: Box<bag::live::Live>,
         setup: Box<bag::Setup>,
         frames: Option<Box<bag::live::Frames>>,
         _listener: Box<ros::listen::Listener>,
@@ -160,7 +165,7 @@ fn start_live(args: &SlamArgs) -> Result<Input> {
     };
     let frames = live.frames(rx, setup.clone(), until);
     Ok(Input::Live {
-        live,
+        live: Box::new(live),
         setup: Box::new(setup),
         frames: Some(Box::new(frames)),
         _listener: Box::new(listener),
@@ -248,6 +253,37 @@ struct Summary {
     live: Option<LiveReport>,
     /// With --extend: where the recording went in the existing map.
     extend: Option<ExtendReport>,
+    /// Frames whose predicted pose the wide search could not confirm.
+    prediction_missed: usize,
+    /// Stereo-inertial: frames placed by the IMU alone, and relocalizations refused for
+    /// disagreeing with it.
+    inertial_only: usize,
+    relocalizations_refused: usize,
+    /// With --inertial.
+    imu: Option<ImuReport>,
+}
+
+#[derive(serde::Serialize)]
+struct ImuReport {
+    samples: usize,
+    unreadable_rows: usize,
+    out_of_order: usize,
+    not_finite: usize,
+    gaps: usize,
+    longest_gap_s: f64,
+    initialized_after_s: Option<f64>,
+    init_keyframes: usize,
+    gyro_bias_rad_s: [f64; 3],
+    accel_bias_m_s2: [f64; 3],
+    gravity_from_cameras_deg: Option<f64>,
+    free_gravity_m_s2: Option<f64>,
+    rotation_residual_deg: Option<f64>,
+    refused: Option<String>,
+    windows: usize,
+    window_failures: usize,
+    predicted_frames: usize,
+    unpredicted_frames: usize,
+    ms_per_frame: f64,
 }
 
 #[derive(serde::Serialize)]
@@ -379,7 +415,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
         bail!("no frames selected");
     }
     let gt = ground_truth(&recording, args.gt.as_deref())?;
-    run_on(Input::Recorded(opened), gt, &args)
+    run_on(Input::Recorded(Box::new(opened)), gt, &args)
 }
 
 fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<()> {
@@ -418,7 +454,29 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     };
     options.build.orb.features = args.features;
     let started = Instant::now();
-    let mut slam = Slam::new(sequence::sensor(&cameras), options)?;
+    let recorded_imu = match (&input, args.inertial) {
+        (Input::Recorded(o), true) => Some(o.imu.clone().with_context(|| {
+            format!("--inertial: {description} has no IMU (a EuRoC folder's imu0)")
+        })?),
+        (Input::Live { .. }, true) => {
+            anyhow::bail!("--inertial is for recordings (EuRoC imu0), not yet live topics")
+        }
+        _ => None,
+    };
+    let mut slam = match &recorded_imu {
+        Some(imu) => Slam::with_imu(
+            sequence::sensor(&cameras),
+            options,
+            slam::inertial::ImuCalibration {
+                camera_from_imu: imu.camera_from_imu,
+                noise: imu.noise,
+            },
+        )?,
+        None => Slam::new(sequence::sensor(&cameras), options)?,
+    };
+    let mut imu_feed = recorded_imu
+        .as_ref()
+        .map(|imu| sequence::ImuFeed::new(&imu.samples, imu.noise.rate_hz));
     let bar = match selected {
         Some(n) => {
             let bar = ProgressBar::new(n as u64);
@@ -453,6 +511,9 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
                 continue;
             }
         };
+        if let Some(feed) = &mut imu_feed {
+            feed.until(&mut slam, f.stamp_s);
+        }
         let outcome =
             sequence::track(&mut slam, &f).with_context(|| format!("frame {}", f.index))?;
         match outcome {
@@ -462,6 +523,14 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             }
             Tracking::Relocalized { inliers } => {
                 bar.suspend(|| eprintln!("frame {}: relocalized ({inliers} inliers)", f.index));
+            }
+            Tracking::Inertial { points } => {
+                bar.suspend(|| {
+                    eprintln!(
+                        "frame {}: placed by the IMU alone, a new keyframe of its {points} points",
+                        f.index
+                    )
+                });
             }
             Tracking::NotInitialized { points } if lost_reported < 20 => {
                 bar.suspend(|| {
@@ -596,6 +665,30 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             }
         },
         extend: extended,
+        prediction_missed: s.prediction_missed,
+        inertial_only: s.inertial_only,
+        relocalizations_refused: s.relocalizations_refused,
+        imu: s.imu.as_ref().map(|i| ImuReport {
+            samples: i.samples,
+            unreadable_rows: recorded_imu.as_ref().map_or(0, |r| r.unreadable_rows),
+            out_of_order: i.out_of_order,
+            not_finite: i.not_finite,
+            gaps: i.gaps,
+            longest_gap_s: i.longest_gap_s,
+            initialized_after_s: i.initialized_after_s,
+            init_keyframes: i.init_keyframes,
+            gyro_bias_rad_s: i.gyro_bias_rad_s,
+            accel_bias_m_s2: i.accel_bias_m_s2,
+            gravity_from_cameras_deg: i.gravity_from_cameras_deg,
+            free_gravity_m_s2: i.free_gravity_m_s2,
+            rotation_residual_deg: i.rotation_residual_deg,
+            refused: i.refused.clone(),
+            windows: i.windows,
+            window_failures: i.window_failures,
+            predicted_frames: i.predicted_frames,
+            unpredicted_frames: i.unpredicted_frames,
+            ms_per_frame: 1e3 * i.seconds / frames,
+        }),
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -623,6 +716,13 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
         println!(
             "live            {}: {} pictures heard ({} before the cameras were set up), {} paired, {} dropped (SLAM busy), {} unpaired, {} undecodable, {} IMU readings",
             l.ended, l.pictures, l.before_setup, l.paired, l.dropped_busy, l.unpaired, l.undecodable, l.imu
+        );
+    }
+    if let Some(i) = &summary.imu {
+        println!("{}", describe_imu(i, summary.frames));
+        println!(
+            "inertial        {} frames placed by the IMU alone (vision had too few landmarks in view), {} relocalizations refused (far from the IMU's prediction)",
+            summary.inertial_only, summary.relocalizations_refused
         );
     }
     println!("z up from       {}", summary.up);
@@ -684,6 +784,28 @@ fn plot(
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
 }
 
+/// The summary's line on the IMU.
+fn describe_imu(i: &ImuReport, frames: usize) -> String {
+    let samples = format!(
+        "{} samples ({} out of order, {} not finite, {} unreadable rows dropped; {} gaps, longest {:.3} s)",
+        i.samples, i.out_of_order, i.not_finite, i.unreadable_rows, i.gaps, i.longest_gap_s
+    );
+    let estimate = match (&i.refused, i.initialized_after_s) {
+        (Some(why), _) => format!("refused, tracked visual-only: {why}"),
+        (None, None) => "never initialized (too short or no gap-free span of keyframes)".into(),
+        (None, Some(t)) => format!(
+            "initialized {t:.2} s after the first keyframe, over {} keyframes; gyro bias [{:.4}, {:.4}, {:.4}] rad/s, accel bias [{:.3}, {:.3}, {:.3}] m/s^2, gyro against cameras {:.3} deg rms, up {:.1} deg from the cameras'; {} of {frames} frames predicted by it ({} could not be), {} windows ({} refused), {:.2} ms per frame",
+            i.init_keyframes,
+            i.gyro_bias_rad_s[0], i.gyro_bias_rad_s[1], i.gyro_bias_rad_s[2],
+            i.accel_bias_m_s2[0], i.accel_bias_m_s2[1], i.accel_bias_m_s2[2],
+            i.rotation_residual_deg.unwrap_or(f64::NAN),
+            i.gravity_from_cameras_deg.unwrap_or(f64::NAN),
+            i.predicted_frames, i.unpredicted_frames, i.windows, i.window_failures, i.ms_per_frame
+        ),
+    };
+    format!("imu             {samples}; {estimate}")
+}
+
 /// The summary's line on how the world frame was made z-up.
 fn describe_up(up: Option<slam::align::Levelled>) -> String {
     let text = match up.map(|l| l.up) {
@@ -692,6 +814,9 @@ fn describe_up(up: Option<slam::align::Levelled>) -> String {
             from_cameras_deg,
         }) => format!(
             "gravity ({samples} accelerometer readings; the cameras' mean up {from_cameras_deg:.1} deg from it)"
+        ),
+        Some(slam::align::Up::Inertial { from_cameras_deg }) => format!(
+            "stereo-inertial gravity (the cameras' mean up {from_cameras_deg:.1} deg from it)"
         ),
         Some(slam::align::Up::LevelCameras { floor_inliers }) => match floor_inliers {
             Some(n) => format!("level cameras, floor below them ({n} landmarks)"),

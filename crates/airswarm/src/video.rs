@@ -342,6 +342,21 @@ pub fn stereo(sweep: &StereoSweep) -> Result<()> {
     }
     std::fs::write(mav.join("state_groundtruth_estimate0/data.csv"), gt)
         .context("writing the ground truth")?;
+    let body_at = |t_s: f64| {
+        let (body, _) = path.at(radius_m, omega * rate_hz as f64 * (t_s - 1.0));
+        turned(
+            body,
+            geometry::Vec3::new(0.0, 0.0, 0.0),
+            turn_deg.to_radians(),
+        )
+        .0
+    };
+    write_imu(
+        &mav.join("imu0"),
+        &body_at,
+        1.0,
+        1.0 + frames as f64 / rate_hz as f64,
+    )?;
     std::fs::write(out.join("groundtruth_tum.txt"), tum).context("writing the TUM ground truth")?;
     println!(
         "{frames} stereo pairs ({w}x{h}, baseline {baseline_m} m, fx {f:.1}) in {}",
@@ -351,6 +366,62 @@ pub fn stereo(sweep: &StereoSweep) -> Result<()> {
 }
 
 /// Reassembly and decoding times per picture over `rounds` passes of a capture.
+/// An IMU on the sweep's body (its axes, x forward, y left, z up), as EuRoC's `imu0`: 200
+/// samples a second from half a second before `from_s` to half a second after `to_s`, with the
+/// white noise of EuRoC's ADIS16448 and a constant bias (seeded: the same sweep, the same
+/// samples). The rate and specific force are the path's own derivatives.
+fn write_imu(
+    dir: &Path,
+    body_at: &dyn Fn(f64) -> geometry::Pose,
+    from_s: f64,
+    to_s: f64,
+) -> Result<()> {
+    const RATE_HZ: f64 = 200.0;
+    const GYRO_NOISE: f64 = 1.6968e-4;
+    const ACCEL_NOISE: f64 = 2.0e-3;
+    let gyro_bias = [0.004, -0.003, 0.006];
+    let accel_bias = [0.05, -0.04, 0.03];
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut rng = faults::Rng::new(0x1AB0);
+    let mut rows = String::from("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n");
+    let (sg, sa) = (GYRO_NOISE * RATE_HZ.sqrt(), ACCEL_NOISE * RATE_HZ.sqrt());
+    let h = 1e-3;
+    let first = ((from_s - 0.5) * RATE_HZ).ceil() as i64;
+    let last = ((to_s + 0.5) * RATE_HZ).floor() as i64;
+    for k in first..=last {
+        let t = k as f64 / RATE_HZ;
+        let (b0, b1, b2) = (body_at(t - h), body_at(t), body_at(t + h));
+        let acc_w = (b2.position_m - b1.position_m * 2.0 + b0.position_m) * (1.0 / (h * h));
+        let yaw_rate = geometry::wrap_rad(b2.yaw_rad - b0.yaw_rad) / (2.0 * h);
+        // Specific force: acceleration less gravity, in the body's axes.
+        let f_w = acc_w + geometry::Vec3::new(0.0, 0.0, 9.81);
+        let f_b = geometry::Pose::new(0.0, 0.0, 0.0, b1.yaw_rad).world_to_body(f_w);
+        let gyro = [0.0, 0.0, yaw_rate];
+        let accel = [f_b.x, f_b.y, f_b.z];
+        let mut row = format!("{}", (t * 1e9).round() as i64);
+        for i in 0..3 {
+            row.push_str(&format!(
+                ",{:.9}",
+                gyro[i] + gyro_bias[i] + sg * rng.gaussian()
+            ));
+        }
+        for i in 0..3 {
+            row.push_str(&format!(
+                ",{:.9}",
+                accel[i] + accel_bias[i] + sa * rng.gaussian()
+            ));
+        }
+        rows.push_str(&row);
+        rows.push('\n');
+    }
+    std::fs::write(dir.join("data.csv"), rows).context("writing imu0/data.csv")?;
+    std::fs::write(
+        dir.join("sensor.yaml"),
+        format!("%YAML:1.0\nsensor_type: imu\ncomment: AirSwarm simulated IMU on the body (bias gyro {gyro_bias:?} rad/s, accel {accel_bias:?} m/s^2)\nT_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\nrate_hz: {RATE_HZ}\ngyroscope_noise_density: {GYRO_NOISE:e}\ngyroscope_random_walk: 1.9393e-05\naccelerometer_noise_density: {ACCEL_NOISE:e}\naccelerometer_random_walk: 3.0000e-3\n"),
+    )
+    .context("writing imu0/sensor.yaml")
+}
+
 fn bench(capture: &Path, rounds: usize) -> Result<()> {
     let dgrams = video::source::read_datagrams(capture)?;
     let bar = indicatif::ProgressBar::new(rounds as u64).with_message("decoding");

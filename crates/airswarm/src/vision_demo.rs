@@ -87,6 +87,7 @@ fn sweep_and_slam(
         svg: None,
         features: 1200,
         no_loops: false,
+        inertial: false,
         sequential: false,
         camera_frame: false,
         json: false,

@@ -10,38 +10,13 @@ pub type Reading = (f64, Vector3<f64>);
 
 /// EuRoC's accelerometer readings (`imu0/data.csv`) and `T_body_imu`.
 pub fn euroc(dir: &Path) -> Option<(Vec<Reading>, Pose3)> {
-    let mav0 = if dir.join("mav0").is_dir() {
-        dir.join("mav0")
-    } else {
-        dir.to_path_buf()
-    };
-    let text = std::fs::read_to_string(mav0.join("imu0/data.csv")).ok()?;
-    let mut out = Vec::new();
-    for line in text.lines().filter(|l| !l.starts_with('#')) {
-        let v: Vec<f64> = line
-            .split(',')
-            .filter_map(|s| s.trim().parse().ok())
-            .collect();
-        if v.len() >= 7 && v.iter().all(|x| x.is_finite()) {
-            out.push((v[0] * 1e-9, Vector3::new(v[4], v[5], v[6])));
-        }
-    }
-    // The IMU is the EuRoC body; a sensor.yaml T_BS other than identity would say otherwise.
-    let body_from_imu = std::fs::read_to_string(mav0.join("imu0/sensor.yaml"))
-        .ok()
-        .and_then(|y| {
-            let start = y.find("data:")?;
-            let rest = &y[start + 5..];
-            let end = rest.find(']')?;
-            let nums: Vec<f64> = rest[..end]
-                .trim_start_matches([' ', '['])
-                .split(',')
-                .filter_map(|s| s.trim().parse().ok())
-                .collect();
-            Pose3::from_row_major(&nums)
-        })
-        .unwrap_or_else(Pose3::identity);
-    (!out.is_empty()).then_some((out, body_from_imu))
+    let imu = crate::imu::euroc(dir)?;
+    let readings = imu
+        .samples
+        .iter()
+        .map(|s| (s.stamp_s, s.accel_m_s2))
+        .collect();
+    Some((readings, imu.body_from_imu))
 }
 
 /// `R_camera_kinect`: the Kinect's accelerometer reads in the device's axes (x left, y up, z

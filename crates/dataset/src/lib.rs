@@ -6,6 +6,7 @@
 //! It knows files and calibrations, nothing of features, maps or drones.
 
 pub mod accelerometer;
+pub mod imu;
 
 use camera::Camera;
 use eval::trajectory::{Format, Trajectory};

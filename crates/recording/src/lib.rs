@@ -106,6 +106,17 @@ enum Source {
     Bag(Box<bag::Sequence>, FrameSpec),
 }
 
+/// A recording's IMU as stereo-inertial tracking takes it.
+#[derive(Debug, Clone)]
+pub struct RecordedImu {
+    pub samples: Vec<dataset::imu::ImuSample>,
+    /// `T_camera_imu` of the tracked camera.
+    pub camera_from_imu: Pose3,
+    pub noise: dataset::imu::ImuNoise,
+    /// Rows that could not be read (counted, not used).
+    pub unreadable_rows: usize,
+}
+
 /// The opened recording: the sensor, what it holds and how to read it.
 #[derive(Debug, Clone)]
 pub struct Opened {
@@ -122,6 +133,9 @@ pub struct Opened {
     pub accelerometer: Option<(Vec<Reading>, Matrix3<f64>)>,
     /// Why a recording's accelerometer was not used.
     pub accelerometer_note: Option<String>,
+    /// The whole IMU (gyroscope and accelerometer, in file order) for stereo-inertial
+    /// tracking, where the recording has one.
+    pub imu: Option<RecordedImu>,
     pub description: String,
     source: Source,
 }
@@ -154,13 +168,19 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                     None => skipped.push(f.index),
                 }
             }
-            let accelerometer = dataset::accelerometer::euroc(dir).map(|(r, body_from_imu)| {
-                let camera_from_imu = left
-                    .body_from_camera
-                    .inverse()
-                    .compose(&body_from_imu)
-                    .rotation;
-                (r, camera_from_imu)
+            let imu = dataset::imu::euroc(dir).map(|imu| RecordedImu {
+                camera_from_imu: left.body_from_camera.inverse().compose(&imu.body_from_imu),
+                samples: imu.samples,
+                noise: imu.noise,
+                unreadable_rows: imu.unreadable_rows,
+            });
+            let accelerometer = imu.as_ref().map(|imu| {
+                let readings = imu
+                    .samples
+                    .iter()
+                    .map(|s| (s.stamp_s, s.accel_m_s2))
+                    .collect();
+                (readings, imu.camera_from_imu.rotation)
             });
             Ok(Opened {
                 cameras: Cameras::Stereo(Box::new(rig)),
@@ -169,6 +189,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 body_from_camera: left.body_from_camera,
                 accelerometer,
                 accelerometer_note: None,
+                imu,
                 description: format!("EuRoC stereo {}", dir.display()),
                 source: Source::Folder(pending),
             })
@@ -203,6 +224,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 accelerometer: dataset::accelerometer::tum(dir)
                     .map(|r| (r, dataset::accelerometer::tum_camera_from_kinect())),
                 accelerometer_note: None,
+                imu: None,
                 description: format!("TUM RGB-D {}", dir.display()),
                 source: Source::Folder(pending),
             })
@@ -223,6 +245,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                     .as_ref()
                     .map(|a| (a.readings.clone(), a.camera_from_imu)),
                 accelerometer_note: s.setup.accelerometer_note.clone(),
+                imu: None,
                 description: s.description.clone(),
                 source: Source::Bag(Box::new(s), frames.clone()),
             })

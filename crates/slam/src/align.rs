@@ -18,6 +18,9 @@ pub enum Up {
         samples: usize,
         from_cameras_deg: f64,
     },
+    /// Stereo-inertial tracking's gravity (estimated with the biases over the keyframes), and
+    /// how far its up is from the cameras' mean up.
+    Inertial { from_cameras_deg: f64 },
     /// Every camera's up (`-y`) within [`LEVEL_SPREAD_DEG`] of their mean, which is taken as
     /// up; z = 0 on the floor layer of `floor_inliers` landmarks below them, if one was found.
     LevelCameras { floor_inliers: Option<usize> },

@@ -12,6 +12,7 @@
 
 pub mod align;
 mod graph;
+pub mod inertial;
 mod mapping;
 pub mod optimize;
 pub mod sequence;
@@ -131,6 +132,12 @@ pub enum Tracking {
         inliers: usize,
     },
     Lost,
+    /// Vision could not place the frame (too few of the map's landmarks in view after a gap
+    /// or a fast turn); stereo-inertial tracking took the IMU's prediction, for at most
+    /// [`inertial::MAX_INERTIAL_ONLY_S`], and started a keyframe of the frame's own points.
+    Inertial {
+        points: usize,
+    },
     /// No map yet and too few measured points in this frame to start one.
     NotInitialized {
         points: usize,
@@ -181,6 +188,15 @@ pub struct SlamStats {
     pub triangulated: usize,
     /// Keyframes culled as redundant (not in `keyframes`, nor in the map).
     pub culled_keyframes: usize,
+    /// Tracked frames whose predicted pose (motion model or IMU) the wide search could not
+    /// confirm, so that the whole local map's descriptors were matched instead.
+    pub prediction_missed: usize,
+    /// The IMU's part, when tracking is stereo-inertial.
+    pub imu: Option<inertial::ImuStats>,
+    /// Stereo-inertial: frames placed by the IMU alone ([`Tracking::Inertial`]), and
+    /// relocalizations refused because they put the camera far from the IMU's prediction.
+    pub inertial_only: usize,
+    pub relocalizations_refused: usize,
 }
 
 /// A frame's estimated pose.
@@ -201,10 +217,13 @@ pub struct SlamResult {
     pub landmarks_w: Vec<Vector3<f64>>,
     pub map: Map,
     pub stats: SlamStats,
+    /// Gravity (m/s^2, world) from the IMU's estimate, when tracking was stereo-inertial and the
+    /// estimate was accepted.
+    pub gravity_w: Option<Vector3<f64>>,
 }
 
 impl SlamResult {
-    /// Makes the world frame z-up (gravity from `accelerometer` readings with the camera's
+    /// Makes the world frame z-up (stereo-inertial tracking's gravity if it has one, else gravity from `accelerometer` readings with the camera's
     /// `R_camera_imu` if given and no further than [`align::GRAVITY_MAX_FROM_CAMERAS_DEG`] from
     /// the cameras' mean up, else the cameras' own up if they stayed level, else the floor
     /// plane, else the first camera's up) and moves
@@ -225,7 +244,16 @@ impl SlamResult {
             .iter()
             .map(|k| (k.stamp_s, k.world_from_camera))
             .collect();
+        let from_cameras = |up: &Vector3<f64>| {
+            align::cameras_up(&cameras)
+                .map_or(0.0, |c| c.dot(up).clamp(-1.0, 1.0).acos().to_degrees())
+        };
+        let inertial = self.gravity_w.map(|g| {
+            let up = -g.normalize();
+            (up, from_cameras(&up))
+        });
         let from_gravity = accelerometer
+            .filter(|_| inertial.is_none())
             .and_then(|(r, camera_from_imu)| {
                 align::up_from_accelerometer(&stamped, r, &camera_from_imu)
             })
@@ -244,7 +272,9 @@ impl SlamResult {
             let height = floor.map_or(0.0, |(d, _)| up.dot(&first.translation_m) + d);
             (align::z_up(*up, &first, height), floor.map(|f| f.1))
         };
-        let (new_from_old, up) = if let Some((up, samples, from_cameras_deg)) = from_gravity {
+        let (new_from_old, up) = if let Some((up, from_cameras_deg)) = inertial {
+            (along(&up).0, align::Up::Inertial { from_cameras_deg })
+        } else if let Some((up, samples, from_cameras_deg)) = from_gravity {
             (
                 along(&up).0,
                 align::Up::Gravity {
@@ -320,6 +350,9 @@ pub struct Slam {
     since_keyframe: usize,
     lost_streak: usize,
     stats: SlamStats,
+    imu: Option<inertial::ImuTracker>,
+    /// The stamp of the last frame vision placed (not the IMU alone).
+    last_visual_s: Option<f64>,
 }
 
 impl Slam {
@@ -379,7 +412,31 @@ impl Slam {
             since_keyframe: 0,
             lost_streak: 0,
             stats: SlamStats::default(),
+            imu: None,
+            last_visual_s: None,
         })
+    }
+
+    /// Stereo-inertial tracking: the IMU's samples ([`Slam::push_imu`]) predict each frame's
+    /// pose, and its biases, gravity and the keyframes' velocities are estimated over a
+    /// window of keyframes. An IMU the cameras contradict is refused (see
+    /// [`inertial::ImuStats::refused`]) and tracking goes on visual-only.
+    pub fn with_imu(
+        sensor: Sensor,
+        options: SlamOptions,
+        calibration: inertial::ImuCalibration,
+    ) -> Result<Slam, SlamError> {
+        let mut slam = Slam::new(sensor, options)?;
+        slam.imu = Some(inertial::ImuTracker::new(calibration));
+        Ok(slam)
+    }
+
+    /// One IMU sample (stamped on the cameras' clock), before the frames it precedes. Ignored
+    /// without [`Slam::with_imu`]; one out of order is counted and dropped.
+    pub fn push_imu(&mut self, sample: dataset::imu::ImuSample) {
+        if let Some(imu) = &mut self.imu {
+            imu.push(sample);
+        }
     }
 
     fn measure(
@@ -459,6 +516,10 @@ impl Slam {
                 self.stats.tracked += 1;
                 self.stats.relocalized += 1
             }
+            Tracking::Inertial { .. } => {
+                self.stats.tracked += 1;
+                self.stats.inertial_only += 1
+            }
             Tracking::Lost => self.stats.lost += 1,
             Tracking::NotInitialized { .. } => self.stats.not_initialized += 1,
         }
@@ -502,6 +563,7 @@ impl Slam {
                 Pose3::identity(),
                 Vec::new(),
             );
+            self.last_visual_s = Some(stamp_s);
             return Ok(Tracking::Initialized);
         }
         let grid = grid_of(self.size, &features);
@@ -513,10 +575,24 @@ impl Slam {
             (last_pose, candidates)
         };
         let mut result = None;
+        let mut from_imu = None;
         if let Some(last_pose) = last_pose {
-            let predicted = match self.velocity {
-                Some(v) => v.compose(&last_pose),
-                None => last_pose,
+            from_imu = match (&mut self.imu, self.frames.last()) {
+                (Some(imu), Some(last)) => {
+                    let g =
+                        self.shared.graph.lock().map_err(|_| {
+                            SlamError::Mapping("the mapping thread panicked".into())
+                        })?;
+                    imu.predict((last.stamp_s, last_pose.inverse()), stamp_s, &|k| {
+                        g.pose(k).inverse()
+                    })
+                }
+                _ => None,
+            };
+            let predicted = match (from_imu, self.velocity) {
+                (Some(p), _) => p,
+                (None, Some(v)) => v.compose(&last_pose),
+                (None, None) => last_pose,
             };
             // Matching by projection alone follows a wrong prediction on repetitive texture
             // (the teddy's fur drags the pose off frame by frame): so a wide search with a
@@ -562,6 +638,7 @@ impl Slam {
             // The prediction was too far off for the window: match descriptors to the whole
             // local map.
             if result.is_none() {
+                self.stats.prediction_missed += 1;
                 let targets: Vec<(u32, vision::Descriptor)> =
                     candidates.iter().map(|c| (c.id, c.descriptor)).collect();
                 if let Some(sol) = self.solve_by_descriptors(&features, &measurements, &targets)? {
@@ -580,12 +657,40 @@ impl Slam {
                 }
             }
         }
+        // The IMU's prediction, while it is recent enough to trust.
+        let from_imu = from_imu.filter(|_| {
+            self.last_visual_s
+                .is_some_and(|t| stamp_s - t <= inertial::MAX_INERTIAL_ONLY_S)
+        });
         let mut relocalized = false;
         if result.is_none() {
             let t = Instant::now();
             result = self.relocalize(&features, &measurements, &grid)?;
             self.stats.seconds.relocalize += t.elapsed().as_secs_f64();
+            // A place recognized far from where the IMU says the camera is, is another place
+            // that looks alike.
+            if let (Some(((pose, _), _)), Some(p)) = (&result, &from_imu) {
+                let rel = pose.compose(&p.inverse());
+                if rel.translation_m.norm() > inertial::RELOCALIZATION_AGREE_M
+                    || rotation_angle_rad(&rel.rotation).to_degrees()
+                        > inertial::RELOCALIZATION_AGREE_DEG
+                {
+                    self.stats.relocalizations_refused += 1;
+                    result = None;
+                }
+            }
             relocalized = result.is_some();
+        }
+        let mut inertial_only = None;
+        if result.is_none() {
+            let points = features.iter().filter(|f| f.point_camera.is_some()).count();
+            if let Some(p) = from_imu.filter(|_| points >= 100) {
+                result = Some(((p, 0), vec![NO_LANDMARK; features.len()]));
+                inertial_only = Some(points);
+            }
+        }
+        if inertial_only.is_none() && result.is_some() {
+            self.last_visual_s = Some(stamp_s);
         }
         let Some(((pose, inliers), matched)) = result else {
             self.lost_streak += 1;
@@ -656,18 +761,29 @@ impl Slam {
         }
         // ...or when the view has moved on from the newest keyframe (a turn on the spot keeps
         // many landmarks in view, and frames far from any keyframe are only tracked, not adjusted).
-        let moved = {
+        let (moved, since_keyframe_s) = {
             let g = self.lock()?;
-            let newest = &g.keyframes[g.keyframes.len() - 1].camera_from_world;
-            let rel = pose.compose(&newest.inverse());
-            rel.translation_m.norm() > self.options.keyframe_distance_m
-                || rotation_angle_rad(&rel.rotation).to_degrees() > self.options.keyframe_angle_deg
+            let newest = &g.keyframes[g.keyframes.len() - 1];
+            let rel = pose.compose(&newest.camera_from_world.inverse());
+            (
+                rel.translation_m.norm() > self.options.keyframe_distance_m
+                    || rotation_angle_rad(&rel.rotation).to_degrees()
+                        > self.options.keyframe_angle_deg,
+                stamp_s - newest.stamp_s,
+            )
         };
+        // Stereo-inertial keeps keyframes close in time, as ORB-SLAM3 does: the first-order
+        // bias correction of a preintegration holds over short intervals, and the estimate
+        // starts sooner.
+        let inertial_due =
+            self.imu.is_some() && since_keyframe_s >= inertial::MAX_KEYFRAME_INTERVAL_S;
         let need = self.since_keyframe >= self.options.max_keyframe_gap
             || moved
+            || inertial_due
             || (inliers as f64) < 0.75 * reference_tracked as f64
             || (close_tracked < 100 && close_free > 70)
-            || relocalized;
+            || relocalized
+            || inertial_only.is_some();
         let (reference_pose, id, matches) = if need {
             let id =
                 self.insert_keyframe(stamp_s, index, pose, features, measurements, &matched)?;
@@ -690,7 +806,9 @@ impl Slam {
             )
         };
         self.record(stamp_s, index, id, pose, reference_pose, matches);
-        Ok(if relocalized {
+        Ok(if let Some(points) = inertial_only {
+            Tracking::Inertial { points }
+        } else if relocalized {
             Tracking::Relocalized { inliers }
         } else {
             Tracking::Tracked { inliers }
@@ -1010,6 +1128,14 @@ impl Slam {
         if self.options.sequential {
             self.wait_for_mapping()?;
         }
+        if let Some(imu) = &mut self.imu {
+            let g = self
+                .shared
+                .graph
+                .lock()
+                .map_err(|_| SlamError::Mapping("the mapping thread panicked".into()))?;
+            imu.keyframe_added(id, stamp_s, &|k| g.pose(k).inverse());
+        }
         Ok(id)
     }
 
@@ -1049,6 +1175,7 @@ impl Slam {
             s.seconds.loop_correct = t.loop_correct;
             s.seconds.global_ba = t.global_ba;
         }
+        s.imu = self.imu.as_ref().map(|i| i.stats().clone());
         s
     }
 
@@ -1144,6 +1271,7 @@ impl Slam {
             landmarks_w,
             map,
             stats,
+            gravity_w: self.imu.as_ref().and_then(|i| i.gravity_w()),
         })
     }
 }

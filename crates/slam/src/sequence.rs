@@ -25,6 +25,36 @@ pub fn sensor(cameras: &Cameras) -> Sensor {
     }
 }
 
+/// A recording's IMU samples handed to the SLAM as its frames come: each frame gets the
+/// samples up to a little past its stamp (so that its interval ends between two samples).
+pub struct ImuFeed<'a> {
+    samples: &'a [dataset::imu::ImuSample],
+    next: usize,
+    lookahead_s: f64,
+}
+
+impl<'a> ImuFeed<'a> {
+    pub fn new(samples: &'a [dataset::imu::ImuSample], rate_hz: f64) -> ImuFeed<'a> {
+        ImuFeed {
+            samples,
+            next: 0,
+            lookahead_s: 1.5 / rate_hz.max(1.0),
+        }
+    }
+
+    /// Pushes the samples stamped up to `stamp_s` (and the lookahead), in file order: the
+    /// SLAM counts and drops those out of order.
+    pub fn until(&mut self, slam: &mut Slam, stamp_s: f64) {
+        while let Some(s) = self.samples.get(self.next) {
+            if s.stamp_s > stamp_s + self.lookahead_s {
+                break;
+            }
+            slam.push_imu(*s);
+            self.next += 1;
+        }
+    }
+}
+
 /// Tracks one frame read.
 pub fn track(slam: &mut Slam, frame: &Loaded) -> Result<Tracking, SlamError> {
     let second = match &frame.second {
