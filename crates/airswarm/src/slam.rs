@@ -646,7 +646,13 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             loop_correct_s: s.seconds.loop_correct,
             global_ba_s: s.seconds.global_ba,
         },
-        up: describe_up(up),
+        up: match s.imu.as_ref().and_then(|i| i.refused.as_ref()) {
+            Some(_) => format!(
+                "{}; the IMU's accelerometer not used: tracking refused the IMU",
+                describe_up(up)
+            ),
+            None => describe_up(up),
+        },
         score,
         live: match &input {
             Input::Recorded(_) => None,

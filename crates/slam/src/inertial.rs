@@ -755,8 +755,9 @@ impl ImuTracker {
         predicted
     }
 
-    /// A keyframe was made: the estimate starts, is refined or follows the newest window.
-    /// `world_from_camera` gives every keyframe's pose as mapping has it now.
+    /// Vision made a keyframe: the estimate starts, is refined or follows the newest window.
+    /// `world_from_camera` gives every keyframe's pose as mapping has it now. Keyframes the
+    /// IMU placed alone are not given: they measure nothing of it.
     pub fn keyframe_added(
         &mut self,
         id: u32,
@@ -764,6 +765,14 @@ impl ImuTracker {
         world_from_camera: &dyn Fn(u32) -> Pose3,
     ) {
         self.keyframes.push((id, stamp_s));
+        self.update(world_from_camera);
+    }
+
+    fn update(&mut self, world_from_camera: &dyn Fn(u32) -> Pose3) {
+        let stamp_s = match self.keyframes.last() {
+            Some(k) => k.1,
+            None => return,
+        };
         if self.stats.refused.is_some() {
             return;
         }
@@ -857,9 +866,11 @@ impl ImuTracker {
         let cameras: Vec<Pose3> = run.iter().map(|(id, _)| world_from_camera(*id)).collect();
         let poses: Vec<Pose3> = cameras.iter().map(|c| self.imu_pose(c)).collect();
         let prior = match held {
+            // A bias walks slowly (EuRoC's: 2e-5 rad/s^2/sqrt(Hz)); a window's few keyframes
+            // are held near the estimate rather than re-finding it from their own noise.
             Some(h) => InertialPrior {
                 gyro_bias: h.gyro_bias,
-                gyro_bias_sigma: 0.01,
+                gyro_bias_sigma: 0.003,
                 accel_bias: h.accel_bias,
                 accel_bias_sigma: 0.05,
                 gravity_w: Some(h.gravity_w),

@@ -223,7 +223,8 @@ pub struct SlamResult {
 }
 
 impl SlamResult {
-    /// Makes the world frame z-up (stereo-inertial tracking's gravity if it has one, else gravity from `accelerometer` readings with the camera's
+    /// Makes the world frame z-up (stereo-inertial tracking's gravity if it has one, else
+    /// gravity from `accelerometer` readings (unless tracking refused that IMU) with the camera's
     /// `R_camera_imu` if given and no further than [`align::GRAVITY_MAX_FROM_CAMERAS_DEG`] from
     /// the cameras' mean up, else the cameras' own up if they stayed level, else the floor
     /// plane, else the first camera's up) and moves
@@ -252,8 +253,11 @@ impl SlamResult {
             let up = -g.normalize();
             (up, from_cameras(&up))
         });
+        // An IMU that stereo-inertial tracking refused (its axes contradict the cameras') is
+        // not trusted for up either.
+        let imu_refused = self.stats.imu.as_ref().is_some_and(|i| i.refused.is_some());
         let from_gravity = accelerometer
-            .filter(|_| inertial.is_none())
+            .filter(|_| inertial.is_none() && !imu_refused)
             .and_then(|(r, camera_from_imu)| {
                 align::up_from_accelerometer(&stamped, r, &camera_from_imu)
             })
@@ -554,6 +558,7 @@ impl Slam {
                 features,
                 measurements,
                 &matched,
+                true,
             )?;
             self.record(
                 stamp_s,
@@ -785,8 +790,15 @@ impl Slam {
             || relocalized
             || inertial_only.is_some();
         let (reference_pose, id, matches) = if need {
-            let id =
-                self.insert_keyframe(stamp_s, index, pose, features, measurements, &matched)?;
+            let id = self.insert_keyframe(
+                stamp_s,
+                index,
+                pose,
+                features,
+                measurements,
+                &matched,
+                inertial_only.is_none(),
+            )?;
             (pose, id, Vec::new())
         } else {
             let matches = matched
@@ -1057,6 +1069,7 @@ impl Slam {
         )?)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn insert_keyframe(
         &mut self,
         stamp_s: f64,
@@ -1065,6 +1078,7 @@ impl Slam {
         features: Vec<MeasuredFeature>,
         measurements: Vec<Measurement>,
         matched: &[u32],
+        visual: bool,
     ) -> Result<u32, SlamError> {
         let world_from_camera = pose.inverse();
         let id = {
@@ -1134,7 +1148,9 @@ impl Slam {
                 .graph
                 .lock()
                 .map_err(|_| SlamError::Mapping("the mapping thread panicked".into()))?;
-            imu.keyframe_added(id, stamp_s, &|k| g.pose(k).inverse());
+            if visual {
+                imu.keyframe_added(id, stamp_s, &|k| g.pose(k).inverse());
+            }
         }
         Ok(id)
     }
