@@ -7,7 +7,8 @@
 //!   trip to the simulator;
 //! - ORB extraction (ours, as relocalization runs it) on rendered pictures of the room at
 //!   the Tello's 960x720 and the demo's 480x360: most of a picture's relocalization;
-//! - rendering those pictures: most of a simulated camera's work.
+//! - rendering those pictures: most of a simulated camera's work;
+//! - stereo-inertial tracking's IMU work per frame, on EuRoC's real IMU samples.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -27,6 +28,9 @@ pub struct BenchArgs {
     /// Real state strings (`time<TAB>state` per line).
     #[arg(long, default_value = "../shared/data/tello-state/states_raw.txt")]
     pub states: PathBuf,
+    /// A EuRoC folder whose real IMU samples the stereo-inertial rows integrate.
+    #[arg(long, default_value = "../shared/data/euroc-v1-01-micro")]
+    pub imu_euroc: PathBuf,
     /// Seconds the simulator's CPU is measured over.
     #[arg(long, default_value_t = 10.0)]
     pub sim_seconds: f64,
@@ -89,6 +93,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     rows.push(arsdk_frame_rate());
     rows.push(anafi_latency().await?);
     rows.extend(bundle_adjustment());
+    rows.extend(imu_cost(&args.imu_euroc));
     rows.extend(orb_extraction());
     rows.extend(rendering());
     println!();
@@ -427,6 +432,70 @@ fn bundle_adjustment() -> Vec<Row> {
             unit: "ms",
             target: "-",
             pass: ok_c,
+        },
+    ]
+}
+
+/// Stereo-inertial tracking's IMU work on EuRoC's real 200 Hz samples, best of 20 rounds: one
+/// 20 Hz frame's preintegration, a window of 10 keyframes half a second apart solved (the
+/// poses those of the resting rig the samples were recorded on), and what a frame costs: its
+/// prediction (two preintegrations, from the newest keyframe and from the last frame) and a
+/// tenth of a window (a keyframe every 0.5 s).
+fn imu_cost(euroc: &std::path::Path) -> Vec<Row> {
+    use slam::inertial::{preintegrate, solve_window, InertialPrior};
+    let Some(imu) = dataset::imu::euroc(euroc) else {
+        eprintln!("IMU rows not measured: no imu0 in {}", euroc.display());
+        return Vec::new();
+    };
+    let t0 = imu.samples[0].stamp_s + 1.0;
+    let z = nalgebra::Vector3::zeros();
+    let best = |f: &mut dyn FnMut() -> bool| -> (f64, bool) {
+        let mut best = f64::INFINITY;
+        let mut ok = true;
+        for _ in 0..20 {
+            let started = Instant::now();
+            ok &= f();
+            best = best.min(started.elapsed().as_secs_f64() * 1e3);
+        }
+        (best, ok)
+    };
+    let (frame_ms, frame_ok) =
+        best(&mut || preintegrate(&imu.samples, t0, t0 + 0.05, &z, &z, &imu.noise).is_ok());
+    let (window_ms, window_ok) = best(&mut || {
+        let stamps: Vec<f64> = (0..10).map(|k| t0 + 0.5 * k as f64).collect();
+        let between: Option<Vec<_>> = stamps
+            .windows(2)
+            .map(|w| preintegrate(&imu.samples, w[0], w[1], &z, &z, &imu.noise).ok())
+            .collect();
+        let poses = vec![geometry::rigid::Pose3::identity(); stamps.len()];
+        between.is_some_and(|b| solve_window(&poses, &b, &InertialPrior::default()).is_ok())
+    });
+    let (predict_ms, _) = best(&mut || {
+        preintegrate(&imu.samples, t0, t0 + 0.25, &z, &z, &imu.noise).is_ok()
+            && preintegrate(&imu.samples, t0 + 0.25, t0 + 0.3, &z, &z, &imu.noise).is_ok()
+    });
+    let per_frame = predict_ms + window_ms / 10.0;
+    vec![
+        Row {
+            what: "IMU preintegration, one 20 Hz frame (10 samples)",
+            value: frame_ms * 1e3,
+            unit: "us",
+            target: "-",
+            pass: frame_ok,
+        },
+        Row {
+            what: "IMU window solve, 10 keyframes 0.5 s apart",
+            value: window_ms,
+            unit: "ms",
+            target: "-",
+            pass: window_ok,
+        },
+        Row {
+            what: "IMU cost per stereo-inertial frame at 20 Hz",
+            value: per_frame,
+            unit: "ms",
+            target: "< 1 ms",
+            pass: frame_ok && window_ok && per_frame < 1.0,
         },
     ]
 }

@@ -53,7 +53,7 @@ pub struct SlamArgs {
     /// Do not look for loops.
     #[arg(long)]
     pub no_loops: bool,
-    /// Stereo-inertial: the recording's IMU (EuRoC `imu0`) predicts each frame and gives
+    /// Stereo-inertial: the recording's IMU (EuRoC `imu0`, a bag's `sensor_msgs/Imu`) predicts each frame and gives
     /// gravity; an IMU the cameras contradict is refused, said so, and tracking goes on
     /// visual-only.
     #[arg(long)]
@@ -456,7 +456,7 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     let started = Instant::now();
     let recorded_imu = match (&input, args.inertial) {
         (Input::Recorded(o), true) => Some(o.imu.clone().with_context(|| {
-            format!("--inertial: {description} has no IMU (a EuRoC folder's imu0)")
+            format!("--inertial: {description} has no IMU (a EuRoC folder's imu0, a bag's sensor_msgs/Imu)")
         })?),
         (Input::Live { .. }, true) => {
             anyhow::bail!("--inertial is for recordings (EuRoC imu0), not yet live topics")

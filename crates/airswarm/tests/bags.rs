@@ -125,6 +125,28 @@ fn euroc_bags_map_as_the_folder_does_in_both_storages() {
             got["up"]
         );
     }
+    // Stereo-inertial from the bag's sensor_msgs/Imu (gyroscope and accelerometer, the
+    // extrinsic through /tf_static) as from the folder's imu0.
+    let inertial = |tag: &str, input: &[&str]| {
+        let mut args = input.to_vec();
+        args.extend(["--gt", gt.to_str().unwrap(), "--inertial"]);
+        slam(&dir, tag, &args)
+    };
+    let folder_vi = inertial("folder_vi", &["--euroc", euroc.to_str().unwrap()]);
+    let bag = dir.join("euroc_mcap");
+    let bag_vi = inertial("mcap_vi", &["--bag", bag.to_str().unwrap()]);
+    compare(&folder_vi, &bag_vi, "stereo-inertial", 0.1);
+    for v in [&folder_vi, &bag_vi] {
+        assert!(v["imu"]["refused"].is_null(), "{}", v["imu"]);
+        assert!(v["up"].as_str().unwrap().starts_with("stereo-inertial"));
+    }
+    for k in 0..3 {
+        let (f, b) = (
+            folder_vi["imu"]["gyro_bias_rad_s"][k].as_f64().unwrap(),
+            bag_vi["imu"]["gyro_bias_rad_s"][k].as_f64().unwrap(),
+        );
+        assert!((f - b).abs() < 2e-4, "gyro bias {k}: bag {b}, folder {f}");
+    }
 }
 
 #[test]

@@ -305,6 +305,11 @@ pub struct Accelerometer {
     pub topic: String,
     pub readings: Vec<(f64, Vector3<f64>)>,
     pub camera_from_imu: Matrix3<f64>,
+    /// Every message's gyroscope and accelerometer in message order, for stereo-inertial
+    /// tracking (which counts and drops what is out of order).
+    pub samples: Vec<dataset::imu::ImuSample>,
+    /// `T_camera_imu`: the rotation above with the translation.
+    pub camera_from_imu_pose: Pose3,
 }
 
 /// One frame: the tracked picture and its partner.
@@ -469,12 +474,18 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
     let camera_frame = first_info.header.frame_id.clone();
 
     let mut readings = Vec::new();
+    let mut samples = Vec::new();
     let mut imu_frame = None;
     let mut last_stamp = f64::NEG_INFINITY;
     if let Some((_, messages)) = h.imu {
         for m in messages {
             let a = Vector3::from(m.linear_acceleration_m_s2);
             let s = m.header.stamp_s();
+            samples.push(dataset::imu::ImuSample {
+                stamp_s: s,
+                gyro_rad_s: Vector3::from(m.angular_velocity_rad_s),
+                accel_m_s2: a,
+            });
             if a.iter().all(|v| v.is_finite()) && s > last_stamp {
                 readings.push((s, a));
                 last_stamp = s;
@@ -511,10 +522,16 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
         };
         match camera_from_imu {
             Some(c) if !readings.is_empty() => {
+                let out_from_raw = Pose3 {
+                    rotation: first_lens.out_from_raw,
+                    translation_m: Vector3::zeros(),
+                };
                 accelerometer = Some(Accelerometer {
                     topic: t.to_string(),
                     readings,
                     camera_from_imu: first_lens.out_from_raw * c.rotation,
+                    samples,
+                    camera_from_imu_pose: out_from_raw.compose(&c),
                 })
             }
             Some(_) => accelerometer_note = Some(format!("{t}: no finite readings")),

@@ -797,14 +797,18 @@ impl ImuTracker {
                 }
             }
         } else {
+            // The window ends at the keyframe before the newest: mapping has adjusted those,
+            // while the newest still has tracking's pose. The newest's velocity is that one's
+            // carried forward by the IMU.
             let n = self.keyframes.len();
-            let window = self.keyframes[n.saturating_sub(WINDOW_KEYFRAMES)..].to_vec();
+            let window = self.keyframes[n.saturating_sub(WINDOW_KEYFRAMES + 1)..n - 1].to_vec();
             let solved = self.solved;
             match self.solve(&window, solved, world_from_camera) {
                 Some(Ok(())) => self.stats.windows += 1,
                 Some(Err(_)) => self.stats.window_failures += 1,
                 None => {}
             }
+            self.carry_velocity(world_from_camera);
         }
         // Samples older than the window (and the refinements still to come) are not needed.
         if self.refined >= REFINE_AT_S.len() {
@@ -814,6 +818,32 @@ impl ImuTracker {
             self.samples.drain(..keep.saturating_sub(1));
         }
         self.stats.seconds += t.elapsed().as_secs_f64();
+    }
+
+    /// The newest keyframe's velocity from the one before it and the IMU between them.
+    fn carry_velocity(&mut self, world_from_camera: &dyn Fn(u32) -> Pose3) {
+        let (Some(solved), [.., (before, t0), (newest, t1)]) = (self.solved, &self.keyframes[..])
+        else {
+            return;
+        };
+        let (before, t0, newest, t1) = (*before, *t0, *newest, *t1);
+        let Some(&v0) = self.velocities.get(&before) else {
+            return;
+        };
+        if let Some(pre) = self.preintegrate(t0, t1, &solved) {
+            let from = ImuState {
+                world_from_imu: self.imu_pose(&world_from_camera(before)),
+                velocity_w: v0,
+            };
+            let to = predict(
+                &from,
+                &pre,
+                &solved.gravity_w,
+                &solved.gyro_bias,
+                &solved.accel_bias,
+            );
+            self.velocities.insert(newest, to.velocity_w);
+        }
     }
 
     /// Solves over `keyframes` (the longest run of them the samples join without a gap);

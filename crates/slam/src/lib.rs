@@ -1,4 +1,5 @@
-//! Visual SLAM from a stereo pair or an RGB-D camera, the way ORB-SLAM2 does it: tracking
+//! Visual SLAM from a stereo pair or an RGB-D camera, the way ORB-SLAM2 does it (with an IMU,
+//! stereo-inertial as ORB-SLAM3 initialises it: [`inertial`]): tracking
 //! (motion model, matching by projection against the local map, pose-only optimization,
 //! relocalization by bag of words when lost) on the caller's thread; local mapping (fusing
 //! duplicate landmarks, culling landmarks, windowed bundle adjustment with a Huber kernel over
