@@ -38,13 +38,7 @@ fn slam(dir: &Path, tag: &str, input: &Path, gt: &Path, frames: &str, inertial: 
     if inertial {
         cmd.arg("--inertial");
     }
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    common::json_of(&mut cmd)
 }
 
 fn ape(v: &Value) -> f64 {
@@ -233,16 +227,13 @@ fn a_fast_sweep_with_half_second_gaps_is_tracked_through_them_by_the_imu() {
     let dir = common::scratch("inertial-sweep");
     let sweep = dir.join("circle");
     // Once round the room in 3 s: 120 deg/s, 2 m/s.
-    let out = airswarm()
+    let status = airswarm()
         .args(["video", "stereo", "--frames", "60", "--out"])
         .arg(&sweep)
-        .output()
+        .stdout(std::process::Stdio::null())
+        .status()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(status.success(), "video stereo failed");
     let gt = sweep.join("groundtruth_tum.txt");
     let whole_stereo = slam(&dir, "whole-stereo", &sweep, &gt, "all", false);
     let whole = slam(&dir, "whole", &sweep, &gt, "all", true);

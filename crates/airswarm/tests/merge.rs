@@ -28,15 +28,7 @@ fn euroc_gt() -> PathBuf {
     euroc().join("groundtruth_external/V1_01_easy_openvins_vicon2gt_tum_20hz.txt")
 }
 
-fn json_of(cmd: &mut Command) -> Value {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
+use common::json_of;
 
 /// Where a sequence is read from: the EuRoC micro (stereo) or TUM teddy (RGB-D).
 #[derive(Clone, Copy)]

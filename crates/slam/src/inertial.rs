@@ -620,6 +620,19 @@ struct Solved {
     accel_bias: Vector3<f64>,
 }
 
+impl Solved {
+    /// The state `pre` after `from`, under this estimate.
+    fn carry(&self, from: &ImuState, pre: &Preintegration) -> ImuState {
+        predict(
+            from,
+            pre,
+            &self.gravity_w,
+            &self.gyro_bias,
+            &self.accel_bias,
+        )
+    }
+}
+
 /// Stereo-inertial tracking's IMU: the samples as they come, the estimate, and each keyframe's
 /// velocity; it predicts the next frame's pose. The cameras' poses come from the caller.
 pub struct ImuTracker {
@@ -718,14 +731,7 @@ impl ImuTracker {
             };
             let velocity_w = if last.0 > kf_stamp {
                 let pre = self.preintegrate(kf_stamp, last.0, &solved)?;
-                predict(
-                    &kf,
-                    &pre,
-                    &solved.gravity_w,
-                    &solved.gyro_bias,
-                    &solved.accel_bias,
-                )
-                .velocity_w
+                solved.carry(&kf, &pre).velocity_w
             } else {
                 kf.velocity_w
             };
@@ -734,13 +740,7 @@ impl ImuTracker {
                 velocity_w,
             };
             let pre = self.preintegrate(last.0, stamp_s, &solved)?;
-            let to = predict(
-                &from,
-                &pre,
-                &solved.gravity_w,
-                &solved.gyro_bias,
-                &solved.accel_bias,
-            );
+            let to = solved.carry(&from, &pre);
             Some(
                 to.world_from_imu
                     .compose(&self.calibration.camera_from_imu.inverse())
@@ -835,13 +835,7 @@ impl ImuTracker {
                 world_from_imu: self.imu_pose(&world_from_camera(before)),
                 velocity_w: v0,
             };
-            let to = predict(
-                &from,
-                &pre,
-                &solved.gravity_w,
-                &solved.gyro_bias,
-                &solved.accel_bias,
-            );
+            let to = solved.carry(&from, &pre);
             self.velocities.insert(newest, to.velocity_w);
         }
     }

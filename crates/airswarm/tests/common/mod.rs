@@ -25,6 +25,17 @@ pub fn scratch(name: &str) -> PathBuf {
     p
 }
 
+/// Runs `cmd`, fails the test with its stderr unless it succeeds, and parses its stdout as JSON.
+pub fn json_of(cmd: &mut Command) -> serde_json::Value {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 pub fn python() -> PathBuf {
     let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
         .map(PathBuf::from)
