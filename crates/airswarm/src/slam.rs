@@ -53,7 +53,8 @@ pub struct SlamArgs {
     /// Do not look for loops.
     #[arg(long)]
     pub no_loops: bool,
-    /// Stereo-inertial: the recording's IMU (EuRoC `imu0`, a bag's `sensor_msgs/Imu`) predicts each frame and gives
+    /// Stereo-inertial: the recording's IMU (EuRoC `imu0`, a bag's or live topic's
+    /// `sensor_msgs/Imu`, `--imu`) predicts each frame and gives
     /// gravity; an IMU the cameras contradict is refused, said so, and tracking goes on
     /// visual-only.
     #[arg(long)]
@@ -458,11 +459,30 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
         (Input::Recorded(o), true) => Some(o.imu.clone().with_context(|| {
             format!("--inertial: {description} has no IMU (a EuRoC folder's imu0, a bag's sensor_msgs/Imu)")
         })?),
-        (Input::Live { .. }, true) => {
-            anyhow::bail!("--inertial is for recordings (EuRoC imu0), not yet live topics")
+        // Live: the extrinsic as set up at the start; the samples come as the frames do.
+        (Input::Live { setup, .. }, true) => {
+            let a = setup.accelerometer.as_ref().with_context(|| {
+                format!(
+                    "--inertial: no usable IMU when the cameras were set up ({})",
+                    setup
+                        .accelerometer_note
+                        .as_deref()
+                        .unwrap_or("no sensor_msgs/Imu heard on --imu's topic")
+                )
+            })?;
+            Some(recording::RecordedImu {
+                samples: Vec::new(),
+                camera_from_imu: a.camera_from_imu_pose,
+                noise: dataset::imu::ImuNoise {
+                    rate_hz: dataset::imu::rate_hz(&a.samples),
+                    ..Default::default()
+                },
+                unreadable_rows: 0,
+            })
         }
         _ => None,
     };
+    let mut live_imu_heard = 0;
     let mut slam = match &recorded_imu {
         Some(imu) => Slam::with_imu(
             sequence::sensor(&cameras),
@@ -513,6 +533,13 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
         };
         if let Some(feed) = &mut imu_feed {
             feed.until(&mut slam, f.stamp_s);
+        }
+        if let (Input::Live { live, .. }, true) = (&input, args.inertial) {
+            let heard = live.imu_samples(live_imu_heard);
+            live_imu_heard += heard.len();
+            for s in heard {
+                slam.push_imu(s);
+            }
         }
         let outcome =
             sequence::track(&mut slam, &f).with_context(|| format!("frame {}", f.index))?;

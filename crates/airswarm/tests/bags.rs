@@ -338,7 +338,15 @@ fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
         // machine's load, whether the network delivered every message does not.
         .args(["--ros-queue", "100", "--ros-wait-s", "120"])
         .args(["--left", "/cam0/image_raw", "--right", "/cam1/image_raw"])
-        .args(["--imu", "/imu0", "--idle-s", "3", "--json", "--out"])
+        .args([
+            "--imu",
+            "/imu0",
+            "--inertial",
+            "--idle-s",
+            "3",
+            "--json",
+            "--out",
+        ])
         .arg(dir.join("live.map"))
         .arg("--trajectory")
         .arg(dir.join("live.tum"))
@@ -393,8 +401,18 @@ fn live_topics_from_a_cyclone_dds_camera_map_as_the_recording_does() {
         rmse <= 1.5 * off,
         "live APE {rmse} m against offline {off} m"
     );
+    // Stereo-inertial on the live sensor_msgs/Imu: every sample heard (the publisher sends
+    // each frame's before it), the estimate accepted, the map levelled by it.
+    let imu = &live["imu"];
+    assert!(imu["refused"].is_null(), "{imu}");
+    assert!(imu["initialized_after_s"].as_f64().is_some(), "{imu}");
+    assert!(imu["samples"].as_u64().unwrap() >= 940, "{imu}");
+    assert!(imu["predicted_frames"].as_u64().unwrap() >= 60, "{imu}");
     assert!(
-        live["up"].as_str().unwrap().starts_with("gravity"),
+        live["up"]
+            .as_str()
+            .unwrap()
+            .starts_with("stereo-inertial gravity"),
         "{}",
         live["up"]
     );

@@ -312,6 +312,15 @@ pub struct Accelerometer {
     pub camera_from_imu_pose: Pose3,
 }
 
+/// A `sensor_msgs/Imu` as an IMU sample.
+pub fn imu_sample(m: &cdr::Imu) -> dataset::imu::ImuSample {
+    dataset::imu::ImuSample {
+        stamp_s: m.header.stamp_s(),
+        gyro_rad_s: Vector3::from(m.angular_velocity_rad_s),
+        accel_m_s2: Vector3::from(m.linear_acceleration_m_s2),
+    }
+}
+
 /// One frame: the tracked picture and its partner.
 #[derive(Debug, Clone)]
 pub struct Frame {
@@ -481,11 +490,7 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
         for m in messages {
             let a = Vector3::from(m.linear_acceleration_m_s2);
             let s = m.header.stamp_s();
-            samples.push(dataset::imu::ImuSample {
-                stamp_s: s,
-                gyro_rad_s: Vector3::from(m.angular_velocity_rad_s),
-                accel_m_s2: a,
-            });
+            samples.push(imu_sample(m));
             if a.iter().all(|v| v.is_finite()) && s > last_stamp {
                 readings.push((s, a));
                 last_stamp = s;

@@ -335,6 +335,20 @@ impl Live {
         self.state.lock().ok().and_then(|s| s.last_heard)
     }
 
+    /// The IMU messages heard from the `from`-th on, in arrival order, as samples (for
+    /// stereo-inertial tracking, which counts and drops those out of order).
+    pub fn imu_samples(&self, from: usize) -> Vec<dataset::imu::ImuSample> {
+        let Ok(st) = self.state.lock() else {
+            return Vec::new();
+        };
+        st.imu
+            .get(from..)
+            .unwrap_or_default()
+            .iter()
+            .map(crate::imu_sample)
+            .collect()
+    }
+
     /// The accelerometer from every IMU message heard, set up as at the start (for levelling
     /// at the end), and why it cannot be used if it cannot.
     pub fn accelerometer(&self) -> (Option<crate::Accelerometer>, Option<String>) {

@@ -51,6 +51,21 @@ pub struct Imu {
     pub unreadable_rows: usize,
 }
 
+/// The samples' rate from their median spacing (200 Hz when there are too few to tell): for
+/// a source that does not say it (a bag's or live topic's messages).
+pub fn rate_hz(samples: &[ImuSample]) -> f64 {
+    let mut d: Vec<f64> = samples
+        .windows(2)
+        .map(|w| w[1].stamp_s - w[0].stamp_s)
+        .filter(|d| *d > 0.0)
+        .collect();
+    if d.len() < 10 {
+        return 200.0;
+    }
+    d.sort_by(f64::total_cmp);
+    1.0 / d[d.len() / 2]
+}
+
 /// EuRoC's `imu0` (beside or inside `mav0`), if the recording has one.
 pub fn euroc(dir: &Path) -> Option<Imu> {
     let mav0 = if dir.join("mav0").is_dir() {

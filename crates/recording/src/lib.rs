@@ -117,20 +117,6 @@ pub struct RecordedImu {
     pub unreadable_rows: usize,
 }
 
-/// The samples' rate from their median spacing (200 Hz when there are too few to tell).
-fn median_rate_hz(samples: &[dataset::imu::ImuSample]) -> f64 {
-    let mut d: Vec<f64> = samples
-        .windows(2)
-        .map(|w| w[1].stamp_s - w[0].stamp_s)
-        .filter(|d| *d > 0.0)
-        .collect();
-    if d.len() < 10 {
-        return 200.0;
-    }
-    d.sort_by(f64::total_cmp);
-    1.0 / d[d.len() / 2]
-}
-
 /// The opened recording: the sensor, what it holds and how to read it.
 #[derive(Debug, Clone)]
 pub struct Opened {
@@ -265,7 +251,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                     // A bag carries no noise model: a consumer MEMS part's, at the rate the
                     // messages came.
                     noise: dataset::imu::ImuNoise {
-                        rate_hz: median_rate_hz(&a.samples),
+                        rate_hz: dataset::imu::rate_hz(&a.samples),
                         ..Default::default()
                     },
                     unreadable_rows: 0,
