@@ -633,13 +633,9 @@ fn slam_closes_the_loop_of_a_simulated_stereo_circle() {
     assert!(kf <= 0.01, "keyframe APE {kf} m: {s}");
     let ape = s["score"]["ape_rmse_m"].as_f64().unwrap();
     assert!(ape <= 0.01, "APE {ape} m: {s}");
-    assert!(
-        s["up"]
-            .as_str()
-            .unwrap()
-            .starts_with("level cameras, floor"),
-        "{s}"
-    );
+    // The sweep's simulated IMU (video stereo writes imu0) gives up, within a degree of the
+    // level cameras'.
+    assert!(s["up"].as_str().unwrap().starts_with("gravity"), "{s}");
     // With no ground truth, the map stands on the room's floor: the rig flew level at 1.2 m.
     let first: Vec<f64> = std::fs::read_to_string(dir.join("circle.tum"))
         .unwrap()
