@@ -1,23 +1,11 @@
-//! Accelerometer readings as the datasets record them: EuRoC's `imu0/data.csv` with its
-//! `sensor.yaml`, TUM's `accelerometer.txt`.
+//! Accelerometer readings as the datasets record them: TUM's `accelerometer.txt` (EuRoC's
+//! come with its gyroscope from [`crate::imu`]).
 
-use geometry::rigid::Pose3;
 use nalgebra::Vector3;
 use std::path::Path;
 
 /// One accelerometer reading: stamp (s) and specific force (m/s^2) in the IMU's frame.
 pub type Reading = (f64, Vector3<f64>);
-
-/// EuRoC's accelerometer readings (`imu0/data.csv`) and `T_body_imu`.
-pub fn euroc(dir: &Path) -> Option<(Vec<Reading>, Pose3)> {
-    let imu = crate::imu::euroc(dir)?;
-    let readings = imu
-        .samples
-        .iter()
-        .map(|s| (s.stamp_s, s.accel_m_s2))
-        .collect();
-    Some((readings, imu.body_from_imu))
-}
 
 /// `R_camera_kinect`: the Kinect's accelerometer reads in the device's axes (x left, y up, z
 /// forward, as libfreenect reports them), the colour camera's turned 180 deg about the optical

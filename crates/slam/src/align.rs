@@ -109,6 +109,11 @@ pub fn cameras_up(cameras: &[Pose3]) -> Option<Vector3<f64>> {
         .try_normalize(1e-9)
 }
 
+/// How far (degrees) `up` is from the cameras' mean up (0 when they agree on none).
+pub fn from_cameras_up_deg(cameras: &[Pose3], up: &Vector3<f64>) -> f64 {
+    cameras_up(cameras).map_or(0.0, |c| c.dot(up).clamp(-1.0, 1.0).acos().to_degrees())
+}
+
 /// Up in the map's frame from accelerometer readings: each reading near a keyframe's stamp
 /// is turned into the map by that keyframe's orientation and the mean taken, so the drone's
 /// own accelerations average out and gravity stays.

@@ -911,8 +911,7 @@ impl ImuTracker {
         };
         if held.is_none() {
             let up = -estimate.gravity_w.normalize();
-            let from_cameras_deg = crate::align::cameras_up(&cameras)
-                .map_or(0.0, |c| c.dot(&up).clamp(-1.0, 1.0).acos().to_degrees());
+            let from_cameras_deg = crate::align::from_cameras_up_deg(&cameras, &up);
             if from_cameras_deg > crate::align::GRAVITY_MAX_FROM_CAMERAS_DEG {
                 return Some(Err(InertialError::GravityDirection { from_cameras_deg }));
             }

@@ -246,13 +246,9 @@ impl SlamResult {
             .iter()
             .map(|k| (k.stamp_s, k.world_from_camera))
             .collect();
-        let from_cameras = |up: &Vector3<f64>| {
-            align::cameras_up(&cameras)
-                .map_or(0.0, |c| c.dot(up).clamp(-1.0, 1.0).acos().to_degrees())
-        };
         let inertial = self.gravity_w.map(|g| {
             let up = -g.normalize();
-            (up, from_cameras(&up))
+            (up, align::from_cameras_up_deg(&cameras, &up))
         });
         // An IMU that stereo-inertial tracking refused (its axes contradict the cameras') is
         // not trusted for up either.
@@ -262,11 +258,7 @@ impl SlamResult {
             .and_then(|(r, camera_from_imu)| {
                 align::up_from_accelerometer(&stamped, r, &camera_from_imu)
             })
-            .map(|(up, samples)| {
-                let from_cameras_deg = align::cameras_up(&cameras)
-                    .map_or(0.0, |c| c.dot(&up).clamp(-1.0, 1.0).acos().to_degrees());
-                (up, samples, from_cameras_deg)
-            });
+            .map(|(up, samples)| (up, samples, align::from_cameras_up_deg(&cameras, &up)));
         let rejected_gravity_deg = from_gravity
             .filter(|g| g.2 > align::GRAVITY_MAX_FROM_CAMERAS_DEG)
             .map(|g| g.2);
@@ -1143,15 +1135,13 @@ impl Slam {
         if self.options.sequential {
             self.wait_for_mapping()?;
         }
-        if let Some(imu) = &mut self.imu {
+        if let (Some(imu), true) = (&mut self.imu, visual) {
             let g = self
                 .shared
                 .graph
                 .lock()
                 .map_err(|_| SlamError::Mapping("the mapping thread panicked".into()))?;
-            if visual {
-                imu.keyframe_added(id, stamp_s, &|k| g.pose(k).inverse());
-            }
+            imu.keyframe_added(id, stamp_s, &|k| g.pose(k).inverse());
         }
         Ok(id)
     }
