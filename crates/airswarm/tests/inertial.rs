@@ -227,13 +227,11 @@ fn a_fast_sweep_with_half_second_gaps_is_tracked_through_them_by_the_imu() {
     let dir = common::scratch("inertial-sweep");
     let sweep = dir.join("circle");
     // Once round the room in 3 s: 120 deg/s, 2 m/s.
-    let status = airswarm()
-        .args(["video", "stereo", "--frames", "60", "--out"])
-        .arg(&sweep)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success(), "video stereo failed");
+    common::run_ok(
+        airswarm()
+            .args(["video", "stereo", "--frames", "60", "--out"])
+            .arg(&sweep),
+    );
     let gt = sweep.join("groundtruth_tum.txt");
     let whole_stereo = slam(&dir, "whole-stereo", &sweep, &gt, "all", false);
     let whole = slam(&dir, "whole", &sweep, &gt, "all", true);

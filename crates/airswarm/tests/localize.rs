@@ -3,6 +3,7 @@
 
 mod common;
 
+use common::run_ok;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -13,18 +14,6 @@ fn airswarm() -> Command {
 
 fn data(rel: &str) -> PathBuf {
     common::root().join("../shared/data").join(rel)
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().expect("run airswarm");
-    assert!(
-        out.status.success(),
-        "{:?} failed:\n{}\n{}",
-        cmd,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 fn tmp(tag: &str) -> PathBuf {

@@ -42,18 +42,13 @@ fn three_drones_fly_their_letters_on_their_own_video() {
     let drones = summary["drones"].as_array().unwrap();
     assert_eq!(drones.len(), 3);
     for d in drones {
-        assert_eq!(d["completed"], true, "{d}");
-        // Looser than the demo's own figures (2-4 cm letters, 1.2-1.8 cm APE in this debug
-        // build on an idle machine): this runs beside other tests, and a drone that flew on
-        // wrong fixes misses by decimetres.
-        let rms = d["rms_error_m"].as_f64().unwrap();
-        assert!(rms <= 0.08, "{}: letter rms {rms}", d["id"]);
+        common::assert_flew_on_vision(d);
         let v = &d["vision"];
         let solved = v["pictures_solved"].as_u64().unwrap();
         let decoded = v["pictures_decoded"].as_u64().unwrap();
         // At least one fix a second over the flight: how many more depends on the machine's
         // speed (300 idle, 105 with the demo on a third of one core); the letters and the
-        // APE below score what the loop made of them.
+        // APE checked above score what the loop made of them.
         assert!(solved >= 30 && solved <= decoded, "{v}");
         // Every picture decoded is either solved or counted as skipped.
         assert_eq!(
@@ -61,12 +56,6 @@ fn three_drones_fly_their_letters_on_their_own_video() {
             decoded,
             "{v}"
         );
-        assert!(
-            v["localized_share_of_solved"].as_f64().unwrap() >= 0.9,
-            "{v}"
-        );
-        let ape = v["ape_rmse_m"].as_f64().unwrap();
-        assert!(ape <= 0.04, "{}: vision APE {ape}", d["id"]);
     }
     // The SLAM's landmarks on the wall the drones face (x = 4 m in the room) lie on it: scored
     // against the room's geometry, which never built the map. 1.1 cm rms on an idle machine.

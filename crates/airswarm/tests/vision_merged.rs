@@ -6,22 +6,12 @@
 
 mod common;
 
+use common::run_ok;
 use serde_json::Value;
 use std::process::Command;
 
 fn airswarm() -> Command {
     Command::new(env!("CARGO_BIN_EXE_airswarm"))
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(
-        out.status.success(),
-        "{cmd:?}: {text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    text
 }
 
 #[test]
@@ -98,17 +88,6 @@ fn letters_fly_on_a_map_merged_from_two_walls() {
         serde_json::from_str(&std::fs::read_to_string(demo.join("summary.json")).unwrap()).unwrap();
     let drones = summary["drones"].as_array().unwrap();
     assert_eq!(drones.len(), 3);
-    for d in drones {
-        assert_eq!(d["completed"], true, "{d}");
-        // The thresholds of the one-sweep demo's test (tests/vision_demo.rs).
-        let rms = d["rms_error_m"].as_f64().unwrap();
-        assert!(rms <= 0.08, "{}: letter rms {rms}", d["id"]);
-        let v = &d["vision"];
-        assert!(
-            v["localized_share_of_solved"].as_f64().unwrap() >= 0.9,
-            "{v}"
-        );
-        let ape = v["ape_rmse_m"].as_f64().unwrap();
-        assert!(ape <= 0.04, "{}: vision APE {ape}", d["id"]);
-    }
+    // The thresholds of the one-sweep demo's test (tests/vision_demo.rs).
+    drones.iter().for_each(common::assert_flew_on_vision);
 }

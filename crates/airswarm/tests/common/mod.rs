@@ -25,15 +25,38 @@ pub fn scratch(name: &str) -> PathBuf {
     p
 }
 
-/// Runs `cmd`, fails the test with its stderr unless it succeeds, and parses its stdout as JSON.
-pub fn json_of(cmd: &mut Command) -> serde_json::Value {
-    let out = cmd.output().unwrap();
+/// Runs `cmd` and returns its stdout; fails the test with its output unless it succeeds.
+pub fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("run airswarm");
     assert!(
         out.status.success(),
-        "{cmd:?}: {}",
+        "{cmd:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).unwrap()
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// [`run_ok`], its stdout parsed as JSON.
+pub fn json_of(cmd: &mut Command) -> serde_json::Value {
+    serde_json::from_str(&run_ok(cmd)).unwrap()
+}
+
+/// One drone of `demo --vision`'s summary flew its letter on vision poses: completed within 8
+/// cm rms, 90 % of the pictures solved localized, vision APE within 4 cm. Looser than the
+/// demo's own figures (2-4 cm letters, 1.2-1.8 cm APE in the debug build on an idle machine):
+/// the tests run beside others, and a drone that flew on wrong fixes misses by decimetres.
+pub fn assert_flew_on_vision(d: &serde_json::Value) {
+    assert_eq!(d["completed"], true, "{d}");
+    let rms = d["rms_error_m"].as_f64().unwrap();
+    assert!(rms <= 0.08, "{}: letter rms {rms}", d["id"]);
+    let v = &d["vision"];
+    assert!(
+        v["localized_share_of_solved"].as_f64().unwrap() >= 0.9,
+        "{v}"
+    );
+    let ape = v["ape_rmse_m"].as_f64().unwrap();
+    assert!(ape <= 0.04, "{}: vision APE {ape}", d["id"]);
 }
 
 pub fn python() -> PathBuf {
