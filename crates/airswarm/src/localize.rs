@@ -159,6 +159,13 @@ pub struct TrajectoryPair {
     /// Largest stamp difference of an associated pair (seconds).
     #[arg(long, default_value_t = 0.01)]
     pub max_diff: f64,
+    /// The reference is an OptiTrack Motive CSV export: this rigid body's track.
+    #[arg(long, value_name = "BODY")]
+    pub motive: Option<String>,
+    /// APE: search the estimate's clock offset within +-SECONDS and report it (the clocks of a
+    /// camera and of a motion-capture take are not synchronised).
+    #[arg(long, value_name = "SECONDS")]
+    pub search_offset: Option<f64>,
     #[arg(long)]
     pub json: bool,
 }
@@ -863,7 +870,23 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
         Format::Kitti => (Format::Kitti, Format::Kitti),
         Format::Euroc => (Format::Euroc, Format::Tum),
     };
-    let gt = read_trajectory(&pair.gt, gt_format)?;
+    let gt = match &pair.motive {
+        Some(body) => {
+            let text = std::fs::read_to_string(&pair.gt)
+                .with_context(|| format!("reading {}", pair.gt.display()))?;
+            let b = eval::motive::parse(&text, body)
+                .with_context(|| format!("reading {}", pair.gt.display()))?;
+            if b.untracked_frames > 0 {
+                eprintln!(
+                    "{}: {} frames without {body} skipped",
+                    pair.gt.display(),
+                    b.untracked_frames
+                );
+            }
+            b.trajectory
+        }
+        None => read_trajectory(&pair.gt, gt_format)?,
+    };
     let est = read_trajectory(&pair.est, est_format)?;
     let options = Options {
         alignment: pair.align,
@@ -871,6 +894,22 @@ pub fn run_eval(args: EvalArgs) -> Result<()> {
         max_diff_s: pair.max_diff,
         delta_frames: delta,
     };
+    if let Some(range_s) = pair.search_offset {
+        if relative {
+            anyhow::bail!("--search-offset is for APE");
+        }
+        let found = trajectory::ape_with_offset(&gt, &est, &options, range_s)?;
+        if pair.json {
+            println!("{}", serde_json::to_string_pretty(&found)?);
+        } else {
+            println!(
+                "offset  {:.3} s (added to the estimate's stamps)",
+                found.offset_s
+            );
+            print!("{}", found.evaluation);
+        }
+        return Ok(());
+    }
     let e = if relative {
         trajectory::rpe(&gt, &est, &options)?
     } else {

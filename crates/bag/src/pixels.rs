@@ -183,23 +183,7 @@ fn decode_png(
 pub fn compressed_gray(image: &cdr::CompressedImage) -> Result<GrayImage, String> {
     let d = image.data;
     if d.starts_with(&[0xff, 0xd8]) {
-        let options = zune_jpeg::zune_core::options::DecoderOptions::default()
-            .jpeg_set_out_colorspace(zune_jpeg::zune_core::colorspace::ColorSpace::Luma);
-        let mut dec = zune_jpeg::JpegDecoder::new_with_options(
-            zune_jpeg::zune_core::bytestream::ZCursor::new(d),
-            options,
-        );
-        let data = dec.decode().map_err(|e| format!("JPEG: {e:?}"))?;
-        let info = dec.info().ok_or("JPEG: no header")?;
-        let (width, height) = (info.width as usize, info.height as usize);
-        if data.len() != width * height {
-            return Err("JPEG: unexpected pixel layout".into());
-        }
-        return Ok(GrayImage {
-            width,
-            height,
-            data,
-        });
+        return dataset::jpeg_gray(d);
     }
     if d.starts_with(b"\x89PNG") {
         let (width, height, color, buf) = decode_png(d, false)?;

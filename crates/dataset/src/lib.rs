@@ -7,6 +7,7 @@
 
 pub mod accelerometer;
 pub mod imu;
+pub mod tello;
 
 use camera::Camera;
 use eval::trajectory::{Format, Trajectory};
@@ -153,7 +154,17 @@ fn decode_png(
 }
 
 /// Reads a PNG as gray (colour through OpenCV's weights 0.299 R + 0.587 G + 0.114 B).
+/// Reads a PNG or JPEG (told by its first bytes) as 8-bit gray.
 pub fn read_gray(path: &Path) -> Result<GrayImage, DatasetError> {
+    let mut head = [0u8; 2];
+    if std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok()
+        && head == [0xff, 0xd8]
+    {
+        let bytes = std::fs::read(path).map_err(|e| file_error(path, e))?;
+        return jpeg_gray(&bytes).map_err(|e| file_error(path, e));
+    }
     let (width, height, color, _, buf) = decode_png(path, false)?;
     let channels = color.samples();
     let data = match channels {
@@ -170,6 +181,27 @@ pub fn read_gray(path: &Path) -> Result<GrayImage, DatasetError> {
     };
     if data.len() != width * height {
         return Err(file_error(path, "unexpected pixel layout"));
+    }
+    Ok(GrayImage {
+        width,
+        height,
+        data,
+    })
+}
+
+/// Decodes a JPEG's luma.
+pub fn jpeg_gray(bytes: &[u8]) -> Result<GrayImage, String> {
+    let options = zune_jpeg::zune_core::options::DecoderOptions::default()
+        .jpeg_set_out_colorspace(zune_jpeg::zune_core::colorspace::ColorSpace::Luma);
+    let mut dec = zune_jpeg::JpegDecoder::new_with_options(
+        zune_jpeg::zune_core::bytestream::ZCursor::new(bytes),
+        options,
+    );
+    let data = dec.decode().map_err(|e| format!("JPEG: {e:?}"))?;
+    let info = dec.info().ok_or("JPEG: no header")?;
+    let (width, height) = (info.width as usize, info.height as usize);
+    if data.len() != width * height {
+        return Err("JPEG: unexpected pixel layout".into());
     }
     Ok(GrayImage {
         width,

@@ -3,6 +3,7 @@
 //!
 //! It knows paths as point lists, nothing of drones or links.
 
+pub mod motive;
 pub mod plot;
 pub mod trajectory;
 

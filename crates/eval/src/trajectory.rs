@@ -492,6 +492,73 @@ pub fn ape(
     finish(errors, scale)
 }
 
+/// The clock offset found between an estimate and its reference (two unsynchronised clocks,
+/// as a camera's and a motion-capture take's), and the APE at it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct OffsetSearch {
+    /// Added to the estimate's stamps to put them on the reference's clock.
+    pub offset_s: f64,
+    pub evaluation: Evaluation,
+}
+
+/// Searches `offset_s` in `[-range_s, range_s]` (0.05 s steps, then 0.002 s around the best) for
+/// the smallest APE rmse, among offsets that pair at least 90 % of the estimate's poses (a
+/// shift that pairs only a few could otherwise fit them alone).
+pub fn ape_with_offset(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    opts: &Options,
+    range_s: f64,
+) -> Result<OffsetSearch, TrajectoryError> {
+    let Some(stamps) = &estimate.stamps_s else {
+        return Err(TrajectoryError::Invalid(
+            "a clock offset is searched only between stamped trajectories".into(),
+        ));
+    };
+    if !(range_s.is_finite() && range_s >= 0.0) {
+        return Err(TrajectoryError::Invalid(format!(
+            "offset range {range_s} s is not a non-negative number"
+        )));
+    }
+    let shifted = |offset_s: f64| Trajectory {
+        stamps_s: Some(stamps.iter().map(|t| t + offset_s).collect()),
+        poses: estimate.poses.clone(),
+    };
+    let need = (0.9 * estimate.poses.len() as f64).ceil() as usize;
+    let at = |offset_s: f64| -> Option<Evaluation> {
+        ape(reference, &shifted(offset_s), opts)
+            .ok()
+            .filter(|e| e.pairs >= need)
+    };
+    let mut best: Option<(f64, Evaluation)> = None;
+    let consider = |offset_s: f64, best: &mut Option<(f64, Evaluation)>| {
+        if let Some(e) = at(offset_s) {
+            if best
+                .as_ref()
+                .is_none_or(|b| e.statistics.rmse < b.1.statistics.rmse)
+            {
+                *best = Some((offset_s, e));
+            }
+        }
+    };
+    let coarse = (range_s / 0.05).ceil() as i64;
+    for k in -coarse..=coarse {
+        consider((k as f64 * 0.05).clamp(-range_s, range_s), &mut best);
+    }
+    if let Some(centre) = best.as_ref().map(|b| b.0) {
+        for k in -25..=25 {
+            consider(centre + k as f64 * 0.002, &mut best);
+        }
+    }
+    let (offset_s, evaluation) = best.ok_or(TrajectoryError::NoMatches {
+        max_diff_s: opts.max_diff_s,
+    })?;
+    Ok(OffsetSearch {
+        offset_s,
+        evaluation,
+    })
+}
+
 /// Relative pose error over consecutive pairs `delta_frames` apart:
 /// `E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)` with Q the reference and P the estimate.
 pub fn rpe(

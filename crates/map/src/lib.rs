@@ -200,6 +200,25 @@ impl Map {
         }
     }
 
+    /// Scales the map about its origin (a monocular map given its metric scale): every
+    /// keyframe's position, landmark and measured depth.
+    pub fn scale(&mut self, factor: f64) {
+        for k in &mut self.keyframes {
+            if let Some(mut p) = k.world_from_camera.pose() {
+                p.translation_m *= factor;
+                k.world_from_camera = StoredPose::from(&p);
+            }
+            for d in &mut k.depth_m {
+                *d *= factor as f32;
+            }
+            k.depth_baseline_m *= factor as f32;
+        }
+        for l in &mut self.landmarks {
+            let p = l.position() * factor;
+            l.position_w = [p.x, p.y, p.z];
+        }
+    }
+
     /// Bytes the map holds in memory per keyframe (its own arrays plus its share of landmarks
     /// and index), for sizing a fleet's shared map.
     pub fn bytes_per_keyframe(&self) -> usize {

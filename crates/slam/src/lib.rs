@@ -15,8 +15,10 @@ pub mod align;
 mod graph;
 pub mod inertial;
 mod mapping;
+mod monocular;
 pub mod optimize;
 pub mod sequence;
+pub mod twoview;
 
 use camera::Camera;
 use geometry::rigid::{rotation_angle_rad, Pose3};
@@ -61,6 +63,9 @@ pub enum Sensor {
     Rgbd { camera: Camera, depth_per_m: f64 },
     /// A calibrated stereo pair; the left camera is the one tracked.
     Stereo(Box<StereoRig>),
+    /// One camera: the map starts from two views ([`twoview`]) and is known up to scale until
+    /// [`SlamResult::scale_by`] gives it one.
+    Monocular(Camera),
 }
 
 impl Sensor {
@@ -68,6 +73,7 @@ impl Sensor {
         match self {
             Sensor::Rgbd { camera, .. } => camera,
             Sensor::Stereo(rig) => &rig.left,
+            Sensor::Monocular(camera) => camera,
         }
     }
 }
@@ -77,6 +83,8 @@ impl Sensor {
 pub enum Second<'a> {
     Depth(&'a [u16]),
     Right(Gray<'a>),
+    /// A monocular frame has none.
+    None,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -99,6 +107,11 @@ pub struct SlamOptions {
     /// Tracking waits for the mapper after each keyframe: the same input gives the same output,
     /// at the cost of the two threads' overlap.
     pub sequential: bool,
+    /// Monocular: the median depth the first two views' points are placed at. Only a working
+    /// scale (the distance thresholds above are in metres); the map's metric scale is given
+    /// after, from what the recording says ([`SlamResult::scale_by`]).
+    pub monocular_initial_depth_m: f64,
+    pub two_view: twoview::TwoViewOptions,
 }
 
 impl Default for SlamOptions {
@@ -116,6 +129,8 @@ impl Default for SlamOptions {
             keyframe_angle_deg: 10.0,
             loop_closing: true,
             sequential: false,
+            monocular_initial_depth_m: 2.0,
+            two_view: twoview::TwoViewOptions::default(),
         }
     }
 }
@@ -139,10 +154,34 @@ pub enum Tracking {
     Inertial {
         points: usize,
     },
-    /// No map yet and too few measured points in this frame to start one.
+    /// No map yet and too few measured points in this frame to start one (monocular: no two
+    /// views yet that start one).
     NotInitialized {
         points: usize,
     },
+}
+
+/// How a monocular map started: the frame and the model of its two views.
+#[derive(Debug, Clone, Copy)]
+pub struct Initialization {
+    pub first_index: u32,
+    pub first_stamp_s: f64,
+    pub index: u32,
+    pub stamp_s: f64,
+    pub model: twoview::Model,
+    pub median_parallax_deg: f64,
+    pub homography_share: f64,
+    pub points: usize,
+}
+
+/// Why monocular frames did not start the map, counted.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct InitializationTries {
+    /// Too few matches to the first view: it was replaced by this frame.
+    pub restarted: usize,
+    pub parallax: usize,
+    pub ambiguous: usize,
+    pub few_good: usize,
 }
 
 /// Seconds spent per stage, summed over the run.
@@ -198,6 +237,9 @@ pub struct SlamStats {
     /// relocalizations refused because they put the camera far from the IMU's prediction.
     pub inertial_only: usize,
     pub relocalizations_refused: usize,
+    /// Monocular: how the map started, and the tries before.
+    pub initialization: Option<Initialization>,
+    pub initialization_tries: InitializationTries,
 }
 
 /// A frame's estimated pose.
@@ -307,6 +349,20 @@ impl SlamResult {
     }
 }
 
+impl SlamResult {
+    /// Scales the estimate about the world origin: a monocular map given its metric scale
+    /// (`factor` metres per unit of the estimate).
+    pub fn scale_by(&mut self, factor: f64) {
+        for e in self.trajectory.iter_mut().chain(self.keyframes.iter_mut()) {
+            e.world_from_camera.translation_m *= factor;
+        }
+        for p in &mut self.landmarks_w {
+            *p *= factor;
+        }
+        self.map.scale(factor);
+    }
+}
+
 /// What tracking and mapping share.
 pub(crate) struct Shared {
     pub graph: Mutex<Graph>,
@@ -350,6 +406,17 @@ pub struct Slam {
     imu: Option<inertial::ImuTracker>,
     /// The stamp of the last frame vision placed (not the IMU alone).
     last_visual_s: Option<f64>,
+    /// Monocular, before the map: the first view the next frames are matched to.
+    first_view: Option<FirstView>,
+}
+
+/// The first of a monocular map's two views, and where each of its features was last matched.
+struct FirstView {
+    stamp_s: f64,
+    index: u32,
+    features: Vec<MeasuredFeature>,
+    measurements: Vec<Measurement>,
+    last_px: Vec<[f64; 2]>,
 }
 
 impl Slam {
@@ -361,8 +428,11 @@ impl Slam {
                 let right_from_left = rig.body_from_right.inverse().compose(&rig.body_from_left);
                 right_from_left.translation_m.norm() * cam.fx
             }
+            // No measurement carries a right column.
+            Sensor::Monocular(_) => 0.0,
         };
-        if bf.is_nan() || bf <= 0.0 {
+        let monocular = matches!(sensor, Sensor::Monocular(_));
+        if !monocular && (bf.is_nan() || bf <= 0.0) {
             return Err(SlamError::Invalid("the stereo baseline is zero".into()));
         }
         let lens = Lens {
@@ -382,6 +452,7 @@ impl Slam {
             size: (cam.width, cam.height),
             options,
             recent: Vec::new(),
+            monocular,
         };
         let handle = std::thread::Builder::new()
             .name("slam-mapping".into())
@@ -389,7 +460,7 @@ impl Slam {
             .map_err(|e| SlamError::Mapping(e.to_string()))?;
         let orb_right = match &sensor {
             Sensor::Stereo(_) => Some(Orb::new(options.build.orb)?),
-            Sensor::Rgbd { .. } => None,
+            Sensor::Rgbd { .. } | Sensor::Monocular(_) => None,
         };
         Ok(Slam {
             size: (cam.width, cam.height),
@@ -411,6 +482,7 @@ impl Slam {
             stats: SlamStats::default(),
             imu: None,
             last_visual_s: None,
+            first_view: None,
         })
     }
 
@@ -462,9 +534,10 @@ impl Slam {
                 let rf = map::build::undistorted(&rig.right, orb.extract(right)?);
                 map::build::measure_stereo(o, rig, &mut features, &rf);
             }
+            (Sensor::Monocular(_), Second::None) => {}
             _ => {
                 return Err(SlamError::Invalid(
-                    "the frame's second image does not match the sensor (depth for RGB-D, a right image for stereo)".into(),
+                    "the frame's second image does not match the sensor (depth for RGB-D, a right image for stereo, none for monocular)".into(),
                 ))
             }
         }
@@ -538,6 +611,9 @@ impl Slam {
         measurements: Vec<Measurement>,
     ) -> Result<Tracking, SlamError> {
         let initialized = !self.lock()?.keyframes.is_empty();
+        if !initialized && matches!(self.sensor, Sensor::Monocular(_)) {
+            return self.initialize_monocular(stamp_s, index, features, measurements);
+        }
         if !initialized {
             let points = features.iter().filter(|f| f.point_camera.is_some()).count();
             if points < 100 {
@@ -775,10 +851,17 @@ impl Slam {
         // starts sooner.
         let inertial_due =
             self.imu.is_some() && since_keyframe_s >= inertial::MAX_KEYFRAME_INTERVAL_S;
+        // A monocular map grows only by triangulating across keyframes: ORB-SLAM's monocular
+        // ratio asks for one sooner.
+        let reference_ratio = if matches!(self.sensor, Sensor::Monocular(_)) {
+            0.9
+        } else {
+            0.75
+        };
         let need = self.since_keyframe >= self.options.max_keyframe_gap
             || moved
             || inertial_due
-            || (inliers as f64) < 0.75 * reference_tracked as f64
+            || (inliers as f64) < reference_ratio * reference_tracked as f64
             || (close_tracked < 100 && close_free > 70)
             || relocalized
             || inertial_only.is_some();
@@ -1203,6 +1286,7 @@ impl Slam {
                     match self.sensor {
                         Sensor::Rgbd { .. } => "valid depth",
                         Sensor::Stereo(_) => "a stereo match",
+                        Sensor::Monocular(_) => "enough parallax to a first view (monocular)",
                     },
                     self.stats.not_initialized
                 )));

@@ -36,6 +36,8 @@ pub(crate) struct Mapper {
     pub options: SlamOptions,
     /// Landmarks made in the last keyframes, still on probation.
     pub recent: Vec<u32>,
+    /// No feature has a measured depth: every landmark counts in keyframe culling.
+    pub monocular: bool,
 }
 
 impl Mapper {
@@ -213,7 +215,7 @@ impl Mapper {
                 if l == NO_LANDMARK || g.landmarks[l as usize].bad {
                     continue;
                 }
-                if f.point_camera.is_none_or(|p| p.z > near_m) {
+                if !self.monocular && f.point_camera.is_none_or(|p| p.z > near_m) {
                     continue;
                 }
                 near += 1;
