@@ -1,4 +1,5 @@
-//! `airswarm slam`: map a recorded stereo or RGB-D sequence from the camera alone, write the
+//! `airswarm slam`: map a recorded stereo, RGB-D or Tello (monocular) sequence from the camera
+//! alone, write the
 //! relocalization map, the trajectory and a top view, and score them against the folder's
 //! ground truth when it has one (only to score).
 
@@ -18,14 +19,29 @@ use std::time::{Duration, Instant};
 #[derive(Args, Debug)]
 pub struct SlamArgs {
     /// A EuRoC MAV folder (the one holding `mav0`; also what `airswarm video stereo` writes).
-    #[arg(long, conflicts_with_all = ["tum", "bag"])]
+    #[arg(long, conflicts_with_all = ["tum", "bag", "tello"])]
     pub euroc: Option<PathBuf>,
     /// A TUM RGB-D folder (rgb.txt, depth.txt).
-    #[arg(long, conflicts_with = "bag")]
+    #[arg(long, conflicts_with_all = ["bag", "tello"])]
     pub tum: Option<PathBuf>,
-    /// The TUM camera's calibration (ROS camera_info YAML).
+    /// A Tello flight folder (images/, state.csv with a header, calib.txt): monocular SLAM on
+    /// the drone's own camera, levelled by its attitude, scaled by its state (see --scale).
+    #[arg(long, conflicts_with = "bag")]
+    pub tello: Option<PathBuf>,
+    /// The camera's calibration (ROS camera_info YAML): needed with --tum; replaces a Tello
+    /// folder's calib.txt.
     #[arg(long)]
     pub camera: Option<PathBuf>,
+    /// Monocular: where the metric scale comes from. `auto`: a distance given with
+    /// --scale-between, else the state's height and velocities where each moves with the
+    /// pictures (fused when they agree; refused, saying why, when they do not); `height`,
+    /// `velocity`, `given`: that source alone; `none`: the SLAM's own units.
+    #[arg(long, default_value = "auto")]
+    pub scale: slam::scale::Choice,
+    /// Monocular: the camera moved METRES (straight line) between recording times T1 and T2
+    /// (seconds, the recording's clock), measured by you: `T1,T2,METRES`.
+    #[arg(long, value_name = "T1,T2,METRES")]
+    pub scale_between: Option<slam::scale::GivenDistance>,
     #[command(flatten)]
     pub bag: crate::bag::BagArgs,
     /// Ground truth to score against (TUM text, or EuRoC csv as `.csv`): a bag has none of its
@@ -262,6 +278,26 @@ struct Summary {
     relocalizations_refused: usize,
     /// With --inertial.
     imu: Option<ImuReport>,
+    /// Monocular: the two views the map started from, and the tries before.
+    initialization: Option<InitReport>,
+    /// Monocular: the metric scale, from which sources, and how far each disagreed.
+    scale: Option<slam::scale::ScaleReport>,
+}
+
+#[derive(serde::Serialize)]
+struct InitReport {
+    first_frame: u32,
+    first_stamp_s: f64,
+    frame: u32,
+    stamp_s: f64,
+    model: String,
+    median_parallax_deg: f64,
+    homography_share: f64,
+    points: usize,
+    restarted: usize,
+    refused_parallax: usize,
+    refused_ambiguous: usize,
+    refused_few_good: usize,
 }
 
 #[derive(serde::Serialize)]
@@ -396,6 +432,10 @@ pub fn run(args: SlamArgs) -> Result<()> {
         bail!("--left, --right, --rgb, --depth, --imu and --body-frame choose topics of --bag or --ros");
     }
     let recording = match (&args.euroc, &args.tum, &args.bag.bag) {
+        _ if args.tello.is_some() => Recording::Tello {
+            dir: args.tello.clone().unwrap_or_default(),
+            camera: args.camera.clone(),
+        },
         (Some(dir), None, None) => Recording::Euroc { dir: dir.clone() },
         (None, Some(dir), None) => Recording::Tum {
             dir: dir.clone(),
@@ -408,7 +448,9 @@ pub fn run(args: SlamArgs) -> Result<()> {
             path: path.clone(),
             topics: args.bag.choice(),
         },
-        _ => bail!("give a sequence: --euroc DIR, --tum DIR --camera FILE, or --bag PATH"),
+        _ => bail!(
+            "give a sequence: --euroc DIR, --tum DIR --camera FILE, --tello DIR or --bag PATH"
+        ),
     };
     let opened = recording::open(&recording, &args.frames)
         .with_context(|| format!("opening {}", recording.path().display()))?;
@@ -520,7 +562,12 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     let missing = match cameras {
         recording::Cameras::Stereo(_) => "a right image",
         recording::Cameras::Rgbd { .. } => "depth",
+        recording::Cameras::Mono(_) => "picture",
     };
+    let monocular = matches!(cameras, recording::Cameras::Mono(_));
+    if !monocular && (args.scale_between.is_some() || args.scale != slam::scale::Choice::Auto) {
+        bail!("--scale and --scale-between are for a monocular recording (--tello)");
+    }
     for item in items {
         let f = match item.with_context(|| format!("reading {description}"))? {
             recording::Item::Frame(f) => f,
@@ -561,10 +608,17 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             }
             Tracking::NotInitialized { points } if lost_reported < 20 => {
                 bar.suspend(|| {
-                    eprintln!(
-                        "frame {}: not initialized, {points} measured points (100 needed)",
-                        f.index
-                    )
+                    if monocular {
+                        eprintln!(
+                            "frame {}: not initialized, no two views with enough parallax yet ({points} features)",
+                            f.index
+                        )
+                    } else {
+                        eprintln!(
+                            "frame {}: not initialized, {points} measured points (100 needed)",
+                            f.index
+                        )
+                    }
                 });
                 lost_reported += 1;
             }
@@ -602,6 +656,27 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             }
         };
         Some(result.level(accelerometer.as_ref().map(|(r, c)| (r.as_slice(), *c))))
+    };
+    // A monocular map's metric scale, from the levelled estimate (its height is along z).
+    let scale = if monocular {
+        let states = match &input {
+            Input::Recorded(o) => o.tello_state.as_ref().map(|s| s.0.clone()),
+            Input::Live { .. } => None,
+        }
+        .unwrap_or_default();
+        let report = slam::scale::estimate(
+            &result.trajectory,
+            &states,
+            args.scale_between.as_ref(),
+            args.scale,
+        )
+        .context("no map written")?;
+        if let Some(k) = report.scale {
+            result.scale_by(k);
+        }
+        Some(report)
+    } else {
+        None
     };
     let extended = match &args.extend {
         Some(path) => Some(extend(&mut result, path)?),
@@ -722,6 +797,24 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             unpredicted_frames: i.unpredicted_frames,
             ms_per_frame: 1e3 * i.seconds / frames,
         }),
+        initialization: s.initialization.map(|i| {
+            let t = s.initialization_tries;
+            InitReport {
+                first_frame: i.first_index,
+                first_stamp_s: i.first_stamp_s,
+                frame: i.index,
+                stamp_s: i.stamp_s,
+                model: format!("{:?}", i.model).to_lowercase(),
+                median_parallax_deg: i.median_parallax_deg,
+                homography_share: i.homography_share,
+                points: i.points,
+                restarted: t.restarted,
+                refused_parallax: t.parallax,
+                refused_ambiguous: t.ambiguous,
+                refused_few_good: t.few_good,
+            }
+        }),
+        scale,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -757,6 +850,16 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             "inertial        {} frames placed by the IMU alone (vision had too few landmarks in view), {} relocalizations refused (far from the IMU's prediction)",
             summary.inertial_only, summary.relocalizations_refused
         );
+    }
+    if let Some(i) = &summary.initialization {
+        println!(
+            "initialized     frame {} ({:.2} s) with frame {} ({:.2} s): {}, {} points, median parallax {:.1} deg; {} first views replaced, {} tries refused for parallax, {} ambiguous, {} too few good points",
+            i.frame, i.stamp_s, i.first_frame, i.first_stamp_s, i.model, i.points, i.median_parallax_deg,
+            i.restarted, i.refused_parallax, i.refused_ambiguous, i.refused_few_good
+        );
+    }
+    if let Some(sc) = &summary.scale {
+        println!("scale           {}", sc.summary);
     }
     println!("z up from       {}", summary.up);
     let t = &summary.stages;

@@ -77,7 +77,10 @@ fn sweep_and_slam(
     crate::slam::run(crate::slam::SlamArgs {
         euroc: Some(seq),
         tum: None,
+        tello: None,
         camera: None,
+        scale: slam::scale::Choice::Auto,
+        scale_between: None,
         bag: Default::default(),
         gt: None,
         frames: "all".parse()?,

@@ -296,6 +296,8 @@ pub enum Cameras {
         camera: Camera,
         depth_per_m: f64,
     },
+    /// One camera (a Tello's): no right picture, no depth.
+    Mono(Camera),
 }
 
 /// Accelerometer readings (stamp, m/s^2 in the IMU's frame) and the rotation from that frame

@@ -36,6 +36,26 @@ pub struct TelloState {
     pub baro_m: Option<f64>,
 }
 
+impl TelloState {
+    /// The specific force an accelerometer level with the body would read in a hover, in the
+    /// body frame (x forward, y right, z down), m/s^2: from the attitude (roll about x, pitch
+    /// about y, aerospace signs) where the row has it, else the accelerations.
+    pub fn hover_specific_force_m_s2(&self) -> Option<[f64; 3]> {
+        const G: f64 = 9.81;
+        if let (Some(r), Some(p)) = (self.roll_deg, self.pitch_deg) {
+            let (r, p) = (r.to_radians(), p.to_radians());
+            return Some([G * p.sin(), -G * r.sin() * p.cos(), -G * r.cos() * p.cos()]);
+        }
+        self.accel_g.map(|a| [a[0] * G, a[1] * G, a[2] * G])
+    }
+}
+
+/// `R_camera_body`: the Tello's camera looks along the body's x (forward), its x is the body's
+/// y (right), its y the body's z (down).
+pub fn camera_from_body() -> nalgebra::Matrix3<f64> {
+    nalgebra::Matrix3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0)
+}
+
 /// Which fields the recording has (a column that never reads as a number counts as absent).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct StateFields {

@@ -1,5 +1,6 @@
 //! Recorded sequences opened one way whatever their source: EuRoC stereo folders (also what
-//! `airswarm video stereo` writes), TUM RGB-D folders and ROS 2 bags (stereo or RGB-D topics),
+//! `airswarm video stereo` writes), TUM RGB-D folders, Tello flight folders (one camera and
+//! the drone's state) and ROS 2 bags (stereo or RGB-D topics),
 //! the frames chosen by a [`FrameSpec`] and handed on as one stream of gray pictures with their
 //! right picture or depth. Frames missing either are skipped and counted. SLAM, the surveyed
 //! map and relocalization read recordings through it.
@@ -37,13 +38,21 @@ pub enum Recording {
     Tum { dir: PathBuf, camera: PathBuf },
     /// A rosbag2 folder, `.mcap` or `.db3` and the topics chosen in it.
     Bag { path: PathBuf, topics: TopicChoice },
+    /// A Tello flight folder ([`dataset::tello`]); `camera` (ROS camera_info YAML) replaces its
+    /// `calib.txt`.
+    Tello {
+        dir: PathBuf,
+        camera: Option<PathBuf>,
+    },
 }
 
 impl Recording {
     /// Where it is read from, for messages.
     pub fn path(&self) -> &Path {
         match self {
-            Recording::Euroc { dir } | Recording::Tum { dir, .. } => dir,
+            Recording::Euroc { dir }
+            | Recording::Tum { dir, .. }
+            | Recording::Tello { dir, .. } => dir,
             Recording::Bag { path, .. } => path,
         }
     }
@@ -71,6 +80,8 @@ pub struct Loaded {
 pub enum LoadedSecond {
     Right(GrayImage),
     Depth(DepthImage),
+    /// A monocular recording's frame.
+    None,
 }
 
 /// What the stream yields.
@@ -136,6 +147,9 @@ pub struct Opened {
     /// The whole IMU (gyroscope and accelerometer, in file order) for stereo-inertial
     /// tracking, where the recording has one.
     pub imu: Option<RecordedImu>,
+    /// A Tello recording's state, one per frame (stamped on the frames' clock), and what it
+    /// holds: for a monocular map's scale.
+    pub tello_state: Option<(Vec<dataset::tello::TelloState>, dataset::tello::StateFields)>,
     pub description: String,
     source: Source,
 }
@@ -190,6 +204,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 accelerometer,
                 accelerometer_note: None,
                 imu,
+                tello_state: None,
                 description: format!("EuRoC stereo {}", dir.display()),
                 source: Source::Folder(pending),
             })
@@ -225,10 +240,12 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                     .map(|r| (r, dataset::accelerometer::tum_camera_from_kinect())),
                 accelerometer_note: None,
                 imu: None,
+                tello_state: None,
                 description: format!("TUM RGB-D {}", dir.display()),
                 source: Source::Folder(pending),
             })
         }
+        Recording::Tello { dir, camera } => open_tello(dir, camera.as_deref(), frames),
         Recording::Bag { path, topics } => {
             let s = bag::Sequence::open(path, topics)?;
             let selected = (0..s.pictures as usize)
@@ -256,11 +273,66 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                     },
                     unreadable_rows: 0,
                 }),
+                tello_state: None,
                 description: s.description.clone(),
                 source: Source::Bag(Box::new(s), frames.clone()),
             })
         }
     }
+}
+
+/// A Tello flight folder: its pictures, and its state for levelling (the attitude's gravity)
+/// and scale.
+fn open_tello(
+    dir: &Path,
+    camera: Option<&Path>,
+    frames: &FrameSpec,
+) -> Result<Opened, RecordingError> {
+    let camera = camera.map(Camera::load).transpose()?;
+    let flight = dataset::tello::open(dir, camera)?;
+    let mut pending = Vec::new();
+    let mut states = Vec::new();
+    for (f, s) in flight.frames.iter().zip(&flight.states) {
+        if frames.contains(f.index) {
+            pending.push(Pending {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                image: f.path.clone(),
+                second: PathBuf::new(),
+            });
+            states.push(*s);
+        }
+    }
+    let readings: Vec<Reading> = states
+        .iter()
+        .filter_map(|s| {
+            let f = s.hover_specific_force_m_s2()?;
+            Some((s.stamp_s, nalgebra::Vector3::new(f[0], f[1], f[2])))
+        })
+        .collect();
+    let dropped = flight.unreadable_rows + flight.missing_pictures + flight.out_of_order;
+    let note = (dropped > 0).then(|| {
+        format!(
+            "state.csv: {} rows unreadable, {} with no picture, {} out of order: not used",
+            flight.unreadable_rows, flight.missing_pictures, flight.out_of_order
+        )
+    });
+    Ok(Opened {
+        cameras: Cameras::Mono(flight.camera.clone()),
+        selected: pending.len(),
+        skipped: Vec::new(),
+        body_from_camera: Pose3 {
+            rotation: dataset::tello::camera_from_body().transpose(),
+            translation_m: nalgebra::Vector3::zeros(),
+        },
+        accelerometer: (!readings.is_empty())
+            .then(|| (readings, dataset::tello::camera_from_body())),
+        accelerometer_note: note,
+        imu: None,
+        tello_state: Some((states, flight.fields)),
+        description: format!("Tello flight {}", dir.display()),
+        source: Source::Folder(pending),
+    })
 }
 
 impl Opened {
@@ -269,10 +341,13 @@ impl Opened {
         match &self.source {
             Source::Folder(pending) => {
                 let depth = matches!(self.cameras, Cameras::Rgbd { .. });
+                let mono = matches!(self.cameras, Cameras::Mono(_));
                 let skipped = self.skipped.clone();
                 let frames = pending.clone().into_iter().map(move |f| {
                     let image = dataset::read_gray(&f.image)?;
-                    let second = if depth {
+                    let second = if mono {
+                        LoadedSecond::None
+                    } else if depth {
                         let d = dataset::read_depth(&f.second)?;
                         if (d.width, d.height) != (image.width, image.height) {
                             return Err(RecordingError::Invalid(format!(
@@ -312,7 +387,7 @@ impl Opened {
     pub fn camera(&self) -> &Camera {
         match &self.cameras {
             Cameras::Stereo(rig) => &rig.left,
-            Cameras::Rgbd { camera, .. } => camera,
+            Cameras::Rgbd { camera, .. } | Cameras::Mono(camera) => camera,
         }
     }
 
@@ -321,6 +396,7 @@ impl Opened {
         match self.cameras {
             Cameras::Stereo(_) => "a right image",
             Cameras::Rgbd { .. } => "depth",
+            Cameras::Mono(_) => "nothing (monocular)",
         }
     }
 }
@@ -330,7 +406,7 @@ impl Opened {
 /// none.
 pub fn folder_ground_truth(recording: &Recording) -> Option<Trajectory> {
     let (path, format) = match recording {
-        Recording::Bag { .. } => return None,
+        Recording::Bag { .. } | Recording::Tello { .. } => return None,
         Recording::Tum { dir, .. } => (dir.join("groundtruth.txt"), Format::Tum),
         Recording::Euroc { dir } => {
             let tum = dir.join("groundtruth_tum.txt");

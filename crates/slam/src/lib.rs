@@ -17,6 +17,7 @@ pub mod inertial;
 mod mapping;
 mod monocular;
 pub mod optimize;
+pub mod scale;
 pub mod sequence;
 pub mod twoview;
 
@@ -29,6 +30,8 @@ use graph::{grid_of, measurement, search_by_projection, Candidate, Graph, Kf, Lm
 const WIDE_RADIUS_PX: f64 = 30.0;
 const WIDE_RATIO: f64 = 0.75;
 const FINE_RADIUS_PX: f64 = 4.0;
+/// Monocular tracking waits while more keyframes than this wait for the mapper.
+const MONOCULAR_MAX_PENDING: usize = 1;
 use map::build::{BuildError, BuildOptions, MeasuredFeature, StereoRig};
 use map::{Map, NO_LANDMARK};
 use nalgebra::Vector3;
@@ -335,13 +338,7 @@ impl SlamResult {
                 align::Up::FirstCamera,
             )
         };
-        for e in self.trajectory.iter_mut().chain(self.keyframes.iter_mut()) {
-            e.world_from_camera = new_from_old.compose(&e.world_from_camera);
-        }
-        for p in &mut self.landmarks_w {
-            *p = new_from_old.transform_point(*p);
-        }
-        self.map.transform(&new_from_old);
+        self.transform(&new_from_old);
         align::Levelled {
             up,
             rejected_gravity_deg,
@@ -350,6 +347,17 @@ impl SlamResult {
 }
 
 impl SlamResult {
+    /// Moves the trajectory, keyframes, landmarks and map into another frame.
+    pub fn transform(&mut self, new_from_old: &Pose3) {
+        for e in self.trajectory.iter_mut().chain(self.keyframes.iter_mut()) {
+            e.world_from_camera = new_from_old.compose(&e.world_from_camera);
+        }
+        for p in &mut self.landmarks_w {
+            *p = new_from_old.transform_point(*p);
+        }
+        self.map.transform(new_from_old);
+    }
+
     /// Scales the estimate about the world origin: a monocular map given its metric scale
     /// (`factor` metres per unit of the estimate).
     pub fn scale_by(&mut self, factor: f64) {
@@ -1215,9 +1223,7 @@ impl Slam {
             tx.send(id)
                 .map_err(|_| SlamError::Mapping("the mapping thread is gone".into()))?;
         }
-        if self.options.sequential {
-            self.wait_for_mapping()?;
-        }
+        self.pace_mapping()?;
         if let (Some(imu), true) = (&mut self.imu, visual) {
             let g = self
                 .shared
@@ -1229,13 +1235,26 @@ impl Slam {
         Ok(id)
     }
 
-    fn wait_for_mapping(&self) -> Result<(), SlamError> {
+    /// `sequential`: waits for the mapper to finish. Monocular: waits while more than
+    /// [`MONOCULAR_MAX_PENDING`] keyframes are queued, since its map grows only by the
+    /// mapper's triangulation and tracking far ahead of it runs out of landmarks.
+    pub(crate) fn pace_mapping(&self) -> Result<(), SlamError> {
+        if self.options.sequential {
+            self.wait_for_mapping(0)
+        } else if matches!(self.sensor, Sensor::Monocular(_)) {
+            self.wait_for_mapping(MONOCULAR_MAX_PENDING)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn wait_for_mapping(&self, queued: usize) -> Result<(), SlamError> {
         let mut p = self
             .shared
             .pending
             .lock()
             .map_err(|_| SlamError::Mapping("the mapping thread panicked".into()))?;
-        while *p > 0 {
+        while *p > queued {
             let (q, _) = self
                 .shared
                 .idle

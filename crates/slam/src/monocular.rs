@@ -201,9 +201,7 @@ impl Slam {
                     .map_err(|_| SlamError::Mapping("the mapping thread is gone".into()))?;
             }
         }
-        if self.options.sequential {
-            self.wait_for_mapping()?;
-        }
+        self.pace_mapping()?;
         let pose1 = self.lock()?.keyframes[1].camera_from_world;
         self.local_keyframes = vec![0, 1];
         self.since_keyframe = 0;

@@ -22,6 +22,7 @@ pub fn sensor(cameras: &Cameras) -> Sensor {
             camera: camera.clone(),
             depth_per_m: *depth_per_m,
         },
+        Cameras::Mono(camera) => Sensor::Monocular(camera.clone()),
     }
 }
 
@@ -60,6 +61,7 @@ pub fn track(slam: &mut Slam, frame: &Loaded) -> Result<Tracking, SlamError> {
     let second = match &frame.second {
         LoadedSecond::Depth(d) => Second::Depth(&d.data),
         LoadedSecond::Right(r) => Second::Right(gray(r)),
+        LoadedSecond::None => Second::None,
     };
     slam.track(
         frame.stamp_s,

@@ -23,6 +23,8 @@ pub enum SurveyError {
     Build(#[from] BuildError),
     #[error("{0}")]
     NoGroundTruth(String),
+    #[error("{0}")]
+    Monocular(String),
 }
 
 /// The frames skipped, and why.
@@ -74,6 +76,12 @@ pub fn survey(
     let max_gap_s = match opened.cameras {
         Cameras::Stereo(_) => 0.03,
         Cameras::Rgbd { .. } => 0.02,
+        Cameras::Mono(_) => {
+            return Err(SurveyError::Monocular(format!(
+                "{}: one camera measures no depth to survey landmarks at (map it with slam)",
+                recording.path().display()
+            )))
+        }
     };
     let of = opened.selected;
     for (done, item) in opened.read().enumerate() {
