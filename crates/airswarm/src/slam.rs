@@ -212,7 +212,10 @@ fn ctrl_c_flag() -> Arc<std::sync::atomic::AtomicBool> {
 #[derive(serde::Serialize)]
 struct StageTimes {
     extract_ms_per_frame: f64,
+    /// Tracking alone, its waits for the mapping thread not counted (those are
+    /// `mapping_wait_s`).
     track_ms_per_frame: f64,
+    mapping_wait_s: f64,
     relocalize_s: f64,
     fuse_and_cull_s: f64,
     local_ba_s: f64,
@@ -246,6 +249,10 @@ struct Summary {
     lost: usize,
     not_initialized: usize,
     skipped_no_second_image: usize,
+    /// Pictures not tracked: exact repeats of the previous one (a stalled video link), blank
+    /// ones (black, blown out).
+    frozen: usize,
+    blank: usize,
     keyframes: usize,
     /// Keyframes culled as redundant (not among `keyframes`, nor in the map).
     culled_keyframes: usize,
@@ -718,6 +725,8 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
         lost: s.lost,
         not_initialized: s.not_initialized,
         skipped_no_second_image: skipped,
+        frozen: s.frozen,
+        blank: s.blank,
         keyframes: s.keyframes,
         culled_keyframes: s.culled_keyframes,
         landmarks: s.landmarks,
@@ -735,12 +744,14 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             })
             .collect(),
         frames_per_s: frames / tracking_s,
-        tracking_frames_per_s: frames / (s.seconds.extract + s.seconds.track).max(1e-9),
+        tracking_frames_per_s: frames
+            / (s.seconds.extract + s.seconds.track - s.seconds.mapping_wait).max(1e-9),
         mapper_queue_max: s.mapper_queue_max,
         wall_s,
         stages: StageTimes {
             extract_ms_per_frame: 1e3 * s.seconds.extract / frames,
-            track_ms_per_frame: 1e3 * s.seconds.track / frames,
+            track_ms_per_frame: 1e3 * (s.seconds.track - s.seconds.mapping_wait) / frames,
+            mapping_wait_s: s.seconds.mapping_wait,
             relocalize_s: s.seconds.relocalize,
             fuse_and_cull_s: s.seconds.fuse_and_cull,
             local_ba_s: s.seconds.local_ba,
@@ -826,8 +837,8 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
             x.map, x.keyframes_before, x.keyframes_added, x.localized, x.agreeing, x.residual_m, x.fused_landmarks, x.keyframes, x.landmarks
         );
     }
-    println!("frames          {} ({} tracked, {} relocalized, {} lost, {} before initializing, {} skipped)",
-        summary.frames, summary.tracked, summary.relocalized, summary.lost, summary.not_initialized, summary.skipped_no_second_image);
+    println!("frames          {} ({} tracked, {} relocalized, {} lost, {} before initializing, {} skipped, {} repeated pictures and {} blank ones not tracked)",
+        summary.frames, summary.tracked, summary.relocalized, summary.lost, summary.not_initialized, summary.skipped_no_second_image, summary.frozen, summary.blank);
     println!(
         "map             {} keyframes ({} more culled), {} landmarks ({} triangulated across keyframes), {} loops closed",
         summary.keyframes, summary.culled_keyframes, summary.landmarks, summary.triangulated, summary.loops_closed
@@ -864,8 +875,8 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     println!("z up from       {}", summary.up);
     let t = &summary.stages;
     println!(
-        "speed           {:.1} frames/s overall, tracking {:.1} frames/s ({:.1} ms extract + {:.1} ms track per frame)",
-        summary.frames_per_s, summary.tracking_frames_per_s, t.extract_ms_per_frame, t.track_ms_per_frame
+        "speed           {:.1} frames/s overall, tracking {:.1} frames/s ({:.1} ms extract + {:.1} ms track per frame; {:.1} s waiting for the mapping thread)",
+        summary.frames_per_s, summary.tracking_frames_per_s, t.extract_ms_per_frame, t.track_ms_per_frame, t.mapping_wait_s
     );
     println!(
         "mapping thread  fuse+cull {:.2} s, local BA {:.2} s, loop detection {:.2} s, loop correction {:.2} s, global BA {:.2} s; most keyframes waiting for it: {}",

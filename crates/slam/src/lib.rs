@@ -162,6 +162,47 @@ pub enum Tracking {
     NotInitialized {
         points: usize,
     },
+    /// The picture was not tracked: it repeats the previous one exactly (a video link that
+    /// stalled repeats its last picture, stamped anew), or it is blank (black, blown out).
+    Unusable(Unusable),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unusable {
+    Frozen,
+    Blank,
+}
+
+/// A picture whose gray levels spread less than this (standard deviation) is blank: black,
+/// blown out, or a lens covered. A lit room's spread is tens of levels.
+const BLANK_STD_LEVELS: f64 = 2.0;
+
+/// A cheap fingerprint of a picture (FNV-1a over its words), to tell a repeated one.
+fn fingerprint(data: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for c in data.chunks(8) {
+        let mut w = [0u8; 8];
+        w[..c.len()].copy_from_slice(c);
+        h ^= u64::from_le_bytes(w);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The gray levels' standard deviation, over every 7th pixel.
+fn level_spread(data: &[u8]) -> f64 {
+    let (mut n, mut sum, mut sum2) = (0.0, 0.0, 0.0);
+    for &v in data.iter().step_by(7) {
+        let v = v as f64;
+        n += 1.0;
+        sum += v;
+        sum2 += v * v;
+    }
+    if n == 0.0 {
+        return 0.0;
+    }
+    let mean = sum / n;
+    (sum2 / n - mean * mean).max(0.0).sqrt()
 }
 
 /// How a monocular map started: the frame and the model of its two views.
@@ -191,7 +232,10 @@ pub struct InitializationTries {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StageSeconds {
     pub extract: f64,
+    /// Tracking, the waits for the mapper below included.
     pub track: f64,
+    /// Tracking waiting for the mapper (`sequential`, or monocular pacing).
+    pub mapping_wait: f64,
     pub relocalize: f64,
     pub fuse_and_cull: f64,
     pub local_ba: f64,
@@ -243,6 +287,9 @@ pub struct SlamStats {
     /// Monocular: how the map started, and the tries before.
     pub initialization: Option<Initialization>,
     pub initialization_tries: InitializationTries,
+    /// Pictures not tracked: repeats of the previous picture, and blank ones.
+    pub frozen: usize,
+    pub blank: usize,
 }
 
 /// A frame's estimated pose.
@@ -416,6 +463,8 @@ pub struct Slam {
     last_visual_s: Option<f64>,
     /// Monocular, before the map: the first view the next frames are matched to.
     first_view: Option<FirstView>,
+    /// The last picture's fingerprint.
+    last_fingerprint: Option<u64>,
 }
 
 /// The first of a monocular map's two views, and where each of its features was last matched.
@@ -491,6 +540,7 @@ impl Slam {
             imu: None,
             last_visual_s: None,
             first_view: None,
+            last_fingerprint: None,
         })
     }
 
@@ -580,6 +630,16 @@ impl Slam {
             )));
         }
         self.stats.frames += 1;
+        let print = fingerprint(image.data);
+        let repeated = self.last_fingerprint.replace(print) == Some(print);
+        if level_spread(image.data) < BLANK_STD_LEVELS {
+            self.stats.blank += 1;
+            return Ok(Tracking::Unusable(Unusable::Blank));
+        }
+        if repeated {
+            self.stats.frozen += 1;
+            return Ok(Tracking::Unusable(Unusable::Frozen));
+        }
         let t0 = Instant::now();
         let features = self.measure(image, second)?;
         let measurements = self.measurements(&features);
@@ -600,6 +660,7 @@ impl Slam {
             }
             Tracking::Lost => self.stats.lost += 1,
             Tracking::NotInitialized { .. } => self.stats.not_initialized += 1,
+            Tracking::Unusable(_) => {}
         }
         Ok(outcome)
     }
@@ -1238,14 +1299,17 @@ impl Slam {
     /// `sequential`: waits for the mapper to finish. Monocular: waits while more than
     /// [`MONOCULAR_MAX_PENDING`] keyframes are queued, since its map grows only by the
     /// mapper's triangulation and tracking far ahead of it runs out of landmarks.
-    pub(crate) fn pace_mapping(&self) -> Result<(), SlamError> {
-        if self.options.sequential {
+    pub(crate) fn pace_mapping(&mut self) -> Result<(), SlamError> {
+        let t = Instant::now();
+        let r = if self.options.sequential {
             self.wait_for_mapping(0)
         } else if matches!(self.sensor, Sensor::Monocular(_)) {
             self.wait_for_mapping(MONOCULAR_MAX_PENDING)
         } else {
             Ok(())
-        }
+        };
+        self.stats.seconds.mapping_wait += t.elapsed().as_secs_f64();
+        r
     }
 
     fn wait_for_mapping(&self, queued: usize) -> Result<(), SlamError> {
