@@ -117,6 +117,38 @@ fn a_real_tello_flight_is_mapped_from_its_own_camera_at_the_scale_of_its_height(
     );
 }
 
+/// The plain OpenCV monocular VO (essential matrix, then PnP; tests/peers/opencv_mono_vo.py)
+/// on the same flight, scored the same way: `slam --tello` must do better.
+#[test]
+fn slam_beats_a_plain_opencv_monocular_vo_on_the_same_flight() {
+    let dir = common::scratch("monocular_peer");
+    std::fs::create_dir_all(&dir).unwrap();
+    let peer = dir.join("opencv_vo.tum");
+    common::run_ok(
+        Command::new(common::python())
+            .arg(common::root().join("crates/airswarm/tests/peers/opencv_mono_vo.py"))
+            .arg(flight())
+            .arg(&peer),
+    );
+    let out = slam(&dir, &flight(), &["--scale", "none"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ours = ape(&dir.join("tello.tum"), "sim3");
+    let theirs = ape(&peer, "sim3");
+    let (a, b) = (
+        ours["evaluation"]["rmse"].as_f64().unwrap(),
+        theirs["evaluation"]["rmse"].as_f64().unwrap(),
+    );
+    eprintln!(
+        "APE after Sim(3): slam --tello {a:.4} m over {} frames, OpenCV VO {b:.4} m over {}",
+        ours["evaluation"]["pairs"], theirs["evaluation"]["pairs"]
+    );
+    assert!(a < b, "ours {a} m, the OpenCV VO's {b} m");
+}
+
 /// A folder of the flight's pictures (linked, not copied) named by `rows` (picture number or
 /// `black`), its state rows as the shared flight's, and its calibration.
 fn folder(dir: &Path, rows: &[&str], extra_rows: &str) -> PathBuf {

@@ -1,6 +1,7 @@
 //! Recorded camera sequences as their publishers lay them out: EuRoC MAV (`mav0/cam0`, `cam1`,
-//! `sensor.yaml` with `T_BS`) and TUM RGB-D (`rgb.txt`, `depth.txt`, `groundtruth.txt`); frame
-//! selections (`0-94:2`); images read as 8-bit gray and 16-bit depth; ground-truth poses looked up
+//! `sensor.yaml` with `T_BS`), TUM RGB-D (`rgb.txt`, `depth.txt`, `groundtruth.txt`) and Tello
+//! flight folders ([`tello`]); frame selections (`0-94:2`); images (PNG, JPEG) read as 8-bit gray
+//! and 16-bit depth; ground-truth poses looked up
 //! (interpolated) at a frame's stamp.
 //!
 //! It knows files and calibrations, nothing of features, maps or drones.

@@ -1,5 +1,6 @@
-//! Visual SLAM from a stereo pair or an RGB-D camera, the way ORB-SLAM2 does it (with an IMU,
-//! stereo-inertial as ORB-SLAM3 initialises it: [`inertial`]): tracking
+//! Visual SLAM from a stereo pair, an RGB-D camera or one camera, the way ORB-SLAM2 does it
+//! (with an IMU, stereo-inertial as ORB-SLAM3 initialises it: [`inertial`]; one camera starts
+//! from two views, [`twoview`], and is given its metric scale after, [`scale`]): tracking
 //! (motion model, matching by projection against the local map, pose-only optimization,
 //! relocalization by bag of words when lost) on the caller's thread; local mapping (fusing
 //! duplicate landmarks, culling landmarks, windowed bundle adjustment with a Huber kernel over

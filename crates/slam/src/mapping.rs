@@ -195,7 +195,7 @@ impl Mapper {
 
     /// ORB-SLAM's keyframe culling over the new keyframe's covisible window: a keyframe (not
     /// the first, not one the mapper has yet to process) goes when over 90 % of the near
-    /// landmarks it measured (stereo or depth, within 40 baselines) are seen by at least three
+    /// landmarks it measured (stereo or depth, within 40 baselines; monocular, every landmark) are seen by at least three
     /// other keyframes at the same pyramid level or finer. So the map grows with the places
     /// seen, not with the time spent: a rig that hovers adds no keyframes for long.
     /// Returns how many were culled.
