@@ -602,6 +602,18 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
                 bar.suspend(|| eprintln!("frame {}: lost (relocalizing against the map)", f.index));
                 lost_reported += 1;
             }
+            Tracking::Unusable(why) if lost_reported < 20 => {
+                bar.suspend(|| match why {
+                    slam::Unusable::Blank => {
+                        eprintln!("frame {}: blank picture, not tracked", f.index)
+                    }
+                    slam::Unusable::Frozen => eprintln!(
+                        "frame {}: repeats the previous picture (a stalled link?), not tracked",
+                        f.index
+                    ),
+                });
+                lost_reported += 1;
+            }
             Tracking::Relocalized { inliers } => {
                 bar.suspend(|| eprintln!("frame {}: relocalized ({inliers} inliers)", f.index));
             }

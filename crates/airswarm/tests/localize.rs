@@ -690,8 +690,8 @@ fn damaged_tum(dir: &Path, keep: impl Fn(usize) -> bool, blank: &[usize]) -> Pat
     out
 }
 
-/// Frames removed and a few blank ones (frames 5-70, every tenth gone, 40-42 blank): the blank frames are reported lost, the system
-/// relocalizes against its own map afterwards and finishes.
+/// Frames removed and a few blank ones (frames 5-70, every tenth gone, 40-42 blank): the blank
+/// frames are counted and not tracked, the system finds its map again afterwards and finishes.
 #[test]
 fn slam_survives_a_damaged_sequence_and_says_when_it_cannot_start() {
     let dir = tmp("slam-damaged");
@@ -714,12 +714,15 @@ fn slam_survives_a_damaged_sequence_and_says_when_it_cannot_start() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let s: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(s["lost"].as_u64().unwrap() >= 3, "{s}");
+    assert_eq!(s["blank"], 3, "{s}");
     for f in [40, 41, 42] {
-        assert!(stderr.contains(&format!("frame {f}: lost")), "{stderr}");
+        assert!(
+            stderr.contains(&format!("frame {f}: blank picture")),
+            "{stderr}"
+        );
     }
     assert_eq!(
-        s["tracked"].as_u64().unwrap() + s["lost"].as_u64().unwrap(),
+        s["tracked"].as_u64().unwrap() + s["lost"].as_u64().unwrap() + 3,
         s["frames"].as_u64().unwrap()
     );
     assert!(

@@ -1277,14 +1277,7 @@ impl Slam {
         if !self.local_keyframes.contains(&id) {
             self.local_keyframes.push(id);
         }
-        if let Ok(mut p) = self.shared.pending.lock() {
-            *p += 1;
-            self.stats.mapper_queue_max = self.stats.mapper_queue_max.max(*p);
-        }
-        if let Some(tx) = &self.to_mapper {
-            tx.send(id)
-                .map_err(|_| SlamError::Mapping("the mapping thread is gone".into()))?;
-        }
+        self.send_to_mapper(id)?;
         self.pace_mapping()?;
         if let (Some(imu), true) = (&mut self.imu, visual) {
             let g = self
@@ -1295,6 +1288,20 @@ impl Slam {
             imu.keyframe_added(id, stamp_s, &|k| g.pose(k).inverse());
         }
         Ok(id)
+    }
+
+    /// Queues a new keyframe for the mapper.
+    pub(crate) fn send_to_mapper(&mut self, id: u32) -> Result<(), SlamError> {
+        if let Ok(mut p) = self.shared.pending.lock() {
+            *p += 1;
+            self.stats.mapper_queue_max = self.stats.mapper_queue_max.max(*p);
+        }
+        match &self.to_mapper {
+            Some(tx) => tx
+                .send(id)
+                .map_err(|_| SlamError::Mapping("the mapping thread is gone".into())),
+            None => Ok(()),
+        }
     }
 
     /// `sequential`: waits for the mapper to finish. Monocular: waits while more than

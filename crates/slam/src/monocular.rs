@@ -192,14 +192,7 @@ impl Slam {
             points: two.points_first.iter().flatten().count(),
         });
         for id in [0u32, 1] {
-            if let Ok(mut p) = self.shared.pending.lock() {
-                *p += 1;
-                self.stats.mapper_queue_max = self.stats.mapper_queue_max.max(*p);
-            }
-            if let Some(tx) = &self.to_mapper {
-                tx.send(id)
-                    .map_err(|_| SlamError::Mapping("the mapping thread is gone".into()))?;
-            }
+            self.send_to_mapper(id)?;
         }
         self.pace_mapping()?;
         let pose1 = self.lock()?.keyframes[1].camera_from_world;

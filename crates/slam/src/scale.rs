@@ -183,18 +183,7 @@ fn state_at(states: &[TelloState], t: f64) -> Option<&TelloState> {
 /// by the attitude cannot see, tilts the map's z; `w`'s direction is reported as a check).
 /// Spread: the residuals' median absolute value, or the field's step, over its span.
 fn from_height(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
-    let mut out = SourceScale {
-        source: Source::Height,
-        scale: None,
-        spread: None,
-        samples: 0,
-        trusted: false,
-        used: false,
-        disagreement: None,
-        up: None,
-        tilt_deg: None,
-        note: String::new(),
-    };
+    let mut out = SourceScale::empty(Source::Height);
     let of = |field: fn(&TelloState) -> Option<f64>| -> Vec<(Vector3<f64>, f64)> {
         trajectory
             .iter()
@@ -272,18 +261,7 @@ fn from_height(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
 /// The state's velocities integrated over windows of [`WINDOW_S`] against the cameras' travel
 /// in them (straight-line distances, so the velocities' frame does not matter over a window).
 fn from_velocity(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
-    let mut out = SourceScale {
-        source: Source::Velocity,
-        scale: None,
-        spread: None,
-        samples: 0,
-        trusted: false,
-        used: false,
-        disagreement: None,
-        up: None,
-        tilt_deg: None,
-        note: String::new(),
-    };
+    let mut out = SourceScale::empty(Source::Velocity);
     let with_v: Vec<&TelloState> = states.iter().filter(|s| s.velocity_m_s.is_some()).collect();
     if with_v.len() < 2 {
         out.note = "the recording has no velocities".into();
@@ -374,20 +352,32 @@ fn from_given(trajectory: &[Estimate], given: &GivenDistance) -> Result<SourceSc
         )));
     }
     Ok(SourceScale {
-        source: Source::Given,
         scale: Some(given.metres / units),
-        spread: None,
         samples: 1,
         trusted: true,
-        used: false,
-        disagreement: None,
-        up: None,
-        tilt_deg: None,
         note: format!(
             "{:.3} m between {:.2} s and {:.2} s",
             given.metres, a.stamp_s, b.stamp_s
         ),
+        ..SourceScale::empty(Source::Given)
     })
+}
+
+impl SourceScale {
+    fn empty(source: Source) -> SourceScale {
+        SourceScale {
+            source,
+            scale: None,
+            spread: None,
+            samples: 0,
+            trusted: false,
+            used: false,
+            disagreement: None,
+            up: None,
+            tilt_deg: None,
+            note: String::new(),
+        }
+    }
 }
 
 fn describe(s: &SourceScale) -> String {
