@@ -8,7 +8,8 @@
 //! - ORB extraction (ours, as relocalization runs it) on rendered pictures of the room at
 //!   the Tello's 960x720 and the demo's 480x360: most of a picture's relocalization;
 //! - rendering those pictures: most of a simulated camera's work;
-//! - stereo-inertial tracking's IMU work per frame, on EuRoC's real IMU samples.
+//! - stereo-inertial tracking's IMU work per frame, on EuRoC's real IMU samples;
+//! - monocular tracking on a real Tello's 960x720 pictures (the shared motion-capture flight).
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -31,6 +32,9 @@ pub struct BenchArgs {
     /// A EuRoC folder whose real IMU samples the stereo-inertial rows integrate.
     #[arg(long, default_value = "../shared/data/euroc-v1-01-micro")]
     pub imu_euroc: PathBuf,
+    /// A Tello flight folder whose pictures the monocular rows track.
+    #[arg(long, default_value = "../shared/data/tello-optitrack-line")]
+    pub tello_flight: PathBuf,
     /// Seconds the simulator's CPU is measured over.
     #[arg(long, default_value_t = 10.0)]
     pub sim_seconds: f64,
@@ -94,6 +98,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     rows.push(anafi_latency().await?);
     rows.extend(bundle_adjustment());
     rows.extend(imu_cost(&args.imu_euroc));
+    rows.extend(monocular_tracking(&args.tello_flight)?);
     rows.extend(orb_extraction());
     rows.extend(rendering());
     println!();
@@ -498,6 +503,61 @@ fn imu_cost(euroc: &std::path::Path) -> Vec<Row> {
             pass: frame_ok && window_ok && per_frame < 1.0,
         },
     ]
+}
+
+/// Monocular SLAM over a real Tello flight: pictures tracked per second by the tracking thread
+/// alone (ORB and tracking; the mapper runs on the other core and its waits are not counted),
+/// and the two-view starts tried before the map began.
+fn monocular_tracking(dir: &std::path::Path) -> Result<Vec<Row>> {
+    if !dir.join("state.csv").is_file() {
+        eprintln!(
+            "monocular rows not measured: no Tello flight in {}",
+            dir.display()
+        );
+        return Ok(Vec::new());
+    }
+    let opened = recording::open(
+        &recording::Recording::Tello {
+            dir: dir.to_path_buf(),
+            camera: None,
+        },
+        &dataset::FrameSpec::all(),
+    )?;
+    let mut slam = slam::Slam::new(
+        slam::sequence::sensor(&opened.cameras),
+        slam::SlamOptions::default(),
+    )?;
+    let mut tracked = 0usize;
+    for item in opened.read() {
+        if let recording::Item::Frame(f) = item? {
+            if matches!(
+                slam::sequence::track(&mut slam, &f)?,
+                slam::Tracking::Tracked { .. } | slam::Tracking::Initialized
+            ) {
+                tracked += 1;
+            }
+        }
+    }
+    let s = slam.stats();
+    let busy_s = s.seconds.extract + s.seconds.track - s.seconds.mapping_wait;
+    let per_s = s.frames as f64 / busy_s.max(1e-9);
+    let (w, h) = (opened.camera().width, opened.camera().height);
+    Ok(vec![
+        Row {
+            what: "monocular tracking, real Tello pictures",
+            value: per_s,
+            unit: "pics/s",
+            target: ">= 30 /s",
+            pass: per_s >= 30.0 && (w, h) == (960, 720) && tracked * 10 >= s.frames * 8,
+        },
+        Row {
+            what: "monocular: ms per picture, ORB + tracking",
+            value: 1e3 * busy_s / s.frames.max(1) as f64,
+            unit: "ms",
+            target: "-",
+            pass: true,
+        },
+    ])
 }
 
 /// The simulated room, or `None` (saying that `what` is not measured) without its photographs.
