@@ -162,8 +162,9 @@ pub struct TrajectoryPair {
     /// The reference is an OptiTrack Motive CSV export: this rigid body's track.
     #[arg(long, value_name = "BODY")]
     pub motive: Option<String>,
-    /// APE: search the estimate's clock offset within +-SECONDS and report it (the clocks of a
-    /// camera and of a motion-capture take are not synchronised).
+    /// APE: search the estimate's clock offset within +-SECONDS of the one that starts both
+    /// together, and report it (the clocks of a camera and of a motion-capture take are not
+    /// synchronised).
     #[arg(long, value_name = "SECONDS")]
     pub search_offset: Option<f64>,
     #[arg(long)]

@@ -24,8 +24,9 @@ pub struct SlamArgs {
     /// A TUM RGB-D folder (rgb.txt, depth.txt).
     #[arg(long, conflicts_with_all = ["bag", "tello"])]
     pub tum: Option<PathBuf>,
-    /// A Tello flight folder (images/, state.csv with a header, calib.txt): monocular SLAM on
-    /// the drone's own camera, levelled by its attitude, scaled by its state (see --scale).
+    /// A Tello flight folder (images/, state.csv with a header, calib.txt), or a Tello's
+    /// recording as `run --video --record` writes it (MCAP or a rosbag2 folder): monocular SLAM
+    /// on the drone's own camera, levelled by its attitude, scaled by its state (see --scale).
     #[arg(long, conflicts_with = "bag")]
     pub tello: Option<PathBuf>,
     /// The camera's calibration (ROS camera_info YAML): needed with --tum; replaces a Tello

@@ -149,6 +149,126 @@ fn slam_beats_a_plain_opencv_monocular_vo_on_the_same_flight() {
     assert!(a < b, "ours {a} m, the OpenCV VO's {b} m");
 }
 
+/// The shared flight's pictures and state rows written as `airswarm run --video
+/// --record` writes a Tello's (MCAP: `/tello1/image_raw` rgb8, `camera_info` with the same
+/// stamp, `flight_data` with the state string, stamped in Unix time): `slam --tello FILE.mcap`
+/// maps it as it maps the folder.
+#[test]
+fn a_recording_as_run_record_writes_it_maps_as_the_folder_does() {
+    use ros::msg::{FlightData, Header, Image, Time};
+    use ros::record::{QosProfile, Recorder};
+    let dir = common::scratch("monocular_mcap");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tello.mcap");
+    let recorder = Recorder::create(&path).unwrap();
+    let sensor = QosProfile {
+        reliable: false,
+        depth: 5,
+    };
+    let image_ch = recorder.channel::<Image>("/tello1/image_raw", sensor);
+    let info_ch = recorder.channel::<ros::msg::CameraInfo>("/tello1/camera_info", sensor);
+    let state_ch = recorder.channel::<FlightData>(
+        "/tello1/flight_data",
+        QosProfile {
+            reliable: false,
+            depth: 10,
+        },
+    );
+    let camera = dataset::tello::read_calib(&flight().join("calib.txt"), 960, 720).unwrap();
+    let base_s = 1_766_400_000.0;
+    let text = std::fs::read_to_string(flight().join("state.csv")).unwrap();
+    let frames = 211;
+    for line in text.lines().skip(1).take(frames) {
+        let c: Vec<&str> = line.split(',').collect();
+        let num = |i: usize| c[i].parse::<f64>().unwrap();
+        let t = base_s + num(1);
+        let ns = (t * 1e9) as u64;
+        let stamp = Time::from_unix_s(t);
+        let header = Header {
+            stamp,
+            frame_id: "tello1/camera".into(),
+        };
+        let gray = dataset::read_gray(&flight().join(format!("images{}.jpg", c[0]))).unwrap();
+        let image = Image {
+            header: header.clone(),
+            height: 720,
+            width: 960,
+            encoding: "rgb8".into(),
+            is_bigendian: 0,
+            step: 960 * 3,
+            data: gray.data.iter().flat_map(|&v| [v, v, v]).collect(),
+        };
+        recorder.write(image_ch, &image, ns, ns).unwrap();
+        let info = ros::camera_info(&camera, 960, 720, header);
+        recorder.write(info_ch, &info, ns, ns).unwrap();
+        // The recorder logged no tof or baro: the state string carries what the drone said.
+        let (pitch, roll, yaw) = (num(4) as i32, num(3) as i32, num(5) as i32);
+        let (vgx, vgy, vgz) = (num(6) as i32, num(7) as i32, num(8) as i32);
+        let (agx, agy, agz) = (num(9) as f32, num(10) as f32, num(11) as f32);
+        let h = num(12) as i32;
+        let raw = format!(
+            "pitch:{pitch};roll:{roll};yaw:{yaw};vgx:{vgx};vgy:{vgy};vgz:{vgz};templ:60;temph:62;h:{h};bat:80;time:0;agx:{agx:.2};agy:{agy:.2};agz:{agz:.2};\r\n"
+        );
+        let state = FlightData {
+            header: Header {
+                stamp,
+                frame_id: "tello1/base_link".into(),
+            },
+            raw,
+            sdk: 2,
+            pitch,
+            roll,
+            yaw,
+            vgx,
+            vgy,
+            vgz,
+            templ: 60,
+            temph: 62,
+            tof: 0,
+            h,
+            bat: 80,
+            baro: 0.0,
+            time: 0,
+            agx,
+            agy,
+            agz,
+            mid: -2,
+            x: -200,
+            y: -200,
+            z: -200,
+        };
+        recorder.write(state_ch, &state, ns, ns).unwrap();
+    }
+    recorder.finish().unwrap();
+    let out = slam(&dir, &path, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["frames"], frames, "{s}");
+    let init = &s["initialization"];
+    let tracked_after = s["tracked"].as_u64().unwrap() - 2;
+    let frames_after = frames as u64 - init["frame"].as_u64().unwrap() - 1;
+    assert!(tracked_after as f64 >= 0.9 * frames_after as f64, "{s}");
+    assert_eq!(s["scale"]["sources"][0]["used"], true, "{}", s["scale"]);
+    let e = ape(&dir.join("tello.tum"), "se3");
+    let rmse = e["evaluation"]["rmse"].as_f64().unwrap();
+    assert!(rmse <= 0.03, "metric APE {rmse} m: {e}");
+    // The take's clock is found where the recording's Unix time puts it.
+    let offset = e["offset_s"].as_f64().unwrap() + base_s;
+    assert!(
+        offset.abs() < 1.0,
+        "offset {offset} s from the Unix base: {e}"
+    );
+    eprintln!(
+        "MCAP: {tracked_after}/{frames_after} tracked after initialising, metric APE {rmse:.4} m"
+    );
+    // 440 MB of pictures: kept only when the test fails.
+    std::fs::remove_file(&path).ok();
+}
+
 /// A folder of the flight's pictures (linked, not copied) named by `rows` (picture number or
 /// `black`), its state rows as the shared flight's, and its calibration.
 fn folder(dir: &Path, rows: &[&str], extra_rows: &str) -> PathBuf {

@@ -171,6 +171,13 @@ fn header(r: &mut Reader) -> Result<Header, CdrError> {
     })
 }
 
+/// `tello_msgs/FlightData`'s header and `raw`, the SDK's state string as the drone sent it
+/// (its other fields are parsed from it).
+pub fn flight_data_raw(message: &[u8]) -> Result<(Header, String), CdrError> {
+    let r = &mut Reader::new(message)?;
+    Ok((header(r)?, r.string("raw")?))
+}
+
 /// `sensor_msgs/Image`, its pixels borrowed from the message.
 #[derive(Debug, Clone)]
 pub struct Image<'a> {

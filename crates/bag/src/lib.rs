@@ -13,6 +13,7 @@ pub mod live;
 pub mod pair;
 pub mod pixels;
 pub mod storage;
+pub mod tello;
 
 use camera::Camera;
 use dataset::{DepthImage, FrameSpec, GrayImage};
@@ -651,7 +652,11 @@ pub struct Sequence {
     pub description: String,
 }
 
-fn info_of(storage: &Storage, path: &Path, image_topic: &str) -> Result<cdr::CameraInfo, BagError> {
+pub(crate) fn info_of(
+    storage: &Storage,
+    path: &Path,
+    image_topic: &str,
+) -> Result<cdr::CameraInfo, BagError> {
     let info_topic = camera_info_topic(image_topic);
     let topic_error = |what: String| BagError::Topic {
         path: path.display().to_string(),

@@ -37,6 +37,54 @@ pub struct TelloState {
 }
 
 impl TelloState {
+    /// A state from its fields by name (`get` answers the first of the names it has, as a
+    /// number in the SDK's units): CSV columns and the SDK's `key:value;` strings alike.
+    pub fn from_fields(stamp_s: f64, get: &dyn Fn(&[&str]) -> Option<f64>) -> TelloState {
+        let triple = |names: [&[&str]; 3], unit: f64| {
+            Some([
+                get(names[0])? * unit,
+                get(names[1])? * unit,
+                get(names[2])? * unit,
+            ])
+        };
+        TelloState {
+            stamp_s,
+            roll_deg: get(&["roll"]),
+            pitch_deg: get(&["pitch"]),
+            yaw_deg: get(&["yaw"]),
+            velocity_m_s: triple(
+                [&["vx", "vgx"], &["vy", "vgy"], &["vz", "vgz"]],
+                VELOCITY_UNIT_M_S,
+            ),
+            accel_g: triple(
+                [&["ax", "agx"], &["ay", "agy"], &["az", "agz"]],
+                ACCEL_UNIT_G,
+            ),
+            height_m: get(&["h"]).map(|x| x / 100.0),
+            tof_m: get(&["tof"]).map(|x| x / 100.0),
+            baro_m: get(&["baro"]),
+        }
+    }
+
+    /// A state from the SDK's state string (`pitch:0;roll:-1;...;agz:-993.00;`).
+    pub fn from_sdk(stamp_s: f64, raw: &str) -> TelloState {
+        let fields: Vec<(&str, f64)> = raw
+            .split(';')
+            .filter_map(|kv| {
+                let (k, v) = kv.split_once(':')?;
+                Some((
+                    k.trim(),
+                    v.trim().parse::<f64>().ok().filter(|x| x.is_finite())?,
+                ))
+            })
+            .collect();
+        TelloState::from_fields(stamp_s, &|names| {
+            names
+                .iter()
+                .find_map(|n| fields.iter().find(|f| f.0 == *n).map(|f| f.1))
+        })
+    }
+
     /// The specific force an accelerometer level with the body would read in a hover, in the
     /// body frame (x forward, y right, z down), m/s^2: from the attitude (roll about x, pitch
     /// about y, aerospace signs) where the row has it, else the accelerations.
@@ -65,6 +113,41 @@ pub struct StateFields {
     pub height: bool,
     pub tof: bool,
     pub baro: bool,
+}
+
+impl StateFields {
+    /// The fields any of `states` has.
+    pub fn of(states: &[TelloState]) -> StateFields {
+        let mut f = StateFields::default();
+        for s in states {
+            f.attitude |= s.roll_deg.is_some() && s.pitch_deg.is_some();
+            f.velocity |= s.velocity_m_s.is_some();
+            f.accel |= s.accel_g.is_some();
+            f.height |= s.height_m.is_some();
+            f.tof |= s.tof_m.is_some();
+            f.baro |= s.baro_m.is_some();
+        }
+        f
+    }
+
+    /// `state: attitude, h; no velocity, accelerations, tof, baro`, for messages.
+    pub fn describe(&self) -> String {
+        let all = [
+            ("attitude", self.attitude),
+            ("velocity", self.velocity),
+            ("accelerations", self.accel),
+            ("h", self.height),
+            ("tof", self.tof),
+            ("baro", self.baro),
+        ];
+        let has: Vec<&str> = all.iter().filter(|f| f.1).map(|f| f.0).collect();
+        let lacks: Vec<&str> = all.iter().filter(|f| !f.1).map(|f| f.0).collect();
+        match (has.is_empty(), lacks.is_empty()) {
+            (true, _) => "state: no usable field".into(),
+            (false, true) => format!("state: {}", has.join(", ")),
+            (false, false) => format!("state: {}; no {}", has.join(", "), lacks.join(", ")),
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -148,32 +231,15 @@ pub fn open(dir: &Path, camera: Option<Camera>) -> Result<TelloFlight, DatasetEr
             "the header names no `Image` and `Time` columns",
         ));
     };
-    let c = |names: &[&str]| col(names);
-    let roll = c(&["roll"]);
-    let pitch = c(&["pitch"]);
-    let yaw = c(&["yaw"]);
-    let v = [c(&["vx", "vgx"]), c(&["vy", "vgy"]), c(&["vz", "vgz"])];
-    let a = [c(&["ax", "agx"]), c(&["ay", "agy"]), c(&["az", "agz"])];
-    let h = c(&["h"]);
-    let tof = c(&["tof"]);
-    let baro = c(&["baro"]);
     let images = dir.join("images");
     let (mut frames, mut states) = (Vec::new(), Vec::new());
     let (mut unreadable_rows, mut missing_pictures, mut out_of_order) = (0, 0, 0);
-    let mut fields = StateFields::default();
     for line in lines.filter(|l| !l.trim().is_empty()) {
         let cells: Vec<&str> = line.split(',').collect();
         let num = |i: Option<usize>| {
             i.and_then(|i| cells.get(i))
                 .and_then(|s| s.trim().parse::<f64>().ok())
                 .filter(|x| x.is_finite())
-        };
-        let triple = |cols: [Option<usize>; 3], unit: f64| {
-            Some([
-                num(cols[0])? * unit,
-                num(cols[1])? * unit,
-                num(cols[2])? * unit,
-            ])
         };
         let (Some(cell), Some(stamp_s)) = (cells.get(image_col), num(Some(time_col))) else {
             unreadable_rows += 1;
@@ -190,23 +256,7 @@ pub fn open(dir: &Path, camera: Option<Camera>) -> Result<TelloFlight, DatasetEr
             out_of_order += 1;
             continue;
         }
-        let s = TelloState {
-            stamp_s,
-            roll_deg: num(roll),
-            pitch_deg: num(pitch),
-            yaw_deg: num(yaw),
-            velocity_m_s: triple(v, VELOCITY_UNIT_M_S),
-            accel_g: triple(a, ACCEL_UNIT_G),
-            height_m: num(h).map(|x| x / 100.0),
-            tof_m: num(tof).map(|x| x / 100.0),
-            baro_m: num(baro),
-        };
-        fields.attitude |= s.roll_deg.is_some() && s.pitch_deg.is_some();
-        fields.velocity |= s.velocity_m_s.is_some();
-        fields.accel |= s.accel_g.is_some();
-        fields.height |= s.height_m.is_some();
-        fields.tof |= s.tof_m.is_some();
-        fields.baro |= s.baro_m.is_some();
+        let s = TelloState::from_fields(stamp_s, &|names| num(col(names)));
         frames.push(Frame {
             index: frames.len(),
             stamp_s,
@@ -238,8 +288,8 @@ pub fn open(dir: &Path, camera: Option<Camera>) -> Result<TelloFlight, DatasetEr
         dir: dir.to_path_buf(),
         camera,
         frames,
+        fields: StateFields::of(&states),
         states,
-        fields,
         unreadable_rows,
         missing_pictures,
         out_of_order,
@@ -288,11 +338,33 @@ mod tests {
         assert_eq!(f.states[1].height_m, None);
         assert!(f.fields.attitude && f.fields.height && !f.fields.velocity && !f.fields.accel);
         assert_eq!(
+            f.fields.describe(),
+            "state: attitude, h; no velocity, accelerations, tof, baro"
+        );
+        assert_eq!(
             (f.camera.width, f.camera.height, f.camera.fx),
             (4, 3, 900.0)
         );
         std::fs::write(dir.join("calib.txt"), "900 0 2\n").unwrap();
         assert!(open(&dir, None).unwrap_err().to_string().contains("12"));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn an_sdk_state_string_reads_as_a_csv_row_does() {
+        let s = TelloState::from_sdk(
+            1.5,
+            "mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:2;roll:-1;yaw:7;vgx:3;vgy:0;vgz:-1;templ:58;temph:60;tof:71;h:50;bat:82;baro:-57.14;time:14;agx:17.00;agy:-4.00;agz:-956.00;\r\n",
+        );
+        assert_eq!(
+            (s.pitch_deg, s.roll_deg, s.yaw_deg),
+            (Some(2.0), Some(-1.0), Some(7.0))
+        );
+        assert_eq!(s.height_m, Some(0.5));
+        assert_eq!(s.tof_m, Some(0.71));
+        let v = s.velocity_m_s.unwrap();
+        assert!((v[0] - 0.3).abs() < 1e-12 && (v[2] + 0.1).abs() < 1e-12);
+        assert!((s.accel_g.unwrap()[2] + 0.956).abs() < 1e-12);
+        assert_eq!(TelloState::from_sdk(0.0, "garbage").height_m, None);
     }
 }

@@ -501,8 +501,9 @@ pub struct OffsetSearch {
     pub evaluation: Evaluation,
 }
 
-/// Searches `offset_s` in `[-range_s, range_s]` (0.05 s steps, then 0.002 s around the best) for
-/// the smallest APE rmse, among offsets that pair at least 90 % of the estimate's poses (a
+/// Searches `offset_s` within `range_s` of the offset that starts both together (0.05 s steps,
+/// then 0.002 s around the best; a recording stamped in Unix time against a take that starts
+/// at 0 is thus searched where they overlap) for the smallest APE rmse, among offsets that pair at least 90 % of the estimate's poses (a
 /// shift that pairs only a few could otherwise fit them alone).
 pub fn ape_with_offset(
     reference: &Trajectory,
@@ -541,9 +542,16 @@ pub fn ape_with_offset(
             }
         }
     };
+    let centre = match (&reference.stamps_s, stamps.first()) {
+        (Some(r), Some(e)) if !r.is_empty() => r[0] - e,
+        _ => 0.0,
+    };
     let coarse = (range_s / 0.05).ceil() as i64;
     for k in -coarse..=coarse {
-        consider((k as f64 * 0.05).clamp(-range_s, range_s), &mut best);
+        consider(
+            centre + (k as f64 * 0.05).clamp(-range_s, range_s),
+            &mut best,
+        );
     }
     if let Some(centre) = best.as_ref().map(|b| b.0) {
         for k in -25..=25 {

@@ -38,8 +38,9 @@ pub enum Recording {
     Tum { dir: PathBuf, camera: PathBuf },
     /// A rosbag2 folder, `.mcap` or `.db3` and the topics chosen in it.
     Bag { path: PathBuf, topics: TopicChoice },
-    /// A Tello flight folder ([`dataset::tello`]); `camera` (ROS camera_info YAML) replaces its
-    /// `calib.txt`.
+    /// A Tello flight folder ([`dataset::tello`]; `camera`, a ROS camera_info YAML, replaces
+    /// its `calib.txt`), or a Tello's recording as `airswarm run --video --record` writes it
+    /// ([`bag::tello`]: MCAP or a rosbag2 folder; its camera_info gives the camera).
     Tello {
         dir: PathBuf,
         camera: Option<PathBuf>,
@@ -115,6 +116,7 @@ impl From<bag::Item> for Item {
 enum Source {
     Folder(Vec<Pending>),
     Bag(Box<bag::Sequence>, FrameSpec),
+    TelloBag(Box<bag::tello::TelloBag>, FrameSpec),
 }
 
 /// A recording's IMU as stereo-inertial tracking takes it.
@@ -245,6 +247,17 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 source: Source::Folder(pending),
             })
         }
+        Recording::Tello { dir, camera }
+            if dir.is_file() || dir.join("metadata.yaml").is_file() =>
+        {
+            if camera.is_some() {
+                return Err(RecordingError::Invalid(format!(
+                    "{}: a recording's camera_info gives its camera (--camera is for a folder's calib.txt)",
+                    dir.display()
+                )));
+            }
+            open_tello_bag(dir, frames)
+        }
         Recording::Tello { dir, camera } => open_tello(dir, camera.as_deref(), frames),
         Recording::Bag { path, topics } => {
             let s = bag::Sequence::open(path, topics)?;
@@ -303,13 +316,6 @@ fn open_tello(
             states.push(*s);
         }
     }
-    let readings: Vec<Reading> = states
-        .iter()
-        .filter_map(|s| {
-            let f = s.hover_specific_force_m_s2()?;
-            Some((s.stamp_s, nalgebra::Vector3::new(f[0], f[1], f[2])))
-        })
-        .collect();
     let dropped = flight.unreadable_rows + flight.missing_pictures + flight.out_of_order;
     let note = (dropped > 0).then(|| {
         format!(
@@ -321,17 +327,87 @@ fn open_tello(
         cameras: Cameras::Mono(flight.camera.clone()),
         selected: pending.len(),
         skipped: Vec::new(),
-        body_from_camera: Pose3 {
-            rotation: dataset::tello::camera_from_body().transpose(),
-            translation_m: nalgebra::Vector3::zeros(),
-        },
-        accelerometer: (!readings.is_empty())
-            .then(|| (readings, dataset::tello::camera_from_body())),
+        body_from_camera: tello_body_from_camera(),
+        accelerometer: tello_gravity(&states),
         accelerometer_note: note,
         imu: None,
         tello_state: Some((states, flight.fields)),
-        description: format!("Tello flight {}", dir.display()),
+        description: format!(
+            "Tello flight {} ({})",
+            dir.display(),
+            flight.fields.describe()
+        ),
         source: Source::Folder(pending),
+    })
+}
+
+/// Gravity from a Tello's attitude (else accelerations), as accelerometer readings in its body
+/// frame, with `R_camera_body`.
+fn tello_gravity(states: &[dataset::tello::TelloState]) -> Option<(Vec<Reading>, Matrix3<f64>)> {
+    let readings: Vec<Reading> = states
+        .iter()
+        .filter_map(|s| {
+            let f = s.hover_specific_force_m_s2()?;
+            Some((s.stamp_s, nalgebra::Vector3::new(f[0], f[1], f[2])))
+        })
+        .collect();
+    (!readings.is_empty()).then(|| (readings, dataset::tello::camera_from_body()))
+}
+
+fn tello_body_from_camera() -> Pose3 {
+    Pose3 {
+        rotation: dataset::tello::camera_from_body().transpose(),
+        translation_m: nalgebra::Vector3::zeros(),
+    }
+}
+
+/// A Tello's recording: its pictures and its state strings.
+fn open_tello_bag(path: &Path, frames: &FrameSpec) -> Result<Opened, RecordingError> {
+    let b = bag::tello::open(path, None)?;
+    let mut states: Vec<dataset::tello::TelloState> = Vec::new();
+    let mut out_of_order = 0;
+    for (stamp_s, raw) in &b.states {
+        if states.last().is_some_and(|s| s.stamp_s >= *stamp_s) {
+            out_of_order += 1;
+            continue;
+        }
+        states.push(dataset::tello::TelloState::from_sdk(*stamp_s, raw));
+    }
+    let fields = dataset::tello::StateFields::of(&states);
+    let selected = (0..b.pictures as usize)
+        .filter(|&i| frames.contains(i))
+        .count();
+    let mut notes = Vec::new();
+    if b.unreadable_states + out_of_order > 0 {
+        notes.push(format!(
+            "{}: {} state messages unreadable, {} out of order: not used",
+            b.state_topic, b.unreadable_states, out_of_order
+        ));
+    }
+    if !b.others.is_empty() {
+        notes.push(format!(
+            "mapping {}; the recording also has {}",
+            b.image_topic,
+            b.others.join(", ")
+        ));
+    }
+    Ok(Opened {
+        cameras: Cameras::Mono(b.camera.clone()),
+        selected,
+        skipped: Vec::new(),
+        body_from_camera: tello_body_from_camera(),
+        accelerometer: tello_gravity(&states),
+        accelerometer_note: (!notes.is_empty()).then(|| notes.join("; ")),
+        imu: None,
+        description: format!(
+            "Tello recording {} ({}, {} state messages; {})",
+            path.display(),
+            b.image_topic,
+            states.len(),
+            fields.describe()
+        ),
+        tello_state: Some((states, fields)),
+        source: Source::TelloBag(Box::new(b), frames.clone()),
     })
 }
 
@@ -378,6 +454,15 @@ impl Opened {
                 )
             }
             Source::Bag(s, spec) => Box::new(s.frames(spec).map(|r| Ok(Item::from(r?)))),
+            Source::TelloBag(b, spec) => Box::new(b.pictures(spec).map(|r| {
+                let p = r?;
+                Ok(Item::Frame(Loaded {
+                    index: p.index,
+                    stamp_s: p.stamp_s,
+                    image: p.image,
+                    second: LoadedSecond::None,
+                }))
+            })),
         }
     }
 }

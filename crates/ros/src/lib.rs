@@ -13,6 +13,8 @@ pub mod listen;
 pub mod msg;
 pub mod record;
 pub mod schema;
+/// The station's camera_info, for a recording written as `run --record` writes one.
+pub use topics::camera_info;
 mod services;
 mod topics;
 

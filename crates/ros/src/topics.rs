@@ -585,7 +585,7 @@ fn link_status(name: &str, st: &drone::LinkStats, mode: &str) -> msg::Diagnostic
 
 /// `camera` as sensor_msgs/CameraInfo for `width` x `height` pictures (scaled if it was
 /// calibrated at another size).
-pub(crate) fn camera_info(
+pub fn camera_info(
     camera: &camera::Camera,
     width: u32,
     height: u32,
