@@ -2,7 +2,8 @@
 //! chosen (realsense-ros defaults, else by type, else the user's choice), the cameras and rig
 //! read from `camera_info` and `/tf_static`, the accelerometer from `sensor_msgs/Imu`, and the
 //! pictures streamed as stereo or RGB-D pairs matched by stamp. [`pair`] does the matching for
-//! live topics as well.
+//! live topics as well; [`tello`] reads one Tello's pictures and state strings as `airswarm run
+//! --record` writes them.
 //!
 //! It knows the ROS 2 messages and bag layouts, nothing of features, maps or SLAM: what it hands
 //! on are gray images, depth images, cameras and poses.
