@@ -440,8 +440,8 @@ pub fn run(args: SlamArgs) -> Result<()> {
         bail!("--left, --right, --rgb, --depth, --imu and --body-frame choose topics of --bag or --ros");
     }
     let recording = match (&args.euroc, &args.tum, &args.bag.bag) {
-        _ if args.tello.is_some() => Recording::Tello {
-            dir: args.tello.clone().unwrap_or_default(),
+        _ if let Some(dir) = &args.tello => Recording::Tello {
+            dir: dir.clone(),
             camera: args.camera.clone(),
         },
         (Some(dir), None, None) => Recording::Euroc { dir: dir.clone() },
@@ -567,11 +567,7 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     };
     let mut lost_reported = 0;
     let mut skipped = 0;
-    let missing = match cameras {
-        recording::Cameras::Stereo(_) => "a right image",
-        recording::Cameras::Rgbd { .. } => "depth",
-        recording::Cameras::Mono(_) => "picture",
-    };
+    let missing = cameras.missing();
     let monocular = matches!(cameras, recording::Cameras::Mono(_));
     if !monocular && (args.scale_between.is_some() || args.scale != slam::scale::Choice::Auto) {
         bail!("--scale and --scale-between are for a monocular recording (--tello)");
@@ -680,21 +676,14 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     // A monocular map's metric scale, from the levelled estimate (its height is along z).
     let scale = if monocular {
         let states = match &input {
-            Input::Recorded(o) => o.tello_state.as_ref().map(|s| s.0.clone()),
+            Input::Recorded(o) => o.tello_state.as_deref(),
             Input::Live { .. } => None,
         }
         .unwrap_or_default();
-        let report = slam::scale::estimate(
-            &result.trajectory,
-            &states,
-            args.scale_between.as_ref(),
-            args.scale,
+        Some(
+            slam::scale::apply(&mut result, states, args.scale_between.as_ref(), args.scale)
+                .context("no map written")?,
         )
-        .context("no map written")?;
-        if let Some(k) = report.scale {
-            result.scale_by(k);
-        }
-        Some(report)
     } else {
         None
     };

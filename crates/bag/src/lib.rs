@@ -302,6 +302,17 @@ pub enum Cameras {
     Mono(Camera),
 }
 
+impl Cameras {
+    /// What a frame skipped lacks, for messages.
+    pub fn missing(&self) -> &'static str {
+        match self {
+            Cameras::Stereo(_) => "a right image",
+            Cameras::Rgbd { .. } => "depth",
+            Cameras::Mono(_) => "picture",
+        }
+    }
+}
+
 /// Accelerometer readings (stamp, m/s^2 in the IMU's frame) and the rotation from that frame
 /// to the tracked camera's (`R_camera_imu`).
 #[derive(Debug, Clone)]

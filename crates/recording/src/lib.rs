@@ -149,9 +149,9 @@ pub struct Opened {
     /// The whole IMU (gyroscope and accelerometer, in file order) for stereo-inertial
     /// tracking, where the recording has one.
     pub imu: Option<RecordedImu>,
-    /// A Tello recording's state, one per frame (stamped on the frames' clock), and what it
-    /// holds: for a monocular map's scale.
-    pub tello_state: Option<(Vec<dataset::tello::TelloState>, dataset::tello::StateFields)>,
+    /// A Tello recording's state (a folder's one per frame, a recording's as the drone sent
+    /// it), stamped on the frames' clock and in order: for a monocular map's scale.
+    pub tello_state: Option<Vec<dataset::tello::TelloState>>,
     pub description: String,
     source: Source,
 }
@@ -331,7 +331,7 @@ fn open_tello(
         accelerometer: tello_gravity(&states),
         accelerometer_note: note,
         imu: None,
-        tello_state: Some((states, flight.fields)),
+        tello_state: Some(states),
         description: format!(
             "Tello flight {} ({})",
             dir.display(),
@@ -406,7 +406,7 @@ fn open_tello_bag(path: &Path, frames: &FrameSpec) -> Result<Opened, RecordingEr
             states.len(),
             fields.describe()
         ),
-        tello_state: Some((states, fields)),
+        tello_state: Some(states),
         source: Source::TelloBag(Box::new(b), frames.clone()),
     })
 }
@@ -473,15 +473,6 @@ impl Opened {
         match &self.cameras {
             Cameras::Stereo(rig) => &rig.left,
             Cameras::Rgbd { camera, .. } | Cameras::Mono(camera) => camera,
-        }
-    }
-
-    /// What a frame skipped lacks, for messages.
-    pub fn missing(&self) -> &'static str {
-        match self.cameras {
-            Cameras::Stereo(_) => "a right image",
-            Cameras::Rgbd { .. } => "depth",
-            Cameras::Mono(_) => "nothing (monocular)",
         }
     }
 }

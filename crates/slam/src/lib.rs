@@ -174,6 +174,13 @@ pub enum Unusable {
     Blank,
 }
 
+/// The upper median (the middle element, sorted; `None` when empty): the figure the monocular
+/// start, its checks and the scale sources all take.
+pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
 /// A picture whose gray levels spread less than this (standard deviation) is blank: black,
 /// blown out, or a lens covered. A lit room's spread is tens of levels.
 const BLANK_STD_LEVELS: f64 = 2.0;
@@ -222,7 +229,8 @@ pub struct Initialization {
 /// Why monocular frames did not start the map, counted.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct InitializationTries {
-    /// Too few matches to the first view: it was replaced by this frame.
+    /// Too few matches to the first view, or a model explaining under half of them: it was
+    /// replaced by this frame.
     pub restarted: usize,
     pub parallax: usize,
     pub ambiguous: usize,

@@ -21,6 +21,19 @@ const MATCH_HAMMING: u32 = 50;
 const MATCH_RATIO: f64 = 0.9;
 
 impl Slam {
+    /// The first view no longer serves: this frame is tried as the next one.
+    fn restart_first_view(
+        &mut self,
+        stamp_s: f64,
+        index: u32,
+        features: Vec<MeasuredFeature>,
+        measurements: Vec<crate::Measurement>,
+    ) -> Result<Tracking, SlamError> {
+        self.stats.initialization_tries.restarted += 1;
+        self.first_view = None;
+        self.initialize_monocular(stamp_s, index, features, measurements)
+    }
+
     pub(crate) fn initialize_monocular(
         &mut self,
         stamp_s: f64,
@@ -68,9 +81,7 @@ impl Slam {
             best_for.into_iter().map(|(j, (_, i))| (i, j)).collect();
         matches.sort_unstable();
         if matches.len() < FIRST_VIEW_MIN {
-            self.stats.initialization_tries.restarted += 1;
-            self.first_view = None;
-            return self.initialize_monocular(stamp_s, index, features, measurements);
+            return self.restart_first_view(stamp_s, index, features, measurements);
         }
         for &(i, j) in &matches {
             first.last_px[i] = features[j].ideal_px;
@@ -91,9 +102,7 @@ impl Slam {
                     Refusal::FewGood { .. } | Refusal::TooFewMatches(_) => tries.few_good += 1,
                     // The view has changed too much since the first: start again from here.
                     Refusal::FewInliers { .. } => {
-                        tries.restarted += 1;
-                        self.first_view = None;
-                        return self.initialize_monocular(stamp_s, index, features, measurements);
+                        return self.restart_first_view(stamp_s, index, features, measurements);
                     }
                 }
                 return Ok(Tracking::NotInitialized { points });
@@ -104,8 +113,7 @@ impl Slam {
         };
         // The working scale: the points' median depth in the first view.
         let mut depths: Vec<f64> = two.points_first.iter().flatten().map(|p| p.z).collect();
-        depths.sort_by(f64::total_cmp);
-        let median = depths.get(depths.len() / 2).copied().unwrap_or(1.0);
+        let median = crate::median(&mut depths).unwrap_or(1.0);
         let s = self.options.monocular_initial_depth_m / median.max(1e-9);
         let mut second_from_first = two.second_from_first;
         second_from_first.translation_m *= s;
@@ -166,8 +174,7 @@ impl Slam {
                 .filter(|l| !l.bad)
                 .map(|l| l.position_w.z)
                 .collect();
-            depths.sort_by(f64::total_cmp);
-            let median = depths.get(depths.len() / 2).copied().unwrap_or(0.0);
+            let median = crate::median(&mut depths).unwrap_or(0.0);
             if median <= 0.0 {
                 // Bundle adjustment folded the two views: start again from this frame.
                 g.keyframes.clear();

@@ -6,7 +6,7 @@
 //! one whose spread is large disagrees with the pictures and is not used; two that disagree
 //! are not fused silently.
 
-use crate::Estimate;
+use crate::{median, Estimate};
 use dataset::tello::TelloState;
 use nalgebra::{Matrix4, Vector3, Vector4};
 
@@ -149,14 +149,6 @@ fn resolution(values: impl Iterator<Item = f64>) -> Option<f64> {
     v.sort_by(f64::total_cmp);
     v.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
     v.windows(2).map(|w| w[1] - w[0]).min_by(f64::total_cmp)
-}
-
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[v.len() / 2])
 }
 
 /// Median and relative median absolute deviation.
@@ -391,6 +383,21 @@ fn describe(s: &SourceScale) -> String {
         (Some(k), None) => format!("{} {k:.3} m/unit", s.source.name()),
         _ => format!("{}: {}", s.source.name(), s.note),
     }
+}
+
+/// Gives a monocular estimate its metric scale: [`estimate`] over its (levelled) trajectory,
+/// and the scale chosen applied to it (none applied with [`Choice::None`]).
+pub fn apply(
+    result: &mut crate::SlamResult,
+    states: &[TelloState],
+    given: Option<&GivenDistance>,
+    choice: Choice,
+) -> Result<ScaleReport, ScaleError> {
+    let report = estimate(&result.trajectory, states, given, choice)?;
+    if let Some(k) = report.scale {
+        result.scale_by(k);
+    }
+    Ok(report)
 }
 
 /// Each source's scale over `trajectory` (the levelled, unscaled estimate), and the one the

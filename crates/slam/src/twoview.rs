@@ -328,11 +328,10 @@ fn check_motion(
         good += 1;
         points[i] = Some(p1);
     }
-    parallax.sort_by(f64::total_cmp);
     Checked {
         good,
         points,
-        median_parallax_deg: parallax.get(parallax.len() / 2).copied().unwrap_or(0.0),
+        median_parallax_deg: crate::median(&mut parallax).unwrap_or(0.0),
     }
 }
 
