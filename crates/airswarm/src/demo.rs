@@ -18,6 +18,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// The Tello's own stream: what its survey records.
+const TELLO_STREAM: &str = "960x720@30";
+
 #[derive(Args, Debug, Clone)]
 pub struct DemoArgs {
     /// Number of simulated drones (letters repeat past the third).
@@ -79,8 +82,13 @@ pub struct DemoArgs {
     pub vision: bool,
     /// The prior map for --vision, in the room's frame (default: a stereo sweep of the wall
     /// mapped by `airswarm slam` into REPORT/map).
-    #[arg(long, requires = "vision")]
+    #[arg(long, requires = "vision", conflicts_with = "mapper")]
     pub map: Option<PathBuf>,
+    /// How --vision maps the room: `stereo` (the lab's D455 carried along the wall) or
+    /// `tello` (one simulated Tello flown by stick, its video and state recorded, and
+    /// `slam --tello` over that recording: no camera but the drones').
+    #[arg(long, requires = "vision", value_parser = ["stereo", "tello"])]
+    pub mapper: Option<String>,
     /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (the Tello's: 960x720@30). At 20
     /// pictures a second the station solves 15 or more a second per drone on 2 cores; the
     /// newest is always solved, the others are counted as skipped.
@@ -134,6 +142,9 @@ struct Summary {
     velocity_feedforward: f64,
     /// `truth + noise`, or `vision (MAP, ESTIMATOR, VIDEO, LINK)`.
     pose_source: String,
+    /// With --mapper tello: the survey flight and the SLAM over its recording.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    survey: Option<crate::vision_demo::TelloSurvey>,
     predict_latency: bool,
     wall_s: f64,
     events: Vec<String>,
@@ -164,10 +175,31 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
-    let map = match (&args.map, args.vision) {
-        (Some(m), _) => Some(m.clone()),
-        (None, true) => Some(crate::vision_demo::build_map(&args.report.join("map"))?),
-        (None, false) => None,
+    let mut survey = None;
+    let map = match (&args.map, args.vision, args.mapper.as_deref()) {
+        (Some(m), _, _) => Some(m.clone()),
+        (None, true, Some("tello")) => {
+            let mut video = crate::simulate::parse_video(TELLO_STREAM)?;
+            if args.video_link == "tello" {
+                video.link = sim::camera::VideoLink::tello();
+            }
+            video.link.seed = args.seed;
+            let (m, s) = crate::vision_demo::build_tello_map(
+                &args.report.join("map"),
+                &crate::vision_demo::SurveyOptions {
+                    video,
+                    seed: args.seed,
+                    calm: args.calm,
+                    bind: IpAddr::V4(args.bind),
+                    station: args.station,
+                },
+            )
+            .await?;
+            survey = Some(s);
+            Some(m)
+        }
+        (None, true, _) => Some(crate::vision_demo::build_map(&args.report.join("map"))?),
+        (None, false, _) => None,
     };
     let mut fleet = sim::FleetOptions {
         drones: args.drones - args.anafi,
@@ -481,6 +513,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         control_rate_hz: flight.config().controller.rate_hz,
         velocity_feedforward: args.feedforward,
         pose_source,
+        survey,
         predict_latency: args.predict,
         wall_s: wall.elapsed().as_secs_f64(),
         events,
@@ -543,6 +576,19 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                     .map_or("-".to_string(), |y| format!("{y:.2}"))
             );
         }
+    }
+    if let Some(s) = &summary.survey {
+        let cm = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:.2} cm", 100.0 * x));
+        println!();
+        println!(
+            "survey: {} ({:.0} MB): SLAM APE after SE(3) alignment {}, scale error {}, map frame off the room's by {}",
+            s.recording.display(),
+            s.recorded_mb,
+            cm(s.ape_se3_rmse_m),
+            s.scale_error
+                .map_or("-".to_string(), |e| format!("{:+.2} %", 100.0 * e)),
+            cm(s.frame_offset_m)
+        );
     }
     for e in &summary.events {
         println!("event: {e}");

@@ -130,7 +130,7 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Latency(args) => latency::run(args).await,
         Cmd::Map(args) => localize::run_map(args),
         Cmd::Reloc(args) => localize::run_reloc(args),
-        Cmd::Slam(args) => slam::run(args),
+        Cmd::Slam(args) => slam::run(args).map(|_| ()),
         Cmd::Eval(args) => localize::run_eval(args),
         Cmd::Calibrate(args) => calibrate::run(args),
         Cmd::Bridge(args) => {

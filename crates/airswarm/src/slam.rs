@@ -115,6 +115,26 @@ pub struct SlamArgs {
     pub idle_s: f64,
 }
 
+impl SlamArgs {
+    /// The command line's defaults for a run that writes `out` and `trajectory`, for a caller
+    /// (the demo) to set its input on.
+    pub fn with_defaults(out: &Path, trajectory: &Path) -> Result<SlamArgs> {
+        #[derive(clap::Parser)]
+        struct Line {
+            #[command(flatten)]
+            args: SlamArgs,
+        }
+        let line: [&std::ffi::OsStr; 5] = [
+            "slam".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--trajectory".as_ref(),
+            trajectory.as_os_str(),
+        ];
+        Ok(<Line as clap::Parser>::try_parse_from(line)?.args)
+    }
+}
+
 /// Where the frames come from: a recording, or live topics.
 enum Input {
     Recorded(Box<recording::Opened>),
@@ -242,8 +262,9 @@ struct Score {
     keyframe_ape_rmse_m: Option<f64>,
 }
 
+/// What a run made: printed (or as JSON), and returned to a caller that goes on with the map.
 #[derive(serde::Serialize)]
-struct Summary {
+pub struct Summary {
     frames: usize,
     tracked: usize,
     relocalized: usize,
@@ -432,7 +453,7 @@ fn ape(gt: &Trajectory, est: &Trajectory) -> Option<trajectory::Evaluation> {
     .ok()
 }
 
-pub fn run(args: SlamArgs) -> Result<()> {
+pub fn run(args: SlamArgs) -> Result<Summary> {
     if args.ros {
         return run_on(start_live(&args)?, None, &args);
     }
@@ -469,7 +490,7 @@ pub fn run(args: SlamArgs) -> Result<()> {
     run_on(Input::Recorded(Box::new(opened)), gt, &args)
 }
 
-fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<()> {
+fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<Summary> {
     let (cameras, body_from_camera, description, selected) = match &input {
         Input::Recorded(o) => (
             o.cameras.clone(),
@@ -831,7 +852,7 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
-        return Ok(());
+        return Ok(summary);
     }
     if let Some(x) = &summary.extend {
         println!(
@@ -901,7 +922,7 @@ fn run_on(mut input: Input, gt: Option<Trajectory>, args: &SlamArgs) -> Result<(
         args.trajectory.display(),
         svg.display()
     );
-    Ok(())
+    Ok(summary)
 }
 
 fn plot(

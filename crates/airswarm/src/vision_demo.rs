@@ -74,35 +74,9 @@ fn sweep_and_slam(
         turn_deg: 0.0,
     })?;
     let map = dir.join(format!("{name}.map"));
-    crate::slam::run(crate::slam::SlamArgs {
-        euroc: Some(seq),
-        tum: None,
-        tello: None,
-        camera: None,
-        scale: slam::scale::Choice::Auto,
-        scale_between: None,
-        bag: Default::default(),
-        gt: None,
-        frames: "all".parse()?,
-        out: map.clone(),
-        trajectory: dir.join("sweep_slam.tum"),
-        keyframes: None,
-        svg: None,
-        features: 1200,
-        no_loops: false,
-        inertial: false,
-        sequential: false,
-        camera_frame: false,
-        json: false,
-        ros: false,
-        ros_domain: 0,
-        ros_interfaces: Vec::new(),
-        duration_s: None,
-        idle_s: 5.0,
-        ros_queue: bag::live::DEFAULT_QUEUE,
-        extend: None,
-        ros_wait_s: 30.0,
-    })?;
+    let mut slam = crate::slam::SlamArgs::with_defaults(&map, &dir.join("sweep_slam.tum"))?;
+    slam.euroc = Some(seq);
+    crate::slam::run(slam)?;
     Ok(map)
 }
 
@@ -271,4 +245,253 @@ pub struct VisionScore {
     pub yaw_rmse_deg: Option<f64>,
     #[serde(skip)]
     pub truth_and_vision: Vec<(Vec3, Vec3)>,
+}
+
+/// The survey a pilot flies by stick in front of the letters' wall, after take-off (0.8 m):
+/// (what, stick velocity forward/left/up in m/s, seconds). The sideways legs give the monocular
+/// SLAM its parallax; the climb to 1.7 m and back gives the height a 0.9 m span above the
+/// take-off (the Tello's `h` counts in 10 cm steps, too coarse to scale a flight at one
+/// height); the step back covers where the letters' drones stand, 0.6 m behind the take-off.
+/// 0.3 m/s moves the wall 4 m away about 2 px a picture at 30 a second.
+const SURVEY_LEGS: [(&str, [f64; 3], f64); 9] = [
+    ("up 0.3 m", [0.0, 0.0, 0.3], 1.0),
+    ("left 1.5 m", [0.0, 0.3, 0.0], 5.0),
+    ("up 0.6 m", [0.0, 0.0, 0.3], 2.0),
+    ("right 3 m", [0.0, -0.3, 0.0], 10.0),
+    ("back 0.6 m", [-0.3, 0.0, 0.0], 2.0),
+    ("down 0.6 m", [0.0, 0.0, -0.3], 2.0),
+    ("left 3 m", [0.0, 0.3, 0.0], 10.0),
+    ("right 1.5 m", [0.0, -0.3, 0.0], 5.0),
+    ("forward 0.6 m", [0.3, 0.0, 0.0], 2.0),
+];
+
+/// What `demo --vision --mapper tello` measured of its survey, beside the SLAM's summary.
+#[derive(Serialize)]
+pub struct TelloSurvey {
+    /// The recording `slam --tello` read.
+    pub recording: PathBuf,
+    pub recorded_mb: f64,
+    /// The survey's trajectory against the truth at each picture's capture (scoring only):
+    /// SE(3)-aligned in metres, and the scale a Sim(3) alignment would still apply.
+    pub ape_se3_rmse_m: Option<f64>,
+    pub scale_error: Option<f64>,
+    /// The map's frame against the room's: the rigid motion between the survey's trajectory
+    /// and the truth (how far the take-off convention put it off).
+    pub frame_offset_m: Option<f64>,
+    pub slam: serde_json::Value,
+}
+
+/// The options of the survey flight.
+pub struct SurveyOptions {
+    pub video: sim::camera::VideoOptions,
+    pub seed: u64,
+    pub calm: bool,
+    /// The simulated Tello's address and the station's.
+    pub bind: std::net::IpAddr,
+    pub station: std::net::IpAddr,
+}
+
+/// Maps the room as a Tello owner without a stereo camera would: one simulated Tello takes
+/// off from the room's origin facing +x (the map's frame is its take-off: x along its camera,
+/// z up from the floor), is flown by stick along [`SURVEY_LEGS`] while its video (over the
+/// Tello link) and state are recorded as `run --video --record` records them, then
+/// `slam --tello` maps the room from that recording alone. The simulator's truth only scores.
+pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, TelloSurvey)> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let recording = dir.join("survey.mcap");
+    let truth_path = dir.join("survey_truth.tum");
+    let mut fleet = sim::FleetOptions {
+        drones: 1,
+        bind: o.bind,
+        seed: o.seed,
+        spawns: vec![geometry::Pose::new(0.0, 0.0, 0.0, 0.0)],
+        video: Some(o.video),
+        ..Default::default()
+    };
+    if o.calm {
+        fleet.dynamics.disturbance = None;
+    }
+    println!(
+        "mapping: one Tello flies a survey by stick ({}x{}@{}), recorded to {}, then slam --tello",
+        o.video.width,
+        o.video.height,
+        o.video.fps,
+        recording.display()
+    );
+    // The rig's vision mode: an SDK 3.0 Tello streaming to the station, with no pose source
+    // (the flight never holds a position: the pilot's sticks fly it).
+    let rig = swarm::rig::SimRig::start(swarm::rig::RigOptions {
+        fleet,
+        station: o.station,
+        vision: true,
+        ..Default::default()
+    })
+    .await?;
+    let d = rig
+        .config
+        .drones
+        .first()
+        .context("the survey rig has no drone")?;
+    let rx = Arc::new(
+        video::receiver::Receiver::start(SocketAddr::new(rig.config.station.bind, d.video_port))
+            .await?,
+    );
+    let recorder = Arc::new(ros::record::Recorder::create(&recording)?);
+    let specs = rig
+        .config
+        .names()
+        .into_iter()
+        .map(|(id, name)| ros::RosDrone {
+            id,
+            name,
+            video: Some(rx.watch()),
+            camera: camera::Camera::tello(),
+        })
+        .collect();
+    let interface = ros::RosInterface::start(
+        rig.flight.clone(),
+        specs,
+        ros::RosOptions {
+            dds: false,
+            record: Some(recorder.clone()),
+            ..Default::default()
+        },
+        tokio::runtime::Handle::current(),
+    )?;
+    let ids = rig.flight.ids();
+    let drone = rig
+        .flight
+        .drone(&ids[0])
+        .cloned()
+        .context("the survey rig has no drone")?;
+    let flown = fly_survey(&rig.flight, &ids, drone.as_ref()).await;
+    drop(interface);
+    let written = recorder.finish()?;
+    let shots = rig.fleet.shots(0);
+    // The letters' drones use the same addresses: every socket of the survey closes first.
+    drop(drone);
+    rig.shutdown().await;
+    tokio::task::yield_now().await;
+    flown?;
+    println!(
+        "survey: {} pictures decoded, {:.0} MB recorded",
+        rx.stats().frames,
+        written.bytes as f64 / 1e6
+    );
+    drop(rx);
+    std::fs::write(&truth_path, truth_tum(&shots))
+        .with_context(|| format!("writing {}", truth_path.display()))?;
+
+    let map = dir.join("room.map");
+    let trajectory = dir.join("survey_slam.tum");
+    let mut slam = crate::slam::SlamArgs::with_defaults(&map, &trajectory)?;
+    slam.tello = Some(recording.clone());
+    slam.gt = Some(truth_path.clone());
+    let summary = crate::slam::run(slam)?;
+    let (ape_se3_rmse_m, scale_error, frame_offset_m) =
+        score_survey(&trajectory, &truth_path).unwrap_or((None, None, None));
+    Ok((
+        map,
+        TelloSurvey {
+            recording,
+            recorded_mb: written.bytes as f64 / 1e6,
+            ape_se3_rmse_m,
+            scale_error,
+            frame_offset_m,
+            slam: serde_json::to_value(&summary)?,
+        },
+    ))
+}
+
+/// Connects, starts the video, takes off, flies the legs and lands; the drone lands whatever
+/// went wrong once it was up.
+async fn fly_survey(
+    flight: &flight::Flight,
+    ids: &[String],
+    drone: &dyn drone::Drone,
+) -> Result<()> {
+    let first = |r: Vec<(String, Result<(), flight::FlightError>)>| -> Result<()> {
+        match r.into_iter().next() {
+            Some((_, r)) => Ok(r?),
+            None => anyhow::bail!("no drone answered"),
+        }
+    };
+    first(flight.connect(ids).await)?;
+    drone.start_video().await?;
+    // The first pictures on the ground, still: as a user starts recording before take-off.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    first(flight.takeoff(ids).await)?;
+    let mut legs = Ok(());
+    for (what, v, seconds) in SURVEY_LEGS {
+        println!("survey: {what}");
+        let stick = geometry::BodyVelocity {
+            body_m_s: Vec3::new(v[0], v[1], v[2]),
+            yaw_rate_deg_s: 0.0,
+        };
+        let until = Instant::now() + Duration::from_secs_f64(seconds);
+        // Sent ten times a second, as a stick is: one lost datagram must not end a leg.
+        while Instant::now() < until {
+            if let Err(e) = drone.set_velocity(&stick) {
+                legs = Err(e);
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let _ = drone.set_velocity(&geometry::BodyVelocity::HOVER);
+        // The identified Tello answers a stick in about a second: let it stop.
+        tokio::time::sleep(Duration::from_secs(1)).await;
+    }
+    let landed = first(flight.land(ids).await);
+    legs?;
+    landed
+}
+
+/// Every picture's true pose stamped with its arrival in Unix time, as the recording stamps
+/// it (TUM: yaw only, the truth has no roll or pitch).
+fn truth_tum(shots: &[sim::camera::Shot]) -> String {
+    let (now, unix_now) = (
+        Instant::now(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+    );
+    let mut out = String::new();
+    for s in shots {
+        let t = unix_now - now.saturating_duration_since(s.leaves).as_secs_f64();
+        let p = s.pose;
+        let half = p.yaw_rad / 2.0;
+        out.push_str(&format!(
+            "{t:.6} {:.6} {:.6} {:.6} 0 0 {:.8} {:.8}\n",
+            p.position_m.x,
+            p.position_m.y,
+            p.position_m.z,
+            half.sin(),
+            half.cos()
+        ));
+    }
+    out
+}
+
+/// The survey's trajectory against its truth: SE(3)-aligned error, the scale Sim(3) finds,
+/// and how far the unaligned trajectory sits from the truth (the map's frame error).
+fn score_survey(est: &Path, truth: &Path) -> Option<(Option<f64>, Option<f64>, Option<f64>)> {
+    use eval::trajectory::{ape, Alignment, Format, Options, Trajectory};
+    let read = |p: &Path| Trajectory::parse(&std::fs::read_to_string(p).ok()?, Format::Tum).ok();
+    let (est, truth) = (read(est)?, read(truth)?);
+    let with = |alignment| {
+        ape(
+            &truth,
+            &est,
+            &Options {
+                alignment,
+                max_diff_s: 0.01,
+                ..Default::default()
+            },
+        )
+        .ok()
+    };
+    Some((
+        with(Alignment::Se3).map(|e| e.statistics.rmse),
+        with(Alignment::Sim3).map(|e| 1.0 / e.scale - 1.0),
+        with(Alignment::None).map(|e| e.statistics.rmse),
+    ))
 }

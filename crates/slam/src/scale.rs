@@ -8,6 +8,7 @@
 
 use crate::{median, Estimate};
 use dataset::tello::TelloState;
+use geometry::rigid::Pose3;
 use nalgebra::{Matrix4, Vector3, Vector4};
 
 /// A source is trusted when its windows' ratios spread under this share of their median
@@ -121,6 +122,9 @@ pub struct SourceScale {
     /// the map's z (noisy along directions the cameras hardly moved in).
     pub up: Option<[f64; 3]>,
     pub tilt_deg: Option<f64>,
+    /// Height `h` only: what it reads at the levelled map's origin, in metres (the fit's
+    /// intercept), so the map's z = 0 can go where `h` reads 0, the take-off point.
+    pub h_at_origin_m: Option<f64>,
     pub note: String,
 }
 
@@ -130,6 +134,10 @@ pub struct ScaleReport {
     pub scale: Option<f64>,
     pub sources: Vec<SourceScale>,
     pub summary: String,
+    /// Where z = 0 went: the take-off point's height when `h` gave the scale (the levelling's
+    /// floor of landmarks, found in the SLAM's own units before the scale was known, is
+    /// replaced), else as levelled.
+    pub z_datum: String,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -243,6 +251,8 @@ fn from_height(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
     out.spread = Some(spread.max(step / span));
     out.up = Some([up.x, up.y, up.z]);
     out.tilt_deg = Some(tilt_deg);
+    // `tof` reads the range to whatever is below, not a height above one floor.
+    out.h_at_origin_m = (field == "h").then_some(x[3]);
     out.trusted = spread <= MAX_SPREAD && step / span <= MAX_SPREAD;
     out.note = format!(
         "{field} against the cameras' positions (spans {span:.2} m in steps of {step:.2} m; rises along a direction {tilt_deg:.1} deg from the levelled map's up)"
@@ -367,6 +377,7 @@ impl SourceScale {
             disagreement: None,
             up: None,
             tilt_deg: None,
+            h_at_origin_m: None,
             note: String::new(),
         }
     }
@@ -393,9 +404,22 @@ pub fn apply(
     given: Option<&GivenDistance>,
     choice: Choice,
 ) -> Result<ScaleReport, ScaleError> {
-    let report = estimate(&result.trajectory, states, given, choice)?;
+    let mut report = estimate(&result.trajectory, states, given, choice)?;
     if let Some(k) = report.scale {
         result.scale_by(k);
+        let h_at_origin = report
+            .sources
+            .iter()
+            .find(|s| s.used && s.source == Source::Height)
+            .and_then(|s| s.h_at_origin_m);
+        if let Some(b) = h_at_origin {
+            // h = up . p + b in metres now, up along z: z + b is the height above take-off.
+            result.transform(&Pose3 {
+                rotation: nalgebra::Matrix3::identity(),
+                translation_m: Vector3::new(0.0, 0.0, b),
+            });
+            report.z_datum = format!("z = 0 where h reads 0, the take-off point ({b:+.3} m)");
+        }
     }
     Ok(report)
 }
@@ -501,6 +525,7 @@ pub fn estimate(
         scale: chosen,
         sources,
         summary,
+        z_datum: "as levelled".into(),
     })
 }
 
