@@ -248,18 +248,20 @@ pub struct VisionScore {
 }
 
 /// The survey a pilot flies by stick in front of the letters' wall, after take-off (0.8 m):
-/// (what, stick velocity forward/left/up in m/s, seconds). The sideways legs give the monocular
-/// SLAM its parallax; the climb to 1.7 m and back gives the height a 0.9 m span above the
-/// take-off (the Tello's `h` counts in 10 cm steps, too coarse to scale a flight at one
-/// height); the step back covers where the letters' drones stand, 0.6 m behind the take-off.
-/// 0.3 m/s moves the wall 4 m away about 2 px a picture at 30 a second.
+/// (what, stick velocity forward/left/up in m/s, seconds). It covers where the letters' drones
+/// fly (1.0-1.7 m up, 1.3 m either side, from 0.6 m behind the take-off) with 0.2 m to spare:
+/// at the edge of the views a map was made from, fixes were 10-20 cm off. The sideways legs
+/// give the monocular SLAM its parallax; the climb from 0.8 m to 1.9 m and back gives the
+/// height a span (the Tello's `h` counts in 10 cm steps, too coarse to scale a flight at one
+/// height); the first climb, straight up from the take-off, starts the map from two views a
+/// climb apart (leaving sideways at once, it started from a weaker pair). 0.3 m/s moves the wall 4 m away about 2 px a picture at 30 a second.
 const SURVEY_LEGS: [(&str, [f64; 3], f64); 9] = [
     ("up 0.3 m", [0.0, 0.0, 0.3], 1.0),
     ("left 1.5 m", [0.0, 0.3, 0.0], 5.0),
-    ("up 0.6 m", [0.0, 0.0, 0.3], 2.0),
+    ("up 0.8 m", [0.0, 0.0, 0.3], 2.7),
     ("right 3 m", [0.0, -0.3, 0.0], 10.0),
     ("back 0.6 m", [-0.3, 0.0, 0.0], 2.0),
-    ("down 0.6 m", [0.0, 0.0, -0.3], 2.0),
+    ("down 1 m", [0.0, 0.0, -0.3], 3.3),
     ("left 3 m", [0.0, 0.3, 0.0], 10.0),
     ("right 1.5 m", [0.0, -0.3, 0.0], 5.0),
     ("forward 0.6 m", [0.3, 0.0, 0.0], 2.0),

@@ -61,27 +61,30 @@ fn a_tello_maps_the_room_and_three_fly_on_its_map() {
         scale["z_datum"].as_str().unwrap().contains("take-off"),
         "{scale}"
     );
-    // Measured: 4.0-7.0 cm after SE(3) alignment (the target is 2), the scale
-    // -2.7 to +0.5 % off (target 2 %), the frame 4-7 cm off the room's.
+    // The targets: 2 cm after SE(3) alignment, the scale within 2 %. Measured here
+    // (release, idle, seeds 1 and 2): 1.3-1.5 cm, -0.8 to +0.04 %, the frame 1.7-2.1 cm off the
+    // room's; the bound on the APE leaves room for a loaded machine's recording.
     let ape = survey["ape_se3_rmse_m"].as_f64().unwrap();
-    assert!(ape <= 0.10, "survey APE {ape}");
+    assert!(ape <= 0.025, "survey APE {ape}");
     let scale_error = survey["scale_error"].as_f64().unwrap();
-    assert!(scale_error.abs() <= 0.05, "scale error {scale_error}");
+    assert!(scale_error.abs() <= 0.02, "scale error {scale_error}");
     assert!(
-        survey["frame_offset_m"].as_f64().unwrap() <= 0.12,
+        survey["frame_offset_m"].as_f64().unwrap() <= 0.05,
         "{survey}"
     );
+    // Measured: letters 2.5-3.6 cm; vision APE 1.6-2.2 cm, but 3.9-4.7 cm for two drones of
+    // seed 2, a few fixes 40 cm off (the target, 2 cm, is not always met).
     for d in summary["drones"].as_array().unwrap() {
         assert_eq!(d["completed"], true, "{d}");
         let rms = d["rms_error_m"].as_f64().unwrap();
-        assert!(rms <= 0.10, "{}: letter rms {rms}", d["id"]);
+        assert!(rms <= 0.08, "{}: letter rms {rms}", d["id"]);
         let v = &d["vision"];
         assert!(
             v["localized_share_of_solved"].as_f64().unwrap() >= 0.99,
             "{v}"
         );
         let ape = v["ape_rmse_m"].as_f64().unwrap();
-        assert!(ape <= 0.08, "{}: vision APE {ape}", d["id"]);
+        assert!(ape <= 0.06, "{}: vision APE {ape}", d["id"]);
     }
     // The recording is 3.7 GB of rgb8 pictures: kept only when the test fails.
     std::fs::remove_file(dir.join("map/survey.mcap")).unwrap();

@@ -524,7 +524,20 @@ impl Scene {
     /// What a camera at `pose` sees (the camera looks along the body's x axis, image right is
     /// body -y, image down body -z), as packed yuv420p of the rays' camera size.
     pub fn render(&self, rays: &Rays, pose: &Pose) -> (usize, usize, Vec<u8>) {
-        self.render_with(rays, pose, false)
+        self.render_with(rays, pose, (0.0, 0.0), false)
+    }
+
+    /// [`Scene::render`] from a camera fixed to a body tilted by `pitch_deg` (nose up) and
+    /// `roll_deg` (right side down), aerospace signs, after its yaw: a drone's camera with no
+    /// gimbal.
+    pub fn render_tilted(
+        &self,
+        rays: &Rays,
+        pose: &Pose,
+        pitch_deg: f64,
+        roll_deg: f64,
+    ) -> (usize, usize, Vec<u8>) {
+        self.render_with(rays, pose, (pitch_deg, roll_deg), false)
     }
 
     /// [`Scene::render`]; with `every_pixel` each pixel's ray is cast. Else only the rays of a
@@ -533,9 +546,28 @@ impl Scene {
     /// corners' (over four pixels perspective and the lens bend it by a few hundredths of a
     /// texture sample); a block across an edge is cast pixel by pixel. A tenth of the rays,
     /// the same picture but for rounding.
-    fn render_with(&self, rays: &Rays, pose: &Pose, every_pixel: bool) -> (usize, usize, Vec<u8>) {
+    fn render_with(
+        &self,
+        rays: &Rays,
+        pose: &Pose,
+        (pitch_deg, roll_deg): (f64, f64),
+        every_pixel: bool,
+    ) -> (usize, usize, Vec<u8>) {
         let (w, h) = (rays.camera.width as usize, rays.camera.height as usize);
-        let (s, c) = (pose.yaw_rad.sin() as f32, pose.yaw_rad.cos() as f32);
+        // World from body (x forward, y left, z up): yaw about z, then nose up (about -y), then
+        // right side down (about x).
+        let (sy, cy) = pose.yaw_rad.sin_cos();
+        let (sp, cp) = (-pitch_deg.to_radians()).sin_cos();
+        let (sr, cr) = roll_deg.to_radians().sin_cos();
+        let yaw = [[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]];
+        let pitch = [[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]];
+        let roll = [[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]];
+        let mul = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| -> [[f64; 3]; 3] {
+            std::array::from_fn(|i| {
+                std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum())
+            })
+        };
+        let m = mul(mul(yaw, pitch), roll).map(|row| row.map(|v| v as f32));
         let o = [
             pose.position_m.x as f32,
             pose.position_m.y as f32,
@@ -545,9 +577,10 @@ impl Scene {
         let pixel_rad = (1.0 / rays.camera.fx) as f32;
         let cast = |row: usize, col: usize| -> Surface {
             let [x, y, z] = rays.dirs[row * w + col];
-            // Camera to body (forward z, right -y, down -z), then yaw into the world.
+            // Camera to body (forward z, right -y, down -z), then into the world.
             let (bx, by, bz) = (z, -x, -y);
-            self.hit(o, [c * bx - s * by, s * bx + c * by, bz], pixel_rad)
+            let d = m.map(|row| row[0] * bx + row[1] * by + row[2] * bz);
+            self.hit(o, d, pixel_rad)
         };
         let mut out = Planes::new(w, h);
         let put = |out: &mut Planes, row: usize, col: usize, hit: &Surface| {
@@ -774,6 +807,61 @@ mod tests {
     }
 
     #[test]
+    fn a_nose_up_body_sees_the_room_lower_in_its_picture_and_a_banked_one_turned() {
+        let Some(s) = scene() else {
+            panic!(
+                "no textures in {}: run scripts/textures",
+                texture_dir().display()
+            )
+        };
+        let cam = Camera::tello();
+        let small = Camera {
+            width: 240,
+            height: 180,
+            fx: cam.fx / 4.0,
+            fy: cam.fy / 4.0,
+            cx: cam.cx / 4.0,
+            cy: cam.cy / 4.0,
+            ..cam
+        };
+        let rays = Rays::new(small);
+        let pose = Pose::new(0.0, 0.0, 1.2, 0.0);
+        let level = s.render(&rays, &pose).2;
+        assert_eq!(level, s.render_tilted(&rays, &pose, 0.0, 0.0).2);
+        // Luma of the middle column, rows 40..140 (clear of the distorted corners).
+        let column = |yuv: &[u8], col: usize| -> Vec<f64> {
+            (40..140).map(|r| yuv[r * 240 + col] as f64).collect()
+        };
+        let best_shift = |a: &[f64], b: &[f64]| -> i32 {
+            (-15..=15)
+                .min_by_key(|&d: &i32| {
+                    let n = a.len() as i32;
+                    let err: f64 = (15..n - 15)
+                        .map(|i| (a[i as usize] - b[(i + d) as usize]).powi(2))
+                        .sum();
+                    (err * 1e3) as u64
+                })
+                .unwrap_or(0)
+        };
+        // 3 deg nose up at fy 230: the room moves about 12 rows down the picture.
+        let up = s.render_tilted(&rays, &pose, 3.0, 0.0).2;
+        let shift = best_shift(&column(&level, 120), &column(&up, 120));
+        assert!(
+            (10..=14).contains(&shift),
+            "nose up moved the room {shift} rows"
+        );
+        // 3 deg right side down: the camera's left rises, so the room on the left of the
+        // picture moves down, on its right up.
+        let banked = s.render_tilted(&rays, &pose, 0.0, 3.0).2;
+        let left = best_shift(&column(&level, 40), &column(&banked, 40));
+        let right = best_shift(&column(&level, 200), &column(&banked, 200));
+        assert!(
+            left > 0 && right < 0,
+            "banked right: left {left}, right {right}"
+        );
+    }
+
+    #[test]
     fn the_camera_sees_different_photographs_as_it_turns_and_the_same_when_still() {
         let Some(s) = scene() else {
             panic!(
@@ -831,8 +919,8 @@ mod tests {
             Pose::new(1.2, 0.5, 0.4, 0.3),
             Pose::new(3.0, 3.0, 2.5, 0.8),
         ] {
-            let (_, _, fast) = s.render_with(&rays, &pose, false);
-            let (_, _, exact) = s.render_with(&rays, &pose, true);
+            let (_, _, fast) = s.render_with(&rays, &pose, (0.0, 0.0), false);
+            let (_, _, exact) = s.render_with(&rays, &pose, (0.0, 0.0), true);
             let luma = 480 * 360;
             // Luma, then chroma (a quarter as many samples).
             for (name, range) in [("luma", 0..luma), ("chroma", luma..fast.len())] {

@@ -541,6 +541,9 @@ impl AnafiModel {
             y_m: self.position_m[1],
             z_m: self.position_m[2],
             yaw_rad: self.yaw_rad,
+            // The Anafi's camera hangs in a stabilised gimbal: it stays level.
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
             velocity_m_s: self.velocity_m_s,
             flight: match self.flying {
                 AnafiPhase::Landed => FlightPhase::Landed,

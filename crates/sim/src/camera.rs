@@ -463,7 +463,12 @@ impl Stream {
                     let captured = epoch.elapsed();
                     let pose = truth_now.pose();
                     let flying = truth_now.flight == crate::FlightPhase::Flying;
-                    let (w, h, mut yuv) = optics.scene.render(&optics.rays, &pose);
+                    let (w, h, mut yuv) = optics.scene.render_tilted(
+                        &optics.rays,
+                        &pose,
+                        truth_now.pitch_deg,
+                        truth_now.roll_deg,
+                    );
                     if link.exposure_ms > 0.0 {
                         if let Some((before, then)) = &previous {
                             let dt = at.duration_since(*then).as_secs_f64();

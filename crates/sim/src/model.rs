@@ -204,6 +204,13 @@ pub struct Truth {
     pub y_m: f64,
     pub z_m: f64,
     pub yaw_rad: f64,
+    /// The body's pitch and roll (degrees, aerospace signs: nose up, right side down), as the
+    /// state reports them before their noise and rounding; the camera, fixed to the body,
+    /// tilts with them.
+    #[serde(default)]
+    pub pitch_deg: f64,
+    #[serde(default)]
+    pub roll_deg: f64,
     pub velocity_m_s: [f64; 3],
     pub flight: FlightPhase,
     pub battery_pct: f64,
@@ -323,6 +330,8 @@ impl DroneModel {
             y_m: self.pose.position_m.y,
             z_m: self.pose.position_m.z,
             yaw_rad: self.pose.yaw_rad,
+            pitch_deg: self.tilt_deg().0,
+            roll_deg: self.tilt_deg().1,
             velocity_m_s: [self.velocity.x, self.velocity.y, self.velocity.z],
             flight: self.flight,
             battery_pct: self.battery_pct,
@@ -880,6 +889,22 @@ impl DroneModel {
         })
     }
 
+    /// The body's pitch and roll now (degrees, aerospace signs). In rc flight a response with
+    /// an identified tilt tilts with the held stick; otherwise (manoeuvres, the ideal drone)
+    /// the tilt follows the acceleration.
+    fn tilt_deg(&self) -> (f64, f64) {
+        let g = tello::units::G_M_S2;
+        let a = self.accel_body;
+        let rc_flight = self.flight == FlightPhase::Flying && self.active.is_none();
+        match &self.response {
+            r if rc_flight && r.tilts() => r.tilt_deg(self.last_step_s),
+            _ => (
+                -(a.x / g).atan().to_degrees(),
+                (-a.y / g).atan().to_degrees(),
+            ),
+        }
+    }
+
     /// The state string's view of the drone now.
     pub fn state_now(&mut self) -> State {
         let g = tello::units::G_M_S2;
@@ -912,16 +937,7 @@ impl DroneModel {
             }),
         };
         let airborne = self.flight != FlightPhase::Landed;
-        // In rc flight a response with an identified tilt tilts with the held stick; otherwise
-        // (manoeuvres, the ideal drone) the tilt follows the acceleration.
-        let rc_flight = self.flight == FlightPhase::Flying && self.active.is_none();
-        let tilt = match &self.response {
-            r if rc_flight && r.tilts() => r.tilt_deg(self.last_step_s),
-            _ => (
-                -(a.x / g).atan().to_degrees(),
-                (-a.y / g).atan().to_degrees(),
-            ),
-        };
+        let tilt = self.tilt_deg();
         // Sensor noise only in the air: on the ground the ToF reads its floor and the IMU is still.
         let (tof_noise, pitch_noise, roll_noise) = match &mut self.weather {
             Some(w) if airborne => (

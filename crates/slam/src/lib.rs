@@ -31,8 +31,13 @@ use graph::{grid_of, measurement, search_by_projection, Candidate, Graph, Kf, Lm
 const WIDE_RADIUS_PX: f64 = 30.0;
 const WIDE_RATIO: f64 = 0.75;
 const FINE_RADIUS_PX: f64 = 4.0;
-/// Monocular tracking waits while more keyframes than this wait for the mapper.
-const MONOCULAR_MAX_PENDING: usize = 1;
+/// Monocular tracking waits while more keyframes than this wait for the mapper: none. With
+/// one left queued, a simulated survey tracked stretches of its sideways legs 10-45 cm off
+/// (frames alternating between the right pose and a displaced one against a local map the
+/// mapper had not grown yet; 4.0-7.0 cm APE over four runs), and the shared real flight came
+/// out at 1.4-2.2 cm; waiting for each keyframe gave 1.3-2.8 cm and 0.6 cm, and the same
+/// figures every run.
+const MONOCULAR_MAX_PENDING: usize = 0;
 use map::build::{BuildError, BuildOptions, MeasuredFeature, StereoRig};
 use map::{Map, NO_LANDMARK};
 use nalgebra::Vector3;

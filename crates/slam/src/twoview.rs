@@ -84,8 +84,11 @@ impl Default for TwoViewOptions {
         TwoViewOptions {
             sigma_px: 1.0,
             // A hovering drone drifts a few centimetres in front of a scene metres away:
-            // well under a degree. ORB-SLAM asks 1 degree too.
-            min_parallax_deg: 1.0,
+            // well under a degree. ORB-SLAM asks 1 degree; a simulated survey started at 1.1
+            // (a take-off's first 20 cm before a wall 4 m away) mapped 56 cm off, at 8 %
+            // scale error: one pixel at fx 920 is 6 % of a degree, 6 % of each depth at 1 deg,
+            // 3 % at 2.
+            min_parallax_deg: 2.0,
             min_triangulated: 50,
         }
     }
