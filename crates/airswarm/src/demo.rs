@@ -89,10 +89,10 @@ pub struct DemoArgs {
     /// `slam --tello` over that recording: no camera but the drones').
     #[arg(long, requires = "vision", value_parser = ["stereo", "tello"])]
     pub mapper: Option<String>,
-    /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (the Tello's: 960x720@30). At 20
-    /// pictures a second the station solves 15 or more a second per drone on 2 cores; the
-    /// newest is always solved, the others are counted as skipped.
-    #[arg(long, default_value = "480x360@20")]
+    /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (default: the Tello's own). On this
+    /// 2-core machine the station solves 28-29 of its 30 pictures a second per drone for three
+    /// drones; the newest is always solved, the others are counted as skipped.
+    #[arg(long, default_value = TELLO_STREAM)]
     pub video: String,
     /// The video link for --vision: `tello` (the paper's 99-218 ms latency, one datagram in 500
     /// lost, motion blur) or `ideal`.

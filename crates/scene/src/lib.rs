@@ -806,8 +806,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_nose_up_body_sees_the_room_lower_in_its_picture_and_a_banked_one_turned() {
+    /// The room, and a Tello camera at a quarter of its size (240x180).
+    fn room_and_small_camera() -> (Scene, Rays) {
         let Some(s) = scene() else {
             panic!(
                 "no textures in {}: run scripts/textures",
@@ -824,7 +824,12 @@ mod tests {
             cy: cam.cy / 4.0,
             ..cam
         };
-        let rays = Rays::new(small);
+        (s, Rays::new(small))
+    }
+
+    #[test]
+    fn a_nose_up_body_sees_the_room_lower_in_its_picture_and_a_banked_one_turned() {
+        let (s, rays) = room_and_small_camera();
         let pose = Pose::new(0.0, 0.0, 1.2, 0.0);
         let level = s.render(&rays, &pose).2;
         assert_eq!(level, s.render_tilted(&rays, &pose, 0.0, 0.0).2);
@@ -863,23 +868,7 @@ mod tests {
 
     #[test]
     fn the_camera_sees_different_photographs_as_it_turns_and_the_same_when_still() {
-        let Some(s) = scene() else {
-            panic!(
-                "no textures in {}: run scripts/textures",
-                texture_dir().display()
-            )
-        };
-        let cam = Camera::tello();
-        let small = Camera {
-            width: 240,
-            height: 180,
-            fx: cam.fx / 4.0,
-            fy: cam.fy / 4.0,
-            cx: cam.cx / 4.0,
-            cy: cam.cy / 4.0,
-            ..cam
-        };
-        let rays = Rays::new(small);
+        let (s, rays) = room_and_small_camera();
         let a = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 0.0));
         let b = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 0.0));
         let c = s.render(&rays, &Pose::new(0.0, 0.0, 1.2, 1.5));
