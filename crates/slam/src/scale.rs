@@ -122,8 +122,9 @@ pub struct SourceScale {
     /// the map's z (noisy along directions the cameras hardly moved in).
     pub up: Option<[f64; 3]>,
     pub tilt_deg: Option<f64>,
-    /// Height `h` only: what it reads at the levelled map's origin, in metres (the fit's
-    /// intercept), so the map's z = 0 can go where `h` reads 0, the take-off point.
+    /// Height only: the field used (`h` or `tof`), and the height above the take-off point
+    /// it gives at the levelled map's origin, in metres, so the map's z = 0 can go there.
+    pub field: Option<&'static str>,
     pub h_at_origin_m: Option<f64>,
     pub note: String,
 }
@@ -178,30 +179,63 @@ fn state_at(states: &[TelloState], t: f64) -> Option<&TelloState> {
         .filter(|s| (s.stamp_s - t).abs() <= 0.5)
 }
 
-/// The state's `h` (else `tof`) regressed on the cameras' positions, `h = w . p + b`: the
-/// scale is `|w|`, whatever the map's levelling (a camera tilted on its body, which levelling
-/// by the attitude cannot see, tilts the map's z; `w`'s direction is reported as a check).
-/// Spread: the residuals' median absolute value, or the field's step, over its span.
+/// The state's heights, `h` and `tof`, each regressed on the cameras' positions, and the one
+/// with the smaller spread kept (the other is described in the note). `h` counts in 10 cm
+/// steps, and over a flight that holds a few heights its rounding does not average out: on a
+/// simulated survey holding 0.8, 1.1, 1.9 and 0.9 m, `h` against the truth rose 0.98 and 1.05
+/// times as fast in two runs, `tof` (centimetres) 1.00.
 fn from_height(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
-    let mut out = SourceScale::empty(Source::Height);
-    let of = |field: fn(&TelloState) -> Option<f64>| -> Vec<(Vector3<f64>, f64)> {
-        trajectory
-            .iter()
-            .filter_map(|e| {
-                let s = state_at(states, e.stamp_s)?;
-                Some((e.world_from_camera.translation_m, field(s)?))
-            })
-            .collect()
+    let h = fit_height(trajectory, states, "h", |s| s.height_m);
+    let mut tof = fit_height(trajectory, states, "tof", |s| s.tof_m);
+    // tof reads the range to the floor below, plus its offset: zero height is what it read on
+    // the ground before the take-off (the states while `h` read 0).
+    let on_ground: Vec<f64> = states
+        .iter()
+        .take_while(|s| s.height_m.is_none_or(|h| h == 0.0))
+        .filter(|s| s.height_m.is_some())
+        .filter_map(|s| s.tof_m)
+        .collect();
+    tof.h_at_origin_m = match (tof.h_at_origin_m, median(&mut on_ground.clone())) {
+        (Some(b), Some(ground)) => Some(b - ground),
+        _ => None,
     };
-    let mut pairs = of(|s| s.height_m);
-    let mut field = "h";
-    if pairs.len() < MIN_SAMPLES {
-        pairs = of(|s| s.tof_m);
-        field = "tof";
-    }
+    let spread = |s: &SourceScale| s.scale.and(s.spread).unwrap_or(f64::INFINITY);
+    let (mut best, other) = if spread(&tof) < spread(&h) {
+        (tof, h)
+    } else {
+        (h, tof)
+    };
+    let other = match (other.field, other.scale, other.spread) {
+        (Some(f), Some(k), Some(sp)) => format!("{f} {k:.3} m/unit (spread {:.0} %)", 100.0 * sp),
+        _ => other.note,
+    };
+    best.note = format!("{}; not used: {other}", best.note);
+    best
+}
+
+/// One height field regressed on the cameras' positions, `h = w . p + b`: the scale is `|w|`,
+/// whatever the map's levelling (a camera tilted on its body, which levelling by the attitude
+/// cannot see, tilts the map's z; `w`'s direction is reported as a check). Spread: the
+/// residuals' median absolute value, or the field's step, over its span. `h_at_origin_m` is
+/// the fit's intercept `b`.
+fn fit_height(
+    trajectory: &[Estimate],
+    states: &[TelloState],
+    field: &'static str,
+    value: fn(&TelloState) -> Option<f64>,
+) -> SourceScale {
+    let mut out = SourceScale::empty(Source::Height);
+    out.field = Some(field);
+    let pairs: Vec<(Vector3<f64>, f64)> = trajectory
+        .iter()
+        .filter_map(|e| {
+            let s = state_at(states, e.stamp_s)?;
+            Some((e.world_from_camera.translation_m, value(s)?))
+        })
+        .collect();
     out.samples = pairs.len();
     if pairs.len() < MIN_SAMPLES {
-        out.note = "the recording has no height (h, tof) for the tracked frames".into();
+        out.note = format!("the recording has no {field} for the tracked frames");
         return out;
     }
     let (lo, hi) = pairs
@@ -251,8 +285,7 @@ fn from_height(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
     out.spread = Some(spread.max(step / span));
     out.up = Some([up.x, up.y, up.z]);
     out.tilt_deg = Some(tilt_deg);
-    // `tof` reads the range to whatever is below, not a height above one floor.
-    out.h_at_origin_m = (field == "h").then_some(x[3]);
+    out.h_at_origin_m = Some(x[3]);
     out.trusted = spread <= MAX_SPREAD && step / span <= MAX_SPREAD;
     out.note = format!(
         "{field} against the cameras' positions (spans {span:.2} m in steps of {step:.2} m; rises along a direction {tilt_deg:.1} deg from the levelled map's up)"
@@ -377,6 +410,7 @@ impl SourceScale {
             disagreement: None,
             up: None,
             tilt_deg: None,
+            field: None,
             h_at_origin_m: None,
             note: String::new(),
         }
@@ -407,18 +441,18 @@ pub fn apply(
     let mut report = estimate(&result.trajectory, states, given, choice)?;
     if let Some(k) = report.scale {
         result.scale_by(k);
-        let h_at_origin = report
+        let height = report
             .sources
             .iter()
-            .find(|s| s.used && s.source == Source::Height)
-            .and_then(|s| s.h_at_origin_m);
-        if let Some(b) = h_at_origin {
+            .find(|s| s.used && s.source == Source::Height);
+        if let Some((b, field)) = height.and_then(|s| Some((s.h_at_origin_m?, s.field?))) {
             // h = up . p + b in metres now, up along z: z + b is the height above take-off.
             result.transform(&Pose3 {
                 rotation: nalgebra::Matrix3::identity(),
                 translation_m: Vector3::new(0.0, 0.0, b),
             });
-            report.z_datum = format!("z = 0 where h reads 0, the take-off point ({b:+.3} m)");
+            report.z_datum =
+                format!("z = 0 at the take-off point's height, from {field} ({b:+.3} m)");
         }
     }
     Ok(report)
@@ -568,6 +602,38 @@ mod tests {
             });
         }
         (est, states)
+    }
+
+    #[test]
+    fn a_height_held_at_a_few_levels_is_scaled_by_the_finer_field() {
+        // Heights held at 0.84, 1.16 and 1.84 m (a survey's legs): `h` in 10 cm steps reads
+        // 0.8, 1.2 and 1.8, a slope 3 % off; `tof` in centimetres, 0.1 m above, is right.
+        let levels = [0.84, 1.16, 1.84, 1.16];
+        let mut est = Vec::new();
+        let mut states = Vec::new();
+        for i in 0..400 {
+            let z: f64 = levels[i / 100];
+            let t = i as f64 * 0.05;
+            est.push(Estimate {
+                stamp_s: t,
+                index: i as u32,
+                world_from_camera: Pose3 {
+                    rotation: nalgebra::Matrix3::identity(),
+                    translation_m: Vector3::new(0.01 * i as f64, 0.0, z) * 0.5,
+                },
+            });
+            states.push(TelloState {
+                stamp_s: t,
+                height_m: Some((z * 10.0).round() / 10.0),
+                tof_m: Some(((z + 0.1) * 100.0).round() / 100.0),
+                ..Default::default()
+            });
+        }
+        let r = estimate(&est, &states, None, Choice::Only(Source::Height)).unwrap();
+        let height = &r.sources[0];
+        assert_eq!(height.field, Some("tof"), "{}", height.note);
+        assert!((r.scale.unwrap() - 2.0).abs() < 0.01, "{}", r.summary);
+        assert!(height.note.contains("not used: h "), "{}", height.note);
     }
 
     #[test]
