@@ -8,30 +8,7 @@ mod common;
 #[test]
 fn three_drones_fly_their_letters_on_their_own_video() {
     let dir = common::root().join("target/test-artifacts/vision-demo");
-    let _ = std::fs::remove_dir_all(&dir);
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .args([
-            "demo",
-            "--vision",
-            "--no-dashboard",
-            "--bind",
-            "127.0.95.1",
-            "--station",
-            "127.0.95.100",
-            "--report",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    println!("{text}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = common::vision_demo(&dir, &["--bind", "127.0.95.1", "--station", "127.0.95.100"]);
     assert!(
         summary["pose_source"]
             .as_str()
@@ -47,8 +24,8 @@ fn three_drones_fly_their_letters_on_their_own_video() {
         let solved = v["pictures_solved"].as_u64().unwrap();
         let decoded = v["pictures_decoded"].as_u64().unwrap();
         // At least one fix a second over the flight: how many more depends on the machine's
-        // speed (300 idle, 105 with the demo on a third of one core); the letters and the
-        // APE checked above score what the loop made of them.
+        // speed (about 950 of 960x720@30 idle in release); the letters and the APE checked
+        // above score what the loop made of them.
         assert!(solved >= 30 && solved <= decoded, "{v}");
         // Every picture decoded is either solved or counted as skipped.
         assert_eq!(

@@ -11,32 +11,17 @@ mod common;
 #[test]
 fn a_tello_maps_the_room_and_three_fly_on_its_map() {
     let dir = common::root().join("target/test-artifacts/vision-demo-tello");
-    let _ = std::fs::remove_dir_all(&dir);
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .args([
-            "demo",
-            "--vision",
+    let summary = common::vision_demo(
+        &dir,
+        &[
             "--mapper",
             "tello",
-            "--no-dashboard",
             "--bind",
             "127.0.96.1",
             "--station",
             "127.0.96.100",
-            "--report",
-        ])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
     );
-    println!("{text}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let survey = &summary["survey"];
     let slam = &survey["slam"];
     // The SLAM started from the recording, scaled it by the height and put z = 0 at the

@@ -42,6 +42,21 @@ pub fn json_of(cmd: &mut Command) -> serde_json::Value {
     serde_json::from_str(&run_ok(cmd)).unwrap()
 }
 
+/// Runs `airswarm demo --vision --no-dashboard ARGS --report DIR` into a fresh `DIR`, prints
+/// what it printed, and returns its `summary.json`; fails the test unless it succeeds.
+pub fn vision_demo(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
+    let _ = std::fs::remove_dir_all(dir);
+    let text = run_ok(
+        Command::new(env!("CARGO_BIN_EXE_airswarm"))
+            .args(["demo", "--vision", "--no-dashboard"])
+            .args(args)
+            .arg("--report")
+            .arg(dir),
+    );
+    println!("{text}");
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
 /// One drone of `demo --vision`'s summary flew its letter on vision poses: completed within 8
 /// cm rms, 90 % of the pictures solved localized, vision APE within 4 cm. Looser than the
 /// demo's own figures (2-4 cm letters, 1.2-1.8 cm APE in the debug build on an idle machine):
