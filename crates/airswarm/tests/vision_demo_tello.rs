@@ -17,9 +17,9 @@ fn a_tello_maps_the_room_and_three_fly_on_its_map() {
             "--mapper",
             "tello",
             "--bind",
-            "127.0.96.1",
+            "127.0.98.1",
             "--station",
-            "127.0.96.100",
+            "127.0.98.100",
         ],
     );
     let survey = &summary["survey"];

@@ -74,8 +74,13 @@ fn letters_fly_on_a_map_merged_from_two_walls() {
         airswarm()
             .args(["demo", "--vision", "--map"])
             .arg(&merged)
+            // The merged map is what is tested here, at the streams it was measured with: at the
+            // Tello's 960x720@30 the three rendered cameras fell to 13-14 pictures a second
+            // beside the other tests, and one run had a few fixes 31 cm off (APE 4.2 cm).
             .args([
                 "--no-dashboard",
+                "--video",
+                "480x360@20",
                 "--bind",
                 "127.0.96.1",
                 "--station",
