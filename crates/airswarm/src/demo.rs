@@ -179,15 +179,10 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let map = match (&args.map, args.vision, args.mapper.as_deref()) {
         (Some(m), _, _) => Some(m.clone()),
         (None, true, Some("tello")) => {
-            let mut video = crate::simulate::parse_video(TELLO_STREAM)?;
-            if args.video_link == "tello" {
-                video.link = sim::camera::VideoLink::tello();
-            }
-            video.link.seed = args.seed;
             let (m, s) = crate::vision_demo::build_tello_map(
                 &args.report.join("map"),
                 &crate::vision_demo::SurveyOptions {
-                    video,
+                    video: video_options(TELLO_STREAM, &args)?,
                     seed: args.seed,
                     calm: args.calm,
                     bind: IpAddr::V4(args.bind),
@@ -230,11 +225,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                 )
             })
             .collect();
-        let mut v = crate::simulate::parse_video(&args.video)?;
-        if args.video_link == "tello" {
-            v.link = sim::camera::VideoLink::tello();
-        }
-        v.link.seed = args.seed;
+        let v = video_options(&args.video, &args)?;
         latency_s = args.video_latency_ms.unwrap_or(v.link.latency_ms) / 1000.0;
         fleet.video = Some(v);
     }
@@ -602,6 +593,16 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         bail!("not every drone completed its letter");
     }
     Ok(())
+}
+
+/// A simulated camera streaming `stream` (WIDTHxHEIGHT@FPS) over `--video-link`, seeded.
+fn video_options(stream: &str, args: &DemoArgs) -> Result<sim::camera::VideoOptions> {
+    let mut v = crate::simulate::parse_video(stream)?;
+    if args.video_link == "tello" {
+        v.link = sim::camera::VideoLink::tello();
+    }
+    v.link.seed = args.seed;
+    Ok(v)
 }
 
 /// One drone's paths for the plots.

@@ -381,7 +381,8 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
         written.bytes as f64 / 1e6
     );
     drop(rx);
-    std::fs::write(&truth_path, truth_tum(&shots))
+    let truth = truth_of(&shots);
+    std::fs::write(&truth_path, truth.to_tum())
         .with_context(|| format!("writing {}", truth_path.display()))?;
 
     let map = dir.join("room.map");
@@ -391,7 +392,7 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
     slam.gt = Some(truth_path.clone());
     let summary = crate::slam::run(slam)?;
     let (ape_se3_rmse_m, scale_error, frame_offset_m) =
-        score_survey(&trajectory, &truth_path).unwrap_or((None, None, None));
+        score_survey(&trajectory, &truth).unwrap_or((None, None, None));
     Ok((
         map,
         TelloSurvey {
@@ -448,40 +449,47 @@ async fn fly_survey(
 }
 
 /// Every picture's true pose stamped with its arrival in Unix time, as the recording stamps
-/// it (TUM: yaw only, the truth has no roll or pitch).
-fn truth_tum(shots: &[sim::camera::Shot]) -> String {
+/// it (yaw only: the truth has no roll or pitch).
+fn truth_of(shots: &[sim::camera::Shot]) -> eval::trajectory::Trajectory {
     let (now, unix_now) = (
         Instant::now(),
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64()),
     );
-    let mut out = String::new();
-    for s in shots {
-        let t = unix_now - now.saturating_duration_since(s.leaves).as_secs_f64();
-        let p = s.pose;
-        let half = p.yaw_rad / 2.0;
-        out.push_str(&format!(
-            "{t:.6} {:.6} {:.6} {:.6} 0 0 {:.8} {:.8}\n",
-            p.position_m.x,
-            p.position_m.y,
-            p.position_m.z,
-            half.sin(),
-            half.cos()
-        ));
+    let (stamps_s, poses) = shots
+        .iter()
+        .map(|s| {
+            let t = unix_now - now.saturating_duration_since(s.leaves).as_secs_f64();
+            let pose = geometry::rigid::Pose3 {
+                rotation: nalgebra::Rotation3::from_euler_angles(0.0, 0.0, s.pose.yaw_rad)
+                    .into_inner(),
+                translation_m: nalgebra::Vector3::new(
+                    s.pose.position_m.x,
+                    s.pose.position_m.y,
+                    s.pose.position_m.z,
+                ),
+            };
+            (t, pose)
+        })
+        .unzip();
+    eval::trajectory::Trajectory {
+        stamps_s: Some(stamps_s),
+        poses,
     }
-    out
 }
 
 /// The survey's trajectory against its truth: SE(3)-aligned error, the scale Sim(3) finds,
 /// and how far the unaligned trajectory sits from the truth (the map's frame error).
-fn score_survey(est: &Path, truth: &Path) -> Option<(Option<f64>, Option<f64>, Option<f64>)> {
+fn score_survey(
+    est: &Path,
+    truth: &eval::trajectory::Trajectory,
+) -> Option<(Option<f64>, Option<f64>, Option<f64>)> {
     use eval::trajectory::{ape, Alignment, Format, Options, Trajectory};
-    let read = |p: &Path| Trajectory::parse(&std::fs::read_to_string(p).ok()?, Format::Tum).ok();
-    let (est, truth) = (read(est)?, read(truth)?);
+    let est = Trajectory::parse(&std::fs::read_to_string(est).ok()?, Format::Tum).ok()?;
     let with = |alignment| {
         ape(
-            &truth,
+            truth,
             &est,
             &Options {
                 alignment,

@@ -324,14 +324,15 @@ impl DroneModel {
     }
 
     pub fn truth(&self, now_s: f64) -> Truth {
+        let (pitch_deg, roll_deg) = self.tilt_deg();
         Truth {
             t_s: now_s,
             x_m: self.pose.position_m.x,
             y_m: self.pose.position_m.y,
             z_m: self.pose.position_m.z,
             yaw_rad: self.pose.yaw_rad,
-            pitch_deg: self.tilt_deg().0,
-            roll_deg: self.tilt_deg().1,
+            pitch_deg,
+            roll_deg,
             velocity_m_s: [self.velocity.x, self.velocity.y, self.velocity.z],
             flight: self.flight,
             battery_pct: self.battery_pct,

@@ -135,9 +135,9 @@ pub struct ScaleReport {
     pub scale: Option<f64>,
     pub sources: Vec<SourceScale>,
     pub summary: String,
-    /// Where z = 0 went: the take-off point's height when `h` gave the scale (the levelling's
-    /// floor of landmarks, found in the SLAM's own units before the scale was known, is
-    /// replaced), else as levelled.
+    /// Where z = 0 went: the take-off point's height when the height (`h` or `tof`) gave the
+    /// scale (the levelling's floor of landmarks, found in the SLAM's own units before the
+    /// scale was known, is replaced), else as levelled.
     pub z_datum: String,
 }
 
@@ -189,13 +189,13 @@ fn from_height(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
     let mut tof = fit_height(trajectory, states, "tof", |s| s.tof_m);
     // tof reads the range to the floor below, plus its offset: zero height is what it read on
     // the ground before the take-off (the states while `h` read 0).
-    let on_ground: Vec<f64> = states
+    let mut on_ground: Vec<f64> = states
         .iter()
         .take_while(|s| s.height_m.is_none_or(|h| h == 0.0))
         .filter(|s| s.height_m.is_some())
         .filter_map(|s| s.tof_m)
         .collect();
-    tof.h_at_origin_m = match (tof.h_at_origin_m, median(&mut on_ground.clone())) {
+    tof.h_at_origin_m = match (tof.h_at_origin_m, median(&mut on_ground)) {
         (Some(b), Some(ground)) => Some(b - ground),
         _ => None,
     };
