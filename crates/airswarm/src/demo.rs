@@ -244,7 +244,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         }
     }
     // Each controller reads the true pose through a degraded stream: it never sees the truth.
-    let rig = swarm::rig::SimRig::start(swarm::rig::RigOptions {
+    let rig = harness::rig::SimRig::start(harness::rig::RigOptions {
         fleet,
         station: args.station,
         pose: StreamOptions {

@@ -18,7 +18,7 @@ use std::fmt::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use swarm::encircle_lockstep::LockstepWorld;
+use harness::encircle_lockstep::LockstepWorld;
 
 #[derive(Args, Debug, Clone)]
 pub struct EncircleArgs {
@@ -187,7 +187,7 @@ async fn fly_on_vision(
     video.link.seed = sc.seed;
     let latency = std::time::Duration::from_secs_f64(video.link.latency_ms / 1000.0);
     let mut run =
-        swarm::encircle_udp::UdpEncirclement::start(sc, args.bind, args.station, Some(video))
+        harness::encircle_udp::UdpEncirclement::start(sc, args.bind, args.station, Some(video))
             .await?;
     let feed = run.feed().context("the fleet streams no video")?;
     let rig = crate::vision_demo::VisionRig::start(live, latency, run.config(), feed).await?;
@@ -276,7 +276,7 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
             let bar = progress_bar(sc.duration_s);
             let shown = bar.clone();
             let duration_s = sc.duration_s;
-            let r = swarm::encircle_udp::fly_over_udp(&sc, args.bind, args.station, move |f| {
+            let r = harness::encircle_udp::fly_over_udp(&sc, args.bind, args.station, move |f| {
                 shown.set_position((f * duration_s) as u64)
             })
             .await?;

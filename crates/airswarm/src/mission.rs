@@ -56,7 +56,14 @@ pub async fn run(config: &Path, mission: &Path) -> Result<()> {
             .progress_chars("=> "),
         by_id: Mutex::new(HashMap::new()),
     });
-    let report = swarm::sdk_mission::run(&cfg, &m, driver::LinkOptions::default(), bars).await?;
+    let report = swarm::sdk_mission::run(
+        &cfg.station,
+        &cfg.drones,
+        &m,
+        driver::LinkOptions::default(),
+        bars,
+    )
+    .await?;
     print(&report);
     if report.iter().any(|d| !d.completed) {
         bail!("the mission did not complete on every drone");

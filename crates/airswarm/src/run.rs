@@ -240,7 +240,14 @@ pub async fn run(args: RunArgs) -> Result<()> {
     if args.truth.is_none() && args.pose_listen.is_none() && args.map.is_none() {
         eprintln!("note: no pose source (--truth, --pose-listen or --map): take-off and land work, position control does not");
     }
-    let swarm = swarm::mixed::MixedSwarm::open(&cfg, driver::LinkOptions::default()).await?;
+    let swarm = swarm::mixed::MixedSwarm::open(
+        &cfg.station,
+        &cfg.drones,
+        &cfg.anafis,
+        &cfg.order,
+        driver::LinkOptions::default(),
+    )
+    .await?;
     let (feed, sources) = swarm::pose::PoseFeed::new(&cfg.order);
     let pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> =
         swarm.drones().iter().cloned().zip(sources).collect();

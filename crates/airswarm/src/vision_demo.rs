@@ -322,7 +322,7 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
     );
     // The rig's vision mode: an SDK 3.0 Tello streaming to the station, with no pose source
     // (the flight never holds a position: the pilot's sticks fly it).
-    let rig = swarm::rig::SimRig::start(swarm::rig::RigOptions {
+    let rig = harness::rig::SimRig::start(harness::rig::RigOptions {
         fleet,
         station: o.station,
         vision: true,

@@ -10,7 +10,7 @@ use sim::{Fleet, FleetOptions};
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use swarm::rig::{RigOptions, SimRig};
+use harness::rig::{RigOptions, SimRig};
 
 /// `n` simulated drones (the identified drone without wind or sensor noise) flown by a Flight
 /// that reads each true pose with 1 cm noise at 30 Hz, connected and airborne.

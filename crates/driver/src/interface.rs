@@ -128,8 +128,27 @@ impl Drone for Tello {
         })
     }
 
+    fn tello_sdk(&self) -> Option<&dyn drone::TelloSdk> {
+        Some(self)
+    }
+
     fn as_any(&self) -> &dyn std::any::Any {
         self
+    }
+}
+
+impl drone::TelloSdk for Tello {
+    fn sdk(&self) -> tello::Sdk {
+        Tello::sdk(self)
+    }
+
+    fn state_string(&self) -> Option<(tello::State, f64)> {
+        self.state().map(|s| (s.state, s.unix_s))
+    }
+
+    fn send_sdk(&self, cmd: tello::Command) -> DroneFuture<'static, Option<tello::Reply>> {
+        let tello = self.clone();
+        Box::pin(async move { Ok(tello.send(&cmd).await?) })
     }
 }
 

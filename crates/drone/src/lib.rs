@@ -7,9 +7,10 @@
 //! and hardware).
 //!
 //! It must not know any protocol (the Tello SDK, ARSDK), socket, simulator or controller: a
-//! driver crate implements the trait for its family. What only one family does (a Tello's SDK
-//! text commands, its mission pads) stays in that driver and is reached by
-//! [`Drone::as_any`] downcasting, so it never leaks into the interface.
+//! driver crate implements the trait for its family. What only the Tello does (its SDK text
+//! commands and state string, which tello_ros exposes) is the extension trait [`TelloSdk`],
+//! reached through [`Drone::tello_sdk`], so a front end needs no driver to use it; anything else
+//! family-specific stays in the driver, reached by [`Drone::as_any`] downcasting.
 
 use geometry::BodyVelocity;
 use std::any::Any;
@@ -202,6 +203,23 @@ pub trait Drone: Send + Sync + 'static {
     fn link_stats(&self) -> LinkStats;
     /// Starts the camera stream and says where to receive it.
     fn start_video(&self) -> DroneFuture<'_, VideoSource>;
-    /// For what only one family does (a Tello's SDK commands): downcast to the driver's type.
+    /// The Tello SDK's text interface, for a drone that speaks it; `None` for other families.
+    fn tello_sdk(&self) -> Option<&dyn TelloSdk> {
+        None
+    }
+    /// For what only one driver does (mission pads): downcast to the driver's type.
     fn as_any(&self) -> &dyn Any;
+}
+
+/// What only a drone speaking the Tello SDK's text does: raw SDK commands (tello_ros's
+/// `tello_action`) and its own state string (`flight_data`). The driver implements it; front
+/// ends reach it through [`Drone::tello_sdk`] without knowing the driver.
+pub trait TelloSdk: Send + Sync {
+    /// The SDK version the drone speaks (which commands and state fields it has).
+    fn sdk(&self) -> tello::Sdk;
+    /// The newest state string, parsed, with its receive time as Unix seconds.
+    fn state_string(&self) -> Option<(tello::State, f64)>;
+    /// Sends one SDK command and waits for the answer (`None` for a command the drone never
+    /// answers). The future owns what it needs, so a caller may spawn it.
+    fn send_sdk(&self, cmd: tello::Command) -> DroneFuture<'static, Option<tello::Reply>>;
 }

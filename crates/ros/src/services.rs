@@ -235,7 +235,7 @@ async fn tello_action(
         return (msg::ACTION_ERROR_NOT_CONNECTED, None);
     };
     // tello_action speaks the Tello SDK's text: only a Tello takes it.
-    let Some(tello) = driver::Tello::of(drone.as_ref()) else {
+    let Some(tello) = drone.tello_sdk() else {
         return (
             msg::ACTION_OK,
             Some(msg::TelloResponse {
@@ -270,8 +270,7 @@ async fn tello_action(
     if cmd.is_motion() {
         let _ = flight.velocity(id, &control::BodyVelocity::HOVER);
     }
-    let d = tello.clone();
-    let job = runtime.spawn(async move { d.send(&cmd).await });
+    let job = runtime.spawn(tello.send_sdk(cmd));
     let answer = match job.await {
         Ok(Ok(Some(reply))) => {
             let rc = if matches!(reply, tello::Reply::Error(_)) {
@@ -288,11 +287,11 @@ async fn tello_action(
             rc: msg::RESPONSE_OK,
             str: "sent (the drone answers nothing to it)".into(),
         },
-        Ok(Err(driver::DriverError::Timeout { .. })) => msg::TelloResponse {
+        Ok(Err(drone::DroneError::Timeout { .. })) => msg::TelloResponse {
             rc: msg::RESPONSE_TIMEOUT,
             str: String::new(),
         },
-        Ok(Err(driver::DriverError::Refused { reply, .. })) => msg::TelloResponse {
+        Ok(Err(drone::DroneError::Refused { reply, .. })) => msg::TelloResponse {
             rc: msg::RESPONSE_ERROR,
             str: reply,
         },

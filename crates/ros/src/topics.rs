@@ -345,10 +345,12 @@ impl Outlets {
                     if track.state_seq != Some(st.seq) {
                         track.state_seq = Some(st.seq);
                         // flight_data is tello_msgs' message: the Tello's own state string.
-                        let tello = driver::Tello::of(drone.as_ref());
-                        if let Some((raw, sdk)) = tello.and_then(|t| Some((t.state()?, t.sdk()))) {
+                        let tello = drone.tello_sdk();
+                        if let Some(((raw, _), sdk)) =
+                            tello.and_then(|t| Some((t.state_string()?, t.sdk())))
+                        {
                             d.flight_data
-                                .emit(flight_data(&raw.state, Some(sdk), stamp, &d.name), stamp);
+                                .emit(flight_data(&raw, Some(sdk), stamp, &d.name), stamp);
                         }
                     }
                     if status_due {

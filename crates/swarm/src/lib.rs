@@ -9,24 +9,17 @@
 //! - [`pose`]: pose sources over the network: a simulator's truth, a tracker's datagrams.
 //! - [`sdk_mission`]: mission files of SDK commands per drone (`airswarm mission`), flown by
 //!   every drone at once, with the progress handed to the front end.
-//! - [`encircle_udp`]: the encirclement case study flown over UDP against simulated Tellos;
-//!   [`encircle_lockstep`]: the same in the simulator's virtual time.
 //! - [`mixed`]: every drone of a configuration file, Tello or Anafi, opened as a `Drone`.
-//! - [`rig`]: a simulated swarm flown by the real stack on degraded truth (the demo's and the
-//!   closed-loop tests').
 //!
 //! It knows drones by their ids and flies them through [`flight::Flight`] (SDK missions through
 //! the driver); it knows nothing of HTTP or terminals (the runners hand their progress to the
 //! caller to show) nor of how the driver pairs a datagram with its reply.
 
 pub mod command;
-pub mod encircle_lockstep;
-pub mod encircle_udp;
 pub mod gains;
 pub mod letters;
 pub mod mixed;
 pub mod pose;
-pub mod rig;
 pub mod sdk_mission;
 pub mod select;
 

@@ -1,7 +1,10 @@
-//! Every drone of a configuration file opened as a [`drone::Drone`], Tellos and Anafis alike,
-//! in the file's order: what `airswarm run` and the simulated rig fly.
+//! Every drone of a swarm opened as a [`drone::Drone`], Tellos and Anafis alike, in the
+//! configuration's order: what `airswarm run` and the simulated rig fly. It takes the driver's
+//! entries (a configuration file's `station`, `drones`, `anafis` and `order`), not the file.
 
 use crate::SwarmError;
+use driver::station::{DroneConfig, Station};
+use driver::AnafiConfig;
 use drone::Drone;
 use std::sync::Arc;
 
@@ -14,22 +17,27 @@ pub struct MixedSwarm {
 }
 
 impl MixedSwarm {
-    /// Binds each family's sockets; sends nothing.
+    /// Binds each family's sockets; sends nothing. `order` lists every id of `tellos` and
+    /// `anafis` in the order [`MixedSwarm::drones`] returns them.
     pub async fn open(
-        cfg: &config::SwarmConfig,
+        station: &Station,
+        tellos: &[DroneConfig],
+        anafis: &[AnafiConfig],
+        order: &[String],
         opts: driver::LinkOptions,
     ) -> Result<MixedSwarm, SwarmError> {
-        let tellos = if cfg.drones.is_empty() {
+        let tellos = if tellos.is_empty() {
             None
         } else {
-            Some(driver::Swarm::open(&cfg.station, &cfg.drones, opts).await?)
+            Some(driver::Swarm::open(station, tellos, opts).await?)
         };
-        let mut anafis = Vec::new();
-        for a in &cfg.anafis {
-            anafis.push(driver::Anafi::open(a.clone()).await?);
+        let mut opened = Vec::new();
+        for a in anafis {
+            opened.push(driver::Anafi::open(a.clone()).await?);
         }
+        let anafis = opened;
         let mut drones: Vec<Arc<dyn Drone>> = Vec::new();
-        for id in &cfg.order {
+        for id in order {
             let tello = tellos
                 .as_ref()
                 .and_then(|s| s.drones().iter().find(|d| d.id() == id));
@@ -70,9 +78,15 @@ mod tests {
             "mixed.toml",
         )
         .unwrap();
-        let m = MixedSwarm::open(&cfg, driver::LinkOptions::default())
-            .await
-            .unwrap();
+        let m = MixedSwarm::open(
+            &cfg.station,
+            &cfg.drones,
+            &cfg.anafis,
+            &cfg.order,
+            driver::LinkOptions::default(),
+        )
+        .await
+        .unwrap();
         let seen: Vec<(String, Family)> = m
             .drones()
             .iter()

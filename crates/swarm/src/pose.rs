@@ -124,6 +124,17 @@ pub async fn listen_tracker(sock: UdpSocket, feed: Arc<PoseFeed>) {
     }
 }
 
+/// The part of a simulator's `truth?` answer a pose source reads (the simulator serves more:
+/// velocity, battery, motions), so the station reads it without linking the simulator.
+#[derive(Deserialize)]
+struct TruthDatagram {
+    address: String,
+    x_m: f64,
+    y_m: f64,
+    z_m: f64,
+    yaw_rad: f64,
+}
+
 /// Polls a simulator's truth server at `rate_hz`; `by_address` maps each drone's command
 /// address (as the simulator prints it) to its id. The pose is stamped when it was asked for.
 pub async fn poll_truth(
@@ -151,13 +162,13 @@ pub async fn poll_truth(
         else {
             continue;
         };
-        let Ok(all) = serde_json::from_slice::<Vec<sim::AddressedTruth>>(&buf[..n]) else {
+        let Ok(all) = serde_json::from_slice::<Vec<TruthDatagram>>(&buf[..n]) else {
             feed.drop_one();
             continue;
         };
         for t in all {
             if let Some(id) = by_address.get(&t.address) {
-                feed.publish(id, t.truth.pose(), asked);
+                feed.publish(id, Pose::new(t.x_m, t.y_m, t.z_m, t.yaw_rad), asked);
             }
         }
     }

@@ -11,7 +11,7 @@
 //! Every command is parsed for its drone's SDK before anything flies.
 
 use crate::SwarmError;
-use config::SwarmConfig;
+use driver::station::{DroneConfig, Station};
 use driver::{LinkOptions, Swarm, Tello};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -74,15 +74,17 @@ pub trait Progress: Send + Sync + 'static {
     fn finish(&self, id: &str, completed: bool);
 }
 
-/// Flies the mission on every configured drone that has steps, all at once.
+/// Flies the mission on every drone of `drones` (a configuration's Tellos) that has steps, all
+/// at once.
 pub async fn run(
-    cfg: &SwarmConfig,
+    station: &Station,
+    drones: &[DroneConfig],
     mission: &SdkMission,
     opts: LinkOptions,
     progress: std::sync::Arc<dyn Progress>,
 ) -> Result<Vec<DroneReport>, SwarmError> {
     for id in mission.drones.keys() {
-        if cfg.drone(id).is_none() {
+        if !drones.iter().any(|d| d.id == *id) {
             return Err(SwarmError::Syntax(format!(
                 "mission names drone {id:?}, which the config does not have"
             )));
@@ -90,7 +92,7 @@ pub async fn run(
     }
     // Parse everything before anything flies.
     let mut plans = Vec::new();
-    for d in &cfg.drones {
+    for d in drones {
         let Some(steps) = mission.steps_for(&d.id) else {
             continue;
         };
@@ -104,7 +106,7 @@ pub async fn run(
             .collect::<Result<Vec<_>, _>>()?;
         plans.push((d.id.clone(), cmds));
     }
-    let swarm = Swarm::open(&cfg.station, &cfg.drones, opts).await?;
+    let swarm = Swarm::open(station, drones, opts).await?;
     let mut tasks = Vec::new();
     for (id, cmds) in plans {
         let drone = swarm.drone(&id)?.clone();

@@ -3,12 +3,12 @@
 //! pose stream (rate, noise, latency, dropouts), so the controller never sees the truth itself.
 //! The demo and the closed-loop tests start the same rig.
 
-use crate::SwarmError;
 use control::PoseSource;
 use flight::pose::{degraded, StreamOptions};
 use flight::{Flight, FlightConfig};
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
+use swarm::SwarmError;
 use tokio::task::JoinHandle;
 
 /// What to start.
@@ -44,10 +44,10 @@ pub struct SimRig {
     /// The swarm's configuration as the driver opened it (ids, names, addresses).
     pub config: config::SwarmConfig,
     pub fleet: sim::Fleet,
-    pub swarm: crate::mixed::MixedSwarm,
+    pub swarm: swarm::mixed::MixedSwarm,
     pub flight: Arc<Flight>,
     /// Where the poses come from when [`RigOptions::vision`] is set.
-    pub feed: Option<Arc<crate::pose::PoseFeed>>,
+    pub feed: Option<Arc<swarm::pose::PoseFeed>>,
     streams: Streams,
 }
 
@@ -86,8 +86,15 @@ impl SimRig {
                 d.video_port += k as u16;
             }
         }
-        let (feed, fed) = crate::pose::PoseFeed::new(&cfg.order);
-        let swarm = crate::mixed::MixedSwarm::open(&cfg, driver::LinkOptions::default()).await?;
+        let (feed, fed) = swarm::pose::PoseFeed::new(&cfg.order);
+        let swarm = swarm::mixed::MixedSwarm::open(
+            &cfg.station,
+            &cfg.drones,
+            &cfg.anafis,
+            &cfg.order,
+            driver::LinkOptions::default(),
+        )
+        .await?;
         let mut pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> = Vec::new();
         let mut streams = Vec::new();
         for (k, (d, fed)) in swarm.drones().iter().zip(fed).enumerate() {

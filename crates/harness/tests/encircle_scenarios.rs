@@ -4,7 +4,7 @@
 //! The drone the case study was first tuned on (`Scenario::ideal`: a 0.25 s lag, calm air) and
 //! the Tello identified from real flights with wind and sensor noise (`Scenario::default`).
 
-use airswarm_swarm::encircle_lockstep::LockstepWorld;
+use airswarm_harness::encircle_lockstep::LockstepWorld;
 use encircle::metrics::Scores;
 use encircle::target::Behaviour;
 use encircle::{run, Scenario};

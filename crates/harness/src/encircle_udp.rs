@@ -2,7 +2,6 @@
 //! driver, the pursuers knowing themselves through degraded pose streams, never the truth, in
 //! real time. ([`crate::encircle_lockstep`] is the same in virtual time, without sockets.)
 
-use crate::SwarmError;
 use control::{BodyVelocity, PoseSource};
 use drone::Drone;
 use encircle::{Outcome, Scenario, World};
@@ -11,6 +10,7 @@ use geometry::Pose;
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use swarm::SwarmError;
 use tokio::sync::watch;
 
 /// The drones behind the driver: pursuers `0..n` and the target last.
@@ -87,7 +87,7 @@ pub async fn fly_over_udp(
 }
 
 /// Where the caller publishes each drone's poses, and the sources the pursuers fly on.
-type VisionPoses = (Arc<crate::pose::PoseFeed>, Vec<Arc<dyn PoseSource>>);
+type VisionPoses = (Arc<swarm::pose::PoseFeed>, Vec<Arc<dyn PoseSource>>);
 
 /// A simulated fleet over UDP, airborne: the pursuers `0..n` and the target last.
 pub struct UdpEncirclement {
@@ -188,7 +188,7 @@ impl UdpEncirclement {
                     .ok_or_else(|| SwarmError::Failed(format!("no truth for simulated drone {k}")))
             })
             .collect::<Result<_, _>>()?;
-        let feed = streaming.then(|| crate::pose::PoseFeed::new(&config.order));
+        let feed = streaming.then(|| swarm::pose::PoseFeed::new(&config.order));
         Ok(UdpEncirclement {
             fleet,
             config,
@@ -208,7 +208,7 @@ impl UdpEncirclement {
     }
 
     /// With video: where each drone's poses are to be published, by id.
-    pub fn feed(&self) -> Option<&crate::pose::PoseFeed> {
+    pub fn feed(&self) -> Option<&swarm::pose::PoseFeed> {
         self.feed.as_ref().map(|(f, _)| &**f)
     }
 

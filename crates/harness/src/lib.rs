@@ -1,0 +1,15 @@
+//! What only simulations need, kept out of the front ends and the station: the simulated-swarm
+//! rig the demo and the closed-loop tests fly, and the encirclement case study's two simulated
+//! worlds.
+//!
+//! - [`rig`]: simulated drones on loopback flown by the real stack (driver over UDP, one
+//!   closed-loop controller per drone) on degraded truth or on poses the caller publishes.
+//! - [`encircle_udp`]: the encirclement flown over UDP against simulated Tellos, in real time;
+//!   [`encircle_lockstep`]: the same in the simulator's virtual time.
+//!
+//! It is the only library crate that links the simulator (`sim`); the dashboard, the ROS node
+//! and the station never do. It must not know terminals or file formats of reports.
+
+pub mod encircle_lockstep;
+pub mod encircle_udp;
+pub mod rig;
