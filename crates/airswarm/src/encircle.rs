@@ -13,12 +13,12 @@ use clap::Args;
 use encircle::target::Behaviour;
 use encircle::{Outcome, Scenario};
 use geometry::Vec3;
+use harness::encircle_lockstep::LockstepWorld;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use harness::encircle_lockstep::LockstepWorld;
 
 #[derive(Args, Debug, Clone)]
 pub struct EncircleArgs {
@@ -151,7 +151,7 @@ struct Summary<'a> {
     events: &'a [String],
     /// Each pursuer's vision figures (with --vision): pictures, fixes, APE against the truth.
     #[serde(skip_serializing_if = "Option::is_none")]
-    vision: Option<&'a [crate::vision_demo::VisionScore]>,
+    vision: Option<&'a [harness::vision::VisionScore]>,
     wall_s: f64,
 }
 
@@ -160,7 +160,7 @@ struct Summary<'a> {
 async fn fly_on_vision(
     args: &EncircleArgs,
     sc: &mut Scenario,
-) -> Result<((Outcome, u64), Vec<crate::vision_demo::VisionScore>)> {
+) -> Result<((Outcome, u64), Vec<harness::vision::VisionScore>)> {
     let map = match &args.map {
         Some(m) => m.clone(),
         None => crate::vision_demo::build_room_map(&args.report.join("map"))?,
@@ -168,7 +168,7 @@ async fn fly_on_vision(
     // Relocalization holds where the map's cameras looked from: a circle lifted far above them
     // by an estimate's height error gets worse fixes, which lift the estimate further. The
     // room's ceiling for the pursuers is the highest mapped camera plus VISION_CEILING_M.
-    let live = live::LiveReloc::load(&map, None, reloc::Estimator::Tracking)?;
+    let live = station::live::LiveReloc::load(&map, None, reloc::Estimator::Tracking)?;
     let top_m = live
         .map()
         .keyframes
@@ -190,7 +190,9 @@ async fn fly_on_vision(
         harness::encircle_udp::UdpEncirclement::start(sc, args.bind, args.station, Some(video))
             .await?;
     let feed = run.feed().context("the fleet streams no video")?;
-    let rig = crate::vision_demo::VisionRig::start(live, latency, run.config(), feed).await?;
+    let live = live.with_latency(latency);
+    let receivers = station::vision::open_receivers(run.config()).await?;
+    let rig = station::vision::VisionRig::start(&live, &receivers, feed, true);
     let bar = progress_bar(sc.duration_s);
     let shown = bar.clone();
     let duration_s = sc.duration_s;
@@ -198,8 +200,7 @@ async fn fly_on_vision(
         .fly(sc, move |f| shown.set_position((f * duration_s) as u64))
         .await;
     bar.finish_and_clear();
-    let scores: Vec<_> = rig
-        .score(run.fleet())
+    let scores: Vec<_> = harness::vision::score(&rig, run.fleet())
         .into_iter()
         .take(sc.pursuers)
         .collect();

@@ -9,14 +9,9 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use control::PoseSource;
-use flight::{Flight, FlightConfig};
-use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
 use tokio::io::AsyncBufReadExt;
-use tokio::net::UdpSocket;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -86,92 +81,17 @@ pub struct RosArgs {
 }
 
 impl RosArgs {
-    /// Starts the ROS interface and/or the recording, if asked.
-    pub fn start(
-        &self,
-        flight: Arc<Flight>,
-        drones: Vec<ros::RosDrone>,
-    ) -> Result<Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>> {
-        if !self.ros && self.record.is_none() {
-            return Ok(None);
-        }
-        let recorder = match &self.record {
-            Some(path) => Some(Arc::new(ros::record::Recorder::create(path)?)),
-            None => None,
-        };
-        let listing = drones
-            .iter()
-            .map(|d| format!("/{}", d.name))
-            .collect::<Vec<_>>()
-            .join(", ");
-        let options = ros::RosOptions {
-            domain_id: self.ros_domain,
-            interfaces: (!self.ros_interfaces.is_empty()).then(|| self.ros_interfaces.clone()),
+    /// The station's ROS setup these flags ask for.
+    pub fn setup(&self) -> station::ros::RosSetup {
+        station::ros::RosSetup {
             dds: self.ros,
+            domain_id: self.ros_domain,
+            interfaces: self.ros_interfaces.clone(),
             services: self.ros_services,
             fragment_bytes: self.ros_fragment_bytes,
-            record: recorder.clone(),
-            ..Default::default()
-        };
-        let r =
-            ros::RosInterface::start(flight, drones, options, tokio::runtime::Handle::current())?;
-        if self.ros {
-            let on = if self.ros_interfaces.is_empty() {
-                String::new()
-            } else {
-                format!(" over {}", self.ros_interfaces.join(", "))
-            };
-            println!("ROS 2 on domain {}{on}: {listing}", self.ros_domain);
+            record: self.record.clone(),
         }
-        if let Some(path) = &self.record {
-            println!("recording {listing} to {}", path.display());
-        }
-        Ok(Some((r, recorder)))
     }
-}
-
-/// Stops ROS and closes the recording, saying what it holds.
-pub fn finish_ros(
-    ros: Option<(ros::RosInterface, Option<Arc<ros::record::Recorder>>)>,
-) -> Result<()> {
-    let Some((interface, recorder)) = ros else {
-        return Ok(());
-    };
-    let counts = interface.counts();
-    drop(interface);
-    let mut topics: Vec<_> = counts
-        .published
-        .iter()
-        .map(|(t, n)| format!("{t} {n}"))
-        .collect();
-    topics.sort();
-    println!("ros: published {}", topics.join(", "));
-    let mut inbound: Vec<_> = counts
-        .received
-        .iter()
-        .map(|(t, n)| format!("{t} {n}"))
-        .collect();
-    inbound.sort();
-    println!(
-        "ros: received {}; {} publications refused",
-        if inbound.is_empty() {
-            "nothing".to_string()
-        } else {
-            inbound.join(", ")
-        },
-        counts.publish_errors
-    );
-    if let Some(r) = recorder {
-        let s = r.finish()?;
-        let n: u64 = s.messages.values().sum();
-        println!(
-            "recorded {n} messages on {} topics ({:.1} MB) to {}",
-            s.messages.len(),
-            s.bytes as f64 / 1e6,
-            r.path().display()
-        );
-    }
-    Ok(())
 }
 
 /// The web dashboard's address and token (shared by `run` and `demo`).
@@ -194,181 +114,36 @@ pub struct DashboardArgs {
 }
 
 impl DashboardArgs {
-    /// Starts the dashboard and prints where; a port already taken is reported and the flight
-    /// goes on without it.
-    pub async fn start(
-        &self,
-        flight: Arc<Flight>,
-        pose_source: &str,
-        speed_m_s: f64,
-        video: Vec<(String, Arc<video::receiver::Receiver>)>,
-        pose_stats: Vec<(String, Arc<control::PoseStats>)>,
-        truth: Vec<(String, Arc<dyn PoseSource>)>,
-    ) -> Option<dashboard::Dashboard> {
-        if self.no_dashboard {
-            return None;
-        }
-        let opts = dashboard::DashboardOptions {
+    /// The station's dashboard setup (`None` with --no-dashboard).
+    pub fn setup(&self) -> Option<station::dashboard::DashboardSetup> {
+        (!self.no_dashboard).then(|| station::dashboard::DashboardSetup {
             listen: self.listen,
             token: self.token.clone(),
-            pose_source: pose_source.into(),
-            speed_m_s,
-            video,
-            pose_stats,
-            truth,
             allow_hosts: self.allow_hosts.clone(),
-            ..Default::default()
-        };
-        match dashboard::Dashboard::serve(flight, opts).await {
-            Ok(d) => {
-                println!("dashboard: {}", d.url());
-                if let Some(t) = &d.token {
-                    println!("dashboard token: {t}");
-                }
-                Some(d)
-            }
-            Err(e) => {
-                eprintln!("warning: {e}; going on without the dashboard");
-                None
-            }
-        }
+        })
     }
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {
     let cfg = config::SwarmConfig::load(&args.config)?;
-    if args.truth.is_none() && args.pose_listen.is_none() && args.map.is_none() {
-        eprintln!("note: no pose source (--truth, --pose-listen or --map): take-off and land work, position control does not");
-    }
-    let swarm = swarm::mixed::MixedSwarm::open(
-        &cfg.station,
-        &cfg.drones,
-        &cfg.anafis,
-        &cfg.order,
-        driver::LinkOptions::default(),
-    )
-    .await?;
-    let (feed, sources) = swarm::pose::PoseFeed::new(&cfg.order);
-    let pilots: Vec<(Arc<dyn drone::Drone>, Arc<dyn PoseSource>)> =
-        swarm.drones().iter().cloned().zip(sources).collect();
-    let by_address: HashMap<String, String> = swarm
-        .drones()
-        .iter()
-        .map(|d| (d.address(), d.id().to_string()))
-        .collect();
-    let mut truth_view = Vec::new();
-    if let Some(addr) = args.truth_view {
-        let (truth_feed, truths) = swarm::pose::PoseFeed::new(&cfg.order);
-        tokio::spawn(swarm::pose::poll_truth(
-            addr,
-            by_address.clone(),
-            truth_feed,
-            cfg.control.rate_hz,
-        ));
-        truth_view = cfg.order.iter().cloned().zip(truths).collect();
-    }
-    if let Some(addr) = args.truth {
-        tokio::spawn(swarm::pose::poll_truth(
-            addr,
-            by_address,
-            feed.clone(),
-            cfg.control.rate_hz,
-        ));
-    }
-    if let Some(addr) = args.pose_listen {
-        let sock = UdpSocket::bind(addr)
-            .await
-            .with_context(|| format!("binding the pose listener on {addr}"))?;
-        tokio::spawn(swarm::pose::listen_tracker(sock, feed.clone()));
-    }
-    let flight = Arc::new(Flight::new(
-        pilots,
-        FlightConfig {
-            controller: cfg.control.clone(),
-            safety: cfg.safety.clone(),
+    let opts = station::StationOptions {
+        poses: station::PoseInputs {
+            truth: args.truth,
+            tracker: args.pose_listen,
+            map: args.map.clone(),
+            estimator: args.estimator,
+            truth_view: args.truth_view,
         },
-    ));
-    let source = match (&args.truth, &args.pose_listen, &args.map) {
-        (Some(_), _, _) => "simulator truth",
-        (None, Some(_), _) => "tracker datagrams",
-        (None, None, Some(_)) => "relocalization",
-        (None, None, None) => "none",
+        video: args.video,
+        camera: args.camera.clone(),
+        speed_m_s: args.speed_m_s,
+        ros: args.ros.setup(),
+        dashboard: args.dashboard.setup(),
     };
-    let mut receivers = Vec::new();
-    if args.video {
-        for d in &cfg.drones {
-            let addr = SocketAddr::new(cfg.station.bind, d.video_port);
-            receivers.push((
-                d.id.clone(),
-                Arc::new(video::receiver::Receiver::start(addr).await?),
-            ));
-        }
-        for a in &cfg.anafis {
-            let rx = video::receiver::Receiver::start_rtsp(&a.video_url(), cfg.station.bind)?;
-            receivers.push((a.id.clone(), Arc::new(rx)));
-        }
-    }
-    let camera = args
-        .camera
-        .as_deref()
-        .map(camera::Camera::load)
-        .transpose()?;
-    let mut live_stats = Vec::new();
-    if let Some(map) = &args.map {
-        let live = live::LiveReloc::load(map, camera.clone(), args.estimator)?;
-        for (id, rx) in &receivers {
-            if let Some(tx) = feed.sender(id) {
-                live_stats.push((id.clone(), live.spawn(rx.watch(), tx)));
-            }
-        }
-        println!(
-            "relocalizing {} drones against {}",
-            live_stats.len(),
-            map.display()
-        );
-    }
-    let _dashboard = args
-        .dashboard
-        .start(
-            flight.clone(),
-            source,
-            args.speed_m_s,
-            receivers.clone(),
-            live_stats.clone(),
-            truth_view,
-        )
-        .await;
-    let specs = cfg
-        .names()
-        .into_iter()
-        .map(|(id, name)| ros::RosDrone {
-            video: receivers
-                .iter()
-                .find(|(r, _)| *r == id)
-                .map(|(_, rx)| rx.watch()),
-            id,
-            name,
-            camera: camera.clone().unwrap_or_else(camera::Camera::tello),
-        })
-        .collect();
-    let ros = args.ros.start(flight.clone(), specs)?;
-    let connected = flight.connect(&flight.ids()).await;
-    swarm::command::report(&connected, &mut |l| println!("{l}"));
-    if args.video {
-        for (id, rx) in &receivers {
-            let r = match flight.drone(id) {
-                Some(d) => d.start_video().await.map_err(|e| e.to_string()),
-                None => Err("no such drone".into()),
-            };
-            match r {
-                Ok(drone::VideoSource::Rtsp { url }) => println!("{id}: video on {url}"),
-                Ok(_) => println!("{id}: video on {}", rx.addr),
-                Err(e) => println!("{id}: streamon FAILED: {e}"),
-            }
-        }
-    }
-    let mut runner = swarm::Mission::new(flight.clone(), args.speed_m_s);
     let mut say = |line: String| println!("{line}");
+    let st = station::Station::open(&cfg, &opts, &mut say).await?;
+    st.connect(&mut say).await;
+    let mut runner = st.mission();
     let result = match &args.mission {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -401,34 +176,6 @@ pub async fn run(args: RunArgs) -> Result<()> {
             Ok(())
         }
     };
-    // Never leave drones hovering when the commands run out or one fails.
-    if !runner.airborne().is_empty() {
-        let ids = runner.airborne().to_vec();
-        eprintln!("landing {}", ids.join(", "));
-        swarm::command::report(&flight.land(&ids).await, &mut say);
-    }
-    for e in flight.events() {
-        println!("event {:.2} s {}: {}", e.t_s, e.drones.join(","), e.what);
-    }
-    finish_ros(ros)?;
-    for (id, rx) in &receivers {
-        let v = rx.stats();
-        println!(
-            "{id}: video {} pictures decoded, {} lost, {:.1} fps now, decoding {:.1} ms on average",
-            v.frames,
-            v.frames_lost(),
-            v.fps,
-            v.decode_ms_mean
-        );
-    }
-    for (id, st) in &live_stats {
-        use std::sync::atomic::Ordering::Relaxed;
-        let (n, ok) = (st.frames.load(Relaxed), st.localized.load(Relaxed));
-        let mean = st.inliers.load(Relaxed) as f64 / ok.max(1) as f64;
-        println!(
-            "{id}: relocalized {ok} of {n} frames ({:.1} %), {mean:.0} inliers on average",
-            100.0 * ok as f64 / n.max(1) as f64
-        );
-    }
+    st.finish(&runner, &mut say).await?;
     result
 }

@@ -3,12 +3,11 @@
 
 mod common;
 
-use common::root;
 use std::process::Command;
 
 #[test]
 fn calibrate_fits_one_real_flight_scores_the_other_and_writes_the_model() {
-    let data = root().join("../shared/data/tello-telemetry");
+    let data = testdata::shared("tello-telemetry");
     let out = common::scratch("calibrate.toml");
     let run = Command::new(env!("CARGO_BIN_EXE_airswarm"))
         .arg("calibrate")

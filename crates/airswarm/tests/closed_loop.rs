@@ -6,11 +6,11 @@ use control::{PoseSource, Target, Vec3};
 use driver::{LinkOptions, Swarm};
 use flight::pose::SharedPose;
 use flight::{Flight, FlightConfig, FlightError};
+use harness::rig::{RigOptions, SimRig};
 use sim::{Fleet, FleetOptions};
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use harness::rig::{RigOptions, SimRig};
 
 /// `n` simulated drones (the identified drone without wind or sensor noise) flown by a Flight
 /// that reads each true pose with 1 cm noise at 30 Hz, connected and airborne.

@@ -520,7 +520,7 @@ fn the_table_shows_a_thumbnail_of_each_drones_video() {
     );
     let port = port_of(printed(&lines, "dashboard:"));
     // The real Tello clip, datagram by datagram at about 30 frames a second, into d1's video port.
-    let capture = root().join("../shared/data/tello-video/test_udp_payloads.lenprefixed.bin");
+    let capture = testdata::shared("tello-video/test_udp_payloads.lenprefixed.bin");
     let bytes = std::fs::read(&capture).expect("shared data present");
     let replay = std::thread::spawn(move || {
         let s = std::net::UdpSocket::bind("127.0.76.1:0").unwrap();

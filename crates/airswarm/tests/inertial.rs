@@ -16,7 +16,7 @@ fn airswarm() -> Command {
 }
 
 fn euroc() -> PathBuf {
-    common::root().join("../shared/data/euroc-v1-01-micro")
+    testdata::shared("euroc-v1-01-micro")
 }
 
 fn euroc_gt() -> PathBuf {

@@ -17,7 +17,7 @@ fn airswarm() -> Command {
 }
 
 fn data(rel: &str) -> PathBuf {
-    common::root().join("../shared/data").join(rel)
+    testdata::shared(rel)
 }
 
 fn euroc() -> PathBuf {

@@ -15,7 +15,7 @@ fn airswarm() -> Command {
 }
 
 fn flight() -> PathBuf {
-    common::root().join("../shared/data/tello-optitrack-line")
+    testdata::shared("tello-optitrack-line")
 }
 
 fn slam(dir: &Path, input: &Path, extra: &[&str]) -> std::process::Output {

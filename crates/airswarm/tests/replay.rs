@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{root, start_until};
+use common::start_until;
 use geometry::{tello_velocity_in_body, wrap_deg};
 use identify::r_squared;
 use std::net::UdpSocket;
@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 fn log(name: &str) -> identify::Log {
-    identify::Log::load(&root().join("../shared/data/tello-telemetry").join(name)).unwrap()
+    identify::Log::load(&testdata::shared("tello-telemetry").join(name)).unwrap()
 }
 
 /// What one state string said, and when it arrived.

@@ -119,10 +119,7 @@ async fn three_drones_share_the_station_sockets() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_real_command_log_gets_the_real_replies() {
     // shared/data/tello-state/commands.txt: a real flight's commands and the drone's replies.
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/tello-state/commands.txt"
-    );
+    let path = testdata::shared("tello-state/commands.txt");
     let log = std::fs::read_to_string(path).unwrap();
     let lines: Vec<(String, String)> = log
         .lines()

@@ -8,10 +8,10 @@ use airswarm_atlas::{merge, AtlasError, MergeOptions};
 use geometry::rigid::{rotation_angle_rad, Pose3};
 use map::{Map, StoredPose};
 use nalgebra::{Rotation3, Vector3};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn tum() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr3-teddy-200")
+    testdata::shared("tum-fr3-teddy-200")
 }
 
 fn surveyed() -> Map {

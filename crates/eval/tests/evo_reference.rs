@@ -4,12 +4,9 @@
 use airswarm_eval::trajectory::{
     ape, rpe, Alignment, Evaluation, Format, Options, Relation, Trajectory,
 };
-use std::path::PathBuf;
 
 fn load(name: &str) -> Trajectory {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/trajectories")
-        .join(name);
+    let path = testdata::shared("trajectories").join(name);
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     Trajectory::parse(&text, Format::Tum).unwrap()
 }

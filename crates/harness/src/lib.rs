@@ -10,6 +10,22 @@
 //! It is the only library crate that links the simulator (`sim`); the dashboard, the ROS node
 //! and the station never do. It must not know terminals or file formats of reports.
 
+pub mod demo;
 pub mod encircle_lockstep;
 pub mod encircle_udp;
 pub mod rig;
+pub mod vision;
+
+/// What a simulation harness can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum HarnessError {
+    /// Options that do not go together.
+    #[error("{0}")]
+    Options(String),
+    /// The simulated swarm or a swarm command failed.
+    #[error(transparent)]
+    Swarm(#[from] swarm::SwarmError),
+    /// The station's part (video, relocalization, ROS, the report) failed.
+    #[error(transparent)]
+    Station(#[from] station::StationError),
+}

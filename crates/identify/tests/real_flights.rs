@@ -2,12 +2,9 @@
 //! one that moves every horizontal stick, scored on it and on the other (which turns only).
 
 use airswarm_identify::{evaluate, identify, Log};
-use std::path::PathBuf;
 
 fn log(name: &str) -> Log {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/tello-telemetry")
-        .join(name);
+    let p = testdata::shared("tello-telemetry").join(name);
     Log::load(&p).unwrap()
 }
 
@@ -75,12 +72,7 @@ fn a_flight_that_only_turns_cannot_identify_the_horizontal_response() {
 
 #[test]
 fn broken_logs_get_their_line() {
-    let good = std::fs::read_to_string(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/tello-telemetry")
-            .join(TRACKING),
-    )
-    .unwrap();
+    let good = std::fs::read_to_string(testdata::shared("tello-telemetry").join(TRACKING)).unwrap();
     let mut lines: Vec<&str> = good.lines().take(40).collect();
     let bad = lines[5].replacen(',', ",x", 1);
     lines[5] = &bad;

@@ -6,12 +6,12 @@
 use airswarm_reloc::{Quality, RelocError, RelocOptions, Relocalizer};
 use camera::Camera;
 use dataset::FrameSpec;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use vision::Gray;
 
 fn tum() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tum-fr3-teddy-200")
+    testdata::shared("tum-fr3-teddy-200")
 }
 
 fn relocalizer() -> (Relocalizer, Camera) {

@@ -5,9 +5,7 @@ use airswarm_tello::State;
 use std::path::PathBuf;
 
 fn data(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data")
-        .join(rel)
+    testdata::shared(rel)
 }
 
 #[test]

@@ -10,9 +10,7 @@ use std::process::Command;
 use std::time::Duration;
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/tello-video")
-        .join(name)
+    testdata::shared("tello-video").join(name)
 }
 
 /// `ffmpeg -i FILE -f framemd5 -pix_fmt yuv420p -`: the hash of every picture.

@@ -92,6 +92,11 @@ impl LiveReloc {
         self
     }
 
+    /// The capture-to-arrival delay poses are stamped back by.
+    pub fn latency(&self) -> std::time::Duration {
+        self.latency
+    }
+
     /// Relocalizes each newest picture of `frames` (older ones are skipped, never queued) and
     /// sends the pose, stamped as the crate's doc says.
     pub fn spawn(
