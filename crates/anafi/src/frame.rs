@@ -18,12 +18,16 @@ pub const MAX_FRAME_LEN: usize = 65_507;
 pub enum DataType {
     /// An acknowledgement of a frame sent with ack.
     Ack = 1,
+    /// Data the receiver does not acknowledge.
     NoAck = 2,
+    /// Low-latency data, not acknowledged (ARSDK's type for latency-bound streams).
     LowLatency = 3,
+    /// Data the receiver acknowledges (a [`DataType::Ack`] frame on buffer id + 128).
     WithAck = 4,
 }
 
 impl DataType {
+    /// The data type of header byte `v`; `None` if it is not 1-4.
     pub fn from_u8(v: u8) -> Option<DataType> {
         match v {
             1 => Some(DataType::Ack),
@@ -39,34 +43,68 @@ impl DataType {
 pub struct BufferId;
 
 impl BufferId {
+    /// Pings, from either side; the other echoes each one on [`BufferId::PONG`].
     pub const PING: u8 = 0;
+    /// Pongs: a ping's payload echoed back unchanged.
     pub const PONG: u8 = 1;
+    /// Controller to drone: commands without ack (the XML's non-ack buffer, e.g. piloting).
     pub const C2D_NOACK: u8 = 10;
+    /// Controller to drone: commands with ack.
     pub const C2D_ACK: u8 = 11;
+    /// Controller to drone: high-priority commands with ack (emergency), retried until
+    /// acknowledged.
     pub const C2D_EMERGENCY: u8 = 12;
+    /// Drone to controller: events without ack (periodic state).
     pub const D2C_NOACK: u8 = 127;
+    /// Drone to controller: events with ack.
     pub const D2C_ACK: u8 = 126;
+    /// Drone to controller: low-priority events.
     pub const D2C_LOWPRIO: u8 = 125;
     /// An acknowledgement of buffer `b` travels on `b + ACK_OFFSET`.
     pub const ACK_OFFSET: u8 = 128;
 }
 
+/// Why a frame could not be read from a datagram or written into one.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
+    /// Fewer bytes left where a frame starts than its 7-byte header needs.
     #[error("frame at byte {offset}: {left} bytes left, a header needs 7")]
-    PartialHeader { offset: usize, left: usize },
+    PartialHeader {
+        /// Where the frame starts in the datagram (bytes).
+        offset: usize,
+        /// The bytes left from there.
+        left: usize,
+    },
+    /// A data type byte that is none of 1-4.
     #[error("frame at byte {offset}: data type {value} is not 1-4")]
-    BadType { offset: usize, value: u8 },
+    BadType {
+        /// Where the frame starts in the datagram (bytes).
+        offset: usize,
+        /// The data type byte read.
+        value: u8,
+    },
+    /// A size field smaller than the 7-byte header it is part of.
     #[error("frame at byte {offset}: size {size} is smaller than its own header")]
-    TooSmall { offset: usize, size: u32 },
+    TooSmall {
+        /// Where the frame starts in the datagram (bytes).
+        offset: usize,
+        /// The size the header gives (whole frame, bytes).
+        size: u32,
+    },
+    /// A frame whose size runs past the end of the datagram.
     #[error("frame at byte {offset}: size {size} runs past the datagram's {len} bytes")]
     Truncated {
+        /// Where the frame starts in the datagram (bytes).
         offset: usize,
+        /// The size the header gives (whole frame, bytes).
         size: u32,
+        /// The datagram's length (bytes).
         len: usize,
     },
+    /// An acknowledgement frame without the acknowledged sequence number.
     #[error("an acknowledgement needs the acknowledged sequence number as its payload")]
     EmptyAck,
+    /// A payload of this many bytes, too large for one UDP datagram with its header.
     #[error("a payload of {0} bytes does not fit in one datagram")]
     TooLarge(usize),
 }
@@ -74,9 +112,14 @@ pub enum FrameError {
 /// One frame.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frame {
+    /// How the frame is carried.
     pub data_type: DataType,
+    /// The buffer it travels on (see [`BufferId`]).
     pub buffer: u8,
+    /// Its sequence number on that buffer (8 bits, wrapping).
     pub seq: u8,
+    /// Its payload: a message (see [`crate::message`]), an acknowledged sequence number, or a
+    /// ping's data.
     pub payload: Vec<u8>,
 }
 
@@ -101,6 +144,7 @@ impl Frame {
         encode_into(self.data_type, self.buffer, self.seq, &self.payload, out)
     }
 
+    /// The encoded frame, header and payload; an error if it does not fit in a datagram.
     pub fn encode(&self) -> Result<Vec<u8>, FrameError> {
         let mut out = Vec::with_capacity(HEADER_LEN + self.payload.len());
         self.encode_into(&mut out)?;
@@ -131,9 +175,13 @@ pub fn encode_into(
 /// One frame as it lies in a datagram, borrowing its payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameRef<'a> {
+    /// How the frame is carried.
     pub data_type: DataType,
+    /// The buffer it travels on (see [`BufferId`]).
     pub buffer: u8,
+    /// Its sequence number on that buffer (8 bits, wrapping).
     pub seq: u8,
+    /// Its payload, borrowed from the datagram.
     pub payload: &'a [u8],
 }
 
@@ -148,6 +196,7 @@ impl FrameRef<'_> {
         acknowledged(self.buffer, self.payload)
     }
 
+    /// An owned copy of this frame.
     pub fn to_frame(&self) -> Frame {
         Frame {
             data_type: self.data_type,
@@ -168,6 +217,8 @@ pub fn frames(datagram: &[u8]) -> Frames<'_> {
     }
 }
 
+/// The frames of one datagram, from [`frames`]: each a [`FrameRef`], or the error that ends
+/// them.
 pub struct Frames<'a> {
     data: &'a [u8],
     offset: usize,

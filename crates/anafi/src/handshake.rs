@@ -10,12 +10,16 @@ pub const PORT: u16 = 44444;
 /// The port ARSDK drones take commands on unless they say otherwise.
 pub const DEFAULT_C2D_PORT: u16 = 54321;
 
+/// Why a handshake message could not be read, or the drone's answer was a refusal.
 #[derive(Debug, thiserror::Error)]
 pub enum HandshakeError {
+    /// The bytes are not the JSON object expected.
     #[error("handshake: not JSON ({0})")]
     Json(#[from] serde_json::Error),
+    /// The drone answered with this non-zero status.
     #[error("handshake: the drone refused the connection (status {0})")]
     Refused(i32),
+    /// The drone accepted without saying which UDP port it takes commands on.
     #[error("handshake: the drone accepted but gave no c2d_port")]
     NoPort,
 }
@@ -25,18 +29,22 @@ pub enum HandshakeError {
 pub struct ConnectRequest {
     /// The local UDP port the drone is to send to.
     pub d2c_port: u16,
+    /// The controller's name (ARSDK-NG's backend sends e.g. "olympe"); empty if absent.
     #[serde(default)]
     pub controller_name: String,
+    /// The controller's type (e.g. "desktop"); empty if absent.
     #[serde(default)]
     pub controller_type: String,
     /// The drone's serial, if the controller wants only that one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub device_id: Option<String>,
+    /// The controller's QoS mode (0: none), passed through and not interpreted here.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub qos_mode: Option<i32>,
     /// Frame protocol versions the controller speaks (ARSDK-NG adds them; absent: 1 only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub proto_v_min: Option<u32>,
+    /// The highest frame protocol version the controller speaks (absent: 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub proto_v_max: Option<u32>,
 }
@@ -46,18 +54,25 @@ pub struct ConnectRequest {
 pub struct ConnectResponse {
     /// 0: accepted; anything else refuses.
     pub status: i32,
+    /// The drone's UDP port for commands; required when it accepts.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub c2d_port: Option<u16>,
+    /// ARStream (v1 video) fragment size, bytes (an Anafi says 65000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arstream_fragment_size: Option<u32>,
+    /// ARStream (v1 video) fragments per frame at most (an Anafi says 4).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arstream_fragment_maximum_number: Option<u32>,
+    /// ARStream (v1 video) acknowledgement interval (an Anafi says -1: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arstream_max_ack_interval: Option<i32>,
+    /// The drone's port for firmware updates (an Anafi says 51).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub c2d_update_port: Option<u16>,
+    /// The drone's port for user files (an Anafi says 21).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub c2d_user_port: Option<u16>,
+    /// The drone's QoS mode (0: none; an Anafi says 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub qos_mode: Option<i32>,
     /// The frame protocol version chosen; absent means 1 (the 7-byte header this crate speaks).
@@ -100,10 +115,12 @@ impl ConnectResponse {
 }
 
 impl ConnectRequest {
+    /// The bytes a controller writes: the JSON object, without a NUL.
     pub fn to_bytes(&self) -> Vec<u8> {
         serde_json::to_vec(self).unwrap_or_default()
     }
 
+    /// A controller's request, trailing NULs allowed.
     pub fn parse(bytes: &[u8]) -> Result<ConnectRequest, HandshakeError> {
         Ok(serde_json::from_slice(trim_nul(bytes))?)
     }

@@ -12,6 +12,8 @@
 //! It knows maps, the relocalizer and the bundle adjuster; not recordings, tracking, files or the
 //! terminal.
 
+#![warn(missing_docs)]
+
 use geometry::rigid::{rotation_angle_rad, Pose3};
 use map::build::{BuildError, BuildOptions, PlacedLandmark};
 use map::{Keyframe, Map, StoredPose, NO_LANDMARK};
@@ -22,67 +24,98 @@ use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use vision::{level_scale, Features, OrbOptions};
 
+/// Why a merge or an optimization failed.
 #[derive(Debug, thiserror::Error)]
 pub enum AtlasError {
+    /// [`merge`] was given no maps.
     #[error("no maps to merge")]
     Empty,
+    /// Too few of an added map's keyframes relocalized and agreed to place it.
     #[error(
         "{name} shares no place with {before}: {localized} of its {keyframes} keyframes \
          relocalized there and {agreeing} agreed on one alignment ({needed} needed). A merged \
          map would be two islands; record a pass that sees both places"
     )]
     NoOverlap {
+        /// The added map.
         name: String,
+        /// The maps before it, joined by ` + `.
         before: String,
+        /// Keyframes of the added map.
         keyframes: usize,
+        /// ...of which relocalized in the maps before it.
         localized: usize,
+        /// ...of which agreed on one alignment.
         agreeing: usize,
+        /// Agreeing keyframes required ([`MergeOptions::min_agreeing`]).
         needed: usize,
     },
+    /// Fewer than half the relocalized keyframes agree on the alignment found.
     #[error(
         "{name} is not one alignment away from {before}: of its {localized} keyframes \
          relocalized there only {agreeing} agree on where it lies. The maps disagree in \
          geometry or scale (a map known only up to scale needs --sim3)"
     )]
     Inconsistent {
+        /// The added map.
         name: String,
+        /// The maps before it.
         before: String,
+        /// Keyframes relocalized in the maps before it.
         localized: usize,
+        /// ...of which agreed on the alignment.
         agreeing: usize,
     },
+    /// A rigid (SE(3)) merge found a scale further than [`MAX_SCALE_ERROR`] from 1.
     #[error(
         "{name} is at {scale:.3} times the scale of {before} where they overlap: a metric map \
          should be at 1; merge a map known only up to scale with --sim3"
     )]
     Scale {
+        /// The added map.
         name: String,
+        /// The maps before it.
         before: String,
+        /// The added map's scale relative to theirs.
         scale: f64,
     },
+    /// The maps' features were extracted with different ORB pyramids, so they cannot be matched.
     #[error(
         "{name}'s features were extracted with ORB scale {added_scale} over {added_levels} \
          levels, {first}'s with {first_scale} over {first_levels}: rebuild one of them with the \
          other's settings"
     )]
     Features {
+        /// The added map.
         name: String,
+        /// The first map.
         first: String,
+        /// The added map's ORB scale factor.
         added_scale: f32,
+        /// The added map's ORB pyramid levels.
         added_levels: u8,
+        /// The first map's ORB scale factor.
         first_scale: f32,
+        /// The first map's ORB pyramid levels.
         first_levels: u8,
     },
+    /// A Sim(3) alignment from agreeing keyframes too close together to fix the scale.
     #[error(
         "a Sim(3) alignment needs the overlap seen from keyframes spread over at least \
          {min_m} m; {name}'s agreeing keyframes span {span_m:.3} m"
     )]
     Degenerate {
+        /// The added map.
         name: String,
+        /// How far the agreeing keyframes are spread (metres of the first map).
         span_m: f64,
+        /// The spread required ([`MergeOptions::min_span_m`]).
         min_m: f64,
     },
+    /// Relocalizing a keyframe failed.
     #[error(transparent)]
     Reloc(#[from] reloc::RelocError),
+    /// Reassembling the map (vocabulary, index, checks) failed.
     #[error(transparent)]
     Build(#[from] BuildError),
 }
@@ -91,6 +124,7 @@ pub enum AtlasError {
 /// calibrations differ by a little) before the merge is refused as a scale mismatch.
 pub const MAX_SCALE_ERROR: f64 = 0.05;
 
+/// How maps are aligned, fused and adjusted by [`merge`].
 #[derive(Debug, Clone, Copy)]
 pub struct MergeOptions {
     /// How an added map's keyframes are relocalized (its ORB scale and levels are taken from the
@@ -133,7 +167,9 @@ impl Default for MergeOptions {
 /// Where one added map went.
 #[derive(Debug, Clone)]
 pub struct Overlap {
+    /// The added map's name.
     pub name: String,
+    /// Its keyframes.
     pub keyframes: usize,
     /// Keyframes relocalized in the maps before it.
     pub localized: usize,
@@ -141,6 +177,7 @@ pub struct Overlap {
     pub agreeing: usize,
     /// `T_first_added`, applied after `scale`.
     pub first_from_added: Pose3,
+    /// Scale of the added map in the first map's units (1 for an SE(3) merge).
     pub scale: f64,
     /// RMS distance of the agreeing keyframes' relocalized centres from their aligned ones.
     pub residual_m: f64,
@@ -168,23 +205,31 @@ impl Overlap {
 /// What a global bundle adjustment did.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Adjustment {
+    /// Keyframes adjusted.
     pub keyframes: usize,
+    /// Landmarks left after culling.
     pub landmarks: usize,
+    /// Observations of those landmarks.
     pub observations: usize,
     /// RMS reprojection error of the observations kept, before and after (pixels of the first
     /// keyframe's camera).
     pub initial_rms_px: f64,
+    /// ...and after.
     pub final_rms_px: f64,
     /// Observations beyond their chi-square bound, dropped.
     pub outliers: usize,
     /// Landmarks left with fewer than two observations, culled.
     pub culled_landmarks: usize,
+    /// Solver iterations run, robust and final passes together.
     pub iterations: usize,
 }
 
+/// What a [`merge`] did.
 #[derive(Debug, Clone)]
 pub struct MergeReport {
+    /// Where each map after the first went, in order.
     pub overlaps: Vec<Overlap>,
+    /// The global bundle adjustment over the union.
     pub adjustment: Adjustment,
 }
 

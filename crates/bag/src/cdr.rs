@@ -31,6 +31,8 @@ pub struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
+    /// A reader of `message` (encapsulation header included); the header must say plain CDR,
+    /// big- or little-endian. Every `what` below names the field for errors.
     pub fn new(message: &'a [u8]) -> Result<Reader<'a>, CdrError> {
         if message.len() < 4 {
             return err(format!(
@@ -73,6 +75,7 @@ impl<'a> Reader<'a> {
         self.take(pad, what).map(|_| ())
     }
 
+    /// One byte.
     pub fn u8(&mut self, what: &str) -> Result<u8, CdrError> {
         Ok(self.take(1, what)?[0])
     }
@@ -87,14 +90,17 @@ impl<'a> Reader<'a> {
         Ok(a)
     }
 
+    /// A `uint32`, 4-aligned.
     pub fn u32(&mut self, what: &str) -> Result<u32, CdrError> {
         Ok(u32::from_le_bytes(self.bytes4(what)?))
     }
 
+    /// An `int32`, 4-aligned.
     pub fn i32(&mut self, what: &str) -> Result<i32, CdrError> {
         Ok(i32::from_le_bytes(self.bytes4(what)?))
     }
 
+    /// A `float64`, 8-aligned.
     pub fn f64(&mut self, what: &str) -> Result<f64, CdrError> {
         self.align(8, what)?;
         let b = self.take(8, what)?;
@@ -106,6 +112,7 @@ impl<'a> Reader<'a> {
         Ok(f64::from_le_bytes(a))
     }
 
+    /// A fixed-size `float64[N]`.
     pub fn f64s<const N: usize>(&mut self, what: &str) -> Result<[f64; N], CdrError> {
         let mut out = [0.0; N];
         for v in &mut out {
@@ -126,6 +133,7 @@ impl<'a> Reader<'a> {
         Ok(n)
     }
 
+    /// A `string`: its length (with the NUL) then its UTF-8 bytes.
     pub fn string(&mut self, what: &str) -> Result<String, CdrError> {
         let n = self.length(1, what)?;
         let raw = self.take(n, what)?;
@@ -140,6 +148,7 @@ impl<'a> Reader<'a> {
         self.take(n, what)
     }
 
+    /// A `float64[]`: its length then its values.
     pub fn f64_sequence(&mut self, what: &str) -> Result<Vec<f64>, CdrError> {
         let n = self.length(8, what)?;
         (0..n).map(|_| self.f64(what)).collect()
@@ -149,11 +158,14 @@ impl<'a> Reader<'a> {
 /// `std_msgs/Header`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Header {
+    /// The stamp (`sec` and `nanosec` together), nanoseconds.
     pub stamp_ns: i64,
+    /// The frame the data is in (a tf frame name).
     pub frame_id: String,
 }
 
 impl Header {
+    /// The stamp in seconds.
     pub fn stamp_s(&self) -> f64 {
         self.stamp_ns as f64 * 1e-9
     }
@@ -181,15 +193,23 @@ pub fn flight_data_raw(message: &[u8]) -> Result<(Header, String), CdrError> {
 /// `sensor_msgs/Image`, its pixels borrowed from the message.
 #[derive(Debug, Clone)]
 pub struct Image<'a> {
+    /// Stamp and camera frame.
     pub header: Header,
+    /// Rows (pixels).
     pub height: u32,
+    /// Columns (pixels).
     pub width: u32,
+    /// Pixel encoding (`mono8`, `rgb8`, `16UC1`, ...).
     pub encoding: String,
+    /// Whether multi-byte samples are big-endian.
     pub is_bigendian: bool,
+    /// Bytes per row.
     pub step: u32,
+    /// The pixels, row by row (`step` bytes a row).
     pub data: &'a [u8],
 }
 
+/// Reads a `sensor_msgs/Image`.
 pub fn image(message: &[u8]) -> Result<Image<'_>, CdrError> {
     let r = &mut Reader::new(message)?;
     Ok(Image {
@@ -206,11 +226,15 @@ pub fn image(message: &[u8]) -> Result<Image<'_>, CdrError> {
 /// `sensor_msgs/CompressedImage`.
 #[derive(Debug, Clone)]
 pub struct CompressedImage<'a> {
+    /// Stamp and camera frame.
     pub header: Header,
+    /// What the data is (`jpeg`, `png`, `16UC1; compressedDepth png`, ...).
     pub format: String,
+    /// The compressed picture.
     pub data: &'a [u8],
 }
 
+/// Reads a `sensor_msgs/CompressedImage`.
 pub fn compressed_image(message: &[u8]) -> Result<CompressedImage<'_>, CdrError> {
     let r = &mut Reader::new(message)?;
     Ok(CompressedImage {
@@ -223,18 +247,30 @@ pub fn compressed_image(message: &[u8]) -> Result<CompressedImage<'_>, CdrError>
 /// `sensor_msgs/CameraInfo` (binning and region of interest read and checked, not kept).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraInfo {
+    /// Stamp and the camera's optical frame.
     pub header: Header,
+    /// Image rows the calibration is for (pixels).
     pub height: u32,
+    /// Image columns the calibration is for (pixels).
     pub width: u32,
+    /// `plumb_bob`, `rational_polynomial`, `equidistant`, ...
     pub distortion_model: String,
+    /// Distortion coefficients, as many as the model has.
     pub d: Vec<f64>,
+    /// Intrinsic matrix `K` of the raw image, 3x3 row-major.
     pub k: [f64; 9],
+    /// Rectification rotation (raw camera frame to rectified), 3x3 row-major; zeros if unset.
     pub r: [f64; 9],
+    /// Projection matrix of the rectified image, 3x4 row-major; for a stereo right camera
+    /// `P[3] = -fx * baseline`.
     pub p: [f64; 12],
+    /// Horizontal binning (0 or 1: none).
     pub binning_x: u32,
+    /// Vertical binning (0 or 1: none).
     pub binning_y: u32,
 }
 
+/// Reads a `sensor_msgs/CameraInfo`.
 pub fn camera_info(message: &[u8]) -> Result<CameraInfo, CdrError> {
     let r = &mut Reader::new(message)?;
     let info = CameraInfo {
@@ -259,13 +295,17 @@ pub fn camera_info(message: &[u8]) -> Result<CameraInfo, CdrError> {
 /// `sensor_msgs/Imu` (the covariances are read past).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Imu {
+    /// Stamp and the IMU's frame.
     pub header: Header,
     /// x, y, z, w.
     pub orientation: [f64; 4],
+    /// Angular rate about the IMU frame's axes (rad/s).
     pub angular_velocity_rad_s: [f64; 3],
+    /// Specific force along the IMU frame's axes (m/s^2).
     pub linear_acceleration_m_s2: [f64; 3],
 }
 
+/// Reads a `sensor_msgs/Imu`.
 pub fn imu(message: &[u8]) -> Result<Imu, CdrError> {
     let r = &mut Reader::new(message)?;
     let header = header(r)?;
@@ -286,8 +326,11 @@ pub fn imu(message: &[u8]) -> Result<Imu, CdrError> {
 /// One `geometry_msgs/TransformStamped`: where `child` sits in `parent` (`T_parent_child`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transform {
+    /// The parent frame (`header.frame_id`).
     pub parent: String,
+    /// The child frame (`child_frame_id`).
     pub child: String,
+    /// The child's origin in the parent frame (metres).
     pub translation_m: [f64; 3],
     /// x, y, z, w.
     pub rotation: [f64; 4],

@@ -8,6 +8,8 @@
 //! It knows the ROS 2 messages and bag layouts, nothing of features, maps or SLAM: what it hands
 //! on are gray images, depth images, cameras and poses.
 
+#![warn(missing_docs)]
+
 pub mod cdr;
 pub mod lens;
 pub mod live;
@@ -26,29 +28,49 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use storage::Storage;
 
+/// Why a bag could not be opened or read.
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
+    /// The bag as a whole: unreadable storage, no messages, no usable topics.
     #[error("{path}: {what}")]
-    Bag { path: String, what: String },
+    Bag {
+        /// The bag (folder or file).
+        path: String,
+        /// What is wrong.
+        what: String,
+    },
+    /// One of its topics: a missing camera_info, a message that does not decode.
     #[error("{path}: topic {topic}: {what}")]
     Topic {
+        /// The bag (folder or file).
         path: String,
+        /// The topic.
         topic: String,
+        /// What is wrong.
         what: String,
     },
 }
 
+/// ROS 2 type name of a raw picture.
 pub const IMAGE: &str = "sensor_msgs/msg/Image";
+/// ROS 2 type name of a compressed picture (image_transport's `compressed`, `compressedDepth`).
 pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
+/// ROS 2 type name of a camera calibration.
 pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+/// ROS 2 type name of an IMU reading.
 pub const IMU: &str = "sensor_msgs/msg/Imu";
 
 /// realsense-ros 4.x's topics for a D4xx (camera name and namespace `camera`).
 pub mod realsense {
+    /// The left infrared camera (stereo left).
     pub const LEFT: &str = "/camera/camera/infra1/image_rect_raw";
+    /// The right infrared camera (stereo right).
     pub const RIGHT: &str = "/camera/camera/infra2/image_rect_raw";
+    /// The colour camera.
     pub const RGB: &str = "/camera/camera/color/image_raw";
+    /// Depth registered to the colour camera (`align_depth.enable:=true`).
     pub const DEPTH: &str = "/camera/camera/aligned_depth_to_color/image_raw";
+    /// The combined gyroscope and accelerometer (`unite_imu_method` set).
     pub const IMU: &str = "/camera/camera/imu";
 }
 
@@ -56,19 +78,38 @@ pub mod realsense {
 /// whose trajectory is written (`--body-frame`).
 #[derive(Debug, Clone, Default)]
 pub struct TopicChoice {
+    /// Stereo left picture topic.
     pub left: Option<String>,
+    /// Stereo right picture topic.
     pub right: Option<String>,
+    /// RGB-D colour picture topic.
     pub rgb: Option<String>,
+    /// RGB-D depth topic.
     pub depth: Option<String>,
+    /// `sensor_msgs/Imu` topic.
     pub imu: Option<String>,
+    /// tf frame taken as the body (default: the IMU's frame when linked to the camera, else the
+    /// camera's).
     pub body_frame: Option<String>,
 }
 
 /// Which pictures make a frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Topics {
-    Stereo { left: String, right: String },
-    Rgbd { rgb: String, depth: String },
+    /// A stereo pair; the left is tracked.
+    Stereo {
+        /// Left picture topic.
+        left: String,
+        /// Right picture topic.
+        right: String,
+    },
+    /// A colour camera and depth registered to it; the colour is tracked.
+    Rgbd {
+        /// Colour picture topic.
+        rgb: String,
+        /// Depth topic.
+        depth: String,
+    },
 }
 
 /// The camera_info topic beside a picture topic (`.../image_raw[/compressed]` ->
@@ -98,8 +139,11 @@ pub fn is_rectified(image_topic: &str) -> bool {
 /// A picture topic offered to the choice.
 #[derive(Debug, Clone)]
 pub struct Candidate {
+    /// The topic name.
     pub topic: String,
+    /// Its message type ([`IMAGE`] or [`COMPRESSED_IMAGE`]).
     pub type_name: String,
+    /// Messages on it.
     pub count: u64,
     /// From its first message: depth (16UC1, 32FC1, compressedDepth) or a picture.
     pub depth: bool,
@@ -238,6 +282,7 @@ pub struct Transforms {
 }
 
 impl Transforms {
+    /// The tree of `/tf_static`'s transforms (those with a zero or non-finite rotation left out).
     pub fn from_messages(transforms: &[cdr::Transform]) -> Transforms {
         let mut edges = Vec::new();
         for t in transforms {
@@ -283,19 +328,26 @@ impl Transforms {
 /// A stereo pair: the tracked cameras and where they sit on the body.
 #[derive(Debug, Clone)]
 pub struct Rig {
+    /// The left (tracked) camera.
     pub left: Camera,
+    /// The right camera.
     pub right: Camera,
+    /// `T_body_left`.
     pub body_from_left: Pose3,
+    /// `T_body_right`.
     pub body_from_right: Pose3,
 }
 
 /// The cameras of a sequence, in the tracked (output) cameras' frames.
 #[derive(Debug, Clone)]
 pub enum Cameras {
+    /// A stereo pair.
     Stereo(Box<Rig>),
     /// `depth_per_m`: units per metre of the depth images handed on.
     Rgbd {
+        /// The colour camera, which the depth is registered to.
         camera: Camera,
+        /// Depth image units per metre (1000 for millimetres).
         depth_per_m: f64,
     },
     /// One camera (a Tello's): no right picture, no depth.
@@ -317,8 +369,11 @@ impl Cameras {
 /// to the tracked camera's (`R_camera_imu`).
 #[derive(Debug, Clone)]
 pub struct Accelerometer {
+    /// The `sensor_msgs/Imu` topic read.
     pub topic: String,
+    /// (stamp in seconds, specific force in m/s^2): finite readings in increasing stamp order.
     pub readings: Vec<(f64, Vector3<f64>)>,
+    /// `R_camera_imu`, into the tracked (output) camera's frame.
     pub camera_from_imu: Matrix3<f64>,
     /// Every message's gyroscope and accelerometer in message order, for stereo-inertial
     /// tracking (which counts and drops what is out of order).
@@ -341,28 +396,43 @@ pub fn imu_sample(m: &cdr::Imu) -> dataset::imu::ImuSample {
 pub struct Frame {
     /// Position of the picture among its topic's messages (what `--frames` selects).
     pub index: usize,
+    /// The tracked picture's header stamp (seconds).
     pub stamp_s: f64,
+    /// The tracked picture, gray, as the tracked camera sees it (see [`Lens::apply`]).
     pub image: GrayImage,
+    /// The right picture or the depth paired with it.
     pub second: Second,
 }
 
+/// A frame's partner picture.
 #[derive(Debug, Clone)]
 pub enum Second {
+    /// The stereo right picture.
     Right(GrayImage),
+    /// The depth image (units of [`Cameras::Rgbd`]'s `depth_per_m`).
     Depth(DepthImage),
 }
 
 /// What the frame stream yields: a frame, or a selected picture that had no partner.
 #[derive(Debug, Clone)]
 pub enum Item {
+    /// A paired frame.
     Frame(Frame),
-    Unpaired { index: usize, stamp_s: f64 },
+    /// A selected picture with no partner within the pairing tolerance.
+    Unpaired {
+        /// Its position among its topic's messages.
+        index: usize,
+        /// Its header stamp (seconds).
+        stamp_s: f64,
+    },
 }
 
 /// How a stream's messages become pictures (shared with the live reader).
 #[derive(Debug, Clone)]
 pub struct Decoder {
+    /// The topic it decodes.
     pub topic: String,
+    /// The messages are `CompressedImage`s, not `Image`s.
     pub compressed: bool,
     /// `None` for depth.
     pub lens: Option<Arc<Lens>>,
@@ -385,6 +455,8 @@ impl Decoder {
         }
     }
 
+    /// A message as a gray picture, checked against the camera_info's size and put through its
+    /// lens (remapped where the lens rectifies).
     pub fn gray(&self, data: &[u8]) -> Result<GrayImage, String> {
         let g = if self.compressed {
             pixels::compressed_gray(&cdr::compressed_image(data).map_err(|e| e.0)?)?
@@ -404,6 +476,8 @@ impl Decoder {
         })
     }
 
+    /// A message as a depth image, checked against the first message's encoding and the colour
+    /// picture's size.
     pub fn depth(&self, data: &[u8]) -> Result<DepthImage, String> {
         let (d, encoding) = if self.compressed {
             let m = cdr::compressed_image(data).map_err(|e| e.0)?;
@@ -434,37 +508,49 @@ impl Decoder {
 /// The messages a sequence's cameras are read from, from a bag or live: the chosen topics'
 /// camera_info, a first message of each picture topic, `/tf_static` and the IMU's messages.
 pub struct Heard<'a> {
+    /// The topics chosen.
     pub topics: &'a Topics,
+    /// The tracked camera's (left or colour).
     pub first_info: &'a cdr::CameraInfo,
     /// The right camera's (stereo).
     pub second_info: Option<&'a cdr::CameraInfo>,
     /// Whether each picture topic is a CompressedImage.
     pub compressed: (bool, bool),
+    /// A message of the tracked picture topic, to check against its camera_info.
     pub first_sample: Option<&'a [u8]>,
     /// Needed for depth (its encoding).
     pub second_sample: Option<&'a [u8]>,
+    /// Every `/tf_static` transform.
     pub transforms: &'a [cdr::Transform],
+    /// The IMU topic and its messages, if one is used.
     pub imu: Option<(&'a str, &'a [cdr::Imu])>,
 }
 
 /// What [`setup`] makes of them.
 #[derive(Debug, Clone)]
 pub struct Setup {
+    /// The tracked cameras, as the pictures handed on see them.
     pub cameras: Cameras,
     /// `T_body_camera` of the tracked camera; the body is `body_frame`.
     pub body_from_camera: Pose3,
+    /// The tf frame taken as the body.
     pub body_frame: String,
+    /// The IMU, where one is linked to the camera by `/tf_static` (or shares its frame).
     pub accelerometer: Option<Accelerometer>,
     /// Why an IMU was not used (no `/tf_static` path to the camera, say).
     pub accelerometer_note: Option<String>,
+    /// Decodes the tracked picture topic.
     pub first: Decoder,
+    /// Decodes the right picture or depth topic.
     pub second: Decoder,
 }
 
 /// Why [`setup`] failed, and on which topic.
 #[derive(Debug, Clone)]
 pub struct SetupError {
+    /// The topic at fault; `None` for the bag as a whole.
     pub topic: Option<String>,
+    /// What is wrong.
     pub what: String,
 }
 
@@ -657,10 +743,13 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
 pub struct Sequence {
     path: PathBuf,
     storage: Storage,
+    /// The topics chosen.
     pub topics: Topics,
+    /// Cameras, rig, body and IMU as read from the bag.
     pub setup: Setup,
     /// Messages on the tracked picture topic.
     pub pictures: u64,
+    /// What was opened, in words (bag, mode, topics), for messages.
     pub description: String,
 }
 
@@ -808,6 +897,7 @@ impl Sequence {
         })
     }
 
+    /// The bag's path as opened.
     pub fn path(&self) -> &Path {
         &self.path
     }

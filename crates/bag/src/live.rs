@@ -17,10 +17,15 @@ pub const DEFAULT_QUEUE: usize = 2;
 /// What a topic carries, for the subscriber.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Carries {
+    /// `sensor_msgs/Image`.
     Image,
+    /// `sensor_msgs/CompressedImage` (a `/compressed` or `/compressedDepth` topic).
     CompressedImage,
+    /// `sensor_msgs/CameraInfo`.
     CameraInfo,
+    /// `sensor_msgs/Imu`.
     Imu,
+    /// `tf2_msgs/TFMessage` on `/tf_static` (a latched topic: subscribe transient-local).
     TfStatic,
 }
 
@@ -57,9 +62,13 @@ pub fn subscriptions(topics: &Topics, imu: Option<&str>) -> Vec<(String, Carries
 /// A stereo pair or colour-and-depth pair as heard, not yet decoded.
 #[derive(Debug, Clone)]
 pub struct RawPair {
+    /// Position of the tracked picture among those paired since the set-up (from 0).
     pub index: usize,
+    /// The tracked picture's header stamp (seconds).
     pub stamp_s: f64,
+    /// The tracked picture's message (CDR).
     pub first: Vec<u8>,
+    /// Its partner's message (CDR): the right picture or the depth.
     pub second: Vec<u8>,
 }
 
@@ -70,11 +79,13 @@ pub struct LiveCounts {
     pub pictures: u64,
     /// Dropped before the cameras were set up (no camera_info yet).
     pub before_setup: u64,
+    /// Pairs made (queued, or handed on at the end).
     pub paired: u64,
     /// Pairs dropped because the consumer was busy (the queue was full).
     pub dropped_busy: u64,
     /// Pictures with no partner within the tolerance.
     pub unpaired: u64,
+    /// IMU messages heard.
     pub imu: u64,
     /// Messages that did not decode.
     pub bad: u64,
@@ -105,6 +116,8 @@ pub struct Live {
 }
 
 impl Live {
+    /// A live sequence for `topics` (and `imu`), and the receiver its pairs come out of; at most
+    /// `queue` pairs (at least 1) wait there.
     pub fn new(
         topics: Topics,
         imu: Option<String>,
@@ -371,8 +384,11 @@ impl Live {
 /// When a live run ends: a flag (Ctrl-C), a duration, or topics silent for `idle_s`.
 #[derive(Debug, Clone)]
 pub struct Until {
+    /// Set to stop (from a Ctrl-C handler).
     pub stop: Arc<std::sync::atomic::AtomicBool>,
+    /// Stop this long (seconds) after the frames were first asked for.
     pub duration_s: Option<f64>,
+    /// Stop once no message of any topic has come for this long (seconds).
     pub idle_s: f64,
 }
 
@@ -388,6 +404,8 @@ pub struct Frames {
 }
 
 impl Live {
+    /// The pairs from `rx` decoded with `setup` until `until` says stop; then what was queued
+    /// and what still waited for a partner.
     pub fn frames(&self, rx: Receiver<RawPair>, setup: Setup, until: Until) -> Frames {
         Frames {
             live: self.clone(),

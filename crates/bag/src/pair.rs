@@ -15,25 +15,37 @@ pub const RGBD_TOLERANCE_NS: i64 = 20_000_000;
 /// At most this many pictures wait for a partner; the oldest is decided without one.
 const MAX_WAITING: usize = 32;
 
+/// A message with its header stamp.
 #[derive(Debug, Clone)]
 pub struct Stamped {
+    /// Header stamp (nanoseconds).
     pub stamp_ns: i64,
+    /// The message (CDR).
     pub data: Vec<u8>,
 }
 
+/// What became of a tracked picture.
 #[derive(Debug, Clone)]
 pub enum Paired {
+    /// Paired with the partner nearest in stamp within the tolerance.
     Both {
+        /// The index given with the tracked picture.
         index: usize,
+        /// The tracked picture.
         first: Stamped,
+        /// Its partner.
         second: Stamped,
     },
+    /// No partner within the tolerance.
     Alone {
+        /// The index given with the tracked picture.
         index: usize,
+        /// The tracked picture.
         first: Stamped,
     },
 }
 
+/// Matches tracked pictures to partners (right pictures or depth) by header stamp.
 #[derive(Debug)]
 pub struct Pairer {
     tolerance_ns: i64,
@@ -44,6 +56,7 @@ pub struct Pairer {
 }
 
 impl Pairer {
+    /// A pairer that takes partners within `tolerance_ns` (nanoseconds) of a picture's stamp.
     pub fn new(tolerance_ns: i64) -> Pairer {
         Pairer {
             tolerance_ns,
@@ -65,6 +78,7 @@ impl Pairer {
         self.newest_first_ns = self.newest_first_ns.max(stamp_ns);
     }
 
+    /// A partner picture (right or depth).
     pub fn second(&mut self, stamp_ns: i64, data: Vec<u8>) {
         self.newest_partner_ns = self.newest_partner_ns.max(stamp_ns);
         self.partners.push_back(Stamped { stamp_ns, data });

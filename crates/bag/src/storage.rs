@@ -11,17 +11,21 @@ use std::path::{Path, PathBuf};
 /// A topic as the bag records it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TopicInfo {
+    /// The topic name.
     pub name: String,
     /// `sensor_msgs/msg/Image`.
     pub type_name: String,
+    /// Messages recorded on it.
     pub count: u64,
 }
 
 /// One recorded message.
 pub struct Message<'a> {
+    /// The topic it was recorded on.
     pub topic: &'a str,
     /// When the recorder received it (ns since the epoch).
     pub log_time_ns: u64,
+    /// The serialized message (CDR).
     pub data: &'a [u8],
 }
 
@@ -40,8 +44,11 @@ struct StorageFile {
 /// A message kept while the bag was opened (see [`keeps`]).
 #[derive(Debug, Clone)]
 pub struct Kept {
+    /// The topic it was recorded on.
     pub topic: String,
+    /// When the recorder received it (ns since the epoch).
     pub log_time_ns: u64,
+    /// The serialized message (CDR).
     pub data: Vec<u8>,
 }
 
@@ -63,7 +70,9 @@ pub fn keeps(type_name: &str, topic: &str, seen_before: u64) -> bool {
 #[derive(Debug, Clone)]
 pub struct Storage {
     files: Vec<StorageFile>,
+    /// Every topic of the bag, sorted by name.
     pub topics: Vec<TopicInfo>,
+    /// The messages [`keeps`] keeps, in reading order.
     pub kept: Vec<Kept>,
 }
 
@@ -200,6 +209,7 @@ impl Storage {
         })
     }
 
+    /// The message type of `topic`, if the bag has it.
     pub fn type_of(&self, topic: &str) -> Option<&str> {
         self.topics
             .iter()

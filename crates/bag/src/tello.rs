@@ -11,6 +11,7 @@ use dataset::{FrameSpec, GrayImage};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// ROS 2 type name of tello_ros's state message.
 pub const FLIGHT_DATA: &str = "tello_msgs/msg/FlightData";
 
 /// The drone's state topic beside a picture topic (`/tello1/image_raw[/compressed]` ->
@@ -25,15 +26,20 @@ fn state_topic_of(image_topic: &str) -> String {
     }
 }
 
+/// An opened Tello recording: one drone's picture and state topics.
 #[derive(Debug, Clone)]
 pub struct TelloBag {
+    /// The recording as opened.
     pub path: PathBuf,
     storage: Storage,
+    /// The drone's picture topic read.
     pub image_topic: String,
+    /// Its state topic (`flight_data` beside the pictures).
     pub state_topic: String,
     decoder: Decoder,
     /// The pictures' camera (from their camera_info).
     pub camera: Camera,
+    /// Messages on the picture topic.
     pub pictures: u64,
     /// Every state string and its header stamp (s), in recording order.
     pub states: Vec<(f64, String)>,
@@ -46,8 +52,11 @@ pub struct TelloBag {
 /// One picture read.
 #[derive(Debug, Clone)]
 pub struct Picture {
+    /// Position among the picture topic's messages (what a [`FrameSpec`] selects by).
     pub index: usize,
+    /// Its header stamp (seconds).
     pub stamp_s: f64,
+    /// The picture, gray.
     pub image: GrayImage,
 }
 

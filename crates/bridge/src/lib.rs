@@ -16,6 +16,8 @@
 //!   ([`Stats`]), served as JSON on `station.bind:stats_port`.
 //! - [`BridgeConfig::iptables_rules`] prints the same relay as kernel NAT rules (the paper's path).
 
+#![warn(missing_docs)]
+
 use faults::{Fate, FaultProfile, Impairment};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -25,23 +27,35 @@ use std::time::{Duration, Instant};
 use tokio::net::UdpSocket;
 use tokio::task::JoinHandle;
 
+/// Why a bridge could not load its configuration or start.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
+    /// The configuration file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The configuration is not valid TOML for a bridge, or a fault profile is out of range.
     #[error("{path}:{line}: {message}")]
     Config {
+        /// The file (or the origin given to [`BridgeConfig::parse`]).
         path: String,
+        /// The line, from 1 (0 where no line applies, as for a fault profile's values).
         line: usize,
+        /// What is wrong.
         message: String,
     },
+    /// A socket could not be bound.
     #[error("cannot bind the {what} socket on {addr}: {source}")]
     Bind {
+        /// Which socket (`station command`, `drone state`, ...).
         what: &'static str,
+        /// The address it was to be bound on.
         addr: SocketAddr,
+        /// The I/O error.
         source: std::io::Error,
     },
 }
@@ -56,10 +70,13 @@ pub struct DroneSide {
     /// The bridge's own address on the drone's network (0.0.0.0: any).
     #[serde(default = "any")]
     pub bind: IpAddr,
+    /// The drone's command port (a Tello's 8889).
     #[serde(default = "p8889")]
     pub command_port: u16,
+    /// The port the drone sends state to, bound on `bind` (a Tello's 8890).
     #[serde(default = "p8890")]
     pub state_port: u16,
+    /// The port the drone sends video to, bound on `bind` (a Tello's 11111).
     #[serde(default = "p11111")]
     pub video_port: u16,
 }
@@ -86,9 +103,11 @@ pub struct StationSide {
     pub stats_port: u16,
 }
 
+/// The impairments the bridge adds, one profile per direction (default: none).
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BridgeFaults {
+    /// Seed of both directions' fates (each derives its own from it).
     #[serde(default)]
     pub seed: u64,
     /// Station to drone (commands).
@@ -99,11 +118,15 @@ pub struct BridgeFaults {
     pub to_station: FaultProfile,
 }
 
+/// A bridge's configuration: its TOML file, sections `[drone]`, `[station]` and `[faults]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BridgeConfig {
+    /// The Wi-Fi side, to the drone.
     pub drone: DroneSide,
+    /// The Ethernet side, to the station.
     pub station: StationSide,
+    /// Impairments to add (none by default).
     #[serde(default)]
     pub faults: BridgeFaults,
 }
@@ -128,6 +151,7 @@ fn p8899() -> u16 {
 }
 
 impl BridgeConfig {
+    /// Reads and checks the configuration file at `path`.
     pub fn load(path: &std::path::Path) -> Result<BridgeConfig, BridgeError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| BridgeError::Io {
@@ -137,6 +161,8 @@ impl BridgeConfig {
         BridgeConfig::parse(&text, &name)
     }
 
+    /// Parses and checks a configuration's TOML `text`; `origin` names it in errors (a path, or
+    /// anything).
     pub fn parse(text: &str, origin: &str) -> Result<BridgeConfig, BridgeError> {
         let line_of = |offset: usize| text[..offset.min(text.len())].matches('\n').count() + 1;
         let cfg: BridgeConfig = toml::from_str(text).map_err(|e| BridgeError::Config {
@@ -208,13 +234,17 @@ impl BridgeConfig {
 /// Counters and forwarding latency of one direction.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct DirectionStats {
+    /// Datagrams received, rejected ones included.
     pub received: u64,
+    /// Datagram copies sent on (a duplicated datagram counts twice).
     pub forwarded: u64,
     /// Dropped by the fault profile.
     pub dropped_by_faults: u64,
     /// From an address that is not the configured peer.
     pub rejected: u64,
+    /// Copies whose send failed.
     pub send_errors: u64,
+    /// Bytes received, rejected datagrams included.
     pub bytes: u64,
     /// Forwarding time (receive to send, fault delays excluded), microseconds.
     pub latency_us: Histogram,
@@ -226,10 +256,15 @@ pub struct DirectionStats {
 pub struct Histogram {
     /// `buckets[k]` counts samples in [2^k, 2^(k+1)) microseconds.
     pub buckets: Vec<u64>,
+    /// Samples over all time.
     pub count: u64,
+    /// Mean over all time, microseconds (filled in when the stats are read).
     pub mean: f64,
+    /// Median of the last 4096 samples, microseconds (filled in when the stats are read).
     pub p50: f64,
+    /// 99th percentile of the last 4096 samples, microseconds (filled in when the stats are read).
     pub p99: f64,
+    /// Largest sample over all time, microseconds.
     pub max: f64,
     #[serde(skip)]
     recent: VecDeque<f64>,
@@ -238,6 +273,7 @@ pub struct Histogram {
 }
 
 impl Histogram {
+    /// Records one latency of `us` microseconds.
     pub fn add(&mut self, us: f64) {
         let k = if us < 1.0 {
             0
@@ -280,6 +316,8 @@ impl Histogram {
 /// One command's way through the bridge, for the latency table (microseconds).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct Transit {
+    /// The command's number, from 1, counting the forwarded commands that expect a reply (not
+    /// `rc`).
     pub seq: u64,
     /// Station datagram in to drone datagram out.
     pub forward_command_us: f64,
@@ -292,9 +330,13 @@ pub struct Transit {
 /// Everything the station can read.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Stats {
+    /// Station to drone: commands.
     pub commands: DirectionStats,
+    /// Drone to station: replies to commands.
     pub replies: DirectionStats,
+    /// Drone to station: state datagrams.
     pub state: DirectionStats,
+    /// Drone to station: video datagrams.
     pub video: DirectionStats,
     /// Command transits, oldest first: empty in `stats?` answers; `transits N` asks for the last
     /// N (at most 300, to fit one datagram).
@@ -314,7 +356,9 @@ struct Shared {
 pub struct Bridge {
     shared: Arc<Mutex<Shared>>,
     tasks: Vec<JoinHandle<()>>,
+    /// Where the station sends commands, as bound (the real port where the config said 0).
     pub station_command: SocketAddr,
+    /// Where the station asks for [`Stats`], as bound (the real port where the config said 0).
     pub stats_addr: SocketAddr,
 }
 

@@ -5,23 +5,39 @@
 //! knows nothing of video streams, poses of drones or maps: localization and the simulated camera
 //! use it; it uses neither.
 
+#![warn(missing_docs)]
+
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Why a `camera_info` file could not be read as a [`Camera`].
 #[derive(Debug, thiserror::Error)]
 pub enum CameraError {
+    /// The file could not be read.
     #[error("{path}: {source}")]
     Read {
+        /// The file.
         path: String,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The text is not `camera_info` YAML.
     #[error("{path}: not camera_info YAML: {source}")]
     Yaml {
+        /// The file (empty when parsing text, not a file).
         path: String,
+        /// The YAML error.
         source: serde_yaml::Error,
     },
+    /// The YAML parsed but describes no usable camera (wrong matrix shape, unsupported
+    /// distortion model, non-positive focal length or size, non-finite value).
     #[error("{path}: {what}")]
-    Invalid { path: String, what: String },
+    Invalid {
+        /// The file (empty when parsing text, not a file).
+        path: String,
+        /// What is wrong.
+        what: String,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,12 +67,19 @@ struct CameraInfoYaml {
 /// (0, 0), as OpenCV and ROS.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Camera {
+    /// `camera_name` from the calibration.
     pub name: String,
+    /// Image width (pixels) the intrinsics hold for.
     pub width: u32,
+    /// Image height (pixels) the intrinsics hold for.
     pub height: u32,
+    /// Focal length along x (pixels).
     pub fx: f64,
+    /// Focal length along y (pixels).
     pub fy: f64,
+    /// Principal point x (pixels).
     pub cx: f64,
+    /// Principal point y (pixels).
     pub cy: f64,
     /// plumb_bob: k1, k2, p1, p2, k3.
     pub distortion: [f64; 5],
@@ -104,6 +127,7 @@ impl Camera {
         }
     }
 
+    /// Reads a `camera_info` YAML file (see [`Camera::parse`]).
     pub fn load(path: &Path) -> Result<Camera, CameraError> {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| CameraError::Read {
@@ -123,6 +147,8 @@ impl Camera {
         })
     }
 
+    /// Parses `camera_info` YAML: plumb_bob with 4 or 5 coefficients, or rational_polynomial
+    /// whose k4..k6 are zero.
     pub fn parse(text: &str) -> Result<Camera, CameraError> {
         let y: CameraInfoYaml = serde_yaml::from_str(text).map_err(|source| CameraError::Yaml {
             path: String::new(),

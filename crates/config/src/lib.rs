@@ -27,6 +27,8 @@
 //! address = "192.168.42.1" # the Anafi (ARSDK: handshake on TCP 44444, data over UDP)
 //! ```
 
+#![warn(missing_docs)]
+
 pub use control::safety::SafetyConfig;
 pub use driver::station::{
     DroneConfig, Station, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT,
@@ -40,17 +42,26 @@ use std::path::{Path, PathBuf};
 use tello::Sdk;
 use toml::Spanned;
 
+/// Why a config file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file that was being read.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The text is not valid TOML or breaks a rule of the format.
     #[error("{path}:{line}: {message}")]
     Invalid {
+        /// Where the text came from (the file path, or the `origin` given to
+        /// [`SwarmConfig::parse`]).
         path: String,
+        /// 1-based line of the offending field.
         line: usize,
+        /// What is wrong, naming the field.
         message: String,
     },
 }
@@ -58,6 +69,7 @@ pub enum ConfigError {
 /// Simulator settings: seed and per-direction faults for every simulated drone.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SimConfig {
+    /// Seed for the simulator's fault randomness (`sim.seed`, default 0).
     pub seed: u64,
     /// Datagrams to the drone (commands).
     pub commands: FaultProfile,
@@ -67,8 +79,10 @@ pub struct SimConfig {
     pub state: FaultProfile,
 }
 
+/// A checked swarm configuration file: the station, every drone and the controller settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SwarmConfig {
+    /// `[station]`: the local address and command port the driver binds.
     pub station: Station,
     /// The Tellos.
     pub drones: Vec<DroneConfig>,
@@ -77,9 +91,11 @@ pub struct SwarmConfig {
     /// Every drone's id, Tello or Anafi, in the file's order (the order letters and formation
     /// slots are handed out in).
     pub order: Vec<String>,
+    /// `[sim]`: the simulator's seed and fault profiles.
     pub sim: SimConfig,
     /// `[control]`: the PD controller's gains, filter, limits and rate.
     pub control: control::ControllerConfig,
+    /// `[safety]`: minimum separation, geofence and low-battery limits.
     pub safety: SafetyConfig,
 }
 
@@ -386,6 +402,7 @@ impl SwarmConfig {
             .collect()
     }
 
+    /// The Tello with this id, if any (Anafis are in [`SwarmConfig::anafis`]).
     pub fn drone(&self, id: &str) -> Option<&DroneConfig> {
         self.drones.iter().find(|d| d.id == id)
     }

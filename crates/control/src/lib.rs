@@ -14,6 +14,8 @@
 //! - [`safety`]: geofence and minimum separation.
 //! - [`margins`]: gain and phase margins of the loop against the drone's identified response.
 
+#![warn(missing_docs)]
+
 pub mod margins;
 pub mod pd;
 pub mod safety;
@@ -28,7 +30,9 @@ use std::time::Instant;
 /// A pose with the time it was measured (not received): its age is what matters to control.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseSample {
+    /// The drone's pose in the world frame.
     pub pose: Pose,
+    /// When the pose was measured (the picture taken, the tracker sampled).
     pub measured: Instant,
 }
 
@@ -37,8 +41,11 @@ pub struct PoseSample {
 /// shows them.
 #[derive(Debug, Default)]
 pub struct PoseStats {
+    /// Pictures the source tried to localize.
     pub frames: std::sync::atomic::AtomicU64,
+    /// Pictures it localized.
     pub localized: std::sync::atomic::AtomicU64,
+    /// Inliers summed over the localized pictures.
     pub inliers: std::sync::atomic::AtomicU64,
 }
 

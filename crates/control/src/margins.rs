@@ -18,6 +18,7 @@ pub struct Margins {
 }
 
 impl Margins {
+    /// The gain margin in decibels (`20 log10`; negative: unstable).
     pub fn gain_margin_db(&self) -> f64 {
         20.0 * self.gain_margin.log10()
     }
@@ -26,10 +27,15 @@ impl Margins {
 /// One axis's controller: gains, derivative filter `de_f = alpha de_f + beta de`, rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisLoop {
+    /// Proportional gain (1/s).
     pub kp: f64,
+    /// Derivative gain (dimensionless).
     pub kd: f64,
+    /// Derivative filter's memory: weight of the previous filtered derivative.
     pub alpha: f64,
+    /// Derivative filter's weight of the new raw derivative.
     pub beta: f64,
+    /// Control loop rate, Hz.
     pub rate_hz: f64,
     /// Age of the pose the controller acts on (the video path: about 0.17 s).
     pub pose_latency_s: f64,

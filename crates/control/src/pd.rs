@@ -27,7 +27,9 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
+    /// Proportional gains for x, y, z, yaw (1/s: m/s per m, deg/s per deg).
     pub kp: [f64; 4],
+    /// Derivative gains for x, y, z, yaw, on the filtered error rate (dimensionless).
     pub kd: [f64; 4],
 }
 
@@ -35,13 +37,19 @@ pub struct Gains {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
+    /// Per-axis PD gains.
     pub gains: Gains,
     /// Derivative filter: `de_f = alpha * de_f + beta * de`.
     pub alpha: f64,
+    /// The derivative filter's weight of the new raw derivative (see `alpha`).
     pub beta: f64,
+    /// Limit on horizontal speed, m/s (the x-y vector is scaled, keeping its direction).
     pub max_speed_m_s: f64,
+    /// Limit on vertical speed, m/s.
     pub max_vertical_m_s: f64,
+    /// Limit on yaw rate, deg/s.
     pub max_yaw_rate_deg_s: f64,
+    /// Control loop rate, Hz.
     pub rate_hz: f64,
     /// Poses older than this give zero velocity.
     pub pose_timeout_s: f64,
@@ -114,13 +122,16 @@ impl ControllerConfig {
 /// Where the drone should be.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Target {
+    /// Position in the world frame, m.
     pub position_m: Vec3,
+    /// Heading in the world frame, degrees, counter-clockwise positive.
     pub yaw_deg: f64,
 }
 
 /// A reference the controller follows: the target and its world velocity `offset_s` from now
 /// (negative: in the past). A hold is the same target at every offset.
 pub trait Reference {
+    /// The target and its world velocity (m/s) `offset_s` seconds from now.
     fn at(&self, offset_s: f64) -> (Target, Vec3);
 }
 
@@ -139,6 +150,7 @@ impl<F: Fn(f64) -> (Target, Vec3)> Reference for F {
 /// One drone's controller and its filter state.
 #[derive(Debug, Clone)]
 pub struct PdController {
+    /// Its settings; may be changed between steps.
     pub config: ControllerConfig,
     last: Option<(f64, [f64; 4])>,
     de_f: [f64; 4],
@@ -219,6 +231,7 @@ impl Motion {
 }
 
 impl PdController {
+    /// A controller with no history: its first step has no derivative term.
     pub fn new(config: ControllerConfig) -> PdController {
         PdController {
             config,

@@ -4,14 +4,18 @@
 use geometry::Vec3;
 use serde::Deserialize;
 
+/// An axis-aligned box in the world frame that drones must stay inside.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Geofence {
+    /// Lowest x, y, z allowed, m.
     pub min_m: [f64; 3],
+    /// Highest x, y, z allowed, m.
     pub max_m: [f64; 3],
 }
 
 impl Geofence {
+    /// Whether `p` (world frame) is inside the box, faces included.
     pub fn contains(&self, p: Vec3) -> bool {
         let v = [p.x, p.y, p.z];
         (0..3).all(|i| v[i] >= self.min_m[i] && v[i] <= self.max_m[i])
@@ -55,19 +59,30 @@ pub enum SafetyEvent {
     /// Two drones that are, or will be before they can stop, closer than the minimum
     /// separation: both hover. `distance_m` now, `closest_m` on their present courses.
     TooClose {
+        /// Index of the first drone in the checked list.
         a: usize,
+        /// Index of the second drone (always greater than `a`).
         b: usize,
+        /// Their distance now, m.
         distance_m: f64,
+        /// The closest they come within the horizon, m.
         closest_m: f64,
     },
     /// A drone outside the geofence: it is sent back to the nearest point inside.
-    OutsideFence { drone: usize, position_m: Vec3 },
+    OutsideFence {
+        /// Index of the drone in the checked list.
+        drone: usize,
+        /// Where it is, world frame, m.
+        position_m: Vec3,
+    },
 }
 
 /// Where a drone is and how it moves (world frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Motion {
+    /// Position, m.
     pub position_m: Vec3,
+    /// Velocity, m/s.
     pub velocity_m_s: Vec3,
 }
 

@@ -9,12 +9,16 @@ use std::path::Path;
 /// A point to reach, and how close counts as arrived.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Waypoint {
+    /// Where to be (world frame) and the heading to hold.
     pub target: Target,
+    /// Arrived once within this distance of the target position, m.
     pub tolerance_m: f64,
+    /// And within this heading error, degrees.
     pub tolerance_deg: f64,
 }
 
 impl Waypoint {
+    /// Whether a drone at `position_m` with heading `yaw_deg` is within both tolerances.
     pub fn reached(&self, position_m: Vec3, yaw_deg: f64) -> bool {
         (self.target.position_m - position_m).norm() <= self.tolerance_m
             && geometry::wrap_deg(self.target.yaw_deg - yaw_deg).abs() <= self.tolerance_deg
@@ -35,24 +39,35 @@ struct Piece {
 pub struct Trajectory {
     pieces: Vec<Piece>,
     knots: Vec<Vec3>,
+    /// The heading held all along, world frame, degrees counter-clockwise.
     pub yaw_deg: f64,
 }
 
+/// Why a trajectory could not be built or loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum TrajectoryError {
+    /// Fewer than two distinct points.
     #[error("a trajectory needs at least two points")]
     TooShort,
+    /// The peak speed (m/s) is not positive and finite.
     #[error("speed {0} m/s must be positive")]
     BadSpeed(f64),
+    /// A trajectory file's contents are wrong.
     #[error("{path}:{line}: {message}")]
     File {
+        /// The file.
         path: String,
+        /// 1-based line of the bad row; 0 for the whole file (too few points).
         line: usize,
+        /// What is wrong.
         message: String,
     },
+    /// A trajectory file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
 }
@@ -107,10 +122,12 @@ impl Trajectory {
         })
     }
 
+    /// Time from the first knot to the last, s.
     pub fn duration_s(&self) -> f64 {
         self.pieces.last().map_or(0.0, |p| p.t0_s + p.duration_s)
     }
 
+    /// The first knot, where the trajectory starts.
     pub fn start(&self) -> Vec3 {
         self.knots[0]
     }

@@ -19,6 +19,7 @@ pub enum Refusal {
 }
 
 impl Refusal {
+    /// `host`, `origin` or `content_type`: the name it is counted under.
     pub fn kind(&self) -> &'static str {
         match self {
             Refusal::Host(_) => "host",
@@ -27,6 +28,7 @@ impl Refusal {
         }
     }
 
+    /// What was wrong with the request, for the answer and the event list.
     pub fn reason(&self) -> &str {
         match self {
             Refusal::Host(r) | Refusal::Origin(r) | Refusal::ContentType(r) => r,
@@ -44,8 +46,11 @@ pub struct HostPolicy {
 
 /// What the rules look at in one request.
 pub struct RequestFacts<'a> {
+    /// The request's method: anything but `GET` and `HEAD` changes something.
     pub method: &'a Method,
+    /// Whether it opens a WebSocket (whose Origin is checked like a change's).
     pub websocket: bool,
+    /// Its headers (`Host`, `Origin`, `Referer`, `Content-Type` are read).
     pub headers: &'a HeaderMap,
 }
 

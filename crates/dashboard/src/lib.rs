@@ -10,6 +10,8 @@
 //! what the interface says); it does not know whether they are real or simulated, nor where
 //! poses come from beyond the label and the [`control::PoseStats`] it is given.
 
+#![warn(missing_docs)]
+
 mod api;
 pub mod guard;
 mod snapshot;
@@ -28,11 +30,15 @@ use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use tokio::task::JoinHandle;
 
+/// Why the dashboard could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum DashboardError {
+    /// The listen address could not be bound (e.g. in use, or not an address of this machine).
     #[error("dashboard: cannot listen on {addr}: {source}")]
     Bind {
+        /// The address asked for.
         addr: SocketAddr,
+        /// The bind error.
         source: std::io::Error,
     },
 }
@@ -40,6 +46,7 @@ pub enum DashboardError {
 /// Where and how the dashboard serves.
 #[derive(Clone)]
 pub struct DashboardOptions {
+    /// Address and port to serve on (port 0: any free one); `127.0.0.1:8088` by default.
     pub listen: SocketAddr,
     /// Required on every action when set. Listening beyond the loopback interface always sets
     /// one (generated when not given).
@@ -103,7 +110,9 @@ pub(crate) struct AppState {
 
 /// A running dashboard. Dropping it stops the server.
 pub struct Dashboard {
+    /// The address it serves on (with the port chosen when `listen` asked for port 0).
     pub addr: SocketAddr,
+    /// The token every action must carry, when one is required (given or generated).
     pub token: Option<String>,
     task: JoinHandle<()>,
 }

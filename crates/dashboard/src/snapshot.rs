@@ -4,55 +4,79 @@ use crate::{lock, AppState};
 use drone::Connection;
 use serde::Serialize;
 
+/// One drone's row of the table, and what the views draw of it.
 #[derive(Debug, Clone, Serialize)]
 pub struct DroneView {
+    /// The configuration's id.
     pub id: String,
     /// `tello` or `anafi`.
     pub family: String,
+    /// Where its commands go (the drone, or the bridge standing for it).
     pub address: String,
     /// `connected`, `lost` or `disconnected`.
     pub link: &'static str,
+    /// Battery charge, percent; `None` before the first telemetry.
     pub battery_pct: Option<i32>,
+    /// Height above the take-off point, as the drone reports it.
     pub height_m: Option<f64>,
+    /// Downward range to the ground, where the drone has a range sensor.
     pub tof_m: Option<f64>,
+    /// Lowest of the drone's temperature readings, deg C, where it reports them.
     pub temp_low_c: Option<i32>,
+    /// Highest of the drone's temperature readings, deg C, where it reports them.
     pub temp_high_c: Option<i32>,
+    /// Median of the recent command round-trip times, ms.
     pub rtt_ms: Option<f64>,
+    /// Fraction of command datagrams that got no reply in time (0 to 1).
     pub reply_loss: f64,
+    /// Telemetry messages per second over the last two seconds.
     pub state_hz: f64,
+    /// What the pose source is (the same label for every drone).
     pub pose_source: String,
     /// Age of the newest pose; the pose source's quality measure.
     pub pose_age_ms: Option<f64>,
-    /// A source that solves pictures (relocalization): pictures tried, the share localized and
-    /// the mean inliers of those.
+    /// A source that solves pictures (relocalization): pictures tried.
     pub pose_frames: Option<u64>,
+    /// The share of those pictures localized (0 to 1).
     pub pose_localized_share: Option<f64>,
+    /// The mean inlier count of the localized pictures.
     pub pose_inliers_mean: Option<f64>,
     /// The control loop: `off`, `hold`, `waypoint`, `trajectory`.
     pub mode: &'static str,
     /// World frame, metres.
     pub position_m: Option<[f64; 3]>,
+    /// Heading about the world's z axis, counter-clockwise positive, degrees.
     pub yaw_deg: Option<f64>,
     /// The true position, where the dashboard was given one (the simulator's).
     pub truth_m: Option<[f64; 3]>,
+    /// Where the control loop asks the drone to be now (world frame, metres).
     pub reference_m: Option<[f64; 3]>,
     /// Knots of the uploaded trajectory.
     pub path_m: Option<Vec<[f64; 3]>>,
     /// A PNG thumbnail of the newest picture as a data URL, when video is on.
     pub video: Option<String>,
+    /// Pictures decoded a second, over the last two seconds.
     pub video_fps: Option<f64>,
+    /// Pictures that did not come out whole, since the start.
     pub video_frames_lost: Option<u64>,
 }
 
+/// The whole swarm as the page sees it: what `GET /api/state` answers and each WebSocket
+/// update carries.
 #[derive(Debug, Clone, Serialize)]
 pub struct Snapshot {
+    /// The flight's clock: seconds since it was set up.
     pub t_s: f64,
+    /// Every drone, in the flight's order.
     pub drones: Vec<DroneView>,
+    /// The safety box the drones must stay in, when the configuration sets one.
     pub geofence: Option<Geofence>,
     /// The plan view the page draws beside the 3D view: `top` (x-y) where a view from above
     /// shows the paths as more than lines, else `front` (x-z), as the report's plots choose.
     pub plan_view: &'static str,
+    /// Whether actions must carry the dashboard's token.
     pub token_required: bool,
+    /// Whether letters or trajectories started from the page are still being flown.
     pub mission_running: bool,
     /// Newest last: the flight's events and what the page's actions did.
     pub events: Vec<String>,
@@ -61,9 +85,12 @@ pub struct Snapshot {
     pub refused: std::collections::BTreeMap<&'static str, u64>,
 }
 
+/// The geofence box, world frame, for the 3D view.
 #[derive(Debug, Clone, Serialize)]
 pub struct Geofence {
+    /// Lowest x, y, z allowed, m.
     pub min_m: [f64; 3],
+    /// Highest x, y, z allowed, m.
     pub max_m: [f64; 3],
 }
 

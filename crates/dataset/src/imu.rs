@@ -9,8 +9,11 @@ use std::path::Path;
 /// One IMU sample: stamp (s), angular rate (rad/s) and specific force (m/s^2) in the IMU's axes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuSample {
+    /// Stamp (seconds, the recording's clock).
     pub stamp_s: f64,
+    /// Angular rate about the IMU's axes (rad/s).
     pub gyro_rad_s: Vector3<f64>,
+    /// Specific force along the IMU's axes (m/s^2; at rest it points up, away from gravity).
     pub accel_m_s2: Vector3<f64>,
 }
 
@@ -25,6 +28,7 @@ pub struct ImuNoise {
     pub accel_noise_density: f64,
     /// m/s^3/sqrt(Hz).
     pub accel_random_walk: f64,
+    /// Sample rate (Hz).
     pub rate_hz: f64,
 }
 
@@ -44,8 +48,11 @@ impl Default for ImuNoise {
 /// A recording's IMU: its samples in file order, `T_body_imu` and its noise model.
 #[derive(Debug, Clone)]
 pub struct Imu {
+    /// The samples, in file order.
     pub samples: Vec<ImuSample>,
+    /// `T_body_imu` (`T_BS` of `imu0/sensor.yaml`; identity where it gives none).
     pub body_from_imu: Pose3,
+    /// The noise model of `sensor.yaml`, [`ImuNoise::default`]'s values where it lacks one.
     pub noise: ImuNoise,
     /// Rows that were not seven finite numbers.
     pub unreadable_rows: usize,

@@ -6,6 +6,8 @@
 //!
 //! It knows files and calibrations, nothing of features, maps or drones.
 
+#![warn(missing_docs)]
+
 pub mod accelerometer;
 pub mod imu;
 pub mod tello;
@@ -15,12 +17,25 @@ use eval::trajectory::{Format, Trajectory};
 use geometry::rigid::Pose3;
 use std::path::{Path, PathBuf};
 
+/// Why a sequence's files or a frame selection could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// A file is missing, unreadable or malformed.
     #[error("{path}: {reason}")]
-    File { path: String, reason: String },
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A frame selection ([`FrameSpec`]) does not parse.
     #[error("frame selection {spec:?}: {reason}")]
-    Spec { spec: String, reason: String },
+    Spec {
+        /// The selection as given.
+        spec: String,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 fn file_error(path: &Path, reason: impl ToString) -> DatasetError {
@@ -37,8 +52,11 @@ fn read_text(path: &Path) -> Result<String, DatasetError> {
 /// One image of a sequence: its index in the sequence's list, stamp and file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
+    /// Its position in the sequence's list, from 0 (what a [`FrameSpec`] selects by).
     pub index: usize,
+    /// Its stamp (seconds, the sequence's clock).
     pub stamp_s: f64,
+    /// The image file.
     pub path: PathBuf,
 }
 
@@ -50,18 +68,21 @@ pub struct FrameSpec {
 }
 
 impl FrameSpec {
+    /// Every frame.
     pub fn all() -> FrameSpec {
         FrameSpec {
             ranges: vec![(0, usize::MAX, 1)],
         }
     }
 
+    /// Whether the frame of `index` is selected.
     pub fn contains(&self, index: usize) -> bool {
         self.ranges
             .iter()
             .any(|&(a, b, step)| index >= a && index <= b && (index - a).is_multiple_of(step))
     }
 
+    /// The selected frames of `frames`, in their order.
     pub fn select(&self, frames: &[Frame]) -> Vec<Frame> {
         frames
             .iter()
@@ -115,16 +136,22 @@ impl std::str::FromStr for FrameSpec {
 /// An 8-bit gray image.
 #[derive(Debug, Clone)]
 pub struct GrayImage {
+    /// Width (pixels).
     pub width: usize,
+    /// Height (pixels).
     pub height: usize,
+    /// `width * height` samples, row by row from the top left.
     pub data: Vec<u8>,
 }
 
 /// A 16-bit depth image (TUM: metres = value / 5000; 0 = no depth).
 #[derive(Debug, Clone)]
 pub struct DepthImage {
+    /// Width (pixels).
     pub width: usize,
+    /// Height (pixels).
     pub height: usize,
+    /// `width * height` depth values, row by row from the top left.
     pub data: Vec<u16>,
 }
 
@@ -263,9 +290,11 @@ pub fn read_ground_truth(path: &Path) -> Result<Trajectory, DatasetError> {
 /// One EuRoC camera: calibration, where it sits on the body, and its images.
 #[derive(Debug, Clone)]
 pub struct EurocCamera {
+    /// The calibration of `sensor.yaml` (named after the camera folder, `cam0` or `cam1`).
     pub camera: Camera,
     /// `T_BS`: camera (sensor) frame to body frame.
     pub body_from_camera: Pose3,
+    /// The images of `data.csv` whose files exist, in its order.
     pub frames: Vec<Frame>,
 }
 
@@ -365,8 +394,11 @@ pub fn euroc_camera(dir: &Path, cam: &str) -> Result<EurocCamera, DatasetError> 
 /// where there is none), and the ground truth if the folder has one.
 #[derive(Debug, Clone)]
 pub struct TumSequence {
+    /// The colour frames of `rgb.txt` whose files exist.
     pub rgb: Vec<Frame>,
+    /// Per colour frame, the depth frame nearest in time (within 20 ms), if any.
     pub depth: Vec<Option<Frame>>,
+    /// `groundtruth.txt`, where the folder has it.
     pub ground_truth: Option<Trajectory>,
 }
 
@@ -399,6 +431,7 @@ fn tum_list(dir: &Path, name: &str) -> Result<Vec<Frame>, DatasetError> {
     Ok(frames)
 }
 
+/// Reads the TUM RGB-D sequence in `dir`: its `rgb.txt`, `depth.txt` and `groundtruth.txt`.
 pub fn tum_sequence(dir: &Path) -> Result<TumSequence, DatasetError> {
     let rgb: Vec<Frame> = tum_list(dir, "rgb.txt")?
         .into_iter()

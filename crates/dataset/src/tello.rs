@@ -21,9 +21,13 @@ pub const ACCEL_UNIT_G: f64 = 0.001;
 /// read as a number).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TelloState {
+    /// Stamp (seconds, the pictures' clock).
     pub stamp_s: f64,
+    /// Roll (degrees, right side down positive).
     pub roll_deg: Option<f64>,
+    /// Pitch (degrees, nose up positive).
     pub pitch_deg: Option<f64>,
+    /// Heading (degrees, clockwise positive, as the SDK reports it).
     pub yaw_deg: Option<f64>,
     /// The Tello's own velocity estimate (its x forward, y right, z down), m/s.
     pub velocity_m_s: Option<[f64; 3]>,
@@ -33,6 +37,7 @@ pub struct TelloState {
     pub height_m: Option<f64>,
     /// Downward time-of-flight range, m.
     pub tof_m: Option<f64>,
+    /// Barometric altitude, m.
     pub baro_m: Option<f64>,
 }
 
@@ -107,11 +112,17 @@ pub fn camera_from_body() -> nalgebra::Matrix3<f64> {
 /// Which fields the recording has (a column that never reads as a number counts as absent).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct StateFields {
+    /// Roll and pitch.
     pub attitude: bool,
+    /// `vgx vgy vgz`.
     pub velocity: bool,
+    /// `agx agy agz`.
     pub accel: bool,
+    /// `h`.
     pub height: bool,
+    /// `tof`.
     pub tof: bool,
+    /// `baro`.
     pub baro: bool,
 }
 
@@ -150,19 +161,25 @@ impl StateFields {
     }
 }
 
+/// A Tello flight folder read: its camera, pictures and state.
 #[derive(Debug, Clone)]
 pub struct TelloFlight {
+    /// The folder.
     pub dir: PathBuf,
+    /// The camera given, else the one of `calib.txt` at the pictures' size (no distortion).
     pub camera: Camera,
     /// One per readable state row whose picture exists, in the file's order.
     pub frames: Vec<Frame>,
     /// The state of each frame (same order and length as `frames`).
     pub states: Vec<TelloState>,
+    /// Which state fields the rows carry.
     pub fields: StateFields,
     /// Rows that could not be read (no `Image` or `Time`), rows whose picture is missing, and
     /// rows whose time is not after the previous one: counted, not used.
     pub unreadable_rows: usize,
+    /// Rows whose picture is not under `images/`.
     pub missing_pictures: usize,
+    /// Rows whose time is not after the previous row's.
     pub out_of_order: usize,
 }
 

@@ -46,7 +46,9 @@ const GAIN_PER_M_S: f64 = 0.5;
 /// One Anafi of the configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AnafiConfig {
+    /// Unique id in the swarm (the configuration's `id`).
     pub id: String,
+    /// Name for people to read (defaults to the id).
     pub name: String,
     /// The drone's address (its Wi-Fi access point's: 192.168.42.1).
     pub address: IpAddr,
@@ -193,6 +195,7 @@ impl Anafi {
         })
     }
 
+    /// The configuration it was opened with.
     pub fn config(&self) -> &AnafiConfig {
         &self.shared.cfg
     }
@@ -385,6 +388,7 @@ impl Anafi {
         }
     }
 
+    /// Sends TakeOff and waits (up to 20 s) until the drone reports hovering or flying.
     pub async fn takeoff(&self) -> Result<(), DriverError> {
         use piloting_state::FlyingStateChangedState as S;
         self.send_acked(&piloting::TakeOff.encode(), BufferId::C2D_ACK, "TakeOff")
@@ -397,6 +401,7 @@ impl Anafi {
         .await
     }
 
+    /// Zeroes the setpoint, sends Landing and waits (up to 30 s) until the drone reports landed.
     pub async fn land(&self) -> Result<(), DriverError> {
         use piloting_state::FlyingStateChangedState as S;
         *lock(&self.shared.setpoint) = BodyVelocity::HOVER;
@@ -406,6 +411,8 @@ impl Anafi {
             .await
     }
 
+    /// Zeroes the setpoint and sends Emergency (motors off) on the emergency buffer; returns
+    /// once it is acknowledged.
     pub async fn emergency(&self) -> Result<(), DriverError> {
         *lock(&self.shared.setpoint) = BodyVelocity::HOVER;
         self.send_acked(
@@ -448,6 +455,7 @@ impl Anafi {
             .await
     }
 
+    /// Where the link stands: lost after 5 s without a frame.
     pub fn connection(&self) -> Connection {
         if !self.shared.connected_once.load(Ordering::Relaxed) {
             return Connection::Disconnected;
@@ -458,6 +466,7 @@ impl Anafi {
         }
     }
 
+    /// The link's counters and timings (the Tello-only motion counters stay zero).
     pub fn stats(&self) -> LinkStats {
         let c = lock(&self.shared.counters);
         let mut sorted = c.rtt_ms.clone();

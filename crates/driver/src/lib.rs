@@ -22,6 +22,8 @@
 //! - [`Tello`] implements [`drone::Drone`], the interface the flight layer flies every family
 //!   through; a velocity setpoint becomes `rc` sticks through the drone's identified response.
 
+#![warn(missing_docs)]
+
 pub mod anafi;
 pub mod evidence;
 mod interface;

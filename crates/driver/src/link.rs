@@ -15,49 +15,80 @@ use tokio::net::UdpSocket;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
+/// Why a driver call failed.
 #[derive(Debug, thiserror::Error)]
 pub enum DriverError {
+    /// The command broke the drone's argument rules; it was not sent.
     #[error("{command}: {source} (nothing was sent)")]
     Invalid {
+        /// The command, as it would have been sent.
         command: String,
+        /// Which rule it broke.
         source: CommandError,
     },
+    /// A local socket could not be bound.
     #[error("cannot bind the {what} socket on {addr}: {source}")]
     Bind {
+        /// Which socket (`"command"`, `"state"`, `"Anafi data"`, ...).
         what: &'static str,
+        /// The local address asked for.
         addr: SocketAddr,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// A datagram (or handshake) could not be sent.
     #[error("cannot send to {addr}: {source}")]
     Send {
+        /// Where it was going.
         addr: SocketAddr,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The drone never answered the command, however many times it was sent.
     #[error("{command}: no reply from drone {drone} after {attempts} tries over {waited:?}")]
     Timeout {
+        /// The drone's configuration id.
         drone: String,
+        /// The command, as sent.
         command: String,
+        /// How many times it was sent.
         attempts: u32,
+        /// Time from the first send until giving up.
         waited: Duration,
     },
+    /// The drone answered, but not with success (or refused the handshake).
     #[error("{command}: drone {drone} answered {reply:?}")]
     Refused {
+        /// The drone's configuration id.
         drone: String,
+        /// The command, as sent.
         command: String,
+        /// The drone's answer, as text.
         reply: String,
     },
+    /// A `stop` ended the motion before it finished.
     #[error("{command}: cancelled by stop")]
-    Cancelled { command: String },
+    Cancelled {
+        /// The motion that was cancelled.
+        command: String,
+    },
+    /// `connect` got the drone into SDK mode, but no state datagram arrived.
     #[error("drone {drone} entered SDK mode but sent no state to port {port} within {waited:?} (blocked port or wrong station address?)")]
     NoState {
+        /// The drone's configuration id.
         drone: String,
+        /// The local state port that stayed silent.
         port: u16,
+        /// How long `connect` waited.
         waited: Duration,
     },
+    /// A read command's reply did not parse as its value.
     #[error("{0}")]
     Value(#[from] tello::ReplyError),
+    /// Stick input had to be paced but was called outside a tokio runtime.
     #[error("no tokio runtime to pace rc commands")]
     NoRuntime,
+    /// No configured drone has this id.
     #[error("unknown drone id {0:?}")]
     UnknownDrone(String),
 }
@@ -106,7 +137,9 @@ impl Default for LinkOptions {
 /// One state datagram with its receive time.
 #[derive(Debug, Clone)]
 pub struct StateSample {
+    /// The parsed state string.
     pub state: State,
+    /// When it was received (monotonic clock).
     pub received: Instant,
     /// Receive time as Unix seconds, for recordings.
     pub unix_s: f64,
@@ -335,10 +368,12 @@ impl Swarm {
         })
     }
 
+    /// Every configured drone's handle, in the configuration's order.
     pub fn drones(&self) -> &[Tello] {
         &self.drones
     }
 
+    /// The handle of drone `id`.
     pub fn drone(&self, id: &str) -> Result<&Tello, DriverError> {
         self.drones
             .iter()
@@ -462,22 +497,27 @@ impl Tello {
         }
     }
 
+    /// The stick response velocity setpoints are inverted through.
     pub fn response(&self) -> &identify::Response {
         &self.response
     }
 
+    /// The configuration's id.
     pub fn id(&self) -> &str {
         &self.shared.cfg.id
     }
 
+    /// The configuration it was opened with.
     pub fn config(&self) -> &DroneConfig {
         &self.shared.cfg
     }
 
+    /// The station's local address (where the drone's state and video arrive).
     pub fn station_ip(&self) -> IpAddr {
         self.shared.station_ip
     }
 
+    /// The SDK version the configuration says the drone speaks.
     pub fn sdk(&self) -> Sdk {
         self.shared.cfg.sdk
     }
@@ -750,18 +790,23 @@ impl Tello {
         Ok(q.parse_value(&reply)?)
     }
 
+    /// `takeoff`; returns once the drone answers (hovering).
     pub async fn takeoff(&self) -> Result<(), DriverError> {
         self.execute(&Command::Takeoff).await
     }
 
+    /// `land`; returns once the drone answers (on the ground).
     pub async fn land(&self) -> Result<(), DriverError> {
         self.execute(&Command::Land).await
     }
 
+    /// `emergency`: motors off at once. Sent without waiting behind a running command; the
+    /// drone does not answer it.
     pub async fn emergency(&self) -> Result<(), DriverError> {
         self.execute(&Command::Emergency).await
     }
 
+    /// Flies `distance_cm` (cm) in `direction`; returns when the motion is done.
     pub async fn move_by(&self, direction: Direction, distance_cm: i32) -> Result<(), DriverError> {
         self.execute(&Command::Move {
             direction,
@@ -770,6 +815,7 @@ impl Tello {
         .await
     }
 
+    /// Turns `angle_deg` degrees clockwise or counter-clockwise; returns when the turn is done.
     pub async fn rotate(&self, rotation: Rotation, angle_deg: i32) -> Result<(), DriverError> {
         self.execute(&Command::Rotate {
             rotation,
@@ -919,6 +965,7 @@ impl Tello {
         self.shared.state.subscribe()
     }
 
+    /// Where the link stands: lost once state is older than [`LinkOptions::state_timeout`].
     pub fn connection(&self) -> Connection {
         let s = &self.shared;
         if !s.connected_once.load(Ordering::Relaxed) {
@@ -933,6 +980,7 @@ impl Tello {
         }
     }
 
+    /// The link's counters and timings now.
     pub fn stats(&self) -> LinkStats {
         let pairing = lock(&self.shared.pairing).counts;
         let connection = self.connection();

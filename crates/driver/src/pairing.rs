@@ -28,6 +28,7 @@ pub enum Expect {
 }
 
 impl Expect {
+    /// Whether `reply` can answer a command expecting this (`forced stop` answers none).
     pub fn fits(self, reply: &Reply) -> bool {
         !matches!(
             (self, reply),
@@ -44,6 +45,7 @@ impl Expect {
 /// How the outstanding command ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Answer {
+    /// The reply paired with the command.
     Reply(Reply),
     /// The motion was cancelled by `stop` (its `forced stop`, or the stop's own `ok`).
     Cancelled,
@@ -64,18 +66,26 @@ struct Orphan {
 /// Counters kept by the pairing.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PairingCounts {
+    /// Replies handed to the command (or `stop`) they answer.
     pub replies: u64,
+    /// Replies that fit no outstanding command, dropped.
     pub stale: u64,
+    /// Late replies taken by an orphan, so they answer nothing.
     pub late_absorbed: u64,
+    /// Datagrams that did not parse as a reply.
     pub malformed: u64,
+    /// `forced stop` notices received.
     pub forced_stops: u64,
 }
 
+/// One drone's pairing of replies with commands: the outstanding command, a pending `stop`
+/// and the orphans of commands that gave up.
 #[derive(Default)]
 pub struct Pairing {
     current: Option<Current>,
     stop: Option<oneshot::Sender<Answer>>,
     orphans: VecDeque<Orphan>,
+    /// What the pairing has seen so far.
     pub counts: PairingCounts,
 }
 

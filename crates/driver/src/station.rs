@@ -7,20 +7,26 @@ use tello::Sdk;
 
 /// The Tello's own ports: commands, state, video.
 pub const DEFAULT_COMMAND_PORT: u16 = 8889;
+/// The local port a Tello sends its state to.
 pub const DEFAULT_STATE_PORT: u16 = 8890;
+/// The local port a Tello sends its H.264 video to.
 pub const DEFAULT_VIDEO_PORT: u16 = 11111;
 
 /// The station side: what the driver binds locally.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Station {
+    /// Local address of the command and state sockets.
     pub bind: IpAddr,
+    /// Local port commands leave from and replies return to (0: any free port).
     pub command_port: u16,
 }
 
 /// One drone.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DroneConfig {
+    /// Unique id in the swarm (the configuration's `id`).
     pub id: String,
+    /// Name for people to read (defaults to the id).
     pub name: String,
     /// Where its commands go (drone, or the bridge that stands for it).
     pub address: SocketAddr,
@@ -28,6 +34,8 @@ pub struct DroneConfig {
     pub state_port: u16,
     /// Local port its video arrives on.
     pub video_port: u16,
+    /// SDK version the drone speaks: which commands and state fields it has.
     pub sdk: Sdk,
+    /// Camera calibration file, if any.
     pub camera: Option<PathBuf>,
 }

@@ -12,6 +12,8 @@
 //! reached through [`Drone::tello_sdk`], so a front end needs no driver to use it; anything else
 //! family-specific stays in the driver, reached by [`Drone::as_any`] downcasting.
 
+#![warn(missing_docs)]
+
 use geometry::BodyVelocity;
 use std::any::Any;
 use std::future::Future;
@@ -32,6 +34,7 @@ pub enum Family {
 }
 
 impl Family {
+    /// The family's name as a configuration file's `kind` spells it (`"tello"`, `"anafi"`).
     pub fn name(self) -> &'static str {
         match self {
             Family::Tello => "tello",
@@ -46,27 +49,45 @@ impl std::fmt::Display for Family {
     }
 }
 
+/// Why a [`Drone`] call failed.
 #[derive(Debug, thiserror::Error)]
 pub enum DroneError {
+    /// The drone never answered the command, however many times it was sent.
     #[error("{command}: no reply from drone {drone} after {attempts} tries over {waited:?}")]
     Timeout {
+        /// The drone's configuration id.
         drone: String,
+        /// The command, as sent.
         command: String,
+        /// How many times it was sent.
         attempts: u32,
+        /// Time from the first send until giving up.
         waited: Duration,
     },
+    /// The drone answered, but not with success.
     #[error("{command}: drone {drone} answered {reply:?}")]
     Refused {
+        /// The drone's configuration id.
         drone: String,
+        /// The command, as sent.
         command: String,
+        /// The drone's answer, as text.
         reply: String,
     },
+    /// A `stop` ended the motion before it finished.
     #[error("{command}: cancelled by stop")]
-    Cancelled { command: String },
+    Cancelled {
+        /// The command that was cancelled.
+        command: String,
+    },
+    /// The drone's family has no such capability.
     #[error("drone {drone} ({family}) cannot {what}")]
     Unsupported {
+        /// The drone's configuration id.
         drone: String,
+        /// Its family.
         family: Family,
+        /// What was asked of it, as a verb phrase ("stream video").
         what: &'static str,
     },
     /// Anything else the driver reports (a socket that cannot be bound, a command that fails
@@ -92,21 +113,29 @@ pub enum Connection {
 /// links whose motions answer only when done (the Tello's) and stay zero elsewhere.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LinkStats {
+    /// Where the link stands now.
     pub connection: Connection,
     /// Commands the API was asked to send (each counted once, however many tries).
     pub commands: u64,
     /// Command datagrams sent, retries and stick input included.
     pub datagrams_sent: u64,
+    /// Command datagrams sent again after a try got no reply in time.
     pub retries: u64,
+    /// Commands given up on after every try went unanswered.
     pub timeouts: u64,
+    /// Replies paired with the command they answer.
     pub replies: u64,
     /// Replies that fit no outstanding command and were dropped.
     pub stale_replies: u64,
     /// Late replies to commands that had timed out, absorbed so they pair with nothing.
     pub late_replies: u64,
+    /// Reply datagrams that could not be parsed.
     pub malformed_replies: u64,
+    /// `forced stop` notices received (a motion ended by `stop`).
     pub forced_stops: u64,
+    /// Stick (velocity) commands sent: the Tello's `rc`, the Anafi's PCMD.
     pub rc_sent: u64,
+    /// Stick commands sent only to keep an idle link from timing out.
     pub keepalives: u64,
     /// Motions sent again because the state stream showed the drone never started them.
     pub lost_motions_resent: u64,
@@ -122,11 +151,15 @@ pub struct LinkStats {
     pub reply_loss: f64,
     /// Round-trip time of instant commands (not motions, which answer when done).
     pub rtt_last_ms: Option<f64>,
+    /// Mean round-trip time, ms.
     pub rtt_mean_ms: Option<f64>,
+    /// Median of the recent round-trip times, ms.
     pub rtt_p50_ms: Option<f64>,
+    /// Longest round-trip time, ms.
     pub rtt_max_ms: Option<f64>,
-    /// Telemetry messages received, and those dropped as malformed.
+    /// Telemetry messages received.
     pub states: u64,
+    /// Telemetry messages dropped as malformed.
     pub malformed_states: u64,
     /// Telemetry messages per second over the last two seconds.
     pub state_rate_hz: f64,
@@ -137,10 +170,13 @@ pub struct LinkStats {
 /// What every family reports of itself, in SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Telemetry {
+    /// Battery charge, percent (0 to 100).
     pub battery_pct: i32,
     /// Height above the take-off point.
     pub height_m: f64,
+    /// Roll angle as the drone reports it, degrees.
     pub roll_deg: f64,
+    /// Pitch angle as the drone reports it, degrees.
     pub pitch_deg: f64,
     /// Heading as the drone reports it (its own zero), clockwise positive.
     pub yaw_deg: f64,
@@ -155,7 +191,9 @@ pub struct Telemetry {
 /// One telemetry message with its receive time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TelemetrySample {
+    /// The message's contents.
     pub telemetry: Telemetry,
+    /// When it was received (monotonic clock).
     pub received: Instant,
     /// Receive time as Unix seconds, for recordings.
     pub unix_s: f64,
@@ -167,9 +205,15 @@ pub struct TelemetrySample {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum VideoSource {
     /// Raw H.264 in UDP datagrams arriving at this local address (the Tello's stream).
-    UdpH264 { local: SocketAddr },
+    UdpH264 {
+        /// The local address to bind and receive on.
+        local: SocketAddr,
+    },
     /// An RTSP URL (RTP H.264: the Anafi's stream).
-    Rtsp { url: String },
+    Rtsp {
+        /// The stream's `rtsp://` URL.
+        url: String,
+    },
 }
 
 /// One drone, whatever its family, real or simulated.
@@ -179,6 +223,7 @@ pub enum VideoSource {
 pub trait Drone: Send + Sync + 'static {
     /// The configuration's id, unique in a swarm.
     fn id(&self) -> &str;
+    /// Which family the drone belongs to.
     fn family(&self) -> Family;
     /// Where its commands go (the drone, or the bridge that stands for it), for people to read.
     fn address(&self) -> String;
@@ -199,7 +244,9 @@ pub trait Drone: Send + Sync + 'static {
     fn response(&self) -> &identify::Response;
     /// The newest telemetry, if any arrived.
     fn telemetry(&self) -> Option<TelemetrySample>;
+    /// Where the link stands now.
     fn connection(&self) -> Connection;
+    /// A snapshot of the link's counters and timings.
     fn link_stats(&self) -> LinkStats;
     /// Starts the camera stream and says where to receive it.
     fn start_video(&self) -> DroneFuture<'_, VideoSource>;

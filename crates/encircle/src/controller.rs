@@ -31,28 +31,39 @@ use identify::{AxisResponse, Response};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
+/// The circling controller's settings; gains are in 1/s unless said otherwise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EncircleConfig {
+    /// The desired horizontal radius around the target.
     pub radius_m: f64,
     /// Counter-clockwise, seen from above.
     pub angular_speed_rad_s: f64,
+    /// Gain on the radius error (m/s per m).
     pub k_radial: f64,
     /// Damping of the radius (m/s per m/s of the pursuer's own radial speed).
     pub kd_radial: f64,
+    /// Gain on the spacing error (rad/s of angular speed per rad).
     pub k_phase: f64,
+    /// Gain on the height error (m/s per m).
     pub k_vertical: f64,
     /// Height of the circle above the estimated target.
     pub elevation_m: f64,
+    /// Amplitude of the common vertical oscillation, m.
     pub oscillation_m: f64,
+    /// Its period, s.
     pub oscillation_period_s: f64,
     /// No pursuer may come closer to the target than this.
     pub safe_distance_m: f64,
     /// The radius grows to safe distance + this many standard deviations of the estimate.
     pub sigma_margin: f64,
+    /// Limit on horizontal speed (the vector is scaled).
     pub max_speed_m_s: f64,
+    /// Limit on vertical speed.
     pub max_vertical_m_s: f64,
+    /// Limit on yaw rate.
     pub max_yaw_rate_deg_s: f64,
+    /// Gain on the heading error towards the estimate (rad/s per rad).
     pub k_yaw: f64,
     /// How the pursuers answer a velocity command (dead time and lag per axis, identified from
     /// real flights for the Tello): the circle is led by it, and the gains are designed on it.
@@ -79,6 +90,7 @@ pub const CONTROL_RATE_HZ: f64 = 30.0;
 /// The margins every loop is designed to: those of the position controller's gains
 /// (docs/identify.md), so that a gain that holds on the model holds on a drone a little slower.
 pub const PHASE_MARGIN_DEG: f64 = 50.0;
+/// The gain margin every loop is designed to (see [`PHASE_MARGIN_DEG`]).
 pub const GAIN_MARGIN: f64 = 2.5;
 
 /// The largest proportional gain (in steps of 0.05, at most `cap`) whose loop through `axis`,
@@ -210,11 +222,16 @@ pub struct PursuerInput {
 /// One pursuer's command, in both frames.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PursuerCommand {
+    /// The velocity wanted, world frame (m/s).
     pub world_m_s: Vec3,
+    /// What is sent: that velocity in the body the drone will have when it acts, led through
+    /// its lag.
     pub command: BodyVelocity,
 }
 
+/// The circling controller of all pursuers, with the ring order it keeps.
 pub struct Encircler {
+    /// Its settings.
     pub cfg: EncircleConfig,
     /// Pursuer indices in counter-clockwise order, fixed when the first estimate arrives.
     order: Option<Vec<usize>>,
@@ -222,6 +239,7 @@ pub struct Encircler {
 }
 
 impl Encircler {
+    /// A controller for `pursuers` pursuers; the ring order is fixed at the first estimate.
     pub fn new(cfg: EncircleConfig, pursuers: usize) -> Encircler {
         Encircler {
             cfg,

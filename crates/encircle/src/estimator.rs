@@ -34,6 +34,7 @@ use std::collections::VecDeque;
 const N: usize = 7;
 type Mat = [[f64; N]; N];
 
+/// The estimator's settings; lengths in m, times in s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
@@ -53,11 +54,13 @@ pub struct EstimatorConfig {
     /// How far each step may move from the previous solution unopposed (standard deviations of
     /// the prior): position, velocity.
     pub prior_position_m: f64,
+    /// The velocity's prior standard deviation (ten times larger while manoeuvring).
     pub prior_velocity_m_s: f64,
     /// The same for the height and the vertical velocity, with two pursuers: drones hold their
     /// height, and the height trades against the horizontal distance in both ranges, so a free
     /// height lets two pursuers slide into a wrong solution after a dash.
     pub prior_height_m: f64,
+    /// The vertical velocity's prior standard deviation, with two pursuers.
     pub prior_vertical_velocity_m_s: f64,
     /// Seconds after a fix during which the height moves as freely as the rest.
     pub height_settle_s: f64,
@@ -106,12 +109,17 @@ impl Default for EstimatorConfig {
 /// The target as the estimator sees it at `t_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
+    /// The time it is for, s.
     pub t_s: f64,
+    /// The target's position, world frame.
     pub position_m: Vec3,
+    /// The target's velocity, world frame.
     pub velocity_m_s: Vec3,
+    /// The range bias in the fit (held at the calibrated `range_bias_m`).
     pub bias_m: f64,
     /// Standard deviation of the position per axis.
     pub sigma_position_m: Vec3,
+    /// True while a detected manoeuvre keeps the short window.
     pub maneuvering: bool,
 }
 
@@ -136,12 +144,14 @@ enum Phase {
     Tracking(Box<Track>),
 }
 
+/// The range-only estimator: collects ranges for an initial fix, then tracks.
 pub struct Estimator {
     cfg: EstimatorConfig,
     room: Geofence,
     phase: Phase,
     /// Ranges down-weighted as outliers in their newest fit.
     pub capped: u64,
+    /// Ranges added to the tracking window.
     pub used: u64,
     /// Manoeuvres detected.
     pub maneuvers: u64,
@@ -178,6 +188,7 @@ impl Estimator {
         }
     }
 
+    /// True once an initial fix is made, until the track is lost.
     pub fn is_tracking(&self) -> bool {
         matches!(self.phase, Phase::Tracking(_))
     }

@@ -16,6 +16,8 @@
 //! - [`metrics`]: errors and times from the true poses.
 //! - this file: [`Scenario`], [`World`] and [`run`].
 
+#![warn(missing_docs)]
+
 pub mod controller;
 pub mod estimator;
 pub mod metrics;
@@ -32,12 +34,16 @@ use range::{RangeConfig, RangeSensor};
 use serde::Serialize;
 use target::{Dash, TargetConfig, TargetPilot};
 
+/// Why a run could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum EncircleError {
+    /// Encirclement needs two or more pursuers; this many were asked for.
     #[error("need at least 2 pursuers, got {0}")]
     TooFewPursuers(usize),
+    /// A drone of the world (its index) failed to take off, and why.
     #[error("drone {0} did not take off: {1}")]
     Takeoff(usize, String),
+    /// A scenario setting is out of range (which, in words).
     #[error("bad scenario: {0}")]
     Bad(String),
 }
@@ -45,17 +51,27 @@ pub enum EncircleError {
 /// Everything one run depends on.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Scenario {
+    /// How many pursuers (at least 2).
     pub pursuers: usize,
+    /// Length of the run, s.
     pub duration_s: f64,
+    /// Seed of the range sensors' and the target's randomness.
     pub seed: u64,
+    /// How the target flies.
     pub target: TargetConfig,
+    /// The range sensor every pursuer carries.
     pub range: RangeConfig,
+    /// The target estimator's settings.
     pub estimator: EstimatorConfig,
+    /// The circling controller's settings.
     pub encircle: EncircleConfig,
+    /// The room, world frame: bounds the estimator's search, the target and the pursuers'
+    /// commands.
     #[serde(skip)]
     pub room: Geofence,
     /// Two pursuers closer than this: the separation failsafe.
     pub min_separation_m: f64,
+    /// Rate the pursuers and the target are commanded at, Hz.
     pub control_rate_hz: f64,
     /// Noise of each pursuer's own position (lockstep world; the driver world has its own
     /// pose source).
@@ -63,6 +79,7 @@ pub struct Scenario {
     /// Wind, gusts and sensor noise on the simulated drones, which answer as
     /// `encircle.drone` does.
     pub wind: bool,
+    /// What counts as encircled, for the scores.
     pub rule: EncircledRule,
 }
 
@@ -115,6 +132,8 @@ impl Scenario {
         sc
     }
 
+    /// Checks the settings a run cannot work without: pursuer count, positive rates and
+    /// duration, dropout in [0, 1), a radius beyond the safety distance.
     pub fn validate(&self) -> Result<(), EncircleError> {
         if self.pursuers < 2 {
             return Err(EncircleError::TooFewPursuers(self.pursuers));
@@ -149,6 +168,7 @@ impl Scenario {
 
 /// The drones of one run: pursuers `0..n`, and the target.
 pub trait World {
+    /// The world's clock, s (virtual or real).
     fn now_s(&self) -> f64;
     /// Returns once `t_s` is reached (virtual time advances; real time sleeps).
     fn wait_until(&mut self, t_s: f64);
@@ -156,8 +176,11 @@ pub trait World {
     fn own_pose(&mut self, i: usize) -> Option<Pose>;
     /// True poses: only for the range sensor and the scores.
     fn true_pursuer(&self, i: usize) -> Option<Pose>;
+    /// The target's true pose: only for the range sensor and the scores.
     fn true_target(&self) -> Option<Pose>;
+    /// Sends pursuer `i` a body-frame velocity setpoint.
     fn fly_pursuer(&mut self, i: usize, cmd: &BodyVelocity);
+    /// Sends the target a body-frame velocity setpoint.
     fn fly_target(&mut self, cmd: &BodyVelocity);
 }
 
@@ -192,17 +215,27 @@ fn velocity(q: &std::collections::VecDeque<(f64, Vec3)>) -> Option<Vec3> {
 
 /// What a run produced.
 pub struct Outcome {
+    /// True positions, estimate and radius at every control tick.
     pub samples: Vec<Sample>,
+    /// Every estimate with its time (s), while the target was tracked.
     pub estimates: Vec<(f64, estimator::Estimate)>,
+    /// The target's dashes.
     pub dashes: Vec<Dash>,
+    /// The run's scores, from the true poses.
     pub scores: Scores,
+    /// What happened, for people to read, each starting with its time.
     pub events: Vec<String>,
+    /// Range samples that fell due, over all pursuers.
     pub ranges_taken: u64,
+    /// Of those, the ones lost (dropout or beyond the sensor's range).
     pub ranges_dropped: u64,
+    /// Ranges the estimator down-weighted as outliers.
     pub ranges_capped: u64,
     /// What the estimator went through: manoeuvres detected, mirror images taken, tracks lost.
     pub maneuvers: u64,
+    /// Times the mirror image through two pursuers' line was taken.
     pub mirror_flips: u64,
+    /// Times the track was lost and searched for again.
     pub losses: u64,
 }
 

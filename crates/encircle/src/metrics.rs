@@ -9,9 +9,13 @@ use std::f64::consts::PI;
 /// One instant of a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
+    /// Time since the run started, s.
     pub t_s: f64,
+    /// The target's true position, world frame.
     pub target_m: Vec3,
+    /// Where the estimator put it, if it was tracking.
     pub estimate_m: Option<Vec3>,
+    /// The pursuers' true positions, by index.
     pub pursuers_m: Vec<Vec3>,
     /// The radius the pursuers were flying (desired or grown).
     pub radius_m: f64,
@@ -20,9 +24,13 @@ pub struct Sample {
 /// Thresholds of "encircled": all must hold for `hold_s`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct EncircledRule {
+    /// The estimation error must stay below this, m.
     pub estimate_m: f64,
+    /// The RMS radius error must stay below this, m.
     pub radius_m: f64,
+    /// The RMS spacing error must stay below this, degrees.
     pub phase_deg: f64,
+    /// How long all three must hold without a break, s.
     pub hold_s: f64,
 }
 
@@ -40,14 +48,17 @@ impl Default for EncircledRule {
 /// Per-instant errors.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Errors {
+    /// Distance from the estimate to the true target (None: no estimate).
     pub estimate_m: Option<f64>,
     /// RMS over pursuers of horizontal distance to the target minus the desired radius.
     pub radius_m: f64,
     /// RMS over neighbouring pairs of the angular spacing minus 2 pi / N, in degrees.
     pub phase_deg: f64,
+    /// Smallest distance of any pursuer to the target.
     pub min_distance_m: f64,
 }
 
+/// The errors of one instant, against the desired (not the grown) radius.
 pub fn errors(s: &Sample, desired_radius_m: f64) -> Errors {
     let t = s.target_m;
     let n = s.pursuers_m.len();
@@ -96,23 +107,34 @@ fn rms(v: &[f64]) -> Option<f64> {
     eval::ErrorStats::of(v).map(|s| s.rms)
 }
 
+/// How the swarm answered one dash.
 #[derive(Debug, Clone, Serialize)]
 pub struct DashOutcome {
+    /// When the dash started, s.
     pub start_s: f64,
+    /// When it ended, s.
     pub end_s: f64,
+    /// Its direction, world frame, degrees counter-clockwise from +x.
     pub direction_deg: f64,
+    /// The gap between pursuers it aimed through, degrees.
     pub gap_deg: f64,
     /// Seconds from the end of the dash until encircled again (None: never, before the end).
     pub reencircled_after_s: Option<f64>,
+    /// Smallest distance of any pursuer to the target from the dash's start until encircled
+    /// again.
     pub min_distance_m: f64,
 }
 
 /// Error statistics over a set of instants.
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct Rms {
+    /// How many instants.
     pub samples: usize,
+    /// RMS distance of the estimate from the target (instants with an estimate).
     pub estimation_error_rms_m: Option<f64>,
+    /// RMS of the instants' radius errors.
     pub radius_error_rms_m: Option<f64>,
+    /// RMS of the instants' spacing errors.
     pub phase_error_rms_deg: Option<f64>,
 }
 
@@ -131,8 +153,10 @@ fn rms_over(samples: &[Sample], errs: &[Errors], keep: impl Fn(f64) -> bool) -> 
     }
 }
 
+/// A run's scores.
 #[derive(Debug, Clone, Serialize)]
 pub struct Scores {
+    /// The rule "encircled" was judged by.
     pub rule: EncircledRule,
     /// Seconds from the start until first encircled (the start of the first held window).
     pub time_to_encircle_s: Option<f64>,
@@ -140,7 +164,9 @@ pub struct Scores {
     pub steady: Rms,
     /// After the first encirclement, everything.
     pub after_encircled: Rms,
+    /// Each dash and how it was answered.
     pub dashes: Vec<DashOutcome>,
+    /// Longest re-encirclement after a dash (None: a dash was never answered, or none came).
     pub max_reencircle_s: Option<f64>,
     /// Smallest true distance of any pursuer to the target over the whole run.
     pub min_distance_to_target_m: f64,
@@ -148,6 +174,7 @@ pub struct Scores {
     pub min_pursuer_separation_m: f64,
 }
 
+/// Scores a run's samples against `desired_radius_m` and `rule`.
 pub fn score(
     samples: &[Sample],
     dashes: &[Dash],

@@ -6,9 +6,11 @@ use faults::Rng;
 use geometry::Vec3;
 use serde::{Deserialize, Serialize};
 
+/// The range sensor's model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RangeConfig {
+    /// Samples per second.
     pub rate_hz: f64,
     /// Standard deviation of one range.
     pub noise_m: f64,
@@ -38,7 +40,9 @@ pub struct RangeSensor {
     cfg: RangeConfig,
     rng: Rng,
     next_s: f64,
+    /// Samples that fell due.
     pub taken: u64,
+    /// Of those, the ones lost (dropout or beyond `max_range_m`).
     pub dropped: u64,
 }
 

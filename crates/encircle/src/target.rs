@@ -10,11 +10,15 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::str::FromStr;
 
+/// How the target flies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Behaviour {
+    /// Holds where it first is, at its altitude.
     Hover,
+    /// A random walk that turns away from the walls.
     Walk,
+    /// Cruises (or holds) and dashes through the widest gap between the pursuers.
     Evader,
 }
 
@@ -32,10 +36,13 @@ impl FromStr for Behaviour {
     }
 }
 
+/// The target's behaviour and its parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TargetConfig {
+    /// Which behaviour.
     pub behaviour: Behaviour,
+    /// The height it holds, m.
     pub altitude_m: f64,
     /// Typical speed of the random walk (standard deviation per axis).
     pub walk_speed_m_s: f64,
@@ -43,10 +50,13 @@ pub struct TargetConfig {
     pub walk_turn_s: f64,
     /// The evader between dashes walks at this fraction of the walk speed.
     pub evader_cruise: f64,
+    /// Horizontal speed of a dash.
     pub dash_speed_m_s: f64,
+    /// How long a dash lasts, s.
     pub dash_s: f64,
     /// Seconds between the end of one dash and the next, uniform in this range.
     pub dash_every_s: [f64; 2],
+    /// Earliest time of the first dash, s.
     pub first_dash_s: f64,
     /// No dash starts after this time (so the last one can be answered before the end).
     pub last_dash_s: f64,
@@ -79,13 +89,17 @@ impl Default for TargetConfig {
 /// One dash of the evader.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Dash {
+    /// When it started, s.
     pub start_s: f64,
+    /// When it ends, s.
     pub end_s: f64,
+    /// Its direction, world frame, degrees counter-clockwise from +x.
     pub direction_deg: f64,
     /// The angular gap between pursuers it aimed through, seen from the target.
     pub gap_deg: f64,
 }
 
+/// Flies the target: turns its behaviour into a velocity each tick.
 pub struct TargetPilot {
     cfg: TargetConfig,
     room: Geofence,
@@ -95,10 +109,12 @@ pub struct TargetPilot {
     next_dash_s: f64,
     active: Option<Dash>,
     last_s: Option<f64>,
+    /// Every dash so far.
     pub dashes: Vec<Dash>,
 }
 
 impl TargetPilot {
+    /// A pilot for `cfg` inside `room`; `seed` drives its walk and dash timing.
     pub fn new(cfg: TargetConfig, room: Geofence, seed: u64) -> TargetPilot {
         let next_dash_s = cfg.first_dash_s;
         TargetPilot {
@@ -114,6 +130,7 @@ impl TargetPilot {
         }
     }
 
+    /// True during a dash.
     pub fn dashing(&self) -> bool {
         self.active.is_some()
     }

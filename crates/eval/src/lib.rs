@@ -3,6 +3,8 @@
 //!
 //! It knows paths as point lists, nothing of drones or links.
 
+#![warn(missing_docs)]
+
 pub mod motive;
 pub mod plot;
 pub mod trajectory;
@@ -25,13 +27,18 @@ pub fn recovery_after_gaps(frames: &[(f64, bool)], gap_s: f64) -> Vec<Option<f64
 /// Summary statistics of a list of errors.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ErrorStats {
+    /// How many errors.
     pub n: usize,
+    /// Root mean square, in the errors' unit.
     pub rms: f64,
+    /// Mean, in the errors' unit.
     pub mean: f64,
+    /// Largest, in the errors' unit.
     pub max: f64,
 }
 
 impl ErrorStats {
+    /// The statistics of `errors`; `None` for an empty list.
     pub fn of(errors: &[f64]) -> Option<ErrorStats> {
         let s = trajectory::Statistics::of(errors)?;
         Some(ErrorStats {

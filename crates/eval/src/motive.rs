@@ -11,7 +11,9 @@ use nalgebra::{Rotation3, Vector3};
 /// The body's trajectory and how many of its frames were empty.
 #[derive(Debug, Clone)]
 pub struct MotiveBody {
+    /// The body's poses in Motive's frame (metres), stamped by the export's `Time (Seconds)`.
     pub trajectory: Trajectory,
+    /// Frames skipped because the body's position or rotation cells were empty.
     pub untracked_frames: usize,
     /// The rigid bodies the export holds (for messages).
     pub bodies: Vec<String>,
@@ -21,6 +23,7 @@ fn invalid(s: String) -> TrajectoryError {
     TrajectoryError::Invalid(s)
 }
 
+/// Reads the rigid body named `body` from a Motive CSV export's text.
 pub fn parse(text: &str, body: &str) -> Result<MotiveBody, TrajectoryError> {
     let rows: Vec<Vec<&str>> = text
         .lines()

@@ -7,8 +7,11 @@ use std::fmt::Write;
 
 /// One drone's two paths.
 pub struct Series<'a> {
+    /// The drone's name in the legend.
     pub label: &'a str,
+    /// The path it was to fly (world frame, metres), drawn dashed.
     pub reference: &'a [Vec3],
+    /// The path it flew (world frame, metres), drawn solid.
     pub flown: &'a [Vec3],
 }
 
@@ -338,8 +341,11 @@ pub fn top_view_shows(series: &[Series]) -> bool {
 
 /// One line of a [`lines`] plot.
 pub struct Line<'a> {
+    /// The line's name in the legend.
     pub label: &'a str,
+    /// Its points (x, y), in the axes' units.
     pub points: &'a [(f64, f64)],
+    /// Drawn dashed rather than solid.
     pub dashed: bool,
 }
 

@@ -6,18 +6,39 @@ pub use geometry::rigid::{rotation_angle_rad, Pose3};
 use nalgebra::{Matrix3, Vector3};
 use std::fmt;
 
+/// Why a trajectory could not be read or evaluated.
 #[derive(Debug, thiserror::Error)]
 pub enum TrajectoryError {
+    /// A line of the file is malformed.
     #[error("line {line}: {reason}")]
-    Parse { line: usize, reason: String },
+    Parse {
+        /// The line number, from 1.
+        line: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The file (or the evaluation) has no poses.
     #[error("the trajectory has no poses")]
     Empty,
+    /// No pair of stamps lies within `max_diff_s` of each other.
     #[error("found no matching timestamps within {max_diff_s} s")]
-    NoMatches { max_diff_s: f64 },
+    NoMatches {
+        /// The largest stamp difference allowed (seconds).
+        max_diff_s: f64,
+    },
+    /// Trajectories to pair by index (one has no stamps) differ in length: reference's and
+    /// estimate's pose counts.
     #[error("trajectories must have the same number of poses to pair by index ({0} vs {1})")]
     LengthMismatch(usize, usize),
+    /// Too few associated pairs to align.
     #[error("alignment needs at least {need} pose pairs, got {got}")]
-    TooFewForAlignment { need: usize, got: usize },
+    TooFewForAlignment {
+        /// Pairs needed.
+        need: usize,
+        /// Pairs associated.
+        got: usize,
+    },
+    /// Anything else: a degenerate alignment, a bad option or export.
     #[error("{0}")]
     Invalid(String),
 }
@@ -25,7 +46,9 @@ pub enum TrajectoryError {
 /// A sequence of poses, stamped (TUM, EuRoC) or only ordered (KITTI).
 #[derive(Debug, Clone, Default)]
 pub struct Trajectory {
+    /// One stamp per pose (seconds); `None` for an unstamped (KITTI) trajectory.
     pub stamps_s: Option<Vec<f64>>,
+    /// The poses in order: the tracked frame in the trajectory's world frame (metres).
     pub poses: Vec<Pose3>,
 }
 
@@ -68,6 +91,7 @@ fn numbers(line: &str, separators: &[char], line_no: usize) -> Result<Vec<f64>, 
 }
 
 impl Trajectory {
+    /// Reads a trajectory file's text in `format`; blank lines and `#` comments are skipped.
     pub fn parse(text: &str, format: Format) -> Result<Trajectory, TrajectoryError> {
         let mut stamps = Vec::new();
         let mut poses = Vec::new();
@@ -278,10 +302,14 @@ pub fn umeyama(
     Some((r, t, c))
 }
 
+/// How the estimate is aligned onto the reference before errors are taken (evo's `-a`, `-s`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Alignment {
+    /// Not aligned: both are taken in their own frames as they are.
     None,
+    /// A rigid transform (rotation and translation), fitted by Umeyama to the positions.
     Se3,
+    /// A rigid transform and a scale (a monocular estimate's unknown scale).
     Sim3,
 }
 
@@ -306,7 +334,9 @@ pub enum Relation {
     Rot,
     /// `||E - I||_F` of the 4x4 error.
     Full,
+    /// Rotation angle of the error, degrees.
     AngleDeg,
+    /// Rotation angle of the error, radians.
     AngleRad,
 }
 
@@ -326,9 +356,12 @@ impl std::str::FromStr for Relation {
     }
 }
 
+/// How an APE or RPE is computed (evo's options); the default is evo's.
 #[derive(Debug, Clone, Copy)]
 pub struct Options {
+    /// Alignment of the estimate onto the reference.
     pub alignment: Alignment,
+    /// The part of the pose error measured.
     pub relation: Relation,
     /// Largest stamp difference of an associated pair.
     pub max_diff_s: f64,
@@ -350,16 +383,24 @@ impl Default for Options {
 /// The statistics evo prints, under evo's names (`std` is the population deviation).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Statistics {
+    /// Root mean square error.
     pub rmse: f64,
+    /// Mean error.
     pub mean: f64,
+    /// Median error (mean of the middle two for an even count).
     pub median: f64,
+    /// Population standard deviation.
     pub std: f64,
+    /// Smallest error.
     pub min: f64,
+    /// Largest error.
     pub max: f64,
+    /// Sum of squared errors.
     pub sse: f64,
 }
 
 impl Statistics {
+    /// The statistics of `errors` (in their unit); `None` for an empty list.
     pub fn of(errors: &[f64]) -> Option<Statistics> {
         if errors.is_empty() {
             return None;
@@ -395,8 +436,10 @@ pub struct Evaluation {
     pub pairs: usize,
     /// Scale of the alignment (1 unless Sim(3)).
     pub scale: f64,
+    /// Statistics of the errors, in the relation's unit.
     #[serde(flatten)]
     pub statistics: Statistics,
+    /// The error of each pair, in order.
     #[serde(skip)]
     pub errors: Vec<f64>,
 }
@@ -498,6 +541,7 @@ pub fn ape(
 pub struct OffsetSearch {
     /// Added to the estimate's stamps to put them on the reference's clock.
     pub offset_s: f64,
+    /// The APE with the estimate shifted by `offset_s`.
     pub evaluation: Evaluation,
 }
 

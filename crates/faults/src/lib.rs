@@ -6,6 +6,8 @@
 //! gives the same fates. It knows nothing of sockets or of what the datagrams mean; the simulator
 //! and the bridge own the sending.
 
+#![warn(missing_docs)]
+
 use serde::Deserialize;
 use std::time::Duration;
 
@@ -25,20 +27,26 @@ pub struct FaultProfile {
     pub outages: Vec<Outage>,
     /// A repeating outage: `outage_s` of silence at the end of every `outage_every_s`.
     pub outage_every_s: Option<f64>,
+    /// Length of each repeating outage, s (0: none).
     pub outage_s: f64,
     /// Probability that a datagram is held back an extra `reorder_ms`, so later ones overtake it.
     pub reorder: f64,
+    /// The extra delay, ms, of a datagram held back by `reorder`.
     pub reorder_ms: f64,
 }
 
+/// A window in which the link is down, times from the start of the link.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Outage {
+    /// When the outage begins, s.
     pub start_s: f64,
+    /// How long it lasts, s.
     pub duration_s: f64,
 }
 
 impl FaultProfile {
+    /// Whether this is the default, perfect link (nothing to impair).
     pub fn is_perfect(&self) -> bool {
         *self == FaultProfile::default()
     }
@@ -103,9 +111,11 @@ impl FaultProfile {
 pub struct Rng(u64);
 
 impl Rng {
+    /// A generator whose sequence is fixed by `seed`.
     pub fn new(seed: u64) -> Rng {
         Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
     }
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
@@ -131,6 +141,7 @@ impl Rng {
 /// What happens to one datagram.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Fate {
+    /// Lost: nothing is delivered.
     Drop,
     /// Deliver one copy per delay.
     Deliver(Vec<Duration>),
@@ -146,6 +157,7 @@ pub struct Impairment {
 }
 
 impl Impairment {
+    /// A link under `profile`, its fates drawn from `seed` (the same seed, the same fates).
     pub fn new(profile: FaultProfile, seed: u64) -> Impairment {
         Impairment {
             profile,
@@ -155,6 +167,7 @@ impl Impairment {
         }
     }
 
+    /// The profile it applies.
     pub fn profile(&self) -> &FaultProfile {
         &self.profile
     }
@@ -190,9 +203,11 @@ impl Impairment {
         Fate::Deliver(copies)
     }
 
+    /// Datagrams dropped so far (loss and outages).
     pub fn dropped(&self) -> u64 {
         self.dropped
     }
+    /// Datagrams delivered twice so far.
     pub fn duplicated(&self) -> u64 {
         self.duplicated
     }

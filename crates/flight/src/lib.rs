@@ -13,6 +13,8 @@
 //!   low battery (lands), lost link (logged; the drone's own watchdog lands it).
 //! - [`pose`]: pose sources.
 
+#![warn(missing_docs)]
+
 pub mod pose;
 
 use control::safety::{self, SafetyConfig, SafetyEvent};
@@ -25,23 +27,34 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::task::JoinHandle;
 
+/// Why a flight command failed for one drone.
 #[derive(Debug, thiserror::Error)]
 pub enum FlightError {
+    /// The drone itself failed the call.
     #[error(transparent)]
     Drone(#[from] DroneError),
+    /// The drone (this id) has no pose, so position control cannot fly it.
     #[error("drone {0}: no pose, so it cannot be flown to a position")]
     NoPose(String),
+    /// A go-to or waypoint timed out before the drone was within its tolerances.
     #[error("drone {id}: did not reach {target:?} within {waited_s:.1} s (still {distance_m:.2} m away)")]
     NotReached {
+        /// The drone's id.
         id: String,
+        /// The target position, world frame (m).
         target: Vec3,
+        /// How long it waited, s.
         waited_s: f64,
+        /// Its distance from the target when it gave up, m.
         distance_m: f64,
     },
+    /// Trajectories were started on the drone (this id) with none uploaded.
     #[error("drone {0}: no trajectory uploaded")]
     NoTrajectory(String),
+    /// No drone with this id is in the flight.
     #[error("no drone {0:?} in this flight")]
     Unknown(String),
+    /// The task running the drone's command panicked or was cancelled (id and cause).
     #[error("drone {0}: its command task ended abnormally")]
     Task(String),
 }
@@ -49,7 +62,9 @@ pub enum FlightError {
 /// Swarm-wide settings.
 #[derive(Debug, Clone, Default)]
 pub struct FlightConfig {
+    /// Controller settings shared by every drone (each gets its own drone's response).
     pub controller: ControllerConfig,
+    /// Separation, geofence and battery limits the safety monitor enforces.
     pub safety: SafetyConfig,
 }
 
@@ -69,8 +84,11 @@ enum Reference {
 /// Something that happened, for the operator and the report.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FlightEvent {
+    /// When it happened, seconds on the flight's clock ([`Flight::clock_s`]).
     pub t_s: f64,
+    /// Ids of the drones concerned.
     pub drones: Vec<String>,
+    /// What happened, for people to read.
     pub what: String,
 }
 
@@ -135,6 +153,7 @@ impl Drop for Flight {
 /// The reference of one drone now, for recorders.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReferenceNow {
+    /// Where the drone is asked to be (world frame) and its heading.
     pub target: Target,
     /// True while a trajectory is being flown (not before its start, not after its end).
     pub on_trajectory: bool,
@@ -174,6 +193,7 @@ impl Flight {
         Flight { inner, tasks }
     }
 
+    /// The drones' ids, in the order they were given to [`Flight::new`].
     pub fn ids(&self) -> Vec<String> {
         self.inner
             .pilots
@@ -195,6 +215,7 @@ impl Flight {
         self.inner.epoch.elapsed().as_secs_f64()
     }
 
+    /// Every event so far, oldest first.
     pub fn events(&self) -> Vec<FlightEvent> {
         lock(&self.inner.events).clone()
     }
@@ -207,6 +228,7 @@ impl Flight {
         }
     }
 
+    /// The swarm-wide settings now.
     pub fn config(&self) -> FlightConfig {
         lock(&self.inner.config).clone()
     }
@@ -244,12 +266,12 @@ impl Flight {
         out
     }
 
+    /// Connects each drone of `ids` (see [`Drone::connect`]); one result per id.
     pub async fn connect(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
         self.each(ids, |p, _| async move { Ok(p.drone.connect().await?) })
             .await
     }
 
-    /// Takes off, then holds the position reached.
     /// Takes off, then holds where the pose says the drone is. A drone with no pose yet (no pose
     /// source, or no picture localized so far) has still taken off: it hovers on its own, not
     /// under position control, until a command gives it a target, and the event says so.
@@ -272,6 +294,7 @@ impl Flight {
         .await
     }
 
+    /// Turns the control loop off, hovers and lands each drone of `ids`.
     pub async fn land(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
         self.each(ids, |p, _| async move {
             lock(&p.state).reference = Reference::Off;
@@ -281,6 +304,7 @@ impl Flight {
         .await
     }
 
+    /// Turns the control loop off and stops each drone's motors at once, wherever it is.
     pub async fn emergency(&self, ids: &[String]) -> Vec<(String, Result<(), FlightError>)> {
         self.each(ids, |p, _| async move {
             lock(&p.state).reference = Reference::Off;
@@ -481,6 +505,7 @@ impl Flight {
         self.inner.pilots[self.index(id).ok()?].source.latest()
     }
 
+    /// Drone `id`'s handle, for calls the flight does not wrap.
     pub fn drone(&self, id: &str) -> Option<&Arc<dyn Drone>> {
         self.index(id).ok().map(|i| &self.inner.pilots[i].drone)
     }

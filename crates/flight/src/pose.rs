@@ -30,14 +30,17 @@ impl PoseSource for SharedPose {
 /// How a pose stream differs from the truth.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StreamOptions {
+    /// Measurements per second.
     pub rate_hz: f64,
     /// Standard deviation of position noise per axis.
     pub noise_m: f64,
+    /// Standard deviation of heading noise, degrees.
     pub noise_yaw_deg: f64,
     /// Time from measurement to delivery.
     pub latency_s: f64,
     /// Probability that a measurement never arrives.
     pub dropout: f64,
+    /// Seed of the noise and dropout generator.
     pub seed: u64,
 }
 

@@ -15,6 +15,8 @@
 //!   the drone had at yaw 0 (x forward, y right); [`tello_velocity_in_body`] turns them into
 //!   the body's forward and right.
 
+#![warn(missing_docs)]
+
 pub mod rigid;
 
 use std::f64::consts::PI;
@@ -22,26 +24,34 @@ use std::f64::consts::PI;
 /// A position in metres.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Vec3 {
+    /// x component (metres).
     pub x: f64,
+    /// y component (metres).
     pub y: f64,
+    /// z component (metres).
     pub z: f64,
 }
 
 impl Vec3 {
+    /// The origin (the zero vector).
     pub const ZERO: Vec3 = Vec3 {
         x: 0.0,
         y: 0.0,
         z: 0.0,
     };
+    /// A vector from its components.
     pub fn new(x: f64, y: f64, z: f64) -> Vec3 {
         Vec3 { x, y, z }
     }
+    /// Euclidean length.
     pub fn norm(self) -> f64 {
         (self.x * self.x + self.y * self.y + self.z * self.z).sqrt()
     }
+    /// Every component multiplied by `k`.
     pub fn scale(self, k: f64) -> Vec3 {
         Vec3::new(self.x * k, self.y * k, self.z * k)
     }
+    /// Dot product with `o`.
     pub fn dot(self, o: Vec3) -> f64 {
         self.x * o.x + self.y * o.y + self.z * o.z
     }
@@ -72,11 +82,15 @@ impl std::ops::Mul<f64> for Vec3 {
 /// left out). This is `T_world_body` restricted to yaw.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Pose {
+    /// Position of the body origin in the world frame (metres).
     pub position_m: Vec3,
+    /// Heading: rotation of the body about the world's z axis, counter-clockwise positive
+    /// (radians, kept in (-pi, pi] by [`Pose::new`]).
     pub yaw_rad: f64,
 }
 
 impl Pose {
+    /// A pose from a world position (metres) and a yaw (radians, wrapped into (-pi, pi]).
     pub fn new(x_m: f64, y_m: f64, z_m: f64, yaw_rad: f64) -> Pose {
         Pose {
             position_m: Vec3::new(x_m, y_m, z_m),
@@ -104,6 +118,7 @@ impl Pose {
         )
     }
 
+    /// The yaw in degrees, counter-clockwise positive.
     pub fn yaw_deg(&self) -> f64 {
         self.yaw_rad.to_degrees()
     }
@@ -200,11 +215,14 @@ pub fn tello_velocity_from_body(forward_right: [f64; 2], yaw_deg: f64) -> [f64; 
 /// counter-clockwise positive): what the controller commands and a drone answers with.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BodyVelocity {
+    /// Linear velocity in the body frame (x forward, y left, z up; m/s).
     pub body_m_s: Vec3,
+    /// Yaw rate (deg/s, counter-clockwise positive).
     pub yaw_rate_deg_s: f64,
 }
 
 impl BodyVelocity {
+    /// No motion: hold position and heading.
     pub const HOVER: BodyVelocity = BodyVelocity {
         body_m_s: Vec3::ZERO,
         yaw_rate_deg_s: 0.0,

@@ -6,11 +6,14 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 /// A rigid pose `T_a_b`: rotation and translation (metres).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose3 {
+    /// Rotation taking frame b's axes into frame a's.
     pub rotation: Matrix3<f64>,
+    /// Origin of frame b expressed in frame a (metres).
     pub translation_m: Vector3<f64>,
 }
 
 impl Pose3 {
+    /// The identity transform (frames a and b coincide).
     pub fn identity() -> Pose3 {
         Pose3 {
             rotation: Matrix3::identity(),
@@ -57,6 +60,7 @@ impl Pose3 {
         [q.w, q.i, q.j, q.k]
     }
 
+    /// The inverse transform: `T_b_a` from `T_a_b`.
     #[inline]
     pub fn inverse(&self) -> Pose3 {
         let rt = self.rotation.transpose();
@@ -75,6 +79,7 @@ impl Pose3 {
         }
     }
 
+    /// A point given in frame b, expressed in frame a.
     #[inline]
     pub fn transform_point(&self, p: Vector3<f64>) -> Vector3<f64> {
         self.rotation * p + self.translation_m

@@ -40,19 +40,28 @@ impl Axis {
 /// that stick enough to tell).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Quality {
+    /// The log's name.
     pub log: String,
+    /// Rows that count: airborne, with sticks being sent (the first and last left out).
     pub samples: usize,
+    /// R^2 of the forward velocity.
     pub forward: Option<f64>,
+    /// R^2 of the rightward velocity.
     pub lateral: Option<f64>,
+    /// R^2 of the yaw rate.
     pub yaw: Option<f64>,
+    /// R^2 of the pitch against the forward stick.
     pub pitch: Option<f64>,
+    /// R^2 of the roll against the right stick.
     pub roll: Option<f64>,
 }
 
 /// The model and how well it explains each log it was fitted on.
 #[derive(Debug, Clone)]
 pub struct Identified {
+    /// The fitted model.
     pub response: Response,
+    /// How well it explains each log, in the order the logs were given.
     pub quality: Vec<Quality>,
 }
 

@@ -6,6 +6,8 @@
 //! It owns the telemetry reader, the fit and its quality (R^2 of the simulated against the
 //! logged response); it knows nothing of sockets, the simulator or the controller.
 
+#![warn(missing_docs)]
+
 mod fit;
 pub mod telemetry;
 
@@ -14,19 +16,28 @@ pub use telemetry::{Log, Row};
 
 use serde::{Deserialize, Serialize};
 
+/// Why telemetry could not be read or a model not converted.
 #[derive(Debug, thiserror::Error)]
 pub enum IdentifyError {
+    /// A file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// A telemetry log that is not the CSV expected, or too short to identify anything.
     #[error("{log}:{line}: {why}")]
     Format {
+        /// The log's name.
         log: String,
+        /// The line, from 1.
         line: usize,
+        /// What is wrong.
         why: String,
     },
+    /// A model that does not convert to or from TOML (the reason).
     #[error("{0}")]
     Model(String),
 }
@@ -36,9 +47,14 @@ pub enum IdentifyError {
 /// `u` the stick (-100..=100). Units: m/s (forward, lateral) or deg/s (yaw) per stick unit.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AxisResponse {
+    /// Dead time before the stick takes effect, s.
     pub delay_s: f64,
+    /// First-order time constant of the approach, s.
     pub tau_s: f64,
+    /// Stick units about zero that do nothing (0..100).
     pub deadband: f64,
+    /// `[g0, g1]`: beyond the deadband, the response per stick unit is `g0 + g1 * |u|` (units
+    /// above).
     pub gain: [f64; 2],
 }
 
@@ -95,7 +111,9 @@ impl AxisResponse {
 /// Tilt while a horizontal stick is held: `deg_per_unit * u` after `delay_s`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TiltResponse {
+    /// Dead time before the tilt follows the stick, s.
     pub delay_s: f64,
+    /// Tilt per stick unit, degrees.
     pub deg_per_unit: f64,
 }
 
@@ -115,15 +133,21 @@ pub struct HoverNoise {
 pub struct Response {
     /// The logs it was identified from.
     pub from: Vec<String>,
+    /// Forward velocity (body x, m/s) against the forward stick.
     pub forward: AxisResponse,
+    /// Rightward velocity (body, m/s) against the right stick.
     pub lateral: AxisResponse,
+    /// Clockwise yaw rate (deg/s) against the yaw stick.
     pub yaw: AxisResponse,
     /// Not identified (the logs hold almost no vertical stick): an assumption, written down so
     /// the simulator and the controller share it. See [`Response::ASSUMED_VERTICAL`].
     #[serde(default = "assumed_vertical")]
     pub vertical: AxisResponse,
+    /// Pitch while the forward stick is held.
     pub pitch: TiltResponse,
+    /// Roll while the right stick is held.
     pub roll: TiltResponse,
+    /// How a hover with the sticks at zero wanders.
     pub hover: HoverNoise,
 }
 
@@ -202,10 +226,13 @@ impl Response {
         ]
     }
 
+    /// The model as TOML, the form of `tello.toml` that the simulator loads.
     pub fn to_toml(&self) -> Result<String, IdentifyError> {
         toml::to_string(self).map_err(|e| IdentifyError::Model(e.to_string()))
     }
 
+    /// A model from its TOML; without a `[vertical]` table it takes
+    /// [`Response::ASSUMED_VERTICAL`].
     pub fn from_toml(text: &str) -> Result<Response, IdentifyError> {
         toml::from_str(text).map_err(|e| IdentifyError::Model(e.to_string()))
     }

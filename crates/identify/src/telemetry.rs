@@ -9,23 +9,30 @@ use std::path::Path;
 /// One logged row, in SI units and the Tello's own conventions (yaw clockwise).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
+    /// Time on the log's clock, s (`timestamp`, ms).
     pub t_s: f64,
     /// False where the app was not tracking: the sticks it logged may not have been sent.
     pub sticks_sent: bool,
     /// `rc a b c d`: right, forward, up, clockwise, each -100..=100.
     pub rc: [f64; 4],
+    /// Pitch, degrees (`pitch`).
     pub pitch_deg: f64,
+    /// Roll, degrees (`roll`).
     pub roll_deg: f64,
+    /// Heading, degrees, clockwise positive (`yaw`).
     pub yaw_deg: f64,
     /// Velocity in the frame of yaw 0 (x forward then, y right), m/s.
     pub v_m_s: [f64; 3],
+    /// Downward time-of-flight range, m (`tof`, cm; about 0.1 m on the ground).
     pub tof_m: f64,
 }
 
 /// One flight's rows, in time order.
 #[derive(Debug, Clone)]
 pub struct Log {
+    /// The log's name: its file name.
     pub name: String,
+    /// Its rows, time increasing.
     pub rows: Vec<Row>,
 }
 
@@ -46,6 +53,7 @@ const COLUMNS: [&str; 13] = [
 ];
 
 impl Log {
+    /// Reads the CSV file at `path` (see [`Log::parse`]); its file name becomes the log's name.
     pub fn load(path: &Path) -> Result<Log, IdentifyError> {
         let text = std::fs::read_to_string(path).map_err(|source| IdentifyError::Io {
             path: path.display().to_string(),

@@ -15,25 +15,37 @@ use vision::{
     VisionError,
 };
 
+/// Why a map could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
+    /// Feature extraction refused an image or the ORB options.
     #[error(transparent)]
     Vision(#[from] VisionError),
+    /// Bad options or input (no keyframes, a depth image of the wrong size, an inconsistent
+    /// result); the message says which.
     #[error("{0}")]
     Invalid(String),
 }
 
+/// How a map is built: features, vocabulary, stereo/depth limits and landmark fusion.
 #[derive(Debug, Clone, Copy)]
 pub struct BuildOptions {
+    /// The ORB extractor's settings (recorded in [`MapInfo`] for queries to match).
     pub orb: OrbOptions,
+    /// Children per node of a vocabulary trained here (at least 2).
     pub branching: u8,
+    /// Levels of a vocabulary trained here (at least 1).
     pub depth: u8,
     /// Depth of the vocabulary node that groups features for matching (the direct index).
     pub node_depth: u8,
+    /// Nearest depth along the optical axis a measured point may have (metres).
     pub min_depth_m: f64,
+    /// Farthest depth along the optical axis a measured point may have (metres).
     pub max_depth_m: f64,
     /// Largest distance of a right keypoint from the left one's epipolar line (level-0 pixels).
     pub epipolar_px: f64,
+    /// Largest reprojection error of a triangulated stereo point in either image (level-0
+    /// pixels, scaled by the keypoint's pyramid level).
     pub max_reprojection_px: f64,
     /// Largest Hamming distance of a match.
     pub max_hamming: u32,
@@ -43,7 +55,10 @@ pub struct BuildOptions {
     /// ground-truth poses may disagree by their calibration error (a hand-eye offset grows with
     /// the angle between views).
     pub fuse_max_angle_deg: f64,
+    /// ...and lie within this distance of the new keyframe's camera (metres).
     pub fuse_max_distance_m: f64,
+    /// How far from a landmark's projection a feature may lie to be fused with it (level-0
+    /// pixels, scaled by the feature's pyramid level).
     pub fuse_radius_px: f64,
 }
 
@@ -74,20 +89,26 @@ impl Default for BuildOptions {
 /// A calibrated stereo pair on a body.
 #[derive(Debug, Clone)]
 pub struct StereoRig {
+    /// The left camera, whose images become the keyframes.
     pub left: Camera,
+    /// The right camera.
     pub right: Camera,
+    /// `T_body_left`: the left camera's pose on the body.
     pub body_from_left: Pose3,
+    /// `T_body_right`: the right camera's pose on the body.
     pub body_from_right: Pose3,
 }
 
 /// What one keyframe added.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct KeyframeReport {
+    /// Features extracted.
     pub features: usize,
     /// Features given a 3D point (stereo or depth).
     pub points: usize,
     /// Features that joined an existing landmark.
     pub fused: usize,
+    /// Landmarks created from features with a point that joined none.
     pub new_landmarks: usize,
 }
 
@@ -95,10 +116,15 @@ pub struct KeyframeReport {
 /// measured for it, if any.
 #[derive(Debug, Clone)]
 pub struct MeasuredFeature {
+    /// The keypoint as detected, in raw (distorted) pixels.
     pub keypoint: Keypoint,
+    /// Its undistorted pixel (ideal pinhole).
     pub ideal_px: [f64; 2],
+    /// Its undistorted normalized image coordinates (x/z, y/z).
     pub normalized: [f64; 2],
+    /// Its ORB descriptor.
     pub descriptor: Descriptor,
+    /// The point measured for it in the camera frame (metres), if any.
     pub point_camera: Option<Vector3<f64>>,
 }
 
@@ -108,6 +134,8 @@ struct Accumulated {
     observations: Vec<(u32, u32)>,
 }
 
+/// Builds a map one keyframe at a time ([`MapBuilder::add_stereo`], [`MapBuilder::add_rgbd`]),
+/// then [`MapBuilder::finish`].
 pub struct MapBuilder {
     options: BuildOptions,
     orb: Orb,
@@ -116,6 +144,7 @@ pub struct MapBuilder {
     landmarks: Vec<Accumulated>,
 }
 
+/// `features` undistorted through `camera`, none yet with a measured point.
 pub fn undistorted(camera: &Camera, features: Features) -> Vec<MeasuredFeature> {
     features
         .keypoints
@@ -302,6 +331,8 @@ pub fn measure_depth(
 }
 
 impl MapBuilder {
+    /// An empty builder; `source` is recorded in [`MapInfo::source`]. Fails on options that
+    /// make no vocabulary or no ORB extractor.
     pub fn new(options: BuildOptions, source: &str) -> Result<MapBuilder, BuildError> {
         if options.depth == 0 || options.branching < 2 || options.node_depth > options.depth {
             return Err(BuildError::Invalid(
@@ -317,6 +348,7 @@ impl MapBuilder {
         })
     }
 
+    /// Keyframes added so far.
     pub fn keyframes(&self) -> usize {
         self.keyframes.len()
     }

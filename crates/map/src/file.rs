@@ -6,30 +6,57 @@ use crate::Map;
 use std::io::Write;
 use std::path::Path;
 
+/// The first 8 bytes of every map file.
 pub const MAGIC: &[u8; 8] = b"AIRSWMAP";
 /// Bumped whenever the payload's layout changes; older or newer files are refused by name.
 pub const FORMAT_VERSION: u32 = 2;
 const HEADER_BYTES: usize = 24;
 
+/// Why a map could not be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum MapFileError {
     /// The caller names the file (`loading PATH: ...`); `path` is kept for programs.
     #[error("{error}")]
-    Io { path: String, error: std::io::Error },
+    Io {
+        /// The file read or written.
+        path: String,
+        /// What the system said.
+        error: std::io::Error,
+    },
+    /// Shorter than the header, or another magic.
     #[error("not an AirSwarm map (the file does not start with {MAGIC:?})")]
     NotAMap,
+    /// Written in another format version than [`FORMAT_VERSION`].
     #[error("map format version {found}, this build reads version {FORMAT_VERSION}: rebuild the map with `airswarm map build`")]
-    Version { found: u32 },
+    Version {
+        /// The file's version.
+        found: u32,
+    },
+    /// The payload is shorter or longer than the header announces.
     #[error("the map file is truncated: {expected} payload bytes announced, {found} present")]
-    Truncated { expected: u64, found: u64 },
+    Truncated {
+        /// Payload bytes announced.
+        expected: u64,
+        /// Payload bytes present.
+        found: u64,
+    },
+    /// The payload's CRC-32 is not the header's.
     #[error("the map file is damaged: checksum {found:08x}, expected {expected:08x}")]
-    Checksum { expected: u32, found: u32 },
+    Checksum {
+        /// The header's CRC-32.
+        expected: u32,
+        /// The payload's CRC-32.
+        found: u32,
+    },
+    /// The payload does not decode, or refers to things that do not exist ([`Map::validate`]).
     #[error("the map file's contents are inconsistent: {0}")]
     Invalid(String),
+    /// The map could not be serialized.
     #[error("could not encode the map: {0}")]
     Encode(String),
 }
 
+/// The map as a file's bytes: header then payload.
 pub fn to_bytes(map: &Map) -> Result<Vec<u8>, MapFileError> {
     let payload = bincode::serialize(map).map_err(|e| MapFileError::Encode(e.to_string()))?;
     let mut out = Vec::with_capacity(HEADER_BYTES + payload.len());
@@ -41,6 +68,7 @@ pub fn to_bytes(map: &Map) -> Result<Vec<u8>, MapFileError> {
     Ok(out)
 }
 
+/// Reads a map from a file's bytes, checking the header, the checksum and every reference.
 pub fn from_bytes(bytes: &[u8]) -> Result<Map, MapFileError> {
     if bytes.len() < HEADER_BYTES || &bytes[..8] != MAGIC {
         return Err(MapFileError::NotAMap);
@@ -94,6 +122,7 @@ pub fn save(map: &Map, path: &Path) -> Result<(), MapFileError> {
     std::fs::rename(&tmp, path).map_err(io)
 }
 
+/// Reads and checks the map file at `path` ([`from_bytes`]).
 pub fn load(path: &Path) -> Result<Map, MapFileError> {
     let bytes = std::fs::read(path).map_err(|error| MapFileError::Io {
         path: path.display().to_string(),

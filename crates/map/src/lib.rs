@@ -6,6 +6,8 @@
 //!
 //! It knows features and geometry, not datasets, video links or drones.
 
+#![warn(missing_docs)]
+
 pub mod build;
 pub mod file;
 pub mod vocabulary;
@@ -22,7 +24,9 @@ pub const NO_LANDMARK: u32 = u32::MAX;
 /// A pose as stored: translation (m) and unit quaternion (w, x, y, z).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StoredPose {
+    /// Translation x, y, z (metres).
     pub translation_m: [f64; 3],
+    /// Rotation as a quaternion w, x, y, z (unit when written; normalised when read).
     pub rotation_wxyz: [f64; 4],
 }
 
@@ -37,6 +41,7 @@ impl From<&Pose3> for StoredPose {
 }
 
 impl StoredPose {
+    /// The pose; `None` for a zero or non-finite quaternion or a non-finite translation.
     pub fn pose(&self) -> Option<Pose3> {
         let [w, x, y, z] = self.rotation_wxyz;
         let [tx, ty, tz] = self.translation_m;
@@ -47,12 +52,19 @@ impl StoredPose {
 /// A calibrated camera as stored: pinhole plus plumb_bob distortion of the raw image.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
+    /// Horizontal focal length, pixels.
     pub fx: f64,
+    /// Vertical focal length, pixels.
     pub fy: f64,
+    /// Principal point's column, pixels.
     pub cx: f64,
+    /// Principal point's row, pixels.
     pub cy: f64,
+    /// plumb_bob coefficients k1, k2, p1, p2, k3.
     pub distortion: [f64; 5],
 }
 
@@ -71,6 +83,7 @@ impl From<&camera::Camera> for Intrinsics {
 }
 
 impl Intrinsics {
+    /// As a [`camera::Camera`] (with an empty name), to undistort with.
     pub fn camera(&self) -> camera::Camera {
         camera::Camera {
             name: String::new(),
@@ -84,6 +97,7 @@ impl Intrinsics {
         }
     }
 
+    /// The pinhole part, for undistorted pixels.
     pub fn pinhole(&self) -> Pinhole {
         Pinhole {
             fx: self.fx,
@@ -94,20 +108,27 @@ impl Intrinsics {
     }
 }
 
+/// One image of the map: its pose, camera and features, with the landmark each feature sees.
+/// The per-keypoint vectors all have the same length and order.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Keyframe {
     /// Stamp of the image it was made from (seconds) and its index in that sequence.
     pub stamp_s: f64,
+    /// Index of that image in its sequence.
     pub source_index: u32,
     /// `T_world_camera`.
     pub world_from_camera: StoredPose,
+    /// The camera that took the image (raw, distorted pixels).
     pub camera: Intrinsics,
+    /// ORB keypoints, in the raw image's pixels.
     pub keypoints: Vec<Keypoint>,
     /// Keypoints in undistorted (ideal pinhole) pixels, same order.
     pub undistorted_px: Vec<[f32; 2]>,
+    /// Each keypoint's ORB descriptor.
     pub descriptors: Vec<Descriptor>,
     /// The landmark each keypoint observes, or [`NO_LANDMARK`].
     pub landmarks: Vec<u32>,
+    /// TF-IDF bag-of-words vector of the descriptors, sorted by word, L1-normalised.
     pub bow: BowVector,
     /// Each keypoint's vocabulary node at [`Map::node_depth`] (the direct index).
     pub nodes: Vec<u32>,
@@ -124,8 +145,10 @@ pub struct Keyframe {
 /// `bf / fx` for the Kinect).
 pub const RGBD_VIRTUAL_BASELINE_M: f64 = 0.075;
 
+/// A 3D point of the scene and the keyframe keypoints that observe it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Landmark {
+    /// Position in the world frame (metres).
     pub position_w: [f64; 3],
     /// The observation descriptor closest to all the others.
     pub descriptor: Descriptor,
@@ -134,6 +157,7 @@ pub struct Landmark {
 }
 
 impl Landmark {
+    /// [`Landmark::position_w`] as a vector.
     pub fn position(&self) -> Vector3<f64> {
         Vector3::new(self.position_w[0], self.position_w[1], self.position_w[2])
     }
@@ -142,20 +166,31 @@ impl Landmark {
 /// Where a map came from, for people reading it later.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct MapInfo {
+    /// What it was built from, in words (e.g. `TUM RGB-D <folder>`).
     pub source: String,
+    /// The program and version that wrote it.
     pub created_by: String,
-    /// How the features were extracted (so queries can match it).
+    /// How the features were extracted (so queries can match it): ORB's feature count...
     pub orb_features: u32,
+    /// ...its pyramid's scale factor...
     pub orb_scale_factor: f32,
+    /// ...and its number of pyramid levels.
     pub orb_levels: u8,
 }
 
+/// A prior map: keyframes, landmarks, the vocabulary and the inverted index (the payload of a
+/// `.map` file; see docs/map-format.md).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Map {
+    /// Where the map came from.
     pub info: MapInfo,
+    /// The bag-of-words vocabulary the keyframes' vectors and nodes refer to.
     pub vocabulary: Vocabulary,
+    /// The vocabulary level whose nodes group features for matching ([`Keyframe::nodes`]).
     pub node_depth: u8,
+    /// The keyframes; landmarks and the index refer to them by position.
     pub keyframes: Vec<Keyframe>,
+    /// The landmarks; keyframes refer to them by position.
     pub landmarks: Vec<Landmark>,
     /// For each word, the keyframes containing it and its weight there.
     pub inverted_index: Vec<Vec<(u32, f32)>>,

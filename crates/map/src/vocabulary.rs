@@ -15,6 +15,7 @@ struct Node {
     depth: u8,
 }
 
+/// A tree of descriptor clusters whose leaves are the words, with each word's IDF weight.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Vocabulary {
     branching: u8,
@@ -174,14 +175,17 @@ impl Vocabulary {
         voc
     }
 
+    /// Number of words (leaves).
     pub fn words(&self) -> usize {
         self.idf.len()
     }
 
+    /// Most children per node.
     pub fn branching(&self) -> u8 {
         self.branching
     }
 
+    /// Most levels below the root (a leaf may stop sooner).
     pub fn depth(&self) -> u8 {
         self.depth
     }

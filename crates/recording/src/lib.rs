@@ -9,6 +9,8 @@
 //! or poses estimated. A folder's ground truth is found here ([`folder_ground_truth`]) but only
 //! ever used to score or to survey.
 
+#![warn(missing_docs)]
+
 pub use bag::{Cameras, Rig, TopicChoice};
 use camera::Camera;
 use dataset::accelerometer::Reading;
@@ -18,31 +20,53 @@ use geometry::rigid::Pose3;
 use nalgebra::Matrix3;
 use std::path::{Path, PathBuf};
 
+/// Why a recording could not be opened or read.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
+    /// A folder's files (index, images, calibration) could not be read.
     #[error(transparent)]
     Dataset(#[from] dataset::DatasetError),
+    /// The camera calibration given could not be read.
     #[error(transparent)]
     Camera(#[from] camera::CameraError),
+    /// A bag could not be opened or read.
     #[error(transparent)]
     Bag(#[from] bag::BagError),
+    /// The recording and its options do not fit together (a depth image of another size than
+    /// its picture, a camera given where the recording has its own).
     #[error("{0}")]
     Invalid(String),
 }
 
+/// A recording to open, by kind and place.
 #[derive(Debug, Clone)]
 pub enum Recording {
     /// A EuRoC MAV folder (the one holding `mav0`): cam0 left, cam1 right.
-    Euroc { dir: PathBuf },
+    Euroc {
+        /// The folder holding `mav0`.
+        dir: PathBuf,
+    },
     /// A TUM RGB-D folder and its camera's calibration (ROS camera_info YAML).
-    Tum { dir: PathBuf, camera: PathBuf },
+    Tum {
+        /// The sequence folder (holding `rgb.txt` and `depth.txt`).
+        dir: PathBuf,
+        /// The camera_info YAML of its camera.
+        camera: PathBuf,
+    },
     /// A rosbag2 folder, `.mcap` or `.db3` and the topics chosen in it.
-    Bag { path: PathBuf, topics: TopicChoice },
+    Bag {
+        /// The bag folder or its storage file.
+        path: PathBuf,
+        /// Which topics carry the pictures.
+        topics: TopicChoice,
+    },
     /// A Tello flight folder ([`dataset::tello`]; `camera`, a ROS camera_info YAML, replaces
     /// its `calib.txt`), or a Tello's recording as `airswarm run --video --record` writes it
     /// ([`bag::tello`]: MCAP or a rosbag2 folder; its camera_info gives the camera).
     Tello {
+        /// The flight folder, or the recording (MCAP file or rosbag2 folder).
         dir: PathBuf,
+        /// A camera_info YAML replacing a folder's `calib.txt` (refused for a recording).
         camera: Option<PathBuf>,
     },
 }
@@ -71,15 +95,22 @@ struct Pending {
 /// A frame read: the tracked picture and the right picture or the depth.
 #[derive(Debug, Clone)]
 pub struct Loaded {
+    /// The frame's index in the recording (what a [`FrameSpec`] selects by).
     pub index: usize,
+    /// Its stamp (seconds, the recording's clock).
     pub stamp_s: f64,
+    /// The tracked picture (the left one of a stereo pair).
     pub image: GrayImage,
+    /// The right picture or the depth, if the recording has either.
     pub second: LoadedSecond,
 }
 
+/// What comes with a frame's tracked picture.
 #[derive(Debug, Clone)]
 pub enum LoadedSecond {
+    /// A stereo recording's right picture.
     Right(GrayImage),
+    /// An RGB-D recording's depth image (same size as the picture).
     Depth(DepthImage),
     /// A monocular recording's frame.
     None,
@@ -88,9 +119,11 @@ pub enum LoadedSecond {
 /// What the stream yields.
 #[derive(Debug, Clone)]
 pub enum Item {
+    /// A frame read.
     Frame(Loaded),
     /// A selected frame with no right image (stereo) or no depth (RGB-D).
     Skipped {
+        /// The frame's index in the recording.
         index: usize,
     },
 }
@@ -122,9 +155,11 @@ enum Source {
 /// A recording's IMU as stereo-inertial tracking takes it.
 #[derive(Debug, Clone)]
 pub struct RecordedImu {
+    /// Gyroscope and accelerometer samples, in file order (stamps on the frames' clock).
     pub samples: Vec<dataset::imu::ImuSample>,
     /// `T_camera_imu` of the tracked camera.
     pub camera_from_imu: Pose3,
+    /// The IMU's noise model (a bag's is a consumer MEMS part's default at its message rate).
     pub noise: dataset::imu::ImuNoise,
     /// Rows that could not be read (counted, not used).
     pub unreadable_rows: usize,
@@ -133,6 +168,7 @@ pub struct RecordedImu {
 /// The opened recording: the sensor, what it holds and how to read it.
 #[derive(Debug, Clone)]
 pub struct Opened {
+    /// The cameras: a stereo rig, an RGB-D camera or a single camera.
     pub cameras: Cameras,
     /// Frames selected (for a bag: pictures on its tracked topic that the selection takes,
     /// before pairing).
@@ -152,10 +188,13 @@ pub struct Opened {
     /// A Tello recording's state (a folder's one per frame, a recording's as the drone sent
     /// it), stamped on the frames' clock and in order: for a monocular map's scale.
     pub tello_state: Option<Vec<dataset::tello::TelloState>>,
+    /// What was opened, in words, for messages and reports.
     pub description: String,
     source: Source,
 }
 
+/// Opens a recording: reads its cameras, rig, IMU or Tello state, and which of the `frames`
+/// selected it holds; the pictures themselves are read by [`Opened::read`].
 pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, RecordingError> {
     match recording {
         Recording::Euroc { dir } => {

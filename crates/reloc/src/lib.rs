@@ -7,6 +7,8 @@
 //!
 //! It knows maps, cameras and images, not video links or drones.
 
+#![warn(missing_docs)]
+
 use camera::Camera;
 use geometry::rigid::Pose3;
 use map::{Map, NO_LANDMARK};
@@ -19,29 +21,41 @@ use vision::{
     VisionError,
 };
 
+/// Why a frame could not be processed (a frame that does not localize is not an error:
+/// [`Quality::Lost`]).
 #[derive(Debug, thiserror::Error)]
 pub enum RelocError {
+    /// Feature extraction refused the image or the ORB options.
     #[error(transparent)]
     Vision(#[from] VisionError),
+    /// The image's size is not the camera's.
     #[error("the image is {got_w}x{got_h}, the camera {want_w}x{want_h}")]
     Size {
+        /// Image width, pixels.
         got_w: usize,
+        /// Image height, pixels.
         got_h: usize,
+        /// The camera's width, pixels.
         want_w: u32,
+        /// The camera's height, pixels.
         want_h: u32,
     },
 }
 
+/// Settings of the [`Relocalizer`]: features, retrieval, matching, PnP and the success rule.
 #[derive(Debug, Clone, Copy)]
 pub struct RelocOptions {
+    /// The query's ORB extractor (best matching the map's, [`map::MapInfo`]).
     pub orb: OrbOptions,
     /// Keyframes retrieved by bag-of-words and matched...
     pub candidates: usize,
     /// ...of those scoring at least this fraction of the best.
     pub min_score_ratio: f32,
+    /// Largest Hamming distance of a match.
     pub max_hamming: u32,
     /// Best match must be this much closer than the second best.
     pub ratio: f32,
+    /// PnP + RANSAC settings.
     pub pnp: PnpOptions,
     /// Search radius of the projection-guided matching (level-0 pixels, scaled by level).
     pub guided_radius_px: f64,
@@ -85,20 +99,28 @@ impl Default for RelocOptions {
     }
 }
 
+/// How well a frame localized, by its inlier count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Quality {
+    /// At least [`RelocOptions::good_inliers`].
     Good,
+    /// At least [`RelocOptions::min_inliers`], fewer than the good count.
     Weak,
+    /// Not localized: fewer than [`RelocOptions::min_inliers`], or no consensus at all.
     Lost,
 }
 
 /// Time spent in each stage of one frame.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StageTimes {
+    /// ORB extraction and undistortion (zero when the features were given).
     pub extract: Duration,
+    /// Bag-of-words retrieval, or choosing the keyframes near the prediction when tracking.
     pub retrieve: Duration,
+    /// Matching features to landmarks.
     pub matching: Duration,
+    /// RANSAC, guided search and refinement.
     pub pnp: Duration,
 }
 
@@ -107,15 +129,19 @@ pub struct StageTimes {
 pub struct Localization {
     /// `T_world_camera`, when localized.
     pub world_from_camera: Option<Pose3>,
+    /// Good, weak or lost.
     pub quality: Quality,
+    /// Inliers of the final pose (0 when no pose was found).
     pub inliers: usize,
     /// Correspondences the RANSAC started from.
     pub matches: usize,
+    /// Features extracted from the image.
     pub features: usize,
     /// The best retrieved keyframe and its score.
     pub best_keyframe: Option<(u32, f32)>,
     /// Solved from the tracking prior (true), or on its own (false).
     pub tracked: bool,
+    /// Time spent in each stage.
     pub times: StageTimes,
     /// The inliers of the final pose: (query feature, map landmark).
     pub matched: Vec<(u32, u32)>,
@@ -133,6 +159,7 @@ struct Query {
     features: Features,
 }
 
+/// Localizes single frames against one prior map; shared by reference across threads.
 pub struct Relocalizer {
     map: Arc<Map>,
     options: RelocOptions,
@@ -152,10 +179,12 @@ fn angle_bin(delta_deg: f32) -> usize {
 }
 
 impl Relocalizer {
+    /// A relocalizer against `map`.
     pub fn new(map: Arc<Map>, options: RelocOptions) -> Relocalizer {
         Relocalizer { map, options }
     }
 
+    /// The map it localizes against.
     pub fn map(&self) -> &Map {
         &self.map
     }
@@ -716,6 +745,7 @@ pub struct PositionFilter {
     /// smooths less. The default is a drone flying letters: about 0.3 m/s^2 for a second at
     /// each corner.
     pub acceleration_density: f64,
+    /// A fix more than this long (seconds) after the last one restarts the filter.
     pub max_gap_s: f64,
     state: Option<FilterState>,
 }
@@ -812,7 +842,9 @@ pub struct Tracker {
     /// `(stamp_s, T_world_camera)` of the last fix and the one before.
     last: Option<(f64, Pose3)>,
     before: Option<(f64, Pose3)>,
+    /// With no fix for this long (seconds), pictures are solved on their own again.
     pub max_gap_s: f64,
+    /// Smooths the tracked positions ([`Estimator::Tracking`] only).
     pub filter: PositionFilter,
 }
 

@@ -9,6 +9,8 @@
 //! calibration and decoded video frames; it knows nothing of the simulator, of H.264 or of
 //! Tello datagrams.
 
+#![warn(missing_docs)]
+
 pub mod listen;
 pub mod msg;
 pub mod record;
@@ -28,14 +30,19 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::watch;
 
+/// Why the ROS 2 interface could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum RosError {
+    /// DDS or ros2-client failed to create the participant, node, a topic, service or thread.
     #[error("ROS 2 participant: {0}")]
     Create(String),
+    /// A drone's name cannot be a ROS 2 namespace.
     #[error("drone name {0:?} is not a valid ROS 2 namespace (letters, digits and underscores, not starting with a digit)")]
     Name(String),
+    /// A requested network interface is missing: its name, and the interfaces there are.
     #[error("network interface {0:?} does not exist here (interfaces: {1})")]
     Interface(String, String),
+    /// The recording failed.
     #[error(transparent)]
     Record(#[from] record::RecordError),
 }
@@ -63,13 +70,16 @@ impl std::str::FromStr for ServiceMapping {
     }
 }
 
+/// How the ROS 2 interface runs.
 #[derive(Clone)]
 pub struct RosOptions {
+    /// The DDS domain (`ROS_DOMAIN_ID`).
     pub domain_id: u16,
     /// Network interfaces DDS uses (names, `lo` allowed); `None`: every non-loopback one.
     pub interfaces: Option<Vec<String>>,
     /// Join ROS 2 over DDS; without it only the recording is written.
     pub dds: bool,
+    /// How services are carried, to match the peers' RMW.
     pub services: ServiceMapping,
     /// Payload bytes per RTPS fragment: a 960x720 rgb8 image is 2 MB, and every fragment is a
     /// datagram; larger fragments cost far less CPU but are split by IP on a 1500-byte MTU.
@@ -78,6 +88,7 @@ pub struct RosOptions {
     pub cmd_vel_timeout: Duration,
     /// Battery and link status period.
     pub status_period: Duration,
+    /// Where every published and received message is also recorded, if anywhere.
     pub record: Option<Arc<Recorder>>,
 }
 
@@ -104,13 +115,16 @@ pub struct RosDrone {
     pub name: String,
     /// Decoded video, published as `image_raw` with `camera_info` from `camera`.
     pub video: Option<watch::Receiver<Option<video::receiver::Frame>>>,
+    /// Its camera's calibration, published as `camera_info`.
     pub camera: camera::Camera,
 }
 
 /// Messages and requests handled, per topic or service (`/tello1/cmd_vel`, ...).
 #[derive(Debug, Default, Clone)]
 pub struct RosCounts {
+    /// Messages published (and service replies sent), by topic or service.
     pub published: HashMap<String, u64>,
+    /// Messages and requests received, by topic or service.
     pub received: HashMap<String, u64>,
     /// Publications and service replies DDS refused (a full reliable queue).
     pub publish_errors: u64,
@@ -284,6 +298,7 @@ impl RosInterface {
         })
     }
 
+    /// What was handled so far.
     pub fn counts(&self) -> RosCounts {
         self.counts.lock().map(|c| c.clone()).unwrap_or_default()
     }

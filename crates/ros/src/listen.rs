@@ -20,6 +20,7 @@ pub use bag::live::Carries;
 /// Where to listen.
 #[derive(Debug, Clone, Default)]
 pub struct ListenOptions {
+    /// The DDS domain (`ROS_DOMAIN_ID`).
     pub domain_id: u16,
     /// Network interfaces DDS uses; `None`: every non-loopback one.
     pub interfaces: Option<Vec<String>>,

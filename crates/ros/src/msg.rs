@@ -9,8 +9,11 @@ use serde::{Deserialize, Serialize, Serializer};
 /// field types are written fully qualified (`std_msgs/Header`) so [`crate::schema`] can follow
 /// them.
 pub trait RosMessage: Serialize {
+    /// The ROS package (`geometry_msgs`).
     const PACKAGE: &'static str;
+    /// The message's name in its package (`PoseStamped`).
     const NAME: &'static str;
+    /// The `.msg` definition text, constants included.
     const DEFINITION: &'static str;
 }
 
@@ -68,13 +71,17 @@ pub const NESTED: &[(&str, &str)] = &[
     ("diagnostic_msgs/KeyValue", "string key\nstring value\n"),
 ];
 
+/// builtin_interfaces/Time: a stamp in Unix time.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Time {
+    /// `sec`: whole seconds since the Unix epoch.
     pub sec: i32,
+    /// `nanosec`: the nanoseconds past `sec` (0 to 999 999 999).
     pub nanosec: u32,
 }
 
 impl Time {
+    /// The stamp of `t` Unix seconds, rounded to the nanosecond.
     pub fn from_unix_s(t: f64) -> Time {
         let sec = t.floor();
         Time {
@@ -83,19 +90,23 @@ impl Time {
         }
     }
 
+    /// The system clock now.
     pub fn now() -> Time {
         Time::from_unix_s(unix_now_s())
     }
 
+    /// As Unix seconds.
     pub fn unix_s(&self) -> f64 {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }
 
+    /// As Unix nanoseconds (a stamp before 1970 counts from 0).
     pub fn unix_ns(&self) -> u64 {
         (self.sec.max(0) as u64) * 1_000_000_000 + self.nanosec as u64
     }
 }
 
+/// The system clock as Unix seconds (0 if it is set before 1970).
 pub fn unix_now_s() -> f64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -106,15 +117,20 @@ pub fn unix_now_s() -> f64 {
 /// std_msgs/Header
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct Header {
+    /// `stamp`: when the data was measured (Unix time).
     pub stamp: Time,
+    /// `frame_id`: the tf frame the data is expressed in (`tello1/base_link`).
     pub frame_id: String,
 }
 
 /// geometry_msgs/Point, Vector3 (same layout)
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Vector3 {
+    /// `x`.
     pub x: f64,
+    /// `y`.
     pub y: f64,
+    /// `z`.
     pub z: f64,
 }
 
@@ -137,9 +153,13 @@ impl From<Vector3> for geometry::Vec3 {
 /// geometry_msgs/Quaternion
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Quaternion {
+    /// `x`: vector part.
     pub x: f64,
+    /// `y`: vector part.
     pub y: f64,
+    /// `z`: vector part.
     pub z: f64,
+    /// `w`: scalar part (1 for no rotation).
     pub w: f64,
 }
 
@@ -164,14 +184,18 @@ impl Quaternion {
 /// geometry_msgs/Pose
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Pose {
+    /// `position` (geometry_msgs/Point), m.
     pub position: Vector3,
+    /// `orientation`.
     pub orientation: Quaternion,
 }
 
 /// geometry_msgs/PoseStamped
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct PoseStamped {
+    /// `header`: stamp and the frame `pose` is in.
     pub header: Header,
+    /// `pose`.
     pub pose: Pose,
 }
 ros_message!(
@@ -184,7 +208,9 @@ ros_message!(
 /// geometry_msgs/Twist
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Twist {
+    /// `linear`: velocity, m/s.
     pub linear: Vector3,
+    /// `angular`: angular velocity about x, y, z, rad/s.
     pub angular: Vector3,
 }
 ros_message!(
@@ -211,23 +237,31 @@ impl Serialize for Covariance {
 /// geometry_msgs/PoseWithCovariance
 #[derive(Serialize, Debug, Clone, Copy, PartialEq)]
 pub struct PoseWithCovariance {
+    /// `pose`.
     pub pose: Pose,
+    /// `covariance`: over x, y, z and rotation about x, y, z.
     pub covariance: Covariance,
 }
 
 /// geometry_msgs/TwistWithCovariance
 #[derive(Serialize, Debug, Clone, Copy, PartialEq)]
 pub struct TwistWithCovariance {
+    /// `twist`.
     pub twist: Twist,
+    /// `covariance`: over the linear then the angular components.
     pub covariance: Covariance,
 }
 
 /// nav_msgs/Odometry
 #[derive(Serialize, Debug, Clone, PartialEq)]
 pub struct Odometry {
+    /// `header`: stamp and the frame `pose` is in.
     pub header: Header,
+    /// `child_frame_id`: the frame `twist` is in (the body's).
     pub child_frame_id: String,
+    /// `pose`: the body in the header's frame.
     pub pose: PoseWithCovariance,
+    /// `twist`: the body's velocity in `child_frame_id`.
     pub twist: TwistWithCovariance,
 }
 ros_message!(
@@ -240,21 +274,27 @@ ros_message!(
 /// geometry_msgs/Transform
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Transform {
+    /// `translation`, m.
     pub translation: Vector3,
+    /// `rotation`.
     pub rotation: Quaternion,
 }
 
 /// geometry_msgs/TransformStamped
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TransformStamped {
+    /// `header`: stamp and the parent frame.
     pub header: Header,
+    /// `child_frame_id`: the frame the transform places in the parent.
     pub child_frame_id: String,
+    /// `transform`: the child frame's pose in the parent.
     pub transform: Transform,
 }
 
 /// tf2_msgs/TFMessage
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TfMessage {
+    /// `transforms`.
     pub transforms: Vec<TransformStamped>,
 }
 ros_message!(
@@ -282,12 +322,19 @@ fn cdr_bytes<S: Serializer>(data: &[u8], s: S) -> Result<S::Ok, S::Error> {
 /// sensor_msgs/Image
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct Image {
+    /// `header`: capture time and the camera's optical frame.
     pub header: Header,
+    /// `height`: rows, pixels.
     pub height: u32,
+    /// `width`: columns, pixels.
     pub width: u32,
+    /// `encoding`: pixel layout (`rgb8`, `mono8`, ...).
     pub encoding: String,
+    /// `is_bigendian`: byte order of multi-byte pixels (1: big-endian).
     pub is_bigendian: u8,
+    /// `step`: bytes per row.
     pub step: u32,
+    /// `data`: `step * height` bytes, row by row.
     #[serde(serialize_with = "cdr_bytes")]
     pub data: Vec<u8>,
 }
@@ -301,8 +348,11 @@ ros_message!(
 /// sensor_msgs/CompressedImage
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct CompressedImage {
+    /// `header`: capture time and the camera's optical frame.
     pub header: Header,
+    /// `format`: the compression (`jpeg`, `png`, ...).
     pub format: String,
+    /// `data`: the compressed picture.
     #[serde(serialize_with = "cdr_bytes")]
     pub data: Vec<u8>,
 }
@@ -316,12 +366,19 @@ ros_message!(
 /// sensor_msgs/Imu
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct Imu {
+    /// `header`: measurement time and the IMU's frame.
     pub header: Header,
+    /// `orientation`.
     pub orientation: Quaternion,
+    /// `orientation_covariance`: row-major 3x3 about x, y, z (element 0 = -1: no orientation).
     pub orientation_covariance: [f64; 9],
+    /// `angular_velocity`, rad/s.
     pub angular_velocity: Vector3,
+    /// `angular_velocity_covariance`: row-major 3x3.
     pub angular_velocity_covariance: [f64; 9],
+    /// `linear_acceleration`, m/s^2.
     pub linear_acceleration: Vector3,
+    /// `linear_acceleration_covariance`: row-major 3x3.
     pub linear_acceleration_covariance: [f64; 9],
 }
 ros_message!(
@@ -334,26 +391,42 @@ ros_message!(
 /// sensor_msgs/RegionOfInterest
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq)]
 pub struct RegionOfInterest {
+    /// `x_offset`: leftmost pixel of the region.
     pub x_offset: u32,
+    /// `y_offset`: topmost pixel of the region.
     pub y_offset: u32,
+    /// `height`, pixels (0: the full image).
     pub height: u32,
+    /// `width`, pixels (0: the full image).
     pub width: u32,
+    /// `do_rectify`: whether the region is to be rectified.
     pub do_rectify: bool,
 }
 
 /// sensor_msgs/CameraInfo
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct CameraInfo {
+    /// `header`: the image's stamp and the camera's optical frame.
     pub header: Header,
+    /// `height`: rows of the calibrated image, pixels.
     pub height: u32,
+    /// `width`: columns of the calibrated image, pixels.
     pub width: u32,
+    /// `distortion_model` (`plumb_bob`: k1, k2, t1, t2, k3).
     pub distortion_model: String,
+    /// `d`: the distortion coefficients.
     pub d: Vec<f64>,
+    /// `k`: the intrinsic matrix, row-major 3x3 (fx, 0, cx; 0, fy, cy; 0, 0, 1).
     pub k: [f64; 9],
+    /// `r`: the rectification rotation, row-major 3x3 (identity for a monocular camera).
     pub r: [f64; 9],
+    /// `p`: the projection matrix, row-major 3x4.
     pub p: [f64; 12],
+    /// `binning_x`: horizontal binning (0 or 1: none).
     pub binning_x: u32,
+    /// `binning_y`: vertical binning (0 or 1: none).
     pub binning_y: u32,
+    /// `roi`: the region of the full image that was captured.
     pub roi: RegionOfInterest,
 }
 ros_message!(
@@ -366,22 +439,37 @@ ros_message!(
 /// sensor_msgs/BatteryState
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct BatteryState {
+    /// `header`: measurement time and the drone's frame.
     pub header: Header,
+    /// `voltage`, V (NaN: not measured).
     pub voltage: f32,
+    /// `temperature`, degrees Celsius (NaN: not measured).
     pub temperature: f32,
+    /// `current`, A, negative while discharging (NaN: not measured).
     pub current: f32,
+    /// `charge`, Ah (NaN: not measured).
     pub charge: f32,
+    /// `capacity`: the charge when full, Ah (NaN: not measured).
     pub capacity: f32,
+    /// `design_capacity`: the capacity when new, Ah.
     pub design_capacity: f32,
-    /// 0..1
+    /// `percentage`: charge, 0..1
     pub percentage: f32,
+    /// `power_supply_status` (`POWER_SUPPLY_STATUS_*`).
     pub power_supply_status: u8,
+    /// `power_supply_health` (`POWER_SUPPLY_HEALTH_*`).
     pub power_supply_health: u8,
+    /// `power_supply_technology` (`POWER_SUPPLY_TECHNOLOGY_*`).
     pub power_supply_technology: u8,
+    /// `present`: a battery is fitted.
     pub present: bool,
+    /// `cell_voltage`: per cell, V (empty: unknown).
     pub cell_voltage: Vec<f32>,
+    /// `cell_temperature`: per cell, degrees Celsius (empty: unknown).
     pub cell_temperature: Vec<f32>,
+    /// `location`: where the battery sits.
     pub location: String,
+    /// `serial_number`.
     pub serial_number: String,
 }
 ros_message!(
@@ -391,9 +479,11 @@ ros_message!(
     "uint8 POWER_SUPPLY_STATUS_UNKNOWN=0\nuint8 POWER_SUPPLY_STATUS_CHARGING=1\nuint8 POWER_SUPPLY_STATUS_DISCHARGING=2\nuint8 POWER_SUPPLY_STATUS_NOT_CHARGING=3\nuint8 POWER_SUPPLY_STATUS_FULL=4\nuint8 POWER_SUPPLY_HEALTH_UNKNOWN=0\nuint8 POWER_SUPPLY_TECHNOLOGY_LIPO=3\nstd_msgs/Header header\nfloat32 voltage\nfloat32 temperature\nfloat32 current\nfloat32 charge\nfloat32 capacity\nfloat32 design_capacity\nfloat32 percentage\nuint8 power_supply_status\nuint8 power_supply_health\nuint8 power_supply_technology\nbool present\nfloat32[] cell_voltage\nfloat32[] cell_temperature\nstring location\nstring serial_number\n"
 );
 
-/// sensor_msgs/BatteryState constants used.
+/// sensor_msgs/BatteryState `POWER_SUPPLY_STATUS_DISCHARGING`.
 pub const POWER_SUPPLY_STATUS_DISCHARGING: u8 = 2;
+/// sensor_msgs/BatteryState `POWER_SUPPLY_HEALTH_UNKNOWN`.
 pub const POWER_SUPPLY_HEALTH_UNKNOWN: u8 = 0;
+/// sensor_msgs/BatteryState `POWER_SUPPLY_TECHNOLOGY_LIPO`.
 pub const POWER_SUPPLY_TECHNOLOGY_LIPO: u8 = 3;
 
 /// tello_msgs/FlightData (clydemcqueen/tello_ros), so tello_ros tools read it unchanged. The
@@ -401,28 +491,51 @@ pub const POWER_SUPPLY_TECHNOLOGY_LIPO: u8 = 3;
 /// `raw` is the whole state string, fields this layout lacks included.
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct FlightData {
+    /// `header`: receive time and the drone's frame.
     pub header: Header,
+    /// `raw`: the state string as received.
     pub raw: String,
+    /// `sdk`: `SDK_UNKNOWN` 0, `SDK_1_3` 1, `SDK_2_0` 2 (2.0 and later).
     pub sdk: u8,
+    /// `pitch`, degrees.
     pub pitch: i32,
+    /// `roll`, degrees.
     pub roll: i32,
+    /// `yaw`, degrees, clockwise positive from the drone's own zero.
     pub yaw: i32,
+    /// `vgx`, dm/s.
     pub vgx: i32,
+    /// `vgy`, dm/s.
     pub vgy: i32,
+    /// `vgz`, dm/s.
     pub vgz: i32,
+    /// `templ`: lowest temperature, degrees Celsius.
     pub templ: i32,
+    /// `temph`: highest temperature, degrees Celsius.
     pub temph: i32,
+    /// `tof`: downward time-of-flight range, cm.
     pub tof: i32,
+    /// `h`: height above the take-off point, cm.
     pub h: i32,
+    /// `bat`: battery, percent.
     pub bat: i32,
+    /// `baro`: barometric altitude, m.
     pub baro: f32,
+    /// `time`: motor-on time, s.
     pub time: i32,
+    /// `agx`: acceleration, 0.001 g.
     pub agx: f32,
+    /// `agy`: acceleration, 0.001 g.
     pub agy: f32,
+    /// `agz`: acceleration, 0.001 g.
     pub agz: f32,
+    /// `mid`: the mission pad seen (-1: none).
     pub mid: i32,
+    /// `x`: position relative to the pad, cm (0 without one).
     pub x: i32,
+    /// `y`: position relative to the pad, cm (0 without one).
     pub y: i32,
+    /// `z`: position relative to the pad, cm (0 without one).
     pub z: i32,
 }
 ros_message!(
@@ -435,7 +548,9 @@ ros_message!(
 /// tello_msgs/TelloResponse: the drone's answer to a `tello_action`.
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TelloResponse {
+    /// `rc`: [`RESPONSE_OK`], [`RESPONSE_ERROR`] or [`RESPONSE_TIMEOUT`].
     pub rc: u8,
+    /// `str`: the drone's reply text.
     pub str: String,
 }
 ros_message!(
@@ -444,24 +559,36 @@ ros_message!(
     "TelloResponse",
     "uint8 OK=1\nuint8 ERROR=2\nuint8 TIMEOUT=3\nuint8 rc\nstring str\n"
 );
+/// tello_msgs/TelloResponse `OK`: the drone answered, not with an error (or the command
+/// gets no answer).
 pub const RESPONSE_OK: u8 = 1;
+/// tello_msgs/TelloResponse `ERROR`: the drone answered with an error, or the command was
+/// not sent.
 pub const RESPONSE_ERROR: u8 = 2;
+/// tello_msgs/TelloResponse `TIMEOUT`: the drone did not answer.
 pub const RESPONSE_TIMEOUT: u8 = 3;
 
 /// diagnostic_msgs/KeyValue
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct KeyValue {
+    /// `key`: what the value is.
     pub key: String,
+    /// `value`, as text.
     pub value: String,
 }
 
 /// diagnostic_msgs/DiagnosticStatus: the link's health, as rqt_robot_monitor shows it.
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct DiagnosticStatus {
+    /// `level`: one of the `DIAGNOSTIC_*` constants.
     pub level: u8,
+    /// `name`: what is being reported on.
     pub name: String,
+    /// `message`: the status in words.
     pub message: String,
+    /// `hardware_id`: which device.
     pub hardware_id: String,
+    /// `values`: the figures behind the status.
     pub values: Vec<KeyValue>,
 }
 ros_message!(
@@ -470,27 +597,35 @@ ros_message!(
     "DiagnosticStatus",
     "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values\n"
 );
+/// diagnostic_msgs/DiagnosticStatus `OK`.
 pub const DIAGNOSTIC_OK: u8 = 0;
+/// diagnostic_msgs/DiagnosticStatus `WARN`.
 pub const DIAGNOSTIC_WARN: u8 = 1;
+/// diagnostic_msgs/DiagnosticStatus `ERROR`.
 pub const DIAGNOSTIC_ERROR: u8 = 2;
+/// diagnostic_msgs/DiagnosticStatus `STALE`: no recent update.
 pub const DIAGNOSTIC_STALE: u8 = 3;
 
 /// std_srvs/Trigger request (ROS 2 gives an empty request one placeholder byte).
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TriggerRequest {
+    /// The placeholder byte (always 0).
     pub structure_needs_at_least_one_member: u8,
 }
 
 /// std_srvs/Trigger response
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TriggerResponse {
+    /// `success`: whether the service did what was asked.
     pub success: bool,
+    /// `message`: what happened, in words.
     pub message: String,
 }
 
 /// tello_msgs/TelloAction request: any SDK command string.
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TelloActionRequest {
+    /// `cmd`: the SDK command text (`takeoff`, `rc 0 0 0 0`, ...).
     pub cmd: String,
 }
 
@@ -498,10 +633,15 @@ pub struct TelloActionRequest {
 /// `tello_response`.
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
 pub struct TelloActionResponse {
+    /// `rc`: [`ACTION_OK`], [`ACTION_ERROR_NOT_CONNECTED`] or [`ACTION_ERROR_BUSY`].
     pub rc: u8,
 }
+/// tello_msgs/TelloAction `OK`: the command was taken; its outcome follows on
+/// `tello_response`.
 pub const ACTION_OK: u8 = 1;
+/// tello_msgs/TelloAction `ERROR_NOT_CONNECTED`: no link to the drone.
 pub const ACTION_ERROR_NOT_CONNECTED: u8 = 2;
+/// tello_msgs/TelloAction `ERROR_BUSY`: another command is still running.
 pub const ACTION_ERROR_BUSY: u8 = 3;
 
 #[cfg(test)]

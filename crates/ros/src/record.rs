@@ -12,17 +12,33 @@ use std::sync::mpsc;
 use std::sync::Mutex;
 use std::thread::JoinHandle;
 
+/// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    /// The file (or its writer thread) could not be created.
     #[error("{path}: {source}")]
     Create {
+        /// The recording's path.
         path: String,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The MCAP writer failed (or its thread panicked).
     #[error("{path}: writing MCAP: {what}")]
-    Write { path: String, what: String },
+    Write {
+        /// The recording's path.
+        path: String,
+        /// What went wrong.
+        what: String,
+    },
+    /// A message could not be encoded as CDR.
     #[error("serialising a {type_name} for the recording: {what}")]
-    Serialize { type_name: String, what: String },
+    Serialize {
+        /// Its ROS type name.
+        type_name: String,
+        /// What went wrong.
+        what: String,
+    },
 }
 
 /// The CDR little-endian encapsulation header (XCDR1, no options), as on the wire.
@@ -47,7 +63,9 @@ pub fn cdr_payload<M: RosMessage>(m: &M) -> Result<Vec<u8>, RecordError> {
 /// reliable / 2 best effort; durability 2 volatile; history 1 keep last).
 #[derive(Debug, Clone, Copy)]
 pub struct QosProfile {
+    /// Reliable; false: best effort.
     pub reliable: bool,
+    /// History depth (keep last).
     pub depth: u32,
 }
 
@@ -85,7 +103,9 @@ pub struct Channel(u16);
 /// What a finished recording holds.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RecordSummary {
+    /// Messages written, by topic.
     pub messages: BTreeMap<String, u64>,
+    /// Bytes of message payload written (CDR, headers included).
     pub bytes: u64,
 }
 
@@ -94,6 +114,7 @@ struct Output {
     error: Option<RecordError>,
 }
 
+/// An MCAP recording being written.
 pub struct Recorder {
     path: PathBuf,
     tx: Mutex<Option<mpsc::Sender<Job>>>,
@@ -135,6 +156,7 @@ impl Recorder {
         })
     }
 
+    /// The file it writes.
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -6,14 +6,19 @@
 //! It owns the room, its textures and the ray casting. It knows cameras and poses; it knows
 //! nothing of video streams or drones (the simulator asks it for pictures and encodes them).
 
+#![warn(missing_docs)]
+
 use camera::Camera;
 use geometry::Pose;
 use std::path::Path;
 
+/// Why the room's photographs could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
+    /// A photograph could not be read or decoded: its path and the reason.
     #[error("textures: {0}: {1}")]
     Read(String, String),
+    /// The folder is missing or holds fewer than three PNG photographs; it is named.
     #[error("no textures in {0}: run scripts/textures in the checkout, or put the PNG photographs in ~/.local/share/airswarm/textures, or set AIRSWARM_TEXTURES to their folder")]
     Missing(String),
 }
@@ -21,7 +26,9 @@ pub enum SceneError {
 /// A photograph as planes of Y, U and V (BT.601 limited range), one sample per pixel, with
 /// its mip levels: each halves the one before by averaging 2x2 samples.
 pub struct Texture {
+    /// Width of the full-resolution photograph (pixels).
     pub width: usize,
+    /// Height of the full-resolution photograph (pixels).
     pub height: usize,
     /// 1 / sqrt(width * height): a sample's size on a tile of mean size 1 m.
     per_side: f32,
@@ -218,6 +225,7 @@ impl Tile {
 }
 
 impl Texture {
+    /// Reads a PNG (gray or colour, 8 or 16 bits; alpha ignored) and builds its mip levels.
     pub fn load(path: &Path) -> Result<Texture, SceneError> {
         let err = |e: String| SceneError::Read(path.display().to_string(), e);
         let file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
@@ -374,6 +382,7 @@ struct Crate {
     texture: usize,
 }
 
+/// The room: its walls, floor, ceiling and boxes with their photographs, ready to render.
 pub struct Scene {
     /// The room's inside: min and max corners.
     min: [f32; 3],
@@ -401,11 +410,13 @@ struct Tiles {
 /// Per pixel, the ray through it in the camera frame (x right, y down, z forward), distortion
 /// undone; cached per camera.
 pub struct Rays {
+    /// The camera whose pixels the rays go through; it sets the rendered picture's size.
     pub camera: Camera,
     dirs: Vec<[f32; 3]>,
 }
 
 impl Rays {
+    /// Casts (undistorts) the ray of every pixel of `camera`.
     pub fn new(camera: Camera) -> Rays {
         let (w, h) = (camera.width as usize, camera.height as usize);
         let mut dirs = Vec::with_capacity(w * h);

@@ -534,6 +534,7 @@ impl AnafiModel {
         ]
     }
 
+    /// Its true pose and condition; `connected` and `datagrams_ignored` come from the link.
     pub fn truth(&self, connected: bool, datagrams_ignored: u64) -> Truth {
         Truth {
             t_s: self.t_s,

@@ -19,12 +19,16 @@ use tokio::sync::watch;
 /// Resolution and rate of the simulated stream (the Tello's is 960x720 at 30 fps).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VideoOptions {
+    /// Picture width, pixels.
     pub width: u32,
+    /// Picture height, pixels.
     pub height: u32,
+    /// Pictures per second.
     pub fps: u32,
     /// Paint each picture's capture time into its top-left corner (see [`read_stamp`]), for
     /// end-to-end latency measurements.
     pub stamp: bool,
+    /// What happens to the pictures on the way.
     pub link: VideoLink,
 }
 
@@ -46,13 +50,17 @@ pub struct VideoLink {
     /// Capture to the datagrams leaving: a mean, a slowly varying spread around it (one
     /// standard deviation), clamped to `[min_ms, max_ms]`. Pictures never overtake each other.
     pub latency_ms: f64,
+    /// The spread's standard deviation, ms.
     pub jitter_ms: f64,
+    /// Shortest latency, ms.
     pub min_ms: f64,
+    /// Longest latency, ms.
     pub max_ms: f64,
     /// Probability that a datagram (or RTP packet) is lost.
     pub loss: f64,
     /// Exposure time: the picture is smeared by the image motion during it (0: sharp).
     pub exposure_ms: f64,
+    /// Seed of the latency walk and the losses.
     pub seed: u64,
 }
 
@@ -124,6 +132,7 @@ pub struct Lossy {
 }
 
 impl Lossy {
+    /// Losses at `link.loss`, seeded from `link.seed`.
     pub fn new(link: &VideoLink) -> Lossy {
         Lossy {
             rng: faults::Rng::new(link.seed ^ 0x1055_0000),
@@ -227,8 +236,11 @@ pub fn read_stamp(gray: &[u8], width: usize) -> Option<u16> {
 
 /// What every camera of a fleet shares: the room and the rays of one resolution.
 pub struct Optics {
+    /// The textured room.
     pub scene: Scene,
+    /// The camera's ray for every pixel at the stream's resolution.
     pub rays: Rays,
+    /// The stream's settings.
     pub opts: VideoOptions,
 }
 
@@ -253,6 +265,8 @@ pub struct Follower {
 }
 
 impl Follower {
+    /// A camera that renders the drone at `truth`, sends from `bind`, stamps from `epoch` and
+    /// notes its pictures in `shots`.
     pub fn new(
         optics: Arc<Optics>,
         truth: watch::Receiver<Truth>,
@@ -307,7 +321,9 @@ impl Follower {
 /// For scoring what a station made of the pictures; nothing of it is sent.
 #[derive(Debug, Clone, Copy)]
 pub struct Shot {
+    /// When its first datagram left.
     pub leaves: Instant,
+    /// The drone's true pose when the picture was taken.
     pub pose: geometry::Pose,
     /// In the air and done taking off (not on the ground, taking off or landing).
     pub flying: bool,
@@ -358,6 +374,7 @@ enum Out {
 /// A running camera; dropping it stops the stream.
 pub struct Stream {
     stop: Arc<AtomicBool>,
+    /// Where the stream goes (the client's video port).
     pub destination: SocketAddr,
 }
 

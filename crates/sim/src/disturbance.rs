@@ -14,9 +14,11 @@ use serde::Serialize;
 pub struct Disturbance {
     /// Slow drift per horizontal axis: standard deviation and correlation time.
     pub wind_std_m_s: f64,
+    /// The drift's correlation time.
     pub wind_tau_s: f64,
     /// Quick gusts per horizontal axis.
     pub gust_std_m_s: f64,
+    /// The gusts' correlation time.
     pub gust_tau_s: f64,
     /// Noise of the state string's `tof` (before its centimetre rounding).
     pub tof_std_m: f64,
@@ -48,6 +50,7 @@ impl Disturbance {
 /// The disturbances' state for one drone.
 #[derive(Debug, Clone)]
 pub struct Weather {
+    /// The disturbances' sizes and time scales.
     pub size: Disturbance,
     rng: Rng,
     wind: [f64; 2],
@@ -93,10 +96,12 @@ impl Weather {
         )
     }
 
+    /// One draw of the ToF height noise, m.
     pub fn tof_noise_m(&mut self) -> f64 {
         self.rng.gaussian() * self.size.tof_std_m
     }
 
+    /// One draw of the pitch or roll noise, degrees.
     pub fn attitude_noise_deg(&mut self) -> f64 {
         self.rng.gaussian() * self.size.attitude_std_deg
     }

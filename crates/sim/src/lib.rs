@@ -22,6 +22,8 @@
 //!
 //! It depends on the protocol crates for the wire formats and on nothing of the drivers.
 
+#![warn(missing_docs)]
+
 pub mod anafi;
 #[cfg(feature = "video")]
 mod anafi_video;
@@ -47,24 +49,36 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 
+/// Why the simulator could not start or serve.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// A simulated drone's socket could not be bound.
     #[error("cannot bind simulated drone {index} to {addr}: {source}")]
     Bind {
+        /// The drone's number (1-based).
         index: usize,
+        /// The address it needed.
         addr: SocketAddr,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The base address (and drone count) cannot place every drone: not IPv4, or unspecified
+    /// with more than one drone.
     #[error("--bind {0} with {1} drones: drones k > 1 need addresses base+k-1; give a specific IPv4 base such as 127.0.1.1")]
     BadBase(IpAddr, usize),
+    /// A fault profile (`commands`, `replies` or `state`) is invalid, and why.
     #[error("fault profile for {0}: {1}")]
     BadFaults(&'static str, String),
+    /// The simulated camera could not be set up (its room textures).
     #[cfg(feature = "video")]
     #[error("simulated camera: {0}")]
     Video(String),
+    /// The truth endpoint's socket could not be bound.
     #[error("truth endpoint {addr}: {source}")]
     Truth {
+        /// The address asked for.
         addr: SocketAddr,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
 }
@@ -72,10 +86,13 @@ pub enum SimError {
 /// What to simulate.
 #[derive(Debug, Clone)]
 pub struct FleetOptions {
+    /// How many Tellos.
     pub drones: usize,
     /// Drone k binds `bind + k - 1`. `0.0.0.0` (one drone) binds every interface, as a real one.
     pub bind: IpAddr,
+    /// The port every Tello takes commands on (the real one's: 8889).
     pub command_port: u16,
+    /// Seed of every drone's randomness (serials, battery, wind, faults).
     pub seed: u64,
     /// SDK version of each drone in order; the last one repeats (empty: SDK 2.0 for all).
     pub sdks: Vec<Sdk>,
@@ -87,8 +104,11 @@ pub struct FleetOptions {
     pub replies: FaultProfile,
     /// Faults on state datagrams.
     pub state: FaultProfile,
+    /// Seconds without a command after which a hovering Tello lands (the real one's: 15).
     pub watchdog_s: f64,
+    /// What a Tello does with a command that arrives during a manoeuvre.
     pub busy: BusyPolicy,
+    /// How every drone moves.
     pub dynamics: Dynamics,
     /// Metres between neighbouring drones at spawn (along world y).
     pub spacing_m: f64,
@@ -152,6 +172,7 @@ pub struct Fleet {
 }
 
 impl Fleet {
+    /// Checks the options, binds every drone's sockets and starts each drone in its own task.
     pub async fn start(opts: FleetOptions) -> Result<Fleet, SimError> {
         for (name, p) in [
             ("commands", &opts.commands),
@@ -296,10 +317,12 @@ impl Fleet {
         &self.addresses
     }
 
+    /// How many drones, Tellos and Anafis.
     pub fn len(&self) -> usize {
         self.addresses.len()
     }
 
+    /// True for a fleet of no drones.
     pub fn is_empty(&self) -> bool {
         self.addresses.is_empty()
     }
@@ -367,7 +390,9 @@ impl Fleet {
 /// array of these): its command address beside its pose and condition.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct AddressedTruth {
+    /// The drone's command address, `ip:port`.
     pub address: String,
+    /// Its true pose and condition.
     #[serde(flatten)]
     pub truth: Truth,
 }

@@ -10,6 +10,7 @@ use tello::{Command, Reply};
 /// Physics step, as the socket fleet's 20 ms tick.
 const STEP_S: f64 = 0.02;
 
+/// Drones advanced in virtual time by the caller, all heard from one client.
 pub struct Lockstep {
     models: Vec<DroneModel>,
     replies: Vec<Vec<Reply>>,
@@ -19,6 +20,7 @@ pub struct Lockstep {
 }
 
 impl Lockstep {
+    /// One drone per spec, at time 0.
     pub fn new(specs: Vec<DroneSpec>) -> Lockstep {
         let n = specs.len();
         Lockstep {
@@ -29,14 +31,17 @@ impl Lockstep {
         }
     }
 
+    /// How many drones.
     pub fn len(&self) -> usize {
         self.models.len()
     }
 
+    /// True with no drones.
     pub fn is_empty(&self) -> bool {
         self.models.is_empty()
     }
 
+    /// Virtual time now, s.
     pub fn now_s(&self) -> f64 {
         self.now_s
     }
@@ -69,6 +74,7 @@ impl Lockstep {
             .unwrap_or_default()
     }
 
+    /// Drone `index`'s true pose and condition now.
     pub fn truth(&self, index: usize) -> Option<Truth> {
         self.models.get(index).map(|m| m.truth(self.now_s))
     }

@@ -24,13 +24,21 @@ use tello::{Command, Direction, MissionPad, ParseError, Query, Reply, Rotation, 
 pub struct Dynamics {
     /// `speed?` at power-on and the cruise speed of moves until `speed x` changes it.
     pub default_speed_cm_s: i32,
+    /// Acceleration and braking of straight and curved motions.
     pub move_accel_m_s2: f64,
+    /// Peak turn rate of `cw`/`ccw`.
     pub turn_rate_deg_s: f64,
+    /// Turn acceleration and braking.
     pub turn_accel_deg_s2: f64,
+    /// Height above the take-off point that `takeoff` climbs to.
     pub takeoff_height_m: f64,
+    /// Motor spin-up before the take-off climb starts.
     pub takeoff_spinup_s: f64,
+    /// Hover after the climb before `takeoff` answers.
     pub takeoff_settle_s: f64,
+    /// Peak climb and descent speed (take-off, landing, `up`/`down`).
     pub vertical_speed_m_s: f64,
+    /// Time on the ground after the descent before `land` answers.
     pub land_touchdown_s: f64,
     /// The `rc` response (`airswarm calibrate`): dead time, lag, gain and deadband per axis,
     /// tilt while a stick is held.
@@ -41,6 +49,7 @@ pub struct Dynamics {
     pub move_settle_s: f64,
     /// Battery drain, percent per second.
     pub drain_flying_pct_s: f64,
+    /// Battery drain on the ground, percent per second.
     pub drain_idle_pct_s: f64,
 }
 
@@ -151,19 +160,29 @@ pub enum BusyPolicy {
 /// Everything that makes one simulated drone itself.
 #[derive(Debug, Clone)]
 pub struct DroneSpec {
+    /// The SDK version it speaks (which commands and state fields it has).
     pub sdk: Sdk,
+    /// What `sn?` answers.
     pub serial: String,
+    /// Where it starts, world frame.
     pub spawn: Pose,
+    /// Seed of its own randomness (sensors, wind; in a fleet, its link faults too).
     pub seed: u64,
+    /// Battery at power-on, percent.
     pub battery_pct: f64,
+    /// Seconds without a command after which a hovering drone lands.
     pub watchdog_s: f64,
+    /// What it does with a command that arrives during a manoeuvre.
     pub busy: BusyPolicy,
+    /// How it moves.
     pub dynamics: Dynamics,
     /// Reproduce the EDU quirk: reply only to the first client that sent `command`.
     pub latch_first_client: bool,
 }
 
 impl DroneSpec {
+    /// Drone `index` (0-based) of a fleet seeded with `seed`: its serial, seed and battery
+    /// drawn from both, spawned at y = `index` m, the other settings at their defaults.
     pub fn new(index: usize, sdk: Sdk, seed: u64) -> DroneSpec {
         let mut rng = Rng::new(seed ^ (index as u64).wrapping_mul(0xA076_1D64_78BD_642F));
         const ALNUM: &[u8] = b"0123456789ABCDEFGHJKLMNPQRSTUVWXYZ";
@@ -185,12 +204,17 @@ impl DroneSpec {
     }
 }
 
+/// Where a simulated drone is in its flight.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 pub enum FlightPhase {
+    /// On the ground, motors off.
     #[default]
     Landed,
+    /// Spinning up or climbing after `takeoff`.
     TakingOff,
+    /// In the air (hovering or moving).
     Flying,
+    /// Descending after `land` (or an auto-landing).
     Landing,
     /// Motors cut mid-air: falling.
     Falling,
@@ -199,29 +223,42 @@ pub enum FlightPhase {
 /// What the rest of AirSwarm may know of a simulated drone: its true pose and condition.
 #[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Truth {
+    /// Simulator time it is for, s since the simulator started.
     pub t_s: f64,
+    /// Position in the world frame, m.
     pub x_m: f64,
+    /// See `x_m`.
     pub y_m: f64,
+    /// See `x_m` (z up).
     pub z_m: f64,
+    /// Heading in the world frame, counter-clockwise positive, rad.
     pub yaw_rad: f64,
     /// The body's pitch and roll (degrees, aerospace signs: nose up, right side down), as the
     /// state reports them before their noise and rounding; the camera, fixed to the body,
     /// tilts with them.
     #[serde(default)]
     pub pitch_deg: f64,
+    /// See `pitch_deg`.
     #[serde(default)]
     pub roll_deg: f64,
+    /// Velocity in the world frame, m/s.
     pub velocity_m_s: [f64; 3],
+    /// Where it is in its flight.
     pub flight: FlightPhase,
+    /// Battery, percent.
     pub battery_pct: f64,
+    /// Whether a client has it in SDK mode (`command` sent; for an Anafi: connected).
     pub sdk_mode: bool,
     /// Motion commands the drone started, in order (a motion performed twice shows here).
     pub motions: Vec<String>,
+    /// Landings it started on its own (watchdog or low battery).
     pub auto_landings: u32,
+    /// Datagrams it ignored (not text, before SDK mode, from a second client, `rc` mid-motion).
     pub datagrams_ignored: u64,
 }
 
 impl Truth {
+    /// The position and heading as a [`Pose`].
     pub fn pose(&self) -> Pose {
         Pose::new(self.x_m, self.y_m, self.z_m, self.yaw_rad)
     }
@@ -230,8 +267,11 @@ impl Truth {
 /// A datagram the drone sends.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outgoing {
+    /// Where it goes.
     pub to: SocketAddr,
+    /// Its payload.
     pub bytes: Vec<u8>,
+    /// A state datagram (not a reply): the fleet applies the state faults to it.
     pub is_state: bool,
 }
 
@@ -250,6 +290,7 @@ struct Active {
     reply_to: Option<SocketAddr>,
 }
 
+/// One simulated Tello: protocol, flight and sensors, advanced by the caller's times.
 pub struct DroneModel {
     spec: DroneSpec,
     rng: Rng,
@@ -284,6 +325,7 @@ pub struct DroneModel {
 }
 
 impl DroneModel {
+    /// A drone on the ground at its spawn, not yet in SDK mode.
     pub fn new(spec: DroneSpec) -> DroneModel {
         let mut rng = Rng::new(spec.seed);
         let baro_zero_m = -150.0 + 300.0 * rng.unit();
@@ -323,6 +365,7 @@ impl DroneModel {
         }
     }
 
+    /// Its true pose and condition, stamped `now_s`.
     pub fn truth(&self, now_s: f64) -> Truth {
         let (pitch_deg, roll_deg) = self.tilt_deg();
         Truth {
@@ -343,6 +386,7 @@ impl DroneModel {
         }
     }
 
+    /// Whether video is on (`streamon` and no `streamoff` since).
     pub fn is_streaming(&self) -> bool {
         self.streaming
     }

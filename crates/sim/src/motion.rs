@@ -15,6 +15,8 @@ pub struct Profile {
 }
 
 impl Profile {
+    /// A profile over `distance` (its sign ignored) peaking at `v_max` with acceleration
+    /// `accel`; units are the caller's (m or rad, per s).
     pub fn new(distance: f64, v_max: f64, accel: f64) -> Profile {
         let distance = distance.abs();
         let (v_max, t_accel, duration_s) = if distance <= v_max * v_max / accel {
@@ -33,6 +35,7 @@ impl Profile {
         }
     }
 
+    /// Time the profile takes, s.
     pub fn duration_s(&self) -> f64 {
         self.duration_s
     }
@@ -56,28 +59,47 @@ impl Profile {
 #[derive(Debug, Clone, Copy)]
 pub enum Path {
     /// Straight line.
-    Line { from: Vec3, to: Vec3 },
+    Line {
+        /// Start.
+        from: Vec3,
+        /// End.
+        to: Vec3,
+    },
     /// Circular arc starting at `center + u * r`, sweeping `angle` radians towards `v`.
     Arc {
+        /// Centre of the circle.
         center: Vec3,
+        /// Unit vector from the centre to the start.
         u: Vec3,
+        /// Unit vector in the arc's plane, perpendicular to `u`, in the sweep's direction.
         v: Vec3,
+        /// Radius, m.
         radius: f64,
+        /// Angle swept, rad.
         angle: f64,
     },
     /// Turn on the spot by `delta_rad` (counter-clockwise positive).
     Turn {
+        /// Where it turns.
         at: Vec3,
+        /// Heading at the start, rad.
         from_yaw: f64,
+        /// How far it turns, rad.
         delta_rad: f64,
     },
     /// A flip: back where it started, with a small hop.
-    Flip { at: Vec3 },
+    Flip {
+        /// Where it flips.
+        at: Vec3,
+    },
 }
 
+/// One manoeuvre: a path, how fast it is covered, and the waits around it.
 #[derive(Debug, Clone, Copy)]
 pub struct Maneuver {
+    /// Where it goes.
     pub path: Path,
+    /// How the distance along the path (m, or rad for a turn) grows with time.
     pub profile: Profile,
     /// Yaw held during translations.
     pub yaw_rad: f64,
@@ -88,6 +110,7 @@ pub struct Maneuver {
 }
 
 impl Maneuver {
+    /// Lead, path and settle together, s.
     pub fn total_s(&self) -> f64 {
         self.lead_s + self.profile.duration_s() + self.settle_s
     }

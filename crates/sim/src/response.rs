@@ -18,6 +18,7 @@ pub struct RcResponse {
 }
 
 impl RcResponse {
+    /// At rest, with no sticks received yet.
     pub fn new(model: Response) -> RcResponse {
         RcResponse {
             model,

@@ -15,17 +15,29 @@ pub enum Up {
     /// (degrees) that up is from the cameras' mean up (`-y`), which is how much they looked up
     /// or down on average.
     Gravity {
+        /// Accelerometer readings averaged.
         samples: usize,
+        /// Angle between that up and the cameras' mean up (degrees).
         from_cameras_deg: f64,
     },
     /// Stereo-inertial tracking's gravity (estimated with the biases over the keyframes), and
     /// how far its up is from the cameras' mean up.
-    Inertial { from_cameras_deg: f64 },
+    Inertial {
+        /// Angle between that up and the cameras' mean up (degrees).
+        from_cameras_deg: f64,
+    },
     /// Every camera's up (`-y`) within [`LEVEL_SPREAD_DEG`] of their mean, which is taken as
     /// up; z = 0 on the floor layer of `floor_inliers` landmarks below them, if one was found.
-    LevelCameras { floor_inliers: Option<usize> },
+    LevelCameras {
+        /// Landmarks in the floor layer found along that up; `None`: no floor, z = 0 at the
+        /// first camera.
+        floor_inliers: Option<usize>,
+    },
     /// The plane holding `inliers` landmarks under every camera; its height is z = 0.
-    Floor { inliers: usize },
+    Floor {
+        /// Landmarks on the plane.
+        inliers: usize,
+    },
     /// Neither: the first camera's up (`-y`) is taken as up.
     FirstCamera,
 }
@@ -34,7 +46,10 @@ pub enum Up {
 /// because their up pointed more than [`GRAVITY_MAX_FROM_CAMERAS_DEG`] from the cameras'.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Levelled {
+    /// How the vertical was found.
     pub up: Up,
+    /// The angle (degrees) between the accelerometer's up and the cameras', when that made the
+    /// readings rejected.
     pub rejected_gravity_deg: Option<f64>,
 }
 

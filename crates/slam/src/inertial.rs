@@ -31,6 +31,8 @@ pub const MAX_ACCEL_BIAS_M_S2: f64 = 1.0;
 /// pair, after its bias is fitted): a floor for the cameras' own error and the clocks' offset,
 /// and a share of the rotation itself.
 pub const MAX_ROTATION_RESIDUAL_DEG: f64 = 1.0;
+/// The share of the cameras' mean rotation per keyframe pair the gyroscope may disagree by,
+/// where that is more than [`MAX_ROTATION_RESIDUAL_DEG`].
 pub const MAX_ROTATION_RESIDUAL_SHARE: f64 = 0.1;
 
 /// How the IMU sits on the tracked camera and how noisy it is.
@@ -38,30 +40,67 @@ pub const MAX_ROTATION_RESIDUAL_SHARE: f64 = 0.1;
 pub struct ImuCalibration {
     /// `T_camera_imu`.
     pub camera_from_imu: Pose3,
+    /// Noise densities, random walks and sample rate of the gyroscope and accelerometer.
     pub noise: ImuNoise,
 }
 
+/// Why preintegration or the inertial estimate failed, or why the IMU was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InertialError {
+    /// No sample at or before the interval's start (or an empty interval).
     #[error("the IMU has no samples from {from_s:.3} to {to_s:.3} s")]
-    NoSamples { from_s: f64, to_s: f64 },
+    NoSamples {
+        /// Interval start (seconds).
+        from_s: f64,
+        /// Interval end (seconds).
+        to_s: f64,
+    },
+    /// Samples further apart than [`GAP_PERIODS`] periods within the interval.
     #[error("the IMU has a {gap_s:.3} s gap at {at_s:.3} s")]
-    Gap { at_s: f64, gap_s: f64 },
+    Gap {
+        /// Stamp of the sample before the gap (seconds).
+        at_s: f64,
+        /// Length of the gap (seconds).
+        gap_s: f64,
+    },
+    /// The gyroscope's rotations disagree with the cameras' past [`MAX_ROTATION_RESIDUAL_DEG`]
+    /// (or its share).
     #[error("the gyroscope's rotation disagrees with the cameras' by {residual_deg:.2} deg rms (over {rotation_deg:.1} deg per keyframe pair): wrong axes or extrinsic?")]
     Rotation {
+        /// RMS disagreement per keyframe pair (degrees).
         residual_deg: f64,
+        /// The cameras' mean rotation per keyframe pair (degrees).
         rotation_deg: f64,
     },
+    /// The gyroscope bias fitted exceeds [`MAX_GYRO_BIAS_RAD_S`].
     #[error("the gyroscope would need a bias of {bias_rad_s:.3} rad/s (at most {MAX_GYRO_BIAS_RAD_S}): wrong axes or extrinsic?")]
-    GyroBias { bias_rad_s: f64 },
+    GyroBias {
+        /// Its magnitude (rad/s).
+        bias_rad_s: f64,
+    },
+    /// The accelerometer bias fitted exceeds [`MAX_ACCEL_BIAS_M_S2`].
     #[error("the accelerometer would need a bias of {bias_m_s2:.2} m/s^2 (at most {MAX_ACCEL_BIAS_M_S2}): wrong axes, extrinsic or units?")]
-    AccelBias { bias_m_s2: f64 },
+    AccelBias {
+        /// Its magnitude (m/s^2).
+        bias_m_s2: f64,
+    },
+    /// Gravity estimated free is more than 20 % off [`GRAVITY_M_S2`].
     #[error("the accelerometer's gravity is {norm_m_s2:.2} m/s^2 when free, not about {GRAVITY_M_S2}: wrong units or clock?")]
-    GravityNorm { norm_m_s2: f64 },
+    GravityNorm {
+        /// Its magnitude (m/s^2).
+        norm_m_s2: f64,
+    },
+    /// The IMU's up is further than [`crate::align::GRAVITY_MAX_FROM_CAMERAS_DEG`] from the
+    /// cameras' mean up: it points where no camera could be looking.
     #[error(
         "the IMU puts up {from_cameras_deg:.0} deg from the cameras' up: wrong axes or extrinsic?"
     )]
-    GravityDirection { from_cameras_deg: f64 },
+    GravityDirection {
+        /// Angle from the cameras' mean up (degrees).
+        from_cameras_deg: f64,
+    },
+    /// The window's equations have no unique solution (or the window is malformed); the
+    /// message says which part.
     #[error("{0}")]
     Singular(String),
 }
@@ -70,10 +109,12 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
+/// The rotation matrix of the rotation vector `phi` (axis times angle, radians).
 pub fn exp_so3(phi: &Vector3<f64>) -> Matrix3<f64> {
     Rotation3::new(*phi).into_inner()
 }
 
+/// The rotation vector (axis times angle, radians) of the rotation `r`.
 pub fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
     Rotation3::from_matrix(r).scaled_axis()
 }
@@ -91,23 +132,34 @@ fn right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
 /// The motion the IMU measured between two stamps, at the biases it was integrated with.
 #[derive(Debug, Clone)]
 pub struct Preintegration {
+    /// Time integrated (seconds).
     pub dt_s: f64,
     /// `Delta R`, `Delta v`, `Delta p` in the first instant's IMU axes.
     pub d_r: Matrix3<f64>,
+    /// `Delta v` (m/s, gravity not included).
     pub d_v: Vector3<f64>,
+    /// `Delta p` (metres, gravity not included).
     pub d_p: Vector3<f64>,
+    /// Jacobian of `Delta R` (as `Delta R * exp(J dbg)`) in the gyroscope bias.
     pub j_r_bg: Matrix3<f64>,
+    /// Jacobian of `Delta v` in the gyroscope bias.
     pub j_v_bg: Matrix3<f64>,
+    /// Jacobian of `Delta v` in the accelerometer bias.
     pub j_v_ba: Matrix3<f64>,
+    /// Jacobian of `Delta p` in the gyroscope bias.
     pub j_p_bg: Matrix3<f64>,
+    /// Jacobian of `Delta p` in the accelerometer bias.
     pub j_p_ba: Matrix3<f64>,
     /// Covariance of (rotation, velocity, position).
     pub covariance: SMatrix<f64, 9, 9>,
+    /// The gyroscope bias it was integrated with (rad/s).
     pub gyro_bias: Vector3<f64>,
+    /// The accelerometer bias it was integrated with (m/s^2).
     pub accel_bias: Vector3<f64>,
 }
 
 impl Preintegration {
+    /// Nothing integrated yet, at these biases.
     pub fn new(gyro_bias: Vector3<f64>, accel_bias: Vector3<f64>) -> Preintegration {
         Preintegration {
             dt_s: 0.0,
@@ -274,7 +326,9 @@ pub fn preintegrate(
 /// Where the IMU is at one instant: `world_from_imu` and its velocity.
 #[derive(Debug, Clone, Copy)]
 pub struct ImuState {
+    /// `T_world_imu`.
     pub world_from_imu: Pose3,
+    /// The IMU's velocity in the world (m/s).
     pub velocity_w: Vector3<f64>,
 }
 
@@ -304,9 +358,13 @@ pub fn predict(
 /// What the window's estimate starts from and how strongly it is held there.
 #[derive(Debug, Clone, Copy)]
 pub struct InertialPrior {
+    /// Gyroscope bias to start from (rad/s).
     pub gyro_bias: Vector3<f64>,
+    /// Its standard deviation per axis (rad/s).
     pub gyro_bias_sigma: f64,
+    /// Accelerometer bias to start from (m/s^2).
     pub accel_bias: Vector3<f64>,
+    /// Its standard deviation per axis (m/s^2).
     pub accel_bias_sigma: f64,
     /// Known gravity (a window after initialisation), else found.
     pub gravity_w: Option<Vector3<f64>>,
@@ -328,16 +386,19 @@ impl Default for InertialPrior {
 /// The inertial estimate over a window of keyframes.
 #[derive(Debug, Clone)]
 pub struct InertialEstimate {
+    /// Gyroscope bias (rad/s).
     pub gyro_bias: Vector3<f64>,
+    /// Accelerometer bias (m/s^2).
     pub accel_bias: Vector3<f64>,
+    /// Gravity in the world (m/s^2, magnitude [`GRAVITY_M_S2`]).
     pub gravity_w: Vector3<f64>,
     /// Each keyframe's velocity (world).
     pub velocities_w: Vec<Vector3<f64>>,
     /// The gravity's magnitude when it was free (before being held to 9.81), if it was.
     pub free_gravity_m_s2: Option<f64>,
-    /// Gyroscope against cameras per keyframe pair (rms after the bias), and the cameras'
-    /// mean rotation per pair.
+    /// Gyroscope against cameras per keyframe pair (rms after the bias, degrees)...
     pub rotation_residual_deg: f64,
+    /// ...and the cameras' mean rotation per pair (degrees).
     pub rotation_per_pair_deg: f64,
     /// Position equations' rms residual.
     pub position_residual_m: f64,
@@ -562,17 +623,20 @@ fn tangent_basis(g: &Vector3<f64>) -> SMatrix<f64, 3, 2> {
 
 /// The IMU's cameras-checked first estimate waits for this span of keyframes...
 pub const INIT_SPAN_S: f64 = 0.5;
+/// ...and this many keyframes...
 pub const INIT_KEYFRAMES: usize = 3;
 /// ...and is redone over everything since, gravity free again, once the map spans these (as
 /// ORB-SLAM3 refines its initialisation); between, each new keyframe re-solves the newest
 /// [`WINDOW_KEYFRAMES`] with gravity held.
 pub const REFINE_AT_S: [f64; 2] = [5.0, 15.0];
+/// Keyframes each new keyframe's window re-solves (with gravity held).
 pub const WINDOW_KEYFRAMES: usize = 10;
 /// Vision lost, the IMU's prediction places frames for this long after the last frame vision
 /// placed (a consumer IMU's drift stays within centimetres); then tracking is lost.
 pub const MAX_INERTIAL_ONLY_S: f64 = 1.0;
 /// A relocalization further than this from the IMU's prediction is refused.
 pub const RELOCALIZATION_AGREE_M: f64 = 0.25;
+/// ...or turned further than this (degrees) from it.
 pub const RELOCALIZATION_AGREE_DEG: f64 = 10.0;
 /// Stereo-inertial tracking makes a keyframe at least this often.
 pub const MAX_KEYFRAME_INTERVAL_S: f64 = 0.5;
@@ -580,34 +644,41 @@ pub const MAX_KEYFRAME_INTERVAL_S: f64 = 0.5;
 /// What the IMU did over a run.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ImuStats {
+    /// Samples taken.
     pub samples: usize,
-    /// Samples dropped: stamped at or before the one before them, or not finite.
+    /// Samples dropped: stamped at or before the one before them...
     pub out_of_order: usize,
+    /// ...or not finite.
     pub not_finite: usize,
-    /// Spacings longer than [`GAP_PERIODS`] periods, and the longest.
+    /// Spacings longer than [`GAP_PERIODS`] periods...
     pub gaps: usize,
+    /// ...and the longest spacing (seconds).
     pub longest_gap_s: f64,
     /// How long after the first keyframe the inertial estimate was first accepted, over how
     /// many keyframes.
     pub initialized_after_s: Option<f64>,
+    /// ...over how many keyframes.
     pub init_keyframes: usize,
-    /// The latest estimate.
+    /// The latest estimate's gyroscope bias...
     pub gyro_bias_rad_s: [f64; 3],
+    /// ...and accelerometer bias.
     pub accel_bias_m_s2: [f64; 3],
-    /// Up from the IMU against the cameras' mean up at initialisation, and gravity's
-    /// magnitude when it was free there.
+    /// Up from the IMU against the cameras' mean up at initialisation (degrees)...
     pub gravity_from_cameras_deg: Option<f64>,
+    /// ...and gravity's magnitude when it was free there (m/s^2).
     pub free_gravity_m_s2: Option<f64>,
     /// Gyroscope against cameras, rms per keyframe pair, at the latest solve.
     pub rotation_residual_deg: Option<f64>,
     /// Why the IMU was refused for the rest of the run (tracking went on visual-only).
     pub refused: Option<String>,
-    /// Windows solved after initialisation, and those refused (the estimate kept).
+    /// Windows solved after initialisation...
     pub windows: usize,
+    /// ...and those refused (the estimate kept).
     pub window_failures: usize,
-    /// Frames whose search started from the IMU's prediction, and frames it could not
-    /// predict (a gap in the samples, or no velocity yet) once initialised.
+    /// Frames whose search started from the IMU's prediction...
     pub predicted_frames: usize,
+    /// ...and frames it could not predict (a gap in the samples, or no velocity yet) once
+    /// initialised.
     pub unpredicted_frames: usize,
     /// Time spent on the IMU (preintegration and solves).
     pub seconds: f64,
@@ -647,6 +718,7 @@ pub struct ImuTracker {
 }
 
 impl ImuTracker {
+    /// No samples and no estimate yet.
     pub fn new(calibration: ImuCalibration) -> ImuTracker {
         ImuTracker {
             calibration,
@@ -659,6 +731,7 @@ impl ImuTracker {
         }
     }
 
+    /// What the IMU has done so far.
     pub fn stats(&self) -> &ImuStats {
         &self.stats
     }

@@ -12,6 +12,8 @@
 //! It owns the estimate; it knows nothing of ground truth (which only ever scores it, outside
 //! this crate), drones, video links or the terminal. [`sequence`] reads recorded folders.
 
+#![warn(missing_docs)]
+
 pub mod align;
 mod graph;
 pub mod inertial;
@@ -47,20 +49,29 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 use vision::{level_scale, Gray, Orb, PnpOptions, VisionError};
 
+/// Why SLAM could not go on.
 #[derive(Debug, thiserror::Error)]
 pub enum SlamError {
+    /// Feature extraction refused an image or the ORB options.
     #[error(transparent)]
     Vision(#[from] VisionError),
+    /// Measuring a frame or writing the final map failed.
     #[error(transparent)]
     Build(#[from] BuildError),
+    /// A dataset folder could not be read.
     #[error(transparent)]
     Dataset(#[from] dataset::DatasetError),
+    /// A camera calibration could not be read.
     #[error(transparent)]
     Camera(#[from] camera::CameraError),
+    /// A recording could not be opened or read.
     #[error(transparent)]
     Recording(#[from] recording::RecordingError),
+    /// The mapping thread could not start, panicked or ended early.
     #[error("the mapping thread stopped: {0}")]
     Mapping(String),
+    /// Bad input (a frame of the wrong size or kind, a zero stereo baseline, a sequence that
+    /// never initialized); the message says which.
     #[error("{0}")]
     Invalid(String),
 }
@@ -69,7 +80,12 @@ pub enum SlamError {
 #[derive(Debug, Clone)]
 pub enum Sensor {
     /// A colour camera with depth registered to it (`depth_per_m` units per metre).
-    Rgbd { camera: Camera, depth_per_m: f64 },
+    Rgbd {
+        /// The colour camera, whose pixels the depth image is registered to.
+        camera: Camera,
+        /// Depth image units per metre (e.g. 5000 for TUM, 1000 for millimetres).
+        depth_per_m: f64,
+    },
     /// A calibrated stereo pair; the left camera is the one tracked.
     Stereo(Box<StereoRig>),
     /// One camera: the map starts from two views ([`twoview`]) and is known up to scale until
@@ -90,12 +106,15 @@ impl Sensor {
 /// The second half of a frame: the registered depth image, or the right image.
 #[derive(Debug, Clone, Copy)]
 pub enum Second<'a> {
+    /// RGB-D: the depth image, registered to the colour one and of its size (0 = no depth).
     Depth(&'a [u16]),
+    /// Stereo: the right camera's image, taken with the left one.
     Right(Gray<'a>),
     /// A monocular frame has none.
     None,
 }
 
+/// Settings of [`Slam`]: measurement, tracking, keyframes and mapping.
 #[derive(Debug, Clone, Copy)]
 pub struct SlamOptions {
     /// ORB extraction and the stereo/depth measurement (shared with `map build`).
@@ -109,9 +128,12 @@ pub struct SlamOptions {
     pub local_window: usize,
     /// A new keyframe at the latest after this many frames...
     pub max_keyframe_gap: usize,
-    /// ...or once the camera is this far or has turned this much from the newest one.
+    /// ...or once the camera is this far (metres)...
     pub keyframe_distance_m: f64,
+    /// ...or has turned this much (degrees) from the newest one.
     pub keyframe_angle_deg: f64,
+    /// Detect and close loops (pose-graph optimization and global bundle adjustment) in the
+    /// mapping thread.
     pub loop_closing: bool,
     /// Tracking waits for the mapper after each keyframe: the same input gives the same output,
     /// at the cost of the two threads' overlap.
@@ -120,6 +142,7 @@ pub struct SlamOptions {
     /// scale (the distance thresholds above are in metres); the map's metric scale is given
     /// after, from what the recording says ([`SlamResult::scale_by`]).
     pub monocular_initial_depth_m: f64,
+    /// Monocular: what two views must show to start the map.
     pub two_view: twoview::TwoViewOptions,
 }
 
@@ -149,23 +172,30 @@ impl Default for SlamOptions {
 pub enum Tracking {
     /// The first keyframe was made from it.
     Initialized,
+    /// Placed against the local map.
     Tracked {
+        /// Landmark matches the optimized pose kept.
         inliers: usize,
     },
     /// Tracking had failed; the frame was found again in the map by bag of words.
     Relocalized {
+        /// Landmark matches the optimized pose kept.
         inliers: usize,
     },
+    /// Neither tracking nor relocalization placed the frame.
     Lost,
     /// Vision could not place the frame (too few of the map's landmarks in view after a gap
     /// or a fast turn); stereo-inertial tracking took the IMU's prediction, for at most
     /// [`inertial::MAX_INERTIAL_ONLY_S`], and started a keyframe of the frame's own points.
     Inertial {
+        /// The frame's features with a measured (stereo or depth) point.
         points: usize,
     },
     /// No map yet and too few measured points in this frame to start one (monocular: no two
     /// views yet that start one).
     NotInitialized {
+        /// Stereo and RGB-D: the frame's features with a measured point (100 start a map);
+        /// monocular: its features.
         points: usize,
     },
     /// The picture was not tracked: it repeats the previous one exactly (a video link that
@@ -173,9 +203,12 @@ pub enum Tracking {
     Unusable(Unusable),
 }
 
+/// Why a picture was not tracked ([`Tracking::Unusable`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Unusable {
+    /// Exactly the previous picture again.
     Frozen,
+    /// Next to no spread of gray levels: black, blown out or covered.
     Blank,
 }
 
@@ -221,13 +254,21 @@ fn level_spread(data: &[u8]) -> f64 {
 /// How a monocular map started: the frame and the model of its two views.
 #[derive(Debug, Clone, Copy)]
 pub struct Initialization {
+    /// Index of the first view's frame in its sequence.
     pub first_index: u32,
+    /// Stamp of the first view's frame (seconds).
     pub first_stamp_s: f64,
+    /// Index of the second view's frame, the one that started the map.
     pub index: u32,
+    /// Stamp of the second view's frame (seconds).
     pub stamp_s: f64,
+    /// The model that explained the two views.
     pub model: twoview::Model,
+    /// Median parallax of the points triangulated (degrees).
     pub median_parallax_deg: f64,
+    /// The homography's share of both models' scores.
     pub homography_share: f64,
+    /// Points triangulated from the two views.
     pub points: usize,
 }
 
@@ -237,48 +278,72 @@ pub struct InitializationTries {
     /// Too few matches to the first view, or a model explaining under half of them: it was
     /// replaced by this frame.
     pub restarted: usize,
+    /// Too little parallax yet.
     pub parallax: usize,
+    /// Two motions explained the matches about as well.
     pub ambiguous: usize,
+    /// Too few matches, or too few of them triangulated well.
     pub few_good: usize,
 }
 
 /// Seconds spent per stage, summed over the run.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StageSeconds {
+    /// Feature extraction and stereo or depth measurement.
     pub extract: f64,
     /// Tracking, the waits for the mapper below included.
     pub track: f64,
     /// Tracking waiting for the mapper (`sequential`, or monocular pacing).
     pub mapping_wait: f64,
+    /// Relocalization by bag of words after tracking failed (part of `track`).
     pub relocalize: f64,
+    /// Mapper: triangulating, fusing and culling landmarks, and culling keyframes.
     pub fuse_and_cull: f64,
+    /// Mapper: local bundle adjustment.
     pub local_ba: f64,
+    /// Mapper: looking for loops.
     pub loop_detect: f64,
+    /// Mapper: closing the loops found.
     pub loop_correct: f64,
+    /// The final fusion and global bundle adjustment of [`Slam::finish`].
     pub global_ba: f64,
 }
 
 /// A closed loop: the keyframes joined and how far the newer one had drifted.
 #[derive(Debug, Clone, Copy)]
 pub struct LoopClosure {
+    /// The newer keyframe, whose view closed the loop.
     pub keyframe: u32,
+    /// The older keyframe it was matched to.
     pub matched_keyframe: u32,
+    /// Matches that verified the loop geometrically.
     pub inliers: usize,
     /// Translation and rotation of the correction applied to the newer keyframe.
     pub correction_m: f64,
+    /// Rotation of that correction (degrees).
     pub correction_deg: f64,
 }
 
+/// What a run did, counted.
 #[derive(Debug, Clone, Default)]
 pub struct SlamStats {
+    /// Frames given to [`Slam::track`].
     pub frames: usize,
+    /// Frames given a pose: initialized, tracked, relocalized or placed by the IMU.
     pub tracked: usize,
+    /// ...of which relocalized.
     pub relocalized: usize,
+    /// Frames lost.
     pub lost: usize,
+    /// Frames before the map started.
     pub not_initialized: usize,
+    /// Keyframes in the map (culled ones not counted).
     pub keyframes: usize,
+    /// Landmarks in the map (culled ones not counted).
     pub landmarks: usize,
+    /// The loops closed, in order.
     pub loops: Vec<LoopClosure>,
+    /// Time per stage.
     pub seconds: StageSeconds,
     /// The most keyframes ever waiting for the mapper (the one it is on included): how far
     /// mapping fell behind tracking. 1 with `sequential`; a large figure means tracking ran on a
@@ -297,20 +362,26 @@ pub struct SlamStats {
     /// Stereo-inertial: frames placed by the IMU alone ([`Tracking::Inertial`]), and
     /// relocalizations refused because they put the camera far from the IMU's prediction.
     pub inertial_only: usize,
+    /// Relocalizations refused for disagreeing with the IMU's prediction.
     pub relocalizations_refused: usize,
     /// Monocular: how the map started, and the tries before.
     pub initialization: Option<Initialization>,
+    /// Monocular: the tries before the map started, by why they failed.
     pub initialization_tries: InitializationTries,
     /// Pictures not tracked: repeats of the previous picture, and blank ones.
     pub frozen: usize,
+    /// Blank pictures, not tracked.
     pub blank: usize,
 }
 
 /// A frame's estimated pose.
 #[derive(Debug, Clone, Copy)]
 pub struct Estimate {
+    /// The frame's stamp (seconds).
     pub stamp_s: f64,
+    /// The frame's index in its sequence.
     pub index: u32,
+    /// `T_world_camera`, in the SLAM's world frame (the first keyframe's camera, until moved).
     pub world_from_camera: Pose3,
 }
 
@@ -319,10 +390,13 @@ pub struct SlamResult {
     /// Every tracked frame, through its keyframe, so loop corrections and bundle adjustment
     /// reach it.
     pub trajectory: Vec<Estimate>,
+    /// The keyframes kept (not culled), adjusted.
     pub keyframes: Vec<Estimate>,
     /// Landmark positions (world), for plots.
     pub landmarks_w: Vec<Vector3<f64>>,
+    /// The relocalization map of the keyframes and adjusted landmarks.
     pub map: Map,
+    /// What the run did.
     pub stats: SlamStats,
     /// Gravity (m/s^2, world) from the IMU's estimate, when tracking was stereo-inertial and the
     /// estimate was accepted.
@@ -452,6 +526,8 @@ struct FrameRecord {
     matches: Vec<(Measurement, u32)>,
 }
 
+/// A SLAM run: frames go in through [`Slam::track`] on the caller's thread, a mapping thread
+/// grows and adjusts the map, and [`Slam::finish`] returns the result.
 pub struct Slam {
     sensor: Sensor,
     options: SlamOptions,
@@ -491,6 +567,8 @@ struct FirstView {
 }
 
 impl Slam {
+    /// Starts a run (and its mapping thread) for `sensor`, visual-only; fails on a stereo rig
+    /// without a baseline or on ORB options that make no extractor.
     pub fn new(sensor: Sensor, options: SlamOptions) -> Result<Slam, SlamError> {
         let cam = sensor.camera().clone();
         let bf = match &sensor {

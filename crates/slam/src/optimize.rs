@@ -13,21 +13,28 @@ use vision::Pinhole;
 /// Chi-square 95 % bounds for 2 and 3 degrees of freedom: a monocular `(u, v)` observation and
 /// one with its (real or virtual) right-image column `ur`.
 pub const CHI2_MONO: f64 = 5.991;
+/// The bound for an observation with its right-image column (3 degrees of freedom).
 pub const CHI2_STEREO: f64 = 7.815;
 
 /// How a camera measures: its ideal pinhole and `bf`, baseline times fx (pixels times metres),
 /// which turns depth into the right-image column `ur = u - bf / z`.
 #[derive(Debug, Clone, Copy)]
 pub struct Lens {
+    /// Ideal (undistorted) pinhole of the tracked camera.
     pub pinhole: Pinhole,
+    /// Baseline times fx (metres times pixels); 0 for one camera, whose measurements carry no
+    /// `ur`.
     pub bf: f64,
 }
 
 /// One measured keypoint of a 3D point.
 #[derive(Debug, Clone, Copy)]
 pub struct Measurement {
+    /// Ideal (undistorted) pixel column.
     pub u: f64,
+    /// Ideal pixel row.
     pub v: f64,
+    /// The right-image column `u - bf / z`, when stereo or depth measured the point.
     pub ur: Option<f64>,
     /// 1 / sigma^2 of the keypoint's pyramid level.
     pub information: f64,
@@ -279,8 +286,11 @@ pub fn optimize_pose(
 /// One observation in a bundle adjustment: camera `pose` sees `point`.
 #[derive(Debug, Clone, Copy)]
 pub struct BaObservation {
+    /// Index into [`BaProblem::poses`].
     pub pose: usize,
+    /// Index into [`BaProblem::points`].
     pub point: usize,
+    /// What the camera measured of the point.
     pub measurement: Measurement,
 }
 
@@ -288,17 +298,24 @@ pub struct BaObservation {
 /// world and what each camera measured of them.
 #[derive(Debug, Clone, Default)]
 pub struct BaProblem {
+    /// Each camera's `T_camera_world`.
     pub poses: Vec<Pose3>,
+    /// Per pose: held where it is (true) or adjusted.
     pub fixed: Vec<bool>,
+    /// Points in the world frame (metres).
     pub points: Vec<Vector3<f64>>,
+    /// The measurements tying poses to points.
     pub observations: Vec<BaObservation>,
 }
 
 /// What a solve did.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct BaReport {
+    /// Levenberg-Marquardt iterations run.
     pub iterations: usize,
+    /// Huber cost (sum over observations of the robustified chi-square) before...
     pub initial_cost: f64,
+    /// ...and after.
     pub final_cost: f64,
 }
 
@@ -618,9 +635,13 @@ pub fn synthetic_window(keyframes: usize, points: usize) -> (BaProblem, Lens, Ve
 /// A relative-pose constraint `T_ci_cj` between two keyframes of a pose graph.
 #[derive(Debug, Clone, Copy)]
 pub struct PoseEdge {
+    /// Index of keyframe `i`'s pose.
     pub i: usize,
+    /// Index of keyframe `j`'s pose.
     pub j: usize,
+    /// The measured `T_ci_cj`.
     pub i_from_j: Pose3,
+    /// Scale of this edge's squared error in the cost.
     pub weight: f64,
 }
 

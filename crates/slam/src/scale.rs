@@ -23,21 +23,27 @@ pub const CONTRADICTION_SPREADS: f64 = 3.0;
 /// Velocity windows: at least this long, and the state's own travel in them at least this far
 /// (below, the Tello's dm/s steps are noise).
 pub const WINDOW_S: f64 = 1.0;
+/// ...and the state's travel in a velocity window at least this far (metres).
 pub const MIN_WINDOW_TRAVEL_M: f64 = 0.15;
 /// The height source needs the state's height to span this much over the tracked frames.
 pub const MIN_HEIGHT_SPAN_M: f64 = 0.2;
 /// A source needs this many windows (velocity) or frames (height).
 pub const MIN_SAMPLES: usize = 3;
 
+/// Where a scale comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Source {
+    /// The Tello's height (`h`, else `tof`) against the cameras' height in the levelled map.
     Height,
+    /// The Tello's velocities integrated over windows against the cameras' travel in them.
     Velocity,
+    /// A distance the user measured ([`GivenDistance`]).
     Given,
 }
 
 impl Source {
+    /// Its name in messages.
     pub fn name(&self) -> &'static str {
         match self {
             Source::Height => "height",
@@ -61,8 +67,11 @@ pub enum Choice {
 /// The camera travelled `metres` (straight line) between these recording times.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GivenDistance {
+    /// The first recording time (seconds).
     pub from_s: f64,
+    /// The second recording time (seconds).
     pub to_s: f64,
+    /// The distance between the camera's positions then (metres).
     pub metres: f64,
 }
 
@@ -110,30 +119,42 @@ impl std::str::FromStr for Choice {
 /// median), how many samples, whether it was used, and why not.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SourceScale {
+    /// Which source.
     pub source: Source,
+    /// Metres per map unit, if the source gave one.
     pub scale: Option<f64>,
+    /// Its samples' spread as a share of the scale (no finer than the field's resolution).
     pub spread: Option<f64>,
+    /// Windows (velocity), frames (height) or 1 (given distance).
     pub samples: usize,
+    /// Its spread and resolution are within [`MAX_SPREAD`] (a given distance always is).
     pub trusted: bool,
+    /// It went into the scale applied.
     pub used: bool,
     /// How far it is from the scale chosen (share of the chosen).
     pub disagreement: Option<f64>,
     /// Height only: up as the height sensor sees it (levelled map's frame), and its angle from
     /// the map's z (noisy along directions the cameras hardly moved in).
     pub up: Option<[f64; 3]>,
+    /// ...and that up's angle from the map's z (degrees).
     pub tilt_deg: Option<f64>,
     /// Height only: the field used (`h` or `tof`), and the height above the take-off point
     /// it gives at the levelled map's origin, in metres, so the map's z = 0 can go there.
     pub field: Option<&'static str>,
+    /// ...and the height above the take-off point it gives at the map's origin (metres).
     pub h_at_origin_m: Option<f64>,
+    /// For people: what it measured, or why it gave no scale.
     pub note: String,
 }
 
+/// The scale chosen and every source's figures.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct ScaleReport {
     /// Metres per map unit applied (`None`: the map kept its own units).
     pub scale: Option<f64>,
+    /// Each source's figures.
     pub sources: Vec<SourceScale>,
+    /// One line for people: the scale and where it came from.
     pub summary: String,
     /// Where z = 0 went: the take-off point's height when the height (`h` or `tof`) gave the
     /// scale (the levelling's floor of landmarks, found in the SLAM's own units before the
@@ -141,12 +162,17 @@ pub struct ScaleReport {
     pub z_datum: String,
 }
 
+/// Why no scale was chosen.
 #[derive(Debug, thiserror::Error)]
 pub enum ScaleError {
+    /// No trusted source, or the source asked for gave no scale.
     #[error("no way to the metric scale: {0}")]
     NoSource(String),
+    /// Trusted sources disagree past [`MAX_DISAGREEMENT`], or an untrusted one contradicts
+    /// the scale chosen.
     #[error("the scale sources disagree: {0}")]
     Disagree(String),
+    /// The given distance cannot be used (no tracked frame near its times, or no motion).
     #[error("{0}")]
     Given(String),
 }

@@ -35,6 +35,8 @@ pub struct ImuFeed<'a> {
 }
 
 impl<'a> ImuFeed<'a> {
+    /// A feed of `samples` (in file order) from an IMU sampling at `rate_hz`, which sets the
+    /// lookahead (1.5 periods).
     pub fn new(samples: &'a [dataset::imu::ImuSample], rate_hz: f64) -> ImuFeed<'a> {
         ImuFeed {
             samples,

@@ -30,30 +30,40 @@ const GOOD_SHARE: f64 = 0.9;
 /// Which model explained the matches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Model {
+    /// A plane's homography (a planar scene, or little parallax).
     Homography,
+    /// The essential matrix of a general scene.
     Essential,
 }
 
 /// Why two views gave no map (yet).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Refusal {
+    /// Fewer matches than the larger of [`TwoViewOptions::min_triangulated`] and 8; how many
+    /// there were.
     TooFewMatches(usize),
     /// The chosen model's motion triangulates points with too little parallax (median, degrees):
     /// a hovering camera's noise or a turn on the spot.
     Parallax {
+        /// The model chosen.
         model: Model,
+        /// Median parallax of its points (degrees).
         median_deg: f64,
     },
     /// Two motions explain the matches about as well (ambiguous).
     Ambiguous(Model),
     /// The best model explains under half the matches.
     FewInliers {
+        /// The model chosen.
         model: Model,
+        /// Matches it explains.
         inliers: usize,
     },
     /// Too few matches triangulated well.
     FewGood {
+        /// The model chosen.
         model: Model,
+        /// Matches its best motion triangulated well.
         good: usize,
     },
 }
@@ -63,19 +73,26 @@ pub enum Refusal {
 /// first camera's frame.
 #[derive(Debug, Clone)]
 pub struct TwoView {
+    /// The model that explained the matches.
     pub model: Model,
+    /// `T_second_first`, its translation of unit length.
     pub second_from_first: Pose3,
+    /// Per match, its point in the first camera's frame (units of the baseline), or `None`.
     pub points_first: Vec<Option<Vector3<f64>>>,
+    /// Median parallax of the points triangulated (degrees).
     pub median_parallax_deg: f64,
     /// The homography's share of both models' scores.
     pub homography_share: f64,
 }
 
+/// What two views must show to start a map.
 #[derive(Debug, Clone, Copy)]
 pub struct TwoViewOptions {
     /// Pixel error standard deviation at the finest level.
     pub sigma_px: f64,
+    /// Least median parallax of the triangulated points (degrees).
     pub min_parallax_deg: f64,
+    /// Least number of matches, and of points triangulated well.
     pub min_triangulated: usize,
 }
 

@@ -7,6 +7,8 @@
 //! terminal (progress goes to a callback) nor drones. Mapping from the camera alone, without
 //! motion capture, is a SLAM's job, not this crate's.
 
+#![warn(missing_docs)]
+
 use dataset::{FrameSpec, GrayImage};
 use eval::trajectory::Trajectory;
 use map::build::{BuildError, BuildOptions, KeyframeReport, MapBuilder, StereoRig};
@@ -15,14 +17,19 @@ use map::Map;
 use recording::{Cameras, Item, LoadedSecond, Recording};
 use vision::Gray;
 
+/// Why a survey failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SurveyError {
+    /// The recording could not be opened or read.
     #[error(transparent)]
     Recording(#[from] recording::RecordingError),
+    /// Building the map's keyframes failed.
     #[error(transparent)]
     Build(#[from] BuildError),
+    /// No ground truth was given and the folder has none of its own.
     #[error("{0}")]
     NoGroundTruth(String),
+    /// The recording has one camera, which measures no depth to place landmarks at.
     #[error("{0}")]
     Monocular(String),
 }
@@ -38,9 +45,11 @@ pub struct Skipped {
 
 /// The surveyed map and what went into it.
 pub struct Survey {
+    /// The map built, in the ground truth's world frame.
     pub map: Map,
     /// Frames selected.
     pub frames: usize,
+    /// Selected frames left out, and why.
     pub skipped: Skipped,
 }
 

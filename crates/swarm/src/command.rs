@@ -27,40 +27,65 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// How close `goto` and `waypoints` count as arrived, and how long they may take.
+/// How close (m) `goto` counts as arrived, and `waypoints` unless its line says otherwise.
 pub const ARRIVAL_TOLERANCE_M: f64 = 0.05;
+/// How long `goto` may take, and `waypoints` for each of its points, before it fails.
 pub const ARRIVAL_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// One line of the language.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SwarmCommand {
+    /// `takeoff SEL`: take off, then hold where the pose says each drone is.
     Takeoff(Selection),
+    /// `land SEL`: control loop off, land.
     Land(Selection),
+    /// `emergency SEL`: control loop off, motors stopped at once, wherever the drones are.
     Emergency(Selection),
+    /// `stop SEL`: end any trajectory and hold where each drone is.
     Stop(Selection),
+    /// `goto ID X Y Z [YAW_DEG]`: fly one drone to a point and hold it there.
     Goto {
+        /// The drone.
         id: String,
+        /// Where to, world frame, metres; yaw 0 unless given.
         target: Target,
     },
+    /// `letter SEL LETTERS [W H]`: upload one letter per drone and fly each to its start, for
+    /// `start` to fly.
     Letter {
+        /// The drones, each getting the next letter (repeating).
         drones: Selection,
+        /// Upper case, each a built-in letter.
         letters: Vec<char>,
+        /// Width and height of each letter, m ([`DEFAULT_SIZE_M`] unless given).
         size_m: (f64, f64),
     },
+    /// `traj SEL FILE.csv [DX DY DZ]`: upload a trajectory file, shifted per drone, for `start`
+    /// to fly.
     Trajectory {
+        /// The drones; the k-th gets the trajectory shifted by `k * step_m`.
         drones: Selection,
+        /// CSV of `x_m,y_m,z_m` rows, world frame.
         file: PathBuf,
+        /// Offset between consecutive drones' copies, m (zero unless given).
         step_m: Vec3,
     },
+    /// `waypoints ID FILE.csv [TOL_M]`: fly the file's points in order, then hold the last.
     Waypoints {
+        /// The drone.
         id: String,
+        /// CSV of `x_m,y_m,z_m` rows, world frame.
         file: PathBuf,
+        /// How close each point counts as reached, m ([`ARRIVAL_TOLERANCE_M`] unless given).
         tolerance_m: f64,
     },
+    /// `start SEL`: start the uploaded trajectories together and wait until the last ends.
     Start(Selection),
+    /// `wait SECONDS`: pause the mission (0 s to one day).
     Wait(Duration),
     /// `KEY=VALUE` words, read against the controller's settings when executed.
     Gains(Vec<String>),
+    /// `status`: one line per drone (link, battery, state rate, round trip, reference).
     Status,
 }
 
@@ -180,6 +205,7 @@ pub fn report(results: &[(String, Result<(), FlightError>)], say: &mut impl FnMu
 }
 
 impl Mission {
+    /// A runner for `flight`, flying letters and trajectories at `speed_m_s` at the peak.
     pub fn new(flight: Arc<Flight>, speed_m_s: f64) -> Mission {
         Mission {
             flight,
@@ -205,6 +231,8 @@ impl Mission {
         }
     }
 
+    /// Executes one command; progress goes to `say`. Waits for what the command waits for
+    /// (arrival, the trajectories' end, `wait`).
     pub async fn execute(
         &mut self,
         c: &SwarmCommand,

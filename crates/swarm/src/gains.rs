@@ -10,14 +10,24 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GainEdit {
+    /// Proportional gains for x, y, z, yaw (1/s).
     pub kp: Option<[f64; 4]>,
+    /// Derivative gains for x, y, z, yaw (dimensionless).
     pub kd: Option<[f64; 4]>,
+    /// Derivative filter's weight of its previous value.
     pub alpha: Option<f64>,
+    /// Derivative filter's weight of the new raw derivative.
     pub beta: Option<f64>,
+    /// Limit on horizontal speed, m/s.
     pub max_speed_m_s: Option<f64>,
+    /// Limit on vertical speed, m/s.
     pub max_vertical_m_s: Option<f64>,
+    /// Limit on yaw rate, deg/s.
     pub max_yaw_rate_deg_s: Option<f64>,
+    /// Control loop rate, Hz.
     pub rate_hz: Option<f64>,
+    /// Gain on the reference's feedforward: 0 is plain PD, 1 removes its lag behind a moving
+    /// reference.
     pub velocity_feedforward: Option<f64>,
 }
 

@@ -16,13 +16,17 @@ pub const DEFAULT_SIZE_M: (f64, f64) = (0.6, 0.7);
 pub const IN_FRONT_M: f64 = 0.3;
 /// How close to its letter's start a drone must come before the letters start.
 pub const START_TOLERANCE_M: f64 = 0.05;
+/// How long a drone may take to reach its letter's start before that fails.
 pub const START_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// One drone's letter, ready to upload.
 #[derive(Debug, Clone)]
 pub struct LetterPlan {
+    /// The drone.
     pub id: String,
+    /// The letter it flies (upper case).
     pub letter: char,
+    /// The letter's strokes placed in front of the drone (world frame), timed for its speed.
     pub trajectory: Trajectory,
 }
 

@@ -15,6 +15,8 @@
 //! the driver); it knows nothing of HTTP or terminals (the runners hand their progress to the
 //! caller to show) nor of how the driver pairs a datagram with its reply.
 
+#![warn(missing_docs)]
+
 pub mod command;
 pub mod gains;
 pub mod letters;
@@ -27,30 +29,55 @@ pub use command::{Mission, SwarmCommand};
 pub use gains::GainEdit;
 pub use select::Selection;
 
+/// Why a swarm command, edit or mission was refused or failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SwarmError {
+    /// A selection names a drone the swarm does not have.
     #[error("no drone {id:?} (have {have})")]
-    UnknownDrone { id: String, have: String },
+    UnknownDrone {
+        /// The id asked for.
+        id: String,
+        /// The swarm's ids, joined by commas, for the message.
+        have: String,
+    },
+    /// A selection that resolves to no drone (an empty list).
     #[error("no drones selected")]
     NoneSelected,
+    /// A letter with no built-in stroke.
     #[error("no built-in letter {0:?} (have N, T, U, I, L, V, Z)")]
     NoLetter(char),
+    /// A letter command with no letters in it.
     #[error("no letters")]
     NoLetters,
+    /// The drone (by id) has no point it holds, so a letter cannot be placed in front of it.
     #[error("{0}: not flying under position control, or no pose")]
     NotHolding(String),
+    /// A gain edit that does not parse or whose values are out of range.
     #[error("gains: {0}")]
     Gains(String),
+    /// A command line or mission that does not parse, or names a drone the configuration lacks.
     #[error("{0}")]
     Syntax(String),
+    /// A trajectory file that could not be read or parsed, or points or a speed that make no
+    /// trajectory.
     #[error(transparent)]
     Trajectory(#[from] control::trajectory::TrajectoryError),
+    /// The flight refused or failed a command.
     #[error(transparent)]
     Flight(#[from] flight::FlightError),
+    /// A mission file that could not be read or is not a valid mission.
     #[error("{path}: {why}")]
-    MissionFile { path: String, why: String },
+    MissionFile {
+        /// The file, as given.
+        path: String,
+        /// The I/O or TOML error.
+        why: String,
+    },
+    /// The driver failed: a socket that would not bind, a command not sent, unanswered or
+    /// refused, an id it does not know.
     #[error(transparent)]
     Driver(#[from] driver::DriverError),
+    /// A command that ran but did not succeed (e.g. take-off failed on some drones).
     #[error("{0}")]
     Failed(String),
 }

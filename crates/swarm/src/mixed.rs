@@ -12,6 +12,7 @@ use std::sync::Arc;
 pub struct MixedSwarm {
     /// The Tellos' shared station sockets (none when the file has no Tello).
     pub tellos: Option<driver::Swarm>,
+    /// Each Anafi's link, in the order of the `anafis` given to [`MixedSwarm::open`].
     pub anafis: Vec<driver::Anafi>,
     drones: Vec<Arc<dyn Drone>>,
 }

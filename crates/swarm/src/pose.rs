@@ -75,10 +75,15 @@ impl PoseFeed {
 /// One tracker pose.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct TrackerPose {
+    /// The drone it is for.
     pub id: String,
+    /// Position in the world frame, m.
     pub x_m: f64,
+    /// Position in the world frame, m.
     pub y_m: f64,
+    /// Position in the world frame, m.
     pub z_m: f64,
+    /// Heading about the world's z axis, counter-clockwise positive, degrees.
     pub yaw_deg: f64,
 }
 

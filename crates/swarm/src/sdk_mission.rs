@@ -19,22 +19,28 @@ use std::path::Path;
 use std::time::Instant;
 use tello::Command;
 
+/// A mission file: the commands each drone flies.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SdkMission {
+    /// `[all]`: the commands of every drone not listed in `drones`; those get none without it.
     #[serde(default)]
     pub all: Option<Steps>,
+    /// `[drones.ID]`: one drone's own commands, by id.
     #[serde(default)]
     pub drones: BTreeMap<String, Steps>,
 }
 
+/// One drone's list of commands.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Steps {
+    /// SDK command lines (`takeoff`, `forward 50`, ...), flown in order.
     pub commands: Vec<String>,
 }
 
 impl SdkMission {
+    /// Reads and parses a mission file (TOML); the commands are checked only by [`run`].
     pub fn load(path: &Path) -> Result<SdkMission, SwarmError> {
         let file = |why: String| SwarmError::MissionFile {
             path: path.display().to_string(),
@@ -52,16 +58,25 @@ impl SdkMission {
 /// One command as flown.
 #[derive(Debug, Clone)]
 pub struct StepResult {
+    /// The command as sent (`command` for connecting, `land (after failure)` for the landing
+    /// after a failed step).
     pub command: String,
+    /// The drone's reply, or the error.
     pub reply: String,
+    /// From sending it to its reply, s.
     pub seconds: f64,
+    /// Whether it succeeded.
     pub ok: bool,
 }
 
+/// How one drone's mission went.
 #[derive(Debug, Clone)]
 pub struct DroneReport {
+    /// The drone.
     pub id: String,
+    /// Every step tried, in order: connecting, the commands, the landing after a failure.
     pub steps: Vec<StepResult>,
+    /// Whether it connected and every command succeeded.
     pub completed: bool,
 }
 
@@ -71,6 +86,7 @@ pub trait Progress: Send + Sync + 'static {
     fn begin(&self, id: &str, steps: usize);
     /// Drone `id` starts `what`; `done` steps are behind it.
     fn step(&self, id: &str, done: usize, what: &str);
+    /// Drone `id` is done; `completed` is false when a step failed.
     fn finish(&self, id: &str, completed: bool);
 }
 

@@ -8,7 +8,9 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(untagged)]
 pub enum Selection {
+    /// One id, or `all` for every drone.
     One(String),
+    /// A list of ids.
     Many(Vec<String>),
 }
 

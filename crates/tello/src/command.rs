@@ -52,15 +52,22 @@ impl fmt::Display for Sdk {
 /// Body-axis direction of a relative move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Direction {
+    /// `up`: climb (body z, up).
     Up,
+    /// `down`: descend.
     Down,
+    /// `left`: to the drone's left (body y).
     Left,
+    /// `right`: to the drone's right.
     Right,
+    /// `forward`: where the front camera looks (body x).
     Forward,
+    /// `back`: away from where the front camera looks.
     Back,
 }
 
 impl Direction {
+    /// Every direction, in the order of the SDK guide.
     pub const ALL: [Direction; 6] = [
         Direction::Up,
         Direction::Down,
@@ -69,6 +76,7 @@ impl Direction {
         Direction::Forward,
         Direction::Back,
     ];
+    /// The command word on the wire (`up`, `forward`, ...).
     pub fn word(self) -> &'static str {
         match self {
             Direction::Up => "up",
@@ -84,15 +92,22 @@ impl Direction {
 /// Sense of a rotation seen from above: `cw` (clockwise) or `ccw`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Rotation {
+    /// `cw`: clockwise seen from above (the heading, `yaw`, grows).
     Clockwise,
+    /// `ccw`: counter-clockwise seen from above.
     CounterClockwise,
 }
 
+/// Direction of a `flip`, relative to the drone's body: `l`, `r`, `f` or `b` on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FlipDir {
+    /// `flip l`: roll over to the left.
     Left,
+    /// `flip r`: roll over to the right.
     Right,
+    /// `flip f`: pitch over forwards.
     Forward,
+    /// `flip b`: pitch over backwards.
     Back,
 }
 
@@ -114,26 +129,44 @@ pub struct MissionPadId(pub i8);
 /// Read commands (`xxx?`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Query {
+    /// `speed?`: the speed set for moves (reply in cm/s).
     Speed,
+    /// `battery?`: the battery charge, percent.
     Battery,
+    /// `time?`: the motors' running time (reply e.g. `12s`).
     Time,
+    /// `wifi?`: the Wi-Fi signal-to-noise ratio.
     Wifi,
+    /// `sdk?` (SDK 2.0+): the SDK version (`20`, `30`).
     Sdk,
+    /// `sn?` (SDK 2.0+): the serial number.
     Sn,
+    /// `hardware?` (SDK 3.0): the hardware (`TELLO` or `RMTT`).
     Hardware,
+    /// `wifiversion?` (SDK 3.0): the Wi-Fi module's version.
     WifiVersion,
+    /// `ap?` (SDK 3.0): the access point the drone joins in station mode.
     Ap,
+    /// `ssid?` (SDK 3.0): the drone's own Wi-Fi network name.
     Ssid,
+    /// `height?`: height above the take-off point (reply in dm, e.g. `81dm`).
     Height,
+    /// `temp?`: the lowest and highest internal temperature (reply e.g. `63~66C`).
     Temp,
+    /// `attitude?`: pitch, roll and yaw in degrees (`pitch:P;roll:R;yaw:Y;`).
     Attitude,
+    /// `baro?`: barometric altitude, metres with an arbitrary zero.
     Baro,
+    /// `acceleration?`: accelerations, 0.001 g (`agx:X;agy:Y;agz:Z;`).
     Acceleration,
+    /// `tof?`: the downward time-of-flight range (reply in mm, e.g. `801mm`).
     Tof,
+    /// `active?` (SDK 3.0): whether the drone is flying (`1`) or not (`0`).
     Active,
 }
 
 impl Query {
+    /// Every read command, in the order of the SDK guides.
     pub const ALL: [Query; 17] = [
         Query::Speed,
         Query::Battery,
@@ -154,6 +187,7 @@ impl Query {
         Query::Active,
     ];
 
+    /// The command on the wire, question mark included (`battery?`).
     pub fn word(self) -> &'static str {
         match self {
             Query::Speed => "speed?",
@@ -193,9 +227,13 @@ impl Query {
 pub enum Command {
     /// Enter SDK mode; starts the state stream.
     Command,
+    /// `takeoff`: take off and hover; answered once airborne.
     Takeoff,
+    /// `land`: land; answered on the ground.
     Land,
+    /// `streamon`: start the H.264 video stream (by default to UDP port 11111).
     StreamOn,
+    /// `streamoff`: stop the video stream.
     StreamOff,
     /// Cut the motors at once. The drone usually sends no reply.
     Emergency,
@@ -203,65 +241,111 @@ pub enum Command {
     Stop,
     /// Reboot; no reply.
     Reboot,
+    /// `motoron` (SDK 3.0): spin the motors at idle, on the ground, without taking off.
     MotorOn,
+    /// `motoroff` (SDK 3.0): stop the motors `motoron` started.
     MotorOff,
+    /// `throwfly` (SDK 3.0): take off when tossed (within 5 s of the command).
     ThrowFly,
     /// Resets the 15 s watchdog (SDK 3.0, undocumented).
     Keepalive,
+    /// `up`, `down`, `left`, `right`, `forward`, `back`: a straight move in the body frame.
     Move {
+        /// Which way, in the body frame.
         direction: Direction,
+        /// How far, cm (20..=500).
         distance_cm: i32,
     },
+    /// `cw` or `ccw`: turn on the spot.
     Rotate {
+        /// Which sense, seen from above.
         rotation: Rotation,
+        /// How far, degrees (1..=360; 1..=3600 in SDK 1.3).
         angle_deg: i32,
     },
+    /// `flip l|r|f|b`: a flip (the drone refuses it below 50 % battery).
     Flip(FlipDir),
+    /// `go x y z speed [mid]`: fly straight to a point, relative to the drone's body (x
+    /// forward, y left, z up) or, with a pad, to the pad's frame.
     Go {
+        /// Forward, cm (-500..=500).
         x_cm: i32,
+        /// Left, cm (-500..=500).
         y_cm: i32,
+        /// Up, cm (-500..=500; 0..=500 above a pad in SDK 3.0).
         z_cm: i32,
+        /// Speed, cm/s (10..=100).
         speed_cm_s: i32,
+        /// The mission pad whose frame the point is in (SDK 2.0+); `None` for the body frame.
         pad: Option<MissionPadId>,
     },
+    /// `curve x1 y1 z1 x2 y2 z2 speed [mid]`: fly an arc through `p1` to `p2`, both in the
+    /// body frame (or the pad's); the arc's radius must lie within 0.5..=10 m.
     Curve {
+        /// The point the arc passes through: x forward, y left, z up, cm (each -500..=500).
         p1_cm: [i32; 3],
+        /// The arc's end: x forward, y left, z up, cm (each -500..=500).
         p2_cm: [i32; 3],
+        /// Speed along the arc, cm/s (10..=60).
         speed_cm_s: i32,
+        /// The mission pad whose frame both points are in (SDK 2.0+); `None` for the body frame.
         pad: Option<MissionPadId>,
     },
+    /// `jump x y z speed yaw mid1 mid2` (SDK 2.0+): fly to a point in pad `pad1`'s frame,
+    /// find pad `pad2` there and turn to `yaw_deg` in its frame.
     Jump {
+        /// The point in `pad1`'s frame: x, y, z, cm (each -500..=500).
         p_cm: [i32; 3],
+        /// Speed, cm/s (10..=100).
         speed_cm_s: i32,
+        /// Heading to turn to over `pad2`, degrees (-360..=360).
         yaw_deg: i32,
+        /// The pad the drone starts over.
         pad1: MissionPadId,
+        /// The pad the drone flies to.
         pad2: MissionPadId,
     },
+    /// `speed x`: the speed of later moves.
     Speed {
+        /// Speed, cm/s (10..=100).
         speed_cm_s: i32,
     },
     /// Stick input, each channel -100..=100. Never answered.
     Rc {
+        /// Roll channel: -100 (left) ..= 100 (right).
         left_right: i32,
+        /// Pitch channel: -100 (back) ..= 100 (forward).
         forward_back: i32,
+        /// Throttle channel: -100 (down) ..= 100 (up).
         up_down: i32,
+        /// Yaw channel: -100 (counter-clockwise) ..= 100 (clockwise).
         yaw: i32,
     },
+    /// `wifi ssid pass`: rename the drone's own Wi-Fi network and set its password.
     Wifi {
+        /// The new network name (printable ASCII, no spaces).
         ssid: String,
+        /// The new password (printable ASCII, no spaces).
         password: String,
     },
+    /// `ap ssid pass` (SDK 2.0+): join an access point as a station.
     Ap {
+        /// The access point's network name (printable ASCII, no spaces).
         ssid: String,
+        /// Its password (printable ASCII, no spaces).
         password: String,
     },
+    /// `mon` (SDK 2.0+): turn mission pad detection on.
     MissionPadOn,
+    /// `moff` (SDK 2.0+): turn mission pad detection off.
     MissionPadOff,
     /// 0 = downward camera, 1 = forward, 2 = both.
     MissionPadDirection(i32),
     /// SDK 3.0: client-side ports for state and video.
     Port {
+        /// The client's port for state datagrams (1025..=65535).
         state_port: i32,
+        /// The client's port for video (1025..=65535).
         video_port: i32,
     },
     /// 5, 15 or 30 frames per second (`low`, `middle`, `high`).
@@ -272,6 +356,7 @@ pub enum Command {
     SetResolution(i32),
     /// 0 = forward camera, 1 = downward camera.
     DownVision(i32),
+    /// A read command (`battery?`, ...).
     Query(Query),
     /// SDK 3.0 commands passed to the open-source controller; the text after `EXT `.
     Ext(String),
@@ -280,31 +365,53 @@ pub enum Command {
 /// Why a drone would refuse a command's arguments. Raised before anything is sent.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CommandError {
+    /// An argument outside the range the drone accepts.
     #[error("{command}: {field} = {value} is outside {min}..={max}")]
     OutOfRange {
+        /// The command's wire name.
         command: &'static str,
+        /// The argument's name.
         field: &'static str,
+        /// The value given.
         value: i64,
+        /// The lowest accepted value.
         min: i64,
+        /// The highest accepted value.
         max: i64,
     },
+    /// A `go`, `curve` or `jump` point whose x, y and z all lie within -20..=20 cm: too short a
+    /// move for the drone.
     #[error(
         "{command}: x, y and z all lie within -20..=20 cm; the drone refuses such a short move"
     )]
-    TooShort { command: &'static str },
+    TooShort {
+        /// The command's wire name.
+        command: &'static str,
+    },
+    /// A `curve` whose arc has a radius outside 0.5..=10 m (or the points are collinear).
     #[error(
         "curve: the arc through the two points has radius {radius_m:.2} m, outside 0.5..=10 m"
     )]
-    CurveRadius { radius_m: f64 },
+    CurveRadius {
+        /// The radius of the circle through the drone (the origin) and both points, m.
+        radius_m: f64,
+    },
+    /// A command the drone's SDK version does not know.
     #[error("{command} needs SDK {needs} but the drone speaks SDK {has}")]
     NotInSdk {
+        /// The command's wire name.
         command: &'static str,
+        /// The first SDK version that knows it.
         needs: Sdk,
+        /// The SDK version the drone speaks.
         has: Sdk,
     },
+    /// A text argument (SSID, password, `EXT` text) that is empty or not printable ASCII.
     #[error("{command}: {field} must be non-empty printable ASCII without spaces")]
     BadText {
+        /// The command's wire name.
         command: &'static str,
+        /// The argument's name.
         field: &'static str,
     },
 }
@@ -312,17 +419,24 @@ pub enum CommandError {
 /// Why a datagram is not a valid command (what the simulator answers depends on the kind).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParseError {
+    /// The datagram is not ASCII text.
     #[error("not ASCII text")]
     NotText,
+    /// Nothing but whitespace and NULs.
     #[error("empty command")]
     Empty,
+    /// A first word no command has (or one the drone's SDK version does not know).
     #[error("unknown command {0:?}")]
     Unknown(String),
+    /// A known command with arguments of the wrong number or form.
     #[error("{command}: expected {expected}")]
     Malformed {
+        /// The command's wire name.
         command: &'static str,
+        /// What its arguments should be, in words.
         expected: &'static str,
     },
+    /// Well-formed, but against the drone's argument rules.
     #[error(transparent)]
     Invalid(#[from] CommandError),
 }

@@ -15,6 +15,8 @@
 //!   field sets and `Display` writes it back byte for byte.
 //! - [`units`] holds every wire-unit conversion.
 
+#![warn(missing_docs)]
+
 mod command;
 mod reply;
 mod state;

@@ -35,10 +35,12 @@ pub enum DroneError {
     AutoLand,
     /// `error No valid imu`.
     NoValidImu,
+    /// Any other reason, as the drone wrote it.
     Other(String),
 }
 
 impl DroneError {
+    /// The reason as the drone writes it after `error ` (empty for [`DroneError::Generic`]).
     pub fn reason(&self) -> &str {
         match self {
             DroneError::Generic => "",
@@ -51,20 +53,33 @@ impl DroneError {
     }
 }
 
+/// Why a datagram is not a reply, or a reply not the value a query asked for.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ReplyError {
+    /// The datagram is not printable ASCII text.
     #[error("reply is not ASCII text")]
     NotText,
+    /// Nothing but whitespace and NULs.
     #[error("empty reply")]
     Empty,
+    /// A value that does not read as what the query answers.
     #[error("{query}: cannot read {text:?} as {expected}")]
     BadValue {
+        /// The query, as on the wire (`height?`).
         query: &'static str,
+        /// The reply's text.
         text: String,
+        /// What the value should look like, in words.
         expected: &'static str,
     },
+    /// An acknowledgement or error where a query's value was expected.
     #[error("{query}: the drone answered {text:?} instead of a value")]
-    NotAValue { query: &'static str, text: String },
+    NotAValue {
+        /// The query, as on the wire (`height?`).
+        query: &'static str,
+        /// The reply, as the drone sent it.
+        text: String,
+    },
 }
 
 impl Reply {
@@ -141,18 +156,26 @@ impl std::fmt::Display for Reply {
 /// A unit suffix seen on read replies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Unit {
+    /// No suffix: a bare number.
     None,
+    /// `dm`.
     Decimetre,
+    /// `cm`.
     Centimetre,
+    /// `mm`.
     Millimetre,
+    /// `s`.
     Second,
+    /// `C` (or `c`): degrees Celsius.
     Celsius,
 }
 
 /// A number with its unit suffix, e.g. `81dm` or `801mm`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measure {
+    /// The number, in `unit`.
     pub value: f64,
+    /// Its unit suffix.
     pub unit: Unit,
 }
 
@@ -198,25 +221,39 @@ impl Measure {
 #[allow(non_camel_case_types)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum QueryValue {
+    /// `speed?`: the speed set for moves, m/s.
     SpeedM_S(f64),
+    /// `battery?`: the charge, percent (0..=100).
     BatteryPct(u8),
+    /// `time?`: the motors' running time, s.
     FlightTimeS(f64),
+    /// `wifi?`: the Wi-Fi signal-to-noise ratio, as the drone gives it.
     WifiSnr(i32),
+    /// `height?`: height above the take-off point, m.
     Height_m(f64),
+    /// `tof?`: the downward time-of-flight range, m.
     Tof_m(f64),
+    /// `baro?`: barometric altitude, m, arbitrary zero.
     Baro_m(f64),
     /// Lowest and highest internal temperature.
     TempC {
+        /// Lowest, °C.
         low: f64,
+        /// Highest, °C (the lowest again when the drone gives one number).
         high: f64,
     },
+    /// `attitude?`: the attitude, degrees.
     AttitudeDeg {
+        /// Pitch, degrees.
         pitch: i32,
+        /// Roll, degrees.
         roll: i32,
+        /// Yaw (heading relative to power-on, clockwise positive), degrees.
         yaw: i32,
     },
     /// Accelerations in m/s^2 (the wire's 0.001 g, see [`crate::units`]).
     AccelM_S2([f64; 3]),
+    /// The text of a reply with no number in it (`sn?`, `ssid?`, `sdk?`, ...).
     Text(String),
 }
 

@@ -20,18 +20,23 @@ pub struct MissionPad {
 pub struct State {
     /// Present in SDK 2.0/3.0 strings, absent in 1.3.
     pub pad: Option<MissionPad>,
+    /// `pitch`, degrees.
     pub pitch_deg: i32,
+    /// `roll`, degrees.
     pub roll_deg: i32,
     /// Heading relative to power-on, clockwise positive, degrees.
     pub yaw_deg: i32,
     /// `vgx vgy vgz` (wire: dm/s).
     pub velocity_m_s: [f64; 3],
+    /// `templ`: the lowest internal temperature, °C.
     pub temp_low_c: i32,
+    /// `temph`: the highest internal temperature, °C.
     pub temp_high_c: i32,
     /// Downward time-of-flight range (wire: cm; 10 on the ground).
     pub tof_m: f64,
     /// Height above the take-off point (wire: cm).
     pub height_m: f64,
+    /// `bat`: battery charge, percent.
     pub battery_pct: i32,
     /// Barometric altitude, arbitrary zero.
     pub baro_m: f64,
@@ -43,16 +48,27 @@ pub struct State {
     pub extra: Vec<(String, String)>,
 }
 
+/// Why a datagram is not a state string.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum StateError {
+    /// The datagram is not ASCII.
     #[error("state datagram is not ASCII text")]
     NotText,
+    /// A `;`-separated field without its `key:value` colon.
     #[error("state field {0:?} has no ':'")]
     NoColon(String),
+    /// A known field whose value is not a number (or, for `mpry`, three integers).
     #[error("state field {key}: cannot read {value:?} as a number")]
-    BadNumber { key: String, value: String },
+    BadNumber {
+        /// The field's key.
+        key: String,
+        /// Its value, as received.
+        value: String,
+    },
+    /// A field every state string has (or one of a partial pad block) is absent.
     #[error("state datagram lacks field {0}")]
     Missing(&'static str),
+    /// A known field appears twice.
     #[error("state datagram has field {0} twice")]
     Duplicate(String),
 }

@@ -11,27 +11,35 @@
 /// Standard gravity, m/s^2.
 pub const G_M_S2: f64 = 9.80665;
 
+/// Decimetres per second (`vgx`, `vgy`, `vgz`) to m/s.
 pub fn dm_s_to_m_s(v: f64) -> f64 {
     v / 10.0
 }
+/// m/s to decimetres per second, as state strings carry velocity.
 pub fn m_s_to_dm_s(v: f64) -> f64 {
     v * 10.0
 }
+/// Centimetres (`h`, `tof`, pad `x y z`, command distances) to metres.
 pub fn cm_to_m(v: f64) -> f64 {
     v / 100.0
 }
+/// Metres to centimetres.
 pub fn m_to_cm(v: f64) -> f64 {
     v * 100.0
 }
+/// Decimetres (`height?` replies) to metres.
 pub fn dm_to_m(v: f64) -> f64 {
     v / 10.0
 }
+/// Millimetres (`tof?` replies) to metres.
 pub fn mm_to_m(v: f64) -> f64 {
     v / 1000.0
 }
+/// Thousandths of g (`agx`, `agy`, `agz`) to m/s^2, with g = [`G_M_S2`].
 pub fn milli_g_to_m_s2(v: f64) -> f64 {
     v * G_M_S2 / 1000.0
 }
+/// m/s^2 to thousandths of g, as state strings carry acceleration.
 pub fn m_s2_to_milli_g(v: f64) -> f64 {
     v * 1000.0 / G_M_S2
 }

@@ -12,11 +12,17 @@ pub fn nal_type(header: u8) -> u8 {
     header & 0x1f
 }
 
+/// NAL unit type: a slice of a non-IDR picture.
 pub const NAL_SLICE: u8 = 1;
+/// NAL unit type: a slice of an IDR picture (a keyframe).
 pub const NAL_IDR: u8 = 5;
+/// NAL unit type: supplemental enhancement information.
 pub const NAL_SEI: u8 = 6;
+/// NAL unit type: sequence parameter set.
 pub const NAL_SPS: u8 = 7;
+/// NAL unit type: picture parameter set.
 pub const NAL_PPS: u8 = 8;
+/// NAL unit type: access unit delimiter.
 pub const NAL_AUD: u8 = 9;
 
 fn is_vcl(t: u8) -> bool {
@@ -86,10 +92,13 @@ fn starts_picture(nal: &[u8], seen_vcl: bool) -> bool {
 /// One picture's NAL units, with start codes, ready for the decoder.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct AccessUnit {
+    /// The NAL units, each behind its start code (Annex-B).
     pub bytes: Vec<u8>,
     /// Index of the datagram (or chunk) its first byte came in.
     pub first_chunk: u64,
+    /// It holds an IDR slice.
     pub keyframe: bool,
+    /// It holds an SPS or a PPS.
     pub has_parameter_sets: bool,
 }
 
@@ -113,10 +122,12 @@ pub struct Assembler {
     /// Bytes that fit no NAL unit (before the first start code, or after a picture that ended
     /// early on a short datagram), dropped.
     pub skipped_bytes: u64,
+    /// Access units handed out so far.
     pub units: u64,
 }
 
 impl Assembler {
+    /// An assembler with nothing received yet.
     pub fn new() -> Assembler {
         Assembler::default()
     }

@@ -12,8 +12,11 @@ use ffmpeg_next as ffmpeg;
 /// as ffmpeg's `framemd5` hashes them.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Picture {
+    /// Width (pixels).
     pub width: usize,
+    /// Height (pixels).
     pub height: usize,
+    /// Y (`width * height`), then U and V (each half the width and height, rounded up).
     pub yuv420p: Vec<u8>,
     /// libavcodec concealed errors in it (missing or broken slices).
     pub damaged: bool,
@@ -107,9 +110,12 @@ mod tests {
     }
 }
 
+/// A decoder's counters since it was made.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DecodeStats {
+    /// Access units given to [`Decoder::decode`].
     pub units: u64,
+    /// Pictures that came out.
     pub pictures: u64,
     /// Access units dropped while waiting for SPS/PPS.
     pub skipped: u64,
@@ -119,14 +125,17 @@ pub struct DecodeStats {
     pub damaged: u64,
 }
 
+/// An H.264 decoder (libavcodec) that waits for parameter sets and counts what it drops.
 pub struct Decoder {
     dec: ffmpeg::decoder::Video,
     frame: ffmpeg::frame::Video,
     waiting_for_key: bool,
+    /// What it has decoded, skipped and refused so far.
     pub stats: DecodeStats,
 }
 
 impl Decoder {
+    /// A decoder waiting for its first SPS/PPS; libavcodec's own logging is silenced.
     pub fn new() -> Result<Decoder, VideoError> {
         ffmpeg::init().map_err(VideoError::Codec)?;
         // libavcodec would print every concealed macroblock; the counters say it instead.

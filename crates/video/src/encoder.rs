@@ -9,12 +9,15 @@ use ffmpeg_next as ffmpeg;
 /// The Tello's largest video datagram.
 pub const DATAGRAM: usize = 1460;
 
+/// An H.264 encoder (libx264) set up as a Tello camera's.
 pub struct Encoder {
     enc: ffmpeg::encoder::Video,
     frame: ffmpeg::frame::Video,
     packet: ffmpeg::Packet,
     next_pts: i64,
+    /// Picture width it takes (pixels).
     pub width: usize,
+    /// Picture height it takes (pixels).
     pub height: usize,
 }
 

@@ -30,29 +30,41 @@ pub struct Frame {
     pub arrival: Instant,
     /// When decoding finished.
     pub decoded: Instant,
+    /// The picture, shared by every consumer.
     pub picture: Arc<Picture>,
 }
 
 /// Per-stream figures over the last two seconds, and counters since the start.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct VideoStats {
+    /// Datagrams received since the start.
     pub datagrams: u64,
+    /// Bytes received since the start.
     pub bytes: u64,
+    /// Pictures decoded a second, over the last two seconds.
     pub fps: f64,
+    /// Received kbit/s, over the last two seconds.
     pub bitrate_kbit_s: f64,
+    /// Mean time to decode a unit (ms), over the last two seconds' pictures.
     pub decode_ms_mean: f64,
+    /// Longest time to decode a unit (ms), over the last two seconds' pictures.
     pub decode_ms_max: f64,
+    /// Pictures decoded since the start.
     pub frames: u64,
     /// Units dropped because the decoder was behind.
     pub queue_drops: u64,
-    /// Units skipped waiting for a keyframe, refused by the decoder, or decoded damaged.
+    /// Units skipped waiting for a keyframe (the first parameter sets).
     pub skipped: u64,
+    /// Units the decoder refused.
     pub failed: u64,
+    /// Pictures decoded damaged: concealed by libavcodec, or decoded from (or after) a unit
+    /// that lost a packet, until the next keyframe.
     pub damaged: u64,
     /// Bytes outside any NAL unit.
     pub stray_bytes: u64,
-    /// RTP only: packets missing from the sequence, and packets that were not H.264 over RTP.
+    /// RTP only: packets missing from the sequence.
     pub packets_lost: u64,
+    /// RTP only: packets that were not H.264 over RTP.
     pub packets_malformed: u64,
 }
 
@@ -92,6 +104,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 /// A running receiver; dropping it stops the socket task (the decoder thread follows).
 pub struct Receiver {
+    /// The address receiving (the bound port; for RTSP, the address asked from, port 0).
     pub addr: SocketAddr,
     latest: watch::Receiver<Option<Frame>>,
     frames: broadcast::Sender<Frame>,
@@ -229,6 +242,7 @@ impl Receiver {
         self.frames.subscribe()
     }
 
+    /// The stream's figures now (rates over the last two seconds, counters since the start).
     pub fn stats(&self) -> VideoStats {
         let mut s = lock(&self.shared.stats).clone();
         let mut w = lock(&self.shared.window);

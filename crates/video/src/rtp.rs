@@ -18,11 +18,13 @@ const NAL_FU_A: u8 = 28;
 /// The drone's side: access units in, RTP packets out.
 #[derive(Debug, Clone)]
 pub struct Packetizer {
+    /// The stream's synchronisation source, sent in every packet.
     pub ssrc: u32,
     seq: u16,
 }
 
 impl Packetizer {
+    /// A packetizer for the stream `ssrc`, its sequence numbers from 0.
     pub fn new(ssrc: u32) -> Packetizer {
         Packetizer { ssrc, seq: 0 }
     }
@@ -70,26 +72,37 @@ impl Packetizer {
 /// One received packet's header fields.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RtpHeader {
+    /// The marker bit: for H.264, the last packet of a picture.
     pub marker: bool,
+    /// Payload type (96 for this stream's H.264).
     pub payload_type: u8,
+    /// Sequence number (wraps at 2^16).
     pub seq: u16,
+    /// Media timestamp (90 kHz for video).
     pub timestamp: u32,
+    /// Synchronisation source: which stream.
     pub ssrc: u32,
 }
 
 /// Why a packet was dropped.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RtpError {
+    /// Fewer bytes (given) than the 12 of a header.
     #[error("{0} bytes: shorter than an RTP header")]
     Short(usize),
+    /// An RTP version (given) other than 2.
     #[error("RTP version {0}, not 2")]
     Version(u8),
+    /// The header's CSRCs, extension or padding run past the packet.
     #[error("header, CSRCs, extension or padding longer than the packet")]
     Length,
+    /// Another payload type (given) than H.264's.
     #[error("payload type {0}, not H.264's {PAYLOAD_TYPE}")]
     PayloadType(u8),
+    /// No payload after the header.
     #[error("empty payload")]
     Empty,
+    /// A payload NAL unit type (given) this depacketizer does not take.
     #[error("NAL unit type {0} is not carried over RTP")]
     Unsupported(u8),
 }
@@ -132,6 +145,7 @@ pub fn parse(packet: &[u8]) -> Result<(RtpHeader, &[u8]), RtpError> {
 /// Counters of a received stream.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RtpStats {
+    /// Packets taken (valid H.264 over RTP).
     pub packets: u64,
     /// Packets missing from the sequence.
     pub lost: u64,
@@ -146,10 +160,12 @@ pub struct RtpStats {
 pub struct Depacketizer {
     last_seq: Option<u16>,
     fragment: Option<Vec<u8>>,
+    /// What it has received, lost and dropped so far.
     pub stats: RtpStats,
 }
 
 impl Depacketizer {
+    /// A depacketizer with nothing received yet.
     pub fn new() -> Depacketizer {
         Depacketizer::default()
     }

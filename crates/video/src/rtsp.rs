@@ -13,23 +13,34 @@ pub const PORT: u16 = 554;
 /// The largest message head accepted; past it the peer is not speaking RTSP.
 const MAX_HEAD: usize = 16 * 1024;
 
+/// Why an RTSP session could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum RtspError {
+    /// The URL (given) is not `rtsp://` with a host, or its host resolves to no address.
     #[error("{0:?} is not an rtsp:// URL with a host")]
     Url(String),
+    /// A socket failed.
     #[error("{addr}: {source}")]
     Io {
+        /// The server's `host:port`.
         addr: String,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// What was waited for (connecting, or a request) and how long.
     #[error("{0}: no answer within {1:?}")]
     Timeout(String, Duration),
+    /// The peer sent something that is not an RTSP message, or closed the connection.
     #[error("not an RTSP message: {0}")]
     Malformed(String),
+    /// The server answered a request with a status other than 200.
     #[error("{method} answered {code} {reason}")]
     Status {
+        /// The request's method.
         method: String,
+        /// The status code.
         code: u16,
+        /// The status line's reason phrase.
         reason: String,
     },
 }
@@ -37,12 +48,16 @@ pub enum RtspError {
 /// One message: `start` is the request line or the status line.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Message {
+    /// The first line, without its CRLF.
     pub start: String,
+    /// Header names and values in order (`Content-Length` is left out: it follows the body).
     pub headers: Vec<(String, String)>,
+    /// The body (an SDP for DESCRIBE's answer), empty for most messages.
     pub body: Vec<u8>,
 }
 
 impl Message {
+    /// The value of the first header named `name` (case-insensitive).
     pub fn header(&self, name: &str) -> Option<&str> {
         self.headers
             .iter()
@@ -64,6 +79,7 @@ impl Message {
         Some((code.parse().ok()?, reason))
     }
 
+    /// The message as sent: start line, headers, `Content-Length` where there is a body.
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut s = format!("{}\r\n", self.start);
         for (k, v) in &self.headers {
@@ -163,8 +179,11 @@ pub fn client_ports(transport: &str) -> Option<(u16, u16)> {
 /// A playing session: the control connection (the server stops when it closes) and the socket
 /// RTP arrives on.
 pub struct Session {
+    /// The RTSP control connection; keep it open to keep the stream playing.
     pub control: TcpStream,
+    /// The socket the RTP packets arrive on.
     pub rtp: UdpSocket,
+    /// The session id the server gave in SETUP's answer.
     pub id: String,
 }
 

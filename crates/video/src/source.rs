@@ -4,6 +4,7 @@
 use crate::VideoError;
 use std::path::Path;
 
+/// The whole file, as a raw `.h264` stream is read.
 pub fn read_file(path: &Path) -> Result<Vec<u8>, VideoError> {
     std::fs::read(path).map_err(|source| VideoError::Read {
         path: path.display().to_string(),

@@ -4,6 +4,8 @@
 //!
 //! It knows nothing of maps, keyframes, datasets or drones.
 
+#![warn(missing_docs)]
+
 use geometry::rigid::Pose3;
 use nalgebra::{Rotation3, Vector3};
 
@@ -11,14 +13,20 @@ mod orb;
 mod p3p;
 pub use orb::Orb;
 
+/// Why feature extraction or pose solving refused its input.
 #[derive(Debug, thiserror::Error)]
 pub enum VisionError {
+    /// The image's buffer does not hold `width * height` bytes (or the width is 0).
     #[error("image is {width}x{height} but has {len} bytes")]
     ImageSize {
+        /// Width given, pixels.
         width: usize,
+        /// Height given, pixels.
         height: usize,
+        /// Bytes actually in the buffer.
         len: usize,
     },
+    /// Options or arguments that cannot work together; the message says which.
     #[error("{0}")]
     Invalid(String),
 }
@@ -26,8 +34,11 @@ pub enum VisionError {
 /// An 8-bit gray image, row-major, no padding.
 #[derive(Debug, Clone, Copy)]
 pub struct Gray<'a> {
+    /// Pixels per row.
     pub width: usize,
+    /// Rows.
     pub height: usize,
+    /// `width * height` bytes, row after row.
     pub data: &'a [u8],
 }
 
@@ -71,7 +82,9 @@ pub fn distinct_nearest<'a>(
 /// A detected keypoint, in the raw (distorted) image's pixels.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Keypoint {
+    /// Column, level-0 pixels (a pixel's centre is at its integer coordinate).
     pub x_px: f32,
+    /// Row, level-0 pixels.
     pub y_px: f32,
     /// Orientation, degrees in [0, 360).
     pub angle_deg: f32,
@@ -82,15 +95,22 @@ pub struct Keypoint {
 /// Keypoints and their descriptors (same order).
 #[derive(Debug, Clone, Default)]
 pub struct Features {
+    /// The keypoints found.
     pub keypoints: Vec<Keypoint>,
+    /// One descriptor per keypoint, at the same index.
     pub descriptors: Vec<Descriptor>,
 }
 
+/// Settings of the ORB extractor ([`Orb`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OrbOptions {
+    /// Most keypoints per image, over all levels (each level's share falls with its area).
     pub features: usize,
+    /// Downscale from one pyramid level to the next (> 1).
     pub scale_factor: f32,
+    /// Number of pyramid levels, level 0 being the full image.
     pub levels: u8,
+    /// FAST threshold: least intensity difference (0-255) of a corner's arc from its centre.
     pub fast_threshold: u8,
     /// The image is split into this many columns and rows, each given its share of features, so
     /// that keypoints cover the whole view (a well-spread set gives a better-conditioned PnP).
@@ -187,9 +207,13 @@ impl PixelGrid {
 /// Pinhole intrinsics of undistorted pixel coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pinhole {
+    /// Horizontal focal length, pixels.
     pub fx: f64,
+    /// Vertical focal length, pixels.
     pub fy: f64,
+    /// Principal point's column, pixels.
     pub cx: f64,
+    /// Principal point's row, pixels.
     pub cy: f64,
 }
 
@@ -201,12 +225,14 @@ impl Pinhole {
     }
 }
 
+/// Settings of [`solve_pnp_ransac`].
 #[derive(Debug, Clone, Copy)]
 pub struct PnpOptions {
     /// RANSAC draws at most this many minimal sets...
     pub max_iterations: usize,
     /// ...and at least this many, however good an early hypothesis looks.
     pub min_iterations: usize,
+    /// Probability of drawing at least one all-inlier set that decides when to stop early.
     pub confidence: f64,
     /// A correspondence is an inlier when its squared reprojection error, in units of its own
     /// pixel sigma, is below this (5.991: the 95 % bound of a 2-D Gaussian).
@@ -227,7 +253,9 @@ impl Default for PnpOptions {
 /// A solved camera pose `T_camera_world` and the correspondences that agree with it.
 #[derive(Debug, Clone)]
 pub struct PnpSolution {
+    /// `T_camera_world`: maps world points (metres) into the camera frame.
     pub camera_from_world: Pose3,
+    /// Indices of the correspondences within the chi-square bound of this pose.
     pub inliers: Vec<usize>,
 }
 

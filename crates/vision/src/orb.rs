@@ -123,6 +123,8 @@ struct Corner {
 }
 
 impl Orb {
+    /// An extractor with these options (and its rotated test pattern); [`VisionError::Invalid`]
+    /// when a count is 0, the scale factor is not above 1 or the FAST threshold is 0.
     pub fn new(options: OrbOptions) -> Result<Orb, VisionError> {
         if options.features == 0
             || options.levels == 0
@@ -160,6 +162,7 @@ impl Orb {
         })
     }
 
+    /// The options it was made with.
     pub fn options(&self) -> &OrbOptions {
         &self.options
     }
