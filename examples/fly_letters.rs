@@ -1,5 +1,5 @@
-//! Three simulated Tellos fly a formation you define: here a triangle that turns a third of a
-//! turn, each drone along its own minimum-jerk path through your waypoints, all at once, on the
+//! Three simulated Tellos fly a formation you define: here a triangle that turns once round
+//! its centre, each drone along its own minimum-jerk path through your waypoints, all at once, on the
 //! paper's PD position controller; then they land and each path is scored against the
 //! simulator's truth.
 //!
@@ -17,15 +17,20 @@ use geometry::Vec3;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-/// Your formation: one list of waypoints per drone (metres, the room's frame, z up). Here the
-/// corners of a 1 m triangle 1.2 m up, each drone moving on to the next corner twice.
+/// Your formation: one list of waypoints per drone (metres, the room's frame, z up). Here a
+/// triangle 1.2 m up in front of the three drones (which take off 1 m apart along y) that turns
+/// once round its centre: each drone flies on from corner to corner, all at once and at the
+/// same speed, so they keep their distance.
 fn formation() -> Vec<Vec<Vec3>> {
-    let corner = |k: usize| {
-        let a = std::f64::consts::TAU * k as f64 / 3.0;
-        Vec3::new(0.58 * a.cos(), 0.58 * a.sin(), 1.2)
+    let centre = Vec3::new(0.8, 1.0, 1.2);
+    let corner = |deg: f64| {
+        let a = deg.to_radians();
+        centre + Vec3::new(0.7 * a.cos(), 0.7 * a.sin(), 0.0)
     };
-    (0..3)
-        .map(|d| (0..3).map(|step| corner(d + step)).collect())
+    // Each drone starts at the corner nearest where it took off.
+    [-60.0, 180.0, 60.0]
+        .iter()
+        .map(|start| (0..4).map(|k| corner(start + 120.0 * k as f64)).collect())
         .collect()
 }
 

@@ -10,6 +10,7 @@ use sim::lockstep::Lockstep;
 use sim::DroneSpec;
 use tello::{Command, Reply, Sdk};
 
+/// The scenario's drones in the simulator's virtual time: pursuers `0..n`, the target last.
 pub struct LockstepWorld {
     fleet: Lockstep,
     pursuers: usize,

@@ -198,6 +198,7 @@ impl UdpEncirclement {
         })
     }
 
+    /// The simulated drones (their truth scores the run).
     pub fn fleet(&self) -> &sim::Fleet {
         &self.fleet
     }

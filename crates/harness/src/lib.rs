@@ -9,10 +9,13 @@
 //!
 //! It is the only library crate that links the simulator (`sim`); the dashboard, the ROS node
 //! and the station never do. It must not know terminals or file formats of reports.
+#![warn(missing_docs)]
 
 pub mod demo;
 pub mod encircle_lockstep;
 pub mod encircle_udp;
+pub mod latency;
+pub mod resilience;
 pub mod rig;
 pub mod vision;
 
@@ -22,6 +25,9 @@ pub enum HarnessError {
     /// Options that do not go together.
     #[error("{0}")]
     Options(String),
+    /// A step failed (the simulator, a bridge, a socket), with what it was doing.
+    #[error("{0}")]
+    Failed(String),
     /// The simulated swarm or a swarm command failed.
     #[error(transparent)]
     Swarm(#[from] swarm::SwarmError),

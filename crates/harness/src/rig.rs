@@ -17,9 +17,11 @@ pub struct RigOptions {
     /// The simulated drones (count, first address, seed, dynamics, faults).
     pub fleet: sim::FleetOptions,
     /// The address the driver binds (state arrives on its port 8890).
+    /// The address the driver binds (state arrives on its port 8890).
     pub station: IpAddr,
     /// How each controller sees its drone; drone k's noise is seeded with `seed + 7919 k`.
     pub pose: StreamOptions,
+    /// The controller and safety settings every drone flies with.
     pub flight: FlightConfig,
     /// Fly on poses the caller publishes through [`SimRig::feed`] (the vision pipeline), not
     /// the degraded truth. The Tellos are then SDK 3.0 drones and drone k streams to the
@@ -43,8 +45,11 @@ impl Default for RigOptions {
 pub struct SimRig {
     /// The swarm's configuration as the driver opened it (ids, names, addresses).
     pub config: config::SwarmConfig,
+    /// The simulated drones.
     pub fleet: sim::Fleet,
+    /// The drivers opened on them.
     pub swarm: swarm::mixed::MixedSwarm,
+    /// Every drone's control loop.
     pub flight: Arc<Flight>,
     /// Where the poses come from when [`RigOptions::vision`] is set.
     pub feed: Option<Arc<swarm::pose::PoseFeed>>,
@@ -63,6 +68,7 @@ impl Drop for Streams {
 }
 
 impl SimRig {
+    /// Starts the simulated drones, opens the driver on them and one controller per drone.
     pub async fn start(o: RigOptions) -> Result<SimRig, SwarmError> {
         let IpAddr::V4(base) = o.fleet.bind else {
             return Err(SwarmError::Failed(

@@ -87,24 +87,36 @@ pub fn score(rig: &VisionRig, fleet: &sim::Fleet) -> Vec<VisionScore> {
 /// One drone's vision figures for the report (the paper's Table III, and what the link did).
 #[derive(Serialize, Clone)]
 pub struct VisionScore {
+    /// The drone.
     pub id: String,
+    /// Pictures decoded from its stream.
     pub pictures_decoded: u64,
+    /// Pictures lost on the link.
     pub pictures_lost: u64,
+    /// Pictures decoded with damage (a lost slice concealed).
     pub pictures_damaged: u64,
     /// Pictures the relocalizer took up; the rest arrived while it was busy with an older one.
     pub pictures_solved: u64,
+    /// Pictures never solved: a newer one had arrived.
     pub pictures_skipped: u64,
+    /// Pictures that gave a pose.
     pub localized: u64,
     /// Fixes from pictures taken on the ground, taking off or landing (not scored).
     pub fixes_not_flying: usize,
+    /// `localized` over `pictures_solved`.
     pub localized_share_of_solved: f64,
+    /// Poses a second over the flight.
     pub relocalization_hz: f64,
+    /// Mean PnP inliers of a pose.
     pub mean_inliers: f64,
     /// Vision position against the true position at the picture's capture, in flight (no
     /// alignment: the map is in the room's frame).
     pub ape_rmse_m: Option<f64>,
+    /// The largest such error.
     pub ape_max_m: Option<f64>,
+    /// Heading error, rms.
     pub yaw_rmse_deg: Option<f64>,
+    /// Each scored fix: the true position and the vision one.
     #[serde(skip)]
     pub truth_and_vision: Vec<(Vec3, Vec3)>,
 }

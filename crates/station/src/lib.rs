@@ -13,6 +13,7 @@
 //! It flies any [`drone::Drone`] through [`flight::Flight`], real or simulated alike: it must not
 //! know the simulator (simulation-only rigs are `airswarm-harness`'s) nor terminals (progress
 //! is handed to a `say` callback; the caller prints it).
+#![warn(missing_docs)]
 
 pub mod dashboard;
 pub mod letters;

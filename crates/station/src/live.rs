@@ -19,13 +19,18 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use tokio::sync::watch;
 
+/// Why the relocalization could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
+    /// The map file could not be read.
     #[error("loading {path}: {source}")]
     Map {
+        /// The file.
         path: String,
+        /// Why.
         source: map::file::MapFileError,
     },
+    /// The map's vocabulary or features could not be set up for relocalization.
     #[error(transparent)]
     Vision(#[from] vision::VisionError),
 }
