@@ -32,16 +32,7 @@ pub struct BagArgs {
 }
 
 impl BagArgs {
-    /// Whether any topic was chosen (they need --bag or --ros).
-    pub fn chose_topics(&self) -> bool {
-        self.left.is_some()
-            || self.right.is_some()
-            || self.rgb.is_some()
-            || self.depth.is_some()
-            || self.imu.is_some()
-            || self.body_frame.is_some()
-    }
-
+    /// The topics these flags choose.
     pub fn choice(&self) -> ::bag::TopicChoice {
         ::bag::TopicChoice {
             left: self.left.clone(),

@@ -1,7 +1,7 @@
 //! `airswarm demo`: the main job. Starts a simulated swarm, takes off, flies one letter per
 //! drone (N, T, U) at the same time in the vertical plane in front of it, closed-loop with the
 //! paper's PD controller on a degraded true pose (or, with `--vision`, on each drone's own video
-//! relocalized against a map the SLAM made: `vision_demo`), lands, and writes the report folder:
+//! relocalized against a map the SLAM made: `harness::maps`), lands, and writes the report folder:
 //! `summary.json`, `paths.csv`, `front_view.svg` and `view_3d.svg` (and `top_view.svg` when the
 //! paths are not upright letters; `vision_view.svg`, vision poses against the truth, with
 //! `--vision`).
@@ -116,21 +116,25 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let map = match (&args.map, args.vision, args.mapper.as_deref()) {
         (Some(m), _, _) => Some(m.clone()),
         (None, true, Some("tello")) => {
-            let (m, s) = crate::vision_demo::build_tello_map(
+            let (m, s) = harness::maps::build_tello_map(
                 &args.report.join("map"),
-                &crate::vision_demo::SurveyOptions {
+                &harness::maps::SurveyOptions {
                     video: video_options(TELLO_STREAM, &args)?,
                     seed: args.seed,
                     calm: args.calm,
                     bind: IpAddr::V4(args.bind),
                     station: args.station,
                 },
+                &crate::slam::Bar::new(),
             )
             .await?;
             survey = Some(serde_json::to_value(s)?);
             Some(m)
         }
-        (None, true, _) => Some(crate::vision_demo::build_map(&args.report.join("map"))?),
+        (None, true, _) => Some(harness::maps::build_map(
+            &args.report.join("map"),
+            &crate::slam::Bar::new(),
+        )?),
         (None, false, _) => None,
     };
     let vision = match &map {

@@ -163,7 +163,7 @@ async fn fly_on_vision(
 ) -> Result<((Outcome, u64), Vec<harness::vision::VisionScore>)> {
     let map = match &args.map {
         Some(m) => m.clone(),
-        None => crate::vision_demo::build_room_map(&args.report.join("map"))?,
+        None => harness::maps::build_room_map(&args.report.join("map"), &crate::slam::Bar::new())?,
     };
     // Relocalization holds where the map's cameras looked from: a circle lifted far above them
     // by an estimate's height error gets worse fixes, which lift the estimate further. The

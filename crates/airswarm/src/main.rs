@@ -15,7 +15,6 @@ mod run;
 mod simulate;
 mod slam;
 mod video;
-mod vision_demo;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -130,7 +129,7 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Latency(args) => latency::run(args).await,
         Cmd::Map(args) => localize::run_map(args),
         Cmd::Reloc(args) => localize::run_reloc(args),
-        Cmd::Slam(args) => slam::run(args).map(|_| ()),
+        Cmd::Slam(args) => slam::run(args),
         Cmd::Eval(args) => localize::run_eval(args),
         Cmd::Calibrate(args) => calibrate::run(args),
         Cmd::Bridge(args) => {

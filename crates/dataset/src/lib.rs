@@ -45,6 +45,27 @@ fn file_error(path: &Path, reason: impl ToString) -> DatasetError {
     }
 }
 
+/// Writes 8-bit pixels as a PNG file: one byte per pixel (gray) or three (`rgb`).
+pub fn write_png(
+    path: &Path,
+    pixels: &[u8],
+    width: usize,
+    height: usize,
+    rgb: bool,
+) -> Result<(), DatasetError> {
+    let file = std::fs::File::create(path).map_err(|e| file_error(path, e))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
+    enc.set_color(if rgb {
+        png::ColorType::Rgb
+    } else {
+        png::ColorType::Grayscale
+    });
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut w| w.write_image_data(pixels))
+        .map_err(|e| file_error(path, e))
+}
+
 fn read_text(path: &Path) -> Result<String, DatasetError> {
     std::fs::read_to_string(path).map_err(|e| file_error(path, e))
 }

@@ -15,8 +15,10 @@ pub mod demo;
 pub mod encircle_lockstep;
 pub mod encircle_udp;
 pub mod latency;
+pub mod maps;
 pub mod resilience;
 pub mod rig;
+pub mod stereo;
 pub mod vision;
 
 /// What a simulation harness can fail with.
@@ -34,4 +36,19 @@ pub enum HarnessError {
     /// The station's part (video, relocalization, ROS, the report) failed.
     #[error(transparent)]
     Station(#[from] station::StationError),
+    /// A mapping session failed.
+    #[error(transparent)]
+    Mapping(#[from] mapping::MappingError),
+    /// A recording could not be written.
+    #[error(transparent)]
+    Record(#[from] ros::record::RecordError),
+    /// A map file could not be read or written.
+    #[error(transparent)]
+    MapFile(#[from] map::file::MapFileError),
+    /// A flight step failed.
+    #[error(transparent)]
+    Flight(#[from] flight::FlightError),
+    /// A drone refused or did not answer.
+    #[error(transparent)]
+    Drone(#[from] drone::DroneError),
 }

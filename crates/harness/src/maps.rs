@@ -1,9 +1,11 @@
-//! `airswarm demo --vision`: the prior map from the camera alone (a simulated stereo sweep of the
-//! letters' wall and the SLAM over it), every drone's video relocalized against it through
-//! `live`, and the score of those poses against the simulator's truth at each picture's capture.
+//! The vision demo's prior maps, from the camera alone: a simulated stereo sweep of the
+//! letters' wall (or round the room) and the SLAM over it, or one simulated Tello's survey by
+//! stick, recorded as `run --video --record` records it and mapped by `slam --tello`; the
+//! simulator's truth only scores the survey.
 
-use anyhow::{Context, Result};
+use crate::HarnessError;
 use geometry::Vec3;
+use mapping::session::Progress;
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -15,24 +17,27 @@ use std::time::{Duration, Instant};
 /// (0.6, 0) facing +x, so the SLAM's frame (z up from the level rig, the floor at 0, x along the
 /// first camera) is the room's shifted 0.6 m along x: the map is moved there, as `map align
 /// --transform 0.6,0,0,0` would.
-pub fn build_room_map(dir: &Path) -> Result<PathBuf> {
+pub fn build_room_map(dir: &Path, progress: &dyn Progress) -> Result<PathBuf, HarnessError> {
     const RADIUS_M: f64 = 0.6;
-    println!("mapping: a stereo circle round the room (160 pairs, 848x480), then the SLAM");
+    progress
+        .note("mapping: a stereo circle round the room (160 pairs, 848x480), then the SLAM".into());
     let slam_map = sweep_and_slam(
         dir,
         160,
         RADIUS_M,
-        crate::video::RigPath::Circle,
+        crate::stereo::RigPath::Circle,
         "room_slam",
+        progress,
     )?;
-    let mut m =
-        map::file::load(&slam_map).with_context(|| format!("loading {}", slam_map.display()))?;
+    let mut m = map::file::load(&slam_map)
+        .map_err(|e| HarnessError::Failed(format!("loading {}: {e}", slam_map.display())))?;
     m.transform(&geometry::rigid::Pose3 {
         rotation: nalgebra::Matrix3::identity(),
         translation_m: nalgebra::Vector3::new(RADIUS_M, 0.0, 0.0),
     });
     let map = dir.join("room.map");
-    map::file::save(&m, &map).with_context(|| format!("writing {}", map.display()))?;
+    map::file::save(&m, &map)
+        .map_err(|e| HarnessError::Failed(format!("writing {}: {e}", map.display())))?;
     Ok(map)
 }
 
@@ -40,9 +45,16 @@ pub fn build_room_map(dir: &Path) -> Result<PathBuf> {
 /// front of (the `wall` sweep, 1.8 m to either side, 0.9-1.7 m up), then the SLAM. The sweep
 /// starts at the room's origin facing +x, so the SLAM's frame (z up from the level rig, the
 /// floor at 0, x along the first camera) is the room's: no `map align` is needed.
-pub fn build_map(dir: &Path) -> Result<PathBuf> {
-    println!("mapping: a stereo sweep of the wall (200 pairs, 848x480), then the SLAM");
-    sweep_and_slam(dir, 200, 1.8, crate::video::RigPath::Wall, "room")
+pub fn build_map(dir: &Path, progress: &dyn Progress) -> Result<PathBuf, HarnessError> {
+    progress.note("mapping: a stereo sweep of the wall (200 pairs, 848x480), then the SLAM".into());
+    sweep_and_slam(
+        dir,
+        200,
+        1.8,
+        crate::stereo::RigPath::Wall,
+        "room",
+        progress,
+    )
 }
 
 /// A simulated stereo sweep of `frames` pairs along `path` into `dir/sweep`, and the SLAM over
@@ -54,27 +66,34 @@ fn sweep_and_slam(
     dir: &Path,
     frames: usize,
     radius_m: f64,
-    path: crate::video::RigPath,
+    path: crate::stereo::RigPath,
     name: &str,
-) -> Result<PathBuf> {
+    progress: &dyn Progress,
+) -> Result<PathBuf, HarnessError> {
     let seq = dir.join("sweep");
     let _ = std::fs::remove_dir_all(&seq);
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    crate::video::stereo(&crate::video::StereoSweep {
-        out: seq.clone(),
-        frames,
-        rate_hz: 20,
-        size: "848x480".into(),
-        hfov_deg: 87.0,
-        baseline_m: 0.095,
-        radius_m,
-        path,
-        turn_deg: 0.0,
-    })?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| HarnessError::Failed(format!("creating {}: {e}", dir.display())))?;
+    crate::stereo::write(
+        &crate::stereo::StereoSweep {
+            out: seq.clone(),
+            frames,
+            rate_hz: 20,
+            width: 848,
+            height: 480,
+            hfov_deg: 87.0,
+            baseline_m: 0.095,
+            radius_m,
+            path,
+            turn_deg: 0.0,
+        },
+        &|| {},
+    )?;
     let map = dir.join(format!("{name}.map"));
-    let mut slam = crate::slam::SlamArgs::with_defaults(&map, &dir.join("sweep_slam.tum"))?;
+    let mut slam = mapping::session::SessionOptions::new(&map, &dir.join("sweep_slam.tum"));
     slam.euroc = Some(seq);
-    crate::slam::run(slam)?;
+    let summary = mapping::session::run(&slam, progress)?;
+    progress.note(summary.describe().trim_end().to_string());
     Ok(map)
 }
 
@@ -103,24 +122,31 @@ const SURVEY_LEGS: [(&str, [f64; 3], f64); 9] = [
 pub struct TelloSurvey {
     /// The recording `slam --tello` read.
     pub recording: PathBuf,
+    /// Its size.
     pub recorded_mb: f64,
     /// The survey's trajectory against the truth at each picture's capture (scoring only):
     /// SE(3)-aligned in metres, and the scale a Sim(3) alignment would still apply.
     pub ape_se3_rmse_m: Option<f64>,
+    /// The scale a Sim(3) alignment would still apply, less one.
     pub scale_error: Option<f64>,
     /// The map's frame against the room's: the rigid motion between the survey's trajectory
     /// and the truth (how far the take-off convention put it off).
     pub frame_offset_m: Option<f64>,
+    /// The SLAM's summary of the recording.
     pub slam: serde_json::Value,
 }
 
 /// The options of the survey flight.
 pub struct SurveyOptions {
+    /// The simulated Tello's camera and video link.
     pub video: sim::camera::VideoOptions,
+    /// The simulator's seed.
     pub seed: u64,
+    /// No wind, gusts or sensor noise.
     pub calm: bool,
     /// The simulated Tello's address and the station's.
     pub bind: std::net::IpAddr,
+    /// The station's address.
     pub station: std::net::IpAddr,
 }
 
@@ -129,8 +155,13 @@ pub struct SurveyOptions {
 /// z up from the floor), is flown by stick along [`SURVEY_LEGS`] while its video (over the
 /// Tello link) and state are recorded as `run --video --record` records them, then
 /// `slam --tello` maps the room from that recording alone. The simulator's truth only scores.
-pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, TelloSurvey)> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+pub async fn build_tello_map(
+    dir: &Path,
+    o: &SurveyOptions,
+    progress: &dyn Progress,
+) -> Result<(PathBuf, TelloSurvey), HarnessError> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| HarnessError::Failed(format!("creating {}: {e}", dir.display())))?;
     let recording = dir.join("survey.mcap");
     let truth_path = dir.join("survey_truth.tum");
     let mut fleet = sim::FleetOptions {
@@ -144,16 +175,16 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
     if o.calm {
         fleet.dynamics.disturbance = None;
     }
-    println!(
+    progress.note(format!(
         "mapping: one Tello flies a survey by stick ({}x{}@{}), recorded to {}, then slam --tello",
         o.video.width,
         o.video.height,
         o.video.fps,
         recording.display()
-    );
+    ));
     // The rig's vision mode: an SDK 3.0 Tello streaming to the station, with no pose source
     // (the flight never holds a position: the pilot's sticks fly it).
-    let rig = harness::rig::SimRig::start(harness::rig::RigOptions {
+    let rig = crate::rig::SimRig::start(crate::rig::RigOptions {
         fleet,
         station: o.station,
         vision: true,
@@ -164,10 +195,11 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
         .config
         .drones
         .first()
-        .context("the survey rig has no drone")?;
+        .ok_or_else(|| HarnessError::Failed("the survey rig has no drone".into()))?;
     let rx = Arc::new(
         video::receiver::Receiver::start(SocketAddr::new(rig.config.station.bind, d.video_port))
-            .await?,
+            .await
+            .map_err(station::StationError::from)?,
     );
     let recorder = Arc::new(ros::record::Recorder::create(&recording)?);
     let specs = rig
@@ -190,14 +222,15 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
             ..Default::default()
         },
         tokio::runtime::Handle::current(),
-    )?;
+    )
+    .map_err(station::StationError::from)?;
     let ids = rig.flight.ids();
     let drone = rig
         .flight
         .drone(&ids[0])
         .cloned()
-        .context("the survey rig has no drone")?;
-    let flown = fly_survey(&rig.flight, &ids, drone.as_ref()).await;
+        .ok_or_else(|| HarnessError::Failed("the survey rig has no drone".into()))?;
+    let flown = fly_survey(&rig.flight, &ids, drone.as_ref(), progress).await;
     drop(interface);
     let written = recorder.finish()?;
     let shots = rig.fleet.shots(0);
@@ -206,22 +239,23 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
     rig.shutdown().await;
     tokio::task::yield_now().await;
     flown?;
-    println!(
+    progress.note(format!(
         "survey: {} pictures decoded, {:.0} MB recorded",
         rx.stats().frames,
         written.bytes as f64 / 1e6
-    );
+    ));
     drop(rx);
     let truth = truth_of(&shots);
     std::fs::write(&truth_path, truth.to_tum())
-        .with_context(|| format!("writing {}", truth_path.display()))?;
+        .map_err(|e| HarnessError::Failed(format!("writing {}: {e}", truth_path.display())))?;
 
     let map = dir.join("room.map");
     let trajectory = dir.join("survey_slam.tum");
-    let mut slam = crate::slam::SlamArgs::with_defaults(&map, &trajectory)?;
+    let mut slam = mapping::session::SessionOptions::new(&map, &trajectory);
     slam.tello = Some(recording.clone());
     slam.gt = Some(truth_path.clone());
-    let summary = crate::slam::run(slam)?;
+    let summary = mapping::session::run(&slam, progress)?;
+    progress.note(summary.describe().trim_end().to_string());
     let (ape_se3_rmse_m, scale_error, frame_offset_m) =
         score_survey(&trajectory, &truth).unwrap_or((None, None, None));
     Ok((
@@ -232,7 +266,8 @@ pub async fn build_tello_map(dir: &Path, o: &SurveyOptions) -> Result<(PathBuf, 
             ape_se3_rmse_m,
             scale_error,
             frame_offset_m,
-            slam: serde_json::to_value(&summary)?,
+            slam: serde_json::to_value(&summary)
+                .map_err(|e| HarnessError::Failed(format!("the SLAM's summary: {e}")))?,
         },
     ))
 }
@@ -243,11 +278,12 @@ async fn fly_survey(
     flight: &flight::Flight,
     ids: &[String],
     drone: &dyn drone::Drone,
-) -> Result<()> {
-    let first = |r: Vec<(String, Result<(), flight::FlightError>)>| -> Result<()> {
+    progress: &dyn Progress,
+) -> Result<(), HarnessError> {
+    let first = |r: Vec<(String, Result<(), flight::FlightError>)>| -> Result<(), HarnessError> {
         match r.into_iter().next() {
             Some((_, r)) => Ok(r?),
-            None => anyhow::bail!("no drone answered"),
+            None => Err(HarnessError::Failed("no drone answered".into())),
         }
     };
     first(flight.connect(ids).await)?;
@@ -257,7 +293,7 @@ async fn fly_survey(
     first(flight.takeoff(ids).await)?;
     let mut legs = Ok(());
     for (what, v, seconds) in SURVEY_LEGS {
-        println!("survey: {what}");
+        progress.note(format!("survey: {what}"));
         let stick = geometry::BodyVelocity {
             body_m_s: Vec3::new(v[0], v[1], v[2]),
             yaw_rate_deg_s: 0.0,
