@@ -125,7 +125,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                     bind: IpAddr::V4(args.bind),
                     station: args.station,
                 },
-                &crate::slam::Bar::new(),
+                &crate::slam::Bar::new("slam"),
             )
             .await?;
             survey = Some(serde_json::to_value(s)?);
@@ -133,7 +133,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         }
         (None, true, _) => Some(harness::maps::build_map(
             &args.report.join("map"),
-            &crate::slam::Bar::new(),
+            &crate::slam::Bar::new("slam"),
         )?),
         (None, false, _) => None,
     };
@@ -195,7 +195,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         ros: args.ros.setup(),
     };
     let summary = harness::demo::run(&opts, survey, &mut |l| println!("{l}")).await?;
-    print_tables(&summary);
+    print!("{}", summary.tables());
     println!(
         "report in {} ({:.1} s)",
         args.report.display(),
@@ -205,87 +205,6 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         bail!("not every drone completed its letter");
     }
     Ok(())
-}
-
-/// The letters table, the vision table and the survey's line.
-fn print_tables(summary: &harness::demo::DemoSummary) {
-    println!();
-    println!(
-        "{:<6} {:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
-        "drone", "family", "letter", "rms_error_m", "max_error_m", "rms_tracking_m", "completed"
-    );
-    for d in &summary.drones {
-        let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
-        println!(
-            "{:<6} {:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
-            d.id,
-            d.family,
-            d.letter,
-            f(d.rms_error_m),
-            f(d.max_error_m),
-            f(d.rms_tracking_error_m),
-            d.completed
-        );
-        if let Some(why) = &d.failure {
-            println!("       {why}");
-        }
-    }
-    if summary.drones.iter().any(|d| d.vision.is_some()) {
-        println!();
-        println!(
-            "{:<6} {:>8} {:>6} {:>7} {:>7} {:>10} {:>8} {:>8} {:>9} {:>9} {:>9}",
-            "drone",
-            "decoded",
-            "lost",
-            "solved",
-            "skipped",
-            "localized",
-            "share",
-            "reloc_hz",
-            "ape_cm",
-            "max_cm",
-            "yaw_deg"
-        );
-        for d in &summary.drones {
-            let Some(v) = &d.vision else { continue };
-            let cm = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x));
-            println!(
-                "{:<6} {:>8} {:>6} {:>7} {:>7} {:>10} {:>7.1}% {:>8.1} {:>9} {:>9} {:>9}",
-                d.id,
-                v.pictures_decoded,
-                v.pictures_lost,
-                v.pictures_solved,
-                v.pictures_skipped,
-                v.localized,
-                100.0 * v.localized_share_of_solved,
-                v.relocalization_hz,
-                cm(v.ape_rmse_m),
-                cm(v.ape_max_m),
-                v.yaw_rmse_deg
-                    .map_or("-".to_string(), |y| format!("{y:.2}"))
-            );
-        }
-    }
-    if let Some(s) = &summary.survey {
-        let cm = |k: &str| {
-            s[k].as_f64()
-                .map_or("-".to_string(), |x| format!("{:.2} cm", 100.0 * x))
-        };
-        println!();
-        println!(
-            "survey: {} ({:.0} MB): SLAM APE after SE(3) alignment {}, scale error {}, map frame off the room's by {}",
-            s["recording"].as_str().unwrap_or("-"),
-            s["recorded_mb"].as_f64().unwrap_or(0.0),
-            cm("ape_se3_rmse_m"),
-            s["scale_error"]
-                .as_f64()
-                .map_or("-".to_string(), |e| format!("{:+.2} %", 100.0 * e)),
-            cm("frame_offset_m")
-        );
-    }
-    for e in &summary.events {
-        println!("event: {e}");
-    }
 }
 
 /// A simulated camera streaming `stream` (WIDTHxHEIGHT@FPS) over `--video-link`, seeded.

@@ -140,27 +140,13 @@ async fn run(cli: Cli) -> Result<()> {
                 return Ok(());
             }
             let b = bridge::Bridge::start(cfg.clone()).await?;
-            println!(
-                "bridge: station {} <-> drone {}:{}; state to {}:{}, video to {}:{}; stats on {}",
-                b.station_command,
-                cfg.drone.address,
-                cfg.drone.command_port,
-                cfg.station.peer,
-                cfg.station.state_port,
-                cfg.station.peer,
-                cfg.station.video_port,
-                b.stats_addr
-            );
+            println!("{}", b.describe(&cfg));
             use std::io::Write;
             let _ = std::io::stdout().flush();
             tokio::signal::ctrl_c()
                 .await
                 .context("waiting for Ctrl-C")?;
-            let st = b.stats();
-            println!(
-                "commands {} replies {} state {} video {} forwarded",
-                st.commands.forwarded, st.replies.forwarded, st.state.forwarded, st.video.forwarded
-            );
+            println!("{}", b.stats().forwarded());
             Ok(())
         }
     }
@@ -168,32 +154,16 @@ async fn run(cli: Cli) -> Result<()> {
 
 async fn one_command(config: &std::path::Path, id: &str, text: &str) -> Result<()> {
     let cfg = config::SwarmConfig::load(config)?;
-    let d = cfg
-        .drone(id)
-        .with_context(|| format!("no drone {id:?} in {}", config.display()))?;
-    let cmd = tello::Command::parse(text.as_bytes(), d.sdk)
-        .map_err(|e| anyhow::anyhow!("{text:?}: {e}"))?;
-    let swarm = driver::Swarm::open(
-        &cfg.station,
-        std::slice::from_ref(d),
-        driver::LinkOptions::default(),
-    )
-    .await?;
-    let drone = swarm.drone(id)?;
-    if cmd != tello::Command::Command {
-        drone.connect().await.context("entering SDK mode")?;
-    }
-    let t = std::time::Instant::now();
-    match drone.send(&cmd).await? {
+    let sent = station::sdk_command(&cfg, id, text).await?;
+    match sent.reply {
         Some(reply) => {
-            let ms = t.elapsed().as_secs_f64() * 1000.0;
             println!("{reply}");
-            eprintln!("({id}: {cmd} answered in {ms:.1} ms)");
+            eprintln!("({id}: {} answered in {:.1} ms)", sent.command, sent.ms);
             if !reply.is_success() && !matches!(reply, tello::Reply::Value(_)) {
-                bail!("{id} refused {cmd}: {reply}");
+                bail!("{id} refused {}: {reply}", sent.command);
             }
         }
-        None => eprintln!("({id}: {cmd} sent; the drone never answers it)"),
+        None => eprintln!("({id}: {} sent; the drone never answers it)", sent.command),
     }
     Ok(())
 }

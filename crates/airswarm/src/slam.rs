@@ -139,48 +139,60 @@ impl SlamArgs {
     }
 }
 
-/// The session's progress on the terminal: a bar, with notes printed above it.
-pub struct Bar(ProgressBar);
+/// A session's progress on the terminal: a bar named for its step, notes printed above it.
+pub struct Bar {
+    bar: ProgressBar,
+    step: std::sync::Mutex<String>,
+}
 
 impl Bar {
-    /// A bar that shows nothing until the session starts.
-    pub fn new() -> Bar {
-        Bar(ProgressBar::hidden())
+    /// A bar that shows nothing until a step starts; `step` names the first.
+    pub fn new(step: &str) -> Bar {
+        Bar {
+            bar: ProgressBar::hidden(),
+            step: std::sync::Mutex::new(step.to_string()),
+        }
     }
 }
 
-impl mapping::session::Progress for Bar {
+impl mapping::session::SessionProgress for Bar {
     fn start(&self, frames: Option<u64>) {
-        let (len, template) = match frames {
-            Some(n) => (Some(n), "slam {bar:30} {pos}/{len} {msg}"),
-            None => (None, "slam live {spinner} {pos} frames {msg}"),
+        let step = self.step.lock().map(|s| s.clone()).unwrap_or_default();
+        let template = match frames {
+            Some(_) => format!("{step} {{bar:30}} {{pos}}/{{len}} {{msg}}"),
+            None => format!("{step} live {{spinner}} {{pos}} frames {{msg}}"),
         };
-        self.0
+        self.bar.reset();
+        self.bar.set_message("");
+        self.bar
             .set_draw_target(indicatif::ProgressDrawTarget::stderr());
-        self.0.set_length(len.unwrap_or(0));
-        if let Ok(style) = ProgressStyle::with_template(template) {
-            self.0.set_style(style);
+        self.bar.set_length(frames.unwrap_or(0));
+        if let Ok(style) = ProgressStyle::with_template(&template) {
+            self.bar.set_style(style);
         }
     }
     fn frame(&self, status: Option<String>) {
         if let Some(s) = status {
-            self.0.set_message(s);
+            self.bar.set_message(s);
         }
-        self.0.inc(1);
+        self.bar.inc(1);
     }
     fn note(&self, line: String) {
-        self.0.suspend(|| eprintln!("{line}"));
+        self.bar.suspend(|| eprintln!("{line}"));
     }
     fn finishing(&self, what: &str) {
-        self.0.set_message(what.to_string());
+        self.bar.set_message(what.to_string());
+        if let Ok(mut s) = self.step.lock() {
+            *s = what.to_string();
+        }
     }
     fn done(&self) {
-        self.0.finish_and_clear();
+        self.bar.finish_and_clear();
     }
 }
 
 pub fn run(args: SlamArgs) -> Result<()> {
-    let summary = mapping::session::run(&args.options(), &Bar::new())?;
+    let summary = mapping::session::run(&args.options(), &Bar::new("slam"))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use video::{Assembler, Decoder, Picture};
+use video::Picture;
 
 #[derive(Args, Debug)]
 pub struct VideoArgs {
@@ -51,7 +51,7 @@ pub enum VideoAction {
     },
     /// A stereo sequence of the simulated room with true poses, as a EuRoC folder
     /// (mav0/cam0, mav0/cam1 with sensor.yaml, ground truth), for mapping.
-    Stereo(StereoSweep),
+    Stereo(StereoArgs),
     /// Time reassembly and decoding of a datagram capture, per picture, on one core.
     Bench {
         /// A length-prefixed datagram capture (the shared data's real Tello clip).
@@ -134,7 +134,7 @@ fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
 
 /// A simulated stereo recording along `path`, written to `out` as a EuRoC folder.
 #[derive(Args, Debug, Clone)]
-pub struct StereoSweep {
+pub struct StereoArgs {
     #[arg(long)]
     pub out: PathBuf,
     #[arg(long, default_value_t = 200)]
@@ -166,44 +166,15 @@ pub struct StereoSweep {
 fn bench(capture: &Path, rounds: usize) -> Result<()> {
     let dgrams = video::source::read_datagrams(capture)?;
     let bar = indicatif::ProgressBar::new(rounds as u64).with_message("decoding");
-    let (mut assemble_s, mut decode_s, mut pictures, mut size) = (0.0, 0.0, 0u64, (0, 0));
-    for _ in 0..rounds {
-        let mut asm = Assembler::new();
-        let mut dec = Decoder::new()?;
-        for d in &dgrams {
-            let t = Instant::now();
-            let units = asm.push_datagram(d);
-            assemble_s += t.elapsed().as_secs_f64();
-            for au in units {
-                let t = Instant::now();
-                let got = dec.decode(&au);
-                decode_s += t.elapsed().as_secs_f64();
-                if let Some(p) = got.first() {
-                    size = (p.width, p.height);
-                }
-                pictures += got.len() as u64;
-            }
-        }
-        let t = Instant::now();
-        pictures += dec.finish().len() as u64;
-        decode_s += t.elapsed().as_secs_f64();
-        bar.inc(1);
-    }
+    let b = video::source::bench(&dgrams, rounds, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    let per = |s: f64| 1000.0 * s / pictures.max(1) as f64;
     println!("{:<34} {:>12}", "per picture", "ms");
+    println!("{:<34} {:>12.4}", "receive-side reassembly", b.assemble_ms);
+    let what = format!("libavcodec decode ({}x{})", b.size.0, b.size.1);
+    println!("{what:<34} {:>12.3}", b.decode_ms);
     println!(
-        "{:<34} {:>12.4}",
-        "receive-side reassembly",
-        per(assemble_s)
-    );
-    println!(
-        "{:<34} {:>12.3}",
-        format!("libavcodec decode ({}x{})", size.0, size.1),
-        per(decode_s)
-    );
-    println!(
-        "{pictures} pictures from {} datagrams x {rounds} rounds, one thread",
+        "{} pictures from {} datagrams x {rounds} rounds, one thread",
+        b.pictures,
         dgrams.len()
     );
     Ok(())
@@ -216,77 +187,35 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
         // A raw file has no datagram boundaries: it goes in as one stream, the start codes decide.
         vec![video::source::read_file(file)?]
     };
+    let d = video::source::decode_all(&chunks, datagrams)?;
+    if framemd5 {
+        print!("{}", video::source::framemd5(&d.pictures));
+    }
     if let Some(dir) = png {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let mut asm = Assembler::new();
-    let mut dec = Decoder::new()?;
-    let mut pictures: Vec<Picture> = Vec::new();
-    let mut decode_s = Vec::new();
-    let mut feed = |dec: &mut Decoder, au: &video::AccessUnit, pictures: &mut Vec<Picture>| {
-        let t = Instant::now();
-        let got = dec.decode(au);
-        decode_s.push(t.elapsed().as_secs_f64());
-        pictures.extend(got);
-    };
-    for c in &chunks {
-        let units = if datagrams {
-            asm.push_datagram(c)
-        } else {
-            asm.push(c, false)
-        };
-        for au in units {
-            feed(&mut dec, &au, &mut pictures);
-        }
-    }
-    if let Some(au) = asm.flush() {
-        feed(&mut dec, &au, &mut pictures);
-    }
-    pictures.extend(dec.finish());
-    if framemd5 {
-        println!("#format: frame checksums\n#version: 2\n#hash: MD5");
-        if let Some(p) = pictures.first() {
-            println!("#tb 0: 1/25\n#media_type 0: video\n#codec_id 0: rawvideo");
-            println!("#dimensions 0: {}x{}\n#sar 0: 0/1", p.width, p.height);
-        }
-        println!("#stream#, dts,        pts, duration,     size, hash");
-        for (i, p) in pictures.iter().enumerate() {
-            println!(
-                "0, {i:>10}, {i:>10}, {:>8}, {:>8}, {}",
-                1,
-                p.yuv420p.len(),
-                p.md5()
-            );
-        }
-    }
-    if let Some(dir) = png {
-        for (i, p) in pictures.iter().enumerate() {
+        for (i, p) in d.pictures.iter().enumerate() {
             let file = dir.join(format!("frame{i:05}.png"));
             dataset::write_png(&file, &p.to_rgb(), p.width, p.height, true)?;
         }
     }
-    let s = dec.stats;
-    let mean_ms = if decode_s.is_empty() {
-        0.0
-    } else {
-        1000.0 * decode_s.iter().sum::<f64>() / decode_s.len() as f64
-    };
+    let s = &d.stats;
     eprintln!(
-        "{}: {} access units, {} pictures{}, {} skipped waiting for SPS/PPS, {} refused, {} damaged, {} stray bytes; decode {mean_ms:.2} ms per unit",
+        "{}: {} access units, {} pictures{}, {} skipped waiting for SPS/PPS, {} refused, {} damaged, {} stray bytes; decode {:.2} ms per unit",
         file.display(),
         s.units,
         s.pictures,
-        pictures.first().map_or(String::new(), |p| format!(" {}x{}", p.width, p.height)),
+        d.pictures.first().map_or(String::new(), |p| format!(" {}x{}", p.width, p.height)),
         s.skipped,
         s.failed,
         s.damaged,
-        asm.skipped_bytes,
+        d.skipped_bytes,
+        d.decode_ms_mean
     );
     Ok(())
 }
 
 /// Writes `sweep` through [`harness::stereo::write`], with a progress bar.
-pub fn stereo(sweep: &StereoSweep) -> Result<()> {
+pub fn stereo(sweep: &StereoArgs) -> Result<()> {
     let (width, height) = parse_size(&sweep.size)?;
     let o = harness::stereo::StereoSweep {
         out: sweep.out.clone(),

@@ -1,6 +1,6 @@
 //! Our driver against the simulator over real UDP on loopback: black-box, as a user flies.
 
-use config::{DroneConfig, Station, SwarmConfig};
+use config::{DroneConfig, StationAddress, SwarmConfig};
 use driver::{DriverError, LinkOptions, Swarm};
 use drone::Connection;
 use sim::{Fleet, FleetOptions, FlightPhase};
@@ -147,7 +147,10 @@ async fn the_real_command_log_gets_the_real_replies() {
         let [(who_c, cmd), (who_r, want)] = pair else {
             panic!("command/reply pairs")
         };
-        assert_eq!((who_c.as_str(), who_r.as_str()), ("Station", "Tello"));
+        assert_eq!(
+            (who_c.as_str(), who_r.as_str()),
+            ("StationAddress", "Tello")
+        );
         let c = Command::parse(cmd.as_bytes(), Sdk::V1_3).unwrap();
         let got = d.send(&c).await.unwrap().unwrap();
         assert_eq!(&got.to_string(), want, "{cmd}");
@@ -247,7 +250,7 @@ async fn the_driver_reconnects_after_the_drone_reboots() {
 async fn sdk3_port_moves_the_state_stream() {
     let _f = fleet("127.0.14.1", 1, |o| o.sdks = vec![Sdk::V3_0]).await;
     let cfg = SwarmConfig {
-        station: Station {
+        station: StationAddress {
             bind: "127.0.20.6".parse().unwrap(),
             command_port: 0,
         },

@@ -343,6 +343,19 @@ pub struct Stats {
     pub transits: Vec<Transit>,
 }
 
+impl Stats {
+    /// The datagrams forwarded each way, in one line.
+    pub fn forwarded(&self) -> String {
+        format!(
+            "commands {} replies {} state {} video {} forwarded",
+            self.commands.forwarded,
+            self.replies.forwarded,
+            self.state.forwarded,
+            self.video.forwarded
+        )
+    }
+}
+
 #[derive(Default)]
 struct Shared {
     stats: Stats,
@@ -670,6 +683,21 @@ impl Bridge {
             station_command,
             stats_addr,
         })
+    }
+
+    /// Where this bridge relays, for people to read: its station side and the drone's.
+    pub fn describe(&self, cfg: &BridgeConfig) -> String {
+        format!(
+            "bridge: station {} <-> drone {}:{}; state to {}:{}, video to {}:{}; stats on {}",
+            self.station_command,
+            cfg.drone.address,
+            cfg.drone.command_port,
+            cfg.station.peer,
+            cfg.station.state_port,
+            cfg.station.peer,
+            cfg.station.video_port,
+            self.stats_addr
+        )
     }
 
     /// The counters now.

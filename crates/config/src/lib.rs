@@ -31,7 +31,7 @@
 
 pub use control::safety::SafetyConfig;
 pub use driver::station::{
-    DroneConfig, Station, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT,
+    DroneConfig, StationAddress, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT,
 };
 pub use driver::AnafiConfig;
 use faults::FaultProfile;
@@ -83,7 +83,7 @@ pub struct SimConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SwarmConfig {
     /// `[station]`: the local address and command port the driver binds.
-    pub station: Station,
+    pub station: StationAddress,
     /// The Tellos.
     pub drones: Vec<DroneConfig>,
     /// The Parrot Anafis.
@@ -187,11 +187,11 @@ impl SwarmConfig {
                 })
         };
         let station = match raw.station {
-            None => Station {
+            None => StationAddress {
                 bind: IpAddr::from([0, 0, 0, 0]),
                 command_port: DEFAULT_COMMAND_PORT,
             },
-            Some(s) => Station {
+            Some(s) => StationAddress {
                 bind: match &s.bind {
                     None => IpAddr::from([0, 0, 0, 0]),
                     Some(b) => b.get_ref().parse().map_err(|_| {
@@ -445,7 +445,7 @@ impl SwarmConfig {
             .chain(anafis.iter().map(|a| a.id.clone()))
             .collect();
         SwarmConfig {
-            station: Station {
+            station: StationAddress {
                 bind: station,
                 command_port: 0,
             },

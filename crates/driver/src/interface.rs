@@ -155,7 +155,7 @@ impl drone::TelloSdk for Tello {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::station::{DroneConfig, Station};
+    use crate::station::{DroneConfig, StationAddress};
     use crate::{LinkOptions, Swarm};
     use std::net::UdpSocket;
     use std::sync::Arc;
@@ -194,7 +194,7 @@ mod tests {
     }
 
     async fn open(ip: &str, peer: SocketAddr) -> Swarm {
-        let station = Station {
+        let station = StationAddress {
             bind: ip.parse().unwrap(),
             command_port: 0,
         };

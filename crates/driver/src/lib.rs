@@ -6,7 +6,7 @@
 //! control, video or the simulator: a real drone, a bridge and a simulated drone look the same.
 //!
 //! # Brief overview
-//! - [`Swarm::open`] binds the station's sockets for a [`station::Station`] and its
+//! - [`Swarm::open`] binds the station's sockets for a [`station::StationAddress`] and its
 //!   [`station::DroneConfig`]s (the configuration file fills them in): one command socket
 //!   for every drone (replies are told apart by source address) and one state socket per local
 //!   state port (datagrams told apart by source IP). One drone and many go through the same code.

@@ -2,7 +2,7 @@
 
 use crate::motion::{MotionWatch, Observed};
 use crate::pairing::{Answer, Expect, Pairing};
-use crate::station::{DroneConfig, Station, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
+use crate::station::{DroneConfig, StationAddress, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
 use crate::stats::Counters;
 use drone::{Connection, LinkStats};
 use std::collections::HashMap;
@@ -274,7 +274,7 @@ pub struct Swarm {
 impl Swarm {
     /// Binds the station's sockets and sets up a handle per configured drone. Sends nothing.
     pub async fn open(
-        station: &Station,
+        station: &StationAddress,
         drones: &[DroneConfig],
         opts: LinkOptions,
     ) -> Result<Swarm, DriverError> {
@@ -603,7 +603,7 @@ impl Tello {
             } else {
                 self.request_once(cmd).await?
             };
-            let busy = reply == Reply::Error(tello::DroneError::NotJoystick);
+            let busy = reply == Reply::Error(tello::ErrorReason::NotJoystick);
             let recent =
                 lock(&s.inferred_at).is_some_and(|t| t.elapsed() < Duration::from_secs(10));
             tries_left -= 1;

@@ -224,7 +224,7 @@ mod tests {
         p.on_datagram(b"error Not joystick", now + Duration::from_millis(600));
         assert_eq!(
             got(&mut rx),
-            Some(Answer::Reply(Reply::Error(tello::DroneError::NotJoystick)))
+            Some(Answer::Reply(Reply::Error(tello::ErrorReason::NotJoystick)))
         );
         assert_eq!(p.counts.late_absorbed, 1);
     }

@@ -14,7 +14,7 @@ pub const DEFAULT_VIDEO_PORT: u16 = 11111;
 
 /// The station side: what the driver binds locally.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Station {
+pub struct StationAddress {
     /// Local address of the command and state sockets.
     pub bind: IpAddr,
     /// Local port commands leave from and replies return to (0: any free port).

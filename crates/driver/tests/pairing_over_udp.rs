@@ -1,7 +1,7 @@
 //! The driver against a scripted peer on loopback: replies that come late, twice, or not at all.
 
 use airswarm_driver::{DriverError, LinkOptions, Swarm};
-use config::{DroneConfig, Station};
+use config::{DroneConfig, StationAddress};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 use tello::{Command, Direction, Query, QueryValue, Sdk};
@@ -50,8 +50,8 @@ fn scripted_peer(
     (addr, h)
 }
 
-fn station(ip: &str) -> Station {
-    Station {
+fn station(ip: &str) -> StationAddress {
+    StationAddress {
         bind: ip.parse().unwrap(),
         command_port: 0,
     }

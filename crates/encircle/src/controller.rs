@@ -22,7 +22,7 @@
 //! says. The result is a world-frame velocity that the geofence limits; it is sent as the same
 //! body-frame [`BodyVelocity`] the PD controller produces.
 
-use crate::estimator::Estimate;
+use crate::estimator::TargetEstimate;
 use control::margins::AxisLoop;
 use control::safety::Geofence;
 use control::BodyVelocity;
@@ -249,7 +249,7 @@ impl Encircler {
     }
 
     /// The radius flown now: the desired one, or more while the estimate is uncertain.
-    pub fn radius_m(&self, est: &Estimate) -> f64 {
+    pub fn radius_m(&self, est: &TargetEstimate) -> f64 {
         let s = est.sigma_position_m;
         let sigma_h = (s.x * s.x + s.y * s.y).sqrt();
         self.cfg
@@ -269,7 +269,7 @@ impl Encircler {
     pub fn commands(
         &mut self,
         t_s: f64,
-        est: Option<&Estimate>,
+        est: Option<&TargetEstimate>,
         inputs: &[PursuerInput],
         fence: Option<&Geofence>,
     ) -> Vec<PursuerCommand> {
@@ -424,7 +424,7 @@ impl Encircler {
 /// Never closes in on the estimate faster than the drone can stop short of the safety distance:
 /// a command shows only after [`EncircleConfig::response_time_s`], so the closing speed (relative
 /// to the estimate's own velocity) is at most the room left over that time.
-fn no_faster_than_it_stops(c: &EncircleConfig, e: &Estimate, pose: &Pose, v: Vec3) -> Vec3 {
+fn no_faster_than_it_stops(c: &EncircleConfig, e: &TargetEstimate, pose: &Pose, v: Vec3) -> Vec3 {
     // In three dimensions: a pursuer above the target must not descend onto it either.
     let rel = pose.position_m - e.position_m;
     let r = rel.norm();
@@ -449,7 +449,7 @@ fn no_faster_than_it_stops(c: &EncircleConfig, e: &Estimate, pose: &Pose, v: Vec
 /// part of its command may close in.
 fn guarded(
     c: &EncircleConfig,
-    est: Option<&Estimate>,
+    est: Option<&TargetEstimate>,
     pose: &Pose,
     inp: &PursuerInput,
     v: Vec3,
@@ -625,8 +625,8 @@ mod tests {
         assert!((phase - (0.8 * h.tau_s).atan()).abs() < 1e-12 && gain > 1.1);
     }
 
-    fn est(p: Vec3) -> Estimate {
-        Estimate {
+    fn est(p: Vec3) -> TargetEstimate {
+        TargetEstimate {
             t_s: 0.0,
             position_m: p,
             velocity_m_s: Vec3::ZERO,

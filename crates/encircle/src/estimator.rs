@@ -108,7 +108,7 @@ impl Default for EstimatorConfig {
 
 /// The target as the estimator sees it at `t_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimate {
+pub struct TargetEstimate {
     /// The time it is for, s.
     pub t_s: f64,
     /// The target's position, world frame.
@@ -145,7 +145,7 @@ enum Phase {
 }
 
 /// The range-only estimator: collects ranges for an initial fix, then tracks.
-pub struct Estimator {
+pub struct TargetEstimator {
     cfg: EstimatorConfig,
     room: Geofence,
     phase: Phase,
@@ -164,9 +164,9 @@ pub struct Estimator {
     next_fix_s: f64,
 }
 
-impl Estimator {
+impl TargetEstimator {
     /// `room` bounds the initial search: the target is somewhere inside it.
-    pub fn new(mut cfg: EstimatorConfig, room: Geofence, pursuers: usize) -> Estimator {
+    pub fn new(mut cfg: EstimatorConfig, room: Geofence, pursuers: usize) -> TargetEstimator {
         if pursuers < 3 {
             cfg.window_s = cfg.pair_window_s;
         } else {
@@ -174,7 +174,7 @@ impl Estimator {
             cfg.prior_height_m = cfg.prior_position_m;
             cfg.prior_vertical_velocity_m_s = cfg.prior_velocity_m_s;
         }
-        Estimator {
+        TargetEstimator {
             cfg,
             room,
             phase: Phase::Collecting(Vec::new()),
@@ -240,7 +240,7 @@ impl Estimator {
     }
 
     /// Fits the newest window and returns the estimate at `t_s` (None before the first fix).
-    pub fn estimate(&mut self, t_s: f64) -> Option<Estimate> {
+    pub fn estimate(&mut self, t_s: f64) -> Option<TargetEstimate> {
         let Phase::Tracking(tr) = &mut self.phase else {
             return None;
         };
@@ -273,7 +273,7 @@ impl Estimator {
         }
         let dt = t_s - tr.t_s;
         let x = &tr.x;
-        Some(Estimate {
+        Some(TargetEstimate {
             t_s,
             position_m: Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt),
             velocity_m_s: Vec3::new(x[3], x[4], x[5]),
@@ -743,9 +743,14 @@ mod tests {
     }
 
     /// Ranges from `sensors` pursuers circling `target`, with `bias`, for `seconds`.
-    fn track_still(sensors: usize, bias: f64, cfg: EstimatorConfig, seconds: f64) -> Estimate {
+    fn track_still(
+        sensors: usize,
+        bias: f64,
+        cfg: EstimatorConfig,
+        seconds: f64,
+    ) -> TargetEstimate {
         let target = Vec3::new(0.7, -0.4, 1.3);
-        let mut e = Estimator::new(cfg, room(), sensors);
+        let mut e = TargetEstimator::new(cfg, room(), sensors);
         let mut rng = Rng::new(5);
         let mut t = 0.0;
         while t < seconds {
@@ -792,7 +797,7 @@ mod tests {
         // No vertical motion: the target and its mirror through the sensors' plane z = 1 explain
         // the ranges equally, so no fix is made.
         let target = Vec3::new(0.5, 0.0, 1.5);
-        let mut e = Estimator::new(EstimatorConfig::default(), room(), 2);
+        let mut e = TargetEstimator::new(EstimatorConfig::default(), room(), 2);
         let mut t = 0.0;
         while t < 10.0 {
             for k in 0..2 {
@@ -807,7 +812,7 @@ mod tests {
 
     #[test]
     fn follows_a_dash() {
-        let mut e = Estimator::new(EstimatorConfig::default(), room(), 3);
+        let mut e = TargetEstimator::new(EstimatorConfig::default(), room(), 3);
         let mut rng = Rng::new(9);
         let start = Vec3::new(0.0, 0.0, 1.2);
         let pos = |t: f64| {

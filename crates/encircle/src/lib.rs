@@ -27,7 +27,7 @@ pub mod target;
 use control::safety::{self, Geofence, SafetyEvent};
 use control::BodyVelocity;
 use controller::{EncircleConfig, Encircler, PursuerInput};
-use estimator::{Estimator, EstimatorConfig};
+use estimator::{EstimatorConfig, TargetEstimator};
 use geometry::{Pose, Vec3};
 use metrics::{EncircledRule, Sample, Scores};
 use range::{RangeConfig, RangeSensor};
@@ -218,7 +218,7 @@ pub struct Outcome {
     /// True positions, estimate and radius at every control tick.
     pub samples: Vec<Sample>,
     /// Every estimate with its time (s), while the target was tracked.
-    pub estimates: Vec<(f64, estimator::Estimate)>,
+    pub estimates: Vec<(f64, estimator::TargetEstimate)>,
     /// The target's dashes.
     pub dashes: Vec<Dash>,
     /// The run's scores, from the true poses.
@@ -246,7 +246,7 @@ pub fn run(world: &mut dyn World, sc: &Scenario, progress: &mut dyn FnMut(f64)) 
     let mut sensors: Vec<RangeSensor> = (0..n)
         .map(|i| RangeSensor::new(sc.range.clone(), sc.seed ^ (0x5EED + i as u64 * 7919)))
         .collect();
-    let mut estimator = Estimator::new(sc.estimator.clone(), sc.room, n);
+    let mut estimator = TargetEstimator::new(sc.estimator.clone(), sc.room, n);
     let mut encircler = Encircler::new(sc.encircle.clone(), n);
     let mut target = TargetPilot::new(
         TargetConfig {

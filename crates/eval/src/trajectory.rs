@@ -643,6 +643,77 @@ pub fn rpe(
     finish(errors, scale)
 }
 
+/// Two trajectory files compared as `evo_ape` / `evo_rpe` compare them.
+#[derive(Debug, Clone)]
+pub struct FileComparison<'a> {
+    /// The reference (ground truth).
+    pub reference: &'a std::path::Path,
+    /// The estimate.
+    pub estimate: &'a std::path::Path,
+    /// Both TUM, both KITTI, or a EuRoC csv reference against a TUM estimate.
+    pub format: Format,
+    /// The reference is an OptiTrack Motive CSV export: this rigid body's track.
+    pub motive_body: Option<&'a str>,
+    /// Alignment, relation, association and RPE step.
+    pub options: Options,
+    /// RPE instead of APE.
+    pub relative: bool,
+    /// APE only: search the estimate's clock offset within this many seconds.
+    pub search_offset_s: Option<f64>,
+}
+
+/// What `compare_files` found.
+#[derive(Debug, Clone)]
+pub enum Comparison {
+    /// The APE or RPE.
+    Evaluation(Evaluation),
+    /// The APE at the clock offset found.
+    Offset(OffsetSearch),
+}
+
+fn read_file(path: &std::path::Path, format: Format) -> Result<Trajectory, TrajectoryError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| TrajectoryError::Invalid(format!("reading {}: {e}", path.display())))?;
+    Trajectory::parse(&text, format)
+        .map_err(|e| TrajectoryError::Invalid(format!("reading {}: {e}", path.display())))
+}
+
+/// Reads both files and evaluates them; with a Motive reference, also says how many of its
+/// frames lacked the body (skipped).
+pub fn compare_files(c: &FileComparison) -> Result<(Comparison, usize), TrajectoryError> {
+    let (reference_format, estimate_format) = match c.format {
+        Format::Tum => (Format::Tum, Format::Tum),
+        Format::Kitti => (Format::Kitti, Format::Kitti),
+        Format::Euroc => (Format::Euroc, Format::Tum),
+    };
+    let (reference, untracked) = match c.motive_body {
+        Some(body) => {
+            let text = std::fs::read_to_string(c.reference).map_err(|e| {
+                TrajectoryError::Invalid(format!("reading {}: {e}", c.reference.display()))
+            })?;
+            let b = crate::motive::parse(&text, body).map_err(|e| {
+                TrajectoryError::Invalid(format!("reading {}: {e}", c.reference.display()))
+            })?;
+            (b.trajectory, b.untracked_frames)
+        }
+        None => (read_file(c.reference, reference_format)?, 0),
+    };
+    let estimate = read_file(c.estimate, estimate_format)?;
+    let found = match (c.search_offset_s, c.relative) {
+        (Some(_), true) => {
+            return Err(TrajectoryError::Invalid(
+                "a clock offset is searched for APE only".into(),
+            ))
+        }
+        (Some(range_s), false) => {
+            Comparison::Offset(ape_with_offset(&reference, &estimate, &c.options, range_s)?)
+        }
+        (None, true) => Comparison::Evaluation(rpe(&reference, &estimate, &c.options)?),
+        (None, false) => Comparison::Evaluation(ape(&reference, &estimate, &c.options)?),
+    };
+    Ok((found, untracked))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

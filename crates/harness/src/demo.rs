@@ -9,6 +9,7 @@ use flight::pose::StreamOptions;
 use flight::FlightConfig;
 use geometry::Vec3;
 use serde::Serialize;
+use std::fmt::Write as _;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -320,4 +321,106 @@ pub async fn run(
         vision: &vision_pairs,
     })?;
     Ok(summary)
+}
+
+/// The letters table, the vision table and the survey's line.
+impl DemoSummary {
+    /// The letters table, the vision table and the survey's line, then the events.
+    pub fn tables(&self) -> String {
+        let summary = self;
+        let mut out = String::new();
+        macro_rules! println {
+            () => {
+                out.push('\n');
+            };
+            ($($t:tt)*) => {
+                let _ = writeln!(out, $($t)*);
+            };
+        }
+        println!();
+        println!(
+            "{:<6} {:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
+            "drone",
+            "family",
+            "letter",
+            "rms_error_m",
+            "max_error_m",
+            "rms_tracking_m",
+            "completed"
+        );
+        for d in &summary.drones {
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
+            println!(
+                "{:<6} {:<6} {:<6} {:>12} {:>12} {:>16} {:>9}",
+                d.id,
+                d.family,
+                d.letter,
+                f(d.rms_error_m),
+                f(d.max_error_m),
+                f(d.rms_tracking_error_m),
+                d.completed
+            );
+            if let Some(why) = &d.failure {
+                println!("       {why}");
+            }
+        }
+        if summary.drones.iter().any(|d| d.vision.is_some()) {
+            println!();
+            println!(
+                "{:<6} {:>8} {:>6} {:>7} {:>7} {:>10} {:>8} {:>8} {:>9} {:>9} {:>9}",
+                "drone",
+                "decoded",
+                "lost",
+                "solved",
+                "skipped",
+                "localized",
+                "share",
+                "reloc_hz",
+                "ape_cm",
+                "max_cm",
+                "yaw_deg"
+            );
+            for d in &summary.drones {
+                let Some(v) = &d.vision else { continue };
+                let cm =
+                    |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x));
+                println!(
+                    "{:<6} {:>8} {:>6} {:>7} {:>7} {:>10} {:>7.1}% {:>8.1} {:>9} {:>9} {:>9}",
+                    d.id,
+                    v.pictures_decoded,
+                    v.pictures_lost,
+                    v.pictures_solved,
+                    v.pictures_skipped,
+                    v.localized,
+                    100.0 * v.localized_share_of_solved,
+                    v.relocalization_hz,
+                    cm(v.ape_rmse_m),
+                    cm(v.ape_max_m),
+                    v.yaw_rmse_deg
+                        .map_or("-".to_string(), |y| format!("{y:.2}"))
+                );
+            }
+        }
+        if let Some(s) = &summary.survey {
+            let cm = |k: &str| {
+                s[k].as_f64()
+                    .map_or("-".to_string(), |x| format!("{:.2} cm", 100.0 * x))
+            };
+            println!();
+            println!(
+            "survey: {} ({:.0} MB): SLAM APE after SE(3) alignment {}, scale error {}, map frame off the room's by {}",
+            s["recording"].as_str().unwrap_or("-"),
+            s["recorded_mb"].as_f64().unwrap_or(0.0),
+            cm("ape_se3_rmse_m"),
+            s["scale_error"]
+                .as_f64()
+                .map_or("-".to_string(), |e| format!("{:+.2} %", 100.0 * e)),
+            cm("frame_offset_m")
+        );
+        }
+        for e in &summary.events {
+            println!("event: {e}");
+        }
+        out
+    }
 }

@@ -233,8 +233,17 @@ pub struct LinkTable {
     pub milliseconds: Vec<Row>,
     /// The bridge's forwarding per datagram (its `_ms` fields hold microseconds).
     pub per_datagram_microseconds: Vec<Row>,
-    /// What the bridge adds to the round trip at p50 and p99, µs (loopback only).
-    pub bridge_adds_round_trip_us: Option<[f64; 2]>,
+    /// What the bridge adds to the round trip, µs (loopback only).
+    pub bridge_adds_round_trip_us: Option<BridgeAdds>,
+}
+
+/// What the bridge adds to the round trip, µs: two forwardings.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct BridgeAdds {
+    /// At the median.
+    pub p50: f64,
+    /// At the 99th percentile.
+    pub p99: f64,
 }
 
 impl LinkTable {
@@ -258,7 +267,7 @@ impl LinkTable {
                 r.segment, r.n, r.min_ms, r.max_ms, r.mean_ms, r.p50_ms, r.p99_ms
             );
         }
-        if let Some([p50, p99]) = self.bridge_adds_round_trip_us {
+        if let Some(BridgeAdds { p50, p99 }) = self.bridge_adds_round_trip_us {
             let _ = writeln!(out, "the bridge adds {p50:.1} us to the median round trip and {p99:.1} us to the p99 (two forwardings)");
         }
         out
@@ -430,6 +439,6 @@ pub async fn link_table(
     Ok(LinkTable {
         milliseconds: rows,
         per_datagram_microseconds: per_datagram,
-        bridge_adds_round_trip_us: added.map(|(p50, p99)| [p50, p99]),
+        bridge_adds_round_trip_us: added.map(|(p50, p99)| BridgeAdds { p50, p99 }),
     })
 }

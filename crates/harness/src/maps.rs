@@ -5,7 +5,7 @@
 
 use crate::HarnessError;
 use geometry::Vec3;
-use mapping::session::Progress;
+use mapping::session::SessionProgress;
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 /// (0.6, 0) facing +x, so the SLAM's frame (z up from the level rig, the floor at 0, x along the
 /// first camera) is the room's shifted 0.6 m along x: the map is moved there, as `map align
 /// --transform 0.6,0,0,0` would.
-pub fn build_room_map(dir: &Path, progress: &dyn Progress) -> Result<PathBuf, HarnessError> {
+pub fn build_room_map(dir: &Path, progress: &dyn SessionProgress) -> Result<PathBuf, HarnessError> {
     const RADIUS_M: f64 = 0.6;
     progress
         .note("mapping: a stereo circle round the room (160 pairs, 848x480), then the SLAM".into());
@@ -45,7 +45,7 @@ pub fn build_room_map(dir: &Path, progress: &dyn Progress) -> Result<PathBuf, Ha
 /// front of (the `wall` sweep, 1.8 m to either side, 0.9-1.7 m up), then the SLAM. The sweep
 /// starts at the room's origin facing +x, so the SLAM's frame (z up from the level rig, the
 /// floor at 0, x along the first camera) is the room's: no `map align` is needed.
-pub fn build_map(dir: &Path, progress: &dyn Progress) -> Result<PathBuf, HarnessError> {
+pub fn build_map(dir: &Path, progress: &dyn SessionProgress) -> Result<PathBuf, HarnessError> {
     progress.note("mapping: a stereo sweep of the wall (200 pairs, 848x480), then the SLAM".into());
     sweep_and_slam(
         dir,
@@ -68,7 +68,7 @@ fn sweep_and_slam(
     radius_m: f64,
     path: crate::stereo::RigPath,
     name: &str,
-    progress: &dyn Progress,
+    progress: &dyn SessionProgress,
 ) -> Result<PathBuf, HarnessError> {
     let seq = dir.join("sweep");
     let _ = std::fs::remove_dir_all(&seq);
@@ -158,7 +158,7 @@ pub struct SurveyOptions {
 pub async fn build_tello_map(
     dir: &Path,
     o: &SurveyOptions,
-    progress: &dyn Progress,
+    progress: &dyn SessionProgress,
 ) -> Result<(PathBuf, TelloSurvey), HarnessError> {
     std::fs::create_dir_all(dir)
         .map_err(|e| HarnessError::Failed(format!("creating {}: {e}", dir.display())))?;
@@ -278,7 +278,7 @@ async fn fly_survey(
     flight: &flight::Flight,
     ids: &[String],
     drone: &dyn drone::Drone,
-    progress: &dyn Progress,
+    progress: &dyn SessionProgress,
 ) -> Result<(), HarnessError> {
     let first = |r: Vec<(String, Result<(), flight::FlightError>)>| -> Result<(), HarnessError> {
         match r.into_iter().next() {

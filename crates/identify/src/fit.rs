@@ -39,7 +39,7 @@ impl Axis {
 /// How well a model explains one log: R^2 of each response (None where the log does not move
 /// that stick enough to tell).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Quality {
+pub struct FitQuality {
     /// The log's name.
     pub log: String,
     /// Rows that count: airborne, with sticks being sent (the first and last left out).
@@ -62,7 +62,7 @@ pub struct Identified {
     /// The fitted model.
     pub response: Response,
     /// How well it explains each log, in the order the logs were given.
-    pub quality: Vec<Quality>,
+    pub quality: Vec<FitQuality>,
 }
 
 /// One log's signals for the fit.
@@ -407,16 +407,16 @@ pub fn identify(logs: &[Log]) -> Result<Identified, IdentifyError> {
 }
 
 /// How well `response` explains a log (one it was not fitted on, for a fair score).
-pub fn evaluate(response: &Response, log: &Log) -> Quality {
+pub fn evaluate(response: &Response, log: &Log) -> FitQuality {
     quality(response, &log.name, &Signals::of(log))
 }
 
-fn quality(m: &Response, name: &str, s: &Signals) -> Quality {
+fn quality(m: &Response, name: &str, s: &Signals) -> FitQuality {
     let axis = |a: Axis, r: &AxisResponse| {
         (s.excited(a.stick(), r.deadband) >= MIN_EXCITED)
             .then(|| r2(s.output(a), &simulate(s, a.stick(), r), &s.used))
     };
-    Quality {
+    FitQuality {
         log: name.to_string(),
         samples: s.used.iter().filter(|u| **u).count(),
         forward: axis(Axis::Forward, &m.forward),

@@ -11,7 +11,7 @@
 mod fit;
 pub mod telemetry;
 
-pub use fit::{evaluate, identify, r_squared, Identified, Quality};
+pub use fit::{evaluate, identify, r_squared, FitQuality, Identified};
 pub use telemetry::{Log, Row};
 
 use serde::{Deserialize, Serialize};

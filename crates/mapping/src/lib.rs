@@ -3,11 +3,18 @@
 //! the SLAM ([`session::run`]), written as the relocalization map, the trajectory, a top view,
 //! and a summary scored against the recording's ground truth when it has one (only to score).
 //!
+//! Beside it: [`relocalization::evaluate`] (`reloc eval`: a recording's pictures relocalized
+//! against a map and scored), [`prior`] (`map build`, `map align`, `map info`) and [`merge`]
+//! (`map merge`, `map optimize` over files).
+//!
 //! It owns the session around the SLAM (input, progress, extending an existing map, files,
 //! summary); the SLAM itself is `airswarm-slam`'s. It must not know terminals or flags: progress
-//! goes to a [`session::Progress`] the caller implements.
+//! goes to a [`session::SessionProgress`] the caller implements.
 #![warn(missing_docs)]
 
+pub mod merge;
+pub mod prior;
+pub mod relocalization;
 pub mod session;
 
 /// Why a mapping session stopped, with what it was doing.

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How a session shows its progress (a progress bar and notes, or nothing).
-pub trait Progress {
+pub trait SessionProgress {
     /// The session starts: `frames` pictures selected (`None`: live, no end known).
     fn start(&self, frames: Option<u64>);
     /// One frame done; `status` (keyframes, landmarks, loops) now and then.
@@ -30,7 +30,7 @@ pub trait Progress {
 /// No progress shown.
 pub struct Quiet;
 
-impl Progress for Quiet {
+impl SessionProgress for Quiet {
     fn start(&self, _: Option<u64>) {}
     fn frame(&self, _: Option<String>) {}
     fn note(&self, _: String) {}
@@ -170,7 +170,7 @@ enum Input {
 fn start_live(
     o: &SessionOptions,
     l: &LiveOptions,
-    progress: &dyn Progress,
+    progress: &dyn SessionProgress,
 ) -> Result<Input, MappingError> {
     let choice = o.topics.clone();
     let (topics, imu) = bag::live::topics_for(&choice).map_err(MappingError::msg)?;
@@ -256,7 +256,7 @@ fn ctrl_c_flag() -> Arc<std::sync::atomic::AtomicBool> {
 
 /// Where the time went.
 #[derive(Debug, serde::Serialize)]
-pub struct StageTimes {
+pub struct SlamStageTimes {
     /// Feature extraction and stereo or depth measurement, milliseconds per frame.
     pub extract_ms_per_frame: f64,
     /// Tracking alone, its waits for the mapping thread not counted (those are
@@ -311,7 +311,7 @@ pub struct Score {
 
 /// What a run made: printed (or as JSON), and returned to a caller that goes on with the map.
 #[derive(Debug, serde::Serialize)]
-pub struct Summary {
+pub struct SlamSummary {
     /// Frames given to the SLAM.
     pub frames: usize,
     /// Frames given a pose: initialized, tracked, relocalized or placed by the IMU.
@@ -357,7 +357,7 @@ pub struct Summary {
     /// levelling, scale and extending included; writing the files not).
     pub wall_s: f64,
     /// Where the time went, by stage.
-    pub stages: StageTimes,
+    pub stages: SlamStageTimes,
     /// How the world frame was made z-up: `gravity`, `floor`, `first camera`, or `none`
     /// (the first camera's frame kept).
     pub up: String,
@@ -586,7 +586,10 @@ fn ape(gt: &Trajectory, est: &Trajectory) -> Option<trajectory::Evaluation> {
 }
 
 /// Maps what `o` names and writes its files; returns the summary.
-pub fn run(o: &SessionOptions, progress: &dyn Progress) -> Result<Summary, MappingError> {
+pub fn run(
+    o: &SessionOptions,
+    progress: &dyn SessionProgress,
+) -> Result<SlamSummary, MappingError> {
     if let Some(l) = &o.live {
         return run_on(start_live(o, l, progress)?, None, o, progress);
     }
@@ -627,8 +630,8 @@ fn run_on(
     mut input: Input,
     gt: Option<Trajectory>,
     o: &SessionOptions,
-    progress: &dyn Progress,
-) -> Result<Summary, MappingError> {
+    progress: &dyn SessionProgress,
+) -> Result<SlamSummary, MappingError> {
     let (cameras, body_from_camera, description, selected) = match &input {
         Input::Recorded(o) => (
             o.cameras.clone(),
@@ -863,7 +866,7 @@ fn run_on(
             keyframe_ape_rmse_m: ape(&gt, &kf).map(|k| k.statistics.rmse),
         })
     });
-    let summary = Summary {
+    let summary = SlamSummary {
         frames: s.frames,
         tracked: s.tracked,
         relocalized: s.relocalized,
@@ -893,7 +896,7 @@ fn run_on(
             / (s.seconds.extract + s.seconds.track - s.seconds.mapping_wait).max(1e-9),
         mapper_queue_max: s.mapper_queue_max,
         wall_s,
-        stages: StageTimes {
+        stages: SlamStageTimes {
             extract_ms_per_frame: 1e3 * s.seconds.extract / frames,
             track_ms_per_frame: 1e3 * (s.seconds.track - s.seconds.mapping_wait) / frames,
             mapping_wait_s: s.seconds.mapping_wait,
@@ -976,7 +979,7 @@ fn run_on(
     Ok(summary)
 }
 
-impl Summary {
+impl SlamSummary {
     /// The summary as `airswarm slam` prints it, a line per topic.
     pub fn describe(&self) -> String {
         let s = self;

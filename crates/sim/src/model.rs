@@ -444,7 +444,7 @@ impl DroneModel {
                         | tello::CommandError::TooShort { .. }
                         | tello::CommandError::CurveRadius { .. },
                     ) => Reply::OutOfRange,
-                    _ => Reply::Error(tello::DroneError::Generic),
+                    _ => Reply::Error(tello::ErrorReason::Generic),
                 };
                 reply(&mut out, r);
                 return out;
@@ -468,7 +468,7 @@ impl DroneModel {
             (_, Some(ActiveKind::Land))
                 if self.active.as_ref().is_some_and(|a| a.reply_to.is_none()) =>
             {
-                reply(&mut out, Reply::Error(tello::DroneError::AutoLand));
+                reply(&mut out, Reply::Error(tello::ErrorReason::AutoLand));
                 return out;
             }
             (Command::Stop, Some(_)) => {
@@ -496,7 +496,7 @@ impl DroneModel {
             }
             (_, Some(_)) => {
                 if self.spec.busy == BusyPolicy::NotJoystick {
-                    reply(&mut out, Reply::Error(tello::DroneError::NotJoystick));
+                    reply(&mut out, Reply::Error(tello::ErrorReason::NotJoystick));
                 }
                 return out;
             }
@@ -561,7 +561,9 @@ impl DroneModel {
                 self.video_port = *video_port as u16;
             }
             Command::Ext(_) => {
-                return Reply::Error(tello::DroneError::Other("no open-source controller".into()))
+                return Reply::Error(tello::ErrorReason::Other(
+                    "no open-source controller".into(),
+                ))
             }
             Command::Query(q) => return self.answer(*q),
             // The rest of the settings (stop outside a manoeuvre, Wi-Fi, fps, bitrate, ...):
@@ -573,7 +575,7 @@ impl DroneModel {
 
     /// Take-off, landing, the motors.
     fn flight_command(&mut self, now_s: f64, from: SocketAddr, command: &Command) -> Option<Reply> {
-        let generic = Some(Reply::Error(tello::DroneError::Generic));
+        let generic = Some(Reply::Error(tello::ErrorReason::Generic));
         match command {
             Command::Takeoff => {
                 if self.flight != FlightPhase::Landed || self.battery_pct < 10.0 {
@@ -628,9 +630,9 @@ impl DroneModel {
     /// The manoeuvre a motion command flies from here, or the reply that refuses it.
     fn maneuver(&self, command: &Command) -> Result<Maneuver, Option<Reply>> {
         let d = &self.spec.dynamics;
-        let motor_stop = Some(Reply::Error(tello::DroneError::MotorStop));
+        let motor_stop = Some(Reply::Error(tello::ErrorReason::MotorStop));
         let no_pad = || {
-            Some(Reply::Error(tello::DroneError::Other(
+            Some(Reply::Error(tello::ErrorReason::Other(
                 "Not valid marker".into(),
             )))
         };
@@ -705,7 +707,7 @@ impl DroneModel {
             }
             Command::Flip(_) => {
                 if self.battery_pct < 50.0 {
-                    return Err(Some(Reply::Error(tello::DroneError::Generic)));
+                    return Err(Some(Reply::Error(tello::ErrorReason::Generic)));
                 }
                 Maneuver {
                     path: Path::Flip { at: here },
@@ -744,7 +746,7 @@ impl DroneModel {
                 }
             }
             // Only motion commands reach here.
-            _ => return Err(Some(Reply::Error(tello::DroneError::Generic))),
+            _ => return Err(Some(Reply::Error(tello::ErrorReason::Generic))),
         };
         Ok(m)
     }
@@ -807,7 +809,7 @@ impl DroneModel {
                 "TELLO-{}",
                 &self.spec.serial[self.spec.serial.len() - 6..]
             )),
-            Query::WifiVersion | Query::Ap => Reply::Error(tello::DroneError::Generic),
+            Query::WifiVersion | Query::Ap => Reply::Error(tello::ErrorReason::Generic),
             Query::Height => v(format!("{}dm", (st.height_m * 10.0).round() as i64)),
             Query::Tof => v(format!("{}mm", (st.tof_m * 1000.0).round() as i64)),
             Query::Temp => v(format!("{}~{}C", st.temp_low_c, st.temp_high_c)),

@@ -27,7 +27,7 @@ pub struct LetterFlight {
 
 /// One observation of one drone while the letters are flown (30 a second).
 #[derive(Debug, Clone, Copy)]
-pub struct Sample {
+pub struct LetterSample {
     /// The flight's clock.
     pub t_s: f64,
     /// Index of the drone in [`FlownLetters::ids`].
@@ -52,7 +52,7 @@ pub struct FlownLetters {
     /// The first step each drone failed, if one did.
     pub failure: Vec<Option<String>>,
     /// Every observation, from take-off to landing.
-    pub samples: Vec<Sample>,
+    pub samples: Vec<LetterSample>,
 }
 
 /// One drone's letter as flown against its reference.
@@ -71,7 +71,7 @@ pub struct LetterScore {
 impl FlownLetters {
     /// Drone `k`'s letter, scored.
     pub fn score(&self, k: usize) -> LetterScore {
-        let on: Vec<&Sample> = self
+        let on: Vec<&LetterSample> = self
             .samples
             .iter()
             .filter(|s| s.drone == k && s.on_trajectory)
@@ -124,7 +124,7 @@ pub async fn fly(
             }
         }
     };
-    let samples = Arc::new(Mutex::new(Vec::<Sample>::new()));
+    let samples = Arc::new(Mutex::new(Vec::<LetterSample>::new()));
     let sampler = spawn_sampler(flight.clone(), ids.clone(), observers, samples.clone());
 
     note(&mut failure, flight.connect(&ids).await, "connect");
@@ -201,7 +201,7 @@ fn spawn_sampler(
     flight: Arc<Flight>,
     ids: Vec<String>,
     observers: Vec<Arc<dyn PoseSource>>,
-    samples: Arc<Mutex<Vec<Sample>>>,
+    samples: Arc<Mutex<Vec<LetterSample>>>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / 30.0));
@@ -214,7 +214,7 @@ fn spawn_sampler(
                     continue;
                 };
                 let r = flight.reference(id);
-                out.push(Sample {
+                out.push(LetterSample {
                     t_s,
                     drone: k,
                     on_trajectory: r.is_some_and(|r| r.on_trajectory),

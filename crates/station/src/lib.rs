@@ -7,6 +7,8 @@
 //!   its pose source; [`live`]: the per-drone relocalization loop and the camera mounting.
 //! - [`letters`]: the letters flight (take off, fly each drone's letter at once, land) and its
 //!   report (summary, paths, plots).
+//! - [`calibrate`]: a drone's response identified from its telemetry logs, with the loop's
+//!   margins on it.
 //! - [`ros`], [`dashboard`]: ROS 2 with its recording, and the web dashboard, as both front
 //!   ends start them.
 //!
@@ -15,6 +17,7 @@
 //! is handed to a `say` callback; the caller prints it).
 #![warn(missing_docs)]
 
+pub mod calibrate;
 pub mod dashboard;
 pub mod letters;
 pub mod live;
@@ -67,4 +70,49 @@ pub enum StationError {
     /// A flight step failed for a reason the flight layer reports.
     #[error(transparent)]
     Flight(#[from] flight::FlightError),
+}
+
+/// One SDK command sent to one Tello of a configuration, and its answer.
+pub struct SdkAnswer {
+    /// The command as parsed.
+    pub command: tello::Command,
+    /// The drone's reply (`None` for a command it never answers).
+    pub reply: Option<tello::Reply>,
+    /// The round trip.
+    pub ms: f64,
+}
+
+/// Sends `text` (an SDK command, e.g. `battery?`) to the Tello `id` of `cfg`, entering SDK mode
+/// first unless it is `command` itself (`airswarm drone`).
+pub async fn sdk_command(
+    cfg: &config::SwarmConfig,
+    id: &str,
+    text: &str,
+) -> Result<SdkAnswer, StationError> {
+    let d = cfg
+        .drone(id)
+        .ok_or_else(|| StationError::Options(format!("no Tello {id:?} in the configuration")))?;
+    let command = tello::Command::parse(text.as_bytes(), d.sdk)
+        .map_err(|e| StationError::Options(format!("{text:?}: {e}")))?;
+    let swarm = driver::Swarm::open(
+        &cfg.station,
+        std::slice::from_ref(d),
+        driver::LinkOptions::default(),
+    )
+    .await
+    .map_err(swarm::SwarmError::from)?;
+    let drone = swarm.drone(id).map_err(swarm::SwarmError::from)?;
+    if command != tello::Command::Command {
+        drone.connect().await.map_err(swarm::SwarmError::from)?;
+    }
+    let t = std::time::Instant::now();
+    let reply = drone
+        .send(&command)
+        .await
+        .map_err(swarm::SwarmError::from)?;
+    Ok(SdkAnswer {
+        command,
+        reply,
+        ms: t.elapsed().as_secs_f64() * 1000.0,
+    })
 }

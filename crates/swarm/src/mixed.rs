@@ -3,7 +3,7 @@
 //! entries (a configuration file's `station`, `drones`, `anafis` and `order`), not the file.
 
 use crate::SwarmError;
-use driver::station::{DroneConfig, Station};
+use driver::station::{DroneConfig, StationAddress};
 use driver::AnafiConfig;
 use drone::Drone;
 use std::sync::Arc;
@@ -21,7 +21,7 @@ impl MixedSwarm {
     /// Binds each family's sockets; sends nothing. `order` lists every id of `tellos` and
     /// `anafis` in the order [`MixedSwarm::drones`] returns them.
     pub async fn open(
-        station: &Station,
+        station: &StationAddress,
         tellos: &[DroneConfig],
         anafis: &[AnafiConfig],
         order: &[String],

@@ -11,7 +11,7 @@
 //! Every command is parsed for its drone's SDK before anything flies.
 
 use crate::SwarmError;
-use driver::station::{DroneConfig, Station};
+use driver::station::{DroneConfig, StationAddress};
 use driver::{LinkOptions, Swarm, Tello};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -93,7 +93,7 @@ pub trait Progress: Send + Sync + 'static {
 /// Flies the mission on every drone of `drones` (a configuration's Tellos) that has steps, all
 /// at once.
 pub async fn run(
-    station: &Station,
+    station: &StationAddress,
     drones: &[DroneConfig],
     mission: &SdkMission,
     opts: LinkOptions,

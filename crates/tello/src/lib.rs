@@ -25,5 +25,5 @@ pub mod units;
 pub use command::{
     Command, CommandError, Direction, FlipDir, MissionPadId, ParseError, Query, Rotation, Sdk,
 };
-pub use reply::{DroneError, Measure, QueryValue, Reply, ReplyError, Unit};
+pub use reply::{ErrorReason, Measure, QueryValue, Reply, ReplyError, Unit};
 pub use state::{MissionPad, State, StateError};

@@ -9,7 +9,7 @@ pub enum Reply {
     /// `ok`.
     Ok,
     /// `error`, or `error <reason>`.
-    Error(DroneError),
+    Error(ErrorReason),
     /// `out of range` (any case).
     OutOfRange,
     /// `unknown command`, sometimes followed by `: <cmd>`.
@@ -24,7 +24,7 @@ pub enum Reply {
 
 /// The reasons the drone gives after `error`.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum DroneError {
+pub enum ErrorReason {
     /// Bare `error` (low battery at take-off is a common cause).
     Generic,
     /// `error Motor stop`: the drone thinks its motors are off (or thermal protection).
@@ -39,16 +39,16 @@ pub enum DroneError {
     Other(String),
 }
 
-impl DroneError {
-    /// The reason as the drone writes it after `error ` (empty for [`DroneError::Generic`]).
+impl ErrorReason {
+    /// The reason as the drone writes it after `error ` (empty for [`ErrorReason::Generic`]).
     pub fn reason(&self) -> &str {
         match self {
-            DroneError::Generic => "",
-            DroneError::MotorStop => "Motor stop",
-            DroneError::NotJoystick => "Not joystick",
-            DroneError::AutoLand => "Auto land",
-            DroneError::NoValidImu => "No valid imu",
-            DroneError::Other(s) => s,
+            ErrorReason::Generic => "",
+            ErrorReason::MotorStop => "Motor stop",
+            ErrorReason::NotJoystick => "Not joystick",
+            ErrorReason::AutoLand => "Auto land",
+            ErrorReason::NoValidImu => "No valid imu",
+            ErrorReason::Other(s) => s,
         }
     }
 }
@@ -109,15 +109,15 @@ impl Reply {
                 (!cmd.is_empty()).then(|| text[text.len() - cmd.len()..].to_string()),
             )
         } else if lower == "error" {
-            Reply::Error(DroneError::Generic)
+            Reply::Error(ErrorReason::Generic)
         } else if let Some(rest) = lower.strip_prefix("error ") {
             let reason = text[text.len() - rest.len()..].trim();
             Reply::Error(match rest.trim() {
-                "motor stop" => DroneError::MotorStop,
-                "not joystick" => DroneError::NotJoystick,
-                "auto land" => DroneError::AutoLand,
-                "no valid imu" => DroneError::NoValidImu,
-                _ => DroneError::Other(reason.to_string()),
+                "motor stop" => ErrorReason::MotorStop,
+                "not joystick" => ErrorReason::NotJoystick,
+                "auto land" => ErrorReason::AutoLand,
+                "no valid imu" => ErrorReason::NoValidImu,
+                _ => ErrorReason::Other(reason.to_string()),
             })
         } else if lower.ends_with(" ok") && lower.split(' ').count() == 2 {
             Reply::ExtOk(text.to_string())
@@ -142,7 +142,7 @@ impl std::fmt::Display for Reply {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Reply::Ok => f.write_str("ok"),
-            Reply::Error(DroneError::Generic) => f.write_str("error"),
+            Reply::Error(ErrorReason::Generic) => f.write_str("error"),
             Reply::Error(e) => write!(f, "error {}", e.reason()),
             Reply::OutOfRange => f.write_str("out of range"),
             Reply::UnknownCommand(None) => f.write_str("unknown command"),
@@ -351,21 +351,21 @@ mod tests {
         let p = |s: &str| Reply::parse(s.as_bytes()).unwrap();
         assert_eq!(p("ok"), Reply::Ok);
         assert_eq!(p("ok\r\n"), Reply::Ok);
-        assert_eq!(p("error"), Reply::Error(DroneError::Generic));
-        assert_eq!(p("error Motor stop"), Reply::Error(DroneError::MotorStop));
-        assert_eq!(p("error Motor Stop"), Reply::Error(DroneError::MotorStop));
+        assert_eq!(p("error"), Reply::Error(ErrorReason::Generic));
+        assert_eq!(p("error Motor stop"), Reply::Error(ErrorReason::MotorStop));
+        assert_eq!(p("error Motor Stop"), Reply::Error(ErrorReason::MotorStop));
         assert_eq!(
             p("error Not joystick"),
-            Reply::Error(DroneError::NotJoystick)
+            Reply::Error(ErrorReason::NotJoystick)
         );
-        assert_eq!(p("error Auto land"), Reply::Error(DroneError::AutoLand));
+        assert_eq!(p("error Auto land"), Reply::Error(ErrorReason::AutoLand));
         assert_eq!(
             p("error No valid imu"),
-            Reply::Error(DroneError::NoValidImu)
+            Reply::Error(ErrorReason::NoValidImu)
         );
         assert_eq!(
             p("error Weird"),
-            Reply::Error(DroneError::Other("Weird".into()))
+            Reply::Error(ErrorReason::Other("Weird".into()))
         );
         assert_eq!(p("out of range"), Reply::OutOfRange);
         assert_eq!(p("Out of Range"), Reply::OutOfRange);

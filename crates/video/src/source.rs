@@ -41,6 +41,131 @@ pub fn parse_datagrams(data: &[u8]) -> Result<Vec<Vec<u8>>, (usize, usize, usize
     Ok(out)
 }
 
+/// A recording decoded whole, as the receiver would: access units by start codes (and, for a
+/// capture, the short-datagram hint), libavcodec behind.
+pub struct Decoded {
+    /// Every picture, in order.
+    pub pictures: Vec<crate::Picture>,
+    /// The decoder's counts.
+    pub stats: crate::DecodeStats,
+    /// Bytes before the first start code or between units that belong to none.
+    pub skipped_bytes: u64,
+    /// Mean decoding time per access unit.
+    pub decode_ms_mean: f64,
+}
+
+/// Decodes `chunks`: datagrams (`datagrams`) or one raw stream.
+pub fn decode_all(chunks: &[Vec<u8>], datagrams: bool) -> Result<Decoded, VideoError> {
+    let mut asm = crate::Assembler::new();
+    let mut dec = crate::Decoder::new()?;
+    let mut pictures = Vec::new();
+    let mut decode_s = Vec::new();
+    let mut feed = |dec: &mut crate::Decoder, au: &crate::AccessUnit, pictures: &mut Vec<_>| {
+        let t = std::time::Instant::now();
+        let got = dec.decode(au);
+        decode_s.push(t.elapsed().as_secs_f64());
+        pictures.extend(got);
+    };
+    for c in chunks {
+        let units = if datagrams {
+            asm.push_datagram(c)
+        } else {
+            asm.push(c, false)
+        };
+        for au in units {
+            feed(&mut dec, &au, &mut pictures);
+        }
+    }
+    if let Some(au) = asm.flush() {
+        feed(&mut dec, &au, &mut pictures);
+    }
+    pictures.extend(dec.finish());
+    let decode_ms_mean = if decode_s.is_empty() {
+        0.0
+    } else {
+        1000.0 * decode_s.iter().sum::<f64>() / decode_s.len() as f64
+    };
+    Ok(Decoded {
+        pictures,
+        stats: dec.stats,
+        skipped_bytes: asm.skipped_bytes,
+        decode_ms_mean,
+    })
+}
+
+/// The pictures' checksums in the layout of `ffmpeg -f framemd5 -pix_fmt yuv420p`, whose last
+/// field is the MD5 of each picture's packed yuv420p planes, so the two compare line by line.
+pub fn framemd5(pictures: &[crate::Picture]) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::from("#format: frame checksums\n#version: 2\n#hash: MD5\n");
+    if let Some(p) = pictures.first() {
+        out.push_str("#tb 0: 1/25\n#media_type 0: video\n#codec_id 0: rawvideo\n");
+        let _ = writeln!(out, "#dimensions 0: {}x{}\n#sar 0: 0/1", p.width, p.height);
+    }
+    out.push_str("#stream#, dts,        pts, duration,     size, hash\n");
+    for (i, p) in pictures.iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "0, {i:>10}, {i:>10}, {:>8}, {:>8}, {}",
+            1,
+            p.yuv420p.len(),
+            p.md5()
+        );
+    }
+    out
+}
+
+/// Reassembly and decoding times over `rounds` passes of a datagram capture, one thread.
+pub struct DecodeBench {
+    /// Reassembly per picture.
+    pub assemble_ms: f64,
+    /// Decoding per picture.
+    pub decode_ms: f64,
+    /// The pictures' size.
+    pub size: (usize, usize),
+    /// Pictures decoded over all rounds.
+    pub pictures: u64,
+}
+
+/// Times `rounds` passes of `datagrams` through the assembler and the decoder; `tick` after each.
+pub fn bench(
+    datagrams: &[Vec<u8>],
+    rounds: usize,
+    tick: &dyn Fn(),
+) -> Result<DecodeBench, VideoError> {
+    use std::time::Instant;
+    let (mut assemble_s, mut decode_s, mut pictures, mut size) = (0.0, 0.0, 0u64, (0, 0));
+    for _ in 0..rounds {
+        let mut asm = crate::Assembler::new();
+        let mut dec = crate::Decoder::new()?;
+        for d in datagrams {
+            let t = Instant::now();
+            let units = asm.push_datagram(d);
+            assemble_s += t.elapsed().as_secs_f64();
+            for au in units {
+                let t = Instant::now();
+                let got = dec.decode(&au);
+                decode_s += t.elapsed().as_secs_f64();
+                if let Some(p) = got.first() {
+                    size = (p.width, p.height);
+                }
+                pictures += got.len() as u64;
+            }
+        }
+        let t = Instant::now();
+        pictures += dec.finish().len() as u64;
+        decode_s += t.elapsed().as_secs_f64();
+        tick();
+    }
+    let per = |s: f64| 1000.0 * s / pictures.max(1) as f64;
+    Ok(DecodeBench {
+        assemble_ms: per(assemble_s),
+        decode_ms: per(decode_s),
+        size,
+        pictures,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
