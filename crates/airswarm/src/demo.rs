@@ -138,39 +138,10 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         (None, false, _) => None,
     };
     let vision = match &map {
-        Some(m) => {
-            let video = video_options(&args.video, &args)?;
-            let latency_ms = args.video_latency_ms.unwrap_or(video.link.latency_ms);
-            Some(harness::demo::DemoVision {
-                map: m.clone(),
-                video,
-                latency: Duration::from_secs_f64(latency_ms / 1000.0),
-                estimator: args.estimator,
-                label: format!(
-                    "vision ({}, {:?}, {}, {} link)",
-                    m.display(),
-                    args.estimator,
-                    args.video,
-                    args.video_link
-                ),
-            })
-        }
+        Some(m) => Some(vision(m, &args)?),
         None => None,
     };
-    let mut flight = FlightConfig::default();
-    flight.controller.velocity_feedforward = args.feedforward;
-    flight.controller.predict_latency = args.predict;
-    let gains = &mut flight.controller.gains;
-    for (name, set, to) in [
-        ("kp", &args.kp, &mut gains.kp),
-        ("kd", &args.kd, &mut gains.kd),
-    ] {
-        match set {
-            Some(v) if v.len() == 4 => to.copy_from_slice(v),
-            Some(v) => bail!("--{name}: four values x,y,z,yaw, not {}", v.len()),
-            None => {}
-        }
-    }
+    let flight = flight_config(&args)?;
     let opts = harness::demo::DemoOptions {
         drones: args.drones,
         anafi: args.anafi,
@@ -205,6 +176,44 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         bail!("not every drone completed its letter");
     }
     Ok(())
+}
+
+/// The vision pose source these flags ask for, on map `m`.
+fn vision(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::DemoVision> {
+    let video = video_options(&args.video, args)?;
+    let latency_ms = args.video_latency_ms.unwrap_or(video.link.latency_ms);
+    Ok(harness::demo::DemoVision {
+        map: m.to_path_buf(),
+        video,
+        latency: Duration::from_secs_f64(latency_ms / 1000.0),
+        estimator: args.estimator,
+        label: format!(
+            "vision ({}, {:?}, {}, {} link)",
+            m.display(),
+            args.estimator,
+            args.video,
+            args.video_link
+        ),
+    })
+}
+
+/// The controller these flags ask for: feedforward, prediction, gains.
+fn flight_config(args: &DemoArgs) -> Result<FlightConfig> {
+    let mut flight = FlightConfig::default();
+    flight.controller.velocity_feedforward = args.feedforward;
+    flight.controller.predict_latency = args.predict;
+    let gains = &mut flight.controller.gains;
+    for (name, set, to) in [
+        ("kp", &args.kp, &mut gains.kp),
+        ("kd", &args.kd, &mut gains.kd),
+    ] {
+        match set {
+            Some(v) if v.len() == 4 => to.copy_from_slice(v),
+            Some(v) => bail!("--{name}: four values x,y,z,yaw, not {}", v.len()),
+            None => {}
+        }
+    }
+    Ok(flight)
 }
 
 /// A simulated camera streaming `stream` (WIDTHxHEIGHT@FPS) over `--video-link`, seeded.

@@ -154,48 +154,8 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         sc.range.noise_m,
         sc.range.dropout
     );
-    let mut vision = None;
     let mut sc = sc;
-    let (outcome, send_errors) = if args.lockstep {
-        let mut world = LockstepWorld::new(&sc)?;
-        (encircle::run(&mut world, &sc, &mut |_| {}), 0)
-    } else if args.vision {
-        let mut video = crate::simulate::parse_video(&args.video)?;
-        video.link = sim::camera::VideoLink::tello();
-        let how = harness::encircle_report::VisionFlight {
-            map: args.map.clone(),
-            report: &args.report,
-            video,
-            bind: args.bind,
-            station: args.station,
-        };
-        let bar = progress_bar(sc.duration_s);
-        let (shown, duration_s) = (bar.clone(), sc.duration_s);
-        let (r, v) = harness::encircle_report::fly_on_vision(
-            &how,
-            &mut sc,
-            &crate::slam::Bar::new("slam"),
-            move |f| shown.set_position((f * duration_s) as u64),
-        )
-        .await?;
-        bar.finish_and_clear();
-        println!();
-        print!("{}", harness::encircle_report::vision_table(&v));
-        vision = Some(v);
-        r
-    } else {
-        {
-            let bar = progress_bar(sc.duration_s);
-            let shown = bar.clone();
-            let duration_s = sc.duration_s;
-            let r = harness::encircle_udp::fly_over_udp(&sc, args.bind, args.station, move |f| {
-                shown.set_position((f * duration_s) as u64)
-            })
-            .await?;
-            bar.finish_and_clear();
-            r
-        }
-    };
+    let ((outcome, send_errors), vision) = fly(&args, &mut sc).await?;
     let summary = harness::encircle_report::EncircleSummary {
         mode,
         scenario: &sc,
@@ -221,25 +181,7 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
     }
     let never = summary.scores.time_to_encircle_s.is_none();
     if args.seeds > 1 {
-        let mut runs = vec![(args.seed, outcome)];
-        let bar = progress_bar(args.seeds as f64);
-        for seed in args.seed + 1..args.seed + args.seeds {
-            let sc = args.scenario(seed);
-            let mut world = LockstepWorld::new(&sc)?;
-            runs.push((seed, encircle::run(&mut world, &sc, &mut |_| {})));
-            bar.inc(1);
-        }
-        bar.finish_and_clear();
-        println!();
-        let rows: Vec<(u64, &Outcome)> = runs.iter().map(|(s, o)| (*s, o)).collect();
-        print!("{}", harness::encircle_report::table(&rows));
-        let scores: Vec<(u64, &encircle::metrics::Scores)> =
-            runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
-        std::fs::write(
-            args.report.join("sweep.json"),
-            serde_json::to_string_pretty(&scores)?,
-        )
-        .context("writing sweep.json")?;
+        sweep(&args, outcome)?;
     }
     println!(
         "report in {} ({:.1} s)",
@@ -250,4 +192,64 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         bail!("the pursuers never encircled the target");
     }
     Ok(())
+}
+
+/// Flies the scenario as the flags say: in virtual time, over UDP, or over UDP on vision (then
+/// with the pursuers' vision figures).
+async fn fly(
+    args: &EncircleArgs,
+    sc: &mut Scenario,
+) -> Result<((Outcome, u64), Option<Vec<harness::vision::VisionScore>>)> {
+    if args.lockstep {
+        let mut world = LockstepWorld::new(sc)?;
+        return Ok(((encircle::run(&mut world, sc, &mut |_| {}), 0), None));
+    }
+    let bar = progress_bar(sc.duration_s);
+    let (shown, duration_s) = (bar.clone(), sc.duration_s);
+    let at = move |f: f64| shown.set_position((f * duration_s) as u64);
+    if !args.vision {
+        let r = harness::encircle_udp::fly_over_udp(sc, args.bind, args.station, at).await?;
+        bar.finish_and_clear();
+        return Ok((r, None));
+    }
+    let mut video = crate::simulate::parse_video(&args.video)?;
+    video.link = sim::camera::VideoLink::tello();
+    let how = harness::encircle_report::VisionFlight {
+        map: args.map.clone(),
+        report: &args.report,
+        video,
+        bind: args.bind,
+        station: args.station,
+    };
+    let (r, v) =
+        harness::encircle_report::fly_on_vision(&how, sc, &crate::slam::Bar::new("slam"), at)
+            .await?;
+    bar.finish_and_clear();
+    println!();
+    print!("{}", harness::encircle_report::vision_table(&v));
+    Ok((r, Some(v)))
+}
+
+/// The further seeds of a lockstep sweep after the first's `outcome`: a row each, and
+/// `sweep.json`.
+fn sweep(args: &EncircleArgs, outcome: Outcome) -> Result<()> {
+    let mut runs = vec![(args.seed, outcome)];
+    let bar = progress_bar(args.seeds as f64);
+    for seed in args.seed + 1..args.seed + args.seeds {
+        let sc = args.scenario(seed);
+        let mut world = LockstepWorld::new(&sc)?;
+        runs.push((seed, encircle::run(&mut world, &sc, &mut |_| {})));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!();
+    let rows: Vec<(u64, &Outcome)> = runs.iter().map(|(s, o)| (*s, o)).collect();
+    print!("{}", harness::encircle_report::table(&rows));
+    let scores: Vec<(u64, &encircle::metrics::Scores)> =
+        runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
+    std::fs::write(
+        args.report.join("sweep.json"),
+        serde_json::to_string_pretty(&scores)?,
+    )
+    .context("writing sweep.json")
 }

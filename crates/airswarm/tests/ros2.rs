@@ -87,8 +87,7 @@ fn wait_truth_of(
 }
 
 fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * p).round() as usize]
+    geometry::stats::percentile(&mut v, p).unwrap_or(f64::NAN)
 }
 
 #[test]

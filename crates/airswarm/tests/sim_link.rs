@@ -147,10 +147,7 @@ async fn the_real_command_log_gets_the_real_replies() {
         let [(who_c, cmd), (who_r, want)] = pair else {
             panic!("command/reply pairs")
         };
-        assert_eq!(
-            (who_c.as_str(), who_r.as_str()),
-            ("StationAddress", "Tello")
-        );
+        assert_eq!((who_c.as_str(), who_r.as_str()), ("Station", "Tello"));
         let c = Command::parse(cmd.as_bytes(), Sdk::V1_3).unwrap();
         let got = d.send(&c).await.unwrap().unwrap();
         assert_eq!(&got.to_string(), want, "{cmd}");

@@ -300,16 +300,8 @@ impl Histogram {
             0.0
         };
         let mut v: Vec<f64> = self.recent.iter().copied().collect();
-        v.sort_by(f64::total_cmp);
-        let at = |p: f64| {
-            if v.is_empty() {
-                0.0
-            } else {
-                v[((v.len() - 1) as f64 * p).round() as usize]
-            }
-        };
-        self.p50 = at(0.5);
-        self.p99 = at(0.99);
+        self.p50 = geometry::stats::percentile(&mut v, 0.5).unwrap_or(0.0);
+        self.p99 = geometry::stats::percentile(&mut v, 0.99).unwrap_or(0.0);
     }
 }
 

@@ -64,8 +64,7 @@ impl Counters {
         connection: Connection,
         now: Instant,
     ) -> LinkStats {
-        let mut sorted: Vec<f64> = self.rtts_ms.iter().copied().collect();
-        sorted.sort_by(f64::total_cmp);
+        let mut rtts: Vec<f64> = self.rtts_ms.iter().copied().collect();
         let rate = match (self.state_times.front(), self.state_times.back()) {
             (Some(a), Some(b)) if self.state_times.len() > 1 && b > a => {
                 // Only count a window that is still current.
@@ -103,7 +102,7 @@ impl Counters {
             },
             rtt_last_ms: self.rtts_ms.back().copied(),
             rtt_mean_ms: (self.rtt_n > 0).then(|| self.rtt_sum_ms / self.rtt_n as f64),
-            rtt_p50_ms: (!sorted.is_empty()).then(|| sorted[sorted.len() / 2]),
+            rtt_p50_ms: geometry::stats::median(&mut rtts),
             rtt_max_ms: (self.rtt_n > 0).then_some(self.rtt_max_ms),
             states: self.states,
             malformed_states: self.malformed_states,

@@ -1,7 +1,9 @@
 //! The Drone interface: what flying any drone needs, whatever drone it is.
 //!
 //! It owns the [`Drone`] trait and the types it speaks in: [`DroneError`], [`Connection`],
-//! [`LinkStats`], [`Telemetry`] and [`VideoSource`]. The flight layer, the dashboard, the ROS node
+//! [`LinkStats`], [`Telemetry`] and [`VideoSource`]; and beside it the pose a drone is flown
+//! on: [`PoseSource`] (anything that knows where a drone is), its [`PoseSample`]s and the
+//! [`PoseStats`] of a source that solves pictures. The flight layer, the dashboard, the ROS node
 //! and the encirclement world hold `Arc<dyn Drone>`, so a swarm of Tellos, Anafis or both, real
 //! or simulated, is flown by the same code above this crate (Crazyswarm2's one interface for sim
 //! and hardware).
@@ -269,4 +271,63 @@ pub trait TelloSdk: Send + Sync {
     /// Sends one SDK command and waits for the answer (`None` for a command the drone never
     /// answers). The future owns what it needs, so a caller may spawn it.
     fn send_sdk(&self, cmd: tello::Command) -> DroneFuture<'static, Option<tello::Reply>>;
+}
+
+/// A pose with the time it was measured (not received): its age is what matters to control.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseSample {
+    /// The drone's pose in the world frame.
+    pub pose: geometry::Pose,
+    /// When the pose was measured (the picture taken, the tracker sampled).
+    pub measured: Instant,
+}
+
+/// How a pose source that solves pictures is doing (visual relocalization): pictures it tried,
+/// pictures it localized, and the inliers of those, counted as it goes and read by whoever
+/// shows them.
+#[derive(Debug, Default)]
+pub struct PoseStats {
+    /// Pictures the source tried to localize.
+    pub frames: std::sync::atomic::AtomicU64,
+    /// Pictures it localized.
+    pub localized: std::sync::atomic::AtomicU64,
+    /// Inliers summed over the localized pictures.
+    pub inliers: std::sync::atomic::AtomicU64,
+}
+
+impl PoseStats {
+    /// (pictures tried, the share localized, mean inliers of the localized ones).
+    pub fn summary(&self) -> (u64, f64, f64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let (n, ok) = (self.frames.load(Relaxed), self.localized.load(Relaxed));
+        let inliers = self.inliers.load(Relaxed);
+        (
+            n,
+            ok as f64 / n.max(1) as f64,
+            inliers as f64 / ok.max(1) as f64,
+        )
+    }
+}
+
+/// Anything that knows where a drone is: the simulator's true pose, visual relocalization, an
+/// external tracker.
+pub trait PoseSource: Send + Sync {
+    /// The newest pose, if any has ever been known.
+    fn latest(&self) -> Option<PoseSample>;
+}
+
+#[cfg(test)]
+mod pose_stats_tests {
+    use super::PoseStats;
+    use std::sync::atomic::Ordering::Relaxed;
+
+    #[test]
+    fn the_summary_is_the_share_and_mean_and_empty_is_zero() {
+        let s = PoseStats::default();
+        assert_eq!(s.summary(), (0, 0.0, 0.0));
+        s.frames.store(8, Relaxed);
+        s.localized.store(6, Relaxed);
+        s.inliers.store(600, Relaxed);
+        assert_eq!(s.summary(), (8, 0.75, 100.0));
+    }
 }

@@ -17,7 +17,9 @@
 
 #![warn(missing_docs)]
 
+pub mod mounting;
 pub mod rigid;
+pub mod stats;
 
 use std::f64::consts::PI;
 

@@ -152,8 +152,7 @@ fn parse_rate(path: &Path) -> Result<Vec<BenchRow>> {
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * p).round() as usize]
+    geometry::stats::percentile(v, p).unwrap_or(f64::NAN)
 }
 
 /// A loopback peer that stamps every datagram's arrival and answers reads with "87".

@@ -192,26 +192,20 @@ pub struct Row {
 }
 
 fn row(segment: &'static str, mut v: Vec<f64>) -> Row {
-    v.sort_by(f64::total_cmp);
-    let at = |p: f64| {
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v[((v.len() - 1) as f64 * p).round() as usize]
-        }
-    };
+    let mut at = |p: f64| geometry::stats::percentile(&mut v, p).unwrap_or(f64::NAN);
+    let (min_ms, max_ms, p50_ms, p99_ms) = (at(0.0), at(1.0), at(0.5), at(0.99));
     Row {
         segment,
         n: v.len(),
-        min_ms: at(0.0),
-        max_ms: at(1.0),
+        min_ms,
+        max_ms,
         mean_ms: if v.is_empty() {
             f64::NAN
         } else {
             v.iter().sum::<f64>() / v.len() as f64
         },
-        p50_ms: at(0.5),
-        p99_ms: at(0.99),
+        p50_ms,
+        p99_ms,
     }
 }
 

@@ -163,12 +163,9 @@ pub struct RelocSummary {
     pub out: PathBuf,
 }
 
-fn median_ms(mut v: Vec<Duration>) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort();
-    v[v.len() / 2].as_secs_f64() * 1e3
+fn median_ms(v: Vec<Duration>) -> f64 {
+    let mut ms: Vec<f64> = v.iter().map(|d| d.as_secs_f64() * 1e3).collect();
+    geometry::stats::median(&mut ms).unwrap_or(0.0)
 }
 
 /// Relocalizes, scores and writes `estimate.tum`, `frames.csv`, `summary.json` and

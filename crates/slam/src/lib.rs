@@ -215,8 +215,7 @@ pub enum Unusable {
 /// The upper median (the middle element, sorted; `None` when empty): the figure the monocular
 /// start, its checks and the scale sources all take.
 pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied()
+    geometry::stats::median(v)
 }
 
 /// A picture whose gray levels spread less than this (standard deviation) is blank: black,

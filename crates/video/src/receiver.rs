@@ -17,6 +17,7 @@ use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use tokio::io::Interest;
 use tokio::net::UdpSocket;
 use tokio::sync::{broadcast, watch};
 use tokio::task::JoinHandle;
@@ -270,6 +271,41 @@ impl Receiver {
 }
 
 /// Receives until `silence` passes without a datagram (never, without one).
+/// Asks the kernel to stamp each datagram's arrival (SO_TIMESTAMPNS); false where it cannot.
+fn stamp_arrivals(socket: &UdpSocket) -> bool {
+    nix::sys::socket::setsockopt(socket, nix::sys::socket::sockopt::ReceiveTimestampns, &true)
+        .is_ok()
+}
+
+/// One datagram into `buf` without waiting, with the kernel's arrival stamp when it gave one
+/// (as an `Instant`: its age against the wall clock, taken from now).
+fn recv_stamped(socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<(usize, Option<Instant>)> {
+    use nix::sys::socket::{recvmsg, ControlMessageOwned, MsgFlags, SockaddrStorage};
+    use std::os::fd::AsRawFd;
+    let mut iov = [std::io::IoSliceMut::new(buf)];
+    let mut space = nix::cmsg_space!(nix::sys::time::TimeSpec);
+    let msg = recvmsg::<SockaddrStorage>(
+        socket.as_raw_fd(),
+        &mut iov,
+        Some(&mut space),
+        MsgFlags::MSG_DONTWAIT,
+    )
+    .map_err(std::io::Error::from)?;
+    let stamp = msg.cmsgs().ok().and_then(|mut c| {
+        c.find_map(|m| match m {
+            ControlMessageOwned::ScmTimestampns(ts) => Some(ts),
+            _ => None,
+        })
+    });
+    let arrived = stamp.and_then(|ts| {
+        let at = std::time::UNIX_EPOCH
+            + Duration::new(ts.tv_sec().max(0) as u64, ts.tv_nsec().max(0) as u32);
+        let age = std::time::SystemTime::now().duration_since(at).ok()?;
+        Instant::now().checked_sub(age)
+    });
+    Ok((msg.bytes, arrived))
+}
+
 async fn receive_loop(
     socket: &UdpSocket,
     unpack: &mut Unpack,
@@ -277,6 +313,7 @@ async fn receive_loop(
     shared: &Shared,
     silence: Option<Duration>,
 ) {
+    stamp_arrivals(socket);
     let mut buf = vec![0u8; 65536];
     // Arrival time of each datagram since the oldest one a unit in progress may start in.
     let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
@@ -285,17 +322,20 @@ async fn receive_loop(
     // The decoder fell behind: drop up to the next keyframe.
     let mut resync = false;
     loop {
+        let read = socket.async_io(Interest::READABLE, || recv_stamped(socket, &mut buf));
         let received = match silence {
-            None => socket.recv_from(&mut buf).await,
-            Some(s) => match tokio::time::timeout(s, socket.recv_from(&mut buf)).await {
+            None => read.await,
+            Some(s) => match tokio::time::timeout(s, read).await {
                 Ok(r) => r,
                 Err(_) => return,
             },
         };
-        let Ok((n, _)) = received else {
+        let Ok((n, kernel)) = received else {
             continue;
         };
-        let now = Instant::now();
+        // When the datagram reached the socket, not when this task got to it: a busy station
+        // reads late, and a picture's stamp is its age for the controller and the recording.
+        let now = kernel.unwrap_or_else(Instant::now);
         arrivals.push_back((index, now));
         index += 1;
         {
@@ -373,5 +413,38 @@ fn decode_loop(
             // No subscriber is no error: the latest slot still has it.
             let _ = frames.send(f);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_datagram_read_late_keeps_the_kernels_arrival() {
+        let socket = UdpSocket::bind("127.0.88.1:0").await.unwrap();
+        assert!(stamp_arrivals(&socket));
+        // The kernel turns stamping on a moment later (deferred work): a receiver starts long
+        // before its first picture.
+        std::thread::sleep(Duration::from_millis(200));
+        let to = socket.local_addr().unwrap();
+        let sender = std::net::UdpSocket::bind("127.0.88.2:0").unwrap();
+        let sent = Instant::now();
+        sender.send_to(b"picture", to).unwrap();
+        // The station is busy for a while before it reads the socket.
+        std::thread::sleep(Duration::from_millis(300));
+        let mut buf = [0u8; 64];
+        let (n, arrived) = socket
+            .async_io(Interest::READABLE, || recv_stamped(&socket, &mut buf))
+            .await
+            .unwrap();
+        assert_eq!(&buf[..n], b"picture");
+        let arrived = arrived.expect("the kernel stamps loopback datagrams");
+        let late = Instant::now().duration_since(arrived);
+        assert!(
+            late >= Duration::from_millis(290),
+            "read {late:?} after arrival"
+        );
+        assert!(arrived.duration_since(sent) < Duration::from_millis(100));
     }
 }
