@@ -103,9 +103,9 @@ pub struct DemoArgs {
     #[arg(long, default_value = "tracking")]
     pub estimator: reloc::Estimator,
     #[command(flatten)]
-    pub dashboard: crate::run::DashboardArgs,
+    pub dashboard: crate::flags::DashboardArgs,
     #[command(flatten)]
-    pub ros: crate::run::RosArgs,
+    pub ros: crate::flags::RosArgs,
 }
 
 pub async fn run(args: DemoArgs) -> Result<()> {
@@ -125,7 +125,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
                     bind: IpAddr::V4(args.bind),
                     station: args.station,
                 },
-                &crate::slam::Bar::new("slam"),
+                &crate::progress::Bar::new("slam"),
             )
             .await?;
             survey = Some(serde_json::to_value(s)?);
@@ -133,7 +133,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         }
         (None, true, _) => Some(harness::maps::build_map(
             &args.report.join("map"),
-            &crate::slam::Bar::new("slam"),
+            &crate::progress::Bar::new("slam"),
         )?),
         (None, false, _) => None,
     };
@@ -218,7 +218,7 @@ fn flight_config(args: &DemoArgs) -> Result<FlightConfig> {
 
 /// A simulated camera streaming `stream` (WIDTHxHEIGHT@FPS) over `--video-link`, seeded.
 fn video_options(stream: &str, args: &DemoArgs) -> Result<sim::camera::VideoOptions> {
-    let mut v = crate::simulate::parse_video(stream)?;
+    let mut v = crate::flags::parse_video(stream)?;
     if args.video_link == "tello" {
         v.link = sim::camera::VideoLink::tello();
     }

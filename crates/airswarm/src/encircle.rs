@@ -212,7 +212,7 @@ async fn fly(
         bar.finish_and_clear();
         return Ok((r, None));
     }
-    let mut video = crate::simulate::parse_video(&args.video)?;
+    let mut video = crate::flags::parse_video(&args.video)?;
     video.link = sim::camera::VideoLink::tello();
     let how = harness::encircle_report::VisionFlight {
         map: args.map.clone(),
@@ -222,7 +222,7 @@ async fn fly(
         station: args.station,
     };
     let (r, v) =
-        harness::encircle_report::fly_on_vision(&how, sc, &crate::slam::Bar::new("slam"), at)
+        harness::encircle_report::fly_on_vision(&how, sc, &crate::progress::Bar::new("slam"), at)
             .await?;
     bar.finish_and_clear();
     println!();

@@ -38,7 +38,7 @@ pub struct LatencyArgs {
 
 pub async fn run(args: LatencyArgs) -> Result<()> {
     let (text, json) = if args.video {
-        let (w, h) = crate::video::parse_size(&args.video_size)?;
+        let (w, h) = crate::flags::parse_size(&args.video_size)?;
         let opts = harness::latency::VideoLatencyOptions {
             width: w as u32,
             height: h as u32,

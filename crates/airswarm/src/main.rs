@@ -1,22 +1,26 @@
 //! `airswarm`: the command line on top of every AirSwarm crate, and the only place that knows
 //! them all. It wires configs to drivers, starts the simulator, runs missions and benchmarks.
 
-mod bag;
 mod bench;
+mod bridge;
 mod calibrate;
 mod demo;
+mod drone;
 mod encircle;
+mod eval;
+mod flags;
 mod latency;
-mod localize;
-mod merge;
+mod map;
 mod mission;
+mod progress;
+mod reloc;
 mod resilience;
 mod run;
 mod simulate;
 mod slam;
 mod video;
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -67,33 +71,17 @@ enum Cmd {
     /// Fly many seeded missions at once over a lossy, delayed, interrupted link and check each.
     Resilience(resilience::ResilienceArgs),
     /// The prior map: build one at known poses, align it to the lab, inspect it.
-    Map(localize::MapArgs),
+    Map(map::MapArgs),
     /// Relocalize recorded images against a map, frame by frame, and score them.
-    Reloc(localize::RelocArgs),
+    Reloc(reloc::RelocArgs),
     /// Map a stereo or RGB-D recording from the camera alone (visual SLAM); writes the map.
     Slam(slam::SlamArgs),
     /// Trajectory errors as evo computes them: APE and RPE.
-    Eval(localize::EvalArgs),
+    Eval(eval::EvalArgs),
     /// Relay one drone's UDP between its Wi-Fi and the station network (runs on the Raspberry Pi).
-    Bridge(BridgeArgs),
+    Bridge(bridge::BridgeArgs),
     /// Identify the drone's response to stick input from telemetry logs; write the model.
     Calibrate(calibrate::CalibrateArgs),
-}
-
-#[derive(clap::Args)]
-#[command(args_conflicts_with_subcommands = false)]
-struct BridgeArgs {
-    #[command(subcommand)]
-    action: Option<BridgeAction>,
-    /// Bridge config (TOML): drone side, station side, faults.
-    #[arg(long, global = true)]
-    config: Option<PathBuf>,
-}
-
-#[derive(Subcommand)]
-enum BridgeAction {
-    /// Print the equivalent iptables NAT rules instead of relaying.
-    Rules,
 }
 
 fn main() {
@@ -118,7 +106,7 @@ fn main() {
 async fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Cmd::Sim(args) => simulate::run(args).await,
-        Cmd::Drone { config, id, words } => one_command(&config, &id, &words.join(" ")).await,
+        Cmd::Drone { config, id, words } => drone::run(&config, &id, &words.join(" ")).await,
         Cmd::Mission { config, mission } => mission::run(&config, &mission).await,
         Cmd::Run(args) => run::run(args).await,
         Cmd::Demo(args) => demo::run(args).await,
@@ -127,43 +115,11 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Bench(args) => bench::run(args).await,
         Cmd::Resilience(args) => resilience::run(args).await,
         Cmd::Latency(args) => latency::run(args).await,
-        Cmd::Map(args) => localize::run_map(args),
-        Cmd::Reloc(args) => localize::run_reloc(args),
+        Cmd::Map(args) => map::run(args),
+        Cmd::Reloc(args) => reloc::run(args),
         Cmd::Slam(args) => slam::run(args),
-        Cmd::Eval(args) => localize::run_eval(args),
+        Cmd::Eval(args) => eval::run(args),
         Cmd::Calibrate(args) => calibrate::run(args),
-        Cmd::Bridge(args) => {
-            let path = args.config.context("--config F is required")?;
-            let cfg = bridge::BridgeConfig::load(&path)?;
-            if let Some(BridgeAction::Rules) = args.action {
-                print!("{}", cfg.iptables_rules());
-                return Ok(());
-            }
-            let b = bridge::Bridge::start(cfg.clone()).await?;
-            println!("{}", b.describe(&cfg));
-            use std::io::Write;
-            let _ = std::io::stdout().flush();
-            tokio::signal::ctrl_c()
-                .await
-                .context("waiting for Ctrl-C")?;
-            println!("{}", b.stats().forwarded());
-            Ok(())
-        }
+        Cmd::Bridge(args) => bridge::run(args).await,
     }
-}
-
-async fn one_command(config: &std::path::Path, id: &str, text: &str) -> Result<()> {
-    let cfg = config::SwarmConfig::load(config)?;
-    let sent = station::sdk_command(&cfg, id, text).await?;
-    match sent.reply {
-        Some(reply) => {
-            println!("{reply}");
-            eprintln!("({id}: {} answered in {:.1} ms)", sent.command, sent.ms);
-            if !reply.is_success() && !matches!(reply, tello::Reply::Value(_)) {
-                bail!("{id} refused {}: {reply}", sent.command);
-            }
-        }
-        None => eprintln!("({id}: {} sent; the drone never answers it)", sent.command),
-    }
-    Ok(())
 }

@@ -50,78 +50,9 @@ pub struct RunArgs {
     #[arg(long, requires = "video")]
     pub camera: Option<PathBuf>,
     #[command(flatten)]
-    pub ros: RosArgs,
+    pub ros: crate::flags::RosArgs,
     #[command(flatten)]
-    pub dashboard: DashboardArgs,
-}
-
-/// ROS 2 and recording options (shared by `run` and `demo`).
-#[derive(Args, Debug, Clone)]
-pub struct RosArgs {
-    /// Expose every drone on ROS 2 under `/<name>/` (topics, services: docs/ros.md).
-    #[arg(long)]
-    pub ros: bool,
-    #[arg(long, default_value_t = 0, requires = "ros")]
-    pub ros_domain: u16,
-    /// Network interface DDS may use (repeat for several; `lo` allowed); default: every
-    /// non-loopback interface.
-    #[arg(long = "ros-interface", requires = "ros")]
-    pub ros_interfaces: Vec<String>,
-    /// How services travel on DDS: as rmw_cyclonedds_cpp (`cyclonedds`) or rmw_fastrtps_cpp
-    /// (`fastdds`) does; pick the RMW of the nodes that call them.
-    #[arg(long, default_value = "cyclonedds", requires = "ros")]
-    pub ros_services: ros::ServiceMapping,
-    /// Payload bytes per DDS fragment (512-65000): an image is 2 MB and each fragment one
-    /// datagram; large fragments save CPU, IP splits them on the wire.
-    #[arg(long, default_value_t = 16000, requires = "ros")]
-    pub ros_fragment_bytes: usize,
-    /// Record every ROS topic to this MCAP file (rosbag2's format), with or without --ros.
-    #[arg(long)]
-    pub record: Option<PathBuf>,
-}
-
-impl RosArgs {
-    /// The station's ROS setup these flags ask for.
-    pub fn setup(&self) -> station::ros::RosSetup {
-        station::ros::RosSetup {
-            dds: self.ros,
-            domain_id: self.ros_domain,
-            interfaces: self.ros_interfaces.clone(),
-            services: self.ros_services,
-            fragment_bytes: self.ros_fragment_bytes,
-            record: self.record.clone(),
-        }
-    }
-}
-
-/// The web dashboard's address and token (shared by `run` and `demo`).
-#[derive(Args, Debug, Clone)]
-pub struct DashboardArgs {
-    /// Serve the dashboard here; beyond the loopback interface every action needs the token.
-    #[arg(long, default_value = "127.0.0.1:8088")]
-    pub listen: SocketAddr,
-    /// The dashboard's token (default: none on loopback, a random one printed at start-up
-    /// elsewhere).
-    #[arg(long)]
-    pub token: Option<String>,
-    /// A further host name the dashboard answers to (repeatable), e.g. the lab PC's name;
-    /// requests naming any other host are refused (DNS rebinding).
-    #[arg(long = "allow-host", value_name = "NAME")]
-    pub allow_hosts: Vec<String>,
-    /// Do not serve the dashboard.
-    #[arg(long)]
-    pub no_dashboard: bool,
-}
-
-impl DashboardArgs {
-    /// The station's dashboard setup (`None` with --no-dashboard).
-    pub fn setup(&self) -> Option<station::dashboard::DashboardSetup> {
-        (!self.no_dashboard).then(|| station::dashboard::DashboardSetup {
-            listen: self.listen,
-            token: self.token.clone(),
-            allow_hosts: self.allow_hosts.clone(),
-        })
-    }
+    pub dashboard: crate::flags::DashboardArgs,
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {

@@ -89,7 +89,11 @@ impl SimArgs {
             sdks: self.sdk.clone(),
             latch_first_client: self.latch_first_client,
             watchdog_s: self.watchdog_s,
-            video: self.video.as_deref().map(parse_video).transpose()?,
+            video: self
+                .video
+                .as_deref()
+                .map(crate::flags::parse_video)
+                .transpose()?,
             ..Default::default()
         };
         if let Some(v) = &mut o.video {
@@ -176,23 +180,4 @@ pub async fn run(args: SimArgs) -> Result<()> {
     }
     fleet.shutdown().await;
     Ok(())
-}
-
-/// `WIDTHxHEIGHT@FPS`.
-pub(crate) fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
-    let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
-    let (w, h) = crate::video::parse_size(size)?;
-    let fps: u32 = fps
-        .parse()
-        .map_err(|e| anyhow::anyhow!("video {s:?}: frame rate: {e}"))?;
-    if !(1..=60).contains(&fps) {
-        anyhow::bail!("video {s:?}: 1 to 60 frames a second");
-    }
-    Ok(sim::camera::VideoOptions {
-        width: w as u32,
-        height: h as u32,
-        fps,
-        stamp: false,
-        link: sim::camera::VideoLink::IDEAL,
-    })
 }

@@ -3,7 +3,6 @@
 use anyhow::Result;
 use clap::Args;
 use dataset::FrameSpec;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -34,7 +33,7 @@ pub struct SlamArgs {
     #[arg(long, value_name = "T1,T2,METRES")]
     pub scale_between: Option<slam::scale::GivenDistance>,
     #[command(flatten)]
-    pub bag: crate::bag::BagArgs,
+    pub bag: crate::flags::BagArgs,
     /// Ground truth to score against (TUM text, or EuRoC csv as `.csv`): a bag has none of its
     /// own. Only ever used to score.
     #[arg(long)]
@@ -139,60 +138,8 @@ impl SlamArgs {
     }
 }
 
-/// A session's progress on the terminal: a bar named for its step, notes printed above it.
-pub struct Bar {
-    bar: ProgressBar,
-    step: std::sync::Mutex<String>,
-}
-
-impl Bar {
-    /// A bar that shows nothing until a step starts; `step` names the first.
-    pub fn new(step: &str) -> Bar {
-        Bar {
-            bar: ProgressBar::hidden(),
-            step: std::sync::Mutex::new(step.to_string()),
-        }
-    }
-}
-
-impl mapping::session::SessionProgress for Bar {
-    fn start(&self, frames: Option<u64>) {
-        let step = self.step.lock().map(|s| s.clone()).unwrap_or_default();
-        let template = match frames {
-            Some(_) => format!("{step} {{bar:30}} {{pos}}/{{len}} {{msg}}"),
-            None => format!("{step} live {{spinner}} {{pos}} frames {{msg}}"),
-        };
-        self.bar.reset();
-        self.bar.set_message("");
-        self.bar
-            .set_draw_target(indicatif::ProgressDrawTarget::stderr());
-        self.bar.set_length(frames.unwrap_or(0));
-        if let Ok(style) = ProgressStyle::with_template(&template) {
-            self.bar.set_style(style);
-        }
-    }
-    fn frame(&self, status: Option<String>) {
-        if let Some(s) = status {
-            self.bar.set_message(s);
-        }
-        self.bar.inc(1);
-    }
-    fn note(&self, line: String) {
-        self.bar.suspend(|| eprintln!("{line}"));
-    }
-    fn finishing(&self, what: &str) {
-        self.bar.set_message(what.to_string());
-        if let Ok(mut s) = self.step.lock() {
-            *s = what.to_string();
-        }
-    }
-    fn done(&self) {
-        self.bar.finish_and_clear();
-    }
-}
-
 pub fn run(args: SlamArgs) -> Result<()> {
-    let summary = mapping::session::run(&args.options(), &Bar::new("slam"))?;
+    let summary = mapping::session::run(&args.options(), &crate::progress::Bar::new("slam"))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

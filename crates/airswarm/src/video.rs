@@ -86,20 +86,8 @@ pub fn run(args: VideoArgs) -> Result<()> {
     }
 }
 
-/// `WxH` as numbers.
-pub fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let (w, h) = s
-        .split_once('x')
-        .ok_or_else(|| anyhow::anyhow!("size {s:?}: expected WIDTHxHEIGHT"))?;
-    let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
-    if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 {
-        anyhow::bail!("size {s:?}: even, at least 16x16");
-    }
-    Ok((w, h))
-}
-
 fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
-    let (w, h) = parse_size(size)?;
+    let (w, h) = crate::flags::parse_size(size)?;
     let scene = scene::Scene::room(&scene::texture_dir())?;
     let rays = scene::Rays::new(camera::Camera::tello().scaled(w as u32, h as u32));
     let t = Instant::now();
@@ -216,7 +204,7 @@ fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> R
 
 /// Writes `sweep` through [`harness::stereo::write`], with a progress bar.
 pub fn stereo(sweep: &StereoArgs) -> Result<()> {
-    let (width, height) = parse_size(&sweep.size)?;
+    let (width, height) = crate::flags::parse_size(&sweep.size)?;
     let o = harness::stereo::StereoSweep {
         out: sweep.out.clone(),
         frames: sweep.frames,

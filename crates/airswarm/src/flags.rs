@@ -1,0 +1,189 @@
+//! The flags that several commands share (as ripgrep's `flags`): where a recording comes
+//! from, ROS 2 and recording, the dashboard, and the parsers of sizes and streams. Each
+//! command's own flags are in its file beside the code that maps them to a library's options.
+
+use anyhow::Result;
+use clap::Args;
+use dataset::FrameSpec;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+#[derive(Args, Debug, Clone, Default)]
+pub struct BagArgs {
+    /// A ROS 2 bag: a rosbag2 folder (with metadata.yaml), an .mcap or a .db3 file. Its
+    /// topics: realsense-ros's when present, else the one stereo or RGB-D pair it holds, else
+    /// --left/--right or --rgb/--depth.
+    #[arg(long, value_name = "PATH")]
+    pub bag: Option<PathBuf>,
+    /// The left picture topic (stereo; a bag's or, with --ros, live).
+    #[arg(long, value_name = "TOPIC")]
+    pub left: Option<String>,
+    /// The right picture topic (stereo).
+    #[arg(long, value_name = "TOPIC")]
+    pub right: Option<String>,
+    /// The colour topic (RGB-D).
+    #[arg(long, value_name = "TOPIC")]
+    pub rgb: Option<String>,
+    /// The depth topic, aligned to the colour (RGB-D).
+    #[arg(long, value_name = "TOPIC")]
+    pub depth: Option<String>,
+    /// The sensor_msgs/Imu topic (for gravity).
+    #[arg(long, value_name = "TOPIC")]
+    pub imu: Option<String>,
+    /// The frame whose trajectory is written (default: the IMU's when /tf_static links it to
+    /// the camera, else the camera's).
+    #[arg(long, value_name = "FRAME")]
+    pub body_frame: Option<String>,
+}
+
+impl BagArgs {
+    /// The topics these flags choose.
+    pub fn choice(&self) -> ::bag::TopicChoice {
+        ::bag::TopicChoice {
+            left: self.left.clone(),
+            right: self.right.clone(),
+            rgb: self.rgb.clone(),
+            depth: self.depth.clone(),
+            imu: self.imu.clone(),
+            body_frame: self.body_frame.clone(),
+        }
+    }
+}
+
+/// Where a sequence comes from (shared by `map build` and `reloc eval`).
+#[derive(Args, Debug, Clone)]
+pub struct SequenceArgs {
+    /// A EuRoC MAV folder (the one holding `mav0`).
+    #[arg(long, conflicts_with_all = ["tum", "bag"])]
+    pub euroc: Option<PathBuf>,
+    /// Ground truth of the body: TUM text or EuRoC csv (`.csv`). For a bag, of the frame its
+    /// trajectory is of (see --body-frame).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt).
+    #[arg(long, conflicts_with = "bag")]
+    pub tum: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: BagArgs,
+    /// The TUM camera's calibration (ROS camera_info YAML).
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    /// Frames to use: `all`, `0-47`, `0-94:2`, or a comma-separated list of those.
+    #[arg(long, default_value = "all")]
+    pub frames: FrameSpec,
+}
+
+impl SequenceArgs {
+    /// The sequence these flags name.
+    pub fn options(&self) -> mapping::relocalization::RecordedSequence {
+        mapping::relocalization::RecordedSequence {
+            euroc: self.euroc.clone(),
+            tum: self.tum.clone(),
+            bag: self.bag.bag.clone(),
+            topics: self.bag.choice(),
+            camera: self.camera.clone(),
+            gt: self.gt.clone(),
+            frames: self.frames.clone(),
+        }
+    }
+}
+
+/// ROS 2 and recording options (shared by `run` and `demo`).
+#[derive(Args, Debug, Clone)]
+pub struct RosArgs {
+    /// Expose every drone on ROS 2 under `/<name>/` (topics, services: docs/ros.md).
+    #[arg(long)]
+    pub ros: bool,
+    #[arg(long, default_value_t = 0, requires = "ros")]
+    pub ros_domain: u16,
+    /// Network interface DDS may use (repeat for several; `lo` allowed); default: every
+    /// non-loopback interface.
+    #[arg(long = "ros-interface", requires = "ros")]
+    pub ros_interfaces: Vec<String>,
+    /// How services travel on DDS: as rmw_cyclonedds_cpp (`cyclonedds`) or rmw_fastrtps_cpp
+    /// (`fastdds`) does; pick the RMW of the nodes that call them.
+    #[arg(long, default_value = "cyclonedds", requires = "ros")]
+    pub ros_services: ros::ServiceMapping,
+    /// Payload bytes per DDS fragment (512-65000): an image is 2 MB and each fragment one
+    /// datagram; large fragments save CPU, IP splits them on the wire.
+    #[arg(long, default_value_t = 16000, requires = "ros")]
+    pub ros_fragment_bytes: usize,
+    /// Record every ROS topic to this MCAP file (rosbag2's format), with or without --ros.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+impl RosArgs {
+    /// The station's ROS setup these flags ask for.
+    pub fn setup(&self) -> station::ros::RosSetup {
+        station::ros::RosSetup {
+            dds: self.ros,
+            domain_id: self.ros_domain,
+            interfaces: self.ros_interfaces.clone(),
+            services: self.ros_services,
+            fragment_bytes: self.ros_fragment_bytes,
+            record: self.record.clone(),
+        }
+    }
+}
+
+/// The web dashboard's address and token (shared by `run` and `demo`).
+#[derive(Args, Debug, Clone)]
+pub struct DashboardArgs {
+    /// Serve the dashboard here; beyond the loopback interface every action needs the token.
+    #[arg(long, default_value = "127.0.0.1:8088")]
+    pub listen: SocketAddr,
+    /// The dashboard's token (default: none on loopback, a random one printed at start-up
+    /// elsewhere).
+    #[arg(long)]
+    pub token: Option<String>,
+    /// A further host name the dashboard answers to (repeatable), e.g. the lab PC's name;
+    /// requests naming any other host are refused (DNS rebinding).
+    #[arg(long = "allow-host", value_name = "NAME")]
+    pub allow_hosts: Vec<String>,
+    /// Do not serve the dashboard.
+    #[arg(long)]
+    pub no_dashboard: bool,
+}
+
+impl DashboardArgs {
+    /// The station's dashboard setup (`None` with --no-dashboard).
+    pub fn setup(&self) -> Option<station::dashboard::DashboardSetup> {
+        (!self.no_dashboard).then(|| station::dashboard::DashboardSetup {
+            listen: self.listen,
+            token: self.token.clone(),
+            allow_hosts: self.allow_hosts.clone(),
+        })
+    }
+}
+
+/// `WxH` as numbers.
+pub fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| anyhow::anyhow!("size {s:?}: expected WIDTHxHEIGHT"))?;
+    let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
+    if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 {
+        anyhow::bail!("size {s:?}: even, at least 16x16");
+    }
+    Ok((w, h))
+}
+
+/// `WIDTHxHEIGHT@FPS`.
+pub fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
+    let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
+    let (w, h) = parse_size(size)?;
+    let fps: u32 = fps
+        .parse()
+        .map_err(|e| anyhow::anyhow!("video {s:?}: frame rate: {e}"))?;
+    if !(1..=60).contains(&fps) {
+        anyhow::bail!("video {s:?}: 1 to 60 frames a second");
+    }
+    Ok(sim::camera::VideoOptions {
+        width: w as u32,
+        height: h as u32,
+        fps,
+        stamp: false,
+        link: sim::camera::VideoLink::IDEAL,
+    })
+}
