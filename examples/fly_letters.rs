@@ -11,7 +11,7 @@
 //! its `flight` to fly the same formation on real drones.
 
 use airswarm_harness as harness;
-use control::trajectory::Trajectory;
+use control::trajectory::ReferencePath;
 use flight::Flight;
 use geometry::Vec3;
 use std::sync::{Arc, Mutex};
@@ -44,7 +44,7 @@ async fn fly(flight: &Arc<Flight>, paths: &[Vec<Vec3>], speed_m_s: f64) -> anyho
         r.map_err(|e| anyhow::anyhow!("{id}: takeoff: {e}"))?;
     }
     for (id, knots) in ids.iter().zip(paths) {
-        let path = Trajectory::through(knots, speed_m_s, 0.0)?;
+        let path = ReferencePath::through(knots, speed_m_s, 0.0)?;
         let start = path.start();
         flight.upload_trajectory(id, path)?;
         let target = control::Target {

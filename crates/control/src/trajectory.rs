@@ -36,7 +36,7 @@ struct Piece {
 
 /// A time-parameterised path through knots at a constant yaw.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory {
+pub struct ReferencePath {
     pieces: Vec<Piece>,
     knots: Vec<Vec3>,
     /// The heading held all along, world frame, degrees counter-clockwise.
@@ -45,7 +45,7 @@ pub struct Trajectory {
 
 /// Why a trajectory could not be built or loaded.
 #[derive(Debug, thiserror::Error)]
-pub enum TrajectoryError {
+pub enum ReferencePathError {
     /// Fewer than two distinct points.
     #[error("a trajectory needs at least two points")]
     TooShort,
@@ -82,19 +82,19 @@ fn min_jerk(u: f64) -> (f64, f64) {
     )
 }
 
-impl Trajectory {
+impl ReferencePath {
     /// Through `knots` in order, each piece timed so its peak speed is `peak_speed_m_s`
     /// (a minimum-jerk piece peaks at 1.875 times its mean speed).
     pub fn through(
         knots: &[Vec3],
         peak_speed_m_s: f64,
         yaw_deg: f64,
-    ) -> Result<Trajectory, TrajectoryError> {
+    ) -> Result<ReferencePath, ReferencePathError> {
         if knots.len() < 2 {
-            return Err(TrajectoryError::TooShort);
+            return Err(ReferencePathError::TooShort);
         }
         if !(peak_speed_m_s > 0.0 && peak_speed_m_s.is_finite()) {
-            return Err(TrajectoryError::BadSpeed(peak_speed_m_s));
+            return Err(ReferencePathError::BadSpeed(peak_speed_m_s));
         }
         let mut t = 0.0;
         let mut pieces = Vec::new();
@@ -113,9 +113,9 @@ impl Trajectory {
             t += duration_s;
         }
         if pieces.is_empty() {
-            return Err(TrajectoryError::TooShort);
+            return Err(ReferencePathError::TooShort);
         }
-        Ok(Trajectory {
+        Ok(ReferencePath {
             pieces,
             knots: knots.to_vec(),
             yaw_deg,
@@ -162,7 +162,7 @@ impl Trajectory {
     }
 
     /// The same trajectory moved by `offset` (formations).
-    pub fn shifted(&self, offset: Vec3) -> Trajectory {
+    pub fn shifted(&self, offset: Vec3) -> ReferencePath {
         let knots: Vec<Vec3> = self.knots.iter().map(|k| *k + offset).collect();
         let pieces = self
             .pieces
@@ -173,7 +173,7 @@ impl Trajectory {
                 ..*p
             })
             .collect();
-        Trajectory {
+        ReferencePath {
             pieces,
             knots,
             yaw_deg: self.yaw_deg,
@@ -185,9 +185,9 @@ impl Trajectory {
         path: &Path,
         peak_speed_m_s: f64,
         yaw_deg: f64,
-    ) -> Result<Trajectory, TrajectoryError> {
+    ) -> Result<ReferencePath, ReferencePathError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::Io {
+        let text = std::fs::read_to_string(path).map_err(|source| ReferencePathError::Io {
             path: name.clone(),
             source,
         })?;
@@ -205,7 +205,7 @@ impl Trajectory {
                     knots.push(Vec3::new(v[0], v[1], v[2]))
                 }
                 _ => {
-                    return Err(TrajectoryError::File {
+                    return Err(ReferencePathError::File {
                         path: name,
                         line: i + 1,
                         message: format!("expected x_m,y_m,z_m, got {line:?}"),
@@ -213,8 +213,8 @@ impl Trajectory {
                 }
             }
         }
-        Trajectory::through(&knots, peak_speed_m_s, yaw_deg).map_err(|e| match e {
-            TrajectoryError::TooShort => TrajectoryError::File {
+        ReferencePath::through(&knots, peak_speed_m_s, yaw_deg).map_err(|e| match e {
+            ReferencePathError::TooShort => ReferencePathError::File {
                 path: name,
                 line: 0,
                 message: "fewer than two points".into(),
@@ -268,7 +268,7 @@ mod tests {
             Vec3::new(1.0, 0.0, 0.0),
             Vec3::new(1.0, 0.0, 1.0),
         ];
-        let t = Trajectory::through(&knots, 0.3, 0.0).unwrap();
+        let t = ReferencePath::through(&knots, 0.3, 0.0).unwrap();
         assert!((t.duration_s() - 2.0 * 1.875 / 0.3).abs() < 1e-9);
         let (a, va) = t.sample(0.0);
         assert_eq!(a.position_m, Vec3::ZERO);
@@ -295,7 +295,7 @@ mod tests {
             assert!(pts.iter().all(|p| p.y == 2.0
                 && (0.8..=1.6 + 1e-9).contains(&p.z)
                 && (1.0..=1.6 + 1e-9).contains(&p.x)));
-            Trajectory::through(&pts, 0.3, 0.0).unwrap();
+            ReferencePath::through(&pts, 0.3, 0.0).unwrap();
         }
         assert!(letter('?').is_none());
     }
@@ -315,12 +315,12 @@ mod tests {
         let path = [Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0)];
         assert!((distance_to_path(Vec3::new(0.5, 0.2, 0.0), &path) - 0.2).abs() < 1e-12);
         assert!((distance_to_path(Vec3::new(2.0, 0.0, 0.0), &path) - 1.0).abs() < 1e-12);
-        let t = Trajectory::through(&path, 0.5, 0.0)
+        let t = ReferencePath::through(&path, 0.5, 0.0)
             .unwrap()
             .shifted(Vec3::new(0.0, 1.0, 0.0));
         assert_eq!(t.start(), Vec3::new(0.0, 1.0, 0.0));
-        assert!(Trajectory::through(&[Vec3::ZERO], 0.3, 0.0).is_err());
-        assert!(Trajectory::through(&path, 0.0, 0.0).is_err());
+        assert!(ReferencePath::through(&[Vec3::ZERO], 0.3, 0.0).is_err());
+        assert!(ReferencePath::through(&path, 0.0, 0.0).is_err());
     }
 
     #[test]
@@ -329,12 +329,12 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let good = dir.join("good.csv");
         std::fs::write(&good, "x_m,y_m,z_m\n0,0,1\n1,0,1 # corner\n1,1,1\n").unwrap();
-        let t = Trajectory::load_csv(&good, 0.3, 0.0).unwrap();
+        let t = ReferencePath::load_csv(&good, 0.3, 0.0).unwrap();
         assert_eq!(t.knots().len(), 3);
         let bad = dir.join("bad.csv");
         std::fs::write(&bad, "0,0,1\n1,zero,1\n").unwrap();
-        match Trajectory::load_csv(&bad, 0.3, 0.0) {
-            Err(TrajectoryError::File { line, .. }) => assert_eq!(line, 2),
+        match ReferencePath::load_csv(&bad, 0.3, 0.0) {
+            Err(ReferencePathError::File { line, .. }) => assert_eq!(line, 2),
             other => panic!("{other:?}"),
         }
         let _ = std::fs::remove_dir_all(&dir);

@@ -18,7 +18,7 @@
 pub mod pose;
 
 use control::safety::{self, SafetyConfig, SafetyEvent};
-use control::trajectory::{Trajectory, Waypoint};
+use control::trajectory::{ReferencePath, Waypoint};
 use control::{BodyVelocity, ControllerConfig, PdController, PoseSource, Target};
 use drone::{Connection, Drone, DroneError};
 use geometry::Vec3;
@@ -76,7 +76,7 @@ enum Reference {
     Hold(Target),
     Waypoint(Waypoint),
     Trajectory {
-        trajectory: Trajectory,
+        trajectory: ReferencePath,
         start: Instant,
     },
 }
@@ -94,7 +94,7 @@ pub struct FlightEvent {
 
 struct PilotState {
     reference: Reference,
-    uploaded: Option<Trajectory>,
+    uploaded: Option<ReferencePath>,
     controller: PdController,
     landing_for_battery: bool,
     link_lost_logged: bool,
@@ -394,7 +394,11 @@ impl Flight {
     }
 
     /// Stores a trajectory on a drone, to be started later (Crazyswarm2's uploadTrajectory).
-    pub fn upload_trajectory(&self, id: &str, trajectory: Trajectory) -> Result<(), FlightError> {
+    pub fn upload_trajectory(
+        &self,
+        id: &str,
+        trajectory: ReferencePath,
+    ) -> Result<(), FlightError> {
         let p = &self.inner.pilots[self.index(id)?];
         lock(&p.state).uploaded = Some(trajectory);
         Ok(())

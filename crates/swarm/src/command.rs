@@ -19,7 +19,7 @@
 
 use crate::letters::{self, DEFAULT_SIZE_M};
 use crate::{GainEdit, Selection, SwarmError};
-use control::trajectory::{Trajectory, Waypoint};
+use control::trajectory::{ReferencePath, Waypoint};
 use control::Target;
 use flight::{Flight, FlightError};
 use geometry::Vec3;
@@ -290,7 +290,7 @@ impl Mission {
                 step_m,
             } => {
                 let which = drones.resolve(&ids)?;
-                let t = Trajectory::load_csv(file, self.speed_m_s, 0.0)?;
+                let t = ReferencePath::load_csv(file, self.speed_m_s, 0.0)?;
                 for (k, id) in which.iter().enumerate() {
                     let mine = t.shifted(*step_m * k as f64);
                     say(format!(
@@ -307,7 +307,7 @@ impl Mission {
                 file,
                 tolerance_m,
             } => {
-                let t = Trajectory::load_csv(file, self.speed_m_s, 0.0)?;
+                let t = ReferencePath::load_csv(file, self.speed_m_s, 0.0)?;
                 let list: Vec<Waypoint> = t
                     .knots()
                     .iter()

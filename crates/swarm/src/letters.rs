@@ -3,7 +3,7 @@
 //! together.
 
 use crate::SwarmError;
-use control::trajectory::{letter, place_letter, Trajectory};
+use control::trajectory::{letter, place_letter, ReferencePath};
 use control::Target;
 use flight::{Flight, FlightError};
 use geometry::Vec3;
@@ -27,7 +27,7 @@ pub struct LetterPlan {
     /// The letter it flies (upper case).
     pub letter: char,
     /// The letter's strokes placed in front of the drone (world frame), timed for its speed.
-    pub trajectory: Trajectory,
+    pub trajectory: ReferencePath,
 }
 
 /// The letters of `text`, whitespace dropped and upper-cased, each one that exists.
@@ -74,7 +74,7 @@ pub fn plan(
             Ok(LetterPlan {
                 id: id.clone(),
                 letter: ch,
-                trajectory: Trajectory::through(&knots, speed_m_s, 0.0)?,
+                trajectory: ReferencePath::through(&knots, speed_m_s, 0.0)?,
             })
         })
         .collect()

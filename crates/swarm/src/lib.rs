@@ -61,7 +61,7 @@ pub enum SwarmError {
     /// A trajectory file that could not be read or parsed, or points or a speed that make no
     /// trajectory.
     #[error(transparent)]
-    Trajectory(#[from] control::trajectory::TrajectoryError),
+    Trajectory(#[from] control::trajectory::ReferencePathError),
     /// The flight refused or failed a command.
     #[error(transparent)]
     Flight(#[from] flight::FlightError),
