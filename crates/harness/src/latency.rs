@@ -5,16 +5,13 @@
 //! driver); with one, the configured drones are measured, each behind a bridge. And the paper's
 //! Table II: a simulated drone's video, capture to decoded picture.
 
+use crate::shim::Context;
 use crate::HarnessError;
 use driver::{LinkOptions, Swarm};
 use std::fmt::Write as _;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 use tello::Query;
-
-fn failed(what: &str) -> impl Fn(&dyn std::fmt::Display) -> HarnessError + '_ {
-    move |e| HarnessError::Failed(format!("{what}: {e}"))
-}
 
 /// What the video table measures.
 #[derive(Debug, Clone)]
@@ -101,17 +98,17 @@ pub async fn video_table(
         ..Default::default()
     })
     .await
-    .map_err(|e| failed("the simulator")(&e))?;
+    .context("the simulator")?;
     let rx = video::receiver::Receiver::start(SocketAddr::from(([127, 0, 51, 100], 11111)))
         .await
-        .map_err(|e| failed("the receiver")(&e))?;
+        .context("the receiver")?;
     let client = tokio::net::UdpSocket::bind("127.0.51.100:0")
         .await
-        .map_err(|e| failed("the client")(&e))?;
+        .context("the client")?;
     let mut buf = [0u8; 64];
     for cmd in ["command", "streamon"] {
         let asked = client.send_to(cmd.as_bytes(), "127.0.51.1:8889").await;
-        asked.map_err(|e| failed(cmd)(&e))?;
+        asked.context(cmd)?;
         let answer = tokio::time::timeout(Duration::from_secs(3), client.recv_from(&mut buf));
         let Ok(Ok((n, _))) = answer.await else {
             return Err(HarnessError::Failed(format!(
@@ -285,7 +282,7 @@ pub async fn link_table(
                 ..Default::default()
             })
             .await
-            .map_err(|e| failed("the simulator")(&e))?;
+            .context("the simulator")?;
             let b = bridge::Bridge::start(bridge::BridgeConfig {
                 drone: bridge::DroneSide {
                     address: ip([127, 0, 50, 1]),
@@ -305,7 +302,7 @@ pub async fn link_table(
                 faults: Default::default(),
             })
             .await
-            .map_err(|e| failed("the bridge")(&e))?;
+            .context("the bridge")?;
             _keep = Some((fleet, b));
             config::SwarmConfig::for_simulator(
                 1,
@@ -329,7 +326,7 @@ pub async fn link_table(
     for d in swarm.drones() {
         d.connect()
             .await
-            .map_err(|e| failed(&format!("connecting to {}", d.id()))(&e))?;
+            .with_context(|| format!("connecting to {}", d.id()))?;
         let stats_addr = SocketAddr::new(d.config().address.ip(), o.stats_port);
         let mut pairs = Vec::new();
         // In batches that the bridge's answer can carry in one datagram.
@@ -353,7 +350,7 @@ pub async fn link_table(
                         HarnessError::Failed(format!("no stats from the bridge at {stats_addr}"))
                     })?;
             let transits: Vec<bridge::Transit> = serde_json::from_value(stats["transits"].clone())
-                .map_err(|e| failed("the bridge's transits")(&e))?;
+                .context("the bridge's transits")?;
             if transits.len() < rtts.len() {
                 return Err(HarnessError::Failed(format!(
                     "bridge {stats_addr} saw {} of {} commands (loss on the way?)",

@@ -3,6 +3,7 @@
 //! stick, recorded as `run --video --record` records it and mapped by `slam --tello`; the
 //! simulator's truth only scores the survey.
 
+use crate::shim::Context;
 use crate::HarnessError;
 use geometry::Vec3;
 use mapping::session::SessionProgress;
@@ -29,15 +30,14 @@ pub fn build_room_map(dir: &Path, progress: &dyn SessionProgress) -> Result<Path
         "room_slam",
         progress,
     )?;
-    let mut m = map::file::load(&slam_map)
-        .map_err(|e| HarnessError::Failed(format!("loading {}: {e}", slam_map.display())))?;
+    let mut m =
+        map::file::load(&slam_map).with_context(|| format!("loading {}", slam_map.display()))?;
     m.transform(&geometry::rigid::Pose3 {
         rotation: nalgebra::Matrix3::identity(),
         translation_m: nalgebra::Vector3::new(RADIUS_M, 0.0, 0.0),
     });
     let map = dir.join("room.map");
-    map::file::save(&m, &map)
-        .map_err(|e| HarnessError::Failed(format!("writing {}: {e}", map.display())))?;
+    map::file::save(&m, &map).with_context(|| format!("writing {}", map.display()))?;
     Ok(map)
 }
 
@@ -72,8 +72,7 @@ fn sweep_and_slam(
 ) -> Result<PathBuf, HarnessError> {
     let seq = dir.join("sweep");
     let _ = std::fs::remove_dir_all(&seq);
-    std::fs::create_dir_all(dir)
-        .map_err(|e| HarnessError::Failed(format!("creating {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     crate::stereo::write(
         &crate::stereo::StereoSweep {
             out: seq.clone(),
@@ -160,8 +159,7 @@ pub async fn build_tello_map(
     o: &SurveyOptions,
     progress: &dyn SessionProgress,
 ) -> Result<(PathBuf, TelloSurvey), HarnessError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| HarnessError::Failed(format!("creating {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let recording = dir.join("survey.mcap");
     let truth_path = dir.join("survey_truth.tum");
     let mut fleet = sim::FleetOptions {
@@ -247,7 +245,7 @@ pub async fn build_tello_map(
     drop(rx);
     let truth = truth_of(&shots);
     std::fs::write(&truth_path, truth.to_tum())
-        .map_err(|e| HarnessError::Failed(format!("writing {}: {e}", truth_path.display())))?;
+        .with_context(|| format!("writing {}", truth_path.display()))?;
 
     let map = dir.join("room.map");
     let trajectory = dir.join("survey_slam.tum");
@@ -266,8 +264,7 @@ pub async fn build_tello_map(
             ape_se3_rmse_m,
             scale_error,
             frame_offset_m,
-            slam: serde_json::to_value(&summary)
-                .map_err(|e| HarnessError::Failed(format!("the SLAM's summary: {e}")))?,
+            slam: serde_json::to_value(&summary).context("the SLAM's summary")?,
         },
     ))
 }

@@ -2,12 +2,9 @@
 //! path, both cameras rendered from the room's photographs, written as a EuRoC folder with true
 //! poses and a simulated IMU, for the SLAM to map as it maps a real recording.
 
+use crate::shim::Context;
 use crate::HarnessError;
 use std::path::{Path, PathBuf};
-
-fn failed(what: &str) -> impl Fn(&dyn std::fmt::Display) -> HarnessError + '_ {
-    move |e| HarnessError::Failed(format!("{what}: {e}"))
-}
 
 /// A simulated stereo recording along `path`, written to `out` as a EuRoC folder.
 #[derive(Debug, Clone)]
@@ -141,7 +138,7 @@ pub fn write(sweep: &StereoSweep, tick: &dyn Fn()) -> Result<f64, HarnessError> 
             "frames, rate, field of view (10-170 deg) and baseline must be positive".into(),
         ));
     }
-    let scene = scene::Scene::room(&scene::texture_dir()).map_err(|e| failed("the room")(&e))?;
+    let scene = scene::Scene::room(&scene::texture_dir()).context("the room")?;
     let f = (w as f64 / 2.0) / (hfov_deg.to_radians() / 2.0).tan();
     let cam = camera::Camera {
         name: "stereo".into(),
@@ -163,8 +160,7 @@ pub fn write(sweep: &StereoSweep, tick: &dyn Fn()) -> Result<f64, HarnessError> 
     let mut tum = String::from("# timestamp tx ty tz qx qy qz qw (body in world)\n");
     for (k, dy) in [(0usize, 0.0), (1, -baseline_m)] {
         let dir = mav.join(format!("cam{k}"));
-        std::fs::create_dir_all(dir.join("data"))
-            .map_err(|e| failed("creating cam folders")(&e))?;
+        std::fs::create_dir_all(dir.join("data")).context("creating cam folders")?;
         // T_BS: sensor to body; its rotation's columns are the sensor's axes in the body frame.
         let m = [
             [rot[0][0], rot[0][1], rot[0][2], 0.0],
@@ -176,16 +172,15 @@ pub fn write(sweep: &StereoSweep, tick: &dyn Fn()) -> Result<f64, HarnessError> 
             "%YAML:1.0\nsensor_type: camera\ncomment: AirSwarm simulated stereo cam{k} (rectified pinhole)\n{}rate_hz: {rate_hz}\nresolution: [{w}, {h}]\ncamera_model: pinhole\nintrinsics: [{f:.6}, {f:.6}, {:.6}, {:.6}] #fu, fv, cu, cv\ndistortion_model: radial-tangential\ndistortion_coefficients: [0.0, 0.0, 0.0, 0.0]\n",
             t_bs(m), cam.cx, cam.cy
         );
-        std::fs::write(dir.join("sensor.yaml"), yaml)
-            .map_err(|e| failed("writing sensor.yaml")(&e))?;
+        std::fs::write(dir.join("sensor.yaml"), yaml).context("writing sensor.yaml")?;
     }
     std::fs::create_dir_all(mav.join("state_groundtruth_estimate0"))
-        .map_err(|e| failed("creating the ground truth folder")(&e))?;
+        .context("creating the ground truth folder")?;
     std::fs::write(
         mav.join("body.yaml"),
         "%YAML:1.0\ncomment: AirSwarm simulated stereo rig (body: x forward, y left, z up)\n",
     )
-    .map_err(|e| failed("writing body.yaml")(&e))?;
+    .context("writing body.yaml")?;
     let omega = 2.0 * std::f64::consts::PI / frames as f64;
     for i in 0..frames {
         let t_ns: u64 = 1_000_000_000 + i as u64 * 1_000_000_000 / rate_hz as u64;
@@ -202,7 +197,7 @@ pub fn write(sweep: &StereoSweep, tick: &dyn Fn()) -> Result<f64, HarnessError> 
             let name = format!("{t_ns}.png");
             let file = mav.join(format!("cam{k}/data/{name}"));
             dataset::write_png(&file, &yuv[..pw * ph], pw, ph, false)
-                .map_err(|e| failed("writing a picture")(&e))?;
+                .context("writing a picture")?;
             csv[k].push_str(&format!("{t_ns},{name}\n"));
         }
         let (qw, qz) = ((yaw / 2.0).cos(), (yaw / 2.0).sin());
@@ -221,11 +216,10 @@ pub fn write(sweep: &StereoSweep, tick: &dyn Fn()) -> Result<f64, HarnessError> 
         tick();
     }
     for (k, rows) in csv.iter().enumerate() {
-        std::fs::write(mav.join(format!("cam{k}/data.csv")), rows)
-            .map_err(|e| failed("writing data.csv")(&e))?;
+        std::fs::write(mav.join(format!("cam{k}/data.csv")), rows).context("writing data.csv")?;
     }
     std::fs::write(mav.join("state_groundtruth_estimate0/data.csv"), gt)
-        .map_err(|e| failed("writing the ground truth")(&e))?;
+        .context("writing the ground truth")?;
     let body_at = |t_s: f64| {
         let (body, _) = path.at(radius_m, omega * rate_hz as f64 * (t_s - 1.0));
         turned(
@@ -241,8 +235,7 @@ pub fn write(sweep: &StereoSweep, tick: &dyn Fn()) -> Result<f64, HarnessError> 
         1.0,
         1.0 + frames as f64 / rate_hz as f64,
     )?;
-    std::fs::write(out.join("groundtruth_tum.txt"), tum)
-        .map_err(|e| failed("writing the TUM ground truth")(&e))?;
+    std::fs::write(out.join("groundtruth_tum.txt"), tum).context("writing the TUM ground truth")?;
     Ok(f)
 }
 
@@ -261,7 +254,7 @@ fn write_imu(
     const ACCEL_NOISE: f64 = 2.0e-3;
     let gyro_bias = [0.004, -0.003, 0.006];
     let accel_bias = [0.05, -0.04, 0.03];
-    std::fs::create_dir_all(dir).map_err(|e| failed("creating imu0")(&e))?;
+    std::fs::create_dir_all(dir).context("creating imu0")?;
     let mut rng = faults::Rng::new(0x1AB0);
     let mut rows = String::from("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n");
     let (sg, sa) = (GYRO_NOISE * RATE_HZ.sqrt(), ACCEL_NOISE * RATE_HZ.sqrt());
@@ -294,10 +287,10 @@ fn write_imu(
         rows.push_str(&row);
         rows.push('\n');
     }
-    std::fs::write(dir.join("data.csv"), rows).map_err(|e| failed("writing imu0/data.csv")(&e))?;
+    std::fs::write(dir.join("data.csv"), rows).context("writing imu0/data.csv")?;
     std::fs::write(
         dir.join("sensor.yaml"),
         format!("%YAML:1.0\nsensor_type: imu\ncomment: AirSwarm simulated IMU on the body (bias gyro {gyro_bias:?} rad/s, accel {accel_bias:?} m/s^2)\nT_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\nrate_hz: {RATE_HZ}\ngyroscope_noise_density: {GYRO_NOISE:e}\ngyroscope_random_walk: 1.9393e-05\naccelerometer_noise_density: {ACCEL_NOISE:e}\naccelerometer_random_walk: 3.0000e-3\n"),
     )
-    .map_err(|e| failed("writing imu0/sensor.yaml")(&e))
+    .context("writing imu0/sensor.yaml")
 }

@@ -28,26 +28,10 @@ fn ffmpeg_md5s(file: &Path) -> Vec<String> {
         .collect()
 }
 
-/// Our hashes, feeding `chunks` through the assembler and libavcodec.
+/// Our hashes, feeding `chunks` through the assembler and libavcodec as `video decode` does.
 fn our_md5s(chunks: &[Vec<u8>], datagrams: bool) -> (Vec<String>, airswarm_video::DecodeStats) {
-    let mut asm = Assembler::new();
-    let mut dec = Decoder::new().unwrap();
-    let mut md5s = Vec::new();
-    for c in chunks {
-        let units = if datagrams {
-            asm.push_datagram(c)
-        } else {
-            asm.push(c, false)
-        };
-        for au in units {
-            md5s.extend(dec.decode(&au).iter().map(|p| p.md5()));
-        }
-    }
-    if let Some(au) = asm.flush() {
-        md5s.extend(dec.decode(&au).iter().map(|p| p.md5()));
-    }
-    md5s.extend(dec.finish().iter().map(|p| p.md5()));
-    (md5s, dec.stats)
+    let d = source::decode_all(chunks, datagrams).unwrap();
+    (d.pictures.iter().map(|p| p.md5()).collect(), d.stats)
 }
 
 #[test]
