@@ -418,45 +418,11 @@ pub struct InitReport {
 /// Stereo-inertial: the IMU's samples, its estimate and its use.
 #[derive(Debug, serde::Serialize)]
 pub struct ImuReport {
-    /// IMU samples taken.
-    pub samples: usize,
+    /// What the SLAM counted and estimated of the IMU.
+    #[serde(flatten)]
+    pub stats: slam::inertial::ImuStats,
     /// Rows of the recording's IMU that could not be read, dropped (0 live).
     pub unreadable_rows: usize,
-    /// Samples dropped for being stamped at or before the one before them.
-    pub out_of_order: usize,
-    /// Samples dropped for values that were not finite.
-    pub not_finite: usize,
-    /// Spacings between samples longer than `slam::inertial::GAP_PERIODS` periods.
-    pub gaps: usize,
-    /// The longest spacing between samples (seconds).
-    pub longest_gap_s: f64,
-    /// Seconds after the first keyframe when the inertial estimate was first accepted
-    /// (`None`: never).
-    pub initialized_after_s: Option<f64>,
-    /// Keyframes that first accepted estimate was made over.
-    pub init_keyframes: usize,
-    /// The latest estimate's gyroscope bias (rad/s, per axis).
-    pub gyro_bias_rad_s: [f64; 3],
-    /// The latest estimate's accelerometer bias (m/s^2, per axis).
-    pub accel_bias_m_s2: [f64; 3],
-    /// Angle between up from the IMU and the cameras' mean up at initialization
-    /// (degrees).
-    pub gravity_from_cameras_deg: Option<f64>,
-    /// Gravity's magnitude when it was left free at initialization (m/s^2).
-    pub free_gravity_m_s2: Option<f64>,
-    /// Gyroscope against cameras, rms per keyframe pair, at the latest solve (degrees).
-    pub rotation_residual_deg: Option<f64>,
-    /// Why the IMU was refused for the rest of the run (tracking went on visual-only).
-    pub refused: Option<String>,
-    /// Windows solved after initialization...
-    pub windows: usize,
-    /// ...and those refused (the estimate kept).
-    pub window_failures: usize,
-    /// Frames whose search started from the IMU's prediction.
-    pub predicted_frames: usize,
-    /// Frames, once initialized, the IMU could not predict (a gap in the samples, or no
-    /// velocity yet).
-    pub unpredicted_frames: usize,
     /// Time spent on the IMU (preintegration and solves), milliseconds per frame.
     pub ms_per_frame: f64,
 }
@@ -936,24 +902,8 @@ fn run_on(
         inertial_only: s.inertial_only,
         relocalizations_refused: s.relocalizations_refused,
         imu: s.imu.as_ref().map(|i| ImuReport {
-            samples: i.samples,
+            stats: i.clone(),
             unreadable_rows: recorded_imu.as_ref().map_or(0, |r| r.unreadable_rows),
-            out_of_order: i.out_of_order,
-            not_finite: i.not_finite,
-            gaps: i.gaps,
-            longest_gap_s: i.longest_gap_s,
-            initialized_after_s: i.initialized_after_s,
-            init_keyframes: i.init_keyframes,
-            gyro_bias_rad_s: i.gyro_bias_rad_s,
-            accel_bias_m_s2: i.accel_bias_m_s2,
-            gravity_from_cameras_deg: i.gravity_from_cameras_deg,
-            free_gravity_m_s2: i.free_gravity_m_s2,
-            rotation_residual_deg: i.rotation_residual_deg,
-            refused: i.refused.clone(),
-            windows: i.windows,
-            window_failures: i.window_failures,
-            predicted_frames: i.predicted_frames,
-            unpredicted_frames: i.unpredicted_frames,
             ms_per_frame: 1e3 * i.seconds / frames,
         }),
         initialization: s.initialization.map(|i| {
@@ -1094,19 +1044,19 @@ fn plot(
 fn describe_imu(i: &ImuReport, frames: usize) -> String {
     let samples = format!(
         "{} samples ({} out of order, {} not finite, {} unreadable rows dropped; {} gaps, longest {:.3} s)",
-        i.samples, i.out_of_order, i.not_finite, i.unreadable_rows, i.gaps, i.longest_gap_s
+        i.stats.samples, i.stats.out_of_order, i.stats.not_finite, i.unreadable_rows, i.stats.gaps, i.stats.longest_gap_s
     );
-    let estimate = match (&i.refused, i.initialized_after_s) {
+    let estimate = match (&i.stats.refused, i.stats.initialized_after_s) {
         (Some(why), _) => format!("refused, tracked visual-only: {why}"),
         (None, None) => "never initialized (too short or no gap-free span of keyframes)".into(),
         (None, Some(t)) => format!(
             "initialized {t:.2} s after the first keyframe, over {} keyframes; gyro bias [{:.4}, {:.4}, {:.4}] rad/s, accel bias [{:.3}, {:.3}, {:.3}] m/s^2, gyro against cameras {:.3} deg rms, up {:.1} deg from the cameras'; {} of {frames} frames predicted by it ({} could not be), {} windows ({} refused), {:.2} ms per frame",
-            i.init_keyframes,
-            i.gyro_bias_rad_s[0], i.gyro_bias_rad_s[1], i.gyro_bias_rad_s[2],
-            i.accel_bias_m_s2[0], i.accel_bias_m_s2[1], i.accel_bias_m_s2[2],
-            i.rotation_residual_deg.unwrap_or(f64::NAN),
-            i.gravity_from_cameras_deg.unwrap_or(f64::NAN),
-            i.predicted_frames, i.unpredicted_frames, i.windows, i.window_failures, i.ms_per_frame
+            i.stats.init_keyframes,
+            i.stats.gyro_bias_rad_s[0], i.stats.gyro_bias_rad_s[1], i.stats.gyro_bias_rad_s[2],
+            i.stats.accel_bias_m_s2[0], i.stats.accel_bias_m_s2[1], i.stats.accel_bias_m_s2[2],
+            i.stats.rotation_residual_deg.unwrap_or(f64::NAN),
+            i.stats.gravity_from_cameras_deg.unwrap_or(f64::NAN),
+            i.stats.predicted_frames, i.stats.unpredicted_frames, i.stats.windows, i.stats.window_failures, i.ms_per_frame
         ),
     };
     format!("imu             {samples}; {estimate}")

@@ -642,7 +642,7 @@ pub const RELOCALIZATION_AGREE_DEG: f64 = 10.0;
 pub const MAX_KEYFRAME_INTERVAL_S: f64 = 0.5;
 
 /// What the IMU did over a run.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct ImuStats {
     /// Samples taken.
     pub samples: usize,
@@ -680,7 +680,8 @@ pub struct ImuStats {
     /// ...and frames it could not predict (a gap in the samples, or no velocity yet) once
     /// initialised.
     pub unpredicted_frames: usize,
-    /// Time spent on the IMU (preintegration and solves).
+    /// Time spent on the IMU (preintegration and solves); a report gives it per frame.
+    #[serde(skip)]
     pub seconds: f64,
 }
 
