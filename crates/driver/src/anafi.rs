@@ -502,7 +502,7 @@ impl Anafi {
             rtt_last_ms: c.rtt_ms.last().copied(),
             rtt_mean_ms: (!sorted.is_empty())
                 .then(|| sorted.iter().sum::<f64>() / sorted.len() as f64),
-            rtt_p50_ms: geometry::stats::median(&mut sorted.clone()),
+            rtt_p50_ms: geometry::stats::median(&mut sorted),
             rtt_max_ms: sorted.last().copied(),
             states: c.events,
             malformed_states: c.malformed,
