@@ -10,6 +10,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use flight::pose::StreamOptions;
 use flight::FlightConfig;
+use harness::maps::PriorMap;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -58,11 +59,11 @@ pub struct DemoArgs {
     pub predict: bool,
     /// Proportional gains x,y,z,yaw (default: designed for the identified Tello; the paper's
     /// are 2.2,2.2,2.0,2.0).
-    #[arg(long, value_delimiter = ',')]
-    pub kp: Option<Vec<f64>>,
+    #[arg(long, value_parser = crate::flags::parse_axes)]
+    pub kp: Option<[f64; 4]>,
     /// Derivative gains x,y,z,yaw (the paper's: 0.25,0.25,0.2,0.1).
-    #[arg(long, value_delimiter = ',')]
-    pub kd: Option<Vec<f64>>,
+    #[arg(long, value_parser = crate::flags::parse_axes)]
+    pub kd: Option<[f64; 4]>,
     /// No wind, gusts or sensor noise in the simulator.
     #[arg(long)]
     pub calm: bool,
@@ -90,10 +91,9 @@ pub struct DemoArgs {
     /// drones; the newest is always solved, the others are counted as skipped.
     #[arg(long, default_value = TELLO_STREAM)]
     pub video: String,
-    /// The video link for --vision: `tello` (the paper's 99-218 ms latency, one datagram in 500
-    /// lost, motion blur) or `ideal`.
-    #[arg(long, default_value = "tello", value_parser = ["ideal", "tello"])]
-    pub video_link: String,
+    /// The video link for --vision.
+    #[arg(long, value_enum, default_value = "tello")]
+    pub video_link: crate::flags::LinkKind,
     /// What the station takes as the link's latency when it stamps a vision pose (default:
     /// the link's mean, 174 ms for `tello`, 0 for `ideal`).
     #[arg(long)]
@@ -112,36 +112,25 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let letters = swarm::letters::parse(&args.letters)?;
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
-    let mut survey = None;
-    let map = match (&args.map, args.vision, args.mapper.as_deref()) {
-        (Some(m), _, _) => Some(m.clone()),
-        (None, true, Some("tello")) => {
-            let (m, s) = harness::maps::build_tello_map(
-                &args.report.join("map"),
-                &harness::maps::SurveyOptions {
-                    video: video_options(TELLO_STREAM, &args)?,
-                    seed: args.seed,
-                    calm: args.calm,
-                    bind: IpAddr::V4(args.bind),
-                    station: args.station,
-                },
-                &crate::progress::Bar::new("slam"),
-            )
-            .await?;
-            survey = Some(serde_json::to_value(s)?);
-            Some(m)
-        }
-        (None, true, _) => Some(harness::maps::build_map(
-            &args.report.join("map"),
-            &crate::progress::Bar::new("slam"),
-        )?),
-        (None, false, _) => None,
+    let how = match (&args.map, args.mapper.as_deref()) {
+        (Some(m), _) => PriorMap::File(m.clone()),
+        (None, Some("tello")) => PriorMap::Tello(harness::maps::SurveyOptions {
+            video: video_options(TELLO_STREAM, &args)?,
+            seed: args.seed,
+            calm: args.calm,
+            bind: IpAddr::V4(args.bind),
+            station: args.station,
+        }),
+        (None, _) => PriorMap::Stereo,
     };
-    let vision = match &map {
-        Some(m) => Some(vision(m, &args)?),
-        None => None,
-    };
-    let flight = flight_config(&args)?;
+    let (mut vision, mut survey) = (None, None);
+    if args.vision {
+        let bar = crate::progress::Bar::new("slam");
+        let (m, s) = harness::maps::prior_map(how, &args.report.join("map"), &bar).await?;
+        vision = Some(vision_of(&m, &args)?);
+        survey = s.map(serde_json::to_value).transpose()?;
+    }
+    let flight = flight_config(&args);
     let opts = harness::demo::DemoOptions {
         drones: args.drones,
         anafi: args.anafi,
@@ -179,7 +168,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
 }
 
 /// The vision pose source these flags ask for, on map `m`.
-fn vision(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::DemoVision> {
+fn vision_of(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::DemoVision> {
     let video = video_options(&args.video, args)?;
     let latency_ms = args.video_latency_ms.unwrap_or(video.link.latency_ms);
     Ok(harness::demo::DemoVision {
@@ -192,36 +181,28 @@ fn vision(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::DemoVis
             m.display(),
             args.estimator,
             args.video,
-            args.video_link
+            format!("{:?}", args.video_link).to_lowercase()
         ),
     })
 }
 
 /// The controller these flags ask for: feedforward, prediction, gains.
-fn flight_config(args: &DemoArgs) -> Result<FlightConfig> {
+fn flight_config(args: &DemoArgs) -> FlightConfig {
     let mut flight = FlightConfig::default();
     flight.controller.velocity_feedforward = args.feedforward;
     flight.controller.predict_latency = args.predict;
-    let gains = &mut flight.controller.gains;
-    for (name, set, to) in [
-        ("kp", &args.kp, &mut gains.kp),
-        ("kd", &args.kd, &mut gains.kd),
-    ] {
-        match set {
-            Some(v) if v.len() == 4 => to.copy_from_slice(v),
-            Some(v) => bail!("--{name}: four values x,y,z,yaw, not {}", v.len()),
-            None => {}
-        }
+    if let Some(kp) = args.kp {
+        flight.controller.gains.kp = kp;
     }
-    Ok(flight)
+    if let Some(kd) = args.kd {
+        flight.controller.gains.kd = kd;
+    }
+    flight
 }
 
 /// A simulated camera streaming `stream` (WIDTHxHEIGHT@FPS) over `--video-link`, seeded.
 fn video_options(stream: &str, args: &DemoArgs) -> Result<sim::camera::VideoOptions> {
     let mut v = crate::flags::parse_video(stream)?;
-    if args.video_link == "tello" {
-        v.link = sim::camera::VideoLink::tello();
-    }
-    v.link.seed = args.seed;
+    v.link = args.video_link.link(args.seed);
     Ok(v)
 }

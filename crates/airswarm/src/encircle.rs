@@ -12,8 +12,8 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use encircle::target::Behaviour;
 use encircle::{Outcome, Scenario};
-use harness::encircle_lockstep::LockstepWorld;
-use harness::encircle_report::VISION_POSE_AGE_S;
+use harness::encircle_lockstep as lockstep;
+use harness::encircle_report::{table, EncircleSummary, VISION_POSE_AGE_S};
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -117,14 +117,6 @@ impl EncircleArgs {
     }
 }
 
-fn progress_bar(duration_s: f64) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(duration_s.ceil() as u64).with_message("encircling (s)");
-    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len}") {
-        bar.set_style(style);
-    }
-    bar
-}
-
 pub async fn run(args: EncircleArgs) -> Result<()> {
     let wall = Instant::now();
     if args.seeds > 1 && !args.lockstep {
@@ -156,38 +148,26 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
     );
     let mut sc = sc;
     let ((outcome, send_errors), vision) = fly(&args, &mut sc).await?;
-    let summary = harness::encircle_report::EncircleSummary {
-        mode,
-        scenario: &sc,
-        scores: &outcome.scores,
-        ranges_taken: outcome.ranges_taken,
-        ranges_dropped: outcome.ranges_dropped,
-        ranges_down_weighted: outcome.ranges_capped,
-        maneuvers_detected: outcome.maneuvers,
-        mirror_flips: outcome.mirror_flips,
-        target_lost: outcome.losses,
-        rc_send_errors: send_errors,
-        events: &outcome.events,
-        vision: vision.as_deref(),
-        wall_s: wall.elapsed().as_secs_f64(),
-    };
+    let wall_s = wall.elapsed().as_secs_f64();
+    let summary = EncircleSummary::new(mode, &sc, &outcome, send_errors, vision.as_deref(), wall_s);
     harness::encircle_report::write_report(&args.report, &summary, &outcome)?;
-    print!(
-        "{}",
-        harness::encircle_report::table(&[(args.seed, &outcome)])
-    );
+    print!("{}", table([(args.seed, &outcome)]));
     for e in &outcome.events {
         println!("event: {e}");
     }
     let never = summary.scores.time_to_encircle_s.is_none();
     if args.seeds > 1 {
-        sweep(&args, outcome)?;
+        let bar = crate::progress::counter(args.seeds, "seeds");
+        let more = args.seed + 1..args.seed + args.seeds;
+        let mut runs = lockstep::sweep(more, &|s| args.scenario(s), &|| bar.inc(1))?;
+        bar.finish_and_clear();
+        runs.insert(0, (args.seed, outcome));
+        println!();
+        print!("{}", table(runs.iter().map(|(s, o)| (*s, o))));
+        harness::encircle_report::write_sweep(&args.report, &runs)?;
     }
-    println!(
-        "report in {} ({:.1} s)",
-        args.report.display(),
-        wall.elapsed().as_secs_f64()
-    );
+    let wall_s = wall.elapsed().as_secs_f64();
+    println!("report in {} ({wall_s:.1} s)", args.report.display());
     if never {
         bail!("the pursuers never encircled the target");
     }
@@ -201,10 +181,9 @@ async fn fly(
     sc: &mut Scenario,
 ) -> Result<((Outcome, u64), Option<Vec<harness::vision::VisionScore>>)> {
     if args.lockstep {
-        let mut world = LockstepWorld::new(sc)?;
-        return Ok(((encircle::run(&mut world, sc, &mut |_| {}), 0), None));
+        return Ok(((lockstep::fly(sc)?, 0), None));
     }
-    let bar = progress_bar(sc.duration_s);
+    let bar = crate::progress::counter(sc.duration_s.ceil() as u64, "encircling (s)");
     let (shown, duration_s) = (bar.clone(), sc.duration_s);
     let at = move |f: f64| shown.set_position((f * duration_s) as u64);
     if !args.vision {
@@ -228,28 +207,4 @@ async fn fly(
     println!();
     print!("{}", harness::encircle_report::vision_table(&v));
     Ok((r, Some(v)))
-}
-
-/// The further seeds of a lockstep sweep after the first's `outcome`: a row each, and
-/// `sweep.json`.
-fn sweep(args: &EncircleArgs, outcome: Outcome) -> Result<()> {
-    let mut runs = vec![(args.seed, outcome)];
-    let bar = progress_bar(args.seeds as f64);
-    for seed in args.seed + 1..args.seed + args.seeds {
-        let sc = args.scenario(seed);
-        let mut world = LockstepWorld::new(&sc)?;
-        runs.push((seed, encircle::run(&mut world, &sc, &mut |_| {})));
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    println!();
-    let rows: Vec<(u64, &Outcome)> = runs.iter().map(|(s, o)| (*s, o)).collect();
-    print!("{}", harness::encircle_report::table(&rows));
-    let scores: Vec<(u64, &encircle::metrics::Scores)> =
-        runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
-    std::fs::write(
-        args.report.join("sweep.json"),
-        serde_json::to_string_pretty(&scores)?,
-    )
-    .context("writing sweep.json")
 }

@@ -81,21 +81,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
             pair.motive.as_deref().unwrap_or("the body")
         );
     }
-    match (found, pair.json) {
-        (trajectory::Comparison::Offset(o), true) => {
-            println!("{}", serde_json::to_string_pretty(&o)?)
-        }
-        (trajectory::Comparison::Offset(o), false) => {
-            println!(
-                "offset  {:.3} s (added to the estimate's stamps)",
-                o.offset_s
-            );
-            print!("{}", o.evaluation);
-        }
-        (trajectory::Comparison::Evaluation(e), true) => {
-            println!("{}", serde_json::to_string_pretty(&e)?)
-        }
-        (trajectory::Comparison::Evaluation(e), false) => print!("{e}"),
+    if pair.json {
+        println!("{}", serde_json::to_string_pretty(&found)?);
+    } else {
+        print!("{found}");
     }
     Ok(())
 }

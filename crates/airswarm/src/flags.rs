@@ -50,24 +50,31 @@ impl BagArgs {
     }
 }
 
-/// Where a sequence comes from (shared by `map build` and `reloc eval`).
+/// Where a recording comes from (shared by `slam`, `map build`, `reloc eval` and `bench input`).
 #[derive(Args, Debug, Clone)]
 pub struct SequenceArgs {
-    /// A EuRoC MAV folder (the one holding `mav0`).
-    #[arg(long, conflicts_with_all = ["tum", "bag"])]
+    /// A EuRoC MAV folder (the one holding `mav0`; also what `airswarm video stereo` writes).
+    #[arg(long, conflicts_with_all = ["tum", "bag", "tello"])]
     pub euroc: Option<PathBuf>,
-    /// Ground truth of the body: TUM text or EuRoC csv (`.csv`). For a bag, of the frame its
-    /// trajectory is of (see --body-frame).
-    #[arg(long)]
-    pub gt: Option<PathBuf>,
     /// A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt).
-    #[arg(long, conflicts_with = "bag")]
+    #[arg(long, conflicts_with_all = ["bag", "tello"])]
     pub tum: Option<PathBuf>,
+    /// A Tello flight folder (images/, state.csv with a header, calib.txt), or a Tello's
+    /// recording as `run --video --record` writes it (MCAP or a rosbag2 folder): the drone's
+    /// own camera, monocular.
+    #[arg(long, conflicts_with = "bag")]
+    pub tello: Option<PathBuf>,
     #[command(flatten)]
     pub bag: BagArgs,
-    /// The TUM camera's calibration (ROS camera_info YAML).
+    /// The camera's calibration (ROS camera_info YAML): needed with --tum; replaces a Tello
+    /// folder's calib.txt.
     #[arg(long)]
     pub camera: Option<PathBuf>,
+    /// Ground truth of the body, to score against: TUM text or EuRoC csv (`.csv`); default: the
+    /// folder's own. For a bag, of the frame its trajectory is of (see --body-frame). Only ever
+    /// used to score.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
     /// Frames to use: `all`, `0-47`, `0-94:2`, or a comma-separated list of those.
     #[arg(long, default_value = "all")]
     pub frames: FrameSpec,
@@ -75,10 +82,11 @@ pub struct SequenceArgs {
 
 impl SequenceArgs {
     /// The sequence these flags name.
-    pub fn options(&self) -> mapping::relocalization::RecordedSequence {
-        mapping::relocalization::RecordedSequence {
+    pub fn options(&self) -> mapping::sequence::RecordedSequence {
+        mapping::sequence::RecordedSequence {
             euroc: self.euroc.clone(),
             tum: self.tum.clone(),
+            tello: self.tello.clone(),
             bag: self.bag.bag.clone(),
             topics: self.bag.choice(),
             camera: self.camera.clone(),
@@ -157,6 +165,28 @@ impl DashboardArgs {
     }
 }
 
+/// A simulated video link, by name.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq)]
+pub enum LinkKind {
+    /// No latency, loss or blur.
+    Ideal,
+    /// The paper's 99-218 ms (mean 174 ms), one datagram in 500 lost (damaging pictures until
+    /// the next IDR), motion blur over a 12 ms exposure.
+    Tello,
+}
+
+impl LinkKind {
+    /// The link, seeded.
+    pub fn link(self, seed: u64) -> sim::camera::VideoLink {
+        let mut link = match self {
+            LinkKind::Ideal => sim::camera::VideoLink::IDEAL,
+            LinkKind::Tello => sim::camera::VideoLink::tello(),
+        };
+        link.seed = seed;
+        link
+    }
+}
+
 /// `WxH` as numbers.
 pub fn parse_size(s: &str) -> Result<(usize, usize)> {
     let (w, h) = s
@@ -186,4 +216,14 @@ pub fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
         stamp: false,
         link: sim::camera::VideoLink::IDEAL,
     })
+}
+
+/// Four values `x,y,z,yaw` (a gain per axis).
+pub fn parse_axes(s: &str) -> Result<[f64; 4]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|v| v.trim().parse())
+        .collect::<Result<_, _>>()?;
+    v.try_into()
+        .map_err(|v: Vec<f64>| anyhow::anyhow!("four values x,y,z,yaw, not {}", v.len()))
 }

@@ -32,8 +32,8 @@ pub struct LatencyArgs {
     #[arg(long, default_value_t = 150)]
     pub frames: usize,
     /// The simulated video link (`tello`: the paper's latency, loss and blur; see `airswarm sim`).
-    #[arg(long, default_value = "ideal", value_parser = ["ideal", "tello"])]
-    pub video_link: String,
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub video_link: crate::flags::LinkKind,
 }
 
 pub async fn run(args: LatencyArgs) -> Result<()> {
@@ -44,13 +44,9 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             height: h as u32,
             fps: args.fps,
             frames: args.frames,
-            link: if args.video_link == "tello" {
-                sim::camera::VideoLink::tello()
-            } else {
-                sim::camera::VideoLink::IDEAL
-            },
+            link: args.video_link.link(0),
         };
-        let bar = indicatif::ProgressBar::new((args.frames + 15) as u64).with_message("pictures");
+        let bar = crate::progress::counter((args.frames + 15) as u64, "pictures");
         let t = harness::latency::video_table(&opts, &|| bar.inc(1)).await?;
         bar.finish_and_clear();
         (t.table(), serde_json::to_string_pretty(&t)?)
@@ -66,8 +62,7 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
             commands: args.commands,
             stats_port: args.stats_port,
         };
-        let bar =
-            indicatif::ProgressBar::new((drones * args.commands) as u64).with_message("commands");
+        let bar = crate::progress::counter((drones * args.commands) as u64, "commands");
         let t = harness::latency::link_table(&opts, &|| bar.inc(1)).await?;
         bar.finish_and_clear();
         (t.table(), serde_json::to_string_pretty(&t)?)

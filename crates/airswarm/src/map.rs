@@ -122,35 +122,9 @@ pub fn run(args: MapArgs) -> Result<()> {
             features,
         } => {
             let bar = crate::progress::Bar::new("mapping");
-            let b = mapping::prior::build(
-                &sequence.options(),
-                &out,
-                vocabulary.as_deref(),
-                features,
-                &bar,
-            )?;
-            if b.skipped_no_second_image > 0 {
-                eprintln!(
-                    "skipped {} frames without their right image or depth",
-                    b.skipped_no_second_image
-                );
-            }
-            if b.skipped_no_pose > 0 {
-                eprintln!(
-                    "skipped {} frames without ground truth (TUM's first frames precede its ground truth)",
-                    b.skipped_no_pose
-                );
-            }
-            println!(
-                "map {}: {} keyframes, {} landmarks ({:.1} observations each), {} words, {:.1} MiB, {:.1} s",
-                out.display(),
-                b.keyframes,
-                b.landmarks,
-                b.observations_per_landmark,
-                b.words,
-                b.bytes as f64 / (1 << 20) as f64,
-                b.seconds
-            );
+            let seq = sequence.options();
+            let b = mapping::prior::build(&seq, &out, vocabulary.as_deref(), features, &bar)?;
+            print!("{}", b.describe(&out));
             Ok(())
         }
         MapAction::Align {

@@ -6,7 +6,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
-use swarm::sdk_mission::{DroneReport, Progress, SdkMission};
+use swarm::sdk_mission::{Progress, SdkMission};
 
 struct Bars {
     all: MultiProgress,
@@ -64,26 +64,9 @@ pub async fn run(config: &Path, mission: &Path) -> Result<()> {
         bars,
     )
     .await?;
-    print(&report);
+    print!("{}", swarm::sdk_mission::table(&report));
     if report.iter().any(|d| !d.completed) {
         bail!("the mission did not complete on every drone");
     }
     Ok(())
-}
-
-/// Prints every step as a table.
-fn print(reports: &[DroneReport]) {
-    println!(
-        "{:<6} {:<24} {:<28} {:>8}",
-        "drone", "command", "reply", "seconds"
-    );
-    for r in reports {
-        for s in &r.steps {
-            let mark = if s.ok { "" } else { "  <- failed" };
-            println!(
-                "{:<6} {:<24} {:<28} {:>8.2}{mark}",
-                r.id, s.command, s.reply, s.seconds
-            );
-        }
-    }
 }

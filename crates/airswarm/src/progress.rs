@@ -53,3 +53,12 @@ impl mapping::session::SessionProgress for Bar {
         self.bar.finish_and_clear();
     }
 }
+
+/// A bar of `len` steps named `what`.
+pub fn counter(len: u64, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len).with_message(what.to_string());
+    if let Ok(style) = ProgressStyle::with_template("{msg} {bar:40} {pos}/{len}") {
+        bar.set_style(style);
+    }
+    bar
+}

@@ -61,7 +61,7 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
         bind: args.bind,
         station: args.station,
     };
-    let bar = indicatif::ProgressBar::new(args.runs as u64).with_message("missions");
+    let bar = crate::progress::counter(args.runs as u64, "missions");
     let tick = bar.clone();
     let results = harness::resilience::run(&opts, Arc::new(move || tick.inc(1))).await?;
     bar.finish_and_clear();

@@ -39,11 +39,9 @@ pub struct SimArgs {
     /// the room's photographs come from scripts/textures.
     #[arg(long)]
     pub video: Option<String>,
-    /// The video link: `ideal` (no latency, loss or blur) or `tello` (the paper's 99-218 ms,
-    /// mean 174 ms; one datagram in 500 lost, damaging pictures until the next IDR; motion
-    /// blur over a 12 ms exposure).
-    #[arg(long, default_value = "ideal", value_parser = ["ideal", "tello"])]
-    pub video_link: String,
+    /// The video link.
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub video_link: crate::flags::LinkKind,
     /// Override the link's datagram loss probability.
     #[arg(long)]
     pub video_loss: Option<f64>,
@@ -97,11 +95,7 @@ impl SimArgs {
             ..Default::default()
         };
         if let Some(v) = &mut o.video {
-            v.link = match self.video_link.as_str() {
-                "tello" => sim::camera::VideoLink::tello(),
-                _ => sim::camera::VideoLink::IDEAL,
-            };
-            v.link.seed = self.seed;
+            v.link = self.video_link.link(self.seed);
             if let Some(p) = self.video_loss {
                 if !(0.0..=1.0).contains(&p) {
                     anyhow::bail!("--video-loss {p}: a probability, 0 to 1");

@@ -2,26 +2,12 @@
 
 use anyhow::Result;
 use clap::Args;
-use dataset::FrameSpec;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct SlamArgs {
-    /// A EuRoC MAV folder (the one holding `mav0`; also what `airswarm video stereo` writes).
-    #[arg(long, conflicts_with_all = ["tum", "bag", "tello"])]
-    pub euroc: Option<PathBuf>,
-    /// A TUM RGB-D folder (rgb.txt, depth.txt).
-    #[arg(long, conflicts_with_all = ["bag", "tello"])]
-    pub tum: Option<PathBuf>,
-    /// A Tello flight folder (images/, state.csv with a header, calib.txt), or a Tello's
-    /// recording as `run --video --record` writes it (MCAP or a rosbag2 folder): monocular SLAM
-    /// on the drone's own camera, levelled by its attitude, scaled by its state (see --scale).
-    #[arg(long, conflicts_with = "bag")]
-    pub tello: Option<PathBuf>,
-    /// The camera's calibration (ROS camera_info YAML): needed with --tum; replaces a Tello
-    /// folder's calib.txt.
-    #[arg(long)]
-    pub camera: Option<PathBuf>,
+    #[command(flatten)]
+    pub sequence: crate::flags::SequenceArgs,
     /// Monocular: where the metric scale comes from. `auto`: a distance given with
     /// --scale-between, else the state's height and velocities where each moves with the
     /// pictures (fused when they agree; refused, saying why, when they do not); `height`,
@@ -32,15 +18,6 @@ pub struct SlamArgs {
     /// (seconds, the recording's clock), measured by you: `T1,T2,METRES`.
     #[arg(long, value_name = "T1,T2,METRES")]
     pub scale_between: Option<slam::scale::GivenDistance>,
-    #[command(flatten)]
-    pub bag: crate::flags::BagArgs,
-    /// Ground truth to score against (TUM text, or EuRoC csv as `.csv`): a bag has none of its
-    /// own. Only ever used to score.
-    #[arg(long)]
-    pub gt: Option<PathBuf>,
-    /// Frames to use: `all`, `0-47`, `0-94:2`, or a comma-separated list of those.
-    #[arg(long, default_value = "all")]
-    pub frames: FrameSpec,
     /// The relocalization map to write.
     #[arg(long)]
     pub out: PathBuf,
@@ -108,14 +85,9 @@ impl SlamArgs {
     /// The session these flags ask for.
     fn options(&self) -> mapping::session::SessionOptions {
         let mut o = mapping::session::SessionOptions::new(&self.out, &self.trajectory);
-        o.euroc = self.euroc.clone();
-        o.tum = self.tum.clone();
-        o.tello = self.tello.clone();
-        o.camera = self.camera.clone();
+        o.sequence = self.sequence.options();
         o.scale = self.scale;
         o.scale_between = self.scale_between;
-        o.bag = self.bag.bag.clone();
-        o.topics = self.bag.choice();
         o.live = self.ros.then(|| mapping::session::LiveOptions {
             domain: self.ros_domain,
             interfaces: self.ros_interfaces.clone(),
@@ -124,8 +96,6 @@ impl SlamArgs {
             duration_s: self.duration_s,
             idle_s: self.idle_s,
         });
-        o.gt = self.gt.clone();
-        o.frames = self.frames.clone();
         o.keyframes = self.keyframes.clone();
         o.svg = self.svg.clone();
         o.features = self.features;

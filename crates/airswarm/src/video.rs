@@ -8,9 +8,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use std::path::{Path, PathBuf};
-use std::time::Instant;
-use video::Picture;
+use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct VideoArgs {
@@ -21,34 +19,10 @@ pub struct VideoArgs {
 #[derive(Subcommand, Debug)]
 pub enum VideoAction {
     /// Decode a recorded stream.
-    Decode {
-        file: PathBuf,
-        /// The file holds datagrams as `[u32 LE length][payload]` records.
-        #[arg(long)]
-        datagrams: bool,
-        /// Print ffmpeg-style frame checksums.
-        #[arg(long)]
-        framemd5: bool,
-        /// Write every picture as PNG (RGB) into this folder.
-        #[arg(long)]
-        png: Option<PathBuf>,
-    },
+    Decode(DecodeArgs),
     /// Render what a simulated drone's camera sees at a pose, as PNG, with the render and
     /// encode times per picture.
-    Render {
-        #[arg(long, default_value = "960x720")]
-        size: String,
-        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-        x: f64,
-        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-        y: f64,
-        #[arg(long, default_value_t = 1.2)]
-        z: f64,
-        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-        yaw_deg: f64,
-        #[arg(long)]
-        png: PathBuf,
-    },
+    Render(RenderArgs),
     /// A stereo sequence of the simulated room with true poses, as a EuRoC folder
     /// (mav0/cam0, mav0/cam1 with sensor.yaml, ground truth), for mapping.
     Stereo(StereoArgs),
@@ -61,63 +35,58 @@ pub enum VideoAction {
     },
 }
 
-pub fn run(args: VideoArgs) -> Result<()> {
-    match args.action {
-        VideoAction::Decode {
-            file,
-            datagrams,
-            framemd5,
-            png,
-        } => decode(&file, datagrams, framemd5, png.as_deref()),
-        VideoAction::Bench { capture, rounds } => bench(&capture, rounds),
-        VideoAction::Stereo(sweep) => stereo(&sweep),
-        VideoAction::Render {
-            size,
-            x,
-            y,
-            z,
-            yaw_deg,
-            png,
-        } => render(
-            &size,
-            geometry::Pose::new(x, y, z, yaw_deg.to_radians()),
-            &png,
-        ),
-    }
+#[derive(Args, Debug)]
+pub struct DecodeArgs {
+    file: PathBuf,
+    /// The file holds datagrams as `[u32 LE length][payload]` records.
+    #[arg(long)]
+    datagrams: bool,
+    /// Print ffmpeg-style frame checksums.
+    #[arg(long)]
+    framemd5: bool,
+    /// Write every picture as PNG (RGB) into this folder.
+    #[arg(long)]
+    png: Option<PathBuf>,
 }
 
-fn render(size: &str, pose: geometry::Pose, out: &Path) -> Result<()> {
-    let (w, h) = crate::flags::parse_size(size)?;
-    let scene = scene::Scene::room(&scene::texture_dir())?;
-    let rays = scene::Rays::new(camera::Camera::tello().scaled(w as u32, h as u32));
-    let t = Instant::now();
-    let rounds = 10;
-    let mut pic = None;
-    for _ in 0..rounds {
-        pic = Some(scene.render(&rays, &pose));
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    #[arg(long, default_value = "960x720")]
+    size: String,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    x: f64,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    y: f64,
+    #[arg(long, default_value_t = 1.2)]
+    z: f64,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    yaw_deg: f64,
+    #[arg(long)]
+    png: PathBuf,
+}
+
+pub fn run(args: VideoArgs) -> Result<()> {
+    match args.action {
+        VideoAction::Decode(d) => decode(&d),
+        VideoAction::Bench { capture, rounds } => {
+            let dgrams = video::source::read_datagrams(&capture)?;
+            let bar = crate::progress::counter(rounds as u64, "decoding");
+            let b = video::source::bench(&dgrams, rounds, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            print!("{}", b.table());
+            Ok(())
+        }
+        VideoAction::Stereo(sweep) => stereo(&sweep),
+        VideoAction::Render(r) => {
+            let (w, h) = crate::flags::parse_size(&r.size)?;
+            let pose = geometry::Pose::new(r.x, r.y, r.z, r.yaw_deg.to_radians());
+            let v = harness::camera_view::render(w, h, &pose)?;
+            let p = &v.picture;
+            dataset::write_png(&r.png, &p.to_rgb(), p.width, p.height, true)?;
+            println!("{v}; {}", r.png.display());
+            Ok(())
+        }
     }
-    let render_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
-    let (w, h, yuv) = pic.context("rendered")?;
-    let p = Picture {
-        width: w,
-        height: h,
-        yuv420p: yuv,
-        damaged: false,
-    };
-    let mut enc = video::encoder::Encoder::new(w, h, 30, 30, 2_000_000)?;
-    let t = Instant::now();
-    let mut bytes = 0;
-    for _ in 0..rounds {
-        bytes += enc.encode(&p)?.iter().map(|a| a.len()).sum::<usize>();
-    }
-    let encode_ms = t.elapsed().as_secs_f64() * 1000.0 / rounds as f64;
-    dataset::write_png(out, &p.to_rgb(), w, h, true)?;
-    println!(
-        "{w}x{h}: render {render_ms:.1} ms, encode {encode_ms:.1} ms per picture \
-         ({bytes} bytes for {rounds}); {}",
-        out.display()
-    );
-    Ok(())
 }
 
 /// A simulated stereo recording along `path`, written to `out` as a EuRoC folder.
@@ -151,54 +120,19 @@ pub struct StereoArgs {
     pub turn_deg: f64,
 }
 
-fn bench(capture: &Path, rounds: usize) -> Result<()> {
-    let dgrams = video::source::read_datagrams(capture)?;
-    let bar = indicatif::ProgressBar::new(rounds as u64).with_message("decoding");
-    let b = video::source::bench(&dgrams, rounds, &|| bar.inc(1))?;
-    bar.finish_and_clear();
-    println!("{:<34} {:>12}", "per picture", "ms");
-    println!("{:<34} {:>12.4}", "receive-side reassembly", b.assemble_ms);
-    let what = format!("libavcodec decode ({}x{})", b.size.0, b.size.1);
-    println!("{what:<34} {:>12.3}", b.decode_ms);
-    println!(
-        "{} pictures from {} datagrams x {rounds} rounds, one thread",
-        b.pictures,
-        dgrams.len()
-    );
-    Ok(())
-}
-
-fn decode(file: &Path, datagrams: bool, framemd5: bool, png: Option<&Path>) -> Result<()> {
-    let chunks: Vec<Vec<u8>> = if datagrams {
-        video::source::read_datagrams(file)?
-    } else {
-        // A raw file has no datagram boundaries: it goes in as one stream, the start codes decide.
-        vec![video::source::read_file(file)?]
-    };
-    let d = video::source::decode_all(&chunks, datagrams)?;
-    if framemd5 {
-        print!("{}", video::source::framemd5(&d.pictures));
+fn decode(d: &DecodeArgs) -> Result<()> {
+    let decoded = video::source::decode_recording(&d.file, d.datagrams)?;
+    if d.framemd5 {
+        print!("{}", video::source::framemd5(&decoded.pictures));
     }
-    if let Some(dir) = png {
+    if let Some(dir) = &d.png {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        for (i, p) in d.pictures.iter().enumerate() {
+        for (i, p) in decoded.pictures.iter().enumerate() {
             let file = dir.join(format!("frame{i:05}.png"));
             dataset::write_png(&file, &p.to_rgb(), p.width, p.height, true)?;
         }
     }
-    let s = &d.stats;
-    eprintln!(
-        "{}: {} access units, {} pictures{}, {} skipped waiting for SPS/PPS, {} refused, {} damaged, {} stray bytes; decode {:.2} ms per unit",
-        file.display(),
-        s.units,
-        s.pictures,
-        d.pictures.first().map_or(String::new(), |p| format!(" {}x{}", p.width, p.height)),
-        s.skipped,
-        s.failed,
-        s.damaged,
-        d.skipped_bytes,
-        d.decode_ms_mean
-    );
+    eprintln!("{}", decoded.describe(&d.file.display().to_string()));
     Ok(())
 }
 
@@ -217,7 +151,7 @@ pub fn stereo(sweep: &StereoArgs) -> Result<()> {
         path: sweep.path,
         turn_deg: sweep.turn_deg,
     };
-    let bar = indicatif::ProgressBar::new(o.frames as u64).with_message("rendering pairs");
+    let bar = crate::progress::counter(o.frames as u64, "rendering pairs");
     let f = harness::stereo::write(&o, &|| bar.inc(1))?;
     bar.finish_and_clear();
     println!(

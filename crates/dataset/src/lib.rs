@@ -88,6 +88,13 @@ pub struct FrameSpec {
     ranges: Vec<(usize, usize, usize)>,
 }
 
+impl Default for FrameSpec {
+    /// Every frame.
+    fn default() -> FrameSpec {
+        FrameSpec::all()
+    }
+}
+
 impl FrameSpec {
     /// Every frame.
     pub fn all() -> FrameSpec {

@@ -662,13 +662,27 @@ pub struct FileComparison<'a> {
     pub search_offset_s: Option<f64>,
 }
 
-/// What `compare_files` found.
-#[derive(Debug, Clone)]
+/// What `compare_files` found; as JSON, the one it holds.
+#[derive(Debug, Clone, serde::Serialize)]
+#[serde(untagged)]
 pub enum Comparison {
     /// The APE or RPE.
     Evaluation(Evaluation),
     /// The APE at the clock offset found.
     Offset(OffsetSearch),
+}
+
+impl std::fmt::Display for Comparison {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Comparison::Evaluation(e) => write!(f, "{e}"),
+            Comparison::Offset(o) => write!(
+                f,
+                "offset  {:.3} s (added to the estimate's stamps)\n{}",
+                o.offset_s, o.evaluation
+            ),
+        }
+    }
 }
 
 fn read_file(path: &std::path::Path, format: Format) -> Result<Trajectory, TrajectoryError> {

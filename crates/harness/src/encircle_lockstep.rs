@@ -127,3 +127,23 @@ impl World for LockstepWorld {
         self.rc(self.pursuers, cmd);
     }
 }
+
+/// Flies `sc` once in virtual time.
+pub fn fly(sc: &Scenario) -> Result<encircle::Outcome, EncircleError> {
+    let mut world = LockstepWorld::new(sc)?;
+    Ok(encircle::run(&mut world, sc, &mut |_| {}))
+}
+
+/// Flies each of `seeds` with the scenario `scenario` gives for it; `tick` after each.
+pub fn sweep(
+    seeds: std::ops::Range<u64>,
+    scenario: &dyn Fn(u64) -> Scenario,
+    tick: &dyn Fn(),
+) -> Result<Vec<(u64, encircle::Outcome)>, EncircleError> {
+    let mut runs = Vec::new();
+    for seed in seeds {
+        runs.push((seed, fly(&scenario(seed))?));
+        tick();
+    }
+    Ok(runs)
+}

@@ -52,6 +52,42 @@ pub struct EncircleSummary<'a> {
     pub wall_s: f64,
 }
 
+impl<'a> EncircleSummary<'a> {
+    /// The summary of `outcome`, flown as `mode` in `scenario`.
+    pub fn new(
+        mode: &'a str,
+        scenario: &'a Scenario,
+        outcome: &'a Outcome,
+        rc_send_errors: u64,
+        vision: Option<&'a [crate::vision::VisionScore]>,
+        wall_s: f64,
+    ) -> EncircleSummary<'a> {
+        EncircleSummary {
+            mode,
+            scenario,
+            scores: &outcome.scores,
+            ranges_taken: outcome.ranges_taken,
+            ranges_dropped: outcome.ranges_dropped,
+            ranges_down_weighted: outcome.ranges_capped,
+            maneuvers_detected: outcome.maneuvers,
+            mirror_flips: outcome.mirror_flips,
+            target_lost: outcome.losses,
+            rc_send_errors,
+            events: &outcome.events,
+            vision,
+            wall_s,
+        }
+    }
+}
+
+/// Writes a sweep's scores per seed as `sweep.json` into `dir`.
+pub fn write_sweep(dir: &Path, runs: &[(u64, Outcome)]) -> Result<()> {
+    let scores: Vec<(u64, &encircle::metrics::Scores)> =
+        runs.iter().map(|(s, o)| (*s, &o.scores)).collect();
+    let json = serde_json::to_string_pretty(&scores).context("the sweep")?;
+    std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")
+}
+
 /// How the pursuers fly on vision.
 pub struct VisionFlight<'a> {
     /// The map (`None`: the room is mapped into `report/map` first).
@@ -151,7 +187,7 @@ pub fn vision_table(scores: &[crate::vision::VisionScore]) -> String {
 }
 
 /// One row per seed: time to encircle, steady errors, dashes, closest approach.
-pub fn table(rows: &[(u64, &Outcome)]) -> String {
+pub fn table<'a>(rows: impl IntoIterator<Item = (u64, &'a Outcome)>) -> String {
     let mut out = String::new();
     let f = |v: Option<f64>, k: f64| v.map_or("-".to_string(), |v| format!("{:.1}", v * k));
     let _ = writeln!(

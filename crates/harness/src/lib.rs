@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod camera_view;
 pub mod demo;
 pub mod encircle_lockstep;
 pub mod encircle_report;

@@ -90,7 +90,7 @@ fn sweep_and_slam(
     )?;
     let map = dir.join(format!("{name}.map"));
     let mut slam = mapping::session::SessionOptions::new(&map, &dir.join("sweep_slam.tum"));
-    slam.euroc = Some(seq);
+    slam.sequence.euroc = Some(seq);
     let summary = mapping::session::run(&slam, progress)?;
     progress.note(summary.describe().trim_end().to_string());
     Ok(map)
@@ -147,6 +147,33 @@ pub struct SurveyOptions {
     pub bind: std::net::IpAddr,
     /// The station's address.
     pub station: std::net::IpAddr,
+}
+
+/// Where the vision demo's prior map comes from.
+pub enum PriorMap {
+    /// A map already made, in the room's frame.
+    File(PathBuf),
+    /// A stereo sweep of the wall, mapped by the SLAM ([`build_map`]).
+    Stereo,
+    /// A simulated Tello's survey, mapped by monocular SLAM ([`build_tello_map`]).
+    Tello(SurveyOptions),
+}
+
+/// The map `how` names, made into `dir` unless it is a file; with the survey's figures when a
+/// Tello surveyed.
+pub async fn prior_map(
+    how: PriorMap,
+    dir: &Path,
+    progress: &dyn SessionProgress,
+) -> Result<(PathBuf, Option<TelloSurvey>), HarnessError> {
+    match how {
+        PriorMap::File(path) => Ok((path, None)),
+        PriorMap::Stereo => Ok((build_map(dir, progress)?, None)),
+        PriorMap::Tello(o) => {
+            let (map, survey) = build_tello_map(dir, &o, progress).await?;
+            Ok((map, Some(survey)))
+        }
+    }
 }
 
 /// Maps the room as a Tello owner without a stereo camera would: one simulated Tello takes
@@ -250,8 +277,8 @@ pub async fn build_tello_map(
     let map = dir.join("room.map");
     let trajectory = dir.join("survey_slam.tum");
     let mut slam = mapping::session::SessionOptions::new(&map, &trajectory);
-    slam.tello = Some(recording.clone());
-    slam.gt = Some(truth_path.clone());
+    slam.sequence.tello = Some(recording.clone());
+    slam.sequence.gt = Some(truth_path.clone());
     let summary = mapping::session::run(&slam, progress)?;
     progress.note(summary.describe().trim_end().to_string());
     let (ape_se3_rmse_m, scale_error, frame_offset_m) =

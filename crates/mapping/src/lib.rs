@@ -15,6 +15,7 @@
 pub mod merge;
 pub mod prior;
 pub mod relocalization;
+pub mod sequence;
 pub mod session;
 
 /// Why a mapping session stopped, with what it was doing.

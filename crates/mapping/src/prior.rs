@@ -2,7 +2,7 @@
 //! (`airswarm map build`), moved into the lab's frame by a transform or by points known in both
 //! (`map align`), and described (`map info`).
 
-use crate::relocalization::RecordedSequence;
+use crate::sequence::RecordedSequence;
 use crate::{bail, Context, MappingError};
 use geometry::rigid::Pose3;
 use std::fmt::Write as _;
@@ -28,6 +28,35 @@ pub struct Built {
     pub skipped_no_second_image: usize,
     /// Frames skipped for want of ground truth.
     pub skipped_no_pose: usize,
+}
+
+impl Built {
+    /// What was skipped (one line each, when any was) and then the map written to `out`.
+    pub fn describe(&self, out: &Path) -> String {
+        let mut text = String::new();
+        if self.skipped_no_second_image > 0 {
+            text += &format!(
+                "skipped {} frames without their right image or depth\n",
+                self.skipped_no_second_image
+            );
+        }
+        if self.skipped_no_pose > 0 {
+            text += &format!(
+                "skipped {} frames without ground truth (TUM's first frames precede its ground truth)\n",
+                self.skipped_no_pose
+            );
+        }
+        text + &format!(
+            "map {}: {} keyframes, {} landmarks ({:.1} observations each), {} words, {:.1} MiB, {:.1} s\n",
+            out.display(),
+            self.keyframes,
+            self.landmarks,
+            self.observations_per_landmark,
+            self.words,
+            self.bytes as f64 / (1 << 20) as f64,
+            self.seconds
+        )
+    }
 }
 
 /// Builds a map of `seq` at its ground-truth poses (a TUM folder's own when `seq.gt` is unset)

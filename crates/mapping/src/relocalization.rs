@@ -3,9 +3,9 @@
 //! lossy link, its pose scored against the recording's ground truth, with the stage times; the
 //! estimate, a table per frame, the summary and a top view written to a folder.
 
+use crate::sequence::RecordedSequence;
 use crate::{bail, Context, MappingError};
 use camera::Camera;
-use dataset::FrameSpec;
 use eval::trajectory::{self, Alignment, Options, Trajectory};
 use geometry::rigid::Pose3;
 use reloc::{Quality, RelocOptions, Relocalizer};
@@ -13,46 +13,6 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-/// Where a sequence comes from: a EuRoC folder, a TUM RGB-D folder or a ROS 2 bag.
-#[derive(Debug, Clone)]
-pub struct RecordedSequence {
-    /// A EuRoC MAV folder (the one holding `mav0`).
-    pub euroc: Option<PathBuf>,
-    /// A TUM RGB-D folder.
-    pub tum: Option<PathBuf>,
-    /// A ROS 2 bag.
-    pub bag: Option<PathBuf>,
-    /// The bag's topics (default: found).
-    pub topics: bag::TopicChoice,
-    /// The TUM camera's calibration (camera_info YAML).
-    pub camera: Option<PathBuf>,
-    /// Ground truth of the body (TUM text or EuRoC csv); for a bag, of its body frame.
-    pub gt: Option<PathBuf>,
-    /// Frames to use.
-    pub frames: FrameSpec,
-}
-
-impl RecordedSequence {
-    /// The recording these options name.
-    pub fn recording(&self) -> Result<recording::Recording, MappingError> {
-        Ok(match (&self.euroc, &self.tum, &self.bag) {
-            (Some(dir), None, None) => recording::Recording::Euroc { dir: dir.clone() },
-            (None, Some(dir), None) => recording::Recording::Tum {
-                dir: dir.clone(),
-                camera: self
-                    .camera
-                    .clone()
-                    .context("--tum needs --camera FILE (camera_info YAML)")?,
-            },
-            (None, None, Some(path)) => recording::Recording::Bag {
-                path: path.clone(),
-                topics: self.topics.clone(),
-            },
-            _ => bail!("give a sequence: --euroc DIR --gt FILE, --tum DIR --camera FILE, or --bag PATH --gt FILE"),
-        })
-    }
-}
 
 /// What `evaluate` relocalizes, against what, and how.
 #[derive(Debug, Clone)]
@@ -85,13 +45,7 @@ pub struct RelocEvalOptions {
 struct QueryFrame {
     index: usize,
     stamp_s: f64,
-    image: QueryImage,
-}
-
-/// A folder's picture is read when needed; a bag's comes decoded.
-enum QueryImage {
-    File(PathBuf),
-    Read(dataset::GrayImage),
+    image: dataset::GrayImage,
 }
 
 /// Median stage times, ms.
@@ -168,6 +122,49 @@ fn median_ms(v: Vec<Duration>) -> f64 {
     geometry::stats::median(&mut ms).unwrap_or(0.0)
 }
 
+/// The recording's query pictures (read whole first, so that the timing is of localization
+/// alone) from camera `cam` (`cam1`: a stereo recording's right one), that camera and its
+/// `T_body_camera`, and the ground truth.
+fn read_queries(
+    seq: &RecordedSequence,
+    cam: &str,
+    progress: &dyn crate::session::SessionProgress,
+) -> Result<(Camera, Pose3, Vec<QueryFrame>, Trajectory), MappingError> {
+    let recording = seq.recording()?;
+    let gt = seq.ground_truth(&recording)?.with_context(|| {
+        format!(
+            "{} has no ground truth of its own to score against: give --gt FILE",
+            recording.path().display()
+        )
+    })?;
+    let opened = recording::open_pictures(&recording, &seq.frames)
+        .with_context(|| format!("opening {}", recording.path().display()))?;
+    let (camera, body_from_camera, right) = match (&opened.cameras, cam) {
+        (_, "cam0") => (opened.camera().clone(), opened.body_from_camera, false),
+        (recording::Cameras::Stereo(rig), "cam1") => (rig.right.clone(), rig.body_from_right, true),
+        _ => bail!("--cam {cam}: cam0, or cam1 of a stereo recording"),
+    };
+    progress.finishing("reading");
+    progress.start(Some(opened.selected as u64));
+    let mut queries = Vec::new();
+    for item in opened.read() {
+        if let recording::Item::Frame(f) = item.context("reading a picture")? {
+            let image = match f.second {
+                recording::LoadedSecond::Right(r) if right => r,
+                _ => f.image,
+            };
+            queries.push(QueryFrame {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                image,
+            });
+        }
+        progress.frame(None);
+    }
+    progress.done();
+    Ok((camera, body_from_camera, queries, gt))
+}
+
 /// Relocalizes, scores and writes `estimate.tum`, `frames.csv`, `summary.json` and
 /// `top_view.svg` into `o.out`.
 pub fn evaluate(
@@ -197,78 +194,7 @@ pub fn evaluate(
     let map = Arc::new(
         map::file::load(map_path).with_context(|| format!("loading {}", map_path.display()))?,
     );
-    let (camera, body_from_camera, queries, gt) = if let Some(dir) = &seq.euroc {
-        let gt_path = seq.gt.as_ref().context("--euroc needs --gt FILE")?;
-        let c = dataset::euroc_camera(dir, cam).context("the EuRoC camera")?;
-        let queries = seq
-            .frames
-            .select(&c.frames)
-            .into_iter()
-            .map(|f| QueryFrame {
-                index: f.index,
-                stamp_s: f.stamp_s,
-                image: QueryImage::File(f.path),
-            })
-            .collect::<Vec<_>>();
-        (
-            c.camera,
-            c.body_from_camera,
-            queries,
-            dataset::read_ground_truth(gt_path).context("the ground truth")?,
-        )
-    } else if let Some(dir) = &seq.tum {
-        let cam_path = seq.camera.as_ref().context("--tum needs --camera FILE")?;
-        let camera = Camera::load(cam_path).context("the camera")?;
-        let tum = dataset::tum_sequence(dir).context("the TUM folder")?;
-        let gt = match &seq.gt {
-            Some(p) => dataset::read_ground_truth(p).context("the ground truth")?,
-            None => tum
-                .ground_truth
-                .clone()
-                .context("the TUM folder has no groundtruth.txt (or give --gt)")?,
-        };
-        let queries = seq
-            .frames
-            .select(&tum.rgb)
-            .into_iter()
-            .map(|f| QueryFrame {
-                index: f.index,
-                stamp_s: f.stamp_s,
-                image: QueryImage::File(f.path),
-            })
-            .collect::<Vec<_>>();
-        // TUM's ground truth is the colour camera itself.
-        (camera, Pose3::identity(), queries, gt)
-    } else if seq.bag.is_some() {
-        let gt_path = seq
-            .gt
-            .as_ref()
-            .context("--bag needs --gt FILE (of its body frame)")?;
-        let opened = recording::open(&seq.recording()?, &seq.frames).context("opening the bag")?;
-        progress.finishing("reading the bag");
-        progress.start(Some(opened.selected as u64));
-        let mut queries = Vec::new();
-        // The tracked picture of each frame (left or colour) is the query.
-        for item in opened.read() {
-            if let recording::Item::Frame(f) = item.context("reading the bag")? {
-                queries.push(QueryFrame {
-                    index: f.index,
-                    stamp_s: f.stamp_s,
-                    image: QueryImage::Read(f.image),
-                });
-            }
-            progress.frame(None);
-        }
-        progress.done();
-        (
-            opened.camera().clone(),
-            opened.body_from_camera,
-            queries,
-            dataset::read_ground_truth(gt_path).context("the ground truth")?,
-        )
-    } else {
-        bail!("give a sequence: --euroc DIR --gt FILE --cam cam1, --tum DIR --camera FILE, or --bag PATH --gt FILE");
-    };
+    let (camera, body_from_camera, queries, gt) = read_queries(seq, cam, progress)?;
     let queries: Vec<QueryFrame> = if exclude_map_frames {
         queries
             .into_iter()
@@ -301,30 +227,15 @@ pub fn evaluate(
     let relocalizer = Arc::new(Relocalizer::new(map.clone(), options));
     let camera_from_body = body_from_camera.inverse();
 
-    // Images are read first, so the timing is of localization alone.
-    progress.finishing("reading");
-    progress.start(Some(queries.len() as u64));
-    let images = queries
-        .iter()
-        .map(|q| {
-            progress.frame(None);
-            match &q.image {
-                QueryImage::File(p) => dataset::read_gray(p),
-                QueryImage::Read(g) => Ok(g.clone()),
-            }
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .context("reading a picture")?;
-    progress.done();
     progress.finishing("relocalizing");
     progress.start(Some(queries.len() as u64));
     let started = Instant::now();
     let results: Vec<(usize, reloc::Localization)> = if threads == 1 {
         // In time order, as a drone's pictures arrive: what tracking needs.
         let mut tracker = reloc::Tracker::new(relocalizer.clone(), estimator);
-        let mut all = Vec::with_capacity(images.len());
-        for (i, (image, q)) in images.iter().zip(&queries).enumerate() {
-            let fix = tracker.next(survey::gray(image), &camera, q.stamp_s);
+        let mut all = Vec::with_capacity(queries.len());
+        for (i, q) in queries.iter().enumerate() {
+            let fix = tracker.next(survey::gray(&q.image), &camera, q.stamp_s);
             all.push((i, fix.context("relocalizing")?));
             progress.frame(None);
         }
@@ -340,12 +251,12 @@ pub fn evaluate(
                         let mut done = Vec::new();
                         loop {
                             let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                            if i >= images.len() {
+                            if i >= queries.len() {
                                 return Ok::<_, reloc::RelocError>(done);
                             }
                             done.push((
                                 i,
-                                relocalizer.localize(survey::gray(&images[i]), &camera)?,
+                                relocalizer.localize(survey::gray(&queries[i].image), &camera)?,
                             ));
                             tick.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         }

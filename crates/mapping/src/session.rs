@@ -1,11 +1,10 @@
 //! One mapping session: its options, its input (recorded or live), the SLAM over it, the files
 //! it writes and the summary it returns.
 
+use crate::sequence::RecordedSequence;
 use crate::{bail, Context, MappingError};
-use dataset::FrameSpec;
 use eval::trajectory::{self, Alignment, Options, Relation, Trajectory};
 use geometry::rigid::Pose3;
-use recording::Recording;
 use slam::sequence;
 use slam::{Estimate, Slam, SlamOptions, Tracking};
 use std::fmt::Write as _;
@@ -71,28 +70,14 @@ impl Default for LiveOptions {
 /// What to map and what to write.
 #[derive(Debug, Clone)]
 pub struct SessionOptions {
-    /// A EuRoC MAV folder (the one holding `mav0`).
-    pub euroc: Option<PathBuf>,
-    /// A TUM RGB-D folder (needs `camera`).
-    pub tum: Option<PathBuf>,
-    /// A Tello flight folder, or a Tello's recording (MCAP or rosbag2): monocular.
-    pub tello: Option<PathBuf>,
-    /// The camera's calibration (camera_info YAML).
-    pub camera: Option<PathBuf>,
+    /// The recording (or, with `live`, the topics and ground truth).
+    pub sequence: RecordedSequence,
     /// Monocular: where the metric scale comes from.
     pub scale: slam::scale::Choice,
     /// Monocular: a distance the camera moved between two times, measured by the user.
     pub scale_between: Option<slam::scale::GivenDistance>,
-    /// A ROS 2 bag (folder, .mcap or .db3).
-    pub bag: Option<PathBuf>,
-    /// Topics chosen in the bag or live (default: found).
-    pub topics: bag::TopicChoice,
     /// Live topics instead of a recording.
     pub live: Option<LiveOptions>,
-    /// Ground truth to score against (TUM text, or EuRoC csv); only ever used to score.
-    pub gt: Option<PathBuf>,
-    /// Frames to use.
-    pub frames: FrameSpec,
     /// The map to write.
     pub out: PathBuf,
     /// Every tracked frame's pose, TUM format.
@@ -120,17 +105,10 @@ impl SessionOptions {
     /// the caller sets the input.
     pub fn new(out: &Path, trajectory: &Path) -> SessionOptions {
         SessionOptions {
-            euroc: None,
-            tum: None,
-            tello: None,
-            camera: None,
+            sequence: RecordedSequence::default(),
             scale: slam::scale::Choice::Auto,
             scale_between: None,
-            bag: None,
-            topics: bag::TopicChoice::default(),
             live: None,
-            gt: None,
-            frames: FrameSpec::all(),
             out: out.to_path_buf(),
             trajectory: trajectory.to_path_buf(),
             keyframes: None,
@@ -142,16 +120,6 @@ impl SessionOptions {
             camera_frame: false,
             extend: None,
         }
-    }
-
-    fn chose_topics(&self) -> bool {
-        let t = &self.topics;
-        t.left.is_some()
-            || t.right.is_some()
-            || t.rgb.is_some()
-            || t.depth.is_some()
-            || t.imu.is_some()
-            || t.body_frame.is_some()
     }
 }
 
@@ -172,7 +140,7 @@ fn start_live(
     l: &LiveOptions,
     progress: &dyn SessionProgress,
 ) -> Result<Input, MappingError> {
-    let choice = o.topics.clone();
+    let choice = o.sequence.topics.clone();
     let (topics, imu) = bag::live::topics_for(&choice).map_err(MappingError::msg)?;
     let (live, rx) = bag::live::Live::new(topics.clone(), Some(imu.clone()), choice, l.queue);
     let subscriptions = bag::live::subscriptions(&topics, Some(&imu));
@@ -525,18 +493,6 @@ fn to_trajectory(poses: &[Estimate], body_from_camera: &Pose3) -> Trajectory {
     }
 }
 
-fn ground_truth(
-    recording: &Recording,
-    given: Option<&Path>,
-) -> Result<Option<Trajectory>, MappingError> {
-    match given {
-        Some(p) => dataset::read_ground_truth(p)
-            .map(Some)
-            .with_context(|| format!("reading --gt {}", p.display())),
-        None => Ok(recording::folder_ground_truth(recording)),
-    }
-}
-
 fn ape(gt: &Trajectory, est: &Trajectory) -> Option<trajectory::Evaluation> {
     trajectory::ape(
         gt,
@@ -559,36 +515,13 @@ pub fn run(
     if let Some(l) = &o.live {
         return run_on(start_live(o, l, progress)?, None, o, progress);
     }
-    if o.chose_topics() && o.bag.is_none() {
-        bail!("--left, --right, --rgb, --depth, --imu and --body-frame choose topics of --bag or --ros");
-    }
-    let recording = match (&o.euroc, &o.tum, &o.bag) {
-        _ if let Some(dir) = &o.tello => Recording::Tello {
-            dir: dir.clone(),
-            camera: o.camera.clone(),
-        },
-        (Some(dir), None, None) => Recording::Euroc { dir: dir.clone() },
-        (None, Some(dir), None) => Recording::Tum {
-            dir: dir.clone(),
-            camera: o
-                .camera
-                .clone()
-                .context("--tum needs --camera FILE (camera_info YAML)")?,
-        },
-        (None, None, Some(path)) => Recording::Bag {
-            path: path.clone(),
-            topics: o.topics.clone(),
-        },
-        _ => bail!(
-            "give a sequence: --euroc DIR, --tum DIR --camera FILE, --tello DIR or --bag PATH"
-        ),
-    };
-    let opened = recording::open(&recording, &o.frames)
+    let recording = o.sequence.recording()?;
+    let opened = recording::open(&recording, &o.sequence.frames)
         .with_context(|| format!("opening {}", recording.path().display()))?;
     if opened.selected == 0 {
         bail!("no frames selected");
     }
-    let gt = ground_truth(&recording, o.gt.as_deref())?;
+    let gt = o.sequence.ground_truth(&recording)?;
     run_on(Input::Recorded(Box::new(opened)), gt, o, progress)
 }
 

@@ -83,13 +83,14 @@ impl Recording {
     }
 }
 
-/// A folder frame to read: its index and stamp, its image and the second image's file.
+/// A folder frame to read: its index and stamp, its image and the second image's file (none
+/// for a monocular recording's, or where only the pictures are read).
 #[derive(Debug, Clone)]
 struct Pending {
     index: usize,
     stamp_s: f64,
     image: PathBuf,
-    second: PathBuf,
+    second: Option<PathBuf>,
 }
 
 /// A frame read: the tracked picture and the right picture or the depth.
@@ -218,7 +219,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                         index: f.index,
                         stamp_s: f.stamp_s,
                         image: f.path.clone(),
-                        second: r.path.clone(),
+                        second: Some(r.path.clone()),
                     }),
                     None => skipped.push(f.index),
                 }
@@ -250,42 +251,7 @@ pub fn open(recording: &Recording, frames: &FrameSpec) -> Result<Opened, Recordi
                 source: Source::Folder(pending),
             })
         }
-        Recording::Tum { dir, camera } => {
-            let camera = Camera::load(camera)?;
-            let tum = dataset::tum_sequence(dir)?;
-            let mut pending = Vec::new();
-            let mut skipped = Vec::new();
-            for (f, d) in tum.rgb.iter().zip(&tum.depth) {
-                if !frames.contains(f.index) {
-                    continue;
-                }
-                match d {
-                    Some(d) => pending.push(Pending {
-                        index: f.index,
-                        stamp_s: f.stamp_s,
-                        image: f.path.clone(),
-                        second: d.path.clone(),
-                    }),
-                    None => skipped.push(f.index),
-                }
-            }
-            Ok(Opened {
-                cameras: Cameras::Rgbd {
-                    camera,
-                    depth_per_m: 5000.0,
-                },
-                selected: pending.len() + skipped.len(),
-                skipped,
-                body_from_camera: Pose3::identity(),
-                accelerometer: dataset::accelerometer::tum(dir)
-                    .map(|r| (r, dataset::accelerometer::tum_camera_from_kinect())),
-                accelerometer_note: None,
-                imu: None,
-                tello_state: None,
-                description: format!("TUM RGB-D {}", dir.display()),
-                source: Source::Folder(pending),
-            })
-        }
+        Recording::Tum { dir, camera } => open_tum(dir, camera, frames, true),
         Recording::Tello { dir, camera }
             if dir.is_file() || dir.join("metadata.yaml").is_file() =>
         {
@@ -350,7 +316,7 @@ fn open_tello(
                 index: f.index,
                 stamp_s: f.stamp_s,
                 image: f.path.clone(),
-                second: PathBuf::new(),
+                second: None,
             });
             states.push(*s);
         }
@@ -376,6 +342,64 @@ fn open_tello(
             dir.display(),
             flight.fields.describe()
         ),
+        source: Source::Folder(pending),
+    })
+}
+
+/// Opens a recording for its tracked pictures alone (`reloc eval`'s queries): as [`open`],
+/// but a TUM frame without depth is kept and no depth is read.
+pub fn open_pictures(recording: &Recording, frames: &FrameSpec) -> Result<Opened, RecordingError> {
+    match recording {
+        Recording::Tum { dir, camera } => open_tum(dir, camera, frames, false),
+        _ => open(recording, frames),
+    }
+}
+
+/// A TUM RGB-D folder; frames without depth are skipped when `with_depth`.
+fn open_tum(
+    dir: &Path,
+    camera: &Path,
+    frames: &FrameSpec,
+    with_depth: bool,
+) -> Result<Opened, RecordingError> {
+    let camera = Camera::load(camera)?;
+    let tum = dataset::tum_sequence(dir)?;
+    let mut pending = Vec::new();
+    let mut skipped = Vec::new();
+    for (f, d) in tum.rgb.iter().zip(&tum.depth) {
+        if !frames.contains(f.index) {
+            continue;
+        }
+        match (d, with_depth) {
+            (Some(d), true) => pending.push(Pending {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                image: f.path.clone(),
+                second: Some(d.path.clone()),
+            }),
+            (None, true) => skipped.push(f.index),
+            (_, false) => pending.push(Pending {
+                index: f.index,
+                stamp_s: f.stamp_s,
+                image: f.path.clone(),
+                second: None,
+            }),
+        }
+    }
+    Ok(Opened {
+        cameras: Cameras::Rgbd {
+            camera,
+            depth_per_m: 5000.0,
+        },
+        selected: pending.len() + skipped.len(),
+        skipped,
+        body_from_camera: Pose3::identity(),
+        accelerometer: dataset::accelerometer::tum(dir)
+            .map(|r| (r, dataset::accelerometer::tum_camera_from_kinect())),
+        accelerometer_note: None,
+        imu: None,
+        tello_state: None,
+        description: format!("TUM RGB-D {}", dir.display()),
         source: Source::Folder(pending),
     })
 }
@@ -456,27 +480,26 @@ impl Opened {
         match &self.source {
             Source::Folder(pending) => {
                 let depth = matches!(self.cameras, Cameras::Rgbd { .. });
-                let mono = matches!(self.cameras, Cameras::Mono(_));
                 let skipped = self.skipped.clone();
                 let frames = pending.clone().into_iter().map(move |f| {
                     let image = dataset::read_gray(&f.image)?;
-                    let second = if mono {
-                        LoadedSecond::None
-                    } else if depth {
-                        let d = dataset::read_depth(&f.second)?;
-                        if (d.width, d.height) != (image.width, image.height) {
-                            return Err(RecordingError::Invalid(format!(
-                                "{}: depth is {}x{}, the image {}x{}",
-                                f.second.display(),
-                                d.width,
-                                d.height,
-                                image.width,
-                                image.height
-                            )));
+                    let second = match f.second {
+                        None => LoadedSecond::None,
+                        Some(second) if depth => {
+                            let d = dataset::read_depth(&second)?;
+                            if (d.width, d.height) != (image.width, image.height) {
+                                return Err(RecordingError::Invalid(format!(
+                                    "{}: depth is {}x{}, the image {}x{}",
+                                    second.display(),
+                                    d.width,
+                                    d.height,
+                                    image.width,
+                                    image.height
+                                )));
+                            }
+                            LoadedSecond::Depth(d)
                         }
-                        LoadedSecond::Depth(d)
-                    } else {
-                        LoadedSecond::Right(dataset::read_gray(&f.second)?)
+                        Some(second) => LoadedSecond::Right(dataset::read_gray(&second)?),
                     };
                     Ok(Item::Frame(Loaded {
                         index: f.index,

@@ -80,6 +80,24 @@ pub struct DroneReport {
     pub completed: bool,
 }
 
+/// Every drone's steps as a table: drone, command, reply, seconds, and the failed ones marked.
+pub fn table(reports: &[DroneReport]) -> String {
+    let mut out = format!(
+        "{:<6} {:<24} {:<28} {:>8}\n",
+        "drone", "command", "reply", "seconds"
+    );
+    for r in reports {
+        for s in &r.steps {
+            let mark = if s.ok { "" } else { "  <- failed" };
+            out += &format!(
+                "{:<6} {:<24} {:<28} {:>8.2}{mark}\n",
+                r.id, s.command, s.reply, s.seconds
+            );
+        }
+    }
+    out
+}
+
 /// How a front end shows a mission's progress (a progress bar per drone, a log, nothing).
 pub trait Progress: Send + Sync + 'static {
     /// Drone `id` will take `steps` steps (connecting included).

@@ -54,6 +54,40 @@ pub struct Decoded {
     pub decode_ms_mean: f64,
 }
 
+impl Decoded {
+    /// One line of what decoding `name` found: units, pictures and their size, what was
+    /// skipped, refused or damaged, and the time per unit.
+    pub fn describe(&self, name: &str) -> String {
+        let s = &self.stats;
+        let size = self
+            .pictures
+            .first()
+            .map_or(String::new(), |p| format!(" {}x{}", p.width, p.height));
+        format!(
+            "{name}: {} access units, {} pictures{size}, {} skipped waiting for SPS/PPS, \
+             {} refused, {} damaged, {} stray bytes; decode {:.2} ms per unit",
+            s.units,
+            s.pictures,
+            s.skipped,
+            s.failed,
+            s.damaged,
+            self.skipped_bytes,
+            self.decode_ms_mean
+        )
+    }
+}
+
+/// Decodes the recording at `path`: a datagram capture (`datagrams`), or a raw file, which
+/// has no datagram boundaries and so goes in as one stream where the start codes decide.
+pub fn decode_recording(path: &Path, datagrams: bool) -> Result<Decoded, VideoError> {
+    let chunks = if datagrams {
+        read_datagrams(path)?
+    } else {
+        vec![read_file(path)?]
+    };
+    decode_all(&chunks, datagrams)
+}
+
 /// Decodes `chunks`: datagrams (`datagrams`) or one raw stream.
 pub fn decode_all(chunks: &[Vec<u8>], datagrams: bool) -> Result<Decoded, VideoError> {
     let mut asm = crate::Assembler::new();
@@ -125,6 +159,29 @@ pub struct DecodeBench {
     pub size: (usize, usize),
     /// Pictures decoded over all rounds.
     pub pictures: u64,
+    /// Datagrams per round.
+    pub datagrams: usize,
+    /// Passes over the capture.
+    pub rounds: usize,
+}
+
+impl DecodeBench {
+    /// The benchmark as a table: milliseconds per picture for reassembly and decoding.
+    pub fn table(&self) -> String {
+        let decode = format!("libavcodec decode ({}x{})", self.size.0, self.size.1);
+        format!(
+            "{:<34} {:>12}\n{:<34} {:>12.4}\n{decode:<34} {:>12.3}\n\
+             {} pictures from {} datagrams x {} rounds, one thread\n",
+            "per picture",
+            "ms",
+            "receive-side reassembly",
+            self.assemble_ms,
+            self.decode_ms,
+            self.pictures,
+            self.datagrams,
+            self.rounds
+        )
+    }
 }
 
 /// Times `rounds` passes of `datagrams` through the assembler and the decoder; `tick` after each.
@@ -163,6 +220,8 @@ pub fn bench(
         decode_ms: per(decode_s),
         size,
         pictures,
+        datagrams: datagrams.len(),
+        rounds,
     })
 }
 
