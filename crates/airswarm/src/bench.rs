@@ -29,42 +29,37 @@ pub struct BenchArgs {
 pub enum BenchOnly {
     /// Recording input: a folder against the same recording as ROS 2 bags (both storages),
     /// read alone and mapped (`slam --sequential`), median of --runs.
-    Input {
-        /// A EuRoC folder, or a TUM folder with --camera.
-        #[arg(long, conflicts_with = "tum")]
-        euroc: Option<PathBuf>,
-        #[arg(long)]
-        tum: Option<PathBuf>,
-        #[arg(long)]
-        camera: Option<PathBuf>,
-        /// The same recording as bags (repeat: one per storage).
-        #[arg(long, required = true)]
-        bag: Vec<PathBuf>,
-        #[arg(long, default_value = "all")]
-        frames: dataset::FrameSpec,
-        #[arg(long, default_value_t = 3)]
-        runs: usize,
-    },
+    Input(InputArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InputArgs {
+    /// A EuRoC folder, or a TUM folder with --camera.
+    #[arg(long, conflicts_with = "tum")]
+    euroc: Option<PathBuf>,
+    #[arg(long)]
+    tum: Option<PathBuf>,
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// The same recording as bags (repeat: one per storage).
+    #[arg(long, required = true)]
+    bag: Vec<PathBuf>,
+    #[arg(long, default_value = "all")]
+    frames: dataset::FrameSpec,
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
 }
 
 pub async fn run(args: BenchArgs) -> Result<()> {
-    if let Some(BenchOnly::Input {
-        euroc,
-        tum,
-        camera,
-        bag,
-        frames,
-        runs,
-    }) = args.only
-    {
-        let folder = match (euroc, tum, camera) {
+    if let Some(BenchOnly::Input(a)) = args.only {
+        let folder = match (a.euroc, a.tum, a.camera) {
             (Some(dir), None, _) => recording::Recording::Euroc { dir },
             (None, Some(dir), Some(camera)) => recording::Recording::Tum { dir, camera },
             _ => bail!("give --euroc DIR, or --tum DIR --camera FILE"),
         };
         print!(
             "{}",
-            harness::bench::input_bench(folder, &bag, &frames, runs.max(1))?
+            harness::bench::input_bench(folder, &a.bag, &a.frames, a.runs.max(1))?
         );
         return Ok(());
     }
@@ -81,9 +76,6 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     spin.finish_and_clear();
     println!();
     print!("{}", harness::bench::table(&rows));
-    if let Some(path) = args.json {
-        std::fs::write(&path, serde_json::to_string_pretty(&rows)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
+    crate::flags::write_json(args.json.as_deref(), &rows)?;
     Ok(())
 }

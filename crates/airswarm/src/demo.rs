@@ -86,11 +86,10 @@ pub struct DemoArgs {
     /// `slam --tello` over that recording: no camera but the drones').
     #[arg(long, requires = "vision", value_parser = ["stereo", "tello"])]
     pub mapper: Option<String>,
-    /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (default: the Tello's own). On this
-    /// 2-core machine the station solves 28-29 of its 30 pictures a second per drone for three
-    /// drones; the newest is always solved, the others are counted as skipped.
+    /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (default: the Tello's own); the
+    /// newest picture is always solved, those it overtook are counted as skipped.
     #[arg(long, default_value = TELLO_STREAM)]
-    pub video: String,
+    pub video: sim::camera::VideoOptions,
     /// The video link for --vision.
     #[arg(long, value_enum, default_value = "tello")]
     pub video_link: crate::flags::LinkKind,
@@ -115,7 +114,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     let how = match (&args.map, args.mapper.as_deref()) {
         (Some(m), _) => PriorMap::File(m.clone()),
         (None, Some("tello")) => PriorMap::Tello(harness::maps::SurveyOptions {
-            video: video_options(TELLO_STREAM, &args)?,
+            video: over_link(TELLO_STREAM.parse()?, &args),
             seed: args.seed,
             calm: args.calm,
             bind: IpAddr::V4(args.bind),
@@ -169,7 +168,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
 
 /// The vision pose source these flags ask for, on map `m`.
 fn vision_of(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::DemoVision> {
-    let video = video_options(&args.video, args)?;
+    let video = over_link(args.video, args);
     let latency_ms = args.video_latency_ms.unwrap_or(video.link.latency_ms);
     Ok(harness::demo::DemoVision {
         map: m.to_path_buf(),
@@ -177,10 +176,12 @@ fn vision_of(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::Demo
         latency: Duration::from_secs_f64(latency_ms / 1000.0),
         estimator: args.estimator,
         label: format!(
-            "vision ({}, {:?}, {}, {} link)",
+            "vision ({}, {:?}, {}x{}@{}, {} link)",
             m.display(),
             args.estimator,
-            args.video,
+            video.width,
+            video.height,
+            video.fps,
             format!("{:?}", args.video_link).to_lowercase()
         ),
     })
@@ -200,9 +201,8 @@ fn flight_config(args: &DemoArgs) -> FlightConfig {
     flight
 }
 
-/// A simulated camera streaming `stream` (WIDTHxHEIGHT@FPS) over `--video-link`, seeded.
-fn video_options(stream: &str, args: &DemoArgs) -> Result<sim::camera::VideoOptions> {
-    let mut v = crate::flags::parse_video(stream)?;
-    v.link = args.video_link.link(args.seed);
-    Ok(v)
+/// Camera `v` streaming over `--video-link`, seeded.
+fn over_link(v: sim::camera::VideoOptions, args: &DemoArgs) -> sim::camera::VideoOptions {
+    let link = args.video_link.link(args.seed);
+    sim::camera::VideoOptions { link, ..v }
 }

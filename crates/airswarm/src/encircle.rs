@@ -11,9 +11,10 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use encircle::target::Behaviour;
-use encircle::{Outcome, Scenario};
+use encircle::Scenario;
 use harness::encircle_lockstep as lockstep;
-use harness::encircle_report::{table, EncircleSummary, VISION_POSE_AGE_S};
+use harness::encircle_report::VISION_POSE_AGE_S;
+use harness::encircle_report::{table, EncircleFlight, EncircleSummary, VisionFlight};
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -79,7 +80,7 @@ pub struct EncircleArgs {
     pub map: Option<PathBuf>,
     /// With --vision: the pursuers' cameras, WIDTHxHEIGHT@FPS.
     #[arg(long, default_value = "480x360@15", requires = "vision")]
-    pub video: String,
+    pub video: sim::camera::VideoOptions,
 }
 
 impl EncircleArgs {
@@ -127,29 +128,49 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
-    let sc = args.scenario(args.seed);
+    let mut sc = args.scenario(args.seed);
     sc.validate()?;
-    let mode = if args.lockstep {
-        "lockstep simulator (virtual time)"
-    } else if args.vision {
-        "UDP simulator (real time), pursuers on vision"
-    } else {
-        "UDP simulator (real time)"
+    let how = match (args.lockstep, args.vision) {
+        (true, _) => EncircleFlight::Lockstep,
+        (false, false) => EncircleFlight::Udp {
+            bind: args.bind,
+            station: args.station,
+        },
+        (false, true) => EncircleFlight::Vision(VisionFlight {
+            map: args.map.clone(),
+            report: &args.report,
+            video: sim::camera::VideoOptions {
+                link: sim::camera::VideoLink::tello(),
+                ..args.video
+            },
+            bind: args.bind,
+            station: args.station,
+        }),
     };
     println!(
         "encircle: {} pursuers, target {:?}, {} s, \
-         ranges at {} Hz with {} m noise and {} dropout; {mode}",
+         ranges at {} Hz with {} m noise and {} dropout; {}",
         sc.pursuers,
         args.target,
         sc.duration_s,
         sc.range.rate_hz,
         sc.range.noise_m,
-        sc.range.dropout
+        sc.range.dropout,
+        how.mode()
     );
-    let mut sc = sc;
-    let ((outcome, send_errors), vision) = fly(&args, &mut sc).await?;
+    let bar = crate::progress::counter(sc.duration_s.ceil() as u64, "encircling (s)");
+    let (shown, duration_s) = (bar.clone(), sc.duration_s);
+    let at = move |f: f64| shown.set_position((f * duration_s) as u64);
+    let slam = crate::progress::Bar::new("slam");
+    let flown = harness::encircle_report::fly(&how, &mut sc, &slam, at).await?;
+    bar.finish_and_clear();
+    if let Some(v) = &flown.vision {
+        print!("\n{}", harness::encircle_report::vision_table(v));
+    }
+    let outcome = flown.outcome;
     let wall_s = wall.elapsed().as_secs_f64();
-    let summary = EncircleSummary::new(mode, &sc, &outcome, send_errors, vision.as_deref(), wall_s);
+    let (mode, sent) = (how.mode(), flown.rc_send_errors);
+    let summary = EncircleSummary::new(mode, &sc, &outcome, sent, flown.vision.as_deref(), wall_s);
     harness::encircle_report::write_report(&args.report, &summary, &outcome)?;
     print!("{}", table([(args.seed, &outcome)]));
     for e in &outcome.events {
@@ -172,39 +193,4 @@ pub async fn run(args: EncircleArgs) -> Result<()> {
         bail!("the pursuers never encircled the target");
     }
     Ok(())
-}
-
-/// Flies the scenario as the flags say: in virtual time, over UDP, or over UDP on vision (then
-/// with the pursuers' vision figures).
-async fn fly(
-    args: &EncircleArgs,
-    sc: &mut Scenario,
-) -> Result<((Outcome, u64), Option<Vec<harness::vision::VisionScore>>)> {
-    if args.lockstep {
-        return Ok(((lockstep::fly(sc)?, 0), None));
-    }
-    let bar = crate::progress::counter(sc.duration_s.ceil() as u64, "encircling (s)");
-    let (shown, duration_s) = (bar.clone(), sc.duration_s);
-    let at = move |f: f64| shown.set_position((f * duration_s) as u64);
-    if !args.vision {
-        let r = harness::encircle_udp::fly_over_udp(sc, args.bind, args.station, at).await?;
-        bar.finish_and_clear();
-        return Ok((r, None));
-    }
-    let mut video = crate::flags::parse_video(&args.video)?;
-    video.link = sim::camera::VideoLink::tello();
-    let how = harness::encircle_report::VisionFlight {
-        map: args.map.clone(),
-        report: &args.report,
-        video,
-        bind: args.bind,
-        station: args.station,
-    };
-    let (r, v) =
-        harness::encircle_report::fly_on_vision(&how, sc, &crate::progress::Bar::new("slam"), at)
-            .await?;
-    bar.finish_and_clear();
-    println!();
-    print!("{}", harness::encircle_report::vision_table(&v));
-    Ok((r, Some(v)))
 }

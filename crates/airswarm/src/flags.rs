@@ -187,37 +187,6 @@ impl LinkKind {
     }
 }
 
-/// `WxH` as numbers.
-pub fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let (w, h) = s
-        .split_once('x')
-        .ok_or_else(|| anyhow::anyhow!("size {s:?}: expected WIDTHxHEIGHT"))?;
-    let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
-    if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 {
-        anyhow::bail!("size {s:?}: even, at least 16x16");
-    }
-    Ok((w, h))
-}
-
-/// `WIDTHxHEIGHT@FPS`.
-pub fn parse_video(s: &str) -> Result<sim::camera::VideoOptions> {
-    let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
-    let (w, h) = parse_size(size)?;
-    let fps: u32 = fps
-        .parse()
-        .map_err(|e| anyhow::anyhow!("video {s:?}: frame rate: {e}"))?;
-    if !(1..=60).contains(&fps) {
-        anyhow::bail!("video {s:?}: 1 to 60 frames a second");
-    }
-    Ok(sim::camera::VideoOptions {
-        width: w as u32,
-        height: h as u32,
-        fps,
-        stamp: false,
-        link: sim::camera::VideoLink::IDEAL,
-    })
-}
-
 /// Four values `x,y,z,yaw` (a gain per axis).
 pub fn parse_axes(s: &str) -> Result<[f64; 4]> {
     let v: Vec<f64> = s
@@ -226,4 +195,14 @@ pub fn parse_axes(s: &str) -> Result<[f64; 4]> {
         .collect::<Result<_, _>>()?;
     v.try_into()
         .map_err(|v: Vec<f64>| anyhow::anyhow!("four values x,y,z,yaw, not {}", v.len()))
+}
+
+/// Writes `value` as JSON to `path`, when one is given (the `--json FILE` of the tables).
+pub fn write_json(path: Option<&std::path::Path>, value: &impl serde::Serialize) -> Result<()> {
+    if let Some(path) = path {
+        let text = serde_json::to_string_pretty(value)?;
+        std::fs::write(path, text)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+    }
+    Ok(())
 }

@@ -2,7 +2,7 @@
 //! With `--config` each drone sits behind a bridge whose stats port is `stats_port` on the
 //! drone's configured address.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -24,8 +24,8 @@ pub struct LatencyArgs {
     /// to decoded picture.
     #[arg(long)]
     pub video: bool,
-    #[arg(long, default_value = "960x720")]
-    pub video_size: String,
+    #[arg(long, default_value = "960x720", value_parser = sim::camera::parse_size)]
+    pub video_size: (u32, u32),
     #[arg(long, default_value_t = 30)]
     pub fps: u32,
     /// Pictures measured (after 15 to warm up).
@@ -37,11 +37,11 @@ pub struct LatencyArgs {
 }
 
 pub async fn run(args: LatencyArgs) -> Result<()> {
-    let (text, json) = if args.video {
-        let (w, h) = crate::flags::parse_size(&args.video_size)?;
+    if args.video {
+        let (w, h) = args.video_size;
         let opts = harness::latency::VideoLatencyOptions {
-            width: w as u32,
-            height: h as u32,
+            width: w,
+            height: h,
             fps: args.fps,
             frames: args.frames,
             link: args.video_link.link(0),
@@ -49,27 +49,23 @@ pub async fn run(args: LatencyArgs) -> Result<()> {
         let bar = crate::progress::counter((args.frames + 15) as u64, "pictures");
         let t = harness::latency::video_table(&opts, &|| bar.inc(1)).await?;
         bar.finish_and_clear();
-        (t.table(), serde_json::to_string_pretty(&t)?)
-    } else {
-        let config = args
-            .config
-            .as_deref()
-            .map(config::SwarmConfig::load)
-            .transpose()?;
-        let drones = config.as_ref().map_or(1, |c| c.drones.len());
-        let opts = harness::latency::LinkLatencyOptions {
-            config,
-            commands: args.commands,
-            stats_port: args.stats_port,
-        };
-        let bar = crate::progress::counter((drones * args.commands) as u64, "commands");
-        let t = harness::latency::link_table(&opts, &|| bar.inc(1)).await?;
-        bar.finish_and_clear();
-        (t.table(), serde_json::to_string_pretty(&t)?)
-    };
-    print!("{text}");
-    if let Some(path) = &args.json {
-        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+        print!("{}", t.table());
+        return crate::flags::write_json(args.json.as_deref(), &t);
     }
-    Ok(())
+    let config = args
+        .config
+        .as_deref()
+        .map(config::SwarmConfig::load)
+        .transpose()?;
+    let drones = config.as_ref().map_or(1, |c| c.drones.len());
+    let opts = harness::latency::LinkLatencyOptions {
+        config,
+        commands: args.commands,
+        stats_port: args.stats_port,
+    };
+    let bar = crate::progress::counter((drones * args.commands) as u64, "commands");
+    let t = harness::latency::link_table(&opts, &|| bar.inc(1)).await?;
+    bar.finish_and_clear();
+    print!("{}", t.table());
+    crate::flags::write_json(args.json.as_deref(), &t)
 }

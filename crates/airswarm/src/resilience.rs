@@ -1,6 +1,6 @@
 //! `airswarm resilience`: the flags of [`harness::resilience`], its progress and its table.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
@@ -67,9 +67,6 @@ pub async fn run(args: ResilienceArgs) -> Result<()> {
     bar.finish_and_clear();
     println!();
     print!("{}", harness::resilience::table(&results));
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&results)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
+    crate::flags::write_json(args.json.as_deref(), &results)?;
     Ok(())
 }

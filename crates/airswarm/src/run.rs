@@ -79,19 +79,8 @@ pub async fn run(args: RunArgs) -> Result<()> {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
-            let mut r = Ok(());
-            for (n, line) in text.lines().enumerate() {
-                if let Err(e) = runner.line(line, &mut say).await {
-                    r = Err(anyhow::Error::from(e).context(format!(
-                        "{}:{}: {}",
-                        path.display(),
-                        n + 1,
-                        line.trim()
-                    )));
-                    break;
-                }
-            }
-            r
+            let r = runner.script(&text, &mut say).await;
+            r.with_context(|| path.display().to_string())
         }
         None => {
             let mut lines = tokio::io::BufReader::new(tokio::io::stdin()).lines();

@@ -38,7 +38,7 @@ pub struct SimArgs {
     /// Stream rendered H.264 after `streamon`, as WIDTHxHEIGHT@FPS (the Tello's: 960x720@30);
     /// the room's photographs come from scripts/textures.
     #[arg(long)]
-    pub video: Option<String>,
+    pub video: Option<sim::camera::VideoOptions>,
     /// The video link.
     #[arg(long, value_enum, default_value = "ideal")]
     pub video_link: crate::flags::LinkKind,
@@ -87,11 +87,7 @@ impl SimArgs {
             sdks: self.sdk.clone(),
             latch_first_client: self.latch_first_client,
             watchdog_s: self.watchdog_s,
-            video: self
-                .video
-                .as_deref()
-                .map(crate::flags::parse_video)
-                .transpose()?,
+            video: self.video,
             ..Default::default()
         };
         if let Some(v) = &mut o.video {
@@ -110,10 +106,7 @@ impl SimArgs {
             o.dynamics.disturbance = None;
         }
         if let Some(path) = &self.response {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            o.dynamics.response = identify::Response::from_toml(&text)
-                .with_context(|| format!("{}: not a response model", path.display()))?;
+            o.dynamics.response = identify::Response::load(path)?;
         }
         if let Some(path) = &self.config {
             let cfg = config::SwarmConfig::load(path)?;
@@ -122,29 +115,27 @@ impl SimArgs {
             o.replies = cfg.sim.replies;
             o.state = cfg.sim.state;
         }
-        let link = |loss: f64| faults::FaultProfile {
-            loss,
-            delay_ms: self.delay_ms,
-            jitter_ms: self.jitter_ms,
-            ..Default::default()
-        };
         if self.command_loss > 0.0 {
             o.commands.loss = self.command_loss;
         }
-        if self.reply_loss > 0.0
-            || self.delay_ms > 0.0
-            || self.jitter_ms > 0.0
-            || self.duplicate > 0.0
-        {
-            o.replies = faults::FaultProfile {
-                duplicate: self.duplicate,
-                ..link(self.reply_loss)
-            };
-            o.state = faults::FaultProfile {
+        let link = [
+            self.reply_loss,
+            self.delay_ms,
+            self.jitter_ms,
+            self.duplicate,
+        ];
+        if link.iter().any(|v| *v > 0.0) {
+            let delayed = faults::FaultProfile {
                 delay_ms: self.delay_ms,
                 jitter_ms: self.jitter_ms,
                 ..Default::default()
             };
+            o.replies = faults::FaultProfile {
+                loss: self.reply_loss,
+                duplicate: self.duplicate,
+                ..delayed.clone()
+            };
+            o.state = delayed;
         }
         Ok(o)
     }
@@ -153,13 +144,7 @@ impl SimArgs {
 pub async fn run(args: SimArgs) -> Result<()> {
     let opts = args.options()?;
     let mut fleet = sim::Fleet::start(opts.clone()).await?;
-    for (k, a) in fleet.addresses().iter().enumerate() {
-        if k < opts.drones {
-            println!("drone {} listening on {a} (SDK {})", k + 1, opts.sdk_of(k));
-        } else {
-            println!("drone {} listening on {a} (Anafi, ARSDK)", k + 1);
-        }
-    }
+    print!("{}", fleet.describe(&opts));
     if let Some(t) = args.truth {
         let at = fleet.serve_truth(t).await?;
         println!("true poses on {at}");

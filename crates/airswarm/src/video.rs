@@ -51,8 +51,8 @@ pub struct DecodeArgs {
 
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    #[arg(long, default_value = "960x720")]
-    size: String,
+    #[arg(long, default_value = "960x720", value_parser = sim::camera::parse_size)]
+    size: (u32, u32),
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     x: f64,
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
@@ -78,7 +78,7 @@ pub fn run(args: VideoArgs) -> Result<()> {
         }
         VideoAction::Stereo(sweep) => stereo(&sweep),
         VideoAction::Render(r) => {
-            let (w, h) = crate::flags::parse_size(&r.size)?;
+            let (w, h) = r.size;
             let pose = geometry::Pose::new(r.x, r.y, r.z, r.yaw_deg.to_radians());
             let v = harness::camera_view::render(w, h, &pose)?;
             let p = &v.picture;
@@ -99,8 +99,8 @@ pub struct StereoArgs {
     #[arg(long, default_value_t = 20)]
     pub rate_hz: u32,
     /// Each camera's size (a RealSense D455's: 848x480).
-    #[arg(long, default_value = "848x480")]
-    pub size: String,
+    #[arg(long, default_value = "848x480", value_parser = sim::camera::parse_size)]
+    pub size: (u32, u32),
     /// Horizontal field of view of each (rectified, undistorted) camera.
     #[arg(long, default_value_t = 90.0)]
     pub hfov_deg: f64,
@@ -138,13 +138,13 @@ fn decode(d: &DecodeArgs) -> Result<()> {
 
 /// Writes `sweep` through [`harness::stereo::write`], with a progress bar.
 pub fn stereo(sweep: &StereoArgs) -> Result<()> {
-    let (width, height) = crate::flags::parse_size(&sweep.size)?;
+    let (width, height) = sweep.size;
     let o = harness::stereo::StereoSweep {
         out: sweep.out.clone(),
         frames: sweep.frames,
         rate_hz: sweep.rate_hz,
-        width,
-        height,
+        width: width as usize,
+        height: height as usize,
         hfov_deg: sweep.hfov_deg,
         baseline_m: sweep.baseline_m,
         radius_m: sweep.radius_m,

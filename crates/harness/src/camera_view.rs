@@ -31,9 +31,9 @@ impl std::fmt::Display for CameraView {
 
 /// Renders the room from the Tello's camera scaled to `width` x `height` at `pose`, ten times
 /// each for the render and for the encode.
-pub fn render(width: usize, height: usize, pose: &geometry::Pose) -> Result<CameraView> {
+pub fn render(width: u32, height: u32, pose: &geometry::Pose) -> Result<CameraView> {
     let scene = scene::Scene::room(&scene::texture_dir()).context("the room")?;
-    let rays = scene::Rays::new(camera::Camera::tello().scaled(width as u32, height as u32));
+    let rays = scene::Rays::new(camera::Camera::tello().scaled(width, height));
     let rounds = 10;
     let t = std::time::Instant::now();
     let mut pic = None;

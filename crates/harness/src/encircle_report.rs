@@ -88,6 +88,68 @@ pub fn write_sweep(dir: &Path, runs: &[(u64, Outcome)]) -> Result<()> {
     std::fs::write(dir.join("sweep.json"), json).context("writing sweep.json")
 }
 
+/// How the case study is flown.
+pub enum EncircleFlight<'a> {
+    /// In the simulator's virtual time: faster than real time and exactly repeatable.
+    Lockstep,
+    /// Over UDP through the driver, in real time; drone k binds `bind` + k - 1.
+    Udp {
+        /// The first drone's address.
+        bind: Ipv4Addr,
+        /// The station's address.
+        station: IpAddr,
+    },
+    /// Over UDP, the pursuers on their own relocalized video.
+    Vision(VisionFlight<'a>),
+}
+
+impl EncircleFlight<'_> {
+    /// How it is flown, in words, for the report.
+    pub fn mode(&self) -> &'static str {
+        match self {
+            EncircleFlight::Lockstep => "lockstep simulator (virtual time)",
+            EncircleFlight::Udp { .. } => "UDP simulator (real time)",
+            EncircleFlight::Vision(_) => "UDP simulator (real time), pursuers on vision",
+        }
+    }
+}
+
+/// What a flight of the case study gave.
+pub struct Flown {
+    /// The outcome and its scores.
+    pub outcome: Outcome,
+    /// Stick commands that could not be sent.
+    pub rc_send_errors: u64,
+    /// Each pursuer's vision figures, when they flew on vision.
+    pub vision: Option<Vec<crate::vision::VisionScore>>,
+}
+
+/// Flies `sc` as `how` says; `flown` hears the share of a real-time run done (the vision
+/// flight may lower the room's ceiling to where the map holds, hence `&mut`).
+pub async fn fly(
+    how: &EncircleFlight<'_>,
+    sc: &mut Scenario,
+    progress: &dyn mapping::session::SessionProgress,
+    flown: impl Fn(f64) + Send + 'static,
+) -> Result<Flown> {
+    let ((outcome, rc_send_errors), vision) = match how {
+        EncircleFlight::Lockstep => ((crate::encircle_lockstep::fly(sc)?, 0), None),
+        EncircleFlight::Udp { bind, station } => (
+            crate::encircle_udp::fly_over_udp(sc, *bind, *station, flown).await?,
+            None,
+        ),
+        EncircleFlight::Vision(v) => {
+            let (r, scores) = fly_on_vision(v, sc, progress, flown).await?;
+            (r, Some(scores))
+        }
+    };
+    Ok(Flown {
+        outcome,
+        rc_send_errors,
+        vision,
+    })
+}
+
 /// How the pursuers fly on vision.
 pub struct VisionFlight<'a> {
     /// The map (`None`: the room is mapped into `report/map` first).

@@ -72,6 +72,9 @@ pub enum HarnessError {
     /// A flight step failed.
     #[error(transparent)]
     Flight(#[from] flight::FlightError),
+    /// The case study's scenario or take-off failed.
+    #[error(transparent)]
+    Encircle(#[from] encircle::EncircleError),
     /// A drone refused or did not answer.
     #[error(transparent)]
     Drone(#[from] drone::DroneError),

@@ -231,6 +231,17 @@ impl Response {
         toml::to_string(self).map_err(|e| IdentifyError::Model(e.to_string()))
     }
 
+    /// A model from its TOML file (as `airswarm calibrate --out` writes it).
+    pub fn load(path: &std::path::Path) -> Result<Response, IdentifyError> {
+        let text = std::fs::read_to_string(path).map_err(|source| IdentifyError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Response::from_toml(&text).map_err(|e| {
+            IdentifyError::Model(format!("{}: not a response model: {e}", path.display()))
+        })
+    }
+
     /// A model from its TOML; without a `[vertical]` table it takes
     /// [`Response::ASSUMED_VERTICAL`].
     pub fn from_toml(text: &str) -> Result<Response, IdentifyError> {

@@ -44,6 +44,44 @@ impl Default for VideoOptions {
     }
 }
 
+/// A picture size `WIDTHxHEIGHT`: even, at least 16x16 (what the encoder takes).
+pub fn parse_size(s: &str) -> Result<(u32, u32), crate::SimError> {
+    let bad = |why: &str| crate::SimError::Video(format!("size {s:?}: {why}"));
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| bad("expected WIDTHxHEIGHT"))?;
+    let (Ok(w), Ok(h)) = (w.parse::<u32>(), h.parse::<u32>()) else {
+        return Err(bad("expected WIDTHxHEIGHT in pixels"));
+    };
+    if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 {
+        return Err(bad("even, at least 16x16"));
+    }
+    Ok((w, h))
+}
+
+impl std::str::FromStr for VideoOptions {
+    type Err = crate::SimError;
+
+    /// `WIDTHxHEIGHT@FPS` (`@30` when left out), over the ideal link.
+    fn from_str(s: &str) -> Result<VideoOptions, crate::SimError> {
+        let (size, fps) = s.split_once('@').unwrap_or((s, "30"));
+        let (width, height) = parse_size(size)?;
+        let fps = match fps.parse::<u32>() {
+            Ok(f) if (1..=60).contains(&f) => f,
+            _ => {
+                let why = format!("video {s:?}: 1 to 60 frames a second");
+                return Err(crate::SimError::Video(why));
+            }
+        };
+        Ok(VideoOptions {
+            width,
+            height,
+            fps,
+            ..VideoOptions::default()
+        })
+    }
+}
+
 /// What happens to the pictures between the lens and the station.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VideoLink {

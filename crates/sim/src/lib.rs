@@ -312,6 +312,21 @@ impl Fleet {
         self.epoch
     }
 
+    /// One line per drone: where it listens and what it speaks (`opts`, the options it was
+    /// started with).
+    pub fn describe(&self, opts: &FleetOptions) -> String {
+        let mut out = String::new();
+        for (k, a) in self.addresses.iter().enumerate() {
+            let speaks = if k < opts.drones {
+                format!("SDK {}", opts.sdk_of(k))
+            } else {
+                "Anafi, ARSDK".to_string()
+            };
+            out += &format!("drone {} listening on {a} ({speaks})\n", k + 1);
+        }
+        out
+    }
+
     /// The command address of each drone, in order (drone 1 first).
     pub fn addresses(&self) -> &[SocketAddr] {
         &self.addresses

@@ -231,6 +231,25 @@ impl Mission {
         }
     }
 
+    /// Runs every line of `script` in order, stopping at the first that fails (its number and
+    /// text in the error).
+    pub async fn script(
+        &mut self,
+        script: &str,
+        say: &mut impl FnMut(String),
+    ) -> Result<(), SwarmError> {
+        for (n, line) in script.lines().enumerate() {
+            if let Err(e) = self.line(line, say).await {
+                return Err(SwarmError::Line {
+                    line: n + 1,
+                    text: line.trim().to_string(),
+                    source: Box::new(e),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Executes one command; progress goes to `say`. Waits for what the command waits for
     /// (arrival, the trajectories' end, `wait`).
     pub async fn execute(

@@ -65,6 +65,16 @@ pub enum SwarmError {
     /// The flight refused or failed a command.
     #[error(transparent)]
     Flight(#[from] flight::FlightError),
+    /// A line of a script failed; nothing after it ran.
+    #[error("{line}: {text}: {source}")]
+    Line {
+        /// The line's number, from 1.
+        line: usize,
+        /// The line, trimmed.
+        text: String,
+        /// Why it failed.
+        source: Box<SwarmError>,
+    },
     /// A mission file that could not be read or is not a valid mission.
     #[error("{path}: {why}")]
     MissionFile {
