@@ -6,7 +6,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
-use swarm::sdk_mission::{Progress, SdkMission};
+use swarm::sdk_mission::{MissionProgress, SdkMission};
 
 struct Bars {
     all: MultiProgress,
@@ -23,7 +23,7 @@ impl Bars {
     }
 }
 
-impl Progress for Bars {
+impl MissionProgress for Bars {
     fn begin(&self, id: &str, steps: usize) {
         let bar = self.all.add(ProgressBar::new(steps as u64));
         bar.set_style(self.style.clone());

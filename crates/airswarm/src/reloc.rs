@@ -15,11 +15,11 @@ pub struct RelocArgs {
 #[derive(Subcommand, Debug)]
 pub enum RelocAction {
     /// Relocalize each selected image against a map and score the result against ground truth.
-    Eval(Box<EvalArgs>),
+    Eval(Box<RelocEvalArgs>),
 }
 
 #[derive(Args, Debug)]
-pub struct EvalArgs {
+pub struct RelocEvalArgs {
     #[arg(long)]
     map: PathBuf,
     #[command(flatten)]

@@ -111,7 +111,7 @@ pub enum FrameError {
 
 /// One frame.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Frame {
+pub struct ArsdkFrame {
     /// How the frame is carried.
     pub data_type: DataType,
     /// The buffer it travels on (see [`BufferId`]).
@@ -123,10 +123,10 @@ pub struct Frame {
     pub payload: Vec<u8>,
 }
 
-impl Frame {
+impl ArsdkFrame {
     /// The acknowledgement of this frame (sent with ack), numbered `seq` in the ack buffer.
-    pub fn ack(&self, seq: u8) -> Frame {
-        Frame {
+    pub fn ack(&self, seq: u8) -> ArsdkFrame {
+        ArsdkFrame {
             data_type: DataType::Ack,
             buffer: self.buffer.wrapping_add(BufferId::ACK_OFFSET),
             seq,
@@ -152,7 +152,7 @@ impl Frame {
     }
 }
 
-/// Appends one frame to `out` without building a [`Frame`] first.
+/// Appends one frame to `out` without building a [`ArsdkFrame`] first.
 pub fn encode_into(
     data_type: DataType,
     buffer: u8,
@@ -191,14 +191,14 @@ fn acknowledged(buffer: u8, payload: &[u8]) -> Result<(u8, u8), FrameError> {
 }
 
 impl FrameRef<'_> {
-    /// As [`Frame::acknowledges`], without copying the payload.
+    /// As [`ArsdkFrame::acknowledges`], without copying the payload.
     pub fn acknowledges(&self) -> Result<(u8, u8), FrameError> {
         acknowledged(self.buffer, self.payload)
     }
 
     /// An owned copy of this frame.
-    pub fn to_frame(&self) -> Frame {
-        Frame {
+    pub fn to_frame(&self) -> ArsdkFrame {
+        ArsdkFrame {
             data_type: self.data_type,
             buffer: self.buffer,
             seq: self.seq,
@@ -209,8 +209,8 @@ impl FrameRef<'_> {
 
 /// The frames of one datagram, in order. A malformed frame ends the iteration with its error
 /// (its length cannot be trusted, so nothing after it can be found).
-pub fn frames(datagram: &[u8]) -> Frames<'_> {
-    Frames {
+pub fn frames(datagram: &[u8]) -> ArsdkFrames<'_> {
+    ArsdkFrames {
         data: datagram,
         offset: 0,
         failed: false,
@@ -219,13 +219,13 @@ pub fn frames(datagram: &[u8]) -> Frames<'_> {
 
 /// The frames of one datagram, from [`frames`]: each a [`FrameRef`], or the error that ends
 /// them.
-pub struct Frames<'a> {
+pub struct ArsdkFrames<'a> {
     data: &'a [u8],
     offset: usize,
     failed: bool,
 }
 
-impl<'a> Iterator for Frames<'a> {
+impl<'a> Iterator for ArsdkFrames<'a> {
     type Item = Result<FrameRef<'a>, FrameError>;
 
     fn next(&mut self) -> Option<Self::Item> {
@@ -299,7 +299,7 @@ mod tests {
 
     #[test]
     fn a_frame_has_a_seven_byte_header_with_its_whole_size() {
-        let f = Frame {
+        let f = ArsdkFrame {
             data_type: DataType::WithAck,
             buffer: BufferId::C2D_ACK,
             seq: 7,

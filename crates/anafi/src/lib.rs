@@ -19,6 +19,6 @@ pub mod generated;
 pub mod handshake;
 pub mod message;
 
-pub use frame::{BufferId, DataType, Frame, FrameError};
+pub use frame::{ArsdkFrame, BufferId, DataType, FrameError};
 pub use generated::*;
 pub use message::{DecodeError, Message, MessageId};

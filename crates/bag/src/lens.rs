@@ -9,8 +9,8 @@ use nalgebra::{Matrix3, Vector3};
 
 /// How a stream's pictures are turned into the tracked camera's.
 #[derive(Debug, Clone)]
-pub struct Lens {
-    /// The camera tracked (the pictures after [`Lens::apply`]).
+pub struct Rectifier {
+    /// The camera tracked (the pictures after [`Rectifier::apply`]).
     pub camera: Camera,
     /// `R_out_raw`: the rotation from the message frame's camera to the tracked one (the
     /// rectification `R` when the pictures are rectified, else identity).
@@ -52,10 +52,10 @@ fn distort(model: &str, d: &[f64], x: f64, y: f64) -> (f64, f64) {
     }
 }
 
-impl Lens {
+impl Rectifier {
     /// The tracked camera for `info`; `rectified` when the topic's pictures are already
     /// rectified (`image_rect*`).
-    pub fn new(info: &CameraInfo, name: &str, rectified: bool) -> Result<Lens, String> {
+    pub fn new(info: &CameraInfo, name: &str, rectified: bool) -> Result<Rectifier, String> {
         let (w, h) = (info.width, info.height);
         if w == 0 || h == 0 {
             return Err(format!("camera_info is {w}x{h}"));
@@ -99,7 +99,7 @@ impl Lens {
             if !valid(fx, fy) {
                 return Err("camera_info's K and P have no positive focal length".into());
             }
-            return Ok(Lens {
+            return Ok(Rectifier {
                 camera: pinhole(fx, fy, cx, cy, [0.0; 5]),
                 out_from_raw: if valid(p[0], p[1]) {
                     r
@@ -133,7 +133,7 @@ impl Lens {
         };
         if plumb {
             let c = |i: usize| d.get(i).copied().unwrap_or(0.0);
-            return Ok(Lens {
+            return Ok(Rectifier {
                 camera: pinhole(
                     info.k[0],
                     info.k[4],
@@ -169,7 +169,7 @@ impl Lens {
                 remap.push((sx as f32, sy as f32));
             }
         }
-        Ok(Lens {
+        Ok(Rectifier {
             camera: pinhole(fx, fy, cx, cy, [0.0; 5]),
             out_from_raw: r,
             remap: Some(remap),
@@ -232,14 +232,14 @@ mod tests {
 
     #[test]
     fn plumb_bob_is_tracked_as_it_is_and_rectified_topics_take_p() {
-        let l = Lens::new(
+        let l = Rectifier::new(
             &info("plumb_bob", vec![0.1, 0.01, 0.0, 0.0, 0.0]),
             "c",
             false,
         )
         .unwrap();
         assert_eq!((l.camera.fx, l.camera.distortion[0]), (50.0, 0.1));
-        let l = Lens::new(
+        let l = Rectifier::new(
             &info("plumb_bob", vec![0.1, 0.01, 0.0, 0.0, 0.0]),
             "c",
             true,
@@ -253,7 +253,8 @@ mod tests {
 
     #[test]
     fn an_equidistant_lens_is_rectified_into_p() {
-        let l = Lens::new(&info("equidistant", vec![0.05, 0.0, 0.0, 0.0]), "c", false).unwrap();
+        let l =
+            Rectifier::new(&info("equidistant", vec![0.05, 0.0, 0.0, 0.0]), "c", false).unwrap();
         assert_eq!((l.camera.fx, l.camera.distortion), (40.0, [0.0; 5]));
         // The output's principal point samples the input's.
         let (sx, sy) = l.remap.as_ref().unwrap()[22 * 64 + 30];
@@ -265,6 +266,6 @@ mod tests {
         };
         let out = l.apply(img);
         assert_eq!(out.data[22 * 64 + 30], 32);
-        assert!(Lens::new(&info("fisheye", vec![0.1]), "c", false).is_err());
+        assert!(Rectifier::new(&info("fisheye", vec![0.1]), "c", false).is_err());
     }
 }

@@ -21,7 +21,7 @@ pub mod tello;
 use camera::Camera;
 use dataset::{DepthImage, FrameSpec, GrayImage};
 use geometry::rigid::Pose3;
-use lens::Lens;
+use lens::Rectifier;
 use nalgebra::{Matrix3, Vector3};
 use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -393,20 +393,20 @@ pub fn imu_sample(m: &cdr::Imu) -> dataset::imu::ImuSample {
 
 /// One frame: the tracked picture and its partner.
 #[derive(Debug, Clone)]
-pub struct Frame {
+pub struct BagFrame {
     /// Position of the picture among its topic's messages (what `--frames` selects).
     pub index: usize,
     /// The tracked picture's header stamp (seconds).
     pub stamp_s: f64,
-    /// The tracked picture, gray, as the tracked camera sees it (see [`Lens::apply`]).
+    /// The tracked picture, gray, as the tracked camera sees it (see [`Rectifier::apply`]).
     pub image: GrayImage,
     /// The right picture or the depth paired with it.
-    pub second: Second,
+    pub second: Partner,
 }
 
 /// A frame's partner picture.
 #[derive(Debug, Clone)]
-pub enum Second {
+pub enum Partner {
     /// The stereo right picture.
     Right(GrayImage),
     /// The depth image (units of [`Cameras::Rgbd`]'s `depth_per_m`).
@@ -415,9 +415,9 @@ pub enum Second {
 
 /// What the frame stream yields: a frame, or a selected picture that had no partner.
 #[derive(Debug, Clone)]
-pub enum Item {
+pub enum BagItem {
     /// A paired frame.
-    Frame(Frame),
+    Frame(BagFrame),
     /// A selected picture with no partner within the pairing tolerance.
     Unpaired {
         /// Its position among its topic's messages.
@@ -429,20 +429,20 @@ pub enum Item {
 
 /// How a stream's messages become pictures (shared with the live reader).
 #[derive(Debug, Clone)]
-pub struct Decoder {
+pub struct ImageDecoder {
     /// The topic it decodes.
     pub topic: String,
     /// The messages are `CompressedImage`s, not `Image`s.
     pub compressed: bool,
     /// `None` for depth.
-    pub lens: Option<Arc<Lens>>,
+    pub lens: Option<Arc<Rectifier>>,
     /// Depth: the encoding every message must have.
     pub depth_encoding: Option<String>,
     /// Depth: the colour picture's size it must have.
     pub size: (u32, u32),
 }
 
-impl Decoder {
+impl ImageDecoder {
     /// The header stamp of one of this stream's messages.
     pub fn stamp_ns(&self, data: &[u8]) -> Result<i64, String> {
         if self.compressed {
@@ -540,9 +540,9 @@ pub struct Setup {
     /// Why an IMU was not used (no `/tf_static` path to the camera, say).
     pub accelerometer_note: Option<String>,
     /// Decodes the tracked picture topic.
-    pub first: Decoder,
+    pub first: ImageDecoder,
     /// Decodes the right picture or depth topic.
-    pub second: Decoder,
+    pub second: ImageDecoder,
 }
 
 /// Why [`setup`] failed, and on which topic.
@@ -566,11 +566,11 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
         Topics::Rgbd { rgb, .. } => rgb.clone(),
     };
     let first_info = h.first_info;
-    let first_lens = Lens::new(first_info, &first_topic, is_rectified(&first_topic))
+    let first_lens = Rectifier::new(first_info, &first_topic, is_rectified(&first_topic))
         .map_err(|e| te(&camera_info_topic(&first_topic), e))?;
     let first_size = (first_info.width, first_info.height);
     // Check the first picture against its camera_info now, not a minute into the run.
-    let first = Decoder {
+    let first = ImageDecoder {
         topic: first_topic.clone(),
         compressed: h.compressed.0,
         lens: Some(Arc::new(first_lens.clone())),
@@ -654,12 +654,12 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
             let info = h
                 .second_info
                 .ok_or_else(|| te(right, "no camera_info".into()))?;
-            let lens = Lens::new(info, right, is_rectified(right))
+            let lens = Rectifier::new(info, right, is_rectified(right))
                 .map_err(|e| te(&camera_info_topic(right), e))?;
             let left_out_from_right_out =
                 stereo_extrinsic(first_info, &first_lens, info, &lens, &tf)
                     .map_err(|e| te(right, e))?;
-            let second = Decoder {
+            let second = ImageDecoder {
                 topic: right.clone(),
                 compressed: h.compressed.1,
                 lens: Some(Arc::new(lens.clone())),
@@ -710,7 +710,7 @@ pub fn setup(h: &Heard, choice: &TopicChoice) -> Result<Setup, SetupError> {
                     ),
                 )
             })?;
-            let second = Decoder {
+            let second = ImageDecoder {
                 topic: depth.clone(),
                 compressed: h.compressed.1,
                 lens: None,
@@ -904,7 +904,7 @@ impl Sequence {
 
     /// The selected frames, read and paired on a thread of their own while the caller works
     /// (a few frames ahead). Dropping the stream stops the reading.
-    pub fn frames(&self, spec: &FrameSpec) -> Frames {
+    pub fn frames(&self, spec: &FrameSpec) -> BagFrames {
         let (tx, rx) = std::sync::mpsc::sync_channel(4);
         let storage = self.storage.clone();
         let path = self.path.display().to_string();
@@ -936,26 +936,26 @@ impl Sequence {
                                 .gray(&a.data)
                                 .map_err(|e| topic_error(&first.topic, e))?;
                             let second_image = if depth {
-                                Second::Depth(
+                                Partner::Depth(
                                     second
                                         .depth(&b.data)
                                         .map_err(|e| topic_error(&second.topic, e))?,
                                 )
                             } else {
-                                Second::Right(
+                                Partner::Right(
                                     second
                                         .gray(&b.data)
                                         .map_err(|e| topic_error(&second.topic, e))?,
                                 )
                             };
-                            Item::Frame(Frame {
+                            BagItem::Frame(BagFrame {
                                 index,
                                 stamp_s: a.stamp_ns as f64 * 1e-9,
                                 image,
                                 second: second_image,
                             })
                         }
-                        pair::Paired::Alone { index, first: a } => Item::Unpaired {
+                        pair::Paired::Alone { index, first: a } => BagItem::Unpaired {
                             index,
                             stamp_s: a.stamp_ns as f64 * 1e-9,
                         },
@@ -991,7 +991,7 @@ impl Sequence {
                 let _ = tx.send(Err(e));
             }
         });
-        Frames {
+        BagFrames {
             rx,
             _reader: reader,
         }
@@ -999,13 +999,13 @@ impl Sequence {
 }
 
 /// The selected frames in order (see [`Sequence::frames`]).
-pub struct Frames {
-    rx: std::sync::mpsc::Receiver<Result<Item, BagError>>,
+pub struct BagFrames {
+    rx: std::sync::mpsc::Receiver<Result<BagItem, BagError>>,
     _reader: std::thread::JoinHandle<()>,
 }
 
-impl Iterator for Frames {
-    type Item = Result<Item, BagError>;
+impl Iterator for BagFrames {
+    type Item = Result<BagItem, BagError>;
     fn next(&mut self) -> Option<Self::Item> {
         self.rx.recv().ok()
     }
@@ -1016,9 +1016,9 @@ impl Iterator for Frames {
 /// two camera_infos' frames.
 fn stereo_extrinsic(
     left: &cdr::CameraInfo,
-    left_lens: &Lens,
+    left_lens: &Rectifier,
     right: &cdr::CameraInfo,
-    right_lens: &Lens,
+    right_lens: &Rectifier,
     tf: &Transforms,
 ) -> Result<Pose3, String> {
     let r = |i: &cdr::CameraInfo| {
@@ -1038,7 +1038,7 @@ fn stereo_extrinsic(
             translation_m: baseline,
         };
         // Output frame to rectified frame: R (raw -> rect) times R_out_raw^T.
-        let rect_from_out = |i: &cdr::CameraInfo, l: &Lens| Pose3 {
+        let rect_from_out = |i: &cdr::CameraInfo, l: &Rectifier| Pose3 {
             rotation: r(i) * l.out_from_raw.transpose(),
             translation_m: Vector3::zeros(),
         };
@@ -1056,7 +1056,7 @@ fn stereo_extrinsic(
             "/tf_static puts {rf} on {lf}: a stereo pair needs a baseline"
         ));
     }
-    let out_from_raw = |l: &Lens| Pose3 {
+    let out_from_raw = |l: &Rectifier| Pose3 {
         rotation: l.out_from_raw,
         translation_m: Vector3::zeros(),
     };
@@ -1172,14 +1172,14 @@ mod tests {
         // realsense-ros: P[3] = -fx * baseline (0.095 m) on the right camera.
         let (l, r) = (info("infra1", 0.0), info("infra2", -400.0 * 0.095));
         let (ll, rl) = (
-            Lens::new(&l, "l", true).unwrap(),
-            Lens::new(&r, "r", true).unwrap(),
+            Rectifier::new(&l, "l", true).unwrap(),
+            Rectifier::new(&r, "r", true).unwrap(),
         );
         let t = stereo_extrinsic(&l, &ll, &r, &rl, &Transforms::default()).unwrap();
         assert!((t.translation_m - Vector3::new(0.095, 0.0, 0.0)).norm() < 1e-12);
         // No P[3]: /tf_static through a common parent.
         let r = info("cam1", 0.0);
-        let rl = Lens::new(&r, "r", false).unwrap();
+        let rl = Rectifier::new(&r, "r", false).unwrap();
         let l = info("cam0", 0.0);
         let tf = Transforms::from_messages(&[
             cdr::Transform {

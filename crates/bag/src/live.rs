@@ -393,7 +393,7 @@ pub struct Until {
 }
 
 /// The pairs decoded as the consumer asks for them, until [`Until`] says stop.
-pub struct Frames {
+pub struct LiveFrames {
     live: Live,
     rx: Receiver<RawPair>,
     setup: Setup,
@@ -406,8 +406,8 @@ pub struct Frames {
 impl Live {
     /// The pairs from `rx` decoded with `setup` until `until` says stop; then what was queued
     /// and what still waited for a partner.
-    pub fn frames(&self, rx: Receiver<RawPair>, setup: Setup, until: Until) -> Frames {
-        Frames {
+    pub fn frames(&self, rx: Receiver<RawPair>, setup: Setup, until: Until) -> LiveFrames {
+        LiveFrames {
             live: self.clone(),
             rx,
             setup,
@@ -418,8 +418,8 @@ impl Live {
     }
 }
 
-impl Iterator for Frames {
-    type Item = crate::Item;
+impl Iterator for LiveFrames {
+    type Item = crate::BagItem;
     fn next(&mut self) -> Option<Self::Item> {
         use std::sync::atomic::Ordering;
         loop {
@@ -471,14 +471,14 @@ impl Iterator for Frames {
     }
 }
 
-impl Frames {
+impl LiveFrames {
     /// A pair decoded; `None` (counted) when either picture does not decode.
-    fn decode(&self, p: RawPair) -> Option<crate::Item> {
+    fn decode(&self, p: RawPair) -> Option<crate::BagItem> {
         let (a, b) = (&self.setup.first, &self.setup.second);
         let second = if b.lens.is_none() {
-            b.depth(&p.second).map(crate::Second::Depth)
+            b.depth(&p.second).map(crate::Partner::Depth)
         } else {
-            b.gray(&p.second).map(crate::Second::Right)
+            b.gray(&p.second).map(crate::Partner::Right)
         };
         // A picture that does not decode is a counted drop: the map goes on.
         let (Ok(image), Ok(second)) = (a.gray(&p.first), second) else {
@@ -487,7 +487,7 @@ impl Frames {
             }
             return None;
         };
-        Some(crate::Item::Frame(crate::Frame {
+        Some(crate::BagItem::Frame(crate::BagFrame {
             index: p.index,
             stamp_s: p.stamp_s,
             image,

@@ -20,7 +20,7 @@ pub struct TopicInfo {
 }
 
 /// One recorded message.
-pub struct Message<'a> {
+pub struct StoredMessage<'a> {
     /// The topic it was recorded on.
     pub topic: &'a str,
     /// When the recorder received it (ns since the epoch).
@@ -223,7 +223,7 @@ impl Storage {
     pub fn read(
         &self,
         topics: &[&str],
-        each: &mut dyn FnMut(Message<'_>) -> Result<bool, BagError>,
+        each: &mut dyn FnMut(StoredMessage<'_>) -> Result<bool, BagError>,
     ) -> Result<(), BagError> {
         for f in &self.files {
             let go_on = match f.plugin {
@@ -332,7 +332,7 @@ fn mcap_topics(
 fn mcap_read(
     path: &Path,
     topics: &[&str],
-    each: &mut dyn FnMut(Message<'_>) -> Result<bool, BagError>,
+    each: &mut dyn FnMut(StoredMessage<'_>) -> Result<bool, BagError>,
 ) -> Result<bool, BagError> {
     let mut wanted: HashMap<u16, String> = HashMap::new();
     mcap_walk(path, &mut |record| {
@@ -343,7 +343,7 @@ fn mcap_read(
             }
             Record::Message { header, data } => {
                 if let Some(topic) = wanted.get(&header.channel_id) {
-                    return each(Message {
+                    return each(StoredMessage {
                         topic,
                         log_time_ns: header.log_time,
                         data: &data,
@@ -435,7 +435,7 @@ fn sqlite_topics(
 fn sqlite_read(
     path: &Path,
     topics: &[&str],
-    each: &mut dyn FnMut(Message<'_>) -> Result<bool, BagError>,
+    each: &mut dyn FnMut(StoredMessage<'_>) -> Result<bool, BagError>,
 ) -> Result<bool, BagError> {
     let db = sqlite_open(path)?;
     let e = sqlite_error(path);
@@ -472,7 +472,7 @@ fn sqlite_read(
             .as_blob()
             .map_err(|x| e(x.into()))?;
         let topic = ids.get(&id).map(String::as_str).unwrap_or_default();
-        if !each(Message {
+        if !each(StoredMessage {
             topic,
             log_time_ns: stamp.max(0) as u64,
             data,

@@ -5,7 +5,7 @@
 //! SLAM: one stream of gray pictures and the state strings, stamped on the recording's clock.
 
 use crate::storage::Storage;
-use crate::{cdr, is_rectified, BagError, Decoder, COMPRESSED_IMAGE, IMAGE};
+use crate::{cdr, is_rectified, BagError, ImageDecoder, COMPRESSED_IMAGE, IMAGE};
 use camera::Camera;
 use dataset::{FrameSpec, GrayImage};
 use std::path::{Path, PathBuf};
@@ -36,7 +36,7 @@ pub struct TelloBag {
     pub image_topic: String,
     /// Its state topic (`flight_data` beside the pictures).
     pub state_topic: String,
-    decoder: Decoder,
+    decoder: ImageDecoder,
     /// The pictures' camera (from their camera_info).
     pub camera: Camera,
     /// Messages on the picture topic.
@@ -51,7 +51,7 @@ pub struct TelloBag {
 
 /// One picture read.
 #[derive(Debug, Clone)]
-pub struct Picture {
+pub struct TelloPicture {
     /// Position among the picture topic's messages (what a [`FrameSpec`] selects by).
     pub index: usize,
     /// Its header stamp (seconds).
@@ -101,15 +101,13 @@ pub fn open(path: &Path, image: Option<&str>) -> Result<TelloBag, BagError> {
     };
     let state_topic = state_topic_of(&image_topic);
     let info = crate::info_of(&storage, path, &image_topic)?;
-    let lens =
-        crate::lens::Lens::new(&info, &image_topic, is_rectified(&image_topic)).map_err(|e| {
-            BagError::Topic {
-                path: path.display().to_string(),
-                topic: crate::camera_info_topic(&image_topic),
-                what: e,
-            }
+    let lens = crate::lens::Rectifier::new(&info, &image_topic, is_rectified(&image_topic))
+        .map_err(|e| BagError::Topic {
+            path: path.display().to_string(),
+            topic: crate::camera_info_topic(&image_topic),
+            what: e,
         })?;
-    let decoder = Decoder {
+    let decoder = ImageDecoder {
         topic: image_topic.clone(),
         compressed: storage.type_of(&image_topic) == Some(COMPRESSED_IMAGE),
         lens: Some(Arc::new(lens.clone())),
@@ -151,7 +149,10 @@ pub fn open(path: &Path, image: Option<&str>) -> Result<TelloBag, BagError> {
 impl TelloBag {
     /// The chosen pictures in recording order, read and decoded on a thread of its own a few
     /// ahead; a picture that does not decode ends the stream with its error.
-    pub fn pictures(&self, spec: &FrameSpec) -> impl Iterator<Item = Result<Picture, BagError>> {
+    pub fn pictures(
+        &self,
+        spec: &FrameSpec,
+    ) -> impl Iterator<Item = Result<TelloPicture, BagError>> {
         let (tx, rx) = std::sync::mpsc::sync_channel(4);
         let storage = self.storage.clone();
         let decoder = self.decoder.clone();
@@ -169,7 +170,7 @@ impl TelloBag {
                 let picture = decoder
                     .stamp_ns(m.data)
                     .and_then(|stamp_ns| {
-                        Ok(Picture {
+                        Ok(TelloPicture {
                             index: i,
                             stamp_s: stamp_ns as f64 * 1e-9,
                             image: decoder.gray(m.data)?,

@@ -70,7 +70,7 @@ pub struct Snapshot {
     /// Every drone, in the flight's order.
     pub drones: Vec<DroneView>,
     /// The safety box the drones must stay in, when the configuration sets one.
-    pub geofence: Option<Geofence>,
+    pub geofence: Option<GeofenceView>,
     /// The plan view the page draws beside the 3D view: `top` (x-y) where a view from above
     /// shows the paths as more than lines, else `front` (x-z), as the report's plots choose.
     pub plan_view: &'static str,
@@ -87,7 +87,7 @@ pub struct Snapshot {
 
 /// The geofence box, world frame, for the 3D view.
 #[derive(Debug, Clone, Serialize)]
-pub struct Geofence {
+pub struct GeofenceView {
     /// Lowest x, y, z allowed, m.
     pub min_m: [f64; 3],
     /// Highest x, y, z allowed, m.
@@ -172,7 +172,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
         t_s: f.clock_s(),
         drones,
         plan_view,
-        geofence: f.config().safety.geofence.map(|g| Geofence {
+        geofence: f.config().safety.geofence.map(|g| GeofenceView {
             min_m: g.min_m,
             max_m: g.max_m,
         }),

@@ -47,7 +47,7 @@ impl Default for ImuNoise {
 
 /// A recording's IMU: its samples in file order, `T_body_imu` and its noise model.
 #[derive(Debug, Clone)]
-pub struct Imu {
+pub struct ImuLog {
     /// The samples, in file order.
     pub samples: Vec<ImuSample>,
     /// `T_body_imu` (`T_BS` of `imu0/sensor.yaml`; identity where it gives none).
@@ -74,7 +74,7 @@ pub fn rate_hz(samples: &[ImuSample]) -> f64 {
 }
 
 /// EuRoC's `imu0` (beside or inside `mav0`), if the recording has one.
-pub fn euroc(dir: &Path) -> Option<Imu> {
+pub fn euroc(dir: &Path) -> Option<ImuLog> {
     let mav0 = if dir.join("mav0").is_dir() {
         dir.join("mav0")
     } else {
@@ -130,7 +130,7 @@ pub fn euroc(dir: &Path) -> Option<Imu> {
         accel_random_walk: field("accelerometer_random_walk").unwrap_or(d.accel_random_walk),
         rate_hz: field("rate_hz").unwrap_or(d.rate_hz),
     };
-    (!samples.is_empty()).then_some(Imu {
+    (!samples.is_empty()).then_some(ImuLog {
         samples,
         body_from_imu,
         noise,

@@ -72,7 +72,7 @@ fn read_text(path: &Path) -> Result<String, DatasetError> {
 
 /// One image of a sequence: its index in the sequence's list, stamp and file.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
+pub struct FrameFile {
     /// Its position in the sequence's list, from 0 (what a [`FrameSpec`] selects by).
     pub index: usize,
     /// Its stamp (seconds, the sequence's clock).
@@ -111,7 +111,7 @@ impl FrameSpec {
     }
 
     /// The selected frames of `frames`, in their order.
-    pub fn select(&self, frames: &[Frame]) -> Vec<Frame> {
+    pub fn select(&self, frames: &[FrameFile]) -> Vec<FrameFile> {
         frames
             .iter()
             .filter(|f| self.contains(f.index))
@@ -323,7 +323,7 @@ pub struct EurocCamera {
     /// `T_BS`: camera (sensor) frame to body frame.
     pub body_from_camera: Pose3,
     /// The images of `data.csv` whose files exist, in its order.
-    pub frames: Vec<Frame>,
+    pub frames: Vec<FrameFile>,
 }
 
 #[derive(serde::Deserialize)]
@@ -401,7 +401,7 @@ pub fn euroc_camera(dir: &Path, cam: &str) -> Result<EurocCamera, DatasetError> 
             .map_err(|_| file_error(&csv_path, format!("line {}: bad timestamp", n + 1)))?;
         let path = root.join("data").join(file.trim());
         if path.is_file() {
-            frames.push(Frame {
+            frames.push(FrameFile {
                 index: frames.len(),
                 stamp_s: ns as f64 / 1e9,
                 path,
@@ -423,14 +423,14 @@ pub fn euroc_camera(dir: &Path, cam: &str) -> Result<EurocCamera, DatasetError> 
 #[derive(Debug, Clone)]
 pub struct TumSequence {
     /// The colour frames of `rgb.txt` whose files exist.
-    pub rgb: Vec<Frame>,
+    pub rgb: Vec<FrameFile>,
     /// Per colour frame, the depth frame nearest in time (within 20 ms), if any.
-    pub depth: Vec<Option<Frame>>,
+    pub depth: Vec<Option<FrameFile>>,
     /// `groundtruth.txt`, where the folder has it.
     pub ground_truth: Option<Trajectory>,
 }
 
-fn tum_list(dir: &Path, name: &str) -> Result<Vec<Frame>, DatasetError> {
+fn tum_list(dir: &Path, name: &str) -> Result<Vec<FrameFile>, DatasetError> {
     let path = dir.join(name);
     let mut frames = Vec::new();
     for (n, line) in read_text(&path)?.lines().enumerate() {
@@ -450,7 +450,7 @@ fn tum_list(dir: &Path, name: &str) -> Result<Vec<Frame>, DatasetError> {
             .map_err(|_| file_error(&path, format!("line {}: bad timestamp", n + 1)))?;
         // Index by position in the whole list, so indices mean the same in every cut of it.
         let index = frames.len();
-        frames.push(Frame {
+        frames.push(FrameFile {
             index,
             stamp_s,
             path: dir.join(file),
@@ -461,14 +461,14 @@ fn tum_list(dir: &Path, name: &str) -> Result<Vec<Frame>, DatasetError> {
 
 /// Reads the TUM RGB-D sequence in `dir`: its `rgb.txt`, `depth.txt` and `groundtruth.txt`.
 pub fn tum_sequence(dir: &Path) -> Result<TumSequence, DatasetError> {
-    let rgb: Vec<Frame> = tum_list(dir, "rgb.txt")?
+    let rgb: Vec<FrameFile> = tum_list(dir, "rgb.txt")?
         .into_iter()
         .filter(|f| f.path.is_file())
         .collect();
     if rgb.is_empty() {
         return Err(file_error(&dir.join("rgb.txt"), "no colour images found"));
     }
-    let depth_all: Vec<Frame> = match tum_list(dir, "depth.txt") {
+    let depth_all: Vec<FrameFile> = match tum_list(dir, "depth.txt") {
         Ok(d) => d.into_iter().filter(|f| f.path.is_file()).collect(),
         Err(_) => Vec::new(),
     };

@@ -8,7 +8,7 @@
 //! m, attitude in degrees, accelerations in mg, velocities in dm/s (the SDK 3.0 guide's unit;
 //! other sources say cm/s, which is why whoever uses them checks them against the pictures).
 
-use crate::{file_error, read_text, DatasetError, Frame};
+use crate::{file_error, read_text, DatasetError, FrameFile};
 use camera::Camera;
 use std::path::{Path, PathBuf};
 
@@ -169,7 +169,7 @@ pub struct TelloFlight {
     /// The camera given, else the one of `calib.txt` at the pictures' size (no distortion).
     pub camera: Camera,
     /// One per readable state row whose picture exists, in the file's order.
-    pub frames: Vec<Frame>,
+    pub frames: Vec<FrameFile>,
     /// The state of each frame (same order and length as `frames`).
     pub states: Vec<TelloState>,
     /// Which state fields the rows carry.
@@ -274,7 +274,7 @@ pub fn open(dir: &Path, camera: Option<Camera>) -> Result<TelloFlight, DatasetEr
             continue;
         }
         let s = TelloState::from_fields(stamp_s, &|names| num(col(names)));
-        frames.push(Frame {
+        frames.push(FrameFile {
             index: frames.len(),
             stamp_s,
             path,

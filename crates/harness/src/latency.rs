@@ -171,7 +171,7 @@ pub async fn video_table(
 
 /// One segment's times.
 #[derive(Debug, Clone, serde::Serialize)]
-pub struct Row {
+pub struct LatencyRow {
     /// What was timed.
     pub segment: &'static str,
     /// Samples.
@@ -188,10 +188,10 @@ pub struct Row {
     pub p99_ms: f64,
 }
 
-fn row(segment: &'static str, mut v: Vec<f64>) -> Row {
+fn row(segment: &'static str, mut v: Vec<f64>) -> LatencyRow {
     let mut at = |p: f64| geometry::stats::percentile(&mut v, p).unwrap_or(f64::NAN);
     let (min_ms, max_ms, p50_ms, p99_ms) = (at(0.0), at(1.0), at(0.5), at(0.99));
-    Row {
+    LatencyRow {
         segment,
         n: v.len(),
         min_ms,
@@ -221,9 +221,9 @@ pub struct LinkLatencyOptions {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct LinkTable {
     /// Each segment, in milliseconds.
-    pub milliseconds: Vec<Row>,
+    pub milliseconds: Vec<LatencyRow>,
     /// The bridge's forwarding per datagram (its `_ms` fields hold microseconds).
-    pub per_datagram_microseconds: Vec<Row>,
+    pub per_datagram_microseconds: Vec<LatencyRow>,
     /// What the bridge adds to the round trip, µs (loopback only).
     pub bridge_adds_round_trip_us: Option<BridgeAdds>,
 }

@@ -178,7 +178,7 @@ pub async fn prior_map(
 
 /// Maps the room as a Tello owner without a stereo camera would: one simulated Tello takes
 /// off from the room's origin facing +x (the map's frame is its take-off: x along its camera,
-/// z up from the floor), is flown by stick along [`SURVEY_LEGS`] while its video (over the
+/// z up from the floor), is flown by stick along its survey legs while its video (over the
 /// Tello link) and state are recorded as `run --video --record` records them, then
 /// `slam --tello` maps the room from that recording alone. The simulator's truth only scores.
 pub async fn build_tello_map(

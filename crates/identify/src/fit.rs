@@ -2,7 +2,7 @@
 //! coefficients by least squares at each point (the response is linear in them), scored by the
 //! squared error of the simulated against the logged response over every log at once.
 
-use crate::telemetry::{Log, Row};
+use crate::telemetry::{Log, TelemetryRow};
 use crate::{AxisResponse, HoverNoise, IdentifyError, Response, TiltResponse};
 use geometry::{tello_velocity_in_body, wrap_deg};
 
@@ -83,9 +83,10 @@ struct Signals {
 
 impl Signals {
     fn of(log: &Log) -> Signals {
-        let r: &[Row] = &log.rows;
+        let r: &[TelemetryRow] = &log.rows;
         let n = r.len();
-        let body = |row: &Row| tello_velocity_in_body([row.v_m_s[0], row.v_m_s[1]], row.yaw_deg);
+        let body =
+            |row: &TelemetryRow| tello_velocity_in_body([row.v_m_s[0], row.v_m_s[1]], row.yaw_deg);
         let yaw_rate = (0..n)
             .map(|k| {
                 if k == 0 || k + 1 == n {
@@ -494,7 +495,7 @@ mod tests {
             if t >= next_sample {
                 let noise = |seed: &mut u64| (lcg(seed) - 0.5) * 0.02;
                 let (f, l) = (vf + noise(&mut seed), vl + noise(&mut seed));
-                rows.push(Row {
+                rows.push(TelemetryRow {
                     t_s: t,
                     sticks_sent: true,
                     rc,

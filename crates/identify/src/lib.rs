@@ -12,7 +12,7 @@ mod fit;
 pub mod telemetry;
 
 pub use fit::{evaluate, identify, r_squared, FitQuality, Identified};
-pub use telemetry::{Log, Row};
+pub use telemetry::{Log, TelemetryRow};
 
 use serde::{Deserialize, Serialize};
 

@@ -8,7 +8,7 @@ use std::path::Path;
 
 /// One logged row, in SI units and the Tello's own conventions (yaw clockwise).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Row {
+pub struct TelemetryRow {
     /// Time on the log's clock, s (`timestamp`, ms).
     pub t_s: f64,
     /// False where the app was not tracking: the sticks it logged may not have been sent.
@@ -33,7 +33,7 @@ pub struct Log {
     /// The log's name: its file name.
     pub name: String,
     /// Its rows, time increasing.
-    pub rows: Vec<Row>,
+    pub rows: Vec<TelemetryRow>,
 }
 
 const COLUMNS: [&str; 13] = [
@@ -90,7 +90,7 @@ impl Log {
                     why: format!("no column {c:?}"),
                 })?;
         }
-        let mut rows: Vec<Row> = Vec::new();
+        let mut rows: Vec<TelemetryRow> = Vec::new();
         for (n, line) in lines {
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             let mut v = [0f64; COLUMNS.len()];
@@ -110,7 +110,7 @@ impl Log {
                         why: format!("{} = {f:?} is not a number", COLUMNS[i]),
                     })?;
             }
-            let row = Row {
+            let row = TelemetryRow {
                 t_s: v[0] / 1000.0,
                 sticks_sent: v[1] != 0.0,
                 rc: [v[2], v[3], v[4], v[5]].map(|s| s.clamp(-100.0, 100.0)),

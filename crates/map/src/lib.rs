@@ -1,6 +1,6 @@
 //! The prior map drones localize against: keyframes (pose, camera, keypoints, descriptors, their
 //! landmarks and bag-of-words vectors), 3D landmarks with their observations, the vocabulary and
-//! the inverted index; the versioned file that holds them ([`file`], documented in
+//! the inverted index; the versioned file that holds them ([`mod@file`], documented in
 //! docs/map-format.md); and building one from images at known poses ([`build`]: stereo pairs or
 //! RGB-D frames).
 //!

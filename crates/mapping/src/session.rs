@@ -129,7 +129,7 @@ enum Input {
     Live {
         live: Box<bag::live::Live>,
         setup: Box<bag::Setup>,
-        frames: Option<Box<bag::live::Frames>>,
+        frames: Option<Box<bag::live::LiveFrames>>,
         _listener: Box<ros::listen::Listener>,
     },
 }

@@ -129,19 +129,19 @@ pub enum Item {
     },
 }
 
-impl From<bag::Item> for Item {
-    fn from(i: bag::Item) -> Item {
+impl From<bag::BagItem> for Item {
+    fn from(i: bag::BagItem) -> Item {
         match i {
-            bag::Item::Frame(f) => Item::Frame(Loaded {
+            bag::BagItem::Frame(f) => Item::Frame(Loaded {
                 index: f.index,
                 stamp_s: f.stamp_s,
                 image: f.image,
                 second: match f.second {
-                    bag::Second::Right(g) => LoadedSecond::Right(g),
-                    bag::Second::Depth(d) => LoadedSecond::Depth(d),
+                    bag::Partner::Right(g) => LoadedSecond::Right(g),
+                    bag::Partner::Depth(d) => LoadedSecond::Depth(d),
                 },
             }),
-            bag::Item::Unpaired { index, .. } => Item::Skipped { index },
+            bag::BagItem::Unpaired { index, .. } => Item::Skipped { index },
         }
     }
 }

@@ -11,7 +11,7 @@ use std::time::Instant;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
-use video::rtsp::{client_ports, sdp, Message};
+use video::rtsp::{client_ports, sdp, RtspMessage};
 
 /// Serves RTSP on `listener` until `stop` turns true; each client gets its own stream.
 pub(crate) async fn serve(
@@ -65,7 +65,7 @@ async fn client(
     let mut rtp: Option<std::net::UdpSocket> = None;
     let mut stream: Option<Stream> = None;
     loop {
-        let req = match Message::take(&mut buf) {
+        let req = match RtspMessage::take(&mut buf) {
             Ok(Some(m)) => m,
             Ok(None) => match s.read(&mut chunk).await {
                 Ok(0) | Err(_) => return,
@@ -80,7 +80,7 @@ async fn client(
         let Some((method, url)) = req.request_line() else {
             return;
         };
-        let mut reply = Message::response(&req, 200, "OK");
+        let mut reply = RtspMessage::response(&req, 200, "OK");
         match method {
             "OPTIONS" => reply.headers.push((
                 "Public".into(),
@@ -96,7 +96,7 @@ async fn client(
                 ));
                 reply.body = sdp(&local.ip().to_string()).into_bytes();
             }
-            "DESCRIBE" => reply = Message::response(&req, 404, "Not Found"),
+            "DESCRIBE" => reply = RtspMessage::response(&req, 404, "Not Found"),
             "SETUP" => {
                 let ports = req.header("Transport").and_then(client_ports);
                 let socket = std::net::UdpSocket::bind(SocketAddr::new(local.ip(), 0));
@@ -117,7 +117,7 @@ async fn client(
                             .push(("Session".into(), format!("{session};timeout=60")));
                     }
                     // RTP over the control connection (interleaved) is not served.
-                    _ => reply = Message::response(&req, 461, "Unsupported Transport"),
+                    _ => reply = RtspMessage::response(&req, 461, "Unsupported Transport"),
                 }
             }
             "PLAY" | "TEARDOWN" | "GET_PARAMETER" | "SET_PARAMETER"
@@ -125,7 +125,7 @@ async fn client(
                     .header("Session")
                     .is_some_and(|v| !v.starts_with(&session)) =>
             {
-                reply = Message::response(&req, 454, "Session Not Found");
+                reply = RtspMessage::response(&req, 454, "Session Not Found");
             }
             "PLAY" => match (destination, rtp.take()) {
                 (Some(to), Some(socket)) => {
@@ -149,7 +149,7 @@ async fn client(
                         None,
                     );
                     if stream.is_none() {
-                        reply = Message::response(&req, 500, "Internal Server Error");
+                        reply = RtspMessage::response(&req, 500, "Internal Server Error");
                     } else {
                         reply.headers.push(("Session".into(), session.clone()));
                         reply.headers.push(("Range".into(), "npt=0.000-".into()));
@@ -157,14 +157,14 @@ async fn client(
                 }
                 // Playing already: nothing changes.
                 _ if stream.is_some() => {}
-                _ => reply = Message::response(&req, 455, "Method Not Valid in This State"),
+                _ => reply = RtspMessage::response(&req, 455, "Method Not Valid in This State"),
             },
             "TEARDOWN" => {
                 stream = None;
                 destination = None;
             }
             "GET_PARAMETER" | "SET_PARAMETER" => {}
-            _ => reply = Message::response(&req, 501, "Not Implemented"),
+            _ => reply = RtspMessage::response(&req, 501, "Not Implemented"),
         }
         if s.write_all(&reply.to_bytes()).await.is_err() {
             return;

@@ -262,7 +262,7 @@ pub struct Initialization {
     /// Stamp of the second view's frame (seconds).
     pub stamp_s: f64,
     /// The model that explained the two views.
-    pub model: twoview::Model,
+    pub model: twoview::TwoViewModel,
     /// Median parallax of the points triangulated (degrees).
     pub median_parallax_deg: f64,
     /// The homography's share of both models' scores.

@@ -3,7 +3,7 @@
 //! first landmarks, at a working scale.
 
 use crate::graph::{Kf, Lm};
-use crate::twoview::{self, Refusal};
+use crate::twoview::{self, TwoViewRefusal};
 use crate::{FirstView, Initialization, Slam, SlamError, Tracking};
 use geometry::rigid::Pose3;
 use map::build::MeasuredFeature;
@@ -97,11 +97,13 @@ impl Slam {
             Err(r) => {
                 let tries = &mut self.stats.initialization_tries;
                 match r {
-                    Refusal::Parallax { .. } => tries.parallax += 1,
-                    Refusal::Ambiguous(_) => tries.ambiguous += 1,
-                    Refusal::FewGood { .. } | Refusal::TooFewMatches(_) => tries.few_good += 1,
+                    TwoViewRefusal::Parallax { .. } => tries.parallax += 1,
+                    TwoViewRefusal::Ambiguous(_) => tries.ambiguous += 1,
+                    TwoViewRefusal::FewGood { .. } | TwoViewRefusal::TooFewMatches(_) => {
+                        tries.few_good += 1
+                    }
                     // The view has changed too much since the first: start again from here.
-                    Refusal::FewInliers { .. } => {
+                    TwoViewRefusal::FewInliers { .. } => {
                         return self.restart_first_view(stamp_s, index, features, measurements);
                     }
                 }

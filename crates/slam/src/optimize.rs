@@ -134,7 +134,7 @@ fn point_by_pose(p_c: &Vector3<f64>) -> Matrix3x6<f64> {
     j
 }
 
-/// `Exp([rho; phi]) * pose`, first order in rho (consistent with [`point_by_pose`]).
+/// `Exp([rho; phi]) * pose`, first order in rho (consistent with `point_by_pose`).
 pub fn perturb(pose: &Pose3, delta: &Vector6<f64>) -> Pose3 {
     let rho = Vector3::new(delta[0], delta[1], delta[2]);
     let phi = Vector3::new(delta[3], delta[4], delta[5]);

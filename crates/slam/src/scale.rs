@@ -33,7 +33,7 @@ pub const MIN_SAMPLES: usize = 3;
 /// Where a scale comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Source {
+pub enum ScaleSource {
     /// The Tello's height (`h`, else `tof`) against the cameras' height in the levelled map.
     Height,
     /// The Tello's velocities integrated over windows against the cameras' travel in them.
@@ -42,13 +42,13 @@ pub enum Source {
     Given,
 }
 
-impl Source {
+impl ScaleSource {
     /// Its name in messages.
     pub fn name(&self) -> &'static str {
         match self {
-            Source::Height => "height",
-            Source::Velocity => "velocity",
-            Source::Given => "given distance",
+            ScaleSource::Height => "height",
+            ScaleSource::Velocity => "velocity",
+            ScaleSource::Given => "given distance",
         }
     }
 }
@@ -59,7 +59,7 @@ pub enum Choice {
     /// The given distance if any, else the trusted state sources (fused when they agree).
     Auto,
     /// This source, trusted or not (said so).
-    Only(Source),
+    Only(ScaleSource),
     /// Keep the SLAM's own units.
     None,
 }
@@ -104,9 +104,9 @@ impl std::str::FromStr for Choice {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "auto" => Ok(Choice::Auto),
-            "height" => Ok(Choice::Only(Source::Height)),
-            "velocity" => Ok(Choice::Only(Source::Velocity)),
-            "given" => Ok(Choice::Only(Source::Given)),
+            "height" => Ok(Choice::Only(ScaleSource::Height)),
+            "velocity" => Ok(Choice::Only(ScaleSource::Velocity)),
+            "given" => Ok(Choice::Only(ScaleSource::Given)),
             "none" => Ok(Choice::None),
             _ => Err(format!(
                 "unknown scale source {s:?} (auto, height, velocity, given, none)"
@@ -120,7 +120,7 @@ impl std::str::FromStr for Choice {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SourceScale {
     /// Which source.
-    pub source: Source,
+    pub source: ScaleSource,
     /// Metres per map unit, if the source gave one.
     pub scale: Option<f64>,
     /// Its samples' spread as a share of the scale (no finer than the field's resolution).
@@ -250,7 +250,7 @@ fn fit_height(
     field: &'static str,
     value: fn(&TelloState) -> Option<f64>,
 ) -> SourceScale {
-    let mut out = SourceScale::empty(Source::Height);
+    let mut out = SourceScale::empty(ScaleSource::Height);
     out.field = Some(field);
     let pairs: Vec<(Vector3<f64>, f64)> = trajectory
         .iter()
@@ -322,7 +322,7 @@ fn fit_height(
 /// The state's velocities integrated over windows of [`WINDOW_S`] against the cameras' travel
 /// in them (straight-line distances, so the velocities' frame does not matter over a window).
 fn from_velocity(trajectory: &[Estimate], states: &[TelloState]) -> SourceScale {
-    let mut out = SourceScale::empty(Source::Velocity);
+    let mut out = SourceScale::empty(ScaleSource::Velocity);
     let with_v: Vec<&TelloState> = states.iter().filter(|s| s.velocity_m_s.is_some()).collect();
     if with_v.len() < 2 {
         out.note = "the recording has no velocities".into();
@@ -420,12 +420,12 @@ fn from_given(trajectory: &[Estimate], given: &GivenDistance) -> Result<SourceSc
             "{:.3} m between {:.2} s and {:.2} s",
             given.metres, a.stamp_s, b.stamp_s
         ),
-        ..SourceScale::empty(Source::Given)
+        ..SourceScale::empty(ScaleSource::Given)
     })
 }
 
 impl SourceScale {
-    fn empty(source: Source) -> SourceScale {
+    fn empty(source: ScaleSource) -> SourceScale {
         SourceScale {
             source,
             scale: None,
@@ -470,7 +470,7 @@ pub fn apply(
         let height = report
             .sources
             .iter()
-            .find(|s| s.used && s.source == Source::Height);
+            .find(|s| s.used && s.source == ScaleSource::Height);
         if let Some((b, field)) = height.and_then(|s| Some((s.h_at_origin_m?, s.field?))) {
             // h = up . p + b in metres now, up along z: z + b is the height above take-off.
             result.transform(&Pose3 {
@@ -512,7 +512,7 @@ pub fn estimate(
             s.scale
         }
         Choice::Auto => {
-            if let Some(g) = sources.iter_mut().find(|s| s.source == Source::Given) {
+            if let Some(g) = sources.iter_mut().find(|s| s.source == ScaleSource::Given) {
                 g.used = true;
                 g.scale
             } else {
@@ -556,7 +556,11 @@ pub fn estimate(
         // A source too noisy to use still contradicts the choice when it is further from it
         // than its own spread allows: then the state is not to be believed (a Tello whose
         // height is off by half reads as steadily as one that is right).
-        if choice == Choice::Auto && !sources.iter().any(|s| s.used && s.source == Source::Given) {
+        if choice == Choice::Auto
+            && !sources
+                .iter()
+                .any(|s| s.used && s.source == ScaleSource::Given)
+        {
             if let Some(c) = sources.iter().find(|s| {
                 !s.used
                     && s.scale.is_some_and(|x| {
@@ -655,7 +659,7 @@ mod tests {
                 ..Default::default()
             });
         }
-        let r = estimate(&est, &states, None, Choice::Only(Source::Height)).unwrap();
+        let r = estimate(&est, &states, None, Choice::Only(ScaleSource::Height)).unwrap();
         let height = &r.sources[0];
         assert_eq!(height.field, Some("tof"), "{}", height.note);
         assert!((r.scale.unwrap() - 2.0).abs() < 0.01, "{}", r.summary);
@@ -683,7 +687,7 @@ mod tests {
         let v = r
             .sources
             .iter()
-            .find(|s| s.source == Source::Velocity)
+            .find(|s| s.source == ScaleSource::Velocity)
             .unwrap();
         assert!((v.disagreement.unwrap() - 1.5).abs() < 0.1);
         // A state with no height and velocities that never move: no scale, said so.
@@ -708,11 +712,11 @@ mod tests {
                 ..*s
             })
             .collect();
-        let r = estimate(&est, &coarse, None, Choice::Only(Source::Velocity)).unwrap();
+        let r = estimate(&est, &coarse, None, Choice::Only(ScaleSource::Velocity)).unwrap();
         let v = r
             .sources
             .iter()
-            .find(|s| s.source == Source::Velocity)
+            .find(|s| s.source == ScaleSource::Velocity)
             .unwrap();
         assert!(!v.trusted, "{}", r.summary);
         assert!(estimate(&est, &still, None, Choice::None)

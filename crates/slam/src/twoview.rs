@@ -29,7 +29,7 @@ const GOOD_SHARE: f64 = 0.9;
 
 /// Which model explained the matches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Model {
+pub enum TwoViewModel {
     /// A plane's homography (a planar scene, or little parallax).
     Homography,
     /// The essential matrix of a general scene.
@@ -38,7 +38,7 @@ pub enum Model {
 
 /// Why two views gave no map (yet).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Refusal {
+pub enum TwoViewRefusal {
     /// Fewer matches than the larger of [`TwoViewOptions::min_triangulated`] and 8; how many
     /// there were.
     TooFewMatches(usize),
@@ -46,23 +46,23 @@ pub enum Refusal {
     /// a hovering camera's noise or a turn on the spot.
     Parallax {
         /// The model chosen.
-        model: Model,
+        model: TwoViewModel,
         /// Median parallax of its points (degrees).
         median_deg: f64,
     },
     /// Two motions explain the matches about as well (ambiguous).
-    Ambiguous(Model),
+    Ambiguous(TwoViewModel),
     /// The best model explains under half the matches.
     FewInliers {
         /// The model chosen.
-        model: Model,
+        model: TwoViewModel,
         /// Matches it explains.
         inliers: usize,
     },
     /// Too few matches triangulated well.
     FewGood {
         /// The model chosen.
-        model: Model,
+        model: TwoViewModel,
         /// Matches its best motion triangulated well.
         good: usize,
     },
@@ -74,7 +74,7 @@ pub enum Refusal {
 #[derive(Debug, Clone)]
 pub struct TwoView {
     /// The model that explained the matches.
-    pub model: Model,
+    pub model: TwoViewModel,
     /// `T_second_first`, its translation of unit length.
     pub second_from_first: Pose3,
     /// Per match, its point in the first camera's frame (units of the baseline), or `None`.
@@ -443,9 +443,9 @@ pub fn initialize(
     pairs: &[([f64; 2], [f64; 2])],
     focal_px: f64,
     options: &TwoViewOptions,
-) -> Result<TwoView, Refusal> {
+) -> Result<TwoView, TwoViewRefusal> {
     if pairs.len() < options.min_triangulated.max(8) {
-        return Err(Refusal::TooFewMatches(pairs.len()));
+        return Err(TwoViewRefusal::TooFewMatches(pairs.len()));
     }
     let mut rng = SplitMix(0x5EED);
     let n = pairs.len();
@@ -504,17 +504,22 @@ pub fn initialize(
             .2
             .map(|h| motions_of_homography(&h))
             .unwrap_or_default();
-        (Model::Homography, best_h.1, motions, HOMOGRAPHY_UNIQUE)
+        (
+            TwoViewModel::Homography,
+            best_h.1,
+            motions,
+            HOMOGRAPHY_UNIQUE,
+        )
     } else {
         let motions = best_e
             .2
             .map(|e| motions_of_essential(&e))
             .unwrap_or_default();
-        (Model::Essential, best_e.1, motions, ESSENTIAL_UNIQUE)
+        (TwoViewModel::Essential, best_e.1, motions, ESSENTIAL_UNIQUE)
     };
     let n_inliers = inliers.iter().filter(|i| **i).count();
     if (n_inliers as f64) < MIN_INLIER_SHARE * n as f64 {
-        return Err(Refusal::FewInliers {
+        return Err(TwoViewRefusal::FewInliers {
             model,
             inliers: n_inliers,
         });
@@ -528,13 +533,13 @@ pub fn initialize(
         .collect();
     checked.sort_by_key(|c| std::cmp::Reverse(c.1.good));
     let Some((pose, best)) = checked.first() else {
-        return Err(Refusal::FewGood { model, good: 0 });
+        return Err(TwoViewRefusal::FewGood { model, good: 0 });
     };
     let min_good = options
         .min_triangulated
         .max((GOOD_SHARE * n_inliers as f64) as usize);
     if best.good < min_good {
-        return Err(Refusal::FewGood {
+        return Err(TwoViewRefusal::FewGood {
             model,
             good: best.good,
         });
@@ -543,10 +548,10 @@ pub fn initialize(
         .get(1)
         .is_some_and(|s| s.1.good as f64 > unique * best.good as f64)
     {
-        return Err(Refusal::Ambiguous(model));
+        return Err(TwoViewRefusal::Ambiguous(model));
     }
     if best.median_parallax_deg < options.min_parallax_deg {
-        return Err(Refusal::Parallax {
+        return Err(TwoViewRefusal::Parallax {
             model,
             median_deg: best.median_parallax_deg,
         });
@@ -626,7 +631,7 @@ mod tests {
         let m = motion(0.3, 0.2, 5.0);
         let pairs = views(false, &m, 0.5);
         let r = initialize(&pairs, 900.0, &TwoViewOptions::default()).expect("initialised");
-        assert_eq!(r.model, Model::Essential);
+        assert_eq!(r.model, TwoViewModel::Essential);
         assert!(angle_deg(&r.second_from_first.translation_m, &m.translation_m) < 2.0);
         let rel = r.second_from_first.rotation * m.rotation.transpose();
         assert!(geometry::rigid::rotation_angle_rad(&rel).to_degrees() < 0.5);
@@ -654,7 +659,7 @@ mod tests {
         let m = motion(0.4, 0.0, 3.0);
         let pairs = views(true, &m, 0.5);
         let r = initialize(&pairs, 900.0, &TwoViewOptions::default()).expect("initialised");
-        assert_eq!(r.model, Model::Homography);
+        assert_eq!(r.model, TwoViewModel::Homography);
         assert!(angle_deg(&r.second_from_first.translation_m, &m.translation_m) < 3.0);
         let rel = r.second_from_first.rotation * m.rotation.transpose();
         assert!(geometry::rigid::rotation_angle_rad(&rel).to_degrees() < 0.5);
@@ -665,9 +670,9 @@ mod tests {
         for m in [motion(0.02, 0.0, 0.0), motion(0.0, 0.0, 8.0)] {
             let pairs = views(false, &m, 0.5);
             match initialize(&pairs, 900.0, &TwoViewOptions::default()) {
-                Err(Refusal::Parallax { .. })
-                | Err(Refusal::Ambiguous(_))
-                | Err(Refusal::FewGood { .. }) => {}
+                Err(TwoViewRefusal::Parallax { .. })
+                | Err(TwoViewRefusal::Ambiguous(_))
+                | Err(TwoViewRefusal::FewGood { .. }) => {}
                 other => panic!("{other:?}"),
             }
         }

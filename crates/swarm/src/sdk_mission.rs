@@ -99,7 +99,7 @@ pub fn table(reports: &[DroneReport]) -> String {
 }
 
 /// How a front end shows a mission's progress (a progress bar per drone, a log, nothing).
-pub trait Progress: Send + Sync + 'static {
+pub trait MissionProgress: Send + Sync + 'static {
     /// Drone `id` will take `steps` steps (connecting included).
     fn begin(&self, id: &str, steps: usize);
     /// Drone `id` starts `what`; `done` steps are behind it.
@@ -115,7 +115,7 @@ pub async fn run(
     drones: &[DroneConfig],
     mission: &SdkMission,
     opts: LinkOptions,
-    progress: std::sync::Arc<dyn Progress>,
+    progress: std::sync::Arc<dyn MissionProgress>,
 ) -> Result<Vec<DroneReport>, SwarmError> {
     for id in mission.drones.keys() {
         if !drones.iter().any(|d| d.id == *id) {
@@ -160,7 +160,7 @@ pub async fn run(
 async fn fly(
     drone: Tello,
     cmds: Vec<Command>,
-    progress: std::sync::Arc<dyn Progress>,
+    progress: std::sync::Arc<dyn MissionProgress>,
 ) -> DroneReport {
     let id = drone.id().to_string();
     let mut steps = Vec::new();

@@ -47,7 +47,7 @@ pub enum RtspError {
 
 /// One message: `start` is the request line or the status line.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Message {
+pub struct RtspMessage {
     /// The first line, without its CRLF.
     pub start: String,
     /// Header names and values in order (`Content-Length` is left out: it follows the body).
@@ -56,7 +56,7 @@ pub struct Message {
     pub body: Vec<u8>,
 }
 
-impl Message {
+impl RtspMessage {
     /// The value of the first header named `name` (case-insensitive).
     pub fn header(&self, name: &str) -> Option<&str> {
         self.headers
@@ -95,7 +95,7 @@ impl Message {
     }
 
     /// Takes one whole message off the front of `buf`; `Ok(None)` while it is incomplete.
-    pub fn take(buf: &mut Vec<u8>) -> Result<Option<Message>, RtspError> {
+    pub fn take(buf: &mut Vec<u8>) -> Result<Option<RtspMessage>, RtspError> {
         let Some(end) = buf.windows(4).position(|w| w == b"\r\n\r\n") else {
             if buf.len() > MAX_HEAD {
                 return Err(RtspError::Malformed(format!(
@@ -116,7 +116,7 @@ impl Message {
                 .ok_or_else(|| RtspError::Malformed(format!("header line {l:?}")))?;
             headers.push((k.trim().to_string(), v.trim().to_string()));
         }
-        let mut m = Message {
+        let mut m = RtspMessage {
             start,
             headers,
             body: Vec::new(),
@@ -141,12 +141,12 @@ impl Message {
     }
 
     /// A response to `request` with its CSeq.
-    pub fn response(request: &Message, code: u16, reason: &str) -> Message {
+    pub fn response(request: &RtspMessage, code: u16, reason: &str) -> RtspMessage {
         let mut headers = Vec::new();
         if let Some(c) = request.header("CSeq") {
             headers.push(("CSeq".to_string(), c.to_string()));
         }
-        Message {
+        RtspMessage {
             start: format!("RTSP/1.0 {code} {reason}"),
             headers,
             body: Vec::new(),
@@ -234,12 +234,12 @@ pub async fn play(url: &str, rtp_bind: SocketAddr, wait: Duration) -> Result<Ses
     let mut ask = async |method: &str,
                          target: &str,
                          extra: Vec<(String, String)>|
-           -> Result<Message, RtspError> {
+           -> Result<RtspMessage, RtspError> {
         cseq += 1;
         let mut headers = vec![("CSeq".to_string(), cseq.to_string())];
         headers.push(("User-Agent".into(), "airswarm".into()));
         headers.extend(extra);
-        let req = Message {
+        let req = RtspMessage {
             start: format!("{method} {target} RTSP/1.0"),
             headers,
             body: Vec::new(),
@@ -248,7 +248,7 @@ pub async fn play(url: &str, rtp_bind: SocketAddr, wait: Duration) -> Result<Ses
         let reply = tokio::time::timeout(wait, async {
             let mut chunk = [0u8; 4096];
             loop {
-                if let Some(m) = Message::take(&mut buf)? {
+                if let Some(m) = RtspMessage::take(&mut buf)? {
                     return Ok(m);
                 }
                 let n = control.read(&mut chunk).await.map_err(io)?;
@@ -317,25 +317,25 @@ mod tests {
     fn messages_split_from_a_stream_with_their_bodies() {
         let mut buf =
             b"RTSP/1.0 200 OK\r\nCSeq: 2\r\nContent-Length: 5\r\n\r\nv=0\r\nRTSP/1.0 200".to_vec();
-        let m = Message::take(&mut buf).unwrap().unwrap();
+        let m = RtspMessage::take(&mut buf).unwrap().unwrap();
         assert_eq!(m.status(), Some((200, "OK")));
         assert_eq!(m.header("cseq"), Some("2"));
         assert_eq!(m.body, b"v=0\r\n");
         assert_eq!(buf, b"RTSP/1.0 200");
-        assert!(Message::take(&mut buf).unwrap().is_none());
-        let req = Message {
+        assert!(RtspMessage::take(&mut buf).unwrap().is_none());
+        let req = RtspMessage {
             start: "SETUP rtsp://a/live/trackID=0 RTSP/1.0".into(),
             headers: vec![("CSeq".into(), "3".into())],
             body: Vec::new(),
         };
         let mut b = req.to_bytes();
-        assert_eq!(Message::take(&mut b).unwrap().unwrap(), req);
+        assert_eq!(RtspMessage::take(&mut b).unwrap().unwrap(), req);
         assert_eq!(
             req.request_line(),
             Some(("SETUP", "rtsp://a/live/trackID=0"))
         );
-        assert!(Message::take(&mut b"GARBAGE\r\nno colon\r\n\r\n".to_vec()).is_err());
-        assert!(Message::take(&mut vec![b'x'; MAX_HEAD + 1]).is_err());
+        assert!(RtspMessage::take(&mut b"GARBAGE\r\nno colon\r\n\r\n".to_vec()).is_err());
+        assert!(RtspMessage::take(&mut vec![b'x'; MAX_HEAD + 1]).is_err());
     }
 
     #[test]
@@ -362,7 +362,7 @@ mod tests {
         fn no_bytes_panic_the_message_reader(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..256)) {
             let mut buf = bytes;
             buf.extend_from_slice(b"\r\n\r\n");
-            while let Ok(Some(_)) = Message::take(&mut buf) {}
+            while let Ok(Some(_)) = RtspMessage::take(&mut buf) {}
         }
     }
 }

@@ -297,7 +297,7 @@ pub fn inliers(
 
 /// PnP with MSAC over Lambda Twist P3P minimal sets (each correspondence judged against its own
 /// pixel sigma, e.g. its pyramid level's scale), then Levenberg-Marquardt on the inliers, twice,
-/// from each of the best [`TOP_HYPOTHESES`] distinct hypotheses; the one that ends with the most
+/// from each of the best `TOP_HYPOTHESES` distinct hypotheses; the one that ends with the most
 /// inliers wins.
 /// `pixels` are undistorted (ideal pinhole) coordinates. Draws are seeded, so the same input
 /// gives the same pose. `None` when no pose gathers `min_inliers`.
