@@ -4,9 +4,9 @@
 //! (the local address and ports the driver binds) and one `[[drone]]` table per drone (id, name,
 //! `kind = "tello"` (the default) or `"anafi"`, address, and for a Tello its ports, SDK version
 //! and camera calibration), plus optional `[sim]` settings (seed and fault profiles). [`SwarmConfig::parse`] rejects a broken file with the field and line named.
-//! It knows nothing of sockets or flying; the station and drone entries are the driver's own
-//! types ([`driver::station`]), so the driver needs neither this file format nor the
-//! controller's settings that it also holds.
+//! It knows nothing of sockets or flying. The station and drone entries ([`StationAddress`],
+//! [`DroneConfig`], [`AnafiConfig`]) are the ones the drivers take: the driver depends on this
+//! crate, not the other way round.
 //!
 //! ```toml
 //! [station]
@@ -30,10 +30,11 @@
 #![warn(missing_docs)]
 
 pub use control::safety::SafetyConfig;
-pub use driver::station::{
-    DroneConfig, StationAddress, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT,
+mod entries;
+pub use entries::{
+    AnafiConfig, DroneConfig, StationAddress, DEFAULT_COMMAND_PORT, DEFAULT_STATE_PORT,
+    DEFAULT_VIDEO_PORT,
 };
-pub use driver::AnafiConfig;
 use faults::FaultProfile;
 use serde::Deserialize;
 use std::collections::HashMap;

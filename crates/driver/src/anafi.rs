@@ -19,6 +19,7 @@ use anafi::common::{common as common_cmd, common_state, settings};
 use anafi::frame::{self, BufferId, DataType};
 use anafi::handshake::{ConnectRequest, ConnectResponse};
 use anafi::message::{self, Message};
+use config::AnafiConfig;
 use drone::{
     Connection, Drone, DroneError, DroneFuture, Family, LinkStats, Telemetry, TelemetrySample,
     VideoSource,
@@ -42,26 +43,6 @@ const PCMD_PERIOD: Duration = Duration::from_millis(50);
 /// Inner velocity loop: stick fraction per m/s of setpoint, and per m/s of error.
 const FEEDFORWARD_PER_M_S: f64 = 0.1;
 const GAIN_PER_M_S: f64 = 0.5;
-
-/// One Anafi of the configuration.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AnafiConfig {
-    /// Unique id in the swarm (the configuration's `id`).
-    pub id: String,
-    /// Name for people to read (defaults to the id).
-    pub name: String,
-    /// The drone's address (its Wi-Fi access point's: 192.168.42.1).
-    pub address: IpAddr,
-    /// The local address to bind the data socket on.
-    pub bind: IpAddr,
-}
-
-impl AnafiConfig {
-    /// Where its camera streams: RTSP on port 554, path `/live`.
-    pub fn video_url(&self) -> String {
-        format!("rtsp://{}/live", SocketAddr::new(self.address, 554))
-    }
-}
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())

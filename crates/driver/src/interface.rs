@@ -155,8 +155,8 @@ impl drone::TelloSdk for Tello {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::station::{DroneConfig, StationAddress};
     use crate::{LinkOptions, Swarm};
+    use config::{DroneConfig, StationAddress};
     use std::net::UdpSocket;
     use std::sync::Arc;
     use std::time::{Duration, Instant};

@@ -30,8 +30,9 @@ mod interface;
 mod link;
 pub mod motion;
 pub mod pairing;
-pub mod station;
 mod stats;
 
-pub use self::anafi::{Anafi, AnafiConfig};
+pub use self::anafi::Anafi;
+/// The entries of the configuration file the drivers take (defined in `config`).
+pub use config::{AnafiConfig, DroneConfig, StationAddress};
 pub use link::{DriverError, LinkOptions, StateSample, Swarm, Tello};

@@ -2,8 +2,8 @@
 
 use crate::motion::{MotionWatch, Observed};
 use crate::pairing::{Answer, Expect, Pairing};
-use crate::station::{DroneConfig, StationAddress, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
 use crate::stats::Counters;
+use config::{DroneConfig, StationAddress, DEFAULT_STATE_PORT, DEFAULT_VIDEO_PORT};
 use drone::{Connection, LinkStats};
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};

@@ -3,8 +3,8 @@
 //! entries (a configuration file's `station`, `drones`, `anafis` and `order`), not the file.
 
 use crate::SwarmError;
-use driver::station::{DroneConfig, StationAddress};
 use driver::AnafiConfig;
+use driver::{DroneConfig, StationAddress};
 use drone::Drone;
 use std::sync::Arc;
 

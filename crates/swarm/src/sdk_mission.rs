@@ -11,7 +11,7 @@
 //! Every command is parsed for its drone's SDK before anything flies.
 
 use crate::SwarmError;
-use driver::station::{DroneConfig, StationAddress};
+use driver::{DroneConfig, StationAddress};
 use driver::{LinkOptions, Swarm, Tello};
 use serde::Deserialize;
 use std::collections::BTreeMap;

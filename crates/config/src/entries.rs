@@ -1,5 +1,5 @@
-//! What the driver needs to reach drones: the station's local address and port, and per drone
-//! its address, local ports and SDK version. The configuration file (`config`) fills these in.
+//! The entries of the file that the drivers take: the station's local address and port, and
+//! per drone its address, local ports and SDK version (a Tello's) or its address (an Anafi's).
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
@@ -38,4 +38,24 @@ pub struct DroneConfig {
     pub sdk: Sdk,
     /// Camera calibration file, if any.
     pub camera: Option<PathBuf>,
+}
+
+/// One Anafi of the configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnafiConfig {
+    /// Unique id in the swarm (the configuration's `id`).
+    pub id: String,
+    /// Name for people to read (defaults to the id).
+    pub name: String,
+    /// The drone's address (its Wi-Fi access point's: 192.168.42.1).
+    pub address: IpAddr,
+    /// The local address to bind the data socket on.
+    pub bind: IpAddr,
+}
+
+impl AnafiConfig {
+    /// Where its camera streams: RTSP on port 554, path `/live`.
+    pub fn video_url(&self) -> String {
+        format!("rtsp://{}/live", SocketAddr::new(self.address, 554))
+    }
 }
