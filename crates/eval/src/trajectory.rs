@@ -662,6 +662,21 @@ pub struct FileComparison<'a> {
     pub search_offset_s: Option<f64>,
 }
 
+impl<'a> FileComparison<'a> {
+    /// The APE of `estimate` against `reference`, both TUM, with evo's default options.
+    pub fn ape(reference: &'a std::path::Path, estimate: &'a std::path::Path) -> Self {
+        FileComparison {
+            reference,
+            estimate,
+            format: Format::Tum,
+            motive_body: None,
+            options: Options::default(),
+            relative: false,
+            search_offset_s: None,
+        }
+    }
+}
+
 /// What `compare_files` found; as JSON, the one it holds.
 #[derive(Debug, Clone, serde::Serialize)]
 #[serde(untagged)]

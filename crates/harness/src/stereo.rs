@@ -31,6 +31,25 @@ pub struct StereoSweep {
     pub turn_deg: f64,
 }
 
+impl StereoSweep {
+    /// `frames` pairs of a D455-like rig (848x480, 90 degrees across, 9.5 cm apart) at 20 Hz,
+    /// round the room's centre on a 1 m circle, into `out`.
+    pub fn new(out: &std::path::Path, frames: usize) -> StereoSweep {
+        StereoSweep {
+            out: out.to_path_buf(),
+            frames,
+            rate_hz: 20,
+            width: 848,
+            height: 480,
+            hfov_deg: 90.0,
+            baseline_m: 0.095,
+            radius_m: 1.0,
+            path: RigPath::Circle,
+            turn_deg: 0.0,
+        }
+    }
+}
+
 impl std::str::FromStr for RigPath {
     type Err = String;
     fn from_str(s: &str) -> Result<RigPath, String> {

@@ -41,6 +41,26 @@ pub struct RelocEvalOptions {
     pub seed: u64,
 }
 
+impl RelocEvalOptions {
+    /// Every picture of `sequence` (its first camera) relocalized per frame against `map` with
+    /// 1 500 features on one thread, scored unaligned, nothing lost on the way; written to `out`.
+    pub fn new(map: &Path, sequence: RecordedSequence, out: &Path) -> RelocEvalOptions {
+        RelocEvalOptions {
+            map: map.to_path_buf(),
+            sequence,
+            cam: "cam0".into(),
+            exclude_map_frames: false,
+            out: out.to_path_buf(),
+            features: 1500,
+            threads: 1,
+            align: Alignment::None,
+            estimator: reloc::Estimator::PerFrame,
+            link: faults::FaultProfile::default(),
+            seed: 1,
+        }
+    }
+}
+
 /// One query: its image, stamp and the transform from the query camera to the body.
 struct QueryFrame {
     index: usize,

@@ -1,11 +1,14 @@
-//! Where tests and benchmarks find the real recordings they read: the `shared/data` folder next
-//! to the checkout (`../shared/data` from the project root, as CI lays it out), or the folder
-//! `AIRSWARM_SHARED_DATA` names. A missing recording fails the test with a message naming the
-//! folder looked in and where that dataset is published, so a user who cloned the project
-//! without the data knows what to fetch. It knows nothing of what the files hold.
+//! What the tests of every crate share: where they find the real recordings they read (the
+//! `shared/data` folder next to the checkout, `../shared/data` from the project root as CI lays
+//! it out, or the folder `AIRSWARM_SHARED_DATA` names), a scratch folder per test, and the
+//! peers' Python (`scripts/test` installs DJITelloPy, evo, rosbags, Olympe into `.venv`) with
+//! evo's tools. A missing recording fails the test with a message naming the folder looked in
+//! and where that dataset is published, so a user who cloned the project without the data knows
+//! what to fetch. It knows nothing of what the files hold.
 #![warn(missing_docs)]
 
 use std::path::PathBuf;
+use std::process::Command;
 
 /// Each shared folder and where it was published.
 const ORIGINS: [(&str, &str); 7] = [
@@ -69,6 +72,79 @@ pub fn shared(rel: &str) -> PathBuf {
         path.display(),
         root().display()
     );
+}
+
+/// The project's root folder (the workspace's).
+pub fn project_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// A fresh folder for a test's files under `target/test-artifacts/scratch/TAG` (not the system's
+/// temporary folder): `tag` is unique per test, and a run replaces what the last run left, so
+/// the files of a failed test stay to look at until it runs again.
+pub fn scratch(tag: &str) -> PathBuf {
+    let dir = project_root()
+        .join("target/test-artifacts/scratch")
+        .join(tag);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("creating a scratch folder");
+    dir
+}
+
+/// The Python the peers are installed in: `AIRSWARM_PEER_PYTHON`, else the project's `.venv`.
+///
+/// # Panics
+/// When it is missing, saying how to install it.
+pub fn peer_python() -> PathBuf {
+    let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| project_root().join(".venv/bin/python"));
+    assert!(
+        py.exists(),
+        "{} not found: run scripts/test (it installs the peers into .venv) or set AIRSWARM_PEER_PYTHON",
+        py.display()
+    );
+    py
+}
+
+/// One of evo's tools (`evo_ape`, `evo_rpe`) beside the peers' Python, with a private `HOME`
+/// (evo keeps its settings there) and a plotting backend that needs no display.
+pub fn evo(tool: &str) -> Command {
+    let bin = peer_python()
+        .parent()
+        .map(|p| p.join(tool))
+        .unwrap_or_default();
+    assert!(
+        bin.exists(),
+        "{} not found: run scripts/test (it installs evo into .venv)",
+        bin.display()
+    );
+    let mut c = Command::new(bin);
+    let home = project_root().join("target/test-artifacts/evo-home");
+    std::fs::create_dir_all(&home).expect("creating evo's home");
+    c.env("HOME", home).env("MPLBACKEND", "Agg");
+    c
+}
+
+/// Runs an evo tool and returns the statistics it prints (`name<TAB>value` lines).
+///
+/// # Panics
+/// When evo fails, with what it printed.
+pub fn evo_stats(cmd: &mut Command) -> std::collections::HashMap<String, f64> {
+    let out = cmd.output().expect("running evo");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text.lines()
+        .filter_map(|l| {
+            let mut it = l.split('\t');
+            let (k, v) = (it.next()?.trim(), it.next()?.trim());
+            Some((k.to_string(), v.parse().ok()?))
+        })
+        .collect()
 }
 
 #[cfg(test)]
