@@ -1,19 +1,15 @@
-//! Stereo-inertial SLAM (`slam --inertial`): on the shared EuRoC micro (a real ADIS16448 at 200
-//! Hz; the rig is at rest through its 95 pairs, so the gyroscope's bias is what it reads), on a
-//! rendered sweep fast enough that half-second gaps in the pictures lose stereo-only tracking
-//! (a circle at 120 deg/s with `video stereo`'s simulated IMU), and with bad IMUs: rows out of
-//! order and a gap (counted, tracking goes on), an IMU mounted upside down and one whose axes
-//! are turned (refused, and the map not levelled by it).
+//! Stereo-inertial SLAM through the library (`mapping::session` with `inertial`): on the shared
+//! EuRoC micro (a real ADIS16448 at 200 Hz; the rig is at rest through its 95 pairs, so the
+//! gyroscope's bias is what it reads), on a rendered sweep (`harness::stereo`) fast enough that
+//! half-second gaps in the pictures lose stereo-only tracking (a circle at 120 deg/s with the
+//! sweep's simulated IMU), and with bad IMUs: rows out of order and a gap (counted, tracking
+//! goes on), an IMU mounted upside down and one whose axes are turned (refused, and the map not
+//! levelled by it). It lives beside the simulator because the sweep is rendered.
 
-mod common;
-
+use mapping::sequence::RecordedSequence;
+use mapping::session::{Quiet, SessionOptions};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn airswarm() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_airswarm"))
-}
 
 fn euroc() -> PathBuf {
     testdata::shared("euroc-v1-01-micro")
@@ -23,22 +19,22 @@ fn euroc_gt() -> PathBuf {
     euroc().join("groundtruth_external/V1_01_easy_openvins_vicon2gt_tum_20hz.txt")
 }
 
-/// `slam --sequential --json` of `frames` of the EuRoC folder `input`, scored against `gt`.
+/// `slam --sequential` of `frames` of the EuRoC folder `input`, scored against `gt`; its
+/// summary as JSON.
 fn slam(dir: &Path, tag: &str, input: &Path, gt: &Path, frames: &str, inertial: bool) -> Value {
-    let mut cmd = airswarm();
-    cmd.arg("slam")
-        .arg("--euroc")
-        .arg(input)
-        .args(["--frames", frames, "--sequential", "--json", "--gt"])
-        .arg(gt)
-        .arg("--out")
-        .arg(dir.join(format!("{tag}.map")))
-        .arg("--trajectory")
-        .arg(dir.join(format!("{tag}.tum")));
-    if inertial {
-        cmd.arg("--inertial");
-    }
-    common::json_of(&mut cmd)
+    let mut o = SessionOptions::new(
+        &dir.join(format!("{tag}.map")),
+        &dir.join(format!("{tag}.tum")),
+    );
+    o.sequence = RecordedSequence {
+        euroc: Some(input.to_path_buf()),
+        gt: Some(gt.to_path_buf()),
+        frames: frames.parse().unwrap(),
+        ..Default::default()
+    };
+    o.sequential = true;
+    o.inertial = inertial;
+    serde_json::to_value(mapping::session::run(&o, &Quiet).expect("the SLAM session")).unwrap()
 }
 
 fn ape(v: &Value) -> f64 {
@@ -84,8 +80,7 @@ fn turned_yaml(yaml: &str, r: [[f64; 3]; 3]) -> String {
 
 #[test]
 fn euroc_stereo_inertial_is_as_accurate_as_stereo_and_finds_the_gyroscope_bias() {
-    let dir = common::scratch("inertial-euroc");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = testdata::scratch("harness-inertial-euroc");
     let stereo = slam(&dir, "stereo", &euroc(), &euroc_gt(), "all", false);
     let inertial = slam(&dir, "inertial", &euroc(), &euroc_gt(), "all", true);
     assert!(stereo["imu"].is_null());
@@ -160,8 +155,7 @@ fn euroc_stereo_inertial_is_as_accurate_as_stereo_and_finds_the_gyroscope_bias()
 
 #[test]
 fn bad_imus_are_counted_or_refused_and_never_tilt_the_map() {
-    let dir = common::scratch("inertial-bad");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = testdata::scratch("harness-inertial-bad");
     let csv = std::fs::read_to_string(euroc().join("mav0/imu0/data.csv")).unwrap();
     let yaml = std::fs::read_to_string(euroc().join("mav0/imu0/sensor.yaml")).unwrap();
     // Five pairs of rows swapped, and 0.3 s of rows left out, 3 s into the pictures.
@@ -224,14 +218,11 @@ fn bad_imus_are_counted_or_refused_and_never_tilt_the_map() {
 
 #[test]
 fn a_fast_sweep_with_half_second_gaps_is_tracked_through_them_by_the_imu() {
-    let dir = common::scratch("inertial-sweep");
+    let dir = testdata::scratch("harness-inertial-sweep");
     let sweep = dir.join("circle");
     // Once round the room in 3 s: 120 deg/s, 2 m/s.
-    common::run_ok(
-        airswarm()
-            .args(["video", "stereo", "--frames", "60", "--out"])
-            .arg(&sweep),
-    );
+    let rig = airswarm_harness::stereo::StereoSweep::new(&sweep, 60);
+    airswarm_harness::stereo::write(&rig, &|| {}).expect("rendering the sweep");
     let gt = sweep.join("groundtruth_tum.txt");
     let whole_stereo = slam(&dir, "whole-stereo", &sweep, &gt, "all", false);
     let whole = slam(&dir, "whole", &sweep, &gt, "all", true);
