@@ -1,48 +1,56 @@
-//! Monocular SLAM on a real Tello's own camera (`slam --tello`), scored against the motion
-//! capture of the flight (`eval ape --motive tello`, its clock offset searched): the shared
-//! flight takes off, hovers, flies 2.4 m ahead and lands. And bad input made from its pictures:
-//! a stalled link's repeated pictures, black ones, rows missing, unreadable or out of order,
-//! and a drone that never moves.
+//! Monocular SLAM on a real Tello's own camera through the library (`mapping::session` of a
+//! Tello recording), scored against the motion capture of the flight (its Motive take's `tello`
+//! body, the clock offset searched): the shared flight takes off, hovers, flies 2.4 m ahead and
+//! lands. And bad input made from its pictures: a stalled link's repeated pictures, black ones,
+//! rows missing, unreadable or out of order, and a drone that never moves.
 
 mod common;
 
+use airswarm_mapping::sequence::RecordedSequence;
+use airswarm_mapping::session::SessionOptions;
+use common::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn airswarm() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_airswarm"))
-}
 
 fn flight() -> PathBuf {
     testdata::shared("tello-optitrack-line")
 }
 
-fn slam(dir: &Path, input: &Path, extra: &[&str]) -> std::process::Output {
-    airswarm()
-        .arg("slam")
-        .arg("--tello")
-        .arg(input)
-        .args(["--sequential", "--json", "--out"])
-        .arg(dir.join("tello.map"))
-        .arg("--trajectory")
-        .arg(dir.join("tello.tum"))
-        .args(extra)
-        .output()
-        .expect("run airswarm")
+/// `slam --tello INPUT --sequential` into `dir/tello.map` (`set` changes the options first):
+/// its summary as JSON and what it said, or why it failed.
+fn slam_tello(
+    dir: &Path,
+    input: &Path,
+    set: impl FnOnce(&mut SessionOptions),
+) -> Result<(Value, String), String> {
+    let seq = RecordedSequence {
+        tello: Some(input.to_path_buf()),
+        ..Default::default()
+    };
+    let mut o = session(seq, dir, "tello");
+    o.sequential = true;
+    set(&mut o);
+    let notes = Notes::default();
+    let s = airswarm_mapping::session::run(&o, &notes).map_err(|e| e.to_string())?;
+    let said = notes.0.lock().unwrap().join("\n");
+    Ok((serde_json::to_value(s).unwrap(), said))
 }
 
-/// `eval ape` of the estimate against the take's `tello` body, with `align`, the clock offset
-/// searched within 5 s.
-fn ape(estimate: &Path, align: &str) -> Value {
-    common::json_of(
-        airswarm()
-            .args(["eval", "ape"])
-            .arg(flight().join("optitrack.csv"))
-            .arg(estimate)
-            .args(["--motive", "tello", "--align", align])
-            .args(["--search-offset", "5", "--json"]),
-    )
+/// The APE of `estimate` against the take's `tello` body, with `alignment`, the clock offset
+/// searched within 5 s; as `eval ape --json` prints it.
+fn take_ape(estimate: &Path, alignment: Alignment) -> Value {
+    let take = flight().join("optitrack.csv");
+    let mut c = eval::trajectory::FileComparison::ape(&take, estimate);
+    c.motive_body = Some("tello");
+    c.options.alignment = alignment;
+    c.search_offset_s = Some(5.0);
+    let (found, _) = eval::trajectory::compare_files(&c).expect("comparing");
+    serde_json::to_value(found).unwrap()
+}
+
+/// A grey picture as a PNG file.
+fn png(path: &Path, pixels: &[u8], width: usize, height: usize) {
+    dataset::write_png(path, pixels, width, height, false).unwrap();
 }
 
 /// When the take's tello first moved 3 cm from where it stood, on its own clock.
@@ -60,15 +68,8 @@ fn first_motion_take_s() -> f64 {
 
 #[test]
 fn a_real_tello_flight_is_mapped_from_its_own_camera_at_the_scale_of_its_height() {
-    let dir = common::scratch("monocular_real");
-    std::fs::create_dir_all(&dir).unwrap();
-    let out = slam(&dir, &flight(), &[]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let dir = testdata::scratch("mapping-monocular-real");
+    let (s, _) = slam_tello(&dir, &flight(), |_| {}).unwrap();
     let init = &s["initialization"];
     let tracked_after = s["tracked"].as_u64().unwrap() - 2; // the two views it started from
     let frames_after = s["frames"].as_u64().unwrap() - init["frame"].as_u64().unwrap() - 1;
@@ -88,8 +89,8 @@ fn a_real_tello_flight_is_mapped_from_its_own_camera_at_the_scale_of_its_height(
     assert_eq!(of("height")["used"], true, "{}", s["scale"]);
     assert_eq!(of("velocity")["trusted"], false, "{}", s["scale"]);
 
-    let metric = ape(&dir.join("tello.tum"), "se3");
-    let sim3 = ape(&dir.join("tello.tum"), "sim3");
+    let metric = take_ape(&dir.join("tello.tum"), Alignment::Se3);
+    let sim3 = take_ape(&dir.join("tello.tum"), Alignment::Sim3);
     let e = &sim3["evaluation"];
     let rmse = e["rmse"].as_f64().unwrap();
     assert!(rmse <= 0.03, "APE after Sim(3) alignment {rmse} m: {sim3}");
@@ -121,23 +122,23 @@ fn a_real_tello_flight_is_mapped_from_its_own_camera_at_the_scale_of_its_height(
 /// on the same flight, scored the same way: `slam --tello` must do better.
 #[test]
 fn slam_beats_a_plain_opencv_monocular_vo_on_the_same_flight() {
-    let dir = common::scratch("monocular_peer");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = testdata::scratch("mapping-monocular-peer");
     let peer = dir.join("opencv_vo.tum");
-    common::run_ok(
-        Command::new(common::python())
-            .arg(common::root().join("crates/airswarm/tests/peers/opencv_mono_vo.py"))
-            .arg(flight())
-            .arg(&peer),
-    );
-    let out = slam(&dir, &flight(), &["--scale", "none"]);
+    let script = testdata::project_root().join("crates/mapping/tests/peers/opencv_mono_vo.py");
+    let vo = std::process::Command::new(testdata::peer_python())
+        .arg(script)
+        .arg(flight())
+        .arg(&peer)
+        .output()
+        .expect("running the OpenCV VO");
     assert!(
-        out.status.success(),
+        vo.status.success(),
         "{}",
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&vo.stderr)
     );
-    let ours = ape(&dir.join("tello.tum"), "sim3");
-    let theirs = ape(&peer, "sim3");
+    slam_tello(&dir, &flight(), |o| o.scale = slam::scale::Choice::None).unwrap();
+    let ours = take_ape(&dir.join("tello.tum"), Alignment::Sim3);
+    let theirs = take_ape(&peer, Alignment::Sim3);
     let (a, b) = (
         ours["evaluation"]["rmse"].as_f64().unwrap(),
         theirs["evaluation"]["rmse"].as_f64().unwrap(),
@@ -157,8 +158,7 @@ fn slam_beats_a_plain_opencv_monocular_vo_on_the_same_flight() {
 fn a_recording_as_run_record_writes_it_maps_as_the_folder_does() {
     use ros::msg::{FlightData, Header, Image, Time};
     use ros::record::{QosProfile, Recorder};
-    let dir = common::scratch("monocular_mcap");
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = testdata::scratch("mapping-monocular-mcap");
     let path = dir.join("tello.mcap");
     let recorder = Recorder::create(&path).unwrap();
     let sensor = QosProfile {
@@ -240,20 +240,14 @@ fn a_recording_as_run_record_writes_it_maps_as_the_folder_does() {
         recorder.write(state_ch, &state, ns, ns).unwrap();
     }
     recorder.finish().unwrap();
-    let out = slam(&dir, &path, &[]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (s, _) = slam_tello(&dir, &path, |_| {}).unwrap();
     assert_eq!(s["frames"], frames, "{s}");
     let init = &s["initialization"];
     let tracked_after = s["tracked"].as_u64().unwrap() - 2;
     let frames_after = frames as u64 - init["frame"].as_u64().unwrap() - 1;
     assert!(tracked_after as f64 >= 0.9 * frames_after as f64, "{s}");
     assert_eq!(s["scale"]["sources"][0]["used"], true, "{}", s["scale"]);
-    let e = ape(&dir.join("tello.tum"), "se3");
+    let e = take_ape(&dir.join("tello.tum"), Alignment::Se3);
     let rmse = e["evaluation"]["rmse"].as_f64().unwrap();
     assert!(rmse <= 0.03, "metric APE {rmse} m: {e}");
     // The take's clock is found where the recording's Unix time puts it.
@@ -278,19 +272,11 @@ fn folder(dir: &Path, rows: &[&str], extra_rows: &str) -> PathBuf {
     let mut lines = state.lines();
     let mut csv = format!("{}\n", lines.next().unwrap());
     let template: Vec<&str> = lines.collect();
-    let black = {
-        let mut out = Vec::new();
-        let mut enc = png::Encoder::new(&mut out, 960, 720);
-        enc.set_color(png::ColorType::Grayscale);
-        let mut w = enc.write_header().unwrap();
-        w.write_image_data(&vec![0u8; 960 * 720]).unwrap();
-        drop(w);
-        out
-    };
+    let black = vec![0u8; 960 * 720];
     for (k, r) in rows.iter().enumerate() {
         let name = format!("p{k:04}");
         if *r == "black" {
-            std::fs::write(images.join(format!("{name}.png")), &black).unwrap();
+            png(&images.join(format!("{name}.png")), &black, 960, 720);
         } else {
             std::os::unix::fs::symlink(
                 flight().join(format!("images/rec_{r}.jpg")),
@@ -313,7 +299,7 @@ fn folder(dir: &Path, rows: &[&str], extra_rows: &str) -> PathBuf {
 
 #[test]
 fn repeated_black_missing_and_unordered_input_is_counted_and_a_still_flight_refused() {
-    let base = common::scratch("monocular_bad");
+    let base = testdata::scratch("mapping-monocular-bad");
     // The take-off and hover, a stalled link (picture 200 five times), two black pictures, then
     // the flight on; and rows naming no picture, an unreadable time, a time gone back.
     let mut rows: Vec<String> = (96..=200).map(|i| format!("{i:04}")).collect();
@@ -326,17 +312,10 @@ fn repeated_black_missing_and_unordered_input_is_counted_and_a_still_flight_refu
         &names,
         "/nowhere,99.0,0,0,0,0,0,0,0,0,0,0\n/p0001,x,0,0,0,0,0,0,0,0,0,0\n/p0002,0.01,0,0,0,0,0,0,0,0,0,0\n",
     );
-    let out = slam(&base, &input, &["--scale", "none"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (s, err) = slam_tello(&base, &input, |o| o.scale = slam::scale::Choice::None).unwrap();
     assert_eq!(s["frozen"], 4, "{s}");
     assert_eq!(s["blank"], 2, "{s}");
     assert!(s["scale"]["summary"].as_str().unwrap().starts_with("none"));
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("1 rows unreadable, 1 with no picture, 1 out of order"),
         "{err}"
@@ -359,22 +338,15 @@ fn repeated_black_missing_and_unordered_input_is_counted_and_a_still_flight_refu
                 (v as i32 + (seed >> 30) as i32 - 2).clamp(0, 255) as u8
             })
             .collect();
-        let mut out = Vec::new();
-        let mut enc = png::Encoder::new(&mut out, picture.width as u32, picture.height as u32);
-        enc.set_color(png::ColorType::Grayscale);
-        let mut w = enc.write_header().unwrap();
-        w.write_image_data(&noisy).unwrap();
-        drop(w);
-        std::fs::write(still.join(format!("images/s{k:03}.png")), out).unwrap();
+        let file = still.join(format!("images/s{k:03}.png"));
+        png(&file, &noisy, picture.width, picture.height);
         csv.push_str(&format!("/s{k:03},{:.2},0,0,0,80\n", 0.1 * (k + 1) as f64));
     }
     std::fs::write(still.join("state.csv"), csv).unwrap();
     std::fs::copy(flight().join("calib.txt"), still.join("calib.txt")).unwrap();
     let dir = base.join("still_out");
     std::fs::create_dir_all(&dir).unwrap();
-    let out = slam(&dir, &still, &[]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = slam_tello(&dir, &still, |_| {}).expect_err("a drone that never moves");
     assert!(err.contains("never initialized"), "{err}");
     assert!(!dir.join("tello.map").exists());
 }
