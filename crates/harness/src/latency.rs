@@ -85,6 +85,13 @@ pub async fn video_table(
     tick: &(dyn Fn() + Send + Sync),
 ) -> Result<VideoTable, HarnessError> {
     let (w, h) = (o.width, o.height);
+    if w < sim::camera::STAMP_MIN_WIDTH || o.frames == 0 {
+        return Err(HarnessError::Options(format!(
+            "the video table reads a capture stamp painted into each picture: the stream must be \
+             at least {} pixels wide (not {w}), and at least one picture measured",
+            sim::camera::STAMP_MIN_WIDTH
+        )));
+    }
     let opts = sim::camera::VideoOptions {
         width: w,
         height: h,
@@ -138,6 +145,13 @@ pub async fn video_table(
         tick();
         if seen <= 15 {
             continue;
+        }
+        // Stamps that never read (a damaged stream) end the measurement, not hang it.
+        if seen > 15 + 4 * o.frames + 60 {
+            return Err(HarnessError::Failed(format!(
+                "{} of {seen} pictures had a readable capture stamp",
+                latencies.len()
+            )));
         }
         let Some(stamp) = sim::camera::read_stamp(f.picture.gray(), f.picture.width) else {
             continue;

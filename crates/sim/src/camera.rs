@@ -239,6 +239,8 @@ fn image_motion(before: &Truth, now: &Truth, dt_s: f64, fx: f64, exposure_s: f64
 /// top row, big enough to survive H.264 compression.
 const STAMP_BITS: usize = 16;
 const STAMP_BLOCK: usize = 16;
+/// The narrowest picture that carries a readable capture stamp (16 blocks of 16 pixels).
+pub const STAMP_MIN_WIDTH: u32 = (STAMP_BITS * STAMP_BLOCK) as u32;
 
 fn paint_stamp(yuv: &mut [u8], width: usize, ms: u16) {
     for bit in 0..STAMP_BITS {
