@@ -63,6 +63,32 @@ pub struct DemoOptions {
     pub ros: station::ros::RosSetup,
 }
 
+impl Default for DemoOptions {
+    /// `airswarm demo`'s defaults: three Tellos fly N, T and U at 0.3 m/s on the truth seen at
+    /// 30 Hz with 1 cm noise and the video path's 170 ms age, from 127.0.1.1 on, in wind.
+    fn default() -> Self {
+        DemoOptions {
+            drones: 3,
+            anafi: 0,
+            letters: vec!['N', 'T', 'U'],
+            speed_m_s: 0.3,
+            pose: StreamOptions {
+                latency_s: 0.17,
+                ..StreamOptions::default()
+            },
+            seed: 0,
+            flight: FlightConfig::default(),
+            calm: false,
+            bind: Ipv4Addr::new(127, 0, 1, 1),
+            station: IpAddr::from([127, 0, 0, 1]),
+            vision: None,
+            report: PathBuf::from("report"),
+            dashboard: None,
+            ros: station::ros::RosSetup::default(),
+        }
+    }
+}
+
 /// One drone's letter in the report.
 #[derive(Serialize)]
 pub struct DroneSummary {
