@@ -1,7 +1,7 @@
 //! Our driver against the simulator over real UDP on loopback: black-box, as a user flies.
 
+use airswarm_driver::{DriverError, LinkOptions, Swarm};
 use config::{DroneConfig, StationAddress, SwarmConfig};
-use driver::{DriverError, LinkOptions, Swarm};
 use drone::Connection;
 use sim::{Fleet, FleetOptions, FlightPhase};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};

@@ -1,12 +1,10 @@
 //! Closed-loop flight in the simulator: the PD controller on the driver's `rc`, over real UDP.
 
-mod common;
-
+use airswarm_harness::rig::{RigOptions, SimRig};
 use control::{PoseSource, Target, Vec3};
 use driver::{LinkOptions, Swarm};
 use flight::pose::SharedPose;
 use flight::{Flight, FlightConfig, FlightError};
-use harness::rig::{RigOptions, SimRig};
 use sim::{Fleet, FleetOptions};
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::Arc;
@@ -291,22 +289,19 @@ async fn a_pose_that_goes_stale_means_hover() {
     feeder.abort();
 }
 
-/// Runs `airswarm demo` with `args` into `dir`; checks that every drone completed its letter
-/// within 5 cm rms, and returns the summary.
-fn demo_within_5_cm(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
-        .arg("demo")
-        .args(args)
-        .arg("--report")
-        .arg(dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+/// Flies the demo as `o` says into `dir`; checks that every drone completed its letter within
+/// 5 cm rms, and returns the summary.
+async fn demo_within_5_cm(
+    dir: &std::path::Path,
+    o: airswarm_harness::demo::DemoOptions,
+) -> serde_json::Value {
+    let o = airswarm_harness::demo::DemoOptions {
+        report: dir.to_path_buf(),
+        ..o
+    };
+    airswarm_harness::demo::run(&o, None, &mut |l| println!("{l}"))
+        .await
+        .expect("the demo");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     for d in summary["drones"].as_array().unwrap() {
@@ -319,22 +314,16 @@ fn demo_within_5_cm(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
     summary
 }
 
-#[test]
-fn the_demo_flies_its_letters_within_5_cm() {
-    let dir = common::scratch("demo");
-    let record = dir.join("demo.mcap");
-    let summary = demo_within_5_cm(
-        &dir,
-        &[
-            "--headless",
-            "--bind",
-            "127.0.32.1",
-            "--station",
-            "127.0.32.100",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    );
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_demo_flies_its_letters_within_5_cm() {
+    let dir = testdata::scratch("harness-demo");
+    let mut o = airswarm_harness::demo::DemoOptions {
+        bind: Ipv4Addr::new(127, 0, 32, 1),
+        station: IpAddr::from([127, 0, 32, 100]),
+        ..Default::default()
+    };
+    o.ros.record = Some(dir.join("demo.mcap"));
+    let summary = demo_within_5_cm(&dir, o).await;
     let letters: Vec<&str> = summary["drones"]
         .as_array()
         .unwrap()
@@ -352,16 +341,8 @@ fn the_demo_flies_its_letters_within_5_cm() {
     let csv = std::fs::read_to_string(dir.join("paths.csv")).unwrap();
     assert!(csv.starts_with("t_s,id,letter,on_trajectory,ref_x_m"));
     // The flight recorded to MCAP without joining DDS, read back by Foxglove's mcap and rosbags.
-    let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python")
-        });
-    let check = std::process::Command::new(py)
-        .arg(
-            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-                .join("../../tests/peers/mcap_check.py"),
-        )
+    let check = std::process::Command::new(testdata::peer_python())
+        .arg(testdata::project_root().join("tests/peers/mcap_check.py"))
         .arg(dir.join("demo.mcap"))
         .output()
         .unwrap();
@@ -393,23 +374,16 @@ fn the_demo_flies_its_letters_within_5_cm() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn the_mixed_demo_flies_a_letter_with_an_anafi_within_5_cm() {
-    let dir = common::scratch("mixed-demo");
-    let summary = demo_within_5_cm(
-        &dir,
-        &[
-            "--drones",
-            "3",
-            "--anafi",
-            "1",
-            "--no-dashboard",
-            "--bind",
-            "127.0.33.1",
-            "--station",
-            "127.0.33.100",
-        ],
-    );
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mixed_demo_flies_a_letter_with_an_anafi_within_5_cm() {
+    let dir = testdata::scratch("harness-mixed-demo");
+    let o = airswarm_harness::demo::DemoOptions {
+        anafi: 1,
+        bind: Ipv4Addr::new(127, 0, 33, 1),
+        station: IpAddr::from([127, 0, 33, 100]),
+        ..Default::default()
+    };
+    let summary = demo_within_5_cm(&dir, o).await;
     let flown: Vec<(&str, &str)> = summary["drones"]
         .as_array()
         .unwrap()
