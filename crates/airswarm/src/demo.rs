@@ -10,10 +10,10 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use flight::pose::StreamOptions;
 use flight::FlightConfig;
+use harness::demo::DemoVision;
 use harness::maps::PriorMap;
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::PathBuf;
-use std::time::Duration;
 
 /// The Tello's own stream: what its survey records.
 const TELLO_STREAM: &str = "960x720@30";
@@ -126,7 +126,10 @@ pub async fn run(args: DemoArgs) -> Result<()> {
     if args.vision {
         let bar = crate::progress::Bar::new("slam");
         let (m, s) = harness::maps::prior_map(how, &args.report.join("map"), &bar).await?;
-        vision = Some(vision_of(&m, &args)?);
+        let link = format!("{:?}", args.video_link).to_lowercase();
+        let video = over_link(args.video, &args);
+        let latency = args.video_latency_ms;
+        vision = Some(DemoVision::new(&m, video, latency, args.estimator, &link));
         survey = s.map(serde_json::to_value).transpose()?;
     }
     let flight = flight_config(&args);
@@ -164,27 +167,6 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         bail!("not every drone completed its letter");
     }
     Ok(())
-}
-
-/// The vision pose source these flags ask for, on map `m`.
-fn vision_of(m: &std::path::Path, args: &DemoArgs) -> Result<harness::demo::DemoVision> {
-    let video = over_link(args.video, args);
-    let latency_ms = args.video_latency_ms.unwrap_or(video.link.latency_ms);
-    Ok(harness::demo::DemoVision {
-        map: m.to_path_buf(),
-        video,
-        latency: Duration::from_secs_f64(latency_ms / 1000.0),
-        estimator: args.estimator,
-        label: format!(
-            "vision ({}, {:?}, {}x{}@{}, {} link)",
-            m.display(),
-            args.estimator,
-            video.width,
-            video.height,
-            video.fps,
-            format!("{:?}", args.video_link).to_lowercase()
-        ),
-    })
 }
 
 /// The controller these flags ask for: feedforward, prediction, gains.

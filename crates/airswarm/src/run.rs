@@ -11,7 +11,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use tokio::io::AsyncBufReadExt;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -83,17 +82,11 @@ pub async fn run(args: RunArgs) -> Result<()> {
             r.with_context(|| path.display().to_string())
         }
         None => {
-            let mut lines = tokio::io::BufReader::new(tokio::io::stdin()).lines();
             eprintln!("airswarm run: type commands (takeoff all, goto d1 0.5 0 1, letter all NTU, start all, land all, status)");
-            while let Some(line) = lines.next_line().await? {
-                if line.trim() == "quit" {
-                    break;
-                }
-                if let Err(e) = runner.line(&line, &mut say).await {
-                    eprintln!("error: {e}");
-                }
-            }
-            Ok(())
+            let stdin = tokio::io::BufReader::new(tokio::io::stdin());
+            let mut failed = |e| eprintln!("error: {e}");
+            let r = runner.interactive(stdin, &mut say, &mut failed).await;
+            r.context("reading commands")
         }
     };
     st.finish(&runner, &mut say).await?;

@@ -30,6 +30,32 @@ pub struct DemoVision {
     pub label: String,
 }
 
+impl DemoVision {
+    /// The drones on `map` with camera `video`, solved by `estimator`; the station takes
+    /// `latency_ms` as the link's age (default: the link's mean), and `link` names the link for
+    /// the report.
+    pub fn new(
+        map: &std::path::Path,
+        video: sim::camera::VideoOptions,
+        latency_ms: Option<f64>,
+        estimator: reloc::Estimator,
+        link: &str,
+    ) -> DemoVision {
+        let latency_ms = latency_ms.unwrap_or(video.link.latency_ms);
+        let (w, h, fps) = (video.width, video.height, video.fps);
+        DemoVision {
+            map: map.to_path_buf(),
+            video,
+            latency: Duration::from_secs_f64(latency_ms / 1000.0),
+            estimator,
+            label: format!(
+                "vision ({}, {estimator:?}, {w}x{h}@{fps}, {link} link)",
+                map.display()
+            ),
+        }
+    }
+}
+
 /// What the demo flies.
 #[derive(Debug, Clone)]
 pub struct DemoOptions {

@@ -10,7 +10,6 @@ use airswarm_harness::maps::{prior_map, PriorMap, SurveyOptions};
 use mapping::session::Quiet;
 use serde_json::Value;
 use std::path::Path;
-use std::time::Duration;
 
 /// A simulated Tello camera streaming `WxH@FPS` over the Tello's link.
 fn tello_camera(stream: &str) -> sim::camera::VideoOptions {
@@ -27,13 +26,13 @@ async fn fly_on(map: &Path, dir: &Path, bind: [u8; 4], station: [u8; 4], stream:
         bind: bind.into(),
         station: station.into(),
         report: dir.to_path_buf(),
-        vision: Some(DemoVision {
-            map: map.to_path_buf(),
+        vision: Some(DemoVision::new(
+            map,
             video,
-            latency: Duration::from_secs_f64(video.link.latency_ms / 1000.0),
-            estimator: reloc::Estimator::Tracking,
-            label: format!("vision ({}, {stream}, tello link)", map.display()),
-        }),
+            None,
+            reloc::Estimator::Tracking,
+            "tello",
+        )),
         ..DemoOptions::default()
     };
     let summary = airswarm_harness::demo::run(&o, None, &mut |l| println!("{l}"))

@@ -231,6 +231,27 @@ impl Mission {
         }
     }
 
+    /// Runs each line read from `input` (a terminal, a socket) as it comes, until it ends or
+    /// says `quit`; a line that fails goes to `failed` and the next is read.
+    pub async fn interactive<R: tokio::io::AsyncBufRead + Unpin>(
+        &mut self,
+        input: R,
+        say: &mut impl FnMut(String),
+        failed: &mut impl FnMut(SwarmError),
+    ) -> std::io::Result<()> {
+        use tokio::io::AsyncBufReadExt;
+        let mut lines = input.lines();
+        while let Some(line) = lines.next_line().await? {
+            if line.trim() == "quit" {
+                break;
+            }
+            if let Err(e) = self.line(&line, say).await {
+                failed(e);
+            }
+        }
+        Ok(())
+    }
+
     /// Runs every line of `script` in order, stopping at the first that fails (its number and
     /// text in the error).
     pub async fn script(
