@@ -42,48 +42,9 @@ pub fn json_of(cmd: &mut Command) -> serde_json::Value {
     serde_json::from_str(&run_ok(cmd)).unwrap()
 }
 
-/// Runs `airswarm demo --vision --no-dashboard ARGS --report DIR` into a fresh `DIR`, prints
-/// what it printed, and returns its `summary.json`; fails the test unless it succeeds.
-pub fn vision_demo(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
-    let _ = std::fs::remove_dir_all(dir);
-    let text = run_ok(
-        Command::new(env!("CARGO_BIN_EXE_airswarm"))
-            .args(["demo", "--vision", "--no-dashboard"])
-            .args(args)
-            .arg("--report")
-            .arg(dir),
-    );
-    println!("{text}");
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-/// One drone of `demo --vision`'s summary flew its letter on vision poses: completed within 8
-/// cm rms, 90 % of the pictures solved localized, vision APE within 4 cm. Looser than the
-/// demo's own figures (2-4 cm letters, 1.2-1.8 cm APE in the debug build on an idle machine):
-/// the tests run beside others, and a drone that flew on wrong fixes misses by decimetres.
-pub fn assert_flew_on_vision(d: &serde_json::Value) {
-    assert_eq!(d["completed"], true, "{d}");
-    let rms = d["rms_error_m"].as_f64().unwrap();
-    assert!(rms <= 0.08, "{}: letter rms {rms}", d["id"]);
-    let v = &d["vision"];
-    assert!(
-        v["localized_share_of_solved"].as_f64().unwrap() >= 0.9,
-        "{v}"
-    );
-    let ape = v["ape_rmse_m"].as_f64().unwrap();
-    assert!(ape <= 0.04, "{}: vision APE {ape}", d["id"]);
-}
-
+/// The peers' Python (see [`testdata::peer_python`]).
 pub fn python() -> PathBuf {
-    let py = std::env::var_os("AIRSWARM_PEER_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join(".venv/bin/python"));
-    assert!(
-        py.exists(),
-        "{} not found: run scripts/test (it installs DJITelloPy into .venv) or set AIRSWARM_PEER_PYTHON",
-        py.display()
-    );
-    py
+    testdata::peer_python()
 }
 
 pub fn ip(args: &[&str]) {
