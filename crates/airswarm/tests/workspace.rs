@@ -85,3 +85,66 @@ fn the_front_ends_link_no_simulator_and_ros_no_driver() {
         assert!(!graph["swarm"].contains(unwanted), "swarm uses {unwanted}");
     }
 }
+
+/// Every `.rs` file under `dir`.
+fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            sources(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+/// Each public type name is defined once in the workspace's libraries and binary, so that a
+/// name means one thing wherever it is read. Two families keep the names their owners gave
+/// them: Parrot's ARSDK messages, generated from Parrot's XML into one module per feature (as
+/// Olympe names them), and `ros::msg::Pose`, the mirror of `geometry_msgs/Pose` beside
+/// `geometry::Pose`.
+#[test]
+fn public_type_names_are_unique() {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(workspace().join("crates")).unwrap() {
+        sources(&entry.unwrap().path().join("src"), &mut files);
+    }
+    let mut defined: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for f in files
+        .iter()
+        .filter(|f| !f.ends_with("anafi/src/generated.rs"))
+    {
+        let text = std::fs::read_to_string(f).unwrap();
+        for line in text.lines() {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            if let [pub_, kind, name, ..] = words[..] {
+                if pub_ == "pub" && ["struct", "enum", "trait", "type"].contains(&kind) {
+                    let name: String = name
+                        .chars()
+                        .take_while(|c| c.is_alphanumeric() || *c == '_')
+                        .collect();
+                    let at = f
+                        .strip_prefix(workspace())
+                        .unwrap_or(f)
+                        .display()
+                        .to_string();
+                    defined.entry(name).or_default().push(at);
+                }
+            }
+        }
+    }
+    let clashes: Vec<String> = defined
+        .iter()
+        .filter(|(name, at)| at.len() > 1 && name.as_str() != "Pose")
+        .map(|(name, at)| format!("{name}: {}", at.join(", ")))
+        .collect();
+    assert!(
+        clashes.is_empty(),
+        "defined more than once:\n{}",
+        clashes.join("\n")
+    );
+    assert_eq!(defined["Pose"].len(), 2, "{:?}", defined["Pose"]);
+}

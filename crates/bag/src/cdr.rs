@@ -24,16 +24,16 @@ fn err<T>(what: impl Into<String>) -> Result<T, CdrError> {
 
 /// A cursor over one serialized message: its 4-byte encapsulation header says the byte order;
 /// alignment counts from the end of that header.
-pub struct Reader<'a> {
+pub struct CdrReader<'a> {
     body: &'a [u8],
     at: usize,
     little: bool,
 }
 
-impl<'a> Reader<'a> {
+impl<'a> CdrReader<'a> {
     /// A reader of `message` (encapsulation header included); the header must say plain CDR,
     /// big- or little-endian. Every `what` below names the field for errors.
-    pub fn new(message: &'a [u8]) -> Result<Reader<'a>, CdrError> {
+    pub fn new(message: &'a [u8]) -> Result<CdrReader<'a>, CdrError> {
         if message.len() < 4 {
             return err(format!(
                 "truncated: {} bytes, not even the 4-byte CDR header",
@@ -47,7 +47,7 @@ impl<'a> Reader<'a> {
             (0, 1) => true,
             (a, b) => return err(format!("unknown CDR encapsulation {a:#04x}{b:02x}")),
         };
-        Ok(Reader {
+        Ok(CdrReader {
             body: &message[4..],
             at: 0,
             little,
@@ -157,27 +157,27 @@ impl<'a> Reader<'a> {
 
 /// `std_msgs/Header`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Header {
+pub struct HeaderRead {
     /// The stamp (`sec` and `nanosec` together), nanoseconds.
     pub stamp_ns: i64,
     /// The frame the data is in (a tf frame name).
     pub frame_id: String,
 }
 
-impl Header {
+impl HeaderRead {
     /// The stamp in seconds.
     pub fn stamp_s(&self) -> f64 {
         self.stamp_ns as f64 * 1e-9
     }
 }
 
-fn header(r: &mut Reader) -> Result<Header, CdrError> {
+fn header(r: &mut CdrReader) -> Result<HeaderRead, CdrError> {
     let sec = r.i32("header.stamp.sec")?;
     let nanosec = r.u32("header.stamp.nanosec")?;
     if nanosec >= 1_000_000_000 {
         return err(format!("header.stamp.nanosec {nanosec} is not below 1e9"));
     }
-    Ok(Header {
+    Ok(HeaderRead {
         stamp_ns: sec as i64 * 1_000_000_000 + nanosec as i64,
         frame_id: r.string("header.frame_id")?,
     })
@@ -185,16 +185,16 @@ fn header(r: &mut Reader) -> Result<Header, CdrError> {
 
 /// `tello_msgs/FlightData`'s header and `raw`, the SDK's state string as the drone sent it
 /// (its other fields are parsed from it).
-pub fn flight_data_raw(message: &[u8]) -> Result<(Header, String), CdrError> {
-    let r = &mut Reader::new(message)?;
+pub fn flight_data_raw(message: &[u8]) -> Result<(HeaderRead, String), CdrError> {
+    let r = &mut CdrReader::new(message)?;
     Ok((header(r)?, r.string("raw")?))
 }
 
 /// `sensor_msgs/Image`, its pixels borrowed from the message.
 #[derive(Debug, Clone)]
-pub struct Image<'a> {
+pub struct ImageRead<'a> {
     /// Stamp and camera frame.
-    pub header: Header,
+    pub header: HeaderRead,
     /// Rows (pixels).
     pub height: u32,
     /// Columns (pixels).
@@ -210,9 +210,9 @@ pub struct Image<'a> {
 }
 
 /// Reads a `sensor_msgs/Image`.
-pub fn image(message: &[u8]) -> Result<Image<'_>, CdrError> {
-    let r = &mut Reader::new(message)?;
-    Ok(Image {
+pub fn image(message: &[u8]) -> Result<ImageRead<'_>, CdrError> {
+    let r = &mut CdrReader::new(message)?;
+    Ok(ImageRead {
         header: header(r)?,
         height: r.u32("height")?,
         width: r.u32("width")?,
@@ -225,9 +225,9 @@ pub fn image(message: &[u8]) -> Result<Image<'_>, CdrError> {
 
 /// `sensor_msgs/CompressedImage`.
 #[derive(Debug, Clone)]
-pub struct CompressedImage<'a> {
+pub struct CompressedImageRead<'a> {
     /// Stamp and camera frame.
-    pub header: Header,
+    pub header: HeaderRead,
     /// What the data is (`jpeg`, `png`, `16UC1; compressedDepth png`, ...).
     pub format: String,
     /// The compressed picture.
@@ -235,9 +235,9 @@ pub struct CompressedImage<'a> {
 }
 
 /// Reads a `sensor_msgs/CompressedImage`.
-pub fn compressed_image(message: &[u8]) -> Result<CompressedImage<'_>, CdrError> {
-    let r = &mut Reader::new(message)?;
-    Ok(CompressedImage {
+pub fn compressed_image(message: &[u8]) -> Result<CompressedImageRead<'_>, CdrError> {
+    let r = &mut CdrReader::new(message)?;
+    Ok(CompressedImageRead {
         header: header(r)?,
         format: r.string("format")?,
         data: r.byte_sequence("data")?,
@@ -246,9 +246,9 @@ pub fn compressed_image(message: &[u8]) -> Result<CompressedImage<'_>, CdrError>
 
 /// `sensor_msgs/CameraInfo` (binning and region of interest read and checked, not kept).
 #[derive(Debug, Clone, PartialEq)]
-pub struct CameraInfo {
+pub struct CameraInfoRead {
     /// Stamp and the camera's optical frame.
-    pub header: Header,
+    pub header: HeaderRead,
     /// Image rows the calibration is for (pixels).
     pub height: u32,
     /// Image columns the calibration is for (pixels).
@@ -271,9 +271,9 @@ pub struct CameraInfo {
 }
 
 /// Reads a `sensor_msgs/CameraInfo`.
-pub fn camera_info(message: &[u8]) -> Result<CameraInfo, CdrError> {
-    let r = &mut Reader::new(message)?;
-    let info = CameraInfo {
+pub fn camera_info(message: &[u8]) -> Result<CameraInfoRead, CdrError> {
+    let r = &mut CdrReader::new(message)?;
+    let info = CameraInfoRead {
         header: header(r)?,
         height: r.u32("height")?,
         width: r.u32("width")?,
@@ -294,9 +294,9 @@ pub fn camera_info(message: &[u8]) -> Result<CameraInfo, CdrError> {
 
 /// `sensor_msgs/Imu` (the covariances are read past).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Imu {
+pub struct ImuRead {
     /// Stamp and the IMU's frame.
-    pub header: Header,
+    pub header: HeaderRead,
     /// x, y, z, w.
     pub orientation: [f64; 4],
     /// Angular rate about the IMU frame's axes (rad/s).
@@ -306,8 +306,8 @@ pub struct Imu {
 }
 
 /// Reads a `sensor_msgs/Imu`.
-pub fn imu(message: &[u8]) -> Result<Imu, CdrError> {
-    let r = &mut Reader::new(message)?;
+pub fn imu(message: &[u8]) -> Result<ImuRead, CdrError> {
+    let r = &mut CdrReader::new(message)?;
     let header = header(r)?;
     let orientation = r.f64s::<4>("orientation")?;
     r.f64s::<9>("orientation_covariance")?;
@@ -315,7 +315,7 @@ pub fn imu(message: &[u8]) -> Result<Imu, CdrError> {
     r.f64s::<9>("angular_velocity_covariance")?;
     let linear_acceleration_m_s2 = r.f64s::<3>("linear_acceleration")?;
     r.f64s::<9>("linear_acceleration_covariance")?;
-    Ok(Imu {
+    Ok(ImuRead {
         header,
         orientation,
         angular_velocity_rad_s,
@@ -325,7 +325,7 @@ pub fn imu(message: &[u8]) -> Result<Imu, CdrError> {
 
 /// One `geometry_msgs/TransformStamped`: where `child` sits in `parent` (`T_parent_child`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Transform {
+pub struct TransformRead {
     /// The parent frame (`header.frame_id`).
     pub parent: String,
     /// The child frame (`child_frame_id`).
@@ -337,14 +337,14 @@ pub struct Transform {
 }
 
 /// `tf2_msgs/TFMessage`.
-pub fn tf_message(message: &[u8]) -> Result<Vec<Transform>, CdrError> {
-    let r = &mut Reader::new(message)?;
+pub fn tf_message(message: &[u8]) -> Result<Vec<TransformRead>, CdrError> {
+    let r = &mut CdrReader::new(message)?;
     // The smallest TransformStamped: 8 (stamp) + 4 + 4 (two empty strings) + 7 * 8.
     let n = r.length(72, "transforms")?;
     (0..n)
         .map(|_| {
             let h = header(r)?;
-            Ok(Transform {
+            Ok(TransformRead {
                 parent: h.frame_id,
                 child: r.string("child_frame_id")?,
                 translation_m: r.f64s("transform.translation")?,
@@ -360,11 +360,11 @@ pub(crate) mod tests {
 
     /// A little-endian CDR writer for tests: the layout the rmw layers produce.
     #[derive(Default)]
-    pub struct Writer(pub Vec<u8>);
+    pub struct CdrWriter(pub Vec<u8>);
 
-    impl Writer {
-        pub fn new() -> Writer {
-            Writer(vec![0, 1, 0, 0])
+    impl CdrWriter {
+        pub fn new() -> CdrWriter {
+            CdrWriter(vec![0, 1, 0, 0])
         }
         fn align(&mut self, n: usize) {
             while !(self.0.len() - 4).is_multiple_of(n) {
@@ -409,7 +409,7 @@ pub(crate) mod tests {
             step: u32,
             data: &[u8],
         ) -> Vec<u8> {
-            let mut m = Writer::new();
+            let mut m = CdrWriter::new();
             m.header(stamp_ns, "cam")
                 .u32(h)
                 .u32(w)
@@ -428,7 +428,7 @@ pub(crate) mod tests {
             k: [f64; 9],
             p: [f64; 12],
         ) -> Vec<u8> {
-            let mut m = Writer::new();
+            let mut m = CdrWriter::new();
             m.header(stamp_ns, frame)
                 .u32(h)
                 .u32(w)
@@ -453,7 +453,7 @@ pub(crate) mod tests {
 
     #[test]
     fn reads_an_image_and_refuses_every_truncation_of_it() {
-        let m = Writer::image(1_500_000_000, 4, 2, "mono8", 4, &[1, 2, 3, 4, 5, 6, 7, 8]);
+        let m = CdrWriter::image(1_500_000_000, 4, 2, "mono8", 4, &[1, 2, 3, 4, 5, 6, 7, 8]);
         let i = image(&m).unwrap();
         assert_eq!(
             (i.width, i.height, i.step, i.encoding.as_str()),
@@ -469,14 +469,14 @@ pub(crate) mod tests {
 
     #[test]
     fn a_length_larger_than_the_message_is_refused_before_allocating() {
-        let mut m = Writer::new();
+        let mut m = CdrWriter::new();
         m.header(0, "cam").u32(u32::MAX);
         let e = camera_info(&m.0).unwrap_err();
         assert!(
             e.0.contains("truncated at height") || e.0.contains("truncated"),
             "{e}"
         );
-        let mut m = Writer::new();
+        let mut m = CdrWriter::new();
         m.header(0, "cam")
             .u32(2)
             .u32(2)
@@ -497,9 +497,9 @@ pub(crate) mod tests {
         m.extend(b"xyz\0"); // not a full image: stops at height
         let e = image(&m).unwrap_err();
         assert!(e.0.contains("truncated"), "{e}");
-        let mut r = Reader::new(&m).unwrap();
+        let mut r = CdrReader::new(&m).unwrap();
         assert_eq!(header(&mut r).unwrap().stamp_ns, 7_000_000_005);
-        assert!(Reader::new(&[0, 3, 0, 0]).is_err());
+        assert!(CdrReader::new(&[0, 3, 0, 0]).is_err());
     }
 
     #[test]
@@ -508,7 +508,7 @@ pub(crate) mod tests {
         let p = [
             500.0, 0.0, 320.0, -25.0, 0.0, 501.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0,
         ];
-        let m = Writer::camera_info(
+        let m = CdrWriter::camera_info(
             3,
             "right",
             (640, 480),
@@ -519,7 +519,7 @@ pub(crate) mod tests {
         );
         let c = camera_info(&m).unwrap();
         assert_eq!((c.width, c.height, c.d.len(), c.p[3]), (640, 480, 5, -25.0));
-        let mut t = Writer::new();
+        let mut t = CdrWriter::new();
         t.u32(1).header(0, "base").string("cam");
         for v in [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0] {
             t.f64(v);

@@ -3,7 +3,7 @@
 //! equidistant) are rectified on reading, as image_proc does, into the pinhole of the message's
 //! projection `P`. Rectified topics (`image_rect*`) are already in that pinhole.
 
-use crate::cdr::CameraInfo;
+use crate::cdr::CameraInfoRead;
 use camera::Camera;
 use nalgebra::{Matrix3, Vector3};
 
@@ -55,7 +55,7 @@ fn distort(model: &str, d: &[f64], x: f64, y: f64) -> (f64, f64) {
 impl Rectifier {
     /// The tracked camera for `info`; `rectified` when the topic's pictures are already
     /// rectified (`image_rect*`).
-    pub fn new(info: &CameraInfo, name: &str, rectified: bool) -> Result<Rectifier, String> {
+    pub fn new(info: &CameraInfoRead, name: &str, rectified: bool) -> Result<Rectifier, String> {
         let (w, h) = (info.width, info.height);
         if w == 0 || h == 0 {
             return Err(format!("camera_info is {w}x{h}"));
@@ -208,11 +208,11 @@ impl Rectifier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cdr::Header;
+    use crate::cdr::HeaderRead;
 
-    fn info(model: &str, d: Vec<f64>) -> CameraInfo {
-        CameraInfo {
-            header: Header {
+    fn info(model: &str, d: Vec<f64>) -> CameraInfoRead {
+        CameraInfoRead {
+            header: HeaderRead {
                 stamp_ns: 0,
                 frame_id: "cam".into(),
             },

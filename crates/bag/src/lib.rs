@@ -283,7 +283,7 @@ pub struct Transforms {
 
 impl Transforms {
     /// The tree of `/tf_static`'s transforms (those with a zero or non-finite rotation left out).
-    pub fn from_messages(transforms: &[cdr::Transform]) -> Transforms {
+    pub fn from_messages(transforms: &[cdr::TransformRead]) -> Transforms {
         let mut edges = Vec::new();
         for t in transforms {
             let [x, y, z, w] = t.rotation;
@@ -383,7 +383,7 @@ pub struct Accelerometer {
 }
 
 /// A `sensor_msgs/Imu` as an IMU sample.
-pub fn imu_sample(m: &cdr::Imu) -> dataset::imu::ImuSample {
+pub fn imu_sample(m: &cdr::ImuRead) -> dataset::imu::ImuSample {
     dataset::imu::ImuSample {
         stamp_s: m.header.stamp_s(),
         gyro_rad_s: Vector3::from(m.angular_velocity_rad_s),
@@ -511,9 +511,9 @@ pub struct Heard<'a> {
     /// The topics chosen.
     pub topics: &'a Topics,
     /// The tracked camera's (left or colour).
-    pub first_info: &'a cdr::CameraInfo,
+    pub first_info: &'a cdr::CameraInfoRead,
     /// The right camera's (stereo).
-    pub second_info: Option<&'a cdr::CameraInfo>,
+    pub second_info: Option<&'a cdr::CameraInfoRead>,
     /// Whether each picture topic is a CompressedImage.
     pub compressed: (bool, bool),
     /// A message of the tracked picture topic, to check against its camera_info.
@@ -521,9 +521,9 @@ pub struct Heard<'a> {
     /// Needed for depth (its encoding).
     pub second_sample: Option<&'a [u8]>,
     /// Every `/tf_static` transform.
-    pub transforms: &'a [cdr::Transform],
+    pub transforms: &'a [cdr::TransformRead],
     /// The IMU topic and its messages, if one is used.
-    pub imu: Option<(&'a str, &'a [cdr::Imu])>,
+    pub imu: Option<(&'a str, &'a [cdr::ImuRead])>,
 }
 
 /// What [`setup`] makes of them.
@@ -757,7 +757,7 @@ pub(crate) fn info_of(
     storage: &Storage,
     path: &Path,
     image_topic: &str,
-) -> Result<cdr::CameraInfo, BagError> {
+) -> Result<cdr::CameraInfoRead, BagError> {
     let info_topic = camera_info_topic(image_topic);
     let topic_error = |what: String| BagError::Topic {
         path: path.display().to_string(),
@@ -1015,13 +1015,13 @@ impl Iterator for BagFrames {
 /// cameras, as stereo_image_proc and realsense-ros write it), else from `/tf_static` between the
 /// two camera_infos' frames.
 fn stereo_extrinsic(
-    left: &cdr::CameraInfo,
+    left: &cdr::CameraInfoRead,
     left_lens: &Rectifier,
-    right: &cdr::CameraInfo,
+    right: &cdr::CameraInfoRead,
     right_lens: &Rectifier,
     tf: &Transforms,
 ) -> Result<Pose3, String> {
-    let r = |i: &cdr::CameraInfo| {
+    let r = |i: &cdr::CameraInfoRead| {
         let m = Matrix3::from_row_slice(&i.r);
         if m == Matrix3::zeros() {
             Matrix3::identity()
@@ -1038,7 +1038,7 @@ fn stereo_extrinsic(
             translation_m: baseline,
         };
         // Output frame to rectified frame: R (raw -> rect) times R_out_raw^T.
-        let rect_from_out = |i: &cdr::CameraInfo, l: &Rectifier| Pose3 {
+        let rect_from_out = |i: &cdr::CameraInfoRead, l: &Rectifier| Pose3 {
             rotation: r(i) * l.out_from_raw.transpose(),
             translation_m: Vector3::zeros(),
         };
@@ -1147,9 +1147,9 @@ mod tests {
         );
     }
 
-    fn info(frame: &str, p3: f64) -> cdr::CameraInfo {
-        cdr::CameraInfo {
-            header: cdr::Header {
+    fn info(frame: &str, p3: f64) -> cdr::CameraInfoRead {
+        cdr::CameraInfoRead {
+            header: cdr::HeaderRead {
                 stamp_ns: 0,
                 frame_id: frame.into(),
             },
@@ -1182,13 +1182,13 @@ mod tests {
         let rl = Rectifier::new(&r, "r", false).unwrap();
         let l = info("cam0", 0.0);
         let tf = Transforms::from_messages(&[
-            cdr::Transform {
+            cdr::TransformRead {
                 parent: "imu".into(),
                 child: "cam0".into(),
                 translation_m: [0.0, -0.05, 0.0],
                 rotation: [0.0, 0.0, 0.0, 1.0],
             },
-            cdr::Transform {
+            cdr::TransformRead {
                 parent: "imu".into(),
                 child: "cam1".into(),
                 translation_m: [0.11, -0.05, 0.0],

@@ -95,10 +95,10 @@ pub struct LiveCounts {
 struct State {
     setup: Option<Setup>,
     last_error: Option<String>,
-    infos: HashMap<String, cdr::CameraInfo>,
+    infos: HashMap<String, cdr::CameraInfoRead>,
     samples: HashMap<String, Vec<u8>>,
-    transforms: Vec<cdr::Transform>,
-    imu: Vec<cdr::Imu>,
+    transforms: Vec<cdr::TransformRead>,
+    imu: Vec<cdr::ImuRead>,
     counts: LiveCounts,
     last_heard: Option<Instant>,
     ended: Option<&'static str>,

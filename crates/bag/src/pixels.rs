@@ -33,7 +33,7 @@ fn bytes_per_pixel(encoding: &str) -> Option<(usize, usize)> {
 const ENCODINGS: &str = "mono8, mono16, rgb8, bgr8, rgba8, bgra8 (depth: 16UC1, 32FC1)";
 
 /// The rows of `image` without their padding, after checking size and step.
-fn rows<'a>(image: &cdr::Image<'a>) -> Result<(usize, usize, Vec<&'a [u8]>), String> {
+fn rows<'a>(image: &cdr::ImageRead<'a>) -> Result<(usize, usize, Vec<&'a [u8]>), String> {
     let Some((channels, size)) = bytes_per_pixel(&image.encoding) else {
         return Err(format!(
             "encoding {:?} is not one we read ({ENCODINGS})",
@@ -73,7 +73,7 @@ fn weigh(r: u8, g: u8, b: u8) -> u8 {
 }
 
 /// A raw image as gray.
-pub fn gray(image: &cdr::Image) -> Result<GrayImage, String> {
+pub fn gray(image: &cdr::ImageRead) -> Result<GrayImage, String> {
     let (w, h, rows) = rows(image)?;
     let mut data = Vec::with_capacity(w * h);
     let e = image.encoding.as_str();
@@ -102,7 +102,7 @@ pub fn gray(image: &cdr::Image) -> Result<GrayImage, String> {
 }
 
 /// A raw depth image in the units of [`depth_per_m`] for its encoding (0 = no depth).
-pub fn depth(image: &cdr::Image) -> Result<DepthImage, String> {
+pub fn depth(image: &cdr::ImageRead) -> Result<DepthImage, String> {
     let (w, h, rows) = rows(image)?;
     let mut data = Vec::with_capacity(w * h);
     let big = image.is_bigendian;
@@ -180,7 +180,7 @@ fn decode_png(
 
 /// A compressed picture (JPEG or PNG, told by its bytes rather than the format string, which
 /// image_transport words several ways) as gray.
-pub fn compressed_gray(image: &cdr::CompressedImage) -> Result<GrayImage, String> {
+pub fn compressed_gray(image: &cdr::CompressedImageRead) -> Result<GrayImage, String> {
     let d = image.data;
     if d.starts_with(&[0xff, 0xd8]) {
         return dataset::jpeg_gray(d);
@@ -220,7 +220,7 @@ pub fn compressed_depth_encoding(format: &str) -> Option<&str> {
 /// image_transport's compressedDepth: a 12-byte header (format, two quantisation floats), then
 /// a 16-bit PNG of millimetres (16UC1) or of quantised inverse depth (32FC1). Returned in the
 /// units of [`depth_per_m`] for the encoding its format names.
-pub fn compressed_depth(image: &cdr::CompressedImage) -> Result<DepthImage, String> {
+pub fn compressed_depth(image: &cdr::CompressedImageRead) -> Result<DepthImage, String> {
     let Some(encoding) = compressed_depth_encoding(&image.format) else {
         return Err(format!(
             "format {:?} is not compressedDepth (\"16UC1; compressedDepth png\")",
@@ -270,15 +270,15 @@ pub fn compressed_depth(image: &cdr::CompressedImage) -> Result<DepthImage, Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cdr::tests::Writer;
+    use crate::cdr::tests::CdrWriter;
 
     #[test]
     fn colour_is_weighed_as_opencv_does_and_padding_is_dropped() {
         // 2x1 rgb8 with a step of 8 (2 bytes of padding).
-        let m = Writer::image(0, 2, 1, "rgb8", 8, &[255, 0, 0, 0, 0, 255, 9, 9]);
+        let m = CdrWriter::image(0, 2, 1, "rgb8", 8, &[255, 0, 0, 0, 0, 255, 9, 9]);
         let g = gray(&cdr::image(&m).unwrap()).unwrap();
         assert_eq!(g.data, vec![76, 29]);
-        let m = Writer::image(0, 2, 1, "bgr8", 6, &[255, 0, 0, 0, 0, 255]);
+        let m = CdrWriter::image(0, 2, 1, "bgr8", 6, &[255, 0, 0, 0, 0, 255]);
         assert_eq!(gray(&cdr::image(&m).unwrap()).unwrap().data, vec![29, 76]);
     }
 
@@ -286,16 +286,19 @@ mod tests {
     fn sizes_steps_and_encodings_that_do_not_match_are_refused() {
         let cases = [
             (
-                Writer::image(0, 4, 2, "mono8", 4, &[0; 7]),
+                CdrWriter::image(0, 4, 2, "mono8", 4, &[0; 7]),
                 "7 bytes of pixels",
             ),
             (
-                Writer::image(0, 4, 2, "mono8", 3, &[0; 6]),
+                CdrWriter::image(0, 4, 2, "mono8", 3, &[0; 6]),
                 "step 3 is less",
             ),
-            (Writer::image(0, 4, 2, "rgb8", 4, &[0; 8]), "step 4 is less"),
             (
-                Writer::image(0, 4, 2, "yuv422", 8, &[0; 16]),
+                CdrWriter::image(0, 4, 2, "rgb8", 4, &[0; 8]),
+                "step 4 is less",
+            ),
+            (
+                CdrWriter::image(0, 4, 2, "yuv422", 8, &[0; 16]),
                 "not one we read",
             ),
         ];
@@ -303,7 +306,7 @@ mod tests {
             let e = gray(&cdr::image(&m).unwrap()).unwrap_err();
             assert!(e.contains(want), "{e} / {want}");
         }
-        let m = Writer::image(0, 2, 1, "mono8", 2, &[0; 2]);
+        let m = CdrWriter::image(0, 2, 1, "mono8", 2, &[0; 2]);
         assert!(depth(&cdr::image(&m).unwrap())
             .unwrap_err()
             .contains("not depth"));
@@ -314,13 +317,13 @@ mod tests {
         let mut px = Vec::new();
         px.extend(1234u16.to_le_bytes());
         px.extend(0u16.to_le_bytes());
-        let m = Writer::image(0, 2, 1, "16UC1", 4, &px);
+        let m = CdrWriter::image(0, 2, 1, "16UC1", 4, &px);
         assert_eq!(depth(&cdr::image(&m).unwrap()).unwrap().data, vec![1234, 0]);
         let mut px = Vec::new();
         for v in [1.5f32, f32::NAN, -1.0, 20.0] {
             px.extend(v.to_le_bytes());
         }
-        let m = Writer::image(0, 4, 1, "32FC1", 16, &px);
+        let m = CdrWriter::image(0, 4, 1, "32FC1", 16, &px);
         assert_eq!(
             depth(&cdr::image(&m).unwrap()).unwrap().data,
             vec![7500, 0, 0, 0]
