@@ -1,7 +1,5 @@
-//! `airswarm calibrate LOG... [--check LOG...] [--out MODEL.toml] [--json]`: identifies the
-//! drone's response to stick input from telemetry logs (`identify`), prints the fit and how well
-//! it explains each log (R^2, on the logs it was fitted on and on the `--check` ones it was not),
-//! and writes the model for the simulator.
+//! `airswarm calibrate LOG... [--check LOG...] [--out MODEL.toml] [--json]`: the fit of
+//! [`station::calibrate`] printed and its model written for the simulator.
 
 use anyhow::{Context, Result};
 use clap::Args;

@@ -1,10 +1,5 @@
-//! `airswarm demo`: the main job. Starts a simulated swarm, takes off, flies one letter per
-//! drone (N, T, U) at the same time in the vertical plane in front of it, closed-loop with the
-//! paper's PD controller on a degraded true pose (or, with `--vision`, on each drone's own video
-//! relocalized against a map the SLAM made: `harness::maps`), lands, and writes the report folder:
-//! `summary.json`, `paths.csv`, `front_view.svg` and `view_3d.svg` (and `top_view.svg` when the
-//! paths are not upright letters; `vision_view.svg`, vision poses against the truth, with
-//! `--vision`).
+//! `airswarm demo`: its flags mapped to [`harness::demo::DemoOptions`] (and, with `--vision`, a
+//! map from [`harness::maps`]), the flight run, its tables printed.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -81,9 +76,8 @@ pub struct DemoArgs {
     /// mapped by `airswarm slam` into REPORT/map).
     #[arg(long, requires = "vision", conflicts_with = "mapper")]
     pub map: Option<PathBuf>,
-    /// How --vision maps the room: `stereo` (the lab's D455 carried along the wall) or
-    /// `tello` (one simulated Tello flown by stick, its video and state recorded, and
-    /// `slam --tello` over that recording: no camera but the drones').
+    /// How --vision maps the room: `stereo` (a D455 carried along the wall) or `tello` (a
+    /// simulated Tello's recorded survey through `slam --tello`: no camera but the drones').
     #[arg(long, requires = "vision", value_parser = ["stereo", "tello"])]
     pub mapper: Option<String>,
     /// Each drone's stream for --vision, WIDTHxHEIGHT@FPS (default: the Tello's own); the
@@ -97,8 +91,7 @@ pub struct DemoArgs {
     /// the link's mean, 174 ms for `tello`, 0 for `ideal`).
     #[arg(long)]
     pub video_latency_ms: Option<f64>,
-    /// The relocalization: `tracking` (from the pose the last fixes predict, per-frame behind
-    /// it) or `per-frame` (the paper's).
+    /// `tracking` (from the pose the last fixes predict) or `per-frame` (the paper's).
     #[arg(long, default_value = "tracking")]
     pub estimator: reloc::Estimator,
     #[command(flatten)]
@@ -172,14 +165,10 @@ pub async fn run(args: DemoArgs) -> Result<()> {
 /// The controller these flags ask for: feedforward, prediction, gains.
 fn flight_config(args: &DemoArgs) -> FlightConfig {
     let mut flight = FlightConfig::default();
-    flight.controller.velocity_feedforward = args.feedforward;
-    flight.controller.predict_latency = args.predict;
-    if let Some(kp) = args.kp {
-        flight.controller.gains.kp = kp;
-    }
-    if let Some(kd) = args.kd {
-        flight.controller.gains.kd = kd;
-    }
+    let c = &mut flight.controller;
+    (c.velocity_feedforward, c.predict_latency) = (args.feedforward, args.predict);
+    c.gains.kp = args.kp.unwrap_or(c.gains.kp);
+    c.gains.kd = args.kd.unwrap_or(c.gains.kd);
     flight
 }
 

@@ -1,12 +1,5 @@
-//! `airswarm encircle`: the paper's case study. Pursuers that know only their own pose and a
-//! noisy range to a non-cooperative drone estimate it and circle it, evenly spaced.
-//!
-//! By default every drone, the target included, is a simulated Tello flown over real UDP
-//! through the driver, in real time. `--lockstep` flies the same drone model in virtual time
-//! (faster than real time and exactly repeatable), and with `--seeds N` sweeps N seeds and prints
-//! one row per run. Either way the report folder gets `summary.json`, `paths.csv`,
-//! `top_view.svg` (all paths), `circle_view.svg` (the pursuers seen from the target, against the
-//! circle) and `errors.svg` (errors over time).
+//! `airswarm encircle`: its flags mapped to an [`encircle::Scenario`], flown as
+//! [`harness::encircle_report::fly`] says (UDP, lockstep, on vision), its report and tables.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -69,9 +62,8 @@ pub struct EncircleArgs {
     /// the controller designed for it (for comparison).
     #[arg(long, conflicts_with = "calm")]
     pub ideal: bool,
-    /// The pursuers fly on poses relocalized from their own simulated video (over the Tello's
-    /// video link) against a map of the room made by the SLAM (UDP only); the target is seen
-    /// only through the ranges.
+    /// The pursuers fly on their own simulated video (over the Tello's link) relocalized against
+    /// a SLAM map of the room (UDP only); the target is seen only through the ranges.
     #[arg(long, conflicts_with_all = ["lockstep", "ideal"])]
     pub vision: bool,
     /// With --vision: the prior map (default: a stereo circle round the room mapped by the

@@ -32,9 +32,8 @@ pub struct TrajectoryPair {
     /// The reference is an OptiTrack Motive CSV export: this rigid body's track.
     #[arg(long, value_name = "BODY")]
     pub motive: Option<String>,
-    /// APE: search the estimate's clock offset within +-SECONDS of the one that starts both
-    /// together, and report it (the clocks of a camera and of a motion-capture take are not
-    /// synchronised).
+    /// APE: search the estimate's clock offset within +-SECONDS of starting both together, and
+    /// report it (a camera's and a motion-capture take's clocks are not synchronised).
     #[arg(long, value_name = "SECONDS")]
     pub search_offset: Option<f64>,
     #[arg(long)]

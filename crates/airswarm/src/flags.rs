@@ -1,6 +1,5 @@
-//! The flags that several commands share (as ripgrep's `flags`): where a recording comes
-//! from, ROS 2 and recording, the dashboard, and the parsers of sizes and streams. Each
-//! command's own flags are in its file beside the code that maps them to a library's options.
+//! The flags several commands share (as ripgrep's `flags`): recordings, DDS and ROS 2, the
+//! dashboard, video links and small parsers. Each command's own flags are in its file.
 
 use anyhow::Result;
 use clap::Args;
@@ -10,9 +9,8 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug, Clone, Default)]
 pub struct BagArgs {
-    /// A ROS 2 bag: a rosbag2 folder (with metadata.yaml), an .mcap or a .db3 file. Its
-    /// topics: realsense-ros's when present, else the one stereo or RGB-D pair it holds, else
-    /// --left/--right or --rgb/--depth.
+    /// A ROS 2 bag (rosbag2 folder, .mcap or .db3): realsense-ros's topics, else its one stereo
+    /// or RGB-D pair, else --left/--right or --rgb/--depth.
     #[arg(long, value_name = "PATH")]
     pub bag: Option<PathBuf>,
     /// The left picture topic (stereo; a bag's or, with --ros, live).
@@ -59,9 +57,8 @@ pub struct SequenceArgs {
     /// A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt).
     #[arg(long, conflicts_with_all = ["bag", "tello"])]
     pub tum: Option<PathBuf>,
-    /// A Tello flight folder (images/, state.csv with a header, calib.txt), or a Tello's
-    /// recording as `run --video --record` writes it (MCAP or a rosbag2 folder): the drone's
-    /// own camera, monocular.
+    /// A Tello flight folder (images/, state.csv, calib.txt) or a recording as `run --video
+    /// --record` writes it (MCAP or rosbag2): the drone's own camera, monocular.
     #[arg(long, conflicts_with = "bag")]
     pub tello: Option<PathBuf>,
     #[command(flatten)]
@@ -70,9 +67,8 @@ pub struct SequenceArgs {
     /// folder's calib.txt.
     #[arg(long)]
     pub camera: Option<PathBuf>,
-    /// Ground truth of the body, to score against: TUM text or EuRoC csv (`.csv`); default: the
-    /// folder's own. For a bag, of the frame its trajectory is of (see --body-frame). Only ever
-    /// used to score.
+    /// Ground truth of the body (a bag's: of --body-frame), TUM text or EuRoC `.csv`; default:
+    /// the folder's own. Only ever used to score.
     #[arg(long)]
     pub gt: Option<PathBuf>,
     /// Frames to use: `all`, `0-47`, `0-94:2`, or a comma-separated list of those.
@@ -96,18 +92,25 @@ impl SequenceArgs {
     }
 }
 
-/// ROS 2 and recording options (shared by `run` and `demo`).
+/// Which DDS domain and interfaces (shared by `run`, `demo` and `slam --ros`).
 #[derive(Args, Debug, Clone)]
-pub struct RosArgs {
-    /// Expose every drone on ROS 2 under `/<name>/` (topics, services: docs/ros.md).
-    #[arg(long)]
-    pub ros: bool,
+pub struct DdsArgs {
     #[arg(long, default_value_t = 0, requires = "ros")]
     pub ros_domain: u16,
     /// Network interface DDS may use (repeat for several; `lo` allowed); default: every
     /// non-loopback interface.
     #[arg(long = "ros-interface", requires = "ros")]
     pub ros_interfaces: Vec<String>,
+}
+
+/// ROS 2 and recording options (shared by `run` and `demo`).
+#[derive(Args, Debug, Clone)]
+pub struct RosArgs {
+    /// Expose every drone on ROS 2 under `/<name>/` (topics, services: docs/ros.md).
+    #[arg(long)]
+    pub ros: bool,
+    #[command(flatten)]
+    pub dds: DdsArgs,
     /// How services travel on DDS: as rmw_cyclonedds_cpp (`cyclonedds`) or rmw_fastrtps_cpp
     /// (`fastdds`) does; pick the RMW of the nodes that call them.
     #[arg(long, default_value = "cyclonedds", requires = "ros")]
@@ -126,8 +129,8 @@ impl RosArgs {
     pub fn setup(&self) -> station::ros::RosSetup {
         station::ros::RosSetup {
             dds: self.ros,
-            domain_id: self.ros_domain,
-            interfaces: self.ros_interfaces.clone(),
+            domain_id: self.dds.ros_domain,
+            interfaces: self.dds.ros_interfaces.clone(),
             services: self.ros_services,
             fragment_bytes: self.ros_fragment_bytes,
             record: self.record.clone(),

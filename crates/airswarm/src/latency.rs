@@ -1,6 +1,5 @@
-//! `airswarm latency`: the flags of [`harness::latency`]'s two tables, with a progress bar.
-//! With `--config` each drone sits behind a bridge whose stats port is `stats_port` on the
-//! drone's configured address.
+//! `airswarm latency`: the flags of [`harness::latency`]'s two tables (with `--config`, drones
+//! behind bridges whose stats port is `--stats-port`), with a progress bar.
 
 use anyhow::Result;
 use clap::Args;
@@ -20,8 +19,7 @@ pub struct LatencyArgs {
     /// Also write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Instead: the video table (the paper's Table II) for a simulated drone's stream, capture
-    /// to decoded picture.
+    /// Instead: the video table (the paper's Table II), capture to decoded picture.
     #[arg(long)]
     pub video: bool,
     #[arg(long, default_value = "960x720", value_parser = sim::camera::parse_size)]

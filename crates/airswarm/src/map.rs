@@ -1,9 +1,9 @@
-//! `airswarm map build|info|align|merge|optimize`: the prior map built from a recording at
-//! known poses, moved into the lab's frame, described, merged from several sessions and
-//! optimised ([`mapping::prior`], [`mapping::merge`]).
+//! `airswarm map build|info|align|merge|optimize`: the prior map's commands over
+//! [`mapping::prior`] and [`mapping::merge`].
 
-use anyhow::{bail, Result};
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use mapping::prior::Placement;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -29,9 +29,8 @@ pub enum MapAction {
     },
     /// Print what a map holds.
     Info { map: PathBuf },
-    /// Merge maps of the same place made from several recordings into one, in the first map's
-    /// frame: each later map is aligned where its keyframes relocalize in the maps before it,
-    /// shared landmarks are fused, and one global bundle adjustment runs over the union.
+    /// Merge maps of one place into the first's frame: each aligned where its keyframes
+    /// relocalize in those before it, shared landmarks fused, one global bundle adjustment.
     Merge(MergeArgs),
     /// The offline step: one global bundle adjustment of a map's keyframes and landmarks, then
     /// the outlying observations and the landmarks they leave unsupported culled.
@@ -133,11 +132,9 @@ pub fn run(args: MapArgs) -> Result<()> {
             transform,
             points,
         } => {
-            let how = match (transform, points) {
-                (Some(t), None) => mapping::prior::Placement::Transform(t),
-                (None, Some(p)) => mapping::prior::Placement::Points(p),
-                _ => bail!("give --transform x,y,z,yaw_deg or --points FILE"),
-            };
+            let how = (transform.map(Placement::Transform))
+                .or(points.map(Placement::Points))
+                .context("give --transform x,y,z,yaw_deg or --points FILE")?;
             if let Some((n, worst)) = mapping::prior::align(&map, &out, &how)? {
                 println!("fit through {n} points: worst residual {worst:.3} m");
             }

@@ -38,16 +38,14 @@ pub struct RelocEvalArgs {
     /// ORB features per query image.
     #[arg(long, default_value_t = 1500)]
     features: usize,
-    /// Worker threads sharing the one map (as a fleet's drones do); each frame is still
-    /// solved on one core.
+    /// Threads sharing the one map (as a fleet's drones do), a frame on each.
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// Align the estimate to the ground truth before scoring: `se3` for a map in its own
-    /// frame (a SLAM map), `none` for one built at ground-truth poses.
+    /// Before scoring: `se3` for a map in its own frame (a SLAM map), `none` for one built at
+    /// ground-truth poses.
     #[arg(long, default_value = "none")]
     align: Alignment,
-    /// `per-frame`: every picture solved on its own (the paper's way); `tracking`: from the
-    /// pose the last fixes predict, falling back to the per-frame solve (one thread).
+    /// `per-frame` (the paper's) or `tracking` (from the pose the last fixes predict; one thread).
     #[arg(long, default_value = "per-frame")]
     estimator: reloc::Estimator,
     /// Pictures lost on the way, 0..1, drawn with --seed (the frames are in time order).

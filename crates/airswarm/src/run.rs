@@ -1,11 +1,6 @@
-//! `airswarm run --config swarm.toml`: drivers, pose sources and controllers for the configured
-//! drones (real or simulated), driven by swarm commands from a mission file or standard input.
-//!
-//! Commands, one per line: the swarm command language of [`swarm::command`] (`takeoff all`,
-//! `goto d1 0.5 0 1`, `letter all NTU`, `start all`, `gains kp_x=0.6`, `status`, ...).
-//! Pose sources: `--truth ADDR` polls a simulator's truth endpoint (`airswarm sim --truth`);
-//! `--pose-listen ADDR` takes poses from any tracker as JSON datagrams
-//! `{"id":"d1","x_m":0,"y_m":0,"z_m":1,"yaw_deg":0}`.
+//! `airswarm run --config swarm.toml`: the flags mapped to [`station::StationOptions`], then swarm
+//! commands ([`swarm::command`]: `takeoff all`, `goto d1 0.5 0 1`, `letter all NTU`, ...) from a
+//! mission file or standard input.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -22,7 +17,8 @@ pub struct RunArgs {
     /// Poll a simulator's truth endpoint for poses.
     #[arg(long)]
     pub truth: Option<SocketAddr>,
-    /// Receive poses as JSON datagrams on this address.
+    /// Receive poses as JSON datagrams on this address, each
+    /// `{"id":"d1","x_m":0,"y_m":0,"z_m":1,"yaw_deg":0}`.
     #[arg(long)]
     pub pose_listen: Option<SocketAddr>,
     /// Poll a simulator's truth endpoint only to show it in the dashboard, beside the pose
@@ -36,12 +32,10 @@ pub struct RunArgs {
     /// send `streamon`; the dashboard shows thumbnails.
     #[arg(long)]
     pub video: bool,
-    /// Relocalize every drone's video against this prior map (`airswarm map build`) and fly
-    /// on those poses (needs --video).
+    /// Fly on every drone's video relocalized against this prior map (needs --video).
     #[arg(long, requires = "video")]
     pub map: Option<PathBuf>,
-    /// How --map turns pictures into poses: `tracking` (from the pose the last fixes predict,
-    /// falling back to solving the picture on its own) or `per-frame` (the paper's way).
+    /// `tracking` (from the pose the last fixes predict) or `per-frame` (the paper's way).
     #[arg(long, default_value = "tracking", requires = "map")]
     pub estimator: reloc::Estimator,
     /// The drones' camera calibration for --map and ROS `camera_info` (camera_info YAML;

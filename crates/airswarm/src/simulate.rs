@@ -63,9 +63,8 @@ pub struct SimArgs {
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     pub duration_s: Option<f64>,
-    /// The drones answer `rc` as this identified model (TOML from `airswarm calibrate`): dead
-    /// time, lag, gain and deadband per axis, tilt. Default: the Tello identified from the real
-    /// flights (shipped with the simulator).
+    /// The drones answer `rc` as this identified model (`airswarm calibrate --out`); default:
+    /// the Tello identified from real flights, shipped with the simulator.
     #[arg(long, value_name = "MODEL.toml", conflicts_with = "ideal")]
     pub response: Option<PathBuf>,
     /// No wind, gusts or sensor noise (the identified response stays).

@@ -8,10 +8,9 @@ use std::path::PathBuf;
 pub struct SlamArgs {
     #[command(flatten)]
     pub sequence: crate::flags::SequenceArgs,
-    /// Monocular: where the metric scale comes from. `auto`: a distance given with
-    /// --scale-between, else the state's height and velocities where each moves with the
-    /// pictures (fused when they agree; refused, saying why, when they do not); `height`,
-    /// `velocity`, `given`: that source alone; `none`: the SLAM's own units.
+    /// Monocular: the metric scale's source. `auto`: --scale-between, else the state's height
+    /// and velocities (fused when they agree, refused when not); `height`, `velocity`,
+    /// `given`: that one alone; `none`: the SLAM's own units.
     #[arg(long, default_value = "auto")]
     pub scale: slam::scale::Choice,
     /// Monocular: the camera moved METRES (straight line) between recording times T1 and T2
@@ -36,10 +35,8 @@ pub struct SlamArgs {
     /// Do not look for loops.
     #[arg(long)]
     pub no_loops: bool,
-    /// Stereo-inertial: the recording's IMU (EuRoC `imu0`, a bag's or live topic's
-    /// `sensor_msgs/Imu`, `--imu`) predicts each frame and gives
-    /// gravity; an IMU the cameras contradict is refused, said so, and tracking goes on
-    /// visual-only.
+    /// Stereo-inertial: the IMU (EuRoC `imu0`, a bag's or live `sensor_msgs/Imu`) predicts each
+    /// frame and gives gravity; one the cameras contradict is refused and said so.
     #[arg(long)]
     pub inertial: bool,
     /// Tracking waits for mapping after each keyframe (repeatable results, slower).
@@ -51,23 +48,18 @@ pub struct SlamArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Add this recording to an existing map, whose frame is kept: the recording is mapped,
-    /// then merged where its keyframes relocalize in MAP (as `map merge`). --out gets the
-    /// extended map, --trajectory the recording in MAP's frame.
+    /// Map the recording into MAP, whose frame is kept (merged as `map merge` does): --out gets
+    /// the extended map, --trajectory the recording in MAP's frame.
     #[arg(long, value_name = "MAP")]
     pub extend: Option<PathBuf>,
     /// Map live ROS 2 topics (realsense-ros's stereo pair unless --left/--right or
     /// --rgb/--depth say otherwise) as they arrive; ends on Ctrl-C, --duration-s or --idle-s.
     #[arg(long, conflicts_with_all = ["euroc", "tum", "bag"])]
     pub ros: bool,
-    #[arg(long, default_value_t = 0, requires = "ros")]
-    pub ros_domain: u16,
-    /// Network interface DDS uses (repeat for several; default: every non-loopback one).
-    #[arg(long = "ros-interface", requires = "ros")]
-    pub ros_interfaces: Vec<String>,
-    /// Pairs a live run keeps waiting while SLAM is busy; a pair finding them all taken is
-    /// dropped and counted. More absorbs slow frames at the cost of lag (a 752x480 stereo pair
-    /// is 0.7 MB).
+    #[command(flatten)]
+    pub dds: crate::flags::DdsArgs,
+    /// Pairs a live run holds while SLAM is busy (more absorbs slow frames, at the cost of lag
+    /// and 0.7 MB a 752x480 pair); one finding them all taken is dropped and counted.
     #[arg(long, default_value_t = bag::live::DEFAULT_QUEUE, requires = "ros")]
     pub ros_queue: usize,
     /// How long a live run waits for the cameras' first camera_info and pictures.
@@ -89,8 +81,8 @@ impl SlamArgs {
         o.scale = self.scale;
         o.scale_between = self.scale_between;
         o.live = self.ros.then(|| mapping::session::LiveOptions {
-            domain: self.ros_domain,
-            interfaces: self.ros_interfaces.clone(),
+            domain: self.dds.ros_domain,
+            interfaces: self.dds.ros_interfaces.clone(),
             queue: self.ros_queue,
             wait_s: self.ros_wait_s,
             duration_s: self.duration_s,

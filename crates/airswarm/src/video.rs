@@ -1,10 +1,5 @@
-//! `airswarm video decode FILE [--datagrams] [--framemd5] [--png DIR]`: decodes a raw `.h264`
-//! file or a length-prefixed datagram capture exactly as the receiver would (access units by
-//! start codes, the short-datagram hint for captures), with libavcodec.
-//!
-//! `--framemd5` prints one line per picture in the layout of `ffmpeg -f framemd5 -pix_fmt
-//! yuv420p`, whose last field is the MD5 of the picture's packed yuv420p planes, so the two
-//! compare line by line.
+//! `airswarm video decode|render|stereo|bench`: recorded streams decoded as the receiver would
+//! ([`video::source`]; `--framemd5` in `ffmpeg -f framemd5`'s layout), the simulated camera.
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
