@@ -157,18 +157,24 @@ fn read_queries(
             recording.path().display()
         )
     })?;
-    let opened = recording::open_pictures(&recording, &seq.frames)
-        .with_context(|| format!("opening {}", recording.path().display()))?;
-    let (camera, body_from_camera, right) = match (&opened.cameras, cam) {
-        (_, "cam0") => (opened.camera().clone(), opened.body_from_camera, false),
-        (recording::Cameras::Stereo(rig), "cam1") => (rig.right.clone(), rig.body_from_right, true),
+    let right = match cam {
+        "cam0" => false,
+        "cam1" => true,
         _ => bail!("--cam {cam}: cam0, or cam1 of a stereo recording"),
+    };
+    let opened = recording::open_pictures(&recording, &seq.frames, right)
+        .with_context(|| format!("opening {}", recording.path().display()))?;
+    let (camera, body_from_camera) = match (&opened.cameras, right) {
+        (_, false) => (opened.camera().clone(), opened.body_from_camera),
+        (recording::Cameras::Stereo(rig), true) => (rig.right.clone(), rig.body_from_right),
+        _ => bail!("--cam cam1: the recording is not a stereo pair"),
     };
     progress.finishing("reading");
     progress.start(Some(opened.selected as u64));
     let mut queries = Vec::new();
     for item in opened.read() {
         if let recording::Item::Frame(f) = item.context("reading a picture")? {
+            // A folder's right picture was read as the frame's own; a bag's comes second.
             let image = match f.second {
                 recording::LoadedSecond::Right(r) if right => r,
                 _ => f.image,

@@ -346,13 +346,28 @@ fn open_tello(
     })
 }
 
-/// Opens a recording for its tracked pictures alone (`reloc eval`'s queries): as [`open`],
-/// but a TUM frame without depth is kept and no depth is read.
-pub fn open_pictures(recording: &Recording, frames: &FrameSpec) -> Result<Opened, RecordingError> {
-    match recording {
-        Recording::Tum { dir, camera } => open_tum(dir, camera, frames, false),
-        _ => open(recording, frames),
+/// Opens a recording for its pictures alone (`reloc eval`'s queries): as [`open`], but each
+/// folder frame reads one picture, the tracked camera's or, with `right`, a stereo pair's right
+/// one (nothing else is read), and a TUM frame without depth is kept. A bag's frames come whole,
+/// the right picture as their second.
+pub fn open_pictures(
+    recording: &Recording,
+    frames: &FrameSpec,
+    right: bool,
+) -> Result<Opened, RecordingError> {
+    let mut opened = match recording {
+        Recording::Tum { dir, camera } => open_tum(dir, camera, frames, false)?,
+        _ => open(recording, frames)?,
+    };
+    let stereo = matches!(opened.cameras, Cameras::Stereo(_));
+    if let Source::Folder(pending) = &mut opened.source {
+        for p in pending {
+            if let Some(second) = p.second.take().filter(|_| right && stereo) {
+                p.image = second;
+            }
+        }
     }
+    Ok(opened)
 }
 
 /// A TUM RGB-D folder; frames without depth are skipped when `with_depth`.
@@ -371,18 +386,12 @@ fn open_tum(
             continue;
         }
         match (d, with_depth) {
-            (Some(d), true) => pending.push(Pending {
-                index: f.index,
-                stamp_s: f.stamp_s,
-                image: f.path.clone(),
-                second: Some(d.path.clone()),
-            }),
             (None, true) => skipped.push(f.index),
-            (_, false) => pending.push(Pending {
+            (d, _) => pending.push(Pending {
                 index: f.index,
                 stamp_s: f.stamp_s,
                 image: f.path.clone(),
-                second: None,
+                second: d.as_ref().filter(|_| with_depth).map(|d| d.path.clone()),
             }),
         }
     }
