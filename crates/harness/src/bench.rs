@@ -558,8 +558,7 @@ fn orb_extraction(note: &dyn Fn(String)) -> Vec<BenchRow> {
                 ms.push(t.elapsed().as_secs_f64() * 1e3);
             }
         }
-        ms.sort_by(f64::total_cmp);
-        Some(ms[ms.len() / 2])
+        geometry::stats::median(&mut ms)
     };
     let mut rows = Vec::new();
     for (what, w, h, budget_ms, target) in [
@@ -618,8 +617,7 @@ fn rendering(note: &dyn Fn(String)) -> Vec<BenchRow> {
                 t.elapsed().as_secs_f64() * 1e3
             })
             .collect();
-        ms.sort_by(f64::total_cmp);
-        let value = ms[ms.len() / 2];
+        let value = geometry::stats::median(&mut ms).unwrap_or(f64::NAN);
         let small = w == 480;
         rows.push(BenchRow {
             what,
@@ -787,10 +785,7 @@ pub fn input_bench(
             },
         ));
     }
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
+    let median = |mut v: Vec<f64>| geometry::stats::median(&mut v).unwrap_or(f64::NAN);
     let mut table = Vec::new();
     for (name, r) in &inputs {
         let mut read = Vec::new();
