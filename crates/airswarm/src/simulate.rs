@@ -141,9 +141,8 @@ impl SimArgs {
 }
 
 pub async fn run(args: SimArgs) -> Result<()> {
-    let opts = args.options()?;
-    let mut fleet = sim::Fleet::start(opts.clone()).await?;
-    print!("{}", fleet.describe(&opts));
+    let mut fleet = sim::Fleet::start(args.options()?).await?;
+    print!("{}", fleet.describe());
     if let Some(t) = args.truth {
         let at = fleet.serve_truth(t).await?;
         println!("true poses on {at}");

@@ -164,6 +164,8 @@ impl FleetOptions {
 pub struct Fleet {
     epoch: std::time::Instant,
     addresses: Vec<SocketAddr>,
+    /// Each drone's SDK version (`None`: an Anafi), in the order of `addresses`.
+    sdks: Vec<Option<Sdk>>,
     truths: Vec<watch::Receiver<Truth>>,
     #[cfg(feature = "video")]
     shots: Vec<camera::Shots>,
@@ -196,6 +198,7 @@ impl Fleet {
         let mut fleet = Fleet {
             epoch: start.into_std(),
             addresses: Vec::new(),
+            sdks: Vec::new(),
             truths: Vec::new(),
             #[cfg(feature = "video")]
             shots: Vec::new(),
@@ -255,6 +258,7 @@ impl Fleet {
                 socket, model, faults, start, truth_tx, stop, cam,
             )));
             fleet.addresses.push(addr);
+            fleet.sdks.push(Some(opts.sdk_of(k)));
             fleet.truths.push(truth_rx);
         }
         for k in opts.drones..all {
@@ -302,6 +306,7 @@ impl Fleet {
             fleet
                 .addresses
                 .push(SocketAddr::new(ip, ::anafi::handshake::PORT));
+            fleet.sdks.push(None);
             fleet.truths.push(truth_rx);
         }
         Ok(fleet)
@@ -312,16 +317,11 @@ impl Fleet {
         self.epoch
     }
 
-    /// One line per drone: where it listens and what it speaks (`opts`, the options it was
-    /// started with).
-    pub fn describe(&self, opts: &FleetOptions) -> String {
+    /// One line per drone: where it listens and what it speaks.
+    pub fn describe(&self) -> String {
         let mut out = String::new();
-        for (k, a) in self.addresses.iter().enumerate() {
-            let speaks = if k < opts.drones {
-                format!("SDK {}", opts.sdk_of(k))
-            } else {
-                "Anafi, ARSDK".to_string()
-            };
+        for (k, (a, sdk)) in self.addresses.iter().zip(&self.sdks).enumerate() {
+            let speaks = sdk.map_or("Anafi, ARSDK".to_string(), |v| format!("SDK {v}"));
             out += &format!("drone {} listening on {a} ({speaks})\n", k + 1);
         }
         out
