@@ -212,23 +212,27 @@ async fn driver_overhead() -> Result<Vec<BenchRow>> {
         tokio::time::sleep(Duration::from_micros(200)).await;
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
-    let rc_stamps: Vec<Instant> = std::mem::take(
-        &mut *stamps
-            .lock()
-            .map_err(|_| crate::HarnessError::Failed("peer lock".into()))?,
-    );
-    if rc_stamps.len() != calls.len() {
-        bail!(
-            "loopback lost {} of {} rc datagrams",
-            calls.len() - rc_stamps.len(),
-            calls.len()
+    // Each datagram's time on the way (µs): the peer's arrival stamps since the last call, paired
+    // with the send times `calls`; a lost one fails the benchmark.
+    let wire_us = |calls: &[Instant], what: &str| -> Result<Vec<f64>> {
+        let lock = stamps.lock();
+        let got = std::mem::take(
+            &mut *lock.map_err(|_| crate::HarnessError::Failed("peer lock".into()))?,
         );
-    }
-    let mut rc_wire: Vec<f64> = calls
-        .iter()
-        .zip(&rc_stamps)
-        .map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6)
-        .collect();
+        if got.len() != calls.len() {
+            bail!(
+                "loopback lost {} of {} {what}",
+                calls.len() - got.len(),
+                calls.len()
+            );
+        }
+        Ok(calls
+            .iter()
+            .zip(&got)
+            .map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6)
+            .collect())
+    };
+    let mut rc_wire = wire_us(&calls, "rc datagrams")?;
     // A read command: the whole request path (slot, pairing, timeout set-up) up to the datagram.
     let mut q_calls = Vec::new();
     for _ in 0..2000 {
@@ -236,23 +240,7 @@ async fn driver_overhead() -> Result<Vec<BenchRow>> {
         d.query(Query::Battery).await?;
         q_calls.push(t0);
     }
-    let q_stamps: Vec<Instant> = std::mem::take(
-        &mut *stamps
-            .lock()
-            .map_err(|_| crate::HarnessError::Failed("peer lock".into()))?,
-    );
-    if q_stamps.len() != q_calls.len() {
-        bail!(
-            "loopback lost {} of {} commands",
-            q_calls.len() - q_stamps.len(),
-            q_calls.len()
-        );
-    }
-    let mut q_wire: Vec<f64> = q_calls
-        .iter()
-        .zip(&q_stamps)
-        .map(|(c, s)| s.duration_since(*c).as_secs_f64() * 1e6)
-        .collect();
+    let mut q_wire = wire_us(&q_calls, "commands")?;
     let rtt = d.stats().rtt_p50_ms.unwrap_or(f64::NAN);
     drop(swarm);
     drop(d);
