@@ -9,8 +9,9 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// The project's root (see [`testdata::project_root`]).
 pub fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+    testdata::project_root()
 }
 
 /// A place for a test's files under `target/test-artifacts/scratch` (not the system's temporary
