@@ -95,6 +95,8 @@ pub struct DemoArgs {
     #[arg(long, default_value = "tracking")]
     pub estimator: reloc::Estimator,
     #[command(flatten)]
+    pub workers: crate::flags::WorkersArgs,
+    #[command(flatten)]
     pub dashboard: crate::flags::DashboardArgs,
     #[command(flatten)]
     pub ros: crate::flags::RosArgs,
@@ -122,7 +124,9 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         let link = format!("{:?}", args.video_link).to_lowercase();
         let video = over_link(args.video, &args);
         let latency = args.video_latency_ms;
-        vision = Some(DemoVision::new(&m, video, latency, args.estimator, &link));
+        let mut v = DemoVision::new(&m, video, latency, args.estimator, &link);
+        v.workers = args.workers.remote();
+        vision = Some(v);
         survey = s.map(serde_json::to_value).transpose()?;
     }
     let flight = flight_config(&args);

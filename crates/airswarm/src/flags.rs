@@ -103,6 +103,59 @@ pub struct DdsArgs {
     pub ros_interfaces: Vec<String>,
 }
 
+/// Where relocalization runs (`run` and `demo --vision`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Workers {
+    /// In this process.
+    Local,
+    /// On `airswarm worker` processes over ROS 2 (docs/workers.md).
+    Ros,
+}
+
+/// The domain the station and its relocalization workers meet on.
+#[derive(Args, Debug, Clone)]
+pub struct WorkersDds {
+    /// Their DDS domain.
+    #[arg(long, default_value_t = 0)]
+    pub workers_domain: u16,
+    /// Network interface their DDS may use (repeat for several; `lo` allowed); default: every
+    /// non-loopback interface.
+    #[arg(long = "workers-interface")]
+    pub workers_interfaces: Vec<String>,
+    /// The participant lease: a peer silent this long is taken as gone, and its drones move.
+    #[arg(long, default_value_t = 400)]
+    pub lease_ms: u64,
+}
+
+impl WorkersDds {
+    pub fn setup(&self) -> livereloc::DdsSetup {
+        livereloc::DdsSetup {
+            domain_id: self.workers_domain,
+            interfaces: (!self.workers_interfaces.is_empty())
+                .then(|| self.workers_interfaces.clone()),
+            lease: std::time::Duration::from_millis(self.lease_ms),
+        }
+    }
+}
+
+/// `--workers` with its domain (`run` and `demo`).
+#[derive(Args, Debug, Clone)]
+pub struct WorkersArgs {
+    /// Where each drone's video is relocalized: here, or on `airswarm worker` hosts over ROS 2
+    /// (the station then relays the H.264 undecoded).
+    #[arg(long, value_enum, default_value = "local")]
+    pub workers: Workers,
+    #[command(flatten)]
+    pub dds: WorkersDds,
+}
+
+impl WorkersArgs {
+    /// The workers' domain, when relocalizing on them.
+    pub fn remote(&self) -> Option<livereloc::DdsSetup> {
+        (self.workers == Workers::Ros).then(|| self.dds.setup())
+    }
+}
+
 /// ROS 2 and recording options (shared by `run` and `demo`).
 #[derive(Args, Debug, Clone)]
 pub struct RosArgs {

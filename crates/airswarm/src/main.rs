@@ -19,6 +19,7 @@ mod run;
 mod simulate;
 mod slam;
 mod video;
+mod worker;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -82,6 +83,8 @@ enum Cmd {
     Bridge(bridge::BridgeArgs),
     /// Identify the drone's response to stick input from telemetry logs; write the model.
     Calibrate(calibrate::CalibrateArgs),
+    /// Relocalize drones' video for a station on another host, over ROS 2 (`run --workers ros`).
+    Worker(worker::WorkerArgs),
 }
 
 #[tokio::main(worker_threads = 2)]
@@ -110,5 +113,6 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Eval(args) => eval::run(args),
         Cmd::Calibrate(args) => calibrate::run(args),
         Cmd::Bridge(args) => bridge::run(args).await,
+        Cmd::Worker(args) => worker::run(args).await,
     }
 }

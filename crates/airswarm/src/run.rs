@@ -43,6 +43,8 @@ pub struct RunArgs {
     #[arg(long, requires = "video")]
     pub camera: Option<PathBuf>,
     #[command(flatten)]
+    pub workers: crate::flags::WorkersArgs,
+    #[command(flatten)]
     pub ros: crate::flags::RosArgs,
     #[command(flatten)]
     pub dashboard: crate::flags::DashboardArgs,
@@ -56,6 +58,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             tracker: args.pose_listen,
             map: args.map.clone(),
             estimator: args.estimator,
+            workers: args.workers.remote(),
             truth_view: args.truth_view,
         },
         video: args.video,

@@ -126,7 +126,12 @@ async fn a_simulated_anafi_serves_its_camera_over_rtsp_to_ffmpeg_and_to_us() {
     );
 
     // Ours: the same stream through RTSP, RTP depacketizing and libavcodec.
-    let rx = video::receiver::Receiver::start_rtsp(url, "127.0.86.100".parse().unwrap()).unwrap();
+    let rx = video::receiver::Receiver::start_rtsp(
+        url,
+        "127.0.86.100".parse().unwrap(),
+        video::receiver::Decoding::Here,
+    )
+    .unwrap();
     let mut frames = rx.subscribe();
     let first = tokio::time::timeout(Duration::from_secs(8), frames.recv())
         .await

@@ -293,6 +293,8 @@ pub struct PoseStats {
     pub localized: std::sync::atomic::AtomicU64,
     /// Inliers summed over the localized pictures.
     pub inliers: std::sync::atomic::AtomicU64,
+    /// Time spent solving, summed over the pictures tried, microseconds.
+    pub solve_us: std::sync::atomic::AtomicU64,
 }
 
 impl PoseStats {

@@ -28,6 +28,8 @@ pub struct DemoVision {
     pub estimator: reloc::Estimator,
     /// The pose source as the report names it.
     pub label: String,
+    /// Relocalize on workers over ROS 2 (this domain) instead of in this process.
+    pub workers: Option<livereloc::DdsSetup>,
 }
 
 impl DemoVision {
@@ -52,6 +54,7 @@ impl DemoVision {
                 "vision ({}, {estimator:?}, {w}x{h}@{fps}, {link} link)",
                 map.display()
             ),
+            workers: None,
         }
     }
 }
@@ -233,15 +236,32 @@ pub async fn run(
     .await?;
     let (fleet, cfg, flight) = (&rig.fleet, &rig.config, rig.flight.clone());
     let vision = match (&o.vision, &rig.feed) {
-        (Some(v), Some(feed)) => {
-            let live = station::live::LiveReloc::load(&v.map, None, v.estimator)
-                .map_err(station::StationError::from)?
-                .with_latency(v.latency);
-            let receivers = station::vision::open_receivers(cfg).await?;
-            Some(station::vision::VisionRig::start(
-                &live, &receivers, feed, true,
-            ))
-        }
+        (Some(v), Some(feed)) => Some(match &v.workers {
+            None => {
+                let live = livereloc::LiveReloc::load(&v.map, None, v.estimator)
+                    .map_err(station::StationError::from)?
+                    .with_latency(v.latency);
+                let decoding = video::receiver::Decoding::Here;
+                let receivers = station::vision::open_receivers(cfg, decoding).await?;
+                station::vision::VisionRig::start(&live, &receivers, feed, true)
+            }
+            Some(dds) => {
+                let bytes = std::fs::read(&v.map).map_err(|e| {
+                    HarnessError::Options(format!("reading {}: {e}", v.map.display()))
+                })?;
+                let mut o = livereloc::dispatch::DispatchOptions::new(bytes);
+                o.dds = dds.clone();
+                o.latency = v.latency;
+                let decoding = video::receiver::Decoding::Relay;
+                let receivers = station::vision::open_receivers(cfg, decoding).await?;
+                say(format!(
+                    "relaying {} drones' video to relocalization workers on ROS 2 domain {}",
+                    receivers.len(),
+                    dds.domain_id
+                ));
+                station::vision::VisionRig::remote(&receivers, feed, true, o)?
+            }
+        }),
         _ => None,
     };
     let pose_source = match &o.vision {
@@ -314,6 +334,9 @@ pub async fn run(
     };
     let flown = station::letters::fly(&flight, &plan, spawned, observers, say).await?;
     let scores = vision.as_ref().map(|v| crate::vision::score(v, fleet));
+    if let Some(w) = vision.as_ref().and_then(|v| v.workers()) {
+        w.lines().into_iter().for_each(&mut *say);
+    }
     let mut drones = Vec::new();
     for (k, id) in ids.iter().enumerate() {
         let s = flown.score(k);

@@ -180,7 +180,7 @@ pub async fn fly_on_vision(
     // Relocalization holds where the map's cameras looked from: a circle lifted far above them
     // by an estimate's height error gets worse fixes, which lift the estimate further. The
     // room's ceiling for the pursuers is the highest mapped camera plus VISION_CEILING_M.
-    let live = station::live::LiveReloc::load(&map, None, reloc::Estimator::Tracking)
+    let live = livereloc::LiveReloc::load(&map, None, reloc::Estimator::Tracking)
         .map_err(station::StationError::from)?;
     let top_m = live
         .map()
@@ -203,7 +203,7 @@ pub async fn fly_on_vision(
         crate::encircle_udp::UdpEncirclement::start(sc, v.bind, v.station, Some(video)).await?;
     let feed = run.feed().context("the fleet streams no video")?;
     let live = live.with_latency(latency);
-    let receivers = station::vision::open_receivers(run.config())
+    let receivers = station::vision::open_receivers(run.config(), video::receiver::Decoding::Here)
         .await
         .map_err(HarnessError::from)?;
     let rig = station::vision::VisionRig::start(&live, &receivers, feed, true);

@@ -146,7 +146,9 @@ impl Drop for RosInterface {
     }
 }
 
-pub(crate) fn valid_name(n: &str) -> bool {
+/// Whether `n` can be a ROS 2 namespace (letters, digits and underscores, not starting with a
+/// digit).
+pub fn valid_namespace(n: &str) -> bool {
     let mut c = n.chars();
     c.next()
         .is_some_and(|f| f.is_ascii_alphabetic() || f == '_')
@@ -185,7 +187,8 @@ pub(crate) fn sensor_data() -> ros2::QosPolicies {
         .build()
 }
 
-pub(crate) fn check_interfaces(names: &[String]) -> Result<(), RosError> {
+/// Refuses network interface names this host does not have (saying which it has).
+pub fn check_interfaces(names: &[String]) -> Result<(), RosError> {
     let dir = std::fs::read_dir("/sys/class/net");
     let Ok(dir) = dir else { return Ok(()) }; // not Linux: let DDS decide
     let here: Vec<String> = dir
@@ -210,7 +213,7 @@ impl RosInterface {
         runtime: tokio::runtime::Handle,
     ) -> Result<RosInterface, RosError> {
         for d in &drones {
-            if !valid_name(&d.name) {
+            if !valid_namespace(&d.name) {
                 return Err(RosError::Name(d.name.clone()));
             }
         }
@@ -329,11 +332,11 @@ mod tests {
     #[test]
     fn names_and_twists() {
         assert!(
-            valid_name("tello1")
-                && valid_name("_a")
-                && !valid_name("1tello")
-                && !valid_name("te-llo")
-                && !valid_name("")
+            valid_namespace("tello1")
+                && valid_namespace("_a")
+                && !valid_namespace("1tello")
+                && !valid_namespace("te-llo")
+                && !valid_namespace("")
         );
         let v = velocity_of(&msg::Twist {
             linear: msg::Vector3 {

@@ -69,6 +69,18 @@ pub const NESTED: &[(&str, &str)] = &[
         "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
     ),
     ("diagnostic_msgs/KeyValue", "string key\nstring value\n"),
+    (
+        "diagnostic_msgs/DiagnosticStatus",
+        "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\ndiagnostic_msgs/KeyValue[] values\n",
+    ),
+    (
+        "std_msgs/MultiArrayLayout",
+        "std_msgs/MultiArrayDimension[] dim\nuint32 data_offset\n",
+    ),
+    (
+        "std_msgs/MultiArrayDimension",
+        "string label\nuint32 size\nuint32 stride\n",
+    ),
 ];
 
 /// builtin_interfaces/Time: a stamp in Unix time.
@@ -234,14 +246,54 @@ impl Serialize for Covariance {
     }
 }
 
+impl<'de> Deserialize<'de> for Covariance {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Doubles;
+        impl<'de> serde::de::Visitor<'de> for Doubles {
+            type Value = Covariance;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("36 doubles")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Covariance, A::Error> {
+                let mut c = [0.0; 36];
+                for (i, v) in c.iter_mut().enumerate() {
+                    *v = seq
+                        .next_element()?
+                        .ok_or_else(|| serde::de::Error::invalid_length(i, &self))?;
+                }
+                Ok(Covariance(c))
+            }
+        }
+        d.deserialize_tuple(36, Doubles)
+    }
+}
+
 /// geometry_msgs/PoseWithCovariance
-#[derive(Serialize, Debug, Clone, Copy, PartialEq)]
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
 pub struct PoseWithCovariance {
     /// `pose`.
     pub pose: Pose,
     /// `covariance`: over x, y, z and rotation about x, y, z.
     pub covariance: Covariance,
 }
+
+/// geometry_msgs/PoseWithCovarianceStamped
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct PoseWithCovarianceStamped {
+    /// `header`: stamp and the frame `pose` is in.
+    pub header: Header,
+    /// `pose`, with its covariance.
+    pub pose: PoseWithCovariance,
+}
+ros_message!(
+    PoseWithCovarianceStamped,
+    "geometry_msgs",
+    "PoseWithCovarianceStamped",
+    "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n"
+);
 
 /// geometry_msgs/TwistWithCovariance
 #[derive(Serialize, Debug, Clone, Copy, PartialEq)]
@@ -362,6 +414,63 @@ ros_message!(
     "CompressedImage",
     "std_msgs/Header header\nstring format\nuint8[] data\n"
 );
+
+/// foxglove_msgs/CompressedVideo: one access unit of a video stream, as Foxglove's schema
+/// has it (and Foxglove plays it).
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct CompressedVideo {
+    /// `timestamp`: when the picture was taken.
+    pub timestamp: Time,
+    /// `frame_id`: the camera's frame.
+    pub frame_id: String,
+    /// `data`: the access unit (for `h264`, Annex-B NAL units behind start codes).
+    #[serde(serialize_with = "cdr_bytes")]
+    pub data: Vec<u8>,
+    /// `format`: the codec (`h264`, `h265`, `vp9`, `av1`).
+    pub format: String,
+}
+ros_message!(
+    CompressedVideo,
+    "foxglove_msgs",
+    "CompressedVideo",
+    "builtin_interfaces/Time timestamp\nstring frame_id\nuint8[] data\nstring format\n"
+);
+
+/// std_msgs/UInt8MultiArray: bytes with a layout.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct UInt8MultiArray {
+    /// `layout`: the array's dimensions.
+    pub layout: MultiArrayLayout,
+    /// `data`: the bytes.
+    #[serde(serialize_with = "cdr_bytes")]
+    pub data: Vec<u8>,
+}
+ros_message!(
+    UInt8MultiArray,
+    "std_msgs",
+    "UInt8MultiArray",
+    "std_msgs/MultiArrayLayout layout\nuint8[] data\n"
+);
+
+/// std_msgs/MultiArrayLayout
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct MultiArrayLayout {
+    /// `dim`: each dimension's label, size and stride.
+    pub dim: Vec<MultiArrayDimension>,
+    /// `data_offset`: padding elements at the front of `data`.
+    pub data_offset: u32,
+}
+
+/// std_msgs/MultiArrayDimension
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct MultiArrayDimension {
+    /// `label`: the dimension's name.
+    pub label: String,
+    /// `size`: elements along it.
+    pub size: u32,
+    /// `stride`: elements from one step of it to the next, the inner ones included.
+    pub stride: u32,
+}
 
 /// sensor_msgs/Imu
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
@@ -605,6 +714,21 @@ pub const DIAGNOSTIC_WARN: u8 = 1;
 pub const DIAGNOSTIC_ERROR: u8 = 2;
 /// diagnostic_msgs/DiagnosticStatus `STALE`: no recent update.
 pub const DIAGNOSTIC_STALE: u8 = 3;
+
+/// diagnostic_msgs/DiagnosticArray: the statuses of one node, as `/diagnostics` carries them.
+#[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct DiagnosticArray {
+    /// `header`: when they were reported.
+    pub header: Header,
+    /// `status`: one per thing reported on.
+    pub status: Vec<DiagnosticStatus>,
+}
+ros_message!(
+    DiagnosticArray,
+    "diagnostic_msgs",
+    "DiagnosticArray",
+    "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status\n"
+);
 
 /// std_srvs/Trigger request (ROS 2 gives an empty request one placeholder byte).
 #[derive(Serialize, Deserialize, Debug, Clone, Default, PartialEq)]

@@ -95,6 +95,10 @@ mod tests {
             msg::DiagnosticStatus::DEFINITION,
             msg::FlightData::DEFINITION,
             msg::BatteryState::DEFINITION,
+            msg::PoseWithCovarianceStamped::DEFINITION,
+            msg::CompressedVideo::DEFINITION,
+            msg::UInt8MultiArray::DEFINITION,
+            msg::DiagnosticArray::DEFINITION,
             s.as_str(),
         ] {
             for t in used_types(def) {

@@ -4,7 +4,7 @@
 //! - [`station`]: a swarm opened from its configuration file with its pose sources, video,
 //!   live relocalization, dashboard and ROS 2 ([`Station`], [`StationOptions`]).
 //! - [`vision`]: the vision rig, every drone's video relocalized against the shared map into
-//!   its pose source; [`live`]: the per-drone relocalization loop and the camera mounting.
+//!   its pose source, relocalized here or on workers (`livereloc`).
 //! - [`letters`]: the letters flight (take off, fly each drone's letter at once, land) and its
 //!   report (summary, paths, plots).
 //! - [`calibrate`]: a drone's response identified from its telemetry logs, with the loop's
@@ -20,7 +20,6 @@
 pub mod calibrate;
 pub mod dashboard;
 pub mod letters;
-pub mod live;
 pub mod ros;
 pub mod station;
 pub mod vision;
@@ -52,7 +51,10 @@ pub enum StationError {
     Camera(#[from] camera::CameraError),
     /// The map could not be loaded for relocalization.
     #[error(transparent)]
-    Live(#[from] live::LiveError),
+    Live(#[from] livereloc::LiveError),
+    /// Relocalizing on workers could not start.
+    #[error(transparent)]
+    Workers(#[from] livereloc::WorkerError),
     /// ROS 2 could not start.
     #[error(transparent)]
     Ros(#[from] ::ros::RosError),

@@ -3,12 +3,12 @@
 //! datagrams, or its own video relocalized against a map), video, the dashboard and ROS 2.
 
 use crate::dashboard::{DashboardSetup, DashboardViews};
-use crate::live::LiveReloc;
 use crate::ros::{RosSession, RosSetup};
 use crate::vision::VisionRig;
 use crate::StationError;
 use control::PoseSource;
 use flight::{Flight, FlightConfig};
+use livereloc::LiveReloc;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -26,6 +26,9 @@ pub struct PoseInputs {
     pub map: Option<PathBuf>,
     /// How the map turns pictures into poses.
     pub estimator: reloc::Estimator,
+    /// Relocalize on worker hosts over ROS 2 (`--workers ros`) instead of here: how the
+    /// station joins their domain.
+    pub workers: Option<livereloc::DdsSetup>,
     /// Poll a simulator's truth only to show it beside the flown pose.
     pub truth_view: Option<SocketAddr>,
 }
@@ -143,8 +146,12 @@ impl Station {
                 safety: cfg.safety.clone(),
             },
         ));
+        let decoding = match (&p.map, &p.workers) {
+            (Some(_), Some(_)) => video::receiver::Decoding::Relay,
+            _ => video::receiver::Decoding::Here,
+        };
         let receivers = if opts.video {
-            crate::vision::open_receivers(cfg).await?
+            crate::vision::open_receivers(cfg, decoding).await?
         } else {
             Vec::new()
         };
@@ -155,8 +162,28 @@ impl Station {
             .transpose()?;
         let vision = match &p.map {
             Some(map) => {
-                let live = LiveReloc::load(map, camera.clone(), p.estimator)?;
-                let rig = VisionRig::start(&live, &receivers, &feed, false);
+                let rig = match &p.workers {
+                    Some(dds) => {
+                        let bytes = std::fs::read(map).map_err(|e| {
+                            StationError::Options(format!("reading {}: {e}", map.display()))
+                        })?;
+                        // The map must parse here before workers are asked to load it.
+                        map::file::from_bytes(&bytes).map_err(livereloc::WorkerError::from)?;
+                        let mut o = livereloc::dispatch::DispatchOptions::new(bytes);
+                        o.dds = dds.clone();
+                        say(format!(
+                            "relaying {} drones' video to relocalization workers on ROS 2 domain {} (map {})",
+                            receivers.len(),
+                            dds.domain_id,
+                            map.display()
+                        ));
+                        VisionRig::remote(&receivers, &feed, false, o)?
+                    }
+                    None => {
+                        let live = LiveReloc::load(map, camera.clone(), p.estimator)?;
+                        VisionRig::start(&live, &receivers, &feed, false)
+                    }
+                };
                 say(format!(
                     "relocalizing {} drones against {}",
                     rig.stats.len(),

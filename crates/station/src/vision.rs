@@ -1,30 +1,35 @@
 //! The vision rig: every drone's video received and decoded, relocalized against the shared
-//! map by [`crate::live`], and each pose handed to that drone's source in a
+//! map by [`livereloc::live`], and each pose handed to that drone's source in a
 //! [`swarm::pose::PoseFeed`]: the paper's pose source, as `run --video --map` and
-//! `demo --vision` fly on it.
+//! `demo --vision` fly on it. With `--workers ros` the rig relocalizes nothing itself: it
+//! relays the video to workers on other hosts ([`livereloc::dispatch`]) and hands on their
+//! poses.
 
-use crate::live::LiveReloc;
 use crate::StationError;
 use control::{PoseSample, PoseStats};
+use livereloc::LiveReloc;
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::task::JoinHandle;
-use video::receiver::Receiver;
+use video::receiver::{Decoding, Receiver};
 
 /// Each drone's video receiver as its configuration says: a Tello's stream on the station's
 /// address at its `video_port`, an Anafi's from its RTSP URL.
+/// `decoding` says whether they decode or relay (for workers).
 pub async fn open_receivers(
     cfg: &config::SwarmConfig,
+    decoding: Decoding,
 ) -> Result<Vec<(String, Arc<Receiver>)>, StationError> {
     let mut receivers = Vec::new();
     for d in &cfg.drones {
         let addr = SocketAddr::new(cfg.station.bind, d.video_port);
-        receivers.push((d.id.clone(), Arc::new(Receiver::start(addr).await?)));
+        let rx = Receiver::start_with(addr, decoding).await?;
+        receivers.push((d.id.clone(), Arc::new(rx)));
     }
     for a in &cfg.anafis {
-        let rx = Receiver::start_rtsp(&a.video_url(), cfg.station.bind)?;
+        let rx = Receiver::start_rtsp(&a.video_url(), cfg.station.bind, decoding)?;
         receivers.push((a.id.clone(), Arc::new(rx)));
     }
     Ok(receivers)
@@ -42,6 +47,7 @@ pub struct VisionRig {
     fixes: Vec<Fixes>,
     recorders: Vec<JoinHandle<()>>,
     started: Instant,
+    dispatcher: Option<livereloc::dispatch::Dispatcher>,
 }
 
 impl VisionRig {
@@ -54,35 +60,78 @@ impl VisionRig {
         feed: &swarm::pose::PoseFeed,
         keep_fixes: bool,
     ) -> VisionRig {
-        let mut rig = VisionRig {
+        let mut rig = VisionRig::empty();
+        let latency = live.latency();
+        for (id, rx) in receivers {
+            let Some(tx) = feed.sender(id) else { continue };
+            rig.keep(id, rx, &tx, keep_fixes, latency);
+            rig.stats.push((id.clone(), live.spawn(rx.watch(), tx)));
+        }
+        rig
+    }
+
+    /// The rig on relocalization workers: `receivers` (opened with [`Decoding::Relay`]) are
+    /// relayed to the workers `options` reaches and their poses go to `feed`.
+    pub fn remote(
+        receivers: &[(String, Arc<Receiver>)],
+        feed: &swarm::pose::PoseFeed,
+        keep_fixes: bool,
+        options: livereloc::dispatch::DispatchOptions,
+    ) -> Result<VisionRig, StationError> {
+        let mut rig = VisionRig::empty();
+        let mut relayed = Vec::new();
+        for (id, rx) in receivers {
+            let Some(tx) = feed.sender(id) else { continue };
+            rig.keep(id, rx, &tx, keep_fixes, options.latency);
+            relayed.push((id.clone(), rx.clone(), tx));
+        }
+        let d = livereloc::dispatch::Dispatcher::start(relayed, options)?;
+        rig.stats = d.stats.clone();
+        rig.dispatcher = Some(d);
+        Ok(rig)
+    }
+
+    fn empty() -> VisionRig {
+        VisionRig {
             receivers: Vec::new(),
             stats: Vec::new(),
             fixes: Vec::new(),
             recorders: Vec::new(),
             started: Instant::now(),
-        };
-        let latency = live.latency();
-        for (id, rx) in receivers {
-            let Some(tx) = feed.sender(id) else { continue };
-            let mut poses = tx.subscribe();
-            rig.stats.push((id.clone(), live.spawn(rx.watch(), tx)));
-            rig.receivers.push((id.clone(), rx.clone()));
-            let log = Arc::new(Mutex::new(Vec::new()));
-            if keep_fixes {
-                let into = log.clone();
-                rig.recorders.push(tokio::spawn(async move {
-                    while poses.changed().await.is_ok() {
-                        let s: Option<PoseSample> = *poses.borrow_and_update();
-                        if let Some(s) = s {
-                            let mut v = into.lock().unwrap_or_else(|e| e.into_inner());
-                            v.push((s.measured + latency, s.pose));
-                        }
-                    }
-                }));
-            }
-            rig.fixes.push(log);
+            dispatcher: None,
         }
-        rig
+    }
+
+    /// Keeps drone `id`'s receiver and, with `keep_fixes`, every pose its source is sent (at
+    /// its picture's arrival: the capture stamp plus `latency`).
+    fn keep(
+        &mut self,
+        id: &str,
+        rx: &Arc<Receiver>,
+        tx: &tokio::sync::watch::Sender<Option<PoseSample>>,
+        keep_fixes: bool,
+        latency: std::time::Duration,
+    ) {
+        self.receivers.push((id.to_string(), rx.clone()));
+        let log = Arc::new(Mutex::new(Vec::new()));
+        if keep_fixes {
+            let (into, mut poses) = (log.clone(), tx.subscribe());
+            self.recorders.push(tokio::spawn(async move {
+                while poses.changed().await.is_ok() {
+                    let s: Option<PoseSample> = *poses.borrow_and_update();
+                    if let Some(s) = s {
+                        let mut v = into.lock().unwrap_or_else(|e| e.into_inner());
+                        v.push((s.measured + latency, s.pose));
+                    }
+                }
+            }));
+        }
+        self.fixes.push(log);
+    }
+
+    /// The workers' figures, when relocalizing on workers.
+    pub fn workers(&self) -> Option<livereloc::dispatch::DispatchStatus> {
+        self.dispatcher.as_ref().map(|d| d.status())
     }
 
     /// When the rig started.
@@ -106,6 +155,11 @@ impl VisionRig {
                 "{id}: relocalized {ok} of {n} frames ({:.1} %), {mean:.0} inliers on average",
                 100.0 * ok as f64 / n.max(1) as f64
             ));
+        }
+        if let Some(w) = self.workers() {
+            for line in w.lines() {
+                say(line);
+            }
         }
     }
 }

@@ -102,6 +102,23 @@ pub struct AccessUnit {
     pub has_parameter_sets: bool,
 }
 
+impl AccessUnit {
+    /// One whole access unit received as such (from a ROS 2 `CompressedVideo`, say): whether it
+    /// is a keyframe and carries parameter sets is read from its NAL units.
+    pub fn from_annexb(bytes: Vec<u8>) -> AccessUnit {
+        let types: Vec<u8> = nal_units(&bytes)
+            .iter()
+            .filter_map(|n| n.first().map(|&h| nal_type(h)))
+            .collect();
+        AccessUnit {
+            keyframe: types.contains(&NAL_IDR),
+            has_parameter_sets: types.iter().any(|&t| t == NAL_SPS || t == NAL_PPS),
+            first_chunk: 0,
+            bytes,
+        }
+    }
+}
+
 /// Turns a byte stream in chunks (datagrams) into access units.
 #[derive(Debug, Default)]
 pub struct Assembler {

@@ -9,6 +9,11 @@
 //! Each picture is shared (`Arc`), never copied per consumer: a latest-frame slot for those who
 //! want only the newest, and a bounded queue for those who want every frame (a consumer that
 //! falls behind skips the oldest).
+//!
+//! A station that relays its drones' video to relocalization workers does not decode at all
+//! ([`Decoding::Relay`]): each access unit goes out whole, stamped with its arrival, and the
+//! worker feeds it to a receiver of its own ([`Receiver::fed`]), which decodes it as if it had
+//! come in over UDP.
 
 use crate::annexb::{AccessUnit, Assembler};
 use crate::decoder::{Decoder, Picture};
@@ -33,6 +38,26 @@ pub struct Frame {
     pub decoded: Instant,
     /// The picture, shared by every consumer.
     pub picture: Arc<Picture>,
+}
+
+/// An access unit as it arrived: for a consumer that decodes elsewhere.
+#[derive(Debug, Clone)]
+pub struct ArrivedUnit {
+    /// The unit, shared by every consumer.
+    pub unit: Arc<AccessUnit>,
+    /// When its first datagram arrived.
+    pub arrival: Instant,
+    /// A datagram of it (or before it, since the last unit) was lost.
+    pub incomplete: bool,
+}
+
+/// What a receiver does with the access units it assembles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decoding {
+    /// Decodes them into pictures ([`Receiver::watch`], [`Receiver::subscribe`]).
+    Here,
+    /// Hands them on undecoded ([`Receiver::units`]); no picture is made.
+    Relay,
 }
 
 /// Per-stream figures over the last two seconds, and counters since the start.
@@ -109,13 +134,57 @@ pub struct Receiver {
     pub addr: SocketAddr,
     latest: watch::Receiver<Option<Frame>>,
     frames: broadcast::Sender<Frame>,
+    units: broadcast::Sender<ArrivedUnit>,
     shared: Arc<Shared>,
-    task: JoinHandle<()>,
+    task: Option<JoinHandle<()>>,
 }
 
 impl Drop for Receiver {
     fn drop(&mut self) {
-        self.task.abort();
+        if let Some(t) = &self.task {
+            t.abort();
+        }
+    }
+}
+
+/// The bounded queue to the decoder, and whether the stream is being dropped to the next
+/// keyframe because it was full.
+struct Queue {
+    units: Units,
+    resync: bool,
+}
+
+impl Queue {
+    /// Queues `au`, or drops it (counted) while the decoder is behind, up to a keyframe.
+    fn offer(&mut self, au: AccessUnit, arrival: Instant, incomplete: bool, shared: &Shared) {
+        self.resync &= !au.keyframe;
+        if self.resync || self.units.try_send((au, arrival, incomplete)).is_err() {
+            self.resync = true;
+            lock(&shared.stats).queue_drops += 1;
+        }
+    }
+}
+
+/// Where a [`Receiver::fed`] receiver's access units come from: its owner pushes them.
+pub struct UnitFeed {
+    queue: Queue,
+    shared: Arc<Shared>,
+}
+
+impl UnitFeed {
+    /// Hands `au` to the decoder, as the UDP receiver does with one it assembled: `arrival` is
+    /// when its picture came (it becomes the frame's), `incomplete` that data was lost before
+    /// it. While the decoder is behind the stream is dropped to the next keyframe (counted).
+    pub fn push(&mut self, au: AccessUnit, arrival: Instant, incomplete: bool) {
+        {
+            let mut s = lock(&self.shared.stats);
+            s.datagrams += 1;
+            s.bytes += au.bytes.len() as u64;
+        }
+        lock(&self.shared.window)
+            .bytes
+            .push_back((Instant::now(), au.bytes.len()));
+        self.queue.offer(au, arrival, incomplete, &self.shared);
     }
 }
 
@@ -157,8 +226,8 @@ impl Unpack {
     }
 }
 
-/// A unit for the decoder: when its first datagram arrived, and whether a datagram of it (or
-/// before it, since the last unit) was lost.
+/// A unit for the decoder (or the relay): when its first datagram arrived, and whether a
+/// datagram of it (or before it, since the last unit) was lost.
 type Unit = (AccessUnit, Instant, bool);
 type Units = std::sync::mpsc::SyncSender<Unit>;
 
@@ -169,63 +238,114 @@ const DECODE_QUEUE: usize = 30;
 impl Receiver {
     /// Binds `addr` (the drone's video port on the station) and starts receiving.
     pub async fn start(addr: SocketAddr) -> Result<Receiver, VideoError> {
+        Receiver::start_with(addr, Decoding::Here).await
+    }
+
+    /// [`Receiver::start`], decoding or relaying as `decoding` says.
+    pub async fn start_with(addr: SocketAddr, decoding: Decoding) -> Result<Receiver, VideoError> {
         let socket = UdpSocket::bind(addr)
             .await
             .map_err(|source| VideoError::Bind { addr, source })?;
         let addr = socket.local_addr().unwrap_or(addr);
-        Receiver::spawn(addr, move |units, shared| async move {
+        let (receiver, queue) = Receiver::spawn(addr, decoding)?;
+        let shared = receiver.shared.clone();
+        Ok(receiver.running(async move {
             let mut unpack = Unpack::Raw(Assembler::new());
-            receive_loop(&socket, &mut unpack, &units, &shared, None).await;
-        })
+            receive_loop(&socket, &mut unpack, queue, &shared, None).await;
+        }))
     }
 
     /// Plays `url` (an Anafi's `rtsp://<drone>/live`) with RTP arriving on a port of `bind`,
     /// and keeps it playing: until the camera answers, and again after 5 s without a packet,
     /// it asks once a second. `addr` is then the address asked from, port 0.
-    pub fn start_rtsp(url: &str, bind: std::net::IpAddr) -> Result<Receiver, VideoError> {
+    pub fn start_rtsp(
+        url: &str,
+        bind: std::net::IpAddr,
+        decoding: Decoding,
+    ) -> Result<Receiver, VideoError> {
         let addr = SocketAddr::new(bind, 0);
         let url = url.to_string();
-        Receiver::spawn(addr, move |units, shared| async move {
+        let (receiver, mut queue) = Receiver::spawn(addr, decoding)?;
+        let shared = receiver.shared.clone();
+        Ok(receiver.running(async move {
             let mut unpack = Unpack::Rtp(crate::rtp::Depacketizer::new(), Assembler::new());
             loop {
                 match crate::rtsp::play(&url, addr, Duration::from_secs(3)).await {
                     Ok(session) => {
                         let silence = Some(Duration::from_secs(5));
-                        receive_loop(&session.rtp, &mut unpack, &units, &shared, silence).await;
+                        queue =
+                            receive_loop(&session.rtp, &mut unpack, queue, &shared, silence).await;
                     }
                     Err(_) => tokio::time::sleep(Duration::from_secs(1)).await,
                 }
             }
-        })
+        }))
     }
 
-    fn spawn<F, Fut>(addr: SocketAddr, run: F) -> Result<Receiver, VideoError>
-    where
-        F: FnOnce(Units, Arc<Shared>) -> Fut,
-        Fut: std::future::Future<Output = ()> + Send + 'static,
-    {
+    /// A receiver with no socket: its owner pushes access units into the [`UnitFeed`] (a
+    /// worker decoding a stream the station relays over ROS 2), and it decodes them as
+    /// [`Receiver::start`]'s do. `name` names its decoder thread; `queue` units may wait for
+    /// it (a burst of a whole group of pictures, from its keyframe, must fit).
+    pub fn fed(name: &str, queue: usize) -> Result<(UnitFeed, Receiver), VideoError> {
+        let addr = SocketAddr::from(([0, 0, 0, 0], 0));
+        let (receiver, queue) = Receiver::spawn_named(addr, name, Decoding::Here, queue)?;
+        let shared = receiver.shared.clone();
+        Ok((UnitFeed { queue, shared }, receiver))
+    }
+
+    fn spawn(addr: SocketAddr, decoding: Decoding) -> Result<(Receiver, Queue), VideoError> {
+        Receiver::spawn_named(addr, &format!("video {addr}"), decoding, DECODE_QUEUE)
+    }
+
+    fn spawn_named(
+        addr: SocketAddr,
+        name: &str,
+        decoding: Decoding,
+        queue: usize,
+    ) -> Result<(Receiver, Queue), VideoError> {
         let (latest_tx, latest) = watch::channel(None);
         let (frames, _) = broadcast::channel(32);
+        let (units, _) = broadcast::channel(64);
         let shared = Arc::new(Shared {
             stats: Mutex::new(VideoStats::default()),
             window: Mutex::new(Window::default()),
         });
-        let (units_tx, units_rx) = std::sync::mpsc::sync_channel::<Unit>(DECODE_QUEUE);
+        let (units_tx, units_rx) = std::sync::mpsc::sync_channel::<Unit>(queue);
         {
-            let (shared, frames) = (shared.clone(), frames.clone());
+            let (shared, frames, units) = (shared.clone(), frames.clone(), units.clone());
             std::thread::Builder::new()
-                .name(format!("video {addr}"))
-                .spawn(move || decode_loop(units_rx, latest_tx, frames, shared))
+                .name(name.to_string())
+                .spawn(move || match decoding {
+                    Decoding::Here => decode_loop(units_rx, latest_tx, frames, shared),
+                    Decoding::Relay => relay_loop(units_rx, units, shared),
+                })
                 .map_err(|source| VideoError::Bind { addr, source })?;
         }
-        let task = tokio::spawn(run(units_tx, shared.clone()));
-        Ok(Receiver {
+        let queue = Queue {
+            units: units_tx,
+            resync: false,
+        };
+        let receiver = Receiver {
             addr,
             latest,
             frames,
+            units,
             shared,
-            task,
-        })
+            task: None,
+        };
+        Ok((receiver, queue))
+    }
+
+    /// The receiver with its socket task running.
+    fn running(mut self, run: impl std::future::Future<Output = ()> + Send + 'static) -> Receiver {
+        self.task = Some(tokio::spawn(run));
+        self
+    }
+
+    /// Every access unit from now on, undecoded, when relaying (a consumer more than 64 behind
+    /// loses the oldest).
+    pub fn units(&self) -> broadcast::Receiver<ArrivedUnit> {
+        self.units.subscribe()
     }
 
     /// The newest picture, without waiting.
@@ -270,7 +390,6 @@ impl Receiver {
     }
 }
 
-/// Receives until `silence` passes without a datagram (never, without one).
 /// Asks the kernel to stamp each datagram's arrival (SO_TIMESTAMPNS); false where it cannot.
 fn stamp_arrivals(socket: &UdpSocket) -> bool {
     nix::sys::socket::setsockopt(socket, nix::sys::socket::sockopt::ReceiveTimestampns, &true)
@@ -306,28 +425,28 @@ fn recv_stamped(socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<(usize, O
     Ok((msg.bytes, arrived))
 }
 
+/// Receives into `queue` until `silence` passes without a datagram (never, without one), and
+/// gives the queue back.
 async fn receive_loop(
     socket: &UdpSocket,
     unpack: &mut Unpack,
-    units: &Units,
+    mut queue: Queue,
     shared: &Shared,
     silence: Option<Duration>,
-) {
+) -> Queue {
     stamp_arrivals(socket);
     let mut buf = vec![0u8; 65536];
     // Arrival time of each datagram since the oldest one a unit in progress may start in.
     let mut arrivals: VecDeque<(u64, Instant)> = VecDeque::new();
     let mut index = 0u64;
     let mut lost_before = unpack.lost();
-    // The decoder fell behind: drop up to the next keyframe.
-    let mut resync = false;
     loop {
         let read = socket.async_io(Interest::READABLE, || recv_stamped(socket, &mut buf));
         let received = match silence {
             None => read.await,
             Some(s) => match tokio::time::timeout(s, read).await {
                 Ok(r) => r,
-                Err(_) => return,
+                Err(_) => return queue,
             },
         };
         let Ok((n, kernel)) = received else {
@@ -355,16 +474,30 @@ async fn receive_loop(
             let lost = unpack.lost();
             let incomplete = lost > lost_before;
             lost_before = lost;
-            resync &= !au.keyframe;
-            if resync || units.try_send((au, arrival, incomplete)).is_err() {
-                resync = true;
-                lock(&shared.stats).queue_drops += 1;
-            }
+            queue.offer(au, arrival, incomplete, shared);
         }
         // A stream that never completes a unit must not grow the list without bound.
         while arrivals.len() > 4096 {
             arrivals.pop_front();
         }
+    }
+}
+
+/// Hands each unit on undecoded, counting them as the decoder counts pictures.
+fn relay_loop(
+    units: std::sync::mpsc::Receiver<Unit>,
+    out: broadcast::Sender<ArrivedUnit>,
+    shared: Arc<Shared>,
+) {
+    while let Ok((au, arrival, incomplete)) = units.recv() {
+        lock(&shared.stats).frames += 1;
+        lock(&shared.window).frames.push_back((Instant::now(), 0.0));
+        // No subscriber is no error: nobody relays this drone yet.
+        let _ = out.send(ArrivedUnit {
+            unit: Arc::new(au),
+            arrival,
+            incomplete,
+        });
     }
 }
 

@@ -5,9 +5,6 @@
 //! picture is solved: a slow solve skips pictures, it never queues them. A pose is stamped with
 //! when its picture was taken, as near as the station knows: its arrival less the video link's
 //! latency ([`LiveReloc::with_latency`]), so the controller can carry it forward to now.
-//!
-//! It owns the camera-to-body mounting of the Tello and the per-drone loop; it knows nothing of
-//! the drones' links or the controller beyond the pose it hands on.
 
 use camera::Camera;
 use control::{PoseSample, PoseStats};
@@ -33,6 +30,15 @@ pub enum LiveError {
     Vision(#[from] vision::VisionError),
 }
 
+/// One picture's pose and how well it was found.
+#[derive(Debug, Clone, Copy)]
+pub struct Fix {
+    /// The body's pose, stamped with the picture's capture.
+    pub sample: PoseSample,
+    /// Map points the pose agrees with.
+    pub inliers: usize,
+}
+
 /// The map and the calibration every drone's camera is relocalized with.
 pub struct LiveReloc {
     relocalizer: Arc<Relocalizer>,
@@ -54,12 +60,17 @@ impl LiveReloc {
             path: map.display().to_string(),
             source,
         })?;
-        Ok(LiveReloc {
-            relocalizer: Arc::new(Relocalizer::new(Arc::new(m), RelocOptions::default())),
+        Ok(LiveReloc::from_map(m, camera, estimator))
+    }
+
+    /// `map`, already loaded (a worker's, received over ROS 2).
+    pub fn from_map(map: map::Map, camera: Option<Camera>, estimator: Estimator) -> LiveReloc {
+        LiveReloc {
+            relocalizer: Arc::new(Relocalizer::new(Arc::new(map), RelocOptions::default())),
             camera,
             estimator,
             latency: std::time::Duration::ZERO,
-        })
+        }
     }
 
     /// The map every picture is relocalized against.
@@ -84,8 +95,20 @@ impl LiveReloc {
     /// sends the pose, stamped as the crate's doc says.
     pub fn spawn(
         &self,
-        mut frames: watch::Receiver<Option<video::receiver::Frame>>,
+        frames: watch::Receiver<Option<video::receiver::Frame>>,
         poses: watch::Sender<Option<PoseSample>>,
+    ) -> Arc<PoseStats> {
+        self.spawn_fixes(frames, move |fix| {
+            let _ = poses.send(Some(fix.sample));
+        })
+    }
+
+    /// [`LiveReloc::spawn`], handing each fix with its quality to `on_fix` (on the runtime's
+    /// thread: keep it quick).
+    pub fn spawn_fixes(
+        &self,
+        mut frames: watch::Receiver<Option<video::receiver::Frame>>,
+        mut on_fix: impl FnMut(Fix) + Send + 'static,
     ) -> Arc<PoseStats> {
         let stats = Arc::new(PoseStats::default());
         let (fixed, out) = (self.camera.clone(), stats.clone());
@@ -122,26 +145,37 @@ impl LiveReloc {
                     .take()
                     .unwrap_or_else(|| Tracker::new(reloc.clone(), estimator));
                 let solved = tokio::task::spawn_blocking(move || {
+                    let t0 = std::time::Instant::now();
                     let gray = vision::Gray {
                         width: pic.width,
                         height: pic.height,
                         data: pic.gray(),
                     };
                     let r = t.next(gray, &cam, stamp_s);
-                    (t, r)
+                    (t, r, t0.elapsed())
                 })
                 .await;
                 out.frames.fetch_add(1, Ordering::Relaxed);
-                let Ok((t, solved)) = solved else { continue };
+                let Ok((t, solved, took)) = solved else {
+                    continue;
+                };
+                out.solve_us
+                    .fetch_add(took.as_micros() as u64, Ordering::Relaxed);
                 tracker = Some(t);
                 if let Ok(r) = solved {
                     if let Some(world_from_camera) = r.world_from_camera {
                         out.localized.fetch_add(1, Ordering::Relaxed);
                         out.inliers.fetch_add(r.inliers as u64, Ordering::Relaxed);
-                        let _ = poses.send(Some(PoseSample {
-                            pose: body_pose(&world_from_camera),
-                            measured: frame.arrival.checked_sub(latency).unwrap_or(frame.arrival),
-                        }));
+                        on_fix(Fix {
+                            sample: PoseSample {
+                                pose: body_pose(&world_from_camera),
+                                measured: frame
+                                    .arrival
+                                    .checked_sub(latency)
+                                    .unwrap_or(frame.arrival),
+                            },
+                            inliers: r.inliers,
+                        });
                     }
                 }
             }

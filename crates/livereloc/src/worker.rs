@@ -1,0 +1,429 @@
+//! A relocalization worker (`airswarm worker`): a process on any host that joins the domain,
+//! says on `/diagnostics` what it can do (threads, the map it holds) and how it is doing,
+//! takes the drones the station's assignment gives it, decodes each one's relayed H.264 and
+//! relocalizes its newest picture against the map, and publishes each pose stamped with the
+//! picture's capture as the station stamped it. For the drones it stands by for it only keeps
+//! the units since the last keyframe, and decodes them the moment it is given the drone.
+//!
+//! Everything DDS lives on the calling thread (ros2-client's entities are not `Send`); the
+//! decoding has a thread per drone and the solving at most `threads` blocking threads of the
+//! worker's own runtime.
+
+use crate::wire::{self, WorkerStatus};
+use crate::{dds, median, topic, DdsSetup, Fix, LiveReloc, WorkerError};
+use control::PoseStats;
+use ros::msg::{self, Time};
+use std::collections::{BTreeMap, VecDeque};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use video::receiver::{Receiver, UnitFeed};
+
+/// How a worker runs.
+#[derive(Debug, Clone)]
+pub struct WorkerOptions {
+    /// Its name on the domain (unique among the workers).
+    pub name: String,
+    /// Pictures it solves at once.
+    pub threads: usize,
+    /// The map file; `None`: the one the station publishes on `/airswarm/map`.
+    pub map: Option<PathBuf>,
+    /// The drones' calibration; `None`: the Tello's, scaled to each stream.
+    pub camera: Option<camera::Camera>,
+    /// How pictures become poses.
+    pub estimator: reloc::Estimator,
+    /// The domain.
+    pub dds: DdsSetup,
+}
+
+/// What a worker did for one drone.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DroneServed {
+    /// The drone.
+    pub drone: String,
+    /// Times it was given this drone.
+    pub taken: u64,
+    /// Access units received.
+    pub units: u64,
+    /// Units skipped waiting for a keyframe after taking the drone.
+    pub before_keyframe: u64,
+    /// Poses published.
+    pub poses: u64,
+}
+
+/// What a worker did, when it stops.
+#[derive(Debug, Clone, Default)]
+pub struct WorkerReport {
+    /// Per drone it ever served.
+    pub served: Vec<DroneServed>,
+    /// Pictures it tried and the share localized.
+    pub pictures: u64,
+    /// Median time from a unit's arrival to its pose going out, ms.
+    pub solve_ms_p50: f64,
+}
+
+/// A drone's decoder and relocalizer.
+struct Pipeline {
+    feed: UnitFeed,
+    // Decodes while it lives.
+    _receiver: Receiver,
+    stats: Arc<PoseStats>,
+}
+
+/// Units a standby keeps: a group of pictures from its keyframe (the simulator's and the
+/// Tello's are a second long).
+const STANDBY_UNITS: usize = 120;
+
+/// One drone being served or stood by for.
+struct Served {
+    video: ros2_client::Subscription<msg::CompressedVideo>,
+    poses: ros2_client::Publisher<msg::PoseWithCovarianceStamped>,
+    /// While it is this worker's: the decoder and relocalizer.
+    pipeline: Option<Pipeline>,
+    /// Units since the last keyframe (none before one), with their capture stamps: kept while
+    /// standing by, and while a pipeline waits for its first keyframe.
+    kept: Vec<(video::annexb::AccessUnit, Time)>,
+    /// The pipeline has had a keyframe.
+    keyed: bool,
+    /// When each recent unit arrived here, and its capture stamp from the station.
+    stamps: VecDeque<(Instant, Time)>,
+    /// When it was taken, and the first unit and pose after that (s).
+    taken: Instant,
+    first_unit_s: Option<f64>,
+    first_pose_s: Option<f64>,
+}
+
+/// A worker's node name: ROS 2 allows letters, digits and underscores.
+fn node_name(name: &str) -> String {
+    let clean: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    format!("airswarm_worker_{clean}")
+}
+
+/// Runs the worker until `stop` is set; progress through `say`.
+pub fn run(
+    options: &WorkerOptions,
+    stop: Arc<AtomicBool>,
+    say: &mut dyn FnMut(String),
+) -> Result<WorkerReport, WorkerError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .max_blocking_threads(options.threads.max(1))
+        .enable_all()
+        .build()
+        .map_err(|source| WorkerError::Read {
+            path: "the worker's runtime".into(),
+            source,
+        })?;
+    let mut node = crate::join(&options.dds, &node_name(&options.name))?;
+    let spinner = node.spinner().map_err(dds)?;
+    smol::block_on(async {
+        let _spin = smol::spawn(async move {
+            let _ = spinner.spin().await;
+        });
+        let (bytes, md5) = match &options.map {
+            Some(p) => {
+                let b = std::fs::read(p).map_err(|source| WorkerError::Read {
+                    path: p.display().to_string(),
+                    source,
+                })?;
+                let md5 = wire::map_md5(&b);
+                (b, md5)
+            }
+            None => {
+                say("waiting for the map on /airswarm/map".into());
+                match receive_map(&mut node, &stop).await? {
+                    Some(got) => got,
+                    None => return Ok(WorkerReport::default()),
+                }
+            }
+        };
+        let map = map::file::from_bytes(&bytes)?;
+        say(format!(
+            "{}: map {md5} ({} keyframes, {} landmarks), {} threads",
+            options.name,
+            map.keyframes.len(),
+            map.landmarks.len(),
+            options.threads
+        ));
+        let live = LiveReloc::from_map(map, options.camera.clone(), options.estimator);
+        serve(&mut node, options, &live, &md5, &runtime, &stop, say).await
+    })
+}
+
+/// The station's map, once it arrives whole; `None` if stopped first.
+async fn receive_map(
+    node: &mut ros2_client::Node,
+    stop: &AtomicBool,
+) -> Result<Option<(Vec<u8>, String)>, WorkerError> {
+    let t = topic::<msg::UInt8MultiArray>(node, wire::MAP, &wire::qos(1, true))?;
+    let sub = node
+        .create_subscription::<msg::UInt8MultiArray>(&t, Some(wire::qos(1, true)))
+        .map_err(dds)?;
+    while !stop.load(Relaxed) {
+        if let Ok(Some((m, _))) = sub.take() {
+            let (b, md5) = wire::map_of(&m).map_err(WorkerError::MapMessage)?;
+            return Ok(Some((b.to_vec(), md5)));
+        }
+        smol::Timer::after(Duration::from_millis(20)).await;
+    }
+    Ok(None)
+}
+
+async fn serve(
+    node: &mut ros2_client::Node,
+    options: &WorkerOptions,
+    live: &LiveReloc,
+    md5: &str,
+    runtime: &tokio::runtime::Runtime,
+    stop: &AtomicBool,
+    say: &mut dyn FnMut(String),
+) -> Result<WorkerReport, WorkerError> {
+    let t = topic::<msg::DiagnosticArray>(node, wire::DIAGNOSTICS, &wire::qos(10, false))?;
+    let diagnostics = node
+        .create_publisher::<msg::DiagnosticArray>(&t, None)
+        .map_err(dds)?;
+    let t = topic::<msg::DiagnosticArray>(node, wire::ASSIGNMENT, &wire::qos(1, true))?;
+    let assignment = node
+        .create_subscription::<msg::DiagnosticArray>(&t, Some(wire::qos(1, true)))
+        .map_err(dds)?;
+    let (fixes_tx, fixes) = mpsc::channel::<(String, Fix)>();
+    let mut served: BTreeMap<String, Served> = BTreeMap::new();
+    let mut totals: BTreeMap<String, DroneServed> = BTreeMap::new();
+    // (when the pose went out, ms from its unit's arrival)
+    let mut solve_ms: VecDeque<(Instant, f64)> = VecDeque::new();
+    let mut all_solve_ms = Vec::new();
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    let mut last_counts = (0u64, 0u64, Instant::now());
+    let mut pictures_done = 0;
+    while !stop.load(Relaxed) {
+        let mut busy = false;
+        while let Ok(Some((m, _))) = assignment.take() {
+            busy = true;
+            let (mine, standing) = wire::drones_for(&m, &options.name);
+            let known: Vec<String> = served.keys().cloned().collect();
+            for d in known {
+                if !mine.contains(&d) && !standing.contains(&d) {
+                    if let Some(p) = served.remove(&d).and_then(|s| s.pipeline) {
+                        pictures_done += p.stats.frames.load(Relaxed);
+                    }
+                    say(format!("{}: released {d}", options.name));
+                }
+            }
+            for d in mine.iter().chain(&standing) {
+                if !served.contains_key(d) {
+                    served.insert(d.clone(), subscribe(node, d)?);
+                }
+            }
+            for (d, s) in served.iter_mut() {
+                let primary = mine.contains(d);
+                if primary && s.pipeline.is_none() {
+                    s.pipeline = Some(pipeline(d, live, runtime, fixes_tx.clone())?);
+                    s.taken = Instant::now();
+                    (s.keyed, s.first_unit_s, s.first_pose_s) = (false, None, None);
+                    let t = totals.entry(d.clone()).or_insert_with(|| DroneServed {
+                        drone: d.clone(),
+                        ..Default::default()
+                    });
+                    t.taken += 1;
+                    say(format!(
+                        "{}: took {d} ({} units kept)",
+                        options.name,
+                        s.kept.len()
+                    ));
+                    for (au, stamp) in std::mem::take(&mut s.kept) {
+                        s.feed_unit(au, stamp);
+                    }
+                } else if !primary && s.pipeline.is_some() {
+                    if let Some(p) = s.pipeline.take() {
+                        pictures_done += p.stats.frames.load(Relaxed);
+                    }
+                    s.keyed = false;
+                    say(format!("{}: standing by for {d}", options.name));
+                }
+            }
+        }
+        for (d, s) in served.iter_mut() {
+            while let Ok(Some((m, _))) = s.video.take() {
+                busy = true;
+                if m.format != "h264" {
+                    continue;
+                }
+                let au = video::annexb::AccessUnit::from_annexb(m.data);
+                if s.pipeline.is_none() {
+                    s.keep(au, m.timestamp);
+                    continue;
+                }
+                let t = totals.entry(d.clone()).or_default();
+                t.units += 1;
+                s.first_unit_s
+                    .get_or_insert_with(|| s.taken.elapsed().as_secs_f64());
+                if !s.keyed && !au.keyframe {
+                    t.before_keyframe += 1;
+                    continue;
+                }
+                s.feed_unit(au, m.timestamp);
+            }
+        }
+        while let Ok((d, fix)) = fixes.try_recv() {
+            busy = true;
+            let Some(s) = served.get_mut(&d) else {
+                continue;
+            };
+            if s.first_pose_s.is_none() {
+                let t = s.taken.elapsed().as_secs_f64();
+                s.first_pose_s = Some(t);
+                say(format!(
+                    "{}: {d}'s first unit {:.2} s after taking it, first pose {t:.2} s",
+                    options.name,
+                    s.first_unit_s.unwrap_or(t)
+                ));
+            }
+            let arrived = fix.sample.measured;
+            let Some(&(_, stamp)) = s.stamps.iter().find(|(at, _)| *at == arrived) else {
+                continue;
+            };
+            if s.poses
+                .publish(wire::pose_message(&fix.sample.pose, stamp, fix.inliers))
+                .is_ok()
+            {
+                totals.entry(d.clone()).or_default().poses += 1;
+            }
+            let ms = arrived.elapsed().as_secs_f64() * 1000.0;
+            solve_ms.push_back((Instant::now(), ms));
+            all_solve_ms.push(ms);
+        }
+        if last_status.elapsed() >= Duration::from_millis(500) {
+            last_status = Instant::now();
+            while solve_ms
+                .front()
+                .is_some_and(|(at, _)| at.elapsed() > Duration::from_secs(2))
+            {
+                solve_ms.pop_front();
+            }
+            let stats = || served.values().filter_map(|s| s.pipeline.as_ref());
+            let frames: u64 = stats().map(|p| p.stats.frames.load(Relaxed)).sum();
+            let solve_us: u64 = stats().map(|p| p.stats.solve_us.load(Relaxed)).sum();
+            // Counts since the last report (a drone given away takes its counts with it).
+            let (f0, u0, t0) = last_counts;
+            let (f0, u0) = (f0.min(frames), u0.min(solve_us));
+            let dt = t0.elapsed().as_secs_f64().max(1e-3);
+            last_counts = (frames, solve_us, Instant::now());
+            let status = WorkerStatus {
+                name: options.name.clone(),
+                threads: options.threads.max(1),
+                map_md5: md5.to_string(),
+                drones: served
+                    .iter()
+                    .filter(|(_, s)| s.pipeline.is_some())
+                    .map(|(d, _)| d.clone())
+                    .collect(),
+                pictures_per_s: frames.saturating_sub(f0) as f64 / dt,
+                busy: (solve_us.saturating_sub(u0) as f64
+                    / 1e6
+                    / dt
+                    / options.threads.max(1) as f64)
+                    .min(1.0),
+                solve_ms_p50: median(&solve_ms.iter().map(|s| s.1).collect::<Vec<_>>()),
+            };
+            let _ = diagnostics.publish(msg::DiagnosticArray {
+                header: msg::Header {
+                    stamp: Time::now(),
+                    frame_id: String::new(),
+                },
+                status: vec![status.to_status()],
+            });
+        }
+        if !busy {
+            smol::Timer::after(Duration::from_millis(2)).await;
+        }
+    }
+    pictures_done += served
+        .values()
+        .filter_map(|s| s.pipeline.as_ref())
+        .map(|p| p.stats.frames.load(Relaxed))
+        .sum::<u64>();
+    Ok(WorkerReport {
+        served: totals.into_values().collect(),
+        pictures: pictures_done,
+        solve_ms_p50: median(&all_solve_ms),
+    })
+}
+
+impl Served {
+    /// Keeps `au` while standing by: from a keyframe on, the group of pictures it starts.
+    fn keep(&mut self, au: video::annexb::AccessUnit, stamp: Time) {
+        if au.keyframe {
+            self.kept.clear();
+        }
+        if (au.keyframe || !self.kept.is_empty()) && self.kept.len() < STANDBY_UNITS {
+            self.kept.push((au, stamp));
+        }
+    }
+
+    /// Hands `au` to the decoder, noting when it arrived and its capture stamp.
+    fn feed_unit(&mut self, au: video::annexb::AccessUnit, stamp: Time) {
+        let Some(p) = self.pipeline.as_mut() else {
+            return;
+        };
+        self.keyed |= au.keyframe;
+        let now = Instant::now();
+        self.stamps.push_back((now, stamp));
+        while self.stamps.len() > 2 * STANDBY_UNITS {
+            self.stamps.pop_front();
+        }
+        p.feed.push(au, now, false);
+    }
+}
+
+/// Subscribes to drone `d`'s video and opens its pose topic.
+fn subscribe(node: &mut ros2_client::Node, d: &str) -> Result<Served, WorkerError> {
+    let video_qos = wire::qos(wire::VIDEO_HISTORY, true);
+    let t = topic::<msg::CompressedVideo>(node, &wire::video_topic(d), &video_qos)?;
+    let video = node
+        .create_subscription::<msg::CompressedVideo>(&t, Some(video_qos))
+        .map_err(dds)?;
+    let t =
+        topic::<msg::PoseWithCovarianceStamped>(node, &wire::pose_topic(d), &wire::qos(5, false))?;
+    let poses = node
+        .create_publisher::<msg::PoseWithCovarianceStamped>(&t, None)
+        .map_err(dds)?;
+    Ok(Served {
+        video,
+        poses,
+        pipeline: None,
+        kept: Vec::new(),
+        keyed: false,
+        stamps: VecDeque::new(),
+        taken: Instant::now(),
+        first_unit_s: None,
+        first_pose_s: None,
+    })
+}
+
+/// A decoder and relocalizer for drone `d`, its fixes sent to `fixes`.
+fn pipeline(
+    d: &str,
+    live: &LiveReloc,
+    runtime: &tokio::runtime::Runtime,
+    fixes: mpsc::Sender<(String, Fix)>,
+) -> Result<Pipeline, WorkerError> {
+    let (feed, receiver) = Receiver::fed(&format!("decode {d}"), 2 * STANDBY_UNITS)?;
+    let id = d.to_string();
+    let stats = {
+        // The relocalizer's tasks run on the worker's runtime.
+        let _inside = runtime.enter();
+        live.spawn_fixes(receiver.watch(), move |fix| {
+            let _ = fixes.send((id.clone(), fix));
+        })
+    };
+    Ok(Pipeline {
+        feed,
+        _receiver: receiver,
+        stats,
+    })
+}
