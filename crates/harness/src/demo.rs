@@ -174,6 +174,9 @@ pub struct DemoSummary {
     pub wall_s: f64,
     /// The flight's events (failsafes, refusals).
     pub events: Vec<String>,
+    /// The relocalization workers, when the drones were relocalized on them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub workers: Option<livereloc::dispatch::DispatchStatus>,
 }
 
 /// Flies the demo, writes its report into `o.report` and returns its summary (with `survey`
@@ -334,7 +337,8 @@ pub async fn run(
     };
     let flown = station::letters::fly(&flight, &plan, spawned, observers, say).await?;
     let scores = vision.as_ref().map(|v| crate::vision::score(v, fleet));
-    if let Some(w) = vision.as_ref().and_then(|v| v.workers()) {
+    let workers = vision.as_ref().and_then(|v| v.workers());
+    if let Some(w) = &workers {
         w.lines().into_iter().for_each(&mut *say);
     }
     let mut drones = Vec::new();
@@ -381,6 +385,7 @@ pub async fn run(
         predict_latency: flight.config().controller.predict_latency,
         wall_s: wall.elapsed().as_secs_f64(),
         events,
+        workers,
     };
     let vision_pairs: Vec<(String, Vec<(Vec3, Vec3)>)> = summary
         .drones

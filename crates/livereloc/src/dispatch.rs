@@ -50,7 +50,7 @@ impl DispatchOptions {
 }
 
 /// One worker as the station sees it.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct WorkerView {
     /// Its last report.
     pub status: WorkerStatus,
@@ -65,7 +65,7 @@ pub struct WorkerView {
 }
 
 /// A worker that was lost, and what followed.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct WorkerLoss {
     /// Its name.
     pub name: String,
@@ -81,7 +81,7 @@ pub struct WorkerLoss {
 }
 
 /// The dispatcher's figures now.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct DispatchStatus {
     /// Live workers, by name.
     pub workers: BTreeMap<String, WorkerView>,

@@ -151,7 +151,7 @@ pub fn video_message(drone: &str, unit: &[u8], captured: Time) -> msg::Compresse
 }
 
 /// What a worker says of itself on `/diagnostics`, every half second.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct WorkerStatus {
     /// Its name (`--name`, else the host's).
     pub name: String,

@@ -103,6 +103,27 @@ impl Net {
         }
     }
 
+    /// A switch: a namespace with a bridge, each of `hosts` (namespace, address in CIDR)
+    /// joined to it by a veth pair, multicast routed out of that interface (DDS discovery).
+    /// Returns each host's interface name, in order.
+    pub fn switch(&mut self, hosts: &[(&str, &str)]) -> Vec<String> {
+        let sw = self.host("sw");
+        ip(&["-n", &sw, "link", "add", "br0", "type", "bridge"]);
+        ip(&["-n", &sw, "link", "set", "br0", "up"]);
+        let mut names = Vec::new();
+        for (ns, addr) in hosts {
+            self.link(ns, &[addr], &sw, &[]);
+            let (va, vb) = (
+                format!("va{}{}", self.tag, self.links),
+                format!("vb{}{}", self.tag, self.links),
+            );
+            ip(&["-n", &sw, "link", "set", &vb, "master", "br0"]);
+            ip(&["-n", ns, "route", "add", "224.0.0.0/4", "dev", &va]);
+            names.push(va);
+        }
+        names
+    }
+
     pub fn exec(&self, ns: &str) -> Command {
         let mut c = Command::new("ip");
         c.args(["netns", "exec", ns]);
