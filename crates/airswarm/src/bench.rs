@@ -30,6 +30,37 @@ pub enum BenchOnly {
     /// Recording input: a folder against the same recording as ROS 2 bags (both storages),
     /// read alone and mapped (`slam --sequential`), median of --runs.
     Input(InputArgs),
+    /// The vision demo relocalized in this process and on workers over ROS 2, side by side:
+    /// pose age, poses a second, solving cost, video bandwidth per drone.
+    Workers(WorkersBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct WorkersBenchArgs {
+    /// The prior map; default: the demo's stereo sweep, mapped into --report.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    #[arg(long, default_value_t = 6)]
+    drones: usize,
+    /// Each drone's stream, WIDTHxHEIGHT@FPS.
+    #[arg(long, default_value = "480x360@15")]
+    video: sim::camera::VideoOptions,
+    /// The video link.
+    #[arg(long, value_enum, default_value = "tello")]
+    video_link: crate::flags::LinkKind,
+    /// Workers on the remote path (in this process, each on its own participant).
+    #[arg(long, default_value_t = 2)]
+    workers: usize,
+    /// Threads of each worker.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    dds: crate::flags::WorkersDds,
+    /// Where both demos' reports go.
+    #[arg(long, default_value = "report/bench-workers")]
+    report: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -51,6 +82,9 @@ pub struct InputArgs {
 }
 
 pub async fn run(args: BenchArgs) -> Result<()> {
+    if let Some(BenchOnly::Workers(a)) = args.only {
+        return workers(a).await;
+    }
     if let Some(BenchOnly::Input(a)) = args.only {
         let folder = match (a.euroc, a.tum, a.camera) {
             (Some(dir), None, _) => recording::Recording::Euroc { dir },
@@ -77,5 +111,43 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     println!();
     print!("{}", harness::bench::table(&rows));
     crate::flags::write_json(args.json.as_deref(), &rows)?;
+    Ok(())
+}
+
+async fn workers(a: WorkersBenchArgs) -> Result<()> {
+    let how = match &a.map {
+        Some(m) => harness::maps::PriorMap::File(m.clone()),
+        None => harness::maps::PriorMap::Stereo,
+    };
+    let bar = crate::progress::Bar::new("slam");
+    let (map, _) = harness::maps::prior_map(how, &a.report.join("map"), &bar).await?;
+    let video = sim::camera::VideoOptions {
+        link: a.video_link.link(a.seed),
+        ..a.video
+    };
+    let link = format!("{:?}", a.video_link).to_lowercase();
+    let letters: Vec<char> = "NTU".chars().cycle().take(a.drones).collect();
+    let demo = harness::demo::DemoOptions {
+        drones: a.drones,
+        letters,
+        seed: a.seed,
+        vision: Some(harness::demo::DemoVision::new(
+            &map,
+            video,
+            None,
+            reloc::Estimator::Tracking,
+            &link,
+        )),
+        report: a.report.clone(),
+        ..Default::default()
+    };
+    let o = harness::workers_bench::WorkersBench {
+        demo,
+        workers: a.workers,
+        threads: a.threads,
+        dds: a.dds.setup(),
+    };
+    let rows = harness::workers_bench::run(&o, &mut |l| eprintln!("{l}")).await?;
+    print!("{}", harness::workers_bench::table(&rows));
     Ok(())
 }

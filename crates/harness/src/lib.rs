@@ -23,6 +23,7 @@ pub mod resilience;
 pub mod rig;
 pub mod stereo;
 pub mod vision;
+pub mod workers_bench;
 
 /// What a simulation harness can fail with.
 #[derive(Debug, thiserror::Error)]

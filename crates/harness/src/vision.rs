@@ -62,6 +62,8 @@ pub fn score(rig: &VisionRig, fleet: &sim::Fleet) -> Vec<VisionScore> {
                 pairs.push((shot.pose.position_m, p.position_m));
             }
             let ape = eval::ErrorStats::of(&pos);
+            let mut ages = rig.pose_ages_ms(k);
+            let mut age = |p| geometry::stats::percentile(&mut ages, p);
             let (tried, localized) = (st.frames.load(Relaxed), st.localized.load(Relaxed));
             VisionScore {
                 id: id.clone(),
@@ -78,6 +80,9 @@ pub fn score(rig: &VisionRig, fleet: &sim::Fleet) -> Vec<VisionScore> {
                 ape_rmse_m: ape.map(|a| a.rms),
                 ape_max_m: ape.map(|a| a.max),
                 yaw_rmse_deg: eval::ErrorStats::of(&yaw).map(|a| a.rms),
+                pose_age_ms_p50: age(0.5),
+                pose_age_ms_p90: age(0.9),
+                solve_s: st.solve_us.load(Relaxed) as f64 / 1e6,
                 truth_and_vision: pairs,
             }
         })
@@ -89,6 +94,13 @@ pub fn score(rig: &VisionRig, fleet: &sim::Fleet) -> Vec<VisionScore> {
 pub struct VisionScore {
     /// The drone.
     pub id: String,
+    /// Median time from a picture's arrival at the station to its pose reaching the drone's
+    /// pose source, ms.
+    pub pose_age_ms_p50: Option<f64>,
+    /// The same, 90th percentile.
+    pub pose_age_ms_p90: Option<f64>,
+    /// Time this process spent solving its pictures, s (none when workers solve them).
+    pub solve_s: f64,
     /// Pictures decoded from its stream.
     pub pictures_decoded: u64,
     /// Pictures lost on the link.

@@ -99,7 +99,8 @@ pub struct DispatchStatus {
     pub units: u64,
     /// Bytes relayed.
     pub bytes: u64,
-    /// Poses refused: not finite, or older than one already delivered.
+    /// Poses refused: not finite, older than one already delivered, or from a picture that
+    /// arrived over a second before.
     pub stale_poses: u64,
 }
 
@@ -448,12 +449,16 @@ fn dispatch(
                     busy = true;
                     let now = Instant::now();
                     let stamp = m.header.stamp.unix_s();
-                    let fresh = newest.get(&r.id).is_none_or(|(s, _)| stamp > *s);
+                    let measured = wire::instant_of(m.header.stamp);
+                    // Older than one delivered, or from a picture that arrived over a second
+                    // ago (a worker's first solve of an old picture): of no use to a controller.
+                    let recent = now.saturating_duration_since(measured + options.latency)
+                        < Duration::from_secs(1);
+                    let fresh = recent && newest.get(&r.id).is_none_or(|(s, _)| stamp > *s);
                     let Some(pose) = wire::pose_of(&m).filter(|_| fresh) else {
                         lock(out).stale_poses += 1;
                         continue;
                     };
-                    let measured = wire::instant_of(m.header.stamp);
                     let _ = r.pose.send(Some(PoseSample { pose, measured }));
                     r.stats.localized.fetch_add(1, Relaxed);
                     r.stats

@@ -111,5 +111,5 @@ pub(crate) fn topic<M: ros::msg::RosMessage>(
 
 /// The median of `v` (0 for none).
 pub(crate) fn median(v: &[f64]) -> f64 {
-    geometry::stats::percentile(&mut v.to_vec(), 50.0).unwrap_or(0.0)
+    geometry::stats::median(&mut v.to_vec()).unwrap_or(0.0)
 }

@@ -62,6 +62,8 @@ pub struct WorkerReport {
     pub pictures: u64,
     /// Median time from a unit's arrival to its pose going out, ms.
     pub solve_ms_p50: f64,
+    /// Time spent solving, summed over the pictures tried, s.
+    pub solve_s: f64,
 }
 
 /// A drone's decoder and relocalizer.
@@ -199,7 +201,8 @@ async fn serve(
     let mut all_solve_ms = Vec::new();
     let mut last_status = Instant::now() - Duration::from_secs(1);
     let mut last_counts = (0u64, 0u64, Instant::now());
-    let mut pictures_done = 0;
+    // Pictures tried and solving time (µs) of pipelines since closed.
+    let mut done = (0u64, 0u64);
     while !stop.load(Relaxed) {
         let mut busy = false;
         while let Ok(Some((m, _))) = assignment.take() {
@@ -209,7 +212,7 @@ async fn serve(
             for d in known {
                 if !mine.contains(&d) && !standing.contains(&d) {
                     if let Some(p) = served.remove(&d).and_then(|s| s.pipeline) {
-                        pictures_done += p.stats.frames.load(Relaxed);
+                        retire(&mut done, &p.stats);
                     }
                     say(format!("{}: released {d}", options.name));
                 }
@@ -240,7 +243,7 @@ async fn serve(
                     }
                 } else if !primary && s.pipeline.is_some() {
                     if let Some(p) = s.pipeline.take() {
-                        pictures_done += p.stats.frames.load(Relaxed);
+                        retire(&mut done, &p.stats);
                     }
                     s.keyed = false;
                     say(format!("{}: standing by for {d}", options.name));
@@ -262,11 +265,21 @@ async fn serve(
                 t.units += 1;
                 s.first_unit_s
                     .get_or_insert_with(|| s.taken.elapsed().as_secs_f64());
-                if !s.keyed && !au.keyframe {
-                    t.before_keyframe += 1;
+                if s.keyed {
+                    s.feed_unit(au, m.timestamp);
                     continue;
                 }
-                s.feed_unit(au, m.timestamp);
+                // Not decoding yet: a fresh subscription's history comes in a burst, and
+                // decoding starts from its last keyframe, not its first (seconds old).
+                if s.kept.is_empty() && !au.keyframe {
+                    t.before_keyframe += 1;
+                }
+                s.keep(au, m.timestamp);
+            }
+            if s.pipeline.is_some() && !s.keyed {
+                for (au, stamp) in std::mem::take(&mut s.kept) {
+                    s.feed_unit(au, stamp);
+                }
             }
         }
         while let Ok((d, fix)) = fixes.try_recv() {
@@ -342,16 +355,21 @@ async fn serve(
             smol::Timer::after(Duration::from_millis(2)).await;
         }
     }
-    pictures_done += served
-        .values()
-        .filter_map(|s| s.pipeline.as_ref())
-        .map(|p| p.stats.frames.load(Relaxed))
-        .sum::<u64>();
+    for p in served.values().filter_map(|s| s.pipeline.as_ref()) {
+        retire(&mut done, &p.stats);
+    }
     Ok(WorkerReport {
         served: totals.into_values().collect(),
-        pictures: pictures_done,
+        pictures: done.0,
+        solve_s: done.1 as f64 / 1e6,
         solve_ms_p50: median(&all_solve_ms),
     })
+}
+
+/// Adds a closed pipeline's pictures and solving time to `done`.
+fn retire(done: &mut (u64, u64), stats: &PoseStats) {
+    done.0 += stats.frames.load(Relaxed);
+    done.1 += stats.solve_us.load(Relaxed);
 }
 
 impl Served {

@@ -45,6 +45,7 @@ pub struct VisionRig {
     /// Each drone's relocalization figures, by id (the dashboard shows them).
     pub stats: Vec<(String, Arc<PoseStats>)>,
     fixes: Vec<Fixes>,
+    ages_ms: Vec<Arc<Mutex<Vec<f64>>>>,
     recorders: Vec<JoinHandle<()>>,
     started: Instant,
     dispatcher: Option<livereloc::dispatch::Dispatcher>,
@@ -96,6 +97,7 @@ impl VisionRig {
             receivers: Vec::new(),
             stats: Vec::new(),
             fixes: Vec::new(),
+            ages_ms: Vec::new(),
             recorders: Vec::new(),
             started: Instant::now(),
             dispatcher: None,
@@ -114,19 +116,25 @@ impl VisionRig {
     ) {
         self.receivers.push((id.to_string(), rx.clone()));
         let log = Arc::new(Mutex::new(Vec::new()));
+        let ages = Arc::new(Mutex::new(Vec::new()));
         if keep_fixes {
-            let (into, mut poses) = (log.clone(), tx.subscribe());
+            let (into, aged, mut poses) = (log.clone(), ages.clone(), tx.subscribe());
             self.recorders.push(tokio::spawn(async move {
                 while poses.changed().await.is_ok() {
                     let s: Option<PoseSample> = *poses.borrow_and_update();
                     if let Some(s) = s {
+                        let arrival = s.measured + latency;
+                        let age = Instant::now().saturating_duration_since(arrival);
                         let mut v = into.lock().unwrap_or_else(|e| e.into_inner());
-                        v.push((s.measured + latency, s.pose));
+                        v.push((arrival, s.pose));
+                        let mut a = aged.lock().unwrap_or_else(|e| e.into_inner());
+                        a.push(age.as_secs_f64() * 1000.0);
                     }
                 }
             }));
         }
         self.fixes.push(log);
+        self.ages_ms.push(ages);
     }
 
     /// The workers' figures, when relocalizing on workers.
@@ -143,6 +151,14 @@ impl VisionRig {
     pub fn fixes(&self, k: usize) -> Vec<(Instant, geometry::Pose)> {
         self.fixes.get(k).map_or(Vec::new(), |f| {
             f.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        })
+    }
+
+    /// Drone `k`'s poses' ages when they reached its pose source (with `keep_fixes`): from its
+    /// picture's arrival at the station, ms.
+    pub fn pose_ages_ms(&self, k: usize) -> Vec<f64> {
+        self.ages_ms.get(k).map_or(Vec::new(), |a| {
+            a.lock().unwrap_or_else(|e| e.into_inner()).clone()
         })
     }
 
