@@ -1,26 +1,71 @@
 //! Relocalization on worker hosts (issue 39): the station (`airswarm demo --vision --workers
 //! ros`, six simulated Tellos at 480x360@15) and two `airswarm worker` processes, each host a
 //! network namespace on one veth bridge, DDS discovering across it. The workers take the map
-//! the station publishes; one is killed mid-flight, and its drones must keep their poses.
+//! the station publishes. One is killed mid-flight, and its drones must keep their poses; in
+//! the other test one host is slow (a quarter of a core, by a CPU cgroup) and must lose drones
+//! to the other.
 
 mod common;
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-#[test]
-fn a_killed_worker_s_drones_fly_on_with_the_other() {
-    let mut net = common::Net::new("wk");
+/// A CPU cgroup (v1) limiting its processes to `quota` of one core; removed when dropped.
+struct Cgroup(PathBuf);
+
+impl Cgroup {
+    fn new(name: &str, quota: f64) -> Cgroup {
+        let dir =
+            Path::new("/sys/fs/cgroup/cpu").join(format!("airswarm-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| {
+            panic!(
+                "a CPU cgroup at {} (needs root and cgroup v1's cpu controller): {e}",
+                dir.display()
+            )
+        });
+        std::fs::write(dir.join("cpu.cfs_period_us"), "100000").unwrap();
+        std::fs::write(
+            dir.join("cpu.cfs_quota_us"),
+            format!("{}", (quota * 100_000.0) as u64),
+        )
+        .unwrap();
+        Cgroup(dir)
+    }
+
+    fn add(&self, pid: u32) {
+        std::fs::write(self.0.join("cgroup.procs"), pid.to_string()).unwrap();
+    }
+}
+
+impl Drop for Cgroup {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir(&self.0);
+    }
+}
+
+/// What happens to worker w1 during the flight.
+enum Ordeal {
+    /// Killed this long after the letters begin.
+    Killed(Duration),
+    /// Runs on a quarter of a core throughout.
+    Slow,
+}
+
+/// The summary of a flight with workers w1 and w2, and the logs to show when it fails.
+fn fly(tag: &str, ordeal: Ordeal) -> (Value, String) {
+    let mut net = common::Net::new(tag);
     let (st, a, b) = (net.host("st"), net.host("w1"), net.host("w2"));
     let ifs = net.switch(&[
         (&st, "10.78.0.1/24"),
         (&a, "10.78.0.2/24"),
         (&b, "10.78.0.3/24"),
     ]);
-    let dir = testdata::scratch("workers");
+    let dir = testdata::scratch(&format!("workers-{tag}"));
     std::fs::create_dir_all(&dir).unwrap();
+    let slow = matches!(ordeal, Ordeal::Slow).then(|| Cgroup::new(tag, 0.25));
     let worker = |ns: &str, name: &str, interface: &str| {
         let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
         let mut c = net.exec(ns);
@@ -32,6 +77,10 @@ fn a_killed_worker_s_drones_fly_on_with_the_other() {
         common::Proc(c.spawn().expect("a worker"))
     };
     let mut w1 = worker(&a, "w1", &ifs[1]);
+    if let Some(g) = &slow {
+        // `ip netns exec` runs the worker in its own process: this pid is the worker's.
+        g.add(w1.0.id());
+    }
     let _w2 = worker(&b, "w2", &ifs[2]);
     let report = dir.join("report");
     let mut demo = net.exec(&st);
@@ -52,31 +101,29 @@ fn a_killed_worker_s_drones_fly_on_with_the_other() {
             let _ = tx.send(l);
         }
     });
-    // The map is made first (a stereo sweep and its SLAM); the workers take it from the
-    // station, then the drones take off.
-    let deadline = Instant::now() + Duration::from_secs(600);
-    let mut flying = None;
-    while Instant::now() < deadline {
-        match rx.recv_timeout(Duration::from_secs(1)) {
-            Ok(l) if l.starts_with("flying the letters") => {
-                flying = Some(Instant::now());
-                break;
+    if let Ordeal::Killed(after) = ordeal {
+        // The map is made first (a stereo sweep and its SLAM); the workers take it from the
+        // station, then the drones take off.
+        let deadline = Instant::now() + Duration::from_secs(600);
+        let mut flying = false;
+        while !flying && Instant::now() < deadline {
+            match rx.recv_timeout(Duration::from_secs(1)) {
+                Ok(l) => flying = l.starts_with("flying the letters"),
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+                Err(_) => break,
             }
-            Ok(_) => {}
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
-            Err(_) => break,
         }
+        assert!(flying, "the drones never started their letters");
+        std::thread::sleep(after);
+        w1.0.kill().expect("killing w1");
+        println!("w1 killed");
     }
-    assert!(flying.is_some(), "the drones never started their letters");
-    std::thread::sleep(Duration::from_secs(8));
-    w1.0.kill().expect("killing w1");
-    let killed = Instant::now();
-    println!("w1 killed");
     let status = demo.0.wait().expect("the demo ends");
     let mut err = String::new();
     if let Some(mut e) = demo.0.stderr.take() {
         let _ = std::io::Read::read_to_string(&mut e, &mut err);
     }
+    drop(w1);
     let summary: Value = serde_json::from_str(
         &std::fs::read_to_string(report.join("summary.json")).unwrap_or_default(),
     )
@@ -101,6 +148,12 @@ fn a_killed_worker_s_drones_fly_on_with_the_other() {
             d["letter"]
         );
     }
+    (summary, context)
+}
+
+#[test]
+fn a_killed_worker_s_drones_fly_on_with_the_other() {
+    let (summary, context) = fly("wk", Ordeal::Killed(Duration::from_secs(8)));
     let w = &summary["workers"];
     let losses = w["losses"].as_array().expect("losses");
     assert_eq!(losses.len(), 1, "{context}");
@@ -111,12 +164,11 @@ fn a_killed_worker_s_drones_fly_on_with_the_other() {
     assert_eq!(gaps.len(), 6, "{context}");
     let worst = gaps.values().filter_map(Value::as_f64).fold(0.0, f64::max);
     println!(
-        "w1 lost at {:.2} s of the station's clock; its drones {} reassigned {:.2} s after DDS said so, their first poses from w2 {:.2} s after; the longest any drone went without a pose: {worst:.2} s; {:.1} s from the kill to the demo's end",
+        "w1 lost at {:.2} s of the station's clock; its drones {} reassigned {:.2} s after DDS said so, their first poses from w2 {:.2} s after; the longest any drone went without a pose: {worst:.2} s",
         loss["at_s"].as_f64().unwrap_or(0.0),
         loss["drones"],
         loss["reassigned_s"].as_f64().unwrap_or(-1.0),
         loss["first_pose_s"].as_f64().unwrap_or(-1.0),
-        killed.elapsed().as_secs_f64(),
     );
     assert!(loss["first_pose_s"].as_f64().is_some(), "{context}");
     assert!(
@@ -127,4 +179,35 @@ fn a_killed_worker_s_drones_fly_on_with_the_other() {
     let live = w["workers"].as_object().expect("workers");
     assert_eq!(live.keys().collect::<Vec<_>>(), vec!["w2"], "{context}");
     assert_eq!(w["assignment"].as_object().unwrap().len(), 6);
+}
+
+#[test]
+fn a_slow_worker_loses_drones_to_the_other() {
+    let (summary, context) = fly("ws", Ordeal::Slow);
+    let w = &summary["workers"];
+    let moves = w["moves"].as_array().expect("moves");
+    let away: Vec<&Value> = moves
+        .iter()
+        .filter(|m| m["from"] == "w1" && m["to"] == "w2")
+        .collect();
+    let on_w1 = w["assignment"]
+        .as_object()
+        .unwrap()
+        .values()
+        .filter(|v| *v == "w1")
+        .count();
+    println!(
+        "moved from w1 to w2: {:?}; w1 ends with {on_w1} drones; w1 at the end: {}",
+        away.iter()
+            .map(|m| format!("{} at {:.1} s", m["drone"], m["at_s"]))
+            .collect::<Vec<_>>(),
+        w["workers"]["w1"]["status"]
+    );
+    // Both workers have one thread: by capacity each starts with three.
+    assert!(
+        !away.is_empty(),
+        "the slow worker kept its drones\n{context}"
+    );
+    assert!(on_w1 < 3, "{context}");
+    assert!(w["losses"].as_array().unwrap().is_empty(), "{context}");
 }

@@ -11,9 +11,14 @@
 //!
 //! A drone stays where it is while its worker lives. At most one drone moves per call to even
 //! the load: from the worker with the most drones per thread to the one with the fewest, when
-//! that lowers the larger share, or from a worker busier than [`BUSY`] to the least busy one (a
-//! slow or loaded host shows as a busy one: its threads take longer over each picture), in
-//! either case only to a worker that would stay under [`BUSY`] with one drone more. A move
+//! that lowers the larger share and the receiver would stay under [`ROOMY`] with one drone
+//! more; or from a worker busier than [`BUSY`] to the least busy one (a slow or loaded host
+//! shows as a busy one: its threads take longer over each picture), when that one would stay
+//! under [`BUSY`]. A worker's busy share with one drone more is its share scaled by its drones.
+//! A worker that was over [`BUSY`] lately ([`WorkerLoad::strained`]) is given no drone by
+//! either rule: a host held to a CPU quota looks idle just below its limit and saturated just
+//! above it, so its busy share does not scale (seen: one drone handed to and fro every call).
+//! A move
 //! swaps a drone's primary and standby when the receiving worker already stands by for it;
 //! otherwise it makes the receiving worker the standby of one of the giver's drones, and that
 //! drone moves on a later call, once the standby holds its video. The dispatcher calls again
@@ -23,6 +28,8 @@ use crate::wire::Assignment;
 
 /// A worker busier than this (the share of its threads' time spent solving) sheds a drone.
 pub const BUSY: f64 = 0.85;
+/// Drones move to even the count only to a worker that would stay under this busy share.
+pub const ROOMY: f64 = 0.6;
 
 /// What the station knows of one live worker.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,6 +40,8 @@ pub struct WorkerLoad {
     pub threads: usize,
     /// Its measured busy share (0 to 1), over its last report.
     pub busy: f64,
+    /// It was busier than [`BUSY`] lately: it takes no drone to even the load.
+    pub strained: bool,
 }
 
 /// Every drone's primary worker and standby.
@@ -158,7 +167,8 @@ fn one_move(workers: &[WorkerLoad], a: &Assignment) -> Option<(String, String)> 
     if fullest.name != emptiest.name
         && after < by_share(&fullest)
         && count(a, &fullest.name) > 1
-        && with_one_more(emptiest) < BUSY
+        && with_one_more(emptiest) < ROOMY
+        && !emptiest.strained
     {
         return Some((fullest.name.clone(), emptiest.name.clone()));
     }
@@ -167,7 +177,8 @@ fn one_move(workers: &[WorkerLoad], a: &Assignment) -> Option<(String, String)> 
         .filter(|w| count(a, &w.name) > 0)
         .max_by(|x, y| x.busy.total_cmp(&y.busy))?;
     let idlest = workers.iter().min_by(|x, y| x.busy.total_cmp(&y.busy))?;
-    (busiest.busy > BUSY && with_one_more(idlest) < BUSY && busiest.name != idlest.name)
+    let idle_enough = with_one_more(idlest) < BUSY && !idlest.strained;
+    (busiest.busy > BUSY && idle_enough && busiest.name != idlest.name)
         .then(|| (busiest.name.clone(), idlest.name.clone()))
 }
 
@@ -180,6 +191,7 @@ mod tests {
             name: name.into(),
             threads,
             busy,
+            strained: false,
         }
     }
 
@@ -253,6 +265,18 @@ mod tests {
         // Both busy: nowhere to go.
         let both_busy = [w("a", 1, 0.97), w("b", 1, 0.9)];
         assert_eq!(plan(&drones(6), &both_busy, &next, true), next);
+        // Having shed one, the slow worker is not handed it back to even the count, not even
+        // when it looks idle.
+        let after = [w("a", 1, 0.62), w("b", 1, 0.55)];
+        assert_eq!(plan(&drones(6), &after, &next, true), next);
+        let looks_idle = [
+            WorkerLoad {
+                strained: true,
+                ..w("a", 1, 0.2)
+            },
+            w("b", 1, 0.55),
+        ];
+        assert_eq!(plan(&drones(6), &looks_idle, &next, true), next);
     }
 
     #[test]

@@ -80,6 +80,19 @@ pub struct WorkerLoss {
     pub first_pose_s: Option<f64>,
 }
 
+/// A drone given to a worker.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DroneMove {
+    /// When, seconds since the dispatcher started.
+    pub at_s: f64,
+    /// The drone.
+    pub drone: String,
+    /// The worker it had (none at the start, or when it had none).
+    pub from: Option<String>,
+    /// The worker it went to.
+    pub to: String,
+}
+
 /// The dispatcher's figures now.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct DispatchStatus {
@@ -93,6 +106,8 @@ pub struct DispatchStatus {
     pub standby: Assignment,
     /// Changes to the assignment so far.
     pub epoch: u64,
+    /// Every drone given to a worker, in order.
+    pub moves: Vec<DroneMove>,
     /// Per drone, the longest time between two poses since its first, seconds.
     pub longest_gap_s: BTreeMap<String, f64>,
     /// Access units relayed.
@@ -120,6 +135,15 @@ impl DispatchStatus {
                 if w.same_map { "" } else { " (another map: given nothing)" }
             ));
         }
+        for m in self.moves.iter().filter(|m| m.from.is_some()) {
+            out.push(format!(
+                "{:.1} s: {} moved from {} to {}",
+                m.at_s,
+                m.drone,
+                m.from.as_deref().unwrap_or("-"),
+                m.to
+            ));
+        }
         for l in &self.losses {
             out.push(format!(
                 "worker {} lost at {:.1} s with {}: reassigned in {:.2} s, first pose from the new worker after {}",
@@ -137,6 +161,10 @@ impl DispatchStatus {
         out
     }
 }
+
+/// How long a worker that was over [`crate::assign::BUSY`] is given no drones to even the
+/// load.
+const STRAINED_FOR: Duration = Duration::from_secs(60);
 
 /// A running dispatcher; dropping it stops it.
 pub struct Dispatcher {
@@ -285,6 +313,8 @@ impl Links {
 /// A live worker: its last report, its participant, and its poses' ages.
 struct Known {
     status: WorkerStatus,
+    /// Until when it counts as strained (it was over [`crate::assign::BUSY`]).
+    strained_until: Option<Instant>,
     /// The writer of its reports (its participant is the GUID's prefix).
     writer: GUID,
     poses: u64,
@@ -353,6 +383,9 @@ fn dispatch(
                     let name = st.name.clone();
                     match workers.get_mut(&name) {
                         Some(k) => {
+                            if st.busy > crate::assign::BUSY {
+                                k.strained_until = Some(Instant::now() + STRAINED_FOR);
+                            }
                             k.status = st;
                             k.writer = writer;
                         }
@@ -362,6 +395,7 @@ fn dispatch(
                             workers.insert(
                                 name,
                                 Known {
+                                    strained_until: None,
                                     status: st,
                                     writer,
                                     poses: 0,
@@ -413,6 +447,7 @@ fn dispatch(
                         name: k.status.name.clone(),
                         threads: k.status.threads,
                         busy: k.status.busy,
+                        strained: k.strained_until.is_some_and(|t| Instant::now() < t),
                     })
                     .collect();
                 let next = plan(&ids, &loads, &current, rebalance && !changed);
@@ -421,12 +456,25 @@ fn dispatch(
                         epoch += 1;
                         last_change = Instant::now();
                     }
+                    let at_s = started.elapsed().as_secs_f64();
+                    let moves: Vec<DroneMove> = next
+                        .primary
+                        .iter()
+                        .filter(|(d, w)| current.primary.get(*d) != Some(*w))
+                        .map(|(d, w)| DroneMove {
+                            at_s,
+                            drone: d.clone(),
+                            from: current.primary.get(d).cloned(),
+                            to: w.clone(),
+                        })
+                        .collect();
                     current = next;
                     let _ = links
                         .assignment
                         .publish(wire::assignment_message(&current, epoch));
                     last_publish = Instant::now();
                     let mut s = lock(out);
+                    s.moves.extend(moves);
                     for (k, _) in &pending_loss {
                         let at = s.losses[*k].at_s;
                         s.losses[*k].reassigned_s = started.elapsed().as_secs_f64() - at;

@@ -200,7 +200,9 @@ async fn serve(
     let mut solve_ms: VecDeque<(Instant, f64)> = VecDeque::new();
     let mut all_solve_ms = Vec::new();
     let mut last_status = Instant::now() - Duration::from_secs(1);
-    let mut last_counts = (0u64, 0u64, Instant::now());
+    let mut last_said = Instant::now();
+    // (when, pictures tried, µs solving) since the start, over the last two seconds.
+    let mut counts: VecDeque<(Instant, u64, u64)> = VecDeque::new();
     // Pictures tried and solving time (µs) of pipelines since closed.
     let mut done = (0u64, 0u64);
     while !stop.load(Relaxed) {
@@ -319,13 +321,19 @@ async fn serve(
                 solve_ms.pop_front();
             }
             let stats = || served.values().filter_map(|s| s.pipeline.as_ref());
-            let frames: u64 = stats().map(|p| p.stats.frames.load(Relaxed)).sum();
-            let solve_us: u64 = stats().map(|p| p.stats.solve_us.load(Relaxed)).sum();
-            // Counts since the last report (a drone given away takes its counts with it).
-            let (f0, u0, t0) = last_counts;
-            let (f0, u0) = (f0.min(frames), u0.min(solve_us));
+            let frames: u64 = done.0 + stats().map(|p| p.stats.frames.load(Relaxed)).sum::<u64>();
+            let solve_us: u64 =
+                done.1 + stats().map(|p| p.stats.solve_us.load(Relaxed)).sum::<u64>();
+            counts.push_back((Instant::now(), frames, solve_us));
+            while counts.len() > 2
+                && counts
+                    .get(1)
+                    .is_some_and(|c| c.0.elapsed() >= Duration::from_secs(2))
+            {
+                counts.pop_front();
+            }
+            let (t0, f0, u0) = counts.front().copied().unwrap_or((Instant::now(), 0, 0));
             let dt = t0.elapsed().as_secs_f64().max(1e-3);
-            last_counts = (frames, solve_us, Instant::now());
             let status = WorkerStatus {
                 name: options.name.clone(),
                 threads: options.threads.max(1),
@@ -343,6 +351,10 @@ async fn serve(
                     .min(1.0),
                 solve_ms_p50: median(&solve_ms.iter().map(|s| s.1).collect::<Vec<_>>()),
             };
+            if last_said.elapsed() >= Duration::from_secs(5) {
+                last_said = Instant::now();
+                say(format!("{}: {}", options.name, status.to_status().message));
+            }
             let _ = diagnostics.publish(msg::DiagnosticArray {
                 header: msg::Header {
                     stamp: Time::now(),
