@@ -46,6 +46,24 @@ impl Drop for Cgroup {
     }
 }
 
+/// `GET url` from inside namespace `ns`, as JSON.
+fn state_in(net: &common::Net, ns: &str, url: &str) -> Value {
+    let code = format!(
+        "import urllib.request,sys\nsys.stdout.write(urllib.request.urlopen('{url}', timeout=5).read().decode())"
+    );
+    let out = net
+        .exec(ns)
+        .args(["python3", "-c", &code])
+        .output()
+        .expect("python3 for the dashboard's state");
+    assert!(
+        out.status.success(),
+        "GET {url}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the dashboard's state as JSON")
+}
+
 /// What happens to worker w1 during the flight.
 enum Ordeal {
     /// Killed this long after the letters begin.
@@ -86,7 +104,14 @@ fn fly(tag: &str, ordeal: Ordeal) -> (Value, String) {
     let mut demo = net.exec(&st);
     demo.arg(env!("CARGO_BIN_EXE_airswarm"))
         .args(["demo", "--vision", "--drones", "6", "--letters", "NTUNTU"])
-        .args(["--video", "480x360@15", "--no-dashboard", "--seed", "3"])
+        .args([
+            "--video",
+            "480x360@15",
+            "--listen",
+            "127.0.0.1:0",
+            "--seed",
+            "3",
+        ])
         .args(["--workers", "ros", "--workers-domain", "3"])
         .args(["--workers-interface", &ifs[0], "--report"])
         .arg(&report)
@@ -101,19 +126,41 @@ fn fly(tag: &str, ordeal: Ordeal) -> (Value, String) {
             let _ = tx.send(l);
         }
     });
-    if let Ordeal::Killed(after) = ordeal {
-        // The map is made first (a stereo sweep and its SLAM); the workers take it from the
-        // station, then the drones take off.
-        let deadline = Instant::now() + Duration::from_secs(600);
-        let mut flying = false;
-        while !flying && Instant::now() < deadline {
-            match rx.recv_timeout(Duration::from_secs(1)) {
-                Ok(l) => flying = l.starts_with("flying the letters"),
-                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
-                Err(_) => break,
+    // The map is made first (a stereo sweep and its SLAM); the workers take it from the
+    // station, then the drones take off.
+    let deadline = Instant::now() + Duration::from_secs(600);
+    let (mut flying, mut url) = (false, None);
+    while !flying && Instant::now() < deadline {
+        match rx.recv_timeout(Duration::from_secs(1)) {
+            Ok(l) => {
+                flying = l.starts_with("flying the letters");
+                if let Some(u) = l.strip_prefix("dashboard: ") {
+                    url = Some(u.trim().to_string());
+                }
             }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(_) => break,
         }
-        assert!(flying, "the drones never started their letters");
+    }
+    assert!(flying, "the drones never started their letters");
+    // The dashboard lists both workers and the drones each relocalizes.
+    let url = url.expect("the demo's dashboard address");
+    let api = format!("{}/api/state", url.trim_end_matches('/'));
+    let state = state_in(&net, &st, &api);
+    let rows = state["workers"].as_array().cloned().unwrap_or_default();
+    let names: Vec<&str> = rows.iter().filter_map(|r| r["name"].as_str()).collect();
+    assert_eq!(
+        names,
+        vec!["w1", "w2"],
+        "the dashboard's workers: {}",
+        state["workers"]
+    );
+    let listed: usize = rows
+        .iter()
+        .map(|r| r["drones"].as_array().map_or(0, |d| d.len()))
+        .sum();
+    assert_eq!(listed, 6, "{}", state["workers"]);
+    if let Ordeal::Killed(after) = ordeal {
         std::thread::sleep(after);
         w1.0.kill().expect("killing w1");
         println!("w1 killed");

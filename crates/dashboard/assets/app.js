@@ -354,6 +354,19 @@ function draw(s) {
   badge.hidden = refused === 0;
   badge.textContent = refused + " refused from other sites";
   badge.title = Object.entries(s.refused || {}).map(([k, n]) => k + ": " + n).join(", ");
+  const workers = s.workers || [];
+  const wbox = document.getElementById("workers");
+  wbox.hidden = workers.length === 0;
+  wbox.querySelector("tbody").replaceChildren(...workers.map((w) => {
+    const tr = document.createElement("tr");
+    for (const v of [w.name, w.drones.join(", ") || "-", w.pictures_per_s.toFixed(1),
+      (100 * w.busy).toFixed(0) + " %", w.pose_age_ms_p50.toFixed(0)]) {
+      const td = document.createElement("td");
+      td.textContent = v;
+      tr.append(td);
+    }
+    return tr;
+  }));
   const ev = document.getElementById("events");
   ev.replaceChildren(...s.events.slice().reverse().map((e) => { const li = document.createElement("li"); li.textContent = e; return li; }));
 }

@@ -17,7 +17,10 @@ pub mod guard;
 mod snapshot;
 mod thumbnail;
 
-pub use snapshot::{DroneView, Snapshot};
+pub use snapshot::{DroneView, Snapshot, WorkerRow};
+
+/// The relocalization workers' rows now, when drones are relocalized on other hosts.
+pub type WorkerRows = Arc<dyn Fn() -> Vec<WorkerRow> + Send + Sync>;
 
 use axum::extract::{Request, State};
 use axum::http::{header, StatusCode};
@@ -67,6 +70,8 @@ pub struct DashboardOptions {
     /// Host names the dashboard answers to besides its address and `localhost` (e.g. the lab
     /// PC's name); any other `Host` is refused.
     pub allow_hosts: Vec<String>,
+    /// The relocalization workers, when the station relays video to them.
+    pub workers: Option<WorkerRows>,
 }
 
 impl Default for DashboardOptions {
@@ -81,6 +86,7 @@ impl Default for DashboardOptions {
             pose_stats: Vec::new(),
             truth: Vec::new(),
             allow_hosts: Vec::new(),
+            workers: None,
         }
     }
 }
@@ -98,6 +104,7 @@ pub(crate) struct AppState {
     pub video: Vec<(String, Arc<video::receiver::Receiver>)>,
     pub pose_stats: Vec<(String, Arc<control::PoseStats>)>,
     pub truth: Vec<(String, Arc<dyn control::PoseSource>)>,
+    pub workers: Option<WorkerRows>,
     /// The newest thumbnail per drone: (picture number, when made, data URL).
     pub thumbnails: Mutex<std::collections::HashMap<String, (u64, std::time::Instant, String)>>,
     /// Each drone's flown positions, for choosing the plan view (`snapshot::plan_view`).
@@ -152,6 +159,7 @@ impl Dashboard {
             video: opts.video,
             pose_stats: opts.pose_stats,
             truth: opts.truth,
+            workers: opts.workers,
             thumbnails: Mutex::new(Default::default()),
             trails: Mutex::new(Default::default()),
             policy: guard::HostPolicy::new(addr, &opts.allow_hosts),

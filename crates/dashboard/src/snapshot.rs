@@ -83,6 +83,23 @@ pub struct Snapshot {
     /// Requests refused as not from this dashboard's page, by kind: `host` (DNS rebinding or a
     /// name not allowed), `origin` (another site, or none), `content_type` (not JSON).
     pub refused: std::collections::BTreeMap<&'static str, u64>,
+    /// The relocalization workers, when drones are relocalized on other hosts (else empty).
+    pub workers: Vec<WorkerRow>,
+}
+
+/// One relocalization worker, as the station sees it.
+#[derive(Debug, Clone, Serialize)]
+pub struct WorkerRow {
+    /// Its name.
+    pub name: String,
+    /// The drones it relocalizes.
+    pub drones: Vec<String>,
+    /// Pictures it solves a second.
+    pub pictures_per_s: f64,
+    /// The share of its threads' time spent solving (0 to 1).
+    pub busy: f64,
+    /// Median age of its poses when they reach the drones' controllers, from capture, ms.
+    pub pose_age_ms_p50: f64,
 }
 
 /// The geofence box, world frame, for the 3D view.
@@ -180,6 +197,7 @@ pub(crate) fn take(s: &AppState) -> Snapshot {
         mission_running: lock(&s.mission).as_ref().is_some_and(|t| !t.is_finished()),
         events: events.split_off(keep),
         refused: lock(&s.refused).clone(),
+        workers: s.workers.as_ref().map_or(Vec::new(), |w| w()),
     }
 }
 

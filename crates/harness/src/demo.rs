@@ -279,6 +279,7 @@ pub async fn run(
                 speed_m_s: o.speed_m_s,
                 video: vision.as_ref().map_or(Vec::new(), |v| v.receivers.clone()),
                 pose_stats: vision.as_ref().map_or(Vec::new(), |v| v.stats.clone()),
+                workers: vision.as_ref().and_then(|v| v.worker_rows()),
                 truth: if vision.is_some() {
                     truths.clone()
                 } else {

@@ -256,6 +256,12 @@ impl Dispatcher {
         }
     }
 
+    /// A handle that reads the figures, for as long as anyone keeps it.
+    pub fn figures(&self) -> impl Fn() -> DispatchStatus + Send + Sync + 'static {
+        let status = self.status.clone();
+        move || status.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
     /// The figures now.
     pub fn status(&self) -> DispatchStatus {
         self.status.lock().map(|s| s.clone()).unwrap_or_default()

@@ -40,6 +40,8 @@ pub struct DashboardViews {
     pub pose_stats: Vec<(String, Arc<PoseStats>)>,
     /// A pose to draw beside the flown one (a simulator's truth), by id; never flown on.
     pub truth: Vec<(String, Arc<dyn PoseSource>)>,
+    /// The relocalization workers, when the drones are relocalized on other hosts.
+    pub workers: Option<dashboard::WorkerRows>,
 }
 
 /// Serves the dashboard and says where; a port already taken is reported through `say` and the
@@ -58,6 +60,7 @@ pub async fn serve(
         video: views.video,
         pose_stats: views.pose_stats,
         truth: views.truth,
+        workers: views.workers,
         allow_hosts: setup.allow_hosts.clone(),
         ..Default::default()
     };

@@ -201,6 +201,7 @@ impl Station {
                     video: receivers.clone(),
                     pose_stats: vision.as_ref().map_or(Vec::new(), |v| v.stats.clone()),
                     truth: truth_view,
+                    workers: vision.as_ref().and_then(|v| v.worker_rows()),
                 };
                 crate::dashboard::serve(setup, flight.clone(), views, say).await
             }

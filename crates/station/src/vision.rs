@@ -137,6 +137,24 @@ impl VisionRig {
         self.ages_ms.push(ages);
     }
 
+    /// The workers' rows for the dashboard, when relocalizing on workers.
+    pub fn worker_rows(&self) -> Option<dashboard::WorkerRows> {
+        let figures = self.dispatcher.as_ref()?.figures();
+        Some(Arc::new(move || {
+            figures()
+                .workers
+                .into_values()
+                .map(|w| dashboard::WorkerRow {
+                    name: w.status.name,
+                    drones: w.drones,
+                    pictures_per_s: w.status.pictures_per_s,
+                    busy: w.status.busy,
+                    pose_age_ms_p50: w.pose_age_ms_p50,
+                })
+                .collect()
+        }))
+    }
+
     /// The workers' figures, when relocalizing on workers.
     pub fn workers(&self) -> Option<livereloc::dispatch::DispatchStatus> {
         self.dispatcher.as_ref().map(|d| d.status())
