@@ -51,17 +51,8 @@ fn state_in(net: &common::Net, ns: &str, url: &str) -> Value {
     let code = format!(
         "import urllib.request,sys\nsys.stdout.write(urllib.request.urlopen('{url}', timeout=5).read().decode())"
     );
-    let out = net
-        .exec(ns)
-        .args(["python3", "-c", &code])
-        .output()
-        .expect("python3 for the dashboard's state");
-    assert!(
-        out.status.success(),
-        "GET {url}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("the dashboard's state as JSON")
+    serde_json::from_slice(&common::python_in(net, ns, &code, &format!("GET {url}")))
+        .expect("the dashboard's state as JSON")
 }
 
 /// What happens to worker w1 during the flight.

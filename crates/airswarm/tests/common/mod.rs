@@ -190,21 +190,27 @@ pub fn start_reading(mut cmd: Command, ready: &str) -> (Proc, Vec<String>) {
     panic!("a test process did not print {ready:?}; it printed {seen:?}");
 }
 
+/// Runs the system's `python3 -c code` inside namespace `ns` (`what` names it in a failure)
+/// and returns its standard output.
+pub fn python_in(net: &Net, ns: &str, code: &str, what: &str) -> Vec<u8> {
+    let out = net
+        .exec(ns)
+        .args(["python3", "-c", code])
+        .output()
+        .unwrap_or_else(|e| panic!("python3 for {what}: {e}"));
+    assert!(
+        out.status.success(),
+        "{what} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
 /// Asks a simulator's truth endpoint (inside namespace `ns`) for every drone's truth.
 pub fn truth_in(net: &Net, ns: &str, addr: &str) -> serde_json::Value {
     let (host, port) = addr.rsplit_once(':').expect("host:port");
     let code = format!(
         "import socket,sys\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\ns.settimeout(2)\ns.sendto(b'?',('{host}',{port}))\nsys.stdout.write(s.recv(65536).decode())"
     );
-    let out = net
-        .exec(ns)
-        .args(["python3", "-c", &code])
-        .output()
-        .expect("python3 for the truth query");
-    assert!(
-        out.status.success(),
-        "truth query failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("truth JSON")
+    serde_json::from_slice(&python_in(net, ns, &code, "the truth query")).expect("truth JSON")
 }
