@@ -57,7 +57,9 @@ pub struct WorkersBenchArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
-    dds: crate::flags::WorkersDds,
+    dds: crate::flags::DdsArgs,
+    #[command(flatten)]
+    lease: crate::flags::LeaseArgs,
     /// Where both demos' reports go.
     #[arg(long, default_value = "report/bench-workers")]
     report: PathBuf,
@@ -145,7 +147,7 @@ async fn workers(a: WorkersBenchArgs) -> Result<()> {
         demo,
         workers: a.workers,
         threads: a.threads,
-        dds: a.dds.setup(),
+        dds: a.lease.setup(&a.dds),
     };
     let rows = harness::workers_bench::run(&o, &mut |l| eprintln!("{l}")).await?;
     print!("{}", harness::workers_bench::table(&rows));

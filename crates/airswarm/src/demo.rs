@@ -125,7 +125,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         let video = over_link(args.video, &args);
         let latency = args.video_latency_ms;
         let mut v = DemoVision::new(&m, video, latency, args.estimator, &link);
-        v.workers = args.workers.remote();
+        v.workers = args.workers.remote(&args.ros.dds);
         vision = Some(v);
         survey = s.map(serde_json::to_value).transpose()?;
     }

@@ -92,14 +92,16 @@ impl SequenceArgs {
     }
 }
 
-/// Which DDS domain and interfaces (shared by `run`, `demo` and `slam --ros`).
+/// Which DDS domain and interfaces (shared by `run`, `demo` and `slam` for `--ros`, by their
+/// `--workers ros`, and by `worker`).
 #[derive(Args, Debug, Clone)]
 pub struct DdsArgs {
-    #[arg(long, default_value_t = 0, requires = "ros")]
+    /// The DDS domain (`ROS_DOMAIN_ID`), for --ros and --workers ros.
+    #[arg(long, default_value_t = 0)]
     pub ros_domain: u16,
     /// Network interface DDS may use (repeat for several; `lo` allowed); default: every
     /// non-loopback interface.
-    #[arg(long = "ros-interface", requires = "ros")]
+    #[arg(long = "ros-interface")]
     pub ros_interfaces: Vec<String>,
 }
 
@@ -112,47 +114,41 @@ pub enum Workers {
     Ros,
 }
 
-/// The domain the station and its relocalization workers meet on.
+/// The participant lease of a station or worker relocalizing over ROS 2.
 #[derive(Args, Debug, Clone)]
-pub struct WorkersDds {
-    /// Their DDS domain.
-    #[arg(long, default_value_t = 0)]
-    pub workers_domain: u16,
-    /// Network interface their DDS may use (repeat for several; `lo` allowed); default: every
-    /// non-loopback interface.
-    #[arg(long = "workers-interface")]
-    pub workers_interfaces: Vec<String>,
+pub struct LeaseArgs {
     /// The participant lease: a peer silent this long is taken as gone, and its drones move.
     #[arg(long, default_value_t = 400)]
     pub lease_ms: u64,
 }
 
-impl WorkersDds {
-    pub fn setup(&self) -> livereloc::DdsSetup {
+impl LeaseArgs {
+    /// The workers' DDS setup on `dds`'s domain and interfaces.
+    pub fn setup(&self, dds: &DdsArgs) -> livereloc::DdsSetup {
         livereloc::DdsSetup {
-            domain_id: self.workers_domain,
-            interfaces: (!self.workers_interfaces.is_empty())
-                .then(|| self.workers_interfaces.clone()),
+            domain_id: dds.ros_domain,
+            interfaces: (!dds.ros_interfaces.is_empty()).then(|| dds.ros_interfaces.clone()),
             lease: std::time::Duration::from_millis(self.lease_ms),
         }
     }
 }
 
-/// `--workers` with its domain (`run` and `demo`).
+/// `--workers` with its lease (`run` and `demo`; the domain and interfaces are `--ros-domain`
+/// and `--ros-interface`).
 #[derive(Args, Debug, Clone)]
 pub struct WorkersArgs {
     /// Where each drone's video is relocalized: here, or on `airswarm worker` hosts over ROS 2
-    /// (the station then relays the H.264 undecoded).
+    /// on `--ros-domain` (the station then relays the H.264 undecoded).
     #[arg(long, value_enum, default_value = "local")]
     pub workers: Workers,
     #[command(flatten)]
-    pub dds: WorkersDds,
+    pub lease: LeaseArgs,
 }
 
 impl WorkersArgs {
     /// The workers' domain, when relocalizing on them.
-    pub fn remote(&self) -> Option<livereloc::DdsSetup> {
-        (self.workers == Workers::Ros).then(|| self.dds.setup())
+    pub fn remote(&self, dds: &DdsArgs) -> Option<livereloc::DdsSetup> {
+        (self.workers == Workers::Ros).then(|| self.lease.setup(dds))
     }
 }
 

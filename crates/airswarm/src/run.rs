@@ -58,7 +58,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             tracker: args.pose_listen,
             map: args.map.clone(),
             estimator: args.estimator,
-            workers: args.workers.remote(),
+            workers: args.workers.remote(&args.ros.dds),
             truth_view: args.truth_view,
         },
         video: args.video,

@@ -27,7 +27,9 @@ pub struct WorkerArgs {
     #[arg(long, default_value = "tracking")]
     pub estimator: reloc::Estimator,
     #[command(flatten)]
-    pub workers: crate::flags::WorkersDds,
+    pub dds: crate::flags::DdsArgs,
+    #[command(flatten)]
+    pub lease: crate::flags::LeaseArgs,
     /// Stop after this many seconds (default: at Ctrl-C).
     #[arg(long)]
     pub duration: Option<f64>,
@@ -54,7 +56,7 @@ pub async fn run(args: WorkerArgs) -> Result<()> {
         map: args.map.clone(),
         camera,
         estimator: args.estimator,
-        dds: args.workers.setup(),
+        dds: args.lease.setup(&args.dds),
     };
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();

@@ -80,7 +80,7 @@ fn fly(tag: &str, ordeal: Ordeal) -> (Value, String) {
         let mut c = net.exec(ns);
         c.arg(env!("CARGO_BIN_EXE_airswarm"))
             .args(["worker", "--name", name, "--threads", "1"])
-            .args(["--workers-domain", "3", "--workers-interface", interface])
+            .args(["--ros-domain", "3", "--ros-interface", interface])
             .stdout(log)
             .stderr(Stdio::inherit());
         common::Proc(c.spawn().expect("a worker"))
@@ -103,8 +103,8 @@ fn fly(tag: &str, ordeal: Ordeal) -> (Value, String) {
             "--seed",
             "3",
         ])
-        .args(["--workers", "ros", "--workers-domain", "3"])
-        .args(["--workers-interface", &ifs[0], "--report"])
+        .args(["--workers", "ros", "--ros-domain", "3"])
+        .args(["--ros-interface", &ifs[0], "--report"])
         .arg(&report)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -248,4 +248,121 @@ fn a_slow_worker_loses_drones_to_the_other() {
     );
     assert!(on_w1 < 3, "{context}");
     assert!(w["losses"].as_array().unwrap().is_empty(), "{context}");
+}
+
+/// `airswarm run --video --map --workers ros`, as a lab runs it: a simulated Tello on the
+/// station's host, one worker on another with the map file given by path, a mission flown on
+/// the worker's poses alone; the simulator's truth says where the drone went.
+#[test]
+fn run_flies_a_mission_on_a_workers_poses() {
+    let dir = testdata::scratch("workers-run");
+    std::fs::create_dir_all(&dir).unwrap();
+    let seq = dir.join("room");
+    // The prior map: a stereo rig circling the room's centre, the SLAM over it, then placed
+    // where the sweep started (as the station-on-vision test makes it).
+    let airswarm = || std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"));
+    common::run_ok(
+        airswarm()
+            .args(["video", "stereo", "--frames", "72", "--size", "640x480"])
+            .args(["--radius-m", "0.5", "--out"])
+            .arg(&seq),
+    );
+    common::run_ok(
+        airswarm()
+            .args(["slam", "--euroc"])
+            .arg(&seq)
+            .arg("--out")
+            .arg(dir.join("slam.map"))
+            .arg("--trajectory")
+            .arg(dir.join("slam.tum")),
+    );
+    let map = dir.join("room.map");
+    common::run_ok(
+        airswarm()
+            .args(["map", "align", "--transform", "0.5,0,0,0", "--out"])
+            .arg(&map)
+            .arg(dir.join("slam.map")),
+    );
+    let mut net = common::Net::new("wr");
+    let (st, a) = (net.host("st"), net.host("w1"));
+    let ifs = net.switch(&[(&st, "10.79.0.1/24"), (&a, "10.79.0.2/24")]);
+    let log = std::fs::File::create(dir.join("w1.log")).unwrap();
+    let mut worker = net.exec(&a);
+    worker
+        .arg(env!("CARGO_BIN_EXE_airswarm"))
+        .args(["worker", "--name", "w1", "--threads", "2", "--map"])
+        .arg(&map)
+        .args(["--ros-domain", "4", "--ros-interface", &ifs[1]])
+        .stdout(log);
+    let _worker = common::Proc(worker.spawn().expect("the worker"));
+    let mut sim = net.exec(&st);
+    sim.arg(env!("CARGO_BIN_EXE_airswarm"))
+        .args([
+            "sim",
+            "--drones",
+            "1",
+            "--bind",
+            "127.0.93.1",
+            "--video",
+            "480x360@15",
+        ])
+        .args(["--truth", "127.0.93.200:9999"]);
+    let _sim = common::start_until(sim, "true poses on");
+    let cfg = dir.join("one.toml");
+    std::fs::write(
+        &cfg,
+        "[station]\nbind = \"127.0.93.100\"\ncommand_port = 8889\n\n[[drone]]\nid = \"d1\"\naddress = \"127.0.93.1\"\nsdk = \"2.0\"\n",
+    )
+    .unwrap();
+    let mission = dir.join("mission.txt");
+    std::fs::write(
+        &mission,
+        "takeoff d1\nwait 3\ngoto d1 0.5 0 1.2\nwait 4\ngoto d1 0.3 0.3 1.0 45\nwait 4\nland d1\n",
+    )
+    .unwrap();
+    let out = net
+        .exec(&st)
+        .arg(env!("CARGO_BIN_EXE_airswarm"))
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .args(["--video", "--map"])
+        .arg(&map)
+        .args([
+            "--workers",
+            "ros",
+            "--ros-domain",
+            "4",
+            "--ros-interface",
+            &ifs[0],
+        ])
+        .args(["--no-dashboard", "--mission"])
+        .arg(&mission)
+        .output()
+        .expect("airswarm run");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let context = format!(
+        "{text}\n{}\nw1:\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        std::fs::read_to_string(dir.join("w1.log")).unwrap_or_default()
+    );
+    assert!(out.status.success(), "{context}");
+    assert!(
+        text.contains("d1: at Vec3 { x: 0.3, y: 0.3, z: 1.0 }"),
+        "{context}"
+    );
+    // The end table's worker line, with the poses it sent.
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("worker w1:"))
+        .unwrap_or_else(|| panic!("no worker line\n{context}"));
+    let poses: u64 = line
+        .split(", ")
+        .find_map(|p| p.strip_suffix(" poses")?.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(poses > 100, "{line}");
+    let truth = common::truth_in(&net, &st, "127.0.93.200:9999");
+    let d = &truth[0];
+    let (x, y) = (d["x_m"].as_f64().unwrap(), d["y_m"].as_f64().unwrap());
+    println!("{line}\ntrue position at the end: {x:.3} {y:.3}");
+    assert!((x - 0.3).abs() < 0.1 && (y - 0.3).abs() < 0.1, "{context}");
 }

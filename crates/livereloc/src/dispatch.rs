@@ -275,6 +275,8 @@ struct Links {
     map: ros2_client::Publisher<msg::UInt8MultiArray>,
     assignment: ros2_client::Publisher<msg::DiagnosticArray>,
     diagnostics: ros2_client::Subscription<msg::DiagnosticArray>,
+    /// The station's own view of its workers, on `/diagnostics` too.
+    report: ros2_client::Publisher<msg::DiagnosticArray>,
     events: async_channel::Receiver<ros2_client::NodeEvent>,
 }
 
@@ -305,12 +307,14 @@ impl Links {
         let diagnostics = node
             .create_subscription(&t, Some(wire::qos(10, false)))
             .map_err(dds)?;
+        let report = node.create_publisher(&t, None).map_err(dds)?;
         Ok(Links {
             video,
             poses,
             map,
             assignment,
             diagnostics,
+            report,
             events: node.status_receiver(),
         })
     }
@@ -357,6 +361,7 @@ fn dispatch(
         let mut newest: HashMap<String, (f64, Instant)> = HashMap::new();
         let mut pending_loss: Vec<(usize, Vec<String>)> = Vec::new();
         let mut last_publish = Instant::now();
+        let mut last_report = Instant::now();
         while !stop.load(Relaxed) {
             let mut busy = false;
             // Units out.
@@ -571,6 +576,10 @@ fn dispatch(
                         (name, view)
                     })
                     .collect();
+            }
+            if last_report.elapsed() >= Duration::from_secs(1) {
+                last_report = Instant::now();
+                let _ = links.report.publish(wire::station_report(&lock(out)));
             }
             if !busy {
                 smol::Timer::after(Duration::from_millis(2)).await;

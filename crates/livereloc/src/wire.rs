@@ -232,6 +232,66 @@ impl WorkerStatus {
     }
 }
 
+/// The station's view of its workers, for `/diagnostics`: one status per live worker
+/// (`airswarm station: worker <name>`, its drones, the poses received and their age when
+/// they reached the drones' controllers) and one for the whole (`airswarm station:
+/// relocalization`: workers lost, the longest any drone went without a pose).
+pub fn station_report(s: &crate::dispatch::DispatchStatus) -> msg::DiagnosticArray {
+    let mut status: Vec<msg::DiagnosticStatus> = s
+        .workers
+        .iter()
+        .map(|(name, w)| msg::DiagnosticStatus {
+            level: if w.same_map {
+                msg::DIAGNOSTIC_OK
+            } else {
+                msg::DIAGNOSTIC_WARN
+            },
+            name: format!("airswarm station: worker {name}"),
+            message: format!(
+                "{} drones, pose age p50 {:.0} ms",
+                w.drones.len(),
+                w.pose_age_ms_p50
+            ),
+            hardware_id: name.clone(),
+            values: vec![
+                kv("drones", w.drones.join(",")),
+                kv("poses", w.poses.to_string()),
+                kv("pose_age_ms_p50", format!("{:.1}", w.pose_age_ms_p50)),
+                kv("same_map", w.same_map.to_string()),
+            ],
+        })
+        .collect();
+    let gap = s.longest_gap_s.values().copied().fold(0.0, f64::max);
+    status.push(msg::DiagnosticStatus {
+        level: if s.workers.is_empty() {
+            msg::DIAGNOSTIC_ERROR
+        } else {
+            msg::DIAGNOSTIC_OK
+        },
+        name: "airswarm station: relocalization".into(),
+        message: format!(
+            "{} workers, {} lost, longest without a pose {gap:.2} s",
+            s.workers.len(),
+            s.losses.len()
+        ),
+        hardware_id: "station".into(),
+        values: vec![
+            kv("workers", s.workers.len().to_string()),
+            kv("lost", s.losses.len().to_string()),
+            kv("longest_gap_s", format!("{gap:.3}")),
+            kv("units", s.units.to_string()),
+            kv("stale_poses", s.stale_poses.to_string()),
+        ],
+    });
+    msg::DiagnosticArray {
+        header: msg::Header {
+            stamp: Time::now(),
+            frame_id: String::new(),
+        },
+        status,
+    }
+}
+
 /// Drone id → worker name, as the station decided.
 pub type Assignment = BTreeMap<String, String>;
 
