@@ -4,7 +4,8 @@
 //! TUM teddy sequence, whose camera circles the bear, as two recordings overlapping by twenty
 //! frames (5-110 and 90-199), where each half alone relocalizes only the part it saw. The merged
 //! map relocalizes every picture as the one-session map does; optimizing keeps it so; maps of two
-//! different places are refused.
+//! different places are refused. And the real Tello flight as two monocular sessions, each in the
+//! SLAM's own units, merged by Sim(3).
 
 mod common;
 
@@ -225,4 +226,85 @@ fn maps_of_different_places_are_refused() {
             .all(|v| v.as_f64().unwrap().abs() < 0.01),
         "{report:#}"
     );
+}
+
+/// The shared real Tello flight's `frames`, from its own camera.
+fn tello_seq(frames: &str) -> RecordedSequence {
+    RecordedSequence {
+        tello: Some(data("tello-optitrack-line")),
+        frames: frames.parse().unwrap(),
+        ..Default::default()
+    }
+}
+
+/// `slam --tello --sequential` of `frames` into `TAG.map` and `TAG.tum`, in the SLAM's own
+/// units or (`metric`) at the scale the drone's state gives. (Not [`slam`]: monocular
+/// initialisation makes two keyframes at once, so the mapper's queue reaches two.)
+fn slam_tello(dir: &Path, tag: &str, frames: &str, metric: bool) {
+    let mut o = session(tello_seq(frames), dir, tag);
+    o.sequential = true;
+    if !metric {
+        o.scale = slam::scale::Choice::None;
+    }
+    airswarm_mapping::session::run(&o, &airswarm_mapping::session::Quiet)
+        .expect("the SLAM session");
+}
+
+/// The Sim(3) scale that carries `est`'s trajectory onto `gt`'s.
+fn sim3_scale(gt: &Path, est: &Path) -> f64 {
+    let a = ape(gt, est, Format::Tum, Alignment::Sim3);
+    a["scale"].as_f64().unwrap_or_else(|| panic!("{a}"))
+}
+
+#[test]
+fn two_monocular_tello_sessions_in_their_own_units_merge_by_sim3() {
+    // Monocular maps of the real flight's first and second parts (frames 0-130 and 80-210),
+    // each left in the SLAM's own units: two maps whose scales differ, the case Sim(3) merging
+    // is for. The whole flight, mapped at the scale of its height, is what they are scored
+    // against.
+    let dir = testdata::scratch("mapping-merge-tello");
+    slam_tello(&dir, "first", "0-130", false);
+    slam_tello(&dir, "second", "80-210", false);
+    slam_tello(&dir, "whole", "all", true);
+    let (first, second) = (dir.join("first.map"), dir.join("second.map"));
+    let options = atlas::MergeOptions {
+        with_scale: true,
+        ..Default::default()
+    };
+    let report = merge::merge(&[first, second], &dir.join("merged.map"), &options)
+        .map(|m| m.to_json())
+        .expect("the merge");
+    let overlap = &report["overlaps"][0];
+    assert!(overlap["agreeing"].as_u64().unwrap() >= 2, "{report:#}");
+    // The scale the merge found for the second map against the first, and the one the two
+    // sessions' trajectories give (each Sim(3)-aligned to the whole flight's).
+    let merged_scale = overlap["scale"].as_f64().unwrap();
+    let whole = dir.join("whole.tum");
+    let to_whole = |tag: &str| sim3_scale(&whole, &dir.join(format!("{tag}.tum")));
+    let (s1, s2) = (to_whole("first"), to_whole("second"));
+    let trajectories = s2 / s1;
+    // Every picture of the flight relocalized in the merged map, scored against the whole
+    // flight's SLAM trajectory after a Sim(3) alignment (a self-consistency check; the map's
+    // units are the first session's).
+    let mut seq = tello_seq("all");
+    seq.gt = Some(whole.clone());
+    let o = RelocEvalOptions::new(&dir.join("merged.map"), seq, &dir.join("reloc"));
+    let r = reloc(&o);
+    let localized = r["localized"].as_u64().unwrap();
+    let est = dir.join("reloc/estimate.tum");
+    let fit = ape(&whole, &est, Format::Tum, Alignment::Sim3);
+    let rmse = fit["rmse"].as_f64().unwrap();
+    let kept = fit["scale"].as_f64().unwrap();
+    println!(
+        "merge scale {merged_scale:.4} (trajectories: {trajectories:.4}); {localized} of 211 pictures localized, {:.2} cm after Sim(3); the merged map's units {kept:.4} against the first session's {s1:.4}",
+        100.0 * rmse
+    );
+    assert!(
+        (merged_scale / trajectories - 1.0).abs() < 0.02,
+        "the merge's scale {merged_scale} against the trajectories' {trajectories}"
+    );
+    assert!(localized >= 200, "{r}");
+    assert!(rmse <= 0.01, "{fit}");
+    // The merged map keeps the first map's frame, units included.
+    assert!((kept / s1 - 1.0).abs() < 0.02, "{kept} against {s1}");
 }
