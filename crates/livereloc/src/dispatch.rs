@@ -73,8 +73,9 @@ pub struct WorkerLoss {
     pub at_s: f64,
     /// Its drones then.
     pub drones: Vec<String>,
-    /// From then to the new assignment going out, seconds.
-    pub reassigned_s: f64,
+    /// From then to the new assignment going out, seconds (none while there was no worker
+    /// to give its drones to).
+    pub reassigned_s: Option<f64>,
     /// From then to the first pose of each of its drones from its new worker, seconds (the
     /// longest).
     pub first_pose_s: Option<f64>,
@@ -146,11 +147,11 @@ impl DispatchStatus {
         }
         for l in &self.losses {
             out.push(format!(
-                "worker {} lost at {:.1} s with {}: reassigned in {:.2} s, first pose from the new worker after {}",
+                "worker {} lost at {:.1} s with {}: reassigned after {}, first pose from the new worker after {}",
                 l.name,
                 l.at_s,
                 l.drones.join(","),
-                l.reassigned_s,
+                l.reassigned_s.map_or("-".into(), |s| format!("{s:.2} s")),
                 l.first_pose_s.map_or("none".into(), |s| format!("{s:.2} s"))
             ));
         }
@@ -338,252 +339,338 @@ fn lock(m: &Mutex<DispatchStatus>) -> std::sync::MutexGuard<'_, DispatchStatus> 
 fn dispatch(
     spinner: ros2_client::Spinner,
     links: Links,
-    mut relayed: Vec<Relayed>,
+    relayed: Vec<Relayed>,
     options: &DispatchOptions,
     stop: &AtomicBool,
     out: &Mutex<DispatchStatus>,
 ) {
-    let started = Instant::now();
-    let map_md5 = wire::map_md5(&options.map);
-    let ids: Vec<String> = relayed.iter().map(|r| r.id.clone()).collect();
     smol::block_on(async {
         let _spin = smol::spawn(async move {
             let _ = spinner.spin().await;
         });
         let _ = links.map.publish(wire::map_message(&options.map));
-        let mut workers: BTreeMap<String, Known> = BTreeMap::new();
-        let mut current = Plan::default();
-        let mut epoch = 0u64;
-        let mut first_heard: Option<Instant> = None;
-        let mut last_change = Instant::now();
-        let mut changed = false;
-        // Per drone: the newest pose stamp delivered and when the last pose arrived.
-        let mut newest: HashMap<String, (f64, Instant)> = HashMap::new();
-        let mut pending_loss: Vec<(usize, Vec<String>)> = Vec::new();
-        let mut last_publish = Instant::now();
+        let mut d = Dispatch::new(links, relayed, options, out);
+        let mut last_figures = Instant::now();
         let mut last_report = Instant::now();
         while !stop.load(Relaxed) {
-            let mut busy = false;
-            // Units out.
-            for (k, r) in relayed.iter_mut().enumerate() {
-                loop {
-                    match r.units.try_recv() {
-                        Ok(u) => {
-                            busy = true;
-                            let captured =
-                                u.arrival.checked_sub(options.latency).unwrap_or(u.arrival);
-                            let m =
-                                wire::video_message(&r.id, &u.unit.bytes, wire::unix_of(captured));
-                            if links.video[k].publish(m).is_ok() {
-                                r.stats.frames.fetch_add(1, Relaxed);
-                                let mut s = lock(out);
-                                s.units += 1;
-                                s.bytes += u.unit.bytes.len() as u64;
-                            }
-                        }
-                        Err(broadcast::error::TryRecvError::Lagged(_)) => continue,
-                        Err(_) => break,
-                    }
-                }
-            }
-            // Workers' reports.
-            while let Ok(Some((m, info))) = links.diagnostics.take() {
-                busy = true;
-                for st in m.status.iter().filter_map(WorkerStatus::from_status) {
-                    let writer = info.writer_guid();
-                    let name = st.name.clone();
-                    match workers.get_mut(&name) {
-                        Some(k) => {
-                            if st.busy > crate::assign::BUSY {
-                                k.strained_until = Some(Instant::now() + STRAINED_FOR);
-                            }
-                            k.status = st;
-                            k.writer = writer;
-                        }
-                        None => {
-                            first_heard.get_or_insert_with(Instant::now);
-                            changed |= st.map_md5 == map_md5;
-                            workers.insert(
-                                name,
-                                Known {
-                                    strained_until: None,
-                                    status: st,
-                                    writer,
-                                    poses: 0,
-                                    ages_ms: VecDeque::new(),
-                                },
-                            );
-                        }
-                    }
-                }
-            }
-            // Lost participants.
-            while let Ok(ev) = links.events.try_recv() {
-                use ros2_client::rustdds::dds::statusevents::DomainParticipantStatusEvent as E;
-                if let ros2_client::NodeEvent::DDS(E::ParticipantLost { id, .. }) = ev {
-                    let gone: Vec<String> = workers
-                        .iter()
-                        .filter(|(_, k)| k.writer.prefix == id)
-                        .map(|(n, _)| n.clone())
-                        .collect();
-                    for name in gone {
-                        workers.remove(&name);
-                        let drones: Vec<String> = current
-                            .primary
-                            .iter()
-                            .filter(|(_, w)| **w == name)
-                            .map(|(d, _)| d.clone())
-                            .collect();
-                        let mut s = lock(out);
-                        s.losses.push(WorkerLoss {
-                            name,
-                            at_s: started.elapsed().as_secs_f64(),
-                            drones: drones.clone(),
-                            reassigned_s: 0.0,
-                            first_pose_s: None,
-                        });
-                        pending_loss.push((s.losses.len() - 1, drones));
-                        changed = true;
-                    }
-                }
-            }
-            // The assignment.
-            let settled = first_heard.is_some_and(|t| t.elapsed() >= options.settle);
-            let rebalance = last_change.elapsed() >= options.rebalance_every;
-            if settled && (changed || rebalance) {
-                let loads: Vec<WorkerLoad> = workers
-                    .values()
-                    .filter(|k| k.status.map_md5 == map_md5)
-                    .map(|k| WorkerLoad {
-                        name: k.status.name.clone(),
-                        threads: k.status.threads,
-                        busy: k.status.busy,
-                        strained: k.strained_until.is_some_and(|t| Instant::now() < t),
-                    })
-                    .collect();
-                let next = plan(&ids, &loads, &current, rebalance && !changed);
-                if next != current || changed {
-                    if next != current {
-                        epoch += 1;
-                        last_change = Instant::now();
-                    }
-                    let at_s = started.elapsed().as_secs_f64();
-                    let moves: Vec<DroneMove> = next
-                        .primary
-                        .iter()
-                        .filter(|(d, w)| current.primary.get(*d) != Some(*w))
-                        .map(|(d, w)| DroneMove {
-                            at_s,
-                            drone: d.clone(),
-                            from: current.primary.get(d).cloned(),
-                            to: w.clone(),
-                        })
-                        .collect();
-                    current = next;
-                    let _ = links
-                        .assignment
-                        .publish(wire::assignment_message(&current, epoch));
-                    last_publish = Instant::now();
-                    let mut s = lock(out);
-                    s.moves.extend(moves);
-                    for (k, _) in &pending_loss {
-                        let at = s.losses[*k].at_s;
-                        s.losses[*k].reassigned_s = started.elapsed().as_secs_f64() - at;
-                    }
-                } else if rebalance {
-                    last_change = Instant::now();
-                }
-                changed = false;
-            }
-            // Republished now and then: a late worker gets it from the latched topic anyway.
-            if last_publish.elapsed() > Duration::from_secs(5) && settled {
-                let _ = links
-                    .assignment
-                    .publish(wire::assignment_message(&current, epoch));
-                last_publish = Instant::now();
-            }
-            // Poses in.
-            for (k, r) in relayed.iter().enumerate() {
-                while let Ok(Some((m, _))) = links.poses[k].take() {
-                    busy = true;
-                    let now = Instant::now();
-                    let stamp = m.header.stamp.unix_s();
-                    let measured = wire::instant_of(m.header.stamp);
-                    // Older than one delivered, or from a picture that arrived over a second
-                    // ago (a worker's first solve of an old picture): of no use to a controller.
-                    let recent = now.saturating_duration_since(measured + options.latency)
-                        < Duration::from_secs(1);
-                    let fresh = recent && newest.get(&r.id).is_none_or(|(s, _)| stamp > *s);
-                    let Some(pose) = wire::pose_of(&m).filter(|_| fresh) else {
-                        lock(out).stale_poses += 1;
-                        continue;
-                    };
-                    let _ = r.pose.send(Some(PoseSample { pose, measured }));
-                    r.stats.localized.fetch_add(1, Relaxed);
-                    r.stats
-                        .inliers
-                        .fetch_add(wire::inliers_of(&m) as u64, Relaxed);
-                    let mut s = lock(out);
-                    if let Some((_, last)) = newest.get(&r.id) {
-                        let gap = now.duration_since(*last).as_secs_f64();
-                        let g = s.longest_gap_s.entry(r.id.clone()).or_insert(0.0);
-                        *g = g.max(gap);
-                    }
-                    newest.insert(r.id.clone(), (stamp, now));
-                    if let Some(w) = current.primary.get(&r.id).and_then(|w| workers.get_mut(w)) {
-                        w.poses += 1;
-                        w.ages_ms.push_back(
-                            now.saturating_duration_since(measured).as_secs_f64() * 1000.0,
-                        );
-                        while w.ages_ms.len() > 200 {
-                            w.ages_ms.pop_front();
-                        }
-                    }
-                    // A lost worker's drones: the first pose from the new one.
-                    let at = started.elapsed().as_secs_f64();
-                    for (i, drones) in &mut pending_loss {
-                        if drones.contains(&r.id) {
-                            drones.retain(|d| *d != r.id);
-                            let l = &mut s.losses[*i];
-                            let t = at - l.at_s;
-                            l.first_pose_s = Some(l.first_pose_s.map_or(t, |f| f.max(t)));
-                        }
-                    }
-                    pending_loss.retain(|(_, d)| !d.is_empty());
-                }
-            }
-            {
-                let mut s = lock(out);
-                s.assignment = current.primary.clone();
-                s.standby = current.standby.clone();
-                s.epoch = epoch;
-                s.workers = workers
-                    .values()
-                    .map(|k| {
-                        let name = k.status.name.clone();
-                        let view = WorkerView {
-                            status: k.status.clone(),
-                            drones: current
-                                .primary
-                                .iter()
-                                .filter(|(_, w)| **w == name)
-                                .map(|(d, _)| d.clone())
-                                .collect(),
-                            poses: k.poses,
-                            pose_age_ms_p50: median(&k.ages_ms.iter().copied().collect::<Vec<_>>()),
-                            same_map: k.status.map_md5 == map_md5,
-                        };
-                        (name, view)
-                    })
-                    .collect();
+            // Not `||`: every source is drained on every round.
+            let busy = d.relay_units() | d.hear_workers() | d.take_poses();
+            d.note_losses();
+            d.reassign();
+            if last_figures.elapsed() >= Duration::from_millis(100) {
+                last_figures = Instant::now();
+                d.figures();
             }
             if last_report.elapsed() >= Duration::from_secs(1) {
                 last_report = Instant::now();
-                let _ = links.report.publish(wire::station_report(&lock(out)));
+                let _ = d.links.report.publish(wire::station_report(&lock(out)));
             }
             if !busy {
                 smol::Timer::after(Duration::from_millis(2)).await;
             }
         }
+        d.figures();
     });
+}
+
+/// The dispatcher's state between rounds of its loop.
+struct Dispatch<'a> {
+    links: Links,
+    relayed: Vec<Relayed>,
+    options: &'a DispatchOptions,
+    out: &'a Mutex<DispatchStatus>,
+    started: Instant,
+    map_md5: String,
+    ids: Vec<String>,
+    workers: BTreeMap<String, Known>,
+    current: Plan,
+    epoch: u64,
+    first_heard: Option<Instant>,
+    last_change: Instant,
+    /// A worker came or went since the plan was last made.
+    changed: bool,
+    /// Per drone: the newest pose stamp delivered and when it arrived.
+    newest: HashMap<String, (f64, Instant)>,
+    /// Losses (index into the figures) whose drones have not had a pose from their new worker.
+    pending_loss: Vec<(usize, Vec<String>)>,
+    last_publish: Instant,
+}
+
+impl<'a> Dispatch<'a> {
+    fn new(
+        links: Links,
+        relayed: Vec<Relayed>,
+        options: &'a DispatchOptions,
+        out: &'a Mutex<DispatchStatus>,
+    ) -> Dispatch<'a> {
+        Dispatch {
+            map_md5: wire::map_md5(&options.map),
+            ids: relayed.iter().map(|r| r.id.clone()).collect(),
+            links,
+            relayed,
+            options,
+            out,
+            started: Instant::now(),
+            workers: BTreeMap::new(),
+            current: Plan::default(),
+            epoch: 0,
+            first_heard: None,
+            last_change: Instant::now(),
+            changed: false,
+            newest: HashMap::new(),
+            pending_loss: Vec::new(),
+            last_publish: Instant::now(),
+        }
+    }
+
+    fn now_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// Every access unit received since the last round, out on its drone's video topic.
+    fn relay_units(&mut self) -> bool {
+        let mut any = false;
+        for (k, r) in self.relayed.iter_mut().enumerate() {
+            loop {
+                let u = match r.units.try_recv() {
+                    Ok(u) => u,
+                    Err(broadcast::error::TryRecvError::Lagged(_)) => continue,
+                    Err(_) => break,
+                };
+                any = true;
+                let captured = u
+                    .arrival
+                    .checked_sub(self.options.latency)
+                    .unwrap_or(u.arrival);
+                let m = wire::video_message(&r.id, &u.unit.bytes, wire::unix_of(captured));
+                if self.links.video[k].publish(m).is_ok() {
+                    r.stats.frames.fetch_add(1, Relaxed);
+                    let mut s = lock(self.out);
+                    s.units += 1;
+                    s.bytes += u.unit.bytes.len() as u64;
+                }
+            }
+        }
+        any
+    }
+
+    /// The workers' reports on `/diagnostics`: a new worker, or a known one's figures.
+    fn hear_workers(&mut self) -> bool {
+        let mut any = false;
+        while let Ok(Some((m, info))) = self.links.diagnostics.take() {
+            any = true;
+            let writer = info.writer_guid();
+            for st in m.status.iter().filter_map(WorkerStatus::from_status) {
+                match self.workers.get_mut(&st.name) {
+                    Some(k) => {
+                        if st.busy > crate::assign::BUSY {
+                            k.strained_until = Some(Instant::now() + STRAINED_FOR);
+                        }
+                        (k.status, k.writer) = (st, writer);
+                    }
+                    None => {
+                        self.first_heard.get_or_insert_with(Instant::now);
+                        self.changed |= st.map_md5 == self.map_md5;
+                        let known = Known {
+                            strained_until: None,
+                            status: st.clone(),
+                            writer,
+                            poses: 0,
+                            ages_ms: VecDeque::new(),
+                        };
+                        self.workers.insert(st.name, known);
+                    }
+                }
+            }
+        }
+        any
+    }
+
+    /// Workers whose participant DDS reports lost: gone, their drones to be given again.
+    fn note_losses(&mut self) {
+        while let Ok(ev) = self.links.events.try_recv() {
+            use ros2_client::rustdds::dds::statusevents::DomainParticipantStatusEvent as E;
+            let ros2_client::NodeEvent::DDS(E::ParticipantLost { id, .. }) = ev else {
+                continue;
+            };
+            let gone: Vec<String> = self
+                .workers
+                .iter()
+                .filter(|(_, k)| k.writer.prefix == id)
+                .map(|(n, _)| n.clone())
+                .collect();
+            for name in gone {
+                self.workers.remove(&name);
+                let drones: Vec<String> = self
+                    .current
+                    .primary
+                    .iter()
+                    .filter(|(_, w)| **w == name)
+                    .map(|(d, _)| d.clone())
+                    .collect();
+                let at_s = self.now_s();
+                let mut s = lock(self.out);
+                s.losses.push(WorkerLoss {
+                    name,
+                    at_s,
+                    drones: drones.clone(),
+                    reassigned_s: None,
+                    first_pose_s: None,
+                });
+                self.pending_loss.push((s.losses.len() - 1, drones));
+                self.changed = true;
+            }
+        }
+    }
+
+    /// A new plan when a worker came or went, or (now and then) to even the load; published
+    /// when it changed, and again every 5 s.
+    fn reassign(&mut self) {
+        let settled = self
+            .first_heard
+            .is_some_and(|t| t.elapsed() >= self.options.settle);
+        let rebalance = self.last_change.elapsed() >= self.options.rebalance_every;
+        if settled && (self.changed || rebalance) {
+            let loads: Vec<WorkerLoad> = self
+                .workers
+                .values()
+                .filter(|k| k.status.map_md5 == self.map_md5)
+                .map(|k| WorkerLoad {
+                    name: k.status.name.clone(),
+                    threads: k.status.threads,
+                    busy: k.status.busy,
+                    strained: k.strained_until.is_some_and(|t| Instant::now() < t),
+                })
+                .collect();
+            let next = plan(&self.ids, &loads, &self.current, rebalance && !self.changed);
+            if next != self.current || self.changed {
+                if next != self.current {
+                    self.epoch += 1;
+                }
+                self.last_change = Instant::now();
+                let at_s = self.now_s();
+                let moves: Vec<DroneMove> = next
+                    .primary
+                    .iter()
+                    .filter(|(d, w)| self.current.primary.get(*d) != Some(*w))
+                    .map(|(d, w)| DroneMove {
+                        at_s,
+                        drone: d.clone(),
+                        from: self.current.primary.get(d).cloned(),
+                        to: w.clone(),
+                    })
+                    .collect();
+                self.current = next;
+                self.publish_plan();
+                let mut s = lock(self.out);
+                s.moves.extend(moves);
+                for (k, _) in &self.pending_loss {
+                    let l = &mut s.losses[*k];
+                    l.reassigned_s.get_or_insert(at_s - l.at_s);
+                }
+            } else if rebalance {
+                self.last_change = Instant::now();
+            }
+            self.changed = false;
+        }
+        // Republished now and then: a late worker gets it from the latched topic anyway.
+        if settled && self.last_publish.elapsed() > Duration::from_secs(5) {
+            self.publish_plan();
+        }
+    }
+
+    fn publish_plan(&mut self) {
+        let m = wire::assignment_message(&self.current, self.epoch);
+        let _ = self.links.assignment.publish(m);
+        self.last_publish = Instant::now();
+    }
+
+    /// The workers' poses, handed to the drones' sources unless stale.
+    fn take_poses(&mut self) -> bool {
+        let mut any = false;
+        for k in 0..self.relayed.len() {
+            while let Ok(Some((m, _))) = self.links.poses[k].take() {
+                any = true;
+                self.pose_in(k, &m);
+            }
+        }
+        any
+    }
+
+    fn pose_in(&mut self, k: usize, m: &msg::PoseWithCovarianceStamped) {
+        let r = &self.relayed[k];
+        let now = Instant::now();
+        let stamp = m.header.stamp.unix_s();
+        let measured = wire::instant_of(m.header.stamp);
+        // Older than one delivered, or from a picture that arrived over a second ago (a
+        // worker's first solve of an old picture): of no use to a controller.
+        let recent =
+            now.saturating_duration_since(measured + self.options.latency) < Duration::from_secs(1);
+        let fresh = recent && self.newest.get(&r.id).is_none_or(|(s, _)| stamp > *s);
+        let Some(pose) = wire::pose_of(m).filter(|_| fresh) else {
+            lock(self.out).stale_poses += 1;
+            return;
+        };
+        let _ = r.pose.send(Some(PoseSample { pose, measured }));
+        r.stats.localized.fetch_add(1, Relaxed);
+        r.stats
+            .inliers
+            .fetch_add(wire::inliers_of(m) as u64, Relaxed);
+        let at_s = self.now_s();
+        let mut s = lock(self.out);
+        if let Some((_, last)) = self.newest.get(&r.id) {
+            let gap = now.duration_since(*last).as_secs_f64();
+            let g = s.longest_gap_s.entry(r.id.clone()).or_insert(0.0);
+            *g = g.max(gap);
+        }
+        self.newest.insert(r.id.clone(), (stamp, now));
+        let worker = self.current.primary.get(&r.id);
+        if let Some(w) = worker.and_then(|w| self.workers.get_mut(w)) {
+            w.poses += 1;
+            let age_ms = now.saturating_duration_since(measured).as_secs_f64() * 1000.0;
+            w.ages_ms.push_back(age_ms);
+            while w.ages_ms.len() > 200 {
+                w.ages_ms.pop_front();
+            }
+        }
+        // A lost worker's drones: the first pose from the new one.
+        for (i, drones) in &mut self.pending_loss {
+            if drones.contains(&r.id) {
+                drones.retain(|d| *d != r.id);
+                let l = &mut s.losses[*i];
+                let t = at_s - l.at_s;
+                l.first_pose_s = Some(l.first_pose_s.map_or(t, |f| f.max(t)));
+            }
+        }
+        self.pending_loss.retain(|(_, d)| !d.is_empty());
+    }
+
+    /// The figures others read ([`Dispatcher::status`]).
+    fn figures(&self) {
+        let mut s = lock(self.out);
+        s.assignment = self.current.primary.clone();
+        s.standby = self.current.standby.clone();
+        s.epoch = self.epoch;
+        s.workers = self
+            .workers
+            .values()
+            .map(|k| {
+                let name = k.status.name.clone();
+                let view = WorkerView {
+                    status: k.status.clone(),
+                    drones: self
+                        .current
+                        .primary
+                        .iter()
+                        .filter(|(_, w)| **w == name)
+                        .map(|(d, _)| d.clone())
+                        .collect(),
+                    poses: k.poses,
+                    pose_age_ms_p50: median(&k.ages_ms.iter().copied().collect::<Vec<_>>()),
+                    same_map: k.status.map_md5 == self.map_md5,
+                };
+                (name, view)
+            })
+            .collect();
+    }
 }

@@ -194,67 +194,129 @@ async fn serve(
         .create_subscription::<msg::DiagnosticArray>(&t, Some(wire::qos(1, true)))
         .map_err(dds)?;
     let (fixes_tx, fixes) = mpsc::channel::<(String, Fix)>();
-    let mut served: BTreeMap<String, Served> = BTreeMap::new();
-    let mut totals: BTreeMap<String, DroneServed> = BTreeMap::new();
-    // (when the pose went out, ms from its unit's arrival)
-    let mut solve_ms: VecDeque<(Instant, f64)> = VecDeque::new();
-    let mut all_solve_ms = Vec::new();
-    let mut last_status = Instant::now() - Duration::from_secs(1);
+    let mut w = Serving {
+        options,
+        live,
+        runtime,
+        fixes_tx,
+        served: BTreeMap::new(),
+        totals: BTreeMap::new(),
+        solve_ms: VecDeque::new(),
+        all_solve_ms: Vec::new(),
+        counts: VecDeque::new(),
+        done: (0, 0),
+    };
+    let mut last_status: Option<Instant> = None;
     let mut last_said = Instant::now();
-    // (when, pictures tried, µs solving) since the start, over the last two seconds.
-    let mut counts: VecDeque<(Instant, u64, u64)> = VecDeque::new();
-    // Pictures tried and solving time (µs) of pipelines since closed.
-    let mut done = (0u64, 0u64);
     while !stop.load(Relaxed) {
         let mut busy = false;
         while let Ok(Some((m, _))) = assignment.take() {
             busy = true;
-            let (mine, standing) = wire::drones_for(&m, &options.name);
-            let known: Vec<String> = served.keys().cloned().collect();
-            for d in known {
-                if !mine.contains(&d) && !standing.contains(&d) {
-                    if let Some(p) = served.remove(&d).and_then(|s| s.pipeline) {
-                        retire(&mut done, &p.stats);
-                    }
-                    say(format!("{}: released {d}", options.name));
-                }
+            w.assigned(node, &m, say)?;
+        }
+        busy |= w.take_units();
+        while let Ok((d, fix)) = fixes.try_recv() {
+            busy = true;
+            w.pose_out(&d, fix, say);
+        }
+        if last_status.is_none_or(|t| t.elapsed() >= Duration::from_millis(500)) {
+            last_status = Some(Instant::now());
+            let status = w.status(md5).to_status();
+            if last_said.elapsed() >= Duration::from_secs(5) {
+                last_said = Instant::now();
+                say(format!("{}: {}", options.name, status.message));
             }
-            for d in mine.iter().chain(&standing) {
-                if !served.contains_key(d) {
-                    served.insert(d.clone(), subscribe(node, d)?);
+            let _ = diagnostics.publish(msg::DiagnosticArray {
+                header: msg::Header {
+                    stamp: Time::now(),
+                    frame_id: String::new(),
+                },
+                status: vec![status],
+            });
+        }
+        if !busy {
+            smol::Timer::after(Duration::from_millis(2)).await;
+        }
+    }
+    Ok(w.report())
+}
+
+/// A serving worker's state between rounds of its loop.
+struct Serving<'a> {
+    options: &'a WorkerOptions,
+    live: &'a LiveReloc,
+    runtime: &'a tokio::runtime::Runtime,
+    fixes_tx: mpsc::Sender<(String, Fix)>,
+    served: BTreeMap<String, Served>,
+    totals: BTreeMap<String, DroneServed>,
+    /// (when the pose went out, ms from its unit's arrival), over the last two seconds.
+    solve_ms: VecDeque<(Instant, f64)>,
+    all_solve_ms: Vec<f64>,
+    /// (when, pictures tried, µs solving) since the start, over the last two seconds.
+    counts: VecDeque<(Instant, u64, u64)>,
+    /// Pictures tried and solving time (µs) of pipelines since closed.
+    done: (u64, u64),
+}
+
+impl Serving<'_> {
+    /// Follows an assignment: drones released, subscribed to, taken (decoding from what a
+    /// standby kept) or stood by for.
+    fn assigned(
+        &mut self,
+        node: &mut ros2_client::Node,
+        m: &msg::DiagnosticArray,
+        say: &mut dyn FnMut(String),
+    ) -> Result<(), WorkerError> {
+        let name = &self.options.name;
+        let (mine, standing) = wire::drones_for(m, name);
+        let known: Vec<String> = self.served.keys().cloned().collect();
+        for d in known {
+            if !mine.contains(&d) && !standing.contains(&d) {
+                if let Some(p) = self.served.remove(&d).and_then(|s| s.pipeline) {
+                    retire(&mut self.done, &p.stats);
                 }
-            }
-            for (d, s) in served.iter_mut() {
-                let primary = mine.contains(d);
-                if primary && s.pipeline.is_none() {
-                    s.pipeline = Some(pipeline(d, live, runtime, fixes_tx.clone())?);
-                    s.taken = Instant::now();
-                    (s.keyed, s.first_unit_s, s.first_pose_s) = (false, None, None);
-                    let t = totals.entry(d.clone()).or_insert_with(|| DroneServed {
-                        drone: d.clone(),
-                        ..Default::default()
-                    });
-                    t.taken += 1;
-                    say(format!(
-                        "{}: took {d} ({} units kept)",
-                        options.name,
-                        s.kept.len()
-                    ));
-                    for (au, stamp) in std::mem::take(&mut s.kept) {
-                        s.feed_unit(au, stamp);
-                    }
-                } else if !primary && s.pipeline.is_some() {
-                    if let Some(p) = s.pipeline.take() {
-                        retire(&mut done, &p.stats);
-                    }
-                    s.keyed = false;
-                    say(format!("{}: standing by for {d}", options.name));
-                }
+                say(format!("{name}: released {d}"));
             }
         }
-        for (d, s) in served.iter_mut() {
+        for d in mine.iter().chain(&standing) {
+            if !self.served.contains_key(d) {
+                self.served.insert(d.clone(), subscribe(node, d)?);
+            }
+        }
+        for (d, s) in self.served.iter_mut() {
+            let primary = mine.contains(d);
+            if primary && s.pipeline.is_none() {
+                let fixes = self.fixes_tx.clone();
+                s.pipeline = Some(pipeline(d, self.live, self.runtime, fixes)?);
+                s.taken = Instant::now();
+                (s.keyed, s.first_unit_s, s.first_pose_s) = (false, None, None);
+                let t = self.totals.entry(d.clone()).or_insert_with(|| DroneServed {
+                    drone: d.clone(),
+                    ..Default::default()
+                });
+                t.taken += 1;
+                say(format!("{name}: took {d} ({} units kept)", s.kept.len()));
+                for (au, stamp) in std::mem::take(&mut s.kept) {
+                    s.feed_unit(au, stamp);
+                }
+            } else if !primary && s.pipeline.is_some() {
+                if let Some(p) = s.pipeline.take() {
+                    retire(&mut self.done, &p.stats);
+                }
+                s.keyed = false;
+                say(format!("{name}: standing by for {d}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every unit received since the last round: decoded for the drones this worker serves,
+    /// kept for those it stands by for.
+    fn take_units(&mut self) -> bool {
+        let mut any = false;
+        for (d, s) in self.served.iter_mut() {
             while let Ok(Some((m, _))) = s.video.take() {
-                busy = true;
+                any = true;
                 if m.format != "h264" {
                     continue;
                 }
@@ -263,7 +325,7 @@ async fn serve(
                     s.keep(au, m.timestamp);
                     continue;
                 }
-                let t = totals.entry(d.clone()).or_default();
+                let t = self.totals.entry(d.clone()).or_default();
                 t.units += 1;
                 s.first_unit_s
                     .get_or_insert_with(|| s.taken.elapsed().as_secs_f64());
@@ -284,98 +346,88 @@ async fn serve(
                 }
             }
         }
-        while let Ok((d, fix)) = fixes.try_recv() {
-            busy = true;
-            let Some(s) = served.get_mut(&d) else {
-                continue;
-            };
-            if s.first_pose_s.is_none() {
-                let t = s.taken.elapsed().as_secs_f64();
-                s.first_pose_s = Some(t);
-                say(format!(
-                    "{}: {d}'s first unit {:.2} s after taking it, first pose {t:.2} s",
-                    options.name,
-                    s.first_unit_s.unwrap_or(t)
-                ));
-            }
-            let arrived = fix.sample.measured;
-            let Some(&(_, stamp)) = s.stamps.iter().find(|(at, _)| *at == arrived) else {
-                continue;
-            };
-            if s.poses
-                .publish(wire::pose_message(&fix.sample.pose, stamp, fix.inliers))
-                .is_ok()
-            {
-                totals.entry(d.clone()).or_default().poses += 1;
-            }
-            let ms = arrived.elapsed().as_secs_f64() * 1000.0;
-            solve_ms.push_back((Instant::now(), ms));
-            all_solve_ms.push(ms);
+        any
+    }
+
+    /// Publishes drone `d`'s fix, stamped with its picture's capture.
+    fn pose_out(&mut self, d: &str, fix: Fix, say: &mut dyn FnMut(String)) {
+        let Some(s) = self.served.get_mut(d) else {
+            return;
+        };
+        if s.first_pose_s.is_none() {
+            let t = s.taken.elapsed().as_secs_f64();
+            s.first_pose_s = Some(t);
+            say(format!(
+                "{}: {d}'s first unit {:.2} s after taking it, first pose {t:.2} s",
+                self.options.name,
+                s.first_unit_s.unwrap_or(t)
+            ));
         }
-        if last_status.elapsed() >= Duration::from_millis(500) {
-            last_status = Instant::now();
-            while solve_ms
-                .front()
-                .is_some_and(|(at, _)| at.elapsed() > Duration::from_secs(2))
-            {
-                solve_ms.pop_front();
-            }
-            let stats = || served.values().filter_map(|s| s.pipeline.as_ref());
-            let frames: u64 = done.0 + stats().map(|p| p.stats.frames.load(Relaxed)).sum::<u64>();
-            let solve_us: u64 =
-                done.1 + stats().map(|p| p.stats.solve_us.load(Relaxed)).sum::<u64>();
-            counts.push_back((Instant::now(), frames, solve_us));
-            while counts.len() > 2
-                && counts
-                    .get(1)
-                    .is_some_and(|c| c.0.elapsed() >= Duration::from_secs(2))
-            {
-                counts.pop_front();
-            }
-            let (t0, f0, u0) = counts.front().copied().unwrap_or((Instant::now(), 0, 0));
-            let dt = t0.elapsed().as_secs_f64().max(1e-3);
-            let status = WorkerStatus {
-                name: options.name.clone(),
-                threads: options.threads.max(1),
-                map_md5: md5.to_string(),
-                drones: served
-                    .iter()
-                    .filter(|(_, s)| s.pipeline.is_some())
-                    .map(|(d, _)| d.clone())
-                    .collect(),
-                pictures_per_s: frames.saturating_sub(f0) as f64 / dt,
-                busy: (solve_us.saturating_sub(u0) as f64
-                    / 1e6
-                    / dt
-                    / options.threads.max(1) as f64)
-                    .min(1.0),
-                solve_ms_p50: median(&solve_ms.iter().map(|s| s.1).collect::<Vec<_>>()),
-            };
-            if last_said.elapsed() >= Duration::from_secs(5) {
-                last_said = Instant::now();
-                say(format!("{}: {}", options.name, status.to_status().message));
-            }
-            let _ = diagnostics.publish(msg::DiagnosticArray {
-                header: msg::Header {
-                    stamp: Time::now(),
-                    frame_id: String::new(),
-                },
-                status: vec![status.to_status()],
-            });
+        let arrived = fix.sample.measured;
+        let Some(&(_, stamp)) = s.stamps.iter().find(|(at, _)| *at == arrived) else {
+            return;
+        };
+        let m = wire::pose_message(&fix.sample.pose, stamp, fix.inliers);
+        if s.poses.publish(m).is_ok() {
+            self.totals.entry(d.to_string()).or_default().poses += 1;
         }
-        if !busy {
-            smol::Timer::after(Duration::from_millis(2)).await;
+        let ms = arrived.elapsed().as_secs_f64() * 1000.0;
+        self.solve_ms.push_back((Instant::now(), ms));
+        self.all_solve_ms.push(ms);
+    }
+
+    /// What this worker says of itself now (rates over the last two seconds).
+    fn status(&mut self, md5: &str) -> WorkerStatus {
+        let two_s = Duration::from_secs(2);
+        while self
+            .solve_ms
+            .front()
+            .is_some_and(|(at, _)| at.elapsed() > two_s)
+        {
+            self.solve_ms.pop_front();
+        }
+        let live = || self.served.values().filter_map(|s| s.pipeline.as_ref());
+        let frames = self.done.0 + live().map(|p| p.stats.frames.load(Relaxed)).sum::<u64>();
+        let solve_us = self.done.1 + live().map(|p| p.stats.solve_us.load(Relaxed)).sum::<u64>();
+        self.counts.push_back((Instant::now(), frames, solve_us));
+        while self.counts.len() > 2 && self.counts.get(1).is_some_and(|c| c.0.elapsed() >= two_s) {
+            self.counts.pop_front();
+        }
+        let (t0, f0, u0) = self
+            .counts
+            .front()
+            .copied()
+            .unwrap_or((Instant::now(), 0, 0));
+        let dt = t0.elapsed().as_secs_f64().max(1e-3);
+        let threads = self.options.threads.max(1);
+        WorkerStatus {
+            name: self.options.name.clone(),
+            threads,
+            map_md5: md5.to_string(),
+            drones: self
+                .served
+                .iter()
+                .filter(|(_, s)| s.pipeline.is_some())
+                .map(|(d, _)| d.clone())
+                .collect(),
+            pictures_per_s: frames.saturating_sub(f0) as f64 / dt,
+            busy: (solve_us.saturating_sub(u0) as f64 / 1e6 / dt / threads as f64).min(1.0),
+            solve_ms_p50: median(&self.solve_ms.iter().map(|s| s.1).collect::<Vec<_>>()),
         }
     }
-    for p in served.values().filter_map(|s| s.pipeline.as_ref()) {
-        retire(&mut done, &p.stats);
+
+    /// What was done, the pipelines still open included.
+    fn report(mut self) -> WorkerReport {
+        for p in self.served.values().filter_map(|s| s.pipeline.as_ref()) {
+            retire(&mut self.done, &p.stats);
+        }
+        WorkerReport {
+            served: self.totals.into_values().collect(),
+            pictures: self.done.0,
+            solve_s: self.done.1 as f64 / 1e6,
+            solve_ms_p50: median(&self.all_solve_ms),
+        }
     }
-    Ok(WorkerReport {
-        served: totals.into_values().collect(),
-        pictures: done.0,
-        solve_s: done.1 as f64 / 1e6,
-        solve_ms_p50: median(&all_solve_ms),
-    })
 }
 
 /// Adds a closed pipeline's pictures and solving time to `done`.
