@@ -12,7 +12,7 @@ use crate::assign::{plan, Plan, WorkerLoad};
 use crate::wire::{self, Assignment, WorkerStatus};
 use crate::{dds, median, topic, DdsSetup, WorkerError};
 use control::{PoseSample, PoseStats};
-use ros::msg;
+use ros::msg::{self, Time};
 use ros2_client::rustdds::GUID;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
@@ -442,7 +442,7 @@ impl<'a> Dispatch<'a> {
                     .arrival
                     .checked_sub(self.options.latency)
                     .unwrap_or(u.arrival);
-                let m = wire::video_message(&r.id, &u.unit.bytes, wire::unix_of(captured));
+                let m = wire::video_message(&r.id, &u.unit.bytes, Time::of_instant(captured));
                 if self.links.video[k].publish(m).is_ok() {
                     r.stats.frames.fetch_add(1, Relaxed);
                     let mut s = lock(self.out);
@@ -601,7 +601,7 @@ impl<'a> Dispatch<'a> {
         let r = &self.relayed[k];
         let now = Instant::now();
         let stamp = m.header.stamp.unix_s();
-        let measured = wire::instant_of(m.header.stamp);
+        let measured = m.header.stamp.instant();
         // Older than one delivered, or from a picture that arrived over a second ago (a
         // worker's first solve of an old picture): of no use to a controller.
         let recent =

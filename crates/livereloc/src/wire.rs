@@ -17,7 +17,6 @@
 use ros::msg::{self, KeyValue, Time};
 use ros2_client::{ros2, ros2::policy};
 use std::collections::BTreeMap;
-use std::time::Instant;
 
 /// A drone's relayed video topic.
 pub fn video_topic(drone: &str) -> String {
@@ -54,28 +53,6 @@ pub fn qos(depth: i32, latched: bool) -> ros2::QosPolicies {
             policy::Durability::Volatile
         })
         .build()
-}
-
-/// When an `Instant` of this process was, in Unix time.
-pub fn unix_of(t: Instant) -> Time {
-    let now = Instant::now();
-    let unix = msg::unix_now_s();
-    match now.checked_duration_since(t) {
-        Some(ago) => Time::from_unix_s(unix - ago.as_secs_f64()),
-        None => Time::from_unix_s(unix + t.duration_since(now).as_secs_f64()),
-    }
-}
-
-/// The `Instant` of this process a Unix stamp names (now, for one in the future).
-pub fn instant_of(t: Time) -> Instant {
-    let ago = msg::unix_now_s() - t.unix_s();
-    let now = Instant::now();
-    if ago > 0.0 {
-        now.checked_sub(std::time::Duration::from_secs_f64(ago))
-            .unwrap_or(now)
-    } else {
-        now
-    }
 }
 
 /// Inliers at which a pose's position is taken as 2 cm and its rotation as 1 degree (standard
@@ -451,13 +428,5 @@ mod tests {
         let mut unlabelled = m;
         unlabelled.layout.dim.clear();
         assert!(map_of(&unlabelled).is_err());
-    }
-
-    #[test]
-    fn instants_survive_unix_time() {
-        let t = Instant::now() - std::time::Duration::from_millis(250);
-        let back = instant_of(unix_of(t));
-        let d = if back > t { back - t } else { t - back };
-        assert!(d < std::time::Duration::from_millis(5), "{d:?}");
     }
 }

@@ -112,6 +112,28 @@ impl Time {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }
 
+    /// When an `Instant` of this process was, in Unix time.
+    pub fn of_instant(t: std::time::Instant) -> Time {
+        let now = std::time::Instant::now();
+        let unix = unix_now_s();
+        match now.checked_duration_since(t) {
+            Some(ago) => Time::from_unix_s(unix - ago.as_secs_f64()),
+            None => Time::from_unix_s(unix + t.duration_since(now).as_secs_f64()),
+        }
+    }
+
+    /// The `Instant` of this process this stamp names (now, for one in the future).
+    pub fn instant(&self) -> std::time::Instant {
+        let ago = unix_now_s() - self.unix_s();
+        let now = std::time::Instant::now();
+        if ago > 0.0 {
+            now.checked_sub(std::time::Duration::from_secs_f64(ago))
+                .unwrap_or(now)
+        } else {
+            now
+        }
+    }
+
     /// As Unix nanoseconds (a stamp before 1970 counts from 0).
     pub fn unix_ns(&self) -> u64 {
         (self.sec.max(0) as u64) * 1_000_000_000 + self.nanosec as u64
@@ -820,6 +842,15 @@ mod tests {
         let b = cdr(&Covariance(c));
         assert_eq!(b.len(), 36 * 8);
         assert_eq!(&b[35 * 8..], &2.0f64.to_le_bytes());
+    }
+
+    #[test]
+    fn instants_survive_unix_time() {
+        use std::time::Instant;
+        let t = Instant::now() - std::time::Duration::from_millis(250);
+        let back = Time::of_instant(t).instant();
+        let d = if back > t { back - t } else { t - back };
+        assert!(d < std::time::Duration::from_millis(5), "{d:?}");
     }
 
     #[test]

@@ -19,16 +19,6 @@ fn now_ns() -> u64 {
     Time::now().unix_ns()
 }
 
-/// When an `Instant` of this process was, in Unix time.
-fn unix_of(t: Instant) -> Time {
-    let now = Instant::now();
-    let unix = msg::unix_now_s();
-    match now.checked_duration_since(t) {
-        Some(ago) => Time::from_unix_s(unix - ago.as_secs_f64()),
-        None => Time::from_unix_s(unix + t.duration_since(now).as_secs_f64()),
-    }
-}
-
 fn topic_name(ns: &str, name: &str) -> String {
     if ns == "/" {
         format!("/{name}")
@@ -331,7 +321,7 @@ impl Outlets {
                             d,
                             &self.tf,
                             &sample.pose,
-                            unix_of(sample.measured),
+                            Time::of_instant(sample.measured),
                             v,
                             yaw_rate,
                         );
@@ -622,7 +612,7 @@ pub(crate) async fn publish_images(feeds: Vec<ImageFeed>, stop: Arc<AtomicBool>)
                 let Some(frame) = f.frames.borrow_and_update().clone() else {
                     continue;
                 };
-                let stamp = unix_of(frame.arrival);
+                let stamp = Time::of_instant(frame.arrival);
                 let (w, h) = (frame.picture.width as u32, frame.picture.height as u32);
                 let header = msg::Header {
                     stamp,
