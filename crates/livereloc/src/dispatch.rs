@@ -283,7 +283,7 @@ struct Links {
 
 impl Links {
     fn new(node: &mut ros2_client::Node, relayed: &[Relayed]) -> Result<Links, WorkerError> {
-        let video_qos = wire::qos(wire::VIDEO_HISTORY, true);
+        let video_qos = ros::latched(wire::VIDEO_HISTORY);
         let mut video = Vec::new();
         let mut poses = Vec::new();
         for r in relayed {
@@ -292,21 +292,21 @@ impl Links {
             let t = topic::<msg::PoseWithCovarianceStamped>(
                 node,
                 &wire::pose_topic(&r.id),
-                &wire::qos(5, false),
+                &ros::reliable(5),
             )?;
             poses.push(
-                node.create_subscription(&t, Some(wire::qos(5, false)))
+                node.create_subscription(&t, Some(ros::reliable(5)))
                     .map_err(dds)?,
             );
         }
-        let latched = wire::qos(1, true);
+        let latched = ros::latched(1);
         let t = topic::<msg::UInt8MultiArray>(node, wire::MAP, &latched)?;
         let map = node.create_publisher(&t, None).map_err(dds)?;
         let t = topic::<msg::DiagnosticArray>(node, wire::ASSIGNMENT, &latched)?;
         let assignment = node.create_publisher(&t, None).map_err(dds)?;
-        let t = topic::<msg::DiagnosticArray>(node, wire::DIAGNOSTICS, &wire::qos(10, false))?;
+        let t = topic::<msg::DiagnosticArray>(node, wire::DIAGNOSTICS, &ros::reliable(10))?;
         let diagnostics = node
-            .create_subscription(&t, Some(wire::qos(10, false)))
+            .create_subscription(&t, Some(ros::reliable(10)))
             .map_err(dds)?;
         let report = node.create_publisher(&t, None).map_err(dds)?;
         Ok(Links {

@@ -63,6 +63,9 @@ pub enum WorkerError {
     /// DDS or ros2-client failed.
     #[error("ROS 2: {0}")]
     Dds(String),
+    /// Joining the domain or making a topic failed (an interface this host lacks, say).
+    #[error(transparent)]
+    Ros(#[from] ros::RosError),
     /// A video decoder could not start.
     #[error(transparent)]
     Video(#[from] video::VideoError),
@@ -75,23 +78,15 @@ pub(crate) fn dds(e: impl std::fmt::Debug) -> WorkerError {
     WorkerError::Dds(format!("{e:?}"))
 }
 
-/// Joins the domain as `node_name`, with this process's participant lease set.
+/// Joins the domain as `node_name`, with this process's participant lease set first.
 pub(crate) fn join(setup: &DdsSetup, node_name: &str) -> Result<ros2_client::Node, WorkerError> {
-    use ros2_client::rustdds;
-    if let Some(names) = &setup.interfaces {
-        ros::check_interfaces(names).map_err(dds)?;
-    }
-    rustdds::set_only_interfaces(setup.interfaces.clone());
-    rustdds::set_fragment_size(16000);
-    rustdds::set_participant_lease(Some(setup.lease));
-    let participant = rustdds::DomainParticipant::new(setup.domain_id).map_err(dds)?;
-    let context = ros2_client::Context::from_domain_participant(participant).map_err(dds)?;
-    context
-        .new_node(
-            ros2_client::NodeName::new("/", node_name).map_err(dds)?,
-            ros2_client::NodeOptions::new(),
-        )
-        .map_err(dds)
+    ros2_client::rustdds::set_participant_lease(Some(setup.lease));
+    Ok(ros::join(
+        setup.domain_id,
+        &setup.interfaces,
+        Some(16000),
+        node_name,
+    )?)
 }
 
 /// A topic of message type `M` named `name` (absolute).
@@ -100,13 +95,7 @@ pub(crate) fn topic<M: ros::msg::RosMessage>(
     name: &str,
     qos: &ros2_client::ros2::QosPolicies,
 ) -> Result<ros2_client::rustdds::Topic, WorkerError> {
-    let n = ros2_client::Name::parse(name).map_err(|_| WorkerError::Name(name.into()))?;
-    node.create_topic(
-        &n,
-        ros2_client::MessageTypeName::new(M::PACKAGE, M::NAME),
-        qos,
-    )
-    .map_err(dds)
+    Ok(ros::topic::<M>(node, name, qos)?)
 }
 
 /// The median of `v` (0 for none).

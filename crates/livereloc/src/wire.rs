@@ -15,7 +15,6 @@
 //! ([`crate::assign`]) is subscribed already and keeps those units itself.
 
 use ros::msg::{self, KeyValue, Time};
-use ros2_client::{ros2, ros2::policy};
 use std::collections::BTreeMap;
 
 /// A drone's relayed video topic.
@@ -39,21 +38,6 @@ pub const WORKER_PREFIX: &str = "airswarm worker ";
 
 /// Access units a video writer keeps for late readers.
 pub const VIDEO_HISTORY: i32 = 45;
-
-/// Reliable, keep last `depth`, volatile or transient-local.
-pub fn qos(depth: i32, latched: bool) -> ros2::QosPolicies {
-    ros2::QosPolicyBuilder::new()
-        .history(policy::History::KeepLast { depth })
-        .reliability(policy::Reliability::Reliable {
-            max_blocking_time: ros2::Duration::from_millis(100),
-        })
-        .durability(if latched {
-            policy::Durability::TransientLocal
-        } else {
-            policy::Durability::Volatile
-        })
-        .build()
-}
 
 /// Inliers at which a pose's position is taken as 2 cm and its rotation as 1 degree (standard
 /// deviations); both shrink as one over the square root of the inliers.

@@ -162,9 +162,9 @@ async fn receive_map(
     node: &mut ros2_client::Node,
     stop: &AtomicBool,
 ) -> Result<Option<(Vec<u8>, String)>, WorkerError> {
-    let t = topic::<msg::UInt8MultiArray>(node, wire::MAP, &wire::qos(1, true))?;
+    let t = topic::<msg::UInt8MultiArray>(node, wire::MAP, &ros::latched(1))?;
     let sub = node
-        .create_subscription::<msg::UInt8MultiArray>(&t, Some(wire::qos(1, true)))
+        .create_subscription::<msg::UInt8MultiArray>(&t, Some(ros::latched(1)))
         .map_err(dds)?;
     while !stop.load(Relaxed) {
         if let Ok(Some((m, _))) = sub.take() {
@@ -185,13 +185,13 @@ async fn serve(
     stop: &AtomicBool,
     say: &mut dyn FnMut(String),
 ) -> Result<WorkerReport, WorkerError> {
-    let t = topic::<msg::DiagnosticArray>(node, wire::DIAGNOSTICS, &wire::qos(10, false))?;
+    let t = topic::<msg::DiagnosticArray>(node, wire::DIAGNOSTICS, &ros::reliable(10))?;
     let diagnostics = node
         .create_publisher::<msg::DiagnosticArray>(&t, None)
         .map_err(dds)?;
-    let t = topic::<msg::DiagnosticArray>(node, wire::ASSIGNMENT, &wire::qos(1, true))?;
+    let t = topic::<msg::DiagnosticArray>(node, wire::ASSIGNMENT, &ros::latched(1))?;
     let assignment = node
-        .create_subscription::<msg::DiagnosticArray>(&t, Some(wire::qos(1, true)))
+        .create_subscription::<msg::DiagnosticArray>(&t, Some(ros::latched(1)))
         .map_err(dds)?;
     let (fixes_tx, fixes) = mpsc::channel::<(String, Fix)>();
     let mut w = Serving {
@@ -464,13 +464,12 @@ impl Served {
 
 /// Subscribes to drone `d`'s video and opens its pose topic.
 fn subscribe(node: &mut ros2_client::Node, d: &str) -> Result<Served, WorkerError> {
-    let video_qos = wire::qos(wire::VIDEO_HISTORY, true);
+    let video_qos = ros::latched(wire::VIDEO_HISTORY);
     let t = topic::<msg::CompressedVideo>(node, &wire::video_topic(d), &video_qos)?;
     let video = node
         .create_subscription::<msg::CompressedVideo>(&t, Some(video_qos))
         .map_err(dds)?;
-    let t =
-        topic::<msg::PoseWithCovarianceStamped>(node, &wire::pose_topic(d), &wire::qos(5, false))?;
+    let t = topic::<msg::PoseWithCovarianceStamped>(node, &wire::pose_topic(d), &ros::reliable(5))?;
     let poses = node
         .create_publisher::<msg::PoseWithCovarianceStamped>(&t, None)
         .map_err(dds)?;

@@ -167,8 +167,62 @@ pub(crate) fn create(e: impl std::fmt::Debug) -> RosError {
     RosError::Create(format!("{e:?}"))
 }
 
+/// Joins domain `domain_id` as node `/name` on `interfaces` (`None`: every non-loopback one;
+/// an interface this host lacks is refused). With `fragment_bytes`, the process's writers
+/// created afterwards fragment samples above that size (RustDDS's settings are process-wide).
+pub fn join(
+    domain_id: u16,
+    interfaces: &Option<Vec<String>>,
+    fragment_bytes: Option<usize>,
+    name: &str,
+) -> Result<ros2_client::Node, RosError> {
+    if let Some(names) = interfaces {
+        check_interfaces(names)?;
+    }
+    ros2_client::rustdds::set_only_interfaces(interfaces.clone());
+    if let Some(bytes) = fragment_bytes {
+        ros2_client::rustdds::set_fragment_size(bytes);
+    }
+    let participant = ros2_client::rustdds::DomainParticipant::new(domain_id).map_err(create)?;
+    let context = Context::from_domain_participant(participant).map_err(create)?;
+    context
+        .new_node(
+            NodeName::new("/", name).map_err(create)?,
+            NodeOptions::new(),
+        )
+        .map_err(create)
+}
+
+/// A topic of message type `M` under its absolute name (`/tello1/video/h264`).
+pub fn topic<M: msg::RosMessage>(
+    node: &mut ros2_client::Node,
+    name: &str,
+    qos: &ros2::QosPolicies,
+) -> Result<ros2_client::rustdds::Topic, RosError> {
+    let n = ros2_client::Name::parse(name)
+        .map_err(|e| RosError::Create(format!("topic {name}: {e:?}")))?;
+    node.create_topic(
+        &n,
+        ros2_client::MessageTypeName::new(M::PACKAGE, M::NAME),
+        qos,
+    )
+    .map_err(create)
+}
+
+/// Reliable, keep last `depth`, transient-local: what a late subscriber still receives
+/// (tf2's `/tf_static`, a latched map).
+pub fn latched(depth: i32) -> ros2::QosPolicies {
+    ros2::QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth })
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: ros2::Duration::from_millis(100),
+        })
+        .durability(policy::Durability::TransientLocal)
+        .build()
+}
+
 /// ROS 2's default QoS: reliable, keep last `depth`, volatile.
-pub(crate) fn reliable(depth: i32) -> ros2::QosPolicies {
+pub fn reliable(depth: i32) -> ros2::QosPolicies {
     ros2::QosPolicyBuilder::new()
         .history(policy::History::KeepLast { depth })
         .reliability(policy::Reliability::Reliable {
@@ -219,22 +273,13 @@ impl RosInterface {
         }
         let mut node = None;
         if options.dds {
-            if let Some(names) = &options.interfaces {
-                check_interfaces(names)?;
-            }
-            ros2_client::rustdds::set_only_interfaces(options.interfaces.clone());
-            ros2_client::rustdds::set_fragment_size(options.fragment_bytes);
-            let participant =
-                ros2_client::rustdds::DomainParticipant::new(options.domain_id).map_err(create)?;
-            let context = Context::from_domain_participant(participant).map_err(create)?;
-            node = Some(
-                context
-                    .new_node(
-                        NodeName::new("/", "airswarm").map_err(create)?,
-                        NodeOptions::new(),
-                    )
-                    .map_err(create)?,
-            );
+            let fragment = Some(options.fragment_bytes);
+            node = Some(join(
+                options.domain_id,
+                &options.interfaces,
+                fragment,
+                "airswarm",
+            )?);
         }
         let counts = Arc::new(Mutex::new(RosCounts::default()));
         let mut outlets = topics::Outlets::new(

@@ -6,11 +6,9 @@
 
 use crate::msg::{CameraInfo, CompressedImage, Image, Imu, TfMessage};
 use crate::record::cdr_payload;
-use crate::{check_interfaces, create, RosError};
+use crate::{create, RosError};
 use futures::StreamExt;
-use ros2_client::{
-    ros2, ros2::policy, Context, MessageTypeName, Name, Node, NodeName, NodeOptions,
-};
+use ros2_client::{ros2, ros2::policy, Node};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -52,16 +50,6 @@ fn sensor_qos() -> ros2::QosPolicies {
         .build()
 }
 
-fn latched_qos() -> ros2::QosPolicies {
-    ros2::QosPolicyBuilder::new()
-        .history(policy::History::KeepLast { depth: 100 })
-        .reliability(policy::Reliability::Reliable {
-            max_blocking_time: ros2::Duration::from_millis(100),
-        })
-        .durability(policy::Durability::TransientLocal)
-        .build()
-}
-
 type Heard = Arc<std::sync::Mutex<OnMessage>>;
 
 fn subscribe<M>(
@@ -73,10 +61,7 @@ fn subscribe<M>(
 where
     M: crate::msg::RosMessage + serde::de::DeserializeOwned + Send + 'static,
 {
-    let name = Name::parse(topic).map_err(|e| RosError::Create(format!("topic {topic}: {e:?}")))?;
-    let t = node
-        .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), qos)
-        .map_err(create)?;
+    let t = crate::topic::<M>(node, topic, qos)?;
     let sub = node
         .create_subscription::<M>(&t, Some(qos.clone()))
         .map_err(create)?;
@@ -104,9 +89,6 @@ impl Listener {
         topics: &[(String, Carries)],
         on_message: OnMessage,
     ) -> Result<Listener, RosError> {
-        if let Some(names) = &options.interfaces {
-            check_interfaces(names)?;
-        }
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let (started_tx, started_rx) = std::sync::mpsc::channel();
@@ -117,17 +99,12 @@ impl Listener {
             .name("ros2-listen".into())
             .spawn(move || {
                 let setup = || -> Result<_, RosError> {
-                    ros2_client::rustdds::set_only_interfaces(options.interfaces.clone());
-                    let participant =
-                        ros2_client::rustdds::DomainParticipant::new(options.domain_id)
-                            .map_err(create)?;
-                    let context = Context::from_domain_participant(participant).map_err(create)?;
-                    let mut node = context
-                        .new_node(
-                            NodeName::new("/", "airswarm_mapper").map_err(create)?,
-                            NodeOptions::new(),
-                        )
-                        .map_err(create)?;
+                    let mut node = crate::join(
+                        options.domain_id,
+                        &options.interfaces,
+                        None,
+                        "airswarm_mapper",
+                    )?;
                     let heard: Heard = Arc::new(std::sync::Mutex::new(on_message));
                     let mut work = Vec::new();
                     for (topic, carries) in &topics {
@@ -142,7 +119,7 @@ impl Listener {
                             }
                             Carries::Imu => subscribe::<Imu>(n, topic, &sensor_qos(), h)?,
                             Carries::TfStatic => {
-                                subscribe::<TfMessage>(n, topic, &latched_qos(), h)?
+                                subscribe::<TfMessage>(n, topic, &crate::latched(100), h)?
                             }
                         });
                     }
