@@ -249,11 +249,8 @@ pub async fn run(
                 station::vision::VisionRig::start(&live, &receivers, feed, true)
             }
             Some(dds) => {
-                let bytes = std::fs::read(&v.map).map_err(|e| {
-                    HarnessError::Options(format!("reading {}: {e}", v.map.display()))
-                })?;
-                let mut o = livereloc::dispatch::DispatchOptions::new(bytes);
-                o.dds = dds.clone();
+                let mut o = livereloc::dispatch::DispatchOptions::for_map_file(&v.map, dds.clone())
+                    .map_err(station::StationError::from)?;
                 o.latency = v.latency;
                 let decoding = video::receiver::Decoding::Relay;
                 let receivers = station::vision::open_receivers(cfg, decoding).await?;

@@ -37,6 +37,23 @@ pub struct DispatchOptions {
 }
 
 impl DispatchOptions {
+    /// The defaults for the map file at `path`, reached on `dds`; a file that cannot be read
+    /// or does not parse as a map is refused here, before any worker is asked to load it.
+    pub fn for_map_file(
+        path: &std::path::Path,
+        dds: DdsSetup,
+    ) -> Result<DispatchOptions, WorkerError> {
+        let bytes = std::fs::read(path).map_err(|source| WorkerError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        map::file::from_bytes(&bytes)?;
+        Ok(DispatchOptions {
+            dds,
+            ..DispatchOptions::new(bytes)
+        })
+    }
+
     /// The defaults for `map`'s bytes.
     pub fn new(map: Vec<u8>) -> DispatchOptions {
         DispatchOptions {

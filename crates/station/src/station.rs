@@ -164,13 +164,8 @@ impl Station {
             Some(map) => {
                 let rig = match &p.workers {
                     Some(dds) => {
-                        let bytes = std::fs::read(map).map_err(|e| {
-                            StationError::Options(format!("reading {}: {e}", map.display()))
-                        })?;
-                        // The map must parse here before workers are asked to load it.
-                        map::file::from_bytes(&bytes).map_err(livereloc::WorkerError::from)?;
-                        let mut o = livereloc::dispatch::DispatchOptions::new(bytes);
-                        o.dds = dds.clone();
+                        let o =
+                            livereloc::dispatch::DispatchOptions::for_map_file(map, dds.clone())?;
                         say(format!(
                             "relaying {} drones' video to relocalization workers on ROS 2 domain {} (map {})",
                             receivers.len(),
