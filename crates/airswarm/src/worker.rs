@@ -35,12 +35,6 @@ pub struct WorkerArgs {
     pub duration: Option<f64>,
 }
 
-fn host_name() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "worker".into())
-}
-
 pub async fn run(args: WorkerArgs) -> Result<()> {
     let camera = args
         .camera
@@ -51,7 +45,7 @@ pub async fn run(args: WorkerArgs) -> Result<()> {
         name: args
             .name
             .clone()
-            .unwrap_or_else(|| format!("{}-{}", host_name(), std::process::id())),
+            .unwrap_or_else(livereloc::worker::default_name),
         threads: args.threads.max(1),
         map: args.map.clone(),
         camera,
@@ -79,15 +73,8 @@ pub async fn run(args: WorkerArgs) -> Result<()> {
     })
     .await
     .context("the worker's thread")??;
-    for d in &report.served {
-        println!(
-            "{}: taken {} times, {} units ({} before a keyframe), {} poses",
-            d.drone, d.taken, d.units, d.before_keyframe, d.poses
-        );
+    for line in report.lines() {
+        println!("{line}");
     }
-    println!(
-        "{} pictures solved, {:.1} ms median from a unit's arrival to its pose",
-        report.pictures, report.solve_ms_p50
-    );
     Ok(())
 }

@@ -78,6 +78,36 @@ struct Pipeline {
 /// Tello's are a second long).
 const STANDBY_UNITS: usize = 120;
 
+impl WorkerReport {
+    /// One line per drone served, and one for the whole.
+    pub fn lines(&self) -> Vec<String> {
+        let mut out: Vec<String> = self
+            .served
+            .iter()
+            .map(|d| {
+                format!(
+                    "{}: taken {} times, {} units ({} before a keyframe), {} poses",
+                    d.drone, d.taken, d.units, d.before_keyframe, d.poses
+                )
+            })
+            .collect();
+        out.push(format!(
+            "{} pictures solved, {:.1} ms median from a unit's arrival to its pose",
+            self.pictures, self.solve_ms_p50
+        ));
+        out
+    }
+}
+
+/// A worker's name when none is given: the host's name and the process id, unique on a lab's
+/// network.
+pub fn default_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "worker".into());
+    format!("{host}-{}", std::process::id())
+}
+
 /// One drone being served or stood by for.
 struct Served {
     video: ros2_client::Subscription<msg::CompressedVideo>,
