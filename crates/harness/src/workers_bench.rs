@@ -30,9 +30,10 @@ pub struct WorkersBench {
 pub struct WorkersBenchRow {
     /// `in-process` or `N workers over ROS 2`.
     pub path: String,
-    /// Median pose age over every drone's poses, from the picture's arrival, ms.
+    /// Pose age from the picture's arrival, ms: the median over the drones of each drone's
+    /// median.
     pub pose_age_ms_p50: f64,
-    /// Its 90th percentile, ms.
+    /// The median over the drones of each drone's 90th percentile, ms.
     pub pose_age_ms_p90: f64,
     /// Poses a second per drone (mean).
     pub poses_per_s: f64,
