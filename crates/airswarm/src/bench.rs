@@ -147,7 +147,9 @@ async fn workers(a: WorkersBenchArgs) -> Result<()> {
         demo,
         workers: a.workers,
         threads: a.threads,
-        dds: a.lease.setup(&a.dds),
+        dds: a
+            .lease
+            .setup(&a.dds.domain(ros::security::STATION_ENCLAVE)?),
     };
     let rows = harness::workers_bench::run(&o, &mut |l| eprintln!("{l}")).await?;
     print!("{}", harness::workers_bench::table(&rows));

@@ -104,6 +104,7 @@ pub struct DemoArgs {
 
 pub async fn run(args: DemoArgs) -> Result<()> {
     let letters = swarm::letters::parse(&args.letters)?;
+    let domain = args.ros.domain(&args.workers)?;
     std::fs::create_dir_all(&args.report)
         .with_context(|| format!("creating {}", args.report.display()))?;
     let how = match (&args.map, args.mapper.as_deref()) {
@@ -125,7 +126,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         let video = over_link(args.video, &args);
         let latency = args.video_latency_ms;
         let mut v = DemoVision::new(&m, video, latency, args.estimator, &link);
-        v.workers = args.workers.remote(&args.ros.dds);
+        v.workers = args.workers.remote(&domain);
         vision = Some(v);
         survey = s.map(serde_json::to_value).transpose()?;
     }
@@ -151,7 +152,7 @@ pub async fn run(args: DemoArgs) -> Result<()> {
         vision,
         report: args.report.clone(),
         dashboard: args.dashboard.setup(),
-        ros: args.ros.setup(),
+        ros: args.ros.setup(&domain),
     };
     let summary = harness::demo::run(&opts, survey, &mut |l| println!("{l}")).await?;
     print!("{}", summary.tables());

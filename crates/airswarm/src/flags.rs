@@ -103,6 +103,43 @@ pub struct DdsArgs {
     /// non-loopback interface.
     #[arg(long = "ros-interface")]
     pub ros_interfaces: Vec<String>,
+    /// Secure DDS with this SROS2 keystore (`ros keystore create`, or `ros2 security
+    /// create_keystore`): only participants with its certificates see or fly the swarm.
+    /// Without it, `ROS_SECURITY_ENABLE`, `ROS_SECURITY_KEYSTORE` and `ROS_SECURITY_STRATEGY`
+    /// are honoured as rcl honours them.
+    #[arg(long, value_name = "DIR")]
+    pub ros_keystore: Option<PathBuf>,
+    /// The keystore's enclave to use (default: /airswarm/station for run and demo,
+    /// /airswarm/worker for worker, /airswarm/mapper for slam); `ROS_SECURITY_ENCLAVE_OVERRIDE`
+    /// wins, as in rcl.
+    #[arg(long, value_name = "NAME")]
+    pub ros_enclave: Option<String>,
+}
+
+impl DdsArgs {
+    /// The domain these flags and rcl's variables ask for, its enclave checked; an enclave
+    /// that cannot be used is an error, never an open domain (rcl's permissive strategy, which
+    /// runs open, says so here).
+    pub fn domain(&self, default_enclave: &str) -> Result<ros::Domain> {
+        let args = ros::security::SecurityArgs {
+            keystore: self.ros_keystore.clone(),
+            enclave: self.ros_enclave.clone(),
+        };
+        let env = ros::security::SecurityEnv::from_process();
+        let enclave = match ros::security::resolve(&args, &env, default_enclave)? {
+            ros::security::Secured::Open => None,
+            ros::security::Secured::Enclave(e) => Some(e),
+            ros::security::Secured::PermissiveOpen(why) => {
+                eprintln!("warning: ROS_SECURITY_ENABLE=true but the domain is OPEN (ROS_SECURITY_STRATEGY is not Enforce): {why}");
+                None
+            }
+        };
+        Ok(ros::Domain {
+            id: self.ros_domain,
+            interfaces: (!self.ros_interfaces.is_empty()).then(|| self.ros_interfaces.clone()),
+            enclave,
+        })
+    }
 }
 
 /// Where relocalization runs (`run` and `demo --vision`).
@@ -123,11 +160,10 @@ pub struct LeaseArgs {
 }
 
 impl LeaseArgs {
-    /// The workers' DDS setup on `dds`'s domain and interfaces.
-    pub fn setup(&self, dds: &DdsArgs) -> livereloc::DdsSetup {
+    /// The workers' DDS setup on `domain`.
+    pub fn setup(&self, domain: &ros::Domain) -> livereloc::DdsSetup {
         livereloc::DdsSetup {
-            domain_id: dds.ros_domain,
-            interfaces: (!dds.ros_interfaces.is_empty()).then(|| dds.ros_interfaces.clone()),
+            domain: domain.clone(),
             lease: std::time::Duration::from_millis(self.lease_ms),
         }
     }
@@ -147,8 +183,8 @@ pub struct WorkersArgs {
 
 impl WorkersArgs {
     /// The workers' domain, when relocalizing on them.
-    pub fn remote(&self, dds: &DdsArgs) -> Option<livereloc::DdsSetup> {
-        (self.workers == Workers::Ros).then(|| self.lease.setup(dds))
+    pub fn remote(&self, domain: &ros::Domain) -> Option<livereloc::DdsSetup> {
+        (self.workers == Workers::Ros).then(|| self.lease.setup(domain))
     }
 }
 
@@ -174,12 +210,21 @@ pub struct RosArgs {
 }
 
 impl RosArgs {
-    /// The station's ROS setup these flags ask for.
-    pub fn setup(&self) -> station::ros::RosSetup {
+    /// The station's domain, for `--ros` and `workers`: secured only when DDS is used, so a
+    /// flight without DDS does not read a keystore.
+    pub fn domain(&self, workers: &WorkersArgs) -> Result<ros::Domain> {
+        if self.ros || workers.workers == Workers::Ros {
+            self.dds.domain(ros::security::STATION_ENCLAVE)
+        } else {
+            Ok(ros::Domain::default())
+        }
+    }
+
+    /// The station's ROS setup these flags ask for, on `domain`.
+    pub fn setup(&self, domain: &ros::Domain) -> station::ros::RosSetup {
         station::ros::RosSetup {
             dds: self.ros,
-            domain_id: self.dds.ros_domain,
-            interfaces: self.dds.ros_interfaces.clone(),
+            domain: domain.clone(),
             services: self.ros_services,
             fragment_bytes: self.ros_fragment_bytes,
             record: self.record.clone(),

@@ -18,6 +18,7 @@ mod resilience;
 mod run;
 mod simulate;
 mod slam;
+mod sros2;
 mod video;
 mod worker;
 
@@ -85,10 +86,41 @@ enum Cmd {
     Calibrate(calibrate::CalibrateArgs),
     /// Relocalize drones' video for a station on another host, over ROS 2 (`run --workers ros`).
     Worker(worker::WorkerArgs),
+    /// ROS 2 tools: SROS2 keystores for `--ros-keystore`.
+    Ros(sros2::RosArgs),
+}
+
+/// `AIRSWARM_LOG=debug` (or `trace`, `info`, `warn`): the libraries' log lines (RustDDS's
+/// discovery and security handshakes among them) on stderr, for diagnosing a peer.
+struct StderrLog;
+
+impl log::Log for StderrLog {
+    fn enabled(&self, _: &log::Metadata) -> bool {
+        true
+    }
+    fn log(&self, r: &log::Record) {
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        eprintln!("{t:.6} [{} {}] {}", r.level(), r.target(), r.args());
+    }
+    fn flush(&self) {}
+}
+
+fn init_log() {
+    let Ok(level) = std::env::var("AIRSWARM_LOG") else {
+        return;
+    };
+    if let Ok(level) = level.parse::<log::LevelFilter>() {
+        if log::set_logger(&StderrLog).is_ok() {
+            log::set_max_level(level);
+        }
+    }
 }
 
 #[tokio::main(worker_threads = 2)]
 async fn main() {
+    init_log();
     if let Err(e) = run(Cli::parse()).await {
         eprintln!("error: {e:#}");
         std::process::exit(1);
@@ -114,5 +146,6 @@ async fn run(cli: Cli) -> Result<()> {
         Cmd::Calibrate(args) => calibrate::run(args),
         Cmd::Bridge(args) => bridge::run(args).await,
         Cmd::Worker(args) => worker::run(args).await,
+        Cmd::Ros(args) => sros2::run(args),
     }
 }

@@ -52,19 +52,20 @@ pub struct RunArgs {
 
 pub async fn run(args: RunArgs) -> Result<()> {
     let cfg = config::SwarmConfig::load(&args.config)?;
+    let domain = args.ros.domain(&args.workers)?;
     let opts = station::StationOptions {
         poses: station::PoseInputs {
             truth: args.truth,
             tracker: args.pose_listen,
             map: args.map.clone(),
             estimator: args.estimator,
-            workers: args.workers.remote(&args.ros.dds),
+            workers: args.workers.remote(&domain),
             truth_view: args.truth_view,
         },
         video: args.video,
         camera: args.camera.clone(),
         speed_m_s: args.speed_m_s,
-        ros: args.ros.setup(),
+        ros: args.ros.setup(&domain),
         dashboard: args.dashboard.setup(),
     };
     let mut say = |line: String| println!("{line}");

@@ -75,14 +75,17 @@ pub struct SlamArgs {
 
 impl SlamArgs {
     /// The session these flags ask for.
-    fn options(&self) -> mapping::session::SessionOptions {
+    fn options(&self) -> Result<mapping::session::SessionOptions> {
         let mut o = mapping::session::SessionOptions::new(&self.out, &self.trajectory);
         o.sequence = self.sequence.options();
         o.scale = self.scale;
         o.scale_between = self.scale_between;
+        let domain = match self.ros {
+            true => self.dds.domain(ros::security::MAPPER_ENCLAVE)?,
+            false => ros::Domain::default(),
+        };
         o.live = self.ros.then(|| mapping::session::LiveOptions {
-            domain: self.dds.ros_domain,
-            interfaces: self.dds.ros_interfaces.clone(),
+            domain,
             queue: self.ros_queue,
             wait_s: self.ros_wait_s,
             duration_s: self.duration_s,
@@ -96,12 +99,12 @@ impl SlamArgs {
         o.sequential = self.sequential;
         o.camera_frame = self.camera_frame;
         o.extend = self.extend.clone();
-        o
+        Ok(o)
     }
 }
 
 pub fn run(args: SlamArgs) -> Result<()> {
-    let summary = mapping::session::run(&args.options(), &crate::progress::Bar::new("slam"))?;
+    let summary = mapping::session::run(&args.options()?, &crate::progress::Bar::new("slam"))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

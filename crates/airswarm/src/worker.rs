@@ -50,7 +50,9 @@ pub async fn run(args: WorkerArgs) -> Result<()> {
         map: args.map.clone(),
         camera,
         estimator: args.estimator,
-        dds: args.lease.setup(&args.dds),
+        dds: args
+            .lease
+            .setup(&args.dds.domain(ros::security::WORKER_ENCLAVE)?),
     };
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();

@@ -255,9 +255,9 @@ pub async fn run(
                 let decoding = video::receiver::Decoding::Relay;
                 let receivers = station::vision::open_receivers(cfg, decoding).await?;
                 say(format!(
-                    "relaying {} drones' video to relocalization workers on ROS 2 domain {}",
+                    "relaying {} drones' video to relocalization workers on ROS 2 {}",
                     receivers.len(),
-                    dds.domain_id
+                    dds.domain.describe()
                 ));
                 station::vision::VisionRig::remote(&receivers, feed, true, o)?
             }

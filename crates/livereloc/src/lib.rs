@@ -21,10 +21,8 @@ pub use live::{Fix, LiveError, LiveReloc};
 /// How a worker or the station's dispatcher joins ROS 2.
 #[derive(Debug, Clone)]
 pub struct DdsSetup {
-    /// The DDS domain (`ROS_DOMAIN_ID`).
-    pub domain_id: u16,
-    /// Network interfaces DDS uses (names, `lo` allowed); `None`: every non-loopback one.
-    pub interfaces: Option<Vec<String>>,
+    /// The DDS domain, its interfaces and security.
+    pub domain: ros::Domain,
     /// The participant lease this process announces: a peer that hears nothing from it for
     /// this long takes it as gone (DDS's participant liveliness).
     pub lease: std::time::Duration,
@@ -33,8 +31,7 @@ pub struct DdsSetup {
 impl Default for DdsSetup {
     fn default() -> Self {
         DdsSetup {
-            domain_id: 0,
-            interfaces: None,
+            domain: ros::Domain::default(),
             lease: std::time::Duration::from_millis(400),
         }
     }
@@ -81,12 +78,7 @@ pub(crate) fn dds(e: impl std::fmt::Debug) -> WorkerError {
 /// Joins the domain as `node_name`, with this process's participant lease set first.
 pub(crate) fn join(setup: &DdsSetup, node_name: &str) -> Result<ros2_client::Node, WorkerError> {
     ros2_client::rustdds::set_participant_lease(Some(setup.lease));
-    Ok(ros::join(
-        setup.domain_id,
-        &setup.interfaces,
-        Some(16000),
-        node_name,
-    )?)
+    Ok(ros::join(&setup.domain, Some(16000), node_name)?)
 }
 
 /// A topic of message type `M` named `name` (absolute).

@@ -40,10 +40,8 @@ impl SessionProgress for Quiet {
 /// Live ROS 2 topics as the input, and when the session ends.
 #[derive(Debug, Clone)]
 pub struct LiveOptions {
-    /// The ROS domain.
-    pub domain: u16,
-    /// Network interfaces DDS uses (empty: every non-loopback one).
-    pub interfaces: Vec<String>,
+    /// The ROS domain, its interfaces and security.
+    pub domain: ros::Domain,
     /// Pairs kept waiting while the SLAM is busy; a pair finding them taken is dropped.
     pub queue: usize,
     /// How long to wait for the cameras' first camera_info and pictures.
@@ -57,8 +55,7 @@ pub struct LiveOptions {
 impl Default for LiveOptions {
     fn default() -> Self {
         LiveOptions {
-            domain: 0,
-            interfaces: Vec::new(),
+            domain: ros::Domain::default(),
             queue: bag::live::DEFAULT_QUEUE,
             wait_s: 30.0,
             duration_s: None,
@@ -144,21 +141,17 @@ fn start_live(
     let (topics, imu) = bag::live::topics_for(&choice).map_err(MappingError::msg)?;
     let (live, rx) = bag::live::Live::new(topics.clone(), Some(imu.clone()), choice, l.queue);
     let subscriptions = bag::live::subscriptions(&topics, Some(&imu));
-    let options = ros::listen::ListenOptions {
-        domain_id: l.domain,
-        interfaces: (!l.interfaces.is_empty()).then(|| l.interfaces.clone()),
-    };
     let hearer = live.clone();
     let listener = ros::listen::Listener::start(
-        &options,
+        &l.domain,
         &subscriptions,
         Box::new(move |topic, data| hearer.hear(topic, data)),
     )
     .context("joining ROS 2")?;
     let names: Vec<&str> = subscriptions.iter().map(|(t, _)| t.as_str()).collect();
     progress.note(format!(
-        "ROS 2 domain {}: waiting for {}",
-        l.domain,
+        "ROS 2 {}: waiting for {}",
+        l.domain.describe(),
         names.join(", ")
     ));
     let stop = ctrl_c_flag();

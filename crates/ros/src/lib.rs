@@ -17,6 +17,7 @@ pub mod record;
 pub mod schema;
 /// The station's camera_info, for a recording written as `run --record` writes one.
 pub use topics::camera_info;
+pub mod security;
 mod services;
 mod topics;
 
@@ -45,6 +46,9 @@ pub enum RosError {
     /// The recording failed.
     #[error(transparent)]
     Record(#[from] record::RecordError),
+    /// DDS Security refused the enclave.
+    #[error("DDS Security: {0}")]
+    Security(String),
 }
 
 /// How services are carried over DDS: ROS 2's RMW implementations disagree.
@@ -73,10 +77,8 @@ impl std::str::FromStr for ServiceMapping {
 /// How the ROS 2 interface runs.
 #[derive(Clone)]
 pub struct RosOptions {
-    /// The DDS domain (`ROS_DOMAIN_ID`).
-    pub domain_id: u16,
-    /// Network interfaces DDS uses (names, `lo` allowed); `None`: every non-loopback one.
-    pub interfaces: Option<Vec<String>>,
+    /// The DDS domain, its interfaces and security.
+    pub domain: Domain,
     /// Join ROS 2 over DDS; without it only the recording is written.
     pub dds: bool,
     /// How services are carried, to match the peers' RMW.
@@ -95,8 +97,7 @@ pub struct RosOptions {
 impl Default for RosOptions {
     fn default() -> Self {
         RosOptions {
-            domain_id: 0,
-            interfaces: None,
+            domain: Domain::default(),
             dds: true,
             services: ServiceMapping::Cyclone,
             fragment_bytes: 16000,
@@ -167,23 +168,63 @@ pub(crate) fn create(e: impl std::fmt::Debug) -> RosError {
     RosError::Create(format!("{e:?}"))
 }
 
-/// Joins domain `domain_id` as node `/name` on `interfaces` (`None`: every non-loopback one;
-/// an interface this host lacks is refused). With `fragment_bytes`, the process's writers
-/// created afterwards fragment samples above that size (RustDDS's settings are process-wide).
+/// Where a participant joins: the DDS domain, the network interfaces, and the SROS2 enclave
+/// that secures it (none: an open domain).
+#[derive(Debug, Clone, Default)]
+pub struct Domain {
+    /// The DDS domain (`ROS_DOMAIN_ID`).
+    pub id: u16,
+    /// Network interfaces DDS uses (names, `lo` allowed); `None`: every non-loopback one.
+    pub interfaces: Option<Vec<String>>,
+    /// DDS Security with this enclave's identity and permissions (`security::resolve`).
+    pub enclave: Option<security::Enclave>,
+}
+
+impl Domain {
+    /// `domain 3 over lo, secured as /airswarm/station`, for the start-up line.
+    pub fn describe(&self) -> String {
+        let mut s = format!("domain {}", self.id);
+        if let Some(i) = &self.interfaces {
+            s += &format!(" over {}", i.join(", "));
+        }
+        match &self.enclave {
+            Some(e) => s += &format!(", secured as {} (SROS2)", e.name),
+            None => s += ", open (no DDS Security)",
+        }
+        s
+    }
+}
+
+/// Joins `domain` as node `/name` (an interface this host lacks is refused; with an enclave,
+/// DDS Security's builtin plugins authenticate, check permissions and encrypt as its
+/// governance says). With `fragment_bytes`, the process's writers created afterwards fragment
+/// samples above that size (RustDDS's settings are process-wide).
 pub fn join(
-    domain_id: u16,
-    interfaces: &Option<Vec<String>>,
+    domain: &Domain,
     fragment_bytes: Option<usize>,
     name: &str,
 ) -> Result<ros2_client::Node, RosError> {
-    if let Some(names) = interfaces {
+    if let Some(names) = &domain.interfaces {
         check_interfaces(names)?;
     }
-    ros2_client::rustdds::set_only_interfaces(interfaces.clone());
+    ros2_client::rustdds::set_only_interfaces(domain.interfaces.clone());
     if let Some(bytes) = fragment_bytes {
         ros2_client::rustdds::set_fragment_size(bytes);
     }
-    let participant = ros2_client::rustdds::DomainParticipant::new(domain_id).map_err(create)?;
+    let mut builder = ros2_client::rustdds::DomainParticipantBuilder::new(domain.id);
+    if let Some(e) = &domain.enclave {
+        // sros2 writes unencrypted keys: no password.
+        builder = builder.builtin_security(
+            ros2_client::rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+                &e.dir,
+                String::new(),
+            ),
+        );
+    }
+    let participant = builder.build().map_err(|e| match &domain.enclave {
+        Some(enclave) => RosError::Security(format!("enclave {}: {e:?}", enclave.name)),
+        None => create(e),
+    })?;
     let context = Context::from_domain_participant(participant).map_err(create)?;
     context
         .new_node(
@@ -274,12 +315,7 @@ impl RosInterface {
         let mut node = None;
         if options.dds {
             let fragment = Some(options.fragment_bytes);
-            node = Some(join(
-                options.domain_id,
-                &options.interfaces,
-                fragment,
-                "airswarm",
-            )?);
+            node = Some(join(&options.domain, fragment, "airswarm")?);
         }
         let counts = Arc::new(Mutex::new(RosCounts::default()));
         let mut outlets = topics::Outlets::new(

@@ -15,15 +15,6 @@ use std::time::Duration;
 
 pub use bag::live::Carries;
 
-/// Where to listen.
-#[derive(Debug, Clone, Default)]
-pub struct ListenOptions {
-    /// The DDS domain (`ROS_DOMAIN_ID`).
-    pub domain_id: u16,
-    /// Network interfaces DDS uses; `None`: every non-loopback one.
-    pub interfaces: Option<Vec<String>>,
-}
-
 /// Hears one message: its topic and CDR bytes (with the encapsulation header).
 pub type OnMessage = Box<dyn FnMut(&str, Vec<u8>) + Send>;
 
@@ -85,26 +76,21 @@ impl Listener {
     /// Joins the domain and subscribes to `topics`; every message goes to `on_message`, on the
     /// listener's thread (keep it quick).
     pub fn start(
-        options: &ListenOptions,
+        domain: &crate::Domain,
         topics: &[(String, Carries)],
         on_message: OnMessage,
     ) -> Result<Listener, RosError> {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let (started_tx, started_rx) = std::sync::mpsc::channel();
-        let options = options.clone();
+        let domain = domain.clone();
         let topics = topics.to_vec();
         // DDS entities and their streams are not Send: all of them live on this thread.
         let thread = std::thread::Builder::new()
             .name("ros2-listen".into())
             .spawn(move || {
                 let setup = || -> Result<_, RosError> {
-                    let mut node = crate::join(
-                        options.domain_id,
-                        &options.interfaces,
-                        None,
-                        "airswarm_mapper",
-                    )?;
+                    let mut node = crate::join(&domain, None, "airswarm_mapper")?;
                     let heard: Heard = Arc::new(std::sync::Mutex::new(on_message));
                     let mut work = Vec::new();
                     for (topic, carries) in &topics {

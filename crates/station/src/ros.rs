@@ -11,10 +11,8 @@ use std::sync::Arc;
 pub struct RosSetup {
     /// Expose every drone on ROS 2 under `/<name>/` (DDS on the wire).
     pub dds: bool,
-    /// The ROS domain (`ROS_DOMAIN_ID`).
-    pub domain_id: u16,
-    /// Network interfaces DDS may use; empty: every non-loopback interface.
-    pub interfaces: Vec<String>,
+    /// The ROS domain, its interfaces and security.
+    pub domain: ros::Domain,
     /// How services travel on DDS (which RMW's convention).
     pub services: ros::ServiceMapping,
     /// Payload bytes per DDS fragment.
@@ -27,8 +25,7 @@ impl Default for RosSetup {
     fn default() -> Self {
         RosSetup {
             dds: false,
-            domain_id: 0,
-            interfaces: Vec::new(),
+            domain: ros::Domain::default(),
             services: ros::ServiceMapping::Cyclone,
             fragment_bytes: 16000,
             record: None,
@@ -64,8 +61,7 @@ impl RosSession {
             .collect::<Vec<_>>()
             .join(", ");
         let options = ros::RosOptions {
-            domain_id: setup.domain_id,
-            interfaces: (!setup.interfaces.is_empty()).then(|| setup.interfaces.clone()),
+            domain: setup.domain.clone(),
             dds: setup.dds,
             services: setup.services,
             fragment_bytes: setup.fragment_bytes,
@@ -75,15 +71,7 @@ impl RosSession {
         let interface =
             ros::RosInterface::start(flight, drones, options, tokio::runtime::Handle::current())?;
         if setup.dds {
-            let on = if setup.interfaces.is_empty() {
-                String::new()
-            } else {
-                format!(" over {}", setup.interfaces.join(", "))
-            };
-            say(format!(
-                "ROS 2 on domain {}{on}: {listing}",
-                setup.domain_id
-            ));
+            say(format!("ROS 2 on {}: {listing}", setup.domain.describe()));
         }
         if let Some(path) = &setup.record {
             say(format!("recording {listing} to {}", path.display()));

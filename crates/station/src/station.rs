@@ -167,9 +167,9 @@ impl Station {
                         let o =
                             livereloc::dispatch::DispatchOptions::for_map_file(map, dds.clone())?;
                         say(format!(
-                            "relaying {} drones' video to relocalization workers on ROS 2 domain {} (map {})",
+                            "relaying {} drones' video to relocalization workers on ROS 2 {} (map {})",
                             receivers.len(),
-                            dds.domain_id,
+                            dds.domain.describe(),
                             map.display()
                         ));
                         VisionRig::remote(&receivers, &feed, false, o)?
