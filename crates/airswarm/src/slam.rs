@@ -80,17 +80,15 @@ impl SlamArgs {
         o.sequence = self.sequence.options();
         o.scale = self.scale;
         o.scale_between = self.scale_between;
-        let domain = match self.ros {
-            true => self.dds.domain(ros::security::MAPPER_ENCLAVE)?,
-            false => ros::Domain::default(),
-        };
-        o.live = self.ros.then(|| mapping::session::LiveOptions {
-            domain,
-            queue: self.ros_queue,
-            wait_s: self.ros_wait_s,
-            duration_s: self.duration_s,
-            idle_s: self.idle_s,
-        });
+        if self.ros {
+            o.live = Some(mapping::session::LiveOptions {
+                domain: self.dds.domain(ros::security::MAPPER_ENCLAVE)?,
+                queue: self.ros_queue,
+                wait_s: self.ros_wait_s,
+                duration_s: self.duration_s,
+                idle_s: self.idle_s,
+            });
+        }
         o.keyframes = self.keyframes.clone();
         o.svg = self.svg.clone();
         o.features = self.features;

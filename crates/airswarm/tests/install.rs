@@ -182,6 +182,9 @@ fn every_system_library_crate_has_its_packages() {
         // These compile the C library they carry (MCAP's zstd and lz4 chunks): no package.
         "zstd-sys",
         "lz4-sys",
+        // PKCS#11 bindings (RustDDS's security, for keys in an HSM): the module is loaded at
+        // run time if one is named, nothing is linked.
+        "cryptoki-sys",
     ];
     let covered: BTreeSet<String> = packages()
         .into_iter()

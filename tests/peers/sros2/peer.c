@@ -4,7 +4,9 @@
  *
  *   peer [--enclave DIR] [--iface IF] [--domain N] MODE ARG SECONDS [VX]
  *     topics  -        SECONDS     the ROS topics (rt/...) it discovers
- *     listen  NS       SECONDS     /NS/pose: samples read, the last z
+ *     listen  NS       SECONDS     /NS/pose: samples read, the last z, the age of each on
+ *                                  arrival (now - header.stamp, same host) p50 and p90
+ *     image   NS       SECONDS     /NS/image_raw (sensor-data QoS): pictures and MB received
  *     drive   NS       SECONDS VX  /NS/cmd_vel at 20 Hz (linear.x = VX), then a zero twist
  *     call    SERVICE  SECONDS     a std_srvs/Trigger call (/d1/takeoff, /all/emergency)
  *
@@ -22,6 +24,23 @@ static double now_s(void) {
   struct timespec t;
   clock_gettime(CLOCK_MONOTONIC, &t);
   return t.tv_sec + t.tv_nsec * 1e-9;
+}
+
+static double wall_s(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_REALTIME, &t);
+  return t.tv_sec + t.tv_nsec * 1e-9;
+}
+
+static int cmp_double(const void *a, const void *b) {
+  double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+
+static double pct(double *v, long n, double p) {
+  if (n == 0) return -1;
+  qsort(v, (size_t)n, sizeof *v, cmp_double);
+  return v[(long)(p * (double)(n - 1) + 0.5)];
 }
 
 static dds_qos_t *ros_qos(void) {
@@ -120,23 +139,65 @@ int main(int argc, char **argv) {
       printf("{\"reader\":\"refused: %s\"}\n", dds_strretcode(r));
       return 0;
     }
-    long count = 0;
-    double z = 0, first = -1;
+    long count = 0, cap = 1 << 16;
+    double z = 0, first = -1, *age_ms = malloc(sizeof(double) * (size_t)cap);
+    /* A waitset, so each pose's arrival is timed when it comes, not at a polling tick. */
+    dds_entity_t ws = dds_create_waitset(dp);
+    dds_entity_t cond = dds_create_readcondition(r, DDS_ANY_STATE);
+    dds_waitset_attach(ws, cond, 0);
     while (now_s() < end) {
+      dds_waitset_wait(ws, NULL, 0, DDS_MSECS(100));
       void *buf[16] = {NULL};
       dds_sample_info_t info[16];
       int got = dds_take(r, buf, info, 16, 16);
+      double at = wall_s();
       for (int k = 0; k < got; k++) {
         if (!info[k].valid_data) continue;
         geometry_msgs_msg_dds__PoseStamped_ *p = buf[k];
         if (first < 0) first = seconds - (end - now_s());
         z = p->pose.position.z;
+        if (count < cap) age_ms[count] = (at - (p->header.stamp.sec + p->header.stamp.nanosec * 1e-9)) * 1e3;
         count++;
       }
       if (got > 0) dds_return_loan(r, buf, got);
-      dds_sleepfor(DDS_MSECS(10));
     }
-    printf("{\"reader\":\"ok\",\"poses\":%ld,\"z\":%.4f,\"first_s\":%.3f}\n", count, z, first);
+    long n = count < cap ? count : cap;
+    double p90 = pct(age_ms, n, 0.9), p50 = pct(age_ms, n, 0.5);
+    printf("{\"reader\":\"ok\",\"poses\":%ld,\"z\":%.4f,\"first_s\":%.3f,\"age_ms_p50\":%.3f,\"age_ms_p90\":%.3f}\n",
+           count, z, first, p50, p90);
+  } else if (!strcmp(mode, "image")) {
+    char name[256];
+    snprintf(name, sizeof name, "rt/%s/image_raw", arg);
+    dds_qos_t *sensor = dds_create_qos();
+    dds_qset_reliability(sensor, DDS_RELIABILITY_BEST_EFFORT, 0);
+    dds_qset_history(sensor, DDS_HISTORY_KEEP_LAST, 5);
+    dds_data_representation_id_t cdr = DDS_DATA_REPRESENTATION_XCDR1;
+    dds_qset_data_representation(sensor, 1, &cdr);
+    dds_entity_t t = dds_create_topic(dp, &sensor_msgs_msg_dds__Image__desc, name, sensor, NULL);
+    dds_entity_t r = t < 0 ? t : dds_create_reader(dp, t, sensor, NULL);
+    if (r < 0) {
+      printf("{\"reader\":\"refused: %s\"}\n", dds_strretcode(r));
+      return 0;
+    }
+    long pictures = 0;
+    double bytes = 0, first = -1, last = 0;
+    while (now_s() < end) {
+      void *buf[4] = {NULL};
+      dds_sample_info_t info[4];
+      int got = dds_take(r, buf, info, 4, 4);
+      for (int k = 0; k < got; k++) {
+        if (!info[k].valid_data) continue;
+        sensor_msgs_msg_dds__Image_ *im = buf[k];
+        last = now_s();
+        if (first < 0) first = last;
+        else { pictures++; bytes += im->data._length; }
+      }
+      if (got > 0) dds_return_loan(r, buf, got);
+      dds_sleepfor(DDS_MSECS(2));
+    }
+    double span = last - first;
+    printf("{\"reader\":\"ok\",\"pictures\":%ld,\"per_s\":%.2f,\"mb_s\":%.2f}\n", pictures,
+           span > 0 ? pictures / span : 0, span > 0 ? bytes / span / 1e6 : 0);
   } else if (!strcmp(mode, "drive")) {
     char name[256];
     snprintf(name, sizeof name, "rt/%s/cmd_vel", arg);
