@@ -124,6 +124,11 @@ fn only_the_keystore_s_enclaves_see_the_swarm_and_only_an_operator_flies_it() {
     keystore(&["enclave", ks_s, "/airswarm/station"]);
     keystore(&["enclave", ks_s, "/lab/pilot"]);
     keystore(&["enclave", ks_s, "/lab/viewer", "--role", "observer"]);
+    // DDS Security derives a participant's GUID from its certificate's subject, and the lower
+    // GUID starts the handshake: /lab/p1's sorts above the station's, /lab/p2's below, so
+    // each side starts it once (Cyclone's trace says so: validate_remote_identity 4, then 3).
+    keystore(&["enclave", ks_s, "/lab/p1"]);
+    keystore(&["enclave", ks_s, "/lab/p2"]);
     // Another lab's keystore: a valid enclave, from a CA the station does not trust.
     keystore(&["create", other_s]);
     keystore(&["enclave", other_s, "/lab/pilot"]);
@@ -163,6 +168,11 @@ fn only_the_keystore_s_enclaves_see_the_swarm_and_only_an_operator_flies_it() {
         "{seen:?}"
     );
 
+    for starter in ["p1", "p2"] {
+        let e = ks.join("enclaves/lab").join(starter);
+        let r = peer(&net, &a, &exe, Some(&e), &["listen", "d1", "5"]);
+        assert!(f(&r["poses"]) > 20.0, "/lab/{starter} reads poses: {r}");
+    }
     // The pilot authenticates, reads poses through the encrypted topic and takes off.
     let r = peer(&net, &a, &exe, Some(&pilot), &["listen", "d1", "6"]);
     assert!(f(&r["poses"]) > 20.0, "pilot reads poses: {r}");

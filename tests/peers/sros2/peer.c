@@ -7,6 +7,7 @@
  *     listen  NS       SECONDS     /NS/pose: samples read, the last z, the age of each on
  *                                  arrival (now - header.stamp, same host) p50 and p90
  *     image   NS       SECONDS     /NS/image_raw (sensor-data QoS): pictures and MB received
+ *                                  per second, and their ages on arrival (p50, p90)
  *     drive   NS       SECONDS VX  /NS/cmd_vel at 20 Hz (linear.x = VX), then a zero twist
  *     call    SERVICE  SECONDS     a std_srvs/Trigger call (/d1/takeoff, /all/emergency)
  *
@@ -179,8 +180,8 @@ int main(int argc, char **argv) {
       printf("{\"reader\":\"refused: %s\"}\n", dds_strretcode(r));
       return 0;
     }
-    long pictures = 0;
-    double bytes = 0, first = -1, last = 0;
+    long pictures = 0, cap = 1 << 14;
+    double bytes = 0, first = -1, last = 0, *age_ms = malloc(sizeof(double) * (size_t)cap);
     while (now_s() < end) {
       void *buf[4] = {NULL};
       dds_sample_info_t info[4];
@@ -190,14 +191,20 @@ int main(int argc, char **argv) {
         sensor_msgs_msg_dds__Image_ *im = buf[k];
         last = now_s();
         if (first < 0) first = last;
-        else { pictures++; bytes += im->data._length; }
+        else {
+          if (pictures < cap) age_ms[pictures] = (wall_s() - (im->header.stamp.sec + im->header.stamp.nanosec * 1e-9)) * 1e3;
+          pictures++;
+          bytes += im->data._length;
+        }
       }
       if (got > 0) dds_return_loan(r, buf, got);
       dds_sleepfor(DDS_MSECS(2));
     }
     double span = last - first;
-    printf("{\"reader\":\"ok\",\"pictures\":%ld,\"per_s\":%.2f,\"mb_s\":%.2f}\n", pictures,
-           span > 0 ? pictures / span : 0, span > 0 ? bytes / span / 1e6 : 0);
+    long n = pictures < cap ? pictures : cap;
+    double p90 = pct(age_ms, n, 0.9), p50 = pct(age_ms, n, 0.5);
+    printf("{\"reader\":\"ok\",\"pictures\":%ld,\"per_s\":%.2f,\"mb_s\":%.2f,\"age_ms_p50\":%.2f,\"age_ms_p90\":%.2f}\n",
+           pictures, span > 0 ? pictures / span : 0, span > 0 ? bytes / span / 1e6 : 0, p50, p90);
   } else if (!strcmp(mode, "drive")) {
     char name[256];
     snprintf(name, sizeof name, "rt/%s/cmd_vel", arg);
