@@ -87,7 +87,7 @@ enum Cmd {
     /// Relocalize drones' video for a station on another host, over ROS 2 (`run --workers ros`).
     Worker(worker::WorkerArgs),
     /// ROS 2 tools: SROS2 keystores for `--ros-keystore`.
-    Ros(sros2::RosArgs),
+    Ros(sros2::RosToolArgs),
 }
 
 /// `AIRSWARM_LOG=debug` (or `trace`, `info`, `warn`): the libraries' log lines (RustDDS's

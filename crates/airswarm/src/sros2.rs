@@ -5,7 +5,7 @@ use clap::{Args, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
-pub struct RosArgs {
+pub struct RosToolArgs {
     #[command(subcommand)]
     command: RosCmd,
 }
@@ -51,7 +51,7 @@ fn domain_or_env(d: Option<u16>) -> Result<u16> {
     }
 }
 
-pub fn run(args: RosArgs) -> Result<()> {
+pub fn run(args: RosToolArgs) -> Result<()> {
     let RosCmd::Keystore(cmd) = args.command;
     match cmd {
         KeystoreCmd::Create { dir, ros_domain } => {

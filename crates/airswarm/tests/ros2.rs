@@ -140,7 +140,7 @@ fn cyclone_dds_reads_every_topic_calls_services_and_flies_the_drone_then_mcap_re
     let (mut run, seen) = start_reading(run, "d1: video on");
     assert!(
         seen.iter()
-            .any(|l| l.starts_with("ROS 2 on domain 0 over lo: /tello1")),
+            .any(|l| l.starts_with("ROS 2 on domain 0 over lo, open (no DDS Security): /tello1")),
         "{seen:?}"
     );
 

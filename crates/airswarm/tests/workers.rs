@@ -252,9 +252,11 @@ fn a_slow_worker_loses_drones_to_the_other() {
 
 /// `airswarm run --video --map --workers ros`, as a lab runs it: a simulated Tello on the
 /// station's host, one worker on another with the map file given by path, a mission flown on
-/// the worker's poses alone; the simulator's truth says where the drone went.
+/// the worker's poses alone; the simulator's truth says where the drone went. The domain is
+/// secured with an SROS2 keystore (`ros keystore`), so the video, the map and the poses go
+/// encrypted between two RustDDS participants (the other tests here run open).
 #[test]
-fn run_flies_a_mission_on_a_workers_poses() {
+fn run_flies_a_mission_on_a_workers_poses_over_sros2() {
     let dir = testdata::scratch("workers-run");
     std::fs::create_dir_all(&dir).unwrap();
     let seq = dir.join("room");
@@ -283,6 +285,22 @@ fn run_flies_a_mission_on_a_workers_poses() {
             .arg(&map)
             .arg(dir.join("slam.map")),
     );
+    let keys = dir.join("keystore");
+    let _ = std::fs::remove_dir_all(&keys);
+    for args in [
+        vec!["create"],
+        vec!["enclave", "/airswarm/station"],
+        vec!["enclave", "/airswarm/worker"],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_airswarm"))
+            .args(["ros", "keystore", args[0]])
+            .arg(&keys)
+            .args(&args[1..])
+            .args(["--ros-domain", "4"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "ros keystore {args:?}: {out:?}");
+    }
     let mut net = common::Net::new("wr");
     let (st, a) = (net.host("st"), net.host("w1"));
     let ifs = net.switch(&[(&st, "10.79.0.1/24"), (&a, "10.79.0.2/24")]);
@@ -292,7 +310,14 @@ fn run_flies_a_mission_on_a_workers_poses() {
         .arg(env!("CARGO_BIN_EXE_airswarm"))
         .args(["worker", "--name", "w1", "--threads", "2", "--map"])
         .arg(&map)
-        .args(["--ros-domain", "4", "--ros-interface", &ifs[1]])
+        .args([
+            "--ros-domain",
+            "4",
+            "--ros-interface",
+            &ifs[1],
+            "--ros-keystore",
+        ])
+        .arg(&keys)
         .stdout(log);
     let _worker = common::Proc(worker.spawn().expect("the worker"));
     let mut sim = net.exec(&st);
@@ -334,7 +359,9 @@ fn run_flies_a_mission_on_a_workers_poses() {
             "4",
             "--ros-interface",
             &ifs[0],
+            "--ros-keystore",
         ])
+        .arg(&keys)
         .args(["--no-dashboard", "--mission"])
         .arg(&mission)
         .output()
@@ -346,6 +373,10 @@ fn run_flies_a_mission_on_a_workers_poses() {
         std::fs::read_to_string(dir.join("w1.log")).unwrap_or_default()
     );
     assert!(out.status.success(), "{context}");
+    assert!(
+        text.contains("secured as /airswarm/station (SROS2)"),
+        "{context}"
+    );
     assert!(
         text.contains("d1: at Vec3 { x: 0.3, y: 0.3, z: 1.0 }"),
         "{context}"

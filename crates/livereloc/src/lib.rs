@@ -66,9 +66,6 @@ pub enum WorkerError {
     /// A video decoder could not start.
     #[error(transparent)]
     Video(#[from] video::VideoError),
-    /// Relocalization over ROS 2 was asked for on a secured domain.
-    #[error("relocalization workers do not run on an SROS2-secured domain yet (enclave {0}): between two RustDDS participants the station cannot decrypt the workers' reports (docs/security.md); run the workers' domain open, or relocalize in the station (--workers local)")]
-    Secured(String),
     /// A drone's name cannot be a ROS 2 namespace.
     #[error("drone name {0:?} is not a valid ROS 2 namespace")]
     Name(String),
@@ -78,13 +75,8 @@ pub(crate) fn dds(e: impl std::fmt::Debug) -> WorkerError {
     WorkerError::Dds(format!("{e:?}"))
 }
 
-/// Joins the domain as `node_name`, with this process's participant lease set first. A
-/// secured domain is refused: between two RustDDS participants the station cannot decrypt
-/// the workers' reports (docs/security.md), so it would fly with no poses instead of failing.
+/// Joins the domain as `node_name`, with this process's participant lease set first.
 pub(crate) fn join(setup: &DdsSetup, node_name: &str) -> Result<ros2_client::Node, WorkerError> {
-    if let Some(e) = &setup.domain.enclave {
-        return Err(WorkerError::Secured(e.name.clone()));
-    }
     ros2_client::rustdds::set_participant_lease(Some(setup.lease));
     Ok(ros::join(&setup.domain, Some(16000), node_name)?)
 }
