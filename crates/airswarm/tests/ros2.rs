@@ -13,7 +13,7 @@ use serde_json::Value;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{ChildStdin, Command, Stdio};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The peer, driven a line at a time (tests/peers/ros2_peer.py).
 struct Peer {
@@ -72,18 +72,7 @@ fn wait_truth_of(
     secs: u64,
     ok: impl Fn(&Value) -> bool,
 ) -> Value {
-    let deadline = Instant::now() + Duration::from_secs(secs);
-    loop {
-        let t = truth_in(net, ns, "127.0.0.1:9999")[k].clone();
-        if ok(&t) {
-            return t;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{what}: not within {secs} s: {t}"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    common::wait_truth_of(k, net, ns, "127.0.0.1:9999", what, secs, ok)
 }
 
 fn percentile(mut v: Vec<f64>, p: f64) -> f64 {

@@ -12,7 +12,6 @@ use common::{start_until, truth_in, Net};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_airswarm")
@@ -92,18 +91,7 @@ fn f(v: &Value) -> f64 {
 }
 
 fn wait_truth(net: &Net, ns: &str, what: &str, secs: u64, ok: impl Fn(&Value) -> bool) -> Value {
-    let deadline = Instant::now() + Duration::from_secs(secs);
-    loop {
-        let t = truth_in(net, ns, "127.0.0.1:9999")[0].clone();
-        if ok(&t) {
-            return t;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{what}: not within {secs} s: {t}"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    common::wait_truth_of(0, net, ns, "127.0.0.1:9999", what, secs, ok)
 }
 
 fn moved_m(a: &Value, b: &Value) -> f64 {

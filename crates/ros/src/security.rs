@@ -611,43 +611,29 @@ pub fn governance_xml(domain_id: u16) -> String {
     )
 }
 
+/// sros2's default policy (topics, services and actions `/*`, every permission) as its
+/// permissions template expands it: each of these both published and subscribed.
+const OPERATOR_TOPICS: &[&str] = &[
+    "rq/*/_action/cancel_goalRequest",
+    "rq/*/_action/get_resultRequest",
+    "rq/*/_action/send_goalRequest",
+    "rq/*Request",
+    "rr/*/_action/cancel_goalReply",
+    "rr/*/_action/get_resultReply",
+    "rr/*/_action/send_goalReply",
+    "rr/*Reply",
+    "rt/*",
+    "rt/*/_action/feedback",
+    "rt/*/_action/status",
+    "ros_discovery_info",
+];
+
 /// The DDS topics (with ROS 2's `rt/`, `rq/`, `rr/` prefixes) an enclave in `role` may publish
 /// and subscribe to; `ros_discovery_info` is ROS 2's graph topic, which sros2 grants for the
 /// RMWs that use it.
 fn grants(role: Role) -> (Vec<&'static str>, Vec<&'static str>) {
     match role {
-        // sros2's default policy (topics, services and actions `/*`, every permission), as its
-        // permissions template expands it.
-        Role::Operator => (
-            vec![
-                "rq/*/_action/cancel_goalRequest",
-                "rq/*/_action/get_resultRequest",
-                "rq/*/_action/send_goalRequest",
-                "rq/*Request",
-                "rr/*/_action/cancel_goalReply",
-                "rr/*/_action/get_resultReply",
-                "rr/*/_action/send_goalReply",
-                "rr/*Reply",
-                "rt/*",
-                "rt/*/_action/feedback",
-                "rt/*/_action/status",
-                "ros_discovery_info",
-            ],
-            vec![
-                "rq/*/_action/cancel_goalRequest",
-                "rq/*/_action/get_resultRequest",
-                "rq/*/_action/send_goalRequest",
-                "rq/*Request",
-                "rr/*/_action/cancel_goalReply",
-                "rr/*/_action/get_resultReply",
-                "rr/*/_action/send_goalReply",
-                "rr/*Reply",
-                "rt/*",
-                "rt/*/_action/feedback",
-                "rt/*/_action/status",
-                "ros_discovery_info",
-            ],
-        ),
+        Role::Operator => (OPERATOR_TOPICS.to_vec(), OPERATOR_TOPICS.to_vec()),
         // Reads everything; writes only what every ROS 2 node publishes about itself.
         Role::Observer => (
             vec!["ros_discovery_info", "rt/parameter_events", "rt/rosout"],

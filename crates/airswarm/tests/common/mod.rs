@@ -214,3 +214,28 @@ pub fn truth_in(net: &Net, ns: &str, addr: &str) -> serde_json::Value {
     );
     serde_json::from_slice(&python_in(net, ns, &code, "the truth query")).expect("truth JSON")
 }
+
+/// Polls the truth endpoint `addr` in `ns` until drone `k`'s truth (0: the first) satisfies
+/// `ok`, and returns it; fails after `secs`, showing the last one, with `what` naming the wait.
+pub fn wait_truth_of(
+    k: usize,
+    net: &Net,
+    ns: &str,
+    addr: &str,
+    what: &str,
+    secs: u64,
+    ok: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    loop {
+        let t = truth_in(net, ns, addr)[k].clone();
+        if ok(&t) {
+            return t;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{what}: not within {secs} s: {t}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
