@@ -452,17 +452,6 @@ pub struct Enclave {
 }
 
 impl Enclave {
-    /// An enclave directory used as it is (no keystore around it), checked.
-    pub fn at(dir: impl Into<PathBuf>) -> Result<Enclave, SecurityError> {
-        let dir = dir.into();
-        let e = Enclave {
-            name: dir.display().to_string(),
-            dir,
-        };
-        e.check()?;
-        Ok(e)
-    }
-
     fn file(&self, f: &str) -> PathBuf {
         self.dir.join(f)
     }
@@ -802,7 +791,6 @@ pub fn resolve(
     };
     match found {
         Ok(e) => Ok(Secured::Enclave(e)),
-        Err(SecurityError::Enforced(why)) if enforce => Err(SecurityError::Enforced(why)),
         Err(e) if enforce => Err(e),
         Err(e) => Ok(Secured::PermissiveOpen(e.to_string())),
     }
